@@ -1,0 +1,64 @@
+cmake_minimum_required(VERSION 3.25)
+project(blush VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_C_STANDARD 11)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(BLUSH_WERROR "Treat warnings as errors (CI)" OFF)
+option(BLUSH_SANITIZE "Build with ASan+UBSan" OFF)
+option(BLUSH_TSAN "Build with TSan" OFF)
+option(BLUSH_FUZZ "Build libFuzzer targets (needs clang)" OFF)
+
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+
+add_compile_options(-Wall -Wextra -D_GNU_SOURCE)
+if(BLUSH_WERROR)
+  add_compile_options(-Werror)
+endif()
+if(CMAKE_BUILD_TYPE STREQUAL "Release")
+  # Vectorisation of the evaluation loop matters; -O3 turns it on in GCC 12.
+  add_compile_options(-O3)
+endif()
+if(BLUSH_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(BLUSH_TSAN)
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+find_package(OpenEXR 3 CONFIG REQUIRED)
+pkg_check_modules(LIBUV REQUIRED IMPORTED_TARGET libuv)
+pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
+pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
+pkg_check_modules(JSONC REQUIRED IMPORTED_TARGET json-c)
+
+# OpenCV: the split Debian packages ship no CMake config, so find each module.
+find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
+foreach(m core imgproc video)
+  find_library(OPENCV_${m}_LIB opencv_${m} REQUIRED)
+  list(APPEND OPENCV_LIBS ${OPENCV_${m}_LIB})
+endforeach()
+
+add_compile_definitions(BLUSH_VERSION="${PROJECT_VERSION}"
+                        BLUSH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+enable_testing()
+
+add_subdirectory(rig)
+add_subdirectory(protocol)
+add_subdirectory(render)
+add_subdirectory(client)
+add_subdirectory(server)
+add_subdirectory(tools)
+add_subdirectory(tests)

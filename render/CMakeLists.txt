@@ -1,0 +1,10 @@
+# Headless EGL/GL renderer and the face mesh loader.
+file(GLOB RND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c)
+if(RND_SOURCES)
+  find_library(EGL_LIB EGL REQUIRED)
+  find_library(OPENGL_LIB OpenGL REQUIRED)
+  find_library(ASSIMP_LIB assimp REQUIRED)
+  add_library(rnd STATIC ${RND_SOURCES})
+  target_include_directories(rnd PUBLIC include PRIVATE src)
+  target_link_libraries(rnd PUBLIC rig ${EGL_LIB} ${OPENGL_LIB} ${ASSIMP_LIB} PkgConfig::JSONC Threads::Threads m)
+endif()

@@ -1,0 +1,301 @@
+/* rig.h — the Blush appearance model (Jimenez et al. 2010) and skin optics.
+ *
+ * Overview
+ *   A subject holds a neutral hemoglobin map Hn, an optional melanin map Cm,
+ *   the mean-free detail H0 = Hn - µn, and for each named basis state two
+ *   low-frequency textures Δb (bias) and Δs (scale) at Bw×Bh. Evaluating a
+ *   state (weights per basis and a global scale g) gives
+ *       H = g · max(0, Hn + Σ wᵢ Δbᵢ↑ + H0 · Σ wᵢ Δsᵢ↑)
+ *   exactly as ../docs/MODEL.md defines it.
+ *
+ * Usage
+ *   rig_error err;
+ *   rig_subject *s = NULL;
+ *   if (rig_subject_read("subject.exr", &s, &err) < 0) die(err.msg);
+ *   rig_state st;
+ *   rig_state_init(&st);
+ *   rig_state_set(&st, "anger", 0.8f, &err);
+ *   float *h = malloc(sizeof(float) * s->width * s->height);
+ *   if (rig_eval(s, &st, pool, h, &err) < 0) die(err.msg);
+ *   rig_subject_free(s);
+ *
+ * Errors
+ *   Functions return 0 (or a count) on success and a negative RIG_E* code on
+ *   failure; `err` (may be NULL) receives a message naming the file, part,
+ *   channel, pixel or value at fault. Out-parameters are cleared on entry and
+ *   nothing half-built is returned.
+ *
+ * Threads
+ *   A loaded rig_subject is immutable and may be evaluated from any number of
+ *   threads at once. A rig_pool may be shared by threads: concurrent
+ *   rig_pool_run calls are queued and each caller helps run its own job.
+ */
+#ifndef BLUSH_RIG_H
+#define BLUSH_RIG_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ------------------------------------------------------------------ */
+/* Errors                                                              */
+
+#define RIG_ERRNO_MAP(X)                                   \
+    X(INVAL, -1, "invalid argument")                       \
+    X(NOMEM, -2, "out of memory")                          \
+    X(IO, -3, "input/output error")                        \
+    X(FORMAT, -4, "malformed or unsupported file")         \
+    X(RANGE, -5, "value out of range")                     \
+    X(NOTFOUND, -6, "not found")                           \
+    X(UNSUPPORTED, -7, "unsupported")                      \
+    X(INTERNAL, -8, "internal error")
+
+typedef enum {
+#define RIG__ERR_ENUM(name, code, text) RIG_E##name = code,
+    RIG_ERRNO_MAP(RIG__ERR_ENUM)
+#undef RIG__ERR_ENUM
+} rig_errcode;
+
+/* Long enough for a path, a part, a channel and a pixel. */
+#define RIG_ERRMSG_MAX 1024
+
+typedef struct rig_error {
+    int code;
+    char msg[RIG_ERRMSG_MAX];
+} rig_error;
+
+const char *rig_strerror(int code);
+/* Fills err (if non-NULL) and returns code. */
+int rig_error_set(rig_error *err, int code, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+/* ------------------------------------------------------------------ */
+/* Limits (see MODEL.md and INTERFACES.md)                             */
+
+/* Map sides: OpenEXR allows more, but 16384² floats is already 1 GiB per
+ * channel; nothing a face rig needs. */
+#define RIG_MAX_SIDE 16384
+/* Basis names are [a-z0-9_]{1,31}. */
+#define RIG_NAME_MAX 32
+/* Subject names: [A-Za-z0-9_.-]{1,63}. */
+#define RIG_SUBJECT_NAME_MAX 64
+/* Bases per subject: far above the 8 standard states, small enough that a
+ * state fits in a fixed array. */
+#define RIG_MAX_BASES 64
+#define RIG_GLOBAL_SCALE_MAX 4.0f
+/* Physical ranges of MODEL.md: a map outside them is refused on load. */
+#define RIG_HEMOGLOBIN_MAX 1.0f
+#define RIG_MELANIN_MAX 1.0f
+#define RIG_DEFAULT_EPSILON 1e-5f
+#define RIG_DEFAULT_SCALE_MAX 8.0f
+#define RIG_DEFAULT_BASIS_SIDE 256
+
+/* True when name matches [a-z0-9_]{1,31}. */
+int rig_basis_name_valid(const char *name);
+/* True when name matches [A-Za-z0-9_.-]{1,63}. */
+int rig_subject_name_valid(const char *name);
+
+/* ------------------------------------------------------------------ */
+/* Worker pool                                                         */
+
+typedef struct rig_pool rig_pool;
+
+/* Runs fn(ctx, begin, end) over [0, n) in chunks of `grain`. */
+typedef void (*rig_pool_fn)(void *ctx, int begin, int end);
+
+/* nthreads 0 means one per CPU. */
+int rig_pool_create(int nthreads, rig_pool **out, rig_error *err);
+void rig_pool_destroy(rig_pool *pool);
+int rig_pool_threads(const rig_pool *pool);
+/* Blocks until every chunk ran. The calling thread runs chunks too, so a
+ * NULL pool or a pool busy with other callers still makes progress. */
+void rig_pool_run(rig_pool *pool, int n, int grain, rig_pool_fn fn, void *ctx);
+
+/* Process-wide allocator tuning for programs (call once at start of main).
+ * glibc hands every large block back to the kernel on free, so the tens of
+ * megabytes of FFT and map buffers are page-faulted afresh on every call
+ * (measured: 400k page faults, local statistics 3x slower). This keeps up
+ * to 256 MiB of freed memory in the heap instead. */
+void rig_tune_allocator(void);
+
+/* ------------------------------------------------------------------ */
+/* Maps and OpenEXR files                                              */
+
+/* A single-channel float map, row-major, row 0 at the top. Owns data. */
+typedef struct rig_map {
+    int width, height;
+    float *data;
+} rig_map;
+
+int rig_map_alloc(rig_map *m, int width, int height, rig_error *err);
+void rig_map_free(rig_map *m);
+/* w*h*channels*bytes with overflow and RIG_MAX_SIDE checks. */
+int rig_size_check(int width, int height, int channels, size_t elem, size_t *bytes);
+
+/* Reads channels `names[0..n)` of a single-part scanline map file into
+ * planar maps (allocated here; free with rig_map_free). A missing channel is
+ * an error unless optional[i] is set (then out[i].data stays NULL). Values
+ * are checked finite and within [lo[i], hi[i]] when lo/hi are given. */
+typedef struct rig_channel_req {
+    const char *name;
+    int optional;
+    float lo, hi; /* range check when lo < hi */
+} rig_channel_req;
+int rig_exr_read_channels(const char *path, const rig_channel_req *req, int n,
+                          rig_map *out, rig_error *err);
+/* Convenience: one channel, range-checked to [lo, hi]. */
+int rig_map_read(const char *path, const char *channel, float lo, float hi,
+                 rig_map *out, rig_error *err);
+
+/* Writes a single-part scanline file with n planar FLOAT (or HALF when
+ * half_out) channels, ZIP-compressed (HALF: PIZ, see exr.c), via a temporary file renamed into place
+ * so a failure never leaves a truncated file under `path`. */
+typedef struct rig_exr_channel {
+    const char *name;
+    const float *data; /* width*height, planar */
+} rig_exr_channel;
+int rig_exr_write(const char *path, int width, int height,
+                  const rig_exr_channel *ch, int n, int half_out, rig_error *err);
+/* The same file in memory (for the server's OpenEXR encoding). *buf is
+ * malloc'd; the caller frees it. */
+int rig_exr_write_mem(int width, int height, const rig_exr_channel *ch, int n,
+                      int half_out, uint8_t **buf, size_t *len, rig_error *err);
+
+/* Writes an 8-bit PNG (1 or 3 channels, interleaved). */
+int rig_png_write(const char *path, int width, int height, int channels,
+                  const uint8_t *pixels, rig_error *err);
+/* Encodes a PNG in memory; *buf is malloc'd. level: zlib 0-9, -1 default. */
+int rig_png_encode(int width, int height, int channels, const uint8_t *pixels,
+                   int level, uint8_t **buf, size_t *len, rig_error *err);
+/* sRGB transfer function of a linear value in [0,1] (clamped), to 8 bits. */
+uint8_t rig_linear_to_srgb8(float v);
+float rig_srgb8_to_linear(uint8_t v);
+
+/* ------------------------------------------------------------------ */
+/* Local statistics (MODEL.md section 1)                               */
+
+/* µ and σ over the disk of radius r clipped to the image, for every pixel.
+ * Cost is O(W·H·r)-free: row spans of the disk over per-row prefix sums,
+ * accumulated in double around a per-map reference value. mu and sigma may
+ * be NULL when not wanted. */
+int rig_local_stats(const float *map, int width, int height, int radius,
+                    rig_pool *pool, float *mu, float *sigma, rig_error *err);
+/* The default radius round(W/64), at least 1. */
+int rig_default_radius(int width);
+
+/* Area-average resampling with fractional coverage (downscale) — each output
+ * texel is the mean of the input pixels it covers. */
+int rig_resample_area(const float *src, int sw, int sh, float *dst, int dw, int dh);
+/* Bilinear, texel-centre aligned, clamp-to-edge (GL_LINEAR semantics). */
+int rig_resample_bilinear(const float *src, int sw, int sh, float *dst, int dw, int dh);
+
+/* ------------------------------------------------------------------ */
+/* Subjects (MODEL.md section 2, INTERFACES.md subject files)          */
+
+typedef struct rig_subject {
+    char name[RIG_SUBJECT_NAME_MAX];
+    int width, height;             /* W×H of the neutral */
+    int basis_width, basis_height; /* Bw×Bh */
+    float radius, epsilon, scale_max;
+    float *neutral;                /* Hn, W*H */
+    float *melanin;                /* Cm, W*H, or NULL */
+    float *detail;                 /* H0 = Hn - µn, W*H */
+    float *neutral_mean;           /* µn, W*H, or NULL (needed by relative transfer) */
+    int nbases;
+    char basis_names[RIG_MAX_BASES][RIG_NAME_MAX];
+    float *dbias[RIG_MAX_BASES];   /* Bw*Bh each */
+    float *dscale[RIG_MAX_BASES];  /* Bw*Bh each */
+} rig_subject;
+
+void rig_subject_free(rig_subject *s);
+/* Index of a basis by name, or RIG_ENOTFOUND. */
+int rig_subject_find_basis(const rig_subject *s, const char *name);
+
+int rig_subject_read(const char *path, rig_subject **out, rig_error *err);
+/* Atomic: temporary file in the same folder, fsync, rename, fsync(dir). */
+int rig_subject_write(const char *path, const rig_subject *s, rig_error *err);
+
+typedef struct rig_target {
+    const char *name;   /* basis name */
+    const rig_map *map; /* Ti, same size as the neutral */
+} rig_target;
+
+typedef struct rig_build_params {
+    int radius;                    /* 0: rig_default_radius(W) */
+    int basis_width, basis_height; /* 0: min(256, side); -1: full */
+    float epsilon;                 /* 0: RIG_DEFAULT_EPSILON */
+    float scale_max;               /* 0: RIG_DEFAULT_SCALE_MAX */
+    const char *name;              /* subject name; NULL: "subject" */
+} rig_build_params;
+
+int rig_subject_build(const rig_map *neutral, const rig_map *melanin,
+                      const rig_target *targets, int ntargets,
+                      const rig_build_params *params, rig_pool *pool,
+                      rig_subject **out, rig_error *err);
+
+/* Appearance transfer (MODEL.md section 4): A's basis onto character C's
+ * neutral. relative scales Δb by µc/µn (needs A's µn, recomputed if absent). */
+int rig_transfer(const rig_subject *src, const rig_map *neutral_c, int relative,
+                 rig_pool *pool, rig_subject **out, rig_error *err);
+
+/* ------------------------------------------------------------------ */
+/* Rig states and evaluation (MODEL.md section 3)                      */
+
+typedef struct rig_state {
+    float global_scale; /* g, default 1 */
+    int n;
+    char names[RIG_MAX_BASES][RIG_NAME_MAX];
+    float weights[RIG_MAX_BASES];
+} rig_state;
+
+void rig_state_init(rig_state *st);
+/* Adds or replaces one weight; checks the name's syntax and the value. */
+int rig_state_set(rig_state *st, const char *name, float weight, rig_error *err);
+/* Parses "NAME=W". */
+int rig_state_parse_assignment(rig_state *st, const char *text, rig_error *err);
+
+/* Checks a state against a subject (names exist, values finite, in range,
+ * no duplicates) and produces one weight per subject basis, normalised when
+ * the sum exceeds 1. */
+typedef struct rig_resolved {
+    float global_scale;
+    int nactive;
+    int index[RIG_MAX_BASES];  /* basis indices with non-zero weight */
+    float weight[RIG_MAX_BASES];
+} rig_resolved;
+int rig_state_resolve(const rig_subject *s, const rig_state *st,
+                      rig_resolved *out, rig_error *err);
+
+/* H at the subject's W×H into out (W*H floats). */
+int rig_eval(const rig_subject *s, const rig_state *st, rig_pool *pool,
+             float *out, rig_error *err);
+int rig_eval_resolved(const rig_subject *s, const rig_resolved *rs,
+                      rig_pool *pool, float *out);
+/* H at another size: evaluate, then area-average (down) or bilinear (up). */
+int rig_eval_sized(const rig_subject *s, const rig_state *st, int width,
+                   int height, rig_pool *pool, float *out, rig_error *err);
+
+/* ------------------------------------------------------------------ */
+/* OpenCV shim (one C++ file; every exception becomes an error code)   */
+
+int rig_cv_resize_linear(const float *src, int sw, int sh, float *dst, int dw, int dh);
+int rig_cv_resize_area(const float *src, int sw, int sh, float *dst, int dw, int dh);
+int rig_cv_filter2d_disk(const float *src, int w, int h, int radius, float *dst);
+/* The evaluation equation composed from OpenCV calls (benchmark reference). */
+int rig_cv_eval(const rig_subject *s, const rig_resolved *rs, float *out);
+/* Dense optical flow (DIS) from a to b, flow is 2*w*h floats (dx, dy). */
+int rig_cv_flow(const float *a, const float *b, int w, int h, float *flow);
+/* Remaps src by flow (bilinear, border replicate). */
+int rig_cv_remap(const float *src, int w, int h, const float *flow, float *dst);
+
+/* ---- skin colour (MODEL.md section 5): begin ---- */
+/* ---- skin colour: end ---- */
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

@@ -1,0 +1,171 @@
+/* Local statistics (MODEL.md section 1) and resampling against brute force. */
+#include <math.h>
+#include <stdlib.h>
+
+#include "rigref.h"
+#include "test.h"
+
+static void check_stats(int w, int h, int r, float base, float amp, double tol_mu, double tol_sigma)
+{
+    size_t n = (size_t)w * h;
+    float *m = malloc(n * 4), *mu = malloc(n * 4), *sg = malloc(n * 4);
+    double *rmu = malloc(n * 8), *rsg = malloc(n * 8);
+    ref_fill_map(m, w, h, (unsigned)(w * 31 + h + r), base, amp);
+    rig_pool *pool = NULL;
+    ASSERT_OK(rig_pool_create(2, &pool, NULL));
+    rig_error err;
+    int rc = rig_local_stats(m, w, h, r, pool, mu, sg, &err);
+    if (rc < 0) test_fail_at(__FILE__, __LINE__, "rig_local_stats: %s", err.msg);
+    ref_local_stats(m, w, h, r, rmu, rsg);
+    double emu = 0, esg = 0;
+    for (size_t i = 0; i < n; i++) {
+        emu = fmax(emu, fabs(mu[i] - rmu[i]));
+        esg = fmax(esg, fabs(sg[i] - rsg[i]));
+    }
+    if (emu > tol_mu || esg > tol_sigma)
+        test_fail_at(__FILE__, __LINE__, "%dx%d r=%d base=%g amp=%g: max |mu err| %.3g (tol %.3g), max |sigma err| %.3g (tol %.3g)",
+                     w, h, r, base, amp, emu, tol_mu, esg, tol_sigma);
+    rig_pool_destroy(pool);
+    free(m); free(mu); free(sg); free(rmu); free(rsg);
+}
+
+static void test_stats_nonsquare(void)
+{
+    check_stats(53, 31, 1, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(53, 31, 3, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(31, 53, 7, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(64, 40, 12, 0.1f, 0.05f, 1e-7, 1e-6);
+}
+
+static void test_stats_radius_beyond_image(void)
+{
+    check_stats(20, 13, 20, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(20, 13, 64, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(9, 9, 1000, 0.05f, 0.02f, 1e-7, 1e-6);
+}
+
+static void test_stats_degenerate_shapes(void)
+{
+    check_stats(1, 1, 1, 0.05f, 0.02f, 1e-7, 1e-7);
+    check_stats(1, 1, 5, 0.05f, 0.02f, 1e-7, 1e-7);
+    check_stats(1, 40, 3, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(40, 1, 3, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(200, 1, 17, 0.05f, 0.02f, 1e-7, 1e-6);
+}
+
+/* A large offset with a tiny variance: float E[M^2] - E[M]^2 would give
+ * garbage here (sigma ~ 1e-6 under a mean of 0.9). */
+static void test_stats_cancellation(void)
+{
+    check_stats(48, 48, 4, 0.9f, 2e-6f, 1e-7, 2e-8);
+}
+
+static void test_stats_constant_map_zero_sigma(void)
+{
+    int w = 37, h = 23;
+    float *m = malloc(w * h * 4), *mu = malloc(w * h * 4), *sg = malloc(w * h * 4);
+    for (int i = 0; i < w * h; i++) m[i] = 0.123f;
+    ASSERT_OK(rig_local_stats(m, w, h, 5, NULL, mu, sg, NULL));
+    for (int i = 0; i < w * h; i++) {
+        ASSERT_NEAR(mu[i], 0.123f, 1e-8);
+        ASSERT(sg[i] >= 0 && sg[i] < 1e-8);
+    }
+    free(m); free(mu); free(sg);
+}
+
+static void test_stats_bad_arguments(void)
+{
+    float m[4] = { 0 }, mu[4], sg[4];
+    rig_error err;
+    ASSERT_EQ_INT(rig_local_stats(m, 2, 2, 0, NULL, mu, sg, &err), RIG_EINVAL);
+    ASSERT_STR_CONTAINS(err.msg, "radius");
+    ASSERT_EQ_INT(rig_local_stats(m, 0, 2, 1, NULL, mu, sg, &err), RIG_EINVAL);
+}
+
+static void test_default_radius(void)
+{
+    ASSERT_EQ_INT(rig_default_radius(2048), 32);
+    ASSERT_EQ_INT(rig_default_radius(1000), 16);
+    ASSERT_EQ_INT(rig_default_radius(10), 1);
+    ASSERT_EQ_INT(rig_default_radius(1), 1);
+}
+
+static void check_area(int sw, int sh, int dw, int dh)
+{
+    float *src = malloc((size_t)sw * sh * 4), *dst = malloc((size_t)dw * dh * 4);
+    double *s2 = malloc((size_t)sw * sh * 8), *ref = malloc((size_t)dw * dh * 8);
+    ref_fill_map(src, sw, sh, 5, 0.1f, 0.1f);
+    for (int i = 0; i < sw * sh; i++) s2[i] = src[i];
+    ASSERT_OK(rig_resample_area(src, sw, sh, dst, dw, dh));
+    ref_area(s2, sw, sh, ref, dw, dh);
+    for (int i = 0; i < dw * dh; i++) ASSERT_NEAR(dst[i], ref[i], 1e-6);
+    free(src); free(dst); free(s2); free(ref);
+}
+
+static void test_area_fractional_coverage(void)
+{
+    check_area(64, 64, 16, 16);  /* integer ratio */
+    check_area(37, 23, 10, 7);   /* fractional both ways */
+    check_area(100, 3, 7, 1);
+    check_area(5, 5, 5, 5);      /* identity */
+    check_area(1, 9, 1, 4);
+}
+
+static void test_area_preserves_mean(void)
+{
+    int sw = 97, sh = 61, dw = 13, dh = 11;
+    float *src = malloc(sw * sh * 4), *dst = malloc(dw * dh * 4);
+    ref_fill_map(src, sw, sh, 9, 0.0f, 1.0f);
+    ASSERT_OK(rig_resample_area(src, sw, sh, dst, dw, dh));
+    double a = 0, b = 0;
+    for (int i = 0; i < sw * sh; i++) a += src[i];
+    for (int i = 0; i < dw * dh; i++) b += dst[i];
+    ASSERT_NEAR(a / (sw * sh), b / (dw * dh), 1e-6);
+    free(src); free(dst);
+}
+
+static void test_bilinear_matches_gl_convention(void)
+{
+    int bw = 7, bh = 5, W = 29, H = 17;
+    float *tex = malloc(bw * bh * 4), *out = malloc(W * H * 4);
+    ref_fill_map(tex, bw, bh, 3, 0.0f, 1.0f);
+    ASSERT_OK(rig_resample_bilinear(tex, bw, bh, out, W, H));
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) ASSERT_NEAR(out[y * W + x], ref_bilinear(tex, bw, bh, W, H, x, y), 2e-7);
+    free(tex); free(out);
+}
+
+static void run_count(void *ctx, int begin, int end)
+{
+    int *hits = ctx;
+    for (int i = begin; i < end; i++) __atomic_fetch_add(&hits[i], 1, __ATOMIC_RELAXED);
+}
+
+static void test_pool_runs_every_index_once(void)
+{
+    rig_pool *pool;
+    ASSERT_OK(rig_pool_create(3, &pool, NULL));
+    int hits[1000] = { 0 };
+    rig_pool_run(pool, 1000, 7, run_count, hits);
+    for (int i = 0; i < 1000; i++) ASSERT_EQ_INT(hits[i], 1);
+    rig_pool_run(NULL, 1000, 7, run_count, hits);
+    for (int i = 0; i < 1000; i++) ASSERT_EQ_INT(hits[i], 2);
+    rig_pool_destroy(pool);
+}
+
+static const test_case cases[] = {
+    TEST(test_stats_nonsquare),
+    TEST(test_stats_radius_beyond_image),
+    TEST(test_stats_degenerate_shapes),
+    TEST(test_stats_cancellation),
+    TEST(test_stats_constant_map_zero_sigma),
+    TEST(test_stats_bad_arguments),
+    TEST(test_default_radius),
+    TEST(test_area_fractional_coverage),
+    TEST(test_area_preserves_mean),
+    TEST(test_bilinear_matches_gl_convention),
+    TEST(test_pool_runs_every_index_once),
+    { 0 },
+};
+
+int main(int argc, char **argv) { return test_main(cases, argc, argv); }

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Installs the Debian 12 packages Blush builds and tests against.
+# Idempotent: packages already present are skipped by apt.
+set -euo pipefail
+pkgs=(
+  build-essential cmake pkg-config git
+  libuv1-dev libopenexr-dev openexr
+  libopencv-core-dev libopencv-imgproc-dev libopencv-video-dev
+  libegl-dev libgles-dev libopengl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
+  libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev
+  clang libclang-rt-14-dev
+)
+missing=()
+for p in "${pkgs[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO=sudo
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
