@@ -151,7 +151,7 @@ int rig_map_read(const char *path, const char *channel, float lo, float hi,
                  rig_map *out, rig_error *err);
 
 /* Writes a single-part scanline file with n planar FLOAT (or HALF when
- * half_out) channels, ZIP-compressed (HALF: PIZ, see exr.c), via a temporary file renamed into place
+ * half_out) channels, ZIP-compressed, via a temporary file renamed into place
  * so a failure never leaves a truncated file under `path`. */
 typedef struct rig_exr_channel {
     const char *name;

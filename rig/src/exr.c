@@ -137,6 +137,26 @@ static int64_t mem_write(exr_const_context_t ctxt, void *ud, const void *buffer,
     return (int64_t)sz;
 }
 
+/* OpenEXR 3.1.5's Core encoder stores a chunk raw when compression does not
+ * shrink it, but what it stores for ZIP/ZIPS is not the raw data (found by
+ * our tests: files that its own C++ reader also decodes as garbage). The
+ * packed buffer is intact after compression, so when the result is not
+ * smaller we put the raw packed bytes in the output ourselves. */
+typedef exr_result_t (*compress_fn_t)(exr_encode_pipeline_t *);
+
+static exr_result_t compress_or_store_raw(exr_encode_pipeline_t *enc)
+{
+    compress_fn_t inner = (compress_fn_t)(uintptr_t)enc->encoding_user_data;
+    exr_result_t rv = inner(enc);
+    if (rv == EXR_ERR_SUCCESS && enc->compressed_bytes >= enc->packed_bytes &&
+        enc->compressed_buffer && enc->compressed_buffer != enc->packed_buffer &&
+        enc->compressed_alloc_size >= enc->packed_bytes) {
+        memcpy(enc->compressed_buffer, enc->packed_buffer, enc->packed_bytes);
+        enc->compressed_bytes = enc->packed_bytes;
+    }
+    return rv;
+}
+
 static int write_part_pixels(exr_context_t ctx, int p, const rig__exr_part *part,
                              const char *label, char *lasterr, rig_error *err)
 {
@@ -169,6 +189,10 @@ static int write_part_pixels(exr_context_t ctx, int p, const rig__exr_part *part
             rv = exr_encoding_choose_default_routines(ctx, p, &enc);
             if (rv != EXR_ERR_SUCCESS) { rc = -1; started = 1; break; }
             started = 1;
+            if (enc.compress_fn) {
+                enc.encoding_user_data = (void *)(uintptr_t)enc.compress_fn;
+                enc.compress_fn = compress_or_store_raw;
+            }
         }
         rv = exr_encoding_run(ctx, p, &enc);
         if (rv != EXR_ERR_SUCCESS) { rc = -1; break; }
@@ -218,11 +242,7 @@ int rig__exr_write_parts(const char *path, const rig__exr_part *parts, int npart
         int p = 0;
         rv = exr_add_part(ctx, pt->name ? pt->name : "", EXR_STORAGE_SCANLINE, &p);
         if (rv == EXR_ERR_SUCCESS)
-            /* HALF goes out as PIZ: OpenEXR 3.1.5's Core encoder writes garbage
-             * for HALF ZIP/ZIPS chunks that do not compress and are stored raw
-             * (found by the test suite, confirmed with the C++ reader). */
-            rv = exr_initialize_required_attr_simple(ctx, p, pt->width, pt->height,
-                                                     pt->half ? EXR_COMPRESSION_PIZ : EXR_COMPRESSION_ZIP);
+            rv = exr_initialize_required_attr_simple(ctx, p, pt->width, pt->height, EXR_COMPRESSION_ZIP);
         if (rv == EXR_ERR_SUCCESS && pt->display_width > 0) {
             exr_attr_box2i_t dw;
             dw.min.x = 0;

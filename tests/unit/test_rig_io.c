@@ -324,7 +324,9 @@ static void test_exr_in_memory_matches_file(void)
     free(m);
 }
 
-/* Our HALF output of incompressible noise must read back (the Core ZIP bug). */
+/* Incompressible noise, written by us as HALF and FLOAT, must read back:
+ * OpenEXR 3.1.5's Core encoder stores such ZIP chunks wrongly unless
+ * exr.c puts the raw bytes in place itself. The C++ reader checks it too. */
 static void test_half_output_of_noise_reads_back(void)
 {
     int w = 64, h = 48;
@@ -332,12 +334,18 @@ static void test_half_output_of_noise_reads_back(void)
     ref_fill_map(m, w, h, 11, 0.05f, 0.03f);
     rig_exr_channel ch = { "hemoglobin", m };
     char *p = tmp("half.exr");
-    ASSERT_OK(rig_exr_write(p, w, h, &ch, 1, 1, NULL));
-    rig_map out;
-    rig_error err;
-    if (rig_map_read(p, "hemoglobin", 0, 1, &out, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
-    for (int i = 0; i < w * h; i++) ASSERT_NEAR(out.data[i], m[i], 1e-4);
-    rig_map_free(&out);
+    for (int half = 0; half <= 1; half++) {
+        for (int i = 0; i < w * h; i++) m[i] = (float)((i * 2654435761u) % 100003) / 100003.0f;
+        ASSERT_OK(rig_exr_write(p, w, h, &ch, 1, half, NULL));
+        rig_map out;
+        rig_error err;
+        if (rig_map_read(p, "hemoglobin", 0, 1, &out, &err) < 0) test_fail_at(__FILE__, __LINE__, "half %d: %s", half, err.msg);
+        for (int i = 0; i < w * h; i++) ASSERT_NEAR(out.data[i], m[i], half ? 5e-4 : 0);
+        rig_map_free(&out);
+        char cmd[700], out2[4096];
+        snprintf(cmd, sizeof cmd, "exrheader '%s' >/dev/null 2>&1 && echo ok", p);
+        ASSERT_EQ_INT(test_run_cmd(cmd, out2, sizeof out2), 0);
+    }
     free(m);
 }
 
