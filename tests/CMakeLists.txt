@@ -8,7 +8,7 @@ foreach(t wire srv blush_client rnd)
   endif()
 endforeach()
 
-add_library(testlib STATIC testlib/test.c testlib/rigref.c)
+add_library(testlib STATIC testlib/test.c)
 target_include_directories(testlib PUBLIC testlib)
 target_link_libraries(testlib PUBLIC rig)
 

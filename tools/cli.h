@@ -32,6 +32,7 @@ int cli_unmix_main(int argc, char **argv);
 /* Benchmarks (argv[0] is the benchmark name). */
 int cli_bench_eval_main(int argc, char **argv);
 int cli_bench_stats_main(int argc, char **argv);
+int cli_bench_stress_main(int argc, char **argv);
 int cli_bench_render_main(int argc, char **argv);
 int cli_bench_skin_main(int argc, char **argv);
 

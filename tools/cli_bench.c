@@ -8,6 +8,7 @@
 static const cli_command benches[] = {
     { "eval", cli_bench_eval_main, "fused CPU evaluation vs memcpy and an OpenCV composition" },
     { "stats", cli_bench_stats_main, "local statistics vs radius, vs OpenCV filter2D" },
+    { "stress", cli_bench_stress_main, "numerical stress: degenerate maps, many random states" },
     { NULL, NULL, NULL },
 };
 

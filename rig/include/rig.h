@@ -117,8 +117,9 @@ void rig_pool_run(rig_pool *pool, int n, int grain, rig_pool_fn fn, void *ctx);
 /* Process-wide allocator tuning for programs (call once at start of main).
  * glibc hands every large block back to the kernel on free, so the tens of
  * megabytes of FFT and map buffers are page-faulted afresh on every call
- * (measured: 400k page faults, local statistics 3x slower). This keeps up
- * to 256 MiB of freed memory in the heap instead. */
+ * (measured: 400k page faults, local statistics 3x slower). This serves
+ * blocks up to 32 MiB from the heap and keeps up to 256 MiB of freed
+ * memory there. */
 void rig_tune_allocator(void);
 
 /* ------------------------------------------------------------------ */

@@ -11,6 +11,10 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define RIG_HAVE_X86 1
+#endif
 
 typedef struct eval_job {
     const rig_subject *s;
@@ -19,12 +23,60 @@ typedef struct eval_job {
     float *out;
     const int *x0, *x1;
     const float *tx;
+    int use_avx2;
 } eval_job;
 
-static void upsample_row(const float *low, const int *x0, const int *x1, const float *tx, int W, float *dst)
+/* AVX2+FMA where the CPU has it (8 lanes instead of SSE2's 4), chosen at
+ * load time, so one binary still runs on any x86-64. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
+#define RIG_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define RIG_CLONES
+#endif
+
+RIG_CLONES static void upsample_row(const float *low, const int *x0, const int *x1, const float *tx, int W, float *dst)
 {
     for (int x = 0; x < W; x++) dst[x] = low[x0[x]] + (low[x1[x]] - low[x0[x]]) * tx[x];
 }
+
+static void eval_row(const float *restrict hn, const float *restrict h0, const float *restrict b0,
+                     const float *restrict b1, const float *restrict s0, const float *restrict s1,
+                     float ty, float g, float *restrict o, int W)
+{
+    for (int x = 0; x < W; x++) {
+        float db = b0[x] + (b1[x] - b0[x]) * ty;
+        float ds = s0[x] + (s1[x] - s0[x]) * ty;
+        float h = hn[x] + db + h0[x] * ds;
+        o[x] = g * (h > 0.0f ? h : 0.0f);
+    }
+}
+
+#ifdef RIG_HAVE_X86
+/* The same row with AVX2. Non-temporal stores were measured here and were
+ * 2x slower: on this project's machines a 2048^2 working set stays in the
+ * (large) last-level cache, and streaming the output past it costs. */
+__attribute__((target("avx2,fma"))) static void eval_row_avx2(
+    const float *restrict hn, const float *restrict h0, const float *restrict b0,
+    const float *restrict b1, const float *restrict s0, const float *restrict s1, float ty,
+    float g, float *restrict o, int W)
+{
+    int x = 0;
+    const __m256 vt = _mm256_set1_ps(ty), vg = _mm256_set1_ps(g), zero = _mm256_setzero_ps();
+    for (; x + 8 <= W; x += 8) {
+        __m256 a0 = _mm256_loadu_ps(b0 + x), a1 = _mm256_loadu_ps(b1 + x);
+        __m256 c0 = _mm256_loadu_ps(s0 + x), c1 = _mm256_loadu_ps(s1 + x);
+        __m256 db = _mm256_fmadd_ps(_mm256_sub_ps(a1, a0), vt, a0);
+        __m256 ds = _mm256_fmadd_ps(_mm256_sub_ps(c1, c0), vt, c0);
+        __m256 h = _mm256_fmadd_ps(_mm256_loadu_ps(h0 + x), ds, _mm256_add_ps(_mm256_loadu_ps(hn + x), db));
+        _mm256_storeu_ps(o + x, _mm256_mul_ps(vg, _mm256_max_ps(h, zero)));
+    }
+    for (; x < W; x++) {
+        float db = b0[x] + (b1[x] - b0[x]) * ty, ds = s0[x] + (s1[x] - s0[x]) * ty;
+        float h = hn[x] + db + h0[x] * ds;
+        o[x] = g * (h > 0.0f ? h : 0.0f);
+    }
+}
+#endif
 
 static void eval_rows(void *ctx, int begin, int end)
 {
@@ -76,19 +128,40 @@ static void eval_rows(void *ctx, int begin, int end)
             upsample_row(j->ds + (size_t)y1 * bw, j->x0, j->x1, j->tx, W, S1);
             have1 = y1;
         }
-        const float *restrict hn = s->neutral + (size_t)y * W;
-        const float *restrict h0 = s->detail + (size_t)y * W;
-        const float *restrict b0 = B0, *restrict b1 = B1, *restrict s0 = S0, *restrict s1 = S1;
-        float *restrict o = j->out + (size_t)y * W;
-        const float g = j->g;
-        for (int x = 0; x < W; x++) {
-            float db = b0[x] + (b1[x] - b0[x]) * ty;
-            float ds = s0[x] + (s1[x] - s0[x]) * ty;
-            float h = hn[x] + db + h0[x] * ds;
-            o[x] = g * (h > 0.0f ? h : 0.0f);
+        const float *hn = s->neutral + (size_t)y * W, *h0 = s->detail + (size_t)y * W;
+        float *o = j->out + (size_t)y * W;
+#ifdef RIG_HAVE_X86
+        if (j->use_avx2) {
+            eval_row_avx2(hn, h0, B0, B1, S0, S1, ty, j->g, o, W);
+            continue;
         }
+#endif
+        eval_row(hn, h0, B0, B1, S0, S1, ty, j->g, o, W);
     }
     free(scratch);
+}
+
+typedef struct combine_job {
+    const rig_subject *s;
+    const rig_resolved *rs;
+    float *db, *ds;
+    int bw;
+} combine_job;
+
+/* Σ wᵢΔbᵢ and Σ wᵢΔsᵢ at basis resolution, for basis rows [begin, end). */
+RIG_CLONES static void combine_rows(void *ctx, int begin, int end)
+{
+    const combine_job *j = ctx;
+    size_t a = (size_t)begin * j->bw, b = (size_t)end * j->bw;
+    for (int k = 0; k < j->rs->nactive; k++) {
+        const float *restrict bi = j->s->dbias[j->rs->index[k]], *restrict si = j->s->dscale[j->rs->index[k]];
+        float *restrict db = j->db, *restrict ds = j->ds;
+        float w = j->rs->weight[k];
+        for (size_t i = a; i < b; i++) {
+            db[i] += w * bi[i];
+            ds[i] += w * si[i];
+        }
+    }
 }
 
 int rig_eval_resolved(const rig_subject *s, const rig_resolved *rs, rig_pool *pool, float *out)
@@ -110,16 +183,13 @@ int rig_eval_resolved(const rig_subject *s, const rig_resolved *rs, rig_pool *po
     float *tx = malloc(sizeof(float) * (size_t)W);
     int rc = RIG_ENOMEM;
     if (!db || !ds || !x0 || !x1 || !tx) goto done;
-    for (int k = 0; k < rs->nactive; k++) {
-        const float *b = s->dbias[rs->index[k]], *sc = s->dscale[rs->index[k]];
-        float w = rs->weight[k];
-        for (size_t i = 0; i < nb; i++) {
-            db[i] += w * b[i];
-            ds[i] += w * sc[i];
-        }
-    }
+    combine_job cj = { s, rs, db, ds, bw };
+    rig_pool_run(pool, bh, bh / (2 * rig_pool_threads(pool)) + 1, combine_rows, &cj);
     for (int x = 0; x < W; x++) rig__bilinear_coord(x, W, bw, &x0[x], &x1[x], &tx[x]);
     eval_job j = { .s = s, .db = db, .ds = ds, .g = rs->global_scale, .out = out, .x0 = x0, .x1 = x1, .tx = tx };
+#ifdef RIG_HAVE_X86
+    j.use_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#endif
     /* Chunks of rows big enough to reuse upsampled basis rows several times. */
     int grain = H / (4 * rig_pool_threads(pool));
     if (grain < 16) grain = 16;

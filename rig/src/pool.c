@@ -138,6 +138,7 @@ void rig_pool_run(rig_pool *p, int n, int grain, rig_pool_fn fn, void *ctx)
 
 void rig_tune_allocator(void)
 {
-    mallopt(M_MMAP_THRESHOLD, 512 << 20);
+    /* 32 MiB is the largest threshold glibc accepts on 64-bit. */
+    mallopt(M_MMAP_THRESHOLD, 32 << 20);
     mallopt(M_TRIM_THRESHOLD, 256 << 20);
 }

@@ -1,4 +1,5 @@
-/* Slow, simple double-precision references of MODEL.md for the tests. */
+/* Slow, simple double-precision references of MODEL.md, for the tests and
+ * for benchmarks that report error against the model's definition. */
 #ifndef BLUSH_RIGREF_H
 #define BLUSH_RIGREF_H
 
