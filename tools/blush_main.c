@@ -10,6 +10,10 @@ static const cli_command commands[] = {
     { "eval", cli_eval_main, "evaluate a rig state to a hemoglobin map (and albedo)" },
     { "transfer", cli_transfer_main, "transfer a subject's rig onto another neutral map" },
     { "info", cli_info_main, "describe a subject file" },
+    { "skin", cli_skin_main, "the skin colour model at one point" },
+    { "lut", cli_lut_main, "write the skin colour lookup table" },
+    { "unmix", cli_unmix_main, "colour photograph to melanin and hemoglobin maps" },
+    { "render", cli_render_main, "render frames of the face with the appearance rig (EGL, headless)" },
     { "bench", cli_bench_main, "benchmarks, measured side by side" },
     { NULL, NULL, NULL },
 };

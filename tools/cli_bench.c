@@ -9,6 +9,8 @@ static const cli_command benches[] = {
     { "eval", cli_bench_eval_main, "fused CPU evaluation vs memcpy and an OpenCV composition" },
     { "stats", cli_bench_stats_main, "local statistics vs radius, vs OpenCV filter2D" },
     { "stress", cli_bench_stress_main, "numerical stress: degenerate maps, many random states" },
+    { "render", cli_bench_render_main, "GPU frames: ms per frame, SSS/specular on/off, rig cost" },
+    { "skin", cli_bench_skin_main, "skin model vs Monte Carlo, LUT size vs error, table build time" },
     { NULL, NULL, NULL },
 };
 

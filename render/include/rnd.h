@@ -216,7 +216,7 @@ typedef struct rnd_options {
 /* A camera and what to draw. Zero means default for every field. */
 typedef struct rnd_view {
     int width, height;     /* pixels; 0: 512 */
-    float yaw_deg;         /* orbit about the head's vertical axis; + turns the face to its left */
+    float yaw_deg;         /* orbit about the head's vertical axis; + moves the camera to the subject's left (+X) */
     float pitch_deg;       /* + looks from above */
     float distance;        /* metres from the look-at point; 0: fit the heads */
     float fov_deg;         /* vertical field of view; 0: 25 */
@@ -258,7 +258,8 @@ const char *rnd_renderer_gl_renderer(const rnd_renderer *r);
 const char *rnd_renderer_gl_version(const rnd_renderer *r);
 void rnd_renderer_stats(const rnd_renderer *r, rnd_stats *out);
 /* Drops the GPU copy of a subject and every cached frame of it. Call before
- * freeing (or changing) a subject that was rendered. */
+ * freeing (or changing) a subject that was rendered, on the owning thread
+ * (from another thread only the cached frames are dropped). */
 void rnd_renderer_forget_subject(rnd_renderer *r, const rig_subject *s);
 
 /* Renders one frame: view->heads copies of the subject in state st (st may

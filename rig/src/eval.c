@@ -16,6 +16,7 @@
 #define RIG_HAVE_X86 1
 #endif
 
+struct eval_job;
 typedef struct eval_job {
     const rig_subject *s;
     const float *db, *ds; /* combined, Bw×Bh */
@@ -23,7 +24,8 @@ typedef struct eval_job {
     float *out;
     const int *x0, *x1;
     const float *tx;
-    int use_avx2;
+    int use_avx2, use_ratio;
+    void (*fallback)(const struct eval_job *j, int begin, int end);
 } eval_job;
 
 /* AVX2+FMA where the CPU has it (8 lanes instead of SSE2's 4), chosen at
@@ -78,9 +80,80 @@ __attribute__((target("avx2,fma"))) static void eval_row_avx2(
 }
 #endif
 
+#ifdef RIG_HAVE_X86
+/* When W = k·Bw with k a multiple of 8, the k outputs over basis texel i
+ * interpolate between texels i-1, i, i+1 with weights that depend only on
+ * the lane: out = T[i-1]·w0 + T[i]·w1 + T[i+1]·w2 (texel-centre alignment,
+ * clamp-to-edge by clamping the neighbours' indices). So each output row
+ * needs only the vertical blend of two basis rows at basis resolution
+ * (Bw values), and the pixel loop is broadcasts and FMAs: no per-row
+ * upsampling pass and no gathers. */
+__attribute__((target("avx2,fma"))) static void eval_row_ratio_avx2(
+    const float *restrict hn, const float *restrict h0, const float *restrict dbv, const float *restrict dsv,
+    int bw, int k, const float *restrict wts /* 3*k */, float g, float *restrict o)
+{
+    const __m256 vg = _mm256_set1_ps(g), zero = _mm256_setzero_ps();
+    for (int i = 0; i < bw; i++) {
+        int il = i > 0 ? i - 1 : 0, ir = i + 1 < bw ? i + 1 : bw - 1;
+        __m256 bl = _mm256_broadcast_ss(dbv + il), bc = _mm256_broadcast_ss(dbv + i), br = _mm256_broadcast_ss(dbv + ir);
+        __m256 sl = _mm256_broadcast_ss(dsv + il), sc = _mm256_broadcast_ss(dsv + i), sr = _mm256_broadcast_ss(dsv + ir);
+        for (int v = 0; v < k; v += 8) {
+            __m256 w0 = _mm256_loadu_ps(wts + v), w1 = _mm256_loadu_ps(wts + k + v), w2 = _mm256_loadu_ps(wts + 2 * k + v);
+            __m256 db = _mm256_fmadd_ps(br, w2, _mm256_fmadd_ps(bc, w1, _mm256_mul_ps(bl, w0)));
+            __m256 ds = _mm256_fmadd_ps(sr, w2, _mm256_fmadd_ps(sc, w1, _mm256_mul_ps(sl, w0)));
+            size_t x = (size_t)i * k + v;
+            __m256 h = _mm256_fmadd_ps(_mm256_loadu_ps(h0 + x), ds, _mm256_add_ps(_mm256_loadu_ps(hn + x), db));
+            _mm256_storeu_ps(o + x, _mm256_mul_ps(vg, _mm256_max_ps(h, zero)));
+        }
+    }
+}
+
+static void eval_rows_ratio(const eval_job *j, int begin, int end)
+{
+    const rig_subject *s = j->s;
+    int W = s->width, H = s->height, bw = s->basis_width, bh = s->basis_height, k = W / bw;
+    float *tmp = malloc(sizeof(float) * (2 * (size_t)bw + 3 * (size_t)k));
+    if (!tmp) { j->fallback(j, begin, end); return; }
+    float *dbv = tmp, *dsv = tmp + bw, *wts = tmp + 2 * (size_t)bw;
+    for (int l = 0; l < k; l++) {
+        /* u - i for lane l of any interior texel i */
+        float du = ((float)l + 0.5f) / (float)k - 0.5f;
+        if (du < 0) { wts[l] = -du; wts[k + l] = 1.0f + du; wts[2 * k + l] = 0; }
+        else { wts[l] = 0; wts[k + l] = 1.0f - du; wts[2 * k + l] = du; }
+    }
+    for (int y = begin; y < end; y++) {
+        int y0, y1;
+        float ty;
+        rig__bilinear_coord(y, H, bh, &y0, &y1, &ty);
+        const float *b0 = j->db + (size_t)y0 * bw, *b1 = j->db + (size_t)y1 * bw;
+        const float *s0 = j->ds + (size_t)y0 * bw, *s1 = j->ds + (size_t)y1 * bw;
+        for (int i = 0; i < bw; i++) {
+            dbv[i] = b0[i] + (b1[i] - b0[i]) * ty;
+            dsv[i] = s0[i] + (s1[i] - s0[i]) * ty;
+        }
+        eval_row_ratio_avx2(s->neutral + (size_t)y * W, s->detail + (size_t)y * W, dbv, dsv, bw, k, wts, j->g,
+                            j->out + (size_t)y * W);
+    }
+    free(tmp);
+}
+#endif
+
+static void eval_rows_general(const eval_job *j, int begin, int end);
+
 static void eval_rows(void *ctx, int begin, int end)
 {
     const eval_job *j = ctx;
+#ifdef RIG_HAVE_X86
+    if (j->use_ratio) {
+        eval_rows_ratio(j, begin, end);
+        return;
+    }
+#endif
+    eval_rows_general(j, begin, end);
+}
+
+static void eval_rows_general(const eval_job *j, int begin, int end)
+{
     const rig_subject *s = j->s;
     int W = s->width, H = s->height, bw = s->basis_width, bh = s->basis_height;
     float *scratch = malloc(sizeof(float) * 4 * (size_t)W);
@@ -189,6 +262,8 @@ int rig_eval_resolved(const rig_subject *s, const rig_resolved *rs, rig_pool *po
     eval_job j = { .s = s, .db = db, .ds = ds, .g = rs->global_scale, .out = out, .x0 = x0, .x1 = x1, .tx = tx };
 #ifdef RIG_HAVE_X86
     j.use_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    j.use_ratio = j.use_avx2 && W % bw == 0 && (W / bw) % 8 == 0 && H % bh == 0;
+    j.fallback = eval_rows_general;
 #endif
     /* Chunks of rows big enough to reuse upsampled basis rows several times. */
     int grain = H / (4 * rig_pool_threads(pool));

@@ -94,6 +94,34 @@ static void test_build_eval_info_transfer(void)
     ASSERT(memcmp(m.data, h, 64 * 48 * 4) == 0);
     rig_map_free(&m);
 
+    /* Albedo: linear RGB through the default skin table, from the subject's melanin. */
+    rc = blush(out, sizeof out, "eval %s --set anger=0.7 --set fear=0.2 --global-scale 1.1 --albedo %s --albedo-preview %s",
+               tmp("s.exr"), tmp("a.exr"), tmp("a.png"));
+    if (rc != 0) test_fail_at(__FILE__, __LINE__, "eval --albedo failed (%d): %s", rc, out);
+    ASSERT(exists(tmp("a.png")));
+    {
+        rig_channel_req req[3] = { { .name = "R" }, { .name = "G" }, { .name = "B" } };
+        rig_map a[3];
+        ASSERT_OK(rig_exr_read_channels(tmp("a.exr"), req, 3, a, NULL));
+        rig_lut *lut = NULL;
+        ASSERT_OK(rig_lut_default(&lut, NULL));
+        float *rgb = malloc(64 * 48 * 12);
+        ASSERT_OK(rig_albedo_eval(lut, s->melanin, h, 64 * 48, rgb));
+        for (int i = 0; i < 64 * 48; i++)
+            for (int c = 0; c < 3; c++) ASSERT_NEAR(a[c].data[i], rgb[3 * i + c], 0);
+        /* More hemoglobin is redder relative to green: the albedo is not a constant. */
+        double rmin = 1, rmax = 0;
+        for (int i = 0; i < 64 * 48; i++) {
+            double r = a[0].data[i] / a[1].data[i];
+            rmin = r < rmin ? r : rmin;
+            rmax = r > rmax ? r : rmax;
+        }
+        ASSERT_GT(rmax - rmin, 0.01);
+        free(rgb);
+        rig_lut_free(lut);
+        for (int c = 0; c < 3; c++) rig_map_free(&a[c]);
+    }
+
     rc = blush(out, sizeof out, "eval %s --set fear=1 --size 32x24 --out %s", tmp("s.exr"), tmp("small.exr"));
     ASSERT_EQ_INT(rc, 0);
     ASSERT_OK(rig_map_read(tmp("small.exr"), "hemoglobin", 0, 1, &m, NULL));

@@ -1,0 +1,1432 @@
+/* The renderer: GL objects, the per-frame pipeline of MODEL.md section 6,
+ * the frame cache, PBO readback and the UV-space mode.
+ *
+ * Frame pipeline (each step skipped when the view does not need it):
+ *
+ *   states ──► blend (TF, per head, only if a shape is active)
+ *          └─► Σ wΔb, Σ wΔs at Bw×Bh (CPU, per head, only if changed)
+ *   G pass: heads ──► diffuse irradiance+depth | albedo | specular (MRT)
+ *   SSS:    diffuse ─H─► tmp ─V─► diffuse'           (if view->no_sss == 0)
+ *   composite: diffuse'·albedo + specular ─► tone map ─► sRGB8 ─► PBO
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "rnd_internal.h"
+
+#define MAX_SUBJECTS 8
+/* Samples of the SSS kernel: centre plus 12 a side; enough that the
+ * widest Gaussian (σ ≈ 2.7 mm) is sampled smoothly at face-filling sizes. */
+#define SSS_SAMPLES 25
+/* UV mode renders in bands of at most this many texels (16M: 256 MB of
+ * RGBA32F), so a 16384² subject does not need a 4 GB target. */
+#define UV_BAND_TEXELS (1 << 24)
+
+typedef struct gpu_subject {
+    const rig_subject *s;
+    const float *neutral; /* guards against a reused pointer */
+    int width, height, nbases;
+    GLuint hn, h0, cm;
+    float hn_mean, cm_mean;
+    uint64_t used;
+} gpu_subject;
+
+/* What a frame depends on, compared with memcmp (zeroed before filling). */
+typedef struct frame_key {
+    const rig_subject *s;
+    const float *neutral;
+    int nheads;
+    rig_resolved rs[RND_MAX_HEADS];
+    float shape_w[RND_MAX_HEADS][RND_MESH_MAX_SHAPES];
+    rnd_view view;
+} frame_key;
+
+typedef struct cache_entry {
+    int valid;
+    frame_key key;
+    uint8_t *rgb;
+    size_t cap;
+    uint64_t used;
+} cache_entry;
+
+typedef struct pbo_slot {
+    int ticket;  /* 0: free */
+    int cached;  /* pixels already in cpu (frame-cache hit) */
+    GLuint pbo;
+    size_t pbo_cap;
+    GLsync fence;
+    int w, h;
+    uint8_t *cpu;
+    size_t cpu_cap;
+    frame_key key;
+} pbo_slot;
+
+typedef struct head_slot {
+    GLuint basis; /* RG32F Bw×Bh */
+    int bw, bh;
+    const rig_subject *key_s; /* what the texture holds */
+    rig_resolved key_rs;
+    int key_valid;
+    GLuint buf[2], tbo[2];    /* blended positions, ping-pong */
+} head_slot;
+
+struct rnd_renderer {
+    rnd_options opt;
+    char mesh_path[1024];
+    rnd_expressions expr;
+    pthread_t owner;
+    int gl_ready;
+    rnd__egl egl;
+    rnd_stats stats;
+    uint64_t clock;
+    int next_ticket;
+
+    GLuint p_blend, p_face, p_uv, p_sss, p_comp;
+    GLuint vao_empty;
+
+    /* mesh */
+    rnd_mesh *mesh;
+    int mesh_gpu;
+    int nverts, nidx;
+    float bbox_min[3], bbox_max[3];
+    GLuint vao_face, vbo_attr, ebo;
+    GLuint buf_base, tbo_base, buf_deltas, tbo_deltas;
+    GLuint buf_range, tbo_range, buf_tris, tbo_tris;
+    GLuint tf; /* transform feedback object */
+
+    GLuint lut;
+    GLuint zero_tex; /* 1×1 zero for a subject without melanin */
+
+    /* frame targets */
+    int fw, fh;
+    GLuint t_diffuse, t_albedo, t_spec, t_depth, t_tmp, t_diffuse2, t_final;
+    GLuint fbo_g, fbo_tmp, fbo_d2, fbo_final;
+    int last_w, last_h, last_sss, have_last, last_heads;
+    GLuint last_pos_buf[RND_MAX_HEADS]; /* buffer holding each head's positions */
+
+    /* UV mode target */
+    int uw, uh;
+    GLuint t_uv, fbo_uv;
+
+    float kernel[SSS_SAMPLES][4];
+
+    head_slot heads[RND_MAX_HEADS];
+    gpu_subject subjects[MAX_SUBJECTS];
+    cache_entry cache[RND_FRAME_CACHE];
+    pbo_slot ring[RND_MAX_INFLIGHT];
+};
+
+/* ------------------------------------------------------------------ */
+/* Small utilities                                                     */
+
+static void logline(rnd_renderer *r, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void logline(rnd_renderer *r, const char *fmt, ...)
+{
+    if (r->opt.quiet) return;
+    char buf[512];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    if (r->opt.log)
+        r->opt.log(r->opt.log_ud, buf);
+    else
+        fprintf(stderr, "rnd: %s\n", buf);
+}
+
+static int check_thread(rnd_renderer *r, char *err, size_t errlen)
+{
+    if (r->gl_ready && !pthread_equal(r->owner, pthread_self()))
+        return rnd__err(err, errlen, RIG_EINVAL,
+                        "renderer: called from a thread that does not own its GL context");
+    return 0;
+}
+
+static void view_defaults(const rnd_view *in, rnd_view *v)
+{
+    memset(v, 0, sizeof *v);
+    if (in) *v = *in;
+    if (v->width <= 0) v->width = 512;
+    if (v->height <= 0) v->height = 512;
+    if (v->fov_deg <= 0.0f) v->fov_deg = 25.0f;
+    if (v->heads <= 0) v->heads = 1;
+    if (v->sss_width <= 0.0f) v->sss_width = 1.0f;
+    if (v->exposure <= 0.0f) v->exposure = 1.0f;
+    v->no_sss = v->no_sss != 0;
+    v->no_specular = v->no_specular != 0;
+    v->static_hemoglobin = v->static_hemoglobin != 0;
+}
+
+static int view_check(const rnd_view *v, char *err, size_t errlen)
+{
+    if (v->width > RND_MAX_SIDE || v->height > RND_MAX_SIDE)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: size %dx%d exceeds %d per side", v->width, v->height,
+                        RND_MAX_SIDE);
+    if (!isfinite(v->yaw_deg) || !isfinite(v->pitch_deg) || fabsf(v->pitch_deg) > 89.0f)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: yaw %g / pitch %g (pitch must be within ±89)",
+                        (double)v->yaw_deg, (double)v->pitch_deg);
+    if (!isfinite(v->distance) || v->distance < 0.0f || v->distance > 100.0f)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: distance %g m is not in [0, 100]", (double)v->distance);
+    if (!isfinite(v->fov_deg) || v->fov_deg < 1.0f || v->fov_deg > 120.0f)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: fov %g is not in [1, 120] degrees", (double)v->fov_deg);
+    if (v->heads > RND_MAX_HEADS)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: %d heads; at most %d", v->heads, RND_MAX_HEADS);
+    if (!isfinite(v->sss_width) || v->sss_width > 20.0f || !isfinite(v->exposure) || v->exposure > 100.0f)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: sss_width %g / exposure %g out of range",
+                        (double)v->sss_width, (double)v->exposure);
+    return 0;
+}
+
+/* ------------------------------------------------------------------ */
+/* Camera                                                              */
+
+/* The head's bounding box (ICT skin, LAYOUT.md): the look-at point is its
+ * centre and the fit keeps the whole box in view. */
+static const float HEAD_CENTRE[3] = { 0.0f, -0.024f, 0.02f };
+static const float HEAD_HALF_H = 0.185f, HEAD_HALF_W = 0.135f;
+/* Heads in a row, 0.3 m apart: ears of neighbours do not touch. */
+static const float HEAD_SPACING = 0.30f;
+
+static void mat_identity(float *m)
+{
+    memset(m, 0, 16 * sizeof *m);
+    m[0] = m[5] = m[10] = m[15] = 1.0f;
+}
+
+void rnd__camera_make(const rnd_view *in, int nheads, rnd__camera *c)
+{
+    rnd_view v;
+    view_defaults(in, &v);
+    if (nheads < 1) nheads = 1;
+    if (nheads > RND_MAX_HEADS) nheads = RND_MAX_HEADS;
+    memset(c, 0, sizeof *c);
+    c->width = v.width;
+    c->height = v.height;
+    float aspect = (float)v.width / (float)v.height;
+    float t = tanf(v.fov_deg * 0.5f * (float)M_PI / 180.0f);
+    for (int i = 0; i < nheads; i++) {
+        c->head_offset[i][0] = ((float)i - 0.5f * (float)(nheads - 1)) * HEAD_SPACING;
+        c->head_offset[i][1] = 0.0f;
+        c->head_offset[i][2] = 0.0f;
+    }
+    float d = v.distance;
+    if (d <= 0.0f) {
+        float hw = HEAD_HALF_W + 0.5f * (float)(nheads - 1) * HEAD_SPACING;
+        float dh = HEAD_HALF_H / t, dw = hw / (t * aspect);
+        /* The face's front is ~0.11 m nearer than the box centre. */
+        d = (dh > dw ? dh : dw) + 0.11f;
+    }
+    /* In a row, each head turns to face the eye, as in the paper's figure 1. */
+    for (int i = 0; i < nheads; i++) c->head_yaw[i] = atan2f(-c->head_offset[i][0], d);
+    float yaw = v.yaw_deg * (float)M_PI / 180.0f, pitch = v.pitch_deg * (float)M_PI / 180.0f;
+    float eye[3] = { HEAD_CENTRE[0] + d * sinf(yaw) * cosf(pitch), HEAD_CENTRE[1] + d * sinf(pitch),
+                     HEAD_CENTRE[2] + d * cosf(yaw) * cosf(pitch) };
+    /* Look-at: f forward, s right, u up. */
+    float f[3] = { HEAD_CENTRE[0] - eye[0], HEAD_CENTRE[1] - eye[1], HEAD_CENTRE[2] - eye[2] };
+    float fl = sqrtf(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
+    for (int i = 0; i < 3; i++) f[i] /= fl;
+    float up[3] = { 0, 1, 0 };
+    float s[3] = { f[1] * up[2] - f[2] * up[1], f[2] * up[0] - f[0] * up[2], f[0] * up[1] - f[1] * up[0] };
+    float sl = sqrtf(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+    for (int i = 0; i < 3; i++) s[i] /= sl;
+    float u[3] = { s[1] * f[2] - s[2] * f[1], s[2] * f[0] - s[0] * f[2], s[0] * f[1] - s[1] * f[0] };
+    float *m = c->view;
+    mat_identity(m);
+    m[0] = s[0]; m[4] = s[1]; m[8] = s[2];
+    m[1] = u[0]; m[5] = u[1]; m[9] = u[2];
+    m[2] = -f[0]; m[6] = -f[1]; m[10] = -f[2];
+    m[12] = -(s[0] * eye[0] + s[1] * eye[1] + s[2] * eye[2]);
+    m[13] = -(u[0] * eye[0] + u[1] * eye[1] + u[2] * eye[2]);
+    m[14] = (f[0] * eye[0] + f[1] * eye[1] + f[2] * eye[2]);
+    float n = 0.02f, fa = d + 2.0f + 0.5f * (float)nheads * HEAD_SPACING;
+    float *p = c->proj;
+    memset(p, 0, 16 * sizeof *p);
+    p[0] = 1.0f / (t * aspect);
+    p[5] = 1.0f / t;
+    p[10] = -(fa + n) / (fa - n);
+    p[11] = -1.0f;
+    p[14] = -2.0f * fa * n / (fa - n);
+    c->focal_px = 0.5f * (float)v.height / t;
+}
+
+static void mat_mul(const float *a, const float *b, float *o)
+{
+    float r[16];
+    for (int c = 0; c < 4; c++)
+        for (int rr = 0; rr < 4; rr++) {
+            float acc = 0;
+            for (int k = 0; k < 4; k++) acc += a[k * 4 + rr] * b[c * 4 + k];
+            r[c * 4 + rr] = acc;
+        }
+    memcpy(o, r, sizeof r);
+}
+
+static void model_view(const rnd__camera *c, int head, float *mv)
+{
+    /* model = T(offset + centre) · R_y(yaw) · T(-centre): turn about the head's centre. */
+    float cy = cosf(c->head_yaw[head]), sy = sinf(c->head_yaw[head]);
+    float model[16];
+    mat_identity(model);
+    model[0] = cy;
+    model[8] = sy;
+    model[2] = -sy;
+    model[10] = cy;
+    float cx = HEAD_CENTRE[0], cz = HEAD_CENTRE[2];
+    model[12] = c->head_offset[head][0] + cx - (cy * cx + sy * cz);
+    model[13] = c->head_offset[head][1];
+    model[14] = c->head_offset[head][2] + cz - (-sy * cx + cy * cz);
+    mat_mul(c->view, model, mv);
+}
+
+int rnd_view_project(const rnd_view *view, int nheads, int head, const float p[3], float *px, float *py)
+{
+    if (!p || !px || !py || head < 0 || head >= (nheads < 1 ? 1 : nheads)) return RIG_EINVAL;
+    rnd__camera c;
+    rnd__camera_make(view, nheads, &c);
+    float mv[16], mvp[16];
+    model_view(&c, head, mv);
+    mat_mul(c.proj, mv, mvp);
+    float x = p[0], y = p[1], z = p[2];
+    float cx = mvp[0] * x + mvp[4] * y + mvp[8] * z + mvp[12];
+    float cy = mvp[1] * x + mvp[5] * y + mvp[9] * z + mvp[13];
+    float cw = mvp[3] * x + mvp[7] * y + mvp[11] * z + mvp[15];
+    if (cw <= 1e-6f) return RIG_ERANGE;
+    *px = (cx / cw * 0.5f + 0.5f) * (float)c.width;
+    *py = (1.0f - (cy / cw * 0.5f + 0.5f)) * (float)c.height;
+    return 0;
+}
+
+/* Display sRGB of the background: a neutral dark grey. */
+static const uint8_t BACKGROUND[3] = { 38, 40, 46 };
+void rnd_background_srgb(uint8_t rgb[3]) { memcpy(rgb, BACKGROUND, 3); }
+
+/* ------------------------------------------------------------------ */
+/* Lifetime                                                            */
+
+int rnd_renderer_create(const rnd_options *opt, rnd_renderer **out, char *err, size_t errlen)
+{
+    if (!out) return rnd__err(err, errlen, RIG_EINVAL, "renderer: NULL output");
+    *out = NULL;
+    rnd_renderer *r = calloc(1, sizeof *r);
+    if (!r) return rnd__err(err, errlen, RIG_ENOMEM, "renderer: out of memory");
+    if (opt) r->opt = *opt;
+    r->opt.mesh_path = NULL;
+    r->opt.expressions_path = NULL;
+    snprintf(r->mesh_path, sizeof r->mesh_path, "%s",
+             opt && opt->mesh_path ? opt->mesh_path : rnd_mesh_default_path());
+    int rc = 0;
+    if (opt && opt->expressions_path) {
+        rc = rnd_expressions_load(opt->expressions_path, &r->expr, err, errlen);
+        if (rc < 0) goto fail;
+    } else {
+        r->expr = *rnd_expressions_default();
+    }
+    r->next_ticket = 1;
+    if (r->opt.eager) {
+        rc = rnd_renderer_init_gl(r, err, errlen);
+        if (rc < 0) goto fail;
+    }
+    *out = r;
+    return 0;
+fail:
+    rnd_renderer_destroy(r);
+    return rc;
+}
+
+static void delete_targets(rnd_renderer *r)
+{
+    GLuint tex[] = { r->t_diffuse, r->t_albedo, r->t_spec, r->t_depth, r->t_tmp, r->t_diffuse2, r->t_final };
+    glDeleteTextures(sizeof tex / sizeof tex[0], tex);
+    GLuint fb[] = { r->fbo_g, r->fbo_tmp, r->fbo_d2, r->fbo_final };
+    glDeleteFramebuffers(4, fb);
+    r->t_diffuse = r->t_albedo = r->t_spec = r->t_depth = r->t_tmp = r->t_diffuse2 = r->t_final = 0;
+    r->fbo_g = r->fbo_tmp = r->fbo_d2 = r->fbo_final = 0;
+    r->fw = r->fh = 0;
+    r->have_last = 0;
+}
+
+static void subject_release(gpu_subject *g)
+{
+    GLuint t[3] = { g->hn, g->h0, g->cm };
+    glDeleteTextures(3, t);
+    memset(g, 0, sizeof *g);
+}
+
+void rnd_renderer_destroy(rnd_renderer *r)
+{
+    if (!r) return;
+    if (r->gl_ready && pthread_equal(r->owner, pthread_self())) {
+        for (int i = 0; i < RND_MAX_INFLIGHT; i++) {
+            if (r->ring[i].fence) glDeleteSync(r->ring[i].fence);
+            if (r->ring[i].pbo) glDeleteBuffers(1, &r->ring[i].pbo);
+        }
+        for (int i = 0; i < MAX_SUBJECTS; i++)
+            if (r->subjects[i].s) subject_release(&r->subjects[i]);
+        for (int i = 0; i < RND_MAX_HEADS; i++) {
+            head_slot *h = &r->heads[i];
+            glDeleteTextures(1, &h->basis);
+            glDeleteTextures(2, h->tbo);
+            glDeleteBuffers(2, h->buf);
+        }
+        delete_targets(r);
+        glDeleteTextures(1, &r->t_uv);
+        glDeleteFramebuffers(1, &r->fbo_uv);
+        GLuint tex[] = { r->tbo_base, r->tbo_deltas, r->tbo_range, r->tbo_tris, r->lut, r->zero_tex };
+        glDeleteTextures(sizeof tex / sizeof tex[0], tex);
+        GLuint bufs[] = { r->vbo_attr, r->ebo, r->buf_base, r->buf_deltas, r->buf_range, r->buf_tris };
+        glDeleteBuffers(sizeof bufs / sizeof bufs[0], bufs);
+        glDeleteVertexArrays(1, &r->vao_face);
+        glDeleteVertexArrays(1, &r->vao_empty);
+        glDeleteTransformFeedbacks(1, &r->tf);
+        GLuint progs[] = { r->p_blend, r->p_face, r->p_uv, r->p_sss, r->p_comp };
+        for (size_t i = 0; i < sizeof progs / sizeof progs[0]; i++)
+            if (progs[i]) glDeleteProgram(progs[i]);
+        rnd__egl_close(&r->egl);
+    } else if (r->gl_ready) {
+        /* Another thread cannot make the context current while its owner may
+         * hold it; leak the GL objects rather than race. Documented misuse. */
+        fprintf(stderr, "rnd: renderer destroyed off its GL thread; GL objects leaked\n");
+    }
+    for (int i = 0; i < RND_FRAME_CACHE; i++) free(r->cache[i].rgb);
+    for (int i = 0; i < RND_MAX_INFLIGHT; i++) free(r->ring[i].cpu);
+    rnd_mesh_free(r->mesh);
+    free(r);
+}
+
+const char *rnd_renderer_platform(const rnd_renderer *r) { return r && r->gl_ready ? r->egl.platform : ""; }
+const char *rnd_renderer_gl_renderer(const rnd_renderer *r) { return r && r->gl_ready ? r->egl.gl_renderer : ""; }
+const char *rnd_renderer_gl_version(const rnd_renderer *r) { return r && r->gl_ready ? r->egl.gl_version : ""; }
+
+void rnd_renderer_stats(const rnd_renderer *r, rnd_stats *out)
+{
+    if (!out) return;
+    memset(out, 0, sizeof *out);
+    if (!r) return;
+    *out = r->stats;
+    out->gl_initialized = r->gl_ready;
+}
+
+/* The SSS kernel: d'Eon et al.'s six-Gaussian fit of skin's diffusion
+ * profile (variances in mm², RGB weights), sampled in 1-D at offsets
+ * denser near the centre, each weight the profile integrated over the
+ * sample's interval, normalised per channel (colourless). */
+static void build_kernel(rnd_renderer *r)
+{
+    static const float var[6] = { 0.0064f, 0.0484f, 0.187f, 0.567f, 1.99f, 7.41f };
+    static const float wt[6][3] = { { 0.233f, 0.455f, 0.649f }, { 0.100f, 0.336f, 0.344f },
+                                    { 0.118f, 0.198f, 0.000f }, { 0.113f, 0.007f, 0.007f },
+                                    { 0.358f, 0.004f, 0.000f }, { 0.078f, 0.000f, 0.000f } };
+    const float range = 8.0f; /* mm: 3σ of the widest Gaussian */
+    const int side = (SSS_SAMPLES - 1) / 2;
+    float off[SSS_SAMPLES];
+    off[0] = 0.0f;
+    for (int k = 1; k <= side; k++) {
+        float t = (float)k / (float)side;
+        off[2 * k - 1] = range * t * t;
+        off[2 * k] = -range * t * t;
+    }
+    float sum[3] = { 0, 0, 0 };
+    for (int i = 0; i < SSS_SAMPLES; i++) {
+        /* The interval a sample stands for: half-way to its neighbours. */
+        int k = (i + 1) / 2;
+        float lo = k == 0 ? 0.0f : range * powf(((float)k - 0.5f) / (float)side, 2.0f);
+        float hi = range * powf(((float)k + 0.5f) / (float)side, 2.0f);
+        float width = k == 0 ? 2.0f * hi : hi - lo;
+        for (int ch = 0; ch < 3; ch++) {
+            float p = 0.0f;
+            for (int g = 0; g < 6; g++)
+                p += wt[g][ch] * expf(-off[i] * off[i] / (2.0f * var[g])) / sqrtf(2.0f * (float)M_PI * var[g]);
+            r->kernel[i][ch] = p * width;
+            sum[ch] += r->kernel[i][ch];
+        }
+        r->kernel[i][3] = off[i];
+    }
+    for (int i = 0; i < SSS_SAMPLES; i++)
+        for (int ch = 0; ch < 3; ch++) r->kernel[i][ch] /= sum[ch];
+}
+
+int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
+{
+    if (!r) return rnd__err(err, errlen, RIG_EINVAL, "renderer: NULL");
+    if (r->gl_ready) return check_thread(r, err, errlen);
+    int rc = rnd__egl_open(&r->egl, r->opt.platform, r->opt.device_index, err, errlen);
+    if (rc < 0) return rc;
+    r->owner = pthread_self();
+    r->gl_ready = 1;
+    logline(r, "EGL platform %s, GL_RENDERER %s, GL_VERSION %s", r->egl.platform, r->egl.gl_renderer,
+            r->egl.gl_version);
+    static const char *const tf_vars[] = { "v_pos" };
+    r->p_blend = rnd__program("blend", rnd__vs_blend, NULL, tf_vars, 1, err, errlen);
+    if (!r->p_blend) return RIG_EINTERNAL;
+    r->p_face = rnd__program("face", rnd__vs_face, rnd__fs_face, NULL, 0, err, errlen);
+    if (!r->p_face) return RIG_EINTERNAL;
+    r->p_uv = rnd__program("uv", rnd__vs_quad, rnd__fs_uv, NULL, 0, err, errlen);
+    if (!r->p_uv) return RIG_EINTERNAL;
+    r->p_sss = rnd__program("sss", rnd__vs_quad, rnd__fs_sss, NULL, 0, err, errlen);
+    if (!r->p_sss) return RIG_EINTERNAL;
+    r->p_comp = rnd__program("composite", rnd__vs_quad, rnd__fs_composite, NULL, 0, err, errlen);
+    if (!r->p_comp) return RIG_EINTERNAL;
+    glGenVertexArrays(1, &r->vao_empty);
+    r->zero_tex = rnd__texture(GL_R32F, 1, 1, GL_NEAREST);
+    float zero = 0.0f;
+    glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, 1, 1, GL_RED, GL_FLOAT, &zero);
+    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+    glPixelStorei(GL_PACK_ALIGNMENT, 1);
+    build_kernel(r);
+    return rnd__gl_check("init", err, errlen);
+}
+
+static int ensure_gl(rnd_renderer *r, char *err, size_t errlen)
+{
+    if (!r->gl_ready) return rnd_renderer_init_gl(r, err, errlen);
+    return check_thread(r, err, errlen);
+}
+
+/* ------------------------------------------------------------------ */
+/* Resources                                                           */
+
+static int ensure_lut(rnd_renderer *r, char *err, size_t errlen)
+{
+    if (r->lut) return 0;
+    rig_error rerr;
+    rig_lut *lut = NULL;
+    if (rig_lut_default(&lut, &rerr) < 0)
+        return rnd__err(err, errlen, rerr.code ? rerr.code : RIG_EIO, "skin LUT: %s", rerr.msg);
+    r->lut = rnd__texture(GL_RGB32F, lut->size, lut->size, GL_LINEAR);
+    /* Row v of the table is row v of the texture (t = (v + 0.5)/N). */
+    glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, lut->size, lut->size, GL_RGB, GL_FLOAT, lut->rgb);
+    rig_lut_free(lut);
+    r->stats.uploads++;
+    return rnd__gl_check("LUT upload", err, errlen);
+}
+
+static void forget_frames_of(rnd_renderer *r, const rig_subject *s)
+{
+    for (int i = 0; i < RND_FRAME_CACHE; i++)
+        if (r->cache[i].valid && r->cache[i].key.s == s) r->cache[i].valid = 0;
+    for (int i = 0; i < RND_MAX_HEADS; i++)
+        if (r->heads[i].key_s == s) r->heads[i].key_valid = 0;
+}
+
+void rnd_renderer_forget_subject(rnd_renderer *r, const rig_subject *s)
+{
+    if (!r || !s) return;
+    forget_frames_of(r, s);
+    if (!r->gl_ready || !pthread_equal(r->owner, pthread_self())) return;
+    for (int i = 0; i < MAX_SUBJECTS; i++)
+        if (r->subjects[i].s == s) subject_release(&r->subjects[i]);
+}
+
+static GLuint upload_map(const float *data, int w, int h)
+{
+    GLuint t = rnd__texture(GL_R32F, w, h, GL_LINEAR);
+    glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, w, h, GL_RED, GL_FLOAT, data);
+    return t;
+}
+
+static int ensure_subject(rnd_renderer *r, const rig_subject *s, gpu_subject **out, char *err, size_t errlen)
+{
+    *out = NULL;
+    GLint maxtex = 0;
+    glGetIntegerv(GL_MAX_TEXTURE_SIZE, &maxtex);
+    int lru = 0;
+    for (int i = 0; i < MAX_SUBJECTS; i++) {
+        gpu_subject *g = &r->subjects[i];
+        if (g->s == s && g->neutral == s->neutral && g->width == s->width && g->height == s->height &&
+            g->nbases == s->nbases) {
+            g->used = ++r->clock;
+            *out = g;
+            return 0;
+        }
+        if (g->s == s) subject_release(g); /* changed under the same pointer */
+        if (r->subjects[i].used < r->subjects[lru].used) lru = i;
+    }
+    for (int i = 0; i < MAX_SUBJECTS; i++)
+        if (!r->subjects[i].s) {
+            lru = i;
+            break;
+        }
+    if (s->width > maxtex || s->height > maxtex)
+        return rnd__err(err, errlen, RIG_ERANGE, "subject \"%s\": %dx%d exceeds GL_MAX_TEXTURE_SIZE %d",
+                        s->name, s->width, s->height, maxtex);
+    gpu_subject *g = &r->subjects[lru];
+    if (g->s) {
+        forget_frames_of(r, g->s);
+        subject_release(g);
+    }
+    g->s = s;
+    g->neutral = s->neutral;
+    g->width = s->width;
+    g->height = s->height;
+    g->nbases = s->nbases;
+    g->hn = upload_map(s->neutral, s->width, s->height);
+    g->h0 = upload_map(s->detail, s->width, s->height);
+    g->cm = s->melanin ? upload_map(s->melanin, s->width, s->height) : 0;
+    size_t n = (size_t)s->width * s->height;
+    double sh = 0, sc = 0;
+    for (size_t i = 0; i < n; i++) {
+        sh += s->neutral[i];
+        if (s->melanin) sc += s->melanin[i];
+    }
+    g->hn_mean = (float)(sh / (double)n);
+    g->cm_mean = (float)(sc / (double)n);
+    g->used = ++r->clock;
+    r->stats.uploads++;
+    *out = g;
+    return rnd__gl_check("subject upload", err, errlen);
+}
+
+/* Σ wᵢΔbᵢ and Σ wᵢΔsᵢ at Bw×Bh into the head slot's RG32F texture: a
+ * 256² texture costs ~0.1 ms per active basis on the CPU, less than
+ * binding every basis as a texture layer would cost every fragment. */
+static int upload_basis(rnd_renderer *r, head_slot *h, const rig_subject *s, const rig_resolved *rs, char *err,
+                        size_t errlen)
+{
+    if (h->key_valid && h->key_s == s && !memcmp(&h->key_rs, rs, sizeof *rs)) return 0;
+    int bw = s->basis_width, bh = s->basis_height;
+    if (!h->basis || h->bw != bw || h->bh != bh) {
+        glDeleteTextures(1, &h->basis);
+        h->basis = rnd__texture(GL_RG32F, bw, bh, GL_LINEAR);
+        h->bw = bw;
+        h->bh = bh;
+    }
+    size_t n = (size_t)bw * bh;
+    float *rg = calloc(2 * n, sizeof *rg);
+    if (!rg) return rnd__err(err, errlen, RIG_ENOMEM, "basis: out of memory (%dx%d)", bw, bh);
+    for (int a = 0; a < rs->nactive; a++) {
+        const float *db = s->dbias[rs->index[a]], *ds = s->dscale[rs->index[a]];
+        float w = rs->weight[a];
+        for (size_t k = 0; k < n; k++) {
+            rg[2 * k] += w * db[k];
+            rg[2 * k + 1] += w * ds[k];
+        }
+    }
+    glBindTexture(GL_TEXTURE_2D, h->basis);
+    glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, bw, bh, GL_RG, GL_FLOAT, rg);
+    free(rg);
+    h->key_s = s;
+    h->key_rs = *rs;
+    h->key_valid = 1;
+    r->stats.uploads++;
+    return 0;
+}
+
+static int ensure_mesh_cpu(rnd_renderer *r, char *err, size_t errlen)
+{
+    if (r->mesh) return 0;
+    int rc = rnd_mesh_load(r->mesh_path, &r->mesh, err, errlen);
+    if (rc < 0) return rc;
+    /* Every expression shape must exist in the mesh: fail now, not mid-frame. */
+    for (int i = 0; i < r->expr.nstates; i++)
+        for (int t = 0; t < r->expr.state[i].nterms; t++)
+            if (rnd_mesh_find_shape(r->mesh, r->expr.state[i].term[t].shape) < 0) {
+                rc = rnd__err(err, errlen, RIG_ENOTFOUND,
+                              "expressions: state \"%s\" names shape \"%s\", which %s lacks",
+                              r->expr.state[i].name, r->expr.state[i].term[t].shape, r->mesh_path);
+                rnd_mesh_free(r->mesh);
+                r->mesh = NULL;
+                return rc;
+            }
+    return 0;
+}
+
+/* Spatially varying specular (after Weyrich et al. 2006's per-region
+ * Torrance-Sparrow fits as d'Eon & Luebke 2007 use them): roughness m and
+ * intensity ρs per face region, blended smoothly by distance to region
+ * centres placed at the mesh's landmarks. The values are representative,
+ * not measured for this mesh. Intensity is relative to the physical
+ * Fresnel F0 = 0.028 (1 = plain skin). */
+typedef struct spec_region {
+    float c[3], radius, m, rho;
+} spec_region;
+
+static void landmark(const rnd_mesh *m, int k, float out[3])
+{
+    const float *p = m->prim[RND_MESH_FACE].positions;
+    uint32_t v = m->landmarks[k];
+    if (v >= m->prim[RND_MESH_FACE].nverts) v = 0;
+    memcpy(out, p + 3 * (size_t)v, 3 * sizeof(float));
+}
+
+static int spec_regions(const rnd_mesh *m, spec_region *reg)
+{
+    if (m->nlandmarks < 68) return 0;
+    float a[3], b[3];
+    int n = 0;
+    /* nose (oily, smoother) */
+    landmark(m, 30, a);
+    reg[n++] = (spec_region){ { a[0], a[1] + 0.01f, a[2] }, 0.022f, 0.25f, 1.4f };
+    /* forehead: above the brows */
+    landmark(m, 19, a);
+    landmark(m, 24, b);
+    reg[n++] = (spec_region){ { 0.5f * (a[0] + b[0]), 0.5f * (a[1] + b[1]) + 0.045f, 0.5f * (a[2] + b[2]) }, 0.045f,
+                              0.30f, 1.2f };
+    /* cheeks: between the jaw line and the nostrils */
+    landmark(m, 2, a);
+    landmark(m, 31, b);
+    reg[n++] = (spec_region){ { 0.5f * (a[0] + b[0]), 0.5f * (a[1] + b[1]) + 0.01f, 0.5f * (a[2] + b[2]) }, 0.03f,
+                              0.37f, 0.8f };
+    landmark(m, 14, a);
+    landmark(m, 35, b);
+    reg[n++] = (spec_region){ { 0.5f * (a[0] + b[0]), 0.5f * (a[1] + b[1]) + 0.01f, 0.5f * (a[2] + b[2]) }, 0.03f,
+                              0.37f, 0.8f };
+    /* lips (smooth, moist) */
+    landmark(m, 51, a);
+    landmark(m, 57, b);
+    reg[n++] = (spec_region){ { 0.5f * (a[0] + b[0]), 0.5f * (a[1] + b[1]), 0.5f * (a[2] + b[2]) }, 0.02f, 0.22f,
+                              1.3f };
+    /* chin */
+    landmark(m, 8, a);
+    reg[n++] = (spec_region){ { a[0], a[1] + 0.015f, a[2] }, 0.02f, 0.32f, 1.0f };
+    /* eyelids and under the eyes (dry, rough) */
+    landmark(m, 37, a);
+    landmark(m, 40, b);
+    reg[n++] = (spec_region){ { 0.5f * (a[0] + b[0]), 0.5f * (a[1] + b[1]), 0.5f * (a[2] + b[2]) }, 0.015f, 0.40f,
+                              0.6f };
+    landmark(m, 43, a);
+    landmark(m, 46, b);
+    reg[n++] = (spec_region){ { 0.5f * (a[0] + b[0]), 0.5f * (a[1] + b[1]), 0.5f * (a[2] + b[2]) }, 0.015f, 0.40f,
+                              0.6f };
+    return n;
+}
+
+static void spec_at(const spec_region *reg, int nreg, const float *p, float *m, float *rho)
+{
+    /* Everything else (neck, ears, scalp): rough and dull. */
+    float wsum = 0.25f, ms = 0.25f * 0.40f, rs = 0.25f * 0.6f;
+    for (int i = 0; i < nreg; i++) {
+        float dx = p[0] - reg[i].c[0], dy = p[1] - reg[i].c[1], dz = p[2] - reg[i].c[2];
+        float w = expf(-(dx * dx + dy * dy + dz * dz) / (2.0f * reg[i].radius * reg[i].radius));
+        wsum += w;
+        ms += w * reg[i].m;
+        rs += w * reg[i].rho;
+    }
+    *m = ms / wsum;
+    *rho = rs / wsum;
+}
+
+static GLuint buffer_texture(GLuint buf, GLenum fmt)
+{
+    GLuint t = 0;
+    glGenTextures(1, &t);
+    glBindTexture(GL_TEXTURE_BUFFER, t);
+    glTexBuffer(GL_TEXTURE_BUFFER, fmt, buf);
+    return t;
+}
+
+static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
+{
+    if (r->mesh_gpu) return 0;
+    int rc = ensure_mesh_cpu(r, err, errlen);
+    if (rc < 0) return rc;
+    const rnd_mesh *m = r->mesh;
+    uint32_t nv0 = m->prim[0].nverts, nv1 = m->prim[1].nverts;
+    size_t V = (size_t)nv0 + nv1;
+    size_t T = (size_t)m->prim[0].ntris + m->prim[1].ntris;
+    size_t S = (size_t)m->nshapes;
+    GLint maxtb = 0;
+    glGetIntegerv(GL_MAX_TEXTURE_BUFFER_SIZE, &maxtb);
+    if ((double)S * (double)V > (double)maxtb)
+        return rnd__err(err, errlen, RIG_EUNSUPPORTED,
+                        "GL: %zu shapes x %zu vertices exceed GL_MAX_TEXTURE_BUFFER_SIZE %d", S, V, (int)maxtb);
+    float *base = calloc(V * 4, sizeof(float));
+    float *attr = calloc(V * 6, sizeof(float));
+    float *deltas = calloc(S * V * 4 + 4, sizeof(float));
+    uint32_t *idx = malloc(T * 3 * sizeof(uint32_t));
+    uint32_t nict = m->nict;
+    uint32_t *ict_count = calloc((size_t)nict + 1, sizeof(uint32_t));
+    uint32_t *ict_off = calloc((size_t)nict + 1, sizeof(uint32_t));
+    int32_t *range = calloc(V * 2, sizeof(int32_t));
+    int32_t *tris = NULL;
+    if (!base || !attr || !deltas || !idx || !ict_count || !ict_off || !range) {
+        rc = rnd__err(err, errlen, RIG_ENOMEM, "mesh upload: out of memory");
+        goto done;
+    }
+    spec_region reg[16];
+    int nreg = spec_regions(m, reg);
+    for (int p = 0; p < RND_MESH_PRIMS; p++) {
+        const rnd_mesh_prim *pr = &m->prim[p];
+        size_t o = p == 0 ? 0 : nv0;
+        for (uint32_t i = 0; i < pr->nverts; i++) {
+            const float *pp = pr->positions + 3 * (size_t)i;
+            float *b = base + 4 * (o + i);
+            b[0] = pp[0]; b[1] = pp[1]; b[2] = pp[2]; b[3] = 1.0f;
+            float *a = attr + 6 * (o + i);
+            a[0] = pr->uvs[2 * (size_t)i];
+            a[1] = pr->uvs[2 * (size_t)i + 1];
+            spec_at(reg, nreg, pp, &a[2], &a[3]);
+            a[4] = p == RND_MESH_FACE ? 1.0f : 0.0f;
+            a[5] = 0.0f;
+        }
+        for (size_t s = 0; s < S; s++) {
+            const rnd_mesh_sparse *sp = &pr->shapes[s];
+            for (uint32_t k = 0; k < sp->count; k++) {
+                uint32_t v = sp->index[k];
+                if (v >= pr->nverts) continue;
+                float *d = deltas + 4 * (s * V + o + v);
+                d[0] = sp->delta[3 * (size_t)k];
+                d[1] = sp->delta[3 * (size_t)k + 1];
+                d[2] = sp->delta[3 * (size_t)k + 2];
+            }
+        }
+    }
+    /* Global triangle list, and per ICT vertex the triangles around it
+     * (welding seam duplicates and the face/neck boundary). */
+    size_t t = 0;
+    for (int p = 0; p < RND_MESH_PRIMS; p++) {
+        const rnd_mesh_prim *pr = &m->prim[p];
+        uint32_t o = p == 0 ? 0 : nv0;
+        for (uint32_t i = 0; i < pr->ntris * 3; i++) idx[t * 3 + i] = pr->indices[i] + o;
+        t += pr->ntris;
+    }
+#define ICT_OF(g) ((g) < nv0 ? m->prim[0].ict_vertex[(g)] : m->prim[1].ict_vertex[(g) - nv0])
+    for (size_t i = 0; i < T * 3; i++) {
+        uint32_t c = ICT_OF(idx[i]);
+        if (c < nict) ict_count[c]++;
+    }
+    size_t total = 0;
+    for (uint32_t c = 0; c < nict; c++) {
+        ict_off[c] = (uint32_t)total;
+        total += ict_count[c];
+        ict_count[c] = 0;
+    }
+    tris = calloc(total * 4 + 4, sizeof(int32_t));
+    if (!tris) {
+        rc = rnd__err(err, errlen, RIG_ENOMEM, "mesh upload: out of memory");
+        goto done;
+    }
+    for (size_t tri = 0; tri < T; tri++)
+        for (int k = 0; k < 3; k++) {
+            uint32_t c = ICT_OF(idx[tri * 3 + k]);
+            if (c >= nict) continue;
+            int32_t *e = tris + 4 * ((size_t)ict_off[c] + ict_count[c]++);
+            e[0] = (int32_t)idx[tri * 3];
+            e[1] = (int32_t)idx[tri * 3 + 1];
+            e[2] = (int32_t)idx[tri * 3 + 2];
+        }
+    for (size_t g = 0; g < V; g++) {
+        uint32_t c = ICT_OF((uint32_t)g);
+        range[2 * g] = c < nict ? (int32_t)ict_off[c] : 0;
+        range[2 * g + 1] = c < nict ? (int32_t)ict_count[c] : 0;
+    }
+#undef ICT_OF
+    r->nverts = (int)V;
+    r->nidx = (int)(T * 3);
+    memcpy(r->bbox_min, m->bbox_min, sizeof r->bbox_min);
+    memcpy(r->bbox_max, m->bbox_max, sizeof r->bbox_max);
+
+    glGenVertexArrays(1, &r->vao_face);
+    glBindVertexArray(r->vao_face);
+    glGenBuffers(1, &r->vbo_attr);
+    glBindBuffer(GL_ARRAY_BUFFER, r->vbo_attr);
+    glBufferData(GL_ARRAY_BUFFER, (GLsizeiptr)(V * 6 * sizeof(float)), attr, GL_STATIC_DRAW);
+    glEnableVertexAttribArray(0);
+    glVertexAttribPointer(0, 2, GL_FLOAT, GL_FALSE, 6 * sizeof(float), (void *)0);
+    glEnableVertexAttribArray(1);
+    glVertexAttribPointer(1, 4, GL_FLOAT, GL_FALSE, 6 * sizeof(float), (void *)(2 * sizeof(float)));
+    glGenBuffers(1, &r->ebo);
+    glBindBuffer(GL_ELEMENT_ARRAY_BUFFER, r->ebo);
+    glBufferData(GL_ELEMENT_ARRAY_BUFFER, (GLsizeiptr)(T * 3 * sizeof(uint32_t)), idx, GL_STATIC_DRAW);
+    glBindVertexArray(0);
+
+    GLuint bufs[4];
+    glGenBuffers(4, bufs);
+    r->buf_base = bufs[0];
+    r->buf_deltas = bufs[1];
+    r->buf_range = bufs[2];
+    r->buf_tris = bufs[3];
+    glBindBuffer(GL_TEXTURE_BUFFER, r->buf_base);
+    glBufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)(V * 4 * sizeof(float)), base, GL_STATIC_DRAW);
+    glBindBuffer(GL_TEXTURE_BUFFER, r->buf_deltas);
+    glBufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((S * V * 4 + 4) * sizeof(float)), deltas, GL_STATIC_DRAW);
+    glBindBuffer(GL_TEXTURE_BUFFER, r->buf_range);
+    glBufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)(V * 2 * sizeof(int32_t)), range, GL_STATIC_DRAW);
+    glBindBuffer(GL_TEXTURE_BUFFER, r->buf_tris);
+    glBufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((total * 4 + 4) * sizeof(int32_t)), tris, GL_STATIC_DRAW);
+    glBindBuffer(GL_TEXTURE_BUFFER, 0);
+    r->tbo_base = buffer_texture(r->buf_base, GL_RGBA32F);
+    r->tbo_deltas = buffer_texture(r->buf_deltas, GL_RGBA32F);
+    r->tbo_range = buffer_texture(r->buf_range, GL_RG32I);
+    r->tbo_tris = buffer_texture(r->buf_tris, GL_RGBA32I);
+    glGenTransformFeedbacks(1, &r->tf);
+    r->mesh_gpu = 1;
+    r->stats.uploads++;
+    rc = rnd__gl_check("mesh upload", err, errlen);
+done:
+    free(base);
+    free(attr);
+    free(deltas);
+    free(idx);
+    free(ict_count);
+    free(ict_off);
+    free(range);
+    free(tris);
+    return rc;
+}
+
+static int ensure_targets(rnd_renderer *r, int w, int h, char *err, size_t errlen)
+{
+    if (r->fw == w && r->fh == h && r->fbo_g) return 0;
+    delete_targets(r);
+    r->t_diffuse = rnd__texture(GL_RGBA16F, w, h, GL_LINEAR);
+    r->t_albedo = rnd__texture(GL_RGBA16F, w, h, GL_NEAREST);
+    r->t_spec = rnd__texture(GL_RGBA16F, w, h, GL_NEAREST);
+    r->t_depth = rnd__texture(GL_DEPTH_COMPONENT24, w, h, GL_NEAREST);
+    r->t_tmp = rnd__texture(GL_RGBA16F, w, h, GL_LINEAR);
+    r->t_diffuse2 = rnd__texture(GL_RGBA16F, w, h, GL_NEAREST);
+    r->t_final = rnd__texture(GL_RGBA8, w, h, GL_NEAREST);
+    GLuint g[3] = { r->t_diffuse, r->t_albedo, r->t_spec };
+    r->fbo_g = rnd__fbo(g, 3, r->t_depth, err, errlen);
+    r->fbo_tmp = r->fbo_g ? rnd__fbo(&r->t_tmp, 1, 0, err, errlen) : 0;
+    r->fbo_d2 = r->fbo_tmp ? rnd__fbo(&r->t_diffuse2, 1, 0, err, errlen) : 0;
+    r->fbo_final = r->fbo_d2 ? rnd__fbo(&r->t_final, 1, 0, err, errlen) : 0;
+    glBindFramebuffer(GL_FRAMEBUFFER, 0);
+    if (!r->fbo_final) {
+        delete_targets(r);
+        return RIG_EUNSUPPORTED;
+    }
+    r->fw = w;
+    r->fh = h;
+    return rnd__gl_check("render targets", err, errlen);
+}
+
+static void bind_tex(GLuint prog, const char *name, int unit, GLenum target, GLuint tex)
+{
+    glActiveTexture(GL_TEXTURE0 + unit);
+    glBindTexture(target, tex);
+    glUniform1i(glGetUniformLocation(prog, name), unit);
+}
+
+/* ------------------------------------------------------------------ */
+/* The frame                                                           */
+
+/* Blends head h's shapes into its buffers; returns the buffer texture
+ * holding the positions (the base when no shape is active). */
+static GLuint blend_head(rnd_renderer *r, int hi, const float *w)
+{
+    head_slot *h = &r->heads[hi];
+    int active[RND_MESH_MAX_SHAPES];
+    int na = 0;
+    for (int s = 0; s < r->mesh->nshapes; s++)
+        if (w[s] != 0.0f) active[na++] = s;
+    if (na == 0) return r->tbo_base;
+    if (!h->buf[0]) {
+        glGenBuffers(2, h->buf);
+        for (int k = 0; k < 2; k++) {
+            glBindBuffer(GL_TEXTURE_BUFFER, h->buf[k]);
+            glBufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((size_t)r->nverts * 4 * sizeof(float)), NULL,
+                         GL_DYNAMIC_COPY);
+            h->tbo[k] = buffer_texture(h->buf[k], GL_RGBA32F);
+        }
+        glBindBuffer(GL_TEXTURE_BUFFER, 0);
+    }
+    glUseProgram(r->p_blend);
+    glUniform1i(glGetUniformLocation(r->p_blend, "u_nverts"), r->nverts);
+    glBindVertexArray(r->vao_empty);
+    glEnable(GL_RASTERIZER_DISCARD);
+    GLuint src = r->tbo_base;
+    int dst = 0;
+    for (int first = 0; first < na; first += RND_SHAPES_PER_PASS) {
+        int cnt = na - first < RND_SHAPES_PER_PASS ? na - first : RND_SHAPES_PER_PASS;
+        int shp[RND_SHAPES_PER_PASS];
+        float wt[RND_SHAPES_PER_PASS];
+        for (int i = 0; i < cnt; i++) {
+            shp[i] = active[first + i];
+            wt[i] = w[active[first + i]];
+        }
+        glUniform1i(glGetUniformLocation(r->p_blend, "u_count"), cnt);
+        glUniform1iv(glGetUniformLocation(r->p_blend, "u_shape"), cnt, shp);
+        glUniform1fv(glGetUniformLocation(r->p_blend, "u_weight"), cnt, wt);
+        bind_tex(r->p_blend, "u_src", 0, GL_TEXTURE_BUFFER, src);
+        bind_tex(r->p_blend, "u_deltas", 1, GL_TEXTURE_BUFFER, r->tbo_deltas);
+        glBindTransformFeedback(GL_TRANSFORM_FEEDBACK, r->tf);
+        glBindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, h->buf[dst]);
+        glBeginTransformFeedback(GL_POINTS);
+        glDrawArrays(GL_POINTS, 0, r->nverts);
+        glEndTransformFeedback();
+        glBindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, 0);
+        glBindTransformFeedback(GL_TRANSFORM_FEEDBACK, 0);
+        r->stats.gl_draws++;
+        r->stats.blend_passes++;
+        src = h->tbo[dst];
+        dst ^= 1;
+    }
+    glDisable(GL_RASTERIZER_DISCARD);
+    return src;
+}
+
+typedef struct frame_in {
+    const rig_subject *s;
+    int nheads;
+    rnd_view view;
+    frame_key *key; /* filled */
+} frame_in;
+
+static int find_cache(rnd_renderer *r, const frame_key *k)
+{
+    if (r->opt.no_frame_cache) return -1;
+    for (int i = 0; i < RND_FRAME_CACHE; i++)
+        if (r->cache[i].valid && !memcmp(&r->cache[i].key, k, sizeof *k)) return i;
+    return -1;
+}
+
+static void cache_store(rnd_renderer *r, const frame_key *k, const uint8_t *rgb, size_t n)
+{
+    if (r->opt.no_frame_cache) return;
+    int slot = 0;
+    for (int i = 0; i < RND_FRAME_CACHE; i++) {
+        if (!r->cache[i].valid) {
+            slot = i;
+            break;
+        }
+        if (r->cache[i].used < r->cache[slot].used) slot = i;
+    }
+    cache_entry *e = &r->cache[slot];
+    if (e->cap < n) {
+        uint8_t *p = realloc(e->rgb, n);
+        if (!p) return; /* a cache miss later, nothing worse */
+        e->rgb = p;
+        e->cap = n;
+    }
+    memcpy(e->rgb, rgb, n);
+    memcpy(&e->key, k, sizeof *k); /* bytes, padding included: keys are memcmp'd */
+    e->valid = 1;
+    e->used = ++r->clock;
+}
+
+static const float LIGHT_DIR[3][3] = { { -0.45f, 0.55f, 0.70f }, { 0.75f, 0.05f, 0.65f }, { 0.10f, 0.60f, -0.80f } };
+static const float LIGHT_COL[3][3] = { { 2.4f, 2.4f, 2.35f }, { 0.55f, 0.58f, 0.62f }, { 0.9f, 0.9f, 0.9f } };
+static const float AMBIENT[3] = { 0.12f, 0.12f, 0.13f };
+
+static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, const frame_key *k, char *err,
+                      size_t errlen)
+{
+    const rnd_view *v = &k->view;
+    int rc = ensure_targets(r, v->width, v->height, err, errlen);
+    if (rc < 0) return rc;
+    rnd__camera cam;
+    rnd__camera_make(v, k->nheads, &cam);
+    GLuint pos_tex[RND_MAX_HEADS];
+    /* Framebuffer 0 is incomplete without a surface, and a draw against it
+     * fails even with rasterizer discard: bind ours before the blends. */
+    glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_g);
+    for (int hi = 0; hi < k->nheads; hi++) {
+        pos_tex[hi] = blend_head(r, hi, k->shape_w[hi]);
+        r->last_pos_buf[hi] = pos_tex[hi] == r->tbo_base ? r->buf_base
+                              : pos_tex[hi] == r->heads[hi].tbo[0] ? r->heads[hi].buf[0]
+                                                                  : r->heads[hi].buf[1];
+        if (!v->static_hemoglobin) {
+            rc = upload_basis(r, &r->heads[hi], s, &k->rs[hi], err, errlen);
+            if (rc < 0) return rc;
+        }
+    }
+    /* G pass. */
+    glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_g);
+    glViewport(0, 0, v->width, v->height);
+    glClearColor(0, 0, 0, 0);
+    glClearDepth(1.0);
+    glClear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    glEnable(GL_DEPTH_TEST);
+    glDepthFunc(GL_LESS);
+    glDisable(GL_CULL_FACE);
+    GLuint p = r->p_face;
+    glUseProgram(p);
+    glUniformMatrix4fv(glGetUniformLocation(p, "u_proj"), 1, GL_FALSE, cam.proj);
+    float ld[3][3];
+    for (int i = 0; i < 3; i++) {
+        float l = sqrtf(LIGHT_DIR[i][0] * LIGHT_DIR[i][0] + LIGHT_DIR[i][1] * LIGHT_DIR[i][1] +
+                        LIGHT_DIR[i][2] * LIGHT_DIR[i][2]);
+        for (int c = 0; c < 3; c++) ld[i][c] = LIGHT_DIR[i][c] / l;
+    }
+    glUniform3fv(glGetUniformLocation(p, "u_light_dir"), 3, &ld[0][0]);
+    glUniform3fv(glGetUniformLocation(p, "u_light_col"), 3, &LIGHT_COL[0][0]);
+    glUniform3fv(glGetUniformLocation(p, "u_ambient"), 1, AMBIENT);
+    glUniform1i(glGetUniformLocation(p, "u_spec"), !v->no_specular);
+    glUniform1i(glGetUniformLocation(p, "u_rig"), !v->static_hemoglobin);
+    glUniform2f(glGetUniformLocation(p, "u_back"), gs->hn_mean, gs->cm_mean);
+    bind_tex(p, "u_hn", 0, GL_TEXTURE_2D, gs->hn);
+    bind_tex(p, "u_h0", 1, GL_TEXTURE_2D, gs->h0);
+    bind_tex(p, "u_cm", 2, GL_TEXTURE_2D, gs->cm ? gs->cm : r->zero_tex);
+    bind_tex(p, "u_lut", 3, GL_TEXTURE_2D, r->lut);
+    bind_tex(p, "u_adj_range", 5, GL_TEXTURE_BUFFER, r->tbo_range);
+    bind_tex(p, "u_adj_tris", 6, GL_TEXTURE_BUFFER, r->tbo_tris);
+    glBindVertexArray(r->vao_face);
+    for (int hi = 0; hi < k->nheads; hi++) {
+        float mv[16];
+        model_view(&cam, hi, mv);
+        glUniformMatrix4fv(glGetUniformLocation(p, "u_model_view"), 1, GL_FALSE, mv);
+        glUniform1f(glGetUniformLocation(p, "u_g"), k->rs[hi].global_scale);
+        bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->static_hemoglobin ? r->zero_tex : r->heads[hi].basis);
+        bind_tex(p, "u_pos", 7, GL_TEXTURE_BUFFER, pos_tex[hi]);
+        glDrawElements(GL_TRIANGLES, r->nidx, GL_UNSIGNED_INT, (void *)0);
+        r->stats.gl_draws++;
+    }
+    glDisable(GL_DEPTH_TEST);
+    glBindVertexArray(r->vao_empty);
+    /* SSS on the diffuse irradiance only. */
+    GLuint diffuse = r->t_diffuse;
+    if (!v->no_sss) {
+        glUseProgram(r->p_sss);
+        glUniform2f(glGetUniformLocation(r->p_sss, "u_size"), (float)v->width, (float)v->height);
+        glUniform1f(glGetUniformLocation(r->p_sss, "u_focal"), cam.focal_px);
+        glUniform1f(glGetUniformLocation(r->p_sss, "u_width"), v->sss_width);
+        glUniform1i(glGetUniformLocation(r->p_sss, "u_n"), SSS_SAMPLES);
+        glUniform4fv(glGetUniformLocation(r->p_sss, "u_kernel"), SSS_SAMPLES, &r->kernel[0][0]);
+        glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_tmp);
+        bind_tex(r->p_sss, "u_src", 0, GL_TEXTURE_2D, r->t_diffuse);
+        glUniform2f(glGetUniformLocation(r->p_sss, "u_dir"), 1.0f, 0.0f);
+        glDrawArrays(GL_TRIANGLES, 0, 3);
+        glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_d2);
+        bind_tex(r->p_sss, "u_src", 0, GL_TEXTURE_2D, r->t_tmp);
+        glUniform2f(glGetUniformLocation(r->p_sss, "u_dir"), 0.0f, 1.0f);
+        glDrawArrays(GL_TRIANGLES, 0, 3);
+        r->stats.gl_draws += 2;
+        r->stats.sss_passes += 2;
+        diffuse = r->t_diffuse2;
+    }
+    /* Composite, tone map, sRGB. */
+    glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_final);
+    glUseProgram(r->p_comp);
+    bind_tex(r->p_comp, "u_diffuse", 0, GL_TEXTURE_2D, diffuse);
+    bind_tex(r->p_comp, "u_albedo", 1, GL_TEXTURE_2D, r->t_albedo);
+    bind_tex(r->p_comp, "u_spec", 2, GL_TEXTURE_2D, r->t_spec);
+    glUniform1i(glGetUniformLocation(r->p_comp, "u_use_spec"), !v->no_specular);
+    glUniform1f(glGetUniformLocation(r->p_comp, "u_exposure"), v->exposure);
+    glUniform3f(glGetUniformLocation(r->p_comp, "u_bg"), BACKGROUND[0] / 255.0f, BACKGROUND[1] / 255.0f,
+                BACKGROUND[2] / 255.0f);
+    glDrawArrays(GL_TRIANGLES, 0, 3);
+    r->stats.gl_draws++;
+    r->last_w = v->width;
+    r->last_h = v->height;
+    r->last_sss = !v->no_sss;
+    r->last_heads = k->nheads;
+    r->have_last = 1;
+    r->stats.frames_rendered++;
+    return rnd__gl_check("frame", err, errlen);
+}
+
+static int make_key(rnd_renderer *r, const rig_subject *s, const rig_state *const *states, int nheads,
+                    const rnd_view *view, frame_key *k, char *err, size_t errlen)
+{
+    memset(k, 0, sizeof *k);
+    k->s = s;
+    k->neutral = s->neutral;
+    k->nheads = nheads;
+    view_defaults(view, &k->view);
+    k->view.heads = nheads;
+    int rc = view_check(&k->view, err, errlen);
+    if (rc < 0) return rc;
+    rc = ensure_mesh_cpu(r, err, errlen);
+    if (rc < 0) return rc;
+    for (int i = 0; i < nheads; i++) {
+        rig_state neutral;
+        const rig_state *st = states ? states[i] : NULL;
+        if (!st) {
+            rig_state_init(&neutral);
+            st = &neutral;
+        }
+        rig_error rerr;
+        rerr.msg[0] = 0;
+        if (rig_state_resolve(s, st, &k->rs[i], &rerr) < 0)
+            return rnd__err(err, errlen, rerr.code ? rerr.code : RIG_EINVAL, "head %d: %s", i, rerr.msg);
+        rc = rnd_expressions_weights(&r->expr, r->mesh, st, k->shape_w[i], RND_MESH_MAX_SHAPES, err, errlen);
+        if (rc < 0) return rc;
+        if (k->view.static_hemoglobin) { /* the rig is off: colour ignores the state */
+            memset(&k->rs[i], 0, sizeof k->rs[i]);
+            k->rs[i].global_scale = 1.0f;
+        }
+    }
+    return 0;
+}
+
+static pbo_slot *free_slot(rnd_renderer *r)
+{
+    for (int i = 0; i < RND_MAX_INFLIGHT; i++)
+        if (!r->ring[i].ticket) return &r->ring[i];
+    return NULL;
+}
+
+static int slot_cpu(pbo_slot *sl, size_t n)
+{
+    if (sl->cpu_cap >= n) return 0;
+    uint8_t *p = realloc(sl->cpu, n);
+    if (!p) return RIG_ENOMEM;
+    sl->cpu = p;
+    sl->cpu_cap = n;
+    return 0;
+}
+
+int rnd_render_start(rnd_renderer *r, const rig_subject *s, const rig_state *const *states, int nheads,
+                     const rnd_view *view, char *err, size_t errlen)
+{
+    if (!r || !s) return rnd__err(err, errlen, RIG_EINVAL, "render: NULL renderer or subject");
+    if (nheads < 1 || nheads > RND_MAX_HEADS)
+        return rnd__err(err, errlen, RIG_ERANGE, "render: %d heads; 1 to %d", nheads, RND_MAX_HEADS);
+    int rc = check_thread(r, err, errlen);
+    if (rc < 0) return rc;
+    pbo_slot *sl = free_slot(r);
+    if (!sl)
+        return rnd__err(err, errlen, RIG_ERANGE, "render: %d frames already in flight; finish one first",
+                        RND_MAX_INFLIGHT);
+    frame_key *k = &sl->key;
+    rc = make_key(r, s, states, nheads, view, k, err, errlen);
+    if (rc < 0) return rc;
+    size_t n = (size_t)k->view.width * k->view.height * 3;
+    int hit = find_cache(r, k);
+    if (hit >= 0) {
+        if (slot_cpu(sl, n) < 0) return rnd__err(err, errlen, RIG_ENOMEM, "render: out of memory");
+        memcpy(sl->cpu, r->cache[hit].rgb, n);
+        r->cache[hit].used = ++r->clock;
+        sl->cached = 1;
+        sl->w = k->view.width;
+        sl->h = k->view.height;
+        sl->ticket = r->next_ticket++;
+        if (r->next_ticket <= 0) r->next_ticket = 1;
+        r->stats.frames_reused++;
+        return sl->ticket;
+    }
+    rc = ensure_gl(r, err, errlen);
+    if (rc < 0) return rc;
+    rc = ensure_mesh_gpu(r, err, errlen);
+    if (rc < 0) return rc;
+    rc = ensure_lut(r, err, errlen);
+    if (rc < 0) return rc;
+    gpu_subject *gs = NULL;
+    rc = ensure_subject(r, s, &gs, err, errlen);
+    if (rc < 0) return rc;
+    rc = draw_frame(r, s, gs, k, err, errlen);
+    if (rc < 0) return rc;
+    /* Readback into this slot's PBO; the copy runs while we return. */
+    size_t bytes = (size_t)k->view.width * k->view.height * 4;
+    if (!sl->pbo) glGenBuffers(1, &sl->pbo);
+    glBindBuffer(GL_PIXEL_PACK_BUFFER, sl->pbo);
+    if (sl->pbo_cap < bytes) {
+        glBufferData(GL_PIXEL_PACK_BUFFER, (GLsizeiptr)bytes, NULL, GL_STREAM_READ);
+        sl->pbo_cap = bytes;
+    }
+    glBindFramebuffer(GL_READ_FRAMEBUFFER, r->fbo_final);
+    glReadBuffer(GL_COLOR_ATTACHMENT0);
+    glReadPixels(0, 0, k->view.width, k->view.height, GL_RGBA, GL_UNSIGNED_BYTE, (void *)0);
+    glBindBuffer(GL_PIXEL_PACK_BUFFER, 0);
+    sl->fence = glFenceSync(GL_SYNC_GPU_COMMANDS_COMPLETE, 0);
+    glFlush();
+    r->stats.readbacks++;
+    rc = rnd__gl_check("readback", err, errlen);
+    if (rc < 0) return rc;
+    sl->cached = 0;
+    sl->w = k->view.width;
+    sl->h = k->view.height;
+    sl->ticket = r->next_ticket++;
+    if (r->next_ticket <= 0) r->next_ticket = 1;
+    return sl->ticket;
+}
+
+int rnd_render_finish(rnd_renderer *r, int ticket, uint8_t *rgb_out, char *err, size_t errlen)
+{
+    if (!r || ticket <= 0) return rnd__err(err, errlen, RIG_EINVAL, "render: bad ticket %d", ticket);
+    int rc = check_thread(r, err, errlen);
+    if (rc < 0) return rc;
+    pbo_slot *sl = NULL;
+    for (int i = 0; i < RND_MAX_INFLIGHT; i++)
+        if (r->ring[i].ticket == ticket) sl = &r->ring[i];
+    if (!sl) return rnd__err(err, errlen, RIG_ENOTFOUND, "render: no frame in flight with ticket %d", ticket);
+    size_t n = (size_t)sl->w * sl->h * 3;
+    if (sl->cached) {
+        if (rgb_out) memcpy(rgb_out, sl->cpu, n);
+        sl->ticket = 0;
+        return 0;
+    }
+    /* A frame's fence normally signals within a frame time; 10 s means a
+     * hung driver, reported instead of waiting forever. */
+    GLenum w = glClientWaitSync(sl->fence, GL_SYNC_FLUSH_COMMANDS_BIT, 10000000000ull);
+    glDeleteSync(sl->fence);
+    sl->fence = 0;
+    sl->ticket = 0;
+    if (w == GL_TIMEOUT_EXPIRED || w == GL_WAIT_FAILED)
+        return rnd__err(err, errlen, RIG_EINTERNAL, "GL: frame readback did not complete (fence %s)",
+                        w == GL_TIMEOUT_EXPIRED ? "timed out" : "failed");
+    if (slot_cpu(sl, n) < 0) return rnd__err(err, errlen, RIG_ENOMEM, "render: out of memory");
+    glBindBuffer(GL_PIXEL_PACK_BUFFER, sl->pbo);
+    const uint8_t *px = glMapBufferRange(GL_PIXEL_PACK_BUFFER, 0, (GLsizeiptr)((size_t)sl->w * sl->h * 4),
+                                         GL_MAP_READ_BIT);
+    if (!px) {
+        glBindBuffer(GL_PIXEL_PACK_BUFFER, 0);
+        return rnd__gl_check("map readback", err, errlen) < 0 ? RIG_EINTERNAL
+                                                                : rnd__err(err, errlen, RIG_EINTERNAL,
+                                                                           "GL: cannot map the readback buffer");
+    }
+    /* GL's row 0 is the bottom; ours is the top. */
+    for (int y = 0; y < sl->h; y++) {
+        const uint8_t *src = px + (size_t)(sl->h - 1 - y) * sl->w * 4;
+        uint8_t *dst = sl->cpu + (size_t)y * sl->w * 3;
+        for (int x = 0; x < sl->w; x++) {
+            dst[3 * x] = src[4 * x];
+            dst[3 * x + 1] = src[4 * x + 1];
+            dst[3 * x + 2] = src[4 * x + 2];
+        }
+    }
+    glUnmapBuffer(GL_PIXEL_PACK_BUFFER);
+    glBindBuffer(GL_PIXEL_PACK_BUFFER, 0);
+    cache_store(r, &sl->key, sl->cpu, n);
+    if (rgb_out) memcpy(rgb_out, sl->cpu, n);
+    return rnd__gl_check("readback map", err, errlen);
+}
+
+int rnd_render_heads(rnd_renderer *r, const rig_subject *s, const rig_state *const *states, int nheads,
+                     const rnd_view *view, uint8_t *rgb_out, char *err, size_t errlen)
+{
+    int t = rnd_render_start(r, s, states, nheads, view, err, errlen);
+    if (t < 0) return t;
+    return rnd_render_finish(r, t, rgb_out, err, errlen);
+}
+
+int rnd_render(rnd_renderer *r, const rig_subject *s, const rig_state *st, const rnd_view *view,
+               uint8_t *rgb_out, char *err, size_t errlen)
+{
+    int n = view && view->heads > 0 ? view->heads : 1;
+    if (n > RND_MAX_HEADS) return rnd__err(err, errlen, RIG_ERANGE, "render: %d heads; 1 to %d", n, RND_MAX_HEADS);
+    const rig_state *states[RND_MAX_HEADS];
+    for (int i = 0; i < n; i++) states[i] = st;
+    return rnd_render_heads(r, s, states, n, view, rgb_out, err, errlen);
+}
+
+int rnd_read_target(rnd_renderer *r, rnd_target which, float *out, char *err, size_t errlen)
+{
+    if (!r || !out) return rnd__err(err, errlen, RIG_EINVAL, "read_target: NULL argument");
+    int rc = check_thread(r, err, errlen);
+    if (rc < 0) return rc;
+    if (!r->gl_ready || !r->have_last)
+        return rnd__err(err, errlen, RIG_ENOTFOUND, "read_target: no frame rendered yet");
+    GLuint fbo = r->fbo_g;
+    GLenum att = GL_COLOR_ATTACHMENT0;
+    switch (which) {
+    case RND_TARGET_DIFFUSE:
+        if (r->last_sss) fbo = r->fbo_d2;
+        break;
+    case RND_TARGET_ALBEDO: att = GL_COLOR_ATTACHMENT1; break;
+    case RND_TARGET_SPECULAR: att = GL_COLOR_ATTACHMENT2; break;
+    default: return rnd__err(err, errlen, RIG_EINVAL, "read_target: unknown target %d", (int)which);
+    }
+    int w = r->last_w, h = r->last_h;
+    float *tmp = malloc((size_t)w * h * 4 * sizeof(float));
+    if (!tmp) return rnd__err(err, errlen, RIG_ENOMEM, "read_target: out of memory");
+    glBindFramebuffer(GL_READ_FRAMEBUFFER, fbo);
+    glReadBuffer(att);
+    glReadPixels(0, 0, w, h, GL_RGBA, GL_FLOAT, tmp);
+    for (int y = 0; y < h; y++)
+        memcpy(out + (size_t)y * w * 4, tmp + (size_t)(h - 1 - y) * w * 4, (size_t)w * 4 * sizeof(float));
+    free(tmp);
+    r->stats.readbacks++;
+    return rnd__gl_check("read_target", err, errlen);
+}
+
+/* ------------------------------------------------------------------ */
+/* UV-space mode                                                       */
+
+int rnd_render_uv(rnd_renderer *r, const rig_subject *s, const rig_state *st, rnd_uv_content content, float *out,
+                  char *err, size_t errlen)
+{
+    if (!r || !s || !out) return rnd__err(err, errlen, RIG_EINVAL, "render_uv: NULL argument");
+    if (content != RND_UV_HEMOGLOBIN && content != RND_UV_ALBEDO)
+        return rnd__err(err, errlen, RIG_EINVAL, "render_uv: unknown content %d", (int)content);
+    rig_state neutral;
+    if (!st) {
+        rig_state_init(&neutral);
+        st = &neutral;
+    }
+    rig_resolved rs;
+    rig_error rerr;
+    rerr.msg[0] = 0;
+    if (rig_state_resolve(s, st, &rs, &rerr) < 0)
+        return rnd__err(err, errlen, rerr.code ? rerr.code : RIG_EINVAL, "%s", rerr.msg);
+    int rc = ensure_gl(r, err, errlen);
+    if (rc < 0) return rc;
+    if (content == RND_UV_ALBEDO && (rc = ensure_lut(r, err, errlen)) < 0) return rc;
+    gpu_subject *gs = NULL;
+    rc = ensure_subject(r, s, &gs, err, errlen);
+    if (rc < 0) return rc;
+    rc = upload_basis(r, &r->heads[0], s, &rs, err, errlen);
+    if (rc < 0) return rc;
+    int W = s->width, H = s->height;
+    int band = (int)(UV_BAND_TEXELS / (size_t)W);
+    if (band < 1) band = 1;
+    if (band > H) band = H;
+    if (r->uw != W || r->uh != band) {
+        glDeleteTextures(1, &r->t_uv);
+        glDeleteFramebuffers(1, &r->fbo_uv);
+        r->t_uv = rnd__texture(GL_RGBA32F, W, band, GL_NEAREST);
+        r->fbo_uv = rnd__fbo(&r->t_uv, 1, 0, err, errlen);
+        if (!r->fbo_uv) {
+            glDeleteTextures(1, &r->t_uv);
+            r->t_uv = 0;
+            r->uw = r->uh = 0;
+            return RIG_EUNSUPPORTED;
+        }
+        r->uw = W;
+        r->uh = band;
+    }
+    float *tmp = malloc((size_t)W * band * 4 * sizeof(float));
+    if (!tmp) return rnd__err(err, errlen, RIG_ENOMEM, "render_uv: out of memory");
+    GLuint p = r->p_uv;
+    glUseProgram(p);
+    bind_tex(p, "u_hn", 0, GL_TEXTURE_2D, gs->hn);
+    bind_tex(p, "u_h0", 1, GL_TEXTURE_2D, gs->h0);
+    bind_tex(p, "u_cm", 2, GL_TEXTURE_2D, gs->cm ? gs->cm : r->zero_tex);
+    bind_tex(p, "u_basis", 3, GL_TEXTURE_2D, r->heads[0].basis);
+    bind_tex(p, "u_lut", 4, GL_TEXTURE_2D, content == RND_UV_ALBEDO ? r->lut : r->zero_tex);
+    glUniform2i(glGetUniformLocation(p, "u_size"), W, H);
+    glUniform2i(glGetUniformLocation(p, "u_bsize"), s->basis_width, s->basis_height);
+    glUniform1i(glGetUniformLocation(p, "u_rig"), 1);
+    glUniform1f(glGetUniformLocation(p, "u_g"), rs.global_scale);
+    glUniform1i(glGetUniformLocation(p, "u_content"), (int)content);
+    glBindVertexArray(r->vao_empty);
+    glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_uv);
+    glDisable(GL_DEPTH_TEST);
+    for (int y0 = 0; y0 < H; y0 += band) {
+        int rows = H - y0 < band ? H - y0 : band;
+        /* Fragment row y of the band is map row y0 + y. */
+        glViewport(0, 0, W, rows);
+        glUniform1i(glGetUniformLocation(p, "u_y0"), y0);
+        glDrawArrays(GL_TRIANGLES, 0, 3);
+        r->stats.gl_draws++;
+        glReadPixels(0, 0, W, rows, GL_RGBA, GL_FLOAT, tmp);
+        r->stats.readbacks++;
+        for (size_t i = 0; i < (size_t)W * rows; i++) {
+            size_t o = (size_t)y0 * W + i;
+            if (content == RND_UV_HEMOGLOBIN) {
+                out[o] = tmp[4 * i];
+            } else {
+                out[3 * o] = tmp[4 * i];
+                out[3 * o + 1] = tmp[4 * i + 1];
+                out[3 * o + 2] = tmp[4 * i + 2];
+            }
+        }
+    }
+    free(tmp);
+    return rnd__gl_check("render_uv", err, errlen);
+}
+
+int rnd_read_positions(rnd_renderer *r, int head, float *pos, int *nverts, char *err, size_t errlen)
+{
+    if (!r || !nverts) return rnd__err(err, errlen, RIG_EINVAL, "read_positions: NULL argument");
+    *nverts = 0;
+    int rc = check_thread(r, err, errlen);
+    if (rc < 0) return rc;
+    if (!r->gl_ready || !r->have_last || head < 0 || head >= r->last_heads)
+        return rnd__err(err, errlen, RIG_ENOTFOUND, "read_positions: no head %d in the last frame", head);
+    *nverts = r->nverts;
+    if (!pos) return 0;
+    float *tmp = malloc((size_t)r->nverts * 4 * sizeof(float));
+    if (!tmp) return rnd__err(err, errlen, RIG_ENOMEM, "read_positions: out of memory");
+    glBindBuffer(GL_TEXTURE_BUFFER, r->last_pos_buf[head]);
+    glGetBufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)((size_t)r->nverts * 4 * sizeof(float)), tmp);
+    glBindBuffer(GL_TEXTURE_BUFFER, 0);
+    for (int i = 0; i < r->nverts; i++)
+        for (int c = 0; c < 3; c++) pos[3 * (size_t)i + c] = tmp[4 * (size_t)i + c];
+    free(tmp);
+    return rnd__gl_check("read_positions", err, errlen);
+}

@@ -1,0 +1,276 @@
+/* The albedo lookup table of MODEL.md section 5.
+ *
+ * Factoring: at one wavelength the slab's reflectance depends on just two
+ * numbers, the epidermis' and the dermis' absorption coefficients (the
+ * scattering is fixed by λ). So per wavelength the builder solves the
+ * epidermis (with the surface) at KE absorptions and the semi-infinite
+ * dermis at KD absorptions, log-spaced over exactly the range the table's
+ * parameters reach at that λ, combines every pair (one small linear solve),
+ * and then evaluates each texel by bicubic (Catmull-Rom) interpolation in
+ * log μa. Cost is independent of the table size: 81·(KE + KD) transport
+ * solves plus 81·KE·KD combines. The interpolation error is measured in
+ * SKIN.md (`blush bench skin`). */
+#include "skin_internal.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Absorption nodes per layer and wavelength. Measured (SKIN.md): 24 nodes
+ * keep the table within 0.02 ΔE2000 of direct evaluation. */
+#define LUT_KE 24
+#define LUT_KD 24
+
+typedef struct lut_tables {
+    const rig__skin_data *d;
+    double loge0[RIG_SKIN_NLAMBDA], logestep[RIG_SKIN_NLAMBDA];
+    double logd0[RIG_SKIN_NLAMBDA], logdstep[RIG_SKIN_NLAMBDA];
+    double r[RIG_SKIN_NLAMBDA][LUT_KE][LUT_KD];
+    int failed;
+} lut_tables;
+
+static void range_at(const rig__skin_data *d, int k, double *elo, double *ehi, double *dlo, double *dhi)
+{
+    *elo = *dlo = INFINITY;
+    *ehi = *dhi = 0;
+    for (int c = 0; c < 4; c++) {
+        rig_skin_params p;
+        rig_skin_params_default(&p, (c & 1) ? RIG_SKIN_CM_MAX : 0, (c & 2) ? RIG_SKIN_CHD_MAX : 0);
+        rig_skin_optics o;
+        rig__skin_optics_k(d, &p, k, &o);
+        if (o.mua_epi < *elo) *elo = o.mua_epi;
+        if (o.mua_epi > *ehi) *ehi = o.mua_epi;
+        if (o.mua_derm < *dlo) *dlo = o.mua_derm;
+        if (o.mua_derm > *dhi) *dhi = o.mua_derm;
+    }
+    /* A hair of margin so texel values never sit outside the nodes. */
+    *elo *= 0.999; *ehi *= 1.001; *dlo *= 0.999; *dhi *= 1.001;
+}
+
+static void build_lambda(void *ctx, int begin, int end)
+{
+    lut_tables *t = ctx;
+    rig__ad_top *tops = malloc(sizeof(rig__ad_top) * LUT_KE);
+    double *rds = malloc(sizeof(double) * LUT_KD * RIG__AD_MAXN * RIG__AD_MAXN);
+    if (!tops || !rds) {
+        t->failed = 1;
+        free(tops);
+        free(rds);
+        return;
+    }
+    for (int k = begin; k < end; k++) {
+        double elo, ehi, dlo, dhi;
+        range_at(t->d, k, &elo, &ehi, &dlo, &dhi);
+        t->loge0[k] = log(elo);
+        t->logestep[k] = (log(ehi) - log(elo)) / (LUT_KE - 1);
+        t->logd0[k] = log(dlo);
+        t->logdstep[k] = (log(dhi) - log(dlo)) / (LUT_KD - 1);
+        double musp = rig_skin_musp_epidermis(rig__skin_lambda(k));
+        for (int i = 0; i < LUT_KE; i++)
+            if (rig__ad_top_build(0, exp(t->loge0[k] + i * t->logestep[k]), musp, RIG_SKIN_EPI_MM, &tops[i]) < 0)
+                t->failed = 1;
+        for (int i = 0; i < LUT_KD; i++)
+            if (rig__ad_semi_infinite(0, exp(t->logd0[k] + i * t->logdstep[k]), 0.5 * musp,
+                                      rds + (size_t)i * RIG__AD_MAXN * RIG__AD_MAXN) < 0)
+                t->failed = 1;
+        if (t->failed) break;
+        for (int i = 0; i < LUT_KE; i++)
+            for (int j = 0; j < LUT_KD; j++)
+                t->r[k][i][j] = rig__ad_combine(&tops[i], rds + (size_t)j * RIG__AD_MAXN * RIG__AD_MAXN);
+    }
+    free(tops);
+    free(rds);
+}
+
+/* Catmull-Rom weights for fractional position s in [0, 1). */
+static void cr_weights(double s, double w[4])
+{
+    double s2 = s * s, s3 = s2 * s;
+    w[0] = 0.5 * (-s3 + 2 * s2 - s);
+    w[1] = 0.5 * (3 * s3 - 5 * s2 + 2);
+    w[2] = 0.5 * (-3 * s3 + 4 * s2 + s);
+    w[3] = 0.5 * (s3 - s2);
+}
+
+/* Node value with linear extrapolation one node past either end. */
+static double node(const double *row, int stride, int n, int i)
+{
+    if (i < 0) return 2 * row[0] - row[stride];
+    if (i >= n) return 2 * row[(n - 1) * stride] - row[(n - 2) * stride];
+    return row[i * stride];
+}
+
+static void locate(double x, int n, int *i, double *s)
+{
+    if (x < 0) x = 0;
+    if (x > n - 1) x = n - 1;
+    int k = (int)x;
+    if (k > n - 2) k = n - 2;
+    *i = k;
+    *s = x - k;
+}
+
+static double interp_r(const lut_tables *t, int k, double mua_e, double mua_d)
+{
+    int ie, id;
+    double se, sd, we[4], wd[4];
+    locate((log(mua_e) - t->loge0[k]) / t->logestep[k], LUT_KE, &ie, &se);
+    locate((log(mua_d) - t->logd0[k]) / t->logdstep[k], LUT_KD, &id, &sd);
+    cr_weights(se, we);
+    cr_weights(sd, wd);
+    double r = 0;
+    for (int a = 0; a < 4; a++) {
+        int ia = ie - 1 + a;
+        double col = 0;
+        /* Interpolate along the dermis axis at epidermis node ia (which may
+         * be a ghost node: extrapolate rows linearly). */
+        for (int b = 0; b < 4; b++) {
+            int jb = id - 1 + b;
+            double v;
+            if (ia < 0) v = 2 * node(t->r[k][0], 1, LUT_KD, jb) - node(t->r[k][1], 1, LUT_KD, jb);
+            else if (ia >= LUT_KE) v = 2 * node(t->r[k][LUT_KE - 1], 1, LUT_KD, jb) - node(t->r[k][LUT_KE - 2], 1, LUT_KD, jb);
+            else v = node(t->r[k][ia], 1, LUT_KD, jb);
+            col += wd[b] * v;
+        }
+        r += we[a] * col;
+    }
+    return r;
+}
+
+typedef struct texel_job {
+    const lut_tables *t;
+    int size;
+    float *rgb;
+} texel_job;
+
+static void build_rows(void *ctx, int begin, int end)
+{
+    texel_job *j = ctx;
+    const lut_tables *t = j->t;
+    int n = j->size;
+    for (int row = begin; row < end; row++) {
+        double v = (row + 0.5) / n;
+        for (int col = 0; col < n; col++) {
+            double u = (col + 0.5) / n;
+            rig_skin_params p;
+            rig_skin_params_default(&p, RIG_SKIN_CM_MAX * u * u * u, RIG_SKIN_CHD_MAX * v * v * v);
+            double refl[RIG_SKIN_NLAMBDA], xyz[3], rgb[3];
+            for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) {
+                rig_skin_optics o;
+                rig__skin_optics_k(t->d, &p, k, &o);
+                refl[k] = interp_r(t, k, o.mua_epi, o.mua_derm);
+            }
+            rig__skin_xyz_from_5nm(t->d, refl, xyz);
+            rig_xyz_to_linear_srgb(xyz, rgb);
+            float *px = j->rgb + ((size_t)row * n + col) * 3;
+            for (int c = 0; c < 3; c++) px[c] = (float)rgb[c];
+        }
+    }
+}
+
+int rig_lut_build_pool(int size, rig_pool *pool, rig_lut **out, rig_error *err)
+{
+    *out = NULL;
+    if (size < 2 || size > RIG_LUT_MAX_SIZE)
+        return rig_error_set(err, RIG_ERANGE, "LUT size %d outside [2, %d]", size, RIG_LUT_MAX_SIZE);
+    const rig__skin_data *d = rig__skin_data_get(err);
+    if (!d) return err ? err->code : RIG_EIO;
+    int rc = 0;
+    lut_tables *t = calloc(1, sizeof *t);
+    rig_lut *lut = calloc(1, sizeof *lut);
+    if (!t || !lut) goto nomem;
+    lut->size = size;
+    lut->rgb = malloc(sizeof(float) * 3 * (size_t)size * (size_t)size);
+    if (!lut->rgb) goto nomem;
+    t->d = d;
+    rig_pool_run(pool, RIG_SKIN_NLAMBDA, 1, build_lambda, t);
+    if (t->failed) {
+        rc = rig_error_set(err, RIG_EINTERNAL, "LUT: transport solver failed");
+        goto fail;
+    }
+    texel_job j = { t, size, lut->rgb };
+    rig_pool_run(pool, size, 1, build_rows, &j);
+    for (size_t i = 0; i < 3 * (size_t)size * (size_t)size; i++)
+        if (!isfinite(lut->rgb[i])) {
+            rc = rig_error_set(err, RIG_EINTERNAL, "LUT: non-finite value at texel %zu", i / 3);
+            goto fail;
+        }
+    free(t);
+    *out = lut;
+    return 0;
+nomem:
+    rc = rig_error_set(err, RIG_ENOMEM, "LUT %dx%d: out of memory", size, size);
+fail:
+    free(t);
+    rig_lut_free(lut);
+    return rc;
+}
+
+int rig_lut_build(int size, rig_lut **out, rig_error *err)
+{
+    return rig_lut_build_pool(size, NULL, out, err);
+}
+
+void rig_lut_free(rig_lut *lut)
+{
+    if (!lut) return;
+    free(lut->rgb);
+    free(lut);
+}
+
+/* GL_LINEAR with CLAMP_TO_EDGE at texture coordinate x in [0, 1]. */
+static void sampler_coord(float x, int n, int *i0, int *i1, float *t)
+{
+    float s = x * (float)n - 0.5f;
+    if (!(s > 0.0f)) { *i0 = *i1 = 0; *t = 0; return; }
+    if (s >= (float)(n - 1)) { *i0 = *i1 = n - 1; *t = 0; return; }
+    int i = (int)s;
+    *i0 = i;
+    *i1 = i + 1;
+    *t = s - (float)i;
+}
+
+void rig_lut_sample(const rig_lut *lut, float cm, float chd, float rgb[3])
+{
+    if (isnan(cm) || isnan(chd)) {
+        rgb[0] = rgb[1] = rgb[2] = NAN;
+        return;
+    }
+    float a = cm / (float)RIG_SKIN_CM_MAX, b = chd / (float)RIG_SKIN_CHD_MAX;
+    float u = a <= 0 ? 0 : a >= 1 ? 1 : cbrtf(a);
+    float v = b <= 0 ? 0 : b >= 1 ? 1 : cbrtf(b);
+    int n = lut->size, c0, c1, r0, r1;
+    float tu, tv;
+    sampler_coord(u, n, &c0, &c1, &tu);
+    sampler_coord(v, n, &r0, &r1, &tv);
+    const float *p00 = lut->rgb + ((size_t)r0 * n + c0) * 3, *p01 = lut->rgb + ((size_t)r0 * n + c1) * 3;
+    const float *p10 = lut->rgb + ((size_t)r1 * n + c0) * 3, *p11 = lut->rgb + ((size_t)r1 * n + c1) * 3;
+    for (int c = 0; c < 3; c++) {
+        float top = p00[c] + tu * (p01[c] - p00[c]), bot = p10[c] + tu * (p11[c] - p10[c]);
+        rgb[c] = top + tv * (bot - top);
+    }
+}
+
+int rig_albedo_eval(const rig_lut *lut, const float *cm, const float *chd, size_t n, float *rgb)
+{
+    if (!lut || !lut->rgb || lut->size < 2 || !cm || !chd || !rgb) return RIG_EINVAL;
+    for (size_t i = 0; i < n; i++) {
+        if (isnan(cm[i]) || isnan(chd[i])) return RIG_EINVAL;
+        rig_lut_sample(lut, cm[i], chd[i], rgb + 3 * i);
+    }
+    return 0;
+}
+
+int rig_lut_write_exr(const rig_lut *lut, const char *path, rig_error *err)
+{
+    if (!lut || !lut->rgb) return rig_error_set(err, RIG_EINVAL, "%s: no LUT", path);
+    size_t n = (size_t)lut->size * (size_t)lut->size;
+    float *planes = malloc(sizeof(float) * 3 * n);
+    if (!planes) return rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path);
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) planes[c * n + i] = lut->rgb[3 * i + c];
+    rig_exr_channel ch[3] = { { "R", planes }, { "G", planes + n }, { "B", planes + 2 * n } };
+    int rc = rig_exr_write(path, lut->size, lut->size, ch, 3, 0, err);
+    free(planes);
+    return rc;
+}

@@ -1,0 +1,324 @@
+/* Colour to chromophores: inverting the albedo LUT.
+ *
+ * The table maps the unit square (u, v) = (cbrt(Cm/0.5), cbrt(Chd/0.32))
+ * onto a surface in colour space. Under a dark epidermis the whole Chd axis
+ * moves the colour by well under 1 ΔE while Cm moves it by tens, so a plain
+ * nearest-sample start cannot place Chd. Instead, along each of a set of
+ * rows of constant Chd, lightness falls strictly with melanin (melanin
+ * absorbs at every wavelength), so the row's best Cm follows from inverting
+ * L* by bisection; the rows' chroma misfits then rank Chd. The best two
+ * rows seed damped Gauss-Newton (Levenberg-Marquardt) steps on the bilinear
+ * table itself, constrained to the square, minimising the CIELAB distance. A colour the table cannot reach ends at
+ * the closest reachable one; its ΔE2000 residual is reported and pixels
+ * above RIG_UNMIX_GAMUT_DE are counted. Because refinement runs on the same
+ * bilinear table that `rig_albedo_eval` samples, maps → albedo → unmix
+ * returns the maps wherever the table is one-to-one.
+ *
+ * The search box is the texel-centre square [0.5/N, 1 - 0.5/N]²: outside it
+ * the clamping sampler is flat, so a start there would see no gradient, and
+ * every value in such a band gives the same colour. An answer on the box's
+ * edge is therefore reported as the middle of its clamp band (in Cm or Chd),
+ * which halves the worst error there: with N = 96 the top band of each axis
+ * is 1.55 % of its range and the error at most 0.78 %. */
+#include "skin_internal.h"
+
+#include <math.h>
+#include <png.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Start search: ROWS rows of constant Chd, SAMPLES along Cm in each. */
+#define UNMIX_ROWS 64
+#define UNMIX_SAMPLES 128
+#define UNMIX_ITERS 60
+
+typedef struct unmix_ctx {
+    const rig_lut *lut;
+    double lo, hi; /* texel-centre box */
+    double white[3];
+    double grid_lab[UNMIX_ROWS][UNMIX_SAMPLES][3];
+    const float *rgb;
+    float *cm, *chd, *res;
+    size_t n;
+    /* per chunk stats, merged after */
+    size_t *oog;
+    double *maxres, *sumres;
+    int chunk;
+} unmix_ctx;
+
+static void lab_at(const unmix_ctx *c, double u, double v, double lab[3])
+{
+    float rgb[3];
+    double r[3], xyz[3];
+    /* Sample in (u, v) directly: same as rig_lut_sample after its cbrt. */
+    float cm = (float)(RIG_SKIN_CM_MAX * u * u * u), chd = (float)(RIG_SKIN_CHD_MAX * v * v * v);
+    rig_lut_sample(c->lut, cm, chd, rgb);
+    for (int k = 0; k < 3; k++) r[k] = rgb[k];
+    rig_linear_srgb_to_xyz(r, xyz);
+    rig_xyz_to_lab(xyz, c->white, lab);
+}
+
+static double dist2(const double a[3], const double b[3])
+{
+    double d0 = a[0] - b[0], d1 = a[1] - b[1], d2 = a[2] - b[2];
+    return d0 * d0 + d1 * d1 + d2 * d2;
+}
+
+static double clampbox(const unmix_ctx *c, double x) { return x < c->lo ? c->lo : x > c->hi ? c->hi : x; }
+
+/* Parameter for a table coordinate, the clamp band's middle at the edges. */
+static double param_of(const unmix_ctx *c, double u, double max)
+{
+    const double eps = 1e-6;
+    if (u <= c->lo + eps) return 0.5 * max * c->lo * c->lo * c->lo;
+    if (u >= c->hi - eps) return 0.5 * max * (c->hi * c->hi * c->hi + 1.0);
+    return max * u * u * u;
+}
+
+/* Levenberg-Marquardt from (u, v); returns the final squared distance. */
+static double refine(const unmix_ctx *c, const double target[3], double *pu, double *pv)
+{
+    double u = *pu, v = *pv, lab[3], lam = 1e-3;
+    lab_at(c, u, v, lab);
+    double cost = dist2(lab, target);
+    /* Central differences narrower than one texel (1/N) but far above
+     * float rounding. */
+    const double h = 0.25 / c->lut->size;
+    for (int it = 0; it < UNMIX_ITERS && cost > 1e-12; it++) {
+        double lu0[3], lu1[3], lv0[3], lv1[3], ju[3], jv[3];
+        double ua = clampbox(c, u - h), ub = clampbox(c, u + h), va = clampbox(c, v - h), vb = clampbox(c, v + h);
+        lab_at(c, ua, v, lu0);
+        lab_at(c, ub, v, lu1);
+        lab_at(c, u, va, lv0);
+        lab_at(c, u, vb, lv1);
+        for (int k = 0; k < 3; k++) {
+            ju[k] = (lu1[k] - lu0[k]) / (ub - ua);
+            jv[k] = (lv1[k] - lv0[k]) / (vb - va);
+        }
+        double a = 0, b = 0, d = 0, gu = 0, gv = 0;
+        for (int k = 0; k < 3; k++) {
+            double r = lab[k] - target[k];
+            a += ju[k] * ju[k];
+            b += ju[k] * jv[k];
+            d += jv[k] * jv[k];
+            gu += ju[k] * r;
+            gv += jv[k] * r;
+        }
+        int accepted = 0;
+        for (int tries = 0; tries < 8 && !accepted; tries++) {
+            double a2 = a + lam * (a + 1e-9), d2 = d + lam * (d + 1e-9), det = a2 * d2 - b * b;
+            if (!(det > 0)) { lam *= 10; continue; }
+            double du = -(d2 * gu - b * gv) / det, dv = -(a2 * gv - b * gu) / det;
+            double nu = clampbox(c, u + du), nv = clampbox(c, v + dv), nl[3];
+            lab_at(c, nu, nv, nl);
+            double ncost = dist2(nl, target);
+            if (ncost < cost) {
+                double step = fabs(nu - u) + fabs(nv - v);
+                u = nu;
+                v = nv;
+                cost = ncost;
+                memcpy(lab, nl, sizeof lab);
+                lam = lam > 1e-7 ? lam * 0.3 : lam;
+                accepted = 1;
+                if (step < 1e-9) it = UNMIX_ITERS;
+            } else {
+                lam *= 10;
+            }
+        }
+        if (!accepted) break;
+    }
+    *pu = u;
+    *pv = v;
+    return cost;
+}
+
+static void unmix_chunk(void *ctx, int begin, int end)
+{
+    unmix_ctx *c = ctx;
+    int chunk = begin / c->chunk;
+    size_t oog = 0;
+    double maxres = 0, sumres = 0;
+    for (int ci = begin; ci < end; ci++) {
+        size_t lo = (size_t)ci * 1024, hi = lo + 1024 < c->n ? lo + 1024 : c->n;
+        for (size_t i = lo; i < hi; i++) {
+            double rgb[3] = { c->rgb[3 * i], c->rgb[3 * i + 1], c->rgb[3 * i + 2] }, xyz[3], target[3];
+            rig_linear_srgb_to_xyz(rgb, xyz);
+            rig_xyz_to_lab(xyz, c->white, target);
+            /* Per row: invert L* along u, score the chroma misfit. */
+            int best[2] = { 0, 0 };
+            double bd[2] = { INFINITY, INFINITY }, bu0[2] = { c->lo, c->lo };
+            for (int r = 0; r < UNMIX_ROWS; r++) {
+                double (*row)[3] = c->grid_lab[r];
+                int k0 = 0, k1 = UNMIX_SAMPLES - 1;
+                double t;
+                if (target[0] >= row[0][0]) { k1 = 1; t = 0; }
+                else if (target[0] <= row[UNMIX_SAMPLES - 1][0]) { k0 = UNMIX_SAMPLES - 2; t = 1; }
+                else {
+                    while (k1 - k0 > 1) {
+                        int m = (k0 + k1) / 2;
+                        if (row[m][0] >= target[0]) k0 = m; else k1 = m;
+                    }
+                    double dl = row[k0][0] - row[k1][0];
+                    t = dl > 0 ? (row[k0][0] - target[0]) / dl : 0;
+                }
+                k1 = k0 + 1;
+                double l[3];
+                for (int q = 0; q < 3; q++) l[q] = row[k0][q] + t * (row[k1][q] - row[k0][q]);
+                double dd = dist2(l, target);
+                double u = c->lo + (c->hi - c->lo) * (k0 + t) / (UNMIX_SAMPLES - 1);
+                if (dd < bd[0]) { bd[1] = bd[0]; best[1] = best[0]; bu0[1] = bu0[0]; bd[0] = dd; best[0] = r; bu0[0] = u; }
+                else if (dd < bd[1]) { bd[1] = dd; best[1] = r; bu0[1] = u; }
+            }
+            double bu = 0, bv = 0, bcost = INFINITY;
+            for (int s = 0; s < 2; s++) {
+                double u = bu0[s];
+                double v = c->lo + (c->hi - c->lo) * best[s] / (double)(UNMIX_ROWS - 1);
+                double cost = refine(c, target, &u, &v);
+                if (cost < bcost) { bcost = cost; bu = u; bv = v; }
+            }
+            c->cm[i] = (float)param_of(c, bu, RIG_SKIN_CM_MAX);
+            c->chd[i] = (float)param_of(c, bv, RIG_SKIN_CHD_MAX);
+            double fit[3];
+            lab_at(c, bu, bv, fit);
+            double de = rig_ciede2000(fit, target);
+            if (c->res) c->res[i] = (float)de;
+            if (de > RIG_UNMIX_GAMUT_DE) oog++;
+            if (de > maxres) maxres = de;
+            sumres += de;
+        }
+    }
+    /* Chunks of one pool call are disjoint ranges; one slot per chunk. */
+    c->oog[chunk] = oog;
+    c->maxres[chunk] = maxres;
+    c->sumres[chunk] = sumres;
+}
+
+int rig_unmix(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
+              float *residual_de, rig_unmix_stats *stats, rig_error *err)
+{
+    if (stats) memset(stats, 0, sizeof *stats);
+    if (!lut || !lut->rgb || lut->size < 2 || !rgb || !cm || !chd)
+        return rig_error_set(err, RIG_EINVAL, "unmix: NULL argument");
+    for (size_t i = 0; i < 3 * n; i++)
+        if (!isfinite(rgb[i]))
+            return rig_error_set(err, RIG_EINVAL, "unmix: pixel %zu has a non-finite value", i / 3);
+    int rc = 0;
+    unmix_ctx *c = calloc(1, sizeof *c);
+    if (!c) return rig_error_set(err, RIG_ENOMEM, "unmix: out of memory");
+    c->lut = lut;
+    c->lo = 0.5 / lut->size;
+    c->hi = 1.0 - 0.5 / lut->size;
+    if ((rc = rig_skin_white_xyz(c->white, err)) < 0) goto done;
+    for (int r = 0; r < UNMIX_ROWS; r++)
+        for (int k = 0; k < UNMIX_SAMPLES; k++)
+            lab_at(c, c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1),
+                   c->lo + (c->hi - c->lo) * r / (double)(UNMIX_ROWS - 1), c->grid_lab[r][k]);
+    c->rgb = rgb;
+    c->cm = cm;
+    c->chd = chd;
+    c->res = residual_de;
+    c->n = n;
+    int nblocks = (int)((n + 1023) / 1024);
+    c->chunk = 4;
+    int nchunks = (nblocks + c->chunk - 1) / c->chunk;
+    c->oog = calloc((size_t)nchunks + 1, sizeof *c->oog);
+    c->maxres = calloc((size_t)nchunks + 1, sizeof *c->maxres);
+    c->sumres = calloc((size_t)nchunks + 1, sizeof *c->sumres);
+    if (!c->oog || !c->maxres || !c->sumres) {
+        rc = rig_error_set(err, RIG_ENOMEM, "unmix: out of memory");
+        goto done;
+    }
+    if (nblocks) rig_pool_run(pool, nblocks, c->chunk, unmix_chunk, c);
+    if (stats) {
+        stats->pixels = n;
+        double sum = 0;
+        for (int k = 0; k < nchunks; k++) {
+            stats->out_of_gamut += c->oog[k];
+            if (c->maxres[k] > stats->max_residual_de) stats->max_residual_de = c->maxres[k];
+            sum += c->sumres[k];
+        }
+        stats->mean_residual_de = n ? sum / (double)n : 0;
+    }
+done:
+    if (c) {
+        free(c->oog);
+        free(c->maxres);
+        free(c->sumres);
+    }
+    free(c);
+    return rc;
+}
+
+static int ends_with(const char *s, const char *suf)
+{
+    size_t a = strlen(s), b = strlen(suf);
+    if (a < b) return 0;
+    for (size_t i = 0; i < b; i++) {
+        char x = s[a - b + i];
+        if (x >= 'A' && x <= 'Z') x = (char)(x - 'A' + 'a');
+        if (x != suf[i]) return 0;
+    }
+    return 1;
+}
+
+int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error *err)
+{
+    *out = NULL;
+    *w = *h = 0;
+    if (ends_with(path, ".exr")) {
+        rig_channel_req req[3] = { { "R", 0, 0, 0 }, { "G", 0, 0, 0 }, { "B", 0, 0, 0 } };
+        rig_map m[3];
+        memset(m, 0, sizeof m);
+        int rc = rig_exr_read_channels(path, req, 3, m, err);
+        if (rc < 0) return rc;
+        size_t n = (size_t)m[0].width * (size_t)m[0].height;
+        float *rgb = malloc(sizeof(float) * 3 * (n ? n : 1));
+        if (!rgb) rc = rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path);
+        else
+            for (size_t i = 0; i < n; i++)
+                for (int c = 0; c < 3; c++) rgb[3 * i + c] = m[c].data[i];
+        if (rc == 0) {
+            *out = rgb;
+            *w = m[0].width;
+            *h = m[0].height;
+        }
+        for (int c = 0; c < 3; c++) rig_map_free(&m[c]);
+        return rc;
+    }
+    if (!ends_with(path, ".png"))
+        return rig_error_set(err, RIG_EINVAL, "%s: expected a .png or .exr file", path);
+    png_image img;
+    memset(&img, 0, sizeof img);
+    img.version = PNG_IMAGE_VERSION;
+    if (!png_image_begin_read_from_file(&img, path))
+        return rig_error_set(err, RIG_EFORMAT, "%s: %s", path, img.message);
+    if (rig_size_check((int)img.width, (int)img.height, 3, 1, NULL) < 0 || img.width > RIG_MAX_SIDE ||
+        img.height > RIG_MAX_SIDE) {
+        png_image_free(&img);
+        return rig_error_set(err, RIG_ERANGE, "%s: size %ux%u outside 1..%d", path, img.width, img.height,
+                             RIG_MAX_SIDE);
+    }
+    img.format = PNG_FORMAT_RGB;
+    size_t n = (size_t)img.width * img.height;
+    uint8_t *px = malloc(n * 3);
+    float *rgb = malloc(sizeof(float) * 3 * n);
+    if (!px || !rgb) {
+        png_image_free(&img);
+        free(px);
+        free(rgb);
+        return rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path);
+    }
+    if (!png_image_finish_read(&img, NULL, px, 0, NULL)) {
+        int rc = rig_error_set(err, RIG_EFORMAT, "%s: %s", path, img.message);
+        png_image_free(&img);
+        free(px);
+        free(rgb);
+        return rc;
+    }
+    for (size_t i = 0; i < 3 * n; i++) rgb[i] = rig_srgb8_to_linear(px[i]);
+    free(px);
+    *out = rgb;
+    *w = (int)img.width;
+    *h = (int)img.height;
+    return 0;
+}

@@ -1,0 +1,217 @@
+/* Colour to chromophores: inverting the skin LUT (issue 3, item 7). */
+#include "test.h"
+
+#include "rig.h"
+
+static rig_lut *the_lut(void)
+{
+    rig_error err;
+    rig_lut *lut = NULL;
+    if (rig_lut_build(RIG_LUT_DEFAULT_SIZE, &lut, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    return lut;
+}
+
+static uint64_t rng_state = 12345;
+static double rnd(void)
+{
+    rng_state = rng_state * 6364136223846793005ull + 1442695040888963407ull;
+    return (double)(rng_state >> 11) / 9007199254740992.0;
+}
+
+/* maps -> albedo (rig_albedo_eval) -> unmix -> maps recovers Cm and Chd
+ * within 1 % of their ranges wherever the colour is in gamut (here: all of
+ * it, the colours come from the table). */
+static void test_round_trip(void)
+{
+    rig_lut *lut = the_lut();
+    const size_t n = 3000;
+    float *cm = malloc(sizeof(float) * n), *chd = malloc(sizeof(float) * n), *rgb = malloc(sizeof(float) * 3 * n);
+    float *cm2 = malloc(sizeof(float) * n), *chd2 = malloc(sizeof(float) * n), *res = malloc(sizeof(float) * n);
+    for (size_t i = 0; i < n; i++) {
+        /* Half uniform in the parameters, half uniform in the table axes. */
+        if (i % 2) {
+            cm[i] = (float)(RIG_SKIN_CM_MAX * rnd());
+            chd[i] = (float)(RIG_SKIN_CHD_MAX * rnd());
+        } else {
+            cm[i] = (float)(RIG_SKIN_CM_MAX * pow(rnd(), 3));
+            chd[i] = (float)(RIG_SKIN_CHD_MAX * pow(rnd(), 3));
+        }
+    }
+    cm[0] = 0; chd[0] = 0;
+    cm[1] = 0.5f; chd[1] = 0.32f;
+    cm[2] = 0.5f; chd[2] = 0;
+    cm[3] = 0; chd[3] = 0.32f;
+    ASSERT_OK(rig_albedo_eval(lut, cm, chd, n, rgb));
+    rig_error err;
+    rig_unmix_stats st;
+    rig_pool *pool = NULL;
+    ASSERT_OK(rig_pool_create(2, &pool, &err));
+    ASSERT_OK(rig_unmix(lut, rgb, n, pool, cm2, chd2, res, &st, &err));
+    ASSERT_EQ_INT(st.pixels, n);
+    ASSERT_EQ_INT(st.out_of_gamut, 0);
+    double worst_cm = 0, worst_chd = 0;
+    for (size_t i = 0; i < n; i++) {
+        double dc = fabs(cm2[i] - cm[i]) / RIG_SKIN_CM_MAX, dh = fabs(chd2[i] - chd[i]) / RIG_SKIN_CHD_MAX;
+        if (dc > worst_cm) worst_cm = dc;
+        if (dh > worst_chd) worst_chd = dh;
+        if (res[i] > 0.05 || dc > 0.01 || dh > 0.01)
+            fprintf(stderr, "  pixel %zu: Cm %.5f -> %.5f, Chd %.5f -> %.5f, residual %.4f\n", i, cm[i], cm2[i], chd[i], chd2[i], res[i]);
+    }
+    fprintf(stderr, "  round trip: worst |dCm| %.2e, |dChd| %.2e of range; mean residual %.2e dE\n", worst_cm,
+           worst_chd, st.mean_residual_de);
+    ASSERT_LT(worst_cm, 0.01);
+    ASSERT_LT(worst_chd, 0.01);
+    rig_pool_destroy(pool);
+    free(cm); free(chd); free(rgb); free(cm2); free(chd2); free(res);
+    rig_lut_free(lut);
+}
+
+/* Colours no skin has are projected onto the table and counted. */
+static void test_out_of_gamut(void)
+{
+    rig_lut *lut = the_lut();
+    float rgb[4 * 3] = { 0.0f, 0.0f, 0.8f, /* blue */ 0.1f, 0.6f, 0.1f, /* green */
+                         1.0f, 1.0f, 1.0f, /* white, brighter than any skin */ 0, 0, 0 };
+    /* The fourth: a table colour, in gamut. */
+    rig_lut_sample(lut, 0.1f, 0.1f, rgb + 9);
+    float cm[4], chd[4], res[4];
+    rig_unmix_stats st;
+    rig_error err;
+    ASSERT_OK(rig_unmix(lut, rgb, 4, NULL, cm, chd, res, &st, &err));
+    ASSERT_EQ_INT(st.out_of_gamut, 3);
+    for (int i = 0; i < 4; i++) {
+        ASSERT(cm[i] >= 0 && cm[i] <= RIG_SKIN_CM_MAX);
+        ASSERT(chd[i] >= 0 && chd[i] <= RIG_SKIN_CHD_MAX);
+    }
+    ASSERT_GT(res[0], RIG_UNMIX_GAMUT_DE);
+    ASSERT_LT(res[3], 0.05);
+    /* Projection is to the closest reachable colour: no table texel is
+     * closer to white than the answer. */
+    double w[3], xyz[3], lw[3], best = INFINITY;
+    rig_skin_white_xyz(w, NULL);
+    rig_xyz_to_lab(w, w, lw);
+    for (int t = 0; t < lut->size * lut->size; t++) {
+        double r[3] = { lut->rgb[3 * t], lut->rgb[3 * t + 1], lut->rgb[3 * t + 2] }, l[3];
+        rig_linear_srgb_to_xyz(r, xyz);
+        rig_xyz_to_lab(xyz, w, l);
+        double d = sqrt((l[0] - lw[0]) * (l[0] - lw[0]) + (l[1] - lw[1]) * (l[1] - lw[1]) + (l[2] - lw[2]) * (l[2] - lw[2]));
+        if (d < best) best = d;
+    }
+    float fit[3];
+    rig_lut_sample(lut, cm[2], chd[2], fit);
+    double r[3] = { fit[0], fit[1], fit[2] }, l[3];
+    rig_linear_srgb_to_xyz(r, xyz);
+    rig_xyz_to_lab(xyz, w, l);
+    double d = sqrt((l[0] - lw[0]) * (l[0] - lw[0]) + (l[1] - lw[1]) * (l[1] - lw[1]) + (l[2] - lw[2]) * (l[2] - lw[2]));
+    ASSERT_LE(d, best + 1e-3);
+    rig_lut_free(lut);
+}
+
+static void test_bad_input(void)
+{
+    rig_lut *lut = the_lut();
+    float rgb[6] = { 0.2f, 0.1f, 0.1f, NAN, 0.1f, 0.1f }, cm[2], chd[2];
+    rig_error err;
+    rig_unmix_stats st;
+    ASSERT_EQ_INT(rig_unmix(lut, rgb, 2, NULL, cm, chd, NULL, &st, &err), RIG_EINVAL);
+    ASSERT_STR_CONTAINS(err.msg, "pixel 1");
+    ASSERT_EQ_INT(rig_unmix(NULL, rgb, 1, NULL, cm, chd, NULL, &st, &err), RIG_EINVAL);
+    ASSERT_OK(rig_unmix(lut, rgb, 0, NULL, cm, chd, NULL, &st, &err));
+    ASSERT_EQ_INT(st.pixels, 0);
+    float *img = NULL;
+    int w, h;
+    ASSERT_EQ_INT(rig_read_rgb_image("/nonexistent/photo.jpg", &img, &w, &h, &err), RIG_EINVAL);
+    ASSERT_NE_INT(rig_read_rgb_image("/nonexistent/photo.png", &img, &w, &h, &err), 0);
+    ASSERT(img == NULL);
+    /* A file that is not a PNG. */
+    char p[600];
+    snprintf(p, sizeof p, "%s/fake.png", test_tmpdir());
+    FILE *f = fopen(p, "wb");
+    fputs("not a png", f);
+    fclose(f);
+    ASSERT_NE_INT(rig_read_rgb_image(p, &img, &w, &h, &err), 0);
+    rig_lut_free(lut);
+}
+
+static void test_read_images(void)
+{
+    rig_error err;
+    char png[600], exr[600];
+    snprintf(png, sizeof png, "%s/p.png", test_tmpdir());
+    snprintf(exr, sizeof exr, "%s/p.EXR", test_tmpdir());
+    uint8_t px[2 * 3 * 3];
+    for (int i = 0; i < 18; i++) px[i] = (uint8_t)(i * 14);
+    ASSERT_OK(rig_png_write(png, 3, 2, 3, px, &err));
+    float *img = NULL;
+    int w, h;
+    ASSERT_OK(rig_read_rgb_image(png, &img, &w, &h, &err));
+    ASSERT_EQ_INT(w, 3);
+    ASSERT_EQ_INT(h, 2);
+    for (int i = 0; i < 18; i++) ASSERT_NEAR(img[i], rig_srgb8_to_linear(px[i]), 1e-7);
+    free(img);
+    float r[4] = { 0.1f, 0.2f, 0.3f, 0.4f }, g[4] = { 0.5f, 0.6f, 0.7f, 0.8f }, b[4] = { 0, 1, 2, 3 };
+    rig_exr_channel ch[3] = { { "R", r }, { "G", g }, { "B", b } };
+    ASSERT_OK(rig_exr_write(exr, 2, 2, ch, 3, 0, &err));
+    ASSERT_OK(rig_read_rgb_image(exr, &img, &w, &h, &err));
+    ASSERT_EQ_INT(w, 2);
+    for (int i = 0; i < 4; i++) {
+        ASSERT_NEAR(img[3 * i], r[i], 0);
+        ASSERT_NEAR(img[3 * i + 1], g[i], 0);
+        ASSERT_NEAR(img[3 * i + 2], b[i], 0);
+    }
+    free(img);
+    /* Missing channel named in the error. */
+    rig_exr_channel one[1] = { { "Y", r } };
+    ASSERT_OK(rig_exr_write(exr, 2, 2, one, 1, 0, &err));
+    ASSERT_NE_INT(rig_read_rgb_image(exr, &img, &w, &h, &err), 0);
+}
+
+/* blush unmix end to end on a PNG photograph made from the table. */
+static void test_cli_unmix(void)
+{
+    rig_lut *lut = the_lut();
+    const int w = 16, h = 8;
+    uint8_t px[16 * 8 * 3];
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            float rgb[3];
+            rig_lut_sample(lut, (float)(0.5 * pow((x + 0.5) / w, 3)), (float)(0.32 * pow((y + 0.5) / h, 3)), rgb);
+            for (int c = 0; c < 3; c++) px[(y * w + x) * 3 + c] = rig_linear_to_srgb8(rgb[c]);
+        }
+    px[0] = 0; px[1] = 0; px[2] = 255; /* one blue pixel */
+    rig_error err;
+    char photo[600], maps[600], bin[600], cmd[2400], out[4096];
+    snprintf(photo, sizeof photo, "%s/photo.png", test_tmpdir());
+    snprintf(maps, sizeof maps, "%s/maps.exr", test_tmpdir());
+    ASSERT_OK(rig_png_write(photo, w, h, 3, px, &err));
+    test_bin_path("blush", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "BLUSH_CACHE_DIR='%s/c' '%s' unmix '%s' --out '%s' --residual --json", test_tmpdir(), bin,
+             photo, maps);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "\"pixels\":128");
+    ASSERT_STR_CONTAINS(out, "\"out_of_gamut\":");
+    rig_channel_req req[3] = { { "melanin", 0, 0, 0.5f }, { "hemoglobin", 0, 0, 0.32f }, { "residual", 0, 0, 0 } };
+    rig_map m[3];
+    ASSERT_OK(rig_exr_read_channels(maps, req, 3, m, &err));
+    ASSERT_GT(m[2].data[0], RIG_UNMIX_GAMUT_DE);
+    /* 8-bit quantisation limits recovery; pale-to-medium skin still lands
+     * within a few % of the range. */
+    int x = 3, y = 5;
+    ASSERT_NEAR(m[0].data[y * w + x], 0.5 * pow((x + 0.5) / w, 3), 0.02 * 0.5);
+    ASSERT_NEAR(m[1].data[y * w + x], 0.32 * pow((y + 0.5) / h, 3), 0.05 * 0.32);
+    for (int c = 0; c < 3; c++) rig_map_free(&m[c]);
+    snprintf(cmd, sizeof cmd, "'%s' unmix 2>&1", bin);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    rig_lut_free(lut);
+}
+
+static const test_case cases[] = {
+    TEST(test_round_trip),
+    TEST(test_out_of_gamut),
+    TEST(test_bad_input),
+    TEST(test_read_images),
+    TEST(test_cli_unmix),
+    { 0 },
+};
+
+int main(int argc, char **argv) { return test_main(cases, argc, argv); }
