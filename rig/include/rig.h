@@ -216,6 +216,9 @@ void rig_subject_free(rig_subject *s);
 int rig_subject_find_basis(const rig_subject *s, const char *name);
 
 int rig_subject_read(const char *path, rig_subject **out, rig_error *err);
+/* The same from bytes in memory; label names them in messages. */
+int rig_subject_read_mem(const uint8_t *data, size_t len, const char *label, rig_subject **out,
+                         rig_error *err);
 /* Atomic: temporary file in the same folder, fsync, rename, fsync(dir). */
 int rig_subject_write(const char *path, const rig_subject *s, rig_error *err);
 

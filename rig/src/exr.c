@@ -310,13 +310,52 @@ int rig__exr_open(const char *path, rig__exr_file *f, rig_error *err)
         return rig_error_set(err, RIG_EIO, "%s: not a regular file", path);
     exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
     init.error_handler_fn = exr_error_cb;
-    init.user_data = f->lasterr;
+    init.user_data = f;
     init.max_image_width = RIG_MAX_SIDE;
     init.max_image_height = RIG_MAX_SIDE;
     exr_result_t rv = exr_start_read(&f->ctx, path, &init);
     if (rv != EXR_ERR_SUCCESS) {
         f->ctx = NULL;
         return rig_error_set(err, RIG_EFORMAT, "%s: not a readable OpenEXR file: %s", path,
+                             f->lasterr[0] ? f->lasterr : exr_get_default_error_message(rv));
+    }
+    return 0;
+}
+
+static int64_t mem_read(exr_const_context_t ctxt, void *ud, void *buffer, uint64_t sz, uint64_t offset,
+                        exr_stream_error_func_ptr_t error_cb)
+{
+    (void)ctxt; (void)error_cb;
+    const rig__exr_file *f = ud;
+    if (offset >= f->memlen) return 0;
+    uint64_t n = f->memlen - offset < sz ? f->memlen - offset : sz;
+    memcpy(buffer, f->mem + offset, (size_t)n);
+    return (int64_t)n;
+}
+
+static int64_t mem_size(exr_const_context_t ctxt, void *ud)
+{
+    (void)ctxt;
+    return (int64_t)((const rig__exr_file *)ud)->memlen;
+}
+
+int rig__exr_open_mem(const uint8_t *data, size_t len, const char *label, rig__exr_file *f, rig_error *err)
+{
+    memset(f, 0, sizeof *f);
+    f->path = label ? label : "in-memory EXR";
+    f->mem = data;
+    f->memlen = len;
+    exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+    init.error_handler_fn = exr_error_cb;
+    init.user_data = f;
+    init.read_fn = mem_read;
+    init.size_fn = mem_size;
+    init.max_image_width = RIG_MAX_SIDE;
+    init.max_image_height = RIG_MAX_SIDE;
+    exr_result_t rv = exr_start_read(&f->ctx, f->path, &init);
+    if (rv != EXR_ERR_SUCCESS) {
+        f->ctx = NULL;
+        return rig_error_set(err, RIG_EFORMAT, "%s: not a readable OpenEXR file: %s", f->path,
                              f->lasterr[0] ? f->lasterr : exr_get_default_error_message(rv));
     }
     return 0;

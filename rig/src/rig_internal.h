@@ -35,12 +35,16 @@ int rig__exr_write_parts(const char *path, const rig__exr_part *parts, int npart
                          uint8_t **mem, size_t *memlen, rig_error *err);
 
 typedef struct rig__exr_file {
+    char lasterr[512]; /* first: the library's error callback writes here */
     exr_context_t ctx;
-    const char *path;
-    char lasterr[512];
+    const char *path;  /* the file, or a label for an in-memory file */
+    const uint8_t *mem;
+    size_t memlen;
 } rig__exr_file;
 
 int rig__exr_open(const char *path, rig__exr_file *f, rig_error *err);
+/* The same over bytes in memory (not copied; they must outlive f). */
+int rig__exr_open_mem(const uint8_t *data, size_t len, const char *label, rig__exr_file *f, rig_error *err);
 void rig__exr_close(rig__exr_file *f);
 int rig__exr_find_part(rig__exr_file *f, const char *name);
 int rig__exr_part_size(rig__exr_file *f, int part, int *w, int *h, rig_error *err);

@@ -207,25 +207,42 @@ static int read_attr_float(rig__exr_file *f, int part, const char *name, float *
     return 0;
 }
 
+static int subject_read_open(rig__exr_file *fp, rig_subject **out, rig_error *err);
+
 int rig_subject_read(const char *path, rig_subject **out, rig_error *err)
 {
     *out = NULL;
     rig__exr_file f;
     int rc = rig__exr_open(path, &f, err);
-    if (rc < 0) return rc;
+    return rc < 0 ? rc : subject_read_open(&f, out, err);
+}
+
+int rig_subject_read_mem(const uint8_t *data, size_t len, const char *label, rig_subject **out, rig_error *err)
+{
+    *out = NULL;
+    rig__exr_file f;
+    int rc = rig__exr_open_mem(data, len, label, &f, err);
+    return rc < 0 ? rc : subject_read_open(&f, out, err);
+}
+
+/* Reads and validates a subject from an open file; closes it. */
+static int subject_read_open(rig__exr_file *fp, rig_subject **out, rig_error *err)
+{
+    const char *path = fp->path;
+    int rc = 0;
     rig_subject *s = calloc(1, sizeof *s);
-    if (!s) { rig__exr_close(&f); return rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path); }
-    int pn = rig__exr_find_part(&f, "neutral");
+    if (!s) { rig__exr_close(fp); return rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path); }
+    int pn = rig__exr_find_part(fp, "neutral");
     if (pn < 0) { rc = rig_error_set(err, RIG_EFORMAT, "%s: no part named \"neutral\" (not a subject file?)", path); goto fail; }
     int32_t version = 0;
-    if (exr_attr_get_int(f.ctx, pn, "blushVersion", &version) != EXR_ERR_SUCCESS) {
+    if (exr_attr_get_int(fp->ctx, pn, "blushVersion", &version) != EXR_ERR_SUCCESS) {
         rc = rig_error_set(err, RIG_EFORMAT, "%s: part \"neutral\": missing int attribute blushVersion", path);
         goto fail;
     }
     if (version != 1) { rc = rig_error_set(err, RIG_EFORMAT, "%s: blushVersion %d; this build reads 1", path, version); goto fail; }
-    if ((rc = read_attr_float(&f, pn, "blushRadius", &s->radius, err)) < 0) goto fail;
-    if ((rc = read_attr_float(&f, pn, "blushEpsilon", &s->epsilon, err)) < 0) goto fail;
-    if ((rc = read_attr_float(&f, pn, "blushScaleMax", &s->scale_max, err)) < 0) goto fail;
+    if ((rc = read_attr_float(fp, pn, "blushRadius", &s->radius, err)) < 0) goto fail;
+    if ((rc = read_attr_float(fp, pn, "blushEpsilon", &s->epsilon, err)) < 0) goto fail;
+    if ((rc = read_attr_float(fp, pn, "blushScaleMax", &s->scale_max, err)) < 0) goto fail;
     if (s->radius < 1 || s->radius > RIG_MAX_SIDE || s->epsilon <= 0 || s->epsilon > 1 || s->scale_max < 1 || s->scale_max > 1000) {
         rc = rig_error_set(err, RIG_ERANGE, "%s: attributes out of range (blushRadius %g, blushEpsilon %g, blushScaleMax %g)",
                            path, s->radius, s->epsilon, s->scale_max);
@@ -233,7 +250,7 @@ int rig_subject_read(const char *path, rig_subject **out, rig_error *err)
     }
     const char *sname = NULL;
     int32_t slen = 0;
-    if (exr_attr_get_string(f.ctx, pn, "blushSubject", &slen, &sname) == EXR_ERR_SUCCESS && sname && slen > 0 &&
+    if (exr_attr_get_string(fp->ctx, pn, "blushSubject", &slen, &sname) == EXR_ERR_SUCCESS && sname && slen > 0 &&
         slen < RIG_SUBJECT_NAME_MAX) {
         memcpy(s->name, sname, (size_t)slen);
         s->name[slen] = 0;
@@ -248,22 +265,22 @@ int rig_subject_read(const char *path, rig_subject **out, rig_error *err)
         { .name = "detail", .lo = -RIG_HEMOGLOBIN_MAX, .hi = RIG_HEMOGLOBIN_MAX },
     };
     rig_map nm[3];
-    if ((rc = rig__exr_read_part(&f, pn, "part \"neutral\"", nreq, 3, nm, err)) < 0) goto fail;
+    if ((rc = rig__exr_read_part(fp, pn, "part \"neutral\"", nreq, 3, nm, err)) < 0) goto fail;
     s->width = nm[0].width;
     s->height = nm[0].height;
     s->neutral = nm[0].data;
     s->melanin = nm[1].data;
     s->detail = nm[2].data;
 
-    int pb = rig__exr_find_part(&f, "basis");
+    int pb = rig__exr_find_part(fp, "basis");
     if (pb >= 0) {
         const exr_attr_chlist_t *cl = NULL;
-        if (exr_get_channels(f.ctx, pb, &cl) != EXR_ERR_SUCCESS || !cl) {
+        if (exr_get_channels(fp->ctx, pb, &cl) != EXR_ERR_SUCCESS || !cl) {
             rc = rig_error_set(err, RIG_EFORMAT, "%s: part \"basis\": no channel list", path);
             goto fail;
         }
         int bw, bh;
-        if ((rc = rig__exr_part_size(&f, pb, &bw, &bh, err)) < 0) goto fail;
+        if ((rc = rig__exr_part_size(fp, pb, &bw, &bh, err)) < 0) goto fail;
         if (bw > s->width || bh > s->height) {
             rc = rig_error_set(err, RIG_EFORMAT, "%s: part \"basis\" is %dx%d, larger than the neutral %dx%d",
                                path, bw, bh, s->width, s->height);
@@ -310,7 +327,7 @@ int rig_subject_read(const char *path, rig_subject **out, rig_error *err)
             breq[2 * j] = (rig_channel_req){ .name = cnames[2 * j], .lo = -RIG_HEMOGLOBIN_MAX, .hi = RIG_HEMOGLOBIN_MAX };
             breq[2 * j + 1] = (rig_channel_req){ .name = cnames[2 * j + 1], .lo = -1.0f, .hi = s->scale_max - 1.0f };
         }
-        if (nb > 0 && (rc = rig__exr_read_part(&f, pb, "part \"basis\"", breq, 2 * nb, bm, err)) < 0) goto fail;
+        if (nb > 0 && (rc = rig__exr_read_part(fp, pb, "part \"basis\"", breq, 2 * nb, bm, err)) < 0) goto fail;
         for (int j = 0; j < nb; j++) {
             snprintf(s->basis_names[j], RIG_NAME_MAX, "%.31s", names[j]);
             s->dbias[j] = bm[2 * j].data;
@@ -321,11 +338,11 @@ int rig_subject_read(const char *path, rig_subject **out, rig_error *err)
         s->basis_width = s->width;
         s->basis_height = s->height;
     }
-    rig__exr_close(&f);
+    rig__exr_close(fp);
     *out = s;
     return 0;
 fail:
-    rig__exr_close(&f);
+    rig__exr_close(fp);
     rig_subject_free(s);
     return rc;
 }

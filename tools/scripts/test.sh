@@ -11,6 +11,22 @@ cmake -S "$root" -B "$root/build" -DCMAKE_BUILD_TYPE=Release -DBLUSH_WERROR=ON >
 cmake --build "$root/build" -j"$jobs"
 ctest --test-dir "$root/build" --output-on-failure -j"$jobs"
 
+# A short coverage-guided run of every libFuzzer target (clang is installed
+# by install-deps.sh); new crashes fail the run. BLUSH_FUZZ_SECONDS=0 skips.
+fuzz_seconds="${BLUSH_FUZZ_SECONDS:-20}"
+if [ "$fuzz_seconds" != 0 ] && command -v clang >/dev/null; then
+  CC=clang CXX=clang++ cmake -S "$root" -B "$root/build-fuzz" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBLUSH_FUZZ=ON >/dev/null
+  cmake --build "$root/build-fuzz" -j"$jobs" --target fuzz_targets
+  for f in "$root"/build-fuzz/tests/fuzz_*; do
+    name="$(basename "$f")"
+    work="$root/build-fuzz/corpus-$name"
+    mkdir -p "$work"
+    echo "fuzz: $name for ${fuzz_seconds}s"
+    "$f" -max_total_time="$fuzz_seconds" -rss_limit_mb=2048 -print_final_stats=1 \
+      "$work" "$root/tests/fuzz/corpus/$name" 2>&1 | tail -n 4
+  done
+fi
+
 if [ "${BLUSH_TEST_SANITIZE:-1}" != 0 ]; then
   cmake -S "$root" -B "$root/build-asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBLUSH_WERROR=ON -DBLUSH_SANITIZE=ON >/dev/null
   cmake --build "$root/build-asan" -j"$jobs"
