@@ -7,6 +7,7 @@
 
 #include <cstdlib>
 #include <cstring>
+#include <mutex>
 #include <vector>
 
 #include "rig_internal.h"
@@ -151,6 +152,7 @@ struct big_mat {
 
 struct rig__disk_fft {
     int w, h, r, P, Q;
+    int refs = 1;
     void *mem = nullptr;
     cv::Mat KF;
     ~rig__disk_fft() { free(mem); }
@@ -199,9 +201,41 @@ extern "C" int rig__cv_disk_plan(int w, int h, int r, rig__disk_fft **out)
     });
 }
 
-extern "C" void rig__cv_disk_plan_free(rig__disk_fft *p)
+// The kernel spectrum depends only on (w, h, r): building a subject asks for
+// the same one for the neutral and every target, so the last plan is kept
+// (one, to bound memory: ~40 MB at 2048^2) and shared by reference count.
+namespace {
+std::mutex plan_lock;
+rig__disk_fft *cached_plan = nullptr;
+} // namespace
+
+extern "C" void rig__cv_disk_plan_release(rig__disk_fft *p)
 {
-    delete p;
+    if (!p) return;
+    std::lock_guard<std::mutex> g(plan_lock);
+    if (--p->refs == 0) delete p;
+}
+
+extern "C" int rig__cv_disk_plan_get(int w, int h, int r, rig__disk_fft **out)
+{
+    *out = nullptr;
+    {
+        std::lock_guard<std::mutex> g(plan_lock);
+        if (cached_plan && cached_plan->w == w && cached_plan->h == h && cached_plan->r == r) {
+            cached_plan->refs++;
+            *out = cached_plan;
+            return 0;
+        }
+    }
+    rig__disk_fft *p = nullptr;
+    int rc = rig__cv_disk_plan(w, h, r, &p);
+    if (rc < 0) return rc;
+    std::lock_guard<std::mutex> g(plan_lock);
+    p->refs = 2; // the caller's and the cache's
+    if (cached_plan && --cached_plan->refs == 0) delete cached_plan;
+    cached_plan = p;
+    *out = p;
+    return 0;
 }
 
 
