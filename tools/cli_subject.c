@@ -24,13 +24,22 @@ static const char build_help[] =
     "  --name NAME           subject name stored in the file (default: file name)\n"
     "  --out FILE            the subject file to write\n";
 
-static void subject_name_from_path(const char *path, char *name, size_t len)
+/* The subject name: --name, else the output file's name without ".exr".
+ * Returns NULL (after the usage message) when it is not a valid name. */
+static const char *subject_name_for(const char *cmd, const char *given, const char *outp, char *buf, size_t len)
 {
-    const char *b = strrchr(path, '/');
-    b = b ? b + 1 : path;
-    snprintf(name, len, "%s", b);
-    char *dot = strrchr(name, '.');
-    if (dot && !strcmp(dot, ".exr")) *dot = 0;
+    if (!given) {
+        const char *b = strrchr(outp, '/');
+        snprintf(buf, len, "%s", b ? b + 1 : outp);
+        char *dot = strrchr(buf, '.');
+        if (dot && !strcmp(dot, ".exr")) *dot = 0;
+        given = buf;
+    }
+    if (!rig_subject_name_valid(given)) {
+        cli_usage_error(cmd, "subject name \"%s\" is not [A-Za-z0-9_.-]{1,63} (use --name)", given);
+        return NULL;
+    }
+    return given;
 }
 
 int cli_build_main(int argc, char **argv)
@@ -86,12 +95,7 @@ int cli_build_main(int argc, char **argv)
     if (!neutral) return cli_usage_error("build", "--neutral is required");
     if (!outp) return cli_usage_error("build", "--out is required");
     char defname[RIG_SUBJECT_NAME_MAX];
-    if (!name) {
-        subject_name_from_path(outp, defname, sizeof defname);
-        name = defname;
-    }
-    if (!rig_subject_name_valid(name))
-        return cli_usage_error("build", "subject name \"%s\" is not [A-Za-z0-9_.-]{1,63} (use --name)", name);
+    if (!(name = subject_name_for("build", name, outp, defname, sizeof defname))) return CLI_USAGE;
     bp.name = name;
 
     rig_error err;
@@ -267,12 +271,7 @@ int cli_transfer_main(int argc, char **argv)
     if (!neutral) return cli_usage_error("transfer", "--neutral is required");
     if (!outp) return cli_usage_error("transfer", "--out is required");
     char defname[RIG_SUBJECT_NAME_MAX];
-    if (!name) {
-        subject_name_from_path(outp, defname, sizeof defname);
-        name = defname;
-    }
-    if (!rig_subject_name_valid(name))
-        return cli_usage_error("transfer", "subject name \"%s\" is not [A-Za-z0-9_.-]{1,63} (use --name)", name);
+    if (!(name = subject_name_for("transfer", name, outp, defname, sizeof defname))) return CLI_USAGE;
     rig_error err;
     rig_subject *s = NULL, *t = NULL;
     rig_map cm[2] = {{0}};
