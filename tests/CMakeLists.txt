@@ -27,7 +27,14 @@ foreach(label unit integration gpu)
   foreach(sh ${shs})
     get_filename_component(name ${sh} NAME_WE)
     add_test(NAME ${name} COMMAND bash ${sh} ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
-    set_tests_properties(${name} PROPERTIES LABELS ${label} TIMEOUT 900
+    # Smoke runs of benchmarks (test_bench_*) also carry the label
+    # "benchmark": the sanitizer pass skips them, their code is covered there
+    # by the unit tests and they would take minutes under ASan.
+    set(labels ${label})
+    if(name MATCHES "^test_bench_")
+      list(APPEND labels benchmark)
+    endif()
+    set_tests_properties(${name} PROPERTIES LABELS "${labels}" TIMEOUT 900
       ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_SOURCE_DIR}/tests/lsan.supp")
   endforeach()
 endforeach()

@@ -4,6 +4,8 @@
  * offers a hardware device (NVIDIA's EGL, Mesa on a DRM device), Mesa's
  * surfaceless platform otherwise (llvmpipe on a CPU-only machine), then the
  * default display. Extensions are matched by exact token. */
+#include <dlfcn.h>
+#include <link.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
@@ -96,12 +98,30 @@ static EGLDisplay surfaceless_display(void)
     return get_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, NULL);
 }
 
+/* Mesa frees all but 112 bytes at eglTerminate and then unloads its driver,
+ * so LeakSanitizer reports the rest from "<unknown module>" and no
+ * suppression can name it (measured on Mesa 22.3). Pinning the loaded
+ * driver modules (RTLD_NODELETE on what is already mapped) keeps them
+ * named at exit, where tests/lsan.supp matches them; in a normal run it
+ * only skips an unload that process exit makes moot. */
+static int pin_driver_module(struct dl_phdr_info *info, size_t size, void *data)
+{
+    (void)size; (void)data;
+    const char *n = info->dlpi_name;
+    if (n && *n && (strstr(n, "_dri.so") || strstr(n, "EGL_mesa") || strstr(n, "gallium") || strstr(n, "glapi")))
+        dlopen(n, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+    return 0;
+}
+
 /* Tries to initialise d; on failure terminates it. */
 static int try_init(EGLDisplay d)
 {
     if (d == EGL_NO_DISPLAY) return 0;
     EGLint major = 0, minor = 0;
-    if (eglInitialize(d, &major, &minor)) return 1;
+    if (eglInitialize(d, &major, &minor)) {
+        dl_iterate_phdr(pin_driver_module, NULL);
+        return 1;
+    }
     return 0;
 }
 

@@ -9,6 +9,7 @@ pkgs=(
   libegl-dev libgles-dev libopengl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
   libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev
   clang libclang-rt-14-dev
+  haproxy openssl python3-yaml
 )
 missing=()
 for p in "${pkgs[@]}"; do

@@ -1,0 +1,656 @@
+/* blush-client loadtest: N concurrent clients on one libuv loop, one thread.
+ *
+ *   - operators: one per shared instance, each sends a state at --rate Hz
+ *     (a --timeline looped, or a sine on the subject's first basis, so every
+ *     tick is a change);
+ *   - viewers: spread round-robin over the instances, each subscribes with
+ *     the given content/encoding/size/fps and counts what arrives;
+ *   - stalled viewers (--stall K): subscribe, then never read again; they
+ *     exercise the server's latest-wins rule (its RSS must stay flat).
+ *
+ * Measured over a window that starts --warmup seconds after every viewer is
+ * subscribed and lasts --duration seconds; printed as one JSON object.
+ *
+ * Latency of a frame, three ways (docs/CLIENT.md):
+ *   server      t_ready - t_state (both server clock)
+ *   end_to_end  t_recv mapped into the server clock (PING/PONG offset) - t_state
+ *   send_to_frame  t_recv - the operator's send time of that seq (one process,
+ *               one clock: exact, includes the operator's own send path)
+ * Frames dropped: for each viewer, states the operator sent that no frame
+ * showed, i.e. the sum of (state_seq - previous state_seq - 1) over the
+ * viewer's frames in the window (latest wins: expected when --fps is below
+ * --rate or the viewer or server falls behind). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include "bcli.h"
+#include "wire.h"
+
+/* Send times remembered per instance: 4096 seqs at 60 Hz is 68 s, far more
+ * than any frame can lag. */
+#define SEQ_RING 4096
+
+enum { K_OPERATOR, K_VIEWER, K_STALL };
+
+typedef struct lt lt;
+
+typedef struct inst {
+    char name[BLUSH_CLIENT_SUBJECT_MAX];
+    uint32_t seq_of[SEQ_RING];
+    uint64_t t_send[SEQ_RING];
+} inst;
+
+typedef struct lc {
+    lt *t;
+    int kind, inst, index;
+    blush_client *c;
+    uint32_t rig, stream;
+    int opened, subscribed, failed;
+    char basis[BLUSH_CLIENT_NAME_MAX];
+    uv_timer_t timer; /* operators */
+    int timer_init;
+    blush_client_stats stats; /* snapshot taken before the client is destroyed */
+    uint64_t next_due;
+    uint64_t frames_win, states_win, dropped;
+    uint32_t last_seq;
+    int have_seq;
+} lc;
+
+typedef struct samples {
+    double *v;
+    size_t n, cap;
+} samples;
+
+struct lt {
+    uv_loop_t *loop;
+    char subject[BLUSH_CLIENT_SUBJECT_MAX], inst_prefix[BLUSH_CLIENT_SUBJECT_MAX];
+    int nviewers, nstall, ninst;
+    int content, encoding, width, height, fps;
+    double rate, duration, warmup;
+    blush_client_timeline *tl;
+    long server_pid;
+    inst *insts;
+    lc *cl;
+    int ncl;
+    int nsubscribed_needed, nsubscribed;
+    int phase; /* 0 setup, 1 warmup, 2 window, 3 done */
+    uint64_t t_ready, t_win0, t_win1;
+    uv_timer_t ctl;
+    bcli_signals sig;
+    samples lat_server, lat_e2e, lat_send;
+    uint64_t local_errors, bad_frames, setup_failures;
+    int64_t max_abs_offset;
+    uint64_t max_rtt;
+    /* server stats */
+    double cpu0, cpu1;
+    long rss_start, rss_end, rss_max;
+    double self0, self1;
+    int aborted;
+};
+
+static int push(samples *s, double v)
+{
+    if (s->n == s->cap) {
+        size_t nc = s->cap ? s->cap * 2 : 4096;
+        double *p = realloc(s->v, nc * sizeof *p);
+        if (!p) return -1;
+        s->v = p;
+        s->cap = nc;
+    }
+    s->v[s->n++] = v;
+    return 0;
+}
+
+static int cmp_d(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* Nearest-rank percentile of sorted values. */
+static double pct(const samples *s, double p)
+{
+    if (!s->n) return NAN;
+    size_t k = (size_t)ceil(p / 100.0 * (double)s->n);
+    if (k < 1) k = 1;
+    return s->v[k - 1];
+}
+
+static void print_num(double v)
+{
+    if (isfinite(v)) printf("%.3f", v);
+    else printf("null");
+}
+
+static void print_lat(const char *name, samples *s, int last)
+{
+    qsort(s->v, s->n, sizeof(double), cmp_d);
+    printf("    \"%s\": {\"n\": %zu, \"p50\": ", name, s->n);
+    print_num(pct(s, 50));
+    printf(", \"p95\": ");
+    print_num(pct(s, 95));
+    printf(", \"p99\": ");
+    print_num(pct(s, 99));
+    printf(", \"max\": ");
+    print_num(s->n ? s->v[s->n - 1] : NAN);
+    printf("}%s\n", last ? "" : ",");
+}
+
+/* ---- /proc of the server ---- */
+
+static double proc_cpu_s(long pid)
+{
+    char path[64], buf[1024];
+    snprintf(path, sizeof path, "/proc/%ld/stat", pid);
+    FILE *f = fopen(path, "r");
+    if (!f) return NAN;
+    size_t n = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[n] = 0;
+    /* Fields after the ")" that ends the command name: state is field 3,
+     * utime 14 and stime 15. */
+    char *p = strrchr(buf, ')');
+    if (!p) return NAN;
+    unsigned long ut = 0, st = 0;
+    if (sscanf(p + 2, "%*c %*d %*d %*d %*d %*d %*u %*u %*u %*u %*u %lu %lu", &ut, &st) != 2) return NAN;
+    return (double)(ut + st) / (double)sysconf(_SC_CLK_TCK);
+}
+
+static long proc_rss_kb(long pid)
+{
+    char path[64], line[256];
+    snprintf(path, sizeof path, "/proc/%ld/status", pid);
+    FILE *f = fopen(path, "r");
+    if (!f) return -1;
+    long kb = -1;
+    while (fgets(line, sizeof line, f))
+        if (!strncmp(line, "VmRSS:", 6)) kb = strtol(line + 6, NULL, 10);
+    fclose(f);
+    return kb;
+}
+
+static double self_cpu_s(void)
+{
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    return (double)ru.ru_utime.tv_sec + ru.ru_utime.tv_usec / 1e6 + (double)ru.ru_stime.tv_sec + ru.ru_stime.tv_usec / 1e6;
+}
+
+/* ---- operators ---- */
+
+static void op_tick(uv_timer_t *tm)
+{
+    lc *o = tm->data;
+    lt *t = o->t;
+    if (t->phase >= 3) return;
+    uint64_t now = blush_client_now();
+    double el = (double)(now - t->t_ready) / 1e9;
+    blush_client_state st;
+    if (t->tl) {
+        double d = blush_client_timeline_duration(t->tl);
+        blush_client_timeline_sample(t->tl, d > 0 ? fmod(el, d) : 0, &st);
+    } else {
+        blush_client_state_init(&st);
+        /* Phase-shifted per instance so instances do not move in lockstep. */
+        float w = (float)(0.5 + 0.45 * sin(2 * M_PI * el / 3.0 + o->inst));
+        blush_client_state_set(&st, o->basis, w, NULL);
+    }
+    int seq = blush_client_set_state(o->c, o->rig, &st, NULL, NULL);
+    if (seq > 0) {
+        inst *in = &t->insts[o->inst];
+        in->seq_of[(uint32_t)seq % SEQ_RING] = (uint32_t)seq;
+        in->t_send[(uint32_t)seq % SEQ_RING] = blush_client_now();
+        if (t->phase == 2) o->states_win++;
+    } else {
+        t->local_errors++;
+    }
+    /* Re-arm against an absolute schedule so the rate does not drift with
+     * millisecond timer rounding. */
+    uint64_t period = (uint64_t)(1e9 / t->rate);
+    o->next_due += period;
+    if (o->next_due + period < now) o->next_due = now; /* fell far behind: resync */
+    uint64_t delay_ms = o->next_due > now ? (o->next_due - now + 500000) / 1000000 : 0;
+    uv_timer_start(&o->timer, op_tick, delay_ms, 0);
+}
+
+/* ---- callbacks ---- */
+
+static void check_all_ready(lt *t);
+
+static void on_sub(blush_client *c, int status, const blush_client_error *e, uint32_t stream,
+                   const blush_client_sub_params *p, void *user)
+{
+    (void)stream;
+    (void)p;
+    lc *v = user;
+    if (status < 0) {
+        bcli_error("loadtest: viewer %d: %s", v->index, e ? e->msg : blush_client_strerror(status));
+        v->failed = 1;
+        v->t->setup_failures++;
+        v->t->nsubscribed++;
+        check_all_ready(v->t);
+        return;
+    }
+    v->subscribed = 1;
+    v->t->nsubscribed++;
+    if (v->kind == K_STALL) blush_client_pause_reading(c, 1);
+    check_all_ready(v->t);
+}
+
+static void on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
+                    const blush_client_rig_info *info, void *user)
+{
+    (void)c;
+    (void)rig;
+    lc *x = user;
+    lt *t = x->t;
+    if (status < 0) {
+        bcli_error("loadtest: client %d: %s", x->index, e ? e->msg : blush_client_strerror(status));
+        x->failed = 1;
+        t->setup_failures++;
+        if (x->kind != K_OPERATOR) {
+            t->nsubscribed++;
+            check_all_ready(t);
+        }
+        return;
+    }
+    x->opened = 1;
+    if (x->kind == K_OPERATOR) {
+        if (!t->tl) {
+            if (info->nbases < 1) {
+                bcli_error("loadtest: subject %s has no basis to drive", info->name);
+                t->setup_failures++;
+                return;
+            }
+            snprintf(x->basis, sizeof x->basis, "%s", info->bases[0]);
+        } else {
+            for (int i = 0; i < t->tl->nbases; i++) {
+                int found = 0;
+                for (int j = 0; j < info->nbases; j++) found |= !strcmp(info->bases[j], t->tl->names[i]);
+                if (!found) {
+                    bcli_error("loadtest: timeline column \"%s\" is not a basis of %s", t->tl->names[i], info->name);
+                    t->setup_failures++;
+                    t->aborted = 1;
+                    return;
+                }
+            }
+        }
+        uv_timer_init(t->loop, &x->timer);
+        x->timer_init = 1;
+        x->timer.data = x;
+        x->next_due = blush_client_now();
+        op_tick(&x->timer);
+    }
+}
+
+static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
+{
+    lc *v = user;
+    lt *t = v->t;
+    if (t->phase != 2) return;
+    uint64_t now = f->t_recv;
+    if (now > t->t_win1) return;
+    int ss = wire_raw_sample_size(f->encoding), ch = wire_content_channels(f->content);
+    if (ss && f->size != (size_t)f->width * (size_t)f->height * (size_t)ch * (size_t)ss) t->bad_frames++;
+    v->frames_win++;
+    push(&t->lat_server, ((double)f->t_ready - (double)f->t_state) / 1e6);
+    if (f->clock_synced) {
+        push(&t->lat_e2e, ((double)f->t_recv_server - (double)f->t_state) / 1e6);
+        int64_t off;
+        uint64_t rtt;
+        if (blush_client_clock(c, &off, &rtt) == 0) {
+            if (llabs(off) > t->max_abs_offset) t->max_abs_offset = llabs(off);
+            if (rtt > t->max_rtt) t->max_rtt = rtt;
+        }
+    }
+    inst *in = &t->insts[v->inst];
+    uint32_t k = f->state_seq % SEQ_RING;
+    if (f->state_seq && in->seq_of[k] == f->state_seq) push(&t->lat_send, ((double)now - (double)in->t_send[k]) / 1e6);
+    if (v->have_seq && f->state_seq > v->last_seq) v->dropped += f->state_seq - v->last_seq - 1;
+    v->last_seq = f->state_seq;
+    v->have_seq = 1;
+}
+
+static void on_event(blush_client *c, blush_client_event ev, const blush_client_error *e, void *user)
+{
+    (void)c;
+    lc *x = user;
+    if (ev == BLUSH_CLIENT_EV_STOPPED || ev == BLUSH_CLIENT_EV_RESTORE_FAILED) {
+        bcli_error("loadtest: client %d: %s", x->index, e ? e->msg : "stopped");
+        x->t->local_errors++;
+        if (x->t->phase == 0) {
+            x->t->aborted = 1;
+        }
+    }
+}
+
+/* ---- control ---- */
+
+static void stop_all(lt *t)
+{
+    if (t->phase == 3) return;
+    t->phase = 3;
+    uv_timer_stop(&t->ctl);
+    uv_close((uv_handle_t *)&t->ctl, NULL);
+    bcli_signals_stop(&t->sig);
+    for (int i = 0; i < t->ncl; i++) {
+        lc *x = &t->cl[i];
+        if (x->timer_init) {
+            uv_timer_stop(&x->timer);
+            uv_close((uv_handle_t *)&x->timer, NULL);
+            x->timer_init = 0;
+        }
+        if (x->c) x->stats = *blush_client_get_stats(x->c);
+        blush_client_destroy(x->c);
+        x->c = NULL;
+    }
+}
+
+static void on_signal(void *user)
+{
+    lt *t = user;
+    t->aborted = 1;
+    stop_all(t);
+}
+
+static void check_all_ready(lt *t)
+{
+    if (t->phase == 0 && t->nsubscribed >= t->nsubscribed_needed) {
+        t->phase = 1;
+        t->t_ready = blush_client_now();
+    }
+}
+
+static void on_ctl(uv_timer_t *tm)
+{
+    lt *t = tm->data;
+    uint64_t now = blush_client_now();
+    if (t->aborted) {
+        stop_all(t);
+        return;
+    }
+    if (t->phase == 0 && now - t->t_win0 > 20000000000ull) {
+        bcli_error("loadtest: only %d of %d viewers subscribed after 20 s", t->nsubscribed, t->nsubscribed_needed);
+        t->aborted = 1;
+        stop_all(t);
+        return;
+    }
+    if (t->phase == 1 && now >= t->t_ready + (uint64_t)(t->warmup * 1e9)) {
+        t->phase = 2;
+        t->t_win0 = now;
+        t->t_win1 = now + (uint64_t)(t->duration * 1e9);
+        if (t->server_pid > 0) {
+            t->cpu0 = proc_cpu_s(t->server_pid);
+            t->rss_start = t->rss_max = proc_rss_kb(t->server_pid);
+        }
+        t->self0 = self_cpu_s();
+    }
+    if (t->phase == 2) {
+        if (t->server_pid > 0) {
+            long r = proc_rss_kb(t->server_pid);
+            if (r > t->rss_max) t->rss_max = r;
+        }
+        if (now >= t->t_win1) {
+            if (t->server_pid > 0) {
+                t->cpu1 = proc_cpu_s(t->server_pid);
+                t->rss_end = proc_rss_kb(t->server_pid);
+            }
+            t->self1 = self_cpu_s();
+            t->t_win1 = now;
+            stop_all(t);
+        }
+    }
+}
+
+static void report(lt *t)
+{
+    double win = (double)(t->t_win1 - t->t_win0) / 1e9;
+    printf("{\n");
+    printf("  \"config\": {\"subject\": \"%s\", \"instances\": %d, \"viewers\": %d, \"stalled\": %d, \"content\": \"%s\", "
+           "\"encoding\": \"%s\", \"size\": \"%dx%d\", \"fps\": %d, \"rate_hz\": %.3f, \"duration_s\": %.3f, "
+           "\"warmup_s\": %.3f, \"timeline\": %s},\n",
+           t->subject, t->ninst, t->nviewers, t->nstall, blush_client_content_name(t->content),
+           blush_client_encoding_name(t->encoding), t->width, t->height, t->fps, t->rate, t->duration, t->warmup,
+           t->tl ? "true" : "false");
+    printf("  \"window_s\": %.3f,\n", win);
+    double fmin = INFINITY, fmax = 0, fsum = 0;
+    uint64_t frames = 0, dropped = 0, bytes = 0;
+    int nv = 0;
+    for (int i = 0; i < t->ncl; i++) {
+        lc *x = &t->cl[i];
+        if (x->kind != K_VIEWER) continue;
+        double fps = win > 0 ? (double)x->frames_win / win : 0;
+        if (fps < fmin) fmin = fps;
+        if (fps > fmax) fmax = fps;
+        fsum += fps;
+        frames += x->frames_win;
+        dropped += x->dropped;
+        nv++;
+    }
+    (void)bytes;
+    printf("  \"viewers\": {\"count\": %d, \"fps_mean\": ", nv);
+    print_num(nv ? fsum / nv : NAN);
+    printf(", \"fps_min\": ");
+    print_num(nv ? fmin : NAN);
+    printf(", \"fps_max\": ");
+    print_num(nv ? fmax : NAN);
+    printf(",\n    \"fps_per_viewer\": [");
+    int k = 0;
+    for (int i = 0; i < t->ncl; i++) {
+        lc *x = &t->cl[i];
+        if (x->kind != K_VIEWER) continue;
+        printf("%s%.2f", k++ ? ", " : "", win > 0 ? (double)x->frames_win / win : 0);
+    }
+    printf("]},\n");
+    printf("  \"operators\": {\"count\": %d, \"states_per_s\": [", t->ninst);
+    k = 0;
+    uint64_t states = 0;
+    for (int i = 0; i < t->ncl; i++) {
+        lc *x = &t->cl[i];
+        if (x->kind != K_OPERATOR) continue;
+        states += x->states_win;
+        printf("%s%.2f", k++ ? ", " : "", win > 0 ? (double)x->states_win / win : 0);
+    }
+    printf("]},\n");
+    printf("  \"latency_ms\": {\n");
+    print_lat("server", &t->lat_server, 0);
+    print_lat("end_to_end", &t->lat_e2e, 0);
+    print_lat("send_to_frame", &t->lat_send, 1);
+    printf("  },\n");
+    printf("  \"clock\": {\"max_abs_offset_us\": %.3f, \"max_rtt_us\": %.3f},\n", (double)t->max_abs_offset / 1e3,
+           (double)t->max_rtt / 1e3);
+    printf("  \"frames\": {\"received\": %llu, \"dropped\": %llu, \"dropped_fraction\": ", (unsigned long long)frames,
+           (unsigned long long)dropped);
+    print_num(frames + dropped ? (double)dropped / (double)(frames + dropped) : NAN);
+    printf(", \"bad_size\": %llu},\n", (unsigned long long)t->bad_frames);
+    /* Errors: ERROR replies by protocol code, summed over every client. */
+    uint64_t by[16] = { 0 }, reconnects = 0;
+    for (int i = 0; i < t->ncl; i++) {
+        const blush_client_stats *st = &t->cl[i].stats;
+        for (int j = 0; j < 16; j++) by[j] += st->errors_by_code[j];
+        reconnects += st->reconnects;
+    }
+    printf("  \"errors\": {");
+    k = 0;
+    for (int j = 1; j < 16; j++)
+        if (by[j]) printf("%s\"%s\": %llu", k++ ? ", " : "", blush_client_remote_name(j), (unsigned long long)by[j]);
+    printf("%s\"local\": %llu, \"setup\": %llu},\n", k ? ", " : "", (unsigned long long)t->local_errors,
+           (unsigned long long)t->setup_failures);
+    printf("  \"reconnects\": %llu,\n", (unsigned long long)reconnects);
+    printf("  \"client_cpu_percent\": ");
+    print_num(win > 0 ? (t->self1 - t->self0) / win * 100 : NAN);
+    printf(",\n  \"server\": ");
+    if (t->server_pid > 0) {
+        printf("{\"pid\": %ld, \"cpu_percent\": ", t->server_pid);
+        print_num(win > 0 ? (t->cpu1 - t->cpu0) / win * 100 : NAN);
+        printf(", \"rss_kb\": {\"start\": %ld, \"end\": %ld, \"max\": %ld}}\n", t->rss_start, t->rss_end, t->rss_max);
+    } else {
+        printf("null\n");
+    }
+    printf("}\n");
+}
+
+static void help(void)
+{
+    printf("usage: blush-client [--connect HOST:PORT] loadtest SUBJECT[/INSTANCE]\n"
+           "           [--viewers N] [--instances K] [--stall S] [--content C] [--encoding E]\n"
+           "           [--size WxH] [--fps N] [--rate HZ] [--timeline FILE] [--duration S]\n"
+           "           [--warmup S] [--server-pid PID]\n\n"
+           "Runs K shared rigs (instances INSTANCE-0..K-1, default \"loadtest\"), each\n"
+           "driven by one operator at --rate Hz (default 60; a --timeline looped, or a\n"
+           "sine on the subject's first basis), and N viewers (default 16) spread over\n"
+           "them, subscribed with --content (hemoglobin), --encoding (f16), --size (0 =\n"
+           "the subject's), --fps (0 = the server's maximum). --stall S adds S viewers\n"
+           "that subscribe and then never read. All clients share one thread and loop.\n"
+           "After every viewer is subscribed and --warmup s (1) passed, measures for\n"
+           "--duration s (10) and prints JSON: fps per viewer, state-to-frame latency\n"
+           "p50/p95/p99/max (server-side t_ready-t_state; end-to-end via the PING/PONG\n"
+           "clock offset; send-to-frame from the operator's send time), frames dropped\n"
+           "(state_seq gaps), errors by code, reconnects; with --server-pid, the\n"
+           "server's CPU%% and RSS (start/end/max) over the window.\n");
+}
+
+int bcli_loadtest_main(int argc, char **argv)
+{
+    if (bcli_wants_help(argc, argv)) {
+        help();
+        return BCLI_OK;
+    }
+    lt t;
+    memset(&t, 0, sizeof t);
+    t.nviewers = 16;
+    t.ninst = 1;
+    t.content = BLUSH_CLIENT_CONTENT_HEMOGLOBIN;
+    t.encoding = BLUSH_CLIENT_ENC_F16;
+    t.rate = 60;
+    t.duration = 10;
+    t.warmup = 1;
+    const char *target = NULL, *tlpath = NULL;
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        long l;
+        if (!strcmp(a, "--viewers") && v) {
+            if (bcli_parse_int(v, 0, 100000, &l) < 0) return bcli_usage_error("loadtest", "--viewers \"%s\" is not 0..100000", v);
+            t.nviewers = (int)l;
+            i++;
+        } else if (!strcmp(a, "--instances") && v) {
+            if (bcli_parse_int(v, 1, 10000, &l) < 0) return bcli_usage_error("loadtest", "--instances \"%s\" is not 1..10000", v);
+            t.ninst = (int)l;
+            i++;
+        } else if (!strcmp(a, "--stall") && v) {
+            if (bcli_parse_int(v, 0, 100000, &l) < 0) return bcli_usage_error("loadtest", "--stall \"%s\" is not 0..100000", v);
+            t.nstall = (int)l;
+            i++;
+        } else if (!strcmp(a, "--content") && v) {
+            if (!(t.content = blush_client_content_parse(v))) return bcli_usage_error("loadtest", "--content \"%s\" unknown", v);
+            i++;
+        } else if (!strcmp(a, "--encoding") && v) {
+            if (!(t.encoding = blush_client_encoding_parse(v))) return bcli_usage_error("loadtest", "--encoding \"%s\" unknown", v);
+            i++;
+        } else if (!strcmp(a, "--size") && v) {
+            if (bcli_parse_size(v, &t.width, &t.height) < 0) return bcli_usage_error("loadtest", "--size \"%s\" is not WxH", v);
+            i++;
+        } else if (!strcmp(a, "--fps") && v) {
+            if (bcli_parse_int(v, 0, 65535, &l) < 0) return bcli_usage_error("loadtest", "--fps \"%s\" is not 0..65535", v);
+            t.fps = (int)l;
+            i++;
+        } else if (!strcmp(a, "--rate") && v) {
+            if (bcli_parse_double(v, 0.1, 1000, &t.rate) < 0) return bcli_usage_error("loadtest", "--rate \"%s\" is not 0.1..1000", v);
+            i++;
+        } else if (!strcmp(a, "--duration") && v) {
+            if (bcli_parse_double(v, 0.1, 86400, &t.duration) < 0) return bcli_usage_error("loadtest", "--duration \"%s\" is not seconds", v);
+            i++;
+        } else if (!strcmp(a, "--warmup") && v) {
+            if (bcli_parse_double(v, 0, 3600, &t.warmup) < 0) return bcli_usage_error("loadtest", "--warmup \"%s\" is not seconds", v);
+            i++;
+        } else if (!strcmp(a, "--timeline") && v) {
+            tlpath = v;
+            i++;
+        } else if (!strcmp(a, "--server-pid") && v) {
+            if (bcli_parse_int(v, 1, 1L << 30, &t.server_pid) < 0) return bcli_usage_error("loadtest", "--server-pid \"%s\" is not a pid", v);
+            i++;
+        } else if (a[0] == '-') return bcli_usage_error("loadtest", "unknown option \"%s\"", a);
+        else if (!target) target = a;
+        else return bcli_usage_error("loadtest", "unexpected argument \"%s\"", a);
+    }
+    if (!target) return bcli_usage_error("loadtest", "missing SUBJECT[/INSTANCE]");
+    if (bcli_parse_target(target, t.subject, t.inst_prefix) < 0)
+        return bcli_usage_error("loadtest", "\"%s\" is not SUBJECT[/INSTANCE]", target);
+    if (!t.inst_prefix[0]) snprintf(t.inst_prefix, sizeof t.inst_prefix, "loadtest");
+    if (strlen(t.inst_prefix) > 56) return bcli_usage_error("loadtest", "instance name too long for a -K suffix");
+    if (!wire_combo_supported(t.content, t.encoding))
+        return bcli_usage_error("loadtest", "content %s cannot be sent as %s", blush_client_content_name(t.content),
+                                blush_client_encoding_name(t.encoding));
+    blush_client_error err;
+    if (tlpath && blush_client_timeline_load(tlpath, &t.tl, &err) < 0) {
+        bcli_error("loadtest: %s", err.msg);
+        return BCLI_FAIL;
+    }
+    t.insts = calloc((size_t)t.ninst, sizeof *t.insts);
+    t.ncl = t.ninst + t.nviewers + t.nstall;
+    t.cl = calloc((size_t)t.ncl, sizeof *t.cl);
+    if (!t.insts || !t.cl) {
+        bcli_error("loadtest: out of memory");
+        return BCLI_FAIL;
+    }
+    for (int i = 0; i < t.ninst; i++) snprintf(t.insts[i].name, sizeof t.insts[i].name, "%s-%d", t.inst_prefix, i);
+
+    uv_loop_t loop;
+    uv_loop_init(&loop);
+    t.loop = &loop;
+    t.nsubscribed_needed = t.nviewers + t.nstall;
+    int rc = BCLI_OK;
+    for (int i = 0; i < t.ncl; i++) {
+        lc *x = &t.cl[i];
+        x->t = &t;
+        x->index = i;
+        x->kind = i < t.ninst ? K_OPERATOR : i < t.ninst + t.nviewers ? K_VIEWER : K_STALL;
+        x->inst = i < t.ninst ? i : (i - t.ninst) % t.ninst;
+        blush_client_config cfg;
+        bcli_config(&cfg);
+        char name[64];
+        snprintf(name, sizeof name, "loadtest-%s-%d", x->kind == K_OPERATOR ? "op" : x->kind == K_VIEWER ? "view" : "stall", i);
+        cfg.name = name;
+        cfg.on_event = on_event;
+        cfg.on_frame = x->kind == K_VIEWER ? on_frame : NULL;
+        cfg.user = x;
+        if (x->kind != K_VIEWER) cfg.sync_ms = -1; /* only viewers need the clock */
+        if (blush_client_create(&loop, &cfg, &x->c, &err) < 0) {
+            bcli_error("loadtest: %s", err.msg);
+            rc = BCLI_FAIL;
+            t.ncl = i;
+            break;
+        }
+        blush_client_open(x->c, t.subject, t.insts[x->inst].name, on_open, x, &x->rig);
+        if (x->kind != K_OPERATOR) {
+            blush_client_sub_params sp = { .content = t.content, .encoding = t.encoding, .width = t.width,
+                                           .height = t.height, .max_fps = t.fps };
+            blush_client_subscribe(x->c, x->rig, &sp, on_sub, x, &x->stream);
+        }
+    }
+    uv_timer_init(&loop, &t.ctl);
+    t.ctl.data = &t;
+    t.t_win0 = blush_client_now(); /* setup deadline base until the window starts */
+    uv_timer_start(&t.ctl, on_ctl, 100, 100);
+    bcli_signals_start(&loop, &t.sig, on_signal, &t);
+    check_all_ready(&t);
+    if (rc != BCLI_OK) stop_all(&t);
+    bcli_drain(&loop);
+    uv_loop_close(&loop);
+    if (t.phase == 3 && !t.aborted && t.t_win1 > t.t_win0 && rc == BCLI_OK) {
+        report(&t);
+    } else if (rc == BCLI_OK) {
+        bcli_error("loadtest: aborted before the measurement window ended");
+        rc = BCLI_FAIL;
+    }
+    free(t.lat_server.v);
+    free(t.lat_e2e.v);
+    free(t.lat_send.v);
+    free(t.insts);
+    free(t.cl);
+    blush_client_timeline_free(t.tl);
+    return rc;
+}

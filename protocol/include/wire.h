@@ -1,0 +1,422 @@
+/* wire.h — the Blush wire protocol v1 codec (docs/PROTOCOL.md). No I/O.
+ *
+ * Overview
+ *   Every message is a 12-byte header (u32 length, u16 type, u16 flags,
+ *   u32 id, little-endian) followed by `length` bytes of payload. This module
+ *   turns bytes into a wire_msg and a wire_msg into bytes; it knows nothing
+ *   of sockets, threads or the rig.
+ *
+ *   Parsing is incremental and never reads past the bytes it was given: hand
+ *   wire_parse() whatever has arrived so far; it answers "one message of
+ *   *consumed bytes", "incomplete, give me more" or "bad". It never
+ *   allocates. Decoded strings, lists and images are views into the caller's
+ *   buffer (wire_str is pointer + length, NOT NUL-terminated), valid while
+ *   that buffer is.
+ *
+ *   The codec checks structure only: that every length fits in what remains
+ *   of the payload and in the codec's fixed capacities. Values (magic,
+ *   version, name syntax, NaN, ranges, content/encoding combinations) are the
+ *   receiver's business; helpers for them are at the end of this header.
+ *
+ * Usage (receiving)
+ *   wire_msg m;
+ *   size_t used;
+ *   int rc = wire_parse(buf, len, max_payload, &m, &used);
+ *   if (rc == 0)      read more bytes, then call again with the longer buffer;
+ *   else if (rc > 0)  handle m (m.type, m.id, m.u.<type>), drop `used` bytes;
+ *   else              bad input: reply ERROR (m.has_header tells whether
+ *                     m.id is the request's id) and close.
+ *
+ * Usage (sending)
+ *   wire_msg m = { .type = WIRE_PING, .id = 7, .u.ping.client_time = t };
+ *   uint8_t buf[64];
+ *   size_t n;
+ *   if (wire_encode(&m, buf, sizeof buf, &n) == 0) send(buf, n);
+ *
+ * Errors
+ *   Functions return 0 (or a positive count) on success and a negative
+ *   WIRE_E* code on failure. Out-parameters are cleared on entry.
+ *
+ * Threads
+ *   No state: every function may be called from any thread at once.
+ */
+#ifndef BLUSH_WIRE_H
+#define BLUSH_WIRE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ------------------------------------------------------------------ */
+/* Constants of the protocol (PROTOCOL.md)                             */
+
+#define WIRE_MAJOR 1
+#define WIRE_MINOR 0
+#define WIRE_MAGIC "BLSH"
+#define WIRE_DEFAULT_PORT 7421
+#define WIRE_HEADER_SIZE 12
+/* Before WELCOME no payload may exceed this (PROTOCOL.md, Session). */
+#define WIRE_HANDSHAKE_MAX_PAYLOAD 4096
+/* Subject, instance and client names: [A-Za-z0-9_.-]{1,63}. */
+#define WIRE_NAME_MAX 63
+/* Basis names: [a-z0-9_]{1,31} (MODEL.md). */
+#define WIRE_BASIS_NAME_MAX 31
+#define WIRE_TOKEN_MAX 255
+#define WIRE_ERRMSG_MAX 1024
+/* JPEG quality when a SUBSCRIBE says 0. */
+#define WIRE_DEFAULT_QUALITY 90
+/* Entries the codec decodes into one fixed array: SET_STATE weights, the
+ * bases of OPENED and of each SUBJECTS entry. A subject holds at most 64
+ * bases (rig.h RIG_MAX_BASES), so a longer list can only name duplicates or
+ * unknown bases; the codec answers WIRE_ELIMIT instead of guessing. */
+#define WIRE_LIST_MAX 64
+/* FRAME: header plus the fixed payload fields before the image. */
+#define WIRE_FRAME_FIXED 30
+#define WIRE_FRAME_HEAD (WIRE_HEADER_SIZE + WIRE_FRAME_FIXED)
+
+/* Header flags: bit 0 asks for an OK on an otherwise silent request. */
+#define WIRE_FLAG_ACK 0x0001
+
+/* Message types: X(NAME, value). */
+#define WIRE_TYPE_MAP(X)   \
+    X(HELLO, 1)            \
+    X(LIST, 2)             \
+    X(OPEN, 3)             \
+    X(CLOSE, 4)            \
+    X(SET_STATE, 5)        \
+    X(SUBSCRIBE, 6)        \
+    X(UNSUBSCRIBE, 7)      \
+    X(PING, 8)             \
+    X(UPLOAD_NEUTRAL, 9)   \
+    X(BYE, 10)             \
+    X(WELCOME, 0x81)       \
+    X(SUBJECTS, 0x82)      \
+    X(OPENED, 0x83)        \
+    X(SUBSCRIBED, 0x84)    \
+    X(FRAME, 0x85)         \
+    X(PONG, 0x86)          \
+    X(OK, 0x87)            \
+    X(ERROR, 0x88)
+
+typedef enum {
+#define WIRE__TYPE_ENUM(name, v) WIRE_##name = v,
+    WIRE_TYPE_MAP(WIRE__TYPE_ENUM)
+#undef WIRE__TYPE_ENUM
+} wire_type;
+
+/* Protocol error codes carried by ERROR: X(NAME, code, meaning). These are
+ * fixed numbers of the protocol, not the codec's return codes. */
+#define WIRE_CODE_MAP(X)                                                   \
+    X(MALFORMED, 1, "bad header, bad lengths, unknown type before WELCOME") \
+    X(VERSION, 2, "unsupported major version or bad magic")               \
+    X(AUTH, 3, "unknown token")                                           \
+    X(FORBIDDEN, 4, "the role does not allow this request")               \
+    X(NOT_FOUND, 5, "no such subject, basis, handle or stream")          \
+    X(LIMIT, 6, "over a limit")                                           \
+    X(INVALID_VALUE, 7, "a value out of its range, NaN or infinity")      \
+    X(UNSUPPORTED, 8, "unsupported combination or type")                  \
+    X(BUSY, 9, "the server is shedding load; retry later")                \
+    X(INTERNAL, 10, "a fault on the server side")
+
+typedef enum {
+#define WIRE__CODE_ENUM(name, v, text) WIRE_CODE_##name = v,
+    WIRE_CODE_MAP(WIRE__CODE_ENUM)
+#undef WIRE__CODE_ENUM
+} wire_code;
+
+typedef enum {
+    WIRE_ROLE_VIEWER = 1,   /* LIST, OPEN, CLOSE, SUBSCRIBE, UNSUBSCRIBE, PING, BYE */
+    WIRE_ROLE_OPERATOR = 2, /* also SET_STATE and UPLOAD_NEUTRAL */
+    WIRE_ROLE_ADMIN = 3     /* everything */
+} wire_role;
+
+typedef enum {
+    WIRE_CONTENT_HEMOGLOBIN = 1, /* 1 channel */
+    WIRE_CONTENT_ALBEDO = 2,     /* 3 channels, linear RGB */
+    WIRE_CONTENT_RENDER = 3      /* 3 channels, display sRGB */
+} wire_content;
+
+typedef enum {
+    WIRE_ENC_F32 = 1,  /* raw little-endian f32, row-major, interleaved */
+    WIRE_ENC_F16 = 2,  /* raw little-endian IEEE half */
+    WIRE_ENC_U8 = 3,   /* raw 8-bit, sRGB-encoded for colour */
+    WIRE_ENC_PNG = 4,
+    WIRE_ENC_JPEG = 5,
+    WIRE_ENC_EXR = 6   /* OpenEXR, one part, lossless */
+} wire_encoding;
+
+/* ------------------------------------------------------------------ */
+/* Codec return codes                                                  */
+
+#define WIRE_ERRNO_MAP(X)                                              \
+    X(MALFORMED, -1, "malformed message: a length runs past the payload") \
+    X(LIMIT, -2, "over a limit of the codec or the caller")            \
+    X(TYPE, -3, "unknown message type")                                \
+    X(NOSPACE, -4, "output buffer too small")                          \
+    X(INVAL, -5, "invalid argument")
+
+typedef enum {
+#define WIRE__ERR_ENUM(name, v, text) WIRE_E##name = v,
+    WIRE_ERRNO_MAP(WIRE__ERR_ENUM)
+#undef WIRE__ERR_ENUM
+} wire_errcode;
+
+const char *wire_strerror(int code);
+/* "HELLO", "FRAME", ...; "unknown" for other values. */
+const char *wire_type_name(int type);
+/* "MALFORMED", ...; "unknown" for other values. */
+const char *wire_code_name(int code);
+
+/* ------------------------------------------------------------------ */
+/* Messages                                                            */
+
+/* A string on the wire: u16 length then bytes. A view, not terminated. */
+typedef struct wire_str {
+    const char *ptr;
+    uint16_t len;
+} wire_str;
+
+typedef struct wire_header {
+    uint32_t length; /* payload bytes after the header */
+    uint16_t type;
+    uint16_t flags;
+    uint32_t id;
+} wire_header;
+
+typedef struct wire_hello {
+    uint8_t magic[4]; /* "BLSH"; checked by the receiver, not the codec */
+    uint16_t major, minor;
+    wire_str token;
+    wire_str client_name;
+} wire_hello;
+
+typedef struct wire_open {
+    wire_str subject;
+    wire_str instance; /* empty: a rig private to this connection */
+} wire_open;
+
+typedef struct wire_handle_msg {
+    uint32_t handle; /* CLOSE: a handle; UNSUBSCRIBE: a stream */
+} wire_handle_msg;
+
+typedef struct wire_weight {
+    wire_str basis;
+    float weight;
+} wire_weight;
+
+typedef struct wire_set_state {
+    uint32_t handle;
+    uint32_t seq;
+    float global_scale;
+    uint16_t n;
+    wire_weight w[WIRE_LIST_MAX];
+} wire_set_state;
+
+typedef struct wire_subscribe {
+    uint32_t handle;
+    uint8_t content, encoding;
+    uint16_t width, height, max_fps;
+    uint8_t quality;
+} wire_subscribe;
+
+typedef struct wire_ping {
+    uint64_t client_time;
+} wire_ping;
+
+typedef struct wire_upload {
+    wire_str new_subject;
+    wire_str source_subject;
+    uint16_t width, height;
+    /* Encoding reads `pixels` (width*height host floats). Decoding sets
+     * `raw` to the width*height*4 little-endian bytes in the payload (not
+     * aligned; read them with wire_get_f32s) and leaves `pixels` NULL. */
+    const float *pixels;
+    const uint8_t *raw;
+} wire_upload;
+
+typedef struct wire_welcome {
+    uint16_t major, minor;
+    wire_str server_name;
+    uint8_t role;
+    uint32_t max_payload;
+    uint16_t max_width, max_height, max_fps;
+} wire_welcome;
+
+typedef struct wire_subject_info {
+    wire_str name;
+    uint16_t width, height;
+    uint16_t nb;
+    wire_str bases[WIRE_LIST_MAX];
+} wire_subject_info;
+
+typedef struct wire_subjects {
+    uint16_t n;
+    /* Encoding reads items[0..n). */
+    const wire_subject_info *items;
+    /* Decoding leaves items NULL and points raw at the n entries, already
+     * validated; read them with wire_subjects_iter/wire_subjects_next. */
+    const uint8_t *raw;
+    size_t raw_len;
+} wire_subjects;
+
+typedef struct wire_opened {
+    uint32_t handle;
+    wire_str subject;
+    uint16_t width, height;
+    uint16_t nb;
+    wire_str bases[WIRE_LIST_MAX];
+} wire_opened;
+
+typedef struct wire_subscribed {
+    uint32_t stream;
+    uint8_t content, encoding;
+    uint16_t width, height, max_fps;
+} wire_subscribed;
+
+typedef struct wire_frame {
+    uint32_t stream;
+    uint32_t state_seq;
+    uint64_t t_state, t_ready; /* ns of the server's monotonic clock */
+    uint8_t content, encoding;
+    uint16_t width, height;
+    const uint8_t *data; /* the encoded image, to the end of the payload */
+    size_t data_len;
+} wire_frame;
+
+typedef struct wire_pong {
+    uint64_t client_time, server_time;
+} wire_pong;
+
+typedef struct wire_error_msg {
+    uint16_t code; /* a wire_code */
+    wire_str message;
+} wire_error_msg;
+
+typedef struct wire_msg {
+    uint16_t type;
+    uint16_t flags;
+    uint32_t id;
+    /* Set by wire_parse/wire_decode when the 12 header bytes were read, so
+     * an ERROR reply can echo `id` (PROTOCOL.md: "whenever the header could
+     * be read; otherwise 0"). */
+    int has_header;
+    uint32_t length; /* payload length from the header (decode only) */
+    union {
+        wire_hello hello;
+        wire_open open;
+        wire_handle_msg close;
+        wire_set_state set_state;
+        wire_subscribe subscribe;
+        wire_handle_msg unsubscribe;
+        wire_ping ping;
+        wire_upload upload;
+        wire_welcome welcome;
+        wire_subjects subjects;
+        wire_opened opened;
+        wire_subscribed subscribed;
+        wire_frame frame;
+        wire_pong pong;
+        wire_error_msg error;
+    } u; /* LIST, BYE and OK have no payload */
+} wire_msg;
+
+/* ------------------------------------------------------------------ */
+/* Parsing                                                             */
+
+/* Reads the 12-byte header. Returns WIRE_HEADER_SIZE, or 0 when len < 12. */
+int wire_header_read(const uint8_t *buf, size_t len, wire_header *h);
+/* Writes the 12-byte header. */
+void wire_header_write(uint8_t out[WIRE_HEADER_SIZE], const wire_header *h);
+
+/* Frames one message out of buf[0..len) without looking at its payload.
+ * Returns 1 with *payload and *total (12 + length) set when the whole
+ * message is there; 0 when more bytes are needed (h is filled once 12 bytes
+ * are there, so the caller knows how much to expect); WIRE_ELIMIT as soon
+ * as the header declares a payload over max_payload (the payload is never
+ * read). */
+int wire_split(const uint8_t *buf, size_t len, uint32_t max_payload,
+               wire_header *h, const uint8_t **payload, size_t *total);
+
+/* Decodes the payload of one framed message into out (views into payload).
+ * Returns 0, WIRE_ETYPE for an unknown type, WIRE_EMALFORMED when a field or
+ * a length runs past the payload, WIRE_ELIMIT when a list exceeds
+ * WIRE_LIST_MAX. out->type/flags/id/has_header are set on every path.
+ * Trailing bytes past the known fields are ignored. */
+int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out);
+
+/* wire_split + wire_decode. Returns 1 with *consumed set when one message
+ * was decoded; 0 when incomplete (*consumed 0); a negative code when bad.
+ * On WIRE_ETYPE/WIRE_EMALFORMED/WIRE_ELIMIT from decoding, *consumed is the
+ * message's size so a caller that wants to carry on can skip it; on
+ * WIRE_ELIMIT from the header it is 0 (the payload was never read). */
+int wire_parse(const uint8_t *buf, size_t len, uint32_t max_payload,
+               wire_msg *out, size_t *consumed);
+
+/* Iterates over a decoded SUBJECTS message. */
+typedef struct wire_subjects_iter {
+    const uint8_t *p;
+    size_t left;
+    uint16_t remaining;
+} wire_subjects_iter;
+void wire_subjects_iter_init(wire_subjects_iter *it, const wire_subjects *s);
+/* Returns 1 with *out filled, 0 at the end, WIRE_EMALFORMED on bytes that
+ * were not validated by wire_decode. */
+int wire_subjects_next(wire_subjects_iter *it, wire_subject_info *out);
+
+/* ------------------------------------------------------------------ */
+/* Encoding                                                            */
+
+/* Writes m (type, flags, id and the payload for its type) to buf. *len is
+ * always set to the message's full size (0 when m cannot be encoded), so a
+ * call with cap 0 measures. Returns 0, WIRE_ENOSPACE when cap < *len
+ * (nothing written), WIRE_ETYPE for an unknown type, WIRE_ELIMIT when a
+ * string, a list or the payload is too long for its length field,
+ * WIRE_EINVAL for NULL data with a non-zero length. */
+int wire_encode(const wire_msg *m, uint8_t *buf, size_t cap, size_t *len);
+/* The same into a malloc'd buffer of exactly *len bytes. */
+int wire_encode_alloc(const wire_msg *m, uint8_t **buf, size_t *len);
+
+/* The first WIRE_FRAME_HEAD bytes of a FRAME whose image (f->data_len bytes,
+ * f->data not read) follows separately: lets a server send one shared image
+ * buffer to many streams with a small per-stream head. The message id and
+ * the payload's stream field both carry f->stream (bytes 8..11 and 12..15).
+ * Returns 0 or WIRE_ELIMIT when the payload would not fit a u32. */
+int wire_frame_head(const wire_frame *f, uint8_t out[WIRE_FRAME_HEAD]);
+
+/* ------------------------------------------------------------------ */
+/* Helpers for values                                                  */
+
+/* A view of a C string (strlen clamped to 65535; longer strings are refused
+ * by wire_encode only if they were meant to be longer, so check first). */
+wire_str wire_cstr(const char *s);
+/* 1 when s equals the C string c. */
+int wire_str_eq(wire_str s, const char *c);
+/* Copies s into dst as a C string. Returns s.len, or WIRE_ELIMIT when
+ * s.len >= cap, WIRE_EINVAL when s holds a NUL byte. dst is "" on failure. */
+int wire_str_copy(char *dst, size_t cap, wire_str s);
+/* [A-Za-z0-9_.-]{1,63}: subject, instance and client names. */
+int wire_name_valid(wire_str s);
+/* [a-z0-9_]{1,31}: basis names. */
+int wire_basis_valid(wire_str s);
+/* 1 when PROTOCOL.md allows this content with this encoding. */
+int wire_combo_supported(int content, int encoding);
+/* Channels of a content (1 or 3), 0 for an unknown content. */
+int wire_content_channels(int content);
+/* Bytes per sample of a raw encoding (4, 2, 1), 0 for the others. */
+int wire_raw_sample_size(int encoding);
+
+/* IEEE 754 half conversion, round to nearest even, NaN and infinity kept. */
+uint16_t wire_f32_to_f16(float f);
+float wire_f16_to_f32(uint16_t h);
+/* n little-endian f32 from/to unaligned bytes. */
+void wire_get_f32s(float *dst, const uint8_t *src, size_t n);
+void wire_put_f32s(uint8_t *dst, const float *src, size_t n);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

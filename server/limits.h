@@ -1,0 +1,74 @@
+/* limits.h — every limit of blushd in one place, each with its reason and
+ * default; each is also a command-line option (srv_limits_options, printed by
+ * `blushd --help`). Zero is never a valid value: an operator who wants "no
+ * limit" sets a large number on purpose. */
+#ifndef BLUSH_SRV_LIMITS_H
+#define BLUSH_SRV_LIMITS_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+typedef struct srv_limits {
+    /* Connections at once. Each costs a read buffer (up to max_payload
+     * while a large message arrives) and up to two frames per stream. */
+    int max_connections;              /* 256 */
+    /* Client-to-server payload after WELCOME: a 4096² f32 neutral upload
+     * (64 MiB) plus its names. Before WELCOME the protocol fixes 4096. */
+    uint32_t max_payload;             /* 64 MiB + 4 KiB */
+    /* Largest frame side a subscription may ask for; 4096² albedo as f32 is
+     * already 192 MiB per frame. */
+    int max_width, max_height;        /* 4096, 4096 */
+    /* Frames per second per stream: more than any display shows. */
+    int max_fps;                      /* 60 */
+    /* Streams per connection: each may hold two frames in memory. */
+    int max_subscriptions;            /* 16 */
+    /* Open handles per connection: each private one is a rig. */
+    int max_handles;                  /* 64 */
+    /* Time from accept to a completed HELLO (PROTOCOL.md: 5 s). */
+    int handshake_timeout_ms;         /* 5000 */
+    /* A connection that neither sends a message nor receives a frame for
+     * this long is closed; clients that only wait should PING. */
+    int idle_timeout_ms;              /* 300000 */
+    /* Hard cap on bytes queued for one connection in user space. Frames
+     * are latest-wins, so only a client stuck far behind on replies (or a
+     * burst of huge frames) reaches it; it is then disconnected. */
+    size_t output_cap;                /* 256 MiB */
+    /* Reply bytes queued before the server stops reading a connection's
+     * requests (it resumes at half): a client that pipelines without
+     * reading its replies is slowed instead of growing our memory. */
+    size_t reply_backlog;             /* 1 MiB */
+    /* Unsent bytes the kernel may hold per socket (TCP_NOTSENT_LOWAT), so
+     * a client that resumes reading gets a recent frame soon. */
+    int notsent_lowat;                /* 16 KiB */
+    /* Threads that take evaluation and encoding jobs; each job also fans
+     * out over the worker pool. */
+    int eval_threads;                 /* 2 */
+    /* Worker pool threads; 0 means one per CPU. */
+    int pool_threads;                 /* 0 */
+    /* Uploads computed at once server-wide; more are answered BUSY. */
+    int max_uploads;                  /* 2 */
+    /* Time a closing connection may take to flush its last replies. */
+    int linger_ms;                    /* 2000 */
+} srv_limits;
+
+void srv_limits_default(srv_limits *l);
+
+/* One command-line option per limit: --NAME VALUE. */
+typedef struct srv_limit_option {
+    const char *name;
+    const char *help;
+    size_t offset;  /* into srv_limits */
+    int kind;       /* SRV_LIMIT_INT, _U32, _SIZE */
+    double lo, hi;
+} srv_limit_option;
+
+enum { SRV_LIMIT_INT, SRV_LIMIT_U32, SRV_LIMIT_SIZE };
+
+extern const srv_limit_option srv_limit_options[];
+extern const int srv_limit_noptions;
+
+/* Sets the option `name` (without "--") from text. Returns 0, -1 for an
+ * unknown name, -2 for a bad or out-of-range value. */
+int srv_limits_set(srv_limits *l, const char *name, const char *value);
+
+#endif

@@ -1,0 +1,76 @@
+/* blushd: serves the appearance rig over the wire protocol (PROTOCOL.md). */
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "srv.h"
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: blushd --subjects DIR [--listen HOST:PORT|unix:PATH] [--tokens FILE]\n"
+            "              [--metrics HOST:PORT] [--name NAME] [--port-file FILE] [limits...]\n"
+            "\n"
+            "Serves every subject file DIR/NAME.exr over the Blush wire protocol v1.\n"
+            "  --subjects DIR      folder of subject files (reloaded on SIGHUP)\n"
+            "  --listen ADDR       where to listen (127.0.0.1:%d); port 0 picks one\n"
+            "  --tokens FILE       lines of ROLE TOKEN [NAME], ROLE viewer|operator|admin;\n"
+            "                      without it only loopback is allowed and any token is an operator\n"
+            "  --metrics ADDR      Prometheus text on http://ADDR/metrics, liveness on /healthz\n"
+            "  --name NAME         server name sent in WELCOME (blushd)\n"
+            "  --port-file FILE    write the TCP port bound to FILE (for port 0)\n"
+            "  --help, --version\n"
+            "\nLimits (default in parentheses):\n",
+            WIRE_DEFAULT_PORT);
+    for (int i = 0; i < srv_limit_noptions; i++)
+        fprintf(f, "  --%-20s %s\n", srv_limit_options[i].name, srv_limit_options[i].help);
+    fprintf(f, "\nSignals: SIGHUP reloads subjects (and tokens); SIGTERM/SIGINT shut down cleanly.\n"
+               "Exit status: 0 after a clean shutdown, 2 on bad usage, 1 on other failures.\n");
+}
+
+int main(int argc, char **argv)
+{
+    srv_config cfg;
+    memset(&cfg, 0, sizeof cfg);
+    srv_limits_default(&cfg.limits);
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        if (!strcmp(a, "--help") || !strcmp(a, "-h")) { usage(stdout); return 0; }
+        if (!strcmp(a, "--version")) { printf("blushd %s (protocol %d.%d)\n", BLUSH_VERSION, WIRE_MAJOR, WIRE_MINOR); return 0; }
+    }
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        if (strncmp(a, "--", 2) != 0) {
+            fprintf(stderr, "blushd: unexpected argument \"%s\" (see --help)\n", a);
+            return 2;
+        }
+        if (i + 1 >= argc) {
+            fprintf(stderr, "blushd: %s needs a value (see --help)\n", a);
+            return 2;
+        }
+        const char *v = argv[++i];
+        if (!strcmp(a, "--subjects")) cfg.subjects_dir = v;
+        else if (!strcmp(a, "--listen")) cfg.listen = v;
+        else if (!strcmp(a, "--tokens")) cfg.tokens_path = v;
+        else if (!strcmp(a, "--metrics")) cfg.metrics = v;
+        else if (!strcmp(a, "--name")) cfg.name = v;
+        else if (!strcmp(a, "--port-file")) cfg.port_file = v;
+        else {
+            int rc = srv_limits_set(&cfg.limits, a + 2, v);
+            if (rc == -1) { fprintf(stderr, "blushd: unknown option %s (see --help)\n", a); return 2; }
+            if (rc < 0) { fprintf(stderr, "blushd: %s %s: not a whole number in range (see --help)\n", a, v); return 2; }
+        }
+    }
+    if (!cfg.subjects_dir) {
+        fprintf(stderr, "blushd: --subjects DIR is required (see --help)\n");
+        return 2;
+    }
+    /* A peer that vanishes mid-write must give EPIPE, not kill us. */
+    signal(SIGPIPE, SIG_IGN);
+    char err[1024] = "";
+    int rc = srv_run(&cfg, err, sizeof err);
+    if (rc == SRV_EUSAGE) { fprintf(stderr, "blushd: %s\n", err); return 2; }
+    if (rc < 0) { fprintf(stderr, "blushd: %s\n", err); return 1; }
+    return 0;
+}

@@ -1,0 +1,223 @@
+/* --metrics HOST:PORT: Prometheus text on GET /metrics and a liveness
+ * answer on GET /healthz, served from the loop thread (the numbers are the
+ * loop's own counters, so reading them needs no lock). */
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+
+#include "srv.h"
+
+/* Evaluation plus encoding, seconds: from a small map's raw f32 frame to a
+ * large JPEG. */
+const double srv_hist_bounds[SRV_HIST_BUCKETS] = {
+    0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0,
+};
+
+void srv_metrics_eval(srv_metrics *m, double seconds)
+{
+    m->eval_count++;
+    m->eval_sum += seconds;
+    for (int i = 0; i < SRV_HIST_BUCKETS; i++)
+        if (seconds <= srv_hist_bounds[i]) m->eval_buckets[i]++;
+}
+
+/* A request line and headers beyond this are not a metrics scraper. */
+#define SRV_HTTP_MAX 4096
+
+typedef struct http_conn {
+    uv_tcp_t tcp;
+    srv_server *srv;
+    char buf[SRV_HTTP_MAX];
+    size_t len;
+    int done;
+    uv_write_t wreq;
+    uv_shutdown_t sreq;
+    char *out;
+} http_conn;
+
+static void http_closed(uv_handle_t *h)
+{
+    http_conn *hc = h->data;
+    free(hc->out);
+    free(hc);
+}
+
+static void http_close(http_conn *hc)
+{
+    if (!uv_is_closing((uv_handle_t *)&hc->tcp)) uv_close((uv_handle_t *)&hc->tcp, http_closed);
+}
+
+static void http_shut(uv_shutdown_t *r, int status) { (void)status; http_close(r->data); }
+
+static void http_written(uv_write_t *w, int status)
+{
+    http_conn *hc = w->data;
+    if (status < 0 || uv_shutdown(&hc->sreq, (uv_stream_t *)&hc->tcp, http_shut) != 0) http_close(hc);
+}
+
+typedef struct sbuf {
+    char *p;
+    size_t n, cap;
+} sbuf;
+
+static void sb_printf(sbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void sb_printf(sbuf *b, const char *fmt, ...)
+{
+    if (!b->p) return;
+    for (;;) {
+        va_list ap;
+        va_start(ap, fmt);
+        int k = vsnprintf(b->p + b->n, b->cap - b->n, fmt, ap);
+        va_end(ap);
+        if (k < 0) return;
+        if ((size_t)k < b->cap - b->n) { b->n += (size_t)k; return; }
+        char *np = realloc(b->p, b->cap * 2);
+        if (!np) { free(b->p); b->p = NULL; return; }
+        b->p = np;
+        b->cap *= 2;
+    }
+}
+
+static void metrics_text(srv_server *srv, sbuf *b)
+{
+    const srv_metrics *m = &srv->metrics;
+    int nshared = 0;
+    for (srv_rig *r = srv->shared; r; r = r->next) nshared++;
+    sb_printf(b, "# HELP blush_connections Open client connections.\n# TYPE blush_connections gauge\n"
+                 "blush_connections %d\n", srv->nconns);
+    sb_printf(b, "# HELP blush_connections_total Connections accepted.\n# TYPE blush_connections_total counter\n"
+                 "blush_connections_total %llu\n", (unsigned long long)m->connections_total);
+    sb_printf(b, "# HELP blush_subjects Subjects loaded.\n# TYPE blush_subjects gauge\nblush_subjects %d\n",
+              srv->nsubjects);
+    sb_printf(b, "# HELP blush_shared_instances Shared rig instances open.\n# TYPE blush_shared_instances gauge\n"
+                 "blush_shared_instances %d\n", nshared);
+    sb_printf(b, "# HELP blush_frames_sent_total FRAME messages written.\n# TYPE blush_frames_sent_total counter\n"
+                 "blush_frames_sent_total %llu\n", (unsigned long long)m->frames_sent);
+    sb_printf(b, "# HELP blush_frames_dropped_total Unsent frames replaced by newer ones (latest wins).\n"
+                 "# TYPE blush_frames_dropped_total counter\nblush_frames_dropped_total %llu\n",
+              (unsigned long long)m->frames_dropped);
+    sb_printf(b, "# HELP blush_frames_computed_total Frames evaluated and encoded (shared ones once).\n"
+                 "# TYPE blush_frames_computed_total counter\nblush_frames_computed_total %llu\n",
+              (unsigned long long)m->frames_computed);
+    sb_printf(b, "# HELP blush_bytes_sent_total Bytes written to clients.\n# TYPE blush_bytes_sent_total counter\n"
+                 "blush_bytes_sent_total %llu\n", (unsigned long long)m->bytes_sent);
+    sb_printf(b, "# HELP blush_bytes_received_total Bytes read from clients.\n"
+                 "# TYPE blush_bytes_received_total counter\nblush_bytes_received_total %llu\n",
+              (unsigned long long)m->bytes_received);
+    sb_printf(b, "# HELP blush_errors_total ERROR replies by protocol code.\n# TYPE blush_errors_total counter\n");
+    for (int code = 1; code <= WIRE_CODE_INTERNAL; code++)
+        sb_printf(b, "blush_errors_total{code=\"%s\"} %llu\n", wire_code_name(code),
+                  (unsigned long long)m->errors[code]);
+    sb_printf(b, "# HELP blush_eval_seconds Evaluation plus encoding time of one frame.\n"
+                 "# TYPE blush_eval_seconds histogram\n");
+    for (int i = 0; i < SRV_HIST_BUCKETS; i++)
+        sb_printf(b, "blush_eval_seconds_bucket{le=\"%g\"} %llu\n", srv_hist_bounds[i],
+                  (unsigned long long)m->eval_buckets[i]);
+    sb_printf(b, "blush_eval_seconds_bucket{le=\"+Inf\"} %llu\n", (unsigned long long)m->eval_count);
+    sb_printf(b, "blush_eval_seconds_sum %.9f\nblush_eval_seconds_count %llu\n", m->eval_sum,
+              (unsigned long long)m->eval_count);
+}
+
+static void http_respond(http_conn *hc)
+{
+    hc->done = 1;
+    uv_read_stop((uv_stream_t *)&hc->tcp);
+    const char *status = "200 OK", *type = "text/plain; version=0.0.4; charset=utf-8";
+    sbuf body = { malloc(8192), 0, 8192 };
+    if (!body.p) { http_close(hc); return; }
+    if (!strncmp(hc->buf, "GET /metrics ", 13) || !strncmp(hc->buf, "GET /metrics?", 13)) {
+        metrics_text(hc->srv, &body);
+    } else if (!strncmp(hc->buf, "GET /healthz ", 13)) {
+        type = "text/plain; charset=utf-8";
+        sb_printf(&body, hc->srv->shutting_down ? "shutting down\n" : "ok\n");
+        if (hc->srv->shutting_down) status = "503 Service Unavailable";
+    } else {
+        status = "404 Not Found";
+        type = "text/plain; charset=utf-8";
+        sb_printf(&body, "try /metrics or /healthz\n");
+    }
+    if (!body.p) { http_close(hc); return; }
+    sbuf out = { malloc(body.n + 256), 0, body.n + 256 };
+    sb_printf(&out, "HTTP/1.1 %s\r\nContent-Type: %s\r\nContent-Length: %zu\r\nConnection: close\r\n\r\n",
+              status, type, body.n);
+    if (out.p) {
+        if (out.cap - out.n < body.n + 1) {
+            char *np = realloc(out.p, out.n + body.n + 1);
+            if (!np) { free(out.p); out.p = NULL; }
+            else { out.p = np; out.cap = out.n + body.n + 1; }
+        }
+    }
+    if (!out.p) { free(body.p); http_close(hc); return; }
+    memcpy(out.p + out.n, body.p, body.n);
+    out.n += body.n;
+    free(body.p);
+    hc->out = out.p;
+    uv_buf_t b = uv_buf_init(out.p, (unsigned)out.n);
+    hc->wreq.data = hc;
+    hc->sreq.data = hc;
+    if (uv_write(&hc->wreq, (uv_stream_t *)&hc->tcp, &b, 1, http_written) != 0) http_close(hc);
+}
+
+static void http_alloc(uv_handle_t *h, size_t s, uv_buf_t *b)
+{
+    (void)s;
+    http_conn *hc = h->data;
+    *b = uv_buf_init(hc->buf + hc->len, (unsigned)(SRV_HTTP_MAX - 1 - hc->len));
+}
+
+static void http_read(uv_stream_t *s, ssize_t n, const uv_buf_t *b)
+{
+    (void)b;
+    http_conn *hc = s->data;
+    if (hc->done) return;
+    if (n < 0) { http_close(hc); return; }
+    hc->len += (size_t)n;
+    hc->buf[hc->len] = 0;
+    if (strstr(hc->buf, "\r\n\r\n") || strstr(hc->buf, "\n\n")) { http_respond(hc); return; }
+    if (hc->len >= SRV_HTTP_MAX - 1) http_close(hc);
+}
+
+static void http_accept(uv_stream_t *server, int status)
+{
+    srv_server *srv = server->data;
+    if (status < 0) return;
+    http_conn *hc = calloc(1, sizeof *hc);
+    if (!hc) return;
+    hc->srv = srv;
+    uv_tcp_init(srv->loop, &hc->tcp);
+    hc->tcp.data = hc;
+    if (uv_accept(server, (uv_stream_t *)&hc->tcp) != 0 || srv->shutting_down) { http_close(hc); return; }
+    uv_read_start((uv_stream_t *)&hc->tcp, http_alloc, http_read);
+}
+
+int srv_metrics_start(srv_server *srv, const char *hostport, char *err, size_t errlen)
+{
+    struct sockaddr_storage ss;
+    int loop = 0;
+    if (srv_parse_hostport(hostport, &ss, &loop) < 0) {
+        snprintf(err, errlen, "--metrics %s: expected HOST:PORT", hostport);
+        return SRV_EUSAGE;
+    }
+    uv_tcp_init(srv->loop, &srv->metrics_listener);
+    srv->metrics_listener.data = srv;
+    srv->metrics_on = 1;
+    int rc = uv_tcp_bind(&srv->metrics_listener, (struct sockaddr *)&ss, 0);
+    if (rc == 0) rc = uv_listen((uv_stream_t *)&srv->metrics_listener, 16, http_accept);
+    if (rc != 0) {
+        snprintf(err, errlen, "cannot serve metrics on %s: %s", hostport, uv_strerror(rc));
+        return SRV_EFAIL;
+    }
+    srv_log("metrics on http://%s/metrics", hostport);
+    return 0;
+}
+
+static void noop(uv_handle_t *h) { (void)h; }
+
+void srv_metrics_close(srv_server *srv)
+{
+    if (!srv->metrics_on) return;
+    srv->metrics_on = 0;
+    uv_close((uv_handle_t *)&srv->metrics_listener, noop);
+}

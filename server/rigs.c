@@ -1,0 +1,450 @@
+/* Subjects, rig instances, and the per-stream frame scheduling of srv.h:
+ * identical requests share one product, nothing is computed unless a stream
+ * wants it, and every stream holds at most one unsent frame. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "srv.h"
+
+/* ------------------------------------------------------------------ */
+/* Subjects                                                            */
+
+srv_subject *srv_subject_find(srv_server *srv, const char *name, size_t len)
+{
+    for (int i = 0; i < srv->nsubjects; i++) {
+        const char *n = srv->subjects[i]->s->name;
+        if (strlen(n) == len && memcmp(n, name, len) == 0) return srv->subjects[i];
+    }
+    return NULL;
+}
+
+void srv_subject_release(srv_subject *s)
+{
+    if (!s || --s->refs > 0) return;
+    if (s->rendered && s->srv && s->srv->jobs.rthread_on) {
+        srv_job *j = calloc(1, sizeof *j);
+        if (j) {
+            j->kind = SRV_JOB_FORGET;
+            j->made = s->s;
+            srv_jobs_submit(s->srv, j);
+            free(s);
+            return;
+        }
+        /* Out of memory: leak the subject rather than risk a stale GPU copy. */
+        free(s);
+        return;
+    }
+    rig_subject_free(s->s);
+    free(s);
+}
+
+static srv_subject *wrap(srv_server *srv, rig_subject *s)
+{
+    srv_subject *w = calloc(1, sizeof *w);
+    if (!w) { rig_subject_free(s); return NULL; }
+    w->refs = 1;
+    w->s = s;
+    w->srv = srv;
+    return w;
+}
+
+void srv_subjects_replace(srv_server *srv, rig_subject **loaded, int n)
+{
+    srv_subject **arr = calloc((size_t)(n > 0 ? n : 1), sizeof *arr);
+    if (!arr) {
+        for (int i = 0; i < n; i++) rig_subject_free(loaded[i]);
+        srv_log("reload: out of memory; keeping the old subjects");
+        return;
+    }
+    int k = 0;
+    for (int i = 0; i < n; i++)
+        if ((arr[k] = wrap(srv, loaded[i]))) k++;
+    for (int i = 0; i < srv->nsubjects; i++) srv_subject_release(srv->subjects[i]);
+    free(srv->subjects);
+    srv->subjects = arr;
+    srv->nsubjects = k;
+}
+
+void srv_subject_add(srv_server *srv, rig_subject *s)
+{
+    srv_subject *w = wrap(srv, s);
+    if (!w) return;
+    for (int i = 0; i < srv->nsubjects; i++) {
+        if (strcmp(srv->subjects[i]->s->name, s->name) == 0) {
+            srv_subject_release(srv->subjects[i]);
+            srv->subjects[i] = w;
+            return;
+        }
+    }
+    srv_subject **na = realloc(srv->subjects, sizeof *na * (size_t)(srv->nsubjects + 1));
+    if (!na) { srv_subject_release(w); return; }
+    srv->subjects = na;
+    /* Keep the registry sorted, as LIST shows it. */
+    int i = srv->nsubjects;
+    while (i > 0 && strcmp(na[i - 1]->s->name, s->name) > 0) { na[i] = na[i - 1]; i--; }
+    na[i] = w;
+    srv->nsubjects++;
+}
+
+/* ------------------------------------------------------------------ */
+/* Frames and products                                                 */
+
+void srv_frame_release(srv_frame *f)
+{
+    if (!f || --f->refs > 0) return;
+    free(f->data);
+    free(f);
+}
+
+static void inflight_remove_rig(srv_server *srv, srv_rig *rig)
+{
+    for (int i = 0; i < srv->ninflight; i++)
+        if (srv->inflight[i].rig == rig) srv->inflight[i].rig = NULL;
+}
+
+static void product_free(srv_product *p)
+{
+    if (p->job) atomic_store(&p->job->cancelled, 1);
+    srv_frame_release(p->frame);
+    free(p);
+}
+
+static int product_has_waiters(const srv_rig *rig, const srv_product *p)
+{
+    for (const srv_stream *st = rig->streams; st; st = st->rnext)
+        if (st->waiting == p) return 1;
+    return 0;
+}
+
+/* Drops products of older states that nobody waits for; their frames live
+ * on in the slots and writes that hold them. */
+static void prune(srv_rig *rig)
+{
+    srv_product **pp = &rig->products;
+    while (*pp) {
+        srv_product *p = *pp;
+        if (p->version < rig->version && !product_has_waiters(rig, p)) {
+            *pp = p->next;
+            product_free(p);
+        } else {
+            pp = &p->next;
+        }
+    }
+}
+
+static srv_product *find_product(srv_rig *rig, const srv_stream *st, uint64_t version)
+{
+    for (srv_product *p = rig->products; p; p = p->next)
+        if (p->version == version && p->content == st->content && p->encoding == st->encoding &&
+            p->width == st->width && p->height == st->height && p->quality == st->quality)
+            return p;
+    return NULL;
+}
+
+static void fill_state(const srv_rig *rig, rig_state *out)
+{
+    rig_state_init(out);
+    out->global_scale = rig->global_scale;
+    const rig_subject *s = rig->subj->s;
+    for (int i = 0; i < s->nbases && out->n < RIG_MAX_BASES; i++) {
+        if (rig->weights[i] == 0.0f) continue;
+        snprintf(out->names[out->n], RIG_NAME_MAX, "%s", s->basis_names[i]);
+        out->weights[out->n] = rig->weights[i];
+        out->n++;
+    }
+}
+
+static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_stream *st)
+{
+    if (srv->ninflight == srv->capinflight) {
+        int nc = srv->capinflight ? 2 * srv->capinflight : 16;
+        void *na = realloc(srv->inflight, sizeof *srv->inflight * (size_t)nc);
+        if (!na) return NULL;
+        srv->inflight = na;
+        srv->capinflight = nc;
+    }
+    srv_product *p = calloc(1, sizeof *p);
+    srv_job *j = calloc(1, sizeof *j);
+    if (!p || !j) { free(p); free(j); return NULL; }
+    p->job_id = j->id = ++srv->next_job_id;
+    p->version = rig->version;
+    p->seq = rig->seq;
+    p->t_state = rig->t_state;
+    p->content = st->content;
+    p->encoding = st->encoding;
+    p->quality = st->quality;
+    p->width = st->width;
+    p->height = st->height;
+    p->computing = 1;
+    p->job = j;
+    p->next = rig->products;
+    rig->products = p;
+
+    j->kind = SRV_JOB_FRAME;
+    j->subject = rig->subj->s;
+    if (st->content == WIRE_CONTENT_RENDER) rig->subj->rendered = 1;
+    fill_state(rig, &j->state);
+    j->content = st->content;
+    j->encoding = st->encoding;
+    j->quality = st->quality;
+    j->width = st->width;
+    j->height = st->height;
+    /* The job reads the subject; this reference keeps it alive until the
+     * loop has seen the job come back. */
+    rig->subj->refs++;
+    srv->inflight[srv->ninflight++] = (struct srv_inflight){ j->id, rig, rig->subj };
+    srv_jobs_submit(srv, j);
+    return p;
+}
+
+/* ------------------------------------------------------------------ */
+/* Rigs                                                                */
+
+srv_rig *srv_rig_open(srv_server *srv, srv_subject *subj, const char *instance)
+{
+    if (instance[0]) {
+        for (srv_rig *r = srv->shared; r; r = r->next)
+            if (strcmp(r->instance, instance) == 0 && strcmp(r->subj->s->name, subj->s->name) == 0) {
+                r->refs++;
+                return r;
+            }
+    }
+    srv_rig *r = calloc(1, sizeof *r);
+    if (!r) return NULL;
+    r->refs = 1;
+    r->id = ++srv->next_rig_id;
+    r->subj = subj;
+    subj->refs++;
+    snprintf(r->instance, sizeof r->instance, "%s", instance);
+    r->global_scale = 1.0f;
+    r->seq = 0;
+    r->version = 1;
+    r->t_state = srv_now_ns();
+    if (instance[0]) {
+        r->next = srv->shared;
+        srv->shared = r;
+    }
+    return r;
+}
+
+void srv_rig_release(srv_server *srv, srv_rig *rig)
+{
+    if (!rig || --rig->refs > 0) return;
+    if (rig->instance[0]) {
+        for (srv_rig **pp = &srv->shared; *pp; pp = &(*pp)->next)
+            if (*pp == rig) { *pp = rig->next; break; }
+    }
+    inflight_remove_rig(srv, rig);
+    while (rig->products) {
+        srv_product *p = rig->products;
+        rig->products = p->next;
+        product_free(p);
+    }
+    srv_subject_release(rig->subj);
+    free(rig);
+}
+
+int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, uint32_t seq)
+{
+    rig->seq = seq;
+    int nb = rig->subj->s->nbases;
+    int same = g == rig->global_scale;
+    for (int i = 0; same && i < nb; i++) same = weights[i] == rig->weights[i];
+    /* Unchanged weights and scale: no new version, no work. */
+    if (same) return 0;
+    memcpy(rig->weights, weights, sizeof(float) * (size_t)nb);
+    rig->global_scale = g;
+    rig->version++;
+    rig->t_state = srv_now_ns();
+    prune(rig);
+    for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
+    return 1;
+}
+
+/* ------------------------------------------------------------------ */
+/* Streams                                                             */
+
+void srv_stream_attach(srv_stream *st, srv_rig *rig)
+{
+    st->rig = rig;
+    st->rprev = NULL;
+    st->rnext = rig->streams;
+    if (rig->streams) rig->streams->rprev = st;
+    rig->streams = st;
+}
+
+void srv_stream_detach(srv_server *srv, srv_stream *st)
+{
+    srv_rig *rig = st->rig;
+    if (!rig) return;
+    if (st->rprev) st->rprev->rnext = st->rnext;
+    else rig->streams = st->rnext;
+    if (st->rnext) st->rnext->rprev = st->rprev;
+    st->rnext = st->rprev = NULL;
+    srv_product *w = st->waiting;
+    st->waiting = NULL;
+    /* Nobody else wants it: a job still queued need not run. */
+    if (w && w->job && !product_has_waiters(rig, w)) atomic_store(&w->job->cancelled, 1);
+    srv_frame_release(st->pending);
+    st->pending = NULL;
+    st->rig = NULL;
+    st->dead = 1;
+    prune(rig);
+    (void)srv;
+}
+
+static void on_stream_timer(uv_timer_t *t)
+{
+    srv_stream *st = t->data;
+    if (!st->dead && st->conn) srv_stream_kick(st->conn->srv, st);
+}
+
+static void send_now(srv_server *srv, srv_stream *st, srv_frame *f)
+{
+    (void)srv;
+    if (srv_conn_send_frame(st->conn, st, f) == 0) {
+        st->inflight = 1;
+        st->last_send = srv_now_ns();
+        st->sent_version = f->version;
+        st->sent_any = 1;
+    }
+}
+
+/* A frame for st: straight to the socket when its last write is done,
+ * otherwise into the one slot, replacing an older unsent frame. */
+static void offer(srv_server *srv, srv_stream *st, srv_frame *f)
+{
+    if (st->inflight) {
+        if (st->pending == f) return;
+        if (st->pending) srv->metrics.frames_dropped++;
+        srv_frame_release(st->pending);
+        f->refs++;
+        st->pending = f;
+        return;
+    }
+    send_now(srv, st, f);
+}
+
+void srv_stream_kick(srv_server *srv, srv_stream *st)
+{
+    if (st->dead || !st->rig || st->waiting || !st->conn || st->conn->state != SRV_CONN_READY) return;
+    srv_rig *rig = st->rig;
+    uint64_t target = rig->version;
+    if (st->pending) {
+        /* One unsent frame already: only a finished newer one, free to
+         * take from the cache, may replace it; never compute a second. */
+        if (st->pending->version == target) return;
+        srv_product *p = find_product(rig, st, target);
+        if (p && p->frame) offer(srv, st, p->frame);
+        return;
+    }
+    if (st->sent_any && st->sent_version == target) return;
+    uint64_t now = srv_now_ns();
+    if (st->sent_any && now < st->last_send + st->interval_ns) {
+        uint64_t wait_ms = (st->last_send + st->interval_ns - now + 999999) / 1000000;
+        if (!uv_is_active((uv_handle_t *)&st->timer))
+            uv_timer_start(&st->timer, on_stream_timer, wait_ms, 0);
+        return;
+    }
+    srv_product *p = find_product(rig, st, target);
+    if (!p) {
+        p = start_product(srv, rig, st);
+        if (!p) { srv_log("conn %llu: out of memory for a frame", (unsigned long long)st->conn->id); return; }
+    }
+    if (p->frame) offer(srv, st, p->frame);
+    else if (p->computing) st->waiting = p;
+    /* else: this state failed to evaluate (logged); wait for the next. */
+}
+
+void srv_stream_write_done(srv_server *srv, srv_stream *st)
+{
+    st->inflight = 0;
+    if (st->dead) return;
+    if (st->pending) {
+        srv_frame *f = st->pending;
+        st->pending = NULL;
+        send_now(srv, st, f);
+        srv_frame_release(f);
+    }
+    srv_stream_kick(srv, st);
+}
+
+int srv_stream_timer_init(srv_server *srv, srv_stream *st)
+{
+    if (uv_timer_init(srv->loop, &st->timer) != 0) return -1;
+    st->timer.data = st;
+    return 0;
+}
+
+/* ------------------------------------------------------------------ */
+/* A frame job came back                                               */
+
+void srv_on_frame_job(srv_server *srv, srv_job *job)
+{
+    srv_rig *rig = NULL;
+    for (int i = 0; i < srv->ninflight; i++) {
+        if (srv->inflight[i].job_id != job->id) continue;
+        rig = srv->inflight[i].rig;
+        srv_subject_release(srv->inflight[i].subj);
+        srv->inflight[i] = srv->inflight[--srv->ninflight];
+        break;
+    }
+    int cancelled = atomic_load(&job->cancelled);
+    if (!cancelled && job->rc == 0) {
+        srv->metrics.frames_computed++;
+        srv_metrics_eval(&srv->metrics, job->seconds);
+    }
+    srv_product *p = NULL, **pp = NULL;
+    if (rig)
+        for (pp = &rig->products; *pp; pp = &(*pp)->next)
+            if ((*pp)->job_id == job->id && (*pp)->computing) { p = *pp; break; }
+    if (!p) { srv_job_free(job); return; }
+    p->computing = 0;
+    p->job = NULL;
+    if (cancelled) {
+        /* Cancelled while queued, yet someone asked again since: drop the
+         * product and let the waiters start a fresh one. */
+        *pp = p->next;
+        product_free(p);
+        for (srv_stream *st = rig->streams; st; st = st->rnext)
+            if (st->waiting == p) { st->waiting = NULL; srv_stream_kick(srv, st); }
+        srv_job_free(job);
+        return;
+    }
+    if (job->rc == 0) {
+        srv_frame *f = calloc(1, sizeof *f);
+        if (f) {
+            f->refs = 1; /* the product's */
+            f->version = p->version;
+            f->seq = p->seq;
+            f->t_state = p->t_state;
+            f->t_ready = job->t_ready;
+            f->content = p->content;
+            f->encoding = p->encoding;
+            f->width = p->width;
+            f->height = p->height;
+            f->data = job->data;
+            f->len = job->len;
+            job->data = NULL;
+            p->frame = f;
+        }
+    } else {
+        srv->metrics.errors[WIRE_CODE_INTERNAL]++;
+        srv_log("frame for subject %s failed: %s", rig->subj->s->name, job->err);
+        if (job->code == WIRE_CODE_UNSUPPORTED && p->content == WIRE_CONTENT_RENDER && srv->has_renderer) {
+            /* No GL here after all: later subscriptions are refused. */
+            srv->has_renderer = 0;
+            srv_log("renderer unavailable; content 3 is refused from now on");
+        }
+    }
+    for (srv_stream *st = rig->streams; st; st = st->rnext) {
+        if (st->waiting != p) continue;
+        st->waiting = NULL;
+        if (p->frame) offer(srv, st, p->frame);
+        srv_stream_kick(srv, st);
+    }
+    prune(rig);
+    srv_job_free(job);
+}

@@ -1,0 +1,399 @@
+/* srv.h — blushd's internals, shared by the files of server/ (library
+ * `srv`); main.c only needs srv_config and srv_run.
+ *
+ * Threads
+ *   The libuv loop thread owns every handle, connection, rig, stream,
+ *   product and frame, and every reference count here (plain ints: no other
+ *   thread touches them). Job threads (jobs.c) take srv_job messages from a
+ *   queue, evaluate and encode over immutable rig_subject data with the
+ *   project's worker pool, and hand the finished job back through a queue
+ *   drained by a uv_async callback. A job carries ids, never pointers to
+ *   loop-thread objects; the one pointer it holds, `subject`, is immutable
+ *   and kept alive by a reference the loop took for the job.
+ *
+ * Frame flow (per stream)
+ *
+ *     state change / timer / write done
+ *            |
+ *         kick: up to date? -> nothing.  too soon (max_fps)? -> timer.
+ *            |
+ *     product for (rig, version, content, encoding, size, quality):
+ *         cached frame  -> offer          (identical requests share it)
+ *         computing     -> wait on it
+ *         none          -> new job        (nothing computed unless asked)
+ *            |
+ *         offer: write idle? -> send (uv_write: 42-byte head + shared image)
+ *                otherwise   -> pending (one slot, latest wins)
+ */
+#ifndef BLUSH_SRV_H
+#define BLUSH_SRV_H
+
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdint.h>
+#include <uv.h>
+
+#include "limits.h"
+#include "rig.h"
+#include "wire.h"
+
+/* ------------------------------------------------------------------ */
+/* Configuration and entry point                                       */
+
+typedef struct srv_config {
+    const char *subjects_dir;
+    const char *listen;      /* HOST:PORT or unix:PATH; NULL = 127.0.0.1:7421 */
+    const char *tokens_path; /* NULL: loopback only, any token is an operator */
+    const char *metrics;     /* HOST:PORT or NULL */
+    const char *name;        /* server_name in WELCOME; NULL = "blushd" */
+    const char *port_file;   /* if set, the bound TCP port is written there */
+    srv_limits limits;
+} srv_config;
+
+/* Return codes of srv_run beyond 0: bad configuration (exit 2) or a failure
+ * at run time (exit 1). */
+enum { SRV_EUSAGE = -2, SRV_EFAIL = -1 };
+
+/* Loads subjects, listens and serves until SIGTERM/SIGINT. Returns 0 after
+ * a clean shutdown. */
+int srv_run(const srv_config *cfg, char *err, size_t errlen);
+
+/* Monotonic clock in nanoseconds: t_state, t_ready and PONG all use it. */
+uint64_t srv_now_ns(void);
+
+/* ------------------------------------------------------------------ */
+/* Tokens (tokens.c)                                                   */
+
+typedef struct srv_token {
+    int role;
+    uint8_t token[WIRE_TOKEN_MAX + 1];
+    size_t len;
+    char name[WIRE_NAME_MAX + 1];
+} srv_token;
+
+typedef struct srv_tokens {
+    int n;
+    srv_token *items;
+} srv_tokens;
+
+/* Parses a tokens file: `ROLE TOKEN [NAME]` a line, `#` comments. */
+int srv_tokens_load(const char *path, srv_tokens *out, char *err, size_t errlen);
+void srv_tokens_free(srv_tokens *t);
+/* Role of a token compared in constant time against every entry (time does
+ * not depend on which entry, or how much of one, matched), or 0. name gets
+ * the entry's NAME ("" when none). */
+int srv_tokens_lookup(const srv_tokens *t, const uint8_t *tok, size_t len, char *name, size_t namelen);
+
+/* ------------------------------------------------------------------ */
+/* Encoding (encode.c)                                                 */
+
+/* Per-thread encoder state (the TurboJPEG handle is not shareable). */
+typedef struct srv_encoder {
+    void *tj;
+} srv_encoder;
+void srv_encoder_free(srv_encoder *e);
+
+/* Encodes w×h pixels of `ch` interleaved channels. Exactly one of f (float:
+ * hemoglobin, or linear RGB albedo) and u8 (display sRGB) is given. *out is
+ * malloc'd. Returns 0 or a negative RIG_E* code with a message in err. */
+int srv_encode(srv_encoder *e, int encoding, int quality, int w, int h, int ch,
+               const float *f, const uint8_t *u8, uint8_t **out, size_t *len,
+               char *err, size_t errlen);
+
+/* ------------------------------------------------------------------ */
+/* Objects of the loop thread                                          */
+
+typedef struct srv_subject {
+    int refs;
+    rig_subject *s; /* immutable once here */
+    struct srv_server *srv;
+    /* The render thread has seen it: it must forget it (on that thread)
+     * before the memory is freed, so a later subject at the same address
+     * never hits a stale GPU copy. */
+    int rendered;
+} srv_subject;
+
+/* An encoded frame: immutable, shared by every stream that wants it,
+ * released when the last write callback or slot lets go. */
+typedef struct srv_frame {
+    int refs;
+    uint64_t version;   /* of the rig state it shows */
+    uint32_t seq;       /* seq of that state when it was made */
+    uint64_t t_state, t_ready;
+    uint8_t content, encoding;
+    uint16_t width, height;
+    uint8_t *data;
+    size_t len;
+} srv_frame;
+
+struct srv_rig;
+struct srv_conn;
+struct srv_server;
+
+/* One computation of a frame for a key; lives in its rig's list. */
+typedef struct srv_product {
+    struct srv_product *next;
+    uint64_t job_id;     /* while computing */
+    uint64_t version;
+    uint32_t seq;        /* the rig's seq and t_state when it was asked for */
+    uint64_t t_state;
+    uint8_t content, encoding, quality;
+    uint16_t width, height;
+    srv_frame *frame;    /* NULL while computing or after a failure */
+    int computing;
+    struct srv_job *job; /* while queued or running: for cancellation only */
+} srv_product;
+
+typedef struct srv_stream {
+    uint32_t id;
+    uint32_t handle;
+    struct srv_conn *conn;
+    struct srv_rig *rig;
+    struct srv_stream *rnext, *rprev; /* the rig's streams */
+    uint8_t content, encoding, quality;
+    uint16_t width, height, fps;
+    uint64_t interval_ns;
+    uint64_t last_send;   /* ns, when the last frame was handed to the socket */
+    uint64_t sent_version;
+    int sent_any;
+    srv_product *waiting; /* product being computed for this stream */
+    srv_frame *pending;   /* the one unsent frame */
+    int inflight;         /* a frame write of this stream is not done */
+    int dead;             /* unsubscribed; freed when the timer closes */
+    uv_timer_t timer;     /* max_fps gate */
+} srv_stream;
+
+typedef struct srv_rig {
+    int refs;             /* handles holding it */
+    uint64_t id;
+    srv_subject *subj;
+    char instance[WIRE_NAME_MAX + 1]; /* "" for a private rig */
+    float weights[RIG_MAX_BASES];     /* per subject basis, as set */
+    float global_scale;
+    uint32_t seq;
+    uint64_t version;     /* bumped by every effective state change */
+    uint64_t t_state;
+    srv_product *products;
+    srv_stream *streams;
+    struct srv_rig *next; /* shared instances list */
+} srv_rig;
+
+typedef struct srv_handle {
+    uint32_t id;
+    srv_rig *rig;
+} srv_handle;
+
+enum { SRV_CONN_HANDSHAKE, SRV_CONN_READY, SRV_CONN_CLOSING };
+
+typedef struct srv_conn {
+    union {
+        uv_handle_t handle;
+        uv_stream_t stream;
+        uv_tcp_t tcp;
+        uv_pipe_t pipe;
+    } h;
+    uv_timer_t timer;      /* handshake, idle, then linger */
+    uv_shutdown_t shutdown_req;
+    struct srv_server *srv;
+    struct srv_conn *next, *prev;
+    uint64_t id;
+    int state;
+    int role;
+    int closes_pending;    /* handles whose close callback is due */
+    int reading, paused;
+    int busy;              /* an upload is outstanding: requests wait */
+    int closed;            /* uv_close issued */
+    struct srv_job *upload_job; /* made by the handler, given the buffer by the reader */
+    int shutting;          /* uv_shutdown issued */
+    char name[WIRE_NAME_MAX + 1];
+    char peer[96];
+    uint8_t *rbuf;
+    size_t rlen, rcap;
+    size_t reply_queued;   /* reply bytes in uv's queue */
+    uint32_t next_handle, next_stream;
+    srv_handle *handles;
+    int nhandles, caphandles;
+    srv_stream **streams;
+    int nstreams, capstreams;
+    uint64_t last_activity;
+} srv_conn;
+
+/* ------------------------------------------------------------------ */
+/* Jobs (jobs.c)                                                       */
+
+/* FRAME jobs of content 3 go to the render thread, as do FORGET jobs
+ * (rnd_renderer_forget_subject, then free the subject in `made`). */
+enum { SRV_JOB_FRAME = 1, SRV_JOB_UPLOAD, SRV_JOB_RELOAD, SRV_JOB_FORGET };
+
+typedef struct srv_job {
+    struct srv_job *next;
+    int kind;
+    uint64_t id;
+    atomic_int cancelled;
+    /* FRAME */
+    const rig_subject *subject; /* kept alive by the loop's reference */
+    uint64_t subject_key;       /* which srv_subject to release */
+    rig_state state;
+    uint8_t content, encoding, quality;
+    int width, height;
+    /* UPLOAD: the payload buffer (owned) and where the pixels start */
+    uint8_t *buf;
+    const uint8_t *raw;
+    int up_w, up_h;
+    uint64_t conn_id;
+    uint32_t req_id;
+    char name[WIRE_NAME_MAX + 1];
+    char path[4096];
+    /* RELOAD */
+    char dir[4096];
+    /* results */
+    int rc;                 /* 0 or a negative RIG_E* code */
+    int code;               /* wire code to answer with on failure */
+    char err[RIG_ERRMSG_MAX + 64];
+    uint8_t *data;
+    size_t len;
+    uint64_t t_ready;
+    double seconds;         /* evaluation + encoding */
+    rig_subject *made;      /* UPLOAD */
+    rig_subject **loaded;   /* RELOAD */
+    int nloaded;
+    srv_tokens tokens;      /* RELOAD with a tokens file */
+    int tokens_rc;
+} srv_job;
+
+typedef struct srv_jobs {
+    pthread_mutex_t mu;
+    pthread_cond_t cv;
+    srv_job *head, *tail;   /* to do */
+    srv_job *done_head, *done_tail;
+    int stop;
+    int nthreads;
+    pthread_t *threads;
+    uv_async_t async;
+    rig_pool *pool;
+    struct srv_server *srv;
+    /* The render thread (GL is bound to one thread), started on first use. */
+    srv_job *rhead, *rtail;
+    pthread_cond_t rcv;
+    pthread_t rthread;
+    int rthread_on;
+    int rstop;
+} srv_jobs;
+
+int srv_jobs_start(struct srv_server *srv, int nthreads, int pool_threads, char *err, size_t errlen);
+/* Queues a job (ownership passes). */
+void srv_jobs_submit(struct srv_server *srv, srv_job *job);
+/* Stops the threads after their current job and joins them; queued jobs
+ * are completed as cancelled. The async handle is closed by the caller. */
+void srv_jobs_stop(struct srv_server *srv);
+void srv_job_free(srv_job *job);
+/* Reads every subject file of dir (names [A-Za-z0-9_.-]{1,63}.exr);
+ * unreadable ones are logged and skipped. For startup and the reload job. */
+int srv_load_subjects(const char *dir, rig_subject ***out, int *n, char *err, size_t errlen);
+
+/* ------------------------------------------------------------------ */
+/* Metrics (metrics.c)                                                 */
+
+#define SRV_HIST_BUCKETS 12
+typedef struct srv_metrics {
+    uint64_t connections_total;
+    uint64_t frames_sent, frames_dropped, frames_computed;
+    uint64_t bytes_sent, bytes_received;
+    uint64_t messages_received;
+    uint64_t errors[16];    /* by wire code */
+    uint64_t eval_count;
+    double eval_sum;
+    uint64_t eval_buckets[SRV_HIST_BUCKETS];
+} srv_metrics;
+
+extern const double srv_hist_bounds[SRV_HIST_BUCKETS];
+void srv_metrics_eval(srv_metrics *m, double seconds);
+int srv_metrics_start(struct srv_server *srv, const char *hostport, char *err, size_t errlen);
+void srv_metrics_close(struct srv_server *srv);
+
+/* ------------------------------------------------------------------ */
+/* The server                                                          */
+
+typedef struct srv_server {
+    uv_loop_t *loop;
+    srv_config cfg;
+    srv_limits lim;
+    char name[WIRE_NAME_MAX + 1];
+    int is_pipe;
+    union {
+        uv_handle_t handle;
+        uv_stream_t stream;
+        uv_tcp_t tcp;
+        uv_pipe_t pipe;
+    } listener;
+    int listening;
+    uv_tcp_t metrics_listener;
+    int metrics_on;
+    uv_signal_t sig_hup, sig_term, sig_int;
+    srv_jobs jobs;
+    /* Subjects: a sorted registry; rigs keep their own references, so a
+     * reload never pulls data from under a stream. */
+    srv_subject **subjects;
+    int nsubjects;
+    srv_tokens tokens;
+    int have_tokens;
+    srv_rig *shared;
+    srv_conn *conns;
+    int nconns;
+    int uploads;
+    int reloading;
+    int shutting_down;
+    uint64_t next_conn_id, next_rig_id, next_job_id;
+    /* In-flight frame products by job id (small: at most one per stream). */
+    struct srv_inflight { uint64_t job_id; srv_rig *rig; srv_subject *subj; } *inflight;
+    int ninflight, capinflight;
+    srv_metrics metrics;
+    int has_renderer;
+} srv_server;
+
+/* rigs.c */
+srv_subject *srv_subject_find(srv_server *srv, const char *name, size_t len);
+void srv_subject_release(srv_subject *s);
+void srv_subjects_replace(srv_server *srv, rig_subject **loaded, int n);
+void srv_subject_add(srv_server *srv, rig_subject *s);
+srv_rig *srv_rig_open(srv_server *srv, srv_subject *subj, const char *instance);
+void srv_rig_release(srv_server *srv, srv_rig *rig);
+/* Applies a validated state; returns 1 when it changed the rig. */
+int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, uint32_t seq);
+void srv_stream_attach(srv_stream *st, srv_rig *rig);
+void srv_stream_detach(srv_server *srv, srv_stream *st);
+void srv_stream_kick(srv_server *srv, srv_stream *st);
+int srv_stream_timer_init(srv_server *srv, srv_stream *st);
+/* The write of one of st's frames completed. */
+void srv_stream_write_done(srv_server *srv, srv_stream *st);
+void srv_frame_release(srv_frame *f);
+void srv_on_frame_job(srv_server *srv, srv_job *job);
+
+/* server.c */
+void srv_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+/* Encodes and queues a reply. Returns 0 or -1 (connection closing). */
+int srv_conn_send(srv_conn *c, const wire_msg *m);
+int srv_conn_send_error(srv_conn *c, uint32_t id, int code, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+/* Queues one frame for a stream (head built now, image shared). */
+int srv_conn_send_frame(srv_conn *c, srv_stream *st, srv_frame *f);
+/* Flushes what is queued, then closes (flush=1), or closes now. */
+void srv_conn_close(srv_conn *c, int flush, const char *why);
+srv_conn *srv_conn_find(srv_server *srv, uint64_t id);
+void srv_conn_resume(srv_conn *c);
+/* HELLO accepted: idle timer from now on. */
+void srv_conn_ready(srv_conn *c);
+/* HOST:PORT (IPv4, [IPv6], localhost) to an address; *loopback says
+ * whether it is one. Returns 0 or -1. */
+struct sockaddr_storage;
+int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback);
+void srv_on_reload_job(srv_server *srv, srv_job *job);
+
+/* session.c */
+/* Handles one decoded message. Returns 1 when it took the read buffer
+ * (uploads), 0 otherwise. */
+int srv_session_handle(srv_conn *c, const wire_msg *m, int decode_rc);
+void srv_on_upload_job(srv_server *srv, srv_job *job);
+void srv_stream_free_all(srv_conn *c);
+
+#endif

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The README's demo (tools/scripts/demo.sh) end to end on a small subject:
+# it must exit 0, leave no process behind, save hemoglobin previews that
+# change over the timeline, and run again on the same folder (idempotent).
+# $1 = build bin dir, $2 = source root.
+set -euo pipefail
+BIN=$1
+SRC=$2
+OUT=$(mktemp -d "${TMPDIR:-/tmp}/blush-demo-XXXXXX")
+trap 'rm -rf "$OUT"' EXIT
+
+run() { BLUSH_BIN=$BIN BLUSH_DEMO_OUT=$OUT BLUSH_DEMO_SIZE=64 BLUSH_DEMO_FPS=8 bash "$SRC/tools/scripts/demo.sh"; }
+
+run 2>"$OUT/demo1.log" || { cat "$OUT/demo1.log"; echo "FAIL: demo.sh exited non-zero"; exit 1; }
+n=$(find "$OUT/frames" -name 'hemoglobin_*.png' | wc -l)
+# 12.5 s of timeline at 8 fps is ~100 frames; demand a clear majority.
+[ "$n" -ge 40 ] || { cat "$OUT/demo1.log"; echo "FAIL: only $n hemoglobin previews"; exit 1; }
+# The frames differ: the timeline moved the rig (neutral vs. the anger peak).
+first=$(md5sum < "$OUT/frames/hemoglobin_000000.png")
+mid=$(md5sum < "$(find "$OUT/frames" -name 'hemoglobin_*.png' | sort | sed -n "$((n / 2))p")")
+[ "$first" != "$mid" ] || { echo "FAIL: previews do not change"; exit 1; }
+grep -q "saved $n hemoglobin" "$OUT/demo1.log" || { cat "$OUT/demo1.log"; echo "FAIL: no summary"; exit 1; }
+# No blushd or blush-client of this run is left.
+if pgrep -f -- "$OUT/" >/dev/null; then echo "FAIL: a process of the demo is still running"; exit 1; fi
+
+# Second run: the subject is reused, not synthesised again.
+run 2>"$OUT/demo2.log" || { cat "$OUT/demo2.log"; echo "FAIL: second run"; exit 1; }
+if grep -q synthesising "$OUT/demo2.log"; then echo "FAIL: subject made again"; exit 1; fi
+echo "ok: $n previews, idempotent"

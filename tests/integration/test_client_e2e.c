@@ -1,0 +1,345 @@
+/* blush-client and libblush_client end to end against a real blushd on a
+ * synthetic 64² subject: subjects, set + watch (the saved EXR equals the
+ * rig's own evaluation of that state), play (the last frame shows the
+ * timeline's last row), and reconnect after the server is killed and
+ * restarted (the library restores rig, stream and state on the new server). */
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+#include <uv.h>
+
+#include "blush_client.h"
+#include "rig.h"
+#include "test.h"
+
+static char subjects_dir[1024], subject_path[1100];
+static int port;
+static pid_t server = -1;
+
+static int free_port(void)
+{
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    ASSERT_OK(bind(fd, (struct sockaddr *)&a, sizeof a));
+    socklen_t l = sizeof a;
+    getsockname(fd, (struct sockaddr *)&a, &l);
+    close(fd);
+    return ntohs(a.sin_port);
+}
+
+static void make_subject(void)
+{
+    char blush[1024], cmd[4096], out[4096];
+    test_bin_path("blush", blush, sizeof blush);
+    snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
+    mkdir(subjects_dir, 0777);
+    snprintf(subject_path, sizeof subject_path, "%s/t.exr", subjects_dir);
+    snprintf(cmd, sizeof cmd, "'%s' synth --out '%s/synth' --size 64 2>&1 && cp '%s/synth/subject.exr' '%s'", blush,
+             test_tmpdir(), test_tmpdir(), subject_path);
+    int rc = test_run_cmd(cmd, out, sizeof out);
+    if (rc != 0) test_fail_at(__FILE__, __LINE__, "synth failed (%d): %s", rc, out);
+}
+
+static void start_server(void)
+{
+    char blushd[1024], listen[64], log[1200];
+    test_bin_path("blushd", blushd, sizeof blushd);
+    if (access(blushd, X_OK) != 0) test_fail_at(__FILE__, __LINE__, "no server at %s", blushd);
+    snprintf(listen, sizeof listen, "127.0.0.1:%d", port);
+    snprintf(log, sizeof log, "%s/blushd.log", test_tmpdir());
+    server = fork();
+    ASSERT(server >= 0);
+    if (server == 0) {
+        /* A failing case exits at once (_exit): the server must not outlive it. */
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        int fd = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) {
+            dup2(fd, 2);
+            dup2(fd, 1);
+        }
+        execl(blushd, "blushd", "--subjects", subjects_dir, "--listen", listen, (char *)NULL);
+        _exit(127);
+    }
+    /* Ready when a TCP connect succeeds. */
+    for (int i = 0; i < 200; i++) {
+        int fd = socket(AF_INET, SOCK_STREAM, 0);
+        struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                                 .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
+        close(fd);
+        if (ok) return;
+        int st;
+        if (waitpid(server, &st, WNOHANG) == server) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", log);
+        usleep(50000);
+    }
+    test_fail_at(__FILE__, __LINE__, "blushd did not listen on %d within 10 s", port);
+}
+
+static void stop_server(int sig)
+{
+    if (server <= 0) return;
+    kill(server, sig);
+    int st;
+    waitpid(server, &st, 0);
+    if (sig == SIGTERM && !(WIFEXITED(st) && WEXITSTATUS(st) == 0))
+        test_fail_at(__FILE__, __LINE__, "blushd did not exit 0 on SIGTERM (status %d)", st);
+    server = -1;
+}
+
+static void setup(void)
+{
+    make_subject();
+    port = free_port();
+    start_server();
+}
+
+static int client(const char *args, char *out, size_t outlen)
+{
+    char bin[1024], cmd[8192];
+    test_bin_path("blush-client", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "'%s' --connect 127.0.0.1:%d %s 2>&1", bin, port, args);
+    return test_run_cmd(cmd, out, outlen);
+}
+
+/* Max |a - b| of the EXR's hemoglobin against rig_eval of the state. */
+static double diff_to_eval(const char *exr, const rig_state *st)
+{
+    rig_error err;
+    rig_subject *s = NULL;
+    if (rig_subject_read(subject_path, &s, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    float *ref = malloc(sizeof(float) * (size_t)s->width * (size_t)s->height);
+    if (rig_eval(s, st, NULL, ref, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    rig_map m = { 0 };
+    if (rig_map_read(exr, "hemoglobin", 0, 0, &m, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    ASSERT_EQ_INT(m.width, s->width);
+    ASSERT_EQ_INT(m.height, s->height);
+    double d = 0;
+    for (int i = 0; i < m.width * m.height; i++) d = fmax(d, fabs((double)m.data[i] - ref[i]));
+    rig_map_free(&m);
+    free(ref);
+    rig_subject_free(s);
+    return d;
+}
+
+static void test_subjects_set_watch(void)
+{
+    setup();
+    char out[16384];
+    ASSERT_EQ_INT(client("subjects", out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "t 64x64 ");
+    ASSERT_STR_CONTAINS(out, "anger");
+    ASSERT_EQ_INT(client("subjects --json", out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "{\"name\":\"t\",\"width\":64,\"height\":64,\"bases\":[");
+
+    /* A shared instance lives while someone holds it: a watcher holds it
+     * while `set` changes it, and refused sets leave it unchanged. */
+    char bin[1024], cmd[8192];
+    test_bin_path("blush-client", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd,
+             "exec 2>&1; B='%s'; C='--connect 127.0.0.1:%d'; D='%s';"
+             " $B $C watch t/s1 --content hemoglobin --encoding f32 --out $D/w1 --idle-exit 1.5 > $D/w1.log 2>&1 &"
+             " W=$!; sleep 0.4;"
+             " $B $C set t/s1 anger=0.8 fear=0.1 --global-scale 1.2; echo \"set $?\";"
+             " $B $C set t/s1 nosuch=0.5; echo \"unknown $?\";"
+             " $B $C set t/s1 anger=1.5; echo \"range $?\";"
+             " $B $C set zz/s1 anger=0.5; echo \"subject $?\";"
+             " wait $W; echo \"watch $?\"; cat $D/w1.log",
+             bin, port, test_tmpdir());
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "set 0");
+    ASSERT_STR_CONTAINS(out, "no basis \"nosuch\"");
+    ASSERT_STR_CONTAINS(out, "unknown 1");
+    ASSERT_STR_CONTAINS(out, "range 2");
+    ASSERT_STR_CONTAINS(out, "NOT_FOUND");
+    ASSERT_STR_CONTAINS(out, "subject 1");
+    ASSERT_STR_CONTAINS(out, "watch 0");
+    ASSERT_STR_CONTAINS(out, "frame 0 hemoglobin seq 0 64x64 f32 16384 B latency server ");
+    ASSERT_STR_CONTAINS(out, "frame 1 hemoglobin seq 1 64x64 f32 16384 B latency server ");
+    if (strstr(out, "frame 2 ")) test_fail_at(__FILE__, __LINE__, "a refused state made a frame: %s", out);
+    char exr[1200];
+    snprintf(exr, sizeof exr, "%s/w1/hemoglobin_000001.exr", test_tmpdir());
+    rig_state st;
+    rig_state_init(&st);
+    rig_state_set(&st, "anger", 0.8f, NULL);
+    rig_state_set(&st, "fear", 0.1f, NULL);
+    st.global_scale = 1.2f;
+    ASSERT_LT(diff_to_eval(exr, &st), 1e-5);
+    /* The first frame is the initial state (all weights 0, scale 1). */
+    snprintf(exr, sizeof exr, "%s/w1/hemoglobin_000000.exr", test_tmpdir());
+    rig_state_init(&st);
+    ASSERT_LT(diff_to_eval(exr, &st), 1e-5);
+
+    char args[2048];
+    /* f16 and a PNG preview; a smaller size. */
+    snprintf(args, sizeof args,
+             "watch t/s1 --content hemoglobin --encoding f16 --size 32x32 --count 1 --save both --out '%s/w3'",
+             test_tmpdir());
+    ASSERT_EQ_INT(client(args, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "32x32 f16 2048 B");
+    char png[1200];
+    snprintf(png, sizeof png, "%s/w3/hemoglobin_000000.png", test_tmpdir());
+    ASSERT_EQ_INT(access(png, R_OK), 0);
+    stop_server(SIGTERM);
+}
+
+static void test_play_timeline(void)
+{
+    setup();
+    char tl[1200], out[65536], cmd[8192], bin[1024];
+    snprintf(tl, sizeof tl, "%s/tl.csv", test_tmpdir());
+    FILE *f = fopen(tl, "w");
+    ASSERT(f);
+    fputs("t,anger,happiness,global_scale\n0,0,0,1\n0.6,1,0,1.27\n1.2,0,0.7,0.9\n", f);
+    fclose(f);
+    test_bin_path("blush-client", bin, sizeof bin);
+    /* watch in the background until 1.5 s without frames; play meanwhile. */
+    snprintf(cmd, sizeof cmd,
+             "B='%s'; C='--connect 127.0.0.1:%d'; D='%s';"
+             " $B $C watch t/p --content hemoglobin --encoding f32 --out $D/pw --idle-exit 1.5 > $D/watch.log 2>&1 &"
+             " W=$!; sleep 0.4; $B $C play $D/tl.csv t/p --quiet > $D/play.log 2>&1; P=$?; wait $W; Q=$?;"
+             " cat $D/play.log $D/watch.log; echo \"rc $P $Q\"",
+             bin, port, test_tmpdir());
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "rc 0 0");
+    ASSERT_STR_CONTAINS(out, "done:");
+    /* Frames were saved; the last one shows the timeline's last row. */
+    long last = -1;
+    for (long i = 0; i < 100000; i++) {
+        char p[1200];
+        snprintf(p, sizeof p, "%s/pw/hemoglobin_%06ld.exr", test_tmpdir(), i);
+        if (access(p, R_OK) != 0) break;
+        last = i;
+    }
+    if (last < 3) test_fail_at(__FILE__, __LINE__, "only %ld frames: %s", last + 1, out);
+    char exr[1200];
+    snprintf(exr, sizeof exr, "%s/pw/hemoglobin_%06ld.exr", test_tmpdir(), last);
+    rig_state st;
+    rig_state_init(&st);
+    rig_state_set(&st, "happiness", 0.7f, NULL);
+    st.global_scale = 0.9f;
+    ASSERT_LT(diff_to_eval(exr, &st), 1e-5);
+    /* A timeline naming a basis the subject lacks is refused, naming it. */
+    f = fopen(tl, "w");
+    fputs("t,nosuch\n0,0\n", f);
+    fclose(f);
+    char args[2048];
+    snprintf(args, sizeof args, "play '%s' t/p", tl);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 1);
+    ASSERT_STR_CONTAINS(out, "column \"nosuch\"");
+    /* A bad timeline: line and column named. */
+    f = fopen(tl, "w");
+    fputs("t,anger\n0,0\n1,1.7\n", f);
+    fclose(f);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 1);
+    ASSERT_STR_CONTAINS(out, "tl.csv:3: column \"anger\": value 1.7 outside [0, 1]");
+    stop_server(SIGTERM);
+}
+
+/* ---- reconnect, through the library ---- */
+
+typedef struct rc_ctx {
+    int ready, frames;
+    uint32_t stream, seq;
+    float *data;
+    int w, h;
+} rc_ctx;
+
+static void rc_event(blush_client *c, blush_client_event ev, const blush_client_error *e, void *user)
+{
+    (void)c;
+    (void)e;
+    rc_ctx *x = user;
+    if (ev == BLUSH_CLIENT_EV_READY) x->ready++;
+}
+
+static void rc_frame(blush_client *c, const blush_client_frame *f, void *user)
+{
+    (void)c;
+    rc_ctx *x = user;
+    x->frames++;
+    x->stream = f->stream;
+    x->seq = f->state_seq;
+    x->w = f->width;
+    x->h = f->height;
+    free(x->data);
+    x->data = malloc(f->size);
+    memcpy(x->data, f->data, f->size); /* f32 LE on a LE host */
+}
+
+static int run_until(uv_loop_t *loop, rc_ctx *x, int ready, uint32_t seq, int timeout_ms)
+{
+    uint64_t end = blush_client_now() + (uint64_t)timeout_ms * 1000000ull;
+    while (!(x->ready >= ready && x->frames > 0 && x->seq == seq)) {
+        if (blush_client_now() > end) return -1;
+        uv_run(loop, UV_RUN_NOWAIT);
+        usleep(1000);
+    }
+    return 0;
+}
+
+static void test_reconnect_after_restart(void)
+{
+    setup();
+    uv_loop_t loop;
+    uv_loop_init(&loop);
+    rc_ctx x = { 0 };
+    blush_client_config cfg = { .host = "127.0.0.1", .port = port, .backoff_ms = 50, .backoff_cap_ms = 400,
+                                .on_event = rc_event, .on_frame = rc_frame, .user = &x };
+    blush_client *c = NULL;
+    blush_client_error err;
+    ASSERT_OK(blush_client_create(&loop, &cfg, &c, &err));
+    uint32_t rig, stream;
+    blush_client_open(c, "t", "r1", NULL, NULL, &rig);
+    blush_client_sub_params sp = { .content = BLUSH_CLIENT_CONTENT_HEMOGLOBIN, .encoding = BLUSH_CLIENT_ENC_F32 };
+    blush_client_subscribe(c, rig, &sp, NULL, NULL, &stream);
+    blush_client_state st;
+    blush_client_state_init(&st);
+    blush_client_state_set(&st, "anger", 0.6f, NULL);
+    ASSERT_EQ_INT(blush_client_set_state(c, rig, &st, NULL, NULL), 1);
+    if (run_until(&loop, &x, 1, 1, 5000) < 0) test_fail_at(__FILE__, __LINE__, "no frame of seq 1 (frames %d)", x.frames);
+
+    /* Kill the server hard and start a fresh one on the same port: the
+     * shared instance is gone there, so only the client can restore it. */
+    stop_server(SIGKILL);
+    x.frames = 0;
+    x.seq = 0;
+    for (int i = 0; i < 50; i++) {
+        uv_run(&loop, UV_RUN_NOWAIT);
+        usleep(2000);
+    }
+    start_server();
+    if (run_until(&loop, &x, 2, 1, 10000) < 0)
+        test_fail_at(__FILE__, __LINE__, "not restored: ready %d frames %d seq %u", x.ready, x.frames, x.seq);
+    ASSERT_EQ_INT(x.stream, stream);
+    ASSERT_GE(blush_client_get_stats(c)->reconnects, 1);
+    /* The restored frame is the restored state, evaluated by the new server. */
+    char path[1200];
+    snprintf(path, sizeof path, "%s/restored.exr", test_tmpdir());
+    rig_exr_channel ch = { "hemoglobin", x.data };
+    rig_error rerr;
+    ASSERT_OK(rig_exr_write(path, x.w, x.h, &ch, 1, 0, &rerr));
+    rig_state rs;
+    rig_state_init(&rs);
+    rig_state_set(&rs, "anger", 0.6f, NULL);
+    ASSERT_LT(diff_to_eval(path, &rs), 1e-5);
+    free(x.data);
+    blush_client_destroy(c);
+    uv_run(&loop, UV_RUN_DEFAULT);
+    uv_loop_close(&loop);
+    stop_server(SIGTERM);
+}
+
+static const test_case cases[] = {
+    TEST(test_subjects_set_watch),
+    TEST(test_play_timeline),
+    TEST(test_reconnect_after_restart),
+    { 0 },
+};
+
+int main(int argc, char **argv) { return test_main(cases, argc, argv); }

@@ -1,0 +1,1521 @@
+/* blushd as a black box over real loopback sockets (ephemeral ports): every
+ * message and error code, roles, shared instances, frames against `blush
+ * eval`, latest-wins under a client that stops reading, garbage and abrupt
+ * disconnects followed by a PING from another client, handshake timeout,
+ * uploads, SIGHUP and SIGTERM. Subjects are built in the test from small
+ * synthetic maps with rig_subject_build. */
+#include <errno.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <turbojpeg.h>
+#include <unistd.h>
+
+#include "rig.h"
+#include "test.h"
+#include "wire.h"
+
+/* ------------------------------------------------------------------ */
+/* Subjects                                                            */
+
+static void fill_map(rig_map *m, int w, int h, float base, float amp, int seed)
+{
+    rig_error err;
+    ASSERT_OK(rig_map_alloc(m, w, h, &err));
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            float v = base + amp * (0.5f + 0.5f * sinf(0.37f * (float)(x + seed) + 0.23f * (float)(y * (seed + 1))));
+            m->data[y * w + x] = v;
+        }
+}
+
+/* ann: 32x24 with melanin, bases anger and fear; bo: 16x16, no melanin. */
+static void make_subject(const char *dir, const char *name, int w, int h, int melanin)
+{
+    rig_error err;
+    rig_map neutral, mel, t1, t2;
+    fill_map(&neutral, w, h, 0.05f, 0.05f, 1);
+    fill_map(&mel, w, h, 0.05f, 0.1f, 2);
+    fill_map(&t1, w, h, 0.10f, 0.08f, 3);
+    fill_map(&t2, w, h, 0.03f, 0.02f, 4);
+    rig_target tg[2] = { { "anger", &t1 }, { "fear", &t2 } };
+    rig_build_params p = { 0 };
+    p.name = name;
+    p.basis_width = w / 2;
+    p.basis_height = h / 2;
+    rig_subject *s = NULL;
+    if (rig_subject_build(&neutral, melanin ? &mel : NULL, tg, melanin ? 2 : 1, &p, NULL, &s, &err) < 0)
+        test_fail_at(__FILE__, __LINE__, "build: %s", err.msg);
+    char path[1024];
+    snprintf(path, sizeof path, "%s/%s.exr", dir, name);
+    if (rig_subject_write(path, s, &err) < 0) test_fail_at(__FILE__, __LINE__, "write: %s", err.msg);
+    rig_subject_free(s);
+    rig_map_free(&neutral);
+    rig_map_free(&mel);
+    rig_map_free(&t1);
+    rig_map_free(&t2);
+}
+
+static char subjects_dir[600];
+
+static void make_subjects(void)
+{
+    snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
+    mkdir(subjects_dir, 0755);
+    make_subject(subjects_dir, "ann", 32, 24, 1);
+    make_subject(subjects_dir, "bo", 16, 16, 0);
+}
+
+/* ------------------------------------------------------------------ */
+/* The server process                                                  */
+
+typedef struct server {
+    pid_t pid;
+    int port, mport;
+    char log[700];
+} server;
+
+static void start_server_args(server *sv, const char *const *extra, int metrics)
+{
+    if (!subjects_dir[0]) make_subjects();
+    char bin[600], portfile[700], mspec[64];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(portfile, sizeof portfile, "%s/port", test_tmpdir());
+    snprintf(sv->log, sizeof sv->log, "%s/blushd.log", test_tmpdir());
+    unlink(portfile);
+    /* A fixed metrics port would collide across parallel tests: take one
+     * from the kernel and hand it over (a tiny race, acceptable here). */
+    sv->mport = 0;
+    if (metrics) {
+        int fd = socket(AF_INET, SOCK_STREAM, 0);
+        struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+        ASSERT(bind(fd, (struct sockaddr *)&a, sizeof a) == 0);
+        socklen_t L = sizeof a;
+        getsockname(fd, (struct sockaddr *)&a, &L);
+        sv->mport = ntohs(a.sin_port);
+        close(fd);
+        snprintf(mspec, sizeof mspec, "127.0.0.1:%d", sv->mport);
+    }
+    const char *argv[64];
+    int n = 0;
+    argv[n++] = bin;
+    argv[n++] = "--subjects"; argv[n++] = subjects_dir;
+    argv[n++] = "--listen"; argv[n++] = "127.0.0.1:0";
+    argv[n++] = "--port-file"; argv[n++] = portfile;
+    argv[n++] = "--threads"; argv[n++] = "2";
+    if (metrics) { argv[n++] = "--metrics"; argv[n++] = mspec; }
+    for (int i = 0; extra && extra[i]; i++) argv[n++] = extra[i];
+    argv[n] = NULL;
+    fflush(NULL);
+    pid_t pid = fork();
+    ASSERT(pid >= 0);
+    if (pid == 0) {
+        /* Dies with the test case, even one killed by its timeout. */
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        int fd = open(sv->log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) { dup2(fd, 2); dup2(fd, 1); close(fd); }
+        char cache[700];
+        snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
+        setenv("BLUSH_CACHE_DIR", cache, 1);
+        execv(bin, (char *const *)argv);
+        _exit(127);
+    }
+    sv->pid = pid;
+    for (int i = 0; i < 500; i++) {
+        FILE *f = fopen(portfile, "r");
+        if (f) {
+            int ok = fscanf(f, "%d", &sv->port) == 1;
+            fclose(f);
+            if (ok && sv->port > 0) return;
+        }
+        int st;
+        if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);
+        usleep(10000);
+    }
+    test_fail_at(__FILE__, __LINE__, "blushd did not start");
+}
+
+static void start_server(server *sv) { start_server_args(sv, NULL, 0); }
+
+/* Waits for exit; returns the exit status or -1. */
+static int wait_exit(pid_t pid, int timeout_ms)
+{
+    for (int i = 0; i < timeout_ms / 10; i++) {
+        int st;
+        if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+        usleep(10000);
+    }
+    kill(pid, SIGKILL);
+    waitpid(pid, NULL, 0);
+    return -2;
+}
+
+static void stop_server(server *sv)
+{
+    kill(sv->pid, SIGTERM);
+    int rc = wait_exit(sv->pid, 10000);
+    if (rc != 0) test_fail_at(__FILE__, __LINE__, "blushd exit status %d after SIGTERM (log %s)", rc, sv->log);
+}
+
+static long rss_kb(pid_t pid)
+{
+    char path[64], line[256];
+    snprintf(path, sizeof path, "/proc/%d/status", (int)pid);
+    FILE *f = fopen(path, "r");
+    if (!f) return -1;
+    long kb = -1;
+    while (fgets(line, sizeof line, f))
+        if (!strncmp(line, "VmRSS:", 6)) kb = atol(line + 6);
+    fclose(f);
+    return kb;
+}
+
+/* ------------------------------------------------------------------ */
+/* A client                                                            */
+
+typedef struct client {
+    int fd;
+    uint8_t *buf;
+    size_t len, cap;
+    size_t consumed; /* bytes of the last message, dropped on the next read */
+    wire_msg m;
+    uint32_t next_id;
+} client;
+
+static int cl_connect(client *c, int port)
+{
+    memset(c, 0, sizeof *c);
+    c->fd = socket(AF_INET, SOCK_STREAM, 0);
+    ASSERT(c->fd >= 0);
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                             .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    ASSERT(connect(c->fd, (struct sockaddr *)&a, sizeof a) == 0);
+    int one = 1;
+    setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+    c->cap = 1 << 16;
+    c->buf = malloc(c->cap);
+    c->next_id = 100;
+    return c->fd;
+}
+
+static void cl_close(client *c)
+{
+    if (c->fd >= 0) close(c->fd);
+    c->fd = -1;
+    free(c->buf);
+    c->buf = NULL;
+}
+
+static void send_raw(client *c, const void *p, size_t n)
+{
+    const uint8_t *b = p;
+    while (n) {
+        ssize_t k = send(c->fd, b, n, MSG_NOSIGNAL);
+        if (k < 0 && errno == EINTR) continue;
+        ASSERT(k > 0);
+        b += k;
+        n -= (size_t)k;
+    }
+}
+
+static uint32_t cl_send(client *c, wire_msg *m)
+{
+    if (!m->id) m->id = c->next_id++;
+    uint8_t *b;
+    size_t n;
+    ASSERT_OK(wire_encode_alloc(m, &b, &n));
+    send_raw(c, b, n);
+    free(b);
+    return m->id;
+}
+
+/* Next message within timeout_ms: 1, or 0 on timeout, -1 on EOF/reset. */
+static int cl_recv(client *c, int timeout_ms)
+{
+    if (c->consumed) {
+        memmove(c->buf, c->buf + c->consumed, c->len - c->consumed);
+        c->len -= c->consumed;
+        c->consumed = 0;
+    }
+    for (;;) {
+        size_t used;
+        int rc = wire_parse(c->buf, c->len, UINT32_MAX, &c->m, &used);
+        if (rc < 0) test_fail_at(__FILE__, __LINE__, "server sent bad bytes: %s", wire_strerror(rc));
+        if (rc == 1) { c->consumed = used; return 1; }
+        if (c->m.has_header && WIRE_HEADER_SIZE + (size_t)c->m.length > c->cap) {
+            c->cap = WIRE_HEADER_SIZE + (size_t)c->m.length;
+            c->buf = realloc(c->buf, c->cap);
+        }
+        if (c->len == c->cap) { c->cap *= 2; c->buf = realloc(c->buf, c->cap); }
+        struct pollfd p = { c->fd, POLLIN, 0 };
+        int pr = poll(&p, 1, timeout_ms);
+        if (pr == 0) return 0;
+        ssize_t k = recv(c->fd, c->buf + c->len, c->cap - c->len, 0);
+        if (k <= 0) return -1;
+        c->len += (size_t)k;
+    }
+}
+
+/* The next message that is not a FRAME (frames interleave freely). */
+static int cl_reply(client *c, int timeout_ms)
+{
+    for (;;) {
+        int rc = cl_recv(c, timeout_ms);
+        if (rc != 1 || c->m.type != WIRE_FRAME) return rc;
+    }
+}
+
+#define EXPECT_REPLY(c, typ, idv) do { \
+    int _r = cl_reply(c, 5000); \
+    if (_r != 1) test_fail_at(__FILE__, __LINE__, "no reply (rc %d), wanted %s", _r, wire_type_name(typ)); \
+    if ((c)->m.type != (typ)) test_fail_at(__FILE__, __LINE__, "got %s (code %s: %.*s), wanted %s", \
+        wire_type_name((c)->m.type), (c)->m.type == WIRE_ERROR ? wire_code_name((c)->m.u.error.code) : "-", \
+        (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.len : 0, (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.ptr : "", \
+        wire_type_name(typ)); \
+    ASSERT_EQ_INT((c)->m.id, (idv)); } while (0)
+
+#define EXPECT_ERROR(c, codev, idv) do { \
+    EXPECT_REPLY(c, WIRE_ERROR, idv); \
+    if ((c)->m.u.error.code != (codev)) test_fail_at(__FILE__, __LINE__, "error %s (%.*s), wanted %s", \
+        wire_code_name((c)->m.u.error.code), (c)->m.u.error.message.len, (c)->m.u.error.message.ptr, wire_code_name(codev)); \
+    } while (0)
+
+/* Expects EOF (after any messages) within timeout. */
+static void expect_closed(client *c, int timeout_ms)
+{
+    for (;;) {
+        int rc = cl_recv(c, timeout_ms);
+        if (rc == -1) return;
+        if (rc == 0) test_fail_at(__FILE__, __LINE__, "connection still open");
+    }
+}
+
+static int hello_as(client *c, int port, const char *token)
+{
+    cl_connect(c, port);
+    wire_msg m = { .type = WIRE_HELLO, .id = 1 };
+    memcpy(m.u.hello.magic, "BLSH", 4);
+    m.u.hello.major = 1;
+    m.u.hello.token = wire_cstr(token);
+    m.u.hello.client_name = wire_cstr("test");
+    cl_send(c, &m);
+    int rc = cl_reply(c, 5000);
+    ASSERT_EQ_INT(rc, 1);
+    if (c->m.type != WIRE_WELCOME) return -(int)c->m.u.error.code;
+    return c->m.u.welcome.role;
+}
+
+static void hello(client *c, int port) { ASSERT_EQ_INT(hello_as(c, port, "any"), WIRE_ROLE_OPERATOR); }
+
+static uint32_t do_open(client *c, const char *subject, const char *instance)
+{
+    wire_msg m = { .type = WIRE_OPEN };
+    m.u.open.subject = wire_cstr(subject);
+    m.u.open.instance = wire_cstr(instance);
+    uint32_t id = cl_send(c, &m);
+    EXPECT_REPLY(c, WIRE_OPENED, id);
+    return c->m.u.opened.handle;
+}
+
+static uint32_t send_state(client *c, uint32_t handle, uint32_t seq, float g, int n, const char **names,
+                           const float *w, int ack)
+{
+    wire_msg m = { .type = WIRE_SET_STATE, .flags = ack ? WIRE_FLAG_ACK : 0 };
+    m.u.set_state.handle = handle;
+    m.u.set_state.seq = seq;
+    m.u.set_state.global_scale = g;
+    m.u.set_state.n = (uint16_t)n;
+    for (int i = 0; i < n; i++) {
+        m.u.set_state.w[i].basis = wire_cstr(names[i]);
+        m.u.set_state.w[i].weight = w[i];
+    }
+    return cl_send(c, &m);
+}
+
+static void set_state_ok(client *c, uint32_t handle, uint32_t seq, float g, int n, const char **names, const float *w)
+{
+    uint32_t id = send_state(c, handle, seq, g, n, names, w, 1);
+    EXPECT_REPLY(c, WIRE_OK, id);
+}
+
+static uint32_t subscribe_req(client *c, uint32_t handle, int content, int enc, int w, int h, int fps, int q)
+{
+    wire_msg m = { .type = WIRE_SUBSCRIBE };
+    m.u.subscribe = (wire_subscribe){ handle, (uint8_t)content, (uint8_t)enc, (uint16_t)w, (uint16_t)h,
+                                      (uint16_t)fps, (uint8_t)q };
+    return cl_send(c, &m);
+}
+
+static uint32_t subscribe(client *c, uint32_t handle, int content, int enc, int w, int h, int fps)
+{
+    uint32_t id = subscribe_req(c, handle, content, enc, w, h, fps, 0);
+    EXPECT_REPLY(c, WIRE_SUBSCRIBED, id);
+    return c->m.u.subscribed.stream;
+}
+
+static void ping_ok(client *c)
+{
+    wire_msg m = { .type = WIRE_PING, .u.ping.client_time = 0x1234 };
+    uint32_t id = cl_send(c, &m);
+    EXPECT_REPLY(c, WIRE_PONG, id);
+    ASSERT(c->m.u.pong.client_time == 0x1234);
+    ASSERT(c->m.u.pong.server_time > 0);
+}
+
+/* The next FRAME of `stream`, copied out. */
+typedef struct frame {
+    wire_frame f;
+    uint8_t *data;
+} frame;
+
+static int next_frame(client *c, uint32_t stream, frame *out, int timeout_ms)
+{
+    for (;;) {
+        int rc = cl_recv(c, timeout_ms);
+        if (rc != 1) return rc;
+        if (c->m.type != WIRE_FRAME) test_fail_at(__FILE__, __LINE__, "unexpected %s", wire_type_name(c->m.type));
+        if (c->m.u.frame.stream != stream) continue;
+        out->f = c->m.u.frame;
+        out->data = malloc(out->f.data_len + 1);
+        memcpy(out->data, out->f.data, out->f.data_len);
+        out->f.data = out->data;
+        ASSERT_EQ_INT(c->m.id, stream);
+        return 1;
+    }
+}
+
+/* ------------------------------------------------------------------ */
+/* Cases                                                               */
+
+static void test_hello_list_ping(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    cl_connect(&c, sv.port);
+    /* HELLO and two requests in one write: pipelining after HELLO. */
+    uint8_t buf[512];
+    size_t n = 0, k;
+    wire_msg m = { .type = WIRE_HELLO, .id = 1 };
+    memcpy(m.u.hello.magic, "BLSH", 4);
+    m.u.hello.major = 1;
+    m.u.hello.minor = 9;
+    m.u.hello.token = wire_cstr("t");
+    m.u.hello.client_name = wire_cstr("pipe");
+    ASSERT_OK(wire_encode(&m, buf + n, sizeof buf - n, &k)); n += k;
+    m = (wire_msg){ .type = WIRE_LIST, .id = 2 };
+    ASSERT_OK(wire_encode(&m, buf + n, sizeof buf - n, &k)); n += k;
+    m = (wire_msg){ .type = WIRE_PING, .id = 3, .u.ping.client_time = 77 };
+    ASSERT_OK(wire_encode(&m, buf + n, sizeof buf - n, &k)); n += k;
+    send_raw(&c, buf, n);
+    EXPECT_REPLY(&c, WIRE_WELCOME, 1);
+    ASSERT_EQ_INT(c.m.u.welcome.major, 1);
+    ASSERT_EQ_INT(c.m.u.welcome.role, WIRE_ROLE_OPERATOR);
+    ASSERT_EQ_INT(c.m.u.welcome.max_width, 4096);
+    ASSERT_EQ_INT(c.m.u.welcome.max_fps, 60);
+    ASSERT(c.m.u.welcome.max_payload >= 64u * 1024 * 1024);
+    ASSERT(wire_str_eq(c.m.u.welcome.server_name, "blushd"));
+    EXPECT_REPLY(&c, WIRE_SUBJECTS, 2);
+    ASSERT_EQ_INT(c.m.u.subjects.n, 2);
+    wire_subjects_iter it;
+    wire_subject_info e;
+    wire_subjects_iter_init(&it, &c.m.u.subjects);
+    ASSERT_EQ_INT(wire_subjects_next(&it, &e), 1);
+    ASSERT(wire_str_eq(e.name, "ann"));
+    ASSERT_EQ_INT(e.width, 32);
+    ASSERT_EQ_INT(e.height, 24);
+    ASSERT_EQ_INT(e.nb, 2);
+    ASSERT(wire_str_eq(e.bases[0], "anger"));
+    ASSERT(wire_str_eq(e.bases[1], "fear"));
+    ASSERT_EQ_INT(wire_subjects_next(&it, &e), 1);
+    ASSERT(wire_str_eq(e.name, "bo"));
+    ASSERT_EQ_INT(e.nb, 1);
+    EXPECT_REPLY(&c, WIRE_PONG, 3);
+    ASSERT(c.m.u.pong.client_time == 77);
+    /* The server clock is monotonic: a later PONG is later. */
+    uint64_t t1 = c.m.u.pong.server_time;
+    ping_ok(&c);
+    ASSERT(c.m.u.pong.server_time > t1);
+    /* BYE: no reply, then close. */
+    m = (wire_msg){ .type = WIRE_BYE, .id = 9 };
+    cl_send(&c, &m);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void test_open_close_errors(void)
+{
+    server sv;
+    const char *extra[] = { "--max-handles", "3", NULL };
+    start_server_args(&sv, extra, 0);
+    client c;
+    hello(&c, sv.port);
+    wire_msg m = { .type = WIRE_OPEN };
+    m.u.open.subject = wire_cstr("ann");
+    uint32_t id = cl_send(&c, &m);
+    EXPECT_REPLY(&c, WIRE_OPENED, id);
+    uint32_t h1 = c.m.u.opened.handle;
+    ASSERT_NE_INT(h1, 0);
+    ASSERT(wire_str_eq(c.m.u.opened.subject, "ann"));
+    ASSERT_EQ_INT(c.m.u.opened.width, 32);
+    ASSERT_EQ_INT(c.m.u.opened.height, 24);
+    ASSERT_EQ_INT(c.m.u.opened.nb, 2);
+    uint32_t h2 = do_open(&c, "bo", "");
+    ASSERT(h2 != h1);
+
+    m = (wire_msg){ .type = WIRE_OPEN };
+    m.u.open.subject = wire_cstr("nobody");
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    m.id = 0;
+    m.u.open.subject = wire_cstr("a/b");
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    m.id = 0;
+    m.u.open.subject = wire_cstr("ann");
+    m.u.open.instance = wire_cstr("bad name");
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+
+    uint32_t h3 = do_open(&c, "ann", "room");
+    m = (wire_msg){ .type = WIRE_OPEN };
+    m.u.open.subject = wire_cstr("ann");
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, id);
+
+    m = (wire_msg){ .type = WIRE_CLOSE, .u.close.handle = h3 };
+    id = cl_send(&c, &m);
+    EXPECT_REPLY(&c, WIRE_OK, id);
+    m = (wire_msg){ .type = WIRE_CLOSE, .u.close.handle = h3 };
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    /* Handles are never reused within a connection. */
+    uint32_t h4 = do_open(&c, "ann", "");
+    ASSERT(h4 > h3);
+
+    m = (wire_msg){ .type = WIRE_UNSUBSCRIBE, .u.unsubscribe.handle = 42 };
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    /* Unknown type and a server-to-client type: UNSUPPORTED, connection stays. */
+    uint8_t raw[WIRE_HEADER_SIZE];
+    wire_header hd = { 0, 0x33, 0, 555 };
+    wire_header_write(raw, &hd);
+    send_raw(&c, raw, sizeof raw);
+    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, 555);
+    m = (wire_msg){ .type = WIRE_OK, .id = 556 };
+    cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, 556);
+    ping_ok(&c);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static const char *AF[] = { "anger", "fear" };
+
+static void test_set_state_errors(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    float w1[] = { 0.5f };
+    uint32_t id = send_state(&c, 99, 1, 1.0f, 1, AF, w1, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    const char *nope[] = { "joy" };
+    id = send_state(&c, h, 1, 1.0f, 1, nope, w1, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    /* Existence is checked before values: an unknown basis next to a bad
+     * weight is NOT_FOUND. */
+    const char *mix[] = { "anger", "joy" };
+    float bad_then_ok[] = { 7.0f, 0.1f };
+    id = send_state(&c, h, 1, 1.0f, 2, mix, bad_then_ok, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    float nan1[] = { NAN };
+    id = send_state(&c, h, 1, 1.0f, 1, AF, nan1, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    float big[] = { 1.5f };
+    id = send_state(&c, h, 1, 1.0f, 1, AF, big, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    float neg[] = { -0.1f };
+    id = send_state(&c, h, 1, 1.0f, 1, AF, neg, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    const char *dup[] = { "anger", "anger" };
+    float w2[] = { 0.1f, 0.2f };
+    id = send_state(&c, h, 1, 1.0f, 2, dup, w2, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    const char *badname[] = { "Anger!" };
+    id = send_state(&c, h, 1, 1.0f, 1, badname, w1, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    id = send_state(&c, h, 1, 4.5f, 1, AF, w1, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    id = send_state(&c, h, 1, INFINITY, 1, AF, w1, 1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    /* Over the codec's list capacity: LIMIT, connection stays. */
+    {
+        uint8_t raw[64];
+        wire_header hd = { 14, WIRE_SET_STATE, 0, 321 };
+        wire_header_write(raw, &hd);
+        uint8_t *p = raw + WIRE_HEADER_SIZE;
+        memset(p, 0, 14);
+        p[0] = (uint8_t)h;
+        float one = 1.0f;
+        memcpy(p + 8, &one, 4);
+        p[12] = 65;
+        send_raw(&c, raw, WIRE_HEADER_SIZE + 14);
+        EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 321);
+    }
+    /* Valid, with ACK: OK. Without ACK: silent, so the next reply is the PONG. */
+    set_state_ok(&c, h, 2, 1.27f, 1, AF, w1);
+    send_state(&c, h, 3, 1.0f, 2, AF, w2, 0);
+    ping_ok(&c);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void test_subscribe_errors(void)
+{
+    server sv;
+    const char *extra[] = { "--max-subscriptions", "2", "--max-width", "256", "--max-height", "256", "--max-fps", "30", NULL };
+    start_server_args(&sv, extra, 0);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    uint32_t hb = do_open(&c, "bo", "");
+    uint32_t id = subscribe_req(&c, 77, 1, 1, 0, 0, 0, 0);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    id = subscribe_req(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_PNG, 0, 0, 0, 0);
+    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id);
+    id = subscribe_req(&c, h, WIRE_CONTENT_RENDER, WIRE_ENC_F32, 0, 0, 0, 0);
+    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id);
+    id = subscribe_req(&c, h, 9, 1, 0, 0, 0, 0);
+    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id);
+    id = subscribe_req(&c, h, 1, 9, 0, 0, 0, 0);
+    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id);
+    id = subscribe_req(&c, hb, WIRE_CONTENT_ALBEDO, WIRE_ENC_F32, 0, 0, 0, 0);
+    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id); /* bo has no melanin */
+    id = subscribe_req(&c, h, 1, 1, 257, 10, 0, 0);
+    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, id);
+    id = subscribe_req(&c, h, 2, WIRE_ENC_JPEG, 0, 0, 0, 101);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    /* Values in force: 0 size = subject's, fps 0 or too high = max. */
+    id = subscribe_req(&c, h, 1, WIRE_ENC_F16, 0, 0, 0, 0);
+    EXPECT_REPLY(&c, WIRE_SUBSCRIBED, id);
+    ASSERT_EQ_INT(c.m.u.subscribed.width, 32);
+    ASSERT_EQ_INT(c.m.u.subscribed.height, 24);
+    ASSERT_EQ_INT(c.m.u.subscribed.max_fps, 30);
+    ASSERT_EQ_INT(c.m.u.subscribed.encoding, WIRE_ENC_F16);
+    uint32_t s1 = c.m.u.subscribed.stream;
+    id = subscribe_req(&c, h, 1, 1, 8, 6, 500, 0);
+    EXPECT_REPLY(&c, WIRE_SUBSCRIBED, id);
+    ASSERT_EQ_INT(c.m.u.subscribed.max_fps, 30);
+    ASSERT_EQ_INT(c.m.u.subscribed.width, 8);
+    uint32_t s2 = c.m.u.subscribed.stream;
+    ASSERT(s1 != s2 && s1 && s2);
+    id = subscribe_req(&c, h, 1, 1, 0, 0, 0, 0);
+    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, id);
+    wire_msg m = { .type = WIRE_UNSUBSCRIBE, .u.unsubscribe.handle = s1 };
+    id = cl_send(&c, &m);
+    EXPECT_REPLY(&c, WIRE_OK, id);
+    /* A freed slot can be used again; the stream id is new. */
+    uint32_t s3 = subscribe(&c, h, 1, 1, 0, 0, 0);
+    ASSERT(s3 > s2);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* Reads a map file written by blush eval. */
+static void read_map(const char *path, const char *channel, rig_map *m)
+{
+    rig_error err;
+    if (rig_map_read(path, channel, -1e30f, 1e30f, m, &err) < 0)
+        test_fail_at(__FILE__, __LINE__, "%s: %s", path, err.msg);
+}
+
+static void blush_eval(const char *args, const char *out, const char *albedo)
+{
+    char bin[600], cmd[3000], log[4096];
+    test_bin_path("blush", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "%s eval %s/ann.exr %s --out %s%s%s 2>&1", bin, subjects_dir, args, out,
+             albedo ? " --albedo " : "", albedo ? albedo : "");
+    int rc = test_run_cmd(cmd, log, sizeof log);
+    if (rc != 0) test_fail_at(__FILE__, __LINE__, "%s: %d %s", cmd, rc, log);
+}
+
+static void test_frames_match_blush_eval(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    uint32_t s32 = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F32, 0, 0, 0);
+    frame f;
+    /* The first frame shows the initial state: all weights 0, seq 0, so H = Hn. */
+    ASSERT_EQ_INT(next_frame(&c, s32, &f, 5000), 1);
+    ASSERT_EQ_INT(f.f.state_seq, 0);
+    ASSERT_EQ_INT(f.f.width, 32);
+    ASSERT_EQ_INT(f.f.height, 24);
+    ASSERT_EQ_INT(f.f.content, WIRE_CONTENT_HEMOGLOBIN);
+    ASSERT_EQ_INT(f.f.encoding, WIRE_ENC_F32);
+    ASSERT_EQ_INT(f.f.data_len, 32 * 24 * 4);
+    ASSERT(f.f.t_ready >= f.f.t_state);
+    char out[700];
+    snprintf(out, sizeof out, "%s/neutral_eval.exr", test_tmpdir());
+    blush_eval("", out, NULL);
+    rig_map ref;
+    read_map(out, "hemoglobin", &ref);
+    float *got = malloc(sizeof(float) * 32 * 24);
+    wire_get_f32s(got, f.f.data, 32 * 24);
+    ASSERT(memcmp(got, ref.data, sizeof(float) * 32 * 24) == 0);
+    rig_map_free(&ref);
+    free(f.data);
+
+    float w[] = { 0.6f, 0.25f };
+    set_state_ok(&c, h, 41, 1.2f, 2, AF, w);
+    ASSERT_EQ_INT(next_frame(&c, s32, &f, 5000), 1);
+    ASSERT_EQ_INT(f.f.state_seq, 41);
+    snprintf(out, sizeof out, "%s/eval.exr", test_tmpdir());
+    blush_eval("--set anger=0.6 --set fear=0.25 --global-scale 1.2", out, NULL);
+    read_map(out, "hemoglobin", &ref);
+    wire_get_f32s(got, f.f.data, 32 * 24);
+    double maxd = 0;
+    for (int i = 0; i < 32 * 24; i++) maxd = fmax(maxd, fabs(got[i] - ref.data[i]));
+    ASSERT_LE(maxd, 0.0);
+    free(f.data);
+
+    /* Half floats of the same state: within half precision. */
+    uint32_t s16 = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F16, 0, 0, 0);
+    ASSERT_EQ_INT(next_frame(&c, s16, &f, 5000), 1);
+    ASSERT_EQ_INT(f.f.data_len, 32 * 24 * 2);
+    ASSERT_EQ_INT(f.f.state_seq, 41);
+    for (int i = 0; i < 32 * 24; i++) {
+        uint16_t hv = (uint16_t)(f.f.data[2 * i] | f.f.data[2 * i + 1] << 8);
+        ASSERT_NEAR(wire_f16_to_f32(hv), ref.data[i], fabs(ref.data[i]) / 1024.0 + 1e-7);
+    }
+    free(f.data);
+
+    /* OpenEXR in memory: a map file equal to blush eval's. */
+    uint32_t sx = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_EXR, 0, 0, 0);
+    ASSERT_EQ_INT(next_frame(&c, sx, &f, 5000), 1);
+    char xp[700];
+    snprintf(xp, sizeof xp, "%s/frame.exr", test_tmpdir());
+    FILE *fp = fopen(xp, "wb");
+    ASSERT(fp && fwrite(f.f.data, 1, f.f.data_len, fp) == f.f.data_len);
+    fclose(fp);
+    rig_map fx;
+    read_map(xp, "hemoglobin", &fx);
+    ASSERT_EQ_INT(fx.width, 32);
+    ASSERT(memcmp(fx.data, ref.data, sizeof(float) * 32 * 24) == 0);
+    rig_map_free(&fx);
+    free(f.data);
+    rig_map_free(&ref);
+
+    /* Another size: as blush eval --size. */
+    uint32_t ss = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F32, 16, 12, 0);
+    ASSERT_EQ_INT(next_frame(&c, ss, &f, 5000), 1);
+    ASSERT_EQ_INT(f.f.width, 16);
+    ASSERT_EQ_INT(f.f.height, 12);
+    snprintf(out, sizeof out, "%s/eval_small.exr", test_tmpdir());
+    blush_eval("--set anger=0.6 --set fear=0.25 --global-scale 1.2 --size 16x12", out, NULL);
+    read_map(out, "hemoglobin", &ref);
+    wire_get_f32s(got, f.f.data, 16 * 12);
+    for (int i = 0; i < 16 * 12; i++) ASSERT_NEAR(got[i], ref.data[i], 1e-6);
+    rig_map_free(&ref);
+    free(f.data);
+    free(got);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void test_albedo_encodings(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    float w[] = { 0.8f };
+    set_state_ok(&c, h, 5, 1.0f, 1, AF, w);
+    uint32_t sf = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_F32, 0, 0, 0);
+    frame f32f;
+    ASSERT_EQ_INT(next_frame(&c, sf, &f32f, 30000), 1);
+    ASSERT_EQ_INT(f32f.f.data_len, 32 * 24 * 3 * 4);
+    /* The reference: the skin LUT applied to blush eval's hemoglobin. */
+    char out[700];
+    snprintf(out, sizeof out, "%s/eval_alb.exr", test_tmpdir());
+    blush_eval("--set anger=0.8", out, NULL);
+    rig_map hb;
+    read_map(out, "hemoglobin", &hb);
+    char path[700];
+    snprintf(path, sizeof path, "%s/ann.exr", subjects_dir);
+    rig_subject *s = NULL;
+    rig_error err;
+    ASSERT_OK(rig_subject_read(path, &s, &err));
+    char cache[700];
+    snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
+    setenv("BLUSH_CACHE_DIR", cache, 1);
+    rig_lut *lut = NULL;
+    ASSERT_OK(rig_lut_default(&lut, &err));
+    float *ref = malloc(sizeof(float) * 32 * 24 * 3), *got = malloc(sizeof(float) * 32 * 24 * 3);
+    ASSERT_OK(rig_albedo_eval(lut, s->melanin, hb.data, 32 * 24, ref));
+    wire_get_f32s(got, f32f.f.data, 32 * 24 * 3);
+    for (int i = 0; i < 32 * 24 * 3; i++) ASSERT_NEAR(got[i], ref[i], 1e-6);
+
+    uint32_t su8 = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_U8, 0, 0, 0);
+    frame fu8;
+    ASSERT_EQ_INT(next_frame(&c, su8, &fu8, 5000), 1);
+    ASSERT_EQ_INT(fu8.f.data_len, 32 * 24 * 3);
+    for (int i = 0; i < 32 * 24 * 3; i++) ASSERT_EQ_INT(fu8.f.data[i], rig_linear_to_srgb8(ref[i]));
+
+    uint32_t sp = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_PNG, 0, 0, 0);
+    frame fp;
+    ASSERT_EQ_INT(next_frame(&c, sp, &fp, 5000), 1);
+    ASSERT(fp.f.data_len > 33);
+    ASSERT(memcmp(fp.f.data, "\x89PNG\r\n\x1a\n", 8) == 0);
+    /* IHDR width and height, big-endian. */
+    ASSERT_EQ_INT((fp.f.data[16] << 24) | (fp.f.data[17] << 16) | (fp.f.data[18] << 8) | fp.f.data[19], 32);
+    ASSERT_EQ_INT((fp.f.data[20] << 24) | (fp.f.data[21] << 16) | (fp.f.data[22] << 8) | fp.f.data[23], 24);
+
+    uint32_t sj = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_JPEG, 0, 0, 0);
+    frame fj;
+    ASSERT_EQ_INT(next_frame(&c, sj, &fj, 5000), 1);
+    tjhandle d = tjInitDecompress();
+    int jw, jh, sub, cs;
+    ASSERT_EQ_INT(tjDecompressHeader3(d, fj.f.data, fj.f.data_len, &jw, &jh, &sub, &cs), 0);
+    ASSERT_EQ_INT(jw, 32);
+    ASSERT_EQ_INT(jh, 24);
+    uint8_t *dec = malloc(32 * 24 * 3);
+    ASSERT_EQ_INT(tjDecompress2(d, fj.f.data, fj.f.data_len, dec, 32, 0, 24, TJPF_RGB, 0), 0);
+    double sum = 0;
+    for (int i = 0; i < 32 * 24 * 3; i++) sum += fabs((double)dec[i] - fu8.f.data[i]);
+    ASSERT_LT(sum / (32 * 24 * 3), 4.0); /* quality 90 on a smooth map */
+    tjDestroy(d);
+
+    uint32_t se = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_EXR, 0, 0, 0);
+    frame fe;
+    ASSERT_EQ_INT(next_frame(&c, se, &fe, 5000), 1);
+    snprintf(path, sizeof path, "%s/albedo.exr", test_tmpdir());
+    FILE *fo = fopen(path, "wb");
+    ASSERT(fo && fwrite(fe.f.data, 1, fe.f.data_len, fo) == fe.f.data_len);
+    fclose(fo);
+    const char *chn[3] = { "R", "G", "B" };
+    for (int k = 0; k < 3; k++) {
+        rig_map m;
+        read_map(path, chn[k], &m);
+        for (int i = 0; i < 32 * 24; i++) ASSERT_NEAR(m.data[i], ref[3 * i + k], 0);
+        rig_map_free(&m);
+    }
+    free(dec);
+    free(ref);
+    free(got);
+    free(f32f.data);
+    free(fu8.data);
+    free(fp.data);
+    free(fj.data);
+    free(fe.data);
+    rig_lut_free(lut);
+    rig_subject_free(s);
+    rig_map_free(&hb);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static long scrape(int mport, const char *metric)
+{
+    client m;
+    cl_connect(&m, mport);
+    const char *req = "GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n";
+    send_raw(&m, req, strlen(req));
+    static char body[1 << 16];
+    size_t n = 0;
+    for (;;) {
+        struct pollfd p = { m.fd, POLLIN, 0 };
+        if (poll(&p, 1, 3000) <= 0) break;
+        ssize_t k = recv(m.fd, body + n, sizeof body - 1 - n, 0);
+        if (k <= 0) break;
+        n += (size_t)k;
+    }
+    body[n] = 0;
+    cl_close(&m);
+    ASSERT_STR_CONTAINS(body, "HTTP/1.1 200 OK");
+    char key[128];
+    snprintf(key, sizeof key, "\n%s ", metric);
+    char *at = strstr(body, key);
+    if (!at) test_fail_at(__FILE__, __LINE__, "metric %s missing in:\n%s", metric, body);
+    return atol(at + strlen(key));
+}
+
+static void test_shared_instances_computed_once(void)
+{
+    server sv;
+    start_server_args(&sv, NULL, 1);
+    client op, v1, v2, priv;
+    hello(&op, sv.port);
+    hello(&v1, sv.port);
+    hello(&v2, sv.port);
+    hello(&priv, sv.port);
+    uint32_t ho = do_open(&op, "ann", "stage");
+    uint32_t h1 = do_open(&v1, "ann", "stage");
+    uint32_t h2 = do_open(&v2, "ann", "stage");
+    uint32_t hp = do_open(&priv, "ann", "");
+    uint32_t s1 = subscribe(&v1, h1, 1, WIRE_ENC_F32, 0, 0, 0);
+    uint32_t s2 = subscribe(&v2, h2, 1, WIRE_ENC_F32, 0, 0, 0);
+    uint32_t sp = subscribe(&priv, hp, 1, WIRE_ENC_F32, 0, 0, 0);
+    frame f1, f2, fp;
+    ASSERT_EQ_INT(next_frame(&v1, s1, &f1, 5000), 1);
+    ASSERT_EQ_INT(next_frame(&v2, s2, &f2, 5000), 1);
+    ASSERT_EQ_INT(next_frame(&priv, sp, &fp, 5000), 1);
+    free(f1.data); free(f2.data);
+    uint8_t *neutral = fp.data; /* the initial state's frame, kept */
+    long before = scrape(sv.mport, "blush_frames_computed_total");
+    float w[] = { 0.7f };
+    set_state_ok(&op, ho, 9, 1.0f, 1, AF, w);
+    ASSERT_EQ_INT(next_frame(&v1, s1, &f1, 5000), 1);
+    ASSERT_EQ_INT(next_frame(&v2, s2, &f2, 5000), 1);
+    ASSERT_EQ_INT(f1.f.state_seq, 9);
+    ASSERT_EQ_INT(f2.f.state_seq, 9);
+    ASSERT(f1.f.data_len == f2.f.data_len && memcmp(f1.data, f2.data, f1.f.data_len) == 0);
+    ASSERT(f1.f.t_ready == f2.f.t_ready); /* one shared product */
+    long after = scrape(sv.mport, "blush_frames_computed_total");
+    ASSERT_EQ_INT(after - before, 1);
+    /* The private rig did not move. */
+    frame none;
+    ASSERT_EQ_INT(next_frame(&priv, sp, &none, 300), 0);
+    /* An unchanged state (new seq) makes no frame and no work... */
+    set_state_ok(&op, ho, 10, 1.0f, 1, AF, w);
+    ASSERT_EQ_INT(next_frame(&v1, s1, &f1, 300), 0);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_computed_total"), after);
+    /* ...but a new subscriber's frame reports the latest seq, and reuses
+     * the cached product. */
+    uint32_t s3 = subscribe(&v1, h1, 1, WIRE_ENC_F32, 0, 0, 0);
+    frame f3;
+    ASSERT_EQ_INT(next_frame(&v1, s3, &f3, 5000), 1);
+    ASSERT_EQ_INT(f3.f.state_seq, 10);
+    ASSERT(memcmp(f3.data, f1.data, f1.f.data_len) == 0);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_computed_total"), after);
+    /* The last holder closing ends the instance: a later OPEN starts fresh. */
+    cl_close(&op); cl_close(&v1); cl_close(&v2);
+    usleep(200000);
+    client n;
+    hello(&n, sv.port);
+    uint32_t hn = do_open(&n, "ann", "stage");
+    uint32_t sn = subscribe(&n, hn, 1, WIRE_ENC_F32, 0, 0, 0);
+    frame fn;
+    ASSERT_EQ_INT(next_frame(&n, sn, &fn, 5000), 1);
+    ASSERT_EQ_INT(fn.f.state_seq, 0);
+    ASSERT(memcmp(fn.data, neutral, fn.f.data_len) == 0); /* the neutral again */
+    free(f1.data); free(f2.data); free(neutral); free(f3.data); free(fn.data);
+    cl_close(&n);
+    cl_close(&priv);
+    stop_server(&sv);
+}
+
+static void test_fps_and_trailing_frame(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    uint32_t s = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 5);
+    frame f;
+    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
+    free(f.data);
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (int i = 1; i <= 30; i++) {
+        float w[] = { (float)i / 40.0f };
+        send_state(&c, h, (uint32_t)i, 1.0f, 1, AF, w, 0);
+        usleep(10000);
+    }
+    int frames = 0;
+    uint32_t last = 0;
+    uint64_t prev_ready = 0;
+    while (next_frame(&c, s, &f, 700) == 1) {
+        frames++;
+        last = f.f.state_seq;
+        /* 5 fps: at least 200 ms between the frames of a stream (t_ready
+         * can only be earlier than the send). */
+        if (prev_ready) ASSERT_GE(f.f.t_ready - prev_ready, 199e6);
+        prev_ready = f.f.t_ready;
+        free(f.data);
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    double secs = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec) - 0.7;
+    /* ~0.3-0.5 s of updates at 5 fps: a handful of frames, never 30. */
+    ASSERT_GE(frames, 1);
+    ASSERT_LE(frames, 2 + (int)(secs * 5.0 + 0.999));
+    ASSERT_EQ_INT(last, 30); /* the latest state arrives in the end */
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void test_unsubscribe_and_close_stop_frames(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    uint32_t s = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
+    frame f;
+    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
+    free(f.data);
+    wire_msg m = { .type = WIRE_UNSUBSCRIBE, .u.unsubscribe.handle = s };
+    uint32_t id = cl_send(&c, &m);
+    /* Anything after the OK must not be a FRAME of s. */
+    for (;;) {
+        ASSERT_EQ_INT(cl_recv(&c, 5000), 1);
+        if (c.m.type == WIRE_OK) { ASSERT_EQ_INT(c.m.id, id); break; }
+        ASSERT_EQ_INT(c.m.type, WIRE_FRAME);
+    }
+    float w[] = { 0.3f };
+    send_state(&c, h, 2, 1.0f, 1, AF, w, 0);
+    ASSERT_EQ_INT(cl_recv(&c, 300), 0);
+    uint32_t s2 = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
+    ASSERT_EQ_INT(next_frame(&c, s2, &f, 5000), 1);
+    ASSERT_EQ_INT(f.f.state_seq, 2);
+    free(f.data);
+    m = (wire_msg){ .type = WIRE_CLOSE, .u.close.handle = h };
+    id = cl_send(&c, &m);
+    EXPECT_REPLY(&c, WIRE_OK, id);
+    ASSERT_EQ_INT(cl_recv(&c, 300), 0);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void test_roles_and_tokens(void)
+{
+    char tok[700];
+    snprintf(tok, sizeof tok, "%s/tokens", test_tmpdir());
+    FILE *f = fopen(tok, "w");
+    fprintf(f, "# who may do what\nviewer v-secret screen1\noperator op-secret desk\nadmin adm\n");
+    fclose(f);
+    server sv;
+    const char *extra[] = { "--tokens", tok, NULL };
+    start_server_args(&sv, extra, 0);
+    client v, o, a, bad;
+    ASSERT_EQ_INT(hello_as(&v, sv.port, "v-secret"), WIRE_ROLE_VIEWER);
+    ASSERT_EQ_INT(hello_as(&o, sv.port, "op-secret"), WIRE_ROLE_OPERATOR);
+    ASSERT_EQ_INT(hello_as(&a, sv.port, "adm"), WIRE_ROLE_ADMIN);
+    ASSERT_EQ_INT(hello_as(&bad, sv.port, "v-secre"), -WIRE_CODE_AUTH);
+    ASSERT_EQ_INT(bad.m.id, 1);
+    expect_closed(&bad, 3000);
+    cl_close(&bad);
+    ASSERT_EQ_INT(hello_as(&bad, sv.port, ""), -WIRE_CODE_AUTH);
+    cl_close(&bad);
+    /* A viewer may look but not touch. */
+    uint32_t hv = do_open(&v, "ann", "show");
+    subscribe(&v, hv, 1, WIRE_ENC_F32, 0, 0, 0);
+    float w[] = { 0.5f };
+    /* Role is checked first, even for a handle that does not exist. */
+    uint32_t id = send_state(&v, 999, 1, 1.0f, 1, AF, w, 1);
+    EXPECT_ERROR(&v, WIRE_CODE_FORBIDDEN, id);
+    wire_msg m = { .type = WIRE_UPLOAD_NEUTRAL };
+    float px[4] = { 0 };
+    m.u.upload.new_subject = wire_cstr("x");
+    m.u.upload.source_subject = wire_cstr("ann");
+    m.u.upload.width = 2; m.u.upload.height = 2; m.u.upload.pixels = px;
+    id = cl_send(&v, &m);
+    EXPECT_ERROR(&v, WIRE_CODE_FORBIDDEN, id);
+    ping_ok(&v);
+    uint32_t ho = do_open(&o, "ann", "show");
+    set_state_ok(&o, ho, 3, 1.0f, 1, AF, w);
+    uint32_t ha = do_open(&a, "ann", "show");
+    set_state_ok(&a, ha, 4, 1.0f, 1, AF, w);
+    cl_close(&v); cl_close(&o); cl_close(&a);
+    stop_server(&sv);
+
+    /* Without a tokens file the server refuses anything but loopback. */
+    char bin[600], cmd[1400], out[2048];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 0.0.0.0:0 2>&1", bin, subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "blushd: ");
+    ASSERT_STR_CONTAINS(out, "loopback");
+}
+
+static void test_bad_handshakes_then_ping(void)
+{
+    server sv;
+    const char *extra[] = { "--max-payload", "8192", NULL };
+    start_server_args(&sv, extra, 0);
+    client c;
+    /* Garbage. */
+    cl_connect(&c, sv.port);
+    send_raw(&c, "GET / HTTP/1.1\r\n\r\n", 18);
+    /* "GET " read as a length is far over 4096: LIMIT, echoing bytes 8..11
+     * ("TP/1") as the id. */
+    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 'T' | 'P' << 8 | '/' << 16 | (uint32_t)'1' << 24);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    /* Not HELLO first. */
+    cl_connect(&c, sv.port);
+    wire_msg m = { .type = WIRE_PING, .id = 5 };
+    cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_MALFORMED, 5);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    /* A first message over 4096 bytes: LIMIT, without sending the payload. */
+    cl_connect(&c, sv.port);
+    uint8_t hd[WIRE_HEADER_SIZE];
+    wire_header_write(hd, &(wire_header){ 4097, WIRE_HELLO, 0, 6 });
+    send_raw(&c, hd, sizeof hd);
+    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 6);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    /* HELLO that does not parse. */
+    cl_connect(&c, sv.port);
+    uint8_t bad[WIRE_HEADER_SIZE + 6] = { 0 };
+    wire_header_write(bad, &(wire_header){ 6, WIRE_HELLO, 0, 7 });
+    memcpy(bad + WIRE_HEADER_SIZE, "BLSH\1\0", 6);
+    send_raw(&c, bad, sizeof bad);
+    EXPECT_ERROR(&c, WIRE_CODE_MALFORMED, 7);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    /* Bad magic, then a major version from the future: VERSION. */
+    const char *magics[2] = { "BLSX", "BLSH" };
+    int majors[2] = { 1, 2 };
+    for (int k = 0; k < 2; k++) {
+        cl_connect(&c, sv.port);
+        m = (wire_msg){ .type = WIRE_HELLO, .id = 8 };
+        memcpy(m.u.hello.magic, magics[k], 4);
+        m.u.hello.major = (uint16_t)majors[k];
+        m.u.hello.token = wire_cstr("t");
+        m.u.hello.client_name = wire_cstr("c");
+        cl_send(&c, &m);
+        EXPECT_ERROR(&c, WIRE_CODE_VERSION, 8);
+        expect_closed(&c, 3000);
+        cl_close(&c);
+    }
+    /* Abrupt disconnects: mid-header, mid-payload, right after connect. */
+    cl_connect(&c, sv.port);
+    send_raw(&c, hd, 5);
+    cl_close(&c);
+    cl_connect(&c, sv.port);
+    cl_close(&c);
+    client d;
+    hello(&d, sv.port);
+    uint32_t hh = do_open(&d, "ann", "");
+    subscribe(&d, hh, 1, WIRE_ENC_F32, 0, 0, 0);
+    wire_header_write(hd, &(wire_header){ 100, WIRE_SET_STATE, 0, 9 });
+    send_raw(&d, hd, sizeof hd);
+    send_raw(&d, "abc", 3);
+    struct linger lg = { 1, 0 };
+    setsockopt(d.fd, SOL_SOCKET, SO_LINGER, &lg, sizeof lg); /* RST, not FIN */
+    cl_close(&d);
+    /* After WELCOME: a payload over max_payload is LIMIT and a close; a
+     * malformed payload is MALFORMED and a close. */
+    hello(&c, sv.port);
+    wire_header_write(hd, &(wire_header){ 8193, WIRE_PING, 0, 10 });
+    send_raw(&c, hd, sizeof hd);
+    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 10);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    hello(&c, sv.port);
+    uint8_t sh[WIRE_HEADER_SIZE + 3];
+    wire_header_write(sh, &(wire_header){ 3, WIRE_OPEN, 0, 11 });
+    memcpy(sh + WIRE_HEADER_SIZE, "\x09\x00x", 3);
+    send_raw(&c, sh, sizeof sh);
+    EXPECT_ERROR(&c, WIRE_CODE_MALFORMED, 11);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    /* Random bytes from many clients. */
+    srand(7);
+    for (int k = 0; k < 20; k++) {
+        cl_connect(&c, sv.port);
+        uint8_t junk[300];
+        for (size_t i = 0; i < sizeof junk; i++) junk[i] = (uint8_t)rand();
+        send_raw(&c, junk, (size_t)(rand() % 300 + 1));
+        cl_close(&c);
+    }
+    /* The server still answers another client. */
+    hello(&c, sv.port);
+    ping_ok(&c);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void test_handshake_timeout(void)
+{
+    server sv;
+    const char *extra[] = { "--handshake-timeout", "300", NULL };
+    start_server_args(&sv, extra, 0);
+    client c;
+    cl_connect(&c, sv.port);
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    int rc = cl_recv(&c, 3000);
+    if (rc == 1) {
+        ASSERT_EQ_INT(c.m.type, WIRE_ERROR);
+        ASSERT_EQ_INT(c.m.u.error.code, WIRE_CODE_LIMIT);
+        ASSERT_EQ_INT(c.m.id, 0);
+    }
+    expect_closed(&c, 3000);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    double dt = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    ASSERT_GT(dt, 0.2);
+    ASSERT_LT(dt, 2.0);
+    cl_close(&c);
+    /* A partial HELLO does not extend it. */
+    cl_connect(&c, sv.port);
+    send_raw(&c, "\x10\x00", 2);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    hello(&c, sv.port);
+    usleep(500000); /* past the handshake timeout: a completed HELLO stays */
+    ping_ok(&c);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void test_latest_wins_slow_reader(void)
+{
+    server sv;
+    start_server_args(&sv, NULL, 1);
+    client slow, op, other;
+    /* A small receive buffer so the kernel holds few frames for us. */
+    cl_connect(&slow, sv.port);
+    int rcv = 64 * 1024;
+    setsockopt(slow.fd, SOL_SOCKET, SO_RCVBUF, &rcv, sizeof rcv);
+    close(slow.fd);
+    free(slow.buf);
+    hello(&slow, sv.port);
+    setsockopt(slow.fd, SOL_SOCKET, SO_RCVBUF, &rcv, sizeof rcv);
+    hello(&op, sv.port);
+    hello(&other, sv.port);
+    uint32_t hs = do_open(&slow, "ann", "big");
+    uint32_t ho = do_open(&op, "ann", "big");
+    /* 1024x768 f32: 3 MiB per frame, far more than the socket buffers. */
+    uint32_t s = subscribe(&slow, hs, 1, WIRE_ENC_F32, 1024, 768, 0);
+    (void)s;
+    usleep(300000);
+    long rss0 = rss_kb(sv.pid);
+    ASSERT_GT(rss0, 0);
+    /* The slow client reads nothing from here on. */
+    for (int i = 1; i <= 150; i++) {
+        float w[] = { (float)(i % 100) / 100.0f };
+        send_state(&op, ho, (uint32_t)i, 1.0f, 1, AF, w, 0);
+        if (i % 10 == 0) ping_ok(&op); /* paced, and the operator is never slowed */
+    }
+    float wl[] = { 0.99f };
+    set_state_ok(&op, ho, 1000, 1.0f, 1, AF, wl);
+    /* Other clients are not slowed down. */
+    for (int i = 0; i < 5; i++) {
+        struct timespec t0, t1;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        ping_ok(&other);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        double ms = 1e3 * (double)(t1.tv_sec - t0.tv_sec) + 1e-6 * (double)(t1.tv_nsec - t0.tv_nsec);
+        ASSERT_LT(ms, 500);
+    }
+    usleep(300000);
+    long rss1 = rss_kb(sv.pid);
+    /* 150 frames of 3 MiB were asked for; at most a few may be held. */
+    if (rss1 - rss0 > 32 * 1024)
+        test_fail_at(__FILE__, __LINE__, "RSS grew from %ld to %ld kB", rss0, rss1);
+    ASSERT_LE(scrape(sv.mport, "blush_frames_computed_total"), 6);
+    /* Resuming: the latest state arrives after a couple of frames' worth. */
+    size_t bytes = 0;
+    int got_latest = 0;
+    frame f;
+    while (next_frame(&slow, s, &f, 5000) == 1) {
+        bytes += f.f.data_len;
+        int latest = f.f.state_seq == 1000;
+        free(f.data);
+        if (latest) { got_latest = 1; break; }
+        ASSERT_LE(bytes, 4 * 3u * 1024 * 1024);
+    }
+    ASSERT(got_latest);
+    cl_close(&slow); cl_close(&op); cl_close(&other);
+    stop_server(&sv);
+}
+
+static void test_upload_neutral(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    float *px = malloc(sizeof(float) * 32 * 24);
+    for (int i = 0; i < 32 * 24; i++) px[i] = 0.04f + 0.0001f * (float)(i % 97);
+    wire_msg m = { .type = WIRE_UPLOAD_NEUTRAL };
+    m.u.upload.new_subject = wire_cstr("carl");
+    m.u.upload.source_subject = wire_cstr("ann");
+    m.u.upload.width = 32; m.u.upload.height = 24; m.u.upload.pixels = px;
+    /* UPLOAD then PING in one write: the OK (after the durable store) comes
+     * before the PONG. */
+    uint8_t *b1, *b2;
+    size_t n1, n2;
+    m.id = 50;
+    ASSERT_OK(wire_encode_alloc(&m, &b1, &n1));
+    wire_msg p = { .type = WIRE_PING, .id = 51 };
+    ASSERT_OK(wire_encode_alloc(&p, &b2, &n2));
+    uint8_t *both = malloc(n1 + n2);
+    memcpy(both, b1, n1);
+    memcpy(both + n1, b2, n2);
+    send_raw(&c, both, n1 + n2);
+    free(both); free(b1); free(b2);
+    EXPECT_REPLY(&c, WIRE_OK, 50);
+    EXPECT_REPLY(&c, WIRE_PONG, 51);
+    /* On disk, complete, readable, and no temporary file left behind. */
+    char path[700];
+    snprintf(path, sizeof path, "%s/carl.exr", subjects_dir);
+    rig_subject *s = NULL;
+    rig_error err;
+    ASSERT_OK(rig_subject_read(path, &s, &err));
+    ASSERT_EQ_INT(s->width, 32);
+    ASSERT_EQ_INT(s->nbases, 2);
+    for (int i = 0; i < 32 * 24; i++) ASSERT_NEAR(s->neutral[i], px[i], 0);
+    rig_subject_free(s);
+    char cmd[900], out[4096];
+    snprintf(cmd, sizeof cmd, "ls %s", subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
+    ASSERT(!strstr(out, "tmp"));
+    /* Listed and usable from then on. */
+    m = (wire_msg){ .type = WIRE_LIST };
+    uint32_t id = cl_send(&c, &m);
+    EXPECT_REPLY(&c, WIRE_SUBJECTS, id);
+    ASSERT_EQ_INT(c.m.u.subjects.n, 3);
+    uint32_t h = do_open(&c, "carl", "");
+    uint32_t st = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
+    frame f;
+    ASSERT_EQ_INT(next_frame(&c, st, &f, 5000), 1);
+    float *got = malloc(sizeof(float) * 32 * 24);
+    wire_get_f32s(got, f.f.data, 32 * 24);
+    ASSERT(memcmp(got, px, sizeof(float) * 32 * 24) == 0); /* neutral state = the upload */
+    free(got);
+    free(f.data);
+    /* Errors: unknown source, bad name, wrong size, NaN pixels. */
+    m = (wire_msg){ .type = WIRE_UPLOAD_NEUTRAL };
+    m.u.upload.new_subject = wire_cstr("dora");
+    m.u.upload.source_subject = wire_cstr("zed");
+    m.u.upload.width = 32; m.u.upload.height = 24; m.u.upload.pixels = px;
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    m.id = 0;
+    m.u.upload.source_subject = wire_cstr("ann");
+    m.u.upload.new_subject = wire_cstr("../evil");
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    m.id = 0;
+    m.u.upload.new_subject = wire_cstr("dora");
+    m.u.upload.width = 16; m.u.upload.height = 16;
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    m.id = 0;
+    m.u.upload.width = 32; m.u.upload.height = 24;
+    px[17] = NAN;
+    id = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    snprintf(path, sizeof path, "%s/dora.exr", subjects_dir);
+    ASSERT(access(path, F_OK) != 0);
+    ping_ok(&c);
+    free(px);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void test_sighup_reload_keeps_connections(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "bo", "");
+    uint32_t s = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
+    frame f;
+    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
+    free(f.data);
+    make_subject(subjects_dir, "eve", 8, 8, 1);
+    kill(sv.pid, SIGHUP);
+    int found = 0;
+    for (int tries = 0; tries < 50 && !found; tries++) {
+        usleep(50000);
+        wire_msg m = { .type = WIRE_LIST };
+        uint32_t id = cl_send(&c, &m);
+        EXPECT_REPLY(&c, WIRE_SUBJECTS, id);
+        wire_subjects_iter it;
+        wire_subject_info e;
+        wire_subjects_iter_init(&it, &c.m.u.subjects);
+        while (wire_subjects_next(&it, &e) == 1) found |= wire_str_eq(e.name, "eve");
+    }
+    ASSERT(found);
+    /* The open rig and its stream still work. */
+    const char *fear[] = { "anger" };
+    float w[] = { 0.5f };
+    set_state_ok(&c, h, 77, 1.0f, 1, fear, w);
+    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
+    ASSERT_EQ_INT(f.f.state_seq, 77);
+    free(f.data);
+    do_open(&c, "eve", "");
+    cl_close(&c);
+    stop_server(&sv);
+    char path[700];
+    snprintf(path, sizeof path, "%s/eve.exr", subjects_dir);
+    unlink(path);
+}
+
+static void test_sigterm_with_clients(void)
+{
+    server sv;
+    start_server_args(&sv, NULL, 1);
+    client c, d;
+    hello(&c, sv.port);
+    hello(&d, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
+    /* Metrics and health while running. */
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_connections"), 2);
+    client hz;
+    cl_connect(&hz, sv.mport);
+    send_raw(&hz, "GET /healthz HTTP/1.0\r\n\r\n", 25);
+    char body[512] = "";
+    size_t n = 0;
+    for (;;) {
+        struct pollfd p = { hz.fd, POLLIN, 0 };
+        if (poll(&p, 1, 3000) <= 0) break;
+        ssize_t k = recv(hz.fd, body + n, sizeof body - 1 - n, 0);
+        if (k <= 0) break;
+        n += (size_t)k;
+    }
+    body[n] = 0;
+    ASSERT_STR_CONTAINS(body, "200 OK");
+    ASSERT_STR_CONTAINS(body, "\r\n\r\nok\n");
+    cl_close(&hz);
+    kill(sv.pid, SIGTERM);
+    ASSERT_EQ_INT(wait_exit(sv.pid, 10000), 0);
+    expect_closed(&c, 3000);
+    expect_closed(&d, 3000);
+    cl_close(&c);
+    cl_close(&d);
+    char cmd[900], log[8192];
+    snprintf(cmd, sizeof cmd, "cat %s", sv.log);
+    test_run_cmd(cmd, log, sizeof log);
+    ASSERT_STR_CONTAINS(log, "blushd: shutting down (SIGTERM)");
+    ASSERT_STR_CONTAINS(log, "blushd: conn 1: accepted from 127.0.0.1:");
+}
+
+static void test_cli(void)
+{
+    char bin[600], cmd[900], out[8192];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "%s --help", bin);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "--max-connections");
+    ASSERT_STR_CONTAINS(out, "--handshake-timeout");
+    snprintf(cmd, sizeof cmd, "%s --version", bin);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "blushd ");
+    snprintf(cmd, sizeof cmd, "%s 2>&1", bin);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    snprintf(cmd, sizeof cmd, "%s --subjects /x --max-fps 0 2>&1", bin);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    snprintf(cmd, sizeof cmd, "%s --subjects /nonexistent/dir --listen 127.0.0.1:0 2>&1", bin);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 1);
+    ASSERT(!strncmp(out, "blushd: ", 8));
+}
+
+static void test_connection_limit(void)
+{
+    server sv;
+    const char *extra[] = { "--max-connections", "2", NULL };
+    start_server_args(&sv, extra, 0);
+    client a, b, c;
+    hello(&a, sv.port);
+    hello(&b, sv.port);
+    cl_connect(&c, sv.port);
+    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 0);
+    expect_closed(&c, 3000);
+    cl_close(&c);
+    cl_close(&b);
+    usleep(200000);
+    hello(&c, sv.port);
+    ping_ok(&c);
+    ping_ok(&a);
+    cl_close(&a);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* Content 3 from the render thread: display sRGB at the asked size, and a
+ * state change that reddens the face changes the pixels. */
+static void test_render_frames(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    uint32_t id = subscribe_req(&c, h, WIRE_CONTENT_RENDER, WIRE_ENC_U8, 96, 64, 0, 0);
+    ASSERT_EQ_INT(cl_reply(&c, 5000), 1);
+    if (c.m.type == WIRE_ERROR) {
+        /* Built without the renderer: refused as the protocol says. */
+        ASSERT_EQ_INT(c.m.u.error.code, WIRE_CODE_UNSUPPORTED);
+        ASSERT_EQ_INT(c.m.id, id);
+        cl_close(&c);
+        stop_server(&sv);
+        return;
+    }
+    ASSERT_EQ_INT(c.m.type, WIRE_SUBSCRIBED);
+    uint32_t s = c.m.u.subscribed.stream;
+    frame f0, f1;
+    ASSERT_EQ_INT(next_frame(&c, s, &f0, 60000), 1);
+    ASSERT_EQ_INT(f0.f.content, WIRE_CONTENT_RENDER);
+    ASSERT_EQ_INT(f0.f.width, 96);
+    ASSERT_EQ_INT(f0.f.height, 64);
+    ASSERT_EQ_INT(f0.f.data_len, 96 * 64 * 3);
+    int distinct = 0;
+    for (size_t i = 3; i < f0.f.data_len; i += 3) distinct += memcmp(f0.data + i, f0.data, 3) != 0;
+    ASSERT_GT(distinct, 100); /* a face, not a blank frame */
+    float w[] = { 1.0f };
+    set_state_ok(&c, h, 3, 2.0f, 1, AF, w);
+    ASSERT_EQ_INT(next_frame(&c, s, &f1, 60000), 1);
+    ASSERT_EQ_INT(f1.f.state_seq, 3);
+    ASSERT(memcmp(f0.data, f1.data, f0.f.data_len) != 0);
+    uint32_t sj = subscribe(&c, h, WIRE_CONTENT_RENDER, WIRE_ENC_JPEG, 96, 64, 0);
+    frame fj;
+    ASSERT_EQ_INT(next_frame(&c, sj, &fj, 60000), 1);
+    ASSERT(fj.f.data_len > 100 && fj.f.data[0] == 0xff && fj.f.data[1] == 0xd8);
+    free(f0.data); free(f1.data); free(fj.data);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static const test_case cases[] = {
+    TEST(test_cli),
+    TEST(test_hello_list_ping),
+    TEST(test_open_close_errors),
+    TEST(test_set_state_errors),
+    TEST(test_subscribe_errors),
+    TEST(test_frames_match_blush_eval),
+    TEST(test_albedo_encodings),
+    TEST(test_shared_instances_computed_once),
+    TEST(test_fps_and_trailing_frame),
+    TEST(test_unsubscribe_and_close_stop_frames),
+    TEST(test_roles_and_tokens),
+    TEST(test_bad_handshakes_then_ping),
+    TEST(test_handshake_timeout),
+    TEST(test_latest_wins_slow_reader),
+    TEST(test_upload_neutral),
+    TEST(test_sighup_reload_keeps_connections),
+    TEST(test_sigterm_with_clients),
+    TEST(test_connection_limit),
+    TEST(test_render_frames),
+    { 0 },
+};
+
+int main(int argc, char **argv)
+{
+    signal(SIGPIPE, SIG_IGN);
+    return test_main(cases, argc, argv);
+}

@@ -1,0 +1,104 @@
+#!/usr/bin/env bash
+# The Blush demo: a synthetic subject served by blushd, driven by the bundled
+# timeline (neutral -> smile -> anger -> fear -> exercise), with preview PNG
+# frames of hemoglobin (and albedo, when the server offers it) saved into
+# out/demo/frames/.
+#
+#   tools/scripts/demo.sh            (after the README's build command)
+#
+# Environment: BLUSH_BIN (default build/bin), BLUSH_DEMO_OUT (out/demo),
+# BLUSH_DEMO_SIZE (512), BLUSH_DEMO_FPS (preview frames per second, 10).
+# Idempotent: the subject is made once and reused; old frames are replaced.
+# Leaves no process behind: blushd and the watchers are stopped on any exit.
+set -euo pipefail
+
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+BIN=${BLUSH_BIN:-$ROOT/build/bin}
+OUT=${BLUSH_DEMO_OUT:-$ROOT/out/demo}
+SIZE=${BLUSH_DEMO_SIZE:-512}
+FPS=${BLUSH_DEMO_FPS:-10}
+TIMELINE=$ROOT/data/timelines/demo.csv
+
+say() { echo "demo: $*" >&2; }
+die() { echo "demo: $*" >&2; exit 1; }
+
+for p in blush blushd blush-client; do
+    [ -x "$BIN/$p" ] || die "$BIN/$p not found; build first (see the README)"
+done
+
+mkdir -p "$OUT/subjects"
+# The subjects folder holds only subject files: blushd loads every .exr in it.
+if [ ! -f "$OUT/subjects/demo.exr" ]; then
+    say "synthesising a ${SIZE}x${SIZE} demo subject"
+    "$BIN/blush" synth --out "$OUT/synth" --size "$SIZE"
+    cp "$OUT/synth/subject.exr" "$OUT/subjects/demo.exr.part"
+    mv "$OUT/subjects/demo.exr.part" "$OUT/subjects/demo.exr"
+fi
+
+SERVER= WATCH_H= WATCH_A=
+cleanup() {
+    for p in $WATCH_H $WATCH_A; do kill -TERM "$p" 2>/dev/null || true; done
+    for p in $WATCH_H $WATCH_A; do wait "$p" 2>/dev/null || true; done
+    if [ -n "$SERVER" ]; then
+        kill -TERM "$SERVER" 2>/dev/null || true
+        wait "$SERVER" 2>/dev/null || true
+    fi
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+
+# A free loopback port: a connect that fails means nobody listens there.
+port_free() { ! (exec 3<>"/dev/tcp/127.0.0.1/$1") 2>/dev/null; }
+PORT=
+for _ in $(seq 1 50); do
+    p=$(( 20000 + RANDOM % 40000 ))
+    if port_free "$p"; then PORT=$p; break; fi
+done
+[ -n "$PORT" ] || die "no free port found"
+ADDR=127.0.0.1:$PORT
+CLIENT=("$BIN/blush-client" --connect "$ADDR")
+
+"$BIN/blushd" --subjects "$OUT/subjects" --listen "$ADDR" 2>"$OUT/blushd.log" &
+SERVER=$!
+for _ in $(seq 1 100); do
+    if "${CLIENT[@]}" subjects --timeout 1 >/dev/null 2>&1; then break; fi
+    kill -0 "$SERVER" 2>/dev/null || die "blushd exited; see $OUT/blushd.log"
+    sleep 0.1
+done
+"${CLIENT[@]}" subjects --timeout 2 >/dev/null || die "blushd does not answer on $ADDR; see $OUT/blushd.log"
+say "blushd serving $OUT/subjects on $ADDR"
+
+rm -rf "$OUT/frames"
+mkdir -p "$OUT/frames"
+RIG=demo/demo
+"${CLIENT[@]}" watch "$RIG" --content hemoglobin --fps "$FPS" --save png --quiet \
+    --out "$OUT/frames" 2>"$OUT/watch-hemoglobin.log" &
+WATCH_H=$!
+"${CLIENT[@]}" watch "$RIG" --content albedo --fps "$FPS" --save png --quiet \
+    --out "$OUT/frames" 2>"$OUT/watch-albedo.log" &
+WATCH_A=$!
+# Start playing once the hemoglobin watcher has its first frame.
+for _ in $(seq 1 100); do
+    [ -f "$OUT/frames/hemoglobin_000000.png" ] && break
+    kill -0 "$WATCH_H" 2>/dev/null || die "watch failed: $(cat "$OUT/watch-hemoglobin.log")"
+    sleep 0.1
+done
+
+say "playing $TIMELINE on $RIG"
+"${CLIENT[@]}" play "$TIMELINE" "$RIG" --quiet
+sleep 0.5 # the trailing frame of the last state
+
+for p in $WATCH_H $WATCH_A; do kill -TERM "$p" 2>/dev/null || true; done
+wait "$WATCH_H" || die "hemoglobin watch failed: $(cat "$OUT/watch-hemoglobin.log")"
+if ! wait "$WATCH_A"; then
+    say "no albedo previews: $(tail -n 1 "$OUT/watch-albedo.log")"
+fi
+WATCH_H= WATCH_A=
+kill -TERM "$SERVER"
+wait "$SERVER" || die "blushd did not stop cleanly; see $OUT/blushd.log"
+SERVER=
+
+nh=$(find "$OUT/frames" -name 'hemoglobin_*.png' | wc -l)
+na=$(find "$OUT/frames" -name 'albedo_*.png' | wc -l)
+tail -n 1 "$OUT/watch-hemoglobin.log" >&2 || true
+say "saved $nh hemoglobin and $na albedo preview frames in $OUT/frames"
