@@ -49,6 +49,16 @@ typedef struct srv_limits {
     int max_uploads;                  /* 2 */
     /* Time a closing connection may take to flush its last replies. */
     int linger_ms;                    /* 2000 */
+    /* --http: bytes of one HTTP request head (request line and headers).
+     * A browser's WebSocket upgrade is under 1 KiB; 8 KiB is what common
+     * servers allow, and it bounds what an unauthenticated peer can make us
+     * hold. WebSocket messages are bounded by max_payload (plus the 12-byte
+     * v1 header), and by 4096 + 12 before WELCOME, like TCP. */
+    int http_head_max;                /* 8192 */
+    /* --web-root: the largest file served, and all files together; they are
+     * read into memory at start-up (the web client is ~50 KiB). */
+    size_t web_file_max;              /* 4 MiB */
+    size_t web_total_max;             /* 32 MiB */
 } srv_limits;
 
 void srv_limits_default(srv_limits *l);

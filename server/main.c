@@ -10,7 +10,8 @@ static void usage(FILE *f)
 {
     fprintf(f,
             "usage: blushd --subjects DIR [--listen HOST:PORT|unix:PATH] [--tokens FILE]\n"
-            "              [--metrics HOST:PORT] [--name NAME] [--port-file FILE] [limits...]\n"
+            "              [--metrics HOST:PORT] [--name NAME] [--port-file FILE]\n"
+            "              [--http HOST:PORT] [--web-root DIR] [limits...]\n"
             "\n"
             "Serves every subject file DIR/NAME.exr over the Blush wire protocol v1.\n"
             "  --subjects DIR      folder of subject files (reloaded on SIGHUP)\n"
@@ -20,9 +21,14 @@ static void usage(FILE *f)
             "  --metrics ADDR      Prometheus text on http://ADDR/metrics, liveness on /healthz\n"
             "  --name NAME         server name sent in WELCOME (blushd)\n"
             "  --port-file FILE    write the TCP port bound to FILE (for port 0)\n"
+            "  --metrics-port-file FILE  likewise for --metrics\n"
+            "  --http ADDR         the web viewer on http://ADDR/ and WebSocket v1 on ws://ADDR/ws\n"
+            "                      (same tokens, roles and limits as --listen)\n"
+            "  --http-port-file FILE     write the port bound by --http to FILE\n"
+            "  --web-root DIR      the web client's files (default %s/client/web)\n"
             "  --help, --version\n"
             "\nLimits (default in parentheses):\n",
-            WIRE_DEFAULT_PORT);
+            WIRE_DEFAULT_PORT, BLUSH_SOURCE_DIR);
     for (int i = 0; i < srv_limit_noptions; i++)
         fprintf(f, "  --%-20s %s\n", srv_limit_options[i].name, srv_limit_options[i].help);
     fprintf(f, "\nSignals: SIGHUP reloads subjects (and tokens); SIGTERM/SIGINT shut down cleanly.\n"
@@ -56,6 +62,10 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--metrics")) cfg.metrics = v;
         else if (!strcmp(a, "--name")) cfg.name = v;
         else if (!strcmp(a, "--port-file")) cfg.port_file = v;
+        else if (!strcmp(a, "--metrics-port-file")) cfg.metrics_port_file = v;
+        else if (!strcmp(a, "--http")) cfg.http = v;
+        else if (!strcmp(a, "--http-port-file")) cfg.http_port_file = v;
+        else if (!strcmp(a, "--web-root")) cfg.web_root = v;
         else {
             int rc = srv_limits_set(&cfg.limits, a + 2, v);
             if (rc == -1) { fprintf(stderr, "blushd: unknown option %s (see --help)\n", a); return 2; }

@@ -106,6 +106,12 @@ static void metrics_text(srv_server *srv, sbuf *b)
     sb_printf(b, "# HELP blush_bytes_received_total Bytes read from clients.\n"
                  "# TYPE blush_bytes_received_total counter\nblush_bytes_received_total %llu\n",
               (unsigned long long)m->bytes_received);
+    sb_printf(b, "# HELP blush_http_requests_total HTTP requests on --http (files and upgrades).\n"
+                 "# TYPE blush_http_requests_total counter\nblush_http_requests_total %llu\n",
+              (unsigned long long)m->http_requests);
+    sb_printf(b, "# HELP blush_websocket_upgrades_total WebSocket connections opened on --http.\n"
+                 "# TYPE blush_websocket_upgrades_total counter\nblush_websocket_upgrades_total %llu\n",
+              (unsigned long long)m->ws_upgrades);
     sb_printf(b, "# HELP blush_errors_total ERROR replies by protocol code.\n# TYPE blush_errors_total counter\n");
     for (int code = 1; code <= WIRE_CODE_INTERNAL; code++)
         sb_printf(b, "blush_errors_total{code=\"%s\"} %llu\n", wire_code_name(code),
@@ -209,7 +215,10 @@ int srv_metrics_start(srv_server *srv, const char *hostport, char *err, size_t e
         snprintf(err, errlen, "cannot serve metrics on %s: %s", hostport, uv_strerror(rc));
         return SRV_EFAIL;
     }
-    srv_log("metrics on http://%s/metrics", hostport);
+    int port = srv_bound_port(&srv->metrics_listener);
+    if (srv->cfg.metrics_port_file && srv_write_port_file(srv->cfg.metrics_port_file, port, err, errlen) < 0)
+        return SRV_EFAIL;
+    srv_log("metrics on http://%s/metrics (port %d)", hostport, port);
     return 0;
 }
 

@@ -312,19 +312,53 @@ static void send_now(srv_server *srv, srv_stream *st, srv_frame *f)
     }
 }
 
-/* A frame for st: straight to the socket when its last write is done,
- * otherwise into the one slot, replacing an older unsent frame. */
+/* The earliest time the next frame may go out (max_fps is a minimum
+ * interval between two frames of a stream). */
+static uint64_t next_slot(const srv_stream *st)
+{
+    return st->sent_any ? st->last_send + st->interval_ns : 0;
+}
+
+static void arm_timer(srv_stream *st, uint64_t at, uint64_t now)
+{
+    /* libuv timers count whole milliseconds: round up so we never fire early. */
+    uint64_t wait_ms = at > now ? (at - now + 999999) / 1000000 : 0;
+    if (uv_is_active((uv_handle_t *)&st->timer)) uv_timer_stop(&st->timer);
+    uv_timer_start(&st->timer, on_stream_timer, wait_ms, 0);
+}
+
+/* A frame for st: straight to the socket when its last write is done and
+ * its slot is open, otherwise into the one slot, replacing an older unsent
+ * frame (latest wins); a frame held only for its slot gets a timer. */
 static void offer(srv_server *srv, srv_stream *st, srv_frame *f)
 {
-    if (st->inflight) {
+    uint64_t now = srv_now_ns(), slot = next_slot(st);
+    if (st->inflight || now < slot) {
         if (st->pending == f) return;
         if (st->pending) srv->metrics.frames_dropped++;
         srv_frame_release(st->pending);
         f->refs++;
         st->pending = f;
+        if (!st->inflight) arm_timer(st, slot, now);
         return;
     }
     send_now(srv, st, f);
+}
+
+/* Sends the held frame once the write is done and the slot is open. */
+static int flush_pending(srv_server *srv, srv_stream *st)
+{
+    if (!st->pending || st->inflight) return 0;
+    uint64_t now = srv_now_ns(), slot = next_slot(st);
+    if (now < slot) {
+        arm_timer(st, slot, now);
+        return 0;
+    }
+    srv_frame *f = st->pending;
+    st->pending = NULL;
+    send_now(srv, st, f);
+    srv_frame_release(f);
+    return 1;
 }
 
 void srv_stream_kick(srv_server *srv, srv_stream *st)
@@ -333,6 +367,8 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
     srv_rig *rig = st->rig;
     uint64_t target = rig->version;
     if (st->pending) {
+        flush_pending(srv, st);
+        if (!st->pending) return;
         /* One unsent frame already: only a finished newer one, free to
          * take from the cache, may replace it; never compute a second. */
         if (st->pending->version == target) return;
@@ -341,11 +377,14 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
         return;
     }
     if (st->sent_any && st->sent_version == target) return;
-    uint64_t now = srv_now_ns();
-    if (st->sent_any && now < st->last_send + st->interval_ns) {
-        uint64_t wait_ms = (st->last_send + st->interval_ns - now + 999999) / 1000000;
-        if (!uv_is_active((uv_handle_t *)&st->timer))
-            uv_timer_start(&st->timer, on_stream_timer, wait_ms, 0);
+    /* Start computing one lead time before the slot, so the frame is ready
+     * when the slot opens: the stream then keeps its max_fps instead of
+     * losing the evaluation time every period. The frame itself is held
+     * until the slot (offer), so frames are never closer than the interval. */
+    uint64_t now = srv_now_ns(), slot = next_slot(st);
+    uint64_t lead = st->lead_ns < st->interval_ns ? st->lead_ns : st->interval_ns;
+    if (slot > lead && now < slot - lead) {
+        arm_timer(st, slot - lead, now);
         return;
     }
     srv_product *p = find_product(rig, st, target);
@@ -353,21 +392,27 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
         p = start_product(srv, rig, st);
         if (!p) { srv_log("conn %llu: out of memory for a frame", (unsigned long long)st->conn->id); return; }
     }
+    st->kick_time = now;
     if (p->frame) offer(srv, st, p->frame);
     else if (p->computing) st->waiting = p;
     /* else: this state failed to evaluate (logged); wait for the next. */
+}
+
+/* Smooths how long this stream waits for a computed frame (the prefetch
+ * lead): rises at once, decays by 1/8 per frame. */
+static void note_lead(srv_stream *st)
+{
+    uint64_t now = srv_now_ns();
+    if (!st->kick_time || now < st->kick_time) return;
+    uint64_t d = now - st->kick_time;
+    st->lead_ns = d > st->lead_ns ? d : st->lead_ns - (st->lead_ns - d) / 8;
 }
 
 void srv_stream_write_done(srv_server *srv, srv_stream *st)
 {
     st->inflight = 0;
     if (st->dead) return;
-    if (st->pending) {
-        srv_frame *f = st->pending;
-        st->pending = NULL;
-        send_now(srv, st, f);
-        srv_frame_release(f);
-    }
+    flush_pending(srv, st);
     srv_stream_kick(srv, st);
 }
 
@@ -442,6 +487,7 @@ void srv_on_frame_job(srv_server *srv, srv_job *job)
     for (srv_stream *st = rig->streams; st; st = st->rnext) {
         if (st->waiting != p) continue;
         st->waiting = NULL;
+        note_lead(st);
         if (p->frame) offer(srv, st, p->frame);
         srv_stream_kick(srv, st);
     }

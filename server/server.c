@@ -44,7 +44,9 @@ void srv_log(const char *fmt, ...)
 /* ------------------------------------------------------------------ */
 /* Writes                                                              */
 
-enum { W_REPLY, W_FRAME };
+/* W_RAW: bytes that go out as they are (HTTP, WebSocket control frames);
+ * accounted like replies. */
+enum { W_REPLY, W_FRAME, W_RAW };
 
 typedef struct srv_write {
     uv_write_t req;
@@ -55,6 +57,7 @@ typedef struct srv_write {
     srv_frame *frame;
     uint32_t stream_id;
     uint8_t head[WIRE_FRAME_HEAD];
+    uint8_t ws_head[WS_HEAD_MAX]; /* a WebSocket connection's frame head */
 } srv_write;
 
 static void hard_close(srv_conn *c);
@@ -74,7 +77,7 @@ static void on_write(uv_write_t *req, int status)
     srv_write *w = (srv_write *)req;
     srv_conn *c = w->conn;
     srv_server *srv = c->srv;
-    if (w->kind == W_REPLY) {
+    if (w->kind == W_REPLY || w->kind == W_RAW) {
         c->reply_queued -= w->bytes;
         free(w->buf);
         if (status == 0) srv->metrics.bytes_sent += w->bytes;
@@ -96,6 +99,18 @@ static void on_write(uv_write_t *req, int status)
 
 static int queue_write(srv_conn *c, srv_write *w, uv_buf_t *bufs, int n)
 {
+    uv_buf_t all[4];
+    if (c->ws && w->kind != W_RAW) {
+        /* One v1 message, one binary WebSocket message: the head goes in
+         * front, the message's own buffers (a shared image) stay as they are. */
+        uint64_t total = 0;
+        for (int i = 0; i < n; i++) total += bufs[i].len;
+        size_t hl = ws_frame_head_write(w->ws_head, WS_OP_BINARY, 1, total, NULL);
+        all[0] = uv_buf_init((char *)w->ws_head, (unsigned)hl);
+        for (int i = 0; i < n && i < 3; i++) all[i + 1] = bufs[i];
+        bufs = all;
+        n++;
+    }
     int rc = uv_write(&w->req, &c->h.stream, bufs, (unsigned)n, on_write);
     if (rc != 0) return rc;
     check_output_cap(c);
@@ -122,6 +137,26 @@ int srv_conn_send(srv_conn *c, const wire_msg *m)
     if (queue_write(c, w, &b, 1) != 0) {
         c->reply_queued -= n;
         free(w->buf);
+        free(w);
+        hard_close(c);
+        return -1;
+    }
+    return 0;
+}
+
+int srv_conn_write_raw(srv_conn *c, uint8_t *buf, size_t n)
+{
+    srv_write *w = c->closed || c->shutting ? NULL : calloc(1, sizeof *w);
+    if (!w) { free(buf); return -1; }
+    w->conn = c;
+    w->kind = W_RAW;
+    w->bytes = n;
+    w->buf = buf;
+    uv_buf_t b = uv_buf_init((char *)buf, (unsigned)n);
+    c->reply_queued += n;
+    if (queue_write(c, w, &b, 1) != 0) {
+        c->reply_queued -= n;
+        free(buf);
         free(w);
         hard_close(c);
         return -1;
@@ -187,6 +222,7 @@ static void on_conn_closed(uv_handle_t *h)
     if (c->next) c->next->prev = c->prev;
     srv->nconns--;
     if (c->upload_job) srv_job_free(c->upload_job);
+    srv_ws_free(c->ws);
     free(c->rbuf);
     free(c->handles);
     free(c->streams);
@@ -205,10 +241,32 @@ static void hard_close(srv_conn *c)
     uv_close((uv_handle_t *)&c->timer, on_conn_closed);
 }
 
+/* Lingering close for --http connections: after our FIN, read and drop
+ * until the peer's FIN (or the linger timer), so that closing a socket with
+ * unread bytes (a browser's close frame, a request body) does not reset
+ * the connection before the peer has read our last response. */
+static void on_drain_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
+{
+    (void)h;
+    (void)suggested;
+    static char sink[16384]; /* loop thread only; the bytes are dropped */
+    *buf = uv_buf_init(sink, sizeof sink);
+}
+
+static void on_drain_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf)
+{
+    (void)buf;
+    if (nread < 0) hard_close(s->data);
+}
+
 static void on_shutdown(uv_shutdown_t *req, int status)
 {
-    (void)status;
-    hard_close(req->data);
+    srv_conn *c = req->data;
+    if (status == 0 && c->ws && !c->closed && uv_read_start(&c->h.stream, on_drain_alloc, on_drain_read) == 0) {
+        c->reading = 1;
+        return;
+    }
+    hard_close(c);
 }
 
 static void on_linger(uv_timer_t *t) { hard_close(t->data); }
@@ -222,6 +280,7 @@ void srv_conn_close(srv_conn *c, int flush, const char *why)
     if (c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
     /* Pending frames are dropped; queued replies still go out. */
     srv_stream_free_all(c);
+    if (flush && c->ws) srv_ws_send_close(c, why);
     if (!flush || c->shutting) {
         if (!flush) hard_close(c);
         return;
@@ -254,6 +313,7 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 {
     (void)suggested;
     srv_conn *c = h->data;
+    if (c->ws) { srv_ws_alloc(c, buf); return; }
     size_t want = SRV_READ_CHUNK;
     wire_header hd;
     if (wire_header_read(c->rbuf, c->rlen, &hd)) {
@@ -285,10 +345,12 @@ static void on_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf)
         return;
     }
     if (nread == 0) return;
-    c->rlen += (size_t)nread;
+    if (c->ws) c->ws->rawlen += (size_t)nread;
+    else c->rlen += (size_t)nread;
     c->srv->metrics.bytes_received += (uint64_t)nread;
     c->last_activity = srv_now_ns();
-    process(c);
+    if (c->ws) srv_ws_input(c);
+    else process(c);
 }
 
 static void start_reading(srv_conn *c)
@@ -301,9 +363,12 @@ void srv_conn_resume(srv_conn *c)
 {
     c->paused = 0;
     if (c->closed || c->state == SRV_CONN_CLOSING) return;
-    process(c);
+    if (c->ws) srv_ws_input(c);
+    else process(c);
     if (!c->paused && !c->busy) start_reading(c);
 }
+
+void srv_conn_process(srv_conn *c) { process(c); }
 
 static void process(srv_conn *c)
 {
@@ -373,6 +438,11 @@ static void on_conn_timer(uv_timer_t *t)
 {
     srv_conn *c = t->data;
     srv_server *srv = c->srv;
+    if (c->ws && !c->ws->upgraded) {
+        /* Still HTTP: nothing to say in v1, and a half request gets no answer. */
+        srv_conn_close(c, 0, "no complete HTTP request in time");
+        return;
+    }
     if (c->state == SRV_CONN_HANDSHAKE) {
         srv_conn_send_error(c, 0, WIRE_CODE_LIMIT, "no HELLO within %d ms", srv->lim.handshake_timeout_ms);
         srv_conn_close(c, 1, "handshake timeout");
@@ -402,7 +472,7 @@ void srv_conn_ready(srv_conn *c)
 
 static void set_socket_options(srv_server *srv, srv_conn *c)
 {
-    if (srv->is_pipe) return;
+    if (srv->is_pipe && !c->ws) return;
     uv_tcp_nodelay(&c->h.tcp, 1);
     uv_os_fd_t fd;
     if (uv_fileno(&c->h.handle, &fd) != 0) return;
@@ -418,7 +488,7 @@ static void set_socket_options(srv_server *srv, srv_conn *c)
 static void peer_name(srv_conn *c)
 {
     snprintf(c->peer, sizeof c->peer, "local");
-    if (c->srv->is_pipe) return;
+    if (c->srv->is_pipe && !c->ws) return;
     struct sockaddr_storage ss;
     int len = sizeof ss;
     if (uv_tcp_getpeername(&c->h.tcp, (struct sockaddr *)&ss, &len) != 0) return;
@@ -434,7 +504,7 @@ static void peer_name(srv_conn *c)
     }
 }
 
-static void on_connection(uv_stream_t *server, int status)
+void srv_on_connection(uv_stream_t *server, int status)
 {
     srv_server *srv = server->data;
     if (status < 0) { srv_log("accept: %s", uv_strerror(status)); return; }
@@ -445,8 +515,10 @@ static void on_connection(uv_stream_t *server, int status)
     c->state = SRV_CONN_HANDSHAKE;
     c->next_handle = 1;
     c->next_stream = 1;
-    int rc = srv->is_pipe ? uv_pipe_init(srv->loop, &c->h.pipe, 0) : uv_tcp_init(srv->loop, &c->h.tcp);
-    if (rc != 0) { free(c); return; }
+    int web = server == (uv_stream_t *)&srv->http_listener;
+    if (web && !(c->ws = srv_ws_new())) { free(c); return; }
+    int rc = srv->is_pipe && !web ? uv_pipe_init(srv->loop, &c->h.pipe, 0) : uv_tcp_init(srv->loop, &c->h.tcp);
+    if (rc != 0) { srv_ws_free(c->ws); free(c); return; }
     c->h.handle.data = c;
     uv_timer_init(srv->loop, &c->timer);
     c->timer.data = c;
@@ -465,12 +537,13 @@ static void on_connection(uv_stream_t *server, int status)
     if (srv->nconns > srv->lim.max_connections) {
         srv_log("conn %llu from %s: refused, %d connections is the limit", (unsigned long long)c->id,
                 c->peer, srv->lim.max_connections);
+        if (c->ws) { srv_http_refuse(c, 503, "too many connections"); return; }
         srv_conn_send_error(c, 0, WIRE_CODE_LIMIT, "too many connections (limit %d)", srv->lim.max_connections);
         c->state = SRV_CONN_CLOSING;
         srv_conn_close(c, 1, "connection limit");
         return;
     }
-    srv_log("conn %llu: accepted from %s", (unsigned long long)c->id, c->peer);
+    srv_log("conn %llu: accepted from %s%s", (unsigned long long)c->id, c->peer, c->ws ? " (http)" : "");
     uv_timer_start(&c->timer, on_conn_timer, (uint64_t)srv->lim.handshake_timeout_ms, 0);
     start_reading(c);
 }
@@ -536,31 +609,40 @@ static int start_listener(srv_server *srv, char *err, size_t errlen)
         srv->listener.handle.data = srv;
         rc = uv_tcp_bind(&srv->listener.tcp, (struct sockaddr *)&ss, 0);
     }
-    if (rc == 0) rc = uv_listen(&srv->listener.stream, 128, on_connection);
+    if (rc == 0) rc = uv_listen(&srv->listener.stream, 128, srv_on_connection);
     srv->listening = 1;
     if (rc != 0) {
         snprintf(err, errlen, "cannot listen on %s: %s", l, uv_strerror(rc));
         return SRV_EFAIL;
     }
-    int port = 0;
-    if (!srv->is_pipe) {
-        struct sockaddr_storage ss;
-        int len = sizeof ss;
-        uv_tcp_getsockname(&srv->listener.tcp, (struct sockaddr *)&ss, &len);
-        port = ntohs(ss.ss_family == AF_INET6 ? ((struct sockaddr_in6 *)&ss)->sin6_port
-                                              : ((struct sockaddr_in *)&ss)->sin_port);
-    }
-    if (srv->cfg.port_file) {
-        char tmp[4200];
-        snprintf(tmp, sizeof tmp, "%s.tmp", srv->cfg.port_file);
-        FILE *f = fopen(tmp, "w");
-        if (!f || fprintf(f, "%d\n", port) < 0 || fclose(f) != 0 || rename(tmp, srv->cfg.port_file) != 0) {
-            snprintf(err, errlen, "%s: cannot write the port", srv->cfg.port_file);
-            return SRV_EFAIL;
-        }
-    }
+    int port = srv->is_pipe ? 0 : srv_bound_port(&srv->listener.tcp);
+    if (srv->cfg.port_file && srv_write_port_file(srv->cfg.port_file, port, err, errlen) < 0) return SRV_EFAIL;
     if (srv->is_pipe) srv_log("listening on %s", l);
     else srv_log("listening on port %d (%s)", port, l);
+    return 0;
+}
+
+int srv_bound_port(const uv_tcp_t *t)
+{
+    struct sockaddr_storage ss;
+    int len = sizeof ss;
+    if (uv_tcp_getsockname(t, (struct sockaddr *)&ss, &len) != 0) return 0;
+    return ntohs(ss.ss_family == AF_INET6 ? ((struct sockaddr_in6 *)&ss)->sin6_port
+                                          : ((struct sockaddr_in *)&ss)->sin_port);
+}
+
+int srv_write_port_file(const char *path, int port, char *err, size_t errlen)
+{
+    char tmp[4200];
+    snprintf(tmp, sizeof tmp, "%s.tmp", path);
+    FILE *f = fopen(tmp, "w");
+    /* A reader polling for the file never sees it half-written. */
+    int ok = f && fprintf(f, "%d\n", port) >= 0;
+    if (f && fclose(f) != 0) ok = 0;
+    if (!ok || rename(tmp, path) != 0) {
+        snprintf(err, errlen, "%s: cannot write the port", path);
+        return SRV_EFAIL;
+    }
     return 0;
 }
 
@@ -589,8 +671,10 @@ static void begin_shutdown(srv_server *srv, const char *why)
     srv_log("shutting down (%s)", why);
     if (srv->listening) { uv_close(&srv->listener.handle, noop_close); srv->listening = 0; }
     srv_metrics_close(srv);
+    srv_http_close(srv);
     for (srv_conn *c = srv->conns, *n; c; c = n) {
         n = c->next;
+        if (c->ws) c->ws->close_code = WS_CLOSE_GOING_AWAY;
         srv_conn_close(c, 1, "server shutting down");
     }
     maybe_finish_shutdown(srv);
@@ -678,6 +762,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     rc = start_listener(srv, err, errlen);
     if (rc < 0) goto fail_listen;
     if (cfg->metrics && (rc = srv_metrics_start(srv, cfg->metrics, err, errlen)) < 0) goto fail_listen;
+    if (cfg->http && (rc = srv_http_start(srv, err, errlen)) < 0) goto fail_listen;
 
     uv_signal_init(&loop, &srv->sig_hup);
     uv_signal_init(&loop, &srv->sig_term);
@@ -695,6 +780,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
 fail_listen:
     if (srv->listening) uv_close(&srv->listener.handle, noop_close);
     srv_metrics_close(srv);
+    srv_http_close(srv);
     srv_jobs_stop(srv);
     uv_close((uv_handle_t *)&srv->jobs.async, noop_close);
     uv_run(&loop, UV_RUN_DEFAULT);
@@ -709,6 +795,7 @@ fail_subjects:
 fail_tokens:
     free(srv->subjects);
     free(srv->inflight);
+    srv_web_free(srv);
     uv_loop_close(&loop);
     free(srv);
     return rc;

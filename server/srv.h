@@ -36,6 +36,7 @@
 #include "limits.h"
 #include "rig.h"
 #include "wire.h"
+#include "ws.h"
 
 /* ------------------------------------------------------------------ */
 /* Configuration and entry point                                       */
@@ -47,6 +48,10 @@ typedef struct srv_config {
     const char *metrics;     /* HOST:PORT or NULL */
     const char *name;        /* server_name in WELCOME; NULL = "blushd" */
     const char *port_file;   /* if set, the bound TCP port is written there */
+    const char *http;        /* --http HOST:PORT: web client and WebSocket, or NULL */
+    const char *web_root;    /* --web-root DIR; NULL = the source tree's client/web */
+    const char *http_port_file;    /* the bound --http port is written there */
+    const char *metrics_port_file; /* the bound --metrics port is written there */
     srv_limits limits;
 } srv_config;
 
@@ -154,6 +159,8 @@ typedef struct srv_stream {
     uint16_t width, height, fps;
     uint64_t interval_ns;
     uint64_t last_send;   /* ns, when the last frame was handed to the socket */
+    uint64_t kick_time;   /* ns, when this stream last asked for a frame to be computed */
+    uint64_t lead_ns;     /* smoothed time from asking to having the frame (prefetch lead) */
     uint64_t sent_version;
     int sent_any;
     srv_product *waiting; /* product being computed for this stream */
@@ -184,6 +191,28 @@ typedef struct srv_handle {
 } srv_handle;
 
 enum { SRV_CONN_HANDSHAKE, SRV_CONN_READY, SRV_CONN_CLOSING };
+
+/* A connection that came in on --http (http.c): one HTTP request, then
+ * either a response and a close (static files, errors) or the WebSocket
+ * upgrade, after which its frames carry v1 messages. Bytes are read into
+ * `raw`; the payload of each complete binary message is copied into the
+ * connection's rbuf, where the v1 code reads it exactly as from TCP.
+ *
+ *     accept --> HTTP --GET file--> response --> close
+ *                  |--GET /ws, valid--> 101 --> WebSocket (v1 HANDSHAKE, READY, ...)
+ *                  +--bad request, timeout--> 4xx / close
+ */
+typedef struct srv_ws {
+    int upgraded;          /* the 101 is queued: input is WebSocket frames */
+    int responded;         /* an HTTP response is queued: input is dropped */
+    ws_reader rd;
+    int in_message;        /* part of a v1 message sits at the end of rbuf */
+    int close_sent;
+    int close_code;        /* for our close frame; 0 means 1000 */
+    char close_reason[96];
+    uint8_t *raw;
+    size_t rawlen, rawcap;
+} srv_ws;
 
 typedef struct srv_conn {
     union {
@@ -216,6 +245,7 @@ typedef struct srv_conn {
     srv_stream **streams;
     int nstreams, capstreams;
     uint64_t last_activity;
+    srv_ws *ws;            /* NULL for --listen connections */
 } srv_conn;
 
 /* ------------------------------------------------------------------ */
@@ -300,6 +330,7 @@ typedef struct srv_metrics {
     uint64_t frames_sent, frames_dropped, frames_computed;
     uint64_t bytes_sent, bytes_received;
     uint64_t messages_received;
+    uint64_t http_requests, ws_upgrades;
     uint64_t errors[16];    /* by wire code */
     uint64_t eval_count;
     double eval_sum;
@@ -329,6 +360,12 @@ typedef struct srv_server {
     int listening;
     uv_tcp_t metrics_listener;
     int metrics_on;
+    uv_tcp_t http_listener;
+    int http_on;
+    /* The web client's files, read once at start-up (the loop never
+     * touches the disk): only these exact paths are ever served. */
+    struct srv_web_file { char path[256]; const char *type; uint8_t *data; size_t len; } *web;
+    int nweb;
     uv_signal_t sig_hup, sig_term, sig_int;
     srv_jobs jobs;
     /* Subjects: a sorted registry; rigs keep their own references, so a
@@ -388,6 +425,35 @@ void srv_conn_ready(srv_conn *c);
 struct sockaddr_storage;
 int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback);
 void srv_on_reload_job(srv_server *srv, srv_job *job);
+/* The accept callback of every client listener (--listen and --http). */
+void srv_on_connection(uv_stream_t *server, int status);
+/* Parses and handles the complete v1 messages in c->rbuf. */
+void srv_conn_process(srv_conn *c);
+/* Queues bytes as they are (HTTP responses, WebSocket control frames);
+ * takes ownership of the malloc'd buf on every path. Returns 0 or -1. */
+int srv_conn_write_raw(srv_conn *c, uint8_t *buf, size_t n);
+/* The port a bound TCP handle listens on (0 if unknown). */
+int srv_bound_port(const uv_tcp_t *t);
+/* Writes "PORT\n" to path atomically (a temporary file and a rename). */
+int srv_write_port_file(const char *path, int port, char *err, size_t errlen);
+
+/* http.c */
+/* Reads the web client's files and listens on --http. */
+int srv_http_start(srv_server *srv, char *err, size_t errlen);
+void srv_http_close(srv_server *srv);
+void srv_web_free(srv_server *srv);
+srv_ws *srv_ws_new(void);
+void srv_ws_free(srv_ws *ws);
+/* Read buffer of an --http connection (its raw bytes). */
+void srv_ws_alloc(srv_conn *c, uv_buf_t *buf);
+/* Handles what has been read: the HTTP request, then WebSocket frames,
+ * handing each complete v1 message to srv_conn_process. */
+void srv_ws_input(srv_conn *c);
+/* Queues a WebSocket close frame once (before a flushing close); its
+ * reason is the one set on c->ws, else why. */
+void srv_ws_send_close(srv_conn *c, const char *why);
+/* An HTTP error response for a connection refused at accept. */
+void srv_http_refuse(srv_conn *c, int status, const char *why);
 
 /* session.c */
 /* Handles one decoded message. Returns 1 when it took the read buffer

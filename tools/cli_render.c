@@ -10,7 +10,7 @@
 static const char render_help[] =
     "usage: blush render SUBJECT.exr [--set NAME=W ...] [--global-scale G] [--size WxH]\n"
     "                    [--heads N] [--yaw DEG] [--pitch DEG] [--distance M] [--fov DEG]\n"
-    "                    [--no-sss] [--no-specular] [--sss-width X] [--exposure X]\n"
+    "                    [--no-sss] [--no-specular] [--sss-width X] [--sss-taps N] [--exposure X]\n"
     "                    [--uv hemoglobin|albedo] [--platform auto|device|surfaceless|default]\n"
     "                    [--mesh FACE.gltf] [--expressions FILE.json] --out FRAME.png|.exr\n"
     "\n"
@@ -26,6 +26,7 @@ static const char render_help[] =
     "                    figure 1: sad smile, anger (g 1.27), neutral, fear (g 0.81), disgust\n"
     "  --yaw/--pitch     camera orbit in degrees; --distance in metres (default: fit)\n"
     "  --no-sss          skip the subsurface-scattering passes\n"
+    "  --sss-taps N      samples per 1-D scattering pass, odd, 3..33 (default 25)\n"
     "  --no-specular     skip the specular term\n"
     "  --uv CONTENT      UV-space mode: the GPU's hemoglobin map (or albedo) at the\n"
     "                    subject's size, for comparing with `blush eval` pixel for pixel;\n"
@@ -93,6 +94,11 @@ int cli_render_main(int argc, char **argv)
         } else if (!strcmp(a, "--fov") && v) {
             if (cli_parse_float(v, 1, 120, &d) < 0) return cli_usage_error("render", "--fov \"%s\" must be 1-120", v);
             view.fov_deg = (float)d;
+            i++;
+        } else if (!strcmp(a, "--sss-taps") && v) {
+            if (cli_parse_int(v, 3, 33, &l) < 0 || l % 2 == 0)
+                return cli_usage_error("render", "--sss-taps \"%s\" must be an odd number in 3..33", v);
+            view.sss_taps = (int)l;
             i++;
         } else if (!strcmp(a, "--sss-width") && v) {
             if (cli_parse_float(v, 0.01, 20, &d) < 0) return cli_usage_error("render", "--sss-width \"%s\": 0.01-20", v);

@@ -1,12 +1,9 @@
-/* blush bench pareto, the renderer knobs: render size and the SSS passes,
- * judged against a maximum-quality render (the largest size, SSS on). A
+/* blush bench pareto, the renderer knobs: render size, SSS on/off and the
+ * SSS tap count, judged against a maximum-quality render (the largest size,
+ * SSS with 33 taps). A
  * smaller render is upsampled bilinearly to the reference size (what a
  * viewer shown the reference size would see) and compared over the skin
- * region: PSNR of the 8-bit sRGB values and CIEDE2000 per pixel.
- *
- * The SSS tap count is fixed at compile time in render/src/renderer.c
- * (SSS_SAMPLES 25) and not exposed through rnd.h, so only SSS on and off
- * can be measured here. */
+ * region: PSNR of the 8-bit sRGB values and CIEDE2000 per pixel. */
 #include "pareto.h"
 
 #include <math.h>
@@ -126,7 +123,7 @@ static void skin_mask(const uint8_t *ref, int R, int e, uint8_t *mask, int *sat)
 }
 
 typedef struct rsetting {
-    int size, sss;
+    int size, sss, taps;
     double t[16];
     double psnr, demax, demean, dep99;
     size_t npix;
@@ -148,13 +145,20 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
     rig_state st;
     rig_state_init(&st);
     rig_state_set(&st, "happiness", 0.7f, NULL);
-    rsetting set[8];
+    /* Sizes with SSS (25 taps) and without; at the shipped 512² also the
+     * tap counts; the reference is the largest size with the most taps. */
+    rsetting set[24];
     int nset = 0;
     for (int div = 8; div >= 1; div /= 2) {
         int n = R / div;
         if (n < 64) continue;
-        set[nset++] = (rsetting){ .size = n, .sss = 1 };
-        set[nset++] = (rsetting){ .size = n, .sss = 0 };
+        set[nset++] = (rsetting){ .size = n, .sss = 1, .taps = div == 1 ? 33 : 25 };
+        set[nset++] = (rsetting){ .size = n, .sss = 0, .taps = 25 };
+        if (n == 512) {
+            static const int taps[] = { 7, 11, 17, 33 };
+            for (unsigned q = 0; q < sizeof taps / sizeof taps[0]; q++)
+                set[nset++] = (rsetting){ .size = n, .sss = 1, .taps = taps[q] };
+        }
     }
     int frames = o->runs < 5 ? o->runs : 5;
     size_t nref = (size_t)R * R;
@@ -168,12 +172,12 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
         snprintf(err, errlen, "render: out of memory");
         goto done;
     }
-    rnd_view vref = { .width = R, .height = R };
+    rnd_view vref = { .width = R, .height = R, .sss_taps = 33 };
     if (rnd_render(r, s, &st, &vref, ref, msg, sizeof msg) < 0) goto gl_fail;
     /* Errors from one (deterministic) frame per setting, then timing with
      * the settings interleaved. */
     for (int k = 0; k < nset; k++) {
-        rnd_view v = { .width = set[k].size, .height = set[k].size, .no_sss = !set[k].sss };
+        rnd_view v = { .width = set[k].size, .height = set[k].size, .no_sss = !set[k].sss, .sss_taps = set[k].taps };
         if (rnd_render(r, s, &st, &v, img, msg, sizeof msg) < 0) goto gl_fail;
         int e = (R + set[k].size - 1) / set[k].size + 1;
         skin_mask(ref, R, e, mask, sat);
@@ -207,20 +211,21 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
     }
     for (int f = -1; f < frames; f++)
         for (int k = 0; k < nset; k++) {
-            rnd_view v = { .width = set[k].size, .height = set[k].size, .no_sss = !set[k].sss };
+            rnd_view v = { .width = set[k].size, .height = set[k].size, .no_sss = !set[k].sss, .sss_taps = set[k].taps };
             double t0 = cli_now();
             if (rnd_render(r, s, &st, &v, img, msg, sizeof msg) < 0) goto gl_fail;
             if (f >= 0) set[k].t[f] = (cli_now() - t0) * 1e3;
         }
     for (int k = 0; k < nset; k++) {
-        cli_pareto_row *row = cli_pareto_add(t, "render", "%d² %s", set[k].size, set[k].sss ? "SSS" : "no SSS");
+        cli_pareto_row *row = set[k].sss ? cli_pareto_add(t, "render", "%d² SSS %d taps", set[k].size, set[k].taps)
+                                         : cli_pareto_add(t, "render", "%d² no SSS", set[k].size);
         if (!row) {
             rc = -1;
             snprintf(err, errlen, "out of memory");
             goto done;
         }
-        row->is_default = set[k].sss && set[k].size == 512;
-        row->is_reference = set[k].sss && set[k].size == R;
+        row->is_default = set[k].sss && set[k].size == 512 && set[k].taps == 25;
+        row->is_reference = set[k].sss && set[k].size == R && set[k].taps == 33;
         snprintf(row->time_what, sizeof row->time_what, "rnd_render, 1 head");
         row->v[CLI_PARETO_F_TIME_MS] = cli_pareto_median_ms(set[k].t, frames);
         row->v[CLI_PARETO_F_PSNR] = set[k].psnr;
@@ -233,8 +238,8 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
     cli_pareto_header(t, "render",
                       "render size and SSS (%s, %s): one head, happiness 0.7, %dx%d basis; each frame upsampled "
                       "bilinearly to %dx%d and compared with the %dx%d SSS render over the skin (not background, "
-                      "eroded): PSNR of 8-bit sRGB, CIEDE2000 mean/max/99th percentile (D65 white; the max sits on geometric edges inside the skin). SSS taps are fixed at 25 in "
-                      "render/src/renderer.c and not exposed, so only SSS on/off is measured",
+                      "eroded): PSNR of 8-bit sRGB, CIEDE2000 mean/max/99th percentile (D65 white; the max sits on geometric edges "
+                      "inside the skin); the reference uses 33 SSS taps, the others 25 unless stated",
                       rnd_renderer_platform(r), rnd_renderer_gl_renderer(r), s->basis_width, s->basis_height, R, R, R, R);
     goto done;
 gl_fail:

@@ -7,6 +7,9 @@
 
 #include "rig.h"
 #include "rigref.h"
+#ifdef BLUSH_HAVE_RND
+#include "rnd.h"
+#endif
 
 /* Eight float roundings in the evaluation chain, relative to the size of the
  * terms: a stated bound that a wrong formula or lost digits would exceed.
@@ -51,6 +54,40 @@ static void fail(cli_stress_report *rep, const char *fmt, const char *what, doub
     if (!rep->first_failure[0]) snprintf(rep->first_failure, sizeof rep->first_failure, fmt, what, v);
 }
 
+#ifdef BLUSH_HAVE_RND
+/* GL textures top out at 16384 texels a side here; every case fits. */
+static rnd_renderer *stress_gpu;
+static int stress_gpu_every;
+#endif
+
+/* The GPU's UV-space evaluation of the same state must agree with the CPU
+ * output within 1e-4 (the renderer's contract, MODEL.md section 3). */
+static void check_gpu(const rig_subject *s, const rig_state *st, const char *label, cli_stress_report *rep,
+                      const float *cpu)
+{
+#ifdef BLUSH_HAVE_RND
+    if (!stress_gpu || rep->evaluations % stress_gpu_every != 0) return;
+    size_t n = (size_t)s->width * s->height;
+    float *g = malloc(n * sizeof(float));
+    char err[512];
+    if (!g) return;
+    if (rnd_render_uv(stress_gpu, s, st, RND_UV_HEMOGLOBIN, g, err, sizeof err) < 0) {
+        fail(rep, "%s: GPU evaluation failed (%g)", label, 0);
+        free(g);
+        return;
+    }
+    rep->gpu_evaluations++;
+    for (size_t i = 0; i < n; i++) {
+        double e = fabs((double)g[i] - cpu[i]);
+        if (!(e <= rep->gpu_max_abs_err)) rep->gpu_max_abs_err = isfinite(e) ? e : INFINITY;
+    }
+    if (!(rep->gpu_max_abs_err <= 1e-4)) fail(rep, "%s: GPU and CPU differ by %g", label, rep->gpu_max_abs_err);
+    free(g);
+#else
+    (void)s; (void)st; (void)label; (void)rep; (void)cpu;
+#endif
+}
+
 /* Evaluates one state and checks it against the definition. */
 static void check_state(const rig_subject *s, const rig_state *st, const char *label, cli_stress_report *rep,
                         float *out, double *ref)
@@ -62,6 +99,7 @@ static void check_state(const rig_subject *s, const rig_state *st, const char *l
         return;
     }
     rig_eval_resolved(s, &rs, NULL, out);
+    check_gpu(s, st, label, rep, out);
     double w[RIG_MAX_BASES] = { 0 };
     for (int k = 0; k < rs.nactive; k++) w[rs.index[k]] = rs.weight[k];
     ref_eval(s, w, rs.global_scale, ref);
@@ -129,10 +167,27 @@ static const stress_case cases[] = {
     { "1x16384 map", 1, 16384, 64, FILL_TEXTURE, FILL_TEXTURE, 0.05, 0.03, 0.07, 0.05, 0, 0 },
 };
 
-int cli_stress_run(int random_states, uint64_t seed, int big, cli_stress_report *rep, FILE *log)
+int cli_stress_run(int random_states, uint64_t seed, int big, int gpu_every, cli_stress_report *rep, FILE *log)
 {
     memset(rep, 0, sizeof *rep);
     rep->bound = STRESS_BOUND;
+#ifdef BLUSH_HAVE_RND
+    stress_gpu = NULL;
+    stress_gpu_every = gpu_every > 0 ? gpu_every : 1;
+    if (gpu_every > 0) {
+        rnd_options opt = { .quiet = 1, .no_frame_cache = 1 };
+        char err[512];
+        if (rnd_renderer_create(&opt, &stress_gpu, err, sizeof err) < 0 || rnd_renderer_init_gl(stress_gpu, err, sizeof err) < 0) {
+            if (log) fprintf(log, "  GPU: not available (%s); CPU checks only\n", err);
+            rnd_renderer_destroy(stress_gpu);
+            stress_gpu = NULL;
+        } else if (log) {
+            fprintf(log, "  GPU: %s (every %d-th evaluation compared)\n", rnd_renderer_gl_renderer(stress_gpu), stress_gpu_every);
+        }
+    }
+#else
+    (void)gpu_every;
+#endif
     rng r = { seed * 0x9E3779B97F4A7C15ull + 1 };
     for (unsigned c = 0; c < sizeof cases / sizeof cases[0]; c++) {
         const stress_case *sc = &cases[c];
@@ -218,6 +273,9 @@ int cli_stress_run(int random_states, uint64_t seed, int big, cli_stress_report 
             }
             free(out);
             free(ref);
+#ifdef BLUSH_HAVE_RND
+            if (stress_gpu) rnd_renderer_forget_subject(stress_gpu, s);
+#endif
             rig_subject_free(s);
         }
         rig_map_free(&neutral);
@@ -225,5 +283,9 @@ int cli_stress_run(int random_states, uint64_t seed, int big, cli_stress_report 
     }
     if (rep->max_rel_err > rep->bound)
         fail(rep, "f32 evaluation differs from the double definition by %s%g of the terms' size", "", rep->max_rel_err);
+#ifdef BLUSH_HAVE_RND
+    rnd_renderer_destroy(stress_gpu);
+    stress_gpu = NULL;
+#endif
     return 0;
 }

@@ -19,7 +19,14 @@
  * Frames dropped: for each viewer, states the operator sent that no frame
  * showed, i.e. the sum of (state_seq - previous state_seq - 1) over the
  * viewer's frames in the window (latest wins: expected when --fps is below
- * --rate or the viewer or server falls behind). */
+ * --rate or the viewer or server falls behind), as blush_client_seq_stats
+ * defines it: frames with seq 0 (a restarted server's fresh instance, seen
+ * before the operator's restored state) are no reference, and a gap that
+ * spans a reconnect is counted apart (dropped_across_reconnect).
+ * Frame gaps: the largest interval between two consecutive frames of a
+ * viewer in the window. Reconnect gaps: from a client's DISCONNECTED to its
+ * first frame after it (viewers) or its next READY (operators, which get
+ * no frames). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -28,6 +35,9 @@
 
 #include "bcli.h"
 #include "wire.h"
+
+/* Reconnect gaps remembered per client; more are counted, not listed. */
+#define MAX_RGAPS 8
 
 /* Send times remembered per instance: 4096 seqs at 60 Hz is 68 s, far more
  * than any frame can lag. */
@@ -54,9 +64,12 @@ typedef struct lc {
     int timer_init;
     blush_client_stats stats; /* snapshot taken before the client is destroyed */
     uint64_t next_due;
-    uint64_t frames_win, states_win, dropped;
-    uint32_t last_seq;
-    int have_seq;
+    uint64_t frames_win, states_win;
+    blush_client_seq_stats seq; /* window frames: drops and frame gaps */
+    uint64_t t_lost;            /* when the connection was lost, 0 if not pending */
+    int nlost;                  /* losses after setup */
+    double rgap_ms[MAX_RGAPS];  /* loss -> first frame (viewer) / READY (operator) */
+    int nrgap;
 } lc;
 
 typedef struct samples {
@@ -286,12 +299,21 @@ static void on_open(blush_client *c, int status, const blush_client_error *e, ui
     }
 }
 
+static void reconnected(lc *x, uint64_t now)
+{
+    if (!x->t_lost) return;
+    if (x->nrgap < MAX_RGAPS) x->rgap_ms[x->nrgap] = (double)(now - x->t_lost) / 1e6;
+    x->nrgap++;
+    x->t_lost = 0;
+}
+
 static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
 {
     lc *v = user;
     lt *t = v->t;
-    if (t->phase != 2) return;
     uint64_t now = f->t_recv;
+    reconnected(v, now);
+    if (t->phase != 2) return;
     if (now > t->t_win1) return;
     int ss = wire_raw_sample_size(f->encoding), ch = wire_content_channels(f->content);
     if (ss && f->size != (size_t)f->width * (size_t)f->height * (size_t)ch * (size_t)ss) t->bad_frames++;
@@ -309,15 +331,24 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     inst *in = &t->insts[v->inst];
     uint32_t k = f->state_seq % SEQ_RING;
     if (f->state_seq && in->seq_of[k] == f->state_seq) push(&t->lat_send, ((double)now - (double)in->t_send[k]) / 1e6);
-    if (v->have_seq && f->state_seq > v->last_seq) v->dropped += f->state_seq - v->last_seq - 1;
-    v->last_seq = f->state_seq;
-    v->have_seq = 1;
+    blush_client_seq_stats_frame(&v->seq, f->state_seq, now);
 }
 
 static void on_event(blush_client *c, blush_client_event ev, const blush_client_error *e, void *user)
 {
     (void)c;
     lc *x = user;
+    if (ev == BLUSH_CLIENT_EV_DISCONNECTED) {
+        /* The next seq gap spans the outage; the gap is timed from now
+         * (from the first loss when several attempts fail in a row). */
+        blush_client_seq_stats_reconnect(&x->seq);
+        if (x->t->phase >= 1 && x->t->phase < 3 && !x->t_lost) {
+            x->t_lost = blush_client_now();
+            x->nlost++;
+        }
+    } else if (ev == BLUSH_CLIENT_EV_READY && x->kind == K_OPERATOR) {
+        reconnected(x, blush_client_now());
+    }
     if (ev == BLUSH_CLIENT_EV_STOPPED || ev == BLUSH_CLIENT_EV_RESTORE_FAILED) {
         bcli_error("loadtest: client %d: %s", x->index, e ? e->msg : "stopped");
         x->t->local_errors++;
@@ -417,7 +448,7 @@ static void report(lt *t)
            t->tl ? "true" : "false");
     printf("  \"window_s\": %.3f,\n", win);
     double fmin = INFINITY, fmax = 0, fsum = 0;
-    uint64_t frames = 0, dropped = 0, bytes = 0;
+    uint64_t frames = 0, dropped = 0, dropped_rc = 0, bytes = 0, max_gap = 0;
     int nv = 0;
     for (int i = 0; i < t->ncl; i++) {
         lc *x = &t->cl[i];
@@ -427,7 +458,9 @@ static void report(lt *t)
         if (fps > fmax) fmax = fps;
         fsum += fps;
         frames += x->frames_win;
-        dropped += x->dropped;
+        dropped += x->seq.dropped;
+        dropped_rc += x->seq.dropped_reconnect;
+        if (x->seq.max_gap_ns > max_gap) max_gap = x->seq.max_gap_ns;
         nv++;
     }
     (void)bytes;
@@ -444,14 +477,19 @@ static void report(lt *t)
         if (x->kind != K_VIEWER) continue;
         printf("%s%.2f", k++ ? ", " : "", win > 0 ? (double)x->frames_win / win : 0);
     }
+    printf("],\n    \"max_frame_gap_ms\": %.3f, \"max_frame_gap_ms_per_viewer\": [", (double)max_gap / 1e6);
+    k = 0;
+    for (int i = 0; i < t->ncl; i++) {
+        lc *x = &t->cl[i];
+        if (x->kind != K_VIEWER) continue;
+        printf("%s%.3f", k++ ? ", " : "", (double)x->seq.max_gap_ns / 1e6);
+    }
     printf("]},\n");
     printf("  \"operators\": {\"count\": %d, \"states_per_s\": [", t->ninst);
     k = 0;
-    uint64_t states = 0;
     for (int i = 0; i < t->ncl; i++) {
         lc *x = &t->cl[i];
         if (x->kind != K_OPERATOR) continue;
-        states += x->states_win;
         printf("%s%.2f", k++ ? ", " : "", win > 0 ? (double)x->states_win / win : 0);
     }
     printf("]},\n");
@@ -465,7 +503,8 @@ static void report(lt *t)
     printf("  \"frames\": {\"received\": %llu, \"dropped\": %llu, \"dropped_fraction\": ", (unsigned long long)frames,
            (unsigned long long)dropped);
     print_num(frames + dropped ? (double)dropped / (double)(frames + dropped) : NAN);
-    printf(", \"bad_size\": %llu},\n", (unsigned long long)t->bad_frames);
+    printf(", \"dropped_across_reconnect\": %llu, \"bad_size\": %llu},\n", (unsigned long long)dropped_rc,
+           (unsigned long long)t->bad_frames);
     /* Errors: ERROR replies by protocol code, summed over every client. */
     uint64_t by[16] = { 0 }, reconnects = 0;
     for (int i = 0; i < t->ncl; i++) {
@@ -480,6 +519,29 @@ static void report(lt *t)
     printf("%s\"local\": %llu, \"setup\": %llu},\n", k ? ", " : "", (unsigned long long)t->local_errors,
            (unsigned long long)t->setup_failures);
     printf("  \"reconnects\": %llu,\n", (unsigned long long)reconnects);
+    /* Per client that lost its connection after setup: each loss's gap to
+     * its first frame (viewer) or READY (operator); null if none came. */
+    double rmax = NAN;
+    int nr = 0;
+    for (int i = 0; i < t->ncl; i++)
+        for (int j = 0; j < t->cl[i].nrgap && j < MAX_RGAPS; j++) {
+            nr++;
+            if (!(t->cl[i].rgap_ms[j] <= rmax)) rmax = t->cl[i].rgap_ms[j];
+        }
+    printf("  \"reconnect_gap_ms\": {\"n\": %d, \"max\": ", nr);
+    print_num(rmax);
+    printf(", \"per_client\": [");
+    k = 0;
+    for (int i = 0; i < t->ncl; i++) {
+        lc *x = &t->cl[i];
+        if (!x->nlost) continue;
+        printf("%s\n    {\"client\": %d, \"kind\": \"%s\", \"losses\": %d, \"gaps\": [", k++ ? "," : "", i,
+               x->kind == K_OPERATOR ? "operator" : x->kind == K_VIEWER ? "viewer" : "stalled", x->nlost);
+        for (int j = 0; j < x->nrgap && j < MAX_RGAPS; j++) printf("%s%.3f", j ? ", " : "", x->rgap_ms[j]);
+        if (x->t_lost) printf("%snull", x->nrgap ? ", " : "");
+        printf("]}");
+    }
+    printf("%s]},\n", k ? "\n  " : "");
     printf("  \"client_cpu_percent\": ");
     print_num(win > 0 ? (t->self1 - t->self0) / win * 100 : NAN);
     printf(",\n  \"server\": ");
@@ -509,8 +571,12 @@ static void help(void)
            "--duration s (10) and prints JSON: fps per viewer, state-to-frame latency\n"
            "p50/p95/p99/max (server-side t_ready-t_state; end-to-end via the PING/PONG\n"
            "clock offset; send-to-frame from the operator's send time), frames dropped\n"
-           "(state_seq gaps), errors by code, reconnects; with --server-pid, the\n"
-           "server's CPU%% and RSS (start/end/max) over the window.\n");
+           "(state_seq gaps; seq-0 frames of a restarted server's fresh instance are no\n"
+           "reference, gaps across a reconnect are counted apart), the largest interval\n"
+           "between two frames per viewer (max_frame_gap_ms), errors by code, reconnects\n"
+           "and each client's reconnect gap (loss to its first frame, or to READY for an\n"
+           "operator); with --server-pid, the server's CPU%% and RSS (start/end/max) over\n"
+           "the window.\n");
 }
 
 int bcli_loadtest_main(int argc, char **argv)
@@ -596,7 +662,10 @@ int bcli_loadtest_main(int argc, char **argv)
         bcli_error("loadtest: out of memory");
         return BCLI_FAIL;
     }
-    for (int i = 0; i < t.ninst; i++) snprintf(t.insts[i].name, sizeof t.insts[i].name, "%s-%d", t.inst_prefix, i);
+    /* Prefix <= 56 bytes and i < 10000 (--instances): "-9999" fits in 64;
+     * the bounds are spelled out so the compiler sees no truncation. */
+    for (int i = 0; i < t.ninst; i++)
+        snprintf(t.insts[i].name, sizeof t.insts[i].name, "%.56s-%d", t.inst_prefix, i % 100000);
 
     uv_loop_t loop;
     uv_loop_init(&loop);

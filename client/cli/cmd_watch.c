@@ -22,8 +22,7 @@ typedef struct wstream {
     long frames;
     int have_range;
     float lo, hi;
-    uint32_t last_seq;
-    int have_seq;
+    blush_client_seq_stats seq; /* drops per docs/CLIENT.md "Frames dropped" */
 } wstream;
 
 typedef struct watch {
@@ -43,7 +42,6 @@ typedef struct watch {
     bcli_signals sig;
     int done, rc;
     double t0, last_frame;
-    uint64_t dropped;
     double *lat_server, *lat_e2e;
     size_t nlat, caplat, ne2e, cape2e;
     float *fbuf;
@@ -78,6 +76,7 @@ static void on_event(blush_client *c, blush_client_event ev, const blush_client_
     (void)c;
     watch *w = user;
     if (ev == BLUSH_CLIENT_EV_DISCONNECTED) {
+        for (int i = 0; i < w->ns; i++) blush_client_seq_stats_reconnect(&w->s[i].seq);
         fprintf(stderr, "blush-client watch: %s; reconnecting\n", e ? e->msg : "disconnected");
     } else if (ev == BLUSH_CLIENT_EV_READY) {
         if (w->reconnects++ > 0) fprintf(stderr, "blush-client watch: reconnected; rig and streams restored\n");
@@ -237,9 +236,7 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     if (f->clock_synced) push_lat(&w->lat_e2e, &w->ne2e, &w->cape2e, e2e_ms);
     /* Latest wins: a seq gap means states no frame of this stream showed
      * (expected above --fps or when the reader falls behind). */
-    if (s->have_seq && f->state_seq > s->last_seq) w->dropped += f->state_seq - s->last_seq - 1;
-    s->last_seq = f->state_seq;
-    s->have_seq = 1;
+    blush_client_seq_stats_frame(&s->seq, f->state_seq, f->t_recv);
     char path[4200] = "";
     rig_error err = { 0 };
     int rc = 0;
@@ -464,13 +461,19 @@ int bcli_watch_main(int argc, char **argv)
     uv_loop_close(&loop);
 
     double el = bcli_now_s() - w.t0;
+    uint64_t dropped = 0, dropped_rc = 0;
+    for (int i = 0; i < w.ns; i++) {
+        dropped += w.s[i].seq.dropped;
+        dropped_rc += w.s[i].seq.dropped_reconnect;
+    }
     qsort(w.lat_server, w.nlat, sizeof(double), cmp_d);
     qsort(w.lat_e2e, w.ne2e, sizeof(double), cmp_d);
     fprintf(stderr,
             "blush-client watch: %ld frames in %.1f s (%.1f fps); latency server p50 %.2f p99 %.2f ms, "
-            "end-to-end p50 %.2f p99 %.2f ms; %llu states skipped (state_seq gaps)\n",
+            "end-to-end p50 %.2f p99 %.2f ms; %llu states skipped (state_seq gaps), %llu across reconnects\n",
             w.total, el, el > 0 ? (double)w.total / el : 0.0, pct(w.lat_server, w.nlat, 50), pct(w.lat_server, w.nlat, 99),
-            pct(w.lat_e2e, w.ne2e, 50), pct(w.lat_e2e, w.ne2e, 99), (unsigned long long)w.dropped);
+            pct(w.lat_e2e, w.ne2e, 50), pct(w.lat_e2e, w.ne2e, 99), (unsigned long long)dropped,
+            (unsigned long long)dropped_rc);
     free(w.lat_server);
     free(w.lat_e2e);
     free(w.fbuf);

@@ -405,6 +405,60 @@ int blush_client_unsubscribe(blush_client *c, uint32_t stream, blush_client_done
 /* PING: cb gets the round trip and the offset measured by this one ping. */
 int blush_client_ping(blush_client *c, blush_client_pong_cb cb, void *user);
 
+/* UPLOAD_NEUTRAL: asks the server to build subject `new_subject` by
+ * appearance transfer of `source`'s basis onto a width x height neutral
+ * hemoglobin map (row-major, row 0 at the top). The pixels are copied, so
+ * the caller may free them on return. The request waits for READY; then,
+ * before anything is sent, the sizes must fit the protocol's u16 fields
+ * (1..65535) and the whole message must fit the WELCOME's max_payload:
+ * otherwise BLUSH_CLIENT_ERANGE (returned at once when the client is READY,
+ * else given to cb) and nothing is sent. cb gets 0 on the server's OK
+ * (the subject is stored durably and listed from then on) or its ERROR as
+ * BLUSH_CLIENT_EREMOTE. An upload in flight when the connection breaks
+ * fails with BLUSH_CLIENT_ECLOSED and is not re-sent (the server may or may
+ * not have stored it; a repeat overwrites the same name). */
+int blush_client_upload(blush_client *c, const char *new_subject, const char *source, int width, int height,
+                        const float *pixels, blush_client_done_cb cb, void *user, blush_client_error *err);
+/* Payload bytes of that UPLOAD_NEUTRAL message (names + 4 + width*height*4),
+ * to compare with max_payload before reading or sending anything; 0 when
+ * the sizes are out of range. */
+uint64_t blush_client_upload_payload_size(const char *new_subject, const char *source, int width, int height);
+
+/* ------------------------------------------------------------------ */
+/* Frame accounting (pure, no loop)                                    */
+
+/* What `watch` and `loadtest` count per stream (docs/CLIENT.md "Frames
+ * dropped"). Operators number their states 1, 2, 3...; seq 0 is the
+ * initial state of a fresh instance (no operator state in it yet), which a
+ * viewer sees at the start and, after a reconnect to a restarted server,
+ * before the operator's restored state arrives. So:
+ *   - every frame counts in `frames`, and the interval since the previous
+ *     frame (whatever its seq) feeds `max_gap_ns`;
+ *   - a frame with seq 0 never enters the seq chain: it neither adds drops
+ *     nor becomes the reference for the next frame;
+ *   - for a frame with seq s > 0 after a reference r (the last seq > 0):
+ *     s - r - 1 states were shown by no frame; they go to `dropped`, or to
+ *     `dropped_reconnect` when a reconnect happened between r and s (those
+ *     states were lost to the outage, not to latest-wins); s <= r (the
+ *     operator restarted its numbering) adds nothing;
+ *   - s becomes the reference. */
+typedef struct blush_client_seq_stats {
+    uint64_t frames;
+    uint64_t dropped;           /* seq gaps within one connection */
+    uint64_t dropped_reconnect; /* seq gaps across a reconnect */
+    uint64_t max_gap_ns;        /* largest interval between consecutive frames */
+    uint64_t last_t;
+    uint32_t last_seq;
+    int have_seq, have_t, reconnected;
+} blush_client_seq_stats;
+
+/* Zeroes the counters (a zeroed struct is also a valid start). */
+void blush_client_seq_stats_init(blush_client_seq_stats *s);
+/* One frame with its state_seq, received at t_recv (any ns clock). */
+void blush_client_seq_stats_frame(blush_client_seq_stats *s, uint32_t state_seq, uint64_t t_recv);
+/* The connection was lost: the next seq gap spans an outage. */
+void blush_client_seq_stats_reconnect(blush_client_seq_stats *s);
+
 #ifdef __cplusplus
 }
 #endif

@@ -95,6 +95,15 @@ typedef struct bc_stream {
     void *unsub_user;
 } bc_stream;
 
+/* An upload waiting for READY keeps its own copy of the pixels (the caller's
+ * buffer may be gone by then). Sent uploads keep nothing: the message is
+ * encoded into its write request. */
+typedef struct bc_upload {
+    char subject[BLUSH_CLIENT_SUBJECT_MAX], source[BLUSH_CLIENT_SUBJECT_MAX];
+    int width, height;
+    float pixels[];
+} bc_upload;
+
 typedef struct bc_req {
     struct bc_req *next;
     uint32_t id;
@@ -104,7 +113,15 @@ typedef struct bc_req {
     int internal;
     void (*cb)(void);
     void *user;
+    bc_upload *upload; /* deferred UPLOAD_NEUTRAL only */
 } bc_req;
+
+static void req_free(bc_req *q)
+{
+    if (!q) return;
+    free(q->upload);
+    free(q);
+}
 
 struct blush_client {
     uv_loop_t *loop;
@@ -403,6 +420,46 @@ static int send_list(blush_client *c, blush_client_list_cb cb, void *user)
     return rc;
 }
 
+static int send_upload(blush_client *c, const char *subject, const char *source, int width, int height,
+                       const float *pixels, blush_client_done_cb cb, void *user)
+{
+    bc_req *q = req_push(c, WIRE_UPLOAD_NEUTRAL, 0);
+    if (!q) return BLUSH_CLIENT_ENOMEM;
+    q->cb = (void (*)(void))cb;
+    q->user = user;
+    wire_msg m = { .type = WIRE_UPLOAD_NEUTRAL, .id = q->id };
+    m.u.upload.new_subject = wire_cstr(subject);
+    m.u.upload.source_subject = wire_cstr(source);
+    m.u.upload.width = (uint16_t)width;
+    m.u.upload.height = (uint16_t)height;
+    m.u.upload.pixels = pixels;
+    int rc = send_msg(c, &m);
+    if (rc < 0) req_drop(c, q);
+    return rc;
+}
+
+uint64_t blush_client_upload_payload_size(const char *new_subject, const char *source, int width, int height)
+{
+    if (!new_subject || !source || width < 1 || width > 65535 || height < 1 || height > 65535) return 0;
+    /* str, str, u16 width, u16 height, width*height f32 (PROTOCOL.md). */
+    return 2 + (uint64_t)strlen(new_subject) + 2 + (uint64_t)strlen(source) + 4 +
+           (uint64_t)width * (uint64_t)height * 4;
+}
+
+/* The message must fit the server's max_payload, or the server would
+ * answer LIMIT and close the connection without reading it. */
+static int upload_fits(blush_client *c, const char *subject, const char *source, int width, int height,
+                       blush_client_error *err)
+{
+    uint64_t n = blush_client_upload_payload_size(subject, source, width, height);
+    if (n > c->welcome.max_payload)
+        return blush_client_error_set(err, BLUSH_CLIENT_ERANGE,
+                                      "upload %s: a %dx%d map makes a %llu-byte message, over the server's "
+                                      "max_payload of %u bytes",
+                                      subject, width, height, (unsigned long long)n, (unsigned)c->welcome.max_payload);
+    return 0;
+}
+
 /* ------------------------------------------------------------------ */
 /* Completing requests                                                  */
 
@@ -441,7 +498,8 @@ static void reset_after_disconnect(blush_client *c, const blush_client_error *wh
                 if (s) stream_free(c, s);
             }
             complete_oneshot(c, q, 0, NULL);
-        } else if (q->type == WIRE_LIST || q->type == WIRE_PING || q->type == WIRE_SET_STATE) {
+        } else if (q->type == WIRE_LIST || q->type == WIRE_PING || q->type == WIRE_SET_STATE ||
+                   q->type == WIRE_UPLOAD_NEUTRAL) {
             blush_client_error_set(&e, BLUSH_CLIENT_ECLOSED, "%s", why ? why->msg : "connection closed");
             complete_oneshot(c, q, BLUSH_CLIENT_ECLOSED, &e);
         }
@@ -532,7 +590,7 @@ static void stop_for_good(blush_client *c, const blush_client_error *e)
     while (q) {
         bc_req *next = q->next;
         if (!c->stopping) complete_oneshot(c, q, BLUSH_CLIENT_ESTOPPED, &se);
-        free(q);
+        req_free(q);
         q = next;
     }
     for (uint32_t i = 0; i < c->nrigs && !c->stopping; i++) {
@@ -796,8 +854,20 @@ static void on_ready(blush_client *c)
         bc_req *next = q->next;
         if (q->type == WIRE_LIST) send_list(c, (blush_client_list_cb)q->cb, q->user);
         else if (q->type == WIRE_PING) send_ping(c, 0, (blush_client_pong_cb)q->cb, q->user);
-        free(q);
+        else if (q->type == WIRE_UPLOAD_NEUTRAL) {
+            bc_upload *u = q->upload;
+            blush_client_error e;
+            if (upload_fits(c, u->subject, u->source, u->width, u->height, &e) < 0) complete_oneshot(c, q, e.code, &e);
+            else send_upload(c, u->subject, u->source, u->width, u->height, u->pixels,
+                             (blush_client_done_cb)q->cb, q->user);
+        }
+        req_free(q);
         q = next;
+        if (c->stopping) {
+            /* A callback destroyed the client: the rest needs no answer. */
+            while (q) { next = q->next; req_free(q); q = next; }
+            return;
+        }
     }
     /* Restore: every rig is re-opened; its state and streams follow its
      * OPENED (they need the new server handle). */
@@ -985,6 +1055,11 @@ static void on_reply(blush_client *c, const wire_msg *m)
         else complete_oneshot(c, q, 0, NULL);
         break;
     }
+    case WIRE_UPLOAD_NEUTRAL:
+        if (err) complete_oneshot(c, q, e.code, &e);
+        else if (m->type == WIRE_OK) complete_oneshot(c, q, 0, NULL);
+        else conn_fail(c, BLUSH_CLIENT_EPROTOCOL, "UPLOAD_NEUTRAL answered by %s", wire_type_name(m->type));
+        break;
     case WIRE_SET_STATE:
         if (err) complete_oneshot(c, q, e.code, &e);
         else if (m->type == WIRE_OK) complete_oneshot(c, q, 0, NULL);
@@ -1220,7 +1295,7 @@ static void free_all(blush_client *c)
     bc_req *q = c->head;
     while (q) { bc_req *n = q->next; free(q); q = n; }
     q = c->dhead;
-    while (q) { bc_req *n = q->next; free(q); q = n; }
+    while (q) { bc_req *n = q->next; req_free(q); q = n; }
     free(c->rbuf);
     free(c);
 }
@@ -1459,5 +1534,44 @@ int blush_client_unsubscribe(blush_client *c, uint32_t id, blush_client_done_cb 
         stream_free(c, s);
         if (cb) cb(c, 0, NULL, user);
     }
+    return 0;
+}
+
+int blush_client_upload(blush_client *c, const char *new_subject, const char *source, int width, int height,
+                        const float *pixels, blush_client_done_cb cb, void *user, blush_client_error *err)
+{
+    int rc = check_usable(c, err);
+    if (rc < 0) return rc;
+    if (!new_subject || !wire_name_valid(wire_cstr(new_subject)))
+        return blush_client_error_set(err, BLUSH_CLIENT_EINVAL, "upload: new subject name \"%s\" is not [A-Za-z0-9_.-]{1,63}",
+                                      new_subject ? new_subject : "(null)");
+    if (!source || !wire_name_valid(wire_cstr(source)))
+        return blush_client_error_set(err, BLUSH_CLIENT_EINVAL, "upload: source subject name \"%s\" is not [A-Za-z0-9_.-]{1,63}",
+                                      source ? source : "(null)");
+    if (width < 1 || width > 65535 || height < 1 || height > 65535)
+        return blush_client_error_set(err, BLUSH_CLIENT_ERANGE,
+                                      "upload %s: map size %dx%d does not fit the protocol's u16 width and height",
+                                      new_subject, width, height);
+    if (!pixels) return blush_client_error_set(err, BLUSH_CLIENT_EINVAL, "upload %s: no pixels", new_subject);
+    if (c->state == ST_READY) {
+        if ((rc = upload_fits(c, new_subject, source, width, height, err)) < 0) return rc;
+        rc = send_upload(c, new_subject, source, width, height, pixels, cb, user);
+        if (rc < 0) return blush_client_error_set(err, rc, "upload %s: %s", new_subject, blush_client_strerror(rc));
+        return 0;
+    }
+    size_t npx = (size_t)width * (size_t)height;
+    bc_upload *u = malloc(sizeof *u + npx * sizeof(float));
+    if (!u) return blush_client_error_set(err, BLUSH_CLIENT_ENOMEM, "upload %s: out of memory for %zu pixels", new_subject, npx);
+    snprintf(u->subject, sizeof u->subject, "%s", new_subject);
+    snprintf(u->source, sizeof u->source, "%s", source);
+    u->width = width;
+    u->height = height;
+    memcpy(u->pixels, pixels, npx * sizeof(float));
+    bc_req *q = defer_push(c, WIRE_UPLOAD_NEUTRAL, (void (*)(void))cb, user);
+    if (!q) {
+        free(u);
+        return blush_client_error_set(err, BLUSH_CLIENT_ENOMEM, "upload %s: out of memory", new_subject);
+    }
+    q->upload = u;
     return 0;
 }

@@ -22,6 +22,8 @@
 /* Samples of the SSS kernel: centre plus 12 a side; enough that the
  * widest Gaussian (σ ≈ 2.7 mm) is sampled smoothly at face-filling sizes. */
 #define SSS_SAMPLES 25
+/* The shader's kernel array holds 33 (rnd_view.sss_taps is 3..33, odd). */
+#define SSS_SAMPLES_MAX 33
 /* UV mode renders in bands of at most this many texels (16M: 256 MB of
  * RGBA32F), so a 16384² subject does not need a 4 GB target. */
 #define UV_BAND_TEXELS (1 << 24)
@@ -112,7 +114,8 @@ struct rnd_renderer {
     int uw, uh;
     GLuint t_uv, fbo_uv;
 
-    float kernel[SSS_SAMPLES][4];
+    float kernel[SSS_SAMPLES_MAX][4];
+    int kernel_taps; /* samples in kernel[] */
 
     head_slot heads[RND_MAX_HEADS];
     gpu_subject subjects[MAX_SUBJECTS];
@@ -155,6 +158,7 @@ static void view_defaults(const rnd_view *in, rnd_view *v)
     if (v->fov_deg <= 0.0f) v->fov_deg = 25.0f;
     if (v->heads <= 0) v->heads = 1;
     if (v->sss_width <= 0.0f) v->sss_width = 1.0f;
+    if (v->sss_taps <= 0) v->sss_taps = SSS_SAMPLES;
     if (v->exposure <= 0.0f) v->exposure = 1.0f;
     v->no_sss = v->no_sss != 0;
     v->no_specular = v->no_specular != 0;
@@ -175,6 +179,9 @@ static int view_check(const rnd_view *v, char *err, size_t errlen)
         return rnd__err(err, errlen, RIG_ERANGE, "view: fov %g is not in [1, 120] degrees", (double)v->fov_deg);
     if (v->heads > RND_MAX_HEADS)
         return rnd__err(err, errlen, RIG_ERANGE, "view: %d heads; at most %d", v->heads, RND_MAX_HEADS);
+    if (v->sss_taps < 3 || v->sss_taps > SSS_SAMPLES_MAX || v->sss_taps % 2 == 0)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: sss_taps %d must be odd and in [3, %d]", v->sss_taps,
+                        SSS_SAMPLES_MAX);
     if (!isfinite(v->sss_width) || v->sss_width > 20.0f || !isfinite(v->exposure) || v->exposure > 100.0f)
         return rnd__err(err, errlen, RIG_ERANGE, "view: sss_width %g / exposure %g out of range",
                         (double)v->sss_width, (double)v->exposure);
@@ -414,15 +421,15 @@ void rnd_renderer_stats(const rnd_renderer *r, rnd_stats *out)
  * profile (variances in mm², RGB weights), sampled in 1-D at offsets
  * denser near the centre, each weight the profile integrated over the
  * sample's interval, normalised per channel (colourless). */
-static void build_kernel(rnd_renderer *r)
+static void build_kernel(rnd_renderer *r, int taps)
 {
     static const float var[6] = { 0.0064f, 0.0484f, 0.187f, 0.567f, 1.99f, 7.41f };
     static const float wt[6][3] = { { 0.233f, 0.455f, 0.649f }, { 0.100f, 0.336f, 0.344f },
                                     { 0.118f, 0.198f, 0.000f }, { 0.113f, 0.007f, 0.007f },
                                     { 0.358f, 0.004f, 0.000f }, { 0.078f, 0.000f, 0.000f } };
     const float range = 8.0f; /* mm: 3σ of the widest Gaussian */
-    const int side = (SSS_SAMPLES - 1) / 2;
-    float off[SSS_SAMPLES];
+    const int side = (taps - 1) / 2;
+    float off[SSS_SAMPLES_MAX];
     off[0] = 0.0f;
     for (int k = 1; k <= side; k++) {
         float t = (float)k / (float)side;
@@ -430,7 +437,7 @@ static void build_kernel(rnd_renderer *r)
         off[2 * k] = -range * t * t;
     }
     float sum[3] = { 0, 0, 0 };
-    for (int i = 0; i < SSS_SAMPLES; i++) {
+    for (int i = 0; i < taps; i++) {
         /* The interval a sample stands for: half-way to its neighbours. */
         int k = (i + 1) / 2;
         float lo = k == 0 ? 0.0f : range * powf(((float)k - 0.5f) / (float)side, 2.0f);
@@ -445,8 +452,9 @@ static void build_kernel(rnd_renderer *r)
         }
         r->kernel[i][3] = off[i];
     }
-    for (int i = 0; i < SSS_SAMPLES; i++)
+    for (int i = 0; i < taps; i++)
         for (int ch = 0; ch < 3; ch++) r->kernel[i][ch] /= sum[ch];
+    r->kernel_taps = taps;
 }
 
 int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
@@ -476,7 +484,7 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, 1, 1, GL_RED, GL_FLOAT, &zero);
     glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
     glPixelStorei(GL_PACK_ALIGNMENT, 1);
-    build_kernel(r);
+    build_kernel(r, SSS_SAMPLES);
     return rnd__gl_check("init", err, errlen);
 }
 
@@ -1074,8 +1082,9 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
         glUniform2f(glGetUniformLocation(r->p_sss, "u_size"), (float)v->width, (float)v->height);
         glUniform1f(glGetUniformLocation(r->p_sss, "u_focal"), cam.focal_px);
         glUniform1f(glGetUniformLocation(r->p_sss, "u_width"), v->sss_width);
-        glUniform1i(glGetUniformLocation(r->p_sss, "u_n"), SSS_SAMPLES);
-        glUniform4fv(glGetUniformLocation(r->p_sss, "u_kernel"), SSS_SAMPLES, &r->kernel[0][0]);
+        if (r->kernel_taps != v->sss_taps) build_kernel(r, v->sss_taps);
+        glUniform1i(glGetUniformLocation(r->p_sss, "u_n"), r->kernel_taps);
+        glUniform4fv(glGetUniformLocation(r->p_sss, "u_kernel"), r->kernel_taps, &r->kernel[0][0]);
         glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_tmp);
         bind_tex(r->p_sss, "u_src", 0, GL_TEXTURE_2D, r->t_diffuse);
         glUniform2f(glGetUniformLocation(r->p_sss, "u_dir"), 1.0f, 0.0f);

@@ -18,6 +18,7 @@ void test_fail_at(const char *file, int line, const char *fmt, ...)
     vfprintf(stderr, fmt, ap);
     va_end(ap);
     fputc('\n', stderr);
+    fflush(stdout);
     fflush(stderr);
     _exit(1);
 }
@@ -82,6 +83,7 @@ static int run_case(const test_case *tc, int timeout_s)
         atexit(remove_tmpdir);
         tc->fn();
         remove_tmpdir();
+        fflush(stdout);
         _exit(0);
     }
     int st = 0;

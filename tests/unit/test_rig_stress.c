@@ -6,7 +6,7 @@
 static void test_stress_suite(void)
 {
     cli_stress_report rep;
-    ASSERT_OK(cli_stress_run(200, 1, 1, &rep, stdout));
+    ASSERT_OK(cli_stress_run(200, 1, 1, 25, &rep, stdout));
     fflush(stdout);
     printf("  %d cases, %d refused, %d evaluations, %lld outputs, max rel err %.3g (bound %.3g) in %s\n", rep.cases,
            rep.refused, rep.evaluations, rep.pixels, rep.max_rel_err, rep.bound, rep.worst_case);
@@ -18,6 +18,12 @@ static void test_stress_suite(void)
     ASSERT_EQ_INT(rep.refused, 2);
     ASSERT_LE(rep.max_rel_err, rep.bound);
     ASSERT_GT(rep.evaluations, 1000);
+#ifdef BLUSH_HAVE_RND
+    /* CI machines have llvmpipe: the GPU path is checked there too. */
+    printf("  GPU: %d evaluations compared, max |GPU - CPU| %.3g\n", rep.gpu_evaluations, rep.gpu_max_abs_err);
+    ASSERT_GT(rep.gpu_evaluations, 20);
+    ASSERT_LE(rep.gpu_max_abs_err, 1e-4);
+#endif
 }
 
 static const test_case cases[] = {

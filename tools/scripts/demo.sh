@@ -58,7 +58,9 @@ done
 ADDR=127.0.0.1:$PORT
 CLIENT=("$BIN/blush-client" --connect "$ADDR")
 
-"$BIN/blushd" --subjects "$OUT/subjects" --listen "$ADDR" 2>"$OUT/blushd.log" &
+rm -f "$OUT/http-port"
+"$BIN/blushd" --subjects "$OUT/subjects" --listen "$ADDR" --http 127.0.0.1:0 \
+    --http-port-file "$OUT/http-port" 2>"$OUT/blushd.log" &
 SERVER=$!
 for _ in $(seq 1 100); do
     if "${CLIENT[@]}" subjects --timeout 1 >/dev/null 2>&1; then break; fi
@@ -67,6 +69,8 @@ for _ in $(seq 1 100); do
 done
 "${CLIENT[@]}" subjects --timeout 2 >/dev/null || die "blushd does not answer on $ADDR; see $OUT/blushd.log"
 say "blushd serving $OUT/subjects on $ADDR"
+# The web viewer on the same server (docs/WEB.md); any token works on loopback.
+echo "viewer: http://127.0.0.1:$(cat "$OUT/http-port")/"
 
 rm -rf "$OUT/frames"
 mkdir -p "$OUT/frames"

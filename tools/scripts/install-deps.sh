@@ -10,7 +10,10 @@ pkgs=(
   libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev
   clang libclang-rt-14-dev
   haproxy openssl python3-yaml
+  chromium
 )
+# The browser test's Node.js: Debian's only where none is there (the image's own nodejs includes npm and conflicts with Debian's npm).
+command -v node >/dev/null || pkgs+=(nodejs npm)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -1,0 +1,561 @@
+/* --http HOST:PORT: the web client's static files and the WebSocket
+ * transport of the v1 protocol on one port (docs/WEB.md). The bytes are
+ * parsed by ws.c; this file turns its answers into writes and hands each
+ * complete v1 message to the same code as TCP (srv_conn_process), so
+ * authentication, roles, limits and every reply are the same on both.
+ * Everything here runs on the loop thread. */
+#include <dirent.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "srv.h"
+
+/* Read room when no frame size is known yet. */
+#define WS_READ_CHUNK 65536
+/* Folders below --web-root that are still served (vendor/, img/, ...). */
+#define WEB_DEPTH_MAX 3
+#define WEB_FILES_MAX 256
+
+srv_ws *srv_ws_new(void)
+{
+    srv_ws *ws = calloc(1, sizeof *ws);
+    if (ws) ws_reader_init(&ws->rd);
+    return ws;
+}
+
+void srv_ws_free(srv_ws *ws)
+{
+    if (!ws) return;
+    free(ws->raw);
+    free(ws);
+}
+
+/* ------------------------------------------------------------------ */
+/* Static files                                                        */
+
+static const char *content_type(const char *name)
+{
+    static const struct { const char *ext, *type; } types[] = {
+        { ".html", "text/html; charset=utf-8" },
+        { ".js", "text/javascript; charset=utf-8" },
+        { ".mjs", "text/javascript; charset=utf-8" },
+        { ".css", "text/css; charset=utf-8" },
+        { ".json", "application/json" },
+        { ".png", "image/png" },
+        { ".svg", "image/svg+xml" },
+        { ".ico", "image/x-icon" },
+        { ".txt", "text/plain; charset=utf-8" },
+    };
+    const char *dot = strrchr(name, '.');
+    if (!dot) return NULL;
+    for (size_t i = 0; i < sizeof types / sizeof types[0]; i++)
+        if (!strcmp(dot, types[i].ext)) return types[i].type;
+    return NULL;
+}
+
+/* [A-Za-z0-9_.-]+, not starting with a dot: no hidden files, and no name
+ * that needs escaping in a URL. */
+static int web_name_ok(const char *n)
+{
+    if (!n[0] || n[0] == '.') return 0;
+    for (const char *p = n; *p; p++)
+        if (!((*p >= 'a' && *p <= 'z') || (*p >= 'A' && *p <= 'Z') || (*p >= '0' && *p <= '9') || *p == '_' ||
+              *p == '.' || *p == '-'))
+            return 0;
+    return 1;
+}
+
+static int web_add(srv_server *srv, const char *full, const char *rel, size_t size, size_t *total, char *err,
+                   size_t errlen)
+{
+    const char *type = content_type(rel);
+    if (!type) return 0;
+    if (size > srv->lim.web_file_max) {
+        srv_log("web: %s is %zu bytes, over --web-file-max %zu; not served", full, size, srv->lim.web_file_max);
+        return 0;
+    }
+    if (*total + size > srv->lim.web_total_max || srv->nweb >= WEB_FILES_MAX) {
+        snprintf(err, errlen, "%s: over --web-total-max (%zu bytes) or %d files", full, srv->lim.web_total_max,
+                 WEB_FILES_MAX);
+        return SRV_EFAIL;
+    }
+    if (strlen(rel) + 1 >= sizeof srv->web[0].path) return 0;
+    uint8_t *data = malloc(size ? size : 1);
+    int fd = open(full, O_RDONLY | O_NOFOLLOW | O_CLOEXEC);
+    size_t got = 0;
+    while (data && fd >= 0 && got < size) {
+        ssize_t k = read(fd, data + got, size - got);
+        if (k <= 0) break;
+        got += (size_t)k;
+    }
+    if (fd >= 0) close(fd);
+    if (!data || got != size) {
+        free(data);
+        snprintf(err, errlen, "%s: cannot read (%s)", full, strerror(errno ? errno : EIO));
+        return SRV_EFAIL;
+    }
+    struct srv_web_file *f = &srv->web[srv->nweb++];
+    snprintf(f->path, sizeof f->path, "/%s", rel);
+    f->type = type;
+    f->data = data;
+    f->len = size;
+    *total += size;
+    return 0;
+}
+
+static int web_scan(srv_server *srv, const char *dir, const char *rel, int depth, size_t *total, char *err,
+                    size_t errlen)
+{
+    DIR *d = opendir(dir);
+    if (!d) {
+        snprintf(err, errlen, "%s: %s", dir, strerror(errno));
+        return SRV_EFAIL;
+    }
+    int rc = 0;
+    struct dirent *e;
+    while (rc == 0 && (e = readdir(d))) {
+        if (!web_name_ok(e->d_name)) continue;
+        char full[4096], sub[256];
+        if (snprintf(full, sizeof full, "%s/%s", dir, e->d_name) >= (int)sizeof full) continue;
+        if (snprintf(sub, sizeof sub, "%s%s%s", rel, rel[0] ? "/" : "", e->d_name) >= (int)sizeof sub) continue;
+        struct stat st;
+        /* lstat: a symbolic link could lead out of the web root. */
+        if (lstat(full, &st) != 0) continue;
+        if (S_ISDIR(st.st_mode) && depth < WEB_DEPTH_MAX) rc = web_scan(srv, full, sub, depth + 1, total, err, errlen);
+        else if (S_ISREG(st.st_mode)) rc = web_add(srv, full, sub, (size_t)st.st_size, total, err, errlen);
+    }
+    closedir(d);
+    return rc;
+}
+
+void srv_web_free(srv_server *srv)
+{
+    for (int i = 0; i < srv->nweb; i++) free(srv->web[i].data);
+    free(srv->web);
+    srv->web = NULL;
+    srv->nweb = 0;
+}
+
+static const struct srv_web_file *web_find(srv_server *srv, const char *path, size_t len)
+{
+    if (len == 1 && path[0] == '/') {
+        path = "/index.html";
+        len = strlen(path);
+    }
+    for (int i = 0; i < srv->nweb; i++)
+        if (strlen(srv->web[i].path) == len && !memcmp(srv->web[i].path, path, len)) return &srv->web[i];
+    return NULL;
+}
+
+/* ------------------------------------------------------------------ */
+/* Listener                                                            */
+
+int srv_http_start(srv_server *srv, char *err, size_t errlen)
+{
+    const char *hp = srv->cfg.http;
+    struct sockaddr_storage ss;
+    int loop = 0;
+    if (srv_parse_hostport(hp, &ss, &loop) < 0) {
+        snprintf(err, errlen, "--http %s: expected HOST:PORT (IPv4, [IPv6] or localhost)", hp);
+        return SRV_EUSAGE;
+    }
+    if (!loop && !srv->have_tokens) {
+        snprintf(err, errlen, "--http %s: without --tokens the server listens on loopback only", hp);
+        return SRV_EUSAGE;
+    }
+    char def[4096];
+    snprintf(def, sizeof def, "%s/client/web", BLUSH_SOURCE_DIR);
+    const char *root = srv->cfg.web_root ? srv->cfg.web_root : def;
+    struct stat st;
+    if (stat(root, &st) == 0 && S_ISDIR(st.st_mode)) {
+        srv->web = calloc(WEB_FILES_MAX, sizeof *srv->web);
+        if (!srv->web) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
+        size_t total = 0;
+        if (web_scan(srv, root, "", 0, &total, err, errlen) < 0) return SRV_EFAIL;
+        srv_log("web client: %d files (%zu bytes) from %s", srv->nweb, total, root);
+    } else if (srv->cfg.web_root) {
+        snprintf(err, errlen, "--web-root %s: not a folder", root);
+        return SRV_EUSAGE;
+    } else {
+        /* An installed server may have no source tree: WebSocket only. */
+        srv_log("web client: %s not found; serving the WebSocket endpoint only", root);
+    }
+    uv_tcp_init(srv->loop, &srv->http_listener);
+    srv->http_listener.data = srv;
+    srv->http_on = 1;
+    int rc = uv_tcp_bind(&srv->http_listener, (struct sockaddr *)&ss, 0);
+    if (rc == 0) rc = uv_listen((uv_stream_t *)&srv->http_listener, 128, srv_on_connection);
+    if (rc != 0) {
+        snprintf(err, errlen, "cannot serve http on %s: %s", hp, uv_strerror(rc));
+        return SRV_EFAIL;
+    }
+    int port = srv_bound_port(&srv->http_listener);
+    if (srv->cfg.http_port_file && srv_write_port_file(srv->cfg.http_port_file, port, err, errlen) < 0)
+        return SRV_EFAIL;
+    char host[256];
+    snprintf(host, sizeof host, "%s", hp);
+    char *colon = strrchr(host, ':');
+    if (colon) *colon = 0;
+    srv_log("viewer on http://%s:%d/ (WebSocket ws://%s:%d/ws)", host, port, host, port);
+    return 0;
+}
+
+static void noop_close(uv_handle_t *h) { (void)h; }
+
+void srv_http_close(srv_server *srv)
+{
+    if (!srv->http_on) return;
+    srv->http_on = 0;
+    uv_close((uv_handle_t *)&srv->http_listener, noop_close);
+}
+
+/* ------------------------------------------------------------------ */
+/* HTTP responses                                                      */
+
+static const char *status_text(int status)
+{
+    switch (status) {
+    case 101: return "Switching Protocols";
+    case 200: return "OK";
+    case 400: return "Bad Request";
+    case 404: return "Not Found";
+    case 405: return "Method Not Allowed";
+    case 426: return "Upgrade Required";
+    case 431: return "Request Header Fields Too Large";
+    case 503: return "Service Unavailable";
+    }
+    return "Error";
+}
+
+/* Queues a whole response (head, then body unless HEAD) and closes after
+ * it: one request per connection keeps this state machine small, and a
+ * page load is a handful of files. */
+static void respond(srv_conn *c, int status, const char *type, const uint8_t *body, size_t blen, int head_only,
+                    const char *extra)
+{
+    srv_ws *ws = c->ws;
+    ws->responded = 1;
+    char head[1024];
+    int hl = snprintf(head, sizeof head,
+                      "HTTP/1.1 %d %s\r\n"
+                      "Content-Type: %s\r\n"
+                      "Content-Length: %zu\r\n"
+                      "Cache-Control: no-cache\r\n"
+                      "X-Content-Type-Options: nosniff\r\n"
+                      "Referrer-Policy: no-referrer\r\n"
+                      "Content-Security-Policy: default-src 'self'; img-src 'self' blob: data:; "
+                      "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'\r\n"
+                      "%s"
+                      "Connection: close\r\n\r\n",
+                      status, status_text(status), type, blen, extra ? extra : "");
+    if (hl < 0 || hl >= (int)sizeof head) { srv_conn_close(c, 0, "HTTP response too long"); return; }
+    size_t n = (size_t)hl + (head_only ? 0 : blen);
+    uint8_t *out = malloc(n);
+    if (!out) { srv_conn_close(c, 0, "out of memory"); return; }
+    memcpy(out, head, (size_t)hl);
+    if (!head_only && blen) memcpy(out + hl, body, blen);
+    if (srv_conn_write_raw(c, out, n) < 0) return;
+    srv_conn_close(c, 1, "HTTP response sent");
+}
+
+static void respond_text(srv_conn *c, int status, int head_only, const char *extra, const char *fmt, ...)
+    __attribute__((format(printf, 5, 6)));
+static void respond_text(srv_conn *c, int status, int head_only, const char *extra, const char *fmt, ...)
+{
+    char body[512];
+    va_list ap;
+    va_start(ap, fmt);
+    int n = vsnprintf(body, sizeof body - 1, fmt, ap);
+    va_end(ap);
+    if (n < 0) n = 0;
+    if (n > (int)sizeof body - 2) n = (int)sizeof body - 2;
+    body[n++] = '\n';
+    respond(c, status, "text/plain; charset=utf-8", (const uint8_t *)body, (size_t)n, head_only, extra);
+}
+
+void srv_http_refuse(srv_conn *c, int status, const char *why)
+{
+    respond_text(c, status, 0, NULL, "%s", why);
+}
+
+/* Handles one complete request head of n bytes. */
+static void http_request(srv_conn *c, const ws_http_request *rq, int n)
+{
+    srv_server *srv = c->srv;
+    srv_ws *ws = c->ws;
+    srv->metrics.http_requests++;
+    /* The path without the query: queries are never logged (nothing
+     * secret belongs there, but a careless link might put a token in). */
+    size_t plen = 0;
+    while (plen < rq->target.len && rq->target.ptr[plen] != '?' && rq->target.ptr[plen] != '#') plen++;
+    const char *path = rq->target.ptr;
+    char shown[128];
+    snprintf(shown, sizeof shown, "%.*s", (int)(plen < 100 ? plen : 100), path);
+    int is_get = rq->method.len == 3 && !memcmp(rq->method.ptr, "GET", 3);
+    int is_head = rq->method.len == 4 && !memcmp(rq->method.ptr, "HEAD", 4);
+    if (plen == 3 && !memcmp(path, "/ws", 3)) {
+        if (!ws_http_header_get(rq, "Upgrade")) {
+            srv_log("conn %llu: %.*s %s: 426 (not an upgrade)", (unsigned long long)c->id, (int)rq->method.len,
+                    rq->method.ptr, shown);
+            respond_text(c, 426, is_head, "Upgrade: websocket\r\nSec-WebSocket-Version: 13\r\n",
+                         "this is the WebSocket endpoint of the Blush v1 protocol");
+            return;
+        }
+        char accept[WS_ACCEPT_LEN + 1];
+        const char *why;
+        int st = ws_handshake_check(rq, accept, &why);
+        if (st != 101) {
+            srv_log("conn %llu: GET /ws: %d (%s)", (unsigned long long)c->id, st, why);
+            respond_text(c, st, 0, st == 426 ? "Sec-WebSocket-Version: 13\r\n" : NULL, "%s", why);
+            return;
+        }
+        /* A subprotocol is optional; a client that offers blush.v1 gets it
+         * confirmed, as RFC 6455 requires for an offered one. */
+        int proto = ws_http_has_token(rq, "Sec-WebSocket-Protocol", "blush.v1");
+        char resp[512];
+        int rl = snprintf(resp, sizeof resp,
+                          "HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                          "Sec-WebSocket-Accept: %s\r\n%s\r\n",
+                          accept, proto ? "Sec-WebSocket-Protocol: blush.v1\r\n" : "");
+        uint8_t *out = malloc((size_t)rl);
+        if (!out) { srv_conn_close(c, 0, "out of memory"); return; }
+        memcpy(out, resp, (size_t)rl);
+        if (srv_conn_write_raw(c, out, (size_t)rl) < 0) return;
+        ws->upgraded = 1;
+        srv->metrics.ws_upgrades++;
+        srv_log("conn %llu: WebSocket from %s", (unsigned long long)c->id, c->peer);
+        /* Bytes behind the head are already frames. */
+        memmove(ws->raw, ws->raw + n, ws->rawlen - (size_t)n);
+        ws->rawlen -= (size_t)n;
+        return;
+    }
+    if (!is_get && !is_head) {
+        srv_log("conn %llu: %.*s %s: 405", (unsigned long long)c->id, (int)(rq->method.len < 16 ? rq->method.len : 16),
+                rq->method.ptr, shown);
+        respond_text(c, 405, 0, "Allow: GET, HEAD\r\n", "only GET and HEAD");
+        return;
+    }
+    const struct srv_web_file *f = plen && path[0] == '/' ? web_find(srv, path, plen) : NULL;
+    if (!f) {
+        srv_log("conn %llu: %s %s: 404", (unsigned long long)c->id, is_head ? "HEAD" : "GET", shown);
+        respond_text(c, 404, is_head, NULL, srv->nweb ? "not found" : "no web client is installed on this server");
+        return;
+    }
+    srv_log("conn %llu: %s %s: 200 (%zu bytes)", (unsigned long long)c->id, is_head ? "HEAD" : "GET", shown, f->len);
+    respond(c, 200, f->type, f->data, f->len, is_head, NULL);
+}
+
+static void http_input(srv_conn *c)
+{
+    srv_ws *ws = c->ws;
+    ws_http_request rq;
+    int n = ws_http_parse((const char *)ws->raw, ws->rawlen, (size_t)c->srv->lim.http_head_max, &rq);
+    if (n == 0) return;
+    if (n < 0) {
+        int st = n == WS_ELIMIT ? 431 : 400;
+        srv_log("conn %llu: bad HTTP request: %d (%s)", (unsigned long long)c->id, st, ws_strerror(n));
+        respond_text(c, st, 0, NULL, "%s", ws_strerror(n));
+        return;
+    }
+    http_request(c, &rq, n);
+}
+
+/* ------------------------------------------------------------------ */
+/* WebSocket                                                           */
+
+void srv_ws_alloc(srv_conn *c, uv_buf_t *buf)
+{
+    srv_ws *ws = c->ws;
+    size_t want = WS_READ_CHUNK;
+    if (!ws->upgraded) {
+        /* A request head never needs more than the limit (plus one byte to
+         * tell "too long" from "exactly full"). */
+        size_t lim = (size_t)c->srv->lim.http_head_max + 1;
+        want = ws->rawlen < lim ? lim - ws->rawlen : 1;
+    } else {
+        ws_frame f;
+        uint64_t limit = WIRE_HEADER_SIZE + (uint64_t)(c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD
+                                                                                       : c->srv->lim.max_payload);
+        /* Only a length already checked against the limit sizes a buffer. */
+        if (ws_frame_head_parse(ws->raw, ws->rawlen, &f) == 1 && f.length <= limit) {
+            uint64_t total = f.head_len + f.length;
+            if (total > ws->rawlen && total - ws->rawlen > want) want = (size_t)(total - ws->rawlen);
+        }
+    }
+    if (ws->rawcap - ws->rawlen < want) {
+        size_t nc = ws->rawlen + want;
+        uint8_t *nb = realloc(ws->raw, nc);
+        if (!nb) { *buf = uv_buf_init(NULL, 0); return; }
+        ws->raw = nb;
+        ws->rawcap = nc;
+    }
+    *buf = uv_buf_init((char *)ws->raw + ws->rawlen, (unsigned)(ws->rawcap - ws->rawlen));
+}
+
+static int raw_frame(srv_conn *c, int opcode, const uint8_t *payload, size_t n)
+{
+    uint8_t *out = malloc(WS_HEAD_MAX + n);
+    if (!out) return -1;
+    size_t h = ws_frame_head_write(out, opcode, 1, n, NULL);
+    if (n) memcpy(out + h, payload, n);
+    return srv_conn_write_raw(c, out, h + n);
+}
+
+void srv_ws_send_close(srv_conn *c, const char *why)
+{
+    srv_ws *ws = c->ws;
+    if (!ws || !ws->upgraded || ws->close_sent || c->closed || c->shutting) return;
+    ws->close_sent = 1;
+    uint8_t pl[WS_CONTROL_MAX];
+    size_t n = ws_close_payload(pl, ws->close_code ? ws->close_code : WS_CLOSE_NORMAL,
+                                ws->close_reason[0] ? ws->close_reason : why);
+    raw_frame(c, WS_OP_CLOSE, pl, n);
+}
+
+static void ws_close(srv_conn *c, int code, const char *why)
+{
+    c->ws->close_code = code;
+    snprintf(c->ws->close_reason, sizeof c->ws->close_reason, "%s", why);
+    srv_conn_close(c, 1, why);
+}
+
+/* The id of the v1 message being assembled, when its header is there. */
+static uint32_t partial_id(srv_conn *c)
+{
+    wire_header h;
+    return wire_header_read(c->rbuf, c->rlen, &h) ? h.id : 0;
+}
+
+static int append(srv_conn *c, const uint8_t *p, size_t n)
+{
+    if (c->rcap - c->rlen < n) {
+        size_t nc = c->rcap ? c->rcap : 4096;
+        while (nc - c->rlen < n) nc *= 2;
+        uint8_t *nb = realloc(c->rbuf, nc);
+        if (!nb) return -1;
+        c->rbuf = nb;
+        c->rcap = nc;
+    }
+    memcpy(c->rbuf + c->rlen, p, n);
+    c->rlen += n;
+    return 0;
+}
+
+/* A complete WebSocket message sits in rbuf: it must be exactly one v1
+ * message. A declared length over the limit is left to the v1 code (LIMIT,
+ * as over TCP); any other mismatch is MALFORMED. Returns 0 when rbuf may go
+ * to srv_conn_process. */
+static int check_one_message(srv_conn *c, uint32_t limit)
+{
+    wire_header h;
+    if (!wire_header_read(c->rbuf, c->rlen, &h)) {
+        srv_conn_send_error(c, 0, WIRE_CODE_MALFORMED, "a WebSocket message of %zu bytes is shorter than a v1 header",
+                            c->rlen);
+        ws_close(c, WS_CLOSE_PROTOCOL, "not a v1 message");
+        return -1;
+    }
+    if (h.length > limit) return 0;
+    if ((size_t)h.length + WIRE_HEADER_SIZE != c->rlen) {
+        srv_conn_send_error(c, h.id, WIRE_CODE_MALFORMED,
+                            "a WebSocket message must hold exactly one v1 message: %zu bytes, the header says %zu",
+                            c->rlen, (size_t)h.length + WIRE_HEADER_SIZE);
+        ws_close(c, WS_CLOSE_PROTOCOL, "one v1 message per WebSocket message");
+        return -1;
+    }
+    return 0;
+}
+
+static void ws_frames(srv_conn *c)
+{
+    srv_server *srv = c->srv;
+    srv_ws *ws = c->ws;
+    size_t off = 0;
+    while (!c->closed && c->state != SRV_CONN_CLOSING) {
+        if (c->rlen && !ws->in_message) {
+            /* One whole v1 message: the session handles it now, so the
+             * next frame is judged with the state it leaves (the limit
+             * before and after WELCOME). */
+            srv_conn_process(c);
+            if (c->rlen) break; /* waiting: reply backlog or an upload */
+            continue;
+        }
+        if (c->busy || c->paused) break;
+        if (c->reply_queued > srv->lim.reply_backlog) {
+            /* Pings answered but pongs not read: stop reading, as for v1. */
+            c->paused = 1;
+            if (c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
+            break;
+        }
+        uint32_t limit = c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD : srv->lim.max_payload;
+        ws_event ev;
+        size_t used;
+        int rc = ws_read(&ws->rd, ws->raw + off, ws->rawlen - off, WIRE_HEADER_SIZE + (uint64_t)limit, &ev, &used);
+        if (rc == 0) break;
+        if (rc < 0) {
+            if (rc == WS_ELIMIT) {
+                srv_conn_send_error(c, partial_id(c), WIRE_CODE_LIMIT,
+                                    "a WebSocket message over %u bytes is over the limit (a v1 payload of %u)",
+                                    limit + WIRE_HEADER_SIZE, limit);
+                ws_close(c, WS_CLOSE_TOO_BIG, "message too big");
+            } else if (rc == WS_EUNSUPPORTED) {
+                ws_close(c, ev.close_code, "v1 messages travel in binary frames");
+            } else {
+                char why[96];
+                snprintf(why, sizeof why, "%s", ws_strerror(rc));
+                ws_close(c, ev.close_code, why);
+            }
+            break;
+        }
+        off += used;
+        if (ev.kind == WS_EV_DATA) {
+            if (append(c, ev.payload, ev.len) < 0) {
+                srv_conn_send_error(c, partial_id(c), WIRE_CODE_INTERNAL, "out of memory");
+                ws_close(c, WS_CLOSE_INTERNAL, "out of memory");
+                break;
+            }
+            ws->in_message = !ev.last;
+            if (ev.last && check_one_message(c, limit) < 0) break;
+        } else if (ev.kind == WS_EV_PING) {
+            raw_frame(c, WS_OP_PONG, ev.payload, ev.len);
+        } else if (ev.kind == WS_EV_CLOSE) {
+            /* Echo the peer's code (section 5.5.1), then close. */
+            ws->close_code = ev.close_code == WS_CLOSE_NO_STATUS ? WS_CLOSE_NORMAL : ev.close_code;
+            ws->close_reason[0] = 0;
+            srv_conn_close(c, 1, "WebSocket closed by the peer");
+            break;
+        }
+        /* Pongs need nothing: this server sends no pings. */
+    }
+    if (c->closed) return;
+    if (off) {
+        memmove(ws->raw, ws->raw + off, ws->rawlen - off);
+        ws->rawlen -= off;
+    }
+    /* A large message's buffer is not kept for the connection's life. */
+    if (ws->rawlen == 0 && ws->rawcap > 4 * WS_READ_CHUNK) {
+        free(ws->raw);
+        ws->raw = NULL;
+        ws->rawcap = 0;
+    }
+    if ((c->busy || c->paused) && c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
+}
+
+void srv_ws_input(srv_conn *c)
+{
+    srv_ws *ws = c->ws;
+    if (ws->responded || c->state == SRV_CONN_CLOSING) {
+        ws->rawlen = 0; /* after the response (or the close), input is dropped */
+        return;
+    }
+    if (!ws->upgraded) {
+        http_input(c);
+        if (!ws->upgraded || c->closed || c->state == SRV_CONN_CLOSING) return;
+    }
+    ws_frames(c);
+}

@@ -1,0 +1,272 @@
+/* blush-client upload (UPLOAD_NEUTRAL) against a real blushd on a synthetic
+ * 64² subject: the upload is acknowledged and listed, and a frame of the new
+ * subject equals `blush eval` of `blush transfer` of the same map; bad
+ * inputs fail with clear errors (no source subject, missing file or
+ * channel, a map over the server's max_payload: refused before sending,
+ * the server untouched). */
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <math.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+#include <uv.h>
+
+#include "blush_client.h"
+#include "rig.h"
+#include "test.h"
+#include "wire.h"
+
+static char subjects_dir[1024], subject_path[1100], neutral_path[1100];
+static int port;
+static pid_t server = -1;
+
+static int free_port(void)
+{
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    ASSERT_OK(bind(fd, (struct sockaddr *)&a, sizeof a));
+    socklen_t l = sizeof a;
+    getsockname(fd, (struct sockaddr *)&a, &l);
+    close(fd);
+    return ntohs(a.sin_port);
+}
+
+static void run_ok(const char *cmd)
+{
+    char out[8192];
+    int rc = test_run_cmd(cmd, out, sizeof out);
+    if (rc != 0) test_fail_at(__FILE__, __LINE__, "%s failed (%d): %s", cmd, rc, out);
+}
+
+/* Subject t (seed 1) on the server; C.exr: another synthetic character's
+ * neutral hemoglobin (seed 7) alone, so that `blush transfer` and the
+ * server see the same input (the upload carries no melanin). */
+static void make_inputs(void)
+{
+    char blush[1024], cmd[4096];
+    test_bin_path("blush", blush, sizeof blush);
+    snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
+    mkdir(subjects_dir, 0777);
+    snprintf(subject_path, sizeof subject_path, "%s/t.exr", subjects_dir);
+    snprintf(cmd, sizeof cmd, "'%s' synth --out '%s/s1' --size 64 --seed 1 2>&1 && cp '%s/s1/subject.exr' '%s'", blush,
+             test_tmpdir(), test_tmpdir(), subject_path);
+    run_ok(cmd);
+    snprintf(cmd, sizeof cmd, "'%s' synth --out '%s/s7' --size 64 --seed 7 2>&1", blush, test_tmpdir());
+    run_ok(cmd);
+    char src[1200];
+    snprintf(src, sizeof src, "%s/s7/neutral.exr", test_tmpdir());
+    rig_map m = { 0 };
+    rig_error err;
+    if (rig_map_read(src, "hemoglobin", 0, 0, &m, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    snprintf(neutral_path, sizeof neutral_path, "%s/C.exr", test_tmpdir());
+    rig_exr_channel ch = { "hemoglobin", m.data };
+    if (rig_exr_write(neutral_path, m.width, m.height, &ch, 1, 0, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    rig_map_free(&m);
+}
+
+static void start_server(const char *extra)
+{
+    char blushd[1024], cmd[4096];
+    test_bin_path("blushd", blushd, sizeof blushd);
+    snprintf(cmd, sizeof cmd, "exec '%s' --subjects '%s' --listen 127.0.0.1:%d %s >> '%s/blushd.log' 2>&1", blushd,
+             subjects_dir, port, extra, test_tmpdir());
+    server = fork();
+    ASSERT(server >= 0);
+    if (server == 0) {
+        /* A failing case exits at once (_exit): the server must not outlive it. */
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        execl("/bin/sh", "sh", "-c", cmd, (char *)NULL);
+        _exit(127);
+    }
+    for (int i = 0; i < 200; i++) {
+        int fd = socket(AF_INET, SOCK_STREAM, 0);
+        struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                                 .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
+        close(fd);
+        if (ok) return;
+        int st;
+        if (waitpid(server, &st, WNOHANG) == server) test_fail_at(__FILE__, __LINE__, "blushd exited early");
+        usleep(50000);
+    }
+    test_fail_at(__FILE__, __LINE__, "blushd did not listen on %d within 10 s", port);
+}
+
+static void stop_server(void)
+{
+    if (server <= 0) return;
+    kill(server, SIGTERM);
+    int st;
+    waitpid(server, &st, 0);
+    server = -1;
+}
+
+static int client(const char *args, char *out, size_t outlen)
+{
+    char bin[1024], cmd[8192];
+    test_bin_path("blush-client", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "'%s' --connect 127.0.0.1:%d %s 2>&1", bin, port, args);
+    return test_run_cmd(cmd, out, outlen);
+}
+
+/* ---- one frame of a subject through the library ---- */
+
+typedef struct fctx {
+    int frames;
+    uint32_t seq;
+    float *data;
+    int w, h;
+} fctx;
+
+static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
+{
+    (void)c;
+    fctx *x = user;
+    x->frames++;
+    x->seq = f->state_seq;
+    x->w = f->width;
+    x->h = f->height;
+    free(x->data);
+    x->data = malloc(f->size);
+    memcpy(x->data, f->data, f->size); /* f32 LE on a LE host */
+}
+
+/* The f32 hemoglobin frame of `subject` in the state anger=0.7, scale 1.1. */
+static void frame_of(const char *subject, fctx *x)
+{
+    uv_loop_t loop;
+    uv_loop_init(&loop);
+    blush_client_config cfg = { .host = "127.0.0.1", .port = port, .reconnect = -1, .on_frame = on_frame, .user = x };
+    blush_client *c = NULL;
+    blush_client_error err;
+    ASSERT_OK(blush_client_create(&loop, &cfg, &c, &err));
+    uint32_t rig, stream;
+    blush_client_open(c, subject, NULL, NULL, NULL, &rig);
+    blush_client_state st;
+    blush_client_state_init(&st);
+    blush_client_state_set(&st, "anger", 0.7f, NULL);
+    st.global_scale = 1.1f;
+    ASSERT_EQ_INT(blush_client_set_state(c, rig, &st, NULL, NULL), 1);
+    blush_client_sub_params sp = { .content = BLUSH_CLIENT_CONTENT_HEMOGLOBIN, .encoding = BLUSH_CLIENT_ENC_F32 };
+    blush_client_subscribe(c, rig, &sp, NULL, NULL, &stream);
+    uint64_t end = blush_client_now() + 10000000000ull;
+    while (!(x->frames > 0 && x->seq == 1) && blush_client_now() < end) {
+        uv_run(&loop, UV_RUN_NOWAIT);
+        usleep(1000);
+    }
+    blush_client_destroy(c);
+    uv_run(&loop, UV_RUN_DEFAULT);
+    uv_loop_close(&loop);
+    if (x->seq != 1) test_fail_at(__FILE__, __LINE__, "no frame of seq 1 from %s (frames %d)", subject, x->frames);
+}
+
+static void test_upload_then_frame_equals_transfer(void)
+{
+    make_inputs();
+    port = free_port();
+    start_server("");
+    char out[16384], args[4096];
+    snprintf(args, sizeof args, "upload t2 --source t --neutral '%s'", neutral_path);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "uploaded t2: 64x64, basis of t (");
+    ASSERT_STR_CONTAINS(out, "anger");
+    ASSERT_EQ_INT(client("subjects", out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "t 64x64 ");
+    ASSERT_STR_CONTAINS(out, "t2 64x64 ");
+
+    /* The same transfer offline, then the same state evaluated. */
+    char blush[1024], cmd[8192];
+    test_bin_path("blush", blush, sizeof blush);
+    snprintf(cmd, sizeof cmd,
+             "'%s' transfer '%s' --neutral '%s' --out '%s/T.exr' 2>&1 &&"
+             " '%s' eval '%s/T.exr' --set anger=0.7 --global-scale 1.1 --out '%s/E.exr' 2>&1",
+             blush, subject_path, neutral_path, test_tmpdir(), blush, test_tmpdir(), test_tmpdir());
+    run_ok(cmd);
+    char epath[1200];
+    snprintf(epath, sizeof epath, "%s/E.exr", test_tmpdir());
+    rig_map e = { 0 };
+    rig_error rerr;
+    if (rig_map_read(epath, "hemoglobin", 0, 0, &e, &rerr) < 0) test_fail_at(__FILE__, __LINE__, "%s", rerr.msg);
+    fctx x = { 0 };
+    frame_of("t2", &x);
+    ASSERT_EQ_INT(x.w, e.width);
+    ASSERT_EQ_INT(x.h, e.height);
+    double d = 0;
+    for (int i = 0; i < e.width * e.height; i++) d = fmax(d, fabs((double)x.data[i] - e.data[i]));
+    ASSERT_LT(d, 1e-5);
+    /* And it is not simply the source subject's frame. */
+    fctx y = { 0 };
+    frame_of("t", &y);
+    double dsrc = 0;
+    for (int i = 0; i < e.width * e.height; i++) dsrc = fmax(dsrc, fabs((double)y.data[i] - e.data[i]));
+    ASSERT_GT(dsrc, 1e-3);
+    free(x.data);
+    free(y.data);
+    rig_map_free(&e);
+
+    /* Refusals, each named, and the server still answers after them. */
+    snprintf(args, sizeof args, "upload t3 --source nosuch --neutral '%s'", neutral_path);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 1);
+    ASSERT_STR_CONTAINS(out, "blush-client: upload t3 from nosuch:");
+    ASSERT_STR_CONTAINS(out, "NOT_FOUND");
+    snprintf(args, sizeof args, "upload t3 --source t --neutral '%s/none.exr'", test_tmpdir());
+    ASSERT_EQ_INT(client(args, out, sizeof out), 1);
+    ASSERT_STR_CONTAINS(out, "none.exr");
+    /* A map file without a hemoglobin channel. */
+    char mpath[1200];
+    snprintf(mpath, sizeof mpath, "%s/melanin_only.exr", test_tmpdir());
+    float px[16] = { 0 };
+    rig_exr_channel ch = { "melanin", px };
+    ASSERT_OK(rig_exr_write(mpath, 4, 4, &ch, 1, 0, &rerr));
+    snprintf(args, sizeof args, "upload t3 --source t --neutral '%s'", mpath);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 1);
+    ASSERT_STR_CONTAINS(out, "hemoglobin");
+    ASSERT_EQ_INT(client("upload t3 --neutral x.exr", out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "--source SUBJECT is required");
+    ASSERT_EQ_INT(client("upload 'a b' --source t --neutral x.exr", out, sizeof out), 2);
+    ASSERT_EQ_INT(client("subjects", out, sizeof out), 0);
+    if (strstr(out, "t3 ")) test_fail_at(__FILE__, __LINE__, "a refused upload is listed: %s", out);
+    stop_server();
+
+    /* Over max_payload: refused by the client before sending (the server
+     * would answer LIMIT and close without reading it). */
+    start_server("--max-payload 8192");
+    snprintf(args, sizeof args, "upload t4 --source t --neutral '%s'", neutral_path);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 1);
+    ASSERT_STR_CONTAINS(out, "a 64x64 map makes a 16395-byte message, over the server's max_payload of 8192 bytes");
+    ASSERT_EQ_INT(client("subjects", out, sizeof out), 0);
+    if (strstr(out, "t4 ")) test_fail_at(__FILE__, __LINE__, "t4 listed: %s", out);
+    stop_server();
+}
+
+/* The size the client checks is the size the codec encodes. */
+static void test_payload_size_matches_codec(void)
+{
+    float px[6] = { 0.1f, 0.2f, 0.3f, 0.4f, 0.5f, 0.6f };
+    wire_msg m = { .type = WIRE_UPLOAD_NEUTRAL, .id = 1 };
+    m.u.upload.new_subject = wire_cstr("abc");
+    m.u.upload.source_subject = wire_cstr("source_1");
+    m.u.upload.width = 3;
+    m.u.upload.height = 2;
+    m.u.upload.pixels = px;
+    uint8_t buf[256];
+    size_t len = 0;
+    ASSERT_OK(wire_encode(&m, buf, sizeof buf, &len));
+    ASSERT_EQ_INT(blush_client_upload_payload_size("abc", "source_1", 3, 2), len - WIRE_HEADER_SIZE);
+    ASSERT_EQ_INT(blush_client_upload_payload_size("abc", "s", 0, 2), 0);
+    ASSERT_EQ_INT(blush_client_upload_payload_size("abc", "s", 65536, 2), 0);
+    ASSERT_EQ_INT(blush_client_upload_payload_size("abc", "s", 65535, 65535), 2 + 3 + 2 + 1 + 4 + 65535ull * 65535ull * 4);
+}
+
+static const test_case cases[] = {
+    TEST(test_payload_size_matches_codec),
+    TEST(test_upload_then_frame_equals_transfer),
+    { 0 },
+};
+
+int main(int argc, char **argv) { return test_main(cases, argc, argv); }

@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# The web viewer in a real browser: blushd with --http on a free loopback
+# port and a tokens file (an operator and a viewer), then
+# tests/web/viewer.test.mjs in Debian's headless Chromium through
+# playwright-core (installed into tests/web/node_modules from its
+# package-lock.json when missing). Screenshots go to $BLUSH_ARTIFACT_DIR
+# (default <build>/artifacts). Every process it starts is stopped on exit.
+# $1 = build bin dir, $2 = source root.
+set -euo pipefail
+BIN=$1
+SRC=$2
+ART=${BLUSH_ARTIFACT_DIR:-$(cd "$BIN/.." && pwd)/artifacts}
+W=$(mktemp -d "${TMPDIR:-/tmp}/blush-web-XXXXXX")
+SERVER=
+cleanup() {
+    if [ -n "$SERVER" ]; then
+        kill -TERM "$SERVER" 2>/dev/null || true
+        wait "$SERVER" 2>/dev/null || true
+    fi
+    rm -rf "$W"
+}
+trap cleanup EXIT
+fail() { echo "FAIL: $*"; [ -f "$W/blushd.log" ] && tail -n 30 "$W/blushd.log"; exit 1; }
+
+CHROMIUM=${CHROMIUM:-$(command -v chromium || true)}
+[ -n "$CHROMIUM" ] || fail "chromium not found (tools/scripts/install-deps.sh installs it)"
+command -v node >/dev/null || fail "node not found (tools/scripts/install-deps.sh installs nodejs)"
+
+# playwright-core from the lock file, once; a lock keeps two runs from
+# installing at the same time.
+if [ ! -f "$SRC/tests/web/node_modules/playwright-core/package.json" ]; then
+    command -v npm >/dev/null || fail "npm not found"
+    (
+        flock 9
+        [ -f "$SRC/tests/web/node_modules/playwright-core/package.json" ] ||
+            npm ci --prefix "$SRC/tests/web" --no-audit --no-fund --loglevel=error
+    ) 9>"$SRC/tests/web/.install.lock" || fail "npm ci in tests/web"
+fi
+
+# A small synthetic face: its cheeks are where viewer.test.mjs looks.
+"$BIN/blush" synth --out "$W/synth" --size 256 --seed 1 >"$W/synth.log" 2>&1 || { cat "$W/synth.log"; fail "blush synth"; }
+mkdir -p "$W/subjects"
+cp "$W/synth/subject.exr" "$W/subjects/face.exr"
+OP=op-$RANDOM$RANDOM
+VI=view-$RANDOM$RANDOM
+printf 'operator %s director\nviewer %s actor\n' "$OP" "$VI" >"$W/tokens"
+
+"$BIN/blushd" --subjects "$W/subjects" --tokens "$W/tokens" --listen 127.0.0.1:0 \
+    --http 127.0.0.1:0 --http-port-file "$W/http-port" --web-root "$SRC/client/web" \
+    --threads 2 2>"$W/blushd.log" &
+SERVER=$!
+for _ in $(seq 1 200); do
+    [ -s "$W/http-port" ] && break
+    kill -0 "$SERVER" 2>/dev/null || fail "blushd exited"
+    sleep 0.05
+done
+[ -s "$W/http-port" ] || fail "blushd did not write its --http port"
+PORT=$(cat "$W/http-port")
+mkdir -p "$ART"
+
+# The codec's own vectors first (no browser), then the browser.
+node --test "$SRC/tests/web/wire.test.mjs" || fail "wire.test.mjs"
+BLUSH_VIEWER_URL="http://127.0.0.1:$PORT/" BLUSH_OPERATOR_TOKEN=$OP BLUSH_VIEWER_TOKEN=$VI \
+    BLUSH_ARTIFACT_DIR=$ART CHROMIUM=$CHROMIUM \
+    timeout 300 node --test --test-concurrency=1 "$SRC/tests/web/viewer.test.mjs" || fail "viewer.test.mjs"
+[ -s "$ART/viewer.png" ] || fail "no screenshot"
+# The token never shows up in the server's log.
+if grep -q -- "$OP" "$W/blushd.log"; then fail "the operator token is in the log"; fi
+grep -q "WebSocket from" "$W/blushd.log" || fail "no WebSocket connection logged"
+
+kill -TERM "$SERVER"
+wait "$SERVER" || fail "blushd did not stop cleanly"
+SERVER=
+echo "ok: browser test passed; screenshot $ART/viewer.png"
