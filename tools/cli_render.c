@@ -26,7 +26,7 @@ static const char render_help[] =
     "                    figure 1: sad smile, anger (g 1.27), neutral, fear (g 0.81), disgust\n"
     "  --yaw/--pitch     camera orbit in degrees; --distance in metres (default: fit)\n"
     "  --no-sss          skip the subsurface-scattering passes\n"
-    "  --sss-taps N      samples per 1-D scattering pass, odd, 3..33 (default 25)\n"
+    "  --sss-taps N      samples per 1-D scattering pass, odd, 3..33 (default 17)\n"
     "  --no-specular     skip the specular term\n"
     "  --uv CONTENT      UV-space mode: the GPU's hemoglobin map (or albedo) at the\n"
     "                    subject's size, for comparing with `blush eval` pixel for pixel;\n"

@@ -145,17 +145,17 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
     rig_state st;
     rig_state_init(&st);
     rig_state_set(&st, "happiness", 0.7f, NULL);
-    /* Sizes with SSS (25 taps) and without; at the shipped 512² also the
+    /* Sizes with SSS (17 taps, the default) and without; at the shipped 512² also the
      * tap counts; the reference is the largest size with the most taps. */
     rsetting set[24];
     int nset = 0;
     for (int div = 8; div >= 1; div /= 2) {
         int n = R / div;
         if (n < 64) continue;
-        set[nset++] = (rsetting){ .size = n, .sss = 1, .taps = div == 1 ? 33 : 25 };
-        set[nset++] = (rsetting){ .size = n, .sss = 0, .taps = 25 };
+        set[nset++] = (rsetting){ .size = n, .sss = 1, .taps = div == 1 ? 33 : 17 };
+        set[nset++] = (rsetting){ .size = n, .sss = 0, .taps = 17 };
         if (n == 512) {
-            static const int taps[] = { 7, 11, 17, 33 };
+            static const int taps[] = { 7, 11, 25, 33 };
             for (unsigned q = 0; q < sizeof taps / sizeof taps[0]; q++)
                 set[nset++] = (rsetting){ .size = n, .sss = 1, .taps = taps[q] };
         }
@@ -224,7 +224,7 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
             snprintf(err, errlen, "out of memory");
             goto done;
         }
-        row->is_default = set[k].sss && set[k].size == 512 && set[k].taps == 25;
+        row->is_default = set[k].sss && set[k].size == 512 && set[k].taps == 17;
         row->is_reference = set[k].sss && set[k].size == R && set[k].taps == 33;
         snprintf(row->time_what, sizeof row->time_what, "rnd_render, 1 head");
         row->v[CLI_PARETO_F_TIME_MS] = cli_pareto_median_ms(set[k].t, frames);
@@ -239,7 +239,7 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
                       "render size and SSS (%s, %s): one head, happiness 0.7, %dx%d basis; each frame upsampled "
                       "bilinearly to %dx%d and compared with the %dx%d SSS render over the skin (not background, "
                       "eroded): PSNR of 8-bit sRGB, CIEDE2000 mean/max/99th percentile (D65 white; the max sits on geometric edges "
-                      "inside the skin); the reference uses 33 SSS taps, the others 25 unless stated",
+                      "inside the skin); the reference uses 33 SSS taps, the others 17 (the default) unless stated",
                       rnd_renderer_platform(r), rnd_renderer_gl_renderer(r), s->basis_width, s->basis_height, R, R, R, R);
     goto done;
 gl_fail:

@@ -225,7 +225,7 @@ typedef struct rnd_view {
     int no_specular;       /* skip the specular term */
     int static_hemoglobin; /* benchmark: sample Hn as a plain texture, no rig */
     float sss_width;       /* kernel width scale; 0: 1 (physical mm) */
-    int sss_taps;          /* samples of each 1-D SSS pass, odd, 3..33; 0: 25 */
+    int sss_taps;          /* samples of each 1-D SSS pass, odd, 3..33; 0: 17 */
     float exposure;        /* linear multiplier before tone mapping; 0: 1 */
 } rnd_view;
 

@@ -19,9 +19,13 @@
 #include "rnd_internal.h"
 
 #define MAX_SUBJECTS 8
-/* Samples of the SSS kernel: centre plus 12 a side; enough that the
- * widest Gaussian (σ ≈ 2.7 mm) is sampled smoothly at face-filling sizes. */
-#define SSS_SAMPLES 25
+/* Default samples of the SSS kernel: centre plus 8 a side. Chosen from
+ * `blush bench pareto` (docs/PARETO.md): at 512² against a 2048² render
+ * with 33 taps, 7, 11, 17, 25 and 33 taps all give ΔE2000 mean 0.292-0.294
+ * and PSNR 42.9-43.0 dB, while the time grows with the taps (25.9, 27.7,
+ * 31.0, 35.9, 39.9 ms on llvmpipe); 17 keeps a margin for renders larger
+ * than the face's diffusion width in pixels at 14 % less than 25. */
+#define SSS_SAMPLES 17
 /* The shader's kernel array holds 33 (rnd_view.sss_taps is 3..33, odd). */
 #define SSS_SAMPLES_MAX 33
 /* UV mode renders in bands of at most this many texels (16M: 256 MB of

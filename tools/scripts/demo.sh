@@ -7,7 +7,9 @@
 #   tools/scripts/demo.sh            (after the README's build command)
 #
 # Environment: BLUSH_BIN (default build/bin), BLUSH_DEMO_OUT (out/demo),
-# BLUSH_DEMO_SIZE (512), BLUSH_DEMO_FPS (preview frames per second, 10).
+# BLUSH_DEMO_SIZE (512), BLUSH_DEMO_FPS (preview frames per second, 10),
+# BLUSH_DEMO_SERVE=1 to keep serving afterwards (the timeline loops on the
+# shared rig, so the viewer URL stays live) until Ctrl-C.
 # Idempotent: the subject is made once and reused; old frames are replaced.
 # Leaves no process behind: blushd and the watchers are stopped on any exit.
 set -euo pipefail
@@ -98,6 +100,10 @@ if ! wait "$WATCH_A"; then
     say "no albedo previews: $(tail -n 1 "$OUT/watch-albedo.log")"
 fi
 WATCH_H= WATCH_A=
+if [ "${BLUSH_DEMO_SERVE:-0}" = 1 ]; then
+    say "serving until Ctrl-C: viewer http://127.0.0.1:$(cat "$OUT/http-port")/, rig $RIG looping the timeline"
+    "${CLIENT[@]}" play "$TIMELINE" "$RIG" --quiet --loop || true
+fi
 kill -TERM "$SERVER"
 wait "$SERVER" || die "blushd did not stop cleanly; see $OUT/blushd.log"
 SERVER=

@@ -8,21 +8,24 @@ root="$(cd "$(dirname "$0")/../.." && pwd)"
 bash "$root/tools/scripts/build.sh"
 bin="$root/build/bin"
 out="${BLUSH_DEMO_OUT:-$root/out/demo}"
-subj="$out/subject"
-mkdir -p "$out"
-if [ ! -f "$subj/subject.exr" ]; then
-  "$bin/blush" synth --out "$subj" --size "${BLUSH_DEMO_SIZE:-512}" --seed 1
+subj="$out/synth"
+mkdir -p "$out/subjects"
+# One subject for both halves: demo.sh serves subjects/demo.exr.
+if [ ! -f "$out/subjects/demo.exr" ]; then
+  "$bin/blush" synth --out "$subj" --size "${BLUSH_DEMO_SIZE:-512}"
+  cp "$subj/subject.exr" "$out/subjects/demo.exr.part"
+  mv "$out/subjects/demo.exr.part" "$out/subjects/demo.exr"
 fi
-"$bin/blush" info "$subj/subject.exr"
+"$bin/blush" info "$out/subjects/demo.exr"
 for state in neutral:"" happiness:"--set happiness=1" anger:"--set anger=0.8 --global-scale 1.27" \
              fear:"--set fear=1 --global-scale 0.81" exercise:"--set exercise=1" alcohol:"--set alcohol=1"; do
   name="${state%%:*}"
   args="${state#*:}"
   # shellcheck disable=SC2086
-  "$bin/blush" eval "$subj/subject.exr" $args --out "$out/$name.exr" --preview "$out/$name.png" \
+  "$bin/blush" eval "$out/subjects/demo.exr" $args --out "$out/$name.exr" --preview "$out/$name.png" \
     --albedo "$out/${name}_albedo.exr" --albedo-preview "$out/${name}_albedo.png"
   echo "blush demo: $out/$name.png, $out/${name}_albedo.png"
 done
 if [ -x "$root/tools/scripts/demo.sh" ] && [ -x "$bin/blushd" ] && [ -x "$bin/blush-client" ]; then
-  bash "$root/tools/scripts/demo.sh" "$subj/subject.exr" "$out"
+  BLUSH_BIN="$bin" BLUSH_DEMO_OUT="$out" bash "$root/tools/scripts/demo.sh"
 fi
