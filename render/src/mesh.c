@@ -12,6 +12,7 @@
  * Every count, index and value is checked before use; errors name the file
  * and the JSON field. */
 #include "rnd.h"
+#include "rnd_internal.h"
 
 #include <assimp/cimport.h>
 #include <assimp/mesh.h>
@@ -41,18 +42,6 @@
 #define GLTF_UINT 5125
 #define GLTF_UBYTE 5121
 
-static int seterr(char *err, size_t errlen, int code, const char *fmt, ...)
-    __attribute__((format(printf, 4, 5)));
-static int seterr(char *err, size_t errlen, int code, const char *fmt, ...)
-{
-    if (err && errlen) {
-        va_list ap;
-        va_start(ap, fmt);
-        vsnprintf(err, errlen, fmt, ap);
-        va_end(ap);
-    }
-    return code;
-}
 
 /* ------------------------------------------------------------------ */
 /* Loader context                                                      */
@@ -68,7 +57,7 @@ typedef struct loader {
     uint64_t buflen[MESH_MAX_BUFFERS];
 } loader;
 
-#define LERR(L, code, ...) seterr((L)->err, (L)->errlen, (code), __VA_ARGS__)
+#define LERR(L, code, ...) rnd__err((L)->err, (L)->errlen, (code), __VA_ARGS__)
 
 /* Member `key` of `obj` with JSON type `type`; field names the path for the
  * error. optional: a missing member returns NULL without an error. */
@@ -683,7 +672,7 @@ int rnd_mesh_load(const char *gltf_path, rnd_mesh **out, char *err, size_t errle
 {
     if (out) *out = NULL;
     if (err && errlen) err[0] = 0;
-    if (!gltf_path || !out) return seterr(err, errlen, RIG_EINVAL, "rnd_mesh_load: NULL argument");
+    if (!gltf_path || !out) return rnd__err(err, errlen, RIG_EINVAL, "rnd_mesh_load: NULL argument");
     loader L;
     memset(&L, 0, sizeof L);
     L.path = gltf_path;
@@ -774,16 +763,16 @@ int rnd_mesh_blend_cpu(const rnd_mesh *m, const float *weights, int nweights,
                        char *err, size_t errlen)
 {
     if (!m || !pos || (nweights > 0 && !weights))
-        return seterr(err, errlen, RIG_EINVAL, "rnd_mesh_blend_cpu: NULL argument");
+        return rnd__err(err, errlen, RIG_EINVAL, "rnd_mesh_blend_cpu: NULL argument");
     if (nweights != m->nshapes)
-        return seterr(err, errlen, RIG_EINVAL, "rnd_mesh_blend_cpu: %d weights for %d shapes", nweights,
+        return rnd__err(err, errlen, RIG_EINVAL, "rnd_mesh_blend_cpu: %d weights for %d shapes", nweights,
                       m->nshapes);
     for (int t = 0; t < nweights; t++)
         if (!isfinite(weights[t]))
-            return seterr(err, errlen, RIG_ERANGE, "rnd_mesh_blend_cpu: weight of shape %d (%s) is not finite",
+            return rnd__err(err, errlen, RIG_ERANGE, "rnd_mesh_blend_cpu: weight of shape %d (%s) is not finite",
                           t, m->shape_names[t]);
     for (int p = 0; p < RND_MESH_PRIMS; p++)
-        if (!pos[p]) return seterr(err, errlen, RIG_EINVAL, "rnd_mesh_blend_cpu: pos[%d] is NULL", p);
+        if (!pos[p]) return rnd__err(err, errlen, RIG_EINVAL, "rnd_mesh_blend_cpu: pos[%d] is NULL", p);
 
     for (int p = 0; p < RND_MESH_PRIMS; p++) {
         const rnd_mesh_prim *pr = &m->prim[p];
@@ -809,7 +798,7 @@ int rnd_mesh_blend_cpu(const rnd_mesh *m, const float *weights, int nweights,
     /* Area-weighted normals (unnormalised cross products summed), welded by
      * ICT vertex so seams and the face/head_neck boundary stay smooth. */
     float *acc = calloc((size_t)m->nict * 3, sizeof(float));
-    if (!acc) return seterr(err, errlen, RIG_ENOMEM, "rnd_mesh_blend_cpu: out of memory");
+    if (!acc) return rnd__err(err, errlen, RIG_ENOMEM, "rnd_mesh_blend_cpu: out of memory");
     for (int p = 0; p < RND_MESH_PRIMS; p++) {
         const rnd_mesh_prim *pr = &m->prim[p];
         const float *P = pos[p];

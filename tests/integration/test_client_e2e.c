@@ -22,17 +22,6 @@ static char subjects_dir[1024], subject_path[1100];
 static int port;
 static pid_t server = -1;
 
-static int free_port(void)
-{
-    int fd = socket(AF_INET, SOCK_STREAM, 0);
-    struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-    ASSERT_OK(bind(fd, (struct sockaddr *)&a, sizeof a));
-    socklen_t l = sizeof a;
-    getsockname(fd, (struct sockaddr *)&a, &l);
-    close(fd);
-    return ntohs(a.sin_port);
-}
-
 static void make_subject(void)
 {
     char blush[1024], cmd[4096], out[4096];
@@ -95,7 +84,7 @@ static void stop_server(int sig)
 static void setup(void)
 {
     make_subject();
-    port = free_port();
+    port = test_free_port();
     start_server();
 }
 

@@ -25,17 +25,6 @@ static char subjects_dir[1024], subject_path[1100], neutral_path[1100];
 static int port;
 static pid_t server = -1;
 
-static int free_port(void)
-{
-    int fd = socket(AF_INET, SOCK_STREAM, 0);
-    struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-    ASSERT_OK(bind(fd, (struct sockaddr *)&a, sizeof a));
-    socklen_t l = sizeof a;
-    getsockname(fd, (struct sockaddr *)&a, &l);
-    close(fd);
-    return ntohs(a.sin_port);
-}
-
 static void run_ok(const char *cmd)
 {
     char out[8192];
@@ -168,7 +157,7 @@ static void frame_of(const char *subject, fctx *x)
 static void test_upload_then_frame_equals_transfer(void)
 {
     make_inputs();
-    port = free_port();
+    port = test_free_port();
     start_server("");
     char out[16384], args[4096];
     snprintf(args, sizeof args, "upload t2 --source t --neutral '%s'", neutral_path);
