@@ -211,6 +211,9 @@ static void *render_worker(void *arg)
                 rnd_view v = { 0 };
                 v.width = j->width;
                 v.height = j->height;
+                v.yaw_deg = j->camera[0];
+                v.pitch_deg = j->camera[1];
+                v.distance = j->camera[2];
                 uint8_t *rgb = malloc((size_t)j->width * (size_t)j->height * 3);
                 if (!rgb) {
                     j->rc = RIG_ENOMEM;

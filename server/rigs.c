@@ -138,7 +138,8 @@ static srv_product *find_product(srv_rig *rig, const srv_stream *st, uint64_t ve
 {
     for (srv_product *p = rig->products; p; p = p->next)
         if (p->version == version && p->content == st->content && p->encoding == st->encoding &&
-            p->width == st->width && p->height == st->height && p->quality == st->quality)
+            p->width == st->width && p->height == st->height && p->quality == st->quality &&
+            !memcmp(p->camera, st->camera, sizeof p->camera))
             return p;
     return NULL;
 }
@@ -177,6 +178,7 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
     p->quality = st->quality;
     p->width = st->width;
     p->height = st->height;
+    memcpy(p->camera, st->camera, sizeof p->camera);
     p->computing = 1;
     p->job = j;
     p->next = rig->products;
@@ -191,6 +193,7 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
     j->quality = st->quality;
     j->width = st->width;
     j->height = st->height;
+    memcpy(j->camera, st->camera, sizeof j->camera);
     /* The job reads the subject; this reference keeps it alive until the
      * loop has seen the job come back. */
     rig->subj->refs++;

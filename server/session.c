@@ -275,6 +275,15 @@ static void on_subscribe(srv_conn *c, const wire_msg *m)
         srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE, "quality %u is over 100", q->quality);
         return;
     }
+    /* The camera extension (docs/PROTOCOL.md): the renderer's own ranges. */
+    if (q->has_camera && (!isfinite(q->yaw_deg) || !isfinite(q->pitch_deg) || !isfinite(q->distance) ||
+                          fabsf(q->yaw_deg) > 360.0f || fabsf(q->pitch_deg) > 89.0f || q->distance < 0.0f ||
+                          q->distance > 100.0f)) {
+        srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE,
+                            "camera yaw %g, pitch %g, distance %g: yaw within ±360, pitch within ±89, distance 0..100 m",
+                            (double)q->yaw_deg, (double)q->pitch_deg, (double)q->distance);
+        return;
+    }
     if (c->nstreams >= srv->lim.max_subscriptions) {
         srv_conn_send_error(c, m->id, WIRE_CODE_LIMIT, "%d subscriptions on this connection, the limit",
                             srv->lim.max_subscriptions);
@@ -303,6 +312,13 @@ static void on_subscribe(srv_conn *c, const wire_msg *m)
     st->quality = q->encoding == WIRE_ENC_JPEG ? (q->quality ? q->quality : WIRE_DEFAULT_QUALITY) : 0;
     st->width = (uint16_t)w;
     st->height = (uint16_t)hgt;
+    /* Only rendered frames look through a camera; keeping it zero for the
+     * others lets them share products regardless of what was sent. */
+    if (q->has_camera && q->content == WIRE_CONTENT_RENDER) {
+        st->camera[0] = q->yaw_deg;
+        st->camera[1] = q->pitch_deg;
+        st->camera[2] = q->distance;
+    }
     st->fps = (uint16_t)(q->max_fps == 0 || q->max_fps > srv->lim.max_fps ? srv->lim.max_fps : q->max_fps);
     st->interval_ns = 1000000000ull / st->fps;
     c->streams[c->nstreams++] = st;

@@ -144,6 +144,7 @@ typedef struct srv_product {
     uint64_t t_state;
     uint8_t content, encoding, quality;
     uint16_t width, height;
+    float camera[3];     /* yaw, pitch, distance: part of the key for rendered frames */
     srv_frame *frame;    /* NULL while computing or after a failure */
     int computing;
     struct srv_job *job; /* while queued or running: for cancellation only */
@@ -157,6 +158,7 @@ typedef struct srv_stream {
     struct srv_stream *rnext, *rprev; /* the rig's streams */
     uint8_t content, encoding, quality;
     uint16_t width, height, fps;
+    float camera[3];      /* yaw°, pitch°, distance m (0 = fit); zero unless rendered */
     uint64_t interval_ns;
     uint64_t last_send;   /* ns, when the last frame was handed to the socket */
     uint64_t kick_time;   /* ns, when this stream last asked for a frame to be computed */
@@ -266,6 +268,7 @@ typedef struct srv_job {
     rig_state state;
     uint8_t content, encoding, quality;
     int width, height;
+    float camera[3];            /* rendered frames: yaw°, pitch°, distance m */
     /* UPLOAD: the payload buffer (owned) and where the pixels start */
     uint8_t *buf;
     const uint8_t *raw;

@@ -322,7 +322,8 @@ static void help(void)
 {
     printf("usage: blush-client [--connect HOST:PORT] watch SUBJECT[/INSTANCE]\n"
            "           --content hemoglobin|albedo|frame[,...] [--encoding f32|f16|u8|png|jpeg|exr]\n"
-           "           [--size WxH] [--fps N] [--quality Q] [--out DIR] [--save exr|png|both|none]\n"
+           "           [--size WxH] [--fps N] [--quality Q] [--yaw DEG] [--pitch DEG] [--distance M]\n"
+           "           [--out DIR] [--save exr|png|both|none]\n"
            "           [--range LO:HI] [--count N] [--duration S] [--idle-exit S] [--quiet]\n\n"
            "Subscribes to the rig's frames (several contents: a comma list) and prints one\n"
            "line per frame: state_seq, size, and its state-to-frame latency, server-side\n"
@@ -346,7 +347,8 @@ int bcli_watch_main(int argc, char **argv)
     watch w;
     memset(&w, 0, sizeof w);
     const char *target = NULL, *contents = NULL;
-    int encoding = 0, width = 0, height = 0, fps = 0, quality = 0;
+    int encoding = 0, width = 0, height = 0, fps = 0, quality = 0, has_camera = 0;
+    float cam[3] = { 0, 0, 0 };
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -363,6 +365,16 @@ int bcli_watch_main(int argc, char **argv)
         } else if (!strcmp(a, "--fps") && v) {
             if (bcli_parse_int(v, 0, 65535, &l) < 0) return bcli_usage_error("watch", "--fps \"%s\" is not 0..65535", v);
             fps = (int)l;
+            i++;
+        } else if ((!strcmp(a, "--yaw") || !strcmp(a, "--pitch") || !strcmp(a, "--distance")) && v) {
+            char *end;
+            double d = strtod(v, &end);
+            int k = a[2] == 'y' ? 0 : a[2] == 'p' ? 1 : 2;
+            double lo = k == 0 ? -360 : k == 1 ? -89 : 0, hi = k == 0 ? 360 : k == 1 ? 89 : 100;
+            if (*v == 0 || *end || !(d >= lo && d <= hi))
+                return bcli_usage_error("watch", "%s \"%s\" must be a number in [%g, %g]", a, v, lo, hi);
+            cam[k] = (float)d;
+            has_camera = 1;
             i++;
         } else if (!strcmp(a, "--quality") && v) {
             if (bcli_parse_int(v, 1, 100, &l) < 0) return bcli_usage_error("watch", "--quality \"%s\" is not 1..100", v);
@@ -449,7 +461,9 @@ int bcli_watch_main(int argc, char **argv)
     blush_client_open(w.c, subject, instance, on_open, &w, &rig);
     for (int i = 0; i < w.ns; i++) {
         blush_client_sub_params sp = { .content = w.s[i].content, .encoding = w.s[i].encoding, .width = width,
-                                       .height = height, .max_fps = fps, .quality = quality };
+                                       .height = height, .max_fps = fps, .quality = quality,
+                                       .has_camera = has_camera, .yaw_deg = cam[0], .pitch_deg = cam[1],
+                                       .distance = cam[2] };
         blush_client_subscribe(w.c, rig, &sp, on_sub, &w, &w.s[i].id);
     }
     uv_timer_init(&loop, &w.timer);

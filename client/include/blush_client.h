@@ -309,6 +309,11 @@ typedef struct blush_client_sub_params {
     int width, height; /* 0: the subject's own size */
     int max_fps;   /* 0: the server's maximum */
     int quality;   /* JPEG 1-100, 0: default */
+    /* Rendered frames only (protocol extension, docs/PROTOCOL.md): the
+     * camera, sent when has_camera is set. Yaw and pitch in degrees (pitch
+     * within ±89), distance in metres (0: fit the head). */
+    int has_camera;
+    float yaw_deg, pitch_deg, distance;
 } blush_client_sub_params;
 
 typedef void (*blush_client_event_cb)(blush_client *c, blush_client_event ev,

@@ -373,6 +373,10 @@ static int send_subscribe(blush_client *c, bc_stream *s, bc_rig *r)
     m.u.subscribe.height = (uint16_t)s->params.height;
     m.u.subscribe.max_fps = (uint16_t)s->params.max_fps;
     m.u.subscribe.quality = (uint8_t)s->params.quality;
+    m.u.subscribe.has_camera = s->params.has_camera;
+    m.u.subscribe.yaw_deg = s->params.yaw_deg;
+    m.u.subscribe.pitch_deg = s->params.pitch_deg;
+    m.u.subscribe.distance = s->params.distance;
     int rc = send_msg(c, &m);
     if (rc < 0) { req_drop(c, q); return rc; }
     s->st = OBJ_SENT;

@@ -220,6 +220,11 @@ typedef struct wire_subscribe {
     uint8_t content, encoding;
     uint16_t width, height, max_fps;
     uint8_t quality;
+    /* Extension (docs/PROTOCOL.md): an optional camera for rendered frames,
+     * three trailing f32 (yaw and pitch in degrees, distance in metres, 0 =
+     * fit the head). Old peers neither send nor read them. */
+    int has_camera;
+    float yaw_deg, pitch_deg, distance;
 } wire_subscribe;
 
 typedef struct wire_ping {

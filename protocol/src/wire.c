@@ -247,6 +247,15 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
         m->height = rd_u16(&r);
         m->max_fps = rd_u16(&r);
         m->quality = rd_u8(&r);
+        /* Trailing camera (extension): all three or none; fewer than 12
+         * bytes left are ignored like any unknown trailing bytes. */
+        m->has_camera = 0;
+        if (!r.bad && r.left >= 12) {
+            m->yaw_deg = rd_f32(&r);
+            m->pitch_deg = rd_f32(&r);
+            m->distance = rd_f32(&r);
+            m->has_camera = 1;
+        }
         break;
     }
     case WIRE_UNSUBSCRIBE:
@@ -472,6 +481,11 @@ static void wr_payload(wr *w, const wire_msg *m)
         wr_u16(w, s->height);
         wr_u16(w, s->max_fps);
         wr_u8(w, s->quality);
+        if (s->has_camera) {
+            wr_f32(w, s->yaw_deg);
+            wr_f32(w, s->pitch_deg);
+            wr_f32(w, s->distance);
+        }
         break;
     }
     case WIRE_UNSUBSCRIBE:

@@ -348,8 +348,9 @@ static void set_state_ok(client *c, uint32_t handle, uint32_t seq, float g, int 
 static uint32_t subscribe_req(client *c, uint32_t handle, int content, int enc, int w, int h, int fps, int q)
 {
     wire_msg m = { .type = WIRE_SUBSCRIBE };
-    m.u.subscribe = (wire_subscribe){ handle, (uint8_t)content, (uint8_t)enc, (uint16_t)w, (uint16_t)h,
-                                      (uint16_t)fps, (uint8_t)q };
+    m.u.subscribe = (wire_subscribe){ .handle = handle, .content = (uint8_t)content, .encoding = (uint8_t)enc,
+                                      .width = (uint16_t)w, .height = (uint16_t)h, .max_fps = (uint16_t)fps,
+                                      .quality = (uint8_t)q };
     return cl_send(c, &m);
 }
 
@@ -1486,7 +1487,35 @@ static void test_render_frames(void)
     frame fj;
     ASSERT_EQ_INT(next_frame(&c, sj, &fj, 60000), 1);
     ASSERT(fj.f.data_len > 100 && fj.f.data[0] == 0xff && fj.f.data[1] == 0xd8);
-    free(f0.data); free(f1.data); free(fj.data);
+
+    /* The camera extension: the same state seen from 40° to the side is a
+     * different image; a camera sent with the default values gives the
+     * default view; out-of-range values are refused. */
+    wire_msg m = { .type = WIRE_SUBSCRIBE };
+    m.u.subscribe = (wire_subscribe){ .handle = h, .content = WIRE_CONTENT_RENDER, .encoding = WIRE_ENC_U8,
+                                      .width = 96, .height = 64, .has_camera = 1, .yaw_deg = 40.0f };
+    uint32_t rid = cl_send(&c, &m);
+    EXPECT_REPLY(&c, WIRE_SUBSCRIBED, rid);
+    uint32_t sy = c.m.u.subscribed.stream;
+    frame fy, f00;
+    ASSERT_EQ_INT(next_frame(&c, sy, &fy, 60000), 1);
+    /* (next_frame skips other streams' frames: one stream at a time) */
+    m.u.subscribe.yaw_deg = 0.0f;
+    rid = cl_send(&c, &m);
+    EXPECT_REPLY(&c, WIRE_SUBSCRIBED, rid);
+    uint32_t s0 = c.m.u.subscribed.stream;
+    ASSERT_EQ_INT(next_frame(&c, s0, &f00, 60000), 1);
+    ASSERT_EQ_INT(fy.f.data_len, f1.f.data_len);
+    ASSERT(memcmp(fy.data, f1.data, f1.f.data_len) != 0);
+    ASSERT(memcmp(f00.data, f1.data, f1.f.data_len) == 0);
+    m.u.subscribe.pitch_deg = 95.0f;
+    rid = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, rid);
+    m.u.subscribe.pitch_deg = 0.0f;
+    m.u.subscribe.distance = NAN;
+    rid = cl_send(&c, &m);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, rid);
+    free(f0.data); free(f1.data); free(fj.data); free(fy.data); free(f00.data);
     cl_close(&c);
     stop_server(&sv);
 }

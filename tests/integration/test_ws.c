@@ -407,7 +407,7 @@ static void test_handshake_and_session(void)
     ASSERT_EQ_INT(r.type, WIRE_OPENED);
     uint32_t handle = r.u.opened.handle;
     wire_msg s = { .type = WIRE_SUBSCRIBE };
-    s.u.subscribe = (wire_subscribe){ handle, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F32, 0, 0, 0, 0 };
+    s.u.subscribe = (wire_subscribe){ .handle = handle, .content = WIRE_CONTENT_HEMOGLOBIN, .encoding = WIRE_ENC_F32 };
     ws_send_msg(c, &s);
     ws_recv_msg(c, &r, 0);
     ASSERT_EQ_INT(r.type, WIRE_SUBSCRIBED);

@@ -503,10 +503,25 @@ static void test_roundtrip_all(void)
     ASSERT_NEAR(o.u.set_state.w[63].weight, 63.0 / 64.0, 0);
 
     m = (wire_msg){ .type = WIRE_SUBSCRIBE, .id = 5 };
-    m.u.subscribe = (wire_subscribe){ 7, 3, 5, 640, 480, 25, 77 };
+    m.u.subscribe = (wire_subscribe){ .handle = 7, .content = 3, .encoding = 5, .width = 640, .height = 480,
+                                      .max_fps = 25, .quality = 77 };
     roundtrip(&m, &o, buf, sizeof buf, &n);
     ASSERT_EQ_INT(o.u.subscribe.quality, 77);
     ASSERT_EQ_INT(o.u.subscribe.height, 480);
+    ASSERT_EQ_INT(o.u.subscribe.has_camera, 0);
+    ASSERT_EQ_INT(n, 12 + 13); /* no camera: the v1 bytes exactly */
+
+    /* The camera extension: three trailing f32, read back when present. */
+    m.u.subscribe.has_camera = 1;
+    m.u.subscribe.yaw_deg = -30.5f;
+    m.u.subscribe.pitch_deg = 10.0f;
+    m.u.subscribe.distance = 0.75f;
+    roundtrip(&m, &o, buf, sizeof buf, &n);
+    ASSERT_EQ_INT(n, 12 + 13 + 12);
+    ASSERT_EQ_INT(o.u.subscribe.has_camera, 1);
+    ASSERT_NEAR(o.u.subscribe.yaw_deg, -30.5f, 0);
+    ASSERT_NEAR(o.u.subscribe.pitch_deg, 10.0f, 0);
+    ASSERT_NEAR(o.u.subscribe.distance, 0.75f, 0);
 
     m = (wire_msg){ .type = WIRE_UNSUBSCRIBE, .id = 6, .u.unsubscribe.handle = 8 };
     roundtrip(&m, &o, buf, sizeof buf, &n);
