@@ -5,6 +5,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
+#include <sys/stat.h>
 #include <time.h>
 
 #include "srv.h"
@@ -124,7 +126,7 @@ done:
 
 static void run_reload(srv_job *j)
 {
-    j->rc = srv_load_subjects(j->dir, &j->loaded, &j->nloaded, j->err, sizeof j->err);
+    j->rc = srv_load_subjects(j->dir, j->stale_s, &j->loaded, &j->nloaded, j->err, sizeof j->err);
     if (j->path[0]) j->tokens_rc = srv_tokens_load(j->path, &j->tokens, j->err, sizeof j->err);
 }
 
@@ -389,7 +391,20 @@ static int by_name(const void *a, const void *b)
     return strcmp(x->name, y->name);
 }
 
-int srv_load_subjects(const char *dir, rig_subject ***out, int *n, char *err, size_t errlen)
+/* An interrupted atomic write leaves NAME.exr.tmp.PID.N (rig/src/exr.c). */
+static void remove_if_stale_temp(const char *dir, const char *name, int stale_s)
+{
+    if (stale_s <= 0 || !strstr(name, ".exr.tmp.")) return;
+    char path[4096 + 256];
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    struct stat st;
+    if (lstat(path, &st) != 0 || !S_ISREG(st.st_mode)) return;
+    time_t now = time(NULL);
+    if (now - st.st_mtime < stale_s) return;
+    if (unlink(path) == 0) srv_log("removed stale upload temporary %s (%lld s old)", path, (long long)(now - st.st_mtime));
+}
+
+int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, char *err, size_t errlen)
 {
     *out = NULL;
     *n = 0;
@@ -404,6 +419,7 @@ int srv_load_subjects(const char *dir, rig_subject ***out, int *n, char *err, si
     struct dirent *e;
     while ((e = readdir(d))) {
         size_t L = strlen(e->d_name);
+        remove_if_stale_temp(dir, e->d_name, stale_s);
         if (L < 5 || strcmp(e->d_name + L - 4, ".exr") != 0) continue;
         wire_str base = { e->d_name, (uint16_t)(L - 4) };
         /* Temporary files of an interrupted write never match. */

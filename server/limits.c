@@ -24,6 +24,7 @@ void srv_limits_default(srv_limits *l)
     l->pool_threads = 0;
     l->max_uploads = 2;
     l->linger_ms = 2000;
+    l->stale_upload_s = 3600;
     l->http_head_max = 8192;
     l->web_file_max = (size_t)4 * 1024 * 1024;
     l->web_total_max = (size_t)32 * 1024 * 1024;
@@ -48,6 +49,7 @@ const srv_limit_option srv_limit_options[] = {
     OPT("threads", pool_threads, SRV_LIMIT_INT, 0, 1024, "worker pool threads, 0 = one per CPU (0)"),
     OPT("max-uploads", max_uploads, SRV_LIMIT_INT, 1, 64, "uploads computed at once (2)"),
     OPT("linger", linger_ms, SRV_LIMIT_INT, 1, 600000, "ms a closing connection may flush (2000)"),
+    OPT("stale-upload", stale_upload_s, SRV_LIMIT_INT, 0, 100000000, "s after which an interrupted upload's temporary file is removed at (re)load, 0 = never (3600)"),
     OPT("http-head-max", http_head_max, SRV_LIMIT_INT, 1024, 1 << 20, "bytes of an HTTP request head on --http (8192)"),
     OPT("web-file-max", web_file_max, SRV_LIMIT_SIZE, 1024, 1e10, "largest web client file served (4194304)"),
     OPT("web-total-max", web_total_max, SRV_LIMIT_SIZE, 1024, 1e11, "web client files in all (33554432)"),

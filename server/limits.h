@@ -49,6 +49,11 @@ typedef struct srv_limits {
     int max_uploads;                  /* 2 */
     /* Time a closing connection may take to flush its last replies. */
     int linger_ms;                    /* 2000 */
+    /* Temporary files (NAME.exr.tmp.*) of uploads interrupted by a crash are
+     * removed when subjects are (re)loaded once they are this old. An hour
+     * is far beyond any upload in progress on another replica sharing the
+     * folder (seconds); 0 keeps them. */
+    int stale_upload_s;               /* 3600 */
     /* --http: bytes of one HTTP request head (request line and headers).
      * A browser's WebSocket upgrade is under 1 KiB; 8 KiB is what common
      * servers allow, and it bounds what an unauthenticated peer can make us

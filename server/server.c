@@ -690,6 +690,7 @@ static void on_signal(uv_signal_t *s, int signum)
         j->kind = SRV_JOB_RELOAD;
         j->id = ++srv->next_job_id;
         snprintf(j->dir, sizeof j->dir, "%s", srv->cfg.subjects_dir);
+        j->stale_s = srv->lim.stale_upload_s;
         if (srv->cfg.tokens_path) snprintf(j->path, sizeof j->path, "%s", srv->cfg.tokens_path);
         srv->reloading = 1;
         srv_log("SIGHUP: reloading subjects");
@@ -753,7 +754,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     }
     rig_subject **loaded;
     int n;
-    if (srv_load_subjects(cfg->subjects_dir, &loaded, &n, err, errlen) < 0) goto fail_subjects;
+    if (srv_load_subjects(cfg->subjects_dir, srv->lim.stale_upload_s, &loaded, &n, err, errlen) < 0) goto fail_subjects;
     srv_subjects_replace(srv, loaded, n);
     free(loaded);
     srv_log("%d subjects from %s", srv->nsubjects, cfg->subjects_dir);

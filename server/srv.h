@@ -279,6 +279,7 @@ typedef struct srv_job {
     char path[4096];
     /* RELOAD */
     char dir[4096];
+    int stale_s;
     /* results */
     int rc;                 /* 0 or a negative RIG_E* code */
     int code;               /* wire code to answer with on failure */
@@ -321,8 +322,10 @@ void srv_jobs_submit(struct srv_server *srv, srv_job *job);
 void srv_jobs_stop(struct srv_server *srv);
 void srv_job_free(srv_job *job);
 /* Reads every subject file of dir (names [A-Za-z0-9_.-]{1,63}.exr);
- * unreadable ones are logged and skipped. For startup and the reload job. */
-int srv_load_subjects(const char *dir, rig_subject ***out, int *n, char *err, size_t errlen);
+ * unreadable ones are logged and skipped. For startup and the reload job.
+ * Also removes interrupted-write temporaries (NAME.exr.tmp.PID.N) older
+ * than stale_s seconds (0: none), logging each. */
+int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, char *err, size_t errlen);
 
 /* ------------------------------------------------------------------ */
 /* Metrics (metrics.c)                                                 */

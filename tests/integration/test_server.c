@@ -1366,6 +1366,50 @@ static void test_sighup_reload_keeps_connections(void)
     unlink(path);
 }
 
+/* Temporaries of uploads interrupted by a crash are removed at a reload
+ * once older than --stale-upload; a young one (another replica's upload in
+ * progress) and real subjects stay. */
+static void test_reload_removes_stale_upload_temporaries(void)
+{
+    if (!subjects_dir[0]) make_subjects();
+    char old_tmp[800], young_tmp[800];
+    snprintf(old_tmp, sizeof old_tmp, "%s/zed.exr.tmp.4242.0", subjects_dir);
+    snprintf(young_tmp, sizeof young_tmp, "%s/zed.exr.tmp.4242.1", subjects_dir);
+    FILE *f = fopen(old_tmp, "wb");
+    fputs("half-written", f);
+    fclose(f);
+    f = fopen(young_tmp, "wb");
+    fputs("being written", f);
+    fclose(f);
+    struct timespec times[2] = { { .tv_sec = time(NULL) - 7200 }, { .tv_sec = time(NULL) - 7200 } };
+    ASSERT_EQ_INT(utimensat(AT_FDCWD, old_tmp, times, 0), 0);
+    const char *extra[] = { "--stale-upload", "3600", NULL };
+    server sv;
+    start_server_args(&sv, extra, 0);
+    /* Start-up load already cleans. */
+    ASSERT(access(old_tmp, F_OK) != 0);
+    ASSERT(access(young_tmp, F_OK) == 0);
+    /* And a reload does too. */
+    f = fopen(old_tmp, "wb");
+    fputs("again", f);
+    fclose(f);
+    ASSERT_EQ_INT(utimensat(AT_FDCWD, old_tmp, times, 0), 0);
+    kill(sv.pid, SIGHUP);
+    int gone = 0;
+    for (int i = 0; i < 100 && !gone; i++) {
+        usleep(20000);
+        gone = access(old_tmp, F_OK) != 0;
+    }
+    ASSERT(gone);
+    ASSERT(access(young_tmp, F_OK) == 0);
+    client c;
+    hello(&c, sv.port);
+    do_open(&c, "ann", "");
+    cl_close(&c);
+    stop_server(&sv);
+    unlink(young_tmp);
+}
+
 static void test_sigterm_with_clients(void)
 {
     server sv;
@@ -1537,6 +1581,7 @@ static const test_case cases[] = {
     TEST(test_latest_wins_slow_reader),
     TEST(test_upload_neutral),
     TEST(test_sighup_reload_keeps_connections),
+    TEST(test_reload_removes_stale_upload_temporaries),
     TEST(test_sigterm_with_clients),
     TEST(test_connection_limit),
     TEST(test_render_frames),
