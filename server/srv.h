@@ -33,7 +33,7 @@
 #include <stdint.h>
 #include <uv.h>
 
-#include "limits.h"
+#include "srv_limits.h"
 #include "rig.h"
 #include "wire.h"
 #include "ws.h"

@@ -1,5 +1,5 @@
-/* Defaults and the option table of limits.h. */
-#include "limits.h"
+/* Defaults and the option table of srv_limits.h. */
+#include "srv_limits.h"
 
 #include <errno.h>
 #include <math.h>

@@ -1,4 +1,4 @@
-/* limits.h — every limit of blushd in one place, each with its reason and
+/* srv_limits.h — every limit of blushd in one place, each with its reason and
  * default; each is also a command-line option (srv_limits_options, printed by
  * `blushd --help`). Zero is never a valid value: an operator who wants "no
  * limit" sets a large number on purpose. */
