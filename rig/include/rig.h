@@ -168,7 +168,8 @@ int rig_exr_write_mem(int width, int height, const rig_exr_channel *ch, int n,
 /* Writes an 8-bit PNG (1 or 3 channels, interleaved). */
 int rig_png_write(const char *path, int width, int height, int channels,
                   const uint8_t *pixels, rig_error *err);
-/* Encodes a PNG in memory; *buf is malloc'd. level: zlib 0-9, -1 default. */
+/* Encodes a PNG in memory; *buf is malloc'd. level 0-3 picks libpng's fast
+ * compression (live streams), anything else its default. */
 int rig_png_encode(int width, int height, int channels, const uint8_t *pixels,
                    int level, uint8_t **buf, size_t *len, rig_error *err);
 /* sRGB transfer function of a linear value in [0,1] (clamped), to 8 bits. */
@@ -285,15 +286,9 @@ int rig_eval_sized(const rig_subject *s, const rig_state *st, int width,
 /* ------------------------------------------------------------------ */
 /* OpenCV shim (one C++ file; every exception becomes an error code)   */
 
-int rig_cv_resize_linear(const float *src, int sw, int sh, float *dst, int dw, int dh);
-int rig_cv_resize_area(const float *src, int sw, int sh, float *dst, int dw, int dh);
 int rig_cv_filter2d_disk(const float *src, int w, int h, int radius, float *dst);
 /* The evaluation equation composed from OpenCV calls (benchmark reference). */
 int rig_cv_eval(const rig_subject *s, const rig_resolved *rs, float *out);
-/* Dense optical flow (DIS) from a to b, flow is 2*w*h floats (dx, dy). */
-int rig_cv_flow(const float *a, const float *b, int w, int h, float *flow);
-/* Remaps src by flow (bilinear, border replicate). */
-int rig_cv_remap(const float *src, int w, int h, const float *flow, float *dst);
 
 /* ---- skin colour (MODEL.md section 5): begin ---- */
 /* Spectral two-layer skin model (../data/spectra/SKIN_MODEL.md), its

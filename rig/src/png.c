@@ -40,7 +40,9 @@ int rig_png_encode(int width, int height, int channels, const uint8_t *pixels, i
     png_image img;
     int rc = png_setup(&img, width, height, channels, err);
     if (rc < 0) return rc;
-    (void)level; /* The simplified API uses zlib's default level. */
+    /* The simplified API has two speeds: zlib's default, or its "fast"
+     * setting, which is what live streams want (levels 0-3). */
+    if (level >= 0 && level <= 3) img.flags |= PNG_IMAGE_FLAG_FAST;
     png_alloc_size_t size = 0;
     if (!png_image_write_to_memory(&img, NULL, &size, 0, pixels, 0, NULL))
         return rig_error_set(err, RIG_EINTERNAL, "PNG: %s", img.message);

@@ -1,5 +1,6 @@
 /* Map and subject files (INTERFACES.md): round trips, every input
  * compression and type, and every kind of bad file. */
+#include <png.h> /* first: it must see <limits.h> before other headers redefine its checks */
 #include <math.h>
 #include <openexr.h>
 #include <stdlib.h>
@@ -359,9 +360,20 @@ static void test_png_and_srgb(void)
     uint8_t px[12] = { 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12 };
     uint8_t *buf;
     size_t len;
-    ASSERT_OK(rig_png_encode(2, 2, 3, px, -1, &buf, &len, NULL));
-    ASSERT(len > 8 && buf[1] == 'P' && buf[2] == 'N' && buf[3] == 'G');
-    free(buf);
+    /* Both speeds decode to the same pixels. */
+    for (int level = -1; level <= 1; level += 2) {
+        ASSERT_OK(rig_png_encode(2, 2, 3, px, level, &buf, &len, NULL));
+        ASSERT(len > 8 && buf[1] == 'P' && buf[2] == 'N' && buf[3] == 'G');
+        png_image img;
+        memset(&img, 0, sizeof img);
+        img.version = PNG_IMAGE_VERSION;
+        ASSERT(png_image_begin_read_from_memory(&img, buf, len));
+        img.format = PNG_FORMAT_RGB;
+        uint8_t back[12];
+        ASSERT(png_image_finish_read(&img, NULL, back, 0, NULL));
+        ASSERT(memcmp(back, px, sizeof px) == 0);
+        free(buf);
+    }
 }
 
 static const test_case cases[] = {
