@@ -54,7 +54,7 @@ pkg_check_modules(JSONC REQUIRED IMPORTED_TARGET json-c)
 
 # OpenCV: the split Debian packages ship no CMake config, so find each module.
 find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
-foreach(m core imgproc video)
+foreach(m core imgproc)
   find_library(OPENCV_${m}_LIB opencv_${m} REQUIRED)
   list(APPEND OPENCV_LIBS ${OPENCV_${m}_LIB})
 endforeach()

@@ -3,7 +3,6 @@
 // an error code, so no C++ exception ever crosses into C.
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/video/tracking.hpp>
 
 #include <cstdlib>
 #include <cstring>
@@ -34,22 +33,6 @@ cv::Mat wrap(const float *p, int w, int h, int ch = 1)
 }
 
 } // namespace
-
-extern "C" int rig_cv_resize_linear(const float *src, int sw, int sh, float *dst, int dw, int dh)
-{
-    return guarded([&] {
-        cv::Mat out = wrap(dst, dw, dh);
-        cv::resize(wrap(src, sw, sh), out, cv::Size(dw, dh), 0, 0, cv::INTER_LINEAR);
-    });
-}
-
-extern "C" int rig_cv_resize_area(const float *src, int sw, int sh, float *dst, int dw, int dh)
-{
-    return guarded([&] {
-        cv::Mat out = wrap(dst, dw, dh);
-        cv::resize(wrap(src, sw, sh), out, cv::Size(dw, dh), 0, 0, cv::INTER_AREA);
-    });
-}
 
 extern "C" int rig_cv_filter2d_disk(const float *src, int w, int h, int radius, float *dst)
 {
@@ -88,40 +71,6 @@ extern "C" int rig_cv_eval(const rig_subject *s, const rig_resolved *rs, float *
         cv::add(h, wrap(s->neutral, W, H), h);
         cv::max(h, 0.0, h);
         if (rs->global_scale != 1.0f) h *= rs->global_scale;
-    });
-}
-
-extern "C" int rig_cv_flow(const float *a, const float *b, int w, int h, float *flow)
-{
-    return guarded([&] {
-        // DIS wants 8-bit images: normalise both by the same range.
-        double lo, hi, lo2, hi2;
-        cv::minMaxLoc(wrap(a, w, h), &lo, &hi);
-        cv::minMaxLoc(wrap(b, w, h), &lo2, &hi2);
-        lo = std::min(lo, lo2);
-        hi = std::max(hi, hi2);
-        double sc = hi > lo ? 255.0 / (hi - lo) : 1.0;
-        cv::Mat a8, b8;
-        wrap(a, w, h).convertTo(a8, CV_8U, sc, -lo * sc);
-        wrap(b, w, h).convertTo(b8, CV_8U, sc, -lo * sc);
-        cv::Ptr<cv::DISOpticalFlow> dis = cv::DISOpticalFlow::create(cv::DISOpticalFlow::PRESET_MEDIUM);
-        cv::Mat f; // empty: DIS treats a pre-sized output as the initial flow
-        dis->calc(a8, b8, f);
-        std::memcpy(flow, f.ptr<float>(), sizeof(float) * 2 * (size_t)w * (size_t)h);
-    });
-}
-
-extern "C" int rig_cv_remap(const float *src, int w, int h, const float *flow, float *dst)
-{
-    return guarded([&] {
-        cv::Mat mx(h, w, CV_32F), my(h, w, CV_32F);
-        for (int y = 0; y < h; y++)
-            for (int x = 0; x < w; x++) {
-                mx.at<float>(y, x) = (float)x + flow[2 * ((size_t)y * w + x)];
-                my.at<float>(y, x) = (float)y + flow[2 * ((size_t)y * w + x) + 1];
-            }
-        cv::Mat out = wrap(dst, w, h);
-        cv::remap(wrap(src, w, h), out, mx, my, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
     });
 }
 

@@ -5,7 +5,7 @@ set -euo pipefail
 pkgs=(
   build-essential cmake pkg-config git
   libuv1-dev libopenexr-dev openexr
-  libopencv-core-dev libopencv-imgproc-dev libopencv-video-dev
+  libopencv-core-dev libopencv-imgproc-dev
   libegl-dev libgles-dev libopengl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
   libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev
   clang libclang-rt-14-dev
