@@ -150,7 +150,8 @@ int cli_bench_stats_main(int argc, char **argv)
     size_t n = (size_t)size * size;
     float *m = malloc(sizeof(float) * n), *m2 = malloc(sizeof(float) * n);
     float *mu = malloc(sizeof(float) * n), *sg = malloc(sizeof(float) * n), *tmp = malloc(sizeof(float) * n);
-    double t_ours[3][100], t_cv[3][100], med_ours[3], med_cv[3];
+    /* [huge pages off/on][radius] */
+    double t_ours[100], t_cv[100], med_ours[2][3], med_cv[2][3], cold[2][3];
     rig_error err;
     if (!m || !m2 || !mu || !sg || !tmp) {
         cli_error("bench stats: out of memory");
@@ -159,36 +160,63 @@ int cli_bench_stats_main(int argc, char **argv)
     }
     bench_map(m, size, size, 3, 0.05f, 0.03f);
     for (size_t i = 0; i < n; i++) m2[i] = m[i] * m[i];
-    /* One untimed pass warms the allocator and OpenCV's DFT tables. */
-    rig_local_stats(m, size, size, radii[0], cli_pool(), mu, sg, &err);
-    for (int k = 0; k < 3; k++) {
-        for (int r = 0; r < runs; r++) {
+    int huge_default = rig_huge_pages();
+    /* One untimed pass of each warms the allocator and OpenCV's DFT tables. */
+    rig_cv_filter2d_disk(m, size, size, radii[0], tmp);
+    for (int hp = 0; hp < 2; hp++) {
+        rig_set_huge_pages(hp);
+        rig_local_stats_trim();
+        for (int k = 0; k < 3; k++) {
+            /* The first call at a new radius builds the plan (kernel
+             * spectrum, buffers): reported as "cold"; a build pays it once
+             * for the neutral and all its targets. */
             double t0 = cli_now();
             if (rig_local_stats(m, size, size, radii[k], cli_pool(), mu, sg, &err) < 0) {
                 cli_error("bench stats: %s", err.msg);
+                free(m); free(m2); free(mu); free(sg); free(tmp);
                 return CLI_FAIL;
             }
-            double t1 = cli_now();
-            rig_cv_filter2d_disk(m, size, size, radii[k], tmp);
-            rig_cv_filter2d_disk(m2, size, size, radii[k], tmp);
-            double t2 = cli_now();
-            t_ours[k][r] = (t1 - t0) * 1e3;
-            t_cv[k][r] = (t2 - t1) * 1e3;
+            cold[hp][k] = (cli_now() - t0) * 1e3;
+            for (int r = 0; r < runs; r++) {
+                t0 = cli_now();
+                if (rig_local_stats(m, size, size, radii[k], cli_pool(), mu, sg, &err) < 0) {
+                    cli_error("bench stats: %s", err.msg);
+                    free(m); free(m2); free(mu); free(sg); free(tmp);
+                    return CLI_FAIL;
+                }
+                double t1 = cli_now();
+                rig_cv_filter2d_disk(m, size, size, radii[k], tmp);
+                rig_cv_filter2d_disk(m2, size, size, radii[k], tmp);
+                double t2 = cli_now();
+                t_ours[r] = (t1 - t0) * 1e3;
+                t_cv[r] = (t2 - t1) * 1e3;
+            }
+            med_ours[hp][k] = cli_median(t_ours, runs);
+            med_cv[hp][k] = cli_median(t_cv, runs);
         }
-        med_ours[k] = cli_median(t_ours[k], runs);
-        med_cv[k] = cli_median(t_cv[k], runs);
     }
+    rig_set_huge_pages(huge_default);
+    rig_local_stats_trim();
     if (json) {
         printf("{\"size\":%d,\"rows\":[", size);
-        for (int k = 0; k < 3; k++)
-            printf("%s{\"r\":%d,\"ms\":%.3f,\"opencv_ms\":%.3f}", k ? "," : "", radii[k], med_ours[k], med_cv[k]);
+        for (int hp = 0, first = 1; hp < 2; hp++)
+            for (int k = 0; k < 3; k++, first = 0)
+                printf("%s{\"huge_pages\":%s,\"r\":%d,\"ms\":%.3f,\"cold_ms\":%.3f,\"opencv_ms\":%.3f}", first ? "" : ",",
+                       hp ? "true" : "false", radii[k], med_ours[hp][k], cold[hp][k], med_cv[hp][k]);
         printf("]}\n");
     } else {
         printf("blush bench stats: %dx%d map, mu and sigma over the clipped disk, median of %d runs\n", size, size, runs);
-        printf("  %6s %12s %18s %10s\n", "r", "ms (ours)", "ms (OpenCV 2x f2D)", "speedup");
-        for (int k = 0; k < 3; k++)
-            printf("  %6d %12.1f %18.1f %10.2f\n", radii[k], med_ours[k], med_cv[k], med_cv[k] / med_ours[k]);
-        printf("  flatness: t(r=128) / t(r=8) = %.2f (target <= 1.3)\n", med_ours[2] / med_ours[0]);
+        printf("  %-11s %6s %10s %10s %18s %10s\n", "huge pages", "r", "ms (ours)", "cold ms", "ms (OpenCV 2x f2D)", "speedup");
+        for (int hp = 1; hp >= 0; hp--)
+            for (int k = 0; k < 3; k++)
+                printf("  %-11s %6d %10.1f %10.1f %18.1f %10.2f\n", hp ? "on" : "off", radii[k], med_ours[hp][k], cold[hp][k],
+                       med_cv[hp][k], med_cv[hp][k] / med_ours[hp][k]);
+        for (int hp = 1; hp >= 0; hp--) {
+            double worst = 1e30;
+            for (int k = 0; k < 3; k++) worst = fmin(worst, med_cv[hp][k] / med_ours[hp][k]);
+            printf("  huge pages %-3s: flatness t(r=128) / t(r=8) = %.2f (target <= 1.2); slowest speedup vs OpenCV %.2f (target >= 1)\n",
+                   hp ? "on" : "off", med_ours[hp][2] / med_ours[hp][0], worst);
+        }
     }
     free(m); free(m2); free(mu); free(sg); free(tmp);
     return CLI_OK;

@@ -121,6 +121,11 @@ void rig_pool_run(rig_pool *pool, int n, int grain, rig_pool_fn fn, void *ctx);
  * blocks up to 32 MiB from the heap and keeps up to 256 MiB of freed
  * memory there. */
 void rig_tune_allocator(void);
+/* Whether large buffers are advised for transparent huge pages: on unless
+ * BLUSH_HUGE_PAGES=0 is in the environment; benchmarks switch it to show
+ * both. Affects buffers allocated afterwards. */
+void rig_set_huge_pages(int on);
+int rig_huge_pages(void);
 
 /* ------------------------------------------------------------------ */
 /* Maps and OpenEXR files                                              */
@@ -180,11 +185,15 @@ float rig_srgb8_to_linear(uint8_t v);
 /* Local statistics (MODEL.md section 1)                               */
 
 /* µ and σ over the disk of radius r clipped to the image, for every pixel.
- * Cost is O(W·H·r)-free: row spans of the disk over per-row prefix sums,
- * accumulated in double around a per-map reference value. mu and sigma may
- * be NULL when not wanted. */
+ * The disk sums are FFT convolutions in double around the map's mean, the
+ * pixel counts of the clipped disk exact; the transform size depends on the
+ * map size only (for r up to max(W,H)/16), so the cost is flat in r. mu and
+ * sigma may be NULL when not wanted. Thread-safe. */
 int rig_local_stats(const float *map, int width, int height, int radius,
                     rig_pool *pool, float *mu, float *sigma, rig_error *err);
+/* Frees the cached transform plan and buffers of the last map size (about
+ * 95 MB at 2048²); the next call rebuilds them. */
+void rig_local_stats_trim(void);
 /* The default radius round(W/64), at least 1. */
 int rig_default_radius(int width);
 

@@ -1,5 +1,6 @@
 #include "rig_internal.h"
 
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/mman.h>
@@ -39,6 +40,25 @@ void rig_map_free(rig_map *m)
     m->width = m->height = 0;
 }
 
+/* -1: not yet read from the environment. */
+static atomic_int huge_pages = -1;
+
+int rig_huge_pages(void)
+{
+    int v = atomic_load(&huge_pages);
+    if (v < 0) {
+        const char *e = getenv("BLUSH_HUGE_PAGES");
+        v = !(e && !strcmp(e, "0"));
+        atomic_store(&huge_pages, v);
+    }
+    return v;
+}
+
+void rig_set_huge_pages(int on)
+{
+    atomic_store(&huge_pages, on ? 1 : 0);
+}
+
 void *rig__alloc_big(size_t bytes)
 {
     /* Below a few megabytes the ordinary allocator is as good. */
@@ -50,6 +70,6 @@ void *rig__alloc_big(size_t bytes)
     /* Transparent huge pages: a 40 MB FFT buffer costs ~20 page faults
      * instead of ~10000, which on this project's VMs is most of the time
      * of a local-statistics pass. Advice only; failure is harmless. */
-    madvise(p, rounded, MADV_HUGEPAGE);
+    madvise(p, rounded, rig_huge_pages() ? MADV_HUGEPAGE : MADV_NOHUGEPAGE);
     return p;
 }

@@ -85,19 +85,4 @@ void *rig__alloc_big(size_t bytes);
 }
 #endif
 
-/* ---- OpenCV shim internals ---- */
-#ifdef __cplusplus
-extern "C" {
-#endif
-typedef struct rig__disk_fft rig__disk_fft;
-int rig__cv_disk_plan(int w, int h, int r, rig__disk_fft **out);
-/* A shared plan for (w, h, r), from a one-entry cache; release when done. */
-int rig__cv_disk_plan_get(int w, int h, int r, rig__disk_fft **out);
-void rig__cv_disk_plan_release(rig__disk_fft *p);
-/* src NULL convolves an all-ones image (the clipped disk's pixel count). */
-int rig__cv_disk_conv(const rig__disk_fft *p, const double *src, double *dst);
-#ifdef __cplusplus
-}
-#endif
-
 #endif

@@ -1,5 +1,7 @@
 /* Local statistics (MODEL.md section 1) and resampling against brute force. */
 #include <math.h>
+#include <pthread.h>
+#include <string.h>
 #include <stdlib.h>
 
 #include "rigref.h"
@@ -58,6 +60,74 @@ static void test_stats_degenerate_shapes(void)
 static void test_stats_cancellation(void)
 {
     check_stats(48, 48, 4, 0.9f, 2e-6f, 1e-7, 2e-8);
+}
+
+/* Radii inside the guard band share one transform size, radii past it
+ * widen the padding; both must stay exact. 160 = band of a 160-wide map is
+ * 10, so r = 9, 10 (inside), 11 and 40 (outside). The mean-only call goes
+ * through the one-sum path. */
+static void test_stats_guard_band_edges(void)
+{
+    check_stats(160, 90, 9, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(160, 90, 10, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(160, 90, 11, 0.05f, 0.02f, 1e-7, 1e-6);
+    check_stats(160, 90, 40, 0.05f, 0.02f, 1e-7, 1e-6);
+    int w = 160, h = 90, r = 12;
+    float *m = malloc(w * h * 4), *mu = malloc(w * h * 4);
+    double *rmu = malloc(w * h * 8), *rsg = malloc(w * h * 8);
+    ref_fill_map(m, w, h, 77, 0.05f, 0.02f);
+    ASSERT_OK(rig_local_stats(m, w, h, r, NULL, mu, NULL, NULL));
+    ref_local_stats(m, w, h, r, rmu, rsg);
+    for (int i = 0; i < w * h; i++) ASSERT_NEAR(mu[i], rmu[i], 1e-7);
+    free(m); free(mu); free(rmu); free(rsg);
+}
+
+/* Two threads share the cached plan: one gets its buffers, the other a
+ * private pair; both results must equal a single-threaded run. Then the
+ * cache is dropped and rebuilt without huge pages. */
+typedef struct stats_thread_arg {
+    const float *m;
+    int w, h, r;
+    float *mu, *sg;
+    int rc;
+} stats_thread_arg;
+
+static void *stats_thread(void *v)
+{
+    stats_thread_arg *a = v;
+    for (int k = 0; k < 4 && a->rc == 0; k++) a->rc = rig_local_stats(a->m, a->w, a->h, a->r, NULL, a->mu, a->sg, NULL);
+    return NULL;
+}
+
+static void test_stats_concurrent_callers_and_trim(void)
+{
+    int w = 300, h = 200, r = 9;
+    size_t n = (size_t)w * h;
+    float *m = malloc(n * 4), *mu0 = malloc(n * 4), *sg0 = malloc(n * 4);
+    float *mu[2] = { malloc(n * 4), malloc(n * 4) }, *sg[2] = { malloc(n * 4), malloc(n * 4) };
+    ref_fill_map(m, w, h, 11, 0.2f, 0.05f);
+    ASSERT_OK(rig_local_stats(m, w, h, r, NULL, mu0, sg0, NULL));
+    pthread_t t[2];
+    stats_thread_arg a[2];
+    for (int i = 0; i < 2; i++) {
+        a[i] = (stats_thread_arg){ m, w, h, r, mu[i], sg[i], 0 };
+        ASSERT_EQ_INT(pthread_create(&t[i], NULL, stats_thread, &a[i]), 0);
+    }
+    for (int i = 0; i < 2; i++) {
+        pthread_join(t[i], NULL);
+        ASSERT_OK(a[i].rc);
+        ASSERT_EQ_INT(memcmp(mu[i], mu0, n * 4), 0);
+        ASSERT_EQ_INT(memcmp(sg[i], sg0, n * 4), 0);
+    }
+    int hp = rig_huge_pages();
+    rig_local_stats_trim();
+    rig_set_huge_pages(0);
+    ASSERT_OK(rig_local_stats(m, w, h, r, NULL, mu[0], sg[0], NULL));
+    ASSERT_EQ_INT(memcmp(mu[0], mu0, n * 4), 0);
+    ASSERT_EQ_INT(memcmp(sg[0], sg0, n * 4), 0);
+    rig_set_huge_pages(hp);
+    free(m); free(mu0); free(sg0);
+    for (int i = 0; i < 2; i++) { free(mu[i]); free(sg[i]); }
 }
 
 static void test_stats_constant_map_zero_sigma(void)
@@ -158,6 +228,8 @@ static const test_case cases[] = {
     TEST(test_stats_radius_beyond_image),
     TEST(test_stats_degenerate_shapes),
     TEST(test_stats_cancellation),
+    TEST(test_stats_guard_band_edges),
+    TEST(test_stats_concurrent_callers_and_trim),
     TEST(test_stats_constant_map_zero_sigma),
     TEST(test_stats_bad_arguments),
     TEST(test_default_radius),
