@@ -54,7 +54,8 @@ extern "C" {
 /* Constants of the protocol (PROTOCOL.md)                             */
 
 #define WIRE_MAJOR 1
-#define WIRE_MINOR 0
+/* 1.1: SET_CURVES, content 4 (state) and STATE (PROTOCOL.md, "Version 1.1"). */
+#define WIRE_MINOR 1
 #define WIRE_MAGIC "BLSH"
 #define WIRE_DEFAULT_PORT 7421
 #define WIRE_HEADER_SIZE 12
@@ -76,6 +77,11 @@ extern "C" {
 /* FRAME: header plus the fixed payload fields before the image. */
 #define WIRE_FRAME_FIXED 30
 #define WIRE_FRAME_HEAD (WIRE_HEADER_SIZE + WIRE_FRAME_FIXED)
+/* Curves in one SET_CURVES or STATE (1.1): Live Link Face sends 61 (52
+ * ARKit coefficients + 9 rotations); a longer list can only repeat names. */
+#define WIRE_CURVES_MAX 64
+/* Curve names: the longest ARKit name is 19 bytes ("mouthLowerDownRight"). */
+#define WIRE_CURVE_NAME_MAX 31
 
 /* Header flags: bit 0 asks for an OK on an otherwise silent request. */
 #define WIRE_FLAG_ACK 0x0001
@@ -92,6 +98,7 @@ extern "C" {
     X(PING, 8)             \
     X(UPLOAD_NEUTRAL, 9)   \
     X(BYE, 10)             \
+    X(SET_CURVES, 11)      \
     X(WELCOME, 0x81)       \
     X(SUBJECTS, 0x82)      \
     X(OPENED, 0x83)        \
@@ -99,7 +106,8 @@ extern "C" {
     X(FRAME, 0x85)         \
     X(PONG, 0x86)          \
     X(OK, 0x87)            \
-    X(ERROR, 0x88)
+    X(ERROR, 0x88)         \
+    X(STATE, 0x89)
 
 typedef enum {
 #define WIRE__TYPE_ENUM(name, v) WIRE_##name = v,
@@ -136,7 +144,8 @@ typedef enum {
 typedef enum {
     WIRE_CONTENT_HEMOGLOBIN = 1, /* 1 channel */
     WIRE_CONTENT_ALBEDO = 2,     /* 3 channels, linear RGB */
-    WIRE_CONTENT_RENDER = 3      /* 3 channels, display sRGB */
+    WIRE_CONTENT_RENDER = 3,     /* 3 channels, display sRGB */
+    WIRE_CONTENT_STATE = 4       /* 1.1: STATE messages instead of FRAMEs */
 } wire_content;
 
 typedef enum {
@@ -215,6 +224,19 @@ typedef struct wire_set_state {
     wire_weight w[WIRE_LIST_MAX];
 } wire_set_state;
 
+/* SET_CURVES (1.1): the rig's whole curve set, by ARKit name. */
+typedef struct wire_curve {
+    wire_str name;
+    float value;
+} wire_curve;
+
+typedef struct wire_set_curves {
+    uint32_t handle;
+    uint32_t seq;
+    uint16_t n;
+    wire_curve c[WIRE_CURVES_MAX];
+} wire_set_curves;
+
 typedef struct wire_subscribe {
     uint32_t handle;
     uint8_t content, encoding;
@@ -291,6 +313,18 @@ typedef struct wire_frame {
     size_t data_len;
 } wire_frame;
 
+/* STATE (1.1): what a rig applies, on a content-4 stream. */
+typedef struct wire_state_msg {
+    uint32_t stream;
+    uint32_t state_seq;
+    uint64_t t_state;
+    float global_scale;
+    uint16_t n; /* the subject's bases, in its order */
+    wire_weight w[WIRE_LIST_MAX];
+    uint16_t m; /* 0 when the rig has no curves */
+    wire_curve c[WIRE_CURVES_MAX];
+} wire_state_msg;
+
 typedef struct wire_pong {
     uint64_t client_time, server_time;
 } wire_pong;
@@ -314,6 +348,8 @@ typedef struct wire_msg {
         wire_open open;
         wire_handle_msg close;
         wire_set_state set_state;
+        wire_set_curves set_curves;
+        wire_state_msg state;
         wire_subscribe subscribe;
         wire_handle_msg unsubscribe;
         wire_ping ping;

@@ -170,13 +170,15 @@ int wire_split(const uint8_t *buf, size_t len, uint32_t max_payload,
 /* ------------------------------------------------------------------ */
 /* Decoding                                                            */
 
-static int rd_list_count(rd *r, uint16_t *n)
+static int rd_count_max(rd *r, uint16_t *n, unsigned max)
 {
     *n = rd_u16(r);
     if (r->bad) return WIRE_EMALFORMED;
-    if (*n > WIRE_LIST_MAX) return WIRE_ELIMIT;
+    if (*n > max) return WIRE_ELIMIT;
     return 0;
 }
+
+static int rd_list_count(rd *r, uint16_t *n) { return rd_count_max(r, n, WIRE_LIST_MAX); }
 
 /* One SUBJECTS entry; used by decode (validation) and by the iterator. */
 static int rd_subject_info(rd *r, wire_subject_info *e)
@@ -235,6 +237,38 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
         for (int i = 0; i < m->n; i++) {
             m->w[i].basis = rd_str(&r);
             m->w[i].weight = rd_f32(&r);
+        }
+        break;
+    }
+    case WIRE_SET_CURVES: {
+        wire_set_curves *m = &out->u.set_curves;
+        m->handle = rd_u32(&r);
+        m->seq = rd_u32(&r);
+        rc = rd_count_max(&r, &m->n, WIRE_CURVES_MAX);
+        if (rc < 0) { m->n = 0; return rc; }
+        for (int i = 0; i < m->n; i++) {
+            m->c[i].name = rd_str(&r);
+            m->c[i].value = rd_f32(&r);
+        }
+        break;
+    }
+    case WIRE_STATE: {
+        wire_state_msg *m = &out->u.state;
+        m->stream = rd_u32(&r);
+        m->state_seq = rd_u32(&r);
+        m->t_state = rd_u64(&r);
+        m->global_scale = rd_f32(&r);
+        rc = rd_list_count(&r, &m->n);
+        if (rc < 0) { memset(&out->u, 0, sizeof out->u); return rc; }
+        for (int i = 0; i < m->n; i++) {
+            m->w[i].basis = rd_str(&r);
+            m->w[i].weight = rd_f32(&r);
+        }
+        rc = rd_count_max(&r, &m->m, WIRE_CURVES_MAX);
+        if (rc < 0) { memset(&out->u, 0, sizeof out->u); return rc; }
+        for (int i = 0; i < m->m; i++) {
+            m->c[i].name = rd_str(&r);
+            m->c[i].value = rd_f32(&r);
         }
         break;
     }
@@ -469,6 +503,35 @@ static void wr_payload(wr *w, const wire_msg *m)
         for (int i = 0; i < s->n && i < WIRE_LIST_MAX; i++) {
             wr_str(w, s->w[i].basis);
             wr_f32(w, s->w[i].weight);
+        }
+        break;
+    }
+    case WIRE_SET_CURVES: {
+        const wire_set_curves *s = &m->u.set_curves;
+        wr_u32(w, s->handle);
+        wr_u32(w, s->seq);
+        wr_count(w, s->n, WIRE_CURVES_MAX);
+        for (int i = 0; i < s->n && i < WIRE_CURVES_MAX; i++) {
+            wr_str(w, s->c[i].name);
+            wr_f32(w, s->c[i].value);
+        }
+        break;
+    }
+    case WIRE_STATE: {
+        const wire_state_msg *s = &m->u.state;
+        wr_u32(w, s->stream);
+        wr_u32(w, s->state_seq);
+        wr_u64(w, s->t_state);
+        wr_f32(w, s->global_scale);
+        wr_count(w, s->n, WIRE_LIST_MAX);
+        for (int i = 0; i < s->n && i < WIRE_LIST_MAX; i++) {
+            wr_str(w, s->w[i].basis);
+            wr_f32(w, s->w[i].weight);
+        }
+        wr_count(w, s->m, WIRE_CURVES_MAX);
+        for (int i = 0; i < s->m && i < WIRE_CURVES_MAX; i++) {
+            wr_str(w, s->c[i].name);
+            wr_f32(w, s->c[i].value);
         }
         break;
     }

@@ -188,6 +188,35 @@ static void ck_error(const wire_msg *m)
     ASSERT_EQ_INT(m->u.error.code, WIRE_CODE_NOT_FOUND);
     STR_IS(m->u.error.message, "no");
 }
+static void ck_set_curves(const wire_msg *m)
+{
+    ASSERT_EQ_INT(m->type, WIRE_SET_CURVES);
+    const wire_set_curves *s = &m->u.set_curves;
+    ASSERT_EQ_INT(s->handle, 1);
+    ASSERT_EQ_INT(s->seq, 5);
+    ASSERT_EQ_INT(s->n, 2);
+    STR_IS(s->c[0].name, "jawOpen");
+    ASSERT_NEAR(s->c[0].value, 0.5, 0);
+    STR_IS(s->c[1].name, "headYaw");
+    ASSERT_NEAR(s->c[1].value, -0.25, 0);
+}
+static void ck_state(const wire_msg *m)
+{
+    ASSERT_EQ_INT(m->type, WIRE_STATE);
+    const wire_state_msg *s = &m->u.state;
+    ASSERT_EQ_INT(s->stream, 3);
+    ASSERT_EQ_INT(s->state_seq, 9);
+    ASSERT_EQ_INT(s->t_state, 256);
+    ASSERT_NEAR(s->global_scale, 1.0, 0);
+    ASSERT_EQ_INT(s->n, 2);
+    STR_IS(s->w[0].basis, "anger");
+    ASSERT_NEAR(s->w[0].weight, 0.5, 0);
+    STR_IS(s->w[1].basis, "fear");
+    ASSERT_NEAR(s->w[1].weight, 0.25, 0);
+    ASSERT_EQ_INT(s->m, 1);
+    STR_IS(s->c[0].name, "jawOpen");
+    ASSERT_NEAR(s->c[0].value, 1.0, 0);
+}
 /* An unknown trailing field must be ignored (that is how fields are added). */
 static void ck_ping_trailing(const wire_msg *m) { ck_ping(m); ASSERT_EQ_INT(m->length, 10); }
 
@@ -214,6 +243,10 @@ static const vec vectors[] = {
     { "pong", "10000000 8600 0000 0a000000  0100000000000000 0807060504030201", ck_pong },
     { "ok", "00000000 8700 0000 2a000000", ck_ok },
     { "error", "06000000 8800 0000 0b000000  0500 0200 6e6f", ck_error },
+    { "set_curves", "24000000 0b00 0000 0c000000  01000000 05000000 0200"
+                    " 0700 6a61774f70656e 0000003f  0700 68656164596177 000080be", ck_set_curves },
+    { "state", "3a000000 8900 0000 03000000  03000000 09000000 0001000000000000 0000803f 0200"
+               " 0500 616e676572 0000003f  0400 66656172 0000803e  0100 0700 6a61774f70656e 0000803f", ck_state },
     { "ping_trailing", "0a000000 0800 0000 07000000  0102030405060708 ffff", ck_ping_trailing },
 };
 #define NVEC (sizeof vectors / sizeof vectors[0])
@@ -409,6 +442,12 @@ static void test_bad_inner_lengths(void)
         { "00000000 3300 0000 01000000", WIRE_ETYPE },
         /* SUBJECTS whose second entry is cut */
         { "10000000 8200 0000 01000000  0200 0100 61 0100 0100 0000 0100 62 0100", WIRE_EMALFORMED },
+        /* SET_CURVES with n = 65 (over WIRE_CURVES_MAX) */
+        { "0a000000 0b00 0000 01000000  01000000 00000000 4100", WIRE_ELIMIT },
+        /* SET_CURVES whose curve name runs past the payload */
+        { "12000000 0b00 0000 01000000  01000000 00000000 0100 0900 6a61774f 0000", WIRE_EMALFORMED },
+        /* STATE with no bases and m = 255 */
+        { "18000000 8900 0000 01000000  01000000 00000000 0000000000000000 0000803f 0000 ff00", WIRE_ELIMIT },
         /* OPENED with nb = 200 */
         { "0d000000 8300 0000 01000000  01000000 0100 61 0100 0100 c800", WIRE_ELIMIT },
     };
@@ -596,6 +635,43 @@ static void test_roundtrip_all(void)
     m = (wire_msg){ .type = WIRE_PONG, .id = 12, .u.pong = { 5, 6 } };
     roundtrip(&m, &o, buf, sizeof buf, &n);
     ASSERT(o.u.pong.server_time == 6);
+
+    /* 1.1: a full Live Link Face curve set, and a STATE with bases and
+     * curves at their capacities' working sizes. */
+    static char cnames[WIRE_CURVES_MAX][16];
+    m = (wire_msg){ .type = WIRE_SET_CURVES, .id = 14, .flags = WIRE_FLAG_ACK };
+    m.u.set_curves.handle = 3; m.u.set_curves.seq = 77; m.u.set_curves.n = 61;
+    for (int i = 0; i < 61; i++) {
+        snprintf(cnames[i], sizeof cnames[i], "c%d", i);
+        m.u.set_curves.c[i].name = wire_cstr(cnames[i]);
+        m.u.set_curves.c[i].value = (float)i / 64.0f - 0.25f;
+    }
+    roundtrip(&m, &o, buf, sizeof buf, &n);
+    ASSERT_EQ_INT(o.u.set_curves.n, 61);
+    ASSERT_EQ_INT(o.u.set_curves.seq, 77);
+    for (int i = 0; i < 61; i++) {
+        ASSERT(wire_str_eq(o.u.set_curves.c[i].name, cnames[i]));
+        ASSERT_NEAR(o.u.set_curves.c[i].value, (float)i / 64.0f - 0.25f, 0);
+    }
+    m = (wire_msg){ .type = WIRE_STATE, .id = 15 };
+    wire_state_msg *sm = &m.u.state;
+    sm->stream = 2; sm->state_seq = 99; sm->t_state = 0x1122334455667788ull; sm->global_scale = 1.27f;
+    sm->n = 8;
+    for (int i = 0; i < 8; i++) { sm->w[i].basis = wire_cstr(cnames[i]); sm->w[i].weight = 0.125f * (float)i; }
+    sm->m = 61;
+    for (int i = 0; i < 61; i++) { sm->c[i].name = wire_cstr(cnames[60 - i]); sm->c[i].value = -(float)i / 61.0f; }
+    roundtrip(&m, &o, buf, sizeof buf, &n);
+    ASSERT(o.u.state.t_state == 0x1122334455667788ull);
+    ASSERT_NEAR(o.u.state.global_scale, 1.27f, 0);
+    ASSERT_EQ_INT(o.u.state.n, 8);
+    ASSERT_EQ_INT(o.u.state.m, 61);
+    ASSERT_NEAR(o.u.state.w[7].weight, 0.875, 0);
+    ASSERT(wire_str_eq(o.u.state.c[60].name, cnames[0]));
+    ASSERT_NEAR(o.u.state.c[60].value, -60.0f / 61.0f, 0);
+    /* An empty STATE (no bases, no curves) is 24 bytes of payload. */
+    sm->n = 0; sm->m = 0;
+    roundtrip(&m, &o, buf, sizeof buf, &n);
+    ASSERT_EQ_INT(n, WIRE_HEADER_SIZE + 24);
 
     m = (wire_msg){ .type = WIRE_ERROR, .id = 13 };
     m.u.error.code = WIRE_CODE_LIMIT; m.u.error.message = wire_cstr("too big");
