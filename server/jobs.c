@@ -216,6 +216,7 @@ static void *render_worker(void *arg)
                 v.yaw_deg = j->camera[0];
                 v.pitch_deg = j->camera[1];
                 v.distance = j->camera[2];
+                if (j->has_curves) v.arkit_curves = j->curves; /* 1.1: tracked face */
                 uint8_t *rgb = malloc((size_t)j->width * (size_t)j->height * 3);
                 if (!rgb) {
                     j->rc = RIG_ENOMEM;

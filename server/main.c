@@ -26,6 +26,13 @@ static void usage(FILE *f)
             "                      (same tokens, roles and limits as --listen)\n"
             "  --http-port-file FILE     write the port bound by --http to FILE\n"
             "  --web-root DIR      the web client's files (default %s/client/web)\n"
+            "  --livelink ADDR     receive Live Link Face (ARKit curves) on UDP ADDR, e.g. 0.0.0.0:11111\n"
+            "  --livelink-rig SUBJECT/INSTANCE  the shared instance those curves drive (kept open)\n"
+            "  --livelink-allow LIST  sources allowed: loopback (default), any, ADDR[/BITS], comma-separated\n"
+            "  --livelink-port-file FILE  write the UDP port bound by --livelink to FILE\n"
+            "  --emotion-map FILE  curve -> emotion table, CSV emotion,au,curve,weight\n"
+            "                      (default: the built-in one, data/emotion_map.csv)\n"
+            "  --emotion-tau-ms N  smoothing time constant of curve-derived emotions (50)\n"
             "  --help, --version\n"
             "\nLimits (default in parentheses):\n",
             WIRE_DEFAULT_PORT, BLUSH_SOURCE_DIR);
@@ -66,6 +73,20 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--http")) cfg.http = v;
         else if (!strcmp(a, "--http-port-file")) cfg.http_port_file = v;
         else if (!strcmp(a, "--web-root")) cfg.web_root = v;
+        else if (!strcmp(a, "--livelink")) cfg.livelink = v;
+        else if (!strcmp(a, "--livelink-rig")) cfg.livelink_rig = v;
+        else if (!strcmp(a, "--livelink-allow")) cfg.livelink_allow = v;
+        else if (!strcmp(a, "--livelink-port-file")) cfg.livelink_port_file = v;
+        else if (!strcmp(a, "--emotion-map")) cfg.emotion_map = v;
+        else if (!strcmp(a, "--emotion-tau-ms")) {
+            char *end;
+            long t = strtol(v, &end, 10);
+            if (!*v || *end || t < 1 || t > 10000) {
+                fprintf(stderr, "blushd: --emotion-tau-ms %s: expected 1 to 10000 (milliseconds)\n", v);
+                return 2;
+            }
+            cfg.emotion_tau_ms = (int)t;
+        }
         else {
             int rc = srv_limits_set(&cfg.limits, a + 2, v);
             if (rc == -1) { fprintf(stderr, "blushd: unknown option %s (see --help)\n", a); return 2; }

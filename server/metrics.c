@@ -116,6 +116,17 @@ static void metrics_text(srv_server *srv, sbuf *b)
     for (int code = 1; code <= WIRE_CODE_INTERNAL; code++)
         sb_printf(b, "blush_errors_total{code=\"%s\"} %llu\n", wire_code_name(code),
                   (unsigned long long)m->errors[code]);
+    sb_printf(b, "# HELP blush_states_sent_total STATE messages written (content 4).\n"
+                 "# TYPE blush_states_sent_total counter\nblush_states_sent_total %llu\n",
+              (unsigned long long)m->states_sent);
+    sb_printf(b, "# HELP blush_livelink_applied_total Live Link Face datagrams applied to the rig.\n"
+                 "# TYPE blush_livelink_applied_total counter\nblush_livelink_applied_total %llu\n",
+              (unsigned long long)m->ll_applied);
+    sb_printf(b, "# HELP blush_livelink_dropped_total Live Link Face datagrams dropped, by reason.\n"
+                 "# TYPE blush_livelink_dropped_total counter\n");
+    for (int i = 0; i < SRV_LL_NREASONS; i++)
+        sb_printf(b, "blush_livelink_dropped_total{reason=\"%s\"} %llu\n", srv_ll_reason_label(i),
+                  (unsigned long long)m->ll_dropped[i]);
     sb_printf(b, "# HELP blush_eval_seconds Evaluation plus encoding time of one frame.\n"
                  "# TYPE blush_eval_seconds histogram\n");
     for (int i = 0; i < SRV_HIST_BUCKETS; i++)

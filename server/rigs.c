@@ -149,10 +149,12 @@ static void fill_state(const srv_rig *rig, rig_state *out)
     rig_state_init(out);
     out->global_scale = rig->global_scale;
     const rig_subject *s = rig->subj->s;
+    float w[RIG_MAX_BASES];
+    srv_rig_applied(rig, w);
     for (int i = 0; i < s->nbases && out->n < RIG_MAX_BASES; i++) {
-        if (rig->weights[i] == 0.0f) continue;
+        if (w[i] == 0.0f) continue;
         snprintf(out->names[out->n], RIG_NAME_MAX, "%s", s->basis_names[i]);
-        out->weights[out->n] = rig->weights[i];
+        out->weights[out->n] = w[i];
         out->n++;
     }
 }
@@ -171,7 +173,7 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
     if (!p || !j) { free(p); free(j); return NULL; }
     p->job_id = j->id = ++srv->next_job_id;
     p->version = rig->version;
-    p->seq = rig->seq;
+    p->seq = srv_rig_state_seq(rig);
     p->t_state = rig->t_state;
     p->content = st->content;
     p->encoding = st->encoding;
@@ -194,6 +196,10 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
     j->width = st->width;
     j->height = st->height;
     memcpy(j->camera, st->camera, sizeof j->camera);
+    if (st->content == WIRE_CONTENT_RENDER && rig->has_curves) {
+        j->has_curves = 1;
+        memcpy(j->curves, rig->curves, sizeof j->curves);
+    }
     /* The job reads the subject; this reference keeps it alive until the
      * loop has seen the job come back. */
     rig->subj->refs++;
@@ -264,6 +270,108 @@ int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, ui
     prune(rig);
     for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
     return 1;
+}
+
+/* ------------------------------------------------------------------ */
+/* Curves (1.1)                                                        */
+
+/* The combination rule (docs/SERVER.md): for each emotion basis, the
+ * operator's weight plus the derived one, capped at 1 (a basis weight's
+ * range); exercise, alcohol, any basis the map does not name, and the
+ * global scale come from the operator alone. The model's normalisation
+ * (sum over 1 -> divided by the sum) then applies as to any state. */
+void srv_rig_applied(const srv_rig *rig, float *w)
+{
+    int nb = rig->subj->s->nbases;
+    for (int i = 0; i < nb; i++) {
+        float v = rig->weights[i] + rig->derived[i];
+        w[i] = v > 1.0f ? 1.0f : v;
+    }
+}
+
+uint32_t srv_rig_state_seq(const srv_rig *rig) { return rig->seq > rig->curves_seq ? rig->seq : rig->curves_seq; }
+
+/* Derived weights closer than this to their target snap to it, so a held
+ * expression settles and stops making new versions (1e-4 is far below
+ * what changes a frame: hemoglobin maps vary by ~1e-2 across a weight). */
+#define DERIVED_SNAP 1e-4f
+
+int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int has, uint32_t seq)
+{
+    const rig_subject *s = rig->subj->s;
+    const srv_emotion_map *map = srv->emotions;
+    uint64_t now = srv_now_ns();
+    rig->curves_seq = seq;
+    float target[RIG_MAX_BASES] = { 0 };
+    if (has && map) {
+        float e[SRV_EMOTION_MAX];
+        srv_emotion_eval(map, curves, e);
+        for (int k = 0; k < map->n; k++) {
+            int b = rig_subject_find_basis(s, map->e[k].name);
+            if (b >= 0) target[b] = e[k];
+        }
+    }
+    /* First-order low-pass in continuous time: the step since the last
+     * curves decides how far the derived weights move, so the filter is
+     * the same at 30 or 60 Hz, and a lone SET_CURVES after a pause
+     * (dt >> tau) applies at once. */
+    double tau = map && map->tau_s > 0 ? map->tau_s : 0.05;
+    double dt = rig->t_curves && now > rig->t_curves ? (double)(now - rig->t_curves) * 1e-9 : 1e9;
+    float alpha = (float)(1.0 - exp(-dt / tau));
+    int changed = has != rig->has_curves;
+    if (has && !changed)
+        for (int i = 0; i < WIRE_NCURVES && !changed; i++) changed = curves[i] != rig->curves[i];
+    for (int i = 0; i < s->nbases; i++) {
+        float d = rig->derived[i] + alpha * (target[i] - rig->derived[i]);
+        if (fabsf(d - target[i]) < DERIVED_SNAP) d = target[i];
+        if (d != rig->derived[i]) changed = 1;
+        rig->derived[i] = d;
+    }
+    rig->t_curves = now;
+    if (has) memcpy(rig->curves, curves, sizeof rig->curves);
+    else memset(rig->curves, 0, sizeof rig->curves);
+    rig->has_curves = has;
+    if (!changed) return 0;
+    rig->version++;
+    rig->t_state = now;
+    prune(rig);
+    for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
+    return 1;
+}
+
+/* A content-4 stream: one STATE with what the rig applies. */
+static int send_state(srv_server *srv, srv_stream *st)
+{
+    const srv_rig *rig = st->rig;
+    const rig_subject *s = rig->subj->s;
+    wire_msg m = { .type = WIRE_STATE, .id = st->id };
+    wire_state_msg *o = &m.u.state;
+    o->stream = st->id;
+    o->state_seq = srv_rig_state_seq(rig);
+    o->t_state = rig->t_state;
+    o->global_scale = rig->global_scale;
+    float w[RIG_MAX_BASES];
+    srv_rig_applied(rig, w);
+    double sum = 0;
+    int nb = s->nbases > WIRE_LIST_MAX ? WIRE_LIST_MAX : s->nbases;
+    for (int i = 0; i < nb; i++) sum += w[i];
+    /* Report after the model's normalisation: what the maps show. */
+    double norm = sum > 1.0 ? 1.0 / sum : 1.0;
+    o->n = (uint16_t)nb;
+    for (int i = 0; i < nb; i++) {
+        o->w[i].basis = wire_cstr(s->basis_names[i]);
+        o->w[i].weight = (float)(w[i] * norm);
+    }
+    if (rig->has_curves) {
+        o->m = WIRE_NCURVES;
+        for (int i = 0; i < WIRE_NCURVES; i++) {
+            o->c[i].name = wire_cstr(wire_curve_names[i]);
+            o->c[i].value = rig->curves[i];
+        }
+    }
+    if (srv_conn_send(st->conn, &m) < 0) return -1;
+    srv->metrics.states_sent++;
+    return 0;
 }
 
 /* ------------------------------------------------------------------ */
@@ -364,11 +472,29 @@ static int flush_pending(srv_server *srv, srv_stream *st)
     return 1;
 }
 
+/* Replies queued past this make a state stream wait (and then send the
+ * latest state): a reader that stalls holds at most this much of STATE. */
+#define STATE_QUEUE_MAX (64u * 1024u)
+
 void srv_stream_kick(srv_server *srv, srv_stream *st)
 {
     if (st->dead || !st->rig || st->waiting || !st->conn || st->conn->state != SRV_CONN_READY) return;
     srv_rig *rig = st->rig;
     uint64_t target = rig->version;
+    if (st->content == WIRE_CONTENT_STATE) {
+        /* No product, no job: a STATE is made here, now, from the rig.
+         * Latest wins because whatever is sent is the current state. */
+        if (st->sent_any && st->sent_version == target) return;
+        uint64_t now = srv_now_ns(), slot = next_slot(st);
+        if (now < slot) { arm_timer(st, slot, now); return; }
+        if (st->conn->reply_queued > STATE_QUEUE_MAX) { arm_timer(st, now + st->interval_ns, now); return; }
+        if (send_state(srv, st) == 0) {
+            st->last_send = now;
+            st->sent_version = target;
+            st->sent_any = 1;
+        }
+        return;
+    }
     if (st->pending) {
         flush_pending(srv, st);
         if (!st->pending) return;

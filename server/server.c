@@ -672,6 +672,7 @@ static void begin_shutdown(srv_server *srv, const char *why)
     if (srv->listening) { uv_close(&srv->listener.handle, noop_close); srv->listening = 0; }
     srv_metrics_close(srv);
     srv_http_close(srv);
+    srv_livelink_close(srv);
     for (srv_conn *c = srv->conns, *n; c; c = n) {
         n = c->next;
         if (c->ws) c->ws->close_code = WS_CLOSE_GOING_AWAY;
@@ -759,11 +760,22 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     free(loaded);
     srv_log("%d subjects from %s", srv->nsubjects, cfg->subjects_dir);
 
+    /* 1.1: the curve -> emotion table, read before anything can send curves. */
+    srv->emotions = calloc(1, sizeof *srv->emotions);
+    if (!srv->emotions) { snprintf(err, errlen, "out of memory"); goto fail_emotions; }
+    if (cfg->emotion_map) {
+        if (srv_emotion_map_load(cfg->emotion_map, srv->emotions, err, errlen) < 0) { rc = SRV_EUSAGE; goto fail_emotions; }
+    } else {
+        srv_emotion_map_default(srv->emotions);
+    }
+    if (cfg->emotion_tau_ms > 0) srv->emotions->tau_s = cfg->emotion_tau_ms * 1e-3;
+
     if (srv_jobs_start(srv, srv->lim.eval_threads, srv->lim.pool_threads, err, errlen) < 0) goto fail_jobs;
     rc = start_listener(srv, err, errlen);
     if (rc < 0) goto fail_listen;
     if (cfg->metrics && (rc = srv_metrics_start(srv, cfg->metrics, err, errlen)) < 0) goto fail_listen;
     if (cfg->http && (rc = srv_http_start(srv, err, errlen)) < 0) goto fail_listen;
+    if ((rc = srv_livelink_start(srv, err, errlen)) < 0) goto fail_listen;
 
     uv_signal_init(&loop, &srv->sig_hup);
     uv_signal_init(&loop, &srv->sig_term);
@@ -782,6 +794,7 @@ fail_listen:
     if (srv->listening) uv_close(&srv->listener.handle, noop_close);
     srv_metrics_close(srv);
     srv_http_close(srv);
+    srv_livelink_close(srv);
     srv_jobs_stop(srv);
     uv_close((uv_handle_t *)&srv->jobs.async, noop_close);
     uv_run(&loop, UV_RUN_DEFAULT);
@@ -790,6 +803,8 @@ fail_jobs:
     if (srv->jobs.nthreads || srv->jobs.pool) srv_jobs_stop(srv);
     uv_run(&loop, UV_RUN_DEFAULT);
 done:
+fail_emotions:
+    free(srv->emotions);
     srv_subjects_replace(srv, NULL, 0);
 fail_subjects:
     srv_tokens_free(&srv->tokens);

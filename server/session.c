@@ -13,7 +13,10 @@ static const char *role_name(int r)
     return r == WIRE_ROLE_ADMIN ? "admin" : r == WIRE_ROLE_OPERATOR ? "operator" : "viewer";
 }
 
-static int needs_operator(int type) { return type == WIRE_SET_STATE || type == WIRE_UPLOAD_NEUTRAL; }
+static int needs_operator(int type)
+{
+    return type == WIRE_SET_STATE || type == WIRE_UPLOAD_NEUTRAL || type == WIRE_SET_CURVES;
+}
 
 static void reply_ok(srv_conn *c, uint32_t id)
 {
@@ -243,6 +246,44 @@ static void on_set_state(srv_conn *c, const wire_msg *m)
     if (m->flags & WIRE_FLAG_ACK) reply_ok(c, m->id);
 }
 
+/* SET_CURVES (1.1): names first (NOT_FOUND), then values (INVALID_VALUE);
+ * any refusal keeps the previous curves. */
+static void on_set_curves(srv_conn *c, const wire_msg *m)
+{
+    const wire_set_curves *s = &m->u.set_curves;
+    srv_handle *h = find_handle(c, s->handle);
+    if (!h) { srv_conn_send_error(c, m->id, WIRE_CODE_NOT_FOUND, "no handle %u", s->handle); return; }
+    int idx[WIRE_CURVES_MAX];
+    char name[WIRE_CURVE_NAME_MAX + 1];
+    for (int i = 0; i < s->n; i++) {
+        idx[i] = wire_curve_index(s->c[i].name);
+        if (idx[i] < 0) {
+            if (wire_str_copy(name, sizeof name, s->c[i].name) < 0) snprintf(name, sizeof name, "(%u bytes)", s->c[i].name.len);
+            srv_conn_send_error(c, m->id, WIRE_CODE_NOT_FOUND,
+                                "no curve \"%s\" (the 61 Live Link Face names, eyeBlinkLeft ... rightEyeRoll)", name);
+            return;
+        }
+    }
+    float v[WIRE_NCURVES] = { 0 };
+    int seen[WIRE_NCURVES] = { 0 };
+    for (int i = 0; i < s->n; i++) {
+        if (seen[idx[i]]) {
+            srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE, "curve \"%s\" given twice", wire_curve_names[idx[i]]);
+            return;
+        }
+        seen[idx[i]] = 1;
+        if (!wire_curve_value_valid(idx[i], s->c[i].value)) {
+            srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE, "curve \"%s\" is %g, outside %s",
+                                wire_curve_names[idx[i]], (double)s->c[i].value,
+                                idx[i] < WIRE_CURVE_SHAPES ? "[0, 1]" : "[-pi, pi]");
+            return;
+        }
+        v[idx[i]] = s->c[i].value;
+    }
+    srv_rig_set_curves(c->srv, h->rig, v, s->n > 0, s->seq);
+    if (m->flags & WIRE_FLAG_ACK) reply_ok(c, m->id);
+}
+
 static void on_subscribe(srv_conn *c, const wire_msg *m)
 {
     srv_server *srv = c->srv;
@@ -250,7 +291,9 @@ static void on_subscribe(srv_conn *c, const wire_msg *m)
     srv_handle *h = find_handle(c, q->handle);
     if (!h) { srv_conn_send_error(c, m->id, WIRE_CODE_NOT_FOUND, "no handle %u", q->handle); return; }
     const rig_subject *subj = h->rig->subj->s;
-    if (!wire_combo_supported(q->content, q->encoding)) {
+    /* 1.1: a state stream ignores encoding, size and quality. */
+    int is_state = q->content == WIRE_CONTENT_STATE;
+    if (!is_state && !wire_combo_supported(q->content, q->encoding)) {
         srv_conn_send_error(c, m->id, WIRE_CODE_UNSUPPORTED, "content %u with encoding %u is not supported",
                             q->content, q->encoding);
         return;
@@ -264,14 +307,14 @@ static void on_subscribe(srv_conn *c, const wire_msg *m)
                             subj->name);
         return;
     }
-    int w = q->width ? q->width : subj->width;
-    int hgt = q->height ? q->height : subj->height;
+    int w = is_state ? 0 : q->width ? q->width : subj->width;
+    int hgt = is_state ? 0 : q->height ? q->height : subj->height;
     if (w > srv->lim.max_width || hgt > srv->lim.max_height) {
         srv_conn_send_error(c, m->id, WIRE_CODE_LIMIT, "size %dx%d is over the limit %dx%d", w, hgt,
                             srv->lim.max_width, srv->lim.max_height);
         return;
     }
-    if (q->quality > 100) {
+    if (!is_state && q->quality > 100) {
         srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE, "quality %u is over 100", q->quality);
         return;
     }
@@ -306,10 +349,10 @@ static void on_subscribe(srv_conn *c, const wire_msg *m)
     st->handle = q->handle;
     st->conn = c;
     st->content = q->content;
-    st->encoding = q->encoding;
+    st->encoding = is_state ? 0 : q->encoding;
     /* Quality only matters to JPEG; fixing it elsewhere lets identical
      * requests that differ in an ignored field share one product. */
-    st->quality = q->encoding == WIRE_ENC_JPEG ? (q->quality ? q->quality : WIRE_DEFAULT_QUALITY) : 0;
+    st->quality = is_state ? 0 : q->encoding == WIRE_ENC_JPEG ? (q->quality ? q->quality : WIRE_DEFAULT_QUALITY) : 0;
     st->width = (uint16_t)w;
     st->height = (uint16_t)hgt;
     /* Only rendered frames look through a camera; keeping it zero for the
@@ -448,7 +491,7 @@ int srv_session_handle(srv_conn *c, const wire_msg *m, int rc)
         srv_conn_send_error(c, m->id, WIRE_CODE_UNSUPPORTED, "unknown message type %u", m->type);
         return 0;
     }
-    if (m->type >= WIRE_WELCOME && m->type <= WIRE_ERROR) {
+    if (m->type >= WIRE_WELCOME && m->type <= WIRE_STATE) {
         srv_conn_send_error(c, m->id, WIRE_CODE_UNSUPPORTED, "%s is a server-to-client message", wire_type_name(m->type));
         return 0;
     }
@@ -463,7 +506,7 @@ int srv_session_handle(srv_conn *c, const wire_msg *m, int rc)
     }
     if (rc == WIRE_ELIMIT) {
         srv_conn_send_error(c, m->id, WIRE_CODE_LIMIT, "%s lists more than %d entries", wire_type_name(m->type),
-                            WIRE_LIST_MAX);
+                            m->type == WIRE_SET_CURVES ? WIRE_CURVES_MAX : WIRE_LIST_MAX);
         return 0;
     }
     if (rc < 0) {
@@ -477,6 +520,7 @@ int srv_session_handle(srv_conn *c, const wire_msg *m, int rc)
     case WIRE_OPEN: on_open(c, m); break;
     case WIRE_CLOSE: on_close_handle(c, m); break;
     case WIRE_SET_STATE: on_set_state(c, m); break;
+    case WIRE_SET_CURVES: on_set_curves(c, m); break;
     case WIRE_SUBSCRIBE: on_subscribe(c, m); break;
     case WIRE_UNSUBSCRIBE: on_unsubscribe(c, m); break;
     case WIRE_PING: on_ping(c, m); break;

@@ -52,6 +52,13 @@ typedef struct srv_config {
     const char *web_root;    /* --web-root DIR; NULL = the source tree's client/web */
     const char *http_port_file;    /* the bound --http port is written there */
     const char *metrics_port_file; /* the bound --metrics port is written there */
+    /* 1.1 (livelink.c, emotion.c) */
+    const char *livelink;       /* --livelink HOST:PORT (UDP), or NULL: off */
+    const char *livelink_rig;   /* --livelink-rig SUBJECT/INSTANCE */
+    const char *livelink_allow; /* --livelink-allow LIST; NULL = loopback only */
+    const char *livelink_port_file; /* the bound UDP port is written there */
+    const char *emotion_map;    /* --emotion-map FILE; NULL = the built-in table */
+    int emotion_tau_ms;         /* --emotion-tau-ms; 0 = 50 */
     srv_limits limits;
 } srv_config;
 
@@ -185,6 +192,13 @@ typedef struct srv_rig {
     srv_product *products;
     srv_stream *streams;
     struct srv_rig *next; /* shared instances list */
+    /* 1.1: the face-tracking curves (SET_CURVES, Live Link) and the emotion
+     * weights derived from them (emotion.c), smoothed; see srv_rig_applied. */
+    int has_curves;
+    float curves[WIRE_NCURVES];
+    uint32_t curves_seq;
+    uint64_t t_curves;    /* ns, when the curves last arrived */
+    float derived[RIG_MAX_BASES];
 } srv_rig;
 
 typedef struct srv_handle {
@@ -269,6 +283,8 @@ typedef struct srv_job {
     uint8_t content, encoding, quality;
     int width, height;
     float camera[3];            /* rendered frames: yaw°, pitch°, distance m */
+    int has_curves;             /* rendered frames: curves drive the geometry */
+    float curves[WIRE_NCURVES];
     /* UPLOAD: the payload buffer (owned) and where the pixels start */
     uint8_t *buf;
     const uint8_t *raw;
@@ -331,6 +347,10 @@ int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, 
 /* Metrics (metrics.c)                                                 */
 
 #define SRV_HIST_BUCKETS 12
+/* Reasons a Live Link datagram is dropped: the parser's (wire.h
+ * WIRE_LL_ERR_MAP, indices 0..6) then the receiver's own. */
+enum { SRV_LL_REORDERED = WIRE_LL_NERR, SRV_LL_FORBIDDEN, SRV_LL_PARTIAL, SRV_LL_NREASONS };
+const char *srv_ll_reason_label(int i);
 typedef struct srv_metrics {
     uint64_t connections_total;
     uint64_t frames_sent, frames_dropped, frames_computed;
@@ -341,6 +361,10 @@ typedef struct srv_metrics {
     uint64_t eval_count;
     double eval_sum;
     uint64_t eval_buckets[SRV_HIST_BUCKETS];
+    /* Live Link datagrams (livelink.c): applied, and dropped by reason. */
+    uint64_t ll_applied;
+    uint64_t ll_dropped[SRV_LL_NREASONS];
+    uint64_t states_sent;
 } srv_metrics;
 
 extern const double srv_hist_bounds[SRV_HIST_BUCKETS];
@@ -392,6 +416,8 @@ typedef struct srv_server {
     int ninflight, capinflight;
     srv_metrics metrics;
     int has_renderer;
+    struct srv_emotion_map *emotions; /* curve -> emotion table (emotion.c) */
+    struct srv_livelink *livelink;    /* the UDP receiver, or NULL */
 } srv_server;
 
 /* rigs.c */
@@ -411,6 +437,46 @@ int srv_stream_timer_init(srv_server *srv, srv_stream *st);
 void srv_stream_write_done(srv_server *srv, srv_stream *st);
 void srv_frame_release(srv_frame *f);
 void srv_on_frame_job(srv_server *srv, srv_job *job);
+
+/* 1.1 (rigs.c): replaces the curve set (has 0: none) and re-derives the
+ * emotion weights; returns 1 when the rig changed. */
+int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int has, uint32_t seq);
+/* The weights the rig applies, per subject basis, before the model's
+ * normalisation: the operator's plus the derived ones (emotion.c rule). */
+void srv_rig_applied(const srv_rig *rig, float *w);
+/* The seq STATE reports: the larger of SET_STATE's and SET_CURVES'. */
+uint32_t srv_rig_state_seq(const srv_rig *rig);
+
+/* emotion.c: the curve -> emotion table (docs/SERVER.md) */
+#define SRV_EMOTION_MAX 16
+#define SRV_EMOTION_TERMS 32
+typedef struct srv_emotion_term {
+    int curve;      /* wire_curve_names index, < WIRE_CURVE_SHAPES */
+    float weight;   /* may be negative: inhibits */
+    char au[8];     /* the FACS action unit it stands for, for the docs */
+} srv_emotion_term;
+typedef struct srv_emotion {
+    char name[RIG_NAME_MAX]; /* a basis name: happiness, ... */
+    int nterms;
+    srv_emotion_term term[SRV_EMOTION_TERMS];
+    float positive;          /* sum of the positive weights */
+} srv_emotion;
+typedef struct srv_emotion_map {
+    int n;
+    srv_emotion e[SRV_EMOTION_MAX];
+    double tau_s;            /* smoothing time constant */
+} srv_emotion_map;
+/* The built-in table (the same rows as data/emotion_map.csv). */
+void srv_emotion_map_default(srv_emotion_map *out);
+/* Reads a CSV of `emotion,au,curve,weight` rows; errors name file and line. */
+int srv_emotion_map_load(const char *path, srv_emotion_map *out, char *err, size_t errlen);
+/* Each emotion's derived weight in [0, 1] for these curves (out[e], map
+ * order). */
+void srv_emotion_eval(const srv_emotion_map *m, const float *curves, float *out);
+
+/* livelink.c: the Live Link Face receiver (--livelink) */
+int srv_livelink_start(srv_server *srv, char *err, size_t errlen);
+void srv_livelink_close(srv_server *srv);
 
 /* server.c */
 void srv_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));

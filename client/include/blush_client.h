@@ -159,6 +159,7 @@ enum {
     BLUSH_CLIENT_CONTENT_HEMOGLOBIN = 1,
     BLUSH_CLIENT_CONTENT_ALBEDO = 2,
     BLUSH_CLIENT_CONTENT_FRAME = 3,
+    BLUSH_CLIENT_CONTENT_STATE = 4, /* 1.1: STATE messages (on_state), not frames */
 };
 enum {
     BLUSH_CLIENT_ENC_F32 = 1,
@@ -334,6 +335,30 @@ typedef void (*blush_client_sub_cb)(blush_client *c, int status, const blush_cli
 typedef void (*blush_client_pong_cb)(blush_client *c, int status, const blush_client_error *err,
                                      uint64_t rtt_ns, int64_t offset_ns, void *user);
 
+/* ------------------------------------------------------------------ */
+/* Curves and the state stream (protocol 1.1)                          */
+
+/* Face-tracking curves by ARKit name (the 61 of Live Link Face: 0-51 in
+ * [0, 1], the head and eye rotations in radians within ±pi). */
+#define BLUSH_CLIENT_MAX_CURVES 64
+typedef struct blush_client_curves {
+    int n;
+    char names[BLUSH_CLIENT_MAX_CURVES][BLUSH_CLIENT_NAME_MAX];
+    float values[BLUSH_CLIENT_MAX_CURVES];
+} blush_client_curves;
+
+/* One STATE of a content-4 stream: what the rig applies. */
+typedef struct blush_client_state_msg {
+    uint32_t stream, rig;     /* the client's ids */
+    uint32_t state_seq;
+    uint64_t t_state;         /* server clock, ns */
+    uint64_t t_recv;          /* client clock, ns */
+    int64_t t_recv_server;    /* t_recv mapped into the server clock */
+    blush_client_state applied; /* every basis of the subject, in its order, and g */
+    blush_client_curves curves; /* n 0 when the rig has no curves */
+} blush_client_state_msg;
+typedef void (*blush_client_state_cb)(blush_client *c, const blush_client_state_msg *s, void *user);
+
 /* Zero means default everywhere. */
 typedef struct blush_client_config {
     const char *host;        /* "127.0.0.1"; or "unix:/path/to/socket" */
@@ -349,7 +374,8 @@ typedef struct blush_client_config {
     int recv_buffer;         /* SO_RCVBUF bytes, 0: kernel default */
     blush_client_event_cb on_event;
     blush_client_frame_cb on_frame;
-    void *user;              /* passed to on_event and on_frame */
+    blush_client_state_cb on_state; /* STATE messages of content-4 streams */
+    void *user;              /* passed to on_event, on_frame and on_state */
 } blush_client_config;
 
 typedef struct blush_client_stats {
@@ -401,6 +427,12 @@ int blush_client_close_rig(blush_client *c, uint32_t rig, blush_client_done_cb c
  * pass cb when it matters. */
 int blush_client_set_state(blush_client *c, uint32_t rig, const blush_client_state *st,
                            blush_client_done_cb cb, void *user);
+/* SET_CURVES (1.1) with the rig's next seq (shared with set_state, so the
+ * server's STATE reports the later of the two). Replaces the rig's whole
+ * curve set; n 0 clears it. Kept and re-sent after a reconnect. cb as for
+ * set_state. */
+int blush_client_set_curves(blush_client *c, uint32_t rig, const blush_client_curves *cv,
+                            blush_client_done_cb cb, void *user);
 /* SUBSCRIBE; *stream receives the client's stream id at once. */
 int blush_client_subscribe(blush_client *c, uint32_t rig, const blush_client_sub_params *p,
                            blush_client_sub_cb cb, void *user, uint32_t *stream);

@@ -82,6 +82,11 @@ typedef struct bc_rig {
     blush_client_done_cb state_cb;
     void *state_user;
     blush_client_state last;
+    /* 1.1: the last curves, re-sent after a reconnect like the state. */
+    int has_curves, curves_unsent;
+    blush_client_done_cb curves_cb;
+    void *curves_user;
+    blush_client_curves curves;
 } bc_rig;
 
 typedef struct bc_stream {
@@ -361,6 +366,36 @@ static int send_state(blush_client *c, bc_rig *r, blush_client_done_cb cb, void 
     return 0;
 }
 
+static int send_curves(blush_client *c, bc_rig *r, blush_client_done_cb cb, void *user)
+{
+    wire_msg m = { .type = WIRE_SET_CURVES };
+    bc_req *q = NULL;
+    if (cb) {
+        q = req_push(c, WIRE_SET_CURVES, r->id);
+        if (!q) return BLUSH_CLIENT_ENOMEM;
+        q->cb = (void (*)(void))cb;
+        q->user = user;
+        m.id = q->id;
+        m.flags = WIRE_FLAG_ACK;
+    } else {
+        m.id = ++c->next_id;
+    }
+    m.u.set_curves.handle = r->server;
+    m.u.set_curves.seq = r->seq;
+    m.u.set_curves.n = (uint16_t)r->curves.n;
+    for (int i = 0; i < r->curves.n; i++) {
+        m.u.set_curves.c[i].name = wire_cstr(r->curves.names[i]);
+        m.u.set_curves.c[i].value = r->curves.values[i];
+    }
+    int rc = send_msg(c, &m);
+    if (rc < 0) {
+        if (q) req_drop(c, q);
+        return rc;
+    }
+    r->curves_unsent = 0;
+    return 0;
+}
+
 static int send_subscribe(blush_client *c, bc_stream *s, bc_rig *r)
 {
     bc_req *q = req_push(c, WIRE_SUBSCRIBE, s->id);
@@ -521,6 +556,7 @@ static void reset_after_disconnect(blush_client *c, const blush_client_error *wh
         r->server = 0;
         r->st = OBJ_NONE;
         if (r->has_state) r->state_unsent = 1;
+        if (r->has_curves) r->curves_unsent = 1;
     }
     for (uint32_t i = 0; i < c->nstreams; i++) {
         bc_stream *s = c->streams[i];
@@ -927,10 +963,11 @@ static void on_opened(blush_client *c, bc_req *q, const wire_msg *m)
             blush_client_open_cb cb = r->open_cb;
             void *u = r->open_user;
             uint32_t id = r->id;
-            blush_client_done_cb scb = r->state_cb;
-            void *su = r->state_user;
+            blush_client_done_cb scb = r->state_cb, ccb2 = r->curves_cb;
+            void *su = r->state_user, *cu2 = r->curves_user;
             rig_free(c, r);
             if (scb) scb(c, e.code, &e, su);
+            if (!c->stopping && ccb2) ccb2(c, e.code, &e, cu2);
             if (!c->stopping && cb) cb(c, e.code, &e, id, NULL, u);
         } else {
             r->dead = 1;
@@ -963,6 +1000,12 @@ static void on_opened(blush_client *c, bc_req *q, const wire_msg *m)
         void *u = r->state_user;
         r->state_cb = NULL;
         if (send_state(c, r, cb, u) < 0) return;
+    }
+    if (r->has_curves && r->curves_unsent) {
+        blush_client_done_cb cb = r->curves_cb;
+        void *u = r->curves_user;
+        r->curves_cb = NULL;
+        if (send_curves(c, r, cb, u) < 0) return;
     }
     for (uint32_t i = 0; i < c->nstreams; i++) {
         bc_stream *s = c->streams[i];
@@ -1065,9 +1108,10 @@ static void on_reply(blush_client *c, const wire_msg *m)
         else conn_fail(c, BLUSH_CLIENT_EPROTOCOL, "UPLOAD_NEUTRAL answered by %s", wire_type_name(m->type));
         break;
     case WIRE_SET_STATE:
+    case WIRE_SET_CURVES:
         if (err) complete_oneshot(c, q, e.code, &e);
         else if (m->type == WIRE_OK) complete_oneshot(c, q, 0, NULL);
-        else conn_fail(c, BLUSH_CLIENT_EPROTOCOL, "SET_STATE answered by %s", wire_type_name(m->type));
+        else conn_fail(c, BLUSH_CLIENT_EPROTOCOL, "%s answered by %s", wire_type_name(q->type), wire_type_name(m->type));
         break;
     case WIRE_PING:
         if (m->type == WIRE_PONG) {
@@ -1148,6 +1192,32 @@ static void on_frame_msg(blush_client *c, const wire_msg *m)
     c->cfg.on_frame(c, &f, c->cfg.user);
 }
 
+static void on_state_msg(blush_client *c, const wire_msg *m)
+{
+    const wire_state_msg *sm = &m->u.state;
+    bc_stream *s = stream_by_server(c, sm->stream);
+    if (!s || s->gone || s->dead || !c->cfg.on_state) return;
+    /* Large (two fixed arrays): one per client would do, but a callback may
+     * re-enter; it lives on the heap for the call. */
+    blush_client_state_msg *o = calloc(1, sizeof *o);
+    if (!o) return;
+    o->stream = s->id;
+    o->rig = s->rig;
+    o->state_seq = sm->state_seq;
+    o->t_state = sm->t_state;
+    o->t_recv = blush_client_now();
+    o->t_recv_server = (int64_t)o->t_recv + (c->synced ? c->best_offset : 0);
+    o->applied.global_scale = sm->global_scale;
+    for (int i = 0; i < sm->n && o->applied.n < BLUSH_CLIENT_MAX_BASES; i++)
+        if (wire_str_copy(o->applied.names[o->applied.n], BLUSH_CLIENT_NAME_MAX, sm->w[i].basis) >= 0)
+            o->applied.weights[o->applied.n++] = sm->w[i].weight;
+    for (int i = 0; i < sm->m && o->curves.n < BLUSH_CLIENT_MAX_CURVES; i++)
+        if (wire_str_copy(o->curves.names[o->curves.n], BLUSH_CLIENT_NAME_MAX, sm->c[i].name) >= 0)
+            o->curves.values[o->curves.n++] = sm->c[i].value;
+    c->cfg.on_state(c, o, c->cfg.user);
+    free(o);
+}
+
 static void handle_msg(blush_client *c, const wire_msg *m)
 {
     if (c->state == ST_HANDSHAKE) {
@@ -1190,6 +1260,9 @@ static void handle_msg(blush_client *c, const wire_msg *m)
     switch (m->type) {
     case WIRE_FRAME:
         on_frame_msg(c, m);
+        break;
+    case WIRE_STATE:
+        on_state_msg(c, m);
         break;
     case WIRE_OPENED:
     case WIRE_SUBSCRIBED:
@@ -1492,6 +1565,42 @@ int blush_client_set_state(blush_client *c, uint32_t id, const blush_client_stat
     } else {
         r->state_cb = cb;
         r->state_user = user;
+    }
+    return (int)(r->seq & 0x7fffffff);
+}
+
+int blush_client_set_curves(blush_client *c, uint32_t id, const blush_client_curves *cv, blush_client_done_cb cb,
+                            void *user)
+{
+    int rc = check_usable(c, NULL);
+    if (rc < 0) return rc;
+    bc_rig *r = rig_get(c, id);
+    if (!r || r->closing || r->dead) return BLUSH_CLIENT_ENOTFOUND;
+    if (!cv || cv->n < 0 || cv->n > BLUSH_CLIENT_MAX_CURVES) return BLUSH_CLIENT_EINVAL;
+    if (r->curves_cb) {
+        blush_client_error e;
+        blush_client_error_set(&e, BLUSH_CLIENT_ESUPERSEDED, "newer curves replaced them before they were sent");
+        blush_client_done_cb scb = r->curves_cb;
+        r->curves_cb = NULL;
+        scb(c, e.code, &e, r->curves_user);
+        if (c->stopping) return BLUSH_CLIENT_ESTOPPED;
+    }
+    r->seq++;
+    if (r->seq == 0) r->seq = 1;
+    r->curves = *cv;
+    r->has_curves = 1;
+    r->curves_unsent = 1;
+    if (r->st == OBJ_LIVE && c->state == ST_READY) {
+        rc = send_curves(c, r, cb, user);
+        if (rc == BLUSH_CLIENT_ECLOSED) {
+            r->curves_cb = cb;
+            r->curves_user = user;
+        } else if (rc < 0) {
+            return rc;
+        }
+    } else {
+        r->curves_cb = cb;
+        r->curves_user = user;
     }
     return (int)(r->seq & 0x7fffffff);
 }

@@ -43,7 +43,7 @@ int blush_client_error_set(blush_client_error *err, int code, const char *fmt, .
     return code;
 }
 
-static const char *const content_names[] = { NULL, "hemoglobin", "albedo", "frame" };
+static const char *const content_names[] = { NULL, "hemoglobin", "albedo", "frame", "state" };
 static const char *const encoding_names[] = { NULL, "f32", "f16", "u8", "png", "jpeg", "exr" };
 
 int blush_client_content_parse(const char *name)

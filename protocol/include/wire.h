@@ -456,6 +456,64 @@ float wire_f16_to_f32(uint16_t h);
 void wire_get_f32s(float *dst, const uint8_t *src, size_t n);
 void wire_put_f32s(uint8_t *dst, const float *src, size_t n);
 
+/* ------------------------------------------------------------------ */
+/* Curves and Live Link Face packets (1.1)                             */
+
+/* The 61 curves of Live Link Face, in its packet order (data/livelink
+ * README): 0-51 ARKit blend-shape coefficients in [0, 1], 52-60 head and
+ * eye rotations in radians within [-pi, pi]. SET_CURVES names them;
+ * STATE lists them in this order. */
+#define WIRE_NCURVES 61
+#define WIRE_CURVE_SHAPES 52 /* 0..51 are coefficients, 52.. rotations */
+extern const char *const wire_curve_names[WIRE_NCURVES];
+/* Index of a curve by exact (case-sensitive) name, or -1. */
+int wire_curve_index(wire_str name);
+/* 1 when v is finite and in the curve's range. */
+int wire_curve_value_valid(int index, float v);
+
+/* One Live Link Face datagram, packet version 6, big-endian throughout:
+ * u8 version, u32 n + device id, u32 n + subject name, i32 frame, f32
+ * sub-frame, i32 rate numerator, i32 rate denominator, u8 count, count f32.
+ * Device and subject are views into the datagram. */
+#define WIRE_LL_VERSION 6
+/* Device ids are UUIDs (36 bytes; the recordings carry 32), subject names
+ * short labels: 255 bytes is generous for both and bounds what a receiver
+ * keeps per device. */
+#define WIRE_LL_NAME_MAX 255
+typedef struct wire_ll_packet {
+    wire_str device, subject;
+    int32_t frame;
+    float subframe;
+    int32_t rate_num, rate_den;
+    int count;
+    float curves[WIRE_NCURVES];
+} wire_ll_packet;
+
+/* Why a datagram was refused: X(NAME, code, metrics label, text). */
+#define WIRE_LL_ERR_MAP(X)                                                              \
+    X(TRUNCATED, -1, "truncated", "a field or length runs past the datagram")          \
+    X(VERSION, -2, "version", "packet version is not 6")                               \
+    X(NAME, -3, "name", "device id or subject name is empty or over 255 bytes")        \
+    X(COUNT, -4, "count", "curve count is not 61")                                     \
+    X(VALUE, -5, "value", "a curve is NaN, infinite or out of its range")              \
+    X(TRAILING, -6, "trailing", "bytes follow the last curve")                         \
+    X(RATE, -7, "rate", "frame rate numerator or denominator is not positive")
+#define WIRE_LL_NERR 7
+typedef enum {
+#define WIRE__LL_ENUM(name, v, label, text) WIRE_LL_E##name = v,
+    WIRE_LL_ERR_MAP(WIRE__LL_ENUM)
+#undef WIRE__LL_ENUM
+} wire_ll_err;
+/* "truncated", ...: the label /metrics counts under; "unknown" otherwise. */
+const char *wire_ll_err_label(int code);
+const char *wire_ll_strerror(int code);
+/* Parses one datagram; every length is checked against len before it is
+ * used. Returns 0 or a WIRE_LL_E* code; *out is cleared on failure. */
+int wire_ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out);
+/* Writes a version-6 packet (for senders and tests). Returns the size, or
+ * WIRE_ENOSPACE / WIRE_EINVAL. */
+int wire_ll_write(const wire_ll_packet *p, uint8_t *buf, size_t cap);
+
 #ifdef __cplusplus
 }
 #endif

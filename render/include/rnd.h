@@ -227,6 +227,14 @@ typedef struct rnd_view {
     float sss_width;       /* kernel width scale; 0: 1 (physical mm) */
     int sss_taps;          /* samples of each 1-D SSS pass, odd, 3..33; 0: 17 */
     float exposure;        /* linear multiplier before tone mapping; 0: 1 */
+    /* Face tracking (rnd_arkit_*): NULL, or RND_ARKIT_NCURVES curves in
+     * Live Link Face order. They set the blend shapes (instead of the
+     * emotion table) and headYaw/Pitch/Roll turn the head about the neck. */
+    const float *arkit_curves;
+    /* The head's own rotation about the neck, radians (yaw about +Y, pitch
+     * about +X, roll about +Z), each within ±pi; arkit_curves, when given,
+     * sets them from headYaw/headPitch/headRoll. */
+    float head_yaw, head_pitch, head_roll;
 } rnd_view;
 
 typedef struct rnd_renderer rnd_renderer;
@@ -361,6 +369,36 @@ int rnd_expressions_weights(const rnd_expressions *ex, const rnd_mesh *m, const 
  * the hemoglobin state (subject may be NULL to keep every name). */
 void rnd_figure1_states(const rig_subject *s, rig_state out[5]);
 /* ---- renderer: end ---- */
+
+/* ---- arkit: face-tracking curves → geometry (arkit.c) ---- */
+/* The 61 curves of Live Link Face in its packet order: 0-51 ARKit
+ * coefficients in [0, 1], 52-60 head and eye rotations in radians
+ * (data/livelink README; the wire codec's wire_curve_names is the same
+ * list). Curves take precedence over the emotion table for the geometry:
+ * with curves, the expression blend shapes come from them alone. */
+#define RND_ARKIT_NCURVES 61
+#define RND_ARKIT_SHAPE_CURVES 52
+extern const char *const rnd_arkit_curve_names[RND_ARKIT_NCURVES];
+/* Index by exact name, or RIG_ENOTFOUND. */
+int rnd_arkit_index(const char *name);
+/* Blend-shape weights (nweights >= mesh->nshapes) from curves[0..51]
+ * through the mesh's arkit52 map. Returns the number of non-zero weights,
+ * or RIG_ERANGE naming a curve outside [0, 1]. */
+int rnd_arkit_shape_weights(const rnd_mesh *m, const float *curves, float *weights, int nweights,
+                            char *err, size_t errlen);
+/* Head yaw, pitch, roll (radians) from curves[52..54]; RIG_ERANGE past ±pi. */
+int rnd_arkit_head(const float *curves, float ypr[3], char *err, size_t errlen);
+/* A Live Link Face take (the app's CSV: Timecode,BlendShapeCount,<names>,
+ * names capitalised, SMPTE timecode HH:MM:SS:FF[.fff] at `fps`): n frames
+ * of RND_ARKIT_NCURVES curves (missing columns 0) and their times in
+ * seconds. Returns n or a negative RIG_E* code naming file, line, column. */
+typedef struct rnd_arkit_take {
+    int n;
+    float (*curves)[RND_ARKIT_NCURVES];
+    double *t;
+} rnd_arkit_take;
+int rnd_arkit_take_load(const char *path, double fps, rnd_arkit_take *out, char *err, size_t errlen);
+void rnd_arkit_take_free(rnd_arkit_take *t);
 
 #ifdef __cplusplus
 }

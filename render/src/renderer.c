@@ -167,6 +167,16 @@ static void view_defaults(const rnd_view *in, rnd_view *v)
     v->no_sss = v->no_sss != 0;
     v->no_specular = v->no_specular != 0;
     v->static_hemoglobin = v->static_hemoglobin != 0;
+    if (v->arkit_curves) {
+        float ypr[3];
+        if (rnd_arkit_head(v->arkit_curves, ypr, NULL, 0) == 0) {
+            v->head_yaw = ypr[0];
+            v->head_pitch = ypr[1];
+            v->head_roll = ypr[2];
+        } else { /* view_check reports it */
+            v->head_yaw = NAN;
+        }
+    }
 }
 
 static int view_check(const rnd_view *v, char *err, size_t errlen)
@@ -177,6 +187,10 @@ static int view_check(const rnd_view *v, char *err, size_t errlen)
     if (!isfinite(v->yaw_deg) || !isfinite(v->pitch_deg) || fabsf(v->pitch_deg) > 89.0f)
         return rnd__err(err, errlen, RIG_ERANGE, "view: yaw %g / pitch %g (pitch must be within ±89)",
                         (double)v->yaw_deg, (double)v->pitch_deg);
+    if (!isfinite(v->head_yaw) || !isfinite(v->head_pitch) || !isfinite(v->head_roll) ||
+        fabsf(v->head_yaw) > (float)M_PI || fabsf(v->head_pitch) > (float)M_PI || fabsf(v->head_roll) > (float)M_PI)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: head yaw %g / pitch %g / roll %g rad must be within ±pi",
+                        (double)v->head_yaw, (double)v->head_pitch, (double)v->head_roll);
     if (!isfinite(v->distance) || v->distance < 0.0f || v->distance > 100.0f)
         return rnd__err(err, errlen, RIG_ERANGE, "view: distance %g m is not in [0, 100]", (double)v->distance);
     if (!isfinite(v->fov_deg) || v->fov_deg < 1.0f || v->fov_deg > 120.0f)
@@ -217,6 +231,8 @@ void rnd__camera_make(const rnd_view *in, int nheads, rnd__camera *c)
     memset(c, 0, sizeof *c);
     c->width = v.width;
     c->height = v.height;
+    float ypr[3] = { v.head_yaw, v.head_pitch, v.head_roll };
+    rnd__arkit_head_matrix(ypr, c->head_pose);
     float aspect = (float)v.width / (float)v.height;
     float t = tanf(v.fov_deg * 0.5f * (float)M_PI / 180.0f);
     for (int i = 0; i < nheads; i++) {
@@ -290,6 +306,7 @@ static void model_view(const rnd__camera *c, int head, float *mv)
     model[12] = c->head_offset[head][0] + cx - (cy * cx + sy * cz);
     model[13] = c->head_offset[head][1];
     model[14] = c->head_offset[head][2] + cz - (-sy * cx + cy * cz);
+    mat_mul(model, c->head_pose, model);
     mat_mul(c->view, model, mv);
 }
 
@@ -1146,13 +1163,19 @@ static int make_key(rnd_renderer *r, const rig_subject *s, const rig_state *cons
         rerr.msg[0] = 0;
         if (rig_state_resolve(s, st, &k->rs[i], &rerr) < 0)
             return rnd__err(err, errlen, rerr.code ? rerr.code : RIG_EINVAL, "head %d: %s", i, rerr.msg);
-        rc = rnd_expressions_weights(&r->expr, r->mesh, st, k->shape_w[i], RND_MESH_MAX_SHAPES, err, errlen);
+        if (k->view.arkit_curves)
+            rc = rnd_arkit_shape_weights(r->mesh, k->view.arkit_curves, k->shape_w[i], RND_MESH_MAX_SHAPES, err, errlen);
+        else
+            rc = rnd_expressions_weights(&r->expr, r->mesh, st, k->shape_w[i], RND_MESH_MAX_SHAPES, err, errlen);
         if (rc < 0) return rc;
         if (k->view.static_hemoglobin) { /* the rig is off: colour ignores the state */
             memset(&k->rs[i], 0, sizeof k->rs[i]);
             k->rs[i].global_scale = 1.0f;
         }
     }
+    /* The curves now live in shape_w and the head angles: keys compare
+     * values, never the caller's pointer. */
+    k->view.arkit_curves = NULL;
     return 0;
 }
 

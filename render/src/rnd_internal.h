@@ -60,7 +60,10 @@ typedef struct rnd__camera {
     float head_offset[RND_MAX_HEADS][3];
     float head_yaw[RND_MAX_HEADS]; /* radians: each head turned to face the camera */
     int width, height;
+    float head_pose[16];           /* tracked head rotation about the neck (arkit.c), column-major */
 } rnd__camera;
+/* The tracked head's rotation about the neck (arkit.c). */
+void rnd__arkit_head_matrix(const float ypr[3], float m[16]);
 void rnd__camera_make(const rnd_view *v, int nheads, rnd__camera *c);
 
 #endif

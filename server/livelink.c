@@ -1,0 +1,302 @@
+/* The Live Link Face receiver (blushd --livelink, PROTOCOL.md 1.1).
+ *
+ * One UDP socket on the loop. Each datagram is one packet of Epic's Live
+ * Link Face app (version 6, parsed by wire_ll_parse with every length
+ * checked against the datagram); a good one becomes a SET_CURVES on the
+ * shared instance named by --livelink-rig, which this receiver opens at
+ * start and holds until the server stops. What is dropped, and why, is
+ * counted in /metrics (blush_livelink_dropped_total{reason=...}):
+ *
+ *     datagram --source not allowed--> forbidden
+ *        |-----cut by the buffer-----> partial
+ *        |-----does not parse-------> truncated|version|name|count|value|trailing|rate
+ *        |-----older frame time------> reordered (per device)
+ *        +--> applied (blush_livelink_applied_total)
+ *
+ * Nothing here blocks: a datagram is parsed and applied in its callback. */
+#include <arpa/inet.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "srv.h"
+
+/* A UDP payload is at most 65,507 bytes over IPv4 and 65,527 over IPv6
+ * (no jumbograms here), so a 64 KiB buffer holds any datagram whole, and
+ * a truncated read can only mean a larger jumbogram: counted as partial. */
+#define LL_BUF 65536
+/* Phones remembered for the reorder check; a stage has a handful. The
+ * least recently heard is forgotten first. */
+#define LL_DEVICES 16
+/* A frame time more than this far behind the last one is a new take or a
+ * restarted app (its clock jumped), not a late packet: it is applied and
+ * becomes the new reference. Late UDP packets are milliseconds late. */
+#define LL_RESTART_S 10.0
+/* Allow-list entries: a few networks. */
+#define LL_ALLOW_MAX 16
+
+typedef struct ll_net {
+    int family; /* AF_INET, AF_INET6, or 0: any */
+    uint8_t addr[16];
+    int bits;
+} ll_net;
+
+typedef struct ll_device {
+    char id[WIRE_LL_NAME_MAX + 1];
+    size_t len;
+    double last_t;   /* seconds, of the last applied packet */
+    uint64_t heard;  /* ns */
+} ll_device;
+
+typedef struct srv_livelink {
+    uv_udp_t udp;
+    srv_server *srv;
+    srv_rig *rig;
+    ll_net allow[LL_ALLOW_MAX];
+    int nallow;
+    ll_device dev[LL_DEVICES];
+    int ndev;
+    uint32_t seq;
+    int logged[SRV_LL_NREASONS];
+    uint8_t buf[LL_BUF];
+} srv_livelink;
+
+const char *srv_ll_reason_label(int i)
+{
+    if (i >= 0 && i < WIRE_LL_NERR) return wire_ll_err_label(-(i + 1));
+    switch (i) {
+    case SRV_LL_REORDERED: return "reordered";
+    case SRV_LL_FORBIDDEN: return "forbidden";
+    case SRV_LL_PARTIAL: return "partial";
+    default: return "unknown";
+    }
+}
+
+/* "loopback", "any", or an IPv4/IPv6 address with an optional /bits. */
+static int parse_net(const char *s, ll_net *out, ll_net *second)
+{
+    memset(out, 0, sizeof *out);
+    if (second) memset(second, 0, sizeof *second);
+    if (!strcmp(s, "any")) return 1;
+    if (!strcmp(s, "loopback")) {
+        out->family = AF_INET;
+        out->addr[0] = 127;
+        out->bits = 8;
+        second->family = AF_INET6;
+        second->addr[15] = 1;
+        second->bits = 128;
+        return 2;
+    }
+    char host[64];
+    const char *slash = strchr(s, '/');
+    size_t hl = slash ? (size_t)(slash - s) : strlen(s);
+    if (hl == 0 || hl >= sizeof host) return -1;
+    memcpy(host, s, hl);
+    host[hl] = 0;
+    if (inet_pton(AF_INET, host, out->addr) == 1) { out->family = AF_INET; out->bits = 32; }
+    else if (inet_pton(AF_INET6, host, out->addr) == 1) { out->family = AF_INET6; out->bits = 128; }
+    else return -1;
+    if (slash) {
+        char *end;
+        long b = strtol(slash + 1, &end, 10);
+        if (!slash[1] || *end || b < 0 || b > out->bits) return -1;
+        out->bits = (int)b;
+    }
+    return 1;
+}
+
+static int net_has(const ll_net *n, int family, const uint8_t *a)
+{
+    if (n->family == 0) return 1;
+    if (n->family != family) return 0;
+    int full = n->bits / 8, rest = n->bits % 8;
+    if (memcmp(n->addr, a, (size_t)full)) return 0;
+    if (rest) {
+        uint8_t mask = (uint8_t)(0xff << (8 - rest));
+        if ((n->addr[full] & mask) != (a[full] & mask)) return 0;
+    }
+    return 1;
+}
+
+static int allowed(const srv_livelink *ll, const struct sockaddr *sa)
+{
+    uint8_t a[16];
+    int family;
+    if (sa->sa_family == AF_INET) {
+        family = AF_INET;
+        memcpy(a, &((const struct sockaddr_in *)sa)->sin_addr, 4);
+    } else if (sa->sa_family == AF_INET6) {
+        const struct in6_addr *x = &((const struct sockaddr_in6 *)sa)->sin6_addr;
+        if (IN6_IS_ADDR_V4MAPPED(x)) { family = AF_INET; memcpy(a, x->s6_addr + 12, 4); }
+        else { family = AF_INET6; memcpy(a, x->s6_addr, 16); }
+    } else {
+        return 0;
+    }
+    for (int i = 0; i < ll->nallow; i++)
+        if (net_has(&ll->allow[i], family, a)) return 1;
+    return 0;
+}
+
+static void drop(srv_livelink *ll, int reason, const char *detail)
+{
+    ll->srv->metrics.ll_dropped[reason]++;
+    /* One log line per reason: a flood of bad datagrams must not flood
+     * the log; /metrics has the counts. */
+    if (!ll->logged[reason]) {
+        ll->logged[reason] = 1;
+        srv_log("livelink: dropped a datagram (%s: %s); further drops are only counted", srv_ll_reason_label(reason),
+                detail);
+    }
+}
+
+static ll_device *device_for(srv_livelink *ll, wire_str id, uint64_t now)
+{
+    for (int i = 0; i < ll->ndev; i++)
+        if (ll->dev[i].len == id.len && !memcmp(ll->dev[i].id, id.ptr, id.len)) return &ll->dev[i];
+    ll_device *d;
+    if (ll->ndev < LL_DEVICES) {
+        d = &ll->dev[ll->ndev++];
+    } else {
+        d = &ll->dev[0];
+        for (int i = 1; i < LL_DEVICES; i++)
+            if (ll->dev[i].heard < d->heard) d = &ll->dev[i];
+    }
+    memset(d, 0, sizeof *d);
+    memcpy(d->id, id.ptr, id.len);
+    d->len = id.len;
+    d->last_t = -1e300;
+    d->heard = now;
+    return d;
+}
+
+static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
+{
+    (void)suggested;
+    srv_livelink *ll = h->data;
+    *buf = uv_buf_init((char *)ll->buf, sizeof ll->buf);
+}
+
+static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struct sockaddr *addr, unsigned flags)
+{
+    srv_livelink *ll = u->data;
+    if (nread == 0 && !addr) return; /* nothing more to read this time */
+    if (nread < 0) {
+        srv_log("livelink: receive error: %s", uv_strerror((int)nread));
+        return;
+    }
+    if (!addr) return;
+    if (!allowed(ll, addr)) { drop(ll, SRV_LL_FORBIDDEN, "source address not in --livelink-allow"); return; }
+    if (flags & UV_UDP_PARTIAL) { drop(ll, SRV_LL_PARTIAL, "datagram larger than 64 KiB"); return; }
+    wire_ll_packet p;
+    int rc = wire_ll_parse((const uint8_t *)buf->base, (size_t)nread, &p);
+    if (rc < 0) { drop(ll, -rc - 1, wire_ll_strerror(rc)); return; }
+    uint64_t now = srv_now_ns();
+    /* The packet's own clock: frame number plus sub-frame at its rate. */
+    double t = ((double)p.frame + (double)p.subframe) * (double)p.rate_den / (double)p.rate_num;
+    ll_device *d = device_for(ll, p.device, now);
+    if (t < d->last_t && d->last_t - t < LL_RESTART_S) {
+        drop(ll, SRV_LL_REORDERED, "frame time older than the last applied one");
+        return;
+    }
+    d->last_t = t;
+    d->heard = now;
+    ll->srv->metrics.ll_applied++;
+    srv_rig_set_curves(ll->srv, ll->rig, p.curves, 1, ++ll->seq);
+}
+
+int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
+{
+    const srv_config *cfg = &srv->cfg;
+    if (!cfg->livelink) {
+        if (cfg->livelink_rig || cfg->livelink_allow) {
+            snprintf(err, errlen, "--livelink-rig and --livelink-allow need --livelink HOST:PORT");
+            return SRV_EUSAGE;
+        }
+        return 0;
+    }
+    struct sockaddr_storage ss;
+    int loop;
+    if (srv_parse_hostport(cfg->livelink, &ss, &loop) < 0) {
+        snprintf(err, errlen, "--livelink %s: expected HOST:PORT (IPv4, [IPv6] or localhost)", cfg->livelink);
+        return SRV_EUSAGE;
+    }
+    const char *spec = cfg->livelink_rig;
+    const char *slash = spec ? strchr(spec, '/') : NULL;
+    if (!slash || slash == spec || !slash[1]) {
+        snprintf(err, errlen, "--livelink-rig SUBJECT/INSTANCE is required with --livelink (got \"%s\")",
+                 spec ? spec : "");
+        return SRV_EUSAGE;
+    }
+    char inst[WIRE_NAME_MAX + 1];
+    wire_str subj_name = { spec, (uint16_t)(slash - spec) };
+    if (!wire_name_valid(subj_name) || !wire_name_valid(wire_cstr(slash + 1))) {
+        snprintf(err, errlen, "--livelink-rig %s: subject and instance must be 1-63 bytes of [A-Za-z0-9_.-]", spec);
+        return SRV_EUSAGE;
+    }
+    snprintf(inst, sizeof inst, "%s", slash + 1);
+    srv_subject *subj = srv_subject_find(srv, subj_name.ptr, subj_name.len);
+    if (!subj) {
+        snprintf(err, errlen, "--livelink-rig %s: no subject \"%.*s\" in %s", spec, (int)subj_name.len,
+                 subj_name.ptr, cfg->subjects_dir);
+        return SRV_EUSAGE;
+    }
+    srv_livelink *ll = calloc(1, sizeof *ll);
+    if (!ll) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
+    ll->srv = srv;
+    /* The allow list: loopback unless told otherwise. */
+    char list[512];
+    snprintf(list, sizeof list, "%s", cfg->livelink_allow ? cfg->livelink_allow : "loopback");
+    for (char *p = list, *tok; (tok = strsep(&p, ",")) != NULL;) {
+        ll_net a, b;
+        int k = parse_net(tok, &a, &b);
+        if (k < 0 || ll->nallow + k > LL_ALLOW_MAX) {
+            snprintf(err, errlen, "--livelink-allow: \"%s\" is not loopback, any or ADDRESS[/BITS] (at most %d)", tok,
+                     LL_ALLOW_MAX);
+            free(ll);
+            return SRV_EUSAGE;
+        }
+        ll->allow[ll->nallow++] = a;
+        if (k == 2) ll->allow[ll->nallow++] = b;
+    }
+    int rc = uv_udp_init(srv->loop, &ll->udp);
+    if (rc == 0) {
+        ll->udp.data = ll;
+        rc = uv_udp_bind(&ll->udp, (struct sockaddr *)&ss, 0);
+        if (rc == 0) rc = uv_udp_recv_start(&ll->udp, on_alloc, on_recv);
+        if (rc != 0) {
+            snprintf(err, errlen, "--livelink %s: %s", cfg->livelink, uv_strerror(rc));
+            srv->livelink = ll; /* closed (and freed) by srv_livelink_close */
+            return SRV_EFAIL;
+        }
+    } else {
+        snprintf(err, errlen, "--livelink: %s", uv_strerror(rc));
+        free(ll);
+        return SRV_EFAIL;
+    }
+    ll->rig = srv_rig_open(srv, subj, inst);
+    srv->livelink = ll;
+    if (!ll->rig) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
+    struct sockaddr_storage bound;
+    int blen = sizeof bound, port = 0;
+    if (uv_udp_getsockname(&ll->udp, (struct sockaddr *)&bound, &blen) == 0)
+        port = ntohs(bound.ss_family == AF_INET6 ? ((struct sockaddr_in6 *)&bound)->sin6_port
+                                                 : ((struct sockaddr_in *)&bound)->sin_port);
+    if (cfg->livelink_port_file && (rc = srv_write_port_file(cfg->livelink_port_file, port, err, errlen)) < 0)
+        return rc;
+    srv_log("livelink: Live Link Face on udp %s (port %d) drives %s/%s; allowed: %s", cfg->livelink, port,
+            subj->s->name, inst, cfg->livelink_allow ? cfg->livelink_allow : "loopback");
+    return 0;
+}
+
+static void on_udp_closed(uv_handle_t *h) { free(h->data); }
+
+void srv_livelink_close(srv_server *srv)
+{
+    srv_livelink *ll = srv->livelink;
+    if (!ll) return;
+    srv->livelink = NULL;
+    srv_rig_release(srv, ll->rig);
+    ll->rig = NULL;
+    uv_udp_recv_stop(&ll->udp);
+    uv_close((uv_handle_t *)&ll->udp, on_udp_closed);
+}
