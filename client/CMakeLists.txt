@@ -2,7 +2,7 @@ file(GLOB CLIENT_LIB_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*
 if(CLIENT_LIB_SOURCES AND TARGET wire)
   add_library(blush_client STATIC ${CLIENT_LIB_SOURCES})
   target_include_directories(blush_client PUBLIC include PRIVATE src)
-  target_link_libraries(blush_client PUBLIC wire PkgConfig::LIBUV Threads::Threads m)
+  target_link_libraries(blush_client PUBLIC wire PkgConfig::LIBUV PkgConfig::ZLIB Threads::Threads m)
   file(GLOB CLIENT_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/*.c)
   if(CLIENT_CLI_SOURCES)
     add_executable(blush-client ${CLIENT_CLI_SOURCES})

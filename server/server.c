@@ -187,7 +187,7 @@ int srv_conn_send_frame(srv_conn *c, srv_stream *st, srv_frame *f)
      * shows its current state (PROTOCOL.md: later frames report the latest
      * seq), else the one it was made for. */
     uint32_t seq = f->seq;
-    if (st->rig && st->rig->version == f->version) seq = st->rig->seq;
+    if (st->rig && st->rig->version == f->version) seq = srv_rig_state_seq(st->rig);
     wire_frame fr = { st->id, seq, f->t_state, f->t_ready, f->content, f->encoding,
                       f->width, f->height, NULL, f->len };
     if (wire_frame_head(&fr, w->head) < 0) { free(w); return -1; }

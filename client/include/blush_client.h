@@ -359,6 +359,25 @@ typedef struct blush_client_state_msg {
 } blush_client_state_msg;
 typedef void (*blush_client_state_cb)(blush_client *c, const blush_client_state_msg *s, void *user);
 
+/* Live Link Face packet recordings (`.gesichter`, think-biq/LLV's format:
+ * gzip of u8 version 6, u32 N, N x (u32 L, L bytes), big-endian): the
+ * datagrams a phone sent, for `livelink send` and tests. Every length is
+ * checked: N and L against the limits below and the decompressed size. */
+/* A datagram is at most 65,507 bytes (UDP over IPv4). */
+#define BLUSH_CLIENT_LL_MAX_PACKET 65507
+/* Decompressed recordings are refused past 64 MiB (an hour of 60 Hz
+ * packets of 320 bytes is 69 MB: split longer takes). */
+#define BLUSH_CLIENT_LL_MAX_BYTES (64u << 20)
+typedef struct blush_client_recording {
+    int n;
+    const uint8_t **packet; /* n views into data */
+    uint32_t *len;
+    uint8_t *data;          /* the decompressed file */
+    size_t size;
+} blush_client_recording;
+int blush_client_recording_load(const char *path, blush_client_recording **out, blush_client_error *err);
+void blush_client_recording_free(blush_client_recording *r);
+
 /* Zero means default everywhere. */
 typedef struct blush_client_config {
     const char *host;        /* "127.0.0.1"; or "unix:/path/to/socket" */

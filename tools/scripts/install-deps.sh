@@ -7,7 +7,7 @@ pkgs=(
   libuv1-dev libopenexr-dev openexr
   libopencv-core-dev libopencv-imgproc-dev
   libegl-dev libgles-dev libopengl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
-  libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev
+  libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev zlib1g-dev
   clang libclang-rt-14-dev
   haproxy openssl python3-yaml
   chromium

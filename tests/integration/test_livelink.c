@@ -1,0 +1,895 @@
+/* The Live Link Face receiver and protocol 1.1 end to end, over real
+ * loopback sockets: every one-curve recording of tests/data/livelink (the
+ * named curve rises, every other stays 0), malformed datagrams dropped and
+ * counted by reason with the rig unchanged and the server answering,
+ * packets in -> STATE out with the same curve values and a derived
+ * happiness that rises with mouthSmile, SET_CURVES refusals, the
+ * operator/derived combination, and a rendered frame that changes with
+ * jawOpen. */
+#include <errno.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <turbojpeg.h>
+#include <unistd.h>
+
+#include "rig.h"
+#include "test.h"
+#include "wire.h"
+#include "blush_client.h"
+
+/* ------------------------------------------------------------------ */
+/* Subjects                                                            */
+
+static void fill_map(rig_map *m, int w, int h, float base, float amp, int seed)
+{
+    rig_error err;
+    ASSERT_OK(rig_map_alloc(m, w, h, &err));
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++)
+            m->data[y * w + x] = base + amp * (0.5f + 0.5f * sinf(0.37f * (float)(x + seed) + 0.23f * (float)(y * (seed + 1))));
+}
+
+/* ann: 32x24 with melanin, bases happiness, anger, exercise. */
+static char subjects_dir[600];
+
+static void make_subjects(void)
+{
+    snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
+    mkdir(subjects_dir, 0755);
+    rig_error err;
+    rig_map neutral, mel, t[3];
+    fill_map(&neutral, 32, 24, 0.05f, 0.05f, 1);
+    fill_map(&mel, 32, 24, 0.05f, 0.1f, 2);
+    for (int i = 0; i < 3; i++) fill_map(&t[i], 32, 24, 0.08f + 0.02f * (float)i, 0.05f, 3 + i);
+    rig_target tg[3] = { { "happiness", &t[0] }, { "anger", &t[1] }, { "exercise", &t[2] } };
+    rig_build_params p = { 0 };
+    p.name = "ann";
+    p.basis_width = 16;
+    p.basis_height = 12;
+    rig_subject *s = NULL;
+    if (rig_subject_build(&neutral, &mel, tg, 3, &p, NULL, &s, &err) < 0) test_fail_at(__FILE__, __LINE__, "build: %s", err.msg);
+    char path[1024];
+    snprintf(path, sizeof path, "%s/ann.exr", subjects_dir);
+    if (rig_subject_write(path, s, &err) < 0) test_fail_at(__FILE__, __LINE__, "write: %s", err.msg);
+    rig_subject_free(s);
+    rig_map_free(&neutral);
+    rig_map_free(&mel);
+    for (int i = 0; i < 3; i++) rig_map_free(&t[i]);
+}
+
+/* ------------------------------------------------------------------ */
+/* The server process: blushd with --livelink on an ephemeral UDP port  */
+
+typedef struct server {
+    pid_t pid;
+    int port, mport, uport;
+    char log[700];
+} server;
+
+static int read_port(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    int port = 0;
+    if (f) {
+        if (fscanf(f, "%d", &port) != 1) port = 0;
+        fclose(f);
+    }
+    return port;
+}
+
+static void start_server_args(server *sv, const char *const *extra)
+{
+    if (!subjects_dir[0]) make_subjects();
+    char bin[600], portfile[700], uportfile[700], mspec[64];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(portfile, sizeof portfile, "%s/port", test_tmpdir());
+    snprintf(uportfile, sizeof uportfile, "%s/uport", test_tmpdir());
+    snprintf(sv->log, sizeof sv->log, "%s/blushd.log", test_tmpdir());
+    unlink(portfile);
+    unlink(uportfile);
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    ASSERT(bind(fd, (struct sockaddr *)&a, sizeof a) == 0);
+    socklen_t L = sizeof a;
+    getsockname(fd, (struct sockaddr *)&a, &L);
+    sv->mport = ntohs(a.sin_port);
+    close(fd);
+    snprintf(mspec, sizeof mspec, "127.0.0.1:%d", sv->mport);
+    const char *argv[64];
+    int n = 0;
+    argv[n++] = bin;
+    argv[n++] = "--subjects"; argv[n++] = subjects_dir;
+    argv[n++] = "--listen"; argv[n++] = "127.0.0.1:0";
+    argv[n++] = "--port-file"; argv[n++] = portfile;
+    argv[n++] = "--threads"; argv[n++] = "2";
+    argv[n++] = "--metrics"; argv[n++] = mspec;
+    argv[n++] = "--livelink"; argv[n++] = "127.0.0.1:0";
+    argv[n++] = "--livelink-rig"; argv[n++] = "ann/live";
+    argv[n++] = "--livelink-port-file"; argv[n++] = uportfile;
+    for (int i = 0; extra && extra[i]; i++) argv[n++] = extra[i];
+    argv[n] = NULL;
+    fflush(NULL);
+    pid_t pid = fork();
+    ASSERT(pid >= 0);
+    if (pid == 0) {
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        int lfd = open(sv->log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (lfd >= 0) { dup2(lfd, 2); dup2(lfd, 1); close(lfd); }
+        char cache[700];
+        snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
+        setenv("BLUSH_CACHE_DIR", cache, 1);
+        execv(bin, (char *const *)argv);
+        _exit(127);
+    }
+    sv->pid = pid;
+    for (int i = 0; i < 500; i++) {
+        sv->port = read_port(portfile);
+        sv->uport = read_port(uportfile);
+        if (sv->port > 0 && sv->uport > 0) return;
+        int st;
+        if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);
+        usleep(10000);
+    }
+    test_fail_at(__FILE__, __LINE__, "blushd did not start");
+}
+
+static void start_server(server *sv) { start_server_args(sv, NULL); }
+
+
+/* Waits for exit; returns the exit status or -1. */
+static int wait_exit(pid_t pid, int timeout_ms)
+{
+    for (int i = 0; i < timeout_ms / 10; i++) {
+        int st;
+        if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+        usleep(10000);
+    }
+    kill(pid, SIGKILL);
+    waitpid(pid, NULL, 0);
+    return -2;
+}
+
+static void stop_server(server *sv)
+{
+    kill(sv->pid, SIGTERM);
+    int rc = wait_exit(sv->pid, 10000);
+    if (rc != 0) test_fail_at(__FILE__, __LINE__, "blushd exit status %d after SIGTERM (log %s)", rc, sv->log);
+}
+
+/* ------------------------------------------------------------------ */
+/* A client                                                            */
+
+typedef struct client {
+    int fd;
+    uint8_t *buf;
+    size_t len, cap;
+    size_t consumed; /* bytes of the last message, dropped on the next read */
+    wire_msg m;
+    uint32_t next_id;
+} client;
+
+static int cl_connect(client *c, int port)
+{
+    memset(c, 0, sizeof *c);
+    c->fd = socket(AF_INET, SOCK_STREAM, 0);
+    ASSERT(c->fd >= 0);
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                             .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    ASSERT(connect(c->fd, (struct sockaddr *)&a, sizeof a) == 0);
+    int one = 1;
+    setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+    c->cap = 1 << 16;
+    c->buf = malloc(c->cap);
+    c->next_id = 100;
+    return c->fd;
+}
+
+static void cl_close(client *c)
+{
+    if (c->fd >= 0) close(c->fd);
+    c->fd = -1;
+    free(c->buf);
+    c->buf = NULL;
+}
+
+static void send_raw(client *c, const void *p, size_t n)
+{
+    const uint8_t *b = p;
+    while (n) {
+        ssize_t k = send(c->fd, b, n, MSG_NOSIGNAL);
+        if (k < 0 && errno == EINTR) continue;
+        ASSERT(k > 0);
+        b += k;
+        n -= (size_t)k;
+    }
+}
+
+static uint32_t cl_send(client *c, wire_msg *m)
+{
+    if (!m->id) m->id = c->next_id++;
+    uint8_t *b;
+    size_t n;
+    ASSERT_OK(wire_encode_alloc(m, &b, &n));
+    send_raw(c, b, n);
+    free(b);
+    return m->id;
+}
+
+/* Next message within timeout_ms: 1, or 0 on timeout, -1 on EOF/reset. */
+static int cl_recv(client *c, int timeout_ms)
+{
+    if (c->consumed) {
+        memmove(c->buf, c->buf + c->consumed, c->len - c->consumed);
+        c->len -= c->consumed;
+        c->consumed = 0;
+    }
+    for (;;) {
+        size_t used;
+        int rc = wire_parse(c->buf, c->len, UINT32_MAX, &c->m, &used);
+        if (rc < 0) test_fail_at(__FILE__, __LINE__, "server sent bad bytes: %s", wire_strerror(rc));
+        if (rc == 1) { c->consumed = used; return 1; }
+        if (c->m.has_header && WIRE_HEADER_SIZE + (size_t)c->m.length > c->cap) {
+            c->cap = WIRE_HEADER_SIZE + (size_t)c->m.length;
+            c->buf = realloc(c->buf, c->cap);
+        }
+        if (c->len == c->cap) { c->cap *= 2; c->buf = realloc(c->buf, c->cap); }
+        struct pollfd p = { c->fd, POLLIN, 0 };
+        int pr = poll(&p, 1, timeout_ms);
+        if (pr == 0) return 0;
+        ssize_t k = recv(c->fd, c->buf + c->len, c->cap - c->len, 0);
+        if (k <= 0) return -1;
+        c->len += (size_t)k;
+    }
+}
+
+/* The next message that is not a FRAME (frames interleave freely). */
+static int cl_reply(client *c, int timeout_ms)
+{
+    for (;;) {
+        int rc = cl_recv(c, timeout_ms);
+        if (rc != 1 || c->m.type != WIRE_FRAME) return rc;
+    }
+}
+
+#define EXPECT_REPLY(c, typ, idv) do { \
+    int _r = cl_reply(c, 5000); \
+    if (_r != 1) test_fail_at(__FILE__, __LINE__, "no reply (rc %d), wanted %s", _r, wire_type_name(typ)); \
+    if ((c)->m.type != (typ)) test_fail_at(__FILE__, __LINE__, "got %s (code %s: %.*s), wanted %s", \
+        wire_type_name((c)->m.type), (c)->m.type == WIRE_ERROR ? wire_code_name((c)->m.u.error.code) : "-", \
+        (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.len : 0, (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.ptr : "", \
+        wire_type_name(typ)); \
+    ASSERT_EQ_INT((c)->m.id, (idv)); } while (0)
+
+#define EXPECT_ERROR(c, codev, idv) do { \
+    EXPECT_REPLY(c, WIRE_ERROR, idv); \
+    if ((c)->m.u.error.code != (codev)) test_fail_at(__FILE__, __LINE__, "error %s (%.*s), wanted %s", \
+        wire_code_name((c)->m.u.error.code), (c)->m.u.error.message.len, (c)->m.u.error.message.ptr, wire_code_name(codev)); \
+    } while (0)
+
+static int hello_as(client *c, int port, const char *token)
+{
+    cl_connect(c, port);
+    wire_msg m = { .type = WIRE_HELLO, .id = 1 };
+    memcpy(m.u.hello.magic, "BLSH", 4);
+    m.u.hello.major = 1;
+    m.u.hello.token = wire_cstr(token);
+    m.u.hello.client_name = wire_cstr("test");
+    cl_send(c, &m);
+    int rc = cl_reply(c, 5000);
+    ASSERT_EQ_INT(rc, 1);
+    if (c->m.type != WIRE_WELCOME) return -(int)c->m.u.error.code;
+    return c->m.u.welcome.role;
+}
+
+static void hello(client *c, int port) { ASSERT_EQ_INT(hello_as(c, port, "any"), WIRE_ROLE_OPERATOR); }
+
+static uint32_t do_open(client *c, const char *subject, const char *instance)
+{
+    wire_msg m = { .type = WIRE_OPEN };
+    m.u.open.subject = wire_cstr(subject);
+    m.u.open.instance = wire_cstr(instance);
+    uint32_t id = cl_send(c, &m);
+    EXPECT_REPLY(c, WIRE_OPENED, id);
+    return c->m.u.opened.handle;
+}
+
+static long scrape(int mport, const char *metric)
+{
+    client m;
+    cl_connect(&m, mport);
+    const char *req = "GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n";
+    send_raw(&m, req, strlen(req));
+    static char body[1 << 16];
+    size_t n = 0;
+    for (;;) {
+        struct pollfd p = { m.fd, POLLIN, 0 };
+        if (poll(&p, 1, 3000) <= 0) break;
+        ssize_t k = recv(m.fd, body + n, sizeof body - 1 - n, 0);
+        if (k <= 0) break;
+        n += (size_t)k;
+    }
+    body[n] = 0;
+    cl_close(&m);
+    ASSERT_STR_CONTAINS(body, "HTTP/1.1 200 OK");
+    char key[128];
+    snprintf(key, sizeof key, "\n%s ", metric);
+    char *at = strstr(body, key);
+    if (!at) test_fail_at(__FILE__, __LINE__, "metric %s missing in:\n%s", metric, body);
+    return atol(at + strlen(key));
+}
+
+/* ------------------------------------------------------------------ */
+/* 1.1 helpers                                                         */
+
+static uint32_t subscribe_state(client *c, uint32_t handle)
+{
+    wire_msg m = { .type = WIRE_SUBSCRIBE };
+    m.u.subscribe.handle = handle;
+    m.u.subscribe.content = WIRE_CONTENT_STATE;
+    m.u.subscribe.encoding = 99; /* ignored for state streams */
+    m.u.subscribe.width = 12345;
+    uint32_t id = cl_send(c, &m);
+    EXPECT_REPLY(c, WIRE_SUBSCRIBED, id);
+    ASSERT_EQ_INT(c->m.u.subscribed.content, WIRE_CONTENT_STATE);
+    ASSERT_EQ_INT(c->m.u.subscribed.encoding, 0);
+    ASSERT_EQ_INT(c->m.u.subscribed.width, 0);
+    ASSERT_EQ_INT(c->m.u.subscribed.height, 0);
+    return c->m.u.subscribed.stream;
+}
+
+/* The next STATE within timeout_ms (other messages are skipped): 1 or 0. */
+static int next_state(client *c, int timeout_ms)
+{
+    for (;;) {
+        int rc = cl_recv(c, timeout_ms);
+        if (rc != 1) return 0;
+        if (c->m.type == WIRE_STATE) return 1;
+    }
+}
+
+static float state_weight(const client *c, const char *basis)
+{
+    const wire_state_msg *s = &c->m.u.state;
+    for (int i = 0; i < s->n; i++)
+        if (wire_str_eq(s->w[i].basis, basis)) return s->w[i].weight;
+    test_fail_at(__FILE__, __LINE__, "STATE has no basis %s", basis);
+}
+
+static int udp_socket(void)
+{
+    int fd = socket(AF_INET, SOCK_DGRAM, 0);
+    ASSERT(fd >= 0);
+    int big = 1 << 20;
+    setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &big, sizeof big);
+    return fd;
+}
+
+static void udp_send(int fd, int port, const void *p, size_t n)
+{
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                             .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    ssize_t k = sendto(fd, p, n, 0, (struct sockaddr *)&a, sizeof a);
+    if (k != (ssize_t)n) test_fail_at(__FILE__, __LINE__, "sendto %zu bytes: %s", n, strerror(errno));
+}
+
+/* Big-endian fields of a recorded packet, read here independently of the
+ * codec under test: the curves are the last 61 * 4 bytes. */
+static float be_f32(const uint8_t *p)
+{
+    uint32_t u = ((uint32_t)p[0] << 24) | ((uint32_t)p[1] << 16) | ((uint32_t)p[2] << 8) | p[3];
+    float f;
+    memcpy(&f, &u, 4);
+    return f;
+}
+static void put_be_f32(uint8_t *p, float f)
+{
+    uint32_t u;
+    memcpy(&u, &f, 4);
+    p[0] = (uint8_t)(u >> 24); p[1] = (uint8_t)(u >> 16); p[2] = (uint8_t)(u >> 8); p[3] = (uint8_t)u;
+}
+static void put_be32(uint8_t *p, uint32_t u)
+{
+    p[0] = (uint8_t)(u >> 24); p[1] = (uint8_t)(u >> 16); p[2] = (uint8_t)(u >> 8); p[3] = (uint8_t)u;
+}
+
+/* The recordings' packets are 320 bytes: version, 32-byte device id,
+ * 18-byte subject, 16 bytes of frame time, count, 61 curves. */
+#define PKT_LEN 320
+#define PKT_DEVICE 5
+#define PKT_FRAME (1 + 4 + 32 + 4 + 18)
+#define PKT_COUNT (PKT_FRAME + 16)
+#define PKT_CURVES (PKT_COUNT + 1)
+
+static blush_client_recording *load_recording(const char *name)
+{
+    char rel[256], path[1024];
+    snprintf(rel, sizeof rel, "tests/data/livelink/%s", name);
+    test_source_path(rel, path, sizeof path);
+    blush_client_recording *r = NULL;
+    blush_client_error err;
+    if (blush_client_recording_load(path, &r, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    return r;
+}
+
+static long dropped(int mport, const char *reason)
+{
+    char key[96];
+    snprintf(key, sizeof key, "blush_livelink_dropped_total{reason=\"%s\"}", reason);
+    return scrape(mport, key);
+}
+
+/* ------------------------------------------------------------------ */
+/* Tests                                                               */
+
+/* Every one-curve recording, each from its own device id (the files share
+ * one id and one range of frame numbers, which would otherwise be
+ * reordered): before each, a zero packet; then, in every STATE, the named
+ * curve never falls and ends at the last applied value, and every other
+ * curve is exactly 0. The recordings step each curve from -1 to 1; the
+ * negative half of a coefficient is out of range and dropped as "value". */
+static void test_every_one_curve_recording(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "live");
+    subscribe_state(&c, h);
+    ASSERT(next_state(&c, 5000));
+    ASSERT_EQ_INT(c.m.u.state.m, 0); /* no curves yet */
+    ASSERT_EQ_INT(c.m.u.state.n, 3);
+    int u = udp_socket();
+    long applied = 0, out_of_range = 0;
+    for (int ci = 0; ci < WIRE_NCURVES; ci++) {
+        char file[96], lower[64];
+        snprintf(lower, sizeof lower, "%s", wire_curve_names[ci]);
+        for (char *p = lower; *p; p++) *p = (char)(*p >= 'A' && *p <= 'Z' ? *p - 'A' + 'a' : *p);
+        snprintf(file, sizeof file, "debug-%s.gesichter", lower);
+        blush_client_recording *r = load_recording(file);
+        ASSERT(r->n > 10);
+        uint8_t pkt[PKT_LEN];
+        ASSERT_EQ_INT(r->len[0], PKT_LEN);
+        memcpy(pkt, r->packet[0], PKT_LEN);
+        /* This recording's device: the last two characters of the id. */
+        char tag[3];
+        snprintf(tag, sizeof tag, "%02x", ci);
+        pkt[PKT_DEVICE + 30] = (uint8_t)tag[0];
+        pkt[PKT_DEVICE + 31] = (uint8_t)tag[1];
+        memset(pkt + PKT_CURVES, 0, 61 * 4);
+        put_be32(pkt + PKT_FRAME, 0);
+        udp_send(u, sv.uport, pkt, PKT_LEN);
+        applied++;
+        for (;;) {
+            if (!next_state(&c, 5000)) test_fail_at(__FILE__, __LINE__, "%s: no STATE for the zero packet", file);
+            const wire_state_msg *s = &c.m.u.state;
+            ASSERT_EQ_INT(s->m, WIRE_NCURVES);
+            int zero = 1;
+            for (int i = 0; i < s->m; i++) zero &= s->c[i].value == 0.0f;
+            if (zero) break;
+        }
+        float last = 0, seen_max = -10;
+        int nseen = 0;
+        for (int k = 0; k < r->n; k++) {
+            ASSERT_EQ_INT(r->len[k], PKT_LEN);
+            memcpy(pkt, r->packet[k], PKT_LEN);
+            pkt[PKT_DEVICE + 30] = (uint8_t)tag[0];
+            pkt[PKT_DEVICE + 31] = (uint8_t)tag[1];
+            float v = be_f32(pkt + PKT_CURVES + 4 * ci);
+            if (ci < WIRE_CURVE_SHAPES && v < 0) out_of_range++;
+            else { applied++; last = v; }
+            udp_send(u, sv.uport, pkt, PKT_LEN);
+        }
+        float prev = -10;
+        for (;;) {
+            if (!next_state(&c, 5000))
+                test_fail_at(__FILE__, __LINE__, "%s: STATE never reached %s = %g (last %g)", file, wire_curve_names[ci],
+                             (double)last, (double)prev);
+            const wire_state_msg *s = &c.m.u.state;
+            ASSERT_EQ_INT(s->m, WIRE_NCURVES);
+            for (int i = 0; i < s->m; i++) {
+                ASSERT(wire_str_eq(s->c[i].name, wire_curve_names[i]));
+                if (i != ci && s->c[i].value != 0.0f)
+                    test_fail_at(__FILE__, __LINE__, "%s: curve %s is %g, expected 0", file, wire_curve_names[i],
+                                 (double)s->c[i].value);
+            }
+            float v = s->c[ci].value;
+            if (v < prev) test_fail_at(__FILE__, __LINE__, "%s: %s fell from %g to %g", file, wire_curve_names[ci],
+                                       (double)prev, (double)v);
+            prev = v;
+            nseen++;
+            if (v > seen_max) seen_max = v;
+            if (fabsf(v - last) <= 1e-6f) break;
+        }
+        ASSERT_GE(nseen, 1);
+        /* It rose: the recordings end at the top of their range. */
+        ASSERT_GE(seen_max, 0.95);
+        blush_client_recording_free(r);
+    }
+    close(u);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), applied);
+    ASSERT_EQ_INT(dropped(sv.mport, "value"), out_of_range);
+    ASSERT_EQ_INT(dropped(sv.mport, "reordered"), 0);
+    ASSERT_EQ_INT(dropped(sv.mport, "truncated"), 0);
+    /* 52 coefficient recordings lose their negative half (33 packets of 66). */
+    ASSERT_EQ_INT(out_of_range, 52 * 33);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* A good packet (from the jawOpen recording, jawOpen 0.5 and mouthSmile
+ * 0.25 written in), then every kind of bad datagram: nothing changes the
+ * rig, each is counted under its reason, and the server still answers. */
+static void test_malformed_datagrams(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "live");
+    subscribe_state(&c, h);
+    ASSERT(next_state(&c, 5000));
+    blush_client_recording *r = load_recording("debug-jawopen.gesichter");
+    uint8_t good[PKT_LEN];
+    memcpy(good, r->packet[40], PKT_LEN);
+    blush_client_recording_free(r);
+    memset(good + PKT_CURVES, 0, 61 * 4);
+    put_be_f32(good + PKT_CURVES + 4 * 17, 0.5f);
+    put_be_f32(good + PKT_CURVES + 4 * 23, 0.25f);
+    put_be_f32(good + PKT_CURVES + 4 * 52, -0.75f);
+    int u = udp_socket();
+    udp_send(u, sv.uport, good, PKT_LEN);
+    do ASSERT(next_state(&c, 5000)); while (c.m.u.state.m == 0);
+    ASSERT_NEAR(c.m.u.state.c[17].value, 0.5, 0);
+    uint32_t seq_before = c.m.u.state.state_seq;
+
+    static uint8_t big[65507];
+    long n_trunc = 0;
+    /* Truncated at every byte, the empty datagram included. */
+    for (size_t k = 0; k < PKT_LEN; k++) {
+        udp_send(u, sv.uport, good, k);
+        n_trunc++;
+        if (k % 64 == 63) usleep(2000); /* keep the kernel's buffer from overflowing */
+    }
+    uint8_t b[PKT_LEN];
+    /* A device id length past the end, and a subject length past it. */
+    memcpy(b, good, PKT_LEN); put_be32(b + 1, 0xffffffffu); udp_send(u, sv.uport, b, PKT_LEN); n_trunc++;
+    memcpy(b, good, PKT_LEN); put_be32(b + 1 + 4 + 32, 1000); udp_send(u, sv.uport, b, PKT_LEN); n_trunc++;
+    /* Curve counts 0 and 255. */
+    memcpy(b, good, PKT_LEN); b[PKT_COUNT] = 0; udp_send(u, sv.uport, b, PKT_LEN);
+    memcpy(b, good, PKT_LEN); b[PKT_COUNT] = 255; udp_send(u, sv.uport, b, PKT_LEN);
+    /* NaN, infinity and an out-of-range coefficient. */
+    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 12, NAN); udp_send(u, sv.uport, b, PKT_LEN);
+    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 4 * 53, INFINITY); udp_send(u, sv.uport, b, PKT_LEN);
+    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 4 * 17, 1.5f); udp_send(u, sv.uport, b, PKT_LEN);
+    /* Wrong versions. */
+    memcpy(b, good, PKT_LEN); b[0] = 5; udp_send(u, sv.uport, b, PKT_LEN);
+    memcpy(b, good, PKT_LEN); b[0] = 7; udp_send(u, sv.uport, b, PKT_LEN);
+    /* 64 KiB datagrams: a good packet followed by zeros, and one whose
+     * device id claims 65,000 bytes (more than a name may be). */
+    memset(big, 0, sizeof big);
+    memcpy(big, good, PKT_LEN);
+    udp_send(u, sv.uport, big, sizeof big);
+    memcpy(big, good, PKT_LEN);
+    put_be32(big + 1, 65000);
+    udp_send(u, sv.uport, big, sizeof big);
+    /* An older frame time from the same device: reordered. */
+    memcpy(b, good, PKT_LEN);
+    put_be32(b + PKT_FRAME, 1300);
+    put_be_f32(b + PKT_CURVES + 4 * 17, 0.9f);
+    udp_send(u, sv.uport, b, PKT_LEN);
+
+    /* Alive: a PING is answered, and no STATE came (the rig is unchanged). */
+    wire_msg ping = { .type = WIRE_PING, .u.ping.client_time = 42 };
+    uint32_t pid = cl_send(&c, &ping);
+    for (;;) {
+        int rc = cl_recv(&c, 5000);
+        ASSERT_EQ_INT(rc, 1);
+        if (c.m.type == WIRE_STATE)
+            test_fail_at(__FILE__, __LINE__, "a bad datagram changed the rig (seq %u, jawOpen %g)", c.m.u.state.state_seq,
+                         (double)c.m.u.state.c[17].value);
+        if (c.m.type == WIRE_PONG) break;
+    }
+    ASSERT_EQ_INT(c.m.id, pid);
+    ASSERT_EQ_INT(c.m.u.pong.client_time, 42);
+    /* The counts settle once every datagram was read. */
+    for (int i = 0; i < 100 && dropped(sv.mport, "reordered") < 1; i++) usleep(20000);
+    ASSERT_EQ_INT(dropped(sv.mport, "truncated"), n_trunc);
+    ASSERT_EQ_INT(dropped(sv.mport, "count"), 2);
+    ASSERT_EQ_INT(dropped(sv.mport, "value"), 3);
+    ASSERT_EQ_INT(dropped(sv.mport, "version"), 2);
+    ASSERT_EQ_INT(dropped(sv.mport, "trailing"), 1);
+    ASSERT_EQ_INT(dropped(sv.mport, "name"), 1);
+    ASSERT_EQ_INT(dropped(sv.mport, "reordered"), 1);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), 1);
+    ASSERT_EQ_INT(cl_recv(&c, 200), 0); /* still no STATE */
+    /* A new subscriber sees the good packet's curves. */
+    client v;
+    hello(&v, sv.port);
+    uint32_t hv = do_open(&v, "ann", "live");
+    subscribe_state(&v, hv);
+    ASSERT(next_state(&v, 5000));
+    ASSERT_EQ_INT(v.m.u.state.state_seq, seq_before);
+    ASSERT_NEAR(v.m.u.state.c[17].value, 0.5, 0);
+    ASSERT_NEAR(v.m.u.state.c[23].value, 0.25, 0);
+    ASSERT_NEAR(v.m.u.state.c[52].value, -0.75, 0);
+    close(u);
+    cl_close(&v);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* Packets in -> STATE out: the 61 curves equal to 1e-6, and the derived
+ * happiness rises with mouthSmile; then an operator's SET_STATE adds to it
+ * (exercise from the operator only), as docs/SERVER.md says. */
+static void test_packets_to_state(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "live");
+    subscribe_state(&c, h);
+    ASSERT(next_state(&c, 5000));
+    ASSERT_NEAR(state_weight(&c, "happiness"), 0, 0);
+    int u = udp_socket();
+    float prev_h = 0;
+    for (int k = 1; k <= 4; k++) {
+        wire_ll_packet p;
+        memset(&p, 0, sizeof p);
+        p.device = wire_cstr("0123456789abcdef0123456789abcdef");
+        p.subject = wire_cstr("stage-phone");
+        p.frame = 1000 + k;
+        p.subframe = 0.5f;
+        p.rate_num = 60;
+        p.rate_den = 1;
+        p.count = WIRE_NCURVES;
+        p.curves[23] = p.curves[24] = 0.25f * (float)k; /* mouthSmileLeft/Right */
+        p.curves[17] = 0.1f * (float)k;                 /* jawOpen */
+        p.curves[0] = 0.0123f * (float)k;               /* eyeBlinkLeft */
+        p.curves[52] = -0.3f;                           /* headYaw */
+        p.curves[60] = 0.2f * (float)k;                 /* rightEyeRoll */
+        uint8_t buf[512];
+        int n = wire_ll_write(&p, buf, sizeof buf);
+        ASSERT_GT(n, 0);
+        udp_send(u, sv.uport, buf, (size_t)n);
+        for (;;) {
+            ASSERT(next_state(&c, 5000));
+            if (c.m.u.state.m == WIRE_NCURVES && c.m.u.state.c[23].value == p.curves[23]) break;
+        }
+        for (int i = 0; i < WIRE_NCURVES; i++) ASSERT_NEAR(c.m.u.state.c[i].value, p.curves[i], 1e-6);
+        float hap = state_weight(&c, "happiness");
+        if (!(hap > prev_h)) test_fail_at(__FILE__, __LINE__, "smile %g: happiness %g did not rise from %g",
+                                          (double)p.curves[23], (double)hap, (double)prev_h);
+        /* A smile alone is half the prototype (AU12 without AU6). */
+        ASSERT_LE(hap, 0.5 + 1e-6);
+        ASSERT_NEAR(state_weight(&c, "exercise"), 0, 0);
+        prev_h = hap;
+        usleep(100000);
+    }
+    ASSERT_GT(prev_h, 0.4);
+    /* The operator adds happiness 0.3 and exercise 0.5: applied weights
+     * are the sums, normalised by the model's rule when over 1. */
+    const char *names[2] = { "happiness", "exercise" };
+    float w[2] = { 0.3f, 0.5f };
+    wire_msg m = { .type = WIRE_SET_STATE, .flags = WIRE_FLAG_ACK };
+    m.u.set_state.handle = h;
+    m.u.set_state.seq = 7;
+    m.u.set_state.global_scale = 1.5f;
+    m.u.set_state.n = 2;
+    for (int i = 0; i < 2; i++) { m.u.set_state.w[i].basis = wire_cstr(names[i]); m.u.set_state.w[i].weight = w[i]; }
+    uint32_t id = cl_send(&c, &m);
+    int got_ok = 0, got_state = 0;
+    while (!got_ok || !got_state) {
+        ASSERT_EQ_INT(cl_recv(&c, 5000), 1);
+        if (c.m.type == WIRE_OK) { ASSERT_EQ_INT(c.m.id, id); got_ok = 1; }
+        else if (c.m.type == WIRE_STATE && c.m.u.state.global_scale == 1.5f) {
+            got_state = 1;
+            float hsum = 0.3f + prev_h > 1 ? 1 : 0.3f + prev_h, sum = hsum + 0.5f;
+            float norm = sum > 1 ? 1.0f / sum : 1.0f;
+            ASSERT_NEAR(state_weight(&c, "happiness"), hsum * norm, 1e-5);
+            ASSERT_NEAR(state_weight(&c, "exercise"), 0.5f * norm, 1e-5);
+            ASSERT_NEAR(state_weight(&c, "anger"), 0, 0);
+            /* state_seq: the larger of SET_STATE's 7 and the receiver's 4. */
+            ASSERT_EQ_INT(c.m.u.state.state_seq, 7);
+            ASSERT_EQ_INT(c.m.u.state.m, WIRE_NCURVES);
+        }
+    }
+    close(u);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static uint32_t set_curves(client *c, uint32_t h, uint32_t seq, int n, const char *const *names, const float *v)
+{
+    wire_msg m = { .type = WIRE_SET_CURVES, .flags = WIRE_FLAG_ACK };
+    m.u.set_curves.handle = h;
+    m.u.set_curves.seq = seq;
+    m.u.set_curves.n = (uint16_t)n;
+    for (int i = 0; i < n; i++) { m.u.set_curves.c[i].name = wire_cstr(names[i]); m.u.set_curves.c[i].value = v[i]; }
+    return cl_send(c, &m);
+}
+
+/* SET_CURVES over TCP: refusals in the protocol's order, the previous
+ * curves kept; the viewer role is refused. */
+static void test_set_curves_errors(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    const char *jaw[1] = { "jawOpen" };
+    float quarter[1] = { 0.25f };
+    uint32_t id = set_curves(&c, h, 1, 1, jaw, quarter);
+    EXPECT_REPLY(&c, WIRE_OK, id);
+    const char *unknown[2] = { "jawOpen", "jawClose" };
+    float v2[2] = { 0.5f, 0.5f };
+    id = set_curves(&c, h, 2, 2, unknown, v2);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    ASSERT_STR_CONTAINS(c.m.u.error.message.ptr, "jawClose");
+    /* An unknown name wins over a bad value (existence before values). */
+    float bad[2] = { NAN, 0.5f };
+    id = set_curves(&c, h, 3, 2, unknown, bad);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    float nan1[1] = { NAN }, over[1] = { 1.5f }, neg[1] = { -0.01f }, inf1[1] = { INFINITY };
+    id = set_curves(&c, h, 4, 1, jaw, nan1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    id = set_curves(&c, h, 5, 1, jaw, over);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    id = set_curves(&c, h, 6, 1, jaw, neg);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    const char *yaw[1] = { "headYaw" };
+    float four[1] = { 4.0f };
+    id = set_curves(&c, h, 7, 1, yaw, four);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    id = set_curves(&c, h, 8, 1, yaw, inf1);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    const char *twice[2] = { "jawOpen", "jawOpen" };
+    id = set_curves(&c, h, 9, 2, twice, v2);
+    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    id = set_curves(&c, 999, 10, 1, jaw, quarter);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    /* 65 entries: over the codec's list limit. */
+    uint8_t raw[WIRE_HEADER_SIZE + 10];
+    wire_header hd = { 10, WIRE_SET_CURVES, 0, 77 };
+    wire_header_write(raw, &hd);
+    memset(raw + WIRE_HEADER_SIZE, 0, 10);
+    raw[WIRE_HEADER_SIZE] = (uint8_t)h;
+    raw[WIRE_HEADER_SIZE + 8] = 65;
+    send_raw(&c, raw, sizeof raw);
+    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 77);
+    /* The previous curves stayed: the first STATE shows jawOpen 0.25 and
+     * the seq of the last accepted SET_CURVES. */
+    subscribe_state(&c, h);
+    ASSERT(next_state(&c, 5000));
+    ASSERT_EQ_INT(c.m.u.state.m, WIRE_NCURVES);
+    ASSERT_NEAR(c.m.u.state.c[17].value, 0.25, 0);
+    ASSERT_EQ_INT(c.m.u.state.state_seq, 1);
+    for (int i = 0; i < WIRE_NCURVES; i++)
+        if (i != 17) ASSERT_NEAR(c.m.u.state.c[i].value, 0, 0);
+    /* SET_CURVES with n = 0 clears the curves: m is 0 again. */
+    id = set_curves(&c, h, 11, 0, NULL, NULL);
+    int ok = 0, cleared = 0;
+    while (!ok || !cleared) {
+        ASSERT_EQ_INT(cl_recv(&c, 5000), 1);
+        if (c.m.type == WIRE_OK) ok = 1;
+        if (c.m.type == WIRE_STATE && c.m.u.state.m == 0) cleared = 1;
+    }
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* Only sources on --livelink-allow reach the rig: loopback is refused
+ * when the list names another network. */
+static void test_allow_list(void)
+{
+    server sv;
+    const char *extra[] = { "--livelink-allow", "10.0.0.0/8,192.168.1.7", NULL };
+    start_server_args(&sv, extra);
+    wire_ll_packet p;
+    memset(&p, 0, sizeof p);
+    p.device = wire_cstr("dev");
+    p.subject = wire_cstr("s");
+    p.rate_num = 60;
+    p.rate_den = 1;
+    p.count = WIRE_NCURVES;
+    p.curves[17] = 1;
+    uint8_t buf[512];
+    int n = wire_ll_write(&p, buf, sizeof buf);
+    int u = udp_socket();
+    for (int i = 0; i < 3; i++) udp_send(u, sv.uport, buf, (size_t)n);
+    for (int i = 0; i < 100 && dropped(sv.mport, "forbidden") < 3; i++) usleep(20000);
+    ASSERT_EQ_INT(dropped(sv.mport, "forbidden"), 3);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), 0);
+    close(u);
+    stop_server(&sv);
+    /* Bad options are usage errors (exit 2). */
+    char bin[600], cmd[2048], out[4096];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig nobody/x 2>&1",
+             bin, subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "no subject \"nobody\"");
+    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig ann/x "
+             "--livelink-allow 300.1.1.1 2>&1", bin, subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "300.1.1.1");
+    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 2>&1", bin, subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "--livelink-rig");
+}
+
+/* Served rendered frames follow the curves: jawOpen opens the mouth, the
+ * head turns with headYaw, and the same curves give the same frame. */
+static void test_rendered_frame_follows_jaw(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    wire_msg m = { .type = WIRE_SUBSCRIBE };
+    m.u.subscribe.handle = h;
+    m.u.subscribe.content = WIRE_CONTENT_RENDER;
+    m.u.subscribe.encoding = WIRE_ENC_U8;
+    m.u.subscribe.width = 96;
+    m.u.subscribe.height = 96;
+    uint32_t id = cl_send(&c, &m);
+    ASSERT_EQ_INT(cl_reply(&c, 5000), 1);
+    if (c.m.type == WIRE_ERROR && c.m.u.error.code == WIRE_CODE_UNSUPPORTED) {
+        printf("renderer not available: skipped\n");
+        cl_close(&c);
+        stop_server(&sv);
+        return;
+    }
+    ASSERT_EQ_INT(c.m.type, WIRE_SUBSCRIBED);
+    ASSERT_EQ_INT(c.m.id, id);
+    static uint8_t f0[96 * 96 * 3], f1[96 * 96 * 3], f2[96 * 96 * 3];
+    uint8_t *dst[3] = { f0, f1, f2 };
+    const char *jaw[1] = { "jawOpen" }, *yaw[1] = { "headYaw" };
+    float one[1] = { 1.0f }, half[1] = { 0.5f };
+    for (int k = 0; k < 3; k++) {
+        if (k == 1) set_curves(&c, h, 1, 1, jaw, one);
+        if (k == 2) set_curves(&c, h, 2, 1, yaw, half);
+        for (;;) {
+            int rc = cl_recv(&c, 60000);
+            if (rc != 1) test_fail_at(__FILE__, __LINE__, "no frame %d (see %s)", k, sv.log);
+            if (c.m.type == WIRE_ERROR)
+                test_fail_at(__FILE__, __LINE__, "error %.*s", c.m.u.error.message.len, c.m.u.error.message.ptr);
+            if (c.m.type == WIRE_FRAME && c.m.u.frame.state_seq == (uint32_t)k) break;
+        }
+        ASSERT_EQ_INT(c.m.u.frame.data_len, sizeof f0);
+        memcpy(dst[k], c.m.u.frame.data, sizeof f0);
+    }
+    int d01 = 0, d12 = 0;
+    for (size_t i = 0; i < sizeof f0; i += 3) {
+        d01 += abs(f0[i] - f1[i]) + abs(f0[i + 1] - f1[i + 1]) > 24;
+        d12 += abs(f1[i] - f2[i]) + abs(f1[i + 1] - f2[i + 1]) > 24;
+    }
+    /* The open mouth and the turned head change a visible area (the face
+     * covers about a third of the 9216 pixels). */
+    ASSERT_GT(d01, 20);
+    ASSERT_GT(d12, 100);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static const test_case cases[] = {
+    TEST(test_every_one_curve_recording),
+    TEST(test_malformed_datagrams),
+    TEST(test_packets_to_state),
+    TEST(test_set_curves_errors),
+    TEST(test_allow_list),
+    TEST(test_rendered_frame_follows_jaw),
+    { 0 },
+};
+
+int main(int argc, char **argv) { return test_main(cases, argc, argv); }
