@@ -25,6 +25,7 @@ int bcli_watch_main(int argc, char **argv);
 int bcli_play_main(int argc, char **argv);
 int bcli_loadtest_main(int argc, char **argv);
 int bcli_upload_main(int argc, char **argv);
+int bcli_livelink_main(int argc, char **argv);
 
 /* "blush-client: <message>" on stderr. */
 void bcli_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));

@@ -12,7 +12,7 @@
 #include "rig.h"
 #include "wire.h"
 
-#define MAX_STREAMS 3
+#define MAX_STREAMS 4
 
 enum { SAVE_DEFAULT, SAVE_EXR, SAVE_PNG, SAVE_BOTH, SAVE_NONE };
 
@@ -262,6 +262,36 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     if (w->count > 0 && w->total >= w->count) finish(w, BCLI_OK);
 }
 
+/* --content state (protocol 1.1): one JSON object per STATE on stdout,
+ * with what the rig applies (weights after every rule) and its curves. */
+static void on_state(blush_client *c, const blush_client_state_msg *st, void *user)
+{
+    (void)c;
+    watch *w = user;
+    if (w->done) return;
+    wstream *s = NULL;
+    for (int i = 0; i < w->ns; i++)
+        if (w->s[i].id == st->stream) s = &w->s[i];
+    if (!s) return;
+    w->last_frame = bcli_now_s();
+    double e2e_ms = ((double)st->t_recv_server - (double)st->t_state) / 1e6;
+    blush_client_seq_stats_frame(&s->seq, st->state_seq, st->t_recv);
+    if (!w->quiet) {
+        printf("{\"seq\":%u,\"t_state\":%llu,\"latency_ms\":%.3f,\"global_scale\":%.9g,\"weights\":{", st->state_seq,
+               (unsigned long long)st->t_state, e2e_ms, (double)st->applied.global_scale);
+        for (int i = 0; i < st->applied.n; i++)
+            printf("%s\"%s\":%.9g", i ? "," : "", st->applied.names[i], (double)st->applied.weights[i]);
+        printf("},\"curves\":{");
+        for (int i = 0; i < st->curves.n; i++)
+            printf("%s\"%s\":%.9g", i ? "," : "", st->curves.names[i], (double)st->curves.values[i]);
+        printf("}}\n");
+        fflush(stdout);
+    }
+    s->frames++;
+    w->total++;
+    if (w->count > 0 && w->total >= w->count) finish(w, BCLI_OK);
+}
+
 static void on_sub(blush_client *c, int status, const blush_client_error *e, uint32_t stream,
                    const blush_client_sub_params *p, void *user)
 {
@@ -321,7 +351,7 @@ static int mkdirs(const char *path)
 static void help(void)
 {
     printf("usage: blush-client [--connect HOST:PORT] watch SUBJECT[/INSTANCE]\n"
-           "           --content hemoglobin|albedo|frame[,...] [--encoding f32|f16|u8|png|jpeg|exr]\n"
+           "           --content hemoglobin|albedo|frame|state[,...] [--encoding f32|f16|u8|png|jpeg|exr]\n"
            "           [--size WxH] [--fps N] [--quality Q] [--yaw DEG] [--pitch DEG] [--distance M]\n"
            "           [--out DIR] [--save exr|png|both|none]\n"
            "           [--range LO:HI] [--count N] [--duration S] [--idle-exit S] [--quiet]\n\n"
@@ -335,7 +365,11 @@ static void help(void)
            "PNG/JPEG/EXR encodings as they came. Default encoding: f16 for hemoglobin and\n"
            "albedo, png for frame. Survives server restarts (reconnects, restores the\n"
            "subscription). Stops after --count frames, --duration seconds, --idle-exit\n"
-           "seconds without frames (after the first), or on SIGINT/SIGTERM (exit 0).\n");
+           "seconds without frames (after the first), or on SIGINT/SIGTERM (exit 0).\n"
+           "--content state (protocol 1.1) prints one JSON line per state the rig\n"
+           "applies: {\"seq\":N,\"t_state\":NS,\"latency_ms\":MS,\"global_scale\":G,\n"
+           "\"weights\":{basis:w,...},\"curves\":{name:v,...}} (weights after every rule:\n"
+           "normalisation, curve-derived emotions; curves empty when the rig has none).\n");
 }
 
 int bcli_watch_main(int argc, char **argv)
@@ -428,9 +462,14 @@ int bcli_watch_main(int argc, char **argv)
         snprintf(list, sizeof list, "%s", contents);
         for (char *tok = strtok(list, ","); tok; tok = strtok(NULL, ",")) {
             int ct = blush_client_content_parse(tok);
-            if (!ct) return bcli_usage_error("watch", "--content \"%s\" is not hemoglobin, albedo or frame", tok);
+            if (!ct) return bcli_usage_error("watch", "--content \"%s\" is not hemoglobin, albedo, frame or state", tok);
             if (w.ns >= MAX_STREAMS) return bcli_usage_error("watch", "at most %d contents", MAX_STREAMS);
             w.s[w.ns].content = ct;
+            if (ct == BLUSH_CLIENT_CONTENT_STATE) { /* no encoding: STATE messages */
+                w.s[w.ns].encoding = 0;
+                w.ns++;
+                continue;
+            }
             int enc = encoding ? encoding : ct == BLUSH_CLIENT_CONTENT_FRAME ? BLUSH_CLIENT_ENC_PNG : BLUSH_CLIENT_ENC_F16;
             if (!wire_combo_supported(ct, enc))
                 return bcli_usage_error("watch", "content %s cannot be sent as %s (PROTOCOL.md)", tok,
@@ -450,6 +489,7 @@ int bcli_watch_main(int argc, char **argv)
     bcli_config(&cfg);
     cfg.on_event = on_event;
     cfg.on_frame = on_frame;
+    cfg.on_state = on_state;
     cfg.user = &w;
     blush_client_error err;
     if (blush_client_create(&loop, &cfg, &w.c, &err) < 0) {

@@ -359,6 +359,28 @@ typedef struct blush_client_state_msg {
 } blush_client_state_msg;
 typedef void (*blush_client_state_cb)(blush_client *c, const blush_client_state_msg *s, void *user);
 
+/* Live Link Face takes: the app's recorded CSV, header
+ * `Timecode,BlendShapeCount,EyeBlinkLeft,...` (curve names capitalised),
+ * one row per frame, timecode HH:MM:SS:FF[.fff] (frames at `fps`). Columns
+ * named `state_<basis>` or `state_global_scale` (what the viewer's record
+ * button adds: the weights the rig applied) are kept apart in `state`. A
+ * missing curve column is 0; values follow SET_CURVES' ranges. */
+#define BLUSH_CLIENT_TAKE_MAX_ROWS 216000 /* an hour at 60 Hz */
+typedef struct blush_client_take {
+    int nrows;
+    double *t;              /* seconds from the first row, non-decreasing */
+    float (*curves)[61];    /* nrows x the 61 curves in Live Link order */
+    int nstate;             /* state_ columns */
+    char state_names[BLUSH_CLIENT_MAX_BASES + 1][BLUSH_CLIENT_NAME_MAX];
+    float *state;           /* nrows x nstate */
+} blush_client_take;
+/* 1 when buf starts with a take's header ("Timecode,"). */
+int blush_client_take_detect(const char *buf, size_t len);
+int blush_client_take_parse(const char *buf, size_t len, const char *name, double fps, blush_client_take **out,
+                            blush_client_error *err);
+int blush_client_take_load(const char *path, double fps, blush_client_take **out, blush_client_error *err);
+void blush_client_take_free(blush_client_take *t);
+
 /* Live Link Face packet recordings (`.gesichter`, think-biq/LLV's format:
  * gzip of u8 version 6, u32 N, N x (u32 L, L bytes), big-endian): the
  * datagrams a phone sent, for `livelink send` and tests. Every length is

@@ -1,0 +1,393 @@
+/* blush-client livelink: what a phone running Live Link Face would send.
+ *
+ *   livelink send FILE.gesichter --to HOST:PORT [--rate 60] [--loop]
+ *       replays a packet recording over UDP, one datagram per frame;
+ *   livelink bench SUBJECT/INSTANCE --to HOST:PORT [--seconds S] [--rate 60]
+ *       measures UDP packet -> STATE and UDP packet -> hemoglobin frame on
+ *       the rig that blushd --livelink-rig drives. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bcli.h"
+#include "wire.h"
+
+static int parse_to(const char *s, struct sockaddr_storage *ss)
+{
+    char host[256];
+    const char *colon = strrchr(s, ':');
+    if (!colon || colon == s || (size_t)(colon - s) >= sizeof host) return -1;
+    memcpy(host, s, (size_t)(colon - s));
+    host[colon - s] = 0;
+    long port;
+    if (bcli_parse_int(colon + 1, 1, 65535, &port) < 0) return -1;
+    if (!strcmp(host, "localhost")) snprintf(host, sizeof host, "127.0.0.1");
+    if (host[0] == '[') {
+        size_t L = strlen(host);
+        if (L < 3 || host[L - 1] != ']') return -1;
+        host[L - 1] = 0;
+        return uv_ip6_addr(host + 1, (int)port, (struct sockaddr_in6 *)ss) == 0 ? 0 : -1;
+    }
+    return uv_ip4_addr(host, (int)port, (struct sockaddr_in *)ss) == 0 ? 0 : -1;
+}
+
+/* ------------------------------------------------------------------ */
+/* send                                                                */
+
+typedef struct sender {
+    uv_udp_t udp;
+    uv_timer_t timer;
+    bcli_signals sig;
+    struct sockaddr_storage to;
+    blush_client_recording *rec;
+    int loop, quiet, done, rc;
+    long next, sent, loops;
+    int32_t frame_span; /* frames the recording covers: the offset per loop */
+    uint8_t buf[BLUSH_CLIENT_LL_MAX_PACKET];
+} sender;
+
+static void send_stop(sender *s, int rc)
+{
+    if (s->done) return;
+    s->done = 1;
+    s->rc = rc;
+    uv_timer_stop(&s->timer);
+    uv_close((uv_handle_t *)&s->timer, NULL);
+    uv_close((uv_handle_t *)&s->udp, NULL);
+    bcli_signals_stop(&s->sig);
+}
+
+static void send_on_signal(void *user) { send_stop(user, BCLI_OK); }
+
+static void send_tick(uv_timer_t *t)
+{
+    sender *s = t->data;
+    if (s->done) return;
+    if (s->next >= s->rec->n) {
+        if (!s->loop) {
+            fprintf(stderr, "blush-client livelink send: %ld datagrams sent\n", s->sent);
+            send_stop(s, BCLI_OK);
+            return;
+        }
+        s->next = 0;
+        s->loops++;
+    }
+    const uint8_t *pkt = s->rec->packet[s->next];
+    size_t len = s->rec->len[s->next];
+    s->next++;
+    if (s->loops > 0) {
+        /* On a loop the frame numbers would go back in time and the server
+         * would drop the packets as reordered: re-stamp them forward. */
+        wire_ll_packet p;
+        if (wire_ll_parse(pkt, len, &p) == 0) {
+            p.frame += (int32_t)(s->loops * s->frame_span);
+            int n = wire_ll_write(&p, s->buf, sizeof s->buf);
+            if (n > 0) { pkt = s->buf; len = (size_t)n; }
+        }
+    }
+    /* uv_udp_try_send: a datagram either goes now or is dropped, as a phone
+     * would drop it; nothing queues behind a slow network. */
+    uv_buf_t b = uv_buf_init((char *)pkt, (unsigned)len);
+    int rc = uv_udp_try_send(&s->udp, &b, 1, (const struct sockaddr *)&s->to);
+    if (rc >= 0) s->sent++;
+    else if (!s->quiet) fprintf(stderr, "blush-client livelink send: datagram %ld: %s\n", s->next - 1, uv_strerror(rc));
+}
+
+static int cmd_send(int argc, char **argv)
+{
+    if (bcli_wants_help(argc, argv)) {
+        printf("usage: blush-client livelink send FILE.gesichter --to HOST:PORT [--rate HZ] [--loop] [--quiet]\n\n"
+               "Replays a Live Link Face packet recording (.gesichter: gzip, think-biq/LLV's\n"
+               "container) as UDP datagrams to HOST:PORT, one every 1/HZ s (default 60), as\n"
+               "the phone app would send them: point it at blushd --livelink. --loop repeats\n"
+               "until SIGINT/SIGTERM, moving the frame numbers forward on each loop so the\n"
+               "server does not drop the repeats as reordered.\n");
+        return BCLI_OK;
+    }
+    static sender s;
+    memset(&s, 0, sizeof s);
+    const char *file = NULL, *to = NULL;
+    double rate = 60;
+    for (int i = 2; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!strcmp(a, "--to") && v) { to = v; i++; }
+        else if (!strcmp(a, "--rate") && v) {
+            if (bcli_parse_double(v, 0.1, 10000, &rate) < 0) return bcli_usage_error("livelink send", "--rate \"%s\" is not 0.1..10000 Hz", v);
+            i++;
+        } else if (!strcmp(a, "--loop")) s.loop = 1;
+        else if (!strcmp(a, "--quiet")) s.quiet = 1;
+        else if (a[0] == '-') return bcli_usage_error("livelink send", "unknown option \"%s\"", a);
+        else if (!file) file = a;
+        else return bcli_usage_error("livelink send", "unexpected argument \"%s\"", a);
+    }
+    if (!file || !to) return bcli_usage_error("livelink send", "needs FILE.gesichter and --to HOST:PORT");
+    if (parse_to(to, &s.to) < 0) return bcli_usage_error("livelink send", "--to \"%s\" is not HOST:PORT", to);
+    blush_client_error err;
+    if (blush_client_recording_load(file, &s.rec, &err) < 0) {
+        bcli_error("livelink send: %s", err.msg);
+        return BCLI_FAIL;
+    }
+    wire_ll_packet first, last;
+    if (wire_ll_parse(s.rec->packet[0], s.rec->len[0], &first) == 0 &&
+        wire_ll_parse(s.rec->packet[s.rec->n - 1], s.rec->len[s.rec->n - 1], &last) == 0)
+        s.frame_span = last.frame - first.frame + 1;
+    if (s.frame_span <= 0) s.frame_span = s.rec->n;
+    uv_loop_t loop;
+    uv_loop_init(&loop);
+    uv_udp_init(&loop, &s.udp);
+    uv_timer_init(&loop, &s.timer);
+    s.timer.data = &s;
+    uint64_t period_us = (uint64_t)llround(1e6 / rate);
+    /* libuv timers tick in milliseconds: above 1 kHz several datagrams go
+     * per tick, keeping the average rate. */
+    uint64_t ms = period_us / 1000 ? period_us / 1000 : 1;
+    uv_timer_start(&s.timer, send_tick, 0, ms);
+    bcli_signals_start(&loop, &s.sig, send_on_signal, &s);
+    fprintf(stderr, "blush-client livelink send: %s: %d datagrams to %s at %g Hz%s\n", file, s.rec->n, to,
+            1000.0 / (double)ms, s.loop ? ", looping" : "");
+    bcli_drain(&loop);
+    uv_loop_close(&loop);
+    blush_client_recording_free(s.rec);
+    return s.rc;
+}
+
+/* ------------------------------------------------------------------ */
+/* bench                                                               */
+
+/* Each bench packet carries its number in eyeBlinkLeft as k / 2^14 (exact
+ * in f32), so the STATE that shows it names the packet. */
+#define BENCH_CODE 16384.0f
+#define BENCH_MAX 16000
+
+typedef struct bench {
+    blush_client *c;
+    uv_udp_t udp;
+    uv_timer_t timer;
+    bcli_signals sig;
+    struct sockaddr_storage to;
+    uint32_t rig, st_state, st_hb;
+    int started, done, rc;
+    long k, npackets;
+    uint64_t t_send[BENCH_MAX];
+    uint32_t seq_of[BENCH_MAX];  /* state_seq the STATE of packet k carried */
+    double lat_state[BENCH_MAX], lat_frame[BENCH_MAX];
+    int nstate, nframe;
+    double t_end;
+    uint8_t buf[512];
+} bench;
+
+static void bench_stop(bench *b, int rc)
+{
+    if (b->done) return;
+    b->done = 1;
+    b->rc = rc;
+    uv_timer_stop(&b->timer);
+    uv_close((uv_handle_t *)&b->timer, NULL);
+    uv_close((uv_handle_t *)&b->udp, NULL);
+    bcli_signals_stop(&b->sig);
+    blush_client_destroy(b->c);
+}
+
+static void bench_on_signal(void *user) { bench_stop(user, BCLI_OK); }
+
+static void bench_tick(uv_timer_t *t)
+{
+    bench *b = t->data;
+    if (b->done || !b->started) return;
+    if (b->k >= b->npackets) {
+        /* Half a second for the last replies, then report. */
+        if (bcli_now_s() > b->t_end + 0.5) bench_stop(b, BCLI_OK);
+        return;
+    }
+    wire_ll_packet p;
+    memset(&p, 0, sizeof p);
+    p.device = wire_cstr("blush-client-livelink-bench");
+    p.subject = wire_cstr("bench");
+    p.frame = (int32_t)b->k;
+    p.rate_num = 60;
+    p.rate_den = 1;
+    p.count = WIRE_NCURVES;
+    p.curves[0] = (float)(b->k + 1) / BENCH_CODE;
+    /* A moving smile and jaw: the derived happiness, so the hemoglobin,
+     * changes with every packet. */
+    p.curves[23] = p.curves[24] = 0.5f + 0.45f * sinf(0.21f * (float)b->k);
+    p.curves[17] = 0.3f + 0.25f * sinf(0.13f * (float)b->k);
+    int n = wire_ll_write(&p, b->buf, sizeof b->buf);
+    uv_buf_t ub = uv_buf_init((char *)b->buf, (unsigned)n);
+    b->t_send[b->k] = blush_client_now();
+    if (uv_udp_try_send(&b->udp, &ub, 1, (const struct sockaddr *)&b->to) < 0) b->t_send[b->k] = 0;
+    b->k++;
+    if (b->k == b->npackets) b->t_end = bcli_now_s();
+}
+
+static void bench_on_state(blush_client *c, const blush_client_state_msg *s, void *user)
+{
+    (void)c;
+    bench *b = user;
+    if (s->curves.n < 1) return;
+    float code = s->curves.values[0] * BENCH_CODE;
+    long k = lroundf(code) - 1;
+    if (k < 0 || k >= b->k || fabsf(code - (float)(k + 1)) > 1e-3f || !b->t_send[k]) return;
+    b->seq_of[k] = s->state_seq;
+    if (b->nstate < BENCH_MAX) b->lat_state[b->nstate++] = (double)(s->t_recv - b->t_send[k]) / 1e6;
+}
+
+static void bench_on_frame(blush_client *c, const blush_client_frame *f, void *user)
+{
+    (void)c;
+    bench *b = user;
+    /* The packet whose STATE carried this frame's seq. */
+    for (long k = b->k - 1; k >= 0 && k >= b->k - 240; k--)
+        if (b->seq_of[k] == f->state_seq && b->t_send[k]) {
+            if (b->nframe < BENCH_MAX) b->lat_frame[b->nframe++] = (double)(f->t_recv - b->t_send[k]) / 1e6;
+            b->t_send[k] = 0; /* one frame per packet */
+            return;
+        }
+}
+
+static void bench_on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
+                          const blush_client_rig_info *info, void *user)
+{
+    (void)c;
+    (void)rig;
+    (void)info;
+    bench *b = user;
+    if (status < 0) {
+        bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
+        bench_stop(b, BCLI_FAIL);
+        return;
+    }
+}
+
+static void bench_on_sub(blush_client *c, int status, const blush_client_error *e, uint32_t stream,
+                         const blush_client_sub_params *p, void *user)
+{
+    (void)c;
+    (void)p;
+    bench *b = user;
+    if (status < 0) {
+        bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
+        bench_stop(b, BCLI_FAIL);
+        return;
+    }
+    if (stream == b->st_hb) b->started = 1; /* both streams are up (in order) */
+}
+
+static int cmp_d(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+static double pct(double *v, int n, double p)
+{
+    if (n <= 0) return NAN;
+    int k = (int)ceil(p / 100.0 * n);
+    return v[k < 1 ? 0 : k - 1];
+}
+
+static int cmd_bench(int argc, char **argv)
+{
+    if (bcli_wants_help(argc, argv)) {
+        printf("usage: blush-client [--connect HOST:PORT] livelink bench SUBJECT/INSTANCE --to HOST:PORT\n"
+               "           [--seconds S] [--rate HZ] [--size WxH] [--fps N]\n\n"
+               "Latency of the Live Link path on one machine: sends Live Link Face packets\n"
+               "over UDP to blushd --livelink HOST:PORT (default 10 s at 60 Hz) while watching\n"
+               "SUBJECT/INSTANCE (the --livelink-rig) on a state stream and a hemoglobin\n"
+               "stream (f16, --size, default the subject's), and prints p50/p99 of\n"
+               "UDP packet -> STATE and UDP packet -> hemoglobin frame, each from the send to\n"
+               "the receipt on this client's monotonic clock. --fps is the streams' max_fps\n"
+               "(0: the server's maximum): at 60 the stream's minimum interval meets the\n"
+               "packets' own 60 Hz, so timer jitter on either side holds some STATEs back\n"
+               "by up to a frame; run blushd --max-fps 240 and --fps 240 to see the path\n"
+               "without that gate.\n");
+        return BCLI_OK;
+    }
+    static bench b;
+    memset(&b, 0, sizeof b);
+    const char *target = NULL, *to = NULL;
+    double seconds = 10, rate = 60;
+    int w = 0, h = 0;
+    long fps = 0;
+    for (int i = 2; i < argc; i++) {
+        const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
+        if (!strcmp(a, "--to") && v) { to = v; i++; }
+        else if (!strcmp(a, "--seconds") && v) {
+            if (bcli_parse_double(v, 0.5, 200, &seconds) < 0) return bcli_usage_error("livelink bench", "--seconds \"%s\" is not 0.5..200", v);
+            i++;
+        } else if (!strcmp(a, "--rate") && v) {
+            if (bcli_parse_double(v, 1, 1000, &rate) < 0) return bcli_usage_error("livelink bench", "--rate \"%s\" is not 1..1000 Hz", v);
+            i++;
+        } else if (!strcmp(a, "--size") && v) {
+            if (bcli_parse_size(v, &w, &h) < 0) return bcli_usage_error("livelink bench", "--size \"%s\" is not WxH", v);
+            i++;
+        } else if (!strcmp(a, "--fps") && v) {
+            if (bcli_parse_int(v, 0, 1000, &fps) < 0) return bcli_usage_error("livelink bench", "--fps \"%s\" is not 0..1000", v);
+            i++;
+        } else if (a[0] == '-') return bcli_usage_error("livelink bench", "unknown option \"%s\"", a);
+        else if (!target) target = a;
+        else return bcli_usage_error("livelink bench", "unexpected argument \"%s\"", a);
+    }
+    char subject[BLUSH_CLIENT_SUBJECT_MAX], instance[BLUSH_CLIENT_SUBJECT_MAX];
+    if (!target || !to) return bcli_usage_error("livelink bench", "needs SUBJECT/INSTANCE and --to HOST:PORT");
+    if (bcli_parse_target(target, subject, instance) < 0 || !instance[0])
+        return bcli_usage_error("livelink bench", "\"%s\" is not SUBJECT/INSTANCE", target);
+    if (parse_to(to, &b.to) < 0) return bcli_usage_error("livelink bench", "--to \"%s\" is not HOST:PORT", to);
+    b.npackets = (long)(seconds * rate);
+    if (b.npackets > BENCH_MAX) b.npackets = BENCH_MAX;
+    uv_loop_t loop;
+    uv_loop_init(&loop);
+    blush_client_config cfg;
+    bcli_config(&cfg);
+    cfg.on_state = bench_on_state;
+    cfg.on_frame = bench_on_frame;
+    cfg.user = &b;
+    blush_client_error err;
+    if (blush_client_create(&loop, &cfg, &b.c, &err) < 0) {
+        bcli_error("%s", err.msg);
+        uv_loop_close(&loop);
+        return BCLI_FAIL;
+    }
+    blush_client_open(b.c, subject, instance, bench_on_open, &b, &b.rig);
+    blush_client_sub_params sp = { .content = BLUSH_CLIENT_CONTENT_STATE, .max_fps = (int)fps };
+    blush_client_subscribe(b.c, b.rig, &sp, bench_on_sub, &b, &b.st_state);
+    blush_client_sub_params hp = { .content = BLUSH_CLIENT_CONTENT_HEMOGLOBIN, .encoding = BLUSH_CLIENT_ENC_F16,
+                                   .width = w, .height = h, .max_fps = (int)fps };
+    blush_client_subscribe(b.c, b.rig, &hp, bench_on_sub, &b, &b.st_hb);
+    uv_udp_init(&loop, &b.udp);
+    uv_timer_init(&loop, &b.timer);
+    b.timer.data = &b;
+    uint64_t ms = (uint64_t)llround(1000.0 / rate);
+    uv_timer_start(&b.timer, bench_tick, ms ? ms : 1, ms ? ms : 1);
+    bcli_signals_start(&loop, &b.sig, bench_on_signal, &b);
+    bcli_drain(&loop);
+    uv_loop_close(&loop);
+    if (b.rc) return b.rc;
+    qsort(b.lat_state, (size_t)b.nstate, sizeof(double), cmp_d);
+    qsort(b.lat_frame, (size_t)b.nframe, sizeof(double), cmp_d);
+    printf("livelink bench: %ld packets at %.1f Hz to %s, rig %s, streams max_fps %ld (0: server max)\n", b.k,
+           1000.0 / (double)(ms ? ms : 1), to, target, fps);
+    printf("  %-30s n=%-5d p50 %7.3f ms  p99 %7.3f ms\n", "UDP packet -> STATE", b.nstate, pct(b.lat_state, b.nstate, 50),
+           pct(b.lat_state, b.nstate, 99));
+    printf("  %-30s n=%-5d p50 %7.3f ms  p99 %7.3f ms  (f16 %s)\n", "UDP packet -> hemoglobin frame", b.nframe,
+           pct(b.lat_frame, b.nframe, 50), pct(b.lat_frame, b.nframe, 99), w ? "at --size" : "at the subject's size");
+    if (b.nstate == 0) {
+        bcli_error("livelink bench: no STATE showed a bench packet: is %s the --livelink-rig of the server at %s?", target, to);
+        return BCLI_FAIL;
+    }
+    return BCLI_OK;
+}
+
+int bcli_livelink_main(int argc, char **argv)
+{
+    if (argc < 2 || !strcmp(argv[1], "--help") || !strcmp(argv[1], "-h")) {
+        printf("usage: blush-client livelink send FILE.gesichter --to HOST:PORT [--rate HZ] [--loop]\n"
+               "       blush-client [--connect HOST:PORT] livelink bench SUBJECT/INSTANCE --to HOST:PORT\n"
+               "           [--seconds S] [--rate HZ] [--size WxH]\n"
+               "(blush-client livelink send --help, livelink bench --help for details)\n");
+        return argc < 2 ? BCLI_USAGE : BCLI_OK;
+    }
+    if (!strcmp(argv[1], "send")) return cmd_send(argc, argv);
+    if (!strcmp(argv[1], "bench")) return cmd_bench(argc, argv);
+    return bcli_usage_error("livelink", "unknown subcommand \"%s\" (send or bench)", argv[1]);
+}
