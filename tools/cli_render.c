@@ -12,7 +12,8 @@ static const char render_help[] =
     "                    [--heads N] [--yaw DEG] [--pitch DEG] [--distance M] [--fov DEG]\n"
     "                    [--no-sss] [--no-specular] [--sss-width X] [--sss-taps N] [--exposure X]\n"
     "                    [--uv hemoglobin|albedo] [--platform auto|device|surfaceless|default]\n"
-    "                    [--mesh FACE.gltf] [--expressions FILE.json] --out FRAME.png|.exr\n"
+    "                    [--mesh FACE.gltf] [--expressions FILE.json] [--curves TAKE.csv [--frame N]]\n"
+    "                    --out FRAME.png|.exr\n"
     "\n"
     "Renders the face mesh with the subject's appearance rig on EGL without a window system\n"
     "(the EGL device platform where a GPU driver offers one, Mesa's surfaceless llvmpipe\n"
@@ -31,7 +32,15 @@ static const char render_help[] =
     "  --uv CONTENT      UV-space mode: the GPU's hemoglobin map (or albedo) at the\n"
     "                    subject's size, for comparing with `blush eval` pixel for pixel;\n"
     "                    .exr gets float channels, .png an 8-bit preview\n"
-    "  --out FILE        .png: display sRGB; .exr: the same frame decoded to linear R,G,B\n";
+    "  --out FILE        .png: display sRGB; .exr: the same frame decoded to linear R,G,B\n"
+    "  --curves TAKE.csv face-tracking curves (a Live Link Face take: Timecode,BlendShapeCount,\n"
+    "                    <ARKit names>) drive the blend shapes (instead of the emotions) and\n"
+    "                    turn the head; a one-row take is one frame, a longer one writes\n"
+    "                    OUT_NNNNNN.png per row, --frame N just row N (PNG only)\n";
+
+/* cli_render_curves.c */
+int cli__render_curves(rnd_renderer *r, const rig_subject *s, const rig_state *st, const rnd_view *view,
+                       const char *take, int frame, const char *outp, char *msg, size_t msglen);
 
 static int has_suffix(const char *s, const char *suf)
 {
@@ -45,7 +54,8 @@ int cli_render_main(int argc, char **argv)
         fputs(render_help, stdout);
         return CLI_OK;
     }
-    const char *subj = NULL, *outp = NULL, *uv = NULL, *mesh = NULL, *expr = NULL;
+    const char *subj = NULL, *outp = NULL, *uv = NULL, *mesh = NULL, *expr = NULL, *curves = NULL;
+    long curve_frame = -1;
     rnd_view view = { 0 };
     rnd_options opt = { 0 };
     int have_set = 0, have_size = 0, heads = 1;
@@ -133,6 +143,12 @@ int cli_render_main(int argc, char **argv)
         } else if (!strcmp(a, "--out") && v) {
             outp = v;
             i++;
+        } else if (!strcmp(a, "--curves") && v) {
+            curves = v;
+            i++;
+        } else if (!strcmp(a, "--frame") && v) {
+            if (cli_parse_int(v, 0, 10000000, &curve_frame) < 0) return cli_usage_error("render", "--frame \"%s\" is not a row number", v);
+            i++;
         } else if (a[0] != '-' && !subj) {
             subj = a;
         } else {
@@ -145,6 +161,9 @@ int cli_render_main(int argc, char **argv)
         return cli_usage_error("render", "--out \"%s\" must end in .png or .exr", outp);
     if (uv && (heads != 1 || have_size))
         return cli_usage_error("render", "--uv renders at the subject's size, one map: no --heads or --size");
+    if (curves && (uv || heads != 1 || !has_suffix(outp, ".png")))
+        return cli_usage_error("render", "--curves renders one head to PNG: no --uv, --heads or .exr");
+    if (curve_frame >= 0 && !curves) return cli_usage_error("render", "--frame needs --curves");
     int figure1 = heads == 5 && !have_set;
     if (!have_size && heads == 5) {
         view.width = 1600;
@@ -209,6 +228,11 @@ int cli_render_main(int argc, char **argv)
         if (!rgb) {
             snprintf(msg, sizeof msg, "out of memory");
             goto fail;
+        }
+        if (curves) {
+            if (cli__render_curves(r, s, &st, &view, curves, (int)curve_frame, outp, msg, sizeof msg) < 0) goto fail;
+            rc = CLI_OK;
+            goto done;
         }
         rig_state fig[5];
         const rig_state *states[RND_MAX_HEADS];

@@ -31,10 +31,15 @@ const S = {
   streams: new Map(), sentAt: new Map(),
   stats: { frames: { render: 0, hemo: 0 }, lastSeq: { render: -1, hemo: -1 }, connects: 0, errors: [] },
   renderLabel: '',
+  // 1.1: what the rig applies (STATE), and a take being recorded.
+  applied: {}, curves: [], lastState: null, stateStream: 0, recording: null,
 };
 // For tests and the console: the state, never the token.
 window.blushViewer = { get role() { return S.role; }, get handle() { return S.handle; }, get seq() { return S.seq; },
   stats: S.stats, get connected() { return !!S.welcome; },
+  get lastState() { return S.lastState; }, get recording() { return !!S.recording; },
+  // The take recorded so far (or the last one), as the CSV the record button saves.
+  takeCsv() { return takeCsv(S.recording || S.lastTake); },
   // Drops the socket as a network fault would (the page then reconnects).
   dropConnection() { if (S.ws) S.ws.close(4000, 'dropped'); } };
 
@@ -92,6 +97,7 @@ function onMessage(ev) {
     return;
   }
   if (m.type === W.T.FRAME) { onFrame(m); return; }
+  if (m.type === W.T.STATE) { onState(m); return; }
   const p = S.pending.get(m.id);
   if (p) S.pending.delete(m.id);
   if (m.type === W.T.ERROR) {
@@ -133,7 +139,7 @@ function connect() {
 }
 
 async function session(ws) {
-  const welcome = await request((id) => W.hello(id, S.token, 'web-viewer'));
+  const welcome = await request((id) => W.hello(id, S.token, 'web-viewer', 1));
   S.welcome = welcome;
   S.role = welcome.role;
   S.serverName = welcome.serverName;
@@ -258,6 +264,14 @@ async function openSubject(restoring) {
     encoding: W.ENC.F16, width: w, height: h, maxFps: MAX_FPS }));
   S.streams.set(hemo.stream, { kind: 'hemo', drawn: 0, queued: 0, seen: new Set() });
   $('hemo-scale').textContent = `(0 – ${HEMO_RANGE} Chd)`;
+  // 1.1: the state stream makes the sliders follow what the rig applies
+  // (other operators, timelines, face tracking). A 1.0 server refuses it.
+  S.stateStream = 0;
+  if (S.welcome.minor >= 1) {
+    const sub = await request((id) => W.subscribe(id, { handle: o.handle, content: W.CONTENT.STATE, encoding: 0,
+      maxFps: MAX_FPS })).catch(() => null);
+    if (sub) S.stateStream = sub.stream;
+  }
   // After a reconnect, what this operator had set is set again; a viewer
   // only watches whatever the instance shows.
   if (restoring && S.stateSent && canOperate()) sendState();
@@ -327,6 +341,145 @@ function sendState() {
   if (S.sentAt.size > 256) S.sentAt.delete(S.sentAt.keys().next().value);
   S.stateSent = true;
   send(W.setState(id, S.handle, seq, S.scale, S.bases.map((b) => [b, S.weights[b] || 0])));
+}
+
+// ------------------------------------------------------------------
+// The state stream (protocol 1.1)
+
+// A slider follows the applied weight unless the user holds it: the value
+// under the pointer or the keyboard is the user's until they let go.
+const held = (el) => el === document.activeElement && S.dragging;
+let dragTimer = 0;
+document.addEventListener('input', () => { S.dragging = true; clearTimeout(dragTimer); dragTimer = setTimeout(() => { S.dragging = false; }, 400); });
+
+function onState(m) {
+  if (m.stream !== S.stateStream) return;
+  S.lastState = { seq: m.stateSeq, globalScale: m.globalScale, weights: Object.fromEntries(m.weights),
+    curves: Object.fromEntries(m.curves) };
+  S.applied = S.lastState.weights;
+  S.curves = m.curves;
+  for (const [b, v] of m.weights) {
+    const el = $(`w-${b}`);
+    if (!el || held(el)) continue;
+    el.value = String(v);
+    const out = el.parentElement.querySelector('output');
+    if (out) out.textContent = v.toFixed(2);
+  }
+  const g = $('w-global-scale');
+  if (g && !held(g)) {
+    g.value = String(m.globalScale);
+    g.parentElement.querySelector('output').textContent = m.globalScale.toFixed(2);
+  }
+  // Without curves, what is applied is what operators set: adopt it, so
+  // this page's next move starts from the shared state, not a stale one.
+  // With curves, part of it is derived from the face and is not ours.
+  if (!m.curves.length && !S.dragging) {
+    for (const [b, v] of m.weights) S.weights[b] = v;
+    S.scale = m.globalScale;
+  }
+  drawWeights(m.weights);
+  drawCurves(m.curves);
+  if (S.recording) recordRow(m);
+}
+
+// The applied weights as bars (operator + face tracking, after the model's
+// normalisation): the derived emotions move here as the actor's face does.
+function drawWeights(weights) {
+  const box = $('applied');
+  if (box.children.length !== weights.length) {
+    box.replaceChildren(...weights.map(([b]) => {
+      const row = document.createElement('div');
+      row.className = 'bar';
+      row.innerHTML = `<span></span><i><b></b></i><output></output>`;
+      row.firstChild.textContent = b;
+      row.dataset.basis = b;
+      return row;
+    }));
+  }
+  weights.forEach(([b, v], i) => {
+    const row = box.children[i];
+    row.querySelector('b').style.width = `${Math.round(Math.max(0, Math.min(1, v)) * 100)}%`;
+    row.querySelector('output').textContent = v.toFixed(2);
+  });
+}
+
+// 61 curves in one canvas: 52 coefficients as bars up from the baseline,
+// the 9 rotations (radians) as bars either way from the middle.
+function drawCurves(curves) {
+  const cv = $('curves');
+  const ctx = cv.getContext('2d');
+  const w = cv.width, h = cv.height;
+  ctx.fillStyle = '#111214';
+  ctx.fillRect(0, 0, w, h);
+  $('curves-note').textContent = curves.length ? '' : 'no face tracking on this rig';
+  if (!curves.length) return;
+  const bw = w / curves.length;
+  curves.forEach(([name, v], i) => {
+    const rot = i >= 52;
+    ctx.fillStyle = rot ? '#7aa6e0' : '#e0766a';
+    if (rot) {
+      const y = (v / Math.PI) * (h / 2);
+      ctx.fillRect(i * bw + 1, h / 2 - Math.max(0, y), bw - 2, Math.abs(y));
+    } else {
+      const y = Math.max(0, Math.min(1, v)) * (h - 2);
+      ctx.fillRect(i * bw + 1, h - y, bw - 2, y);
+    }
+  });
+  ctx.fillStyle = '#44474d';
+  ctx.fillRect(52 * bw, 0, 1, h);
+}
+
+// ------------------------------------------------------------------
+// Recording a take: Live Link Face's CSV (Timecode, BlendShapeCount, the
+// curves capitalised) so `blush-client play` replays it, plus state_*
+// columns with the weights applied (kept for reference, not replayed).
+
+function timecode(ms) {
+  const fps = 60, t = ms / 1000;
+  const hh = Math.floor(t / 3600), mm = Math.floor(t / 60) % 60, ss = Math.floor(t) % 60;
+  const ff = (t - Math.floor(t)) * fps;
+  const p2 = (x) => String(x).padStart(2, '0');
+  return `${p2(hh)}:${p2(mm)}:${p2(ss)}:${ff.toFixed(3).padStart(6, '0')}`;
+}
+
+function recordRow(m) {
+  const r = S.recording;
+  if (r.rows.length >= 216000) { toggleRecord(); return; } // an hour at 60 Hz
+  const curves = Object.fromEntries(m.curves);
+  r.rows.push([timecode(performance.now() - r.t0), W.CURVES.length, ...W.CURVES.map((c) => curves[c] ?? 0),
+    ...r.bases.map((b) => Object.fromEntries(m.weights)[b] ?? 0), m.globalScale]);
+}
+
+function takeCsv(r) {
+  if (!r) return '';
+  const cap = (s) => s[0].toUpperCase() + s.slice(1);
+  const head = ['Timecode', 'BlendShapeCount', ...W.CURVES.map(cap), ...r.bases.map((b) => `state_${b}`), 'state_global_scale'];
+  return [head.join(','), ...r.rows.map((row) => row.map((v) => (typeof v === 'number' ? +v.toFixed(6) : v)).join(','))].join('\n') + '\n';
+}
+
+function toggleRecord() {
+  const btn = $('record');
+  if (!S.recording) {
+    S.recording = { t0: performance.now(), bases: [...S.bases], rows: [] };
+    if (S.lastState) recordRow({ curves: Object.entries(S.lastState.curves), weights: Object.entries(S.lastState.weights),
+      globalScale: S.lastState.globalScale });
+    btn.textContent = '■ Stop and save take';
+    btn.classList.add('on');
+    return;
+  }
+  S.lastTake = S.recording;
+  S.recording = null;
+  btn.textContent = '● Record take';
+  btn.classList.remove('on');
+  const url = URL.createObjectURL(new Blob([takeCsv(S.lastTake)], { type: 'text/csv' }));
+  const a = document.createElement('a');
+  a.href = url;
+  a.download = `take-${S.subject}-${new Date().toISOString().replace(/[:.]/g, '-')}.csv`;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10000);
+  $('record-note').textContent = `${S.lastTake.rows.length} states saved; replay with blush-client play FILE.csv ${S.subject}/${S.instance || 'INSTANCE'}`;
 }
 
 // ------------------------------------------------------------------
@@ -416,6 +569,7 @@ async function onFrame(m) {
 
 $('connect-form').addEventListener('submit', (e) => { e.preventDefault(); connect(); });
 $('disconnect').addEventListener('click', disconnect);
+$('record').addEventListener('click', toggleRecord);
 $('subject').addEventListener('change', () => { S.subject = $('subject').value; });
 $('open').addEventListener('click', () => {
   const inst = $('instance').value.trim();

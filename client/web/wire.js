@@ -6,9 +6,9 @@
 
 export const T = Object.freeze({
   HELLO: 1, LIST: 2, OPEN: 3, CLOSE: 4, SET_STATE: 5, SUBSCRIBE: 6, UNSUBSCRIBE: 7, PING: 8,
-  UPLOAD_NEUTRAL: 9, BYE: 10,
+  UPLOAD_NEUTRAL: 9, BYE: 10, SET_CURVES: 11,
   WELCOME: 0x81, SUBJECTS: 0x82, OPENED: 0x83, SUBSCRIBED: 0x84, FRAME: 0x85, PONG: 0x86, OK: 0x87,
-  ERROR: 0x88,
+  ERROR: 0x88, STATE: 0x89,
 });
 
 export const CODE = Object.freeze({
@@ -18,7 +18,19 @@ export const CODE = Object.freeze({
 export const CODE_NAME = Object.freeze(Object.fromEntries(Object.entries(CODE).map(([k, v]) => [v, k])));
 
 export const ROLE_NAME = Object.freeze({ 1: 'viewer', 2: 'operator', 3: 'admin' });
-export const CONTENT = Object.freeze({ HEMOGLOBIN: 1, ALBEDO: 2, RENDER: 3 });
+export const CONTENT = Object.freeze({ HEMOGLOBIN: 1, ALBEDO: 2, RENDER: 3, STATE: 4 });
+// Protocol 1.1: the 61 Live Link Face curves in their packet order.
+export const CURVES = Object.freeze(['eyeBlinkLeft', 'eyeLookDownLeft', 'eyeLookInLeft', 'eyeLookOutLeft',
+  'eyeLookUpLeft', 'eyeSquintLeft', 'eyeWideLeft', 'eyeBlinkRight', 'eyeLookDownRight', 'eyeLookInRight',
+  'eyeLookOutRight', 'eyeLookUpRight', 'eyeSquintRight', 'eyeWideRight', 'jawForward', 'jawLeft', 'jawRight',
+  'jawOpen', 'mouthClose', 'mouthFunnel', 'mouthPucker', 'mouthLeft', 'mouthRight', 'mouthSmileLeft',
+  'mouthSmileRight', 'mouthFrownLeft', 'mouthFrownRight', 'mouthDimpleLeft', 'mouthDimpleRight',
+  'mouthStretchLeft', 'mouthStretchRight', 'mouthRollLower', 'mouthRollUpper', 'mouthShrugLower',
+  'mouthShrugUpper', 'mouthPressLeft', 'mouthPressRight', 'mouthLowerDownLeft', 'mouthLowerDownRight',
+  'mouthUpperUpLeft', 'mouthUpperUpRight', 'browDownLeft', 'browDownRight', 'browInnerUp', 'browOuterUpLeft',
+  'browOuterUpRight', 'cheekPuff', 'cheekSquintLeft', 'cheekSquintRight', 'noseSneerLeft', 'noseSneerRight',
+  'tongueOut', 'headYaw', 'headPitch', 'headRoll', 'leftEyeYaw', 'leftEyePitch', 'leftEyeRoll', 'rightEyeYaw',
+  'rightEyePitch', 'rightEyeRoll']);
 export const ENC = Object.freeze({ F32: 1, F16: 2, U8: 3, PNG: 4, JPEG: 5, EXR: 6 });
 export const FLAG_ACK = 1;
 export const HEADER_SIZE = 12;
@@ -87,6 +99,12 @@ export function subscribe(id, { handle, content, encoding, width = 0, height = 0
   const w = new Writer().u32(handle).u8(content).u8(encoding).u16(width).u16(height).u16(maxFps).u8(quality);
   return encode(T.SUBSCRIBE, id, w);
 }
+// curves: array of [name, value] (1.1); names not given get 0.
+export function setCurves(id, handle, seq, curves, ack = false) {
+  const w = new Writer().u32(handle).u32(seq).u16(curves.length);
+  for (const [name, v] of curves) w.str(name).f32(v);
+  return encode(T.SET_CURVES, id, w, ack ? FLAG_ACK : 0);
+}
 export const unsubscribe = (id, stream) => encode(T.UNSUBSCRIBE, id, new Writer().u32(stream));
 export const ping = (id, clientTime) => encode(T.PING, id, new Writer().u64(clientTime));
 export const bye = (id) => encode(T.BYE, id);
@@ -99,6 +117,7 @@ class Reader {
   u16() { this.need(2); const v = this.dv.getUint16(this.p, true); this.p += 2; return v; }
   u32() { this.need(4); const v = this.dv.getUint32(this.p, true); this.p += 4; return v; }
   u64() { this.need(8); const v = this.dv.getBigUint64(this.p, true); this.p += 8; return v; }
+  f32() { this.need(4); const v = this.dv.getFloat32(this.p, true); this.p += 4; return v; }
   str() { const n = this.u16(); this.need(n); const s = utf8dec.decode(this.b.subarray(this.p, this.p + n)); this.p += n; return s; }
   rest() { const r = this.b.subarray(this.p); this.p = this.b.length; return r; }
 }
@@ -146,6 +165,16 @@ export function decode(data) {
     case T.PONG:
       Object.assign(m, { clientTime: r.u64(), serverTime: r.u64() });
       break;
+    case T.STATE: {
+      Object.assign(m, { stream: r.u32(), stateSeq: r.u32(), tState: r.u64(), globalScale: r.f32() });
+      const n = r.u16();
+      m.weights = [];
+      for (let i = 0; i < n; i++) m.weights.push([r.str(), r.f32()]);
+      const k = r.u16();
+      m.curves = [];
+      for (let i = 0; i < k; i++) m.curves.push([r.str(), r.f32()]);
+      break;
+    }
     case T.OK:
       break;
     case T.ERROR:

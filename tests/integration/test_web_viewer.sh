@@ -47,6 +47,7 @@ printf 'operator %s director\nviewer %s actor\n' "$OP" "$VI" >"$W/tokens"
 
 "$BIN/blushd" --subjects "$W/subjects" --tokens "$W/tokens" --listen 127.0.0.1:0 \
     --http 127.0.0.1:0 --http-port-file "$W/http-port" --web-root "$SRC/client/web" \
+    --livelink 127.0.0.1:0 --livelink-rig face/live --livelink-port-file "$W/udp-port" \
     --threads 2 2>"$W/blushd.log" &
 SERVER=$!
 for _ in $(seq 1 200); do
@@ -56,11 +57,15 @@ for _ in $(seq 1 200); do
 done
 [ -s "$W/http-port" ] || fail "blushd did not write its --http port"
 PORT=$(cat "$W/http-port")
+for _ in $(seq 1 100); do [ -s "$W/udp-port" ] && break; sleep 0.05; done
+UDP_PORT=$(cat "$W/udp-port")
 mkdir -p "$ART"
 
 # The codec's own vectors first (no browser), then the browser.
 node --test "$SRC/tests/web/wire.test.mjs" || fail "wire.test.mjs"
 BLUSH_VIEWER_URL="http://127.0.0.1:$PORT/" BLUSH_OPERATOR_TOKEN=$OP BLUSH_VIEWER_TOKEN=$VI \
+    BLUSH_LIVELINK="127.0.0.1:$UDP_PORT" BLUSH_CLIENT="$BIN/blush-client" \
+    BLUSH_RECORDING="$SRC/tests/data/livelink/debug-mouthsmileleft.gesichter" \
     BLUSH_ARTIFACT_DIR=$ART CHROMIUM=$CHROMIUM \
     timeout 300 node --test --test-concurrency=1 "$SRC/tests/web/viewer.test.mjs" || fail "viewer.test.mjs"
 [ -s "$ART/viewer.png" ] || fail "no screenshot"

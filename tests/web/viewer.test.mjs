@@ -169,3 +169,65 @@ test('a wrong token shows a clear error and does not retry', async () => {
   await p.screenshot({ path: join(ARTIFACTS, 'viewer-wrong-token.png') });
   await p.context().close();
 });
+
+// Protocol 1.1: a viewer's sliders follow the state stream (an operator's
+// move on another page, then the face tracking that blushd --livelink
+// receives), the curves and applied weights show, and the record button
+// keeps a take that `blush-client play` can read.
+test('sliders follow STATE; face tracking shows; a take is recorded', async () => {
+  const { execFileSync } = await import('node:child_process');
+  const openLive = async (p) => {
+    await p.fill('#instance', 'live');
+    await p.click('#open');
+    await p.waitForFunction(() => document.getElementById('opened').textContent.includes('/ live') &&
+      window.blushViewer.lastState !== null);
+  };
+  const v = await page();
+  await connectAs(v, VIEWER);
+  await v.waitForFunction(() => document.getElementById('status').textContent.includes('connected as viewer'));
+  await openLive(v);
+  assert.equal(await v.inputValue('#w-anger'), '0');
+  const o = await page();
+  await connectAs(o, OPERATOR);
+  await o.waitForFunction(() => document.getElementById('status').textContent.includes('connected as operator'));
+  await openLive(o);
+  await o.focus('#w-anger');
+  await o.keyboard.press('End');
+  // The viewer never touched its (disabled) slider: it moved with the state.
+  await v.waitForFunction(() => document.getElementById('w-anger').value === '1');
+  assert.equal(await v.textContent('#applied [data-basis=anger] output'), '1.00');
+  await v.click('#record');
+  assert.equal(await v.evaluate(() => window.blushViewer.recording), true);
+  // The actor smiles: a Live Link Face recording over UDP into face/live.
+  execFileSync(process.env.BLUSH_CLIENT, ['livelink', 'send', process.env.BLUSH_RECORDING, '--to', process.env.BLUSH_LIVELINK,
+    '--rate', '120', '--quiet'], { stdio: 'inherit' });
+  await v.waitForFunction(() => {
+    const s = window.blushViewer.lastState;
+    return s && s.curves.mouthSmileLeft > 0.9;
+  });
+  const st = await v.evaluate(() => window.blushViewer.lastState);
+  assert.ok(st.weights.happiness > 0.1, `happiness derived from the smile (${st.weights.happiness})`);
+  assert.ok(Number(await v.inputValue('#w-happiness')) > 0.1, 'the happiness slider followed');
+  assert.equal(await v.textContent('#curves-note'), '', 'curves are drawn');
+  // The operator's page follows too (it did not move happiness itself).
+  await o.waitForFunction(() => Number(document.getElementById('w-happiness').value) > 0.1);
+  await v.screenshot({ path: join(ARTIFACTS, 'viewer-livelink.png') });
+  const download = v.waitForEvent('download');
+  await v.click('#record');
+  const dl = await download;
+  assert.match(dl.suggestedFilename(), /^take-face-.*\.csv$/);
+  const csv = await v.evaluate(() => window.blushViewer.takeCsv());
+  const lines = csv.trim().split('\n');
+  assert.match(lines[0], /^Timecode,BlendShapeCount,EyeBlinkLeft,EyeLookDownLeft,/);
+  assert.match(lines[0], /,state_anger,/);
+  assert.ok(lines.length > 5, `rows recorded (${lines.length - 1})`);
+  const head = lines[0].split(','), last = lines[lines.length - 1].split(',');
+  assert.equal(head.length, last.length);
+  assert.ok(Number(last[head.indexOf('MouthSmileLeft')]) > 0.9);
+  assert.match(last[0], /^\d\d:\d\d:\d\d:\d\d\.\d{3}$/);
+  // Kept as an artifact (test_client_livelink.sh plays such a take back).
+  const { writeFileSync } = await import('node:fs');
+  writeFileSync(join(ARTIFACTS, 'viewer-take.csv'), csv);
+  await v.context().close();
+  await o.context().close();
+});

@@ -52,3 +52,25 @@ test('half floats', () => {
   assert.equal(W.f16(0x7c00), Infinity);
   assert.ok(Number.isNaN(W.f16(0x7e00)));
 });
+
+// Protocol 1.1: the same STATE and SET_CURVES vectors as tests/unit/test_wire.c.
+test('STATE decodes and SET_CURVES encodes (1.1)', () => {
+  const st = W.decode(bytes('3a000000 8900 0000 03000000  03000000 09000000 0001000000000000 0000803f 0200'
+    + ' 0500 616e676572 0000003f  0400 66656172 0000803e  0100 0700 6a61774f70656e 0000803f'));
+  assert.equal(st.type, W.T.STATE);
+  assert.equal(st.stream, 3);
+  assert.equal(st.stateSeq, 9);
+  assert.equal(st.tState, 256n);
+  assert.equal(st.globalScale, 1);
+  assert.deepEqual(st.weights, [['anger', 0.5], ['fear', 0.25]]);
+  assert.deepEqual(st.curves, [['jawOpen', 1]]);
+  assert.equal(W.hex(W.setCurves(12, 1, 5, [['jawOpen', 0.5], ['headYaw', -0.25]])),
+    '24000000' + '0b00' + '0000' + '0c000000' + '01000000' + '05000000' + '0200'
+    + '07006a61774f70656e' + '0000003f' + '070068656164596177' + '000080be');
+  assert.equal(W.CURVES.length, 61);
+  assert.equal(W.CURVES[17], 'jawOpen');
+  assert.equal(W.CURVES[60], 'rightEyeRoll');
+  // A STATE whose curve list runs past the payload.
+  assert.throws(() => W.decode(bytes('1a000000 8900 0000 01000000  01000000 00000000 0000000000000000 0000803f 0000 0100')),
+    W.WireError);
+});
