@@ -110,7 +110,11 @@ int wire_ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out)
     if (len - off < (size_t)p.count * 4) return WIRE_LL_ETRUNCATED;
     if (len - off > (size_t)p.count * 4) return WIRE_LL_ETRAILING;
     if (p.rate_num <= 0 || p.rate_den <= 0) return WIRE_LL_ERATE;
-    if (!isfinite(p.subframe) || p.subframe < 0.0f || p.subframe >= 1.0f) return WIRE_LL_EVALUE;
+    /* The sub-frame is nominally in [0, 1), but senders let it run on (the
+     * reference recordings reach 2.4): any finite non-negative value is
+     * taken as is, frame time = frame + sub-frame. Past 2^24 a float no
+     * longer resolves a frame. */
+    if (!isfinite(p.subframe) || p.subframe < 0.0f || p.subframe >= 16777216.0f) return WIRE_LL_EVALUE;
     for (int i = 0; i < p.count; i++) {
         p.curves[i] = bef32(buf + off + 4 * (size_t)i);
         if (!wire_curve_value_valid(i, p.curves[i])) return WIRE_LL_EVALUE;

@@ -51,6 +51,16 @@ static void test_parse_recording(void)
     ASSERT_NEAR(p.curves[52], -1.0, 0);
     ASSERT_EQ_INT(wire_ll_parse(r->packet[65], r->len[65], &p), 0);
     ASSERT_NEAR(p.curves[52], 1.0, 0);
+    /* Sub-frames past 1 (the all-curves recording reaches 2.4) are taken
+     * as they are; negative or NaN ones are refused. */
+    p.subframe = 2.4f;
+    uint8_t out[400];
+    int n = wire_ll_write(&p, out, sizeof out);
+    ASSERT_EQ_INT(wire_ll_parse(out, (size_t)n, &p), 0);
+    ASSERT_NEAR(p.subframe, 2.4f, 0);
+    p.subframe = -0.1f;
+    n = wire_ll_write(&p, out, sizeof out);
+    ASSERT_EQ_INT(wire_ll_parse(out, (size_t)n, &p), WIRE_LL_EVALUE);
     blush_client_recording_free(r);
     ASSERT_STR_EQ(wire_ll_err_label(WIRE_LL_ETRAILING), "trailing");
     ASSERT_STR_EQ(srv_ll_reason_label(SRV_LL_REORDERED), "reordered");

@@ -10,6 +10,11 @@
 # BLUSH_DEMO_SIZE (512), BLUSH_DEMO_FPS (preview frames per second, 10),
 # BLUSH_DEMO_SERVE=1 to keep serving afterwards (the timeline loops on the
 # shared rig, so the viewer URL stays live) until Ctrl-C.
+# BLUSH_DEMO_MODE=livelink: the second mode. Instead of the timeline, a Live
+# Link Face recording (BLUSH_DEMO_RECORDING, default every ARKit curve in
+# turn) is replayed over UDP into blushd --livelink, as a phone would send
+# it, at BLUSH_DEMO_LL_RATE datagrams a second (60): the face moves and
+# blushes by itself; the applied states go to out/demo/states.jsonl.
 # Idempotent: the subject is made once and reused; old frames are replaced.
 # Leaves no process behind: blushd and the watchers are stopped on any exit.
 set -euo pipefail
@@ -20,6 +25,9 @@ OUT=${BLUSH_DEMO_OUT:-$ROOT/out/demo}
 SIZE=${BLUSH_DEMO_SIZE:-512}
 FPS=${BLUSH_DEMO_FPS:-10}
 TIMELINE=$ROOT/data/timelines/demo.csv
+MODE=${BLUSH_DEMO_MODE:-timeline}
+RECORDING=${BLUSH_DEMO_RECORDING:-$ROOT/tests/data/livelink/debug-all-blendshapes.gesichter}
+case "$MODE" in timeline|livelink) ;; *) die "BLUSH_DEMO_MODE=$MODE: expected timeline or livelink" ;; esac
 
 say() { echo "demo: $*" >&2; }
 die() { echo "demo: $*" >&2; exit 1; }
@@ -37,10 +45,10 @@ if [ ! -f "$OUT/subjects/demo.exr" ]; then
     mv "$OUT/subjects/demo.exr.part" "$OUT/subjects/demo.exr"
 fi
 
-SERVER= WATCH_H= WATCH_A=
+SERVER= WATCH_H= WATCH_A= WATCH_S=
 cleanup() {
-    for p in $WATCH_H $WATCH_A; do kill -TERM "$p" 2>/dev/null || true; done
-    for p in $WATCH_H $WATCH_A; do wait "$p" 2>/dev/null || true; done
+    for p in $WATCH_H $WATCH_A $WATCH_S; do kill -TERM "$p" 2>/dev/null || true; done
+    for p in $WATCH_H $WATCH_A $WATCH_S; do wait "$p" 2>/dev/null || true; done
     if [ -n "$SERVER" ]; then
         kill -TERM "$SERVER" 2>/dev/null || true
         wait "$SERVER" 2>/dev/null || true
@@ -60,9 +68,11 @@ done
 ADDR=127.0.0.1:$PORT
 CLIENT=("$BIN/blush-client" --connect "$ADDR")
 
-rm -f "$OUT/http-port"
+rm -f "$OUT/http-port" "$OUT/udp-port"
+LIVELINK=()
+[ "$MODE" = livelink ] && LIVELINK=(--livelink 127.0.0.1:0 --livelink-rig demo/demo --livelink-port-file "$OUT/udp-port")
 "$BIN/blushd" --subjects "$OUT/subjects" --listen "$ADDR" --http 127.0.0.1:0 \
-    --http-port-file "$OUT/http-port" 2>"$OUT/blushd.log" &
+    --http-port-file "$OUT/http-port" "${LIVELINK[@]}" 2>"$OUT/blushd.log" &
 SERVER=$!
 for _ in $(seq 1 100); do
     if "${CLIENT[@]}" subjects --timeout 1 >/dev/null 2>&1; then break; fi
@@ -90,9 +100,23 @@ for _ in $(seq 1 100); do
     sleep 0.1
 done
 
-say "playing $TIMELINE on $RIG"
-"${CLIENT[@]}" play "$TIMELINE" "$RIG" --quiet
+if [ "$MODE" = livelink ]; then
+    UDP=127.0.0.1:$(cat "$OUT/udp-port")
+    "${CLIENT[@]}" watch "$RIG" --content state --fps "$FPS" >"$OUT/states.jsonl" 2>"$OUT/watch-state.log" &
+    WATCH_S=$!
+    say "replaying $RECORDING over UDP to $UDP (Live Link Face) into $RIG"
+    "$BIN/blush-client" livelink send "$RECORDING" --to "$UDP" --rate "${BLUSH_DEMO_LL_RATE:-60}" --quiet
+else
+    say "playing $TIMELINE on $RIG"
+    "${CLIENT[@]}" play "$TIMELINE" "$RIG" --quiet
+fi
 sleep 0.5 # the trailing frame of the last state
+if [ -n "$WATCH_S" ]; then
+    kill -TERM "$WATCH_S" 2>/dev/null || true
+    wait "$WATCH_S" || die "state watch failed: $(cat "$OUT/watch-state.log")"
+    WATCH_S=
+    say "$(wc -l <"$OUT/states.jsonl") applied states (weights and curves, JSON lines) in $OUT/states.jsonl"
+fi
 
 for p in $WATCH_H $WATCH_A; do kill -TERM "$p" 2>/dev/null || true; done
 wait "$WATCH_H" || die "hemoglobin watch failed: $(cat "$OUT/watch-hemoglobin.log")"
@@ -101,8 +125,13 @@ if ! wait "$WATCH_A"; then
 fi
 WATCH_H= WATCH_A=
 if [ "${BLUSH_DEMO_SERVE:-0}" = 1 ]; then
-    say "serving until Ctrl-C: viewer http://127.0.0.1:$(cat "$OUT/http-port")/, rig $RIG looping the timeline"
-    "${CLIENT[@]}" play "$TIMELINE" "$RIG" --quiet --loop || true
+    if [ "$MODE" = livelink ]; then
+        say "serving until Ctrl-C: viewer http://127.0.0.1:$(cat "$OUT/http-port")/, rig $RIG looping the recording"
+        "$BIN/blush-client" livelink send "$RECORDING" --to "$UDP" --rate "${BLUSH_DEMO_LL_RATE:-60}" --loop --quiet || true
+    else
+        say "serving until Ctrl-C: viewer http://127.0.0.1:$(cat "$OUT/http-port")/, rig $RIG looping the timeline"
+        "${CLIENT[@]}" play "$TIMELINE" "$RIG" --quiet --loop || true
+    fi
 fi
 kill -TERM "$SERVER"
 wait "$SERVER" || die "blushd did not stop cleanly; see $OUT/blushd.log"

@@ -3,7 +3,13 @@
 # emotions offline (maps + albedo previews as PNG), then serve the subject
 # with blushd and stream it to blush-client along a bundled timeline.
 # Idempotent: re-running rebuilds incrementally and rewrites out/demo/.
+#   run-demo.sh            the timeline drives the served rig
+#   run-demo.sh livelink   the second mode: a Live Link Face recording is
+#                          replayed over UDP into the served rig (the face
+#                          moves and blushes by itself)
 set -euo pipefail
+mode=${1:-timeline}
+case "$mode" in timeline|livelink) ;; *) echo "usage: run-demo.sh [timeline|livelink]" >&2; exit 2 ;; esac
 root="$(cd "$(dirname "$0")/../.." && pwd)"
 bash "$root/tools/scripts/build.sh"
 bin="$root/build/bin"
@@ -27,5 +33,5 @@ for state in neutral:"" happiness:"--set happiness=1" anger:"--set anger=0.8 --g
   echo "blush demo: $out/$name.png, $out/${name}_albedo.png"
 done
 if [ -x "$root/tools/scripts/demo.sh" ] && [ -x "$bin/blushd" ] && [ -x "$bin/blush-client" ]; then
-  BLUSH_BIN="$bin" BLUSH_DEMO_OUT="$out" bash "$root/tools/scripts/demo.sh"
+  BLUSH_BIN="$bin" BLUSH_DEMO_OUT="$out" BLUSH_DEMO_MODE="$mode" bash "$root/tools/scripts/demo.sh"
 fi

@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# Protocol 1.1 from the command line: the demo's second mode (a Live Link
+# Face recording over UDP into the served rig) saves applied states whose
+# curves and derived emotions move, and hemoglobin previews that change;
+# `blush-client play` of a Live Link Face take sends its curves, which
+# `watch --content state` prints as JSON lines with the take's values.
+# $1 = build bin dir, $2 = source root.
+set -euo pipefail
+BIN=$1
+SRC=$2
+OUT=$(mktemp -d "${TMPDIR:-/tmp}/blush-ll-XXXXXX")
+SERVER=
+cleanup() {
+    if [ -n "$SERVER" ]; then kill -TERM "$SERVER" 2>/dev/null || true; wait "$SERVER" 2>/dev/null || true; fi
+    rm -rf "$OUT"
+}
+trap cleanup EXIT
+fail() { echo "FAIL: $*"; exit 1; }
+
+# 1. The demo, second mode, fast: the all-curves recording at 600 Hz (6 s).
+BLUSH_BIN=$BIN BLUSH_DEMO_OUT=$OUT/demo BLUSH_DEMO_SIZE=64 BLUSH_DEMO_FPS=20 BLUSH_DEMO_MODE=livelink \
+    BLUSH_DEMO_LL_RATE=600 bash "$SRC/tools/scripts/demo.sh" 2>"$OUT/demo.log" || { cat "$OUT/demo.log"; fail "demo.sh livelink"; }
+n=$(wc -l <"$OUT/demo/states.jsonl")
+[ "$n" -ge 30 ] || { cat "$OUT/demo.log"; fail "only $n states"; }
+/usr/bin/python3 - "$OUT/demo/states.jsonl" <<'PY' || fail "states do not show the recording"
+import json, sys
+rows = [json.loads(l) for l in open(sys.argv[1])]
+with_curves = [r for r in rows if r["curves"]]
+assert len(with_curves) >= 20, len(with_curves)
+assert len(with_curves[-1]["curves"]) == 61
+# Every curve of the recording was seen above 0.5 at some point.
+seen = {k for r in with_curves for k, v in r["curves"].items() if v > 0.5}
+assert len(seen) >= 40, sorted(seen)
+# Derived emotions moved (the smile and frown curves pass by), exercise never did.
+assert max(r["weights"]["happiness"] for r in rows) > 0.05
+assert max(r["weights"]["exercise"] for r in rows) == 0
+print("states", len(rows), "curves seen", len(seen))
+PY
+nh=$(find "$OUT/demo/frames" -name 'hemoglobin_*.png' | wc -l)
+[ "$nh" -ge 10 ] || fail "only $nh hemoglobin previews"
+[ "$(find "$OUT/demo/frames" -name 'hemoglobin_*.png' -exec md5sum {} + | awk '{print $1}' | sort -u | wc -l)" -ge 3 ] ||
+    fail "the hemoglobin previews do not change"
+grep -q "replaying" "$OUT/demo.log" || fail "demo did not say what it replayed"
+
+# 2. play a take; watch --content state prints it.
+mkdir -p "$OUT/subjects"
+cp "$OUT/demo/subjects/demo.exr" "$OUT/subjects/demo.exr"
+"$BIN/blushd" --subjects "$OUT/subjects" --listen 127.0.0.1:0 --port-file "$OUT/port" 2>"$OUT/blushd.log" &
+SERVER=$!
+for _ in $(seq 1 100); do [ -s "$OUT/port" ] && break; sleep 0.05; done
+C=("$BIN/blush-client" --connect "127.0.0.1:$(cat "$OUT/port")")
+cat >"$OUT/take.csv" <<'CSV'
+Timecode,BlendShapeCount,JawOpen,MouthSmileLeft,MouthSmileRight,HeadYaw,state_happiness
+00:00:00:00.000,61,0.1,0.2,0.2,-0.5,0
+00:00:00:12.000,61,0.4,0.6,0.6,0.25,0.1
+00:00:00:24.000,61,0.7,1,1,0.5,0.2
+CSV
+"${C[@]}" watch demo/take --content state --count 4 >"$OUT/take-states.jsonl" 2>"$OUT/watch.log" &
+W=$!
+sleep 0.5
+"${C[@]}" play "$OUT/take.csv" demo/take --quiet 2>"$OUT/play.log" || { cat "$OUT/play.log"; fail "play take"; }
+grep -q "Live Link Face take: 3 rows" "$OUT/play.log" || { cat "$OUT/play.log"; fail "play did not see a take"; }
+wait "$W" || { cat "$OUT/watch.log"; fail "watch --content state"; }
+/usr/bin/python3 - "$OUT/take-states.jsonl" <<'PY' || fail "watch --content state lines"
+import json, sys
+rows = [json.loads(l) for l in open(sys.argv[1])]
+assert len(rows) == 4, len(rows)
+assert rows[0]["curves"] == {}, rows[0]          # before the take: no curves
+last = rows[-1]
+assert abs(last["curves"]["jawOpen"] - 0.7) < 1e-6, last["curves"]["jawOpen"]
+assert abs(last["curves"]["headYaw"] - 0.5) < 1e-6
+assert last["curves"]["tongueOut"] == 0
+assert last["weights"]["happiness"] > rows[1]["weights"]["happiness"] > 0
+for r in rows: assert set(r) == {"seq", "t_state", "latency_ms", "global_scale", "weights", "curves"}
+print("take states ok", [round(r["weights"]["happiness"], 3) for r in rows])
+PY
+# A take with a bad value is refused before anything is sent.
+printf 'Timecode,BlendShapeCount,JawOpen\n00:00:00:00,61,1.5\n' >"$OUT/bad.csv"
+if "${C[@]}" play "$OUT/bad.csv" demo/take 2>"$OUT/bad.log"; then fail "a bad take played"; fi
+grep -q 'jawOpen = "1.5"' "$OUT/bad.log" || { cat "$OUT/bad.log"; fail "bad take message"; }
+kill -TERM "$SERVER"; wait "$SERVER" || fail "blushd did not stop cleanly"; SERVER=
+echo "ok: demo livelink mode ($n states, $nh previews), play take, watch --content state"
