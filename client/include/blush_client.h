@@ -159,6 +159,7 @@ enum {
     BLUSH_CLIENT_CONTENT_HEMOGLOBIN = 1,
     BLUSH_CLIENT_CONTENT_ALBEDO = 2,
     BLUSH_CLIENT_CONTENT_FRAME = 3,
+    BLUSH_CLIENT_CONTENT_STATE = 4, /* 1.1: STATE messages (on_state), not frames */
 };
 enum {
     BLUSH_CLIENT_ENC_F32 = 1,
@@ -334,6 +335,71 @@ typedef void (*blush_client_sub_cb)(blush_client *c, int status, const blush_cli
 typedef void (*blush_client_pong_cb)(blush_client *c, int status, const blush_client_error *err,
                                      uint64_t rtt_ns, int64_t offset_ns, void *user);
 
+/* ------------------------------------------------------------------ */
+/* Curves and the state stream (protocol 1.1)                          */
+
+/* Face-tracking curves by ARKit name (the 61 of Live Link Face: 0-51 in
+ * [0, 1], the head and eye rotations in radians within ±pi). */
+#define BLUSH_CLIENT_MAX_CURVES 64
+typedef struct blush_client_curves {
+    int n;
+    char names[BLUSH_CLIENT_MAX_CURVES][BLUSH_CLIENT_NAME_MAX];
+    float values[BLUSH_CLIENT_MAX_CURVES];
+} blush_client_curves;
+
+/* One STATE of a content-4 stream: what the rig applies. */
+typedef struct blush_client_state_msg {
+    uint32_t stream, rig;     /* the client's ids */
+    uint32_t state_seq;
+    uint64_t t_state;         /* server clock, ns */
+    uint64_t t_recv;          /* client clock, ns */
+    int64_t t_recv_server;    /* t_recv mapped into the server clock */
+    blush_client_state applied; /* every basis of the subject, in its order, and g */
+    blush_client_curves curves; /* n 0 when the rig has no curves */
+} blush_client_state_msg;
+typedef void (*blush_client_state_cb)(blush_client *c, const blush_client_state_msg *s, void *user);
+
+/* Live Link Face takes: the app's recorded CSV, header
+ * `Timecode,BlendShapeCount,EyeBlinkLeft,...` (curve names capitalised),
+ * one row per frame, timecode HH:MM:SS:FF[.fff] (frames at `fps`). Columns
+ * named `state_<basis>` or `state_global_scale` (what the viewer's record
+ * button adds: the weights the rig applied) are kept apart in `state`. A
+ * missing curve column is 0; values follow SET_CURVES' ranges. */
+#define BLUSH_CLIENT_TAKE_MAX_ROWS 216000 /* an hour at 60 Hz */
+typedef struct blush_client_take {
+    int nrows;
+    double *t;              /* seconds from the first row, non-decreasing */
+    float (*curves)[61];    /* nrows x the 61 curves in Live Link order */
+    int nstate;             /* state_ columns */
+    char state_names[BLUSH_CLIENT_MAX_BASES + 1][BLUSH_CLIENT_NAME_MAX];
+    float *state;           /* nrows x nstate */
+} blush_client_take;
+/* 1 when buf starts with a take's header ("Timecode,"). */
+int blush_client_take_detect(const char *buf, size_t len);
+int blush_client_take_parse(const char *buf, size_t len, const char *name, double fps, blush_client_take **out,
+                            blush_client_error *err);
+int blush_client_take_load(const char *path, double fps, blush_client_take **out, blush_client_error *err);
+void blush_client_take_free(blush_client_take *t);
+
+/* Live Link Face packet recordings (`.gesichter`, think-biq/LLV's format:
+ * gzip of u8 version 6, u32 N, N x (u32 L, L bytes), big-endian): the
+ * datagrams a phone sent, for `livelink send` and tests. Every length is
+ * checked: N and L against the limits below and the decompressed size. */
+/* A datagram is at most 65,507 bytes (UDP over IPv4). */
+#define BLUSH_CLIENT_LL_MAX_PACKET 65507
+/* Decompressed recordings are refused past 64 MiB (an hour of 60 Hz
+ * packets of 320 bytes is 69 MB: split longer takes). */
+#define BLUSH_CLIENT_LL_MAX_BYTES (64u << 20)
+typedef struct blush_client_recording {
+    int n;
+    const uint8_t **packet; /* n views into data */
+    uint32_t *len;
+    uint8_t *data;          /* the decompressed file */
+    size_t size;
+} blush_client_recording;
+int blush_client_recording_load(const char *path, blush_client_recording **out, blush_client_error *err);
+void blush_client_recording_free(blush_client_recording *r);
+
 /* Zero means default everywhere. */
 typedef struct blush_client_config {
     const char *host;        /* "127.0.0.1"; or "unix:/path/to/socket" */
@@ -349,7 +415,8 @@ typedef struct blush_client_config {
     int recv_buffer;         /* SO_RCVBUF bytes, 0: kernel default */
     blush_client_event_cb on_event;
     blush_client_frame_cb on_frame;
-    void *user;              /* passed to on_event and on_frame */
+    blush_client_state_cb on_state; /* STATE messages of content-4 streams */
+    void *user;              /* passed to on_event, on_frame and on_state */
 } blush_client_config;
 
 typedef struct blush_client_stats {
@@ -401,6 +468,12 @@ int blush_client_close_rig(blush_client *c, uint32_t rig, blush_client_done_cb c
  * pass cb when it matters. */
 int blush_client_set_state(blush_client *c, uint32_t rig, const blush_client_state *st,
                            blush_client_done_cb cb, void *user);
+/* SET_CURVES (1.1) with the rig's next seq (shared with set_state, so the
+ * server's STATE reports the later of the two). Replaces the rig's whole
+ * curve set; n 0 clears it. Kept and re-sent after a reconnect. cb as for
+ * set_state. */
+int blush_client_set_curves(blush_client *c, uint32_t rig, const blush_client_curves *cv,
+                            blush_client_done_cb cb, void *user);
 /* SUBSCRIBE; *stream receives the client's stream id at once. */
 int blush_client_subscribe(blush_client *c, uint32_t rig, const blush_client_sub_params *p,
                            blush_client_sub_cb cb, void *user, uint32_t *stream);

@@ -54,7 +54,8 @@ extern "C" {
 /* Constants of the protocol (PROTOCOL.md)                             */
 
 #define WIRE_MAJOR 1
-#define WIRE_MINOR 0
+/* 1.1: SET_CURVES, content 4 (state) and STATE (PROTOCOL.md, "Version 1.1"). */
+#define WIRE_MINOR 1
 #define WIRE_MAGIC "BLSH"
 #define WIRE_DEFAULT_PORT 7421
 #define WIRE_HEADER_SIZE 12
@@ -76,6 +77,11 @@ extern "C" {
 /* FRAME: header plus the fixed payload fields before the image. */
 #define WIRE_FRAME_FIXED 30
 #define WIRE_FRAME_HEAD (WIRE_HEADER_SIZE + WIRE_FRAME_FIXED)
+/* Curves in one SET_CURVES or STATE (1.1): Live Link Face sends 61 (52
+ * ARKit coefficients + 9 rotations); a longer list can only repeat names. */
+#define WIRE_CURVES_MAX 64
+/* Curve names: the longest ARKit name is 19 bytes ("mouthLowerDownRight"). */
+#define WIRE_CURVE_NAME_MAX 31
 
 /* Header flags: bit 0 asks for an OK on an otherwise silent request. */
 #define WIRE_FLAG_ACK 0x0001
@@ -92,6 +98,7 @@ extern "C" {
     X(PING, 8)             \
     X(UPLOAD_NEUTRAL, 9)   \
     X(BYE, 10)             \
+    X(SET_CURVES, 11)      \
     X(WELCOME, 0x81)       \
     X(SUBJECTS, 0x82)      \
     X(OPENED, 0x83)        \
@@ -99,7 +106,8 @@ extern "C" {
     X(FRAME, 0x85)         \
     X(PONG, 0x86)          \
     X(OK, 0x87)            \
-    X(ERROR, 0x88)
+    X(ERROR, 0x88)         \
+    X(STATE, 0x89)
 
 typedef enum {
 #define WIRE__TYPE_ENUM(name, v) WIRE_##name = v,
@@ -136,7 +144,8 @@ typedef enum {
 typedef enum {
     WIRE_CONTENT_HEMOGLOBIN = 1, /* 1 channel */
     WIRE_CONTENT_ALBEDO = 2,     /* 3 channels, linear RGB */
-    WIRE_CONTENT_RENDER = 3      /* 3 channels, display sRGB */
+    WIRE_CONTENT_RENDER = 3,     /* 3 channels, display sRGB */
+    WIRE_CONTENT_STATE = 4       /* 1.1: STATE messages instead of FRAMEs */
 } wire_content;
 
 typedef enum {
@@ -215,6 +224,19 @@ typedef struct wire_set_state {
     wire_weight w[WIRE_LIST_MAX];
 } wire_set_state;
 
+/* SET_CURVES (1.1): the rig's whole curve set, by ARKit name. */
+typedef struct wire_curve {
+    wire_str name;
+    float value;
+} wire_curve;
+
+typedef struct wire_set_curves {
+    uint32_t handle;
+    uint32_t seq;
+    uint16_t n;
+    wire_curve c[WIRE_CURVES_MAX];
+} wire_set_curves;
+
 typedef struct wire_subscribe {
     uint32_t handle;
     uint8_t content, encoding;
@@ -291,6 +313,18 @@ typedef struct wire_frame {
     size_t data_len;
 } wire_frame;
 
+/* STATE (1.1): what a rig applies, on a content-4 stream. */
+typedef struct wire_state_msg {
+    uint32_t stream;
+    uint32_t state_seq;
+    uint64_t t_state;
+    float global_scale;
+    uint16_t n; /* the subject's bases, in its order */
+    wire_weight w[WIRE_LIST_MAX];
+    uint16_t m; /* 0 when the rig has no curves */
+    wire_curve c[WIRE_CURVES_MAX];
+} wire_state_msg;
+
 typedef struct wire_pong {
     uint64_t client_time, server_time;
 } wire_pong;
@@ -314,6 +348,8 @@ typedef struct wire_msg {
         wire_open open;
         wire_handle_msg close;
         wire_set_state set_state;
+        wire_set_curves set_curves;
+        wire_state_msg state;
         wire_subscribe subscribe;
         wire_handle_msg unsubscribe;
         wire_ping ping;
@@ -419,6 +455,64 @@ float wire_f16_to_f32(uint16_t h);
 /* n little-endian f32 from/to unaligned bytes. */
 void wire_get_f32s(float *dst, const uint8_t *src, size_t n);
 void wire_put_f32s(uint8_t *dst, const float *src, size_t n);
+
+/* ------------------------------------------------------------------ */
+/* Curves and Live Link Face packets (1.1)                             */
+
+/* The 61 curves of Live Link Face, in its packet order (data/livelink
+ * README): 0-51 ARKit blend-shape coefficients in [0, 1], 52-60 head and
+ * eye rotations in radians within [-pi, pi]. SET_CURVES names them;
+ * STATE lists them in this order. */
+#define WIRE_NCURVES 61
+#define WIRE_CURVE_SHAPES 52 /* 0..51 are coefficients, 52.. rotations */
+extern const char *const wire_curve_names[WIRE_NCURVES];
+/* Index of a curve by exact (case-sensitive) name, or -1. */
+int wire_curve_index(wire_str name);
+/* 1 when v is finite and in the curve's range. */
+int wire_curve_value_valid(int index, float v);
+
+/* One Live Link Face datagram, packet version 6, big-endian throughout:
+ * u8 version, u32 n + device id, u32 n + subject name, i32 frame, f32
+ * sub-frame, i32 rate numerator, i32 rate denominator, u8 count, count f32.
+ * Device and subject are views into the datagram. */
+#define WIRE_LL_VERSION 6
+/* Device ids are UUIDs (36 bytes; the recordings carry 32), subject names
+ * short labels: 255 bytes is generous for both and bounds what a receiver
+ * keeps per device. */
+#define WIRE_LL_NAME_MAX 255
+typedef struct wire_ll_packet {
+    wire_str device, subject;
+    int32_t frame;
+    float subframe;
+    int32_t rate_num, rate_den;
+    int count;
+    float curves[WIRE_NCURVES];
+} wire_ll_packet;
+
+/* Why a datagram was refused: X(NAME, code, metrics label, text). */
+#define WIRE_LL_ERR_MAP(X)                                                              \
+    X(TRUNCATED, -1, "truncated", "a field or length runs past the datagram")          \
+    X(VERSION, -2, "version", "packet version is not 6")                               \
+    X(NAME, -3, "name", "device id or subject name is empty or over 255 bytes")        \
+    X(COUNT, -4, "count", "curve count is not 61")                                     \
+    X(VALUE, -5, "value", "a curve is NaN, infinite or out of its range")              \
+    X(TRAILING, -6, "trailing", "bytes follow the last curve")                         \
+    X(RATE, -7, "rate", "frame rate numerator or denominator is not positive")
+#define WIRE_LL_NERR 7
+typedef enum {
+#define WIRE__LL_ENUM(name, v, label, text) WIRE_LL_E##name = v,
+    WIRE_LL_ERR_MAP(WIRE__LL_ENUM)
+#undef WIRE__LL_ENUM
+} wire_ll_err;
+/* "truncated", ...: the label /metrics counts under; "unknown" otherwise. */
+const char *wire_ll_err_label(int code);
+const char *wire_ll_strerror(int code);
+/* Parses one datagram; every length is checked against len before it is
+ * used. Returns 0 or a WIRE_LL_E* code; *out is cleared on failure. */
+int wire_ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out);
+/* Writes a version-6 packet (for senders and tests). Returns the size, or
+ * WIRE_ENOSPACE / WIRE_EINVAL. */
+int wire_ll_write(const wire_ll_packet *p, uint8_t *buf, size_t cap);
 
 #ifdef __cplusplus
 }
