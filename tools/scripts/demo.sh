@@ -57,28 +57,22 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-# A free loopback port: a connect that fails means nobody listens there.
-port_free() { ! (exec 3<>"/dev/tcp/127.0.0.1/$1") 2>/dev/null; }
-PORT=
-for _ in $(seq 1 50); do
-    p=$(( 20000 + RANDOM % 40000 ))
-    if port_free "$p"; then PORT=$p; break; fi
-done
-[ -n "$PORT" ] || die "no free port found"
-ADDR=127.0.0.1:$PORT
-CLIENT=("$BIN/blush-client" --connect "$ADDR")
-
-rm -f "$OUT/http-port" "$OUT/udp-port"
+# blushd binds port 0 and writes the port it got: picking a "free" port
+# here and binding it later races with anything else on the machine.
+rm -f "$OUT/port" "$OUT/http-port" "$OUT/udp-port"
 LIVELINK=()
 [ "$MODE" = livelink ] && LIVELINK=(--livelink 127.0.0.1:0 --livelink-rig demo/demo --livelink-port-file "$OUT/udp-port")
-"$BIN/blushd" --subjects "$OUT/subjects" --listen "$ADDR" --http 127.0.0.1:0 \
+"$BIN/blushd" --subjects "$OUT/subjects" --listen 127.0.0.1:0 --port-file "$OUT/port" --http 127.0.0.1:0 \
     --http-port-file "$OUT/http-port" "${LIVELINK[@]}" 2>"$OUT/blushd.log" &
 SERVER=$!
 for _ in $(seq 1 100); do
-    if "${CLIENT[@]}" subjects --timeout 1 >/dev/null 2>&1; then break; fi
+    [ -s "$OUT/port" ] && [ -s "$OUT/http-port" ] && break
     kill -0 "$SERVER" 2>/dev/null || die "blushd exited; see $OUT/blushd.log"
     sleep 0.1
 done
+[ -s "$OUT/port" ] || die "blushd did not start listening; see $OUT/blushd.log"
+ADDR=127.0.0.1:$(cat "$OUT/port")
+CLIENT=("$BIN/blush-client" --connect "$ADDR")
 "${CLIENT[@]}" subjects --timeout 2 >/dev/null || die "blushd does not answer on $ADDR; see $OUT/blushd.log"
 say "blushd serving $OUT/subjects on $ADDR"
 # The web viewer on the same server (docs/WEB.md); any token works on loopback.
