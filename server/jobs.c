@@ -95,21 +95,44 @@ done:
 
 static void run_upload(srv_jobs *js, srv_job *j)
 {
-    rig_map m = { 0 };
+    rig_map m = { 0 }, mel = { 0 };
     rig_error re;
     j->code = WIRE_CODE_INTERNAL;
     j->rc = rig_map_alloc(&m, j->up_w, j->up_h, &re);
     if (j->rc < 0) { snprintf(j->err, sizeof j->err, "%s", re.msg); goto done; }
     wire_get_f32s(m.data, j->raw, (size_t)j->up_w * (size_t)j->up_h);
+    if (j->melanin_raw) {
+        /* The character's own melanin replaces the source's, as `blush
+         * transfer` does with a neutral file that has one; it is checked
+         * as a map file's melanin channel would be. */
+        j->rc = rig_map_alloc(&mel, j->up_w, j->up_h, &re);
+        if (j->rc < 0) { snprintf(j->err, sizeof j->err, "%s", re.msg); goto done; }
+        size_t n = (size_t)j->up_w * (size_t)j->up_h;
+        wire_get_f32s(mel.data, j->melanin_raw, n);
+        for (size_t i = 0; i < n; i++)
+            if (!(mel.data[i] >= 0.0f && mel.data[i] <= RIG_MELANIN_MAX)) {
+                j->rc = RIG_ERANGE;
+                j->code = WIRE_CODE_INVALID_VALUE;
+                snprintf(j->err, sizeof j->err, "melanin at (%zu, %zu) is %g; it must be in [0, %g]", i % (size_t)j->up_w,
+                         i / (size_t)j->up_w, mel.data[i], RIG_MELANIN_MAX);
+                goto done;
+            }
+    }
     /* The payload is not needed any more: give its memory back early. */
     free(j->buf);
     j->buf = NULL;
     j->raw = NULL;
+    j->melanin_raw = NULL;
     j->rc = rig_transfer(j->subject, &m, 0, js->pool, &j->made, &re);
     if (j->rc < 0) {
         if (j->rc == RIG_ERANGE || j->rc == RIG_EINVAL) j->code = WIRE_CODE_INVALID_VALUE;
         snprintf(j->err, sizeof j->err, "%s", re.msg);
         goto done;
+    }
+    if (mel.data) {
+        free(j->made->melanin);
+        j->made->melanin = mel.data;
+        mel.data = NULL;
     }
     snprintf(j->made->name, sizeof j->made->name, "%s", j->name);
     /* Temporary file, fsync, rename, fsync of the folder (rig_subject_write):
@@ -122,6 +145,7 @@ static void run_upload(srv_jobs *js, srv_job *j)
     }
 done:
     rig_map_free(&m);
+    rig_map_free(&mel);
 }
 
 static void run_reload(srv_job *j)

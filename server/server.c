@@ -728,6 +728,27 @@ void srv_on_reload_job(srv_server *srv, srv_job *job)
 /* ------------------------------------------------------------------ */
 /* Entry point                                                         */
 
+/* Without --tokens only loopback is allowed, for --http as for --listen
+ * (the listeners themselves check again; this only moves the refusal
+ * first). A bad address is left to the listener's own message. */
+static int check_addresses(const srv_server *srv, char *err, size_t errlen)
+{
+    if (srv->have_tokens) return 0;
+    const char *l = srv->cfg.listen ? srv->cfg.listen : "127.0.0.1:7421";
+    struct sockaddr_storage ss;
+    int loop = 1;
+    if (strncmp(l, "unix:", 5) && srv_parse_hostport(l, &ss, &loop) == 0 && !loop) {
+        snprintf(err, errlen, "--listen %s: without --tokens the server listens on loopback only", l);
+        return SRV_EUSAGE;
+    }
+    loop = 1;
+    if (srv->cfg.http && srv_parse_hostport(srv->cfg.http, &ss, &loop) == 0 && !loop) {
+        snprintf(err, errlen, "--http %s: without --tokens the server listens on loopback only", srv->cfg.http);
+        return SRV_EUSAGE;
+    }
+    return 0;
+}
+
 int srv_run(const srv_config *cfg, char *err, size_t errlen)
 {
     srv_server *srv = calloc(1, sizeof *srv);
@@ -751,6 +772,12 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     if (cfg->tokens_path) {
         if (srv_tokens_load(cfg->tokens_path, &srv->tokens, err, errlen) < 0) goto fail_tokens;
         srv->have_tokens = 1;
+    }
+    /* Every address is checked before any listener starts: a refusal must
+     * come before the log says "listening" on another one. */
+    if (check_addresses(srv, err, errlen) < 0) {
+        rc = SRV_EUSAGE;
+        goto fail_subjects;
     }
     rig_subject **loaded;
     int n;

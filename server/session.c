@@ -179,6 +179,8 @@ static void on_open(srv_conn *c, const wire_msg *m)
     r.u.opened.height = (uint16_t)s->height;
     r.u.opened.nb = (uint16_t)(s->nbases > WIRE_LIST_MAX ? WIRE_LIST_MAX : s->nbases);
     for (int b = 0; b < r.u.opened.nb; b++) r.u.opened.bases[b] = wire_cstr(s->basis_names[b]);
+    r.u.opened.has_holders = 1; /* extension */
+    r.u.opened.holders = (uint16_t)(rig->refs > 65535 ? 65535 : rig->refs);
     srv_conn_send(c, &r);
 }
 
@@ -368,6 +370,16 @@ static int on_upload(srv_conn *c, const wire_msg *m)
                             u->width, u->height, src->s->name, src->s->width, src->s->height);
         return 0;
     }
+    /* Extension: a client that sends the flags byte asks for replace
+     * explicitly; without the byte (1.0 clients) an upload replaces. */
+    if (u->has_flags && !(u->flags & WIRE_UPLOAD_REPLACE) &&
+        srv_subject_find(srv, u->new_subject.ptr, u->new_subject.len)) {
+        char n[WIRE_NAME_MAX + 1];
+        wire_str_copy(n, sizeof n, u->new_subject);
+        srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE,
+                            "subject \"%s\" exists; an upload replaces it only when asked to (replace flag)", n);
+        return 0;
+    }
     if (srv->uploads >= srv->lim.max_uploads) {
         srv_conn_send_error(c, m->id, WIRE_CODE_BUSY, "%d uploads in progress; retry later", srv->uploads);
         return 0;
@@ -385,6 +397,7 @@ static int on_upload(srv_conn *c, const wire_msg *m)
     j->id = ++srv->next_job_id;
     j->subject = src->s;
     j->raw = u->raw;
+    j->melanin_raw = u->melanin_raw;
     j->up_w = u->width;
     j->up_h = u->height;
     j->conn_id = c->id;
@@ -396,8 +409,8 @@ static int on_upload(srv_conn *c, const wire_msg *m)
     srv->uploads++;
     c->busy = 1;
     c->upload_job = j;
-    srv_log("conn %llu: upload of \"%s\" from \"%s\" (%ux%u)", (unsigned long long)c->id, j->name,
-            src->s->name, u->width, u->height);
+    srv_log("conn %llu: upload of \"%s\" from \"%s\" (%ux%u%s)", (unsigned long long)c->id, j->name,
+            src->s->name, u->width, u->height, u->melanin_raw ? ", with melanin" : "");
     return 1;
 }
 

@@ -272,6 +272,7 @@ typedef struct srv_job {
     /* UPLOAD: the payload buffer (owned) and where the pixels start */
     uint8_t *buf;
     const uint8_t *raw;
+    const uint8_t *melanin_raw; /* extension: the character's melanin, or NULL */
     int up_w, up_h;
     uint64_t conn_id;
     uint32_t req_id;

@@ -52,7 +52,9 @@ int cli_parse_size(const char *s, int *w, int *h);
 int cli_wants_help(int argc, char **argv);
 
 /* A progress line on stderr for work that takes more than a second:
- * shown only when stderr is a terminal or BLUSH_PROGRESS=1. */
+ * shown only when stderr is a terminal or BLUSH_PROGRESS=1 (=always: from
+ * the first update, not after a second), never after
+ * cli_progress_quiet(). */
 typedef struct cli_progress {
     const char *what;
     double t0, last;
@@ -61,6 +63,8 @@ typedef struct cli_progress {
 void cli_progress_begin(cli_progress *p, const char *what);
 void cli_progress_update(cli_progress *p, double fraction);
 void cli_progress_end(cli_progress *p);
+/* --quiet: no progress lines from here on, terminal or not. */
+void cli_progress_quiet(void);
 
 double cli_now(void);
 /* Median of v[0..n) (sorts v). */

@@ -36,14 +36,16 @@ int cli_bench_eval_main(int argc, char **argv)
     for (int i = 1; i < argc; i++) {
         long v;
         if (!strcmp(argv[i], "--json")) json = 1;
+        else if (!strcmp(argv[i], "--quiet")) cli_progress_quiet();
         else if (!strcmp(argv[i], "--size") && i + 1 < argc && cli_parse_int(argv[i + 1], 16, 8192, &v) == 0) { size = (int)v; i++; }
         else if (!strcmp(argv[i], "--runs") && i + 1 < argc && cli_parse_int(argv[i + 1], 1, 1000, &v) == 0) { runs = (int)v; i++; }
         else if (!strcmp(argv[i], "--help")) {
-            printf("usage: blush bench eval [--size N] [--runs K] [--json]\n"
+            printf("usage: blush bench eval [--size N] [--runs K] [--json] [--quiet]\n"
                    "Evaluates an NxN subject with 8 active bases (256x256 basis) and compares, in the same\n"
                    "run: a parallel memcpy moving the same bytes (read Hn and H0, write H: 12 bytes/pixel),\n"
                    "and the same equation composed from OpenCV calls (cv::resize of the combined textures,\n"
-                   "then multiply and add). Medians of K runs.\n");
+                   "then multiply and add). Medians of K runs. On a terminal, progress goes to stderr\n"
+                   "(--quiet: none).\n");
             return CLI_OK;
         } else return cli_usage_error("bench eval", "unknown or bad option \"%s\"", argv[i]);
     }
@@ -57,6 +59,9 @@ int cli_bench_eval_main(int argc, char **argv)
     double *t_eval = calloc((size_t)runs, sizeof(double)), *t_copy = calloc((size_t)runs, sizeof(double)),
            *t_cv = calloc((size_t)runs, sizeof(double));
     int rc = CLI_FAIL;
+    /* Building the subject and 32 rounds take ~10 s at 2048: say so on a terminal. */
+    cli_progress prog;
+    cli_progress_begin(&prog, "bench eval");
     if (rig_map_alloc(&neutral, size, size, &err) < 0) goto fail;
     bench_map(neutral.data, size, size, 0, 0.05f, 0.03f);
     for (int i = 0; i < 8; i++) {
@@ -66,6 +71,7 @@ int cli_bench_eval_main(int argc, char **argv)
     }
     rig_build_params bp = { .basis_width = size < 256 ? size : 256, .basis_height = size < 256 ? size : 256, .name = "bench" };
     if (rig_subject_build(&neutral, NULL, tg, 8, &bp, cli_pool(), &s, &err) < 0) goto fail;
+    cli_progress_update(&prog, 0.2);
     rig_state st;
     rig_state_init(&st);
     for (int i = 0; i < 8; i++) rig_state_set(&st, bench_bases[i], 0.11f, &err);
@@ -96,7 +102,9 @@ int cli_bench_eval_main(int argc, char **argv)
             t_copy[r - 2] = (t2 - t1) * 1e3;
             t_cv[r - 2] = (t3 - t2) * 1e3;
         }
+        cli_progress_update(&prog, 0.2 + 0.8 * (r + 1) / (runs + 2));
     }
+    cli_progress_end(&prog);
     double maxdiff = 0;
     for (size_t i = 0; i < n; i++) {
         double d = fabs((double)out[i] - ref[i]);
@@ -136,10 +144,11 @@ int cli_bench_stats_main(int argc, char **argv)
     for (int i = 1; i < argc; i++) {
         long v;
         if (!strcmp(argv[i], "--json")) json = 1;
+        else if (!strcmp(argv[i], "--quiet")) cli_progress_quiet();
         else if (!strcmp(argv[i], "--size") && i + 1 < argc && cli_parse_int(argv[i + 1], 16, 8192, &v) == 0) { size = (int)v; i++; }
         else if (!strcmp(argv[i], "--runs") && i + 1 < argc && cli_parse_int(argv[i + 1], 1, 100, &v) == 0) { runs = (int)v; i++; }
         else if (!strcmp(argv[i], "--help")) {
-            printf("usage: blush bench stats [--size N] [--runs K] [--json]\n"
+            printf("usage: blush bench stats [--size N] [--runs K] [--json] [--quiet]\n"
                    "Local mean and standard deviation over the clipped disk (MODEL.md section 1) of an NxN\n"
                    "map for r = 8, 32, 128, against OpenCV filter2D with the same disk kernel applied to M\n"
                    "and M^2 (what mu and sigma need), in the same run. Medians of K runs.\n");
@@ -159,6 +168,8 @@ int cli_bench_stats_main(int argc, char **argv)
     }
     bench_map(m, size, size, 3, 0.05f, 0.03f);
     for (size_t i = 0; i < n; i++) m2[i] = m[i] * m[i];
+    cli_progress prog;
+    cli_progress_begin(&prog, "bench stats");
     /* One untimed pass warms the allocator and OpenCV's DFT tables. */
     rig_local_stats(m, size, size, radii[0], cli_pool(), mu, sg, &err);
     for (int k = 0; k < 3; k++) {
@@ -174,10 +185,12 @@ int cli_bench_stats_main(int argc, char **argv)
             double t2 = cli_now();
             t_ours[k][r] = (t1 - t0) * 1e3;
             t_cv[k][r] = (t2 - t1) * 1e3;
+            cli_progress_update(&prog, (double)(k * runs + r + 1) / (3 * runs));
         }
         med_ours[k] = cli_median(t_ours[k], runs);
         med_cv[k] = cli_median(t_cv[k], runs);
     }
+    cli_progress_end(&prog);
     if (json) {
         printf("{\"size\":%d,\"rows\":[", size);
         for (int k = 0; k < 3; k++)

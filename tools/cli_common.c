@@ -83,9 +83,17 @@ double cli_now(void)
     return (double)t.tv_sec + (double)t.tv_nsec * 1e-9;
 }
 
+static int progress_off;
+
+void cli_progress_quiet(void) { progress_off = 1; }
+
+/* 0 off, 1 after a second of work, 2 from the start (BLUSH_PROGRESS=always:
+ * logs and tests, which should not depend on how fast the machine is). */
 static int progress_enabled(void)
 {
+    if (progress_off) return 0;
     const char *e = getenv("BLUSH_PROGRESS");
+    if (e && !strcmp(e, "always")) return 2;
     if (e) return atoi(e) != 0;
     return isatty(2);
 }
@@ -101,7 +109,8 @@ void cli_progress_update(cli_progress *p, double fraction)
 {
     double t = cli_now();
     /* Only after a second of work, at most a few times a second. */
-    if (t - p->t0 < 1.0 || t - p->last < 0.25 || !progress_enabled()) return;
+    int on = progress_enabled();
+    if (!on || (on == 1 && t - p->t0 < 1.0) || (p->shown && t - p->last < 0.25)) return;
     p->last = t;
     p->shown = 1;
     fprintf(stderr, "\rblush: %s %3.0f%% (%.1f s)", p->what, fraction * 100.0, t - p->t0);

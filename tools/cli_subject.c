@@ -3,8 +3,17 @@
 
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 
 #include "cli_albedo.h"
+
+/* True when path ends in ext (".exr"), in any case: a file named for one
+ * format must hold that format, so a wrong name is refused before work. */
+static int has_ext(const char *path, const char *ext)
+{
+    size_t n = strlen(path), e = strlen(ext);
+    return n > e && !strcasecmp(path + n - e, ext);
+}
 
 /* ---- build ---- */
 
@@ -22,7 +31,8 @@ static const char build_help[] =
     "  --epsilon E           sigma floor (default 1e-5)\n"
     "  --scale-max S         scale clamp (default 8)\n"
     "  --name NAME           subject name stored in the file (default: file name)\n"
-    "  --out FILE            the subject file to write\n";
+    "  --out FILE            the subject file to write\n"
+    "  --quiet               no progress line on a terminal\n";
 
 /* The subject name: --name, else the output file's name without ".exr".
  * Returns NULL (after the usage message) when it is not a valid name. */
@@ -57,6 +67,7 @@ int cli_build_main(int argc, char **argv)
         else if (!strcmp(a, "--melanin") && v) { melanin = v; i++; }
         else if (!strcmp(a, "--out") && v) { outp = v; i++; }
         else if (!strcmp(a, "--name") && v) { name = v; i++; }
+        else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (!strcmp(a, "--target") && v) {
             const char *eq = strchr(v, '=');
             if (!eq || eq == v || !eq[1] || (size_t)(eq - v) >= RIG_NAME_MAX)
@@ -66,6 +77,10 @@ int cli_build_main(int argc, char **argv)
             tbuf[nt][eq - v] = 0;
             if (!rig_basis_name_valid(tbuf[nt]))
                 return cli_usage_error("build", "basis name \"%s\" is not [a-z0-9_]{1,31}", tbuf[nt]);
+            /* A usage error like eval's twice-given --set (exit 2), found before any file is read. */
+            for (int k = 0; k < nt; k++)
+                if (!strcmp(tnames[k], tbuf[nt]))
+                    return cli_usage_error("build", "--target \"%s\" is given twice", tbuf[nt]);
             tnames[nt] = tbuf[nt];
             tpaths[nt] = eq + 1;
             nt++;
@@ -162,7 +177,29 @@ static const char eval_help[] =
     "  --albedo FILE         also write linear RGB albedo from the skin lookup table\n"
     "  --preview FILE        8-bit PNG preview of the hemoglobin map (0..0.32 -> black..white)\n"
     "  --albedo-preview FILE sRGB PNG preview of the albedo\n"
-    "  --half                write HALF channels instead of FLOAT\n";
+    "  --half                write HALF channels instead of FLOAT\n"
+    "  --quiet               no progress line on a terminal\n"
+    "\n"
+    "Output names must match their format (.exr, .png). Prints the state as applied:\n"
+    "when the weights sum to more than 1 each is divided by the sum (MODEL.md section 3).\n";
+
+/* The state as evaluated: MODEL.md divides the weights by their sum when it
+ * exceeds 1, and a user who typed anger=1 happiness=1 should see that the
+ * result is 0.5 + 0.5 rather than find out from the pixels. */
+static void print_applied(const char *what, int w, int h, const rig_subject *s, const rig_state *st)
+{
+    rig_resolved rs;
+    rig_error err;
+    if (rig_state_resolve(s, st, &rs, &err) < 0) return; /* evaluated already: cannot fail here */
+    double sum = 0;
+    for (int i = 0; i < st->n; i++) sum += st->weights[i];
+    printf("%s: %dx%d, applied state:", what, w, h);
+    if (!rs.nactive) printf(" neutral");
+    for (int i = 0; i < rs.nactive; i++) printf(" %s=%.4g", s->basis_names[rs.index[i]], rs.weight[i]);
+    printf(", global scale %.4g", rs.global_scale);
+    if (sum > 1.0) printf(" (the weights sum to %.4g > 1, so each was divided by the sum: MODEL.md section 3)", sum);
+    printf("\n");
+}
 
 int cli_eval_main(int argc, char **argv)
 {
@@ -192,16 +229,27 @@ int cli_eval_main(int argc, char **argv)
         else if (!strcmp(a, "--preview") && v) { preview = v; i++; }
         else if (!strcmp(a, "--albedo-preview") && v) { apreview = v; i++; }
         else if (!strcmp(a, "--half")) half = 1;
+        else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] != '-' && !subj) subj = a;
         else return cli_usage_error("eval", "unknown or incomplete option \"%s\"", a);
     }
     if (!subj) return cli_usage_error("eval", "a subject file is required");
     if (!outp && !albedo && !preview && !apreview) return cli_usage_error("eval", "--out is required");
+    if (outp && !has_ext(outp, ".exr")) return cli_usage_error("eval", "--out \"%s\" must end in .exr (an OpenEXR map)", outp);
+    if (albedo && !has_ext(albedo, ".exr"))
+        return cli_usage_error("eval", "--albedo \"%s\" must end in .exr (an OpenEXR map)", albedo);
+    if (preview && !has_ext(preview, ".png"))
+        return cli_usage_error("eval", "--preview \"%s\" must end in .png (an 8-bit PNG)", preview);
+    if (apreview && !has_ext(apreview, ".png"))
+        return cli_usage_error("eval", "--albedo-preview \"%s\" must end in .png (an sRGB PNG)", apreview);
 
     rig_subject *s = NULL;
     float *h = NULL, *cm = NULL;
     int rc = CLI_FAIL;
+    cli_progress prog;
+    cli_progress_begin(&prog, "eval");
     if (rig_subject_read(subj, &s, &err) < 0) goto fail;
+    cli_progress_update(&prog, 0.3);
     if (!ow) { ow = s->width; oh = s->height; }
     size_t n = (size_t)ow * (size_t)oh;
     h = malloc(sizeof(float) * n);
@@ -213,6 +261,7 @@ int cli_eval_main(int argc, char **argv)
         rig_error_set(&err, err.code, "%s: %s", subj, msg);
         goto fail;
     }
+    cli_progress_update(&prog, 0.6);
     if (outp) {
         rig_exr_channel ch = { "hemoglobin", h };
         if (rig_exr_write(outp, ow, oh, &ch, 1, half, &err) < 0) goto fail;
@@ -230,6 +279,8 @@ int cli_eval_main(int argc, char **argv)
         else rig_resample_bilinear(s->melanin, s->width, s->height, cm, ow, oh);
         if (cli_albedo_write(cm, h, ow, oh, albedo, apreview, half, &err) < 0) goto fail;
     }
+    cli_progress_end(&prog);
+    print_applied(outp ? outp : albedo ? albedo : preview ? preview : apreview, ow, oh, s, &st);
     rc = CLI_OK;
     goto done;
 fail:
@@ -250,7 +301,8 @@ static const char transfer_help[] =
     "section 4).\n"
     "\n"
     "  --relative   scale each bias by mu_c/mu_n (default: the paper's absolute mode)\n"
-    "  --name NAME  subject name for the result (default: the output file name)\n";
+    "  --name NAME  subject name for the result (default: the output file name)\n"
+    "  --quiet      no progress line on a terminal\n";
 
 int cli_transfer_main(int argc, char **argv)
 {
@@ -264,6 +316,7 @@ int cli_transfer_main(int argc, char **argv)
         else if (!strcmp(a, "--out") && v) { outp = v; i++; }
         else if (!strcmp(a, "--name") && v) { name = v; i++; }
         else if (!strcmp(a, "--relative")) relative = 1;
+        else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] != '-' && !subj) subj = a;
         else return cli_usage_error("transfer", "unknown or incomplete option \"%s\"", a);
     }
@@ -280,8 +333,11 @@ int cli_transfer_main(int argc, char **argv)
         { .name = "hemoglobin", .lo = 0, .hi = RIG_HEMOGLOBIN_MAX },
         { .name = "melanin", .optional = 1, .lo = 0, .hi = RIG_MELANIN_MAX },
     };
+    cli_progress prog;
+    cli_progress_begin(&prog, "transfer");
     if (rig_subject_read(subj, &s, &err) < 0) goto fail;
     if (rig_exr_read_channels(neutral, req, 2, cm, &err) < 0) goto fail;
+    cli_progress_update(&prog, 0.3);
     if (rig_transfer(s, &cm[0], relative, cli_pool(), &t, &err) < 0) {
         char msg[RIG_ERRMSG_MAX];
         snprintf(msg, sizeof msg, "%s", err.msg);
@@ -294,7 +350,9 @@ int cli_transfer_main(int argc, char **argv)
         t->melanin = cm[1].data;
         cm[1].data = NULL;
     }
+    cli_progress_update(&prog, 0.7);
     if (rig_subject_write(outp, t, &err) < 0) goto fail;
+    cli_progress_end(&prog);
     printf("%s: subject \"%s\" from \"%s\" (%s transfer), %d bases\n", outp, t->name, s->name,
            relative ? "relative" : "absolute", t->nbases);
     rc = CLI_OK;

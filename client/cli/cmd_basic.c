@@ -13,7 +13,7 @@ typedef struct oneshot {
     double timeout_s;
     blush_client_state st;
     char target[140];
-    int private_rig;
+    int private_rig, strict;
 } oneshot;
 
 static void finish(oneshot *o, int rc)
@@ -138,14 +138,28 @@ static void on_ack(blush_client *c, int status, const blush_client_error *e, voi
         finish(o, BCLI_FAIL);
         return;
     }
+    /* What the rig now evaluates: MODEL.md section 3 divides the weights
+     * by their sum above 1, which the user should see, not discover. */
+    double sum = 0;
+    for (int i = 0; i < o->st.n; i++) sum += o->st.weights[i];
+    double k = sum > 1.0 ? 1.0 / sum : 1.0;
+    printf("set %s:", o->target);
+    int any = 0;
+    for (int i = 0; i < o->st.n; i++)
+        if (o->st.weights[i] > 0) {
+            printf(" %s=%.4g", o->st.names[i], o->st.weights[i] * k);
+            any = 1;
+        }
+    if (!any) printf(" neutral");
+    printf(", global scale %.4g", o->st.global_scale);
+    if (sum > 1.0) printf(" (the weights sum to %.4g > 1, so each was divided by the sum: MODEL.md section 3)", sum);
+    printf("\n");
     finish(o, BCLI_OK);
 }
 
 static void on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
                     const blush_client_rig_info *info, void *user)
 {
-    (void)rig;
-    (void)c;
     oneshot *o = user;
     if (status < 0) {
         bcli_error("open %s: %s", o->target, e ? e->msg : blush_client_strerror(status));
@@ -167,6 +181,30 @@ static void on_open(blush_client *c, int status, const blush_client_error *e, ui
             return;
         }
     }
+    /* A shared rig that only this command holds ends when it exits, and
+     * the state with it (PROTOCOL.md: an instance lives while held). Say
+     * so; --strict makes it an error before anything is set. Servers
+     * without the OPENED extension give no count (0): nothing to say. */
+    if (!o->private_rig && info->holders == 1) {
+        fprintf(stderr,
+                "blush-client set: %s: %s: nobody else holds %s open, so this state ends when this command exits "
+                "(open it first in a watch or a viewer%s)\n",
+                o->strict ? "error" : "warning", o->target, o->target,
+                o->strict ? "" : "; --strict makes this an error");
+        if (o->strict) {
+            finish(o, BCLI_FAIL);
+            return;
+        }
+    }
+    if (o->private_rig && o->strict) {
+        bcli_error("set %s: a private rig's state ends with this command (--strict)", o->target);
+        finish(o, BCLI_FAIL);
+        return;
+    }
+    if (blush_client_set_state(c, rig, &o->st, on_ack, o) < 0) {
+        bcli_error("set %s: SET_STATE could not be sent", o->target);
+        finish(o, BCLI_FAIL);
+    }
 }
 
 int bcli_set_main(int argc, char **argv)
@@ -174,11 +212,15 @@ int bcli_set_main(int argc, char **argv)
     oneshot o = { .timeout_s = 10 };
     if (bcli_wants_help(argc, argv)) {
         printf("usage: blush-client [--connect HOST:PORT] set SUBJECT[/INSTANCE] NAME=W ... [--global-scale G]\n"
-               "                    [--timeout S]\n\n"
-               "Opens the rig, sends one SET_STATE (bases not named get weight 0) with ACK\n"
-               "and waits for the server's OK. A shared rig (SUBJECT/INSTANCE) keeps the\n"
-               "state after this command exits only while another connection (a watch,\n"
-               "a viewer) holds that instance open: the last holder's exit ends it.\n");
+               "                    [--strict] [--timeout S]\n\n"
+               "Opens the rig, sends one SET_STATE (bases not named get weight 0) with ACK,\n"
+               "waits for the server's OK and prints the state as applied (weights summing\n"
+               "to more than 1 are each divided by the sum, MODEL.md section 3). A shared rig\n"
+               "(SUBJECT/INSTANCE) keeps the state after this command exits only while\n"
+               "another connection (a watch, a viewer) holds that instance open: the last\n"
+               "holder's exit ends it. When nobody else holds it, set warns on stderr and\n"
+               "still sets it (exit 0); with --strict it sets nothing and exits 1, as it\n"
+               "does for a private rig.\n");
         return BCLI_OK;
     }
     char subject[BLUSH_CLIENT_SUBJECT_MAX], instance[BLUSH_CLIENT_SUBJECT_MAX];
@@ -193,6 +235,8 @@ int bcli_set_main(int argc, char **argv)
         } else if (!strcmp(argv[i], "--timeout") && i + 1 < argc) {
             if (bcli_parse_double(argv[++i], 0.1, 3600, &o.timeout_s) < 0)
                 return bcli_usage_error("set", "--timeout \"%s\" is not 0.1..3600 seconds", argv[i]);
+        } else if (!strcmp(argv[i], "--strict")) {
+            o.strict = 1;
         } else if (argv[i][0] == '-') {
             return bcli_usage_error("set", "unknown option \"%s\"", argv[i]);
         } else if (!target) {
@@ -209,7 +253,8 @@ int bcli_set_main(int argc, char **argv)
     if (bcli_parse_target(target, subject, instance) < 0)
         return bcli_usage_error("set", "\"%s\" is not SUBJECT[/INSTANCE] ([A-Za-z0-9_.-]{1,63} each)", target);
     snprintf(o.target, sizeof o.target, "%s", target);
-    if (!instance[0])
+    o.private_rig = !instance[0];
+    if (!instance[0] && !o.strict)
         fprintf(stderr, "blush-client set: note: %s is a private rig; its state ends with this command "
                         "(name an instance, SUBJECT/INSTANCE, to share it)\n", subject);
     uv_loop_t loop;
@@ -218,9 +263,8 @@ int bcli_set_main(int argc, char **argv)
     if (rc == 0) {
         uint32_t rig = 0;
         blush_client_open(o.c, subject, instance, on_open, &o, &rig);
-        /* The state goes out right after the OPENED; on_open runs just then
-         * and names a missing basis before the server's NOT_FOUND comes. */
-        blush_client_set_state(o.c, rig, &o.st, on_ack, &o);
+        /* The state goes out from on_open, after the OPENED: there a
+         * missing basis is named and a lonely shared rig reported first. */
         bcli_drain(&loop);
         rc = o.rc;
     }

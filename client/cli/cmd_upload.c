@@ -15,7 +15,8 @@ typedef struct upload {
     uv_timer_t timeout;
     double timeout_s;
     const char *subject, *source, *path;
-    rig_map map;
+    rig_map map, melanin; /* melanin: empty when the file has none */
+    int replace, had_melanin;
     int sent, done, rc;
     uint64_t t_send, t_ok;
 } upload;
@@ -57,7 +58,8 @@ static void on_list(blush_client *c, int status, const blush_client_error *e, co
         if (strcmp(s[i].name, u->subject)) continue;
         printf("uploaded %s: %dx%d, basis of %s (", s[i].name, s[i].width, s[i].height, u->source);
         for (int j = 0; j < s[i].nbases; j++) printf("%s%s", j ? "," : "", s[i].bases[j]);
-        printf("), stored in %.0f ms\n", (double)(u->t_ok - u->t_send) / 1e6);
+        printf("), melanin of %s, stored in %.0f ms\n", u->had_melanin ? u->path : u->source,
+               (double)(u->t_ok - u->t_send) / 1e6);
         finish(u, BCLI_OK);
         return;
     }
@@ -69,7 +71,11 @@ static void on_done(blush_client *c, int status, const blush_client_error *e, vo
 {
     upload *u = user;
     if (status < 0) {
-        bcli_error("upload %s from %s: %s", u->subject, u->source, e ? e->msg : blush_client_strerror(status));
+        const char *msg = e ? e->msg : blush_client_strerror(status);
+        /* The server's refusal names no flag of ours: add the one that helps. */
+        int exists = !u->replace && e && e->remote == 7 /* INVALID_VALUE */ && strstr(msg, "exists");
+        bcli_error("upload %s from %s: %s%s", u->subject, u->source, msg,
+                   exists ? " (--replace overwrites it)" : "");
         finish(u, BCLI_FAIL);
         return;
     }
@@ -95,15 +101,17 @@ static void on_event(blush_client *c, blush_client_event ev, const blush_client_
         }
         blush_client_error err;
         u->t_send = blush_client_now();
-        if (blush_client_upload(c, u->subject, u->source, u->map.width, u->map.height, u->map.data, on_done, u, &err) <
-            0) {
+        blush_client_upload_params p = { u->subject, u->source, u->map.width, u->map.height, u->map.data,
+                                         u->melanin.data, u->replace };
+        if (blush_client_upload_ex(c, &p, on_done, u, &err) < 0) {
             bcli_error("%s (%s)", err.msg, u->path);
             finish(u, BCLI_FAIL);
             return;
         }
         u->sent = 1;
-        /* The message is encoded into the write queue: the map is no longer needed. */
+        /* The message is encoded into the write queue: the maps are no longer needed. */
         rig_map_free(&u->map);
+        rig_map_free(&u->melanin);
     } else if (ev == BLUSH_CLIENT_EV_STOPPED || ev == BLUSH_CLIENT_EV_DISCONNECTED) {
         bcli_error("upload %s: %s", u->subject, e ? e->msg : "connection lost");
         finish(u, BCLI_FAIL);
@@ -117,14 +125,17 @@ int bcli_upload_main(int argc, char **argv)
     u.timeout_s = 120;
     if (bcli_wants_help(argc, argv)) {
         printf("usage: blush-client [--connect HOST:PORT] [--token T] upload NEW_SUBJECT --source SUBJECT\n"
-               "                    --neutral C.exr [--timeout S]\n\n"
-               "Sends the \"hemoglobin\" channel of C.exr (a map file, values in [0, 1]) as\n"
-               "UPLOAD_NEUTRAL: the server builds NEW_SUBJECT by appearance transfer of\n"
-               "SUBJECT's basis onto it (as `blush transfer S.exr --neutral C.exr` does),\n"
-               "stores it durably, and serves it from then on. The map must fit the\n"
-               "protocol's 16-bit sizes and the server's max_payload. Waits for the OK\n"
-               "(--timeout, default 120 s), then prints the new subject as LIST shows it.\n"
-               "Needs an operator or admin token.\n");
+               "                    --neutral C.exr [--replace] [--timeout S]\n\n"
+               "Sends the \"hemoglobin\" channel of C.exr (a map file, values in [0, 1]), and its\n"
+               "\"melanin\" channel when it has one, as UPLOAD_NEUTRAL: the server builds\n"
+               "NEW_SUBJECT by appearance transfer of SUBJECT's basis onto it, with C.exr's\n"
+               "melanin (else SUBJECT's), stores it durably, and serves it from then on: the\n"
+               "stored file is the one `blush transfer S.exr --neutral C.exr --name NEW_SUBJECT`\n"
+               "writes. A subject of that name is replaced only with --replace (servers older\n"
+               "than this extension always replace, and keep SUBJECT's melanin). The message\n"
+               "must fit the protocol's 16-bit sizes and the server's max_payload. Waits for\n"
+               "the OK (--timeout, default 120 s), then prints the new subject as LIST shows\n"
+               "it. Needs an operator or admin token.\n");
         return BCLI_OK;
     }
     for (int i = 1; i < argc; i++) {
@@ -135,6 +146,8 @@ int bcli_upload_main(int argc, char **argv)
         } else if (!strcmp(a, "--neutral") && v) {
             u.path = v;
             i++;
+        } else if (!strcmp(a, "--replace")) {
+            u.replace = 1;
         } else if (!strcmp(a, "--timeout") && v) {
             if (bcli_parse_double(v, 0.1, 86400, &u.timeout_s) < 0)
                 return bcli_usage_error("upload", "--timeout \"%s\" is not 0.1..86400 seconds", v);
@@ -157,14 +170,24 @@ int bcli_upload_main(int argc, char **argv)
     if (!u.path) return bcli_usage_error("upload", "--neutral C.exr is required");
 
     rig_error rerr;
-    if (rig_map_read(u.path, "hemoglobin", 0, RIG_HEMOGLOBIN_MAX, &u.map, &rerr) < 0) {
+    /* The channels and ranges `blush transfer` reads, so both make one subject. */
+    rig_channel_req req[2] = {
+        { .name = "hemoglobin", .lo = 0, .hi = RIG_HEMOGLOBIN_MAX },
+        { .name = "melanin", .optional = 1, .lo = 0, .hi = RIG_MELANIN_MAX },
+    };
+    rig_map maps[2] = { { 0 } };
+    if (rig_exr_read_channels(u.path, req, 2, maps, &rerr) < 0) {
         bcli_error("upload %s: %s", u.subject, rerr.msg);
         return BCLI_FAIL;
     }
+    u.map = maps[0];
+    u.melanin = maps[1];
+    u.had_melanin = u.melanin.data != NULL;
     if (u.map.width > 65535 || u.map.height > 65535) {
         bcli_error("upload %s: %s is %dx%d; the protocol's width and height are 16-bit (at most 65535)", u.subject,
                    u.path, u.map.width, u.map.height);
         rig_map_free(&u.map);
+        rig_map_free(&u.melanin);
         return BCLI_FAIL;
     }
 
@@ -180,6 +203,7 @@ int bcli_upload_main(int argc, char **argv)
     if (blush_client_create(&loop, &cfg, &u.c, &err) < 0) {
         bcli_error("%s", err.msg);
         rig_map_free(&u.map);
+        rig_map_free(&u.melanin);
         uv_loop_close(&loop);
         return BCLI_FAIL;
     }
@@ -189,5 +213,6 @@ int bcli_upload_main(int argc, char **argv)
     bcli_drain(&loop);
     uv_loop_close(&loop);
     rig_map_free(&u.map);
+    rig_map_free(&u.melanin);
     return u.rc;
 }

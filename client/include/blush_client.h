@@ -298,6 +298,10 @@ typedef struct blush_client_subject {
     int width, height;
     int nbases;
     char bases[BLUSH_CLIENT_MAX_BASES][BLUSH_CLIENT_NAME_MAX];
+    /* OPENED only (protocol extension): handles holding the rig when it
+     * was opened, this one included; 0 when the server does not say. A
+     * shared rig with 1 holder ends when this client closes it. */
+    int holders;
 } blush_client_subject;
 
 /* What OPENED said about a rig. */
@@ -428,6 +432,23 @@ int blush_client_upload(blush_client *c, const char *new_subject, const char *so
  * to compare with max_payload before reading or sending anything; 0 when
  * the sizes are out of range. */
 uint64_t blush_client_upload_payload_size(const char *new_subject, const char *source, int width, int height);
+
+/* The same upload with the protocol extension (docs/PROTOCOL.md): the
+ * character's melanin map (optional; the server otherwise keeps the
+ * source's) and whether an existing subject of that name may be replaced
+ * (otherwise the server refuses with INVALID_VALUE). A 1.0 server ignores
+ * both: it keeps the source's melanin and replaces. */
+typedef struct blush_client_upload_params {
+    const char *new_subject, *source;
+    int width, height;
+    const float *pixels;  /* hemoglobin, width*height */
+    const float *melanin; /* NULL, or width*height in [0, 1] */
+    int replace;
+} blush_client_upload_params;
+int blush_client_upload_ex(blush_client *c, const blush_client_upload_params *p, blush_client_done_cb cb,
+                           void *user, blush_client_error *err);
+/* Payload bytes of that message (with the flags byte and the melanin). */
+uint64_t blush_client_upload_ex_payload_size(const blush_client_upload_params *p);
 
 /* ------------------------------------------------------------------ */
 /* Frame accounting (pure, no loop)                                    */

@@ -101,7 +101,8 @@ typedef struct bc_stream {
 typedef struct bc_upload {
     char subject[BLUSH_CLIENT_SUBJECT_MAX], source[BLUSH_CLIENT_SUBJECT_MAX];
     int width, height;
-    float pixels[];
+    int ext, replace, has_melanin; /* ext: send the extension's flags byte */
+    float pixels[];                /* hemoglobin, then melanin when has_melanin */
 } bc_upload;
 
 typedef struct bc_req {
@@ -424,19 +425,25 @@ static int send_list(blush_client *c, blush_client_list_cb cb, void *user)
     return rc;
 }
 
-static int send_upload(blush_client *c, const char *subject, const char *source, int width, int height,
-                       const float *pixels, blush_client_done_cb cb, void *user)
+/* ext: the extension's flags byte goes out (blush_client_upload_ex). */
+static int send_upload(blush_client *c, const blush_client_upload_params *p, int ext, blush_client_done_cb cb,
+                       void *user)
 {
     bc_req *q = req_push(c, WIRE_UPLOAD_NEUTRAL, 0);
     if (!q) return BLUSH_CLIENT_ENOMEM;
     q->cb = (void (*)(void))cb;
     q->user = user;
     wire_msg m = { .type = WIRE_UPLOAD_NEUTRAL, .id = q->id };
-    m.u.upload.new_subject = wire_cstr(subject);
-    m.u.upload.source_subject = wire_cstr(source);
-    m.u.upload.width = (uint16_t)width;
-    m.u.upload.height = (uint16_t)height;
-    m.u.upload.pixels = pixels;
+    m.u.upload.new_subject = wire_cstr(p->new_subject);
+    m.u.upload.source_subject = wire_cstr(p->source);
+    m.u.upload.width = (uint16_t)p->width;
+    m.u.upload.height = (uint16_t)p->height;
+    m.u.upload.pixels = p->pixels;
+    if (ext) {
+        m.u.upload.has_flags = 1;
+        m.u.upload.flags = (uint8_t)((p->replace ? WIRE_UPLOAD_REPLACE : 0) | (p->melanin ? WIRE_UPLOAD_MELANIN : 0));
+        m.u.upload.melanin = p->melanin;
+    }
     int rc = send_msg(c, &m);
     if (rc < 0) req_drop(c, q);
     return rc;
@@ -450,18 +457,39 @@ uint64_t blush_client_upload_payload_size(const char *new_subject, const char *s
            (uint64_t)width * (uint64_t)height * 4;
 }
 
+uint64_t blush_client_upload_ex_payload_size(const blush_client_upload_params *p)
+{
+    uint64_t n = p ? blush_client_upload_payload_size(p->new_subject, p->source, p->width, p->height) : 0;
+    if (!n) return 0;
+    /* The flags byte, then the melanin map when there is one. */
+    return n + 1 + (p->melanin ? (uint64_t)p->width * (uint64_t)p->height * 4 : 0);
+}
+
+static uint64_t upload_size(const blush_client_upload_params *p, int ext)
+{
+    return ext ? blush_client_upload_ex_payload_size(p)
+               : blush_client_upload_payload_size(p->new_subject, p->source, p->width, p->height);
+}
+
 /* The message must fit the server's max_payload, or the server would
  * answer LIMIT and close the connection without reading it. */
-static int upload_fits(blush_client *c, const char *subject, const char *source, int width, int height,
-                       blush_client_error *err)
+static int upload_fits(blush_client *c, const blush_client_upload_params *p, int ext, blush_client_error *err)
 {
-    uint64_t n = blush_client_upload_payload_size(subject, source, width, height);
+    uint64_t n = upload_size(p, ext);
     if (n > c->welcome.max_payload)
         return blush_client_error_set(err, BLUSH_CLIENT_ERANGE,
-                                      "upload %s: a %dx%d map makes a %llu-byte message, over the server's "
+                                      "upload %s: a %dx%d map%s makes a %llu-byte message, over the server's "
                                       "max_payload of %u bytes",
-                                      subject, width, height, (unsigned long long)n, (unsigned)c->welcome.max_payload);
+                                      p->new_subject, p->width, p->height, p->melanin ? " with melanin" : "",
+                                      (unsigned long long)n, (unsigned)c->welcome.max_payload);
     return 0;
+}
+
+static void upload_params_of(const bc_upload *u, blush_client_upload_params *p)
+{
+    size_t npx = (size_t)u->width * (size_t)u->height;
+    *p = (blush_client_upload_params){ u->subject, u->source, u->width, u->height, u->pixels,
+                                       u->has_melanin ? u->pixels + npx : NULL, u->replace };
 }
 
 /* ------------------------------------------------------------------ */
@@ -861,9 +889,10 @@ static void on_ready(blush_client *c)
         else if (q->type == WIRE_UPLOAD_NEUTRAL) {
             bc_upload *u = q->upload;
             blush_client_error e;
-            if (upload_fits(c, u->subject, u->source, u->width, u->height, &e) < 0) complete_oneshot(c, q, e.code, &e);
-            else send_upload(c, u->subject, u->source, u->width, u->height, u->pixels,
-                             (blush_client_done_cb)q->cb, q->user);
+            blush_client_upload_params p;
+            upload_params_of(u, &p);
+            if (upload_fits(c, &p, u->ext, &e) < 0) complete_oneshot(c, q, e.code, &e);
+            else send_upload(c, &p, u->ext, (blush_client_done_cb)q->cb, q->user);
         }
         req_free(q);
         q = next;
@@ -953,6 +982,7 @@ static void on_opened(blush_client *c, bc_req *q, const wire_msg *m)
     info->height = o->height;
     for (int i = 0; i < o->nb && i < BLUSH_CLIENT_MAX_BASES; i++)
         if (wire_str_copy(info->bases[info->nbases], BLUSH_CLIENT_NAME_MAX, o->bases[i]) >= 0) info->nbases++;
+    info->holders = o->has_holders ? o->holders : 0;
     if (r->closing) {
         send_handle_req(c, WIRE_CLOSE, r->server, r->id, (void (*)(void))r->close_cb, r->close_user);
         r->close_cb = NULL;
@@ -1541,9 +1571,12 @@ int blush_client_unsubscribe(blush_client *c, uint32_t id, blush_client_done_cb 
     return 0;
 }
 
-int blush_client_upload(blush_client *c, const char *new_subject, const char *source, int width, int height,
-                        const float *pixels, blush_client_done_cb cb, void *user, blush_client_error *err)
+static int upload_common(blush_client *c, const blush_client_upload_params *p, int ext, blush_client_done_cb cb,
+                         void *user, blush_client_error *err)
 {
+    const char *new_subject = p->new_subject, *source = p->source;
+    int width = p->width, height = p->height;
+    const float *pixels = p->pixels;
     int rc = check_usable(c, err);
     if (rc < 0) return rc;
     if (!new_subject || !wire_name_valid(wire_cstr(new_subject)))
@@ -1558,19 +1591,24 @@ int blush_client_upload(blush_client *c, const char *new_subject, const char *so
                                       new_subject, width, height);
     if (!pixels) return blush_client_error_set(err, BLUSH_CLIENT_EINVAL, "upload %s: no pixels", new_subject);
     if (c->state == ST_READY) {
-        if ((rc = upload_fits(c, new_subject, source, width, height, err)) < 0) return rc;
-        rc = send_upload(c, new_subject, source, width, height, pixels, cb, user);
+        if ((rc = upload_fits(c, p, ext, err)) < 0) return rc;
+        rc = send_upload(c, p, ext, cb, user);
         if (rc < 0) return blush_client_error_set(err, rc, "upload %s: %s", new_subject, blush_client_strerror(rc));
         return 0;
     }
     size_t npx = (size_t)width * (size_t)height;
-    bc_upload *u = malloc(sizeof *u + npx * sizeof(float));
+    size_t nmaps = p->melanin ? 2 : 1;
+    bc_upload *u = malloc(sizeof *u + nmaps * npx * sizeof(float));
     if (!u) return blush_client_error_set(err, BLUSH_CLIENT_ENOMEM, "upload %s: out of memory for %zu pixels", new_subject, npx);
     snprintf(u->subject, sizeof u->subject, "%s", new_subject);
     snprintf(u->source, sizeof u->source, "%s", source);
     u->width = width;
     u->height = height;
+    u->ext = ext;
+    u->replace = p->replace;
+    u->has_melanin = p->melanin != NULL;
     memcpy(u->pixels, pixels, npx * sizeof(float));
+    if (p->melanin) memcpy(u->pixels + npx, p->melanin, npx * sizeof(float));
     bc_req *q = defer_push(c, WIRE_UPLOAD_NEUTRAL, (void (*)(void))cb, user);
     if (!q) {
         free(u);
@@ -1578,4 +1616,19 @@ int blush_client_upload(blush_client *c, const char *new_subject, const char *so
     }
     q->upload = u;
     return 0;
+}
+
+int blush_client_upload(blush_client *c, const char *new_subject, const char *source, int width, int height,
+                        const float *pixels, blush_client_done_cb cb, void *user, blush_client_error *err)
+{
+    /* The 1.0 message: no flags byte, so the server replaces as it always did. */
+    blush_client_upload_params p = { new_subject, source, width, height, pixels, NULL, 1 };
+    return upload_common(c, &p, 0, cb, user, err);
+}
+
+int blush_client_upload_ex(blush_client *c, const blush_client_upload_params *p, blush_client_done_cb cb,
+                           void *user, blush_client_error *err)
+{
+    if (!p) return blush_client_error_set(err, BLUSH_CLIENT_EINVAL, "upload: no parameters");
+    return upload_common(c, p, 1, cb, user, err);
 }

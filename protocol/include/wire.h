@@ -240,7 +240,21 @@ typedef struct wire_upload {
      * aligned; read them with wire_get_f32s) and leaves `pixels` NULL. */
     const float *pixels;
     const uint8_t *raw;
+    /* Extension (docs/PROTOCOL.md): a trailing u8 of flags, then, with
+     * WIRE_UPLOAD_MELANIN, width*height f32 of the character's melanin
+     * (`melanin` to encode; `melanin_raw` when decoded, as for `raw`).
+     * Without the byte (has_flags 0: an old client) an existing subject is
+     * replaced, as in 1.0. */
+    int has_flags;
+    uint8_t flags;
+    const float *melanin;
+    const uint8_t *melanin_raw;
 } wire_upload;
+
+enum {
+    WIRE_UPLOAD_REPLACE = 1, /* overwrite a subject of that name */
+    WIRE_UPLOAD_MELANIN = 2  /* a melanin map follows the hemoglobin */
+};
 
 typedef struct wire_welcome {
     uint16_t major, minor;
@@ -273,6 +287,11 @@ typedef struct wire_opened {
     uint16_t width, height;
     uint16_t nb;
     wire_str bases[WIRE_LIST_MAX];
+    /* Extension (docs/PROTOCOL.md): a trailing u16, the handles holding
+     * this rig now, this one included, so a client can tell that nobody
+     * else will keep a shared state alive. Old servers do not send it. */
+    int has_holders;
+    uint16_t holders;
 } wire_opened;
 
 typedef struct wire_subscribed {

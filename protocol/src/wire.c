@@ -275,6 +275,15 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
         uint64_t bytes = (uint64_t)m->width * m->height * 4u;
         if (!r.bad && bytes > r.left) return WIRE_EMALFORMED;
         m->raw = rd_bytes(&r, (size_t)bytes);
+        /* Extension: flags, then the melanin map when announced. */
+        if (!r.bad && r.left >= 1) {
+            m->has_flags = 1;
+            m->flags = rd_u8(&r);
+            if (m->flags & WIRE_UPLOAD_MELANIN) {
+                if (bytes > r.left) return WIRE_EMALFORMED;
+                m->melanin_raw = rd_bytes(&r, (size_t)bytes);
+            }
+        }
         break;
     }
     case WIRE_WELCOME: {
@@ -313,6 +322,10 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
         rc = rd_list_count(&r, &m->nb);
         if (rc < 0) { m->nb = 0; return rc; }
         for (int i = 0; i < m->nb; i++) m->bases[i] = rd_str(&r);
+        if (!r.bad && r.left >= 2) { /* extension: holders */
+            m->has_holders = 1;
+            m->holders = rd_u16(&r);
+        }
         break;
     }
     case WIRE_SUBSCRIBED: {
@@ -507,6 +520,17 @@ static void wr_payload(wr *w, const wire_msg *m)
             else memcpy(w->p + w->n, u->raw, count * 4);
         }
         w->n += (uint64_t)count * 4;
+        if (u->has_flags) {
+            wr_u8(w, u->flags);
+            if (u->flags & WIRE_UPLOAD_MELANIN) {
+                if (count && !u->melanin && !u->melanin_raw) { w->err = WIRE_EINVAL; break; }
+                if (w->p && count) {
+                    if (u->melanin) wire_put_f32s(w->p + w->n, u->melanin, count);
+                    else memcpy(w->p + w->n, u->melanin_raw, count * 4);
+                }
+                w->n += (uint64_t)count * 4;
+            }
+        }
         break;
     }
     case WIRE_WELCOME: {
@@ -543,6 +567,7 @@ static void wr_payload(wr *w, const wire_msg *m)
         wr_u16(w, s->height);
         wr_count(w, s->nb, WIRE_LIST_MAX);
         for (int j = 0; j < s->nb && j < WIRE_LIST_MAX; j++) wr_str(w, s->bases[j]);
+        if (s->has_holders) wr_u16(w, s->holders);
         break;
     }
     case WIRE_SUBSCRIBED: {

@@ -299,6 +299,41 @@ int rig_exr_write_mem(int width, int height, const rig_exr_channel *ch, int n, i
 
 /* ---- reading ---- */
 
+/* What a file that is not OpenEXR is, from its first bytes, so that a PNG
+ * given for a map says so instead of showing the library's "bad magic
+ * number". NULL when the bytes are not a format we know. */
+static const char *other_format(const uint8_t *b, size_t n)
+{
+    static const struct { const char *name; size_t off, len; const char *magic; } known[] = {
+        { "a PNG image", 0, 8, "\x89PNG\r\n\x1a\n" },
+        { "a JPEG image", 0, 3, "\xff\xd8\xff" },
+        { "a TIFF image", 0, 4, "II*\0" },
+        { "a TIFF image", 0, 4, "MM\0*" },
+        { "a GIF image", 0, 4, "GIF8" },
+        { "a WebP image", 8, 4, "WEBP" },
+        { "a Radiance HDR image", 0, 2, "#?" },
+        { "a gzip archive", 0, 2, "\x1f\x8b" },
+        { "a zip archive", 0, 4, "PK\x03\x04" },
+        { "a PDF document", 0, 5, "%PDF-" },
+        { "a BMP image", 0, 2, "BM" },
+    };
+    for (size_t i = 0; i < sizeof known / sizeof known[0]; i++)
+        if (n >= known[i].off + known[i].len && !memcmp(b + known[i].off, known[i].magic, known[i].len))
+            return known[i].name;
+    if (n == 0) return "empty";
+    return NULL;
+}
+
+static int open_failed(rig__exr_file *f, const uint8_t *head, size_t nhead, exr_result_t rv, rig_error *err)
+{
+    const char *what = other_format(head, nhead);
+    if (what)
+        return rig_error_set(err, RIG_EFORMAT, "%s: this is %s, not an OpenEXR file", f->path,
+                             strcmp(what, "empty") ? what : "an empty file");
+    return rig_error_set(err, RIG_EFORMAT, "%s: not a readable OpenEXR file: %s", f->path,
+                         f->lasterr[0] ? f->lasterr : exr_get_default_error_message(rv));
+}
+
 int rig__exr_open(const char *path, rig__exr_file *f, rig_error *err)
 {
     memset(f, 0, sizeof *f);
@@ -316,8 +351,14 @@ int rig__exr_open(const char *path, rig__exr_file *f, rig_error *err)
     exr_result_t rv = exr_start_read(&f->ctx, path, &init);
     if (rv != EXR_ERR_SUCCESS) {
         f->ctx = NULL;
-        return rig_error_set(err, RIG_EFORMAT, "%s: not a readable OpenEXR file: %s", path,
-                             f->lasterr[0] ? f->lasterr : exr_get_default_error_message(rv));
+        uint8_t head[16];
+        size_t nhead = 0;
+        FILE *fp = fopen(path, "rb");
+        if (fp) {
+            nhead = fread(head, 1, sizeof head, fp);
+            fclose(fp);
+        }
+        return open_failed(f, head, nhead, rv, err);
     }
     return 0;
 }
@@ -355,8 +396,7 @@ int rig__exr_open_mem(const uint8_t *data, size_t len, const char *label, rig__e
     exr_result_t rv = exr_start_read(&f->ctx, f->path, &init);
     if (rv != EXR_ERR_SUCCESS) {
         f->ctx = NULL;
-        return rig_error_set(err, RIG_EFORMAT, "%s: not a readable OpenEXR file: %s", f->path,
-                             f->lasterr[0] ? f->lasterr : exr_get_default_error_message(rv));
+        return open_failed(f, data, len < 16 ? len : 16, rv, err);
     }
     return 0;
 }

@@ -57,8 +57,15 @@ int rig_state_resolve(const rig_subject *s, const rig_state *st, rig_resolved *o
         return rig_error_set(err, RIG_ERANGE, "state has %d weights; at most %d", st->n, RIG_MAX_BASES);
     /* Existence first, then values (PROTOCOL.md's order of checks). */
     for (int i = 0; i < st->n; i++)
-        if (rig_basis_name_valid(st->names[i]) && rig_subject_find_basis(s, st->names[i]) < 0)
-            return rig_error_set(err, RIG_ENOTFOUND, "subject \"%s\" has no basis \"%s\"", s->name, st->names[i]);
+        if (rig_basis_name_valid(st->names[i]) && rig_subject_find_basis(s, st->names[i]) < 0) {
+            /* Name what there is: the usual cause is a typo. */
+            char list[RIG_MAX_BASES * (RIG_NAME_MAX + 2) + 1] = "";
+            size_t off = 0;
+            for (int j = 0; j < s->nbases; j++)
+                off += (size_t)snprintf(list + off, sizeof list - off, "%s%s", j ? ", " : "", s->basis_names[j]);
+            return rig_error_set(err, RIG_ENOTFOUND, "subject \"%s\" has no basis \"%s\" (it has: %s)", s->name,
+                                 st->names[i], s->nbases ? list : "no bases");
+        }
     float g = st->global_scale;
     if (!isfinite(g) || g < 0.0f || g > RIG_GLOBAL_SCALE_MAX)
         return rig_error_set(err, RIG_ERANGE, "global scale %g must be finite and in [0, %g]", g, RIG_GLOBAL_SCALE_MAX);

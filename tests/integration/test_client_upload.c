@@ -103,6 +103,15 @@ static int client(const char *args, char *out, size_t outlen)
     return test_run_cmd(cmd, out, outlen);
 }
 
+static void on_up_done(blush_client *c, int status, const blush_client_error *e, void *user)
+{
+    (void)c;
+    (void)e;
+    struct upctx { int *done, *status; } *x = user;
+    *x->status = status;
+    *x->done = 1;
+}
+
 /* ---- one frame of a subject through the library ---- */
 
 typedef struct fctx {
@@ -222,14 +231,114 @@ static void test_upload_then_frame_equals_transfer(void)
     if (strstr(out, "t3 ")) test_fail_at(__FILE__, __LINE__, "a refused upload is listed: %s", out);
     stop_server();
 
-    /* Over max_payload: refused by the client before sending (the server
+    /* Over max_payload (16395 bytes of 1.0 payload + the extension's flags
+     * byte): refused by the client before sending (the server
      * would answer LIMIT and close without reading it). */
     start_server("--max-payload 8192");
     snprintf(args, sizeof args, "upload t4 --source t --neutral '%s'", neutral_path);
     ASSERT_EQ_INT(client(args, out, sizeof out), 1);
-    ASSERT_STR_CONTAINS(out, "a 64x64 map makes a 16395-byte message, over the server's max_payload of 8192 bytes");
+    ASSERT_STR_CONTAINS(out, "a 64x64 map makes a 16396-byte message, over the server's max_payload of 8192 bytes");
     ASSERT_EQ_INT(client("subjects", out, sizeof out), 0);
     if (strstr(out, "t4 ")) test_fail_at(__FILE__, __LINE__, "t4 listed: %s", out);
+    stop_server();
+}
+
+static int read_file(const char *path, unsigned char **data, size_t *len)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) return -1;
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    *data = malloc((size_t)n + 1);
+    *len = fread(*data, 1, (size_t)n, f);
+    fclose(f);
+    return *len == (size_t)n ? 0 : -1;
+}
+
+/* Issue 14.1: a neutral file with melanin uploads that melanin, so the
+ * stored subject is byte for byte what `blush transfer` writes; 14.2: an
+ * existing name is refused without --replace (the stored file untouched),
+ * replaced with it, and a 1.0-style upload (no flags byte) still replaces. */
+static void test_upload_matches_transfer_bytes_and_replace(void)
+{
+    make_inputs();
+    port = test_free_port();
+    start_server("");
+    char out[16384], args[4096], blush[1024], cmd[8192], n7[1200];
+    snprintf(n7, sizeof n7, "%s/s7/neutral.exr", test_tmpdir()); /* hemoglobin and melanin */
+    snprintf(args, sizeof args, "upload hero --source t --neutral '%s'", n7);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "melanin of ");
+    test_bin_path("blush", blush, sizeof blush);
+    snprintf(cmd, sizeof cmd, "'%s' transfer '%s' --neutral '%s' --name hero --out '%s/hero_offline.exr' 2>&1", blush,
+             subject_path, n7, test_tmpdir());
+    run_ok(cmd);
+    char stored[1200], offline[1200];
+    snprintf(stored, sizeof stored, "%s/hero.exr", subjects_dir);
+    snprintf(offline, sizeof offline, "%s/hero_offline.exr", test_tmpdir());
+    unsigned char *a = NULL, *b = NULL;
+    size_t na = 0, nb = 0;
+    ASSERT_OK(read_file(stored, &a, &na));
+    ASSERT_OK(read_file(offline, &b, &nb));
+    ASSERT_EQ_INT(na, nb);
+    size_t diff = 0;
+    for (size_t i = 0; i < na && i < nb; i++) diff += a[i] != b[i];
+    if (diff) test_fail_at(__FILE__, __LINE__, "%zu of %zu bytes differ between %s and %s", diff, na, stored, offline);
+    free(b);
+    /* And the melanin is the character's, not the source's. */
+    rig_subject *s = NULL;
+    rig_map m7 = { 0 };
+    rig_error rerr;
+    ASSERT_OK(rig_subject_read(stored, &s, &rerr));
+    ASSERT_OK(rig_map_read(n7, "melanin", 0, 0, &m7, &rerr));
+    ASSERT(s->melanin != NULL);
+    ASSERT_EQ_INT(memcmp(s->melanin, m7.data, sizeof(float) * 64 * 64), 0);
+    rig_subject_free(s);
+    rig_map_free(&m7);
+
+    /* Same name again: refused, exit 1, with the flag to use; file untouched. */
+    snprintf(args, sizeof args, "upload hero --source t --neutral '%s'", neutral_path);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 1);
+    ASSERT_STR_CONTAINS(out, "subject \"hero\" exists");
+    ASSERT_STR_CONTAINS(out, "--replace");
+    unsigned char *c2 = NULL;
+    size_t nc = 0;
+    ASSERT_OK(read_file(stored, &c2, &nc));
+    ASSERT(nc == na && memcmp(a, c2, na) == 0);
+    free(c2);
+    /* --replace: stored anew from C.exr (no melanin: the source's is kept). */
+    snprintf(args, sizeof args, "upload hero --source t --neutral '%s' --replace", neutral_path);
+    ASSERT_EQ_INT(client(args, out, sizeof out), 0);
+    ASSERT_STR_CONTAINS(out, "melanin of t,");
+    ASSERT_OK(read_file(stored, &c2, &nc));
+    ASSERT(nc != na || memcmp(a, c2, na) != 0);
+    free(c2);
+    free(a);
+
+    /* A 1.0 client (blush_client_upload: no flags byte) keeps today's meaning: replace. */
+    uv_loop_t loop;
+    uv_loop_init(&loop);
+    int done = 0, status = 1;
+    blush_client_config cfg = { .host = "127.0.0.1", .port = port, .reconnect = -1 };
+    blush_client *c = NULL;
+    blush_client_error err;
+    ASSERT_OK(blush_client_create(&loop, &cfg, &c, &err));
+    float *px = malloc(sizeof(float) * 64 * 64);
+    for (int i = 0; i < 64 * 64; i++) px[i] = 0.05f + 0.0001f * (float)(i % 97);
+    struct upctx { int *done, *status; } ux = { &done, &status };
+    ASSERT_OK(blush_client_upload(c, "hero", "t", 64, 64, px, on_up_done, &ux, &err));
+    uint64_t end = blush_client_now() + 20000000000ull;
+    while (!done && blush_client_now() < end) {
+        uv_run(&loop, UV_RUN_NOWAIT);
+        usleep(1000);
+    }
+    blush_client_destroy(c);
+    uv_run(&loop, UV_RUN_DEFAULT);
+    uv_loop_close(&loop);
+    free(px);
+    ASSERT_EQ_INT(done, 1);
+    ASSERT_EQ_INT(status, 0);
     stop_server();
 }
 
@@ -250,11 +359,43 @@ static void test_payload_size_matches_codec(void)
     ASSERT_EQ_INT(blush_client_upload_payload_size("abc", "s", 0, 2), 0);
     ASSERT_EQ_INT(blush_client_upload_payload_size("abc", "s", 65536, 2), 0);
     ASSERT_EQ_INT(blush_client_upload_payload_size("abc", "s", 65535, 65535), 2 + 3 + 2 + 1 + 4 + 65535ull * 65535ull * 4);
+
+    /* The extension: flags byte, then melanin; decoded back as sent. */
+    float mel[6] = { 0.01f, 0.02f, 0.03f, 0.04f, 0.05f, 0.06f };
+    m.u.upload.has_flags = 1;
+    m.u.upload.flags = WIRE_UPLOAD_REPLACE | WIRE_UPLOAD_MELANIN;
+    m.u.upload.melanin = mel;
+    ASSERT_OK(wire_encode(&m, buf, sizeof buf, &len));
+    blush_client_upload_params p = { "abc", "source_1", 3, 2, px, mel, 1 };
+    ASSERT_EQ_INT(blush_client_upload_ex_payload_size(&p), len - WIRE_HEADER_SIZE);
+    wire_msg d;
+    size_t used = 0;
+    ASSERT_EQ_INT(wire_parse(buf, len, 1u << 20, &d, &used), 1);
+    ASSERT_EQ_INT(d.u.upload.has_flags, 1);
+    ASSERT_EQ_INT(d.u.upload.flags, WIRE_UPLOAD_REPLACE | WIRE_UPLOAD_MELANIN);
+    ASSERT(d.u.upload.melanin_raw != NULL);
+    float back[6];
+    wire_get_f32s(back, d.u.upload.melanin_raw, 6);
+    ASSERT_EQ_INT(memcmp(back, mel, sizeof mel), 0);
+    /* Announced melanin that is not there is malformed. */
+    uint8_t cut[256];
+    memcpy(cut, buf, len);
+    wire_header h = { (uint32_t)(len - WIRE_HEADER_SIZE - 4), WIRE_UPLOAD_NEUTRAL, 0, 1 };
+    wire_header_write(cut, &h);
+    ASSERT(wire_parse(cut, len - 4, 1u << 20, &d, &used) < 0);
+    /* Without the byte (1.0): has_flags 0. */
+    m.u.upload.has_flags = 0;
+    ASSERT_OK(wire_encode(&m, buf, sizeof buf, &len));
+    ASSERT_EQ_INT(wire_parse(buf, len, 1u << 20, &d, &used), 1);
+    ASSERT_EQ_INT(d.u.upload.has_flags, 0);
+    p.melanin = NULL;
+    ASSERT_EQ_INT(blush_client_upload_ex_payload_size(&p), len - WIRE_HEADER_SIZE + 1);
 }
 
 static const test_case cases[] = {
     TEST(test_payload_size_matches_codec),
     TEST(test_upload_then_frame_equals_transfer),
+    TEST(test_upload_matches_transfer_bytes_and_replace),
     { 0 },
 };
 
