@@ -14,7 +14,7 @@ static const char SKIN_USAGE[] =
     "  --chd Y    dermal blood volume fraction, 0-0.32\n"
     "  --betam B  eumelanin share of the melanin, 0-1 (default 0.61)\n"
     "  --che Z    epidermal blood volume fraction, 0-0.1 (default 0.25·chd)\n"
-    "  --json     one JSON object (INTERFACES.md)\n";
+    "  --json     one JSON object (fields: README.md, \"blush skin --json\")\n";
 
 static int need_value(const char *cmd, int argc, char **argv, int i)
 {
