@@ -479,7 +479,7 @@ static int upload_fits(blush_client *c, const blush_client_upload_params *p, int
     if (n > c->welcome.max_payload)
         return blush_client_error_set(err, BLUSH_CLIENT_ERANGE,
                                       "upload %s: a %dx%d map%s makes a %llu-byte message, over the server's "
-                                      "max_payload of %u bytes",
+                                      "max_payload of %u bytes (blushd --max-payload raises it)",
                                       p->new_subject, p->width, p->height, p->melanin ? " with melanin" : "",
                                       (unsigned long long)n, (unsigned)c->welcome.max_payload);
     return 0;
