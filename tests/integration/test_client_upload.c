@@ -103,13 +103,15 @@ static int client(const char *args, char *out, size_t outlen)
     return test_run_cmd(cmd, out, outlen);
 }
 
+static char up_msg[BLUSH_CLIENT_ERRMSG_MAX];
+
 static void on_up_done(blush_client *c, int status, const blush_client_error *e, void *user)
 {
     (void)c;
-    (void)e;
     struct upctx { int *done, *status; } *x = user;
     *x->status = status;
     *x->done = 1;
+    snprintf(up_msg, sizeof up_msg, "%s", e ? e->msg : "");
 }
 
 /* ---- one frame of a subject through the library ---- */
@@ -333,12 +335,32 @@ static void test_upload_matches_transfer_bytes_and_replace(void)
         uv_run(&loop, UV_RUN_NOWAIT);
         usleep(1000);
     }
+    ASSERT_EQ_INT(done, 1);
+    ASSERT_EQ_INT(status, 0);
+    /* A melanin value out of range (only a raw client can send one: the
+     * CLI's reader refuses it first) is INVALID_VALUE naming the pixel. */
+    float *mel = malloc(sizeof(float) * 64 * 64);
+    for (int i = 0; i < 64 * 64; i++) mel[i] = 0.1f;
+    mel[1 * 64 + 3] = 2.0f;
+    blush_client_upload_params p = { "hero_bad", "t", 64, 64, px, mel, 0 };
+    done = 0;
+    ASSERT_OK(blush_client_upload_ex(c, &p, on_up_done, &ux, &err));
+    end = blush_client_now() + 20000000000ull;
+    while (!done && blush_client_now() < end) {
+        uv_run(&loop, UV_RUN_NOWAIT);
+        usleep(1000);
+    }
+    ASSERT_EQ_INT(done, 1);
+    ASSERT_EQ_INT(status, BLUSH_CLIENT_EREMOTE);
+    ASSERT_STR_CONTAINS(up_msg, "melanin at (3, 1) is 2; it must be in [0, 1]");
+    free(mel);
     blush_client_destroy(c);
     uv_run(&loop, UV_RUN_DEFAULT);
     uv_loop_close(&loop);
     free(px);
-    ASSERT_EQ_INT(done, 1);
-    ASSERT_EQ_INT(status, 0);
+    char lst[4096];
+    ASSERT_EQ_INT(client("subjects", lst, sizeof lst), 0);
+    if (strstr(lst, "hero_bad")) test_fail_at(__FILE__, __LINE__, "a refused upload is listed: %s", lst);
     stop_server();
 }
 
