@@ -303,8 +303,12 @@ static void on_sub(blush_client *c, int status, const blush_client_error *e, uin
         finish(w, BCLI_FAIL);
         return;
     }
-    fprintf(stderr, "blush-client watch: subscribed %s %s %dx%d at most %d fps\n", blush_client_content_name(p->content),
-            blush_client_encoding_name(p->encoding), p->width, p->height, p->max_fps);
+    if (p->content == BLUSH_CLIENT_CONTENT_STATE)
+        fprintf(stderr, "blush-client watch: subscribed state at most %d a second\n", p->max_fps);
+    else
+        fprintf(stderr, "blush-client watch: subscribed %s %s %dx%d at most %d fps\n",
+                blush_client_content_name(p->content), blush_client_encoding_name(p->encoding), p->width, p->height,
+                p->max_fps);
 }
 
 static void on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
@@ -520,8 +524,9 @@ int bcli_watch_main(int argc, char **argv)
         dropped += w.s[i].seq.dropped;
         dropped_rc += w.s[i].seq.dropped_reconnect;
     }
-    qsort(w.lat_server, w.nlat, sizeof(double), cmp_d);
-    qsort(w.lat_e2e, w.ne2e, sizeof(double), cmp_d);
+    /* A state-only watch has no frame latencies: qsort must not see NULL. */
+    if (w.nlat) qsort(w.lat_server, w.nlat, sizeof(double), cmp_d);
+    if (w.ne2e) qsort(w.lat_e2e, w.ne2e, sizeof(double), cmp_d);
     fprintf(stderr,
             "blush-client watch: %ld frames in %.1f s (%.1f fps); latency server p50 %.2f p99 %.2f ms, "
             "end-to-end p50 %.2f p99 %.2f ms; %llu states skipped (state_seq gaps), %llu across reconnects\n",
