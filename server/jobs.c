@@ -2,6 +2,8 @@
  * the loop thread. Finished jobs go back through a queue whose uv_async
  * callback drains it whole (uv_async_send coalesces). */
 #include <dirent.h>
+#include <errno.h>
+#include <fcntl.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -113,8 +115,29 @@ static void run_upload(srv_jobs *js, srv_job *j)
     }
     snprintf(j->made->name, sizeof j->made->name, "%s", j->name);
     /* Temporary file, fsync, rename, fsync of the folder (rig_subject_write):
-     * a crash leaves the old file or the complete new one. */
-    j->rc = rig_subject_write(j->path, j->made, &re);
+     * a crash leaves the old file or the complete new one. It writes to a
+     * name starting with '.' (".NAME.exr.up.PID.ID", its own temporary
+     * that plus ".tmp.*"), which no subject name can have, and only the
+     * final rename gives the file its subject name: so the stale-temporary
+     * sweep can tell ours from any subject, whatever it is called. */
+    char up[sizeof j->path + 64];
+    const char *slash = strrchr(j->path, '/');
+    size_t dl = slash ? (size_t)(slash - j->path + 1) : 0;
+    snprintf(up, sizeof up, "%.*s.%s.up.%ld.%llu", (int)dl, j->path, j->path + dl, (long)getpid(),
+             (unsigned long long)j->id);
+    j->rc = rig_subject_write(up, j->made, &re);
+    if (j->rc == 0 && rename(up, j->path) != 0) {
+        snprintf(re.msg, sizeof re.msg, "%.900s: cannot rename into place: %s", j->path, strerror(errno));
+        unlink(up);
+        j->rc = RIG_EIO;
+    }
+    if (j->rc == 0) {
+        /* The rename is durable once the folder is synced. */
+        char dir[sizeof j->path];
+        snprintf(dir, sizeof dir, "%.*s", dl ? (int)dl : 1, dl ? j->path : ".");
+        int dfd = open(dir, O_RDONLY | O_DIRECTORY);
+        if (dfd >= 0) { fsync(dfd); close(dfd); }
+    }
     if (j->rc < 0) {
         snprintf(j->err, sizeof j->err, "%s", re.msg);
         rig_subject_free(j->made);
@@ -391,10 +414,12 @@ static int by_name(const void *a, const void *b)
     return strcmp(x->name, y->name);
 }
 
-/* An interrupted atomic write leaves NAME.exr.tmp.PID.N (rig/src/exr.c). */
+/* An interrupted upload leaves ".NAME.exr.up.PID.ID" or that plus
+ * ".tmp.PID.N" (run_upload, rig/src/exr.c). Only names starting with '.'
+ * are ever ours: a subject name never starts with one. */
 static void remove_if_stale_temp(const char *dir, const char *name, int stale_s)
 {
-    if (stale_s <= 0 || !strstr(name, ".exr.tmp.")) return;
+    if (stale_s <= 0 || name[0] != '.' || !strstr(name, ".exr.up.")) return;
     char path[4096 + 256];
     snprintf(path, sizeof path, "%s/%s", dir, name);
     struct stat st;
@@ -422,8 +447,9 @@ int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, 
         remove_if_stale_temp(dir, e->d_name, stale_s);
         if (L < 5 || strcmp(e->d_name + L - 4, ".exr") != 0) continue;
         wire_str base = { e->d_name, (uint16_t)(L - 4) };
-        /* Temporary files of an interrupted write never match. */
-        if (L - 4 > WIRE_NAME_MAX || !wire_name_valid(base)) continue;
+        /* Temporary files of an interrupted write never match; nor do
+         * hidden files ("..exr" from an older server is no subject). */
+        if (L - 4 > WIRE_NAME_MAX || !wire_name_valid(base) || e->d_name[0] == '.') continue;
         char path[4096 + 256];
         snprintf(path, sizeof path, "%s/%s", dir, e->d_name);
         rig_subject *s = NULL;

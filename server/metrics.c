@@ -26,9 +26,17 @@ void srv_metrics_eval(srv_metrics *m, double seconds)
 /* A request line and headers beyond this are not a metrics scraper. */
 #define SRV_HTTP_MAX 4096
 
-typedef struct http_conn {
+/* One --metrics connection: one request, one response, then a close.
+ * Every one is on srv->mconns, so shutdown can close them all, and each
+ * has a timer, so a peer that sends nothing (or never reads) is closed
+ * after metrics_timeout_ms instead of holding a descriptor for good. */
+typedef struct srv_http_conn {
     uv_tcp_t tcp;
+    uv_timer_t timer;
     srv_server *srv;
+    struct srv_http_conn *next, *prev;
+    int closes;            /* close callbacks still due (tcp, timer) */
+    int closing;
     char buf[SRV_HTTP_MAX];
     size_t len;
     int done;
@@ -40,20 +48,33 @@ typedef struct http_conn {
 static void http_closed(uv_handle_t *h)
 {
     http_conn *hc = h->data;
+    if (--hc->closes > 0) return;
+    srv_server *srv = hc->srv;
+    if (hc->prev) hc->prev->next = hc->next;
+    else srv->mconns = hc->next;
+    if (hc->next) hc->next->prev = hc->prev;
+    srv->nmconns--;
     free(hc->out);
     free(hc);
 }
 
 static void http_close(http_conn *hc)
 {
-    if (!uv_is_closing((uv_handle_t *)&hc->tcp)) uv_close((uv_handle_t *)&hc->tcp, http_closed);
+    if (hc->closing) return;
+    hc->closing = 1;
+    hc->closes = 2;
+    uv_close((uv_handle_t *)&hc->tcp, http_closed);
+    uv_close((uv_handle_t *)&hc->timer, http_closed);
 }
+
+static void http_timeout(uv_timer_t *t) { http_close(t->data); }
 
 static void http_shut(uv_shutdown_t *r, int status) { (void)status; http_close(r->data); }
 
 static void http_written(uv_write_t *w, int status)
 {
     http_conn *hc = w->data;
+    if (hc->closing) return;
     if (status < 0 || uv_shutdown(&hc->sreq, (uv_stream_t *)&hc->tcp, http_shut) != 0) http_close(hc);
 }
 
@@ -112,6 +133,39 @@ static void metrics_text(srv_server *srv, sbuf *b)
     sb_printf(b, "# HELP blush_websocket_upgrades_total WebSocket connections opened on --http.\n"
                  "# TYPE blush_websocket_upgrades_total counter\nblush_websocket_upgrades_total %llu\n",
               (unsigned long long)m->ws_upgrades);
+    size_t queued = 0, rbufs = 0, pending = 0;
+    int nstreams = 0;
+    for (const srv_conn *c = srv->conns; c; c = c->next) {
+        if (!c->closed) queued += uv_stream_get_write_queue_size(&c->h.stream);
+        rbufs += c->rcap + (c->ws ? c->ws->rawcap : 0);
+        nstreams += c->nstreams;
+        for (int i = 0; i < c->nstreams; i++)
+            if (c->streams[i]->pending) pending += c->streams[i]->pending->len;
+    }
+    sb_printf(b, "# HELP blush_product_cache_bytes Bytes of encoded frames kept for sharing (bound: --product-cache).\n"
+                 "# TYPE blush_product_cache_bytes gauge\nblush_product_cache_bytes %zu\n", srv->cache_bytes);
+    sb_printf(b, "# HELP blush_product_cache_limit_bytes The --product-cache bound.\n"
+                 "# TYPE blush_product_cache_limit_bytes gauge\nblush_product_cache_limit_bytes %zu\n",
+              srv->lim.product_cache_max);
+    sb_printf(b, "# HELP blush_products Frame products cached or being computed.\n# TYPE blush_products gauge\n"
+                 "blush_products %d\n", srv->nproducts);
+    sb_printf(b, "# HELP blush_product_cache_evictions_total Products dropped to stay within a cache bound.\n"
+                 "# TYPE blush_product_cache_evictions_total counter\nblush_product_cache_evictions_total %llu\n",
+              (unsigned long long)srv->cache_evictions);
+    sb_printf(b, "# HELP blush_jobs_inflight Frame and upload jobs queued or running.\n# TYPE blush_jobs_inflight gauge\n"
+                 "blush_jobs_inflight %d\n", srv->ninflight);
+    sb_printf(b, "# HELP blush_streams Subscriptions open.\n# TYPE blush_streams gauge\nblush_streams %d\n", nstreams);
+    sb_printf(b, "# HELP blush_pending_frame_bytes Bytes of unsent frames held in stream slots (one per stream).\n"
+                 "# TYPE blush_pending_frame_bytes gauge\nblush_pending_frame_bytes %zu\n", pending);
+    sb_printf(b, "# HELP blush_output_queued_bytes Bytes queued for clients in user space (bound: --output-cap each).\n"
+                 "# TYPE blush_output_queued_bytes gauge\nblush_output_queued_bytes %zu\n", queued);
+    sb_printf(b, "# HELP blush_read_buffer_bytes Read buffers of client connections (bound: --max-payload each).\n"
+                 "# TYPE blush_read_buffer_bytes gauge\nblush_read_buffer_bytes %zu\n", rbufs);
+    sb_printf(b, "# HELP blush_metrics_connections Open --metrics connections (bound: --metrics-max-connections).\n"
+                 "# TYPE blush_metrics_connections gauge\nblush_metrics_connections %d\n", srv->nmconns);
+    sb_printf(b, "# HELP blush_refused_total Connections refused at accept, by reason.\n# TYPE blush_refused_total counter\n"
+                 "blush_refused_total{listener=\"metrics\"} %llu\nblush_refused_total{listener=\"descriptors\"} %llu\n",
+              (unsigned long long)srv->metrics_refused, (unsigned long long)srv->fd_refused);
     sb_printf(b, "# HELP blush_errors_total ERROR replies by protocol code.\n# TYPE blush_errors_total counter\n");
     for (int code = 1; code <= WIRE_CODE_INTERNAL; code++)
         sb_printf(b, "blush_errors_total{code=\"%s\"} %llu\n", wire_code_name(code),
@@ -125,6 +179,8 @@ static void metrics_text(srv_server *srv, sbuf *b)
     sb_printf(b, "blush_eval_seconds_sum %.9f\nblush_eval_seconds_count %llu\n", m->eval_sum,
               (unsigned long long)m->eval_count);
 }
+
+static void http_send(http_conn *hc, const char *status, const char *type, sbuf body);
 
 static void http_respond(http_conn *hc)
 {
@@ -144,6 +200,12 @@ static void http_respond(http_conn *hc)
         type = "text/plain; charset=utf-8";
         sb_printf(&body, "try /metrics or /healthz\n");
     }
+    http_send(hc, status, type, body);
+}
+
+/* Queues the response (taking body) and closes after it is written. */
+static void http_send(http_conn *hc, const char *status, const char *type, sbuf body)
+{
     if (!body.p) { http_close(hc); return; }
     sbuf out = { malloc(body.n + 256), 0, body.n + 256 };
     sb_printf(&out, "HTTP/1.1 %s\r\nContent-Type: %s\r\nContent-Length: %zu\r\nConnection: close\r\n\r\n",
@@ -166,6 +228,16 @@ static void http_respond(http_conn *hc)
     if (uv_write(&hc->wreq, (uv_stream_t *)&hc->tcp, &b, 1, http_written) != 0) http_close(hc);
 }
 
+/* A short error answer; the connection closes after it. */
+static void http_refuse(http_conn *hc, const char *status, const char *text)
+{
+    hc->done = 1;
+    uv_read_stop((uv_stream_t *)&hc->tcp);
+    sbuf body = { malloc(256), 0, 256 };
+    sb_printf(&body, "%s", text);
+    http_send(hc, status, "text/plain; charset=utf-8", body);
+}
+
 static void http_alloc(uv_handle_t *h, size_t s, uv_buf_t *b)
 {
     (void)s;
@@ -181,20 +253,61 @@ static void http_read(uv_stream_t *s, ssize_t n, const uv_buf_t *b)
     if (n < 0) { http_close(hc); return; }
     hc->len += (size_t)n;
     hc->buf[hc->len] = 0;
+    /* A NUL would hide the rest of the head from strstr: not HTTP. */
+    if (memchr(hc->buf, 0, hc->len)) { http_refuse(hc, "400 Bad Request", "not an HTTP request\n"); return; }
     if (strstr(hc->buf, "\r\n\r\n") || strstr(hc->buf, "\n\n")) { http_respond(hc); return; }
-    if (hc->len >= SRV_HTTP_MAX - 1) http_close(hc);
+    if (hc->len >= SRV_HTTP_MAX - 1) http_refuse(hc, "431 Request Header Fields Too Large", "request head over 4096 bytes\n");
 }
+
+/* Refusals are logged, but a flood of them must not flood the log: the
+ * first, then every 100th, each with the running count. */
+static int log_refusal(uint64_t n) { return n == 1 || n % 100 == 0; }
 
 static void http_accept(uv_stream_t *server, int status)
 {
     srv_server *srv = server->data;
-    if (status < 0) return;
+    if (status < 0) {
+        srv->metrics_refused++;
+        if (log_refusal(srv->metrics_refused))
+            srv_log("metrics connection: accept failed: %s (%llu refused so far)", uv_strerror(status),
+                    (unsigned long long)srv->metrics_refused);
+        return;
+    }
     http_conn *hc = calloc(1, sizeof *hc);
     if (!hc) return;
     hc->srv = srv;
     uv_tcp_init(srv->loop, &hc->tcp);
+    uv_timer_init(srv->loop, &hc->timer);
     hc->tcp.data = hc;
+    hc->timer.data = hc;
+    hc->next = srv->mconns;
+    if (srv->mconns) srv->mconns->prev = hc;
+    srv->mconns = hc;
+    srv->nmconns++;
     if (uv_accept(server, (uv_stream_t *)&hc->tcp) != 0 || srv->shutting_down) { http_close(hc); return; }
+    /* The answer to a refusal must reach the peer too, so the timer runs
+     * from here on every path. */
+    uv_timer_start(&hc->timer, http_timeout, (uint64_t)srv->lim.metrics_timeout_ms, 0);
+    uv_os_fd_t fd = -1;
+    uv_fileno((uv_handle_t *)&hc->tcp, &fd);
+    const char *why = NULL;
+    char text[160];
+    if (srv->nofile > 0 && (long)fd >= srv->nofile - 2L * srv->lim.fd_reserve) {
+        why = "descriptors";
+        snprintf(text, sizeof text, "server short of file descriptors\n");
+    } else if (srv->nmconns > srv->lim.metrics_max_connections) {
+        why = "connections";
+        snprintf(text, sizeof text, "too many metrics connections (limit %d)\n", srv->lim.metrics_max_connections);
+    }
+    if (why) {
+        srv->metrics_refused++;
+        if (log_refusal(srv->metrics_refused))
+            srv_log("metrics connection refused: %d open (limit %d), fd %d of %ld (%s; %llu refused so far)",
+                    srv->nmconns - 1, srv->lim.metrics_max_connections, (int)fd, srv->nofile, why,
+                    (unsigned long long)srv->metrics_refused);
+        http_refuse(hc, "503 Service Unavailable", text);
+        return;
+    }
     uv_read_start((uv_stream_t *)&hc->tcp, http_alloc, http_read);
 }
 
@@ -226,6 +339,7 @@ static void noop(uv_handle_t *h) { (void)h; }
 
 void srv_metrics_close(srv_server *srv)
 {
+    for (http_conn *hc = srv->mconns; hc; hc = hc->next) http_close(hc);
     if (!srv->metrics_on) return;
     srv->metrics_on = 0;
     uv_close((uv_handle_t *)&srv->metrics_listener, noop);

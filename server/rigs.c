@@ -111,6 +111,25 @@ static void product_free(srv_product *p)
     free(p);
 }
 
+/* Unlinks *pp from its rig, keeping the cache accounting exact. */
+static void product_drop(srv_server *srv, srv_rig *rig, srv_product **pp)
+{
+    srv_product *p = *pp;
+    *pp = p->next;
+    if (p->frame) {
+        rig->cache_bytes -= p->frame->len;
+        srv->cache_bytes -= p->frame->len;
+    }
+    srv->nproducts--;
+    product_free(p);
+}
+
+static int same_key(const srv_product *p, const srv_stream *st)
+{
+    return p->content == st->content && p->encoding == st->encoding && p->width == st->width &&
+           p->height == st->height && p->quality == st->quality && !memcmp(p->camera, st->camera, sizeof p->camera);
+}
+
 static int product_has_waiters(const srv_rig *rig, const srv_product *p)
 {
     for (const srv_stream *st = rig->streams; st; st = st->rnext)
@@ -118,29 +137,75 @@ static int product_has_waiters(const srv_rig *rig, const srv_product *p)
     return 0;
 }
 
-/* Drops products of older states that nobody waits for; their frames live
- * on in the slots and writes that hold them. */
-static void prune(srv_rig *rig)
+/* Some live stream of the rig could still take this product. */
+static int product_wanted(const srv_rig *rig, const srv_product *p)
+{
+    for (const srv_stream *st = rig->streams; st; st = st->rnext)
+        if (st->waiting == p || same_key(p, st)) return 1;
+    return 0;
+}
+
+/* The least recently used product of rig that holds a finished frame (a
+ * product being computed has waiters and no bytes yet). */
+static srv_product **lru_of(srv_rig *rig)
+{
+    srv_product **best = NULL;
+    for (srv_product **pp = &rig->products; *pp; pp = &(*pp)->next)
+        if ((*pp)->frame && !(*pp)->computing && (!best || (*pp)->used < (*best)->used)) best = pp;
+    return best;
+}
+
+static void consider(srv_rig *rig, srv_rig **best_rig, srv_product ***best)
+{
+    srv_product **pp = lru_of(rig);
+    if (pp && (!*best || (*pp)->used < (**best)->used)) { *best = pp; *best_rig = rig; }
+}
+
+/* Server-wide bound: every rig is a shared instance or a handle of some
+ * connection, so those two lists reach them all. */
+static void evict_server(srv_server *srv)
+{
+    while (srv->cache_bytes > srv->lim.product_cache_max) {
+        srv_rig *br = NULL;
+        srv_product **bp = NULL;
+        for (srv_rig *r = srv->shared; r; r = r->next) consider(r, &br, &bp);
+        for (srv_conn *c = srv->conns; c; c = c->next)
+            for (int i = 0; i < c->nhandles; i++)
+                if (!c->handles[i].rig->instance[0]) consider(c->handles[i].rig, &br, &bp);
+        if (!bp) return;
+        product_drop(srv, br, bp);
+        srv->cache_evictions++;
+    }
+}
+
+/* Drops the products nobody can use any more: older states nobody waits
+ * for, and current ones no live stream of the rig asks for (a viewer that
+ * cycles through sizes leaves nothing behind). Then holds the rig and the
+ * server to their byte bounds, least recently used first. Frames dropped
+ * here live on in the slots and writes that hold them. */
+static void prune(srv_server *srv, srv_rig *rig)
 {
     srv_product **pp = &rig->products;
     while (*pp) {
         srv_product *p = *pp;
-        if (p->version < rig->version && !product_has_waiters(rig, p)) {
-            *pp = p->next;
-            product_free(p);
-        } else {
+        if (!product_has_waiters(rig, p) && (p->version < rig->version || !product_wanted(rig, p)))
+            product_drop(srv, rig, pp);
+        else
             pp = &p->next;
-        }
     }
+    while (rig->cache_bytes > srv->lim.product_cache_rig) {
+        srv_product **lru = lru_of(rig);
+        if (!lru) break;
+        product_drop(srv, rig, lru);
+        srv->cache_evictions++;
+    }
+    evict_server(srv);
 }
 
 static srv_product *find_product(srv_rig *rig, const srv_stream *st, uint64_t version)
 {
     for (srv_product *p = rig->products; p; p = p->next)
-        if (p->version == version && p->content == st->content && p->encoding == st->encoding &&
-            p->width == st->width && p->height == st->height && p->quality == st->quality &&
-            !memcmp(p->camera, st->camera, sizeof p->camera))
-            return p;
+        if (p->version == version && same_key(p, st)) return p;
     return NULL;
 }
 
@@ -181,8 +246,10 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
     memcpy(p->camera, st->camera, sizeof p->camera);
     p->computing = 1;
     p->job = j;
+    p->used = ++srv->cache_tick;
     p->next = rig->products;
     rig->products = p;
+    srv->nproducts++;
 
     j->kind = SRV_JOB_FRAME;
     j->subject = rig->subj->s;
@@ -240,11 +307,7 @@ void srv_rig_release(srv_server *srv, srv_rig *rig)
             if (*pp == rig) { *pp = rig->next; break; }
     }
     inflight_remove_rig(srv, rig);
-    while (rig->products) {
-        srv_product *p = rig->products;
-        rig->products = p->next;
-        product_free(p);
-    }
+    while (rig->products) product_drop(srv, rig, &rig->products);
     srv_subject_release(rig->subj);
     free(rig);
 }
@@ -261,7 +324,7 @@ int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, ui
     rig->global_scale = g;
     rig->version++;
     rig->t_state = srv_now_ns();
-    prune(rig);
+    prune(srv, rig);
     for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
     return 1;
 }
@@ -294,8 +357,7 @@ void srv_stream_detach(srv_server *srv, srv_stream *st)
     st->pending = NULL;
     st->rig = NULL;
     st->dead = 1;
-    prune(rig);
-    (void)srv;
+    prune(srv, rig);
 }
 
 static void on_stream_timer(uv_timer_t *t)
@@ -376,7 +438,7 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
          * take from the cache, may replace it; never compute a second. */
         if (st->pending->version == target) return;
         srv_product *p = find_product(rig, st, target);
-        if (p && p->frame) offer(srv, st, p->frame);
+        if (p && p->frame) { p->used = ++srv->cache_tick; offer(srv, st, p->frame); }
         return;
     }
     if (st->sent_any && st->sent_version == target) return;
@@ -396,6 +458,7 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
         if (!p) { srv_log("conn %llu: out of memory for a frame", (unsigned long long)st->conn->id); return; }
     }
     st->kick_time = now;
+    p->used = ++srv->cache_tick;
     if (p->frame) offer(srv, st, p->frame);
     else if (p->computing) st->waiting = p;
     /* else: this state failed to evaluate (logged); wait for the next. */
@@ -454,8 +517,7 @@ void srv_on_frame_job(srv_server *srv, srv_job *job)
     if (cancelled) {
         /* Cancelled while queued, yet someone asked again since: drop the
          * product and let the waiters start a fresh one. */
-        *pp = p->next;
-        product_free(p);
+        product_drop(srv, rig, pp);
         for (srv_stream *st = rig->streams; st; st = st->rnext)
             if (st->waiting == p) { st->waiting = NULL; srv_stream_kick(srv, st); }
         srv_job_free(job);
@@ -477,6 +539,8 @@ void srv_on_frame_job(srv_server *srv, srv_job *job)
             f->len = job->len;
             job->data = NULL;
             p->frame = f;
+            rig->cache_bytes += f->len;
+            srv->cache_bytes += f->len;
         }
     } else {
         srv->metrics.errors[WIRE_CODE_INTERNAL]++;
@@ -494,6 +558,6 @@ void srv_on_frame_job(srv_server *srv, srv_job *job)
         if (p->frame) offer(srv, st, p->frame);
         srv_stream_kick(srv, st);
     }
-    prune(rig);
+    prune(srv, rig);
     srv_job_free(job);
 }

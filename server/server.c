@@ -17,6 +17,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
@@ -507,7 +508,14 @@ static void peer_name(srv_conn *c)
 void srv_on_connection(uv_stream_t *server, int status)
 {
     srv_server *srv = server->data;
-    if (status < 0) { srv_log("accept: %s", uv_strerror(status)); return; }
+    if (status < 0) {
+        /* libuv has already accepted and closed the connection it could not
+         * keep (EMFILE); the descriptor reserve below makes this rare. */
+        srv->fd_refused++;
+        srv_log("accept: %s (%llu refused for descriptors so far)", uv_strerror(status),
+                (unsigned long long)srv->fd_refused);
+        return;
+    }
     srv_conn *c = calloc(1, sizeof *c);
     if (!c) return;
     c->srv = srv;
@@ -534,6 +542,21 @@ void srv_on_connection(uv_stream_t *server, int status)
     peer_name(c);
     set_socket_options(srv, c);
     if (srv->shutting_down) { hard_close(c); return; }
+    uv_os_fd_t fd = -1;
+    uv_fileno(&c->h.handle, &fd);
+    /* Descriptors are allocated lowest first, so this one's number is how
+     * many are open: past nofile - fd_reserve the peer is refused with
+     * bytes it can read while the reserve still lets us log and answer. */
+    if (srv->nofile > 0 && (long)fd >= srv->nofile - srv->lim.fd_reserve) {
+        srv->fd_refused++;
+        srv_log("conn %llu from %s: refused, fd %d is within the reserve of %d descriptors below the limit %ld",
+                (unsigned long long)c->id, c->peer, (int)fd, srv->lim.fd_reserve, srv->nofile);
+        if (c->ws) { srv_http_refuse(c, 503, "server short of file descriptors"); return; }
+        srv_conn_send_error(c, 0, WIRE_CODE_LIMIT, "server short of file descriptors; retry later");
+        c->state = SRV_CONN_CLOSING;
+        srv_conn_close(c, 1, "descriptor reserve");
+        return;
+    }
     if (srv->nconns > srv->lim.max_connections) {
         srv_log("conn %llu from %s: refused, %d connections is the limit", (unsigned long long)c->id,
                 c->peer, srv->lim.max_connections);
@@ -655,6 +678,7 @@ static void maybe_finish_shutdown(srv_server *srv)
 {
     if (!srv->shutting_down || srv->nconns > 0 || srv->shutting_down == 2) return;
     srv->shutting_down = 2;
+    if (srv->drain_on) { srv->drain_on = 0; uv_close((uv_handle_t *)&srv->drain_timer, noop_close); }
     /* Jobs still running finish (an upload stays durable); then nothing is
      * left on the loop and uv_run returns. */
     srv_jobs_stop(srv);
@@ -662,6 +686,18 @@ static void maybe_finish_shutdown(srv_server *srv)
     uv_close((uv_handle_t *)&srv->sig_hup, noop_close);
     uv_close((uv_handle_t *)&srv->sig_term, noop_close);
     uv_close((uv_handle_t *)&srv->sig_int, noop_close);
+}
+
+/* The drain is bounded: whatever has not flushed by now is closed hard. */
+static void on_drain_timer(uv_timer_t *t)
+{
+    srv_server *srv = t->data;
+    srv_log("shutdown: %d connections still open after %d ms; closing them", srv->nconns,
+            srv->lim.shutdown_drain_ms);
+    for (srv_conn *c = srv->conns, *n; c; c = n) {
+        n = c->next;
+        hard_close(c);
+    }
 }
 
 static void begin_shutdown(srv_server *srv, const char *why)
@@ -672,6 +708,11 @@ static void begin_shutdown(srv_server *srv, const char *why)
     if (srv->listening) { uv_close(&srv->listener.handle, noop_close); srv->listening = 0; }
     srv_metrics_close(srv);
     srv_http_close(srv);
+    if (uv_timer_init(srv->loop, &srv->drain_timer) == 0) {
+        srv->drain_on = 1;
+        srv->drain_timer.data = srv;
+        uv_timer_start(&srv->drain_timer, on_drain_timer, (uint64_t)srv->lim.shutdown_drain_ms, 0);
+    }
     for (srv_conn *c = srv->conns, *n; c; c = n) {
         n = c->next;
         if (c->ws) c->ws->close_code = WS_CLOSE_GOING_AWAY;
@@ -747,6 +788,8 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
 #ifdef BLUSH_HAVE_RND
     srv->has_renderer = 1;
 #endif
+    struct rlimit rl;
+    srv->nofile = getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY ? (long)rl.rlim_cur : 0;
 
     if (cfg->tokens_path) {
         if (srv_tokens_load(cfg->tokens_path, &srv->tokens, err, errlen) < 0) goto fail_tokens;

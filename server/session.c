@@ -358,8 +358,11 @@ static int on_upload(srv_conn *c, const wire_msg *m)
         srv_conn_send_error(c, m->id, WIRE_CODE_NOT_FOUND, "no subject \"%s\"", n);
         return 0;
     }
-    if (!src_ok || !wire_name_valid(u->new_subject)) {
-        srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE, "subject names must be 1-63 bytes of [A-Za-z0-9_.-]");
+    /* A leading '.' is refused: it marks the server's own temporaries in
+     * the subjects folder (and "." and ".." are no names at all). */
+    if (!src_ok || !wire_name_valid(u->new_subject) || u->new_subject.ptr[0] == '.') {
+        srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE,
+                            "subject names must be 1-63 bytes of [A-Za-z0-9_.-], not starting with '.'");
         return 0;
     }
     if (u->width != src->s->width || u->height != src->s->height) {
@@ -459,6 +462,12 @@ int srv_session_handle(srv_conn *c, const wire_msg *m, int rc)
     if (needs_operator(m->type) && c->role < WIRE_ROLE_OPERATOR) {
         srv_conn_send_error(c, m->id, WIRE_CODE_FORBIDDEN, "%s needs the operator role; this connection is a %s",
                             wire_type_name(m->type), role_name(c->role));
+        return 0;
+    }
+    /* Existence before limits (PROTOCOL.md): the codec read the handle
+     * before it stopped at the over-long list. */
+    if (rc == WIRE_ELIMIT && m->type == WIRE_SET_STATE && !find_handle(c, m->u.set_state.handle)) {
+        srv_conn_send_error(c, m->id, WIRE_CODE_NOT_FOUND, "no handle %u", m->u.set_state.handle);
         return 0;
     }
     if (rc == WIRE_ELIMIT) {

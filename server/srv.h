@@ -148,6 +148,7 @@ typedef struct srv_product {
     srv_frame *frame;    /* NULL while computing or after a failure */
     int computing;
     struct srv_job *job; /* while queued or running: for cancellation only */
+    uint64_t used;       /* srv->cache_tick when a stream last took it (LRU) */
 } srv_product;
 
 typedef struct srv_stream {
@@ -183,6 +184,7 @@ typedef struct srv_rig {
     uint64_t version;     /* bumped by every effective state change */
     uint64_t t_state;
     srv_product *products;
+    size_t cache_bytes;   /* of the products' frames (product_cache_rig) */
     srv_stream *streams;
     struct srv_rig *next; /* shared instances list */
 } srv_rig;
@@ -392,6 +394,17 @@ typedef struct srv_server {
     int ninflight, capinflight;
     srv_metrics metrics;
     int has_renderer;
+    /* The product cache across rigs (product_cache_max), for /metrics. */
+    size_t cache_bytes;
+    int nproducts;
+    uint64_t cache_tick, cache_evictions;
+    /* --metrics connections (metrics.c) and the descriptor budget. */
+    struct srv_http_conn *mconns;
+    int nmconns;
+    uint64_t metrics_refused, fd_refused;
+    long nofile;          /* soft RLIMIT_NOFILE at start */
+    uv_timer_t drain_timer;
+    int drain_on;
 } srv_server;
 
 /* rigs.c */

@@ -28,6 +28,12 @@ void srv_limits_default(srv_limits *l)
     l->http_head_max = 8192;
     l->web_file_max = (size_t)4 * 1024 * 1024;
     l->web_total_max = (size_t)32 * 1024 * 1024;
+    l->product_cache_rig = (size_t)64 * 1024 * 1024;
+    l->product_cache_max = (size_t)256 * 1024 * 1024;
+    l->metrics_max_connections = 16;
+    l->metrics_timeout_ms = 5000;
+    l->fd_reserve = 32;
+    l->shutdown_drain_ms = 5000;
 }
 
 #define OPT(n, field, kind, lo, hi, help) { n, help, offsetof(srv_limits, field), kind, lo, hi }
@@ -53,6 +59,12 @@ const srv_limit_option srv_limit_options[] = {
     OPT("http-head-max", http_head_max, SRV_LIMIT_INT, 1024, 1 << 20, "bytes of an HTTP request head on --http (8192)"),
     OPT("web-file-max", web_file_max, SRV_LIMIT_SIZE, 1024, 1e10, "largest web client file served (4194304)"),
     OPT("web-total-max", web_total_max, SRV_LIMIT_SIZE, 1024, 1e11, "web client files in all (33554432)"),
+    OPT("product-cache-rig", product_cache_rig, SRV_LIMIT_SIZE, 1, 1e15, "bytes of cached frames per rig (67108864)"),
+    OPT("product-cache", product_cache_max, SRV_LIMIT_SIZE, 1, 1e15, "bytes of cached frames in all (268435456)"),
+    OPT("metrics-max-connections", metrics_max_connections, SRV_LIMIT_INT, 1, 10000, "--metrics connections at once (16)"),
+    OPT("metrics-timeout", metrics_timeout_ms, SRV_LIMIT_INT, 1, 3600000, "ms for a --metrics request and its response (5000)"),
+    OPT("fd-reserve", fd_reserve, SRV_LIMIT_INT, 8, 100000, "descriptors kept free below RLIMIT_NOFILE (32)"),
+    OPT("shutdown-drain", shutdown_drain_ms, SRV_LIMIT_INT, 1, 600000, "ms SIGTERM waits for connections to flush (5000)"),
 };
 const int srv_limit_noptions = (int)(sizeof srv_limit_options / sizeof srv_limit_options[0]);
 

@@ -64,7 +64,35 @@ typedef struct srv_limits {
      * read into memory at start-up (the web client is ~50 KiB). */
     size_t web_file_max;              /* 4 MiB */
     size_t web_total_max;             /* 32 MiB */
+    /* Encoded frames kept after delivery so that identical requests share
+     * them (PROTOCOL.md "computed once"), in bytes, per rig and for the
+     * whole server. Only a product some live stream of the rig still asks
+     * for is kept at all; past a bound the least recently used ones go
+     * first (a later identical request recomputes). 64 MiB is sixteen
+     * 1024² f32 frames; 256 MiB keeps a busy server well under 1 GiB. */
+    size_t product_cache_rig;         /* 64 MiB */
+    size_t product_cache_max;         /* 256 MiB */
+    /* --metrics connections at once: a scraper and a health check need
+     * one each; more are answered 503 and closed. */
+    int metrics_max_connections;      /* 16 */
+    /* --metrics: time from accept to a complete request head, and for the
+     * response to be read; a slowloris peer is closed after it. */
+    int metrics_timeout_ms;           /* 5000 */
+    /* Descriptors kept free below RLIMIT_NOFILE: a protocol connection
+     * accepted into them gets ERROR LIMIT and a log line, and subject
+     * files, uploads and GL keep working. Metrics connections stop twice
+     * as far from the limit, so they can never take the protocol's room. */
+    int fd_reserve;                   /* 32 */
+    /* SIGTERM: connections get this long to flush their last replies;
+     * whatever is still open then is closed hard, and the server exits. */
+    int shutdown_drain_ms;            /* 5000 */
 } srv_limits;
+
+/* The shortest token a tokens file may hold. A truncated or mistyped
+ * secret (a NUL in the middle, a pasted fragment) is far more likely to be
+ * short than a deliberate one; 8 bytes is the floor, not a recommendation
+ * (use 32 random bytes). */
+#define SRV_TOKEN_MIN_LEN 8
 
 void srv_limits_default(srv_limits *l);
 

@@ -1,5 +1,4 @@
 /* The tokens file of INTERFACES.md and constant-time token lookup. */
-#include <ctype.h>
 #include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -20,66 +19,99 @@ static int role_of(const char *s)
     return 0;
 }
 
+/* One line, with its length (it may hold NUL bytes, which are refused). */
+static int parse_line(const char *path, int lineno, char *line, size_t L, srv_token *items, int *n, char *err,
+                      size_t errlen)
+{
+    if (L && line[L - 1] == '\r') L--; /* CRLF files */
+    for (size_t i = 0; i < L; i++) {
+        unsigned char ch = (unsigned char)line[i];
+        /* A NUL would silently end the token early (so "ab\0secret" made
+         * "ab" a valid token); any other control byte is as surely a
+         * mistake. Only the tab separates fields. */
+        if ((ch < 0x20 && ch != '\t') || ch == 0x7f) {
+            snprintf(err, errlen, "%s:%d: control byte 0x%02x at column %zu", path, lineno, ch, i + 1);
+            return -1;
+        }
+    }
+    line[L] = 0;
+    char *hash = strchr(line, '#');
+    if (hash) *hash = 0;
+    char *save = NULL;
+    char *role = strtok_r(line, " \t", &save);
+    if (!role) return 0;
+    char *tok = strtok_r(NULL, " \t", &save);
+    char *name = strtok_r(NULL, " \t", &save);
+    char *extra = strtok_r(NULL, " \t", &save);
+    int r = role_of(role);
+    if (!r) {
+        snprintf(err, errlen, "%s:%d: role \"%s\" is not viewer, operator or admin", path, lineno, role);
+        return -1;
+    }
+    if (!tok || strlen(tok) > WIRE_TOKEN_MAX || strlen(tok) < SRV_TOKEN_MIN_LEN) {
+        snprintf(err, errlen, "%s:%d: token missing, shorter than %d or longer than %d bytes", path, lineno,
+                 SRV_TOKEN_MIN_LEN, WIRE_TOKEN_MAX);
+        return -1;
+    }
+    if (extra || (name && !wire_name_valid(wire_cstr(name)))) {
+        snprintf(err, errlen, "%s:%d: expected ROLE TOKEN [NAME] with NAME of [A-Za-z0-9_.-]{1,63}", path, lineno);
+        return -1;
+    }
+    if (*n == SRV_TOKENS_MAX) {
+        snprintf(err, errlen, "%s:%d: more than %d tokens", path, lineno, SRV_TOKENS_MAX);
+        return -1;
+    }
+    srv_token *t = &items[*n];
+    t->role = r;
+    t->len = strlen(tok);
+    memcpy(t->token, tok, t->len);
+    snprintf(t->name, sizeof t->name, "%s", name ? name : "");
+    (*n)++;
+    return 0;
+}
+
 int srv_tokens_load(const char *path, srv_tokens *out, char *err, size_t errlen)
 {
     memset(out, 0, sizeof *out);
-    FILE *f = fopen(path, "r");
+    FILE *f = fopen(path, "rb");
     if (!f) {
         snprintf(err, errlen, "%s: cannot open: %s", path, strerror(errno));
         return -1;
     }
     srv_token *items = calloc(SRV_TOKENS_MAX, sizeof *items);
-    if (!items) { fclose(f); snprintf(err, errlen, "%s: out of memory", path); return -1; }
-    char line[SRV_TOKENS_LINE_MAX + 2];
-    int n = 0, lineno = 0, rc = 0;
-    while (fgets(line, sizeof line, f)) {
-        lineno++;
-        size_t L = strlen(line);
-        if (L > SRV_TOKENS_LINE_MAX && line[L - 1] != '\n') {
+    char *line = malloc(SRV_TOKENS_LINE_MAX + 2);
+    if (!items || !line) {
+        free(items);
+        free(line);
+        fclose(f);
+        snprintf(err, errlen, "%s: out of memory", path);
+        return -1;
+    }
+    /* Byte by byte into a bounded line buffer: lengths are counted, never
+     * found with strlen, so a NUL cannot hide the rest of a line. */
+    int n = 0, lineno = 1, rc = 0, ch;
+    size_t L = 0;
+    while (rc == 0 && (ch = getc(f)) != EOF) {
+        if (ch == '\n') {
+            rc = parse_line(path, lineno, line, L, items, &n, err, errlen);
+            lineno++;
+            L = 0;
+            continue;
+        }
+        if (L == SRV_TOKENS_LINE_MAX) {
             snprintf(err, errlen, "%s:%d: line longer than %d bytes", path, lineno, SRV_TOKENS_LINE_MAX);
             rc = -1;
             break;
         }
-        char *hash = strchr(line, '#');
-        if (hash) *hash = 0;
-        char *save = NULL;
-        char *role = strtok_r(line, " \t\r\n", &save);
-        if (!role) continue;
-        char *tok = strtok_r(NULL, " \t\r\n", &save);
-        char *name = strtok_r(NULL, " \t\r\n", &save);
-        char *extra = strtok_r(NULL, " \t\r\n", &save);
-        int r = role_of(role);
-        if (!r) {
-            snprintf(err, errlen, "%s:%d: role \"%s\" is not viewer, operator or admin", path, lineno, role);
-            rc = -1;
-            break;
-        }
-        if (!tok || strlen(tok) > WIRE_TOKEN_MAX) {
-            snprintf(err, errlen, "%s:%d: token missing or longer than %d bytes", path, lineno, WIRE_TOKEN_MAX);
-            rc = -1;
-            break;
-        }
-        if (extra || (name && !wire_name_valid(wire_cstr(name)))) {
-            snprintf(err, errlen, "%s:%d: expected ROLE TOKEN [NAME] with NAME of [A-Za-z0-9_.-]{1,63}", path, lineno);
-            rc = -1;
-            break;
-        }
-        if (n == SRV_TOKENS_MAX) {
-            snprintf(err, errlen, "%s:%d: more than %d tokens", path, lineno, SRV_TOKENS_MAX);
-            rc = -1;
-            break;
-        }
-        items[n].role = r;
-        items[n].len = strlen(tok);
-        memcpy(items[n].token, tok, items[n].len);
-        snprintf(items[n].name, sizeof items[n].name, "%s", name ? name : "");
-        n++;
+        line[L++] = (char)ch;
     }
+    if (rc == 0 && L > 0) rc = parse_line(path, lineno, line, L, items, &n, err, errlen);
     if (rc == 0 && ferror(f)) {
         snprintf(err, errlen, "%s: read error", path);
         rc = -1;
     }
     fclose(f);
+    free(line);
     if (rc < 0) { free(items); return rc; }
     out->n = n;
     out->items = items;

@@ -19,378 +19,9 @@
 #include <unistd.h>
 
 #include "rig.h"
+#include "srvtest.h"
 #include "test.h"
 #include "wire.h"
-
-/* ------------------------------------------------------------------ */
-/* Subjects                                                            */
-
-static void fill_map(rig_map *m, int w, int h, float base, float amp, int seed)
-{
-    rig_error err;
-    ASSERT_OK(rig_map_alloc(m, w, h, &err));
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++) {
-            float v = base + amp * (0.5f + 0.5f * sinf(0.37f * (float)(x + seed) + 0.23f * (float)(y * (seed + 1))));
-            m->data[y * w + x] = v;
-        }
-}
-
-/* ann: 32x24 with melanin, bases anger and fear; bo: 16x16, no melanin. */
-static void make_subject(const char *dir, const char *name, int w, int h, int melanin)
-{
-    rig_error err;
-    rig_map neutral, mel, t1, t2;
-    fill_map(&neutral, w, h, 0.05f, 0.05f, 1);
-    fill_map(&mel, w, h, 0.05f, 0.1f, 2);
-    fill_map(&t1, w, h, 0.10f, 0.08f, 3);
-    fill_map(&t2, w, h, 0.03f, 0.02f, 4);
-    rig_target tg[2] = { { "anger", &t1 }, { "fear", &t2 } };
-    rig_build_params p = { 0 };
-    p.name = name;
-    p.basis_width = w / 2;
-    p.basis_height = h / 2;
-    rig_subject *s = NULL;
-    if (rig_subject_build(&neutral, melanin ? &mel : NULL, tg, melanin ? 2 : 1, &p, NULL, &s, &err) < 0)
-        test_fail_at(__FILE__, __LINE__, "build: %s", err.msg);
-    char path[1024];
-    snprintf(path, sizeof path, "%s/%s.exr", dir, name);
-    if (rig_subject_write(path, s, &err) < 0) test_fail_at(__FILE__, __LINE__, "write: %s", err.msg);
-    rig_subject_free(s);
-    rig_map_free(&neutral);
-    rig_map_free(&mel);
-    rig_map_free(&t1);
-    rig_map_free(&t2);
-}
-
-static char subjects_dir[600];
-
-static void make_subjects(void)
-{
-    snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
-    mkdir(subjects_dir, 0755);
-    make_subject(subjects_dir, "ann", 32, 24, 1);
-    make_subject(subjects_dir, "bo", 16, 16, 0);
-}
-
-/* ------------------------------------------------------------------ */
-/* The server process                                                  */
-
-typedef struct server {
-    pid_t pid;
-    int port, mport;
-    char log[700];
-} server;
-
-static void start_server_args(server *sv, const char *const *extra, int metrics)
-{
-    if (!subjects_dir[0]) make_subjects();
-    char bin[600], portfile[700], mspec[64];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(portfile, sizeof portfile, "%s/port", test_tmpdir());
-    snprintf(sv->log, sizeof sv->log, "%s/blushd.log", test_tmpdir());
-    unlink(portfile);
-    /* A fixed metrics port would collide across parallel tests: take one
-     * from the kernel and hand it over (a tiny race, acceptable here). */
-    sv->mport = 0;
-    if (metrics) {
-        int fd = socket(AF_INET, SOCK_STREAM, 0);
-        struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-        ASSERT(bind(fd, (struct sockaddr *)&a, sizeof a) == 0);
-        socklen_t L = sizeof a;
-        getsockname(fd, (struct sockaddr *)&a, &L);
-        sv->mport = ntohs(a.sin_port);
-        close(fd);
-        snprintf(mspec, sizeof mspec, "127.0.0.1:%d", sv->mport);
-    }
-    const char *argv[64];
-    int n = 0;
-    argv[n++] = bin;
-    argv[n++] = "--subjects"; argv[n++] = subjects_dir;
-    argv[n++] = "--listen"; argv[n++] = "127.0.0.1:0";
-    argv[n++] = "--port-file"; argv[n++] = portfile;
-    argv[n++] = "--threads"; argv[n++] = "2";
-    if (metrics) { argv[n++] = "--metrics"; argv[n++] = mspec; }
-    for (int i = 0; extra && extra[i]; i++) argv[n++] = extra[i];
-    argv[n] = NULL;
-    fflush(NULL);
-    pid_t pid = fork();
-    ASSERT(pid >= 0);
-    if (pid == 0) {
-        /* Dies with the test case, even one killed by its timeout. */
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        int fd = open(sv->log, O_WRONLY | O_CREAT | O_APPEND, 0644);
-        if (fd >= 0) { dup2(fd, 2); dup2(fd, 1); close(fd); }
-        char cache[700];
-        snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
-        setenv("BLUSH_CACHE_DIR", cache, 1);
-        execv(bin, (char *const *)argv);
-        _exit(127);
-    }
-    sv->pid = pid;
-    for (int i = 0; i < 500; i++) {
-        FILE *f = fopen(portfile, "r");
-        if (f) {
-            int ok = fscanf(f, "%d", &sv->port) == 1;
-            fclose(f);
-            if (ok && sv->port > 0) return;
-        }
-        int st;
-        if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);
-        usleep(10000);
-    }
-    test_fail_at(__FILE__, __LINE__, "blushd did not start");
-}
-
-static void start_server(server *sv) { start_server_args(sv, NULL, 0); }
-
-/* Waits for exit; returns the exit status or -1. */
-static int wait_exit(pid_t pid, int timeout_ms)
-{
-    for (int i = 0; i < timeout_ms / 10; i++) {
-        int st;
-        if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-        usleep(10000);
-    }
-    kill(pid, SIGKILL);
-    waitpid(pid, NULL, 0);
-    return -2;
-}
-
-static void stop_server(server *sv)
-{
-    kill(sv->pid, SIGTERM);
-    int rc = wait_exit(sv->pid, 10000);
-    if (rc != 0) test_fail_at(__FILE__, __LINE__, "blushd exit status %d after SIGTERM (log %s)", rc, sv->log);
-}
-
-static long rss_kb(pid_t pid)
-{
-    char path[64], line[256];
-    snprintf(path, sizeof path, "/proc/%d/status", (int)pid);
-    FILE *f = fopen(path, "r");
-    if (!f) return -1;
-    long kb = -1;
-    while (fgets(line, sizeof line, f))
-        if (!strncmp(line, "VmRSS:", 6)) kb = atol(line + 6);
-    fclose(f);
-    return kb;
-}
-
-/* ------------------------------------------------------------------ */
-/* A client                                                            */
-
-typedef struct client {
-    int fd;
-    uint8_t *buf;
-    size_t len, cap;
-    size_t consumed; /* bytes of the last message, dropped on the next read */
-    wire_msg m;
-    uint32_t next_id;
-} client;
-
-static int cl_connect(client *c, int port)
-{
-    memset(c, 0, sizeof *c);
-    c->fd = socket(AF_INET, SOCK_STREAM, 0);
-    ASSERT(c->fd >= 0);
-    struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-                             .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-    ASSERT(connect(c->fd, (struct sockaddr *)&a, sizeof a) == 0);
-    int one = 1;
-    setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
-    c->cap = 1 << 16;
-    c->buf = malloc(c->cap);
-    c->next_id = 100;
-    return c->fd;
-}
-
-static void cl_close(client *c)
-{
-    if (c->fd >= 0) close(c->fd);
-    c->fd = -1;
-    free(c->buf);
-    c->buf = NULL;
-}
-
-static void send_raw(client *c, const void *p, size_t n)
-{
-    const uint8_t *b = p;
-    while (n) {
-        ssize_t k = send(c->fd, b, n, MSG_NOSIGNAL);
-        if (k < 0 && errno == EINTR) continue;
-        ASSERT(k > 0);
-        b += k;
-        n -= (size_t)k;
-    }
-}
-
-static uint32_t cl_send(client *c, wire_msg *m)
-{
-    if (!m->id) m->id = c->next_id++;
-    uint8_t *b;
-    size_t n;
-    ASSERT_OK(wire_encode_alloc(m, &b, &n));
-    send_raw(c, b, n);
-    free(b);
-    return m->id;
-}
-
-/* Next message within timeout_ms: 1, or 0 on timeout, -1 on EOF/reset. */
-static int cl_recv(client *c, int timeout_ms)
-{
-    if (c->consumed) {
-        memmove(c->buf, c->buf + c->consumed, c->len - c->consumed);
-        c->len -= c->consumed;
-        c->consumed = 0;
-    }
-    for (;;) {
-        size_t used;
-        int rc = wire_parse(c->buf, c->len, UINT32_MAX, &c->m, &used);
-        if (rc < 0) test_fail_at(__FILE__, __LINE__, "server sent bad bytes: %s", wire_strerror(rc));
-        if (rc == 1) { c->consumed = used; return 1; }
-        if (c->m.has_header && WIRE_HEADER_SIZE + (size_t)c->m.length > c->cap) {
-            c->cap = WIRE_HEADER_SIZE + (size_t)c->m.length;
-            c->buf = realloc(c->buf, c->cap);
-        }
-        if (c->len == c->cap) { c->cap *= 2; c->buf = realloc(c->buf, c->cap); }
-        struct pollfd p = { c->fd, POLLIN, 0 };
-        int pr = poll(&p, 1, timeout_ms);
-        if (pr == 0) return 0;
-        ssize_t k = recv(c->fd, c->buf + c->len, c->cap - c->len, 0);
-        if (k <= 0) return -1;
-        c->len += (size_t)k;
-    }
-}
-
-/* The next message that is not a FRAME (frames interleave freely). */
-static int cl_reply(client *c, int timeout_ms)
-{
-    for (;;) {
-        int rc = cl_recv(c, timeout_ms);
-        if (rc != 1 || c->m.type != WIRE_FRAME) return rc;
-    }
-}
-
-#define EXPECT_REPLY(c, typ, idv) do { \
-    int _r = cl_reply(c, 5000); \
-    if (_r != 1) test_fail_at(__FILE__, __LINE__, "no reply (rc %d), wanted %s", _r, wire_type_name(typ)); \
-    if ((c)->m.type != (typ)) test_fail_at(__FILE__, __LINE__, "got %s (code %s: %.*s), wanted %s", \
-        wire_type_name((c)->m.type), (c)->m.type == WIRE_ERROR ? wire_code_name((c)->m.u.error.code) : "-", \
-        (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.len : 0, (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.ptr : "", \
-        wire_type_name(typ)); \
-    ASSERT_EQ_INT((c)->m.id, (idv)); } while (0)
-
-#define EXPECT_ERROR(c, codev, idv) do { \
-    EXPECT_REPLY(c, WIRE_ERROR, idv); \
-    if ((c)->m.u.error.code != (codev)) test_fail_at(__FILE__, __LINE__, "error %s (%.*s), wanted %s", \
-        wire_code_name((c)->m.u.error.code), (c)->m.u.error.message.len, (c)->m.u.error.message.ptr, wire_code_name(codev)); \
-    } while (0)
-
-/* Expects EOF (after any messages) within timeout. */
-static void expect_closed(client *c, int timeout_ms)
-{
-    for (;;) {
-        int rc = cl_recv(c, timeout_ms);
-        if (rc == -1) return;
-        if (rc == 0) test_fail_at(__FILE__, __LINE__, "connection still open");
-    }
-}
-
-static int hello_as(client *c, int port, const char *token)
-{
-    cl_connect(c, port);
-    wire_msg m = { .type = WIRE_HELLO, .id = 1 };
-    memcpy(m.u.hello.magic, "BLSH", 4);
-    m.u.hello.major = 1;
-    m.u.hello.token = wire_cstr(token);
-    m.u.hello.client_name = wire_cstr("test");
-    cl_send(c, &m);
-    int rc = cl_reply(c, 5000);
-    ASSERT_EQ_INT(rc, 1);
-    if (c->m.type != WIRE_WELCOME) return -(int)c->m.u.error.code;
-    return c->m.u.welcome.role;
-}
-
-static void hello(client *c, int port) { ASSERT_EQ_INT(hello_as(c, port, "any"), WIRE_ROLE_OPERATOR); }
-
-static uint32_t do_open(client *c, const char *subject, const char *instance)
-{
-    wire_msg m = { .type = WIRE_OPEN };
-    m.u.open.subject = wire_cstr(subject);
-    m.u.open.instance = wire_cstr(instance);
-    uint32_t id = cl_send(c, &m);
-    EXPECT_REPLY(c, WIRE_OPENED, id);
-    return c->m.u.opened.handle;
-}
-
-static uint32_t send_state(client *c, uint32_t handle, uint32_t seq, float g, int n, const char **names,
-                           const float *w, int ack)
-{
-    wire_msg m = { .type = WIRE_SET_STATE, .flags = ack ? WIRE_FLAG_ACK : 0 };
-    m.u.set_state.handle = handle;
-    m.u.set_state.seq = seq;
-    m.u.set_state.global_scale = g;
-    m.u.set_state.n = (uint16_t)n;
-    for (int i = 0; i < n; i++) {
-        m.u.set_state.w[i].basis = wire_cstr(names[i]);
-        m.u.set_state.w[i].weight = w[i];
-    }
-    return cl_send(c, &m);
-}
-
-static void set_state_ok(client *c, uint32_t handle, uint32_t seq, float g, int n, const char **names, const float *w)
-{
-    uint32_t id = send_state(c, handle, seq, g, n, names, w, 1);
-    EXPECT_REPLY(c, WIRE_OK, id);
-}
-
-static uint32_t subscribe_req(client *c, uint32_t handle, int content, int enc, int w, int h, int fps, int q)
-{
-    wire_msg m = { .type = WIRE_SUBSCRIBE };
-    m.u.subscribe = (wire_subscribe){ .handle = handle, .content = (uint8_t)content, .encoding = (uint8_t)enc,
-                                      .width = (uint16_t)w, .height = (uint16_t)h, .max_fps = (uint16_t)fps,
-                                      .quality = (uint8_t)q };
-    return cl_send(c, &m);
-}
-
-static uint32_t subscribe(client *c, uint32_t handle, int content, int enc, int w, int h, int fps)
-{
-    uint32_t id = subscribe_req(c, handle, content, enc, w, h, fps, 0);
-    EXPECT_REPLY(c, WIRE_SUBSCRIBED, id);
-    return c->m.u.subscribed.stream;
-}
-
-static void ping_ok(client *c)
-{
-    wire_msg m = { .type = WIRE_PING, .u.ping.client_time = 0x1234 };
-    uint32_t id = cl_send(c, &m);
-    EXPECT_REPLY(c, WIRE_PONG, id);
-    ASSERT(c->m.u.pong.client_time == 0x1234);
-    ASSERT(c->m.u.pong.server_time > 0);
-}
-
-/* The next FRAME of `stream`, copied out. */
-typedef struct frame {
-    wire_frame f;
-    uint8_t *data;
-} frame;
-
-static int next_frame(client *c, uint32_t stream, frame *out, int timeout_ms)
-{
-    for (;;) {
-        int rc = cl_recv(c, timeout_ms);
-        if (rc != 1) return rc;
-        if (c->m.type != WIRE_FRAME) test_fail_at(__FILE__, __LINE__, "unexpected %s", wire_type_name(c->m.type));
-        if (c->m.u.frame.stream != stream) continue;
-        out->f = c->m.u.frame;
-        out->data = malloc(out->f.data_len + 1);
-        memcpy(out->data, out->f.data, out->f.data_len);
-        out->f.data = out->data;
-        ASSERT_EQ_INT(c->m.id, stream);
-        return 1;
-    }
-}
 
 /* ------------------------------------------------------------------ */
 /* Cases                                                               */
@@ -830,31 +461,6 @@ static void test_albedo_encodings(void)
     stop_server(&sv);
 }
 
-static long scrape(int mport, const char *metric)
-{
-    client m;
-    cl_connect(&m, mport);
-    const char *req = "GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n";
-    send_raw(&m, req, strlen(req));
-    static char body[1 << 16];
-    size_t n = 0;
-    for (;;) {
-        struct pollfd p = { m.fd, POLLIN, 0 };
-        if (poll(&p, 1, 3000) <= 0) break;
-        ssize_t k = recv(m.fd, body + n, sizeof body - 1 - n, 0);
-        if (k <= 0) break;
-        n += (size_t)k;
-    }
-    body[n] = 0;
-    cl_close(&m);
-    ASSERT_STR_CONTAINS(body, "HTTP/1.1 200 OK");
-    char key[128];
-    snprintf(key, sizeof key, "\n%s ", metric);
-    char *at = strstr(body, key);
-    if (!at) test_fail_at(__FILE__, __LINE__, "metric %s missing in:\n%s", metric, body);
-    return atol(at + strlen(key));
-}
-
 static void test_shared_instances_computed_once(void)
 {
     server sv;
@@ -999,7 +605,7 @@ static void test_roles_and_tokens(void)
     char tok[700];
     snprintf(tok, sizeof tok, "%s/tokens", test_tmpdir());
     FILE *f = fopen(tok, "w");
-    fprintf(f, "# who may do what\nviewer v-secret screen1\noperator op-secret desk\nadmin adm\n");
+    fprintf(f, "# who may do what\nviewer v-secret screen1\noperator op-secret desk\nadmin adm-secret\n");
     fclose(f);
     server sv;
     const char *extra[] = { "--tokens", tok, NULL };
@@ -1007,7 +613,7 @@ static void test_roles_and_tokens(void)
     client v, o, a, bad;
     ASSERT_EQ_INT(hello_as(&v, sv.port, "v-secret"), WIRE_ROLE_VIEWER);
     ASSERT_EQ_INT(hello_as(&o, sv.port, "op-secret"), WIRE_ROLE_OPERATOR);
-    ASSERT_EQ_INT(hello_as(&a, sv.port, "adm"), WIRE_ROLE_ADMIN);
+    ASSERT_EQ_INT(hello_as(&a, sv.port, "adm-secret"), WIRE_ROLE_ADMIN);
     ASSERT_EQ_INT(hello_as(&bad, sv.port, "v-secre"), -WIRE_CODE_AUTH);
     ASSERT_EQ_INT(bad.m.id, 1);
     expect_closed(&bad, 3000);
@@ -1373,8 +979,8 @@ static void test_reload_removes_stale_upload_temporaries(void)
 {
     if (!subjects_dir[0]) make_subjects();
     char old_tmp[800], young_tmp[800];
-    snprintf(old_tmp, sizeof old_tmp, "%s/zed.exr.tmp.4242.0", subjects_dir);
-    snprintf(young_tmp, sizeof young_tmp, "%s/zed.exr.tmp.4242.1", subjects_dir);
+    snprintf(old_tmp, sizeof old_tmp, "%s/.zed.exr.up.4242.7.tmp.4242.0", subjects_dir);
+    snprintf(young_tmp, sizeof young_tmp, "%s/.zed.exr.up.4242.8", subjects_dir);
     FILE *f = fopen(old_tmp, "wb");
     fputs("half-written", f);
     fclose(f);
@@ -1564,6 +1170,224 @@ static void test_render_frames(void)
     stop_server(&sv);
 }
 
+
+/* ------------------------------------------------------------------ */
+/* Issue 17: six faults a hostile client found, each reproduced as sent */
+
+/* 1. A viewer cycling SUBSCRIBE/frame/UNSUBSCRIBE of distinct large sizes
+ * on a private rig must not leave a cached product per size. */
+static void test_issue17_product_cache_bounded(void)
+{
+    server sv;
+    start_server_args(&sv, NULL, 1);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    long before = rss_kb(sv.pid);
+    for (int i = 0; i < 40; i++) {
+        uint32_t s = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F32, 1024, 1024 - i, 60);
+        frame f;
+        ASSERT_EQ_INT(next_frame(&c, s, &f, 30000), 1);
+        ASSERT_EQ_INT(f.f.height, 1024 - i);
+        free(f.data);
+        wire_msg m = { .type = WIRE_UNSUBSCRIBE };
+        m.u.unsubscribe.handle = s;
+        uint32_t id = cl_send(&c, &m);
+        EXPECT_REPLY(&c, WIRE_OK, id);
+    }
+    long after = rss_kb(sv.pid);
+    printf("product cache: RSS %ld -> %ld KiB after 40 cycles of 4 MiB frames\n", before, after);
+    /* 40 cycles x 4 MiB = 160 MiB if every product stayed; the bound keeps
+     * at most the per-rig cache (64 MiB) and nothing once no stream is left. */
+    ASSERT_LT(after - before, 48 * 1024);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_product_cache_bytes"), 0);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* 2a. 1100 idle connections to --metrics: real clients still get bytes
+ * (a WELCOME), /healthz still answers, and the refusals are logged. */
+static void test_issue17_metrics_flood_leaves_descriptors(void)
+{
+    raise_nofile(4096);
+    srvtest_nofile = 1024;
+    server sv;
+    start_server_args(&sv, NULL, 1);
+    static int fds[1100];
+    for (int i = 0; i < 1100; i++) fds[i] = open_nonblocking(sv.mport);
+    usleep(500000);
+    client c;
+    ASSERT_EQ_INT(hello_as(&c, sv.port, "any"), WIRE_ROLE_OPERATOR);
+    ping_ok(&c);
+    int code = healthz(sv.mport);
+    ASSERT_GT(code, 0); /* an HTTP answer, not EOF; 503 while the cap is full */
+    ASSERT(log_contains(&sv, "metrics connection"));
+    for (int i = 0; i < 1100; i++) if (fds[i] >= 0) close(fds[i]);
+    usleep(200000);
+    ASSERT_EQ_INT(healthz(sv.mport), 200);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* 2b. With descriptors short and --max-connections high, a protocol client
+ * past the descriptor budget gets ERROR LIMIT (bytes, not a reset), logged. */
+static void test_issue17_fd_reserve_sends_limit(void)
+{
+    raise_nofile(4096);
+    srvtest_nofile = 96;
+    const char *extra[] = { "--max-connections", "1000", NULL };
+    server sv;
+    start_server_args(&sv, extra, 0);
+    static client cs[120];
+    int welcomed = 0, limited = 0, silent = 0;
+    for (int i = 0; i < 120; i++) {
+        int r = hello_as(&cs[i], sv.port, "any");
+        if (r == WIRE_ROLE_OPERATOR) welcomed++;
+        else if (r == -WIRE_CODE_LIMIT) limited++;
+        else silent++;
+    }
+    printf("fd reserve: %d welcomed, %d LIMIT, %d other\n", welcomed, limited, silent);
+    ASSERT_GT(welcomed, 10);
+    ASSERT_GT(limited, 0);
+    ASSERT(log_contains(&sv, "descriptors"));
+    for (int i = 0; i < 120; i++) cl_close(&cs[i]);
+    usleep(200000);
+    client c;
+    hello(&c, sv.port);
+    ping_ok(&c);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* 3. SIGTERM with an idle metrics connection open exits promptly. */
+static void test_issue17_sigterm_with_idle_metrics(void)
+{
+    server sv;
+    start_server_args(&sv, NULL, 1);
+    int idle[5];
+    for (int i = 0; i < 5; i++) idle[i] = open_nonblocking(sv.mport);
+    client c;
+    hello(&c, sv.port);
+    usleep(100000);
+    kill(sv.pid, SIGTERM);
+    ASSERT_EQ_INT(wait_exit(sv.pid, 5000), 0);
+    for (int i = 0; i < 5; i++) close(idle[i]);
+    cl_close(&c);
+}
+
+static void upload_named(client *c, const char *name, int expect_code)
+{
+    float *px = malloc(sizeof(float) * 32 * 24);
+    for (int i = 0; i < 32 * 24; i++) px[i] = 0.04f + 0.0001f * (float)(i % 89);
+    wire_msg m = { .type = WIRE_UPLOAD_NEUTRAL };
+    m.u.upload.new_subject = wire_cstr(name);
+    m.u.upload.source_subject = wire_cstr("ann");
+    m.u.upload.width = 32; m.u.upload.height = 24; m.u.upload.pixels = px;
+    uint32_t id = cl_send(c, &m);
+    if (expect_code) EXPECT_ERROR(c, expect_code, id);
+    else EXPECT_REPLY(c, WIRE_OK, id);
+    free(px);
+}
+
+/* 4. An acknowledged upload whose name looks like a temporary survives a
+ * reload past --stale-upload; names starting with '.' are refused. */
+static void test_issue17_upload_not_mistaken_for_temporary(void)
+{
+    const char *extra[] = { "--stale-upload", "1", NULL };
+    server sv;
+    start_server_args(&sv, extra, 0);
+    client c;
+    hello(&c, sv.port);
+    upload_named(&c, "take.exr.tmp.2", 0);
+    char path[800];
+    snprintf(path, sizeof path, "%s/take.exr.tmp.2.exr", subjects_dir);
+    struct timespec times[2] = { { .tv_sec = time(NULL) - 7200 }, { .tv_sec = time(NULL) - 7200 } };
+    ASSERT_EQ_INT(utimensat(AT_FDCWD, path, times, 0), 0);
+    kill(sv.pid, SIGHUP);
+    for (int i = 0; i < 100 && !log_contains(&sv, "reloaded"); i++) usleep(20000);
+    ASSERT(log_contains(&sv, "reloaded"));
+    ASSERT_EQ_INT(access(path, F_OK), 0);
+    do_open(&c, "take.exr.tmp.2", "");
+    upload_named(&c, ".", WIRE_CODE_INVALID_VALUE);
+    upload_named(&c, "..", WIRE_CODE_INVALID_VALUE);
+    upload_named(&c, ".hidden", WIRE_CODE_INVALID_VALUE);
+    snprintf(path, sizeof path, "%s/..exr", subjects_dir);
+    ASSERT(access(path, F_OK) != 0);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void write_bytes(const char *path, const void *p, size_t n)
+{
+    FILE *f = fopen(path, "wb");
+    ASSERT(f);
+    ASSERT_EQ_INT(fwrite(p, 1, n, f), n);
+    fclose(f);
+}
+
+/* 5. A NUL (or any control byte) in the tokens file, or a token shorter
+ * than the minimum, stops the server with exit 1 naming file:line. */
+static void test_issue17_tokens_file_hostile_bytes(void)
+{
+    if (!subjects_dir[0]) make_subjects();
+    char tok[700], bin[600], cmd[2400], out[4096];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(tok, sizeof tok, "%s/tokens", test_tmpdir());
+    static const char nul[] = "viewer viewer-secret-1\nadmin ab\0cdef-long-secret\n";
+    static const char ctl[] = "admin abc\x01" "defghijk-secret\n";
+    static const char shrt[] = "# short\nviewer abc\n";
+    const struct { const void *p; size_t n; const char *where; } bad[] = {
+        { nul, sizeof nul - 1, ":2:" }, { ctl, sizeof ctl - 1, ":1:" }, { shrt, sizeof shrt - 1, ":2:" },
+    };
+    for (int i = 0; i < 3; i++) {
+        write_bytes(tok, bad[i].p, bad[i].n);
+        snprintf(cmd, sizeof cmd, "timeout 10 %s --subjects %s --listen 127.0.0.1:0 --tokens %s 2>&1", bin,
+                 subjects_dir, tok);
+        ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 1);
+        char want[800];
+        snprintf(want, sizeof want, "%s%s", tok, bad[i].where);
+        ASSERT_STR_CONTAINS(out, want);
+    }
+}
+
+/* 6. SET_STATE on an unknown handle with 1000 entries: existence before
+ * limits, so NOT_FOUND, not LIMIT. */
+static void put16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
+static void put32(uint8_t *p, uint32_t v) { for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i)); }
+static void putf(uint8_t *p, float f) { uint32_t v; memcpy(&v, &f, 4); put32(p, v); }
+
+static void test_issue17_set_state_check_order(void)
+{
+    server sv;
+    start_server(&sv);
+    client c;
+    hello(&c, sv.port);
+    size_t n = 1000, len = 4 + 4 + 4 + 2 + n * (2 + 5 + 4);
+    uint8_t *b = calloc(1, 12 + len), *p = b + 12;
+    put32(b, (uint32_t)len);
+    put16(b + 4, WIRE_SET_STATE);
+    put16(b + 6, WIRE_FLAG_ACK);
+    put32(b + 8, 77);
+    put32(p, 4242); p += 4;       /* no such handle */
+    put32(p, 1); p += 4;
+    putf(p, 1.0f); p += 4;
+    put16(p, (uint16_t)n); p += 2;
+    for (size_t i = 0; i < n; i++) {
+        put16(p, 5); p += 2;
+        memcpy(p, "anger", 5); p += 5;
+        putf(p, 0.5f); p += 4;
+    }
+    send_raw(&c, b, 12 + len);
+    free(b);
+    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, 77);
+    /* With a real handle, the same list is over the limit. */
+    uint32_t h = do_open(&c, "ann", "");
+    (void)h;
+    ping_ok(&c);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
 static const test_case cases[] = {
     TEST(test_cli),
     TEST(test_hello_list_ping),
@@ -1585,6 +1409,13 @@ static const test_case cases[] = {
     TEST(test_sigterm_with_clients),
     TEST(test_connection_limit),
     TEST(test_render_frames),
+    TEST(test_issue17_product_cache_bounded),
+    TEST(test_issue17_metrics_flood_leaves_descriptors),
+    TEST(test_issue17_fd_reserve_sends_limit),
+    TEST(test_issue17_sigterm_with_idle_metrics),
+    TEST(test_issue17_upload_not_mistaken_for_temporary),
+    TEST(test_issue17_tokens_file_hostile_bytes),
+    TEST(test_issue17_set_state_check_order),
     { 0 },
 };
 

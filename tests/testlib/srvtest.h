@@ -1,0 +1,503 @@
+/* srvtest.h — blushd as a black box for test programs: synthetic subjects,
+ * starting and stopping the server process, a blocking v1 client with
+ * EXPECT_REPLY/EXPECT_ERROR, frames, RSS and /metrics scraping. Shared by
+ * tests/integration/test_server.c and tests/hostile/; every helper is
+ * static (each program uses a subset), so unused ones are not warnings. */
+#ifndef BLUSH_SRVTEST_H
+#define BLUSH_SRVTEST_H
+
+#include <arpa/inet.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "rig.h"
+#include "test.h"
+#include "wire.h"
+
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wunused-function"
+
+/* ------------------------------------------------------------------ */
+/* Subjects                                                            */
+
+static void fill_map(rig_map *m, int w, int h, float base, float amp, int seed)
+{
+    rig_error err;
+    ASSERT_OK(rig_map_alloc(m, w, h, &err));
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            float v = base + amp * (0.5f + 0.5f * sinf(0.37f * (float)(x + seed) + 0.23f * (float)(y * (seed + 1))));
+            m->data[y * w + x] = v;
+        }
+}
+
+/* ann: 32x24 with melanin, bases anger and fear; bo: 16x16, no melanin. */
+static void make_subject(const char *dir, const char *name, int w, int h, int melanin)
+{
+    rig_error err;
+    rig_map neutral, mel, t1, t2;
+    fill_map(&neutral, w, h, 0.05f, 0.05f, 1);
+    fill_map(&mel, w, h, 0.05f, 0.1f, 2);
+    fill_map(&t1, w, h, 0.10f, 0.08f, 3);
+    fill_map(&t2, w, h, 0.03f, 0.02f, 4);
+    rig_target tg[2] = { { "anger", &t1 }, { "fear", &t2 } };
+    rig_build_params p = { 0 };
+    p.name = name;
+    p.basis_width = w / 2;
+    p.basis_height = h / 2;
+    rig_subject *s = NULL;
+    if (rig_subject_build(&neutral, melanin ? &mel : NULL, tg, melanin ? 2 : 1, &p, NULL, &s, &err) < 0)
+        test_fail_at(__FILE__, __LINE__, "build: %s", err.msg);
+    char path[1024];
+    snprintf(path, sizeof path, "%s/%s.exr", dir, name);
+    if (rig_subject_write(path, s, &err) < 0) test_fail_at(__FILE__, __LINE__, "write: %s", err.msg);
+    rig_subject_free(s);
+    rig_map_free(&neutral);
+    rig_map_free(&mel);
+    rig_map_free(&t1);
+    rig_map_free(&t2);
+}
+
+static char subjects_dir[600];
+
+static void make_subjects(void)
+{
+    snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
+    mkdir(subjects_dir, 0755);
+    make_subject(subjects_dir, "ann", 32, 24, 1);
+    make_subject(subjects_dir, "bo", 16, 16, 0);
+}
+
+/* ------------------------------------------------------------------ */
+/* The server process                                                  */
+
+typedef struct server {
+    pid_t pid;
+    int port, mport;
+    char log[700];
+} server;
+
+/* When non-zero, the server's soft RLIMIT_NOFILE (descriptor exhaustion
+ * cases run the server with few descriptors rather than open thousands). */
+static int srvtest_nofile;
+
+static void start_server_args(server *sv, const char *const *extra, int metrics)
+{
+    if (!subjects_dir[0]) make_subjects();
+    char bin[600], portfile[700], mspec[64];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(portfile, sizeof portfile, "%s/port", test_tmpdir());
+    snprintf(sv->log, sizeof sv->log, "%s/blushd.log", test_tmpdir());
+    unlink(portfile);
+    /* A fixed metrics port would collide across parallel tests: take one
+     * from the kernel and hand it over (a tiny race, acceptable here). */
+    sv->mport = 0;
+    if (metrics) {
+        int fd = socket(AF_INET, SOCK_STREAM, 0);
+        struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+        ASSERT(bind(fd, (struct sockaddr *)&a, sizeof a) == 0);
+        socklen_t L = sizeof a;
+        getsockname(fd, (struct sockaddr *)&a, &L);
+        sv->mport = ntohs(a.sin_port);
+        close(fd);
+        snprintf(mspec, sizeof mspec, "127.0.0.1:%d", sv->mport);
+    }
+    const char *argv[64];
+    int n = 0;
+    argv[n++] = bin;
+    argv[n++] = "--subjects"; argv[n++] = subjects_dir;
+    argv[n++] = "--listen"; argv[n++] = "127.0.0.1:0";
+    argv[n++] = "--port-file"; argv[n++] = portfile;
+    argv[n++] = "--threads"; argv[n++] = "2";
+    if (metrics) { argv[n++] = "--metrics"; argv[n++] = mspec; }
+    for (int i = 0; extra && extra[i]; i++) argv[n++] = extra[i];
+    argv[n] = NULL;
+    fflush(NULL);
+    pid_t pid = fork();
+    ASSERT(pid >= 0);
+    if (pid == 0) {
+        /* Dies with the test case, even one killed by its timeout. */
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        int fd = open(sv->log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) { dup2(fd, 2); dup2(fd, 1); close(fd); }
+        char cache[700];
+        snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
+        setenv("BLUSH_CACHE_DIR", cache, 1);
+        if (srvtest_nofile > 0) {
+            struct rlimit rl;
+            getrlimit(RLIMIT_NOFILE, &rl);
+            rl.rlim_cur = (rlim_t)srvtest_nofile;
+            setrlimit(RLIMIT_NOFILE, &rl);
+        }
+        execv(bin, (char *const *)argv);
+        _exit(127);
+    }
+    sv->pid = pid;
+    for (int i = 0; i < 500; i++) {
+        FILE *f = fopen(portfile, "r");
+        if (f) {
+            int ok = fscanf(f, "%d", &sv->port) == 1;
+            fclose(f);
+            if (ok && sv->port > 0) return;
+        }
+        int st;
+        if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);
+        usleep(10000);
+    }
+    test_fail_at(__FILE__, __LINE__, "blushd did not start");
+}
+
+static void start_server(server *sv) { start_server_args(sv, NULL, 0); }
+
+/* Waits for exit; returns the exit status or -1. */
+static int wait_exit(pid_t pid, int timeout_ms)
+{
+    for (int i = 0; i < timeout_ms / 10; i++) {
+        int st;
+        if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+        usleep(10000);
+    }
+    kill(pid, SIGKILL);
+    waitpid(pid, NULL, 0);
+    return -2;
+}
+
+static void stop_server(server *sv)
+{
+    kill(sv->pid, SIGTERM);
+    int rc = wait_exit(sv->pid, 10000);
+    if (rc != 0) test_fail_at(__FILE__, __LINE__, "blushd exit status %d after SIGTERM (log %s)", rc, sv->log);
+}
+
+static long rss_kb(pid_t pid)
+{
+    char path[64], line[256];
+    snprintf(path, sizeof path, "/proc/%d/status", (int)pid);
+    FILE *f = fopen(path, "r");
+    if (!f) return -1;
+    long kb = -1;
+    while (fgets(line, sizeof line, f))
+        if (!strncmp(line, "VmRSS:", 6)) kb = atol(line + 6);
+    fclose(f);
+    return kb;
+}
+
+/* ------------------------------------------------------------------ */
+/* A client                                                            */
+
+typedef struct client {
+    int fd;
+    uint8_t *buf;
+    size_t len, cap;
+    size_t consumed; /* bytes of the last message, dropped on the next read */
+    wire_msg m;
+    uint32_t next_id;
+} client;
+
+static int cl_connect(client *c, int port)
+{
+    memset(c, 0, sizeof *c);
+    c->fd = socket(AF_INET, SOCK_STREAM, 0);
+    ASSERT(c->fd >= 0);
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                             .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    ASSERT(connect(c->fd, (struct sockaddr *)&a, sizeof a) == 0);
+    int one = 1;
+    setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+    c->cap = 1 << 16;
+    c->buf = malloc(c->cap);
+    c->next_id = 100;
+    return c->fd;
+}
+
+static void cl_close(client *c)
+{
+    if (c->fd >= 0) close(c->fd);
+    c->fd = -1;
+    free(c->buf);
+    c->buf = NULL;
+}
+
+static void send_raw(client *c, const void *p, size_t n)
+{
+    const uint8_t *b = p;
+    while (n) {
+        ssize_t k = send(c->fd, b, n, MSG_NOSIGNAL);
+        if (k < 0 && errno == EINTR) continue;
+        ASSERT(k > 0);
+        b += k;
+        n -= (size_t)k;
+    }
+}
+
+static uint32_t cl_send(client *c, wire_msg *m)
+{
+    if (!m->id) m->id = c->next_id++;
+    uint8_t *b;
+    size_t n;
+    ASSERT_OK(wire_encode_alloc(m, &b, &n));
+    send_raw(c, b, n);
+    free(b);
+    return m->id;
+}
+
+/* Next message within timeout_ms: 1, or 0 on timeout, -1 on EOF/reset. */
+static int cl_recv(client *c, int timeout_ms)
+{
+    if (c->consumed) {
+        memmove(c->buf, c->buf + c->consumed, c->len - c->consumed);
+        c->len -= c->consumed;
+        c->consumed = 0;
+    }
+    for (;;) {
+        size_t used;
+        int rc = wire_parse(c->buf, c->len, UINT32_MAX, &c->m, &used);
+        if (rc < 0) test_fail_at(__FILE__, __LINE__, "server sent bad bytes: %s", wire_strerror(rc));
+        if (rc == 1) { c->consumed = used; return 1; }
+        if (c->m.has_header && WIRE_HEADER_SIZE + (size_t)c->m.length > c->cap) {
+            c->cap = WIRE_HEADER_SIZE + (size_t)c->m.length;
+            c->buf = realloc(c->buf, c->cap);
+        }
+        if (c->len == c->cap) { c->cap *= 2; c->buf = realloc(c->buf, c->cap); }
+        struct pollfd p = { c->fd, POLLIN, 0 };
+        int pr = poll(&p, 1, timeout_ms);
+        if (pr == 0) return 0;
+        ssize_t k = recv(c->fd, c->buf + c->len, c->cap - c->len, 0);
+        if (k <= 0) return -1;
+        c->len += (size_t)k;
+    }
+}
+
+/* The next message that is not a FRAME (frames interleave freely). */
+static int cl_reply(client *c, int timeout_ms)
+{
+    for (;;) {
+        int rc = cl_recv(c, timeout_ms);
+        if (rc != 1 || c->m.type != WIRE_FRAME) return rc;
+    }
+}
+
+#define EXPECT_REPLY(c, typ, idv) do { \
+    int _r = cl_reply(c, 5000); \
+    if (_r != 1) test_fail_at(__FILE__, __LINE__, "no reply (rc %d), wanted %s", _r, wire_type_name(typ)); \
+    if ((c)->m.type != (typ)) test_fail_at(__FILE__, __LINE__, "got %s (code %s: %.*s), wanted %s", \
+        wire_type_name((c)->m.type), (c)->m.type == WIRE_ERROR ? wire_code_name((c)->m.u.error.code) : "-", \
+        (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.len : 0, (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.ptr : "", \
+        wire_type_name(typ)); \
+    ASSERT_EQ_INT((c)->m.id, (idv)); } while (0)
+
+#define EXPECT_ERROR(c, codev, idv) do { \
+    EXPECT_REPLY(c, WIRE_ERROR, idv); \
+    if ((c)->m.u.error.code != (codev)) test_fail_at(__FILE__, __LINE__, "error %s (%.*s), wanted %s", \
+        wire_code_name((c)->m.u.error.code), (c)->m.u.error.message.len, (c)->m.u.error.message.ptr, wire_code_name(codev)); \
+    } while (0)
+
+/* Expects EOF (after any messages) within timeout. */
+static void expect_closed(client *c, int timeout_ms)
+{
+    for (;;) {
+        int rc = cl_recv(c, timeout_ms);
+        if (rc == -1) return;
+        if (rc == 0) test_fail_at(__FILE__, __LINE__, "connection still open");
+    }
+}
+
+static int hello_as(client *c, int port, const char *token)
+{
+    cl_connect(c, port);
+    wire_msg m = { .type = WIRE_HELLO, .id = 1 };
+    memcpy(m.u.hello.magic, "BLSH", 4);
+    m.u.hello.major = 1;
+    m.u.hello.token = wire_cstr(token);
+    m.u.hello.client_name = wire_cstr("test");
+    cl_send(c, &m);
+    int rc = cl_reply(c, 5000);
+    ASSERT_EQ_INT(rc, 1);
+    if (c->m.type != WIRE_WELCOME) return -(int)c->m.u.error.code;
+    return c->m.u.welcome.role;
+}
+
+static void hello(client *c, int port) { ASSERT_EQ_INT(hello_as(c, port, "any"), WIRE_ROLE_OPERATOR); }
+
+static uint32_t do_open(client *c, const char *subject, const char *instance)
+{
+    wire_msg m = { .type = WIRE_OPEN };
+    m.u.open.subject = wire_cstr(subject);
+    m.u.open.instance = wire_cstr(instance);
+    uint32_t id = cl_send(c, &m);
+    EXPECT_REPLY(c, WIRE_OPENED, id);
+    return c->m.u.opened.handle;
+}
+
+static uint32_t send_state(client *c, uint32_t handle, uint32_t seq, float g, int n, const char **names,
+                           const float *w, int ack)
+{
+    wire_msg m = { .type = WIRE_SET_STATE, .flags = ack ? WIRE_FLAG_ACK : 0 };
+    m.u.set_state.handle = handle;
+    m.u.set_state.seq = seq;
+    m.u.set_state.global_scale = g;
+    m.u.set_state.n = (uint16_t)n;
+    for (int i = 0; i < n; i++) {
+        m.u.set_state.w[i].basis = wire_cstr(names[i]);
+        m.u.set_state.w[i].weight = w[i];
+    }
+    return cl_send(c, &m);
+}
+
+static void set_state_ok(client *c, uint32_t handle, uint32_t seq, float g, int n, const char **names, const float *w)
+{
+    uint32_t id = send_state(c, handle, seq, g, n, names, w, 1);
+    EXPECT_REPLY(c, WIRE_OK, id);
+}
+
+static uint32_t subscribe_req(client *c, uint32_t handle, int content, int enc, int w, int h, int fps, int q)
+{
+    wire_msg m = { .type = WIRE_SUBSCRIBE };
+    m.u.subscribe = (wire_subscribe){ .handle = handle, .content = (uint8_t)content, .encoding = (uint8_t)enc,
+                                      .width = (uint16_t)w, .height = (uint16_t)h, .max_fps = (uint16_t)fps,
+                                      .quality = (uint8_t)q };
+    return cl_send(c, &m);
+}
+
+static uint32_t subscribe(client *c, uint32_t handle, int content, int enc, int w, int h, int fps)
+{
+    uint32_t id = subscribe_req(c, handle, content, enc, w, h, fps, 0);
+    EXPECT_REPLY(c, WIRE_SUBSCRIBED, id);
+    return c->m.u.subscribed.stream;
+}
+
+static void ping_ok(client *c)
+{
+    wire_msg m = { .type = WIRE_PING, .u.ping.client_time = 0x1234 };
+    uint32_t id = cl_send(c, &m);
+    EXPECT_REPLY(c, WIRE_PONG, id);
+    ASSERT(c->m.u.pong.client_time == 0x1234);
+    ASSERT(c->m.u.pong.server_time > 0);
+}
+
+/* The next FRAME of `stream`, copied out. */
+typedef struct frame {
+    wire_frame f;
+    uint8_t *data;
+} frame;
+
+static int next_frame(client *c, uint32_t stream, frame *out, int timeout_ms)
+{
+    for (;;) {
+        int rc = cl_recv(c, timeout_ms);
+        if (rc != 1) return rc;
+        if (c->m.type != WIRE_FRAME) test_fail_at(__FILE__, __LINE__, "unexpected %s", wire_type_name(c->m.type));
+        if (c->m.u.frame.stream != stream) continue;
+        out->f = c->m.u.frame;
+        out->data = malloc(out->f.data_len + 1);
+        memcpy(out->data, out->f.data, out->f.data_len);
+        out->f.data = out->data;
+        ASSERT_EQ_INT(c->m.id, stream);
+        return 1;
+    }
+}
+
+static long scrape(int mport, const char *metric)
+{
+    client m;
+    cl_connect(&m, mport);
+    const char *req = "GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n";
+    send_raw(&m, req, strlen(req));
+    static char body[1 << 16];
+    size_t n = 0;
+    for (;;) {
+        struct pollfd p = { m.fd, POLLIN, 0 };
+        if (poll(&p, 1, 3000) <= 0) break;
+        ssize_t k = recv(m.fd, body + n, sizeof body - 1 - n, 0);
+        if (k <= 0) break;
+        n += (size_t)k;
+    }
+    body[n] = 0;
+    cl_close(&m);
+    ASSERT_STR_CONTAINS(body, "HTTP/1.1 200 OK");
+    char key[128];
+    snprintf(key, sizeof key, "\n%s ", metric);
+    char *at = strstr(body, key);
+    if (!at) test_fail_at(__FILE__, __LINE__, "metric %s missing in:\n%s", metric, body);
+    return atol(at + strlen(key));
+}
+
+/* One HTTP exchange: sends req as it is, reads until EOF or timeout_ms of
+ * silence. Returns the status code, 0 for bytes that are not an HTTP
+ * status line, -1 for EOF or a reset with no bytes at all. */
+static int http_exchange(int port, const char *req, char *body, size_t cap, int timeout_ms)
+{
+    client m;
+    cl_connect(&m, port);
+    if (req && *req) send(m.fd, req, strlen(req), MSG_NOSIGNAL);
+    size_t n = 0;
+    for (;;) {
+        struct pollfd p = { m.fd, POLLIN, 0 };
+        if (poll(&p, 1, timeout_ms) <= 0) break;
+        ssize_t k = recv(m.fd, body + n, cap - 1 - n, 0);
+        if (k <= 0) break;
+        n += (size_t)k;
+        if (n == cap - 1) break;
+    }
+    body[n] = 0;
+    cl_close(&m);
+    if (n == 0) return -1;
+    int code = 0;
+    if (sscanf(body, "HTTP/1.%*d %d", &code) != 1) return 0;
+    return code;
+}
+
+static int healthz(int mport)
+{
+    char body[4096];
+    return http_exchange(mport, "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n", body, sizeof body, 3000);
+}
+
+/* A connection opened without waiting (the server may not accept it at
+ * once); -1 if the socket cannot be made. */
+static int open_nonblocking(int port)
+{
+    int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK, 0);
+    if (fd < 0) return -1;
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                             .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    if (connect(fd, (struct sockaddr *)&a, sizeof a) != 0 && errno != EINPROGRESS) { close(fd); return -1; }
+    return fd;
+}
+
+/* Raises this process's soft descriptor limit to at least n (flood cases). */
+static void raise_nofile(int n)
+{
+    struct rlimit rl;
+    getrlimit(RLIMIT_NOFILE, &rl);
+    if (rl.rlim_cur < (rlim_t)n) {
+        rl.rlim_cur = rl.rlim_max < (rlim_t)n ? rl.rlim_max : (rlim_t)n;
+        setrlimit(RLIMIT_NOFILE, &rl);
+    }
+}
+
+static int log_contains(const server *sv, const char *needle)
+{
+    FILE *f = fopen(sv->log, "r");
+    if (!f) return 0;
+    char line[2048];
+    int found = 0;
+    while (!found && fgets(line, sizeof line, f)) found = strstr(line, needle) != NULL;
+    fclose(f);
+    return found;
+}
+
+#pragma GCC diagnostic pop
+
+#endif
