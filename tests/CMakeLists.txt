@@ -12,7 +12,8 @@ add_library(testlib STATIC testlib/test.c)
 target_include_directories(testlib PUBLIC testlib)
 target_link_libraries(testlib PUBLIC rig)
 
-foreach(label unit integration gpu)
+# hostile: the battery of tests/hostile (black-box abuse of blushd).
+foreach(label unit integration gpu hostile)
   file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${label}/test_*.c)
   foreach(src ${srcs})
     get_filename_component(name ${src} NAME_WE)

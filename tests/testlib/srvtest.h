@@ -84,13 +84,25 @@ static void make_subjects(void)
 
 typedef struct server {
     pid_t pid;
-    int port, mport;
+    int port, mport, hport;
     char log[700];
 } server;
 
 /* When non-zero, the server's soft RLIMIT_NOFILE (descriptor exhaustion
  * cases run the server with few descriptors rather than open thousands). */
 static int srvtest_nofile;
+/* When set, the server also serves --http (hport) from a small web root. */
+static int srvtest_http;
+
+static int read_port_file(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) return 0;
+    int p = 0;
+    if (fscanf(f, "%d", &p) != 1) p = 0;
+    fclose(f);
+    return p;
+}
 
 static void start_server_args(server *sv, const char *const *extra, int metrics)
 {
@@ -121,6 +133,23 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
     argv[n++] = "--port-file"; argv[n++] = portfile;
     argv[n++] = "--threads"; argv[n++] = "2";
     if (metrics) { argv[n++] = "--metrics"; argv[n++] = mspec; }
+    char hpf[700], web[700];
+    sv->hport = 0;
+    if (srvtest_http) {
+        snprintf(hpf, sizeof hpf, "%s/http-port", test_tmpdir());
+        snprintf(web, sizeof web, "%s/web", test_tmpdir());
+        unlink(hpf);
+        mkdir(web, 0755);
+        char idx[800];
+        snprintf(idx, sizeof idx, "%s/index.html", web);
+        FILE *f = fopen(idx, "w");
+        ASSERT(f);
+        fputs("<!doctype html><title>blush</title>\n", f);
+        fclose(f);
+        argv[n++] = "--http"; argv[n++] = "127.0.0.1:0";
+        argv[n++] = "--http-port-file"; argv[n++] = hpf;
+        argv[n++] = "--web-root"; argv[n++] = web;
+    }
     for (int i = 0; extra && extra[i]; i++) argv[n++] = extra[i];
     argv[n] = NULL;
     fflush(NULL);
@@ -149,7 +178,7 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
         if (f) {
             int ok = fscanf(f, "%d", &sv->port) == 1;
             fclose(f);
-            if (ok && sv->port > 0) return;
+            if (ok && sv->port > 0 && (!srvtest_http || (sv->hport = read_port_file(hpf)) > 0)) return;
         }
         int st;
         if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);
