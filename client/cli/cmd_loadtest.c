@@ -6,7 +6,11 @@
  *   - viewers: spread round-robin over the instances, each subscribes with
  *     the given content/encoding/size/fps and counts what arrives;
  *   - stalled viewers (--stall K): subscribe, then never read again; they
- *     exercise the server's latest-wins rule (its RSS must stay flat).
+ *     exercise the server's latest-wins rule (its RSS must stay flat);
+ *   - churn clients (--churn K): each loops OPEN (a private rig, or one of
+ *     the shared instances), SUBSCRIBE at a random size up to --churn-max
+ *     and a random raw encoding, the first FRAME, UNSUBSCRIBE, CLOSE; they
+ *     exercise the server's product cache bounds (RSS flat again).
  *
  * Measured over a window that starts --warmup seconds after every viewer is
  * subscribed and lasts --duration seconds; printed as one JSON object.
@@ -43,7 +47,7 @@
  * than any frame can lag. */
 #define SEQ_RING 4096
 
-enum { K_OPERATOR, K_VIEWER, K_STALL };
+enum { K_OPERATOR, K_VIEWER, K_STALL, K_CHURN };
 
 typedef struct lt lt;
 
@@ -70,6 +74,10 @@ typedef struct lc {
     int nlost;                  /* losses after setup */
     double rgap_ms[MAX_RGAPS];  /* loss -> first frame (viewer) / READY (operator) */
     int nrgap;
+    /* churn clients */
+    uint32_t rng;
+    int awaiting;               /* subscribed, waiting for the first frame */
+    uint64_t cycles, cycles_win, churn_errors;
 } lc;
 
 typedef struct samples {
@@ -80,7 +88,7 @@ typedef struct samples {
 struct lt {
     uv_loop_t *loop;
     char subject[BLUSH_CLIENT_SUBJECT_MAX], inst_prefix[BLUSH_CLIENT_SUBJECT_MAX];
-    int nviewers, nstall, ninst;
+    int nviewers, nstall, ninst, nchurn, churn_max;
     int content, encoding, width, height, fps;
     double rate, duration, warmup;
     blush_client_timeline *tl;
@@ -358,6 +366,98 @@ static void on_event(blush_client *c, blush_client_event ev, const blush_client_
     }
 }
 
+/* ---- churn clients ---- */
+
+static uint32_t next_rand(uint32_t *s)
+{
+    /* xorshift32: reproducible per client, no shared state */
+    *s ^= *s << 13;
+    *s ^= *s >> 17;
+    *s ^= *s << 5;
+    return *s;
+}
+
+static void churn_start(uv_timer_t *tm);
+
+/* The next cycle starts from a timer, never from inside a callback: the
+ * client library may complete a request synchronously when disconnected. */
+static void churn_again(lc *x)
+{
+    if (x->t->phase == 3 || !x->timer_init) return;
+    uv_timer_start(&x->timer, churn_start, 1, 0);
+}
+
+static void churn_closed(blush_client *c, int status, const blush_client_error *e, void *user)
+{
+    (void)c;
+    (void)e;
+    lc *x = user;
+    if (status < 0) x->churn_errors++;
+    x->cycles++;
+    if (x->t->phase == 2) x->cycles_win++;
+    churn_again(x);
+}
+
+static void churn_unsubscribed(blush_client *c, int status, const blush_client_error *e, void *user)
+{
+    (void)e;
+    lc *x = user;
+    if (status < 0) x->churn_errors++;
+    if (x->t->phase == 3) return;
+    blush_client_close_rig(c, x->rig, churn_closed, x);
+}
+
+static void churn_frame(blush_client *c, const blush_client_frame *f, void *user)
+{
+    lc *x = user;
+    if (!x->awaiting || f->stream != x->stream || x->t->phase == 3) return;
+    x->awaiting = 0;
+    blush_client_unsubscribe(c, x->stream, churn_unsubscribed, x);
+}
+
+static void churn_subscribed(blush_client *c, int status, const blush_client_error *e, uint32_t stream,
+                             const blush_client_sub_params *p, void *user)
+{
+    (void)stream;
+    (void)p;
+    (void)e;
+    lc *x = user;
+    if (status >= 0 || x->t->phase == 3) return;
+    x->churn_errors++;
+    x->awaiting = 0;
+    blush_client_close_rig(c, x->rig, churn_closed, x);
+}
+
+static void churn_opened(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
+                         const blush_client_rig_info *info, void *user)
+{
+    (void)c;
+    (void)e;
+    (void)rig;
+    (void)info;
+    lc *x = user;
+    if (status < 0) x->churn_errors++; /* the SUBSCRIBE then fails too and closes */
+}
+
+static void churn_start(uv_timer_t *tm)
+{
+    lc *x = tm->data;
+    lt *t = x->t;
+    if (t->phase == 3 || !x->c) return;
+    uint32_t r = next_rand(&x->rng);
+    /* A quarter of the cycles use a shared instance (the operators' ones),
+     * the rest a private rig of their own. */
+    const char *inst = r % 4 == 0 ? t->insts[(r >> 2) % (uint32_t)t->ninst].name : "";
+    blush_client_open(x->c, t->subject, inst, churn_opened, x, &x->rig);
+    blush_client_sub_params sp = { .content = t->content, .encoding = t->encoding, .max_fps = t->fps };
+    if (t->content == BLUSH_CLIENT_CONTENT_HEMOGLOBIN)
+        sp.encoding = next_rand(&x->rng) % 2 ? BLUSH_CLIENT_ENC_F32 : BLUSH_CLIENT_ENC_F16;
+    sp.width = 16 + (int)(next_rand(&x->rng) % (uint32_t)(t->churn_max - 15));
+    sp.height = 16 + (int)(next_rand(&x->rng) % (uint32_t)(t->churn_max - 15));
+    x->awaiting = 1;
+    blush_client_subscribe(x->c, x->rig, &sp, churn_subscribed, x, &x->stream);
+}
+
 /* ---- control ---- */
 
 static void stop_all(lt *t)
@@ -493,6 +593,17 @@ static void report(lt *t)
         printf("%s%.2f", k++ ? ", " : "", win > 0 ? (double)x->states_win / win : 0);
     }
     printf("]},\n");
+    uint64_t cyc = 0, cyc_all = 0, cerr = 0;
+    for (int i = 0; i < t->ncl; i++) {
+        if (t->cl[i].kind != K_CHURN) continue;
+        cyc += t->cl[i].cycles_win;
+        cyc_all += t->cl[i].cycles;
+        cerr += t->cl[i].churn_errors;
+    }
+    printf("  \"churn\": {\"clients\": %d, \"max_side\": %d, \"cycles\": %llu, \"cycles_per_s\": ", t->nchurn,
+           t->churn_max, (unsigned long long)cyc);
+    print_num(win > 0 && t->nchurn ? (double)cyc / win : NAN);
+    printf(", \"cycles_total\": %llu, \"errors\": %llu},\n", (unsigned long long)cyc_all, (unsigned long long)cerr);
     printf("  \"latency_ms\": {\n");
     print_lat("server", &t->lat_server, 0);
     print_lat("end_to_end", &t->lat_e2e, 0);
@@ -536,7 +647,8 @@ static void report(lt *t)
         lc *x = &t->cl[i];
         if (!x->nlost) continue;
         printf("%s\n    {\"client\": %d, \"kind\": \"%s\", \"losses\": %d, \"gaps\": [", k++ ? "," : "", i,
-               x->kind == K_OPERATOR ? "operator" : x->kind == K_VIEWER ? "viewer" : "stalled", x->nlost);
+               x->kind == K_OPERATOR ? "operator" : x->kind == K_VIEWER ? "viewer" : x->kind == K_CHURN ? "churn" : "stalled",
+               x->nlost);
         for (int j = 0; j < x->nrgap && j < MAX_RGAPS; j++) printf("%s%.3f", j ? ", " : "", x->rgap_ms[j]);
         if (x->t_lost) printf("%snull", x->nrgap ? ", " : "");
         printf("]}");
@@ -560,7 +672,7 @@ static void help(void)
     printf("usage: blush-client [--connect HOST:PORT] loadtest SUBJECT[/INSTANCE]\n"
            "           [--viewers N] [--instances K] [--stall S] [--content C] [--encoding E]\n"
            "           [--size WxH] [--fps N] [--rate HZ] [--timeline FILE] [--duration S]\n"
-           "           [--warmup S] [--server-pid PID]\n\n"
+           "           [--warmup S] [--server-pid PID] [--churn K] [--churn-max N]\n\n"
            "Runs K shared rigs (instances INSTANCE-0..K-1, default \"loadtest\"), each\n"
            "driven by one operator at --rate Hz (default 60; a --timeline looped, or a\n"
            "sine on the subject's first basis), and N viewers (default 16) spread over\n"
@@ -576,7 +688,9 @@ static void help(void)
            "between two frames per viewer (max_frame_gap_ms), errors by code, reconnects\n"
            "and each client's reconnect gap (loss to its first frame, or to READY for an\n"
            "operator); with --server-pid, the server's CPU%% and RSS (start/end/max) over\n"
-           "the window.\n");
+           "the window. --churn K adds K clients that loop OPEN, SUBSCRIBE at a random\n"
+           "size (16..--churn-max, default 1024, each side), first FRAME, UNSUBSCRIBE,\n"
+           "CLOSE, a quarter of them on the shared instances; \"churn\" counts cycles.\n");
 }
 
 int bcli_loadtest_main(int argc, char **argv)
@@ -594,6 +708,7 @@ int bcli_loadtest_main(int argc, char **argv)
     t.rate = 60;
     t.duration = 10;
     t.warmup = 1;
+    t.churn_max = 1024;
     const char *target = NULL, *tlpath = NULL;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -635,6 +750,14 @@ int bcli_loadtest_main(int argc, char **argv)
         } else if (!strcmp(a, "--timeline") && v) {
             tlpath = v;
             i++;
+        } else if (!strcmp(a, "--churn") && v) {
+            if (bcli_parse_int(v, 0, 10000, &l) < 0) return bcli_usage_error("loadtest", "--churn \"%s\" is not 0..10000", v);
+            t.nchurn = (int)l;
+            i++;
+        } else if (!strcmp(a, "--churn-max") && v) {
+            if (bcli_parse_int(v, 16, 65535, &l) < 0) return bcli_usage_error("loadtest", "--churn-max \"%s\" is not 16..65535", v);
+            t.churn_max = (int)l;
+            i++;
         } else if (!strcmp(a, "--server-pid") && v) {
             if (bcli_parse_int(v, 1, 1L << 30, &t.server_pid) < 0) return bcli_usage_error("loadtest", "--server-pid \"%s\" is not a pid", v);
             i++;
@@ -656,7 +779,7 @@ int bcli_loadtest_main(int argc, char **argv)
         return BCLI_FAIL;
     }
     t.insts = calloc((size_t)t.ninst, sizeof *t.insts);
-    t.ncl = t.ninst + t.nviewers + t.nstall;
+    t.ncl = t.ninst + t.nviewers + t.nstall + t.nchurn;
     t.cl = calloc((size_t)t.ncl, sizeof *t.cl);
     if (!t.insts || !t.cl) {
         bcli_error("loadtest: out of memory");
@@ -676,15 +799,17 @@ int bcli_loadtest_main(int argc, char **argv)
         lc *x = &t.cl[i];
         x->t = &t;
         x->index = i;
-        x->kind = i < t.ninst ? K_OPERATOR : i < t.ninst + t.nviewers ? K_VIEWER : K_STALL;
+        x->kind = i < t.ninst ? K_OPERATOR : i < t.ninst + t.nviewers ? K_VIEWER
+                : i < t.ninst + t.nviewers + t.nstall ? K_STALL : K_CHURN;
         x->inst = i < t.ninst ? i : (i - t.ninst) % t.ninst;
         blush_client_config cfg;
         bcli_config(&cfg);
         char name[64];
-        snprintf(name, sizeof name, "loadtest-%s-%d", x->kind == K_OPERATOR ? "op" : x->kind == K_VIEWER ? "view" : "stall", i);
+        static const char *const kinds[] = { "op", "view", "stall", "churn" };
+        snprintf(name, sizeof name, "loadtest-%s-%d", kinds[x->kind], i);
         cfg.name = name;
         cfg.on_event = on_event;
-        cfg.on_frame = x->kind == K_VIEWER ? on_frame : NULL;
+        cfg.on_frame = x->kind == K_VIEWER ? on_frame : x->kind == K_CHURN ? churn_frame : NULL;
         cfg.user = x;
         if (x->kind != K_VIEWER) cfg.sync_ms = -1; /* only viewers need the clock */
         if (blush_client_create(&loop, &cfg, &x->c, &err) < 0) {
@@ -692,6 +817,15 @@ int bcli_loadtest_main(int argc, char **argv)
             rc = BCLI_FAIL;
             t.ncl = i;
             break;
+        }
+        if (x->kind == K_CHURN) {
+            x->rng = 0x9e3779b9u ^ (uint32_t)(i * 2654435761u);
+            if (!x->rng) x->rng = 1;
+            uv_timer_init(&loop, &x->timer);
+            x->timer_init = 1;
+            x->timer.data = x;
+            churn_again(x);
+            continue;
         }
         blush_client_open(x->c, t.subject, t.insts[x->inst].name, on_open, x, &x->rig);
         if (x->kind != K_OPERATOR) {
