@@ -7,10 +7,11 @@
  *     the given content/encoding/size/fps and counts what arrives;
  *   - stalled viewers (--stall K): subscribe, then never read again; they
  *     exercise the server's latest-wins rule (its RSS must stay flat);
- *   - churn clients (--churn K): each loops OPEN (a private rig, or one of
- *     the shared instances), SUBSCRIBE at a random size up to --churn-max
- *     and a random raw encoding, the first FRAME, UNSUBSCRIBE, CLOSE; they
- *     exercise the server's product cache bounds (RSS flat again).
+ *   - churn clients (--churn K): each OPENs a rig (private, or one of the
+ *     shared instances), loops 1-16 times SUBSCRIBE at a random size up to
+ *     --churn-max and a random raw encoding, the first FRAME, UNSUBSCRIBE,
+ *     then CLOSEs it and starts over; they exercise the server's product
+ *     cache bounds (RSS flat again).
  *
  * Measured over a window that starts --warmup seconds after every viewer is
  * subscribed and lasts --duration seconds; printed as one JSON object.
@@ -77,6 +78,7 @@ typedef struct lc {
     /* churn clients */
     uint32_t rng;
     int awaiting;               /* subscribed, waiting for the first frame */
+    int rig_open, subs_left;    /* the rig in use, and subscriptions it has left */
     uint64_t cycles, cycles_win, churn_errors;
 } lc;
 
@@ -393,8 +395,7 @@ static void churn_closed(blush_client *c, int status, const blush_client_error *
     (void)e;
     lc *x = user;
     if (status < 0) x->churn_errors++;
-    x->cycles++;
-    if (x->t->phase == 2) x->cycles_win++;
+    x->rig_open = 0;
     churn_again(x);
 }
 
@@ -403,8 +404,13 @@ static void churn_unsubscribed(blush_client *c, int status, const blush_client_e
     (void)e;
     lc *x = user;
     if (status < 0) x->churn_errors++;
+    x->cycles++;
+    if (x->t->phase == 2) x->cycles_win++;
     if (x->t->phase == 3) return;
-    blush_client_close_rig(c, x->rig, churn_closed, x);
+    /* Several sizes on one rig before it closes: a server that kept one
+     * product per size for the rig's life would grow here. */
+    if (--x->subs_left > 0) churn_again(x);
+    else blush_client_close_rig(c, x->rig, churn_closed, x);
 }
 
 static void churn_frame(blush_client *c, const blush_client_frame *f, void *user)
@@ -425,6 +431,7 @@ static void churn_subscribed(blush_client *c, int status, const blush_client_err
     if (status >= 0 || x->t->phase == 3) return;
     x->churn_errors++;
     x->awaiting = 0;
+    x->subs_left = 0;
     blush_client_close_rig(c, x->rig, churn_closed, x);
 }
 
@@ -444,11 +451,15 @@ static void churn_start(uv_timer_t *tm)
     lc *x = tm->data;
     lt *t = x->t;
     if (t->phase == 3 || !x->c) return;
-    uint32_t r = next_rand(&x->rng);
-    /* A quarter of the cycles use a shared instance (the operators' ones),
-     * the rest a private rig of their own. */
-    const char *inst = r % 4 == 0 ? t->insts[(r >> 2) % (uint32_t)t->ninst].name : "";
-    blush_client_open(x->c, t->subject, inst, churn_opened, x, &x->rig);
+    if (!x->rig_open) {
+        uint32_t r = next_rand(&x->rng);
+        /* A quarter of the rigs are a shared instance (the operators' ones),
+         * the rest private; each serves 1 to 16 subscriptions, then closes. */
+        const char *inst = r % 4 == 0 ? t->insts[(r >> 2) % (uint32_t)t->ninst].name : "";
+        blush_client_open(x->c, t->subject, inst, churn_opened, x, &x->rig);
+        x->rig_open = 1;
+        x->subs_left = 1 + (int)((r >> 8) % 16);
+    }
     blush_client_sub_params sp = { .content = t->content, .encoding = t->encoding, .max_fps = t->fps };
     if (t->content == BLUSH_CLIENT_CONTENT_HEMOGLOBIN)
         sp.encoding = next_rand(&x->rng) % 2 ? BLUSH_CLIENT_ENC_F32 : BLUSH_CLIENT_ENC_F16;
@@ -690,7 +701,8 @@ static void help(void)
            "operator); with --server-pid, the server's CPU%% and RSS (start/end/max) over\n"
            "the window. --churn K adds K clients that loop OPEN, SUBSCRIBE at a random\n"
            "size (16..--churn-max, default 1024, each side), first FRAME, UNSUBSCRIBE,\n"
-           "CLOSE, a quarter of them on the shared instances; \"churn\" counts cycles.\n");
+           "then 1-16 such cycles per rig before CLOSE, a quarter of the rigs shared;\n"
+           "\"churn\" counts subscribe cycles.\n");
 }
 
 int bcli_loadtest_main(int argc, char **argv)

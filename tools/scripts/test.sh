@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it: a warnings-as-errors Release build
-# under ctest, then the same suite under ASan+UBSan.
-# BLUSH_TEST_SANITIZE=0 skips the sanitizer pass (for quick local runs).
+# under ctest, then the same suite under ASan+UBSan, then the server tests
+# under TSan.
+# BLUSH_TEST_SANITIZE=0 skips the sanitizer passes (for quick local runs);
+# BLUSH_TEST_TSAN=0 skips only the TSan one.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/../.." && pwd)"
 bash "$root/tools/scripts/install-deps.sh"
@@ -32,4 +34,17 @@ if [ "${BLUSH_TEST_SANITIZE:-1}" != 0 ]; then
   cmake --build "$root/build-asan" -j"$jobs"
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir "$root/build-asan" --output-on-failure -j"$jobs" -LE benchmark
+fi
+
+# The server's tests under ThreadSanitizer: blushd's loop, its job threads
+# and its render thread meet in queues and atomics, which ASan cannot check.
+# Only what those tests run is built (the programs and three test binaries),
+# not the whole tree. No -Werror here: GCC's -Wtsan notes are not findings.
+if [ "${BLUSH_TEST_SANITIZE:-1}" != 0 ] && [ "${BLUSH_TEST_TSAN:-1}" != 0 ]; then
+  tsan_t0=$(date +%s)
+  cmake -S "$root" -B "$root/build-tsan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBLUSH_TSAN=ON >/dev/null
+  cmake --build "$root/build-tsan" -j"$jobs" --target blushd blush blush-client test_server test_ws test_hostile
+  TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
+    ctest --test-dir "$root/build-tsan" --output-on-failure -j"$jobs" -R '^test_(server|ws|hostile)$'
+  echo "tsan pass: $(( $(date +%s) - tsan_t0 )) s"
 fi
