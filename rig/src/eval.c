@@ -29,8 +29,11 @@ typedef struct eval_job {
 } eval_job;
 
 /* AVX2+FMA where the CPU has it (8 lanes instead of SSE2's 4), chosen at
- * load time, so one binary still runs on any x86-64. */
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__)
+ * load time, so one binary still runs on any x86-64. Not under ASan or TSan:
+ * the ifunc resolver runs before the sanitizer runtime is set up (a TSan
+ * blushd crashed in it at load). */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && !defined(__SANITIZE_ADDRESS__) && \
+    !defined(__SANITIZE_THREAD__)
 #define RIG_CLONES __attribute__((target_clones("avx2", "default")))
 #else
 #define RIG_CLONES

@@ -113,6 +113,16 @@ static void post_welcome(server *sv, const char *tok, const uint8_t *b, size_t n
 
 static long metric(server *sv, const char *name) { return scrape(sv->mport, name); }
 
+/* Waits up to 5 s for a log line (a reload runs on a job thread). */
+static int wait_log(server *sv, const char *needle)
+{
+    for (int i = 0; i < 250; i++) {
+        if (log_contains(sv, needle)) return 1;
+        usleep(20000);
+    }
+    return 0;
+}
+
 /* ------------------------------------------------------------------ */
 /* The runner                                                          */
 
@@ -807,7 +817,7 @@ H(u_name_like_temporary)
     EXPECT_REPLY(&c, WIRE_OK, 69);
     cl_close(&c);
     kill(sv->pid, SIGHUP);
-    usleep(300000);
+    ASSERT(wait_log(sv, "reloaded"));
     ASSERT(listed(sv, "take.exr.tmp.2"));
 }
 H(u_sigkill_during_uploads)
@@ -889,12 +899,15 @@ H(x_metrics_slowloris)
 }
 H(x_metrics_idle_flood)
 {
-    int fds[40];
-    for (int i = 0; i < 40; i++) fds[i] = open_nonblocking(sv->mport);
-    usleep(100000);
+    /* Twelve, not more: the listener's backlog is 16, and a SYN the kernel
+     * drops comes back a second later, past --metrics-timeout. */
+    int fds[12];
+    for (int i = 0; i < 12; i++) { fds[i] = open_nonblocking(sv->mport); usleep(2000); }
+    usleep(50000);
     int code = healthz(sv->mport);
     ASSERT_EQ_INT(code, 503); /* eight idle peers fill the cap: refused, with an answer */
-    for (int i = 0; i < 40; i++) close(fds[i]);
+    ASSERT(log_contains(sv, "metrics connection refused"));
+    for (int i = 0; i < 12; i++) close(fds[i]);
 }
 H(x_metrics_idle_expire)
 {
@@ -974,12 +987,17 @@ H(x_http_connection_flood)
     raise_nofile(4096);
     static int fds[100];
     for (int i = 0; i < 100; i++) fds[i] = open_nonblocking(sv->hport);
-    usleep(200000);
-    /* Over --max-connections: a protocol client is refused with LIMIT bytes. */
-    client c;
-    int r = hello_as(&c, sv->port, OP);
+    /* Over --max-connections: a protocol client is refused with LIMIT bytes
+     * (tried until the flood has been accepted; it is closed again by the
+     * 600 ms handshake timeout, so no fixed sleep). */
+    int r = 0;
+    for (int i = 0; i < 50 && r != -WIRE_CODE_LIMIT; i++) {
+        client c;
+        r = hello_as(&c, sv->port, OP);
+        cl_close(&c);
+        if (r != -WIRE_CODE_LIMIT) usleep(10000);
+    }
     ASSERT_EQ_INT(r, -WIRE_CODE_LIMIT);
-    cl_close(&c);
     for (int i = 0; i < 100; i++) close(fds[i]);
 }
 
@@ -1166,16 +1184,14 @@ H(s_tokens_crlf_accepted)
     static const char t[] = "operator " OP " desk\r\nviewer " VIEWER "\r\n";
     write_text(tokens_path, t, sizeof t - 1);
     kill(sv->pid, SIGHUP); /* a reload with CRLF lines keeps working */
-    usleep(300000);
-    ASSERT(log_contains(sv, "reloaded 2 tokens"));
+    ASSERT(wait_log(sv, "reloaded 2 tokens"));
 }
 H(s_tokens_reload_bad_kept_old)
 {
     static const char t[] = "operator ab\0cdefgh-long\n";
     write_text(tokens_path, t, sizeof t - 1);
     kill(sv->pid, SIGHUP);
-    usleep(300000);
-    ASSERT(log_contains(sv, "tokens not reloaded"));
+    ASSERT(wait_log(sv, "tokens not reloaded"));
     client c;
     login(&c, sv->port, OP, WIRE_ROLE_OPERATOR); /* the old tokens still hold */
     cl_close(&c);
@@ -1199,8 +1215,7 @@ static void reload_skips(server *sv, const char *file, const void *p, size_t n, 
     snprintf(path, sizeof path, "%s/%s", subjects_dir, file);
     if (p) write_text(path, p, n);
     kill(sv->pid, SIGHUP);
-    for (int i = 0; i < 50 && !log_contains(sv, "reloaded"); i++) usleep(20000);
-    ASSERT(log_contains(sv, "reloaded 2 subjects"));
+    ASSERT(wait_log(sv, "reloaded 2 subjects"));
     ASSERT(!listed(sv, name));
     ASSERT(listed(sv, "ann"));
     unlink(path);

@@ -379,7 +379,9 @@ static void test_albedo_encodings(void)
     set_state_ok(&c, h, 5, 1.0f, 1, AF, w);
     uint32_t sf = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_F32, 0, 0, 0);
     frame f32f;
-    ASSERT_EQ_INT(next_frame(&c, sf, &f32f, 30000), 1);
+    /* The first albedo frame builds the skin LUT: seconds normally, ~30 s
+     * under TSan, so the wait is generous (a bound, not a timing). */
+    ASSERT_EQ_INT(next_frame(&c, sf, &f32f, 150000), 1);
     ASSERT_EQ_INT(f32f.f.data_len, 32 * 24 * 3 * 4);
     /* The reference: the skin LUT applied to blush eval's hemoglobin. */
     char out[700];
@@ -1120,7 +1122,9 @@ static void test_render_frames(void)
     ASSERT_EQ_INT(c.m.type, WIRE_SUBSCRIBED);
     uint32_t s = c.m.u.subscribed.stream;
     frame f0, f1;
-    ASSERT_EQ_INT(next_frame(&c, s, &f0, 60000), 1);
+    /* The first rendered frame compiles llvmpipe shaders: ~1 s normally,
+     * ~60 s under TSan with a cold shader cache. A bound, not a timing. */
+    ASSERT_EQ_INT(next_frame(&c, s, &f0, 240000), 1);
     ASSERT_EQ_INT(f0.f.content, WIRE_CONTENT_RENDER);
     ASSERT_EQ_INT(f0.f.width, 96);
     ASSERT_EQ_INT(f0.f.height, 64);

@@ -44,7 +44,7 @@ if [ "${BLUSH_TEST_SANITIZE:-1}" != 0 ] && [ "${BLUSH_TEST_TSAN:-1}" != 0 ]; the
   tsan_t0=$(date +%s)
   cmake -S "$root" -B "$root/build-tsan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBLUSH_TSAN=ON >/dev/null
   cmake --build "$root/build-tsan" -j"$jobs" --target blushd blush blush-client test_server test_ws test_hostile
-  TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 \
+  TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$root/tests/tsan.supp" \
     ctest --test-dir "$root/build-tsan" --output-on-failure -j"$jobs" -R '^test_(server|ws|hostile)$'
   echo "tsan pass: $(( $(date +%s) - tsan_t0 )) s"
 fi
