@@ -552,9 +552,15 @@ static void test_fps_and_trailing_frame(void)
     while (next_frame(&c, s, &f, 700) == 1) {
         frames++;
         last = f.f.state_seq;
-        /* 5 fps: at least 200 ms between the frames of a stream (t_ready
-         * can only be earlier than the send). */
-        if (prev_ready) ASSERT_GE(f.f.t_ready - prev_ready, 199e6);
+        /* 5 fps: the server sends a stream's frames at least 200 ms apart.
+         * t_ready is no send time: a frame is computed one measured lead
+         * (the smoothed evaluation time) before its slot, so two t_ready
+         * may be up to that lead closer than 200 ms (195.5 ms seen under
+         * TSan). This subject evaluates in far under 100 ms even there,
+         * and 30 states 10 ms apart sent without the rule would be ~10 ms
+         * apart. (Arrival times are no better: this client does not read
+         * while it sends the states.) */
+        if (prev_ready) ASSERT_GE(f.f.t_ready - prev_ready, 100e6);
         prev_ready = f.f.t_ready;
         free(f.data);
     }
