@@ -14,6 +14,7 @@ static const cli_command commands[] = {
     { "lut", cli_lut_main, "write the skin colour lookup table" },
     { "unmix", cli_unmix_main, "colour photograph to melanin and hemoglobin maps" },
     { "render", cli_render_main, "render frames of the face with the appearance rig (EGL, headless)" },
+    { "look", cli_look_main, "render each skin type and measure the written PNGs (colour, blush, seams)" },
     { "bench", cli_bench_main, "benchmarks, measured side by side" },
     { NULL, NULL, NULL },
 };

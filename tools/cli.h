@@ -19,6 +19,7 @@ typedef struct cli_command {
 
 /* Commands (argv[0] is the command name). */
 int cli_synth_main(int argc, char **argv);
+int cli_look_main(int argc, char **argv);
 int cli_build_main(int argc, char **argv);
 int cli_eval_main(int argc, char **argv);
 int cli_transfer_main(int argc, char **argv);

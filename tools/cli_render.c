@@ -13,6 +13,8 @@ static const char render_help[] =
     "                    [--no-sss] [--no-specular] [--sss-width X] [--sss-taps N] [--exposure X]\n"
     "                    [--uv hemoglobin|albedo] [--platform auto|device|surfaceless|default]\n"
     "                    [--mesh FACE.gltf] [--expressions FILE.json] --out FRAME.png|.exr\n"
+    "                    [--chart] [--tonemap neutral|filmic] [--msaa 1|2|4] [--show lit|albedo|occlusion]\n"
+    "                    [--parts EYES_MOUTH.gltf | --no-parts]\n"
     "\n"
     "Renders the face mesh with the subject's appearance rig on EGL without a window system\n"
     "(the EGL device platform where a GPU driver offers one, Mesa's surfaceless llvmpipe\n"
@@ -31,7 +33,15 @@ static const char render_help[] =
     "  --uv CONTENT      UV-space mode: the GPU's hemoglobin map (or albedo) at the\n"
     "                    subject's size, for comparing with `blush eval` pixel for pixel;\n"
     "                    .exr gets float channels, .png an 8-bit preview\n"
-    "  --out FILE        .png: display sRGB; .exr: the same frame decoded to linear R,G,B\n";
+    "  --out FILE        .png: display sRGB; .exr: the same frame decoded to linear R,G,B\n"
+    "  --chart           a 24-patch ColorChecker beside the heads, through the same lights\n"
+    "                    and tone map (a surface facing the camera gets irradiance 1)\n"
+    "  --tonemap T       neutral (Khronos PBR Neutral, keeps base colours; default) or filmic\n"
+    "  --msaa N          anti-aliasing samples per pixel (default 4; 1 is off)\n"
+    "  --show albedo     the skin model's colour alone, no light: compare with a lit frame;\n"
+    "                    occlusion: the specular occlusion of cavities (white: none)\n"
+    "  --parts FILE      eyes and mouth (default data/face/ict_eyes_mouth.gltf when present);\n"
+    "                    --no-parts draws the skin alone\n";
 
 static int has_suffix(const char *s, const char *suf)
 {
@@ -108,6 +118,28 @@ int cli_render_main(int argc, char **argv)
             if (cli_parse_float(v, 0.01, 100, &d) < 0) return cli_usage_error("render", "--exposure \"%s\": 0.01-100", v);
             view.exposure = (float)d;
             i++;
+        } else if (!strcmp(a, "--chart")) {
+            view.chart = 1;
+        } else if (!strcmp(a, "--tonemap") && v) {
+            if (!strcmp(v, "neutral")) view.tonemap = RND_TONEMAP_NEUTRAL;
+            else if (!strcmp(v, "filmic")) view.tonemap = RND_TONEMAP_FILMIC;
+            else return cli_usage_error("render", "--tonemap \"%s\" must be neutral or filmic", v);
+            i++;
+        } else if (!strcmp(a, "--msaa") && v) {
+            if (cli_parse_int(v, 1, 4, &l) < 0 || l == 3)
+                return cli_usage_error("render", "--msaa \"%s\" must be 1, 2 or 4", v);
+            view.msaa = (int)l;
+            i++;
+        } else if (!strcmp(a, "--show") && v) {
+            if (strcmp(v, "lit") && strcmp(v, "albedo") && strcmp(v, "occlusion"))
+                return cli_usage_error("render", "--show \"%s\" must be lit, albedo or occlusion", v);
+            view.show_albedo = !strcmp(v, "albedo") ? 1 : !strcmp(v, "occlusion") ? 2 : 0;
+            i++;
+        } else if (!strcmp(a, "--parts") && v) {
+            opt.parts_path = v;
+            i++;
+        } else if (!strcmp(a, "--no-parts")) {
+            opt.no_parts = 1;
         } else if (!strcmp(a, "--no-sss")) {
             view.no_sss = 1;
         } else if (!strcmp(a, "--no-specular")) {
@@ -147,8 +179,11 @@ int cli_render_main(int argc, char **argv)
         return cli_usage_error("render", "--uv renders at the subject's size, one map: no --heads or --size");
     int figure1 = heads == 5 && !have_set;
     if (!have_size && heads == 5) {
-        view.width = 1600;
+        view.width = view.chart ? 1920 : 1600;
         view.height = 480;
+    } else if (!have_size && view.chart) {
+        view.width = 1024;
+        view.height = 512;
     }
     opt.mesh_path = mesh;
     opt.expressions_path = expr;

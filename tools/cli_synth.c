@@ -11,7 +11,7 @@
 static void usage(FILE *f)
 {
     fprintf(f,
-            "usage: blush synth --out DIR [--size N] [--seed S] [--warp PX] [--mesh FILE.gltf]\n"
+            "usage: blush synth --out DIR [--size N] [--seed S] [--skin-type T] [--warp PX] [--mesh FILE.gltf]\n"
             "\n"
             "Writes a plausible synthetic subject laid out in the UV space of the face mesh:\n"
             "  DIR/neutral.exr             channels hemoglobin, melanin (neutral pose)\n"
@@ -25,13 +25,15 @@ static void usage(FILE *f)
             "  --out DIR       output folder (required)\n"
             "  --size N        side of the square maps, %d..%d (default %d)\n"
             "  --seed S        non-negative integer; the same seed gives the same bytes (default 1)\n"
+            "  --skin-type T   Fitzpatrick type 1..6 (default %d): the melanin and blood ranges of\n"
+            "                  docs/SYNTH.md, so the albedo falls in that type's ITA class\n"
             "  --warp PX       misregistration of the targets in pixels, 0..64 (default max(1, N/256))\n"
             "  --mesh FILE     face mesh glTF (default $BLUSH_DATA_DIR/face/ict_face.gltf or the\n"
             "                  source tree's data/face/ict_face.gltf)\n"
             "  -h, --help      this text\n"
             "\n"
             "See docs/SYNTH.md for how the maps are made.\n",
-            CLI_SYNTH_MIN_SIZE, CLI_SYNTH_MAX_SIZE, CLI_SYNTH_DEFAULT_SIZE);
+            CLI_SYNTH_MIN_SIZE, CLI_SYNTH_MAX_SIZE, CLI_SYNTH_DEFAULT_SIZE, CLI_SYNTH_DEFAULT_SKIN_TYPE);
 }
 
 static void on_progress(void *ctx, double f) { cli_progress_update((cli_progress *)ctx, f); }
@@ -46,11 +48,12 @@ int cli_synth_main(int argc, char **argv)
     long size = CLI_SYNTH_DEFAULT_SIZE;
     uint64_t seed = 1;
     double warp = -1.0;
+    long skin_type = CLI_SYNTH_DEFAULT_SKIN_TYPE;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         int has = i + 1 < argc;
         if (!strcmp(a, "--out") || !strcmp(a, "--size") || !strcmp(a, "--seed") || !strcmp(a, "--warp") ||
-            !strcmp(a, "--mesh")) {
+            !strcmp(a, "--mesh") || !strcmp(a, "--skin-type")) {
             if (!has) return cli_usage_error("synth", "%s needs a value", a);
             const char *v = argv[++i];
             if (!strcmp(a, "--out")) {
@@ -58,6 +61,10 @@ int cli_synth_main(int argc, char **argv)
                 out = v;
             } else if (!strcmp(a, "--mesh")) {
                 mesh = v;
+            } else if (!strcmp(a, "--skin-type")) {
+                if (cli_parse_int(v, 1, CLI_SYNTH_SKIN_TYPES, &skin_type) < 0)
+                    return cli_usage_error("synth", "--skin-type \"%s\" is not a Fitzpatrick type 1..%d", v,
+                                           CLI_SYNTH_SKIN_TYPES);
             } else if (!strcmp(a, "--size")) {
                 if (cli_parse_int(v, CLI_SYNTH_MIN_SIZE, CLI_SYNTH_MAX_SIZE, &size) < 0)
                     return cli_usage_error("synth", "--size \"%s\" is not an integer in %d..%d", v,
@@ -87,6 +94,7 @@ int cli_synth_main(int argc, char **argv)
     p.seed = seed;
     p.warp_px = (float)warp;
     p.mesh = mesh;
+    p.skin_type = (int)skin_type;
     p.progress = on_progress;
     p.progress_ctx = &pr;
     char err[RIG_ERRMSG_MAX];

@@ -31,11 +31,30 @@ const char *const cli_synth_region_names[CLI_SYNTH_NREGIONS] = {
 #undef SYN__RN
 };
 
+/* Fitzpatrick types I-VI: the ONE table to retune when the skin model
+ * changes (issue 12). Chosen with today's model (rig/src/skin_*.c), in
+ * which melanin sets the lightness and ITA° and blood mostly darkens: a
+ * sweep of the model's table (docs/SYNTH.md) put Cm 0.002-0.004 at ITA°
+ * 55-63 with this blood, 0.005-0.007 at 44-52, 0.010-0.012 at 30-38,
+ * 0.014-0.017 at 12-24, 0.022-0.030 at -25..-5 and 0.05-0.09 below -45.
+ * The classes are Chardon's (very light > 55 > light > 41 > intermediate
+ * > 28 > tan > 10 > brown > -30 > dark). Blood is the same for all types:
+ * perfusion does not follow pigmentation. `blush measure` (tools/
+ * cli_measure.c) re-measures each type on rendered PNGs. */
+const cli_synth_skin_type cli_synth_skin_types[CLI_SYNTH_SKIN_TYPES] = {
+    { 0.0012f, 0.0022f, 0.040f, 0.050f, 55.0f, 90.0f, "very light" },
+    { 0.0035f, 0.0048f, 0.040f, 0.050f, 41.0f, 55.0f, "light" },
+    { 0.0068f, 0.0082f, 0.040f, 0.050f, 28.0f, 41.0f, "intermediate" },
+    { 0.0120f, 0.0140f, 0.040f, 0.050f, 10.0f, 28.0f, "tan" },
+    { 0.0190f, 0.0240f, 0.040f, 0.050f, -30.0f, 10.0f, "brown" },
+    { 0.0400f, 0.0800f, 0.040f, 0.050f, -90.0f, -30.0f, "dark" },
+};
+
 /* Physical clamps of the output (MODEL.md: Chd 0–0.32 typical, Cm 0–0.5).
  * The floor keeps a trace of blood everywhere, as real maps have. */
 #define SYN_CHD_MIN 0.002f
 #define SYN_CHD_MAX 0.32f
-#define SYN_CM_MIN 0.005f
+#define SYN_CM_MIN 0.001f
 #define SYN_CM_MAX 0.5f
 /* Vessel segments per subject: ~100 trees of a few hundred segments; the cap
  * bounds the work whatever the random branching does. */
@@ -446,39 +465,45 @@ typedef struct recipe {
 } recipe;
 
 #define R_(id) [CLI_SYNTH_R_##id]
+/* Magnitudes (issue 12): large enough that the paper's settings show on a
+ * rendered face as they do in its figures (anger at 127 % visibly red,
+ * fear at 81 % visibly pale) through today's skin model, in which a
+ * doubling of blood moves a* by only 2-3 units. */
 static const recipe recipes[CLI_SYNTH_NTARGETS] = {
-    { "anger", 0.06f, 0.002f,
-      { R_(FOREHEAD) = 0.45f, R_(CHEEK) = 0.40f, R_(GLABELLA) = 0.25f, R_(NOSE) = 0.15f, R_(EARS) = 0.30f,
-        R_(NECK) = 0.25f, R_(LIPS) = 0.05f },
-      { R_(FOREHEAD) = 0.015f, R_(CHEEK) = 0.012f, R_(EARS) = 0.010f, R_(NECK) = 0.006f }, 0.0f },
-    { "disgust", 0.0f, 0.0f,
-      { R_(NOSE) = 0.55f, R_(NASOLABIAL) = 0.40f, R_(GLABELLA) = 0.25f, R_(LIPS) = -0.06f, R_(CHEEK) = 0.04f },
-      { R_(NOSE) = 0.018f, R_(NASOLABIAL) = 0.010f, R_(GLABELLA) = 0.005f }, 0.0f },
-    { "fear", -0.18f, -0.003f,
-      { R_(CHEEK) = -0.15f, R_(LIPS) = -0.20f, R_(FOREHEAD) = -0.08f, R_(NOSE) = -0.10f, R_(EARS) = -0.05f },
-      { R_(CHEEK) = -0.004f, R_(LIPS) = -0.008f }, 0.0f },
-    { "happiness", 0.02f, 0.0f,
-      { R_(CHEEK) = 0.50f, R_(NASOLABIAL) = 0.15f, R_(PERIORBITAL) = -0.15f, R_(LIPS) = -0.12f, R_(CHIN) = -0.05f },
-      { R_(CHEEK) = 0.014f, R_(NASOLABIAL) = 0.004f }, 0.0f },
-    { "sadness", -0.05f, 0.0f,
-      { R_(PERIORBITAL) = 0.22f, R_(NOSE) = 0.18f, R_(CHIN) = 0.28f, R_(GLABELLA) = 0.15f, R_(LIPS) = -0.10f,
-        R_(CHEEK) = -0.08f },
-      { R_(PERIORBITAL) = 0.006f, R_(CHIN) = 0.006f, R_(NOSE) = 0.004f }, 0.0f },
-    { "surprise", -0.04f, 0.0f,
-      { R_(FOREHEAD) = -0.14f, R_(PERIORBITAL) = -0.16f, R_(LIPS) = -0.16f, R_(CHEEK) = -0.06f, R_(CHIN) = -0.10f },
-      { R_(FOREHEAD) = -0.003f }, 0.0f },
+    { "anger", 0.65f, 0.012f,
+      { R_(FOREHEAD) = 1.00f, R_(CHEEK) = 1.00f, R_(GLABELLA) = 0.55f, R_(NOSE) = 0.45f, R_(EARS) = 0.90f,
+        R_(NECK) = 0.70f, R_(LIPS) = 0.10f, R_(CHIN) = 0.35f },
+      { R_(FOREHEAD) = 0.030f, R_(CHEEK) = 0.030f, R_(EARS) = 0.020f, R_(NECK) = 0.015f }, 0.0f },
+    { "disgust", 0.05f, 0.0f,
+      { R_(NOSE) = 0.75f, R_(NASOLABIAL) = 0.55f, R_(GLABELLA) = 0.40f, R_(LIPS) = -0.10f, R_(CHEEK) = 0.10f },
+      { R_(NOSE) = 0.024f, R_(NASOLABIAL) = 0.014f, R_(GLABELLA) = 0.008f }, 0.0f },
+    /* Fear blanches multiplicatively (vasoconstriction keeps the vascular
+     * pattern; large subtractive terms would clip it to the floor). */
+    { "fear", -0.26f, 0.0f,
+      { R_(CHEEK) = -0.22f, R_(LIPS) = -0.28f, R_(FOREHEAD) = -0.16f, R_(NOSE) = -0.18f, R_(EARS) = -0.10f },
+      { 0 }, 0.0f },
+    { "happiness", 0.05f, 0.0f,
+      { R_(CHEEK) = 0.80f, R_(NASOLABIAL) = 0.25f, R_(PERIORBITAL) = -0.20f, R_(LIPS) = -0.15f, R_(CHIN) = -0.08f },
+      { R_(CHEEK) = 0.022f, R_(NASOLABIAL) = 0.006f }, 0.0f },
+    { "sadness", -0.08f, 0.0f,
+      { R_(PERIORBITAL) = 0.40f, R_(NOSE) = 0.35f, R_(CHIN) = 0.45f, R_(GLABELLA) = 0.25f, R_(LIPS) = -0.15f,
+        R_(CHEEK) = -0.12f },
+      { R_(PERIORBITAL) = 0.010f, R_(CHIN) = 0.010f, R_(NOSE) = 0.008f }, 0.0f },
+    { "surprise", -0.08f, 0.0f,
+      { R_(FOREHEAD) = -0.22f, R_(PERIORBITAL) = -0.25f, R_(LIPS) = -0.22f, R_(CHEEK) = -0.10f, R_(CHIN) = -0.15f },
+      { R_(FOREHEAD) = -0.005f }, 0.0f },
     /* Exercise: a broad rise led by the cheeks and forehead (thermal
      * regulation), little blotchiness. */
-    { "exercise", 0.28f, 0.008f,
-      { R_(CHEEK) = 0.60f, R_(FOREHEAD) = 0.40f, R_(EARS) = 0.25f, R_(NECK) = 0.20f, R_(NOSE) = 0.08f,
-        R_(PERIORBITAL) = -0.10f },
-      { R_(CHEEK) = 0.022f, R_(FOREHEAD) = 0.014f }, 0.05f },
+    { "exercise", 0.50f, 0.012f,
+      { R_(CHEEK) = 1.00f, R_(FOREHEAD) = 0.70f, R_(EARS) = 0.45f, R_(NECK) = 0.35f, R_(NOSE) = 0.15f,
+        R_(PERIORBITAL) = -0.15f },
+      { R_(CHEEK) = 0.035f, R_(FOREHEAD) = 0.022f }, 0.08f },
     /* Alcohol: vasodilation centred on the nose, around the eyes, the ears
      * and the neck, in blotches; the forehead hardly changes. */
-    { "alcohol", 0.06f, 0.003f,
-      { R_(NOSE) = 0.50f, R_(PERIORBITAL) = 0.40f, R_(EARS) = 0.50f, R_(NECK) = 0.40f, R_(NASOLABIAL) = 0.20f,
-        R_(CHEEK) = 0.10f, R_(FOREHEAD) = -0.05f },
-      { R_(NOSE) = 0.020f, R_(PERIORBITAL) = 0.010f, R_(EARS) = 0.015f, R_(NECK) = 0.012f }, 0.35f },
+    { "alcohol", 0.10f, 0.004f,
+      { R_(NOSE) = 0.90f, R_(PERIORBITAL) = 0.60f, R_(EARS) = 0.80f, R_(NECK) = 0.60f, R_(NASOLABIAL) = 0.35f,
+        R_(CHEEK) = 0.25f, R_(FOREHEAD) = -0.05f },
+      { R_(NOSE) = 0.032f, R_(PERIORBITAL) = 0.016f, R_(EARS) = 0.024f, R_(NECK) = 0.018f }, 0.45f },
 };
 #undef R_
 
@@ -527,6 +552,9 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
     if (!isfinite(warp) || warp > 64.0f)
         return seterr(err, errlen, RIG_ERANGE, "synth: warp %g px is outside 0..64", (double)warp);
     const char *mesh_path = p->mesh ? p->mesh : rnd_mesh_default_path();
+    int skin_type = p->skin_type ? p->skin_type : CLI_SYNTH_DEFAULT_SKIN_TYPE;
+    if (skin_type < 1 || skin_type > CLI_SYNTH_SKIN_TYPES)
+        return seterr(err, errlen, RIG_ERANGE, "synth: skin type %d is outside 1..%d", skin_type, CLI_SYNTH_SKIN_TYPES);
     const uint64_t seed = p->seed;
     size_t n = (size_t)N * (size_t)N;
     int rc = 0;
@@ -570,10 +598,11 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
     /* 2. Neutral hemoglobin. Per-subject amplitudes vary ±20 %: individual
      * patterns differ (observation 3). */
     prng nr = prng_make(seed, ST_NEUTRAL);
-    float base = (float)prng_range(&nr, 0.040, 0.055);
+    const cli_synth_skin_type *ty = &cli_synth_skin_types[skin_type - 1];
+    float base = (float)prng_range(&nr, ty->chd_lo, ty->chd_hi);
     float amp[CLI_SYNTH_NREGIONS] = { 0 };
     const float amp0[CLI_SYNTH_NREGIONS] = {
-        [CLI_SYNTH_R_CHEEK] = 0.040f, [CLI_SYNTH_R_NOSE] = 0.035f, [CLI_SYNTH_R_LIPS] = 0.055f,
+        [CLI_SYNTH_R_CHEEK] = 0.040f, [CLI_SYNTH_R_NOSE] = 0.035f, [CLI_SYNTH_R_LIPS] = 0.150f,
         [CLI_SYNTH_R_EARS] = 0.030f, [CLI_SYNTH_R_FOREHEAD] = 0.015f, [CLI_SYNTH_R_PERIORBITAL] = -0.020f,
         [CLI_SYNTH_R_CHIN] = 0.012f, [CLI_SYNTH_R_GLABELLA] = 0.004f, [CLI_SYNTH_R_NASOLABIAL] = 0.008f,
         [CLI_SYNTH_R_NECK] = -0.008f,
@@ -598,11 +627,13 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
             float det = 1.0f + detail_amp * fbm(u, v, 12.0f, oct_detail, 0.6f, k_detail);
             /* Vessels show most where the skin is thin and sun-worn
              * (cheeks, nose), hardly on the lips. */
-            float vfac = (0.25f + 0.9f * out->region[CLI_SYNTH_R_CHEEK].data[i] +
-                          0.9f * out->region[CLI_SYNTH_R_NOSE].data[i] +
-                          0.3f * out->region[CLI_SYNTH_R_FOREHEAD].data[i]) *
-                         (1.0f - 0.8f * out->region[CLI_SYNTH_R_LIPS].data[i]);
-            float h = reg * low * det + vessel_amp * V[i] * vfac;
+            float vfac = 0.25f + 0.9f * out->region[CLI_SYNTH_R_CHEEK].data[i] +
+                         0.9f * out->region[CLI_SYNTH_R_NOSE].data[i] +
+                         0.3f * out->region[CLI_SYNTH_R_FOREHEAD].data[i];
+            /* Lips: the most blood of the face under the thinnest, least
+             * pigmented cover (red lips), with less capillary mottling. */
+            float lips = out->region[CLI_SYNTH_R_LIPS].data[i];
+            float h = reg * (1.0f + (low * det - 1.0f) * (1.0f - 0.7f * lips)) + vessel_amp * V[i] * vfac;
             out->hemoglobin.data[i] = clampf(h, SYN_CHD_MIN, SYN_CHD_MAX);
         }
         if ((y & 63) == 0) progress(p, 0.25 + 0.15 * (double)y / N);
@@ -610,7 +641,7 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
 
     /* 3. Melanin: smooth, sun-exposed parts darker, lips lighter, freckles. */
     prng mr = prng_make(seed, ST_MEL_LOW);
-    float mbase = (float)prng_range(&mr, 0.06, 0.10);
+    float mbase = (float)prng_range(&mr, ty->cm_lo, ty->cm_hi);
     const uint64_t k_ml = mix64(seed ^ ST_MEL_LOW), k_mf = mix64(seed ^ ST_MEL_FINE);
     int oct_mf = octaves_for(24.0f, N);
     for (size_t i = 0; i < n; i++) {
@@ -618,10 +649,11 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
         float u = ((float)x + 0.5f) / (float)N, v = ((float)y + 0.5f) / (float)N;
         float sun = out->region[CLI_SYNTH_R_NOSE].data[i] + 0.6f * out->region[CLI_SYNTH_R_CHEEK].data[i] +
                     0.5f * out->region[CLI_SYNTH_R_FOREHEAD].data[i];
-        float c = mbase * (1.0f + 0.18f * fbm(u, v, 2.5f, 3, 0.5f, k_ml)) + 0.022f * sun +
-                  0.015f * out->region[CLI_SYNTH_R_PERIORBITAL].data[i];
-        c *= 1.0f - 0.55f * out->region[CLI_SYNTH_R_LIPS].data[i];
-        c += 0.006f * fbm(u, v, 24.0f, oct_mf, 0.55f, k_mf);
+        /* Relative to the type's base, so a fair subject gets fair detail. */
+        float c = mbase * (1.0f + 0.18f * fbm(u, v, 2.5f, 3, 0.5f, k_ml) + 0.30f * sun +
+                           0.20f * out->region[CLI_SYNTH_R_PERIORBITAL].data[i]);
+        c *= 1.0f - 0.65f * out->region[CLI_SYNTH_R_LIPS].data[i];
+        c += 0.07f * mbase * fbm(u, v, 24.0f, oct_mf, 0.55f, k_mf);
         out->melanin.data[i] = c;
     }
     prng fr = prng_make(seed, ST_FRECKLES);
@@ -629,7 +661,7 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
     float fscale = (float)prng_range(&fr, 0.6, 1.0);
     for (int k = 0, tries = 0; k < nfreckles && tries < 50 * nfreckles; tries++) {
         double u = prng_uniform(&fr), v = prng_uniform(&fr), acc = prng_uniform(&fr);
-        double rad = prng_range(&fr, 0.0015, 0.0045) * N, a = fscale * prng_range(&fr, 0.03, 0.09);
+        double rad = prng_range(&fr, 0.0015, 0.0045) * N, a = fscale * mbase * prng_range(&fr, 0.35, 1.0);
         size_t at = (size_t)fmin(N - 1, v * N) * N + (size_t)fmin(N - 1, u * N);
         /* Freckles gather where the sun reaches: nose, cheeks, forehead. */
         double like = 0.08 + 0.92 * fmax(out->region[CLI_SYNTH_R_NOSE].data[at],

@@ -56,6 +56,7 @@ typedef struct cli_synth_params {
     float warp_px;     /* misregistration amplitude of the targets in pixels;
                           < 0: default max(1, size/256); 0: perfectly aligned */
     const char *mesh;  /* glTF path; NULL: rnd_mesh_default_path() */
+    int skin_type;     /* Fitzpatrick type 1..6 (cli_synth_skin_types); 0: 2 */
     /* Optional progress callback, fraction in [0,1]. */
     void (*progress)(void *ctx, double fraction);
     void *progress_ctx;
@@ -69,6 +70,19 @@ typedef struct cli_synth_maps {
     rig_map region[CLI_SYNTH_NREGIONS];     /* soft weights, unwarped */
     uint8_t *face_mask;                     /* size², 1 where a face UV chart covers */
 } cli_synth_maps;
+
+/* Fitzpatrick skin types: the chromophore ranges a subject of each type is
+ * drawn from (one table in synth.c, docs/SYNTH.md), chosen so that each
+ * type's albedo falls in its ITA° class under the skin model. */
+#define CLI_SYNTH_SKIN_TYPES 6
+#define CLI_SYNTH_DEFAULT_SKIN_TYPE 2
+typedef struct cli_synth_skin_type {
+    float cm_lo, cm_hi;   /* base melanin (Cm) of the subject, uniform in [lo, hi] */
+    float chd_lo, chd_hi; /* base blood (Chd) */
+    float ita_lo, ita_hi; /* the ITA° class the albedo should fall in */
+    const char *ita_class;
+} cli_synth_skin_type;
+extern const cli_synth_skin_type cli_synth_skin_types[CLI_SYNTH_SKIN_TYPES]; /* [type - 1] */
 
 /* Generates every map. Returns 0 or a negative RIG_E* code with a message
  * in err; *out is zeroed first and left zeroed on failure. */

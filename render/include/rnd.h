@@ -129,6 +129,40 @@ int rnd_mesh_rasterize_uv(const rnd_mesh *m, int prim, int W, int H, float *pos3
                           float *normal3, uint8_t *mask);
 /* ---- mesh: end ---- */
 
+/* ---- parts (eyes and mouth): begin ---- */
+/* The optional second file (data/face/ict_eyes_mouth.gltf): eyeballs, eye
+ * and mouth sockets, gums, palate, tongue and teeth of the same face model,
+ * with the same target names in the same order, so the skin's weight
+ * vector drives both. Primitives are kept in file order; each one's kind
+ * comes from its extras.region. The iris meshes lie inside the eyeballs
+ * and only matter to a renderer with a see-through cornea. */
+#define RND_PARTS_MAX 16
+typedef enum rnd_part_kind {
+    RND_PART_MOUTH_SOCKET = 1, RND_PART_EYE_SOCKET, RND_PART_GUMS, RND_PART_PALATE,
+    RND_PART_TONGUE, RND_PART_TEETH, RND_PART_EYEBALL, RND_PART_IRIS
+} rnd_part_kind;
+typedef struct rnd_part_eye {
+    float centre[3];       /* metres: the pivot of the gaze */
+    float gaze[3];         /* unit axis at rest */
+    float iris_angle_deg;  /* half-angle of the iris edge seen from centre */
+    float pupil_angle_deg;
+} rnd_part_eye;
+typedef struct rnd_parts {
+    int nprims, nshapes;
+    rnd_mesh_prim prim[RND_PARTS_MAX]; /* region holds extras.region */
+    rnd_part_kind kind[RND_PARTS_MAX];
+    rnd_part_eye eye[RND_PARTS_MAX];   /* filled for RND_PART_EYEBALL */
+} rnd_parts;
+/* Loads and validates the file; its target names must equal skin's. */
+int rnd_parts_load(const char *gltf_path, const rnd_mesh *skin, rnd_parts **out, char *err, size_t errlen);
+void rnd_parts_free(rnd_parts *p);
+/* ict_eyes_mouth.gltf in the folder of skin_gltf (same thread rule as
+ * rnd_mesh_default_path). */
+const char *rnd_parts_path_beside(const char *skin_gltf);
+/* ---- parts: end ---- */
+
+
+
 /* ---- renderer: begin ---- */
 /* The headless renderer (docs/RENDER.md): EGL with no window system, one
  * OpenGL 3.3+ core context owned by one thread, drawing the face mesh with
@@ -145,7 +179,9 @@ int rnd_mesh_rasterize_uv(const rnd_mesh *m, int prim, int W, int H, float *pos3
  *      specular (Kelemen/Szirmay-Kalos, spatially varying roughness);
  *      screen-space separable SSS on the diffuse only (two 1-D passes,
  *      kernel width scaled by depth); composite diffuse·albedo + specular,
- *      filmic tone map, sRGB.
+ *      tone map (Khronos PBR Neutral by default, filmic as an option), sRGB.
+ *   The G pass is 4x multisampled by default; eyes, teeth, gums, tongue and
+ *   the mouth socket (rnd_parts) follow the same weight vector as the skin.
  * The emotion states drive both the hemoglobin and the expression blend
  * shapes (rnd_expressions_*); exercise, alcohol and the global scale touch
  * colour only.
@@ -208,6 +244,8 @@ typedef struct rnd_options {
     int eager;                 /* create the EGL context in rnd_renderer_create */
     int no_frame_cache;        /* always re-render (tests, benchmarks) */
     int quiet;                 /* do not log the chosen platform / GL_RENDERER */
+    const char *parts_path;    /* eyes and mouth; NULL: ict_eyes_mouth.gltf beside the mesh, if present */
+    int no_parts;              /* draw the skin alone (empty eye and mouth openings) */
     /* Where the one-line log goes; NULL: stderr, prefixed "rnd: ". */
     void (*log)(void *ud, const char *line);
     void *log_ud;
@@ -227,7 +265,20 @@ typedef struct rnd_view {
     float sss_width;       /* kernel width scale; 0: 1 (physical mm) */
     int sss_taps;          /* samples of each 1-D SSS pass, odd, 3..33; 0: 17 */
     float exposure;        /* linear multiplier before tone mapping; 0: 1 */
+    /* Picture (issue 12): anti-aliasing, tone map, colour chart, albedo view. */
+    int msaa;              /* samples per pixel, 1, 2 or 4; 0: 4 */
+    int tonemap;           /* RND_TONEMAP_*; 0: Khronos PBR Neutral */
+    int chart;             /* draw a 24-patch ColorChecker beside the heads */
+    int show_albedo;       /* 1: write the albedo alone (no light, no tone map); 2: the specular occlusion */
+    int hide_parts;        /* draw the skin without the eyes and mouth that are loaded */
 } rnd_view;
+typedef enum rnd_tonemap { RND_TONEMAP_NEUTRAL = 0, RND_TONEMAP_FILMIC = 1 } rnd_tonemap;
+/* The chart's 24 patches in display sRGB, row by row from "dark skin" to
+ * "black" (X-Rite's published values for the ColorChecker Classic). */
+extern const uint8_t rnd_chart_srgb[24][3];
+/* Pixel centre of chart patch k (0..23) in a frame of nheads heads drawn
+ * with view->chart set. Returns 0 or RIG_EINVAL / RIG_ERANGE. */
+int rnd_view_chart_patch(const rnd_view *view, int nheads, int k, float *px, float *py);
 
 typedef struct rnd_renderer rnd_renderer;
 

@@ -489,21 +489,21 @@ static int all_finite(const float *v, size_t n, size_t *bad)
 
 /* One primitive: JSON attributes + raw POSITION/TEXCOORD_0/_ICT_VERTEX,
  * assimp's positions (checked equal), normals, faces and anim meshes. */
-static int load_prim(loader *L, rnd_mesh *m, int p, json_object *jprim, const struct aiMesh *am)
+static int load_prim_into(loader *L, rnd_mesh_prim *pr, const char *field, const char *want, int nshapes,
+                          char (*shape_names)[RND_MESH_NAME_MAX], uint32_t *nict, json_object *jprim,
+                          const struct aiMesh *am)
 {
     int rc = 0;
-    rnd_mesh_prim *pr = &m->prim[p];
-    char field[64];
-    snprintf(field, sizeof field, "meshes[0].primitives[%d]", p);
-
-    json_object *ex = jget(L, jprim, field, "extras", json_type_object, 1, &rc);
-    json_object *region = ex ? jget(L, ex, field, "region", json_type_string, 1, &rc) : NULL;
+    json_object *ex = jget(L, jprim, field, "extras", json_type_object, want ? 1 : 0, &rc);
+    json_object *region = ex ? jget(L, ex, field, "region", json_type_string, want ? 1 : 0, &rc) : NULL;
     if (rc < 0) return rc;
-    const char *want = p == RND_MESH_FACE ? "face" : "head_neck";
-    if (region && strcmp(json_object_get_string(region), want))
+    if (want && region && strcmp(json_object_get_string(region), want))
         return LERR(L, RIG_EFORMAT, "%s: %s.extras.region is \"%s\", expected \"%s\"", L->path, field,
                     json_object_get_string(region), want);
-    snprintf(pr->region, sizeof pr->region, "%s", want);
+    if (!want && strlen(json_object_get_string(region)) >= sizeof pr->region)
+        return LERR(L, RIG_EFORMAT, "%s: %s.extras.region is longer than %zu bytes", L->path, field,
+                    sizeof pr->region - 1);
+    snprintf(pr->region, sizeof pr->region, "%s", want ? want : json_object_get_string(region));
 
     uint64_t mode;
     if ((rc = jget_uint(L, jprim, field, "mode", 8, 1, 4, &mode)) < 0) return rc;
@@ -536,7 +536,7 @@ static int load_prim(loader *L, rnd_mesh *m, int p, json_object *jprim, const st
     pr->uvs = malloc(sizeof(float) * 2 * nv);
     pr->indices = malloc(sizeof(uint32_t) * 3 * nt);
     pr->ict_vertex = malloc(sizeof(uint32_t) * nv);
-    pr->shapes = calloc((size_t)m->nshapes, sizeof *pr->shapes);
+    pr->shapes = calloc((size_t)nshapes, sizeof *pr->shapes);
     float *raw = malloc(sizeof(float) * 3 * nv);
     if (!pr->positions || !pr->normals || !pr->uvs || !pr->indices || !pr->ict_vertex || !pr->shapes || !raw) {
         free(raw);
@@ -593,7 +593,7 @@ static int load_prim(loader *L, rnd_mesh *m, int p, json_object *jprim, const st
             goto out;
         }
         pr->ict_vertex[i] = (uint32_t)v;
-        if (pr->ict_vertex[i] + 1 > m->nict) m->nict = pr->ict_vertex[i] + 1;
+        if (pr->ict_vertex[i] + 1 > *nict) *nict = pr->ict_vertex[i] + 1;
     }
 
     for (uint32_t f = 0; f < nt; f++) {
@@ -614,22 +614,22 @@ static int load_prim(loader *L, rnd_mesh *m, int p, json_object *jprim, const st
     }
 
     /* Blend shapes: absolute anim-mesh positions minus the base. */
-    if ((int)am->mNumAnimMeshes != m->nshapes) {
+    if ((int)am->mNumAnimMeshes != nshapes) {
         rc = LERR(L, RIG_EFORMAT, "%s: %s has %u morph targets, meshes[0].extras.targetNames has %d", L->path,
-                  field, am->mNumAnimMeshes, m->nshapes);
+                  field, am->mNumAnimMeshes, nshapes);
         goto out;
     }
     float *d = raw; /* reuse: nv*3 */
-    for (int t = 0; t < m->nshapes; t++) {
+    for (int t = 0; t < nshapes; t++) {
         const struct aiAnimMesh *an = am->mAnimMeshes[t];
         if (!an || an->mNumVertices != nv || !an->mVertices) {
             rc = LERR(L, RIG_EFORMAT, "%s: %s.targets[%d] (%s) has no positions for the %u vertices", L->path,
-                      field, t, m->shape_names[t], nv);
+                      field, t, shape_names[t], nv);
             goto out;
         }
-        if (an->mName.length && strcmp(an->mName.data, m->shape_names[t])) {
+        if (an->mName.length && strcmp(an->mName.data, shape_names[t])) {
             rc = LERR(L, RIG_EFORMAT, "%s: %s.targets[%d] is named \"%s\" by the importer, \"%s\" by "
-                      "targetNames", L->path, field, t, an->mName.data, m->shape_names[t]);
+                      "targetNames", L->path, field, t, an->mName.data, shape_names[t]);
             goto out;
         }
         uint32_t cnt = 0;
@@ -639,7 +639,7 @@ static int load_prim(loader *L, rnd_mesh *m, int p, json_object *jprim, const st
             d[3 * i + 2] = (float)an->mVertices[i].z - pr->positions[3 * i + 2];
             if (!isfinite(d[3 * i]) || !isfinite(d[3 * i + 1]) || !isfinite(d[3 * i + 2])) {
                 rc = LERR(L, RIG_ERANGE, "%s: %s.targets[%d] (%s) delta of vertex %u is not finite", L->path,
-                          field, t, m->shape_names[t], i);
+                          field, t, shape_names[t], i);
                 goto out;
             }
             if (d[3 * i] != 0.0f || d[3 * i + 1] != 0.0f || d[3 * i + 2] != 0.0f) cnt++;
@@ -666,6 +666,14 @@ static int load_prim(loader *L, rnd_mesh *m, int p, json_object *jprim, const st
 out:
     free(raw);
     return rc;
+}
+
+static int load_prim(loader *L, rnd_mesh *m, int p, json_object *jprim, const struct aiMesh *am)
+{
+    char field[64];
+    snprintf(field, sizeof field, "meshes[0].primitives[%d]", p);
+    return load_prim_into(L, &m->prim[p], field, p == RND_MESH_FACE ? "face" : "head_neck", m->nshapes,
+                          m->shape_names, &m->nict, jprim, am);
 }
 
 int rnd_mesh_load(const char *gltf_path, rnd_mesh **out, char *err, size_t errlen)
@@ -752,6 +760,193 @@ fail:
     if (L.root) json_object_put(L.root);
     for (int b = 0; b < MESH_MAX_BUFFERS; b++) free(L.buf[b]);
     rnd_mesh_free(m);
+    return rc < 0 ? rc : RIG_EFORMAT;
+}
+
+/* ------------------------------------------------------------------ */
+/* Eyes and mouth (ict_eyes_mouth.gltf)                                 */
+
+static const struct {
+    const char *prefix;
+    rnd_part_kind kind;
+} PART_KINDS[] = {
+    { "mouth_socket", RND_PART_MOUTH_SOCKET }, { "eye_socket", RND_PART_EYE_SOCKET }, { "gums", RND_PART_GUMS },
+    { "palate_floor", RND_PART_PALATE },       { "tongue", RND_PART_TONGUE },          { "teeth", RND_PART_TEETH },
+    { "eyeball", RND_PART_EYEBALL },           { "iris", RND_PART_IRIS },
+};
+
+static int jget_vec(loader *L, json_object *obj, const char *field, const char *key, int n, float *out)
+{
+    int rc = 0;
+    json_object *a = jget(L, obj, field, key, json_type_array, 0, &rc);
+    if (!a) return rc;
+    if ((int)json_object_array_length(a) != n)
+        return LERR(L, RIG_EFORMAT, "%s: %s.%s has %zu numbers, expected %d", L->path, field, key,
+                    json_object_array_length(a), n);
+    for (int i = 0; i < n; i++) {
+        json_object *v = json_object_array_get_idx(a, (size_t)i);
+        if (!json_object_is_type(v, json_type_double) && !json_object_is_type(v, json_type_int))
+            return LERR(L, RIG_EFORMAT, "%s: %s.%s[%d] is not a number", L->path, field, key, i);
+        out[i] = (float)json_object_get_double(v);
+        if (!isfinite(out[i])) return LERR(L, RIG_ERANGE, "%s: %s.%s[%d] is not finite", L->path, field, key, i);
+    }
+    return 0;
+}
+
+/* The eyeball extras the shader needs: centre, unit gaze axis and the
+ * iris/pupil half-angles, each checked for a plausible range. */
+static int load_eye(loader *L, json_object *jprim, const char *field, rnd_part_eye *e)
+{
+    int rc = 0;
+    json_object *ex = jget(L, jprim, field, "extras", json_type_object, 0, &rc);
+    if (!ex) return rc;
+    char f[96];
+    snprintf(f, sizeof f, "%s.extras", field);
+    if ((rc = jget_vec(L, ex, f, "eye_centre", 3, e->centre)) < 0) return rc;
+    if ((rc = jget_vec(L, ex, f, "gaze_axis", 3, e->gaze)) < 0) return rc;
+    json_object *v = jget(L, ex, f, "iris_angle_deg", json_type_double, 0, &rc);
+    if (!v) return rc;
+    e->iris_angle_deg = (float)json_object_get_double(v);
+    v = jget(L, ex, f, "pupil_angle_deg", json_type_double, 0, &rc);
+    if (!v) return rc;
+    e->pupil_angle_deg = (float)json_object_get_double(v);
+    float gl = sqrtf(e->gaze[0] * e->gaze[0] + e->gaze[1] * e->gaze[1] + e->gaze[2] * e->gaze[2]);
+    if (fabsf(gl - 1.0f) > 1e-3f)
+        return LERR(L, RIG_ERANGE, "%s: %s.gaze_axis has length %g, expected 1", L->path, f, (double)gl);
+    /* The pupil lies inside the iris, both inside a hemisphere. */
+    if (!(e->pupil_angle_deg > 0.0f && e->pupil_angle_deg < e->iris_angle_deg && e->iris_angle_deg < 90.0f))
+        return LERR(L, RIG_ERANGE, "%s: %s: pupil_angle_deg %g / iris_angle_deg %g must satisfy 0 < pupil < iris < 90",
+                    L->path, f, (double)e->pupil_angle_deg, (double)e->iris_angle_deg);
+    return 0;
+}
+
+void rnd_parts_free(rnd_parts *pt)
+{
+    if (!pt) return;
+    for (int p = 0; p < pt->nprims; p++) {
+        rnd_mesh_prim *pr = &pt->prim[p];
+        free(pr->positions);
+        free(pr->normals);
+        free(pr->uvs);
+        free(pr->indices);
+        free(pr->ict_vertex);
+        if (pr->shapes)
+            for (int t = 0; t < pt->nshapes; t++) {
+                free(pr->shapes[t].index);
+                free(pr->shapes[t].delta);
+            }
+        free(pr->shapes);
+    }
+    free(pt);
+}
+
+const char *rnd_parts_path_beside(const char *skin_gltf)
+{
+    static _Thread_local char buf[4096];
+    const char *slash = skin_gltf ? strrchr(skin_gltf, '/') : NULL;
+    int n = slash ? (int)(slash - skin_gltf) + 1 : 0;
+    snprintf(buf, sizeof buf, "%.*s%s", n, skin_gltf ? skin_gltf : "", "ict_eyes_mouth.gltf");
+    return buf;
+}
+
+int rnd_parts_load(const char *gltf_path, const rnd_mesh *skin, rnd_parts **out, char *err, size_t errlen)
+{
+    if (out) *out = NULL;
+    if (err && errlen) err[0] = 0;
+    if (!gltf_path || !skin || !out) return rnd__err(err, errlen, RIG_EINVAL, "rnd_parts_load: NULL argument");
+    loader L;
+    memset(&L, 0, sizeof L);
+    L.path = gltf_path;
+    L.err = err;
+    L.errlen = errlen;
+    const char *slash = strrchr(gltf_path, '/');
+    if (slash) {
+        size_t n = (size_t)(slash - gltf_path) + 1;
+        if (n >= sizeof L.dir) return LERR(&L, RIG_EINVAL, "%s: path too long", gltf_path);
+        memcpy(L.dir, gltf_path, n);
+        L.dir[n] = 0;
+    }
+    int rc = 0;
+    const struct aiScene *scene = NULL;
+    rnd_mesh names; /* only its shape names are used */
+    memset(&names, 0, sizeof names);
+    rnd_parts *pt = calloc(1, sizeof *pt);
+    if (!pt) return LERR(&L, RIG_ENOMEM, "%s: out of memory", gltf_path);
+    if ((rc = parse_json(&L)) < 0) goto fail;
+    json_object *meshes = jget(&L, L.root, "gltf", "meshes", json_type_array, 0, &rc);
+    if (!meshes) goto fail;
+    json_object *mesh0 = json_object_array_get_idx(meshes, 0);
+    if (!mesh0 || !json_object_is_type(mesh0, json_type_object)) {
+        rc = LERR(&L, RIG_EFORMAT, "%s: meshes[0] is missing or not an object", gltf_path);
+        goto fail;
+    }
+    json_object *prims = jget(&L, mesh0, "meshes[0]", "primitives", json_type_array, 0, &rc);
+    if (!prims) goto fail;
+    size_t np = json_object_array_length(prims);
+    if (np == 0 || np > RND_PARTS_MAX) {
+        rc = LERR(&L, RIG_ERANGE, "%s: meshes[0].primitives has %zu entries (1 to %d allowed)", gltf_path, np,
+                  RND_PARTS_MAX);
+        goto fail;
+    }
+    if ((rc = load_names(&L, &names, mesh0)) < 0) goto fail;
+    /* One weight vector drives both files: the same names in the same order. */
+    if (names.nshapes != skin->nshapes) {
+        rc = LERR(&L, RIG_EFORMAT, "%s: %d target names, the skin has %d", gltf_path, names.nshapes, skin->nshapes);
+        goto fail;
+    }
+    for (int t = 0; t < names.nshapes; t++)
+        if (strcmp(names.shape_names[t], skin->shape_names[t])) {
+            rc = LERR(&L, RIG_EFORMAT, "%s: meshes[0].extras.targetNames[%d] is \"%s\", the skin's is \"%s\"",
+                      gltf_path, t, names.shape_names[t], skin->shape_names[t]);
+            goto fail;
+        }
+    pt->nshapes = names.nshapes;
+    scene = aiImportFile(gltf_path, 0);
+    if (!scene) {
+        rc = LERR(&L, RIG_EFORMAT, "%s: assimp cannot import it: %s", gltf_path, aiGetErrorString());
+        goto fail;
+    }
+    if (scene->mNumMeshes != np || !scene->mMeshes) {
+        rc = LERR(&L, RIG_EFORMAT, "%s: assimp found %u meshes, expected %zu (one per primitive)", gltf_path,
+                  scene->mNumMeshes, np);
+        goto fail;
+    }
+    for (size_t p = 0; p < np; p++) {
+        json_object *jp = json_object_array_get_idx(prims, p);
+        char field[64];
+        snprintf(field, sizeof field, "meshes[0].primitives[%zu]", p);
+        if (!json_object_is_type(jp, json_type_object)) {
+            rc = LERR(&L, RIG_EFORMAT, "%s: %s is not an object", gltf_path, field);
+            goto fail;
+        }
+        uint32_t nict = 0;
+        pt->nprims = (int)p + 1; /* so a failure frees what this prim allocated */
+        if ((rc = load_prim_into(&L, &pt->prim[p], field, NULL, pt->nshapes, names.shape_names, &nict, jp,
+                                 scene->mMeshes[p])) < 0)
+            goto fail;
+        pt->kind[p] = 0;
+        for (size_t k = 0; k < sizeof PART_KINDS / sizeof PART_KINDS[0]; k++)
+            if (!strncmp(pt->prim[p].region, PART_KINDS[k].prefix, strlen(PART_KINDS[k].prefix)))
+                pt->kind[p] = PART_KINDS[k].kind;
+        if (!pt->kind[p]) {
+            rc = LERR(&L, RIG_EFORMAT, "%s: %s.extras.region \"%s\" is not a known part", gltf_path, field,
+                      pt->prim[p].region);
+            goto fail;
+        }
+        if (pt->kind[p] == RND_PART_EYEBALL && (rc = load_eye(&L, jp, field, &pt->eye[p])) < 0) goto fail;
+    }
+    aiReleaseImport(scene);
+    json_object_put(L.root);
+    for (int b = 0; b < MESH_MAX_BUFFERS; b++) free(L.buf[b]);
+    free(names.shape_names);
+    *out = pt;
+    return 0;
+fail:
+    if (scene) aiReleaseImport(scene);
+    if (L.root) json_object_put(L.root);
+    for (int b = 0; b < MESH_MAX_BUFFERS; b++) free(L.buf[b]);
+    free(names.shape_names);
+    rnd_parts_free(pt);
     return rc < 0 ? rc : RIG_EFORMAT;
 }
 

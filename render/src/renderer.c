@@ -7,7 +7,10 @@
  *          └─► Σ wΔb, Σ wΔs at Bw×Bh (CPU, per head, only if changed)
  *   G pass: heads ──► diffuse irradiance+depth | albedo | specular (MRT)
  *   SSS:    diffuse ─H─► tmp ─V─► diffuse'           (if view->no_sss == 0)
+ *   (G pass into 4x multisampled targets, resolved per covered sample)
  *   composite: diffuse'·albedo + specular ─► tone map ─► sRGB8 ─► PBO
+ * The eyes and mouth (data/face/ict_eyes_mouth.gltf) share the skin's
+ * buffers and blend pass; the colour chart is drawn in the G pass too.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -37,7 +40,7 @@ typedef struct gpu_subject {
     const float *neutral; /* guards against a reused pointer */
     int width, height, nbases;
     GLuint hn, h0, cm;
-    float hn_mean, cm_mean;
+    float hn_mean, cm_mean, h0_mean;
     uint64_t used;
 } gpu_subject;
 
@@ -78,11 +81,13 @@ typedef struct head_slot {
     rig_resolved key_rs;
     int key_valid;
     GLuint buf[2], tbo[2];    /* blended positions, ping-pong */
+    float b_mean, s_mean;     /* means of Σ wΔb, Σ wΔs (the back of the head's fill) */
 } head_slot;
 
 struct rnd_renderer {
     rnd_options opt;
     char mesh_path[1024];
+    char parts_path[1024]; /* empty: look beside the mesh */
     rnd_expressions expr;
     pthread_t owner;
     int gl_ready;
@@ -91,13 +96,18 @@ struct rnd_renderer {
     uint64_t clock;
     int next_ticket;
 
-    GLuint p_blend, p_face, p_uv, p_sss, p_comp;
+    GLuint p_blend, p_face, p_uv, p_sss, p_comp, p_resolve, p_chart;
     GLuint vao_empty;
 
     /* mesh */
     rnd_mesh *mesh;
+    rnd_parts *parts; /* NULL: no eyes and mouth file */
     int mesh_gpu;
     int nverts, nidx;
+    int nskin;        /* skin vertices (prims 0, 1); the parts follow */
+    int nidx_skin;    /* indices of the skin alone (the first ones) */
+    float eye_c[2][4], eye_g[2][4]; /* shader uniforms of the two eyeballs */
+    GLuint vao_chart, vbo_chart;
     float bbox_min[3], bbox_max[3];
     GLuint vao_face, vbo_attr, ebo;
     GLuint buf_base, tbo_base, buf_deltas, tbo_deltas;
@@ -111,6 +121,8 @@ struct rnd_renderer {
     int fw, fh;
     GLuint t_diffuse, t_albedo, t_spec, t_depth, t_tmp, t_diffuse2, t_final;
     GLuint fbo_g, fbo_tmp, fbo_d2, fbo_final;
+    int ms_samples;                 /* of the multisampled G buffer; 0: none */
+    GLuint t_ms[3], t_ms_depth, fbo_ms;
     int last_w, last_h, last_sss, have_last, last_heads;
     GLuint last_pos_buf[RND_MAX_HEADS]; /* buffer holding each head's positions */
 
@@ -164,6 +176,9 @@ static void view_defaults(const rnd_view *in, rnd_view *v)
     if (v->sss_width <= 0.0f) v->sss_width = 1.0f;
     if (v->sss_taps <= 0) v->sss_taps = SSS_SAMPLES;
     if (v->exposure <= 0.0f) v->exposure = 1.0f;
+    if (v->msaa <= 0) v->msaa = 4;
+    v->chart = v->chart != 0;
+    v->hide_parts = v->hide_parts != 0;
     v->no_sss = v->no_sss != 0;
     v->no_specular = v->no_specular != 0;
     v->static_hemoglobin = v->static_hemoglobin != 0;
@@ -189,6 +204,12 @@ static int view_check(const rnd_view *v, char *err, size_t errlen)
     if (!isfinite(v->sss_width) || v->sss_width > 20.0f || !isfinite(v->exposure) || v->exposure > 100.0f)
         return rnd__err(err, errlen, RIG_ERANGE, "view: sss_width %g / exposure %g out of range",
                         (double)v->sss_width, (double)v->exposure);
+    if (v->msaa != 1 && v->msaa != 2 && v->msaa != 4)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: msaa %d must be 1, 2 or 4 samples", v->msaa);
+    if (v->show_albedo < 0 || v->show_albedo > 2)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: show_albedo %d is not 0, 1 or 2", v->show_albedo);
+    if (v->tonemap != RND_TONEMAP_NEUTRAL && v->tonemap != RND_TONEMAP_FILMIC)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: tone map %d is not neutral (0) or filmic (1)", v->tonemap);
     return 0;
 }
 
@@ -215,6 +236,9 @@ void rnd__camera_make(const rnd_view *in, int nheads, rnd__camera *c)
     if (nheads < 1) nheads = 1;
     if (nheads > RND_MAX_HEADS) nheads = RND_MAX_HEADS;
     memset(c, 0, sizeof *c);
+    /* The chart takes the slot after the last head. */
+    nheads += v.chart;
+    c->slots = nheads;
     c->width = v.width;
     c->height = v.height;
     float aspect = (float)v.width / (float)v.height;
@@ -311,6 +335,47 @@ int rnd_view_project(const rnd_view *view, int nheads, int head, const float p[3
     return 0;
 }
 
+/* ColorChecker Classic, X-Rite's published sRGB (D65) values, patch 1
+ * ("dark skin") to 24 ("black"), row by row as on the card. */
+const uint8_t rnd_chart_srgb[24][3] = {
+    { 115, 82, 68 },   { 194, 150, 130 }, { 98, 122, 157 },  { 87, 108, 67 },   { 133, 128, 177 }, { 103, 189, 170 },
+    { 214, 126, 44 },  { 80, 91, 166 },   { 193, 90, 99 },   { 94, 60, 108 },   { 157, 188, 64 },  { 224, 163, 46 },
+    { 56, 61, 150 },   { 70, 148, 73 },   { 175, 54, 60 },   { 231, 199, 31 },  { 187, 86, 149 },  { 8, 133, 161 },
+    { 243, 243, 242 }, { 200, 200, 200 }, { 160, 160, 160 }, { 122, 122, 121 }, { 85, 85, 85 },    { 52, 52, 52 },
+};
+/* The card: 6×4 patches of 36 mm with 6 mm gaps on a black backing, at
+ * the depth of the face's front so it is lit and exposed like the skin. */
+#define CHART_PATCH 0.036f
+#define CHART_GAP 0.006f
+#define CHART_Z 0.09f
+
+static void chart_patch_centre(int k, float out[3])
+{
+    int row = k / 6, col = k % 6;
+    out[0] = HEAD_CENTRE[0] + ((float)col - 2.5f) * (CHART_PATCH + CHART_GAP);
+    out[1] = HEAD_CENTRE[1] + (1.5f - (float)row) * (CHART_PATCH + CHART_GAP);
+    out[2] = CHART_Z;
+}
+
+int rnd_view_chart_patch(const rnd_view *view, int nheads, int k, float *px, float *py)
+{
+    if (!view || !view->chart || k < 0 || k >= 24 || nheads < 1 || nheads > RND_MAX_HEADS) return RIG_EINVAL;
+    float c[3];
+    chart_patch_centre(k, c);
+    rnd__camera cam;
+    rnd__camera_make(view, nheads, &cam);
+    float mv[16], mvp[16];
+    model_view(&cam, nheads, mv);
+    mat_mul(cam.proj, mv, mvp);
+    float cx = mvp[0] * c[0] + mvp[4] * c[1] + mvp[8] * c[2] + mvp[12];
+    float cy = mvp[1] * c[0] + mvp[5] * c[1] + mvp[9] * c[2] + mvp[13];
+    float cw = mvp[3] * c[0] + mvp[7] * c[1] + mvp[11] * c[2] + mvp[15];
+    if (cw <= 1e-6f) return RIG_ERANGE;
+    *px = (cx / cw * 0.5f + 0.5f) * (float)cam.width;
+    *py = (1.0f - (cy / cw * 0.5f + 0.5f)) * (float)cam.height;
+    return 0;
+}
+
 /* Display sRGB of the background: a neutral dark grey. */
 static const uint8_t BACKGROUND[3] = { 38, 40, 46 };
 void rnd_background_srgb(uint8_t rgb[3]) { memcpy(rgb, BACKGROUND, 3); }
@@ -326,9 +391,11 @@ int rnd_renderer_create(const rnd_options *opt, rnd_renderer **out, char *err, s
     if (!r) return rnd__err(err, errlen, RIG_ENOMEM, "renderer: out of memory");
     if (opt) r->opt = *opt;
     r->opt.mesh_path = NULL;
+    r->opt.parts_path = NULL;
     r->opt.expressions_path = NULL;
     snprintf(r->mesh_path, sizeof r->mesh_path, "%s",
              opt && opt->mesh_path ? opt->mesh_path : rnd_mesh_default_path());
+    if (opt && opt->parts_path) snprintf(r->parts_path, sizeof r->parts_path, "%s", opt->parts_path);
     int rc = 0;
     if (opt && opt->expressions_path) {
         rc = rnd_expressions_load(opt->expressions_path, &r->expr, err, errlen);
@@ -356,6 +423,12 @@ static void delete_targets(rnd_renderer *r)
     glDeleteFramebuffers(4, fb);
     r->t_diffuse = r->t_albedo = r->t_spec = r->t_depth = r->t_tmp = r->t_diffuse2 = r->t_final = 0;
     r->fbo_g = r->fbo_tmp = r->fbo_d2 = r->fbo_final = 0;
+    glDeleteTextures(3, r->t_ms);
+    glDeleteTextures(1, &r->t_ms_depth);
+    glDeleteFramebuffers(1, &r->fbo_ms);
+    memset(r->t_ms, 0, sizeof r->t_ms);
+    r->t_ms_depth = r->fbo_ms = 0;
+    r->ms_samples = 0;
     r->fw = r->fh = 0;
     r->have_last = 0;
 }
@@ -391,9 +464,11 @@ void rnd_renderer_destroy(rnd_renderer *r)
         GLuint bufs[] = { r->vbo_attr, r->ebo, r->buf_base, r->buf_deltas, r->buf_range, r->buf_tris };
         glDeleteBuffers(sizeof bufs / sizeof bufs[0], bufs);
         glDeleteVertexArrays(1, &r->vao_face);
+        glDeleteVertexArrays(1, &r->vao_chart);
+        glDeleteBuffers(1, &r->vbo_chart);
         glDeleteVertexArrays(1, &r->vao_empty);
         glDeleteTransformFeedbacks(1, &r->tf);
-        GLuint progs[] = { r->p_blend, r->p_face, r->p_uv, r->p_sss, r->p_comp };
+        GLuint progs[] = { r->p_blend, r->p_face, r->p_uv, r->p_sss, r->p_comp, r->p_resolve, r->p_chart };
         for (size_t i = 0; i < sizeof progs / sizeof progs[0]; i++)
             if (progs[i]) glDeleteProgram(progs[i]);
         rnd__egl_close(&r->egl);
@@ -404,6 +479,7 @@ void rnd_renderer_destroy(rnd_renderer *r)
     }
     for (int i = 0; i < RND_FRAME_CACHE; i++) free(r->cache[i].rgb);
     for (int i = 0; i < RND_MAX_INFLIGHT; i++) free(r->ring[i].cpu);
+    rnd_parts_free(r->parts);
     rnd_mesh_free(r->mesh);
     free(r);
 }
@@ -482,6 +558,10 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     if (!r->p_sss) return RIG_EINTERNAL;
     r->p_comp = rnd__program("composite", rnd__vs_quad, rnd__fs_composite, NULL, 0, err, errlen);
     if (!r->p_comp) return RIG_EINTERNAL;
+    r->p_resolve = rnd__program("resolve", rnd__vs_quad, rnd__fs_resolve, NULL, 0, err, errlen);
+    if (!r->p_resolve) return RIG_EINTERNAL;
+    r->p_chart = rnd__program("chart", rnd__vs_chart, rnd__fs_face, NULL, 0, err, errlen);
+    if (!r->p_chart) return RIG_EINTERNAL;
     glGenVertexArrays(1, &r->vao_empty);
     r->zero_tex = rnd__texture(GL_R32F, 1, 1, GL_NEAREST);
     float zero = 0.0f;
@@ -579,13 +659,15 @@ static int ensure_subject(rnd_renderer *r, const rig_subject *s, gpu_subject **o
     g->h0 = upload_map(s->detail, s->width, s->height);
     g->cm = s->melanin ? upload_map(s->melanin, s->width, s->height) : 0;
     size_t n = (size_t)s->width * s->height;
-    double sh = 0, sc = 0;
+    double sh = 0, sc = 0, sd = 0;
     for (size_t i = 0; i < n; i++) {
         sh += s->neutral[i];
+        sd += s->detail[i];
         if (s->melanin) sc += s->melanin[i];
     }
     g->hn_mean = (float)(sh / (double)n);
     g->cm_mean = (float)(sc / (double)n);
+    g->h0_mean = (float)(sd / (double)n);
     g->used = ++r->clock;
     r->stats.uploads++;
     *out = g;
@@ -617,6 +699,13 @@ static int upload_basis(rnd_renderer *r, head_slot *h, const rig_subject *s, con
             rg[2 * k + 1] += w * ds[k];
         }
     }
+    double mb = 0, ms = 0;
+    for (size_t k = 0; k < n; k++) {
+        mb += rg[2 * k];
+        ms += rg[2 * k + 1];
+    }
+    h->b_mean = (float)(mb / (double)n);
+    h->s_mean = (float)(ms / (double)n);
     glBindTexture(GL_TEXTURE_2D, h->basis);
     glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, bw, bh, GL_RG, GL_FLOAT, rg);
     free(rg);
@@ -643,6 +732,23 @@ static int ensure_mesh_cpu(rnd_renderer *r, char *err, size_t errlen)
                 r->mesh = NULL;
                 return rc;
             }
+    /* Eyes and mouth: optional. A named file must load; the default one
+     * beside the mesh is used when it exists (without it, empty sockets). */
+    if (!r->opt.no_parts) {
+        const char *pp = r->parts_path[0] ? r->parts_path : rnd_parts_path_beside(r->mesh_path);
+        FILE *f = r->parts_path[0] ? NULL : fopen(pp, "rb");
+        if (f) fclose(f);
+        if (r->parts_path[0] || f) {
+            char path[1024];
+            snprintf(path, sizeof path, "%s", pp);
+            rc = rnd_parts_load(path, r->mesh, &r->parts, err, errlen);
+            if (rc < 0) {
+                rnd_mesh_free(r->mesh);
+                r->mesh = NULL;
+                return rc;
+            }
+        }
+    }
     return 0;
 }
 
@@ -730,50 +836,321 @@ static GLuint buffer_texture(GLuint buf, GLenum fmt)
     return t;
 }
 
+/* Cavities (issue 12: no white specks in the nostrils or on the lid
+ * margins). For each skin vertex, the mean cosine between its normal and
+ * the directions to the other vertices within CAVITY_R: about 0 on a flat
+ * or convex patch, clearly positive inside a nostril or a crease. Vertices
+ * near an open edge of the skin (the lid margins and the inner lip edge,
+ * where the surface rolls inwards) count as cavities as well. Out: per
+ * vertex diffuse occlusion and specular occlusion, both in (0, 1]. */
+#define CAVITY_R 0.009f
+#define OPEN_EDGE_R 0.003f
+static int skin_cavities(const rnd_mesh *m, float *occ_d, float *occ_s)
+{
+    uint32_t nv0 = m->prim[0].nverts, n = nv0 + m->prim[1].nverts;
+    const float *P[2] = { m->prim[0].positions, m->prim[1].positions };
+    const float *Nn[2] = { m->prim[0].normals, m->prim[1].normals };
+#define PT(i) ((i) < nv0 ? P[0] + 3 * (size_t)(i) : P[1] + 3 * (size_t)((i) - nv0))
+#define NT(i) ((i) < nv0 ? Nn[0] + 3 * (size_t)(i) : Nn[1] + 3 * (size_t)((i) - nv0))
+    int dim[3];
+    for (int k = 0; k < 3; k++) dim[k] = (int)((m->bbox_max[k] - m->bbox_min[k]) / CAVITY_R) + 1;
+    size_t ncell = (size_t)dim[0] * dim[1] * dim[2];
+    uint32_t *start = calloc(ncell + 1, sizeof *start), *cellof = malloc(n * sizeof *cellof);
+    uint32_t *order = malloc(n * sizeof *order), *fill = calloc(ncell, sizeof *fill);
+    /* Open edges: counted on the surface welded by ICT vertex. */
+    uint32_t nict = m->nict;
+    uint8_t *open = calloc(nict ? nict : 1, 1);
+    size_t T = (size_t)m->prim[0].ntris + m->prim[1].ntris;
+    uint64_t *edges = malloc(T * 3 * sizeof *edges);
+    if (!start || !cellof || !order || !fill || !open || !edges) {
+        free(start); free(cellof); free(order); free(fill); free(open); free(edges);
+        return RIG_ENOMEM;
+    }
+    size_t ne = 0;
+    for (int p = 0; p < 2; p++) {
+        const rnd_mesh_prim *pr = &m->prim[p];
+        for (uint32_t t = 0; t < pr->ntris; t++)
+            for (int k = 0; k < 3; k++) {
+                uint64_t a = pr->ict_vertex[pr->indices[3 * t + k]], b = pr->ict_vertex[pr->indices[3 * t + (k + 1) % 3]];
+                edges[ne++] = a < b ? (a << 32) | b : (b << 32) | a;
+            }
+    }
+    /* Sort the edge keys; a key seen once is an open edge. */
+    for (size_t gap = ne / 2; gap > 0; gap /= 2) /* shell sort: no qsort callback needed, n log² n is fine */
+        for (size_t i = gap; i < ne; i++) {
+            uint64_t x = edges[i];
+            size_t j = i;
+            for (; j >= gap && edges[j - gap] > x; j -= gap) edges[j] = edges[j - gap];
+            edges[j] = x;
+        }
+    for (size_t i = 0; i < ne;) {
+        size_t j = i;
+        while (j < ne && edges[j] == edges[i]) j++;
+        if (j - i == 1) {
+            uint32_t a = (uint32_t)(edges[i] >> 32), b = (uint32_t)edges[i];
+            if (a < nict) open[a] = 1;
+            if (b < nict) open[b] = 1;
+        }
+        i = j;
+    }
+    for (uint32_t i = 0; i < n; i++) {
+        const float *p = PT(i);
+        int c[3];
+        for (int k = 0; k < 3; k++) {
+            c[k] = (int)((p[k] - m->bbox_min[k]) / CAVITY_R);
+            if (c[k] < 0) c[k] = 0;
+            if (c[k] >= dim[k]) c[k] = dim[k] - 1;
+        }
+        cellof[i] = (uint32_t)(((size_t)c[2] * dim[1] + c[1]) * dim[0] + c[0]);
+        start[cellof[i] + 1]++;
+    }
+    for (size_t c = 0; c < ncell; c++) start[c + 1] += start[c];
+    for (uint32_t i = 0; i < n; i++) order[start[cellof[i]] + fill[cellof[i]]++] = i;
+    for (uint32_t i = 0; i < n; i++) {
+        const float *p = PT(i), *nn = NT(i);
+        uint32_t ci = cellof[i];
+        int cx = (int)(ci % (uint32_t)dim[0]), cy = (int)((ci / (uint32_t)dim[0]) % (uint32_t)dim[1]),
+            cz = (int)(ci / ((uint32_t)dim[0] * dim[1]));
+        double sum = 0.0;
+        int cnt = 0;
+        float dopen = 1.0f;
+        for (int z = cz - 1; z <= cz + 1; z++)
+            for (int y = cy - 1; y <= cy + 1; y++)
+                for (int x = cx - 1; x <= cx + 1; x++) {
+                    if (x < 0 || y < 0 || z < 0 || x >= dim[0] || y >= dim[1] || z >= dim[2]) continue;
+                    size_t c = ((size_t)z * dim[1] + y) * dim[0] + x;
+                    for (uint32_t k = start[c]; k < start[c + 1]; k++) {
+                        uint32_t j = order[k];
+                        if (j == i) continue;
+                        const float *q = PT(j);
+                        float d[3] = { q[0] - p[0], q[1] - p[1], q[2] - p[2] };
+                        float l = sqrtf(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                        if (l <= 0.0f || l > CAVITY_R) continue;
+                        sum += (d[0] * nn[0] + d[1] * nn[1] + d[2] * nn[2]) / l > 0.34f ? 1.0 : 0.0;
+                        cnt++;
+                        uint32_t ict = j < nv0 ? m->prim[0].ict_vertex[j] : m->prim[1].ict_vertex[j - nv0];
+                        if (ict < nict && open[ict] && l / OPEN_EDGE_R < dopen) dopen = l / OPEN_EDGE_R;
+                    }
+                }
+        uint32_t own = i < nv0 ? m->prim[0].ict_vertex[i] : m->prim[1].ict_vertex[i - nv0];
+        if (own < nict && open[own]) dopen = 0.0f;
+        float cav = cnt ? (float)(sum / cnt) : 0.0f;
+        float t = (cav - 0.04f) / (0.25f - 0.04f);
+        t = t < 0.0f ? 0.0f : t > 1.0f ? 1.0f : t;
+        t = t * t * (3.0f - 2.0f * t);
+        occ_d[i] = 1.0f - 0.40f * t;
+        occ_s[i] = (1.0f - t) * dopen * dopen;
+    }
+#undef PT
+#undef NT
+    free(start); free(cellof); free(order); free(fill); free(open); free(edges);
+    return 0;
+}
+
+/* The back of the head (issue 12: no seam where the face chart ends): each
+ * head_neck vertex takes the face UV of the nearest face vertex on the
+ * shared boundary, and a weight that rises from 0 there to 1 at FILL_FADE
+ * away, where the shader's value has become the state's mean. */
+#define FILL_FADE 0.05f
+static int head_fill(const rnd_mesh *m, float *uv, float *w)
+{
+    const rnd_mesh_prim *f = &m->prim[RND_MESH_FACE], *h = &m->prim[RND_MESH_HEAD_NECK];
+    uint32_t nict = m->nict;
+    int32_t *face_of = malloc((size_t)(nict ? nict : 1) * sizeof *face_of);
+    uint8_t *in_head = calloc(nict ? nict : 1, 1);
+    uint32_t *bnd = malloc((size_t)f->nverts * sizeof *bnd);
+    if (!face_of || !in_head || !bnd) {
+        free(face_of); free(in_head); free(bnd);
+        return RIG_ENOMEM;
+    }
+    for (uint32_t c = 0; c < nict; c++) face_of[c] = -1;
+    for (uint32_t i = 0; i < h->nverts; i++) in_head[h->ict_vertex[i]] = 1;
+    uint32_t nb = 0;
+    for (uint32_t i = 0; i < f->nverts; i++) {
+        uint32_t c = f->ict_vertex[i];
+        if (face_of[c] < 0) face_of[c] = (int32_t)i;
+        if (in_head[c] && face_of[c] == (int32_t)i) bnd[nb++] = i;
+    }
+    for (uint32_t i = 0; i < h->nverts; i++) {
+        const float *p = h->positions + 3 * (size_t)i;
+        int32_t at = face_of[h->ict_vertex[i]];
+        float best = 0.0f;
+        if (at < 0) {
+            best = INFINITY;
+            for (uint32_t k = 0; k < nb; k++) {
+                const float *q = f->positions + 3 * (size_t)bnd[k];
+                float d = (p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]) + (p[2] - q[2]) * (p[2] - q[2]);
+                if (d < best) {
+                    best = d;
+                    at = (int32_t)bnd[k];
+                }
+            }
+            best = sqrtf(best);
+        }
+        if (at < 0) at = 0;
+        uv[2 * i] = f->uvs[2 * (size_t)at];
+        uv[2 * i + 1] = f->uvs[2 * (size_t)at + 1];
+        float t = best / FILL_FADE;
+        t = t > 1.0f ? 1.0f : t;
+        w[i] = t * t * (3.0f - 2.0f * t);
+    }
+    free(face_of); free(in_head); free(bnd);
+    return 0;
+}
+
+/* Materials of the eyes and mouth (linear base colour, Beckmann roughness,
+ * specular scale relative to skin), after data/face/ict_eyes_mouth_materials.txt;
+ * the eyeball's low roughness and high scale make the cornea highlight. */
+typedef struct part_mat {
+    float rgb[3], m, rho;
+} part_mat;
+static const part_mat PART_MAT[11] = {
+    [2] = { { 0.060f, 0.012f, 0.012f }, 0.60f, 0.3f },  /* mouth socket: dark */
+    [3] = { { 0.420f, 0.150f, 0.130f }, 0.40f, 0.5f },  /* eye socket */
+    [4] = { { 0.450f, 0.090f, 0.100f }, 0.35f, 1.0f },  /* gums */
+    [5] = { { 0.300f, 0.050f, 0.060f }, 0.40f, 0.8f },  /* palate and floor */
+    [6] = { { 0.500f, 0.140f, 0.140f }, 0.45f, 0.8f },  /* tongue */
+    [7] = { { 0.780f, 0.720f, 0.580f }, 0.30f, 1.0f },  /* teeth */
+    [8] = { { 0.800f, 0.760f, 0.720f }, 0.05f, 2.0f },  /* sclera, cornea */
+    [9] = { { 0.800f, 0.760f, 0.720f }, 0.05f, 2.0f },
+};
+static const float IRIS_RGB[3] = { 0.155f, 0.064f, 0.021f }, PUPIL_RGB[3] = { 0.010f, 0.010f, 0.010f };
+
+static int part_code(rnd_part_kind k)
+{
+    switch (k) {
+    case RND_PART_MOUTH_SOCKET: return 2;
+    case RND_PART_EYE_SOCKET: return 3;
+    case RND_PART_GUMS: return 4;
+    case RND_PART_PALATE: return 5;
+    case RND_PART_TONGUE: return 6;
+    case RND_PART_TEETH: return 7;
+    case RND_PART_EYEBALL: return 8;
+    default: return -1; /* iris: inside the opaque eyeball, not drawn */
+    }
+}
+
 static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
 {
     if (r->mesh_gpu) return 0;
     int rc = ensure_mesh_cpu(r, err, errlen);
     if (rc < 0) return rc;
     const rnd_mesh *m = r->mesh;
+    const rnd_parts *pt = r->parts;
+    /* Every primitive drawn, skin first: (prim, its code or -1 for skin). */
+    const rnd_mesh_prim *prims[RND_MESH_PRIMS + RND_PARTS_MAX];
+    int codes[RND_MESH_PRIMS + RND_PARTS_MAX];
+    int np = 0, neyes = 0;
+    for (int p = 0; p < RND_MESH_PRIMS; p++) {
+        prims[np] = &m->prim[p];
+        codes[np++] = p == RND_MESH_FACE ? 1 : 0;
+    }
+    for (int p = 0; pt && p < pt->nprims; p++) {
+        int c = part_code(pt->kind[p]);
+        if (c < 0) continue;
+        if (c == 8) {
+            if (neyes == 2) continue; /* two eyes at most */
+            const rnd_part_eye *e = &pt->eye[p];
+            memcpy(r->eye_c[neyes], e->centre, sizeof e->centre);
+            memcpy(r->eye_g[neyes], e->gaze, sizeof e->gaze);
+            r->eye_c[neyes][3] = cosf(e->iris_angle_deg * (float)M_PI / 180.0f);
+            r->eye_g[neyes][3] = cosf(e->pupil_angle_deg * (float)M_PI / 180.0f);
+            c += neyes++;
+        }
+        prims[np] = &pt->prim[p];
+        codes[np++] = c;
+    }
+    size_t V = 0, T = 0;
+    uint32_t off[RND_MESH_PRIMS + RND_PARTS_MAX];
+    for (int p = 0; p < np; p++) {
+        off[p] = (uint32_t)V;
+        V += prims[p]->nverts;
+        T += prims[p]->ntris;
+    }
     uint32_t nv0 = m->prim[0].nverts, nv1 = m->prim[1].nverts;
-    size_t V = (size_t)nv0 + nv1;
-    size_t T = (size_t)m->prim[0].ntris + m->prim[1].ntris;
     size_t S = (size_t)m->nshapes;
     GLint maxtb = 0;
     glGetIntegerv(GL_MAX_TEXTURE_BUFFER_SIZE, &maxtb);
     if ((double)S * (double)V > (double)maxtb)
         return rnd__err(err, errlen, RIG_EUNSUPPORTED,
                         "GL: %zu shapes x %zu vertices exceed GL_MAX_TEXTURE_BUFFER_SIZE %d", S, V, (int)maxtb);
+    /* Weld keys: skin by ICT vertex; the parts among themselves only
+     * (their rims share skin vertices but keep their own crease). */
+    uint32_t nict_skin = m->nict, nict = nict_skin;
+    for (int p = RND_MESH_PRIMS; p < np; p++)
+        for (uint32_t i = 0; i < prims[p]->nverts; i++)
+            if (nict_skin + prims[p]->ict_vertex[i] + 1 > nict) nict = nict_skin + prims[p]->ict_vertex[i] + 1;
+#define ATTR 8
     float *base = calloc(V * 4, sizeof(float));
-    float *attr = calloc(V * 6, sizeof(float));
+    float *attr = calloc(V * ATTR, sizeof(float));
     float *deltas = calloc(S * V * 4 + 4, sizeof(float));
     uint32_t *idx = malloc(T * 3 * sizeof(uint32_t));
-    uint32_t nict = m->nict;
+    uint32_t *key = malloc(V * sizeof(uint32_t));
     uint32_t *ict_count = calloc((size_t)nict + 1, sizeof(uint32_t));
     uint32_t *ict_off = calloc((size_t)nict + 1, sizeof(uint32_t));
     int32_t *range = calloc(V * 2, sizeof(int32_t));
+    float *occ_d = malloc(((size_t)nv0 + nv1) * sizeof(float)), *occ_s = malloc(((size_t)nv0 + nv1) * sizeof(float));
+    float *fill_uv = malloc((size_t)nv1 * 2 * sizeof(float)), *fill_w = malloc((size_t)nv1 * sizeof(float));
     int32_t *tris = NULL;
-    if (!base || !attr || !deltas || !idx || !ict_count || !ict_off || !range) {
+    if (!base || !attr || !deltas || !idx || !key || !ict_count || !ict_off || !range || !occ_d || !occ_s || !fill_uv ||
+        !fill_w || skin_cavities(m, occ_d, occ_s) < 0 || head_fill(m, fill_uv, fill_w) < 0) {
         rc = rnd__err(err, errlen, RIG_ENOMEM, "mesh upload: out of memory");
         goto done;
     }
     spec_region reg[16];
     int nreg = spec_regions(m, reg);
-    for (int p = 0; p < RND_MESH_PRIMS; p++) {
-        const rnd_mesh_prim *pr = &m->prim[p];
-        size_t o = p == 0 ? 0 : nv0;
+    /* The mouth's depth for the parts' occlusion: the inner lip contour. */
+    float lip[3] = { 0, 0, 0 };
+    if (m->nlandmarks >= 68) {
+        float a[3], b[3];
+        landmark(m, 62, a);
+        landmark(m, 66, b);
+        for (int k = 0; k < 3; k++) lip[k] = 0.5f * (a[k] + b[k]);
+    }
+    for (int p = 0; p < np; p++) {
+        const rnd_mesh_prim *pr = prims[p];
+        size_t o = off[p];
+        int c = codes[p];
         for (uint32_t i = 0; i < pr->nverts; i++) {
             const float *pp = pr->positions + 3 * (size_t)i;
             float *b = base + 4 * (o + i);
             b[0] = pp[0]; b[1] = pp[1]; b[2] = pp[2]; b[3] = 1.0f;
-            float *a = attr + 6 * (o + i);
+            float *a = attr + ATTR * (o + i);
             a[0] = pr->uvs[2 * (size_t)i];
             a[1] = pr->uvs[2 * (size_t)i + 1];
-            spec_at(reg, nreg, pp, &a[2], &a[3]);
-            a[4] = p == RND_MESH_FACE ? 1.0f : 0.0f;
-            a[5] = 0.0f;
+            a[4] = (float)c;
+            if (c <= 1) {
+                spec_at(reg, nreg, pp, &a[2], &a[3]);
+                size_t si = (size_t)(p == 0 ? 0 : nv0) + i;
+                a[6] = occ_d[si];
+                a[7] = occ_s[si];
+                if (c == 0) {
+                    a[0] = fill_uv[2 * i];
+                    a[1] = fill_uv[2 * i + 1];
+                    a[5] = fill_w[i];
+                }
+                key[o + i] = pr->ict_vertex[i];
+            } else {
+                a[2] = PART_MAT[c].m;
+                a[3] = PART_MAT[c].rho;
+                /* Inside the mouth: darker with depth behind the lips, as
+                 * the lips and cheeks shade it (no shadow maps here). */
+                float ao = 1.0f;
+                if (c >= 2 && c <= 7 && c != 3) {
+                    /* Even the front teeth sit behind the lips' shade. */
+                    float t = (pp[2] - (lip[2] - 0.045f)) / 0.045f;
+                    t = t < 0.0f ? 0.0f : t > 1.0f ? 1.0f : t;
+                    ao = 0.05f + 0.60f * t * sqrtf(t);
+                } else if (c == 3) {
+                    ao = 0.5f;
+                }
+                if (c == 8 || c == 9) ao = 0.85f; /* the lids shade the eyeball a little */
+                a[6] = ao;
+                a[7] = ao;
+                key[o + i] = nict_skin + pr->ict_vertex[i];
+            }
         }
+        /* Deltas: the same target index in both files. */
         for (size_t s = 0; s < S; s++) {
             const rnd_mesh_sparse *sp = &pr->shapes[s];
             for (uint32_t k = 0; k < sp->count; k++) {
@@ -786,18 +1163,14 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
             }
         }
     }
-    /* Global triangle list, and per ICT vertex the triangles around it
-     * (welding seam duplicates and the face/neck boundary). */
     size_t t = 0;
-    for (int p = 0; p < RND_MESH_PRIMS; p++) {
-        const rnd_mesh_prim *pr = &m->prim[p];
-        uint32_t o = p == 0 ? 0 : nv0;
-        for (uint32_t i = 0; i < pr->ntris * 3; i++) idx[t * 3 + i] = pr->indices[i] + o;
+    for (int p = 0; p < np; p++) {
+        const rnd_mesh_prim *pr = prims[p];
+        for (uint32_t i = 0; i < pr->ntris * 3; i++) idx[t * 3 + i] = pr->indices[i] + off[p];
         t += pr->ntris;
     }
-#define ICT_OF(g) ((g) < nv0 ? m->prim[0].ict_vertex[(g)] : m->prim[1].ict_vertex[(g) - nv0])
     for (size_t i = 0; i < T * 3; i++) {
-        uint32_t c = ICT_OF(idx[i]);
+        uint32_t c = key[idx[i]];
         if (c < nict) ict_count[c]++;
     }
     size_t total = 0;
@@ -813,7 +1186,7 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     }
     for (size_t tri = 0; tri < T; tri++)
         for (int k = 0; k < 3; k++) {
-            uint32_t c = ICT_OF(idx[tri * 3 + k]);
+            uint32_t c = key[idx[tri * 3 + k]];
             if (c >= nict) continue;
             int32_t *e = tris + 4 * ((size_t)ict_off[c] + ict_count[c]++);
             e[0] = (int32_t)idx[tri * 3];
@@ -821,13 +1194,14 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
             e[2] = (int32_t)idx[tri * 3 + 2];
         }
     for (size_t g = 0; g < V; g++) {
-        uint32_t c = ICT_OF((uint32_t)g);
+        uint32_t c = key[g];
         range[2 * g] = c < nict ? (int32_t)ict_off[c] : 0;
         range[2 * g + 1] = c < nict ? (int32_t)ict_count[c] : 0;
     }
-#undef ICT_OF
     r->nverts = (int)V;
+    r->nskin = (int)(nv0 + nv1);
     r->nidx = (int)(T * 3);
+    r->nidx_skin = (int)(((size_t)m->prim[0].ntris + m->prim[1].ntris) * 3);
     memcpy(r->bbox_min, m->bbox_min, sizeof r->bbox_min);
     memcpy(r->bbox_max, m->bbox_max, sizeof r->bbox_max);
 
@@ -835,15 +1209,50 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     glBindVertexArray(r->vao_face);
     glGenBuffers(1, &r->vbo_attr);
     glBindBuffer(GL_ARRAY_BUFFER, r->vbo_attr);
-    glBufferData(GL_ARRAY_BUFFER, (GLsizeiptr)(V * 6 * sizeof(float)), attr, GL_STATIC_DRAW);
+    glBufferData(GL_ARRAY_BUFFER, (GLsizeiptr)(V * ATTR * sizeof(float)), attr, GL_STATIC_DRAW);
     glEnableVertexAttribArray(0);
-    glVertexAttribPointer(0, 2, GL_FLOAT, GL_FALSE, 6 * sizeof(float), (void *)0);
+    glVertexAttribPointer(0, 2, GL_FLOAT, GL_FALSE, ATTR * sizeof(float), (void *)0);
     glEnableVertexAttribArray(1);
-    glVertexAttribPointer(1, 4, GL_FLOAT, GL_FALSE, 6 * sizeof(float), (void *)(2 * sizeof(float)));
+    glVertexAttribPointer(1, 4, GL_FLOAT, GL_FALSE, ATTR * sizeof(float), (void *)(2 * sizeof(float)));
+    glEnableVertexAttribArray(2);
+    glVertexAttribPointer(2, 2, GL_FLOAT, GL_FALSE, ATTR * sizeof(float), (void *)(6 * sizeof(float)));
     glGenBuffers(1, &r->ebo);
     glBindBuffer(GL_ELEMENT_ARRAY_BUFFER, r->ebo);
     glBufferData(GL_ELEMENT_ARRAY_BUFFER, (GLsizeiptr)(T * 3 * sizeof(uint32_t)), idx, GL_STATIC_DRAW);
     glBindVertexArray(0);
+#undef ATTR
+
+    /* The chart card: the backing, then 24 patches, two triangles each, in
+     * the card's own frame (drawn in the chart slot). */
+    {
+        float q[25 * 6 * 3];
+        for (int k = 0; k < 25; k++) {
+            float c[3], h;
+            if (k == 0) {
+                c[0] = HEAD_CENTRE[0];
+                c[1] = HEAD_CENTRE[1];
+                c[2] = CHART_Z - 0.001f;
+            } else {
+                chart_patch_centre(k - 1, c);
+            }
+            float hw = k == 0 ? 3.0f * (CHART_PATCH + CHART_GAP) + CHART_GAP : 0.5f * CHART_PATCH;
+            h = k == 0 ? 2.0f * (CHART_PATCH + CHART_GAP) + CHART_GAP : 0.5f * CHART_PATCH;
+            const float cx[6] = { -1, 1, 1, -1, 1, -1 }, cy[6] = { -1, -1, 1, -1, 1, 1 };
+            for (int v = 0; v < 6; v++) {
+                q[(k * 6 + v) * 3 + 0] = c[0] + cx[v] * hw;
+                q[(k * 6 + v) * 3 + 1] = c[1] + cy[v] * h;
+                q[(k * 6 + v) * 3 + 2] = c[2];
+            }
+        }
+        glGenVertexArrays(1, &r->vao_chart);
+        glBindVertexArray(r->vao_chart);
+        glGenBuffers(1, &r->vbo_chart);
+        glBindBuffer(GL_ARRAY_BUFFER, r->vbo_chart);
+        glBufferData(GL_ARRAY_BUFFER, (GLsizeiptr)sizeof q, q, GL_STATIC_DRAW);
+        glEnableVertexAttribArray(0);
+        glVertexAttribPointer(0, 3, GL_FLOAT, GL_FALSE, 3 * sizeof(float), (void *)0);
+        glBindVertexArray(0);
+    }
 
     GLuint bufs[4];
     glGenBuffers(4, bufs);
@@ -873,17 +1282,54 @@ done:
     free(attr);
     free(deltas);
     free(idx);
+    free(key);
     free(ict_count);
     free(ict_off);
     free(range);
+    free(occ_d);
+    free(occ_s);
+    free(fill_uv);
+    free(fill_w);
     free(tris);
     return rc;
 }
 
-static int ensure_targets(rnd_renderer *r, int w, int h, char *err, size_t errlen)
+static GLuint ms_texture(GLenum ifmt, int w, int h, int samples)
 {
-    if (r->fw == w && r->fh == h && r->fbo_g) return 0;
+    GLuint t = 0;
+    glGenTextures(1, &t);
+    glBindTexture(GL_TEXTURE_2D_MULTISAMPLE, t);
+    glTexImage2DMultisample(GL_TEXTURE_2D_MULTISAMPLE, samples, ifmt, w, h, GL_TRUE);
+    glBindTexture(GL_TEXTURE_2D_MULTISAMPLE, 0);
+    return t;
+}
+
+static int ensure_targets(rnd_renderer *r, int w, int h, int samples, char *err, size_t errlen)
+{
+    if (samples <= 1) samples = 0;
+    if (r->fw == w && r->fh == h && r->fbo_g && r->ms_samples == samples) return 0;
     delete_targets(r);
+    if (samples) {
+        /* The G pass draws into multisampled targets; a resolve pass
+         * (rnd__fs_resolve) writes the single-sampled ones below. */
+        for (int i = 0; i < 3; i++) r->t_ms[i] = ms_texture(GL_RGBA16F, w, h, samples);
+        r->t_ms_depth = ms_texture(GL_DEPTH_COMPONENT24, w, h, samples);
+        glGenFramebuffers(1, &r->fbo_ms);
+        glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_ms);
+        for (int i = 0; i < 3; i++)
+            glFramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + i, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[i], 0);
+        glFramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms_depth, 0);
+        const GLenum bufs[3] = { GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2 };
+        glDrawBuffers(3, bufs);
+        GLenum st = glCheckFramebufferStatus(GL_FRAMEBUFFER);
+        glBindFramebuffer(GL_FRAMEBUFFER, 0);
+        if (st != GL_FRAMEBUFFER_COMPLETE) {
+            delete_targets(r);
+            return rnd__err(err, errlen, RIG_EUNSUPPORTED, "GL: %d-sample G buffer incomplete (0x%x)", samples,
+                            (unsigned)st);
+        }
+        r->ms_samples = samples;
+    }
     r->t_diffuse = rnd__texture(GL_RGBA16F, w, h, GL_LINEAR);
     r->t_albedo = rnd__texture(GL_RGBA16F, w, h, GL_NEAREST);
     r->t_spec = rnd__texture(GL_RGBA16F, w, h, GL_NEAREST);
@@ -903,6 +1349,7 @@ static int ensure_targets(rnd_renderer *r, int w, int h, char *err, size_t errle
     }
     r->fw = w;
     r->fh = h;
+    r->ms_samples = samples;
     return rnd__gl_check("render targets", err, errlen);
 }
 
@@ -1010,15 +1457,22 @@ static void cache_store(rnd_renderer *r, const frame_key *k, const uint8_t *rgb,
     e->used = ++r->clock;
 }
 
-static const float LIGHT_DIR[3][3] = { { -0.45f, 0.55f, 0.70f }, { 0.75f, 0.05f, 0.65f }, { 0.10f, 0.60f, -0.80f } };
-static const float LIGHT_COL[3][3] = { { 2.4f, 2.4f, 2.35f }, { 0.55f, 0.58f, 0.62f }, { 0.9f, 0.9f, 0.9f } };
-static const float AMBIENT[3] = { 0.12f, 0.12f, 0.13f };
+/* Lights in view space (they stay with the camera): a warm key from the
+ * upper left, a cool fill from the right, a rim from behind and above,
+ * and a sky/ground hemispherical ambient so the sides of the face are not
+ * black. Scaled in draw_frame so a surface facing the camera receives an
+ * irradiance of exactly 1: lit skin then shows its albedo (issue 12). */
+static const float LIGHT_DIR[3][3] = { { -0.50f, 0.50f, 0.75f }, { 0.75f, -0.05f, 0.65f }, { 0.30f, 0.55f, -0.80f } };
+static const float LIGHT_COL[3][3] = { { 0.62f, 0.60f, 0.57f }, { 0.24f, 0.26f, 0.30f }, { 0.45f, 0.45f, 0.48f } };
+/* The Neutral curve's black offset: 0, see rnd__fs_composite. */
+#define NEUTRAL_F90 0.0f
+static const float SKY[3] = { 0.44f, 0.45f, 0.48f }, GROUND[3] = { 0.27f, 0.26f, 0.25f };
 
 static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, const frame_key *k, char *err,
                       size_t errlen)
 {
     const rnd_view *v = &k->view;
-    int rc = ensure_targets(r, v->width, v->height, err, errlen);
+    int rc = ensure_targets(r, v->width, v->height, v->msaa, err, errlen);
     if (rc < 0) return rc;
     rnd__camera cam;
     rnd__camera_make(v, k->nheads, &cam);
@@ -1036,8 +1490,8 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
             if (rc < 0) return rc;
         }
     }
-    /* G pass. */
-    glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_g);
+    /* G pass, into the multisampled targets when anti-aliasing is on. */
+    glBindFramebuffer(GL_FRAMEBUFFER, r->ms_samples ? r->fbo_ms : r->fbo_g);
     glViewport(0, 0, v->width, v->height);
     glClearColor(0, 0, 0, 0);
     glClearDepth(1.0);
@@ -1045,36 +1499,94 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
     glEnable(GL_DEPTH_TEST);
     glDepthFunc(GL_LESS);
     glDisable(GL_CULL_FACE);
-    GLuint p = r->p_face;
-    glUseProgram(p);
-    glUniformMatrix4fv(glGetUniformLocation(p, "u_proj"), 1, GL_FALSE, cam.proj);
-    float ld[3][3];
+    /* Lights scaled so that a normal facing the camera gets E = 1. */
+    float ld[3][3], lc[3][3], e_front = 0.5f * (SKY[1] + GROUND[1]);
     for (int i = 0; i < 3; i++) {
         float l = sqrtf(LIGHT_DIR[i][0] * LIGHT_DIR[i][0] + LIGHT_DIR[i][1] * LIGHT_DIR[i][1] +
                         LIGHT_DIR[i][2] * LIGHT_DIR[i][2]);
         for (int c = 0; c < 3; c++) ld[i][c] = LIGHT_DIR[i][c] / l;
+        if (ld[i][2] > 0.0f) e_front += LIGHT_COL[i][1] * ld[i][2];
     }
-    glUniform3fv(glGetUniformLocation(p, "u_light_dir"), 3, &ld[0][0]);
-    glUniform3fv(glGetUniformLocation(p, "u_light_col"), 3, &LIGHT_COL[0][0]);
-    glUniform3fv(glGetUniformLocation(p, "u_ambient"), 1, AMBIENT);
-    glUniform1i(glGetUniformLocation(p, "u_spec"), !v->no_specular);
-    glUniform1i(glGetUniformLocation(p, "u_rig"), !v->static_hemoglobin);
-    glUniform2f(glGetUniformLocation(p, "u_back"), gs->hn_mean, gs->cm_mean);
+    float escale = 1.0f / e_front;
+    for (int i = 0; i < 3; i++)
+        for (int c = 0; c < 3; c++) lc[i][c] = LIGHT_COL[i][c] * escale;
+    float sky[3], ground[3];
+    for (int c = 0; c < 3; c++) {
+        sky[c] = SKY[c] * escale;
+        ground[c] = GROUND[c] * escale;
+    }
+    float up[3] = { cam.view[4], cam.view[5], cam.view[6] }; /* the head's +Y in view space */
+    float mat[11][3];
+    memset(mat, 0, sizeof mat);
+    for (int c = 2; c < 10; c++) memcpy(mat[c], PART_MAT[c].rgb, sizeof mat[c]);
+    GLuint progs[2] = { r->p_face, r->p_chart };
+    for (int pi = 0; pi < 2; pi++) {
+        GLuint p = progs[pi];
+        glUseProgram(p);
+        glUniformMatrix4fv(glGetUniformLocation(p, "u_proj"), 1, GL_FALSE, cam.proj);
+        glUniform3fv(glGetUniformLocation(p, "u_light_dir"), 3, &ld[0][0]);
+        glUniform3fv(glGetUniformLocation(p, "u_light_col"), 3, &lc[0][0]);
+        glUniform3fv(glGetUniformLocation(p, "u_sky"), 1, sky);
+        glUniform3fv(glGetUniformLocation(p, "u_ground"), 1, ground);
+        glUniform3fv(glGetUniformLocation(p, "u_up"), 1, up);
+        glUniform3fv(glGetUniformLocation(p, "u_mat"), 11, &mat[0][0]);
+        glUniform4fv(glGetUniformLocation(p, "u_eye_c"), 2, &r->eye_c[0][0]);
+        glUniform4fv(glGetUniformLocation(p, "u_eye_g"), 2, &r->eye_g[0][0]);
+        glUniform3fv(glGetUniformLocation(p, "u_iris"), 1, IRIS_RGB);
+        glUniform3fv(glGetUniformLocation(p, "u_pupil"), 1, PUPIL_RGB);
+        glUniform1i(glGetUniformLocation(p, "u_spec"), !v->no_specular);
+        glUniform1i(glGetUniformLocation(p, "u_rig"), !v->static_hemoglobin);
+    }
+    GLuint p = r->p_face;
+    glUseProgram(p);
     bind_tex(p, "u_hn", 0, GL_TEXTURE_2D, gs->hn);
     bind_tex(p, "u_h0", 1, GL_TEXTURE_2D, gs->h0);
     bind_tex(p, "u_cm", 2, GL_TEXTURE_2D, gs->cm ? gs->cm : r->zero_tex);
     bind_tex(p, "u_lut", 3, GL_TEXTURE_2D, r->lut);
     bind_tex(p, "u_adj_range", 5, GL_TEXTURE_BUFFER, r->tbo_range);
     bind_tex(p, "u_adj_tris", 6, GL_TEXTURE_BUFFER, r->tbo_tris);
+    bind_tex(p, "u_rest", 8, GL_TEXTURE_BUFFER, r->tbo_base);
     glBindVertexArray(r->vao_face);
     for (int hi = 0; hi < k->nheads; hi++) {
         float mv[16];
         model_view(&cam, hi, mv);
         glUniformMatrix4fv(glGetUniformLocation(p, "u_model_view"), 1, GL_FALSE, mv);
         glUniform1f(glGetUniformLocation(p, "u_g"), k->rs[hi].global_scale);
+        const head_slot *h = &r->heads[hi];
+        glUniform4f(glGetUniformLocation(p, "u_back"), gs->hn_mean, gs->cm_mean,
+                    v->static_hemoglobin ? 0.0f : h->b_mean, v->static_hemoglobin ? 0.0f : gs->h0_mean * h->s_mean);
         bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->static_hemoglobin ? r->zero_tex : r->heads[hi].basis);
         bind_tex(p, "u_pos", 7, GL_TEXTURE_BUFFER, pos_tex[hi]);
-        glDrawElements(GL_TRIANGLES, r->nidx, GL_UNSIGNED_INT, (void *)0);
+        glDrawElements(GL_TRIANGLES, v->hide_parts ? r->nidx_skin : r->nidx, GL_UNSIGNED_INT, (void *)0);
+        r->stats.gl_draws++;
+    }
+    if (v->chart) {
+        /* The chart through the same lights, resolve, SSS and tone map. */
+        p = r->p_chart;
+        glUseProgram(p);
+        float mv[16];
+        model_view(&cam, k->nheads, mv);
+        glUniformMatrix4fv(glGetUniformLocation(p, "u_model_view"), 1, GL_FALSE, mv);
+        glBindVertexArray(r->vao_chart);
+        for (int q = 0; q < 25; q++) {
+            float c[3] = { 0.03f, 0.03f, 0.03f }; /* the card's black backing */
+            if (q > 0)
+                for (int ch = 0; ch < 3; ch++) c[ch] = rig_srgb8_to_linear(rnd_chart_srgb[q - 1][ch]);
+            glUniform3fv(glGetUniformLocation(p, "u_chart_col"), 1, c);
+            glDrawArrays(GL_TRIANGLES, q * 6, 6);
+            r->stats.gl_draws++;
+        }
+    }
+    if (r->ms_samples) {
+        glDisable(GL_DEPTH_TEST);
+        glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_g);
+        glUseProgram(r->p_resolve);
+        bind_tex(r->p_resolve, "u_d", 0, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[0]);
+        bind_tex(r->p_resolve, "u_a", 1, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[1]);
+        bind_tex(r->p_resolve, "u_s", 2, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[2]);
+        glUniform1i(glGetUniformLocation(r->p_resolve, "u_samples"), r->ms_samples);
+        glBindVertexArray(r->vao_empty);
+        glDrawArrays(GL_TRIANGLES, 0, 3);
         r->stats.gl_draws++;
     }
     glDisable(GL_DEPTH_TEST);
@@ -1109,6 +1621,9 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
     bind_tex(r->p_comp, "u_spec", 2, GL_TEXTURE_2D, r->t_spec);
     glUniform1i(glGetUniformLocation(r->p_comp, "u_use_spec"), !v->no_specular);
     glUniform1f(glGetUniformLocation(r->p_comp, "u_exposure"), v->exposure);
+    glUniform1i(glGetUniformLocation(r->p_comp, "u_tonemap"), v->tonemap);
+    glUniform1i(glGetUniformLocation(r->p_comp, "u_show"), v->show_albedo);
+    glUniform1f(glGetUniformLocation(r->p_comp, "u_f90"), NEUTRAL_F90);
     glUniform3f(glGetUniformLocation(r->p_comp, "u_bg"), BACKGROUND[0] / 255.0f, BACKGROUND[1] / 255.0f,
                 BACKGROUND[2] / 255.0f);
     glDrawArrays(GL_TRIANGLES, 0, 3);
@@ -1431,14 +1946,14 @@ int rnd_read_positions(rnd_renderer *r, int head, float *pos, int *nverts, char 
     if (rc < 0) return rc;
     if (!r->gl_ready || !r->have_last || head < 0 || head >= r->last_heads)
         return rnd__err(err, errlen, RIG_ENOTFOUND, "read_positions: no head %d in the last frame", head);
-    *nverts = r->nverts;
+    *nverts = r->nskin;
     if (!pos) return 0;
     float *tmp = malloc((size_t)r->nverts * 4 * sizeof(float));
     if (!tmp) return rnd__err(err, errlen, RIG_ENOMEM, "read_positions: out of memory");
     glBindBuffer(GL_TEXTURE_BUFFER, r->last_pos_buf[head]);
     glGetBufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)((size_t)r->nverts * 4 * sizeof(float)), tmp);
     glBindBuffer(GL_TEXTURE_BUFFER, 0);
-    for (int i = 0; i < r->nverts; i++)
+    for (int i = 0; i < r->nskin; i++)
         for (int c = 0; c < 3; c++) pos[3 * (size_t)i + c] = tmp[4 * (size_t)i + c];
     free(tmp);
     return rnd__gl_check("read_positions", err, errlen);

@@ -48,6 +48,8 @@ int rnd__gl_check(const char *where, char *err, size_t errlen);
 extern const char *const rnd__vs_blend;
 extern const char *const rnd__vs_face;
 extern const char *const rnd__fs_face;
+extern const char *const rnd__vs_chart;
+extern const char *const rnd__fs_resolve;
 extern const char *const rnd__vs_quad;
 extern const char *const rnd__fs_uv;
 extern const char *const rnd__fs_sss;
@@ -57,8 +59,10 @@ extern const char *const rnd__fs_composite;
 typedef struct rnd__camera {
     float view[16], proj[16];  /* column-major */
     float focal_px;            /* vertical focal length in pixels */
-    float head_offset[RND_MAX_HEADS][3];
-    float head_yaw[RND_MAX_HEADS]; /* radians: each head turned to face the camera */
+    /* One slot per head, plus one for the colour chart (after the heads). */
+    float head_offset[RND_MAX_HEADS + 1][3];
+    float head_yaw[RND_MAX_HEADS + 1]; /* radians: each head turned to face the camera */
+    int slots;
     int width, height;
 } rnd__camera;
 void rnd__camera_make(const rnd_view *v, int nheads, rnd__camera *c);

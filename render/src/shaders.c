@@ -26,12 +26,16 @@ const char *const rnd__vs_blend =
 
 /* The face: positions from the blended buffer, normals recomputed from the
  * blended positions of the triangles around each vertex on the welded
- * surface (area-weighted), so seams and the face/neck boundary stay smooth. */
+ * surface (area-weighted), so seams and the face/neck boundary stay smooth.
+ * The eyes and mouth parts live in the same buffers (welded among
+ * themselves only), so one blend pass moves skin and parts together. */
 const char *const rnd__vs_face =
     "#version 330 core\n"
     "layout(location = 0) in vec2 a_uv;\n"
-    "layout(location = 1) in vec4 a_surf;\n" /* roughness, specular scale, face map flag */
+    "layout(location = 1) in vec4 a_surf;\n" /* roughness, specular scale, material code, fill weight */
+    "layout(location = 2) in vec2 a_occ;\n"  /* diffuse occlusion, specular occlusion */
     "uniform samplerBuffer u_pos;\n"
+    "uniform samplerBuffer u_rest;\n"
     "uniform isamplerBuffer u_adj_range;\n"
     "uniform isamplerBuffer u_adj_tris;\n"
     "uniform mat4 u_model_view;\n"
@@ -40,6 +44,8 @@ const char *const rnd__vs_face =
     "out vec3 v_n;\n"
     "out vec2 v_uv;\n"
     "out vec4 v_surf;\n"
+    "out vec2 v_occ;\n"
+    "out vec3 v_rest;\n"
     "void main() {\n"
     "    int v = gl_VertexID;\n"
     "    vec3 p = texelFetch(u_pos, v).xyz;\n"
@@ -59,17 +65,47 @@ const char *const rnd__vs_face =
     "    v_n = mat3(u_model_view) * n;\n"
     "    v_uv = a_uv;\n"
     "    v_surf = a_surf;\n"
+    "    v_occ = a_occ;\n"
+    "    v_rest = texelFetch(u_rest, v).xyz;\n"
+    "    gl_Position = u_proj * pv;\n"
+    "}\n";
+
+/* The colour chart: flat patches on a card facing the camera, drawn by the
+ * same fragment shader (material code 10: albedo = u_chart_col). */
+const char *const rnd__vs_chart =
+    "#version 330 core\n"
+    "layout(location = 0) in vec3 a_pos;\n"
+    "uniform mat4 u_model_view;\n"
+    "uniform mat4 u_proj;\n"
+    "out vec3 v_p;\n"
+    "out vec3 v_n;\n"
+    "out vec2 v_uv;\n"
+    "out vec4 v_surf;\n"
+    "out vec2 v_occ;\n"
+    "out vec3 v_rest;\n"
+    "void main() {\n"
+    "    vec4 pv = u_model_view * vec4(a_pos, 1.0);\n"
+    "    v_p = pv.xyz;\n"
+    "    v_n = mat3(u_model_view) * vec3(0.0, 0.0, 1.0);\n"
+    "    v_uv = vec2(0.0);\n"
+    "    v_surf = vec4(0.35, 0.0, 10.0, 0.0);\n" /* matte card: no specular */
+    "    v_occ = vec2(1.0);\n"
+    "    v_rest = a_pos;\n"
     "    gl_Position = u_proj * pv;\n"
     "}\n";
 
 /* Steps 2-4 into three render targets: diffuse irradiance (alpha = view
- * depth), albedo (post-scatter texturing: never blurred), specular. */
+ * depth), albedo (post-scatter texturing: never blurred; alpha = coverage),
+ * specular. Material codes (v_surf.z): 0 skin of the back of the head, 1
+ * skin with the subject's maps, 2.. the eyes and mouth parts, 10 chart. */
 const char *const rnd__fs_face =
     "#version 330 core\n"
     "in vec3 v_p;\n"
     "in vec3 v_n;\n"
     "in vec2 v_uv;\n"
     "in vec4 v_surf;\n"
+    "in vec2 v_occ;\n"
+    "in vec3 v_rest;\n"
     "layout(location = 0) out vec4 o_diffuse;\n"
     "layout(location = 1) out vec4 o_albedo;\n"
     "layout(location = 2) out vec4 o_spec;\n"
@@ -80,56 +116,129 @@ const char *const rnd__fs_face =
     "uniform sampler2D u_lut;\n"
     "uniform int u_rig;\n"       /* 0: Hn as a static texture (benchmark baseline) */
     "uniform float u_g;\n"
-    "uniform vec2 u_back;\n"     /* back of the head: mean Hn, mean Cm */
+    "uniform vec4 u_back;\n"     /* far back of the head: mean Hn, mean Cm, mean Σ wΔb, mean H0·Σ wΔs */
     "uniform int u_spec;\n"
     "uniform vec3 u_light_dir[3];\n"
     "uniform vec3 u_light_col[3];\n"
-    "uniform vec3 u_ambient;\n"
+    "uniform vec3 u_sky;\n"      /* hemispherical ambient: from above */
+    "uniform vec3 u_ground;\n"   /* and from below */
+    "uniform vec3 u_up;\n"       /* the head's up axis in view space */
+    "uniform vec3 u_mat[11];\n"  /* linear base colour per material code */
+    "uniform vec4 u_eye_c[2];\n" /* eye centre (rest, metres), cos(iris half-angle) */
+    "uniform vec4 u_eye_g[2];\n" /* gaze axis at rest, cos(pupil half-angle) */
+    "uniform vec3 u_iris;\n"
+    "uniform vec3 u_pupil;\n"
+    "uniform vec3 u_chart_col;\n"
     "const float PI = 3.14159265;\n"
+    "float hem(vec2 uv) {\n"
+    "    float hn = texture(u_hn, uv).r;\n"
+    "    if (u_rig == 0) return hn;\n"
+    "    vec2 bs = texture(u_basis, uv).rg;\n"
+    "    return u_g * max(0.0, hn + bs.x + texture(u_h0, uv).r * bs.y);\n"
+    "}\n"
+    "vec3 skin(float h, float cm) {\n"
+    "    vec2 luv = clamp(vec2(pow(max(cm, 0.0) / 0.5, 1.0 / 3.0), pow(max(h, 0.0) / 0.32, 1.0 / 3.0)), 0.0, 1.0);\n"
+    "    return texture(u_lut, luv).rgb;\n"
+    "}\n"
     "void main() {\n"
     "    vec3 N = normalize(v_n);\n"
     "    vec3 V = normalize(-v_p);\n"
     "    if (dot(N, V) < 0.0) N = -N;\n"
-    "    float h, cm;\n"
-    "    if (v_surf.z > 0.5) {\n"
-    "        float hn = texture(u_hn, v_uv).r;\n"
-    "        cm = texture(u_cm, v_uv).r;\n"
-    "        if (u_rig != 0) {\n"
-    "            vec2 bs = texture(u_basis, v_uv).rg;\n"
-    "            h = u_g * max(0.0, hn + bs.x + texture(u_h0, v_uv).r * bs.y);\n"
-    "        } else {\n"
-    "            h = hn;\n"
-    "        }\n"
+    "    int code = int(v_surf.z + 0.5);\n"
+    /* With MSAA a varying is taken at the pixel centre, which may lie
+     * outside a partly covered triangle: clamp what must stay in [0, 1]. */
+    "    vec2 occ = clamp(v_occ, 0.0, 1.0);\n"
+    "    float fill = clamp(v_surf.w, 0.0, 1.0);\n"
+    "    vec3 albedo;\n"
+    "    if (code == 1) {\n"
+    "        albedo = skin(hem(v_uv), texture(u_cm, v_uv).r);\n"
+    "    } else if (code == 0) {\n"
+    /* The back of the head continues the face's boundary values (v_uv is
+     * the nearest boundary point's face UV) and fades to the state's mean
+     * over a few centimetres: no step where the face chart ends. */
+    "        float hm = u_rig != 0 ? u_g * max(0.0, u_back.x + u_back.z + u_back.w) : u_back.x;\n"
+    "        float h = mix(hem(v_uv), hm, fill);\n"
+    "        float cm = mix(texture(u_cm, v_uv).r, u_back.y, fill);\n"
+    "        albedo = skin(h, cm);\n"
+    "    } else if (code == 8 || code == 9) {\n"
+    /* Sclera, iris and pupil from the angle to the gaze axis at rest, so
+     * the pattern turns with the eyeball; edges a little soft, the iris
+     * darker at its rim (the limbal ring) and streaked radially. */
+    "        int e = code - 8;\n"
+    "        vec3 d = normalize(v_rest - u_eye_c[e].xyz);\n"
+    "        float c = dot(d, u_eye_g[e].xyz);\n"
+    "        float ci = u_eye_c[e].w, cp = u_eye_g[e].w;\n"
+    "        float t = clamp((c - ci) / (1.0 - ci), 0.0, 1.0);\n"
+    "        vec3 side = normalize(cross(u_eye_g[e].xyz, vec3(0.0, 1.0, 0.0)));\n"
+    "        vec3 up2 = cross(side, u_eye_g[e].xyz);\n"
+    "        float ang = atan(dot(d, up2), dot(d, side));\n"
+    "        float streak = 0.85 + 0.15 * sin(ang * 37.0) * sin(ang * 11.0 + 1.3);\n"
+    "        vec3 iris = u_iris * streak * mix(0.55, 1.15, smoothstep(0.0, 0.35, t));\n"
+    "        float in_iris = smoothstep(ci - 0.004, ci + 0.004, c);\n"
+    "        float in_pupil = smoothstep(cp - 0.0008, cp + 0.0008, c);\n"
+    "        albedo = mix(mix(u_mat[code], iris, in_iris), u_pupil, in_pupil);\n"
+    "    } else if (code == 10) {\n"
+    "        albedo = u_chart_col;\n"
     "    } else {\n"
-    "        h = (u_rig != 0 ? u_g : 1.0) * u_back.x;\n"
-    "        cm = u_back.y;\n"
+    "        albedo = u_mat[clamp(code, 0, 10)];\n"
     "    }\n"
-    "    vec2 luv = clamp(vec2(pow(max(cm, 0.0) / 0.5, 1.0 / 3.0), pow(max(h, 0.0) / 0.32, 1.0 / 3.0)), 0.0, 1.0);\n"
-    "    vec3 albedo = texture(u_lut, luv).rgb;\n"
-    "    vec3 E = u_ambient;\n"
+    "    float up = dot(N, u_up);\n"
+    "    vec3 E = mix(u_ground, u_sky, 0.5 + 0.5 * up) * occ.x;\n"
     "    vec3 S = vec3(0.0);\n"
-    "    float m = max(v_surf.x, 0.05);\n"
+    "    float m = max(v_surf.x, 0.03);\n"
     "    float m2 = m * m;\n"
     "    for (int i = 0; i < 3; i++) {\n"
     "        vec3 L = u_light_dir[i];\n"
     "        float ndl = dot(N, L);\n"
     "        if (ndl <= 0.0) continue;\n"
-    "        E += u_light_col[i] * ndl;\n"
-    "        if (u_spec != 0) {\n"
+    "        E += u_light_col[i] * ndl * mix(1.0, occ.x, 0.5);\n"
+    "        if (u_spec != 0 && v_surf.y > 0.0) {\n"
     /* Kelemen/Szirmay-Kalos: Beckmann D and Schlick Fresnel (F0 = 0.028,
-     * skin's n = 1.4) over the unnormalised half vector's squared length. */
+     * skin's n = 1.4) over the unnormalised half vector's squared length;
+     * v_occ.y takes it out of cavities (nostrils, lid margins). */
     "            vec3 hv = L + V;\n"
     "            vec3 H = normalize(hv);\n"
     "            float ndh = max(dot(N, H), 1e-4);\n"
     "            float c2 = ndh * ndh;\n"
     "            float D = exp((c2 - 1.0) / (m2 * c2)) / (PI * m2 * c2 * c2);\n"
-    "            float F = 0.028 + 0.972 * pow(1.0 - max(dot(H, V), 0.0), 5.0);\n"
-    "            S += u_light_col[i] * ndl * v_surf.y * max(D * F / dot(hv, hv), 0.0);\n"
+    "            float F = 0.028 + 0.972 * pow(clamp(1.0 - dot(H, V), 0.0, 1.0), 5.0);\n"
+    "            S += u_light_col[i] * ndl * max(v_surf.y, 0.0) * occ.y * max(D * F / dot(hv, hv), 0.0);\n"
     "        }\n"
     "    }\n"
     "    o_diffuse = vec4(E, -v_p.z);\n"
     "    o_albedo = vec4(albedo, 1.0);\n"
-    "    o_spec = vec4(S, 1.0);\n"
+    "    o_spec = vec4(S, occ.y);\n"
+    "}\n";
+
+/* 4x MSAA resolve of the three targets: each is averaged over the samples
+ * the surface covers (alpha of diffuse > 0), so a silhouette pixel keeps
+ * the surface's depth for the SSS and its colours, and albedo's alpha
+ * carries the coverage the composite blends the background with. */
+const char *const rnd__fs_resolve =
+    "#version 330 core\n"
+    "uniform sampler2DMS u_d;\n"
+    "uniform sampler2DMS u_a;\n"
+    "uniform sampler2DMS u_s;\n"
+    "uniform int u_samples;\n"
+    "layout(location = 0) out vec4 o_diffuse;\n"
+    "layout(location = 1) out vec4 o_albedo;\n"
+    "layout(location = 2) out vec4 o_spec;\n"
+    "void main() {\n"
+    "    ivec2 p = ivec2(gl_FragCoord.xy);\n"
+    "    vec4 d = vec4(0.0), a = vec4(0.0), s = vec4(0.0);\n"
+    "    float n = 0.0;\n"
+    "    for (int i = 0; i < u_samples; i++) {\n"
+    "        vec4 di = texelFetch(u_d, p, i);\n"
+    "        if (di.a <= 0.0) continue;\n"
+    "        d += di;\n"
+    "        a += texelFetch(u_a, p, i);\n"
+    "        s += texelFetch(u_s, p, i);\n"
+    "        n += 1.0;\n"
+    "    }\n"
+    "    if (n == 0.0) { o_diffuse = vec4(0.0); o_albedo = vec4(0.0); o_spec = vec4(0.0); return; }\n"
+    "    o_diffuse = d / n;\n"
+    "    o_albedo = vec4(a.rgb / n, n / float(u_samples));\n"
+    "    o_spec = s / n;\n"
     "}\n";
 
 /* A full-screen triangle without attributes (core profile still needs a
@@ -220,8 +329,16 @@ const char *const rnd__fs_sss =
     "    o = vec4(acc, c.a);\n"
     "}\n";
 
-/* Composite diffuse·albedo + specular, filmic tone map (Hable's curve,
- * white point 11.2), sRGB encoding; the background gets its exact colour. */
+/* Composite diffuse·albedo + specular, tone map, sRGB encoding, blended
+ * over the background by coverage. The default tone map is Khronos PBR
+ * Neutral (identity below 0.76 apart from a small black offset, then a
+ * hue-keeping highlight roll-off), so base colours reach the display as
+ * they are. Its black offset (F90 = 0.04 in the Khronos curve) removes the
+ * 4 % Fresnel floor a PBR shader adds everywhere; this renderer's specular
+ * adds none away from highlights, so u_f90 is 0 here (with 0.04 lit skin
+ * lost 5 L* against its albedo); Hable's filmic curve (white point 11.2) is the alternative.
+ * u_show 1 writes the albedo alone (the colour the skin model gives), 2
+ * the specular occlusion (white: none). */
 const char *const rnd__fs_composite =
     "#version 330 core\n"
     "uniform sampler2D u_diffuse;\n"
@@ -229,11 +346,28 @@ const char *const rnd__fs_composite =
     "uniform sampler2D u_spec;\n"
     "uniform int u_use_spec;\n"
     "uniform float u_exposure;\n"
+    "uniform int u_tonemap;\n" /* 0 neutral, 1 filmic */
+    "uniform int u_show;\n"
+    "uniform float u_f90;\n"
     "uniform vec3 u_bg;\n"
     "out vec4 o;\n"
     "vec3 hable(vec3 x) {\n"
     "    const float A = 0.15, B = 0.50, C = 0.10, D = 0.20, E = 0.02, F = 0.30;\n"
     "    return ((x * (A * x + C * B) + D * E) / (x * (A * x + B) + D * F)) - E / F;\n"
+    "}\n"
+    "vec3 neutral(vec3 c) {\n"
+    "    float f90 = u_f90, start = 0.8 - f90;\n"
+    "    const float desat = 0.15;\n"
+    "    float x = min(c.r, min(c.g, c.b));\n"
+    "    float off = x < 2.0 * f90 ? x - x * x / (4.0 * max(f90, 1e-6)) : f90;\n"
+    "    c -= off;\n"
+    "    float peak = max(c.r, max(c.g, c.b));\n"
+    "    if (peak < start) return c;\n"
+    "    float d = 1.0 - start;\n"
+    "    float np = 1.0 - d * d / (peak + d - start);\n"
+    "    c *= np / peak;\n"
+    "    float g = 1.0 - 1.0 / (desat * (peak - np) + 1.0);\n"
+    "    return mix(c, vec3(np), g);\n"
     "}\n"
     "vec3 srgb(vec3 c) {\n"
     "    c = clamp(c, 0.0, 1.0);\n"
@@ -244,10 +378,18 @@ const char *const rnd__fs_composite =
     "void main() {\n"
     "    ivec2 p = ivec2(gl_FragCoord.xy);\n"
     "    vec4 d = texelFetch(u_diffuse, p, 0);\n"
-    "    if (d.a <= 0.0) { o = vec4(u_bg, 1.0); return; }\n"
-    "    vec3 c = d.rgb * texelFetch(u_albedo, p, 0).rgb;\n"
-    "    if (u_use_spec != 0) c += texelFetch(u_spec, p, 0).rgb;\n"
-    "    c *= u_exposure;\n"
-    "    vec3 t = hable(2.0 * c) / hable(vec3(11.2));\n"
-    "    o = vec4(srgb(t), 1.0);\n"
+    "    vec4 a = texelFetch(u_albedo, p, 0);\n"
+    "    if (d.a <= 0.0 || a.a <= 0.0) { o = vec4(u_bg, 1.0); return; }\n"
+    "    vec3 t;\n"
+    "    if (u_show == 1) {\n"
+    "        t = a.rgb;\n"
+    "    } else if (u_show == 2) {\n"
+    "        t = vec3(texelFetch(u_spec, p, 0).a);\n"
+    "    } else {\n"
+    "        vec3 c = d.rgb * a.rgb;\n"
+    "        if (u_use_spec != 0) c += texelFetch(u_spec, p, 0).rgb;\n"
+    "        c *= u_exposure;\n"
+    "        t = u_tonemap == 1 ? hable(2.0 * c) / hable(vec3(11.2)) : neutral(c);\n"
+    "    }\n"
+    "    o = vec4(mix(u_bg, srgb(t), clamp(a.a, 0.0, 1.0)), 1.0);\n"
     "}\n";

@@ -306,14 +306,19 @@ static void test_sss_changes_diffuse_only(void)
             s1 += t[1][0][i];
         }
     ASSERT_NEAR(s0 / s1, 1.0, 0.03);
-    /* Specular off: every pixel at most as bright, some strictly darker. */
+    /* Specular off: every pixel at most as bright, some strictly darker.
+     * Compared as luma: the Neutral tone map compresses a highlight by its
+     * peak channel and desaturates it, so a brighter highlight can lower
+     * one channel a little while the pixel as a whole gets brighter. */
     v.no_sss = 0;
     v.no_specular = 1;
     render(r, s, NULL, &v, b);
     size_t darker = 0;
-    for (size_t i = 0; i < n; i++) {
-        ASSERT_LE(b[i], a[i]);
-        darker += b[i] < a[i];
+    for (size_t i = 0; i < n; i += 3) {
+        double ya = 0.2126 * a[i] + 0.7152 * a[i + 1] + 0.0722 * a[i + 2];
+        double yb = 0.2126 * b[i] + 0.7152 * b[i + 1] + 0.0722 * b[i + 2];
+        ASSERT_LE(yb, ya + 0.5);
+        darker += yb < ya;
     }
     ASSERT_GT(darker, 50);
     for (int p = 0; p < 2; p++)

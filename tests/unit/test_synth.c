@@ -54,13 +54,18 @@ static double face_mean(const cli_synth_maps *m, const float *map)
 }
 
 /* Pearson correlation over the face texels. */
+static float *local_mean(const float *map, int size);
+/* Over the face charts, leaving out the lips and the window around them:
+ * the lips' blood step is anatomy every subject shares (and the local mean
+ * spreads it), so it would dominate. */
 static double corr(const cli_synth_maps *m, const float *a, const float *b)
 {
     double sa = 0, sb = 0, saa = 0, sbb = 0, sab = 0;
     long n = 0;
     size_t nn = (size_t)m->size * m->size;
+    float *near_lips = local_mean(m->region[CLI_SYNTH_R_LIPS].data, m->size);
     for (size_t i = 0; i < nn; i++) {
-        if (!m->face_mask[i]) continue;
+        if (!m->face_mask[i] || !near_lips || near_lips[i] > 1e-3f) continue;
         sa += a[i];
         sb += b[i];
         saa += (double)a[i] * a[i];
@@ -68,6 +73,7 @@ static double corr(const cli_synth_maps *m, const float *a, const float *b)
         sab += (double)a[i] * b[i];
         n++;
     }
+    free(near_lips);
     double ca = saa - sa * sa / n, cb = sbb - sb * sb / n, cab = sab - sa * sb / n;
     return cab / sqrt(ca * cb);
 }
@@ -140,14 +146,16 @@ static void test_ranges(void)
     ASSERT_LE(hmax, 0.32);
     ASSERT_GT(mmin, 0.0);
     ASSERT_LE(mmax, 0.5);
-    /* Typical values: neutral Chd ~0.02–0.12 over the face, Cm ~0.05–0.2. */
+    /* Typical values: neutral Chd ~0.02–0.12 over the face; Cm near the
+     * default skin type's base range (sun-exposed parts and freckles add). */
+    const cli_synth_skin_type *ty = &cli_synth_skin_types[CLI_SYNTH_DEFAULT_SKIN_TYPE - 1];
     double hf = face_mean(&m, m.hemoglobin.data), mf = face_mean(&m, m.melanin.data);
     ASSERT_GT(hf, 0.02);
     ASSERT_LT(hf, 0.12);
-    ASSERT_GT(mf, 0.05);
-    ASSERT_LT(mf, 0.2);
+    ASSERT_GT(mf, 0.9 * ty->cm_lo);
+    ASSERT_LT(mf, 1.6 * ty->cm_hi);
     /* Freckles: spots well above the smooth melanin. */
-    ASSERT_GT(mmax, mf + 0.03);
+    ASSERT_GT(mmax, 1.5 * mf);
     /* Lips and cheeks more perfused than the face on average. */
     ASSERT_GT(region_mean(&m, m.hemoglobin.data, CLI_SYNTH_R_LIPS, 0.5f), hf + 0.02);
     ASSERT_GT(region_mean(&m, m.hemoglobin.data, CLI_SYNTH_R_CHEEK, 0.5f), hf);
