@@ -19,6 +19,9 @@ static const char bench_render_help[] =
     "  no-spec     without the specular term\n"
     "  bare        neither\n"
     "  static-hb   full, but hemoglobin read from Hn as a static texture (no rig)\n"
+    "  no-aa       full without the 4x MSAA (one sample per pixel)\n"
+    "  no-parts    full without the eyes and mouth (skin only)\n"
+    "'full' is everything a frame has by default: eyes and mouth, 4x MSAA, Neutral tone map.\n"
     "Frames alternate between two states (anger 0.8 / happiness 0.7) so every frame\n"
     "re-blends and re-uploads the combined basis; the frame cache is off. Each figure\n"
     "is the median over K frames (default 5) after one warm-up frame, wall time of\n"
@@ -115,7 +118,8 @@ int cli_bench_render_main(int argc, char **argv)
     rnd_renderer *r = NULL;
     uint8_t *rgb = NULL;
     double *t = calloc((size_t)frames, sizeof *t);
-    row rows[4 * 2 * 5];
+#define NMODES 7
+    row rows[4 * 2 * NMODES];
     int nrows = 0, rc = CLI_FAIL;
     if (subj ? rig_subject_read(subj, &s, &err) < 0 : !(s = bench_subject(&err))) {
         cli_error("bench render: %s", err.msg);
@@ -140,14 +144,16 @@ int cli_bench_render_main(int argc, char **argv)
         rig_state_set(&sa, s->basis_names[0], 0.8f, NULL);
         rig_state_set(&sb, s->basis_names[s->nbases - 1], 0.5f, NULL);
     }
-    static const char *const modes[5] = { "full", "no-sss", "no-spec", "bare", "static-hb" };
+    static const char *const modes[NMODES] = { "full", "no-sss", "no-spec", "bare", "static-hb", "no-aa", "no-parts" };
     for (int si = 0; si < nsizes; si++)
         for (int heads = 1; heads <= 5; heads += 4)
-            for (int mi = 0; mi < 5; mi++) {
+            for (int mi = 0; mi < NMODES; mi++) {
                 rnd_view v = { .width = sizes[si], .height = sizes[si], .heads = heads };
                 v.no_sss = mi == 1 || mi == 3;
                 v.no_specular = mi == 2 || mi == 3;
                 v.static_hemoglobin = mi == 4;
+                v.msaa = mi == 5 ? 1 : 0;
+                v.hide_parts = mi == 6;
                 for (int f = -1; f < frames; f++) {
                     double t0 = cli_now();
                     if (rnd_render(r, s, (f & 1) ? &sb : &sa, &v, rgb, msg, sizeof msg) < 0) goto fail;
@@ -163,10 +169,12 @@ int cli_bench_render_main(int argc, char **argv)
                    rows[i].heads, rows[i].mode, rows[i].ms);
         printf("],\"rig_cost\":[");
         int first = 1;
-        for (int i = 0; i + 4 < nrows; i += 5) {
-            printf("%s{\"size\":%d,\"heads\":%d,\"full_ms\":%.3f,\"static_ms\":%.3f,\"rig_ms\":%.3f,\"rig_fraction\":%.4f}",
+        for (int i = 0; i + NMODES - 1 < nrows; i += NMODES) {
+            printf("%s{\"size\":%d,\"heads\":%d,\"full_ms\":%.3f,\"static_ms\":%.3f,\"rig_ms\":%.3f,\"rig_fraction\":%.4f,"
+                   "\"msaa_ms\":%.3f,\"parts_ms\":%.3f}",
                    first ? "" : ",", rows[i].size, rows[i].heads, rows[i].ms, rows[i + 4].ms,
-                   rows[i].ms - rows[i + 4].ms, (rows[i].ms - rows[i + 4].ms) / rows[i].ms);
+                   rows[i].ms - rows[i + 4].ms, (rows[i].ms - rows[i + 4].ms) / rows[i].ms, rows[i].ms - rows[i + 5].ms,
+                   rows[i].ms - rows[i + 6].ms);
             first = 0;
         }
         printf("]}\n");
@@ -174,12 +182,14 @@ int cli_bench_render_main(int argc, char **argv)
         printf("renderer: EGL %s, GL_RENDERER %s\n", rnd_renderer_platform(r), rnd_renderer_gl_renderer(r));
         printf("subject %s %dx%d, basis %dx%d; median of %d frames, ms per frame (incl. readback)\n\n", s->name,
                s->width, s->height, s->basis_width, s->basis_height, frames);
-        printf("%6s %5s %9s %9s %9s %9s %10s %9s %8s\n", "size", "heads", "full", "no-sss", "no-spec", "bare",
-               "static-hb", "rig cost", "fps");
-        for (int i = 0; i + 4 < nrows; i += 5)
-            printf("%6d %5d %9.2f %9.2f %9.2f %9.2f %10.2f %8.1f%% %8.1f\n", rows[i].size, rows[i].heads, rows[i].ms,
-                   rows[i + 1].ms, rows[i + 2].ms, rows[i + 3].ms, rows[i + 4].ms,
-                   100.0 * (rows[i].ms - rows[i + 4].ms) / rows[i].ms, 1e3 / rows[i].ms);
+        printf("%6s %5s %9s %9s %9s %9s %10s %9s %9s %9s %8s %8s %8s\n", "size", "heads", "full", "no-sss", "no-spec",
+               "bare", "static-hb", "no-aa", "no-parts", "rig cost", "MSAA", "parts", "fps");
+        for (int i = 0; i + NMODES - 1 < nrows; i += NMODES)
+            printf("%6d %5d %9.2f %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %8.1f%% %7.1f%% %7.1f%% %8.1f\n", rows[i].size,
+                   rows[i].heads, rows[i].ms, rows[i + 1].ms, rows[i + 2].ms, rows[i + 3].ms, rows[i + 4].ms,
+                   rows[i + 5].ms, rows[i + 6].ms, 100.0 * (rows[i].ms - rows[i + 4].ms) / rows[i].ms,
+                   100.0 * (rows[i].ms - rows[i + 5].ms) / rows[i].ms, 100.0 * (rows[i].ms - rows[i + 6].ms) / rows[i].ms,
+                   1e3 / rows[i].ms);
     }
     rc = CLI_OK;
     goto done;

@@ -479,8 +479,8 @@ static const recipe recipes[CLI_SYNTH_NTARGETS] = {
       { R_(NOSE) = 0.024f, R_(NASOLABIAL) = 0.014f, R_(GLABELLA) = 0.008f }, 0.0f },
     /* Fear blanches multiplicatively (vasoconstriction keeps the vascular
      * pattern; large subtractive terms would clip it to the floor). */
-    { "fear", -0.26f, 0.0f,
-      { R_(CHEEK) = -0.22f, R_(LIPS) = -0.28f, R_(FOREHEAD) = -0.16f, R_(NOSE) = -0.18f, R_(EARS) = -0.10f },
+    { "fear", -0.34f, 0.0f,
+      { R_(CHEEK) = -0.26f, R_(LIPS) = -0.28f, R_(FOREHEAD) = -0.20f, R_(NOSE) = -0.18f, R_(EARS) = -0.10f },
       { 0 }, 0.0f },
     { "happiness", 0.05f, 0.0f,
       { R_(CHEEK) = 0.80f, R_(NASOLABIAL) = 0.25f, R_(PERIORBITAL) = -0.20f, R_(LIPS) = -0.15f, R_(CHIN) = -0.08f },
