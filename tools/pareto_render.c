@@ -172,12 +172,16 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
         snprintf(err, errlen, "render: out of memory");
         goto done;
     }
-    rnd_view vref = { .width = R, .height = R, .sss_taps = 33 };
+    /* One sample per pixel throughout: the sweep compares SSS settings, and
+     * 4x MSAA would only multiply every frame's cost (and the reference's
+     * memory) without changing that comparison. */
+    rnd_view vref = { .width = R, .height = R, .sss_taps = 33, .msaa = 1 };
     if (rnd_render(r, s, &st, &vref, ref, msg, sizeof msg) < 0) goto gl_fail;
     /* Errors from one (deterministic) frame per setting, then timing with
      * the settings interleaved. */
     for (int k = 0; k < nset; k++) {
-        rnd_view v = { .width = set[k].size, .height = set[k].size, .no_sss = !set[k].sss, .sss_taps = set[k].taps };
+        rnd_view v = { .width = set[k].size, .height = set[k].size, .no_sss = !set[k].sss, .sss_taps = set[k].taps,
+                       .msaa = 1 };
         if (rnd_render(r, s, &st, &v, img, msg, sizeof msg) < 0) goto gl_fail;
         int e = (R + set[k].size - 1) / set[k].size + 1;
         skin_mask(ref, R, e, mask, sat);
@@ -211,7 +215,8 @@ int cli_pareto_render(const cli_pareto_opts *o, const cli_pareto_maps *m, cli_pa
     }
     for (int f = -1; f < frames; f++)
         for (int k = 0; k < nset; k++) {
-            rnd_view v = { .width = set[k].size, .height = set[k].size, .no_sss = !set[k].sss, .sss_taps = set[k].taps };
+            rnd_view v = { .width = set[k].size, .height = set[k].size, .no_sss = !set[k].sss, .sss_taps = set[k].taps,
+                           .msaa = 1 };
             double t0 = cli_now();
             if (rnd_render(r, s, &st, &v, img, msg, sizeof msg) < 0) goto gl_fail;
             if (f >= 0) set[k].t[f] = (cli_now() - t0) * 1e3;

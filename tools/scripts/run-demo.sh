@@ -26,6 +26,11 @@ for state in neutral:"" happiness:"--set happiness=1" anger:"--set anger=0.8 --g
     --albedo "$out/${name}_albedo.exr" --albedo-preview "$out/${name}_albedo.png"
   echo "blush demo: $out/$name.png, $out/${name}_albedo.png"
 done
+# The picture a person looks at: the paper's figure 1 from the renderer
+# (eyes and mouth, 4x MSAA, Neutral tone map), when this build has one.
+if "$bin/blush" render "$out/subjects/demo.exr" --heads 5 --out "$out/five_heads.png" 2>/dev/null; then
+  echo "blush demo: $out/five_heads.png"
+fi
 if [ -x "$root/tools/scripts/demo.sh" ] && [ -x "$bin/blushd" ] && [ -x "$bin/blush-client" ]; then
   BLUSH_BIN="$bin" BLUSH_DEMO_OUT="$out" bash "$root/tools/scripts/demo.sh"
 fi
