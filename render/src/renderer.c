@@ -1140,7 +1140,9 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
                     /* Even the front teeth sit behind the lips' shade. */
                     float t = (pp[2] - (lip[2] - 0.045f)) / 0.045f;
                     t = t < 0.0f ? 0.0f : t > 1.0f ? 1.0f : t;
-                    ao = 0.05f + 0.60f * t * sqrtf(t);
+                    /* The soft tissue sits lower and further in than the
+                     * front teeth: less light reaches it. */
+                    ao = 0.05f + (c == 7 ? 0.60f : 0.40f) * t * sqrtf(t);
                 } else if (c == 3) {
                     ao = 0.5f;
                 }
