@@ -8,7 +8,8 @@
  *   printf("anger da* %.2f\n", r.type[0].da_anger);
  *
  * It owns one renderer (and its GL context) for the call: run it on a
- * thread that holds no other renderer's context. */
+ * thread that holds no other renderer's context. Not reentrant: the
+ * boundary samples live in static buffers (one call at a time). */
 #ifndef BLUSH_LOOK_H
 #define BLUSH_LOOK_H
 
