@@ -54,7 +54,7 @@ int cli_skin_main(int argc, char **argv)
         }
     }
     if (isnan(cm) || isnan(chd)) return cli_usage_error("skin", "--cm and --chd are required");
-    rig_skin_params p = { cm, chd, betam, isnan(che) ? RIG_SKIN_CHE_PER_CHD * chd : che };
+    rig_skin_params p = { cm, chd, betam, isnan(che) ? RIG_SKIN_CHE_PER_CHD * chd : che, NULL };
     rig_error err;
     if (rig_skin_params_check(&p, &err) < 0) return cli_usage_error("skin", "%s", err.msg);
     rig_skin_result r;

@@ -314,7 +314,8 @@ int rig_cv_eval(const rig_subject *s, const rig_resolved *rs, float *out);
 #define RIG_SKIN_CM_MAX 0.5
 #define RIG_SKIN_CHD_MAX 0.32
 #define RIG_SKIN_CHE_MAX 0.1
-/* MODEL.md section 5 fixes βm and Che for the table. */
+/* The dj2006 set's βm and Che/Chd (MODEL.md section 5); the default set
+ * has its own (rig_skin_model). */
 #define RIG_SKIN_BETAM_DEFAULT 0.61
 #define RIG_SKIN_CHE_PER_CHD 0.25
 /* Slab geometry and phase function, the same in solver and Monte Carlo:
@@ -323,21 +324,49 @@ int rig_cv_eval(const rig_subject *s, const rig_resolved *rs, float *out);
 #define RIG_SKIN_EPI_MM 0.25
 #define RIG_SKIN_INDEX 1.4
 #define RIG_SKIN_G 0.9
-/* Blood oxygenation γ (SKIN_MODEL.md note 3). */
+/* Blood oxygenation γ of the dj2006 set (SKIN_MODEL.md note 3). */
 #define RIG_SKIN_GAMMA 0.75
+/* Fresnel reflectance of the air-skin surface at normal incidence,
+ * ((n-1)/(n+1))², added when comparing with measurements that include the
+ * specular reflection (NIST's sphere geometry). */
+#define RIG_SKIN_FRESNEL0 0.027777777777777776
 /* Default LUT side, chosen from the measured N-versus-error table. */
 #define RIG_LUT_DEFAULT_SIZE 96
 #define RIG_LUT_MAX_SIZE 1024
+
+/* A named optical parameter set (docs/SKIN.md gives each value's source).
+ * Reduced scattering of a layer is mie·(λ/500 nm)^-bmie + ray·(λ/500 nm)^-4
+ * in mm^-1. "dj2006" is Donner & Jensen 2006 as SKIN_MODEL.md states it
+ * (the Monte Carlo references and the literature use it); the default set
+ * is RIG_SKIN_MODEL_DEFAULT, fitted to measured skin. */
+typedef struct rig_skin_model {
+    const char *name;
+    double betam;       /* default eumelanin share of the melanin */
+    double che_per_chd; /* epidermal blood per dermal blood on the table */
+    double gamma;       /* blood oxygen saturation */
+    double epi_mie, epi_bmie, epi_ray;
+    double derm_mie, derm_bmie, derm_ray;
+} rig_skin_model;
+#define RIG_SKIN_MODEL_DEFAULT "blush2026"
+/* The set with that name, or NULL. */
+const rig_skin_model *rig_skin_model_find(const char *name);
+/* The default set (never NULL). */
+const rig_skin_model *rig_skin_model_default(void);
+/* Reduced scattering of both layers at lambda, mm^-1. */
+void rig_skin_model_musp(const rig_skin_model *m, double lambda_nm, double *epi, double *derm);
 
 typedef struct rig_skin_params {
     double cm;    /* epidermal melanin volume fraction, 0-0.5 */
     double chd;   /* dermal blood volume fraction, 0-0.32 */
     double betam; /* eumelanin share of the melanin, 0-1 */
     double che;   /* epidermal blood volume fraction, 0-0.1 */
+    const rig_skin_model *model; /* optical set; NULL means the default */
 } rig_skin_params;
 
-/* MODEL.md's table point: βm = 0.61, Che = 0.25·Chd. */
+/* The table point of the default set: its βm and Che = che_per_chd·Chd. */
 void rig_skin_params_default(rig_skin_params *p, double cm, double chd);
+/* The same for a named set (m NULL: the default). */
+void rig_skin_params_model(rig_skin_params *p, const rig_skin_model *m, double cm, double chd);
 /* 0, or RIG_ERANGE naming the parameter (NaN included). */
 int rig_skin_params_check(const rig_skin_params *p, rig_error *err);
 
@@ -399,10 +428,16 @@ int rig_skin_eval(const rig_skin_params *p, rig_skin_result *out, rig_error *err
 typedef struct rig_lut {
     int size;
     float *rgb; /* size*size*3 linear RGB, row index v (Chd axis), column u (Cm axis) */
+    const rig_skin_model *model; /* the optical set it was built from */
 } rig_lut;
 /* Builds with the accurate solver, factored per wavelength; pool may be NULL. */
 int rig_lut_build(int size, rig_lut **out, rig_error *err);
 int rig_lut_build_pool(int size, rig_pool *pool, rig_lut **out, rig_error *err);
+/* The same for a named optical set (NULL: the default). */
+int rig_lut_build_model(const rig_skin_model *m, int size, rig_pool *pool, rig_lut **out, rig_error *err);
+int rig_lut_cached_model(const rig_skin_model *m, int size, rig_pool *pool, rig_lut **out, int *from_cache,
+                         rig_error *err);
+int rig_lut_cache_path_model(const rig_skin_model *m, int size, char *buf, size_t len, rig_error *err);
 /* RIG_LUT_DEFAULT_SIZE from the disk cache ($BLUSH_CACHE_DIR, else
  * $XDG_CACHE_HOME/blush, else $HOME/.cache/blush), built and stored when
  * missing, stale or corrupt. */
@@ -436,6 +471,36 @@ typedef struct rig_unmix_stats {
 int rig_unmix(const rig_lut *lut, const float *rgb /* 3n */, size_t n, rig_pool *pool,
               float *cm, float *chd, float *residual_de /* may be NULL */,
               rig_unmix_stats *stats, rig_error *err);
+/* Fast spectral evaluation for fitting: per wavelength a table of the
+ * solver's reflectance over both layers' absorption (the LUT's factoring),
+ * covering every parameter in range (βm and Che included), interpolated
+ * bicubically (within 0.02 ΔE2000 of the solver, SKIN.md). Immutable once
+ * built; one table serves one optical set. */
+typedef struct rig_skin_table rig_skin_table;
+int rig_skin_table_build(const rig_skin_model *m, rig_pool *pool, rig_skin_table **out, rig_error *err);
+void rig_skin_table_free(rig_skin_table *t);
+const rig_skin_model *rig_skin_table_model(const rig_skin_table *t);
+/* Diffuse reflectance on the 5 nm grid; p must pass rig_skin_params_check
+ * (its model is ignored: the table's is used). */
+void rig_skin_table_reflectance(const rig_skin_table *t, const rig_skin_params *p, double *refl);
+
+/* Fitting the model to a measured reflectance spectrum. */
+typedef enum rig_skin_fit_metric { RIG_SKIN_FIT_DE2000 = 0, RIG_SKIN_FIT_RMS = 1 } rig_skin_fit_metric;
+typedef struct rig_skin_fit_opts {
+    rig_skin_fit_metric metric;
+    int fit_betam;   /* also fit βm (else the set's) */
+    double specular; /* added to the model's R(λ) before comparing (0 or RIG_SKIN_FRESNEL0) */
+} rig_skin_fit_opts;
+typedef struct rig_skin_fit_result {
+    rig_skin_params p;
+    double de2000;            /* CIEDE2000 of model against measurement (D65, 2°) */
+    double rms;               /* spectral RMS over 380-780 nm at 5 nm */
+    double lab_model[3], lab_measured[3];
+} rig_skin_fit_result;
+/* lambda[] increasing and covering 380-780 nm; refl finite. */
+int rig_skin_fit(const rig_skin_table *t, const double *lambda, const double *refl, int n,
+                 const rig_skin_fit_opts *o, rig_skin_fit_result *out, rig_error *err);
+
 /* Reads a photograph as linear RGB: an EXR with R, G, B channels (linear),
  * or an 8-bit PNG (sRGB-decoded). *rgb is malloc'd, 3·w·h interleaved. */
 int rig_read_rgb_image(const char *path, float **rgb, int *w, int *h, rig_error *err);

@@ -18,7 +18,9 @@
 
 /* Bump when anything in the model, solver or table layout changes in a way
  * the key below does not capture. */
-#define LUT_MODEL_VERSION "blush-skin-lut/1 ad8 delta-M hg0.9 n1.4 d0.25 ke24 kd24 5nm"
+/* /2: named optical sets (the set's name and every value enter the key),
+ * 28 absorption nodes per layer. */
+#define LUT_MODEL_VERSION "blush-skin-lut/2 ad8 delta-M hg0.9 n1.4 d0.25 ke28 kd28 5nm"
 
 static const char MAGIC[8] = { 'B', 'L', 'U', 'S', 'H', 'L', 'U', 'T' };
 #define CACHE_FORMAT 1u
@@ -31,13 +33,15 @@ typedef struct cache_header {
     uint64_t checksum;
 } cache_header;
 
-static uint64_t lut_key(const rig__skin_data *d, int size)
+static uint64_t lut_key(const rig__skin_data *d, const rig_skin_model *m, int size)
 {
     uint64_t h = RIG__FNV_INIT;
     h = rig__fnv1a(h, LUT_MODEL_VERSION, strlen(LUT_MODEL_VERSION));
     h = rig__fnv1a(h, &d->checksum, sizeof d->checksum);
-    double consts[] = { RIG_SKIN_CM_MAX, RIG_SKIN_CHD_MAX, RIG_SKIN_BETAM_DEFAULT, RIG_SKIN_CHE_PER_CHD,
-                        RIG_SKIN_EPI_MM, RIG_SKIN_INDEX, RIG_SKIN_G, RIG_SKIN_GAMMA };
+    h = rig__fnv1a(h, m->name, strlen(m->name));
+    double consts[] = { RIG_SKIN_CM_MAX, RIG_SKIN_CHD_MAX, RIG_SKIN_CHE_MAX, RIG_SKIN_EPI_MM, RIG_SKIN_INDEX,
+                        RIG_SKIN_G, m->betam, m->che_per_chd, m->gamma, m->epi_mie, m->epi_bmie, m->epi_ray,
+                        m->derm_mie, m->derm_bmie, m->derm_ray };
     h = rig__fnv1a(h, consts, sizeof consts);
     uint32_t s = (uint32_t)size;
     return rig__fnv1a(h, &s, sizeof s);
@@ -56,13 +60,20 @@ static int cache_dir(char *buf, size_t len)
 
 int rig_lut_cache_path(int size, char *buf, size_t len, rig_error *err)
 {
+    return rig_lut_cache_path_model(NULL, size, buf, len, err);
+}
+
+int rig_lut_cache_path_model(const rig_skin_model *m, int size, char *buf, size_t len, rig_error *err)
+{
+    if (!m) m = rig_skin_model_default();
     if (len) buf[0] = 0;
     const rig__skin_data *d = rig__skin_data_get(err);
     if (!d) return err ? err->code : RIG_EIO;
     char dir[4096];
     if (cache_dir(dir, sizeof dir) < 0)
         return rig_error_set(err, RIG_EINVAL, "LUT cache: no folder (set BLUSH_CACHE_DIR or HOME)");
-    int n = snprintf(buf, len, "%s/skin-lut-%d-%016llx.bin", dir, size, (unsigned long long)lut_key(d, size));
+    int n = snprintf(buf, len, "%s/skin-lut-%s-%d-%016llx.bin", dir, m->name, size,
+                     (unsigned long long)lut_key(d, m, size));
     if (n < 0 || (size_t)n >= len) return rig_error_set(err, RIG_EINVAL, "LUT cache: path too long");
     return 0;
 }
@@ -86,7 +97,7 @@ static int make_parents(const char *path)
 }
 
 /* 1 when a valid table was read into *out, 0 when missing or invalid. */
-static int cache_read(const char *path, int size, uint64_t key, rig_lut **out)
+static int cache_read(const char *path, const rig_skin_model *m, int size, uint64_t key, rig_lut **out)
 {
     *out = NULL;
     FILE *f = fopen(path, "rb");
@@ -102,6 +113,7 @@ static int cache_read(const char *path, int size, uint64_t key, rig_lut **out)
     lut = calloc(1, sizeof *lut);
     if (!lut || !(lut->rgb = malloc(payload))) goto done;
     lut->size = size;
+    lut->model = m;
     if (fread(lut->rgb, 1, payload, f) != payload) goto done;
     if (fgetc(f) != EOF) goto done; /* trailing bytes: not our file */
     if (rig__fnv1a(RIG__FNV_INIT, lut->rgb, payload) != h.checksum) goto done;
@@ -137,27 +149,34 @@ static int cache_write(const char *path, const rig_lut *lut, uint64_t key, rig_e
     return rc;
 }
 
-int rig_lut_cached(int size, rig_pool *pool, rig_lut **out, int *from_cache, rig_error *err)
+int rig_lut_cached_model(const rig_skin_model *m, int size, rig_pool *pool, rig_lut **out, int *from_cache,
+                         rig_error *err)
 {
     *out = NULL;
     if (from_cache) *from_cache = 0;
+    if (!m) m = rig_skin_model_default();
     if (size < 2 || size > RIG_LUT_MAX_SIZE)
         return rig_error_set(err, RIG_ERANGE, "LUT size %d outside [2, %d]", size, RIG_LUT_MAX_SIZE);
     const rig__skin_data *d = rig__skin_data_get(err);
     if (!d) return err ? err->code : RIG_EIO;
     char path[4400];
-    uint64_t key = lut_key(d, size);
-    int have_path = rig_lut_cache_path(size, path, sizeof path, NULL) == 0;
-    if (have_path && cache_read(path, size, key, out)) {
+    uint64_t key = lut_key(d, m, size);
+    int have_path = rig_lut_cache_path_model(m, size, path, sizeof path, NULL) == 0;
+    if (have_path && cache_read(path, m, size, key, out)) {
         if (from_cache) *from_cache = 1;
         return 0;
     }
-    int rc = rig_lut_build_pool(size, pool, out, err);
+    int rc = rig_lut_build_model(m, size, pool, out, err);
     if (rc < 0) return rc;
     /* A cache that cannot be written (read-only home, full disk) costs
      * only time, so the table is still returned. */
     if (have_path) cache_write(path, *out, key, NULL);
     return 0;
+}
+
+int rig_lut_cached(int size, rig_pool *pool, rig_lut **out, int *from_cache, rig_error *err)
+{
+    return rig_lut_cached_model(NULL, size, pool, out, from_cache, err);
 }
 
 int rig_lut_default(rig_lut **out, rig_error *err)
@@ -173,7 +192,8 @@ int rig_lut_default(rig_lut **out, rig_error *err)
         return err ? err->code : RIG_EIO;
     }
     if (rig_lut_cache_path(RIG_LUT_DEFAULT_SIZE, path, sizeof path, NULL) == 0 &&
-        cache_read(path, RIG_LUT_DEFAULT_SIZE, lut_key(d, RIG_LUT_DEFAULT_SIZE), &hit)) {
+        cache_read(path, rig_skin_model_default(), RIG_LUT_DEFAULT_SIZE,
+                   lut_key(d, rig_skin_model_default(), RIG_LUT_DEFAULT_SIZE), &hit)) {
         *out = hit;
         return 0;
     }

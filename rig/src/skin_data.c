@@ -124,11 +124,11 @@ static int check_grid(const char *name, const double *l, int n, double lo, doubl
     return 0;
 }
 
-static double blood_from_eps(double oxy, double deoxy)
+static double blood_from_eps(double gamma, double oxy, double deoxy)
 {
     /* SKIN_MODEL.md note 2: μa = ln(10)·ε·150/64500 per cm, /10 per mm. */
     const double k = log(10.0) * 150.0 / 64500.0 / 10.0;
-    return RIG_SKIN_GAMMA * k * oxy + (1.0 - RIG_SKIN_GAMMA) * k * deoxy;
+    return gamma * k * oxy + (1.0 - gamma) * k * deoxy;
 }
 
 static int load(rig__skin_data *d, rig_error *err)
@@ -142,8 +142,8 @@ static int load(rig__skin_data *d, rig_error *err)
     if ((rc = check_grid("hemoglobin_prahl.csv", d->hb_lambda, d->nhb, 380, 780, 2, err)) < 0) return rc;
     for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) {
         double l = rig__skin_lambda(k);
-        d->blood[k] = blood_from_eps(interp(d->hb_lambda, d->hb_oxy, d->nhb, l),
-                                     interp(d->hb_lambda, d->hb_deoxy, d->nhb, l));
+        d->oxy[k] = blood_from_eps(1.0, interp(d->hb_lambda, d->hb_oxy, d->nhb, l), 0.0);
+        d->deoxy[k] = blood_from_eps(0.0, 0.0, interp(d->hb_lambda, d->hb_deoxy, d->nhb, l));
     }
     /* Colour tables. */
     enum { CMF_MAX = 600, D65_MAX = 200 };
@@ -218,17 +218,69 @@ int rig_skin_mua_blood(double l, double *mua, rig_error *err)
     if (!(l >= d->hb_lambda[0] && l <= d->hb_lambda[d->nhb - 1]))
         return rig_error_set(err, RIG_ERANGE, "wavelength %g nm outside the haemoglobin table (%g-%g)",
                              l, d->hb_lambda[0], d->hb_lambda[d->nhb - 1]);
-    *mua = blood_from_eps(interp(d->hb_lambda, d->hb_oxy, d->nhb, l),
+    *mua = blood_from_eps(RIG_SKIN_GAMMA, interp(d->hb_lambda, d->hb_oxy, d->nhb, l),
                           interp(d->hb_lambda, d->hb_deoxy, d->nhb, l));
     return 0;
 }
 
-void rig_skin_params_default(rig_skin_params *p, double cm, double chd)
+/* ---- the optical sets (docs/SKIN.md, "Parameter sets") ---- */
+
+/* Donner & Jensen 2006 as SKIN_MODEL.md states it: epidermis
+ * 14.74·λ^-0.22 + 2.2e11·λ^-4 mm^-1, written at 500 nm (14.74·500^-0.22 =
+ * 3.75599, 2.2e11·500^-4 = 3.52), dermis half of it. */
+static const rig_skin_model MODEL_DJ2006 = {
+    .name = "dj2006", .betam = RIG_SKIN_BETAM_DEFAULT, .che_per_chd = RIG_SKIN_CHE_PER_CHD,
+    .gamma = RIG_SKIN_GAMMA,
+    .epi_mie = 3.755987018393602, .epi_bmie = 0.22, .epi_ray = 3.52,
+    .derm_mie = 0.5 * 3.755987018393602, .derm_bmie = 0.22, .derm_ray = 0.5 * 3.52,
+};
+
+/* The default set. Scattering: Jacques 2013's average for skin, 4.60
+ * mm^-1 at 500 nm, power 1.421 (PMB 58 R37, Table 2), in the dermis; the
+ * epidermis keeps DJ2006's law. βm, Che/Chd and γ were fitted to the NIST
+ * forearm set (SKIN.md gives the runs). */
+static const rig_skin_model MODEL_BLUSH2026 = {
+    .name = RIG_SKIN_MODEL_DEFAULT, .betam = RIG_SKIN_BETAM_DEFAULT, .che_per_chd = RIG_SKIN_CHE_PER_CHD,
+    .gamma = RIG_SKIN_GAMMA,
+    .epi_mie = 3.755987018393602, .epi_bmie = 0.22, .epi_ray = 3.52,
+    .derm_mie = 4.60, .derm_bmie = 1.421, .derm_ray = 0.0,
+};
+
+const rig_skin_model *rig_skin_model_default(void) { return &MODEL_BLUSH2026; }
+
+const rig_skin_model *rig_skin_model_find(const char *name)
 {
+    if (!name) return NULL;
+    if (!strcmp(name, MODEL_BLUSH2026.name)) return &MODEL_BLUSH2026;
+    if (!strcmp(name, MODEL_DJ2006.name)) return &MODEL_DJ2006;
+    return NULL;
+}
+
+void rig_skin_model_musp(const rig_skin_model *m, double l, double *epi, double *derm)
+{
+    double x = l / 500.0, ray = pow(x, -4.0);
+    *epi = m->epi_mie * pow(x, -m->epi_bmie) + m->epi_ray * ray;
+    *derm = m->derm_mie * pow(x, -m->derm_bmie) + m->derm_ray * ray;
+}
+
+const rig_skin_model *rig__skin_model_of(const rig_skin_params *p)
+{
+    return p && p->model ? p->model : &MODEL_BLUSH2026;
+}
+
+void rig_skin_params_model(rig_skin_params *p, const rig_skin_model *m, double cm, double chd)
+{
+    if (!m) m = &MODEL_BLUSH2026;
     p->cm = cm;
     p->chd = chd;
-    p->betam = RIG_SKIN_BETAM_DEFAULT;
-    p->che = RIG_SKIN_CHE_PER_CHD * chd;
+    p->betam = m->betam;
+    p->che = m->che_per_chd * chd;
+    p->model = m;
+}
+
+void rig_skin_params_default(rig_skin_params *p, double cm, double chd)
+{
+    rig_skin_params_model(p, NULL, cm, chd);
 }
 
 static int check_one(const char *name, double v, double hi, rig_error *err)
@@ -249,19 +301,20 @@ int rig_skin_params_check(const rig_skin_params *p, rig_error *err)
     return 0;
 }
 
-static void optics(const rig_skin_params *p, double l, double blood, rig_skin_optics *o)
+static void optics(const rig_skin_params *p, double l, double oxy, double deoxy, rig_skin_optics *o)
 {
+    const rig_skin_model *m = rig__skin_model_of(p);
+    double blood = m->gamma * oxy + (1.0 - m->gamma) * deoxy;
     double base = rig_skin_mua_baseline(l);
     double mel = p->betam * rig_skin_mua_eumelanin(l) + (1.0 - p->betam) * rig_skin_mua_pheomelanin(l);
     o->mua_epi = p->cm * mel + p->che * blood + (1.0 - p->cm - p->che) * base;
     o->mua_derm = p->chd * blood + (1.0 - p->chd) * base;
-    o->musp_epi = rig_skin_musp_epidermis(l);
-    o->musp_derm = 0.5 * o->musp_epi;
+    rig_skin_model_musp(m, l, &o->musp_epi, &o->musp_derm);
 }
 
 void rig__skin_optics_k(const rig__skin_data *d, const rig_skin_params *p, int k, rig_skin_optics *o)
 {
-    optics(p, rig__skin_lambda(k), d->blood[k], o);
+    optics(p, rig__skin_lambda(k), d->oxy[k], d->deoxy[k], o);
 }
 
 int rig_skin_optics_at(const rig_skin_params *p, double l, rig_skin_optics *out, rig_error *err)
@@ -269,8 +322,12 @@ int rig_skin_optics_at(const rig_skin_params *p, double l, rig_skin_optics *out,
     memset(out, 0, sizeof *out);
     int rc = rig_skin_params_check(p, err);
     if (rc < 0) return rc;
-    double blood;
-    if ((rc = rig_skin_mua_blood(l, &blood, err)) < 0) return rc;
-    optics(p, l, blood, out);
+    const rig__skin_data *d = rig__skin_data_get(err);
+    if (!d) return err ? err->code : RIG_EIO;
+    if (!(l >= d->hb_lambda[0] && l <= d->hb_lambda[d->nhb - 1]))
+        return rig_error_set(err, RIG_ERANGE, "wavelength %g nm outside the haemoglobin table (%g-%g)",
+                             l, d->hb_lambda[0], d->hb_lambda[d->nhb - 1]);
+    optics(p, l, blood_from_eps(1.0, interp(d->hb_lambda, d->hb_oxy, d->nhb, l), 0.0),
+           blood_from_eps(0.0, 0.0, interp(d->hb_lambda, d->hb_deoxy, d->nhb, l)), out);
     return 0;
 }

@@ -11,8 +11,9 @@ typedef struct rig__skin_data {
     /* Raw Prahl table. */
     int nhb;
     double hb_lambda[RIG__HB_MAX_ROWS], hb_oxy[RIG__HB_MAX_ROWS], hb_deoxy[RIG__HB_MAX_ROWS];
-    /* Whole-blood absorption (mm^-1, γ = 0.75) on the model's 5 nm grid. */
-    double blood[RIG_SKIN_NLAMBDA];
+    /* Oxy- and deoxy-haemoglobin absorption of whole blood (mm^-1) on the
+     * model's 5 nm grid; a set mixes them by its γ. */
+    double oxy[RIG_SKIN_NLAMBDA], deoxy[RIG_SKIN_NLAMBDA];
     /* 1 nm colour weights over 380-780: D65(λ)·cmf(λ) / Σ D65·ȳ. */
     double w1nm[3][401];
     /* Weights of the 5 nm samples when R is interpolated linearly to 1 nm. */
@@ -28,6 +29,9 @@ const rig__skin_data *rig__skin_data_get(rig_error *err);
 
 /* Model wavelength k (0..RIG_SKIN_NLAMBDA-1) in nm. */
 static inline double rig__skin_lambda(int k) { return RIG_SKIN_LAMBDA_MIN + RIG_SKIN_LAMBDA_STEP * k; }
+
+/* p->model, or the default set. */
+const rig_skin_model *rig__skin_model_of(const rig_skin_params *p);
 
 /* Optics at model wavelength index k (no range checks). */
 void rig__skin_optics_k(const rig__skin_data *d, const rig_skin_params *p, int k,

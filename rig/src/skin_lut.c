@@ -17,27 +17,33 @@
 #include <string.h>
 
 /* Absorption nodes per layer and wavelength. Measured (SKIN.md): 24 nodes
- * keep the table within 0.02 ΔE2000 of direct evaluation. */
-#define LUT_KE 24
-#define LUT_KD 24
+ * keep the table within 0.02 ΔE2000 of direct evaluation over the LUT's
+ * range; the spectral table also spans βm 0-1 and Che up to its maximum, a
+ * slightly wider absorption range, hence 28. */
+#define LUT_KE 28
+#define LUT_KD 28
 
-typedef struct lut_tables {
+struct rig_skin_table {
     const rig__skin_data *d;
+    const rig_skin_model *m;
     double loge0[RIG_SKIN_NLAMBDA], logestep[RIG_SKIN_NLAMBDA];
     double logd0[RIG_SKIN_NLAMBDA], logdstep[RIG_SKIN_NLAMBDA];
     double r[RIG_SKIN_NLAMBDA][LUT_KE][LUT_KD];
     int failed;
-} lut_tables;
+};
+typedef struct rig_skin_table lut_tables;
 
-static void range_at(const rig__skin_data *d, int k, double *elo, double *ehi, double *dlo, double *dhi)
+/* The absorption range every parameter in range reaches at wavelength k:
+ * μa is linear in each parameter, so the corners bound it. */
+static void range_at(const lut_tables *t, int k, double *elo, double *ehi, double *dlo, double *dhi)
 {
     *elo = *dlo = INFINITY;
     *ehi = *dhi = 0;
-    for (int c = 0; c < 4; c++) {
-        rig_skin_params p;
-        rig_skin_params_default(&p, (c & 1) ? RIG_SKIN_CM_MAX : 0, (c & 2) ? RIG_SKIN_CHD_MAX : 0);
+    for (int c = 0; c < 16; c++) {
+        rig_skin_params p = { (c & 1) ? RIG_SKIN_CM_MAX : 0, (c & 2) ? RIG_SKIN_CHD_MAX : 0, (c & 4) ? 1.0 : 0.0,
+                              (c & 8) ? RIG_SKIN_CHE_MAX : 0, t->m };
         rig_skin_optics o;
-        rig__skin_optics_k(d, &p, k, &o);
+        rig__skin_optics_k(t->d, &p, k, &o);
         if (o.mua_epi < *elo) *elo = o.mua_epi;
         if (o.mua_epi > *ehi) *ehi = o.mua_epi;
         if (o.mua_derm < *dlo) *dlo = o.mua_derm;
@@ -60,17 +66,18 @@ static void build_lambda(void *ctx, int begin, int end)
     }
     for (int k = begin; k < end; k++) {
         double elo, ehi, dlo, dhi;
-        range_at(t->d, k, &elo, &ehi, &dlo, &dhi);
+        range_at(t, k, &elo, &ehi, &dlo, &dhi);
         t->loge0[k] = log(elo);
         t->logestep[k] = (log(ehi) - log(elo)) / (LUT_KE - 1);
         t->logd0[k] = log(dlo);
         t->logdstep[k] = (log(dhi) - log(dlo)) / (LUT_KD - 1);
-        double musp = rig_skin_musp_epidermis(rig__skin_lambda(k));
+        double musp_e, musp_d;
+        rig_skin_model_musp(t->m, rig__skin_lambda(k), &musp_e, &musp_d);
         for (int i = 0; i < LUT_KE; i++)
-            if (rig__ad_top_build(0, exp(t->loge0[k] + i * t->logestep[k]), musp, RIG_SKIN_EPI_MM, &tops[i]) < 0)
+            if (rig__ad_top_build(0, exp(t->loge0[k] + i * t->logestep[k]), musp_e, RIG_SKIN_EPI_MM, &tops[i]) < 0)
                 t->failed = 1;
         for (int i = 0; i < LUT_KD; i++)
-            if (rig__ad_semi_infinite(0, exp(t->logd0[k] + i * t->logdstep[k]), 0.5 * musp,
+            if (rig__ad_semi_infinite(0, exp(t->logd0[k] + i * t->logdstep[k]), musp_d,
                                       rds + (size_t)i * RIG__AD_MAXN * RIG__AD_MAXN) < 0)
                 t->failed = 1;
         if (t->failed) break;
@@ -137,6 +144,39 @@ static double interp_r(const lut_tables *t, int k, double mua_e, double mua_d)
     return r;
 }
 
+int rig_skin_table_build(const rig_skin_model *m, rig_pool *pool, rig_skin_table **out, rig_error *err)
+{
+    *out = NULL;
+    const rig__skin_data *d = rig__skin_data_get(err);
+    if (!d) return err ? err->code : RIG_EIO;
+    rig_skin_table *t = calloc(1, sizeof *t);
+    if (!t) return rig_error_set(err, RIG_ENOMEM, "skin table: out of memory");
+    t->d = d;
+    t->m = m ? m : rig_skin_model_default();
+    rig_pool_run(pool, RIG_SKIN_NLAMBDA, 1, build_lambda, t);
+    if (t->failed) {
+        free(t);
+        return rig_error_set(err, RIG_EINTERNAL, "skin table (%s): transport solver failed", m ? m->name : "default");
+    }
+    *out = t;
+    return 0;
+}
+
+void rig_skin_table_free(rig_skin_table *t) { free(t); }
+
+const rig_skin_model *rig_skin_table_model(const rig_skin_table *t) { return t->m; }
+
+void rig_skin_table_reflectance(const rig_skin_table *t, const rig_skin_params *p, double *refl)
+{
+    rig_skin_params q = *p;
+    q.model = t->m;
+    for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) {
+        rig_skin_optics o;
+        rig__skin_optics_k(t->d, &q, k, &o);
+        refl[k] = interp_r(t, k, o.mua_epi, o.mua_derm);
+    }
+}
+
 typedef struct texel_job {
     const lut_tables *t;
     int size;
@@ -153,13 +193,9 @@ static void build_rows(void *ctx, int begin, int end)
         for (int col = 0; col < n; col++) {
             double u = (col + 0.5) / n;
             rig_skin_params p;
-            rig_skin_params_default(&p, RIG_SKIN_CM_MAX * u * u * u, RIG_SKIN_CHD_MAX * v * v * v);
+            rig_skin_params_model(&p, t->m, RIG_SKIN_CM_MAX * u * u * u, RIG_SKIN_CHD_MAX * v * v * v);
             double refl[RIG_SKIN_NLAMBDA], xyz[3], rgb[3];
-            for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) {
-                rig_skin_optics o;
-                rig__skin_optics_k(t->d, &p, k, &o);
-                refl[k] = interp_r(t, k, o.mua_epi, o.mua_derm);
-            }
+            rig_skin_table_reflectance(t, &p, refl);
             rig__skin_xyz_from_5nm(t->d, refl, xyz);
             rig_xyz_to_linear_srgb(xyz, rgb);
             float *px = j->rgb + ((size_t)row * n + col) * 3;
@@ -168,26 +204,21 @@ static void build_rows(void *ctx, int begin, int end)
     }
 }
 
-int rig_lut_build_pool(int size, rig_pool *pool, rig_lut **out, rig_error *err)
+int rig_lut_build_model(const rig_skin_model *m, int size, rig_pool *pool, rig_lut **out, rig_error *err)
 {
     *out = NULL;
     if (size < 2 || size > RIG_LUT_MAX_SIZE)
         return rig_error_set(err, RIG_ERANGE, "LUT size %d outside [2, %d]", size, RIG_LUT_MAX_SIZE);
-    const rig__skin_data *d = rig__skin_data_get(err);
-    if (!d) return err ? err->code : RIG_EIO;
+    if (!m) m = rig_skin_model_default();
     int rc = 0;
-    lut_tables *t = calloc(1, sizeof *t);
+    lut_tables *t = NULL;
+    if ((rc = rig_skin_table_build(m, pool, &t, err)) < 0) return rc;
     rig_lut *lut = calloc(1, sizeof *lut);
-    if (!t || !lut) goto nomem;
+    if (!lut) goto nomem;
     lut->size = size;
+    lut->model = m;
     lut->rgb = malloc(sizeof(float) * 3 * (size_t)size * (size_t)size);
     if (!lut->rgb) goto nomem;
-    t->d = d;
-    rig_pool_run(pool, RIG_SKIN_NLAMBDA, 1, build_lambda, t);
-    if (t->failed) {
-        rc = rig_error_set(err, RIG_EINTERNAL, "LUT: transport solver failed");
-        goto fail;
-    }
     texel_job j = { t, size, lut->rgb };
     rig_pool_run(pool, size, 1, build_rows, &j);
     for (size_t i = 0; i < 3 * (size_t)size * (size_t)size; i++)
@@ -204,6 +235,11 @@ fail:
     free(t);
     rig_lut_free(lut);
     return rc;
+}
+
+int rig_lut_build_pool(int size, rig_pool *pool, rig_lut **out, rig_error *err)
+{
+    return rig_lut_build_model(NULL, size, pool, out, err);
 }
 
 int rig_lut_build(int size, rig_lut **out, rig_error *err)

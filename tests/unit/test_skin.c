@@ -19,7 +19,8 @@ static void test_optics_reference_values(void)
         { 600, 0.64538, 5.3058, 0.098827, 2.6529 },
         { 700, 0.36720, 4.4043, 0.033234, 2.2021 },
     };
-    rig_skin_params p = { 0.02, 0.02, 0.61, 0.005 };
+    /* SKIN_MODEL.md's table values are those of the dj2006 set. */
+    rig_skin_params p = { 0.02, 0.02, 0.61, 0.005, rig_skin_model_find("dj2006") };
     rig_error err;
     for (int i = 0; i < 4; i++) {
         rig_skin_optics o;
@@ -59,9 +60,9 @@ static void test_bad_parameters_refused(void)
     rig_skin_result r;
     rig_skin_optics o;
     rig_skin_params bad[] = {
-        { NAN, 0.1, 0.61, 0.0 }, { 0.1, NAN, 0.61, 0.0 }, { 0.6, 0.1, 0.61, 0 },  { -0.01, 0.1, 0.61, 0 },
-        { 0.1, 0.33, 0.61, 0 },  { 0.1, 0.1, 1.5, 0 },    { 0.1, 0.1, 0.61, 0.2 }, { 0.1, 0.1, NAN, 0 },
-        { 0.1, 0.1, 0.61, -1 },  { INFINITY, 0, 0.61, 0 },
+        { NAN, 0.1, 0.61, 0.0, NULL }, { 0.1, NAN, 0.61, 0.0, NULL }, { 0.6, 0.1, 0.61, 0, NULL },  { -0.01, 0.1, 0.61, 0, NULL },
+        { 0.1, 0.33, 0.61, 0, NULL },  { 0.1, 0.1, 1.5, 0, NULL },    { 0.1, 0.1, 0.61, 0.2, NULL }, { 0.1, 0.1, NAN, 0, NULL },
+        { 0.1, 0.1, 0.61, -1, NULL },  { INFINITY, 0, 0.61, 0, NULL },
     };
     static const char *names[] = { "cm", "chd", "cm", "cm", "chd", "betam", "che", "betam", "che", "cm" };
     for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
@@ -266,7 +267,7 @@ static void test_lut_corners(void)
 static void test_lut_sampler(void)
 {
     /* A synthetic 4×4 table whose texel value encodes its position. */
-    rig_lut lut = { 4, NULL };
+    rig_lut lut = { 4, NULL, NULL };
     float data[4 * 4 * 3];
     for (int r = 0; r < 4; r++)
         for (int c = 0; c < 4; c++) {
