@@ -235,14 +235,16 @@ static const rig_skin_model MODEL_DJ2006 = {
     .derm_mie = 0.5 * 3.755987018393602, .derm_bmie = 0.22, .derm_ray = 0.5 * 3.52,
 };
 
-/* The default set. Scattering: Jacques 2013's average for skin, 4.60
- * mm^-1 at 500 nm, power 1.421 (PMB 58 R37, Table 2), in the dermis; the
- * epidermis keeps DJ2006's law. βm, Che/Chd and γ were fitted to the NIST
- * forearm set (SKIN.md gives the runs). */
+/* The default set: Jacques 2013's average reduced scattering of skin,
+ * 46.0 cm^-1 = 4.60 mm^-1 at 500 nm falling as λ^-1.421 (PMB 58 R37,
+ * Table 2), in both layers; everything else as dj2006. Against the NIST
+ * forearm set this one change takes the ΔE2000 fit from a median 3.8 to
+ * 1.2 (SKIN.md, "Parameter sets"); βm, Che and γ were left at dj2006's
+ * values on purpose, so nothing here is tuned to that set. */
 static const rig_skin_model MODEL_BLUSH2026 = {
     .name = RIG_SKIN_MODEL_DEFAULT, .betam = RIG_SKIN_BETAM_DEFAULT, .che_per_chd = RIG_SKIN_CHE_PER_CHD,
     .gamma = RIG_SKIN_GAMMA,
-    .epi_mie = 3.755987018393602, .epi_bmie = 0.22, .epi_ray = 3.52,
+    .epi_mie = 4.60, .epi_bmie = 1.421, .epi_ray = 0.0,
     .derm_mie = 4.60, .derm_bmie = 1.421, .derm_ray = 0.0,
 };
 

@@ -8,7 +8,8 @@
  * absorbs at every wavelength), so the row's best Cm follows from inverting
  * L* by bisection; the rows' chroma misfits then rank Chd. The best two
  * rows seed damped Gauss-Newton (Levenberg-Marquardt) steps on the bilinear
- * table itself, constrained to the square, minimising the CIELAB distance. A colour the table cannot reach ends at
+ * table itself, constrained to the square, minimising the CIELAB distance,
+ * and a final Nelder-Mead on CIEDE2000 (the reported metric). A colour the table cannot reach ends at
  * the closest reachable one; its ΔE2000 residual is reported and pixels
  * above RIG_UNMIX_GAMUT_DE are counted. Because refinement runs on the same
  * bilinear table that `rig_albedo_eval` samples, maps → albedo → unmix
@@ -132,6 +133,61 @@ static double refine(const unmix_ctx *c, const double target[3], double *pu, dou
     return cost;
 }
 
+/* Nelder-Mead on CIEDE2000 itself from the CIELAB optimum: the reported
+ * residual is ΔE2000, so that is what the last steps minimise (CIELAB
+ * distance weighs lightness and chroma differently and leaves up to ~0.5
+ * ΔE2000 behind on skin colours). Returns the final ΔE2000. */
+static double polish_de2000(const unmix_ctx *c, const double target[3], double *pu, double *pv)
+{
+    double s[3][2], f[3], lab[3];
+    const double step = 0.5 / c->lut->size;
+    for (int i = 0; i < 3; i++) {
+        s[i][0] = clampbox(c, *pu + (i == 1 ? step : 0));
+        s[i][1] = clampbox(c, *pv + (i == 2 ? step : 0));
+        if (i && s[i][0] == s[0][0] && s[i][1] == s[0][1]) s[i][i - 1] = clampbox(c, s[i][i - 1] - step);
+        lab_at(c, s[i][0], s[i][1], lab);
+        f[i] = rig_ciede2000(lab, target);
+    }
+    for (int it = 0; it < UNMIX_ITERS; it++) {
+        for (int i = 1; i < 3; i++)
+            for (int j = i; j > 0 && f[j] < f[j - 1]; j--) {
+                double tf = f[j], t0 = s[j][0], t1 = s[j][1];
+                f[j] = f[j - 1]; s[j][0] = s[j - 1][0]; s[j][1] = s[j - 1][1];
+                f[j - 1] = tf; s[j - 1][0] = t0; s[j - 1][1] = t1;
+            }
+        if (fabs(s[2][0] - s[0][0]) + fabs(s[2][1] - s[0][1]) < 1e-7) break;
+        double cu = 0.5 * (s[0][0] + s[1][0]), cv = 0.5 * (s[0][1] + s[1][1]);
+        double ru = clampbox(c, 2 * cu - s[2][0]), rv = clampbox(c, 2 * cv - s[2][1]);
+        lab_at(c, ru, rv, lab);
+        double fr = rig_ciede2000(lab, target);
+        if (fr < f[0]) {
+            double eu = clampbox(c, 3 * cu - 2 * s[2][0]), ev = clampbox(c, 3 * cv - 2 * s[2][1]);
+            lab_at(c, eu, ev, lab);
+            double fe = rig_ciede2000(lab, target);
+            if (fe < fr) { s[2][0] = eu; s[2][1] = ev; f[2] = fe; }
+            else { s[2][0] = ru; s[2][1] = rv; f[2] = fr; }
+        } else if (fr < f[1]) {
+            s[2][0] = ru; s[2][1] = rv; f[2] = fr;
+        } else {
+            double ku = 0.5 * (cu + s[2][0]), kv = 0.5 * (cv + s[2][1]);
+            lab_at(c, ku, kv, lab);
+            double fk = rig_ciede2000(lab, target);
+            if (fk < f[2]) { s[2][0] = ku; s[2][1] = kv; f[2] = fk; }
+            else
+                for (int i = 1; i < 3; i++) {
+                    s[i][0] = 0.5 * (s[0][0] + s[i][0]);
+                    s[i][1] = 0.5 * (s[0][1] + s[i][1]);
+                    lab_at(c, s[i][0], s[i][1], lab);
+                    f[i] = rig_ciede2000(lab, target);
+                }
+        }
+    }
+    int b = f[1] < f[0] ? (f[2] < f[1] ? 2 : 1) : (f[2] < f[0] ? 2 : 0);
+    *pu = s[b][0];
+    *pv = s[b][1];
+    return f[b];
+}
+
 static void unmix_chunk(void *ctx, int begin, int end)
 {
     unmix_ctx *c = ctx;
@@ -173,7 +229,8 @@ static void unmix_chunk(void *ctx, int begin, int end)
             for (int s = 0; s < 2; s++) {
                 double u = bu0[s];
                 double v = c->lo + (c->hi - c->lo) * best[s] / (double)(UNMIX_ROWS - 1);
-                double cost = refine(c, target, &u, &v);
+                refine(c, target, &u, &v);
+                double cost = polish_de2000(c, target, &u, &v);
                 if (cost < bcost) { bcost = cost; bu = u; bv = v; }
             }
             c->cm[i] = (float)param_of(c, bu, RIG_SKIN_CM_MAX);

@@ -205,7 +205,54 @@ static void test_cli_unmix(void)
     rig_lut_free(lut);
 }
 
+/* Unmix minimises the metric it reports: for colours the table cannot
+ * reach (measured skin, tinted photos), the residual it returns is within
+ * 0.02 ΔE2000 of the best ΔE2000 over a fine brute-force grid of the same
+ * bilinear table (a CIELAB-distance optimum misses that by up to ~0.5). */
+static void test_fits_by_de2000(void)
+{
+    rig_lut *lut = the_lut();
+    rig_error err;
+    double white[3];
+    ASSERT_OK(rig_skin_white_xyz(white, &err));
+    /* Reachable colours pushed off the surface: more chroma, other hue. */
+    enum { NC = 24, G = 400 };
+    float rgb[3 * NC], cm[NC], chd[NC], res[NC];
+    for (int i = 0; i < NC; i++) {
+        float a[3];
+        rig_lut_sample(lut, (float)(0.15 * pow(rnd(), 2)), (float)(0.1 * rnd()), a);
+        rgb[3 * i] = a[0] * (float)(1.0 + 0.3 * rnd());
+        rgb[3 * i + 1] = a[1] * (float)(0.85 + 0.1 * rnd());
+        rgb[3 * i + 2] = a[2] * (float)(0.6 + 0.3 * rnd());
+    }
+    rig_unmix_stats st;
+    ASSERT_OK(rig_unmix(lut, rgb, NC, NULL, cm, chd, res, &st, &err));
+    int off = 0;
+    for (int i = 0; i < NC; i++) {
+        double rr[3] = { rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2] }, xyz[3], target[3], best = INFINITY;
+        rig_linear_srgb_to_xyz(rr, xyz);
+        rig_xyz_to_lab(xyz, white, target);
+        for (int a = 0; a < G; a++)
+            for (int b = 0; b < G; b++) {
+                float q[3];
+                double u = (a + 0.5) / G, v = (b + 0.5) / G, l[3];
+                rig_lut_sample(lut, (float)(RIG_SKIN_CM_MAX * u * u * u), (float)(RIG_SKIN_CHD_MAX * v * v * v), q);
+                double qq[3] = { q[0], q[1], q[2] };
+                rig_linear_srgb_to_xyz(qq, xyz);
+                rig_xyz_to_lab(xyz, white, l);
+                double d = rig_ciede2000(l, target);
+                if (d < best) best = d;
+            }
+        off += best > 1.0;
+        ASSERT_LE(res[i], best + 0.02);
+    }
+    fprintf(stderr, "  %d of %d test colours are off the table by more than 1 ΔE2000\n", off, NC);
+    ASSERT_LE(NC / 2, off); /* the test is about colours off the table */
+    rig_lut_free(lut);
+}
+
 static const test_case cases[] = {
+    TEST(test_fits_by_de2000),
     TEST(test_round_trip),
     TEST(test_out_of_gamut),
     TEST(test_bad_input),
