@@ -3,5 +3,9 @@
 file(GLOB RIG_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c)
 add_library(rig STATIC ${RIG_SOURCES} src/cv_shim.cpp)
 target_include_directories(rig PUBLIC include PRIVATE src ${OPENCV_INCLUDE_DIR})
-target_link_libraries(rig PUBLIC OpenEXR::OpenEXRCore PkgConfig::PNG Threads::Threads m ${OPENCV_LIBS})
+# TurboJPEG for JPEG photos in unmix (Debian libturbojpeg0-dev).
+find_path(TURBOJPEG_INCLUDE_DIR turbojpeg.h REQUIRED)
+find_library(TURBOJPEG_LIB turbojpeg REQUIRED)
+target_include_directories(rig PRIVATE ${TURBOJPEG_INCLUDE_DIR})
+target_link_libraries(rig PUBLIC OpenEXR::OpenEXRCore PkgConfig::PNG Threads::Threads m ${OPENCV_LIBS} ${TURBOJPEG_LIB})
 target_compile_definitions(rig PRIVATE BLUSH_DATA_DIR="${CMAKE_SOURCE_DIR}/data")

@@ -153,24 +153,142 @@ int cli_lut_main(int argc, char **argv)
 }
 
 static const char UNMIX_USAGE[] =
-    "usage: blush unmix PHOTO.png|PHOTO.exr --out MAPS.exr [--lut-size N] [--residual] [--json]\n"
-    "  Colour to chromophores: inverts the skin LUT per pixel (nearest table point, then damped\n"
-    "  Gauss-Newton on the bilinear table in CIELAB). PHOTO is a linear-RGB EXR (channels R, G, B)\n"
-    "  or an 8-bit sRGB PNG (decoded to linear). Writes channels melanin (Cm) and hemoglobin (Chd),\n"
-    "  and with --residual the fit's CIEDE2000 residual. Colours the table cannot reach are\n"
-    "  projected to the closest reachable one and counted (residual above %.1f ΔE2000).\n"
-    "  --lut-size N  table side (default %d)\n"
-    "  --json        the report as one JSON object on stdout\n";
+    "usage: blush unmix PHOTO.png|PHOTO.jpg|PHOTO.exr --out MAPS.exr [--lut-size N] [--params NAME]\n"
+    "                   [--calibrate auto|off] [--gains R,G,B] [--exposure X] [--shading|--no-shading]\n"
+    "                   [--blur R] [--mask-de X] [--regions FILE] [--residual] [--json]\n"
+    "  Colour to chromophores: inverts the skin LUT per pixel (start from rows of the table, damped\n"
+    "  Gauss-Newton in CIELAB, then Nelder-Mead on CIEDE2000). PHOTO is a linear-RGB EXR (channels\n"
+    "  R, G, B) or an 8-bit sRGB PNG or JPEG (decoded to linear). Writes channels melanin (Cm),\n"
+    "  hemoglobin (Chd), mask (1 on fitted skin), shading (with --shading) and with --residual the\n"
+    "  fit's CIEDE2000 residual. Colours the table cannot reach are projected to the closest\n"
+    "  reachable one and counted (residual above %.1f ΔE2000).\n"
+    "  --calibrate auto  fit white-balance gains and exposure over skin pixels, robustly (default for\n"
+    "                    PNG/JPEG; off for EXR, which is taken as calibrated albedo)\n"
+    "  --gains R,G,B     divide the photo by these gains (implies --calibrate off)\n"
+    "  --exposure X      divide the photo by X (implies --calibrate off)\n"
+    "  --shading         fit a per-pixel shading scale with (Cm, Chd) (default for PNG/JPEG)\n"
+    "  --blur R          box-blur radius before fitting (default 1 for PNG/JPEG, 0 for EXR)\n"
+    "  --mask-de X       residual above which a pixel leaves the skin mask (default %.1f)\n"
+    "  --regions FILE    report statistics over hand-placed regions (docs/SKIN.md, \"Photographs\")\n"
+    "  --params NAME     optical set of the table: " RIG_SKIN_MODEL_DEFAULT " (default) or dj2006\n"
+    "  --lut-size N      table side (default %d)\n"
+    "  --json            the report as one JSON object on stdout\n";
+
+/* Hand-placed regions of a portrait: one per line, "NAME ellipse CX CY RX
+ * RY" or "NAME rect X0 Y0 X1 Y1" (pixels, inclusive-exclusive), '#'
+ * comments. "face" is the face, "exclude" rectangles are cut out of it
+ * (eyes, brows, mouth); "forehead", "lips", "cheeks" are sampled for
+ * medians. Up to 32 lines. */
+#define REGIONS_MAX 32
+typedef struct region {
+    char name[16];
+    int ellipse;
+    double a, b, c, d;
+} region;
+
+static int read_regions(const char *path, region *r, int *nr, char *e, size_t elen)
+{
+    *nr = 0;
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        snprintf(e, elen, "%s: cannot open", path);
+        return -1;
+    }
+    char line[256];
+    int lineno = 0, rc = 0;
+    while (fgets(line, sizeof line, f)) {
+        lineno++;
+        char *hash = strchr(line, '#');
+        if (hash) *hash = 0;
+        char name[16], kind[16];
+        double v[4];
+        int k = sscanf(line, "%15s %15s %lf %lf %lf %lf", name, kind, &v[0], &v[1], &v[2], &v[3]);
+        if (k <= 0) continue;
+        if (k != 6 || (strcmp(kind, "rect") && strcmp(kind, "ellipse"))) {
+            snprintf(e, elen, "%s: line %d: expected NAME rect|ellipse A B C D", path, lineno);
+            rc = -1;
+            break;
+        }
+        if (*nr >= REGIONS_MAX) {
+            snprintf(e, elen, "%s: more than %d regions", path, REGIONS_MAX);
+            rc = -1;
+            break;
+        }
+        region *q = &r[(*nr)++];
+        snprintf(q->name, sizeof q->name, "%s", name);
+        q->ellipse = !strcmp(kind, "ellipse");
+        q->a = v[0]; q->b = v[1]; q->c = v[2]; q->d = v[3];
+    }
+    fclose(f);
+    return rc;
+}
+
+static int in_region(const region *q, int x, int y)
+{
+    double px = x + 0.5, py = y + 0.5;
+    if (q->ellipse) {
+        double dx = (px - q->a) / q->c, dy = (py - q->b) / q->d;
+        return dx * dx + dy * dy <= 1;
+    }
+    return px >= q->a && px < q->c && py >= q->b && py < q->d;
+}
+
+static int cmp_float(const void *a, const void *b)
+{
+    float x = *(const float *)a, y = *(const float *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* Median of src over the pixels of every region named `name` (and, for
+ * "face", outside the exclusions); NAN when there are none. */
+static double region_median(const region *r, int nr, const char *name, int w, int h, const float *src,
+                            float *scratch, size_t *count)
+{
+    size_t m = 0;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            int in = 0, out = 0;
+            for (int i = 0; i < nr; i++) {
+                if (!strcmp(r[i].name, name) && in_region(&r[i], x, y)) in = 1;
+                if (!strcmp(name, "face") && !strcmp(r[i].name, "exclude") && in_region(&r[i], x, y)) out = 1;
+            }
+            if (in && !out) scratch[m++] = src[(size_t)y * w + x];
+        }
+    if (count) *count = m;
+    if (!m) return NAN;
+    qsort(scratch, m, sizeof *scratch, cmp_float);
+    return m % 2 ? scratch[m / 2] : 0.5 * (scratch[m / 2 - 1] + scratch[m / 2]);
+}
+
+static int ends_with_ci(const char *s, const char *suf)
+{
+    size_t a = strlen(s), b = strlen(suf);
+    if (a < b) return 0;
+    for (size_t i = 0; i < b; i++) {
+        char x = s[a - b + i];
+        if (x >= 'A' && x <= 'Z') x = (char)(x - 'A' + 'a');
+        if (x != suf[i]) return 0;
+    }
+    return 1;
+}
+
+static void json_num(const char *key, double v, int comma)
+{
+    if (isfinite(v)) printf("\"%s\":%.6g%s", key, v, comma ? "," : "");
+    else printf("\"%s\":null%s", key, comma ? "," : "");
+}
 
 int cli_unmix_main(int argc, char **argv)
 {
     if (cli_wants_help(argc, argv)) {
-        printf(UNMIX_USAGE, RIG_UNMIX_GAMUT_DE, RIG_LUT_DEFAULT_SIZE);
+        printf(UNMIX_USAGE, RIG_UNMIX_GAMUT_DE, RIG_PHOTO_MASK_DE, RIG_LUT_DEFAULT_SIZE);
         return CLI_OK;
     }
-    const char *in = NULL, *out = NULL;
-    long size = RIG_LUT_DEFAULT_SIZE;
-    int want_res = 0, json = 0;
+    const char *in = NULL, *out = NULL, *regions = NULL;
+    const rig_skin_model *set = NULL;
+    long size = RIG_LUT_DEFAULT_SIZE, blur = -1;
+    int want_res = 0, json = 0, calibrate = -1, shading = -1;
+    double gains[3] = { 0, 0, 0 }, exposure = 0, mask_de = 0;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         if (!strcmp(a, "--out")) {
@@ -181,6 +299,44 @@ int cli_unmix_main(int argc, char **argv)
             if (cli_parse_int(argv[++i], 2, RIG_LUT_MAX_SIZE, &size) < 0)
                 return cli_usage_error("unmix", "--lut-size: \"%s\" is not an integer in 2-%d", argv[i],
                                        RIG_LUT_MAX_SIZE);
+        } else if (!strcmp(a, "--params")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            if (!(set = rig_skin_model_find(argv[++i])))
+                return cli_usage_error("unmix", "--params: unknown set \"%s\"", argv[i]);
+        } else if (!strcmp(a, "--calibrate")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            const char *v = argv[++i];
+            if (!strcmp(v, "auto")) calibrate = 1;
+            else if (!strcmp(v, "off")) calibrate = 0;
+            else return cli_usage_error("unmix", "--calibrate: \"%s\" is not auto or off", v);
+        } else if (!strcmp(a, "--gains")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            const char *v = argv[++i];
+            char tail;
+            if (sscanf(v, "%lf,%lf,%lf%c", &gains[0], &gains[1], &gains[2], &tail) != 3 ||
+                !(gains[0] > 0 && gains[1] > 0 && gains[2] > 0) || !isfinite(gains[0] + gains[1] + gains[2]))
+                return cli_usage_error("unmix", "--gains: \"%s\" is not three positive numbers R,G,B", v);
+            calibrate = 0;
+        } else if (!strcmp(a, "--exposure")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            if (cli_parse_float(argv[++i], 1e-6, 1e6, &exposure) < 0)
+                return cli_usage_error("unmix", "--exposure: \"%s\" is not a number in 1e-6-1e6", argv[i]);
+            calibrate = 0;
+        } else if (!strcmp(a, "--shading")) {
+            shading = 1;
+        } else if (!strcmp(a, "--no-shading")) {
+            shading = 0;
+        } else if (!strcmp(a, "--blur")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            if (cli_parse_int(argv[++i], 0, 8, &blur) < 0)
+                return cli_usage_error("unmix", "--blur: \"%s\" is not an integer in 0-8", argv[i]);
+        } else if (!strcmp(a, "--mask-de")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            if (cli_parse_float(argv[++i], 0.1, 100, &mask_de) < 0)
+                return cli_usage_error("unmix", "--mask-de: \"%s\" is not a number in 0.1-100", argv[i]);
+        } else if (!strcmp(a, "--regions")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            regions = argv[++i];
         } else if (!strcmp(a, "--residual")) {
             want_res = 1;
         } else if (!strcmp(a, "--json")) {
@@ -194,39 +350,113 @@ int cli_unmix_main(int argc, char **argv)
         }
     }
     if (!in || !out) return cli_usage_error("unmix", "an input photograph and --out are required");
+    if (calibrate == 1 && (gains[0] > 0 || exposure > 0))
+        return cli_usage_error("unmix", "--calibrate auto and --gains/--exposure exclude each other");
+    /* A photo is lit and white-balanced by a camera; an EXR is taken as
+     * calibrated albedo (the paper's cross-polarised capture). */
+    int photo = !ends_with_ci(in, ".exr");
+    rig_unmix_photo_opts po = { calibrate >= 0 ? calibrate : photo, shading >= 0 ? shading : photo,
+                                blur >= 0 ? (int)blur : photo, { gains[0], gains[1], gains[2] }, exposure, mask_de };
+    region reg[REGIONS_MAX];
+    int nreg = 0;
+    char emsg[512];
+    if (regions && read_regions(regions, reg, &nreg, emsg, sizeof emsg) < 0) {
+        cli_error("unmix: %s", emsg);
+        return CLI_FAIL;
+    }
     rig_error err;
-    float *rgb = NULL, *cm = NULL, *chd = NULL, *res = NULL;
+    float *rgb = NULL, *buf = NULL;
     rig_lut *lut = NULL;
     int w = 0, h = 0, rc = CLI_FAIL;
     if (rig_read_rgb_image(in, &rgb, &w, &h, &err) < 0) goto fail;
-    if (rig_lut_cached((int)size, cli_pool(), &lut, NULL, &err) < 0) goto fail;
+    if (rig_lut_cached_model(set, (int)size, cli_pool(), &lut, NULL, &err) < 0) goto fail;
     size_t n = (size_t)w * (size_t)h;
-    cm = malloc(sizeof(float) * n);
-    chd = malloc(sizeof(float) * n);
-    res = malloc(sizeof(float) * n);
-    if (!cm || !chd || !res) {
+    buf = malloc(sizeof(float) * n * 6);
+    if (!buf) {
         rig_error_set(&err, RIG_ENOMEM, "%s: out of memory", in);
         goto fail;
     }
-    rig_unmix_stats st;
+    rig_unmix_photo_out po_out = { buf, buf + n, buf + 2 * n, buf + 3 * n, buf + 4 * n, { 0, 0, 0 }, 0, 0, 0, 0 };
+    float *scratch = buf + 5 * n;
     double t0 = cli_now();
-    if (rig_unmix(lut, rgb, n, cli_pool(), cm, chd, res, &st, &err) < 0) goto fail;
+    if (rig_unmix_photo(lut, rgb, w, h, cli_pool(), &po, &po_out, &err) < 0) goto fail;
     double t1 = cli_now();
-    rig_exr_channel ch[3] = { { "hemoglobin", chd }, { "melanin", cm }, { "residual", res } };
-    if (rig_exr_write(out, w, h, ch, want_res ? 3 : 2, 0, &err) < 0) goto fail;
+    rig_exr_channel ch[5] = { { "hemoglobin", po_out.chd }, { "melanin", po_out.cm }, { "mask", po_out.mask } };
+    int nch = 3;
+    if (po.shading) ch[nch++] = (rig_exr_channel){ "shading", po_out.shading };
+    if (want_res) ch[nch++] = (rig_exr_channel){ "residual", po_out.residual };
+    if (rig_exr_write(out, w, h, ch, nch, 0, &err) < 0) goto fail;
+    size_t oog = 0;
+    double sum = 0, mx = 0;
+    for (size_t i = 0; i < n; i++) {
+        double r = po_out.residual[i];
+        oog += r > RIG_UNMIX_GAMUT_DE;
+        sum += r;
+        if (r > mx) mx = r;
+    }
+    /* Region statistics. */
+    size_t face_n = 0, face_within = 0, face_mask = 0;
+    double face_cm = NAN, fh_chd = NAN, lips_chd = NAN, cheek_chd = NAN, fh_cm = NAN;
+    if (nreg) {
+        for (int y = 0; y < h; y++)
+            for (int x = 0; x < w; x++) {
+                int inf = 0, ex = 0;
+                for (int i = 0; i < nreg; i++) {
+                    if (!strcmp(reg[i].name, "face") && in_region(&reg[i], x, y)) inf = 1;
+                    if (!strcmp(reg[i].name, "exclude") && in_region(&reg[i], x, y)) ex = 1;
+                }
+                if (!inf || ex) continue;
+                size_t k = (size_t)y * w + x;
+                face_n++;
+                face_within += po_out.residual[k] <= RIG_UNMIX_GAMUT_DE;
+                face_mask += po_out.mask[k] > 0.5f;
+            }
+        face_cm = region_median(reg, nreg, "face", w, h, po_out.cm, scratch, NULL);
+        fh_cm = region_median(reg, nreg, "forehead", w, h, po_out.cm, scratch, NULL);
+        fh_chd = region_median(reg, nreg, "forehead", w, h, po_out.chd, scratch, NULL);
+        lips_chd = region_median(reg, nreg, "lips", w, h, po_out.chd, scratch, NULL);
+        cheek_chd = region_median(reg, nreg, "cheeks", w, h, po_out.chd, scratch, NULL);
+    }
+    double ffrac = face_n ? (double)face_within / (double)face_n : NAN;
     if (json) {
-        printf("{\"input\":\"%s\",\"width\":%d,\"height\":%d,\"pixels\":%zu,\"out_of_gamut\":%zu,"
-               "\"gamut_threshold_de2000\":%.3g,\"mean_residual_de2000\":%.6g,\"max_residual_de2000\":%.6g,"
-               "\"lut_size\":%ld,\"seconds\":%.3f}\n",
-               in, w, h, st.pixels, st.out_of_gamut, RIG_UNMIX_GAMUT_DE, st.mean_residual_de, st.max_residual_de,
-               size, t1 - t0);
+        printf("{\"input\":\"%s\",\"width\":%d,\"height\":%d,\"pixels\":%zu,\"out_of_gamut\":%zu,", in, w, h, n, oog);
+        json_num("gamut_threshold_de2000", RIG_UNMIX_GAMUT_DE, 1);
+        json_num("mean_residual_de2000", n ? sum / (double)n : 0, 1);
+        json_num("max_residual_de2000", mx, 1);
+        printf("\"params\":\"%s\",\"calibrate\":%s,\"shading\":%s,\"blur\":%d,\"gains\":[%.6g,%.6g,%.6g],",
+               lut->model ? lut->model->name : "?", po.calibrate ? "true" : "false", po.shading ? "true" : "false",
+               po.blur, po_out.gains[0], po_out.gains[1], po_out.gains[2]);
+        json_num("exposure", po_out.exposure, 1);
+        printf("\"calibration_samples\":%zu,\"mask_pixels\":%zu,\"mask_within_1de\":%zu,", po_out.calibration_samples,
+               po_out.skin_pixels, po_out.within);
+        if (nreg) {
+            printf("\"face_pixels\":%zu,\"face_in_mask\":%zu,", face_n, face_mask);
+            json_num("face_fraction_within_1de", ffrac, 1);
+            json_num("face_median_melanin", face_cm, 1);
+            json_num("forehead_median_melanin", fh_cm, 1);
+            json_num("forehead_median_hemoglobin", fh_chd, 1);
+            json_num("cheeks_median_hemoglobin", cheek_chd, 1);
+            json_num("lips_median_hemoglobin", lips_chd, 1);
+            json_num("lips_over_forehead_hemoglobin", lips_chd / fh_chd, 1);
+        }
+        printf("\"lut_size\":%ld,\"seconds\":%.3f}\n", size, t1 - t0);
     } else {
-        printf("unmix %s (%dx%d) -> %s\n", in, w, h, out);
-        printf("  pixels            %zu\n", st.pixels);
+        printf("unmix %s (%dx%d) -> %s  [set %s]\n", in, w, h, out, lut->model ? lut->model->name : "?");
+        printf("  calibration       %s: gains R %.4f G %.4f B %.4f, exposure %.4f%s\n",
+               po.calibrate ? "auto" : "given", po_out.gains[0], po_out.gains[1], po_out.gains[2], po_out.exposure,
+               po.shading ? ", per-pixel shading" : "");
+        printf("  pixels            %zu\n", n);
         printf("  out of gamut      %zu (%.2f %%; residual > %.1f CIEDE2000, projected to the closest reachable colour)\n",
-               st.out_of_gamut, st.pixels ? 100.0 * (double)st.out_of_gamut / (double)st.pixels : 0.0,
+               oog, n ? 100.0 * (double)oog / (double)n : 0.0, RIG_UNMIX_GAMUT_DE);
+        printf("  residual ΔE2000   mean %.3f  max %.3f\n", n ? sum / (double)n : 0, mx);
+        printf("  skin mask         %zu pixels, %zu of them within %.1f ΔE2000\n", po_out.skin_pixels, po_out.within,
                RIG_UNMIX_GAMUT_DE);
-        printf("  residual ΔE2000   mean %.3f  max %.3f\n", st.mean_residual_de, st.max_residual_de);
+        if (nreg) {
+            printf("  face (regions)    %zu pixels, %.1f %% within %.1f ΔE2000, %zu in the mask\n", face_n,
+                   100 * ffrac, RIG_UNMIX_GAMUT_DE, face_mask);
+            printf("  medians           face Cm %.4f; forehead Cm %.4f Chd %.4f; cheeks Chd %.4f; lips Chd %.4f"
+                   " (lips/forehead %.2f)\n", face_cm, fh_cm, fh_chd, cheek_chd, lips_chd, lips_chd / fh_chd);
+        }
         printf("  LUT %ldx%ld, %.2f s\n", size, size, t1 - t0);
     }
     rc = CLI_OK;
@@ -235,9 +465,7 @@ fail:
     cli_error("unmix: %s", err.msg);
 done:
     free(rgb);
-    free(cm);
-    free(chd);
-    free(res);
+    free(buf);
     rig_lut_free(lut);
     return rc;
 }

@@ -501,8 +501,32 @@ typedef struct rig_skin_fit_result {
 int rig_skin_fit(const rig_skin_table *t, const double *lambda, const double *refl, int n,
                  const rig_skin_fit_opts *o, rig_skin_fit_result *out, rig_error *err);
 
+/* Unmix for photographs (docs/SKIN.md, "Photographs"): photo = exposure ·
+ * gain_c · shading · albedo_c. With calibrate set, gains (relative to
+ * green) and exposure are fitted over skin-coloured pixels with a robust
+ * loss, else the given ones are used (0 means 1). With shading set each
+ * pixel also gets a shading scale (else 1). The input is box-blurred by
+ * `blur` pixels first. mask is 1 on skin: fitted within mask_de (0:
+ * RIG_PHOTO_MASK_DE) ΔE2000, skin-coloured and not clipped; 0 elsewhere
+ * (hair, eyes, background). All five out arrays hold w·h floats. */
+#define RIG_PHOTO_MASK_DE 3.0
+typedef struct rig_unmix_photo_opts {
+    int calibrate, shading, blur;
+    double gains[3], exposure;
+    double mask_de;
+} rig_unmix_photo_opts;
+typedef struct rig_unmix_photo_out {
+    float *cm, *chd, *residual, *shading, *mask; /* caller's, w·h each */
+    double gains[3], exposure;                    /* as applied */
+    size_t skin_pixels, within;                   /* mask = 1; of those, residual <= RIG_UNMIX_GAMUT_DE */
+    size_t calibration_samples;
+} rig_unmix_photo_out;
+int rig_unmix_photo(const rig_lut *lut, const float *rgb, int w, int h, rig_pool *pool,
+                    const rig_unmix_photo_opts *o, rig_unmix_photo_out *out, rig_error *err);
+
 /* Reads a photograph as linear RGB: an EXR with R, G, B channels (linear),
- * or an 8-bit PNG (sRGB-decoded). *rgb is malloc'd, 3·w·h interleaved. */
+ * an 8-bit PNG or a JPEG (.jpg/.jpeg, TurboJPEG; both sRGB-decoded).
+ * *rgb is malloc'd, 3·w·h interleaved. */
 int rig_read_rgb_image(const char *path, float **rgb, int *w, int *h, rig_error *err);
 /* ---- skin colour: end ---- */
 

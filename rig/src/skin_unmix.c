@@ -25,6 +25,8 @@
 
 #include <math.h>
 #include <png.h>
+#include <stdio.h>
+#include <turbojpeg.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -318,6 +320,59 @@ static int ends_with(const char *s, const char *suf)
     return 1;
 }
 
+/* A JPEG file is compressed pixels: 64 MB is far above any photo this
+ * tool is for (a 24 Mpixel camera JPEG is about 10 MB). */
+#define JPEG_MAX_BYTES (64u << 20)
+
+static int read_jpeg(const char *path, float **out, int *w, int *h, rig_error *err)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) return rig_error_set(err, RIG_EIO, "%s: cannot open", path);
+    unsigned char *buf = malloc(JPEG_MAX_BYTES + 1);
+    uint8_t *px = NULL;
+    float *rgb = NULL;
+    tjhandle tj = NULL;
+    int rc = 0;
+    if (!buf) {
+        fclose(f);
+        return rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path);
+    }
+    size_t len = fread(buf, 1, JPEG_MAX_BYTES + 1, f);
+    int ioerr = ferror(f);
+    fclose(f);
+    if (ioerr) { rc = rig_error_set(err, RIG_EIO, "%s: read error", path); goto done; }
+    if (len > JPEG_MAX_BYTES) { rc = rig_error_set(err, RIG_ERANGE, "%s: larger than %u MB", path, JPEG_MAX_BYTES >> 20); goto done; }
+    if (!(tj = tjInitDecompress())) { rc = rig_error_set(err, RIG_ENOMEM, "%s: TurboJPEG: %s", path, tjGetErrorStr2(NULL)); goto done; }
+    int jw = 0, jh = 0, sub = 0, cs = 0;
+    if (tjDecompressHeader3(tj, buf, (unsigned long)len, &jw, &jh, &sub, &cs) < 0) {
+        rc = rig_error_set(err, RIG_EFORMAT, "%s: not a JPEG: %s", path, tjGetErrorStr2(tj));
+        goto done;
+    }
+    if (jw < 1 || jh < 1 || jw > RIG_MAX_SIDE || jh > RIG_MAX_SIDE) {
+        rc = rig_error_set(err, RIG_ERANGE, "%s: size %dx%d outside 1..%d", path, jw, jh, RIG_MAX_SIDE);
+        goto done;
+    }
+    size_t n = (size_t)jw * (size_t)jh;
+    px = malloc(n * 3);
+    rgb = malloc(sizeof(float) * 3 * n);
+    if (!px || !rgb) { rc = rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path); goto done; }
+    if (tjDecompress2(tj, buf, (unsigned long)len, px, jw, 0, jh, TJPF_RGB, TJFLAG_ACCURATEDCT) < 0) {
+        rc = rig_error_set(err, RIG_EFORMAT, "%s: %s", path, tjGetErrorStr2(tj));
+        goto done;
+    }
+    for (size_t i = 0; i < 3 * n; i++) rgb[i] = rig_srgb8_to_linear(px[i]);
+    *out = rgb;
+    rgb = NULL;
+    *w = jw;
+    *h = jh;
+done:
+    if (tj) tjDestroy(tj);
+    free(buf);
+    free(px);
+    free(rgb);
+    return rc;
+}
+
 int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error *err)
 {
     *out = NULL;
@@ -342,8 +397,9 @@ int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error 
         for (int c = 0; c < 3; c++) rig_map_free(&m[c]);
         return rc;
     }
+    if (ends_with(path, ".jpg") || ends_with(path, ".jpeg")) return read_jpeg(path, out, w, h, err);
     if (!ends_with(path, ".png"))
-        return rig_error_set(err, RIG_EINVAL, "%s: expected a .png or .exr file", path);
+        return rig_error_set(err, RIG_EINVAL, "%s: expected a .png, .jpg/.jpeg or .exr file", path);
     png_image img;
     memset(&img, 0, sizeof img);
     img.version = PNG_IMAGE_VERSION;
@@ -378,4 +434,238 @@ int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error 
     *w = (int)img.width;
     *h = (int)img.height;
     return 0;
+}
+
+/* ---- photographs: calibration, shading, skin mask (issue 11) ----
+ *
+ * A photo is not albedo: photo_c = exposure · gain_c · shading · albedo_c,
+ * with white-balance gains per channel and a shading scale per pixel (the
+ * lighting). With the shading free, lightness is free too, so a pixel's
+ * fit alternates: unmix the pixel divided by its shading, then set the
+ * shading so the fitted albedo has the pixel's luminance. Three rounds
+ * settle it (the chroma of the fit barely moves with the scale).
+ *
+ * Automatic calibration fits the gains and exposure over likely skin
+ * pixels with a robust loss: each round fits every sampled pixel, keeps
+ * those whose residual is below RIG_PHOTO_INLIER_DE (hair, eyes, lips'
+ * edges and background are outliers), and multiplies each gain by the
+ * median of photo/model over the inliers; exposure takes the median
+ * shading so shading stays near 1. Medians, not means: one bright
+ * highlight must not move the white balance. */
+
+#define PHOTO_SHADING_ROUNDS 3
+#define PHOTO_CAL_ROUNDS 6
+/* Pixels used for calibration: enough for a stable median, few enough
+ * that calibration costs a fraction of the full fit. */
+#define PHOTO_CAL_SAMPLES 4000
+#define RIG_PHOTO_INLIER_DE 3.0
+/* Pixels per trial of the white-balance search (75 trials). */
+#define PHOTO_GRID_SAMPLES 500
+
+static int cmp_f(const void *a, const void *b)
+{
+    float x = *(const float *)a, y = *(const float *)b;
+    return x < y ? -1 : x > y;
+}
+
+static double median_f(float *v, size_t n)
+{
+    if (!n) return NAN;
+    qsort(v, n, sizeof *v, cmp_f);
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+static double luminance(const float *c) { return 0.2126729 * c[0] + 0.7151522 * c[1] + 0.0721750 * c[2]; }
+
+/* A loose photographic skin-colour rule on sRGB (Kovač et al. 2003's
+ * daylight rule): a start for calibration, never the final mask. */
+static int skin_like(const float *lin)
+{
+    int r = rig_linear_to_srgb8(lin[0]), g = rig_linear_to_srgb8(lin[1]), b = rig_linear_to_srgb8(lin[2]);
+    int mx = r > g ? (r > b ? r : b) : (g > b ? g : b), mn = r < g ? (r < b ? r : b) : (g < b ? g : b);
+    return r > 95 && g > 40 && b > 20 && mx - mn > 15 && abs(r - g) > 15 && r > g && r > b && mx < 250;
+}
+
+/* Fits n pixels of `lin` (already divided by exposure and gains): cm, chd,
+ * residual, and shading when `shade` is set (else shading stays 1). */
+static int fit_pixels(const rig_lut *lut, const float *lin, size_t n, int shade, rig_pool *pool, float *cm,
+                      float *chd, float *res, float *shading, rig_error *err)
+{
+    float *tmp = malloc(sizeof(float) * 3 * (n ? n : 1)), *alb = malloc(sizeof(float) * 3 * (n ? n : 1));
+    int rc = 0;
+    if (!tmp || !alb) {
+        rc = rig_error_set(err, RIG_ENOMEM, "unmix: out of memory");
+        goto done;
+    }
+    for (size_t i = 0; i < n; i++) shading[i] = 1.0f;
+    for (int round = 0; round < (shade ? PHOTO_SHADING_ROUNDS : 1); round++) {
+        for (size_t i = 0; i < 3 * n; i++) tmp[i] = lin[i] / shading[i / 3];
+        if ((rc = rig_unmix(lut, tmp, n, pool, cm, chd, res, NULL, err)) < 0) goto done;
+        if (!shade || round == PHOTO_SHADING_ROUNDS - 1) break;
+        if ((rc = rig_albedo_eval(lut, cm, chd, n, alb)) < 0) {
+            rc = rig_error_set(err, rc, "unmix: albedo evaluation failed");
+            goto done;
+        }
+        for (size_t i = 0; i < n; i++) {
+            double ya = luminance(alb + 3 * i), yp = luminance(lin + 3 * i);
+            double s = ya > 1e-6 && yp > 0 ? yp / ya : 1.0;
+            /* A shading outside 1/20-20 is not lighting but a non-skin
+             * pixel (black clothes, a lamp); hold it at the bound. */
+            shading[i] = (float)(s < 0.05 ? 0.05 : s > 20 ? 20 : s);
+        }
+    }
+done:
+    free(tmp);
+    free(alb);
+    return rc;
+}
+
+int rig_unmix_photo(const rig_lut *lut, const float *rgb, int w, int h, rig_pool *pool,
+                    const rig_unmix_photo_opts *o, rig_unmix_photo_out *out, rig_error *err)
+{
+    if (!lut || !rgb || !o || !out || !out->cm || !out->chd || !out->residual || !out->shading || !out->mask)
+        return rig_error_set(err, RIG_EINVAL, "unmix photo: NULL argument");
+    if (w < 1 || h < 1 || w > RIG_MAX_SIDE || h > RIG_MAX_SIDE)
+        return rig_error_set(err, RIG_ERANGE, "unmix photo: size %dx%d outside 1..%d", w, h, RIG_MAX_SIDE);
+    if (o->blur < 0 || o->blur > 8) return rig_error_set(err, RIG_ERANGE, "unmix photo: blur %d outside 0-8", o->blur);
+    double g[3], e = o->exposure > 0 ? o->exposure : 1.0;
+    for (int c = 0; c < 3; c++) {
+        g[c] = o->gains[c] > 0 ? o->gains[c] : 1.0;
+        if (!isfinite(o->gains[c]) || o->gains[c] < 0)
+            return rig_error_set(err, RIG_ERANGE, "unmix photo: gain %d = %g is not a positive number", c, o->gains[c]);
+    }
+    if (!isfinite(e)) return rig_error_set(err, RIG_ERANGE, "unmix photo: exposure %g", o->exposure);
+    double mask_de = o->mask_de > 0 ? o->mask_de : RIG_PHOTO_MASK_DE;
+    size_t n = (size_t)w * (size_t)h;
+    for (size_t i = 0; i < 3 * n; i++)
+        if (!isfinite(rgb[i])) return rig_error_set(err, RIG_EINVAL, "unmix: pixel %zu has a non-finite value", i / 3);
+    int rc = 0;
+    float *src = malloc(sizeof(float) * 3 * n), *lin = malloc(sizeof(float) * 3 * n);
+    size_t *idx = malloc(sizeof(size_t) * PHOTO_CAL_SAMPLES);
+    float *sl = malloc(sizeof(float) * 3 * PHOTO_CAL_SAMPLES), *scm = malloc(sizeof(float) * 4 * PHOTO_CAL_SAMPLES);
+    float *ratio = malloc(sizeof(float) * PHOTO_CAL_SAMPLES), *salb = malloc(sizeof(float) * 3 * PHOTO_CAL_SAMPLES);
+    if (!src || !lin || !idx || !sl || !scm || !ratio || !salb) {
+        rc = rig_error_set(err, RIG_ENOMEM, "unmix photo %dx%d: out of memory", w, h);
+        goto done;
+    }
+    /* Box blur (separable would be faster; radius is 0-1 in practice):
+     * JPEG blocks and sensor noise scatter single pixels off the table. */
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            double s[3] = { 0, 0, 0 };
+            int cnt = 0;
+            for (int dy = -o->blur; dy <= o->blur; dy++)
+                for (int dx = -o->blur; dx <= o->blur; dx++) {
+                    int yy = y + dy, xx = x + dx;
+                    if (yy < 0 || yy >= h || xx < 0 || xx >= w) continue;
+                    const float *p = rgb + 3 * ((size_t)yy * w + xx);
+                    for (int c = 0; c < 3; c++) s[c] += p[c];
+                    cnt++;
+                }
+            for (int c = 0; c < 3; c++) src[3 * ((size_t)y * w + x) + c] = (float)(s[c] / cnt);
+        }
+    size_t ns = 0;
+    if (o->calibrate) {
+        /* Candidates: skin-like pixels, strided evenly over the image. */
+        size_t cand = 0;
+        for (size_t i = 0; i < n; i++) cand += skin_like(rgb + 3 * i);
+        if (cand < 50) {
+            rc = rig_error_set(err, RIG_EINVAL,
+                               "unmix photo: only %zu skin-coloured pixels, too few to calibrate (give --gains/--exposure)",
+                               cand);
+            goto done;
+        }
+        size_t stride = cand / PHOTO_CAL_SAMPLES + 1, k = 0;
+        for (size_t i = 0; i < n && ns < PHOTO_CAL_SAMPLES; i++)
+            if (skin_like(rgb + 3 * i) && k++ % stride == 0) idx[ns++] = i;
+        /* Start: unit gains, exposure putting the median candidate at the
+         * luminance of mid-table skin (Y about 0.3). */
+        for (size_t j = 0; j < ns; j++) ratio[j] = (float)luminance(src + 3 * idx[j]);
+        g[0] = g[1] = g[2] = 1;
+        e = median_f(ratio, ns) / 0.3;
+        if (!(e > 0)) e = 1;
+        float *scm_cm = scm, *scm_chd = scm + ns, *scm_res = scm + 2 * ns, *scm_sh = scm + 3 * ns;
+        for (int round = 0; round < PHOTO_CAL_ROUNDS; round++) {
+            for (size_t j = 0; j < ns; j++)
+                for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j] + c] / (e * g[c]));
+            if ((rc = fit_pixels(lut, sl, ns, 1, pool, scm_cm, scm_chd, scm_res, scm_sh, err)) < 0) goto done;
+            if ((rc = rig_albedo_eval(lut, scm_cm, scm_chd, ns, salb)) < 0) {
+                rc = rig_error_set(err, rc, "unmix: albedo evaluation failed");
+                goto done;
+            }
+            /* Inliers: the best-fitting pixels, at most RIG_PHOTO_INLIER_DE
+             * but at least the better half (the first rounds fit poorly). */
+            for (size_t j = 0; j < ns; j++) ratio[j] = scm_res[j];
+            double cut = median_f(ratio, ns);
+            if (cut < RIG_PHOTO_INLIER_DE) cut = RIG_PHOTO_INLIER_DE;
+            double newg[3];
+            for (int c = 0; c < 3; c++) {
+                size_t m = 0;
+                for (size_t j = 0; j < ns; j++) {
+                    double a = scm_sh[j] * salb[3 * j + c];
+                    if (scm_res[j] <= cut && a > 1e-6) ratio[m++] = (float)(sl[3 * j + c] / a);
+                }
+                newg[c] = m ? g[c] * median_f(ratio, m) : g[c];
+            }
+            size_t m = 0;
+            for (size_t j = 0; j < ns; j++)
+                if (scm_res[j] <= cut) ratio[m++] = scm_sh[j];
+            double sh = m ? median_f(ratio, m) : 1;
+            /* Exposure carries the overall scale; gains are relative to green. */
+            e *= newg[1] * (sh > 0 ? sh : 1);
+            for (int c = 0; c < 3; c++) newg[c] /= newg[1];
+            memcpy(g, newg, sizeof g);
+        }
+        /* The median-ratio rounds balance the channels on average, but
+         * what matters is how many pixels the model can reach: search the
+         * two white-balance ratios directly on a robust loss (mean of the
+         * residual capped at RIG_PHOTO_INLIER_DE), on a shrinking grid. */
+        size_t nq = ns < PHOTO_GRID_SAMPLES ? ns : PHOTO_GRID_SAMPLES, qs = ns / nq;
+        float *scm_cm2 = scm, *scm_chd2 = scm + nq, *scm_res2 = scm + 2 * nq, *scm_sh2 = scm + 3 * nq;
+        double span = 0.16;
+        for (int level = 0; level < 3; level++, span /= 3) {
+            double best = INFINITY, bg[3] = { g[0], 1, g[2] };
+            for (int a = -2; a <= 2; a++)
+                for (int b = -2; b <= 2; b++) {
+                    double tg[3] = { g[0] * exp(span * a), 1, g[2] * exp(span * b) };
+                    for (size_t j = 0; j < nq; j++)
+                        for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j * qs] + c] / (e * tg[c]));
+                    if ((rc = fit_pixels(lut, sl, nq, 1, pool, scm_cm2, scm_chd2, scm_res2, scm_sh2, err)) < 0)
+                        goto done;
+                    double loss = 0;
+                    for (size_t j = 0; j < nq; j++)
+                        loss += scm_res2[j] < RIG_PHOTO_INLIER_DE ? scm_res2[j] : RIG_PHOTO_INLIER_DE;
+                    if (loss < best) {
+                        best = loss;
+                        memcpy(bg, tg, sizeof bg);
+                    }
+                }
+            memcpy(g, bg, sizeof g);
+        }
+    }
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) lin[3 * i + c] = (float)(src[3 * i + c] / (e * g[c]));
+    if ((rc = fit_pixels(lut, lin, n, o->shading, pool, out->cm, out->chd, out->residual, out->shading, err)) < 0)
+        goto done;
+    out->skin_pixels = out->within = 0;
+    for (size_t i = 0; i < n; i++) {
+        const float *p = rgb + 3 * i;
+        int clipped = p[0] >= 0.98f || p[1] >= 0.98f || p[2] >= 0.98f || luminance(p) < 0.002;
+        int skin = !clipped && out->residual[i] <= mask_de && skin_like(src + 3 * i);
+        out->mask[i] = skin ? 1.0f : 0.0f;
+        out->skin_pixels += (size_t)skin;
+        out->within += (size_t)(skin && out->residual[i] <= RIG_UNMIX_GAMUT_DE);
+    }
+    out->exposure = e;
+    memcpy(out->gains, g, sizeof g);
+    out->calibration_samples = ns;
+done:
+    free(src);
+    free(lin);
+    free(idx);
+    free(sl);
+    free(scm);
+    free(ratio);
+    free(salb);
+    return rc;
 }
