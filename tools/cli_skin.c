@@ -7,13 +7,14 @@
 #include <string.h>
 
 static const char SKIN_USAGE[] =
-    "usage: blush skin --cm X --chd Y [--betam B] [--che Z] [--json]\n"
+    "usage: blush skin --cm X --chd Y [--betam B] [--che Z] [--params NAME] [--json]\n"
     "  The two-layer skin model at one point: reflectance R(λ) 380-780 nm every 5 nm\n"
     "  (adding-doubling transport solver), XYZ (D65, white Y = 1), linear sRGB, 8-bit sRGB.\n"
     "  --cm X     epidermal melanin volume fraction, 0-0.5\n"
     "  --chd Y    dermal blood volume fraction, 0-0.32\n"
-    "  --betam B  eumelanin share of the melanin, 0-1 (default 0.61)\n"
-    "  --che Z    epidermal blood volume fraction, 0-0.1 (default 0.25·chd)\n"
+    "  --betam B  eumelanin share of the melanin, 0-1 (default: the set's, 0.61)\n"
+    "  --che Z    epidermal blood volume fraction, 0-0.1 (default: the set's, 0.25·chd)\n"
+    "  --params NAME  optical set: " RIG_SKIN_MODEL_DEFAULT " (default) or dj2006 (docs/SKIN.md)\n"
     "  --json     one JSON object (INTERFACES.md)\n";
 
 static int need_value(const char *cmd, int argc, char **argv, int i)
@@ -38,7 +39,8 @@ int cli_skin_main(int argc, char **argv)
         fputs(SKIN_USAGE, stdout);
         return CLI_OK;
     }
-    double cm = NAN, chd = NAN, betam = RIG_SKIN_BETAM_DEFAULT, che = NAN;
+    double cm = NAN, chd = NAN, betam = NAN, che = NAN;
+    const rig_skin_model *set = rig_skin_model_default();
     int json = 0;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -49,12 +51,18 @@ int cli_skin_main(int argc, char **argv)
             if (parse_param("skin", a, argv[++i], 1, dst)) return CLI_USAGE;
         } else if (!strcmp(a, "--json")) {
             json = 1;
+        } else if (!strcmp(a, "--params")) {
+            if (need_value("skin", argc, argv, i)) return CLI_USAGE;
+            if (!(set = rig_skin_model_find(argv[++i])))
+                return cli_usage_error("skin", "--params: unknown set \"%s\" (" RIG_SKIN_MODEL_DEFAULT " or dj2006)",
+                                       argv[i]);
         } else {
             return cli_usage_error("skin", "unknown option \"%s\"", a);
         }
     }
     if (isnan(cm) || isnan(chd)) return cli_usage_error("skin", "--cm and --chd are required");
-    rig_skin_params p = { cm, chd, betam, isnan(che) ? RIG_SKIN_CHE_PER_CHD * chd : che, NULL };
+    rig_skin_params p = { cm, chd, isnan(betam) ? set->betam : betam, isnan(che) ? set->che_per_chd * chd : che,
+                          set };
     rig_error err;
     if (rig_skin_params_check(&p, &err) < 0) return cli_usage_error("skin", "%s", err.msg);
     rig_skin_result r;
@@ -63,7 +71,8 @@ int cli_skin_main(int argc, char **argv)
         return CLI_FAIL;
     }
     if (json) {
-        printf("{\"cm\":%.9g,\"chd\":%.9g,\"betam\":%.9g,\"che\":%.9g,\"lambda_nm\":[", p.cm, p.chd, p.betam, p.che);
+        printf("{\"params\":\"%s\",\"cm\":%.9g,\"chd\":%.9g,\"betam\":%.9g,\"che\":%.9g,\"lambda_nm\":[", set->name,
+               p.cm, p.chd, p.betam, p.che);
         for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) printf("%s%g", k ? "," : "", r.lambda_nm[k]);
         printf("],\"reflectance\":[");
         for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) printf("%s%.9g", k ? "," : "", r.reflectance[k]);
@@ -72,7 +81,7 @@ int cli_skin_main(int argc, char **argv)
                r.srgb8[2]);
         return CLI_OK;
     }
-    printf("skin model: Cm %.4g  Chd %.4g  betam %.4g  Che %.4g\n", p.cm, p.chd, p.betam, p.che);
+    printf("skin model (%s): Cm %.4g  Chd %.4g  betam %.4g  Che %.4g\n", set->name, p.cm, p.chd, p.betam, p.che);
     printf("slab: epidermis %.2f mm over semi-infinite dermis, n %.1f, HG g %.1f; adding-doubling\n",
            RIG_SKIN_EPI_MM, RIG_SKIN_INDEX, RIG_SKIN_G);
     printf("diffuse reflectance (collimated normal beam, specular excluded):\n");
@@ -90,9 +99,10 @@ int cli_skin_main(int argc, char **argv)
 }
 
 static const char LUT_USAGE[] =
-    "usage: blush lut [--size N] --out L.exr [--png L.png] [--no-cache]\n"
+    "usage: blush lut [--size N] --out L.exr [--png L.png] [--no-cache] [--params NAME]\n"
     "  The skin colour lookup table (MODEL.md section 5): N×N linear sRGB, column u = cbrt(Cm/0.5),\n"
-    "  row v = cbrt(Chd/0.32), texel centres (k+0.5)/N, betam 0.61, Che 0.25·Chd.\n"
+    "  row v = cbrt(Chd/0.32), texel centres (k+0.5)/N, the set's betam (0.61) and Che (0.25·Chd).\n"
+    "  --params NAME optical set: " RIG_SKIN_MODEL_DEFAULT " (default) or dj2006 (docs/SKIN.md)\n"
     "  --size N    table side, 2-1024 (default " "%d" ", chosen in docs/SKIN.md)\n"
     "  --out L.exr OpenEXR map file, channels R, G, B (FLOAT)\n"
     "  --png L.png sRGB preview with labelled axes\n"
@@ -108,9 +118,15 @@ int cli_lut_main(int argc, char **argv)
     long size = RIG_LUT_DEFAULT_SIZE;
     const char *out = NULL, *png = NULL;
     int nocache = 0;
+    const rig_skin_model *set = rig_skin_model_default();
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
-        if (!strcmp(a, "--size")) {
+        if (!strcmp(a, "--params")) {
+            if (need_value("lut", argc, argv, i)) return CLI_USAGE;
+            if (!(set = rig_skin_model_find(argv[++i])))
+                return cli_usage_error("lut", "--params: unknown set \"%s\" (" RIG_SKIN_MODEL_DEFAULT " or dj2006)",
+                                       argv[i]);
+        } else if (!strcmp(a, "--size")) {
             if (need_value("lut", argc, argv, i)) return CLI_USAGE;
             if (cli_parse_int(argv[++i], 2, RIG_LUT_MAX_SIZE, &size) < 0)
                 return cli_usage_error("lut", "--size: \"%s\" is not an integer in 2-%d", argv[i], RIG_LUT_MAX_SIZE);
@@ -132,9 +148,9 @@ int cli_lut_main(int argc, char **argv)
     int from_cache = 0, rc;
     double t0 = cli_now();
     if (nocache) {
-        rc = rig_lut_build_pool((int)size, cli_pool(), &lut, &err);
+        rc = rig_lut_build_model(set, (int)size, cli_pool(), &lut, &err);
     } else {
-        rc = rig_lut_cached((int)size, cli_pool(), &lut, &from_cache, &err);
+        rc = rig_lut_cached_model(set, (int)size, cli_pool(), &lut, &from_cache, &err);
     }
     if (rc < 0) {
         cli_error("lut: %s", err.msg);
@@ -146,7 +162,7 @@ int cli_lut_main(int argc, char **argv)
         rig_lut_free(lut);
         return CLI_FAIL;
     }
-    fprintf(stderr, "blush lut: %ldx%ld table %s in %.2f s, wrote %s%s%s\n", size, size,
+    fprintf(stderr, "blush lut: %ldx%ld table (%s) %s in %.2f s, wrote %s%s%s\n", size, size, set->name,
             from_cache ? "read from cache" : "built", t1 - t0, out, png ? " and " : "", png ? png : "");
     rig_lut_free(lut);
     return CLI_OK;

@@ -41,7 +41,7 @@ typedef struct unmix_ctx {
     double white[3];
     double grid_lab[UNMIX_ROWS][UNMIX_SAMPLES][3];
     const float *rgb;
-    float *cm, *chd, *res;
+    float *cm, *chd, *res, *shading; /* shading non-NULL: fit a per-pixel scale too */
     size_t n;
     /* per chunk stats, merged after */
     size_t *oog;
@@ -49,7 +49,9 @@ typedef struct unmix_ctx {
     int chunk;
 } unmix_ctx;
 
-static void lab_at(const unmix_ctx *c, double u, double v, double lab[3])
+/* Table colour at (u, v) in CIELAB; with ty > 0 scaled first to luminance
+ * ty (the shading fit: the scale that matches the pixel's luminance). */
+static void lab_at(const unmix_ctx *c, double ty, double u, double v, double lab[3])
 {
     float rgb[3];
     double r[3], xyz[3];
@@ -58,6 +60,10 @@ static void lab_at(const unmix_ctx *c, double u, double v, double lab[3])
     rig_lut_sample(c->lut, cm, chd, rgb);
     for (int k = 0; k < 3; k++) r[k] = rgb[k];
     rig_linear_srgb_to_xyz(r, xyz);
+    if (ty > 0 && xyz[1] > 1e-9) {
+        double k = ty / xyz[1];
+        for (int q = 0; q < 3; q++) xyz[q] *= k;
+    }
     rig_xyz_to_lab(xyz, c->white, lab);
 }
 
@@ -79,10 +85,10 @@ static double param_of(const unmix_ctx *c, double u, double max)
 }
 
 /* Levenberg-Marquardt from (u, v); returns the final squared distance. */
-static double refine(const unmix_ctx *c, const double target[3], double *pu, double *pv)
+static double refine(const unmix_ctx *c, double ty, const double target[3], double *pu, double *pv)
 {
     double u = *pu, v = *pv, lab[3], lam = 1e-3;
-    lab_at(c, u, v, lab);
+    lab_at(c, ty, u, v, lab);
     double cost = dist2(lab, target);
     /* Central differences narrower than one texel (1/N) but far above
      * float rounding. */
@@ -90,10 +96,10 @@ static double refine(const unmix_ctx *c, const double target[3], double *pu, dou
     for (int it = 0; it < UNMIX_ITERS && cost > 1e-12; it++) {
         double lu0[3], lu1[3], lv0[3], lv1[3], ju[3], jv[3];
         double ua = clampbox(c, u - h), ub = clampbox(c, u + h), va = clampbox(c, v - h), vb = clampbox(c, v + h);
-        lab_at(c, ua, v, lu0);
-        lab_at(c, ub, v, lu1);
-        lab_at(c, u, va, lv0);
-        lab_at(c, u, vb, lv1);
+        lab_at(c, ty, ua, v, lu0);
+        lab_at(c, ty, ub, v, lu1);
+        lab_at(c, ty, u, va, lv0);
+        lab_at(c, ty, u, vb, lv1);
         for (int k = 0; k < 3; k++) {
             ju[k] = (lu1[k] - lu0[k]) / (ub - ua);
             jv[k] = (lv1[k] - lv0[k]) / (vb - va);
@@ -113,7 +119,7 @@ static double refine(const unmix_ctx *c, const double target[3], double *pu, dou
             if (!(det > 0)) { lam *= 10; continue; }
             double du = -(d2 * gu - b * gv) / det, dv = -(a2 * gv - b * gu) / det;
             double nu = clampbox(c, u + du), nv = clampbox(c, v + dv), nl[3];
-            lab_at(c, nu, nv, nl);
+            lab_at(c, ty, nu, nv, nl);
             double ncost = dist2(nl, target);
             if (ncost < cost) {
                 double step = fabs(nu - u) + fabs(nv - v);
@@ -139,7 +145,7 @@ static double refine(const unmix_ctx *c, const double target[3], double *pu, dou
  * residual is ΔE2000, so that is what the last steps minimise (CIELAB
  * distance weighs lightness and chroma differently and leaves up to ~0.5
  * ΔE2000 behind on skin colours). Returns the final ΔE2000. */
-static double polish_de2000(const unmix_ctx *c, const double target[3], double *pu, double *pv)
+static double polish_de2000(const unmix_ctx *c, double ty, const double target[3], double *pu, double *pv)
 {
     double s[3][2], f[3], lab[3];
     const double step = 0.5 / c->lut->size;
@@ -147,7 +153,7 @@ static double polish_de2000(const unmix_ctx *c, const double target[3], double *
         s[i][0] = clampbox(c, *pu + (i == 1 ? step : 0));
         s[i][1] = clampbox(c, *pv + (i == 2 ? step : 0));
         if (i && s[i][0] == s[0][0] && s[i][1] == s[0][1]) s[i][i - 1] = clampbox(c, s[i][i - 1] - step);
-        lab_at(c, s[i][0], s[i][1], lab);
+        lab_at(c, ty, s[i][0], s[i][1], lab);
         f[i] = rig_ciede2000(lab, target);
     }
     for (int it = 0; it < UNMIX_ITERS; it++) {
@@ -160,11 +166,11 @@ static double polish_de2000(const unmix_ctx *c, const double target[3], double *
         if (fabs(s[2][0] - s[0][0]) + fabs(s[2][1] - s[0][1]) < 1e-7) break;
         double cu = 0.5 * (s[0][0] + s[1][0]), cv = 0.5 * (s[0][1] + s[1][1]);
         double ru = clampbox(c, 2 * cu - s[2][0]), rv = clampbox(c, 2 * cv - s[2][1]);
-        lab_at(c, ru, rv, lab);
+        lab_at(c, ty, ru, rv, lab);
         double fr = rig_ciede2000(lab, target);
         if (fr < f[0]) {
             double eu = clampbox(c, 3 * cu - 2 * s[2][0]), ev = clampbox(c, 3 * cv - 2 * s[2][1]);
-            lab_at(c, eu, ev, lab);
+            lab_at(c, ty, eu, ev, lab);
             double fe = rig_ciede2000(lab, target);
             if (fe < fr) { s[2][0] = eu; s[2][1] = ev; f[2] = fe; }
             else { s[2][0] = ru; s[2][1] = rv; f[2] = fr; }
@@ -172,14 +178,14 @@ static double polish_de2000(const unmix_ctx *c, const double target[3], double *
             s[2][0] = ru; s[2][1] = rv; f[2] = fr;
         } else {
             double ku = 0.5 * (cu + s[2][0]), kv = 0.5 * (cv + s[2][1]);
-            lab_at(c, ku, kv, lab);
+            lab_at(c, ty, ku, kv, lab);
             double fk = rig_ciede2000(lab, target);
             if (fk < f[2]) { s[2][0] = ku; s[2][1] = kv; f[2] = fk; }
             else
                 for (int i = 1; i < 3; i++) {
                     s[i][0] = 0.5 * (s[0][0] + s[i][0]);
                     s[i][1] = 0.5 * (s[0][1] + s[i][1]);
-                    lab_at(c, s[i][0], s[i][1], lab);
+                    lab_at(c, ty, s[i][0], s[i][1], lab);
                     f[i] = rig_ciede2000(lab, target);
                 }
         }
@@ -202,10 +208,23 @@ static void unmix_chunk(void *ctx, int begin, int end)
             double rgb[3] = { c->rgb[3 * i], c->rgb[3 * i + 1], c->rgb[3 * i + 2] }, xyz[3], target[3];
             rig_linear_srgb_to_xyz(rgb, xyz);
             rig_xyz_to_lab(xyz, c->white, target);
+            /* With shading the table colour is scaled to the pixel's Y, so
+             * only chromaticity is fitted; the scale is the shading. */
+            double ty = c->shading ? (xyz[1] > 1e-9 ? xyz[1] : 1e-9) : 0;
             /* Per row: invert L* along u, score the chroma misfit. */
             int best[2] = { 0, 0 };
             double bd[2] = { INFINITY, INFINITY }, bu0[2] = { c->lo, c->lo };
-            for (int r = 0; r < UNMIX_ROWS; r++) {
+            /* Shading: lightness says nothing, so start from the best two of
+             * a coarse grid of the table scaled to the pixel's luminance. */
+            for (int r = 0; c->shading && r < UNMIX_ROWS; r += 4)
+                for (int k = 0; k < UNMIX_SAMPLES; k += 4) {
+                    double u = c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1), l[3];
+                    lab_at(c, ty, u, c->lo + (c->hi - c->lo) * r / (double)(UNMIX_ROWS - 1), l);
+                    double dd = dist2(l, target);
+                    if (dd < bd[0]) { bd[1] = bd[0]; best[1] = best[0]; bu0[1] = bu0[0]; bd[0] = dd; best[0] = r; bu0[0] = u; }
+                    else if (dd < bd[1]) { bd[1] = dd; best[1] = r; bu0[1] = u; }
+                }
+            for (int r = 0; !c->shading && r < UNMIX_ROWS; r++) {
                 double (*row)[3] = c->grid_lab[r];
                 int k0 = 0, k1 = UNMIX_SAMPLES - 1;
                 double t;
@@ -231,16 +250,22 @@ static void unmix_chunk(void *ctx, int begin, int end)
             for (int s = 0; s < 2; s++) {
                 double u = bu0[s];
                 double v = c->lo + (c->hi - c->lo) * best[s] / (double)(UNMIX_ROWS - 1);
-                refine(c, target, &u, &v);
-                double cost = polish_de2000(c, target, &u, &v);
+                refine(c, ty, target, &u, &v);
+                double cost = polish_de2000(c, ty, target, &u, &v);
                 if (cost < bcost) { bcost = cost; bu = u; bv = v; }
             }
             c->cm[i] = (float)param_of(c, bu, RIG_SKIN_CM_MAX);
             c->chd[i] = (float)param_of(c, bv, RIG_SKIN_CHD_MAX);
             double fit[3];
-            lab_at(c, bu, bv, fit);
+            lab_at(c, ty, bu, bv, fit);
             double de = rig_ciede2000(fit, target);
             if (c->res) c->res[i] = (float)de;
+            if (c->shading) {
+                float a[3];
+                rig_lut_sample(c->lut, c->cm[i], c->chd[i], a);
+                double ya = 0.2126729 * a[0] + 0.7151522 * a[1] + 0.0721750 * a[2];
+                c->shading[i] = (float)(ya > 1e-9 ? xyz[1] / ya : 0);
+            }
             if (de > RIG_UNMIX_GAMUT_DE) oog++;
             if (de > maxres) maxres = de;
             sumres += de;
@@ -252,8 +277,17 @@ static void unmix_chunk(void *ctx, int begin, int end)
     c->sumres[chunk] = sumres;
 }
 
+static int unmix_impl(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
+                      float *residual_de, float *shading, rig_unmix_stats *stats, rig_error *err);
+
 int rig_unmix(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
               float *residual_de, rig_unmix_stats *stats, rig_error *err)
+{
+    return unmix_impl(lut, rgb, n, pool, cm, chd, residual_de, NULL, stats, err);
+}
+
+static int unmix_impl(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
+                      float *residual_de, float *shading, rig_unmix_stats *stats, rig_error *err)
 {
     if (stats) memset(stats, 0, sizeof *stats);
     if (!lut || !lut->rgb || lut->size < 2 || !rgb || !cm || !chd)
@@ -270,12 +304,13 @@ int rig_unmix(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, fl
     if ((rc = rig_skin_white_xyz(c->white, err)) < 0) goto done;
     for (int r = 0; r < UNMIX_ROWS; r++)
         for (int k = 0; k < UNMIX_SAMPLES; k++)
-            lab_at(c, c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1),
+            lab_at(c, 0, c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1),
                    c->lo + (c->hi - c->lo) * r / (double)(UNMIX_ROWS - 1), c->grid_lab[r][k]);
     c->rgb = rgb;
     c->cm = cm;
     c->chd = chd;
     c->res = residual_de;
+    c->shading = shading;
     c->n = n;
     int nblocks = (int)((n + 1023) / 1024);
     c->chunk = 4;
@@ -453,11 +488,10 @@ int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error 
  * shading so shading stays near 1. Medians, not means: one bright
  * highlight must not move the white balance. */
 
-#define PHOTO_SHADING_ROUNDS 3
 #define PHOTO_CAL_ROUNDS 6
 /* Pixels used for calibration: enough for a stable median, few enough
  * that calibration costs a fraction of the full fit. */
-#define PHOTO_CAL_SAMPLES 4000
+#define PHOTO_CAL_SAMPLES 2000
 #define RIG_PHOTO_INLIER_DE 3.0
 /* Pixels per trial of the white-balance search (75 trials). */
 #define PHOTO_GRID_SAMPLES 500
@@ -488,36 +522,13 @@ static int skin_like(const float *lin)
 
 /* Fits n pixels of `lin` (already divided by exposure and gains): cm, chd,
  * residual, and shading when `shade` is set (else shading stays 1). */
+/* Fits n pixels of `lin` (already divided by exposure and gains): cm, chd,
+ * residual, and shading when `shade` is set (else shading stays 1). */
 static int fit_pixels(const rig_lut *lut, const float *lin, size_t n, int shade, rig_pool *pool, float *cm,
                       float *chd, float *res, float *shading, rig_error *err)
 {
-    float *tmp = malloc(sizeof(float) * 3 * (n ? n : 1)), *alb = malloc(sizeof(float) * 3 * (n ? n : 1));
-    int rc = 0;
-    if (!tmp || !alb) {
-        rc = rig_error_set(err, RIG_ENOMEM, "unmix: out of memory");
-        goto done;
-    }
     for (size_t i = 0; i < n; i++) shading[i] = 1.0f;
-    for (int round = 0; round < (shade ? PHOTO_SHADING_ROUNDS : 1); round++) {
-        for (size_t i = 0; i < 3 * n; i++) tmp[i] = lin[i] / shading[i / 3];
-        if ((rc = rig_unmix(lut, tmp, n, pool, cm, chd, res, NULL, err)) < 0) goto done;
-        if (!shade || round == PHOTO_SHADING_ROUNDS - 1) break;
-        if ((rc = rig_albedo_eval(lut, cm, chd, n, alb)) < 0) {
-            rc = rig_error_set(err, rc, "unmix: albedo evaluation failed");
-            goto done;
-        }
-        for (size_t i = 0; i < n; i++) {
-            double ya = luminance(alb + 3 * i), yp = luminance(lin + 3 * i);
-            double s = ya > 1e-6 && yp > 0 ? yp / ya : 1.0;
-            /* A shading outside 1/20-20 is not lighting but a non-skin
-             * pixel (black clothes, a lamp); hold it at the bound. */
-            shading[i] = (float)(s < 0.05 ? 0.05 : s > 20 ? 20 : s);
-        }
-    }
-done:
-    free(tmp);
-    free(alb);
-    return rc;
+    return unmix_impl(lut, lin, n, pool, cm, chd, res, shade ? shading : NULL, NULL, err);
 }
 
 int rig_unmix_photo(const rig_lut *lut, const float *rgb, int w, int h, rig_pool *pool,
@@ -622,7 +633,7 @@ int rig_unmix_photo(const rig_lut *lut, const float *rgb, int w, int h, rig_pool
          * residual capped at RIG_PHOTO_INLIER_DE), on a shrinking grid. */
         size_t nq = ns < PHOTO_GRID_SAMPLES ? ns : PHOTO_GRID_SAMPLES, qs = ns / nq;
         float *scm_cm2 = scm, *scm_chd2 = scm + nq, *scm_res2 = scm + 2 * nq, *scm_sh2 = scm + 3 * nq;
-        double span = 0.16;
+        double span = 0.2;
         for (int level = 0; level < 3; level++, span /= 3) {
             double best = INFINITY, bg[3] = { g[0], 1, g[2] };
             for (int a = -2; a <= 2; a++)
@@ -634,7 +645,7 @@ int rig_unmix_photo(const rig_lut *lut, const float *rgb, int w, int h, rig_pool
                         goto done;
                     double loss = 0;
                     for (size_t j = 0; j < nq; j++)
-                        loss += scm_res2[j] < RIG_PHOTO_INLIER_DE ? scm_res2[j] : RIG_PHOTO_INLIER_DE;
+                        loss += scm_res2[j] < RIG_UNMIX_GAMUT_DE ? scm_res2[j] : RIG_UNMIX_GAMUT_DE;
                     if (loss < best) {
                         best = loss;
                         memcpy(bg, tg, sizeof bg);

@@ -2,6 +2,9 @@
  * lookup table and its cache (MODEL.md section 5, SKIN_MODEL.md). */
 #include "test.h"
 
+#include <stdlib.h>
+#include <string.h>
+
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -463,7 +466,77 @@ static void test_cli(void)
     ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
 }
 
+/* The fit recovers the parameters of a spectrum the model itself made:
+ * solver spectrum (not the table's) at known (Cm, Chd), fitted on the
+ * table by ΔE2000 and by spectral RMS, with and without the surface term. */
+static void test_fit_recovers_model_spectrum(void)
+{
+    rig_error err;
+    rig_skin_table *t = NULL;
+    ASSERT_OK(rig_skin_table_build(NULL, NULL, &t, &err));
+    const double pts[][2] = { { 0.004, 0.02 }, { 0.03, 0.05 }, { 0.12, 0.01 } };
+    for (int i = 0; i < 3; i++) {
+        rig_skin_params p;
+        rig_skin_params_default(&p, pts[i][0], pts[i][1]);
+        rig_skin_result r;
+        ASSERT_OK(rig_skin_eval(&p, &r, &err));
+        for (int spec = 0; spec < 2; spec++) {
+            double refl[RIG_SKIN_NLAMBDA];
+            for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) refl[k] = r.reflectance[k] + (spec ? RIG_SKIN_FRESNEL0 : 0);
+            for (int metric = 0; metric < 2; metric++) {
+                rig_skin_fit_opts o = { metric, 0, spec ? RIG_SKIN_FRESNEL0 : 0 };
+                rig_skin_fit_result f;
+                ASSERT_OK(rig_skin_fit(t, r.lambda_nm, refl, RIG_SKIN_NLAMBDA, &o, &f, &err));
+                ASSERT_LE(f.de2000, 0.1);
+                ASSERT_NEAR(f.p.cm, pts[i][0], 0.05 * pts[i][0]);
+                /* Blood hides under melanin: the darkest point pins it less. */
+                ASSERT_NEAR(f.p.chd, pts[i][1], (pts[i][0] > 0.1 ? 0.3 : 0.05) * pts[i][1]);
+            }
+        }
+    }
+    /* Bad input is refused. */
+    double l2[2] = { 400, 700 }, r2[2] = { 0.5, 0.5 };
+    rig_skin_fit_opts o = { RIG_SKIN_FIT_DE2000, 0, 0 };
+    rig_skin_fit_result f;
+    ASSERT_TRUE(rig_skin_fit(t, l2, r2, 2, &o, &f, &err) < 0);
+    rig_skin_table_free(t);
+}
+
+/* The sets: named, distinct, and the cache keeps them apart. */
+static void test_parameter_sets(void)
+{
+    const rig_skin_model *d = rig_skin_model_find("dj2006"), *n = rig_skin_model_default();
+    ASSERT_TRUE(d != NULL && n != NULL && d != n);
+    ASSERT_TRUE(rig_skin_model_find(RIG_SKIN_MODEL_DEFAULT) == n);
+    ASSERT_TRUE(rig_skin_model_find("nonesuch") == NULL);
+    ASSERT_NEAR(d->betam, 0.61, 1e-12);
+    double e, m;
+    rig_skin_model_musp(n, 500, &e, &m);
+    ASSERT_NEAR(e, 4.60, 1e-9); /* Jacques 2013: 46.0 cm^-1 at 500 nm */
+    rig_skin_model_musp(n, 700, &e, &m);
+    ASSERT_NEAR(m, 4.60 * pow(1.4, -1.421), 1e-9);
+    char pa[4400], pb[4400];
+    rig_error err;
+    setenv("BLUSH_CACHE_DIR", test_tmpdir(), 1);
+    ASSERT_OK(rig_lut_cache_path_model(d, 96, pa, sizeof pa, &err));
+    ASSERT_OK(rig_lut_cache_path_model(n, 96, pb, sizeof pb, &err));
+    ASSERT_TRUE(strcmp(pa, pb) != 0);
+    /* The default LUT is the new set's: reddening with blood, not only darkening. */
+    rig_lut *ld = NULL, *ln = NULL;
+    ASSERT_OK(rig_lut_build_model(d, 32, NULL, &ld, &err));
+    ASSERT_OK(rig_lut_build(32, &ln, &err));
+    ASSERT_TRUE(ln->model == n && ld->model == d);
+    float a[3], b[3];
+    rig_lut_sample(ln, 0.01f, 0.05f, a);
+    rig_lut_sample(ld, 0.01f, 0.05f, b);
+    ASSERT_GT(rig_skin_delta_e_rgb(a, b), 2.0);
+    rig_lut_free(ld);
+    rig_lut_free(ln);
+}
+
 static const test_case cases[] = {
+    TEST(test_fit_recovers_model_spectrum),
+    TEST(test_parameter_sets),
     TEST(test_optics_reference_values),
     TEST(test_chromophore_values),
     TEST(test_bad_parameters_refused),

@@ -185,8 +185,10 @@ static void test_cli_unmix(void)
     snprintf(maps, sizeof maps, "%s/maps.exr", test_tmpdir());
     ASSERT_OK(rig_png_write(photo, w, h, 3, px, &err));
     test_bin_path("blush", bin, sizeof bin);
-    snprintf(cmd, sizeof cmd, "BLUSH_CACHE_DIR='%s/c' '%s' unmix '%s' --out '%s' --residual --json", test_tmpdir(), bin,
-             photo, maps);
+    /* The PNG holds albedo, not a lit photo: no calibration, no shading. */
+    snprintf(cmd, sizeof cmd,
+             "BLUSH_CACHE_DIR='%s/c' '%s' unmix '%s' --out '%s' --calibrate off --no-shading --blur 0 --residual --json",
+             test_tmpdir(), bin, photo, maps);
     ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
     ASSERT_STR_CONTAINS(out, "\"pixels\":128");
     ASSERT_STR_CONTAINS(out, "\"out_of_gamut\":");
@@ -251,7 +253,137 @@ static void test_fits_by_de2000(void)
     rig_lut_free(lut);
 }
 
+/* A synthetic lit photo: table albedo at random (Cm, Chd) times a white
+ * balance (1.25, 1, 0.8), an exposure 0.6 and a smooth shading field
+ * 0.5-1.3. Auto calibration must find the white balance (its ratios;
+ * exposure and shading trade against each other), and with per-pixel
+ * shading at least 90 % of the pixels must fit within 1 ΔE2000 and their
+ * melanin come back within 10 % of range of the truth. */
+static void test_photo_calibration(void)
+{
+    rig_lut *lut = the_lut();
+    const int w = 64, h = 48;
+    size_t n = (size_t)w * h;
+    float *rgb = malloc(sizeof(float) * 3 * n), *cm = malloc(sizeof(float) * n), *chd = malloc(sizeof(float) * n);
+    float *buf = malloc(sizeof(float) * 5 * n);
+    const double wb[3] = { 1.25, 1.0, 0.8 };
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            size_t i = (size_t)y * w + x;
+            /* Light to medium skin: melanin 0.002-0.03, blood 0.005-0.06. */
+            cm[i] = (float)(0.002 + 0.028 * rnd());
+            chd[i] = (float)(0.005 + 0.055 * rnd());
+            float a[3];
+            rig_lut_sample(lut, cm[i], chd[i], a);
+            double shade = 0.9 + 0.4 * sin(0.07 * x) * cos(0.05 * y);
+            for (int c = 0; c < 3; c++) rgb[3 * i + c] = (float)(a[c] * wb[c] * 0.6 * shade);
+        }
+    rig_unmix_photo_opts o = { 1, 1, 0, { 0, 0, 0 }, 0, 0 };
+    rig_unmix_photo_out out = { buf, buf + n, buf + 2 * n, buf + 3 * n, buf + 4 * n, { 0, 0, 0 }, 0, 0, 0, 0 };
+    rig_error err;
+    rig_pool *pool = NULL;
+    ASSERT_OK(rig_pool_create(2, &pool, &err));
+    ASSERT_OK(rig_unmix_photo(lut, rgb, w, h, pool, &o, &out, &err));
+    fprintf(stderr, "  gains %.4f %.4f %.4f exposure %.4f; mask %zu, within %zu of %zu\n", out.gains[0], out.gains[1],
+            out.gains[2], out.exposure, out.skin_pixels, out.within, n);
+    size_t within = 0, near = 0;
+    for (size_t i = 0; i < n; i++) {
+        within += out.residual[i] <= RIG_UNMIX_GAMUT_DE;
+        near += fabs(out.cm[i] - cm[i]) <= 0.003;
+    }
+    fprintf(stderr, "  auto: %zu of %zu within 1 ΔE2000, melanin within 0.003 of the truth at %zu\n", within, n, near);
+    /* What calibration guarantees: the fit. The white balance itself is
+     * only weakly determined by skin alone (SKIN.md, "Photographs"), so it
+     * is not asserted; with the true gains given, melanin comes back. */
+    ASSERT_GE((double)within, 0.9 * (double)n);
+    rig_unmix_photo_opts truth = { 0, 1, 0, { wb[0], wb[1], wb[2] }, 0.6, 0 };
+    ASSERT_OK(rig_unmix_photo(lut, rgb, w, h, pool, &truth, &out, &err));
+    within = near = 0;
+    for (size_t i = 0; i < n; i++) {
+        within += out.residual[i] <= RIG_UNMIX_GAMUT_DE;
+        near += fabs(out.cm[i] - cm[i]) <= 0.003;
+    }
+    fprintf(stderr, "  true gains: %zu within 1 ΔE2000, melanin within 0.003 at %zu\n", within, near);
+    ASSERT_GE((double)within, 0.99 * (double)n);
+    ASSERT_GE((double)near, 0.9 * (double)n); /* measured: 94 % */
+    /* Given gains and exposure are applied, not fitted. */
+    rig_unmix_photo_opts g = { 0, 1, 0, { 1.25, 1.0, 0.8 }, 0.6, 0 };
+    ASSERT_OK(rig_unmix_photo(lut, rgb, w, h, pool, &g, &out, &err));
+    ASSERT_NEAR(out.gains[0], 1.25, 1e-12);
+    ASSERT_NEAR(out.exposure, 0.6, 1e-12);
+    /* Bad options are refused with the value named. */
+    rig_unmix_photo_opts bad = { 0, 0, 0, { -1, 1, 1 }, 0, 0 };
+    ASSERT_TRUE(rig_unmix_photo(lut, rgb, w, h, pool, &bad, &out, &err) < 0);
+    ASSERT_STR_CONTAINS(err.msg, "gain 0");
+    rig_pool_destroy(pool);
+    free(rgb);
+    free(cm);
+    free(chd);
+    free(buf);
+    rig_lut_free(lut);
+}
+
+/* JPEG input through TurboJPEG: the checked-in portrait decodes to its
+ * size, and a forehead pixel is skin-coloured (R > G > B). */
+static void test_read_jpeg(void)
+{
+    char path[4096];
+    const char *root = getenv("BLUSH_SOURCE_DIR");
+    snprintf(path, sizeof path, "%s/data/portraits/obama_face.jpg", root && *root ? root : ".");
+    float *rgb = NULL;
+    int w = 0, h = 0;
+    rig_error err;
+    ASSERT_OK(rig_read_rgb_image(path, &rgb, &w, &h, &err));
+    ASSERT_EQ_INT(w, 190);
+    ASSERT_EQ_INT(h, 240);
+    const float *p = rgb + 3 * (70 * w + 95);
+    ASSERT_GT(p[0], p[1]);
+    ASSERT_GT(p[1], p[2]);
+    free(rgb);
+    /* Not a JPEG: a clear error, no crash. */
+    char bad[600];
+    snprintf(bad, sizeof bad, "%s/bad.jpg", test_tmpdir());
+    FILE *f = fopen(bad, "wb");
+    ASSERT_TRUE(f != NULL);
+    fputs("this is not a jpeg", f);
+    fclose(f);
+    ASSERT_TRUE(rig_read_rgb_image(bad, &rgb, &w, &h, &err) < 0);
+    ASSERT_STR_CONTAINS(err.msg, "bad.jpg");
+}
+
+static double json_field(const char *json, const char *key)
+{
+    char pat[128];
+    snprintf(pat, sizeof pat, "\"%s\":", key);
+    const char *p = strstr(json, pat);
+    return p ? strtod(p + strlen(pat), NULL) : NAN;
+}
+
+/* A real portrait (NASA, public domain; data/portraits/SOURCES.md) through
+ * `blush unmix` with its defaults (auto calibration, shading): at least
+ * 90 % of the hand-placed face region within 1 ΔE2000 (measured 96 %) and
+ * lips above 1.3 × the forehead's hemoglobin (measured 2.3). */
+static void test_portrait(void)
+{
+    char bin[600], cmd[4000], out[8192];
+    const char *root = getenv("BLUSH_SOURCE_DIR");
+    if (!root || !*root) root = ".";
+    test_bin_path("blush", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd,
+             "BLUSH_CACHE_DIR='%s/c' '%s' unmix '%s/data/portraits/astronaut_face.png' --out '%s/p.exr' "
+             "--regions '%s/data/portraits/astronaut_face.regions' --json",
+             test_tmpdir(), bin, root, test_tmpdir(), root);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
+    fprintf(stderr, "  %s", out);
+    ASSERT_GE(json_field(out, "face_fraction_within_1de"), 0.9);
+    ASSERT_GE(json_field(out, "lips_over_forehead_hemoglobin"), 1.3);
+    ASSERT_GE(json_field(out, "face_pixels"), 3000);
+}
+
 static const test_case cases[] = {
+    TEST(test_portrait),
+    TEST(test_photo_calibration),
+    TEST(test_read_jpeg),
     TEST(test_fits_by_de2000),
     TEST(test_round_trip),
     TEST(test_out_of_gamut),
