@@ -475,18 +475,20 @@ int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error 
  *
  * A photo is not albedo: photo_c = exposure · gain_c · shading · albedo_c,
  * with white-balance gains per channel and a shading scale per pixel (the
- * lighting). With the shading free, lightness is free too, so a pixel's
- * fit alternates: unmix the pixel divided by its shading, then set the
- * shading so the fitted albedo has the pixel's luminance. Three rounds
- * settle it (the chroma of the fit barely moves with the scale).
+ * lighting). With the shading free, lightness is free too, so the fit
+ * compares the table colour scaled to the pixel's luminance (unmix_ctx's
+ * shading mode): only chromaticity is fitted, and the scale is the
+ * shading. (Alternating "fit, then rescale" was tried first: the first
+ * fit's lightness pins melanin and the rounds do not recover from it.)
  *
  * Automatic calibration fits the gains and exposure over likely skin
  * pixels with a robust loss: each round fits every sampled pixel, keeps
- * those whose residual is below RIG_PHOTO_INLIER_DE (hair, eyes, lips'
- * edges and background are outliers), and multiplies each gain by the
- * median of photo/model over the inliers; exposure takes the median
- * shading so shading stays near 1. Medians, not means: one bright
- * highlight must not move the white balance. */
+ * those whose residual is below max(RIG_PHOTO_INLIER_DE, the median)
+ * (hair, eyes, lips' edges and background are outliers), and multiplies
+ * each gain by the median of photo/model over the inliers; exposure takes
+ * the median shading so shading stays near 1. Medians, not means: one
+ * bright highlight must not move the white balance. Then a direct search
+ * of the two balance ratios on the capped residual (below). */
 
 #define PHOTO_CAL_ROUNDS 6
 /* Pixels used for calibration: enough for a stable median, few enough
@@ -643,7 +645,12 @@ int rig_unmix_photo(const rig_lut *lut, const float *rgb, int w, int h, rig_pool
                         for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j * qs] + c] / (e * tg[c]));
                     if ((rc = fit_pixels(lut, sl, nq, 1, pool, scm_cm2, scm_chd2, scm_res2, scm_sh2, err)) < 0)
                         goto done;
-                    double loss = 0;
+                    /* Skin alone pins the white balance only weakly (a 2-D
+                     * model with free shading fits a range of balances
+                     * equally well), so among near-equal fits prefer the
+                     * camera's own balance: a 10 % departure costs as much
+                     * as a tenth of the pixels losing 1 ΔE2000 of fit. */
+                    double loss = (double)nq * (fabs(log(tg[0])) + fabs(log(tg[2])));
                     for (size_t j = 0; j < nq; j++)
                         loss += scm_res2[j] < RIG_UNMIX_GAMUT_DE ? scm_res2[j] : RIG_UNMIX_GAMUT_DE;
                     if (loss < best) {

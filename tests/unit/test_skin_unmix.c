@@ -120,7 +120,8 @@ static void test_bad_input(void)
     ASSERT_EQ_INT(st.pixels, 0);
     float *img = NULL;
     int w, h;
-    ASSERT_EQ_INT(rig_read_rgb_image("/nonexistent/photo.jpg", &img, &w, &h, &err), RIG_EINVAL);
+    ASSERT_EQ_INT(rig_read_rgb_image("/nonexistent/photo.tiff", &img, &w, &h, &err), RIG_EINVAL);
+    ASSERT_NE_INT(rig_read_rgb_image("/nonexistent/photo.jpg", &img, &w, &h, &err), 0);
     ASSERT_NE_INT(rig_read_rgb_image("/nonexistent/photo.png", &img, &w, &h, &err), 0);
     ASSERT(img == NULL);
     /* A file that is not a PNG. */
@@ -361,8 +362,8 @@ static double json_field(const char *json, const char *key)
 
 /* A real portrait (NASA, public domain; data/portraits/SOURCES.md) through
  * `blush unmix` with its defaults (auto calibration, shading): at least
- * 90 % of the hand-placed face region within 1 ΔE2000 (measured 96 %) and
- * lips above 1.3 × the forehead's hemoglobin (measured 2.3). */
+ * 90 % of the hand-placed face region within 1 ΔE2000 (measured 95.8 %) and
+ * lips above 1.3 × the forehead's hemoglobin (measured 2.5). */
 static void test_portrait(void)
 {
     char bin[600], cmd[4000], out[8192];
