@@ -71,14 +71,14 @@ int cli_skin_main(int argc, char **argv)
         return CLI_FAIL;
     }
     if (json) {
-        printf("{\"params\":\"%s\",\"cm\":%.9g,\"chd\":%.9g,\"betam\":%.9g,\"che\":%.9g,\"lambda_nm\":[", set->name,
-               p.cm, p.chd, p.betam, p.che);
+        printf("{\"cm\":%.9g,\"chd\":%.9g,\"betam\":%.9g,\"che\":%.9g,\"lambda_nm\":[", p.cm, p.chd, p.betam, p.che);
         for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) printf("%s%g", k ? "," : "", r.lambda_nm[k]);
         printf("],\"reflectance\":[");
         for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) printf("%s%.9g", k ? "," : "", r.reflectance[k]);
-        printf("],\"xyz\":[%.9g,%.9g,%.9g],\"rgb_linear\":[%.9g,%.9g,%.9g],\"srgb8\":[%d,%d,%d]}\n", r.xyz[0],
-               r.xyz[1], r.xyz[2], r.rgb_linear[0], r.rgb_linear[1], r.rgb_linear[2], r.srgb8[0], r.srgb8[1],
-               r.srgb8[2]);
+        /* INTERFACES.md's keys in its order; the set's name comes last. */
+        printf("],\"xyz\":[%.9g,%.9g,%.9g],\"rgb_linear\":[%.9g,%.9g,%.9g],\"srgb8\":[%d,%d,%d],\"params\":\"%s\"}\n",
+               r.xyz[0], r.xyz[1], r.xyz[2], r.rgb_linear[0], r.rgb_linear[1], r.rgb_linear[2], r.srgb8[0],
+               r.srgb8[1], r.srgb8[2], set->name);
         return CLI_OK;
     }
     printf("skin model (%s): Cm %.4g  Chd %.4g  betam %.4g  Che %.4g\n", set->name, p.cm, p.chd, p.betam, p.che);

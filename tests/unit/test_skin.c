@@ -441,8 +441,8 @@ static void test_cli(void)
     test_bin_path("blush", bin, sizeof bin);
     snprintf(cmd, sizeof cmd, "'%s' skin --cm 0.05 --chd 0.05 --json", bin);
     ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
-    ASSERT_STR_CONTAINS(out, "{\"params\":\"" RIG_SKIN_MODEL_DEFAULT "\",\"cm\":0.05,\"chd\":0.05,\"betam\":0.61,"
-                             "\"che\":0.0125,\"lambda_nm\":[380,385,");
+    ASSERT_STR_CONTAINS(out, "{\"cm\":0.05,\"chd\":0.05,\"betam\":0.61,\"che\":0.0125,\"lambda_nm\":[380,385,");
+    ASSERT_STR_CONTAINS(out, "\"params\":\"" RIG_SKIN_MODEL_DEFAULT "\"}");
     ASSERT_STR_CONTAINS(out, "\"reflectance\":[");
     ASSERT_STR_CONTAINS(out, "\"xyz\":[");
     ASSERT_STR_CONTAINS(out, "\"rgb_linear\":[");
