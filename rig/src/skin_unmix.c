@@ -8,7 +8,8 @@
  * absorbs at every wavelength), so the row's best Cm follows from inverting
  * L* by bisection; the rows' chroma misfits then rank Chd. The best two
  * rows seed damped Gauss-Newton (Levenberg-Marquardt) steps on the bilinear
- * table itself, constrained to the square, minimising the CIELAB distance. A colour the table cannot reach ends at
+ * table itself, constrained to the square, minimising the CIELAB distance,
+ * and a final Nelder-Mead on CIEDE2000 (the reported metric). A colour the table cannot reach ends at
  * the closest reachable one; its ΔE2000 residual is reported and pixels
  * above RIG_UNMIX_GAMUT_DE are counted. Because refinement runs on the same
  * bilinear table that `rig_albedo_eval` samples, maps → albedo → unmix
@@ -24,6 +25,8 @@
 
 #include <math.h>
 #include <png.h>
+#include <stdio.h>
+#include <turbojpeg.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -38,7 +41,7 @@ typedef struct unmix_ctx {
     double white[3];
     double grid_lab[UNMIX_ROWS][UNMIX_SAMPLES][3];
     const float *rgb;
-    float *cm, *chd, *res;
+    float *cm, *chd, *res, *shading; /* shading non-NULL: fit a per-pixel scale too */
     size_t n;
     /* per chunk stats, merged after */
     size_t *oog;
@@ -46,7 +49,9 @@ typedef struct unmix_ctx {
     int chunk;
 } unmix_ctx;
 
-static void lab_at(const unmix_ctx *c, double u, double v, double lab[3])
+/* Table colour at (u, v) in CIELAB; with ty > 0 scaled first to luminance
+ * ty (the shading fit: the scale that matches the pixel's luminance). */
+static void lab_at(const unmix_ctx *c, double ty, double u, double v, double lab[3])
 {
     float rgb[3];
     double r[3], xyz[3];
@@ -55,6 +60,10 @@ static void lab_at(const unmix_ctx *c, double u, double v, double lab[3])
     rig_lut_sample(c->lut, cm, chd, rgb);
     for (int k = 0; k < 3; k++) r[k] = rgb[k];
     rig_linear_srgb_to_xyz(r, xyz);
+    if (ty > 0 && xyz[1] > 1e-9) {
+        double k = ty / xyz[1];
+        for (int q = 0; q < 3; q++) xyz[q] *= k;
+    }
     rig_xyz_to_lab(xyz, c->white, lab);
 }
 
@@ -76,10 +85,10 @@ static double param_of(const unmix_ctx *c, double u, double max)
 }
 
 /* Levenberg-Marquardt from (u, v); returns the final squared distance. */
-static double refine(const unmix_ctx *c, const double target[3], double *pu, double *pv)
+static double refine(const unmix_ctx *c, double ty, const double target[3], double *pu, double *pv)
 {
     double u = *pu, v = *pv, lab[3], lam = 1e-3;
-    lab_at(c, u, v, lab);
+    lab_at(c, ty, u, v, lab);
     double cost = dist2(lab, target);
     /* Central differences narrower than one texel (1/N) but far above
      * float rounding. */
@@ -87,10 +96,10 @@ static double refine(const unmix_ctx *c, const double target[3], double *pu, dou
     for (int it = 0; it < UNMIX_ITERS && cost > 1e-12; it++) {
         double lu0[3], lu1[3], lv0[3], lv1[3], ju[3], jv[3];
         double ua = clampbox(c, u - h), ub = clampbox(c, u + h), va = clampbox(c, v - h), vb = clampbox(c, v + h);
-        lab_at(c, ua, v, lu0);
-        lab_at(c, ub, v, lu1);
-        lab_at(c, u, va, lv0);
-        lab_at(c, u, vb, lv1);
+        lab_at(c, ty, ua, v, lu0);
+        lab_at(c, ty, ub, v, lu1);
+        lab_at(c, ty, u, va, lv0);
+        lab_at(c, ty, u, vb, lv1);
         for (int k = 0; k < 3; k++) {
             ju[k] = (lu1[k] - lu0[k]) / (ub - ua);
             jv[k] = (lv1[k] - lv0[k]) / (vb - va);
@@ -110,7 +119,7 @@ static double refine(const unmix_ctx *c, const double target[3], double *pu, dou
             if (!(det > 0)) { lam *= 10; continue; }
             double du = -(d2 * gu - b * gv) / det, dv = -(a2 * gv - b * gu) / det;
             double nu = clampbox(c, u + du), nv = clampbox(c, v + dv), nl[3];
-            lab_at(c, nu, nv, nl);
+            lab_at(c, ty, nu, nv, nl);
             double ncost = dist2(nl, target);
             if (ncost < cost) {
                 double step = fabs(nu - u) + fabs(nv - v);
@@ -132,6 +141,61 @@ static double refine(const unmix_ctx *c, const double target[3], double *pu, dou
     return cost;
 }
 
+/* Nelder-Mead on CIEDE2000 itself from the CIELAB optimum: the reported
+ * residual is ΔE2000, so that is what the last steps minimise (CIELAB
+ * distance weighs lightness and chroma differently and leaves up to ~0.5
+ * ΔE2000 behind on skin colours). Returns the final ΔE2000. */
+static double polish_de2000(const unmix_ctx *c, double ty, const double target[3], double *pu, double *pv)
+{
+    double s[3][2], f[3], lab[3];
+    const double step = 0.5 / c->lut->size;
+    for (int i = 0; i < 3; i++) {
+        s[i][0] = clampbox(c, *pu + (i == 1 ? step : 0));
+        s[i][1] = clampbox(c, *pv + (i == 2 ? step : 0));
+        if (i && s[i][0] == s[0][0] && s[i][1] == s[0][1]) s[i][i - 1] = clampbox(c, s[i][i - 1] - step);
+        lab_at(c, ty, s[i][0], s[i][1], lab);
+        f[i] = rig_ciede2000(lab, target);
+    }
+    for (int it = 0; it < UNMIX_ITERS; it++) {
+        for (int i = 1; i < 3; i++)
+            for (int j = i; j > 0 && f[j] < f[j - 1]; j--) {
+                double tf = f[j], t0 = s[j][0], t1 = s[j][1];
+                f[j] = f[j - 1]; s[j][0] = s[j - 1][0]; s[j][1] = s[j - 1][1];
+                f[j - 1] = tf; s[j - 1][0] = t0; s[j - 1][1] = t1;
+            }
+        if (fabs(s[2][0] - s[0][0]) + fabs(s[2][1] - s[0][1]) < 1e-7) break;
+        double cu = 0.5 * (s[0][0] + s[1][0]), cv = 0.5 * (s[0][1] + s[1][1]);
+        double ru = clampbox(c, 2 * cu - s[2][0]), rv = clampbox(c, 2 * cv - s[2][1]);
+        lab_at(c, ty, ru, rv, lab);
+        double fr = rig_ciede2000(lab, target);
+        if (fr < f[0]) {
+            double eu = clampbox(c, 3 * cu - 2 * s[2][0]), ev = clampbox(c, 3 * cv - 2 * s[2][1]);
+            lab_at(c, ty, eu, ev, lab);
+            double fe = rig_ciede2000(lab, target);
+            if (fe < fr) { s[2][0] = eu; s[2][1] = ev; f[2] = fe; }
+            else { s[2][0] = ru; s[2][1] = rv; f[2] = fr; }
+        } else if (fr < f[1]) {
+            s[2][0] = ru; s[2][1] = rv; f[2] = fr;
+        } else {
+            double ku = 0.5 * (cu + s[2][0]), kv = 0.5 * (cv + s[2][1]);
+            lab_at(c, ty, ku, kv, lab);
+            double fk = rig_ciede2000(lab, target);
+            if (fk < f[2]) { s[2][0] = ku; s[2][1] = kv; f[2] = fk; }
+            else
+                for (int i = 1; i < 3; i++) {
+                    s[i][0] = 0.5 * (s[0][0] + s[i][0]);
+                    s[i][1] = 0.5 * (s[0][1] + s[i][1]);
+                    lab_at(c, ty, s[i][0], s[i][1], lab);
+                    f[i] = rig_ciede2000(lab, target);
+                }
+        }
+    }
+    int b = f[1] < f[0] ? (f[2] < f[1] ? 2 : 1) : (f[2] < f[0] ? 2 : 0);
+    *pu = s[b][0];
+    *pv = s[b][1];
+    return f[b];
+}
+
 static void unmix_chunk(void *ctx, int begin, int end)
 {
     unmix_ctx *c = ctx;
@@ -144,10 +208,23 @@ static void unmix_chunk(void *ctx, int begin, int end)
             double rgb[3] = { c->rgb[3 * i], c->rgb[3 * i + 1], c->rgb[3 * i + 2] }, xyz[3], target[3];
             rig_linear_srgb_to_xyz(rgb, xyz);
             rig_xyz_to_lab(xyz, c->white, target);
+            /* With shading the table colour is scaled to the pixel's Y, so
+             * only chromaticity is fitted; the scale is the shading. */
+            double ty = c->shading ? (xyz[1] > 1e-9 ? xyz[1] : 1e-9) : 0;
             /* Per row: invert L* along u, score the chroma misfit. */
             int best[2] = { 0, 0 };
             double bd[2] = { INFINITY, INFINITY }, bu0[2] = { c->lo, c->lo };
-            for (int r = 0; r < UNMIX_ROWS; r++) {
+            /* Shading: lightness says nothing, so start from the best two of
+             * a coarse grid of the table scaled to the pixel's luminance. */
+            for (int r = 0; c->shading && r < UNMIX_ROWS; r += 4)
+                for (int k = 0; k < UNMIX_SAMPLES; k += 4) {
+                    double u = c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1), l[3];
+                    lab_at(c, ty, u, c->lo + (c->hi - c->lo) * r / (double)(UNMIX_ROWS - 1), l);
+                    double dd = dist2(l, target);
+                    if (dd < bd[0]) { bd[1] = bd[0]; best[1] = best[0]; bu0[1] = bu0[0]; bd[0] = dd; best[0] = r; bu0[0] = u; }
+                    else if (dd < bd[1]) { bd[1] = dd; best[1] = r; bu0[1] = u; }
+                }
+            for (int r = 0; !c->shading && r < UNMIX_ROWS; r++) {
                 double (*row)[3] = c->grid_lab[r];
                 int k0 = 0, k1 = UNMIX_SAMPLES - 1;
                 double t;
@@ -173,15 +250,22 @@ static void unmix_chunk(void *ctx, int begin, int end)
             for (int s = 0; s < 2; s++) {
                 double u = bu0[s];
                 double v = c->lo + (c->hi - c->lo) * best[s] / (double)(UNMIX_ROWS - 1);
-                double cost = refine(c, target, &u, &v);
+                refine(c, ty, target, &u, &v);
+                double cost = polish_de2000(c, ty, target, &u, &v);
                 if (cost < bcost) { bcost = cost; bu = u; bv = v; }
             }
             c->cm[i] = (float)param_of(c, bu, RIG_SKIN_CM_MAX);
             c->chd[i] = (float)param_of(c, bv, RIG_SKIN_CHD_MAX);
             double fit[3];
-            lab_at(c, bu, bv, fit);
+            lab_at(c, ty, bu, bv, fit);
             double de = rig_ciede2000(fit, target);
             if (c->res) c->res[i] = (float)de;
+            if (c->shading) {
+                float a[3];
+                rig_lut_sample(c->lut, c->cm[i], c->chd[i], a);
+                double ya = 0.2126729 * a[0] + 0.7151522 * a[1] + 0.0721750 * a[2];
+                c->shading[i] = (float)(ya > 1e-9 ? xyz[1] / ya : 0);
+            }
             if (de > RIG_UNMIX_GAMUT_DE) oog++;
             if (de > maxres) maxres = de;
             sumres += de;
@@ -193,8 +277,17 @@ static void unmix_chunk(void *ctx, int begin, int end)
     c->sumres[chunk] = sumres;
 }
 
+static int unmix_impl(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
+                      float *residual_de, float *shading, rig_unmix_stats *stats, rig_error *err);
+
 int rig_unmix(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
               float *residual_de, rig_unmix_stats *stats, rig_error *err)
+{
+    return unmix_impl(lut, rgb, n, pool, cm, chd, residual_de, NULL, stats, err);
+}
+
+static int unmix_impl(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
+                      float *residual_de, float *shading, rig_unmix_stats *stats, rig_error *err)
 {
     if (stats) memset(stats, 0, sizeof *stats);
     if (!lut || !lut->rgb || lut->size < 2 || !rgb || !cm || !chd)
@@ -211,12 +304,13 @@ int rig_unmix(const rig_lut *lut, const float *rgb, size_t n, rig_pool *pool, fl
     if ((rc = rig_skin_white_xyz(c->white, err)) < 0) goto done;
     for (int r = 0; r < UNMIX_ROWS; r++)
         for (int k = 0; k < UNMIX_SAMPLES; k++)
-            lab_at(c, c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1),
+            lab_at(c, 0, c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1),
                    c->lo + (c->hi - c->lo) * r / (double)(UNMIX_ROWS - 1), c->grid_lab[r][k]);
     c->rgb = rgb;
     c->cm = cm;
     c->chd = chd;
     c->res = residual_de;
+    c->shading = shading;
     c->n = n;
     int nblocks = (int)((n + 1023) / 1024);
     c->chunk = 4;
@@ -261,6 +355,59 @@ static int ends_with(const char *s, const char *suf)
     return 1;
 }
 
+/* A JPEG file is compressed pixels: 64 MB is far above any photo this
+ * tool is for (a 24 Mpixel camera JPEG is about 10 MB). */
+#define JPEG_MAX_BYTES (64u << 20)
+
+static int read_jpeg(const char *path, float **out, int *w, int *h, rig_error *err)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) return rig_error_set(err, RIG_EIO, "%s: cannot open", path);
+    unsigned char *buf = malloc(JPEG_MAX_BYTES + 1);
+    uint8_t *px = NULL;
+    float *rgb = NULL;
+    tjhandle tj = NULL;
+    int rc = 0;
+    if (!buf) {
+        fclose(f);
+        return rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path);
+    }
+    size_t len = fread(buf, 1, JPEG_MAX_BYTES + 1, f);
+    int ioerr = ferror(f);
+    fclose(f);
+    if (ioerr) { rc = rig_error_set(err, RIG_EIO, "%s: read error", path); goto done; }
+    if (len > JPEG_MAX_BYTES) { rc = rig_error_set(err, RIG_ERANGE, "%s: larger than %u MB", path, JPEG_MAX_BYTES >> 20); goto done; }
+    if (!(tj = tjInitDecompress())) { rc = rig_error_set(err, RIG_ENOMEM, "%s: TurboJPEG: %s", path, tjGetErrorStr2(NULL)); goto done; }
+    int jw = 0, jh = 0, sub = 0, cs = 0;
+    if (tjDecompressHeader3(tj, buf, (unsigned long)len, &jw, &jh, &sub, &cs) < 0) {
+        rc = rig_error_set(err, RIG_EFORMAT, "%s: not a JPEG: %s", path, tjGetErrorStr2(tj));
+        goto done;
+    }
+    if (jw < 1 || jh < 1 || jw > RIG_MAX_SIDE || jh > RIG_MAX_SIDE) {
+        rc = rig_error_set(err, RIG_ERANGE, "%s: size %dx%d outside 1..%d", path, jw, jh, RIG_MAX_SIDE);
+        goto done;
+    }
+    size_t n = (size_t)jw * (size_t)jh;
+    px = malloc(n * 3);
+    rgb = malloc(sizeof(float) * 3 * n);
+    if (!px || !rgb) { rc = rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path); goto done; }
+    if (tjDecompress2(tj, buf, (unsigned long)len, px, jw, 0, jh, TJPF_RGB, TJFLAG_ACCURATEDCT) < 0) {
+        rc = rig_error_set(err, RIG_EFORMAT, "%s: %s", path, tjGetErrorStr2(tj));
+        goto done;
+    }
+    for (size_t i = 0; i < 3 * n; i++) rgb[i] = rig_srgb8_to_linear(px[i]);
+    *out = rgb;
+    rgb = NULL;
+    *w = jw;
+    *h = jh;
+done:
+    if (tj) tjDestroy(tj);
+    free(buf);
+    free(px);
+    free(rgb);
+    return rc;
+}
+
 int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error *err)
 {
     *out = NULL;
@@ -285,8 +432,9 @@ int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error 
         for (int c = 0; c < 3; c++) rig_map_free(&m[c]);
         return rc;
     }
+    if (ends_with(path, ".jpg") || ends_with(path, ".jpeg")) return read_jpeg(path, out, w, h, err);
     if (!ends_with(path, ".png"))
-        return rig_error_set(err, RIG_EINVAL, "%s: expected a .png or .exr file", path);
+        return rig_error_set(err, RIG_EINVAL, "%s: expected a .png, .jpg/.jpeg or .exr file", path);
     png_image img;
     memset(&img, 0, sizeof img);
     img.version = PNG_IMAGE_VERSION;
@@ -321,4 +469,221 @@ int rig_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error 
     *w = (int)img.width;
     *h = (int)img.height;
     return 0;
+}
+
+/* ---- photographs: calibration, shading, skin mask (issue 11) ----
+ *
+ * A photo is not albedo: photo_c = exposure · gain_c · shading · albedo_c,
+ * with white-balance gains per channel and a shading scale per pixel (the
+ * lighting). With the shading free, lightness is free too, so the fit
+ * compares the table colour scaled to the pixel's luminance (unmix_ctx's
+ * shading mode): only chromaticity is fitted, and the scale is the
+ * shading. (Alternating "fit, then rescale" was tried first: the first
+ * fit's lightness pins melanin and the rounds do not recover from it.)
+ *
+ * Automatic calibration fits the gains and exposure over likely skin
+ * pixels with a robust loss: each round fits every sampled pixel, keeps
+ * those whose residual is below max(RIG_PHOTO_INLIER_DE, the median)
+ * (hair, eyes, lips' edges and background are outliers), and multiplies
+ * each gain by the median of photo/model over the inliers; exposure takes
+ * the median shading so shading stays near 1. Medians, not means: one
+ * bright highlight must not move the white balance. Then a direct search
+ * of the two balance ratios on the capped residual (below). */
+
+#define PHOTO_CAL_ROUNDS 6
+/* Pixels used for calibration: enough for a stable median, few enough
+ * that calibration costs a fraction of the full fit. */
+#define PHOTO_CAL_SAMPLES 2000
+#define RIG_PHOTO_INLIER_DE 3.0
+/* Pixels per trial of the white-balance search (75 trials). */
+#define PHOTO_GRID_SAMPLES 500
+
+static int cmp_f(const void *a, const void *b)
+{
+    float x = *(const float *)a, y = *(const float *)b;
+    return x < y ? -1 : x > y;
+}
+
+static double median_f(float *v, size_t n)
+{
+    if (!n) return NAN;
+    qsort(v, n, sizeof *v, cmp_f);
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+static double luminance(const float *c) { return 0.2126729 * c[0] + 0.7151522 * c[1] + 0.0721750 * c[2]; }
+
+/* A loose photographic skin-colour rule on sRGB (Kovač et al. 2003's
+ * daylight rule): a start for calibration, never the final mask. */
+static int skin_like(const float *lin)
+{
+    int r = rig_linear_to_srgb8(lin[0]), g = rig_linear_to_srgb8(lin[1]), b = rig_linear_to_srgb8(lin[2]);
+    int mx = r > g ? (r > b ? r : b) : (g > b ? g : b), mn = r < g ? (r < b ? r : b) : (g < b ? g : b);
+    return r > 95 && g > 40 && b > 20 && mx - mn > 15 && abs(r - g) > 15 && r > g && r > b && mx < 250;
+}
+
+/* Fits n pixels of `lin` (already divided by exposure and gains): cm, chd,
+ * residual, and shading when `shade` is set (else shading stays 1). */
+/* Fits n pixels of `lin` (already divided by exposure and gains): cm, chd,
+ * residual, and shading when `shade` is set (else shading stays 1). */
+static int fit_pixels(const rig_lut *lut, const float *lin, size_t n, int shade, rig_pool *pool, float *cm,
+                      float *chd, float *res, float *shading, rig_error *err)
+{
+    for (size_t i = 0; i < n; i++) shading[i] = 1.0f;
+    return unmix_impl(lut, lin, n, pool, cm, chd, res, shade ? shading : NULL, NULL, err);
+}
+
+int rig_unmix_photo(const rig_lut *lut, const float *rgb, int w, int h, rig_pool *pool,
+                    const rig_unmix_photo_opts *o, rig_unmix_photo_out *out, rig_error *err)
+{
+    if (!lut || !rgb || !o || !out || !out->cm || !out->chd || !out->residual || !out->shading || !out->mask)
+        return rig_error_set(err, RIG_EINVAL, "unmix photo: NULL argument");
+    if (w < 1 || h < 1 || w > RIG_MAX_SIDE || h > RIG_MAX_SIDE)
+        return rig_error_set(err, RIG_ERANGE, "unmix photo: size %dx%d outside 1..%d", w, h, RIG_MAX_SIDE);
+    if (o->blur < 0 || o->blur > 8) return rig_error_set(err, RIG_ERANGE, "unmix photo: blur %d outside 0-8", o->blur);
+    double g[3], e = o->exposure > 0 ? o->exposure : 1.0;
+    for (int c = 0; c < 3; c++) {
+        g[c] = o->gains[c] > 0 ? o->gains[c] : 1.0;
+        if (!isfinite(o->gains[c]) || o->gains[c] < 0)
+            return rig_error_set(err, RIG_ERANGE, "unmix photo: gain %d = %g is not a positive number", c, o->gains[c]);
+    }
+    if (!isfinite(e)) return rig_error_set(err, RIG_ERANGE, "unmix photo: exposure %g", o->exposure);
+    double mask_de = o->mask_de > 0 ? o->mask_de : RIG_PHOTO_MASK_DE;
+    size_t n = (size_t)w * (size_t)h;
+    for (size_t i = 0; i < 3 * n; i++)
+        if (!isfinite(rgb[i])) return rig_error_set(err, RIG_EINVAL, "unmix: pixel %zu has a non-finite value", i / 3);
+    int rc = 0;
+    float *src = malloc(sizeof(float) * 3 * n), *lin = malloc(sizeof(float) * 3 * n);
+    size_t *idx = malloc(sizeof(size_t) * PHOTO_CAL_SAMPLES);
+    float *sl = malloc(sizeof(float) * 3 * PHOTO_CAL_SAMPLES), *scm = malloc(sizeof(float) * 4 * PHOTO_CAL_SAMPLES);
+    float *ratio = malloc(sizeof(float) * PHOTO_CAL_SAMPLES), *salb = malloc(sizeof(float) * 3 * PHOTO_CAL_SAMPLES);
+    if (!src || !lin || !idx || !sl || !scm || !ratio || !salb) {
+        rc = rig_error_set(err, RIG_ENOMEM, "unmix photo %dx%d: out of memory", w, h);
+        goto done;
+    }
+    /* Box blur (separable would be faster; radius is 0-1 in practice):
+     * JPEG blocks and sensor noise scatter single pixels off the table. */
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            double s[3] = { 0, 0, 0 };
+            int cnt = 0;
+            for (int dy = -o->blur; dy <= o->blur; dy++)
+                for (int dx = -o->blur; dx <= o->blur; dx++) {
+                    int yy = y + dy, xx = x + dx;
+                    if (yy < 0 || yy >= h || xx < 0 || xx >= w) continue;
+                    const float *p = rgb + 3 * ((size_t)yy * w + xx);
+                    for (int c = 0; c < 3; c++) s[c] += p[c];
+                    cnt++;
+                }
+            for (int c = 0; c < 3; c++) src[3 * ((size_t)y * w + x) + c] = (float)(s[c] / cnt);
+        }
+    size_t ns = 0;
+    if (o->calibrate) {
+        /* Candidates: skin-like pixels, strided evenly over the image. */
+        size_t cand = 0;
+        for (size_t i = 0; i < n; i++) cand += skin_like(rgb + 3 * i);
+        if (cand < 50) {
+            rc = rig_error_set(err, RIG_EINVAL,
+                               "unmix photo: only %zu skin-coloured pixels, too few to calibrate (give --gains/--exposure)",
+                               cand);
+            goto done;
+        }
+        size_t stride = cand / PHOTO_CAL_SAMPLES + 1, k = 0;
+        for (size_t i = 0; i < n && ns < PHOTO_CAL_SAMPLES; i++)
+            if (skin_like(rgb + 3 * i) && k++ % stride == 0) idx[ns++] = i;
+        /* Start: unit gains, exposure putting the median candidate at the
+         * luminance of mid-table skin (Y about 0.3). */
+        for (size_t j = 0; j < ns; j++) ratio[j] = (float)luminance(src + 3 * idx[j]);
+        g[0] = g[1] = g[2] = 1;
+        e = median_f(ratio, ns) / 0.3;
+        if (!(e > 0)) e = 1;
+        float *scm_cm = scm, *scm_chd = scm + ns, *scm_res = scm + 2 * ns, *scm_sh = scm + 3 * ns;
+        for (int round = 0; round < PHOTO_CAL_ROUNDS; round++) {
+            for (size_t j = 0; j < ns; j++)
+                for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j] + c] / (e * g[c]));
+            if ((rc = fit_pixels(lut, sl, ns, 1, pool, scm_cm, scm_chd, scm_res, scm_sh, err)) < 0) goto done;
+            if ((rc = rig_albedo_eval(lut, scm_cm, scm_chd, ns, salb)) < 0) {
+                rc = rig_error_set(err, rc, "unmix: albedo evaluation failed");
+                goto done;
+            }
+            /* Inliers: the best-fitting pixels, at most RIG_PHOTO_INLIER_DE
+             * but at least the better half (the first rounds fit poorly). */
+            for (size_t j = 0; j < ns; j++) ratio[j] = scm_res[j];
+            double cut = median_f(ratio, ns);
+            if (cut < RIG_PHOTO_INLIER_DE) cut = RIG_PHOTO_INLIER_DE;
+            double newg[3];
+            for (int c = 0; c < 3; c++) {
+                size_t m = 0;
+                for (size_t j = 0; j < ns; j++) {
+                    double a = scm_sh[j] * salb[3 * j + c];
+                    if (scm_res[j] <= cut && a > 1e-6) ratio[m++] = (float)(sl[3 * j + c] / a);
+                }
+                newg[c] = m ? g[c] * median_f(ratio, m) : g[c];
+            }
+            size_t m = 0;
+            for (size_t j = 0; j < ns; j++)
+                if (scm_res[j] <= cut) ratio[m++] = scm_sh[j];
+            double sh = m ? median_f(ratio, m) : 1;
+            /* Exposure carries the overall scale; gains are relative to green. */
+            e *= newg[1] * (sh > 0 ? sh : 1);
+            for (int c = 0; c < 3; c++) newg[c] /= newg[1];
+            memcpy(g, newg, sizeof g);
+        }
+        /* The median-ratio rounds balance the channels on average, but
+         * what matters is how many pixels the model can reach: search the
+         * two white-balance ratios directly on a robust loss (mean of the
+         * residual capped at RIG_PHOTO_INLIER_DE), on a shrinking grid. */
+        size_t nq = ns < PHOTO_GRID_SAMPLES ? ns : PHOTO_GRID_SAMPLES, qs = ns / nq;
+        float *scm_cm2 = scm, *scm_chd2 = scm + nq, *scm_res2 = scm + 2 * nq, *scm_sh2 = scm + 3 * nq;
+        double span = 0.2;
+        for (int level = 0; level < 3; level++, span /= 3) {
+            double best = INFINITY, bg[3] = { g[0], 1, g[2] };
+            for (int a = -2; a <= 2; a++)
+                for (int b = -2; b <= 2; b++) {
+                    double tg[3] = { g[0] * exp(span * a), 1, g[2] * exp(span * b) };
+                    for (size_t j = 0; j < nq; j++)
+                        for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j * qs] + c] / (e * tg[c]));
+                    if ((rc = fit_pixels(lut, sl, nq, 1, pool, scm_cm2, scm_chd2, scm_res2, scm_sh2, err)) < 0)
+                        goto done;
+                    /* Skin alone pins the white balance only weakly (a 2-D
+                     * model with free shading fits a range of balances
+                     * equally well), so among near-equal fits prefer the
+                     * camera's own balance: a 10 % departure costs as much
+                     * as a tenth of the pixels losing 1 ΔE2000 of fit. */
+                    double loss = (double)nq * (fabs(log(tg[0])) + fabs(log(tg[2])));
+                    for (size_t j = 0; j < nq; j++)
+                        loss += scm_res2[j] < RIG_UNMIX_GAMUT_DE ? scm_res2[j] : RIG_UNMIX_GAMUT_DE;
+                    if (loss < best) {
+                        best = loss;
+                        memcpy(bg, tg, sizeof bg);
+                    }
+                }
+            memcpy(g, bg, sizeof g);
+        }
+    }
+    for (size_t i = 0; i < n; i++)
+        for (int c = 0; c < 3; c++) lin[3 * i + c] = (float)(src[3 * i + c] / (e * g[c]));
+    if ((rc = fit_pixels(lut, lin, n, o->shading, pool, out->cm, out->chd, out->residual, out->shading, err)) < 0)
+        goto done;
+    out->skin_pixels = out->within = 0;
+    for (size_t i = 0; i < n; i++) {
+        const float *p = rgb + 3 * i;
+        int clipped = p[0] >= 0.98f || p[1] >= 0.98f || p[2] >= 0.98f || luminance(p) < 0.002;
+        int skin = !clipped && out->residual[i] <= mask_de && skin_like(src + 3 * i);
+        out->mask[i] = skin ? 1.0f : 0.0f;
+        out->skin_pixels += (size_t)skin;
+        out->within += (size_t)(skin && out->residual[i] <= RIG_UNMIX_GAMUT_DE);
+    }
+    out->exposure = e;
+    memcpy(out->gains, g, sizeof g);
+    out->calibration_samples = ns;
+done:
+    free(src);
+    free(lin);
+    free(idx);
+    free(sl);
+    free(scm);
+    free(ratio);
+    free(salb);
+    return rc;
 }
