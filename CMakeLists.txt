@@ -55,7 +55,8 @@ pkg_check_modules(FFTW REQUIRED IMPORTED_TARGET fftw3)
 # Live Link Face recordings (.gesichter) are gzip: the client reads them.
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 
-# OpenCV: the split Debian packages ship no CMake config, so find each module.
+# OpenCV (the benchmarks' references in tools/bench only): the split Debian
+# packages ship no CMake config, so find each module.
 find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
 foreach(m core imgproc)
   find_library(OPENCV_${m}_LIB opencv_${m} REQUIRED)
@@ -67,7 +68,17 @@ add_compile_definitions(BLUSH_VERSION="${PROJECT_VERSION}"
 
 enable_testing()
 
+include(cmake/BlushSources.cmake)
+
+# EGL/GL for render/, assimp for face/'s glTF reader: a missing one stops
+# the configure (no product is silently left out).
+find_library(EGL_LIB EGL REQUIRED)
+find_library(OPENGL_LIB OpenGL REQUIRED)
+find_library(ASSIMP_LIB assimp REQUIRED)
+
 add_subdirectory(rig)
+add_subdirectory(skin)
+add_subdirectory(face)
 add_subdirectory(protocol)
 add_subdirectory(render)
 add_subdirectory(client)

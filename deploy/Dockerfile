@@ -9,7 +9,7 @@
 # blushd-run.sh, haproxy.cfg -- are what the CI tests run for real.
 #
 # Stages
-#   build    the README's own install script (tools/scripts/install-deps.sh)
+#   build    the README's own install script (scripts/install-deps.sh)
 #            and a Release build of blushd, blush and blush-client; then
 #            deploy/scripts/runtime-packages.sh lists the Debian packages
 #            that hold the libraries those programs load.
@@ -26,7 +26,7 @@ FROM ${DEBIAN_IMAGE} AS build
 ENV DEBIAN_FRONTEND=noninteractive
 # The install script first, alone, so its layer is cached across source
 # changes.
-COPY tools/scripts/install-deps.sh /tmp/install-deps.sh
+COPY scripts/install-deps.sh /tmp/install-deps.sh
 RUN bash /tmp/install-deps.sh && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .

@@ -6,7 +6,7 @@
 #   blush-client --connect 127.0.0.1:7421 --token "$(cat deploy/secrets/operator.token)" subjects
 #
 # Both images build from deploy/Dockerfile (targets runtime and haproxy),
-# whose build stage runs the README's tools/scripts/install-deps.sh.
+# whose build stage runs the README's scripts/install-deps.sh.
 # NOTE: not started on the machine where it was written (no Docker engine
 # there); `docker compose config` validates it. docs/DEPLOY.md has the rest.
 #

@@ -1,10 +1,6 @@
-# Headless EGL/GL renderer and the face mesh loader.
-file(GLOB RND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c)
-if(RND_SOURCES)
-  find_library(EGL_LIB EGL REQUIRED)
-  find_library(OPENGL_LIB OpenGL REQUIRED)
-  find_library(ASSIMP_LIB assimp REQUIRED)
-  add_library(rnd STATIC ${RND_SOURCES})
-  target_include_directories(rnd PUBLIC include PRIVATE src)
-  target_link_libraries(rnd PUBLIC rig ${EGL_LIB} ${OPENGL_LIB} ${ASSIMP_LIB} PkgConfig::JSONC Threads::Threads ${CMAKE_DL_LIBS} m)
-endif()
+# The headless EGL/GL renderer (rnd.h): the only module that links EGL and GL.
+set(RND_SOURCES src/egl.c src/gl_util.c src/renderer.c src/shaders.c)
+blush_check_sources(src ${RND_SOURCES})
+add_library(rnd STATIC ${RND_SOURCES})
+target_include_directories(rnd PUBLIC include PRIVATE src)
+target_link_libraries(rnd PUBLIC face skin rig ${EGL_LIB} ${OPENGL_LIB} Threads::Threads ${CMAKE_DL_LIBS} m)

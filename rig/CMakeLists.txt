@@ -1,11 +1,10 @@
-# The appearance model and skin optics. Sources are globbed so new files
-# join the library on the next configure.
-file(GLOB RIG_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c)
-add_library(rig STATIC ${RIG_SOURCES} src/cv_shim.cpp)
-target_include_directories(rig PUBLIC include PRIVATE src ${OPENCV_INCLUDE_DIR})
-# TurboJPEG for JPEG photos in unmix (Debian libturbojpeg0-dev).
-find_path(TURBOJPEG_INCLUDE_DIR turbojpeg.h REQUIRED)
-find_library(TURBOJPEG_LIB turbojpeg REQUIRED)
-target_include_directories(rig PRIVATE ${TURBOJPEG_INCLUDE_DIR})
-target_link_libraries(rig PUBLIC OpenEXR::OpenEXRCore PkgConfig::PNG PkgConfig::FFTW Threads::Threads m ${OPENCV_LIBS} ${TURBOJPEG_LIB})
-target_compile_definitions(rig PRIVATE BLUSH_DATA_DIR="${CMAKE_SOURCE_DIR}/data")
+# The appearance model (rig.h): maps and OpenEXR files, local statistics,
+# subjects, evaluation, transfer, the worker pool. C only; FFTW for the
+# local statistics' convolutions.
+set(RIG_SOURCES
+  src/errors.c src/eval.c src/exr.c src/map.c src/png.c src/pool.c
+  src/resample.c src/state.c src/stats.c src/subject.c src/transfer.c)
+blush_check_sources(src ${RIG_SOURCES})
+add_library(rig STATIC ${RIG_SOURCES})
+target_include_directories(rig PUBLIC include PRIVATE src)
+target_link_libraries(rig PUBLIC OpenEXR::OpenEXRCore PkgConfig::PNG PkgConfig::FFTW Threads::Threads m)

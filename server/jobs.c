@@ -19,19 +19,19 @@
 /* The skin LUT is loaded (or built) once per process, by the first job
  * that needs albedo, never on the loop thread. */
 static pthread_mutex_t lut_mu = PTHREAD_MUTEX_INITIALIZER;
-static rig_lut *lut;
+static skin_lut *lut;
 static int lut_rc = 1; /* 1: not tried yet */
 static char lut_err[RIG_ERRMSG_MAX + 32];
 
-static const rig_lut *get_lut(char *err, size_t errlen)
+static const skin_lut *get_lut(char *err, size_t errlen)
 {
     pthread_mutex_lock(&lut_mu);
     if (lut_rc == 1) {
         rig_error re;
-        lut_rc = rig_lut_default(&lut, &re);
+        lut_rc = skin_lut_default(&lut, &re);
         if (lut_rc < 0) snprintf(lut_err, sizeof lut_err, "skin lookup table: %s", re.msg);
     }
-    const rig_lut *l = lut_rc == 0 ? lut : NULL;
+    const skin_lut *l = lut_rc == 0 ? lut : NULL;
     if (!l) snprintf(err, errlen, "%s", lut_err);
     pthread_mutex_unlock(&lut_mu);
     return l;
@@ -68,7 +68,7 @@ static void run_frame(srv_jobs *js, srv_encoder *enc, srv_job *j)
         j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 1, hb, NULL,
                            &j->data, &j->len, j->err, sizeof j->err);
     } else if (j->content == WIRE_CONTENT_ALBEDO) {
-        const rig_lut *l = get_lut(j->err, sizeof j->err);
+        const skin_lut *l = get_lut(j->err, sizeof j->err);
         if (!l) { j->rc = RIG_EIO; goto done; }
         const rig_subject *s = j->subject;
         cm = malloc(sizeof(float) * np);
@@ -79,7 +79,7 @@ static void run_frame(srv_jobs *js, srv_encoder *enc, srv_job *j)
             goto done;
         }
         j->rc = resize_like_eval(s->melanin, s->width, s->height, cm, j->width, j->height);
-        if (j->rc == 0) j->rc = rig_albedo_eval(l, cm, hb, np, rgb);
+        if (j->rc == 0) j->rc = skin_albedo_eval(l, cm, hb, np, rgb);
         if (j->rc < 0) { snprintf(j->err, sizeof j->err, "albedo evaluation failed"); goto done; }
         j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 3, rgb, NULL,
                            &j->data, &j->len, j->err, sizeof j->err);

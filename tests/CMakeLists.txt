@@ -1,64 +1,114 @@
 # Every tests/<label>/test_*.c is one test program (a runner over its own
 # list of cases), registered with ctest under <label>. Shell tests
 # (test_*.sh) get the build's bin/ folder as $1 and the source root as $2.
-set(TEST_LIBS rig cli Threads::Threads m)
-foreach(t wire srv blush_client rnd)
-  if(TARGET ${t})
-    list(APPEND TEST_LIBS ${t})
-  endif()
-endforeach()
-
+# Every test is listed here with the libraries it uses. A test program is
+# one runner over its own list of cases (testlib); shell tests get the
+# build's bin/ folder as $1 and the source root as $2. Labels: unit,
+# integration, hostile (black-box abuse of blushd), gl (needs EGL/GL; on
+# llvmpipe without a GPU), fuzz-replay; smoke runs of benchmarks also carry
+# "benchmark", which the sanitizer pass skips.
 add_library(testlib STATIC testlib/test.c)
 target_include_directories(testlib PUBLIC testlib)
 target_link_libraries(testlib PUBLIC rig)
 
-# hostile: the battery of tests/hostile (black-box abuse of blushd).
-foreach(label unit integration gpu hostile)
-  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${label}/test_*.c)
-  foreach(src ${srcs})
-    get_filename_component(name ${src} NAME_WE)
-    add_executable(${name} ${src})
-    target_link_libraries(${name} PRIVATE testlib ${TEST_LIBS})
-    set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-    add_test(NAME ${name} COMMAND ${name})
-    set_tests_properties(${name} PROPERTIES LABELS ${label} TIMEOUT 600
-      ENVIRONMENT "BLUSH_SOURCE_DIR=${CMAKE_SOURCE_DIR};BLUSH_BIN_DIR=${CMAKE_BINARY_DIR}/bin;LSAN_OPTIONS=suppressions=${CMAKE_SOURCE_DIR}/tests/lsan.supp")
-  endforeach()
-  file(GLOB shs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${label}/test_*.sh)
-  foreach(sh ${shs})
-    get_filename_component(name ${sh} NAME_WE)
-    add_test(NAME ${name} COMMAND bash ${sh} ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
-    # Smoke runs of benchmarks (test_bench_*) also carry the label
-    # "benchmark": the sanitizer pass skips them, their code is covered there
-    # by the unit tests and they would take minutes under ASan.
-    set(labels ${label})
-    if(name MATCHES "^test_bench_")
-      list(APPEND labels benchmark)
-    endif()
-    set_tests_properties(${name} PROPERTIES LABELS "${labels}" TIMEOUT 900
-      ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_SOURCE_DIR}/tests/lsan.supp")
-  endforeach()
+set(BLUSH_TEST_ENV "BLUSH_SOURCE_DIR=${CMAKE_SOURCE_DIR};BLUSH_BIN_DIR=${CMAKE_BINARY_DIR}/bin;LSAN_OPTIONS=suppressions=${CMAKE_SOURCE_DIR}/tests/lsan.supp")
+set(BLUSH_REGISTERED_TESTS "")
+
+function(blush_c_test label name)
+  add_executable(${name} ${label}/${name}.c)
+  target_link_libraries(${name} PRIVATE testlib ${ARGN} Threads::Threads m)
+  set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  add_test(NAME ${name} COMMAND ${name})
+  set_tests_properties(${name} PROPERTIES LABELS ${label} TIMEOUT 600 ENVIRONMENT "${BLUSH_TEST_ENV}")
+  set(BLUSH_REGISTERED_TESTS ${BLUSH_REGISTERED_TESTS} ${label}/${name}.c PARENT_SCOPE)
+endfunction()
+
+function(blush_sh_test label name)
+  add_test(NAME ${name} COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/${label}/${name}.sh ${CMAKE_BINARY_DIR}/bin ${CMAKE_SOURCE_DIR})
+  set(labels ${label})
+  if(name MATCHES "^test_bench_")
+    list(APPEND labels benchmark)
+  endif()
+  set_tests_properties(${name} PROPERTIES LABELS "${labels}" TIMEOUT 900
+    ENVIRONMENT "LSAN_OPTIONS=suppressions=${CMAKE_SOURCE_DIR}/tests/lsan.supp")
+  set(BLUSH_REGISTERED_TESTS ${BLUSH_REGISTERED_TESTS} ${label}/${name}.sh PARENT_SCOPE)
+endfunction()
+
+# unit: one module at a time.
+blush_c_test(unit test_client blush_client wire)
+blush_c_test(unit test_client_seqstats blush_client)
+blush_c_test(unit test_livelink_units srv blush_client wire rnd)
+blush_c_test(unit test_mesh face)
+blush_c_test(unit test_rig_io blushref rig)
+blush_c_test(unit test_rig_model blushref rig)
+blush_c_test(unit test_rig_stats blushref rig)
+blush_c_test(unit test_rig_stress cli)
+blush_c_test(unit test_skin skin)
+blush_c_test(unit test_skin_mc blushref skin)
+blush_c_test(unit test_skin_unmix skin)
+blush_c_test(unit test_synth blushsynth face)
+blush_c_test(unit test_timeline blush_client)
+blush_c_test(unit test_wire wire)
+blush_c_test(unit test_ws_codec srv)
+# gl: the renderer.
+blush_c_test(gl test_render_cli cli)
+blush_c_test(gl test_render_face rnd)
+blush_c_test(gl test_render_look cli)
+blush_c_test(gl test_render_uv rnd)
+# integration: programs and servers as black boxes.
+blush_c_test(integration test_capture_example rig)
+blush_c_test(integration test_cli_rig blushref skin)
+blush_c_test(integration test_client_e2e blush_client rig)
+blush_c_test(integration test_client_set blush_client)
+blush_c_test(integration test_client_upload blush_client wire rig)
+blush_c_test(integration test_deploy_upload_fault wire rig)
+blush_c_test(integration test_livelink_server blush_client wire rig)
+blush_c_test(integration test_server wire skin rig)
+blush_c_test(integration test_ws srv wire rig)
+blush_c_test(hostile test_hostile srv wire rig)
+foreach(sh test_bench_pareto test_cli_messages test_client_demo test_client_livelink test_client_loadtest
+           test_deploy_haproxy test_deploy_manifests test_docs_links test_web_viewer)
+  blush_sh_test(integration ${sh})
+endforeach()
+
+# A test file on disk that is not registered above is a configure error.
+file(GLOB on_disk RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}
+     ${CMAKE_CURRENT_SOURCE_DIR}/*/test_*.c ${CMAKE_CURRENT_SOURCE_DIR}/*/test_*.sh)
+foreach(f ${on_disk})
+  list(FIND BLUSH_REGISTERED_TESTS ${f} i)
+  if(i LESS 0)
+    message(FATAL_ERROR "tests/${f} is not registered in tests/CMakeLists.txt")
+  endif()
 endforeach()
 
 # Fuzz targets: tests/fuzz/fuzz_*.c each define LLVMFuzzerTestOneInput.
 # Normally built as replay programs over tests/fuzz/corpus/<name>/;
 # with BLUSH_FUZZ and clang, as libFuzzer binaries.
-file(GLOB fuzzers CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_*.c)
 add_custom_target(fuzz_targets)
-foreach(src ${fuzzers})
-  get_filename_component(name ${src} NAME_WE)
+function(blush_fuzz name)
   if(BLUSH_FUZZ)
-    add_executable(${name} ${src})
+    add_executable(${name} fuzz/${name}.c)
     target_compile_options(${name} PRIVATE -fsanitize=fuzzer)
     target_link_options(${name} PRIVATE -fsanitize=fuzzer)
   else()
-    add_executable(${name} ${src} fuzz/replay_main.c)
+    add_executable(${name} fuzz/${name}.c fuzz/replay_main.c)
   endif()
-  target_link_libraries(${name} PRIVATE ${TEST_LIBS})
+  target_link_libraries(${name} PRIVATE ${ARGN} Threads::Threads m)
   add_dependencies(fuzz_targets ${name})
   set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
   if(NOT BLUSH_FUZZ)
     add_test(NAME ${name}_replay COMMAND ${name} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/${name})
     set_tests_properties(${name}_replay PROPERTIES LABELS fuzz-replay TIMEOUT 300)
+  endif()
+endfunction()
+blush_fuzz(fuzz_livelink blush_client wire)
+blush_fuzz(fuzz_subject rig)
+blush_fuzz(fuzz_timeline blush_client)
+blush_fuzz(fuzz_wire wire)
+file(GLOB fuzz_on_disk RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}/fuzz ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_*.c)
+foreach(f ${fuzz_on_disk})
+  get_filename_component(n ${f} NAME_WE)
+  if(NOT TARGET ${n})
+    message(FATAL_ERROR "tests/fuzz/${f} is not registered in tests/CMakeLists.txt")
   endif()
 endforeach()

@@ -14,7 +14,7 @@ built and tested, so this checks what can be checked without one:
   docker-compose   parses; three blushd services and haproxy built from
                    deploy/Dockerfile; env_file and named volumes exist.
   Dockerfile       Debian 12 base, stages build/runtime/haproxy, the build
-                   runs tools/scripts/install-deps.sh, the final stage runs
+                   runs scripts/install-deps.sh, the final stage runs
                    as a non-root numeric user, every COPY source exists.
   blushd.conf      keys are the ones blushd-run.sh and the unit read; with
                    BLUSHD, every option in BLUSHD_LIMITS (conf and
@@ -288,8 +288,8 @@ def main():
         base = re.search(r"^ARG DEBIAN_IMAGE=(\S+)", text, re.M)
         if not base or not re.fullmatch(r"debian:(12|bookworm)(-slim)?", base.group(1)):
             bad("Dockerfile", "base image is not Debian 12")
-        if "tools/scripts/install-deps.sh" not in text:
-            bad("Dockerfile", "the build stage does not run tools/scripts/install-deps.sh")
+        if "scripts/install-deps.sh" not in text:
+            bad("Dockerfile", "the build stage does not run scripts/install-deps.sh")
         runtime = text.split("AS runtime", 1)[-1].split("AS haproxy", 1)[0]
         user = re.findall(r"^USER\s+(\S+)", runtime, re.M)
         if not user or user[-1].split(":")[0] in ("root", "0"):

@@ -4,7 +4,7 @@
 # build stage (deploy/Dockerfile) runs it on the programs it just built, so
 # the final stage installs exactly the runtime libraries of this build --
 # never a -dev package, a compiler or the build tools -- and the list cannot
-# drift from what tools/scripts/install-deps.sh put in the build stage.
+# drift from what scripts/install-deps.sh put in the build stage.
 #
 # Libraries that are loaded with dlopen() do not show in ldd: when a program
 # links libEGL, Mesa's EGL vendor library and DRI drivers (software

@@ -1,16 +1,6 @@
-/* rnd.h — the Blush renderer (headless EGL/GL) and the face mesh it draws.
- *
- * Overview
- *   The face mesh (data/face/ict_face.gltf, the ICT Face Model Light skin
- *   with 55 expression blend shapes) is loaded into plain arrays by
- *   rnd_mesh_load; the renderer uploads them and blends on the GPU, while
- *   rnd_mesh_blend_cpu is the CPU reference its tests compare against.
- *   rnd_mesh_rasterize_uv maps every texel of a primitive's UV tile back to
- *   the 3-D surface, which lets offline tools lay out maps on the real face.
- *
- * Threads
- *   A loaded rnd_mesh is immutable: any number of threads may read, blend
- *   (into their own buffers) and rasterise from it at once.
+/* rnd.h — the Blush renderer: headless EGL/OpenGL drawing the face of
+ * face/face.h with the rig of rig/rig.h and the skin colour of skin/skin.h.
+ * Only this module links EGL and GL.
  */
 #ifndef BLUSH_RND_H
 #define BLUSH_RND_H
@@ -18,148 +8,14 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "face.h"
 #include "rig.h"
+#include "skin.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-/* ---- mesh: begin ---- */
-/* The face mesh: two primitives, each with its own [0,1]² UV tile
- * (glTF convention: (0,0) is the top-left texel, row 0 of a map), and 55
- * blend shapes stored as sparse position deltas. Units are metres, +Y up,
- * +Z forward (where the face looks), +X the subject's left.
- *
- *   char err[512];
- *   rnd_mesh *m = NULL;
- *   if (rnd_mesh_load(rnd_mesh_default_path(), &m, err, sizeof err) < 0) die(err);
- *   int jaw = rnd_mesh_find_shape(m, "jawOpen");
- *   ...
- *   rnd_mesh_free(m);
- */
-
-/* Primitive indices. */
-enum { RND_MESH_FACE = 0, RND_MESH_HEAD_NECK = 1, RND_MESH_PRIMS = 2 };
-
-/* Limits the loader enforces before allocating anything from the file:
- * the ICT skin has 9547 + 2110 vertices and 55 shapes; these leave room for
- * a denser remesh while refusing absurd counts from a corrupt file. */
-#define RND_MESH_MAX_VERTICES (1u << 20)
-#define RND_MESH_MAX_TRIANGLES (1u << 21)
-#define RND_MESH_MAX_SHAPES 256
-#define RND_MESH_NAME_MAX 64
-/* Multi-PIE 68-point landmarks, ICT order. */
-#define RND_MESH_LANDMARKS 68
-/* ARKit's 52 names map to at most two ICT shapes each here; 4 leaves slack. */
-#define RND_MESH_ARKIT_MAX 64
-#define RND_MESH_ARKIT_SHAPES_MAX 4
-
-/* One blend shape on one primitive: only the vertices that move. */
-typedef struct rnd_mesh_sparse {
-    uint32_t count;  /* vertices that move */
-    uint32_t *index; /* count, strictly increasing vertex indices */
-    float *delta;    /* count*3, metres, added to the base position */
-    float max_abs;   /* largest |delta| (Euclidean) over the vertices */
-} rnd_mesh_sparse;
-
-typedef struct rnd_mesh_prim {
-    char region[RND_MESH_NAME_MAX]; /* "face" or "head_neck" */
-    uint32_t nverts, ntris;
-    float *positions;    /* nverts*3, the neutral (base) pose */
-    float *normals;      /* nverts*3, unit, from the file */
-    float *uvs;          /* nverts*2, glTF convention (v down) */
-    uint32_t *indices;   /* ntris*3, CCW front-facing */
-    uint32_t *ict_vertex; /* nverts: the ICT vertex each vertex came from; UV
-                             seam duplicates share one, so it welds seams and
-                             the face/head_neck boundary */
-    rnd_mesh_sparse *shapes; /* nshapes, same order as rnd_mesh.shape_names */
-} rnd_mesh_prim;
-
-typedef struct rnd_mesh_arkit {
-    char name[RND_MESH_NAME_MAX]; /* e.g. "browInnerUp" */
-    int nshapes;                  /* 0 for tongueOut: there is no tongue */
-    int shape[RND_MESH_ARKIT_SHAPES_MAX];
-} rnd_mesh_arkit;
-
-typedef struct rnd_mesh {
-    rnd_mesh_prim prim[RND_MESH_PRIMS];
-    int nshapes;
-    char (*shape_names)[RND_MESH_NAME_MAX]; /* nshapes */
-    uint32_t nict;                          /* 1 + largest ICT vertex index */
-    /* ICT Multi-PIE 68 landmarks: vertex indices into the face primitive. */
-    int nlandmarks;
-    uint32_t landmarks[RND_MESH_LANDMARKS];
-    /* ICT's "narrow face area": face-primitive vertices [first, last]. */
-    uint32_t narrow_face_first, narrow_face_last;
-    int narkit;
-    rnd_mesh_arkit arkit[RND_MESH_ARKIT_MAX];
-    float bbox_min[3], bbox_max[3]; /* of the base pose, both primitives */
-} rnd_mesh;
-
-/* Loads and validates the glTF (and its .bin buffers next to it): counts,
- * index ranges, finite values, names, landmarks. Returns 0 or a negative
- * RIG_E* code with a message naming the file and field in err. *out is
- * NULL on failure. */
-int rnd_mesh_load(const char *gltf_path, rnd_mesh **out, char *err, size_t errlen);
-void rnd_mesh_free(rnd_mesh *m);
-/* Index of a shape by exact name, or RIG_ENOTFOUND. */
-int rnd_mesh_find_shape(const rnd_mesh *m, const char *name);
-/* $BLUSH_DATA_DIR/face/ict_face.gltf when the variable is set, else the
- * copy in the source tree. The string is valid until the next call from
- * the same thread. */
-const char *rnd_mesh_default_path(void);
-
-/* CPU reference of the blend: P = P_base + Σ_t w_t D_t over the shapes with
- * w_t != 0 (weights has nshapes entries, any finite value), then
- * area-weighted vertex normals recomputed on the surface welded by
- * ict_vertex across seams and primitives. pos[p] and nrm[p] hold
- * prim[p].nverts*3 floats each; nrm may be NULL (or nrm[p] NULL) to skip
- * normals. With every weight 0 the positions equal the base bit for bit. */
-int rnd_mesh_blend_cpu(const rnd_mesh *m, const float *weights, int nweights,
-                       float *const pos[RND_MESH_PRIMS], float *const nrm[RND_MESH_PRIMS],
-                       char *err, size_t errlen);
-
-/* Rasterises primitive `prim` into its UV tile at W×H: for every texel
- * whose centre ((x+0.5)/W, (y+0.5)/H) lies in a triangle, the base-pose
- * position (pos3, W*H*3), unit normal (normal3, W*H*3) interpolated
- * barycentrically, and mask = 1; other texels get mask 0 and zeros. Any
- * output may be NULL. Where UV triangles overlap, the later one wins.
- * Returns the number of covered texels, or a negative RIG_E* code. */
-int rnd_mesh_rasterize_uv(const rnd_mesh *m, int prim, int W, int H, float *pos3,
-                          float *normal3, uint8_t *mask);
-/* ---- mesh: end ---- */
-
-/* ---- parts (eyes and mouth): begin ---- */
-/* The optional second file (data/face/ict_eyes_mouth.gltf): eyeballs, eye
- * and mouth sockets, gums, palate, tongue and teeth of the same face model,
- * with the same target names in the same order, so the skin's weight
- * vector drives both. Primitives are kept in file order; each one's kind
- * comes from its extras.region. The iris meshes lie inside the eyeballs
- * and only matter to a renderer with a see-through cornea. */
-#define RND_PARTS_MAX 16
-typedef enum rnd_part_kind {
-    RND_PART_MOUTH_SOCKET = 1, RND_PART_EYE_SOCKET, RND_PART_GUMS, RND_PART_PALATE,
-    RND_PART_TONGUE, RND_PART_TEETH, RND_PART_EYEBALL, RND_PART_IRIS
-} rnd_part_kind;
-typedef struct rnd_part_eye {
-    float centre[3];       /* metres: the pivot of the gaze */
-    float gaze[3];         /* unit axis at rest */
-    float iris_angle_deg;  /* half-angle of the iris edge seen from centre */
-    float pupil_angle_deg;
-} rnd_part_eye;
-typedef struct rnd_parts {
-    int nprims, nshapes;
-    rnd_mesh_prim prim[RND_PARTS_MAX]; /* region holds extras.region */
-    rnd_part_kind kind[RND_PARTS_MAX];
-    rnd_part_eye eye[RND_PARTS_MAX];   /* filled for RND_PART_EYEBALL */
-} rnd_parts;
-/* Loads and validates the file; its target names must equal skin's. */
-int rnd_parts_load(const char *gltf_path, const rnd_mesh *skin, rnd_parts **out, char *err, size_t errlen);
-void rnd_parts_free(rnd_parts *p);
-/* ict_eyes_mouth.gltf in the folder of skin_gltf (same thread rule as
- * rnd_mesh_default_path). */
-const char *rnd_parts_path_beside(const char *skin_gltf);
-/* ---- parts: end ---- */
 
 
 
@@ -181,9 +37,9 @@ const char *rnd_parts_path_beside(const char *skin_gltf);
  *      kernel width scaled by depth); composite diffuse·albedo + specular,
  *      tone map (Khronos PBR Neutral by default, filmic as an option), sRGB.
  *   The G pass is 4x multisampled by default; eyes, teeth, gums, tongue and
- *   the mouth socket (rnd_parts) follow the same weight vector as the skin.
+ *   the mouth socket (face_parts) follow the same weight vector as the skin.
  * The emotion states drive both the hemoglobin and the expression blend
- * shapes (rnd_expressions_*); exercise, alcohol and the global scale touch
+ * shapes (face_expressions_*); exercise, alcohol and the global scale touch
  * colour only.
  *
  * Usage (on the one thread that will own the GL context):
@@ -239,7 +95,7 @@ typedef enum rnd_platform {
 typedef struct rnd_options {
     rnd_platform platform;
     int device_index;          /* with RND_PLATFORM_DEVICE: which device (0 first) */
-    const char *mesh_path;     /* NULL: rnd_mesh_default_path(); loaded at the first face render */
+    const char *mesh_path;     /* NULL: face_mesh_default_path(); loaded at the first face render */
     const char *expressions_path; /* NULL: the built-in table; else a JSON file (docs/RENDER.md) */
     int eager;                 /* create the EGL context in rnd_renderer_create */
     int no_frame_cache;        /* always re-render (tests, benchmarks) */
@@ -265,7 +121,7 @@ typedef struct rnd_view {
     float sss_width;       /* kernel width scale; 0: 1 (physical mm) */
     int sss_taps;          /* samples of each 1-D SSS pass, odd, 3..33; 0: 17 */
     float exposure;        /* linear multiplier before tone mapping; 0: 1 */
-    /* Face tracking (rnd_arkit_*): NULL, or RND_ARKIT_NCURVES curves in
+    /* Face tracking (face_arkit_*): NULL, or FACE_ARKIT_NCURVES curves in
      * Live Link Face order. They set the blend shapes (instead of the
      * emotion table) and headYaw/Pitch/Roll turn the head about the neck. */
     const float *arkit_curves;
@@ -328,7 +184,7 @@ void rnd_renderer_forget_subject(rnd_renderer *r, const rig_subject *s);
 int rnd_render(rnd_renderer *r, const rig_subject *s, const rig_state *st,
                const rnd_view *view, uint8_t *rgb_out, char *err, size_t errlen);
 /* The same with one state per head (nheads = states given; view->heads is
- * ignored), e.g. the paper's figure 1 from rnd_figure1_states. */
+ * ignored), e.g. the paper's figure 1 from face_figure1_states. */
 int rnd_render_heads(rnd_renderer *r, const rig_subject *s, const rig_state *const *states,
                      int nheads, const rnd_view *view, uint8_t *rgb_out, char *err,
                      size_t errlen);
@@ -367,7 +223,7 @@ int rnd_read_target(rnd_renderer *r, rnd_target which, float *out, char *err, si
 
 /* The blended vertex positions of head `head` in the last face frame, both
  * primitives in order (prim 0 then prim 1), 3 floats each: for comparing
- * the GPU blend with rnd_mesh_blend_cpu. *nverts receives the count; pos
+ * the GPU blend with face_mesh_blend_cpu. *nverts receives the count; pos
  * may be NULL to ask for it. */
 int rnd_read_positions(rnd_renderer *r, int head, float *pos, int *nverts, char *err, size_t errlen);
 
@@ -379,77 +235,7 @@ int rnd_view_project(const rnd_view *view, int nheads, int head, const float p[3
 /* The background's display sRGB colour (what pixels without skin hold). */
 void rnd_background_srgb(uint8_t rgb[3]);
 
-/* ---- expressions: emotion states → blend-shape weights ---- */
-/* Geometry and appearance on one rig (paper section 5): each emotion state
- * name maps to blend-shape weights, summed over the state's (normalised)
- * weights and clamped to [0, 1]. The built-in table starts from the FACS
- * recipes of assets/face/LAYOUT.md and is listed in docs/RENDER.md; a JSON
- * file of the same shape replaces it (rnd_options.expressions_path):
- *   { "anger": { "browDown_L": 0.9, ... }, "exercise": {}, ... }
- * States with no entry (exercise, alcohol, any other name) change no shape. */
-#define RND_EXPR_MAX_STATES 32
-#define RND_EXPR_MAX_TERMS 24
-typedef struct rnd_expr_term {
-    char shape[RND_MESH_NAME_MAX];
-    float weight;
-} rnd_expr_term;
-typedef struct rnd_expr_state {
-    char name[RIG_NAME_MAX];
-    int nterms;
-    rnd_expr_term term[RND_EXPR_MAX_TERMS];
-} rnd_expr_state;
-typedef struct rnd_expressions {
-    int nstates;
-    rnd_expr_state state[RND_EXPR_MAX_STATES];
-} rnd_expressions;
-
-/* The built-in table (static, immutable). */
-const rnd_expressions *rnd_expressions_default(void);
-/* Loads a JSON table; errors name the file, state and shape. */
-int rnd_expressions_load(const char *path, rnd_expressions *out, char *err, size_t errlen);
-/* Blend-shape weights (nweights = mesh->nshapes) for a state: each state
- * weight is divided by Σ w when Σ w > 1 (as MODEL.md section 3 does for
- * hemoglobin), then Σ w_e · table[e][shape], clamped to [0, 1]. A shape the
- * mesh lacks is an error naming it. Returns the number of non-zero weights. */
-int rnd_expressions_weights(const rnd_expressions *ex, const rnd_mesh *m, const rig_state *st,
-                            float *weights, int nweights, char *err, size_t errlen);
-
-/* The five heads of the paper's figure 1, left to right: a sad smile
- * (sadness 0.5 + happiness 0.5), anger (global scale 1.27), neutral, fear
- * (global scale 0.81), disgust. Names the subject lacks are left out of
- * the hemoglobin state (subject may be NULL to keep every name). */
-void rnd_figure1_states(const rig_subject *s, rig_state out[5]);
 /* ---- renderer: end ---- */
-
-/* ---- arkit: face-tracking curves → geometry (arkit.c) ---- */
-/* The 61 curves of Live Link Face in its packet order: 0-51 ARKit
- * coefficients in [0, 1], 52-60 head and eye rotations in radians
- * (data/livelink README; the wire codec's wire_curve_names is the same
- * list). Curves take precedence over the emotion table for the geometry:
- * with curves, the expression blend shapes come from them alone. */
-#define RND_ARKIT_NCURVES 61
-#define RND_ARKIT_SHAPE_CURVES 52
-extern const char *const rnd_arkit_curve_names[RND_ARKIT_NCURVES];
-/* Index by exact name, or RIG_ENOTFOUND. */
-int rnd_arkit_index(const char *name);
-/* Blend-shape weights (nweights >= mesh->nshapes) from curves[0..51]
- * through the mesh's arkit52 map. Returns the number of non-zero weights,
- * or RIG_ERANGE naming a curve outside [0, 1]. */
-int rnd_arkit_shape_weights(const rnd_mesh *m, const float *curves, float *weights, int nweights,
-                            char *err, size_t errlen);
-/* Head yaw, pitch, roll (radians) from curves[52..54]; RIG_ERANGE past ±pi. */
-int rnd_arkit_head(const float *curves, float ypr[3], char *err, size_t errlen);
-/* A Live Link Face take (the app's CSV: Timecode,BlendShapeCount,<names>,
- * names capitalised, SMPTE timecode HH:MM:SS:FF[.fff] at `fps`): n frames
- * of RND_ARKIT_NCURVES curves (missing columns 0) and their times in
- * seconds. Returns n or a negative RIG_E* code naming file, line, column. */
-typedef struct rnd_arkit_take {
-    int n;
-    float (*curves)[RND_ARKIT_NCURVES];
-    double *t;
-} rnd_arkit_take;
-int rnd_arkit_take_load(const char *path, double fps, rnd_arkit_take *out, char *err, size_t errlen);
-void rnd_arkit_take_free(rnd_arkit_take *t);
 
 #ifdef __cplusplus
 }

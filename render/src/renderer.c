@@ -50,7 +50,7 @@ typedef struct frame_key {
     const float *neutral;
     int nheads;
     rig_resolved rs[RND_MAX_HEADS];
-    float shape_w[RND_MAX_HEADS][RND_MESH_MAX_SHAPES];
+    float shape_w[RND_MAX_HEADS][FACE_MESH_MAX_SHAPES];
     rnd_view view;
 } frame_key;
 
@@ -88,7 +88,7 @@ struct rnd_renderer {
     rnd_options opt;
     char mesh_path[1024];
     char parts_path[1024]; /* empty: look beside the mesh */
-    rnd_expressions expr;
+    face_expressions expr;
     pthread_t owner;
     int gl_ready;
     rnd__egl egl;
@@ -100,8 +100,8 @@ struct rnd_renderer {
     GLuint vao_empty;
 
     /* mesh */
-    rnd_mesh *mesh;
-    rnd_parts *parts; /* NULL: no eyes and mouth file */
+    face_mesh *mesh;
+    face_parts *parts; /* NULL: no eyes and mouth file */
     int mesh_gpu;
     int nverts, nidx;
     int nskin;        /* skin vertices (prims 0, 1); the parts follow */
@@ -184,7 +184,7 @@ static void view_defaults(const rnd_view *in, rnd_view *v)
     v->static_hemoglobin = v->static_hemoglobin != 0;
     if (v->arkit_curves) {
         float ypr[3];
-        if (rnd_arkit_head(v->arkit_curves, ypr, NULL, 0) == 0) {
+        if (face_arkit_head(v->arkit_curves, ypr, NULL, 0) == 0) {
             v->head_yaw = ypr[0];
             v->head_pitch = ypr[1];
             v->head_roll = ypr[2];
@@ -256,7 +256,7 @@ void rnd__camera_make(const rnd_view *in, int nheads, rnd__camera *c)
     c->width = v.width;
     c->height = v.height;
     float ypr[3] = { v.head_yaw, v.head_pitch, v.head_roll };
-    rnd__arkit_head_matrix(ypr, c->head_pose);
+    face_arkit_head_matrix(ypr, c->head_pose);
     float aspect = (float)v.width / (float)v.height;
     float t = tanf(v.fov_deg * 0.5f * (float)M_PI / 180.0f);
     for (int i = 0; i < nheads; i++) {
@@ -411,14 +411,14 @@ int rnd_renderer_create(const rnd_options *opt, rnd_renderer **out, char *err, s
     r->opt.parts_path = NULL;
     r->opt.expressions_path = NULL;
     snprintf(r->mesh_path, sizeof r->mesh_path, "%s",
-             opt && opt->mesh_path ? opt->mesh_path : rnd_mesh_default_path());
+             opt && opt->mesh_path ? opt->mesh_path : face_mesh_default_path());
     if (opt && opt->parts_path) snprintf(r->parts_path, sizeof r->parts_path, "%s", opt->parts_path);
     int rc = 0;
     if (opt && opt->expressions_path) {
-        rc = rnd_expressions_load(opt->expressions_path, &r->expr, err, errlen);
+        rc = face_expressions_load(opt->expressions_path, &r->expr, err, errlen);
         if (rc < 0) goto fail;
     } else {
-        r->expr = *rnd_expressions_default();
+        r->expr = *face_expressions_default();
     }
     r->next_ticket = 1;
     if (r->opt.eager) {
@@ -496,8 +496,8 @@ void rnd_renderer_destroy(rnd_renderer *r)
     }
     for (int i = 0; i < RND_FRAME_CACHE; i++) free(r->cache[i].rgb);
     for (int i = 0; i < RND_MAX_INFLIGHT; i++) free(r->ring[i].cpu);
-    rnd_parts_free(r->parts);
-    rnd_mesh_free(r->mesh);
+    face_parts_free(r->parts);
+    face_mesh_free(r->mesh);
     free(r);
 }
 
@@ -602,13 +602,13 @@ static int ensure_lut(rnd_renderer *r, char *err, size_t errlen)
 {
     if (r->lut) return 0;
     rig_error rerr;
-    rig_lut *lut = NULL;
-    if (rig_lut_default(&lut, &rerr) < 0)
+    skin_lut *lut = NULL;
+    if (skin_lut_default(&lut, &rerr) < 0)
         return rnd__err(err, errlen, rerr.code ? rerr.code : RIG_EIO, "skin LUT: %s", rerr.msg);
     r->lut = rnd__texture(GL_RGB32F, lut->size, lut->size, GL_LINEAR);
     /* Row v of the table is row v of the texture (t = (v + 0.5)/N). */
     glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, lut->size, lut->size, GL_RGB, GL_FLOAT, lut->rgb);
-    rig_lut_free(lut);
+    skin_lut_free(lut);
     r->stats.uploads++;
     return rnd__gl_check("LUT upload", err, errlen);
 }
@@ -736,31 +736,31 @@ static int upload_basis(rnd_renderer *r, head_slot *h, const rig_subject *s, con
 static int ensure_mesh_cpu(rnd_renderer *r, char *err, size_t errlen)
 {
     if (r->mesh) return 0;
-    int rc = rnd_mesh_load(r->mesh_path, &r->mesh, err, errlen);
+    int rc = face_mesh_load(r->mesh_path, &r->mesh, err, errlen);
     if (rc < 0) return rc;
     /* Every expression shape must exist in the mesh: fail now, not mid-frame. */
     for (int i = 0; i < r->expr.nstates; i++)
         for (int t = 0; t < r->expr.state[i].nterms; t++)
-            if (rnd_mesh_find_shape(r->mesh, r->expr.state[i].term[t].shape) < 0) {
+            if (face_mesh_find_shape(r->mesh, r->expr.state[i].term[t].shape) < 0) {
                 rc = rnd__err(err, errlen, RIG_ENOTFOUND,
                               "expressions: state \"%s\" names shape \"%s\", which %s lacks",
                               r->expr.state[i].name, r->expr.state[i].term[t].shape, r->mesh_path);
-                rnd_mesh_free(r->mesh);
+                face_mesh_free(r->mesh);
                 r->mesh = NULL;
                 return rc;
             }
     /* Eyes and mouth: optional. A named file must load; the default one
      * beside the mesh is used when it exists (without it, empty sockets). */
     if (!r->opt.no_parts) {
-        const char *pp = r->parts_path[0] ? r->parts_path : rnd_parts_path_beside(r->mesh_path);
+        const char *pp = r->parts_path[0] ? r->parts_path : face_parts_path_beside(r->mesh_path);
         FILE *f = r->parts_path[0] ? NULL : fopen(pp, "rb");
         if (f) fclose(f);
         if (r->parts_path[0] || f) {
             char path[1024];
             snprintf(path, sizeof path, "%s", pp);
-            rc = rnd_parts_load(path, r->mesh, &r->parts, err, errlen);
+            rc = face_parts_load(path, r->mesh, &r->parts, err, errlen);
             if (rc < 0) {
-                rnd_mesh_free(r->mesh);
+                face_mesh_free(r->mesh);
                 r->mesh = NULL;
                 return rc;
             }
@@ -779,15 +779,15 @@ typedef struct spec_region {
     float c[3], radius, m, rho;
 } spec_region;
 
-static void landmark(const rnd_mesh *m, int k, float out[3])
+static void landmark(const face_mesh *m, int k, float out[3])
 {
-    const float *p = m->prim[RND_MESH_FACE].positions;
+    const float *p = m->prim[FACE_MESH_FACE].positions;
     uint32_t v = m->landmarks[k];
-    if (v >= m->prim[RND_MESH_FACE].nverts) v = 0;
+    if (v >= m->prim[FACE_MESH_FACE].nverts) v = 0;
     memcpy(out, p + 3 * (size_t)v, 3 * sizeof(float));
 }
 
-static int spec_regions(const rnd_mesh *m, spec_region *reg)
+static int spec_regions(const face_mesh *m, spec_region *reg)
 {
     if (m->nlandmarks < 68) return 0;
     float a[3], b[3];
@@ -862,7 +862,7 @@ static GLuint buffer_texture(GLuint buf, GLenum fmt)
  * vertex diffuse occlusion and specular occlusion, both in (0, 1]. */
 #define CAVITY_R 0.009f
 #define OPEN_EDGE_R 0.003f
-static int skin_cavities(const rnd_mesh *m, float *occ_d, float *occ_s)
+static int skin_cavities(const face_mesh *m, float *occ_d, float *occ_s)
 {
     uint32_t nv0 = m->prim[0].nverts, n = nv0 + m->prim[1].nverts;
     const float *P[2] = { m->prim[0].positions, m->prim[1].positions };
@@ -885,7 +885,7 @@ static int skin_cavities(const rnd_mesh *m, float *occ_d, float *occ_s)
     }
     size_t ne = 0;
     for (int p = 0; p < 2; p++) {
-        const rnd_mesh_prim *pr = &m->prim[p];
+        const face_mesh_prim *pr = &m->prim[p];
         for (uint32_t t = 0; t < pr->ntris; t++)
             for (int k = 0; k < 3; k++) {
                 uint64_t a = pr->ict_vertex[pr->indices[3 * t + k]], b = pr->ict_vertex[pr->indices[3 * t + (k + 1) % 3]];
@@ -969,9 +969,9 @@ static int skin_cavities(const rnd_mesh *m, float *occ_d, float *occ_s)
  * shared boundary, and a weight that rises from 0 there to 1 at FILL_FADE
  * away, where the shader's value has become the state's mean. */
 #define FILL_FADE 0.05f
-static int head_fill(const rnd_mesh *m, float *uv, float *w)
+static int head_fill(const face_mesh *m, float *uv, float *w)
 {
-    const rnd_mesh_prim *f = &m->prim[RND_MESH_FACE], *h = &m->prim[RND_MESH_HEAD_NECK];
+    const face_mesh_prim *f = &m->prim[FACE_MESH_FACE], *h = &m->prim[FACE_MESH_HEAD_NECK];
     uint32_t nict = m->nict;
     int32_t *face_of = malloc((size_t)(nict ? nict : 1) * sizeof *face_of);
     uint8_t *in_head = calloc(nict ? nict : 1, 1);
@@ -1033,16 +1033,16 @@ static const part_mat PART_MAT[11] = {
 };
 static const float IRIS_RGB[3] = { 0.155f, 0.064f, 0.021f }, PUPIL_RGB[3] = { 0.010f, 0.010f, 0.010f };
 
-static int part_code(rnd_part_kind k)
+static int part_code(face_part_kind k)
 {
     switch (k) {
-    case RND_PART_MOUTH_SOCKET: return 2;
-    case RND_PART_EYE_SOCKET: return 3;
-    case RND_PART_GUMS: return 4;
-    case RND_PART_PALATE: return 5;
-    case RND_PART_TONGUE: return 6;
-    case RND_PART_TEETH: return 7;
-    case RND_PART_EYEBALL: return 8;
+    case FACE_PART_MOUTH_SOCKET: return 2;
+    case FACE_PART_EYE_SOCKET: return 3;
+    case FACE_PART_GUMS: return 4;
+    case FACE_PART_PALATE: return 5;
+    case FACE_PART_TONGUE: return 6;
+    case FACE_PART_TEETH: return 7;
+    case FACE_PART_EYEBALL: return 8;
     default: return -1; /* iris: inside the opaque eyeball, not drawn */
     }
 }
@@ -1052,22 +1052,22 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     if (r->mesh_gpu) return 0;
     int rc = ensure_mesh_cpu(r, err, errlen);
     if (rc < 0) return rc;
-    const rnd_mesh *m = r->mesh;
-    const rnd_parts *pt = r->parts;
+    const face_mesh *m = r->mesh;
+    const face_parts *pt = r->parts;
     /* Every primitive drawn, skin first: (prim, its code or -1 for skin). */
-    const rnd_mesh_prim *prims[RND_MESH_PRIMS + RND_PARTS_MAX];
-    int codes[RND_MESH_PRIMS + RND_PARTS_MAX];
+    const face_mesh_prim *prims[FACE_MESH_PRIMS + FACE_PARTS_MAX];
+    int codes[FACE_MESH_PRIMS + FACE_PARTS_MAX];
     int np = 0, neyes = 0;
-    for (int p = 0; p < RND_MESH_PRIMS; p++) {
+    for (int p = 0; p < FACE_MESH_PRIMS; p++) {
         prims[np] = &m->prim[p];
-        codes[np++] = p == RND_MESH_FACE ? 1 : 0;
+        codes[np++] = p == FACE_MESH_FACE ? 1 : 0;
     }
     for (int p = 0; pt && p < pt->nprims; p++) {
         int c = part_code(pt->kind[p]);
         if (c < 0) continue;
         if (c == 8) {
             if (neyes == 2) continue; /* two eyes at most */
-            const rnd_part_eye *e = &pt->eye[p];
+            const face_part_eye *e = &pt->eye[p];
             memcpy(r->eye_c[neyes], e->centre, sizeof e->centre);
             memcpy(r->eye_g[neyes], e->gaze, sizeof e->gaze);
             r->eye_c[neyes][3] = cosf(e->iris_angle_deg * (float)M_PI / 180.0f);
@@ -1078,7 +1078,7 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
         codes[np++] = c;
     }
     size_t V = 0, T = 0;
-    uint32_t off[RND_MESH_PRIMS + RND_PARTS_MAX];
+    uint32_t off[FACE_MESH_PRIMS + FACE_PARTS_MAX];
     for (int p = 0; p < np; p++) {
         off[p] = (uint32_t)V;
         V += prims[p]->nverts;
@@ -1094,7 +1094,7 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     /* Weld keys: skin by ICT vertex; the parts among themselves only
      * (their rims share skin vertices but keep their own crease). */
     uint32_t nict_skin = m->nict, nict = nict_skin;
-    for (int p = RND_MESH_PRIMS; p < np; p++)
+    for (int p = FACE_MESH_PRIMS; p < np; p++)
         for (uint32_t i = 0; i < prims[p]->nverts; i++)
             if (nict_skin + prims[p]->ict_vertex[i] + 1 > nict) nict = nict_skin + prims[p]->ict_vertex[i] + 1;
 #define ATTR 8
@@ -1125,7 +1125,7 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
         for (int k = 0; k < 3; k++) lip[k] = 0.5f * (a[k] + b[k]);
     }
     for (int p = 0; p < np; p++) {
-        const rnd_mesh_prim *pr = prims[p];
+        const face_mesh_prim *pr = prims[p];
         size_t o = off[p];
         int c = codes[p];
         for (uint32_t i = 0; i < pr->nverts; i++) {
@@ -1171,7 +1171,7 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
         }
         /* Deltas: the same target index in both files. */
         for (size_t s = 0; s < S; s++) {
-            const rnd_mesh_sparse *sp = &pr->shapes[s];
+            const face_mesh_sparse *sp = &pr->shapes[s];
             for (uint32_t k = 0; k < sp->count; k++) {
                 uint32_t v = sp->index[k];
                 if (v >= pr->nverts) continue;
@@ -1184,7 +1184,7 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     }
     size_t t = 0;
     for (int p = 0; p < np; p++) {
-        const rnd_mesh_prim *pr = prims[p];
+        const face_mesh_prim *pr = prims[p];
         for (uint32_t i = 0; i < pr->ntris * 3; i++) idx[t * 3 + i] = pr->indices[i] + off[p];
         t += pr->ntris;
     }
@@ -1387,7 +1387,7 @@ static void bind_tex(GLuint prog, const char *name, int unit, GLenum target, GLu
 static GLuint blend_head(rnd_renderer *r, int hi, const float *w)
 {
     head_slot *h = &r->heads[hi];
-    int active[RND_MESH_MAX_SHAPES];
+    int active[FACE_MESH_MAX_SHAPES];
     int na = 0;
     for (int s = 0; s < r->mesh->nshapes; s++)
         if (w[s] != 0.0f) active[na++] = s;
@@ -1681,9 +1681,9 @@ static int make_key(rnd_renderer *r, const rig_subject *s, const rig_state *cons
         if (rig_state_resolve(s, st, &k->rs[i], &rerr) < 0)
             return rnd__err(err, errlen, rerr.code ? rerr.code : RIG_EINVAL, "head %d: %s", i, rerr.msg);
         if (k->view.arkit_curves)
-            rc = rnd_arkit_shape_weights(r->mesh, k->view.arkit_curves, k->shape_w[i], RND_MESH_MAX_SHAPES, err, errlen);
+            rc = face_arkit_shape_weights(r->mesh, k->view.arkit_curves, k->shape_w[i], FACE_MESH_MAX_SHAPES, err, errlen);
         else
-            rc = rnd_expressions_weights(&r->expr, r->mesh, st, k->shape_w[i], RND_MESH_MAX_SHAPES, err, errlen);
+            rc = face_expressions_weights(&r->expr, r->mesh, st, k->shape_w[i], FACE_MESH_MAX_SHAPES, err, errlen);
         if (rc < 0) return rc;
         if (k->view.static_hemoglobin) { /* the rig is off: colour ignores the state */
             memset(&k->rs[i], 0, sizeof k->rs[i]);

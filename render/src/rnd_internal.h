@@ -66,8 +66,6 @@ typedef struct rnd__camera {
     int width, height;
     float head_pose[16];           /* tracked head rotation about the neck (arkit.c), column-major */
 } rnd__camera;
-/* The tracked head's rotation about the neck (arkit.c). */
-void rnd__arkit_head_matrix(const float ypr[3], float m[16]);
 void rnd__camera_make(const rnd_view *v, int nheads, rnd__camera *c);
 
 #endif

@@ -1,4 +1,5 @@
-/* rig.h — the Blush appearance model (Jimenez et al. 2010) and skin optics.
+/* rig.h — the Blush appearance model (Jimenez et al. 2010): maps, subjects,
+ * local statistics, evaluation and transfer. Skin optics are skin/skin.h.
  *
  * Overview
  *   A subject holds a neutral hemoglobin map Hn, an optional melanin map Cm,
@@ -170,9 +171,16 @@ int rig_exr_write(const char *path, int width, int height,
 int rig_exr_write_mem(int width, int height, const rig_exr_channel *ch, int n,
                       int half_out, uint8_t **buf, size_t *len, rig_error *err);
 
+/* Writes a file atomically: data goes to a temporary in the same folder,
+ * fsync'd, then renamed; a failure leaves the old file as it was. */
+int rig_write_file_atomic(const char *path, const uint8_t *data, size_t len, rig_error *err);
 /* Writes an 8-bit PNG (1 or 3 channels, interleaved). */
 int rig_png_write(const char *path, int width, int height, int channels,
                   const uint8_t *pixels, rig_error *err);
+/* Writes a map as an 8-bit greyscale PNG, lo..hi to 0..255 (clamped: a
+ * preview, not data). */
+int rig_png_write_map(const char *path, const float *map, int w, int h, float lo, float hi,
+                      rig_error *err);
 /* Encodes a PNG in memory; *buf is malloc'd. level 0-3 picks libpng's fast
  * compression (live streams), anything else its default. */
 int rig_png_encode(int width, int height, int channels, const uint8_t *pixels,
@@ -292,252 +300,6 @@ int rig_eval_resolved(const rig_subject *s, const rig_resolved *rs,
 int rig_eval_sized(const rig_subject *s, const rig_state *st, int width,
                    int height, rig_pool *pool, float *out, rig_error *err);
 
-/* ------------------------------------------------------------------ */
-/* OpenCV shim (one C++ file; every exception becomes an error code)   */
-
-int rig_cv_filter2d_disk(const float *src, int w, int h, int radius, float *dst);
-/* The evaluation equation composed from OpenCV calls (benchmark reference). */
-int rig_cv_eval(const rig_subject *s, const rig_resolved *rs, float *out);
-
-/* ---- skin colour (MODEL.md section 5): begin ---- */
-/* Spectral two-layer skin model (../data/spectra/SKIN_MODEL.md), its
- * reflectance by an adding-doubling transport solver, colour under D65, the
- * albedo lookup table and its inverse. See ../docs/SKIN.md for the method
- * and measured accuracy.
- *
- * Usage
- *   rig_lut *lut = NULL;
- *   if (rig_lut_default(&lut, &err) < 0) die(err.msg);   // cached on disk
- *   float rgb[3];
- *   rig_lut_sample(lut, 0.1f, 0.05f, rgb);                // linear sRGB
- *   rig_lut_free(lut);
- *
- * Threads: everything here is reentrant; a built rig_lut is immutable. The
- * spectral tables are loaded once per process (first call, under a lock). */
-
-/* Wavelength grid used for R(λ): 380-780 nm every 5 nm. */
-#define RIG_SKIN_LAMBDA_MIN 380
-#define RIG_SKIN_LAMBDA_STEP 5
-#define RIG_SKIN_NLAMBDA 81
-/* Parameter ranges (SKIN_MODEL.md section 5); anything outside is refused. */
-#define RIG_SKIN_CM_MAX 0.5
-#define RIG_SKIN_CHD_MAX 0.32
-#define RIG_SKIN_CHE_MAX 0.1
-/* The dj2006 set's βm and Che/Chd (MODEL.md section 5); the default set
- * has its own (rig_skin_model). */
-#define RIG_SKIN_BETAM_DEFAULT 0.61
-#define RIG_SKIN_CHE_PER_CHD 0.25
-/* Slab geometry and phase function, the same in solver and Monte Carlo:
- * epidermis 0.25 mm over a semi-infinite dermis, n = 1.4 under air, index
- * matched between layers, Henyey-Greenstein g = 0.9 with μs = μs'/(1-g). */
-#define RIG_SKIN_EPI_MM 0.25
-#define RIG_SKIN_INDEX 1.4
-#define RIG_SKIN_G 0.9
-/* Blood oxygenation γ of the dj2006 set (SKIN_MODEL.md note 3). */
-#define RIG_SKIN_GAMMA 0.75
-/* Fresnel reflectance of the air-skin surface at normal incidence,
- * ((n-1)/(n+1))², added when comparing with measurements that include the
- * specular reflection (NIST's sphere geometry). */
-#define RIG_SKIN_FRESNEL0 0.027777777777777776
-/* Default LUT side, chosen from the measured N-versus-error table. */
-#define RIG_LUT_DEFAULT_SIZE 96
-#define RIG_LUT_MAX_SIZE 1024
-
-/* A named optical parameter set (docs/SKIN.md gives each value's source).
- * Reduced scattering of a layer is mie·(λ/500 nm)^-bmie + ray·(λ/500 nm)^-4
- * in mm^-1. "dj2006" is Donner & Jensen 2006 as SKIN_MODEL.md states it
- * (the Monte Carlo references and the literature use it); the default set
- * is RIG_SKIN_MODEL_DEFAULT, fitted to measured skin. */
-typedef struct rig_skin_model {
-    const char *name;
-    double betam;       /* default eumelanin share of the melanin */
-    double che_per_chd; /* epidermal blood per dermal blood on the table */
-    double gamma;       /* blood oxygen saturation */
-    double epi_mie, epi_bmie, epi_ray;
-    double derm_mie, derm_bmie, derm_ray;
-} rig_skin_model;
-#define RIG_SKIN_MODEL_DEFAULT "blush2026"
-/* The set with that name, or NULL. */
-const rig_skin_model *rig_skin_model_find(const char *name);
-/* The default set (never NULL). */
-const rig_skin_model *rig_skin_model_default(void);
-/* Reduced scattering of both layers at lambda, mm^-1. */
-void rig_skin_model_musp(const rig_skin_model *m, double lambda_nm, double *epi, double *derm);
-
-typedef struct rig_skin_params {
-    double cm;    /* epidermal melanin volume fraction, 0-0.5 */
-    double chd;   /* dermal blood volume fraction, 0-0.32 */
-    double betam; /* eumelanin share of the melanin, 0-1 */
-    double che;   /* epidermal blood volume fraction, 0-0.1 */
-    const rig_skin_model *model; /* optical set; NULL means the default */
-} rig_skin_params;
-
-/* The table point of the default set: its βm and Che = che_per_chd·Chd. */
-void rig_skin_params_default(rig_skin_params *p, double cm, double chd);
-/* The same for a named set (m NULL: the default). */
-void rig_skin_params_model(rig_skin_params *p, const rig_skin_model *m, double cm, double chd);
-/* 0, or RIG_ERANGE naming the parameter (NaN included). */
-int rig_skin_params_check(const rig_skin_params *p, rig_error *err);
-
-/* Chromophore spectra, mm^-1 (SKIN_MODEL.md section 1). */
-double rig_skin_mua_eumelanin(double lambda_nm);
-double rig_skin_mua_pheomelanin(double lambda_nm);
-double rig_skin_mua_baseline(double lambda_nm);
-double rig_skin_musp_epidermis(double lambda_nm);
-/* Whole blood at γ from Prahl's table (linear on its 2 nm grid); needs the
- * data folder, hence the error. lambda 250-1000 nm. */
-int rig_skin_mua_blood(double lambda_nm, double *mua, rig_error *err);
-
-/* Optical properties of both layers at one wavelength, mm^-1. */
-typedef struct rig_skin_optics {
-    double mua_epi, musp_epi, mua_derm, musp_derm;
-} rig_skin_optics;
-int rig_skin_optics_at(const rig_skin_params *p, double lambda_nm, rig_skin_optics *out,
-                       rig_error *err);
-
-/* Diffuse reflectance of the slab for a collimated normal beam, per unit
- * incident power, specular surface reflection excluded, by adding-doubling
- * (delta-M, 1 + 2·nhalf directions per hemisphere split at the critical
- * angle). nhalf 0 means the accurate default. Returns NaN for bad input. */
-double rig_skin_slab_reflectance(const rig_skin_optics *o, int nhalf);
-/* The paper's kind of solver, for comparison only (SKIN_MODEL.md section 7):
- * multipole epidermis over a dipole dermis, times (1 - Rspec). */
-double rig_skin_slab_reflectance_diffusion(const rig_skin_optics *o);
-
-/* Colour: XYZ under D65 normalised so a perfect white reflector has Y = 1. */
-int rig_skin_spectrum_to_xyz(const double *refl /* RIG_SKIN_NLAMBDA */, double xyz[3],
-                             rig_error *err);
-/* As above for a reflectance sampled at n wavelengths lambda[] (increasing,
- * within 380-780, covering it), interpolated linearly to 1 nm. */
-int rig_skin_sparse_spectrum_to_xyz(const double *lambda, const double *refl, int n,
-                                    double xyz[3], rig_error *err);
-/* XYZ of the perfect white reflector (Y = 1). */
-int rig_skin_white_xyz(double xyz[3], rig_error *err);
-void rig_xyz_to_linear_srgb(const double xyz[3], double rgb[3]);
-void rig_linear_srgb_to_xyz(const double rgb[3], double xyz[3]);
-/* CIELAB against the model's D65 white (rig_skin_white_xyz). */
-void rig_xyz_to_lab(const double xyz[3], const double white[3], double lab[3]);
-double rig_ciede2000(const double lab1[3], const double lab2[3]);
-/* ΔE2000 between two linear sRGB colours (model white). */
-double rig_skin_delta_e_rgb(const float a[3], const float b[3]);
-
-typedef struct rig_skin_result {
-    double lambda_nm[RIG_SKIN_NLAMBDA];
-    double reflectance[RIG_SKIN_NLAMBDA];
-    double xyz[3];
-    double lab[3];
-    double rgb_linear[3];
-    uint8_t srgb8[3];
-} rig_skin_result;
-/* The model at one point with the accurate solver. */
-int rig_skin_eval(const rig_skin_params *p, rig_skin_result *out, rig_error *err);
-
-/* The albedo table: row v (Chd axis), column u (Cm axis), texel (col, row)
- * at u = (col + 0.5)/N, v = (row + 0.5)/N, Cm = 0.5·u³, Chd = 0.32·v³. */
-typedef struct rig_lut {
-    int size;
-    float *rgb; /* size*size*3 linear RGB, row index v (Chd axis), column u (Cm axis) */
-    const rig_skin_model *model; /* the optical set it was built from */
-} rig_lut;
-/* Builds with the accurate solver, factored per wavelength; pool may be NULL. */
-int rig_lut_build(int size, rig_lut **out, rig_error *err);
-int rig_lut_build_pool(int size, rig_pool *pool, rig_lut **out, rig_error *err);
-/* The same for a named optical set (NULL: the default). */
-int rig_lut_build_model(const rig_skin_model *m, int size, rig_pool *pool, rig_lut **out, rig_error *err);
-int rig_lut_cached_model(const rig_skin_model *m, int size, rig_pool *pool, rig_lut **out, int *from_cache,
-                         rig_error *err);
-int rig_lut_cache_path_model(const rig_skin_model *m, int size, char *buf, size_t len, rig_error *err);
-/* RIG_LUT_DEFAULT_SIZE from the disk cache ($BLUSH_CACHE_DIR, else
- * $XDG_CACHE_HOME/blush, else $HOME/.cache/blush), built and stored when
- * missing, stale or corrupt. */
-int rig_lut_default(rig_lut **out, rig_error *err);
-/* Any size through the cache. *from_cache (may be NULL) says whether the
- * table came from disk. */
-int rig_lut_cached(int size, rig_pool *pool, rig_lut **out, int *from_cache, rig_error *err);
-/* The cache file's path for size; 0 or RIG_EINVAL when no folder is known. */
-int rig_lut_cache_path(int size, char *buf, size_t len, rig_error *err);
-void rig_lut_free(rig_lut *lut);
-/* Bilinear, cube-root axes, texel centres (k+0.5)/N, clamped (GL_LINEAR,
- * CLAMP_TO_EDGE). NaN input gives NaN. */
-void rig_lut_sample(const rig_lut *lut, float cm, float chd, float rgb[3]);
-/* rgb[3i..3i+2] = rig_lut_sample(cm[i], chd[i]); values outside the table
- * clamp as a sampler does. RIG_EINVAL on a NULL argument or a NaN input. */
-int rig_albedo_eval(const rig_lut *lut, const float *cm, const float *chd, size_t n, float *rgb);
-/* Writes the table as an EXR map file (channels R, G, B, linear). */
-int rig_lut_write_exr(const rig_lut *lut, const char *path, rig_error *err);
-/* An sRGB preview of the table, scaled up, with labelled Cm and Chd axes. */
-int rig_lut_write_png(const rig_lut *lut, const char *path, rig_error *err);
-
-/* Colour to chromophores: per pixel the (Cm, Chd) whose table albedo is
- * nearest to rgb (linear sRGB) in CIELAB; non-finite input is refused. */
-typedef struct rig_unmix_stats {
-    size_t pixels;
-    size_t out_of_gamut;   /* residual above RIG_UNMIX_GAMUT_DE */
-    double max_residual_de, mean_residual_de; /* ΔE2000, over all valid pixels */
-} rig_unmix_stats;
-/* A colour counts as reachable when its fit misses by at most this ΔE2000. */
-#define RIG_UNMIX_GAMUT_DE 1.0
-int rig_unmix(const rig_lut *lut, const float *rgb /* 3n */, size_t n, rig_pool *pool,
-              float *cm, float *chd, float *residual_de /* may be NULL */,
-              rig_unmix_stats *stats, rig_error *err);
-/* Fast spectral evaluation for fitting: per wavelength a table of the
- * solver's reflectance over both layers' absorption (the LUT's factoring),
- * covering every parameter in range (βm and Che included), interpolated
- * bicubically (within 0.02 ΔE2000 of the solver, SKIN.md). Immutable once
- * built; one table serves one optical set. */
-typedef struct rig_skin_table rig_skin_table;
-int rig_skin_table_build(const rig_skin_model *m, rig_pool *pool, rig_skin_table **out, rig_error *err);
-void rig_skin_table_free(rig_skin_table *t);
-const rig_skin_model *rig_skin_table_model(const rig_skin_table *t);
-/* Diffuse reflectance on the 5 nm grid; p must pass rig_skin_params_check
- * (its model is ignored: the table's is used). */
-void rig_skin_table_reflectance(const rig_skin_table *t, const rig_skin_params *p, double *refl);
-
-/* Fitting the model to a measured reflectance spectrum. */
-typedef enum rig_skin_fit_metric { RIG_SKIN_FIT_DE2000 = 0, RIG_SKIN_FIT_RMS = 1 } rig_skin_fit_metric;
-typedef struct rig_skin_fit_opts {
-    rig_skin_fit_metric metric;
-    int fit_betam;   /* also fit βm (else the set's) */
-    double specular; /* added to the model's R(λ) before comparing (0 or RIG_SKIN_FRESNEL0) */
-} rig_skin_fit_opts;
-typedef struct rig_skin_fit_result {
-    rig_skin_params p;
-    double de2000;            /* CIEDE2000 of model against measurement (D65, 2°) */
-    double rms;               /* spectral RMS over 380-780 nm at 5 nm */
-    double lab_model[3], lab_measured[3];
-} rig_skin_fit_result;
-/* lambda[] increasing and covering 380-780 nm; refl finite. */
-int rig_skin_fit(const rig_skin_table *t, const double *lambda, const double *refl, int n,
-                 const rig_skin_fit_opts *o, rig_skin_fit_result *out, rig_error *err);
-
-/* Unmix for photographs (docs/SKIN.md, "Photographs"): photo = exposure ·
- * gain_c · shading · albedo_c. With calibrate set, gains (relative to
- * green) and exposure are fitted over skin-coloured pixels with a robust
- * loss, else the given ones are used (0 means 1). With shading set each
- * pixel also gets a shading scale (else 1). The input is box-blurred by
- * `blur` pixels first. mask is 1 on skin: fitted within mask_de (0:
- * RIG_PHOTO_MASK_DE) ΔE2000, skin-coloured and not clipped; 0 elsewhere
- * (hair, eyes, background). All five out arrays hold w·h floats. */
-#define RIG_PHOTO_MASK_DE 3.0
-typedef struct rig_unmix_photo_opts {
-    int calibrate, shading, blur;
-    double gains[3], exposure;
-    double mask_de;
-} rig_unmix_photo_opts;
-typedef struct rig_unmix_photo_out {
-    float *cm, *chd, *residual, *shading, *mask; /* caller's, w·h each */
-    double gains[3], exposure;                    /* as applied */
-    size_t skin_pixels, within;                   /* mask = 1; of those, residual <= RIG_UNMIX_GAMUT_DE */
-    size_t calibration_samples;
-} rig_unmix_photo_out;
-int rig_unmix_photo(const rig_lut *lut, const float *rgb, int w, int h, rig_pool *pool,
-                    const rig_unmix_photo_opts *o, rig_unmix_photo_out *out, rig_error *err);
-
-/* Reads a photograph as linear RGB: an EXR with R, G, B channels (linear),
- * an 8-bit PNG or a JPEG (.jpg/.jpeg, TurboJPEG; both sRGB-decoded).
- * *rgb is malloc'd, 3·w·h interleaved. */
-int rig_read_rgb_image(const char *path, float **rgb, int *w, int *h, rig_error *err);
-/* ---- skin colour: end ---- */
 
 #ifdef __cplusplus
 }

@@ -81,7 +81,7 @@ static int finish_atomic(const char *tmp, const char *path, rig_error *err)
     return 0;
 }
 
-int rig__write_atomic(const char *path, const uint8_t *data, size_t len, rig_error *err)
+int rig_write_file_atomic(const char *path, const uint8_t *data, size_t len, rig_error *err)
 {
     char tmp[4200];
     if (make_temp_path(path, tmp, sizeof tmp) < 0)

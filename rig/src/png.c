@@ -27,7 +27,7 @@ int rig_png_write(const char *path, int width, int height, int channels, const u
     size_t len = 0;
     int rc = rig_png_encode(width, height, channels, pixels, -1, &buf, &len, err);
     if (rc < 0) return rc;
-    rc = rig__write_atomic(path, buf, len, err);
+    rc = rig_write_file_atomic(path, buf, len, err);
     free(buf);
     return rc;
 }
@@ -69,4 +69,20 @@ float rig_srgb8_to_linear(uint8_t v)
 {
     float s = (float)v / 255.0f;
     return s <= 0.04045f ? s / 12.92f : powf((s + 0.055f) / 1.055f, 2.4f);
+}
+
+int rig_png_write_map(const char *path, const float *map, int w, int h, float lo, float hi,
+                          rig_error *err)
+{
+    size_t n = (size_t)w * (size_t)h;
+    uint8_t *px = malloc(n ? n : 1);
+    if (!px) return rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path);
+    float scale = hi > lo ? 255.0f / (hi - lo) : 0.0f;
+    for (size_t i = 0; i < n; i++) {
+        float v = (map[i] - lo) * scale;
+        px[i] = (uint8_t)(v < 0 ? 0 : v > 255 ? 255 : v + 0.5f);
+    }
+    int rc = rig_png_write(path, w, h, 1, px, err);
+    free(px);
+    return rc;
 }

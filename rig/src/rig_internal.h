@@ -57,9 +57,6 @@ int rig__exr_read_part(rig__exr_file *f, int part, const char *partlabel,
 int rig__check_values(const float *v, int w, int h, float lo, float hi,
                       const char *what, rig_error *err);
 
-/* Writes a file atomically: data goes to a temporary in the same folder,
- * fsync'd, then renamed. */
-int rig__write_atomic(const char *path, const uint8_t *data, size_t len, rig_error *err);
 
 /* Bilinear sample setup shared by evaluation paths: for output index x of
  * n outputs over a texture of m texels, texel-centre aligned and clamped. */

@@ -10,6 +10,7 @@
 
 #include "rigref.h"
 #include "test.h"
+#include "skin.h"
 
 static char *tmp(const char *name)
 {
@@ -103,10 +104,10 @@ static void test_build_eval_info_transfer(void)
         rig_channel_req req[3] = { { .name = "R" }, { .name = "G" }, { .name = "B" } };
         rig_map a[3];
         ASSERT_OK(rig_exr_read_channels(tmp("a.exr"), req, 3, a, NULL));
-        rig_lut *lut = NULL;
-        ASSERT_OK(rig_lut_default(&lut, NULL));
+        skin_lut *lut = NULL;
+        ASSERT_OK(skin_lut_default(&lut, NULL));
         float *rgb = malloc(64 * 48 * 12);
-        ASSERT_OK(rig_albedo_eval(lut, s->melanin, h, 64 * 48, rgb));
+        ASSERT_OK(skin_albedo_eval(lut, s->melanin, h, 64 * 48, rgb));
         for (int i = 0; i < 64 * 48; i++)
             for (int c = 0; c < 3; c++) ASSERT_NEAR(a[c].data[i], rgb[3 * i + c], 0);
         /* More hemoglobin is redder relative to green: the albedo is not a constant. */
@@ -118,7 +119,7 @@ static void test_build_eval_info_transfer(void)
         }
         ASSERT_GT(rmax - rmin, 0.01);
         free(rgb);
-        rig_lut_free(lut);
+        skin_lut_free(lut);
         for (int c = 0; c < 3; c++) rig_map_free(&a[c]);
     }
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's demo (tools/scripts/demo.sh) end to end on a small subject:
+# The README's demo (scripts/demo.sh) end to end on a small subject:
 # it must exit 0, leave no process behind, save hemoglobin previews that
 # change over the timeline, and run again on the same folder (idempotent).
 # $1 = build bin dir, $2 = source root.
@@ -9,7 +9,7 @@ SRC=$2
 OUT=$(mktemp -d "${TMPDIR:-/tmp}/blush-demo-XXXXXX")
 trap 'rm -rf "$OUT"' EXIT
 
-run() { BLUSH_BIN=$BIN BLUSH_DEMO_OUT=$OUT BLUSH_DEMO_SIZE=64 BLUSH_DEMO_FPS=8 bash "$SRC/tools/scripts/demo.sh"; }
+run() { BLUSH_BIN=$BIN BLUSH_DEMO_OUT=$OUT BLUSH_DEMO_SIZE=64 BLUSH_DEMO_FPS=8 bash "$SRC/scripts/demo.sh"; }
 
 run 2>"$OUT/demo1.log" || { cat "$OUT/demo1.log"; echo "FAIL: demo.sh exited non-zero"; exit 1; }
 n=$(find "$OUT/frames" -name 'hemoglobin_*.png' | wc -l)

@@ -19,7 +19,7 @@ fail() { echo "FAIL: $*"; exit 1; }
 
 # 1. The demo, second mode, fast: the all-curves recording at 600 Hz (6 s).
 BLUSH_BIN=$BIN BLUSH_DEMO_OUT=$OUT/demo BLUSH_DEMO_SIZE=64 BLUSH_DEMO_FPS=20 BLUSH_DEMO_MODE=livelink \
-    BLUSH_DEMO_LL_RATE=600 bash "$SRC/tools/scripts/demo.sh" 2>"$OUT/demo.log" || { cat "$OUT/demo.log"; fail "demo.sh livelink"; }
+    BLUSH_DEMO_LL_RATE=600 bash "$SRC/scripts/demo.sh" 2>"$OUT/demo.log" || { cat "$OUT/demo.log"; fail "demo.sh livelink"; }
 n=$(wc -l <"$OUT/demo/states.jsonl")
 [ "$n" -ge 30 ] || { cat "$OUT/demo.log"; fail "only $n states"; }
 /usr/bin/python3 - "$OUT/demo/states.jsonl" <<'PY' || fail "states do not show the recording"

@@ -28,8 +28,8 @@ for p in blushd blush-client blush; do
     [ -x "$BIN/$p" ] || fail "$BIN/$p is not built (this test needs blushd, blush-client and blush)"
 done
 HAPROXY=$(command -v haproxy || echo /usr/sbin/haproxy)
-[ -x "$HAPROXY" ] || fail "haproxy is not installed (tools/scripts/install-deps.sh installs it)"
-command -v openssl >/dev/null || fail "openssl is not installed (tools/scripts/install-deps.sh installs it)"
+[ -x "$HAPROXY" ] || fail "haproxy is not installed (scripts/install-deps.sh installs it)"
+command -v openssl >/dev/null || fail "openssl is not installed (scripts/install-deps.sh installs it)"
 CFG=$SRC/deploy/haproxy/haproxy.cfg
 RUN=$SRC/deploy/scripts/blushd-run.sh
 [ -r "$CFG" ] && [ -r "$RUN" ] || fail "deploy/haproxy/haproxy.cfg or deploy/scripts/blushd-run.sh missing"

@@ -14,9 +14,9 @@ PY=
 for p in /usr/bin/python3 python3; do
     if command -v "$p" >/dev/null && "$p" -c 'import yaml' 2>/dev/null; then PY=$p; break; fi
 done
-[ -n "$PY" ] || fail "python3 with PyYAML is needed (tools/scripts/install-deps.sh installs python3-yaml)"
+[ -n "$PY" ] || fail "python3 with PyYAML is needed (scripts/install-deps.sh installs python3-yaml)"
 HAPROXY=$(command -v haproxy || echo /usr/sbin/haproxy)
-[ -x "$HAPROXY" ] || fail "haproxy is not installed (tools/scripts/install-deps.sh installs it)"
+[ -x "$HAPROXY" ] || fail "haproxy is not installed (scripts/install-deps.sh installs it)"
 W=$(mktemp -d "${TMPDIR:-/tmp}/blush-manifests-XXXXXX")
 trap 'rm -rf "$W"' EXIT
 

@@ -3,7 +3,7 @@
 # resolves inside this repository (issue 14, item 16):
 #   - Markdown links and images with a relative target: the file exists;
 #   - paths in the text that start with a top-level folder of the repository
-#     (tools/scripts/demo.sh, data/face/ATTRIBUTION.md, ...): they exist;
+#     (scripts/demo.sh, data/face/ATTRIBUTION.md, ...): they exist;
 #   - a document named by file name (CLIENT.md, LAYOUT.md): such a file
 #     exists next to the text, at the root, or somewhere in the repository;
 #   - "MODEL.md section N": docs/MODEL.md has a heading "## N.";

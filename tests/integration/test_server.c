@@ -22,6 +22,7 @@
 #include "srvtest.h"
 #include "test.h"
 #include "wire.h"
+#include "skin.h"
 
 /* ------------------------------------------------------------------ */
 /* Cases                                                               */
@@ -397,10 +398,10 @@ static void test_albedo_encodings(void)
     char cache[700];
     snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
     setenv("BLUSH_CACHE_DIR", cache, 1);
-    rig_lut *lut = NULL;
-    ASSERT_OK(rig_lut_default(&lut, &err));
+    skin_lut *lut = NULL;
+    ASSERT_OK(skin_lut_default(&lut, &err));
     float *ref = malloc(sizeof(float) * 32 * 24 * 3), *got = malloc(sizeof(float) * 32 * 24 * 3);
-    ASSERT_OK(rig_albedo_eval(lut, s->melanin, hb.data, 32 * 24, ref));
+    ASSERT_OK(skin_albedo_eval(lut, s->melanin, hb.data, 32 * 24, ref));
     wire_get_f32s(got, f32f.f.data, 32 * 24 * 3);
     for (int i = 0; i < 32 * 24 * 3; i++) ASSERT_NEAR(got[i], ref[i], 1e-6);
 
@@ -456,7 +457,7 @@ static void test_albedo_encodings(void)
     free(fp.data);
     free(fj.data);
     free(fe.data);
-    rig_lut_free(lut);
+    skin_lut_free(lut);
     rig_subject_free(s);
     rig_map_free(&hb);
     cl_close(&c);

@@ -23,8 +23,8 @@ trap cleanup EXIT
 fail() { echo "FAIL: $*"; [ -f "$W/blushd.log" ] && tail -n 30 "$W/blushd.log"; exit 1; }
 
 CHROMIUM=${CHROMIUM:-$(command -v chromium || true)}
-[ -n "$CHROMIUM" ] || fail "chromium not found (tools/scripts/install-deps.sh installs it)"
-command -v node >/dev/null || fail "node not found (tools/scripts/install-deps.sh installs nodejs)"
+[ -n "$CHROMIUM" ] || fail "chromium not found (scripts/install-deps.sh installs it)"
+command -v node >/dev/null || fail "node not found (scripts/install-deps.sh installs nodejs)"
 
 # playwright-core from the lock file, once; a lock keeps two runs from
 # installing at the same time.

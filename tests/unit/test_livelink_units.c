@@ -100,11 +100,11 @@ static void test_recording_errors(void)
 static void test_curve_tables_agree(void)
 {
     for (int i = 0; i < WIRE_NCURVES; i++) {
-        ASSERT_STR_EQ(rnd_arkit_curve_names[i], wire_curve_names[i]);
+        ASSERT_STR_EQ(face_arkit_curve_names[i], wire_curve_names[i]);
         ASSERT_EQ_INT(wire_curve_index(wire_cstr(wire_curve_names[i])), i);
-        ASSERT_EQ_INT(rnd_arkit_index(wire_curve_names[i]), i);
+        ASSERT_EQ_INT(face_arkit_index(wire_curve_names[i]), i);
     }
-    ASSERT_EQ_INT(RND_ARKIT_NCURVES, WIRE_NCURVES);
+    ASSERT_EQ_INT(FACE_ARKIT_NCURVES, WIRE_NCURVES);
     ASSERT_EQ_INT(wire_curve_index(wire_cstr("JawOpen")), -1); /* case matters on the wire */
     ASSERT(wire_curve_value_valid(17, 1.0f));
     ASSERT(!wire_curve_value_valid(17, 1.0001f));
@@ -263,12 +263,12 @@ static void test_take_parsers(void)
     fputs("Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen,MouthSmileLeft,HeadYaw\n"
           "01:02:03:00.000,61,0,0,0,0\n01:02:03:30.500,61,0.5,0.25,1,-0.5\n", f);
     fclose(f);
-    rnd_arkit_take rt;
-    ASSERT_EQ_INT(rnd_arkit_take_load(path, 60, &rt, msg, sizeof msg), 2);
+    face_arkit_take rt;
+    ASSERT_EQ_INT(face_arkit_take_load(path, 60, &rt, msg, sizeof msg), 2);
     ASSERT_NEAR(rt.curves[1][17], 0.25, 0);
     ASSERT_NEAR(rt.curves[1][52], -0.5, 0);
     ASSERT_NEAR(rt.t[1] - rt.t[0], 30.5 / 60, 1e-9);
-    rnd_arkit_take_free(&rt);
+    face_arkit_take_free(&rt);
     struct { const char *text, *want; } bad[] = {
         { "Timecode,BlendShapeCount,JawOpen\n00:00:00:00,61,1.5\n", "jawOpen = \"1.5\" is not a number in [0, 1]" },
         { "Timecode,BlendShapeCount,JawOpen\n00:00:00:00,61,nan\n", "not a number" },
@@ -295,39 +295,39 @@ static void test_take_parsers(void)
  * pixels change with jawOpen and with headYaw. */
 static void test_geometry_follows_curves(void)
 {
-    rnd_mesh *m = NULL;
+    face_mesh *m = NULL;
     char err[512] = "";
-    if (rnd_mesh_load(rnd_mesh_default_path(), &m, err, sizeof err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err);
-    float curves[RND_ARKIT_NCURVES] = { 0 };
-    float w[RND_MESH_MAX_SHAPES];
-    ASSERT_EQ_INT(rnd_arkit_shape_weights(m, curves, w, RND_MESH_MAX_SHAPES, err, sizeof err), 0);
+    if (face_mesh_load(face_mesh_default_path(), &m, err, sizeof err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err);
+    float curves[FACE_ARKIT_NCURVES] = { 0 };
+    float w[FACE_MESH_MAX_SHAPES];
+    ASSERT_EQ_INT(face_arkit_shape_weights(m, curves, w, FACE_MESH_MAX_SHAPES, err, sizeof err), 0);
     curves[51] = 1; /* tongueOut */
-    ASSERT_EQ_INT(rnd_arkit_shape_weights(m, curves, w, RND_MESH_MAX_SHAPES, err, sizeof err), 0);
+    ASSERT_EQ_INT(face_arkit_shape_weights(m, curves, w, FACE_MESH_MAX_SHAPES, err, sizeof err), 0);
     curves[51] = 0;
     curves[17] = 0.8f; /* jawOpen */
-    ASSERT_EQ_INT(rnd_arkit_shape_weights(m, curves, w, RND_MESH_MAX_SHAPES, err, sizeof err), 1);
-    int jaw = rnd_mesh_find_shape(m, "jawOpen");
+    ASSERT_EQ_INT(face_arkit_shape_weights(m, curves, w, FACE_MESH_MAX_SHAPES, err, sizeof err), 1);
+    int jaw = face_mesh_find_shape(m, "jawOpen");
     ASSERT_GE(jaw, 0);
     ASSERT_NEAR(w[jaw], 0.8f, 0);
     curves[43] = 0.5f; /* browInnerUp: both ICT sides */
-    ASSERT_EQ_INT(rnd_arkit_shape_weights(m, curves, w, RND_MESH_MAX_SHAPES, err, sizeof err), 3);
-    ASSERT_NEAR(w[rnd_mesh_find_shape(m, "browInnerUp_L")], 0.5, 0);
-    ASSERT_NEAR(w[rnd_mesh_find_shape(m, "browInnerUp_R")], 0.5, 0);
+    ASSERT_EQ_INT(face_arkit_shape_weights(m, curves, w, FACE_MESH_MAX_SHAPES, err, sizeof err), 3);
+    ASSERT_NEAR(w[face_mesh_find_shape(m, "browInnerUp_L")], 0.5, 0);
+    ASSERT_NEAR(w[face_mesh_find_shape(m, "browInnerUp_R")], 0.5, 0);
     curves[43] = 0;
     curves[5] = 1.5f;
-    ASSERT_EQ_INT(rnd_arkit_shape_weights(m, curves, w, RND_MESH_MAX_SHAPES, err, sizeof err), RIG_ERANGE);
+    ASSERT_EQ_INT(face_arkit_shape_weights(m, curves, w, FACE_MESH_MAX_SHAPES, err, sizeof err), RIG_ERANGE);
     ASSERT_STR_CONTAINS(err, "eyeSquintLeft");
     curves[5] = 0;
     /* CPU blend: the jaw's vertices move down (-Y). */
     uint32_t nv = m->prim[0].nverts;
     float *pos0 = malloc(sizeof(float) * 3 * nv), *pos1 = malloc(sizeof(float) * 3 * nv);
     float *h0 = malloc(sizeof(float) * 3 * m->prim[1].nverts), *h1 = malloc(sizeof(float) * 3 * m->prim[1].nverts);
-    float zero[RND_MESH_MAX_SHAPES] = { 0 };
+    float zero[FACE_MESH_MAX_SHAPES] = { 0 };
     float *const p0[2] = { pos0, h0 }, *const p1[2] = { pos1, h1 };
     float *const nn[2] = { NULL, NULL };
-    ASSERT_OK(rnd_mesh_blend_cpu(m, zero, m->nshapes, p0, nn, err, sizeof err));
-    ASSERT_OK(rnd_arkit_shape_weights(m, curves, w, RND_MESH_MAX_SHAPES, err, sizeof err));
-    ASSERT_OK(rnd_mesh_blend_cpu(m, w, m->nshapes, p1, nn, err, sizeof err));
+    ASSERT_OK(face_mesh_blend_cpu(m, zero, m->nshapes, p0, nn, err, sizeof err));
+    ASSERT_OK(face_arkit_shape_weights(m, curves, w, FACE_MESH_MAX_SHAPES, err, sizeof err));
+    ASSERT_OK(face_mesh_blend_cpu(m, w, m->nshapes, p1, nn, err, sizeof err));
     double max_down = 0;
     for (uint32_t i = 0; i < nv; i++) {
         double dy = pos0[3 * i + 1] - pos1[3 * i + 1];
@@ -336,7 +336,7 @@ static void test_geometry_follows_curves(void)
     /* An open jaw drops the chin by centimetres. */
     ASSERT_GT(max_down, 0.005);
     free(pos0); free(pos1); free(h0); free(h1);
-    rnd_mesh_free(m);
+    face_mesh_free(m);
 
     /* On the GPU (llvmpipe without one). */
     rnd_options o = { .quiet = 1, .no_frame_cache = 1 };
@@ -352,7 +352,7 @@ static void test_geometry_follows_curves(void)
     rig_map_free(&n);
     const int FW = 128, FH = 128;
     uint8_t *a = malloc(FW * FH * 3), *b = malloc(FW * FH * 3), *c = malloc(FW * FH * 3);
-    float none[RND_ARKIT_NCURVES] = { 0 }, jawc[RND_ARKIT_NCURVES] = { 0 }, yawc[RND_ARKIT_NCURVES] = { 0 };
+    float none[FACE_ARKIT_NCURVES] = { 0 }, jawc[FACE_ARKIT_NCURVES] = { 0 }, yawc[FACE_ARKIT_NCURVES] = { 0 };
     jawc[17] = 1;
     yawc[52] = 0.6f;
     rnd_view v = { .width = FW, .height = FH, .arkit_curves = none };

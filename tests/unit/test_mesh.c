@@ -6,27 +6,27 @@
 #include <string.h>
 #include <unistd.h>
 
-#include "rnd.h"
+#include "face.h"
 #include "test.h"
 
-static rnd_mesh *load_default(void)
+static face_mesh *load_default(void)
 {
     char path[1024], err[1024];
     test_source_path("data/face/ict_face.gltf", path, sizeof path);
-    rnd_mesh *m = NULL;
-    int rc = rnd_mesh_load(path, &m, err, sizeof err);
-    if (rc < 0) test_fail_at(__FILE__, __LINE__, "rnd_mesh_load(%s): %d %s", path, rc, err);
+    face_mesh *m = NULL;
+    int rc = face_mesh_load(path, &m, err, sizeof err);
+    if (rc < 0) test_fail_at(__FILE__, __LINE__, "face_mesh_load(%s): %d %s", path, rc, err);
     ASSERT(m != NULL);
     return m;
 }
 
 static void test_counts(void)
 {
-    rnd_mesh *m = load_default();
-    ASSERT_EQ_INT(m->prim[RND_MESH_FACE].nverts, 9547);
-    ASSERT_EQ_INT(m->prim[RND_MESH_FACE].ntris, 18460);
-    ASSERT_EQ_INT(m->prim[RND_MESH_HEAD_NECK].nverts, 2110);
-    ASSERT_EQ_INT(m->prim[RND_MESH_HEAD_NECK].ntris, 3828);
+    face_mesh *m = load_default();
+    ASSERT_EQ_INT(m->prim[FACE_MESH_FACE].nverts, 9547);
+    ASSERT_EQ_INT(m->prim[FACE_MESH_FACE].ntris, 18460);
+    ASSERT_EQ_INT(m->prim[FACE_MESH_HEAD_NECK].nverts, 2110);
+    ASSERT_EQ_INT(m->prim[FACE_MESH_HEAD_NECK].ntris, 3828);
     ASSERT_STR_EQ(m->prim[0].region, "face");
     ASSERT_STR_EQ(m->prim[1].region, "head_neck");
     ASSERT_EQ_INT(m->nshapes, 55);
@@ -51,7 +51,7 @@ static void test_counts(void)
     ASSERT_NEAR(m->bbox_min[2], -0.0923, 1e-4);
     ASSERT_NEAR(m->bbox_max[2], 0.1309, 1e-4);
     /* Index ranges and UVs (the loader checked; check the result too). */
-    for (int p = 0; p < RND_MESH_PRIMS; p++) {
+    for (int p = 0; p < FACE_MESH_PRIMS; p++) {
         for (uint32_t k = 0; k < 3 * m->prim[p].ntris; k++) ASSERT(m->prim[p].indices[k] < m->prim[p].nverts);
         for (uint32_t k = 0; k < 2 * m->prim[p].nverts; k++)
             ASSERT(m->prim[p].uvs[k] >= 0.0f && m->prim[p].uvs[k] <= 1.0f);
@@ -59,12 +59,12 @@ static void test_counts(void)
     /* glTF's top-left UV origin is kept (assimp would flip it): vertex 0 of
      * the face has v = 0.489724 in the file. */
     ASSERT_NEAR(m->prim[0].uvs[1], 0.489724, 1e-6);
-    rnd_mesh_free(m);
+    face_mesh_free(m);
 }
 
 static void test_arkit_map(void)
 {
-    rnd_mesh *m = load_default();
+    face_mesh *m = load_default();
     int found = 0;
     for (int i = 0; i < m->narkit; i++) {
         if (!strcmp(m->arkit[i].name, "browInnerUp")) {
@@ -79,16 +79,16 @@ static void test_arkit_map(void)
         }
     }
     ASSERT_EQ_INT(found, 3);
-    rnd_mesh_free(m);
+    face_mesh_free(m);
 }
 
 static void test_shapes(void)
 {
-    rnd_mesh *m = load_default();
-    int jaw = rnd_mesh_find_shape(m, "jawOpen");
+    face_mesh *m = load_default();
+    int jaw = face_mesh_find_shape(m, "jawOpen");
     ASSERT_EQ_INT(jaw, 26);
-    ASSERT_EQ_INT(rnd_mesh_find_shape(m, "nope"), RIG_ENOTFOUND);
-    const rnd_mesh_sparse *s0 = &m->prim[0].shapes[jaw], *s1 = &m->prim[1].shapes[jaw];
+    ASSERT_EQ_INT(face_mesh_find_shape(m, "nope"), RIG_ENOTFOUND);
+    const face_mesh_sparse *s0 = &m->prim[0].shapes[jaw], *s1 = &m->prim[1].shapes[jaw];
     /* Sparse counts of LAYOUT.md's table. */
     ASSERT_EQ_INT(s0->count, 8847);
     ASSERT_EQ_INT(s1->count, 905);
@@ -96,9 +96,9 @@ static void test_shapes(void)
     ASSERT_EQ_INT(m->prim[1].shapes[54].count, 167);
     float mx = s0->max_abs > s1->max_abs ? s0->max_abs : s1->max_abs;
     ASSERT_NEAR(mx, 0.041987, 1e-5);
-    for (int p = 0; p < RND_MESH_PRIMS; p++)
+    for (int p = 0; p < FACE_MESH_PRIMS; p++)
         for (int t = 0; t < m->nshapes; t++) {
-            const rnd_mesh_sparse *s = &m->prim[p].shapes[t];
+            const face_mesh_sparse *s = &m->prim[p].shapes[t];
             for (uint32_t k = 0; k < s->count; k++) {
                 ASSERT(s->index[k] < m->prim[p].nverts);
                 if (k) ASSERT(s->index[k] > s->index[k - 1]);
@@ -108,14 +108,14 @@ static void test_shapes(void)
             /* No ICT expression moves the skin by more than 10 cm. */
             ASSERT_LT(s->max_abs, 0.1);
         }
-    rnd_mesh_free(m);
+    face_mesh_free(m);
 }
 
 static void test_bad_path(void)
 {
     char err[1024];
-    rnd_mesh *m = (rnd_mesh *)1;
-    int rc = rnd_mesh_load("/nonexistent/face.gltf", &m, err, sizeof err);
+    face_mesh *m = (face_mesh *)1;
+    int rc = face_mesh_load("/nonexistent/face.gltf", &m, err, sizeof err);
     ASSERT_EQ_INT(rc, RIG_EIO);
     ASSERT(m == NULL);
     ASSERT_STR_CONTAINS(err, "/nonexistent/face.gltf");
@@ -179,8 +179,8 @@ static char *replace_once(const char *s, const char *from, const char *to)
 static void expect_error(const char *path, int code, const char *needle)
 {
     char err[1024];
-    rnd_mesh *m = NULL;
-    int rc = rnd_mesh_load(path, &m, err, sizeof err);
+    face_mesh *m = NULL;
+    int rc = face_mesh_load(path, &m, err, sizeof err);
     if (rc >= 0) test_fail_at(__FILE__, __LINE__, "%s loaded; expected an error with \"%s\"", path, needle);
     ASSERT(m == NULL);
     if (code) ASSERT_EQ_INT(rc, code);
@@ -226,20 +226,20 @@ static void test_corrupt_fields(void)
 static void test_default_path(void)
 {
     unsetenv("BLUSH_DATA_DIR");
-    ASSERT_STR_CONTAINS(rnd_mesh_default_path(), "/data/face/ict_face.gltf");
-    ASSERT_EQ_INT(access(rnd_mesh_default_path(), R_OK), 0);
+    ASSERT_STR_CONTAINS(face_mesh_default_path(), "/data/face/ict_face.gltf");
+    ASSERT_EQ_INT(access(face_mesh_default_path(), R_OK), 0);
     setenv("BLUSH_DATA_DIR", "/opt/blush/data", 1);
-    ASSERT_STR_EQ(rnd_mesh_default_path(), "/opt/blush/data/face/ict_face.gltf");
+    ASSERT_STR_EQ(face_mesh_default_path(), "/opt/blush/data/face/ict_face.gltf");
     unsetenv("BLUSH_DATA_DIR");
 }
 
 typedef struct blendbuf {
-    float *pos[RND_MESH_PRIMS], *nrm[RND_MESH_PRIMS];
+    float *pos[FACE_MESH_PRIMS], *nrm[FACE_MESH_PRIMS];
 } blendbuf;
 
-static void bb_alloc(const rnd_mesh *m, blendbuf *b)
+static void bb_alloc(const face_mesh *m, blendbuf *b)
 {
-    for (int p = 0; p < RND_MESH_PRIMS; p++) {
+    for (int p = 0; p < FACE_MESH_PRIMS; p++) {
         b->pos[p] = malloc(sizeof(float) * 3 * m->prim[p].nverts);
         b->nrm[p] = malloc(sizeof(float) * 3 * m->prim[p].nverts);
         ASSERT(b->pos[p] && b->nrm[p]);
@@ -248,7 +248,7 @@ static void bb_alloc(const rnd_mesh *m, blendbuf *b)
 
 static void bb_free(blendbuf *b)
 {
-    for (int p = 0; p < RND_MESH_PRIMS; p++) {
+    for (int p = 0; p < FACE_MESH_PRIMS; p++) {
         free(b->pos[p]);
         free(b->nrm[p]);
     }
@@ -256,14 +256,14 @@ static void bb_free(blendbuf *b)
 
 static void test_blend_zero_is_base(void)
 {
-    rnd_mesh *m = load_default();
+    face_mesh *m = load_default();
     blendbuf b;
     bb_alloc(m, &b);
     float w[55] = { 0 };
     char err[256];
-    ASSERT_OK(rnd_mesh_blend_cpu(m, w, 55, b.pos, b.nrm, err, sizeof err));
+    ASSERT_OK(face_mesh_blend_cpu(m, w, 55, b.pos, b.nrm, err, sizeof err));
     double worst = 0;
-    for (int p = 0; p < RND_MESH_PRIMS; p++) {
+    for (int p = 0; p < FACE_MESH_PRIMS; p++) {
         ASSERT_EQ_INT(memcmp(b.pos[p], m->prim[p].positions, sizeof(float) * 3 * m->prim[p].nverts), 0);
         /* The file's normals were computed the same way (area-weighted on
          * the welded surface), so recomputed ones agree closely. */
@@ -275,35 +275,35 @@ static void test_blend_zero_is_base(void)
     }
     ASSERT_LT(worst, 1e-4);
     /* Argument checks. */
-    ASSERT_EQ_INT(rnd_mesh_blend_cpu(m, w, 54, b.pos, NULL, err, sizeof err), RIG_EINVAL);
+    ASSERT_EQ_INT(face_mesh_blend_cpu(m, w, 54, b.pos, NULL, err, sizeof err), RIG_EINVAL);
     w[3] = NAN;
-    ASSERT_EQ_INT(rnd_mesh_blend_cpu(m, w, 55, b.pos, NULL, err, sizeof err), RIG_ERANGE);
+    ASSERT_EQ_INT(face_mesh_blend_cpu(m, w, 55, b.pos, NULL, err, sizeof err), RIG_ERANGE);
     ASSERT_STR_CONTAINS(err, "browInnerUp_R");
     bb_free(&b);
-    rnd_mesh_free(m);
+    face_mesh_free(m);
 }
 
 static void test_blend_linear(void)
 {
-    rnd_mesh *m = load_default();
+    face_mesh *m = load_default();
     blendbuf a, b, c;
     bb_alloc(m, &a);
     bb_alloc(m, &b);
     bb_alloc(m, &c);
     float wa[55] = { 0 }, wb[55] = { 0 }, wc[55] = { 0 };
-    int jaw = rnd_mesh_find_shape(m, "jawOpen"), sl = rnd_mesh_find_shape(m, "mouthSmile_L");
-    int br = rnd_mesh_find_shape(m, "browInnerUp_R");
+    int jaw = face_mesh_find_shape(m, "jawOpen"), sl = face_mesh_find_shape(m, "mouthSmile_L");
+    int br = face_mesh_find_shape(m, "browInnerUp_R");
     wa[jaw] = 0.6f;
     wa[sl] = 0.3f;
     wb[br] = 1.0f;
     wb[jaw] = 0.2f;
     for (int t = 0; t < 55; t++) wc[t] = 0.5f * wa[t] + 2.0f * wb[t];
     char err[256];
-    ASSERT_OK(rnd_mesh_blend_cpu(m, wa, 55, a.pos, a.nrm, err, sizeof err));
-    ASSERT_OK(rnd_mesh_blend_cpu(m, wb, 55, b.pos, NULL, err, sizeof err));
-    ASSERT_OK(rnd_mesh_blend_cpu(m, wc, 55, c.pos, NULL, err, sizeof err));
+    ASSERT_OK(face_mesh_blend_cpu(m, wa, 55, a.pos, a.nrm, err, sizeof err));
+    ASSERT_OK(face_mesh_blend_cpu(m, wb, 55, b.pos, NULL, err, sizeof err));
+    ASSERT_OK(face_mesh_blend_cpu(m, wc, 55, c.pos, NULL, err, sizeof err));
     double worst = 0, moved = 0;
-    for (int p = 0; p < RND_MESH_PRIMS; p++)
+    for (int p = 0; p < FACE_MESH_PRIMS; p++)
         for (uint32_t k = 0; k < 3 * m->prim[p].nverts; k++) {
             double base = m->prim[p].positions[k];
             double da = a.pos[p][k] - base, db = b.pos[p][k] - base, dc = c.pos[p][k] - base;
@@ -317,13 +317,13 @@ static void test_blend_linear(void)
     /* Full jawOpen: the sparse delta applied at one listed vertex. */
     float w1[55] = { 0 };
     w1[jaw] = 1.0f;
-    ASSERT_OK(rnd_mesh_blend_cpu(m, w1, 55, a.pos, a.nrm, err, sizeof err));
-    const rnd_mesh_sparse *s = &m->prim[0].shapes[jaw];
+    ASSERT_OK(face_mesh_blend_cpu(m, w1, 55, a.pos, a.nrm, err, sizeof err));
+    const face_mesh_sparse *s = &m->prim[0].shapes[jaw];
     uint32_t v = s->index[s->count / 2];
     for (int k = 0; k < 3; k++)
         ASSERT_NEAR(a.pos[0][3 * v + k], m->prim[0].positions[3 * v + k] + s->delta[3 * (s->count / 2) + k], 1e-7);
     /* Normals stay unit length. */
-    for (int p = 0; p < RND_MESH_PRIMS; p++)
+    for (int p = 0; p < FACE_MESH_PRIMS; p++)
         for (uint32_t i = 0; i < m->prim[p].nverts; i++) {
             const float *n = a.nrm[p] + 3 * i;
             ASSERT_NEAR(n[0] * n[0] + n[1] * n[1] + n[2] * n[2], 1.0, 1e-5);
@@ -331,17 +331,17 @@ static void test_blend_linear(void)
     bb_free(&a);
     bb_free(&b);
     bb_free(&c);
-    rnd_mesh_free(m);
+    face_mesh_free(m);
 }
 
 static void test_rasterize_uv(void)
 {
-    rnd_mesh *m = load_default();
+    face_mesh *m = load_default();
     const int W = 256, H = 256;
     float *pos = malloc(sizeof(float) * 3 * W * H), *nrm = malloc(sizeof(float) * 3 * W * H);
     uint8_t *mask = malloc((size_t)W * H);
     ASSERT(pos && nrm && mask);
-    int n = rnd_mesh_rasterize_uv(m, RND_MESH_FACE, W, H, pos, nrm, mask);
+    int n = face_mesh_rasterize_uv(m, FACE_MESH_FACE, W, H, pos, nrm, mask);
     ASSERT_GT(n, 0);
     /* The face charts fill a good part of their tile, not all of it. */
     ASSERT_GT(n, W * H / 4);
@@ -376,13 +376,13 @@ static void test_rasterize_uv(void)
     /* Nose tip is the most forward part of the face (+Z). */
     ASSERT_GT(m->prim[0].positions[3 * v + 2], 0.11);
     /* NULL outputs are fine and give the same count. */
-    ASSERT_EQ_INT(rnd_mesh_rasterize_uv(m, RND_MESH_FACE, W, H, NULL, NULL, NULL), n);
-    ASSERT_EQ_INT(rnd_mesh_rasterize_uv(m, 2, W, H, NULL, NULL, NULL), RIG_EINVAL);
-    ASSERT_GT(rnd_mesh_rasterize_uv(m, RND_MESH_HEAD_NECK, 64, 64, NULL, NULL, mask), 0);
+    ASSERT_EQ_INT(face_mesh_rasterize_uv(m, FACE_MESH_FACE, W, H, NULL, NULL, NULL), n);
+    ASSERT_EQ_INT(face_mesh_rasterize_uv(m, 2, W, H, NULL, NULL, NULL), RIG_EINVAL);
+    ASSERT_GT(face_mesh_rasterize_uv(m, FACE_MESH_HEAD_NECK, 64, 64, NULL, NULL, mask), 0);
     free(pos);
     free(nrm);
     free(mask);
-    rnd_mesh_free(m);
+    face_mesh_free(m);
 }
 
 static const test_case cases[] = {

@@ -1,4 +1,4 @@
-/* The numerical stress suite in ctest: every case of tools/stress.c, a few
+/* The numerical stress suite in ctest: every case of tools/bench/stress.c, a few
  * hundred random states each, against the double-precision definition. */
 #include "stress.h"
 #include "test.h"
@@ -18,12 +18,10 @@ static void test_stress_suite(void)
     ASSERT_EQ_INT(rep.refused, 2);
     ASSERT_LE(rep.max_rel_err, rep.bound);
     ASSERT_GT(rep.evaluations, 1000);
-#ifdef BLUSH_HAVE_RND
     /* CI machines have llvmpipe: the GPU path is checked there too. */
     printf("  GPU: %d evaluations compared, max |GPU - CPU| %.3g\n", rep.gpu_evaluations, rep.gpu_max_abs_err);
     ASSERT_GT(rep.gpu_evaluations, 20);
     ASSERT_LE(rep.gpu_max_abs_err, 1e-4);
-#endif
 }
 
 static const test_case cases[] = {

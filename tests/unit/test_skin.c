@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include "rig.h"
+#include "skin.h"
 
 static double rel(double a, double b) { return fabs(a - b) / fabs(b); }
 
@@ -23,11 +24,11 @@ static void test_optics_reference_values(void)
         { 700, 0.36720, 4.4043, 0.033234, 2.2021 },
     };
     /* SKIN_MODEL.md's table values are those of the dj2006 set. */
-    rig_skin_params p = { 0.02, 0.02, 0.61, 0.005, rig_skin_model_find("dj2006") };
+    skin_params p = { 0.02, 0.02, 0.61, 0.005, skin_model_find("dj2006") };
     rig_error err;
     for (int i = 0; i < 4; i++) {
-        rig_skin_optics o;
-        ASSERT_OK(rig_skin_optics_at(&p, ref[i][0], &o, &err));
+        skin_optics o;
+        ASSERT_OK(skin_optics_at(&p, ref[i][0], &o, &err));
         ASSERT_LT(rel(o.mua_epi, ref[i][1]), 2e-4);
         ASSERT_LT(rel(o.musp_epi, ref[i][2]), 2e-4);
         ASSERT_LT(rel(o.mua_derm, ref[i][3]), 2e-4);
@@ -38,31 +39,31 @@ static void test_optics_reference_values(void)
 static void test_chromophore_values(void)
 {
     /* SKIN_MODEL.md section 1: values at 500 nm, mm^-1. */
-    ASSERT_LT(rel(rig_skin_mua_eumelanin(500), 67.9), 1e-3);
-    ASSERT_LT(rel(rig_skin_mua_pheomelanin(500), 43.9), 1e-3);
-    ASSERT_LT(rel(rig_skin_mua_baseline(500), 0.0702), 1e-3);
+    ASSERT_LT(rel(skin_mua_eumelanin(500), 67.9), 1e-3);
+    ASSERT_LT(rel(skin_mua_pheomelanin(500), 43.9), 1e-3);
+    ASSERT_LT(rel(skin_mua_baseline(500), 0.0702), 1e-3);
     double blood;
     rig_error err;
-    ASSERT_OK(rig_skin_mua_blood(500, &blood, &err));
+    ASSERT_OK(skin_mua_blood(500, &blood, &err));
     ASSERT_LT(rel(blood, 11.20), 1e-3);
     /* Prahl at 400 nm: eps HbO2 266232, Hb 223296 (cm^-1/M) by hand:
      * ln10·eps·150/64500/10 gives 142.56 and 119.57 mm^-1. */
-    ASSERT_OK(rig_skin_mua_blood(400, &blood, &err));
+    ASSERT_OK(skin_mua_blood(400, &blood, &err));
     ASSERT_LT(rel(blood, 0.75 * 142.56 + 0.25 * 119.58), 1e-3);
     /* Scattering, section 3. */
-    ASSERT_LT(rel(rig_skin_musp_epidermis(400), 12.54), 1e-3);
-    ASSERT_LT(rel(rig_skin_musp_epidermis(700), 4.40), 1e-3);
+    ASSERT_LT(rel(skin_musp_epidermis(400), 12.54), 1e-3);
+    ASSERT_LT(rel(skin_musp_epidermis(700), 4.40), 1e-3);
     /* Outside the haemoglobin table. */
-    ASSERT_EQ_INT(rig_skin_mua_blood(1200, &blood, &err), RIG_ERANGE);
+    ASSERT_EQ_INT(skin_mua_blood(1200, &blood, &err), RIG_ERANGE);
     ASSERT(isnan(blood));
 }
 
 static void test_bad_parameters_refused(void)
 {
     rig_error err;
-    rig_skin_result r;
-    rig_skin_optics o;
-    rig_skin_params bad[] = {
+    skin_result r;
+    skin_optics o;
+    skin_params bad[] = {
         { NAN, 0.1, 0.61, 0.0, NULL }, { 0.1, NAN, 0.61, 0.0, NULL }, { 0.6, 0.1, 0.61, 0, NULL },  { -0.01, 0.1, 0.61, 0, NULL },
         { 0.1, 0.33, 0.61, 0, NULL },  { 0.1, 0.1, 1.5, 0, NULL },    { 0.1, 0.1, 0.61, 0.2, NULL }, { 0.1, 0.1, NAN, 0, NULL },
         { 0.1, 0.1, 0.61, -1, NULL },  { INFINITY, 0, 0.61, 0, NULL },
@@ -70,17 +71,17 @@ static void test_bad_parameters_refused(void)
     static const char *names[] = { "cm", "chd", "cm", "cm", "chd", "betam", "che", "betam", "che", "cm" };
     for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
         memset(&err, 0, sizeof err);
-        ASSERT_EQ_INT(rig_skin_eval(&bad[i], &r, &err), RIG_ERANGE);
+        ASSERT_EQ_INT(skin_eval(&bad[i], &r, &err), RIG_ERANGE);
         ASSERT_STR_CONTAINS(err.msg, names[i]);
-        ASSERT_EQ_INT(rig_skin_optics_at(&bad[i], 500, &o, &err), RIG_ERANGE);
+        ASSERT_EQ_INT(skin_optics_at(&bad[i], 500, &o, &err), RIG_ERANGE);
         ASSERT_EQ_INT(r.srgb8[0], 0); /* out-param cleared */
     }
     /* The solver refuses nonsense optics rather than returning a number. */
-    rig_skin_optics nan_o = { NAN, 5, 0.1, 2 }, neg_o = { 0.1, 5, -0.1, 2 }, zero_s = { 0.1, 0, 0.1, 2 };
-    ASSERT(isnan(rig_skin_slab_reflectance(&nan_o, 0)));
-    ASSERT(isnan(rig_skin_slab_reflectance(&neg_o, 0)));
-    ASSERT(isnan(rig_skin_slab_reflectance(&zero_s, 0)));
-    ASSERT(isnan(rig_skin_slab_reflectance(NULL, 0)));
+    skin_optics nan_o = { NAN, 5, 0.1, 2 }, neg_o = { 0.1, 5, -0.1, 2 }, zero_s = { 0.1, 0, 0.1, 2 };
+    ASSERT(isnan(skin_slab_reflectance(&nan_o, 0)));
+    ASSERT(isnan(skin_slab_reflectance(&neg_o, 0)));
+    ASSERT(isnan(skin_slab_reflectance(&zero_s, 0)));
+    ASSERT(isnan(skin_slab_reflectance(NULL, 0)));
 }
 
 /* 0 <= R <= 1 - Rspec everywhere; with almost no absorption nearly all the
@@ -92,22 +93,22 @@ static void test_energy_conservation(void)
     rig_error err;
     for (int a = 0; a < 4; a++)
         for (int b = 0; b < 3; b++) {
-            rig_skin_params p;
-            rig_skin_params_default(&p, cms[a], chds[b]);
-            rig_skin_result r;
-            ASSERT_OK(rig_skin_eval(&p, &r, &err));
-            for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) {
+            skin_params p;
+            skin_params_default(&p, cms[a], chds[b]);
+            skin_result r;
+            ASSERT_OK(skin_eval(&p, &r, &err));
+            for (int k = 0; k < SKIN_NLAMBDA; k++) {
                 ASSERT_GE(r.reflectance[k], 0);
                 ASSERT_LE(r.reflectance[k], 1 - rspec);
             }
         }
-    rig_skin_optics o = { 1e-6, 10, 1e-6, 5 };
-    double R = rig_skin_slab_reflectance(&o, 0);
+    skin_optics o = { 1e-6, 10, 1e-6, 5 };
+    double R = skin_slab_reflectance(&o, 0);
     ASSERT_LE(R, 1 - rspec);
     ASSERT_GT(R, 0.95);
     /* An opaque epidermis returns only its own scattering: small but > 0. */
-    rig_skin_optics black = { 500, 5, 0.1, 2 };
-    R = rig_skin_slab_reflectance(&black, 0);
+    skin_optics black = { 500, 5, 0.1, 2 };
+    R = skin_slab_reflectance(&black, 0);
     ASSERT_GT(R, 0);
     ASSERT_LT(R, 0.01);
 }
@@ -121,15 +122,15 @@ static void test_monotonicity(void)
     for (int fixed = 0; fixed < 3; fixed++) {
         double other = fixed * 0.5;
         for (int axis = 0; axis < 2; axis++) {
-            double prevR[RIG_SKIN_NLAMBDA], prevY = INFINITY;
+            double prevR[SKIN_NLAMBDA], prevY = INFINITY;
             for (int s = 0; s < 5; s++) {
-                double cm = axis == 0 ? RIG_SKIN_CM_MAX * pow(steps[s], 3) : RIG_SKIN_CM_MAX * pow(other, 3);
-                double chd = axis == 1 ? RIG_SKIN_CHD_MAX * pow(steps[s], 3) : RIG_SKIN_CHD_MAX * pow(other, 3);
-                rig_skin_params p;
-                rig_skin_params_default(&p, cm, chd);
-                rig_skin_result r;
-                ASSERT_OK(rig_skin_eval(&p, &r, &err));
-                for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) {
+                double cm = axis == 0 ? SKIN_CM_MAX * pow(steps[s], 3) : SKIN_CM_MAX * pow(other, 3);
+                double chd = axis == 1 ? SKIN_CHD_MAX * pow(steps[s], 3) : SKIN_CHD_MAX * pow(other, 3);
+                skin_params p;
+                skin_params_default(&p, cm, chd);
+                skin_result r;
+                ASSERT_OK(skin_eval(&p, &r, &err));
+                for (int k = 0; k < SKIN_NLAMBDA; k++) {
                     if (s > 0) ASSERT_LE(r.reflectance[k], prevR[k] + 1e-12);
                     prevR[k] = r.reflectance[k];
                 }
@@ -139,12 +140,12 @@ static void test_monotonicity(void)
         }
     }
     /* And it is not flat: blood darkens green far more than red. */
-    rig_skin_params p0, p1;
-    rig_skin_params_default(&p0, 0.01, 0.0);
-    rig_skin_params_default(&p1, 0.01, 0.2);
-    rig_skin_result r0, r1;
-    ASSERT_OK(rig_skin_eval(&p0, &r0, &err));
-    ASSERT_OK(rig_skin_eval(&p1, &r1, &err));
+    skin_params p0, p1;
+    skin_params_default(&p0, 0.01, 0.0);
+    skin_params_default(&p1, 0.01, 0.2);
+    skin_result r0, r1;
+    ASSERT_OK(skin_eval(&p0, &r0, &err));
+    ASSERT_OK(skin_eval(&p1, &r1, &err));
     int k545 = (545 - 380) / 5, k700 = (700 - 380) / 5;
     double g = r1.reflectance[k545] / r0.reflectance[k545], r = r1.reflectance[k700] / r0.reflectance[k700];
     ASSERT_LT(g, 0.6);
@@ -154,28 +155,28 @@ static void test_monotonicity(void)
 static void test_white_point(void)
 {
     rig_error err;
-    double one[RIG_SKIN_NLAMBDA], zero[RIG_SKIN_NLAMBDA], xyz[3], rgb[3], w[3], lab[3];
-    for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) one[k] = 1, zero[k] = 0;
-    ASSERT_OK(rig_skin_spectrum_to_xyz(one, xyz, &err));
+    double one[SKIN_NLAMBDA], zero[SKIN_NLAMBDA], xyz[3], rgb[3], w[3], lab[3];
+    for (int k = 0; k < SKIN_NLAMBDA; k++) one[k] = 1, zero[k] = 0;
+    ASSERT_OK(skin_spectrum_to_xyz(one, xyz, &err));
     ASSERT_NEAR(xyz[1], 1.0, 1e-12);
     /* D65 white from the CIE tables: x = 0.3127, y = 0.3290. */
     double s = xyz[0] + xyz[1] + xyz[2];
     ASSERT_NEAR(xyz[0] / s, 0.3127, 2e-4);
     ASSERT_NEAR(xyz[1] / s, 0.3290, 2e-4);
-    rig_xyz_to_linear_srgb(xyz, rgb);
+    skin_xyz_to_linear_srgb(xyz, rgb);
     for (int c = 0; c < 3; c++) ASSERT_NEAR(rgb[c], 1.0, 2e-3);
-    ASSERT_OK(rig_skin_white_xyz(w, &err));
-    rig_xyz_to_lab(xyz, w, lab);
+    ASSERT_OK(skin_white_xyz(w, &err));
+    skin_xyz_to_lab(xyz, w, lab);
     ASSERT_NEAR(lab[0], 100, 1e-9);
     ASSERT_NEAR(lab[1], 0, 1e-9);
-    ASSERT_OK(rig_skin_spectrum_to_xyz(zero, xyz, &err));
+    ASSERT_OK(skin_spectrum_to_xyz(zero, xyz, &err));
     ASSERT_NEAR(xyz[0] + xyz[1] + xyz[2], 0, 1e-15);
     /* A sparse flat spectrum is white too. */
     double l2[3] = { 380, 580, 780 }, r2[3] = { 0.5, 0.5, 0.5 };
-    ASSERT_OK(rig_skin_sparse_spectrum_to_xyz(l2, r2, 3, xyz, &err));
+    ASSERT_OK(skin_sparse_spectrum_to_xyz(l2, r2, 3, xyz, &err));
     ASSERT_NEAR(xyz[1], 0.5, 1e-12);
     one[3] = NAN;
-    ASSERT_EQ_INT(rig_skin_spectrum_to_xyz(one, xyz, &err), RIG_EINVAL);
+    ASSERT_EQ_INT(skin_spectrum_to_xyz(one, xyz, &err), RIG_EINVAL);
 }
 
 /* Sharma, Wu and Dalal (2005) test data, pairs 1, 7, 17, 25 and 34. */
@@ -189,8 +190,8 @@ static void test_ciede2000(void)
         { 22.7233, 20.0904, -46.6940, 23.0331, 14.9730, -42.5619, 2.0373 },
     };
     for (size_t i = 0; i < sizeof d / sizeof *d; i++) {
-        ASSERT_NEAR(rig_ciede2000(d[i], d[i] + 3), d[i][6], 1e-4);
-        ASSERT_NEAR(rig_ciede2000(d[i] + 3, d[i]), d[i][6], 1e-4);
+        ASSERT_NEAR(skin_ciede2000(d[i], d[i] + 3), d[i][6], 1e-4);
+        ASSERT_NEAR(skin_ciede2000(d[i] + 3, d[i]), d[i][6], 1e-4);
     }
 }
 
@@ -198,32 +199,32 @@ static void test_known_colours(void)
 {
     /* Pale skin is light and warm; a Cm = 0.5 epidermis is dark brown. */
     rig_error err;
-    rig_skin_params p;
-    rig_skin_result r;
-    rig_skin_params_default(&p, 0.005, 0.01);
-    ASSERT_OK(rig_skin_eval(&p, &r, &err));
+    skin_params p;
+    skin_result r;
+    skin_params_default(&p, 0.005, 0.01);
+    ASSERT_OK(skin_eval(&p, &r, &err));
     ASSERT_GT(r.lab[0], 60);
     ASSERT_GT(r.rgb_linear[0], r.rgb_linear[1]);
     ASSERT_GT(r.rgb_linear[1], r.rgb_linear[2]);
-    rig_skin_params_default(&p, 0.5, 0.05);
-    ASSERT_OK(rig_skin_eval(&p, &r, &err));
+    skin_params_default(&p, 0.5, 0.05);
+    ASSERT_OK(skin_eval(&p, &r, &err));
     ASSERT_LT(r.lab[0], 15);
     ASSERT_GT(r.lab[2], 0); /* yellow-brown */
     ASSERT_EQ_INT(r.srgb8[0], rig_linear_to_srgb8((float)r.rgb_linear[0]));
     ASSERT_NEAR(r.lambda_nm[0], 380, 0);
-    ASSERT_NEAR(r.lambda_nm[RIG_SKIN_NLAMBDA - 1], 780, 0);
+    ASSERT_NEAR(r.lambda_nm[SKIN_NLAMBDA - 1], 780, 0);
 }
 
 static void test_solver_converged(void)
 {
     /* The default quadrature against twice as many directions. */
     rig_error err;
-    rig_skin_params p;
-    rig_skin_params_default(&p, 0.05, 0.05);
+    skin_params p;
+    skin_params_default(&p, 0.05, 0.05);
     for (int l = 400; l <= 700; l += 100) {
-        rig_skin_optics o;
-        ASSERT_OK(rig_skin_optics_at(&p, l, &o, &err));
-        double a = rig_skin_slab_reflectance(&o, 0), b = rig_skin_slab_reflectance(&o, 16);
+        skin_optics o;
+        ASSERT_OK(skin_optics_at(&p, l, &o, &err));
+        double a = skin_slab_reflectance(&o, 0), b = skin_slab_reflectance(&o, 16);
         ASSERT_LT(rel(a, b), 5e-3);
     }
 }
@@ -231,9 +232,9 @@ static void test_solver_converged(void)
 static void lab_of_rgb(const float *rgb, double lab[3])
 {
     double w[3], r[3] = { rgb[0], rgb[1], rgb[2] }, xyz[3];
-    rig_skin_white_xyz(w, NULL);
-    rig_linear_srgb_to_xyz(r, xyz);
-    rig_xyz_to_lab(xyz, w, lab);
+    skin_white_xyz(w, NULL);
+    skin_linear_srgb_to_xyz(r, xyz);
+    skin_xyz_to_lab(xyz, w, lab);
 }
 
 /* The table's corners (and centre) against direct evaluation at the same
@@ -242,35 +243,35 @@ static void lab_of_rgb(const float *rgb, double lab[3])
 static void test_lut_corners(void)
 {
     rig_error err;
-    rig_lut *lut = NULL;
+    skin_lut *lut = NULL;
     const int n = 16;
-    ASSERT_OK(rig_lut_build(n, &lut, &err));
+    ASSERT_OK(skin_lut_build(n, &lut, &err));
     ASSERT_EQ_INT(lut->size, n);
     int pts[5][2] = { { 0, 0 }, { n - 1, 0 }, { 0, n - 1 }, { n - 1, n - 1 }, { n / 2, n / 3 } };
     for (int i = 0; i < 5; i++) {
         int col = pts[i][0], row = pts[i][1];
         double u = (col + 0.5) / n, v = (row + 0.5) / n;
-        rig_skin_params p;
-        rig_skin_params_default(&p, 0.5 * u * u * u, 0.32 * v * v * v);
-        rig_skin_result r;
-        ASSERT_OK(rig_skin_eval(&p, &r, &err));
+        skin_params p;
+        skin_params_default(&p, 0.5 * u * u * u, 0.32 * v * v * v);
+        skin_result r;
+        ASSERT_OK(skin_eval(&p, &r, &err));
         const float *t = lut->rgb + ((size_t)row * n + col) * 3;
         for (int c = 0; c < 3; c++) ASSERT_NEAR(t[c], r.rgb_linear[c], 1e-3 + 5e-3 * r.rgb_linear[c]);
         double lab[3];
         lab_of_rgb(t, lab);
-        ASSERT_LT(rig_ciede2000(lab, r.lab), 0.1);
+        ASSERT_LT(skin_ciede2000(lab, r.lab), 0.1);
         /* The sampler at a texel centre returns that texel. */
         float s[3];
-        rig_lut_sample(lut, (float)p.cm, (float)p.chd, s);
+        skin_lut_sample(lut, (float)p.cm, (float)p.chd, s);
         for (int c = 0; c < 3; c++) ASSERT_NEAR(s[c], t[c], 1e-5 + 1e-4 * t[c]);
     }
-    rig_lut_free(lut);
+    skin_lut_free(lut);
 }
 
 static void test_lut_sampler(void)
 {
     /* A synthetic 4×4 table whose texel value encodes its position. */
-    rig_lut lut = { 4, NULL, NULL };
+    skin_lut lut = { 4, NULL, NULL };
     float data[4 * 4 * 3];
     for (int r = 0; r < 4; r++)
         for (int c = 0; c < 4; c++) {
@@ -282,36 +283,36 @@ static void test_lut_sampler(void)
     float rgb[3];
     /* u = cbrt(cm/0.5); texel centre k at (k+0.5)/4. */
     double u = 1.5 / 4, v = 2.5 / 4;
-    rig_lut_sample(&lut, (float)(0.5 * u * u * u), (float)(0.32 * v * v * v), rgb);
+    skin_lut_sample(&lut, (float)(0.5 * u * u * u), (float)(0.32 * v * v * v), rgb);
     ASSERT_NEAR(rgb[0], 1, 1e-4);
     ASSERT_NEAR(rgb[1], 2, 1e-4);
     /* Halfway between centres 1 and 2 along u (u = 0.5). */
-    rig_lut_sample(&lut, (float)(0.5 * 0.125), (float)(0.32 * v * v * v), rgb);
+    skin_lut_sample(&lut, (float)(0.5 * 0.125), (float)(0.32 * v * v * v), rgb);
     ASSERT_NEAR(rgb[0], 1.5, 1e-4);
     /* Clamp to edge: below the first centre, beyond the range, negative. */
-    rig_lut_sample(&lut, 0.0f, -1.0f, rgb);
+    skin_lut_sample(&lut, 0.0f, -1.0f, rgb);
     ASSERT_NEAR(rgb[0], 0, 0);
     ASSERT_NEAR(rgb[1], 0, 0);
-    rig_lut_sample(&lut, 5.0f, 1.0f, rgb);
+    skin_lut_sample(&lut, 5.0f, 1.0f, rgb);
     ASSERT_NEAR(rgb[0], 3, 0);
     ASSERT_NEAR(rgb[1], 3, 0);
-    rig_lut_sample(&lut, NAN, 0.1f, rgb);
+    skin_lut_sample(&lut, NAN, 0.1f, rgb);
     ASSERT(isnan(rgb[0]));
     /* Batch evaluation and its refusals. */
     float cm[2] = { 0.0f, 0.5f }, chd[2] = { 0.32f, 0.0f }, out[6];
-    ASSERT_OK(rig_albedo_eval(&lut, cm, chd, 2, out));
+    ASSERT_OK(skin_albedo_eval(&lut, cm, chd, 2, out));
     ASSERT_NEAR(out[0], 0, 0);
     ASSERT_NEAR(out[1], 3, 0);
     ASSERT_NEAR(out[3], 3, 0);
     ASSERT_NEAR(out[4], 0, 0);
     chd[1] = NAN;
-    ASSERT_EQ_INT(rig_albedo_eval(&lut, cm, chd, 2, out), RIG_EINVAL);
-    ASSERT_EQ_INT(rig_albedo_eval(NULL, cm, chd, 2, out), RIG_EINVAL);
+    ASSERT_EQ_INT(skin_albedo_eval(&lut, cm, chd, 2, out), RIG_EINVAL);
+    ASSERT_EQ_INT(skin_albedo_eval(NULL, cm, chd, 2, out), RIG_EINVAL);
     rig_error err;
-    rig_lut *bad = NULL;
-    ASSERT_EQ_INT(rig_lut_build(1, &bad, &err), RIG_ERANGE);
+    skin_lut *bad = NULL;
+    ASSERT_EQ_INT(skin_lut_build(1, &bad, &err), RIG_ERANGE);
     ASSERT(bad == NULL);
-    ASSERT_EQ_INT(rig_lut_build(RIG_LUT_MAX_SIZE + 1, &bad, &err), RIG_ERANGE);
+    ASSERT_EQ_INT(skin_lut_build(SKIN_LUT_MAX_SIZE + 1, &bad, &err), RIG_ERANGE);
 }
 
 static long file_size(const char *p)
@@ -337,43 +338,43 @@ static void test_lut_cache(void)
     snprintf(dir, sizeof dir, "%s/cache/nested", test_tmpdir());
     setenv("BLUSH_CACHE_DIR", dir, 1);
     rig_error err;
-    rig_lut *a = NULL, *b = NULL;
+    skin_lut *a = NULL, *b = NULL;
     int from = -1;
     const int n = 8;
-    ASSERT_OK(rig_lut_cached(n, NULL, &a, &from, &err));
+    ASSERT_OK(skin_lut_cached(n, NULL, &a, &from, &err));
     ASSERT_EQ_INT(from, 0);
     char path[4400];
-    ASSERT_OK(rig_lut_cache_path(n, path, sizeof path, &err));
+    ASSERT_OK(skin_lut_cache_path(n, path, sizeof path, &err));
     ASSERT_STR_CONTAINS(path, dir);
     long sz = file_size(path);
     ASSERT_EQ_INT(sz, 40 + 4L * 3 * n * n);
-    ASSERT_OK(rig_lut_cached(n, NULL, &b, &from, &err));
+    ASSERT_OK(skin_lut_cached(n, NULL, &b, &from, &err));
     ASSERT_EQ_INT(from, 1);
     ASSERT(memcmp(a->rgb, b->rgb, sizeof(float) * 3 * n * n) == 0);
-    rig_lut_free(b);
+    skin_lut_free(b);
     /* Corrupt payload, header key, size field, magic; then truncate and
      * extend: each time the table is rebuilt (and equals the original). */
     long offsets[] = { sz - 5, 16, 12, 0 };
     for (int i = 0; i < 4; i++) {
         flip_byte(path, offsets[i]);
-        ASSERT_OK(rig_lut_cached(n, NULL, &b, &from, &err));
+        ASSERT_OK(skin_lut_cached(n, NULL, &b, &from, &err));
         ASSERT_EQ_INT(from, 0);
         ASSERT(memcmp(a->rgb, b->rgb, sizeof(float) * 3 * n * n) == 0);
-        rig_lut_free(b);
-        ASSERT_OK(rig_lut_cached(n, NULL, &b, &from, &err));
+        skin_lut_free(b);
+        ASSERT_OK(skin_lut_cached(n, NULL, &b, &from, &err));
         ASSERT_EQ_INT(from, 1); /* rewritten valid */
-        rig_lut_free(b);
+        skin_lut_free(b);
     }
     ASSERT(truncate(path, sz - 4) == 0);
-    ASSERT_OK(rig_lut_cached(n, NULL, &b, &from, &err));
+    ASSERT_OK(skin_lut_cached(n, NULL, &b, &from, &err));
     ASSERT_EQ_INT(from, 0);
-    rig_lut_free(b);
+    skin_lut_free(b);
     FILE *f = fopen(path, "ab");
     fputc(0, f);
     fclose(f);
-    ASSERT_OK(rig_lut_cached(n, NULL, &b, &from, &err));
+    ASSERT_OK(skin_lut_cached(n, NULL, &b, &from, &err));
     ASSERT_EQ_INT(from, 0);
-    rig_lut_free(b);
+    skin_lut_free(b);
     /* A NaN smuggled in with a matching checksum is still refused: write
      * NaN into the payload and fix the checksum by hand. */
     {
@@ -395,33 +396,33 @@ static void test_lut_cache(void)
         fwrite(pay, sizeof(float), 3 * n * n, g);
         fclose(g);
         free(pay);
-        ASSERT_OK(rig_lut_cached(n, NULL, &b, &from, &err));
+        ASSERT_OK(skin_lut_cached(n, NULL, &b, &from, &err));
         ASSERT_EQ_INT(from, 0);
         ASSERT(!isnan(b->rgb[7]));
-        rig_lut_free(b);
+        skin_lut_free(b);
     }
     /* Another size has another key and file. */
     char path2[4400];
-    ASSERT_OK(rig_lut_cache_path(n + 1, path2, sizeof path2, &err));
+    ASSERT_OK(skin_lut_cache_path(n + 1, path2, sizeof path2, &err));
     ASSERT(strcmp(path, path2) != 0);
     /* An unwritable cache folder costs time, not the table. */
     setenv("BLUSH_CACHE_DIR", "/proc/blush-no-such-dir", 1);
-    ASSERT_OK(rig_lut_cached(n, NULL, &b, &from, &err));
+    ASSERT_OK(skin_lut_cached(n, NULL, &b, &from, &err));
     ASSERT_EQ_INT(from, 0);
-    rig_lut_free(b);
-    rig_lut_free(a);
+    skin_lut_free(b);
+    skin_lut_free(a);
 }
 
 static void test_lut_files(void)
 {
     rig_error err;
-    rig_lut *lut = NULL;
-    ASSERT_OK(rig_lut_build(8, &lut, &err));
+    skin_lut *lut = NULL;
+    ASSERT_OK(skin_lut_build(8, &lut, &err));
     char exr[600], png[600];
     snprintf(exr, sizeof exr, "%s/lut.exr", test_tmpdir());
     snprintf(png, sizeof png, "%s/lut.png", test_tmpdir());
-    ASSERT_OK(rig_lut_write_exr(lut, exr, &err));
-    ASSERT_OK(rig_lut_write_png(lut, png, &err));
+    ASSERT_OK(skin_lut_write_exr(lut, exr, &err));
+    ASSERT_OK(skin_lut_write_png(lut, png, &err));
     ASSERT_GT(file_size(png), 1000);
     rig_channel_req req[3] = { { "R", 0, 0, 0 }, { "G", 0, 0, 0 }, { "B", 0, 0, 0 } };
     rig_map m[3];
@@ -431,7 +432,7 @@ static void test_lut_files(void)
     for (int i = 0; i < 64; i++)
         for (int c = 0; c < 3; c++) ASSERT_NEAR(m[c].data[i], lut->rgb[3 * i + c], 0);
     for (int c = 0; c < 3; c++) rig_map_free(&m[c]);
-    rig_lut_free(lut);
+    skin_lut_free(lut);
 }
 
 /* The commands, through the built program. */
@@ -442,7 +443,7 @@ static void test_cli(void)
     snprintf(cmd, sizeof cmd, "'%s' skin --cm 0.05 --chd 0.05 --json", bin);
     ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
     ASSERT_STR_CONTAINS(out, "{\"cm\":0.05,\"chd\":0.05,\"betam\":0.61,\"che\":0.0125,\"lambda_nm\":[380,385,");
-    ASSERT_STR_CONTAINS(out, "\"params\":\"" RIG_SKIN_MODEL_DEFAULT "\"}");
+    ASSERT_STR_CONTAINS(out, "\"params\":\"" SKIN_MODEL_DEFAULT "\"}");
     ASSERT_STR_CONTAINS(out, "\"reflectance\":[");
     ASSERT_STR_CONTAINS(out, "\"xyz\":[");
     ASSERT_STR_CONTAINS(out, "\"rgb_linear\":[");
@@ -473,21 +474,21 @@ static void test_cli(void)
 static void test_fit_recovers_model_spectrum(void)
 {
     rig_error err;
-    rig_skin_table *t = NULL;
-    ASSERT_OK(rig_skin_table_build(NULL, NULL, &t, &err));
+    skin_table *t = NULL;
+    ASSERT_OK(skin_table_build(NULL, NULL, &t, &err));
     const double pts[][2] = { { 0.004, 0.02 }, { 0.03, 0.05 }, { 0.12, 0.01 } };
     for (int i = 0; i < 3; i++) {
-        rig_skin_params p;
-        rig_skin_params_default(&p, pts[i][0], pts[i][1]);
-        rig_skin_result r;
-        ASSERT_OK(rig_skin_eval(&p, &r, &err));
+        skin_params p;
+        skin_params_default(&p, pts[i][0], pts[i][1]);
+        skin_result r;
+        ASSERT_OK(skin_eval(&p, &r, &err));
         for (int spec = 0; spec < 2; spec++) {
-            double refl[RIG_SKIN_NLAMBDA];
-            for (int k = 0; k < RIG_SKIN_NLAMBDA; k++) refl[k] = r.reflectance[k] + (spec ? RIG_SKIN_FRESNEL0 : 0);
+            double refl[SKIN_NLAMBDA];
+            for (int k = 0; k < SKIN_NLAMBDA; k++) refl[k] = r.reflectance[k] + (spec ? SKIN_FRESNEL0 : 0);
             for (int metric = 0; metric < 2; metric++) {
-                rig_skin_fit_opts o = { metric, 0, spec ? RIG_SKIN_FRESNEL0 : 0 };
-                rig_skin_fit_result f;
-                ASSERT_OK(rig_skin_fit(t, r.lambda_nm, refl, RIG_SKIN_NLAMBDA, &o, &f, &err));
+                skin_fit_opts o = { metric, 0, spec ? SKIN_FRESNEL0 : 0 };
+                skin_fit_result f;
+                ASSERT_OK(skin_fit(t, r.lambda_nm, refl, SKIN_NLAMBDA, &o, &f, &err));
                 ASSERT_LE(f.de2000, 0.1);
                 ASSERT_NEAR(f.p.cm, pts[i][0], 0.05 * pts[i][0]);
                 /* Blood hides under melanin: the darkest point pins it less. */
@@ -497,42 +498,42 @@ static void test_fit_recovers_model_spectrum(void)
     }
     /* Bad input is refused. */
     double l2[2] = { 400, 700 }, r2[2] = { 0.5, 0.5 };
-    rig_skin_fit_opts o = { RIG_SKIN_FIT_DE2000, 0, 0 };
-    rig_skin_fit_result f;
-    ASSERT_TRUE(rig_skin_fit(t, l2, r2, 2, &o, &f, &err) < 0);
-    rig_skin_table_free(t);
+    skin_fit_opts o = { SKIN_FIT_DE2000, 0, 0 };
+    skin_fit_result f;
+    ASSERT_TRUE(skin_fit(t, l2, r2, 2, &o, &f, &err) < 0);
+    skin_table_free(t);
 }
 
 /* The sets: named, distinct, and the cache keeps them apart. */
 static void test_parameter_sets(void)
 {
-    const rig_skin_model *d = rig_skin_model_find("dj2006"), *n = rig_skin_model_default();
+    const skin_model *d = skin_model_find("dj2006"), *n = skin_model_default();
     ASSERT_TRUE(d != NULL && n != NULL && d != n);
-    ASSERT_TRUE(rig_skin_model_find(RIG_SKIN_MODEL_DEFAULT) == n);
-    ASSERT_TRUE(rig_skin_model_find("nonesuch") == NULL);
+    ASSERT_TRUE(skin_model_find(SKIN_MODEL_DEFAULT) == n);
+    ASSERT_TRUE(skin_model_find("nonesuch") == NULL);
     ASSERT_NEAR(d->betam, 0.61, 1e-12);
     double e, m;
-    rig_skin_model_musp(n, 500, &e, &m);
+    skin_model_musp(n, 500, &e, &m);
     ASSERT_NEAR(e, 4.60, 1e-9); /* Jacques 2013: 46.0 cm^-1 at 500 nm */
-    rig_skin_model_musp(n, 700, &e, &m);
+    skin_model_musp(n, 700, &e, &m);
     ASSERT_NEAR(m, 4.60 * pow(1.4, -1.421), 1e-9);
     char pa[4400], pb[4400];
     rig_error err;
     setenv("BLUSH_CACHE_DIR", test_tmpdir(), 1);
-    ASSERT_OK(rig_lut_cache_path_model(d, 96, pa, sizeof pa, &err));
-    ASSERT_OK(rig_lut_cache_path_model(n, 96, pb, sizeof pb, &err));
+    ASSERT_OK(skin_lut_cache_path_model(d, 96, pa, sizeof pa, &err));
+    ASSERT_OK(skin_lut_cache_path_model(n, 96, pb, sizeof pb, &err));
     ASSERT_TRUE(strcmp(pa, pb) != 0);
     /* The default LUT is the new set's: reddening with blood, not only darkening. */
-    rig_lut *ld = NULL, *ln = NULL;
-    ASSERT_OK(rig_lut_build_model(d, 32, NULL, &ld, &err));
-    ASSERT_OK(rig_lut_build(32, &ln, &err));
+    skin_lut *ld = NULL, *ln = NULL;
+    ASSERT_OK(skin_lut_build_model(d, 32, NULL, &ld, &err));
+    ASSERT_OK(skin_lut_build(32, &ln, &err));
     ASSERT_TRUE(ln->model == n && ld->model == d);
     float a[3], b[3];
-    rig_lut_sample(ln, 0.01f, 0.05f, a);
-    rig_lut_sample(ld, 0.01f, 0.05f, b);
-    ASSERT_GT(rig_skin_delta_e_rgb(a, b), 2.0);
-    rig_lut_free(ld);
-    rig_lut_free(ln);
+    skin_lut_sample(ln, 0.01f, 0.05f, a);
+    skin_lut_sample(ld, 0.01f, 0.05f, b);
+    ASSERT_GT(skin_delta_e_rgb(a, b), 2.0);
+    skin_lut_free(ld);
+    skin_lut_free(ln);
 }
 
 static const test_case cases[] = {

@@ -1,10 +1,11 @@
-/* The transport solver against the Monte Carlo reference (tools/skin_mc.c),
+/* The transport solver against the Monte Carlo reference (tools/ref/skin_mc.c),
  * with few photons: tolerances come from the Monte Carlo standard error.
  * `blush bench skin` runs the full comparison with many more photons. */
 #include "test.h"
 
 #include "rig.h"
 #include "skin_mc.h"
+#include "skin.h"
 
 /* |AD - MC| <= 4 standard errors (a false failure about once in 16 000
  * comparisons) plus 0.5 % of R for the solver's own discretisation
@@ -13,13 +14,13 @@ static void compare(double lambda, long photons)
 {
     static const double cms[] = { 0, 0.02, 0.2, 0.5 }, chds[] = { 0, 0.05, 0.32 };
     skin_mc_point pts[12];
-    rig_skin_optics o[12];
+    skin_optics o[12];
     rig_error err;
     for (int a = 0; a < 4; a++)
         for (int b = 0; b < 3; b++) {
-            rig_skin_params p;
-            rig_skin_params_default(&p, cms[a], chds[b]);
-            ASSERT_OK(rig_skin_optics_at(&p, lambda, &o[a * 3 + b], &err));
+            skin_params p;
+            skin_params_default(&p, cms[a], chds[b]);
+            ASSERT_OK(skin_optics_at(&p, lambda, &o[a * 3 + b], &err));
             pts[a * 3 + b].mua_epi = o[a * 3 + b].mua_epi;
             pts[a * 3 + b].mua_derm = o[a * 3 + b].mua_derm;
         }
@@ -29,7 +30,7 @@ static void compare(double lambda, long photons)
     skin_mc_result res[12];
     ASSERT_OK(skin_mc_run(&cfg, pts, 12, pool, res));
     for (int i = 0; i < 12; i++) {
-        double ad = rig_skin_slab_reflectance(&o[i], 0);
+        double ad = skin_slab_reflectance(&o[i], 0);
         fprintf(stderr, "  %g nm mua %.4g/%.4g: MC %.5f ± %.5f, AD %.5f\n", lambda, pts[i].mua_epi, pts[i].mua_derm,
                res[i].r, res[i].se, ad);
         ASSERT_GT(res[i].se, 0);

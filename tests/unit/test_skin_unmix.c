@@ -2,12 +2,13 @@
 #include "test.h"
 
 #include "rig.h"
+#include "skin.h"
 
-static rig_lut *the_lut(void)
+static skin_lut *the_lut(void)
 {
     rig_error err;
-    rig_lut *lut = NULL;
-    if (rig_lut_build(RIG_LUT_DEFAULT_SIZE, &lut, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    skin_lut *lut = NULL;
+    if (skin_lut_build(SKIN_LUT_DEFAULT_SIZE, &lut, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
     return lut;
 }
 
@@ -18,40 +19,40 @@ static double rnd(void)
     return (double)(rng_state >> 11) / 9007199254740992.0;
 }
 
-/* maps -> albedo (rig_albedo_eval) -> unmix -> maps recovers Cm and Chd
+/* maps -> albedo (skin_albedo_eval) -> unmix -> maps recovers Cm and Chd
  * within 1 % of their ranges wherever the colour is in gamut (here: all of
  * it, the colours come from the table). */
 static void test_round_trip(void)
 {
-    rig_lut *lut = the_lut();
+    skin_lut *lut = the_lut();
     const size_t n = 3000;
     float *cm = malloc(sizeof(float) * n), *chd = malloc(sizeof(float) * n), *rgb = malloc(sizeof(float) * 3 * n);
     float *cm2 = malloc(sizeof(float) * n), *chd2 = malloc(sizeof(float) * n), *res = malloc(sizeof(float) * n);
     for (size_t i = 0; i < n; i++) {
         /* Half uniform in the parameters, half uniform in the table axes. */
         if (i % 2) {
-            cm[i] = (float)(RIG_SKIN_CM_MAX * rnd());
-            chd[i] = (float)(RIG_SKIN_CHD_MAX * rnd());
+            cm[i] = (float)(SKIN_CM_MAX * rnd());
+            chd[i] = (float)(SKIN_CHD_MAX * rnd());
         } else {
-            cm[i] = (float)(RIG_SKIN_CM_MAX * pow(rnd(), 3));
-            chd[i] = (float)(RIG_SKIN_CHD_MAX * pow(rnd(), 3));
+            cm[i] = (float)(SKIN_CM_MAX * pow(rnd(), 3));
+            chd[i] = (float)(SKIN_CHD_MAX * pow(rnd(), 3));
         }
     }
     cm[0] = 0; chd[0] = 0;
     cm[1] = 0.5f; chd[1] = 0.32f;
     cm[2] = 0.5f; chd[2] = 0;
     cm[3] = 0; chd[3] = 0.32f;
-    ASSERT_OK(rig_albedo_eval(lut, cm, chd, n, rgb));
+    ASSERT_OK(skin_albedo_eval(lut, cm, chd, n, rgb));
     rig_error err;
-    rig_unmix_stats st;
+    skin_unmix_stats st;
     rig_pool *pool = NULL;
     ASSERT_OK(rig_pool_create(2, &pool, &err));
-    ASSERT_OK(rig_unmix(lut, rgb, n, pool, cm2, chd2, res, &st, &err));
+    ASSERT_OK(skin_unmix(lut, rgb, n, pool, cm2, chd2, res, &st, &err));
     ASSERT_EQ_INT(st.pixels, n);
     ASSERT_EQ_INT(st.out_of_gamut, 0);
     double worst_cm = 0, worst_chd = 0;
     for (size_t i = 0; i < n; i++) {
-        double dc = fabs(cm2[i] - cm[i]) / RIG_SKIN_CM_MAX, dh = fabs(chd2[i] - chd[i]) / RIG_SKIN_CHD_MAX;
+        double dc = fabs(cm2[i] - cm[i]) / SKIN_CM_MAX, dh = fabs(chd2[i] - chd[i]) / SKIN_CHD_MAX;
         if (dc > worst_cm) worst_cm = dc;
         if (dh > worst_chd) worst_chd = dh;
         if (res[i] > 0.05 || dc > 0.01 || dh > 0.01)
@@ -63,66 +64,66 @@ static void test_round_trip(void)
     ASSERT_LT(worst_chd, 0.01);
     rig_pool_destroy(pool);
     free(cm); free(chd); free(rgb); free(cm2); free(chd2); free(res);
-    rig_lut_free(lut);
+    skin_lut_free(lut);
 }
 
 /* Colours no skin has are projected onto the table and counted. */
 static void test_out_of_gamut(void)
 {
-    rig_lut *lut = the_lut();
+    skin_lut *lut = the_lut();
     float rgb[4 * 3] = { 0.0f, 0.0f, 0.8f, /* blue */ 0.1f, 0.6f, 0.1f, /* green */
                          1.0f, 1.0f, 1.0f, /* white, brighter than any skin */ 0, 0, 0 };
     /* The fourth: a table colour, in gamut. */
-    rig_lut_sample(lut, 0.1f, 0.1f, rgb + 9);
+    skin_lut_sample(lut, 0.1f, 0.1f, rgb + 9);
     float cm[4], chd[4], res[4];
-    rig_unmix_stats st;
+    skin_unmix_stats st;
     rig_error err;
-    ASSERT_OK(rig_unmix(lut, rgb, 4, NULL, cm, chd, res, &st, &err));
+    ASSERT_OK(skin_unmix(lut, rgb, 4, NULL, cm, chd, res, &st, &err));
     ASSERT_EQ_INT(st.out_of_gamut, 3);
     for (int i = 0; i < 4; i++) {
-        ASSERT(cm[i] >= 0 && cm[i] <= RIG_SKIN_CM_MAX);
-        ASSERT(chd[i] >= 0 && chd[i] <= RIG_SKIN_CHD_MAX);
+        ASSERT(cm[i] >= 0 && cm[i] <= SKIN_CM_MAX);
+        ASSERT(chd[i] >= 0 && chd[i] <= SKIN_CHD_MAX);
     }
-    ASSERT_GT(res[0], RIG_UNMIX_GAMUT_DE);
+    ASSERT_GT(res[0], SKIN_UNMIX_GAMUT_DE);
     ASSERT_LT(res[3], 0.05);
     /* Projection is to the closest reachable colour: no table texel is
      * closer to white than the answer. */
     double w[3], xyz[3], lw[3], best = INFINITY;
-    rig_skin_white_xyz(w, NULL);
-    rig_xyz_to_lab(w, w, lw);
+    skin_white_xyz(w, NULL);
+    skin_xyz_to_lab(w, w, lw);
     for (int t = 0; t < lut->size * lut->size; t++) {
         double r[3] = { lut->rgb[3 * t], lut->rgb[3 * t + 1], lut->rgb[3 * t + 2] }, l[3];
-        rig_linear_srgb_to_xyz(r, xyz);
-        rig_xyz_to_lab(xyz, w, l);
+        skin_linear_srgb_to_xyz(r, xyz);
+        skin_xyz_to_lab(xyz, w, l);
         double d = sqrt((l[0] - lw[0]) * (l[0] - lw[0]) + (l[1] - lw[1]) * (l[1] - lw[1]) + (l[2] - lw[2]) * (l[2] - lw[2]));
         if (d < best) best = d;
     }
     float fit[3];
-    rig_lut_sample(lut, cm[2], chd[2], fit);
+    skin_lut_sample(lut, cm[2], chd[2], fit);
     double r[3] = { fit[0], fit[1], fit[2] }, l[3];
-    rig_linear_srgb_to_xyz(r, xyz);
-    rig_xyz_to_lab(xyz, w, l);
+    skin_linear_srgb_to_xyz(r, xyz);
+    skin_xyz_to_lab(xyz, w, l);
     double d = sqrt((l[0] - lw[0]) * (l[0] - lw[0]) + (l[1] - lw[1]) * (l[1] - lw[1]) + (l[2] - lw[2]) * (l[2] - lw[2]));
     ASSERT_LE(d, best + 1e-3);
-    rig_lut_free(lut);
+    skin_lut_free(lut);
 }
 
 static void test_bad_input(void)
 {
-    rig_lut *lut = the_lut();
+    skin_lut *lut = the_lut();
     float rgb[6] = { 0.2f, 0.1f, 0.1f, NAN, 0.1f, 0.1f }, cm[2], chd[2];
     rig_error err;
-    rig_unmix_stats st;
-    ASSERT_EQ_INT(rig_unmix(lut, rgb, 2, NULL, cm, chd, NULL, &st, &err), RIG_EINVAL);
+    skin_unmix_stats st;
+    ASSERT_EQ_INT(skin_unmix(lut, rgb, 2, NULL, cm, chd, NULL, &st, &err), RIG_EINVAL);
     ASSERT_STR_CONTAINS(err.msg, "pixel 1");
-    ASSERT_EQ_INT(rig_unmix(NULL, rgb, 1, NULL, cm, chd, NULL, &st, &err), RIG_EINVAL);
-    ASSERT_OK(rig_unmix(lut, rgb, 0, NULL, cm, chd, NULL, &st, &err));
+    ASSERT_EQ_INT(skin_unmix(NULL, rgb, 1, NULL, cm, chd, NULL, &st, &err), RIG_EINVAL);
+    ASSERT_OK(skin_unmix(lut, rgb, 0, NULL, cm, chd, NULL, &st, &err));
     ASSERT_EQ_INT(st.pixels, 0);
     float *img = NULL;
     int w, h;
-    ASSERT_EQ_INT(rig_read_rgb_image("/nonexistent/photo.tiff", &img, &w, &h, &err), RIG_EINVAL);
-    ASSERT_NE_INT(rig_read_rgb_image("/nonexistent/photo.jpg", &img, &w, &h, &err), 0);
-    ASSERT_NE_INT(rig_read_rgb_image("/nonexistent/photo.png", &img, &w, &h, &err), 0);
+    ASSERT_EQ_INT(skin_read_rgb_image("/nonexistent/photo.tiff", &img, &w, &h, &err), RIG_EINVAL);
+    ASSERT_NE_INT(skin_read_rgb_image("/nonexistent/photo.jpg", &img, &w, &h, &err), 0);
+    ASSERT_NE_INT(skin_read_rgb_image("/nonexistent/photo.png", &img, &w, &h, &err), 0);
     ASSERT(img == NULL);
     /* A file that is not a PNG. */
     char p[600];
@@ -130,8 +131,8 @@ static void test_bad_input(void)
     FILE *f = fopen(p, "wb");
     fputs("not a png", f);
     fclose(f);
-    ASSERT_NE_INT(rig_read_rgb_image(p, &img, &w, &h, &err), 0);
-    rig_lut_free(lut);
+    ASSERT_NE_INT(skin_read_rgb_image(p, &img, &w, &h, &err), 0);
+    skin_lut_free(lut);
 }
 
 static void test_read_images(void)
@@ -145,7 +146,7 @@ static void test_read_images(void)
     ASSERT_OK(rig_png_write(png, 3, 2, 3, px, &err));
     float *img = NULL;
     int w, h;
-    ASSERT_OK(rig_read_rgb_image(png, &img, &w, &h, &err));
+    ASSERT_OK(skin_read_rgb_image(png, &img, &w, &h, &err));
     ASSERT_EQ_INT(w, 3);
     ASSERT_EQ_INT(h, 2);
     for (int i = 0; i < 18; i++) ASSERT_NEAR(img[i], rig_srgb8_to_linear(px[i]), 1e-7);
@@ -153,7 +154,7 @@ static void test_read_images(void)
     float r[4] = { 0.1f, 0.2f, 0.3f, 0.4f }, g[4] = { 0.5f, 0.6f, 0.7f, 0.8f }, b[4] = { 0, 1, 2, 3 };
     rig_exr_channel ch[3] = { { "R", r }, { "G", g }, { "B", b } };
     ASSERT_OK(rig_exr_write(exr, 2, 2, ch, 3, 0, &err));
-    ASSERT_OK(rig_read_rgb_image(exr, &img, &w, &h, &err));
+    ASSERT_OK(skin_read_rgb_image(exr, &img, &w, &h, &err));
     ASSERT_EQ_INT(w, 2);
     for (int i = 0; i < 4; i++) {
         ASSERT_NEAR(img[3 * i], r[i], 0);
@@ -164,19 +165,19 @@ static void test_read_images(void)
     /* Missing channel named in the error. */
     rig_exr_channel one[1] = { { "Y", r } };
     ASSERT_OK(rig_exr_write(exr, 2, 2, one, 1, 0, &err));
-    ASSERT_NE_INT(rig_read_rgb_image(exr, &img, &w, &h, &err), 0);
+    ASSERT_NE_INT(skin_read_rgb_image(exr, &img, &w, &h, &err), 0);
 }
 
 /* blush unmix end to end on a PNG photograph made from the table. */
 static void test_cli_unmix(void)
 {
-    rig_lut *lut = the_lut();
+    skin_lut *lut = the_lut();
     const int w = 16, h = 8;
     uint8_t px[16 * 8 * 3];
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
             float rgb[3];
-            rig_lut_sample(lut, (float)(0.5 * pow((x + 0.5) / w, 3)), (float)(0.32 * pow((y + 0.5) / h, 3)), rgb);
+            skin_lut_sample(lut, (float)(0.5 * pow((x + 0.5) / w, 3)), (float)(0.32 * pow((y + 0.5) / h, 3)), rgb);
             for (int c = 0; c < 3; c++) px[(y * w + x) * 3 + c] = rig_linear_to_srgb8(rgb[c]);
         }
     px[0] = 0; px[1] = 0; px[2] = 255; /* one blue pixel */
@@ -196,7 +197,7 @@ static void test_cli_unmix(void)
     rig_channel_req req[3] = { { "melanin", 0, 0, 0.5f }, { "hemoglobin", 0, 0, 0.32f }, { "residual", 0, 0, 0 } };
     rig_map m[3];
     ASSERT_OK(rig_exr_read_channels(maps, req, 3, m, &err));
-    ASSERT_GT(m[2].data[0], RIG_UNMIX_GAMUT_DE);
+    ASSERT_GT(m[2].data[0], SKIN_UNMIX_GAMUT_DE);
     /* 8-bit quantisation limits recovery; pale-to-medium skin still lands
      * within a few % of the range. */
     int x = 3, y = 5;
@@ -205,7 +206,7 @@ static void test_cli_unmix(void)
     for (int c = 0; c < 3; c++) rig_map_free(&m[c]);
     snprintf(cmd, sizeof cmd, "'%s' unmix 2>&1", bin);
     ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
-    rig_lut_free(lut);
+    skin_lut_free(lut);
 }
 
 /* Unmix minimises the metric it reports: for colours the table cannot
@@ -214,36 +215,36 @@ static void test_cli_unmix(void)
  * bilinear table (a CIELAB-distance optimum misses that by up to ~0.5). */
 static void test_fits_by_de2000(void)
 {
-    rig_lut *lut = the_lut();
+    skin_lut *lut = the_lut();
     rig_error err;
     double white[3];
-    ASSERT_OK(rig_skin_white_xyz(white, &err));
+    ASSERT_OK(skin_white_xyz(white, &err));
     /* Reachable colours pushed off the surface: more chroma, other hue. */
     enum { NC = 24, G = 400 };
     float rgb[3 * NC], cm[NC], chd[NC], res[NC];
     for (int i = 0; i < NC; i++) {
         float a[3];
-        rig_lut_sample(lut, (float)(0.15 * pow(rnd(), 2)), (float)(0.1 * rnd()), a);
+        skin_lut_sample(lut, (float)(0.15 * pow(rnd(), 2)), (float)(0.1 * rnd()), a);
         rgb[3 * i] = a[0] * (float)(1.0 + 0.3 * rnd());
         rgb[3 * i + 1] = a[1] * (float)(0.85 + 0.1 * rnd());
         rgb[3 * i + 2] = a[2] * (float)(0.6 + 0.3 * rnd());
     }
-    rig_unmix_stats st;
-    ASSERT_OK(rig_unmix(lut, rgb, NC, NULL, cm, chd, res, &st, &err));
+    skin_unmix_stats st;
+    ASSERT_OK(skin_unmix(lut, rgb, NC, NULL, cm, chd, res, &st, &err));
     int off = 0;
     for (int i = 0; i < NC; i++) {
         double rr[3] = { rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2] }, xyz[3], target[3], best = INFINITY;
-        rig_linear_srgb_to_xyz(rr, xyz);
-        rig_xyz_to_lab(xyz, white, target);
+        skin_linear_srgb_to_xyz(rr, xyz);
+        skin_xyz_to_lab(xyz, white, target);
         for (int a = 0; a < G; a++)
             for (int b = 0; b < G; b++) {
                 float q[3];
                 double u = (a + 0.5) / G, v = (b + 0.5) / G, l[3];
-                rig_lut_sample(lut, (float)(RIG_SKIN_CM_MAX * u * u * u), (float)(RIG_SKIN_CHD_MAX * v * v * v), q);
+                skin_lut_sample(lut, (float)(SKIN_CM_MAX * u * u * u), (float)(SKIN_CHD_MAX * v * v * v), q);
                 double qq[3] = { q[0], q[1], q[2] };
-                rig_linear_srgb_to_xyz(qq, xyz);
-                rig_xyz_to_lab(xyz, white, l);
-                double d = rig_ciede2000(l, target);
+                skin_linear_srgb_to_xyz(qq, xyz);
+                skin_xyz_to_lab(xyz, white, l);
+                double d = skin_ciede2000(l, target);
                 if (d < best) best = d;
             }
         off += best > 1.0;
@@ -251,7 +252,7 @@ static void test_fits_by_de2000(void)
     }
     fprintf(stderr, "  %d of %d test colours are off the table by more than 1 ΔE2000\n", off, NC);
     ASSERT_LE(NC / 2, off); /* the test is about colours off the table */
-    rig_lut_free(lut);
+    skin_lut_free(lut);
 }
 
 /* A synthetic lit photo: table albedo at random (Cm, Chd) times a white
@@ -262,7 +263,7 @@ static void test_fits_by_de2000(void)
  * melanin come back within 10 % of range of the truth. */
 static void test_photo_calibration(void)
 {
-    rig_lut *lut = the_lut();
+    skin_lut *lut = the_lut();
     const int w = 64, h = 48;
     size_t n = (size_t)w * h;
     float *rgb = malloc(sizeof(float) * 3 * n), *cm = malloc(sizeof(float) * n), *chd = malloc(sizeof(float) * n);
@@ -275,21 +276,21 @@ static void test_photo_calibration(void)
             cm[i] = (float)(0.002 + 0.028 * rnd());
             chd[i] = (float)(0.005 + 0.055 * rnd());
             float a[3];
-            rig_lut_sample(lut, cm[i], chd[i], a);
+            skin_lut_sample(lut, cm[i], chd[i], a);
             double shade = 0.9 + 0.4 * sin(0.07 * x) * cos(0.05 * y);
             for (int c = 0; c < 3; c++) rgb[3 * i + c] = (float)(a[c] * wb[c] * 0.6 * shade);
         }
-    rig_unmix_photo_opts o = { 1, 1, 0, { 0, 0, 0 }, 0, 0 };
-    rig_unmix_photo_out out = { buf, buf + n, buf + 2 * n, buf + 3 * n, buf + 4 * n, { 0, 0, 0 }, 0, 0, 0, 0 };
+    skin_unmix_photo_opts o = { 1, 1, 0, { 0, 0, 0 }, 0, 0 };
+    skin_unmix_photo_out out = { buf, buf + n, buf + 2 * n, buf + 3 * n, buf + 4 * n, { 0, 0, 0 }, 0, 0, 0, 0 };
     rig_error err;
     rig_pool *pool = NULL;
     ASSERT_OK(rig_pool_create(2, &pool, &err));
-    ASSERT_OK(rig_unmix_photo(lut, rgb, w, h, pool, &o, &out, &err));
+    ASSERT_OK(skin_unmix_photo(lut, rgb, w, h, pool, &o, &out, &err));
     fprintf(stderr, "  gains %.4f %.4f %.4f exposure %.4f; mask %zu, within %zu of %zu\n", out.gains[0], out.gains[1],
             out.gains[2], out.exposure, out.skin_pixels, out.within, n);
     size_t within = 0, near = 0;
     for (size_t i = 0; i < n; i++) {
-        within += out.residual[i] <= RIG_UNMIX_GAMUT_DE;
+        within += out.residual[i] <= SKIN_UNMIX_GAMUT_DE;
         near += fabs(out.cm[i] - cm[i]) <= 0.003;
     }
     fprintf(stderr, "  auto: %zu of %zu within 1 ΔE2000, melanin within 0.003 of the truth at %zu\n", within, n, near);
@@ -297,31 +298,31 @@ static void test_photo_calibration(void)
      * only weakly determined by skin alone (SKIN.md, "Photographs"), so it
      * is not asserted; with the true gains given, melanin comes back. */
     ASSERT_GE((double)within, 0.9 * (double)n);
-    rig_unmix_photo_opts truth = { 0, 1, 0, { wb[0], wb[1], wb[2] }, 0.6, 0 };
-    ASSERT_OK(rig_unmix_photo(lut, rgb, w, h, pool, &truth, &out, &err));
+    skin_unmix_photo_opts truth = { 0, 1, 0, { wb[0], wb[1], wb[2] }, 0.6, 0 };
+    ASSERT_OK(skin_unmix_photo(lut, rgb, w, h, pool, &truth, &out, &err));
     within = near = 0;
     for (size_t i = 0; i < n; i++) {
-        within += out.residual[i] <= RIG_UNMIX_GAMUT_DE;
+        within += out.residual[i] <= SKIN_UNMIX_GAMUT_DE;
         near += fabs(out.cm[i] - cm[i]) <= 0.003;
     }
     fprintf(stderr, "  true gains: %zu within 1 ΔE2000, melanin within 0.003 at %zu\n", within, near);
     ASSERT_GE((double)within, 0.99 * (double)n);
     ASSERT_GE((double)near, 0.9 * (double)n); /* measured: 94 % */
     /* Given gains and exposure are applied, not fitted. */
-    rig_unmix_photo_opts g = { 0, 1, 0, { 1.25, 1.0, 0.8 }, 0.6, 0 };
-    ASSERT_OK(rig_unmix_photo(lut, rgb, w, h, pool, &g, &out, &err));
+    skin_unmix_photo_opts g = { 0, 1, 0, { 1.25, 1.0, 0.8 }, 0.6, 0 };
+    ASSERT_OK(skin_unmix_photo(lut, rgb, w, h, pool, &g, &out, &err));
     ASSERT_NEAR(out.gains[0], 1.25, 1e-12);
     ASSERT_NEAR(out.exposure, 0.6, 1e-12);
     /* Bad options are refused with the value named. */
-    rig_unmix_photo_opts bad = { 0, 0, 0, { -1, 1, 1 }, 0, 0 };
-    ASSERT_TRUE(rig_unmix_photo(lut, rgb, w, h, pool, &bad, &out, &err) < 0);
+    skin_unmix_photo_opts bad = { 0, 0, 0, { -1, 1, 1 }, 0, 0 };
+    ASSERT_TRUE(skin_unmix_photo(lut, rgb, w, h, pool, &bad, &out, &err) < 0);
     ASSERT_STR_CONTAINS(err.msg, "gain 0");
     rig_pool_destroy(pool);
     free(rgb);
     free(cm);
     free(chd);
     free(buf);
-    rig_lut_free(lut);
+    skin_lut_free(lut);
 }
 
 /* JPEG input through TurboJPEG: the checked-in portrait decodes to its
@@ -334,7 +335,7 @@ static void test_read_jpeg(void)
     float *rgb = NULL;
     int w = 0, h = 0;
     rig_error err;
-    ASSERT_OK(rig_read_rgb_image(path, &rgb, &w, &h, &err));
+    ASSERT_OK(skin_read_rgb_image(path, &rgb, &w, &h, &err));
     ASSERT_EQ_INT(w, 190);
     ASSERT_EQ_INT(h, 240);
     const float *p = rgb + 3 * (70 * w + 95);
@@ -348,7 +349,7 @@ static void test_read_jpeg(void)
     ASSERT_TRUE(f != NULL);
     fputs("this is not a jpeg", f);
     fclose(f);
-    ASSERT_TRUE(rig_read_rgb_image(bad, &rgb, &w, &h, &err) < 0);
+    ASSERT_TRUE(skin_read_rgb_image(bad, &rgb, &w, &h, &err) < 0);
     ASSERT_STR_CONTAINS(err.msg, "bad.jpg");
 }
 

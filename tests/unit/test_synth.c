@@ -1,4 +1,4 @@
-/* Synthetic subjects (tools/synth.c): determinism, physical ranges, and the
+/* Synthetic subjects (tools/synth/synth.c): determinism, physical ranges, and the
  * regional behaviour each target is meant to have (paper section 3.1). */
 #include <math.h>
 #include <stdio.h>
@@ -6,7 +6,7 @@
 #include <string.h>
 #include <sys/stat.h>
 
-#include "rnd.h"
+#include "face.h"
 #include "synth.h"
 #include "test.h"
 
@@ -178,9 +178,9 @@ static void test_regions_where_expected(void)
     cli_synth_maps m;
     gen(7, 0, N, &m);
     char err[512];
-    rnd_mesh *mesh = NULL;
-    ASSERT_OK(rnd_mesh_load(rnd_mesh_default_path(), &mesh, err, sizeof err));
-    const float *uv = mesh->prim[RND_MESH_FACE].uvs;
+    face_mesh *mesh = NULL;
+    ASSERT_OK(face_mesh_load(face_mesh_default_path(), &mesh, err, sizeof err));
+    const float *uv = mesh->prim[FACE_MESH_FACE].uvs;
     double eye_v = 0, eye_u_r = 0;
     for (int k = 36; k <= 41; k++) {
         eye_v += uv[2 * mesh->landmarks[k] + 1] / 6.0;
@@ -205,7 +205,7 @@ static void test_regions_where_expected(void)
     /* The periorbital weight is high at the eye landmarks' UV. */
     int ex = (int)(eye_u_r * N), ey = (int)(eye_v * N);
     ASSERT_GT(m.region[CLI_SYNTH_R_PERIORBITAL].data[ey * N + ex], 0.8);
-    rnd_mesh_free(mesh);
+    face_mesh_free(mesh);
     cli_synth_maps_free(&m);
 }
 

@@ -1,0 +1,250 @@
+/* face.h — the face: the glTF mesh with its blend shapes (CPU blend as the
+ * reference for the GPU), UV-space rasterisation, the optional eyes and
+ * mouth, the emotion -> blend-shape table and ARKit face-tracking curves.
+ * No GL: offline tools (blush synth) use it without EGL.
+ *
+ * Overview
+ *   The face mesh (data/face/ict_face.gltf, the ICT Face Model Light skin
+ *   with 55 expression blend shapes) is loaded into plain arrays by
+ *   face_mesh_load; the renderer uploads them and blends on the GPU, while
+ *   face_mesh_blend_cpu is the CPU reference its tests compare against.
+ *   face_mesh_rasterize_uv maps every texel of a primitive's UV tile back to
+ *   the 3-D surface, which lets offline tools lay out maps on the real face.
+ *
+ * Errors
+ *   Functions return 0 (or a count) or a negative RIG_E* code and write a
+ *   message naming the file, field or value into (err, errlen).
+ *
+ * Threads
+ *   A loaded face_mesh is immutable: any number of threads may read, blend
+ *   (into their own buffers) and rasterise from it at once.
+ */
+#ifndef BLUSH_FACE_H
+#define BLUSH_FACE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "rig.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---- mesh: begin ---- */
+/* The face mesh: two primitives, each with its own [0,1]² UV tile
+ * (glTF convention: (0,0) is the top-left texel, row 0 of a map), and 55
+ * blend shapes stored as sparse position deltas. Units are metres, +Y up,
+ * +Z forward (where the face looks), +X the subject's left.
+ *
+ *   char err[512];
+ *   face_mesh *m = NULL;
+ *   if (face_mesh_load(face_mesh_default_path(), &m, err, sizeof err) < 0) die(err);
+ *   int jaw = face_mesh_find_shape(m, "jawOpen");
+ *   ...
+ *   face_mesh_free(m);
+ */
+
+/* Primitive indices. */
+enum { FACE_MESH_FACE = 0, FACE_MESH_HEAD_NECK = 1, FACE_MESH_PRIMS = 2 };
+
+/* Limits the loader enforces before allocating anything from the file:
+ * the ICT skin has 9547 + 2110 vertices and 55 shapes; these leave room for
+ * a denser remesh while refusing absurd counts from a corrupt file. */
+#define FACE_MESH_MAX_VERTICES (1u << 20)
+#define FACE_MESH_MAX_TRIANGLES (1u << 21)
+#define FACE_MESH_MAX_SHAPES 256
+#define FACE_MESH_NAME_MAX 64
+/* Multi-PIE 68-point landmarks, ICT order. */
+#define FACE_MESH_LANDMARKS 68
+/* ARKit's 52 names map to at most two ICT shapes each here; 4 leaves slack. */
+#define FACE_MESH_ARKIT_MAX 64
+#define FACE_MESH_ARKIT_SHAPES_MAX 4
+
+/* One blend shape on one primitive: only the vertices that move. */
+typedef struct face_mesh_sparse {
+    uint32_t count;  /* vertices that move */
+    uint32_t *index; /* count, strictly increasing vertex indices */
+    float *delta;    /* count*3, metres, added to the base position */
+    float max_abs;   /* largest |delta| (Euclidean) over the vertices */
+} face_mesh_sparse;
+
+typedef struct face_mesh_prim {
+    char region[FACE_MESH_NAME_MAX]; /* "face" or "head_neck" */
+    uint32_t nverts, ntris;
+    float *positions;    /* nverts*3, the neutral (base) pose */
+    float *normals;      /* nverts*3, unit, from the file */
+    float *uvs;          /* nverts*2, glTF convention (v down) */
+    uint32_t *indices;   /* ntris*3, CCW front-facing */
+    uint32_t *ict_vertex; /* nverts: the ICT vertex each vertex came from; UV
+                             seam duplicates share one, so it welds seams and
+                             the face/head_neck boundary */
+    face_mesh_sparse *shapes; /* nshapes, same order as face_mesh.shape_names */
+} face_mesh_prim;
+
+typedef struct face_mesh_arkit {
+    char name[FACE_MESH_NAME_MAX]; /* e.g. "browInnerUp" */
+    int nshapes;                  /* 0 for tongueOut: there is no tongue */
+    int shape[FACE_MESH_ARKIT_SHAPES_MAX];
+} face_mesh_arkit;
+
+typedef struct face_mesh {
+    face_mesh_prim prim[FACE_MESH_PRIMS];
+    int nshapes;
+    char (*shape_names)[FACE_MESH_NAME_MAX]; /* nshapes */
+    uint32_t nict;                          /* 1 + largest ICT vertex index */
+    /* ICT Multi-PIE 68 landmarks: vertex indices into the face primitive. */
+    int nlandmarks;
+    uint32_t landmarks[FACE_MESH_LANDMARKS];
+    /* ICT's "narrow face area": face-primitive vertices [first, last]. */
+    uint32_t narrow_face_first, narrow_face_last;
+    int narkit;
+    face_mesh_arkit arkit[FACE_MESH_ARKIT_MAX];
+    float bbox_min[3], bbox_max[3]; /* of the base pose, both primitives */
+} face_mesh;
+
+/* Loads and validates the glTF (and its .bin buffers next to it): counts,
+ * index ranges, finite values, names, landmarks. Returns 0 or a negative
+ * RIG_E* code with a message naming the file and field in err. *out is
+ * NULL on failure. */
+int face_mesh_load(const char *gltf_path, face_mesh **out, char *err, size_t errlen);
+void face_mesh_free(face_mesh *m);
+/* Index of a shape by exact name, or RIG_ENOTFOUND. */
+int face_mesh_find_shape(const face_mesh *m, const char *name);
+/* $BLUSH_DATA_DIR/face/ict_face.gltf when the variable is set, else the
+ * copy in the source tree. The string is valid until the next call from
+ * the same thread. */
+const char *face_mesh_default_path(void);
+
+/* CPU reference of the blend: P = P_base + Σ_t w_t D_t over the shapes with
+ * w_t != 0 (weights has nshapes entries, any finite value), then
+ * area-weighted vertex normals recomputed on the surface welded by
+ * ict_vertex across seams and primitives. pos[p] and nrm[p] hold
+ * prim[p].nverts*3 floats each; nrm may be NULL (or nrm[p] NULL) to skip
+ * normals. With every weight 0 the positions equal the base bit for bit. */
+int face_mesh_blend_cpu(const face_mesh *m, const float *weights, int nweights,
+                       float *const pos[FACE_MESH_PRIMS], float *const nrm[FACE_MESH_PRIMS],
+                       char *err, size_t errlen);
+
+/* Rasterises primitive `prim` into its UV tile at W×H: for every texel
+ * whose centre ((x+0.5)/W, (y+0.5)/H) lies in a triangle, the base-pose
+ * position (pos3, W*H*3), unit normal (normal3, W*H*3) interpolated
+ * barycentrically, and mask = 1; other texels get mask 0 and zeros. Any
+ * output may be NULL. Where UV triangles overlap, the later one wins.
+ * Returns the number of covered texels, or a negative RIG_E* code. */
+int face_mesh_rasterize_uv(const face_mesh *m, int prim, int W, int H, float *pos3,
+                          float *normal3, uint8_t *mask);
+/* ---- mesh: end ---- */
+
+/* ---- parts (eyes and mouth): begin ---- */
+/* The optional second file (data/face/ict_eyes_mouth.gltf): eyeballs, eye
+ * and mouth sockets, gums, palate, tongue and teeth of the same face model,
+ * with the same target names in the same order, so the skin's weight
+ * vector drives both. Primitives are kept in file order; each one's kind
+ * comes from its extras.region. The iris meshes lie inside the eyeballs
+ * and only matter to a renderer with a see-through cornea. */
+#define FACE_PARTS_MAX 16
+typedef enum face_part_kind {
+    FACE_PART_MOUTH_SOCKET = 1, FACE_PART_EYE_SOCKET, FACE_PART_GUMS, FACE_PART_PALATE,
+    FACE_PART_TONGUE, FACE_PART_TEETH, FACE_PART_EYEBALL, FACE_PART_IRIS
+} face_part_kind;
+typedef struct face_part_eye {
+    float centre[3];       /* metres: the pivot of the gaze */
+    float gaze[3];         /* unit axis at rest */
+    float iris_angle_deg;  /* half-angle of the iris edge seen from centre */
+    float pupil_angle_deg;
+} face_part_eye;
+typedef struct face_parts {
+    int nprims, nshapes;
+    face_mesh_prim prim[FACE_PARTS_MAX]; /* region holds extras.region */
+    face_part_kind kind[FACE_PARTS_MAX];
+    face_part_eye eye[FACE_PARTS_MAX];   /* filled for FACE_PART_EYEBALL */
+} face_parts;
+/* Loads and validates the file; its target names must equal skin's. */
+int face_parts_load(const char *gltf_path, const face_mesh *skin, face_parts **out, char *err, size_t errlen);
+void face_parts_free(face_parts *p);
+/* ict_eyes_mouth.gltf in the folder of skin_gltf (same thread rule as
+ * face_mesh_default_path). */
+const char *face_parts_path_beside(const char *skin_gltf);
+/* ---- parts: end ---- */
+
+/* ---- expressions: emotion states → blend-shape weights ---- */
+/* Geometry and appearance on one rig (paper section 5): each emotion state
+ * name maps to blend-shape weights, summed over the state's (normalised)
+ * weights and clamped to [0, 1]. The built-in table starts from the FACS
+ * recipes of assets/face/LAYOUT.md and is listed in docs/RENDER.md; a JSON
+ * file of the same shape replaces it (rnd_options.expressions_path):
+ *   { "anger": { "browDown_L": 0.9, ... }, "exercise": {}, ... }
+ * States with no entry (exercise, alcohol, any other name) change no shape. */
+#define FACE_EXPR_MAX_STATES 32
+#define FACE_EXPR_MAX_TERMS 24
+typedef struct face_expr_term {
+    char shape[FACE_MESH_NAME_MAX];
+    float weight;
+} face_expr_term;
+typedef struct face_expr_state {
+    char name[RIG_NAME_MAX];
+    int nterms;
+    face_expr_term term[FACE_EXPR_MAX_TERMS];
+} face_expr_state;
+typedef struct face_expressions {
+    int nstates;
+    face_expr_state state[FACE_EXPR_MAX_STATES];
+} face_expressions;
+
+/* The built-in table (static, immutable). */
+const face_expressions *face_expressions_default(void);
+/* Loads a JSON table; errors name the file, state and shape. */
+int face_expressions_load(const char *path, face_expressions *out, char *err, size_t errlen);
+/* Blend-shape weights (nweights = mesh->nshapes) for a state: each state
+ * weight is divided by Σ w when Σ w > 1 (as MODEL.md section 3 does for
+ * hemoglobin), then Σ w_e · table[e][shape], clamped to [0, 1]. A shape the
+ * mesh lacks is an error naming it. Returns the number of non-zero weights. */
+int face_expressions_weights(const face_expressions *ex, const face_mesh *m, const rig_state *st,
+                            float *weights, int nweights, char *err, size_t errlen);
+
+/* The five heads of the paper's figure 1, left to right: a sad smile
+ * (sadness 0.5 + happiness 0.5), anger (global scale 1.27), neutral, fear
+ * (global scale 0.81), disgust. Names the subject lacks are left out of
+ * the hemoglobin state (subject may be NULL to keep every name). */
+void face_figure1_states(const rig_subject *s, rig_state out[5]);
+
+/* ---- arkit: face-tracking curves → geometry (arkit.c) ---- */
+/* The 61 curves of Live Link Face in its packet order: 0-51 ARKit
+ * coefficients in [0, 1], 52-60 head and eye rotations in radians
+ * (data/livelink README; the wire codec's wire_curve_names is the same
+ * list). Curves take precedence over the emotion table for the geometry:
+ * with curves, the expression blend shapes come from them alone. */
+#define FACE_ARKIT_NCURVES 61
+#define FACE_ARKIT_SHAPE_CURVES 52
+extern const char *const face_arkit_curve_names[FACE_ARKIT_NCURVES];
+/* Index by exact name, or RIG_ENOTFOUND. */
+int face_arkit_index(const char *name);
+/* Blend-shape weights (nweights >= mesh->nshapes) from curves[0..51]
+ * through the mesh's arkit52 map. Returns the number of non-zero weights,
+ * or RIG_ERANGE naming a curve outside [0, 1]. */
+int face_arkit_shape_weights(const face_mesh *m, const float *curves, float *weights, int nweights,
+                            char *err, size_t errlen);
+/* Head yaw, pitch, roll (radians) from curves[52..54]; RIG_ERANGE past ±pi. */
+int face_arkit_head(const float *curves, float ypr[3], char *err, size_t errlen);
+/* A Live Link Face take (the app's CSV: Timecode,BlendShapeCount,<names>,
+ * names capitalised, SMPTE timecode HH:MM:SS:FF[.fff] at `fps`): n frames
+ * of FACE_ARKIT_NCURVES curves (missing columns 0) and their times in
+ * seconds. Returns n or a negative RIG_E* code naming file, line, column. */
+typedef struct face_arkit_take {
+    int n;
+    float (*curves)[FACE_ARKIT_NCURVES];
+    double *t;
+} face_arkit_take;
+int face_arkit_take_load(const char *path, double fps, face_arkit_take *out, char *err, size_t errlen);
+void face_arkit_take_free(face_arkit_take *t);
+
+/* The head's rotation about the neck as a column-major 4x4 matrix from
+ * yaw, pitch, roll in radians (the renderer's model matrix for tracked heads). */
+void face_arkit_head_matrix(const float ypr[3], float m[16]);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The main job: set up, build, synthesise a demo subject, evaluate a few
+# emotions offline (maps + albedo previews as PNG), then serve the subject
+# with blushd and stream it to blush-client along a bundled timeline.
+# Idempotent: re-running rebuilds incrementally and rewrites out/demo/.
+#   run-demo.sh            the timeline drives the served rig
+#   run-demo.sh livelink   the second mode: a Live Link Face recording is
+#                          replayed over UDP into the served rig (the face
+#                          moves and blushes by itself)
+set -euo pipefail
+mode=${1:-timeline}
+case "$mode" in timeline|livelink) ;; *) echo "usage: run-demo.sh [timeline|livelink]" >&2; exit 2 ;; esac
+root="$(cd "$(dirname "$0")/.." && pwd)"
+bash "$root/scripts/build.sh"
+bin="$root/build/bin"
+out="${BLUSH_DEMO_OUT:-$root/out/demo}"
+subj="$out/synth"
+mkdir -p "$out/subjects"
+# One subject for both halves: demo.sh serves subjects/demo.exr.
+if [ ! -f "$out/subjects/demo.exr" ]; then
+  "$bin/blush" synth --out "$subj" --size "${BLUSH_DEMO_SIZE:-512}"
+  cp "$subj/subject.exr" "$out/subjects/demo.exr.part"
+  mv "$out/subjects/demo.exr.part" "$out/subjects/demo.exr"
+fi
+"$bin/blush" info "$out/subjects/demo.exr"
+for state in neutral:"" happiness:"--set happiness=1" anger:"--set anger=0.8 --global-scale 1.27" \
+             fear:"--set fear=1 --global-scale 0.81" exercise:"--set exercise=1" alcohol:"--set alcohol=1"; do
+  name="${state%%:*}"
+  args="${state#*:}"
+  # shellcheck disable=SC2086
+  "$bin/blush" eval "$out/subjects/demo.exr" $args --out "$out/$name.exr" --preview "$out/$name.png" \
+    --albedo "$out/${name}_albedo.exr" --albedo-preview "$out/${name}_albedo.png"
+  echo "blush demo: $out/$name.png, $out/${name}_albedo.png"
+done
+# The picture a person looks at: the paper's figure 1 from the renderer
+# (eyes and mouth, 4x MSAA, Neutral tone map), when this build has one.
+if "$bin/blush" render "$out/subjects/demo.exr" --heads 5 --out "$out/five_heads.png" 2>/dev/null; then
+  echo "blush demo: $out/five_heads.png"
+fi
+if [ -x "$root/scripts/demo.sh" ] && [ -x "$bin/blushd" ] && [ -x "$bin/blush-client" ]; then
+  BLUSH_BIN="$bin" BLUSH_DEMO_OUT="$out" BLUSH_DEMO_MODE="$mode" bash "$root/scripts/demo.sh"
+fi

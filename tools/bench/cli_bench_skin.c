@@ -1,0 +1,728 @@
+/* blush bench skin: accuracy of the skin colour model and its table.
+ *
+ *  1. The transport solver (adding-doubling) and, for comparison, the
+ *     paper's kind of diffusion solver against Monte Carlo photon transport
+ *     in the same slab, per test point: R at a few wavelengths and CIEDE2000.
+ *     Monte Carlo runs at every 20 nm; both solvers are sampled at the same
+ *     wavelengths and all spectra go through the same interpolation to 1 nm,
+ *     so ΔE measures the solvers, not the sampling.
+ *  2. LUT side N against interpolation error: max and mean CIEDE2000 of the
+ *     bilinear table against direct evaluation at random points.
+ *  3. Build time of the default table (cold, no cache) and of a cache hit. */
+#include "cli.h"
+#include "skin_mc.h"
+#include "skin.h"
+
+#include <dirent.h>
+#include <errno.h>
+#include <math.h>
+#include <stddef.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#define MC_STEP 20
+#define MC_NL ((780 - 380) / MC_STEP + 1)
+
+static const double CM_PTS[] = { 0, 0.005, 0.05, 0.15, 0.5 };
+static const double CHD_PTS[] = { 0, 0.01, 0.05, 0.32 };
+#define NCM ((int)(sizeof CM_PTS / sizeof *CM_PTS))
+#define NCHD ((int)(sizeof CHD_PTS / sizeof *CHD_PTS))
+#define NPTS (NCM * NCHD)
+
+static void lab_of(const double *lambda, const double *r, int n, const double white[3], double lab[3])
+{
+    double xyz[3];
+    skin_sparse_spectrum_to_xyz(lambda, r, n, xyz, NULL);
+    skin_xyz_to_lab(xyz, white, lab);
+}
+
+static int cmp_d(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+static double median(double *v, int n)
+{
+    double *c = malloc(sizeof(double) * (size_t)n);
+    if (!c) return NAN;
+    memcpy(c, v, sizeof(double) * (size_t)n);
+    qsort(c, (size_t)n, sizeof *c, cmp_d);
+    double m = n % 2 ? c[n / 2] : 0.5 * (c[n / 2 - 1] + c[n / 2]);
+    free(c);
+    return m;
+}
+
+typedef struct direct_job {
+    const skin_model *m;
+    const double *u, *v;
+    double (*lab)[3];
+    int failed;
+} direct_job;
+
+static void direct_chunk(void *ctx, int begin, int end)
+{
+    direct_job *j = ctx;
+    for (int i = begin; i < end; i++) {
+        skin_params p;
+        skin_params_model(&p, j->m, SKIN_CM_MAX * pow(j->u[i], 3), SKIN_CHD_MAX * pow(j->v[i], 3));
+        skin_result r;
+        if (skin_eval(&p, &r, NULL) < 0) j->failed = 1;
+        memcpy(j->lab[i], r.lab, sizeof r.lab);
+    }
+}
+
+/* ---- --measured: the model against measured skin reflectance ---- */
+
+/* A measurement CSV: one header line "wavelength_nm,NAME,...", then rows of
+ * a wavelength and one reflectance (0-1) per column. Files are a few MB at
+ * most (the NIST set is 0.1 MB); columns and rows are capped so a stray
+ * file cannot run the bench out of memory. */
+#define MEAS_MAX_BYTES (64 << 20)
+#define MEAS_MAX_COLS 4096
+#define MEAS_MAX_ROWS 4096
+#define MEAS_MAX_SPECTRA 20000
+
+typedef struct meas_spectrum {
+    char name[96];
+    int n;
+    double *lambda, *refl; /* owned */
+    double lab[3], ita;
+    int group;
+} meas_spectrum;
+
+typedef struct meas_set {
+    meas_spectrum *s;
+    int n, cap;
+} meas_set;
+
+static void meas_free(meas_set *m)
+{
+    for (int i = 0; i < m->n; i++) {
+        free(m->s[i].lambda);
+        free(m->s[i].refl);
+    }
+    free(m->s);
+    memset(m, 0, sizeof *m);
+}
+
+/* Splits line at commas in place; returns the field count (or -1 past max). */
+static int split_csv(char *line, char **f, int max)
+{
+    int n = 0;
+    for (char *p = line;;) {
+        if (n >= max) return -1;
+        f[n++] = p;
+        char *c = strchr(p, ',');
+        if (!c) break;
+        *c = 0;
+        p = c + 1;
+    }
+    return n;
+}
+
+static int meas_read_csv(const char *path, meas_set *m, char *err, size_t errlen)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        snprintf(err, errlen, "%s: cannot open: %s", path, strerror(errno));
+        return -1;
+    }
+    char *buf = malloc(MEAS_MAX_BYTES + 1);
+    char **fields = malloc(sizeof(char *) * (MEAS_MAX_COLS + 1));
+    double *lam = malloc(sizeof(double) * MEAS_MAX_ROWS);
+    double *vals = NULL;
+    char **names = NULL;
+    int rc = -1, ncols = 0, nrows = 0;
+    if (!buf || !fields || !lam) {
+        snprintf(err, errlen, "%s: out of memory", path);
+        goto done;
+    }
+    size_t len = fread(buf, 1, MEAS_MAX_BYTES + 1, f);
+    if (ferror(f)) {
+        snprintf(err, errlen, "%s: read error", path);
+        goto done;
+    }
+    if (len > MEAS_MAX_BYTES) {
+        snprintf(err, errlen, "%s: larger than %d MB", path, MEAS_MAX_BYTES >> 20);
+        goto done;
+    }
+    buf[len] = 0;
+    char *line = buf, *next;
+    int lineno = 0;
+    for (; line && *line; line = next) {
+        next = strchr(line, '\n');
+        if (next) *next++ = 0;
+        lineno++;
+        size_t l = strlen(line);
+        if (l && line[l - 1] == '\r') line[--l] = 0;
+        if (!l) continue;
+        int nf = split_csv(line, fields, MEAS_MAX_COLS + 1);
+        if (nf < 0) {
+            snprintf(err, errlen, "%s: line %d: more than %d columns", path, lineno, MEAS_MAX_COLS);
+            goto done;
+        }
+        if (!names) {
+            if (nf < 2) {
+                snprintf(err, errlen, "%s: header needs a wavelength column and at least one spectrum", path);
+                goto done;
+            }
+            ncols = nf - 1;
+            names = calloc((size_t)ncols, sizeof *names);
+            vals = malloc(sizeof(double) * (size_t)ncols * MEAS_MAX_ROWS);
+            if (!names || !vals) {
+                snprintf(err, errlen, "%s: out of memory", path);
+                goto done;
+            }
+            for (int c = 0; c < ncols; c++) names[c] = fields[c + 1];
+            continue;
+        }
+        if (nf != ncols + 1) {
+            snprintf(err, errlen, "%s: line %d: %d fields, the header has %d", path, lineno, nf, ncols + 1);
+            goto done;
+        }
+        if (nrows >= MEAS_MAX_ROWS) {
+            snprintf(err, errlen, "%s: more than %d rows", path, MEAS_MAX_ROWS);
+            goto done;
+        }
+        for (int c = 0; c <= ncols; c++) {
+            char *end;
+            errno = 0;
+            double v = strtod(fields[c], &end);
+            if (end == fields[c] || *end || errno || !isfinite(v) || (c && (v < -0.05 || v > 1.5)) ||
+                (!c && (v < 200 || v > 3000))) {
+                snprintf(err, errlen, "%s: line %d field %d: \"%s\" is not a %s", path, lineno, c + 1, fields[c],
+                         c ? "reflectance in [-0.05, 1.5]" : "wavelength in nm");
+                goto done;
+            }
+            if (!c) lam[nrows] = v;
+            else vals[(size_t)(c - 1) * MEAS_MAX_ROWS + nrows] = v;
+        }
+        if (nrows && !(lam[nrows] > lam[nrows - 1])) {
+            snprintf(err, errlen, "%s: line %d: wavelength %g not increasing", path, lineno, lam[nrows]);
+            goto done;
+        }
+        nrows++;
+    }
+    if (!names || nrows < 2) {
+        snprintf(err, errlen, "%s: no spectra", path);
+        goto done;
+    }
+    /* Colour needs 380-780 nm. A spectrum stopping short by up to 20 nm at
+     * either end is held flat there (the CIE weights are tiny); more than
+     * that is refused rather than guessed. */
+    if (lam[0] > 400 || lam[nrows - 1] < 760) {
+        snprintf(err, errlen, "%s: spectra cover %g-%g nm; need at least 400-760", path, lam[0], lam[nrows - 1]);
+        goto done;
+    }
+    int pre = lam[0] > 380, post = lam[nrows - 1] < 780, n = nrows + pre + post;
+    for (int c = 0; c < ncols; c++) {
+        if (m->n >= MEAS_MAX_SPECTRA) {
+            snprintf(err, errlen, "%s: more than %d spectra in all", path, MEAS_MAX_SPECTRA);
+            goto done;
+        }
+        if (m->n == m->cap) {
+            int cap = m->cap ? 2 * m->cap : 128;
+            meas_spectrum *s = realloc(m->s, sizeof *s * (size_t)cap);
+            if (!s) {
+                snprintf(err, errlen, "%s: out of memory", path);
+                goto done;
+            }
+            m->s = s;
+            m->cap = cap;
+        }
+        meas_spectrum *s = &m->s[m->n];
+        memset(s, 0, sizeof *s);
+        snprintf(s->name, sizeof s->name, "%s", names[c]);
+        s->n = n;
+        s->lambda = malloc(sizeof(double) * (size_t)n);
+        s->refl = malloc(sizeof(double) * (size_t)n);
+        if (!s->lambda || !s->refl) {
+            free(s->lambda);
+            free(s->refl);
+            snprintf(err, errlen, "%s: out of memory", path);
+            goto done;
+        }
+        const double *v = vals + (size_t)c * MEAS_MAX_ROWS;
+        int o = 0;
+        if (pre) { s->lambda[o] = 380; s->refl[o++] = v[0]; }
+        for (int r = 0; r < nrows; r++) { s->lambda[o] = lam[r]; s->refl[o++] = v[r]; }
+        if (post) { s->lambda[o] = 780; s->refl[o++] = v[nrows - 1]; }
+        m->n++;
+    }
+    rc = 0;
+done:
+    fclose(f);
+    free(buf);
+    free(fields);
+    free(lam);
+    free(vals);
+    free(names);
+    return rc;
+}
+
+static int cmp_str(const void *a, const void *b) { return strcmp(*(char *const *)a, *(char *const *)b); }
+
+/* FILE.csv, or every *.csv in DIR (sorted) except files of repeat
+ * measurements (name containing "repeats"), which would count their
+ * subjects several times. */
+static int meas_load(const char *path, meas_set *m, char *err, size_t errlen)
+{
+    memset(m, 0, sizeof *m);
+    struct stat st;
+    if (stat(path, &st) < 0) {
+        snprintf(err, errlen, "%s: %s", path, strerror(errno));
+        return -1;
+    }
+    if (!S_ISDIR(st.st_mode)) return meas_read_csv(path, m, err, errlen);
+    DIR *d = opendir(path);
+    if (!d) {
+        snprintf(err, errlen, "%s: %s", path, strerror(errno));
+        return -1;
+    }
+    char *names[256];
+    int nn = 0;
+    struct dirent *e;
+    while ((e = readdir(d)) && nn < 256) {
+        size_t l = strlen(e->d_name);
+        if (l < 5 || strcmp(e->d_name + l - 4, ".csv") || strstr(e->d_name, "repeats")) continue;
+        names[nn++] = strdup(e->d_name);
+    }
+    closedir(d);
+    qsort(names, (size_t)nn, sizeof *names, cmp_str);
+    int rc = nn ? 0 : -1;
+    if (!nn) snprintf(err, errlen, "%s: no .csv files", path);
+    for (int i = 0; i < nn; i++) {
+        char full[4096];
+        if (rc == 0 && names[i]) {
+            snprintf(full, sizeof full, "%s/%s", path, names[i]);
+            rc = meas_read_csv(full, m, err, errlen);
+        }
+        free(names[i]);
+    }
+    if (rc < 0) meas_free(m);
+    return rc;
+}
+
+/* ITA° groups of issue 11: light > 41°, intermediate/tan 10-41°, brown/dark < 10°. */
+#define NGROUPS 3
+static const char *const GROUP_NAMES[NGROUPS + 1] = { "light (ITA>41)", "interm/tan (10-41)", "brown/dark (<10)",
+                                                      "all" };
+static int group_of(double ita) { return ita > 41 ? 0 : ita >= 10 ? 1 : 2; }
+
+typedef struct fit_job {
+    const skin_table *t;
+    const meas_set *m;
+    skin_fit_opts o;
+    skin_fit_result *res;
+    int failed;
+} fit_job;
+
+static void fit_chunk(void *ctx, int begin, int end)
+{
+    fit_job *j = ctx;
+    for (int i = begin; i < end; i++) {
+        const meas_spectrum *s = &j->m->s[i];
+        if (skin_fit(j->t, s->lambda, s->refl, s->n, &j->o, &j->res[i], NULL) < 0) j->failed = 1;
+    }
+}
+
+static double pct(double *v, int n, double q)
+{
+    if (n <= 0) return NAN;
+    qsort(v, (size_t)n, sizeof *v, cmp_d);
+    double x = q * (n - 1);
+    int i = (int)x;
+    if (i >= n - 1) return v[n - 1];
+    return v[i] + (x - i) * (v[i + 1] - v[i]);
+}
+
+static void print_fit_table(const char *title, const meas_set *m, const skin_fit_result *r, int show_betam)
+{
+    printf("   %s\n", title);
+    printf("   %-19s %4s | %6s %6s %6s | %8s | %-15s %-15s%s\n", "group", "n", "med ΔE", "p90", "max",
+           "med RMS", "Cm range", "Chd range", show_betam ? " βm range" : "");
+    double *de = malloc(sizeof(double) * (size_t)m->n), *rms = malloc(sizeof(double) * (size_t)m->n);
+    if (!de || !rms) {
+        free(de);
+        free(rms);
+        return;
+    }
+    for (int g = 0; g <= NGROUPS; g++) {
+        int n = 0;
+        double cm0 = INFINITY, cm1 = -INFINITY, ch0 = INFINITY, ch1 = -INFINITY, b0 = INFINITY, b1 = -INFINITY;
+        for (int i = 0; i < m->n; i++) {
+            if (g < NGROUPS && m->s[i].group != g) continue;
+            de[n] = r[i].de2000;
+            rms[n] = r[i].rms;
+            n++;
+            cm0 = fmin(cm0, r[i].p.cm); cm1 = fmax(cm1, r[i].p.cm);
+            ch0 = fmin(ch0, r[i].p.chd); ch1 = fmax(ch1, r[i].p.chd);
+            b0 = fmin(b0, r[i].p.betam); b1 = fmax(b1, r[i].p.betam);
+        }
+        if (!n) {
+            printf("   %-19s %4d |\n", GROUP_NAMES[g], 0);
+            continue;
+        }
+        double mr = pct(rms, n, 0.5);
+        double md = pct(de, n, 0.5), p90 = pct(de, n, 0.9), mx = de[n - 1];
+        printf("   %-19s %4d | %6.2f %6.2f %6.2f | %8.4f | %.4f-%.4f   %.4f-%.4f%s", GROUP_NAMES[g], n, md, p90, mx, mr,
+               cm0, cm1, ch0, ch1, show_betam ? "" : "\n");
+        if (show_betam) printf("   %.2f-%.2f\n", b0, b1);
+    }
+    /* Which way it misses: measured minus model, medians over all. */
+    double *dl = malloc(sizeof(double) * (size_t)m->n * 4);
+    if (dl) {
+        int within = 0;
+        for (int i = 0; i < m->n; i++) {
+            const double *a = r[i].lab_measured, *b = r[i].lab_model;
+            dl[i] = a[0] - b[0];
+            dl[m->n + i] = a[1] - b[1];
+            dl[2 * m->n + i] = a[2] - b[2];
+            dl[3 * m->n + i] = hypot(a[1], a[2]) - hypot(b[1], b[2]);
+            within += r[i].de2000 <= 1.0;
+        }
+        printf("   measured − model, medians: ΔL* %+.2f  Δa* %+.2f  Δb* %+.2f  ΔC* %+.2f;  %d of %d within 1 ΔE2000\n",
+               pct(dl, m->n, 0.5), pct(dl + m->n, m->n, 0.5), pct(dl + 2 * m->n, m->n, 0.5),
+               pct(dl + 3 * m->n, m->n, 0.5), within, m->n);
+        free(dl);
+    }
+    free(de);
+    free(rms);
+}
+
+/* Applies "field=value" to a copy of a set (sensitivity runs). */
+static int apply_tweak(skin_model *m, const char *kv)
+{
+    static const struct { const char *k; size_t off; } F[] = {
+        { "betam", offsetof(skin_model, betam) }, { "che_per_chd", offsetof(skin_model, che_per_chd) },
+        { "gamma", offsetof(skin_model, gamma) }, { "epi_mie", offsetof(skin_model, epi_mie) },
+        { "epi_bmie", offsetof(skin_model, epi_bmie) }, { "epi_ray", offsetof(skin_model, epi_ray) },
+        { "derm_mie", offsetof(skin_model, derm_mie) }, { "derm_bmie", offsetof(skin_model, derm_bmie) },
+        { "derm_ray", offsetof(skin_model, derm_ray) },
+    };
+    const char *eq = strchr(kv, '=');
+    if (!eq) return -1;
+    for (size_t i = 0; i < sizeof F / sizeof *F; i++)
+        if (strlen(F[i].k) == (size_t)(eq - kv) && !strncmp(kv, F[i].k, (size_t)(eq - kv))) {
+            double v;
+            if (cli_parse_float(eq + 1, 0, 1e6, &v) < 0) return -1;
+            *(double *)((char *)m + F[i].off) = v;
+            return 0;
+        }
+    return -1;
+}
+
+static int bench_measured(const char *path, const skin_model *only, const skin_model *tweaked,
+                          int fit_betam, double specular, rig_pool *pool)
+{
+    meas_set m;
+    char e[512];
+    if (meas_load(path, &m, e, sizeof e) < 0) {
+        cli_error("bench skin: %s", e);
+        return CLI_FAIL;
+    }
+    double white[3];
+    rig_error err;
+    if (skin_white_xyz(white, &err) < 0) {
+        cli_error("bench skin: %s", err.msg);
+        meas_free(&m);
+        return CLI_FAIL;
+    }
+    int count[NGROUPS] = { 0 };
+    for (int i = 0; i < m.n; i++) {
+        double xyz[3];
+        if (skin_sparse_spectrum_to_xyz(m.s[i].lambda, m.s[i].refl, m.s[i].n, xyz, &err) < 0) {
+            cli_error("bench skin: %s: %s", m.s[i].name, err.msg);
+            meas_free(&m);
+            return CLI_FAIL;
+        }
+        skin_xyz_to_lab(xyz, white, m.s[i].lab);
+        m.s[i].ita = atan2(m.s[i].lab[0] - 50, m.s[i].lab[2]) * 180 / M_PI;
+        m.s[i].group = group_of(m.s[i].ita);
+        count[m.s[i].group]++;
+    }
+    printf("Fit to measured skin: %d spectra from %s (%d light, %d intermediate/tan, %d brown/dark by ITA°)\n", m.n,
+           path, count[0], count[1], count[2]);
+    printf("Per spectrum the best (Cm, Chd%s) by each metric; model R(λ) %s; colour D65, CIE 1931 2°.\n",
+           fit_betam ? ", βm" : "",
+           specular > 0 ? "+ Fresnel surface reflection 0.028 (the measurement geometry includes specular)"
+                        : "diffuse only (no surface reflection added)");
+    const skin_model *sets[3];
+    int ns = 0;
+    if (only) sets[ns++] = only;
+    else {
+        sets[ns++] = skin_model_find("dj2006");
+        sets[ns++] = skin_model_default();
+    }
+    if (tweaked) sets[ns++] = tweaked;
+    skin_fit_result *res = malloc(sizeof *res * (size_t)m.n);
+    int rc = res ? CLI_OK : CLI_FAIL;
+    for (int si = 0; si < ns && rc == CLI_OK; si++) {
+        const skin_model *sm = sets[si];
+        double t0 = cli_now();
+        skin_table *t = NULL;
+        if (skin_table_build(sm, pool, &t, &err) < 0) {
+            cli_error("bench skin: %s", err.msg);
+            rc = CLI_FAIL;
+            break;
+        }
+        printf("\n== parameter set %s%s: betam %.2f, Che %.2f·Chd, γ %.2f; μs' epidermis %.3g(λ/500)^-%.3g + %.3g(λ/500)^-4,"
+               " dermis %.3g(λ/500)^-%.3g + %.3g(λ/500)^-4 mm^-1\n",
+               sm->name, sm == tweaked ? " (tweaked)" : sm == skin_model_default() ? " (default)" : "", sm->betam,
+               sm->che_per_chd, sm->gamma, sm->epi_mie, sm->epi_bmie, sm->epi_ray, sm->derm_mie, sm->derm_bmie,
+               sm->derm_ray);
+        for (int metric = 0; metric < 2 && rc == CLI_OK; metric++) {
+            fit_job j = { t, &m, { metric, fit_betam, specular }, res, 0 };
+            rig_pool_run(pool, m.n, 1, fit_chunk, &j);
+            if (j.failed) {
+                cli_error("bench skin: fit failed");
+                rc = CLI_FAIL;
+                break;
+            }
+            print_fit_table(metric == 0 ? "fit by ΔE2000:" : "fit by spectral RMS (ΔE2000 of that fit):", &m, res,
+                            fit_betam);
+        }
+        printf("   (%.1f s)\n", cli_now() - t0);
+        skin_table_free(t);
+    }
+    free(res);
+    meas_free(&m);
+    return rc;
+}
+
+int cli_bench_skin_main(int argc, char **argv)
+{
+    long photons = 50000, npoints = 200;
+    int skip_mc = 0, fit_betam = 0, no_spec = 0;
+    const char *measured = NULL;
+    const skin_model *set = NULL;
+    skin_model tweak;
+    int ntweak = 0;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
+            printf("usage: blush bench skin [--photons P] [--points K] [--no-mc] [--params NAME]\n"
+                   "       blush bench skin --measured DIR|FILE.csv [--params NAME] [--fit-betam] [--no-specular]\n"
+                   "                        [--tweak FIELD=VALUE ...]\n"
+                   "  Solver accuracy against Monte Carlo (P photons per wavelength, default 50000),\n"
+                   "  LUT size against interpolation error at K random points (default 200), and the\n"
+                   "  default table's build time. Takes a few minutes on two cores.\n"
+                   "  --params NAME  optical set: " SKIN_MODEL_DEFAULT " (default) or dj2006\n"
+                   "  --measured     fit every measured spectrum (CSV: wavelength_nm, then one column per\n"
+                   "                 spectrum; a folder: its *.csv except *repeats*) by ΔE2000 and by spectral\n"
+                   "                 RMS, per ITA° group, dj2006 beside the default unless --params is given\n"
+                   "  --fit-betam    also fit the eumelanin share per spectrum\n"
+                   "  --no-specular  compare diffuse reflectance only (default adds the surface's Fresnel\n"
+                   "                 reflection, as sphere measurements with specular included see it)\n"
+                   "  --tweak F=V    add a third set: the --params set (else the default) with field F\n"
+                   "                 (betam, che_per_chd, gamma, epi_mie, epi_bmie, epi_ray, derm_mie,\n"
+                   "                 derm_bmie, derm_ray) set to V (sensitivity runs, SKIN.md)\n");
+            return CLI_OK;
+        } else if (!strcmp(argv[i], "--photons") && i + 1 < argc) {
+            if (cli_parse_int(argv[++i], 100, 100000000, &photons) < 0)
+                return cli_usage_error("bench skin", "--photons: bad value \"%s\"", argv[i]);
+        } else if (!strcmp(argv[i], "--points") && i + 1 < argc) {
+            if (cli_parse_int(argv[++i], 1, 100000, &npoints) < 0)
+                return cli_usage_error("bench skin", "--points: bad value \"%s\"", argv[i]);
+        } else if (!strcmp(argv[i], "--no-mc")) {
+            skip_mc = 1;
+        } else if (!strcmp(argv[i], "--measured") && i + 1 < argc) {
+            measured = argv[++i];
+        } else if (!strcmp(argv[i], "--params") && i + 1 < argc) {
+            if (!(set = skin_model_find(argv[++i])))
+                return cli_usage_error("bench skin", "--params: unknown set \"%s\" (" SKIN_MODEL_DEFAULT
+                                       " or dj2006)", argv[i]);
+        } else if (!strcmp(argv[i], "--fit-betam")) {
+            fit_betam = 1;
+        } else if (!strcmp(argv[i], "--no-specular")) {
+            no_spec = 1;
+        } else if (!strcmp(argv[i], "--tweak") && i + 1 < argc) {
+            if (!ntweak++) tweak = set ? *set : *skin_model_default();
+            if (apply_tweak(&tweak, argv[++i]) < 0)
+                return cli_usage_error("bench skin", "--tweak: bad FIELD=VALUE \"%s\"", argv[i]);
+            tweak.name = "tweaked";
+        } else {
+            return cli_usage_error("bench skin", "unknown option \"%s\"", argv[i]);
+        }
+    }
+    if (ntweak && !measured) return cli_usage_error("bench skin", "--tweak needs --measured");
+    if (measured)
+        return bench_measured(measured, set, ntweak ? &tweak : NULL, fit_betam, no_spec ? 0 : SKIN_FRESNEL0,
+                              cli_pool());
+    if (!set) set = skin_model_default();
+    rig_error err;
+    double white[3];
+    if (skin_white_xyz(white, &err) < 0) {
+        cli_error("bench skin: %s", err.msg);
+        return CLI_FAIL;
+    }
+    rig_pool *pool = cli_pool();
+    int threads = pool ? rig_pool_threads(pool) : 1;
+    printf("blush bench skin  (%d threads, %ld CPUs online)\n", threads, sysconf(_SC_NPROCESSORS_ONLN));
+    printf("slab: epidermis %.2f mm over semi-infinite dermis, n %.1f under air, HG g %.1f (mus = mus'/(1-g)),\n"
+           "      collimated normal beam, specular excluded; parameter set %s: betam %.2f, Che = %.2f Chd\n\n",
+           SKIN_EPI_MM, SKIN_INDEX, SKIN_G, set->name, set->betam, set->che_per_chd);
+
+    /* ---- 1. solvers against Monte Carlo ---- */
+    if (!skip_mc) {
+        static double lam[MC_NL], mc[NPTS][MC_NL], mcse[NPTS][MC_NL], ad[NPTS][MC_NL], dif[NPTS][MC_NL];
+        double t0 = cli_now();
+        for (int k = 0; k < MC_NL; k++) {
+            lam[k] = 380 + MC_STEP * k;
+            skin_mc_point pts[NPTS];
+            skin_optics o[NPTS];
+            for (int a = 0; a < NCM; a++)
+                for (int b = 0; b < NCHD; b++) {
+                    skin_params p;
+                    skin_params_model(&p, set, CM_PTS[a], CHD_PTS[b]);
+                    int i = a * NCHD + b;
+                    if (skin_optics_at(&p, lam[k], &o[i], &err) < 0) {
+                        cli_error("bench skin: %s", err.msg);
+                        return CLI_FAIL;
+                    }
+                    pts[i].mua_epi = o[i].mua_epi;
+                    pts[i].mua_derm = o[i].mua_derm;
+                    ad[i][k] = skin_slab_reflectance(&o[i], 0);
+                    dif[i][k] = skin_slab_reflectance_diffusion(&o[i]);
+                }
+            skin_mc_config cfg = { o[0].musp_epi, o[0].musp_derm, 0, 0, 0, photons, 0x5eed0000u + (uint64_t)k };
+            skin_mc_result res[NPTS];
+            if (skin_mc_run(&cfg, pts, NPTS, pool, res) < 0) {
+                cli_error("bench skin: Monte Carlo failed at %g nm", lam[k]);
+                return CLI_FAIL;
+            }
+            for (int i = 0; i < NPTS; i++) {
+                mc[i][k] = res[i].r;
+                mcse[i][k] = res[i].se;
+            }
+            fprintf(stderr, "\rblush bench skin: Monte Carlo %3.0f nm (%.0f s)   ", lam[k], cli_now() - t0);
+        }
+        fprintf(stderr, "\n");
+        double tmc = cli_now() - t0;
+        printf("1. Solver accuracy against Monte Carlo (%ld photons per wavelength, %d wavelengths 380-780 nm every %d nm, %.0f s)\n",
+               photons, MC_NL, MC_STEP, tmc);
+        printf("   R: Monte Carlo ± standard error / adding-doubling / diffusion (multipole+dipole);\n"
+               "   ΔE2000 of each solver's colour against the Monte Carlo colour\n");
+        printf("   %-6s %-5s | %-27s | %-27s | %-27s | %7s %7s\n", "Cm", "Chd", "R(460 nm)", "R(560 nm)",
+               "R(660 nm)", "ΔE AD", "ΔE diff");
+        double dead[NPTS], dedif[NPTS];
+        int show[3] = { (460 - 380) / MC_STEP, (560 - 380) / MC_STEP, (660 - 380) / MC_STEP };
+        for (int i = 0; i < NPTS; i++) {
+            double lm[3], la[3], ld[3];
+            lab_of(lam, mc[i], MC_NL, white, lm);
+            lab_of(lam, ad[i], MC_NL, white, la);
+            lab_of(lam, dif[i], MC_NL, white, ld);
+            dead[i] = skin_ciede2000(la, lm);
+            dedif[i] = skin_ciede2000(ld, lm);
+            printf("   %-6.3f %-5.2f |", CM_PTS[i / NCHD], CHD_PTS[i % NCHD]);
+            for (int s = 0; s < 3; s++) {
+                int k = show[s];
+                printf(" %.4f±%.4f %.4f %.4f |", mc[i][k], mcse[i][k], ad[i][k], dif[i][k]);
+            }
+            printf(" %7.3f %7.3f\n", dead[i], dedif[i]);
+        }
+        double mxa = 0, mxd = 0;
+        for (int i = 0; i < NPTS; i++) {
+            if (dead[i] > mxa) mxa = dead[i];
+            if (dedif[i] > mxd) mxd = dedif[i];
+        }
+        printf("   adding-doubling vs Monte Carlo: median %.3f  max %.3f ΔE2000 (target ≤ 1.0; includes MC noise)\n",
+               median(dead, NPTS), mxa);
+        printf("   diffusion       vs Monte Carlo: median %.3f  max %.3f ΔE2000\n\n", median(dedif, NPTS), mxd);
+    }
+
+    /* ---- 2. LUT size against interpolation error ---- */
+    double *u = malloc(sizeof(double) * (size_t)npoints), *v = malloc(sizeof(double) * (size_t)npoints);
+    double (*ref)[3] = malloc(sizeof(double[3]) * (size_t)npoints);
+    if (!u || !v || !ref) {
+        cli_error("bench skin: out of memory");
+        return CLI_FAIL;
+    }
+    uint64_t s = 0x9e3779b97f4a7c15ull;
+    for (long i = 0; i < npoints; i++) {
+        /* Uniform over the table's own (cube-root) domain, edges included. */
+        s = s * 6364136223846793005ull + 1442695040888963407ull;
+        u[i] = (double)(s >> 11) / 9007199254740992.0;
+        s = s * 6364136223846793005ull + 1442695040888963407ull;
+        v[i] = (double)(s >> 11) / 9007199254740992.0;
+    }
+    double t0 = cli_now();
+    direct_job dj = { set, u, v, ref, 0 };
+    rig_pool_run(pool, (int)npoints, 1, direct_chunk, &dj);
+    double tdirect = cli_now() - t0;
+    if (dj.failed) {
+        cli_error("bench skin: direct evaluation failed");
+        return CLI_FAIL;
+    }
+    printf("2. LUT side N against error (bilinear sampling vs direct evaluation at %ld random points,\n"
+           "   uniform in (cbrt(Cm/0.5), cbrt(Chd/0.32)); direct: %.1f ms per point per thread)\n",
+           npoints, 1e3 * tdirect * threads / (double)npoints);
+    printf("   %5s %10s %10s %10s %9s\n", "N", "max ΔE", "mean ΔE", "p99 ΔE", "build s");
+    static const int sizes[] = { 8, 16, 24, 32, 48, 64, 96, 128, 256 };
+    double *de = malloc(sizeof(double) * (size_t)npoints);
+    for (size_t si = 0; si < sizeof sizes / sizeof *sizes; si++) {
+        skin_lut *lut = NULL;
+        double tb = cli_now();
+        if (skin_lut_build_model(set, sizes[si], pool, &lut, &err) < 0) {
+            cli_error("bench skin: %s", err.msg);
+            return CLI_FAIL;
+        }
+        tb = cli_now() - tb;
+        double mx = 0, sum = 0;
+        for (long i = 0; i < npoints; i++) {
+            float rgb[3];
+            skin_lut_sample(lut, (float)(SKIN_CM_MAX * pow(u[i], 3)), (float)(SKIN_CHD_MAX * pow(v[i], 3)), rgb);
+            double r[3] = { rgb[0], rgb[1], rgb[2] }, xyz[3], lab[3];
+            skin_linear_srgb_to_xyz(r, xyz);
+            skin_xyz_to_lab(xyz, white, lab);
+            de[i] = skin_ciede2000(lab, ref[i]);
+            if (de[i] > mx) mx = de[i];
+            sum += de[i];
+        }
+        qsort(de, (size_t)npoints, sizeof *de, cmp_d);
+        printf("   %5d %10.4f %10.4f %10.4f %9.2f%s\n", sizes[si], mx, sum / (double)npoints,
+               de[(size_t)((npoints - 1) * 0.99)], tb, sizes[si] == SKIN_LUT_DEFAULT_SIZE ? "   <- default" : "");
+        skin_lut_free(lut);
+    }
+    free(de);
+    free(u);
+    free(v);
+    free(ref);
+
+    /* ---- 3. default table: cold build and cache hit ---- */
+    char dir[] = "/tmp/blush-bench-skin-XXXXXX";
+    if (!mkdtemp(dir)) {
+        cli_error("bench skin: cannot make a temporary cache folder");
+        return CLI_FAIL;
+    }
+    const char *old = getenv("BLUSH_CACHE_DIR");
+    char *saved = old ? strdup(old) : NULL;
+    setenv("BLUSH_CACHE_DIR", dir, 1);
+    skin_lut *lut = NULL;
+    double tc = cli_now();
+    int from = -1, rc = skin_lut_cached_model(set, SKIN_LUT_DEFAULT_SIZE, pool, &lut, &from, &err);
+    tc = cli_now() - tc;
+    skin_lut_free(lut);
+    lut = NULL;
+    double th = cli_now();
+    int from2 = -1;
+    if (rc == 0) rc = skin_lut_cached_model(set, SKIN_LUT_DEFAULT_SIZE, pool, &lut, &from2, &err);
+    th = cli_now() - th;
+    skin_lut_free(lut);
+    char path[4400];
+    if (skin_lut_cache_path_model(set, SKIN_LUT_DEFAULT_SIZE, path, sizeof path, NULL) == 0) unlink(path);
+    rmdir(dir);
+    if (saved) setenv("BLUSH_CACHE_DIR", saved, 1);
+    else unsetenv("BLUSH_CACHE_DIR");
+    free(saved);
+    if (rc < 0) {
+        cli_error("bench skin: %s", err.msg);
+        return CLI_FAIL;
+    }
+    printf("\n3. Default table %dx%d: cold build %.2f s on %d threads (target < 10 s on two cores), cache hit %.4f s%s\n",
+           SKIN_LUT_DEFAULT_SIZE, SKIN_LUT_DEFAULT_SIZE, tc, threads, th,
+           (from == 0 && from2 == 1) ? "" : "  (cache did not behave: check)");
+    return CLI_OK;
+}

@@ -1,0 +1,77 @@
+/* The `blush` offline tool: one entry point per command, shared helpers. */
+#ifndef BLUSH_CLI_H
+#define BLUSH_CLI_H
+
+#include <stdio.h>
+
+#include "rig.h"
+
+/* Exit codes of INTERFACES.md. */
+enum { CLI_OK = 0, CLI_FAIL = 1, CLI_USAGE = 2 };
+
+typedef int (*cli_main_fn)(int argc, char **argv);
+
+typedef struct cli_command {
+    const char *name;
+    cli_main_fn main;
+    const char *summary;
+} cli_command;
+
+/* Commands (argv[0] is the command name). */
+int cli_synth_main(int argc, char **argv);
+int cli_look_main(int argc, char **argv);
+int cli_build_main(int argc, char **argv);
+int cli_eval_main(int argc, char **argv);
+int cli_transfer_main(int argc, char **argv);
+int cli_info_main(int argc, char **argv);
+int cli_bench_main(int argc, char **argv);
+int cli_render_main(int argc, char **argv);
+int cli_skin_main(int argc, char **argv);
+int cli_lut_main(int argc, char **argv);
+int cli_unmix_main(int argc, char **argv);
+
+/* Benchmarks (argv[0] is the benchmark name). */
+int cli_bench_eval_main(int argc, char **argv);
+int cli_bench_stats_main(int argc, char **argv);
+int cli_bench_stress_main(int argc, char **argv);
+int cli_bench_render_main(int argc, char **argv);
+int cli_bench_skin_main(int argc, char **argv);
+int cli_bench_pareto_main(int argc, char **argv);
+
+/* Prints "blush: <message>" on stderr. */
+void cli_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+/* Prints "blush <cmd>: <message>" and returns CLI_USAGE. */
+int cli_usage_error(const char *cmd, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
+/* Strict number parsing: the whole string, finite, in range. */
+int cli_parse_int(const char *s, long lo, long hi, long *out);
+int cli_parse_float(const char *s, double lo, double hi, double *out);
+/* "WxH" */
+int cli_parse_size(const char *s, int *w, int *h);
+
+/* True when argv[i] is "--help" or "-h". */
+int cli_wants_help(int argc, char **argv);
+
+/* A progress line on stderr for work that takes more than a second:
+ * shown only when stderr is a terminal or BLUSH_PROGRESS=1 (=always: from
+ * the first update, not after a second), never after
+ * cli_progress_quiet(). */
+typedef struct cli_progress {
+    const char *what;
+    double t0, last;
+    int shown;
+} cli_progress;
+void cli_progress_begin(cli_progress *p, const char *what);
+void cli_progress_update(cli_progress *p, double fraction);
+void cli_progress_end(cli_progress *p);
+/* --quiet: no progress lines from here on, terminal or not. */
+void cli_progress_quiet(void);
+
+double cli_now(void);
+/* Median of v[0..n) (sorts v). */
+double cli_median(double *v, int n);
+
+/* A worker pool for the command, one thread per CPU (BLUSH_THREADS overrides). */
+rig_pool *cli_pool(void);
+
+#endif

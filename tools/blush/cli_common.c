@@ -1,0 +1,144 @@
+#include "cli.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+void cli_error(const char *fmt, ...)
+{
+    va_list ap;
+    fputs("blush: ", stderr);
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fputc('\n', stderr);
+}
+
+int cli_usage_error(const char *cmd, const char *fmt, ...)
+{
+    va_list ap;
+    fprintf(stderr, "blush %s: ", cmd);
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fprintf(stderr, " (see blush %s --help)\n", cmd);
+    return CLI_USAGE;
+}
+
+int cli_parse_int(const char *s, long lo, long hi, long *out)
+{
+    if (!s || !*s) return -1;
+    errno = 0;
+    char *end;
+    long v = strtol(s, &end, 10);
+    if (errno || *end || v < lo || v > hi) return -1;
+    *out = v;
+    return 0;
+}
+
+int cli_parse_float(const char *s, double lo, double hi, double *out)
+{
+    if (!s || !*s) return -1;
+    errno = 0;
+    char *end;
+    double v = strtod(s, &end);
+    if (errno || *end || !isfinite(v) || v < lo || v > hi) return -1;
+    *out = v;
+    return 0;
+}
+
+int cli_parse_size(const char *s, int *w, int *h)
+{
+    if (!s) return -1;
+    const char *x = strchr(s, 'x');
+    if (!x) return -1;
+    char a[32];
+    size_t n = (size_t)(x - s);
+    if (n == 0 || n >= sizeof a) return -1;
+    memcpy(a, s, n);
+    a[n] = 0;
+    long lw, lh;
+    if (cli_parse_int(a, 1, RIG_MAX_SIDE, &lw) < 0 || cli_parse_int(x + 1, 1, RIG_MAX_SIDE, &lh) < 0)
+        return -1;
+    *w = (int)lw;
+    *h = (int)lh;
+    return 0;
+}
+
+int cli_wants_help(int argc, char **argv)
+{
+    for (int i = 1; i < argc; i++)
+        if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) return 1;
+    return 0;
+}
+
+double cli_now(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + (double)t.tv_nsec * 1e-9;
+}
+
+static int progress_off;
+
+void cli_progress_quiet(void) { progress_off = 1; }
+
+/* 0 off, 1 after a second of work, 2 from the start (BLUSH_PROGRESS=always:
+ * logs and tests, which should not depend on how fast the machine is). */
+static int progress_enabled(void)
+{
+    if (progress_off) return 0;
+    const char *e = getenv("BLUSH_PROGRESS");
+    if (e && !strcmp(e, "always")) return 2;
+    if (e) return atoi(e) != 0;
+    return isatty(2);
+}
+
+void cli_progress_begin(cli_progress *p, const char *what)
+{
+    p->what = what;
+    p->t0 = p->last = cli_now();
+    p->shown = 0;
+}
+
+void cli_progress_update(cli_progress *p, double fraction)
+{
+    double t = cli_now();
+    /* Only after a second of work, at most a few times a second. */
+    int on = progress_enabled();
+    if (!on || (on == 1 && t - p->t0 < 1.0) || (p->shown && t - p->last < 0.25)) return;
+    p->last = t;
+    p->shown = 1;
+    fprintf(stderr, "\rblush: %s %3.0f%% (%.1f s)", p->what, fraction * 100.0, t - p->t0);
+    fflush(stderr);
+}
+
+void cli_progress_end(cli_progress *p)
+{
+    if (p->shown) fprintf(stderr, "\rblush: %s done (%.1f s)    \n", p->what, cli_now() - p->t0);
+}
+
+static rig_pool *the_pool;
+
+static void destroy_pool(void)
+{
+    rig_pool_destroy(the_pool);
+    the_pool = NULL;
+}
+
+rig_pool *cli_pool(void)
+{
+    if (!the_pool) {
+        const char *e = getenv("BLUSH_THREADS");
+        int n = e ? atoi(e) : 0;
+        rig_error err;
+        if (rig_pool_create(n, &the_pool, &err) < 0) return NULL; /* NULL: run serially */
+        atexit(destroy_pool);
+    }
+    return the_pool;
+}
+
