@@ -170,7 +170,11 @@ int srv_http_start(srv_server *srv, char *err, size_t errlen)
         return SRV_EUSAGE;
     }
     char def[4096];
-    snprintf(def, sizeof def, "%s/client/web", BLUSH_SOURCE_DIR);
+    /* An installed tree has the viewer in <data>/web; a build tree uses
+     * the source's client/web (docs/FILES.md "Data files"). */
+    snprintf(def, sizeof def, "%s/web/index.html", rig_data_dir());
+    if (access(def, R_OK) == 0) snprintf(def, sizeof def, "%s/web", rig_data_dir());
+    else snprintf(def, sizeof def, "%s/client/web", BLUSH_SOURCE_DIR);
     const char *root = srv->cfg.web_root ? srv->cfg.web_root : def;
     struct stat st;
     if (stat(root, &st) == 0 && S_ISDIR(st.st_mode)) {

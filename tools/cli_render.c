@@ -217,7 +217,8 @@ int cli_render_main(int argc, char **argv)
             }
             for (size_t i = 0; i < n * 3; i++) rgb[i] = rig_linear_to_srgb8(f[i]);
             if (rig_png_write(outp, s->width, s->height, 3, rgb, &err) < 0) goto fail_rig;
-        } else if (cli_write_map_preview(outp, f, s->width, s->height, 0.0f, 0.32f, &err) < 0) {
+        } else if (rig_hemoglobin_preview_png(outp, f, s->width, s->height, RIG_HEMO_COLOUR_LO, RIG_HEMO_COLOUR_HI,
+                                              &err) < 0) {
             goto fail_rig;
         }
     } else {

@@ -166,7 +166,8 @@ done:
 
 static const char eval_help[] =
     "usage: blush eval S.exr [--set NAME=W ...] [--global-scale G] [--size WxH] --out H.exr\n"
-    "                  [--albedo A.exr] [--preview H.png] [--albedo-preview A.png] [--half]\n"
+    "                  [--albedo A.exr] [--preview H.png] [--preview-range LO:HI]\n"
+    "                  [--albedo-preview A.png] [--half]\n"
     "\n"
     "Evaluates a rig state (MODEL.md section 3) and writes the hemoglobin map.\n"
     "\n"
@@ -175,7 +176,9 @@ static const char eval_help[] =
     "  --size WxH            output size (default: the subject's); area-averaged down, bilinear up\n"
     "  --out FILE            hemoglobin map (channel hemoglobin, ZIP)\n"
     "  --albedo FILE         also write linear RGB albedo from the skin lookup table\n"
-    "  --preview FILE        8-bit PNG preview of the hemoglobin map (0..0.32 -> black..white)\n"
+    "  --preview FILE        PNG preview of the hemoglobin map in the colour map of\n"
+    "                        docs/MODEL.md \"Showing hemoglobin\", with a colour bar\n"
+    "  --preview-range LO:HI Chd shown from the bottom to the top of the ramp (default 0:0.32)\n"
     "  --albedo-preview FILE sRGB PNG preview of the albedo\n"
     "  --half                write HALF channels instead of FLOAT\n"
     "  --quiet               no progress line on a terminal\n"
@@ -206,6 +209,7 @@ int cli_eval_main(int argc, char **argv)
     if (cli_wants_help(argc, argv)) { fputs(eval_help, stdout); return CLI_OK; }
     const char *subj = NULL, *outp = NULL, *albedo = NULL, *preview = NULL, *apreview = NULL;
     int ow = 0, oh = 0, half = 0;
+    double plo = RIG_HEMO_COLOUR_LO, phi = RIG_HEMO_COLOUR_HI;
     rig_state st;
     rig_state_init(&st);
     rig_error err;
@@ -228,6 +232,11 @@ int cli_eval_main(int argc, char **argv)
         else if (!strcmp(a, "--albedo") && v) { albedo = v; i++; }
         else if (!strcmp(a, "--preview") && v) { preview = v; i++; }
         else if (!strcmp(a, "--albedo-preview") && v) { apreview = v; i++; }
+        else if (!strcmp(a, "--preview-range") && v) {
+            if (rig_hemoglobin_range_parse(v, &plo, &phi) < 0)
+                return cli_usage_error("eval", "--preview-range \"%s\" is not LO:HI with LO < HI", v);
+            i++;
+        }
         else if (!strcmp(a, "--half")) half = 1;
         else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] != '-' && !subj) subj = a;
@@ -266,7 +275,7 @@ int cli_eval_main(int argc, char **argv)
         rig_exr_channel ch = { "hemoglobin", h };
         if (rig_exr_write(outp, ow, oh, &ch, 1, half, &err) < 0) goto fail;
     }
-    if (preview && cli_write_map_preview(preview, h, ow, oh, 0.0f, 0.32f, &err) < 0) goto fail;
+    if (preview && rig_hemoglobin_preview_png(preview, h, ow, oh, plo, phi, &err) < 0) goto fail;
     if (albedo || apreview) {
         if (!s->melanin) {
             rig_error_set(&err, RIG_ENOTFOUND, "%s: no melanin channel, so no albedo can be made", subj);

@@ -734,7 +734,6 @@ static int join(char *buf, size_t len, const char *dir, const char *a, const cha
 }
 
 /* Preview ranges: Chd 0–0.25 and Cm 0–0.3 cover the synthetic values. */
-#define PREVIEW_CHD_MAX 0.25f
 #define PREVIEW_CM_MAX 0.30f
 
 /* Generation is about a third of the wall time; file writing and the
@@ -779,7 +778,7 @@ int cli_synth_write(const char *dir, const cli_synth_params *p, rig_pool *pool, 
     if ((rc = join(path, sizeof path, dir, "neutral.exr", NULL, err, errlen)) < 0) goto out;
     if ((rc = rig_exr_write(path, N, N, nch, 2, 0, &re)) < 0) goto rig_fail;
     if ((rc = join(path, sizeof path, dir, "neutral_hemoglobin.png", NULL, err, errlen)) < 0) goto out;
-    if ((rc = cli_write_map_preview(path, m.hemoglobin.data, N, N, 0.0f, PREVIEW_CHD_MAX, &re)) < 0) goto rig_fail;
+    if ((rc = rig_hemoglobin_preview_png(path, m.hemoglobin.data, N, N, RIG_HEMO_COLOUR_LO, RIG_HEMO_COLOUR_HI, &re)) < 0) goto rig_fail;
     if ((rc = join(path, sizeof path, dir, "neutral_melanin.png", NULL, err, errlen)) < 0) goto out;
     if ((rc = cli_write_map_preview(path, m.melanin.data, N, N, 0.0f, PREVIEW_CM_MAX, &re)) < 0) goto rig_fail;
 
@@ -791,7 +790,8 @@ int cli_synth_write(const char *dir, const cli_synth_params *p, rig_pool *pool, 
         if ((rc = join(path, sizeof path, dir, name, ".exr", err, errlen)) < 0) goto out;
         if ((rc = rig_exr_write(path, N, N, &ch, 1, 0, &re)) < 0) goto rig_fail;
         if ((rc = join(path, sizeof path, dir, name, ".png", err, errlen)) < 0) goto out;
-        if ((rc = cli_write_map_preview(path, m.targets[t].data, N, N, 0.0f, PREVIEW_CHD_MAX, &re)) < 0)
+        if ((rc = rig_hemoglobin_preview_png(path, m.targets[t].data, N, N, RIG_HEMO_COLOUR_LO,
+                                              RIG_HEMO_COLOUR_HI, &re)) < 0)
             goto rig_fail;
         tg[t].name = cli_synth_target_names[t];
         tg[t].map = &m.targets[t];

@@ -1,6 +1,7 @@
 /* blush-client watch: subscribe to one or more contents of a rig, save the
- * frames (EXR for float data, PNG for 8-bit or as a preview), print one
- * line per frame with its state-to-frame latency. Reconnects on its own. */
+ * frames (EXR for float data, PNG for 8-bit or as a preview; on a worker
+ * thread, watch_writer.c), print one line per frame with its
+ * state-to-frame latency. Reconnects on its own. */
 #include <errno.h>
 #include <math.h>
 #include <stdlib.h>
@@ -10,9 +11,13 @@
 
 #include "bcli.h"
 #include "rig.h"
+#include "watch_writer.h"
 #include "wire.h"
 
-#define MAX_STREAMS 4
+#define MAX_STREAMS 5 /* four asked for, and the index's hidden state stream */
+/* Applied states kept to name a frame's state in the index: a frame
+ * arrives within a few states of its STATE (both follow the same seq). */
+#define STATE_RING 64
 
 enum { SAVE_DEFAULT, SAVE_EXR, SAVE_PNG, SAVE_BOTH, SAVE_NONE };
 
@@ -20,8 +25,7 @@ typedef struct wstream {
     uint32_t id;
     int content, encoding;
     long frames;
-    int have_range;
-    float lo, hi;
+    int hidden; /* the state stream --out adds for the index: not printed, not counted */
     blush_client_seq_stats seq; /* drops per docs/CLIENT.md "Frames dropped" */
 } wstream;
 
@@ -34,8 +38,7 @@ typedef struct watch {
     int quiet;
     long count, total;
     double duration, idle_exit;
-    int user_range;
-    float lo, hi;
+    double lo, hi; /* hemoglobin preview range */
     wstream s[MAX_STREAMS];
     int ns;
     uv_timer_t timer;
@@ -44,10 +47,10 @@ typedef struct watch {
     double t0, last_frame;
     double *lat_server, *lat_e2e;
     size_t nlat, caplat, ne2e, cape2e;
-    float *fbuf;
-    uint8_t *bbuf;
-    size_t fcap, bcap;
     int reconnects;
+    watch_writer ww;
+    int writing;
+    struct { uint32_t seq; int used; char text[1024]; } states[STATE_RING];
 } watch;
 
 static void finish(watch *w, int rc)
@@ -67,6 +70,14 @@ static void on_tick(uv_timer_t *t)
 {
     watch *w = t->data;
     double now = bcli_now_s();
+    if (w->writing) { /* a failed write ends the watch (the message is printed at the end) */
+        ww_stats ws;
+        ww_stats_get(&w->ww, &ws, NULL, 0);
+        if (ws.failed) {
+            finish(w, BCLI_FAIL);
+            return;
+        }
+    }
     if (w->duration > 0 && now - w->t0 >= w->duration) finish(w, BCLI_OK);
     else if (w->idle_exit > 0 && w->total > 0 && now - w->last_frame >= w->idle_exit) finish(w, BCLI_OK);
 }
@@ -99,127 +110,6 @@ static int push_lat(double **arr, size_t *n, size_t *cap, double v)
     return 0;
 }
 
-static int ensure(void **p, size_t *cap, size_t need)
-{
-    if (need <= *cap) return 0;
-    void *q = realloc(*p, need);
-    if (!q) return -1;
-    *p = q;
-    *cap = need;
-    return 0;
-}
-
-/* Writes the encoded bytes as they came (PNG, JPEG, EXR from the server). */
-static int write_bytes(const char *path, const uint8_t *data, size_t n, rig_error *err)
-{
-    char tmp[4200];
-    snprintf(tmp, sizeof tmp, "%s.tmp.%d", path, (int)getpid());
-    FILE *f = fopen(tmp, "wb");
-    if (!f) return rig_error_set(err, RIG_EIO, "%s: %s", tmp, strerror(errno));
-    size_t k = fwrite(data, 1, n, f);
-    if (fclose(f) != 0 || k != n) {
-        remove(tmp);
-        return rig_error_set(err, RIG_EIO, "%s: write failed", tmp);
-    }
-    if (rename(tmp, path) != 0) {
-        remove(tmp);
-        return rig_error_set(err, RIG_EIO, "%s: %s", path, strerror(errno));
-    }
-    return 0;
-}
-
-/* Decodes and saves one frame; returns 0 or -1 with err filled. `path`
- * receives the last file written (for the log line). */
-static int save_frame(watch *w, wstream *s, const blush_client_frame *f, char *path, size_t plen, rig_error *err)
-{
-    path[0] = 0;
-    const char *cname = blush_client_content_name(f->content);
-    if (!cname) cname = "content";
-    char base[4096];
-    snprintf(base, sizeof base, "%s/%s_%06ld", w->out, cname, s->frames);
-    int ch = wire_content_channels(f->content);
-    int ss = wire_raw_sample_size(f->encoding);
-    if (ss == 0) {
-        const char *ext = f->encoding == BLUSH_CLIENT_ENC_PNG ? "png" : f->encoding == BLUSH_CLIENT_ENC_JPEG ? "jpg" : "exr";
-        snprintf(path, plen, "%s.%s", base, ext);
-        return write_bytes(path, f->data, f->size, err);
-    }
-    if (ch == 0) return rig_error_set(err, RIG_EFORMAT, "frame of unknown content %d", f->content);
-    size_t npix = (size_t)f->width * (size_t)f->height, nval = npix * (size_t)ch;
-    if (npix == 0 || f->size != nval * (size_t)ss)
-        return rig_error_set(err, RIG_EFORMAT, "frame has %zu bytes for %dx%d %s %s (expected %zu)", f->size, f->width,
-                             f->height, cname, blush_client_encoding_name(f->encoding), nval * (size_t)ss);
-    if (f->encoding == BLUSH_CLIENT_ENC_U8) {
-        snprintf(path, plen, "%s.png", base);
-        return rig_png_write(path, f->width, f->height, ch, f->data, err);
-    }
-    /* Raw floats: to planar f32 for EXR, to 8 bits for a PNG preview. */
-    if (ensure((void **)&w->fbuf, &w->fcap, nval * sizeof(float)) < 0)
-        return rig_error_set(err, RIG_ENOMEM, "out of memory");
-    float *v = w->fbuf;
-    if (f->encoding == BLUSH_CLIENT_ENC_F32) {
-        wire_get_f32s(v, f->data, nval);
-    } else {
-        for (size_t i = 0; i < nval; i++) v[i] = wire_f16_to_f32((uint16_t)(f->data[2 * i] | (f->data[2 * i + 1] << 8)));
-    }
-    int save = w->save == SAVE_DEFAULT ? SAVE_EXR : w->save;
-    if (save == SAVE_EXR || save == SAVE_BOTH) {
-        snprintf(path, plen, "%s.exr", base);
-        int rc;
-        if (ch == 1) {
-            rig_exr_channel c1 = { "hemoglobin", v };
-            rc = rig_exr_write(path, f->width, f->height, &c1, 1, f->encoding == BLUSH_CLIENT_ENC_F16, err);
-        } else {
-            if (ensure((void **)&w->bbuf, &w->bcap, nval * sizeof(float)) < 0)
-                return rig_error_set(err, RIG_ENOMEM, "out of memory");
-            float *pl = (float *)w->bbuf;
-            for (size_t i = 0; i < npix; i++)
-                for (int k = 0; k < 3; k++) pl[(size_t)k * npix + i] = v[i * 3 + (size_t)k];
-            rig_exr_channel c3[3] = { { "B", pl + 2 * npix }, { "G", pl + npix }, { "R", pl } };
-            rc = rig_exr_write(path, f->width, f->height, c3, 3, f->encoding == BLUSH_CLIENT_ENC_F16, err);
-        }
-        if (rc < 0) return rc;
-    }
-    if (save == SAVE_PNG || save == SAVE_BOTH) {
-        uint8_t *px = malloc(nval);
-        if (!px) return rig_error_set(err, RIG_ENOMEM, "out of memory");
-        if (ch == 1) {
-            /* Hemoglobin preview: a fixed range per stream (from --range or
-             * the first frame) so brightness is comparable across frames. */
-            if (!s->have_range) {
-                if (w->user_range) {
-                    s->lo = w->lo;
-                    s->hi = w->hi;
-                } else {
-                    float mx = 0;
-                    for (size_t i = 0; i < npix; i++)
-                        if (v[i] > mx) mx = v[i];
-                    s->lo = 0;
-                    s->hi = mx > 0 ? mx * 1.5f : 1.0f;
-                }
-                s->have_range = 1;
-            }
-            float scale = 255.0f / (s->hi - s->lo);
-            for (size_t i = 0; i < npix; i++) {
-                float q = (v[i] - s->lo) * scale;
-                px[i] = (uint8_t)(q <= 0 ? 0 : q >= 255 ? 255 : q + 0.5f);
-            }
-        } else if (f->content == BLUSH_CLIENT_CONTENT_ALBEDO) {
-            for (size_t i = 0; i < nval; i++) px[i] = rig_linear_to_srgb8(v[i]);
-        } else {
-            for (size_t i = 0; i < nval; i++) {
-                float q = v[i] * 255.0f;
-                px[i] = (uint8_t)(q <= 0 ? 0 : q >= 255 ? 255 : q + 0.5f);
-            }
-        }
-        snprintf(path, plen, "%s.png", base);
-        int rc = rig_png_write(path, f->width, f->height, ch, px, err);
-        free(px);
-        if (rc < 0) return rc;
-    }
-    return 0;
-}
-
 static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
 {
     (void)c;
@@ -238,9 +128,16 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
      * (expected above --fps or when the reader falls behind). */
     blush_client_seq_stats_frame(&s->seq, f->state_seq, f->t_recv);
     char path[4200] = "";
-    rig_error err = { 0 };
-    int rc = 0;
-    if (w->out && w->save != SAVE_NONE) rc = save_frame(w, s, f, path, sizeof path, &err);
+    int dropped = 0;
+    if (w->writing) {
+        int save = w->save == SAVE_BOTH ? WW_SAVE_EXR | WW_SAVE_PNG : w->save == SAVE_PNG ? WW_SAVE_PNG : WW_SAVE_EXR;
+        const char *state = NULL;
+        for (int i = 0; i < STATE_RING; i++)
+            if (w->states[i].used && w->states[i].seq == f->state_seq) state = w->states[i].text;
+        /* Copied and queued; the worker writes it. Never waits for the disk. */
+        dropped = ww_push(&w->ww, f, save, w->lo, w->hi, state);
+        if (!dropped) ww_name(&w->ww, f->content, f->state_seq, path, sizeof path);
+    }
     if (!w->quiet) {
         printf("frame %ld %s seq %u %dx%d %s %zu B latency server %.2f ms e2e ", w->total,
                blush_client_content_name(f->content) ? blush_client_content_name(f->content) : "?", f->state_seq,
@@ -248,17 +145,13 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
                f->size, server_ms);
         if (f->clock_synced) printf("%.2f ms", e2e_ms);
         else printf("? ms");
-        if (path[0] && rc == 0) printf(" -> %s", path);
+        if (path[0]) printf(" -> %s.*", path);
+        else if (dropped) printf(" (not saved: the disk is behind)");
         printf("\n");
         fflush(stdout);
     }
     s->frames++;
     w->total++;
-    if (rc < 0) {
-        bcli_error("watch: frame %ld: %s", w->total - 1, err.msg);
-        finish(w, BCLI_FAIL);
-        return;
-    }
     if (w->count > 0 && w->total >= w->count) finish(w, BCLI_OK);
 }
 
@@ -273,6 +166,19 @@ static void on_state(blush_client *c, const blush_client_state_msg *st, void *us
     for (int i = 0; i < w->ns; i++)
         if (w->s[i].id == st->stream) s = &w->s[i];
     if (!s) return;
+    /* The index's state column: "anger=0.5 fear=0.1 g=1". */
+    if (w->writing) {
+        char *t = w->states[st->state_seq % STATE_RING].text;
+        size_t n = 0, cap = sizeof w->states[0].text;
+        t[0] = 0;
+        for (int i = 0; i < st->applied.n && n < cap; i++)
+            if (st->applied.weights[i] != 0)
+                n += (size_t)snprintf(t + n, cap - n, "%s=%.4g ", st->applied.names[i], (double)st->applied.weights[i]);
+        if (n < cap) snprintf(t + n, cap - n, "g=%.4g", (double)st->applied.global_scale);
+        w->states[st->state_seq % STATE_RING].seq = st->state_seq;
+        w->states[st->state_seq % STATE_RING].used = 1;
+    }
+    if (s->hidden) return;
     w->last_frame = bcli_now_s();
     double e2e_ms = ((double)st->t_recv_server - (double)st->t_state) / 1e6;
     blush_client_seq_stats_frame(&s->seq, st->state_seq, st->t_recv);
@@ -296,8 +202,14 @@ static void on_sub(blush_client *c, int status, const blush_client_error *e, uin
                    const blush_client_sub_params *p, void *user)
 {
     (void)c;
-    (void)stream;
     watch *w = user;
+    for (int i = 0; i < w->ns; i++)
+        if (w->s[i].hidden && w->s[i].id == stream) {
+            /* A 1.0 server has no state stream: the index's state column
+             * stays empty, nothing else changes. */
+            if (status < 0) w->s[i].id = 0;
+            return;
+        }
     if (status < 0) {
         bcli_error("watch %s: %s", w->target, e ? e->msg : blush_client_strerror(status));
         finish(w, BCLI_FAIL);
@@ -353,16 +265,22 @@ static void help(void)
     printf("usage: blush-client [--connect HOST:PORT] watch SUBJECT[/INSTANCE]\n"
            "           --content hemoglobin|albedo|frame|state[,...] [--encoding f32|f16|u8|png|jpeg|exr]\n"
            "           [--size WxH] [--fps N] [--quality Q] [--yaw DEG] [--pitch DEG] [--distance M]\n"
-           "           [--out DIR] [--save exr|png|both|none]\n"
-           "           [--range LO:HI] [--count N] [--duration S] [--idle-exit S] [--quiet]\n\n"
+           "           [--out DIR] [--save exr|png|both|none] [--preview-range LO:HI]\n"
+           "           [--count N] [--duration S] [--idle-exit S] [--quiet]\n\n"
            "Subscribes to the rig's frames (several contents: a comma list) and prints one\n"
            "line per frame: state_seq, size, and its state-to-frame latency, server-side\n"
            "(t_ready - t_state) and end-to-end (receive time mapped into the server clock\n"
            "by PING/PONG, minus t_state). With --out, frames are saved as\n"
-           "DIR/<content>_NNNNNN.<ext>: raw float frames as OpenEXR (--save exr, the\n"
-           "default), as an 8-bit PNG preview (--save png; hemoglobin scaled from --range,\n"
-           "default 0 to 1.5x the first frame's maximum) or both; u8 frames as PNG;\n"
-           "PNG/JPEG/EXR encodings as they came. Default encoding: f16 for hemoglobin and\n"
+           "DIR/<content>_<state seq, 6 digits>.<ext> (a repeated seq gets -2, -3...), so\n"
+           "the files of one state share their number, and DIR/index.csv gets a row per\n"
+           "saved frame: seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files (state:\n"
+           "the weights the rig applied, from a protocol 1.1 server). Raw float frames are\n"
+           "saved as OpenEXR (--save exr, the default), as an 8-bit PNG preview (--save\n"
+           "png; hemoglobin in the colour map of docs/MODEL.md \"Showing hemoglobin\", Chd\n"
+           "0..0.32 or --preview-range LO:HI, with a colour bar) or both; u8 frames as\n"
+           "PNG; PNG/JPEG/EXR encodings as they came. Files are written by a worker\n"
+           "thread with a queue of 64 frames: when the disk falls behind, frames are not\n"
+           "saved (still printed) and counted in the last line. Default encoding: f16 for hemoglobin and\n"
            "albedo, png for frame. Survives server restarts (reconnects, restores the\n"
            "subscription). Stops after --count frames, --duration seconds, --idle-exit\n"
            "seconds without frames (after the first), or on SIGINT/SIGTERM (exit 0).\n"
@@ -380,6 +298,8 @@ int bcli_watch_main(int argc, char **argv)
     }
     watch w;
     memset(&w, 0, sizeof w);
+    w.lo = RIG_HEMO_COLOUR_LO;
+    w.hi = RIG_HEMO_COLOUR_HI;
     const char *target = NULL, *contents = NULL;
     int encoding = 0, width = 0, height = 0, fps = 0, quality = 0, has_camera = 0;
     float cam[3] = { 0, 0, 0 };
@@ -422,18 +342,10 @@ int bcli_watch_main(int argc, char **argv)
             else if (!strcmp(v, "none")) w.save = SAVE_NONE;
             else return bcli_usage_error("watch", "--save \"%s\" is not exr, png, both or none", v);
             i++;
-        } else if (!strcmp(a, "--range") && v) {
-            const char *colon = strchr(v, ':');
-            char lo[64];
-            double dl, dh;
-            if (!colon || (size_t)(colon - v) >= sizeof lo) return bcli_usage_error("watch", "--range \"%s\" is not LO:HI", v);
-            memcpy(lo, v, (size_t)(colon - v));
-            lo[colon - v] = 0;
-            if (bcli_parse_double(lo, -1e30, 1e30, &dl) < 0 || bcli_parse_double(colon + 1, -1e30, 1e30, &dh) < 0 || !(dh > dl))
-                return bcli_usage_error("watch", "--range \"%s\" is not LO:HI with LO < HI", v);
-            w.user_range = 1;
-            w.lo = (float)dl;
-            w.hi = (float)dh;
+        } else if ((!strcmp(a, "--preview-range") || !strcmp(a, "--range")) && v) {
+            /* --range: the old name, kept for scripts. */
+            if (rig_hemoglobin_range_parse(v, &w.lo, &w.hi) < 0)
+                return bcli_usage_error("watch", "%s \"%s\" is not LO:HI with LO < HI", a, v);
             i++;
         } else if (!strcmp(a, "--count") && v) {
             if (bcli_parse_int(v, 1, 1L << 40, &w.count) < 0) return bcli_usage_error("watch", "--count \"%s\" is not a positive count", v);
@@ -463,7 +375,7 @@ int bcli_watch_main(int argc, char **argv)
         for (char *tok = strtok(list, ","); tok; tok = strtok(NULL, ",")) {
             int ct = blush_client_content_parse(tok);
             if (!ct) return bcli_usage_error("watch", "--content \"%s\" is not hemoglobin, albedo, frame or state", tok);
-            if (w.ns >= MAX_STREAMS) return bcli_usage_error("watch", "at most %d contents", MAX_STREAMS);
+            if (w.ns >= MAX_STREAMS - 1) return bcli_usage_error("watch", "at most %d contents", MAX_STREAMS);
             w.s[w.ns].content = ct;
             if (ct == BLUSH_CLIENT_CONTENT_STATE) { /* no encoding: STATE messages */
                 w.s[w.ns].encoding = 0;
@@ -481,6 +393,25 @@ int bcli_watch_main(int argc, char **argv)
     if (w.out && mkdirs(w.out) < 0) {
         bcli_error("watch: cannot create %s: %s", w.out, strerror(errno));
         return BCLI_FAIL;
+    }
+    if (w.out && w.save != SAVE_NONE) {
+        int has_state = 0;
+        for (int i = 0; i < w.ns; i++) has_state |= w.s[i].content == BLUSH_CLIENT_CONTENT_STATE;
+        int has_frames = 0;
+        for (int i = 0; i < w.ns; i++) has_frames |= w.s[i].content != BLUSH_CLIENT_CONTENT_STATE;
+        if (has_frames) {
+            char e[512];
+            if (ww_start(&w.ww, w.out, WW_QUEUE_FRAMES, WW_QUEUE_BYTES, e, sizeof e) < 0) {
+                bcli_error("watch: %s", e);
+                return BCLI_FAIL;
+            }
+            w.writing = 1;
+            if (!has_state) { /* the index's state column */
+                w.s[w.ns].content = BLUSH_CLIENT_CONTENT_STATE;
+                w.s[w.ns].hidden = 1;
+                w.ns++;
+            }
+        }
     }
     uv_loop_t loop;
     uv_loop_init(&loop);
@@ -513,24 +444,49 @@ int bcli_watch_main(int argc, char **argv)
     w.t0 = bcli_now_s();
     bcli_drain(&loop);
     uv_loop_close(&loop);
+    ww_stats ws = { 0 };
+    char werr[1200] = "";
+    if (w.writing) {
+        ww_stop(&w.ww); /* writes what is still queued */
+        ww_stats_get(&w.ww, &ws, werr, sizeof werr);
+    }
 
     double el = bcli_now_s() - w.t0;
     uint64_t dropped = 0, dropped_rc = 0;
     for (int i = 0; i < w.ns; i++) {
+        if (w.s[i].hidden) continue;
         dropped += w.s[i].seq.dropped;
         dropped_rc += w.s[i].seq.dropped_reconnect;
     }
-    qsort(w.lat_server, w.nlat, sizeof(double), cmp_d);
-    qsort(w.lat_e2e, w.ne2e, sizeof(double), cmp_d);
+    if (w.nlat) qsort(w.lat_server, w.nlat, sizeof(double), cmp_d);
+    if (w.ne2e) qsort(w.lat_e2e, w.ne2e, sizeof(double), cmp_d);
+    /* Percentiles of nothing are not numbers: say what there is. */
+    char lat[160];
+    if (w.nlat == 0) snprintf(lat, sizeof lat, "no frames, so no latency");
+    else if (w.ne2e == 0)
+        snprintf(lat, sizeof lat, "latency server p50 %.2f p99 %.2f ms, end-to-end not measured (no PONG yet)",
+                 pct(w.lat_server, w.nlat, 50), pct(w.lat_server, w.nlat, 99));
+    else
+        snprintf(lat, sizeof lat, "latency server p50 %.2f p99 %.2f ms, end-to-end p50 %.2f p99 %.2f ms",
+                 pct(w.lat_server, w.nlat, 50), pct(w.lat_server, w.nlat, 99), pct(w.lat_e2e, w.ne2e, 50),
+                 pct(w.lat_e2e, w.ne2e, 99));
     fprintf(stderr,
-            "blush-client watch: %ld frames in %.1f s (%.1f fps); latency server p50 %.2f p99 %.2f ms, "
-            "end-to-end p50 %.2f p99 %.2f ms; %llu states skipped (state_seq gaps), %llu across reconnects\n",
-            w.total, el, el > 0 ? (double)w.total / el : 0.0, pct(w.lat_server, w.nlat, 50), pct(w.lat_server, w.nlat, 99),
-            pct(w.lat_e2e, w.ne2e, 50), pct(w.lat_e2e, w.ne2e, 99), (unsigned long long)dropped,
+            "blush-client watch: %ld frames in %.1f s (%.1f fps); %s; %llu states skipped (state_seq gaps), %llu "
+            "across reconnects\n",
+            w.total, el, el > 0 ? (double)w.total / el : 0.0, lat, (unsigned long long)dropped,
             (unsigned long long)dropped_rc);
+    if (w.writing) {
+        fprintf(stderr,
+                "blush-client watch: saved %llu frames (%llu files) in %s, index %s/index.csv; %llu not saved "
+                "(the disk was behind; queue of %d frames, at most %d waited)\n",
+                (unsigned long long)ws.written, (unsigned long long)ws.files, w.out, w.out,
+                (unsigned long long)ws.dropped, WW_QUEUE_FRAMES, ws.queue_max);
+        if (ws.failed) {
+            bcli_error("watch: %s", werr);
+            if (w.rc == BCLI_OK) w.rc = BCLI_FAIL;
+        }
+    }
     free(w.lat_server);
     free(w.lat_e2e);
-    free(w.fbuf);
-    free(w.bbuf);
     return w.rc;
 }

@@ -104,8 +104,8 @@ int rnd_mesh_load(const char *gltf_path, rnd_mesh **out, char *err, size_t errle
 void rnd_mesh_free(rnd_mesh *m);
 /* Index of a shape by exact name, or RIG_ENOTFOUND. */
 int rnd_mesh_find_shape(const rnd_mesh *m, const char *name);
-/* $BLUSH_DATA_DIR/face/ict_face.gltf when the variable is set, else the
- * copy in the source tree. The string is valid until the next call from
+/* <rig_data_dir()>/face/ict_face.gltf: $BLUSH_DATA_DIR, an installed
+ * tree's share/blush, or the source tree. The string is valid until the next call from
  * the same thread. */
 const char *rnd_mesh_default_path(void);
 

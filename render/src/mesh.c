@@ -353,11 +353,7 @@ int rnd_mesh_find_shape(const rnd_mesh *m, const char *name)
 const char *rnd_mesh_default_path(void)
 {
     static _Thread_local char buf[4096];
-    const char *d = getenv("BLUSH_DATA_DIR");
-    if (d && *d)
-        snprintf(buf, sizeof buf, "%s/face/ict_face.gltf", d);
-    else
-        snprintf(buf, sizeof buf, "%s", BLUSH_SOURCE_DIR "/data/face/ict_face.gltf");
+    snprintf(buf, sizeof buf, "%s/face/ict_face.gltf", rig_data_dir()); /* env, install, source tree */
     return buf;
 }
 

@@ -181,6 +181,32 @@ int rig_png_encode(int width, int height, int channels, const uint8_t *pixels,
 uint8_t rig_linear_to_srgb8(float v);
 float rig_srgb8_to_linear(uint8_t v);
 
+/* ---- hemoglobin colour and data folder (issue 14) ---- */
+/* The one documented Chd -> colour mapping (docs/MODEL.md "Showing
+ * hemoglobin"); client/web/colour.js is its twin. Default range: the
+ * model's whole Chd range, so nothing a subject can reach clips. */
+#define RIG_HEMO_COLOUR_LO 0.0
+#define RIG_HEMO_COLOUR_HI RIG_SKIN_CHD_MAX
+/* Level 0..255 of chd in [lo, hi] (NaN and below lo: 0, above hi: 255). */
+int rig_hemoglobin_level(double chd, double lo, double hi);
+/* Colour of a level on the ramp (black, purple, red, pale yellow). */
+void rig_hemoglobin_ramp(int level, uint8_t rgb[3]);
+void rig_hemoglobin_colour(double chd, double lo, double hi, uint8_t rgb[3]);
+/* "LO:HI" with LO < HI, both finite (the --preview-range option). */
+int rig_hemoglobin_range_parse(const char *s, double *lo, double *hi);
+/* Interleaved RGB preview of a w×h map; with_bar adds a labelled colour
+ * bar on the right, so the image is *out_w (> w) wide. *out is malloc'd. */
+int rig_hemoglobin_preview(const float *map, int w, int h, double lo, double hi, int with_bar,
+                           uint8_t **out, int *out_w, rig_error *err);
+int rig_hemoglobin_preview_bar_width(int w, int h);
+/* The preview with its colour bar, as an RGB PNG. */
+int rig_hemoglobin_preview_png(const char *path, const float *map, int w, int h, double lo, double hi,
+                               rig_error *err);
+/* Folder of the data files (spectra/, face/, web/, emotion_map.csv):
+ * $BLUSH_DATA_DIR when set, else <program folder>/../share/blush when it
+ * holds spectra/ (an installed tree), else the source tree's data/. */
+const char *rig_data_dir(void);
+
 /* ------------------------------------------------------------------ */
 /* Local statistics (MODEL.md section 1)                               */
 

@@ -9,18 +9,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#ifndef BLUSH_DATA_DIR
-#define BLUSH_DATA_DIR "data"
-#endif
-
 /* The tables are a few kB; anything much larger is not one of them. */
 #define SKIN_CSV_MAX_BYTES (1 << 20)
 
-static const char *data_dir(void)
-{
-    const char *e = getenv("BLUSH_DATA_DIR");
-    return e && *e ? e : BLUSH_DATA_DIR;
-}
+static const char *data_dir(void) { return rig_data_dir(); }
 
 /* Reads a CSV with one header line and `ncols` numeric columns into
  * cols[c][row]; checks strictly increasing first column, finite values >= 0. */

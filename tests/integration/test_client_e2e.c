@@ -197,17 +197,37 @@ static void test_play_timeline(void)
     ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
     ASSERT_STR_CONTAINS(out, "rc 0 0");
     ASSERT_STR_CONTAINS(out, "done:");
-    /* Frames were saved; the last one shows the timeline's last row. */
-    long last = -1;
-    for (long i = 0; i < 100000; i++) {
-        char p[1200];
-        snprintf(p, sizeof p, "%s/pw/hemoglobin_%06ld.exr", test_tmpdir(), i);
-        if (access(p, R_OK) != 0) break;
-        last = i;
+    /* Frames were saved, named by state seq and listed in index.csv (one
+     * row per frame: seq,content,state,times,files); the last one shows
+     * the timeline's last row. */
+    char idx[1200], line[4096], lastfile[2048] = "";
+    snprintf(idx, sizeof idx, "%s/pw/index.csv", test_tmpdir());
+    FILE *ix = fopen(idx, "r");
+    ASSERT(ix);
+    ASSERT(fgets(line, sizeof line, ix));
+    ASSERT_STR_EQ(line, "seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files\n");
+    long rows = 0, prev_seq = -1;
+    int saw_state = 0;
+    while (fgets(line, sizeof line, ix)) {
+        long seq = strtol(line, NULL, 10);
+        ASSERT_GT(seq, prev_seq); /* one row per state here, in order */
+        prev_seq = seq;
+        ASSERT_STR_CONTAINS(line, ",hemoglobin,");
+        char want[64];
+        snprintf(want, sizeof want, "hemoglobin_%06ld.exr\"", seq);
+        ASSERT_STR_CONTAINS(line, want);
+        saw_state |= strstr(line, "\"happiness=0.7 g=0.9\"") != NULL;
+        char *q = strrchr(line, ','); /* the files field, quoted */
+        snprintf(lastfile, sizeof lastfile, "%s", q + 2);
+        char *e = strchr(lastfile, '"');
+        if (e) *e = 0;
+        rows++;
     }
-    if (last < 3) test_fail_at(__FILE__, __LINE__, "only %ld frames: %s", last + 1, out);
-    char exr[1200];
-    snprintf(exr, sizeof exr, "%s/pw/hemoglobin_%06ld.exr", test_tmpdir(), last);
+    fclose(ix);
+    if (rows < 4) test_fail_at(__FILE__, __LINE__, "only %ld frames: %s", rows, out);
+    ASSERT(saw_state); /* the state column names the applied weights */
+    char exr[2100];
+    snprintf(exr, sizeof exr, "%s", lastfile);
     rig_state st;
     rig_state_init(&st);
     rig_state_set(&st, "happiness", 0.7f, NULL);
