@@ -74,3 +74,5 @@ add_subdirectory(client)
 add_subdirectory(server)
 add_subdirectory(tools)
 add_subdirectory(tests)
+
+include(cmake/BlushInstall.cmake)

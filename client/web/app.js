@@ -3,15 +3,29 @@
 // rendered frame beside the hemoglobin map, and lets an operator move the
 // bases. docs/WEB.md describes it; tests/web/viewer.test.mjs drives it.
 import * as W from './wire.js';
+import * as C from './colour.js';
 
 const $ = (id) => document.getElementById(id);
-// Frames are asked for at the subject's size, but no side above this: a
-// preview on a laptop, not the master.
-const MAX_SIDE = 512;
+// Frames are asked for at the subject's size, but no larger than the canvas
+// shows them (CSS pixels × device pixel ratio), and never above 1024: a
+// preview, not the master.
+const MAX_SIDE = 1024;
+const shownSide = () => Math.max(256, Math.ceil(($('render').clientWidth || 512) * (window.devicePixelRatio || 1)));
 const MAX_FPS = 30;
-// Hemoglobin is shown from 0 to this fraction (the range of `blush synth`'s
-// previews), fixed so that a change of state shows as a change of colour.
-const HEMO_RANGE = 0.25;
+// Hemoglobin is shown in the one documented mapping (colour.js, the twin of
+// rig_hemoglobin_colour), over a fixed range so that a change of state
+// shows as a change of colour, with a colour bar beside the map.
+// The neutral face for the comparison view changes only with the subject.
+const NEUTRAL_FPS = 5;
+// The paper's states (figure 1 and its global scales: anger at 127 %,
+// fear at 81 %), as render/src/expressions.c rnd_figure1_states has them.
+const PRESETS = [
+  { name: 'neutral', weights: {}, scale: 1 },
+  { name: 'sad smile', weights: { sadness: 0.5, happiness: 0.5 }, scale: 1 },
+  { name: 'anger ×1.27', weights: { anger: 1 }, scale: 1.27 },
+  { name: 'fear ×0.81', weights: { fear: 1 }, scale: 0.81 },
+  { name: 'disgust', weights: { disgust: 1 }, scale: 1 },
+];
 const PING_MS = 2000;
 const BACKOFF_MS = [500, 1000, 2000, 4000, 8000];
 
@@ -31,12 +45,19 @@ const S = {
   streams: new Map(), sentAt: new Map(),
   stats: { frames: { render: 0, hemo: 0 }, lastSeq: { render: -1, hemo: -1 }, connects: 0, errors: [] },
   renderLabel: '',
+  // Outage: when the connection was lost (Date), null while connected.
+  downSince: null,
+  // Comparison with the neutral face: 'none', 'side' or 'split'.
+  compare: 'none', neutralHandle: 0,
   // 1.1: what the rig applies (STATE), and a take being recorded.
   applied: {}, curves: [], lastState: null, stateStream: 0, recording: null,
 };
 // For tests and the console: the state, never the token.
 window.blushViewer = { get role() { return S.role; }, get handle() { return S.handle; }, get seq() { return S.seq; },
   stats: S.stats, get connected() { return !!S.welcome; },
+  get downSince() { return S.downSince ? S.downSince.toISOString() : null; },
+  get subject() { return S.subject; }, get instance() { return S.instance; },
+  get scale() { return S.scale; }, get weights() { return { ...S.weights }; },
   get lastState() { return S.lastState; }, get recording() { return !!S.recording; },
   // The take recorded so far (or the last one), as the CSV the record button saves.
   takeCsv() { return takeCsv(S.recording || S.lastTake); },
@@ -145,6 +166,7 @@ async function session(ws) {
   S.serverName = welcome.serverName;
   S.retries = 0;
   S.stats.connects++;
+  markUp();
   hideError();
   setStatus(`connected as ${W.ROLE_NAME[S.role] || 'role ' + S.role} to ${S.serverName}`, true);
   $('server-name').textContent = `${S.serverName} (protocol ${welcome.major}.${welcome.minor})`;
@@ -153,10 +175,31 @@ async function session(ws) {
   S.subjects = list.subjects;
   fillPicker();
   if (!S.subjects.length) { showError('The server has no subjects.'); return; }
-  const restoring = !!S.subject && S.subjects.some((s) => s.name === S.subject);
-  if (!restoring) S.subject = S.subjects[0].name;
+  const known = S.subjects.some((s) => s.name === S.subject);
+  // A subject named by the page's URL (?subject=) opens fresh; after a
+  // reconnect the same subject is restored with this page's state.
+  const restoring = known && S.stats.connects > 1;
+  if (S.subject && !known) showError(`The subject "${S.subject}" (from the address) is not on this server; showing "${S.subjects[0].name}".`);
+  if (!known) S.subject = S.subjects[0].name;
   $('subject').value = S.subject;
   await openSubject(restoring);
+}
+
+// An outage: the last frames stay, dimmed, under "disconnected since", and
+// the latency and fps readouts stop (they would describe a dead stream).
+function markDown() {
+  if (!S.downSince) S.downSince = new Date();
+  const t = S.downSince.toTimeString().slice(0, 8);
+  $('outage').textContent = `disconnected since ${t}`;
+  $('outage').hidden = false;
+  document.body.classList.add('down');
+  for (const id of ['lat-server', 'lat-e2e', 'lat-ping', 'lat-fps']) $(id).textContent = '–';
+  for (const st of S.streams.values()) st.fps = undefined;
+}
+function markUp() {
+  S.downSince = null;
+  $('outage').hidden = true;
+  document.body.classList.remove('down');
 }
 
 function onClose(ws, ev) {
@@ -164,6 +207,8 @@ function onClose(ws, ev) {
   S.ws = null;
   S.welcome = null;
   S.handle = 0;
+  S.neutralHandle = 0;
+  if (S.stats.connects > 0) markDown();
   S.streams.clear();
   clearInterval(S.pingTimer);
   for (const p of S.pending.values()) p.reject(new Error('connection closed'));
@@ -226,17 +271,20 @@ function fillPicker() {
 }
 
 function fit(w, h) {
-  const wl = Math.min(MAX_SIDE, S.welcome.maxWidth), hl = Math.min(MAX_SIDE, S.welcome.maxHeight);
+  const side = Math.min(MAX_SIDE, shownSide());
+  const wl = Math.min(side, S.welcome.maxWidth), hl = Math.min(side, S.welcome.maxHeight);
   const k = Math.min(1, wl / w, hl / h);
   return [Math.max(1, Math.round(w * k)), Math.max(1, Math.round(h * k))];
 }
 
 async function openSubject(restoring) {
   if (S.handle) {
-    const old = S.handle;
+    const old = S.handle, oldN = S.neutralHandle;
     S.handle = 0;
+    S.neutralHandle = 0;
     S.streams.clear();
     await request((id) => W.close(id, old)).catch(() => {});
+    if (oldN) await request((id) => W.close(id, oldN)).catch(() => {});
   }
   const o = await request((id) => W.open(id, S.subject, S.instance));
   S.handle = o.handle;
@@ -259,11 +307,12 @@ async function openSubject(restoring) {
     S.renderLabel = `albedo (no rendered frames: ${e.message})`;
   }
   $('render-label').textContent = S.renderLabel;
-  S.streams.set(render.stream, { kind: 'render', drawn: 0, queued: 0, seen: new Set() });
+  S.streams.set(render.stream, newStream('render', 'render'));
   const hemo = await request((id) => W.subscribe(id, { handle: o.handle, content: W.CONTENT.HEMOGLOBIN,
     encoding: W.ENC.F16, width: w, height: h, maxFps: MAX_FPS }));
-  S.streams.set(hemo.stream, { kind: 'hemo', drawn: 0, queued: 0, seen: new Set() });
-  $('hemo-scale').textContent = `(0 – ${HEMO_RANGE} Chd)`;
+  S.streams.set(hemo.stream, newStream('hemo', 'hemo'));
+  $('hemo-scale').textContent = `(Chd ${C.HEMO_LO} – ${C.HEMO_HI})`;
+  if (S.compare !== 'none') await openNeutral().catch((e) => showError(`No neutral view: ${friendly(e)}`));
   // 1.1: the state stream makes the sliders follow what the rig applies
   // (other operators, timelines, face tracking). A 1.0 server refuses it.
   S.stateStream = 0;
@@ -277,11 +326,53 @@ async function openSubject(restoring) {
   if (restoring && S.stateSent && canOperate()) sendState();
 }
 
+const newStream = (kind, canvas) => ({ kind, canvas, drawn: 0, queued: 0, seen: new Set(), n: 0, t0: performance.now() });
+
+// The comparison view: a private rig of the same subject, left at the
+// neutral state, whose frame is shown beside (or split with) the current one.
+async function openNeutral() {
+  if (!S.handle || S.neutralHandle) return;
+  const o = await request((id) => W.open(id, S.subject, ''));
+  S.neutralHandle = o.handle;
+  const [w, h] = fit(o.width, o.height);
+  const content = S.renderLabel === 'rendered frame' ? W.CONTENT.RENDER : W.CONTENT.ALBEDO;
+  const sub = await request((id) => W.subscribe(id, { handle: o.handle, content, encoding: W.ENC.JPEG, width: w, height: h,
+    maxFps: NEUTRAL_FPS, quality: 85 }));
+  S.streams.set(sub.stream, newStream('neutral', 'neutral'));
+}
+async function closeNeutral() {
+  const h = S.neutralHandle;
+  if (!h) return;
+  S.neutralHandle = 0;
+  for (const [id, st] of S.streams) if (st.kind === 'neutral') S.streams.delete(id);
+  await request((id) => W.close(id, h)).catch(() => {});
+}
+function setCompare(mode) {
+  S.compare = mode;
+  const views = $('views');
+  views.classList.toggle('side', mode === 'side');
+  views.classList.toggle('split', mode === 'split');
+  $('split-pos').hidden = mode !== 'split';
+  $('neutral-fig').hidden = mode === 'none';
+  applySplit();
+  if (mode === 'none') closeNeutral();
+  else if (S.handle) openNeutral().catch((e) => showError(`No neutral view: ${friendly(e)}`));
+}
+// Split: the neutral face covers the current one left of the divider.
+function applySplit() {
+  const x = Number($('split-pos').value);
+  $('neutral-fig').style.clipPath = S.compare === 'split' ? `inset(0 ${100 - x}% 0 0)` : '';
+  document.querySelector('.frame-box').style.setProperty('--split', `${x}%`);
+}
+
 // ------------------------------------------------------------------
 // Sliders and state
 
 const canOperate = () => S.role >= 2;
 
+// A slider and a number field for one value: the slider for feel, the
+// field for an exact value (typed, or stepped by 0.01 with the arrows).
+// A typed value out of range is refused, never clamped silently.
 function sliderRow(id, label, min, max, step, value, onInput) {
   const row = document.createElement('div');
   row.className = 'slider';
@@ -290,15 +381,41 @@ function sliderRow(id, label, min, max, step, value, onInput) {
   l.textContent = label;
   const input = document.createElement('input');
   Object.assign(input, { type: 'range', id, min, max, step, value });
-  const out = document.createElement('output');
-  out.htmlFor = id;
-  out.textContent = Number(value).toFixed(2);
+  const num = document.createElement('input');
+  Object.assign(num, { type: 'number', id: `${id}-n`, min, max, step, value: Number(value).toFixed(2) });
+  num.setAttribute('aria-label', `${label} value`);
   input.addEventListener('input', () => {
-    out.textContent = Number(input.value).toFixed(2);
+    num.value = Number(input.value).toFixed(2);
+    num.classList.remove('bad');
     onInput(Number(input.value));
   });
-  row.append(l, input, out);
+  num.addEventListener('input', () => {
+    const v = Number(num.value);
+    const ok = num.value !== '' && Number.isFinite(v) && v >= min && v <= max;
+    num.classList.toggle('bad', !ok);
+    num.title = ok ? '' : `a number from ${min} to ${max}`;
+    if (!ok) return;
+    input.value = String(v);
+    onInput(v);
+  });
+  row.append(l, input, num);
   return row;
+}
+
+// Shows a value on a slider and its field (not while the user holds either).
+function showValue(id, v) {
+  const el = $(id), num = $(`${id}-n`);
+  if (!el || held(el) || held(num)) return;
+  el.value = String(v);
+  if (num) { num.value = v.toFixed(2); num.classList.remove('bad'); }
+}
+
+function applyPreset(p) {
+  for (const b of S.bases) S.weights[b] = p.weights[b] || 0;
+  S.scale = p.scale;
+  for (const b of S.bases) showValue(`w-${b}`, S.weights[b]);
+  showValue('w-global-scale', S.scale);
+  queueState();
 }
 
 function buildSliders() {
@@ -312,12 +429,26 @@ function buildSliders() {
     queueState();
   }));
   box.replaceChildren(...rows);
+  // Presets a subject can show (every basis they name exists on it).
+  $('presets').replaceChildren(...PRESETS.map((p) => {
+    const btn = document.createElement('button');
+    btn.type = 'button';
+    btn.textContent = p.name;
+    btn.dataset.preset = p.name;
+    const missing = Object.keys(p.weights).filter((b) => !S.bases.includes(b));
+    btn.dataset.missing = missing.join(',');
+    btn.title = missing.length ? `this subject has no ${missing.join(', ')} basis` :
+      `${Object.entries(p.weights).map(([b, v]) => `${b} ${v}`).join(' + ') || 'all weights 0'}, global scale ${p.scale}`;
+    btn.addEventListener('click', () => applyPreset(p));
+    return btn;
+  }));
   updateControls();
 }
 
 function updateControls() {
   const on = !!S.handle && canOperate();
   for (const el of $('sliders').querySelectorAll('input')) el.disabled = !on;
+  for (const el of $('presets').querySelectorAll('button')) el.disabled = !on || !!el.dataset.missing;
   $('viewer-note').hidden = !(S.welcome && !canOperate());
 }
 
@@ -358,18 +489,8 @@ function onState(m) {
     curves: Object.fromEntries(m.curves) };
   S.applied = S.lastState.weights;
   S.curves = m.curves;
-  for (const [b, v] of m.weights) {
-    const el = $(`w-${b}`);
-    if (!el || held(el)) continue;
-    el.value = String(v);
-    const out = el.parentElement.querySelector('output');
-    if (out) out.textContent = v.toFixed(2);
-  }
-  const g = $('w-global-scale');
-  if (g && !held(g)) {
-    g.value = String(m.globalScale);
-    g.parentElement.querySelector('output').textContent = m.globalScale.toFixed(2);
-  }
+  for (const [b, v] of m.weights) showValue(`w-${b}`, v);
+  showValue('w-global-scale', m.globalScale);
   // Without curves, what is applied is what operators set: adopt it, so
   // this page's next move starts from the shared state, not a stale one.
   // With curves, part of it is derived from the face and is not ours.
@@ -485,18 +606,8 @@ function toggleRecord() {
 // ------------------------------------------------------------------
 // Frames
 
-// A colour map from black through purple and red to pale yellow (a
-// magma-like ramp), so more blood reads as warmer and brighter.
-const CMAP = (() => {
-  const stops = [[0, 0, 4], [59, 15, 112], [140, 41, 129], [222, 73, 104], [254, 159, 109], [252, 253, 191]];
-  const lut = new Uint8Array(256 * 3);
-  for (let i = 0; i < 256; i++) {
-    const x = (i / 255) * (stops.length - 1), k = Math.min(stops.length - 2, Math.floor(x)), f = x - k;
-    for (let c = 0; c < 3; c++) lut[3 * i + c] = Math.round(stops[k][c] * (1 - f) + stops[k + 1][c] * f);
-  }
-  return lut;
-})();
-const level = (v) => (v > 0 ? Math.min(255, Math.round((v / HEMO_RANGE) * 255)) : 0);
+const CMAP = C.LUT;
+const level = (v) => C.level(v, C.HEMO_LO, C.HEMO_HI);
 // Every half-float bit pattern to its colour index, once.
 const HALF_LEVEL = (() => {
   const t = new Uint8Array(65536);
@@ -529,22 +640,22 @@ async function drawJpeg(st, m) {
   // Decodes finish out of order; an older frame never covers a newer one.
   if (my < st.drawn) { bmp.close(); return false; }
   st.drawn = my;
-  const cv = $('render');
+  const cv = $(st.canvas);
   if (cv.width !== bmp.width || cv.height !== bmp.height) { cv.width = bmp.width; cv.height = bmp.height; }
   cv.getContext('2d').drawImage(bmp, 0, 0);
   bmp.close();
   return true;
 }
 
-let fpsCount = 0, fpsT0 = performance.now();
-
 async function onFrame(m) {
   const st = S.streams.get(m.stream);
   if (!st) return;
   const ok = st.kind === 'hemo' ? drawHemo(st, m) : await drawJpeg(st, m).catch((e) => { showError(`Cannot decode a frame: ${e.message}`); return false; });
   if (!ok) return;
-  S.stats.frames[st.kind]++;
+  S.stats.frames[st.kind] = (S.stats.frames[st.kind] || 0) + 1;
   S.stats.lastSeq[st.kind] = m.stateSeq;
+  if (st.kind === 'neutral' || S.downSince) return; // no readouts for the reference or a dead link
+  countFps(st);
   $('lat-server').textContent = `${(Number(m.tReady - m.tState) / 1e6).toFixed(1)} ms`;
   const t = S.sentAt.get(m.stateSeq);
   if (t !== undefined && !st.seen.has(m.stateSeq)) {
@@ -555,13 +666,46 @@ async function onFrame(m) {
       .map((s) => `${s.e2e.toFixed(0)} ms ${s.kind === 'hemo' ? 'map' : 'frame'}`);
     $('lat-e2e').textContent = parts.join(' · ');
   }
-  fpsCount++;
+}
+
+// Frames per second of each stream over the last second, shown apart: the
+// rendered frame and the map come at their own rates.
+function countFps(st) {
+  st.n++;
   const now = performance.now();
-  if (now - fpsT0 >= 1000) {
-    $('lat-fps').textContent = `${((fpsCount * 1000) / (now - fpsT0)).toFixed(1)}`;
-    fpsCount = 0;
-    fpsT0 = now;
+  if (now - st.t0 < 1000) return;
+  st.fps = (st.n * 1000) / (now - st.t0);
+  st.n = 0;
+  st.t0 = now;
+  showFps();
+}
+function showFps() {
+  const parts = [];
+  for (const st of S.streams.values()) {
+    if (st.kind === 'neutral' || st.fps === undefined) continue;
+    parts.push(`${st.fps.toFixed(1)} ${st.kind === 'hemo' ? 'map' : 'frame'}`);
   }
+  $('lat-fps').textContent = parts.join(' · ') || '–';
+  window.blushViewer.fps = Object.fromEntries([...S.streams.values()].filter((s) => s.fps !== undefined).map((s) => [s.kind, s.fps]));
+}
+
+// The colour bar beside the hemoglobin map: the ramp from the top of the
+// range (top) to its foot, as colour.js maps it.
+function drawColourBar() {
+  const cv = $('hemo-bar');
+  const ctx = cv.getContext('2d');
+  const img = ctx.createImageData(cv.width, cv.height);
+  for (let y = 0; y < cv.height; y++) {
+    const k = Math.round(((cv.height - 1 - y) / (cv.height - 1)) * 255);
+    for (let x = 0; x < cv.width; x++) {
+      const i = 4 * (y * cv.width + x);
+      img.data[i] = CMAP[3 * k]; img.data[i + 1] = CMAP[3 * k + 1]; img.data[i + 2] = CMAP[3 * k + 2]; img.data[i + 3] = 255;
+    }
+  }
+  ctx.putImageData(img, 0, 0);
+  $('bar-hi').textContent = `${C.HEMO_HI}`;
+  $('bar-mid').textContent = `${(C.HEMO_LO + C.HEMO_HI) / 2}`;
+  $('bar-lo').textContent = `${C.HEMO_LO}`;
 }
 
 // ------------------------------------------------------------------
@@ -580,7 +724,34 @@ $('open').addEventListener('click', () => {
   openSubject(false).catch((e) => showError(friendly(e)));
 });
 window.addEventListener('beforeunload', () => { if (S.ws) send(W.bye(S.nextId++)); });
+$('compare').addEventListener('change', () => setCompare($('compare').value));
+$('split-pos').addEventListener('input', applySplit);
+drawColourBar();
+
+// The address may name what to open: ?subject=S&instance=I#token=T (what
+// tools/scripts/demo.sh prints). The token goes in the fragment, which the
+// browser never sends to a server, and is taken out of the address bar at
+// once so that it does not stay in the history or a shared screenshot.
+function fromAddress() {
+  const q = new URLSearchParams(location.search);
+  const h = new URLSearchParams(location.hash.replace(/^#/, ''));
+  if (q.has('subject')) S.subject = q.get('subject');
+  if (q.has('instance')) {
+    const inst = q.get('instance');
+    if (/^[A-Za-z0-9_.-]{0,63}$/.test(inst)) { S.instance = inst; $('instance').value = inst; }
+    else showError(`The address names the instance "${inst}", which is not a valid name; opening "${S.instance}".`);
+  }
+  const token = h.get('token') || q.get('token');
+  if (token) {
+    q.delete('token');
+    history.replaceState(null, '', `${location.pathname}${q.toString() ? '?' + q : ''}`);
+  }
+  return token;
+}
+const urlToken = fromAddress();
 try {
-  const saved = sessionStorage.getItem('blush.token');
+  const saved = urlToken || sessionStorage.getItem('blush.token');
   if (saved) { $('token').value = saved; connect(); }
-} catch { /* no storage */ }
+} catch {
+  if (urlToken) { $('token').value = urlToken; connect(); }
+}

@@ -4,7 +4,9 @@
 # tests/web/viewer.test.mjs in Debian's headless Chromium through
 # playwright-core (installed into tests/web/node_modules from its
 # package-lock.json when missing). Screenshots go to $BLUSH_ARTIFACT_DIR
-# (default <build>/artifacts). Every process it starts is stopped on exit.
+# (default <build>/artifacts): viewer*.png, among them the 1920x1080 and
+# phone layouts, the neutral comparison and an outage (a second blushd the
+# test stops). Every process it starts is stopped on exit.
 # $1 = build bin dir, $2 = source root.
 set -euo pipefail
 BIN=$1
@@ -12,11 +14,12 @@ SRC=$2
 ART=${BLUSH_ARTIFACT_DIR:-$(cd "$BIN/.." && pwd)/artifacts}
 W=$(mktemp -d "${TMPDIR:-/tmp}/blush-web-XXXXXX")
 SERVER=
+SERVER2=
 cleanup() {
-    if [ -n "$SERVER" ]; then
-        kill -TERM "$SERVER" 2>/dev/null || true
-        wait "$SERVER" 2>/dev/null || true
-    fi
+    for p in $SERVER $SERVER2; do
+        kill -TERM "$p" 2>/dev/null || true
+        wait "$p" 2>/dev/null || true
+    done
     rm -rf "$W"
 }
 trap cleanup EXIT
@@ -60,15 +63,26 @@ PORT=$(cat "$W/http-port")
 for _ in $(seq 1 100); do [ -s "$W/udp-port" ] && break; sleep 0.05; done
 UDP_PORT=$(cat "$W/udp-port")
 mkdir -p "$ART"
+# A second blushd that the outage test stops (issue 14 item 9).
+"$BIN/blushd" --subjects "$W/subjects" --tokens "$W/tokens" --listen 127.0.0.1:0 \
+    --http 127.0.0.1:0 --http-port-file "$W/http-port2" --web-root "$SRC/client/web" --threads 1 2>"$W/blushd2.log" &
+SERVER2=$!
+for _ in $(seq 1 200); do [ -s "$W/http-port2" ] && break; sleep 0.05; done
+[ -s "$W/http-port2" ] || fail "the second blushd did not write its --http port"
 
 # The codec's own vectors first (no browser), then the browser.
 node --test "$SRC/tests/web/wire.test.mjs" || fail "wire.test.mjs"
 BLUSH_VIEWER_URL="http://127.0.0.1:$PORT/" BLUSH_OPERATOR_TOKEN=$OP BLUSH_VIEWER_TOKEN=$VI \
     BLUSH_LIVELINK="127.0.0.1:$UDP_PORT" BLUSH_CLIENT="$BIN/blush-client" \
     BLUSH_RECORDING="$SRC/tests/data/livelink/debug-mouthsmileleft.gesichter" \
+    BLUSH_OUTAGE_URL="http://127.0.0.1:$(cat "$W/http-port2")/" BLUSH_OUTAGE_PID=$SERVER2 \
     BLUSH_ARTIFACT_DIR=$ART CHROMIUM=$CHROMIUM \
     timeout 300 node --test --test-concurrency=1 "$SRC/tests/web/viewer.test.mjs" || fail "viewer.test.mjs"
-[ -s "$ART/viewer.png" ] || fail "no screenshot"
+for f in viewer viewer-compare-side viewer-compare-split viewer-1920x1080 viewer-phone viewer-outage; do
+    [ -s "$ART/$f.png" ] || fail "no screenshot $f.png"
+done
+wait "$SERVER2" 2>/dev/null || true # stopped by the outage test
+SERVER2=
 # The token never shows up in the server's log.
 if grep -q -- "$OP" "$W/blushd.log"; then fail "the operator token is in the log"; fi
 grep -q "WebSocket from" "$W/blushd.log" || fail "no WebSocket connection logged"

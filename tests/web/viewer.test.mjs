@@ -5,6 +5,7 @@
 //   BLUSH_OPERATOR_TOKEN    a token with the operator role
 //   BLUSH_VIEWER_TOKEN      a token with the viewer role
 //   BLUSH_ARTIFACT_DIR      where the screenshots go
+//   BLUSH_OUTAGE_URL, BLUSH_OUTAGE_PID  a second blushd the outage test stops
 //   CHROMIUM                the browser (default /usr/bin/chromium)
 // The subject is `blush synth`'s synthetic face, whose hemoglobin map has
 // the cheeks at about (0.33, 0.38) and (0.67, 0.38) of its UV square.
@@ -35,12 +36,12 @@ before(async () => {
 });
 after(async () => { if (browser) await browser.close(); });
 
-async function page() {
-  const ctx = await browser.newContext({ viewport: { width: 1400, height: 760 } });
+async function page(viewport = { width: 1400, height: 760 }, url = URL_, extra = {}) {
+  const ctx = await browser.newContext({ viewport, ...extra });
   const p = await ctx.newPage();
   p.on('pageerror', (e) => console.error('page error:', e.message));
   p.on('console', (m) => { if (m.type() === 'error') console.error('console:', m.text()); });
-  await p.goto(URL_);
+  await p.goto(url);
   return p;
 }
 
@@ -230,4 +231,172 @@ test('sliders follow STATE; face tracking shows; a take is recorded', async () =
   writeFileSync(join(ARTIFACTS, 'viewer-take.csv'), csv);
   await v.context().close();
   await o.context().close();
+});
+
+// Issue 14 item 8: the address names the subject, the instance and the
+// token (as tools/scripts/demo.sh prints it); the page opens that rig by
+// itself and takes the token out of the address bar.
+test('the address opens subject, instance and token', async () => {
+  const p = await page(undefined, `${URL_}?subject=face&instance=fromurl#token=${OPERATOR}`);
+  await p.waitForFunction(() => document.getElementById('opened').textContent.includes('face / fromurl'));
+  await p.waitForFunction(() => window.blushViewer.stats.frames.hemo >= 1);
+  assert.equal(await p.inputValue('#instance'), 'fromurl');
+  const href = await p.evaluate(() => location.href);
+  assert.ok(!href.includes(OPERATOR) && !href.includes('token'), `token left the address bar (${href})`);
+  assert.match(href, /\?subject=face&instance=fromurl$/);
+  assert.equal(await p.evaluate(() => window.blushViewer.instance), 'fromurl');
+  // A subject the server does not have: said, and the first one is shown.
+  const q = await page(undefined, `${URL_}?subject=nosuch&instance=x#token=${VIEWER}`);
+  await q.waitForSelector('#error:not([hidden])');
+  assert.match(await q.textContent('#error'), /"nosuch".*not on this server/);
+  await q.waitForFunction(() => document.getElementById('opened').textContent.includes('face / x'));
+  await p.context().close();
+  await q.context().close();
+});
+
+// Item 10: exact values, the paper's presets, the neutral comparison, the
+// colour bar and one fps readout per stream.
+test('number fields, presets, neutral comparison, colour bar, fps per stream', async () => {
+  const p = await page(undefined, `${URL_}?subject=face&instance=precise#token=${OPERATOR}`);
+  await p.waitForFunction(() => window.blushViewer.stats.frames.hemo >= 1 && window.blushViewer.lastState !== null);
+  // A typed value: the slider moves, the state is sent, STATE reports it.
+  await p.fill('#w-anger-n', '0.37');
+  assert.equal(await p.inputValue('#w-anger'), '0.37');
+  await p.waitForFunction(() => Math.abs(window.blushViewer.lastState.weights.anger - 0.37) < 1e-6);
+  await p.fill('#w-global-scale-n', '2.35');
+  await p.waitForFunction(() => Math.abs(window.blushViewer.lastState.globalScale - 2.35) < 1e-6);
+  // Out of range: marked, not sent, not clamped.
+  const seq0 = (await stats(p)).seq;
+  await p.fill('#w-anger-n', '1.5');
+  assert.equal(await p.evaluate(() => document.getElementById('w-anger-n').classList.contains('bad')), true);
+  await p.waitForTimeout(300);
+  assert.equal((await stats(p)).seq, seq0, 'an out-of-range number sends nothing');
+  assert.equal(await p.inputValue('#w-anger'), '0.37');
+  // Presets: the synthetic face has anger and fear; figure 1's sad smile
+  // needs sadness, which it may lack (then the button is disabled).
+  const names = await p.$$eval('#presets button', (bs) => bs.map((b) => [b.textContent, b.disabled]));
+  assert.deepEqual(names.map((n) => n[0]), ['neutral', 'sad smile', 'anger ×1.27', 'fear ×0.81', 'disgust']);
+  await p.click('#presets button[data-preset="anger ×1.27"]');
+  await p.waitForFunction(() => {
+    const s = window.blushViewer.lastState;
+    return Math.abs(s.globalScale - 1.27) < 1e-6 && Math.abs(s.weights.anger - 1) < 1e-6 && s.weights.fear === 0;
+  });
+  assert.equal(await p.inputValue('#w-global-scale-n'), '1.27');
+  assert.equal(await p.inputValue('#w-anger-n'), '1.00');
+  await p.click('#presets button[data-preset="fear ×0.81"]');
+  await p.waitForFunction(() => {
+    const s = window.blushViewer.lastState;
+    return Math.abs(s.globalScale - 0.81) < 1e-6 && Math.abs(s.weights.fear - 1) < 1e-6 && s.weights.anger === 0;
+  });
+  await p.click('#presets button[data-preset="anger ×1.27"]');
+  await p.waitForFunction(() => Math.abs(window.blushViewer.lastState.globalScale - 1.27) < 1e-6);
+  // The colour bar is colour.js's ramp: top = level 255, bottom = level 0.
+  const bar = await p.evaluate(() => {
+    const cv = document.getElementById('hemo-bar');
+    const ctx = cv.getContext('2d');
+    return { top: [...ctx.getImageData(0, 0, 1, 1).data.slice(0, 3)], bottom: [...ctx.getImageData(0, cv.height - 1, 1, 1).data.slice(0, 3)],
+      hi: document.getElementById('bar-hi').textContent, lo: document.getElementById('bar-lo').textContent };
+  });
+  assert.deepEqual(bar.top, [252, 253, 191]);
+  assert.deepEqual(bar.bottom, [0, 0, 4]);
+  assert.equal(bar.hi, '0.32');
+  assert.equal(bar.lo, '0');
+  // fps: one number per stream, named.
+  await p.waitForFunction(() => /frame/.test(document.getElementById('lat-fps').textContent) &&
+    /map/.test(document.getElementById('lat-fps').textContent), null, { timeout: 15000 });
+  // Side by side: a neutral rig's frames beside the current one; with
+  // anger ×1.27 the cheeks differ.
+  await p.selectOption('#compare', 'side');
+  await p.waitForFunction(() => (window.blushViewer.stats.frames.neutral || 0) >= 1);
+  await p.waitForTimeout(300);
+  const cur = await renderCheeks(p);
+  const a = await regionMean(p, 'neutral', ...RENDER_CHEEKS[0]);
+  const b = await regionMean(p, 'neutral', ...RENDER_CHEEKS[1]);
+  const neu = a.map((v, i) => (v + b[i]) / 2);
+  console.log(`cheeks neutral rgb ${neu.map((v) => v.toFixed(1))}, anger x1.27 ${cur.map((v) => v.toFixed(1))}`);
+  assert.ok(dist(cur, neu) > 0.5, `current and neutral differ (${dist(cur, neu).toFixed(2)})`);
+  const boxes = await p.evaluate(() => ['neutral', 'render'].map((id) => document.getElementById(id).getBoundingClientRect().toJSON()));
+  assert.ok(boxes[0].right <= boxes[1].left + 1, 'neutral is left of current');
+  await p.screenshot({ path: join(ARTIFACTS, 'viewer-compare-side.png') });
+  await p.selectOption('#compare', 'split');
+  await p.fill('#split-pos', '30');
+  const clip = await p.evaluate(() => document.getElementById('neutral-fig').style.clipPath);
+  assert.equal(clip, 'inset(0px 70% 0px 0px)');
+  const sb = await p.evaluate(() => ['neutral', 'render'].map((id) => document.getElementById(id).getBoundingClientRect().toJSON()));
+  assert.ok(Math.abs(sb[0].left - sb[1].left) < 1 && Math.abs(sb[0].top - sb[1].top) < 1, 'split: one over the other');
+  await p.screenshot({ path: join(ARTIFACTS, 'viewer-compare-split.png') });
+  await p.selectOption('#compare', 'none');
+  await p.waitForFunction(() => document.getElementById('neutral-fig').hidden);
+  await p.context().close();
+});
+
+// Item 11: the layout fills a 1920×1080 window and stacks on a phone.
+test('layout: fills 1920x1080, stacks on a phone', async () => {
+  const big = await page({ width: 1920, height: 1080 }, `${URL_}?subject=face&instance=stage#token=${VIEWER}`);
+  await big.waitForFunction(() => window.blushViewer.stats.frames.hemo >= 1 && window.blushViewer.stats.frames.render >= 1);
+  const L = await big.evaluate(() => {
+    const r = (id) => document.getElementById(id).getBoundingClientRect().toJSON();
+    return { render: r('render'), hemo: r('hemo'), controls: document.querySelector('.controls').getBoundingClientRect().toJSON(),
+      scrollW: document.documentElement.scrollWidth, side: document.getElementById('render').width };
+  });
+  console.log(`1920x1080: render ${L.render.width.toFixed(0)} px, hemoglobin ${L.hemo.width.toFixed(0)} px, controls at x ${L.controls.left.toFixed(0)}, frames asked ${L.side} px`);
+  assert.ok(L.render.width >= 700 && L.hemo.width >= 650, `the views use the window (${L.render.width}, ${L.hemo.width})`);
+  assert.ok(L.render.bottom <= 1080 && L.hemo.bottom <= 1080, 'the views fit the window height');
+  assert.ok(L.hemo.left > L.render.right, 'the views side by side');
+  assert.ok(L.controls.left > L.hemo.right && L.controls.right <= 1920, 'the controls to the right, inside');
+  assert.ok(L.scrollW <= 1920, `no horizontal scroll (${L.scrollW})`);
+  // Frames are asked for at min(subject, shown size × dpr, 1024): the
+  // 256² test subject is smaller than the 765 px canvas, so its own size.
+  assert.equal(L.side, 256, `frames asked at the subject's size (${L.side})`);
+  await big.screenshot({ path: join(ARTIFACTS, 'viewer-1920x1080.png') });
+  await big.context().close();
+
+  const phone = await page({ width: 390, height: 844 }, `${URL_}?subject=face&instance=stage#token=${VIEWER}`,
+    { deviceScaleFactor: 2, isMobile: true, hasTouch: true });
+  await phone.waitForFunction(() => window.blushViewer.stats.frames.hemo >= 1 && window.blushViewer.stats.frames.render >= 1);
+  const P = await phone.evaluate(() => {
+    const r = (id) => document.getElementById(id).getBoundingClientRect().toJSON();
+    return { render: r('render'), hemo: r('hemo'), controls: document.querySelector('.controls').getBoundingClientRect().toJSON(),
+      scrollW: document.documentElement.scrollWidth };
+  });
+  console.log(`390x844 phone: render ${P.render.width.toFixed(0)} px at y ${P.render.top.toFixed(0)}, hemoglobin at y ${P.hemo.top.toFixed(0)}, controls at y ${P.controls.top.toFixed(0)}`);
+  assert.ok(P.hemo.top >= P.render.bottom, 'stacked: the map below the frame');
+  assert.ok(P.controls.top >= P.hemo.bottom, 'stacked: the controls below the map');
+  assert.ok(P.render.width >= 300, `the frame spans the phone (${P.render.width})`);
+  assert.ok(P.scrollW <= 390, `no horizontal scroll (${P.scrollW})`);
+  await phone.screenshot({ path: join(ARTIFACTS, 'viewer-phone.png'), fullPage: true });
+  await phone.context().close();
+});
+
+// Item 9: a server outage dims the frame, says since when, and stops the
+// latency and fps readouts. A second blushd is stopped for it.
+test('outage: dimmed, "disconnected since", readouts stop', async () => {
+  const url = process.env.BLUSH_OUTAGE_URL, pid = Number(process.env.BLUSH_OUTAGE_PID);
+  assert.ok(url && pid, 'BLUSH_OUTAGE_URL and BLUSH_OUTAGE_PID must be set');
+  const p = await page(undefined, `${url}?subject=face&instance=stage#token=${OPERATOR}`);
+  await p.waitForFunction(() => window.blushViewer.stats.frames.hemo >= 1 && /ms/.test(document.getElementById('lat-ping').textContent));
+  // Frames come when the state changes: a few presets over 1.5 s give the
+  // readouts something to show.
+  for (let i = 0; i < 6; i++) {
+    await p.click(`#presets button[data-preset="${i % 2 ? 'neutral' : 'anger ×1.27'}"]`);
+    await p.waitForTimeout(250);
+  }
+  await p.waitForFunction(() => /map/.test(document.getElementById('lat-fps').textContent) &&
+    /ms/.test(document.getElementById('lat-server').textContent), null, { timeout: 15000 });
+  assert.equal(await p.isHidden('#outage'), true);
+  const t0 = new Date();
+  process.kill(pid, 'SIGTERM');
+  await p.waitForSelector('#outage:not([hidden])', { timeout: 10000 });
+  const text = await p.textContent('#outage');
+  assert.match(text, /^disconnected since \d\d:\d\d:\d\d$/);
+  const since = new Date(await p.evaluate(() => window.blushViewer.downSince));
+  assert.ok(Math.abs(since - t0) < 5000, `the time is when it went down (${since.toISOString()} vs ${t0.toISOString()})`);
+  const dim = await p.evaluate(() => Number(getComputedStyle(document.getElementById('render')).opacity));
+  assert.ok(dim < 0.5, `the frame is dimmed (opacity ${dim})`);
+  for (const id of ['#lat-server', '#lat-e2e', '#lat-ping', '#lat-fps']) assert.equal(await p.textContent(id), '–', `${id} stopped`);
+  await p.waitForTimeout(2500); // a ping interval and a reconnect attempt later: still stopped
+  for (const id of ['#lat-ping', '#lat-fps']) assert.equal(await p.textContent(id), '–', `${id} still stopped`);
+  assert.match(await p.textContent('#status'), /reconnecting/);
+  await p.screenshot({ path: join(ARTIFACTS, 'viewer-outage.png') });
+  await p.context().close();
 });

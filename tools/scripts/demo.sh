@@ -9,7 +9,8 @@
 # Environment: BLUSH_BIN (default build/bin), BLUSH_DEMO_OUT (out/demo),
 # BLUSH_DEMO_SIZE (512), BLUSH_DEMO_FPS (preview frames per second, 10),
 # BLUSH_DEMO_SERVE=1 to keep serving afterwards (the timeline loops on the
-# shared rig, so the viewer URL stays live) until Ctrl-C.
+# shared rig, so the viewer URL stays live) until Ctrl-C. The viewer URL it
+# prints (and writes to out/demo/viewer-url) opens the demo's instance.
 # BLUSH_DEMO_MODE=livelink: the second mode. Instead of the timeline, a Live
 # Link Face recording (BLUSH_DEMO_RECORDING, default every ARKit curve in
 # turn) is replayed over UDP into blushd --livelink, as a phone would send
@@ -59,7 +60,7 @@ trap 'exit 130' INT TERM
 
 # blushd binds port 0 and writes the port it got: picking a "free" port
 # here and binding it later races with anything else on the machine.
-rm -f "$OUT/port" "$OUT/http-port" "$OUT/udp-port"
+rm -f "$OUT/port" "$OUT/http-port" "$OUT/udp-port" "$OUT/viewer-url"
 LIVELINK=()
 [ "$MODE" = livelink ] && LIVELINK=(--livelink 127.0.0.1:0 --livelink-rig demo/demo --livelink-port-file "$OUT/udp-port")
 "$BIN/blushd" --subjects "$OUT/subjects" --listen 127.0.0.1:0 --port-file "$OUT/port" --http 127.0.0.1:0 \
@@ -75,12 +76,17 @@ ADDR=127.0.0.1:$(cat "$OUT/port")
 CLIENT=("$BIN/blush-client" --connect "$ADDR")
 "${CLIENT[@]}" subjects --timeout 2 >/dev/null || die "blushd does not answer on $ADDR; see $OUT/blushd.log"
 say "blushd serving $OUT/subjects on $ADDR"
-# The web viewer on the same server (docs/WEB.md); any token works on loopback.
-echo "viewer: http://127.0.0.1:$(cat "$OUT/http-port")/"
+# The web viewer on the same server (docs/WEB.md), opening the rig the demo
+# drives: subject and instance in the query, the token in the fragment (the
+# browser never sends a fragment to the server). Without --tokens blushd
+# serves loopback only and takes any token; BLUSH_DEMO_TOKEN names one.
+RIG=demo/demo
+VIEWER_URL="http://127.0.0.1:$(cat "$OUT/http-port")/?subject=${RIG%/*}&instance=${RIG#*/}#token=${BLUSH_DEMO_TOKEN:-demo}"
+echo "viewer: $VIEWER_URL"
+echo "$VIEWER_URL" >"$OUT/viewer-url"
 
 rm -rf "$OUT/frames"
 mkdir -p "$OUT/frames"
-RIG=demo/demo
 "${CLIENT[@]}" watch "$RIG" --content hemoglobin --fps "$FPS" --save png --quiet \
     --out "$OUT/frames" 2>"$OUT/watch-hemoglobin.log" &
 WATCH_H=$!
@@ -120,10 +126,10 @@ fi
 WATCH_H= WATCH_A=
 if [ "${BLUSH_DEMO_SERVE:-0}" = 1 ]; then
     if [ "$MODE" = livelink ]; then
-        say "serving until Ctrl-C: viewer http://127.0.0.1:$(cat "$OUT/http-port")/, rig $RIG looping the recording"
+        say "serving until Ctrl-C: viewer $VIEWER_URL (rig $RIG) looping the recording"
         "$BIN/blush-client" livelink send "$RECORDING" --to "$UDP" --rate "${BLUSH_DEMO_LL_RATE:-60}" --loop --quiet || true
     else
-        say "serving until Ctrl-C: viewer http://127.0.0.1:$(cat "$OUT/http-port")/, rig $RIG looping the timeline"
+        say "serving until Ctrl-C: viewer $VIEWER_URL (rig $RIG) looping the timeline"
         "${CLIENT[@]}" play "$TIMELINE" "$RIG" --quiet --loop || true
     fi
 fi
