@@ -177,6 +177,7 @@ static void on_state(blush_client *c, const blush_client_state_msg *st, void *us
         if (n < cap) snprintf(t + n, cap - n, "g=%.4g", (double)st->applied.global_scale);
         w->states[st->state_seq % STATE_RING].seq = st->state_seq;
         w->states[st->state_seq % STATE_RING].used = 1;
+        ww_state(&w->ww, st->state_seq, t);
     }
     if (s->hidden) return;
     w->last_frame = bcli_now_s();

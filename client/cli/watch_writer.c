@@ -4,6 +4,7 @@
 #include <errno.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "rig.h"
@@ -171,8 +172,19 @@ static void *worker(void *arg)
         pthread_mutex_unlock(&w->mu);
         char files[9000];
         rig_error err = { 0 };
+        if (w->delay_ms > 0) {
+            struct timespec ts = { w->delay_ms / 1000, (w->delay_ms % 1000) * 1000000L };
+            nanosleep(&ts, NULL);
+        }
         int rc = failed ? 0 : save_job(w, j, files, sizeof files, &err);
         if (!failed && rc == 0 && w->index) {
+            if (!j->state[0]) { /* its STATE may have come meanwhile */
+                pthread_mutex_lock(&w->mu);
+                int k = (int)(j->seq % 64);
+                if (w->states[k].used && w->states[k].seq == j->seq)
+                    memcpy(j->state, w->states[k].text, sizeof j->state);
+                pthread_mutex_unlock(&w->mu);
+            }
             fprintf(w->index, "%u,%s,", j->seq, blush_client_content_name(j->content));
             csv_field(w->index, j->state);
             fprintf(w->index, ",%llu,%llu,%llu,", (unsigned long long)j->t_state, (unsigned long long)j->t_ready,
@@ -203,6 +215,16 @@ int ww_start(watch_writer *w, const char *dir, int max_frames, size_t max_bytes,
     memset(w, 0, sizeof *w);
     for (int i = 0; i < 8; i++) w->last_seq[i] = -1;
     w->max_frames = max_frames;
+    const char *d = getenv("BLUSH_WATCH_DISK_DELAY_MS");
+    if (d && *d) {
+        char *end;
+        long v = strtol(d, &end, 10);
+        if (*end || v < 0 || v > 60000) {
+            snprintf(err, errlen, "BLUSH_WATCH_DISK_DELAY_MS=\"%s\" is not 0..60000", d);
+            return -1;
+        }
+        w->delay_ms = v;
+    }
     w->max_bytes = max_bytes;
     if (strlen(dir) >= sizeof w->dir) {
         snprintf(err, errlen, "--out: a folder name of %zu bytes is too long (at most %zu)", strlen(dir),
@@ -277,6 +299,16 @@ int ww_push(watch_writer *w, const blush_client_frame *f, int save, double lo, d
     pthread_cond_signal(&w->cv);
     pthread_mutex_unlock(&w->mu);
     return 0;
+}
+
+void ww_state(watch_writer *w, uint32_t seq, const char *text)
+{
+    pthread_mutex_lock(&w->mu);
+    int k = (int)(seq % 64);
+    w->states[k].seq = seq;
+    w->states[k].used = 1;
+    snprintf(w->states[k].text, sizeof w->states[k].text, "%s", text);
+    pthread_mutex_unlock(&w->mu);
 }
 
 void ww_stats_get(watch_writer *w, ww_stats *out, char *err, size_t errlen)

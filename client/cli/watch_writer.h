@@ -48,6 +48,12 @@ typedef struct watch_writer {
     /* Worker only: the highest seq saved per content, to tell a repeated
      * seq (a reconnect, a server restart) from a new one. */
     long long last_seq[8];
+    /* $BLUSH_WATCH_DISK_DELAY_MS: a pause before each frame's write, to
+     * stand for a slow disk in tests (test_watch_out.sh). 0 normally. */
+    long delay_ms;
+    /* Applied states by seq (under mu): a frame may come before its STATE,
+     * so the worker looks the state up when it writes the row. */
+    struct { uint32_t seq; int used; char text[1024]; } states[64];
 } watch_writer;
 
 /* Starts the worker and opens DIR/index.csv (header written). Returns 0,
@@ -59,6 +65,8 @@ int ww_start(watch_writer *w, const char *dir, int max_frames, size_t max_bytes,
  * hemoglobin preview range. Returns 0 queued, 1 dropped (queue full or
  * out of memory). */
 int ww_push(watch_writer *w, const blush_client_frame *f, int save, double lo, double hi, const char *state);
+/* Records the applied state of a seq as text, for the index. */
+void ww_state(watch_writer *w, uint32_t seq, const char *text);
 /* The name a frame of this content and seq gets (without a repeat suffix). */
 void ww_name(const watch_writer *w, int content, uint32_t seq, char *buf, size_t len);
 /* A copy of the counters and, when failed, the first error. */
