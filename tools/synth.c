@@ -733,7 +733,8 @@ static int join(char *buf, size_t len, const char *dir, const char *a, const cha
     return 0;
 }
 
-/* Preview ranges: Chd 0–0.25 and Cm 0–0.3 cover the synthetic values. */
+/* Melanin preview range: Cm 0–0.3 covers the synthetic values (hemoglobin
+ * previews use the one mapping of rig_hemoglobin_preview_png). */
 #define PREVIEW_CM_MAX 0.30f
 
 /* Generation is about a third of the wall time; file writing and the

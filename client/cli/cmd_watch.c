@@ -277,7 +277,7 @@ static void help(void)
            "saved frame: seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files (state:\n"
            "the weights the rig applied, from a protocol 1.1 server). Raw float frames are\n"
            "saved as OpenEXR (--save exr, the default), as an 8-bit PNG preview (--save\n"
-           "png; hemoglobin in the colour map of docs/MODEL.md \"Showing hemoglobin\", Chd\n"
+           "png; hemoglobin in the colour map of docs/MODEL.md section 7, Chd\n"
            "0..0.32 or --preview-range LO:HI, with a colour bar) or both; u8 frames as\n"
            "PNG; PNG/JPEG/EXR encodings as they came. Files are written by a worker\n"
            "thread with a queue of 64 frames: when the disk falls behind, frames are not\n"
@@ -445,14 +445,21 @@ int bcli_watch_main(int argc, char **argv)
     w.t0 = bcli_now_s();
     bcli_drain(&loop);
     uv_loop_close(&loop);
+    double el = bcli_now_s() - w.t0; /* the stream's time, not the drain's */
     ww_stats ws = { 0 };
     char werr[1200] = "";
     if (w.writing) {
+        int left = ww_pending(&w.ww);
+        /* The signal handlers are gone: a second Ctrl-C ends the program
+         * at once, and every file already written is whole (temporary
+         * names renamed into place, index rows flushed one by one). */
+        if (left > 0)
+            fprintf(stderr, "blush-client watch: writing %d queued frame%s (Ctrl-C again to leave them)\n", left,
+                    left == 1 ? "" : "s");
         ww_stop(&w.ww); /* writes what is still queued */
         ww_stats_get(&w.ww, &ws, werr, sizeof werr);
     }
 
-    double el = bcli_now_s() - w.t0;
     uint64_t dropped = 0, dropped_rc = 0;
     for (int i = 0; i < w.ns; i++) {
         if (w.s[i].hidden) continue;

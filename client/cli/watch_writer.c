@@ -319,6 +319,14 @@ void ww_stats_get(watch_writer *w, ww_stats *out, char *err, size_t errlen)
     pthread_mutex_unlock(&w->mu);
 }
 
+int ww_pending(watch_writer *w)
+{
+    pthread_mutex_lock(&w->mu);
+    int n = w->nq;
+    pthread_mutex_unlock(&w->mu);
+    return n;
+}
+
 void ww_stop(watch_writer *w)
 {
     if (!w->started) return;

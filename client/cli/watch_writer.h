@@ -16,11 +16,13 @@
 
 #include "blush_client.h"
 
-/* Frames waiting for the disk. 64 frames is about 2 s of a 30 fps stream
- * (one more second of lag at worst than without --out, before dropping);
- * 256 MiB bounds the copies (64 frames of 1024² RGB f32 would be 768 MiB). */
+/* Frames waiting for the disk: at most 64 (about 2 s of a 30 fps stream)
+ * and 64 MiB of copies (16 frames of 1024² f32 hemoglobin, 5 of 1024² RGB
+ * f32). The bytes bound also bounds the wait at exit, when what is queued
+ * is still written: measured ~0.7 s per 1024² EXR + colour PNG on a
+ * loaded 2-core machine, so about 11 s at worst there. */
 #define WW_QUEUE_FRAMES 64
-#define WW_QUEUE_BYTES (256u << 20)
+#define WW_QUEUE_BYTES (64u << 20)
 
 enum { WW_SAVE_EXR = 1, WW_SAVE_PNG = 2 }; /* bits */
 
@@ -71,6 +73,8 @@ void ww_state(watch_writer *w, uint32_t seq, const char *text);
 void ww_name(const watch_writer *w, int content, uint32_t seq, char *buf, size_t len);
 /* A copy of the counters and, when failed, the first error. */
 void ww_stats_get(watch_writer *w, ww_stats *out, char *err, size_t errlen);
+/* Frames still queued (for the message at exit). */
+int ww_pending(watch_writer *w);
 /* Writes what is queued, stops the worker, closes the index. */
 void ww_stop(watch_writer *w);
 

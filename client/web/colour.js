@@ -1,4 +1,4 @@
-// The hemoglobin colour mapping of docs/MODEL.md "Showing hemoglobin": the
+// The hemoglobin colour mapping of docs/MODEL.md section 7: the
 // twin of rig/src/hemo_colour.c (rig_hemoglobin_level, rig_hemoglobin_ramp),
 // the same arithmetic in the same order, so the viewer and every PNG
 // preview give a Chd value the same colour. tests/web/colour.test.mjs holds

@@ -1,4 +1,4 @@
-/* The one hemoglobin -> colour mapping (docs/MODEL.md "Showing hemoglobin"):
+/* The one hemoglobin -> colour mapping (docs/MODEL.md section 7):
  * every preview of a Chd map — blush synth, eval --preview, render's map
  * output, blush-client watch's PNGs — and, through its twin
  * client/web/colour.js, the browser viewer. test_hemo_colour holds the two

@@ -11,7 +11,7 @@ trap 'rm -rf "$OUT"' EXIT
 
 run() { BLUSH_BIN=$BIN BLUSH_DEMO_OUT=$OUT BLUSH_DEMO_SIZE=64 BLUSH_DEMO_FPS=8 bash "$SRC/tools/scripts/demo.sh"; }
 
-run 2>"$OUT/demo1.log" || { cat "$OUT/demo1.log"; echo "FAIL: demo.sh exited non-zero"; exit 1; }
+run >"$OUT/demo1.out" 2>"$OUT/demo1.log" || { cat "$OUT/demo1.log"; echo "FAIL: demo.sh exited non-zero"; exit 1; }
 n=$(find "$OUT/frames" -name 'hemoglobin_*.png' | wc -l)
 # 12.5 s of timeline at 8 fps is ~100 frames; demand a clear majority.
 [ "$n" -ge 40 ] || { cat "$OUT/demo1.log"; echo "FAIL: only $n hemoglobin previews"; exit 1; }
@@ -20,6 +20,11 @@ first=$(md5sum < "$OUT/frames/hemoglobin_000000.png")
 mid=$(md5sum < "$(find "$OUT/frames" -name 'hemoglobin_*.png' | sort | sed -n "$((n / 2))p")")
 [ "$first" != "$mid" ] || { echo "FAIL: previews do not change"; exit 1; }
 grep -q "saved $n hemoglobin" "$OUT/demo1.log" || { cat "$OUT/demo1.log"; echo "FAIL: no summary"; exit 1; }
+# The viewer link opens the rig the demo drives (issue 14 item 8; the page
+# side is test_web_viewer's "the address opens subject, instance and token").
+grep -Eq '^viewer: http://127\.0\.0\.1:[0-9]+/\?subject=demo&instance=demo#token=demo$' "$OUT/demo1.out" ||
+    { cat "$OUT/demo1.out"; echo "FAIL: the demo does not print the viewer link to demo/demo"; exit 1; }
+[ "$(cat "$OUT/viewer-url")" = "$(sed -n 's/^viewer: //p' "$OUT/demo1.out")" ] || { echo "FAIL: viewer-url differs"; exit 1; }
 # No blushd or blush-client of this run is left.
 if pgrep -f -- "$OUT/" >/dev/null; then echo "FAIL: a process of the demo is still running"; exit 1; fi
 
