@@ -32,6 +32,7 @@ WORKDIR /src
 COPY . .
 RUN cmake -S . -B /build -DCMAKE_BUILD_TYPE=Release -DBLUSH_WERROR=ON \
  && cmake --build /build -j"$(nproc)" --target blushd blush blush-client \
+ && cmake --install /build --prefix /opt/blush \
  && sh deploy/scripts/runtime-packages.sh /build/bin/blushd /build/bin/blush /build/bin/blush-client \
       > /build/runtime-packages.txt \
  && echo "runtime packages:" && cat /build/runtime-packages.txt
@@ -52,7 +53,10 @@ RUN groupadd --system --gid 10001 blush \
       --shell /usr/sbin/nologin blush \
  && mkdir -p /var/lib/blush/subjects /etc/blush \
  && chown -R blush:blush /var/lib/blush
-COPY --from=build /build/bin/blushd /build/bin/blush /build/bin/blush-client /usr/local/bin/
+# The installed tree: programs in /usr/local/bin, their data (spectra,
+# face mesh, web viewer) in /usr/local/share/blush, found beside them
+# (docs/FILES.md "Data files"), not under the build stage's /src.
+COPY --from=build /opt/blush/ /usr/local/
 COPY deploy/scripts/blushd-run.sh /usr/local/bin/blushd-run
 COPY deploy/scripts/healthcheck.sh /usr/local/bin/blushd-healthcheck
 RUN chmod 0755 /usr/local/bin/blushd-run /usr/local/bin/blushd-healthcheck

@@ -28,8 +28,9 @@ static void usage(FILE *f)
             "  --size N        side of the square maps, %d..%d (default %d)\n"
             "  --seed S        non-negative integer; the same seed gives the same bytes (default 1)\n"
             "  --warp PX       misregistration of the targets in pixels, 0..64 (default max(1, N/256))\n"
-            "  --mesh FILE     face mesh glTF (default $BLUSH_DATA_DIR/face/ict_face.gltf or the\n"
-            "                  source tree's data/face/ict_face.gltf)\n"
+            "  --mesh FILE     face mesh glTF (default <data>/face/ict_face.gltf: $BLUSH_DATA_DIR,\n"
+            "                  else ../share/blush beside the program, else the source tree's\n"
+            "                  data/; docs/FILES.md \"Data files\")\n"
             "  -h, --help      this text\n"
             "\n"
             "See docs/SYNTH.md for how the maps are made.\n",
