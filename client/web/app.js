@@ -243,12 +243,31 @@ function disconnect() {
   }
 }
 
+// A server that stops answering without closing the socket (frozen, a
+// dead link, a half-open TCP connection) counts as an outage once no PONG
+// came for this long: three pings.
+const PONG_TIMEOUT_MS = 3 * PING_MS;
+
 function startPing() {
   clearInterval(S.pingTimer);
+  S.lastPong = performance.now();
   const once = () => {
     const t0 = performance.now();
+    if (t0 - S.lastPong > PONG_TIMEOUT_MS && S.ws) {
+      // Give up on this socket now rather than wait for TCP: the page
+      // shows the outage and reconnects as after a close.
+      const ws = S.ws;
+      ws.onmessage = null;
+      ws.onclose = null;
+      onClose(ws, { code: 4001, reason: `no answer for ${(PONG_TIMEOUT_MS / 1000).toFixed(0)} s` });
+      try { ws.close(4001, 'no answer'); } catch { /* already closing */ }
+      return;
+    }
     request((id) => W.ping(id, BigInt(Math.round(t0 * 1000))))
-      .then(() => { $('lat-ping').textContent = `${(performance.now() - t0).toFixed(1)} ms`; })
+      .then(() => {
+        S.lastPong = performance.now();
+        if (!S.downSince) $('lat-ping').textContent = `${(performance.now() - t0).toFixed(1)} ms`;
+      })
       .catch(() => {});
   };
   once();

@@ -384,6 +384,24 @@ test('outage: dimmed, "disconnected since", readouts stop', async () => {
   await p.waitForFunction(() => /map/.test(document.getElementById('lat-fps').textContent) &&
     /ms/.test(document.getElementById('lat-server').textContent), null, { timeout: 15000 });
   assert.equal(await p.isHidden('#outage'), true);
+  // A frozen server (the socket stays open, nothing answers): noticed by
+  // the missing PONGs within three ping intervals (6 s) plus one.
+  const tf = new Date();
+  process.kill(pid, 'SIGSTOP');
+  try {
+    await p.waitForSelector('#outage:not([hidden])', { timeout: 12000 });
+    const frozenSince = new Date(await p.evaluate(() => window.blushViewer.downSince));
+    console.log(`frozen server noticed after ${((frozenSince - tf) / 1000).toFixed(1)} s`);
+    assert.ok(frozenSince - tf > 3000 && frozenSince - tf < 10000, 'noticed by the missing PONGs');
+    assert.equal(await p.textContent('#lat-ping'), '–');
+  } finally {
+    process.kill(pid, 'SIGCONT');
+  }
+  // Back: the banner goes, the page is connected again.
+  await p.waitForSelector('#outage', { state: 'hidden', timeout: 20000 });
+  assert.equal(await p.evaluate(() => window.blushViewer.downSince), null);
+  await p.waitForFunction(() => document.getElementById('status').textContent.includes('connected as operator'));
+  // A server that exits: the socket closes and the outage shows at once.
   const t0 = new Date();
   process.kill(pid, 'SIGTERM');
   await p.waitForSelector('#outage:not([hidden])', { timeout: 10000 });
