@@ -9,4 +9,3 @@ add_library(skin STATIC ${SKIN_SOURCES})
 target_include_directories(skin PUBLIC include PRIVATE src)
 # TurboJPEG reads JPEG photographs for unmix.
 target_link_libraries(skin PUBLIC rig PRIVATE PkgConfig::TURBOJPEG PkgConfig::PNG m)
-target_compile_definitions(skin PRIVATE BLUSH_DATA_DIR="${CMAKE_SOURCE_DIR}/data")

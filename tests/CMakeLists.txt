@@ -37,6 +37,7 @@ endfunction()
 # unit: one module at a time.
 blush_c_test(unit test_client blush_client wire)
 blush_c_test(unit test_client_seqstats blush_client)
+blush_c_test(unit test_hemo_colour wire rig)
 blush_c_test(unit test_livelink_units srv blush_client wire rnd)
 blush_c_test(unit test_mesh face)
 blush_c_test(unit test_rig_io blushref rig)
@@ -67,7 +68,8 @@ blush_c_test(integration test_server wire skin rig)
 blush_c_test(integration test_ws srv wire rig)
 blush_c_test(hostile test_hostile srv wire rig)
 foreach(sh test_bench_pareto test_cli_messages test_client_demo test_client_livelink test_client_loadtest
-           test_deploy_haproxy test_deploy_manifests test_docs_links test_module_deps test_web_viewer)
+           test_deploy_haproxy test_deploy_manifests test_docs_links test_install test_module_deps test_previews
+           test_watch_out test_web_viewer)
   blush_sh_test(integration ${sh})
 endforeach()
 

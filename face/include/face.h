@@ -111,8 +111,8 @@ int face_mesh_load(const char *gltf_path, face_mesh **out, char *err, size_t err
 void face_mesh_free(face_mesh *m);
 /* Index of a shape by exact name, or RIG_ENOTFOUND. */
 int face_mesh_find_shape(const face_mesh *m, const char *name);
-/* $BLUSH_DATA_DIR/face/ict_face.gltf when the variable is set, else the
- * copy in the source tree. The string is valid until the next call from
+/* <rig_data_dir()>/face/ict_face.gltf: $BLUSH_DATA_DIR, an installed
+ * tree's share/blush, or the source tree. The string is valid until the next call from
  * the same thread. */
 const char *face_mesh_default_path(void);
 

@@ -536,7 +536,15 @@ static void test_parameter_sets(void)
     skin_lut_free(ln);
 }
 
+/* rig's hemoglobin colour ramp spans the model's whole Chd range. */
+static void test_hemo_colour_range_is_the_models(void)
+{
+    ASSERT_NEAR(RIG_HEMO_COLOUR_HI, SKIN_CHD_MAX, 0.0);
+    ASSERT_NEAR(RIG_HEMO_COLOUR_LO, 0.0, 0.0);
+}
+
 static const test_case cases[] = {
+    TEST(test_hemo_colour_range_is_the_models),
     TEST(test_fit_recovers_model_spectrum),
     TEST(test_parameter_sets),
     TEST(test_optics_reference_values),
