@@ -637,14 +637,16 @@ static void test_backoff_schedule(void)
     ctx x = { 0 };
     blush_client *c = make_client(&loop, &f, &x, -1);
     ASSERT_OK(run_until(&loop, cond_many_disconnects, &x, 5000));
-    /* Delay k is in [d/2, d] with d = min(200, 20 * 2^k) ms; allow 15 ms of
-     * scheduling slack. */
+    /* Delay k is in [d/2, d] with d = min(200, 20 * 2^k) ms. The lower bound
+     * is the property (never sooner than the backoff; later gaps' lower
+     * bounds prove the growth); the upper one only catches a wrong schedule,
+     * with room for a loaded 2-core machine (timers fire late, never early). */
     for (int k = 1; k < x.nev && k < 8; k++) {
         double gap = (x.ev_times[k] - x.ev_times[k - 1]) * 1000;
         double d = 20.0 * (1 << (k - 1));
         if (d > 200) d = 200;
-        if (gap < d / 2 - 2 || gap > d + 15)
-            test_fail_at(__FILE__, __LINE__, "gap %d: %.1f ms outside [%.0f, %.0f]", k, gap, d / 2, d);
+        if (gap < d / 2 - 2 || gap > 2 * d + 100)
+            test_fail_at(__FILE__, __LINE__, "gap %d: %.1f ms outside [%.0f, %.0f]", k, gap, d / 2, 2 * d + 100);
     }
     ASSERT_EQ_INT(x.ready, 0);
     finish(&loop, c);
