@@ -100,6 +100,36 @@ int rig_basis_name_valid(const char *name);
 int rig_subject_name_valid(const char *name);
 
 /* ------------------------------------------------------------------ */
+/* Randomness: the project's one PRNG                                  */
+
+/* splitmix64 (Steele, Lea, Flood 2014): one independent stream per (seed,
+ * stream) pair, for synthetic subjects, references, benchmarks and tests.
+ * Deterministic on every machine; not for secrets. */
+typedef struct rig_rng {
+    uint64_t s;
+} rig_rng;
+
+static inline uint64_t rig_rng_mix(uint64_t z)
+{
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+static inline rig_rng rig_rng_make(uint64_t seed, uint64_t stream)
+{
+    rig_rng r = { rig_rng_mix(seed ^ rig_rng_mix(stream + 0x9e3779b97f4a7c15ull)) };
+    return r;
+}
+static inline uint64_t rig_rng_next(rig_rng *r)
+{
+    r->s += 0x9e3779b97f4a7c15ull;
+    return rig_rng_mix(r->s);
+}
+/* Uniform in [0, 1) with 53 random bits. */
+static inline double rig_rng_uniform(rig_rng *r) { return (double)(rig_rng_next(r) >> 11) * (1.0 / 9007199254740992.0); }
+static inline double rig_rng_range(rig_rng *r, double lo, double hi) { return lo + (hi - lo) * rig_rng_uniform(r); }
+
+/* ------------------------------------------------------------------ */
 /* Worker pool                                                         */
 
 typedef struct rig_pool rig_pool;

@@ -12,12 +12,8 @@ static skin_lut *the_lut(void)
     return lut;
 }
 
-static uint64_t rng_state = 12345;
-static double rnd(void)
-{
-    rng_state = rng_state * 6364136223846793005ull + 1442695040888963407ull;
-    return (double)(rng_state >> 11) / 9007199254740992.0;
-}
+static rig_rng rng_state = { 12345 };
+static double rnd(void) { return rig_rng_uniform(&rng_state); }
 
 /* maps -> albedo (skin_albedo_eval) -> unmix -> maps recovers Cm and Chd
  * within 1 % of their ranges wherever the colour is in gamut (here: all of

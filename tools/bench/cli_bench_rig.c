@@ -9,11 +9,10 @@
 /* A deterministic smooth-plus-texture map, so benchmarks need no files. */
 static void bench_map(float *m, int w, int h, unsigned seed, float base, float amp)
 {
-    uint64_t s = 0x9E3779B97F4A7C15ull * (seed + 1);
+    rig_rng r = rig_rng_make(seed, 1);
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
-            s ^= s << 13; s ^= s >> 7; s ^= s << 17;
-            float noise = (float)((s >> 40) & 0xFFFF) / 65535.0f - 0.5f;
+            float noise = (float)rig_rng_uniform(&r) - 0.5f;
             float smooth = sinf(x * 0.004f * (seed + 1)) * cosf(y * 0.003f);
             m[(size_t)y * w + x] = base + amp * (0.6f * smooth + 0.4f * noise) + amp;
         }

@@ -640,13 +640,11 @@ int cli_bench_skin_main(int argc, char **argv)
         cli_error("bench skin: out of memory");
         return CLI_FAIL;
     }
-    uint64_t s = 0x9e3779b97f4a7c15ull;
+    rig_rng rr = rig_rng_make(1, 0);
     for (long i = 0; i < npoints; i++) {
         /* Uniform over the table's own (cube-root) domain, edges included. */
-        s = s * 6364136223846793005ull + 1442695040888963407ull;
-        u[i] = (double)(s >> 11) / 9007199254740992.0;
-        s = s * 6364136223846793005ull + 1442695040888963407ull;
-        v[i] = (double)(s >> 11) / 9007199254740992.0;
+        u[i] = rig_rng_uniform(&rr);
+        v[i] = rig_rng_uniform(&rr);
     }
     double t0 = cli_now();
     direct_job dj = { set, u, v, ref, 0 };

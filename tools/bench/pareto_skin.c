@@ -236,13 +236,11 @@ int cli_pareto_skin(const cli_pareto_opts *o, cli_pareto_table *t, char *err, si
         free(u); free(v); free(rp); free(lab_d); free(lab_l);
         goto nomem;
     }
-    uint64_t sd = 0x2545f4914f6cdd1dull;
+    rig_rng rr = rig_rng_make(2, 0);
     for (int i = 0; i < K; i++) {
         /* Uniform over the table's own (cube-root) domain, border bands included. */
-        sd = sd * 6364136223846793005ull + 1442695040888963407ull;
-        u[i] = (double)(sd >> 11) / 9007199254740992.0;
-        sd = sd * 6364136223846793005ull + 1442695040888963407ull;
-        v[i] = (double)(sd >> 11) / 9007199254740992.0;
+        u[i] = rig_rng_uniform(&rr);
+        v[i] = rig_rng_uniform(&rr);
         skin_params_default(&rp[i], SKIN_CM_MAX * u[i] * u[i] * u[i], SKIN_CHD_MAX * v[i] * v[i] * v[i]);
     }
     int rc = colours(rp, K, lam5, n5, 8, white, lab_d);

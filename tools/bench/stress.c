@@ -18,13 +18,9 @@
 
 static const char *const stress_bases[3] = { "anger", "fear", "happiness" };
 
-typedef struct rng { uint64_t s; } rng;
+typedef rig_rng rng;
 
-static double rnd01(rng *r)
-{
-    r->s ^= r->s << 13; r->s ^= r->s >> 7; r->s ^= r->s << 17;
-    return (double)(r->s >> 11) / 9007199254740992.0;
-}
+static double rnd01(rng *r) { return rig_rng_uniform(r); }
 
 typedef enum { FILL_CONST, FILL_NOISE, FILL_SPIKE, FILL_DENORMAL, FILL_LIMITS, FILL_TEXTURE } fill_kind;
 
@@ -176,7 +172,7 @@ int cli_stress_run(int random_states, uint64_t seed, int big, int gpu_every, cli
             fprintf(log, "  GPU: %s (every %d-th evaluation compared)\n", rnd_renderer_gl_renderer(stress_gpu), stress_gpu_every);
         }
     }
-    rng r = { seed * 0x9E3779B97F4A7C15ull + 1 };
+    rng r = rig_rng_make(seed, 1);
     for (unsigned c = 0; c < sizeof cases / sizeof cases[0]; c++) {
         const stress_case *sc = &cases[c];
         if (!big && (sc->w > 4096 || sc->h > 4096)) continue;

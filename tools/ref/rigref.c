@@ -114,11 +114,10 @@ void ref_eval(const rig_subject *s, const double *weights, double g, double *out
 
 void ref_fill_map(float *m, int w, int h, unsigned seed, float base, float amp)
 {
-    uint64_t st = 0x9E3779B97F4A7C15ull * (seed + 7);
+    rig_rng r = rig_rng_make(seed, 7);
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
-            st ^= st << 13; st ^= st >> 7; st ^= st << 17;
-            double noise = (double)((st >> 40) & 0xFFFF) / 65535.0 - 0.5;
+            double noise = rig_rng_uniform(&r) - 0.5;
             double smooth = sin(x * 0.21 * (seed % 5 + 1)) * cos(y * 0.17 + seed);
             m[(size_t)y * w + x] = (float)(base + amp * (1.0 + 0.6 * smooth + 0.4 * noise));
         }

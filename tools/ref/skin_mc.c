@@ -15,28 +15,9 @@
 #define MC_ROULETTE_W 1e-4
 #define MC_ROULETTE_SURVIVE 0.1
 
-typedef struct rng { uint64_t s[4]; } rng;
-
-static uint64_t splitmix(uint64_t *x)
-{
-    uint64_t z = (*x += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-static uint64_t rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
-
-/* xoshiro256** */
-static uint64_t next_u64(rng *r)
-{
-    uint64_t *s = r->s, res = rotl(s[1] * 5, 7) * 9, t = s[1] << 17;
-    s[2] ^= s[0]; s[3] ^= s[1]; s[1] ^= s[2]; s[0] ^= s[3]; s[2] ^= t; s[3] = rotl(s[3], 45);
-    return res;
-}
-
-/* Uniform in (0, 1]: never 0, so -log is finite. */
-static double uniform(rng *r) { return ((next_u64(r) >> 11) + 1) * (1.0 / 9007199254740992.0); }
+/* The project's PRNG (rig.h); uniform in (0, 1]: never 0, so -log is finite. */
+typedef rig_rng rng;
+static double uniform(rng *r) { return ((rig_rng_next(r) >> 11) + 1) * (1.0 / 9007199254740992.0); }
 
 typedef struct mc_job {
     const skin_mc_config *cfg;
@@ -89,8 +70,7 @@ static void run_block(mc_job *j, long b, double *tally)
 {
     const skin_mc_config *c = j->cfg;
     uint64_t seed = c->seed ^ (0x5851f42d4c957f2dull * (uint64_t)(b + 1));
-    rng r;
-    for (int i = 0; i < 4; i++) r.s[i] = splitmix(&seed);
+    rng r = rig_rng_make(seed, 0);
     long first = b * MC_BLOCK, count = c->photons - first < MC_BLOCK ? c->photons - first : MC_BLOCK;
     double *sum = j->sum + b * j->npts, *sumsq = j->sumsq + b * j->npts;
     for (int k = 0; k < j->npts; k++) sum[k] = sumsq[k] = 0;
