@@ -201,7 +201,11 @@ static void test_bilinear_matches_gl_convention(void)
     ref_fill_map(tex, bw, bh, 3, 0.0f, 1.0f);
     ASSERT_OK(rig_resample_bilinear(tex, bw, bh, out, W, H));
     for (int y = 0; y < H; y++)
-        for (int x = 0; x < W; x++) ASSERT_NEAR(out[y * W + x], ref_bilinear(tex, bw, bh, W, H, x, y), 2e-7);
+        for (int x = 0; x < W; x++) {
+            /* Two float ulps of the value: the reference is in double. */
+            double ref = ref_bilinear(tex, bw, bh, W, H, x, y);
+            ASSERT_NEAR(out[y * W + x], ref, 2.4e-7 * fmax(1.0, fabs(ref)));
+        }
     free(tex); free(out);
 }
 
