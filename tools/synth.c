@@ -32,22 +32,29 @@ const char *const cli_synth_region_names[CLI_SYNTH_NREGIONS] = {
 };
 
 /* Fitzpatrick types I-VI: the ONE table to retune when the skin model
- * changes (issue 12). Chosen with today's model (rig/src/skin_*.c), in
- * which melanin sets the lightness and ITA° and blood mostly darkens: a
- * sweep of the model's table (docs/SYNTH.md) put Cm 0.002-0.004 at ITA°
- * 55-63 with this blood, 0.005-0.007 at 44-52, 0.010-0.012 at 30-38,
- * 0.014-0.017 at 12-24, 0.022-0.030 at -25..-5 and 0.05-0.09 below -45.
+ * changes (issue 12). Grounded in the fits of the default optical set
+ * (blush2026) to the 100 NIST spectra (docs/SKIN.md, "Fitted (Cm, Chd)
+ * ranges per ITA class"): light (ITA° > 41) Cm 0-0.007, Chd 0.006-0.044;
+ * intermediate/tan (10-41) Cm 0.006-0.019, Chd 0.006-0.021; brown (-30-10)
+ * Cm 0.021-0.036, Chd 0.012-0.038; dark (< -30) has no measured spectrum,
+ * so type 6 is an extrapolation (Cm above 0.04). In this set blood lowers
+ * ITA° as much as melanin does (at Cm 0.001, Chd 0.02 -> 0.05 moves ITA°
+ * from 51 to 32), so the light types sit at the low end of the measured
+ * blood range: at Chd 0.04 no melanin would reach the light classes.
+ * Types 1-2 use the light class's melanin, 3-4 the lower half of the
+ * intermediate/tan range (the face adds sun-exposed melanin, freckles and
+ * regional blood, and lighting lowers ITA° by 1-5°), 5 the lower half of
+ * the brown range.
  * The classes are Chardon's (very light > 55 > light > 41 > intermediate
- * > 28 > tan > 10 > brown > -30 > dark). Blood is the same for all types:
- * perfusion does not follow pigmentation. `blush measure` (tools/
- * cli_measure.c) re-measures each type on rendered PNGs. */
+ * > 28 > tan > 10 > brown > -30 > dark). `blush look` (tools/cli_look.c)
+ * re-measures each type on rendered PNGs (docs/RENDER.md). */
 const cli_synth_skin_type cli_synth_skin_types[CLI_SYNTH_SKIN_TYPES] = {
-    { 0.0012f, 0.0022f, 0.040f, 0.050f, 55.0f, 90.0f, "very light" },
-    { 0.0035f, 0.0048f, 0.040f, 0.050f, 41.0f, 55.0f, "light" },
-    { 0.0068f, 0.0082f, 0.040f, 0.050f, 28.0f, 41.0f, "intermediate" },
-    { 0.0120f, 0.0140f, 0.040f, 0.050f, 10.0f, 28.0f, "tan" },
-    { 0.0190f, 0.0240f, 0.040f, 0.050f, -30.0f, 10.0f, "brown" },
-    { 0.0400f, 0.0800f, 0.040f, 0.050f, -90.0f, -30.0f, "dark" },
+    { 0.0002f, 0.0005f, 0.0060f, 0.0075f, 55.0f, 90.0f, "very light" },
+    { 0.0018f, 0.0030f, 0.0110f, 0.0130f, 41.0f, 55.0f, "light" },
+    { 0.0060f, 0.0070f, 0.0110f, 0.0130f, 28.0f, 41.0f, "intermediate" },
+    { 0.0100f, 0.0120f, 0.0120f, 0.0140f, 10.0f, 28.0f, "tan" },
+    { 0.0220f, 0.0270f, 0.0130f, 0.0160f, -30.0f, 10.0f, "brown" },
+    { 0.0450f, 0.0650f, 0.0130f, 0.0160f, -90.0f, -30.0f, "dark" },
 };
 
 /* Physical clamps of the output (MODEL.md: Chd 0–0.32 typical, Cm 0–0.5).
@@ -465,45 +472,49 @@ typedef struct recipe {
 } recipe;
 
 #define R_(id) [CLI_SYNTH_R_##id]
-/* Magnitudes (issue 12): large enough that the paper's settings show on a
- * rendered face as they do in its figures (anger at 127 % visibly red,
- * fear at 81 % visibly pale) through today's skin model, in which a
- * doubling of blood moves a* by only 2-3 units. */
+/* Magnitudes (issue 12, retuned for the measured-skin set blush2026):
+ * chosen so that the paper's settings look as they do in its figure 1 on
+ * a rendered face, anger at 127 % clearly flushed and fear at 81 % paler,
+ * without a brick-red face. In blush2026 a doubling of blood moves a* by
+ * about 3 units (it was 2-3 with a desaturated look in dj2006), so anger
+ * raises the face's blood by about 1.5× before the global 1.27 (≈ 1.9× in
+ * all, +2.5-3 a*), fear lowers it to about 0.8× before the 0.81. The
+ * additive terms are small because the bases are now 0.006-0.016. */
 static const recipe recipes[CLI_SYNTH_NTARGETS] = {
-    { "anger", 0.65f, 0.012f,
-      { R_(FOREHEAD) = 1.00f, R_(CHEEK) = 1.00f, R_(GLABELLA) = 0.55f, R_(NOSE) = 0.45f, R_(EARS) = 0.90f,
-        R_(NECK) = 0.70f, R_(LIPS) = 0.10f, R_(CHIN) = 0.35f },
-      { R_(FOREHEAD) = 0.030f, R_(CHEEK) = 0.030f, R_(EARS) = 0.020f, R_(NECK) = 0.015f }, 0.0f },
-    { "disgust", 0.05f, 0.0f,
-      { R_(NOSE) = 0.75f, R_(NASOLABIAL) = 0.55f, R_(GLABELLA) = 0.40f, R_(LIPS) = -0.10f, R_(CHEEK) = 0.10f },
-      { R_(NOSE) = 0.024f, R_(NASOLABIAL) = 0.014f, R_(GLABELLA) = 0.008f }, 0.0f },
+    { "anger", 0.30f, 0.002f,
+      { R_(FOREHEAD) = 0.45f, R_(CHEEK) = 0.45f, R_(GLABELLA) = 0.25f, R_(NOSE) = 0.20f, R_(EARS) = 0.40f,
+        R_(NECK) = 0.30f, R_(LIPS) = 0.05f, R_(CHIN) = 0.15f },
+      { R_(FOREHEAD) = 0.005f, R_(CHEEK) = 0.005f, R_(EARS) = 0.004f, R_(NECK) = 0.003f }, 0.0f },
+    { "disgust", 0.03f, 0.0f,
+      { R_(NOSE) = 0.55f, R_(NASOLABIAL) = 0.40f, R_(GLABELLA) = 0.30f, R_(LIPS) = -0.08f, R_(CHEEK) = 0.08f },
+      { R_(NOSE) = 0.0035f, R_(NASOLABIAL) = 0.002f, R_(GLABELLA) = 0.001f }, 0.0f },
     /* Fear blanches multiplicatively (vasoconstriction keeps the vascular
      * pattern; large subtractive terms would clip it to the floor). */
-    { "fear", -0.34f, 0.0f,
-      { R_(CHEEK) = -0.26f, R_(LIPS) = -0.28f, R_(FOREHEAD) = -0.20f, R_(NOSE) = -0.18f, R_(EARS) = -0.10f },
+    { "fear", -0.16f, 0.0f,
+      { R_(CHEEK) = -0.14f, R_(LIPS) = -0.16f, R_(FOREHEAD) = -0.10f, R_(NOSE) = -0.10f, R_(EARS) = -0.06f },
       { 0 }, 0.0f },
-    { "happiness", 0.05f, 0.0f,
-      { R_(CHEEK) = 0.80f, R_(NASOLABIAL) = 0.25f, R_(PERIORBITAL) = -0.20f, R_(LIPS) = -0.15f, R_(CHIN) = -0.08f },
-      { R_(CHEEK) = 0.022f, R_(NASOLABIAL) = 0.006f }, 0.0f },
-    { "sadness", -0.08f, 0.0f,
-      { R_(PERIORBITAL) = 0.40f, R_(NOSE) = 0.35f, R_(CHIN) = 0.45f, R_(GLABELLA) = 0.25f, R_(LIPS) = -0.15f,
-        R_(CHEEK) = -0.12f },
-      { R_(PERIORBITAL) = 0.010f, R_(CHIN) = 0.010f, R_(NOSE) = 0.008f }, 0.0f },
-    { "surprise", -0.08f, 0.0f,
-      { R_(FOREHEAD) = -0.22f, R_(PERIORBITAL) = -0.25f, R_(LIPS) = -0.22f, R_(CHEEK) = -0.10f, R_(CHIN) = -0.15f },
-      { R_(FOREHEAD) = -0.005f }, 0.0f },
+    { "happiness", 0.03f, 0.0f,
+      { R_(CHEEK) = 0.55f, R_(NASOLABIAL) = 0.18f, R_(PERIORBITAL) = -0.15f, R_(LIPS) = -0.12f, R_(CHIN) = -0.06f },
+      { R_(CHEEK) = 0.005f, R_(NASOLABIAL) = 0.0015f }, 0.0f },
+    { "sadness", -0.06f, 0.0f,
+      { R_(PERIORBITAL) = 0.30f, R_(NOSE) = 0.25f, R_(CHIN) = 0.30f, R_(GLABELLA) = 0.18f, R_(LIPS) = -0.12f,
+        R_(CHEEK) = -0.10f },
+      { R_(PERIORBITAL) = 0.0025f, R_(CHIN) = 0.0025f, R_(NOSE) = 0.002f }, 0.0f },
+    { "surprise", -0.06f, 0.0f,
+      { R_(FOREHEAD) = -0.18f, R_(PERIORBITAL) = -0.20f, R_(LIPS) = -0.18f, R_(CHEEK) = -0.08f, R_(CHIN) = -0.12f },
+      { R_(FOREHEAD) = -0.0012f }, 0.0f },
     /* Exercise: a broad rise led by the cheeks and forehead (thermal
      * regulation), little blotchiness. */
-    { "exercise", 0.50f, 0.012f,
-      { R_(CHEEK) = 1.00f, R_(FOREHEAD) = 0.70f, R_(EARS) = 0.45f, R_(NECK) = 0.35f, R_(NOSE) = 0.15f,
-        R_(PERIORBITAL) = -0.15f },
-      { R_(CHEEK) = 0.035f, R_(FOREHEAD) = 0.022f }, 0.08f },
+    { "exercise", 0.30f, 0.003f,
+      { R_(CHEEK) = 0.65f, R_(FOREHEAD) = 0.45f, R_(EARS) = 0.30f, R_(NECK) = 0.22f, R_(NOSE) = 0.10f,
+        R_(PERIORBITAL) = -0.10f },
+      { R_(CHEEK) = 0.008f, R_(FOREHEAD) = 0.005f }, 0.06f },
     /* Alcohol: vasodilation centred on the nose, around the eyes, the ears
      * and the neck, in blotches; the forehead hardly changes. */
-    { "alcohol", 0.10f, 0.004f,
-      { R_(NOSE) = 0.90f, R_(PERIORBITAL) = 0.60f, R_(EARS) = 0.80f, R_(NECK) = 0.60f, R_(NASOLABIAL) = 0.35f,
-        R_(CHEEK) = 0.25f, R_(FOREHEAD) = -0.05f },
-      { R_(NOSE) = 0.032f, R_(PERIORBITAL) = 0.016f, R_(EARS) = 0.024f, R_(NECK) = 0.018f }, 0.45f },
+    { "alcohol", 0.06f, 0.001f,
+      { R_(NOSE) = 0.60f, R_(PERIORBITAL) = 0.40f, R_(EARS) = 0.50f, R_(NECK) = 0.40f, R_(NASOLABIAL) = 0.22f,
+        R_(CHEEK) = 0.16f, R_(FOREHEAD) = -0.04f },
+      { R_(NOSE) = 0.008f, R_(PERIORBITAL) = 0.004f, R_(EARS) = 0.006f, R_(NECK) = 0.0045f }, 0.30f },
 };
 #undef R_
 
@@ -595,21 +606,28 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
     }
     progress(p, 0.1);
 
-    /* 2. Neutral hemoglobin. Per-subject amplitudes vary ±20 %: individual
-     * patterns differ (observation 3). */
+    /* 2. Neutral hemoglobin. Regional amplitudes are relative to the
+     * subject's base (a fair, low-blood subject keeps the same pattern, not
+     * a stronger one) and vary ±20 % per subject: individual patterns differ
+     * (observation 3). Lips: seven times the base at full weight, 5.4 times the
+     * forehead, inside the 2.5-5.6× lips/forehead ratios unmixed from
+     * photographs (docs/SKIN.md). */
     prng nr = prng_make(seed, ST_NEUTRAL);
     const cli_synth_skin_type *ty = &cli_synth_skin_types[skin_type - 1];
     float base = (float)prng_range(&nr, ty->chd_lo, ty->chd_hi);
     float amp[CLI_SYNTH_NREGIONS] = { 0 };
     const float amp0[CLI_SYNTH_NREGIONS] = {
-        [CLI_SYNTH_R_CHEEK] = 0.040f, [CLI_SYNTH_R_NOSE] = 0.035f, [CLI_SYNTH_R_LIPS] = 0.150f,
-        [CLI_SYNTH_R_EARS] = 0.030f, [CLI_SYNTH_R_FOREHEAD] = 0.015f, [CLI_SYNTH_R_PERIORBITAL] = -0.020f,
-        [CLI_SYNTH_R_CHIN] = 0.012f, [CLI_SYNTH_R_GLABELLA] = 0.004f, [CLI_SYNTH_R_NASOLABIAL] = 0.008f,
-        [CLI_SYNTH_R_NECK] = -0.008f,
+        [CLI_SYNTH_R_CHEEK] = 0.90f, [CLI_SYNTH_R_NOSE] = 0.75f, [CLI_SYNTH_R_LIPS] = 6.00f,
+        [CLI_SYNTH_R_EARS] = 0.65f, [CLI_SYNTH_R_FOREHEAD] = 0.30f, [CLI_SYNTH_R_PERIORBITAL] = -0.35f,
+        [CLI_SYNTH_R_CHIN] = 0.25f, [CLI_SYNTH_R_GLABELLA] = 0.08f, [CLI_SYNTH_R_NASOLABIAL] = 0.18f,
+        [CLI_SYNTH_R_NECK] = -0.15f,
     };
-    for (int r = 0; r < CLI_SYNTH_NREGIONS; r++) amp[r] = amp0[r] * (float)prng_range(&nr, 0.8, 1.2);
+    for (int r = 0; r < CLI_SYNTH_NREGIONS; r++) amp[r] = base * amp0[r] * (float)prng_range(&nr, 0.8, 1.2);
     float detail_amp = (float)prng_range(&nr, 0.30, 0.40);
-    float vessel_amp = (float)prng_range(&nr, 0.030, 0.045);
+    /* Vessels, also relative to the base: at half to two thirds of it they
+     * read as faint telangiectasia in the saturated skin model, not as the
+     * dark lines an absolute 0.03 draws on a 0.01 subject. */
+    float vessel_amp = base * (float)prng_range(&nr, 0.50, 0.70);
     const uint64_t k_detail = mix64(seed ^ ST_DETAIL), k_blotch = mix64(seed ^ ST_BLOTCH);
     int oct_detail = octaves_for(12.0f, N);
     vessels(V, N, seed);
@@ -722,9 +740,11 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
                 h = work[i];
             }
             /* Sensor noise of a calibrated capture: small against the
-             * vascular contrast. */
+             * vascular contrast. Relative (±1.8 %, what ±0.0008 was on the
+             * old 0.045 base), so a fair, low-blood subject keeps the same
+             * signal-to-noise as a darker one. */
             uint32_t hn = hash3(x, y, k_no);
-            h += 0.0008f * (((float)(hn & 0xffff) / 65535.0f) - 0.5f) * 2.0f;
+            h *= 1.0f + 0.018f * (((float)(hn & 0xffff) / 65535.0f) - 0.5f) * 2.0f;
             T[i] = clampf(h, SYN_CHD_MIN, SYN_CHD_MAX);
         }
         progress(p, 0.5 + 0.5 * (double)(t + 1) / CLI_SYNTH_NTARGETS);

@@ -236,8 +236,10 @@ static void test_look_measures_pngs(void)
     ASSERT_GE(r.heads_spread, 3.0);
     ASSERT_LT(r.chart_de_mean, 2.0);
     const cli_synth_skin_type *ty = &cli_synth_skin_types[1];
-    ASSERT_GE(t->ita, ty->ita_lo - 5.0);
-    ASSERT_LE(t->ita, ty->ita_hi + 5.0);
+    /* Issue 12's target: the lit skin's ITA° inside the type's class (the
+     * measured-skin table puts type 2 near the middle of 41–55). */
+    ASSERT_GE(t->ita, ty->ita_lo);
+    ASSERT_LE(t->ita, ty->ita_hi);
     ASSERT_GT(t->seam_points, 20);
     ASSERT_LE(t->seam_p95, t->seam_within_p95 + 2.0);
     /* The PNGs are there for a person to open. */

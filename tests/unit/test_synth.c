@@ -109,10 +109,15 @@ static void test_deterministic(void)
     ASSERT_NE_INT(memcmp(a.hemoglobin.data, c.hemoglobin.data, bytes), 0);
     ASSERT_NE_INT(memcmp(a.melanin.data, c.melanin.data, bytes), 0);
     for (int t = 0; t < CLI_SYNTH_NTARGETS; t++) ASSERT_NE_INT(memcmp(a.targets[t].data, c.targets[t].data, bytes), 0);
-    /* Different seeds differ substantially, not only in a few bits. */
-    double dsum = 0;
-    for (int i = 0; i < 96 * 96; i++) dsum += fabs(a.hemoglobin.data[i] - c.hemoglobin.data[i]);
-    ASSERT_GT(dsum / (96 * 96), 0.003);
+    /* Different seeds differ substantially, not only in a few bits: by more
+     * than 6 % of the blood level on average (the texture is relative to the
+     * subject's base, so the bound is too). */
+    double dsum = 0, hsum = 0;
+    for (int i = 0; i < 96 * 96; i++) {
+        dsum += fabs(a.hemoglobin.data[i] - c.hemoglobin.data[i]);
+        hsum += a.hemoglobin.data[i];
+    }
+    ASSERT_GT(dsum, 0.06 * hsum);
     cli_synth_maps_free(&a);
     cli_synth_maps_free(&b);
     cli_synth_maps_free(&c);
@@ -146,18 +151,21 @@ static void test_ranges(void)
     ASSERT_LE(hmax, 0.32);
     ASSERT_GT(mmin, 0.0);
     ASSERT_LE(mmax, 0.5);
-    /* Typical values: neutral Chd ~0.02–0.12 over the face; Cm near the
+    /* Typical values: the face's mean Chd above the type's base (regional
+     * blood only adds on average) and inside the measured-skin fits' blood
+     * range (docs/SKIN.md: 0.006–0.044 over all classes); Cm near the
      * default skin type's base range (sun-exposed parts and freckles add). */
     const cli_synth_skin_type *ty = &cli_synth_skin_types[CLI_SYNTH_DEFAULT_SKIN_TYPE - 1];
     double hf = face_mean(&m, m.hemoglobin.data), mf = face_mean(&m, m.melanin.data);
-    ASSERT_GT(hf, 0.02);
-    ASSERT_LT(hf, 0.12);
+    ASSERT_GT(hf, ty->chd_lo);
+    ASSERT_LT(hf, 0.044);
     ASSERT_GT(mf, 0.9 * ty->cm_lo);
     ASSERT_LT(mf, 1.6 * ty->cm_hi);
     /* Freckles: spots well above the smooth melanin. */
     ASSERT_GT(mmax, 1.5 * mf);
-    /* Lips and cheeks more perfused than the face on average. */
-    ASSERT_GT(region_mean(&m, m.hemoglobin.data, CLI_SYNTH_R_LIPS, 0.5f), hf + 0.02);
+    /* Lips and cheeks more perfused than the face on average; the lips by
+     * at least the lowest lips/forehead ratio unmixed from photographs. */
+    ASSERT_GT(region_mean(&m, m.hemoglobin.data, CLI_SYNTH_R_LIPS, 0.5f), 2.5 * hf);
     ASSERT_GT(region_mean(&m, m.hemoglobin.data, CLI_SYNTH_R_CHEEK, 0.5f), hf);
     ASSERT_GT(region_mean(&m, m.hemoglobin.data, CLI_SYNTH_R_NOSE, 0.5f), hf);
     ASSERT_GT(region_mean(&m, m.hemoglobin.data, CLI_SYNTH_R_EARS, 0.5f), hf);
@@ -165,8 +173,8 @@ static void test_ranges(void)
     ASSERT_LT(region_mean(&m, m.melanin.data, CLI_SYNTH_R_LIPS, 0.5f), mf);
     /* Outside the UV charts: a plausible value, not zero. */
     ASSERT_GT(out_n, 0);
-    ASSERT_GT(out_sum / out_n, 0.02);
-    ASSERT_LT(out_sum / out_n, 0.12);
+    ASSERT_GT(out_sum / out_n, ty->chd_lo);
+    ASSERT_LT(out_sum / out_n, 0.044);
     cli_synth_maps_free(&m);
 }
 
