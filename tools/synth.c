@@ -661,6 +661,10 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
     prng mr = prng_make(seed, ST_MEL_LOW);
     float mbase = (float)prng_range(&mr, ty->cm_lo, ty->cm_hi);
     const uint64_t k_ml = mix64(seed ^ ST_MEL_LOW), k_mf = mix64(seed ^ ST_MEL_FINE);
+    /* Lips keep a third of the face's melanin on fair skin, but more on
+     * dark skin, whose lips are pigmented too: at a third, a type 6 face
+     * (Cm 0.05) got pale pink lips that no real dark-skinned person has. */
+    const float lips_keep = 0.35f + 0.35f * smoothstep(0.005f, 0.05f, mbase);
     int oct_mf = octaves_for(24.0f, N);
     for (size_t i = 0; i < n; i++) {
         int x = (int)(i % (size_t)N), y = (int)(i / (size_t)N);
@@ -670,12 +674,15 @@ int cli_synth_generate(const cli_synth_params *p, cli_synth_maps *out, char *err
         /* Relative to the type's base, so a fair subject gets fair detail. */
         float c = mbase * (1.0f + 0.18f * fbm(u, v, 2.5f, 3, 0.5f, k_ml) + 0.30f * sun +
                            0.20f * out->region[CLI_SYNTH_R_PERIORBITAL].data[i]);
-        c *= 1.0f - 0.65f * out->region[CLI_SYNTH_R_LIPS].data[i];
+        c *= 1.0f - (1.0f - lips_keep) * out->region[CLI_SYNTH_R_LIPS].data[i];
         c += 0.07f * mbase * fbm(u, v, 24.0f, oct_mf, 0.55f, k_mf);
         out->melanin.data[i] = c;
     }
     prng fr = prng_make(seed, ST_FRECKLES);
     int nfreckles = (int)prng_range(&fr, 250, 600);
+    /* Ephelides belong to fair skin (types I-II); on brown and dark skin a
+     * few hundred dark dots read as a rash, so they thin out with the base. */
+    nfreckles = (int)((float)nfreckles * (1.0f - 0.85f * smoothstep(0.005f, 0.03f, mbase)));
     float fscale = (float)prng_range(&fr, 0.6, 1.0);
     for (int k = 0, tries = 0; k < nfreckles && tries < 50 * nfreckles; tries++) {
         double u = prng_uniform(&fr), v = prng_uniform(&fr), acc = prng_uniform(&fr);
