@@ -1,6 +1,7 @@
-# The wire codec: bytes in, bytes out, no I/O.
-file(GLOB WIRE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c)
-if(WIRE_SOURCES)
-  add_library(wire STATIC ${WIRE_SOURCES})
-  target_include_directories(wire PUBLIC include PRIVATE src)
-endif()
+# The codecs: bytes in, bytes out, no I/O. One public header, include/wire.h
+# (wire protocol v1, Live Link datagrams, WebSocket and HTTP request heads).
+add_library(wire STATIC
+  src/wire.c
+  src/livelink.c
+  src/ws.c)
+target_include_directories(wire PUBLIC include PRIVATE src)

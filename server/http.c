@@ -16,11 +16,6 @@
 
 #include "srv.h"
 
-/* Read room when no frame size is known yet. */
-#define WS_READ_CHUNK 65536
-/* Folders below --web-root that are still served (vendor/, img/, ...). */
-#define WEB_DEPTH_MAX 3
-#define WEB_FILES_MAX 256
 
 srv_ws *srv_ws_new(void)
 {
@@ -80,9 +75,9 @@ static int web_add(srv_server *srv, const char *full, const char *rel, size_t si
         srv_log("web: %s is %zu bytes, over --web-file-max %zu; not served", full, size, srv->lim.web_file_max);
         return 0;
     }
-    if (*total + size > srv->lim.web_total_max || srv->nweb >= WEB_FILES_MAX) {
+    if (*total + size > srv->lim.web_total_max || srv->nweb >= SRV_WEB_FILES_MAX) {
         snprintf(err, errlen, "%s: over --web-total-max (%zu bytes) or %d files", full, srv->lim.web_total_max,
-                 WEB_FILES_MAX);
+                 SRV_WEB_FILES_MAX);
         return SRV_EFAIL;
     }
     if (strlen(rel) + 1 >= sizeof srv->web[0].path) return 0;
@@ -127,7 +122,7 @@ static int web_scan(srv_server *srv, const char *dir, const char *rel, int depth
         struct stat st;
         /* lstat: a symbolic link could lead out of the web root. */
         if (lstat(full, &st) != 0) continue;
-        if (S_ISDIR(st.st_mode) && depth < WEB_DEPTH_MAX) rc = web_scan(srv, full, sub, depth + 1, total, err, errlen);
+        if (S_ISDIR(st.st_mode) && depth < SRV_WEB_DEPTH_MAX) rc = web_scan(srv, full, sub, depth + 1, total, err, errlen);
         else if (S_ISREG(st.st_mode)) rc = web_add(srv, full, sub, (size_t)st.st_size, total, err, errlen);
     }
     closedir(d);
@@ -174,7 +169,7 @@ int srv_http_start(srv_server *srv, char *err, size_t errlen)
     const char *root = srv->cfg.web_root ? srv->cfg.web_root : def;
     struct stat st;
     if (stat(root, &st) == 0 && S_ISDIR(st.st_mode)) {
-        srv->web = calloc(WEB_FILES_MAX, sizeof *srv->web);
+        srv->web = calloc(SRV_WEB_FILES_MAX, sizeof *srv->web);
         if (!srv->web) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
         size_t total = 0;
         if (web_scan(srv, root, "", 0, &total, err, errlen) < 0) return SRV_EFAIL;
@@ -190,7 +185,7 @@ int srv_http_start(srv_server *srv, char *err, size_t errlen)
     srv->http_listener.data = srv;
     srv->http_on = 1;
     int rc = uv_tcp_bind(&srv->http_listener, (struct sockaddr *)&ss, 0);
-    if (rc == 0) rc = uv_listen((uv_stream_t *)&srv->http_listener, 128, srv_on_connection);
+    if (rc == 0) rc = uv_listen((uv_stream_t *)&srv->http_listener, SRV_LISTEN_BACKLOG, srv_on_connection);
     if (rc != 0) {
         snprintf(err, errlen, "cannot serve http on %s: %s", hp, uv_strerror(rc));
         return SRV_EFAIL;
@@ -372,7 +367,7 @@ static void http_input(srv_conn *c)
 void srv_ws_alloc(srv_conn *c, uv_buf_t *buf)
 {
     srv_ws *ws = c->ws;
-    size_t want = WS_READ_CHUNK;
+    size_t want = SRV_READ_CHUNK;
     if (!ws->upgraded) {
         /* A request head never needs more than the limit (plus one byte to
          * tell "too long" from "exactly full"). */
@@ -538,7 +533,7 @@ static void ws_frames(srv_conn *c)
         ws->rawlen -= off;
     }
     /* A large message's buffer is not kept for the connection's life. */
-    if (ws->rawlen == 0 && ws->rawcap > 4 * WS_READ_CHUNK) {
+    if (ws->rawlen == 0 && ws->rawcap > 4 * SRV_READ_CHUNK) {
         free(ws->raw);
         ws->raw = NULL;
         ws->rawcap = 0;

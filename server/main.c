@@ -36,8 +36,9 @@ static void usage(FILE *f)
             "  --help, --version\n"
             "\nLimits (default in parentheses):\n",
             WIRE_DEFAULT_PORT, BLUSH_SOURCE_DIR);
-    for (int i = 0; i < srv_limit_noptions; i++)
-        fprintf(f, "  --%-20s %s\n", srv_limit_options[i].name, srv_limit_options[i].help);
+    char lim[8192];
+    if (srv_limits_help(lim, sizeof lim) >= sizeof lim) abort(); /* the table outgrew this buffer */
+    fputs(lim, f);
     fprintf(f, "\nSignals: SIGHUP reloads subjects (and tokens); SIGTERM/SIGINT shut down cleanly.\n"
                "Exit status: 0 after a clean shutdown, 2 on bad usage, 1 on other failures.\n");
 }

@@ -23,8 +23,6 @@ void srv_metrics_eval(srv_metrics *m, double seconds)
         if (seconds <= srv_hist_bounds[i]) m->eval_buckets[i]++;
 }
 
-/* A request line and headers beyond this are not a metrics scraper. */
-#define SRV_HTTP_MAX 4096
 
 /* One --metrics connection: one request, one response, then a close.
  * Every one is on srv->mconns, so shutdown can close them all, and each
@@ -37,7 +35,7 @@ typedef struct srv_http_conn {
     struct srv_http_conn *next, *prev;
     int closes;            /* close callbacks still due (tcp, timer) */
     int closing;
-    char buf[SRV_HTTP_MAX];
+    char buf[SRV_METRICS_HEAD_MAX];
     size_t len;
     int done;
     uv_write_t wreq;
@@ -253,7 +251,7 @@ static void http_alloc(uv_handle_t *h, size_t s, uv_buf_t *b)
 {
     (void)s;
     http_conn *hc = h->data;
-    *b = uv_buf_init(hc->buf + hc->len, (unsigned)(SRV_HTTP_MAX - 1 - hc->len));
+    *b = uv_buf_init(hc->buf + hc->len, (unsigned)(SRV_METRICS_HEAD_MAX - 1 - hc->len));
 }
 
 static void http_read(uv_stream_t *s, ssize_t n, const uv_buf_t *b)
@@ -267,7 +265,7 @@ static void http_read(uv_stream_t *s, ssize_t n, const uv_buf_t *b)
     /* A NUL would hide the rest of the head from strstr: not HTTP. */
     if (memchr(hc->buf, 0, hc->len)) { http_refuse(hc, "400 Bad Request", "not an HTTP request\n"); return; }
     if (strstr(hc->buf, "\r\n\r\n") || strstr(hc->buf, "\n\n")) { http_respond(hc); return; }
-    if (hc->len >= SRV_HTTP_MAX - 1) http_refuse(hc, "431 Request Header Fields Too Large", "request head over 4096 bytes\n");
+    if (hc->len >= SRV_METRICS_HEAD_MAX - 1) http_refuse(hc, "431 Request Header Fields Too Large", "request head over 4096 bytes\n");
 }
 
 /* Refusals are logged, but a flood of them must not flood the log: the
@@ -334,7 +332,7 @@ int srv_metrics_start(srv_server *srv, const char *hostport, char *err, size_t e
     srv->metrics_listener.data = srv;
     srv->metrics_on = 1;
     int rc = uv_tcp_bind(&srv->metrics_listener, (struct sockaddr *)&ss, 0);
-    if (rc == 0) rc = uv_listen((uv_stream_t *)&srv->metrics_listener, 16, http_accept);
+    if (rc == 0) rc = uv_listen((uv_stream_t *)&srv->metrics_listener, SRV_METRICS_LISTEN_BACKLOG, http_accept);
     if (rc != 0) {
         snprintf(err, errlen, "cannot serve metrics on %s: %s", hostport, uv_strerror(rc));
         return SRV_EFAIL;

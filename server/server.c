@@ -172,7 +172,7 @@ int srv_conn_send_error(srv_conn *c, uint32_t id, int code, const char *fmt, ...
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
-    if (code > 0 && code < 16) c->srv->metrics.errors[code]++;
+    if (code > 0 && code < WIRE_ERROR_COUNT) c->srv->metrics.errors[code]++;
     wire_msg m = { .type = WIRE_ERROR, .id = id };
     m.u.error.code = (uint16_t)code;
     m.u.error.message = wire_cstr(msg);
@@ -307,8 +307,6 @@ srv_conn *srv_conn_find(srv_server *srv, uint64_t id)
 /* ------------------------------------------------------------------ */
 /* Reading                                                             */
 
-/* Room added to the read buffer when no message size is known yet. */
-#define SRV_READ_CHUNK 65536
 
 static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 {
@@ -632,7 +630,7 @@ static int start_listener(srv_server *srv, char *err, size_t errlen)
         srv->listener.handle.data = srv;
         rc = uv_tcp_bind(&srv->listener.tcp, (struct sockaddr *)&ss, 0);
     }
-    if (rc == 0) rc = uv_listen(&srv->listener.stream, 128, srv_on_connection);
+    if (rc == 0) rc = uv_listen(&srv->listener.stream, SRV_LISTEN_BACKLOG, srv_on_connection);
     srv->listening = 1;
     if (rc != 0) {
         snprintf(err, errlen, "cannot listen on %s: %s", l, uv_strerror(rc));

@@ -36,7 +36,6 @@
 #include "srv_limits.h"
 #include "rig.h"
 #include "wire.h"
-#include "ws.h"
 
 /* ------------------------------------------------------------------ */
 /* Configuration and entry point                                       */
@@ -360,7 +359,7 @@ typedef struct srv_metrics {
     uint64_t bytes_sent, bytes_received;
     uint64_t messages_received;
     uint64_t http_requests, ws_upgrades;
-    uint64_t errors[16];    /* by wire code */
+    uint64_t errors[WIRE_ERROR_COUNT]; /* by wire code */
     uint64_t eval_count;
     double eval_sum;
     uint64_t eval_buckets[SRV_HIST_BUCKETS];

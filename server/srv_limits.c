@@ -1,78 +1,41 @@
-/* Defaults and the option table of srv_limits.h. */
+/* The defaults, options, help and docs table generated from SRV_LIMITS_MAP
+ * (srv_limits.h). */
 #include "srv_limits.h"
 
 #include <errno.h>
 #include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#define SRV_LIMIT_DEF_INT(f, d) l->f = (d);
+#define SRV_LIMIT_DEF_U32(f, d) l->f = (d);
+#define SRV_LIMIT_DEF_SIZE(f, d) l->f = (d);
+#define SRV_LIMIT_DEF_FIXED(f, d)
+#define SRV_LIMIT_DEF_(n, f, t, d, lo, hi, help, why) SRV_LIMIT_DEF_##t(f, d)
+
 void srv_limits_default(srv_limits *l)
 {
-    l->max_connections = 256;
-    l->max_payload = 64u * 1024 * 1024 + 4096;
-    l->max_width = 4096;
-    l->max_height = 4096;
-    l->max_fps = 60;
-    l->max_subscriptions = 16;
-    l->max_handles = 64;
-    l->handshake_timeout_ms = 5000;
-    l->idle_timeout_ms = 300000;
-    l->output_cap = (size_t)256 * 1024 * 1024;
-    l->reply_backlog = 1024 * 1024;
-    l->notsent_lowat = 16 * 1024;
-    l->eval_threads = 2;
-    l->pool_threads = 0;
-    l->max_uploads = 2;
-    l->linger_ms = 2000;
-    l->stale_upload_s = 3600;
-    l->http_head_max = 8192;
-    l->web_file_max = (size_t)4 * 1024 * 1024;
-    l->web_total_max = (size_t)32 * 1024 * 1024;
-    l->product_cache_rig = (size_t)64 * 1024 * 1024;
-    l->product_cache_max = (size_t)256 * 1024 * 1024;
-    l->metrics_max_connections = 16;
-    l->metrics_timeout_ms = 5000;
-    l->fd_reserve = 32;
-    l->shutdown_drain_ms = 5000;
+    memset(l, 0, sizeof *l);
+    SRV_LIMITS_MAP(SRV_LIMIT_DEF_)
 }
 
-#define OPT(n, field, kind, lo, hi, help) { n, help, offsetof(srv_limits, field), kind, lo, hi }
+#define SRV_LIMIT_OFF_INT(f) offsetof(srv_limits, f)
+#define SRV_LIMIT_OFF_U32(f) offsetof(srv_limits, f)
+#define SRV_LIMIT_OFF_SIZE(f) offsetof(srv_limits, f)
+#define SRV_LIMIT_OFF_FIXED(f) 0
+#define SRV_LIMIT_ROW_(n, f, t, d, lo, hi, help, why) \
+    { n, help, why, SRV_LIMIT_OFF_##t(f), SRV_LIMIT_##t, (double)(d), lo, hi },
 
-const srv_limit_option srv_limit_options[] = {
-    OPT("max-connections", max_connections, SRV_LIMIT_INT, 1, 100000, "connections at once (256)"),
-    OPT("max-payload", max_payload, SRV_LIMIT_U32, 4096, 4294967295.0, "bytes of a client message after HELLO (67112960)"),
-    OPT("max-width", max_width, SRV_LIMIT_INT, 1, 16384, "largest frame width (4096)"),
-    OPT("max-height", max_height, SRV_LIMIT_INT, 1, 16384, "largest frame height (4096)"),
-    OPT("max-fps", max_fps, SRV_LIMIT_INT, 1, 1000, "frames per second per stream (60)"),
-    OPT("max-subscriptions", max_subscriptions, SRV_LIMIT_INT, 1, 4096, "streams per connection (16)"),
-    OPT("max-handles", max_handles, SRV_LIMIT_INT, 1, 65536, "open handles per connection (64)"),
-    OPT("handshake-timeout", handshake_timeout_ms, SRV_LIMIT_INT, 1, 3600000, "ms from accept to HELLO (5000)"),
-    OPT("idle-timeout", idle_timeout_ms, SRV_LIMIT_INT, 1, 86400000, "ms without traffic before a close (300000)"),
-    OPT("output-cap", output_cap, SRV_LIMIT_SIZE, 65536, 1e15, "bytes queued for one client before it is dropped (268435456)"),
-    OPT("reply-backlog", reply_backlog, SRV_LIMIT_SIZE, 4096, 1e15, "reply bytes queued before reading pauses (1048576)"),
-    OPT("notsent-lowat", notsent_lowat, SRV_LIMIT_INT, 1024, 1 << 30, "unsent bytes the kernel may hold per socket (16384)"),
-    OPT("eval-threads", eval_threads, SRV_LIMIT_INT, 1, 256, "threads taking evaluation jobs (2)"),
-    OPT("threads", pool_threads, SRV_LIMIT_INT, 0, 1024, "worker pool threads, 0 = one per CPU (0)"),
-    OPT("max-uploads", max_uploads, SRV_LIMIT_INT, 1, 64, "uploads computed at once (2)"),
-    OPT("linger", linger_ms, SRV_LIMIT_INT, 1, 600000, "ms a closing connection may flush (2000)"),
-    OPT("stale-upload", stale_upload_s, SRV_LIMIT_INT, 0, 100000000, "s after which an interrupted upload's temporary file is removed at (re)load, 0 = never (3600)"),
-    OPT("http-head-max", http_head_max, SRV_LIMIT_INT, 1024, 1 << 20, "bytes of an HTTP request head on --http (8192)"),
-    OPT("web-file-max", web_file_max, SRV_LIMIT_SIZE, 1024, 1e10, "largest web client file served (4194304)"),
-    OPT("web-total-max", web_total_max, SRV_LIMIT_SIZE, 1024, 1e11, "web client files in all (33554432)"),
-    OPT("product-cache-rig", product_cache_rig, SRV_LIMIT_SIZE, 1, 1e15, "bytes of cached frames per rig (67108864)"),
-    OPT("product-cache", product_cache_max, SRV_LIMIT_SIZE, 1, 1e15, "bytes of cached frames in all (268435456)"),
-    OPT("metrics-max-connections", metrics_max_connections, SRV_LIMIT_INT, 1, 10000, "--metrics connections at once (16)"),
-    OPT("metrics-timeout", metrics_timeout_ms, SRV_LIMIT_INT, 1, 3600000, "ms for a --metrics request and its response (5000)"),
-    OPT("fd-reserve", fd_reserve, SRV_LIMIT_INT, 8, 100000, "descriptors kept free below RLIMIT_NOFILE (32)"),
-    OPT("shutdown-drain", shutdown_drain_ms, SRV_LIMIT_INT, 1, 600000, "ms SIGTERM waits for connections to flush (5000)"),
-};
+const srv_limit_option srv_limit_options[] = { SRV_LIMITS_MAP(SRV_LIMIT_ROW_) };
 const int srv_limit_noptions = (int)(sizeof srv_limit_options / sizeof srv_limit_options[0]);
 
 int srv_limits_set(srv_limits *l, const char *name, const char *value)
 {
     for (int i = 0; i < srv_limit_noptions; i++) {
         const srv_limit_option *o = &srv_limit_options[i];
-        if (strcmp(o->name, name) != 0) continue;
+        if (o->kind == SRV_LIMIT_FIXED || strcmp(o->name, name) != 0) continue;
         if (!value || !*value) return -2;
         char *end;
         errno = 0;
@@ -87,4 +50,45 @@ int srv_limits_set(srv_limits *l, const char *name, const char *value)
         return 0;
     }
     return -1;
+}
+
+/* Appends to buf like snprintf at buf + *n, counting past the end so the
+ * caller learns the length it needs. */
+static void cat(char *buf, size_t len, size_t *n, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static void cat(char *buf, size_t len, size_t *n, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    int k = vsnprintf(*n < len ? buf + *n : NULL, *n < len ? len - *n : 0, fmt, ap);
+    va_end(ap);
+    if (k > 0) *n += (size_t)k;
+}
+
+size_t srv_limits_help(char *buf, size_t len)
+{
+    size_t n = 0;
+    if (len) buf[0] = 0;
+    for (int i = 0; i < srv_limit_noptions; i++) {
+        const srv_limit_option *o = &srv_limit_options[i];
+        if (o->kind == SRV_LIMIT_FIXED) continue;
+        cat(buf, len, &n, "  --%-20s %s (%.0f)\n", o->name, o->help, o->def);
+    }
+    return n;
+}
+
+size_t srv_limits_markdown(char *buf, size_t len)
+{
+    size_t n = 0;
+    if (len) buf[0] = 0;
+    cat(buf, len, &n, "| limit | default | range | what | why |\n| --- | --- | --- | --- | --- |\n");
+    for (int i = 0; i < srv_limit_noptions; i++) {
+        const srv_limit_option *o = &srv_limit_options[i];
+        if (o->kind == SRV_LIMIT_FIXED)
+            cat(buf, len, &n, "| %s | %.0f | fixed | %s | %s |\n", o->name, o->def, o->help, o->reason);
+        else
+            cat(buf, len, &n, "| `--%s` | %.0f | %.0f to %.0f | %s | %s |\n", o->name, o->def, o->lo, o->hi,
+                o->help, o->reason);
+    }
+    return n;
 }

@@ -1,117 +1,182 @@
-/* srv_limits.h — every limit of blushd in one place, each with its reason and
- * default; each is also a command-line option (srv_limits_options, printed by
- * `blushd --help`). Zero is never a valid value: an operator who wants "no
- * limit" sets a large number on purpose. */
+/* srv_limits.h — every limit of blushd in one table (SRV_LIMITS_MAP), each
+ * row with its name, field, type, default, range, help and reason. The
+ * table generates the srv_limits struct, its defaults, the command-line
+ * options (`--NAME VALUE`, listed by `blushd --help`), the constants of the
+ * fixed limits and the limits table of docs/SERVER.md, which
+ * tests/unit/test_server_limits.c compares with srv_limits_markdown().
+ *
+ * Types: INT, U32 and SIZE rows are run-time options and fields of
+ * srv_limits. FIXED rows are compile-time constants (SRV_<FIELD>, e.g.
+ * SRV_LISTEN_BACKLOG) because they size arrays or are not an operator's
+ * business; they are in the table so that every number is documented once.
+ *
+ * Zero is accepted only where a row's range starts at 0 and its help says
+ * what 0 means (threads: one per CPU; stale-upload: never remove); for every
+ * other limit an operator who wants "no limit" sets a large number on
+ * purpose.
+ *
+ * Thread safety: the struct is filled before srv_run and read-only after. */
 #ifndef BLUSH_SRV_LIMITS_H
 #define BLUSH_SRV_LIMITS_H
 
 #include <stddef.h>
 #include <stdint.h>
 
+/* X(name, field, type, default, lo, hi, help, reason) */
+#define SRV_LIMITS_MAP(X) \
+    X("max-connections", max_connections, INT, 256, 1, 100000, \
+      "connections at once", \
+      "Each costs a read buffer (up to max-payload while a large message arrives) and up to two frames per stream.") \
+    X("max-payload", max_payload, U32, 64u * 1024 * 1024 + 4096, 4096, 4294967295.0, \
+      "bytes of a client message after HELLO", \
+      "A 4096x4096 f32 neutral upload (64 MiB) plus its names; before WELCOME the protocol fixes 4096.") \
+    X("max-width", max_width, INT, 4096, 1, 16384, \
+      "largest frame width", \
+      "A 4096x4096 albedo frame as f32 is already 192 MiB.") \
+    X("max-height", max_height, INT, 4096, 1, 16384, \
+      "largest frame height", \
+      "As max-width.") \
+    X("max-fps", max_fps, INT, 60, 1, 1000, \
+      "frames per second per stream", \
+      "More than any display shows.") \
+    X("max-subscriptions", max_subscriptions, INT, 16, 1, 4096, \
+      "streams per connection", \
+      "Each stream may hold two frames in memory.") \
+    X("max-handles", max_handles, INT, 64, 1, 65536, \
+      "open handles per connection", \
+      "Each private handle is a rig.") \
+    X("handshake-timeout", handshake_timeout_ms, INT, 5000, 1, 3600000, \
+      "ms from accept to HELLO", \
+      "PROTOCOL.md fixes 5 s from accept to a completed HELLO.") \
+    X("idle-timeout", idle_timeout_ms, INT, 300000, 1, 86400000, \
+      "ms without traffic before a close", \
+      "A connection that neither sends a message nor receives a frame for this long is closed; clients that only wait should PING.") \
+    X("output-cap", output_cap, SIZE, (size_t)256 * 1024 * 1024, 65536, 1e15, \
+      "bytes queued for one client before it is dropped", \
+      "Frames are latest-wins, so only a client stuck far behind on replies (or a burst of huge frames) reaches it.") \
+    X("reply-backlog", reply_backlog, SIZE, 1024 * 1024, 4096, 1e15, \
+      "reply bytes queued before reading pauses", \
+      "Reading resumes at half: a client that pipelines without reading its replies is slowed instead of growing our memory.") \
+    X("notsent-lowat", notsent_lowat, INT, 16 * 1024, 1024, 1 << 30, \
+      "unsent bytes the kernel may hold per socket", \
+      "TCP_NOTSENT_LOWAT: a client that resumes reading gets a recent frame soon.") \
+    X("eval-threads", eval_threads, INT, 2, 1, 256, \
+      "threads taking evaluation jobs", \
+      "Each job also fans out over the worker pool.") \
+    X("threads", pool_threads, INT, 0, 0, 1024, \
+      "worker pool threads, 0 = one per CPU", \
+      "The project's worker pool that every evaluation spreads over.") \
+    X("max-uploads", max_uploads, INT, 2, 1, 64, \
+      "uploads computed at once", \
+      "Server-wide; more are answered BUSY.") \
+    X("linger", linger_ms, INT, 2000, 1, 600000, \
+      "ms a closing connection may flush", \
+      "Time for the last replies (an ERROR before a close) to reach the peer.") \
+    X("stale-upload", stale_upload_s, INT, 3600, 0, 100000000, \
+      "s after which an interrupted upload's temporary file is removed at (re)load, 0 = never", \
+      "An hour is far beyond any upload in progress on another replica sharing the folder (seconds).") \
+    X("http-head-max", http_head_max, INT, 8192, 1024, 1 << 20, \
+      "bytes of an HTTP request head on --http", \
+      "A browser's WebSocket upgrade is under 1 KiB; 8 KiB is what common servers allow and bounds what an unauthenticated peer makes us hold.") \
+    X("web-file-max", web_file_max, SIZE, (size_t)4 * 1024 * 1024, 1024, 1e10, \
+      "largest web client file served", \
+      "--web-root files are read into memory at start-up (the web client is ~50 KiB).") \
+    X("web-total-max", web_total_max, SIZE, (size_t)32 * 1024 * 1024, 1024, 1e11, \
+      "web client files in all", \
+      "As web-file-max, for all files together.") \
+    X("product-cache-rig", product_cache_rig, SIZE, (size_t)64 * 1024 * 1024, 1, 1e15, \
+      "bytes of cached frames per rig", \
+      "Frames kept after delivery so identical requests share them; 64 MiB is sixteen 1024x1024 f32 frames. Least recently used go first.") \
+    X("product-cache", product_cache_max, SIZE, (size_t)256 * 1024 * 1024, 1, 1e15, \
+      "bytes of cached frames in all", \
+      "Keeps a busy server well under 1 GiB; only products some live stream still asks for are kept at all.") \
+    X("metrics-max-connections", metrics_max_connections, INT, 16, 1, 10000, \
+      "--metrics connections at once", \
+      "A scraper and a health check need one each; more are answered 503 and closed.") \
+    X("metrics-timeout", metrics_timeout_ms, INT, 5000, 1, 3600000, \
+      "ms for a --metrics request and its response", \
+      "A slowloris peer is closed after it.") \
+    X("fd-reserve", fd_reserve, INT, 32, 8, 100000, \
+      "descriptors kept free below RLIMIT_NOFILE", \
+      "Subject files, uploads and GL keep working; metrics connections stop twice as far from the limit.") \
+    X("shutdown-drain", shutdown_drain_ms, INT, 5000, 1, 600000, \
+      "ms SIGTERM waits for connections to flush", \
+      "Whatever is still open then is closed hard, and the server exits.") \
+    X("listen-backlog", LISTEN_BACKLOG, FIXED, 128, 128, 128, \
+      "pending accepts of --listen and --http", \
+      "The kernel's usual somaxconn; accepts are cheap, the connection limit is max-connections.") \
+    X("metrics-listen-backlog", METRICS_LISTEN_BACKLOG, FIXED, 16, 16, 16, \
+      "pending accepts of --metrics", \
+      "As many as metrics-max-connections.") \
+    X("metrics-head-max", METRICS_HEAD_MAX, FIXED, 4096, 4096, 4096, \
+      "bytes of a --metrics request head", \
+      "GET /metrics from a scraper is under 300 bytes; a longer head is answered 431.") \
+    X("read-chunk", READ_CHUNK, FIXED, 65536, 65536, 65536, \
+      "bytes a connection's read buffer grows by (TCP and --http)", \
+      "One socket read of a busy link; large payloads grow the buffer to the message's size at once.") \
+    X("web-depth-max", WEB_DEPTH_MAX, FIXED, 3, 3, 3, \
+      "folder depth under --web-root", \
+      "vendor/, img/ and the like are served; a deeper tree is a mistake (or a loop).") \
+    X("web-files-max", WEB_FILES_MAX, FIXED, 256, 256, 256, \
+      "files under --web-root", \
+      "The web client has a dozen.") \
+    X("token-min-len", TOKEN_MIN_LEN, FIXED, 8, 8, 8, \
+      "shortest token in a tokens file", \
+      "A truncated or mistyped secret is more likely short than a deliberate one; 8 bytes is a floor, not a recommendation (use 32 random bytes).")
+
+#define SRV_LIMIT_CTYPE_INT int
+#define SRV_LIMIT_CTYPE_U32 uint32_t
+#define SRV_LIMIT_CTYPE_SIZE size_t
+
+#define SRV_LIMIT_FIELD_INT(f) int f;
+#define SRV_LIMIT_FIELD_U32(f) uint32_t f;
+#define SRV_LIMIT_FIELD_SIZE(f) size_t f;
+#define SRV_LIMIT_FIELD_FIXED(f)
+#define SRV_LIMIT_FIELD_(n, f, t, d, lo, hi, help, why) SRV_LIMIT_FIELD_##t(f)
+
 typedef struct srv_limits {
-    /* Connections at once. Each costs a read buffer (up to max_payload
-     * while a large message arrives) and up to two frames per stream. */
-    int max_connections;              /* 256 */
-    /* Client-to-server payload after WELCOME: a 4096² f32 neutral upload
-     * (64 MiB) plus its names. Before WELCOME the protocol fixes 4096. */
-    uint32_t max_payload;             /* 64 MiB + 4 KiB */
-    /* Largest frame side a subscription may ask for; 4096² albedo as f32 is
-     * already 192 MiB per frame. */
-    int max_width, max_height;        /* 4096, 4096 */
-    /* Frames per second per stream: more than any display shows. */
-    int max_fps;                      /* 60 */
-    /* Streams per connection: each may hold two frames in memory. */
-    int max_subscriptions;            /* 16 */
-    /* Open handles per connection: each private one is a rig. */
-    int max_handles;                  /* 64 */
-    /* Time from accept to a completed HELLO (PROTOCOL.md: 5 s). */
-    int handshake_timeout_ms;         /* 5000 */
-    /* A connection that neither sends a message nor receives a frame for
-     * this long is closed; clients that only wait should PING. */
-    int idle_timeout_ms;              /* 300000 */
-    /* Hard cap on bytes queued for one connection in user space. Frames
-     * are latest-wins, so only a client stuck far behind on replies (or a
-     * burst of huge frames) reaches it; it is then disconnected. */
-    size_t output_cap;                /* 256 MiB */
-    /* Reply bytes queued before the server stops reading a connection's
-     * requests (it resumes at half): a client that pipelines without
-     * reading its replies is slowed instead of growing our memory. */
-    size_t reply_backlog;             /* 1 MiB */
-    /* Unsent bytes the kernel may hold per socket (TCP_NOTSENT_LOWAT), so
-     * a client that resumes reading gets a recent frame soon. */
-    int notsent_lowat;                /* 16 KiB */
-    /* Threads that take evaluation and encoding jobs; each job also fans
-     * out over the worker pool. */
-    int eval_threads;                 /* 2 */
-    /* Worker pool threads; 0 means one per CPU. */
-    int pool_threads;                 /* 0 */
-    /* Uploads computed at once server-wide; more are answered BUSY. */
-    int max_uploads;                  /* 2 */
-    /* Time a closing connection may take to flush its last replies. */
-    int linger_ms;                    /* 2000 */
-    /* Temporary files (NAME.exr.tmp.*) of uploads interrupted by a crash are
-     * removed when subjects are (re)loaded once they are this old. An hour
-     * is far beyond any upload in progress on another replica sharing the
-     * folder (seconds); 0 keeps them. */
-    int stale_upload_s;               /* 3600 */
-    /* --http: bytes of one HTTP request head (request line and headers).
-     * A browser's WebSocket upgrade is under 1 KiB; 8 KiB is what common
-     * servers allow, and it bounds what an unauthenticated peer can make us
-     * hold. WebSocket messages are bounded by max_payload (plus the 12-byte
-     * v1 header), and by 4096 + 12 before WELCOME, like TCP. */
-    int http_head_max;                /* 8192 */
-    /* --web-root: the largest file served, and all files together; they are
-     * read into memory at start-up (the web client is ~50 KiB). */
-    size_t web_file_max;              /* 4 MiB */
-    size_t web_total_max;             /* 32 MiB */
-    /* Encoded frames kept after delivery so that identical requests share
-     * them (PROTOCOL.md "computed once"), in bytes, per rig and for the
-     * whole server. Only a product some live stream of the rig still asks
-     * for is kept at all; past a bound the least recently used ones go
-     * first (a later identical request recomputes). 64 MiB is sixteen
-     * 1024² f32 frames; 256 MiB keeps a busy server well under 1 GiB. */
-    size_t product_cache_rig;         /* 64 MiB */
-    size_t product_cache_max;         /* 256 MiB */
-    /* --metrics connections at once: a scraper and a health check need
-     * one each; more are answered 503 and closed. */
-    int metrics_max_connections;      /* 16 */
-    /* --metrics: time from accept to a complete request head, and for the
-     * response to be read; a slowloris peer is closed after it. */
-    int metrics_timeout_ms;           /* 5000 */
-    /* Descriptors kept free below RLIMIT_NOFILE: a protocol connection
-     * accepted into them gets ERROR LIMIT and a log line, and subject
-     * files, uploads and GL keep working. Metrics connections stop twice
-     * as far from the limit, so they can never take the protocol's room. */
-    int fd_reserve;                   /* 32 */
-    /* SIGTERM: connections get this long to flush their last replies;
-     * whatever is still open then is closed hard, and the server exits. */
-    int shutdown_drain_ms;            /* 5000 */
+    SRV_LIMITS_MAP(SRV_LIMIT_FIELD_)
 } srv_limits;
 
-/* The shortest token a tokens file may hold. A truncated or mistyped
- * secret (a NUL in the middle, a pasted fragment) is far more likely to be
- * short than a deliberate one; 8 bytes is the floor, not a recommendation
- * (use 32 random bytes). */
-#define SRV_TOKEN_MIN_LEN 8
+#define SRV_LIMIT_CONST_INT(f, d)
+#define SRV_LIMIT_CONST_U32(f, d)
+#define SRV_LIMIT_CONST_SIZE(f, d)
+#define SRV_LIMIT_CONST_FIXED(f, d) SRV_##f = (d),
+#define SRV_LIMIT_CONST_(n, f, t, d, lo, hi, help, why) SRV_LIMIT_CONST_##t(f, d)
 
+enum { SRV_LIMITS_MAP(SRV_LIMIT_CONST_) SRV_LIMIT_FIXED_END_ };
+
+/* Fills every option with its default. */
 void srv_limits_default(srv_limits *l);
 
-/* One command-line option per limit: --NAME VALUE. */
+/* One row of the table, as data. */
 typedef struct srv_limit_option {
     const char *name;
     const char *help;
-    size_t offset;  /* into srv_limits */
-    int kind;       /* SRV_LIMIT_INT, _U32, _SIZE */
-    double lo, hi;
+    const char *reason;
+    size_t offset;  /* into srv_limits; unused for SRV_LIMIT_FIXED */
+    int kind;       /* SRV_LIMIT_INT, _U32, _SIZE, _FIXED */
+    double def, lo, hi;
 } srv_limit_option;
 
-enum { SRV_LIMIT_INT, SRV_LIMIT_U32, SRV_LIMIT_SIZE };
+enum { SRV_LIMIT_INT, SRV_LIMIT_U32, SRV_LIMIT_SIZE, SRV_LIMIT_FIXED };
 
+/* Every row, options and fixed ones, in table order. */
 extern const srv_limit_option srv_limit_options[];
 extern const int srv_limit_noptions;
 
 /* Sets the option `name` (without "--") from text. Returns 0, -1 for an
- * unknown name, -2 for a bad or out-of-range value. */
+ * unknown name (fixed rows are not options), -2 for a bad or out-of-range
+ * value. */
 int srv_limits_set(srv_limits *l, const char *name, const char *value);
+
+/* The "Limits" lines of --help: `  --NAME  HELP (DEFAULT)`, options only.
+ * Writes at most len bytes (always terminated); returns the length the
+ * whole text needs. */
+size_t srv_limits_help(char *buf, size_t len);
+
+/* docs/SERVER.md's limits table (Markdown, one row per table row), same
+ * contract as srv_limits_help. */
+size_t srv_limits_markdown(char *buf, size_t len);
 
 #endif

@@ -628,15 +628,15 @@ static void report(lt *t)
     printf(", \"dropped_across_reconnect\": %llu, \"bad_size\": %llu},\n", (unsigned long long)dropped_rc,
            (unsigned long long)t->bad_frames);
     /* Errors: ERROR replies by protocol code, summed over every client. */
-    uint64_t by[16] = { 0 }, reconnects = 0;
+    uint64_t by[WIRE_ERROR_COUNT] = { 0 }, reconnects = 0;
     for (int i = 0; i < t->ncl; i++) {
         const blush_client_stats *st = &t->cl[i].stats;
-        for (int j = 0; j < 16; j++) by[j] += st->errors_by_code[j];
+        for (int j = 0; j < WIRE_ERROR_COUNT; j++) by[j] += st->errors_by_code[j];
         reconnects += st->reconnects;
     }
     printf("  \"errors\": {");
     k = 0;
-    for (int j = 1; j < 16; j++)
+    for (int j = 1; j < WIRE_ERROR_COUNT; j++)
         if (by[j]) printf("%s\"%s\": %llu", k++ ? ", " : "", blush_client_remote_name(j), (unsigned long long)by[j]);
     printf("%s\"local\": %llu, \"setup\": %llu},\n", k ? ", " : "", (unsigned long long)t->local_errors,
            (unsigned long long)t->setup_failures);

@@ -423,10 +423,14 @@ typedef struct blush_client_config {
     void *user;              /* passed to on_event, on_frame and on_state */
 } blush_client_config;
 
+/* Slots of errors_by_code: wire.h's WIRE_ERROR_COUNT (this header does not
+ * include wire.h; client.c asserts the two are equal). */
+#define BLUSH_CLIENT_ERROR_COUNT 16
+
 typedef struct blush_client_stats {
     uint64_t frames, frame_bytes;
     uint64_t reconnects;       /* READY events after the first */
-    uint64_t errors_by_code[16]; /* ERROR replies by protocol code (index = code) */
+    uint64_t errors_by_code[BLUSH_CLIENT_ERROR_COUNT]; /* ERROR replies by protocol code (index = code) */
     uint64_t states_sent;
 } blush_client_stats;
 

@@ -30,6 +30,8 @@
 #include "blush_client.h"
 #include "wire.h"
 
+_Static_assert(BLUSH_CLIENT_ERROR_COUNT == WIRE_ERROR_COUNT, "blush_client.h and wire.h count error codes alike");
+
 enum { ST_BACKOFF, ST_CONNECTING, ST_HANDSHAKE, ST_READY, ST_STOPPED };
 enum { OBJ_NONE, OBJ_SENT, OBJ_LIVE };
 
@@ -1106,7 +1108,7 @@ static void on_subscribed(blush_client *c, bc_req *q, const wire_msg *m)
 static void on_reply(blush_client *c, const wire_msg *m)
 {
     bc_req *q = req_take(c, m->id);
-    if (m->type == WIRE_ERROR && m->u.error.code < 16) c->stats.errors_by_code[m->u.error.code]++;
+    if (m->type == WIRE_ERROR && m->u.error.code < WIRE_ERROR_COUNT) c->stats.errors_by_code[m->u.error.code]++;
     if (!q) return; /* e.g. the refusal of a SET_STATE sent without ACK */
     blush_client_error e;
     int err = m->type == WIRE_ERROR;
@@ -1275,7 +1277,7 @@ static void handle_msg(blush_client *c, const wire_msg *m)
         if (m->type == WIRE_ERROR) {
             blush_client_error e;
             fill_remote(&e, m, "HELLO");
-            if (m->u.error.code < 16) c->stats.errors_by_code[m->u.error.code]++;
+            if (m->u.error.code < WIRE_ERROR_COUNT) c->stats.errors_by_code[m->u.error.code]++;
             if (m->u.error.code == WIRE_CODE_AUTH || m->u.error.code == WIRE_CODE_VERSION) {
                 /* Retrying cannot fix a bad token or version. */
                 stop_for_good(c, &e);

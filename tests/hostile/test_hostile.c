@@ -9,7 +9,7 @@
 #include <sys/uio.h>
 
 #include "srvtest.h"
-#include "ws.h"
+#include "wire.h"
 
 #define OP "op-secret-token"
 #define VIEWER "viewer-secret-token"

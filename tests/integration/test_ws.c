@@ -20,7 +20,6 @@
 #include "rig.h"
 #include "test.h"
 #include "wire.h"
-#include "ws.h"
 
 #define OP_TOKEN "op-token-1"
 #define VIEW_TOKEN "view-token-1"

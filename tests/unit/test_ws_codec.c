@@ -7,7 +7,7 @@
 #include <unistd.h>
 
 #include "test.h"
-#include "ws.h"
+#include "wire.h"
 
 /* ------------------------------------------------------------------ */
 /* Input that ends at an unreadable page                               */

@@ -1,6 +1,6 @@
 /* RFC 6455 server-side codec: SHA-1, base64, HTTP request heads, the
- * opening handshake and client frames. No I/O (see ws.h). */
-#include "ws.h"
+ * opening handshake and client frames. No I/O (wire.h, WebSocket section). */
+#include "wire.h"
 
 #include <string.h>
 

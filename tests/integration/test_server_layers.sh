@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# The include graph of server/ (issue 15): every file sits in one layer, in
+# this order from the bottom up; a file may include headers of its own layer
+# or lower ones, never a higher one, and the headers include each other
+# without a cycle. From other folders only their one public header may be
+# included (rig.h, wire.h, rnd.h). The graph is printed, one edge a line,
+# for docs/ARCHITECTURE.md and the closing note. A new server file must be
+# given a layer here (the test fails for a file it does not know).
+# $1 = build bin dir (unused), $2 = source root.
+set -euo pipefail
+SRC=$2
+exec python3 - "$SRC/server" <<'PY'
+import os, re, sys
+d = sys.argv[1]
+order = ["net", "limits", "jobs", "subjects", "conn", "web", "streams", "session", "server", "main"]
+layer = {
+    # limits: the one table, its options, help and docs.
+    "srv_limits.h": "limits", "srv_limits.c": "limits",
+    # jobs: the queue, lanes and the one worker loop; it knows no job type.
+    "jobs.h": "jobs", "jobs.c": "server",
+    # Not split yet (docs/ARCHITECTURE.md "server", "Not yet layered"):
+    # srv.h still declares everything from net to server, so every file that
+    # includes it counts as the server layer.
+    "srv.h": "server",
+    "tokens.c": "server", "encode.c": "server", "emotion.c": "server",
+    "frame_work.c": "server", "subjects.c": "server", "rigs.c": "server",
+    "livelink.c": "server", "server.c": "server", "http.c": "server",
+    "metrics.c": "server", "session.c": "server",
+    "main.c": "main",
+}
+public = {"rig.h", "wire.h", "rnd.h"}
+rank = {n: i for i, n in enumerate(order)}
+fail = 0
+edges = []
+files = sorted(f for f in os.listdir(d) if f.endswith((".c", ".h")))
+for f in files:
+    if f not in layer:
+        print(f"server/{f}: no layer assigned in test_server_layers.sh"); fail = 1; continue
+    for line in open(os.path.join(d, f), encoding="utf-8"):
+        m = re.match(r'\s*#\s*include\s+"([^"]+)"', line)
+        if not m: continue
+        h = m.group(1)
+        if h in public: edges.append((f, h, None)); continue
+        if h not in layer or not os.path.exists(os.path.join(d, h)):
+            print(f"server/{f}: includes \"{h}\", neither a server header nor a public one"); fail = 1; continue
+        edges.append((f, h, layer[h]))
+        if rank[layer[h]] > rank[layer[f]]:
+            print(f"server/{f} ({layer[f]}) includes {h} ({layer[h]}): an arrow upwards"); fail = 1
+# Cycles among server headers (depth-first, colours).
+graph = {}
+for a, b, l in edges:
+    if l is not None and a.endswith(".h"): graph.setdefault(a, []).append(b)
+state = {}
+def visit(n, path):
+    global fail
+    state[n] = 1
+    for m in graph.get(n, []):
+        if state.get(m) == 1:
+            print("include cycle: " + " -> ".join(path + [n, m])); fail = 1
+        elif not state.get(m): visit(m, path + [n])
+    state[n] = 2
+for n in list(graph): 
+    if not state.get(n): visit(n, [])
+for a, b, l in edges:
+    print(f"  {a} [{layer[a]}] -> {b} [{l or 'public'}]")
+print(f"{len(files)} files, {len(edges)} includes: " + ("FAIL" if fail else "no cycle, no upward arrow"))
+sys.exit(fail)
+PY
