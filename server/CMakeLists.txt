@@ -7,6 +7,8 @@ add_library(srv STATIC
   tokens.c
   encode.c
   jobs.c
+  subjects.c
+  frame_work.c
   rigs.c
   emotion.c
   livelink.c

@@ -1,6 +1,7 @@
 /* --http HOST:PORT: the web client's static files and the WebSocket
  * transport of the v1 protocol on one port (docs/WEB.md). The bytes are
- * parsed by ws.c; this file turns its answers into writes and hands each
+ * parsed by the WebSocket codec (wire.h, protocol/src/ws.c); this file
+ * turns its answers into writes and hands each
  * complete v1 message to the same code as TCP (srv_conn_process), so
  * authentication, roles, limits and every reply are the same on both.
  * Everything here runs on the loop thread. */

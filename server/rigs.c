@@ -20,15 +20,26 @@ srv_subject *srv_subject_find(srv_server *srv, const char *name, size_t len)
     return NULL;
 }
 
+static void forget_done(srv_job *job) { free(job); }
+
+/* The GL lane could not take it: no renderer holds a copy then. */
+static void forget_cancelled(srv_job *job, const char *why)
+{
+    (void)why;
+    rig_subject_free(((srv_forget_job *)job)->subject);
+    free(job);
+}
+
 void srv_subject_release(srv_subject *s)
 {
     if (!s || --s->refs > 0) return;
-    if (s->rendered && s->srv && s->srv->jobs.rthread_on) {
-        srv_job *j = calloc(1, sizeof *j);
+    if (s->rendered && s->srv && srv_jobs_lane_on(&s->srv->jobs, SRV_LANE_GL)) {
+        srv_forget_job *j = calloc(1, sizeof *j);
         if (j) {
-            j->kind = SRV_JOB_FORGET;
-            j->made = s->s;
-            srv_jobs_submit(s->srv, j);
+            srv_job_init(&j->job, SRV_LANE_GL, srv_forget_work, forget_done, forget_cancelled, NULL);
+            j->job.keep_on_stop = 1;
+            j->subject = s->s;
+            srv_jobs_submit(&s->srv->jobs, &j->job);
             free(s);
             return;
         }
@@ -106,7 +117,7 @@ static void inflight_remove_rig(srv_server *srv, srv_rig *rig)
 
 static void product_free(srv_product *p)
 {
-    if (p->job) atomic_store(&p->job->cancelled, 1);
+    if (p->job) srv_job_cancel(p->job);
     srv_frame_release(p->frame);
     free(p);
 }
@@ -224,6 +235,9 @@ static void fill_state(const srv_rig *rig, rig_state *out)
     }
 }
 
+static void frame_done(srv_job *j);
+static void frame_cancelled(srv_job *j, const char *why);
+
 static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_stream *st)
 {
     if (srv->ninflight == srv->capinflight) {
@@ -234,7 +248,7 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
         srv->capinflight = nc;
     }
     srv_product *p = calloc(1, sizeof *p);
-    srv_job *j = calloc(1, sizeof *j);
+    srv_frame_job *j = calloc(1, sizeof *j);
     if (!p || !j) { free(p); free(j); return NULL; }
     p->job_id = j->id = ++srv->next_job_id;
     p->version = rig->version;
@@ -247,13 +261,14 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
     p->height = st->height;
     memcpy(p->camera, st->camera, sizeof p->camera);
     p->computing = 1;
-    p->job = j;
+    p->job = &j->job;
     p->used = ++srv->cache_tick;
     p->next = rig->products;
     rig->products = p;
     srv->nproducts++;
 
-    j->kind = SRV_JOB_FRAME;
+    srv_job_init(&j->job, st->content == WIRE_CONTENT_RENDER ? SRV_LANE_GL : SRV_LANE_CPU, srv_frame_work,
+                 frame_done, frame_cancelled, srv);
     j->subject = rig->subj->s;
     if (st->content == WIRE_CONTENT_RENDER) rig->subj->rendered = 1;
     fill_state(rig, &j->state);
@@ -271,7 +286,7 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
      * loop has seen the job come back. */
     rig->subj->refs++;
     srv->inflight[srv->ninflight++] = (struct srv_inflight){ j->id, rig, rig->subj };
-    srv_jobs_submit(srv, j);
+    srv_jobs_submit(&srv->jobs, &j->job);
     return p;
 }
 
@@ -460,7 +475,7 @@ void srv_stream_detach(srv_server *srv, srv_stream *st)
     srv_product *w = st->waiting;
     st->waiting = NULL;
     /* Nobody else wants it: a job still queued need not run. */
-    if (w && w->job && !product_has_waiters(rig, w)) atomic_store(&w->job->cancelled, 1);
+    if (w && w->job && !product_has_waiters(rig, w)) srv_job_cancel(w->job);
     srv_frame_release(st->pending);
     st->pending = NULL;
     st->rig = NULL;
@@ -618,7 +633,15 @@ int srv_stream_timer_init(srv_server *srv, srv_stream *st)
 /* ------------------------------------------------------------------ */
 /* A frame job came back                                               */
 
-void srv_on_frame_job(srv_server *srv, srv_job *job)
+static void frame_job_free(srv_frame_job *job)
+{
+    free(job->data);
+    free(job);
+}
+
+/* Both ends of a frame job: `cancelled` says whether the loop asked for it
+ * to be skipped (then the result, if any, is dropped). */
+static void frame_complete(srv_server *srv, srv_frame_job *job, int cancelled)
 {
     srv_rig *rig = NULL;
     for (int i = 0; i < srv->ninflight; i++) {
@@ -628,7 +651,6 @@ void srv_on_frame_job(srv_server *srv, srv_job *job)
         srv->inflight[i] = srv->inflight[--srv->ninflight];
         break;
     }
-    int cancelled = atomic_load(&job->cancelled);
     if (!cancelled && job->rc == 0) {
         srv->metrics.frames_computed++;
         srv_metrics_eval(&srv->metrics, job->seconds);
@@ -637,7 +659,7 @@ void srv_on_frame_job(srv_server *srv, srv_job *job)
     if (rig)
         for (pp = &rig->products; *pp; pp = &(*pp)->next)
             if ((*pp)->job_id == job->id && (*pp)->computing) { p = *pp; break; }
-    if (!p) { srv_job_free(job); return; }
+    if (!p) { frame_job_free(job); return; }
     p->computing = 0;
     p->job = NULL;
     if (cancelled) {
@@ -646,7 +668,7 @@ void srv_on_frame_job(srv_server *srv, srv_job *job)
         product_drop(srv, rig, pp);
         for (srv_stream *st = rig->streams; st; st = st->rnext)
             if (st->waiting == p) { st->waiting = NULL; srv_stream_kick(srv, st); }
-        srv_job_free(job);
+        frame_job_free(job);
         return;
     }
     if (job->rc == 0) {
@@ -685,5 +707,25 @@ void srv_on_frame_job(srv_server *srv, srv_job *job)
         srv_stream_kick(srv, st);
     }
     prune(srv, rig);
-    srv_job_free(job);
+    frame_job_free(job);
+}
+
+static void frame_done(srv_job *j)
+{
+    srv_frame_job *job = (srv_frame_job *)j;
+    frame_complete(job->job.ctx, job, atomic_load(&j->cancel));
+}
+
+/* Never ran: skipped after srv_job_cancel or at shutdown (cancelled), or
+ * its lane could not start (a failure: no renderer here). */
+static void frame_cancelled(srv_job *j, const char *why)
+{
+    srv_frame_job *job = (srv_frame_job *)j;
+    int asked = atomic_load(&j->cancel);
+    if (!asked) {
+        job->rc = RIG_EUNSUPPORTED;
+        job->code = WIRE_CODE_UNSUPPORTED;
+        snprintf(job->err, sizeof job->err, "%s", why);
+    }
+    frame_complete(job->job.ctx, job, asked);
 }

@@ -222,7 +222,7 @@ static void on_conn_closed(uv_handle_t *h)
     else srv->conns = c->next;
     if (c->next) c->next->prev = c->prev;
     srv->nconns--;
-    if (c->upload_job) srv_job_free(c->upload_job);
+    if (c->upload_job) srv_upload_job_free(c->upload_job);
     srv_ws_free(c->ws);
     free(c->rbuf);
     free(c->handles);
@@ -402,21 +402,21 @@ static void process(srv_conn *c)
             uint8_t *nb = malloc(cap);
             if (!nb) {
                 srv_conn_send_error(c, m.id, WIRE_CODE_INTERNAL, "out of memory");
-                srv_job_free(c->upload_job);
+                srv_upload_job_free(c->upload_job);
                 c->upload_job = NULL;
                 c->busy = 0;
                 off += used;
                 continue;
             }
             memcpy(nb, c->rbuf + off + used, rest);
-            srv_job *j = c->upload_job;
+            srv_upload_job *j = c->upload_job;
             c->upload_job = NULL;
             j->buf = c->rbuf;
             c->rbuf = nb;
             c->rlen = rest;
             c->rcap = cap;
             off = 0;
-            srv_jobs_submit(srv, j);
+            srv_jobs_submit(&srv->jobs, &j->job);
             continue;
         }
         off += used;
@@ -679,7 +679,7 @@ static void maybe_finish_shutdown(srv_server *srv)
     if (srv->drain_on) { srv->drain_on = 0; uv_close((uv_handle_t *)&srv->drain_timer, noop_close); }
     /* Jobs still running finish (an upload stays durable); then nothing is
      * left on the loop and uv_run returns. */
-    srv_jobs_stop(srv);
+    srv_jobs_stop(&srv->jobs);
     uv_close((uv_handle_t *)&srv->jobs.async, noop_close);
     uv_close((uv_handle_t *)&srv->sig_hup, noop_close);
     uv_close((uv_handle_t *)&srv->sig_term, noop_close);
@@ -720,30 +720,44 @@ static void begin_shutdown(srv_server *srv, const char *why)
     maybe_finish_shutdown(srv);
 }
 
-static void on_signal(uv_signal_t *s, int signum)
+/* SIGHUP: the subjects folder (and the tokens file) read again on a job
+ * thread; the loop swaps the results in. */
+typedef struct reload_job {
+    srv_job job;                /* ctx: the srv_server */
+    char dir[4096];
+    char tokens_path[4096];     /* "" without --tokens */
+    int stale_s;
+    int rc, tokens_rc;
+    char err[RIG_ERRMSG_MAX + 64];
+    rig_subject **loaded;
+    int nloaded;
+    srv_tokens tokens;
+} reload_job;
+
+static void reload_free(reload_job *j)
 {
-    srv_server *srv = s->data;
-    if (signum == SIGHUP) {
-        if (srv->reloading || srv->shutting_down) return;
-        srv_job *j = calloc(1, sizeof *j);
-        if (!j) return;
-        j->kind = SRV_JOB_RELOAD;
-        j->id = ++srv->next_job_id;
-        snprintf(j->dir, sizeof j->dir, "%s", srv->cfg.subjects_dir);
-        j->stale_s = srv->lim.stale_upload_s;
-        if (srv->cfg.tokens_path) snprintf(j->path, sizeof j->path, "%s", srv->cfg.tokens_path);
-        srv->reloading = 1;
-        srv_log("SIGHUP: reloading subjects");
-        srv_jobs_submit(srv, j);
-        return;
+    if (j->loaded) {
+        for (int i = 0; i < j->nloaded; i++) rig_subject_free(j->loaded[i]);
+        free(j->loaded);
     }
-    begin_shutdown(srv, signum == SIGTERM ? "SIGTERM" : "SIGINT");
+    srv_tokens_free(&j->tokens);
+    free(j);
 }
 
-void srv_on_reload_job(srv_server *srv, srv_job *job)
+static void reload_work(srv_job *job, srv_worker *w)
 {
+    (void)w;
+    reload_job *j = (reload_job *)job;
+    j->rc = srv_load_subjects(j->dir, j->stale_s, &j->loaded, &j->nloaded, j->err, sizeof j->err);
+    if (j->tokens_path[0]) j->tokens_rc = srv_tokens_load(j->tokens_path, &j->tokens, j->err, sizeof j->err);
+}
+
+static void reload_done(srv_job *base)
+{
+    reload_job *job = (reload_job *)base;
+    srv_server *srv = job->job.ctx;
     srv->reloading = 0;
-    if (job->rc < 0 || atomic_load(&job->cancelled)) {
+    if (job->rc < 0 || atomic_load(&base->cancel)) {
         srv_log("reload failed: %s; keeping %d subjects", job->err, srv->nsubjects);
     } else {
         srv_subjects_replace(srv, job->loaded, job->nloaded);
@@ -751,7 +765,7 @@ void srv_on_reload_job(srv_server *srv, srv_job *job)
         job->loaded = NULL;
         job->nloaded = 0;
         srv_log("reloaded %d subjects", srv->nsubjects);
-        if (job->path[0]) {
+        if (job->tokens_path[0]) {
             if (job->tokens_rc == 0) {
                 srv_tokens_free(&srv->tokens);
                 srv->tokens = job->tokens;
@@ -762,7 +776,34 @@ void srv_on_reload_job(srv_server *srv, srv_job *job)
             }
         }
     }
-    srv_job_free(job);
+    reload_free(job);
+}
+
+static void reload_cancelled(srv_job *base, const char *why)
+{
+    reload_job *job = (reload_job *)base;
+    job->rc = -1;
+    snprintf(job->err, sizeof job->err, "%s", why);
+    reload_done(base);
+}
+
+static void on_signal(uv_signal_t *s, int signum)
+{
+    srv_server *srv = s->data;
+    if (signum == SIGHUP) {
+        if (srv->reloading || srv->shutting_down) return;
+        reload_job *j = calloc(1, sizeof *j);
+        if (!j) return;
+        srv_job_init(&j->job, SRV_LANE_CPU, reload_work, reload_done, reload_cancelled, srv);
+        snprintf(j->dir, sizeof j->dir, "%s", srv->cfg.subjects_dir);
+        j->stale_s = srv->lim.stale_upload_s;
+        if (srv->cfg.tokens_path) snprintf(j->tokens_path, sizeof j->tokens_path, "%s", srv->cfg.tokens_path);
+        srv->reloading = 1;
+        srv_log("SIGHUP: reloading subjects");
+        srv_jobs_submit(&srv->jobs, &j->job);
+        return;
+    }
+    begin_shutdown(srv, signum == SIGTERM ? "SIGTERM" : "SIGINT");
 }
 
 /* ------------------------------------------------------------------ */
@@ -838,7 +879,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     }
     if (cfg->emotion_tau_ms > 0) srv->emotions->tau_s = cfg->emotion_tau_ms * 1e-3;
 
-    if (srv_jobs_start(srv, srv->lim.eval_threads, srv->lim.pool_threads, err, errlen) < 0) goto fail_jobs;
+    if (srv_jobs_start(&srv->jobs, &loop, srv->lim.eval_threads, srv->lim.pool_threads, err, errlen) < 0) goto fail_jobs;
     rc = start_listener(srv, err, errlen);
     if (rc < 0) goto fail_listen;
     if (cfg->metrics && (rc = srv_metrics_start(srv, cfg->metrics, err, errlen)) < 0) goto fail_listen;
@@ -863,12 +904,12 @@ fail_listen:
     srv_metrics_close(srv);
     srv_http_close(srv);
     srv_livelink_close(srv);
-    srv_jobs_stop(srv);
+    srv_jobs_stop(&srv->jobs);
     uv_close((uv_handle_t *)&srv->jobs.async, noop_close);
     uv_run(&loop, UV_RUN_DEFAULT);
     goto done;
 fail_jobs:
-    if (srv->jobs.nthreads || srv->jobs.pool) srv_jobs_stop(srv);
+    if (srv_jobs_started(&srv->jobs)) srv_jobs_stop(&srv->jobs);
     uv_run(&loop, UV_RUN_DEFAULT);
 done:
 fail_emotions:

@@ -1,10 +1,13 @@
 /* The requests of PROTOCOL.md, one handler each. Checks run in the order
  * the protocol fixes: role (FORBIDDEN), then existence of handle, stream,
  * subject or basis (NOT_FOUND), then values (INVALID_VALUE); limits last. */
+#include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "srv.h"
 
@@ -391,6 +394,88 @@ static void on_ping(srv_conn *c, const wire_msg *m)
 }
 
 /* Returns 1 when a job was made that needs the read buffer. */
+/* Job thread: the transfer (rig_transfer over the worker pool), then a
+ * durable write of the new subject file. */
+static void upload_work(srv_job *job, srv_worker *w)
+{
+    srv_upload_job *j = (srv_upload_job *)job;
+    rig_map m = { 0 }, mel = { 0 };
+    rig_error re;
+    j->code = WIRE_CODE_INTERNAL;
+    j->rc = rig_map_alloc(&m, j->width, j->height, &re);
+    if (j->rc < 0) { snprintf(j->err, sizeof j->err, "%s", re.msg); goto done; }
+    wire_get_f32s(m.data, j->raw, (size_t)j->width * (size_t)j->height);
+    if (j->melanin_raw) {
+        /* The character's own melanin replaces the source's, as `blush
+         * transfer` does with a neutral file that has one; it is checked
+         * as a map file's melanin channel would be. */
+        j->rc = rig_map_alloc(&mel, j->width, j->height, &re);
+        if (j->rc < 0) { snprintf(j->err, sizeof j->err, "%s", re.msg); goto done; }
+        size_t n = (size_t)j->width * (size_t)j->height;
+        wire_get_f32s(mel.data, j->melanin_raw, n);
+        for (size_t i = 0; i < n; i++)
+            if (!(mel.data[i] >= 0.0f && mel.data[i] <= RIG_MELANIN_MAX)) {
+                j->rc = RIG_ERANGE;
+                j->code = WIRE_CODE_INVALID_VALUE;
+                snprintf(j->err, sizeof j->err, "melanin at (%zu, %zu) is %g; it must be in [0, %g]", i % (size_t)j->width,
+                         i / (size_t)j->width, mel.data[i], RIG_MELANIN_MAX);
+                goto done;
+            }
+    }
+    /* The payload is not needed any more: give its memory back early. */
+    free(j->buf);
+    j->buf = NULL;
+    j->raw = NULL;
+    j->melanin_raw = NULL;
+    j->rc = rig_transfer(j->subject, &m, 0, w->pool, &j->made, &re);
+    if (j->rc < 0) {
+        if (j->rc == RIG_ERANGE || j->rc == RIG_EINVAL) j->code = WIRE_CODE_INVALID_VALUE;
+        snprintf(j->err, sizeof j->err, "%s", re.msg);
+        goto done;
+    }
+    if (mel.data) {
+        free(j->made->melanin);
+        j->made->melanin = mel.data;
+        mel.data = NULL;
+    }
+    snprintf(j->made->name, sizeof j->made->name, "%s", j->name);
+    /* Temporary file, fsync, rename, fsync of the folder (rig_subject_write):
+     * a crash leaves the old file or the complete new one. It writes to a
+     * name starting with '.' (".NAME.exr.up.PID.ID", its own temporary
+     * that plus ".tmp.*"), which no subject name can have, and only the
+     * final rename gives the file its subject name: so the stale-temporary
+     * sweep can tell ours from any subject, whatever it is called. */
+    char up[sizeof j->path + 64];
+    const char *slash = strrchr(j->path, '/');
+    size_t dl = slash ? (size_t)(slash - j->path + 1) : 0;
+    snprintf(up, sizeof up, "%.*s.%s.up.%ld.%llu", (int)dl, j->path, j->path + dl, (long)getpid(),
+             (unsigned long long)j->id);
+    j->rc = rig_subject_write(up, j->made, &re);
+    if (j->rc == 0 && rename(up, j->path) != 0) {
+        snprintf(re.msg, sizeof re.msg, "%.900s: cannot rename into place: %s", j->path, strerror(errno));
+        unlink(up);
+        j->rc = RIG_EIO;
+    }
+    if (j->rc == 0) {
+        /* The rename is durable once the folder is synced. */
+        char dir[sizeof j->path];
+        snprintf(dir, sizeof dir, "%.*s", dl ? (int)dl : 1, dl ? j->path : ".");
+        int dfd = open(dir, O_RDONLY | O_DIRECTORY);
+        if (dfd >= 0) { fsync(dfd); close(dfd); }
+    }
+    if (j->rc < 0) {
+        snprintf(j->err, sizeof j->err, "%s", re.msg);
+        rig_subject_free(j->made);
+        j->made = NULL;
+    }
+done:
+    rig_map_free(&m);
+    rig_map_free(&mel);
+}
+
+static void upload_done(srv_job *base);
+static void upload_cancelled(srv_job *base, const char *why);
+
 static int on_upload(srv_conn *c, const wire_msg *m)
 {
     srv_server *srv = c->srv;
@@ -437,15 +522,15 @@ static int on_upload(srv_conn *c, const wire_msg *m)
         srv->inflight = na;
         srv->capinflight = nc;
     }
-    srv_job *j = calloc(1, sizeof *j);
+    srv_upload_job *j = calloc(1, sizeof *j);
     if (!j) { srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory"); return 0; }
-    j->kind = SRV_JOB_UPLOAD;
+    srv_job_init(&j->job, SRV_LANE_CPU, upload_work, upload_done, upload_cancelled, srv);
     j->id = ++srv->next_job_id;
     j->subject = src->s;
     j->raw = u->raw;
     j->melanin_raw = u->melanin_raw;
-    j->up_w = u->width;
-    j->up_h = u->height;
+    j->width = u->width;
+    j->height = u->height;
     j->conn_id = c->id;
     j->req_id = m->id;
     wire_str_copy(j->name, sizeof j->name, u->new_subject);
@@ -460,8 +545,20 @@ static int on_upload(srv_conn *c, const wire_msg *m)
     return 1;
 }
 
-void srv_on_upload_job(srv_server *srv, srv_job *job)
+void srv_upload_job_free(srv_upload_job *j)
 {
+    if (!j) return;
+    free(j->buf);
+    rig_subject_free(j->made);
+    free(j);
+}
+
+/* Loop thread: store the subject, answer the connection if it is still
+ * there, let it read again. */
+static void upload_done(srv_job *base)
+{
+    srv_upload_job *job = (srv_upload_job *)base;
+    srv_server *srv = job->job.ctx;
     srv->uploads--;
     for (int i = 0; i < srv->ninflight; i++) {
         if (srv->inflight[i].job_id != job->id) continue;
@@ -483,7 +580,16 @@ void srv_on_upload_job(srv_server *srv, srv_job *job)
         c->busy = 0;
         srv_conn_resume(c);
     }
-    srv_job_free(job);
+    srv_upload_job_free(job);
+}
+
+/* Only the queue stopping cancels an upload: it fails like any other. */
+static void upload_cancelled(srv_job *base, const char *why)
+{
+    srv_upload_job *job = (srv_upload_job *)base;
+    job->rc = RIG_EINVAL;
+    snprintf(job->err, sizeof job->err, "%s", why);
+    upload_done(base);
 }
 
 /* ------------------------------------------------------------------ */

@@ -4,8 +4,8 @@
  * Threads
  *   The libuv loop thread owns every handle, connection, rig, stream,
  *   product and frame, and every reference count here (plain ints: no other
- *   thread touches them). Job threads (jobs.c) take srv_job messages from a
- *   queue, evaluate and encode over immutable rig_subject data with the
+ *   thread touches them). Job threads (jobs.h: lanes, jobs as {work, done,
+ *   cancelled}) take jobs from a queue, evaluate and encode over immutable rig_subject data with the
  *   project's worker pool, and hand the finished job back through a queue
  *   drained by a uv_async callback. A job carries ids, never pointers to
  *   loop-thread objects; the one pointer it holds, `subject`, is immutable
@@ -33,6 +33,7 @@
 #include <stdint.h>
 #include <uv.h>
 
+#include "jobs.h"
 #include "srv_limits.h"
 #include "rig.h"
 #include "wire.h"
@@ -153,7 +154,7 @@ typedef struct srv_product {
     float camera[3];     /* yaw, pitch, distance: part of the key for rendered frames */
     srv_frame *frame;    /* NULL while computing or after a failure */
     int computing;
-    struct srv_job *job; /* while queued or running: for cancellation only */
+    srv_job *job;        /* while queued or running: for cancellation only */
     uint64_t used;       /* srv->cache_tick when a stream last took it (LRU) */
 } srv_product;
 
@@ -249,7 +250,7 @@ typedef struct srv_conn {
     int reading, paused;
     int busy;              /* an upload is outstanding: requests wait */
     int closed;            /* uv_close issued */
-    struct srv_job *upload_job; /* made by the handler, given the buffer by the reader */
+    struct srv_upload_job *upload_job; /* made by the handler, given the buffer by the reader */
     int shutting;          /* uv_shutdown issued */
     char name[WIRE_NAME_MAX + 1];
     char peer[96];
@@ -266,83 +267,66 @@ typedef struct srv_conn {
 } srv_conn;
 
 /* ------------------------------------------------------------------ */
-/* Jobs (jobs.c)                                                       */
+/* Job types (the queue is jobs.h; each type's work and done live with    */
+/* its owner)                                                            */
 
-/* FRAME jobs of content 3 go to the render thread, as do FORGET jobs
- * (rnd_renderer_forget_subject, then free the subject in `made`). */
-enum { SRV_JOB_FRAME = 1, SRV_JOB_UPLOAD, SRV_JOB_RELOAD, SRV_JOB_FORGET };
-
-typedef struct srv_job {
-    struct srv_job *next;
-    int kind;
-    uint64_t id;
-    atomic_int cancelled;
-    /* FRAME */
+/* A frame: evaluation (+ albedo) and encoding on the CPU lane, or a
+ * rendering on the GL lane (content 3). Made and completed by rigs.c; its
+ * work is srv_frame_work (frame_work.c). */
+typedef struct srv_frame_job {
+    srv_job job;                /* ctx: the srv_server */
+    uint64_t id;                /* the product's job_id */
     const rig_subject *subject; /* kept alive by the loop's reference */
-    uint64_t subject_key;       /* which srv_subject to release */
     rig_state state;
     uint8_t content, encoding, quality;
     int width, height;
     float camera[3];            /* rendered frames: yaw°, pitch°, distance m */
     int has_curves;             /* rendered frames: curves drive the geometry */
     float curves[WIRE_NCURVES];
-    /* UPLOAD: the payload buffer (owned) and where the pixels start */
-    uint8_t *buf;
-    const uint8_t *raw;
-    const uint8_t *melanin_raw; /* extension: the character's melanin, or NULL */
-    int up_w, up_h;
-    uint64_t conn_id;
-    uint32_t req_id;
-    char name[WIRE_NAME_MAX + 1];
-    char path[4096];
-    /* RELOAD */
-    char dir[4096];
-    int stale_s;
     /* results */
-    int rc;                 /* 0 or a negative RIG_E* code */
-    int code;               /* wire code to answer with on failure */
+    int rc;                     /* 0 or a negative RIG_E* code */
+    int code;                   /* wire code on failure */
     char err[RIG_ERRMSG_MAX + 64];
     uint8_t *data;
     size_t len;
     uint64_t t_ready;
-    double seconds;         /* evaluation + encoding */
-    rig_subject *made;      /* UPLOAD */
-    rig_subject **loaded;   /* RELOAD */
-    int nloaded;
-    srv_tokens tokens;      /* RELOAD with a tokens file */
-    int tokens_rc;
-} srv_job;
+    double seconds;             /* evaluation (or rendering) + encoding */
+} srv_frame_job;
+void srv_frame_work(srv_job *job, srv_worker *w);
 
-typedef struct srv_jobs {
-    pthread_mutex_t mu;
-    pthread_cond_t cv;
-    srv_job *head, *tail;   /* to do */
-    srv_job *done_head, *done_tail;
-    int stop;
-    int nthreads;
-    pthread_t *threads;
-    uv_async_t async;
-    rig_pool *pool;
-    struct srv_server *srv;
-    /* The render thread (GL is bound to one thread), started on first use. */
-    srv_job *rhead, *rtail;
-    pthread_cond_t rcv;
-    pthread_t rthread;
-    int rthread_on;
-    int rstop;
-} srv_jobs;
+/* A subject the renderer has seen, to be forgotten on the GL lane and then
+ * freed there (rigs.c srv_subject_release). */
+typedef struct srv_forget_job {
+    srv_job job;
+    rig_subject *subject;       /* owned */
+} srv_forget_job;
+void srv_forget_work(srv_job *job, srv_worker *w);
 
-int srv_jobs_start(struct srv_server *srv, int nthreads, int pool_threads, char *err, size_t errlen);
-/* Queues a job (ownership passes). */
-void srv_jobs_submit(struct srv_server *srv, srv_job *job);
-/* Stops the threads after their current job and joins them; queued jobs
- * are completed as cancelled. The async handle is closed by the caller. */
-void srv_jobs_stop(struct srv_server *srv);
-void srv_job_free(srv_job *job);
+/* UPLOAD_NEUTRAL: transfer and store (session.c). The handler makes it;
+ * the reader (server.c) hands it the read buffer holding the pixels. */
+typedef struct srv_upload_job {
+    srv_job job;                /* ctx: the srv_server */
+    uint64_t id;
+    const rig_subject *subject; /* the source, kept alive by the loop */
+    uint8_t *buf;               /* the payload buffer (owned) */
+    const uint8_t *raw;         /* where the pixels start in it */
+    const uint8_t *melanin_raw; /* extension: the character's melanin, or NULL */
+    int width, height;
+    uint64_t conn_id;
+    uint32_t req_id;
+    char name[WIRE_NAME_MAX + 1];
+    char path[4096];
+    int rc, code;
+    char err[RIG_ERRMSG_MAX + 64];
+    rig_subject *made;
+} srv_upload_job;
+void srv_upload_job_free(srv_upload_job *j);
+
 /* Reads every subject file of dir (names [A-Za-z0-9_.-]{1,63}.exr);
- * unreadable ones are logged and skipped. For startup and the reload job.
- * Also removes interrupted-write temporaries (NAME.exr.tmp.PID.N) older
- * than stale_s seconds (0: none), logging each. */
+ * unreadable ones are logged and skipped. For startup and the reload job
+ * (subjects.c). Also removes interrupted-write temporaries
+ * (.NAME.exr.up.PID.ID[.tmp.PID.N]) older than stale_s seconds (0: none),
+ * logging each. */
 int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, char *err, size_t errlen);
 
 /* ------------------------------------------------------------------ */
@@ -449,7 +433,6 @@ int srv_stream_timer_init(srv_server *srv, srv_stream *st);
 /* The write of one of st's frames completed. */
 void srv_stream_write_done(srv_server *srv, srv_stream *st);
 void srv_frame_release(srv_frame *f);
-void srv_on_frame_job(srv_server *srv, srv_job *job);
 
 /* 1.1 (rigs.c): replaces the curve set (has 0: none) and re-derives the
  * emotion weights; returns 1 when the rig changed. */
@@ -509,7 +492,6 @@ void srv_conn_ready(srv_conn *c);
  * whether it is one. Returns 0 or -1. */
 struct sockaddr_storage;
 int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback);
-void srv_on_reload_job(srv_server *srv, srv_job *job);
 /* The accept callback of every client listener (--listen and --http). */
 void srv_on_connection(uv_stream_t *server, int status);
 /* Parses and handles the complete v1 messages in c->rbuf. */
@@ -544,7 +526,6 @@ void srv_http_refuse(srv_conn *c, int status, const char *why);
 /* Handles one decoded message. Returns 1 when it took the read buffer
  * (uploads), 0 otherwise. */
 int srv_session_handle(srv_conn *c, const wire_msg *m, int decode_rc);
-void srv_on_upload_job(srv_server *srv, srv_job *job);
 void srv_stream_free_all(srv_conn *c);
 
 #endif

@@ -17,7 +17,7 @@ layer = {
     # limits: the one table, its options, help and docs.
     "srv_limits.h": "limits", "srv_limits.c": "limits",
     # jobs: the queue, lanes and the one worker loop; it knows no job type.
-    "jobs.h": "jobs", "jobs.c": "server",
+    "jobs.h": "jobs", "jobs.c": "jobs",
     # Not split yet (docs/ARCHITECTURE.md "server", "Not yet layered"):
     # srv.h still declares everything from net to server, so every file that
     # includes it counts as the server layer.

@@ -1,4 +1,4 @@
-/* server/ws.c: SHA-1 (FIPS 180 / RFC 3174 vectors), base64 (RFC 4648),
+/* protocol/src/ws.c: SHA-1 (FIPS 180 / RFC 3174 vectors), base64 (RFC 4648),
  * the Sec-WebSocket-Accept of RFC 6455's example, HTTP request heads and
  * client frames. Every parser input is fed whole, one byte at a time and
  * split at every offset, always ending right before a PROT_NONE page, so a

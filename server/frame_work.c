@@ -1,0 +1,170 @@
+/* The frame job's work (job threads only): evaluate the rig state, turn it
+ * into albedo or render it, encode; and the forget job that drops a
+ * subject's GPU copy before the subject is freed. The loop's side of the
+ * frame job (products, streams) is in rigs.c. */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "srv.h"
+#include "rnd.h"
+
+/* The skin LUT is loaded (or built) once per process, by the first job
+ * that needs albedo, never on the loop thread. */
+static pthread_mutex_t lut_mu = PTHREAD_MUTEX_INITIALIZER;
+static rig_lut *lut;
+static int lut_rc = 1; /* 1: not tried yet */
+static char lut_err[RIG_ERRMSG_MAX + 32];
+
+static const rig_lut *get_lut(char *err, size_t errlen)
+{
+    pthread_mutex_lock(&lut_mu);
+    if (lut_rc == 1) {
+        rig_error re;
+        lut_rc = rig_lut_default(&lut, &re);
+        if (lut_rc < 0) snprintf(lut_err, sizeof lut_err, "skin lookup table: %s", re.msg);
+    }
+    const rig_lut *l = lut_rc == 0 ? lut : NULL;
+    if (!l) snprintf(err, errlen, "%s", lut_err);
+    pthread_mutex_unlock(&lut_mu);
+    return l;
+}
+
+static double now_s(void) { return (double)srv_now_ns() * 1e-9; }
+
+/* What a job thread keeps between frame jobs: its encoder (TurboJPEG
+ * handles are not shareable) and, on the GL lane, the renderer, created by
+ * the first rendered frame and owning its context for the thread's life. */
+typedef struct frame_thread {
+    srv_encoder enc;
+    rnd_renderer *r;
+    int render_failed;
+} frame_thread;
+
+static void frame_thread_free(void *p)
+{
+    frame_thread *t = p;
+    rnd_renderer_destroy(t->r);
+    srv_encoder_free(&t->enc);
+    free(t);
+}
+
+static frame_thread *thread_state(srv_worker *w)
+{
+    if (!w->state) {
+        w->state = calloc(1, sizeof(frame_thread));
+        if (w->state) w->state_free = frame_thread_free;
+    }
+    return w->state;
+}
+
+/* The same resampling rule as rig_eval_sized, for the melanin map. */
+static int resize_like_eval(const float *src, int W, int H, float *dst, int w, int h)
+{
+    if (w == W && h == H) { memcpy(dst, src, sizeof(float) * (size_t)w * (size_t)h); return 0; }
+    if (w <= W && h <= H) return rig_resample_area(src, W, H, dst, w, h);
+    if (w >= W && h >= H) return rig_resample_bilinear(src, W, H, dst, w, h);
+    int mw = w < W ? w : W, mh = h < H ? h : H;
+    float *mid = malloc(sizeof(float) * (size_t)mw * (size_t)mh);
+    int rc = mid ? rig_resample_area(src, W, H, mid, mw, mh) : RIG_ENOMEM;
+    if (rc == 0) rc = rig_resample_bilinear(mid, mw, mh, dst, w, h);
+    free(mid);
+    return rc;
+}
+
+static void cpu_frame(srv_worker *w, srv_encoder *enc, srv_frame_job *j)
+{
+    size_t np = (size_t)j->width * (size_t)j->height;
+    float *hb = malloc(sizeof(float) * np);
+    float *cm = NULL, *rgb = NULL;
+    rig_error re;
+    if (!hb) { j->rc = RIG_ENOMEM; snprintf(j->err, sizeof j->err, "out of memory"); goto done; }
+    j->rc = rig_eval_sized(j->subject, &j->state, j->width, j->height, w->pool, hb, &re);
+    if (j->rc < 0) { snprintf(j->err, sizeof j->err, "evaluation: %s", re.msg); goto done; }
+    if (j->content == WIRE_CONTENT_HEMOGLOBIN) {
+        j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 1, hb, NULL,
+                           &j->data, &j->len, j->err, sizeof j->err);
+    } else if (j->content == WIRE_CONTENT_ALBEDO) {
+        const rig_lut *l = get_lut(j->err, sizeof j->err);
+        if (!l) { j->rc = RIG_EIO; goto done; }
+        const rig_subject *s = j->subject;
+        cm = malloc(sizeof(float) * np);
+        rgb = malloc(sizeof(float) * np * 3);
+        if (!cm || !rgb || !s->melanin) {
+            j->rc = RIG_ENOMEM;
+            snprintf(j->err, sizeof j->err, s->melanin ? "out of memory" : "subject has no melanin map");
+            goto done;
+        }
+        j->rc = resize_like_eval(s->melanin, s->width, s->height, cm, j->width, j->height);
+        if (j->rc == 0) j->rc = rig_albedo_eval(l, cm, hb, np, rgb);
+        if (j->rc < 0) { snprintf(j->err, sizeof j->err, "albedo evaluation failed"); goto done; }
+        j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 3, rgb, NULL,
+                           &j->data, &j->len, j->err, sizeof j->err);
+    } else {
+        j->rc = RIG_EUNSUPPORTED;
+        snprintf(j->err, sizeof j->err, "content %d has no CPU path", j->content);
+    }
+done:
+    free(hb);
+    free(cm);
+    free(rgb);
+}
+
+/* Content 3, on the GL lane. */
+static void gl_frame(frame_thread *t, srv_frame_job *j)
+{
+    if (!t->r && !t->render_failed && rnd_renderer_create(NULL, &t->r, j->err, sizeof j->err) < 0)
+        t->render_failed = 1;
+    if (t->render_failed || !t->r) {
+        j->rc = RIG_EUNSUPPORTED;
+        j->code = WIRE_CODE_UNSUPPORTED;
+        return;
+    }
+    rnd_view v = { 0 };
+    v.width = j->width;
+    v.height = j->height;
+    v.yaw_deg = j->camera[0];
+    v.pitch_deg = j->camera[1];
+    v.distance = j->camera[2];
+    if (j->has_curves) v.arkit_curves = j->curves; /* 1.1: tracked face */
+    uint8_t *rgb = malloc((size_t)j->width * (size_t)j->height * 3);
+    if (!rgb) {
+        j->rc = RIG_ENOMEM;
+        snprintf(j->err, sizeof j->err, "out of memory");
+        return;
+    }
+    j->rc = rnd_render(t->r, j->subject, &j->state, &v, rgb, j->err, sizeof j->err);
+    if (j->rc == 0)
+        j->rc = srv_encode(&t->enc, j->encoding, j->quality, j->width, j->height, 3, NULL, rgb,
+                           &j->data, &j->len, j->err, sizeof j->err);
+    free(rgb);
+}
+
+void srv_frame_work(srv_job *job, srv_worker *w)
+{
+    srv_frame_job *j = (srv_frame_job *)job;
+    double t0 = now_s();
+    j->code = WIRE_CODE_INTERNAL;
+    frame_thread *t = thread_state(w);
+    if (!t) {
+        j->rc = RIG_ENOMEM;
+        snprintf(j->err, sizeof j->err, "out of memory");
+    } else if (w->lane == SRV_LANE_GL) {
+        gl_frame(t, j);
+    } else {
+        cpu_frame(w, &t->enc, j);
+    }
+    j->t_ready = srv_now_ns();
+    j->seconds = now_s() - t0;
+}
+
+void srv_forget_work(srv_job *job, srv_worker *w)
+{
+    srv_forget_job *j = (srv_forget_job *)job;
+    frame_thread *t = w->state;
+    if (t && t->r) rnd_renderer_forget_subject(t->r, j->subject);
+    /* Freed here, after the renderer let go of it: a later subject at the
+     * same address can never hit a stale GPU copy. */
+    rig_subject_free(j->subject);
+    j->subject = NULL;
+}
