@@ -3,6 +3,7 @@
 # silently smaller server. Layers and what each file may include:
 # docs/ARCHITECTURE.md, checked by tests/integration/test_server_layers.sh.
 add_library(srv STATIC
+  net.c
   srv_limits.c
   tokens.c
   encode.c

@@ -14,7 +14,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "srv.h"
+#include "emotion.h"
 
 /* The blood response follows the expression within about a tenth of a
  * second without visible dynamics (the paper, section 4, found none), yet

@@ -3,11 +3,14 @@
  * JPEG goes through TurboJPEG's C API: measured against OpenCV's imencode
  * in docs/SERVER.md it is ~19 % faster at the same settings, offers 4:4:4,
  * and needs no C++ shim nor OpenCV's imgcodecs (~50 packages). */
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <turbojpeg.h>
 
-#include "srv.h"
+#include "encode.h"
+#include "rig.h"
+#include "wire.h"
 
 void srv_encoder_free(srv_encoder *e)
 {

@@ -33,8 +33,13 @@
 #include <stdint.h>
 #include <uv.h>
 
+#include "emotion.h"
+#include "encode.h"
 #include "jobs.h"
+#include "net.h"
 #include "srv_limits.h"
+#include "subjects.h"
+#include "tokens.h"
 #include "rig.h"
 #include "wire.h"
 
@@ -70,47 +75,8 @@ enum { SRV_EUSAGE = -2, SRV_EFAIL = -1 };
  * a clean shutdown. */
 int srv_run(const srv_config *cfg, char *err, size_t errlen);
 
-/* Monotonic clock in nanoseconds: t_state, t_ready and PONG all use it. */
-uint64_t srv_now_ns(void);
 
-/* ------------------------------------------------------------------ */
-/* Tokens (tokens.c)                                                   */
 
-typedef struct srv_token {
-    int role;
-    uint8_t token[WIRE_TOKEN_MAX + 1];
-    size_t len;
-    char name[WIRE_NAME_MAX + 1];
-} srv_token;
-
-typedef struct srv_tokens {
-    int n;
-    srv_token *items;
-} srv_tokens;
-
-/* Parses a tokens file: `ROLE TOKEN [NAME]` a line, `#` comments. */
-int srv_tokens_load(const char *path, srv_tokens *out, char *err, size_t errlen);
-void srv_tokens_free(srv_tokens *t);
-/* Role of a token compared in constant time against every entry (time does
- * not depend on which entry, or how much of one, matched), or 0. name gets
- * the entry's NAME ("" when none). */
-int srv_tokens_lookup(const srv_tokens *t, const uint8_t *tok, size_t len, char *name, size_t namelen);
-
-/* ------------------------------------------------------------------ */
-/* Encoding (encode.c)                                                 */
-
-/* Per-thread encoder state (the TurboJPEG handle is not shareable). */
-typedef struct srv_encoder {
-    void *tj;
-} srv_encoder;
-void srv_encoder_free(srv_encoder *e);
-
-/* Encodes w×h pixels of `ch` interleaved channels. Exactly one of f (float:
- * hemoglobin, or linear RGB albedo) and u8 (display sRGB) is given. *out is
- * malloc'd. Returns 0 or a negative RIG_E* code with a message in err. */
-int srv_encode(srv_encoder *e, int encoding, int quality, int w, int h, int ch,
-               const float *f, const uint8_t *u8, uint8_t **out, size_t *len,
-               char *err, size_t errlen);
 
 /* ------------------------------------------------------------------ */
 /* Objects of the loop thread                                          */
@@ -322,12 +288,6 @@ typedef struct srv_upload_job {
 } srv_upload_job;
 void srv_upload_job_free(srv_upload_job *j);
 
-/* Reads every subject file of dir (names [A-Za-z0-9_.-]{1,63}.exr);
- * unreadable ones are logged and skipped. For startup and the reload job
- * (subjects.c). Also removes interrupted-write temporaries
- * (.NAME.exr.up.PID.ID[.tmp.PID.N]) older than stale_s seconds (0: none),
- * logging each. */
-int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, char *err, size_t errlen);
 
 /* ------------------------------------------------------------------ */
 /* Metrics (metrics.c)                                                 */
@@ -443,39 +403,12 @@ void srv_rig_applied(const srv_rig *rig, float *w);
 /* The seq STATE reports: the larger of SET_STATE's and SET_CURVES'. */
 uint32_t srv_rig_state_seq(const srv_rig *rig);
 
-/* emotion.c: the curve -> emotion table (docs/SERVER.md) */
-#define SRV_EMOTION_MAX 16
-#define SRV_EMOTION_TERMS 32
-typedef struct srv_emotion_term {
-    int curve;      /* wire_curve_names index, < WIRE_CURVE_SHAPES */
-    float weight;   /* may be negative: inhibits */
-    char au[8];     /* the FACS action unit it stands for, for the docs */
-} srv_emotion_term;
-typedef struct srv_emotion {
-    char name[RIG_NAME_MAX]; /* a basis name: happiness, ... */
-    int nterms;
-    srv_emotion_term term[SRV_EMOTION_TERMS];
-    float positive;          /* sum of the positive weights */
-} srv_emotion;
-typedef struct srv_emotion_map {
-    int n;
-    srv_emotion e[SRV_EMOTION_MAX];
-    double tau_s;            /* smoothing time constant */
-} srv_emotion_map;
-/* The built-in table (the same rows as data/emotion_map.csv). */
-void srv_emotion_map_default(srv_emotion_map *out);
-/* Reads a CSV of `emotion,au,curve,weight` rows; errors name file and line. */
-int srv_emotion_map_load(const char *path, srv_emotion_map *out, char *err, size_t errlen);
-/* Each emotion's derived weight in [0, 1] for these curves (out[e], map
- * order). */
-void srv_emotion_eval(const srv_emotion_map *m, const float *curves, float *out);
 
 /* livelink.c: the Live Link Face receiver (--livelink) */
 int srv_livelink_start(srv_server *srv, char *err, size_t errlen);
 void srv_livelink_close(srv_server *srv);
 
 /* server.c */
-void srv_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 /* Encodes and queues a reply. Returns 0 or -1 (connection closing). */
 int srv_conn_send(srv_conn *c, const wire_msg *m);
 int srv_conn_send_error(srv_conn *c, uint32_t id, int code, const char *fmt, ...)
@@ -488,10 +421,6 @@ srv_conn *srv_conn_find(srv_server *srv, uint64_t id);
 void srv_conn_resume(srv_conn *c);
 /* HELLO accepted: idle timer from now on. */
 void srv_conn_ready(srv_conn *c);
-/* HOST:PORT (IPv4, [IPv6], localhost) to an address; *loopback says
- * whether it is one. Returns 0 or -1. */
-struct sockaddr_storage;
-int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback);
 /* The accept callback of every client listener (--listen and --http). */
 void srv_on_connection(uv_stream_t *server, int status);
 /* Parses and handles the complete v1 messages in c->rbuf. */
@@ -499,10 +428,6 @@ void srv_conn_process(srv_conn *c);
 /* Queues bytes as they are (HTTP responses, WebSocket control frames);
  * takes ownership of the malloc'd buf on every path. Returns 0 or -1. */
 int srv_conn_write_raw(srv_conn *c, uint8_t *buf, size_t n);
-/* The port a bound TCP handle listens on (0 if unknown). */
-int srv_bound_port(const uv_tcp_t *t);
-/* Writes "PORT\n" to path atomically (a temporary file and a rename). */
-int srv_write_port_file(const char *path, int port, char *err, size_t errlen);
 
 /* http.c */
 /* Reads the web client's files and listens on --http. */

@@ -9,7 +9,9 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "srv.h"
+#include "net.h"
+#include "subjects.h"
+#include "wire.h"
 
 static int by_name(const void *a, const void *b)
 {

@@ -4,7 +4,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "srv.h"
+#include "tokens.h"
+#include "srv_limits.h"
 
 /* A tokens file beyond this is a mistake (a wrong path, a binary file);
  * refusing it keeps a typo from eating memory. */

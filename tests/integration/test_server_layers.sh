@@ -9,23 +9,32 @@
 # $1 = build bin dir (unused), $2 = source root.
 set -euo pipefail
 SRC=$2
-exec python3 - "$SRC/server" <<'PY'
+T=$(mktemp -d "${TMPDIR:-/tmp}/blush-layers-XXXXXX")
+trap 'rm -rf "$T"' EXIT
+cat >"$T/check.py" <<'PY'
 import os, re, sys
 d = sys.argv[1]
 order = ["net", "limits", "jobs", "subjects", "conn", "web", "streams", "session", "server", "main"]
 layer = {
+    # net: log, clock, HOST:PORT, port files.
+    "net.h": "net", "net.c": "net",
     # limits: the one table, its options, help and docs.
     "srv_limits.h": "limits", "srv_limits.c": "limits",
     # jobs: the queue, lanes and the one worker loop; it knows no job type.
     "jobs.h": "jobs", "jobs.c": "jobs",
-    # Not split yet (docs/ARCHITECTURE.md "server", "Not yet layered"):
-    # srv.h still declares everything from net to server, so every file that
-    # includes it counts as the server layer.
+    # subjects: files read at start-up and by the reload job.
+    "subjects.h": "subjects", "subjects.c": "subjects",
+    "tokens.h": "subjects", "tokens.c": "subjects",
+    # streams' own leaves: encodings, the curve -> emotion table.
+    "encode.h": "streams", "encode.c": "streams",
+    "emotion.h": "streams", "emotion.c": "streams",
+    # Not split yet (docs/ARCHITECTURE.md, "Where it stands"): srv.h still
+    # declares conn, web, streams, session and server together, so every
+    # file that includes it counts as the server layer.
     "srv.h": "server",
-    "tokens.c": "server", "encode.c": "server", "emotion.c": "server",
-    "frame_work.c": "server", "subjects.c": "server", "rigs.c": "server",
-    "livelink.c": "server", "server.c": "server", "http.c": "server",
-    "metrics.c": "server", "session.c": "server",
+    "frame_work.c": "server", "rigs.c": "server", "livelink.c": "server",
+    "server.c": "server", "http.c": "server", "metrics.c": "server",
+    "session.c": "server",
     "main.c": "main",
 }
 public = {"rig.h", "wire.h", "rnd.h"}
@@ -66,3 +75,12 @@ for a, b, l in edges:
 print(f"{len(files)} files, {len(edges)} includes: " + ("FAIL" if fail else "no cycle, no upward arrow"))
 sys.exit(fail)
 PY
+# The checker itself can fail: an upward include planted in a copy of
+# server/ (net.c including srv.h) must be reported.
+cp -r "$SRC/server" "$T/server"
+echo '#include "srv.h"' >>"$T/server/net.c"
+if python3 "$T/check.py" "$T/server" >"$T/planted.txt"; then
+    echo "FAIL: the planted upward include net.c -> srv.h was not reported"; exit 1
+fi
+grep -q 'net.c (net) includes srv.h (server): an arrow upwards' "$T/planted.txt" || { cat "$T/planted.txt"; exit 1; }
+python3 "$T/check.py" "$SRC/server"

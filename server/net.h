@@ -1,0 +1,28 @@
+/* net.h — the bottom layer of blushd: the log, the clock, HOST:PORT
+ * addresses and port files (net.c). Any thread may log and read the clock;
+ * the rest is for the loop thread and start-up. */
+#ifndef BLUSH_SRV_NET_H
+#define BLUSH_SRV_NET_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <uv.h>
+
+/* Monotonic clock in nanoseconds: t_state, t_ready and PONG all use it. */
+uint64_t srv_now_ns(void);
+
+/* One line to stderr, "blushd: " first; one write per line. */
+void srv_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+
+/* HOST:PORT (IPv4, [IPv6], localhost) to an address; *loopback says
+ * whether it is one. Returns 0 or -1. */
+struct sockaddr_storage;
+int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback);
+
+/* The port a bound TCP handle listens on (0 if unknown). */
+int srv_bound_port(const uv_tcp_t *t);
+
+/* Writes "PORT\n" to path atomically (a temporary file and a rename). */
+int srv_write_port_file(const char *path, int port, char *err, size_t errlen);
+
+#endif
