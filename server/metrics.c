@@ -191,16 +191,24 @@ static void metrics_text(srv_server *srv, sbuf *b)
 
 static void http_send(http_conn *hc, const char *status, const char *type, sbuf body);
 
-static void http_respond(http_conn *hc)
+static int view_is(ws_view v, const char *lit) { return v.len == strlen(lit) && !memcmp(v.ptr, lit, v.len); }
+
+/* The request head, parsed by the one HTTP parser (wire.h ws_http_parse,
+ * shared with --http): GET /metrics[?...], GET /healthz, else 404. */
+static void http_respond(http_conn *hc, const ws_http_request *rq)
 {
     hc->done = 1;
     uv_read_stop((uv_stream_t *)&hc->tcp);
     const char *status = "200 OK", *type = "text/plain; version=0.0.4; charset=utf-8";
     sbuf body = { malloc(8192), 0, 8192 };
     if (!body.p) { http_close(hc); return; }
-    if (!strncmp(hc->buf, "GET /metrics ", 13) || !strncmp(hc->buf, "GET /metrics?", 13)) {
+    int get = view_is(rq->method, "GET");
+    ws_view path = rq->target;
+    const char *q = memchr(path.ptr, '?', path.len);
+    if (q && view_is((ws_view){ path.ptr, (size_t)(q - path.ptr) }, "/metrics")) path.len = (size_t)(q - path.ptr);
+    if (get && view_is(path, "/metrics")) {
         metrics_text(hc->srv, &body);
-    } else if (!strncmp(hc->buf, "GET /healthz ", 13)) {
+    } else if (get && view_is(rq->target, "/healthz")) {
         type = "text/plain; charset=utf-8";
         sb_printf(&body, hc->srv->shutting_down ? "shutting down\n" : "ok\n");
         if (hc->srv->shutting_down) status = "503 Service Unavailable";
@@ -262,10 +270,13 @@ static void http_read(uv_stream_t *s, ssize_t n, const uv_buf_t *b)
     if (n < 0) { http_close(hc); return; }
     hc->len += (size_t)n;
     hc->buf[hc->len] = 0;
-    /* A NUL would hide the rest of the head from strstr: not HTTP. */
-    if (memchr(hc->buf, 0, hc->len)) { http_refuse(hc, "400 Bad Request", "not an HTTP request\n"); return; }
-    if (strstr(hc->buf, "\r\n\r\n") || strstr(hc->buf, "\n\n")) { http_respond(hc); return; }
-    if (hc->len >= SRV_METRICS_HEAD_MAX - 1) http_refuse(hc, "431 Request Header Fields Too Large", "request head over 4096 bytes\n");
+    ws_http_request rq;
+    int rc = ws_http_parse(hc->buf, hc->len, SRV_METRICS_HEAD_MAX - 1, &rq);
+    if (rc > 0) { http_respond(hc, &rq); return; }
+    /* NUL and other control bytes, bad tokens, not HTTP/1.x. */
+    if (rc == WS_EMALFORMED) { http_refuse(hc, "400 Bad Request", "not an HTTP request\n"); return; }
+    if (rc == WS_ELIMIT || hc->len >= SRV_METRICS_HEAD_MAX - 1)
+        http_refuse(hc, "431 Request Header Fields Too Large", "request head over 4096 bytes\n");
 }
 
 /* Refusals are logged, but a flood of them must not flood the log: the

@@ -1,7 +1,9 @@
 /* The net layer (net.h): log, clock, addresses and port files. */
 #include <arpa/inet.h>
+#include <limits.h>
 #include <netinet/in.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -80,5 +82,21 @@ int srv_write_port_file(const char *path, int port, char *err, size_t errlen)
         snprintf(err, errlen, "%s: cannot write the port", path);
         return -1;
     }
+    return 0;
+}
+
+int srv__array_grow(void *arrp, int *cap, size_t elem, int first)
+{
+    if (*cap > INT_MAX / 2) return -1;
+    int nc = *cap ? 2 * *cap : first;
+    if (elem && (size_t)nc > SIZE_MAX / elem) return -1;
+    /* arrp points at a T * variable: read and write it as bytes, so no T *
+     * is ever accessed through a void * lvalue. */
+    void *old;
+    memcpy(&old, arrp, sizeof old);
+    void *na = realloc(old, elem * (size_t)nc);
+    if (!na) return -1;
+    memcpy(arrp, &na, sizeof na);
+    *cap = nc;
     return 0;
 }

@@ -1,5 +1,5 @@
 /* net.h — the bottom layer of blushd: the log, the clock, HOST:PORT
- * addresses and port files (net.c). Any thread may log and read the clock;
+ * addresses, port files and the one growable array (net.c). Any thread may log and read the clock;
  * the rest is for the loop thread and start-up. */
 #ifndef BLUSH_SRV_NET_H
 #define BLUSH_SRV_NET_H
@@ -24,5 +24,15 @@ int srv_bound_port(const uv_tcp_t *t);
 
 /* Writes "PORT\n" to path atomically (a temporary file and a rename). */
 int srv_write_port_file(const char *path, int port, char *err, size_t errlen);
+
+/* The server's one growable array: makes room for element n of the array
+ * `arr` (a T * lvalue) holding `cap` (an int lvalue) elements, doubling
+ * from `first`. Evaluates to 0, or -1 when memory runs out or the size
+ * would overflow (the array is then unchanged). Usage:
+ *     if (SRV_ARRAY_RESERVE(c->handles, c->nhandles, c->caphandles, 4) < 0) fail;
+ *     c->handles[c->nhandles++] = h; */
+#define SRV_ARRAY_RESERVE(arr, n, cap, first) \
+    ((n) < (cap) ? 0 : srv__array_grow((void *)&(arr), &(cap), sizeof *(arr), (first)))
+int srv__array_grow(void *arrp, int *cap, size_t elem, int first);
 
 #endif

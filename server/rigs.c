@@ -240,13 +240,7 @@ static void frame_cancelled(srv_job *j, const char *why);
 
 static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_stream *st)
 {
-    if (srv->ninflight == srv->capinflight) {
-        int nc = srv->capinflight ? 2 * srv->capinflight : 16;
-        void *na = realloc(srv->inflight, sizeof *srv->inflight * (size_t)nc);
-        if (!na) return NULL;
-        srv->inflight = na;
-        srv->capinflight = nc;
-    }
+    if (SRV_ARRAY_RESERVE(srv->inflight, srv->ninflight, srv->capinflight, 16) < 0) return NULL;
     srv_product *p = calloc(1, sizeof *p);
     srv_frame_job *j = calloc(1, sizeof *j);
     if (!p || !j) { free(p); free(j); return NULL; }

@@ -166,12 +166,9 @@ static void on_open(srv_conn *c, const wire_msg *m)
         srv_conn_send_error(c, m->id, WIRE_CODE_LIMIT, "%d handles open, the limit", srv->lim.max_handles);
         return;
     }
-    if (c->nhandles == c->caphandles) {
-        int nc = c->caphandles ? 2 * c->caphandles : 4;
-        srv_handle *nh = realloc(c->handles, sizeof *nh * (size_t)nc);
-        if (!nh) { srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory"); return; }
-        c->handles = nh;
-        c->caphandles = nc;
+    if (SRV_ARRAY_RESERVE(c->handles, c->nhandles, c->caphandles, 4) < 0) {
+        srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory");
+        return;
     }
     srv_rig *rig = srv_rig_open(srv, subj, inst);
     if (!rig) { srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory"); return; }
@@ -337,12 +334,9 @@ static void on_subscribe(srv_conn *c, const wire_msg *m)
                             srv->lim.max_subscriptions);
         return;
     }
-    if (c->nstreams == c->capstreams) {
-        int nc = c->capstreams ? 2 * c->capstreams : 4;
-        srv_stream **ns = realloc(c->streams, sizeof *ns * (size_t)nc);
-        if (!ns) { srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory"); return; }
-        c->streams = ns;
-        c->capstreams = nc;
+    if (SRV_ARRAY_RESERVE(c->streams, c->nstreams, c->capstreams, 4) < 0) {
+        srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory");
+        return;
     }
     srv_stream *st = calloc(1, sizeof *st);
     if (!st || srv_stream_timer_init(srv, st) < 0) {
@@ -515,12 +509,9 @@ static int on_upload(srv_conn *c, const wire_msg *m)
         srv_conn_send_error(c, m->id, WIRE_CODE_BUSY, "%d uploads in progress; retry later", srv->uploads);
         return 0;
     }
-    if (srv->ninflight == srv->capinflight) {
-        int nc = srv->capinflight ? 2 * srv->capinflight : 16;
-        void *na = realloc(srv->inflight, sizeof *srv->inflight * (size_t)nc);
-        if (!na) { srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory"); return 0; }
-        srv->inflight = na;
-        srv->capinflight = nc;
+    if (SRV_ARRAY_RESERVE(srv->inflight, srv->ninflight, srv->capinflight, 16) < 0) {
+        srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory");
+        return 0;
     }
     srv_upload_job *j = calloc(1, sizeof *j);
     if (!j) { srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory"); return 0; }

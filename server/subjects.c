@@ -43,9 +43,9 @@ int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, 
         snprintf(err, errlen, "%s: cannot open subjects folder", dir);
         return -1;
     }
-    int cap = 16, cnt = 0;
-    rig_subject **arr = malloc(sizeof *arr * (size_t)cap);
-    if (!arr) { closedir(d); snprintf(err, errlen, "out of memory"); return -1; }
+    int cap = 0, cnt = 0;
+    rig_subject **arr = NULL;
+    if (SRV_ARRAY_RESERVE(arr, cnt, cap, 16) < 0) { closedir(d); snprintf(err, errlen, "out of memory"); return -1; }
     struct dirent *e;
     while ((e = readdir(d))) {
         size_t L = strlen(e->d_name);
@@ -66,12 +66,7 @@ int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, 
         /* The protocol's subject name is the file name. */
         memcpy(s->name, e->d_name, L - 4);
         s->name[L - 4] = 0;
-        if (cnt == cap) {
-            cap *= 2;
-            rig_subject **na = realloc(arr, sizeof *arr * (size_t)cap);
-            if (!na) { rig_subject_free(s); break; }
-            arr = na;
-        }
+        if (SRV_ARRAY_RESERVE(arr, cnt, cap, 16) < 0) { rig_subject_free(s); break; }
         arr[cnt++] = s;
     }
     closedir(d);
