@@ -19,8 +19,8 @@ add_library(srv STATIC
   session.c)
 target_include_directories(srv PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(srv PUBLIC rig wire PkgConfig::LIBUV PkgConfig::PNG PkgConfig::TURBOJPEG Threads::Threads m)
-# The renderer is always built (render/ fails configure without EGL/GL);
-# BLUSH_HAVE_RND stays defined for the code that still tests it.
+# The renderer is always built (render/ fails configure without EGL/GL).
+# BLUSH_HAVE_RND stays defined for code outside server/ that still tests it.
 target_link_libraries(srv PUBLIC rnd)
 target_compile_definitions(srv PUBLIC BLUSH_HAVE_RND=1)
 

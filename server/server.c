@@ -777,9 +777,9 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     uv_loop_t loop;
     if (uv_loop_init(&loop) != 0) { snprintf(err, errlen, "uv_loop_init failed"); free(srv); return SRV_EFAIL; }
     srv->loop = &loop;
-#ifdef BLUSH_HAVE_RND
+    /* The renderer is always built; a host without GL finds out on the
+     * first rendered frame (the GL lane then refuses content 3). */
     srv->has_renderer = 1;
-#endif
     struct rlimit rl;
     srv->nofile = getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY ? (long)rl.rlim_cur : 0;
 
