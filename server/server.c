@@ -24,23 +24,6 @@
 
 #include "srv.h"
 
-uint64_t srv_now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (uint64_t)ts.tv_sec * 1000000000ull + (uint64_t)ts.tv_nsec;
-}
-
-void srv_log(const char *fmt, ...)
-{
-    char line[1200];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(line, sizeof line, fmt, ap);
-    va_end(ap);
-    /* One write per line so lines of concurrent writers never interleave. */
-    fprintf(stderr, "blushd: %s\n", line);
-}
 
 /* ------------------------------------------------------------------ */
 /* Writes                                                              */
@@ -172,7 +155,7 @@ int srv_conn_send_error(srv_conn *c, uint32_t id, int code, const char *fmt, ...
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
-    if (code > 0 && code < 16) c->srv->metrics.errors[code]++;
+    if (code > 0 && code < WIRE_ERROR_COUNT) c->srv->metrics.errors[code]++;
     wire_msg m = { .type = WIRE_ERROR, .id = id };
     m.u.error.code = (uint16_t)code;
     m.u.error.message = wire_cstr(msg);
@@ -222,7 +205,7 @@ static void on_conn_closed(uv_handle_t *h)
     else srv->conns = c->next;
     if (c->next) c->next->prev = c->prev;
     srv->nconns--;
-    if (c->upload_job) srv_job_free(c->upload_job);
+    if (c->upload_job) srv_upload_job_free(c->upload_job);
     srv_ws_free(c->ws);
     free(c->rbuf);
     free(c->handles);
@@ -307,8 +290,6 @@ srv_conn *srv_conn_find(srv_server *srv, uint64_t id)
 /* ------------------------------------------------------------------ */
 /* Reading                                                             */
 
-/* Room added to the read buffer when no message size is known yet. */
-#define SRV_READ_CHUNK 65536
 
 static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 {
@@ -404,21 +385,21 @@ static void process(srv_conn *c)
             uint8_t *nb = malloc(cap);
             if (!nb) {
                 srv_conn_send_error(c, m.id, WIRE_CODE_INTERNAL, "out of memory");
-                srv_job_free(c->upload_job);
+                srv_upload_job_free(c->upload_job);
                 c->upload_job = NULL;
                 c->busy = 0;
                 off += used;
                 continue;
             }
             memcpy(nb, c->rbuf + off + used, rest);
-            srv_job *j = c->upload_job;
+            srv_upload_job *j = c->upload_job;
             c->upload_job = NULL;
             j->buf = c->rbuf;
             c->rbuf = nb;
             c->rlen = rest;
             c->rcap = cap;
             off = 0;
-            srv_jobs_submit(srv, j);
+            srv_jobs_submit(&srv->jobs, &j->job);
             continue;
         }
         off += used;
@@ -574,36 +555,6 @@ void srv_on_connection(uv_stream_t *server, int status)
 /* ------------------------------------------------------------------ */
 /* Addresses                                                           */
 
-/* HOST:PORT with HOST an IPv4 address, [IPv6], or "localhost". */
-int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback)
-{
-    char host[256];
-    const char *colon = strrchr(s, ':');
-    if (!colon || colon == s) return -1;
-    size_t hl = (size_t)(colon - s);
-    if (hl >= sizeof host) return -1;
-    memcpy(host, s, hl);
-    host[hl] = 0;
-    char *end;
-    long port = strtol(colon + 1, &end, 10);
-    if (*end || colon[1] == 0 || port < 0 || port > 65535) return -1;
-    memset(ss, 0, sizeof *ss);
-    if (!strcmp(host, "localhost")) snprintf(host, sizeof host, "127.0.0.1");
-    if (host[0] == '[') {
-        size_t L = strlen(host);
-        if (L < 3 || host[L - 1] != ']') return -1;
-        host[L - 1] = 0;
-        struct sockaddr_in6 *a = (struct sockaddr_in6 *)ss;
-        if (uv_ip6_addr(host + 1, (int)port, a) != 0) return -1;
-        *loopback = IN6_IS_ADDR_LOOPBACK(&a->sin6_addr);
-        return 0;
-    }
-    struct sockaddr_in *a = (struct sockaddr_in *)ss;
-    if (uv_ip4_addr(host, (int)port, a) != 0) return -1;
-    if (inet_pton(AF_INET, host, &a->sin_addr) != 1) return -1;
-    *loopback = (ntohl(a->sin_addr.s_addr) >> 24) == 127;
-    return 0;
-}
 
 static int start_listener(srv_server *srv, char *err, size_t errlen)
 {
@@ -632,7 +583,7 @@ static int start_listener(srv_server *srv, char *err, size_t errlen)
         srv->listener.handle.data = srv;
         rc = uv_tcp_bind(&srv->listener.tcp, (struct sockaddr *)&ss, 0);
     }
-    if (rc == 0) rc = uv_listen(&srv->listener.stream, 128, srv_on_connection);
+    if (rc == 0) rc = uv_listen(&srv->listener.stream, SRV_LISTEN_BACKLOG, srv_on_connection);
     srv->listening = 1;
     if (rc != 0) {
         snprintf(err, errlen, "cannot listen on %s: %s", l, uv_strerror(rc));
@@ -645,29 +596,7 @@ static int start_listener(srv_server *srv, char *err, size_t errlen)
     return 0;
 }
 
-int srv_bound_port(const uv_tcp_t *t)
-{
-    struct sockaddr_storage ss;
-    int len = sizeof ss;
-    if (uv_tcp_getsockname(t, (struct sockaddr *)&ss, &len) != 0) return 0;
-    return ntohs(ss.ss_family == AF_INET6 ? ((struct sockaddr_in6 *)&ss)->sin6_port
-                                          : ((struct sockaddr_in *)&ss)->sin_port);
-}
 
-int srv_write_port_file(const char *path, int port, char *err, size_t errlen)
-{
-    char tmp[4200];
-    snprintf(tmp, sizeof tmp, "%s.tmp", path);
-    FILE *f = fopen(tmp, "w");
-    /* A reader polling for the file never sees it half-written. */
-    int ok = f && fprintf(f, "%d\n", port) >= 0;
-    if (f && fclose(f) != 0) ok = 0;
-    if (!ok || rename(tmp, path) != 0) {
-        snprintf(err, errlen, "%s: cannot write the port", path);
-        return SRV_EFAIL;
-    }
-    return 0;
-}
 
 /* ------------------------------------------------------------------ */
 /* Signals, reload, shutdown                                           */
@@ -681,7 +610,7 @@ static void maybe_finish_shutdown(srv_server *srv)
     if (srv->drain_on) { srv->drain_on = 0; uv_close((uv_handle_t *)&srv->drain_timer, noop_close); }
     /* Jobs still running finish (an upload stays durable); then nothing is
      * left on the loop and uv_run returns. */
-    srv_jobs_stop(srv);
+    srv_jobs_stop(&srv->jobs);
     uv_close((uv_handle_t *)&srv->jobs.async, noop_close);
     uv_close((uv_handle_t *)&srv->sig_hup, noop_close);
     uv_close((uv_handle_t *)&srv->sig_term, noop_close);
@@ -722,30 +651,44 @@ static void begin_shutdown(srv_server *srv, const char *why)
     maybe_finish_shutdown(srv);
 }
 
-static void on_signal(uv_signal_t *s, int signum)
+/* SIGHUP: the subjects folder (and the tokens file) read again on a job
+ * thread; the loop swaps the results in. */
+typedef struct reload_job {
+    srv_job job;                /* ctx: the srv_server */
+    char dir[4096];
+    char tokens_path[4096];     /* "" without --tokens */
+    int stale_s;
+    int rc, tokens_rc;
+    char err[RIG_ERRMSG_MAX + 64];
+    rig_subject **loaded;
+    int nloaded;
+    srv_tokens tokens;
+} reload_job;
+
+static void reload_free(reload_job *j)
 {
-    srv_server *srv = s->data;
-    if (signum == SIGHUP) {
-        if (srv->reloading || srv->shutting_down) return;
-        srv_job *j = calloc(1, sizeof *j);
-        if (!j) return;
-        j->kind = SRV_JOB_RELOAD;
-        j->id = ++srv->next_job_id;
-        snprintf(j->dir, sizeof j->dir, "%s", srv->cfg.subjects_dir);
-        j->stale_s = srv->lim.stale_upload_s;
-        if (srv->cfg.tokens_path) snprintf(j->path, sizeof j->path, "%s", srv->cfg.tokens_path);
-        srv->reloading = 1;
-        srv_log("SIGHUP: reloading subjects");
-        srv_jobs_submit(srv, j);
-        return;
+    if (j->loaded) {
+        for (int i = 0; i < j->nloaded; i++) rig_subject_free(j->loaded[i]);
+        free(j->loaded);
     }
-    begin_shutdown(srv, signum == SIGTERM ? "SIGTERM" : "SIGINT");
+    srv_tokens_free(&j->tokens);
+    free(j);
 }
 
-void srv_on_reload_job(srv_server *srv, srv_job *job)
+static void reload_work(srv_job *job, srv_worker *w)
 {
+    (void)w;
+    reload_job *j = (reload_job *)job;
+    j->rc = srv_load_subjects(j->dir, j->stale_s, &j->loaded, &j->nloaded, j->err, sizeof j->err);
+    if (j->tokens_path[0]) j->tokens_rc = srv_tokens_load(j->tokens_path, &j->tokens, j->err, sizeof j->err);
+}
+
+static void reload_done(srv_job *base)
+{
+    reload_job *job = (reload_job *)base;
+    srv_server *srv = job->job.ctx;
     srv->reloading = 0;
-    if (job->rc < 0 || atomic_load(&job->cancelled)) {
+    if (job->rc < 0 || atomic_load(&base->cancel)) {
         srv_log("reload failed: %s; keeping %d subjects", job->err, srv->nsubjects);
     } else {
         srv_subjects_replace(srv, job->loaded, job->nloaded);
@@ -753,7 +696,7 @@ void srv_on_reload_job(srv_server *srv, srv_job *job)
         job->loaded = NULL;
         job->nloaded = 0;
         srv_log("reloaded %d subjects", srv->nsubjects);
-        if (job->path[0]) {
+        if (job->tokens_path[0]) {
             if (job->tokens_rc == 0) {
                 srv_tokens_free(&srv->tokens);
                 srv->tokens = job->tokens;
@@ -764,7 +707,34 @@ void srv_on_reload_job(srv_server *srv, srv_job *job)
             }
         }
     }
-    srv_job_free(job);
+    reload_free(job);
+}
+
+static void reload_cancelled(srv_job *base, const char *why)
+{
+    reload_job *job = (reload_job *)base;
+    job->rc = -1;
+    snprintf(job->err, sizeof job->err, "%s", why);
+    reload_done(base);
+}
+
+static void on_signal(uv_signal_t *s, int signum)
+{
+    srv_server *srv = s->data;
+    if (signum == SIGHUP) {
+        if (srv->reloading || srv->shutting_down) return;
+        reload_job *j = calloc(1, sizeof *j);
+        if (!j) return;
+        srv_job_init(&j->job, SRV_LANE_CPU, reload_work, reload_done, reload_cancelled, srv);
+        snprintf(j->dir, sizeof j->dir, "%s", srv->cfg.subjects_dir);
+        j->stale_s = srv->lim.stale_upload_s;
+        if (srv->cfg.tokens_path) snprintf(j->tokens_path, sizeof j->tokens_path, "%s", srv->cfg.tokens_path);
+        srv->reloading = 1;
+        srv_log("SIGHUP: reloading subjects");
+        srv_jobs_submit(&srv->jobs, &j->job);
+        return;
+    }
+    begin_shutdown(srv, signum == SIGTERM ? "SIGTERM" : "SIGINT");
 }
 
 /* ------------------------------------------------------------------ */
@@ -807,9 +777,9 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     uv_loop_t loop;
     if (uv_loop_init(&loop) != 0) { snprintf(err, errlen, "uv_loop_init failed"); free(srv); return SRV_EFAIL; }
     srv->loop = &loop;
-#ifdef BLUSH_HAVE_RND
+    /* The renderer is always built; a host without GL finds out on the
+     * first rendered frame (the GL lane then refuses content 3). */
     srv->has_renderer = 1;
-#endif
     struct rlimit rl;
     srv->nofile = getrlimit(RLIMIT_NOFILE, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY ? (long)rl.rlim_cur : 0;
 
@@ -840,7 +810,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     }
     if (cfg->emotion_tau_ms > 0) srv->emotions->tau_s = cfg->emotion_tau_ms * 1e-3;
 
-    if (srv_jobs_start(srv, srv->lim.eval_threads, srv->lim.pool_threads, err, errlen) < 0) goto fail_jobs;
+    if (srv_jobs_start(&srv->jobs, &loop, srv->lim.eval_threads, srv->lim.pool_threads, err, errlen) < 0) goto fail_jobs;
     rc = start_listener(srv, err, errlen);
     if (rc < 0) goto fail_listen;
     if (cfg->metrics && (rc = srv_metrics_start(srv, cfg->metrics, err, errlen)) < 0) goto fail_listen;
@@ -865,12 +835,12 @@ fail_listen:
     srv_metrics_close(srv);
     srv_http_close(srv);
     srv_livelink_close(srv);
-    srv_jobs_stop(srv);
+    srv_jobs_stop(&srv->jobs);
     uv_close((uv_handle_t *)&srv->jobs.async, noop_close);
     uv_run(&loop, UV_RUN_DEFAULT);
     goto done;
 fail_jobs:
-    if (srv->jobs.nthreads || srv->jobs.pool) srv_jobs_stop(srv);
+    if (srv_jobs_started(&srv->jobs)) srv_jobs_stop(&srv->jobs);
     uv_run(&loop, UV_RUN_DEFAULT);
 done:
 fail_emotions:

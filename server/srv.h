@@ -4,8 +4,8 @@
  * Threads
  *   The libuv loop thread owns every handle, connection, rig, stream,
  *   product and frame, and every reference count here (plain ints: no other
- *   thread touches them). Job threads (jobs.c) take srv_job messages from a
- *   queue, evaluate and encode over immutable rig_subject data with the
+ *   thread touches them). Job threads (jobs.h: lanes, jobs as {work, done,
+ *   cancelled}) take jobs from a queue, evaluate and encode over immutable rig_subject data with the
  *   project's worker pool, and hand the finished job back through a queue
  *   drained by a uv_async callback. A job carries ids, never pointers to
  *   loop-thread objects; the one pointer it holds, `subject`, is immutable
@@ -33,10 +33,15 @@
 #include <stdint.h>
 #include <uv.h>
 
+#include "emotion.h"
+#include "encode.h"
+#include "jobs.h"
+#include "net.h"
 #include "srv_limits.h"
+#include "subjects.h"
+#include "tokens.h"
 #include "rig.h"
 #include "wire.h"
-#include "ws.h"
 
 /* ------------------------------------------------------------------ */
 /* Configuration and entry point                                       */
@@ -70,47 +75,8 @@ enum { SRV_EUSAGE = -2, SRV_EFAIL = -1 };
  * a clean shutdown. */
 int srv_run(const srv_config *cfg, char *err, size_t errlen);
 
-/* Monotonic clock in nanoseconds: t_state, t_ready and PONG all use it. */
-uint64_t srv_now_ns(void);
 
-/* ------------------------------------------------------------------ */
-/* Tokens (tokens.c)                                                   */
 
-typedef struct srv_token {
-    int role;
-    uint8_t token[WIRE_TOKEN_MAX + 1];
-    size_t len;
-    char name[WIRE_NAME_MAX + 1];
-} srv_token;
-
-typedef struct srv_tokens {
-    int n;
-    srv_token *items;
-} srv_tokens;
-
-/* Parses a tokens file: `ROLE TOKEN [NAME]` a line, `#` comments. */
-int srv_tokens_load(const char *path, srv_tokens *out, char *err, size_t errlen);
-void srv_tokens_free(srv_tokens *t);
-/* Role of a token compared in constant time against every entry (time does
- * not depend on which entry, or how much of one, matched), or 0. name gets
- * the entry's NAME ("" when none). */
-int srv_tokens_lookup(const srv_tokens *t, const uint8_t *tok, size_t len, char *name, size_t namelen);
-
-/* ------------------------------------------------------------------ */
-/* Encoding (encode.c)                                                 */
-
-/* Per-thread encoder state (the TurboJPEG handle is not shareable). */
-typedef struct srv_encoder {
-    void *tj;
-} srv_encoder;
-void srv_encoder_free(srv_encoder *e);
-
-/* Encodes w×h pixels of `ch` interleaved channels. Exactly one of f (float:
- * hemoglobin, or linear RGB albedo) and u8 (display sRGB) is given. *out is
- * malloc'd. Returns 0 or a negative RIG_E* code with a message in err. */
-int srv_encode(srv_encoder *e, int encoding, int quality, int w, int h, int ch,
-               const float *f, const uint8_t *u8, uint8_t **out, size_t *len,
-               char *err, size_t errlen);
 
 /* ------------------------------------------------------------------ */
 /* Objects of the loop thread                                          */
@@ -154,7 +120,7 @@ typedef struct srv_product {
     float camera[3];     /* yaw, pitch, distance: part of the key for rendered frames */
     srv_frame *frame;    /* NULL while computing or after a failure */
     int computing;
-    struct srv_job *job; /* while queued or running: for cancellation only */
+    srv_job *job;        /* while queued or running: for cancellation only */
     uint64_t used;       /* srv->cache_tick when a stream last took it (LRU) */
 } srv_product;
 
@@ -250,7 +216,7 @@ typedef struct srv_conn {
     int reading, paused;
     int busy;              /* an upload is outstanding: requests wait */
     int closed;            /* uv_close issued */
-    struct srv_job *upload_job; /* made by the handler, given the buffer by the reader */
+    struct srv_upload_job *upload_job; /* made by the handler, given the buffer by the reader */
     int shutting;          /* uv_shutdown issued */
     char name[WIRE_NAME_MAX + 1];
     char peer[96];
@@ -267,84 +233,61 @@ typedef struct srv_conn {
 } srv_conn;
 
 /* ------------------------------------------------------------------ */
-/* Jobs (jobs.c)                                                       */
+/* Job types (the queue is jobs.h; each type's work and done live with    */
+/* its owner)                                                            */
 
-/* FRAME jobs of content 3 go to the render thread, as do FORGET jobs
- * (rnd_renderer_forget_subject, then free the subject in `made`). */
-enum { SRV_JOB_FRAME = 1, SRV_JOB_UPLOAD, SRV_JOB_RELOAD, SRV_JOB_FORGET };
-
-typedef struct srv_job {
-    struct srv_job *next;
-    int kind;
-    uint64_t id;
-    atomic_int cancelled;
-    /* FRAME */
+/* A frame: evaluation (+ albedo) and encoding on the CPU lane, or a
+ * rendering on the GL lane (content 3). Made and completed by rigs.c; its
+ * work is srv_frame_work (frame_work.c). */
+typedef struct srv_frame_job {
+    srv_job job;                /* ctx: the srv_server */
+    uint64_t id;                /* the product's job_id */
     const rig_subject *subject; /* kept alive by the loop's reference */
-    uint64_t subject_key;       /* which srv_subject to release */
     rig_state state;
     uint8_t content, encoding, quality;
     int width, height;
     float camera[3];            /* rendered frames: yaw°, pitch°, distance m */
     int has_curves;             /* rendered frames: curves drive the geometry */
     float curves[WIRE_NCURVES];
-    /* UPLOAD: the payload buffer (owned) and where the pixels start */
-    uint8_t *buf;
-    const uint8_t *raw;
-    const uint8_t *melanin_raw; /* extension: the character's melanin, or NULL */
-    int up_w, up_h;
-    uint64_t conn_id;
-    uint32_t req_id;
-    char name[WIRE_NAME_MAX + 1];
-    char path[4096];
-    /* RELOAD */
-    char dir[4096];
-    int stale_s;
     /* results */
-    int rc;                 /* 0 or a negative RIG_E* code */
-    int code;               /* wire code to answer with on failure */
+    int rc;                     /* 0 or a negative RIG_E* code */
+    int code;                   /* wire code on failure */
     char err[RIG_ERRMSG_MAX + 64];
     uint8_t *data;
     size_t len;
     uint64_t t_ready;
-    double seconds;         /* evaluation + encoding */
-    rig_subject *made;      /* UPLOAD */
-    rig_subject **loaded;   /* RELOAD */
-    int nloaded;
-    srv_tokens tokens;      /* RELOAD with a tokens file */
-    int tokens_rc;
-} srv_job;
+    double seconds;             /* evaluation (or rendering) + encoding */
+} srv_frame_job;
+void srv_frame_work(srv_job *job, srv_worker *w);
 
-typedef struct srv_jobs {
-    pthread_mutex_t mu;
-    pthread_cond_t cv;
-    srv_job *head, *tail;   /* to do */
-    srv_job *done_head, *done_tail;
-    int stop;
-    int nthreads;
-    pthread_t *threads;
-    uv_async_t async;
-    rig_pool *pool;
-    struct srv_server *srv;
-    /* The render thread (GL is bound to one thread), started on first use. */
-    srv_job *rhead, *rtail;
-    pthread_cond_t rcv;
-    pthread_t rthread;
-    int rthread_on;
-    int rstop;
-} srv_jobs;
+/* A subject the renderer has seen, to be forgotten on the GL lane and then
+ * freed there (rigs.c srv_subject_release). */
+typedef struct srv_forget_job {
+    srv_job job;
+    rig_subject *subject;       /* owned */
+} srv_forget_job;
+void srv_forget_work(srv_job *job, srv_worker *w);
 
-int srv_jobs_start(struct srv_server *srv, int nthreads, int pool_threads, char *err, size_t errlen);
-/* Queues a job (ownership passes). */
-void srv_jobs_submit(struct srv_server *srv, srv_job *job);
-/* Stops the threads after their current job and joins them; queued jobs
- * are completed as cancelled. The async handle is closed by the caller. */
-void srv_jobs_stop(struct srv_server *srv);
-void srv_job_free(srv_job *job);
-/* Reads every subject file of dir (names [A-Za-z0-9_.-]{1,63}.exr);
- * unreadable ones are logged and skipped. For startup and the reload job.
- * Also removes interrupted-write temporaries (NAME.exr.tmp.PID.N) older
- * than stale_s seconds (0: none), logging each. */
-int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, char *err, size_t errlen);
+/* UPLOAD_NEUTRAL: transfer and store (session.c). The handler makes it;
+ * the reader (server.c) hands it the read buffer holding the pixels. */
+typedef struct srv_upload_job {
+    srv_job job;                /* ctx: the srv_server */
+    uint64_t id;
+    const rig_subject *subject; /* the source, kept alive by the loop */
+    uint8_t *buf;               /* the payload buffer (owned) */
+    const uint8_t *raw;         /* where the pixels start in it */
+    const uint8_t *melanin_raw; /* extension: the character's melanin, or NULL */
+    int width, height;
+    uint64_t conn_id;
+    uint32_t req_id;
+    char name[WIRE_NAME_MAX + 1];
+    char path[4096];
+    int rc, code;
+    char err[RIG_ERRMSG_MAX + 64];
+    rig_subject *made;
+} srv_upload_job;
+void srv_upload_job_free(srv_upload_job *j);
+
 
 /* ------------------------------------------------------------------ */
 /* Metrics (metrics.c)                                                 */
@@ -360,7 +303,7 @@ typedef struct srv_metrics {
     uint64_t bytes_sent, bytes_received;
     uint64_t messages_received;
     uint64_t http_requests, ws_upgrades;
-    uint64_t errors[16];    /* by wire code */
+    uint64_t errors[WIRE_ERROR_COUNT]; /* by wire code */
     uint64_t eval_count;
     double eval_sum;
     uint64_t eval_buckets[SRV_HIST_BUCKETS];
@@ -450,7 +393,6 @@ int srv_stream_timer_init(srv_server *srv, srv_stream *st);
 /* The write of one of st's frames completed. */
 void srv_stream_write_done(srv_server *srv, srv_stream *st);
 void srv_frame_release(srv_frame *f);
-void srv_on_frame_job(srv_server *srv, srv_job *job);
 
 /* 1.1 (rigs.c): replaces the curve set (has 0: none) and re-derives the
  * emotion weights; returns 1 when the rig changed. */
@@ -461,39 +403,12 @@ void srv_rig_applied(const srv_rig *rig, float *w);
 /* The seq STATE reports: the larger of SET_STATE's and SET_CURVES'. */
 uint32_t srv_rig_state_seq(const srv_rig *rig);
 
-/* emotion.c: the curve -> emotion table (docs/SERVER.md) */
-#define SRV_EMOTION_MAX 16
-#define SRV_EMOTION_TERMS 32
-typedef struct srv_emotion_term {
-    int curve;      /* wire_curve_names index, < WIRE_CURVE_SHAPES */
-    float weight;   /* may be negative: inhibits */
-    char au[8];     /* the FACS action unit it stands for, for the docs */
-} srv_emotion_term;
-typedef struct srv_emotion {
-    char name[RIG_NAME_MAX]; /* a basis name: happiness, ... */
-    int nterms;
-    srv_emotion_term term[SRV_EMOTION_TERMS];
-    float positive;          /* sum of the positive weights */
-} srv_emotion;
-typedef struct srv_emotion_map {
-    int n;
-    srv_emotion e[SRV_EMOTION_MAX];
-    double tau_s;            /* smoothing time constant */
-} srv_emotion_map;
-/* The built-in table (the same rows as data/emotion_map.csv). */
-void srv_emotion_map_default(srv_emotion_map *out);
-/* Reads a CSV of `emotion,au,curve,weight` rows; errors name file and line. */
-int srv_emotion_map_load(const char *path, srv_emotion_map *out, char *err, size_t errlen);
-/* Each emotion's derived weight in [0, 1] for these curves (out[e], map
- * order). */
-void srv_emotion_eval(const srv_emotion_map *m, const float *curves, float *out);
 
 /* livelink.c: the Live Link Face receiver (--livelink) */
 int srv_livelink_start(srv_server *srv, char *err, size_t errlen);
 void srv_livelink_close(srv_server *srv);
 
 /* server.c */
-void srv_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 /* Encodes and queues a reply. Returns 0 or -1 (connection closing). */
 int srv_conn_send(srv_conn *c, const wire_msg *m);
 int srv_conn_send_error(srv_conn *c, uint32_t id, int code, const char *fmt, ...)
@@ -506,11 +421,6 @@ srv_conn *srv_conn_find(srv_server *srv, uint64_t id);
 void srv_conn_resume(srv_conn *c);
 /* HELLO accepted: idle timer from now on. */
 void srv_conn_ready(srv_conn *c);
-/* HOST:PORT (IPv4, [IPv6], localhost) to an address; *loopback says
- * whether it is one. Returns 0 or -1. */
-struct sockaddr_storage;
-int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback);
-void srv_on_reload_job(srv_server *srv, srv_job *job);
 /* The accept callback of every client listener (--listen and --http). */
 void srv_on_connection(uv_stream_t *server, int status);
 /* Parses and handles the complete v1 messages in c->rbuf. */
@@ -518,10 +428,6 @@ void srv_conn_process(srv_conn *c);
 /* Queues bytes as they are (HTTP responses, WebSocket control frames);
  * takes ownership of the malloc'd buf on every path. Returns 0 or -1. */
 int srv_conn_write_raw(srv_conn *c, uint8_t *buf, size_t n);
-/* The port a bound TCP handle listens on (0 if unknown). */
-int srv_bound_port(const uv_tcp_t *t);
-/* Writes "PORT\n" to path atomically (a temporary file and a rename). */
-int srv_write_port_file(const char *path, int port, char *err, size_t errlen);
 
 /* http.c */
 /* Reads the web client's files and listens on --http. */
@@ -545,7 +451,6 @@ void srv_http_refuse(srv_conn *c, int status, const char *why);
 /* Handles one decoded message. Returns 1 when it took the read buffer
  * (uploads), 0 otherwise. */
 int srv_session_handle(srv_conn *c, const wire_msg *m, int decode_rc);
-void srv_on_upload_job(srv_server *srv, srv_job *job);
 void srv_stream_free_all(srv_conn *c);
 
 #endif
