@@ -125,7 +125,8 @@ export BLUSH_TCP_BIND=127.0.0.1:$P_HA BLUSH_TLS_BIND=127.0.0.1:$P_TLS BLUSH_TLS_
 "$HAPROXY" -db -f "$CFG" >"$W/haproxy.log" 2>&1 &
 HPID=$!
 PIDS+=("$HPID")
-wait_for "HAProxy to mark all three servers UP" 100 all_up
+# 30 s: under ASan on a loaded 2-core machine the servers take a while to start.
+wait_for "HAProxy to mark all three servers UP" 300 all_up
 
 # ---- the TLS frontend: HELLO in, WELCOME (type 0x81) out --------------------
 hello() { # a HELLO message with token $1, client name "tls"

@@ -1210,7 +1210,11 @@ static void test_issue17_product_cache_bounded(void)
     printf("product cache: RSS %ld -> %ld KiB after 40 cycles of 4 MiB frames\n", before, after);
     /* 40 cycles x 4 MiB = 160 MiB if every product stayed; the bound keeps
      * at most the per-rig cache (64 MiB) and nothing once no stream is left. */
+#ifndef __SANITIZE_ADDRESS__
+    /* Under ASan freed memory sits in its quarantine (256 MiB), so RSS says
+     * nothing there; the cache's own count below holds in every build. */
     ASSERT_LT(after - before, 48 * 1024);
+#endif
     ASSERT_EQ_INT(scrape(sv.mport, "blush_product_cache_bytes"), 0);
     cl_close(&c);
     stop_server(&sv);

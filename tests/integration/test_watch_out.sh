@@ -43,7 +43,9 @@ wait "$W" || fail "watch --out exited non-zero"
 head -n 1 "$T/a/index.csv" | grep -qx "seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files" || fail "index header"
 rows=$(($(wc -l <"$T/a/index.csv") - 1))
 [ "$rows" -ge 20 ] || fail "only $rows index rows"
-grep -q "saved $rows frames ($((rows * 2)) files) in $T/a, index $T/a/index.csv; 0 not saved" "$T/a.log" ||
+# Every saved frame is one index row (two files); on a loaded machine the
+# writer may fall behind and drop some, which the summary must count.
+grep -qE "saved $rows frames \($((rows * 2)) files\) in $T/a, index $T/a/index.csv; [0-9]+ not saved" "$T/a.log" ||
     fail "summary does not match the index ($rows rows)"
 # Every row's files exist and are named <content>_<seq>; both contents of
 # a seq share the number.
