@@ -39,6 +39,7 @@ typedef struct frame_thread {
     srv_encoder enc;
     rnd_renderer *r;
     int render_failed;
+    int msaa;             /* samples for served frames: 1 on llvmpipe, 0 = the default */
 } frame_thread;
 
 static void frame_thread_free(void *p)
@@ -113,14 +114,26 @@ done:
 /* Content 3, on the GL lane. */
 static void gl_frame(frame_thread *t, srv_frame_job *j)
 {
-    if (!t->r && !t->render_failed && rnd_renderer_create(NULL, &t->r, j->err, sizeof j->err) < 0)
-        t->render_failed = 1;
+    if (!t->r && !t->render_failed) {
+        if (rnd_renderer_create(NULL, &t->r, j->err, sizeof j->err) < 0 ||
+            rnd_renderer_init_gl(t->r, j->err, sizeof j->err) < 0) {
+            rnd_renderer_destroy(t->r);
+            t->r = NULL;
+            t->render_failed = 1;
+        } else {
+            /* On a software rasteriser 4x MSAA is most of a frame's cost
+             * (docs/RENDER.md: ~75 % on llvmpipe), so served frames there use
+             * one sample and keep their rate; a GPU gets the default 4. */
+            t->msaa = strstr(rnd_renderer_gl_renderer(t->r), "llvmpipe") ? 1 : 0;
+        }
+    }
     if (t->render_failed || !t->r) {
         j->rc = RIG_EUNSUPPORTED;
         j->code = WIRE_CODE_UNSUPPORTED;
         return;
     }
     rnd_view v = { 0 };
+    v.msaa = t->msaa;
     v.width = j->width;
     v.height = j->height;
     v.yaw_deg = j->camera[0];
