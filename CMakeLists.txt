@@ -62,6 +62,9 @@ foreach(m core imgproc)
   find_library(OPENCV_${m}_LIB opencv_${m} REQUIRED)
   list(APPEND OPENCV_LIBS ${OPENCV_${m}_LIB})
 endforeach()
+# Contrib's mcc (ColorChecker detection, colour correction) for `blush unmix
+# --chart` only: linked into tools' cli library, nowhere else.
+find_library(OPENCV_mcc_LIB opencv_mcc REQUIRED)
 
 add_compile_definitions(BLUSH_VERSION="${PROJECT_VERSION}"
                         BLUSH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -6,6 +6,7 @@ pkgs=(
   build-essential cmake pkg-config git
   libuv1-dev libopenexr-dev openexr
   libopencv-core-dev libopencv-imgproc-dev
+  libopencv-contrib-dev  # mcc: `blush unmix --chart` (ColorChecker detection)
   libegl-dev libgles-dev libopengl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
   libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev libfftw3-dev zlib1g-dev
   clang libclang-rt-14-dev

@@ -35,6 +35,7 @@ function(blush_sh_test label name)
 endfunction()
 
 # unit: one module at a time.
+blush_c_test(unit test_chart cli)
 blush_c_test(unit test_client blush_client wire)
 blush_c_test(unit test_client_seqstats blush_client)
 blush_c_test(unit test_hemo_colour wire rig)

@@ -17,7 +17,7 @@ target_link_libraries(blushsynth PUBLIC face skin rig Threads::Threads m)
 # The commands and benchmarks as a library, so tests can run them in-process.
 set(CLI_SOURCES
   blush/cli_albedo.c blush/cli_common.c blush/cli_look.c blush/cli_render.c
-  blush/cli_render_curves.c blush/cli_skin.c blush/cli_subject.c blush/cli_synth.c)
+  blush/cli_render_curves.c blush/cli_skin.c blush/cli_subject.c blush/cli_synth.c blush/cv_chart.cpp)
 set(BENCH_SOURCES
   bench/cli_bench.c bench/cli_bench_pareto.c bench/cli_bench_render.c bench/cli_bench_rig.c
   bench/cli_bench_skin.c bench/cli_bench_stress.c bench/pareto_maps.c bench/pareto_render.c
@@ -25,8 +25,11 @@ set(BENCH_SOURCES
 blush_check_sources(blush ${CLI_SOURCES} blush/blush_main.c)
 blush_check_sources(bench ${BENCH_SOURCES})
 add_library(cli STATIC ${CLI_SOURCES} ${BENCH_SOURCES})
+# Debian 4.6's mcc/ccm.hpp has doc comments ending in a backslash; a pragma
+# cannot silence that preprocessor warning.
+set_source_files_properties(blush/cv_chart.cpp PROPERTIES COMPILE_OPTIONS -Wno-comment)
 target_include_directories(cli PUBLIC blush bench PRIVATE ${OPENCV_INCLUDE_DIR})
 target_link_libraries(cli PUBLIC blushsynth blushref rnd face skin rig PkgConfig::PNG PkgConfig::JSONC Threads::Threads m
-                      PRIVATE ${OPENCV_LIBS})
+                      PRIVATE ${OPENCV_mcc_LIB} ${OPENCV_LIBS})
 add_executable(blush blush/blush_main.c)
 target_link_libraries(blush PRIVATE cli)

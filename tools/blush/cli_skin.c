@@ -1,6 +1,7 @@
 /* blush skin, blush lut, blush unmix: the skin colour model from the
  * command line (MODEL.md section 5, INTERFACES.md). */
 #include "cli.h"
+#include "cv_chart.h"
 #include "skin.h"
 
 #include <math.h>
@@ -172,7 +173,7 @@ int cli_lut_main(int argc, char **argv)
 static const char UNMIX_USAGE[] =
     "usage: blush unmix PHOTO.png|PHOTO.jpg|PHOTO.exr --out MAPS.exr [--lut-size N] [--params NAME]\n"
     "                   [--calibrate auto|off] [--gains R,G,B] [--exposure X] [--shading|--no-shading]\n"
-    "                   [--blur R] [--mask-de X] [--regions FILE] [--residual] [--json]\n"
+    "                   [--blur R] [--mask-de X] [--regions FILE] [--chart] [--residual] [--json]\n"
     "  Colour to chromophores: inverts the skin LUT per pixel (start from rows of the table, damped\n"
     "  Gauss-Newton in CIELAB, then Nelder-Mead on CIEDE2000). PHOTO is a linear-RGB EXR (channels\n"
     "  R, G, B) or an 8-bit sRGB PNG or JPEG (decoded to linear). Writes channels melanin (Cm),\n"
@@ -181,6 +182,9 @@ static const char UNMIX_USAGE[] =
     "  reachable one and counted (residual above %.1f ΔE2000).\n"
     "  --calibrate auto  fit white-balance gains and exposure over skin pixels, robustly (default for\n"
     "                    PNG/JPEG; off for EXR, which is taken as calibrated albedo)\n"
+    "  --chart           find an X-Rite ColorChecker 24 in the photo, fit a 3x3 correction to linear\n"
+    "                    sRGB from its patches, apply it first and report its residual (implies\n"
+    "                    --calibrate off unless --calibrate auto is given); no chart is an error\n"
     "  --gains R,G,B     divide the photo by these gains (implies --calibrate off)\n"
     "  --exposure X      divide the photo by X (implies --calibrate off)\n"
     "  --shading         fit a per-pixel shading scale with (Cm, Chd) (default for PNG/JPEG)\n"
@@ -295,6 +299,46 @@ static void json_num(const char *key, double v, int comma)
     else printf("\"%s\":null%s", key, comma ? "," : "");
 }
 
+/* --chart: finds the ColorChecker, applies its 3x3 correction to rgb in
+ * place and measures the fit over the patches it used: mean/max CIEDE2000
+ * of corrected against reference, and the mean before correction. */
+static int unmix_chart(const char *in, float *rgb, int w, int h, cv_chart *c, double *mean, double *max,
+                       double *before, rig_error *err)
+{
+    char e[512];
+    int rc = cv_chart_fit(rgb, w, h, c, e, sizeof e);
+    if (rc < 0)
+        return rig_error_set(err, rc == CV_CHART_NOT_FOUND ? RIG_ENOTFOUND : RIG_EINTERNAL, "%s: %s%s", in, e,
+                             rc == CV_CHART_NOT_FOUND ? " (--chart needs the whole chart in view, unoccluded)" : "");
+    if (c->nused < 6)
+        return rig_error_set(err, RIG_ERANGE, "%s: chart: only %d of %d patches unclipped, too few to fit", in,
+                             c->nused, CV_CHART_PATCHES);
+    double s = 0, s0 = 0, mx = 0;
+    for (int i = 0; i < CV_CHART_PATCHES; i++) {
+        if (!c->used[i]) continue;
+        float a[3], b[3], m[3];
+        for (int k = 0; k < 3; k++) {
+            a[k] = (float)c->corrected[i][k];
+            b[k] = (float)c->reference[i][k];
+            m[k] = (float)c->measured[i][k];
+        }
+        double d = skin_delta_e_rgb(a, b);
+        s += d;
+        s0 += skin_delta_e_rgb(m, b);
+        if (d > mx) mx = d;
+    }
+    *mean = s / c->nused;
+    *max = mx;
+    *before = s0 / c->nused;
+    size_t n = (size_t)w * (size_t)h;
+    for (size_t p = 0; p < n; p++) {
+        float *q = rgb + 3 * p;
+        double r = q[0], g = q[1], b = q[2];
+        for (int k = 0; k < 3; k++) q[k] = (float)(r * c->ccm[k] + g * c->ccm[3 + k] + b * c->ccm[6 + k]);
+    }
+    return 0;
+}
+
 int cli_unmix_main(int argc, char **argv)
 {
     if (cli_wants_help(argc, argv)) {
@@ -304,7 +348,7 @@ int cli_unmix_main(int argc, char **argv)
     const char *in = NULL, *out = NULL, *regions = NULL;
     const skin_model *set = NULL;
     long size = SKIN_LUT_DEFAULT_SIZE, blur = -1;
-    int want_res = 0, json = 0, calibrate = -1, shading = -1;
+    int want_res = 0, json = 0, calibrate = -1, shading = -1, want_chart = 0;
     double gains[3] = { 0, 0, 0 }, exposure = 0, mask_de = 0;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -354,6 +398,8 @@ int cli_unmix_main(int argc, char **argv)
         } else if (!strcmp(a, "--regions")) {
             if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
             regions = argv[++i];
+        } else if (!strcmp(a, "--chart")) {
+            want_chart = 1;
         } else if (!strcmp(a, "--residual")) {
             want_res = 1;
         } else if (!strcmp(a, "--json")) {
@@ -369,6 +415,10 @@ int cli_unmix_main(int argc, char **argv)
     if (!in || !out) return cli_usage_error("unmix", "an input photograph and --out are required");
     if (calibrate == 1 && (gains[0] > 0 || exposure > 0))
         return cli_usage_error("unmix", "--calibrate auto and --gains/--exposure exclude each other");
+    if (want_chart && (gains[0] > 0 || exposure > 0))
+        return cli_usage_error("unmix", "--chart and --gains/--exposure exclude each other (the chart sets both)");
+    /* The chart's correction already white-balances and exposes the photo. */
+    if (want_chart && calibrate < 0) calibrate = 0;
     /* A photo is lit and white-balanced by a camera; an EXR is taken as
      * calibrated albedo (the paper's cross-polarised capture). */
     int photo = !ends_with_ci(in, ".exr");
@@ -386,6 +436,9 @@ int cli_unmix_main(int argc, char **argv)
     skin_lut *lut = NULL;
     int w = 0, h = 0, rc = CLI_FAIL;
     if (skin_read_rgb_image(in, &rgb, &w, &h, &err) < 0) goto fail;
+    cv_chart chart;
+    double chart_mean = 0, chart_max = 0, chart_before = 0;
+    if (want_chart && unmix_chart(in, rgb, w, h, &chart, &chart_mean, &chart_max, &chart_before, &err) < 0) goto fail;
     if (skin_lut_cached_model(set, (int)size, cli_pool(), &lut, NULL, &err) < 0) goto fail;
     size_t n = (size_t)w * (size_t)h;
     buf = malloc(sizeof(float) * n * 6);
@@ -456,12 +509,29 @@ int cli_unmix_main(int argc, char **argv)
             json_num("lips_median_hemoglobin", lips_chd, 1);
             json_num("lips_over_forehead_hemoglobin", lips_chd / fh_chd, 1);
         }
+        if (want_chart) {
+            printf("\"chart\":{\"found\":true,\"patches\":%d,\"patches_used\":%d,", CV_CHART_PATCHES, chart.nused);
+            json_num("mean_de2000", chart_mean, 1);
+            json_num("max_de2000", chart_max, 1);
+            json_num("uncorrected_mean_de2000", chart_before, 1);
+            printf("\"ccm\":[");
+            for (int k = 0; k < 9; k++) printf("%.6g%s", chart.ccm[k], k < 8 ? "," : "],");
+            printf("\"corners\":[");
+            for (int k = 0; k < 8; k++) printf("%.1f%s", chart.corners[k], k < 7 ? "," : "]},");
+        } else {
+            printf("\"chart\":null,");
+        }
         printf("\"lut_size\":%ld,\"seconds\":%.3f}\n", size, t1 - t0);
     } else {
         printf("unmix %s (%dx%d) -> %s  [set %s]\n", in, w, h, out, lut->model ? lut->model->name : "?");
         printf("  calibration       %s: gains R %.4f G %.4f B %.4f, exposure %.4f%s\n",
-               po.calibrate ? "auto" : "given", po_out.gains[0], po_out.gains[1], po_out.gains[2], po_out.exposure,
+               po.calibrate ? "auto" : want_chart ? "chart (no gain fit)" : "given", po_out.gains[0], po_out.gains[1], po_out.gains[2], po_out.exposure,
                po.shading ? ", per-pixel shading" : "");
+        if (want_chart)
+            printf("  chart             ColorChecker 24 at (%.0f,%.0f)-(%.0f,%.0f), %d of %d patches fitted; corrected"
+                   " ΔE2000 mean %.3f max %.3f (uncorrected mean %.3f)\n", chart.corners[0], chart.corners[1],
+                   chart.corners[4], chart.corners[5], chart.nused, CV_CHART_PATCHES, chart_mean, chart_max,
+                   chart_before);
         printf("  pixels            %zu\n", n);
         printf("  out of gamut      %zu (%.2f %%; residual > %.1f CIEDE2000, projected to the closest reachable colour)\n",
                oog, n ? 100.0 * (double)oog / (double)n : 0.0, SKIN_UNMIX_GAMUT_DE);
