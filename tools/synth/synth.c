@@ -85,33 +85,14 @@ static int seterr(char *err, size_t errlen, int code, const char *fmt, ...)
 /* ------------------------------------------------------------------ */
 /* Randomness                                                          */
 
-typedef struct prng {
-    uint64_t s;
-} prng;
-
-static uint64_t mix64(uint64_t z)
-{
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-/* splitmix64: one independent stream per (seed, component). */
-static prng prng_make(uint64_t seed, uint64_t stream)
-{
-    prng r = { mix64(seed ^ mix64(stream + 0x9e3779b97f4a7c15ull)) };
-    return r;
-}
-
-static uint64_t prng_next(prng *r)
-{
-    r->s += 0x9e3779b97f4a7c15ull;
-    return mix64(r->s);
-}
-
-/* Uniform in [0, 1). */
-static double prng_uniform(prng *r) { return (double)(prng_next(r) >> 11) * (1.0 / 9007199254740992.0); }
-static double prng_range(prng *r, double lo, double hi) { return lo + (hi - lo) * prng_uniform(r); }
+/* The project's PRNG (rig.h, splitmix64): one independent stream per
+ * (seed, component). */
+typedef rig_rng prng;
+#define prng_make rig_rng_make
+#define prng_next rig_rng_next
+#define prng_uniform rig_rng_uniform
+#define prng_range rig_rng_range
+#define mix64 rig_rng_mix
 
 static double prng_gauss(prng *r)
 {
