@@ -11,7 +11,7 @@
 static void usage(FILE *f)
 {
     fprintf(f,
-            "usage: blush synth --out DIR [--size N] [--seed S] [--skin-type T] [--warp PX] [--mesh FILE.gltf]\n"
+            "usage: blush synth --out DIR [--size N] [--seed S] [--skin-type T] [--warp PX] [--mesh FILE.gltf] [--quiet]\n"
             "\n"
             "Writes a plausible synthetic subject laid out in the UV space of the face mesh:\n"
             "  DIR/neutral.exr             channels hemoglobin, melanin (neutral pose)\n"
@@ -29,6 +29,7 @@ static void usage(FILE *f)
             "  --seed S        non-negative integer; the same seed gives the same bytes (default 1)\n"
             "  --skin-type T   Fitzpatrick type 1..6 (default %d): the melanin and blood ranges of\n"
             "                  docs/SYNTH.md, so the albedo falls in that type's ITA class\n"
+            "  --quiet         no progress line on the terminal\n"
             "  --warp PX       misregistration of the targets in pixels, 0..64 (default max(1, N/256))\n"
             "  --mesh FILE     face mesh glTF (default <data>/face/ict_face.gltf: $BLUSH_DATA_DIR,\n"
             "                  else ../share/blush beside the program, else the source tree's\n"
@@ -83,6 +84,8 @@ int cli_synth_main(int argc, char **argv)
                 if (cli_parse_float(v, 0.0, 64.0, &warp) < 0)
                     return cli_usage_error("synth", "--warp \"%s\" is not a number in 0..64", v);
             }
+        } else if (!strcmp(a, "--quiet")) {
+            cli_progress_quiet();
         } else {
             return cli_usage_error("synth", "unknown argument \"%s\"", a);
         }
