@@ -239,6 +239,9 @@ typedef struct skin_unmix_photo_opts {
     int calibrate, shading, blur;
     double gains[3], exposure;
     double mask_de;
+    /* Called on the calling thread with the fraction done (0..1), or NULL. */
+    void (*progress)(void *ctx, double fraction);
+    void *progress_ctx;
 } skin_unmix_photo_opts;
 typedef struct skin_unmix_photo_out {
     float *cm, *chd, *residual, *shading, *mask; /* caller's, w·h each */

@@ -533,6 +533,13 @@ static int fit_pixels(const skin_lut *lut, const float *lin, size_t n, int shade
     return unmix_impl(lut, lin, n, pool, cm, chd, res, shade ? shading : NULL, NULL, err);
 }
 
+/* Progress by steps: the calibration's rounds and grid fits, then the
+ * per-pixel fit. */
+static void photo_step(const skin_unmix_photo_opts *o, int step, int nsteps)
+{
+    if (o->progress) o->progress(o->progress_ctx, nsteps > 0 ? (double)step / nsteps : 1.0);
+}
+
 int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_pool *pool,
                     const skin_unmix_photo_opts *o, skin_unmix_photo_out *out, rig_error *err)
 {
@@ -553,6 +560,11 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
     for (size_t i = 0; i < 3 * n; i++)
         if (!isfinite(rgb[i])) return rig_error_set(err, RIG_EINVAL, "unmix: pixel %zu has a non-finite value", i / 3);
     int rc = 0;
+    /* Calibration: its rounds and 3 grid levels of 25 fits; then the final
+     * fit, weighted as half of a calibrated run (measured on a 256² portrait:
+     * 14 s calibrating, 16 s fitting). */
+    int ncal = o->calibrate ? PHOTO_CAL_ROUNDS + 75 : 0, step = 0;
+    int nsteps = ncal + (ncal ? ncal : 1) + 1;
     float *src = malloc(sizeof(float) * 3 * n), *lin = malloc(sizeof(float) * 3 * n);
     size_t *idx = malloc(sizeof(size_t) * PHOTO_CAL_SAMPLES);
     float *sl = malloc(sizeof(float) * 3 * PHOTO_CAL_SAMPLES), *scm = malloc(sizeof(float) * 4 * PHOTO_CAL_SAMPLES);
@@ -599,6 +611,7 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
         if (!(e > 0)) e = 1;
         float *scm_cm = scm, *scm_chd = scm + ns, *scm_res = scm + 2 * ns, *scm_sh = scm + 3 * ns;
         for (int round = 0; round < PHOTO_CAL_ROUNDS; round++) {
+            photo_step(o, ++step, nsteps);
             for (size_t j = 0; j < ns; j++)
                 for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j] + c] / (e * g[c]));
             if ((rc = fit_pixels(lut, sl, ns, 1, pool, scm_cm, scm_chd, scm_res, scm_sh, err)) < 0) goto done;
@@ -641,6 +654,7 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
             for (int a = -2; a <= 2; a++)
                 for (int b = -2; b <= 2; b++) {
                     double tg[3] = { g[0] * exp(span * a), 1, g[2] * exp(span * b) };
+                    photo_step(o, ++step, nsteps);
                     for (size_t j = 0; j < nq; j++)
                         for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j * qs] + c] / (e * tg[c]));
                     if ((rc = fit_pixels(lut, sl, nq, 1, pool, scm_cm2, scm_chd2, scm_res2, scm_sh2, err)) < 0)
@@ -663,8 +677,11 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
     }
     for (size_t i = 0; i < n; i++)
         for (int c = 0; c < 3; c++) lin[3 * i + c] = (float)(src[3 * i + c] / (e * g[c]));
+    step = nsteps - (ncal ? ncal : 1) - 1;
+    photo_step(o, step, nsteps);
     if ((rc = fit_pixels(lut, lin, n, o->shading, pool, out->cm, out->chd, out->residual, out->shading, err)) < 0)
         goto done;
+    photo_step(o, nsteps, nsteps);
     out->skin_pixels = out->within = 0;
     for (size_t i = 0; i < n; i++) {
         const float *p = rgb + 3 * i;

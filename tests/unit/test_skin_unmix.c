@@ -276,7 +276,7 @@ static void test_photo_calibration(void)
             double shade = 0.9 + 0.4 * sin(0.07 * x) * cos(0.05 * y);
             for (int c = 0; c < 3; c++) rgb[3 * i + c] = (float)(a[c] * wb[c] * 0.6 * shade);
         }
-    skin_unmix_photo_opts o = { 1, 1, 0, { 0, 0, 0 }, 0, 0 };
+    skin_unmix_photo_opts o = { 1, 1, 0, { 0, 0, 0 }, 0, 0, NULL, NULL };
     skin_unmix_photo_out out = { buf, buf + n, buf + 2 * n, buf + 3 * n, buf + 4 * n, { 0, 0, 0 }, 0, 0, 0, 0 };
     rig_error err;
     rig_pool *pool = NULL;
@@ -294,7 +294,7 @@ static void test_photo_calibration(void)
      * only weakly determined by skin alone (SKIN.md, "Photographs"), so it
      * is not asserted; with the true gains given, melanin comes back. */
     ASSERT_GE((double)within, 0.9 * (double)n);
-    skin_unmix_photo_opts truth = { 0, 1, 0, { wb[0], wb[1], wb[2] }, 0.6, 0 };
+    skin_unmix_photo_opts truth = { 0, 1, 0, { wb[0], wb[1], wb[2] }, 0.6, 0, NULL, NULL };
     ASSERT_OK(skin_unmix_photo(lut, rgb, w, h, pool, &truth, &out, &err));
     within = near = 0;
     for (size_t i = 0; i < n; i++) {
@@ -305,12 +305,12 @@ static void test_photo_calibration(void)
     ASSERT_GE((double)within, 0.99 * (double)n);
     ASSERT_GE((double)near, 0.9 * (double)n); /* measured: 94 % */
     /* Given gains and exposure are applied, not fitted. */
-    skin_unmix_photo_opts g = { 0, 1, 0, { 1.25, 1.0, 0.8 }, 0.6, 0 };
+    skin_unmix_photo_opts g = { 0, 1, 0, { 1.25, 1.0, 0.8 }, 0.6, 0, NULL, NULL };
     ASSERT_OK(skin_unmix_photo(lut, rgb, w, h, pool, &g, &out, &err));
     ASSERT_NEAR(out.gains[0], 1.25, 1e-12);
     ASSERT_NEAR(out.exposure, 0.6, 1e-12);
     /* Bad options are refused with the value named. */
-    skin_unmix_photo_opts bad = { 0, 0, 0, { -1, 1, 1 }, 0, 0 };
+    skin_unmix_photo_opts bad = { 0, 0, 0, { -1, 1, 1 }, 0, 0, NULL, NULL };
     ASSERT_TRUE(skin_unmix_photo(lut, rgb, w, h, pool, &bad, &out, &err) < 0);
     ASSERT_STR_CONTAINS(err.msg, "gain 0");
     rig_pool_destroy(pool);

@@ -170,10 +170,12 @@ int cli_lut_main(int argc, char **argv)
     return CLI_OK;
 }
 
+static void unmix_progress(void *ctx, double f) { cli_progress_update((cli_progress *)ctx, f); }
+
 static const char UNMIX_USAGE[] =
     "usage: blush unmix PHOTO.png|PHOTO.jpg|PHOTO.exr --out MAPS.exr [--lut-size N] [--params NAME]\n"
     "                   [--calibrate auto|off] [--gains R,G,B] [--exposure X] [--shading|--no-shading]\n"
-    "                   [--blur R] [--mask-de X] [--regions FILE] [--chart] [--residual] [--json]\n"
+    "                   [--blur R] [--mask-de X] [--regions FILE] [--chart] [--residual] [--json] [--quiet]\n"
     "  Colour to chromophores: inverts the skin LUT per pixel (start from rows of the table, damped\n"
     "  Gauss-Newton in CIELAB, then Nelder-Mead on CIEDE2000). PHOTO is a linear-RGB EXR (channels\n"
     "  R, G, B) or an 8-bit sRGB PNG or JPEG (decoded to linear). Writes channels melanin (Cm),\n"
@@ -193,7 +195,8 @@ static const char UNMIX_USAGE[] =
     "  --regions FILE    report statistics over hand-placed regions (docs/SKIN.md, \"Photographs\")\n"
     "  --params NAME     optical set of the table: " SKIN_MODEL_DEFAULT " (default) or dj2006\n"
     "  --lut-size N      table side (default %d)\n"
-    "  --json            the report as one JSON object on stdout\n";
+    "  --json            the report as one JSON object on stdout\n"
+    "  --quiet           no progress line on the terminal\n";
 
 /* Hand-placed regions of a portrait: one per line, "NAME ellipse CX CY RX
  * RY" or "NAME rect X0 Y0 X1 Y1" (pixels, inclusive-exclusive), '#'
@@ -404,6 +407,8 @@ int cli_unmix_main(int argc, char **argv)
             want_res = 1;
         } else if (!strcmp(a, "--json")) {
             json = 1;
+        } else if (!strcmp(a, "--quiet")) {
+            cli_progress_quiet();
         } else if (a[0] == '-' && a[1]) {
             return cli_usage_error("unmix", "unknown option \"%s\"", a);
         } else if (!in) {
@@ -423,7 +428,8 @@ int cli_unmix_main(int argc, char **argv)
      * calibrated albedo (the paper's cross-polarised capture). */
     int photo = !ends_with_ci(in, ".exr");
     skin_unmix_photo_opts po = { calibrate >= 0 ? calibrate : photo, shading >= 0 ? shading : photo,
-                                blur >= 0 ? (int)blur : photo, { gains[0], gains[1], gains[2] }, exposure, mask_de };
+                                blur >= 0 ? (int)blur : photo, { gains[0], gains[1], gains[2] }, exposure, mask_de,
+                                unmix_progress, NULL };
     region reg[REGIONS_MAX];
     int nreg = 0;
     char emsg[512];
@@ -449,7 +455,12 @@ int cli_unmix_main(int argc, char **argv)
     skin_unmix_photo_out po_out = { buf, buf + n, buf + 2 * n, buf + 3 * n, buf + 4 * n, { 0, 0, 0 }, 0, 0, 0, 0 };
     float *scratch = buf + 5 * n;
     double t0 = cli_now();
-    if (skin_unmix_photo(lut, rgb, w, h, cli_pool(), &po, &po_out, &err) < 0) goto fail;
+    cli_progress prog;
+    cli_progress_begin(&prog, "unmix");
+    po.progress_ctx = &prog;
+    int urc = skin_unmix_photo(lut, rgb, w, h, cli_pool(), &po, &po_out, &err);
+    cli_progress_end(&prog);
+    if (urc < 0) goto fail;
     double t1 = cli_now();
     rig_exr_channel ch[5] = { { "hemoglobin", po_out.chd }, { "melanin", po_out.cm }, { "mask", po_out.mask } };
     int nch = 3;
