@@ -10,6 +10,10 @@
 #include "rig.h"
 #include "wire.h"
 
+/* How long a row waits for a STATE that is on its way: one state stream
+ * period at 4 fps, far above loopback delays. */
+#define WW_STATE_WAIT_MS 250
+
 struct ww_job {
     ww_job *next;
     int content, encoding, width, height, save;
@@ -178,9 +182,17 @@ static void *worker(void *arg)
         }
         int rc = failed ? 0 : save_job(w, j, files, sizeof files, &err);
         if (!failed && rc == 0 && w->index) {
-            if (!j->state[0]) { /* its STATE may have come meanwhile */
+            if (!j->state[0]) { /* its STATE may have come meanwhile, or be on its way */
                 pthread_mutex_lock(&w->mu);
                 int k = (int)(j->seq % 64);
+                struct timespec until;
+                clock_gettime(CLOCK_MONOTONIC, &until);
+                until.tv_nsec += WW_STATE_WAIT_MS * 1000000L;
+                if (until.tv_nsec >= 1000000000L) { until.tv_sec++; until.tv_nsec -= 1000000000L; }
+                while (!(w->states[k].used && w->states[k].seq == j->seq) && w->any_state &&
+                       (int32_t)(j->seq - w->newest_state) > 0 && !w->stop &&
+                       pthread_cond_timedwait(&w->scv, &w->mu, &until) == 0) {
+                }
                 if (w->states[k].used && w->states[k].seq == j->seq)
                     memcpy(j->state, w->states[k].text, sizeof j->state);
                 pthread_mutex_unlock(&w->mu);
@@ -242,12 +254,18 @@ int ww_start(watch_writer *w, const char *dir, int max_frames, size_t max_bytes,
     fputs("seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files\n", w->index);
     pthread_mutex_init(&w->mu, NULL);
     pthread_cond_init(&w->cv, NULL);
+    pthread_condattr_t ca;
+    pthread_condattr_init(&ca);
+    pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);
+    pthread_cond_init(&w->scv, &ca);
+    pthread_condattr_destroy(&ca);
     int rc = pthread_create(&w->thread, NULL, worker, w);
     if (rc != 0) {
         snprintf(err, errlen, "cannot start the writer thread: %s", strerror(rc));
         fclose(w->index);
         w->index = NULL;
         pthread_cond_destroy(&w->cv);
+        pthread_cond_destroy(&w->scv);
         pthread_mutex_destroy(&w->mu);
         return -1;
     }
@@ -308,6 +326,9 @@ void ww_state(watch_writer *w, uint32_t seq, const char *text)
     w->states[k].seq = seq;
     w->states[k].used = 1;
     snprintf(w->states[k].text, sizeof w->states[k].text, "%s", text);
+    if (!w->any_state || (int32_t)(seq - w->newest_state) > 0) w->newest_state = seq;
+    w->any_state = 1;
+    pthread_cond_broadcast(&w->scv);
     pthread_mutex_unlock(&w->mu);
 }
 
@@ -333,11 +354,13 @@ void ww_stop(watch_writer *w)
     pthread_mutex_lock(&w->mu);
     w->stop = 1;
     pthread_cond_signal(&w->cv);
+    pthread_cond_broadcast(&w->scv);
     pthread_mutex_unlock(&w->mu);
     pthread_join(w->thread, NULL);
     w->started = 0;
     if (w->index) fclose(w->index);
     w->index = NULL;
     pthread_cond_destroy(&w->cv);
+    pthread_cond_destroy(&w->scv);
     pthread_mutex_destroy(&w->mu);
 }

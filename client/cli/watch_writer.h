@@ -56,6 +56,12 @@ typedef struct watch_writer {
     /* Applied states by seq (under mu): a frame may come before its STATE,
      * so the worker looks the state up when it writes the row. */
     struct { uint32_t seq; int used; char text[1024]; } states[64];
+    /* The newest STATE seq seen, and its condition: a row whose STATE has
+     * not come yet waits for it briefly (the state stream delivers the
+     * latest state, so a frame newer than every STATE seen gets one). */
+    uint32_t newest_state;
+    int any_state;
+    pthread_cond_t scv;
 } watch_writer;
 
 /* Starts the worker and opens DIR/index.csv (header written). Returns 0,
