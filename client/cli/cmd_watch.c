@@ -282,7 +282,7 @@ static void help(void)
            "the weights the rig applied, from a protocol 1.1 server). Raw float frames are\n"
            "saved as OpenEXR (--save exr, the default), as an 8-bit PNG preview (--save\n"
            "png; hemoglobin in the colour map of docs/MODEL.md section 7, Chd\n"
-           "0..0.32 or --preview-range LO:HI, with a colour bar) or both; u8 frames as\n"
+           "0..0.08 or --preview-range LO:HI, with a colour bar) or both; u8 frames as\n"
            "PNG; PNG/JPEG/EXR encodings as they came. Files are written by a worker\n"
            "thread with a queue of 64 frames: when the disk falls behind, frames are not\n"
            "saved (still printed) and counted in the last line. Default encoding: f16 for hemoglobin and\n"

@@ -6,7 +6,7 @@
 
 // Default range: the model's whole Chd range (SKIN_CHD_MAX).
 export const HEMO_LO = 0;
-export const HEMO_HI = 0.32;
+export const HEMO_HI = 0.08;
 
 // Black, purple, red, pale yellow: lightness rises all the way.
 const STOPS = [[0, 0, 4], [59, 15, 112], [140, 41, 129], [222, 73, 104], [254, 159, 109], [252, 253, 191]];

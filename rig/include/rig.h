@@ -224,8 +224,11 @@ float rig_srgb8_to_linear(uint8_t v);
  * hemoglobin"); client/web/colour.js is its twin. Default range: the
  * model's whole Chd range, so nothing a subject can reach clips. */
 #define RIG_HEMO_COLOUR_LO 0.0
-/* 0.32 is skin.h's SKIN_CHD_MAX (rig cannot include skin.h; test_skin checks they agree). */
-#define RIG_HEMO_COLOUR_HI 0.32
+/* 0.08: real skin's blood (the measured-skin fits reach Chd 0.044, docs/
+ * SKIN.md) with room for a flush and the lips, so a face's map uses the
+ * ramp; the model goes to 0.32 (SKIN_CHD_MAX), which --preview-range shows.
+ * test_skin checks the default covers the fits and stays in the model. */
+#define RIG_HEMO_COLOUR_HI 0.08
 /* Level 0..255 of chd in [lo, hi] (NaN and below lo: 0, above hi: 255). */
 int rig_hemoglobin_level(double chd, double lo, double hi);
 /* Colour of a level on the ramp (black, purple, red, pale yellow). */

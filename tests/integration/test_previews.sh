@@ -26,7 +26,7 @@ S=$T/s/subject.exr
 "$BIN/blush" eval "$S" --set anger=1 --preview "$T/b.png" --preview-range 0:0.1 >/dev/null || fail "eval --preview-range"
 read -r w ct <<<"$(ihdr "$T/a.png")"
 [ "$ct" = 2 ] && [ "$w" -gt 64 ] || fail "eval preview: width $w, colour type $ct"
-cmp -s "$T/a.png" "$T/b.png" && fail "--preview-range 0:0.1 gave the same picture as the default 0:0.32"
+cmp -s "$T/a.png" "$T/b.png" && fail "--preview-range 0:0.1 gave the same picture as the default 0:0.08"
 for bad in 0.3:0.1 0.1 a:b 0:inf; do
     set +e
     out=$("$BIN/blush" eval "$S" --preview "$T/c.png" --preview-range "$bad" 2>&1)

@@ -536,10 +536,13 @@ static void test_parameter_sets(void)
     skin_lut_free(ln);
 }
 
-/* rig's hemoglobin colour ramp spans the model's whole Chd range. */
+/* rig's default hemoglobin colour range covers the blood the model's fits
+ * to measured skin reach (docs/SKIN.md: Chd up to 0.044) and stays inside
+ * the model's range. */
 static void test_hemo_colour_range_is_the_models(void)
 {
-    ASSERT_NEAR(RIG_HEMO_COLOUR_HI, SKIN_CHD_MAX, 0.0);
+    ASSERT(RIG_HEMO_COLOUR_HI >= 0.044 * 1.5);
+    ASSERT(RIG_HEMO_COLOUR_HI <= SKIN_CHD_MAX);
     ASSERT_NEAR(RIG_HEMO_COLOUR_LO, 0.0, 0.0);
 }
 

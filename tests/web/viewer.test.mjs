@@ -299,7 +299,7 @@ test('number fields, presets, neutral comparison, colour bar, fps per stream', a
   });
   assert.deepEqual(bar.top, [252, 253, 191]);
   assert.deepEqual(bar.bottom, [0, 0, 4]);
-  assert.equal(bar.hi, '0.32');
+  assert.equal(bar.hi, '0.08');
   assert.equal(bar.lo, '0');
   // fps: one number per stream, named.
   await p.waitForFunction(() => /frame/.test(document.getElementById('lat-fps').textContent) &&

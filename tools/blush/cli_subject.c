@@ -178,7 +178,7 @@ static const char eval_help[] =
     "  --albedo FILE         also write linear RGB albedo from the skin lookup table\n"
     "  --preview FILE        PNG preview of the hemoglobin map in the colour map of\n"
     "                        docs/MODEL.md section 7, with a colour bar\n"
-    "  --preview-range LO:HI Chd shown from the bottom to the top of the ramp (default 0:0.32)\n"
+    "  --preview-range LO:HI Chd shown from the bottom to the top of the ramp (default 0:0.08)\n"
     "  --albedo-preview FILE sRGB PNG preview of the albedo\n"
     "  --half                write HALF channels instead of FLOAT\n"
     "  --quiet               no progress line on a terminal\n"

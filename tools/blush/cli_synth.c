@@ -19,7 +19,7 @@ static void usage(FILE *f)
             "                              sadness, surprise, exercise, alcohol\n"
             "  DIR/subject.exr             the subject built from them (default radius, basis size)\n"
             "  DIR/*.png, DIR/targets/*.png  8-bit previews: hemoglobin in the colour map of\n"
-            "                  docs/MODEL.md section 7 (Chd 0..0.32, colour bar), melanin\n"
+            "                  docs/MODEL.md section 7 (Chd 0..0.08, colour bar), melanin\n"
             "                  grey (Cm 0..0.30 to black..white)\n"
             "DIR is created if missing (its parent must exist); files in it are replaced.\n"
             "\n"
