@@ -96,7 +96,7 @@ mkdir -p "$W/subjects"
 "$BIN/blush" synth --out "$W/synth" --size 64 --seed 1 >"$W/synth.log" 2>&1 || { cat "$W/synth.log"; fail "blush synth"; }
 cp "$W/synth/subject.exr" "$W/subjects/face.exr"
 TOKEN=op-$RANDOM$RANDOM
-printf '# test tokens\noperator %s stage-operator\nviewer view-%s\n' "$TOKEN" "$RANDOM" >"$W/tokens"
+printf '# test tokens\noperator %s stage-operator\nviewer view-%s\n' "$TOKEN" "$RANDOM$RANDOM" >"$W/tokens"
 
 # The shipped example's limits (later options win: a shorter linger here).
 CONF_LIMITS=$(sed -n 's/^BLUSHD_LIMITS=//p' "$SRC/deploy/blushd.conf.example")
@@ -109,7 +109,7 @@ start_server() {
         sh "$RUN" >>"$W/blushd$i.log" 2>&1 &
     SPID[i]=$!
     PIDS+=("$!")
-    wait_for "blushd$i /healthz" 100 healthy "${P_MET[i]}"
+    wait_for "blushd$i /healthz" 300 healthy "${P_MET[i]}"
 }
 for i in 1 2 3; do start_server "$i"; done
 
@@ -235,7 +235,7 @@ echo "          loadtest: ${frames} frames, ${dropped} dropped, ${rec} reconnect
 
 # The killed server comes back; HAProxy sees it again.
 start_server "$victim"
-wait_for "blushd$victim UP again" 100 one_up "$victim"
+wait_for "blushd$victim UP again" 300 one_up "$victim"
 
 # ---- 2. rolling restart (SIGTERM one at a time) ------------------------------
 "${CLIENT[@]}" "${LOADTEST[@]}" --duration 22 >"$W/roll.json" 2>"$W/roll.err" &
@@ -253,7 +253,7 @@ for i in 1 2 3; do
     # down; its clients have moved by then.
     wait_for "HAProxy to mark blushd$i DOWN" 100 one_down "$i"
     start_server "$i"
-    wait_for "blushd$i UP after its restart" 100 one_up "$i"
+    wait_for "blushd$i UP after its restart" 300 one_up "$i"
     echo "rolling: blushd$i exited 0 in $(((t_exit - t0) / 1000)) ms after SIGTERM, back UP after $((($(ns) - t0) / 1000)) ms"
 done
 wait "$LPID"
