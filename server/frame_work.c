@@ -59,20 +59,6 @@ static frame_thread *thread_state(srv_worker *w)
     return w->state;
 }
 
-/* The same resampling rule as rig_eval_sized, for the melanin map. */
-static int resize_like_eval(const float *src, int W, int H, float *dst, int w, int h)
-{
-    if (w == W && h == H) { memcpy(dst, src, sizeof(float) * (size_t)w * (size_t)h); return 0; }
-    if (w <= W && h <= H) return rig_resample_area(src, W, H, dst, w, h);
-    if (w >= W && h >= H) return rig_resample_bilinear(src, W, H, dst, w, h);
-    int mw = w < W ? w : W, mh = h < H ? h : H;
-    float *mid = malloc(sizeof(float) * (size_t)mw * (size_t)mh);
-    int rc = mid ? rig_resample_area(src, W, H, mid, mw, mh) : RIG_ENOMEM;
-    if (rc == 0) rc = rig_resample_bilinear(mid, mw, mh, dst, w, h);
-    free(mid);
-    return rc;
-}
-
 static void cpu_frame(srv_worker *w, srv_encoder *enc, srv_frame_job *j)
 {
     size_t np = (size_t)j->width * (size_t)j->height;
@@ -96,7 +82,7 @@ static void cpu_frame(srv_worker *w, srv_encoder *enc, srv_frame_job *j)
             snprintf(j->err, sizeof j->err, s->melanin ? "out of memory" : "subject has no melanin map");
             goto done;
         }
-        j->rc = resize_like_eval(s->melanin, s->width, s->height, cm, j->width, j->height);
+        j->rc = rig_resample(s->melanin, s->width, s->height, cm, j->width, j->height);
         if (j->rc == 0) j->rc = skin_albedo_eval(l, cm, hb, np, rgb);
         if (j->rc < 0) { snprintf(j->err, sizeof j->err, "albedo evaluation failed"); goto done; }
         j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 3, rgb, NULL,

@@ -321,12 +321,9 @@ static void on_subscribe(srv_conn *c, const wire_msg *m)
         return;
     }
     /* The camera extension (docs/PROTOCOL.md): the renderer's own ranges. */
-    if (q->has_camera && (!isfinite(q->yaw_deg) || !isfinite(q->pitch_deg) || !isfinite(q->distance) ||
-                          fabsf(q->yaw_deg) > 360.0f || fabsf(q->pitch_deg) > 89.0f || q->distance < 0.0f ||
-                          q->distance > 100.0f)) {
-        srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE,
-                            "camera yaw %g, pitch %g, distance %g: yaw within ±360, pitch within ±89, distance 0..100 m",
-                            (double)q->yaw_deg, (double)q->pitch_deg, (double)q->distance);
+    char cam_msg[200];
+    if (q->has_camera && rig_camera_check(q->yaw_deg, q->pitch_deg, q->distance, cam_msg, sizeof cam_msg) < 0) {
+        srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE, "%s", cam_msg);
         return;
     }
     if (c->nstreams >= srv->lim.max_subscriptions) {

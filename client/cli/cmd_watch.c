@@ -329,7 +329,8 @@ int bcli_watch_main(int argc, char **argv)
             char *end;
             double d = strtod(v, &end);
             int k = a[2] == 'y' ? 0 : a[2] == 'p' ? 1 : 2;
-            double lo = k == 0 ? -360 : k == 1 ? -89 : 0, hi = k == 0 ? 360 : k == 1 ? 89 : 100;
+            double hi = k == 0 ? RIG_CAMERA_YAW_MAX_DEG : k == 1 ? RIG_CAMERA_PITCH_MAX_DEG : RIG_CAMERA_DISTANCE_MAX_M;
+            double lo = k == 2 ? 0.0 : -hi;
             if (*v == 0 || *end || !(d >= lo && d <= hi))
                 return bcli_usage_error("watch", "%s \"%s\" must be a number in [%g, %g]", a, v, lo, hi);
             cam[k] = (float)d;

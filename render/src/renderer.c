@@ -199,15 +199,13 @@ static int view_check(const rnd_view *v, char *err, size_t errlen)
     if (v->width > RND_MAX_SIDE || v->height > RND_MAX_SIDE)
         return rnd__err(err, errlen, RIG_ERANGE, "view: size %dx%d exceeds %d per side", v->width, v->height,
                         RND_MAX_SIDE);
-    if (!isfinite(v->yaw_deg) || !isfinite(v->pitch_deg) || fabsf(v->pitch_deg) > 89.0f)
-        return rnd__err(err, errlen, RIG_ERANGE, "view: yaw %g / pitch %g (pitch must be within ±89)",
-                        (double)v->yaw_deg, (double)v->pitch_deg);
+    char cam[200];
+    if (rig_camera_check(v->yaw_deg, v->pitch_deg, v->distance, cam, sizeof cam) < 0)
+        return rnd__err(err, errlen, RIG_ERANGE, "view: %s", cam);
     if (!isfinite(v->head_yaw) || !isfinite(v->head_pitch) || !isfinite(v->head_roll) ||
         fabsf(v->head_yaw) > (float)M_PI || fabsf(v->head_pitch) > (float)M_PI || fabsf(v->head_roll) > (float)M_PI)
         return rnd__err(err, errlen, RIG_ERANGE, "view: head yaw %g / pitch %g / roll %g rad must be within ±pi",
                         (double)v->head_yaw, (double)v->head_pitch, (double)v->head_roll);
-    if (!isfinite(v->distance) || v->distance < 0.0f || v->distance > 100.0f)
-        return rnd__err(err, errlen, RIG_ERANGE, "view: distance %g m is not in [0, 100]", (double)v->distance);
     if (!isfinite(v->fov_deg) || v->fov_deg < 1.0f || v->fov_deg > 120.0f)
         return rnd__err(err, errlen, RIG_ERANGE, "view: fov %g is not in [1, 120] degrees", (double)v->fov_deg);
     if (v->heads > RND_MAX_HEADS)

@@ -249,6 +249,16 @@ int rig_hemoglobin_preview_png(const char *path, const float *map, int w, int h,
  * holds spectra/ (an installed tree), else the source tree's data/. */
 const char *rig_data_dir(void);
 
+/* The camera of a rendered view (SUBSCRIBE's camera extension, `blush render
+ * --yaw/--pitch/--distance`, rnd_view): yaw and pitch in degrees, distance in
+ * metres from the head's centre, 0 = fit the heads. One definition of the
+ * ranges for every program; rig_camera_check returns 0 or RIG_ERANGE with a
+ * message naming the value and the ranges. */
+#define RIG_CAMERA_YAW_MAX_DEG 360.0
+#define RIG_CAMERA_PITCH_MAX_DEG 89.0
+#define RIG_CAMERA_DISTANCE_MAX_M 100.0
+int rig_camera_check(double yaw_deg, double pitch_deg, double distance_m, char *msg, size_t msglen);
+
 /* ------------------------------------------------------------------ */
 /* Local statistics (MODEL.md section 1)                               */
 
@@ -270,6 +280,12 @@ int rig_default_radius(int width);
 int rig_resample_area(const float *src, int sw, int sh, float *dst, int dw, int dh);
 /* Bilinear, texel-centre aligned, clamp-to-edge (GL_LINEAR semantics). */
 int rig_resample_bilinear(const float *src, int sw, int sh, float *dst, int dw, int dh);
+/* The project's one rule for a map at another size: a copy at the same size,
+ * area-average where the map shrinks, bilinear where it grows (down on one
+ * axis and up on the other: area first, then bilinear). Hemoglobin from
+ * rig_eval_sized, melanin of served albedo and `blush subject` all use it,
+ * so two products of one request line up texel for texel. */
+int rig_resample(const float *src, int sw, int sh, float *dst, int dw, int dh);
 
 /* ------------------------------------------------------------------ */
 /* Subjects (MODEL.md section 2, INTERFACES.md subject files)          */

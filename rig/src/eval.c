@@ -298,19 +298,7 @@ int rig_eval_sized(const rig_subject *s, const rig_state *st, int width, int hei
     if (!full) return rig_error_set(err, RIG_ENOMEM, "evaluation: out of memory");
     int rc = rig_eval(s, st, pool, full, err);
     if (rc == 0) {
-        int W = s->width, H = s->height;
-        if (width <= W && height <= H) {
-            rc = rig_resample_area(full, W, H, out, width, height);
-        } else if (width >= W && height >= H) {
-            rc = rig_resample_bilinear(full, W, H, out, width, height);
-        } else {
-            /* Down on one axis, up on the other: area first, then bilinear. */
-            int mw = width < W ? width : W, mh = height < H ? height : H;
-            float *mid = malloc(sizeof(float) * (size_t)mw * (size_t)mh);
-            rc = mid ? rig_resample_area(full, W, H, mid, mw, mh) : RIG_ENOMEM;
-            if (rc == 0) rc = rig_resample_bilinear(mid, mw, mh, out, width, height);
-            free(mid);
-        }
+        rc = rig_resample(full, s->width, s->height, out, width, height);
         if (rc < 0) rc = rig_error_set(err, rc, "evaluation: resampling to %dx%d failed", width, height);
     }
     free(full);

@@ -2,6 +2,7 @@
 #include "rig_internal.h"
 
 #include <stdlib.h>
+#include <string.h>
 
 /* Coverage of output cell [k*s, (k+1)*s) (s = src/dst) over source pixels:
  * per output index, the first source pixel and a list of weights. Shared by
@@ -103,4 +104,21 @@ int rig_resample_bilinear(const float *src, int sw, int sh, float *dst, int dw, 
     }
     free(x0); free(x1); free(tx);
     return 0;
+}
+
+int rig_resample(const float *src, int sw, int sh, float *dst, int dw, int dh)
+{
+    if (!src || !dst || sw < 1 || sh < 1 || dw < 1 || dh < 1) return RIG_EINVAL;
+    if (dw == sw && dh == sh) {
+        memcpy(dst, src, sizeof(float) * (size_t)sw * (size_t)sh);
+        return 0;
+    }
+    if (dw <= sw && dh <= sh) return rig_resample_area(src, sw, sh, dst, dw, dh);
+    if (dw >= sw && dh >= sh) return rig_resample_bilinear(src, sw, sh, dst, dw, dh);
+    int mw = dw < sw ? dw : sw, mh = dh < sh ? dh : sh;
+    float *mid = malloc(sizeof(float) * (size_t)mw * (size_t)mh);
+    int rc = mid ? rig_resample_area(src, sw, sh, mid, mw, mh) : RIG_ENOMEM;
+    if (rc == 0) rc = rig_resample_bilinear(mid, mw, mh, dst, dw, dh);
+    free(mid);
+    return rc;
 }

@@ -20,30 +20,15 @@
 #include <turbojpeg.h>
 #include <unistd.h>
 
-#include "rig.h"
-#include "test.h"
-#include "wire.h"
+#include "srvtest.h"
 #include "blush_client.h"
 
 /* ------------------------------------------------------------------ */
 /* Subjects                                                            */
 
-static void fill_map(rig_map *m, int w, int h, float base, float amp, int seed)
-{
-    rig_error err;
-    ASSERT_OK(rig_map_alloc(m, w, h, &err));
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++)
-            m->data[y * w + x] = base + amp * (0.5f + 0.5f * sinf(0.37f * (float)(x + seed) + 0.23f * (float)(y * (seed + 1))));
-}
-
 /* ann: 32x24 with melanin, bases happiness, anger, exercise. */
-static char subjects_dir[600];
-
-static void make_subjects(void)
+static void make_livelink_subjects(const char *dir)
 {
-    snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
-    mkdir(subjects_dir, 0755);
     rig_error err;
     rig_map neutral, mel, t[3];
     fill_map(&neutral, 32, 24, 0.05f, 0.05f, 1);
@@ -57,7 +42,7 @@ static void make_subjects(void)
     rig_subject *s = NULL;
     if (rig_subject_build(&neutral, &mel, tg, 3, &p, NULL, &s, &err) < 0) test_fail_at(__FILE__, __LINE__, "build: %s", err.msg);
     char path[1024];
-    snprintf(path, sizeof path, "%s/ann.exr", subjects_dir);
+    snprintf(path, sizeof path, "%s/ann.exr", dir);
     if (rig_subject_write(path, s, &err) < 0) test_fail_at(__FILE__, __LINE__, "write: %s", err.msg);
     rig_subject_free(s);
     rig_map_free(&neutral);
@@ -65,265 +50,13 @@ static void make_subjects(void)
     for (int i = 0; i < 3; i++) rig_map_free(&t[i]);
 }
 
-/* ------------------------------------------------------------------ */
-/* The server process: blushd with --livelink on an ephemeral UDP port  */
-
-typedef struct server {
-    pid_t pid;
-    int port, mport, uport;
-    char log[700];
-} server;
-
-static int read_port(const char *path)
+/* blushd with --metrics and --livelink on ephemeral ports, applying
+ * Live Link to the shared rig ann/live. */
+static void start_livelink_server(server *sv, const char *const *extra)
 {
-    FILE *f = fopen(path, "r");
-    int port = 0;
-    if (f) {
-        if (fscanf(f, "%d", &port) != 1) port = 0;
-        fclose(f);
-    }
-    return port;
-}
-
-static void start_server_args(server *sv, const char *const *extra)
-{
-    if (!subjects_dir[0]) make_subjects();
-    char bin[600], portfile[700], uportfile[700], mspec[64];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(portfile, sizeof portfile, "%s/port", test_tmpdir());
-    snprintf(uportfile, sizeof uportfile, "%s/uport", test_tmpdir());
-    snprintf(sv->log, sizeof sv->log, "%s/blushd.log", test_tmpdir());
-    unlink(portfile);
-    unlink(uportfile);
-    int fd = socket(AF_INET, SOCK_STREAM, 0);
-    struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-    ASSERT(bind(fd, (struct sockaddr *)&a, sizeof a) == 0);
-    socklen_t L = sizeof a;
-    getsockname(fd, (struct sockaddr *)&a, &L);
-    sv->mport = ntohs(a.sin_port);
-    close(fd);
-    snprintf(mspec, sizeof mspec, "127.0.0.1:%d", sv->mport);
-    const char *argv[64];
-    int n = 0;
-    argv[n++] = bin;
-    argv[n++] = "--subjects"; argv[n++] = subjects_dir;
-    argv[n++] = "--listen"; argv[n++] = "127.0.0.1:0";
-    argv[n++] = "--port-file"; argv[n++] = portfile;
-    argv[n++] = "--threads"; argv[n++] = "2";
-    argv[n++] = "--metrics"; argv[n++] = mspec;
-    argv[n++] = "--livelink"; argv[n++] = "127.0.0.1:0";
-    argv[n++] = "--livelink-rig"; argv[n++] = "ann/live";
-    argv[n++] = "--livelink-port-file"; argv[n++] = uportfile;
-    for (int i = 0; extra && extra[i]; i++) argv[n++] = extra[i];
-    argv[n] = NULL;
-    fflush(NULL);
-    pid_t pid = fork();
-    ASSERT(pid >= 0);
-    if (pid == 0) {
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        int lfd = open(sv->log, O_WRONLY | O_CREAT | O_APPEND, 0644);
-        if (lfd >= 0) { dup2(lfd, 2); dup2(lfd, 1); close(lfd); }
-        char cache[700];
-        snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
-        setenv("BLUSH_CACHE_DIR", cache, 1);
-        execv(bin, (char *const *)argv);
-        _exit(127);
-    }
-    sv->pid = pid;
-    for (int i = 0; i < 500; i++) {
-        sv->port = read_port(portfile);
-        sv->uport = read_port(uportfile);
-        if (sv->port > 0 && sv->uport > 0) return;
-        int st;
-        if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);
-        usleep(10000);
-    }
-    test_fail_at(__FILE__, __LINE__, "blushd did not start");
-}
-
-static void start_server(server *sv) { start_server_args(sv, NULL); }
-
-
-/* Waits for exit; returns the exit status or -1. */
-static int wait_exit(pid_t pid, int timeout_ms)
-{
-    for (int i = 0; i < timeout_ms / 10; i++) {
-        int st;
-        if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-        usleep(10000);
-    }
-    kill(pid, SIGKILL);
-    waitpid(pid, NULL, 0);
-    return -2;
-}
-
-static void stop_server(server *sv)
-{
-    kill(sv->pid, SIGTERM);
-    int rc = wait_exit(sv->pid, 10000);
-    if (rc != 0) test_fail_at(__FILE__, __LINE__, "blushd exit status %d after SIGTERM (log %s)", rc, sv->log);
-}
-
-/* ------------------------------------------------------------------ */
-/* A client                                                            */
-
-typedef struct client {
-    int fd;
-    uint8_t *buf;
-    size_t len, cap;
-    size_t consumed; /* bytes of the last message, dropped on the next read */
-    wire_msg m;
-    uint32_t next_id;
-} client;
-
-static int cl_connect(client *c, int port)
-{
-    memset(c, 0, sizeof *c);
-    c->fd = socket(AF_INET, SOCK_STREAM, 0);
-    ASSERT(c->fd >= 0);
-    struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-                             .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-    ASSERT(connect(c->fd, (struct sockaddr *)&a, sizeof a) == 0);
-    int one = 1;
-    setsockopt(c->fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
-    c->cap = 1 << 16;
-    c->buf = malloc(c->cap);
-    c->next_id = 100;
-    return c->fd;
-}
-
-static void cl_close(client *c)
-{
-    if (c->fd >= 0) close(c->fd);
-    c->fd = -1;
-    free(c->buf);
-    c->buf = NULL;
-}
-
-static void send_raw(client *c, const void *p, size_t n)
-{
-    const uint8_t *b = p;
-    while (n) {
-        ssize_t k = send(c->fd, b, n, MSG_NOSIGNAL);
-        if (k < 0 && errno == EINTR) continue;
-        ASSERT(k > 0);
-        b += k;
-        n -= (size_t)k;
-    }
-}
-
-static uint32_t cl_send(client *c, wire_msg *m)
-{
-    if (!m->id) m->id = c->next_id++;
-    uint8_t *b;
-    size_t n;
-    ASSERT_OK(wire_encode_alloc(m, &b, &n));
-    send_raw(c, b, n);
-    free(b);
-    return m->id;
-}
-
-/* Next message within timeout_ms: 1, or 0 on timeout, -1 on EOF/reset. */
-static int cl_recv(client *c, int timeout_ms)
-{
-    if (c->consumed) {
-        memmove(c->buf, c->buf + c->consumed, c->len - c->consumed);
-        c->len -= c->consumed;
-        c->consumed = 0;
-    }
-    for (;;) {
-        size_t used;
-        int rc = wire_parse(c->buf, c->len, UINT32_MAX, &c->m, &used);
-        if (rc < 0) test_fail_at(__FILE__, __LINE__, "server sent bad bytes: %s", wire_strerror(rc));
-        if (rc == 1) { c->consumed = used; return 1; }
-        if (c->m.has_header && WIRE_HEADER_SIZE + (size_t)c->m.length > c->cap) {
-            c->cap = WIRE_HEADER_SIZE + (size_t)c->m.length;
-            c->buf = realloc(c->buf, c->cap);
-        }
-        if (c->len == c->cap) { c->cap *= 2; c->buf = realloc(c->buf, c->cap); }
-        struct pollfd p = { c->fd, POLLIN, 0 };
-        int pr = poll(&p, 1, timeout_ms);
-        if (pr == 0) return 0;
-        ssize_t k = recv(c->fd, c->buf + c->len, c->cap - c->len, 0);
-        if (k <= 0) return -1;
-        c->len += (size_t)k;
-    }
-}
-
-/* The next message that is not a FRAME (frames interleave freely). */
-static int cl_reply(client *c, int timeout_ms)
-{
-    for (;;) {
-        int rc = cl_recv(c, timeout_ms);
-        if (rc != 1 || c->m.type != WIRE_FRAME) return rc;
-    }
-}
-
-#define EXPECT_REPLY(c, typ, idv) do { \
-    int _r = cl_reply(c, 5000); \
-    if (_r != 1) test_fail_at(__FILE__, __LINE__, "no reply (rc %d), wanted %s", _r, wire_type_name(typ)); \
-    if ((c)->m.type != (typ)) test_fail_at(__FILE__, __LINE__, "got %s (code %s: %.*s), wanted %s", \
-        wire_type_name((c)->m.type), (c)->m.type == WIRE_ERROR ? wire_code_name((c)->m.u.error.code) : "-", \
-        (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.len : 0, (c)->m.type == WIRE_ERROR ? (c)->m.u.error.message.ptr : "", \
-        wire_type_name(typ)); \
-    ASSERT_EQ_INT((c)->m.id, (idv)); } while (0)
-
-#define EXPECT_ERROR(c, codev, idv) do { \
-    EXPECT_REPLY(c, WIRE_ERROR, idv); \
-    if ((c)->m.u.error.code != (codev)) test_fail_at(__FILE__, __LINE__, "error %s (%.*s), wanted %s", \
-        wire_code_name((c)->m.u.error.code), (c)->m.u.error.message.len, (c)->m.u.error.message.ptr, wire_code_name(codev)); \
-    } while (0)
-
-static int hello_as(client *c, int port, const char *token)
-{
-    cl_connect(c, port);
-    wire_msg m = { .type = WIRE_HELLO, .id = 1 };
-    memcpy(m.u.hello.magic, "BLSH", 4);
-    m.u.hello.major = 1;
-    m.u.hello.token = wire_cstr(token);
-    m.u.hello.client_name = wire_cstr("test");
-    cl_send(c, &m);
-    int rc = cl_reply(c, 5000);
-    ASSERT_EQ_INT(rc, 1);
-    if (c->m.type != WIRE_WELCOME) return -(int)c->m.u.error.code;
-    return c->m.u.welcome.role;
-}
-
-static void hello(client *c, int port) { ASSERT_EQ_INT(hello_as(c, port, "any"), WIRE_ROLE_OPERATOR); }
-
-static uint32_t do_open(client *c, const char *subject, const char *instance)
-{
-    wire_msg m = { .type = WIRE_OPEN };
-    m.u.open.subject = wire_cstr(subject);
-    m.u.open.instance = wire_cstr(instance);
-    uint32_t id = cl_send(c, &m);
-    EXPECT_REPLY(c, WIRE_OPENED, id);
-    return c->m.u.opened.handle;
-}
-
-static long scrape(int mport, const char *metric)
-{
-    client m;
-    cl_connect(&m, mport);
-    const char *req = "GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n";
-    send_raw(&m, req, strlen(req));
-    static char body[1 << 16];
-    size_t n = 0;
-    for (;;) {
-        struct pollfd p = { m.fd, POLLIN, 0 };
-        if (poll(&p, 1, 3000) <= 0) break;
-        ssize_t k = recv(m.fd, body + n, sizeof body - 1 - n, 0);
-        if (k <= 0) break;
-        n += (size_t)k;
-    }
-    body[n] = 0;
-    cl_close(&m);
-    ASSERT_STR_CONTAINS(body, "HTTP/1.1 200 OK");
-    char key[128];
-    snprintf(key, sizeof key, "\n%s ", metric);
-    char *at = strstr(body, key);
-    if (!at) test_fail_at(__FILE__, __LINE__, "metric %s missing in:\n%s", metric, body);
-    return atol(at + strlen(key));
+    srvtest_subjects = make_livelink_subjects;
+    srvtest_livelink_rig = "ann/live";
+    start_server_args(sv, extra, 1);
 }
 
 /* ------------------------------------------------------------------ */
@@ -438,7 +171,7 @@ static long dropped(int mport, const char *reason)
 static void test_every_one_curve_recording(void)
 {
     server sv;
-    start_server(&sv);
+    start_livelink_server(&sv, NULL);
     client c;
     hello(&c, sv.port);
     uint32_t h = do_open(&c, "ann", "live");
@@ -530,7 +263,7 @@ static void test_every_one_curve_recording(void)
 static void test_malformed_datagrams(void)
 {
     server sv;
-    start_server(&sv);
+    start_livelink_server(&sv, NULL);
     client c;
     hello(&c, sv.port);
     uint32_t h = do_open(&c, "ann", "live");
@@ -632,7 +365,7 @@ static void test_malformed_datagrams(void)
 static void test_packets_to_state(void)
 {
     server sv;
-    start_server(&sv);
+    start_livelink_server(&sv, NULL);
     client c;
     hello(&c, sv.port);
     uint32_t h = do_open(&c, "ann", "live");
@@ -722,7 +455,7 @@ static uint32_t set_curves(client *c, uint32_t h, uint32_t seq, int n, const cha
 static void test_set_curves_errors(void)
 {
     server sv;
-    start_server(&sv);
+    start_livelink_server(&sv, NULL);
     client c;
     hello(&c, sv.port);
     uint32_t h = do_open(&c, "ann", "");
@@ -793,7 +526,7 @@ static void test_allow_list(void)
 {
     server sv;
     const char *extra[] = { "--livelink-allow", "10.0.0.0/8,192.168.1.7", NULL };
-    start_server_args(&sv, extra);
+    start_livelink_server(&sv, extra);
     wire_ll_packet p;
     memset(&p, 0, sizeof p);
     p.device = wire_cstr("dev");
@@ -832,7 +565,7 @@ static void test_allow_list(void)
 static void test_rendered_frame_follows_jaw(void)
 {
     server sv;
-    start_server(&sv);
+    start_livelink_server(&sv, NULL);
     client c;
     hello(&c, sv.port);
     uint32_t h = do_open(&c, "ann", "");

@@ -1,7 +1,7 @@
 /* srvtest.h — blushd as a black box for test programs: synthetic subjects,
  * starting and stopping the server process, a blocking v1 client with
  * EXPECT_REPLY/EXPECT_ERROR, frames, RSS and /metrics scraping. Shared by
- * tests/integration/test_server.c and tests/hostile/; every helper is
+ * tests/integration/test_server.c, test_livelink_server.c and tests/hostile/; every helper is
  * static (each program uses a subset), so unused ones are not warnings. */
 #ifndef BLUSH_SRVTEST_H
 #define BLUSH_SRVTEST_H
@@ -70,11 +70,18 @@ static void make_subject(const char *dir, const char *name, int w, int h, int me
 }
 
 static char subjects_dir[600];
+/* When set, writes the program's own subjects into the folder instead of
+ * ann and bo. */
+static void (*srvtest_subjects)(const char *dir);
 
 static void make_subjects(void)
 {
     snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
     mkdir(subjects_dir, 0755);
+    if (srvtest_subjects) {
+        srvtest_subjects(subjects_dir);
+        return;
+    }
     make_subject(subjects_dir, "ann", 32, 24, 1);
     make_subject(subjects_dir, "bo", 16, 16, 0);
 }
@@ -84,7 +91,7 @@ static void make_subjects(void)
 
 typedef struct server {
     pid_t pid;
-    int port, mport, hport;
+    int port, mport, hport, uport;
     char log[700];
 } server;
 
@@ -93,6 +100,9 @@ typedef struct server {
 static int srvtest_nofile;
 /* When set, the server also serves --http (hport) from a small web root. */
 static int srvtest_http;
+/* When set, the server also receives Live Link Face on an ephemeral UDP
+ * port (uport) and applies it to this "subject/instance" rig. */
+static const char *srvtest_livelink_rig;
 
 static int read_port_file(const char *path)
 {
@@ -150,6 +160,15 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
         argv[n++] = "--http-port-file"; argv[n++] = hpf;
         argv[n++] = "--web-root"; argv[n++] = web;
     }
+    char upf[700];
+    sv->uport = 0;
+    if (srvtest_livelink_rig) {
+        snprintf(upf, sizeof upf, "%s/livelink-port", test_tmpdir());
+        unlink(upf);
+        argv[n++] = "--livelink"; argv[n++] = "127.0.0.1:0";
+        argv[n++] = "--livelink-rig"; argv[n++] = srvtest_livelink_rig;
+        argv[n++] = "--livelink-port-file"; argv[n++] = upf;
+    }
     for (int i = 0; extra && extra[i]; i++) argv[n++] = extra[i];
     argv[n] = NULL;
     fflush(NULL);
@@ -178,7 +197,9 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
         if (f) {
             int ok = fscanf(f, "%d", &sv->port) == 1;
             fclose(f);
-            if (ok && sv->port > 0 && (!srvtest_http || (sv->hport = read_port_file(hpf)) > 0)) return;
+            if (ok && sv->port > 0 && (!srvtest_http || (sv->hport = read_port_file(hpf)) > 0) &&
+                (!srvtest_livelink_rig || (sv->uport = read_port_file(upf)) > 0))
+                return;
         }
         int st;
         if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);

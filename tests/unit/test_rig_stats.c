@@ -209,6 +209,57 @@ static void test_bilinear_matches_gl_convention(void)
     free(tex); free(out);
 }
 
+
+/* The one resampling rule: shrink by area, grow bilinear, mixed = area on the
+ * shrinking axis first, then bilinear; checked against the double-precision
+ * references, not against the two primitives it is built from. */
+static void test_resample_rule(void)
+{
+    int sw = 23, sh = 19;
+    float *src = malloc(sw * sh * 4);
+    double *s2 = malloc(sw * sh * 8);
+    ref_fill_map(src, sw, sh, 4, 0.0f, 1.0f);
+    for (int i = 0; i < sw * sh; i++) s2[i] = src[i];
+    float *out = malloc(64 * 64 * 4);
+    ASSERT_OK(rig_resample(src, sw, sh, out, sw, sh));
+    for (int i = 0; i < sw * sh; i++) ASSERT_TRUE(out[i] == src[i]);
+    double *ref = malloc(64 * 64 * 8);
+    ASSERT_OK(rig_resample(src, sw, sh, out, 7, 5));
+    ref_area(s2, sw, sh, ref, 7, 5);
+    for (int i = 0; i < 7 * 5; i++) ASSERT_NEAR(out[i], ref[i], 1e-6);
+    ASSERT_OK(rig_resample(src, sw, sh, out, 41, 37));
+    for (int y = 0; y < 37; y++)
+        for (int x = 0; x < 41; x++) ASSERT_NEAR(out[y * 41 + x], ref_bilinear(src, sw, sh, 41, 37, x, y), 1e-6);
+    /* 23x19 -> 11x40: x shrinks to 11 by area (height kept), then y grows to 40. */
+    double *mid = malloc(11 * sh * 8);
+    ref_area(s2, sw, sh, mid, 11, sh);
+    float *midf = malloc(11 * sh * 4);
+    for (int i = 0; i < 11 * sh; i++) midf[i] = (float)mid[i];
+    ASSERT_OK(rig_resample(src, sw, sh, out, 11, 40));
+    for (int y = 0; y < 40; y++)
+        for (int x = 0; x < 11; x++) ASSERT_NEAR(out[y * 11 + x], ref_bilinear(midf, 11, sh, 11, 40, x, y), 1e-5);
+    ASSERT_TRUE(rig_resample(src, 0, sh, out, 4, 4) == RIG_EINVAL);
+    free(src); free(s2); free(out); free(ref); free(mid); free(midf);
+}
+
+
+/* One camera rule for every door: the bounds are inclusive, 0 distance is
+ * "fit", and the message names the value that was refused. */
+static void test_camera_rule(void)
+{
+    char msg[200] = "";
+    ASSERT_EQ_INT(rig_camera_check(0, 0, 0, msg, sizeof msg), 0);
+    ASSERT_EQ_INT(rig_camera_check(-360, 89, 100, msg, sizeof msg), 0);
+    ASSERT_EQ_INT(rig_camera_check(360.5, 0, 1, msg, sizeof msg), RIG_ERANGE);
+    ASSERT_TRUE(strstr(msg, "yaw 360.5") != NULL);
+    ASSERT_EQ_INT(rig_camera_check(0, -89.01, 1, msg, sizeof msg), RIG_ERANGE);
+    ASSERT_EQ_INT(rig_camera_check(0, 0, -0.01, msg, sizeof msg), RIG_ERANGE);
+    ASSERT_EQ_INT(rig_camera_check(0, 0, 100.5, msg, sizeof msg), RIG_ERANGE);
+    ASSERT_TRUE(strstr(msg, "distance 100.5") != NULL);
+    ASSERT_EQ_INT(rig_camera_check(NAN, 0, 1, NULL, 0), RIG_ERANGE);
+    ASSERT_EQ_INT(rig_camera_check(0, INFINITY, 1, NULL, 0), RIG_ERANGE);
+}
+
 static void run_count(void *ctx, int begin, int end)
 {
     int *hits = ctx;
@@ -240,6 +291,8 @@ static const test_case cases[] = {
     TEST(test_area_fractional_coverage),
     TEST(test_area_preserves_mean),
     TEST(test_bilinear_matches_gl_convention),
+    TEST(test_resample_rule),
+    TEST(test_camera_rule),
     TEST(test_pool_runs_every_index_once),
     { 0 },
 };

@@ -97,16 +97,19 @@ int cli_render_main(int argc, char **argv)
             heads = (int)l;
             i++;
         } else if (!strcmp(a, "--yaw") && v) {
-            if (cli_parse_float(v, -360, 360, &d) < 0) return cli_usage_error("render", "--yaw \"%s\" must be degrees", v);
+            if (cli_parse_float(v, -RIG_CAMERA_YAW_MAX_DEG, RIG_CAMERA_YAW_MAX_DEG, &d) < 0)
+                return cli_usage_error("render", "--yaw \"%s\" must be degrees within ±%g", v, RIG_CAMERA_YAW_MAX_DEG);
             view.yaw_deg = (float)d;
             i++;
         } else if (!strcmp(a, "--pitch") && v) {
-            if (cli_parse_float(v, -89, 89, &d) < 0) return cli_usage_error("render", "--pitch \"%s\" must be -89..89", v);
+            if (cli_parse_float(v, -RIG_CAMERA_PITCH_MAX_DEG, RIG_CAMERA_PITCH_MAX_DEG, &d) < 0)
+                return cli_usage_error("render", "--pitch \"%s\" must be degrees within ±%g", v, RIG_CAMERA_PITCH_MAX_DEG);
             view.pitch_deg = (float)d;
             i++;
         } else if (!strcmp(a, "--distance") && v) {
-            if (cli_parse_float(v, 0.05, 100, &d) < 0)
-                return cli_usage_error("render", "--distance \"%s\" must be 0.05-100 m", v);
+            if (cli_parse_float(v, 0, RIG_CAMERA_DISTANCE_MAX_M, &d) < 0)
+                return cli_usage_error("render", "--distance \"%s\" must be 0-%g m (0 fits the heads)", v,
+                                       RIG_CAMERA_DISTANCE_MAX_M);
             view.distance = (float)d;
             i++;
         } else if (!strcmp(a, "--fov") && v) {

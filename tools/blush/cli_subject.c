@@ -283,9 +283,10 @@ int cli_eval_main(int argc, char **argv)
         }
         cm = malloc(sizeof(float) * n);
         if (!cm) { rig_error_set(&err, RIG_ENOMEM, "out of memory"); goto fail; }
-        if (ow == s->width && oh == s->height) memcpy(cm, s->melanin, sizeof(float) * n);
-        else if (ow <= s->width && oh <= s->height) rig_resample_area(s->melanin, s->width, s->height, cm, ow, oh);
-        else rig_resample_bilinear(s->melanin, s->width, s->height, cm, ow, oh);
+        if (rig_resample(s->melanin, s->width, s->height, cm, ow, oh) < 0) {
+            rig_error_set(&err, RIG_ENOMEM, "%s: melanin to %dx%d: out of memory", subj, ow, oh);
+            goto fail;
+        }
         if (cli_albedo_write(cm, h, ow, oh, albedo, apreview, half, &err) < 0) goto fail;
     }
     cli_progress_end(&prog);
