@@ -9,14 +9,16 @@ set(SRV_SOURCES
   encode.c
   jobs.c
   subjects.c
+  conn.c
+  http.c
   frame_work.c
+  frame_send.c
   rigs.c
   emotion.c
   livelink.c
-  server.c
-  http.c
+  session.c
   metrics.c
-  session.c)
+  server.c)
 blush_check_sources(. ${SRV_SOURCES} main.c)
 add_library(srv STATIC ${SRV_SOURCES})
 target_include_directories(srv PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

@@ -6,7 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "srv.h"
+#include "streams.h"
 #include "rnd.h"
 
 /* The skin LUT is loaded (or built) once per process, by the first job

@@ -15,18 +15,27 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include "srv.h"
+#include "web.h"
+#include "rig.h"
 
 
-srv_ws *srv_ws_new(void)
+static const srv_transport web_transport;
+
+int srv_web_attach(srv_web *w, srv_conn *c)
 {
     srv_ws *ws = calloc(1, sizeof *ws);
-    if (ws) ws_reader_init(&ws->rd);
-    return ws;
+    if (!ws) return -1;
+    ws_reader_init(&ws->rd);
+    ws->web = w;
+    c->ws = ws;
+    c->ops = &web_transport;
+    return 0;
 }
 
-void srv_ws_free(srv_ws *ws)
+static void ws_free(srv_conn *c)
 {
+    srv_ws *ws = c->ws;
+    c->ws = NULL;
     if (!ws) return;
     free(ws->raw);
     free(ws);
@@ -67,21 +76,21 @@ static int web_name_ok(const char *n)
     return 1;
 }
 
-static int web_add(srv_server *srv, const char *full, const char *rel, size_t size, size_t *total, char *err,
+static int web_add(srv_web *w, const char *full, const char *rel, size_t size, size_t *total, char *err,
                    size_t errlen)
 {
     const char *type = content_type(rel);
     if (!type) return 0;
-    if (size > srv->lim.web_file_max) {
-        srv_log("web: %s is %zu bytes, over --web-file-max %zu; not served", full, size, srv->lim.web_file_max);
+    if (size > w->lim->web_file_max) {
+        srv_log("web: %s is %zu bytes, over --web-file-max %zu; not served", full, size, w->lim->web_file_max);
         return 0;
     }
-    if (*total + size > srv->lim.web_total_max || srv->nweb >= SRV_WEB_FILES_MAX) {
-        snprintf(err, errlen, "%s: over --web-total-max (%zu bytes) or %d files", full, srv->lim.web_total_max,
+    if (*total + size > w->lim->web_total_max || w->nfiles >= SRV_WEB_FILES_MAX) {
+        snprintf(err, errlen, "%s: over --web-total-max (%zu bytes) or %d files", full, w->lim->web_total_max,
                  SRV_WEB_FILES_MAX);
         return SRV_EFAIL;
     }
-    if (strlen(rel) + 1 >= sizeof srv->web[0].path) return 0;
+    if (strlen(rel) + 1 >= sizeof w->files[0].path) return 0;
     uint8_t *data = malloc(size ? size : 1);
     int fd = open(full, O_RDONLY | O_NOFOLLOW | O_CLOEXEC);
     size_t got = 0;
@@ -96,7 +105,7 @@ static int web_add(srv_server *srv, const char *full, const char *rel, size_t si
         snprintf(err, errlen, "%s: cannot read (%s)", full, strerror(errno ? errno : EIO));
         return SRV_EFAIL;
     }
-    struct srv_web_file *f = &srv->web[srv->nweb++];
+    srv_web_file *f = &w->files[w->nfiles++];
     snprintf(f->path, sizeof f->path, "/%s", rel);
     f->type = type;
     f->data = data;
@@ -105,7 +114,7 @@ static int web_add(srv_server *srv, const char *full, const char *rel, size_t si
     return 0;
 }
 
-static int web_scan(srv_server *srv, const char *dir, const char *rel, int depth, size_t *total, char *err,
+static int web_scan(srv_web *w, const char *dir, const char *rel, int depth, size_t *total, char *err,
                     size_t errlen)
 {
     DIR *d = opendir(dir);
@@ -123,45 +132,46 @@ static int web_scan(srv_server *srv, const char *dir, const char *rel, int depth
         struct stat st;
         /* lstat: a symbolic link could lead out of the web root. */
         if (lstat(full, &st) != 0) continue;
-        if (S_ISDIR(st.st_mode) && depth < SRV_WEB_DEPTH_MAX) rc = web_scan(srv, full, sub, depth + 1, total, err, errlen);
-        else if (S_ISREG(st.st_mode)) rc = web_add(srv, full, sub, (size_t)st.st_size, total, err, errlen);
+        if (S_ISDIR(st.st_mode) && depth < SRV_WEB_DEPTH_MAX) rc = web_scan(w, full, sub, depth + 1, total, err, errlen);
+        else if (S_ISREG(st.st_mode)) rc = web_add(w, full, sub, (size_t)st.st_size, total, err, errlen);
     }
     closedir(d);
     return rc;
 }
 
-void srv_web_free(srv_server *srv)
+void srv_web_free(srv_web *w)
 {
-    for (int i = 0; i < srv->nweb; i++) free(srv->web[i].data);
-    free(srv->web);
-    srv->web = NULL;
-    srv->nweb = 0;
+    for (int i = 0; i < w->nfiles; i++) free(w->files[i].data);
+    free(w->files);
+    w->files = NULL;
+    w->nfiles = 0;
 }
 
-static const struct srv_web_file *web_find(srv_server *srv, const char *path, size_t len)
+static const srv_web_file *web_find(srv_web *w, const char *path, size_t len)
 {
     if (len == 1 && path[0] == '/') {
         path = "/index.html";
         len = strlen(path);
     }
-    for (int i = 0; i < srv->nweb; i++)
-        if (strlen(srv->web[i].path) == len && !memcmp(srv->web[i].path, path, len)) return &srv->web[i];
+    for (int i = 0; i < w->nfiles; i++)
+        if (strlen(w->files[i].path) == len && !memcmp(w->files[i].path, path, len)) return &w->files[i];
     return NULL;
 }
 
 /* ------------------------------------------------------------------ */
 /* Listener                                                            */
 
-int srv_http_start(srv_server *srv, char *err, size_t errlen)
+int srv_web_start(srv_web *w, const char *hostport, const char *web_root, const char *port_file, int have_tokens,
+                  uv_connection_cb on_connection, void *data, char *err, size_t errlen)
 {
-    const char *hp = srv->cfg.http;
+    const char *hp = hostport;
     struct sockaddr_storage ss;
     int loop = 0;
     if (srv_parse_hostport(hp, &ss, &loop) < 0) {
         snprintf(err, errlen, "--http %s: expected HOST:PORT (IPv4, [IPv6] or localhost)", hp);
         return SRV_EUSAGE;
     }
-    if (!loop && !srv->have_tokens) {
+    if (!loop && !have_tokens) {
         snprintf(err, errlen, "--http %s: without --tokens the server listens on loopback only", hp);
         return SRV_EUSAGE;
     }
@@ -171,32 +181,32 @@ int srv_http_start(srv_server *srv, char *err, size_t errlen)
     snprintf(def, sizeof def, "%s/web/index.html", rig_data_dir());
     if (access(def, R_OK) == 0) snprintf(def, sizeof def, "%s/web", rig_data_dir());
     else snprintf(def, sizeof def, "%s/client/web", BLUSH_SOURCE_DIR);
-    const char *root = srv->cfg.web_root ? srv->cfg.web_root : def;
+    const char *root = web_root ? web_root : def;
     struct stat st;
     if (stat(root, &st) == 0 && S_ISDIR(st.st_mode)) {
-        srv->web = calloc(SRV_WEB_FILES_MAX, sizeof *srv->web);
-        if (!srv->web) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
+        w->files = calloc(SRV_WEB_FILES_MAX, sizeof *w->files);
+        if (!w->files) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
         size_t total = 0;
-        if (web_scan(srv, root, "", 0, &total, err, errlen) < 0) return SRV_EFAIL;
-        srv_log("web client: %d files (%zu bytes) from %s", srv->nweb, total, root);
-    } else if (srv->cfg.web_root) {
+        if (web_scan(w, root, "", 0, &total, err, errlen) < 0) return SRV_EFAIL;
+        srv_log("web client: %d files (%zu bytes) from %s", w->nfiles, total, root);
+    } else if (web_root) {
         snprintf(err, errlen, "--web-root %s: not a folder", root);
         return SRV_EUSAGE;
     } else {
         /* An installed server may have no source tree: WebSocket only. */
         srv_log("web client: %s not found; serving the WebSocket endpoint only", root);
     }
-    uv_tcp_init(srv->loop, &srv->http_listener);
-    srv->http_listener.data = srv;
-    srv->http_on = 1;
-    int rc = uv_tcp_bind(&srv->http_listener, (struct sockaddr *)&ss, 0);
-    if (rc == 0) rc = uv_listen((uv_stream_t *)&srv->http_listener, SRV_LISTEN_BACKLOG, srv_on_connection);
+    uv_tcp_init(w->loop, &w->listener);
+    w->listener.data = data;
+    w->on = 1;
+    int rc = uv_tcp_bind(&w->listener, (struct sockaddr *)&ss, 0);
+    if (rc == 0) rc = uv_listen((uv_stream_t *)&w->listener, SRV_LISTEN_BACKLOG, on_connection);
     if (rc != 0) {
         snprintf(err, errlen, "cannot serve http on %s: %s", hp, uv_strerror(rc));
         return SRV_EFAIL;
     }
-    int port = srv_bound_port(&srv->http_listener);
-    if (srv->cfg.http_port_file && srv_write_port_file(srv->cfg.http_port_file, port, err, errlen) < 0)
+    int port = srv_bound_port(&w->listener);
+    if (port_file && srv_write_port_file(port_file, port, err, errlen) < 0)
         return SRV_EFAIL;
     char host[256];
     snprintf(host, sizeof host, "%s", hp);
@@ -208,11 +218,11 @@ int srv_http_start(srv_server *srv, char *err, size_t errlen)
 
 static void noop_close(uv_handle_t *h) { (void)h; }
 
-void srv_http_close(srv_server *srv)
+void srv_web_close(srv_web *w)
 {
-    if (!srv->http_on) return;
-    srv->http_on = 0;
-    uv_close((uv_handle_t *)&srv->http_listener, noop_close);
+    if (!w->on) return;
+    w->on = 0;
+    uv_close((uv_handle_t *)&w->listener, noop_close);
 }
 
 /* ------------------------------------------------------------------ */
@@ -279,17 +289,18 @@ static void respond_text(srv_conn *c, int status, int head_only, const char *ext
     respond(c, status, "text/plain; charset=utf-8", (const uint8_t *)body, (size_t)n, head_only, extra);
 }
 
-void srv_http_refuse(srv_conn *c, int status, const char *why)
+static void web_refuse(srv_conn *c, int reason)
 {
-    respond_text(c, status, 0, NULL, "%s", why);
+    respond_text(c, 503, 0, NULL, "%s",
+                 reason == SRV_REFUSE_DESCRIPTORS ? "server short of file descriptors" : "too many connections");
 }
 
 /* Handles one complete request head of n bytes. */
 static void http_request(srv_conn *c, const ws_http_request *rq, int n)
 {
-    srv_server *srv = c->srv;
     srv_ws *ws = c->ws;
-    srv->metrics.http_requests++;
+    srv_web *w = ws->web;
+    c->metrics->http_requests++;
     /* The path without the query: queries are never logged (nothing
      * secret belongs there, but a careless link might put a token in). */
     size_t plen = 0;
@@ -328,7 +339,7 @@ static void http_request(srv_conn *c, const ws_http_request *rq, int n)
         memcpy(out, resp, (size_t)rl);
         if (srv_conn_write_raw(c, out, (size_t)rl) < 0) return;
         ws->upgraded = 1;
-        srv->metrics.ws_upgrades++;
+        c->metrics->ws_upgrades++;
         srv_log("conn %llu: WebSocket from %s", (unsigned long long)c->id, c->peer);
         /* Bytes behind the head are already frames. */
         memmove(ws->raw, ws->raw + n, ws->rawlen - (size_t)n);
@@ -341,10 +352,10 @@ static void http_request(srv_conn *c, const ws_http_request *rq, int n)
         respond_text(c, 405, 0, "Allow: GET, HEAD\r\n", "only GET and HEAD");
         return;
     }
-    const struct srv_web_file *f = plen && path[0] == '/' ? web_find(srv, path, plen) : NULL;
+    const srv_web_file *f = plen && path[0] == '/' ? web_find(w, path, plen) : NULL;
     if (!f) {
         srv_log("conn %llu: %s %s: 404", (unsigned long long)c->id, is_head ? "HEAD" : "GET", shown);
-        respond_text(c, 404, is_head, NULL, srv->nweb ? "not found" : "no web client is installed on this server");
+        respond_text(c, 404, is_head, NULL, w->nfiles ? "not found" : "no web client is installed on this server");
         return;
     }
     srv_log("conn %llu: %s %s: 200 (%zu bytes)", (unsigned long long)c->id, is_head ? "HEAD" : "GET", shown, f->len);
@@ -355,7 +366,7 @@ static void http_input(srv_conn *c)
 {
     srv_ws *ws = c->ws;
     ws_http_request rq;
-    int n = ws_http_parse((const char *)ws->raw, ws->rawlen, (size_t)c->srv->lim.http_head_max, &rq);
+    int n = ws_http_parse((const char *)ws->raw, ws->rawlen, (size_t)c->lim->http_head_max, &rq);
     if (n == 0) return;
     if (n < 0) {
         int st = n == WS_ELIMIT ? 431 : 400;
@@ -369,19 +380,19 @@ static void http_input(srv_conn *c)
 /* ------------------------------------------------------------------ */
 /* WebSocket                                                           */
 
-void srv_ws_alloc(srv_conn *c, uv_buf_t *buf)
+static void ws_alloc(srv_conn *c, uv_buf_t *buf)
 {
     srv_ws *ws = c->ws;
     size_t want = SRV_READ_CHUNK;
     if (!ws->upgraded) {
         /* A request head never needs more than the limit (plus one byte to
          * tell "too long" from "exactly full"). */
-        size_t lim = (size_t)c->srv->lim.http_head_max + 1;
+        size_t lim = (size_t)c->lim->http_head_max + 1;
         want = ws->rawlen < lim ? lim - ws->rawlen : 1;
     } else {
         ws_frame f;
         uint64_t limit = WIRE_HEADER_SIZE + (uint64_t)(c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD
-                                                                                       : c->srv->lim.max_payload);
+                                                                                       : c->lim->max_payload);
         /* Only a length already checked against the limit sizes a buffer. */
         if (ws_frame_head_parse(ws->raw, ws->rawlen, &f) == 1 && f.length <= limit) {
             uint64_t total = f.head_len + f.length;
@@ -407,7 +418,7 @@ static int raw_frame(srv_conn *c, int opcode, const uint8_t *payload, size_t n)
     return srv_conn_write_raw(c, out, h + n);
 }
 
-void srv_ws_send_close(srv_conn *c, const char *why)
+static void ws_send_close(srv_conn *c, const char *why)
 {
     srv_ws *ws = c->ws;
     if (!ws || !ws->upgraded || ws->close_sent || c->closed || c->shutting) return;
@@ -473,7 +484,6 @@ static int check_one_message(srv_conn *c, uint32_t limit)
 
 static void ws_frames(srv_conn *c)
 {
-    srv_server *srv = c->srv;
     srv_ws *ws = c->ws;
     size_t off = 0;
     while (!c->closed && c->state != SRV_CONN_CLOSING) {
@@ -486,13 +496,13 @@ static void ws_frames(srv_conn *c)
             continue;
         }
         if (c->busy || c->paused) break;
-        if (c->reply_queued > srv->lim.reply_backlog) {
+        if (c->reply_queued > c->lim->reply_backlog) {
             /* Pings answered but pongs not read: stop reading, as for v1. */
             c->paused = 1;
             if (c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
             break;
         }
-        uint32_t limit = c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD : srv->lim.max_payload;
+        uint32_t limit = c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD : c->lim->max_payload;
         ws_event ev;
         size_t used;
         int rc = ws_read(&ws->rd, ws->raw + off, ws->rawlen - off, WIRE_HEADER_SIZE + (uint64_t)limit, &ev, &used);
@@ -546,7 +556,7 @@ static void ws_frames(srv_conn *c)
     if ((c->busy || c->paused) && c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
 }
 
-void srv_ws_input(srv_conn *c)
+static void ws_input(srv_conn *c)
 {
     srv_ws *ws = c->ws;
     if (ws->responded || c->state == SRV_CONN_CLOSING) {
@@ -559,3 +569,37 @@ void srv_ws_input(srv_conn *c)
     }
     ws_frames(c);
 }
+
+static void ws_received(srv_conn *c, size_t n) { c->ws->rawlen += n; }
+
+static size_t ws_message_head(srv_conn *c, uint8_t *head, uint64_t len)
+{
+    (void)c;
+    _Static_assert(WS_HEAD_MAX <= SRV_TRANSPORT_HEAD_MAX, "a WebSocket frame head fits the transport's head");
+    return ws_frame_head_write(head, WS_OP_BINARY, 1, len, NULL);
+}
+
+/* Still HTTP when the handshake timer fires: nothing to say in v1, and a
+ * half request gets no answer. */
+static int ws_timeout(srv_conn *c)
+{
+    if (c->ws->upgraded) return 0;
+    srv_conn_close(c, 0, "no complete HTTP request in time");
+    return 1;
+}
+
+static void ws_going_away(srv_conn *c) { c->ws->close_code = WS_CLOSE_GOING_AWAY; }
+
+static const srv_transport web_transport = {
+    .alloc = ws_alloc,
+    .received = ws_received,
+    .input = ws_input,
+    .message_head = ws_message_head,
+    .closing = ws_send_close,
+    .timeout = ws_timeout,
+    .refuse = web_refuse,
+    .going_away = ws_going_away,
+    .free = ws_free,
+    .linger = 1,
+    .label = " (http)",
+};

@@ -19,7 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "srv.h"
+#include "session.h"
 
 /* A UDP payload is at most 65,507 bytes over IPv4 and 65,527 over IPv6
  * (no jumbograms here), so a 64 KiB buffer holds any datagram whole, and

@@ -4,7 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "srv.h"
+#include "server.h"
 
 static void usage(FILE *f)
 {

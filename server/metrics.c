@@ -7,7 +7,7 @@
 #include <string.h>
 #include <sys/socket.h>
 
-#include "srv.h"
+#include "server.h"
 
 /* Evaluation plus encoding, seconds: from a small map's raw f32 frame to a
  * large JPEG. */

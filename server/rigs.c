@@ -6,7 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "srv.h"
+#include "streams.h"
 
 /* ------------------------------------------------------------------ */
 /* Subjects                                                            */

@@ -9,7 +9,7 @@
 #include <string.h>
 #include <unistd.h>
 
-#include "srv.h"
+#include "session.h"
 
 static const char *role_name(int r)
 {
@@ -542,6 +542,38 @@ void srv_upload_job_free(srv_upload_job *j)
     free(j->buf);
     rig_subject_free(j->made);
     free(j);
+}
+
+/* The conn layer's answer to on_upload's claim: the read buffer holding
+ * the pixels, and the job goes to the queue. */
+void srv_session_take_buffer(srv_conn *c, uint8_t *buf)
+{
+    srv_upload_job *j = c->upload_job;
+    c->upload_job = NULL;
+    if (!j) { free(buf); return; }
+    if (!buf) {
+        srv_conn_send_error(c, j->req_id, WIRE_CODE_INTERNAL, "out of memory");
+        srv_upload_job_free(j);
+        c->busy = 0;
+        return;
+    }
+    j->buf = buf;
+    srv_jobs_submit(&c->srv->jobs, &j->job);
+}
+
+void srv_session_free(srv_conn *c)
+{
+    srv_upload_job_free(c->upload_job);
+    c->upload_job = NULL;
+    free(c->handles);
+    free(c->streams);
+}
+
+srv_conn *srv_conn_find(srv_server *srv, uint64_t id)
+{
+    for (srv_conn *c = srv->conns; c; c = c->next)
+        if (c->id == id) return c;
+    return NULL;
 }
 
 /* Loop thread: store the subject, answer the connection if it is still

@@ -179,4 +179,31 @@ size_t srv_limits_help(char *buf, size_t len);
  * contract as srv_limits_help. */
 size_t srv_limits_markdown(char *buf, size_t len);
 
+/* The whole configuration blushd runs with: the addresses and files of
+ * the command line, and the limits above. */
+typedef struct srv_config {
+    const char *subjects_dir;
+    const char *listen;      /* HOST:PORT or unix:PATH; NULL = 127.0.0.1:7421 */
+    const char *tokens_path; /* NULL: loopback only, any token is an operator */
+    const char *metrics;     /* HOST:PORT or NULL */
+    const char *name;        /* server_name in WELCOME; NULL = "blushd" */
+    const char *port_file;   /* if set, the bound TCP port is written there */
+    const char *http;        /* --http HOST:PORT: web client and WebSocket, or NULL */
+    const char *web_root;    /* --web-root DIR; NULL = the source tree's client/web */
+    const char *http_port_file;    /* the bound --http port is written there */
+    const char *metrics_port_file; /* the bound --metrics port is written there */
+    /* 1.1 (livelink.c, emotion.c) */
+    const char *livelink;       /* --livelink HOST:PORT (UDP), or NULL: off */
+    const char *livelink_rig;   /* --livelink-rig SUBJECT/INSTANCE */
+    const char *livelink_allow; /* --livelink-allow LIST; NULL = loopback only */
+    const char *livelink_port_file; /* the bound UDP port is written there */
+    const char *emotion_map;    /* --emotion-map FILE; NULL = the built-in table */
+    int emotion_tau_ms;         /* --emotion-tau-ms; 0 = 50 */
+    srv_limits limits;
+} srv_config;
+
+/* What the start-up functions of every layer return beyond 0: bad
+ * configuration (blushd exits 2) or a failure at run time (exit 1). */
+enum { SRV_EUSAGE = -2, SRV_EFAIL = -1 };
+
 #endif

@@ -16,25 +16,30 @@ import os, re, sys
 d = sys.argv[1]
 order = ["net", "limits", "jobs", "subjects", "conn", "web", "streams", "session", "server", "main"]
 layer = {
-    # net: log, clock, HOST:PORT, port files.
-    "net.h": "net", "net.c": "net",
-    # limits: the one table, its options, help and docs.
+    # net: log, clock, HOST:PORT, port files; the counters every layer bumps.
+    "net.h": "net", "net.c": "net", "counters.h": "net",
+    # limits: the one table, its options, help and docs; the configuration.
     "srv_limits.h": "limits", "srv_limits.c": "limits",
     # jobs: the queue, lanes and the one worker loop; it knows no job type.
     "jobs.h": "jobs", "jobs.c": "jobs",
     # subjects: files read at start-up and by the reload job.
     "subjects.h": "subjects", "subjects.c": "subjects",
     "tokens.h": "subjects", "tokens.c": "subjects",
-    # streams' own leaves: encodings, the curve -> emotion table.
+    # conn: reads, v1 framing, writes with completion callbacks,
+    # backpressure, close; the plain transport. Up only through events.
+    "conn.h": "conn", "conn.c": "conn",
+    # web: HTTP (static files, the /ws upgrade) and the WebSocket transport.
+    "web.h": "web", "http.c": "web",
+    # streams: rigs, products, scheduling, the frame job, frame writes, and
+    # srv_server, the loop's shared state; encodings and the emotion table.
+    "streams.h": "streams", "rigs.c": "streams", "frame_work.c": "streams",
+    "frame_send.c": "streams",
     "encode.h": "streams", "encode.c": "streams",
     "emotion.h": "streams", "emotion.c": "streams",
-    # Not split yet (docs/ARCHITECTURE.md, "Where it stands"): srv.h still
-    # declares conn, web, streams, session and server together, so every
-    # file that includes it counts as the server layer.
-    "srv.h": "server",
-    "frame_work.c": "server", "rigs.c": "server", "livelink.c": "server",
-    "server.c": "server", "http.c": "server", "metrics.c": "server",
-    "session.c": "server",
+    # session: the v1 messages, the upload job; Live Link datagrams.
+    "session.h": "session", "session.c": "session", "livelink.c": "session",
+    # server: listeners, accept, signals, reload, start and stop; --metrics.
+    "server.h": "server", "server.c": "server", "metrics.c": "server",
     "main.c": "main",
 }
 public = {"rig.h", "wire.h", "rnd.h"}
@@ -76,11 +81,24 @@ print(f"{len(files)} files, {len(edges)} includes: " + ("FAIL" if fail else "no 
 sys.exit(fail)
 PY
 # The checker itself can fail: an upward include planted in a copy of
-# server/ (net.c including srv.h) must be reported.
+# server/ must be reported, one for a layer that is easy to get wrong
+# (conn.c reaching up to the session, which it may only call through its
+# events) and one for the bottom (net.c including the top).
+for plant in "conn.c session.h conn session" "net.c server.h net server"; do
+    set -- $plant
+    rm -rf "$T/server"
+    cp -r "$SRC/server" "$T/server"
+    echo "#include \"$2\"" >>"$T/server/$1"
+    if python3 "$T/check.py" "$T/server" >"$T/planted.txt"; then
+        echo "FAIL: the planted upward include $1 -> $2 was not reported"; exit 1
+    fi
+    grep -q "$1 ($3) includes $2 ($4): an arrow upwards" "$T/planted.txt" || { cat "$T/planted.txt"; exit 1; }
+done
+# A cycle among headers must be reported too: web.h including itself
+# through conn.h is planted as conn.h -> web.h (an upward arrow and a cycle).
+rm -rf "$T/server"
 cp -r "$SRC/server" "$T/server"
-echo '#include "srv.h"' >>"$T/server/net.c"
-if python3 "$T/check.py" "$T/server" >"$T/planted.txt"; then
-    echo "FAIL: the planted upward include net.c -> srv.h was not reported"; exit 1
-fi
-grep -q 'net.c (net) includes srv.h (server): an arrow upwards' "$T/planted.txt" || { cat "$T/planted.txt"; exit 1; }
+echo '#include "web.h"' >>"$T/server/conn.h"
+python3 "$T/check.py" "$T/server" >"$T/planted.txt" && { echo "FAIL: the planted cycle conn.h -> web.h was not reported"; exit 1; }
+grep -q 'include cycle: .*conn.h -> web.h\|include cycle: .*web.h -> conn.h' "$T/planted.txt" || { cat "$T/planted.txt"; exit 1; }
 python3 "$T/check.py" "$SRC/server"

@@ -9,7 +9,7 @@
 #include "blush_client.h"
 #include "rig.h"
 #include "rnd.h"
-#include "srv.h"
+#include "session.h"
 #include "test.h"
 #include "wire.h"
 

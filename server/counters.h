@@ -1,0 +1,37 @@
+/* counters.h — the loop's counters for /metrics (net layer: every layer
+ * above bumps them, none of them needs more than this struct). They are
+ * plain integers: only the loop thread touches them. The text format that
+ * reads them is metrics.c's; srv_metrics_eval and srv_hist_bounds live
+ * there too, srv_ll_reason_label in livelink.c. */
+#ifndef BLUSH_SRV_COUNTERS_H
+#define BLUSH_SRV_COUNTERS_H
+
+#include <stdint.h>
+
+#include "wire.h"
+
+#define SRV_HIST_BUCKETS 12
+/* Reasons a Live Link datagram is dropped: the parser's (wire.h
+ * WIRE_LL_ERR_MAP, indices 0..6) then the receiver's own. */
+enum { SRV_LL_REORDERED = WIRE_LL_NERR, SRV_LL_FORBIDDEN, SRV_LL_PARTIAL, SRV_LL_NREASONS };
+const char *srv_ll_reason_label(int i);
+typedef struct srv_metrics {
+    uint64_t connections_total;
+    uint64_t frames_sent, frames_dropped, frames_computed;
+    uint64_t bytes_sent, bytes_received;
+    uint64_t messages_received;
+    uint64_t http_requests, ws_upgrades;
+    uint64_t errors[WIRE_ERROR_COUNT]; /* by wire code */
+    uint64_t eval_count;
+    double eval_sum;
+    uint64_t eval_buckets[SRV_HIST_BUCKETS];
+    /* Live Link datagrams (livelink.c): applied, and dropped by reason. */
+    uint64_t ll_applied;
+    uint64_t ll_dropped[SRV_LL_NREASONS];
+    uint64_t states_sent;
+} srv_metrics;
+
+extern const double srv_hist_bounds[SRV_HIST_BUCKETS];
+void srv_metrics_eval(srv_metrics *m, double seconds);
+
+#endif

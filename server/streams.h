@@ -1,0 +1,260 @@
+/* streams.h — the streams layer: subjects as the loop holds them, rigs,
+ * products, frames and the streams that want them (rigs.c: scheduling
+ * and the product cache; frame_work.c: the frame job's work; frame_send.c:
+ * a frame's write), with their leaves encode.h and emotion.h. It also
+ * defines srv_server, the loop's shared state: this is the lowest layer
+ * that reads it (conn and web only keep an opaque pointer, and get what
+ * they need through their own structs: srv_conn's lim and metrics,
+ * srv_web).
+ *
+ * Threads
+ *   The libuv loop thread owns every handle, connection, rig, stream,
+ *   product and frame, and every reference count here (plain ints: no other
+ *   thread touches them). Job threads (jobs.h: lanes, jobs as {work, done,
+ *   cancelled}) take jobs from a queue, evaluate and encode over immutable
+ *   rig_subject data with the project's worker pool, and hand the finished
+ *   job back through a queue drained by a uv_async callback. A job carries
+ *   ids, never pointers to loop-thread objects; the one pointer it holds,
+ *   `subject`, is immutable and kept alive by a reference the loop took for
+ *   the job.
+ *
+ * Frame flow (per stream)
+ *
+ *     state change / timer / write done
+ *            |
+ *         kick: up to date? -> nothing.  too soon (max_fps)? -> timer.
+ *            |
+ *     product for (rig, version, content, encoding, size, quality):
+ *         cached frame  -> offer          (identical requests share it)
+ *         computing     -> wait on it
+ *         none          -> new job        (nothing computed unless asked)
+ *            |
+ *         offer: write idle? -> send (srv_conn_write: 42-byte head + shared image)
+ *                otherwise   -> pending (one slot, latest wins)
+ */
+#ifndef BLUSH_SRV_STREAMS_H
+#define BLUSH_SRV_STREAMS_H
+
+#include <stdatomic.h>
+#include <stdint.h>
+#include <uv.h>
+
+#include "conn.h"
+#include "counters.h"
+#include "emotion.h"
+#include "encode.h"
+#include "jobs.h"
+#include "net.h"
+#include "srv_limits.h"
+#include "subjects.h"
+#include "tokens.h"
+#include "web.h"
+#include "rig.h"
+#include "wire.h"
+
+/* ------------------------------------------------------------------ */
+/* Objects of the loop thread                                          */
+
+typedef struct srv_subject {
+    int refs;
+    rig_subject *s; /* immutable once here */
+    struct srv_server *srv;
+    /* The render thread has seen it: it must forget it (on that thread)
+     * before the memory is freed, so a later subject at the same address
+     * never hits a stale GPU copy. */
+    int rendered;
+} srv_subject;
+
+/* An encoded frame: immutable, shared by every stream that wants it,
+ * released when the last write callback or slot lets go. */
+typedef struct srv_frame {
+    int refs;
+    uint64_t version;   /* of the rig state it shows */
+    uint32_t seq;       /* seq of that state when it was made */
+    uint64_t t_state, t_ready;
+    uint8_t content, encoding;
+    uint16_t width, height;
+    uint8_t *data;
+    size_t len;
+} srv_frame;
+
+struct srv_rig;
+struct srv_conn;
+struct srv_server;
+
+/* One computation of a frame for a key; lives in its rig's list. */
+typedef struct srv_product {
+    struct srv_product *next;
+    uint64_t job_id;     /* while computing */
+    uint64_t version;
+    uint32_t seq;        /* the rig's seq and t_state when it was asked for */
+    uint64_t t_state;
+    uint8_t content, encoding, quality;
+    uint16_t width, height;
+    float camera[3];     /* yaw, pitch, distance: part of the key for rendered frames */
+    srv_frame *frame;    /* NULL while computing or after a failure */
+    int computing;
+    srv_job *job;        /* while queued or running: for cancellation only */
+    uint64_t used;       /* srv->cache_tick when a stream last took it (LRU) */
+} srv_product;
+
+typedef struct srv_stream {
+    uint32_t id;
+    uint32_t handle;
+    struct srv_conn *conn;
+    struct srv_rig *rig;
+    struct srv_stream *rnext, *rprev; /* the rig's streams */
+    uint8_t content, encoding, quality;
+    uint16_t width, height, fps;
+    float camera[3];      /* yaw°, pitch°, distance m (0 = fit); zero unless rendered */
+    uint64_t interval_ns;
+    uint64_t last_send;   /* ns, when the last frame was handed to the socket */
+    uint64_t kick_time;   /* ns, when this stream last asked for a frame to be computed */
+    uint64_t lead_ns;     /* smoothed time from asking to having the frame (prefetch lead) */
+    uint64_t sent_version;
+    int sent_any;
+    srv_product *waiting; /* product being computed for this stream */
+    srv_frame *pending;   /* the one unsent frame */
+    int inflight;         /* a frame write of this stream is not done */
+    int dead;             /* unsubscribed; freed when the timer closes */
+    uv_timer_t timer;     /* max_fps gate */
+} srv_stream;
+
+typedef struct srv_rig {
+    int refs;             /* handles holding it */
+    uint64_t id;
+    srv_subject *subj;
+    char instance[WIRE_NAME_MAX + 1]; /* "" for a private rig */
+    float weights[RIG_MAX_BASES];     /* per subject basis, as set */
+    float global_scale;
+    uint32_t seq;
+    uint64_t version;     /* bumped by every effective state change */
+    uint64_t t_state;
+    srv_product *products;
+    size_t cache_bytes;   /* of the products' frames (product_cache_rig) */
+    srv_stream *streams;
+    struct srv_rig *next; /* shared instances list */
+    /* 1.1: the face-tracking curves (SET_CURVES, Live Link) and the emotion
+     * weights derived from them (emotion.c), smoothed; see srv_rig_applied. */
+    int has_curves;
+    float curves[WIRE_NCURVES];
+    uint32_t curves_seq;
+    uint64_t t_curves;    /* ns, when the curves last arrived */
+    float derived[RIG_MAX_BASES];
+} srv_rig;
+
+typedef struct srv_handle {
+    uint32_t id;
+    srv_rig *rig;
+} srv_handle;
+
+/* ------------------------------------------------------------------ */
+/* Job types of this layer (the queue is jobs.h)                       */
+
+/* A frame: evaluation (+ albedo) and encoding on the CPU lane, or a
+ * rendering on the GL lane (content 3). Made and completed by rigs.c; its
+ * work is srv_frame_work (frame_work.c). */
+typedef struct srv_frame_job {
+    srv_job job;                /* ctx: the srv_server */
+    uint64_t id;                /* the product's job_id */
+    const rig_subject *subject; /* kept alive by the loop's reference */
+    rig_state state;
+    uint8_t content, encoding, quality;
+    int width, height;
+    float camera[3];            /* rendered frames: yaw°, pitch°, distance m */
+    int has_curves;             /* rendered frames: curves drive the geometry */
+    float curves[WIRE_NCURVES];
+    /* results */
+    int rc;                     /* 0 or a negative RIG_E* code */
+    int code;                   /* wire code on failure */
+    char err[RIG_ERRMSG_MAX + 64];
+    uint8_t *data;
+    size_t len;
+    uint64_t t_ready;
+    double seconds;             /* evaluation (or rendering) + encoding */
+} srv_frame_job;
+void srv_frame_work(srv_job *job, srv_worker *w);
+
+/* A subject the renderer has seen, to be forgotten on the GL lane and then
+ * freed there (rigs.c srv_subject_release). */
+typedef struct srv_forget_job {
+    srv_job job;
+    rig_subject *subject;       /* owned */
+} srv_forget_job;
+void srv_forget_work(srv_job *job, srv_worker *w);
+
+/* ------------------------------------------------------------------ */
+/* The loop's shared state                                             */
+
+struct srv_livelink;
+struct srv_http_conn;
+
+typedef struct srv_server {
+    uv_loop_t *loop;
+    srv_config cfg;
+    srv_limits lim;
+    char name[WIRE_NAME_MAX + 1];
+    uv_tcp_t metrics_listener;
+    int metrics_on;
+    srv_web web;          /* --http (web.h) */
+    srv_jobs jobs;
+    /* Subjects: a sorted registry; rigs keep their own references, so a
+     * reload never pulls data from under a stream. */
+    srv_subject **subjects;
+    int nsubjects;
+    srv_tokens tokens;
+    int have_tokens;
+    srv_rig *shared;
+    srv_conn *conns;
+    int nconns;
+    int uploads;
+    int shutting_down;
+    uint64_t next_conn_id, next_rig_id, next_job_id;
+    /* In-flight frame products by job id (small: at most one per stream). */
+    struct srv_inflight { uint64_t job_id; srv_rig *rig; srv_subject *subj; } *inflight;
+    int ninflight, capinflight;
+    srv_metrics metrics;
+    int has_renderer;
+    struct srv_emotion_map *emotions; /* curve -> emotion table (emotion.c) */
+    struct srv_livelink *livelink;    /* the UDP receiver, or NULL */
+    /* The product cache across rigs (product_cache_max), for /metrics. */
+    size_t cache_bytes;
+    int nproducts;
+    uint64_t cache_tick, cache_evictions;
+    /* --metrics connections (metrics.c) and the descriptor budget. */
+    struct srv_http_conn *mconns;
+    int nmconns;
+    uint64_t metrics_refused, fd_refused;
+    long nofile;          /* soft RLIMIT_NOFILE at start */
+} srv_server;
+
+/* rigs.c */
+srv_subject *srv_subject_find(srv_server *srv, const char *name, size_t len);
+void srv_subject_release(srv_subject *s);
+void srv_subjects_replace(srv_server *srv, rig_subject **loaded, int n);
+void srv_subject_add(srv_server *srv, rig_subject *s);
+srv_rig *srv_rig_open(srv_server *srv, srv_subject *subj, const char *instance);
+void srv_rig_release(srv_server *srv, srv_rig *rig);
+/* Applies a validated state; returns 1 when it changed the rig. */
+int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, uint32_t seq);
+void srv_stream_attach(srv_stream *st, srv_rig *rig);
+void srv_stream_detach(srv_server *srv, srv_stream *st);
+void srv_stream_kick(srv_server *srv, srv_stream *st);
+int srv_stream_timer_init(srv_server *srv, srv_stream *st);
+/* The write of one of st's frames completed. */
+void srv_stream_write_done(srv_server *srv, srv_stream *st);
+void srv_frame_release(srv_frame *f);
+/* frame_send.c: queues one frame for a stream (head built now, image
+ * shared); the write's completion comes back as srv_stream_write_done. */
+int srv_conn_send_frame(srv_conn *c, srv_stream *st, srv_frame *f);
+
+/* 1.1 (rigs.c): replaces the curve set (has 0: none) and re-derives the
+ * emotion weights; returns 1 when the rig changed. */
+int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int has, uint32_t seq);
+/* The weights the rig applies, per subject basis, before the model's
+ * normalisation: the operator's plus the derived ones (emotion.c rule). */
+void srv_rig_applied(const srv_rig *rig, float *w);
+/* The seq STATE reports: the larger of SET_STATE's and SET_CURVES'. */
+uint32_t srv_rig_state_seq(const srv_rig *rig);
+
+#endif

@@ -1,0 +1,70 @@
+/* web.h — the web layer (http.c): --http HOST:PORT, the web client's
+ * static files and the WebSocket transport of the v1 protocol on one
+ * port (docs/WEB.md). A connection that came in on --http is a conn
+ * (conn.h) whose transport is this one: one HTTP request, then either a
+ * response and a close (static files, errors) or the WebSocket upgrade,
+ * after which its frames carry v1 messages. Bytes are read into `raw`; the
+ * payload of each complete binary message is copied into the connection's
+ * rbuf, where the conn layer reads it exactly as from TCP.
+ *
+ *     accept --> HTTP --GET file--> response --> close
+ *                  |--GET /ws, valid--> 101 --> WebSocket (v1 HANDSHAKE, READY, ...)
+ *                  +--bad request, timeout--> 4xx / close
+ */
+#ifndef BLUSH_SRV_WEB_H
+#define BLUSH_SRV_WEB_H
+
+#include <stddef.h>
+#include <stdint.h>
+#include <uv.h>
+
+#include "conn.h"
+#include "counters.h"
+#include "srv_limits.h"
+#include "wire.h"
+
+/* The web client's files, read once at start-up (the loop never touches
+ * the disk): only these exact paths are ever served. */
+typedef struct srv_web_file {
+    char path[256];
+    const char *type;
+    uint8_t *data;
+    size_t len;
+} srv_web_file;
+
+typedef struct srv_web {
+    uv_loop_t *loop;
+    const srv_limits *lim;
+    srv_metrics *metrics;
+    srv_web_file *files;
+    int nfiles;
+    uv_tcp_t listener;
+    int on;
+} srv_web;
+
+typedef struct srv_ws {
+    srv_web *web;
+    int upgraded;          /* the 101 is queued: input is WebSocket frames */
+    int responded;         /* an HTTP response is queued: input is dropped */
+    ws_reader rd;
+    int in_message;        /* part of a v1 message sits at the end of rbuf */
+    int close_sent;
+    int close_code;        /* for our close frame; 0 means 1000 */
+    char close_reason[96];
+    uint8_t *raw;
+    size_t rawlen, rawcap;
+} srv_ws;
+
+/* Reads the web client's files and listens on --http hostport; accepted
+ * connections go to on_connection with the listener's data set to data
+ * (the server makes the conn and hands it to srv_web_attach). Without
+ * tokens only a loopback address is allowed. */
+int srv_web_start(srv_web *w, const char *hostport, const char *web_root, const char *port_file, int have_tokens,
+                  uv_connection_cb on_connection, void *data, char *err, size_t errlen);
+void srv_web_close(srv_web *w);
+void srv_web_free(srv_web *w);
+/* Makes c, accepted on w's listener, an HTTP connection. Returns 0 or -1
+ * (out of memory). */
+int srv_web_attach(srv_web *w, srv_conn *c);
+
+#endif
