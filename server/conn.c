@@ -195,7 +195,7 @@ void srv_conn_close(srv_conn *c, int flush, const char *why)
     if (c->state != SRV_CONN_CLOSING)
         srv_log("conn %llu%s%s: closing (%s)", (unsigned long long)c->id, c->name[0] ? " " : "", c->name, why);
     c->state = SRV_CONN_CLOSING;
-    if (c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
+    srv_conn_stop_reading(c);
     /* Pending frames are dropped; queued replies still go out. */
     c->ev->closing(c);
     if (flush && c->ops->closing) c->ops->closing(c, why);
@@ -216,6 +216,38 @@ void srv_conn_close(srv_conn *c, int flush, const char *why)
 
 /* ------------------------------------------------------------------ */
 /* Reading                                                             */
+
+size_t srv_conn_read_want(size_t have, uint64_t total)
+{
+    size_t want = SRV_READ_CHUNK;
+    if (total > have && total - have > want) want = (size_t)(total - have);
+    return want;
+}
+
+uv_buf_t srv_conn_read_buf(uint8_t **buf, size_t len, size_t *cap, size_t want)
+{
+    if (*cap - len < want) {
+        size_t nc = len + want;
+        uint8_t *nb = realloc(*buf, nc);
+        if (!nb) return uv_buf_init(NULL, 0);
+        *buf = nb;
+        *cap = nc;
+    }
+    return uv_buf_init((char *)*buf + len, (unsigned)(*cap - len));
+}
+
+int srv_conn_hold_for_replies(srv_conn *c)
+{
+    if (c->reply_queued <= c->lim->reply_backlog) return 0;
+    c->paused = 1;
+    srv_conn_stop_reading(c);
+    return 1;
+}
+
+void srv_conn_stop_reading(srv_conn *c)
+{
+    if (c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
+}
 
 static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 {
@@ -257,13 +289,9 @@ void srv_conn_process(srv_conn *c)
 {
     size_t off = 0;
     while (!c->closed && c->state != SRV_CONN_CLOSING && !c->busy) {
-        if (c->reply_queued > c->lim->reply_backlog) {
-            /* The client is not reading its replies: stop reading its
-             * requests until it catches up. */
-            c->paused = 1;
-            if (c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
-            break;
-        }
+        /* A client that is not reading its replies: no more of its
+         * requests until it catches up. */
+        if (srv_conn_hold_for_replies(c)) break;
         uint32_t limit = c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD : c->lim->max_payload;
         wire_msg m;
         size_t used;
@@ -305,7 +333,7 @@ void srv_conn_process(srv_conn *c)
         c->rlen -= off;
     }
     /* Requests wait while the owner holds input; so does reading. */
-    if (c->busy && c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
+    if (c->busy) srv_conn_stop_reading(c);
 }
 
 /* ------------------------------------------------------------------ */
@@ -350,24 +378,13 @@ void srv_conn_start(srv_conn *c)
 
 static void tcp_alloc(srv_conn *c, uv_buf_t *buf)
 {
-    size_t want = SRV_READ_CHUNK;
     wire_header hd;
+    uint64_t total = 0;
     if (wire_header_read(c->rbuf, c->rlen, &hd)) {
         uint32_t limit = c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD : c->lim->max_payload;
-        /* Only a length already checked against the limit sizes a buffer. */
-        if (hd.length <= limit) {
-            size_t total = WIRE_HEADER_SIZE + (size_t)hd.length;
-            if (total > c->rlen && total - c->rlen > want) want = total - c->rlen;
-        }
+        if (hd.length <= limit) total = WIRE_HEADER_SIZE + (uint64_t)hd.length;
     }
-    if (c->rcap - c->rlen < want) {
-        size_t nc = c->rlen + want;
-        uint8_t *nb = realloc(c->rbuf, nc);
-        if (!nb) { *buf = uv_buf_init(NULL, 0); return; }
-        c->rbuf = nb;
-        c->rcap = nc;
-    }
-    *buf = uv_buf_init((char *)c->rbuf + c->rlen, (unsigned)(c->rcap - c->rlen));
+    *buf = srv_conn_read_buf(&c->rbuf, c->rlen, &c->rcap, srv_conn_read_want(c->rlen, total));
 }
 
 static void tcp_received(srv_conn *c, size_t n) { c->rlen += n; }

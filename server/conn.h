@@ -171,4 +171,19 @@ void srv_conn_ready(srv_conn *c);
 /* Parses and hands up the complete v1 messages in c->rbuf. */
 void srv_conn_process(srv_conn *c);
 
+/* Backpressure and read buffers, one rule for every transport. */
+/* Replies back up past --reply-backlog: stop reading (paused) until half
+ * of them are out. Returns 1 when the connection is held. */
+int srv_conn_hold_for_replies(srv_conn *c);
+void srv_conn_stop_reading(srv_conn *c);
+/* How much room the next read gets: a read chunk, or the rest of a
+ * message whose total length (head included) is known; total is 0 unless
+ * that length has been checked against the limit, so only a checked
+ * length ever sizes a buffer. */
+size_t srv_conn_read_want(size_t have, uint64_t total);
+/* Room for want more bytes after len in *buf (cap grows exactly); the
+ * uv buffer for the read, or an empty one when memory ran out (libuv then
+ * reports UV_ENOBUFS and the connection closes). */
+uv_buf_t srv_conn_read_buf(uint8_t **buf, size_t len, size_t *cap, size_t want);
+
 #endif

@@ -383,7 +383,7 @@ static void http_input(srv_conn *c)
 static void ws_alloc(srv_conn *c, uv_buf_t *buf)
 {
     srv_ws *ws = c->ws;
-    size_t want = SRV_READ_CHUNK;
+    size_t want;
     if (!ws->upgraded) {
         /* A request head never needs more than the limit (plus one byte to
          * tell "too long" from "exactly full"). */
@@ -393,20 +393,11 @@ static void ws_alloc(srv_conn *c, uv_buf_t *buf)
         ws_frame f;
         uint64_t limit = WIRE_HEADER_SIZE + (uint64_t)(c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD
                                                                                        : c->lim->max_payload);
-        /* Only a length already checked against the limit sizes a buffer. */
-        if (ws_frame_head_parse(ws->raw, ws->rawlen, &f) == 1 && f.length <= limit) {
-            uint64_t total = f.head_len + f.length;
-            if (total > ws->rawlen && total - ws->rawlen > want) want = (size_t)(total - ws->rawlen);
-        }
+        uint64_t total = 0;
+        if (ws_frame_head_parse(ws->raw, ws->rawlen, &f) == 1 && f.length <= limit) total = f.head_len + f.length;
+        want = srv_conn_read_want(ws->rawlen, total);
     }
-    if (ws->rawcap - ws->rawlen < want) {
-        size_t nc = ws->rawlen + want;
-        uint8_t *nb = realloc(ws->raw, nc);
-        if (!nb) { *buf = uv_buf_init(NULL, 0); return; }
-        ws->raw = nb;
-        ws->rawcap = nc;
-    }
-    *buf = uv_buf_init((char *)ws->raw + ws->rawlen, (unsigned)(ws->rawcap - ws->rawlen));
+    *buf = srv_conn_read_buf(&ws->raw, ws->rawlen, &ws->rawcap, want);
 }
 
 static int raw_frame(srv_conn *c, int opcode, const uint8_t *payload, size_t n)
@@ -495,13 +486,8 @@ static void ws_frames(srv_conn *c)
             if (c->rlen) break; /* waiting: reply backlog or an upload */
             continue;
         }
-        if (c->busy || c->paused) break;
-        if (c->reply_queued > c->lim->reply_backlog) {
-            /* Pings answered but pongs not read: stop reading, as for v1. */
-            c->paused = 1;
-            if (c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
-            break;
-        }
+        /* Pings answered but pongs not read: held, as for v1. */
+        if (c->busy || c->paused || srv_conn_hold_for_replies(c)) break;
         uint32_t limit = c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD : c->lim->max_payload;
         ws_event ev;
         size_t used;
@@ -553,7 +539,7 @@ static void ws_frames(srv_conn *c)
         ws->raw = NULL;
         ws->rawcap = 0;
     }
-    if ((c->busy || c->paused) && c->reading) { uv_read_stop(&c->h.stream); c->reading = 0; }
+    if (c->busy || c->paused) srv_conn_stop_reading(c);
 }
 
 static void ws_input(srv_conn *c)
