@@ -192,7 +192,7 @@ static void on_linger(uv_timer_t *t) { srv_conn_hard_close(t->data); }
 void srv_conn_close(srv_conn *c, int flush, const char *why)
 {
     if (c->closed) return;
-    if (c->state != SRV_CONN_CLOSING)
+    if (c->state != SRV_CONN_CLOSING && !c->ops->quiet)
         srv_log("conn %llu%s%s: closing (%s)", (unsigned long long)c->id, c->name[0] ? " " : "", c->name, why);
     c->state = SRV_CONN_CLOSING;
     srv_conn_stop_reading(c);
@@ -210,6 +210,7 @@ void srv_conn_close(srv_conn *c, int flush, const char *why)
         return;
     }
     /* A peer that never reads cannot hold the connection open. */
+    if (c->ops->keep_timer) return;
     uv_timer_stop(&c->timer);
     uv_timer_start(&c->timer, on_linger, (uint64_t)c->lim->linger_ms, 0);
 }
@@ -271,7 +272,7 @@ static void on_read(uv_stream_t *s, ssize_t nread, const uv_buf_t *buf)
     c->ops->input(c);
 }
 
-static void start_reading(srv_conn *c)
+void srv_conn_start_reading(srv_conn *c)
 {
     if (c->reading || c->closed || c->state == SRV_CONN_CLOSING) return;
     if (uv_read_start(&c->h.stream, on_alloc, on_read) == 0) c->reading = 1;
@@ -282,7 +283,7 @@ void srv_conn_resume(srv_conn *c)
     c->paused = 0;
     if (c->closed || c->state == SRV_CONN_CLOSING) return;
     c->ops->input(c);
-    if (!c->paused && !c->busy) start_reading(c);
+    if (!c->paused && !c->busy) srv_conn_start_reading(c);
 }
 
 void srv_conn_process(srv_conn *c)
@@ -367,10 +368,26 @@ void srv_conn_ready(srv_conn *c)
     uv_timer_start(&c->timer, on_conn_timer, (uint64_t)c->lim->idle_timeout_ms, 0);
 }
 
+int srv_conn_init(srv_conn *c, uv_loop_t *loop, int pipe)
+{
+    int rc = pipe ? uv_pipe_init(loop, &c->h.pipe, 0) : uv_tcp_init(loop, &c->h.tcp);
+    if (rc != 0) return rc;
+    c->h.handle.data = c;
+    uv_timer_init(loop, &c->timer);
+    c->timer.data = c;
+    return 0;
+}
+
+void srv_conn_arm(srv_conn *c, int ms)
+{
+    uv_timer_stop(&c->timer);
+    uv_timer_start(&c->timer, on_conn_timer, (uint64_t)ms, 0);
+}
+
 void srv_conn_start(srv_conn *c)
 {
-    uv_timer_start(&c->timer, on_conn_timer, (uint64_t)c->lim->handshake_timeout_ms, 0);
-    start_reading(c);
+    srv_conn_arm(c, c->lim->handshake_timeout_ms);
+    srv_conn_start_reading(c);
 }
 
 /* ------------------------------------------------------------------ */

@@ -59,6 +59,10 @@ typedef struct srv_transport {
     void (*free)(srv_conn *c);
     /* After our FIN, read and drop until the peer's (a lingering close). */
     int linger;
+    /* A flushing close keeps the timer that runs (else: --linger from the
+     * close on). */
+    int keep_timer;
+    int quiet;         /* closes are not logged (--metrics: a scrape is not news) */
     const char *label; /* in the accept log line: "" or " (http)" */
 } srv_transport;
 
@@ -130,9 +134,18 @@ struct srv_conn {
 
 extern const srv_transport srv_tcp_transport;
 
-/* A connection the server has made and uv_accept'ed: starts the handshake
- * timer and reading. */
+/* Initialises c's handle (a pipe when pipe is set, else TCP) and timer
+ * on loop; c->ops must be set. Returns 0 or a uv error (then nothing
+ * needs closing). The caller links c where its freed event finds it and
+ * calls uv_accept. */
+int srv_conn_init(srv_conn *c, uv_loop_t *loop, int pipe);
+/* A connection made and uv_accept'ed: starts the handshake timer and
+ * reading. */
 void srv_conn_start(srv_conn *c);
+/* (Re)starts the connection's timer: ms from now the transport's timeout,
+ * then the v1 rule (handshake, idle) decide. */
+void srv_conn_arm(srv_conn *c, int ms);
+void srv_conn_start_reading(srv_conn *c);
 /* Encodes and queues a reply. Returns 0 or -1 (connection closing). */
 int srv_conn_send(srv_conn *c, const wire_msg *m);
 int srv_conn_send_error(srv_conn *c, uint32_t id, int code, const char *fmt, ...)

@@ -589,3 +589,148 @@ static const srv_transport web_transport = {
     .linger = 1,
     .label = " (http)",
 };
+
+/* ------------------------------------------------------------------ */
+/* --metrics: /metrics and /healthz                                    */
+
+static const srv_transport metrics_transport;
+
+static int view_eq(ws_view v, const char *lit) { return v.len == strlen(lit) && !memcmp(v.ptr, lit, v.len); }
+
+int srv_web_attach_metrics(srv_web *w, srv_conn *c)
+{
+    if (srv_web_attach(w, c) < 0) return -1;
+    c->ops = &metrics_transport;
+    c->metrics = &w->uncounted;
+    return 0;
+}
+
+int srv_web_metrics_start(srv_web *w, const char *hostport, const char *port_file, uv_connection_cb on_connection,
+                          void *data, char *err, size_t errlen)
+{
+    struct sockaddr_storage ss;
+    int loop = 0;
+    if (srv_parse_hostport(hostport, &ss, &loop) < 0) {
+        snprintf(err, errlen, "--metrics %s: expected HOST:PORT", hostport);
+        return SRV_EUSAGE;
+    }
+    uv_tcp_init(w->loop, &w->mlistener);
+    w->mlistener.data = data;
+    w->mon = 1;
+    int rc = uv_tcp_bind(&w->mlistener, (struct sockaddr *)&ss, 0);
+    if (rc == 0) rc = uv_listen((uv_stream_t *)&w->mlistener, SRV_METRICS_LISTEN_BACKLOG, on_connection);
+    if (rc != 0) {
+        snprintf(err, errlen, "cannot serve metrics on %s: %s", hostport, uv_strerror(rc));
+        return SRV_EFAIL;
+    }
+    int port = srv_bound_port(&w->mlistener);
+    if (port_file && srv_write_port_file(port_file, port, err, errlen) < 0)
+        return SRV_EFAIL;
+    srv_log("metrics on http://%s/metrics (port %d)", hostport, port);
+    return 0;
+}
+
+void srv_web_metrics_close(srv_web *w)
+{
+    if (!w->mon) return;
+    w->mon = 0;
+    uv_close((uv_handle_t *)&w->mlistener, noop_close);
+}
+
+/* The --metrics answers keep their short head (no browser reads them). */
+static void metrics_send(srv_conn *c, const char *status, const char *type, const char *body, size_t blen)
+{
+    c->ws->responded = 1;
+    char head[256];
+    int hl = snprintf(head, sizeof head,
+                      "HTTP/1.1 %s\r\nContent-Type: %s\r\nContent-Length: %zu\r\nConnection: close\r\n\r\n",
+                      status, type, blen);
+    uint8_t *out = hl > 0 && hl < (int)sizeof head ? malloc((size_t)hl + blen) : NULL;
+    c->state = SRV_CONN_CLOSING;
+    if (!out) { srv_conn_close(c, 0, "out of memory"); return; }
+    memcpy(out, head, (size_t)hl);
+    if (blen) memcpy(out + hl, body, blen);
+    if (srv_conn_write_raw(c, out, (size_t)hl + blen) < 0) return;
+    srv_conn_close(c, 1, "metrics answer sent");
+}
+
+static void metrics_request(srv_conn *c, const ws_http_request *rq)
+{
+    const srv_web_probe *p = &c->ws->web->probe;
+    ws_view path = rq->target;
+    const char *q = memchr(path.ptr, '?', path.len);
+    int get = view_eq(rq->method, "GET");
+    if (q && view_eq((ws_view){ path.ptr, (size_t)(q - path.ptr) }, "/metrics")) path.len = (size_t)(q - path.ptr);
+    if (get && view_eq(path, "/metrics")) {
+        size_t n = 0;
+        char *text = p->text(p->ctx, &n);
+        if (!text) { c->state = SRV_CONN_CLOSING; srv_conn_close(c, 0, "out of memory"); return; }
+        metrics_send(c, "200 OK", "text/plain; version=0.0.4; charset=utf-8", text, n);
+        free(text);
+    } else if (get && view_eq(rq->target, "/healthz")) {
+        int ok = p->healthy(p->ctx);
+        const char *body = ok ? "ok\n" : "shutting down\n";
+        metrics_send(c, ok ? "200 OK" : "503 Service Unavailable", "text/plain; charset=utf-8", body, strlen(body));
+    } else {
+        const char *body = "try /metrics or /healthz\n";
+        metrics_send(c, "404 Not Found", "text/plain; charset=utf-8", body, strlen(body));
+    }
+}
+
+static void metrics_text_error(srv_conn *c, const char *status, const char *body)
+{
+    metrics_send(c, status, "text/plain; charset=utf-8", body, strlen(body));
+}
+
+/* The head buffer holds --metrics-head-max - 1 bytes: a head that fills
+ * it is too large. */
+static void metrics_alloc(srv_conn *c, uv_buf_t *buf)
+{
+    srv_ws *ws = c->ws;
+    size_t most = SRV_METRICS_HEAD_MAX - 1;
+    *buf = srv_conn_read_buf(&ws->raw, ws->rawlen, &ws->rawcap, ws->rawlen < most ? most - ws->rawlen : 1);
+}
+
+static void metrics_input(srv_conn *c)
+{
+    srv_ws *ws = c->ws;
+    if (ws->responded || c->state == SRV_CONN_CLOSING) {
+        ws->rawlen = 0;
+        return;
+    }
+    ws_http_request rq;
+    int rc = ws_http_parse((const char *)ws->raw, ws->rawlen, SRV_METRICS_HEAD_MAX - 1, &rq);
+    if (rc > 0) { metrics_request(c, &rq); return; }
+    /* NUL and other control bytes, bad tokens, not HTTP/1.x. */
+    if (rc == WS_EMALFORMED) { metrics_text_error(c, "400 Bad Request", "not an HTTP request\n"); return; }
+    if (rc == WS_ELIMIT || ws->rawlen >= SRV_METRICS_HEAD_MAX - 1)
+        metrics_text_error(c, "431 Request Header Fields Too Large", "request head over 4096 bytes\n");
+}
+
+/* --metrics-timeout from accept bounds the request and the answer alike:
+ * a peer that sends nothing, or never reads, is closed, without a word. */
+static int metrics_timeout(srv_conn *c)
+{
+    srv_conn_hard_close(c);
+    return 1;
+}
+
+static void metrics_refuse(srv_conn *c, int reason)
+{
+    char text[160];
+    if (reason == SRV_REFUSE_DESCRIPTORS) snprintf(text, sizeof text, "server short of file descriptors\n");
+    else snprintf(text, sizeof text, "too many metrics connections (limit %d)\n", c->lim->metrics_max_connections);
+    metrics_text_error(c, "503 Service Unavailable", text);
+}
+
+static const srv_transport metrics_transport = {
+    .alloc = metrics_alloc,
+    .received = ws_received,
+    .input = metrics_input,
+    .timeout = metrics_timeout,
+    .refuse = metrics_refuse,
+    .free = ws_free,
+    .keep_timer = 1,
+    .quiet = 1,
+    .label = " (metrics)",
+};

@@ -24,58 +24,6 @@ void srv_metrics_eval(srv_metrics *m, double seconds)
 }
 
 
-/* One --metrics connection: one request, one response, then a close.
- * Every one is on srv->mconns, so shutdown can close them all, and each
- * has a timer, so a peer that sends nothing (or never reads) is closed
- * after metrics_timeout_ms instead of holding a descriptor for good. */
-typedef struct srv_http_conn {
-    uv_tcp_t tcp;
-    uv_timer_t timer;
-    srv_server *srv;
-    struct srv_http_conn *next, *prev;
-    int closes;            /* close callbacks still due (tcp, timer) */
-    int closing;
-    char buf[SRV_METRICS_HEAD_MAX];
-    size_t len;
-    int done;
-    uv_write_t wreq;
-    uv_shutdown_t sreq;
-    char *out;
-} http_conn;
-
-static void http_closed(uv_handle_t *h)
-{
-    http_conn *hc = h->data;
-    if (--hc->closes > 0) return;
-    srv_server *srv = hc->srv;
-    if (hc->prev) hc->prev->next = hc->next;
-    else srv->mconns = hc->next;
-    if (hc->next) hc->next->prev = hc->prev;
-    srv->nmconns--;
-    free(hc->out);
-    free(hc);
-}
-
-static void http_close(http_conn *hc)
-{
-    if (hc->closing) return;
-    hc->closing = 1;
-    hc->closes = 2;
-    uv_close((uv_handle_t *)&hc->tcp, http_closed);
-    uv_close((uv_handle_t *)&hc->timer, http_closed);
-}
-
-static void http_timeout(uv_timer_t *t) { http_close(t->data); }
-
-static void http_shut(uv_shutdown_t *r, int status) { (void)status; http_close(r->data); }
-
-static void http_written(uv_write_t *w, int status)
-{
-    http_conn *hc = w->data;
-    if (hc->closing) return;
-    if (status < 0 || uv_shutdown(&hc->sreq, (uv_stream_t *)&hc->tcp, http_shut) != 0) http_close(hc);
-}
-
 typedef struct sbuf {
     char *p;
     size_t n, cap;
@@ -189,101 +137,55 @@ static void metrics_text(srv_server *srv, sbuf *b)
               (unsigned long long)m->eval_count);
 }
 
-static void http_send(http_conn *hc, const char *status, const char *type, sbuf body);
-
-static int view_is(ws_view v, const char *lit) { return v.len == strlen(lit) && !memcmp(v.ptr, lit, v.len); }
-
-/* The request head, parsed by the one HTTP parser (wire.h ws_http_parse,
- * shared with --http): GET /metrics[?...], GET /healthz, else 404. */
-static void http_respond(http_conn *hc, const ws_http_request *rq)
+/* The web layer's probe (web.h srv_web_probe). */
+static char *metrics_body(void *ctx, size_t *len)
 {
-    hc->done = 1;
-    uv_read_stop((uv_stream_t *)&hc->tcp);
-    const char *status = "200 OK", *type = "text/plain; version=0.0.4; charset=utf-8";
-    sbuf body = { malloc(8192), 0, 8192 };
-    if (!body.p) { http_close(hc); return; }
-    int get = view_is(rq->method, "GET");
-    ws_view path = rq->target;
-    const char *q = memchr(path.ptr, '?', path.len);
-    if (q && view_is((ws_view){ path.ptr, (size_t)(q - path.ptr) }, "/metrics")) path.len = (size_t)(q - path.ptr);
-    if (get && view_is(path, "/metrics")) {
-        metrics_text(hc->srv, &body);
-    } else if (get && view_is(rq->target, "/healthz")) {
-        type = "text/plain; charset=utf-8";
-        sb_printf(&body, hc->srv->shutting_down ? "shutting down\n" : "ok\n");
-        if (hc->srv->shutting_down) status = "503 Service Unavailable";
-    } else {
-        status = "404 Not Found";
-        type = "text/plain; charset=utf-8";
-        sb_printf(&body, "try /metrics or /healthz\n");
-    }
-    http_send(hc, status, type, body);
+    sbuf b = { malloc(8192), 0, 8192 };
+    metrics_text(ctx, &b);
+    *len = b.n;
+    return b.p;
 }
 
-/* Queues the response (taking body) and closes after it is written. */
-static void http_send(http_conn *hc, const char *status, const char *type, sbuf body)
+static int metrics_healthy(void *ctx) { return !((srv_server *)ctx)->shutting_down; }
+
+static void metrics_conn_closing(srv_conn *c) { (void)c; }
+
+static void metrics_conn_freed(srv_conn *c)
 {
-    if (!body.p) { http_close(hc); return; }
-    sbuf out = { malloc(body.n + 256), 0, body.n + 256 };
-    sb_printf(&out, "HTTP/1.1 %s\r\nContent-Type: %s\r\nContent-Length: %zu\r\nConnection: close\r\n\r\n",
-              status, type, body.n);
-    if (out.p) {
-        if (out.cap - out.n < body.n + 1) {
-            char *np = realloc(out.p, out.n + body.n + 1);
-            if (!np) { free(out.p); out.p = NULL; }
-            else { out.p = np; out.cap = out.n + body.n + 1; }
-        }
-    }
-    if (!out.p) { free(body.p); http_close(hc); return; }
-    memcpy(out.p + out.n, body.p, body.n);
-    out.n += body.n;
-    free(body.p);
-    hc->out = out.p;
-    uv_buf_t b = uv_buf_init(out.p, (unsigned)out.n);
-    hc->wreq.data = hc;
-    hc->sreq.data = hc;
-    if (uv_write(&hc->wreq, (uv_stream_t *)&hc->tcp, &b, 1, http_written) != 0) http_close(hc);
+    srv_server *srv = c->srv;
+    if (c->prev) c->prev->next = c->next;
+    else srv->mconns = c->next;
+    if (c->next) c->next->prev = c->prev;
+    srv->nmconns--;
 }
 
-/* A short error answer; the connection closes after it. */
-static void http_refuse(http_conn *hc, const char *status, const char *text)
+/* Never called: a --metrics connection speaks no v1. */
+static int metrics_conn_message(srv_conn *c, const wire_msg *m, int rc)
 {
-    hc->done = 1;
-    uv_read_stop((uv_stream_t *)&hc->tcp);
-    sbuf body = { malloc(256), 0, 256 };
-    sb_printf(&body, "%s", text);
-    http_send(hc, status, "text/plain; charset=utf-8", body);
+    (void)m;
+    (void)rc;
+    srv_conn_close(c, 0, "v1 on --metrics");
+    return 0;
 }
 
-static void http_alloc(uv_handle_t *h, size_t s, uv_buf_t *b)
-{
-    (void)s;
-    http_conn *hc = h->data;
-    *b = uv_buf_init(hc->buf + hc->len, (unsigned)(SRV_METRICS_HEAD_MAX - 1 - hc->len));
-}
+static void metrics_conn_take_buffer(srv_conn *c, uint8_t *buf) { (void)c; free(buf); }
 
-static void http_read(uv_stream_t *s, ssize_t n, const uv_buf_t *b)
-{
-    (void)b;
-    http_conn *hc = s->data;
-    if (hc->done) return;
-    if (n < 0) { http_close(hc); return; }
-    hc->len += (size_t)n;
-    hc->buf[hc->len] = 0;
-    ws_http_request rq;
-    int rc = ws_http_parse(hc->buf, hc->len, SRV_METRICS_HEAD_MAX - 1, &rq);
-    if (rc > 0) { http_respond(hc, &rq); return; }
-    /* NUL and other control bytes, bad tokens, not HTTP/1.x. */
-    if (rc == WS_EMALFORMED) { http_refuse(hc, "400 Bad Request", "not an HTTP request\n"); return; }
-    if (rc == WS_ELIMIT || hc->len >= SRV_METRICS_HEAD_MAX - 1)
-        http_refuse(hc, "431 Request Header Fields Too Large", "request head over 4096 bytes\n");
-}
+static const srv_conn_events metrics_conn_events = {
+    .message = metrics_conn_message,
+    .take_buffer = metrics_conn_take_buffer,
+    .closing = metrics_conn_closing,
+    .freed = metrics_conn_freed,
+};
 
 /* Refusals are logged, but a flood of them must not flood the log: the
  * first, then every 100th, each with the running count. */
 static int log_refusal(uint64_t n) { return n == 1 || n % 100 == 0; }
 
-static void http_accept(uv_stream_t *server, int status)
+/* Every --metrics connection is on srv->mconns, so shutdown can close
+ * them all, and each has its timer from accept on, so a peer that sends
+ * nothing (or never reads) is closed after metrics_timeout_ms instead of
+ * holding a descriptor for good. */
+static void metrics_accept(uv_stream_t *server, int status)
 {
     srv_server *srv = server->data;
     if (status < 0) {
@@ -293,31 +195,36 @@ static void http_accept(uv_stream_t *server, int status)
                     (unsigned long long)srv->metrics_refused);
         return;
     }
-    http_conn *hc = calloc(1, sizeof *hc);
-    if (!hc) return;
-    hc->srv = srv;
-    uv_tcp_init(srv->loop, &hc->tcp);
-    uv_timer_init(srv->loop, &hc->timer);
-    hc->tcp.data = hc;
-    hc->timer.data = hc;
-    hc->next = srv->mconns;
-    if (srv->mconns) srv->mconns->prev = hc;
-    srv->mconns = hc;
+    srv_conn *c = calloc(1, sizeof *c);
+    if (!c) return;
+    c->srv = srv;
+    c->ev = &metrics_conn_events;
+    c->lim = &srv->lim;
+    c->state = SRV_CONN_HANDSHAKE;
+    if (srv_web_attach_metrics(&srv->web, c) < 0) { free(c); return; }
+    if (srv_conn_init(c, srv->loop, 0) != 0) {
+        c->ops->free(c);
+        free(c);
+        return;
+    }
+    c->next = srv->mconns;
+    if (srv->mconns) srv->mconns->prev = c;
+    srv->mconns = c;
     srv->nmconns++;
-    if (uv_accept(server, (uv_stream_t *)&hc->tcp) != 0 || srv->shutting_down) { http_close(hc); return; }
+    if (uv_accept(server, &c->h.stream) != 0 || srv->shutting_down) { srv_conn_hard_close(c); return; }
     /* The answer to a refusal must reach the peer too, so the timer runs
      * from here on every path. */
-    uv_timer_start(&hc->timer, http_timeout, (uint64_t)srv->lim.metrics_timeout_ms, 0);
+    srv_conn_arm(c, srv->lim.metrics_timeout_ms);
     uv_os_fd_t fd = -1;
-    uv_fileno((uv_handle_t *)&hc->tcp, &fd);
+    uv_fileno(&c->h.handle, &fd);
     const char *why = NULL;
-    char text[160];
+    int reason = 0;
     if (srv->nofile > 0 && (long)fd >= srv->nofile - 2L * srv->lim.fd_reserve) {
         why = "descriptors";
-        snprintf(text, sizeof text, "server short of file descriptors\n");
+        reason = SRV_REFUSE_DESCRIPTORS;
     } else if (srv->nmconns > srv->lim.metrics_max_connections) {
         why = "connections";
-        snprintf(text, sizeof text, "too many metrics connections (limit %d)\n", srv->lim.metrics_max_connections);
+        reason = SRV_REFUSE_CONNECTIONS;
     }
     if (why) {
         srv->metrics_refused++;
@@ -325,42 +232,23 @@ static void http_accept(uv_stream_t *server, int status)
             srv_log("metrics connection refused: %d open (limit %d), fd %d of %ld (%s; %llu refused so far)",
                     srv->nmconns - 1, srv->lim.metrics_max_connections, (int)fd, srv->nofile, why,
                     (unsigned long long)srv->metrics_refused);
-        http_refuse(hc, "503 Service Unavailable", text);
+        c->ops->refuse(c, reason);
         return;
     }
-    uv_read_start((uv_stream_t *)&hc->tcp, http_alloc, http_read);
+    srv_conn_start_reading(c);
 }
 
 int srv_metrics_start(srv_server *srv, const char *hostport, char *err, size_t errlen)
 {
-    struct sockaddr_storage ss;
-    int loop = 0;
-    if (srv_parse_hostport(hostport, &ss, &loop) < 0) {
-        snprintf(err, errlen, "--metrics %s: expected HOST:PORT", hostport);
-        return SRV_EUSAGE;
-    }
-    uv_tcp_init(srv->loop, &srv->metrics_listener);
-    srv->metrics_listener.data = srv;
-    srv->metrics_on = 1;
-    int rc = uv_tcp_bind(&srv->metrics_listener, (struct sockaddr *)&ss, 0);
-    if (rc == 0) rc = uv_listen((uv_stream_t *)&srv->metrics_listener, SRV_METRICS_LISTEN_BACKLOG, http_accept);
-    if (rc != 0) {
-        snprintf(err, errlen, "cannot serve metrics on %s: %s", hostport, uv_strerror(rc));
-        return SRV_EFAIL;
-    }
-    int port = srv_bound_port(&srv->metrics_listener);
-    if (srv->cfg.metrics_port_file && srv_write_port_file(srv->cfg.metrics_port_file, port, err, errlen) < 0)
-        return SRV_EFAIL;
-    srv_log("metrics on http://%s/metrics (port %d)", hostport, port);
-    return 0;
+    srv->web.probe = (srv_web_probe){ metrics_body, metrics_healthy, srv };
+    return srv_web_metrics_start(&srv->web, hostport, srv->cfg.metrics_port_file, metrics_accept, srv, err, errlen);
 }
-
-static void noop(uv_handle_t *h) { (void)h; }
 
 void srv_metrics_close(srv_server *srv)
 {
-    for (http_conn *hc = srv->mconns; hc; hc = hc->next) http_close(hc);
-    if (!srv->metrics_on) return;
-    srv->metrics_on = 0;
-    uv_close((uv_handle_t *)&srv->metrics_listener, noop);
+    for (srv_conn *c = srv->mconns, *n; c; c = n) {
+        n = c->next;
+        srv_conn_hard_close(c);
+    }
+    srv_web_metrics_close(&srv->web);
 }

@@ -122,15 +122,11 @@ static void on_connection(uv_stream_t *server, int status)
     c->next_stream = 1;
     int web = server == (uv_stream_t *)&srv->web.listener;
     if (web && srv_web_attach(&srv->web, c) < 0) { free(c); return; }
-    int rc = d->is_pipe && !web ? uv_pipe_init(srv->loop, &c->h.pipe, 0) : uv_tcp_init(srv->loop, &c->h.tcp);
-    if (rc != 0) {
+    if (srv_conn_init(c, srv->loop, d->is_pipe && !web) != 0) {
         if (c->ops->free) c->ops->free(c);
         free(c);
         return;
     }
-    c->h.handle.data = c;
-    uv_timer_init(srv->loop, &c->timer);
-    c->timer.data = c;
     c->next = srv->conns;
     if (srv->conns) srv->conns->prev = c;
     srv->conns = c;

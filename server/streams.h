@@ -187,16 +187,13 @@ void srv_forget_work(srv_job *job, srv_worker *w);
 /* The loop's shared state                                             */
 
 struct srv_livelink;
-struct srv_http_conn;
 
 typedef struct srv_server {
     uv_loop_t *loop;
     srv_config cfg;
     srv_limits lim;
     char name[WIRE_NAME_MAX + 1];
-    uv_tcp_t metrics_listener;
-    int metrics_on;
-    srv_web web;          /* --http (web.h) */
+    srv_web web;          /* --http and --metrics (web.h) */
     srv_jobs jobs;
     /* Subjects: a sorted registry; rigs keep their own references, so a
      * reload never pulls data from under a stream. */
@@ -222,7 +219,7 @@ typedef struct srv_server {
     int nproducts;
     uint64_t cache_tick, cache_evictions;
     /* --metrics connections (metrics.c) and the descriptor budget. */
-    struct srv_http_conn *mconns;
+    srv_conn *mconns;
     int nmconns;
     uint64_t metrics_refused, fd_refused;
     long nofile;          /* soft RLIMIT_NOFILE at start */

@@ -32,6 +32,15 @@ typedef struct srv_web_file {
     size_t len;
 } srv_web_file;
 
+/* The --metrics listener's two answers, made by the server layer
+ * (metrics.c): the text of GET /metrics (malloc'd, NULL when memory ran
+ * out) and whether GET /healthz is 200 (0: shutting down, 503). */
+typedef struct srv_web_probe {
+    char *(*text)(void *ctx, size_t *len);
+    int (*healthy)(void *ctx);
+    void *ctx;
+} srv_web_probe;
+
 typedef struct srv_web {
     uv_loop_t *loop;
     const srv_limits *lim;
@@ -40,6 +49,13 @@ typedef struct srv_web {
     int nfiles;
     uv_tcp_t listener;
     int on;
+    /* --metrics: a second listener of the same HTTP code, serving only
+     * /metrics and /healthz. Its traffic is not client traffic: its
+     * connections count into `uncounted`, which nothing prints. */
+    uv_tcp_t mlistener;
+    int mon;
+    srv_web_probe probe;
+    srv_metrics uncounted;
 } srv_web;
 
 typedef struct srv_ws {
@@ -66,5 +82,16 @@ void srv_web_free(srv_web *w);
 /* Makes c, accepted on w's listener, an HTTP connection. Returns 0 or -1
  * (out of memory). */
 int srv_web_attach(srv_web *w, srv_conn *c);
+
+/* --metrics hostport: listens (backlog --metrics-listen-backlog) and writes
+ * the bound port to port_file; accepted connections go to on_connection. */
+int srv_web_metrics_start(srv_web *w, const char *hostport, const char *port_file, uv_connection_cb on_connection,
+                          void *data, char *err, size_t errlen);
+void srv_web_metrics_close(srv_web *w);
+/* Makes c, accepted on the --metrics listener, a connection of it: one
+ * request head of at most --metrics-head-max bytes, one answer from probe,
+ * a close; the connection's timer (--metrics-timeout, from accept) bounds
+ * all of it. Returns 0 or -1 (out of memory). */
+int srv_web_attach_metrics(srv_web *w, srv_conn *c);
 
 #endif
