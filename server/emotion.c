@@ -15,6 +15,7 @@
 #include <string.h>
 
 #include "emotion.h"
+#include "net.h"
 
 /* The blood response follows the expression within about a tenth of a
  * second without visible dynamics (the paper, section 4, found none), yet
@@ -62,7 +63,7 @@ static int add_term(srv_emotion_map *m, const char *emotion, const char *au, int
     if (!e) {
         if (m->n >= SRV_EMOTION_MAX) {
             snprintf(err, errlen, "more than %d emotions", SRV_EMOTION_MAX);
-            return -1;
+            return SRV_EFAIL;
         }
         e = &m->e[m->n++];
         memset(e, 0, sizeof *e);
@@ -71,11 +72,11 @@ static int add_term(srv_emotion_map *m, const char *emotion, const char *au, int
     for (int t = 0; t < e->nterms; t++)
         if (e->term[t].curve == curve) {
             snprintf(err, errlen, "emotion \"%s\" names curve \"%s\" twice", emotion, wire_curve_names[curve]);
-            return -1;
+            return SRV_EFAIL;
         }
     if (e->nterms >= SRV_EMOTION_TERMS) {
         snprintf(err, errlen, "emotion \"%s\" has more than %d terms", emotion, SRV_EMOTION_TERMS);
-        return -1;
+        return SRV_EFAIL;
     }
     srv_emotion_term *t = &e->term[e->nterms++];
     t->curve = curve;
@@ -102,7 +103,7 @@ int srv_emotion_map_load(const char *path, srv_emotion_map *out, char *err, size
     FILE *f = fopen(path, "r");
     if (!f) {
         snprintf(err, errlen, "%s: %s", path, strerror(errno));
-        return -1;
+        return SRV_EFAIL;
     }
     char line[512], msg[256];
     int lineno = 0, header = 0, rc = 0;
@@ -111,7 +112,7 @@ int srv_emotion_map_load(const char *path, srv_emotion_map *out, char *err, size
         size_t n = strlen(line);
         if (n == sizeof line - 1 && line[n - 1] != '\n') {
             snprintf(err, errlen, "%s:%d: line longer than %zu bytes", path, lineno, sizeof line - 2);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
         while (n && (line[n - 1] == '\n' || line[n - 1] == '\r' || line[n - 1] == ' ')) line[--n] = 0;
@@ -121,32 +122,32 @@ int srv_emotion_map_load(const char *path, srv_emotion_map *out, char *err, size
         for (char *p = line, *tok; nf < 5 && (tok = strsep(&p, ",")) != NULL;) fields[nf++] = tok;
         if (nf != 4) {
             snprintf(err, errlen, "%s:%d: expected 4 fields (emotion,au,curve,weight), got %d", path, lineno, nf);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
         if (!header) {
             header = 1;
             if (!strcmp(fields[0], "emotion") && !strcmp(fields[2], "curve")) continue;
             snprintf(err, errlen, "%s:%d: the first row must be the header emotion,au,curve,weight", path, lineno);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
         if (!rig_basis_name_valid(fields[0])) {
             snprintf(err, errlen, "%s:%d: emotion \"%s\" is not a basis name ([a-z0-9_]{1,31})", path, lineno,
                      fields[0]);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
         if (strlen(fields[1]) >= sizeof out->e[0].term[0].au) {
             snprintf(err, errlen, "%s:%d: action unit \"%s\" is longer than 7 bytes", path, lineno, fields[1]);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
         int c = wire_curve_index(wire_cstr(fields[2]));
         if (c < 0 || c >= WIRE_CURVE_SHAPES) {
             snprintf(err, errlen, "%s:%d: \"%s\" is not one of the 52 ARKit blend-shape curves", path, lineno,
                      fields[2]);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
         char *end = NULL;
@@ -154,28 +155,28 @@ int srv_emotion_map_load(const char *path, srv_emotion_map *out, char *err, size
         double w = strtod(fields[3], &end);
         if (end == fields[3] || *end || errno || !isfinite(w) || w < -1.0 || w > 1.0) {
             snprintf(err, errlen, "%s:%d: weight \"%s\" is not a number in [-1, 1]", path, lineno, fields[3]);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
         if (add_term(out, fields[0], fields[1], c, (float)w, msg, sizeof msg) < 0) {
             snprintf(err, errlen, "%s:%d: %s", path, lineno, msg);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
     }
     if (rc == 0 && ferror(f)) {
         snprintf(err, errlen, "%s: read error", path);
-        rc = -1;
+        rc = SRV_EFAIL;
     }
     fclose(f);
     for (int i = 0; rc == 0 && i < out->n; i++)
         if (out->e[i].positive <= 0) {
             snprintf(err, errlen, "%s: emotion \"%s\" has no positive weight", path, out->e[i].name);
-            rc = -1;
+            rc = SRV_EFAIL;
         }
     if (rc == 0 && out->n == 0) {
         snprintf(err, errlen, "%s: no rows", path);
-        rc = -1;
+        rc = SRV_EFAIL;
     }
     if (rc < 0) {
         memset(out, 0, sizeof *out);

@@ -2,6 +2,7 @@
  * done queue that one uv_async callback drains whole (uv_async_send
  * coalesces). Nothing here knows what a job does. */
 #include "jobs.h"
+#include "net.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -82,9 +83,9 @@ static void on_async(uv_async_t *a) { drain(a->data); }
 static int lane_start(srv_lane *ln, int n)
 {
     ln->threads = calloc((size_t)n, sizeof *ln->threads);
-    if (!ln->threads) return -1;
+    if (!ln->threads) return SRV_EFAIL;
     for (int i = 0; i < n; i++) {
-        if (pthread_create(&ln->threads[i], NULL, worker, ln) != 0) return -1;
+        if (pthread_create(&ln->threads[i], NULL, worker, ln) != 0) return SRV_EFAIL;
         ln->nthreads++;
     }
     ln->on = 1;
@@ -97,7 +98,7 @@ int srv_jobs_start(srv_jobs *js, uv_loop_t *loop, int cpu_threads, int pool_thre
     rig_error re;
     if (rig_pool_create(pool_threads, &js->pool, &re) < 0) {
         snprintf(err, errlen, "worker pool: %s", re.msg);
-        return -1;
+        return SRV_EFAIL;
     }
     pthread_mutex_init(&js->mu, NULL);
     for (int i = 0; i < SRV_NLANES; i++) {
@@ -107,12 +108,12 @@ int srv_jobs_start(srv_jobs *js, uv_loop_t *loop, int cpu_threads, int pool_thre
     }
     if (uv_async_init(loop, &js->async, on_async) != 0) {
         snprintf(err, errlen, "uv_async_init failed");
-        return -1;
+        return SRV_EFAIL;
     }
     js->async.data = js;
     if (lane_start(&js->lane[SRV_LANE_CPU], cpu_threads) < 0) {
         snprintf(err, errlen, "cannot start job thread %d", js->lane[SRV_LANE_CPU].nthreads);
-        return -1;
+        return SRV_EFAIL;
     }
     return 0;
 }

@@ -91,7 +91,7 @@ int main(int argc, char **argv)
         }
         else {
             int rc = srv_limits_set(&cfg.limits, a + 2, v);
-            if (rc == -1) { fprintf(stderr, "blushd: unknown option %s (see --help)\n", a); return 2; }
+            if (rc == SRV_ENOTFOUND) { fprintf(stderr, "blushd: unknown option %s (see --help)\n", a); return 2; }
             if (rc < 0) { fprintf(stderr, "blushd: %s %s: not a whole number in range (see --help)\n", a, v); return 2; }
         }
     }

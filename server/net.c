@@ -35,28 +35,28 @@ int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback
 {
     char host[256];
     const char *colon = strrchr(s, ':');
-    if (!colon || colon == s) return -1;
+    if (!colon || colon == s) return SRV_EUSAGE;
     size_t hl = (size_t)(colon - s);
-    if (hl >= sizeof host) return -1;
+    if (hl >= sizeof host) return SRV_EUSAGE;
     memcpy(host, s, hl);
     host[hl] = 0;
     char *end;
     long port = strtol(colon + 1, &end, 10);
-    if (*end || colon[1] == 0 || port < 0 || port > 65535) return -1;
+    if (*end || colon[1] == 0 || port < 0 || port > 65535) return SRV_EUSAGE;
     memset(ss, 0, sizeof *ss);
     if (!strcmp(host, "localhost")) snprintf(host, sizeof host, "127.0.0.1");
     if (host[0] == '[') {
         size_t L = strlen(host);
-        if (L < 3 || host[L - 1] != ']') return -1;
+        if (L < 3 || host[L - 1] != ']') return SRV_EUSAGE;
         host[L - 1] = 0;
         struct sockaddr_in6 *a = (struct sockaddr_in6 *)ss;
-        if (uv_ip6_addr(host + 1, (int)port, a) != 0) return -1;
+        if (uv_ip6_addr(host + 1, (int)port, a) != 0) return SRV_EUSAGE;
         *loopback = IN6_IS_ADDR_LOOPBACK(&a->sin6_addr);
         return 0;
     }
     struct sockaddr_in *a = (struct sockaddr_in *)ss;
-    if (uv_ip4_addr(host, (int)port, a) != 0) return -1;
-    if (inet_pton(AF_INET, host, &a->sin_addr) != 1) return -1;
+    if (uv_ip4_addr(host, (int)port, a) != 0) return SRV_EUSAGE;
+    if (inet_pton(AF_INET, host, &a->sin_addr) != 1) return SRV_EUSAGE;
     *loopback = (ntohl(a->sin_addr.s_addr) >> 24) == 127;
     return 0;
 }
@@ -80,7 +80,7 @@ int srv_write_port_file(const char *path, int port, char *err, size_t errlen)
     if (f && fclose(f) != 0) ok = 0;
     if (!ok || rename(tmp, path) != 0) {
         snprintf(err, errlen, "%s: cannot write the port", path);
-        return -1;
+        return SRV_EFAIL;
     }
     return 0;
 }

@@ -8,6 +8,19 @@
 #include <stdint.h>
 #include <uv.h>
 
+/* The server's one error enum. A function of server/ that can fail
+ * returns 0 or one of these; one that takes (err, errlen) also puts a
+ * message there naming the file, option or value. A parser without that
+ * pair (srv_parse_hostport, srv_limits_set) leaves the wording to its
+ * caller, which knows which option it was reading; connection writes say
+ * only 0 or SRV_EFAIL (the connection is closing). srv_run's code is
+ * blushd's exit status: SRV_EUSAGE 2, SRV_EFAIL 1. */
+enum {
+    SRV_EFAIL = -1,     /* at run time: out of memory, a file, a socket */
+    SRV_EUSAGE = -2,    /* bad configuration: an option, a file's contents */
+    SRV_ENOTFOUND = -3, /* no such name (an unknown option) */
+};
+
 /* Monotonic clock in nanoseconds: t_state, t_ready and PONG all use it. */
 uint64_t srv_now_ns(void);
 
@@ -15,14 +28,15 @@ uint64_t srv_now_ns(void);
 void srv_log(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 
 /* HOST:PORT (IPv4, [IPv6], localhost) to an address; *loopback says
- * whether it is one. Returns 0 or -1. */
+ * whether it is one. Returns 0 or SRV_EUSAGE. */
 struct sockaddr_storage;
 int srv_parse_hostport(const char *s, struct sockaddr_storage *ss, int *loopback);
 
 /* The port a bound TCP handle listens on (0 if unknown). */
 int srv_bound_port(const uv_tcp_t *t);
 
-/* Writes "PORT\n" to path atomically (a temporary file and a rename). */
+/* Writes "PORT\n" to path atomically (a temporary file and a rename).
+ * Returns 0 or SRV_EFAIL with a message. */
 int srv_write_port_file(const char *path, int port, char *err, size_t errlen);
 
 /* The server's one growable array: makes room for element n of the array

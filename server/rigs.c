@@ -1,4 +1,4 @@
-/* Subjects, rig instances, and the per-stream frame scheduling of srv.h:
+/* Subjects, rig instances, and the per-stream frame scheduling of streams.h:
  * identical requests share one product, nothing is computed unless a stream
  * wants it, and every stream holds at most one unsent frame. */
 #include <math.h>

@@ -1,7 +1,7 @@
 /* server.h — the server layer: listeners, accept, signals, reload, start
- * and stop (server.c), and the --metrics listener with its text format
- * (metrics.c). main.c needs only srv_run (and srv_config, SRV_EUSAGE from
- * srv_limits.h). */
+ * and stop (server.c), and what --metrics says and whom it lets in
+ * (metrics.c; its connections are the web layer's). main.c needs only
+ * srv_run (and srv_config from srv_limits.h, SRV_EUSAGE from net.h). */
 #ifndef BLUSH_SRV_SERVER_H
 #define BLUSH_SRV_SERVER_H
 

@@ -36,11 +36,11 @@ int srv_limits_set(srv_limits *l, const char *name, const char *value)
     for (int i = 0; i < srv_limit_noptions; i++) {
         const srv_limit_option *o = &srv_limit_options[i];
         if (o->kind == SRV_LIMIT_FIXED || strcmp(o->name, name) != 0) continue;
-        if (!value || !*value) return -2;
+        if (!value || !*value) return SRV_EUSAGE;
         char *end;
         errno = 0;
         double v = strtod(value, &end);
-        if (errno || *end || !isfinite(v) || v != floor(v) || v < o->lo || v > o->hi) return -2;
+        if (errno || *end || !isfinite(v) || v != floor(v) || v < o->lo || v > o->hi) return SRV_EUSAGE;
         char *p = (char *)l + o->offset;
         switch (o->kind) {
         case SRV_LIMIT_INT: *(int *)p = (int)v; break;
@@ -49,7 +49,7 @@ int srv_limits_set(srv_limits *l, const char *name, const char *value)
         }
         return 0;
     }
-    return -1;
+    return SRV_ENOTFOUND;
 }
 
 /* Appends to buf like snprintf at buf + *n, counting past the end so the

@@ -22,6 +22,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "net.h"
+
 /* X(name, field, type, default, lo, hi, help, reason) */
 #define SRV_LIMITS_MAP(X) \
     X("max-connections", max_connections, INT, 256, 1, 100000, \
@@ -165,9 +167,10 @@ enum { SRV_LIMIT_INT, SRV_LIMIT_U32, SRV_LIMIT_SIZE, SRV_LIMIT_FIXED };
 extern const srv_limit_option srv_limit_options[];
 extern const int srv_limit_noptions;
 
-/* Sets the option `name` (without "--") from text. Returns 0, -1 for an
- * unknown name (fixed rows are not options), -2 for a bad or out-of-range
- * value. */
+/* Sets the option `name` (without "--") from text. Returns 0,
+ * SRV_ENOTFOUND for an unknown name (fixed rows are not options), or
+ * SRV_EUSAGE for a bad or out-of-range value; the caller words the message
+ * (it knows how the option was spelt). */
 int srv_limits_set(srv_limits *l, const char *name, const char *value);
 
 /* The "Limits" lines of --help: `  --NAME  HELP (DEFAULT)`, options only.
@@ -201,9 +204,5 @@ typedef struct srv_config {
     int emotion_tau_ms;         /* --emotion-tau-ms; 0 = 50 */
     srv_limits limits;
 } srv_config;
-
-/* What the start-up functions of every layer return beyond 0: bad
- * configuration (blushd exits 2) or a failure at run time (exit 1). */
-enum { SRV_EUSAGE = -2, SRV_EFAIL = -1 };
 
 #endif

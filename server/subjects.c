@@ -41,11 +41,11 @@ int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, 
     DIR *d = opendir(dir);
     if (!d) {
         snprintf(err, errlen, "%s: cannot open subjects folder", dir);
-        return -1;
+        return SRV_EFAIL;
     }
     int cap = 0, cnt = 0;
     rig_subject **arr = NULL;
-    if (SRV_ARRAY_RESERVE(arr, cnt, cap, 16) < 0) { closedir(d); snprintf(err, errlen, "out of memory"); return -1; }
+    if (SRV_ARRAY_RESERVE(arr, cnt, cap, 16) < 0) { closedir(d); snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
     struct dirent *e;
     while ((e = readdir(d))) {
         size_t L = strlen(e->d_name);

@@ -32,7 +32,7 @@ static int parse_line(const char *path, int lineno, char *line, size_t L, srv_to
          * mistake. Only the tab separates fields. */
         if ((ch < 0x20 && ch != '\t') || ch == 0x7f) {
             snprintf(err, errlen, "%s:%d: control byte 0x%02x at column %zu", path, lineno, ch, i + 1);
-            return -1;
+            return SRV_EFAIL;
         }
     }
     line[L] = 0;
@@ -47,20 +47,20 @@ static int parse_line(const char *path, int lineno, char *line, size_t L, srv_to
     int r = role_of(role);
     if (!r) {
         snprintf(err, errlen, "%s:%d: role \"%s\" is not viewer, operator or admin", path, lineno, role);
-        return -1;
+        return SRV_EFAIL;
     }
     if (!tok || strlen(tok) > WIRE_TOKEN_MAX || strlen(tok) < SRV_TOKEN_MIN_LEN) {
         snprintf(err, errlen, "%s:%d: token missing, shorter than %d or longer than %d bytes", path, lineno,
                  SRV_TOKEN_MIN_LEN, WIRE_TOKEN_MAX);
-        return -1;
+        return SRV_EFAIL;
     }
     if (extra || (name && !wire_name_valid(wire_cstr(name)))) {
         snprintf(err, errlen, "%s:%d: expected ROLE TOKEN [NAME] with NAME of [A-Za-z0-9_.-]{1,63}", path, lineno);
-        return -1;
+        return SRV_EFAIL;
     }
     if (*n == SRV_TOKENS_MAX) {
         snprintf(err, errlen, "%s:%d: more than %d tokens", path, lineno, SRV_TOKENS_MAX);
-        return -1;
+        return SRV_EFAIL;
     }
     srv_token *t = &items[*n];
     t->role = r;
@@ -77,7 +77,7 @@ int srv_tokens_load(const char *path, srv_tokens *out, char *err, size_t errlen)
     FILE *f = fopen(path, "rb");
     if (!f) {
         snprintf(err, errlen, "%s: cannot open: %s", path, strerror(errno));
-        return -1;
+        return SRV_EFAIL;
     }
     srv_token *items = calloc(SRV_TOKENS_MAX, sizeof *items);
     char *line = malloc(SRV_TOKENS_LINE_MAX + 2);
@@ -86,7 +86,7 @@ int srv_tokens_load(const char *path, srv_tokens *out, char *err, size_t errlen)
         free(line);
         fclose(f);
         snprintf(err, errlen, "%s: out of memory", path);
-        return -1;
+        return SRV_EFAIL;
     }
     /* Byte by byte into a bounded line buffer: lengths are counted, never
      * found with strlen, so a NUL cannot hide the rest of a line. */
@@ -101,7 +101,7 @@ int srv_tokens_load(const char *path, srv_tokens *out, char *err, size_t errlen)
         }
         if (L == SRV_TOKENS_LINE_MAX) {
             snprintf(err, errlen, "%s:%d: line longer than %d bytes", path, lineno, SRV_TOKENS_LINE_MAX);
-            rc = -1;
+            rc = SRV_EFAIL;
             break;
         }
         line[L++] = (char)ch;
@@ -109,7 +109,7 @@ int srv_tokens_load(const char *path, srv_tokens *out, char *err, size_t errlen)
     if (rc == 0 && L > 0) rc = parse_line(path, lineno, line, L, items, &n, err, errlen);
     if (rc == 0 && ferror(f)) {
         snprintf(err, errlen, "%s: read error", path);
-        rc = -1;
+        rc = SRV_EFAIL;
     }
     fclose(f);
     free(line);

@@ -68,7 +68,7 @@ static void test_defaults_in_range_and_settable(void)
         char v[64];
         if (o->kind == SRV_LIMIT_FIXED) {
             fixed++;
-            ASSERT_EQ_INT(srv_limits_set(&l, o->name, "1"), -1);
+            ASSERT_EQ_INT(srv_limits_set(&l, o->name, "1"), SRV_ENOTFOUND);
             continue;
         }
         options++;
@@ -77,10 +77,10 @@ static void test_defaults_in_range_and_settable(void)
         ASSERT_EQ_INT(srv_limits_set(&l, o->name, v), 0);
         ASSERT(memcmp(&l, &def, sizeof l) == 0);
         snprintf(v, sizeof v, "%.0f", o->lo - 1);
-        ASSERT_EQ_INT(srv_limits_set(&l, o->name, v), -2);
+        ASSERT_EQ_INT(srv_limits_set(&l, o->name, v), SRV_EUSAGE);
         snprintf(v, sizeof v, "%.0f", o->hi + 1);
-        ASSERT_EQ_INT(srv_limits_set(&l, o->name, v), -2);
-        ASSERT_EQ_INT(srv_limits_set(&l, o->name, "1.5"), -2);
+        ASSERT_EQ_INT(srv_limits_set(&l, o->name, v), SRV_EUSAGE);
+        ASSERT_EQ_INT(srv_limits_set(&l, o->name, "1.5"), SRV_EUSAGE);
         /* A value inside the range lands in the field the row names. */
         srv_limits_default(&l);
         snprintf(v, sizeof v, "%.0f", o->lo);
@@ -90,7 +90,7 @@ static void test_defaults_in_range_and_settable(void)
                    : o->kind == SRV_LIMIT_U32 ? *(const uint32_t *)p : (double)*(const size_t *)p;
         ASSERT_NEAR(got, o->lo, 0);
     }
-    ASSERT_EQ_INT(srv_limits_set(&l, "no-such-limit", "1"), -1);
+    ASSERT_EQ_INT(srv_limits_set(&l, "no-such-limit", "1"), SRV_ENOTFOUND);
     ASSERT_GE(options, 26);
     ASSERT_GE(fixed, 5);
 }

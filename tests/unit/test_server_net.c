@@ -47,10 +47,10 @@ static void test_hostport(void)
     ASSERT_EQ_INT(ss.ss_family, AF_INET6);
     ASSERT_EQ_INT(srv_parse_hostport("localhost:1", &ss, &lo), 0);
     ASSERT_EQ_INT(lo, 1);
-    ASSERT_EQ_INT(srv_parse_hostport("127.0.0.1:65536", &ss, &lo), -1);
-    ASSERT_EQ_INT(srv_parse_hostport("127.0.0.1:", &ss, &lo), -1);
-    ASSERT_EQ_INT(srv_parse_hostport("example.com:80", &ss, &lo), -1);
-    ASSERT_EQ_INT(srv_parse_hostport("7421", &ss, &lo), -1);
+    ASSERT_EQ_INT(srv_parse_hostport("127.0.0.1:65536", &ss, &lo), SRV_EUSAGE);
+    ASSERT_EQ_INT(srv_parse_hostport("127.0.0.1:", &ss, &lo), SRV_EUSAGE);
+    ASSERT_EQ_INT(srv_parse_hostport("example.com:80", &ss, &lo), SRV_EUSAGE);
+    ASSERT_EQ_INT(srv_parse_hostport("7421", &ss, &lo), SRV_EUSAGE);
 }
 
 static const test_case cases[] = {
