@@ -22,6 +22,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "net.h"
+
 /* X(name, field, type, default, lo, hi, help, reason) */
 #define SRV_LIMITS_MAP(X) \
     X("max-connections", max_connections, INT, 256, 1, 100000, \
@@ -165,9 +167,10 @@ enum { SRV_LIMIT_INT, SRV_LIMIT_U32, SRV_LIMIT_SIZE, SRV_LIMIT_FIXED };
 extern const srv_limit_option srv_limit_options[];
 extern const int srv_limit_noptions;
 
-/* Sets the option `name` (without "--") from text. Returns 0, -1 for an
- * unknown name (fixed rows are not options), -2 for a bad or out-of-range
- * value. */
+/* Sets the option `name` (without "--") from text. Returns 0,
+ * SRV_ENOTFOUND for an unknown name (fixed rows are not options), or
+ * SRV_EUSAGE for a bad or out-of-range value; the caller words the message
+ * (it knows how the option was spelt). */
 int srv_limits_set(srv_limits *l, const char *name, const char *value);
 
 /* The "Limits" lines of --help: `  --NAME  HELP (DEFAULT)`, options only.
@@ -178,5 +181,28 @@ size_t srv_limits_help(char *buf, size_t len);
 /* docs/SERVER.md's limits table (Markdown, one row per table row), same
  * contract as srv_limits_help. */
 size_t srv_limits_markdown(char *buf, size_t len);
+
+/* The whole configuration blushd runs with: the addresses and files of
+ * the command line, and the limits above. */
+typedef struct srv_config {
+    const char *subjects_dir;
+    const char *listen;      /* HOST:PORT or unix:PATH; NULL = 127.0.0.1:7421 */
+    const char *tokens_path; /* NULL: loopback only, any token is an operator */
+    const char *metrics;     /* HOST:PORT or NULL */
+    const char *name;        /* server_name in WELCOME; NULL = "blushd" */
+    const char *port_file;   /* if set, the bound TCP port is written there */
+    const char *http;        /* --http HOST:PORT: web client and WebSocket, or NULL */
+    const char *web_root;    /* --web-root DIR; NULL = the source tree's client/web */
+    const char *http_port_file;    /* the bound --http port is written there */
+    const char *metrics_port_file; /* the bound --metrics port is written there */
+    /* 1.1 (livelink.c, emotion.c) */
+    const char *livelink;       /* --livelink HOST:PORT (UDP), or NULL: off */
+    const char *livelink_rig;   /* --livelink-rig SUBJECT/INSTANCE */
+    const char *livelink_allow; /* --livelink-allow LIST; NULL = loopback only */
+    const char *livelink_port_file; /* the bound UDP port is written there */
+    const char *emotion_map;    /* --emotion-map FILE; NULL = the built-in table */
+    int emotion_tau_ms;         /* --emotion-tau-ms; 0 = 50 */
+    srv_limits limits;
+} srv_config;
 
 #endif
