@@ -117,24 +117,18 @@ static int read_port_file(const char *path)
 static void start_server_args(server *sv, const char *const *extra, int metrics)
 {
     if (!subjects_dir[0]) make_subjects();
-    char bin[600], portfile[700], mspec[64];
+    char bin[600], portfile[700];
     test_bin_path("blushd", bin, sizeof bin);
     snprintf(portfile, sizeof portfile, "%s/port", test_tmpdir());
     snprintf(sv->log, sizeof sv->log, "%s/blushd.log", test_tmpdir());
     unlink(portfile);
-    /* A fixed metrics port would collide across parallel tests: take one
-     * from the kernel and hand it over (a tiny race, acceptable here). */
+    /* Port 0 and a port file: a port picked here and handed over could be
+     * taken by the server's own --listen 127.0.0.1:0 before --metrics binds
+     * it (seen as "address already in use" under parallel load). */
+    char mpf[700];
     sv->mport = 0;
-    if (metrics) {
-        int fd = socket(AF_INET, SOCK_STREAM, 0);
-        struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-        ASSERT(bind(fd, (struct sockaddr *)&a, sizeof a) == 0);
-        socklen_t L = sizeof a;
-        getsockname(fd, (struct sockaddr *)&a, &L);
-        sv->mport = ntohs(a.sin_port);
-        close(fd);
-        snprintf(mspec, sizeof mspec, "127.0.0.1:%d", sv->mport);
-    }
+    snprintf(mpf, sizeof mpf, "%s/metrics-port", test_tmpdir());
+    unlink(mpf);
     const char *argv[64];
     int n = 0;
     argv[n++] = bin;
@@ -142,7 +136,10 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
     argv[n++] = "--listen"; argv[n++] = "127.0.0.1:0";
     argv[n++] = "--port-file"; argv[n++] = portfile;
     argv[n++] = "--threads"; argv[n++] = "2";
-    if (metrics) { argv[n++] = "--metrics"; argv[n++] = mspec; }
+    if (metrics) {
+        argv[n++] = "--metrics"; argv[n++] = "127.0.0.1:0";
+        argv[n++] = "--metrics-port-file"; argv[n++] = mpf;
+    }
     char hpf[700], web[700];
     sv->hport = 0;
     if (srvtest_http) {
@@ -198,7 +195,8 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
             int ok = fscanf(f, "%d", &sv->port) == 1;
             fclose(f);
             if (ok && sv->port > 0 && (!srvtest_http || (sv->hport = read_port_file(hpf)) > 0) &&
-                (!srvtest_livelink_rig || (sv->uport = read_port_file(upf)) > 0))
+                (!srvtest_livelink_rig || (sv->uport = read_port_file(upf)) > 0) &&
+                (!metrics || (sv->mport = read_port_file(mpf)) > 0))
                 return;
         }
         int st;
