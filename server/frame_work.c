@@ -111,7 +111,21 @@ done:
     free(rgb);
 }
 
-/* Content 3, on the GL lane. */
+/* Encodes a rendered frame's pixels and lets them go: on the render thread
+ * (serial path) or on a CPU job thread (pipeline, the job's second step). */
+static void encode_rendered(srv_encoder *enc, srv_frame_job *j)
+{
+    double t0 = now_s();
+    j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 3, NULL, j->rgb, &j->data, &j->len,
+                       j->err, sizeof j->err);
+    j->encode_s = now_s() - t0;
+    j->encoded = 1;
+    free(j->rgb);
+    j->rgb = NULL;
+}
+
+/* Content 3, on the GL lane: render and read back, timed apart, then encode
+ * here unless the loop asked for the pipeline (encoding on the CPU lane). */
 static void gl_frame(frame_thread *t, srv_frame_job *j)
 {
     if (!t->r && !t->render_failed) {
@@ -133,24 +147,41 @@ static void gl_frame(frame_thread *t, srv_frame_job *j)
         return;
     }
     rnd_view v = { 0 };
-    v.msaa = t->msaa;
+    v.msaa = j->msaa ? j->msaa : t->msaa; /* --render-msaa, else the platform's choice */
     v.width = j->width;
     v.height = j->height;
     v.yaw_deg = j->camera[0];
     v.pitch_deg = j->camera[1];
     v.distance = j->camera[2];
     if (j->has_curves) v.arkit_curves = j->curves; /* 1.1: tracked face */
-    uint8_t *rgb = malloc((size_t)j->width * (size_t)j->height * 3);
-    if (!rgb) {
+    j->rgb = malloc((size_t)j->width * (size_t)j->height * 3);
+    if (!j->rgb) {
         j->rc = RIG_ENOMEM;
         snprintf(j->err, sizeof j->err, "out of memory");
         return;
     }
-    j->rc = rnd_render(t->r, j->subject, &j->state, &v, rgb, j->err, sizeof j->err);
-    if (j->rc == 0)
-        j->rc = srv_encode(&t->enc, j->encoding, j->quality, j->width, j->height, 3, NULL, rgb,
-                           &j->data, &j->len, j->err, sizeof j->err);
-    free(rgb);
+    rnd_stats before, after;
+    rnd_renderer_stats(t->r, &before);
+    const rig_state *states[1] = { &j->state };
+    /* Start issues the GL work and the readback into a pixel buffer;
+     * finish waits for its fence and copies the pixels out. Timed apart,
+     * they show where a frame's time goes (/metrics, docs/SERVER.md). */
+    double t0 = now_s();
+    int ticket = rnd_render_start(t->r, j->subject, states, 1, &v, j->err, sizeof j->err);
+    double t1 = now_s();
+    j->rc = ticket < 0 ? ticket : rnd_render_finish(t->r, ticket, j->rgb, j->err, sizeof j->err);
+    double t2 = now_s();
+    rnd_renderer_stats(t->r, &after);
+    j->gl_ran = after.frames_rendered > before.frames_rendered;
+    j->render_s = t1 - t0;
+    j->readback_s = t2 - t1;
+    j->rendered = 1;
+    if (j->rc < 0) {
+        free(j->rgb);
+        j->rgb = NULL;
+        return;
+    }
+    if (!j->pipeline) encode_rendered(&t->enc, j);
 }
 
 void srv_frame_work(srv_job *job, srv_worker *w)
@@ -164,11 +195,13 @@ void srv_frame_work(srv_job *job, srv_worker *w)
         snprintf(j->err, sizeof j->err, "out of memory");
     } else if (w->lane == SRV_LANE_GL) {
         gl_frame(t, j);
+    } else if (j->rgb) {
+        encode_rendered(&t->enc, j); /* the pipeline's second step */
     } else {
         cpu_frame(w, &t->enc, j);
     }
     j->t_ready = srv_now_ns();
-    j->seconds = now_s() - t0;
+    j->seconds += now_s() - t0; /* both steps of a pipelined frame */
 }
 
 void srv_forget_work(srv_job *job, srv_worker *w)

@@ -95,6 +95,10 @@ int main(int argc, char **argv)
             if (rc < 0) { fprintf(stderr, "blushd: %s %s: not a whole number in range (see --help)\n", a, v); return 2; }
         }
     }
+    if (cfg.limits.render_msaa == 3) {
+        fprintf(stderr, "blushd: --render-msaa 3: expected 0 (automatic), 1, 2 or 4 samples\n");
+        return 2;
+    }
     if (!cfg.subjects_dir) {
         fprintf(stderr, "blushd: --subjects DIR is required (see --help)\n");
         return 2;

@@ -179,6 +179,32 @@ static void metrics_text(srv_server *srv, sbuf *b)
     for (int i = 0; i < SRV_LL_NREASONS; i++)
         sb_printf(b, "blush_livelink_dropped_total{reason=\"%s\"} %llu\n", srv_ll_reason_label(i),
                   (unsigned long long)m->ll_dropped[i]);
+    sb_printf(b, "# HELP blush_frames_rendered_total Rendered frames (content 3) that ran the GL pipeline.\n"
+                 "# TYPE blush_frames_rendered_total counter\nblush_frames_rendered_total %llu\n",
+              (unsigned long long)m->frames_rendered);
+    sb_printf(b, "# HELP blush_render_reused_total Rendered frames the renderer's frame cache answered (no GL).\n"
+                 "# TYPE blush_render_reused_total counter\nblush_render_reused_total %llu\n",
+              (unsigned long long)m->render_reused);
+    sb_printf(b, "# HELP blush_render_prefetched_total Rendered frames started while the previous one was encoded.\n"
+                 "# TYPE blush_render_prefetched_total counter\nblush_render_prefetched_total %llu\n",
+              (unsigned long long)m->render_prefetched);
+    /* Where a rendered frame's time goes: render (GL work and the readback
+     * issued), readback (fence wait and copy out), encode. */
+    const struct { const char *stage; double sum, max; uint64_t n; } stg[] = {
+        { "render", m->render_sum, m->render_max, m->render_count },
+        { "readback", m->readback_sum, m->readback_max, m->render_count },
+        { "encode", m->encode_sum, m->encode_max, m->encode_count },
+    };
+    sb_printf(b, "# HELP blush_render_stage_seconds Time of each step of a rendered frame.\n"
+                 "# TYPE blush_render_stage_seconds summary\n");
+    for (int i = 0; i < 3; i++)
+        sb_printf(b, "blush_render_stage_seconds_sum{stage=\"%s\"} %.9f\n"
+                     "blush_render_stage_seconds_count{stage=\"%s\"} %llu\n",
+                  stg[i].stage, stg[i].sum, stg[i].stage, (unsigned long long)stg[i].n);
+    sb_printf(b, "# HELP blush_render_stage_max_seconds Longest time of each step of a rendered frame.\n"
+                 "# TYPE blush_render_stage_max_seconds gauge\n");
+    for (int i = 0; i < 3; i++)
+        sb_printf(b, "blush_render_stage_max_seconds{stage=\"%s\"} %.9f\n", stg[i].stage, stg[i].max);
     sb_printf(b, "# HELP blush_eval_seconds Evaluation plus encoding time of one frame.\n"
                  "# TYPE blush_eval_seconds histogram\n");
     for (int i = 0; i < SRV_HIST_BUCKETS; i++)

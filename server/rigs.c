@@ -127,6 +127,8 @@ static void product_drop(srv_server *srv, srv_rig *rig, srv_product **pp)
 {
     srv_product *p = *pp;
     *pp = p->next;
+    for (srv_stream *st = rig->streams; st; st = st->rnext)
+        if (st->prefetch == p) st->prefetch = NULL;
     if (p->frame) {
         rig->cache_bytes -= p->frame->len;
         srv->cache_bytes -= p->frame->len;
@@ -144,7 +146,7 @@ static int same_key(const srv_product *p, const srv_stream *st)
 static int product_has_waiters(const srv_rig *rig, const srv_product *p)
 {
     for (const srv_stream *st = rig->streams; st; st = st->rnext)
-        if (st->waiting == p) return 1;
+        if (st->waiting == p || st->prefetch == p) return 1;
     return 0;
 }
 
@@ -237,6 +239,7 @@ static void fill_state(const srv_rig *rig, rig_state *out)
 
 static void frame_done(srv_job *j);
 static void frame_cancelled(srv_job *j, const char *why);
+static void frame_complete(srv_server *srv, srv_frame_job *job, int cancelled);
 
 static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_stream *st)
 {
@@ -267,6 +270,8 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
     if (st->content == WIRE_CONTENT_RENDER) rig->subj->rendered = 1;
     fill_state(rig, &j->state);
     j->content = st->content;
+    j->msaa = srv->lim.render_msaa;
+    j->pipeline = srv->lim.render_pipeline;
     j->encoding = st->encoding;
     j->quality = st->quality;
     j->width = st->width;
@@ -466,10 +471,12 @@ void srv_stream_detach(srv_server *srv, srv_stream *st)
     else rig->streams = st->rnext;
     if (st->rnext) st->rnext->rprev = st->rprev;
     st->rnext = st->rprev = NULL;
-    srv_product *w = st->waiting;
+    srv_product *w = st->waiting, *pf = st->prefetch;
     st->waiting = NULL;
+    st->prefetch = NULL;
     /* Nobody else wants it: a job still queued need not run. */
     if (w && w->job && !product_has_waiters(rig, w)) srv_job_cancel(w->job);
+    if (pf && pf->job && !product_has_waiters(rig, pf)) srv_job_cancel(pf->job);
     srv_frame_release(st->pending);
     st->pending = NULL;
     st->rig = NULL;
@@ -547,9 +554,17 @@ static int flush_pending(srv_server *srv, srv_stream *st)
  * latest state): a reader that stalls holds at most this much of STATE. */
 #define STATE_QUEUE_MAX (64u * 1024u)
 
+static void maybe_prefetch(srv_server *srv, srv_stream *st);
+
 void srv_stream_kick(srv_server *srv, srv_stream *st)
 {
-    if (st->dead || !st->rig || st->waiting || !st->conn || st->conn->state != SRV_CONN_READY) return;
+    if (st->dead || !st->rig || !st->conn || st->conn->state != SRV_CONN_READY) return;
+    if (st->waiting) {
+        /* Its frame is rendered and being encoded: the render thread may
+         * take the newer state now (pipeline). */
+        if (st->waiting->rendered) maybe_prefetch(srv, st);
+        return;
+    }
     srv_rig *rig = st->rig;
     uint64_t target = rig->version;
     if (st->content == WIRE_CONTENT_STATE) {
@@ -599,6 +614,45 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
     /* else: this state failed to evaluate (logged); wait for the next. */
 }
 
+/* The render pipeline (docs/SERVER.md "Rendered frames"): while the frame
+ * a stream waits for is being encoded on a CPU thread, the render thread
+ * is free, so a stream that cannot keep its rate one frame at a time (it
+ * waits at least its interval for each) has the rig's newer state rendered
+ * now. At most one such product per stream; the stream takes it once its
+ * current frame is out, so it still holds at most one unsent frame. A
+ * stream that keeps its rate gets nothing ahead: it would only render
+ * frames that "latest wins" then drops. */
+static void maybe_prefetch(srv_server *srv, srv_stream *st)
+{
+    srv_rig *rig = st->rig;
+    const srv_product *w = st->waiting;
+    if (st->prefetch || !w || st->content != WIRE_CONTENT_RENDER || !srv->lim.render_pipeline) return;
+    if (rig->version == w->version || st->lead_ns < st->interval_ns) return;
+    srv_product *q = find_product(rig, st, rig->version);
+    if (!q) q = start_product(srv, rig, st);
+    if (!q) return;
+    q->used = ++srv->cache_tick;
+    st->prefetch = q;
+    st->prefetch_time = srv_now_ns();
+    srv->metrics.render_prefetched++;
+}
+
+/* st's frame is out: the product rendered ahead for it becomes the one it
+ * waits for (or, finished first, is offered now). */
+static void take_prefetch(srv_server *srv, srv_stream *st)
+{
+    srv_product *q = st->prefetch;
+    if (!q) return;
+    st->prefetch = NULL;
+    if (q->computing) {
+        st->waiting = q;
+        st->kick_time = st->prefetch_time;
+    } else if (q->frame) {
+        q->used = ++srv->cache_tick;
+        offer(srv, st, q->frame);
+    }
+}
+
 /* Smooths how long this stream waits for a computed frame (the prefetch
  * lead): rises at once, decays by 1/8 per frame. */
 static void note_lead(srv_stream *st)
@@ -630,7 +684,49 @@ int srv_stream_timer_init(srv_server *srv, srv_stream *st)
 static void frame_job_free(srv_frame_job *job)
 {
     free(job->data);
+    free(job->rgb);
     free(job);
+}
+
+static void stage_add(double s, double *sum, double *max)
+{
+    *sum += s;
+    if (s > *max) *max = s;
+}
+
+/* A rendered frame's GL step came back, counted once whatever follows. */
+static void note_render(srv_metrics *m, const srv_frame_job *job)
+{
+    if (job->gl_ran) m->frames_rendered++;
+    else m->render_reused++;
+    m->render_count++;
+    stage_add(job->render_s, &m->render_sum, &m->render_max);
+    stage_add(job->readback_s, &m->readback_sum, &m->readback_max);
+}
+
+/* The GL step of a pipelined frame is done: its encode goes to the CPU
+ * lane, and the render thread may take the next state of the streams that
+ * wait for this frame. */
+static void render_step_done(srv_server *srv, srv_frame_job *job)
+{
+    srv_rig *rig = NULL;
+    for (int i = 0; i < srv->ninflight; i++)
+        if (srv->inflight[i].job_id == job->id) rig = srv->inflight[i].rig;
+    srv_product *p = NULL;
+    if (rig)
+        for (p = rig->products; p; p = p->next)
+            if (p->job_id == job->id && p->computing) break;
+    /* No product left (the rig or the stream went away), or the queue is
+     * stopping: nothing to encode for. */
+    if (!p || !srv_jobs_lane_on(&srv->jobs, SRV_LANE_CPU)) {
+        frame_complete(srv, job, 1);
+        return;
+    }
+    p->rendered = 1;
+    srv_job_init(&job->job, SRV_LANE_CPU, srv_frame_work, frame_done, frame_cancelled, srv);
+    srv_jobs_submit(&srv->jobs, &job->job);
+    for (srv_stream *st = rig->streams; st; st = st->rnext)
+            if (st->waiting == p) maybe_prefetch(srv, st);
 }
 
 /* Both ends of a frame job: `cancelled` says whether the loop asked for it
@@ -648,6 +744,10 @@ static void frame_complete(srv_server *srv, srv_frame_job *job, int cancelled)
     if (!cancelled && job->rc == 0) {
         srv->metrics.frames_computed++;
         srv_metrics_eval(&srv->metrics, job->seconds);
+    }
+    if (job->encoded && job->content == WIRE_CONTENT_RENDER) {
+        srv->metrics.encode_count++;
+        stage_add(job->encode_s, &srv->metrics.encode_sum, &srv->metrics.encode_max);
     }
     srv_product *p = NULL, **pp = NULL;
     if (rig)
@@ -698,6 +798,7 @@ static void frame_complete(srv_server *srv, srv_frame_job *job, int cancelled)
         st->waiting = NULL;
         note_lead(st);
         if (p->frame) offer(srv, st, p->frame);
+        take_prefetch(srv, st);
         srv_stream_kick(srv, st);
     }
     prune(srv, rig);
@@ -707,7 +808,17 @@ static void frame_complete(srv_server *srv, srv_frame_job *job, int cancelled)
 static void frame_done(srv_job *j)
 {
     srv_frame_job *job = (srv_frame_job *)j;
-    frame_complete(job->job.ctx, job, atomic_load(&j->cancel));
+    srv_server *srv = job->job.ctx;
+    if (job->rendered && !job->noted) {
+        job->noted = 1;
+        note_render(&srv->metrics, job);
+    }
+    int cancelled = atomic_load(&j->cancel);
+    if (job->rgb && !cancelled && job->rc == 0) {
+        render_step_done(srv, job);
+        return;
+    }
+    frame_complete(srv, job, cancelled);
 }
 
 /* Never ran: skipped after srv_job_cancel or at shutdown (cancelled), or

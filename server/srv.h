@@ -120,6 +120,7 @@ typedef struct srv_product {
     float camera[3];     /* yaw, pitch, distance: part of the key for rendered frames */
     srv_frame *frame;    /* NULL while computing or after a failure */
     int computing;
+    int rendered;        /* a rendered frame's GL step is done; it is being encoded */
     srv_job *job;        /* while queued or running: for cancellation only */
     uint64_t used;       /* srv->cache_tick when a stream last took it (LRU) */
 } srv_product;
@@ -140,6 +141,10 @@ typedef struct srv_stream {
     uint64_t sent_version;
     int sent_any;
     srv_product *waiting; /* product being computed for this stream */
+    /* A rendered stream slower than its rate: the next state's product,
+     * started while `waiting` is still being encoded (rigs.c prefetch). */
+    srv_product *prefetch;
+    uint64_t prefetch_time;
     srv_frame *pending;   /* the one unsent frame */
     int inflight;         /* a frame write of this stream is not done */
     int dead;             /* unsubscribed; freed when the timer closes */
@@ -257,6 +262,18 @@ typedef struct srv_frame_job {
     size_t len;
     uint64_t t_ready;
     double seconds;             /* evaluation (or rendering) + encoding */
+    /* Rendered frames go in two steps (docs/SERVER.md "Rendered frames"):
+     * the GL lane renders and reads back into rgb and sets `rendered`; the
+     * loop then queues the same job on the CPU lane, which encodes, so the
+     * GL lane is free for the next frame meanwhile. */
+    int pipeline;               /* set by the loop: encode on the CPU lane */
+    int rendered;               /* the GL step is done, rgb holds the pixels */
+    int gl_ran;                 /* the GL pipeline ran (0: the renderer's frame cache) */
+    int encoded;                /* the encode step ran */
+    int noted;                  /* the loop has counted the GL step in the metrics */
+    int msaa;                   /* --render-msaa; 0: the render thread's choice */
+    uint8_t *rgb;               /* rendered pixels awaiting the encode step */
+    double render_s, readback_s, encode_s;
 } srv_frame_job;
 void srv_frame_work(srv_job *job, srv_worker *w);
 
@@ -311,6 +328,12 @@ typedef struct srv_metrics {
     uint64_t ll_applied;
     uint64_t ll_dropped[SRV_LL_NREASONS];
     uint64_t states_sent;
+    /* Rendered frames (content 3): GL pipeline runs, frames the renderer's
+     * own cache answered, and where each frame's time went. */
+    uint64_t frames_rendered, render_reused, render_prefetched;
+    uint64_t render_count, encode_count;
+    double render_sum, readback_sum, encode_sum;
+    double render_max, readback_max, encode_max;
 } srv_metrics;
 
 extern const double srv_hist_bounds[SRV_HIST_BUCKETS];

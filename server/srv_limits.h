@@ -66,6 +66,12 @@
     X("threads", pool_threads, INT, 0, 0, 1024, \
       "worker pool threads, 0 = one per CPU", \
       "The project's worker pool that every evaluation spreads over.") \
+    X("render-msaa", render_msaa, INT, 0, 0, 4, \
+      "samples per pixel of rendered frames (1, 2 or 4), 0 = 1 on llvmpipe and 4 on a GPU", \
+      "4x MSAA is most of a software frame's cost (docs/RENDER.md); choose it where the budget allows.") \
+    X("render-pipeline", render_pipeline, INT, 1, 0, 1, \
+      "1: a rendered frame is encoded on an eval thread while the next one renders; 0: all on the render thread", \
+      "0 is the serial path, kept so scripts/bench-render-stream.sh can show what the pipeline gives.") \
     X("max-uploads", max_uploads, INT, 2, 1, 64, \
       "uploads computed at once", \
       "Server-wide; more are answered BUSY.") \

@@ -1182,6 +1182,145 @@ static void test_render_frames(void)
 }
 
 
+/* Subscribes a rendered U8 stream; 0 when the build has no renderer (the
+ * refusal checked as the protocol says). */
+static uint32_t subscribe_render(client *c, uint32_t h, int enc, int w, int ht)
+{
+    uint32_t id = subscribe_req(c, h, WIRE_CONTENT_RENDER, enc, w, ht, 0, 0);
+    ASSERT_EQ_INT(cl_reply(c, 5000), 1);
+    if (c->m.type == WIRE_ERROR) {
+        ASSERT_EQ_INT(c->m.u.error.code, WIRE_CODE_UNSUPPORTED);
+        ASSERT_EQ_INT(c->m.id, id);
+        return 0;
+    }
+    ASSERT_EQ_INT(c->m.type, WIRE_SUBSCRIBED);
+    return c->m.u.subscribed.stream;
+}
+
+/* Issue 16: a rendered stream whose state does not change is never
+ * rendered again: identical SET_STATEs start no job, and a picture the
+ * renderer has made (another encoding of it, or a state it returns to) is
+ * answered by its frame cache, not the GL pipeline (counted in /metrics). */
+static void test_render_unchanged_no_rerender(void)
+{
+    server sv;
+    start_server_args(&sv, NULL, 1);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    uint32_t s = subscribe_render(&c, h, WIRE_ENC_U8, 96, 64);
+    if (!s) { cl_close(&c); stop_server(&sv); return; }
+    frame f0, f1, fj, f2, f3;
+    ASSERT_EQ_INT(next_frame(&c, s, &f0, 240000), 1); /* see test_render_frames */
+    float w[] = { 0.8f }, zero[] = { 0.0f };
+    set_state_ok(&c, h, 2, 1.0f, 1, AF, w);
+    ASSERT_EQ_INT(next_frame(&c, s, &f1, 60000), 1);
+    ASSERT_EQ_INT(f1.f.state_seq, 2);
+    ASSERT(memcmp(f0.data, f1.data, f0.f.data_len) != 0);
+    ping_ok(&c);
+    long rendered = scrape(sv.mport, "blush_frames_rendered_total");
+    long reused = scrape(sv.mport, "blush_render_reused_total");
+    long computed = scrape(sv.mport, "blush_frames_computed_total");
+    ASSERT_EQ_INT(rendered, 2); /* neutral, then the new state */
+    ASSERT_EQ_INT(reused, 0);
+
+    /* The same state five more times: each is acknowledged, none makes a
+     * new version. After the PONG the loop has handled them all, and a
+     * job started by any would be in flight or counted. */
+    for (uint32_t seq = 3; seq <= 7; seq++) set_state_ok(&c, h, seq, 1.0f, 1, AF, w);
+    ping_ok(&c);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_jobs_inflight"), 0);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_rendered_total"), rendered);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_render_reused_total"), reused);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_computed_total"), computed);
+    frame none;
+    ASSERT_EQ_INT(next_frame(&c, s, &none, 300), 0); /* and no frame goes out */
+
+    /* The same picture as JPEG: a product of its own, pixels from the
+     * renderer's cache. */
+    uint32_t sj = subscribe_render(&c, h, WIRE_ENC_JPEG, 96, 64);
+    ASSERT(sj != 0);
+    ASSERT_EQ_INT(next_frame(&c, sj, &fj, 60000), 1);
+    ASSERT(fj.f.data_len > 100 && fj.data[0] == 0xff && fj.data[1] == 0xd8);
+    ASSERT_EQ_INT(fj.f.state_seq, 7);
+    ping_ok(&c);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_rendered_total"), rendered);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_render_reused_total"), reused + 1);
+
+    /* Back to the neutral state (a new version, both streams behind): the
+     * first picture again, from the cache, byte for byte. */
+    set_state_ok(&c, h, 8, 1.0f, 1, AF, zero);
+    ASSERT_EQ_INT(next_frame(&c, s, &f2, 60000), 1);
+    ASSERT_EQ_INT(f2.f.state_seq, 8);
+    ASSERT_EQ_INT(f2.f.data_len, f0.f.data_len);
+    ASSERT(memcmp(f2.data, f0.data, f0.f.data_len) == 0);
+    ASSERT_EQ_INT(next_frame(&c, sj, &f3, 60000), 1);
+    ASSERT_EQ_INT(f3.f.state_seq, 8);
+    ping_ok(&c);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_rendered_total"), rendered);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_render_reused_total"), reused + 3);
+    free(f0.data); free(f1.data); free(fj.data); free(f2.data); free(f3.data);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+/* Issue 16: a burst of states on a rendered stream (the render pipeline
+ * may render the next state while a frame is encoded): frames go out in
+ * state order, never twice for one state, and the last one is the last
+ * state's picture, the one a fresh viewer of that state gets. */
+static void test_render_burst_in_order(void)
+{
+    server sv;
+    start_server_args(&sv, NULL, 1);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "");
+    uint32_t s = subscribe_render(&c, h, WIRE_ENC_U8, 128, 96);
+    if (!s) { cl_close(&c); stop_server(&sv); return; }
+    frame f0;
+    ASSERT_EQ_INT(next_frame(&c, s, &f0, 240000), 1);
+    enum { NSTATES = 40, SEQ0 = 10 };
+    float w = 0.0f;
+    for (int i = 0; i < NSTATES; i++) {
+        w = (float)(i + 1) / NSTATES;
+        send_state(&c, h, SEQ0 + (uint32_t)i, 1.0f, 1, AF, &w, 1);
+    }
+    int oks = 0, nframes = 0;
+    uint32_t last = 0, final_seq = SEQ0 + NSTATES - 1;
+    uint8_t *lastpx = NULL;
+    size_t lastlen = 0;
+    while (oks < NSTATES || last != final_seq) {
+        ASSERT_EQ_INT(cl_recv(&c, 60000), 1);
+        if (c.m.type == WIRE_OK) { oks++; continue; }
+        ASSERT_EQ_INT(c.m.type, WIRE_FRAME);
+        if (c.m.u.frame.stream != s) continue;
+        ASSERT(c.m.u.frame.state_seq > last); /* in order, once each */
+        last = c.m.u.frame.state_seq;
+        nframes++;
+        free(lastpx);
+        lastlen = c.m.u.frame.data_len;
+        lastpx = malloc(lastlen);
+        ASSERT(lastpx != NULL);
+        memcpy(lastpx, c.m.u.frame.data, lastlen);
+    }
+    printf("burst: %d frames for %d states, %ld rendered ahead of their turn, %ld GL renders\n", nframes, NSTATES,
+           scrape(sv.mport, "blush_render_prefetched_total"), scrape(sv.mport, "blush_frames_rendered_total"));
+    client d;
+    hello(&d, sv.port);
+    uint32_t hd = do_open(&d, "ann", "");
+    set_state_ok(&d, hd, 1, 1.0f, 1, AF, &w);
+    uint32_t sd = subscribe_render(&d, hd, WIRE_ENC_U8, 128, 96);
+    frame fd;
+    ASSERT_EQ_INT(next_frame(&d, sd, &fd, 60000), 1);
+    ASSERT_EQ_INT(fd.f.data_len, lastlen);
+    ASSERT(memcmp(fd.data, lastpx, lastlen) == 0);
+    ASSERT(memcmp(f0.data, lastpx, lastlen) != 0);
+    free(f0.data); free(fd.data); free(lastpx);
+    cl_close(&d);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
 /* ------------------------------------------------------------------ */
 /* Issue 17: six faults a hostile client found, each reproduced as sent */
 
@@ -1424,6 +1563,8 @@ static const test_case cases[] = {
     TEST(test_sigterm_with_clients),
     TEST(test_connection_limit),
     TEST(test_render_frames),
+    TEST(test_render_unchanged_no_rerender),
+    TEST(test_render_burst_in_order),
     TEST(test_issue17_product_cache_bounded),
     TEST(test_issue17_metrics_flood_leaves_descriptors),
     TEST(test_issue17_fd_reserve_sends_limit),
