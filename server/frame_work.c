@@ -40,6 +40,7 @@ typedef struct frame_thread {
     rnd_renderer *r;
     int render_failed;
     int msaa;             /* samples for served frames: 1 on llvmpipe, 0 = the default */
+    int sss_taps;         /* SSS taps for served frames: 7 on llvmpipe, 0 = the default */
 } frame_thread;
 
 static void frame_thread_free(void *p)
@@ -138,7 +139,12 @@ static void gl_frame(frame_thread *t, srv_frame_job *j)
             /* On a software rasteriser 4x MSAA is most of a frame's cost
              * (docs/RENDER.md: ~75 % on llvmpipe), so served frames there use
              * one sample and keep their rate; a GPU gets the default 4. */
-            t->msaa = strstr(rnd_renderer_gl_renderer(t->r), "llvmpipe") ? 1 : 0;
+            int soft = strstr(rnd_renderer_gl_renderer(t->r), "llvmpipe") != NULL;
+            t->msaa = soft ? 1 : 0;
+            /* And 7 SSS taps instead of 17: docs/PARETO.md measured 7 to 33
+             * taps equal within 0.002 mean ΔE2000 at 512², 7 being 17 %
+             * cheaper than 17 on llvmpipe. */
+            t->sss_taps = soft ? 7 : 0;
         }
     }
     if (t->render_failed || !t->r) {
@@ -148,6 +154,7 @@ static void gl_frame(frame_thread *t, srv_frame_job *j)
     }
     rnd_view v = { 0 };
     v.msaa = j->msaa ? j->msaa : t->msaa; /* --render-msaa, else the platform's choice */
+    v.sss_taps = t->sss_taps;
     v.width = j->width;
     v.height = j->height;
     v.yaw_deg = j->camera[0];

@@ -609,6 +609,7 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
     }
     st->kick_time = now;
     p->used = ++srv->cache_tick;
+    if (st->prefetch == p) st->prefetch = NULL; /* what it rendered ahead is now its turn */
     if (p->frame) offer(srv, st, p->frame);
     else if (p->computing) st->waiting = p;
     /* else: this state failed to evaluate (logged); wait for the next. */
@@ -647,8 +648,9 @@ static void take_prefetch(srv_server *srv, srv_stream *st)
     if (q->computing) {
         st->waiting = q;
         st->kick_time = st->prefetch_time;
-    } else if (q->frame) {
-        q->used = ++srv->cache_tick;
+    } else if (q->frame && (!st->sent_any || q->version > st->sent_version) &&
+               (!st->pending || st->pending->version < q->version)) {
+        q->used = ++srv->cache_tick; /* newer than anything the stream has: never a frame twice */
         offer(srv, st, q->frame);
     }
 }

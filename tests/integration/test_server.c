@@ -1271,7 +1271,8 @@ static void test_render_unchanged_no_rerender(void)
 static void test_render_burst_in_order(void)
 {
     server sv;
-    start_server_args(&sv, NULL, 1);
+    const char *extra[] = { "--max-fps", "1000", NULL };
+    start_server_args(&sv, extra, 1);
     client c;
     hello(&c, sv.port);
     uint32_t h = do_open(&c, "ann", "");
@@ -1305,6 +1306,31 @@ static void test_render_burst_in_order(void)
     }
     printf("burst: %d frames for %d states, %ld rendered ahead of their turn, %ld GL renders\n", nframes, NSTATES,
            scrape(sv.mport, "blush_render_prefetched_total"), scrape(sv.mport, "blush_frames_rendered_total"));
+
+    /* Then rounds of two states at once, the next round once the last
+     * state's frame is in: the second arrives while the first renders, so
+     * the render thread takes it as soon as the first is rendered, before
+     * its encode is done (the stream is slower than its rate: --max-fps
+     * 1000). Frames stay in order and end on each round's last state. */
+    long ahead0 = scrape(sv.mport, "blush_render_prefetched_total");
+    uint32_t seq = final_seq;
+    for (int r = 0; r < 20; r++) {
+        float wa = 0.3f + 0.01f * (float)r, wb = 0.6f + 0.01f * (float)r;
+        send_state(&c, h, ++seq, 1.0f, 1, AF, &wa, 1);
+        send_state(&c, h, ++seq, 1.0f, 1, AF, &wb, 1);
+        int got = 0;
+        while (got < 2 || last != seq) {
+            ASSERT_EQ_INT(cl_recv(&c, 60000), 1);
+            if (c.m.type == WIRE_OK) { got++; continue; }
+            ASSERT_EQ_INT(c.m.type, WIRE_FRAME);
+            if (c.m.u.frame.stream != s) continue;
+            ASSERT(c.m.u.frame.state_seq > last);
+            last = c.m.u.frame.state_seq;
+        }
+    }
+    long ahead = scrape(sv.mport, "blush_render_prefetched_total") - ahead0;
+    printf("rounds: %ld of 20 second states rendered ahead\n", ahead);
+    ASSERT_GT(ahead, 0);
     client d;
     hello(&d, sv.port);
     uint32_t hd = do_open(&d, "ann", "");
