@@ -13,10 +13,12 @@
 # the GL pipeline and how many were rendered ahead while the previous one
 # was encoded, the server's CPU % and the 1-minute load average.
 #
-# Cases: "serial" is --render-pipeline 0 (render, readback and encode in
-# turn on the render thread, as before the pipeline); every other row runs
-# the pipeline. Environment: DURATION (s per case, default 10), CASES (a
-# subset, e.g. CASES="serial-512-jpeg-1 pipe-512-jpeg-1").
+# Cases MODE-SIDE-ENCODING-MSAA: MODE "serial" is --render-pipeline 0
+# (render, readback and encode in turn on the render thread), "pipe" the
+# pipeline, "base" the blushd given in $BASE_BLUSHD (e.g. one built from an
+# older commit: its own defaults, no stage times in its /metrics, MSAA
+# ignored). Environment: DURATION (s per case, default 10), CASES (a subset,
+# e.g. CASES="base-512-jpeg-1 pipe-512-jpeg-1"), BASE_BLUSHD.
 set -euo pipefail
 BIN=${1:-build/bin}
 DURATION=${DURATION:-10}
@@ -40,11 +42,17 @@ metrics() { curl -s "http://127.0.0.1:$MPORT/metrics"; }
 printf '%-18s %6s %10s %11s %9s %8s %7s %6s %6s\n' case fps render_ms readback_ms encode_ms gl_renders ahead cpu% load1
 for c in $CASES; do
     IFS=- read -r mode side enc msaa <<<"$c"
-    pipe=1; [ "$mode" = serial ] && pipe=0
+    server=("$BIN/blushd")
+    case $mode in
+        serial) server+=(--render-msaa "$msaa" --render-pipeline 0) ;;
+        pipe) server+=(--render-msaa "$msaa" --render-pipeline 1) ;;
+        base) [ -x "${BASE_BLUSHD:-}" ] || { echo "bench-render-stream: $c needs BASE_BLUSHD" >&2; exit 2; }
+              server=("$BASE_BLUSHD") ;;
+        *) echo "bench-render-stream: case $c: mode is serial, pipe or base" >&2; exit 2 ;;
+    esac
     rm -f "$T/port" "$T/mport"
-    "$BIN/blushd" --subjects "$T/subjects" --listen 127.0.0.1:0 --port-file "$T/port" \
-        --metrics 127.0.0.1:0 --metrics-port-file "$T/mport" \
-        --render-msaa "$msaa" --render-pipeline "$pipe" 2>"$T/blushd-$c.log" &
+    "${server[@]}" --subjects "$T/subjects" --listen 127.0.0.1:0 --port-file "$T/port" \
+        --metrics 127.0.0.1:0 --metrics-port-file "$T/mport" 2>"$T/blushd-$c.log" &
     SP=$!
     for _ in $(seq 200); do [ -s "$T/port" ] && [ -s "$T/mport" ] && break; sleep 0.05; done
     PORT=$(cat "$T/port")
