@@ -811,7 +811,7 @@ static void frame_done(srv_job *j)
 {
     srv_frame_job *job = (srv_frame_job *)j;
     srv_server *srv = job->job.ctx;
-    if (job->rendered && !job->noted) {
+    if (job->rendered && !job->noted && job->rc == 0) { /* a failed render is counted as an error */
         job->noted = 1;
         note_render(&srv->metrics, job);
     }
