@@ -18,10 +18,13 @@
 # pipeline, "base" the blushd given in $BASE_BLUSHD (e.g. one built from an
 # older commit: its own defaults, no stage times in its /metrics, MSAA
 # ignored). Environment: DURATION (s per case, default 10), CASES (a subset,
-# e.g. CASES="base-512-jpeg-1 pipe-512-jpeg-1"), BASE_BLUSHD.
+# e.g. CASES="base-512-jpeg-1 pipe-512-jpeg-1"), BASE_BLUSHD, ROUNDS (run the
+# case list this many times, interleaved, then print each case's median
+# row; default 1).
 set -euo pipefail
 BIN=${1:-build/bin}
 DURATION=${DURATION:-10}
+ROUNDS=${ROUNDS:-1}
 CASES=${CASES:-"serial-512-jpeg-1 pipe-512-jpeg-1 serial-512-png-1 pipe-512-png-1 pipe-256-jpeg-1 pipe-256-png-1 pipe-512-jpeg-2 pipe-512-jpeg-4 pipe-512-png-4 pipe-256-jpeg-4 pipe-256-png-4"}
 for p in blushd blush-client blush; do
     [ -x "$BIN/$p" ] || { echo "bench-render-stream: $BIN/$p not found (build first, or pass the bin folder)" >&2; exit 2; }
@@ -40,6 +43,7 @@ cp "$T/synth/subject.exr" "$T/subjects/s.exr"
 metrics() { curl -s "http://127.0.0.1:$MPORT/metrics"; }
 
 printf '%-18s %6s %10s %11s %9s %8s %7s %6s %6s\n' case fps render_ms readback_ms encode_ms gl_renders ahead cpu% load1
+for round in $(seq "$ROUNDS"); do
 for c in $CASES; do
     IFS=- read -r mode side enc msaa <<<"$c"
     server=("$BIN/blushd")
@@ -67,7 +71,7 @@ for c in $CASES; do
         >"$T/lt-$c.json" 2>"$T/lt-$c.err" || { cat "$T/lt-$c.err" >&2; exit 1; }
     metrics >"$T/m1"
     load=$(cut -d' ' -f1 /proc/loadavg)
-    python3 - "$c" "$T/m0" "$T/m1" "$T/lt-$c.json" "$load" <<'PY'
+    python3 - "$c" "$T/m0" "$T/m1" "$T/lt-$c.json" "$load" <<'PY' | tee -a "$T/rows"
 import json, re, sys
 name, m0, m1, lt, load = sys.argv[1:]
 def read(p):
@@ -97,3 +101,22 @@ PY
     wait "$SP" 2>/dev/null || true
     SP=
 done
+done
+if [ "$ROUNDS" -gt 1 ]; then
+    echo "median of $ROUNDS rounds:"
+    python3 - "$T/rows" $CASES <<'PY'
+import statistics, sys
+rows = {}
+for line in open(sys.argv[1]):
+    f = line.split()
+    rows.setdefault(f[0], []).append([float(x) for x in f[1:]])
+for c in sys.argv[2:]:
+    r = rows.get(c)
+    if not r:
+        continue
+    med = [statistics.median(col) for col in zip(*r)]
+    print("%-18s %6.1f %10.1f %11.1f %9.1f %8d %7d %6.0f %6.2f  (fps %s)" % (
+        c, med[0], med[1], med[2], med[3], med[4], med[5], med[6], med[7],
+        " ".join("%.1f" % x[0] for x in r)))
+PY
+fi
