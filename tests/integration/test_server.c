@@ -1264,6 +1264,44 @@ static void test_render_unchanged_no_rerender(void)
     stop_server(&sv);
 }
 
+/* Issue 16: --render-pipeline 0, the serial path kept for comparison:
+ * the same pictures (a state change changes them, the same state gives
+ * the same bytes as the pipeline's), each step timed, nothing ahead. */
+static void test_render_serial_path(void)
+{
+    frame fs[2], fp[2];
+    for (int pipe = 0; pipe <= 1; pipe++) {
+        server sv;
+        const char *extra[] = { "--render-pipeline", pipe ? "1" : "0", NULL };
+        start_server_args(&sv, extra, 1);
+        client c;
+        hello(&c, sv.port);
+        uint32_t h = do_open(&c, "ann", "");
+        uint32_t s = subscribe_render(&c, h, WIRE_ENC_U8, 96, 64);
+        if (!s) { cl_close(&c); stop_server(&sv); return; }
+        frame *f = pipe ? fp : fs;
+        ASSERT_EQ_INT(next_frame(&c, s, &f[0], 240000), 1);
+        float w[] = { 1.0f };
+        set_state_ok(&c, h, 2, 1.0f, 1, AF, w);
+        ASSERT_EQ_INT(next_frame(&c, s, &f[1], 60000), 1);
+        ASSERT_EQ_INT(f[1].f.state_seq, 2);
+        ASSERT(memcmp(f[0].data, f[1].data, f[0].f.data_len) != 0);
+        ping_ok(&c);
+        ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_rendered_total"), 2);
+        ASSERT_EQ_INT(scrape(sv.mport, "blush_render_stage_seconds_count{stage=\"render\"}"), 2);
+        ASSERT_EQ_INT(scrape(sv.mport, "blush_render_stage_seconds_count{stage=\"encode\"}"), 2);
+        if (!pipe) ASSERT_EQ_INT(scrape(sv.mport, "blush_render_prefetched_total"), 0);
+        cl_close(&c);
+        stop_server(&sv);
+    }
+    for (int i = 0; i < 2; i++) {
+        ASSERT_EQ_INT(fs[i].f.data_len, fp[i].f.data_len);
+        ASSERT(memcmp(fs[i].data, fp[i].data, fs[i].f.data_len) == 0);
+        free(fs[i].data);
+        free(fp[i].data);
+    }
+}
+
 /* Issue 16: a burst of states on a rendered stream (the render pipeline
  * may render the next state while a frame is encoded): frames go out in
  * state order, never twice for one state, and the last one is the last
@@ -1591,6 +1629,7 @@ static const test_case cases[] = {
     TEST(test_render_frames),
     TEST(test_render_unchanged_no_rerender),
     TEST(test_render_burst_in_order),
+    TEST(test_render_serial_path),
     TEST(test_issue17_product_cache_bounded),
     TEST(test_issue17_metrics_flood_leaves_descriptors),
     TEST(test_issue17_fd_reserve_sends_limit),
