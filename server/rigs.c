@@ -628,7 +628,10 @@ static void maybe_prefetch(srv_server *srv, srv_stream *st)
     srv_rig *rig = st->rig;
     const srv_product *w = st->waiting;
     if (st->prefetch || !w || st->content != WIRE_CONTENT_RENDER || !srv->lim.render_pipeline) return;
-    if (rig->version == w->version || st->lead_ns < st->interval_ns) return;
+    /* Both the smoothed wait and the last one: the smoothed lead alone
+     * stays high for a few dozen frames after the first (shader
+     * compilation), when a stream may well keep its rate. */
+    if (rig->version == w->version || st->lead_ns < st->interval_ns || st->last_wait_ns < st->interval_ns) return;
     srv_product *q = find_product(rig, st, rig->version);
     if (!q) q = start_product(srv, rig, st);
     if (!q) return;
@@ -662,6 +665,7 @@ static void note_lead(srv_stream *st)
     uint64_t now = srv_now_ns();
     if (!st->kick_time || now < st->kick_time) return;
     uint64_t d = now - st->kick_time;
+    st->last_wait_ns = d;
     st->lead_ns = d > st->lead_ns ? d : st->lead_ns - (st->lead_ns - d) / 8;
 }
 

@@ -112,6 +112,7 @@ typedef struct srv_stream {
     uint64_t last_send;   /* ns, when the last frame was handed to the socket */
     uint64_t kick_time;   /* ns, when this stream last asked for a frame to be computed */
     uint64_t lead_ns;     /* smoothed time from asking to having the frame (prefetch lead) */
+    uint64_t last_wait_ns; /* that time for the last frame alone */
     uint64_t sent_version;
     int sent_any;
     srv_product *waiting; /* product being computed for this stream */
