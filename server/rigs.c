@@ -732,7 +732,7 @@ static void render_step_done(srv_server *srv, srv_frame_job *job)
     srv_job_init(&job->job, SRV_LANE_CPU, srv_frame_work, frame_done, frame_cancelled, srv);
     srv_jobs_submit(&srv->jobs, &job->job);
     for (srv_stream *st = rig->streams; st; st = st->rnext)
-            if (st->waiting == p) maybe_prefetch(srv, st);
+        if (st->waiting == p) maybe_prefetch(srv, st);
 }
 
 /* Both ends of a frame job: `cancelled` says whether the loop asked for it
