@@ -29,6 +29,12 @@ typedef struct srv_metrics {
     uint64_t ll_applied;
     uint64_t ll_dropped[SRV_LL_NREASONS];
     uint64_t states_sent;
+    /* Rendered frames (content 3): GL pipeline runs, frames the renderer's
+     * own cache answered, and where each frame's time went. */
+    uint64_t frames_rendered, render_reused, render_prefetched;
+    uint64_t render_count, encode_count;
+    double render_sum, readback_sum, encode_sum;
+    double render_max, readback_max, encode_max;
 } srv_metrics;
 
 extern const double srv_hist_bounds[SRV_HIST_BUCKETS];

@@ -94,6 +94,7 @@ typedef struct srv_product {
     float camera[3];     /* yaw, pitch, distance: part of the key for rendered frames */
     srv_frame *frame;    /* NULL while computing or after a failure */
     int computing;
+    int rendered;        /* a rendered frame's GL step is done; it is being encoded */
     srv_job *job;        /* while queued or running: for cancellation only */
     uint64_t used;       /* srv->cache_tick when a stream last took it (LRU) */
 } srv_product;
@@ -111,9 +112,14 @@ typedef struct srv_stream {
     uint64_t last_send;   /* ns, when the last frame was handed to the socket */
     uint64_t kick_time;   /* ns, when this stream last asked for a frame to be computed */
     uint64_t lead_ns;     /* smoothed time from asking to having the frame (prefetch lead) */
+    uint64_t last_wait_ns; /* that time for the last frame alone */
     uint64_t sent_version;
     int sent_any;
     srv_product *waiting; /* product being computed for this stream */
+    /* A rendered stream slower than its rate: the next state's product,
+     * started while `waiting` is still being encoded (rigs.c prefetch). */
+    srv_product *prefetch;
+    uint64_t prefetch_time;
     srv_frame *pending;   /* the one unsent frame */
     int inflight;         /* a frame write of this stream is not done */
     int dead;             /* unsubscribed; freed when the timer closes */
@@ -172,6 +178,18 @@ typedef struct srv_frame_job {
     size_t len;
     uint64_t t_ready;
     double seconds;             /* evaluation (or rendering) + encoding */
+    /* Rendered frames go in two steps (docs/SERVER.md "Rendered frames"):
+     * the GL lane renders and reads back into rgb and sets `rendered`; the
+     * loop then queues the same job on the CPU lane, which encodes, so the
+     * GL lane is free for the next frame meanwhile. */
+    int pipeline;               /* set by the loop: encode on the CPU lane */
+    int rendered;               /* the GL step is done, rgb holds the pixels */
+    int gl_ran;                 /* the GL pipeline ran (0: the renderer's frame cache) */
+    int encoded;                /* the encode step ran */
+    int noted;                  /* the loop has counted the GL step in the metrics */
+    int msaa;                   /* --render-msaa; 0: the render thread's choice */
+    uint8_t *rgb;               /* rendered pixels awaiting the encode step */
+    double render_s, readback_s, encode_s;
 } srv_frame_job;
 void srv_frame_work(srv_job *job, srv_worker *w);
 
