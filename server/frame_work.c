@@ -83,6 +83,7 @@ static void cpu_frame(srv_worker *w, srv_encoder *enc, srv_frame_job *j)
     j->rc = rig_eval_sized(j->subject, &j->state, j->width, j->height, w->pool, hb, &re);
     if (j->rc < 0) { snprintf(j->err, sizeof j->err, "evaluation: %s", re.msg); goto done; }
     if (j->content == WIRE_CONTENT_HEMOGLOBIN) {
+        j->t_eval1 = srv_now_ns();
         j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 1, hb, NULL,
                            &j->data, &j->len, j->err, sizeof j->err);
     } else if (j->content == WIRE_CONTENT_ALBEDO) {
@@ -99,6 +100,7 @@ static void cpu_frame(srv_worker *w, srv_encoder *enc, srv_frame_job *j)
         j->rc = resize_like_eval(s->melanin, s->width, s->height, cm, j->width, j->height);
         if (j->rc == 0) j->rc = skin_albedo_eval(l, cm, hb, np, rgb);
         if (j->rc < 0) { snprintf(j->err, sizeof j->err, "albedo evaluation failed"); goto done; }
+        j->t_eval1 = srv_now_ns();
         j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 3, rgb, NULL,
                            &j->data, &j->len, j->err, sizeof j->err);
     } else {
@@ -147,6 +149,7 @@ static void gl_frame(frame_thread *t, srv_frame_job *j)
         return;
     }
     j->rc = rnd_render(t->r, j->subject, &j->state, &v, rgb, j->err, sizeof j->err);
+    j->t_eval1 = srv_now_ns();
     if (j->rc == 0)
         j->rc = srv_encode(&t->enc, j->encoding, j->quality, j->width, j->height, 3, NULL, rgb,
                            &j->data, &j->len, j->err, sizeof j->err);
@@ -157,6 +160,7 @@ void srv_frame_work(srv_job *job, srv_worker *w)
 {
     srv_frame_job *j = (srv_frame_job *)job;
     double t0 = now_s();
+    j->t_eval0 = srv_now_ns();
     j->code = WIRE_CODE_INTERNAL;
     frame_thread *t = thread_state(w);
     if (!t) {

@@ -187,6 +187,14 @@ static void metrics_text(srv_server *srv, sbuf *b)
     sb_printf(b, "blush_eval_seconds_bucket{le=\"+Inf\"} %llu\n", (unsigned long long)m->eval_count);
     sb_printf(b, "blush_eval_seconds_sum %.9f\nblush_eval_seconds_count %llu\n", m->eval_sum,
               (unsigned long long)m->eval_count);
+    /* Per-stage frame latency (latency.h): sized first, then written. */
+    size_t need = srv_latency_text(&m->lat, NULL, 0);
+    char *lat = malloc(need + 1);
+    if (lat) {
+        srv_latency_text(&m->lat, lat, need + 1);
+        sb_printf(b, "%s", lat);
+        free(lat);
+    }
 }
 
 static void http_send(http_conn *hc, const char *status, const char *type, sbuf body);

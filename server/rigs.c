@@ -280,6 +280,7 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
      * loop has seen the job come back. */
     rig->subj->refs++;
     srv->inflight[srv->ninflight++] = (struct srv_inflight){ j->id, rig, rig->subj };
+    j->t_queued = srv_now_ns();
     srv_jobs_submit(&srv->jobs, &j->job);
     return p;
 }
@@ -673,6 +674,9 @@ static void frame_complete(srv_server *srv, srv_frame_job *job, int cancelled)
             f->seq = p->seq;
             f->t_state = p->t_state;
             f->t_ready = job->t_ready;
+            f->t_queued = job->t_queued;
+            f->t_eval0 = job->t_eval0;
+            f->t_eval1 = job->t_eval1;
             f->content = p->content;
             f->encoding = p->encoding;
             f->width = p->width;

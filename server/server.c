@@ -40,6 +40,7 @@ typedef struct srv_write {
     uint8_t *buf;
     srv_frame *frame;
     uint32_t stream_id;
+    uint64_t t_first;      /* frames: handed to uv_write (latency.h) */
     uint8_t head[WIRE_FRAME_HEAD];
     uint8_t ws_head[WS_HEAD_MAX]; /* a WebSocket connection's frame head */
 } srv_write;
@@ -71,6 +72,9 @@ static void on_write(uv_write_t *req, int status)
             srv->metrics.frames_sent++;
             srv->metrics.bytes_sent += w->bytes;
             c->last_activity = srv_now_ns();
+            const srv_frame *f = w->frame;
+            srv_frame_times tm = { f->t_state, f->t_queued, f->t_eval0, f->t_eval1, f->t_ready };
+            srv_latency_frame(&srv->metrics.lat, &tm, w->t_first, c->last_activity);
         }
         srv_frame_release(w->frame);
         if (!c->closed && c->state == SRV_CONN_READY) {
@@ -182,7 +186,13 @@ int srv_conn_send_frame(srv_conn *c, srv_stream *st, srv_frame *f)
     w->bytes = WIRE_FRAME_HEAD + f->len;
     f->refs++;
     uv_buf_t b[2] = { uv_buf_init((char *)w->head, WIRE_FRAME_HEAD), uv_buf_init((char *)f->data, (unsigned)f->len) };
-    if (queue_write(c, w, b, f->len ? 2 : 1) != 0) {
+    /* uv_write writes at once when its queue is empty: what is still
+     * queued after it tells whether the kernel took any byte now. */
+    size_t q0 = uv_stream_get_write_queue_size(&c->h.stream);
+    w->t_first = srv_now_ns();
+    int qrc = queue_write(c, w, b, f->len ? 2 : 1);
+    if (qrc == 0 && uv_stream_get_write_queue_size(&c->h.stream) >= q0 + w->bytes) c->srv->metrics.lat.writes_blocked++;
+    if (qrc != 0) {
         srv_frame_release(f);
         free(w);
         hard_close(c);

@@ -36,6 +36,7 @@
 #include "emotion.h"
 #include "encode.h"
 #include "jobs.h"
+#include "latency.h"
 #include "net.h"
 #include "srv_limits.h"
 #include "subjects.h"
@@ -98,6 +99,7 @@ typedef struct srv_frame {
     uint64_t version;   /* of the rig state it shows */
     uint32_t seq;       /* seq of that state when it was made */
     uint64_t t_state, t_ready;
+    uint64_t t_queued, t_eval0, t_eval1; /* stage stamps (latency.h) */
     uint8_t content, encoding;
     uint16_t width, height;
     uint8_t *data;
@@ -256,6 +258,7 @@ typedef struct srv_frame_job {
     uint8_t *data;
     size_t len;
     uint64_t t_ready;
+    uint64_t t_queued, t_eval0, t_eval1; /* stage stamps (latency.h) */
     double seconds;             /* evaluation (or rendering) + encoding */
 } srv_frame_job;
 void srv_frame_work(srv_job *job, srv_worker *w);
@@ -311,6 +314,7 @@ typedef struct srv_metrics {
     uint64_t ll_applied;
     uint64_t ll_dropped[SRV_LL_NREASONS];
     uint64_t states_sent;
+    srv_latency lat;            /* per-stage frame latency (latency.h) */
 } srv_metrics;
 
 extern const double srv_hist_bounds[SRV_HIST_BUCKETS];

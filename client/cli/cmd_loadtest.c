@@ -33,9 +33,12 @@
  * first frame after it (viewers) or its next READY (operators, which get
  * no frames). */
 #include <math.h>
+#include <netdb.h>
+#include <poll.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include "bcli.h"
@@ -87,6 +90,19 @@ typedef struct samples {
     size_t n, cap;
 } samples;
 
+/* The server's per-stage histograms (blush_frame_stage_seconds, latency.h
+ * of blushd) as scraped from --metrics: cumulative counts per bound. */
+#define LT_STAGES 7
+#define LT_BOUNDS 48
+static const char *const lt_stage_names[LT_STAGES] = { "schedule", "queue", "eval", "encode", "hold", "write", "total" };
+typedef struct scrape {
+    int ok;
+    int nb;                         /* finite bounds, the same for every stage */
+    double le[LT_BOUNDS];
+    double cum[LT_STAGES][LT_BOUNDS + 1]; /* last: +Inf */
+    double frames_sent;
+} scrape;
+
 struct lt {
     uv_loop_t *loop;
     char subject[BLUSH_CLIENT_SUBJECT_MAX], inst_prefix[BLUSH_CLIENT_SUBJECT_MAX];
@@ -103,7 +119,9 @@ struct lt {
     uint64_t t_ready, t_win0, t_win1;
     uv_timer_t ctl;
     bcli_signals sig;
-    samples lat_server, lat_e2e, lat_send;
+    samples lat_server, lat_e2e, lat_send, lat_ready_recv;
+    const char *metrics;  /* --metrics HOST:PORT, or NULL */
+    scrape sc0, sc1;
     uint64_t local_errors, bad_frames, setup_failures;
     int64_t max_abs_offset;
     uint64_t max_rtt;
@@ -153,6 +171,8 @@ static void print_lat(const char *name, samples *s, int last)
     qsort(s->v, s->n, sizeof(double), cmp_d);
     printf("    \"%s\": {\"n\": %zu, \"p50\": ", name, s->n);
     print_num(pct(s, 50));
+    printf(", \"p90\": ");
+    print_num(pct(s, 90));
     printf(", \"p95\": ");
     print_num(pct(s, 95));
     printf(", \"p99\": ");
@@ -200,6 +220,162 @@ static double self_cpu_s(void)
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
     return (double)ru.ru_utime.tv_sec + ru.ru_utime.tv_usec / 1e6 + (double)ru.ru_stime.tv_sec + ru.ru_stime.tv_usec / 1e6;
+}
+
+/* ---- the server's /metrics (--metrics) ---- */
+
+/* One GET /metrics over a blocking socket, bounded to 2 s: it runs at the
+ * window's two edges only, where pausing this loop for a moment costs no
+ * measurement. Returns a malloc'd body or NULL (err filled). */
+static char *http_get_metrics(const char *hostport, char *err, size_t errlen)
+{
+    char host[256];
+    const char *colon = strrchr(hostport, ':');
+    if (!colon || colon == hostport || (size_t)(colon - hostport) >= sizeof host) {
+        snprintf(err, errlen, "--metrics \"%s\" is not HOST:PORT", hostport);
+        return NULL;
+    }
+    memcpy(host, hostport, (size_t)(colon - hostport));
+    host[colon - hostport] = 0;
+    if (host[0] == '[' && strlen(host) > 2 && host[strlen(host) - 1] == ']') {
+        memmove(host, host + 1, strlen(host));
+        host[strlen(host) - 1] = 0;
+    }
+    struct addrinfo hints = { .ai_socktype = SOCK_STREAM }, *ai = NULL;
+    int g = getaddrinfo(host, colon + 1, &hints, &ai);
+    if (g != 0) {
+        snprintf(err, errlen, "--metrics %s: %s", hostport, gai_strerror(g));
+        return NULL;
+    }
+    int fd = socket(ai->ai_family, SOCK_STREAM, 0);
+    if (fd < 0 || connect(fd, ai->ai_addr, ai->ai_addrlen) < 0) {
+        snprintf(err, errlen, "--metrics %s: cannot connect", hostport);
+        if (fd >= 0) close(fd);
+        freeaddrinfo(ai);
+        return NULL;
+    }
+    freeaddrinfo(ai);
+    static const char req[] = "GET /metrics HTTP/1.0\r\nHost: blush\r\n\r\n";
+    if (send(fd, req, sizeof req - 1, MSG_NOSIGNAL) != (ssize_t)(sizeof req - 1)) {
+        snprintf(err, errlen, "--metrics %s: cannot send the request", hostport);
+        close(fd);
+        return NULL;
+    }
+    size_t cap = 1 << 16, n = 0;
+    char *buf = malloc(cap);
+    double t0 = bcli_now_s();
+    while (buf) {
+        struct pollfd pf = { .fd = fd, .events = POLLIN };
+        if (bcli_now_s() - t0 > 2.0 || poll(&pf, 1, 200) < 0) { free(buf); buf = NULL; break; }
+        if (!(pf.revents & (POLLIN | POLLHUP | POLLERR))) continue;
+        if (n + 1 >= cap) {
+            /* Bounded: the text is a few tens of kB; 4 MiB is no server. */
+            char *nb = cap < (4u << 20) ? realloc(buf, cap * 2) : NULL;
+            if (!nb) { free(buf); buf = NULL; break; }
+            buf = nb;
+            cap *= 2;
+        }
+        ssize_t k = recv(fd, buf + n, cap - n - 1, 0);
+        if (k < 0) { free(buf); buf = NULL; break; }
+        if (k == 0) break;
+        n += (size_t)k;
+    }
+    close(fd);
+    if (!buf) {
+        snprintf(err, errlen, "--metrics %s: no complete answer within 2 s", hostport);
+        return NULL;
+    }
+    buf[n] = 0;
+    if (strncmp(buf, "HTTP/1.1 200", 12) && strncmp(buf, "HTTP/1.0 200", 12)) {
+        snprintf(err, errlen, "--metrics %s: the answer is not 200 OK", hostport);
+        free(buf);
+        return NULL;
+    }
+    return buf;
+}
+
+static int stage_index(const char *name, size_t len)
+{
+    for (int i = 0; i < LT_STAGES; i++)
+        if (strlen(lt_stage_names[i]) == len && !memcmp(lt_stage_names[i], name, len)) return i;
+    return -1;
+}
+
+/* Reads the stage histograms and the frames counter out of the text. */
+static int parse_scrape(const char *text, scrape *sc, char *err, size_t errlen)
+{
+    memset(sc, 0, sizeof *sc);
+    int nb[LT_STAGES] = { 0 }, inf[LT_STAGES] = { 0 };
+    for (const char *l = text; l && *l; l = strchr(l, '\n') ? strchr(l, '\n') + 1 : NULL) {
+        static const char pre[] = "blush_frame_stage_seconds_bucket{stage=\"", fs[] = "blush_frames_sent_total ";
+        if (!strncmp(l, fs, sizeof fs - 1)) { sc->frames_sent = strtod(l + sizeof fs - 1, NULL); continue; }
+        if (strncmp(l, pre, sizeof pre - 1)) continue;
+        const char *nm = l + sizeof pre - 1, *q = strchr(nm, '"');
+        if (!q || strncmp(q, "\",le=\"", 6)) continue;
+        int s = stage_index(nm, (size_t)(q - nm));
+        if (s < 0) continue;
+        const char *lv = q + 6, *lq = strchr(lv, '"');
+        if (!lq || strncmp(lq, "\"} ", 3)) continue;
+        double v = strtod(lq + 3, NULL);
+        if (!strncmp(lv, "+Inf", 4)) { sc->cum[s][LT_BOUNDS] = v; inf[s] = 1; continue; }
+        if (nb[s] >= LT_BOUNDS) { snprintf(err, errlen, "/metrics: more than %d buckets per stage", LT_BOUNDS); return -1; }
+        double le = strtod(lv, NULL);
+        if (s == 0) sc->le[nb[s]] = le;
+        else if (nb[s] >= nb[0] || sc->le[nb[s]] != le) {
+            snprintf(err, errlen, "/metrics: stage %s has other buckets than stage schedule", lt_stage_names[s]);
+            return -1;
+        }
+        sc->cum[s][nb[s]++] = v;
+    }
+    for (int s = 0; s < LT_STAGES; s++)
+        if (!inf[s] || nb[s] != nb[0] || !nb[0]) {
+            snprintf(err, errlen, "/metrics has no blush_frame_stage_seconds histogram for stage %s (an older blushd?)",
+                     lt_stage_names[s]);
+            return -1;
+        }
+    sc->nb = nb[0];
+    sc->ok = 1;
+    return 0;
+}
+
+static void take_scrape(lt *t, scrape *sc)
+{
+    char err[300];
+    char *body = http_get_metrics(t->metrics, err, sizeof err);
+    if (!body || parse_scrape(body, sc, err, sizeof err) < 0) {
+        bcli_error("loadtest: %s", err);
+        sc->ok = 0;
+    }
+    free(body);
+}
+
+/* Percentile p of the window's frames in one stage, from the bucket
+ * difference after - before: the rank's bucket is found and the value
+ * interpolated linearly inside it (0 below the first bound). Past the
+ * last finite bound the answer is that bound (a lower limit). */
+static double hist_pct(const scrape *a, const scrape *b, int s, double p, double *n_out)
+{
+    double n = b->cum[s][LT_BOUNDS] - a->cum[s][LT_BOUNDS];
+    if (n_out) *n_out = n;
+    if (n <= 0) return NAN;
+    double rank = p / 100.0 * n, prev = 0, lo = 0;
+    for (int i = 0; i < b->nb; i++) {
+        double c = b->cum[s][i] - a->cum[s][i];
+        if (c >= rank && c > prev) return (lo + (b->le[i] - lo) * (rank - prev) / (c - prev)) * 1e3;
+        prev = c;
+        lo = b->le[i];
+    }
+    return lo * 1e3;
+}
+
+/* The largest value's bucket bound (ms): "max <= this". */
+static double hist_max(const scrape *a, const scrape *b, int s)
+{
+    double n = b->cum[s][LT_BOUNDS] - a->cum[s][LT_BOUNDS];
+    if (n <= 0) return NAN;
+    for (int i = 0; i < b->nb; i++)
+        if (b->cum[s][i] - a->cum[s][i] >= n) return b->le[i] * 1e3;
+    return INFINITY;
 }
 
 /* ---- operators ---- */
@@ -331,6 +507,7 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     push(&t->lat_server, ((double)f->t_ready - (double)f->t_state) / 1e6);
     if (f->clock_synced) {
         push(&t->lat_e2e, ((double)f->t_recv_server - (double)f->t_state) / 1e6);
+        push(&t->lat_ready_recv, ((double)f->t_recv_server - (double)f->t_ready) / 1e6);
         int64_t off;
         uint64_t rtt;
         if (blush_client_clock(c, &off, &rtt) == 0) {
@@ -529,6 +706,7 @@ static void on_ctl(uv_timer_t *tm)
             t->rss_start = t->rss_max = proc_rss_kb(t->server_pid);
         }
         t->self0 = self_cpu_s();
+        if (t->metrics) take_scrape(t, &t->sc0);
     }
     if (t->phase == 2) {
         if (t->server_pid > 0) {
@@ -542,9 +720,63 @@ static void on_ctl(uv_timer_t *tm)
             }
             t->self1 = self_cpu_s();
             t->t_win1 = now;
+            /* Scraped at the window's edge: a frame written just before
+             * and still on its way counts here but not at the viewer, so the
+             * server's n may exceed the viewers' by about one per viewer. */
+            if (t->metrics) take_scrape(t, &t->sc1);
             stop_all(t);
         }
     }
+}
+
+/* The per-stage breakdown: the server's stages from the /metrics bucket
+ * differences over the window (interpolated inside buckets, so each value
+ * is only as fine as its bucket), the client's from exact samples. JSON
+ * on stdout, the same as a table on stderr. */
+static void report_stages(lt *t)
+{
+    static const double ps[3] = { 50, 90, 99 };
+    int have = t->metrics && t->sc0.ok && t->sc1.ok;
+    printf("  \"stages_ms\": {\"server_source\": %s,\n", have ? "\"/metrics histograms, bucket-interpolated\"" : "null");
+    if (have)
+        fprintf(stderr, "stage (ms)            n      p50      p90      p99      max\n"
+                        "server, from /metrics histogram buckets (interpolated; max is its bucket's bound):\n");
+    for (int s = 0; have && s < LT_STAGES; s++) {
+        double n, v[3];
+        for (int k = 0; k < 3; k++) v[k] = hist_pct(&t->sc0, &t->sc1, s, ps[k], &n);
+        double mx = hist_max(&t->sc0, &t->sc1, s);
+        printf("    \"%s\": {\"n\": %.0f, \"p50\": ", lt_stage_names[s], n);
+        print_num(v[0]);
+        printf(", \"p90\": ");
+        print_num(v[1]);
+        printf(", \"p99\": ");
+        print_num(v[2]);
+        printf(", \"max_le\": ");
+        print_num(mx);
+        printf("},\n");
+        fprintf(stderr, "  %-16s %8.0f %8.3f %8.3f %8.3f %8.3f\n", lt_stage_names[s], n, v[0], v[1], v[2], mx);
+    }
+    if (have)
+        printf("    \"frames_sent\": %.0f,\n", t->sc1.frames_sent - t->sc0.frames_sent);
+    samples *cs[2] = { &t->lat_ready_recv, &t->lat_e2e };
+    static const char *const cn[2] = { "ready_to_receive", "end_to_end" };
+    if (have) fprintf(stderr, "client, exact (server clock through the PING/PONG offset):\n");
+    for (int k = 0; k < 2; k++) {
+        samples *x = cs[k];
+        qsort(x->v, x->n, sizeof(double), cmp_d);
+        double mx = x->n ? x->v[x->n - 1] : NAN;
+        printf("    \"%s\": {\"n\": %zu, \"p50\": ", cn[k], x->n);
+        print_num(pct(x, 50));
+        printf(", \"p90\": ");
+        print_num(pct(x, 90));
+        printf(", \"p99\": ");
+        print_num(pct(x, 99));
+        printf(", \"max\": ");
+        print_num(mx);
+        printf("}%s\n", k ? "" : ",");
+        if (have) fprintf(stderr, "  %-16s %8zu %8.3f %8.3f %8.3f %8.3f\n", cn[k], x->n, pct(x, 50), pct(x, 90), pct(x, 99), mx);
+    }
+    printf("  },\n");
 }
 
 static void report(lt *t)
@@ -618,8 +850,10 @@ static void report(lt *t)
     printf("  \"latency_ms\": {\n");
     print_lat("server", &t->lat_server, 0);
     print_lat("end_to_end", &t->lat_e2e, 0);
-    print_lat("send_to_frame", &t->lat_send, 1);
+    print_lat("send_to_frame", &t->lat_send, 0);
+    print_lat("ready_to_receive", &t->lat_ready_recv, 1);
     printf("  },\n");
+    report_stages(t);
     printf("  \"clock\": {\"max_abs_offset_us\": %.3f, \"max_rtt_us\": %.3f},\n", (double)t->max_abs_offset / 1e3,
            (double)t->max_rtt / 1e3);
     printf("  \"frames\": {\"received\": %llu, \"dropped\": %llu, \"dropped_fraction\": ", (unsigned long long)frames,
@@ -683,7 +917,8 @@ static void help(void)
     printf("usage: blush-client [--connect HOST:PORT] loadtest SUBJECT[/INSTANCE]\n"
            "           [--viewers N] [--instances K] [--stall S] [--content C] [--encoding E]\n"
            "           [--size WxH] [--fps N] [--rate HZ] [--timeline FILE] [--duration S]\n"
-           "           [--warmup S] [--server-pid PID] [--churn K] [--churn-max N]\n\n"
+           "           [--warmup S] [--server-pid PID] [--churn K] [--churn-max N]\n"
+           "           [--metrics HOST:PORT]\n\n"
            "Runs K shared rigs (instances INSTANCE-0..K-1, default \"loadtest\"), each\n"
            "driven by one operator at --rate Hz (default 60; a --timeline looped, or a\n"
            "sine on the subject's first basis), and N viewers (default 16) spread over\n"
@@ -702,7 +937,13 @@ static void help(void)
            "the window. --churn K adds K clients that loop OPEN, SUBSCRIBE at a random\n"
            "size (16..--churn-max, default 1024, each side), first FRAME, UNSUBSCRIBE,\n"
            "then 1-16 such cycles per rig before CLOSE, a quarter of the rigs shared;\n"
-           "\"churn\" counts subscribe cycles.\n");
+           "\"churn\" counts subscribe cycles. --metrics HOST:PORT (blushd's --metrics)\n"
+           "scrapes /metrics at the window's start and end and adds \"stages_ms\": each\n"
+           "server stage of a frame (schedule, queue, eval, encode, hold, write, total)\n"
+           "as p50/p90/p99 interpolated inside the histogram buckets, and max as its\n"
+           "bucket's bound; with the client's ready_to_receive and end_to_end (exact);\n"
+           "the same as a table on stderr. The server's histograms count every\n"
+           "client's frames: run one generator per server for a clean breakdown.\n");
 }
 
 int bcli_loadtest_main(int argc, char **argv)
@@ -769,6 +1010,10 @@ int bcli_loadtest_main(int argc, char **argv)
         } else if (!strcmp(a, "--churn-max") && v) {
             if (bcli_parse_int(v, 16, 65535, &l) < 0) return bcli_usage_error("loadtest", "--churn-max \"%s\" is not 16..65535", v);
             t.churn_max = (int)l;
+            i++;
+        } else if (!strcmp(a, "--metrics") && v) {
+            if (!strchr(v, ':')) return bcli_usage_error("loadtest", "--metrics \"%s\" is not HOST:PORT", v);
+            t.metrics = v;
             i++;
         } else if (!strcmp(a, "--server-pid") && v) {
             if (bcli_parse_int(v, 1, 1L << 30, &t.server_pid) < 0) return bcli_usage_error("loadtest", "--server-pid \"%s\" is not a pid", v);
@@ -864,6 +1109,7 @@ int bcli_loadtest_main(int argc, char **argv)
     free(t.lat_server.v);
     free(t.lat_e2e.v);
     free(t.lat_send.v);
+    free(t.lat_ready_recv.v);
     free(t.insts);
     free(t.cl);
     blush_client_timeline_free(t.tl);

@@ -18,6 +18,8 @@ order = ["net", "limits", "jobs", "subjects", "conn", "web", "streams", "session
 layer = {
     # net: log, clock, HOST:PORT, port files.
     "net.h": "net", "net.c": "net",
+    # latency: stage stamps and histograms (issue 16), plain C.
+    "latency.h": "net", "latency.c": "net",
     # limits: the one table, its options, help and docs.
     "srv_limits.h": "limits", "srv_limits.c": "limits",
     # jobs: the queue, lanes and the one worker loop; it knows no job type.

@@ -1,0 +1,129 @@
+#!/usr/bin/env bash
+# Issue 16's three latency cases against a fresh blushd on loopback, each
+# printed as the machine's load, blushd's RSS at start and end, and the
+# loadtest's stage table (server stages from /metrics, bucket-interpolated;
+# client stages exact) followed by its JSON summary line.
+#
+#   A  16 viewers of one shared rig, 512x512 f16, max fps (60), operator 60 Hz
+#   B  200 viewers, 256x256 f16, --fps 30, operator 60 Hz
+#   C  1000 viewers, 256x256 f16, --fps 30, operator 60 Hz per generator;
+#      GENS generator processes (default 4), each with its own rig instance
+#      and operator, 60 s
+#
+# Usage: scripts/bench-latency.sh [BUILD_BIN_DIR] [CASES]
+#   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
+# Environment: DURATION (s, A and B; default 10), DURATION_C (default 60),
+# GENS (default 4), VIEWERS_C (default 1000), EVAL_THREADS (blushd's, default
+# its own). Run on a quiet machine: every number here is wall-clock.
+set -euo pipefail
+BIN=${1:-build/bin}
+CASES=${2:-"A B C"}
+DURATION=${DURATION:-10}
+DURATION_C=${DURATION_C:-60}
+GENS=${GENS:-4}
+VIEWERS_C=${VIEWERS_C:-1000}
+W=$(mktemp -d "${TMPDIR:-/tmp}/blush-bench-lat-XXXXXX")
+SP=
+cleanup() {
+    [ -n "$SP" ] && kill "$SP" 2>/dev/null || true
+    rm -rf "$W"
+}
+trap cleanup EXIT
+mkdir -p "$W/subjects"
+"$BIN/blush" synth --out "$W/s512" --size 512 --quiet >/dev/null
+cp "$W/s512/subject.exr" "$W/subjects/face.exr"
+
+rss_kb() { awk '/^VmRSS:/ {print $2}' "/proc/$1/status"; }
+
+start_server() {
+    rm -f "$W/port" "$W/mport"
+    "$BIN/blushd" --subjects "$W/subjects" --listen 127.0.0.1:0 --port-file "$W/port" \
+        --metrics 127.0.0.1:0 --metrics-port-file "$W/mport" --max-connections $((VIEWERS_C + 64)) \
+        ${EVAL_THREADS:+--eval-threads "$EVAL_THREADS"} 2>"$W/blushd.log" &
+    SP=$!
+    for _ in $(seq 200); do [ -s "$W/port" ] && [ -s "$W/mport" ] && break; sleep 0.05; done
+    PORT=$(cat "$W/port")
+    MPORT=$(cat "$W/mport")
+}
+
+stop_server() {
+    kill "$SP" 2>/dev/null || true
+    wait "$SP" 2>/dev/null || true
+    SP=
+}
+
+summary() { # the loadtest JSON -> one line of what the targets are about
+    python3 - "$1" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1]))
+v, l, e = d["viewers"], d["latency_ms"], d["errors"]
+s = d.get("server") or {}
+print("viewers %d  fps min %.2f mean %.2f  e2e p50 %.2f p99 %.2f max %.2f ms  dropped %d  errors %s  server cpu %s%%"
+      % (v["count"], v["fps_min"], v["fps_mean"], l["end_to_end"]["p50"], l["end_to_end"]["p99"],
+         l["end_to_end"]["max"], d["frames"]["dropped"], e, s.get("cpu_percent")))
+PY
+}
+
+run_case() { # name, description, loadtest args...
+    local name=$1 desc=$2
+    shift 2
+    echo "== case $name: $desc"
+    start_server
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    echo "blushd RSS at start: $(rss_kb "$SP") kB"
+    "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "$@" --server-pid "$SP" \
+        --metrics "127.0.0.1:$MPORT" >"$W/$name.json" 2>"$W/$name.err" || { cat "$W/$name.err"; exit 1; }
+    grep -v '^blush-client: ' "$W/$name.err" || true
+    summary "$W/$name.json"
+    echo "blushd RSS at end: $(rss_kb "$SP") kB"
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    stop_server
+}
+
+for c in $CASES; do
+    case $c in
+    A) run_case A "16 viewers, one shared rig, 512x512 f16, max fps, operator 60 Hz, ${DURATION} s" \
+           face/a --viewers 16 --size 512x512 --encoding f16 --rate 60 --duration "$DURATION" --warmup 2 ;;
+    B) run_case B "200 viewers, one shared rig, 256x256 f16, --fps 30, operator 60 Hz, ${DURATION} s" \
+           face/b --viewers 200 --size 256x256 --encoding f16 --fps 30 --rate 60 --duration "$DURATION" --warmup 2 ;;
+    C)
+        per=$((VIEWERS_C / GENS))
+        echo "== case C: $VIEWERS_C viewers in $GENS generators ($per each, one rig and one 60 Hz operator each), 256x256 f16, --fps 30, ${DURATION_C} s"
+        start_server
+        echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+        echo "blushd RSS at start: $(rss_kb "$SP") kB"
+        pids=()
+        for g in $(seq 0 $((GENS - 1))); do
+            n=$per
+            [ "$g" -eq $((GENS - 1)) ] && n=$((VIEWERS_C - per * (GENS - 1)))
+            # Only the first generator scrapes: /metrics counts every
+            # generator's frames over (nearly) the same window.
+            extra=()
+            [ "$g" -eq 0 ] && extra=(--metrics "127.0.0.1:$MPORT")
+            "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "face/c$g" --viewers "$n" --size 256x256 \
+                --encoding f16 --fps 30 --rate 60 --duration "$DURATION_C" --warmup 3 --server-pid "$SP" "${extra[@]}" \
+                >"$W/C$g.json" 2>"$W/C$g.err" &
+            pids+=($!)
+        done
+        rc=0
+        for p in "${pids[@]}"; do wait "$p" || rc=1; done
+        [ $rc -eq 0 ] || { cat "$W"/C*.err; exit 1; }
+        echo "server stages (all generators' frames), from generator 0:"
+        grep -v '^blush-client: ' "$W/C0.err" || true
+        for g in $(seq 0 $((GENS - 1))); do echo -n "generator $g: "; summary "$W/C$g.json"; done
+        python3 - "$W"/C*.json <<'PY'
+import json, sys
+ds = [json.load(open(f)) for f in sys.argv[1:]]
+fps = [x for d in ds for x in d["viewers"]["fps_per_viewer"]]
+s = ds[0].get("server") or {}
+rss = s.get("rss_kb", {})
+print("all: %d viewers, fps min %.2f, viewers under 29 fps: %d; e2e p99 per generator: %s ms; server RSS start/end/max %s/%s/%s kB"
+      % (len(fps), min(fps), sum(1 for x in fps if x < 29.0),
+         ", ".join("%.2f" % d["latency_ms"]["end_to_end"]["p99"] for d in ds), rss.get("start"), rss.get("end"), rss.get("max")))
+PY
+        echo "blushd RSS at end: $(rss_kb "$SP") kB"
+        echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+        stop_server ;;
+    *) echo "unknown case $c (A, B or C)"; exit 2 ;;
+    esac
+done
