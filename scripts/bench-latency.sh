@@ -5,7 +5,7 @@
 # client stages exact) followed by its JSON summary line.
 #
 #   A  16 viewers of one shared rig, 512x512 f16, max fps (60), operator 60 Hz
-#   B  200 viewers, 256x256 f16, --fps 30, operator 60 Hz
+#   B  200 viewers of one shared rig, 256x256 f16, --fps 30, operator 60 Hz
 #   C  1000 viewers, 256x256 f16, --fps 30, operator 60 Hz per generator;
 #      GENS generator processes (default 4), each with its own rig instance
 #      and operator, 60 s
@@ -14,7 +14,7 @@
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
 # Environment: DURATION (s, A and B; default 10), DURATION_C (default 60),
 # GENS (default 4), VIEWERS_C (default 1000), EVAL_THREADS (blushd's, default
-# its own). Run on a quiet machine: every number here is wall-clock.
+# its own), KEEP=1 keeps the folder with every JSON report and log. Run on a quiet machine: every number here is wall-clock.
 set -euo pipefail
 BIN=${1:-build/bin}
 CASES=${2:-"A B C"}
@@ -26,12 +26,17 @@ W=$(mktemp -d "${TMPDIR:-/tmp}/blush-bench-lat-XXXXXX")
 SP=
 cleanup() {
     [ -n "$SP" ] && kill "$SP" 2>/dev/null || true
-    rm -rf "$W"
+    if [ -n "${KEEP:-}" ]; then echo "kept $W"; else rm -rf "$W"; fi
 }
 trap cleanup EXIT
 mkdir -p "$W/subjects"
 "$BIN/blush" synth --out "$W/s512" --size 512 --quiet >/dev/null
+"$BIN/blush" synth --out "$W/s256" --size 256 --quiet >/dev/null
+# A serves a 512x512 subject at its own size; B and C a 256x256 one at its
+# own size, so evaluation is not a resampling (that cost is the model's,
+# measured by blush bench, not the serving path's).
 cp "$W/s512/subject.exr" "$W/subjects/face.exr"
+cp "$W/s256/subject.exr" "$W/subjects/face256.exr"
 
 rss_kb() { awk '/^VmRSS:/ {print $2}' "/proc/$1/status"; }
 
@@ -85,7 +90,7 @@ for c in $CASES; do
     A) run_case A "16 viewers, one shared rig, 512x512 f16, max fps, operator 60 Hz, ${DURATION} s" \
            face/a --viewers 16 --size 512x512 --encoding f16 --rate 60 --duration "$DURATION" --warmup 2 ;;
     B) run_case B "200 viewers, one shared rig, 256x256 f16, --fps 30, operator 60 Hz, ${DURATION} s" \
-           face/b --viewers 200 --size 256x256 --encoding f16 --fps 30 --rate 60 --duration "$DURATION" --warmup 2 ;;
+           face256/b --viewers 200 --size 256x256 --encoding f16 --fps 30 --rate 60 --duration "$DURATION" --warmup 2 ;;
     C)
         per=$((VIEWERS_C / GENS))
         echo "== case C: $VIEWERS_C viewers in $GENS generators ($per each, one rig and one 60 Hz operator each), 256x256 f16, --fps 30, ${DURATION_C} s"
@@ -100,7 +105,7 @@ for c in $CASES; do
             # generator's frames over (nearly) the same window.
             extra=()
             [ "$g" -eq 0 ] && extra=(--metrics "127.0.0.1:$MPORT")
-            "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "face/c$g" --viewers "$n" --size 256x256 \
+            "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "face256/c$g" --viewers "$n" --size 256x256 \
                 --encoding f16 --fps 30 --rate 60 --duration "$DURATION_C" --warmup 3 --server-pid "$SP" "${extra[@]}" \
                 >"$W/C$g.json" 2>"$W/C$g.err" &
             pids+=($!)

@@ -5,6 +5,7 @@
 set(SRV_SOURCES
   net.c
   latency.c
+  deadline.c
   srv_limits.c
   tokens.c
   encode.c

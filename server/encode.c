@@ -7,6 +7,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <turbojpeg.h>
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#endif
 
 #include "encode.h"
 #include "rig.h"
@@ -31,6 +34,39 @@ static uint8_t *to_u8(int n, const float *f, const uint8_t *u8)
     return o;
 }
 
+/* f32 -> little-endian f16 for a whole map. One call per sample into the
+ * codec was ~2 ms of a 512x512 frame (issue 16's breakdown: most of the
+ * encode stage); x86's F16C converts 8 at a time with the same rounding
+ * (to nearest even, subnormals kept, NaN quiet with its top payload bits,
+ * exactly wire_f32_to_f16's rule; tests/unit/test_server_timing.c checks them
+ * equal). Elsewhere, or without F16C, the scalar rule. */
+#if defined(__x86_64__) && defined(__GNUC__)
+__attribute__((target("f16c,avx"))) static size_t f16_simd(uint8_t *o, const float *f, size_t n)
+{
+    size_t i = 0;
+    for (; i + 8 <= n; i += 8) {
+        __m128i h = _mm256_cvtps_ph(_mm256_loadu_ps(f + i), _MM_FROUND_TO_NEAREST_INT);
+        _mm_storeu_si128((__m128i *)(void *)(o + 2 * i), h); /* x86 is little-endian, as the wire */
+    }
+    return i;
+}
+#endif
+
+void srv__put_f16s(uint8_t *o, const float *f, size_t n, int allow_simd)
+{
+    size_t i = 0;
+#if defined(__x86_64__) && defined(__GNUC__)
+    if (allow_simd && __builtin_cpu_supports("f16c") && __builtin_cpu_supports("avx")) i = f16_simd(o, f, n);
+#else
+    (void)allow_simd;
+#endif
+    for (; i < n; i++) {
+        uint16_t v = wire_f32_to_f16(f[i]);
+        o[2 * i] = (uint8_t)v;
+        o[2 * i + 1] = (uint8_t)(v >> 8);
+    }
+}
+
 int srv_encode(srv_encoder *e, int encoding, int quality, int w, int h, int ch,
                const float *f, const uint8_t *u8, uint8_t **out, size_t *len,
                char *err, size_t errlen)
@@ -53,11 +89,7 @@ int srv_encode(srv_encoder *e, int encoding, int quality, int w, int h, int ch,
         if (es == 4) {
             wire_put_f32s(o, f, n);
         } else {
-            for (size_t i = 0; i < n; i++) {
-                uint16_t v = wire_f32_to_f16(f[i]);
-                o[2 * i] = (uint8_t)v;
-                o[2 * i + 1] = (uint8_t)(v >> 8);
-            }
+            srv__put_f16s(o, f, n, 1);
         }
         *out = o;
         *len = n * es;

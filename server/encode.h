@@ -20,4 +20,8 @@ int srv_encode(srv_encoder *e, int encoding, int quality, int w, int h, int ch,
                const float *f, const uint8_t *u8, uint8_t **out, size_t *len,
                char *err, size_t errlen);
 
+/* f32 -> little-endian f16 (wire_f32_to_f16's rule) for n samples;
+ * allow_simd 0 forces the scalar path (tests compare the two). */
+void srv__put_f16s(uint8_t *o, const float *f, size_t n, int allow_simd);
+
 #endif

@@ -2,6 +2,7 @@
  * identical requests share one product, nothing is computed unless a stream
  * wants it, and every stream holds at most one unsent frame. */
 #include <math.h>
+#include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -475,13 +476,47 @@ void srv_stream_detach(srv_server *srv, srv_stream *st)
     st->pending = NULL;
     st->rig = NULL;
     st->dead = 1;
+    srv_deadline_cancel(&srv->deadlines, &st->dl);
     prune(srv, rig);
 }
 
-static void on_stream_timer(uv_timer_t *t)
+static void on_stream_deadline(srv_deadline *d)
 {
-    srv_stream *st = t->data;
+    srv_stream *st = (srv_stream *)((char *)d - offsetof(srv_stream, dl));
     if (!st->dead && st->conn) srv_stream_kick(st->conn->srv, st);
+}
+
+/* The max_fps gate, two rules (issue 16):
+ *   spacing  consecutive frames of a stream are never closer than
+ *            interval - SLOT_TOLERANCE_NS;
+ *   rate     a theoretical send time (tat_ns) advances one interval per
+ *            frame, and a frame may go at most one interval before it
+ *            (a leaky bucket one frame deep), so over any window a stream
+ *            sends at most one frame more than max_fps allows: 60 means 60.
+ * The spacing tolerance absorbs a frame or state that comes a little early
+ * (the operator's own timer jitters by a millisecond), and the bucket lets
+ * a stream's phase follow its states: a stream whose slots fell late
+ * against them moves earlier by the tolerance each frame until frames go
+ * as soon as they are ready, instead of holding each for most of a period.
+ * The tolerance is 2 ms, an eighth of the interval for streams faster
+ * than 62.5 fps: an operator at 60 Hz on a loaded machine jitters by
+ * milliseconds, and the phase recovers by the tolerance each frame after
+ * each late state; the rate rule keeps the long-run fps whatever it is. */
+#define SLOT_TOLERANCE_NS 2000000ull
+
+static uint64_t slot_tolerance(const srv_stream *st)
+{
+    uint64_t t8 = st->interval_ns / 8;
+    return t8 < SLOT_TOLERANCE_NS ? t8 : SLOT_TOLERANCE_NS;
+}
+
+/* A frame (or state) of st went out at `now`. */
+static void note_send(srv_stream *st, uint64_t now)
+{
+    uint64_t tat = st->sent_any && st->tat_ns > now ? st->tat_ns : now;
+    st->tat_ns = tat + st->interval_ns;
+    st->last_send = now;
+    st->sent_any = 1;
 }
 
 static void send_now(srv_server *srv, srv_stream *st, srv_frame *f)
@@ -489,25 +524,27 @@ static void send_now(srv_server *srv, srv_stream *st, srv_frame *f)
     (void)srv;
     if (srv_conn_send_frame(st->conn, st, f) == 0) {
         st->inflight = 1;
-        st->last_send = srv_now_ns();
+        note_send(st, srv_now_ns());
         st->sent_version = f->version;
-        st->sent_any = 1;
     }
 }
 
-/* The earliest time the next frame may go out (max_fps is a minimum
- * interval between two frames of a stream). */
+/* The earliest time the next frame may go out: both rules of the gate. */
 static uint64_t next_slot(const srv_stream *st)
 {
-    return st->sent_any ? st->last_send + st->interval_ns : 0;
+    if (!st->sent_any) return 0;
+    uint64_t spacing = st->last_send + st->interval_ns - slot_tolerance(st);
+    uint64_t rate = st->tat_ns - st->interval_ns;
+    return spacing > rate ? spacing : rate;
 }
 
-static void arm_timer(srv_stream *st, uint64_t at, uint64_t now)
+/* A nanosecond deadline (deadline.h), not a millisecond uv_timer: libuv
+ * rounds to whole milliseconds from a cached loop time, which made a
+ * 60 fps stream wait 17-18 ms a frame. */
+static void arm_timer(srv_server *srv, srv_stream *st, uint64_t at, uint64_t now)
 {
-    /* libuv timers count whole milliseconds: round up so we never fire early. */
-    uint64_t wait_ms = at > now ? (at - now + 999999) / 1000000 : 0;
-    if (uv_is_active((uv_handle_t *)&st->timer)) uv_timer_stop(&st->timer);
-    uv_timer_start(&st->timer, on_stream_timer, wait_ms, 0);
+    (void)now;
+    srv_deadline_arm(&srv->deadlines, srv->loop, &st->dl, at);
 }
 
 /* A frame for st: straight to the socket when its last write is done and
@@ -522,7 +559,7 @@ static void offer(srv_server *srv, srv_stream *st, srv_frame *f)
         srv_frame_release(st->pending);
         f->refs++;
         st->pending = f;
-        if (!st->inflight) arm_timer(st, slot, now);
+        if (!st->inflight) arm_timer(srv, st, slot, now);
         return;
     }
     send_now(srv, st, f);
@@ -534,7 +571,7 @@ static int flush_pending(srv_server *srv, srv_stream *st)
     if (!st->pending || st->inflight) return 0;
     uint64_t now = srv_now_ns(), slot = next_slot(st);
     if (now < slot) {
-        arm_timer(st, slot, now);
+        arm_timer(srv, st, slot, now);
         return 0;
     }
     srv_frame *f = st->pending;
@@ -558,12 +595,11 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
          * Latest wins because whatever is sent is the current state. */
         if (st->sent_any && st->sent_version == target) return;
         uint64_t now = srv_now_ns(), slot = next_slot(st);
-        if (now < slot) { arm_timer(st, slot, now); return; }
-        if (st->conn->reply_queued > STATE_QUEUE_MAX) { arm_timer(st, now + st->interval_ns, now); return; }
+        if (now < slot) { arm_timer(srv, st, slot, now); return; }
+        if (st->conn->reply_queued > STATE_QUEUE_MAX) { arm_timer(srv, st, now + st->interval_ns, now); return; }
         if (send_state(srv, st) == 0) {
-            st->last_send = now;
+            note_send(st, now);
             st->sent_version = target;
-            st->sent_any = 1;
         }
         return;
     }
@@ -583,9 +619,11 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
      * losing the evaluation time every period. The frame itself is held
      * until the slot (offer), so frames are never closer than the interval. */
     uint64_t now = srv_now_ns(), slot = next_slot(st);
-    uint64_t lead = st->lead_ns < st->interval_ns ? st->lead_ns : st->interval_ns;
+    /* At most half an interval early: a frame's t_ready then stays within
+     * half an interval of its send (the spacing the tests read from it). */
+    uint64_t lead = st->lead_ns < st->interval_ns / 2 ? st->lead_ns : st->interval_ns / 2;
     if (slot > lead && now < slot - lead) {
-        arm_timer(st, slot - lead, now);
+        arm_timer(srv, st, slot - lead, now);
         return;
     }
     srv_product *p = find_product(rig, st, target);
@@ -622,6 +660,7 @@ int srv_stream_timer_init(srv_server *srv, srv_stream *st)
 {
     if (uv_timer_init(srv->loop, &st->timer) != 0) return -1;
     st->timer.data = st;
+    srv_deadline_init(&st->dl, on_stream_deadline);
     return 0;
 }
 

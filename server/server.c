@@ -621,6 +621,7 @@ static void maybe_finish_shutdown(srv_server *srv)
     /* Jobs still running finish (an upload stays durable); then nothing is
      * left on the loop and uv_run returns. */
     srv_jobs_stop(&srv->jobs);
+    srv_deadlines_close(&srv->deadlines);
     uv_close((uv_handle_t *)&srv->jobs.async, noop_close);
     uv_close((uv_handle_t *)&srv->sig_hup, noop_close);
     uv_close((uv_handle_t *)&srv->sig_term, noop_close);

@@ -33,6 +33,7 @@
 #include <stdint.h>
 #include <uv.h>
 
+#include "deadline.h"
 #include "emotion.h"
 #include "encode.h"
 #include "jobs.h"
@@ -137,6 +138,8 @@ typedef struct srv_stream {
     float camera[3];      /* yaw°, pitch°, distance m (0 = fit); zero unless rendered */
     uint64_t interval_ns;
     uint64_t last_send;   /* ns, when the last frame was handed to the socket */
+    uint64_t tat_ns;      /* ns, the max_fps gate's theoretical send time (rigs.c next_slot) */
+    srv_deadline dl;      /* the max_fps gate's wake-up (deadline.h) */
     uint64_t kick_time;   /* ns, when this stream last asked for a frame to be computed */
     uint64_t lead_ns;     /* smoothed time from asking to having the frame (prefetch lead) */
     uint64_t sent_version;
@@ -145,7 +148,7 @@ typedef struct srv_stream {
     srv_frame *pending;   /* the one unsent frame */
     int inflight;         /* a frame write of this stream is not done */
     int dead;             /* unsubscribed; freed when the timer closes */
-    uv_timer_t timer;     /* max_fps gate */
+    uv_timer_t timer;     /* closed to free the stream (its gate is dl) */
 } srv_stream;
 
 typedef struct srv_rig {
@@ -379,6 +382,7 @@ typedef struct srv_server {
     long nofile;          /* soft RLIMIT_NOFILE at start */
     uv_timer_t drain_timer;
     int drain_on;
+    srv_deadlines deadlines; /* the streams' max_fps gates (deadline.h) */
 } srv_server;
 
 /* rigs.c */

@@ -20,6 +20,7 @@ layer = {
     "net.h": "net", "net.c": "net",
     # latency: stage stamps and histograms (issue 16), plain C.
     "latency.h": "net", "latency.c": "net",
+    "deadline.h": "net", "deadline.c": "net",
     # limits: the one table, its options, help and docs.
     "srv_limits.h": "limits", "srv_limits.c": "limits",
     # jobs: the queue, lanes and the one worker loop; it knows no job type.
