@@ -5,7 +5,8 @@
 # client stages exact) followed by its JSON summary line.
 #
 #   A  16 viewers of one shared rig, 512x512 f16, max fps (60), operator 60 Hz
-#   B  200 viewers of one shared rig, 256x256 f16, --fps 30, operator 60 Hz
+#   B  200 viewers of one shared rig, 256x256 f16, --fps 30, operator 60 Hz;
+#      GENS_B generator processes (default 2), one of them the operator
 #   C  1000 viewers, 256x256 f16, --fps 30, operator 60 Hz per generator;
 #      GENS generator processes (default 4), each with its own rig instance
 #      and operator, 60 s
@@ -13,14 +14,15 @@
 # Usage: scripts/bench-latency.sh [BUILD_BIN_DIR] [CASES]
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
 # Environment: DURATION (s, A and B; default 10), DURATION_C (default 60),
-# GENS (default 4), VIEWERS_C (default 1000), EVAL_THREADS (blushd's, default
-# its own), KEEP=1 keeps the folder with every JSON report and log. Run on a quiet machine: every number here is wall-clock.
+# GENS (C's generators, default 4), GENS_B (default 2), VIEWERS_C (default 1000), EVAL_THREADS (blushd's, default
+# its own), BLUSHD_ARGS (more blushd options), KEEP=1 keeps the folder with every JSON report and log. Run on a quiet machine: every number here is wall-clock.
 set -euo pipefail
 BIN=${1:-build/bin}
 CASES=${2:-"A B C"}
 DURATION=${DURATION:-10}
 DURATION_C=${DURATION_C:-60}
 GENS=${GENS:-4}
+GENS_B=${GENS_B:-2}
 VIEWERS_C=${VIEWERS_C:-1000}
 W=$(mktemp -d "${TMPDIR:-/tmp}/blush-bench-lat-XXXXXX")
 SP=
@@ -44,7 +46,7 @@ start_server() {
     rm -f "$W/port" "$W/mport"
     "$BIN/blushd" --subjects "$W/subjects" --listen 127.0.0.1:0 --port-file "$W/port" \
         --metrics 127.0.0.1:0 --metrics-port-file "$W/mport" --max-connections $((VIEWERS_C + 64)) \
-        ${EVAL_THREADS:+--eval-threads "$EVAL_THREADS"} 2>"$W/blushd.log" &
+        ${EVAL_THREADS:+--eval-threads "$EVAL_THREADS"} ${BLUSHD_ARGS:-} 2>"$W/blushd.log" &
     SP=$!
     for _ in $(seq 200); do [ -s "$W/port" ] && [ -s "$W/mport" ] && break; sleep 0.05; done
     PORT=$(cat "$W/port")
@@ -85,50 +87,65 @@ run_case() { # name, description, loadtest args...
     stop_server
 }
 
-for c in $CASES; do
-    case $c in
-    A) run_case A "16 viewers, one shared rig, 512x512 f16, max fps, operator 60 Hz, ${DURATION} s" \
-           face/a --viewers 16 --size 512x512 --encoding f16 --rate 60 --duration "$DURATION" --warmup 2 ;;
-    B) run_case B "200 viewers, one shared rig, 256x256 f16, --fps 30, operator 60 Hz, ${DURATION} s" \
-           face256/b --viewers 200 --size 256x256 --encoding f16 --fps 30 --rate 60 --duration "$DURATION" --warmup 2 ;;
-    C)
-        per=$((VIEWERS_C / GENS))
-        echo "== case C: $VIEWERS_C viewers in $GENS generators ($per each, one rig and one 60 Hz operator each), 256x256 f16, --fps 30, ${DURATION_C} s"
-        start_server
-        echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
-        echo "blushd RSS at start: $(rss_kb "$SP") kB"
-        pids=()
-        for g in $(seq 0 $((GENS - 1))); do
-            n=$per
-            [ "$g" -eq $((GENS - 1)) ] && n=$((VIEWERS_C - per * (GENS - 1)))
-            # Only the first generator scrapes: /metrics counts every
-            # generator's frames over (nearly) the same window.
-            extra=()
-            [ "$g" -eq 0 ] && extra=(--metrics "127.0.0.1:$MPORT")
-            "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "face256/c$g" --viewers "$n" --size 256x256 \
-                --encoding f16 --fps 30 --rate 60 --duration "$DURATION_C" --warmup 3 --server-pid "$SP" "${extra[@]}" \
-                >"$W/C$g.json" 2>"$W/C$g.err" &
-            pids+=($!)
-        done
-        rc=0
-        for p in "${pids[@]}"; do wait "$p" || rc=1; done
-        [ $rc -eq 0 ] || { cat "$W"/C*.err; exit 1; }
-        echo "server stages (all generators' frames), from generator 0:"
-        grep -v '^blush-client: ' "$W/C0.err" || true
-        for g in $(seq 0 $((GENS - 1))); do echo -n "generator $g: "; summary "$W/C$g.json"; done
-        python3 - "$W"/C*.json <<'PY'
+# multi CASE GENS VIEWERS SHARED DURATION DESC loadtest-args...: GENS
+# generator processes at once. SHARED=1: all on instance CASE-0, driven by
+# generator 0's operator alone (the others --no-operator); SHARED=0: each
+# generator its own instance and operator. Generator 0 scrapes /metrics,
+# which counts every generator's frames over (nearly) the same window.
+multi() {
+    local name=$1 gens=$2 total=$3 shared=$4 dur=$5 desc=$6
+    shift 6
+    echo "== case $name: $desc"
+    start_server
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    echo "blushd RSS at start: $(rss_kb "$SP") kB"
+    local per=$((total / gens)) pids=() g n extra inst
+    for g in $(seq 0 $((gens - 1))); do
+        n=$per
+        [ "$g" -eq $((gens - 1)) ] && n=$((total - per * (gens - 1)))
+        extra=()
+        [ "$g" -eq 0 ] && extra+=(--metrics "127.0.0.1:$MPORT")
+        inst="$name$g"
+        if [ "$shared" = 1 ]; then
+            inst="$name"
+            [ "$g" -gt 0 ] && extra+=(--no-operator)
+        fi
+        "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "face256/$inst" --viewers "$n" \
+            --duration "$dur" --server-pid "$SP" "$@" "${extra[@]}" >"$W/$name$g.json" 2>"$W/$name$g.err" &
+        pids+=($!)
+    done
+    local rc=0 p
+    for p in "${pids[@]}"; do wait "$p" || rc=1; done
+    [ $rc -eq 0 ] || { cat "$W/$name"*.err; exit 1; }
+    echo "server stages (every generator's frames), from generator 0; client rows are generator 0's:"
+    grep -v '^blush-client: ' "$W/${name}0.err" || true
+    for g in $(seq 0 $((gens - 1))); do echo -n "generator $g: "; summary "$W/$name$g.json"; done
+    python3 - "$W/$name"[0-9]*.json <<'PY'
 import json, sys
 ds = [json.load(open(f)) for f in sys.argv[1:]]
 fps = [x for d in ds for x in d["viewers"]["fps_per_viewer"]]
 s = ds[0].get("server") or {}
 rss = s.get("rss_kb", {})
-print("all: %d viewers, fps min %.2f, viewers under 29 fps: %d; e2e p99 per generator: %s ms; server RSS start/end/max %s/%s/%s kB"
+print("all: %d viewers, fps min %.2f, viewers under 29 fps: %d; e2e p99 per generator: %s ms; server CPU %s%%, RSS start/end/max %s/%s/%s kB"
       % (len(fps), min(fps), sum(1 for x in fps if x < 29.0),
-         ", ".join("%.2f" % d["latency_ms"]["end_to_end"]["p99"] for d in ds), rss.get("start"), rss.get("end"), rss.get("max")))
+         ", ".join("%.2f" % d["latency_ms"]["end_to_end"]["p99"] for d in ds), s.get("cpu_percent"),
+         rss.get("start"), rss.get("end"), rss.get("max")))
 PY
-        echo "blushd RSS at end: $(rss_kb "$SP") kB"
-        echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
-        stop_server ;;
+    echo "blushd RSS at end: $(rss_kb "$SP") kB"
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    stop_server
+}
+
+for c in $CASES; do
+    case $c in
+    A) run_case A "16 viewers, one shared rig, 512x512 f16, max fps, operator 60 Hz, ${DURATION} s" \
+           face/a --viewers 16 --size 512x512 --encoding f16 --rate 60 --duration "$DURATION" --warmup 2 ;;
+    B) multi B "$GENS_B" 200 1 "$DURATION" \
+           "200 viewers of one shared rig in $GENS_B generators, 256x256 f16, --fps 30, operator 60 Hz, ${DURATION} s" \
+           --size 256x256 --encoding f16 --fps 30 --rate 60 --warmup 2 ;;
+    C) multi C "$GENS" "$VIEWERS_C" 0 "$DURATION_C" \
+           "$VIEWERS_C viewers in $GENS generators (one rig and one 60 Hz operator each), 256x256 f16, --fps 30, ${DURATION_C} s" \
+           --size 256x256 --encoding f16 --fps 30 --rate 60 --warmup 3 ;;
     *) echo "unknown case $c (A, B or C)"; exit 2 ;;
     esac
 done

@@ -329,6 +329,16 @@ void srv_rig_release(srv_server *srv, srv_rig *rig)
     free(rig);
 }
 
+/* Before an effective change at `now`: how often this rig changes,
+ * smoothed over ~8 changes; a pause of a second or more starts afresh. */
+static void note_change(srv_rig *rig, uint64_t now)
+{
+    uint64_t dt = now > rig->t_state ? now - rig->t_state : 0;
+    if (dt >= 1000000000ull || !rig->state_period_ns) rig->state_period_ns = dt < 1000000000ull ? dt : 0;
+    else if (dt > rig->state_period_ns) rig->state_period_ns += (dt - rig->state_period_ns) / 8;
+    else rig->state_period_ns -= (rig->state_period_ns - dt) / 8;
+}
+
 int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, uint32_t seq)
 {
     rig->seq = seq;
@@ -340,7 +350,9 @@ int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, ui
     memcpy(rig->weights, weights, sizeof(float) * (size_t)nb);
     rig->global_scale = g;
     rig->version++;
-    rig->t_state = srv_now_ns();
+    uint64_t now = srv_now_ns();
+    note_change(rig, now);
+    rig->t_state = now;
     prune(srv, rig);
     for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
     return 1;
@@ -407,6 +419,7 @@ int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int h
     rig->has_curves = has;
     if (!changed) return 0;
     rig->version++;
+    note_change(rig, now);
     rig->t_state = now;
     prune(srv, rig);
     for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
@@ -517,6 +530,7 @@ static void note_send(srv_stream *st, uint64_t now)
     st->tat_ns = tat + st->interval_ns;
     st->last_send = now;
     st->sent_any = 1;
+    st->fresh_until = 0;
 }
 
 static void send_now(srv_server *srv, srv_stream *st, srv_frame *f)
@@ -566,6 +580,28 @@ static void offer(srv_server *srv, srv_stream *st, srv_frame *f)
 }
 
 /* Sends the held frame once the write is done and the slot is open. */
+/* A stream slower than its rig's states (a 30 fps viewer of a 60 Hz
+ * operator) would send at each slot whatever frame the last state made, up
+ * to a state period old, and stay in that phase for good. So when its slot
+ * opens on a frame older than half a state period while states keep
+ * coming, it waits for the next state's frame (offer sends that at once),
+ * for at most one period and a lead: its slots then line up with the
+ * states, and later frames go out as soon as they are made. Returns 1
+ * while it waits. */
+static int wait_for_fresh(srv_server *srv, srv_stream *st, uint64_t now)
+{
+    const srv_rig *rig = st->rig;
+    uint64_t per = rig ? rig->state_period_ns : 0;
+    if (st->fresh_until) return now < st->fresh_until;
+    if (!per || st->interval_ns < per + per / 2 || st->content == WIRE_CONTENT_STATE) return 0;
+    if (now < st->pending->t_state + per / 2) return 0;  /* fresh enough */
+    if (now > rig->t_state + per + per / 2) return 0;    /* states paused: the trailing frame goes now */
+    uint64_t lead = st->lead_ns < per ? st->lead_ns : per;
+    st->fresh_until = now + per + lead;
+    arm_timer(srv, st, st->fresh_until, now);
+    return 1;
+}
+
 static int flush_pending(srv_server *srv, srv_stream *st)
 {
     if (!st->pending || st->inflight) return 0;
@@ -574,6 +610,7 @@ static int flush_pending(srv_server *srv, srv_stream *st)
         arm_timer(srv, st, slot, now);
         return 0;
     }
+    if (wait_for_fresh(srv, st, now)) return 0;
     srv_frame *f = st->pending;
     st->pending = NULL;
     send_now(srv, st, f);
@@ -606,11 +643,18 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
     if (st->pending) {
         flush_pending(srv, st);
         if (!st->pending) return;
-        /* One unsent frame already: only a finished newer one, free to
-         * take from the cache, may replace it; never compute a second. */
         if (st->pending->version == target) return;
         srv_product *p = find_product(rig, st, target);
-        if (p && p->frame) { p->used = ++srv->cache_tick; offer(srv, st, p->frame); }
+        if (p && p->frame) { p->used = ++srv->cache_tick; offer(srv, st, p->frame); return; }
+        /* A frame held only for its slot (the stream's write is done) gives
+         * way to the newer state's, computed now, so what goes at the slot
+         * is the latest. A slow reader (its write not done) computes
+         * nothing more: one unsent frame's worth of work at most. */
+        if (st->inflight) return;
+        if (!p && !(p = start_product(srv, rig, st))) return;
+        st->kick_time = srv_now_ns();
+        p->used = ++srv->cache_tick;
+        if (p->computing) st->waiting = p;
         return;
     }
     if (st->sent_any && st->sent_version == target) return;

@@ -166,9 +166,30 @@ int srv_conn_send_error(srv_conn *c, uint32_t id, int code, const char *fmt, ...
     return srv_conn_send(c, &m);
 }
 
+/* A frame larger than the connection's low-water mark would go out in
+ * pieces of the mark's size, one wake-up each (issue 16: 200 viewers of
+ * 128 KiB frames spent most of the write stage there). The mark rises to
+ * the frame's own size, bounded by --notsent-lowat-frame, so the kernel
+ * still holds about one frame of stale bytes at most (PROTOCOL.md). */
+static void fit_lowat(srv_conn *c, size_t bytes)
+{
+#ifdef TCP_NOTSENT_LOWAT
+    int cap = c->srv->lim.notsent_lowat_frame;
+    if (!c->lowat || (size_t)c->lowat >= bytes || c->lowat >= cap) return;
+    int v = bytes < (size_t)cap ? (int)bytes : cap;
+    uv_os_fd_t fd;
+    if (uv_fileno(&c->h.handle, &fd) == 0 && setsockopt(fd, IPPROTO_TCP, TCP_NOTSENT_LOWAT, &v, sizeof v) == 0)
+        c->lowat = v;
+#else
+    (void)c;
+    (void)bytes;
+#endif
+}
+
 int srv_conn_send_frame(srv_conn *c, srv_stream *st, srv_frame *f)
 {
     if (c->closed || c->shutting) return -1;
+    fit_lowat(c, WIRE_FRAME_HEAD + f->len);
     srv_write *w = calloc(1, sizeof *w);
     if (!w) return -1;
     /* The seq is the latest one the rig received when the frame still
@@ -470,7 +491,7 @@ static void set_socket_options(srv_server *srv, srv_conn *c)
     if (uv_fileno(&c->h.handle, &fd) != 0) return;
     int v = srv->lim.notsent_lowat;
 #ifdef TCP_NOTSENT_LOWAT
-    if (setsockopt(fd, IPPROTO_TCP, TCP_NOTSENT_LOWAT, &v, sizeof v) == 0) return;
+    if (setsockopt(fd, IPPROTO_TCP, TCP_NOTSENT_LOWAT, &v, sizeof v) == 0) { c->lowat = v; return; }
 #endif
     /* Without TCP_NOTSENT_LOWAT a small send buffer bounds stale bytes. */
     v *= 4;

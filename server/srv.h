@@ -140,6 +140,7 @@ typedef struct srv_stream {
     uint64_t last_send;   /* ns, when the last frame was handed to the socket */
     uint64_t tat_ns;      /* ns, the max_fps gate's theoretical send time (rigs.c next_slot) */
     srv_deadline dl;      /* the max_fps gate's wake-up (deadline.h) */
+    uint64_t fresh_until; /* ns: waiting for the next state's frame until then (rigs.c wait_for_fresh) */
     uint64_t kick_time;   /* ns, when this stream last asked for a frame to be computed */
     uint64_t lead_ns;     /* smoothed time from asking to having the frame (prefetch lead) */
     uint64_t sent_version;
@@ -161,6 +162,7 @@ typedef struct srv_rig {
     uint32_t seq;
     uint64_t version;     /* bumped by every effective state change */
     uint64_t t_state;
+    uint64_t state_period_ns; /* smoothed time between changes (rigs.c note_change) */
     srv_product *products;
     size_t cache_bytes;   /* of the products' frames (product_cache_rig) */
     srv_stream *streams;
@@ -228,6 +230,7 @@ typedef struct srv_conn {
     uint8_t *rbuf;
     size_t rlen, rcap;
     size_t reply_queued;   /* reply bytes in uv's queue */
+    int lowat;             /* TCP_NOTSENT_LOWAT in force, 0 if not set (server.c) */
     uint32_t next_handle, next_stream;
     srv_handle *handles;
     int nhandles, caphandles;

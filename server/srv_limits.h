@@ -60,6 +60,9 @@
     X("notsent-lowat", notsent_lowat, INT, 16 * 1024, 1024, 1 << 30, \
       "unsent bytes the kernel may hold per socket", \
       "TCP_NOTSENT_LOWAT: a client that resumes reading gets a recent frame soon.") \
+    X("notsent-lowat-frame", notsent_lowat_frame, INT, 1024 * 1024, 0, 1 << 30, \
+      "most the low-water mark may rise to fit one frame", \
+      "A connection whose frames are larger than --notsent-lowat gets one frame's bytes as its mark, up to this (0: never): a frame then goes in one write, not one per 16 KiB, and the kernel still holds about one frame at most.") \
     X("eval-threads", eval_threads, INT, 2, 1, 256, \
       "threads taking evaluation jobs", \
       "Each job also fans out over the worker pool.") \

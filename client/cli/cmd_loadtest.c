@@ -121,6 +121,7 @@ struct lt {
     bcli_signals sig;
     samples lat_server, lat_e2e, lat_send, lat_ready_recv;
     const char *metrics;  /* --metrics HOST:PORT, or NULL */
+    int no_operator;      /* --no-operator: another process drives the instances */
     scrape sc0, sc1;
     uint64_t local_errors, bad_frames, setup_failures;
     int64_t max_abs_offset;
@@ -477,6 +478,8 @@ static void on_open(blush_client *c, int status, const blush_client_error *e, ui
                 }
             }
         }
+        /* --no-operator: the rig is held open, another generator drives it. */
+        if (t->no_operator) return;
         uv_timer_init(t->loop, &x->timer);
         x->timer_init = 1;
         x->timer.data = x;
@@ -918,7 +921,7 @@ static void help(void)
            "           [--viewers N] [--instances K] [--stall S] [--content C] [--encoding E]\n"
            "           [--size WxH] [--fps N] [--rate HZ] [--timeline FILE] [--duration S]\n"
            "           [--warmup S] [--server-pid PID] [--churn K] [--churn-max N]\n"
-           "           [--metrics HOST:PORT]\n\n"
+           "           [--metrics HOST:PORT] [--no-operator]\n\n"
            "Runs K shared rigs (instances INSTANCE-0..K-1, default \"loadtest\"), each\n"
            "driven by one operator at --rate Hz (default 60; a --timeline looped, or a\n"
            "sine on the subject's first basis), and N viewers (default 16) spread over\n"
@@ -943,7 +946,9 @@ static void help(void)
            "as p50/p90/p99 interpolated inside the histogram buckets, and max as its\n"
            "bucket's bound; with the client's ready_to_receive and end_to_end (exact);\n"
            "the same as a table on stderr. The server's histograms count every\n"
-           "client's frames: run one generator per server for a clean breakdown.\n");
+           "client's frames: run one generator per server for a clean breakdown.\n"
+           "--no-operator opens the instances but sends no state: viewers only, for\n"
+           "a second generator process on the instances another one drives.\n");
 }
 
 int bcli_loadtest_main(int argc, char **argv)
@@ -1011,6 +1016,8 @@ int bcli_loadtest_main(int argc, char **argv)
             if (bcli_parse_int(v, 16, 65535, &l) < 0) return bcli_usage_error("loadtest", "--churn-max \"%s\" is not 16..65535", v);
             t.churn_max = (int)l;
             i++;
+        } else if (!strcmp(a, "--no-operator")) {
+            t.no_operator = 1;
         } else if (!strcmp(a, "--metrics") && v) {
             if (!strchr(v, ':')) return bcli_usage_error("loadtest", "--metrics \"%s\" is not HOST:PORT", v);
             t.metrics = v;
