@@ -15,7 +15,8 @@
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
 # Environment: DURATION (s, A and B; default 10), DURATION_C (default 60),
 # GENS (C's generators, default 4), GENS_B (default 2), VIEWERS_C (default 1000), EVAL_THREADS (blushd's, default
-# its own), BLUSHD_ARGS (more blushd options), KEEP=1 keeps the folder with every JSON report and log. Run on a quiet machine: every number here is wall-clock.
+# its own), SERVERS (C only: that many blushd processes, one loop each, the
+# generators spread over them; default 1), BLUSHD_ARGS (more blushd options), KEEP=1 keeps the folder with every JSON report and log. Run on a quiet machine: every number here is wall-clock.
 set -euo pipefail
 BIN=${1:-build/bin}
 CASES=${2:-"A B C"}
@@ -26,8 +27,10 @@ GENS_B=${GENS_B:-2}
 VIEWERS_C=${VIEWERS_C:-1000}
 W=$(mktemp -d "${TMPDIR:-/tmp}/blush-bench-lat-XXXXXX")
 SP=
+ALL_SP=()
+NSTARTED=0
 cleanup() {
-    [ -n "$SP" ] && kill "$SP" 2>/dev/null || true
+    for p in "${ALL_SP[@]}"; do kill "$p" 2>/dev/null || true; done
     if [ -n "${KEEP:-}" ]; then echo "kept $W"; else rm -rf "$W"; fi
 }
 trap cleanup EXIT
@@ -42,12 +45,18 @@ cp "$W/s256/subject.exr" "$W/subjects/face256.exr"
 
 rss_kb() { awk '/^VmRSS:/ {print $2}' "/proc/$1/status"; }
 
+# CPU seconds (user + system) of one thread: the loop thread is the
+# process's own id.
+thread_cpu() { awk -v hz="$(getconf CLK_TCK)" '{ sub(/^.*\) /, ""); print ($12 + $13) / hz }' "/proc/$1/task/$2/stat"; }
+
 start_server() {
     rm -f "$W/port" "$W/mport"
     "$BIN/blushd" --subjects "$W/subjects" --listen 127.0.0.1:0 --port-file "$W/port" \
         --metrics 127.0.0.1:0 --metrics-port-file "$W/mport" --max-connections $((VIEWERS_C + 64)) \
-        ${EVAL_THREADS:+--eval-threads "$EVAL_THREADS"} ${BLUSHD_ARGS:-} 2>"$W/blushd.log" &
+        ${EVAL_THREADS:+--eval-threads "$EVAL_THREADS"} ${BLUSHD_ARGS:-} 2>"$W/blushd$NSTARTED.log" &
     SP=$!
+    ALL_SP+=("$SP")
+    NSTARTED=$((NSTARTED + 1))
     for _ in $(seq 200); do [ -s "$W/port" ] && [ -s "$W/mport" ] && break; sleep 0.05; done
     PORT=$(cat "$W/port")
     MPORT=$(cat "$W/mport")
@@ -82,9 +91,14 @@ run_case() { # name, description, loadtest args...
         --metrics "127.0.0.1:$MPORT" >"$W/$name.json" 2>"$W/$name.err" || { cat "$W/$name.err"; exit 1; }
     grep -v '^blush-client: ' "$W/$name.err" || true
     summary "$W/$name.json"
-    echo "blushd RSS at end: $(rss_kb "$SP") kB"
+    local t1
+    t1=$(date +%s.%N)
+    for k in "${!sps[@]}"; do
+        echo "blushd $k loop thread CPU over the run (setup included): $(awk -v a="${loop0[$k]}" -v b="$(thread_cpu "${sps[$k]}" "${sps[$k]}")" -v t0="$t0" -v t1="$t1" 'BEGIN { printf "%.1f%%", (b - a) / (t1 - t0) * 100 }')"
+        echo "blushd $k RSS at end: $(rss_kb "${sps[$k]}") kB"
+    done
     echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
-    stop_server
+    for k in "${!sps[@]}"; do SP=${sps[$k]}; stop_server; done
 }
 
 # multi CASE GENS VIEWERS SHARED DURATION DESC loadtest-args...: GENS
@@ -96,28 +110,41 @@ multi() {
     local name=$1 gens=$2 total=$3 shared=$4 dur=$5 desc=$6
     shift 6
     echo "== case $name: $desc"
-    start_server
+    local nsrv=1
+    [ "$shared" = 0 ] && nsrv=${SERVERS:-1}
+    local sps=() ports=() mports=() k
+    for k in $(seq 0 $((nsrv - 1))); do
+        start_server
+        sps+=("$SP"); ports+=("$PORT"); mports+=("$MPORT")
+        SP=
+    done
+    SP=${sps[0]}
+    [ "$nsrv" -gt 1 ] && echo "$nsrv blushd processes (one loop each), generator g on server g % $nsrv"
     echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
-    echo "blushd RSS at start: $(rss_kb "$SP") kB"
+    for k in "${!sps[@]}"; do echo "blushd $k RSS at start: $(rss_kb "${sps[$k]}") kB"; done
+    local t0 loop0=()
+    t0=$(date +%s.%N)
+    for k in "${!sps[@]}"; do loop0+=("$(thread_cpu "${sps[$k]}" "${sps[$k]}")"); done
     local per=$((total / gens)) pids=() g n extra inst
     for g in $(seq 0 $((gens - 1))); do
         n=$per
         [ "$g" -eq $((gens - 1)) ] && n=$((total - per * (gens - 1)))
         extra=()
-        [ "$g" -eq 0 ] && extra+=(--metrics "127.0.0.1:$MPORT")
+        k=$((g % nsrv))
+        [ "$g" -lt "$nsrv" ] && extra+=(--metrics "127.0.0.1:${mports[$k]}")
         inst="$name$g"
         if [ "$shared" = 1 ]; then
             inst="$name"
             [ "$g" -gt 0 ] && extra+=(--no-operator)
         fi
-        "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "face256/$inst" --viewers "$n" \
-            --duration "$dur" --server-pid "$SP" "$@" "${extra[@]}" >"$W/$name$g.json" 2>"$W/$name$g.err" &
+        "$BIN/blush-client" --connect "127.0.0.1:${ports[$k]}" loadtest "face256/$inst" --viewers "$n" \
+            --duration "$dur" --server-pid "${sps[$k]}" "$@" "${extra[@]}" >"$W/$name$g.json" 2>"$W/$name$g.err" &
         pids+=($!)
     done
     local rc=0 p
     for p in "${pids[@]}"; do wait "$p" || rc=1; done
     [ $rc -eq 0 ] || { cat "$W/$name"*.err; exit 1; }
-    echo "server stages (every generator's frames), from generator 0; client rows are generator 0's:"
+    echo "server stages (every generator's frames on server 0), from generator 0; client rows are generator 0's:"
     grep -v '^blush-client: ' "$W/${name}0.err" || true
     for g in $(seq 0 $((gens - 1))); do echo -n "generator $g: "; summary "$W/$name$g.json"; done
     python3 - "$W/$name"[0-9]*.json <<'PY'
@@ -131,9 +158,14 @@ print("all: %d viewers, fps min %.2f, viewers under 29 fps: %d; e2e p99 per gene
          ", ".join("%.2f" % d["latency_ms"]["end_to_end"]["p99"] for d in ds), s.get("cpu_percent"),
          rss.get("start"), rss.get("end"), rss.get("max")))
 PY
-    echo "blushd RSS at end: $(rss_kb "$SP") kB"
+    local t1
+    t1=$(date +%s.%N)
+    for k in "${!sps[@]}"; do
+        echo "blushd $k loop thread CPU over the run (setup included): $(awk -v a="${loop0[$k]}" -v b="$(thread_cpu "${sps[$k]}" "${sps[$k]}")" -v t0="$t0" -v t1="$t1" 'BEGIN { printf "%.1f%%", (b - a) / (t1 - t0) * 100 }')"
+        echo "blushd $k RSS at end: $(rss_kb "${sps[$k]}") kB"
+    done
     echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
-    stop_server
+    for k in "${!sps[@]}"; do SP=${sps[$k]}; stop_server; done
 }
 
 for c in $CASES; do
