@@ -15,7 +15,8 @@
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
 # Environment: DURATION (s, A and B; default 10), DURATION_C (default 60),
 # GENS (C's generators, default 4), GENS_B (default 2), VIEWERS_C (default 1000), EVAL_THREADS (blushd's, default
-# its own), SERVERS (C only: that many blushd processes, one loop each, the
+# its own), BLUSHD (the server binary, default BUILD_BIN_DIR/blushd: an older
+# build for a before/after against the same client), SERVERS (C only: that many blushd processes, one loop each, the
 # generators spread over them; default 1), BLUSHD_ARGS (more blushd options), KEEP=1 keeps the folder with every JSON report and log. Run on a quiet machine: every number here is wall-clock.
 set -euo pipefail
 BIN=${1:-build/bin}
@@ -51,7 +52,7 @@ thread_cpu() { awk -v hz="$(getconf CLK_TCK)" '{ sub(/^.*\) /, ""); print ($12 +
 
 start_server() {
     rm -f "$W/port" "$W/mport"
-    "$BIN/blushd" --subjects "$W/subjects" --listen 127.0.0.1:0 --port-file "$W/port" \
+    "${BLUSHD:-$BIN/blushd}" --subjects "$W/subjects" --listen 127.0.0.1:0 --port-file "$W/port" \
         --metrics 127.0.0.1:0 --metrics-port-file "$W/mport" --max-connections $((VIEWERS_C + 64)) \
         ${EVAL_THREADS:+--eval-threads "$EVAL_THREADS"} ${BLUSHD_ARGS:-} 2>"$W/blushd$NSTARTED.log" &
     SP=$!

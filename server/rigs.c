@@ -576,6 +576,18 @@ static void offer(srv_server *srv, srv_stream *st, srv_frame *f)
         if (!st->inflight) arm_timer(srv, st, slot, now);
         return;
     }
+    /* An older frame still held (a stream waiting for this fresher one,
+     * wait_for_fresh) is dropped: it must never follow a newer one. */
+    if (st->pending && st->pending != f) {
+        srv->metrics.frames_dropped++;
+        srv_frame_release(st->pending);
+        st->pending = NULL;
+    } else if (st->pending == f) {
+        st->pending = NULL;
+        send_now(srv, st, f);
+        srv_frame_release(f);
+        return;
+    }
     send_now(srv, st, f);
 }
 
@@ -604,7 +616,10 @@ static int wait_for_fresh(srv_server *srv, srv_stream *st, uint64_t now)
 
 static int flush_pending(srv_server *srv, srv_stream *st)
 {
-    if (!st->pending || st->inflight) return 0;
+    /* A newer frame being made for this stream goes instead, as soon as
+     * it is done (offer): sending the held one now would put two frames
+     * within a compute time of each other's making. */
+    if (!st->pending || st->inflight || st->waiting) return 0;
     uint64_t now = srv_now_ns(), slot = next_slot(st);
     if (now < slot) {
         arm_timer(srv, st, slot, now);

@@ -5,7 +5,8 @@
  *     this process, no speed): consecutive frames of a stream at least
  *     interval/2 - 2 ms apart (a frame is computed at most half an interval
  *     before its slot, and slots are interval - 2 ms after the last send),
- *     and no more than one frame over max_fps across the whole run. */
+ *     and no more than one frame over max_fps across the whole run; and
+ *     never an older state's frame after a newer one's. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -138,10 +139,12 @@ static void test_fps_gate_from_t_ready(void)
     float wl[] = { 0.995f };
     set_state_ok(&op, ho, 1000, 1.0f, 1, AF, wl);
     uint64_t tr[256];
+    uint32_t sq[256];
     int n = 0;
     uint32_t last = 0;
     frame f;
     while (n < 256 && next_frame(&v, s, &f, 1500) == 1) {
+        sq[n] = f.f.state_seq;
         tr[n++] = f.f.t_ready;
         last = f.f.state_seq;
         free(f.data);
@@ -149,10 +152,12 @@ static void test_fps_gate_from_t_ready(void)
     ASSERT_EQ_INT(last, 1000); /* the latest state arrives in the end */
     ASSERT_GE(n, 3);
     for (int i = 1; i < n; i++) {
+        /* Latest wins: never an older state after a newer one. */
+        if (sq[i] < sq[i - 1]) test_fail_at(__FILE__, __LINE__, "frame %d shows seq %u after seq %u", i, sq[i], sq[i - 1]);
         double d = (double)(tr[i] - tr[i - 1]);
         if (d < interval / 2 - tol)
-            test_fail_at(__FILE__, __LINE__, "frames %d and %d: t_ready %.3f ms apart, the gate allows %.3f", i - 1, i,
-                         d / 1e6, (interval / 2 - tol) / 1e6);
+            test_fail_at(__FILE__, __LINE__, "frames %d and %d (seq %u, %u): t_ready %.3f ms apart, the gate allows %.3f",
+                         i - 1, i, sq[i - 1], sq[i], d / 1e6, (interval / 2 - tol) / 1e6);
     }
     /* The rate rule: frame j goes at least (j - i - 1) intervals after
      * frame i; t_ready is at most half an interval before its send. */
