@@ -26,6 +26,10 @@ DURATION_C=${DURATION_C:-60}
 GENS=${GENS:-4}
 GENS_B=${GENS_B:-2}
 VIEWERS_C=${VIEWERS_C:-1000}
+# C needs ~1000 descriptors in blushd and ~250 per generator: the soft
+# limit goes up to the hard one (often 1024 soft by default).
+ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
+echo "descriptors (ulimit -n): $(ulimit -n)"
 W=$(mktemp -d "${TMPDIR:-/tmp}/blush-bench-lat-XXXXXX")
 SP=
 ALL_SP=()
