@@ -116,6 +116,7 @@ struct srv_conn {
     uint8_t *rbuf;         /* v1 bytes not yet handled */
     size_t rlen, rcap;
     size_t reply_queued;   /* reply bytes in uv's queue */
+    int lowat;             /* TCP_NOTSENT_LOWAT in force, 0 if not set (frame_send.c fit_lowat) */
     uint64_t last_activity;
     struct srv_ws *ws;     /* the web transport's state; NULL on --listen */
 

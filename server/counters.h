@@ -8,6 +8,7 @@
 
 #include <stdint.h>
 
+#include "latency.h"
 #include "wire.h"
 
 #define SRV_HIST_BUCKETS 12
@@ -35,6 +36,7 @@ typedef struct srv_metrics {
     uint64_t render_count, encode_count;
     double render_sum, readback_sum, encode_sum;
     double render_max, readback_max, encode_max;
+    srv_latency lat;            /* per-stage frame latency (latency.h) */
 } srv_metrics;
 
 extern const double srv_hist_bounds[SRV_HIST_BUCKETS];

@@ -70,6 +70,7 @@ static void cpu_frame(srv_worker *w, srv_encoder *enc, srv_frame_job *j)
     j->rc = rig_eval_sized(j->subject, &j->state, j->width, j->height, w->pool, hb, &re);
     if (j->rc < 0) { snprintf(j->err, sizeof j->err, "evaluation: %s", re.msg); goto done; }
     if (j->content == WIRE_CONTENT_HEMOGLOBIN) {
+        j->t_eval1 = srv_now_ns();
         j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 1, hb, NULL,
                            &j->data, &j->len, j->err, sizeof j->err);
     } else if (j->content == WIRE_CONTENT_ALBEDO) {
@@ -86,6 +87,7 @@ static void cpu_frame(srv_worker *w, srv_encoder *enc, srv_frame_job *j)
         j->rc = rig_resample(s->melanin, s->width, s->height, cm, j->width, j->height);
         if (j->rc == 0) j->rc = skin_albedo_eval(l, cm, hb, np, rgb);
         if (j->rc < 0) { snprintf(j->err, sizeof j->err, "albedo evaluation failed"); goto done; }
+        j->t_eval1 = srv_now_ns();
         j->rc = srv_encode(enc, j->encoding, j->quality, j->width, j->height, 3, rgb, NULL,
                            &j->data, &j->len, j->err, sizeof j->err);
     } else {
@@ -164,6 +166,7 @@ static void gl_frame(frame_thread *t, srv_frame_job *j)
     double t1 = now_s();
     j->rc = ticket < 0 ? ticket : rnd_render_finish(t->r, ticket, j->rgb, j->err, sizeof j->err);
     double t2 = now_s();
+    j->t_eval1 = srv_now_ns();
     rnd_renderer_stats(t->r, &after);
     j->gl_ran = after.frames_rendered > before.frames_rendered;
     j->render_s = t1 - t0;
@@ -181,6 +184,9 @@ void srv_frame_work(srv_job *job, srv_worker *w)
 {
     srv_frame_job *j = (srv_frame_job *)job;
     double t0 = now_s();
+    /* A pipelined rendered frame comes here twice (render, then encode):
+     * its eval stage starts at the first step. */
+    if (!j->t_eval0) j->t_eval0 = srv_now_ns();
     j->code = WIRE_CODE_INTERNAL;
     frame_thread *t = thread_state(w);
     if (!t) {

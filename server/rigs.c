@@ -2,6 +2,7 @@
  * identical requests share one product, nothing is computed unless a stream
  * wants it, and every stream holds at most one unsent frame. */
 #include <math.h>
+#include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -285,6 +286,7 @@ static srv_product *start_product(srv_server *srv, srv_rig *rig, const srv_strea
      * loop has seen the job come back. */
     rig->subj->refs++;
     srv->inflight[srv->ninflight++] = (struct srv_inflight){ j->id, rig, rig->subj };
+    j->t_queued = srv_now_ns();
     srv_jobs_submit(&srv->jobs, &j->job);
     return p;
 }
@@ -332,6 +334,16 @@ void srv_rig_release(srv_server *srv, srv_rig *rig)
     free(rig);
 }
 
+/* Before an effective change at `now`: how often this rig changes,
+ * smoothed over ~8 changes; a pause of a second or more starts afresh. */
+static void note_change(srv_rig *rig, uint64_t now)
+{
+    uint64_t dt = now > rig->t_state ? now - rig->t_state : 0;
+    if (dt >= 1000000000ull || !rig->state_period_ns) rig->state_period_ns = dt < 1000000000ull ? dt : 0;
+    else if (dt > rig->state_period_ns) rig->state_period_ns += (dt - rig->state_period_ns) / 8;
+    else rig->state_period_ns -= (rig->state_period_ns - dt) / 8;
+}
+
 int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, uint32_t seq)
 {
     rig->seq = seq;
@@ -343,7 +355,9 @@ int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, ui
     memcpy(rig->weights, weights, sizeof(float) * (size_t)nb);
     rig->global_scale = g;
     rig->version++;
-    rig->t_state = srv_now_ns();
+    uint64_t now = srv_now_ns();
+    note_change(rig, now);
+    rig->t_state = now;
     prune(srv, rig);
     for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
     return 1;
@@ -410,6 +424,7 @@ int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int h
     rig->has_curves = has;
     if (!changed) return 0;
     rig->version++;
+    note_change(rig, now);
     rig->t_state = now;
     prune(srv, rig);
     for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
@@ -481,13 +496,48 @@ void srv_stream_detach(srv_server *srv, srv_stream *st)
     st->pending = NULL;
     st->rig = NULL;
     st->dead = 1;
+    srv_deadline_cancel(&srv->deadlines, &st->dl);
     prune(srv, rig);
 }
 
-static void on_stream_timer(uv_timer_t *t)
+static void on_stream_deadline(srv_deadline *d)
 {
-    srv_stream *st = t->data;
+    srv_stream *st = (srv_stream *)((char *)d - offsetof(srv_stream, dl));
     if (!st->dead && st->conn) srv_stream_kick(st->conn->srv, st);
+}
+
+/* The max_fps gate, two rules (issue 16):
+ *   spacing  consecutive frames of a stream are never closer than
+ *            interval - SLOT_TOLERANCE_NS;
+ *   rate     a theoretical send time (tat_ns) advances one interval per
+ *            frame, and a frame may go at most one interval before it
+ *            (a leaky bucket one frame deep), so over any window a stream
+ *            sends at most one frame more than max_fps allows: 60 means 60.
+ * The spacing tolerance absorbs a frame or state that comes a little early
+ * (the operator's own timer jitters by a millisecond), and the bucket lets
+ * a stream's phase follow its states: a stream whose slots fell late
+ * against them moves earlier by the tolerance each frame until frames go
+ * as soon as they are ready, instead of holding each for most of a period.
+ * The tolerance is 2 ms, an eighth of the interval for streams faster
+ * than 62.5 fps: an operator at 60 Hz on a loaded machine jitters by
+ * milliseconds, and the phase recovers by the tolerance each frame after
+ * each late state; the rate rule keeps the long-run fps whatever it is. */
+#define SLOT_TOLERANCE_NS 2000000ull
+
+static uint64_t slot_tolerance(const srv_stream *st)
+{
+    uint64_t t8 = st->interval_ns / 8;
+    return t8 < SLOT_TOLERANCE_NS ? t8 : SLOT_TOLERANCE_NS;
+}
+
+/* A frame (or state) of st went out at `now`. */
+static void note_send(srv_stream *st, uint64_t now)
+{
+    uint64_t tat = st->sent_any && st->tat_ns > now ? st->tat_ns : now;
+    st->tat_ns = tat + st->interval_ns;
+    st->last_send = now;
+    st->sent_any = 1;
+    st->fresh_until = 0;
 }
 
 static void send_now(srv_server *srv, srv_stream *st, srv_frame *f)
@@ -495,25 +545,27 @@ static void send_now(srv_server *srv, srv_stream *st, srv_frame *f)
     (void)srv;
     if (srv_conn_send_frame(st->conn, st, f) == 0) {
         st->inflight = 1;
-        st->last_send = srv_now_ns();
+        note_send(st, srv_now_ns());
         st->sent_version = f->version;
-        st->sent_any = 1;
     }
 }
 
-/* The earliest time the next frame may go out (max_fps is a minimum
- * interval between two frames of a stream). */
+/* The earliest time the next frame may go out: both rules of the gate. */
 static uint64_t next_slot(const srv_stream *st)
 {
-    return st->sent_any ? st->last_send + st->interval_ns : 0;
+    if (!st->sent_any) return 0;
+    uint64_t spacing = st->last_send + st->interval_ns - slot_tolerance(st);
+    uint64_t rate = st->tat_ns - st->interval_ns;
+    return spacing > rate ? spacing : rate;
 }
 
-static void arm_timer(srv_stream *st, uint64_t at, uint64_t now)
+/* A nanosecond deadline (deadline.h), not a millisecond uv_timer: libuv
+ * rounds to whole milliseconds from a cached loop time, which made a
+ * 60 fps stream wait 17-18 ms a frame. */
+static void arm_timer(srv_server *srv, srv_stream *st, uint64_t at, uint64_t now)
 {
-    /* libuv timers count whole milliseconds: round up so we never fire early. */
-    uint64_t wait_ms = at > now ? (at - now + 999999) / 1000000 : 0;
-    if (uv_is_active((uv_handle_t *)&st->timer)) uv_timer_stop(&st->timer);
-    uv_timer_start(&st->timer, on_stream_timer, wait_ms, 0);
+    (void)now;
+    srv_deadline_arm(&srv->deadlines, srv->loop, &st->dl, at);
 }
 
 /* A frame for st: straight to the socket when its last write is done and
@@ -528,21 +580,59 @@ static void offer(srv_server *srv, srv_stream *st, srv_frame *f)
         srv_frame_release(st->pending);
         f->refs++;
         st->pending = f;
-        if (!st->inflight) arm_timer(st, slot, now);
+        if (!st->inflight) arm_timer(srv, st, slot, now);
+        return;
+    }
+    /* An older frame still held (a stream waiting for this fresher one,
+     * wait_for_fresh) is dropped: it must never follow a newer one. */
+    if (st->pending && st->pending != f) {
+        srv->metrics.frames_dropped++;
+        srv_frame_release(st->pending);
+        st->pending = NULL;
+    } else if (st->pending == f) {
+        st->pending = NULL;
+        send_now(srv, st, f);
+        srv_frame_release(f);
         return;
     }
     send_now(srv, st, f);
 }
 
 /* Sends the held frame once the write is done and the slot is open. */
+/* A stream slower than its rig's states (a 30 fps viewer of a 60 Hz
+ * operator) would send at each slot whatever frame the last state made, up
+ * to a state period old, and stay in that phase for good. So when its slot
+ * opens on a frame older than half a state period while states keep
+ * coming, it waits for the next state's frame (offer sends that at once),
+ * for at most one period and a lead: its slots then line up with the
+ * states, and later frames go out as soon as they are made. Returns 1
+ * while it waits. */
+static int wait_for_fresh(srv_server *srv, srv_stream *st, uint64_t now)
+{
+    const srv_rig *rig = st->rig;
+    uint64_t per = rig ? rig->state_period_ns : 0;
+    if (st->fresh_until) return now < st->fresh_until;
+    if (!per || st->interval_ns < per + per / 2 || st->content == WIRE_CONTENT_STATE) return 0;
+    if (now < st->pending->t_state + per / 2) return 0;  /* fresh enough */
+    if (now > rig->t_state + per + per / 2) return 0;    /* states paused: the trailing frame goes now */
+    uint64_t lead = st->lead_ns < per ? st->lead_ns : per;
+    st->fresh_until = now + per + lead;
+    arm_timer(srv, st, st->fresh_until, now);
+    return 1;
+}
+
 static int flush_pending(srv_server *srv, srv_stream *st)
 {
-    if (!st->pending || st->inflight) return 0;
+    /* A newer frame being made for this stream goes instead, as soon as
+     * it is done (offer): sending the held one now would put two frames
+     * within a compute time of each other's making. */
+    if (!st->pending || st->inflight || st->waiting) return 0;
     uint64_t now = srv_now_ns(), slot = next_slot(st);
     if (now < slot) {
-        arm_timer(st, slot, now);
+        arm_timer(srv, st, slot, now);
         return 0;
     }
+    if (wait_for_fresh(srv, st, now)) return 0;
     srv_frame *f = st->pending;
     st->pending = NULL;
     send_now(srv, st, f);
@@ -572,23 +662,29 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
          * Latest wins because whatever is sent is the current state. */
         if (st->sent_any && st->sent_version == target) return;
         uint64_t now = srv_now_ns(), slot = next_slot(st);
-        if (now < slot) { arm_timer(st, slot, now); return; }
-        if (st->conn->reply_queued > STATE_QUEUE_MAX) { arm_timer(st, now + st->interval_ns, now); return; }
+        if (now < slot) { arm_timer(srv, st, slot, now); return; }
+        if (st->conn->reply_queued > STATE_QUEUE_MAX) { arm_timer(srv, st, now + st->interval_ns, now); return; }
         if (send_state(srv, st) == 0) {
-            st->last_send = now;
+            note_send(st, now);
             st->sent_version = target;
-            st->sent_any = 1;
         }
         return;
     }
     if (st->pending) {
         flush_pending(srv, st);
         if (!st->pending) return;
-        /* One unsent frame already: only a finished newer one, free to
-         * take from the cache, may replace it; never compute a second. */
         if (st->pending->version == target) return;
         srv_product *p = find_product(rig, st, target);
-        if (p && p->frame) { p->used = ++srv->cache_tick; offer(srv, st, p->frame); }
+        if (p && p->frame) { p->used = ++srv->cache_tick; offer(srv, st, p->frame); return; }
+        /* A frame held only for its slot (the stream's write is done) gives
+         * way to the newer state's, computed now, so what goes at the slot
+         * is the latest. A slow reader (its write not done) computes
+         * nothing more: one unsent frame's worth of work at most. */
+        if (st->inflight) return;
+        if (!p && !(p = start_product(srv, rig, st))) return;
+        st->kick_time = srv_now_ns();
+        p->used = ++srv->cache_tick;
+        if (p->computing) st->waiting = p;
         return;
     }
     if (st->sent_any && st->sent_version == target) return;
@@ -597,9 +693,11 @@ void srv_stream_kick(srv_server *srv, srv_stream *st)
      * losing the evaluation time every period. The frame itself is held
      * until the slot (offer), so frames are never closer than the interval. */
     uint64_t now = srv_now_ns(), slot = next_slot(st);
-    uint64_t lead = st->lead_ns < st->interval_ns ? st->lead_ns : st->interval_ns;
+    /* At most half an interval early: a frame's t_ready then stays within
+     * half an interval of its send (the spacing the tests read from it). */
+    uint64_t lead = st->lead_ns < st->interval_ns / 2 ? st->lead_ns : st->interval_ns / 2;
     if (slot > lead && now < slot - lead) {
-        arm_timer(st, slot - lead, now);
+        arm_timer(srv, st, slot - lead, now);
         return;
     }
     srv_product *p = find_product(rig, st, target);
@@ -681,6 +779,7 @@ int srv_stream_timer_init(srv_server *srv, srv_stream *st)
 {
     if (uv_timer_init(srv->loop, &st->timer) != 0) return -1;
     st->timer.data = st;
+    srv_deadline_init(&st->dl, on_stream_deadline);
     return 0;
 }
 
@@ -779,6 +878,9 @@ static void frame_complete(srv_server *srv, srv_frame_job *job, int cancelled)
             f->seq = p->seq;
             f->t_state = p->t_state;
             f->t_ready = job->t_ready;
+            f->t_queued = job->t_queued;
+            f->t_eval0 = job->t_eval0;
+            f->t_eval1 = job->t_eval1;
             f->content = p->content;
             f->encoding = p->encoding;
             f->width = p->width;

@@ -71,7 +71,7 @@ static void set_socket_options(srv_server *srv, srv_conn *c)
     if (uv_fileno(&c->h.handle, &fd) != 0) return;
     int v = srv->lim.notsent_lowat;
 #ifdef TCP_NOTSENT_LOWAT
-    if (setsockopt(fd, IPPROTO_TCP, TCP_NOTSENT_LOWAT, &v, sizeof v) == 0) return;
+    if (setsockopt(fd, IPPROTO_TCP, TCP_NOTSENT_LOWAT, &v, sizeof v) == 0) { c->lowat = v; return; }
 #endif
     /* Without TCP_NOTSENT_LOWAT a small send buffer bounds stale bytes. */
     v *= 4;
@@ -222,6 +222,7 @@ static void maybe_finish_shutdown(srv_daemon *d)
     /* Jobs still running finish (an upload stays durable); then nothing is
      * left on the loop and uv_run returns. */
     srv_jobs_stop(&srv->jobs);
+    srv_deadlines_close(&srv->deadlines);
     uv_close((uv_handle_t *)&srv->jobs.async, noop_close);
     uv_close((uv_handle_t *)&d->sig_hup, noop_close);
     uv_close((uv_handle_t *)&d->sig_term, noop_close);

@@ -41,6 +41,7 @@
 
 #include "conn.h"
 #include "counters.h"
+#include "deadline.h"
 #include "emotion.h"
 #include "encode.h"
 #include "jobs.h"
@@ -72,6 +73,7 @@ typedef struct srv_frame {
     uint64_t version;   /* of the rig state it shows */
     uint32_t seq;       /* seq of that state when it was made */
     uint64_t t_state, t_ready;
+    uint64_t t_queued, t_eval0, t_eval1; /* stage stamps (latency.h) */
     uint8_t content, encoding;
     uint16_t width, height;
     uint8_t *data;
@@ -110,6 +112,9 @@ typedef struct srv_stream {
     float camera[3];      /* yaw°, pitch°, distance m (0 = fit); zero unless rendered */
     uint64_t interval_ns;
     uint64_t last_send;   /* ns, when the last frame was handed to the socket */
+    uint64_t tat_ns;      /* ns, the max_fps gate's theoretical send time (rigs.c next_slot) */
+    srv_deadline dl;      /* the max_fps gate's wake-up (deadline.h) */
+    uint64_t fresh_until; /* ns: waiting for the next state's frame until then (rigs.c wait_for_fresh) */
     uint64_t kick_time;   /* ns, when this stream last asked for a frame to be computed */
     uint64_t lead_ns;     /* smoothed time from asking to having the frame (prefetch lead) */
     uint64_t last_wait_ns; /* that time for the last frame alone */
@@ -123,7 +128,7 @@ typedef struct srv_stream {
     srv_frame *pending;   /* the one unsent frame */
     int inflight;         /* a frame write of this stream is not done */
     int dead;             /* unsubscribed; freed when the timer closes */
-    uv_timer_t timer;     /* max_fps gate */
+    uv_timer_t timer;     /* closed to free the stream (its gate is dl) */
 } srv_stream;
 
 typedef struct srv_rig {
@@ -136,6 +141,7 @@ typedef struct srv_rig {
     uint32_t seq;
     uint64_t version;     /* bumped by every effective state change */
     uint64_t t_state;
+    uint64_t state_period_ns; /* smoothed time between changes (rigs.c note_change) */
     srv_product *products;
     size_t cache_bytes;   /* of the products' frames (product_cache_rig) */
     srv_stream *streams;
@@ -177,6 +183,7 @@ typedef struct srv_frame_job {
     uint8_t *data;
     size_t len;
     uint64_t t_ready;
+    uint64_t t_queued, t_eval0, t_eval1; /* stage stamps (latency.h) */
     double seconds;             /* evaluation (or rendering) + encoding */
     /* Rendered frames go in two steps (docs/SERVER.md "Rendered frames"):
      * the GL lane renders and reads back into rgb and sets `rendered`; the
@@ -241,6 +248,7 @@ typedef struct srv_server {
     int nmconns;
     uint64_t metrics_refused, fd_refused;
     long nofile;          /* soft RLIMIT_NOFILE at start */
+    srv_deadlines deadlines; /* the streams' max_fps gates (deadline.h) */
 } srv_server;
 
 /* rigs.c */

@@ -18,6 +18,8 @@ order = ["net", "limits", "jobs", "subjects", "conn", "web", "streams", "session
 layer = {
     # net: log, clock, HOST:PORT, port files; the counters every layer bumps.
     "net.h": "net", "net.c": "net", "counters.h": "net",
+    # latency: stage stamps and histograms, and the deadline heap (issue 16).
+    "latency.h": "net", "latency.c": "net", "deadline.h": "net", "deadline.c": "net",
     # limits: the one table, its options, help and docs; the configuration.
     "srv_limits.h": "limits", "srv_limits.c": "limits",
     # jobs: the queue, lanes and the one worker loop; it knows no job type.

@@ -1,0 +1,188 @@
+#!/usr/bin/env bash
+# Issue 16's three latency cases against a fresh blushd on loopback, each
+# printed as the machine's load, blushd's RSS at start and end, and the
+# loadtest's stage table (server stages from /metrics, bucket-interpolated;
+# client stages exact) followed by its JSON summary line.
+#
+#   A  16 viewers of one shared rig, 512x512 f16, max fps (60), operator 60 Hz
+#   B  200 viewers of one shared rig, 256x256 f16, --fps 30, operator 60 Hz;
+#      GENS_B generator processes (default 2), one of them the operator
+#   C  1000 viewers, 256x256 f16, --fps 30, operator 60 Hz per generator;
+#      GENS generator processes (default 4), each with its own rig instance
+#      and operator, 60 s
+#
+# Usage: scripts/bench-latency.sh [BUILD_BIN_DIR] [CASES]
+#   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
+# Environment: DURATION (s, A and B; default 10), DURATION_C (default 60),
+# GENS (C's generators, default 4), GENS_B (default 2), VIEWERS_C (default 1000), EVAL_THREADS (blushd's, default
+# its own), BLUSHD (the server binary, default BUILD_BIN_DIR/blushd: an older
+# build for a before/after against the same client), SERVERS (C only: that many blushd processes, one loop each, the
+# generators spread over them; default 1), BLUSHD_ARGS (more blushd options), KEEP=1 keeps the folder with every JSON report and log. Run on a quiet machine: every number here is wall-clock.
+set -euo pipefail
+BIN=${1:-build/bin}
+CASES=${2:-"A B C"}
+DURATION=${DURATION:-10}
+DURATION_C=${DURATION_C:-60}
+GENS=${GENS:-4}
+GENS_B=${GENS_B:-2}
+VIEWERS_C=${VIEWERS_C:-1000}
+# C needs ~1000 descriptors in blushd and ~250 per generator: the soft
+# limit goes up to the hard one (often 1024 soft by default).
+ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
+echo "descriptors (ulimit -n): $(ulimit -n)"
+W=$(mktemp -d "${TMPDIR:-/tmp}/blush-bench-lat-XXXXXX")
+SP=
+ALL_SP=()
+NSTARTED=0
+cleanup() {
+    for p in "${ALL_SP[@]}"; do kill "$p" 2>/dev/null || true; done
+    if [ -n "${KEEP:-}" ]; then echo "kept $W"; else rm -rf "$W"; fi
+}
+trap cleanup EXIT
+mkdir -p "$W/subjects"
+"$BIN/blush" synth --out "$W/s512" --size 512 --quiet >/dev/null
+"$BIN/blush" synth --out "$W/s256" --size 256 --quiet >/dev/null
+# A serves a 512x512 subject at its own size; B and C a 256x256 one at its
+# own size, so evaluation is not a resampling (that cost is the model's,
+# measured by blush bench, not the serving path's).
+cp "$W/s512/subject.exr" "$W/subjects/face.exr"
+cp "$W/s256/subject.exr" "$W/subjects/face256.exr"
+
+rss_kb() { awk '/^VmRSS:/ {print $2}' "/proc/$1/status"; }
+
+# CPU seconds (user + system) of one thread: the loop thread is the
+# process's own id.
+thread_cpu() { awk -v hz="$(getconf CLK_TCK)" '{ sub(/^.*\) /, ""); print ($12 + $13) / hz }' "/proc/$1/task/$2/stat"; }
+
+start_server() {
+    rm -f "$W/port" "$W/mport"
+    "${BLUSHD:-$BIN/blushd}" --subjects "$W/subjects" --listen 127.0.0.1:0 --port-file "$W/port" \
+        --metrics 127.0.0.1:0 --metrics-port-file "$W/mport" --max-connections $((VIEWERS_C + 64)) \
+        ${EVAL_THREADS:+--eval-threads "$EVAL_THREADS"} ${BLUSHD_ARGS:-} 2>"$W/blushd$NSTARTED.log" &
+    SP=$!
+    ALL_SP+=("$SP")
+    NSTARTED=$((NSTARTED + 1))
+    for _ in $(seq 200); do [ -s "$W/port" ] && [ -s "$W/mport" ] && break; sleep 0.05; done
+    PORT=$(cat "$W/port")
+    MPORT=$(cat "$W/mport")
+}
+
+stop_server() {
+    kill "$SP" 2>/dev/null || true
+    wait "$SP" 2>/dev/null || true
+    SP=
+}
+
+summary() { # the loadtest JSON -> one line of what the targets are about
+    python3 - "$1" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1]))
+v, l, e = d["viewers"], d["latency_ms"], d["errors"]
+s = d.get("server") or {}
+print("viewers %d  fps min %.2f mean %.2f  e2e p50 %.2f p99 %.2f max %.2f ms  dropped %d  errors %s  server cpu %s%%"
+      % (v["count"], v["fps_min"], v["fps_mean"], l["end_to_end"]["p50"], l["end_to_end"]["p99"],
+         l["end_to_end"]["max"], d["frames"]["dropped"], e, s.get("cpu_percent")))
+PY
+}
+
+run_case() { # name, description, loadtest args...
+    local name=$1 desc=$2
+    shift 2
+    echo "== case $name: $desc"
+    start_server
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    echo "blushd RSS at start: $(rss_kb "$SP") kB"
+    "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "$@" --server-pid "$SP" \
+        --metrics "127.0.0.1:$MPORT" >"$W/$name.json" 2>"$W/$name.err" || { cat "$W/$name.err"; exit 1; }
+    grep -v '^blush-client: ' "$W/$name.err" || true
+    summary "$W/$name.json"
+    local t1
+    t1=$(date +%s.%N)
+    for k in "${!sps[@]}"; do
+        echo "blushd $k loop thread CPU over the run (setup included): $(awk -v a="${loop0[$k]}" -v b="$(thread_cpu "${sps[$k]}" "${sps[$k]}")" -v t0="$t0" -v t1="$t1" 'BEGIN { printf "%.1f%%", (b - a) / (t1 - t0) * 100 }')"
+        echo "blushd $k RSS at end: $(rss_kb "${sps[$k]}") kB"
+    done
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    for k in "${!sps[@]}"; do SP=${sps[$k]}; stop_server; done
+}
+
+# multi CASE GENS VIEWERS SHARED DURATION DESC loadtest-args...: GENS
+# generator processes at once. SHARED=1: all on instance CASE-0, driven by
+# generator 0's operator alone (the others --no-operator); SHARED=0: each
+# generator its own instance and operator. Generator 0 scrapes /metrics,
+# which counts every generator's frames over (nearly) the same window.
+multi() {
+    local name=$1 gens=$2 total=$3 shared=$4 dur=$5 desc=$6
+    shift 6
+    echo "== case $name: $desc"
+    local nsrv=1
+    [ "$shared" = 0 ] && nsrv=${SERVERS:-1}
+    local sps=() ports=() mports=() k
+    for k in $(seq 0 $((nsrv - 1))); do
+        start_server
+        sps+=("$SP"); ports+=("$PORT"); mports+=("$MPORT")
+        SP=
+    done
+    SP=${sps[0]}
+    [ "$nsrv" -gt 1 ] && echo "$nsrv blushd processes (one loop each), generator g on server g % $nsrv"
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    for k in "${!sps[@]}"; do echo "blushd $k RSS at start: $(rss_kb "${sps[$k]}") kB"; done
+    local t0 loop0=()
+    t0=$(date +%s.%N)
+    for k in "${!sps[@]}"; do loop0+=("$(thread_cpu "${sps[$k]}" "${sps[$k]}")"); done
+    local per=$((total / gens)) pids=() g n extra inst
+    for g in $(seq 0 $((gens - 1))); do
+        n=$per
+        [ "$g" -eq $((gens - 1)) ] && n=$((total - per * (gens - 1)))
+        extra=()
+        k=$((g % nsrv))
+        [ "$g" -lt "$nsrv" ] && extra+=(--metrics "127.0.0.1:${mports[$k]}")
+        inst="$name$g"
+        if [ "$shared" = 1 ]; then
+            inst="$name"
+            [ "$g" -gt 0 ] && extra+=(--no-operator)
+        fi
+        "$BIN/blush-client" --connect "127.0.0.1:${ports[$k]}" loadtest "face256/$inst" --viewers "$n" \
+            --duration "$dur" --server-pid "${sps[$k]}" "$@" "${extra[@]}" >"$W/$name$g.json" 2>"$W/$name$g.err" &
+        pids+=($!)
+    done
+    local rc=0 p
+    for p in "${pids[@]}"; do wait "$p" || rc=1; done
+    [ $rc -eq 0 ] || { cat "$W/$name"*.err; exit 1; }
+    echo "server stages (every generator's frames on server 0), from generator 0; client rows are generator 0's:"
+    grep -v '^blush-client: ' "$W/${name}0.err" || true
+    for g in $(seq 0 $((gens - 1))); do echo -n "generator $g: "; summary "$W/$name$g.json"; done
+    python3 - "$W/$name"[0-9]*.json <<'PY'
+import json, sys
+ds = [json.load(open(f)) for f in sys.argv[1:]]
+fps = [x for d in ds for x in d["viewers"]["fps_per_viewer"]]
+s = ds[0].get("server") or {}
+rss = s.get("rss_kb", {})
+print("all: %d viewers, fps min %.2f, viewers under 29 fps: %d; e2e p99 per generator: %s ms; server CPU %s%%, RSS start/end/max %s/%s/%s kB"
+      % (len(fps), min(fps), sum(1 for x in fps if x < 29.0),
+         ", ".join("%.2f" % d["latency_ms"]["end_to_end"]["p99"] for d in ds), s.get("cpu_percent"),
+         rss.get("start"), rss.get("end"), rss.get("max")))
+PY
+    local t1
+    t1=$(date +%s.%N)
+    for k in "${!sps[@]}"; do
+        echo "blushd $k loop thread CPU over the run (setup included): $(awk -v a="${loop0[$k]}" -v b="$(thread_cpu "${sps[$k]}" "${sps[$k]}")" -v t0="$t0" -v t1="$t1" 'BEGIN { printf "%.1f%%", (b - a) / (t1 - t0) * 100 }')"
+        echo "blushd $k RSS at end: $(rss_kb "${sps[$k]}") kB"
+    done
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    for k in "${!sps[@]}"; do SP=${sps[$k]}; stop_server; done
+}
+
+for c in $CASES; do
+    case $c in
+    A) run_case A "16 viewers, one shared rig, 512x512 f16, max fps, operator 60 Hz, ${DURATION} s" \
+           face/a --viewers 16 --size 512x512 --encoding f16 --rate 60 --duration "$DURATION" --warmup 2 ;;
+    B) multi B "$GENS_B" 200 1 "$DURATION" \
+           "200 viewers of one shared rig in $GENS_B generators, 256x256 f16, --fps 30, operator 60 Hz, ${DURATION} s" \
+           --size 256x256 --encoding f16 --fps 30 --rate 60 --warmup 2 ;;
+    C) multi C "$GENS" "$VIEWERS_C" 0 "$DURATION_C" \
+           "$VIEWERS_C viewers in $GENS generators (one rig and one 60 Hz operator each), 256x256 f16, --fps 30, ${DURATION_C} s" \
+           --size 256x256 --encoding f16 --fps 30 --rate 60 --warmup 3 ;;
+    *) echo "unknown case $c (A, B or C)"; exit 2 ;;
+    esac
+done
