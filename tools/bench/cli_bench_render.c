@@ -21,10 +21,15 @@ static const char bench_render_help[] =
     "  no-aa       full without the 4x MSAA (one sample per pixel)\n"
     "  no-parts    full without the eyes and mouth (skin only)\n"
     "'full' is everything a frame has by default: eyes and mouth, 4x MSAA, Neutral tone map.\n"
-    "Frames alternate between two states (anger 0.8 / happiness 0.7) so every frame\n"
-    "re-blends and re-uploads the combined basis; the frame cache is off. Each figure\n"
-    "is the median over K frames (default 5) after one warm-up frame, wall time of\n"
-    "rnd_render including the readback. 'rig cost' = full - static-hb.\n"
+    "The configurations are interleaved: each of K rounds (default 15) renders every\n"
+    "configuration once, in a shuffled order, after one warm-up round. Each render\n"
+    "that uses the rig gets the other of two states (anger 0.8 / happiness 0.7) than\n"
+    "the render before, so it re-blends the shapes and re-evaluates the rig; the frame\n"
+    "cache is off. Times are wall time of rnd_render including the readback: each\n"
+    "column is the median over the rounds, and 'rig cost', 'MSAA' and 'parts' are the\n"
+    "median of the per-round paired differences full - static-hb, full - no-aa and\n"
+    "full - no-parts, as a fraction of the median full frame, with the quartiles of\n"
+    "that difference in brackets (the spread the load leaves).\n"
     "Without --subject a 1024x1024 synthetic subject with 8 bases is made in memory.\n";
 
 static rig_subject *bench_subject(rig_error *err)
@@ -60,15 +65,57 @@ done:
     return s;
 }
 
+#define NMODES 7
+static const char *const modes[NMODES] = { "full", "no-sss", "no-spec", "bare", "static-hb", "no-aa", "no-parts" };
+
+/* One (size, heads) configuration: per mode the median and quartiles of
+ * its frame time, and of the paired difference full - mode taken within
+ * the same round (a load spike that hits a round hits both sides). */
 typedef struct row {
     int size, heads;
-    const char *mode;
-    double ms;
+    double med[NMODES], p25[NMODES], p75[NMODES];
+    double d_med[NMODES], d_p25[NMODES], d_p75[NMODES];
 } row;
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+/* Linear-interpolated quantile q of v[0..n) (v is sorted in place). */
+static double quantile(double *v, int n, double q)
+{
+    qsort(v, (size_t)n, sizeof *v, cmp_double);
+    double at = q * (double)(n - 1);
+    int lo = (int)floor(at), hi = lo + 1 < n ? lo + 1 : lo;
+    return v[lo] + (v[hi] - v[lo]) * (at - (double)lo);
+}
+
+static void stats3(const double *v, int n, double *scratch, double *med, double *p25, double *p75)
+{
+    memcpy(scratch, v, (size_t)n * sizeof *v);
+    *p25 = quantile(scratch, n, 0.25);
+    *med = quantile(scratch, n, 0.5);
+    *p75 = quantile(scratch, n, 0.75);
+}
+
+static void view_for(rnd_view *v, int size, int heads, int mi)
+{
+    memset(v, 0, sizeof *v);
+    v->width = size;
+    v->height = size;
+    v->heads = heads;
+    v->no_sss = mi == 1 || mi == 3;
+    v->no_specular = mi == 2 || mi == 3;
+    v->static_hemoglobin = mi == 4;
+    v->msaa = mi == 5 ? 1 : 0;
+    v->hide_parts = mi == 6;
+}
 
 int cli_bench_render_main(int argc, char **argv)
 {
-    int json = 0, frames = 5;
+    int json = 0, frames = 15;
     int sizes[4] = { 512, 1024 }, nsizes = 2;
     const char *subj = NULL;
     rnd_options opt = { .no_frame_cache = 1, .quiet = 1 };
@@ -79,7 +126,7 @@ int cli_bench_render_main(int argc, char **argv)
         else if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
             fputs(bench_render_help, stdout);
             return CLI_OK;
-        } else if (!strcmp(a, "--frames") && v && cli_parse_int(v, 1, 1000, &l) == 0) {
+        } else if (!strcmp(a, "--frames") && v && cli_parse_int(v, 2, 1000, &l) == 0) {
             frames = (int)l;
             i++;
         } else if (!strcmp(a, "--subject") && v) {
@@ -88,7 +135,7 @@ int cli_bench_render_main(int argc, char **argv)
         } else if (!strcmp(a, "--quick")) {
             sizes[0] = 256;
             nsizes = 1;
-            frames = 2;
+            frames = 3;
         } else if (!strcmp(a, "--sizes") && v) {
             nsizes = 0;
             char buf[128];
@@ -116,13 +163,22 @@ int cli_bench_render_main(int argc, char **argv)
     rig_subject *s = NULL;
     rnd_renderer *r = NULL;
     uint8_t *rgb = NULL;
-    double *t = calloc((size_t)frames, sizeof *t);
-#define NMODES 7
-    row rows[4 * 2 * NMODES];
+    double *t = calloc((size_t)frames * NMODES, sizeof *t), *d = calloc((size_t)frames, sizeof *d),
+           *scratch = calloc((size_t)frames, sizeof *scratch);
+    row rows[4 * 2];
     int nrows = 0, rc = CLI_FAIL;
+    if (!t || !d || !scratch) {
+        cli_error("bench render: out of memory");
+        free(t);
+        free(d);
+        free(scratch);
+        return CLI_FAIL;
+    }
     if (subj ? rig_subject_read(subj, &s, &err) < 0 : !(s = bench_subject(&err))) {
         cli_error("bench render: %s", err.msg);
         free(t);
+        free(d);
+        free(scratch);
         return CLI_FAIL;
     }
     if (rnd_renderer_create(&opt, &r, msg, sizeof msg) < 0 || rnd_renderer_init_gl(r, msg, sizeof msg) < 0) goto fail;
@@ -133,62 +189,95 @@ int cli_bench_render_main(int argc, char **argv)
         snprintf(msg, sizeof msg, "out of memory");
         goto fail;
     }
-    rig_state sa, sb;
-    rig_state_init(&sa);
-    rig_state_init(&sb);
+    rig_state st[2];
+    rig_state_init(&st[0]);
+    rig_state_init(&st[1]);
     int has_a = rig_subject_find_basis(s, "anger") >= 0, has_h = rig_subject_find_basis(s, "happiness") >= 0;
-    if (has_a) rig_state_set(&sa, "anger", 0.8f, NULL);
-    if (has_h) rig_state_set(&sb, "happiness", 0.7f, NULL);
+    if (has_a) rig_state_set(&st[0], "anger", 0.8f, NULL);
+    if (has_h) rig_state_set(&st[1], "happiness", 0.7f, NULL);
     if (!has_a && !has_h && s->nbases > 0) {
-        rig_state_set(&sa, s->basis_names[0], 0.8f, NULL);
-        rig_state_set(&sb, s->basis_names[s->nbases - 1], 0.5f, NULL);
+        rig_state_set(&st[0], s->basis_names[0], 0.8f, NULL);
+        rig_state_set(&st[1], s->basis_names[s->nbases - 1], 0.5f, NULL);
     }
-    static const char *const modes[NMODES] = { "full", "no-sss", "no-spec", "bare", "static-hb", "no-aa", "no-parts" };
+    uint32_t seed = 12345;
+    int flip = 0; /* the state the next rig-using render gets */
     for (int si = 0; si < nsizes; si++)
-        for (int heads = 1; heads <= 5; heads += 4)
-            for (int mi = 0; mi < NMODES; mi++) {
-                rnd_view v = { .width = sizes[si], .height = sizes[si], .heads = heads };
-                v.no_sss = mi == 1 || mi == 3;
-                v.no_specular = mi == 2 || mi == 3;
-                v.static_hemoglobin = mi == 4;
-                v.msaa = mi == 5 ? 1 : 0;
-                v.hide_parts = mi == 6;
-                for (int f = -1; f < frames; f++) {
-                    double t0 = cli_now();
-                    if (rnd_render(r, s, (f & 1) ? &sb : &sa, &v, rgb, msg, sizeof msg) < 0) goto fail;
-                    if (f >= 0) t[f] = (cli_now() - t0) * 1e3;
+        for (int heads = 1; heads <= 5; heads += 4) {
+            row *w = &rows[nrows++];
+            w->size = sizes[si];
+            w->heads = heads;
+            for (int f = -1; f < frames; f++) {
+                int order[NMODES];
+                for (int i = 0; i < NMODES; i++) order[i] = i;
+                for (int i = NMODES - 1; i > 0; i--) { /* Fisher-Yates with a fixed LCG: reproducible */
+                    seed = seed * 1664525u + 1013904223u;
+                    int j = (int)((seed >> 8) % (uint32_t)(i + 1)), x = order[i];
+                    order[i] = order[j];
+                    order[j] = x;
                 }
-                rows[nrows++] = (row){ sizes[si], heads, modes[mi], cli_median(t, frames) };
+                for (int oi = 0; oi < NMODES; oi++) {
+                    int mi = order[oi];
+                    rnd_view v;
+                    view_for(&v, sizes[si], heads, mi);
+                    /* The static-hb render ignores the state's colour but
+                     * still blends its shapes; it takes the state the
+                     * rig-using renders are not using now. */
+                    const rig_state *use = mi == 4 ? &st[flip ^ 1] : &st[flip];
+                    if (mi != 4) flip ^= 1;
+                    double t0 = cli_now();
+                    if (rnd_render(r, s, use, &v, rgb, msg, sizeof msg) < 0) goto fail;
+                    if (f >= 0) t[(size_t)f * NMODES + mi] = (cli_now() - t0) * 1e3;
+                }
             }
+            for (int mi = 0; mi < NMODES; mi++) {
+                for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES + mi];
+                stats3(d, frames, scratch, &w->med[mi], &w->p25[mi], &w->p75[mi]);
+                for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES] - t[(size_t)f * NMODES + mi];
+                stats3(d, frames, scratch, &w->d_med[mi], &w->d_p25[mi], &w->d_p75[mi]);
+            }
+        }
     if (json) {
         printf("{\"benchmark\":\"render\",\"platform\":\"%s\",\"gl_renderer\":\"%s\",\"frames\":%d,\"rows\":[",
                rnd_renderer_platform(r), rnd_renderer_gl_renderer(r), frames);
-        for (int i = 0; i < nrows; i++)
-            printf("%s{\"size\":%d,\"heads\":%d,\"mode\":\"%s\",\"ms\":%.3f}", i ? "," : "", rows[i].size,
-                   rows[i].heads, rows[i].mode, rows[i].ms);
-        printf("],\"rig_cost\":[");
         int first = 1;
-        for (int i = 0; i + NMODES - 1 < nrows; i += NMODES) {
+        for (int i = 0; i < nrows; i++)
+            for (int mi = 0; mi < NMODES; mi++) {
+                printf("%s{\"size\":%d,\"heads\":%d,\"mode\":\"%s\",\"ms\":%.3f,\"p25\":%.3f,\"p75\":%.3f,"
+                       "\"full_minus_ms\":%.3f,\"full_minus_p25\":%.3f,\"full_minus_p75\":%.3f}",
+                       first ? "" : ",", rows[i].size, rows[i].heads, modes[mi], rows[i].med[mi], rows[i].p25[mi],
+                       rows[i].p75[mi], rows[i].d_med[mi], rows[i].d_p25[mi], rows[i].d_p75[mi]);
+                first = 0;
+            }
+        printf("],\"rig_cost\":[");
+        for (int i = 0; i < nrows; i++)
             printf("%s{\"size\":%d,\"heads\":%d,\"full_ms\":%.3f,\"static_ms\":%.3f,\"rig_ms\":%.3f,\"rig_fraction\":%.4f,"
                    "\"msaa_ms\":%.3f,\"parts_ms\":%.3f}",
-                   first ? "" : ",", rows[i].size, rows[i].heads, rows[i].ms, rows[i + 4].ms,
-                   rows[i].ms - rows[i + 4].ms, (rows[i].ms - rows[i + 4].ms) / rows[i].ms, rows[i].ms - rows[i + 5].ms,
-                   rows[i].ms - rows[i + 6].ms);
-            first = 0;
-        }
+                   i ? "," : "", rows[i].size, rows[i].heads, rows[i].med[0], rows[i].med[4], rows[i].d_med[4],
+                   rows[i].d_med[4] / rows[i].med[0], rows[i].d_med[5], rows[i].d_med[6]);
         printf("]}\n");
     } else {
         printf("renderer: EGL %s, GL_RENDERER %s\n", rnd_renderer_platform(r), rnd_renderer_gl_renderer(r));
-        printf("subject %s %dx%d, basis %dx%d; median of %d frames, ms per frame (incl. readback)\n\n", s->name,
-               s->width, s->height, s->basis_width, s->basis_height, frames);
-        printf("%6s %5s %9s %9s %9s %9s %10s %9s %9s %9s %8s %8s %8s\n", "size", "heads", "full", "no-sss", "no-spec",
-               "bare", "static-hb", "no-aa", "no-parts", "rig cost", "MSAA", "parts", "fps");
-        for (int i = 0; i + NMODES - 1 < nrows; i += NMODES)
-            printf("%6d %5d %9.2f %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %8.1f%% %7.1f%% %7.1f%% %8.1f\n", rows[i].size,
-                   rows[i].heads, rows[i].ms, rows[i + 1].ms, rows[i + 2].ms, rows[i + 3].ms, rows[i + 4].ms,
-                   rows[i + 5].ms, rows[i + 6].ms, 100.0 * (rows[i].ms - rows[i + 4].ms) / rows[i].ms,
-                   100.0 * (rows[i].ms - rows[i + 5].ms) / rows[i].ms, 100.0 * (rows[i].ms - rows[i + 6].ms) / rows[i].ms,
-                   1e3 / rows[i].ms);
+        printf("subject %s %dx%d, basis %dx%d; %d interleaved rounds, ms per frame (incl. readback),\n"
+               "median [quartiles] over the rounds; costs are paired differences within a round\n\n",
+               s->name, s->width, s->height, s->basis_width, s->basis_height, frames);
+        printf("%5s %5s %22s %9s %9s %9s %10s %9s %9s %8s\n", "size", "heads", "full [p25 p75]", "no-sss", "no-spec",
+               "bare", "static-hb", "no-aa", "no-parts", "fps");
+        for (int i = 0; i < nrows; i++)
+            printf("%5d %5d %8.2f [%5.1f %5.1f] %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %8.1f\n", rows[i].size,
+                   rows[i].heads, rows[i].med[0], rows[i].p25[0], rows[i].p75[0], rows[i].med[1], rows[i].med[2],
+                   rows[i].med[3], rows[i].med[4], rows[i].med[5], rows[i].med[6], 1e3 / rows[i].med[0]);
+        printf("\n%5s %5s %32s %32s %32s\n", "size", "heads", "rig cost ms (%) [p25 p75]", "MSAA ms (%) [p25 p75]",
+               "parts ms (%) [p25 p75]");
+        for (int i = 0; i < nrows; i++) {
+            printf("%5d %5d", rows[i].size, rows[i].heads);
+            static const int col[3] = { 4, 5, 6 };
+            for (int c = 0; c < 3; c++) {
+                int mi = col[c];
+                printf(" %7.2f (%5.1f%%) [%6.2f %6.2f]", rows[i].d_med[mi], 100.0 * rows[i].d_med[mi] / rows[i].med[0],
+                       rows[i].d_p25[mi], rows[i].d_p75[mi]);
+            }
+            printf("\n");
+        }
     }
     rc = CLI_OK;
     goto done;
@@ -200,6 +289,7 @@ done:
     rig_subject_free(s);
     free(rgb);
     free(t);
+    free(d);
+    free(scratch);
     return rc;
 }
-
