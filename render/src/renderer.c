@@ -40,6 +40,7 @@ typedef struct gpu_subject {
     const float *neutral; /* guards against a reused pointer */
     int width, height, nbases;
     GLuint hn, h0, cm;
+    GLuint hnh0; /* RG32F (Hn, H0) for the G pass: one fetch where there were two */
     float hn_mean, cm_mean, h0_mean;
     uint64_t used;
 } gpu_subject;
@@ -97,6 +98,8 @@ struct rnd_renderer {
     int next_ticket;
 
     GLuint p_blend, p_face, p_uv, p_sss, p_comp, p_resolve, p_chart;
+    GLuint p_face_packed, p_chart_packed, p_resolve_packed; /* the one-target multisampled G buffer */
+    int ms_packed; /* t_ms[0] is the packed RGBA32UI G buffer (t_ms[1], t_ms[2] unused) */
     GLuint vao_empty;
 
     /* mesh */
@@ -446,14 +449,15 @@ static void delete_targets(rnd_renderer *r)
     memset(r->t_ms, 0, sizeof r->t_ms);
     r->t_ms_depth = r->fbo_ms = 0;
     r->ms_samples = 0;
+    r->ms_packed = 0;
     r->fw = r->fh = 0;
     r->have_last = 0;
 }
 
 static void subject_release(gpu_subject *g)
 {
-    GLuint t[3] = { g->hn, g->h0, g->cm };
-    glDeleteTextures(3, t);
+    GLuint t[4] = { g->hn, g->h0, g->cm, g->hnh0 };
+    glDeleteTextures(4, t);
     memset(g, 0, sizeof *g);
 }
 
@@ -485,7 +489,10 @@ void rnd_renderer_destroy(rnd_renderer *r)
         glDeleteBuffers(1, &r->vbo_chart);
         glDeleteVertexArrays(1, &r->vao_empty);
         glDeleteTransformFeedbacks(1, &r->tf);
-        GLuint progs[] = { r->p_blend, r->p_face, r->p_uv, r->p_sss, r->p_comp, r->p_resolve, r->p_chart };
+        GLuint progs[] = { r->p_blend,     r->p_face,         r->p_uv,
+                            r->p_sss,       r->p_comp,         r->p_resolve,
+                            r->p_chart,     r->p_face_packed,  r->p_chart_packed,
+                            r->p_resolve_packed };
         for (size_t i = 0; i < sizeof progs / sizeof progs[0]; i++)
             if (progs[i]) glDeleteProgram(progs[i]);
         rnd__egl_close(&r->egl);
@@ -579,6 +586,35 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     if (!r->p_resolve) return RIG_EINTERNAL;
     r->p_chart = rnd__program("chart", rnd__vs_chart, rnd__fs_face, NULL, 0, err, errlen);
     if (!r->p_chart) return RIG_EINTERNAL;
+    /* The packed variant: the same source with PACKED defined after its
+     * #version line. */
+    static const char version[] = "#version 330 core\n";
+    size_t flen = strlen(rnd__fs_face);
+    if (strncmp(rnd__fs_face, version, sizeof version - 1) != 0)
+        return rnd__err(err, errlen, RIG_EINTERNAL, "face shader: no #version line");
+    char *fs_packed = malloc(flen + 96);
+    if (!fs_packed) return rnd__err(err, errlen, RIG_ENOMEM, "face shader: out of memory");
+    snprintf(fs_packed, flen + 96, "%s#extension GL_ARB_shading_language_packing : require\n#define PACKED 1\n%s", version,
+             rnd__fs_face + sizeof version - 1);
+    /* Without GL_ARB_shading_language_packing (core in 4.2) the three
+     * RGBA16F targets are used: not an error. */
+    char perr[512];
+    r->p_face_packed = rnd__program("face (packed)", rnd__vs_face, fs_packed, NULL, 0, perr, sizeof perr);
+    r->p_chart_packed =
+        r->p_face_packed ? rnd__program("chart (packed)", rnd__vs_chart, fs_packed, NULL, 0, perr, sizeof perr) : 0;
+    free(fs_packed);
+    r->p_resolve_packed = r->p_chart_packed ? rnd__program("resolve (packed)", rnd__vs_quad, rnd__fs_resolve_packed,
+                                                           NULL, 0, perr, sizeof perr)
+                                            : 0;
+    if (!r->p_resolve_packed) {
+        logline(r, "packed G buffer unavailable (%s); three multisampled targets", perr);
+        GLuint pk[3] = { r->p_face_packed, r->p_chart_packed, r->p_resolve_packed };
+        for (int i = 0; i < 3; i++)
+            if (pk[i]) glDeleteProgram(pk[i]);
+        r->p_face_packed = r->p_chart_packed = r->p_resolve_packed = 0;
+        while (glGetError() != GL_NO_ERROR) {
+        }
+    }
     glGenVertexArrays(1, &r->vao_empty);
     r->zero_tex = rnd__texture(GL_R32F, 1, 1, GL_NEAREST);
     float zero = 0.0f;
@@ -676,6 +712,19 @@ static int ensure_subject(rnd_renderer *r, const rig_subject *s, gpu_subject **o
     g->h0 = upload_map(s->detail, s->width, s->height);
     g->cm = s->melanin ? upload_map(s->melanin, s->width, s->height) : 0;
     size_t n = (size_t)s->width * s->height;
+    float *pair = malloc(2 * n * sizeof *pair);
+    if (!pair) {
+        subject_release(g);
+        return rnd__err(err, errlen, RIG_ENOMEM, "subject \"%s\": out of memory (%dx%d)", s->name, s->width,
+                        s->height);
+    }
+    for (size_t i = 0; i < n; i++) {
+        pair[2 * i] = s->neutral[i];
+        pair[2 * i + 1] = s->detail[i];
+    }
+    g->hnh0 = rnd__texture(GL_RG32F, s->width, s->height, GL_LINEAR);
+    glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, s->width, s->height, GL_RG, GL_FLOAT, pair);
+    free(pair);
     double sh = 0, sc = 0, sd = 0;
     for (size_t i = 0; i < n; i++) {
         sh += s->neutral[i];
@@ -1330,18 +1379,25 @@ static int ensure_targets(rnd_renderer *r, int w, int h, int samples, char *err,
     delete_targets(r);
     if (samples) {
         /* The G pass draws into multisampled targets; a resolve pass
-         * (rnd__fs_resolve) writes the single-sampled ones below. */
-        for (int i = 0; i < 3; i++) r->t_ms[i] = ms_texture(GL_RGBA16F, w, h, samples);
+         * (rnd__fs_resolve[_packed]) writes the single-sampled ones below.
+         * One packed RGBA32UI target where integer multisampling goes to
+         * this many samples, else the three RGBA16F ones. */
+        GLint max_int = 0;
+        glGetIntegerv(GL_MAX_INTEGER_SAMPLES, &max_int);
+        int packed = r->p_resolve_packed && max_int >= samples;
+        int nt = packed ? 1 : 3;
+        for (int i = 0; i < nt; i++) r->t_ms[i] = ms_texture(packed ? GL_RGBA32UI : GL_RGBA16F, w, h, samples);
         r->t_ms_depth = ms_texture(GL_DEPTH_COMPONENT24, w, h, samples);
         glGenFramebuffers(1, &r->fbo_ms);
         glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_ms);
-        for (int i = 0; i < 3; i++)
+        for (int i = 0; i < nt; i++)
             glFramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + i, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[i], 0);
         glFramebufferTexture2D(GL_FRAMEBUFFER, GL_DEPTH_ATTACHMENT, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms_depth, 0);
         const GLenum bufs[3] = { GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2 };
-        glDrawBuffers(3, bufs);
+        glDrawBuffers(nt, bufs);
         GLenum st = glCheckFramebufferStatus(GL_FRAMEBUFFER);
         glBindFramebuffer(GL_FRAMEBUFFER, 0);
+        r->ms_packed = packed;
         if (st != GL_FRAMEBUFFER_COMPLETE) {
             delete_targets(r);
             return rnd__err(err, errlen, RIG_EUNSUPPORTED, "GL: %d-sample G buffer incomplete (0x%x)", samples,
@@ -1487,6 +1543,47 @@ static const float LIGHT_COL[3][3] = { { 0.62f, 0.60f, 0.57f }, { 0.24f, 0.26f, 
 #define NEUTRAL_F90 0.0f
 static const float SKY[3] = { 0.44f, 0.45f, 0.48f }, GROUND[3] = { 0.27f, 0.26f, 0.25f };
 
+/* The pixels the heads can cover, in window coordinates (x0, y0, x1, y1;
+ * y up): the mesh's box padded by 5 cm (room for the blend shapes, the
+ * mouth and the parts) through each head's model-view-projection, every
+ * corner of it. The passes after the G pass are scissored to it (the
+ * background outside needs no resolve, scattering or tone map). The whole
+ * frame when a corner is behind the camera or the chart is drawn. */
+static void heads_rect(const rnd_renderer *r, const rnd__camera *cam, const frame_key *k, int rect[4])
+{
+    const rnd_view *v = &k->view;
+    rect[0] = 0;
+    rect[1] = 0;
+    rect[2] = v->width;
+    rect[3] = v->height;
+    if (v->chart) return;
+    const float pad = 0.05f;
+    float x0 = 1e30f, y0 = 1e30f, x1 = -1e30f, y1 = -1e30f;
+    for (int hi = 0; hi < k->nheads; hi++) {
+        float mv[16], mvp[16];
+        model_view(cam, hi, mv);
+        mat_mul(cam->proj, mv, mvp);
+        for (int c = 0; c < 8; c++) {
+            float p[3];
+            for (int a = 0; a < 3; a++) p[a] = (c >> a) & 1 ? r->bbox_max[a] + pad : r->bbox_min[a] - pad;
+            float cx = mvp[0] * p[0] + mvp[4] * p[1] + mvp[8] * p[2] + mvp[12];
+            float cy = mvp[1] * p[0] + mvp[5] * p[1] + mvp[9] * p[2] + mvp[13];
+            float cw = mvp[3] * p[0] + mvp[7] * p[1] + mvp[11] * p[2] + mvp[15];
+            if (cw <= 1e-3f) return;
+            float px = (cx / cw * 0.5f + 0.5f) * (float)v->width, py = (cy / cw * 0.5f + 0.5f) * (float)v->height;
+            x0 = px < x0 ? px : x0;
+            x1 = px > x1 ? px : x1;
+            y0 = py < y0 ? py : y0;
+            y1 = py > y1 ? py : y1;
+        }
+    }
+    int ix0 = (int)floorf(x0) - 2, iy0 = (int)floorf(y0) - 2, ix1 = (int)ceilf(x1) + 2, iy1 = (int)ceilf(y1) + 2;
+    rect[0] = ix0 < 0 ? 0 : ix0 > v->width ? v->width : ix0;
+    rect[1] = iy0 < 0 ? 0 : iy0 > v->height ? v->height : iy0;
+    rect[2] = ix1 < rect[0] ? rect[0] : ix1 > v->width ? v->width : ix1;
+    rect[3] = iy1 < rect[1] ? rect[1] : iy1 > v->height ? v->height : iy1;
+}
+
 static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, const frame_key *k, char *err,
                       size_t errlen)
 {
@@ -1514,7 +1611,14 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
     glViewport(0, 0, v->width, v->height);
     glClearColor(0, 0, 0, 0);
     glClearDepth(1.0);
-    glClear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    if (r->ms_samples && r->ms_packed) {
+        static const GLuint zero4[4] = { 0, 0, 0, 0 };
+        glClearBufferuiv(GL_COLOR, 0, zero4);
+        glClear(GL_DEPTH_BUFFER_BIT);
+    } else {
+        glClear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
+    }
+    int packed = r->ms_samples && r->ms_packed;
     glEnable(GL_DEPTH_TEST);
     glDepthFunc(GL_LESS);
     glDisable(GL_CULL_FACE);
@@ -1538,7 +1642,7 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
     float mat[11][3];
     memset(mat, 0, sizeof mat);
     for (int c = 2; c < 10; c++) memcpy(mat[c], PART_MAT[c].rgb, sizeof mat[c]);
-    GLuint progs[2] = { r->p_face, r->p_chart };
+    GLuint progs[2] = { packed ? r->p_face_packed : r->p_face, packed ? r->p_chart_packed : r->p_chart };
     for (int pi = 0; pi < 2; pi++) {
         GLuint p = progs[pi];
         glUseProgram(p);
@@ -1556,32 +1660,42 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
         glUniform1i(glGetUniformLocation(p, "u_spec"), !v->no_specular);
         glUniform1i(glGetUniformLocation(p, "u_rig"), !v->static_hemoglobin);
     }
-    GLuint p = r->p_face;
+    GLuint p = progs[0];
     glUseProgram(p);
-    bind_tex(p, "u_hn", 0, GL_TEXTURE_2D, gs->hn);
-    bind_tex(p, "u_h0", 1, GL_TEXTURE_2D, gs->h0);
+    bind_tex(p, "u_hnh0", 0, GL_TEXTURE_2D, gs->hnh0);
     bind_tex(p, "u_cm", 2, GL_TEXTURE_2D, gs->cm ? gs->cm : r->zero_tex);
     bind_tex(p, "u_lut", 3, GL_TEXTURE_2D, r->lut);
     bind_tex(p, "u_adj_range", 5, GL_TEXTURE_BUFFER, r->tbo_range);
     bind_tex(p, "u_adj_tris", 6, GL_TEXTURE_BUFFER, r->tbo_tris);
     bind_tex(p, "u_rest", 8, GL_TEXTURE_BUFFER, r->tbo_base);
     glBindVertexArray(r->vao_face);
-    for (int hi = 0; hi < k->nheads; hi++) {
-        float mv[16];
-        model_view(&cam, hi, mv);
-        glUniformMatrix4fv(glGetUniformLocation(p, "u_model_view"), 1, GL_FALSE, mv);
-        glUniform1f(glGetUniformLocation(p, "u_g"), k->rs[hi].global_scale);
-        const head_slot *h = &r->heads[hi];
-        glUniform4f(glGetUniformLocation(p, "u_back"), gs->hn_mean, gs->cm_mean,
-                    v->static_hemoglobin ? 0.0f : h->b_mean, v->static_hemoglobin ? 0.0f : gs->h0_mean * h->s_mean);
-        bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->static_hemoglobin ? r->zero_tex : r->heads[hi].basis);
-        bind_tex(p, "u_pos", 7, GL_TEXTURE_BUFFER, pos_tex[hi]);
-        glDrawElements(GL_TRIANGLES, v->hide_parts ? r->nidx_skin : r->nidx, GL_UNSIGNED_INT, (void *)0);
-        r->stats.gl_draws++;
+    /* Front faces of every head first, then the back faces: a back face
+     * is seen only through an open edge (the bust's cut, the mouth), so
+     * behind the front faces already drawn it fails the early depth test
+     * and is not shaded. One depth-tested pass over both keeps the same
+     * nearest surface but shades the back of the head wherever it is
+     * drawn before the face that hides it. */
+    glEnable(GL_CULL_FACE);
+    for (int side = 0; side < 2; side++) {
+        glCullFace(side == 0 ? GL_BACK : GL_FRONT);
+        for (int hi = 0; hi < k->nheads; hi++) {
+            float mv[16];
+            model_view(&cam, hi, mv);
+            glUniformMatrix4fv(glGetUniformLocation(p, "u_model_view"), 1, GL_FALSE, mv);
+            glUniform1f(glGetUniformLocation(p, "u_g"), k->rs[hi].global_scale);
+            const head_slot *h = &r->heads[hi];
+            glUniform4f(glGetUniformLocation(p, "u_back"), gs->hn_mean, gs->cm_mean,
+                        v->static_hemoglobin ? 0.0f : h->b_mean, v->static_hemoglobin ? 0.0f : gs->h0_mean * h->s_mean);
+            bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->static_hemoglobin ? r->zero_tex : r->heads[hi].basis);
+            bind_tex(p, "u_pos", 7, GL_TEXTURE_BUFFER, pos_tex[hi]);
+            glDrawElements(GL_TRIANGLES, v->hide_parts ? r->nidx_skin : r->nidx, GL_UNSIGNED_INT, (void *)0);
+            r->stats.gl_draws++;
+        }
     }
+    glDisable(GL_CULL_FACE);
     if (v->chart) {
         /* The chart through the same lights, resolve, SSS and tone map. */
-        p = r->p_chart;
+        p = progs[1];
         glUseProgram(p);
         float mv[16];
         model_view(&cam, k->nheads, mv);
@@ -1596,14 +1710,43 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
             r->stats.gl_draws++;
         }
     }
+    int rect[4];
+    heads_rect(r, &cam, k, rect);
+    int scissor = rect[0] > 0 || rect[1] > 0 || rect[2] < v->width || rect[3] < v->height;
+    if (scissor) {
+        /* Outside the rectangle every target reads as background (what
+         * the unscissored passes write there), so the SSS taps that
+         * reach past its edge and rnd_read_target see no stale pixels. */
+        glClearColor(0, 0, 0, 0);
+        GLuint fbs[3] = { r->ms_samples ? r->fbo_g : 0, r->fbo_tmp, r->fbo_d2 };
+        for (int i = 0; i < 3; i++) {
+            if (!fbs[i]) continue;
+            glBindFramebuffer(GL_FRAMEBUFFER, fbs[i]);
+            glClear(GL_COLOR_BUFFER_BIT);
+        }
+        glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_final);
+        glClearColor(BACKGROUND[0] / 255.0f, BACKGROUND[1] / 255.0f, BACKGROUND[2] / 255.0f, 1.0f);
+        glClear(GL_COLOR_BUFFER_BIT);
+        glClearColor(0, 0, 0, 0);
+        glScissor(rect[0], rect[1], rect[2] - rect[0], rect[3] - rect[1]);
+        glEnable(GL_SCISSOR_TEST);
+    }
     if (r->ms_samples) {
         glDisable(GL_DEPTH_TEST);
         glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_g);
-        glUseProgram(r->p_resolve);
-        bind_tex(r->p_resolve, "u_d", 0, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[0]);
-        bind_tex(r->p_resolve, "u_a", 1, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[1]);
-        bind_tex(r->p_resolve, "u_s", 2, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[2]);
-        glUniform1i(glGetUniformLocation(r->p_resolve, "u_samples"), r->ms_samples);
+        if (packed) {
+            glUseProgram(r->p_resolve_packed);
+            bind_tex(r->p_resolve_packed, "u_g", 0, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[0]);
+            bind_tex(r->p_resolve_packed, "u_depth", 1, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms_depth);
+            glUniform2f(glGetUniformLocation(r->p_resolve_packed, "u_proj_z"), cam.proj[10], cam.proj[14]);
+            glUniform1i(glGetUniformLocation(r->p_resolve_packed, "u_samples"), r->ms_samples);
+        } else {
+            glUseProgram(r->p_resolve);
+            bind_tex(r->p_resolve, "u_d", 0, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[0]);
+            bind_tex(r->p_resolve, "u_a", 1, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[1]);
+            bind_tex(r->p_resolve, "u_s", 2, GL_TEXTURE_2D_MULTISAMPLE, r->t_ms[2]);
+            glUniform1i(glGetUniformLocation(r->p_resolve, "u_samples"), r->ms_samples);
+        }
         glBindVertexArray(r->vao_empty);
         glDrawArrays(GL_TRIANGLES, 0, 3);
         r->stats.gl_draws++;
@@ -1647,6 +1790,7 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
                 BACKGROUND[2] / 255.0f);
     glDrawArrays(GL_TRIANGLES, 0, 3);
     r->stats.gl_draws++;
+    glDisable(GL_SCISSOR_TEST);
     r->last_w = v->width;
     r->last_h = v->height;
     r->last_sss = !v->no_sss;

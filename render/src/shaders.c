@@ -94,6 +94,70 @@ const char *const rnd__vs_chart =
     "    gl_Position = u_proj * pv;\n"
     "}\n";
 
+/* The multisampled G buffer in one RGBA32UI target (the compile-time
+ * PACKED variant of rnd__fs_face): llvmpipe's multisampled cost grows
+ * with the number of colour targets each sample is stored to, so the
+ * three are packed into one. Diffuse irradiance and the specular
+ * occlusion stay halves as in the RGBA16F targets; albedo (in [0, 1]) is
+ * 10 bits per channel after a square root (steps of 0.2 % at 0.3, far
+ * below one 8-bit output level); specular is packed like R11G11B10F
+ * (rounded halves with 6/6/5 mantissa bits); the view depth comes from
+ * the depth buffer in the resolve. */
+#define PACK_FNS \
+    "uint unorm10x3(vec3 c) {\n" \
+    "    uvec3 q = uvec3(round(clamp(c, 0.0, 1.0) * 1023.0));\n" \
+    "    return q.r | (q.g << 10) | (q.b << 20);\n" \
+    "}\n" \
+    "uint r11g11b10(vec3 c) {\n" \
+    "    c = clamp(c, 0.0, 65000.0);\n" \
+    "    uint r = ((packHalf2x16(vec2(c.r, 0.0)) & 0x7FFFu) + 8u) >> 4;\n" \
+    "    uint g = ((packHalf2x16(vec2(c.g, 0.0)) & 0x7FFFu) + 8u) >> 4;\n" \
+    "    uint b = ((packHalf2x16(vec2(c.b, 0.0)) & 0x7FFFu) + 16u) >> 5;\n" \
+    "    return min(r, 0x7BFu) | (min(g, 0x7BFu) << 11) | (min(b, 0x3DFu) << 22);\n" \
+    "}\n"
+
+/* Resolve of the packed G buffer: the same averages over the covered
+ * samples as rnd__fs_resolve (covered: a view depth above 0). */
+const char *const rnd__fs_resolve_packed =
+    "#version 330 core\n"
+    "#extension GL_ARB_shading_language_packing : require\n"
+    "uniform usampler2DMS u_g;\n"
+    "uniform sampler2DMS u_depth;\n"
+    "uniform vec2 u_proj_z;\n" /* proj[10], proj[14]: view depth = p14 / (z_ndc + p10) */
+    "uniform int u_samples;\n"
+    "layout(location = 0) out vec4 o_diffuse;\n"
+    "layout(location = 1) out vec4 o_albedo;\n"
+    "layout(location = 2) out vec4 o_spec;\n"
+    "vec3 unorm10x3(uint u) {\n"
+    "    return vec3(float(u & 0x3FFu), float((u >> 10) & 0x3FFu), float((u >> 20) & 0x3FFu)) / 1023.0;\n"
+    "}\n"
+    "vec3 r11g11b10(uint u) {\n"
+    "    return vec3(unpackHalf2x16((u & 0x7FFu) << 4).x, unpackHalf2x16(((u >> 11) & 0x7FFu) << 4).x,\n"
+    "                unpackHalf2x16(((u >> 22) & 0x3FFu) << 5).x);\n"
+    "}\n"
+    "void main() {\n"
+    "    ivec2 p = ivec2(gl_FragCoord.xy);\n"
+    "    vec4 d = vec4(0.0);\n"
+    "    vec3 a = vec3(0.0), s = vec3(0.0);\n"
+    "    float n = 0.0, o = 0.0;\n"
+    "    for (int i = 0; i < u_samples; i++) {\n"
+    "        float z = texelFetch(u_depth, p, i).r;\n"
+    "        if (z >= 1.0) continue;\n" /* the clear value: not covered */
+    "        uvec4 g = texelFetch(u_g, p, i);\n"
+    "        vec2 bo = unpackHalf2x16(g.y);\n"
+    "        d += vec4(unpackHalf2x16(g.x), bo.x, u_proj_z.y / (2.0 * z - 1.0 + u_proj_z.x));\n"
+    "        o += bo.y;\n"
+    "        vec3 ai = unorm10x3(g.z);\n"
+    "        a += ai * ai;\n"
+    "        s += r11g11b10(g.w);\n"
+    "        n += 1.0;\n"
+    "    }\n"
+    "    if (n == 0.0) { o_diffuse = vec4(0.0); o_albedo = vec4(0.0); o_spec = vec4(0.0); return; }\n"
+    "    o_diffuse = d / n;\n"
+    "    o_albedo = vec4(a / n, n / float(u_samples));\n"
+    "    o_spec = vec4(s / n, o / n);\n"
+    "}\n";
+
 /* Steps 2-4 into three render targets: diffuse irradiance (alpha = view
  * depth), albedo (post-scatter texturing: never blurred; alpha = coverage),
  * specular. Material codes (v_surf.z): 0 skin of the back of the head, 1
@@ -106,11 +170,15 @@ const char *const rnd__fs_face =
     "in vec4 v_surf;\n"
     "in vec2 v_occ;\n"
     "in vec3 v_rest;\n"
+    "#ifdef PACKED\n"
+    "layout(location = 0) out uvec4 o_g;\n"
+    PACK_FNS
+    "#else\n"
     "layout(location = 0) out vec4 o_diffuse;\n"
     "layout(location = 1) out vec4 o_albedo;\n"
     "layout(location = 2) out vec4 o_spec;\n"
-    "uniform sampler2D u_hn;\n"
-    "uniform sampler2D u_h0;\n"
+    "#endif\n"
+    "uniform sampler2D u_hnh0;\n"  /* RG32F: Hn, H0 */
     "uniform sampler2D u_cm;\n"
     "uniform sampler2D u_basis;\n" /* RG32F at Bw×Bh: Σ wΔb, Σ wΔs */
     "uniform sampler2D u_lut;\n"
@@ -131,10 +199,10 @@ const char *const rnd__fs_face =
     "uniform vec3 u_chart_col;\n"
     "const float PI = 3.14159265;\n"
     "float hem(vec2 uv) {\n"
-    "    float hn = texture(u_hn, uv).r;\n"
-    "    if (u_rig == 0) return hn;\n"
+    "    vec2 hh = texture(u_hnh0, uv).rg;\n"
+    "    if (u_rig == 0) return hh.x;\n"
     "    vec2 bs = texture(u_basis, uv).rg;\n"
-    "    return u_g * max(0.0, hn + bs.x + texture(u_h0, uv).r * bs.y);\n"
+    "    return u_g * max(0.0, hh.x + bs.x + hh.y * bs.y);\n"
     "}\n"
     "vec3 skin(float h, float cm) {\n"
     "    vec2 luv = clamp(vec2(pow(max(cm, 0.0) / 0.5, 1.0 / 3.0), pow(max(h, 0.0) / 0.32, 1.0 / 3.0)), 0.0, 1.0);\n"
@@ -205,9 +273,14 @@ const char *const rnd__fs_face =
     "            S += u_light_col[i] * ndl * max(v_surf.y, 0.0) * occ.y * max(D * F / dot(hv, hv), 0.0);\n"
     "        }\n"
     "    }\n"
+    "#ifdef PACKED\n"
+    "    o_g = uvec4(packHalf2x16(E.rg), packHalf2x16(vec2(E.b, occ.y)), unorm10x3(sqrt(clamp(albedo, 0.0, 1.0))),\n"
+    "                r11g11b10(S));\n"
+    "#else\n"
     "    o_diffuse = vec4(E, -v_p.z);\n"
     "    o_albedo = vec4(albedo, 1.0);\n"
     "    o_spec = vec4(S, occ.y);\n"
+    "#endif\n"
     "}\n";
 
 /* 4x MSAA resolve of the three targets: each is averaged over the samples
