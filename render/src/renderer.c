@@ -82,6 +82,7 @@ typedef struct head_slot {
     rig_resolved key_rs;
     int key_valid;
     GLuint buf[2], tbo[2];    /* blended positions, ping-pong */
+    GLuint nbuf, ntbo;        /* normals of the frame's positions (rnd__vs_normals) */
     float b_mean, s_mean;     /* means of Σ wΔb, Σ wΔs (the back of the head's fill) */
 } head_slot;
 
@@ -97,7 +98,7 @@ struct rnd_renderer {
     uint64_t clock;
     int next_ticket;
 
-    GLuint p_blend, p_face, p_uv, p_sss, p_comp, p_resolve, p_chart;
+    GLuint p_blend, p_face, p_uv, p_sss, p_comp, p_resolve, p_chart, p_normals;
     GLuint p_face_packed, p_chart_packed, p_resolve_packed; /* the one-target multisampled G buffer */
     int ms_packed; /* t_ms[0] is the packed RGBA32UI G buffer (t_ms[1], t_ms[2] unused) */
     GLuint vao_empty;
@@ -475,6 +476,8 @@ void rnd_renderer_destroy(rnd_renderer *r)
             head_slot *h = &r->heads[i];
             glDeleteTextures(1, &h->basis);
             glDeleteTextures(2, h->tbo);
+            glDeleteTextures(1, &h->ntbo);
+            glDeleteBuffers(1, &h->nbuf);
             glDeleteBuffers(2, h->buf);
         }
         delete_targets(r);
@@ -492,7 +495,7 @@ void rnd_renderer_destroy(rnd_renderer *r)
         GLuint progs[] = { r->p_blend,     r->p_face,         r->p_uv,
                             r->p_sss,       r->p_comp,         r->p_resolve,
                             r->p_chart,     r->p_face_packed,  r->p_chart_packed,
-                            r->p_resolve_packed };
+                            r->p_resolve_packed, r->p_normals };
         for (size_t i = 0; i < sizeof progs / sizeof progs[0]; i++)
             if (progs[i]) glDeleteProgram(progs[i]);
         rnd__egl_close(&r->egl);
@@ -574,6 +577,9 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     static const char *const tf_vars[] = { "v_pos" };
     r->p_blend = rnd__program("blend", rnd__vs_blend, NULL, tf_vars, 1, err, errlen);
     if (!r->p_blend) return RIG_EINTERNAL;
+    static const char *const tf_nrm[] = { "v_nrm" };
+    r->p_normals = rnd__program("normals", rnd__vs_normals, NULL, tf_nrm, 1, err, errlen);
+    if (!r->p_normals) return RIG_EINTERNAL;
     r->p_face = rnd__program("face", rnd__vs_face, rnd__fs_face, NULL, 0, err, errlen);
     if (!r->p_face) return RIG_EINTERNAL;
     r->p_uv = rnd__program("uv", rnd__vs_quad, rnd__fs_uv, NULL, 0, err, errlen);
@@ -1493,6 +1499,36 @@ static GLuint blend_head(rnd_renderer *r, int hi, const float *w)
     return src;
 }
 
+/* Normals of head hi's positions into its normal buffer (one
+ * transform-feedback pass); returns the buffer texture. */
+static GLuint head_normals(rnd_renderer *r, int hi, GLuint pos)
+{
+    head_slot *h = &r->heads[hi];
+    if (!h->nbuf) {
+        glGenBuffers(1, &h->nbuf);
+        glBindBuffer(GL_TEXTURE_BUFFER, h->nbuf);
+        glBufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)((size_t)r->nverts * 4 * sizeof(float)), NULL, GL_DYNAMIC_COPY);
+        h->ntbo = buffer_texture(h->nbuf, GL_RGBA32F);
+        glBindBuffer(GL_TEXTURE_BUFFER, 0);
+    }
+    glUseProgram(r->p_normals);
+    glBindVertexArray(r->vao_empty);
+    glEnable(GL_RASTERIZER_DISCARD);
+    bind_tex(r->p_normals, "u_pos", 0, GL_TEXTURE_BUFFER, pos);
+    bind_tex(r->p_normals, "u_adj_range", 1, GL_TEXTURE_BUFFER, r->tbo_range);
+    bind_tex(r->p_normals, "u_adj_tris", 2, GL_TEXTURE_BUFFER, r->tbo_tris);
+    glBindTransformFeedback(GL_TRANSFORM_FEEDBACK, r->tf);
+    glBindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, h->nbuf);
+    glBeginTransformFeedback(GL_POINTS);
+    glDrawArrays(GL_POINTS, 0, r->nverts);
+    glEndTransformFeedback();
+    glBindBufferBase(GL_TRANSFORM_FEEDBACK_BUFFER, 0, 0);
+    glBindTransformFeedback(GL_TRANSFORM_FEEDBACK, 0);
+    glDisable(GL_RASTERIZER_DISCARD);
+    r->stats.gl_draws++;
+    return h->ntbo;
+}
+
 typedef struct frame_in {
     const rig_subject *s;
     int nheads;
@@ -1592,12 +1628,13 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
     if (rc < 0) return rc;
     rnd__camera cam;
     rnd__camera_make(v, k->nheads, &cam);
-    GLuint pos_tex[RND_MAX_HEADS];
+    GLuint pos_tex[RND_MAX_HEADS], nrm_tex[RND_MAX_HEADS];
     /* Framebuffer 0 is incomplete without a surface, and a draw against it
      * fails even with rasterizer discard: bind ours before the blends. */
     glBindFramebuffer(GL_FRAMEBUFFER, r->fbo_g);
     for (int hi = 0; hi < k->nheads; hi++) {
         pos_tex[hi] = blend_head(r, hi, k->shape_w[hi]);
+        nrm_tex[hi] = head_normals(r, hi, pos_tex[hi]);
         r->last_pos_buf[hi] = pos_tex[hi] == r->tbo_base ? r->buf_base
                               : pos_tex[hi] == r->heads[hi].tbo[0] ? r->heads[hi].buf[0]
                                                                   : r->heads[hi].buf[1];
@@ -1665,8 +1702,6 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
     bind_tex(p, "u_hnh0", 0, GL_TEXTURE_2D, gs->hnh0);
     bind_tex(p, "u_cm", 2, GL_TEXTURE_2D, gs->cm ? gs->cm : r->zero_tex);
     bind_tex(p, "u_lut", 3, GL_TEXTURE_2D, r->lut);
-    bind_tex(p, "u_adj_range", 5, GL_TEXTURE_BUFFER, r->tbo_range);
-    bind_tex(p, "u_adj_tris", 6, GL_TEXTURE_BUFFER, r->tbo_tris);
     bind_tex(p, "u_rest", 8, GL_TEXTURE_BUFFER, r->tbo_base);
     glBindVertexArray(r->vao_face);
     /* Front faces of every head first, then the back faces: a back face
@@ -1688,6 +1723,7 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
                         v->static_hemoglobin ? 0.0f : h->b_mean, v->static_hemoglobin ? 0.0f : gs->h0_mean * h->s_mean);
             bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->static_hemoglobin ? r->zero_tex : r->heads[hi].basis);
             bind_tex(p, "u_pos", 7, GL_TEXTURE_BUFFER, pos_tex[hi]);
+            bind_tex(p, "u_nrm", 6, GL_TEXTURE_BUFFER, nrm_tex[hi]);
             glDrawElements(GL_TRIANGLES, v->hide_parts ? r->nidx_skin : r->nidx, GL_UNSIGNED_INT, (void *)0);
             r->stats.gl_draws++;
         }

@@ -52,6 +52,7 @@ extern const char *const rnd__vs_chart;
 extern const char *const rnd__fs_resolve;
 extern const char *const rnd__vs_quad;
 extern const char *const rnd__fs_uv;
+extern const char *const rnd__vs_normals;
 extern const char *const rnd__fs_resolve_packed;
 extern const char *const rnd__fs_sss;
 extern const char *const rnd__fs_composite;

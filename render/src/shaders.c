@@ -24,9 +24,35 @@ const char *const rnd__vs_blend =
     "    v_pos = vec4(p, 1.0);\n"
     "}\n";
 
-/* The face: positions from the blended buffer, normals recomputed from the
- * blended positions of the triangles around each vertex on the welded
- * surface (area-weighted), so seams and the face/neck boundary stay smooth.
+/* Normals, one transform-feedback pass per head and frame after the
+ * blend: recomputed from the blended positions of the triangles around
+ * each vertex on the welded surface (area-weighted), so seams and the
+ * face/neck boundary stay smooth. Done here once per vertex rather than in
+ * rnd__vs_face, which runs for every draw (front and back faces) and for
+ * a vertex again in every batch of indices that uses it. */
+const char *const rnd__vs_normals =
+    "#version 330 core\n"
+    "uniform samplerBuffer u_pos;\n"
+    "uniform isamplerBuffer u_adj_range;\n"
+    "uniform isamplerBuffer u_adj_tris;\n"
+    "out vec4 v_nrm;\n"
+    "void main() {\n"
+    "    int v = gl_VertexID;\n"
+    "    ivec2 r = texelFetch(u_adj_range, v).xy;\n"
+    "    vec3 n = vec3(0.0);\n"
+    "    for (int j = 0; j < r.y; j++) {\n"
+    "        ivec4 t = texelFetch(u_adj_tris, r.x + j);\n"
+    "        vec3 a = texelFetch(u_pos, t.x).xyz;\n"
+    "        vec3 b = texelFetch(u_pos, t.y).xyz;\n"
+    "        vec3 c = texelFetch(u_pos, t.z).xyz;\n"
+    "        n += cross(b - a, c - a);\n"
+    "    }\n"
+    "    float len = length(n);\n"
+    "    v_nrm = vec4(len > 0.0 ? n / len : vec3(0.0, 0.0, 1.0), 0.0);\n"
+    "}\n";
+
+/* The face: positions from the blended buffer, normals from
+ * rnd__vs_normals.
  * The eyes and mouth parts live in the same buffers (welded among
  * themselves only), so one blend pass moves skin and parts together. */
 const char *const rnd__vs_face =
@@ -35,9 +61,8 @@ const char *const rnd__vs_face =
     "layout(location = 1) in vec4 a_surf;\n" /* roughness, specular scale, material code, fill weight */
     "layout(location = 2) in vec2 a_occ;\n"  /* diffuse occlusion, specular occlusion */
     "uniform samplerBuffer u_pos;\n"
+    "uniform samplerBuffer u_nrm;\n" /* rnd__vs_normals' output */
     "uniform samplerBuffer u_rest;\n"
-    "uniform isamplerBuffer u_adj_range;\n"
-    "uniform isamplerBuffer u_adj_tris;\n"
     "uniform mat4 u_model_view;\n"
     "uniform mat4 u_proj;\n"
     "out vec3 v_p;\n"
@@ -49,17 +74,7 @@ const char *const rnd__vs_face =
     "void main() {\n"
     "    int v = gl_VertexID;\n"
     "    vec3 p = texelFetch(u_pos, v).xyz;\n"
-    "    ivec2 r = texelFetch(u_adj_range, v).xy;\n"
-    "    vec3 n = vec3(0.0);\n"
-    "    for (int j = 0; j < r.y; j++) {\n"
-    "        ivec4 t = texelFetch(u_adj_tris, r.x + j);\n"
-    "        vec3 a = texelFetch(u_pos, t.x).xyz;\n"
-    "        vec3 b = texelFetch(u_pos, t.y).xyz;\n"
-    "        vec3 c = texelFetch(u_pos, t.z).xyz;\n"
-    "        n += cross(b - a, c - a);\n"
-    "    }\n"
-    "    float len = length(n);\n"
-    "    n = len > 0.0 ? n / len : vec3(0.0, 0.0, 1.0);\n"
+    "    vec3 n = texelFetch(u_nrm, v).xyz;\n"
     "    vec4 pv = u_model_view * vec4(p, 1.0);\n"
     "    v_p = pv.xyz;\n"
     "    v_n = mat3(u_model_view) * n;\n"
