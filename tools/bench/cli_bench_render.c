@@ -6,6 +6,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "rnd.h"
 
@@ -29,7 +30,8 @@ static const char bench_render_help[] =
     "column is the median over the rounds, and 'rig cost', 'MSAA' and 'parts' are the\n"
     "median of the per-round paired differences full - static-hb, full - no-aa and\n"
     "full - no-parts, as a fraction of the median full frame, with the quartiles of\n"
-    "that difference in brackets (the spread the load leaves).\n"
+    "that difference in brackets (the spread the load leaves). The same tables follow\n"
+    "in process CPU time (every llvmpipe thread), which load stretches far less.\n"
     "Without --subject a 1024x1024 synthetic subject with 8 bases is made in memory.\n";
 
 static rig_subject *bench_subject(rig_error *err)
@@ -75,7 +77,18 @@ typedef struct row {
     int size, heads;
     double med[NMODES], p25[NMODES], p75[NMODES];
     double d_med[NMODES], d_p25[NMODES], d_p75[NMODES];
+    double c_med[NMODES], cd_med[NMODES], cd_p25[NMODES], cd_p75[NMODES]; /* the same in process CPU time */
 } row;
+
+/* CPU time of the whole process, every llvmpipe thread included: the
+ * work a frame takes, which a loaded machine stretches much less than
+ * wall time (it does not count time spent waiting for a core). */
+static double cpu_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec * 1e-6;
+}
 
 static int cmp_double(const void *a, const void *b)
 {
@@ -163,13 +176,15 @@ int cli_bench_render_main(int argc, char **argv)
     rig_subject *s = NULL;
     rnd_renderer *r = NULL;
     uint8_t *rgb = NULL;
-    double *t = calloc((size_t)frames * NMODES, sizeof *t), *d = calloc((size_t)frames, sizeof *d),
+    double *t = calloc((size_t)frames * NMODES, sizeof *t), *tc = calloc((size_t)frames * NMODES, sizeof *tc),
+           *d = calloc((size_t)frames, sizeof *d),
            *scratch = calloc((size_t)frames, sizeof *scratch);
     row rows[4 * 2];
     int nrows = 0, rc = CLI_FAIL;
-    if (!t || !d || !scratch) {
+    if (!t || !tc || !d || !scratch) {
         cli_error("bench render: out of memory");
         free(t);
+        free(tc);
         free(d);
         free(scratch);
         return CLI_FAIL;
@@ -177,6 +192,7 @@ int cli_bench_render_main(int argc, char **argv)
     if (subj ? rig_subject_read(subj, &s, &err) < 0 : !(s = bench_subject(&err))) {
         cli_error("bench render: %s", err.msg);
         free(t);
+        free(tc);
         free(d);
         free(scratch);
         return CLI_FAIL;
@@ -224,9 +240,12 @@ int cli_bench_render_main(int argc, char **argv)
                      * rig-using renders are not using now. */
                     const rig_state *use = mi == 4 ? &st[flip ^ 1] : &st[flip];
                     if (mi != 4) flip ^= 1;
-                    double t0 = cli_now();
+                    double t0 = cli_now(), c0 = cpu_ms();
                     if (rnd_render(r, s, use, &v, rgb, msg, sizeof msg) < 0) goto fail;
-                    if (f >= 0) t[(size_t)f * NMODES + mi] = (cli_now() - t0) * 1e3;
+                    if (f >= 0) {
+                        t[(size_t)f * NMODES + mi] = (cli_now() - t0) * 1e3;
+                        tc[(size_t)f * NMODES + mi] = cpu_ms() - c0;
+                    }
                 }
             }
             for (int mi = 0; mi < NMODES; mi++) {
@@ -234,6 +253,11 @@ int cli_bench_render_main(int argc, char **argv)
                 stats3(d, frames, scratch, &w->med[mi], &w->p25[mi], &w->p75[mi]);
                 for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES] - t[(size_t)f * NMODES + mi];
                 stats3(d, frames, scratch, &w->d_med[mi], &w->d_p25[mi], &w->d_p75[mi]);
+                double q1, q3;
+                for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + mi];
+                stats3(d, frames, scratch, &w->c_med[mi], &q1, &q3);
+                for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES] - tc[(size_t)f * NMODES + mi];
+                stats3(d, frames, scratch, &w->cd_med[mi], &w->cd_p25[mi], &w->cd_p75[mi]);
             }
         }
     if (json) {
@@ -251,9 +275,11 @@ int cli_bench_render_main(int argc, char **argv)
         printf("],\"rig_cost\":[");
         for (int i = 0; i < nrows; i++)
             printf("%s{\"size\":%d,\"heads\":%d,\"full_ms\":%.3f,\"static_ms\":%.3f,\"rig_ms\":%.3f,\"rig_fraction\":%.4f,"
-                   "\"msaa_ms\":%.3f,\"parts_ms\":%.3f}",
+                   "\"msaa_ms\":%.3f,\"parts_ms\":%.3f,\"cpu_full_ms\":%.3f,\"cpu_rig_ms\":%.3f,"
+                   "\"cpu_rig_fraction\":%.4f}",
                    i ? "," : "", rows[i].size, rows[i].heads, rows[i].med[0], rows[i].med[4], rows[i].d_med[4],
-                   rows[i].d_med[4] / rows[i].med[0], rows[i].d_med[5], rows[i].d_med[6]);
+                   rows[i].d_med[4] / rows[i].med[0], rows[i].d_med[5], rows[i].d_med[6], rows[i].c_med[0],
+                   rows[i].cd_med[4], rows[i].cd_med[4] / rows[i].c_med[0]);
         printf("]}\n");
     } else {
         printf("renderer: EGL %s, GL_RENDERER %s\n", rnd_renderer_platform(r), rnd_renderer_gl_renderer(r));
@@ -278,6 +304,25 @@ int cli_bench_render_main(int argc, char **argv)
             }
             printf("\n");
         }
+        printf("\nprocess CPU ms per frame (all threads), the same rounds:\n");
+        printf("%5s %5s %9s %9s %9s %9s %10s %9s %9s\n", "size", "heads", "full", "no-sss", "no-spec", "bare",
+               "static-hb", "no-aa", "no-parts");
+        for (int i = 0; i < nrows; i++)
+            printf("%5d %5d %9.2f %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f\n", rows[i].size, rows[i].heads,
+                   rows[i].c_med[0], rows[i].c_med[1], rows[i].c_med[2], rows[i].c_med[3], rows[i].c_med[4],
+                   rows[i].c_med[5], rows[i].c_med[6]);
+        printf("%5s %5s %32s %32s %32s\n", "size", "heads", "rig cost CPU ms (%) [p25 p75]", "MSAA CPU ms (%)",
+               "parts CPU ms (%)");
+        for (int i = 0; i < nrows; i++) {
+            printf("%5d %5d", rows[i].size, rows[i].heads);
+            static const int col[3] = { 4, 5, 6 };
+            for (int c = 0; c < 3; c++) {
+                int mi = col[c];
+                printf(" %7.2f (%5.1f%%) [%6.2f %6.2f]", rows[i].cd_med[mi],
+                       100.0 * rows[i].cd_med[mi] / rows[i].c_med[0], rows[i].cd_p25[mi], rows[i].cd_p75[mi]);
+            }
+            printf("\n");
+        }
     }
     rc = CLI_OK;
     goto done;
@@ -289,6 +334,7 @@ done:
     rig_subject_free(s);
     free(rgb);
     free(t);
+    free(tc);
     free(d);
     free(scratch);
     return rc;
