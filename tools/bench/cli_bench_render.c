@@ -21,6 +21,9 @@ static const char bench_render_help[] =
     "  static-hb   full, but hemoglobin read from Hn as a static texture (no rig)\n"
     "  no-aa       full without the 4x MSAA (one sample per pixel)\n"
     "  no-parts    full without the eyes and mouth (skin only)\n"
+    "  held        full in the same state as the frame before (drawn untimed first), so\n"
+    "              the rig is not re-evaluated; 'held - static-hb' is the rig's cost\n"
+    "              between state changes\n"
     "'full' is everything a frame has by default: eyes and mouth, 4x MSAA, Neutral tone map.\n"
     "The configurations are interleaved: each of K rounds (default 15) renders every\n"
     "configuration once, in a shuffled order, after one warm-up round. Each render\n"
@@ -67,8 +70,9 @@ done:
     return s;
 }
 
-#define NMODES 7
-static const char *const modes[NMODES] = { "full", "no-sss", "no-spec", "bare", "static-hb", "no-aa", "no-parts" };
+#define NMODES 8
+static const char *const modes[NMODES] = { "full",  "no-sss", "no-spec",  "bare",
+                                           "static-hb", "no-aa", "no-parts", "held" };
 
 /* One (size, heads) configuration: per mode the median and quartiles of
  * its frame time, and of the paired difference full - mode taken within
@@ -78,6 +82,7 @@ typedef struct row {
     double med[NMODES], p25[NMODES], p75[NMODES];
     double d_med[NMODES], d_p25[NMODES], d_p75[NMODES];
     double c_med[NMODES], cd_med[NMODES], cd_p25[NMODES], cd_p75[NMODES]; /* the same in process CPU time */
+    double h_med, h_p25, h_p75, ch_med, ch_p25, ch_p75; /* held - static-hb: the rig between state changes */
 } row;
 
 /* CPU time of the whole process, every llvmpipe thread included: the
@@ -240,6 +245,9 @@ int cli_bench_render_main(int argc, char **argv)
                      * rig-using renders are not using now. */
                     const rig_state *use = mi == 4 ? &st[flip ^ 1] : &st[flip];
                     if (mi != 4) flip ^= 1;
+                    /* held: full, in the state of the render just before
+                     * it (drawn untimed first), as between state changes. */
+                    if (mi == 7 && rnd_render(r, s, use, &v, rgb, msg, sizeof msg) < 0) goto fail;
                     double t0 = cli_now(), c0 = cpu_ms();
                     if (rnd_render(r, s, use, &v, rgb, msg, sizeof msg) < 0) goto fail;
                     if (f >= 0) {
@@ -259,6 +267,10 @@ int cli_bench_render_main(int argc, char **argv)
                 for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES] - tc[(size_t)f * NMODES + mi];
                 stats3(d, frames, scratch, &w->cd_med[mi], &w->cd_p25[mi], &w->cd_p75[mi]);
             }
+            for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES + 7] - t[(size_t)f * NMODES + 4];
+            stats3(d, frames, scratch, &w->h_med, &w->h_p25, &w->h_p75);
+            for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + 7] - tc[(size_t)f * NMODES + 4];
+            stats3(d, frames, scratch, &w->ch_med, &w->ch_p25, &w->ch_p75);
         }
     if (json) {
         printf("{\"benchmark\":\"render\",\"platform\":\"%s\",\"gl_renderer\":\"%s\",\"frames\":%d,\"rows\":[",
@@ -276,22 +288,23 @@ int cli_bench_render_main(int argc, char **argv)
         for (int i = 0; i < nrows; i++)
             printf("%s{\"size\":%d,\"heads\":%d,\"full_ms\":%.3f,\"static_ms\":%.3f,\"rig_ms\":%.3f,\"rig_fraction\":%.4f,"
                    "\"msaa_ms\":%.3f,\"parts_ms\":%.3f,\"cpu_full_ms\":%.3f,\"cpu_rig_ms\":%.3f,"
-                   "\"cpu_rig_fraction\":%.4f}",
+                   "\"cpu_rig_fraction\":%.4f,\"held_rig_ms\":%.3f,\"cpu_held_rig_ms\":%.3f}",
                    i ? "," : "", rows[i].size, rows[i].heads, rows[i].med[0], rows[i].med[4], rows[i].d_med[4],
                    rows[i].d_med[4] / rows[i].med[0], rows[i].d_med[5], rows[i].d_med[6], rows[i].c_med[0],
-                   rows[i].cd_med[4], rows[i].cd_med[4] / rows[i].c_med[0]);
+                   rows[i].cd_med[4], rows[i].cd_med[4] / rows[i].c_med[0], rows[i].h_med, rows[i].ch_med);
         printf("]}\n");
     } else {
         printf("renderer: EGL %s, GL_RENDERER %s\n", rnd_renderer_platform(r), rnd_renderer_gl_renderer(r));
         printf("subject %s %dx%d, basis %dx%d; %d interleaved rounds, ms per frame (incl. readback),\n"
                "median [quartiles] over the rounds; costs are paired differences within a round\n\n",
                s->name, s->width, s->height, s->basis_width, s->basis_height, frames);
-        printf("%5s %5s %22s %9s %9s %9s %10s %9s %9s %8s\n", "size", "heads", "full [p25 p75]", "no-sss", "no-spec",
-               "bare", "static-hb", "no-aa", "no-parts", "fps");
+        printf("%5s %5s %22s %9s %9s %9s %10s %9s %9s %9s %8s\n", "size", "heads", "full [p25 p75]", "no-sss",
+               "no-spec", "bare", "static-hb", "no-aa", "no-parts", "held", "fps");
         for (int i = 0; i < nrows; i++)
-            printf("%5d %5d %8.2f [%5.1f %5.1f] %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %8.1f\n", rows[i].size,
+            printf("%5d %5d %8.2f [%5.1f %5.1f] %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %9.2f %8.1f\n", rows[i].size,
                    rows[i].heads, rows[i].med[0], rows[i].p25[0], rows[i].p75[0], rows[i].med[1], rows[i].med[2],
-                   rows[i].med[3], rows[i].med[4], rows[i].med[5], rows[i].med[6], 1e3 / rows[i].med[0]);
+                   rows[i].med[3], rows[i].med[4], rows[i].med[5], rows[i].med[6], rows[i].med[7],
+                   1e3 / rows[i].med[0]);
         printf("\n%5s %5s %32s %32s %32s\n", "size", "heads", "rig cost ms (%) [p25 p75]", "MSAA ms (%) [p25 p75]",
                "parts ms (%) [p25 p75]");
         for (int i = 0; i < nrows; i++) {
@@ -304,13 +317,16 @@ int cli_bench_render_main(int argc, char **argv)
             }
             printf("\n");
         }
-        printf("\nprocess CPU ms per frame (all threads), the same rounds:\n");
-        printf("%5s %5s %9s %9s %9s %9s %10s %9s %9s\n", "size", "heads", "full", "no-sss", "no-spec", "bare",
-               "static-hb", "no-aa", "no-parts");
         for (int i = 0; i < nrows; i++)
-            printf("%5d %5d %9.2f %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f\n", rows[i].size, rows[i].heads,
+            printf("%5d %5d rig with the state held (held - static-hb): %.2f ms (%.1f%%) [%.2f %.2f]\n", rows[i].size,
+                   rows[i].heads, rows[i].h_med, 100.0 * rows[i].h_med / rows[i].med[7], rows[i].h_p25, rows[i].h_p75);
+        printf("\nprocess CPU ms per frame (all threads), the same rounds:\n");
+        printf("%5s %5s %9s %9s %9s %9s %10s %9s %9s %9s\n", "size", "heads", "full", "no-sss", "no-spec", "bare",
+               "static-hb", "no-aa", "no-parts", "held");
+        for (int i = 0; i < nrows; i++)
+            printf("%5d %5d %9.2f %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %9.2f\n", rows[i].size, rows[i].heads,
                    rows[i].c_med[0], rows[i].c_med[1], rows[i].c_med[2], rows[i].c_med[3], rows[i].c_med[4],
-                   rows[i].c_med[5], rows[i].c_med[6]);
+                   rows[i].c_med[5], rows[i].c_med[6], rows[i].c_med[7]);
         printf("%5s %5s %32s %32s %32s\n", "size", "heads", "rig cost CPU ms (%) [p25 p75]", "MSAA CPU ms (%)",
                "parts CPU ms (%)");
         for (int i = 0; i < nrows; i++) {
@@ -323,6 +339,10 @@ int cli_bench_render_main(int argc, char **argv)
             }
             printf("\n");
         }
+        for (int i = 0; i < nrows; i++)
+            printf("%5d %5d rig with the state held (held - static-hb): %.2f CPU ms (%.1f%%) [%.2f %.2f]\n",
+                   rows[i].size, rows[i].heads, rows[i].ch_med, 100.0 * rows[i].ch_med / rows[i].c_med[7],
+                   rows[i].ch_p25, rows[i].ch_p75);
     }
     rc = CLI_OK;
     goto done;
