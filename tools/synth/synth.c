@@ -206,6 +206,10 @@ typedef struct anchors {
     v3 glabella;
     v3 chin;
     float brow_y, jaw_y;
+    /* Where the face chart meets the back of the head beside the ears
+     * (face vertices shared with head_neck, |x| > 0.05 m). */
+    v3 seam[512];
+    int nseam;
 } anchors;
 
 static v3 vert(const face_mesh *m, int lm)
@@ -267,6 +271,17 @@ static void make_anchors(const face_mesh *m, prng *jit, anchors *A)
     v3 c8 = vert(m, 8), c57 = vert(m, 57);
     A->chin = surface_at(m, c8.x, 0.6f * c8.y + 0.4f * c57.y);
     A->jaw_y = c8.y;
+    A->nseam = 0;
+    const face_mesh_prim *fp = &m->prim[FACE_MESH_FACE], *hp = &m->prim[FACE_MESH_HEAD_NECK];
+    uint8_t *in_head = m->nict ? calloc(m->nict, 1) : NULL;
+    if (in_head) {
+        for (uint32_t i = 0; i < hp->nverts; i++) in_head[hp->ict_vertex[i]] = 1;
+        for (uint32_t i = 0; i < fp->nverts && A->nseam < (int)(sizeof A->seam / sizeof A->seam[0]); i++) {
+            const float *q = fp->positions + 3 * (size_t)i;
+            if (in_head[fp->ict_vertex[i]] && fabsf(q[0]) > 0.05f) A->seam[A->nseam++] = (v3){ q[0], q[1], q[2] };
+        }
+        free(in_head);
+    }
     /* Cheeks: over the cheekbones, below the eyes, lateral to the nose. */
     float dx = (float)prng_range(jit, -0.003, 0.003), dy = (float)prng_range(jit, -0.003, 0.003);
     for (int s = 0; s < 2; s++) {
@@ -292,10 +307,28 @@ static void region_weights(const anchors *A, v3 p, v3 n, float *w)
     float ex = (p.x - A->mouth.x) / A->mouth_a, ey = (p.y - A->mouth.y) / A->mouth_b;
     float e = ex * ex + ey * ey;
     w[CLI_SYNTH_R_LIPS] = smoothstep(1.3f, 0.8f, e) * smoothstep(A->mouth.z - 0.025f, A->mouth.z - 0.012f, p.z);
-    /* Ears: the far lateral part of the head at ear height. */
     /* Ears: what sticks out sideways beyond the side of the head (which
-     * reaches |x| ≈ 0.075 m on this mesh) behind the cheek. */
-    w[CLI_SYNTH_R_EARS] = smoothstep(0.076f, 0.083f, fabsf(p.x)) * smoothstep(0.025f, 0.008f, p.z);
+     * reaches |x| ≈ 0.075 m on this mesh) behind the cheek, and only at the
+     * ear's own height: the mesh's points beyond |x| 0.083 span y -0.009 to
+     * 0.036, while the skull's side above the ear still reaches |x| 0.076-0.083
+     * up to y 0.086 and without this bound flushed like an ear (a patch
+     * above and behind the ear ending in a straight line). */
+    float ear = smoothstep(0.076f, 0.083f, fabsf(p.x)) * smoothstep(0.025f, 0.008f, p.z) *
+                smoothstep(0.052f, 0.040f, p.y) * smoothstep(-0.030f, -0.018f, p.y);
+    /* The ear's back edge is where the face chart ends, and the renderer
+     * continues the chart's boundary values onto the back of the head: an
+     * ear flushed up to that edge left a flushed patch on the scalp behind
+     * it. The flush fades out over the last centimetre before the edge. */
+    if (ear > 0.0f) {
+        float d2 = INFINITY;
+        for (int k = 0; k < A->nseam; k++) {
+            v3 d = v3_sub(p, A->seam[k]);
+            float q = d.x * d.x + d.y * d.y + d.z * d.z;
+            if (q < d2) d2 = q;
+        }
+        ear *= smoothstep(0.002f, 0.010f, sqrtf(d2));
+    }
+    w[CLI_SYNTH_R_EARS] = ear;
     /* Forehead: above the brows, below the hairline, central. */
     float fh = smoothstep(A->brow_y + 0.006f, A->brow_y + 0.022f, p.y) *
                smoothstep(A->brow_y + 0.085f, A->brow_y + 0.060f, p.y) * expf(-p.x * p.x / (2.0f * 0.038f * 0.038f));
