@@ -234,7 +234,7 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
         return SRV_EUSAGE;
     }
     snprintf(inst, sizeof inst, "%s", slash + 1);
-    srv_subject *subj = srv_subject_find(srv, subj_name.ptr, subj_name.len);
+    srv_subject *subj = srv_subject_find(&srv->reg, subj_name.ptr, subj_name.len);
     if (!subj) {
         snprintf(err, errlen, "--livelink-rig %s: no subject \"%.*s\" in %s", spec, (int)subj_name.len,
                  subj_name.ptr, cfg->subjects_dir);

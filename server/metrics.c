@@ -57,7 +57,7 @@ static void metrics_text(srv_server *srv, sbuf *b)
     sb_printf(b, "# HELP blush_connections_total Connections accepted.\n# TYPE blush_connections_total counter\n"
                  "blush_connections_total %llu\n", (unsigned long long)m->connections_total);
     sb_printf(b, "# HELP blush_subjects Subjects loaded.\n# TYPE blush_subjects gauge\nblush_subjects %d\n",
-              srv->nsubjects);
+              srv->reg.n);
     sb_printf(b, "# HELP blush_shared_instances Shared rig instances open.\n# TYPE blush_shared_instances gauge\n"
                  "blush_shared_instances %d\n", nshared);
     sb_printf(b, "# HELP blush_frames_sent_total FRAME messages written.\n# TYPE blush_frames_sent_total counter\n"

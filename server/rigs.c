@@ -1,4 +1,4 @@
-/* Subjects, rig instances, and the per-stream frame scheduling of streams.h:
+/* Rig instances and the per-stream frame scheduling of streams.h:
  * identical requests share one product, nothing is computed unless a stream
  * wants it, and every stream holds at most one unsent frame. */
 #include <math.h>
@@ -7,97 +7,6 @@
 #include <string.h>
 
 #include "streams.h"
-
-/* ------------------------------------------------------------------ */
-/* Subjects                                                            */
-
-srv_subject *srv_subject_find(srv_server *srv, const char *name, size_t len)
-{
-    for (int i = 0; i < srv->nsubjects; i++) {
-        const char *n = srv->subjects[i]->s->name;
-        if (strlen(n) == len && memcmp(n, name, len) == 0) return srv->subjects[i];
-    }
-    return NULL;
-}
-
-static void forget_done(srv_job *job) { free(job); }
-
-/* The GL lane could not take it: no renderer holds a copy then. */
-static void forget_cancelled(srv_job *job, const char *why)
-{
-    (void)why;
-    rig_subject_free(((srv_forget_job *)job)->subject);
-    free(job);
-}
-
-void srv_subject_release(srv_subject *s)
-{
-    if (!s || --s->refs > 0) return;
-    if (s->rendered && s->srv && srv_jobs_lane_on(&s->srv->jobs, SRV_LANE_GL)) {
-        srv_forget_job *j = calloc(1, sizeof *j);
-        if (j) {
-            srv_job_init(&j->job, SRV_LANE_GL, srv_forget_work, forget_done, forget_cancelled, NULL);
-            j->job.keep_on_stop = 1;
-            j->subject = s->s;
-            srv_jobs_submit(&s->srv->jobs, &j->job);
-            free(s);
-            return;
-        }
-        /* Out of memory: leak the subject rather than risk a stale GPU copy. */
-        free(s);
-        return;
-    }
-    rig_subject_free(s->s);
-    free(s);
-}
-
-static srv_subject *wrap(srv_server *srv, rig_subject *s)
-{
-    srv_subject *w = calloc(1, sizeof *w);
-    if (!w) { rig_subject_free(s); return NULL; }
-    w->refs = 1;
-    w->s = s;
-    w->srv = srv;
-    return w;
-}
-
-void srv_subjects_replace(srv_server *srv, rig_subject **loaded, int n)
-{
-    srv_subject **arr = calloc((size_t)(n > 0 ? n : 1), sizeof *arr);
-    if (!arr) {
-        for (int i = 0; i < n; i++) rig_subject_free(loaded[i]);
-        srv_log("reload: out of memory; keeping the old subjects");
-        return;
-    }
-    int k = 0;
-    for (int i = 0; i < n; i++)
-        if ((arr[k] = wrap(srv, loaded[i]))) k++;
-    for (int i = 0; i < srv->nsubjects; i++) srv_subject_release(srv->subjects[i]);
-    free(srv->subjects);
-    srv->subjects = arr;
-    srv->nsubjects = k;
-}
-
-void srv_subject_add(srv_server *srv, rig_subject *s)
-{
-    srv_subject *w = wrap(srv, s);
-    if (!w) return;
-    for (int i = 0; i < srv->nsubjects; i++) {
-        if (strcmp(srv->subjects[i]->s->name, s->name) == 0) {
-            srv_subject_release(srv->subjects[i]);
-            srv->subjects[i] = w;
-            return;
-        }
-    }
-    srv_subject **na = realloc(srv->subjects, sizeof *na * (size_t)(srv->nsubjects + 1));
-    if (!na) { srv_subject_release(w); return; }
-    srv->subjects = na;
-    /* Keep the registry sorted, as LIST shows it. */
-    int i = srv->nsubjects;
-    while (i > 0 && strcmp(na[i - 1]->s->name, s->name) > 0) { na[i] = na[i - 1]; i--; }
-    na[i] = w;
-    srv->nsubjects++;
-}
 
 /* ------------------------------------------------------------------ */
 /* Frames and products                                                 */

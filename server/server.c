@@ -302,13 +302,13 @@ static void reload_done(srv_job *base)
     srv_server *srv = &d->srv;
     d->reloading = 0;
     if (job->rc < 0 || atomic_load(&base->cancel)) {
-        srv_log("reload failed: %s; keeping %d subjects", job->err, srv->nsubjects);
+        srv_log("reload failed: %s; keeping %d subjects", job->err, srv->reg.n);
     } else {
-        srv_subjects_replace(srv, job->loaded, job->nloaded);
+        srv_subjects_replace(&srv->reg, job->loaded, job->nloaded);
         free(job->loaded);
         job->loaded = NULL;
         job->nloaded = 0;
-        srv_log("reloaded %d subjects", srv->nsubjects);
+        srv_log("reloaded %d subjects", srv->reg.n);
         if (job->tokens_path[0]) {
             if (job->tokens_rc == 0) {
                 srv_tokens_free(&srv->tokens);
@@ -395,6 +395,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     srv->web.loop = &loop;
     srv->web.lim = &srv->lim;
     srv->web.metrics = &srv->metrics;
+    srv_subjects_init(&srv->reg, &srv->jobs, srv_forget_work);
     /* The renderer is always built; a host without GL finds out on the
      * first rendered frame (the GL lane then refuses content 3). */
     srv->has_renderer = 1;
@@ -414,9 +415,9 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     rig_subject **loaded;
     int n;
     if (srv_load_subjects(cfg->subjects_dir, srv->lim.stale_upload_s, &loaded, &n, err, errlen) < 0) goto fail_subjects;
-    srv_subjects_replace(srv, loaded, n);
+    srv_subjects_replace(&srv->reg, loaded, n);
     free(loaded);
-    srv_log("%d subjects from %s", srv->nsubjects, cfg->subjects_dir);
+    srv_log("%d subjects from %s", srv->reg.n, cfg->subjects_dir);
 
     /* 1.1: the curve -> emotion table, read before anything can send curves. */
     srv->emotions = calloc(1, sizeof *srv->emotions);
@@ -465,11 +466,10 @@ fail_jobs:
 done:
 fail_emotions:
     free(srv->emotions);
-    srv_subjects_replace(srv, NULL, 0);
+    srv_subjects_free(&srv->reg);
 fail_subjects:
     srv_tokens_free(&srv->tokens);
 fail_tokens:
-    free(srv->subjects);
     free(srv->inflight);
     srv_web_free(&srv->web);
     uv_loop_close(&loop);

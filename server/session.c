@@ -123,11 +123,11 @@ static void on_hello(srv_conn *c, const wire_msg *m)
 static void on_list(srv_conn *c, const wire_msg *m)
 {
     srv_server *srv = c->srv;
-    int n = srv->nsubjects > 65535 ? 65535 : srv->nsubjects;
+    int n = srv->reg.n > 65535 ? 65535 : srv->reg.n;
     wire_subject_info *items = calloc((size_t)(n > 0 ? n : 1), sizeof *items);
     if (!items) { srv_conn_send_error(c, m->id, WIRE_CODE_INTERNAL, "out of memory"); return; }
     for (int i = 0; i < n; i++) {
-        const rig_subject *s = srv->subjects[i]->s;
+        const rig_subject *s = srv->reg.items[i]->s;
         items[i].name = wire_cstr(s->name);
         items[i].width = (uint16_t)s->width;
         items[i].height = (uint16_t)s->height;
@@ -146,7 +146,7 @@ static void on_open(srv_conn *c, const wire_msg *m)
     srv_server *srv = c->srv;
     const wire_open *o = &m->u.open;
     int subj_ok = wire_name_valid(o->subject);
-    srv_subject *subj = subj_ok ? srv_subject_find(srv, o->subject.ptr, o->subject.len) : NULL;
+    srv_subject *subj = subj_ok ? srv_subject_find(&srv->reg, o->subject.ptr, o->subject.len) : NULL;
     char name[WIRE_NAME_MAX + 1], inst[WIRE_NAME_MAX + 1] = "";
     if (subj_ok && !subj) {
         wire_str_copy(name, sizeof name, o->subject);
@@ -472,7 +472,7 @@ static int on_upload(srv_conn *c, const wire_msg *m)
     srv_server *srv = c->srv;
     const wire_upload *u = &m->u.upload;
     int src_ok = wire_name_valid(u->source_subject);
-    srv_subject *src = src_ok ? srv_subject_find(srv, u->source_subject.ptr, u->source_subject.len) : NULL;
+    srv_subject *src = src_ok ? srv_subject_find(&srv->reg, u->source_subject.ptr, u->source_subject.len) : NULL;
     if (src_ok && !src) {
         char n[WIRE_NAME_MAX + 1];
         wire_str_copy(n, sizeof n, u->source_subject);
@@ -495,7 +495,7 @@ static int on_upload(srv_conn *c, const wire_msg *m)
     /* Extension: a client that sends the flags byte asks for replace
      * explicitly; without the byte (1.0 clients) an upload replaces. */
     if (u->has_flags && !(u->flags & WIRE_UPLOAD_REPLACE) &&
-        srv_subject_find(srv, u->new_subject.ptr, u->new_subject.len)) {
+        srv_subject_find(&srv->reg, u->new_subject.ptr, u->new_subject.len)) {
         char n[WIRE_NAME_MAX + 1];
         wire_str_copy(n, sizeof n, u->new_subject);
         srv_conn_send_error(c, m->id, WIRE_CODE_INVALID_VALUE,
@@ -588,7 +588,7 @@ static void upload_done(srv_job *base)
     }
     if (job->rc == 0 && job->made) {
         srv_log("stored subject \"%s\" in %s", job->name, job->path);
-        srv_subject_add(srv, job->made);
+        srv_subject_add(&srv->reg, job->made);
         job->made = NULL;
     } else {
         srv_log("upload of \"%s\" failed: %s", job->name, job->err);

@@ -1,4 +1,4 @@
-/* streams.h — the streams layer: subjects as the loop holds them, rigs,
+/* streams.h — the streams layer: rigs (on the subjects of subjects.h),
  * products, frames and the streams that want them (rigs.c: scheduling
  * and the product cache; frame_work.c: the frame job's work; frame_send.c:
  * a frame's write), with their leaves encode.h and emotion.h. It also
@@ -54,16 +54,6 @@
 
 /* ------------------------------------------------------------------ */
 /* Objects of the loop thread                                          */
-
-typedef struct srv_subject {
-    int refs;
-    rig_subject *s; /* immutable once here */
-    struct srv_server *srv;
-    /* The render thread has seen it: it must forget it (on that thread)
-     * before the memory is freed, so a later subject at the same address
-     * never hits a stale GPU copy. */
-    int rendered;
-} srv_subject;
 
 /* An encoded frame: immutable, shared by every stream that wants it,
  * released when the last write callback or slot lets go. */
@@ -175,12 +165,9 @@ typedef struct srv_frame_job {
 } srv_frame_job;
 void srv_frame_work(srv_job *job, srv_worker *w);
 
-/* A subject the renderer has seen, to be forgotten on the GL lane and then
- * freed there (rigs.c srv_subject_release). */
-typedef struct srv_forget_job {
-    srv_job job;
-    rig_subject *subject;       /* owned */
-} srv_forget_job;
+/* The work of the subjects layer's srv_forget_job (subjects.h): the GL
+ * lane's renderer forgets the subject, then frees it (frame_work.c, where
+ * the render thread's state is). */
 void srv_forget_work(srv_job *job, srv_worker *w);
 
 /* ------------------------------------------------------------------ */
@@ -195,10 +182,7 @@ typedef struct srv_server {
     char name[WIRE_NAME_MAX + 1];
     srv_web web;          /* --http and --metrics (web.h) */
     srv_jobs jobs;
-    /* Subjects: a sorted registry; rigs keep their own references, so a
-     * reload never pulls data from under a stream. */
-    srv_subject **subjects;
-    int nsubjects;
+    srv_subjects reg;     /* the subject registry (subjects.h) */
     srv_tokens tokens;
     int have_tokens;
     srv_rig *shared;
@@ -226,10 +210,6 @@ typedef struct srv_server {
 } srv_server;
 
 /* rigs.c */
-srv_subject *srv_subject_find(srv_server *srv, const char *name, size_t len);
-void srv_subject_release(srv_subject *s);
-void srv_subjects_replace(srv_server *srv, rig_subject **loaded, int n);
-void srv_subject_add(srv_server *srv, rig_subject *s);
 srv_rig *srv_rig_open(srv_server *srv, srv_subject *subj, const char *instance);
 void srv_rig_release(srv_server *srv, srv_rig *rig);
 /* Applies a validated state; returns 1 when it changed the rig. */

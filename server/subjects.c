@@ -1,4 +1,5 @@
-/* Subject files on disk: the folder scan of start-up and reload (job
+/* The subjects layer: the loop's registry of loaded subjects, and the
+ * subject files on disk: the folder scan of start-up and reload (job
  * threads and start-up only, never the loop) and the sweep of stale upload
  * temporaries. */
 #include <dirent.h>
@@ -12,6 +13,116 @@
 #include "net.h"
 #include "subjects.h"
 #include "wire.h"
+
+/* ------------------------------------------------------------------ */
+/* The registry (loop thread)                                          */
+
+void srv_subjects_init(srv_subjects *reg, srv_jobs *jobs, void (*forget_work)(srv_job *, srv_worker *))
+{
+    memset(reg, 0, sizeof *reg);
+    reg->jobs = jobs;
+    reg->forget_work = forget_work;
+}
+
+srv_subject *srv_subject_find(const srv_subjects *reg, const char *name, size_t len)
+{
+    for (int i = 0; i < reg->n; i++) {
+        const char *n = reg->items[i]->s->name;
+        if (strlen(n) == len && memcmp(n, name, len) == 0) return reg->items[i];
+    }
+    return NULL;
+}
+
+static void forget_done(srv_job *job) { free(job); }
+
+/* The GL lane could not take it: no renderer holds a copy then. */
+static void forget_cancelled(srv_job *job, const char *why)
+{
+    (void)why;
+    rig_subject_free(((srv_forget_job *)job)->subject);
+    free(job);
+}
+
+void srv_subject_release(srv_subject *s)
+{
+    if (!s || --s->refs > 0) return;
+    srv_subjects *reg = s->reg;
+    if (s->rendered && reg && reg->forget_work && srv_jobs_lane_on(reg->jobs, SRV_LANE_GL)) {
+        srv_forget_job *j = calloc(1, sizeof *j);
+        if (j) {
+            srv_job_init(&j->job, SRV_LANE_GL, reg->forget_work, forget_done, forget_cancelled, NULL);
+            j->job.keep_on_stop = 1;
+            j->subject = s->s;
+            srv_jobs_submit(reg->jobs, &j->job);
+            free(s);
+            return;
+        }
+        /* Out of memory: leak the subject rather than risk a stale GPU copy. */
+        free(s);
+        return;
+    }
+    rig_subject_free(s->s);
+    free(s);
+}
+
+static srv_subject *wrap(srv_subjects *reg, rig_subject *s)
+{
+    srv_subject *w = calloc(1, sizeof *w);
+    if (!w) { rig_subject_free(s); return NULL; }
+    w->refs = 1;
+    w->s = s;
+    w->reg = reg;
+    return w;
+}
+
+void srv_subjects_replace(srv_subjects *reg, rig_subject **loaded, int n)
+{
+    srv_subject **arr = calloc((size_t)(n > 0 ? n : 1), sizeof *arr);
+    if (!arr) {
+        for (int i = 0; i < n; i++) rig_subject_free(loaded[i]);
+        srv_log("reload: out of memory; keeping the old subjects");
+        return;
+    }
+    int k = 0;
+    for (int i = 0; i < n; i++)
+        if ((arr[k] = wrap(reg, loaded[i]))) k++;
+    for (int i = 0; i < reg->n; i++) srv_subject_release(reg->items[i]);
+    free(reg->items);
+    reg->items = arr;
+    reg->n = k;
+}
+
+void srv_subject_add(srv_subjects *reg, rig_subject *s)
+{
+    srv_subject *w = wrap(reg, s);
+    if (!w) return;
+    for (int i = 0; i < reg->n; i++) {
+        if (strcmp(reg->items[i]->s->name, s->name) == 0) {
+            srv_subject_release(reg->items[i]);
+            reg->items[i] = w;
+            return;
+        }
+    }
+    srv_subject **na = realloc(reg->items, sizeof *na * (size_t)(reg->n + 1));
+    if (!na) { srv_subject_release(w); return; }
+    reg->items = na;
+    /* Keep the registry sorted, as LIST shows it. */
+    int i = reg->n;
+    while (i > 0 && strcmp(na[i - 1]->s->name, s->name) > 0) { na[i] = na[i - 1]; i--; }
+    na[i] = w;
+    reg->n++;
+}
+
+void srv_subjects_free(srv_subjects *reg)
+{
+    for (int i = 0; i < reg->n; i++) srv_subject_release(reg->items[i]);
+    free(reg->items);
+    reg->items = NULL;
+    reg->n = 0;
+}
+
+/* ------------------------------------------------------------------ */
+/* Subject files on disk (job threads and start-up)                    */
 
 static int by_name(const void *a, const void *b)
 {

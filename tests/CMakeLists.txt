@@ -68,6 +68,7 @@ blush_c_test(integration test_livelink_server blush_client wire rig)
 blush_c_test(integration test_server wire skin rig)
 blush_c_test(unit test_server_limits srv)
 blush_c_test(unit test_server_net srv)
+blush_c_test(unit test_server_subjects srv)
 blush_c_test(integration test_ws srv wire rig)
 blush_c_test(hostile test_hostile srv wire rig)
 foreach(sh test_bench_pareto test_cli_messages test_client_demo test_client_livelink test_client_loadtest

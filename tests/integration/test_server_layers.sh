@@ -22,7 +22,8 @@ layer = {
     "srv_limits.h": "limits", "srv_limits.c": "limits",
     # jobs: the queue, lanes and the one worker loop; it knows no job type.
     "jobs.h": "jobs", "jobs.c": "jobs",
-    # subjects: files read at start-up and by the reload job.
+    # subjects: the registry of loaded subjects; the files read at
+    # start-up and by the reload job; the tokens file.
     "subjects.h": "subjects", "subjects.c": "subjects",
     "tokens.h": "subjects", "tokens.c": "subjects",
     # conn: reads, v1 framing, writes with completion callbacks,
