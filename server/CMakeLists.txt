@@ -10,6 +10,7 @@ set(SRV_SOURCES
   jobs.c
   subjects.c
   conn.c
+  conn_ws.c
   http.c
   frame_work.c
   frame_send.c

@@ -1,8 +1,8 @@
 /* conn.h — the conn layer: one client connection's bytes. Reading and
  * v1 framing, writes with completion callbacks, backpressure, timeouts and
  * closing, for every transport behind one small ops table (plain TCP or a
- * Unix socket here in conn.c; HTTP-then-WebSocket in http.c, the web
- * layer). What the messages mean is not known here: every complete v1
+ * Unix socket here in conn.c; WebSocket in conn_ws.c; the HTTP ones of the
+ * web layer, http.c, until an upgrade). What the messages mean is not known here: every complete v1
  * message goes up through the owner's events (srv_conn_events), and so does
  * the news that a connection is closing or gone.
  *

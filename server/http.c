@@ -1,8 +1,9 @@
 /* --http HOST:PORT: the web client's static files and the WebSocket
- * transport of the v1 protocol on one port (docs/WEB.md). The bytes are
- * parsed by the WebSocket codec (wire.h, protocol/src/ws.c); this file
- * turns its answers into writes and hands each
- * complete v1 message to the same code as TCP (srv_conn_process), so
+ * upgrade of the v1 protocol on one port (docs/WEB.md), and the --metrics
+ * listener's /metrics and /healthz. Requests are parsed by the codec of
+ * wire.h (protocol/src/ws.c); after a valid GET /ws the connection's
+ * transport becomes the conn layer's WebSocket one (conn_ws.c), which hands
+ * each complete v1 message to the same code as TCP (srv_conn_process), so
  * authentication, roles, limits and every reply are the same on both.
  * Everything here runs on the loop thread. */
 #include <dirent.h>
@@ -15,6 +16,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "conn_ws.h"
 #include "web.h"
 #include "rig.h"
 
@@ -23,22 +25,10 @@ static const srv_transport web_transport;
 
 int srv_web_attach(srv_web *w, srv_conn *c)
 {
-    srv_ws *ws = calloc(1, sizeof *ws);
-    if (!ws) return -1;
-    ws_reader_init(&ws->rd);
-    ws->web = w;
-    c->ws = ws;
+    if (srv_ws_attach(c) < 0) return -1;
+    c->ws->web = w;
     c->ops = &web_transport;
     return 0;
-}
-
-static void ws_free(srv_conn *c)
-{
-    srv_ws *ws = c->ws;
-    c->ws = NULL;
-    if (!ws) return;
-    free(ws->raw);
-    free(ws);
 }
 
 /* ------------------------------------------------------------------ */
@@ -338,12 +328,9 @@ static void http_request(srv_conn *c, const ws_http_request *rq, int n)
         if (!out) { srv_conn_close(c, 0, "out of memory"); return; }
         memcpy(out, resp, (size_t)rl);
         if (srv_conn_write_raw(c, out, (size_t)rl) < 0) return;
-        ws->upgraded = 1;
+        srv_ws_upgrade(c, (size_t)n);
         c->metrics->ws_upgrades++;
         srv_log("conn %llu: WebSocket from %s", (unsigned long long)c->id, c->peer);
-        /* Bytes behind the head are already frames. */
-        memmove(ws->raw, ws->raw + n, ws->rawlen - (size_t)n);
-        ws->rawlen -= (size_t)n;
         return;
     }
     if (!is_get && !is_head) {
@@ -377,215 +364,50 @@ static void http_input(srv_conn *c)
     http_request(c, &rq, n);
 }
 
-/* ------------------------------------------------------------------ */
-/* WebSocket                                                           */
-
-static void ws_alloc(srv_conn *c, uv_buf_t *buf)
+/* The transport until the upgrade: the request head is read into the raw
+ * buffer the WebSocket transport takes over (conn_ws.h). */
+static void http_alloc(srv_conn *c, uv_buf_t *buf)
 {
     srv_ws *ws = c->ws;
-    size_t want;
-    if (!ws->upgraded) {
-        /* A request head never needs more than the limit (plus one byte to
-         * tell "too long" from "exactly full"). */
-        size_t lim = (size_t)c->lim->http_head_max + 1;
-        want = ws->rawlen < lim ? lim - ws->rawlen : 1;
-    } else {
-        ws_frame f;
-        uint64_t limit = WIRE_HEADER_SIZE + (uint64_t)(c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD
-                                                                                       : c->lim->max_payload);
-        uint64_t total = 0;
-        if (ws_frame_head_parse(ws->raw, ws->rawlen, &f) == 1 && f.length <= limit) total = f.head_len + f.length;
-        want = srv_conn_read_want(ws->rawlen, total);
-    }
+    /* A request head never needs more than the limit (plus one byte to
+     * tell "too long" from "exactly full"). */
+    size_t lim = (size_t)c->lim->http_head_max + 1;
+    size_t want = ws->rawlen < lim ? lim - ws->rawlen : 1;
     *buf = srv_conn_read_buf(&ws->raw, ws->rawlen, &ws->rawcap, want);
 }
 
-static int raw_frame(srv_conn *c, int opcode, const uint8_t *payload, size_t n)
-{
-    uint8_t *out = malloc(WS_HEAD_MAX + n);
-    if (!out) return -1;
-    size_t h = ws_frame_head_write(out, opcode, 1, n, NULL);
-    if (n) memcpy(out + h, payload, n);
-    return srv_conn_write_raw(c, out, h + n);
-}
-
-static void ws_send_close(srv_conn *c, const char *why)
-{
-    srv_ws *ws = c->ws;
-    if (!ws || !ws->upgraded || ws->close_sent || c->closed || c->shutting) return;
-    ws->close_sent = 1;
-    uint8_t pl[WS_CONTROL_MAX];
-    size_t n = ws_close_payload(pl, ws->close_code ? ws->close_code : WS_CLOSE_NORMAL,
-                                ws->close_reason[0] ? ws->close_reason : why);
-    raw_frame(c, WS_OP_CLOSE, pl, n);
-}
-
-static void ws_close(srv_conn *c, int code, const char *why)
-{
-    c->ws->close_code = code;
-    snprintf(c->ws->close_reason, sizeof c->ws->close_reason, "%s", why);
-    srv_conn_close(c, 1, why);
-}
-
-/* The id of the v1 message being assembled, when its header is there. */
-static uint32_t partial_id(srv_conn *c)
-{
-    wire_header h;
-    return wire_header_read(c->rbuf, c->rlen, &h) ? h.id : 0;
-}
-
-static int append(srv_conn *c, const uint8_t *p, size_t n)
-{
-    if (c->rcap - c->rlen < n) {
-        size_t nc = c->rcap ? c->rcap : 4096;
-        while (nc - c->rlen < n) nc *= 2;
-        uint8_t *nb = realloc(c->rbuf, nc);
-        if (!nb) return -1;
-        c->rbuf = nb;
-        c->rcap = nc;
-    }
-    memcpy(c->rbuf + c->rlen, p, n);
-    c->rlen += n;
-    return 0;
-}
-
-/* A complete WebSocket message sits in rbuf: it must be exactly one v1
- * message. A declared length over the limit is left to the v1 code (LIMIT,
- * as over TCP); any other mismatch is MALFORMED. Returns 0 when rbuf may go
- * to srv_conn_process. */
-static int check_one_message(srv_conn *c, uint32_t limit)
-{
-    wire_header h;
-    if (!wire_header_read(c->rbuf, c->rlen, &h)) {
-        srv_conn_send_error(c, 0, WIRE_CODE_MALFORMED, "a WebSocket message of %zu bytes is shorter than a v1 header",
-                            c->rlen);
-        ws_close(c, WS_CLOSE_PROTOCOL, "not a v1 message");
-        return -1;
-    }
-    if (h.length > limit) return 0;
-    if ((size_t)h.length + WIRE_HEADER_SIZE != c->rlen) {
-        srv_conn_send_error(c, h.id, WIRE_CODE_MALFORMED,
-                            "a WebSocket message must hold exactly one v1 message: %zu bytes, the header says %zu",
-                            c->rlen, (size_t)h.length + WIRE_HEADER_SIZE);
-        ws_close(c, WS_CLOSE_PROTOCOL, "one v1 message per WebSocket message");
-        return -1;
-    }
-    return 0;
-}
-
-static void ws_frames(srv_conn *c)
-{
-    srv_ws *ws = c->ws;
-    size_t off = 0;
-    while (!c->closed && c->state != SRV_CONN_CLOSING) {
-        if (c->rlen && !ws->in_message) {
-            /* One whole v1 message: the session handles it now, so the
-             * next frame is judged with the state it leaves (the limit
-             * before and after WELCOME). */
-            srv_conn_process(c);
-            if (c->rlen) break; /* waiting: reply backlog or an upload */
-            continue;
-        }
-        /* Pings answered but pongs not read: held, as for v1. */
-        if (c->busy || c->paused || srv_conn_hold_for_replies(c)) break;
-        uint32_t limit = c->state == SRV_CONN_HANDSHAKE ? WIRE_HANDSHAKE_MAX_PAYLOAD : c->lim->max_payload;
-        ws_event ev;
-        size_t used;
-        int rc = ws_read(&ws->rd, ws->raw + off, ws->rawlen - off, WIRE_HEADER_SIZE + (uint64_t)limit, &ev, &used);
-        if (rc == 0) break;
-        if (rc < 0) {
-            if (rc == WS_ELIMIT) {
-                srv_conn_send_error(c, partial_id(c), WIRE_CODE_LIMIT,
-                                    "a WebSocket message over %u bytes is over the limit (a v1 payload of %u)",
-                                    limit + WIRE_HEADER_SIZE, limit);
-                ws_close(c, WS_CLOSE_TOO_BIG, "message too big");
-            } else if (rc == WS_EUNSUPPORTED) {
-                ws_close(c, ev.close_code, "v1 messages travel in binary frames");
-            } else {
-                char why[96];
-                snprintf(why, sizeof why, "%s", ws_strerror(rc));
-                ws_close(c, ev.close_code, why);
-            }
-            break;
-        }
-        off += used;
-        if (ev.kind == WS_EV_DATA) {
-            if (append(c, ev.payload, ev.len) < 0) {
-                srv_conn_send_error(c, partial_id(c), WIRE_CODE_INTERNAL, "out of memory");
-                ws_close(c, WS_CLOSE_INTERNAL, "out of memory");
-                break;
-            }
-            ws->in_message = !ev.last;
-            if (ev.last && check_one_message(c, limit) < 0) break;
-        } else if (ev.kind == WS_EV_PING) {
-            raw_frame(c, WS_OP_PONG, ev.payload, ev.len);
-        } else if (ev.kind == WS_EV_CLOSE) {
-            /* Echo the peer's code (section 5.5.1), then close. */
-            ws->close_code = ev.close_code == WS_CLOSE_NO_STATUS ? WS_CLOSE_NORMAL : ev.close_code;
-            ws->close_reason[0] = 0;
-            srv_conn_close(c, 1, "WebSocket closed by the peer");
-            break;
-        }
-        /* Pongs need nothing: this server sends no pings. */
-    }
-    if (c->closed) return;
-    if (off) {
-        memmove(ws->raw, ws->raw + off, ws->rawlen - off);
-        ws->rawlen -= off;
-    }
-    /* A large message's buffer is not kept for the connection's life. */
-    if (ws->rawlen == 0 && ws->rawcap > 4 * SRV_READ_CHUNK) {
-        free(ws->raw);
-        ws->raw = NULL;
-        ws->rawcap = 0;
-    }
-    if (c->busy || c->paused) srv_conn_stop_reading(c);
-}
-
-static void ws_input(srv_conn *c)
+static void web_input(srv_conn *c)
 {
     srv_ws *ws = c->ws;
     if (ws->responded || c->state == SRV_CONN_CLOSING) {
         ws->rawlen = 0; /* after the response (or the close), input is dropped */
         return;
     }
-    if (!ws->upgraded) {
-        http_input(c);
-        if (!ws->upgraded || c->closed || c->state == SRV_CONN_CLOSING) return;
-    }
-    ws_frames(c);
+    http_input(c);
+    /* Upgraded: the frames behind the head are the WebSocket transport's. */
+    if (!ws->upgraded || c->closed || c->state == SRV_CONN_CLOSING) return;
+    c->ops->input(c);
 }
 
-static void ws_received(srv_conn *c, size_t n) { c->ws->rawlen += n; }
-
-static size_t ws_message_head(srv_conn *c, uint8_t *head, uint64_t len)
+/* The handshake timer fired before a complete request: nothing to say in
+ * v1, and a half request gets no answer. */
+static int http_timeout(srv_conn *c)
 {
-    (void)c;
-    _Static_assert(WS_HEAD_MAX <= SRV_TRANSPORT_HEAD_MAX, "a WebSocket frame head fits the transport's head");
-    return ws_frame_head_write(head, WS_OP_BINARY, 1, len, NULL);
-}
-
-/* Still HTTP when the handshake timer fires: nothing to say in v1, and a
- * half request gets no answer. */
-static int ws_timeout(srv_conn *c)
-{
-    if (c->ws->upgraded) return 0;
     srv_conn_close(c, 0, "no complete HTTP request in time");
     return 1;
 }
 
-static void ws_going_away(srv_conn *c) { c->ws->close_code = WS_CLOSE_GOING_AWAY; }
-
+/* No closing or going_away: before the upgrade there is no close frame to
+ * send. message_head is the WebSocket one, as it always was, for a v1
+ * message queued before the switch. */
 static const srv_transport web_transport = {
-    .alloc = ws_alloc,
-    .received = ws_received,
-    .input = ws_input,
-    .message_head = ws_message_head,
-    .closing = ws_send_close,
-    .timeout = ws_timeout,
+    .alloc = http_alloc,
+    .received = srv_ws_received,
+    .input = web_input,
+    .message_head = srv_ws_message_head,
+    .timeout = http_timeout,
     .refuse = web_refuse,
-    .going_away = ws_going_away,
-    .free = ws_free,
+    .free = srv_ws_free,
     .linger = 1,
     .label = " (http)",
 };
@@ -725,11 +547,11 @@ static void metrics_refuse(srv_conn *c, int reason)
 
 static const srv_transport metrics_transport = {
     .alloc = metrics_alloc,
-    .received = ws_received,
+    .received = srv_ws_received,
     .input = metrics_input,
     .timeout = metrics_timeout,
     .refuse = metrics_refuse,
-    .free = ws_free,
+    .free = srv_ws_free,
     .keep_timer = 1,
     .quiet = 1,
     .label = " (metrics)",

@@ -1,11 +1,11 @@
 /* web.h — the web layer (http.c): --http HOST:PORT, the web client's
- * static files and the WebSocket transport of the v1 protocol on one
- * port (docs/WEB.md). A connection that came in on --http is a conn
- * (conn.h) whose transport is this one: one HTTP request, then either a
- * response and a close (static files, errors) or the WebSocket upgrade,
- * after which its frames carry v1 messages. Bytes are read into `raw`; the
- * payload of each complete binary message is copied into the connection's
- * rbuf, where the conn layer reads it exactly as from TCP.
+ * static files and the WebSocket upgrade of the v1 protocol on one port
+ * (docs/WEB.md), and the --metrics listener. A connection that came in on
+ * --http is a conn (conn.h) whose transport is this layer's HTTP one: one
+ * request, then either a response and a close (static files, errors) or
+ * the 101, after which its transport is the conn layer's WebSocket one
+ * (conn_ws.h) and its frames carry v1 messages. Bytes are read into the
+ * srv_ws `raw` buffer both transports share.
  *
  *     accept --> HTTP --GET file--> response --> close
  *                  |--GET /ws, valid--> 101 --> WebSocket (v1 HANDSHAKE, READY, ...)
@@ -19,6 +19,7 @@
 #include <uv.h>
 
 #include "conn.h"
+#include "conn_ws.h"
 #include "counters.h"
 #include "srv_limits.h"
 #include "wire.h"
@@ -57,19 +58,6 @@ typedef struct srv_web {
     srv_web_probe probe;
     srv_metrics uncounted;
 } srv_web;
-
-typedef struct srv_ws {
-    srv_web *web;
-    int upgraded;          /* the 101 is queued: input is WebSocket frames */
-    int responded;         /* an HTTP response is queued: input is dropped */
-    ws_reader rd;
-    int in_message;        /* part of a v1 message sits at the end of rbuf */
-    int close_sent;
-    int close_code;        /* for our close frame; 0 means 1000 */
-    char close_reason[96];
-    uint8_t *raw;
-    size_t rawlen, rawcap;
-} srv_ws;
 
 /* Reads the web client's files and listens on --http hostport; accepted
  * connections go to on_connection with the listener's data set to data

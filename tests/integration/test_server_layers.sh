@@ -29,7 +29,9 @@ layer = {
     # conn: reads, v1 framing, writes with completion callbacks,
     # backpressure, close; the plain transport. Up only through events.
     "conn.h": "conn", "conn.c": "conn",
-    # web: HTTP (static files, the /ws upgrade) and the WebSocket transport.
+    # ... and the WebSocket transport a /ws upgrade switches to.
+    "conn_ws.h": "conn", "conn_ws.c": "conn",
+    # web: HTTP only: static files, the /ws upgrade, /metrics, /healthz.
     "web.h": "web", "http.c": "web",
     # streams: rigs, products, scheduling, the frame job, frame writes, and
     # srv_server, the loop's shared state; encodings and the emotion table.
