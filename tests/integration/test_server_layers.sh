@@ -24,13 +24,16 @@ layer = {
     "srv_limits.h": "limits", "srv_limits.c": "limits",
     # jobs: the queue, lanes and the one worker loop; it knows no job type.
     "jobs.h": "jobs", "jobs.c": "jobs",
-    # subjects: files read at start-up and by the reload job.
+    # subjects: the registry of loaded subjects; the files read at
+    # start-up and by the reload job; the tokens file.
     "subjects.h": "subjects", "subjects.c": "subjects",
     "tokens.h": "subjects", "tokens.c": "subjects",
     # conn: reads, v1 framing, writes with completion callbacks,
     # backpressure, close; the plain transport. Up only through events.
     "conn.h": "conn", "conn.c": "conn",
-    # web: HTTP (static files, the /ws upgrade) and the WebSocket transport.
+    # ... and the WebSocket transport a /ws upgrade switches to.
+    "conn_ws.h": "conn", "conn_ws.c": "conn",
+    # web: HTTP only: static files, the /ws upgrade, /metrics, /healthz.
     "web.h": "web", "http.c": "web",
     # streams: rigs, products, scheduling, the frame job, frame writes, and
     # srv_server, the loop's shared state; encodings and the emotion table.
