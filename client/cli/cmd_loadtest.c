@@ -122,6 +122,7 @@ struct lt {
     samples lat_server, lat_e2e, lat_send, lat_ready_recv;
     const char *metrics;  /* --metrics HOST:PORT, or NULL */
     int no_operator;      /* --no-operator: another process drives the instances */
+    int discard_payload;  /* --discard-payload: viewers drop images in the kernel */
     scrape sc0, sc1;
     uint64_t local_errors, bad_frames, setup_failures;
     int64_t max_abs_offset;
@@ -788,10 +789,10 @@ static void report(lt *t)
     printf("{\n");
     printf("  \"config\": {\"subject\": \"%s\", \"instances\": %d, \"viewers\": %d, \"stalled\": %d, \"content\": \"%s\", "
            "\"encoding\": \"%s\", \"size\": \"%dx%d\", \"fps\": %d, \"rate_hz\": %.3f, \"duration_s\": %.3f, "
-           "\"warmup_s\": %.3f, \"timeline\": %s},\n",
+           "\"warmup_s\": %.3f, \"timeline\": %s, \"discard_payload\": %s},\n",
            t->subject, t->ninst, t->nviewers, t->nstall, blush_client_content_name(t->content),
            blush_client_encoding_name(t->encoding), t->width, t->height, t->fps, t->rate, t->duration, t->warmup,
-           t->tl ? "true" : "false");
+           t->tl ? "true" : "false", t->discard_payload ? "true" : "false");
     printf("  \"window_s\": %.3f,\n", win);
     double fmin = INFINITY, fmax = 0, fsum = 0;
     uint64_t frames = 0, dropped = 0, dropped_rc = 0, bytes = 0, max_gap = 0;
@@ -862,8 +863,18 @@ static void report(lt *t)
     printf("  \"frames\": {\"received\": %llu, \"dropped\": %llu, \"dropped_fraction\": ", (unsigned long long)frames,
            (unsigned long long)dropped);
     print_num(frames + dropped ? (double)dropped / (double)(frames + dropped) : NAN);
-    printf(", \"dropped_across_reconnect\": %llu, \"bad_size\": %llu},\n", (unsigned long long)dropped_rc,
-           (unsigned long long)t->bad_frames);
+    /* Whole run, every viewer: with --discard-payload most image bytes
+     * should be dropped in the kernel, the rest came through the buffer. */
+    uint64_t img_bytes = 0, img_dropped = 0;
+    for (int i = 0; i < t->ncl; i++) {
+        if (t->cl[i].kind != K_VIEWER) continue;
+        img_bytes += t->cl[i].stats.frame_bytes;
+        img_dropped += t->cl[i].stats.payload_bytes_discarded;
+    }
+    printf(", \"dropped_across_reconnect\": %llu, \"bad_size\": %llu, \"image_bytes_run\": %llu, "
+           "\"image_bytes_dropped_in_kernel\": %llu},\n",
+           (unsigned long long)dropped_rc, (unsigned long long)t->bad_frames, (unsigned long long)img_bytes,
+           (unsigned long long)img_dropped);
     /* Errors: ERROR replies by protocol code, summed over every client. */
     uint64_t by[WIRE_ERROR_COUNT] = { 0 }, reconnects = 0;
     for (int i = 0; i < t->ncl; i++) {
@@ -921,7 +932,7 @@ static void help(void)
            "           [--viewers N] [--instances K] [--stall S] [--content C] [--encoding E]\n"
            "           [--size WxH] [--fps N] [--rate HZ] [--timeline FILE] [--duration S]\n"
            "           [--warmup S] [--server-pid PID] [--churn K] [--churn-max N]\n"
-           "           [--metrics HOST:PORT] [--no-operator]\n\n"
+           "           [--metrics HOST:PORT] [--no-operator] [--discard-payload]\n\n"
            "Runs K shared rigs (instances INSTANCE-0..K-1, default \"loadtest\"), each\n"
            "driven by one operator at --rate Hz (default 60; a --timeline looped, or a\n"
            "sine on the subject's first basis), and N viewers (default 16) spread over\n"
@@ -948,7 +959,12 @@ static void help(void)
            "the same as a table on stderr. The server's histograms count every\n"
            "client's frames: run one generator per server for a clean breakdown.\n"
            "--no-operator opens the instances but sends no state: viewers only, for\n"
-           "a second generator process on the instances another one drives.\n");
+           "a second generator process on the instances another one drives.\n"
+           "--discard-payload (for load generation): viewers read each FRAME's header\n"
+           "and fixed fields and have the kernel drop the image (TCP recv MSG_TRUNC, no\n"
+           "copy into the process); the bytes still leave the socket as it is read, so\n"
+           "the server's flow control is unchanged. Frame size checks (bad_size) use\n"
+           "the declared image size. On a unix: socket the images are read as usual.\n");
 }
 
 int bcli_loadtest_main(int argc, char **argv)
@@ -1018,6 +1034,8 @@ int bcli_loadtest_main(int argc, char **argv)
             i++;
         } else if (!strcmp(a, "--no-operator")) {
             t.no_operator = 1;
+        } else if (!strcmp(a, "--discard-payload")) {
+            t.discard_payload = 1;
         } else if (!strcmp(a, "--metrics") && v) {
             if (!strchr(v, ':')) return bcli_usage_error("loadtest", "--metrics \"%s\" is not HOST:PORT", v);
             t.metrics = v;
@@ -1076,6 +1094,9 @@ int bcli_loadtest_main(int argc, char **argv)
         cfg.on_frame = x->kind == K_VIEWER ? on_frame : x->kind == K_CHURN ? churn_frame : NULL;
         cfg.user = x;
         if (x->kind != K_VIEWER) cfg.sync_ms = -1; /* only viewers need the clock */
+        /* Viewers only: churn clients look at nothing but the first frame,
+         * stalled ones read nothing. */
+        if (x->kind == K_VIEWER) cfg.discard_payload = t.discard_payload;
         if (blush_client_create(&loop, &cfg, &x->c, &err) < 0) {
             bcli_error("loadtest: %s", err.msg);
             rc = BCLI_FAIL;

@@ -290,8 +290,8 @@ typedef struct blush_client_frame {
     int64_t t_recv_server;  /* t_recv mapped into the server clock */
     int clock_synced;       /* 0 until the first PONG: t_recv_server is t_recv */
     int content, encoding, width, height;
-    const uint8_t *data;
-    size_t size;
+    const uint8_t *data;    /* NULL with the config's discard_payload */
+    size_t size;            /* the image's bytes (declared, when discarded) */
 } blush_client_frame;
 
 typedef struct blush_client_subject {
@@ -417,6 +417,16 @@ typedef struct blush_client_config {
     int sync_ms;             /* BLUSH_CLIENT_DEFAULT_SYNC_MS; -1: no clock sync */
     uint32_t max_message;    /* BLUSH_CLIENT_DEFAULT_MAX_MESSAGE */
     int recv_buffer;         /* SO_RCVBUF bytes, 0: kernel default */
+    /* Load generation: 1 reports every FRAME with data NULL (size is the
+     * image's declared byte count) and never copies its image into user
+     * space. On TCP the library reads a frame's header and fixed fields,
+     * then drops the image inside the kernel (recv with MSG_TRUNC, Linux);
+     * the bytes still leave the socket at the rate they are read, so the
+     * server's flow control and backpressure see an ordinary reader. Unix
+     * sockets cannot drop bytes that way (MSG_TRUNC there copies, and with
+     * no buffer fails), so there the images are read as usual and only
+     * hidden. Replies and STATE messages are parsed as always. */
+    int discard_payload;
     blush_client_event_cb on_event;
     blush_client_frame_cb on_frame;
     blush_client_state_cb on_state; /* STATE messages of content-4 streams */
@@ -432,6 +442,9 @@ typedef struct blush_client_stats {
     uint64_t reconnects;       /* READY events after the first */
     uint64_t errors_by_code[BLUSH_CLIENT_ERROR_COUNT]; /* ERROR replies by protocol code (index = code) */
     uint64_t states_sent;
+    /* discard_payload on TCP: image bytes dropped in the kernel without a
+     * copy (the rest of frame_bytes went through the read buffer). */
+    uint64_t payload_bytes_discarded;
 } blush_client_stats;
 
 /* Creates the client and starts connecting. cfg is copied. */

@@ -44,6 +44,12 @@ enum { OBJ_NONE, OBJ_SENT, OBJ_LIVE };
 #define SYNC_BURST 4
 /* A connection that stayed READY this long resets the backoff. */
 #define BACKOFF_RESET_MS 1000
+/* discard_payload: one MSG_TRUNC recv drops at most this much (the largest
+ * message allowed is 256 MiB by default; a socket buffer holds far less). */
+#define DISCARD_MAX (16u << 20)
+/* discard_payload: the read buffer never shrinks below this, so the small
+ * header-sized reads do not realloc on every message. */
+#define DISCARD_MIN_CAP 4096u
 
 typedef struct conn {
     union {
@@ -153,6 +159,13 @@ struct blush_client {
 
     uint8_t *rbuf;
     size_t rlen, rcap;
+    /* discard_payload on TCP (kdiscard): image bytes of the current FRAME
+     * still in the socket, to drop before the next message; an errno that
+     * a dropping recv met, reported by the next read callback. While skip
+     * is non-zero rlen is 0: the frame's head was consumed already. */
+    int kdiscard;
+    uint64_t skip;
+    int skip_err;
 
     bc_rig **rigs;       /* index id-1 */
     uint32_t nrigs, caprigs;
@@ -715,18 +728,69 @@ static void on_handshake_timeout(uv_timer_t *t)
     conn_fail(c, BLUSH_CLIENT_ETIMEOUT, "no WELCOME within %d ms", c->cfg.handshake_ms);
 }
 
+/* discard_payload on TCP: drops the skipped frame's image bytes that the
+ * kernel holds, without copying them (tcp(7): MSG_TRUNC discards). Runs in
+ * the alloc callback, i.e. just before libuv's own read of the readable
+ * socket, so libuv then reads what follows the image. EAGAIN leaves skip
+ * for the next readable event; EOF is left for libuv's read to report; any
+ * other error is kept for on_read (an error is reported once by the
+ * kernel, so libuv's read would not see it). */
+static void discard_skip(blush_client *c, conn *cn)
+{
+    uv_os_fd_t fd;
+    if (uv_fileno(&cn->h.handle, &fd) < 0) return;
+    while (c->skip > 0) {
+        size_t n = c->skip > DISCARD_MAX ? DISCARD_MAX : (size_t)c->skip;
+        ssize_t k = recv(fd, NULL, n, MSG_TRUNC | MSG_DONTWAIT);
+        if (k > 0) {
+            c->skip -= (uint64_t)k;
+            c->stats.payload_bytes_discarded += (uint64_t)k;
+            if ((size_t)k < n) return; /* the socket is empty for now */
+            continue;
+        }
+        if (k < 0 && errno == EINTR) continue;
+        if (k < 0 && errno != EAGAIN && errno != EWOULDBLOCK) c->skip_err = errno;
+        return;
+    }
+}
+
+/* discard_payload on TCP: how many bytes the next read may take. A read
+ * must stop at the end of a FRAME's fixed fields, or it would copy the
+ * image: so before a header is known it takes a FRAME head's worth, a
+ * FRAME's head to its end, any other message to its end. Bytes read while
+ * an image is still being skipped (they arrived between the drop and the
+ * read) are image bytes: a small read. */
+static size_t discard_want(const blush_client *c)
+{
+    if (c->skip > 0) return c->skip < DISCARD_MIN_CAP ? (size_t)c->skip : DISCARD_MIN_CAP;
+    size_t need = WIRE_FRAME_HEAD;
+    wire_header hd;
+    if (wire_header_read(c->rbuf, c->rlen, &hd)) {
+        if (hd.length > c->cfg.max_message) need = c->rlen + 1; /* on_read refuses it */
+        else if (hd.type == WIRE_FRAME && hd.length >= WIRE_FRAME_FIXED) need = WIRE_FRAME_HEAD;
+        else need = WIRE_HEADER_SIZE + (size_t)hd.length;
+    }
+    return need > c->rlen ? need - c->rlen : WIRE_FRAME_HEAD;
+}
+
 static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 {
     (void)suggested;
     conn *cn = h->data;
     blush_client *c = cn->c;
-    size_t want = READ_CHUNK;
-    /* When a large message is under way, make room for all of it so the
-     * kernel can hand it over in as few reads as possible. */
-    wire_header hd;
-    if (wire_header_read(c->rbuf, c->rlen, &hd) && hd.length <= c->cfg.max_message) {
-        size_t total = WIRE_HEADER_SIZE + (size_t)hd.length;
-        if (total > c->rlen && total - c->rlen > want) want = total - c->rlen;
+    size_t want = READ_CHUNK, limit = 0;
+    if (c->kdiscard) {
+        if (c->skip > 0 && !cn->dead) discard_skip(c, cn);
+        want = limit = discard_want(c);
+        if (want < DISCARD_MIN_CAP) want = DISCARD_MIN_CAP;
+    } else {
+        /* When a large message is under way, make room for all of it so
+         * the kernel can hand it over in as few reads as possible. */
+        wire_header hd;
+        if (wire_header_read(c->rbuf, c->rlen, &hd) && hd.length <= c->cfg.max_message) {
+            size_t total = WIRE_HEADER_SIZE + (size_t)hd.length;
+            if (total > c->rlen && total - c->rlen > want) want = total - c->rlen;
+        }
     }
     if (c->rcap - c->rlen < want) {
         size_t nc = c->rlen + want;
@@ -741,6 +805,27 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
     }
     buf->base = (char *)c->rbuf + c->rlen;
     buf->len = c->rcap - c->rlen;
+    if (limit && buf->len > limit) buf->len = limit;
+}
+
+/* discard_payload on TCP: buf[0..len) starts with a FRAME whose header and
+ * fixed fields are there but whose image is not all there. Decodes the
+ * fixed fields (the codec reads a payload cut to them) into m, with data
+ * NULL and data_len the image's declared size. Returns 1, 0 when buf is no
+ * such frame, or a negative wire code for a malformed one. */
+static int frame_head_partial(const uint8_t *buf, size_t len, wire_msg *m)
+{
+    wire_header hd;
+    if (len < WIRE_FRAME_HEAD || !wire_header_read(buf, len, &hd)) return 0;
+    if (hd.type != WIRE_FRAME || hd.length < WIRE_FRAME_FIXED || WIRE_HEADER_SIZE + (size_t)hd.length <= len) return 0;
+    wire_header cut = hd;
+    cut.length = WIRE_FRAME_FIXED;
+    int rc = wire_decode(&cut, buf + WIRE_HEADER_SIZE, m);
+    if (rc < 0) return rc;
+    m->length = hd.length;
+    m->u.frame.data = NULL;
+    m->u.frame.data_len = (size_t)hd.length - WIRE_FRAME_FIXED;
+    return 1;
 }
 
 static void handle_msg(blush_client *c, const wire_msg *m);
@@ -751,17 +836,46 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
     conn *cn = st->data;
     blush_client *c = cn->c;
     if (cn->dead) return;
+    if (c->skip_err) {
+        int e = c->skip_err;
+        c->skip_err = 0;
+        conn_fail(c, BLUSH_CLIENT_EIO, "read (dropping a frame's image): %s", strerror(e));
+        return;
+    }
     if (nread < 0) {
         if (nread == UV_EOF) conn_fail(c, BLUSH_CLIENT_ECLOSED, "server closed the connection");
         else conn_fail(c, BLUSH_CLIENT_EIO, "read: %s", uv_strerror((int)nread));
         return;
     }
-    c->rlen += (size_t)nread;
+    size_t got = (size_t)nread;
+    if (c->skip > 0 && got > 0) {
+        /* The first bytes are the rest of a skipped image (rlen is 0). */
+        size_t k = c->skip < got ? (size_t)c->skip : got;
+        memmove(c->rbuf + c->rlen, c->rbuf + c->rlen + k, got - k);
+        got -= k;
+        c->skip -= k;
+    }
+    c->rlen += got;
     size_t off = 0;
     while (!cn->dead && !c->stopping && off < c->rlen) {
         wire_msg m;
         size_t used = 0;
         int rc = wire_parse(c->rbuf + off, c->rlen - off, c->cfg.max_message, &m, &used);
+        if (rc == 0 && c->kdiscard) {
+            /* A FRAME whose image is still to come: report it now and drop
+             * the image in the kernel (discard_skip) instead of reading it. */
+            rc = frame_head_partial(c->rbuf + off, c->rlen - off, &m);
+            if (rc < 0) {
+                conn_fail(c, BLUSH_CLIENT_EPROTOCOL, "server sent a malformed FRAME message: %s", wire_strerror(rc));
+                return;
+            }
+            if (rc == 1) {
+                c->skip = WIRE_HEADER_SIZE + (uint64_t)m.length - (c->rlen - off);
+                off = c->rlen;
+                handle_msg(c, &m);
+            }
+            break;
+        }
         if (rc == 0) break;
         if (rc < 0) {
             if (used == 0) {
@@ -812,6 +926,8 @@ static void on_connect(uv_connect_t *req, int status)
         }
     }
     c->rlen = 0;
+    c->skip = 0;
+    c->skip_err = 0;
     c->state = ST_HANDSHAKE;
     int rc = uv_read_start(&cn->h.stream, on_alloc, on_read);
     if (rc < 0) {
@@ -1219,7 +1335,7 @@ static void on_frame_msg(blush_client *c, const wire_msg *m)
     f.encoding = fr->encoding;
     f.width = fr->width;
     f.height = fr->height;
-    f.data = fr->data;
+    f.data = c->cfg.discard_payload ? NULL : fr->data;
     f.size = fr->data_len;
     c->cfg.on_frame(c, &f, c->cfg.user);
 }
@@ -1380,6 +1496,7 @@ int blush_client_create(uv_loop_t *loop, const blush_client_config *cfg, blush_c
         goto fail;
     }
     if ((rc = resolve(c, err)) < 0) goto fail;
+    c->kdiscard = c->cfg.discard_payload && !c->is_pipe;
     c->rng = blush_client_now() ^ (uint64_t)(uintptr_t)c ^ 0x9e3779b97f4a7c15ull;
     if (!c->rng) c->rng = 1;
     uv_timer_init(loop, &c->timer);
