@@ -17,7 +17,8 @@
 # GENS (C's generators, default 4), GENS_B (default 2), VIEWERS_C (default 1000), EVAL_THREADS (blushd's, default
 # its own), BLUSHD (the server binary, default BUILD_BIN_DIR/blushd: an older
 # build for a before/after against the same client), SERVERS (C only: that many blushd processes, one loop each, the
-# generators spread over them; default 1), BLUSHD_ARGS (more blushd options), KEEP=1 keeps the folder with every JSON report and log. Run on a quiet machine: every number here is wall-clock.
+# generators spread over them; default 1), BLUSHD_ARGS (more blushd options), KEEP=1 keeps the folder with every JSON report and log,
+# DISCARD=1 (every generator's viewers with --discard-payload: images dropped in the generator's kernel, not copied to it). Run on a quiet machine: every number here is wall-clock.
 set -euo pipefail
 BIN=${1:-build/bin}
 CASES=${2:-"A B C"}
@@ -26,6 +27,9 @@ DURATION_C=${DURATION_C:-60}
 GENS=${GENS:-4}
 GENS_B=${GENS_B:-2}
 VIEWERS_C=${VIEWERS_C:-1000}
+GEN_ARGS=()
+[ "${DISCARD:-0}" = 1 ] && GEN_ARGS+=(--discard-payload)
+echo "generators: ${GEN_ARGS[*]:-reading every image}"
 # C needs ~1000 descriptors in blushd and ~250 per generator: the soft
 # limit goes up to the hard one (often 1024 soft by default).
 ulimit -n "$(ulimit -Hn)" 2>/dev/null || true
@@ -79,9 +83,9 @@ import json, sys
 d = json.load(open(sys.argv[1]))
 v, l, e = d["viewers"], d["latency_ms"], d["errors"]
 s = d.get("server") or {}
-print("viewers %d  fps min %.2f mean %.2f  e2e p50 %.2f p99 %.2f max %.2f ms  dropped %d  errors %s  server cpu %s%%"
+print("viewers %d  fps min %.2f mean %.2f  e2e p50 %.2f p99 %.2f max %.2f ms  dropped %d  errors %s  server cpu %s%%  generator cpu %s%%"
       % (v["count"], v["fps_min"], v["fps_mean"], l["end_to_end"]["p50"], l["end_to_end"]["p99"],
-         l["end_to_end"]["max"], d["frames"]["dropped"], e, s.get("cpu_percent")))
+         l["end_to_end"]["max"], d["frames"]["dropped"], e, s.get("cpu_percent"), d.get("client_cpu_percent")))
 PY
 }
 
@@ -92,7 +96,7 @@ run_case() { # name, description, loadtest args...
     start_server
     echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
     echo "blushd RSS at start: $(rss_kb "$SP") kB"
-    "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "$@" --server-pid "$SP" \
+    "$BIN/blush-client" --connect "127.0.0.1:$PORT" loadtest "$@" ${GEN_ARGS[@]+"${GEN_ARGS[@]}"} --server-pid "$SP" \
         --metrics "127.0.0.1:$MPORT" >"$W/$name.json" 2>"$W/$name.err" || { cat "$W/$name.err"; exit 1; }
     grep -v '^blush-client: ' "$W/$name.err" || true
     summary "$W/$name.json"
@@ -143,7 +147,8 @@ multi() {
             [ "$g" -gt 0 ] && extra+=(--no-operator)
         fi
         "$BIN/blush-client" --connect "127.0.0.1:${ports[$k]}" loadtest "face256/$inst" --viewers "$n" \
-            --duration "$dur" --server-pid "${sps[$k]}" "$@" "${extra[@]}" >"$W/$name$g.json" 2>"$W/$name$g.err" &
+            --duration "$dur" --server-pid "${sps[$k]}" "$@" ${extra[@]+"${extra[@]}"} ${GEN_ARGS[@]+"${GEN_ARGS[@]}"} \
+            >"$W/$name$g.json" 2>"$W/$name$g.err" &
         pids+=($!)
     done
     local rc=0 p
@@ -158,10 +163,15 @@ ds = [json.load(open(f)) for f in sys.argv[1:]]
 fps = [x for d in ds for x in d["viewers"]["fps_per_viewer"]]
 s = ds[0].get("server") or {}
 rss = s.get("rss_kb", {})
-print("all: %d viewers, fps min %.2f, viewers under 29 fps: %d; e2e p99 per generator: %s ms; server CPU %s%%, RSS start/end/max %s/%s/%s kB"
-      % (len(fps), min(fps), sum(1 for x in fps if x < 29.0),
+print("all: %d viewers, fps min %.2f mean %.2f, viewers under 29 fps: %d; e2e p99 per generator: %s ms; server CPU %s%%, RSS start/end/max %s/%s/%s kB"
+      % (len(fps), min(fps), sum(fps) / len(fps), sum(1 for x in fps if x < 29.0),
          ", ".join("%.2f" % d["latency_ms"]["end_to_end"]["p99"] for d in ds), s.get("cpu_percent"),
          rss.get("start"), rss.get("end"), rss.get("max")))
+fr = [d["frames"] for d in ds]
+print("all: e2e p50 per generator: %s ms; generator CPU: %s %%; errors: %s; image bytes dropped in the generators' kernel: %.1f%%"
+      % (", ".join("%.2f" % d["latency_ms"]["end_to_end"]["p50"] for d in ds),
+         ", ".join("%.1f" % d["client_cpu_percent"] for d in ds), [d["errors"] for d in ds],
+         100.0 * sum(f.get("image_bytes_dropped_in_kernel", 0) for f in fr) / max(1, sum(f.get("image_bytes_run", 0) for f in fr))))
 PY
     local t1
     t1=$(date +%s.%N)
