@@ -420,7 +420,8 @@ typedef struct blush_client_config {
     /* Load generation: 1 reports every FRAME with data NULL (size is the
      * image's declared byte count) and never copies its image into user
      * space. On TCP the library reads a frame's header and fixed fields,
-     * then drops the image inside the kernel (recv with MSG_TRUNC, Linux);
+     * then drops the image inside the kernel (recv with MSG_TRUNC, Linux)
+     * and reports the frame once its last byte is gone (t_recv as usual);
      * the bytes still leave the socket at the rate they are read, so the
      * server's flow control and backpressure see an ordinary reader. Unix
      * sockets cannot drop bytes that way (MSG_TRUNC there copies, and with

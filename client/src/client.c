@@ -166,6 +166,10 @@ struct blush_client {
     int kdiscard;
     uint64_t skip;
     int skip_err;
+    /* The FRAME whose image is being skipped: reported once its last byte
+     * has left the socket, as a normal read would (t_recv, order). */
+    int has_pending;
+    wire_msg pending;
 
     bc_rig **rigs;       /* index id-1 */
     uint32_t nrigs, caprigs;
@@ -830,6 +834,16 @@ static int frame_head_partial(const uint8_t *buf, size_t len, wire_msg *m)
 
 static void handle_msg(blush_client *c, const wire_msg *m);
 
+/* Reports the pending FRAME once its image is all dropped. Returns -1 when
+ * its callback ended this connection or the client (stop reading). */
+static int deliver_pending(blush_client *c, conn *cn)
+{
+    if (!c->has_pending || c->skip > 0) return 0;
+    c->has_pending = 0;
+    handle_msg(c, &c->pending);
+    return cn->dead || c->stopping ? -1 : 0;
+}
+
 static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
 {
     (void)buf;
@@ -842,6 +856,9 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
         conn_fail(c, BLUSH_CLIENT_EIO, "read (dropping a frame's image): %s", strerror(e));
         return;
     }
+    /* The alloc callback may have dropped the last of a skipped image:
+     * that frame comes before anything this read brought. */
+    if (deliver_pending(c, cn) < 0) return;
     if (nread < 0) {
         if (nread == UV_EOF) conn_fail(c, BLUSH_CLIENT_ECLOSED, "server closed the connection");
         else conn_fail(c, BLUSH_CLIENT_EIO, "read: %s", uv_strerror((int)nread));
@@ -854,6 +871,9 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
         memmove(c->rbuf + c->rlen, c->rbuf + c->rlen + k, got - k);
         got -= k;
         c->skip -= k;
+        c->rlen += got;
+        if (deliver_pending(c, cn) < 0) return;
+        got = 0;
     }
     c->rlen += got;
     size_t off = 0;
@@ -872,7 +892,8 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
             if (rc == 1) {
                 c->skip = WIRE_HEADER_SIZE + (uint64_t)m.length - (c->rlen - off);
                 off = c->rlen;
-                handle_msg(c, &m);
+                c->pending = m;
+                c->has_pending = 1;
             }
             break;
         }
@@ -928,6 +949,7 @@ static void on_connect(uv_connect_t *req, int status)
     c->rlen = 0;
     c->skip = 0;
     c->skip_err = 0;
+    c->has_pending = 0;
     c->state = ST_HANDSHAKE;
     int rc = uv_read_start(&cn->h.stream, on_alloc, on_read);
     if (rc < 0) {
