@@ -882,8 +882,9 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
         size_t used = 0;
         int rc = wire_parse(c->rbuf + off, c->rlen - off, c->cfg.max_message, &m, &used);
         if (rc == 0 && c->kdiscard) {
-            /* A FRAME whose image is still to come: report it now and drop
-             * the image in the kernel (discard_skip) instead of reading it. */
+            /* A FRAME whose image is still to come: keep its fields,
+             * drop the image in the kernel (discard_skip) instead of
+             * reading it, report it when the last byte is gone. */
             rc = frame_head_partial(c->rbuf + off, c->rlen - off, &m);
             if (rc < 0) {
                 conn_fail(c, BLUSH_CLIENT_EPROTOCOL, "server sent a malformed FRAME message: %s", wire_strerror(rc));
