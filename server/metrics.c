@@ -47,38 +47,39 @@ static void sb_printf(sbuf *b, const char *fmt, ...)
     }
 }
 
+/* One counter or gauge with its HELP and TYPE lines. Every value here is
+ * a count or a size, never negative, so one unsigned format serves all. */
+static void metric_line(sbuf *b, const char *type, const char *name, const char *help, unsigned long long v)
+{
+    sb_printf(b, "# HELP %s %s\n# TYPE %s %s\n%s %llu\n", name, help, name, type, name, v);
+}
+static void metric_counter(sbuf *b, const char *name, const char *help, unsigned long long v)
+{
+    metric_line(b, "counter", name, help, v);
+}
+static void metric_gauge(sbuf *b, const char *name, const char *help, unsigned long long v)
+{
+    metric_line(b, "gauge", name, help, v);
+}
+
 static void metrics_text(srv_server *srv, sbuf *b)
 {
     const srv_metrics *m = &srv->metrics;
     int nshared = 0;
     for (srv_rig *r = srv->shared; r; r = r->next) nshared++;
-    sb_printf(b, "# HELP blush_connections Open client connections.\n# TYPE blush_connections gauge\n"
-                 "blush_connections %d\n", srv->nconns);
-    sb_printf(b, "# HELP blush_connections_total Connections accepted.\n# TYPE blush_connections_total counter\n"
-                 "blush_connections_total %llu\n", (unsigned long long)m->connections_total);
-    sb_printf(b, "# HELP blush_subjects Subjects loaded.\n# TYPE blush_subjects gauge\nblush_subjects %d\n",
-              srv->reg.n);
-    sb_printf(b, "# HELP blush_shared_instances Shared rig instances open.\n# TYPE blush_shared_instances gauge\n"
-                 "blush_shared_instances %d\n", nshared);
-    sb_printf(b, "# HELP blush_frames_sent_total FRAME messages written.\n# TYPE blush_frames_sent_total counter\n"
-                 "blush_frames_sent_total %llu\n", (unsigned long long)m->frames_sent);
-    sb_printf(b, "# HELP blush_frames_dropped_total Unsent frames replaced by newer ones (latest wins).\n"
-                 "# TYPE blush_frames_dropped_total counter\nblush_frames_dropped_total %llu\n",
-              (unsigned long long)m->frames_dropped);
-    sb_printf(b, "# HELP blush_frames_computed_total Frames evaluated and encoded (shared ones once).\n"
-                 "# TYPE blush_frames_computed_total counter\nblush_frames_computed_total %llu\n",
-              (unsigned long long)m->frames_computed);
-    sb_printf(b, "# HELP blush_bytes_sent_total Bytes written to clients.\n# TYPE blush_bytes_sent_total counter\n"
-                 "blush_bytes_sent_total %llu\n", (unsigned long long)m->bytes_sent);
-    sb_printf(b, "# HELP blush_bytes_received_total Bytes read from clients.\n"
-                 "# TYPE blush_bytes_received_total counter\nblush_bytes_received_total %llu\n",
-              (unsigned long long)m->bytes_received);
-    sb_printf(b, "# HELP blush_http_requests_total HTTP requests on --http (files and upgrades).\n"
-                 "# TYPE blush_http_requests_total counter\nblush_http_requests_total %llu\n",
-              (unsigned long long)m->http_requests);
-    sb_printf(b, "# HELP blush_websocket_upgrades_total WebSocket connections opened on --http.\n"
-                 "# TYPE blush_websocket_upgrades_total counter\nblush_websocket_upgrades_total %llu\n",
-              (unsigned long long)m->ws_upgrades);
+    metric_gauge(b, "blush_connections", "Open client connections.", srv->nconns);
+    metric_counter(b, "blush_connections_total", "Connections accepted.", m->connections_total);
+    metric_gauge(b, "blush_subjects", "Subjects loaded.", srv->reg.n);
+    metric_gauge(b, "blush_shared_instances", "Shared rig instances open.", nshared);
+    metric_counter(b, "blush_frames_sent_total", "FRAME messages written.", m->frames_sent);
+    metric_counter(b, "blush_frames_dropped_total",
+                 "Unsent frames replaced by newer ones (latest wins).", m->frames_dropped);
+    metric_counter(b, "blush_frames_computed_total",
+                 "Frames evaluated and encoded (shared ones once).", m->frames_computed);
+    metric_counter(b, "blush_bytes_sent_total", "Bytes written to clients.", m->bytes_sent);
+    metric_counter(b, "blush_bytes_received_total", "Bytes read from clients.", m->bytes_received);
+    metric_counter(b, "blush_http_requests_total", "HTTP requests on --http (files and upgrades).", m->http_requests);
+    metric_counter(b, "blush_websocket_upgrades_total", "WebSocket connections opened on --http.", m->ws_upgrades);
     size_t queued = 0, rbufs = 0, pending = 0;
     int nstreams = 0;
     for (const srv_conn *c = srv->conns; c; c = c->next) {
@@ -88,27 +89,22 @@ static void metrics_text(srv_server *srv, sbuf *b)
         for (int i = 0; i < c->nstreams; i++)
             if (c->streams[i]->pending) pending += c->streams[i]->pending->len;
     }
-    sb_printf(b, "# HELP blush_product_cache_bytes Bytes of encoded frames kept for sharing (bound: --product-cache).\n"
-                 "# TYPE blush_product_cache_bytes gauge\nblush_product_cache_bytes %zu\n", srv->cache_bytes);
-    sb_printf(b, "# HELP blush_product_cache_limit_bytes The --product-cache bound.\n"
-                 "# TYPE blush_product_cache_limit_bytes gauge\nblush_product_cache_limit_bytes %zu\n",
-              srv->lim.product_cache_max);
-    sb_printf(b, "# HELP blush_products Frame products cached or being computed.\n# TYPE blush_products gauge\n"
-                 "blush_products %d\n", srv->nproducts);
-    sb_printf(b, "# HELP blush_product_cache_evictions_total Products dropped to stay within a cache bound.\n"
-                 "# TYPE blush_product_cache_evictions_total counter\nblush_product_cache_evictions_total %llu\n",
-              (unsigned long long)srv->cache_evictions);
-    sb_printf(b, "# HELP blush_jobs_inflight Frame and upload jobs queued or running.\n# TYPE blush_jobs_inflight gauge\n"
-                 "blush_jobs_inflight %d\n", srv->ninflight);
-    sb_printf(b, "# HELP blush_streams Subscriptions open.\n# TYPE blush_streams gauge\nblush_streams %d\n", nstreams);
-    sb_printf(b, "# HELP blush_pending_frame_bytes Bytes of unsent frames held in stream slots (one per stream).\n"
-                 "# TYPE blush_pending_frame_bytes gauge\nblush_pending_frame_bytes %zu\n", pending);
-    sb_printf(b, "# HELP blush_output_queued_bytes Bytes queued for clients in user space (bound: --output-cap each).\n"
-                 "# TYPE blush_output_queued_bytes gauge\nblush_output_queued_bytes %zu\n", queued);
-    sb_printf(b, "# HELP blush_read_buffer_bytes Read buffers of client connections (bound: --max-payload each).\n"
-                 "# TYPE blush_read_buffer_bytes gauge\nblush_read_buffer_bytes %zu\n", rbufs);
-    sb_printf(b, "# HELP blush_metrics_connections Open --metrics connections (bound: --metrics-max-connections).\n"
-                 "# TYPE blush_metrics_connections gauge\nblush_metrics_connections %d\n", srv->nmconns);
+    metric_gauge(b, "blush_product_cache_bytes",
+                 "Bytes of encoded frames kept for sharing (bound: --product-cache).", srv->cache_bytes);
+    metric_gauge(b, "blush_product_cache_limit_bytes", "The --product-cache bound.", srv->lim.product_cache_max);
+    metric_gauge(b, "blush_products", "Frame products cached or being computed.", srv->nproducts);
+    metric_counter(b, "blush_product_cache_evictions_total",
+                 "Products dropped to stay within a cache bound.", srv->cache_evictions);
+    metric_gauge(b, "blush_jobs_inflight", "Frame and upload jobs queued or running.", srv->ninflight);
+    metric_gauge(b, "blush_streams", "Subscriptions open.", nstreams);
+    metric_gauge(b, "blush_pending_frame_bytes",
+                 "Bytes of unsent frames held in stream slots (one per stream).", pending);
+    metric_gauge(b, "blush_output_queued_bytes",
+                 "Bytes queued for clients in user space (bound: --output-cap each).", queued);
+    metric_gauge(b, "blush_read_buffer_bytes",
+                 "Read buffers of client connections (bound: --max-payload each).", rbufs);
+    metric_gauge(b, "blush_metrics_connections",
+                 "Open --metrics connections (bound: --metrics-max-connections).", srv->nmconns);
     sb_printf(b, "# HELP blush_refused_total Connections refused at accept, by reason.\n# TYPE blush_refused_total counter\n"
                  "blush_refused_total{listener=\"metrics\"} %llu\nblush_refused_total{listener=\"descriptors\"} %llu\n",
               (unsigned long long)srv->metrics_refused, (unsigned long long)srv->fd_refused);
@@ -116,26 +112,19 @@ static void metrics_text(srv_server *srv, sbuf *b)
     for (int code = 1; code <= WIRE_CODE_INTERNAL; code++)
         sb_printf(b, "blush_errors_total{code=\"%s\"} %llu\n", wire_code_name(code),
                   (unsigned long long)m->errors[code]);
-    sb_printf(b, "# HELP blush_states_sent_total STATE messages written (content 4).\n"
-                 "# TYPE blush_states_sent_total counter\nblush_states_sent_total %llu\n",
-              (unsigned long long)m->states_sent);
-    sb_printf(b, "# HELP blush_livelink_applied_total Live Link Face datagrams applied to the rig.\n"
-                 "# TYPE blush_livelink_applied_total counter\nblush_livelink_applied_total %llu\n",
-              (unsigned long long)m->ll_applied);
+    metric_counter(b, "blush_states_sent_total", "STATE messages written (content 4).", m->states_sent);
+    metric_counter(b, "blush_livelink_applied_total", "Live Link Face datagrams applied to the rig.", m->ll_applied);
     sb_printf(b, "# HELP blush_livelink_dropped_total Live Link Face datagrams dropped, by reason.\n"
                  "# TYPE blush_livelink_dropped_total counter\n");
     for (int i = 0; i < SRV_LL_NREASONS; i++)
         sb_printf(b, "blush_livelink_dropped_total{reason=\"%s\"} %llu\n", srv_ll_reason_label(i),
                   (unsigned long long)m->ll_dropped[i]);
-    sb_printf(b, "# HELP blush_frames_rendered_total Rendered frames (content 3) that ran the GL pipeline.\n"
-                 "# TYPE blush_frames_rendered_total counter\nblush_frames_rendered_total %llu\n",
-              (unsigned long long)m->frames_rendered);
-    sb_printf(b, "# HELP blush_render_reused_total Rendered frames the renderer's frame cache answered (no GL).\n"
-                 "# TYPE blush_render_reused_total counter\nblush_render_reused_total %llu\n",
-              (unsigned long long)m->render_reused);
-    sb_printf(b, "# HELP blush_render_prefetched_total Rendered frames started while the previous one was encoded.\n"
-                 "# TYPE blush_render_prefetched_total counter\nblush_render_prefetched_total %llu\n",
-              (unsigned long long)m->render_prefetched);
+    metric_counter(b, "blush_frames_rendered_total",
+                 "Rendered frames (content 3) that ran the GL pipeline.", m->frames_rendered);
+    metric_counter(b, "blush_render_reused_total",
+                 "Rendered frames the renderer's frame cache answered (no GL).", m->render_reused);
+    metric_counter(b, "blush_render_prefetched_total",
+                 "Rendered frames started while the previous one was encoded.", m->render_prefetched);
     /* Where a rendered frame's time goes: render (GL work and the readback
      * issued), readback (fence wait and copy out), encode. */
     const struct { const char *stage; double sum, max; uint64_t n; } stg[] = {

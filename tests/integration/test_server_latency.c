@@ -16,28 +16,7 @@
 
 static const char *AF[] = { "anger" };
 
-/* The whole /metrics text (the srvtest scrape reads one value). */
-static char *metrics_text(int mport)
-{
-    static char body[1 << 17];
-    client m;
-    cl_connect(&m, mport);
-    const char *req = "GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n";
-    send_raw(&m, req, strlen(req));
-    size_t n = 0;
-    for (;;) {
-        struct pollfd p = { m.fd, POLLIN, 0 };
-        if (poll(&p, 1, 3000) <= 0) break;
-        ssize_t k = recv(m.fd, body + n, sizeof body - 1 - n, 0);
-        if (k <= 0) break;
-        n += (size_t)k;
-    }
-    body[n] = 0;
-    cl_close(&m);
-    ASSERT_STR_CONTAINS(body, "HTTP/1.1 200 OK");
-    return body;
-}
-
+/* One value out of a /metrics text (srvtest's scrape_all). */
 static double value_of(const char *text, const char *key)
 {
     char k[200];
@@ -75,7 +54,7 @@ static void test_histograms_count_every_frame(void)
         ASSERT_EQ_INT(f.f.state_seq, i); free(f.data);
     }
     usleep(100000); /* the last write callbacks */
-    char *t = metrics_text(sv.mport);
+    char *t = scrape_all(sv.mport);
     double sent = value_of(t, "blush_frames_sent_total");
     ASSERT_EQ_INT(sent, 18); /* 2 viewers x (1 initial + 8) */
     double sum_parts = 0, sum_total = 0;

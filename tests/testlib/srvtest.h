@@ -456,13 +456,15 @@ static int next_frame(client *c, uint32_t stream, frame *out, int timeout_ms)
     }
 }
 
-static long scrape(int mport, const char *metric)
+/* The whole /metrics answer (status line, head and text), in a static
+ * buffer that the next call reuses. */
+static char *scrape_all(int mport)
 {
+    static char body[1 << 17];
     client m;
     cl_connect(&m, mport);
     const char *req = "GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n";
     send_raw(&m, req, strlen(req));
-    static char body[1 << 16];
     size_t n = 0;
     for (;;) {
         struct pollfd p = { m.fd, POLLIN, 0 };
@@ -474,6 +476,12 @@ static long scrape(int mport, const char *metric)
     body[n] = 0;
     cl_close(&m);
     ASSERT_STR_CONTAINS(body, "HTTP/1.1 200 OK");
+    return body;
+}
+
+static long scrape(int mport, const char *metric)
+{
+    char *body = scrape_all(mport);
     char key[128];
     snprintf(key, sizeof key, "\n%s ", metric);
     char *at = strstr(body, key);
