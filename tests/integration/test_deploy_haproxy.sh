@@ -109,9 +109,24 @@ start_server() {
         sh "$RUN" >>"$W/blushd$i.log" 2>&1 &
     SPID[i]=$!
     PIDS+=("$!")
-    wait_for "blushd$i /healthz" 300 healthy "${P_MET[i]}"
+    # Up to 30 s to answer /healthz; a server that exits first is reported
+    # with its log instead of waiting out the time.
+    for _ in $(seq 300); do
+        healthy "${P_MET[i]}" && return 0
+        kill -0 "${SPID[i]}" 2>/dev/null || return 1
+        sleep 0.1
+    done
+    fail "timed out waiting for blushd$i /healthz (log: $(tail -3 "$W/blushd$i.log"))"
 }
-for i in 1 2 3; do start_server "$i"; done
+# A port found free above can be taken by another test before blushd binds
+# it (ctest runs in parallel): the first start picks new ports and retries.
+for i in 1 2 3; do
+    for try in 1 2 3; do
+        start_server "$i" && break
+        grep -q 'in use' "$W/blushd$i.log" && [ "$try" -lt 3 ] || fail "blushd$i exited: $(tail -3 "$W/blushd$i.log")"
+        P_SRV[i]=$(pick_port) && P_MET[i]=$(pick_port) || fail "no free ports"
+    done
+done
 
 # ---- HAProxy with the shipped config ---------------------------------------
 openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost \
@@ -234,7 +249,7 @@ echo "          loadtest: ${frames} frames, ${dropped} dropped, ${rec} reconnect
 [ "$lost" -ge 0 ] || fail "frame seq went backwards across the failover ($seq_last -> $seq_first)"
 
 # The killed server comes back; HAProxy sees it again.
-start_server "$victim"
+start_server "$victim" || fail "blushd$victim exited on restart: $(tail -3 "$W/blushd$victim.log")"
 wait_for "blushd$victim UP again" 300 one_up "$victim"
 
 # ---- 2. rolling restart (SIGTERM one at a time) ------------------------------
@@ -252,7 +267,7 @@ for i in 1 2 3; do
     # As in a real restart, the server stays away until HAProxy has seen it
     # down; its clients have moved by then.
     wait_for "HAProxy to mark blushd$i DOWN" 100 one_down "$i"
-    start_server "$i"
+    start_server "$i" || fail "blushd$i exited on restart: $(tail -3 "$W/blushd$i.log")"
     wait_for "blushd$i UP after its restart" 300 one_up "$i"
     echo "rolling: blushd$i exited 0 in $(((t_exit - t0) / 1000)) ms after SIGTERM, back UP after $((($(ns) - t0) / 1000)) ms"
 done
