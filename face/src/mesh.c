@@ -671,25 +671,32 @@ static int load_prim(loader *L, face_mesh *m, int p, json_object *jprim, const s
                           m->shape_names, &m->nict, jprim, am);
 }
 
+/* The loader of one glTF file: where errors go and the folder its buffer
+ * files are relative to. */
+static int loader_init(loader *L, const char *gltf_path, char *err, size_t errlen)
+{
+    memset(L, 0, sizeof *L);
+    L->path = gltf_path;
+    L->err = err;
+    L->errlen = errlen;
+    const char *slash = strrchr(gltf_path, '/');
+    if (slash) {
+        size_t n = (size_t)(slash - gltf_path) + 1;
+        if (n >= sizeof L->dir) return LERR(L, RIG_EINVAL, "%s: path too long", gltf_path);
+        memcpy(L->dir, gltf_path, n);
+        L->dir[n] = 0;
+    }
+    return 0;
+}
+
 int face_mesh_load(const char *gltf_path, face_mesh **out, char *err, size_t errlen)
 {
     if (out) *out = NULL;
     if (err && errlen) err[0] = 0;
     if (!gltf_path || !out) return face__err(err, errlen, RIG_EINVAL, "face_mesh_load: NULL argument");
     loader L;
-    memset(&L, 0, sizeof L);
-    L.path = gltf_path;
-    L.err = err;
-    L.errlen = errlen;
-    const char *slash = strrchr(gltf_path, '/');
-    if (slash) {
-        size_t n = (size_t)(slash - gltf_path) + 1;
-        if (n >= sizeof L.dir) return LERR(&L, RIG_EINVAL, "%s: path too long", gltf_path);
-        memcpy(L.dir, gltf_path, n);
-        L.dir[n] = 0;
-    }
-
-    int rc = 0;
+    int rc = loader_init(&L, gltf_path, err, errlen);
+    if (rc < 0) return rc;
     const struct aiScene *scene = NULL;
     face_mesh *m = calloc(1, sizeof *m);
     if (!m) return LERR(&L, RIG_ENOMEM, "%s: out of memory", gltf_path);
@@ -850,18 +857,8 @@ int face_parts_load(const char *gltf_path, const face_mesh *skin, face_parts **o
     if (err && errlen) err[0] = 0;
     if (!gltf_path || !skin || !out) return face__err(err, errlen, RIG_EINVAL, "face_parts_load: NULL argument");
     loader L;
-    memset(&L, 0, sizeof L);
-    L.path = gltf_path;
-    L.err = err;
-    L.errlen = errlen;
-    const char *slash = strrchr(gltf_path, '/');
-    if (slash) {
-        size_t n = (size_t)(slash - gltf_path) + 1;
-        if (n >= sizeof L.dir) return LERR(&L, RIG_EINVAL, "%s: path too long", gltf_path);
-        memcpy(L.dir, gltf_path, n);
-        L.dir[n] = 0;
-    }
-    int rc = 0;
+    int rc = loader_init(&L, gltf_path, err, errlen);
+    if (rc < 0) return rc;
     const struct aiScene *scene = NULL;
     face_mesh names; /* only its shape names are used */
     memset(&names, 0, sizeof names);
