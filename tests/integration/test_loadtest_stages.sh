@@ -44,8 +44,13 @@ sent = st["frames_sent"]
 recv = d["frames"]["received"]
 need(sent > 0, "frames were written in the window: %s" % sent)
 # Scraped at the window's edges: a frame in flight at either edge counts on
-# one side only, at most about one per viewer and edge.
-need(abs(sent - recv) <= 2 * 3 + 2, "server wrote %d frames, viewers received %d" % (sent, recv))
+# one side only. On a quiet machine that is about one per viewer and edge;
+# when the machine stalls a viewer (ASan under parallel ctest showed 310 ms
+# gaps), every frame written during its longest gap may be in flight, so
+# each viewer's allowance grows by its longest gap in frame periods.
+rate = d["config"]["rate_hz"]
+allow = sum(2 + int(g * rate / 1000.0 + 0.999) for g in d["viewers"]["max_frame_gap_ms_per_viewer"]) + 2
+need(abs(sent - recv) <= allow, "server wrote %d frames, viewers received %d (allowed difference %d)" % (sent, recv, allow))
 for n in names:
     s = st[n]
     need(s["n"] == sent, "stage %s counts %s frames, blush_frames_sent_total moved by %s" % (n, s["n"], sent))
