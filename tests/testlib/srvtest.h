@@ -104,48 +104,50 @@ static int srvtest_http;
  * port (uport) and applies it to this "subject/instance" rig. */
 static const char *srvtest_livelink_rig;
 
-static int read_port_file(const char *path)
+/* The child's setup before exec (test_blushd_spec.in_child). */
+static void srvtest_in_child(void *user)
 {
-    FILE *f = fopen(path, "r");
-    if (!f) return 0;
-    int p = 0;
-    if (fscanf(f, "%d", &p) != 1) p = 0;
-    fclose(f);
-    return p;
+    (void)user;
+    char cache[700];
+    snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
+    setenv("BLUSH_CACHE_DIR", cache, 1);
+    if (srvtest_nofile > 0) {
+        struct rlimit rl;
+        getrlimit(RLIMIT_NOFILE, &rl);
+        rl.rlim_cur = (rlim_t)srvtest_nofile;
+        setrlimit(RLIMIT_NOFILE, &rl);
+    }
 }
 
 static void start_server_args(server *sv, const char *const *extra, int metrics)
 {
     if (!subjects_dir[0]) make_subjects();
-    char bin[600], portfile[700];
-    test_bin_path("blushd", bin, sizeof bin);
+    char portfile[700];
     snprintf(portfile, sizeof portfile, "%s/port", test_tmpdir());
-    snprintf(sv->log, sizeof sv->log, "%s/blushd.log", test_tmpdir());
-    unlink(portfile);
-    /* Port 0 and a port file: a port picked here and handed over could be
-     * taken by the server's own --listen 127.0.0.1:0 before --metrics binds
-     * it (seen as "address already in use" under parallel load). */
-    char mpf[700];
-    sv->mport = 0;
-    snprintf(mpf, sizeof mpf, "%s/metrics-port", test_tmpdir());
-    unlink(mpf);
+    /* Port 0 and a port file for every listener: a port picked here and
+     * handed over could be taken by the server's own --listen 127.0.0.1:0
+     * before --metrics binds it (seen as "address already in use" under
+     * parallel load). */
+    const char *more[4];
+    int *more_at[4], nmore = 0;
     const char *argv[64];
     int n = 0;
-    argv[n++] = bin;
     argv[n++] = "--subjects"; argv[n++] = subjects_dir;
     argv[n++] = "--listen"; argv[n++] = "127.0.0.1:0";
-    argv[n++] = "--port-file"; argv[n++] = portfile;
     argv[n++] = "--threads"; argv[n++] = "2";
+    char mpf[700];
+    sv->mport = 0;
     if (metrics) {
+        snprintf(mpf, sizeof mpf, "%s/metrics-port", test_tmpdir());
         argv[n++] = "--metrics"; argv[n++] = "127.0.0.1:0";
         argv[n++] = "--metrics-port-file"; argv[n++] = mpf;
+        more[nmore] = mpf; more_at[nmore++] = &sv->mport;
     }
     char hpf[700], web[700];
     sv->hport = 0;
     if (srvtest_http) {
         snprintf(hpf, sizeof hpf, "%s/http-port", test_tmpdir());
         snprintf(web, sizeof web, "%s/web", test_tmpdir());
-        unlink(hpf);
         mkdir(web, 0755);
         char idx[800];
         snprintf(idx, sizeof idx, "%s/index.html", web);
@@ -156,54 +158,34 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
         argv[n++] = "--http"; argv[n++] = "127.0.0.1:0";
         argv[n++] = "--http-port-file"; argv[n++] = hpf;
         argv[n++] = "--web-root"; argv[n++] = web;
+        more[nmore] = hpf; more_at[nmore++] = &sv->hport;
     }
     char upf[700];
     sv->uport = 0;
     if (srvtest_livelink_rig) {
         snprintf(upf, sizeof upf, "%s/livelink-port", test_tmpdir());
-        unlink(upf);
         argv[n++] = "--livelink"; argv[n++] = "127.0.0.1:0";
         argv[n++] = "--livelink-rig"; argv[n++] = srvtest_livelink_rig;
         argv[n++] = "--livelink-port-file"; argv[n++] = upf;
+        more[nmore] = upf; more_at[nmore++] = &sv->uport;
     }
-    for (int i = 0; extra && extra[i]; i++) argv[n++] = extra[i];
+    for (int i = 0; extra && extra[i]; i++) {
+        ASSERT(n < 63);
+        argv[n++] = extra[i];
+    }
     argv[n] = NULL;
-    fflush(NULL);
-    pid_t pid = fork();
-    ASSERT(pid >= 0);
-    if (pid == 0) {
-        /* Dies with the test case, even one killed by its timeout. */
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        int fd = open(sv->log, O_WRONLY | O_CREAT | O_APPEND, 0644);
-        if (fd >= 0) { dup2(fd, 2); dup2(fd, 1); close(fd); }
-        char cache[700];
-        snprintf(cache, sizeof cache, "%s/cache", test_tmpdir());
-        setenv("BLUSH_CACHE_DIR", cache, 1);
-        if (srvtest_nofile > 0) {
-            struct rlimit rl;
-            getrlimit(RLIMIT_NOFILE, &rl);
-            rl.rlim_cur = (rlim_t)srvtest_nofile;
-            setrlimit(RLIMIT_NOFILE, &rl);
-        }
-        execv(bin, (char *const *)argv);
-        _exit(127);
-    }
-    sv->pid = pid;
-    for (int i = 0; i < 500; i++) {
-        FILE *f = fopen(portfile, "r");
-        if (f) {
-            int ok = fscanf(f, "%d", &sv->port) == 1;
-            fclose(f);
-            if (ok && sv->port > 0 && (!srvtest_http || (sv->hport = read_port_file(hpf)) > 0) &&
-                (!srvtest_livelink_rig || (sv->uport = read_port_file(upf)) > 0) &&
-                (!metrics || (sv->mport = read_port_file(mpf)) > 0))
-                return;
-        }
-        int st;
-        if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);
-        usleep(10000);
-    }
-    test_fail_at(__FILE__, __LINE__, "blushd did not start");
+    more[nmore] = NULL;
+    int ports[4] = { 0 };
+    char log[700];
+    snprintf(log, sizeof log, "%s/blushd.log", test_tmpdir());
+    test_blushd d;
+    test_blushd_start(&d, &(test_blushd_spec){ .args = argv, .log = log, .port_file = portfile,
+                                               .more_port_files = more, .more_ports = ports,
+                                               .in_child = srvtest_in_child });
+    sv->pid = d.pid;
+    sv->port = d.port;
+    snprintf(sv->log, sizeof sv->log, "%s", d.log);
+    for (int i = 0; i < nmore; i++) *more_at[i] = ports[i];
 }
 
 static void start_server(server *sv) { start_server_args(sv, NULL, 0); }

@@ -2,10 +2,12 @@
 
 #include <arpa/inet.h>
 #include <errno.h>
+#include <fcntl.h>
 #include <netinet/in.h>
-#include <sys/socket.h>
 #include <signal.h>
 #include <stdarg.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <time.h>
@@ -86,6 +88,160 @@ int test_run_cmd(const char *cmd, char *out, size_t outlen)
     int st = pclose(p);
     if (st == -1 || !WIFEXITED(st)) return -1;
     return WEXITSTATUS(st);
+}
+
+void test_print_tail(const char *path, int max_lines)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        fprintf(stderr, "  (no %s: %s)\n", path, strerror(errno));
+        return;
+    }
+    /* The last 16 KiB hold the lines wanted on any log a test makes. */
+    static char buf[16384];
+    long off = 0;
+    if (fseek(f, 0, SEEK_END) == 0) {
+        long size = ftell(f);
+        off = size > (long)sizeof buf - 1 ? size - (long)sizeof buf + 1 : 0;
+    }
+    fseek(f, off, SEEK_SET);
+    size_t n = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[n] = 0;
+    size_t from = n;
+    int lines = 0;
+    if (from > 0 && buf[from - 1] == '\n') from--;
+    while (from > 0 && lines < max_lines) {
+        from--;
+        if (buf[from] == '\n') lines++;
+    }
+    if (buf[from] == '\n') from++;
+    fprintf(stderr, "  ---- last lines of %s ----\n%s%s  ----\n", path, buf + from,
+            n && buf[n - 1] != '\n' ? "\n" : "");
+}
+
+static int read_port(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) return -1;
+    int p = -1;
+    if (fscanf(f, "%d", &p) != 1 || p < 0 || p > 65535) p = -1;
+    fclose(f);
+    return p;
+}
+
+static double now_ms(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec * 1e3 + (double)t.tv_nsec / 1e6;
+}
+
+void test_blushd_start_at(const char *file, int line, test_blushd *d, const test_blushd_spec *spec)
+{
+    memset(d, 0, sizeof *d);
+    char bin[600], portfile[700];
+    test_bin_path("blushd", bin, sizeof bin);
+    if (access(bin, X_OK) != 0) test_fail_at(file, line, "no server at %s", bin);
+    snprintf(d->log, sizeof d->log, "%s", spec->log ? spec->log : "");
+    if (!spec->log) snprintf(d->log, sizeof d->log, "%s/blushd.log", test_tmpdir());
+    snprintf(portfile, sizeof portfile, "%s", spec->port_file ? spec->port_file : "");
+    if (!spec->port_file) snprintf(portfile, sizeof portfile, "%s/blushd.port", test_tmpdir());
+    /* A file left by an earlier start would pass for this one's. */
+    unlink(portfile);
+    int nmore = 0;
+    for (; spec->more_port_files && spec->more_port_files[nmore]; nmore++) unlink(spec->more_port_files[nmore]);
+
+    enum { MAX_ARGS = 64 };
+    const char *argv[MAX_ARGS + 4];
+    int n = 0;
+    argv[n++] = bin;
+    for (int i = 0; spec->args && spec->args[i]; i++) {
+        if (n == MAX_ARGS) test_fail_at(file, line, "more than %d blushd arguments", MAX_ARGS);
+        argv[n++] = spec->args[i];
+    }
+    argv[n++] = "--port-file";
+    argv[n++] = portfile;
+    argv[n] = NULL;
+
+    fflush(NULL);
+    pid_t pid = fork();
+    if (pid < 0) test_fail_at(file, line, "fork: %s", strerror(errno));
+    if (pid == 0) {
+        /* Dies with the test case, even one killed by its timeout. */
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        int fd = open(d->log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) {
+            dup2(fd, 2);
+            dup2(fd, 1);
+            if (fd > 2) close(fd);
+        }
+        if (spec->in_child) spec->in_child(spec->user);
+        execv(bin, (char *const *)argv);
+        fprintf(stderr, "exec %s: %s\n", bin, strerror(errno));
+        _exit(127);
+    }
+    d->pid = pid;
+
+    int timeout_ms = spec->timeout_ms > 0 ? spec->timeout_ms : 10000;
+    double end = now_ms() + timeout_ms;
+    for (;;) {
+        int port = read_port(portfile), up = port >= 0;
+        for (int i = 0; up && i < nmore; i++) {
+            int p = read_port(spec->more_port_files[i]);
+            up = p > 0;
+            if (spec->more_ports) spec->more_ports[i] = p;
+        }
+        if (up) {
+            d->port = port;
+            return;
+        }
+        int st;
+        if (waitpid(pid, &st, WNOHANG) == pid) {
+            d->pid = 0;
+            test_print_tail(d->log, 30);
+            if (WIFEXITED(st))
+                test_fail_at(file, line, "blushd exited with status %d before writing its port (log %s)",
+                             WEXITSTATUS(st), d->log);
+            test_fail_at(file, line, "blushd died of signal %d before writing its port (log %s)",
+                         WIFSIGNALED(st) ? WTERMSIG(st) : 0, d->log);
+        }
+        if (now_ms() > end) break;
+        usleep(10000);
+    }
+    kill(pid, SIGKILL);
+    waitpid(pid, NULL, 0);
+    d->pid = 0;
+    test_print_tail(d->log, 30);
+    test_fail_at(file, line, "blushd wrote no port to %s%s within %d ms (log %s)", portfile,
+                 nmore ? " and its other port files" : "", timeout_ms, d->log);
+}
+
+int test_blushd_stop(test_blushd *d, int sig, int timeout_ms)
+{
+    if (d->pid <= 0) return -3;
+    kill(d->pid, sig);
+    double end = now_ms() + timeout_ms;
+    int st = 0, rc = -2;
+    for (;;) {
+        pid_t r = waitpid(d->pid, &st, WNOHANG);
+        if (r == d->pid) {
+            rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+            break;
+        }
+        if (r < 0 && errno != EINTR) {
+            rc = -3; /* not a child of this process (reaped already) */
+            break;
+        }
+        if (now_ms() > end) {
+            kill(d->pid, SIGKILL);
+            waitpid(d->pid, NULL, 0);
+            break;
+        }
+        usleep(10000);
+    }
+    d->pid = 0;
+    return rc;
 }
 
 static int run_case(const test_case *tc, int timeout_s)

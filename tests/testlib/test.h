@@ -17,6 +17,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/types.h>
 
 typedef struct test_case {
     const char *name;
@@ -39,6 +40,47 @@ const char *test_bin_path(const char *prog, char *buf, size_t len);
 int test_free_port(void);
 /* Runs a shell command, returns its exit status (or -1), output to a file. */
 int test_run_cmd(const char *cmd, char *out, size_t outlen);
+/* Prints the last max_lines lines of a file (a server's log) to stderr. */
+void test_print_tail(const char *path, int max_lines);
+
+/* blushd as a child of the test case. It is started with --port-file and a
+ * listener on port 0 (or a unix: path), and counts as up once the port file
+ * holds the port it bound: a port picked beforehand and handed over could be
+ * taken by a parallel test in between, and a "can I connect" probe would
+ * then find that test's server. */
+typedef struct test_blushd {
+    pid_t pid;     /* 0 when not running */
+    int port;      /* the TCP port it bound; 0 for a unix: listener */
+    char log[700]; /* its stdout and stderr, appended */
+} test_blushd;
+
+/* What to start; zero fields take the defaults. */
+typedef struct test_blushd_spec {
+    /* blushd's arguments after the program name, NULL-terminated, with a
+     * --listen (127.0.0.1:0 or unix:PATH); --port-file is added here. */
+    const char *const *args;
+    const char *log;       /* default TMPDIR/blushd.log */
+    const char *port_file; /* default TMPDIR/blushd.port */
+    /* Port files that args name (--metrics-port-file ...): each must hold a
+     * port > 0 before blushd counts as up; more_ports[i] gets it. */
+    const char *const *more_port_files;
+    int *more_ports;
+    /* Runs in the child just before exec (limits, environment). */
+    void (*in_child)(void *user);
+    void *user;
+    int timeout_ms; /* for the port files; default 10000 */
+} test_blushd_spec;
+
+/* Starts blushd and waits for its port files. Fails the test case, with the
+ * log's last lines, if blushd exits first or the time runs out. The child
+ * is killed when the test case ends, even by its timeout. */
+void test_blushd_start_at(const char *file, int line, test_blushd *d, const test_blushd_spec *spec);
+/* Variadic so that a compound literal spec may hold commas. */
+#define test_blushd_start(d, ...) test_blushd_start_at(__FILE__, __LINE__, (d), __VA_ARGS__)
+/* Sends sig and waits up to timeout_ms for the exit, then SIGKILL. Returns
+ * the exit status, -1 if a signal ended it, -2 if it had to be killed, -3 if
+ * nothing was running. */
+int test_blushd_stop(test_blushd *d, int sig, int timeout_ms);
 
 #define ASSERT(c) do { if (!(c)) test_fail_at(__FILE__, __LINE__, "assertion failed: %s", #c); } while (0)
 #define ASSERT_TRUE(c) ASSERT(c)
