@@ -6,15 +6,8 @@
  * must really be dropped in the kernel (stats.payload_bytes_discarded); on
  * a unix socket, where MSG_TRUNC cannot drop stream bytes, the library
  * reads them as usual and only hides them. */
-#include <arpa/inet.h>
-#include <fcntl.h>
-#include <netinet/in.h>
 #include <signal.h>
-#include <sys/prctl.h>
-#include <sys/socket.h>
 #include <sys/stat.h>
-#include <sys/un.h>
-#include <sys/wait.h>
 #include <unistd.h>
 #include <uv.h>
 
@@ -29,7 +22,7 @@
 #define MAXF 4096
 
 static char subjects_dir[1024];
-static pid_t server = -1;
+static test_blushd server;
 
 static void make_subject(void)
 {
@@ -43,56 +36,16 @@ static void make_subject(void)
     if (rc != 0) test_fail_at(__FILE__, __LINE__, "synth failed (%d): %s", rc, out);
 }
 
-/* listen: "127.0.0.1:PORT" or "unix:PATH"; ready when a connect succeeds. */
-static void start_server(const char *listen, int port, const char *path)
+/* listen: "127.0.0.1:0" or "unix:PATH"; up once blushd wrote its port
+ * file (0 for a unix socket). Returns the TCP port it bound. */
+static int start_server(const char *listen)
 {
-    char blushd[1024], log[1200];
-    test_bin_path("blushd", blushd, sizeof blushd);
-    if (access(blushd, X_OK) != 0) test_fail_at(__FILE__, __LINE__, "no server at %s", blushd);
-    snprintf(log, sizeof log, "%s/blushd.log", test_tmpdir());
-    server = fork();
-    ASSERT(server >= 0);
-    if (server == 0) {
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        int fd = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
-        if (fd >= 0) {
-            dup2(fd, 2);
-            dup2(fd, 1);
-        }
-        execl(blushd, "blushd", "--subjects", subjects_dir, "--listen", listen, (char *)NULL);
-        _exit(127);
-    }
-    for (int i = 0; i < 200; i++) {
-        int ok;
-        if (path) {
-            int fd = socket(AF_UNIX, SOCK_STREAM, 0);
-            struct sockaddr_un a = { .sun_family = AF_UNIX };
-            snprintf(a.sun_path, sizeof a.sun_path, "%s", path);
-            ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
-            close(fd);
-        } else {
-            int fd = socket(AF_INET, SOCK_STREAM, 0);
-            struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-                                     .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-            ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
-            close(fd);
-        }
-        if (ok) return;
-        int st;
-        if (waitpid(server, &st, WNOHANG) == server) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", log);
-        usleep(50000);
-    }
-    test_fail_at(__FILE__, __LINE__, "blushd did not listen on %s within 10 s", listen);
+    const char *args[] = { "--subjects", subjects_dir, "--listen", listen, NULL };
+    test_blushd_start(&server, &(test_blushd_spec){ .args = args });
+    return server.port;
 }
 
-static void stop_server(void)
-{
-    if (server <= 0) return;
-    kill(server, SIGTERM);
-    int st;
-    waitpid(server, &st, 0);
-    server = -1;
-}
+static void stop_server(void) { test_blushd_stop(&server, SIGTERM, 10000); }
 
 typedef struct rec {
     uint32_t seq;
@@ -275,10 +228,8 @@ static void check_discarded_headers(const viewer *v)
 static void test_discard_same_headers_tcp(void)
 {
     make_subject();
-    int port = test_free_port();
-    char listen[64];
-    snprintf(listen, sizeof listen, "127.0.0.1:%d", port);
-    start_server(listen, port, NULL);
+    int port = start_server("127.0.0.1:0");
+    ASSERT_GT(port, 0);
     uv_loop_t loop;
     uv_loop_init(&loop);
     static viewer a, b;
@@ -342,7 +293,7 @@ static void test_discard_unix_reads_as_usual(void)
     snprintf(path, sizeof path, "%s/blushd.sock", test_tmpdir());
     snprintf(listen, sizeof listen, "unix:%s", path);
     snprintf(host, sizeof host, "unix:%s", path);
-    start_server(listen, 0, path);
+    ASSERT_EQ_INT(start_server(listen), 0);
     uv_loop_t loop;
     uv_loop_init(&loop);
     static viewer b;

@@ -3,14 +3,8 @@
  * rig's own evaluation of that state), play (the last frame shows the
  * timeline's last row), and reconnect after the server is killed and
  * restarted (the library restores rig, stream and state on the new server). */
-#include <arpa/inet.h>
-#include <fcntl.h>
-#include <netinet/in.h>
 #include <signal.h>
-#include <sys/prctl.h>
-#include <sys/socket.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
 #include <unistd.h>
 #include <uv.h>
 
@@ -20,7 +14,7 @@
 
 static char subjects_dir[1024], subject_path[1100];
 static int port;
-static pid_t server = -1;
+static test_blushd server;
 
 static void make_subject(void)
 {
@@ -35,57 +29,29 @@ static void make_subject(void)
     if (rc != 0) test_fail_at(__FILE__, __LINE__, "synth failed (%d): %s", rc, out);
 }
 
-static void start_server(void)
+/* On port 0, or with on_port the port of a server before it (a restart the
+ * library must reconnect to). Up once it wrote the port it bound. */
+static void start_server(int on_port)
 {
-    char blushd[1024], listen[64], log[1200];
-    test_bin_path("blushd", blushd, sizeof blushd);
-    if (access(blushd, X_OK) != 0) test_fail_at(__FILE__, __LINE__, "no server at %s", blushd);
-    snprintf(listen, sizeof listen, "127.0.0.1:%d", port);
-    snprintf(log, sizeof log, "%s/blushd.log", test_tmpdir());
-    server = fork();
-    ASSERT(server >= 0);
-    if (server == 0) {
-        /* A failing case exits at once (_exit): the server must not outlive it. */
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        int fd = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
-        if (fd >= 0) {
-            dup2(fd, 2);
-            dup2(fd, 1);
-        }
-        execl(blushd, "blushd", "--subjects", subjects_dir, "--listen", listen, (char *)NULL);
-        _exit(127);
-    }
-    /* Ready when a TCP connect succeeds. */
-    for (int i = 0; i < 200; i++) {
-        int fd = socket(AF_INET, SOCK_STREAM, 0);
-        struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-                                 .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
-        close(fd);
-        if (ok) return;
-        int st;
-        if (waitpid(server, &st, WNOHANG) == server) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", log);
-        usleep(50000);
-    }
-    test_fail_at(__FILE__, __LINE__, "blushd did not listen on %d within 10 s", port);
+    char listen[64];
+    snprintf(listen, sizeof listen, "127.0.0.1:%d", on_port);
+    const char *args[] = { "--subjects", subjects_dir, "--listen", listen, NULL };
+    test_blushd_start(&server, &(test_blushd_spec){ .args = args });
+    port = server.port;
 }
 
 static void stop_server(int sig)
 {
-    if (server <= 0) return;
-    kill(server, sig);
-    int st;
-    waitpid(server, &st, 0);
-    if (sig == SIGTERM && !(WIFEXITED(st) && WEXITSTATUS(st) == 0))
-        test_fail_at(__FILE__, __LINE__, "blushd did not exit 0 on SIGTERM (status %d)", st);
-    server = -1;
+    if (server.pid <= 0) return;
+    int rc = test_blushd_stop(&server, sig, 10000);
+    if (sig == SIGTERM && rc != 0)
+        test_fail_at(__FILE__, __LINE__, "blushd did not exit 0 on SIGTERM (status %d, log %s)", rc, server.log);
 }
 
 static void setup(void)
 {
     make_subject();
-    port = test_free_port();
-    start_server();
+    start_server(0);
 }
 
 static int client(const char *args, char *out, size_t outlen)
@@ -314,7 +280,10 @@ static void test_reconnect_after_restart(void)
     if (run_until(&loop, &x, 1, 1, 5000) < 0) test_fail_at(__FILE__, __LINE__, "no frame of seq 1 (frames %d)", x.frames);
 
     /* Kill the server hard and start a fresh one on the same port: the
-     * shared instance is gone there, so only the client can restore it. */
+     * shared instance is gone there, so only the client can restore it.
+     * (While it is down a parallel test could bind that port; the restart
+     * then fails at once with blushd's "address already in use".) */
+    int first_port = port;
     stop_server(SIGKILL);
     x.frames = 0;
     x.seq = 0;
@@ -322,7 +291,8 @@ static void test_reconnect_after_restart(void)
         uv_run(&loop, UV_RUN_NOWAIT);
         usleep(2000);
     }
-    start_server();
+    start_server(first_port);
+    ASSERT_EQ_INT(port, first_port);
     if (run_until(&loop, &x, 2, 1, 10000) < 0)
         test_fail_at(__FILE__, __LINE__, "not restored: ready %d frames %d seq %u", x.ready, x.frames, x.seq);
     ASSERT_EQ_INT(x.stream, stream);

@@ -4,13 +4,8 @@
  * the command (exit 0), and with --strict sets nothing and exits 1; with a
  * holder (a library client here, as a watch or a viewer would be) it says
  * nothing of the kind and the state is what the holder's frames show. */
-#include <arpa/inet.h>
-#include <netinet/in.h>
 #include <signal.h>
-#include <sys/prctl.h>
-#include <sys/socket.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
 #include <unistd.h>
 #include <uv.h>
 
@@ -19,48 +14,23 @@
 
 static char subjects_dir[1024];
 static int port;
-static pid_t server = -1;
+static test_blushd server;
 
 static void start_server(void)
 {
-    char blush[1024], blushd[1024], cmd[4096], out[4096];
+    char blush[1024], cmd[4096], out[4096];
     test_bin_path("blush", blush, sizeof blush);
-    test_bin_path("blushd", blushd, sizeof blushd);
     snprintf(subjects_dir, sizeof subjects_dir, "%s/subjects", test_tmpdir());
     mkdir(subjects_dir, 0777);
     snprintf(cmd, sizeof cmd, "'%s' synth --out '%s/s' --size 32 --seed 2 2>&1 && cp '%s/s/subject.exr' '%s/t.exr'",
              blush, test_tmpdir(), test_tmpdir(), subjects_dir);
     if (test_run_cmd(cmd, out, sizeof out) != 0) test_fail_at(__FILE__, __LINE__, "%s: %s", cmd, out);
-    port = test_free_port();
-    snprintf(cmd, sizeof cmd, "exec '%s' --subjects '%s' --listen 127.0.0.1:%d >> '%s/blushd.log' 2>&1", blushd,
-             subjects_dir, port, test_tmpdir());
-    server = fork();
-    ASSERT(server >= 0);
-    if (server == 0) {
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        execl("/bin/sh", "sh", "-c", cmd, (char *)NULL);
-        _exit(127);
-    }
-    for (int i = 0; i < 200; i++) {
-        int fd = socket(AF_INET, SOCK_STREAM, 0);
-        struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-                                 .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
-        close(fd);
-        if (ok) return;
-        usleep(25000);
-    }
-    test_fail_at(__FILE__, __LINE__, "blushd did not start on port %d", port);
+    const char *args[] = { "--subjects", subjects_dir, "--listen", "127.0.0.1:0", NULL };
+    test_blushd_start(&server, &(test_blushd_spec){ .args = args });
+    port = server.port;
 }
 
-static void stop_server(void)
-{
-    if (server <= 0) return;
-    kill(server, SIGTERM);
-    int st;
-    waitpid(server, &st, 0);
-    server = -1;
-}
+static void stop_server(void) { test_blushd_stop(&server, SIGTERM, 10000); }
 
 static int client(const char *args, char *out, size_t outlen)
 {

@@ -4,15 +4,9 @@
  * inputs fail with clear errors (no source subject, missing file or
  * channel, a map over the server's max_payload: refused before sending,
  * the server untouched). */
-#include <arpa/inet.h>
-#include <fcntl.h>
 #include <math.h>
-#include <netinet/in.h>
 #include <signal.h>
-#include <sys/prctl.h>
-#include <sys/socket.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
 #include <unistd.h>
 #include <uv.h>
 
@@ -23,7 +17,7 @@
 
 static char subjects_dir[1024], subject_path[1100], neutral_path[1100];
 static int port;
-static pid_t server = -1;
+static test_blushd server;
 
 static void run_ok(const char *cmd)
 {
@@ -58,42 +52,21 @@ static void make_inputs(void)
     rig_map_free(&m);
 }
 
-static void start_server(const char *extra)
+/* extra: further blushd arguments, NULL-terminated, or NULL. */
+static void start_server(const char *const *extra)
 {
-    char blushd[1024], cmd[4096];
-    test_bin_path("blushd", blushd, sizeof blushd);
-    snprintf(cmd, sizeof cmd, "exec '%s' --subjects '%s' --listen 127.0.0.1:%d %s >> '%s/blushd.log' 2>&1", blushd,
-             subjects_dir, port, extra, test_tmpdir());
-    server = fork();
-    ASSERT(server >= 0);
-    if (server == 0) {
-        /* A failing case exits at once (_exit): the server must not outlive it. */
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        execl("/bin/sh", "sh", "-c", cmd, (char *)NULL);
-        _exit(127);
+    const char *args[16] = { "--subjects", subjects_dir, "--listen", "127.0.0.1:0" };
+    int n = 4;
+    for (int i = 0; extra && extra[i]; i++) {
+        ASSERT(n < 15);
+        args[n++] = extra[i];
     }
-    for (int i = 0; i < 200; i++) {
-        int fd = socket(AF_INET, SOCK_STREAM, 0);
-        struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-                                 .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
-        close(fd);
-        if (ok) return;
-        int st;
-        if (waitpid(server, &st, WNOHANG) == server) test_fail_at(__FILE__, __LINE__, "blushd exited early");
-        usleep(50000);
-    }
-    test_fail_at(__FILE__, __LINE__, "blushd did not listen on %d within 10 s", port);
+    args[n] = NULL;
+    test_blushd_start(&server, &(test_blushd_spec){ .args = args });
+    port = server.port;
 }
 
-static void stop_server(void)
-{
-    if (server <= 0) return;
-    kill(server, SIGTERM);
-    int st;
-    waitpid(server, &st, 0);
-    server = -1;
-}
+static void stop_server(void) { test_blushd_stop(&server, SIGTERM, 10000); }
 
 static int client(const char *args, char *out, size_t outlen)
 {
@@ -168,8 +141,7 @@ static void frame_of(const char *subject, fctx *x)
 static void test_upload_then_frame_equals_transfer(void)
 {
     make_inputs();
-    port = test_free_port();
-    start_server("");
+    start_server(NULL);
     char out[16384], args[4096];
     snprintf(args, sizeof args, "upload t2 --source t --neutral '%s'", neutral_path);
     ASSERT_EQ_INT(client(args, out, sizeof out), 0);
@@ -236,7 +208,7 @@ static void test_upload_then_frame_equals_transfer(void)
     /* Over max_payload (16395 bytes of 1.0 payload + the extension's flags
      * byte): refused by the client before sending (the server
      * would answer LIMIT and close without reading it). */
-    start_server("--max-payload 8192");
+    start_server((const char *const[]){ "--max-payload", "8192", NULL });
     snprintf(args, sizeof args, "upload t4 --source t --neutral '%s'", neutral_path);
     ASSERT_EQ_INT(client(args, out, sizeof out), 1);
     ASSERT_STR_CONTAINS(out, "a 64x64 map makes a 16396-byte message, over the server's max_payload of 8192 bytes");
@@ -265,8 +237,7 @@ static int read_file(const char *path, unsigned char **data, size_t *len)
 static void test_upload_matches_transfer_bytes_and_replace(void)
 {
     make_inputs();
-    port = test_free_port();
-    start_server("");
+    start_server(NULL);
     char out[16384], args[4096], blush[1024], cmd[8192], n7[1200];
     snprintf(n7, sizeof n7, "%s/s7/neutral.exr", test_tmpdir()); /* hemoglobin and melanin */
     snprintf(args, sizeof args, "upload hero --source t --neutral '%s'", n7);
