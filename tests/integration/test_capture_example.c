@@ -1,5 +1,5 @@
 /* docs/CAPTURE.md's worked example, run as the document shows it (the
- * block between its capture-example markers) at SIZE 64 on a free port,
+ * block between its capture-example markers) at SIZE 64 on port 0,
  * then checked against the synthetic actor the "photos" were made from:
  * the unmixed neutral maps are the actor's own, the subject built from the
  * photos evaluates like the actor's, the server lists the upload with the
@@ -62,8 +62,9 @@ static void test_capture_example_runs_and_checks_out(void)
     snprintf(cmd, sizeof cmd, "grep -c 'blush unmix' '%s'", at("example.sh"));
     run_ok(cmd, out, sizeof out);
     ASSERT_STR_CONTAINS(out, "2");
-    int port = test_free_port();
-    snprintf(cmd, sizeof cmd, "cd '%s' && PATH='%s':\"$PATH\" SIZE=64 PORT=%d bash -e example.sh 2>&1", dir, bin, port);
+    /* PORT=0: blushd binds a free port and the script reads it back from
+     * its port file (a port picked here could be taken before blushd binds it). */
+    snprintf(cmd, sizeof cmd, "cd '%s' && PATH='%s':\"$PATH\" SIZE=64 PORT=0 bash -e example.sh 2>&1", dir, bin);
     run_ok(cmd, out, sizeof out);
     ASSERT_STR_CONTAINS(out, "uploaded actor: 64x64, basis of demo (alcohol,anger,disgust,exercise,fear,happiness,sadness,"
                              "surprise), melanin of actor_neutral.exr");

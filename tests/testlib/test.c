@@ -1,13 +1,10 @@
 #include "test.h"
 
-#include <arpa/inet.h>
 #include <errno.h>
 #include <fcntl.h>
-#include <netinet/in.h>
 #include <signal.h>
 #include <stdarg.h>
 #include <sys/prctl.h>
-#include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <time.h>
@@ -60,18 +57,6 @@ const char *test_bin_path(const char *prog, char *buf, size_t len)
     const char *bin = getenv("BLUSH_BIN_DIR");
     snprintf(buf, len, "%s/%s", bin ? bin : "build/bin", prog);
     return buf;
-}
-
-int test_free_port(void)
-{
-    int fd = socket(AF_INET, SOCK_STREAM, 0);
-    if (fd < 0) test_fail_at(__FILE__, __LINE__, "socket: %s", strerror(errno));
-    struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
-    if (bind(fd, (struct sockaddr *)&a, sizeof a) != 0) test_fail_at(__FILE__, __LINE__, "bind: %s", strerror(errno));
-    socklen_t l = sizeof a;
-    getsockname(fd, (struct sockaddr *)&a, &l);
-    close(fd);
-    return ntohs(a.sin_port);
 }
 
 int test_run_cmd(const char *cmd, char *out, size_t outlen)

@@ -36,8 +36,6 @@ const char *test_tmpdir(void);
 const char *test_source_path(const char *rel, char *buf, size_t len);
 /* Path to a built program (BLUSH_BIN_DIR). */
 const char *test_bin_path(const char *prog, char *buf, size_t len);
-/* A TCP port on 127.0.0.1 that was free a moment ago. */
-int test_free_port(void);
 /* Runs a shell command, returns its exit status (or -1), output to a file. */
 int test_run_cmd(const char *cmd, char *out, size_t outlen);
 /* Prints the last max_lines lines of a file (a server's log) to stderr. */
