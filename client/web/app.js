@@ -698,6 +698,22 @@ function countFps(st) {
   st.t0 = now;
   showFps();
 }
+// A stream that sends only on change (a held state renders nothing) gets
+// its rate each second all the same: 0 while nothing comes, not the rate of
+// its last burst frozen.
+setInterval(() => {
+  if (S.downSince) return;
+  const now = performance.now();
+  let changed = false;
+  for (const st of S.streams.values()) {
+    if (st.kind === 'neutral' || now - st.t0 < 1000) continue;
+    st.fps = (st.n * 1000) / (now - st.t0);
+    st.n = 0;
+    st.t0 = now;
+    changed = true;
+  }
+  if (changed) showFps();
+}, 1000);
 function showFps() {
   const parts = [];
   for (const st of S.streams.values()) {
