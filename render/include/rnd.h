@@ -118,6 +118,11 @@ typedef struct rnd_view {
     int no_sss;            /* skip the subsurface-scattering passes */
     int no_specular;       /* skip the specular term */
     int static_hemoglobin; /* benchmark: sample Hn as a plain texture, no rig */
+    /* The rig's low-frequency basis sum is sampled once per vertex and
+     * interpolated (the default: its cost per fragment is one varying);
+     * 1 samples it per fragment, bilinear as MODEL.md's upsampling, for a
+     * reference (docs/RENDER.md gives the difference between the two). */
+    int rig_per_fragment;
     float sss_width;       /* kernel width scale; 0: 1 (physical mm) */
     int sss_taps;          /* samples of each 1-D SSS pass, odd, 3..33; 0: 17 */
     float exposure;        /* linear multiplier before tone mapping; 0: 1 */

@@ -84,6 +84,8 @@ typedef struct head_slot {
     GLuint buf[2], tbo[2];    /* blended positions, ping-pong */
     GLuint nbuf, ntbo;        /* normals of the frame's positions (rnd__vs_normals) */
     float b_mean, s_mean;     /* means of Σ wΔb, Σ wΔs (the back of the head's fill) */
+    GLuint bsv_buf, bsv_tbo;  /* the basis sum per vertex (vertex_basis), 2 RGBA32F texels each */
+    int bsv_nverts;           /* vertices the buffer was made for */
 } head_slot;
 
 struct rnd_renderer {
@@ -110,6 +112,7 @@ struct rnd_renderer {
     int nverts, nidx;
     int nskin;        /* skin vertices (prims 0, 1); the parts follow */
     int nidx_skin;    /* indices of the skin alone (the first ones) */
+    float *skin_uv;   /* nskin*2: each skin vertex's shading UV (a_uv), for vertex_basis */
     float eye_c[2][4], eye_g[2][4]; /* shader uniforms of the two eyeballs */
     GLuint vao_chart, vbo_chart;
     float bbox_min[3], bbox_max[3];
@@ -186,6 +189,7 @@ static void view_defaults(const rnd_view *in, rnd_view *v)
     v->no_sss = v->no_sss != 0;
     v->no_specular = v->no_specular != 0;
     v->static_hemoglobin = v->static_hemoglobin != 0;
+    v->rig_per_fragment = v->rig_per_fragment != 0;
     if (v->arkit_curves) {
         float ypr[3];
         if (face_arkit_head(v->arkit_curves, ypr, NULL, 0) == 0) {
@@ -473,6 +477,8 @@ void rnd_renderer_destroy(rnd_renderer *r)
         for (int i = 0; i < RND_MAX_HEADS; i++) {
             head_slot *h = &r->heads[i];
             glDeleteTextures(1, &h->basis);
+            glDeleteTextures(1, &h->bsv_tbo);
+            glDeleteBuffers(1, &h->bsv_buf);
             glDeleteTextures(2, h->tbo);
             glDeleteTextures(1, &h->ntbo);
             glDeleteBuffers(1, &h->nbuf);
@@ -506,6 +512,7 @@ void rnd_renderer_destroy(rnd_renderer *r)
     for (int i = 0; i < RND_MAX_INFLIGHT; i++) free(r->ring[i].cpu);
     face_parts_free(r->parts);
     face_mesh_free(r->mesh);
+    free(r->skin_uv);
     free(r);
 }
 
@@ -744,13 +751,84 @@ static int ensure_subject(rnd_renderer *r, const rig_subject *s, gpu_subject **o
     return rnd__gl_check("subject upload", err, errlen);
 }
 
-/* Σ wᵢΔbᵢ and Σ wᵢΔsᵢ at Bw×Bh into the head slot's RG32F texture: a
- * 256² texture costs ~0.1 ms per active basis on the CPU, less than
- * binding every basis as a texture layer would cost every fragment. */
+static GLuint buffer_texture(GLuint buf, GLenum fmt)
+{
+    GLuint t = 0;
+    glGenTextures(1, &t);
+    glBindTexture(GL_TEXTURE_BUFFER, t);
+    glTexBuffer(GL_TEXTURE_BUFFER, fmt, buf);
+    return t;
+}
+
+/* Bilinear sample of the RG basis sum at (u, v), as GL_LINEAR with
+ * GL_CLAMP_TO_EDGE samples it (texel centres at (i + 0.5) / Bw). */
+static void basis_at(const float *rg, int bw, int bh, float u, float v, float out[2])
+{
+    float x = u * (float)bw - 0.5f, y = v * (float)bh - 0.5f;
+    float fx0 = floorf(x), fy0 = floorf(y), fx = x - fx0, fy = y - fy0;
+    int x0 = (int)fx0, y0 = (int)fy0, x1 = x0 + 1, y1 = y0 + 1;
+    x0 = x0 < 0 ? 0 : x0 >= bw ? bw - 1 : x0;
+    x1 = x1 < 0 ? 0 : x1 >= bw ? bw - 1 : x1;
+    y0 = y0 < 0 ? 0 : y0 >= bh ? bh - 1 : y0;
+    y1 = y1 < 0 ? 0 : y1 >= bh ? bh - 1 : y1;
+    const float *a = rg + 2 * ((size_t)y0 * bw + x0), *b = rg + 2 * ((size_t)y0 * bw + x1),
+                *c = rg + 2 * ((size_t)y1 * bw + x0), *d = rg + 2 * ((size_t)y1 * bw + x1);
+    for (int k = 0; k < 2; k++) {
+        float top = a[k] + fx * (b[k] - a[k]), bot = c[k] + fx * (d[k] - c[k]);
+        out[k] = top + fy * (bot - top);
+    }
+}
+
+/* The basis sum per skin vertex for rnd__vs_face: the value f at the
+ * vertex's UV and the gradient g (central differences one texel apart),
+ * stored as (f - g·uv/2, g/2) so that the fragment's f - g·uv/2 + g/2·uv,
+ * interpolated, is the mean of the linear interpolant and the Taylor
+ * expansions (shaders.c says why). Texel 2i: f.r', f.g', g.r/2 (u, v);
+ * texel 2i+1: g.g/2 (u, v). The parts' vertices get zeros. */
+static int vertex_basis(rnd_renderer *r, head_slot *h, const float *rg, int bw, int bh, char *err, size_t errlen)
+{
+    size_t nv = (size_t)r->nverts;
+    if (!h->bsv_buf || h->bsv_nverts != r->nverts) {
+        if (!h->bsv_buf) glGenBuffers(1, &h->bsv_buf);
+        glBindBuffer(GL_TEXTURE_BUFFER, h->bsv_buf);
+        glBufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)(nv * 8 * sizeof(float)), NULL, GL_DYNAMIC_DRAW);
+        if (!h->bsv_tbo) h->bsv_tbo = buffer_texture(h->bsv_buf, GL_RGBA32F);
+        h->bsv_nverts = r->nverts;
+    }
+    float *t = calloc(nv * 8, sizeof *t);
+    if (!t) return rnd__err(err, errlen, RIG_ENOMEM, "basis: out of memory (%zu vertices)", nv);
+    float du = 1.0f / (float)bw, dv = 1.0f / (float)bh;
+    for (int i = 0; i < r->nskin; i++) {
+        float u = r->skin_uv[2 * i], v = r->skin_uv[2 * i + 1], f[2], up[2], um[2], vp[2], vm[2];
+        basis_at(rg, bw, bh, u, v, f);
+        basis_at(rg, bw, bh, u + du, v, up);
+        basis_at(rg, bw, bh, u - du, v, um);
+        basis_at(rg, bw, bh, u, v + dv, vp);
+        basis_at(rg, bw, bh, u, v - dv, vm);
+        float *o = t + 8 * (size_t)i;
+        for (int k = 0; k < 2; k++) {
+            float gu = (up[k] - um[k]) / (2.0f * du), gv = (vp[k] - vm[k]) / (2.0f * dv);
+            o[k] = f[k] - 0.5f * (gu * u + gv * v);
+            o[2 + 2 * k] = 0.5f * gu;
+            o[3 + 2 * k] = 0.5f * gv;
+        }
+    }
+    glBindBuffer(GL_TEXTURE_BUFFER, h->bsv_buf);
+    glBufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)(nv * 8 * sizeof(float)), t);
+    glBindBuffer(GL_TEXTURE_BUFFER, 0);
+    free(t);
+    return 0;
+}
+
+/* Σ wᵢΔbᵢ and Σ wᵢΔsᵢ at Bw×Bh into the head slot's RG32F texture (the
+ * per-fragment reference and the UV mode sample it) and per vertex
+ * (vertex_basis): a 256² sum costs ~0.1 ms per active basis on the CPU,
+ * less than binding every basis as a texture layer would cost every
+ * fragment. */
 static int upload_basis(rnd_renderer *r, head_slot *h, const rig_subject *s, const rig_resolved *rs, char *err,
                         size_t errlen)
 {
-    if (h->key_valid && h->key_s == s && !memcmp(&h->key_rs, rs, sizeof *rs)) return 0;
+    if (h->key_valid && h->key_s == s && h->bsv_nverts == r->nverts && !memcmp(&h->key_rs, rs, sizeof *rs)) return 0;
     int bw = s->basis_width, bh = s->basis_height;
     if (!h->basis || h->bw != bw || h->bh != bh) {
         glDeleteTextures(1, &h->basis);
@@ -778,7 +856,9 @@ static int upload_basis(rnd_renderer *r, head_slot *h, const rig_subject *s, con
     h->s_mean = (float)(ms / (double)n);
     glBindTexture(GL_TEXTURE_2D, h->basis);
     glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, bw, bh, GL_RG, GL_FLOAT, rg);
+    int rc = vertex_basis(r, h, rg, bw, bh, err, errlen);
     free(rg);
+    if (rc < 0) return rc;
     h->key_s = s;
     h->key_rs = *rs;
     h->key_valid = 1;
@@ -895,15 +975,6 @@ static void spec_at(const spec_region *reg, int nreg, const float *p, float *m, 
     }
     *m = ms / wsum;
     *rho = rs / wsum;
-}
-
-static GLuint buffer_texture(GLuint buf, GLenum fmt)
-{
-    GLuint t = 0;
-    glGenTextures(1, &t);
-    glBindTexture(GL_TEXTURE_BUFFER, t);
-    glTexBuffer(GL_TEXTURE_BUFFER, fmt, buf);
-    return t;
 }
 
 /* Cavities (issue 12: no white specks in the nostrils or on the lid
@@ -1272,6 +1343,16 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     }
     r->nverts = (int)V;
     r->nskin = (int)(nv0 + nv1);
+    free(r->skin_uv);
+    r->skin_uv = malloc((size_t)r->nskin * 2 * sizeof(float));
+    if (!r->skin_uv) {
+        rc = rnd__err(err, errlen, RIG_ENOMEM, "mesh upload: out of memory");
+        goto done;
+    }
+    for (int i = 0; i < r->nskin; i++) {
+        r->skin_uv[2 * i] = attr[ATTR * (size_t)i];
+        r->skin_uv[2 * i + 1] = attr[ATTR * (size_t)i + 1];
+    }
     r->nidx = (int)(T * 3);
     r->nidx_skin = (int)(((size_t)m->prim[0].ntris + m->prim[1].ntris) * 3);
     memcpy(r->bbox_min, m->bbox_min, sizeof r->bbox_min);
@@ -1693,7 +1774,7 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
         glUniform3fv(glGetUniformLocation(p, "u_iris"), 1, IRIS_RGB);
         glUniform3fv(glGetUniformLocation(p, "u_pupil"), 1, PUPIL_RGB);
         glUniform1i(glGetUniformLocation(p, "u_spec"), !v->no_specular);
-        glUniform1i(glGetUniformLocation(p, "u_rig"), !v->static_hemoglobin);
+        glUniform1i(glGetUniformLocation(p, "u_rig"), v->static_hemoglobin ? 0 : v->rig_per_fragment ? 2 : 1);
     }
     GLuint p = progs[0];
     glUseProgram(p);
@@ -1720,6 +1801,7 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
             glUniform4f(glGetUniformLocation(p, "u_back"), gs->hn_mean, gs->cm_mean,
                         v->static_hemoglobin ? 0.0f : h->b_mean, v->static_hemoglobin ? 0.0f : gs->h0_mean * h->s_mean);
             bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->static_hemoglobin ? r->zero_tex : r->heads[hi].basis);
+            bind_tex(p, "u_bsv", 9, GL_TEXTURE_BUFFER, v->static_hemoglobin ? r->tbo_base : r->heads[hi].bsv_tbo);
             bind_tex(p, "u_pos", 7, GL_TEXTURE_BUFFER, pos_tex[hi]);
             bind_tex(p, "u_nrm", 6, GL_TEXTURE_BUFFER, nrm_tex[hi]);
             glDrawElements(GL_TRIANGLES, v->hide_parts ? r->nidx_skin : r->nidx, GL_UNSIGNED_INT, (void *)0);

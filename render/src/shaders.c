@@ -53,6 +53,19 @@ const char *const rnd__vs_normals =
 
 /* The face: positions from the blended buffer, normals from
  * rnd__vs_normals.
+ * The rig's basis sum (Σ wΔb, Σ wΔs, low-frequency at Bw×Bh) comes per
+ * vertex, computed on the CPU once per state (renderer.c: vertex_basis),
+ * and is interpolated: on llvmpipe a second bilinear fetch in every
+ * fragment cost 4-6 % of the frame, two buffer fetches per vertex and two
+ * dot products per fragment almost nothing. Plain linear interpolation
+ * of the values missed blush-sized detail on the larger triangles (up to
+ * ~0.03 of the UV tile); each vertex therefore passes its first-order
+ * Taylor expansion as f - g·uv/2 and g/2, and the fragment adds
+ * (interpolated g/2)·uv: the mean of the linear interpolant and the
+ * blended Taylor expansions, whose second-order errors cancel (exact for
+ * a quadratic). Centroid sampling keeps an MSAA edge pixel from
+ * extrapolating them. u_rig 2 fetches the basis per fragment instead
+ * (the reference; docs/RENDER.md compares the two).
  * The eyes and mouth parts live in the same buffers (welded among
  * themselves only), so one blend pass moves skin and parts together. */
 const char *const rnd__vs_face =
@@ -65,14 +78,25 @@ const char *const rnd__vs_face =
     "uniform samplerBuffer u_rest;\n"
     "uniform mat4 u_model_view;\n"
     "uniform mat4 u_proj;\n"
+    "uniform samplerBuffer u_bsv;\n" /* the basis sum per vertex, two texels (renderer.c: vertex_basis) */
+    "uniform int u_rig;\n"           /* 0: no rig, 1: basis per vertex, 2: per fragment */
     "out vec3 v_p;\n"
     "out vec3 v_n;\n"
-    "out vec2 v_uv;\n"
+    "centroid out vec2 v_uv;\n"
     "out vec4 v_surf;\n"
     "out vec2 v_occ;\n"
     "out vec3 v_rest;\n"
+    "centroid out vec2 v_bs0;\n"
+    "centroid out vec4 v_bsd;\n"
     "void main() {\n"
     "    int v = gl_VertexID;\n"
+    "    v_bs0 = vec2(0.0);\n"
+    "    v_bsd = vec4(0.0);\n"
+    "    if (u_rig == 1) {\n"
+    "        vec4 a = texelFetch(u_bsv, 2 * v);\n"
+    "        v_bs0 = a.xy;\n"
+    "        v_bsd = vec4(a.zw, texelFetch(u_bsv, 2 * v + 1).xy);\n"
+    "    }\n"
     "    vec3 p = texelFetch(u_pos, v).xyz;\n"
     "    vec3 n = texelFetch(u_nrm, v).xyz;\n"
     "    vec4 pv = u_model_view * vec4(p, 1.0);\n"
@@ -94,11 +118,15 @@ const char *const rnd__vs_chart =
     "uniform mat4 u_proj;\n"
     "out vec3 v_p;\n"
     "out vec3 v_n;\n"
-    "out vec2 v_uv;\n"
+    "centroid out vec2 v_uv;\n"
     "out vec4 v_surf;\n"
     "out vec2 v_occ;\n"
     "out vec3 v_rest;\n"
+    "centroid out vec2 v_bs0;\n"
+    "centroid out vec4 v_bsd;\n"
     "void main() {\n"
+    "    v_bs0 = vec2(0.0);\n"
+    "    v_bsd = vec4(0.0);\n"
     "    vec4 pv = u_model_view * vec4(a_pos, 1.0);\n"
     "    v_p = pv.xyz;\n"
     "    v_n = mat3(u_model_view) * vec3(0.0, 0.0, 1.0);\n"
@@ -181,10 +209,12 @@ const char *const rnd__fs_face =
     "#version 330 core\n"
     "in vec3 v_p;\n"
     "in vec3 v_n;\n"
-    "in vec2 v_uv;\n"
+    "centroid in vec2 v_uv;\n"
     "in vec4 v_surf;\n"
     "in vec2 v_occ;\n"
     "in vec3 v_rest;\n"
+    "centroid in vec2 v_bs0;\n"
+    "centroid in vec4 v_bsd;\n"
     "#ifdef PACKED\n"
     "layout(location = 0) out uvec4 o_g;\n"
     PACK_FNS
@@ -195,7 +225,7 @@ const char *const rnd__fs_face =
     "#endif\n"
     "uniform sampler2D u_hnh0;\n"  /* RG32F: Hn, H0 */
     "uniform sampler2D u_cm;\n"
-    "uniform sampler2D u_basis;\n" /* RG32F at Bw×Bh: Σ wΔb, Σ wΔs */
+    "uniform sampler2D u_basis;\n"
     "uniform sampler2D u_lut;\n"
     "uniform int u_rig;\n"       /* 0: Hn as a static texture (benchmark baseline) */
     "uniform float u_g;\n"
@@ -216,7 +246,7 @@ const char *const rnd__fs_face =
     "float hem(vec2 uv) {\n"
     "    vec2 hh = texture(u_hnh0, uv).rg;\n"
     "    if (u_rig == 0) return hh.x;\n"
-    "    vec2 bs = texture(u_basis, uv).rg;\n"
+    "    vec2 bs = u_rig == 2 ? texture(u_basis, uv).rg : v_bs0 + vec2(dot(v_bsd.xy, uv), dot(v_bsd.zw, uv));\n"
     "    return u_g * max(0.0, hh.x + bs.x + hh.y * bs.y);\n"
     "}\n"
     "vec3 skin(float h, float cm) {\n"

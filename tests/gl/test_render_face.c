@@ -7,6 +7,7 @@
 
 #include "rnd.h"
 #include "rig.h"
+#include "skin.h"
 
 #define FW 192
 #define FH 192
@@ -208,6 +209,92 @@ static void test_anger_redder_fear_paler(void)
     ASSERT_GT(fea[0], neu[0] + 0.5); /* paler: lighter as well as less red */
     free(rgb);
     face_mesh_free(m);
+    rnd_renderer_destroy(r);
+    rig_subject_free(s);
+}
+
+/* The rig's basis is sampled per vertex and interpolated across the
+ * triangles (the default) or per fragment, bilinear as MODEL.md's
+ * upsampling (the reference). On a subject whose anger varies in space
+ * at the scale of a blush (Gaussian patches 0.03-0.06 of the UV tile, and
+ * a ripple of period 0.1) at the default 256² basis, the two albedo
+ * frames agree within what the eye can tell (CIEDE2000 p99 < 1), while
+ * the state itself moves the same pixels far more. */
+static void test_rig_per_vertex_matches_per_fragment(void)
+{
+    int W = 512, H = 512;
+    rig_map n = { 0 }, m = { 0 }, t = { 0 };
+    rig_error err;
+    ASSERT_OK(rig_map_alloc(&n, W, H, &err));
+    ASSERT_OK(rig_map_alloc(&m, W, H, &err));
+    ASSERT_OK(rig_map_alloc(&t, W, H, &err));
+    static const float blob[4][3] = { { 0.30f, 0.55f, 0.05f }, { 0.70f, 0.55f, 0.05f },
+                                      { 0.50f, 0.35f, 0.03f }, { 0.50f, 0.75f, 0.06f } };
+    uint32_t seed = 99;
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            float u = (x + 0.5f) / (float)W, v = (y + 0.5f) / (float)H, b = 0.0f;
+            for (int k = 0; k < 4; k++) {
+                float du = u - blob[k][0], dv = v - blob[k][1];
+                b += expf(-(du * du + dv * dv) / (2.0f * blob[k][2] * blob[k][2]));
+            }
+            b += 0.3f * (0.5f + 0.5f * sinf(6.2831853f * u / 0.1f));
+            seed = seed * 1664525u + 1013904223u;
+            float hn = 0.03f + 0.006f * ((float)(seed >> 8) / 16777216.0f - 0.5f);
+            n.data[(size_t)y * W + x] = hn;
+            m.data[(size_t)y * W + x] = 0.015f;
+            t.data[(size_t)y * W + x] = hn * (1.0f + 2.0f * b) + 0.06f * b;
+        }
+    rig_target tg[1] = { { "anger", &t } };
+    rig_build_params bp = { .name = "sampling" };
+    rig_subject *s = NULL;
+    if (rig_subject_build(&n, &m, tg, 1, &bp, NULL, &s, &err) < 0) test_fail_at(__FILE__, __LINE__, "%s", err.msg);
+    ASSERT_EQ_INT(s->basis_width, 256);
+    rig_map_free(&n);
+    rig_map_free(&m);
+    rig_map_free(&t);
+
+    rnd_renderer *r = make_renderer(0);
+    enum { S = 256 };
+    uint8_t *vert = malloc(S * S * 3), *frag = malloc(S * S * 3), *neu = malloc(S * S * 3);
+    rnd_view v = { .width = S, .height = S, .show_albedo = 1, .msaa = getenv("MSAA1") ? 1 : 0 };
+    rig_state st = state1(NULL, 0, 1);
+    render(r, s, &st, &v, neu);
+    st = state1("anger", 1.0f, 1);
+    render(r, s, &st, &v, vert);
+    v.rig_per_fragment = 1;
+    render(r, s, &st, &v, frag);
+    double *de = malloc(sizeof(double) * S * S), sum = 0, sum_state = 0;
+    int nd = 0;
+    for (int i = 0; i < S * S; i++) {
+        if (is_bg(&neu[3 * i])) continue;
+        double a[3], b[3], c[3];
+        lab_of(&vert[3 * i], a);
+        lab_of(&frag[3 * i], b);
+        lab_of(&neu[3 * i], c);
+        de[nd] = skin_ciede2000(a, b);
+        if (getenv("DUMP_DE") && de[nd] > 1.0) fprintf(stderr, "DE %d %d %.2f\n", i % S, i / S, de[nd]);
+        sum += de[nd++];
+        sum_state += skin_ciede2000(c, b);
+    }
+    ASSERT_GT(nd, S * S / 10);
+    for (int i = 1; i < nd; i++) /* insertion sort: a few 10k values */
+        for (int j = i; j > 0 && de[j - 1] > de[j]; j--) {
+            double x = de[j];
+            de[j] = de[j - 1];
+            de[j - 1] = x;
+        }
+    double mean = sum / nd, p99 = de[(int)(0.99 * (nd - 1))], mx = de[nd - 1], mean_state = sum_state / nd;
+    fprintf(stderr, "  per vertex vs per fragment: %d pixels, dE2000 mean %.3f p99 %.3f max %.3f; anger vs neutral mean %.2f\n",
+            nd, mean, p99, mx, mean_state);
+    ASSERT_GT(mean_state, 3.0);
+    ASSERT_LT(mean, 0.2);
+    ASSERT_LT(p99, 1.0);
+    ASSERT_LT(mx, 3.0);
+    free(de);
+    free(vert);
+    free(frag);
+    free(neu);
     rnd_renderer_destroy(r);
     rig_subject_free(s);
 }
@@ -578,6 +665,7 @@ static void test_bad_views_refused(void)
 static const test_case cases[] = {
     TEST(test_head_covers_expected_region),
     TEST(test_anger_redder_fear_paler),
+    TEST(test_rig_per_vertex_matches_per_fragment),
     TEST(test_geometry_and_colour_on_one_rig),
     TEST(test_sss_changes_diffuse_only),
     TEST(test_same_state_same_image),

@@ -24,6 +24,9 @@ static const char bench_render_help[] =
     "  held        full in the same state as the frame before (drawn untimed first), so\n"
     "              the rig is not re-evaluated; 'held - static-hb' is the rig's cost\n"
     "              between state changes\n"
+    "  rig-frag    full, with the rig's basis sampled per fragment (bilinear, the\n"
+    "              reference) instead of per vertex; 'rig-frag - static-hb' is what\n"
+    "              the rig cost before it moved to the vertices\n"
     "'full' is everything a frame has by default: eyes and mouth, 4x MSAA, Neutral tone map.\n"
     "The configurations are interleaved: each of K rounds (default 15) renders every\n"
     "configuration once, in a shuffled order, after one warm-up round. Each render\n"
@@ -70,9 +73,9 @@ done:
     return s;
 }
 
-#define NMODES 8
-static const char *const modes[NMODES] = { "full",  "no-sss", "no-spec",  "bare",
-                                           "static-hb", "no-aa", "no-parts", "held" };
+#define NMODES 9
+static const char *const modes[NMODES] = { "full",      "no-sss", "no-spec",  "bare",    "static-hb",
+                                           "no-aa",     "no-parts", "held",   "rig-frag" };
 
 /* One (size, heads) configuration: per mode the median and quartiles of
  * its frame time, and of the paired difference full - mode taken within
@@ -83,6 +86,7 @@ typedef struct row {
     double d_med[NMODES], d_p25[NMODES], d_p75[NMODES];
     double c_med[NMODES], cd_med[NMODES], cd_p25[NMODES], cd_p75[NMODES]; /* the same in process CPU time */
     double h_med, h_p25, h_p75, ch_med, ch_p25, ch_p75; /* held - static-hb: the rig between state changes */
+    double f_med, f_p25, f_p75, cf_med, cf_p25, cf_p75; /* rig-frag - static-hb: the per-fragment rig */
 } row;
 
 /* CPU time of the whole process, every llvmpipe thread included: the
@@ -129,6 +133,7 @@ static void view_for(rnd_view *v, int size, int heads, int mi)
     v->static_hemoglobin = mi == 4;
     v->msaa = mi == 5 ? 1 : 0;
     v->hide_parts = mi == 6;
+    v->rig_per_fragment = mi == 8;
 }
 
 int cli_bench_render_main(int argc, char **argv)
@@ -271,6 +276,10 @@ int cli_bench_render_main(int argc, char **argv)
             stats3(d, frames, scratch, &w->h_med, &w->h_p25, &w->h_p75);
             for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + 7] - tc[(size_t)f * NMODES + 4];
             stats3(d, frames, scratch, &w->ch_med, &w->ch_p25, &w->ch_p75);
+            for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES + 8] - t[(size_t)f * NMODES + 4];
+            stats3(d, frames, scratch, &w->f_med, &w->f_p25, &w->f_p75);
+            for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + 8] - tc[(size_t)f * NMODES + 4];
+            stats3(d, frames, scratch, &w->cf_med, &w->cf_p25, &w->cf_p75);
         }
     if (json) {
         printf("{\"benchmark\":\"render\",\"platform\":\"%s\",\"gl_renderer\":\"%s\",\"frames\":%d,\"rows\":[",
@@ -288,22 +297,24 @@ int cli_bench_render_main(int argc, char **argv)
         for (int i = 0; i < nrows; i++)
             printf("%s{\"size\":%d,\"heads\":%d,\"full_ms\":%.3f,\"static_ms\":%.3f,\"rig_ms\":%.3f,\"rig_fraction\":%.4f,"
                    "\"msaa_ms\":%.3f,\"parts_ms\":%.3f,\"cpu_full_ms\":%.3f,\"cpu_rig_ms\":%.3f,"
-                   "\"cpu_rig_fraction\":%.4f,\"held_rig_ms\":%.3f,\"cpu_held_rig_ms\":%.3f}",
+                   "\"cpu_rig_fraction\":%.4f,\"held_rig_ms\":%.3f,\"cpu_held_rig_ms\":%.3f,"
+                   "\"fragment_rig_ms\":%.3f,\"cpu_fragment_rig_ms\":%.3f}",
                    i ? "," : "", rows[i].size, rows[i].heads, rows[i].med[0], rows[i].med[4], rows[i].d_med[4],
                    rows[i].d_med[4] / rows[i].med[0], rows[i].d_med[5], rows[i].d_med[6], rows[i].c_med[0],
-                   rows[i].cd_med[4], rows[i].cd_med[4] / rows[i].c_med[0], rows[i].h_med, rows[i].ch_med);
+                   rows[i].cd_med[4], rows[i].cd_med[4] / rows[i].c_med[0], rows[i].h_med, rows[i].ch_med, rows[i].f_med,
+                   rows[i].cf_med);
         printf("]}\n");
     } else {
         printf("renderer: EGL %s, GL_RENDERER %s\n", rnd_renderer_platform(r), rnd_renderer_gl_renderer(r));
         printf("subject %s %dx%d, basis %dx%d; %d interleaved rounds, ms per frame (incl. readback),\n"
                "median [quartiles] over the rounds; costs are paired differences within a round\n\n",
                s->name, s->width, s->height, s->basis_width, s->basis_height, frames);
-        printf("%5s %5s %22s %9s %9s %9s %10s %9s %9s %9s %8s\n", "size", "heads", "full [p25 p75]", "no-sss",
-               "no-spec", "bare", "static-hb", "no-aa", "no-parts", "held", "fps");
+        printf("%5s %5s %22s %9s %9s %9s %10s %9s %9s %9s %9s %8s\n", "size", "heads", "full [p25 p75]", "no-sss",
+               "no-spec", "bare", "static-hb", "no-aa", "no-parts", "held", "rig-frag", "fps");
         for (int i = 0; i < nrows; i++)
-            printf("%5d %5d %8.2f [%5.1f %5.1f] %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %9.2f %8.1f\n", rows[i].size,
+            printf("%5d %5d %8.2f [%5.1f %5.1f] %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %9.2f %9.2f %8.1f\n", rows[i].size,
                    rows[i].heads, rows[i].med[0], rows[i].p25[0], rows[i].p75[0], rows[i].med[1], rows[i].med[2],
-                   rows[i].med[3], rows[i].med[4], rows[i].med[5], rows[i].med[6], rows[i].med[7],
+                   rows[i].med[3], rows[i].med[4], rows[i].med[5], rows[i].med[6], rows[i].med[7], rows[i].med[8],
                    1e3 / rows[i].med[0]);
         printf("\n%5s %5s %32s %32s %32s\n", "size", "heads", "rig cost ms (%) [p25 p75]", "MSAA ms (%) [p25 p75]",
                "parts ms (%) [p25 p75]");
@@ -320,13 +331,17 @@ int cli_bench_render_main(int argc, char **argv)
         for (int i = 0; i < nrows; i++)
             printf("%5d %5d rig with the state held (held - static-hb): %.2f ms (%.1f%%) [%.2f %.2f]\n", rows[i].size,
                    rows[i].heads, rows[i].h_med, 100.0 * rows[i].h_med / rows[i].med[7], rows[i].h_p25, rows[i].h_p75);
-        printf("\nprocess CPU ms per frame (all threads), the same rounds:\n");
-        printf("%5s %5s %9s %9s %9s %9s %10s %9s %9s %9s\n", "size", "heads", "full", "no-sss", "no-spec", "bare",
-               "static-hb", "no-aa", "no-parts", "held");
         for (int i = 0; i < nrows; i++)
-            printf("%5d %5d %9.2f %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %9.2f\n", rows[i].size, rows[i].heads,
+            printf("%5d %5d rig sampled per fragment (rig-frag - static-hb): %.2f ms (%.1f%%) [%.2f %.2f]\n",
+                   rows[i].size, rows[i].heads, rows[i].f_med, 100.0 * rows[i].f_med / rows[i].med[8], rows[i].f_p25,
+                   rows[i].f_p75);
+        printf("\nprocess CPU ms per frame (all threads), the same rounds:\n");
+        printf("%5s %5s %9s %9s %9s %9s %10s %9s %9s %9s %9s\n", "size", "heads", "full", "no-sss", "no-spec",
+               "bare", "static-hb", "no-aa", "no-parts", "held", "rig-frag");
+        for (int i = 0; i < nrows; i++)
+            printf("%5d %5d %9.2f %9.2f %9.2f %9.2f %10.2f %9.2f %9.2f %9.2f %9.2f\n", rows[i].size, rows[i].heads,
                    rows[i].c_med[0], rows[i].c_med[1], rows[i].c_med[2], rows[i].c_med[3], rows[i].c_med[4],
-                   rows[i].c_med[5], rows[i].c_med[6], rows[i].c_med[7]);
+                   rows[i].c_med[5], rows[i].c_med[6], rows[i].c_med[7], rows[i].c_med[8]);
         printf("%5s %5s %32s %32s %32s\n", "size", "heads", "rig cost CPU ms (%) [p25 p75]", "MSAA CPU ms (%)",
                "parts CPU ms (%)");
         for (int i = 0; i < nrows; i++) {
@@ -343,6 +358,10 @@ int cli_bench_render_main(int argc, char **argv)
             printf("%5d %5d rig with the state held (held - static-hb): %.2f CPU ms (%.1f%%) [%.2f %.2f]\n",
                    rows[i].size, rows[i].heads, rows[i].ch_med, 100.0 * rows[i].ch_med / rows[i].c_med[7],
                    rows[i].ch_p25, rows[i].ch_p75);
+        for (int i = 0; i < nrows; i++)
+            printf("%5d %5d rig sampled per fragment (rig-frag - static-hb): %.2f CPU ms (%.1f%%) [%.2f %.2f]\n",
+                   rows[i].size, rows[i].heads, rows[i].cf_med, 100.0 * rows[i].cf_med / rows[i].c_med[8],
+                   rows[i].cf_p25, rows[i].cf_p75);
     }
     rc = CLI_OK;
     goto done;

@@ -13,7 +13,8 @@ static const char render_help[] =
     "                    [--uv hemoglobin|albedo] [--platform auto|device|surfaceless|default]\n"
     "                    [--mesh FACE.gltf] [--expressions FILE.json] [--curves TAKE.csv [--frame N]]\n"
     "                    [--chart] [--tonemap neutral|filmic] [--msaa 1|2|4] [--show lit|albedo|occlusion]\n"
-    "                    [--parts EYES_MOUTH.gltf | --no-parts] --out FRAME.png|.exr\n"
+    "                    [--parts EYES_MOUTH.gltf | --no-parts] [--rig-sampling vertex|fragment]\n"
+    "                    --out FRAME.png|.exr\n"
     "\n"
     "Renders the face mesh with the subject's appearance rig on EGL without a window system\n"
     "(the EGL device platform where a GPU driver offers one, Mesa's surfaceless llvmpipe\n"
@@ -41,6 +42,9 @@ static const char render_help[] =
     "                    occlusion: the specular occlusion of cavities (white: none)\n"
     "  --parts FILE      eyes and mouth (default data/face/ict_eyes_mouth.gltf when present);\n"
     "                    --no-parts draws the skin alone\n"
+    "  --rig-sampling S  where the rig's low-frequency basis is sampled: vertex (default,\n"
+    "                    interpolated across triangles) or fragment (bilinear per pixel, as\n"
+    "                    `blush eval`; a reference, 4-6 %% slower on llvmpipe)\n"
     "  --curves TAKE.csv face-tracking curves (a Live Link Face take: Timecode,BlendShapeCount,\n"
     "                    <ARKit names>) drive the blend shapes (instead of the emotions) and\n"
     "                    turn the head; a one-row take is one frame, a longer one writes\n"
@@ -151,6 +155,11 @@ int cli_render_main(int argc, char **argv)
             i++;
         } else if (!strcmp(a, "--no-parts")) {
             opt.no_parts = 1;
+        } else if (!strcmp(a, "--rig-sampling") && v) {
+            if (strcmp(v, "vertex") && strcmp(v, "fragment"))
+                return cli_usage_error("render", "--rig-sampling \"%s\" must be vertex or fragment", v);
+            view.rig_per_fragment = !strcmp(v, "fragment");
+            i++;
         } else if (!strcmp(a, "--no-sss")) {
             view.no_sss = 1;
         } else if (!strcmp(a, "--no-specular")) {
