@@ -84,8 +84,10 @@ typedef struct head_slot {
     GLuint buf[2], tbo[2];    /* blended positions, ping-pong */
     GLuint nbuf, ntbo;        /* normals of the frame's positions (rnd__vs_normals) */
     float b_mean, s_mean;     /* means of Σ wΔb, Σ wΔs (the back of the head's fill) */
-    GLuint bsv_buf, bsv_tbo;  /* the basis sum per vertex (vertex_basis), 2 RGBA32F texels each */
+    GLuint bsv_buf;           /* the basis sum per vertex (vertex_basis): attributes 3 and 4, 8 floats each */
     int bsv_nverts;           /* vertices the buffer was made for */
+    float *rg;                /* bw*bh*2: the sum on the CPU, for whichever upload is asked later */
+    int tex_ok, bsv_ok;       /* the texture / vertex buffer hold the key's sum */
 } head_slot;
 
 struct rnd_renderer {
@@ -100,8 +102,14 @@ struct rnd_renderer {
     uint64_t clock;
     int next_ticket;
 
-    GLuint p_blend, p_face, p_uv, p_sss, p_comp, p_resolve, p_chart, p_normals;
-    GLuint p_face_packed, p_chart_packed, p_resolve_packed; /* the one-target multisampled G buffer */
+    GLuint p_blend, p_uv, p_sss, p_comp, p_resolve, p_chart, p_normals;
+    GLuint p_chart_packed, p_resolve_packed; /* the one-target multisampled G buffer */
+    /* The face program by rig sampling (RIG_MODE: 0 none, the benchmark's
+     * baseline; 1 per vertex, the default; 2 per fragment, the reference)
+     * and G buffer (plain, packed). llvmpipe runs every side of a branch
+     * under a mask, so the modes are compiled apart rather than switched
+     * by a uniform: made on first use (face_program). */
+    GLuint p_face[3][2];
     int ms_packed; /* t_ms[0] is the packed RGBA32UI G buffer (t_ms[1], t_ms[2] unused) */
     GLuint vao_empty;
 
@@ -477,7 +485,8 @@ void rnd_renderer_destroy(rnd_renderer *r)
         for (int i = 0; i < RND_MAX_HEADS; i++) {
             head_slot *h = &r->heads[i];
             glDeleteTextures(1, &h->basis);
-            glDeleteTextures(1, &h->bsv_tbo);
+            free(h->rg);
+            h->rg = NULL;
             glDeleteBuffers(1, &h->bsv_buf);
             glDeleteTextures(2, h->tbo);
             glDeleteTextures(1, &h->ntbo);
@@ -496,12 +505,13 @@ void rnd_renderer_destroy(rnd_renderer *r)
         glDeleteBuffers(1, &r->vbo_chart);
         glDeleteVertexArrays(1, &r->vao_empty);
         glDeleteTransformFeedbacks(1, &r->tf);
-        GLuint progs[] = { r->p_blend,     r->p_face,         r->p_uv,
-                            r->p_sss,       r->p_comp,         r->p_resolve,
-                            r->p_chart,     r->p_face_packed,  r->p_chart_packed,
-                            r->p_resolve_packed, r->p_normals };
+        GLuint progs[] = { r->p_blend, r->p_uv,    r->p_sss,         r->p_comp,          r->p_resolve,
+                            r->p_chart, r->p_normals, r->p_chart_packed, r->p_resolve_packed };
         for (size_t i = 0; i < sizeof progs / sizeof progs[0]; i++)
             if (progs[i]) glDeleteProgram(progs[i]);
+        for (int m = 0; m < 3; m++)
+            for (int k = 0; k < 2; k++)
+                if (r->p_face[m][k]) glDeleteProgram(r->p_face[m][k]);
         rnd__egl_close(&r->egl);
     } else if (r->gl_ready) {
         /* Another thread cannot make the context current while its owner may
@@ -569,6 +579,49 @@ static void build_kernel(rnd_renderer *r, int taps)
     r->kernel_taps = taps;
 }
 
+/* A program of rnd__fs_face with the given vertex shader, RIG_MODE and
+ * PACKED defined after the #version line of both sources. */
+static GLuint face_variant(rnd_renderer *r, const char *name, const char *vs, int rig_mode, int packed, char *err,
+                           size_t errlen)
+{
+    (void)r;
+    static const char version[] = "#version 330 core\n";
+    if (strncmp(rnd__fs_face, version, sizeof version - 1) != 0 || strncmp(vs, version, sizeof version - 1) != 0) {
+        rnd__err(err, errlen, RIG_EINTERNAL, "%s shader: no #version line", name);
+        return 0;
+    }
+    char defs[160];
+    snprintf(defs, sizeof defs, "%s%s#define RIG_MODE %d\n", version,
+             packed ? "#extension GL_ARB_shading_language_packing : require\n#define PACKED 1\n" : "", rig_mode);
+    size_t dl = strlen(defs), fl = strlen(rnd__fs_face), vl = strlen(vs);
+    char *fs_src = malloc(dl + fl + 1), *vs_src = malloc(dl + vl + 1);
+    if (!fs_src || !vs_src) {
+        free(fs_src);
+        free(vs_src);
+        rnd__err(err, errlen, RIG_ENOMEM, "%s shader: out of memory", name);
+        return 0;
+    }
+    memcpy(fs_src, defs, dl);
+    memcpy(fs_src + dl, rnd__fs_face + sizeof version - 1, fl - (sizeof version - 1) + 1);
+    memcpy(vs_src, defs, dl);
+    memcpy(vs_src + dl, vs + sizeof version - 1, vl - (sizeof version - 1) + 1);
+    GLuint p = rnd__program(name, vs_src, fs_src, NULL, 0, err, errlen);
+    free(fs_src);
+    free(vs_src);
+    return p;
+}
+
+/* The face program for a rig mode and G buffer, linked on first use. */
+static GLuint face_program(rnd_renderer *r, int rig_mode, int packed, char *err, size_t errlen)
+{
+    if (r->p_face[rig_mode][packed]) return r->p_face[rig_mode][packed];
+    static const char *const names[3][2] = { { "face (no rig)", "face (no rig, packed)" },
+                                             { "face", "face (packed)" },
+                                             { "face (rig per fragment)", "face (rig per fragment, packed)" } };
+    r->p_face[rig_mode][packed] = face_variant(r, names[rig_mode][packed], rnd__vs_face, rig_mode, packed, err, errlen);
+    return r->p_face[rig_mode][packed];
+}
+
 int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
 {
     if (!r) return rnd__err(err, errlen, RIG_EINVAL, "renderer: NULL");
@@ -585,8 +638,6 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     static const char *const tf_nrm[] = { "v_nrm" };
     r->p_normals = rnd__program("normals", rnd__vs_normals, NULL, tf_nrm, 1, err, errlen);
     if (!r->p_normals) return RIG_EINTERNAL;
-    r->p_face = rnd__program("face", rnd__vs_face, rnd__fs_face, NULL, 0, err, errlen);
-    if (!r->p_face) return RIG_EINTERNAL;
     r->p_uv = rnd__program("uv", rnd__vs_quad, rnd__fs_uv, NULL, 0, err, errlen);
     if (!r->p_uv) return RIG_EINTERNAL;
     r->p_sss = rnd__program("sss", rnd__vs_quad, rnd__fs_sss, NULL, 0, err, errlen);
@@ -595,34 +646,23 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     if (!r->p_comp) return RIG_EINTERNAL;
     r->p_resolve = rnd__program("resolve", rnd__vs_quad, rnd__fs_resolve, NULL, 0, err, errlen);
     if (!r->p_resolve) return RIG_EINTERNAL;
-    r->p_chart = rnd__program("chart", rnd__vs_chart, rnd__fs_face, NULL, 0, err, errlen);
+    /* The chart never shows skin: its variant has no rig at all. */
+    r->p_chart = face_variant(r, "chart", rnd__vs_chart, 0, 0, err, errlen);
     if (!r->p_chart) return RIG_EINTERNAL;
-    /* The packed variant: the same source with PACKED defined after its
-     * #version line. */
-    static const char version[] = "#version 330 core\n";
-    size_t flen = strlen(rnd__fs_face);
-    if (strncmp(rnd__fs_face, version, sizeof version - 1) != 0)
-        return rnd__err(err, errlen, RIG_EINTERNAL, "face shader: no #version line");
-    char *fs_packed = malloc(flen + 96);
-    if (!fs_packed) return rnd__err(err, errlen, RIG_ENOMEM, "face shader: out of memory");
-    snprintf(fs_packed, flen + 96, "%s#extension GL_ARB_shading_language_packing : require\n#define PACKED 1\n%s", version,
-             rnd__fs_face + sizeof version - 1);
+    if (!face_program(r, 1, 0, err, errlen)) return RIG_EINTERNAL;
     /* Without GL_ARB_shading_language_packing (core in 4.2) the three
      * RGBA16F targets are used: not an error. */
     char perr[512];
-    r->p_face_packed = rnd__program("face (packed)", rnd__vs_face, fs_packed, NULL, 0, perr, sizeof perr);
-    r->p_chart_packed =
-        r->p_face_packed ? rnd__program("chart (packed)", rnd__vs_chart, fs_packed, NULL, 0, perr, sizeof perr) : 0;
-    free(fs_packed);
-    r->p_resolve_packed = r->p_chart_packed ? rnd__program("resolve (packed)", rnd__vs_quad, rnd__fs_resolve_packed,
-                                                           NULL, 0, perr, sizeof perr)
-                                            : 0;
+    r->p_chart_packed = face_variant(r, "chart (packed)", rnd__vs_chart, 0, 1, perr, sizeof perr);
+    GLuint fp = r->p_chart_packed ? face_program(r, 1, 1, perr, sizeof perr) : 0;
+    r->p_resolve_packed =
+        fp ? rnd__program("resolve (packed)", rnd__vs_quad, rnd__fs_resolve_packed, NULL, 0, perr, sizeof perr) : 0;
     if (!r->p_resolve_packed) {
         logline(r, "packed G buffer unavailable (%s); three multisampled targets", perr);
-        GLuint pk[3] = { r->p_face_packed, r->p_chart_packed, r->p_resolve_packed };
+        GLuint pk[3] = { fp, r->p_chart_packed, r->p_resolve_packed };
         for (int i = 0; i < 3; i++)
             if (pk[i]) glDeleteProgram(pk[i]);
-        r->p_face_packed = r->p_chart_packed = r->p_resolve_packed = 0;
+        r->p_face[1][1] = r->p_chart_packed = r->p_resolve_packed = 0;
         while (glGetError() != GL_NO_ERROR) {
         }
     }
@@ -783,16 +823,15 @@ static void basis_at(const float *rg, int bw, int bh, float u, float v, float ou
  * vertex's UV and the gradient g (central differences one texel apart),
  * stored as (f - g·uv/2, g/2) so that the fragment's f - g·uv/2 + g/2·uv,
  * interpolated, is the mean of the linear interpolant and the Taylor
- * expansions (shaders.c says why). Texel 2i: f.r', f.g', g.r/2 (u, v);
- * texel 2i+1: g.g/2 (u, v). The parts' vertices get zeros. */
+ * expansions (shaders.c says why). Vertex i, 8 floats: f.r', f.g', g.r/2 (u, v),
+ * g.g/2 (u, v), 2 unused. The parts' vertices get zeros. */
 static int vertex_basis(rnd_renderer *r, head_slot *h, const float *rg, int bw, int bh, char *err, size_t errlen)
 {
     size_t nv = (size_t)r->nverts;
     if (!h->bsv_buf || h->bsv_nverts != r->nverts) {
         if (!h->bsv_buf) glGenBuffers(1, &h->bsv_buf);
-        glBindBuffer(GL_TEXTURE_BUFFER, h->bsv_buf);
-        glBufferData(GL_TEXTURE_BUFFER, (GLsizeiptr)(nv * 8 * sizeof(float)), NULL, GL_DYNAMIC_DRAW);
-        if (!h->bsv_tbo) h->bsv_tbo = buffer_texture(h->bsv_buf, GL_RGBA32F);
+        glBindBuffer(GL_ARRAY_BUFFER, h->bsv_buf);
+        glBufferData(GL_ARRAY_BUFFER, (GLsizeiptr)(nv * 8 * sizeof(float)), NULL, GL_DYNAMIC_DRAW);
         h->bsv_nverts = r->nverts;
     }
     float *t = calloc(nv * 8, sizeof *t);
@@ -813,56 +852,70 @@ static int vertex_basis(rnd_renderer *r, head_slot *h, const float *rg, int bw, 
             o[3 + 2 * k] = 0.5f * gv;
         }
     }
-    glBindBuffer(GL_TEXTURE_BUFFER, h->bsv_buf);
-    glBufferSubData(GL_TEXTURE_BUFFER, 0, (GLsizeiptr)(nv * 8 * sizeof(float)), t);
-    glBindBuffer(GL_TEXTURE_BUFFER, 0);
+    glBindBuffer(GL_ARRAY_BUFFER, h->bsv_buf);
+    glBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)(nv * 8 * sizeof(float)), t);
+    glBindBuffer(GL_ARRAY_BUFFER, 0);
     free(t);
     return 0;
 }
 
-/* Σ wᵢΔbᵢ and Σ wᵢΔsᵢ at Bw×Bh into the head slot's RG32F texture (the
- * per-fragment reference and the UV mode sample it) and per vertex
- * (vertex_basis): a 256² sum costs ~0.1 ms per active basis on the CPU,
- * less than binding every basis as a texture layer would cost every
- * fragment. */
-static int upload_basis(rnd_renderer *r, head_slot *h, const rig_subject *s, const rig_resolved *rs, char *err,
-                        size_t errlen)
+/* Σ wᵢΔbᵢ and Σ wᵢΔsᵢ at Bw×Bh for the head slot, summed on the CPU once
+ * per state (~0.1 ms per active basis at 256²), then uploaded as asked:
+ * per vertex (vertex_basis, what the face samples by default) and/or as
+ * the RG32F texture that the per-fragment reference and the UV mode
+ * sample. Either costs less than binding every basis as a texture layer
+ * would cost every fragment. */
+static int upload_basis(rnd_renderer *r, head_slot *h, const rig_subject *s, const rig_resolved *rs, int want_texture,
+                        int want_vertices, char *err, size_t errlen)
 {
-    if (h->key_valid && h->key_s == s && h->bsv_nverts == r->nverts && !memcmp(&h->key_rs, rs, sizeof *rs)) return 0;
     int bw = s->basis_width, bh = s->basis_height;
-    if (!h->basis || h->bw != bw || h->bh != bh) {
-        glDeleteTextures(1, &h->basis);
-        h->basis = rnd__texture(GL_RG32F, bw, bh, GL_LINEAR);
-        h->bw = bw;
-        h->bh = bh;
-    }
     size_t n = (size_t)bw * bh;
-    float *rg = calloc(2 * n, sizeof *rg);
-    if (!rg) return rnd__err(err, errlen, RIG_ENOMEM, "basis: out of memory (%dx%d)", bw, bh);
-    for (int a = 0; a < rs->nactive; a++) {
-        const float *db = s->dbias[rs->index[a]], *ds = s->dscale[rs->index[a]];
-        float w = rs->weight[a];
-        for (size_t k = 0; k < n; k++) {
-            rg[2 * k] += w * db[k];
-            rg[2 * k + 1] += w * ds[k];
+    if (!(h->key_valid && h->key_s == s && h->rg && h->bw == bw && h->bh == bh && !memcmp(&h->key_rs, rs, sizeof *rs))) {
+        if (!h->rg || h->bw != bw || h->bh != bh) {
+            free(h->rg);
+            h->rg = malloc(2 * n * sizeof *h->rg);
+            glDeleteTextures(1, &h->basis);
+            h->basis = 0;
+            h->key_valid = 0;
+            if (!h->rg) return rnd__err(err, errlen, RIG_ENOMEM, "basis: out of memory (%dx%d)", bw, bh);
+            h->bw = bw;
+            h->bh = bh;
         }
+        float *rg = h->rg;
+        memset(rg, 0, 2 * n * sizeof *rg);
+        for (int a = 0; a < rs->nactive; a++) {
+            const float *db = s->dbias[rs->index[a]], *ds = s->dscale[rs->index[a]];
+            float w = rs->weight[a];
+            for (size_t k = 0; k < n; k++) {
+                rg[2 * k] += w * db[k];
+                rg[2 * k + 1] += w * ds[k];
+            }
+        }
+        double mb = 0, ms = 0;
+        for (size_t k = 0; k < n; k++) {
+            mb += rg[2 * k];
+            ms += rg[2 * k + 1];
+        }
+        h->b_mean = (float)(mb / (double)n);
+        h->s_mean = (float)(ms / (double)n);
+        h->key_s = s;
+        h->key_rs = *rs;
+        h->key_valid = 1;
+        h->tex_ok = h->bsv_ok = 0;
     }
-    double mb = 0, ms = 0;
-    for (size_t k = 0; k < n; k++) {
-        mb += rg[2 * k];
-        ms += rg[2 * k + 1];
+    if (want_texture && !h->tex_ok) {
+        if (!h->basis) h->basis = rnd__texture(GL_RG32F, bw, bh, GL_LINEAR);
+        glBindTexture(GL_TEXTURE_2D, h->basis);
+        glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, bw, bh, GL_RG, GL_FLOAT, h->rg);
+        h->tex_ok = 1;
+        r->stats.uploads++;
     }
-    h->b_mean = (float)(mb / (double)n);
-    h->s_mean = (float)(ms / (double)n);
-    glBindTexture(GL_TEXTURE_2D, h->basis);
-    glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, bw, bh, GL_RG, GL_FLOAT, rg);
-    int rc = vertex_basis(r, h, rg, bw, bh, err, errlen);
-    free(rg);
-    if (rc < 0) return rc;
-    h->key_s = s;
-    h->key_rs = *rs;
-    h->key_valid = 1;
-    r->stats.uploads++;
+    if (want_vertices && !(h->bsv_ok && h->bsv_nverts == r->nverts)) {
+        int rc = vertex_basis(r, h, h->rg, bw, bh, err, errlen);
+        if (rc < 0) return rc;
+        h->bsv_ok = 1;
+        r->stats.uploads++;
+    }
     return 0;
 }
 
@@ -1717,10 +1770,21 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
         r->last_pos_buf[hi] = pos_tex[hi] == r->tbo_base ? r->buf_base
                               : pos_tex[hi] == r->heads[hi].tbo[0] ? r->heads[hi].buf[0]
                                                                   : r->heads[hi].buf[1];
-        if (!v->static_hemoglobin) {
-            rc = upload_basis(r, &r->heads[hi], s, &k->rs[hi], err, errlen);
-            if (rc < 0) return rc;
-        }
+    }
+    /* Heads in the same state (--heads N with one state, a crowd) share
+     * the first such head's sum: evaluated and uploaded once. */
+    int basis_of[RND_MAX_HEADS];
+    for (int hi = 0; hi < k->nheads; hi++) {
+        basis_of[hi] = hi;
+        if (v->static_hemoglobin) continue;
+        for (int j = 0; j < hi; j++)
+            if (basis_of[j] == j && !memcmp(&k->rs[j], &k->rs[hi], sizeof k->rs[hi])) {
+                basis_of[hi] = j;
+                break;
+            }
+        if (basis_of[hi] != hi) continue;
+        rc = upload_basis(r, &r->heads[hi], s, &k->rs[hi], v->rig_per_fragment, !v->rig_per_fragment, err, errlen);
+        if (rc < 0) return rc;
     }
     /* G pass, into the multisampled targets when anti-aliasing is on. */
     glBindFramebuffer(GL_FRAMEBUFFER, r->ms_samples ? r->fbo_ms : r->fbo_g);
@@ -1758,7 +1822,9 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
     float mat[11][3];
     memset(mat, 0, sizeof mat);
     for (int c = 2; c < 10; c++) memcpy(mat[c], PART_MAT[c].rgb, sizeof mat[c]);
-    GLuint progs[2] = { packed ? r->p_face_packed : r->p_face, packed ? r->p_chart_packed : r->p_chart };
+    int rig_mode = v->static_hemoglobin ? 0 : v->rig_per_fragment ? 2 : 1;
+    GLuint progs[2] = { face_program(r, rig_mode, packed, err, errlen), packed ? r->p_chart_packed : r->p_chart };
+    if (!progs[0]) return RIG_EINTERNAL;
     for (int pi = 0; pi < 2; pi++) {
         GLuint p = progs[pi];
         glUseProgram(p);
@@ -1774,7 +1840,6 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
         glUniform3fv(glGetUniformLocation(p, "u_iris"), 1, IRIS_RGB);
         glUniform3fv(glGetUniformLocation(p, "u_pupil"), 1, PUPIL_RGB);
         glUniform1i(glGetUniformLocation(p, "u_spec"), !v->no_specular);
-        glUniform1i(glGetUniformLocation(p, "u_rig"), v->static_hemoglobin ? 0 : v->rig_per_fragment ? 2 : 1);
     }
     GLuint p = progs[0];
     glUseProgram(p);
@@ -1797,11 +1862,21 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
             model_view(&cam, hi, mv);
             glUniformMatrix4fv(glGetUniformLocation(p, "u_model_view"), 1, GL_FALSE, mv);
             glUniform1f(glGetUniformLocation(p, "u_g"), k->rs[hi].global_scale);
-            const head_slot *h = &r->heads[hi];
+            const head_slot *h = &r->heads[basis_of[hi]];
             glUniform4f(glGetUniformLocation(p, "u_back"), gs->hn_mean, gs->cm_mean,
                         v->static_hemoglobin ? 0.0f : h->b_mean, v->static_hemoglobin ? 0.0f : gs->h0_mean * h->s_mean);
-            bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->static_hemoglobin ? r->zero_tex : r->heads[hi].basis);
-            bind_tex(p, "u_bsv", 9, GL_TEXTURE_BUFFER, v->static_hemoglobin ? r->tbo_base : r->heads[hi].bsv_tbo);
+            bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->rig_per_fragment && !v->static_hemoglobin ? h->basis : r->zero_tex);
+            if (rig_mode == 1) {
+                glBindBuffer(GL_ARRAY_BUFFER, h->bsv_buf);
+                glVertexAttribPointer(3, 4, GL_FLOAT, GL_FALSE, 8 * sizeof(float), (void *)0);
+                glVertexAttribPointer(4, 2, GL_FLOAT, GL_FALSE, 8 * sizeof(float), (void *)(4 * sizeof(float)));
+                glEnableVertexAttribArray(3);
+                glEnableVertexAttribArray(4);
+                glBindBuffer(GL_ARRAY_BUFFER, 0);
+            } else {
+                glDisableVertexAttribArray(3);
+                glDisableVertexAttribArray(4);
+            }
             bind_tex(p, "u_pos", 7, GL_TEXTURE_BUFFER, pos_tex[hi]);
             bind_tex(p, "u_nrm", 6, GL_TEXTURE_BUFFER, nrm_tex[hi]);
             glDrawElements(GL_TRIANGLES, v->hide_parts ? r->nidx_skin : r->nidx, GL_UNSIGNED_INT, (void *)0);
@@ -2162,7 +2237,7 @@ int rnd_render_uv(rnd_renderer *r, const rig_subject *s, const rig_state *st, rn
     gpu_subject *gs = NULL;
     rc = ensure_subject(r, s, &gs, err, errlen);
     if (rc < 0) return rc;
-    rc = upload_basis(r, &r->heads[0], s, &rs, err, errlen);
+    rc = upload_basis(r, &r->heads[0], s, &rs, 1, 0, err, errlen);
     if (rc < 0) return rc;
     int W = s->width, H = s->height;
     int band = (int)(UV_BAND_TEXELS / (size_t)W);

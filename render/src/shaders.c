@@ -54,17 +54,16 @@ const char *const rnd__vs_normals =
 /* The face: positions from the blended buffer, normals from
  * rnd__vs_normals.
  * The rig's basis sum (Σ wΔb, Σ wΔs, low-frequency at Bw×Bh) comes per
- * vertex, computed on the CPU once per state (renderer.c: vertex_basis),
- * and is interpolated: on llvmpipe a second bilinear fetch in every
- * fragment cost 4-6 % of the frame, two buffer fetches per vertex and two
- * dot products per fragment almost nothing. Plain linear interpolation
+ * vertex as two attributes, computed on the CPU once per state
+ * (renderer.c: vertex_basis), and is interpolated: on llvmpipe a second
+ * bilinear fetch in every fragment cost 4-9 % of the frame. Plain linear interpolation
  * of the values missed blush-sized detail on the larger triangles (up to
  * ~0.03 of the UV tile); each vertex therefore passes its first-order
  * Taylor expansion as f - g·uv/2 and g/2, and the fragment adds
  * (interpolated g/2)·uv: the mean of the linear interpolant and the
  * blended Taylor expansions, whose second-order errors cancel (exact for
  * a quadratic). Centroid sampling keeps an MSAA edge pixel from
- * extrapolating them. u_rig 2 fetches the basis per fragment instead
+ * extrapolating them. RIG_MODE 2 fetches the basis per fragment instead
  * (the reference; docs/RENDER.md compares the two).
  * The eyes and mouth parts live in the same buffers (welded among
  * themselves only), so one blend pass moves skin and parts together. */
@@ -73,13 +72,13 @@ const char *const rnd__vs_face =
     "layout(location = 0) in vec2 a_uv;\n"
     "layout(location = 1) in vec4 a_surf;\n" /* roughness, specular scale, material code, fill weight */
     "layout(location = 2) in vec2 a_occ;\n"  /* diffuse occlusion, specular occlusion */
+    "layout(location = 3) in vec4 a_bs0;\n"  /* the basis sum per vertex (renderer.c: vertex_basis) */
+    "layout(location = 4) in vec2 a_bs1;\n"
     "uniform samplerBuffer u_pos;\n"
     "uniform samplerBuffer u_nrm;\n" /* rnd__vs_normals' output */
     "uniform samplerBuffer u_rest;\n"
     "uniform mat4 u_model_view;\n"
     "uniform mat4 u_proj;\n"
-    "uniform samplerBuffer u_bsv;\n" /* the basis sum per vertex, two texels (renderer.c: vertex_basis) */
-    "uniform int u_rig;\n"           /* 0: no rig, 1: basis per vertex, 2: per fragment */
     "out vec3 v_p;\n"
     "out vec3 v_n;\n"
     "centroid out vec2 v_uv;\n"
@@ -90,13 +89,13 @@ const char *const rnd__vs_face =
     "centroid out vec4 v_bsd;\n"
     "void main() {\n"
     "    int v = gl_VertexID;\n"
+    "#if RIG_MODE == 1\n"
+    "    v_bs0 = a_bs0.xy;\n"
+    "    v_bsd = vec4(a_bs0.zw, a_bs1);\n"
+    "#else\n"
     "    v_bs0 = vec2(0.0);\n"
     "    v_bsd = vec4(0.0);\n"
-    "    if (u_rig == 1) {\n"
-    "        vec4 a = texelFetch(u_bsv, 2 * v);\n"
-    "        v_bs0 = a.xy;\n"
-    "        v_bsd = vec4(a.zw, texelFetch(u_bsv, 2 * v + 1).xy);\n"
-    "    }\n"
+    "#endif\n"
     "    vec3 p = texelFetch(u_pos, v).xyz;\n"
     "    vec3 n = texelFetch(u_nrm, v).xyz;\n"
     "    vec4 pv = u_model_view * vec4(p, 1.0);\n"
@@ -227,7 +226,6 @@ const char *const rnd__fs_face =
     "uniform sampler2D u_cm;\n"
     "uniform sampler2D u_basis;\n"
     "uniform sampler2D u_lut;\n"
-    "uniform int u_rig;\n"       /* 0: Hn as a static texture (benchmark baseline) */
     "uniform float u_g;\n"
     "uniform vec4 u_back;\n"     /* far back of the head: mean Hn, mean Cm, mean Σ wΔb, mean H0·Σ wΔs */
     "uniform int u_spec;\n"
@@ -245,9 +243,16 @@ const char *const rnd__fs_face =
     "const float PI = 3.14159265;\n"
     "float hem(vec2 uv) {\n"
     "    vec2 hh = texture(u_hnh0, uv).rg;\n"
-    "    if (u_rig == 0) return hh.x;\n"
-    "    vec2 bs = u_rig == 2 ? texture(u_basis, uv).rg : v_bs0 + vec2(dot(v_bsd.xy, uv), dot(v_bsd.zw, uv));\n"
+    "#if RIG_MODE == 0\n"          /* Hn as a static texture: the benchmark's baseline */
+    "    return hh.x;\n"
+    "#else\n"
+    "#if RIG_MODE == 2\n"
+    "    vec2 bs = texture(u_basis, uv).rg;\n"
+    "#else\n"
+    "    vec2 bs = v_bs0 + vec2(dot(v_bsd.xy, uv), dot(v_bsd.zw, uv));\n"
+    "#endif\n"
     "    return u_g * max(0.0, hh.x + bs.x + hh.y * bs.y);\n"
+    "#endif\n"
     "}\n"
     "vec3 skin(float h, float cm) {\n"
     "    vec2 luv = clamp(vec2(pow(max(cm, 0.0) / 0.5, 1.0 / 3.0), pow(max(h, 0.0) / 0.32, 1.0 / 3.0)), 0.0, 1.0);\n"
@@ -263,15 +268,22 @@ const char *const rnd__fs_face =
     "    vec2 occ = clamp(v_occ, 0.0, 1.0);\n"
     "    float fill = clamp(v_surf.w, 0.0, 1.0);\n"
     "    vec3 albedo;\n"
-    "    if (code == 1) {\n"
-    "        albedo = skin(hem(v_uv), texture(u_cm, v_uv).r);\n"
-    "    } else if (code == 0) {\n"
+    /* llvmpipe runs every side of a branch whose lanes differ, under a
+     * mask: the face and the back of the head share one hemoglobin and
+     * melanin lookup and one skin() (fill is 0 on the face), rather than
+     * each paying for its own. */
+    "    if (code <= 1) {\n"
     /* The back of the head continues the face's boundary values (v_uv is
      * the nearest boundary point's face UV) and fades to the state's mean
      * over a few centimetres: no step where the face chart ends. */
-    "        float hm = u_rig != 0 ? u_g * max(0.0, u_back.x + u_back.z + u_back.w) : u_back.x;\n"
-    "        float h = mix(hem(v_uv), hm, fill);\n"
-    "        float cm = mix(texture(u_cm, v_uv).r, u_back.y, fill);\n"
+    "#if RIG_MODE == 0\n"
+    "        float hm = u_back.x;\n"
+    "#else\n"
+    "        float hm = u_g * max(0.0, u_back.x + u_back.z + u_back.w);\n"
+    "#endif\n"
+    "        float f = code == 0 ? fill : 0.0;\n"
+    "        float h = mix(hem(v_uv), hm, f);\n"
+    "        float cm = mix(texture(u_cm, v_uv).r, u_back.y, f);\n"
     "        albedo = skin(h, cm);\n"
     "    } else if (code == 8 || code == 9) {\n"
     /* Sclera, iris and pupil from the angle to the gaze axis at rest, so
