@@ -819,22 +819,26 @@ static void basis_at(const float *rg, int bw, int bh, float u, float v, float ou
     }
 }
 
-/* The basis sum per skin vertex for rnd__vs_face: the value f at the
- * vertex's UV and the gradient g (central differences one texel apart),
- * stored as (f - g·uv/2, g/2) so that the fragment's f - g·uv/2 + g/2·uv,
- * interpolated, is the mean of the linear interpolant and the Taylor
- * expansions (shaders.c says why). Vertex i, 8 floats: f.r', f.g', g.r/2 (u, v),
- * g.g/2 (u, v), 2 unused. The parts' vertices get zeros. */
+/* The basis sum per skin vertex for rnd__vs_face. For Σ wΔb: the value f
+ * at the vertex's UV and the gradient g (central differences one texel
+ * apart), stored as (f - g·uv/2, g/2) so that the fragment's
+ * f - g·uv/2 + g/2·uv, interpolated, is the mean of the linear
+ * interpolant and the Taylor expansions (shaders.c says why). Σ wΔs is
+ * only interpolated: it is multiplied by H0, the map's small detail, so
+ * its error is scaled down with it (test_render_face: mean ΔE2000 0.066
+ * with its gradient, 0.096 without, p99 0.66 either way). Vertex i,
+ * 4 floats (attribute 3): f.b', f.s, g.b/2 (u, v). The parts' vertices
+ * get zeros. */
 static int vertex_basis(rnd_renderer *r, head_slot *h, const float *rg, int bw, int bh, char *err, size_t errlen)
 {
     size_t nv = (size_t)r->nverts;
     if (!h->bsv_buf || h->bsv_nverts != r->nverts) {
         if (!h->bsv_buf) glGenBuffers(1, &h->bsv_buf);
         glBindBuffer(GL_ARRAY_BUFFER, h->bsv_buf);
-        glBufferData(GL_ARRAY_BUFFER, (GLsizeiptr)(nv * 8 * sizeof(float)), NULL, GL_DYNAMIC_DRAW);
+        glBufferData(GL_ARRAY_BUFFER, (GLsizeiptr)(nv * 4 * sizeof(float)), NULL, GL_DYNAMIC_DRAW);
         h->bsv_nverts = r->nverts;
     }
-    float *t = calloc(nv * 8, sizeof *t);
+    float *t = calloc(nv * 4, sizeof *t);
     if (!t) return rnd__err(err, errlen, RIG_ENOMEM, "basis: out of memory (%zu vertices)", nv);
     float du = 1.0f / (float)bw, dv = 1.0f / (float)bh;
     for (int i = 0; i < r->nskin; i++) {
@@ -844,16 +848,15 @@ static int vertex_basis(rnd_renderer *r, head_slot *h, const float *rg, int bw, 
         basis_at(rg, bw, bh, u - du, v, um);
         basis_at(rg, bw, bh, u, v + dv, vp);
         basis_at(rg, bw, bh, u, v - dv, vm);
-        float *o = t + 8 * (size_t)i;
-        for (int k = 0; k < 2; k++) {
-            float gu = (up[k] - um[k]) / (2.0f * du), gv = (vp[k] - vm[k]) / (2.0f * dv);
-            o[k] = f[k] - 0.5f * (gu * u + gv * v);
-            o[2 + 2 * k] = 0.5f * gu;
-            o[3 + 2 * k] = 0.5f * gv;
-        }
+        float *o = t + 4 * (size_t)i;
+        float gu = (up[0] - um[0]) / (2.0f * du), gv = (vp[0] - vm[0]) / (2.0f * dv);
+        o[0] = f[0] - 0.5f * (gu * u + gv * v);
+        o[1] = f[1];
+        o[2] = 0.5f * gu;
+        o[3] = 0.5f * gv;
     }
     glBindBuffer(GL_ARRAY_BUFFER, h->bsv_buf);
-    glBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)(nv * 8 * sizeof(float)), t);
+    glBufferSubData(GL_ARRAY_BUFFER, 0, (GLsizeiptr)(nv * 4 * sizeof(float)), t);
     glBindBuffer(GL_ARRAY_BUFFER, 0);
     free(t);
     return 0;
@@ -1868,14 +1871,11 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
             bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->rig_per_fragment && !v->static_hemoglobin ? h->basis : r->zero_tex);
             if (rig_mode == 1) {
                 glBindBuffer(GL_ARRAY_BUFFER, h->bsv_buf);
-                glVertexAttribPointer(3, 4, GL_FLOAT, GL_FALSE, 8 * sizeof(float), (void *)0);
-                glVertexAttribPointer(4, 2, GL_FLOAT, GL_FALSE, 8 * sizeof(float), (void *)(4 * sizeof(float)));
+                glVertexAttribPointer(3, 4, GL_FLOAT, GL_FALSE, 4 * sizeof(float), (void *)0);
                 glEnableVertexAttribArray(3);
-                glEnableVertexAttribArray(4);
                 glBindBuffer(GL_ARRAY_BUFFER, 0);
             } else {
                 glDisableVertexAttribArray(3);
-                glDisableVertexAttribArray(4);
             }
             bind_tex(p, "u_pos", 7, GL_TEXTURE_BUFFER, pos_tex[hi]);
             bind_tex(p, "u_nrm", 6, GL_TEXTURE_BUFFER, nrm_tex[hi]);

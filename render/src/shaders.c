@@ -54,17 +54,19 @@ const char *const rnd__vs_normals =
 /* The face: positions from the blended buffer, normals from
  * rnd__vs_normals.
  * The rig's basis sum (Σ wΔb, Σ wΔs, low-frequency at Bw×Bh) comes per
- * vertex as two attributes, computed on the CPU once per state
+ * vertex as one attribute, computed on the CPU once per state
  * (renderer.c: vertex_basis), and is interpolated: on llvmpipe a second
- * bilinear fetch in every fragment cost 4-9 % of the frame. Plain linear interpolation
- * of the values missed blush-sized detail on the larger triangles (up to
- * ~0.03 of the UV tile); each vertex therefore passes its first-order
- * Taylor expansion as f - g·uv/2 and g/2, and the fragment adds
- * (interpolated g/2)·uv: the mean of the linear interpolant and the
+ * bilinear fetch in every fragment cost 3-7 % of the frame. Plain linear
+ * interpolation missed blush-sized detail on the larger triangles (up to
+ * ~0.03 of the UV tile); for Σ wΔb each vertex therefore passes its
+ * first-order Taylor expansion as f - g·uv/2 and g/2, and the fragment
+ * adds (interpolated g/2)·uv: the mean of the linear interpolant and the
  * blended Taylor expansions, whose second-order errors cancel (exact for
- * a quadratic). Centroid sampling keeps an MSAA edge pixel from
- * extrapolating them. RIG_MODE 2 fetches the basis per fragment instead
- * (the reference; docs/RENDER.md compares the two).
+ * a quadratic). Σ wΔs, scaled by the small H0, is interpolated plainly.
+ * Centroid sampling keeps an MSAA edge pixel from extrapolating them.
+ * RIG_MODE 2 fetches the basis per fragment instead (the reference;
+ * docs/RENDER.md compares the two); RIG_MODE 0 has no rig (the benchmark's
+ * baseline).
  * The eyes and mouth parts live in the same buffers (welded among
  * themselves only), so one blend pass moves skin and parts together. */
 const char *const rnd__vs_face =
@@ -72,8 +74,7 @@ const char *const rnd__vs_face =
     "layout(location = 0) in vec2 a_uv;\n"
     "layout(location = 1) in vec4 a_surf;\n" /* roughness, specular scale, material code, fill weight */
     "layout(location = 2) in vec2 a_occ;\n"  /* diffuse occlusion, specular occlusion */
-    "layout(location = 3) in vec4 a_bs0;\n"  /* the basis sum per vertex (renderer.c: vertex_basis) */
-    "layout(location = 4) in vec2 a_bs1;\n"
+    "layout(location = 3) in vec4 a_bs;\n"   /* the basis sum per vertex (renderer.c: vertex_basis) */
     "uniform samplerBuffer u_pos;\n"
     "uniform samplerBuffer u_nrm;\n" /* rnd__vs_normals' output */
     "uniform samplerBuffer u_rest;\n"
@@ -86,15 +87,15 @@ const char *const rnd__vs_face =
     "out vec2 v_occ;\n"
     "out vec3 v_rest;\n"
     "centroid out vec2 v_bs0;\n"
-    "centroid out vec4 v_bsd;\n"
+    "centroid out vec2 v_bsd;\n"
     "void main() {\n"
     "    int v = gl_VertexID;\n"
     "#if RIG_MODE == 1\n"
-    "    v_bs0 = a_bs0.xy;\n"
-    "    v_bsd = vec4(a_bs0.zw, a_bs1);\n"
+    "    v_bs0 = a_bs.xy;\n"
+    "    v_bsd = a_bs.zw;\n"
     "#else\n"
     "    v_bs0 = vec2(0.0);\n"
-    "    v_bsd = vec4(0.0);\n"
+    "    v_bsd = vec2(0.0);\n"
     "#endif\n"
     "    vec3 p = texelFetch(u_pos, v).xyz;\n"
     "    vec3 n = texelFetch(u_nrm, v).xyz;\n"
@@ -122,10 +123,10 @@ const char *const rnd__vs_chart =
     "out vec2 v_occ;\n"
     "out vec3 v_rest;\n"
     "centroid out vec2 v_bs0;\n"
-    "centroid out vec4 v_bsd;\n"
+    "centroid out vec2 v_bsd;\n"
     "void main() {\n"
     "    v_bs0 = vec2(0.0);\n"
-    "    v_bsd = vec4(0.0);\n"
+    "    v_bsd = vec2(0.0);\n"
     "    vec4 pv = u_model_view * vec4(a_pos, 1.0);\n"
     "    v_p = pv.xyz;\n"
     "    v_n = mat3(u_model_view) * vec3(0.0, 0.0, 1.0);\n"
@@ -213,7 +214,7 @@ const char *const rnd__fs_face =
     "in vec2 v_occ;\n"
     "in vec3 v_rest;\n"
     "centroid in vec2 v_bs0;\n"
-    "centroid in vec4 v_bsd;\n"
+    "centroid in vec2 v_bsd;\n"
     "#ifdef PACKED\n"
     "layout(location = 0) out uvec4 o_g;\n"
     PACK_FNS
@@ -249,7 +250,7 @@ const char *const rnd__fs_face =
     "#if RIG_MODE == 2\n"
     "    vec2 bs = texture(u_basis, uv).rg;\n"
     "#else\n"
-    "    vec2 bs = v_bs0 + vec2(dot(v_bsd.xy, uv), dot(v_bsd.zw, uv));\n"
+    "    vec2 bs = vec2(v_bs0.x + dot(v_bsd, uv), v_bs0.y);\n"
     "#endif\n"
     "    return u_g * max(0.0, hh.x + bs.x + hh.y * bs.y);\n"
     "#endif\n"

@@ -37,8 +37,7 @@ static const char bench_render_help[] =
     "median of the per-round paired differences full - static-hb, full - no-aa and\n"
     "full - no-parts, as a fraction of the median full frame, with the quartiles of\n"
     "that difference in brackets (the spread the load leaves). The same tables follow\n"
-    "in process CPU time (every llvmpipe thread), which load stretches far less, and\n"
-    "the fastest round's CPU time of the rig's configurations (load only adds time).\n"
+    "in process CPU time (every llvmpipe thread), which load stretches far less.\n"
     "Without --subject a 1024x1024 synthetic subject with 8 bases is made in memory.\n";
 
 static rig_subject *bench_subject(rig_error *err)
@@ -88,7 +87,6 @@ typedef struct row {
     double c_med[NMODES], cd_med[NMODES], cd_p25[NMODES], cd_p75[NMODES]; /* the same in process CPU time */
     double h_med, h_p25, h_p75, ch_med, ch_p25, ch_p75; /* held - static-hb: the rig between state changes */
     double f_med, f_p25, f_p75, cf_med, cf_p25, cf_p75; /* rig-frag - static-hb: the per-fragment rig */
-    double c_min[NMODES]; /* fastest round's CPU ms: load only ever adds, so the minimum is the work itself */
 } row;
 
 /* CPU time of the whole process, every llvmpipe thread included: the
@@ -278,11 +276,6 @@ int cli_bench_render_main(int argc, char **argv)
             stats3(d, frames, scratch, &w->h_med, &w->h_p25, &w->h_p75);
             for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + 7] - tc[(size_t)f * NMODES + 4];
             stats3(d, frames, scratch, &w->ch_med, &w->ch_p25, &w->ch_p75);
-            for (int mi = 0; mi < NMODES; mi++) {
-                w->c_min[mi] = tc[mi];
-                for (int f = 1; f < frames; f++)
-                    if (tc[(size_t)f * NMODES + mi] < w->c_min[mi]) w->c_min[mi] = tc[(size_t)f * NMODES + mi];
-            }
             for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES + 8] - t[(size_t)f * NMODES + 4];
             stats3(d, frames, scratch, &w->f_med, &w->f_p25, &w->f_p75);
             for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + 8] - tc[(size_t)f * NMODES + 4];
@@ -305,12 +298,11 @@ int cli_bench_render_main(int argc, char **argv)
             printf("%s{\"size\":%d,\"heads\":%d,\"full_ms\":%.3f,\"static_ms\":%.3f,\"rig_ms\":%.3f,\"rig_fraction\":%.4f,"
                    "\"msaa_ms\":%.3f,\"parts_ms\":%.3f,\"cpu_full_ms\":%.3f,\"cpu_rig_ms\":%.3f,"
                    "\"cpu_rig_fraction\":%.4f,\"held_rig_ms\":%.3f,\"cpu_held_rig_ms\":%.3f,"
-                   "\"fragment_rig_ms\":%.3f,\"cpu_fragment_rig_ms\":%.3f,\"cpu_min_full_ms\":%.3f,"
-                   "\"cpu_min_static_ms\":%.3f,\"cpu_min_held_ms\":%.3f,\"cpu_min_rig_frag_ms\":%.3f}",
+                   "\"fragment_rig_ms\":%.3f,\"cpu_fragment_rig_ms\":%.3f}",
                    i ? "," : "", rows[i].size, rows[i].heads, rows[i].med[0], rows[i].med[4], rows[i].d_med[4],
                    rows[i].d_med[4] / rows[i].med[0], rows[i].d_med[5], rows[i].d_med[6], rows[i].c_med[0],
                    rows[i].cd_med[4], rows[i].cd_med[4] / rows[i].c_med[0], rows[i].h_med, rows[i].ch_med, rows[i].f_med,
-                   rows[i].cf_med, rows[i].c_min[0], rows[i].c_min[4], rows[i].c_min[7], rows[i].c_min[8]);
+                   rows[i].cf_med);
         printf("]}\n");
     } else {
         printf("renderer: EGL %s, GL_RENDERER %s\n", rnd_renderer_platform(r), rnd_renderer_gl_renderer(r));
@@ -370,14 +362,6 @@ int cli_bench_render_main(int argc, char **argv)
             printf("%5d %5d rig sampled per fragment (rig-frag - static-hb): %.2f CPU ms (%.1f%%) [%.2f %.2f]\n",
                    rows[i].size, rows[i].heads, rows[i].cf_med, 100.0 * rows[i].cf_med / rows[i].c_med[8],
                    rows[i].cf_p25, rows[i].cf_p75);
-        printf("fastest round of each configuration, CPU ms (the work without the load's delays):\n");
-        for (int i = 0; i < nrows; i++) {
-            const double *m = rows[i].c_min;
-            printf("%5d %5d full %.2f, static-hb %.2f, held %.2f, rig-frag %.2f; rig %.2f ms (%.1f%%), held %.2f ms "
-                   "(%.1f%%), per fragment %.2f ms (%.1f%%)\n",
-                   rows[i].size, rows[i].heads, m[0], m[4], m[7], m[8], m[0] - m[4], 100.0 * (m[0] - m[4]) / m[0],
-                   m[7] - m[4], 100.0 * (m[7] - m[4]) / m[7], m[8] - m[4], 100.0 * (m[8] - m[4]) / m[8]);
-        }
     }
     rc = CLI_OK;
     goto done;
