@@ -30,13 +30,14 @@ static const char bench_render_help[] =
     "'full' is everything a frame has by default: eyes and mouth, 4x MSAA, Neutral tone map.\n"
     "The configurations are interleaved: each of K rounds (default 15) renders every\n"
     "configuration once, in a shuffled order, after one warm-up round. Each render\n"
-    "that uses the rig gets the other of two states (anger 0.8 / happiness 0.7) than\n"
-    "the render before, so it re-blends the shapes and re-evaluates the rig; the frame\n"
-    "cache is off. Times are wall time of rnd_render including the readback: each\n"
-    "column is the median over the rounds, and 'rig cost', 'MSAA' and 'parts' are the\n"
-    "median of the per-round paired differences full - static-hb, full - no-aa and\n"
-    "full - no-parts, as a fraction of the median full frame, with the quartiles of\n"
-    "that difference in brackets (the spread the load leaves). The same tables follow\n"
+    "that uses the rig gets the other of two states than the render before (anger 0.8,\n"
+    "and anger 0.8 + exercise 0.6: one expression, two colours), so it re-evaluates\n"
+    "the rig while every configuration draws the same shapes; the frame cache is off.\n"
+    "Times are wall time of rnd_render including the readback: each column is the\n"
+    "median over the rounds, and 'rig cost', 'MSAA' and 'parts' are the median of the\n"
+    "per-round paired differences full - static-hb, full - no-aa and full - no-parts,\n"
+    "as a fraction of the median full frame, with the quartiles of that difference in\n"
+    "brackets (the spread the load leaves). The same tables follow\n"
     "in process CPU time (every llvmpipe thread), which load stretches far less.\n"
     "Without --subject a 1024x1024 synthetic subject with 8 bases is made in memory.\n";
 
@@ -218,13 +219,20 @@ int cli_bench_render_main(int argc, char **argv)
     rig_state st[2];
     rig_state_init(&st[0]);
     rig_state_init(&st[1]);
-    int has_a = rig_subject_find_basis(s, "anger") >= 0, has_h = rig_subject_find_basis(s, "happiness") >= 0;
-    if (has_a) rig_state_set(&st[0], "anger", 0.8f, NULL);
-    if (has_h) rig_state_set(&st[1], "happiness", 0.7f, NULL);
-    if (!has_a && !has_h && s->nbases > 0) {
-        rig_state_set(&st[0], s->basis_names[0], 0.8f, NULL);
-        rig_state_set(&st[1], s->basis_names[s->nbases - 1], 0.5f, NULL);
+    /* Two states with the same expression and different colour: every
+     * rig-using render re-evaluates the rig, while the blend shapes (and so
+     * the fragments drawn) stay the same in every configuration, so a
+     * paired difference measures the rig and not the expression. Exercise
+     * drives no shapes (docs/RENDER.md); without it, the global scale. */
+    const char *first = rig_subject_find_basis(s, "anger") >= 0 ? "anger" : s->nbases > 0 ? s->basis_names[0] : NULL;
+    if (first) {
+        rig_state_set(&st[0], first, 0.8f, NULL);
+        rig_state_set(&st[1], first, 0.8f, NULL);
     }
+    if (rig_subject_find_basis(s, "exercise") >= 0 && (!first || strcmp(first, "exercise")))
+        rig_state_set(&st[1], "exercise", 0.6f, NULL);
+    else
+        st[1].global_scale = 1.1f;
     uint32_t seed = 12345;
     int flip = 0; /* the state the next rig-using render gets */
     for (int si = 0; si < nsizes; si++)
