@@ -44,7 +44,7 @@ static const char render_help[] =
     "                    --no-parts draws the skin alone\n"
     "  --rig-sampling S  where the rig's low-frequency basis is sampled: vertex (default,\n"
     "                    interpolated across triangles) or fragment (bilinear per pixel, as\n"
-    "                    `blush eval`; a reference, 4-6 %% slower on llvmpipe)\n"
+    "                    `blush eval`; a reference, 4-5 % slower on llvmpipe)\n"
     "  --curves TAKE.csv face-tracking curves (a Live Link Face take: Timecode,BlendShapeCount,\n"
     "                    <ARKit names>) drive the blend shapes (instead of the emotions) and\n"
     "                    turn the head; a one-row take is one frame, a longer one writes\n"
