@@ -84,7 +84,7 @@ typedef struct head_slot {
     GLuint buf[2], tbo[2];    /* blended positions, ping-pong */
     GLuint nbuf, ntbo;        /* normals of the frame's positions (rnd__vs_normals) */
     float b_mean, s_mean;     /* means of Σ wΔb, Σ wΔs (the back of the head's fill) */
-    GLuint bsv_buf;           /* the basis sum per vertex (vertex_basis): attributes 3 and 4, 8 floats each */
+    GLuint bsv_buf;           /* the basis sum per vertex (vertex_basis): attribute 3, 4 floats each */
     int bsv_nverts;           /* vertices the buffer was made for */
     float *rg;                /* bw*bh*2: the sum on the CPU, for whichever upload is asked later */
     int tex_ok, bsv_ok;       /* the texture / vertex buffer hold the key's sum */
@@ -485,8 +485,6 @@ void rnd_renderer_destroy(rnd_renderer *r)
         for (int i = 0; i < RND_MAX_HEADS; i++) {
             head_slot *h = &r->heads[i];
             glDeleteTextures(1, &h->basis);
-            free(h->rg);
-            h->rg = NULL;
             glDeleteBuffers(1, &h->bsv_buf);
             glDeleteTextures(2, h->tbo);
             glDeleteTextures(1, &h->ntbo);
@@ -522,6 +520,7 @@ void rnd_renderer_destroy(rnd_renderer *r)
     for (int i = 0; i < RND_MAX_INFLIGHT; i++) free(r->ring[i].cpu);
     face_parts_free(r->parts);
     face_mesh_free(r->mesh);
+    for (int i = 0; i < RND_MAX_HEADS; i++) free(r->heads[i].rg);
     free(r->skin_uv);
     free(r);
 }
