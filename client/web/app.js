@@ -688,19 +688,13 @@ async function onFrame(m) {
 }
 
 // Frames per second of each stream over the last second, shown apart: the
-// rendered frame and the map come at their own rates.
+// rendered frame and the map come at their own rates. Frames are counted as
+// they come and the rates taken once a second by one timer, so a stream that
+// sends only on change (a held state renders nothing) reads 0 while nothing
+// comes, not the rate of its last burst frozen.
 function countFps(st) {
   st.n++;
-  const now = performance.now();
-  if (now - st.t0 < 1000) return;
-  st.fps = (st.n * 1000) / (now - st.t0);
-  st.n = 0;
-  st.t0 = now;
-  showFps();
 }
-// A stream that sends only on change (a held state renders nothing) gets
-// its rate each second all the same: 0 while nothing comes, not the rate of
-// its last burst frozen.
 setInterval(() => {
   if (S.downSince) return;
   const now = performance.now();

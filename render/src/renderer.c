@@ -580,10 +580,8 @@ static void build_kernel(rnd_renderer *r, int taps)
 
 /* A program of rnd__fs_face with the given vertex shader, RIG_MODE and
  * PACKED defined after the #version line of both sources. */
-static GLuint face_variant(rnd_renderer *r, const char *name, const char *vs, int rig_mode, int packed, char *err,
-                           size_t errlen)
+static GLuint face_variant(const char *name, const char *vs, int rig_mode, int packed, char *err, size_t errlen)
 {
-    (void)r;
     static const char version[] = "#version 330 core\n";
     if (strncmp(rnd__fs_face, version, sizeof version - 1) != 0 || strncmp(vs, version, sizeof version - 1) != 0) {
         rnd__err(err, errlen, RIG_EINTERNAL, "%s shader: no #version line", name);
@@ -617,7 +615,7 @@ static GLuint face_program(rnd_renderer *r, int rig_mode, int packed, char *err,
     static const char *const names[3][2] = { { "face (no rig)", "face (no rig, packed)" },
                                              { "face", "face (packed)" },
                                              { "face (rig per fragment)", "face (rig per fragment, packed)" } };
-    r->p_face[rig_mode][packed] = face_variant(r, names[rig_mode][packed], rnd__vs_face, rig_mode, packed, err, errlen);
+    r->p_face[rig_mode][packed] = face_variant(names[rig_mode][packed], rnd__vs_face, rig_mode, packed, err, errlen);
     return r->p_face[rig_mode][packed];
 }
 
@@ -646,13 +644,13 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     r->p_resolve = rnd__program("resolve", rnd__vs_quad, rnd__fs_resolve, NULL, 0, err, errlen);
     if (!r->p_resolve) return RIG_EINTERNAL;
     /* The chart never shows skin: its variant has no rig at all. */
-    r->p_chart = face_variant(r, "chart", rnd__vs_chart, 0, 0, err, errlen);
+    r->p_chart = face_variant("chart", rnd__vs_chart, 0, 0, err, errlen);
     if (!r->p_chart) return RIG_EINTERNAL;
     if (!face_program(r, 1, 0, err, errlen)) return RIG_EINTERNAL;
     /* Without GL_ARB_shading_language_packing (core in 4.2) the three
      * RGBA16F targets are used: not an error. */
     char perr[512];
-    r->p_chart_packed = face_variant(r, "chart (packed)", rnd__vs_chart, 0, 1, perr, sizeof perr);
+    r->p_chart_packed = face_variant("chart (packed)", rnd__vs_chart, 0, 1, perr, sizeof perr);
     GLuint fp = r->p_chart_packed ? face_program(r, 1, 1, perr, sizeof perr) : 0;
     r->p_resolve_packed =
         fp ? rnd__program("resolve (packed)", rnd__vs_quad, rnd__fs_resolve_packed, NULL, 0, perr, sizeof perr) : 0;
@@ -1867,7 +1865,7 @@ static int draw_frame(rnd_renderer *r, const rig_subject *s, gpu_subject *gs, co
             const head_slot *h = &r->heads[basis_of[hi]];
             glUniform4f(glGetUniformLocation(p, "u_back"), gs->hn_mean, gs->cm_mean,
                         v->static_hemoglobin ? 0.0f : h->b_mean, v->static_hemoglobin ? 0.0f : gs->h0_mean * h->s_mean);
-            bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, v->rig_per_fragment && !v->static_hemoglobin ? h->basis : r->zero_tex);
+            bind_tex(p, "u_basis", 4, GL_TEXTURE_2D, rig_mode == 2 ? h->basis : r->zero_tex);
             if (rig_mode == 1) {
                 glBindBuffer(GL_ARRAY_BUFFER, h->bsv_buf);
                 glVertexAttribPointer(3, 4, GL_FLOAT, GL_FALSE, 4 * sizeof(float), (void *)0);

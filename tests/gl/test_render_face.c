@@ -257,7 +257,7 @@ static void test_rig_per_vertex_matches_per_fragment(void)
     rnd_renderer *r = make_renderer(0);
     enum { S = 256 };
     uint8_t *vert = malloc(S * S * 3), *frag = malloc(S * S * 3), *neu = malloc(S * S * 3);
-    rnd_view v = { .width = S, .height = S, .show_albedo = 1, .msaa = getenv("MSAA1") ? 1 : 0 };
+    rnd_view v = { .width = S, .height = S, .show_albedo = 1 };
     rig_state st = state1(NULL, 0, 1);
     render(r, s, &st, &v, neu);
     st = state1("anger", 1.0f, 1);
@@ -273,7 +273,6 @@ static void test_rig_per_vertex_matches_per_fragment(void)
         lab_of(&frag[3 * i], b);
         lab_of(&neu[3 * i], c);
         de[nd] = skin_ciede2000(a, b);
-        if (getenv("DUMP_DE") && de[nd] > 1.0) fprintf(stderr, "DE %d %d %.2f\n", i % S, i / S, de[nd]);
         sum += de[nd++];
         sum_state += skin_ciede2000(c, b);
     }

@@ -123,6 +123,14 @@ static void stats3(const double *v, int n, double *scratch, double *med, double 
     *p75 = quantile(scratch, n, 0.75);
 }
 
+/* Median and quartiles of the per-round difference mode a - mode b. */
+static void paired(const double *t, int frames, int a, int b, double *d, double *scratch, double *med, double *p25,
+                   double *p75)
+{
+    for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES + a] - t[(size_t)f * NMODES + b];
+    stats3(d, frames, scratch, med, p25, p75);
+}
+
 static void view_for(rnd_view *v, int size, int heads, int mi)
 {
     memset(v, 0, sizeof *v);
@@ -272,22 +280,16 @@ int cli_bench_render_main(int argc, char **argv)
             for (int mi = 0; mi < NMODES; mi++) {
                 for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES + mi];
                 stats3(d, frames, scratch, &w->med[mi], &w->p25[mi], &w->p75[mi]);
-                for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES] - t[(size_t)f * NMODES + mi];
-                stats3(d, frames, scratch, &w->d_med[mi], &w->d_p25[mi], &w->d_p75[mi]);
+                paired(t, frames, 0, mi, d, scratch, &w->d_med[mi], &w->d_p25[mi], &w->d_p75[mi]);
                 double q1, q3;
                 for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + mi];
                 stats3(d, frames, scratch, &w->c_med[mi], &q1, &q3);
-                for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES] - tc[(size_t)f * NMODES + mi];
-                stats3(d, frames, scratch, &w->cd_med[mi], &w->cd_p25[mi], &w->cd_p75[mi]);
+                paired(tc, frames, 0, mi, d, scratch, &w->cd_med[mi], &w->cd_p25[mi], &w->cd_p75[mi]);
             }
-            for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES + 7] - t[(size_t)f * NMODES + 4];
-            stats3(d, frames, scratch, &w->h_med, &w->h_p25, &w->h_p75);
-            for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + 7] - tc[(size_t)f * NMODES + 4];
-            stats3(d, frames, scratch, &w->ch_med, &w->ch_p25, &w->ch_p75);
-            for (int f = 0; f < frames; f++) d[f] = t[(size_t)f * NMODES + 8] - t[(size_t)f * NMODES + 4];
-            stats3(d, frames, scratch, &w->f_med, &w->f_p25, &w->f_p75);
-            for (int f = 0; f < frames; f++) d[f] = tc[(size_t)f * NMODES + 8] - tc[(size_t)f * NMODES + 4];
-            stats3(d, frames, scratch, &w->cf_med, &w->cf_p25, &w->cf_p75);
+            paired(t, frames, 7, 4, d, scratch, &w->h_med, &w->h_p25, &w->h_p75);
+            paired(tc, frames, 7, 4, d, scratch, &w->ch_med, &w->ch_p25, &w->ch_p75);
+            paired(t, frames, 8, 4, d, scratch, &w->f_med, &w->f_p25, &w->f_p75);
+            paired(tc, frames, 8, 4, d, scratch, &w->cf_med, &w->cf_p25, &w->cf_p75);
         }
     if (json) {
         printf("{\"benchmark\":\"render\",\"platform\":\"%s\",\"gl_renderer\":\"%s\",\"frames\":%d,\"rows\":[",
