@@ -16,6 +16,14 @@
  * WIRE_LL_ERR_MAP, indices 0..6) then the receiver's own. */
 enum { SRV_LL_REORDERED = WIRE_LL_NERR, SRV_LL_FORBIDDEN, SRV_LL_PARTIAL, SRV_LL_NREASONS };
 const char *srv_ll_reason_label(int i);
+/* Live Link sources counted by address: a stage has a few phones; past
+ * this many, the rest are summed under source="other" so a scan of
+ * spoofed addresses cannot grow /metrics without bound. */
+#define SRV_LL_SOURCES 16
+typedef struct srv_ll_source {
+    char addr[48];              /* numeric, without the port (a phone's port changes) */
+    uint64_t applied, dropped;
+} srv_ll_source;
 typedef struct srv_metrics {
     uint64_t connections_total;
     uint64_t frames_sent, frames_dropped, frames_computed;
@@ -37,6 +45,15 @@ typedef struct srv_metrics {
     double render_sum, readback_sum, encode_sum;
     double render_max, readback_max, encode_max;
     srv_latency lat;            /* per-stage frame latency (latency.h) */
+    /* Subjects on disk and uploads (server.c, session.c). */
+    uint64_t uploads_ok, uploads_failed;
+    uint64_t reloads_ok, reloads_failed;
+    uint64_t subjects_skipped;  /* unreadable subject files, at start-up and reloads */
+    uint64_t subjects_kept;     /* of those, ones whose loaded version went on serving */
+    uint64_t uploads_unlike_skin; /* accepted with the "does not look like skin" warning */
+    /* Live Link datagrams by source (livelink.c); [SRV_LL_SOURCES] is "other". */
+    srv_ll_source ll_sources[SRV_LL_SOURCES + 1];
+    int ll_nsources;
 } srv_metrics;
 
 extern const double srv_hist_bounds[SRV_HIST_BUCKETS];

@@ -137,9 +137,32 @@ static int allowed(const srv_livelink *ll, const struct sockaddr *sa)
     return 0;
 }
 
-static void drop(srv_livelink *ll, int reason, const char *detail)
+/* The counts of the datagram's source address (counters.h
+ * srv_ll_source): a table of the first SRV_LL_SOURCES sources, the rest
+ * summed in the last slot. */
+static srv_ll_source *source_of(srv_livelink *ll, const struct sockaddr *sa)
+{
+    srv_metrics *m = &ll->srv->metrics;
+    char ip[48] = "?";
+    if (sa->sa_family == AF_INET) {
+        uv_ip4_name((const struct sockaddr_in *)sa, ip, sizeof ip);
+    } else if (sa->sa_family == AF_INET6) {
+        const struct sockaddr_in6 *a6 = (const struct sockaddr_in6 *)sa;
+        if (IN6_IS_ADDR_V4MAPPED(&a6->sin6_addr)) inet_ntop(AF_INET, a6->sin6_addr.s6_addr + 12, ip, sizeof ip);
+        else uv_ip6_name(a6, ip, sizeof ip);
+    }
+    for (int i = 0; i < m->ll_nsources; i++)
+        if (!strcmp(m->ll_sources[i].addr, ip)) return &m->ll_sources[i];
+    if (m->ll_nsources == SRV_LL_SOURCES) return &m->ll_sources[SRV_LL_SOURCES];
+    srv_ll_source *s = &m->ll_sources[m->ll_nsources++];
+    snprintf(s->addr, sizeof s->addr, "%s", ip);
+    return s;
+}
+
+static void drop(srv_livelink *ll, srv_ll_source *src, int reason, const char *detail)
 {
     ll->srv->metrics.ll_dropped[reason]++;
+    src->dropped++;
     /* One log line per reason: a flood of bad datagrams must not flood
      * the log; /metrics has the counts. */
     if (!ll->logged[reason]) {
@@ -185,28 +208,43 @@ static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struc
         return;
     }
     if (!addr) return;
-    if (!allowed(ll, addr)) { drop(ll, SRV_LL_FORBIDDEN, "source address not in --livelink-allow"); return; }
-    if (flags & UV_UDP_PARTIAL) { drop(ll, SRV_LL_PARTIAL, "datagram larger than 64 KiB"); return; }
+    srv_ll_source *src = source_of(ll, addr);
+    if (!allowed(ll, addr)) {
+        char why[160];
+        snprintf(why, sizeof why, "source %s not in --livelink-allow %s", src->addr,
+                 ll->srv->cfg.livelink_allow ? ll->srv->cfg.livelink_allow : "loopback (the default)");
+        drop(ll, src, SRV_LL_FORBIDDEN, why);
+        return;
+    }
+    if (flags & UV_UDP_PARTIAL) { drop(ll, src, SRV_LL_PARTIAL, "datagram larger than 64 KiB"); return; }
     wire_ll_packet p;
     int rc = wire_ll_parse((const uint8_t *)buf->base, (size_t)nread, &p);
-    if (rc < 0) { drop(ll, -rc - 1, wire_ll_strerror(rc)); return; }
+    if (rc < 0) { drop(ll, src, -rc - 1, wire_ll_strerror(rc)); return; }
     uint64_t now = srv_now_ns();
     /* The packet's own clock: frame number plus sub-frame at its rate. */
     double t = ((double)p.frame + (double)p.subframe) * (double)p.rate_den / (double)p.rate_num;
     ll_device *d = device_for(ll, p.device, now);
     if (t < d->last_t && d->last_t - t < LL_RESTART_S) {
-        drop(ll, SRV_LL_REORDERED, "frame time older than the last applied one");
+        drop(ll, src, SRV_LL_REORDERED, "frame time older than the last applied one");
         return;
     }
     d->last_t = t;
     d->heard = now;
     ll->srv->metrics.ll_applied++;
+    src->applied++;
     srv_rig_set_curves(ll->srv, ll->rig, p.curves, 1, ++ll->seq);
 }
 
-int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
+/* Everything about --livelink that can be wrong, checked without binding
+ * anything: srv_livelink_check runs it before any listener starts, so a
+ * refusal never follows a "listening on" line. Returns 0 with *subj NULL
+ * when --livelink is not given. */
+static int ll_options(srv_server *srv, srv_subject **subj, char *inst, size_t instlen, ll_net *allow, int *nallow,
+                      int *any_interface, char *err, size_t errlen)
 {
     const srv_config *cfg = &srv->cfg;
+    *subj = NULL;
+    *nallow = 0;
     if (!cfg->livelink) {
         if (cfg->livelink_rig || cfg->livelink_allow) {
             snprintf(err, errlen, "--livelink-rig and --livelink-allow need --livelink HOST:PORT");
@@ -220,6 +258,7 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
         snprintf(err, errlen, "--livelink %s: expected HOST:PORT (IPv4, [IPv6] or localhost)", cfg->livelink);
         return SRV_EUSAGE;
     }
+    *any_interface = !loop;
     const char *spec = cfg->livelink_rig;
     const char *slash = spec ? strchr(spec, '/') : NULL;
     if (!slash || slash == spec || !slash[1]) {
@@ -227,37 +266,62 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
                  spec ? spec : "");
         return SRV_EUSAGE;
     }
-    char inst[WIRE_NAME_MAX + 1];
     wire_str subj_name = { spec, (uint16_t)(slash - spec) };
     if (!wire_name_valid(subj_name) || !wire_name_valid(wire_cstr(slash + 1))) {
         snprintf(err, errlen, "--livelink-rig %s: subject and instance must be 1-63 bytes of [A-Za-z0-9_.-]", spec);
         return SRV_EUSAGE;
     }
-    snprintf(inst, sizeof inst, "%s", slash + 1);
-    srv_subject *subj = srv_subject_find(&srv->reg, subj_name.ptr, subj_name.len);
-    if (!subj) {
+    snprintf(inst, instlen, "%s", slash + 1);
+    srv_subject *found = srv_subject_find(&srv->reg, subj_name.ptr, subj_name.len);
+    if (!found) {
         snprintf(err, errlen, "--livelink-rig %s: no subject \"%.*s\" in %s", spec, (int)subj_name.len,
                  subj_name.ptr, cfg->subjects_dir);
         return SRV_EUSAGE;
     }
-    srv_livelink *ll = calloc(1, sizeof *ll);
-    if (!ll) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
-    ll->srv = srv;
     /* The allow list: loopback unless told otherwise. */
     char list[512];
     snprintf(list, sizeof list, "%s", cfg->livelink_allow ? cfg->livelink_allow : "loopback");
     for (char *p = list, *tok; (tok = strsep(&p, ",")) != NULL;) {
-        ll_net a, b;
-        int k = parse_net(tok, &a, &b);
-        if (k < 0 || ll->nallow + k > LL_ALLOW_MAX) {
+        ll_net x, y;
+        int k = parse_net(tok, &x, &y);
+        if (k < 0 || *nallow + k > LL_ALLOW_MAX) {
             snprintf(err, errlen, "--livelink-allow: \"%s\" is not loopback, any or ADDRESS[/BITS] (at most %d)", tok,
                      LL_ALLOW_MAX);
-            free(ll);
             return SRV_EUSAGE;
         }
-        ll->allow[ll->nallow++] = a;
-        if (k == 2) ll->allow[ll->nallow++] = b;
+        allow[(*nallow)++] = x;
+        if (k == 2) allow[(*nallow)++] = y;
     }
+    *subj = found;
+    return 0;
+}
+
+int srv_livelink_check(srv_server *srv, char *err, size_t errlen)
+{
+    srv_subject *subj;
+    char inst[WIRE_NAME_MAX + 1];
+    ll_net allow[LL_ALLOW_MAX];
+    int nallow, any = 0;
+    return ll_options(srv, &subj, inst, sizeof inst, allow, &nallow, &any, err, errlen);
+}
+
+int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
+{
+    const srv_config *cfg = &srv->cfg;
+    srv_subject *subj;
+    char inst[WIRE_NAME_MAX + 1];
+    ll_net allow[LL_ALLOW_MAX];
+    int nallow, any_interface = 0;
+    int orc = ll_options(srv, &subj, inst, sizeof inst, allow, &nallow, &any_interface, err, errlen);
+    if (orc < 0 || !subj) return orc;
+    struct sockaddr_storage ss;
+    int loop;
+    srv_parse_hostport(cfg->livelink, &ss, &loop);
+    srv_livelink *ll = calloc(1, sizeof *ll);
+    if (!ll) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
+    ll->srv = srv;
+    memcpy(ll->allow, allow, sizeof allow);
+    ll->nallow = nallow;
     int rc = uv_udp_init(srv->loop, &ll->udp);
     if (rc == 0) {
         ll->udp.data = ll;
@@ -285,6 +349,15 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
         return rc;
     srv_log("livelink: Live Link Face on udp %s (port %d) drives %s/%s; allowed: %s", cfg->livelink, port,
             subj->s->name, inst, cfg->livelink_allow ? cfg->livelink_allow : "loopback");
+    /* Listening on every interface while only loopback may send is almost
+     * always a phone on the LAN that will be dropped without a trace on
+     * its side: say so where the operator looks first, and how to fix it. */
+    if (any_interface && !cfg->livelink_allow)
+        srv_log("WARNING: --livelink %s receives on every interface, but only loopback sources are allowed (the "
+                "default --livelink-allow): a phone on the network is DROPPED. Allow it, e.g. --livelink-allow "
+                "192.168.1.0/24 (its network) or --livelink-allow any; drops are counted by source in "
+                "blush_livelink_packets_total on --metrics",
+                cfg->livelink);
     return 0;
 }
 

@@ -1,11 +1,19 @@
 /* --metrics HOST:PORT: Prometheus text on GET /metrics and a liveness
  * answer on GET /healthz, served from the loop thread (the numbers are the
  * loop's own counters, so reading them needs no lock). */
+#include <dirent.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#ifndef BLUSH_GIT_COMMIT
+#define BLUSH_GIT_COMMIT "unknown"
+#endif
 
 #include "server.h"
 
@@ -62,6 +70,77 @@ static void metric_gauge(sbuf *b, const char *name, const char *help, unsigned l
     metric_line(b, "gauge", name, help, v);
 }
 
+/* The process collector every Prometheus client library has (same names,
+ * same units), from getrusage and /proc: a scrape reads three small
+ * in-memory files, nothing that waits on a disk. */
+static void process_text(srv_server *srv, sbuf *b)
+{
+    struct rusage ru;
+    if (getrusage(RUSAGE_SELF, &ru) == 0)
+        sb_printf(b, "# HELP process_cpu_seconds_total Total user and system CPU time spent in seconds.\n"
+                     "# TYPE process_cpu_seconds_total counter\nprocess_cpu_seconds_total %.6f\n",
+                  (double)ru.ru_utime.tv_sec + 1e-6 * (double)ru.ru_utime.tv_usec + (double)ru.ru_stime.tv_sec +
+                      1e-6 * (double)ru.ru_stime.tv_usec);
+    FILE *f = fopen("/proc/self/statm", "r");
+    unsigned long long size = 0, pages = 0;
+    if (f) {
+        if (fscanf(f, "%llu %llu", &size, &pages) == 2)
+            metric_gauge(b, "process_resident_memory_bytes", "Resident memory size in bytes.",
+                         pages * (unsigned long long)sysconf(_SC_PAGESIZE));
+        fclose(f);
+    }
+    DIR *d = opendir("/proc/self/fd");
+    if (d) {
+        unsigned long long n = 0;
+        struct dirent *e;
+        while ((e = readdir(d)))
+            if (e->d_name[0] != '.') n++;
+        closedir(d);
+        /* The listing's own descriptor is counted: one less. */
+        metric_gauge(b, "process_open_fds", "Number of open file descriptors.", n ? n - 1 : 0);
+    }
+    if (srv->nofile > 0)
+        metric_gauge(b, "process_max_fds", "Maximum number of open file descriptors.", (unsigned long long)srv->nofile);
+    sb_printf(b, "# HELP process_start_time_seconds Start time of the process since unix epoch in seconds.\n"
+                 "# TYPE process_start_time_seconds gauge\nprocess_start_time_seconds %.2f\n", srv->start_time);
+    sb_printf(b, "# HELP blush_build_info The version and commit blushd was built from (always 1).\n"
+                 "# TYPE blush_build_info gauge\nblush_build_info{version=\"%s\",commit=\"%s\"} 1\n",
+              BLUSH_VERSION, BLUSH_GIT_COMMIT);
+}
+
+/* Subjects on disk, uploads and Live Link sources (counters.h). */
+static void ops_text(srv_server *srv, sbuf *b)
+{
+    const srv_metrics *m = &srv->metrics;
+    sb_printf(b, "# HELP blush_uploads_total UPLOAD_NEUTRAL requests finished, by result.\n"
+                 "# TYPE blush_uploads_total counter\nblush_uploads_total{result=\"stored\"} %llu\n"
+                 "blush_uploads_total{result=\"failed\"} %llu\n",
+              (unsigned long long)m->uploads_ok, (unsigned long long)m->uploads_failed);
+    metric_counter(b, "blush_uploads_unlike_skin_total",
+                   "Stored uploads whose neutral did not look like skin in UV layout (logged warning).",
+                   m->uploads_unlike_skin);
+    sb_printf(b, "# HELP blush_reloads_total SIGHUP reloads of the subjects folder, by result.\n"
+                 "# TYPE blush_reloads_total counter\nblush_reloads_total{result=\"done\"} %llu\n"
+                 "blush_reloads_total{result=\"failed\"} %llu\n",
+              (unsigned long long)m->reloads_ok, (unsigned long long)m->reloads_failed);
+    metric_counter(b, "blush_subjects_skipped_total",
+                   "Subject files that did not read at start-up or a reload.", m->subjects_skipped);
+    metric_counter(b, "blush_subjects_kept_total",
+                   "Skipped subject files whose loaded version went on serving.", m->subjects_kept);
+    sb_printf(b, "# HELP blush_livelink_packets_total Live Link Face datagrams by source address (past %d "
+                 "sources: \"other\"), applied or dropped.\n# TYPE blush_livelink_packets_total counter\n",
+              SRV_LL_SOURCES);
+    for (int i = 0; i <= SRV_LL_SOURCES; i++) {
+        const srv_ll_source *s = &m->ll_sources[i];
+        if (i >= m->ll_nsources && i < SRV_LL_SOURCES) continue;
+        if (i == SRV_LL_SOURCES && !s->applied && !s->dropped) continue;
+        const char *a = i == SRV_LL_SOURCES ? "other" : s->addr;
+        sb_printf(b, "blush_livelink_packets_total{source=\"%s\",result=\"applied\"} %llu\n"
+                     "blush_livelink_packets_total{source=\"%s\",result=\"dropped\"} %llu\n",
+                  a, (unsigned long long)s->applied, a, (unsigned long long)s->dropped);
+    }
+}
+
 static void metrics_text(srv_server *srv, sbuf *b)
 {
     const srv_metrics *m = &srv->metrics;
@@ -105,6 +184,8 @@ static void metrics_text(srv_server *srv, sbuf *b)
                  "Read buffers of client connections (bound: --max-payload each).", rbufs);
     metric_gauge(b, "blush_metrics_connections",
                  "Open --metrics connections (bound: --metrics-max-connections).", srv->nmconns);
+    metric_counter(b, "blush_metrics_evicted_total",
+                   "Idle --metrics connections closed at the cap to make room for a new one.", srv->metrics_evicted);
     sb_printf(b, "# HELP blush_refused_total Connections refused at accept, by reason.\n# TYPE blush_refused_total counter\n"
                  "blush_refused_total{listener=\"metrics\"} %llu\nblush_refused_total{listener=\"descriptors\"} %llu\n",
               (unsigned long long)srv->metrics_refused, (unsigned long long)srv->fd_refused);
@@ -150,6 +231,8 @@ static void metrics_text(srv_server *srv, sbuf *b)
     sb_printf(b, "blush_eval_seconds_bucket{le=\"+Inf\"} %llu\n", (unsigned long long)m->eval_count);
     sb_printf(b, "blush_eval_seconds_sum %.9f\nblush_eval_seconds_count %llu\n", m->eval_sum,
               (unsigned long long)m->eval_count);
+    ops_text(srv, b);
+    process_text(srv, b);
     /* Per-stage frame latency (latency.h): sized first, then written. */
     size_t need = srv_latency_text(&m->lat, NULL, 0);
     char *lat = malloc(need + 1);
@@ -204,6 +287,46 @@ static const srv_conn_events metrics_conn_events = {
  * first, then every 100th, each with the running count. */
 static int log_refusal(uint64_t n) { return n == 1 || n % 100 == 0; }
 
+/* Connections not yet closing (a closed one stays on the list until its
+ * close callbacks ran). */
+static int open_metrics_conns(const srv_server *srv)
+{
+    int n = 0;
+    for (const srv_conn *c = srv->mconns; c; c = c->next) n += !c->closed;
+    return n;
+}
+
+/* At the cap, a new connection (a probe, a scrape) must not be the one
+ * refused while idle ones that never sent a request hold every place: a
+ * flood of them would make /healthz fail and a liveness probe restart a
+ * healthy server. So the oldest connection that has not completed a
+ * request goes instead: not answered yet, and no request bytes waiting in
+ * its socket (those are a real request the loop has not read yet). Only
+ * when every place is a request in progress is the new one refused.
+ * Returns 1 when one was closed. */
+static int evict_idle(srv_server *srv, srv_conn *fresh)
+{
+    srv_conn *oldest = NULL;
+    /* The list is newest first: the last match is the oldest. */
+    for (srv_conn *c = srv->mconns; c; c = c->next) {
+        if (c == fresh || c->closed || !c->ws || c->ws->responded || c->state == SRV_CONN_CLOSING) continue;
+        uv_os_fd_t fd = -1;
+        if (uv_fileno(&c->h.handle, &fd) != 0) continue;
+        char byte;
+        ssize_t k = recv(fd, &byte, 1, MSG_PEEK | MSG_DONTWAIT);
+        if (k > 0) continue;
+        oldest = c;
+    }
+    if (!oldest) return 0;
+    srv->metrics_evicted++;
+    if (log_refusal(srv->metrics_evicted))
+        srv_log("metrics connection: %d open at the limit; closed the oldest idle one to serve a new one "
+                "(%llu closed so far)",
+                srv->lim.metrics_max_connections, (unsigned long long)srv->metrics_evicted);
+    srv_conn_hard_close(oldest);
+    return 1;
+}
+
 /* Every --metrics connection is on srv->mconns, so shutdown can close
  * them all, and each has its timer from accept on, so a peer that sends
  * nothing (or never reads) is closed after metrics_timeout_ms instead of
@@ -245,7 +368,7 @@ static void metrics_accept(uv_stream_t *server, int status)
     if (srv->nofile > 0 && (long)fd >= srv->nofile - 2L * srv->lim.fd_reserve) {
         why = "descriptors";
         reason = SRV_REFUSE_DESCRIPTORS;
-    } else if (srv->nmconns > srv->lim.metrics_max_connections) {
+    } else if (open_metrics_conns(srv) > srv->lim.metrics_max_connections && !evict_idle(srv, c)) {
         why = "connections";
         reason = SRV_REFUSE_CONNECTIONS;
     }
@@ -261,8 +384,45 @@ static void metrics_accept(uv_stream_t *server, int status)
     srv_conn_start_reading(c);
 }
 
+/* The process's start as Unix seconds: boot time (/proc/stat btime) plus
+ * the start in clock ticks after boot (/proc/self/stat field 22), as the
+ * Prometheus clients compute it; now, where /proc cannot say. */
+static double process_start_time(void)
+{
+    struct timespec now;
+    clock_gettime(CLOCK_REALTIME, &now);
+    double fallback = (double)now.tv_sec + 1e-9 * (double)now.tv_nsec;
+    char buf[1024];
+    FILE *f = fopen("/proc/self/stat", "r");
+    if (!f) return fallback;
+    size_t n = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[n] = 0;
+    /* The command name (field 2) may hold spaces and parentheses: the
+     * fields after it start behind its last ')'. */
+    char *p = strrchr(buf, ')');
+    if (!p) return fallback;
+    unsigned long long start = 0;
+    int field = 2;
+    char *save = NULL;
+    for (char *tok = strtok_r(p + 1, " ", &save); tok; tok = strtok_r(NULL, " ", &save))
+        if (++field == 22) { start = strtoull(tok, NULL, 10); break; }
+    unsigned long long btime = 0;
+    f = fopen("/proc/stat", "r");
+    if (f) {
+        char line[256];
+        while (fgets(line, sizeof line, f))
+            if (sscanf(line, "btime %llu", &btime) == 1) break;
+        fclose(f);
+    }
+    long hz = sysconf(_SC_CLK_TCK);
+    if (!btime || field != 22 || hz <= 0) return fallback;
+    return (double)btime + (double)start / (double)hz;
+}
+
 int srv_metrics_start(srv_server *srv, const char *hostport, char *err, size_t errlen)
 {
+    srv->start_time = process_start_time();
     srv->web.probe = (srv_web_probe){ metrics_body, metrics_healthy, srv };
     return srv_web_metrics_start(&srv->web, hostport, srv->cfg.metrics_port_file, metrics_accept, srv, err, errlen);
 }

@@ -275,6 +275,7 @@ typedef struct reload_job {
     char err[RIG_ERRMSG_MAX + 64];
     rig_subject **loaded;
     int nloaded;
+    srv_skipped skipped;        /* files that exist but did not read */
     srv_tokens tokens;
 } reload_job;
 
@@ -285,6 +286,7 @@ static void reload_free(reload_job *j)
         free(j->loaded);
     }
     srv_tokens_free(&j->tokens);
+    srv_skipped_free(&j->skipped);
     free(j);
 }
 
@@ -292,7 +294,7 @@ static void reload_work(srv_job *job, srv_worker *w)
 {
     (void)w;
     reload_job *j = (reload_job *)job;
-    j->rc = srv_load_subjects(j->dir, j->stale_s, &j->loaded, &j->nloaded, j->err, sizeof j->err);
+    j->rc = srv_load_subjects(j->dir, j->stale_s, &j->loaded, &j->nloaded, &j->skipped, j->err, sizeof j->err);
     if (j->tokens_path[0]) j->tokens_rc = srv_tokens_load(j->tokens_path, &j->tokens, j->err, sizeof j->err);
 }
 
@@ -303,13 +305,26 @@ static void reload_done(srv_job *base)
     srv_server *srv = &d->srv;
     d->reloading = 0;
     if (job->rc < 0 || atomic_load(&base->cancel)) {
+        srv->metrics.reloads_failed++;
         srv_log("reload failed: %s; keeping %d subjects", job->err, srv->reg.n);
     } else {
-        srv_subjects_replace(&srv->reg, job->loaded, job->nloaded);
+        int nsk = job->skipped.n;
+        int *kept = nsk ? calloc((size_t)nsk, sizeof *kept) : NULL;
+        int nkept = srv_subjects_reload(&srv->reg, job->loaded, job->nloaded, &job->skipped, kept);
         free(job->loaded);
         job->loaded = NULL;
         job->nloaded = 0;
-        srv_log("reloaded %d subjects", srv->reg.n);
+        srv->metrics.reloads_ok++;
+        srv->metrics.subjects_skipped += (uint64_t)nsk;
+        srv->metrics.subjects_kept += (uint64_t)nkept;
+        for (int i = 0; kept && i < nsk; i++)
+            if (kept[i])
+                srv_log("reload: refused the new %s.exr (%s); still serving the loaded \"%s\" until the file "
+                        "reads cleanly",
+                        job->skipped.items[i].name, job->skipped.items[i].why, job->skipped.items[i].name);
+        free(kept);
+        if (nkept) srv_log("reloaded %d subjects (%d kept at their loaded version)", srv->reg.n, nkept);
+        else srv_log("reloaded %d subjects", srv->reg.n);
         if (job->tokens_path[0]) {
             if (job->tokens_rc == 0) {
                 srv_tokens_free(&srv->tokens);
@@ -415,7 +430,11 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     }
     rig_subject **loaded;
     int n;
-    if (srv_load_subjects(cfg->subjects_dir, srv->lim.stale_upload_s, &loaded, &n, err, errlen) < 0) goto fail_subjects;
+    srv_skipped skipped = { 0 };
+    if (srv_load_subjects(cfg->subjects_dir, srv->lim.stale_upload_s, &loaded, &n, &skipped, err, errlen) < 0)
+        goto fail_subjects;
+    srv->metrics.subjects_skipped += (uint64_t)skipped.n;
+    srv_skipped_free(&skipped);
     srv_subjects_replace(&srv->reg, loaded, n);
     free(loaded);
     srv_log("%d subjects from %s", srv->reg.n, cfg->subjects_dir);
@@ -430,6 +449,9 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     }
     if (cfg->emotion_tau_ms > 0) srv->emotions->tau_s = cfg->emotion_tau_ms * 1e-3;
 
+    /* Like the addresses, the Live Link options are refused before any
+     * listener says "listening" (the subjects are loaded by now). */
+    if ((rc = srv_livelink_check(srv, err, errlen)) < 0) goto fail_emotions;
     if (srv_jobs_start(&srv->jobs, &loop, srv->lim.eval_threads, srv->lim.pool_threads, err, errlen) < 0) goto fail_jobs;
     rc = start_listener(d, err, errlen);
     if (rc < 0) goto fail_listen;

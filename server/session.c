@@ -413,6 +413,9 @@ static void upload_work(srv_job *job, srv_worker *w)
                 goto done;
             }
     }
+    /* A photo pasted in instead of an albedo in UV layout is stored (it
+     * is a valid map), but the log says so (docs/CAPTURE.md). */
+    j->unlike_skin = rig_neutral_unlike_skin(m.data, mel.data, (size_t)j->width * (size_t)j->height, &j->edge_share);
     /* The payload is not needed any more: give its memory back early. */
     free(j->buf);
     j->buf = NULL;
@@ -587,10 +590,19 @@ static void upload_done(srv_job *base)
         break;
     }
     if (job->rc == 0 && job->made) {
+        srv->metrics.uploads_ok++;
         srv_log("stored subject \"%s\" in %s", job->name, job->path);
+        if (job->unlike_skin) {
+            srv->metrics.uploads_unlike_skin++;
+            srv_log("warning: the neutral of \"%s\" does not look like skin in UV layout: %.1f %% of its pixels "
+                    "are on the skin model's edge (out of gamut), over %.0f %%; a photo that is not projected into "
+                    "the face's UV layout renders pasted across the head (docs/CAPTURE.md)",
+                    job->name, 100 * job->edge_share, 100 * RIG_UNLIKE_SKIN_SHARE);
+        }
         srv_subject_add(&srv->reg, job->made);
         job->made = NULL;
     } else {
+        srv->metrics.uploads_failed++;
         srv_log("upload of \"%s\" failed: %s", job->name, job->err);
     }
     srv_conn *c = srv_conn_find(srv, job->conn_id);

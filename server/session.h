@@ -32,6 +32,8 @@ typedef struct srv_upload_job {
     int rc, code;
     char err[RIG_ERRMSG_MAX + 64];
     rig_subject *made;
+    int unlike_skin;            /* rig_neutral_unlike_skin: warn, store anyway */
+    double edge_share;
 } srv_upload_job;
 void srv_upload_job_free(srv_upload_job *j);
 
@@ -50,6 +52,8 @@ srv_conn *srv_conn_find(srv_server *srv, uint64_t id);
 
 /* livelink.c: the Live Link Face receiver (--livelink) */
 int srv_livelink_start(srv_server *srv, char *err, size_t errlen);
+/* The --livelink options checked without binding (before any listener). */
+int srv_livelink_check(srv_server *srv, char *err, size_t errlen);
 void srv_livelink_close(srv_server *srv);
 
 #endif

@@ -231,7 +231,9 @@ typedef struct srv_server {
     srv_conn *mconns;
     int nmconns;
     uint64_t metrics_refused, fd_refused;
+    uint64_t metrics_evicted; /* idle ones closed at the cap (metrics.c) */
     long nofile;          /* soft RLIMIT_NOFILE at start */
+    double start_time;    /* the process's start, Unix seconds (metrics.c) */
     srv_deadlines deadlines; /* the streams' max_fps gates (deadline.h) */
 } srv_server;
 

@@ -92,6 +92,53 @@ void srv_subjects_replace(srv_subjects *reg, rig_subject **loaded, int n)
     reg->n = k;
 }
 
+static int by_entry_name(const void *a, const void *b)
+{
+    const srv_subject *x = *(srv_subject *const *)a, *y = *(srv_subject *const *)b;
+    return strcmp(x->s->name, y->s->name);
+}
+
+int srv_subjects_reload(srv_subjects *reg, rig_subject **loaded, int n, const srv_skipped *skipped, int *kept)
+{
+    int nk = skipped ? skipped->n : 0;
+    srv_subject **arr = calloc((size_t)(n + nk > 0 ? n + nk : 1), sizeof *arr);
+    if (!arr) {
+        for (int i = 0; i < n; i++) rig_subject_free(loaded[i]);
+        srv_log("reload: out of memory; keeping the old subjects");
+        return 0;
+    }
+    int k = 0, nkept = 0;
+    for (int i = 0; i < n; i++)
+        if ((arr[k] = wrap(reg, loaded[i]))) k++;
+    /* A file that exists but does not read is most often one being copied
+     * in: dropping the subject would take it away from every viewer for a
+     * file that is about to be good. The old version stays, with its own
+     * reference, until a reload reads the file cleanly (or the file is
+     * gone: then the subject goes). */
+    for (int i = 0; i < nk; i++) {
+        if (kept) kept[i] = 0;
+        const char *name = skipped->items[i].name;
+        srv_subject *old = srv_subject_find(reg, name, strlen(name));
+        if (!old) continue;
+        old->refs++;
+        arr[k++] = old;
+        if (kept) kept[i] = 1;
+        nkept++;
+    }
+    qsort(arr, (size_t)k, sizeof *arr, by_entry_name);
+    for (int i = 0; i < reg->n; i++) srv_subject_release(reg->items[i]);
+    free(reg->items);
+    reg->items = arr;
+    reg->n = k;
+    return nkept;
+}
+
+void srv_skipped_free(srv_skipped *k)
+{
+    free(k->items);
+    memset(k, 0, sizeof *k);
+}
+
 void srv_subject_add(srv_subjects *reg, rig_subject *s)
 {
     srv_subject *w = wrap(reg, s);
@@ -145,7 +192,8 @@ static void remove_if_stale_temp(const char *dir, const char *name, int stale_s)
     if (unlink(path) == 0) srv_log("removed stale upload temporary %s (%lld s old)", path, (long long)(now - st.st_mtime));
 }
 
-int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, char *err, size_t errlen)
+int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, srv_skipped *skipped, char *err,
+                      size_t errlen)
 {
     *out = NULL;
     *n = 0;
@@ -172,6 +220,12 @@ int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, 
         rig_error re;
         if (rig_subject_read(path, &s, &re) < 0) {
             srv_log("skipping subject %s: %s", path, re.msg);
+            if (skipped && SRV_ARRAY_RESERVE(skipped->items, skipped->n, skipped->cap, 8) == 0) {
+                srv_skipped_file *f = &skipped->items[skipped->n++];
+                memcpy(f->name, e->d_name, L - 4);
+                f->name[L - 4] = 0;
+                snprintf(f->why, sizeof f->why, "%.500s", re.msg);
+            }
             continue;
         }
         /* The protocol's subject name is the file name. */

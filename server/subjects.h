@@ -13,6 +13,7 @@
 
 #include "jobs.h"
 #include "rig.h"
+#include "wire.h"
 
 struct srv_subjects;
 
@@ -63,15 +64,33 @@ void srv_subjects_replace(srv_subjects *reg, rig_subject **loaded, int n);
 /* Adds s (ownership passes), replacing one of the same name, keeping the
  * order. Out of memory: s is freed, the registry unchanged. */
 void srv_subject_add(srv_subjects *reg, rig_subject *s);
+/* A subject file the folder scan could not read (srv_load_subjects):
+ * its subject name and why. */
+typedef struct srv_skipped_file {
+    char name[WIRE_NAME_MAX + 1];
+    char why[512];
+} srv_skipped_file;
+typedef struct srv_skipped {
+    srv_skipped_file *items; /* malloc'd; srv_skipped_free */
+    int n, cap;
+} srv_skipped;
+void srv_skipped_free(srv_skipped *k);
+/* A reload's swap: like srv_subjects_replace, except that a subject whose
+ * file is in skipped (unreadable now: half copied, say) and that the
+ * registry holds stays, the loaded version served on until a new file
+ * reads cleanly. Returns how many were kept that way; each one's name is
+ * set in kept[i] (the caller's array of skipped->n entries, may be NULL). */
+int srv_subjects_reload(srv_subjects *reg, rig_subject **loaded, int n, const srv_skipped *skipped, int *kept);
 /* Releases the registry's reference on every subject and frees the array
  * (subjects still held by rigs or jobs live on until released). */
 void srv_subjects_free(srv_subjects *reg);
 
 /* Reads every subject file of dir (names [A-Za-z0-9_.-]{1,63}.exr);
- * unreadable ones are logged and skipped. For startup and the reload job
- * (subjects.c). Also removes interrupted-write temporaries
- * (.NAME.exr.up.PID.ID[.tmp.PID.N]) older than stale_s seconds (0: none),
- * logging each. */
-int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, char *err, size_t errlen);
+ * unreadable ones are logged, skipped, and listed in skipped (may be
+ * NULL). For startup and the reload job (subjects.c). Also removes
+ * interrupted-write temporaries (.NAME.exr.up.PID.ID[.tmp.PID.N]) older
+ * than stale_s seconds (0: none), logging each. */
+int srv_load_subjects(const char *dir, int stale_s, rig_subject ***out, int *n, srv_skipped *skipped, char *err,
+                      size_t errlen);
 
 #endif

@@ -96,18 +96,22 @@ static void send_tick(uv_timer_t *t)
 static int cmd_send(int argc, char **argv)
 {
     if (bcli_wants_help(argc, argv)) {
-        printf("usage: blush-client livelink send FILE.gesichter --to HOST:PORT [--rate HZ] [--loop] [--quiet]\n\n"
+        printf("usage: blush-client livelink send FILE.gesichter --to HOST:PORT [--rate HZ] [--loop] [--quiet]\n"
+               "                                   [--partial]\n\n"
                "Replays a Live Link Face packet recording (.gesichter: gzip, think-biq/LLV's\n"
                "container) as UDP datagrams to HOST:PORT, one every 1/HZ s (default 60), as\n"
                "the phone app would send them: point it at blushd --livelink. --loop repeats\n"
                "until SIGINT/SIGTERM, moving the frame numbers forward on each loop so the\n"
-               "server does not drop the repeats as reordered.\n");
+               "server does not drop the repeats as reordered. A recording cut short (an\n"
+               "interrupted copy: it ends inside a frame) is refused unless --partial, which\n"
+               "plays the whole frames before the cut.\n");
         return BCLI_OK;
     }
     static sender s;
     memset(&s, 0, sizeof s);
     const char *file = NULL, *to = NULL;
     double rate = 60;
+    int partial = 0;
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--to") && v) { to = v; i++; }
@@ -116,6 +120,7 @@ static int cmd_send(int argc, char **argv)
             i++;
         } else if (!strcmp(a, "--loop")) s.loop = 1;
         else if (!strcmp(a, "--quiet")) s.quiet = 1;
+        else if (!strcmp(a, "--partial")) partial = 1;
         else if (a[0] == '-') return bcli_usage_error("livelink send", "unknown option \"%s\"", a);
         else if (!file) file = a;
         else return bcli_usage_error("livelink send", "unexpected argument \"%s\"", a);
@@ -123,10 +128,14 @@ static int cmd_send(int argc, char **argv)
     if (!file || !to) return bcli_usage_error("livelink send", "needs FILE.gesichter and --to HOST:PORT");
     if (parse_to(to, &s.to) < 0) return bcli_usage_error("livelink send", "--to \"%s\" is not HOST:PORT", to);
     blush_client_error err;
-    if (blush_client_recording_load(file, &s.rec, &err) < 0) {
-        bcli_error("livelink send: %s", err.msg);
+    if (blush_client_recording_load_ex(file, partial, &s.rec, &err) < 0) {
+        int cut = strstr(err.msg, "cut short") && strstr(err.msg, "played");
+        bcli_error("livelink send: %s%s", err.msg, cut ? " (--partial plays them)" : "");
         return BCLI_FAIL;
     }
+    if (s.rec->cut)
+        fprintf(stderr, "blush-client livelink send: %s is cut short: playing its %d whole frames of the %u announced\n",
+                file, s.rec->n, s.rec->declared);
     wire_ll_packet first, last;
     if (wire_ll_parse(s.rec->packet[0], s.rec->len[0], &first) == 0 &&
         wire_ll_parse(s.rec->packet[s.rec->n - 1], s.rec->len[s.rec->n - 1], &last) == 0)
@@ -365,16 +374,23 @@ static int cmd_bench(int argc, char **argv)
     if (b.rc) return b.rc;
     qsort(b.lat_state, (size_t)b.nstate, sizeof(double), cmp_d);
     qsort(b.lat_frame, (size_t)b.nframe, sizeof(double), cmp_d);
+    /* No STATE showed a packet: there is no latency to report, so the
+     * error comes alone (a percentile of nothing is no number). */
+    if (b.nstate == 0) {
+        bcli_error("livelink bench: %ld packets sent, but no STATE showed one: is %s the --livelink-rig of the server "
+                   "at %s (and is this host in its --livelink-allow)?",
+                   b.k, target, to);
+        return BCLI_FAIL;
+    }
     printf("livelink bench: %ld packets at %.1f Hz to %s, rig %s, streams max_fps %ld (0: server max)\n", b.k,
            1000.0 / (double)(ms ? ms : 1), to, target, fps);
     printf("  %-30s n=%-5d p50 %7.3f ms  p99 %7.3f ms\n", "UDP packet -> STATE", b.nstate, pct(b.lat_state, b.nstate, 50),
            pct(b.lat_state, b.nstate, 99));
-    printf("  %-30s n=%-5d p50 %7.3f ms  p99 %7.3f ms  (f16 %s)\n", "UDP packet -> hemoglobin frame", b.nframe,
-           pct(b.lat_frame, b.nframe, 50), pct(b.lat_frame, b.nframe, 99), w ? "at --size" : "at the subject's size");
-    if (b.nstate == 0) {
-        bcli_error("livelink bench: no STATE showed a bench packet: is %s the --livelink-rig of the server at %s?", target, to);
-        return BCLI_FAIL;
-    }
+    if (b.nframe > 0)
+        printf("  %-30s n=%-5d p50 %7.3f ms  p99 %7.3f ms  (f16 %s)\n", "UDP packet -> hemoglobin frame", b.nframe,
+               pct(b.lat_frame, b.nframe, 50), pct(b.lat_frame, b.nframe, 99), w ? "at --size" : "at the subject's size");
+    else
+        printf("  %-30s n=0     (no frame showed a bench packet)\n", "UDP packet -> hemoglobin frame");
     return BCLI_OK;
 }
 

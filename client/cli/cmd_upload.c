@@ -191,6 +191,15 @@ int bcli_upload_main(int argc, char **argv)
         return BCLI_FAIL;
     }
 
+    /* A warning, not a refusal: the map is valid, only unlikely to be an
+     * albedo in the face's UV layout (rig.h rig_neutral_unlike_skin). */
+    double edge = 0;
+    if (rig_neutral_unlike_skin(u.map.data, u.melanin.data, (size_t)u.map.width * (size_t)u.map.height, &edge))
+        fprintf(stderr,
+                "blush-client: warning: %s does not look like skin in UV layout: %.1f %% of its pixels are on the "
+                "skin model's edge (out of gamut; over %.0f %% suggests a photo that was not projected onto the "
+                "face's UV layout, or background and hair). It is uploaded anyway; see docs/CAPTURE.md section 1.\n",
+                u.path, 100 * edge, 100 * RIG_UNLIKE_SKIN_SHARE);
     uv_loop_t loop;
     uv_loop_init(&loop);
     blush_client_config cfg;

@@ -400,8 +400,17 @@ typedef struct blush_client_recording {
     uint32_t *len;
     uint8_t *data;          /* the decompressed file */
     size_t size;
+    uint32_t declared;      /* frames the header announces (n, unless cut) */
+    int cut;                /* the file ends inside frame n: only frames before it are here */
 } blush_client_recording;
 int blush_client_recording_load(const char *path, blush_client_recording **out, blush_client_error *err);
+/* A recording cut short (an interrupted copy, an app killed mid-take:
+ * the data, or the gzip stream, ends inside a frame) is refused by
+ * blush_client_recording_load with an error that says so and how many
+ * whole frames come before the cut; with keep_cut set those frames are
+ * loaded instead (cut = 1). A corrupt frame length is refused either way. */
+int blush_client_recording_load_ex(const char *path, int keep_cut, blush_client_recording **out,
+                                   blush_client_error *err);
 void blush_client_recording_free(blush_client_recording *r);
 
 /* Zero means default everywhere. */

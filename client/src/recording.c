@@ -24,13 +24,19 @@ void blush_client_recording_free(blush_client_recording *r)
 
 int blush_client_recording_load(const char *path, blush_client_recording **out, blush_client_error *err)
 {
+    return blush_client_recording_load_ex(path, 0, out, err);
+}
+
+int blush_client_recording_load_ex(const char *path, int keep_cut, blush_client_recording **out,
+                                   blush_client_error *err)
+{
     *out = NULL;
     gzFile g = gzopen(path, "rb");
     if (!g) return blush_client_error_set(err, BLUSH_CLIENT_EIO, "%s: %s", path, strerror(errno ? errno : ENOENT));
     blush_client_recording *r = calloc(1, sizeof *r);
     size_t cap = 1 << 16;
     uint8_t *buf = malloc(cap);
-    int rc = 0;
+    int rc = 0, gz_cut = 0;
     if (!r || !buf) { rc = blush_client_error_set(err, BLUSH_CLIENT_ENOMEM, "%s: out of memory", path); goto fail; }
     for (;;) {
         if (r->size == cap) {
@@ -48,6 +54,11 @@ int blush_client_recording_load(const char *path, blush_client_recording **out, 
         if (k < 0) {
             int zerr;
             const char *msg = gzerror(g, &zerr);
+            /* A gzip stream that stops early (Z_BUF_ERROR: "unexpected end
+             * of file") is a file cut short, not garbage: what was
+             * decompressed so far goes on to the frame check below, which
+             * names the cut. */
+            if (zerr == Z_BUF_ERROR && r->size > 0) { gz_cut = 1; break; }
             rc = blush_client_error_set(err, BLUSH_CLIENT_EFORMAT, "%s: not a readable gzip file (%s)", path, msg);
             goto fail;
         }
@@ -73,18 +84,32 @@ int blush_client_recording_load(const char *path, blush_client_recording **out, 
     r->len = calloc(n, sizeof *r->len);
     if (!r->packet || !r->len) { rc = blush_client_error_set(err, BLUSH_CLIENT_ENOMEM, "%s: out of memory", path); goto fail; }
     size_t off = 5;
+    r->declared = n;
     for (uint32_t i = 0; i < n; i++) {
-        if (r->size - off < 4) {
-            rc = blush_client_error_set(err, BLUSH_CLIENT_EFORMAT, "%s: frame %u: length cut off at byte %zu", path, i, off);
+        uint32_t L = r->size - off >= 4 ? be32(r->data + off) : 0;
+        if (r->size - off >= 4 && (L == 0 || L > BLUSH_CLIENT_LL_MAX_PACKET)) {
+            rc = blush_client_error_set(err, BLUSH_CLIENT_EFORMAT,
+                                        "%s: frame %u: length %u is not a datagram's (1..%d bytes): the file is corrupt "
+                                        "there", path, i + 1, L, BLUSH_CLIENT_LL_MAX_PACKET);
             goto fail;
         }
-        uint32_t L = be32(r->data + off);
+        if (r->size - off < 4 || L > r->size - off - 4) {
+            /* Cut short: the data ends inside frame i + 1. */
+            if (!keep_cut || i == 0) {
+                rc = blush_client_error_set(err, BLUSH_CLIENT_EFORMAT,
+                                            "%s: the recording is cut short: it ends inside frame %u of the %u its "
+                                            "header announces (%s); the %u frames before the cut are whole%s",
+                                            path, i + 1, n,
+                                            gz_cut ? "the gzip stream stops early" : "the last frame's bytes are missing",
+                                            i, i ? " and can be played on their own" : "");
+                goto fail;
+            }
+            n = i;
+            r->cut = 1;
+            off = r->size;
+            break;
+        }
         off += 4;
-        if (L == 0 || L > BLUSH_CLIENT_LL_MAX_PACKET || L > r->size - off) {
-            rc = blush_client_error_set(err, BLUSH_CLIENT_EFORMAT, "%s: frame %u: length %u is 0, over %d or past the end",
-                                        path, i, L, BLUSH_CLIENT_LL_MAX_PACKET);
-            goto fail;
-        }
         r->packet[i] = r->data + off;
         r->len[i] = L;
         off += L;

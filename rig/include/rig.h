@@ -236,6 +236,17 @@ void rig_hemoglobin_ramp(int level, uint8_t rgb[3]);
 void rig_hemoglobin_colour(double chd, double lo, double hi, uint8_t rgb[3]);
 /* "LO:HI" with LO < HI, both finite (the --preview-range option). */
 int rig_hemoglobin_range_parse(const char *s, double *lo, double *hi);
+/* Does a neutral map look like skin in UV layout? `blush unmix` gives a
+ * colour skin cannot have (background, hair, clothes, a shaded photo) the
+ * chromophores of the closest reachable one, which sits on the edge of the
+ * skin table: hemoglobin 0 or near SKIN_CHD_MAX, melanin 0 or near
+ * SKIN_CM_MAX. A captured albedo in UV layout has almost no such pixels
+ * (the synthetic skin types 1-6: none), a photo pasted in most (a 256²
+ * portrait: 78 %). *edge_share gets the share of pixels on an edge; the
+ * result is 1 when it is over RIG_UNLIKE_SKIN_SHARE. melanin may be NULL
+ * (hemoglobin only). For a warning, never a refusal. */
+#define RIG_UNLIKE_SKIN_SHARE 0.10
+int rig_neutral_unlike_skin(const float *hemoglobin, const float *melanin, size_t n, double *edge_share);
 /* Interleaved RGB preview of a w×h map; with_bar adds a labelled colour
  * bar on the right, so the image is *out_w (> w) wide. *out is malloc'd. */
 int rig_hemoglobin_preview(const float *map, int w, int h, double lo, double hi, int with_bar,

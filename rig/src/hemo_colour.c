@@ -141,3 +141,23 @@ int rig_hemoglobin_preview_png(const char *path, const float *map, int w, int h,
     free(px);
     return rc;
 }
+
+/* The skin table's edges (skin.h SKIN_CHD_MAX 0.32, SKIN_CM_MAX 0.5; rig
+ * does not depend on skin): exact zero, or within 3 % of the top, which
+ * is where a projected colour lands. */
+int rig_neutral_unlike_skin(const float *hemoglobin, const float *melanin, size_t n, double *edge_share)
+{
+    size_t edge = 0;
+    for (size_t i = 0; i < n; i++) {
+        float h = hemoglobin[i];
+        int e = !(h > 1e-6f) || h >= 0.97f * 0.32f;
+        if (melanin) {
+            float m = melanin[i];
+            e |= !(m > 1e-6f) || m >= 0.97f * 0.5f;
+        }
+        edge += (size_t)e;
+    }
+    double share = n ? (double)edge / (double)n : 0.0;
+    if (edge_share) *edge_share = share;
+    return share > RIG_UNLIKE_SKIN_SHARE;
+}

@@ -93,7 +93,28 @@ static void test_recording_errors(void)
     fwrite(c, 1, sizeof c, f);
     fclose(f);
     ASSERT_EQ_INT(blush_client_recording_load(path, &r, &err), BLUSH_CLIENT_EFORMAT);
-    ASSERT_STR_CONTAINS(err.msg, "past the end");
+    ASSERT_STR_CONTAINS(err.msg, "cut short: it ends inside frame 1 of the 1");
+    /* Frame 2 of 2 cut: refused, or with keep_cut its first frame alone. */
+    uint8_t d[18] = { 6, 0, 0, 0, 2, 0, 0, 0, 3, 1, 2, 3, 0, 0, 0, 9, 7, 7 };
+    f = fopen(path, "wb");
+    fwrite(d, 1, sizeof d, f);
+    fclose(f);
+    ASSERT_EQ_INT(blush_client_recording_load(path, &r, &err), BLUSH_CLIENT_EFORMAT);
+    ASSERT_STR_CONTAINS(err.msg, "frame 2 of the 2");
+    ASSERT_STR_CONTAINS(err.msg, "the 1 frames before the cut are whole");
+    ASSERT_EQ_INT(blush_client_recording_load_ex(path, 1, &r, &err), 0);
+    ASSERT_EQ_INT(r->n, 1);
+    ASSERT_EQ_INT(r->cut, 1);
+    ASSERT_EQ_INT((int)r->declared, 2);
+    ASSERT_EQ_INT((int)r->len[0], 3);
+    blush_client_recording_free(r);
+    /* A zero length is corruption, not a cut. */
+    d[8] = 0;
+    f = fopen(path, "wb");
+    fwrite(d, 1, sizeof d, f);
+    fclose(f);
+    ASSERT_EQ_INT(blush_client_recording_load_ex(path, 1, &r, &err), BLUSH_CLIENT_EFORMAT);
+    ASSERT_STR_CONTAINS(err.msg, "frame 1: length 0 is not a datagram's");
     ASSERT_EQ_INT(blush_client_recording_load("/nonexistent/x.gesichter", &r, &err), BLUSH_CLIENT_EIO);
 }
 
