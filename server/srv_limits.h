@@ -103,7 +103,7 @@
       "Keeps a busy server well under 1 GiB; only products some live stream still asks for are kept at all.") \
     X("metrics-max-connections", metrics_max_connections, INT, 16, 1, 10000, \
       "--metrics connections at once", \
-      "A scraper and a health check need one each; more are answered 503 and closed.") \
+      "A scraper and a health check need one each; at the cap the oldest idle one (no request yet) is closed for a new one, and only when all are mid-request is the new one answered 503.") \
     X("metrics-timeout", metrics_timeout_ms, INT, 5000, 1, 3600000, \
       "ms for a --metrics request and its response", \
       "A slowloris peer is closed after it.") \

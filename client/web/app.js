@@ -6,11 +6,18 @@ import * as W from './wire.js';
 import * as C from './colour.js';
 
 const $ = (id) => document.getElementById(id);
-// Frames are asked for at the subject's size, but no larger than the canvas
-// shows them (CSS pixels × device pixel ratio), and never above 1024: a
-// preview, not the master.
+// Rendered frames are a camera's picture, not the subject's maps: they are
+// asked for at the size the canvas shows them in device pixels (CSS pixels
+// × devicePixelRatio), capped only by the server's max_width/max_height,
+// so a 256² subject is not upscaled (and blurred) in the browser. The
+// hemoglobin map is data: it comes at the subject's size, but no larger
+// than it is shown, and never above 1024 (a preview, not the master).
 const MAX_SIDE = 1024;
-const shownSide = () => Math.max(256, Math.ceil(($('render').clientWidth || 512) * (window.devicePixelRatio || 1)));
+const dpr = () => window.devicePixelRatio || 1;
+const shownSide = () => Math.max(256, Math.ceil(($('render').clientWidth || 512) * dpr()));
+// A size change of the canvas (window, compare mode) past this fraction
+// asks for frames at the new size.
+const RESIZE_STEP = 0.15;
 const MAX_FPS = 30;
 // Hemoglobin is shown in the one documented mapping (colour.js, the twin of
 // rig_hemoglobin_colour), over a fixed range so that a change of state
@@ -82,6 +89,8 @@ function friendly(e) {
   }
 }
 
+// The banner floats over the page (style.css): it never moves the views,
+// so a message cannot push the page into scrolling. A click dismisses it.
 function showError(text) {
   const el = $('error');
   el.textContent = text;
@@ -295,6 +304,13 @@ function fit(w, h) {
   const k = Math.min(1, wl / w, hl / h);
   return [Math.max(1, Math.round(w * k)), Math.max(1, Math.round(h * k))];
 }
+// A rendered (or albedo) frame's size for the canvas id: square, as the
+// canvas is, at its device-pixel size within the server's limits.
+function frameSize(id) {
+  const css = $(id).clientWidth || $('render').clientWidth || 512;
+  const side = Math.max(64, Math.round(css * dpr()));
+  return [Math.min(side, S.welcome.maxWidth), Math.min(side, S.welcome.maxHeight)];
+}
 
 async function openSubject(restoring) {
   if (S.handle) {
@@ -313,20 +329,24 @@ async function openSubject(restoring) {
   $('opened').textContent = `${o.subject} / ${S.instance || '(private)'} · handle ${o.handle}`;
   buildSliders();
   const [w, h] = fit(o.width, o.height);
-  let render;
+  const [rw, rh] = frameSize('render');
+  let render, params;
   try {
-    render = await request((id) => W.subscribe(id, { handle: o.handle, content: W.CONTENT.RENDER,
-      encoding: W.ENC.JPEG, width: w, height: h, maxFps: MAX_FPS, quality: 85 }));
+    params = { handle: o.handle, content: W.CONTENT.RENDER, encoding: W.ENC.JPEG, width: rw, height: rh,
+      maxFps: MAX_FPS, quality: 85 };
+    render = await request((id) => W.subscribe(id, params));
     S.renderLabel = 'rendered frame';
   } catch (e) {
     if (!(e instanceof ServerError) || e.code !== W.CODE.UNSUPPORTED) throw e;
-    // No renderer on this server: the albedo is the next best colour view.
-    render = await request((id) => W.subscribe(id, { handle: o.handle, content: W.CONTENT.ALBEDO,
-      encoding: W.ENC.JPEG, width: w, height: h, maxFps: MAX_FPS, quality: 85 }));
+    // No renderer on this server: the albedo is the next best colour view
+    // (a map: at the subject's size, as the hemoglobin).
+    params = { handle: o.handle, content: W.CONTENT.ALBEDO, encoding: W.ENC.JPEG, width: w, height: h,
+      maxFps: MAX_FPS, quality: 85 };
+    render = await request((id) => W.subscribe(id, params));
     S.renderLabel = `albedo (no rendered frames: ${e.message})`;
   }
   $('render-label').textContent = S.renderLabel;
-  S.streams.set(render.stream, newStream('render', 'render'));
+  S.streams.set(render.stream, newStream('render', 'render', params));
   const hemo = await request((id) => W.subscribe(id, { handle: o.handle, content: W.CONTENT.HEMOGLOBIN,
     encoding: W.ENC.F16, width: w, height: h, maxFps: MAX_FPS }));
   S.streams.set(hemo.stream, newStream('hemo', 'hemo'));
@@ -345,7 +365,38 @@ async function openSubject(restoring) {
   if (restoring && S.stateSent && canOperate()) sendState();
 }
 
-const newStream = (kind, canvas) => ({ kind, canvas, drawn: 0, queued: 0, seen: new Set(), n: 0, t0: performance.now() });
+const newStream = (kind, canvas, params = null) => ({ kind, canvas, params, drawn: 0, queued: 0, seen: new Set(), n: 0,
+  t0: performance.now() });
+
+// The canvas of a rendered stream changed size (window, compare mode, a
+// phone turned): its frames are asked for again at the new size, once the
+// change has settled and only past RESIZE_STEP (a few pixels are not worth
+// a new subscription). Albedo streams are maps and keep their size.
+let resizeTimer = 0;
+function onCanvasResize() {
+  clearTimeout(resizeTimer);
+  resizeTimer = setTimeout(() => { resubscribeRendered().catch((e) => showError(friendly(e))); }, 250);
+}
+async function resubscribeRendered() {
+  if (!S.welcome) return;
+  for (const [sid, st] of [...S.streams]) {
+    const p = st.params;
+    if (!p || p.content !== W.CONTENT.RENDER || !$(st.canvas).clientWidth) continue;
+    const [w, h] = frameSize(st.canvas);
+    if (Math.abs(w - p.width) / p.width < RESIZE_STEP) continue;
+    const np = { ...p, width: w, height: h };
+    const sub = await request((id) => W.subscribe(id, np));
+    // The new stream first, then the old one goes: no gap without frames.
+    S.streams.set(sub.stream, newStream(st.kind, st.canvas, np));
+    S.streams.delete(sid);
+    await request((id) => W.unsubscribe(id, sid)).catch(() => {});
+  }
+}
+if (window.ResizeObserver) {
+  const ro = new ResizeObserver(onCanvasResize);
+  ro.observe($('render'));
+  ro.observe($('neutral'));
+}
 
 // The comparison view: a private rig of the same subject, left at the
 // neutral state, whose frame is shown beside (or split with) the current one.
@@ -353,11 +404,11 @@ async function openNeutral() {
   if (!S.handle || S.neutralHandle) return;
   const o = await request((id) => W.open(id, S.subject, ''));
   S.neutralHandle = o.handle;
-  const [w, h] = fit(o.width, o.height);
   const content = S.renderLabel === 'rendered frame' ? W.CONTENT.RENDER : W.CONTENT.ALBEDO;
-  const sub = await request((id) => W.subscribe(id, { handle: o.handle, content, encoding: W.ENC.JPEG, width: w, height: h,
-    maxFps: NEUTRAL_FPS, quality: 85 }));
-  S.streams.set(sub.stream, newStream('neutral', 'neutral'));
+  const [w, h] = content === W.CONTENT.RENDER ? frameSize('neutral') : fit(o.width, o.height);
+  const params = { handle: o.handle, content, encoding: W.ENC.JPEG, width: w, height: h, maxFps: NEUTRAL_FPS, quality: 85 };
+  const sub = await request((id) => W.subscribe(id, params));
+  S.streams.set(sub.stream, newStream('neutral', 'neutral', params));
 }
 async function closeNeutral() {
   const h = S.neutralHandle;
@@ -382,6 +433,32 @@ function applySplit() {
   const x = Number($('split-pos').value);
   $('neutral-fig').style.clipPath = S.compare === 'split' ? `inset(0 ${100 - x}% 0 0)` : '';
   document.querySelector('.frame-box').style.setProperty('--split', `${x}%`);
+}
+// The divider is dragged on the picture itself (mouse, pen or finger); the
+// range slider under it stays for the keyboard.
+function splitFromPointer(ev) {
+  const r = $('render').getBoundingClientRect();
+  if (!r.width) return;
+  const x = Math.round(Math.max(0, Math.min(1, (ev.clientX - r.left) / r.width)) * 100);
+  $('split-pos').value = String(x);
+  applySplit();
+}
+{
+  const box = document.querySelector('.frame-box');
+  box.addEventListener('pointerdown', (ev) => {
+    if (S.compare !== 'split' || ev.button > 0) return;
+    ev.preventDefault();
+    box.setPointerCapture(ev.pointerId);
+    box.classList.add('dragging');
+    splitFromPointer(ev);
+  });
+  box.addEventListener('pointermove', (ev) => { if (box.hasPointerCapture(ev.pointerId)) splitFromPointer(ev); });
+  const end = (ev) => {
+    if (box.hasPointerCapture(ev.pointerId)) box.releasePointerCapture(ev.pointerId);
+    box.classList.remove('dragging');
+  };
+  box.addEventListener('pointerup', end);
+  box.addEventListener('pointercancel', end);
 }
 
 // ------------------------------------------------------------------
@@ -508,15 +585,22 @@ function onState(m) {
     curves: Object.fromEntries(m.curves) };
   S.applied = S.lastState.weights;
   S.curves = m.curves;
-  for (const [b, v] of m.weights) showValue(`w-${b}`, v);
-  showValue('w-global-scale', m.globalScale);
-  // Without curves, what is applied is what operators set: adopt it, so
-  // this page's next move starts from the shared state, not a stale one.
-  // With curves, part of it is derived from the face and is not ours.
-  if (!m.curves.length && !S.dragging) {
-    for (const [b, v] of m.weights) S.weights[b] = v;
-    S.scale = m.globalScale;
+  // The sliders are the operators' weights, the APPLIED bars what the rig
+  // applies. Without curves the two are the same: the sliders follow it
+  // (other operators, timelines) and this page adopts it, so its next move
+  // starts from the shared state. With face tracking, STATE's weights are
+  // the operators' plus what the face derives: not anyone's setting, so
+  // the sliders keep the operators' weights as last seen (or as this page
+  // set them) and only the bars move with the face. The global scale is
+  // never derived.
+  const tracking = m.curves.length > 0;
+  if (!tracking) {
+    for (const [b, v] of m.weights) showValue(`w-${b}`, v);
+    if (!S.dragging) for (const [b, v] of m.weights) S.weights[b] = v;
   }
+  showValue('w-global-scale', m.globalScale);
+  if (!S.dragging) S.scale = m.globalScale;
+  $('tracking-note').hidden = !tracking;
   drawWeights(m.weights);
   drawCurves(m.curves);
   if (S.recording) recordRow(m);
@@ -755,6 +839,7 @@ $('open').addEventListener('click', () => {
 window.addEventListener('beforeunload', () => { if (S.ws) send(W.bye(S.nextId++)); });
 $('compare').addEventListener('change', () => setCompare($('compare').value));
 $('split-pos').addEventListener('input', applySplit);
+$('error').addEventListener('click', hideError);
 drawColourBar();
 
 // The address may name what to open: ?subject=S&instance=I#token=T (what

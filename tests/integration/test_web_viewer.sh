@@ -78,7 +78,7 @@ BLUSH_VIEWER_URL="http://127.0.0.1:$PORT/" BLUSH_OPERATOR_TOKEN=$OP BLUSH_VIEWER
     BLUSH_OUTAGE_URL="http://127.0.0.1:$(cat "$W/http-port2")/" BLUSH_OUTAGE_PID=$SERVER2 \
     BLUSH_ARTIFACT_DIR=$ART CHROMIUM=$CHROMIUM \
     timeout 300 node --test --test-concurrency=1 "$SRC/tests/web/viewer.test.mjs" || fail "viewer.test.mjs"
-for f in viewer viewer-compare-side viewer-compare-split viewer-1920x1080 viewer-phone viewer-outage; do
+for f in viewer viewer-compare-side viewer-compare-split viewer-1920x1080 viewer-phone viewer-outage viewer-side-1920x1080 viewer-split-1920x1080; do
     [ -s "$ART/$f.png" ] || fail "no screenshot $f.png"
 done
 wait "$SERVER2" 2>/dev/null || true # stopped by the outage test

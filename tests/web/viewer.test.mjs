@@ -208,10 +208,18 @@ test('sliders follow STATE; face tracking shows; a take is recorded', async () =
   });
   const st = await v.evaluate(() => window.blushViewer.lastState);
   assert.ok(st.weights.happiness > 0.1, `happiness derived from the smile (${st.weights.happiness})`);
-  assert.ok(Number(await v.inputValue('#w-happiness')) > 0.1, 'the happiness slider followed');
+  // The derived happiness shows in the APPLIED bars; the sliders keep the
+  // operators' weights (anger 1 as set, happiness 0: nobody set it).
+  assert.ok(Number(await v.textContent('#applied [data-basis=happiness] output')) > 0.1, 'the applied bar shows the smile');
+  assert.equal(await v.inputValue('#w-happiness'), '0', 'the happiness slider is the operators\' 0');
+  assert.equal(await v.inputValue('#w-anger'), '1', 'the anger slider is the operator\'s 1');
+  assert.equal(await v.isHidden('#tracking-note'), false, 'a note says what the sliders show');
   assert.equal(await v.textContent('#curves-note'), '', 'curves are drawn');
-  // The operator's page follows too (it did not move happiness itself).
-  await o.waitForFunction(() => Number(document.getElementById('w-happiness').value) > 0.1);
+  // The operator's page: the same (its own weights on the sliders).
+  await o.waitForFunction(() => Number(document.querySelector('#applied [data-basis=happiness] output').textContent) > 0.1);
+  assert.equal(await o.inputValue('#w-happiness'), '0');
+  assert.equal(await o.inputValue('#w-anger'), '1');
+  assert.equal(await o.evaluate(() => window.blushViewer.weights.happiness || 0), 0, 'nothing derived became the operator\'s');
   await v.screenshot({ path: join(ARTIFACTS, 'viewer-livelink.png') });
   const download = v.waitForEvent('download');
   await v.click('#record');
@@ -337,7 +345,8 @@ test('layout: fills 1920x1080, stacks on a phone', async () => {
   const L = await big.evaluate(() => {
     const r = (id) => document.getElementById(id).getBoundingClientRect().toJSON();
     return { render: r('render'), hemo: r('hemo'), controls: document.querySelector('.controls').getBoundingClientRect().toJSON(),
-      scrollW: document.documentElement.scrollWidth, side: document.getElementById('render').width };
+      scrollW: document.documentElement.scrollWidth, side: document.getElementById('render').width,
+      hemoW: document.getElementById('hemo').width };
   });
   console.log(`1920x1080: render ${L.render.width.toFixed(0)} px, hemoglobin ${L.hemo.width.toFixed(0)} px, controls at x ${L.controls.left.toFixed(0)}, frames asked ${L.side} px`);
   assert.ok(L.render.width >= 700 && L.hemo.width >= 650, `the views use the window (${L.render.width}, ${L.hemo.width})`);
@@ -345,9 +354,11 @@ test('layout: fills 1920x1080, stacks on a phone', async () => {
   assert.ok(L.hemo.left > L.render.right, 'the views side by side');
   assert.ok(L.controls.left > L.hemo.right && L.controls.right <= 1920, 'the controls to the right, inside');
   assert.ok(L.scrollW <= 1920, `no horizontal scroll (${L.scrollW})`);
-  // Frames are asked for at min(subject, shown size × dpr, 1024): the
-  // 256² test subject is smaller than the 765 px canvas, so its own size.
-  assert.equal(L.side, 256, `frames asked at the subject's size (${L.side})`);
+  // Rendered frames are asked for at the canvas's device-pixel size (dpr 1
+  // here), not the 256² subject's: no upscaling in the browser. The map
+  // stays at the subject's size.
+  assert.ok(Math.abs(L.side - Math.round(L.render.width)) <= 2, `rendered frames at the canvas size (${L.side} for ${L.render.width})`);
+  assert.equal(L.hemoW, 256, `the map at the subject's size (${L.hemoW})`);
   await big.screenshot({ path: join(ARTIFACTS, 'viewer-1920x1080.png') });
   await big.context().close();
 
@@ -357,8 +368,10 @@ test('layout: fills 1920x1080, stacks on a phone', async () => {
   const P = await phone.evaluate(() => {
     const r = (id) => document.getElementById(id).getBoundingClientRect().toJSON();
     return { render: r('render'), hemo: r('hemo'), controls: document.querySelector('.controls').getBoundingClientRect().toJSON(),
-      scrollW: document.documentElement.scrollWidth };
+      scrollW: document.documentElement.scrollWidth, side: document.getElementById('render').width };
   });
+  // devicePixelRatio 2: the frame is asked for at twice the CSS width.
+  assert.ok(Math.abs(P.side - Math.round(2 * P.render.width)) <= 3, `phone frames at 2 × ${P.render.width} (${P.side})`);
   console.log(`390x844 phone: render ${P.render.width.toFixed(0)} px at y ${P.render.top.toFixed(0)}, hemoglobin at y ${P.hemo.top.toFixed(0)}, controls at y ${P.controls.top.toFixed(0)}`);
   assert.ok(P.hemo.top >= P.render.bottom, 'stacked: the map below the frame');
   assert.ok(P.controls.top >= P.hemo.bottom, 'stacked: the controls below the map');
@@ -366,6 +379,96 @@ test('layout: fills 1920x1080, stacks on a phone', async () => {
   assert.ok(P.scrollW <= 390, `no horizontal scroll (${P.scrollW})`);
   await phone.screenshot({ path: join(ARTIFACTS, 'viewer-phone.png'), fullPage: true });
   await phone.context().close();
+});
+
+// Sharp frames at the canvas size, a floating error banner, side by side
+// that fills a 1920x1080 window, and a split divider dragged on the
+// picture. Failures are collected so that every screenshot is taken.
+test('viewer layout: frames at canvas size, floating banner, side by side fills, split drags', async () => {
+  const bad = [];
+  const check = (ok, msg) => { if (!ok) bad.push(msg); };
+  const big = await page({ width: 1920, height: 1080 }, `${URL_}?subject=face&instance=shots#token=${OPERATOR}`);
+  await big.waitForFunction(() => window.blushViewer.stats.frames.hemo >= 1 && window.blushViewer.stats.frames.render >= 1);
+  await big.click('#presets button[data-preset="anger ×1.27"]');
+  await big.waitForTimeout(800);
+  const box = (p, id) => p.evaluate((id) => document.getElementById(id).getBoundingClientRect().toJSON(), id);
+  const r0 = await box(big, 'render');
+  const side0 = await big.evaluate(() => document.getElementById('render').width);
+  console.log(`1920x1080: render canvas ${r0.width.toFixed(0)} css px shows a ${side0} px frame`);
+  check(side0 >= Math.round(r0.width) - 2, `rendered frame ${side0} px for a ${r0.width} px canvas`);
+  await big.screenshot({ path: join(ARTIFACTS, 'viewer-sharp-1920x1080.png') });
+  // An error: the banner floats, the page does not grow or scroll.
+  const h0 = await big.evaluate(() => document.documentElement.scrollHeight);
+  await big.fill('#instance', 'no spaces allowed');
+  await big.click('#open');
+  await big.waitForSelector('#error:not([hidden])');
+  const h1 = await big.evaluate(() => document.documentElement.scrollHeight);
+  const r1 = await box(big, 'render');
+  console.log(`error banner: page height ${h0} -> ${h1} px, render top ${r0.top.toFixed(0)} -> ${r1.top.toFixed(0)}`);
+  check(h1 <= 1080, `the banner made the page scroll (${h1} px high)`);
+  check(Math.abs(r1.top - r0.top) < 1, `the banner moved the views (${r0.top} -> ${r1.top})`);
+  await big.screenshot({ path: join(ARTIFACTS, 'viewer-error-1920x1080.png') });
+  await big.click('#error');
+  check(await big.isHidden('#error'), 'a click dismisses the banner');
+  await big.fill('#instance', 'shots');
+  // Side by side fills the window: neutral and current each ~ the height.
+  await big.selectOption('#compare', 'side');
+  await big.waitForFunction(() => (window.blushViewer.stats.frames.neutral || 0) >= 1);
+  await big.waitForTimeout(1200); // the resize settles, frames at the new size
+  const n = await box(big, 'neutral'), c = await box(big, 'render');
+  const used = (n.width * n.height + c.width * c.height) / (1920 * 1080);
+  console.log(`side by side 1920x1080: neutral ${n.width.toFixed(0)} px, current ${c.width.toFixed(0)} px, ${(100 * used).toFixed(0)} % of the window`);
+  check(n.width >= 700 && c.width >= 700, `side by side frames are small (${n.width}, ${c.width})`);
+  check(n.bottom <= 1080 && c.bottom <= 1080, 'side by side frames fit the window height');
+  check(used >= 0.5, `side by side uses ${(100 * used).toFixed(0)} % of the window`);
+  check(n.right <= c.left + 1, 'neutral left of current');
+  // Within 15 % of the canvas the frames keep their size (714 for 769 here).
+  const sideNow = await big.evaluate(() => document.getElementById('render').width);
+  check(Math.abs(sideNow - c.width) / c.width < 0.15, `side by side, frames at ${sideNow} px for ${c.width} px`);
+  await big.screenshot({ path: join(ARTIFACTS, 'viewer-side-1920x1080.png') });
+  // Split: drag on the picture from 50 % to 25 %.
+  await big.selectOption('#compare', 'split');
+  await big.waitForTimeout(600);
+  const s = await box(big, 'render');
+  await big.mouse.move(s.left + 0.5 * s.width, s.top + 0.5 * s.height);
+  await big.mouse.down();
+  await big.mouse.move(s.left + 0.4 * s.width, s.top + 0.5 * s.height, { steps: 4 });
+  await big.mouse.move(s.left + 0.25 * s.width, s.top + 0.45 * s.height, { steps: 4 });
+  await big.mouse.up();
+  const pos = Number(await big.inputValue('#split-pos'));
+  const clip = await big.evaluate(() => document.getElementById('neutral-fig').style.clipPath);
+  console.log(`split dragged on the picture to ${pos} % (${clip})`);
+  check(Math.abs(pos - 25) <= 1, `dragging the picture moved the divider to ${pos}, not 25`);
+  check(clip === 'inset(0px 75% 0px 0px)', `clip ${clip}`);
+  await big.screenshot({ path: join(ARTIFACTS, 'viewer-split-1920x1080.png') });
+  // A smaller window: frames are asked for again at the new canvas size.
+  await big.selectOption('#compare', 'none');
+  await big.setViewportSize({ width: 1200, height: 700 });
+  await big.waitForTimeout(300);
+  const small = await box(big, 'render');
+  await big.waitForFunction((w) => Math.abs(document.getElementById('render').width - w) <= 2, Math.round(small.width),
+    { timeout: 8000 }).catch(() => {});
+  const sideSmall = await big.evaluate(() => document.getElementById('render').width);
+  console.log(`window 1200x700: render canvas ${small.width.toFixed(0)} css px shows a ${sideSmall} px frame`);
+  check(Math.abs(sideSmall - Math.round(small.width)) <= 2, `after the resize, frames at ${sideSmall} px for ${small.width} px`);
+  await big.context().close();
+  // The phone: side by side stacks, the banner floats, the divider drags by touch.
+  const phone = await page({ width: 390, height: 844 }, `${URL_}?subject=face&instance=shots#token=${OPERATOR}`,
+    { deviceScaleFactor: 2, isMobile: true, hasTouch: true });
+  await phone.waitForFunction(() => window.blushViewer.stats.frames.hemo >= 1 && window.blushViewer.stats.frames.render >= 1);
+  await phone.selectOption('#compare', 'side');
+  await phone.waitForFunction(() => (window.blushViewer.stats.frames.neutral || 0) >= 1);
+  const ph0 = await phone.evaluate(() => document.documentElement.scrollHeight);
+  await phone.fill('#instance', 'no spaces');
+  await phone.click('#open');
+  await phone.waitForSelector('#error:not([hidden])');
+  const ph1 = await phone.evaluate(() => document.documentElement.scrollHeight);
+  check(ph1 === ph0, `the banner changed the phone page's height (${ph0} -> ${ph1})`);
+  const pw = await phone.evaluate(() => document.documentElement.scrollWidth);
+  check(pw <= 390, `phone scrolls sideways (${pw})`);
+  await phone.screenshot({ path: join(ARTIFACTS, 'viewer-side-phone.png') });
+  await phone.context().close();
+  assert.deepEqual(bad, []);
 });
 
 // Item 9: a server outage dims the frame, says since when, and stops the
