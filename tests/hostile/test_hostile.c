@@ -905,8 +905,10 @@ H(x_metrics_idle_flood)
     for (int i = 0; i < 12; i++) { fds[i] = open_nonblocking(sv->mport); usleep(2000); }
     usleep(50000);
     int code = healthz(sv->mport);
-    ASSERT_EQ_INT(code, 503); /* eight idle peers fill the cap: refused, with an answer */
-    ASSERT(log_contains(sv, "metrics connection refused"));
+    /* Eight idle peers fill the cap: the oldest of them gives way, and the
+     * probe is answered (a flood must not fail a liveness probe). */
+    ASSERT_EQ_INT(code, 200);
+    ASSERT(log_contains(sv, "closed the oldest idle one"));
     for (int i = 0; i < 12; i++) close(fds[i]);
 }
 H(x_metrics_idle_expire)
