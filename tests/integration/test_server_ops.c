@@ -80,9 +80,9 @@ static void test_reload_keeps_half_copied_subject(void)
     write_bytes(path, whole, n / 2); /* the copy in progress */
     kill(sv.pid, SIGHUP);
     ASSERT(wait_log(&sv, "reloaded", 10000));
+    ASSERT(listed(&c, "hero"));
     ASSERT(log_contains(&sv, "refused the new hero.exr"));
     ASSERT(log_contains(&sv, "still serving the loaded \"hero\""));
-    ASSERT(listed(&c, "hero"));
     uint32_t h = do_open(&c, "hero", "");
     uint32_t s = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
     frame f;
