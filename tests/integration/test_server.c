@@ -1438,7 +1438,7 @@ static void test_issue17_metrics_flood_leaves_descriptors(void)
     ASSERT_EQ_INT(hello_as(&c, sv.port, "any"), WIRE_ROLE_OPERATOR);
     ping_ok(&c);
     int code = healthz(sv.mport);
-    ASSERT_GT(code, 0); /* an HTTP answer, not EOF; 503 while the cap is full */
+    ASSERT_GT(code, 0); /* an HTTP answer, not EOF (test_server_ops: 200 at the cap) */
     ASSERT(log_contains(&sv, "metrics connection"));
     for (int i = 0; i < 1100; i++) if (fds[i] >= 0) close(fds[i]);
     usleep(200000);
