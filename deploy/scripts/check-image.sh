@@ -61,6 +61,9 @@ proc_mounted=0
 
 step() { printf '[%4ds] %s\n' "$(($(date +%s) - t_start))" "$*"; }
 fail() { echo "check-image.sh: FAILED: $*" >&2; exit 1; }
+# The wrapper below is a shell function named podman, so from here on
+# `command -v podman` finds the function, not the program: the tool check
+# uses `type -P`, which looks at PATH only.
 podman() { if [ -n "$storage" ]; then command podman --storage-driver "$storage" "$@"; else command podman "$@"; fi; }
 cleanup() {
     [ -n "$pid" ] && kill "$pid" 2>/dev/null && wait "$pid" 2>/dev/null
@@ -74,10 +77,10 @@ trap cleanup EXIT
 # ---- 1. tools
 [ "$(id -u)" = 0 ] || fail "needs root (podman image mount and chroot)"
 need=()
-for t in podman buildah debootstrap; do command -v "$t" >/dev/null || need+=("$t"); done
+for t in podman buildah debootstrap; do type -P "$t" >/dev/null || need+=("$t"); done
 if [ ${#need[@]} -gt 0 ]; then
     step "installing ${need[*]} (Debian packages)"
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need[@]}" >"$work/apt.log" 2>&1 ||
+    DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=300 install -y -qq --no-install-recommends "${need[@]}" >"$work/apt.log" 2>&1 ||
         { tail -5 "$work/apt.log"; fail "apt-get install ${need[*]}"; }
 fi
 step "tools: $(command podman --version), $(buildah --version | cut -d' ' -f1-3), debootstrap $(dpkg-query -W -f='${Version}' debootstrap)"
