@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 16's three latency cases against a fresh blushd on loopback, each
+# Three latency cases (docs/BENCHMARKS.md) against a fresh blushd on loopback, each
 # printed as the machine's load, blushd's RSS at start and end, and the
 # loadtest's stage table (server stages from /metrics, bucket-interpolated;
 # client stages exact) followed by its JSON summary line.

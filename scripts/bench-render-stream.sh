@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Served rate and per-frame budget of rendered streams (issue 16 point 5).
+# Served rate and per-frame budget of rendered streams.
 #
 #   scripts/bench-render-stream.sh [BUILD_BIN_DIR]      (default build/bin)
 #

@@ -1,6 +1,5 @@
 #!/usr/bin/env bash
-# How much `blush-client watch --out` delays the stream it saves (issue 14
-# item 7): one blushd with a synthetic subject, a timeline played at 60 Hz
+# How much `blush-client watch --out` delays the stream it saves: one blushd with a synthetic subject, a timeline played at 60 Hz
 # for ~10 s on a shared rig, and watchers reading it with and without
 # --out (--save both: f32 EXR + colour PNG per frame). Prints each
 # watcher's own summary line (end-to-end latency p50/p99 = receive time

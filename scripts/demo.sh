@@ -28,10 +28,11 @@ FPS=${BLUSH_DEMO_FPS:-10}
 TIMELINE=$ROOT/data/timelines/demo.csv
 MODE=${BLUSH_DEMO_MODE:-timeline}
 RECORDING=${BLUSH_DEMO_RECORDING:-$ROOT/tests/data/livelink/debug-all-blendshapes.gesichter}
-case "$MODE" in timeline|livelink) ;; *) die "BLUSH_DEMO_MODE=$MODE: expected timeline or livelink" ;; esac
 
 say() { echo "demo: $*" >&2; }
 die() { echo "demo: $*" >&2; exit 1; }
+
+case "$MODE" in timeline|livelink) ;; *) die "BLUSH_DEMO_MODE=$MODE: expected timeline or livelink" ;; esac
 
 for p in blush blushd blush-client; do
     [ -x "$BIN/$p" ] || die "$BIN/$p not found; build first (see the README)"

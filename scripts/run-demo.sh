@@ -7,12 +7,17 @@
 #   run-demo.sh livelink   the second mode: a Live Link Face recording is
 #                          replayed over UDP into the served rig (the face
 #                          moves and blushes by itself)
+# Environment: BLUSH_BUILD_DIR, BLUSH_CMAKE_ARGS (scripts/build.sh: where to
+# build and with which options; the demo runs the programs built there),
+# BLUSH_DEMO_OUT (out/demo), BLUSH_DEMO_SIZE (512) and scripts/demo.sh's.
 set -euo pipefail
 mode=${1:-timeline}
 case "$mode" in timeline|livelink) ;; *) echo "usage: run-demo.sh [timeline|livelink]" >&2; exit 2 ;; esac
 root="$(cd "$(dirname "$0")/.." && pwd)"
 bash "$root/scripts/build.sh"
-bin="$root/build/bin"
+# The programs of the build build.sh just made (BLUSH_BUILD_DIR, as there;
+# made absolute, because demo.sh is handed the folder).
+bin="$(cd "${BLUSH_BUILD_DIR:-$root/build}" && pwd)/bin"
 out="${BLUSH_DEMO_OUT:-$root/out/demo}"
 subj="$out/synth"
 mkdir -p "$out/subjects"

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The whole test suite, as CI runs it: a warnings-as-errors Release build
-# under ctest, then the same suite under ASan+UBSan, then the server tests
-# under TSan.
+# The whole test suite, as CI runs it (after the demo: .ci/run): a
+# warnings-as-errors Release build under ctest, then the same suite under
+# ASan+UBSan, then the server tests under TSan.
 # BLUSH_TEST_SANITIZE=0 skips the sanitizer passes (for quick local runs);
 # BLUSH_TEST_TSAN=0 skips only the TSan one.
 set -euo pipefail

@@ -8,7 +8,7 @@
 #
 # Libraries that are loaded with dlopen() do not show in ldd: when a program
 # links libEGL, Mesa's EGL vendor library and DRI drivers (software
-# rendering through llvmpipe, TOOLCHAIN.md) are added by name.
+# rendering through llvmpipe) are added by name.
 set -eu
 [ $# -ge 1 ] || { echo "usage: runtime-packages.sh BINARY..." >&2; exit 2; }
 

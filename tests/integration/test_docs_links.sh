@@ -1,9 +1,21 @@
 #!/usr/bin/env bash
-# Every reference in docs/*.md, README.md and the programs' --help texts
-# resolves inside this repository (issue 14, item 16):
+# Every reference in docs/*.md, README.md, the programs' --help texts and
+# the scripts' header comments (what a user reads) resolves inside this
+# repository, and none talks to the project's writers instead of its readers:
 #   - Markdown links and images with a relative target: the file exists;
 #   - paths in the text that start with a top-level folder of the repository
 #     (scripts/demo.sh, data/face/ATTRIBUTION.md, ...): they exist;
+#   - the folders .gitignore names at the root (build/, build-*/, out/) are
+#     made by a run, not shipped, so what exists there depends on what ran
+#     before the test: a path under out/demo/ must be one the demo scripts
+#     write ($OUT/REST in scripts/demo.sh or $out/REST in run-demo.sh); any
+#     other path under such a folder is a user's own output (an example
+#     --out) and is not looked up; a Markdown link into one always fails
+#     (it is dead in a fresh clone);
+#   - no tracker references ("issue 16", "issue #3", "closing note") and no
+#     notes folders (a path with a notes/ folder that is not in the
+#     repository, or a workplace path such as /work/...): a reader can open
+#     neither;
 #   - a document named by file name (CLIENT.md, LAYOUT.md): such a file
 #     exists next to the text, at the root, or somewhere in the repository;
 #   - "MODEL.md section N": docs/MODEL.md has a heading "## N.";
@@ -31,10 +43,40 @@ for c in $("$BIN/blush-client" --help | awk '/^commands:/{on=1; next} on && NF {
 n=$(ls "$T" | wc -l)
 [ "$n" -ge 15 ] || { echo "FAIL: only $n help texts collected"; ls "$T"; exit 1; }
 
-python3 - "$SRC" "$T" <<'EOF'
-import os, re, sys, glob
+# The scripts' header comments (their usage text), one file each.
+for f in "$SRC"/scripts/*.sh "$SRC"/deploy/scripts/*.sh; do
+    awk 'NR > 1 && !/^#/ {exit} NR > 1 {print}' "$f" >"$T/script_$(basename "$f").txt"
+done
+
+# The source folder this build was configured from (help texts print it).
+BUILD_SRC=$(sed -n 's/^CMAKE_HOME_DIRECTORY:INTERNAL=//p' "$BIN/../CMakeCache.txt" 2>/dev/null || true)
+
+python3 - "$SRC" "$T" "$BUILD_SRC" <<'EOF'
+import os, re, sys, glob, fnmatch
 src, helpdir = sys.argv[1], sys.argv[2]
-top = {d for d in os.listdir(src) if os.path.isdir(os.path.join(src, d)) and not d.startswith('.') and d != 'build'}
+# Root folders .gitignore names ("/out/", "/build-*/"): made by a run.
+run_dirs = []
+gi = os.path.join(src, '.gitignore')
+if os.path.exists(gi):
+    for l in open(gi, encoding='utf-8'):
+        m = re.match(r'^/([\w.*-]+)/\s*$', l)
+        if m:
+            run_dirs.append(m.group(1))
+def made_by_run(first):
+    return any(fnmatch.fnmatchcase(first, g) for g in run_dirs)
+top = {d for d in os.listdir(src) if os.path.isdir(os.path.join(src, d)) and not d.startswith('.')
+       and not made_by_run(d)}
+# What the demo writes under its folder (out/demo/): the paths the two demo
+# scripts name under their output variable.
+demo_writes = set()
+for f, var in (('scripts/demo.sh', 'OUT'), ('scripts/run-demo.sh', 'out')):
+    fp = os.path.join(src, f)
+    if os.path.exists(fp):
+        for m in re.finditer(r'\$\{?' + var + r'\}?/([\w.-]+(?:/[\w.-]+)*)', open(fp, encoding='utf-8').read()):
+            demo_writes.add(m.group(1))
+def demo_path_ok(rest):
+    rest = rest.rstrip('/')
+    return rest == '' or any(w == rest or w.startswith(rest + '/') for w in demo_writes)
 names = {}
 for root, dirs, files in os.walk(src):
     dirs[:] = [d for d in dirs if not d.startswith('.') and not (root == src and d.startswith('build'))]
@@ -51,13 +93,24 @@ texts += [(p, os.path.dirname(p)) for p in sorted(glob.glob(os.path.join(src, 'd
           if '/data/spectra/' not in p]
 upstream = {'CREDITS.md'}  # ATTRIBUTION.md cites the upstream project's own file
 texts.append((os.path.join(src, 'README.md'), src))
-texts += [(p, src) for p in sorted(glob.glob(os.path.join(helpdir, '*.txt')))]
+texts += [(p, src) for p in sorted(glob.glob(os.path.join(helpdir, 'help_*.txt')))]
+texts += [(p, src) for p in sorted(glob.glob(os.path.join(helpdir, 'script_*.txt')))]
 
 bad = []
 def where(p):
-    return os.path.relpath(p, src) if p.startswith(src) else 'help: ' + os.path.basename(p)[5:-4].replace('_', ' ')
+    if p.startswith(src):
+        return os.path.relpath(p, src)
+    b = os.path.basename(p)
+    if b.startswith('script_'):
+        return 'header of ' + b[7:-4]
+    return 'help: ' + b[5:-4].replace('_', ' ')
+tracker = re.compile(r'(?i)\b(issues?\s*#?\d+|closing notes?|the tracker)\b')
+notes = re.compile(r'(?<![\w.-])((?:/?[\w.-]+/)*notes/[\w./-]*)')
 for path, base in texts:
     text = open(path, encoding='utf-8').read()
+    # A help text may print this build's own source folder (a default path).
+    for r in {x for x in (os.path.realpath(src), os.path.abspath(src), sys.argv[3]) if x}:
+        text = text.replace(r, '<source>')
     # Fenced blocks hold commands with made-up file names: skip them for
     # file-name checks, but keep them for repository paths.
     prose = re.sub(r'```.*?```', '', text, flags=re.S)
@@ -68,6 +121,9 @@ for path, base in texts:
             if re.match(r'[a-z]+:', t) or t.startswith('#'):
                 continue
             t = t.split('#')[0]
+            if made_by_run(os.path.normpath(os.path.join(os.path.relpath(base, src), t)).split('/')[0]):
+                bad.append('%s: link target %s is in a folder a run makes, not in the repository' % (loc, t))
+                continue
             if not os.path.exists(os.path.normpath(os.path.join(base, t))):
                 bad.append('%s: link target %s does not exist' % (loc, t))
         for m in re.finditer(r'(?<![\w./<-])((?:[\w.-]+/)+[\w-]+(?:\.[\w-]+)*)(\.\[[a-z]+\])?', line):
@@ -75,11 +131,26 @@ for path, base in texts:
             first = p.split('/')[0]
             if any(c in p for c in '<*') or p.startswith(made_by_user):
                 continue
+            if made_by_run(first):
+                rest = p[len(first) + 1:]
+                if first == 'out' and (rest == 'demo' or rest.startswith('demo/')):
+                    if not demo_path_ok(rest[5:]):
+                        bad.append('%s: path %s is not one the demo writes (scripts/demo.sh, scripts/run-demo.sh)'
+                                   % (loc, p))
+                continue
             if first not in top and not p.endswith('.md'):
                 continue
             cands = [p] if not m.group(2) else [p + '.' + e for e in m.group(2)[1:-1]]
             if not any(os.path.exists(os.path.join(r, c)) for r in (src, base) for c in cands):
                 bad.append('%s: path %s does not exist' % (loc, p + (m.group(2) or '')))
+        for m in tracker.finditer(line):
+            bad.append('%s: a tracker reference ("%s") a reader cannot follow' % (loc, m.group(1)))
+        if re.search(r'(?<![\w.-])/work/', line):
+            bad.append('%s: a workplace path outside the repository: %s' % (loc, line.strip()[:100]))
+        for m in notes.finditer(line):
+            n = m.group(1)
+            if n.startswith('/') or not any(os.path.exists(os.path.join(r, n)) for r in (src, base)):
+                bad.append('%s: cites a notes folder that is not in the repository: %s' % (loc, n))
         if '../shared' in line or re.search(r'(?<![\w.-])shared/(docs|data|assets)', line):
             bad.append('%s: points outside the repository: %s' % (loc, line.strip()[:100]))
         for m in re.finditer(r'MODEL\.md(?:\'s)? sections? (\d+)', line):
