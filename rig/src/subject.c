@@ -225,6 +225,31 @@ int rig_subject_read_mem(const uint8_t *data, size_t len, const char *label, rig
     return rc < 0 ? rc : subject_read_open(&f, out, err);
 }
 
+/* The refusal of a file with no "neutral" part. A one-part file is a map
+ * file (what eval, unmix and lut write), and a person who passed one where
+ * a subject belongs is told so, with the map's size and channels, rather
+ * than about a part they never heard of. */
+static int not_a_subject(rig__exr_file *fp, rig_error *err)
+{
+    int count = 0;
+    if (exr_get_count(fp->ctx, &count) != EXR_ERR_SUCCESS) count = 0;
+    const exr_attr_chlist_t *cl = NULL;
+    exr_attr_box2i_t dw;
+    if (count != 1 || exr_get_channels(fp->ctx, 0, &cl) != EXR_ERR_SUCCESS || !cl ||
+        exr_get_data_window(fp->ctx, 0, &dw) != EXR_ERR_SUCCESS)
+        return rig_error_set(err, RIG_EFORMAT, "%s: no part named \"neutral\": not a subject file (%d parts)",
+                             fp->path, count);
+    char have[512] = "";
+    size_t used = 0;
+    for (int k = 0; k < cl->num_channels && used + 70 < sizeof have; k++)
+        used += (size_t)snprintf(have + used, sizeof have - used, "%s%.60s", k ? ", " : "", cl->entries[k].name.str);
+    return rig_error_set(err, RIG_EFORMAT,
+                         "%s: this is a map file (%lldx%lld, channels %s), not a subject: a subject file has a part "
+                         "named \"neutral\" and its bases (blush build makes one from maps)",
+                         fp->path, (long long)dw.max.x - dw.min.x + 1, (long long)dw.max.y - dw.min.y + 1,
+                         have[0] ? have : "none");
+}
+
 /* Reads and validates a subject from an open file; closes it. */
 static int subject_read_open(rig__exr_file *fp, rig_subject **out, rig_error *err)
 {
@@ -233,7 +258,7 @@ static int subject_read_open(rig__exr_file *fp, rig_subject **out, rig_error *er
     rig_subject *s = calloc(1, sizeof *s);
     if (!s) { rig__exr_close(fp); return rig_error_set(err, RIG_ENOMEM, "%s: out of memory", path); }
     int pn = rig__exr_find_part(fp, "neutral");
-    if (pn < 0) { rc = rig_error_set(err, RIG_EFORMAT, "%s: no part named \"neutral\" (not a subject file?)", path); goto fail; }
+    if (pn < 0) { rc = not_a_subject(fp, err); goto fail; }
     int32_t version = 0;
     if (exr_attr_get_int(fp->ctx, pn, "blushVersion", &version) != EXR_ERR_SUCCESS) {
         rc = rig_error_set(err, RIG_EFORMAT, "%s: part \"neutral\": missing int attribute blushVersion", path);

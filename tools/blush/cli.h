@@ -43,6 +43,22 @@ void cli_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 /* Prints "blush <cmd>: <message>" and returns CLI_USAGE. */
 int cli_usage_error(const char *cmd, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
+/* True when path ends in ext (".exr"), in any case. */
+int cli_has_ext(const char *path, const char *ext);
+/* The one check of an output file's name, for every command that writes
+ * files: a file named for one format must hold that format, so a name that
+ * does not end in ext is refused before any work ("blush CMD: OPT "PATH"
+ * must end in EXT (WHAT)", exit 2), never written as another format under
+ * that name. NULL path passes. Returns 0 or CLI_USAGE. */
+int cli_check_out_ext(const char *cmd, const char *opt, const char *path, const char *ext, const char *what);
+
+/* A subject file read for a command. Its name becomes the one blushd and
+ * blush-client use, the file name without ".exr" (what the server lists),
+ * so that every message about it says that name; the name stored in the
+ * file goes to stored (RIG_SUBJECT_NAME_MAX bytes), and is kept when the
+ * file name is no valid subject name. */
+int cli_subject_read(const char *path, rig_subject **out, char *stored, rig_error *err);
+
 /* Strict number parsing: the whole string, finite, in range. */
 int cli_parse_int(const char *s, long lo, long hi, long *out);
 int cli_parse_float(const char *s, double lo, double hi, double *out);

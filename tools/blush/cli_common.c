@@ -5,6 +5,7 @@
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -27,6 +28,37 @@ int cli_usage_error(const char *cmd, const char *fmt, ...)
     va_end(ap);
     fprintf(stderr, " (see blush %s --help)\n", cmd);
     return CLI_USAGE;
+}
+
+int cli_has_ext(const char *path, const char *ext)
+{
+    size_t n = strlen(path), e = strlen(ext);
+    return n > e && !strcasecmp(path + n - e, ext);
+}
+
+int cli_check_out_ext(const char *cmd, const char *opt, const char *path, const char *ext, const char *what)
+{
+    if (!path || cli_has_ext(path, ext)) return 0;
+    return cli_usage_error(cmd, "%s \"%s\" must end in %s (%s)", opt, path, ext, what);
+}
+
+int cli_subject_read(const char *path, rig_subject **out, char *stored, rig_error *err)
+{
+    if (rig_subject_read(path, out, err) < 0) return -1;
+    rig_subject *s = *out;
+    snprintf(stored, RIG_SUBJECT_NAME_MAX, "%s", s->name);
+    /* blushd's rule (server/subjects.c): the protocol's subject name is the
+     * file name less ".exr"; hidden files are no subjects there. */
+    const char *b = strrchr(path, '/');
+    b = b ? b + 1 : path;
+    size_t L = strlen(b);
+    char stem[RIG_SUBJECT_NAME_MAX];
+    if (b[0] != '.' && L > 4 && L - 4 < sizeof stem && !strcmp(b + L - 4, ".exr")) {
+        memcpy(stem, b, L - 4);
+        stem[L - 4] = 0;
+        if (rig_subject_name_valid(stem)) snprintf(s->name, sizeof s->name, "%s", stem);
+    }
+    return 0;
 }
 
 int cli_parse_int(const char *s, long lo, long hi, long *out)

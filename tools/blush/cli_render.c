@@ -223,7 +223,8 @@ int cli_render_main(int argc, char **argv)
     float *f = NULL;
     char msg[1024] = "";
     int rc = CLI_FAIL;
-    if (rig_subject_read(subj, &s, &err) < 0) {
+    char stored[RIG_SUBJECT_NAME_MAX];
+    if (cli_subject_read(subj, &s, stored, &err) < 0) {
         cli_error("%s", err.msg);
         return CLI_FAIL;
     }

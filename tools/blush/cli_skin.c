@@ -145,6 +145,9 @@ int cli_lut_main(int argc, char **argv)
         }
     }
     if (!out) return cli_usage_error("lut", "--out is required");
+    if (cli_check_out_ext("lut", "--out", out, ".exr", "an OpenEXR map") ||
+        cli_check_out_ext("lut", "--png", png, ".png", "an sRGB PNG"))
+        return CLI_USAGE;
     rig_error err;
     skin_lut *lut = NULL;
     int from_cache = 0, rc;
@@ -418,6 +421,7 @@ int cli_unmix_main(int argc, char **argv)
         }
     }
     if (!in || !out) return cli_usage_error("unmix", "an input photograph and --out are required");
+    if (cli_check_out_ext("unmix", "--out", out, ".exr", "an OpenEXR map")) return CLI_USAGE;
     if (calibrate == 1 && (gains[0] > 0 || exposure > 0))
         return cli_usage_error("unmix", "--calibrate auto and --gains/--exposure exclude each other");
     if (want_chart && (gains[0] > 0 || exposure > 0))

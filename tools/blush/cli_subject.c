@@ -7,14 +7,6 @@
 
 #include "cli_albedo.h"
 
-/* True when path ends in ext (".exr"), in any case: a file named for one
- * format must hold that format, so a wrong name is refused before work. */
-static int has_ext(const char *path, const char *ext)
-{
-    size_t n = strlen(path), e = strlen(ext);
-    return n > e && !strcasecmp(path + n - e, ext);
-}
-
 /* ---- build ---- */
 
 static const char build_help[] =
@@ -109,6 +101,7 @@ int cli_build_main(int argc, char **argv)
     }
     if (!neutral) return cli_usage_error("build", "--neutral is required");
     if (!outp) return cli_usage_error("build", "--out is required");
+    if (cli_check_out_ext("build", "--out", outp, ".exr", "an OpenEXR subject file")) return CLI_USAGE;
     char defname[RIG_SUBJECT_NAME_MAX];
     if (!(name = subject_name_for("build", name, outp, defname, sizeof defname))) return CLI_USAGE;
     bp.name = name;
@@ -165,11 +158,13 @@ done:
 /* ---- eval ---- */
 
 static const char eval_help[] =
-    "usage: blush eval S.exr [--set NAME=W ...] [--global-scale G] [--size WxH] --out H.exr\n"
+    "usage: blush eval S.exr [--set NAME=W ...] [--global-scale G] [--size WxH] [--out H.exr]\n"
     "                  [--albedo A.exr] [--preview H.png] [--preview-range LO:HI]\n"
     "                  [--albedo-preview A.png] [--half]\n"
     "\n"
-    "Evaluates a rig state (MODEL.md section 3) and writes the hemoglobin map.\n"
+    "Evaluates a rig state (MODEL.md section 3) and writes the hemoglobin map, its albedo,\n"
+    "their previews, or any of them: at least one of --out, --albedo, --preview and\n"
+    "--albedo-preview is needed, none is required on its own.\n"
     "\n"
     "  --set NAME=W          weight of a basis state, W in [0, 1]; repeatable; unnamed bases are 0\n"
     "  --global-scale G      global hemoglobin scale, in [0, 4] (default 1)\n"
@@ -243,21 +238,21 @@ int cli_eval_main(int argc, char **argv)
         else return cli_usage_error("eval", "unknown or incomplete option \"%s\"", a);
     }
     if (!subj) return cli_usage_error("eval", "a subject file is required");
-    if (!outp && !albedo && !preview && !apreview) return cli_usage_error("eval", "--out is required");
-    if (outp && !has_ext(outp, ".exr")) return cli_usage_error("eval", "--out \"%s\" must end in .exr (an OpenEXR map)", outp);
-    if (albedo && !has_ext(albedo, ".exr"))
-        return cli_usage_error("eval", "--albedo \"%s\" must end in .exr (an OpenEXR map)", albedo);
-    if (preview && !has_ext(preview, ".png"))
-        return cli_usage_error("eval", "--preview \"%s\" must end in .png (an 8-bit PNG)", preview);
-    if (apreview && !has_ext(apreview, ".png"))
-        return cli_usage_error("eval", "--albedo-preview \"%s\" must end in .png (an sRGB PNG)", apreview);
+    if (!outp && !albedo && !preview && !apreview)
+        return cli_usage_error("eval", "nothing to write: give --out, --albedo, --preview or --albedo-preview");
+    if (cli_check_out_ext("eval", "--out", outp, ".exr", "an OpenEXR map") ||
+        cli_check_out_ext("eval", "--albedo", albedo, ".exr", "an OpenEXR map") ||
+        cli_check_out_ext("eval", "--preview", preview, ".png", "an 8-bit PNG") ||
+        cli_check_out_ext("eval", "--albedo-preview", apreview, ".png", "an sRGB PNG"))
+        return CLI_USAGE;
 
     rig_subject *s = NULL;
     float *h = NULL, *cm = NULL;
     int rc = CLI_FAIL;
     cli_progress prog;
     cli_progress_begin(&prog, "eval");
-    if (rig_subject_read(subj, &s, &err) < 0) goto fail;
+    char stored[RIG_SUBJECT_NAME_MAX];
+    if (cli_subject_read(subj, &s, stored, &err) < 0) goto fail;
     cli_progress_update(&prog, 0.3);
     if (!ow) { ow = s->width; oh = s->height; }
     size_t n = (size_t)ow * (size_t)oh;
@@ -333,6 +328,7 @@ int cli_transfer_main(int argc, char **argv)
     if (!subj) return cli_usage_error("transfer", "a subject file is required");
     if (!neutral) return cli_usage_error("transfer", "--neutral is required");
     if (!outp) return cli_usage_error("transfer", "--out is required");
+    if (cli_check_out_ext("transfer", "--out", outp, ".exr", "an OpenEXR subject file")) return CLI_USAGE;
     char defname[RIG_SUBJECT_NAME_MAX];
     if (!(name = subject_name_for("transfer", name, outp, defname, sizeof defname))) return CLI_USAGE;
     rig_error err;
@@ -345,7 +341,8 @@ int cli_transfer_main(int argc, char **argv)
     };
     cli_progress prog;
     cli_progress_begin(&prog, "transfer");
-    if (rig_subject_read(subj, &s, &err) < 0) goto fail;
+    char stored[RIG_SUBJECT_NAME_MAX];
+    if (cli_subject_read(subj, &s, stored, &err) < 0) goto fail;
     if (rig_exr_read_channels(neutral, req, 2, cm, &err) < 0) goto fail;
     cli_progress_update(&prog, 0.3);
     if (rig_transfer(s, &cm[0], relative, cli_pool(), &t, &err) < 0) {
@@ -382,7 +379,11 @@ done:
 static const char info_help[] =
     "usage: blush info S.exr [--json]\n"
     "\n"
-    "Describes a subject file: size, basis size, parameters, bases and value ranges.\n";
+    "Describes a subject file: size, basis size, parameters, bases and value ranges.\n"
+    "Its name is the file name without .exr, the name blushd lists and blush-client asks\n"
+    "for; the name stored in the file is shown beside it where the two differ (JSON:\n"
+    "\"subject\" and \"stored_name\"). A map file (what eval, unmix or lut write) is\n"
+    "refused as such, with its size and channels.\n";
 
 static void range_of(const float *v, size_t n, float *lo, float *hi)
 {
@@ -407,7 +408,8 @@ int cli_info_main(int argc, char **argv)
     if (!subj) return cli_usage_error("info", "a subject file is required");
     rig_error err;
     rig_subject *s = NULL;
-    if (rig_subject_read(subj, &s, &err) < 0) {
+    char stored[RIG_SUBJECT_NAME_MAX];
+    if (cli_subject_read(subj, &s, stored, &err) < 0) {
         cli_error("%s", err.msg);
         return CLI_FAIL;
     }
@@ -416,9 +418,9 @@ int cli_info_main(int argc, char **argv)
     range_of(s->neutral, n, &hlo, &hhi);
     if (s->melanin) range_of(s->melanin, n, &mlo, &mhi);
     if (json) {
-        printf("{\"file\":\"%s\",\"subject\":\"%s\",\"width\":%d,\"height\":%d,\"basis_width\":%d,"
+        printf("{\"file\":\"%s\",\"subject\":\"%s\",\"stored_name\":\"%s\",\"width\":%d,\"height\":%d,\"basis_width\":%d,"
                "\"basis_height\":%d,\"radius\":%g,\"epsilon\":%g,\"scale_max\":%g,\"melanin\":%s,"
-               "\"hemoglobin_range\":[%g,%g],", subj, s->name, s->width, s->height, s->basis_width,
+               "\"hemoglobin_range\":[%g,%g],", subj, s->name, stored, s->width, s->height, s->basis_width,
                s->basis_height, s->radius, s->epsilon, s->scale_max, s->melanin ? "true" : "false", hlo, hhi);
         if (s->melanin) printf("\"melanin_range\":[%g,%g],", mlo, mhi);
         printf("\"bases\":[");
@@ -431,7 +433,11 @@ int cli_info_main(int argc, char **argv)
         }
         printf("]}\n");
     } else {
-        printf("%s: subject \"%s\"\n", subj, s->name);
+        /* The name blushd lists and blush-client asks for; the stored one
+         * only where it differs (blush build --name, or a renamed file). */
+        printf("%s: subject \"%s\"", subj, s->name);
+        if (strcmp(stored, s->name)) printf(" (stored in the file as \"%s\")", stored);
+        printf("\n");
         printf("  neutral     %dx%d, hemoglobin %.4g..%.4g", s->width, s->height, hlo, hhi);
         if (s->melanin) printf(", melanin %.4g..%.4g", mlo, mhi);
         printf("\n  basis       %dx%d, radius %g px, epsilon %g, scale max %g\n", s->basis_width,
