@@ -34,12 +34,20 @@ trap 'rm -rf "$T"' EXIT
 
 # Help texts, one file each (commands are read from the top-level usage).
 help() { "$@" --help >"$T/help_$(echo "$*" | sed 's|.*/||; s/ /_/g').txt" 2>&1 || true; }
-help "$BIN/blush"
-for c in $("$BIN/blush" --help | awk '/^commands:/{on=1; next} on && NF {print $1}'); do help "$BIN/blush" "$c"; done
-for b in $("$BIN/blush" bench --help | awk '/^benchmarks:/{on=1; next} on && NF {print $1}'); do help "$BIN/blush" bench "$b"; done
-help "$BIN/blushd"
-help "$BIN/blush-client"
-for c in $("$BIN/blush-client" --help | awk '/^commands:/{on=1; next} on && NF {print $1}'); do help "$BIN/blush-client" "$c"; done
+# BLUSH_DOCS_HELP_DIR: a folder to keep the help texts in and take them
+# from on the next run (test_docs_links_rules checks one build four times).
+HELP_DIR=${BLUSH_DOCS_HELP_DIR:-}
+if [ -n "$HELP_DIR" ] && ls "$HELP_DIR"/help_*.txt >/dev/null 2>&1; then
+    cp "$HELP_DIR"/help_*.txt "$T/"
+else
+    help "$BIN/blush"
+    for c in $("$BIN/blush" --help | awk '/^commands:/{on=1; next} on && NF {print $1}'); do help "$BIN/blush" "$c"; done
+    for b in $("$BIN/blush" bench --help | awk '/^benchmarks:/{on=1; next} on && NF {print $1}'); do help "$BIN/blush" bench "$b"; done
+    help "$BIN/blushd"
+    help "$BIN/blush-client"
+    for c in $("$BIN/blush-client" --help | awk '/^commands:/{on=1; next} on && NF {print $1}'); do help "$BIN/blush-client" "$c"; done
+    [ -z "$HELP_DIR" ] || { mkdir -p "$HELP_DIR" && cp "$T"/help_*.txt "$HELP_DIR/"; }
+fi
 n=$(ls "$T" | wc -l)
 [ "$n" -ge 15 ] || { echo "FAIL: only $n help texts collected"; ls "$T"; exit 1; }
 

@@ -26,7 +26,8 @@ for e in "$SRC"/* "$SRC"/.gitignore; do
     case "$(basename "$e")" in build | build-* | out) continue ;; esac
     cp -rs "$e" "$T/src/"
 done
-check() { bash "$SRC/tests/integration/test_docs_links.sh" "$BIN" "$T/src" >"$T/out.txt" 2>&1; }
+# The help texts are collected once (the build is the same each time).
+check() { BLUSH_DOCS_HELP_DIR=$T/help bash "$SRC/tests/integration/test_docs_links.sh" "$BIN" "$T/src" >"$T/out.txt" 2>&1; }
 
 check || { cat "$T/out.txt"; fail "1: the check fails on a fresh copy of the tree"; }
 echo "ok 1: fresh tree: $(tail -1 "$T/out.txt")"
