@@ -22,9 +22,9 @@
 #      image's entrypoint (blushd-run) starts its blushd on it, the image's
 #      health check gets 200 from /healthz, and the image's `blush-client
 #      watch` receives one hemoglobin frame (EXR), which the host checks is
-#      an OpenEXR file. The image's `blush synth` is tried too and its
-#      outcome reported, not required: it needs the face mesh, which the
-#      image does not carry (programs find data by a source-tree path).
+#      an OpenEXR file. The image's `blush synth` must work too: it reads
+#      the face mesh from the installed data folder (docs/FILES.md "Data
+#      files"), which the image carries.
 # Running a container (`podman run`) is avoided on purpose: it needs
 # namespaces that sandboxed machines often refuse; chroot needs only root.
 #
@@ -41,7 +41,7 @@ keep=0
 for a in "$@"; do
     case "$a" in
     --keep) keep=1 ;;
-    -h | --help) sed -n '2,32p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h | --help) sed -n '2,37p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "check-image.sh: unknown argument \"$a\" (try --help)" >&2; exit 2 ;;
     esac
 done
@@ -129,11 +129,9 @@ mount -t proc proc "$root/proc" && proc_mounted=1 || step "note: /proc not mount
 inroot() { chroot --userspec=10001:10001 "$root" /usr/bin/env -i PATH=/usr/local/bin:/usr/bin:/bin HOME=/tmp/check "$@"; }
 
 step "image's blush: $(inroot blush --version)"
-if inroot blush synth --out /tmp/check/s --size 64 --seed 1 >"$work/synth.log" 2>&1; then
-    step "image's blush synth: works"
-else
-    step "image's blush synth: FAILS (reported, not required): $(tail -1 "$work/synth.log")"
-fi
+inroot blush synth --out /tmp/check/s --size 64 --seed 1 >"$work/synth.log" 2>&1 ||
+    { cat "$work/synth.log"; fail "blush synth in the image (its data folder)"; }
+step "image's blush synth: works ($(inroot blush info /tmp/check/s/subject.exr | grep -c dbias) bases at 64x64)"
 mkdir -p "$root/tmp/check/subjects"
 cp "$src/tests/fuzz/corpus/fuzz_subject/valid_40.exr" "$root/tmp/check/subjects/t.exr"
 chown -R 10001:10001 "$root/tmp/check"
