@@ -8,7 +8,8 @@
 #   - the folders .gitignore names at the root (build/, build-*/, out/) are
 #     made by a run, not shipped, so what exists there depends on what ran
 #     before the test: a path under out/demo/ must be one the demo scripts
-#     write ($OUT/REST in scripts/demo.sh or $out/REST in run-demo.sh); any
+#     write ($OUT/REST in scripts/demo.sh or $out/REST in run-demo.sh, or
+#     a file in a folder they name); any
 #     other path under such a folder is a user's own output (an example
 #     --out) and is not looked up; a Markdown link into one always fails
 #     (it is dead in a fresh clone);
@@ -84,7 +85,9 @@ for f, var in (('scripts/demo.sh', 'OUT'), ('scripts/run-demo.sh', 'out')):
             demo_writes.add(m.group(1))
 def demo_path_ok(rest):
     rest = rest.rstrip('/')
-    return rest == '' or any(w == rest or w.startswith(rest + '/') for w in demo_writes)
+    # A path the scripts name, a folder above one, or a file inside a folder
+    # they name (out/demo/frames/ is filled by blush-client watch).
+    return rest == '' or any(w == rest or w.startswith(rest + '/') or rest.startswith(w + '/') for w in demo_writes)
 names = {}
 for root, dirs, files in os.walk(src):
     dirs[:] = [d for d in dirs if not d.startswith('.') and not (root == src and d.startswith('build'))]

@@ -63,7 +63,8 @@ echo "ok 3: each planted fault named ($(grep -c '^FAIL:' "$T/out.txt") lines)"
 cat >"$T/src/docs/ZZ_PLANTED.md" <<'MD'
 # Planted
 
-The demo's frames are in out/demo/frames/, its viewer address in
+The demo's frames are in out/demo/frames/ (out/demo/frames/index.csv lists
+them), its viewer address in
 out/demo/viewer-url and its subject in out/demo/subjects/demo.exr; a
 `watch --out out` of your own writes out/hemoglobin_000034.png.
 MD
