@@ -3,10 +3,12 @@
 #   docker build -f deploy/Dockerfile -t blush/blushd .               (repo root as context)
 #   docker build -f deploy/Dockerfile --target haproxy -t blush/haproxy .
 #
-# NOTE: written and statically checked on a machine without a Docker
-# engine; it has not been built there (docs/DEPLOY.md says what was and
-# was not verified). The same steps -- install-deps.sh, the CMake build,
-# blushd-run.sh, haproxy.cfg -- are what the CI tests run for real.
+# Built and checked with podman, not Docker (no Docker engine here):
+# deploy/scripts/check-image.sh builds it from a debootstrap base and runs
+# the image's programs in its root (docs/DEPLOY.md, "Checking the image").
+# Last image check: PASS on 2026-12-25 at commit e0e1568 (check-image.sh,
+# 2-core Debian 12; that day's first run, at ce9ec43, began on the machine
+# without podman, installed it and passed too).
 #
 # Stages
 #   build    the README's own install script (scripts/install-deps.sh)
