@@ -282,6 +282,8 @@ static void test_subject_validation(void)
     ASSERT_OK(rig_exr_write(p, 2, 2, &ch, 1, 0, NULL));
     ASSERT_EQ_INT(rig_subject_read(p, &r, &err), RIG_EFORMAT);
     ASSERT_STR_CONTAINS(err.msg, "neutral");
+    /* ... and is named as what it is, with its size and channels. */
+    ASSERT_STR_CONTAINS(err.msg, "this is a map file (2x2, channels hemoglobin), not a subject");
     rig_subject_free(s);
 }
 
