@@ -72,6 +72,12 @@ expect 1 'subject "hero" has no basis "angr"' "$BIN/blush" eval "$T/subj/hero.ex
 "$BIN/blush" transfer "$S" --neutral "$T/s/neutral.exr" --out "$T/subj/villain.exr" >/dev/null || fail "transfer"
 out=$("$BIN/blush" info "$T/subj/villain.exr") || fail "info villain: $out"
 [ "$(head -1 <<<"$out")" = "$T/subj/villain.exr: subject \"villain\"" ] || fail "info villain: $(head -1 <<<"$out")"
+# build and transfer say the same of what they write.
+expect 0 "$T/subj/bar.exr: subject \"bar\" (stored in the file as \"foo\"), 32x32, 1 bases" "$BIN/blush" build \
+    --neutral "$T/s/neutral.exr" --target anger="$T/s/targets/anger.exr" --name foo --out "$T/subj/bar.exr" --quiet
+expect 0 "$T/subj/baz.exr: subject \"baz\" from \"bar\"" \
+    "$BIN/blush" transfer "$T/subj/bar.exr" --neutral "$T/s/neutral.exr" --out "$T/subj/baz.exr" --quiet
+rm "$T/subj/bar.exr" "$T/subj/baz.exr"
 # What blushd lists for the same folder.
 "$BIN/blushd" --subjects "$T/subj" --listen 127.0.0.1:0 --port-file "$T/port" 2>"$T/blushd.log" &
 SERVER=$!

@@ -58,6 +58,12 @@ int cli_check_out_ext(const char *cmd, const char *opt, const char *path, const 
  * file goes to stored (RIG_SUBJECT_NAME_MAX bytes), and is kept when the
  * file name is no valid subject name. */
 int cli_subject_read(const char *path, rig_subject **out, char *stored, rig_error *err);
+/* The name blushd would serve the file at path under (into buf,
+ * RIG_SUBJECT_NAME_MAX bytes), or NULL when it would not serve it. */
+const char *cli_served_name(const char *path, char *buf);
+/* Prints `subject "SERVED"`, with ` (stored in the file as "STORED")`
+ * where the two differ, on stdout: how every command names a subject file. */
+void cli_print_subject_name(const char *path, const char *stored);
 
 /* Strict number parsing: the whole string, finite, in range. */
 int cli_parse_int(const char *s, long lo, long hi, long *out);

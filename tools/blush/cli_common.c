@@ -42,23 +42,35 @@ int cli_check_out_ext(const char *cmd, const char *opt, const char *path, const 
     return cli_usage_error(cmd, "%s \"%s\" must end in %s (%s)", opt, path, ext, what);
 }
 
-int cli_subject_read(const char *path, rig_subject **out, char *stored, rig_error *err)
+const char *cli_served_name(const char *path, char *buf)
 {
-    if (rig_subject_read(path, out, err) < 0) return -1;
-    rig_subject *s = *out;
-    snprintf(stored, RIG_SUBJECT_NAME_MAX, "%s", s->name);
     /* blushd's rule (server/subjects.c): the protocol's subject name is the
      * file name less ".exr"; hidden files are no subjects there. */
     const char *b = strrchr(path, '/');
     b = b ? b + 1 : path;
     size_t L = strlen(b);
+    if (b[0] == '.' || L <= 4 || L - 4 >= RIG_SUBJECT_NAME_MAX || strcmp(b + L - 4, ".exr")) return NULL;
+    memcpy(buf, b, L - 4);
+    buf[L - 4] = 0;
+    return rig_subject_name_valid(buf) ? buf : NULL;
+}
+
+int cli_subject_read(const char *path, rig_subject **out, char *stored, rig_error *err)
+{
+    if (rig_subject_read(path, out, err) < 0) return -1;
+    rig_subject *s = *out;
+    snprintf(stored, RIG_SUBJECT_NAME_MAX, "%s", s->name);
     char stem[RIG_SUBJECT_NAME_MAX];
-    if (b[0] != '.' && L > 4 && L - 4 < sizeof stem && !strcmp(b + L - 4, ".exr")) {
-        memcpy(stem, b, L - 4);
-        stem[L - 4] = 0;
-        if (rig_subject_name_valid(stem)) snprintf(s->name, sizeof s->name, "%s", stem);
-    }
+    if (cli_served_name(path, stem)) snprintf(s->name, sizeof s->name, "%s", stem);
     return 0;
+}
+
+void cli_print_subject_name(const char *path, const char *stored)
+{
+    char stem[RIG_SUBJECT_NAME_MAX];
+    const char *served = cli_served_name(path, stem);
+    printf("subject \"%s\"", served ? served : stored);
+    if (served && strcmp(served, stored)) printf(" (stored in the file as \"%s\")", stored);
 }
 
 int cli_parse_int(const char *s, long lo, long hi, long *out)

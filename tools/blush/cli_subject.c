@@ -140,8 +140,10 @@ int cli_build_main(int argc, char **argv)
     cli_progress_update(&prog, 0.9);
     if (rig_subject_write(outp, s, &err) < 0) goto fail;
     cli_progress_end(&prog);
-    printf("%s: subject \"%s\", %dx%d, %d bases at %dx%d, radius %g\n", outp, s->name, s->width, s->height,
-           s->nbases, s->basis_width, s->basis_height, s->radius);
+    printf("%s: ", outp);
+    cli_print_subject_name(outp, s->name);
+    printf(", %dx%d, %d bases at %dx%d, radius %g\n", s->width, s->height, s->nbases, s->basis_width,
+           s->basis_height, s->radius);
     rc = CLI_OK;
     goto done;
 fail:
@@ -360,8 +362,9 @@ int cli_transfer_main(int argc, char **argv)
     cli_progress_update(&prog, 0.7);
     if (rig_subject_write(outp, t, &err) < 0) goto fail;
     cli_progress_end(&prog);
-    printf("%s: subject \"%s\" from \"%s\" (%s transfer), %d bases\n", outp, t->name, s->name,
-           relative ? "relative" : "absolute", t->nbases);
+    printf("%s: ", outp);
+    cli_print_subject_name(outp, t->name);
+    printf(" from \"%s\" (%s transfer), %d bases\n", s->name, relative ? "relative" : "absolute", t->nbases);
     rc = CLI_OK;
     goto done;
 fail:
@@ -435,8 +438,8 @@ int cli_info_main(int argc, char **argv)
     } else {
         /* The name blushd lists and blush-client asks for; the stored one
          * only where it differs (blush build --name, or a renamed file). */
-        printf("%s: subject \"%s\"", subj, s->name);
-        if (strcmp(stored, s->name)) printf(" (stored in the file as \"%s\")", stored);
+        printf("%s: ", subj);
+        cli_print_subject_name(subj, stored);
         printf("\n");
         printf("  neutral     %dx%d, hemoglobin %.4g..%.4g", s->width, s->height, hlo, hhi);
         if (s->melanin) printf(", melanin %.4g..%.4g", mlo, mhi);
