@@ -75,8 +75,12 @@ blush_c_test(unit test_server_subjects srv)
 blush_c_test(integration test_ws srv wire rig)
 blush_c_test(hostile test_hostile srv wire rig)
 foreach(sh test_bench_pareto test_cli_messages test_client_demo test_client_livelink test_client_loadtest
-           test_deploy_check_image test_deploy_haproxy test_deploy_manifests test_docs_links test_docs_links_rules test_demo_scripts test_cli_files test_install test_module_deps test_server_layers test_previews
+           test_deploy_haproxy test_deploy_manifests test_docs_links test_install test_module_deps test_server_layers test_previews
            test_watch_out test_web_viewer test_loadtest_stages)
+  blush_sh_test(integration ${sh})
+endforeach()
+# The set-up scripts, the docs check's own rules and the tool's file names.
+foreach(sh test_deploy_check_image test_docs_links_rules test_demo_scripts test_cli_files)
   blush_sh_test(integration ${sh})
 endforeach()
 
