@@ -6,7 +6,7 @@
 # Built and checked with podman, not Docker (no Docker engine here):
 # deploy/scripts/check-image.sh builds it from a debootstrap base and runs
 # the image's programs in its root (docs/DEPLOY.md, "Checking the image").
-# Last image check: PASS on 2026-12-25 at commit e0e1568 (check-image.sh,
+# Last image check: PASS on 2026-12-25 at commit 1c9390d (check-image.sh,
 # 2-core Debian 12; that day's first run, at ce9ec43, began on the machine
 # without podman, installed it and passed too).
 #
