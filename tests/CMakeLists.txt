@@ -80,6 +80,10 @@ foreach(sh test_bench_pareto test_cli_messages test_client_demo test_client_live
            test_watch_out test_web_viewer test_loadtest_stages)
   blush_sh_test(integration ${sh})
 endforeach()
+# The set-up scripts, the docs check's own rules and the tool's file names.
+foreach(sh test_deploy_check_image test_docs_links_rules test_demo_scripts test_cli_files)
+  blush_sh_test(integration ${sh})
+endforeach()
 
 # A test file on disk that is not registered above is a configure error.
 file(GLOB on_disk RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}

@@ -5,6 +5,7 @@
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -27,6 +28,49 @@ int cli_usage_error(const char *cmd, const char *fmt, ...)
     va_end(ap);
     fprintf(stderr, " (see blush %s --help)\n", cmd);
     return CLI_USAGE;
+}
+
+int cli_has_ext(const char *path, const char *ext)
+{
+    size_t n = strlen(path), e = strlen(ext);
+    return n > e && !strcasecmp(path + n - e, ext);
+}
+
+int cli_check_out_ext(const char *cmd, const char *opt, const char *path, const char *ext, const char *what)
+{
+    if (!path || cli_has_ext(path, ext)) return 0;
+    return cli_usage_error(cmd, "%s \"%s\" must end in %s (%s)", opt, path, ext, what);
+}
+
+const char *cli_served_name(const char *path, char *buf)
+{
+    /* blushd's rule (server/subjects.c): the protocol's subject name is the
+     * file name less ".exr"; hidden files are no subjects there. */
+    const char *b = strrchr(path, '/');
+    b = b ? b + 1 : path;
+    size_t L = strlen(b);
+    if (b[0] == '.' || L <= 4 || L - 4 >= RIG_SUBJECT_NAME_MAX || strcmp(b + L - 4, ".exr")) return NULL;
+    memcpy(buf, b, L - 4);
+    buf[L - 4] = 0;
+    return rig_subject_name_valid(buf) ? buf : NULL;
+}
+
+int cli_subject_read(const char *path, rig_subject **out, char *stored, rig_error *err)
+{
+    if (rig_subject_read(path, out, err) < 0) return -1;
+    rig_subject *s = *out;
+    snprintf(stored, RIG_SUBJECT_NAME_MAX, "%s", s->name);
+    char stem[RIG_SUBJECT_NAME_MAX];
+    if (cli_served_name(path, stem)) snprintf(s->name, sizeof s->name, "%s", stem);
+    return 0;
+}
+
+void cli_print_subject_name(const char *path, const char *stored)
+{
+    char stem[RIG_SUBJECT_NAME_MAX];
+    const char *served = cli_served_name(path, stem);
+    printf("subject \"%s\"", served ? served : stored);
+    if (served && strcmp(served, stored)) printf(" (stored in the file as \"%s\")", stored);
 }
 
 int cli_parse_int(const char *s, long lo, long hi, long *out)
