@@ -49,7 +49,7 @@ blush_c_test(unit test_skin skin)
 blush_c_test(unit test_skin_mc blushref skin)
 blush_c_test(unit test_skin_unmix skin)
 blush_c_test(unit test_synth blushsynth face)
-blush_c_test(unit test_timeline blush_client)
+blush_c_test(unit test_timeline blush_client rig)
 blush_c_test(unit test_wire wire)
 blush_c_test(unit test_ws_codec wire)
 # gl: the renderer.

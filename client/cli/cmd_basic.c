@@ -244,9 +244,6 @@ int bcli_set_main(int argc, char **argv)
         } else {
             blush_client_error err;
             if (blush_client_state_parse(&o.st, argv[i], &err) < 0) return bcli_usage_error("set", "%s", err.msg);
-            int k = o.st.n - 1;
-            if (o.st.weights[k] < 0 || o.st.weights[k] > 1)
-                return bcli_usage_error("set", "\"%s\": weight outside [0, 1]", argv[i]);
         }
     }
     if (!target) return bcli_usage_error("set", "missing SUBJECT[/INSTANCE]");

@@ -7,6 +7,10 @@
 #include <string.h>
 
 #include "blush_client.h"
+#include "rig.h"
+
+_Static_assert(BLUSH_CLIENT_NAME_MAX == RIG_NAME_MAX && BLUSH_CLIENT_MAX_BASES == RIG_MAX_BASES,
+               "a client state and a rig state hold the same names");
 
 const char *blush_client_strerror(int code)
 {
@@ -118,16 +122,14 @@ int blush_client_state_set(blush_client_state *st, const char *name, float weigh
 
 int blush_client_state_parse(blush_client_state *st, const char *text, blush_client_error *err)
 {
-    const char *eq = strchr(text, '=');
-    if (!eq || eq == text || (size_t)(eq - text) >= BLUSH_CLIENT_NAME_MAX)
-        return blush_client_error_set(err, BLUSH_CLIENT_EINVAL, "\"%s\" is not NAME=WEIGHT", text);
-    char name[BLUSH_CLIENT_NAME_MAX];
-    memcpy(name, text, (size_t)(eq - text));
-    name[eq - text] = 0;
-    char *end = NULL;
-    double v = strtod(eq + 1, &end);
-    if (end == eq + 1 || *end != 0 || !isfinite(v))
-        return blush_client_error_set(err, BLUSH_CLIENT_EINVAL, "\"%s\": weight \"%s\" is not a number",
-                                      text, eq + 1);
-    return blush_client_state_set(st, name, (float)v, err);
+    /* The one reading of NAME=W (rig.h), so `set` refuses what `blush eval
+     * --set` refuses, in the same words: a basis twice, a hex float, a
+     * weight outside [0, 1]. */
+    char name[RIG_NAME_MAX];
+    float w = 0;
+    rig_error re = { 0 };
+    if (rig_weight_parse(text, (const char(*)[RIG_NAME_MAX])st->names, st->n, name, &w, &re) < 0)
+        return blush_client_error_set(err, re.code == RIG_ERANGE ? BLUSH_CLIENT_ERANGE : BLUSH_CLIENT_EINVAL, "%s",
+                                      re.msg);
+    return blush_client_state_set(st, name, w, err);
 }

@@ -9,6 +9,7 @@
 #include <sys/stat.h>
 
 #include "blush_client.h"
+#include "rig.h"
 
 /* t, up to BLUSH_CLIENT_MAX_BASES basis columns, global_scale. */
 #define TL_MAX_FIELDS (BLUSH_CLIENT_MAX_BASES + 2)
@@ -71,30 +72,11 @@ static int field_is_basis_name(const field *f)
     return 1;
 }
 
-/* Decimal numbers only: strtod would also take "inf", "nan" and hex
- * floats, none of which belong in a timeline. 0 on success, else a reason. */
+/* Decimal numbers only, read as every weight is (rig.h). 0 on success,
+ * else a reason. */
 static const char *parse_number(const field *f, double *out)
 {
-    char buf[BLUSH_CLIENT_TIMELINE_MAX_FIELD + 1];
-    if (f->n == 0) return "is empty";
-    if (f->n > BLUSH_CLIENT_TIMELINE_MAX_FIELD) return "is too long for a number";
-    int digits = 0;
-    for (size_t i = 0; i < f->n; i++) {
-        char ch = f->p[i];
-        if (ch >= '0' && ch <= '9') digits++;
-        else if (!(ch == '+' || ch == '-' || ch == '.' || ch == 'e' || ch == 'E'))
-            return "is not a number";
-    }
-    if (!digits) return "is not a number";
-    memcpy(buf, f->p, f->n);
-    buf[f->n] = 0;
-    char *end = NULL;
-    errno = 0;
-    double v = strtod(buf, &end);
-    if (end != buf + f->n) return "is not a number";
-    if (!isfinite(v) || errno == ERANGE) return "is out of range";
-    *out = v;
-    return NULL;
+    return rig_decimal_parse(f->p, f->n, out);
 }
 
 void blush_client_timeline_free(blush_client_timeline *tl)

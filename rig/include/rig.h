@@ -352,8 +352,23 @@ typedef struct rig_state {
 void rig_state_init(rig_state *st);
 /* Adds or replaces one weight; checks the name's syntax and the value. */
 int rig_state_set(rig_state *st, const char *name, float weight, rig_error *err);
-/* Parses "NAME=W". */
+/* Parses "NAME=W" (rig_weight_parse) and adds it. */
 int rig_state_parse_assignment(rig_state *st, const char *text, rig_error *err);
+
+/* The one reading of weights as text (`blush eval/render --set`,
+ * `blush-client set`, timeline numbers); in the `rig_text` library, which
+ * needs nothing else of the rig.
+ * rig_decimal_parse: n bytes of a plain decimal ([+-]digits[.digits]
+ * [e[+-]digits]; no blanks, hex floats, inf or nan; at most
+ * RIG_DECIMAL_MAX bytes). NULL on success, else why not ("is not a
+ * number", "is out of range", ...), to follow the quoted text.
+ * rig_weight_parse: "NAME=W" with NAME a basis name, W a decimal in
+ * [0, 1], and NAME not among the `ngiven` names already in `given`
+ * ("basis \"anger\" is given twice"). Fills name and weight. */
+#define RIG_DECIMAL_MAX 64
+const char *rig_decimal_parse(const char *s, size_t n, double *out);
+int rig_weight_parse(const char *text, const char (*given)[RIG_NAME_MAX], int ngiven, char name[RIG_NAME_MAX],
+                     float *weight, rig_error *err);
 
 /* Checks a state against a subject (names exist, values finite, in range,
  * no duplicates) and produces one weight per subject basis, normalised when

@@ -32,22 +32,11 @@ int rig_state_set(rig_state *st, const char *name, float weight, rig_error *err)
 
 int rig_state_parse_assignment(rig_state *st, const char *text, rig_error *err)
 {
-    const char *eq = text ? strchr(text, '=') : NULL;
-    if (!eq || eq == text)
-        return rig_error_set(err, RIG_EINVAL, "\"%s\" is not NAME=WEIGHT", text ? text : "");
-    char name[64];
-    size_t n = (size_t)(eq - text);
-    if (n >= sizeof name) return rig_error_set(err, RIG_EINVAL, "basis name in \"%s\" is too long", text);
-    memcpy(name, text, n);
-    name[n] = 0;
-    errno = 0;
-    char *end;
-    double w = strtod(eq + 1, &end);
-    if (eq[1] == 0 || *end || errno)
-        return rig_error_set(err, RIG_EINVAL, "weight in \"%s\" is not a number", text);
-    if (!isfinite(w) || w < 0.0 || w > 1.0)
-        return rig_error_set(err, RIG_ERANGE, "weight of \"%s\" is %s; weights must be finite and in [0, 1]", name, eq + 1);
-    return rig_state_set(st, name, (float)w, err);
+    char name[RIG_NAME_MAX];
+    float w = 0;
+    int rc = rig_weight_parse(text, (const char(*)[RIG_NAME_MAX])st->names, st->n, name, &w, err);
+    if (rc < 0) return rc;
+    return rig_state_set(st, name, w, err);
 }
 
 int rig_state_resolve(const rig_subject *s, const rig_state *st, rig_resolved *out, rig_error *err)

@@ -216,7 +216,8 @@ static void test_state_errors(void)
     ASSERT_EQ_INT(rig_state_parse_assignment(&st, "fear=abc", &err), RIG_EINVAL);
     ASSERT_EQ_INT(rig_state_parse_assignment(&st, "fear=", &err), RIG_EINVAL);
     ASSERT_EQ_INT(rig_state_parse_assignment(&st, "=0.5", &err), RIG_EINVAL);
-    ASSERT_EQ_INT(rig_state_parse_assignment(&st, "fear=nan", &err), RIG_ERANGE);
+    /* "nan" is no decimal number: refused as text, as a timeline refuses it. */
+    ASSERT_EQ_INT(rig_state_parse_assignment(&st, "fear=nan", &err), RIG_EINVAL);
 
     rig_state bad;
     rig_state_init(&bad);

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include "blush_client.h"
+#include "rig.h"
 #include "test.h"
 
 static blush_client_timeline *parse_ok(const char *text)
@@ -244,7 +245,48 @@ static void test_bundled_demo(void)
     blush_client_timeline_free(tl);
 }
 
+/* NAME=W is read by one parser (rig.h rig_weight_parse) in `blush-client
+ * set` (blush_client_state_parse) and `blush eval --set`
+ * (rig_state_parse_assignment): the same refusals in the same words, and
+ * the timeline's numbers through the same decimal reader. */
+static void test_weight_text_one_reader(void)
+{
+    static const struct { const char *first, *second, *msg; } cases[] = {
+        { "anger=0.5", "anger=0.7", "basis \"anger\" is given twice" },
+        { "anger=0.5", "fear=0x1p-1", "\"fear=0x1p-1\": weight \"0x1p-1\" is not a number" },
+        { "anger=0.5", "fear=inf", "\"fear=inf\": weight \"inf\" is not a number" },
+        { "anger=0.5", "fear= 0.5", "\"fear= 0.5\": weight \" 0.5\" is not a number" },
+        { "anger=0.5", "fear=", "\"fear=\": weight \"\" is empty" },
+        { "anger=0.5", "fear=1.5", "weight of \"fear\" is 1.5; weights must be finite and in [0, 1]" },
+        { "anger=0.5", "Fear=0.5", "\"Fear=0.5\": basis name \"Fear\" is not [a-z0-9_]{1,31}" },
+        { "anger=0.5", "=0.5", "\"=0.5\" is not NAME=WEIGHT" },
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        blush_client_state cs;
+        blush_client_state_init(&cs);
+        blush_client_error ce = { 0 };
+        ASSERT_OK(blush_client_state_parse(&cs, cases[i].first, &ce));
+        ASSERT(blush_client_state_parse(&cs, cases[i].second, &ce) < 0);
+        ASSERT_STR_EQ(ce.msg, cases[i].msg);
+        ASSERT_EQ_INT(cs.n, 1); /* nothing stored by the refusal */
+        ASSERT(cs.weights[0] == 0.5f);
+        rig_state rs;
+        rig_state_init(&rs);
+        rig_error re = { 0 };
+        ASSERT_OK(rig_state_parse_assignment(&rs, cases[i].first, &re));
+        ASSERT(rig_state_parse_assignment(&rs, cases[i].second, &re) < 0);
+        ASSERT_STR_EQ(re.msg, cases[i].msg);
+    }
+    blush_client_state cs;
+    blush_client_state_init(&cs);
+    ASSERT_OK(blush_client_state_parse(&cs, "anger=1e-1", NULL));
+    ASSERT(cs.weights[0] == 0.1f);
+    /* The timeline refuses a hex weight with the same reason. */
+    expect_error("t,anger\n0,0x1p-1\n", BLUSH_CLIENT_EFORMAT, "timeline.csv:2: column \"anger\": \"0x1p-1\" is not a number");
+}
+
 static const test_case cases[] = {
+    TEST(test_weight_text_one_reader),
     TEST(test_basic),
     TEST(test_sample),
     TEST(test_no_scale_column),
