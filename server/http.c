@@ -349,9 +349,30 @@ static void http_request(srv_conn *c, const ws_http_request *rq, int n)
     respond(c, 200, f->type, f->data, f->len, is_head, NULL);
 }
 
+/* 1 while the bytes can still be an HTTP request line: a method is
+ * uppercase letters up to a space. A protocol HELLO (a u32 length first,
+ * its high bytes 0) fails at once. */
+static int may_be_http(const uint8_t *p, size_t n)
+{
+    for (size_t i = 0; i < n && i < 16; i++) {
+        if (p[i] == ' ') return i > 0;
+        if (p[i] < 'A' || p[i] > 'Z') return 0;
+    }
+    return 1;
+}
+
 static void http_input(srv_conn *c)
 {
     srv_ws *ws = c->ws;
+    if (!may_be_http(ws->raw, ws->rawlen)) {
+        /* A protocol client sent to the web port by mistake: name the
+         * right port now rather than wait out the request timeout. */
+        const srv_web *w = ws->web;
+        srv_log("conn %llu: not HTTP (a protocol client on the web port?): 400", (unsigned long long)c->id);
+        respond_text(c, 400, 0, NULL, "this is blushd's web port; the protocol port is %s",
+                     w->protocol_port[0] ? w->protocol_port : "not known here (see blushd's log or --port-file)");
+        return;
+    }
     ws_http_request rq;
     int n = ws_http_parse((const char *)ws->raw, ws->rawlen, (size_t)c->lim->http_head_max, &rq);
     if (n == 0) return;

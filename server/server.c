@@ -203,6 +203,8 @@ static int start_listener(srv_daemon *d, char *err, size_t errlen)
     if (srv->cfg.port_file && srv_write_port_file(srv->cfg.port_file, port, err, errlen) < 0) return SRV_EFAIL;
     if (d->is_pipe) srv_log("listening on %s", l);
     else srv_log("listening on port %d (%s)", port, l);
+    if (d->is_pipe) snprintf(srv->web.protocol_port, sizeof srv->web.protocol_port, "%s", l);
+    else snprintf(srv->web.protocol_port, sizeof srv->web.protocol_port, "%d", port);
     return 0;
 }
 

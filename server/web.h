@@ -57,6 +57,10 @@ typedef struct srv_web {
     int mon;
     srv_web_probe probe;
     srv_metrics uncounted;
+    /* The protocol listener's port ("7421", or "unix:PATH"), set by the
+     * server layer once it listens: the answer to a protocol client that
+     * was given the web port by mistake. */
+    char protocol_port[280];
 } srv_web;
 
 /* Reads the web client's files and listens on --http hostport; accepted

@@ -185,7 +185,11 @@ static void on_open(blush_client *c, int status, const blush_client_error *e, ui
      * the state with it (PROTOCOL.md: an instance lives while held). Say
      * so; --strict makes it an error before anything is set. Servers
      * without the OPENED extension give no count (0): nothing to say. */
-    if (!o->private_rig && info->holders == 1) {
+    /* A viewer's SET_STATE is refused (FORBIDDEN): that error alone says
+     * it all, without a warning about holders first. */
+    const blush_client_welcome *wel = blush_client_welcome_info(c);
+    int viewer = wel && wel->role == 1;
+    if (!viewer && !o->private_rig && info->holders == 1) {
         fprintf(stderr,
                 "blush-client set: %s: %s: nobody else holds %s open, so this state ends when this command exits "
                 "(open it first in a watch or a viewer%s)\n",
@@ -196,7 +200,7 @@ static void on_open(blush_client *c, int status, const blush_client_error *e, ui
             return;
         }
     }
-    if (o->private_rig && o->strict) {
+    if (!viewer && o->private_rig && o->strict) {
         bcli_error("set %s: a private rig's state ends with this command (--strict)", o->target);
         finish(o, BCLI_FAIL);
         return;

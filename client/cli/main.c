@@ -1,11 +1,13 @@
 /* blush-client — the thin client: global options, command dispatch, and the
  * helpers every command shares. */
+#include <errno.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "bcli.h"
+#include "wire.h"
 
 bcli_global bcli_opts = { .host = "127.0.0.1", .port = 7421, .token = NULL };
 
@@ -29,12 +31,16 @@ static const bcli_command commands[] = {
 static void usage(FILE *f)
 {
     fprintf(f,
-            "usage: blush-client [--connect HOST:PORT | --connect unix:PATH] [--token T] COMMAND ...\n"
+            "usage: blush-client [--connect HOST:PORT | --connect unix:PATH] [--token T | --token-file FILE]\n"
+            "                    COMMAND ...\n"
             "       (blush-client COMMAND --help for details)\n\n"
             "options:\n"
             "  --connect HOST:PORT  server address (default 127.0.0.1:7421)\n"
             "  --token T            token for HELLO (default \"blush\"; any token is an\n"
-            "                       operator on a server without --tokens)\n"
+            "                       operator on a server without --tokens). A token on\n"
+            "                       the command line shows in ps: prefer one of these:\n"
+            "  --token-file FILE    the token is the file's first line\n"
+            "  (environment)        BLUSH_TOKEN=T, used when neither option is given\n"
             "  --help, --version\n\ncommands:\n");
     for (const bcli_command *c = commands; c->name; c++) fprintf(f, "  %-10s %s\n", c->name, c->summary);
 }
@@ -140,6 +146,7 @@ void bcli_config(blush_client_config *cfg)
     cfg->host = bcli_opts.host;
     cfg->port = bcli_opts.port;
     cfg->token = bcli_opts.token;
+    cfg->token_hint = "--token, BLUSH_TOKEN or --token-file";
     cfg->name = "blush-client";
 }
 
@@ -201,9 +208,53 @@ static int parse_connect(const char *s)
     return 0;
 }
 
+/* --token-file: the first line, without its line end. The file is read
+ * whole (a token file is tiny; more than 4 KiB is a wrong path). */
+static char token_buf[WIRE_TOKEN_MAX + 1];
+static int read_token_file(const char *path)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        bcli_error("--token-file %s: %s", path, strerror(errno));
+        return -1;
+    }
+    char buf[4097];
+    size_t n = fread(buf, 1, sizeof buf, f);
+    int bad = ferror(f);
+    fclose(f);
+    if (bad) {
+        bcli_error("--token-file %s: read error", path);
+        return -1;
+    }
+    if (n == sizeof buf) {
+        bcli_error("--token-file %s: over 4096 bytes; a token file holds one line", path);
+        return -1;
+    }
+    size_t len = 0;
+    while (len < n && buf[len] != '\n' && buf[len] != '\r') len++;
+    for (size_t k = 0; k < len; k++)
+        if ((unsigned char)buf[k] < 0x20 || buf[k] == 0x7f) {
+            bcli_error("--token-file %s: the first line has a control byte at %zu", path, k + 1);
+            return -1;
+        }
+    if (len == 0) {
+        bcli_error("--token-file %s: the first line is empty", path);
+        return -1;
+    }
+    if (len > WIRE_TOKEN_MAX) {
+        bcli_error("--token-file %s: the token is %zu bytes, over %d", path, len, WIRE_TOKEN_MAX);
+        return -1;
+    }
+    memcpy(token_buf, buf, len);
+    token_buf[len] = 0;
+    bcli_opts.token = token_buf;
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     int i = 1;
+    const char *token_file = NULL;
     while (i < argc && argv[i][0] == '-') {
         if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
             usage(stdout);
@@ -226,8 +277,24 @@ int main(int argc, char **argv)
             i += 2;
             continue;
         }
+        if (!strcmp(argv[i], "--token-file") && i + 1 < argc) {
+            token_file = argv[i + 1];
+            i += 2;
+            continue;
+        }
         bcli_error("unknown option \"%s\" (try blush-client --help)", argv[i]);
         return BCLI_USAGE;
+    }
+    /* --token, then --token-file, then $BLUSH_TOKEN; none: the library's
+     * default, and a server that wants a token says so. */
+    if (bcli_opts.token && token_file) {
+        bcli_error("--token and --token-file both given: choose one");
+        return BCLI_USAGE;
+    }
+    if (!bcli_opts.token && token_file && read_token_file(token_file) < 0) return BCLI_USAGE;
+    if (!bcli_opts.token) {
+        const char *env = getenv("BLUSH_TOKEN");
+        if (env && *env) bcli_opts.token = env;
     }
     if (i >= argc) {
         usage(stderr);

@@ -409,6 +409,10 @@ typedef struct blush_client_config {
     const char *host;        /* "127.0.0.1"; or "unix:/path/to/socket" */
     int port;                /* 7421 */
     const char *token;       /* "blush" (any token is an operator on loopback) */
+    /* Where the user sets a token, named when a server with a tokens
+     * file refuses the default one: "this server needs a token (HINT)".
+     * blush-client passes "--token, BLUSH_TOKEN". */
+    const char *token_hint;  /* "blush_client_config.token" */
     const char *name;        /* client name, "blush-client" */
     int reconnect;           /* 0: reconnect (default); -1: never */
     int backoff_ms;          /* BLUSH_CLIENT_DEFAULT_BACKOFF_MS */

@@ -141,6 +141,8 @@ struct blush_client {
     uv_loop_t *loop;
     blush_client_config cfg;
     char host[256], token[256], name[64];
+    char token_hint[64]; /* config's token_hint, for an AUTH refusal of the default token */
+    int token_defaulted; /* no token in the config: "blush" was sent */
     int is_pipe;
     struct sockaddr_storage addr;
     int state;
@@ -844,6 +846,50 @@ static int deliver_pending(blush_client *c, conn *cn)
     return cn->dead || c->stopping ? -1 : 0;
 }
 
+/* An HTTP answer where WELCOME was due: the address is a web port.
+ * blushd's --http answers a HELLO at once with a 400 whose text names the
+ * protocol port; other HTTP servers say something else or nothing. Waits
+ * for that short answer to end (EOF, or its text arrived). Returns 0 (not
+ * HTTP), 1 (wait for more) or 2 (reported; the client is stopped: another
+ * try would reach the same port). */
+static int http_answer(blush_client *c, int eof)
+{
+    if (c->state != ST_HANDSHAKE || c->rlen < 5 || memcmp(c->rbuf, "HTTP/", 5) != 0) return 0;
+    static const char key[] = "the protocol port is ";
+    char text[1024];
+    size_t n = c->rlen < sizeof text - 1 ? c->rlen : sizeof text - 1;
+    for (size_t i = 0; i < n; i++) text[i] = c->rbuf[i] && c->rbuf[i] < 0x7f ? (char)c->rbuf[i] : '?';
+    text[n] = 0;
+    const char *hint = strstr(text, key);
+    const char *hint_end = hint ? strchr(hint, '\n') : NULL;
+    if (!hint_end && !eof && n < sizeof text - 1) return 1;
+    char where[300];
+    snprintf(where, sizeof where, "%s:%d", c->host, c->cfg.port);
+    blush_client_error e;
+    if (hint && hint_end) {
+        const char *p = hint + sizeof key - 1;
+        int len = (int)(hint_end - p);
+        long port = strtol(p, NULL, 10);
+        if (port > 0 && port < 65536 && !c->is_pipe)
+            blush_client_error_set(&e, BLUSH_CLIENT_EPROTOCOL,
+                                   "%s answered in HTTP: this is blushd's web port; the protocol port is %ld "
+                                   "(--connect %s:%ld)", where, port, c->host, port);
+        else
+            blush_client_error_set(&e, BLUSH_CLIENT_EPROTOCOL,
+                                   "%s answered in HTTP: this is blushd's web port; the protocol port is %.*s", where,
+                                   len, p);
+    } else {
+        const char *eol = strpbrk(text, "\r\n");
+        int len = eol ? (int)(eol - text) : (int)n;
+        blush_client_error_set(&e, BLUSH_CLIENT_EPROTOCOL,
+                               "%s answered in HTTP (\"%.*s\"), not blushd's protocol: a web port (blushd's --http or "
+                               "--metrics, or another server); blushd logs its protocol port at start (\"listening on "
+                               "port ...\") and writes it to its --port-file", where, len > 80 ? 80 : len, text);
+    }
+    stop_for_good(c, &e);
+    return 2;
+}
+
 static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
 {
     (void)buf;
@@ -860,6 +906,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
      * that frame comes before anything this read brought. */
     if (deliver_pending(c, cn) < 0) return;
     if (nread < 0) {
+        if (nread == UV_EOF && http_answer(c, 1)) return;
         if (nread == UV_EOF) conn_fail(c, BLUSH_CLIENT_ECLOSED, "server closed the connection");
         else conn_fail(c, BLUSH_CLIENT_EIO, "read: %s", uv_strerror((int)nread));
         return;
@@ -876,6 +923,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf)
         got = 0;
     }
     c->rlen += got;
+    if (http_answer(c, 0)) return;
     size_t off = 0;
     while (!cn->dead && !c->stopping && off < c->rlen) {
         wire_msg m;
@@ -1417,6 +1465,11 @@ static void handle_msg(blush_client *c, const wire_msg *m)
             blush_client_error e;
             fill_remote(&e, m, "HELLO");
             if (m->u.error.code < WIRE_ERROR_COUNT) c->stats.errors_by_code[m->u.error.code]++;
+            if (m->u.error.code == WIRE_CODE_AUTH && c->token_defaulted)
+                /* Nobody chose a token, so "unknown token" would mislead:
+                 * the server has a tokens file and wants one. */
+                blush_client_error_set(&e, BLUSH_CLIENT_EREMOTE, "this server needs a token (%s)", c->token_hint);
+            e.remote = m->u.error.code;
             if (m->u.error.code == WIRE_CODE_AUTH || m->u.error.code == WIRE_CODE_VERSION) {
                 /* Retrying cannot fix a bad token or version. */
                 stop_for_good(c, &e);
@@ -1506,8 +1559,11 @@ int blush_client_create(uv_loop_t *loop, const blush_client_config *cfg, blush_c
     int rc;
     if ((rc = copy_cfg_str(c->host, sizeof c->host, cfg->host, "127.0.0.1", "host", err)) < 0 ||
         (rc = copy_cfg_str(c->token, sizeof c->token, cfg->token, "blush", "token", err)) < 0 ||
-        (rc = copy_cfg_str(c->name, sizeof c->name, cfg->name, "blush-client", "client name", err)) < 0)
+        (rc = copy_cfg_str(c->name, sizeof c->name, cfg->name, "blush-client", "client name", err)) < 0 ||
+        (rc = copy_cfg_str(c->token_hint, sizeof c->token_hint, cfg->token_hint, "blush_client_config.token",
+                           "token hint", err)) < 0)
         goto fail;
+    c->token_defaulted = !cfg->token;
     if (c->cfg.port < 1 || c->cfg.port > 65535 || c->cfg.backoff_ms < 1 || c->cfg.backoff_cap_ms < c->cfg.backoff_ms ||
         c->cfg.handshake_ms < 1 || c->cfg.max_message < 64) {
         rc = blush_client_error_set(err, BLUSH_CLIENT_EINVAL, "invalid client configuration");
