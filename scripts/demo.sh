@@ -85,17 +85,20 @@ VIEWER_URL="http://127.0.0.1:$(cat "$OUT/http-port")/?subject=${RIG%/*}&instance
 echo "viewer: $VIEWER_URL"
 echo "$VIEWER_URL" >"$OUT/viewer-url"
 
+# Two watchers share one folder (each content on its own, so a server
+# without albedo still gives hemoglobin): --append lets the second in, and
+# they share the folder's numbering and index.csv under its lock.
 rm -rf "$OUT/frames"
 mkdir -p "$OUT/frames"
 "${CLIENT[@]}" watch "$RIG" --content hemoglobin --fps "$FPS" --save png --quiet \
-    --out "$OUT/frames" 2>"$OUT/watch-hemoglobin.log" &
+    --out "$OUT/frames" --append 2>"$OUT/watch-hemoglobin.log" &
 WATCH_H=$!
 "${CLIENT[@]}" watch "$RIG" --content albedo --fps "$FPS" --save png --quiet \
-    --out "$OUT/frames" 2>"$OUT/watch-albedo.log" &
+    --out "$OUT/frames" --append 2>"$OUT/watch-albedo.log" &
 WATCH_A=$!
 # Start playing once the hemoglobin watcher has its first frame.
 for _ in $(seq 1 100); do
-    [ -f "$OUT/frames/hemoglobin_000000.png" ] && break
+    grep -q ',hemoglobin,' "$OUT/frames/index.csv" 2>/dev/null && break
     kill -0 "$WATCH_H" 2>/dev/null || die "watch failed: $(cat "$OUT/watch-hemoglobin.log")"
     sleep 0.1
 done

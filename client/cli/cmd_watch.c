@@ -1,7 +1,7 @@
 /* blush-client watch: subscribe to one or more contents of a rig, save the
  * frames (EXR for float data, PNG for 8-bit or as a preview; on a worker
- * thread, watch_writer.c), print one line per frame with its
- * state-to-frame latency. Reconnects on its own. */
+ * thread, numbered in the folder and indexed, watch_writer.c), print one
+ * line per frame with its state-to-frame latency. Reconnects on its own. */
 #include <errno.h>
 #include <math.h>
 #include <stdlib.h>
@@ -15,9 +15,6 @@
 #include "wire.h"
 
 #define MAX_STREAMS 5 /* four asked for, and the index's hidden state stream */
-/* Applied states kept to name a frame's state in the index: a frame
- * arrives within a few states of its STATE (both follow the same seq). */
-#define STATE_RING 64
 
 enum { SAVE_DEFAULT, SAVE_EXR, SAVE_PNG, SAVE_BOTH, SAVE_NONE };
 
@@ -50,7 +47,9 @@ typedef struct watch {
     int reconnects;
     watch_writer ww;
     int writing;
-    struct { uint32_t seq; int used; char text[1024]; } states[STATE_RING];
+    int folder_mode; /* WW_FOLDER_* */
+    int keep_all, paused;
+    long pauses;     /* times reading paused for the disk (--keep-all) */
 } watch;
 
 static void finish(watch *w, int rc)
@@ -78,6 +77,12 @@ static void on_tick(uv_timer_t *t)
             return;
         }
     }
+    /* --keep-all: reading resumes once the disk has caught up by half. */
+    if (w->paused && ww_half_empty(&w->ww)) {
+        blush_client_pause_reading(w->c, 0);
+        w->paused = 0;
+    }
+    if (w->paused) w->last_frame = now; /* no frames while we do not read: not idle */
     if (w->duration > 0 && now - w->t0 >= w->duration) finish(w, BCLI_OK);
     else if (w->idle_exit > 0 && w->total > 0 && now - w->last_frame >= w->idle_exit) finish(w, BCLI_OK);
 }
@@ -127,16 +132,20 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     /* Latest wins: a seq gap means states no frame of this stream showed
      * (expected above --fps or when the reader falls behind). */
     blush_client_seq_stats_frame(&s->seq, f->state_seq, f->t_recv);
-    char path[4200] = "";
-    int dropped = 0;
+    int queued = 0, dropped = 0;
     if (w->writing) {
         int save = w->save == SAVE_BOTH ? WW_SAVE_EXR | WW_SAVE_PNG : w->save == SAVE_PNG ? WW_SAVE_PNG : WW_SAVE_EXR;
-        const char *state = NULL;
-        for (int i = 0; i < STATE_RING; i++)
-            if (w->states[i].used && w->states[i].seq == f->state_seq) state = w->states[i].text;
-        /* Copied and queued; the worker writes it. Never waits for the disk. */
-        dropped = ww_push(&w->ww, f, save, w->lo, w->hi, state);
-        if (!dropped) ww_name(&w->ww, f->content, f->state_seq, path, sizeof path);
+        /* Copied and queued; the worker names, writes and indexes it.
+         * Never waits for the disk: with --keep-all a full queue stops
+         * the reading instead (the server's latest-wins skips states
+         * meanwhile), and the frames already read still go in. */
+        dropped = ww_push(&w->ww, f, (uint32_t)w->reconnects, save, w->lo, w->hi, w->keep_all);
+        queued = !dropped;
+        if (w->keep_all && !w->paused && ww_full(&w->ww)) {
+            blush_client_pause_reading(w->c, 1);
+            w->paused = 1;
+            w->pauses++;
+        }
     }
     if (!w->quiet) {
         printf("frame %ld %s seq %u %dx%d %s %zu B latency server %.2f ms e2e ", w->total,
@@ -145,7 +154,7 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
                f->size, server_ms);
         if (f->clock_synced) printf("%.2f ms", e2e_ms);
         else printf("? ms");
-        if (path[0]) printf(" -> %s.*", path);
+        if (queued) printf(" -> %s", w->out);
         else if (dropped) printf(" (not saved: the disk is behind)");
         printf("\n");
         fflush(stdout);
@@ -166,18 +175,17 @@ static void on_state(blush_client *c, const blush_client_state_msg *st, void *us
     for (int i = 0; i < w->ns; i++)
         if (w->s[i].id == st->stream) s = &w->s[i];
     if (!s) return;
-    /* The index's state column: "anger=0.5 fear=0.1 g=1". */
+    /* The index's state column: "anger=0.5 fear=0.1 g=1", by connection
+     * and seq (a restarted server counts seqs from 0 again). */
     if (w->writing) {
-        char *t = w->states[st->state_seq % STATE_RING].text;
-        size_t n = 0, cap = sizeof w->states[0].text;
+        char t[1024];
+        size_t n = 0, cap = sizeof t;
         t[0] = 0;
         for (int i = 0; i < st->applied.n && n < cap; i++)
             if (st->applied.weights[i] != 0)
                 n += (size_t)snprintf(t + n, cap - n, "%s=%.4g ", st->applied.names[i], (double)st->applied.weights[i]);
         if (n < cap) snprintf(t + n, cap - n, "g=%.4g", (double)st->applied.global_scale);
-        w->states[st->state_seq % STATE_RING].seq = st->state_seq;
-        w->states[st->state_seq % STATE_RING].used = 1;
-        ww_state(&w->ww, st->state_seq, t);
+        ww_state(&w->ww, (uint32_t)w->reconnects, st->state_seq, t);
     }
     if (s->hidden) return;
     w->last_frame = bcli_now_s();
@@ -202,13 +210,24 @@ static void on_state(blush_client *c, const blush_client_state_msg *st, void *us
 static void on_sub(blush_client *c, int status, const blush_client_error *e, uint32_t stream,
                    const blush_client_sub_params *p, void *user)
 {
-    (void)c;
     watch *w = user;
     for (int i = 0; i < w->ns; i++)
         if (w->s[i].hidden && w->s[i].id == stream) {
             /* A 1.0 server has no state stream: the index's state column
-             * stays empty, nothing else changes. */
-            if (status < 0) w->s[i].id = 0;
+             * says so, nothing else changes. */
+            if (status < 0) {
+                const blush_client_welcome *wel = blush_client_welcome_info(c);
+                char why[200];
+                if (wel && wel->major == 1 && wel->minor == 0)
+                    snprintf(why, sizeof why, "the server speaks protocol 1.0, which sends no states");
+                else
+                    snprintf(why, sizeof why, "the server refused the state stream: %.150s",
+                             e ? e->msg : blush_client_strerror(status));
+                ww_states_unavailable(&w->ww, why);
+                w->s[i].id = 0;
+            } else {
+                ww_states_fps(&w->ww, p->max_fps);
+            }
             return;
         }
     if (status < 0) {
@@ -270,25 +289,33 @@ static void help(void)
     printf("usage: blush-client [--connect HOST:PORT] watch SUBJECT[/INSTANCE]\n"
            "           --content hemoglobin|albedo|frame|state[,...] [--encoding f32|f16|u8|png|jpeg|exr]\n"
            "           [--size WxH] [--fps N] [--quality Q] [--yaw DEG] [--pitch DEG] [--distance M]\n"
-           "           [--out DIR] [--save exr|png|both|none] [--preview-range LO:HI]\n"
-           "           [--count N] [--duration S] [--idle-exit S] [--quiet]\n\n"
+           "           [--out DIR [--append|--overwrite] [--keep-all]] [--save exr|png|both|none]\n"
+           "           [--preview-range LO:HI] [--count N] [--duration S] [--idle-exit S] [--quiet]\n\n"
            "Subscribes to the rig's frames (several contents: a comma list) and prints one\n"
            "line per frame: state_seq, size, and its state-to-frame latency, server-side\n"
            "(t_ready - t_state) and end-to-end (receive time mapped into the server clock\n"
            "by PING/PONG, minus t_state). With --out, frames are saved as\n"
-           "DIR/<content>_<state seq, 6 digits>.<ext> (a repeated seq gets -2, -3...), so\n"
-           "the files of one state share their number, and DIR/index.csv gets a row per\n"
-           "saved frame: seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files (state:\n"
-           "the weights the rig applied, from a protocol 1.1 server). Raw float frames are\n"
-           "saved as OpenEXR (--save exr, the default), as an 8-bit PNG preview (--save\n"
+           "DIR/<content>_<number, 6 digits>.<ext>, numbered in the folder (the contents\n"
+           "of one state share the number), and DIR/index.csv gets a row per saved frame:\n"
+           "frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files (state:\n"
+           "the weights the rig applied, from a protocol 1.1 server, or \"unknown: why\").\n"
+           "A folder with files in it is refused unless --append (numbering goes on) or\n"
+           "--overwrite (watch's frames and index there are removed first); several watch\n"
+           "processes may share a folder (a lock file, DIR/.blush-watch). Raw float frames\n"
+           "are saved as OpenEXR (--save exr, the default; header attributes blush:seq,\n"
+           "blush:state, blush:t_state, blush:frame), as an 8-bit PNG preview (--save\n"
            "png; hemoglobin in the colour map of docs/MODEL.md section 7, Chd\n"
            "0..0.08 or --preview-range LO:HI, with a colour bar) or both; u8 frames as\n"
            "PNG; PNG/JPEG/EXR encodings as they came. Files are written by a worker\n"
            "thread with a queue of 64 frames: when the disk falls behind, frames are not\n"
-           "saved (still printed) and counted in the last line. Default encoding: f16 for hemoglobin and\n"
-           "albedo, png for frame. Survives server restarts (reconnects, restores the\n"
-           "subscription). Stops after --count frames, --duration seconds, --idle-exit\n"
-           "seconds without frames (after the first), or on SIGINT/SIGTERM (exit 0).\n"
+           "saved (still printed) and counted in the summary. --keep-all saves every frame\n"
+           "received instead: reading pauses while the queue is full, and the server skips\n"
+           "states meanwhile (latest wins). The summary counts states skipped by\n"
+           "latest-wins and frames skipped by the disk apart. Default encoding: f16 for\n"
+           "hemoglobin and albedo, png for frame. Survives server restarts (reconnects,\n"
+           "restores the subscription). Stops after --count frames, --duration seconds,\n"
+           "--idle-exit seconds without frames (after the first), or on SIGINT/SIGTERM\n"
+           "(exit 0).\n"
            "--content state (protocol 1.1) prints one JSON line per state the rig\n"
            "applies: {\"seq\":N,\"t_state\":NS,\"latency_ms\":MS,\"global_scale\":G,\n"
            "\"weights\":{basis:w,...},\"curves\":{name:v,...}} (weights after every rule:\n"
@@ -365,6 +392,13 @@ int bcli_watch_main(int argc, char **argv)
             w.idle_exit = d;
             i++;
         } else if (!strcmp(a, "--quiet")) w.quiet = 1;
+        else if (!strcmp(a, "--append")) {
+            if (w.folder_mode == WW_FOLDER_OVERWRITE) return bcli_usage_error("watch", "--append and --overwrite: choose one");
+            w.folder_mode = WW_FOLDER_APPEND;
+        } else if (!strcmp(a, "--overwrite")) {
+            if (w.folder_mode == WW_FOLDER_APPEND) return bcli_usage_error("watch", "--append and --overwrite: choose one");
+            w.folder_mode = WW_FOLDER_OVERWRITE;
+        } else if (!strcmp(a, "--keep-all")) w.keep_all = 1;
         else if (a[0] == '-') return bcli_usage_error("watch", "unknown option \"%s\"", a);
         else if (!target) target = a;
         else return bcli_usage_error("watch", "unexpected argument \"%s\"", a);
@@ -396,6 +430,9 @@ int bcli_watch_main(int argc, char **argv)
             w.ns++;
         }
     }
+    if (!w.out && (w.folder_mode || w.keep_all))
+        return bcli_usage_error("watch", "%s needs --out DIR",
+                                w.keep_all ? "--keep-all" : w.folder_mode == WW_FOLDER_APPEND ? "--append" : "--overwrite");
     if (w.out && mkdirs(w.out) < 0) {
         bcli_error("watch: cannot create %s: %s", w.out, strerror(errno));
         return BCLI_FAIL;
@@ -405,18 +442,27 @@ int bcli_watch_main(int argc, char **argv)
         for (int i = 0; i < w.ns; i++) has_state |= w.s[i].content == BLUSH_CLIENT_CONTENT_STATE;
         int has_frames = 0;
         for (int i = 0; i < w.ns; i++) has_frames |= w.s[i].content != BLUSH_CLIENT_CONTENT_STATE;
+        (void)has_state;
         if (has_frames) {
-            char e[512];
-            if (ww_start(&w.ww, w.out, WW_QUEUE_FRAMES, WW_QUEUE_BYTES, e, sizeof e) < 0) {
+            char e[4600];
+            int rc = ww_start(&w.ww, w.out, w.folder_mode, WW_QUEUE_FRAMES, WW_QUEUE_BYTES, e, sizeof e);
+            if (rc == -2) return bcli_usage_error("watch", "%s", e);
+            if (rc < 0) {
                 bcli_error("watch: %s", e);
                 return BCLI_FAIL;
             }
             w.writing = 1;
-            if (!has_state) { /* the index's state column */
-                w.s[w.ns].content = BLUSH_CLIENT_CONTENT_STATE;
-                w.s[w.ns].hidden = 1;
-                w.ns++;
-            }
+            /* The index's state column: its own state stream at the
+             * server's highest rate (max_fps 0), whatever --fps the frames
+             * have, so that the state a frame names has come (a stream at
+             * the frames' rate sends other seqs than the frames show). */
+            w.s[w.ns].content = BLUSH_CLIENT_CONTENT_STATE;
+            w.s[w.ns].hidden = 1;
+            w.ns++;
+            if (w.keep_all)
+                fprintf(stderr, "blush-client watch: --keep-all: every frame received is saved; when the disk falls "
+                                "behind, reading pauses and the server skips states meanwhile (latest wins; counted "
+                                "at the end)\n");
         }
     }
     uv_loop_t loop;
@@ -438,7 +484,7 @@ int bcli_watch_main(int argc, char **argv)
     blush_client_open(w.c, subject, instance, on_open, &w, &rig);
     for (int i = 0; i < w.ns; i++) {
         blush_client_sub_params sp = { .content = w.s[i].content, .encoding = w.s[i].encoding, .width = width,
-                                       .height = height, .max_fps = fps, .quality = quality,
+                                       .height = height, .max_fps = w.s[i].hidden ? 0 : fps, .quality = quality,
                                        .has_camera = has_camera, .yaw_deg = cam[0], .pitch_deg = cam[1],
                                        .distance = cam[2] };
         blush_client_subscribe(w.c, rig, &sp, on_sub, &w, &w.s[i].id);
@@ -483,17 +529,34 @@ int bcli_watch_main(int argc, char **argv)
         snprintf(lat, sizeof lat, "latency server p50 %.2f p99 %.2f ms, end-to-end p50 %.2f p99 %.2f ms",
                  pct(w.lat_server, w.nlat, 50), pct(w.lat_server, w.nlat, 99), pct(w.lat_e2e, w.ne2e, 50),
                  pct(w.lat_e2e, w.ne2e, 99));
+    fprintf(stderr, "blush-client watch: %ld frames in %.1f s (%.1f fps); %s\n", w.total, el,
+            el > 0 ? (double)w.total / el : 0.0, lat);
+    /* The two ways a state goes without a saved frame, apart: the
+     * server's latest-wins (no frame showed it: expected above --fps) and
+     * this side's disk (a frame came but was not saved). */
     fprintf(stderr,
-            "blush-client watch: %ld frames in %.1f s (%.1f fps); %s; %llu states skipped (state_seq gaps), %llu "
-            "across reconnects\n",
-            w.total, el, el > 0 ? (double)w.total / el : 0.0, lat, (unsigned long long)dropped,
-            (unsigned long long)dropped_rc);
+            "blush-client watch: skipped: %llu states by latest-wins (state_seq gaps; %llu more across reconnects)",
+            (unsigned long long)dropped, (unsigned long long)dropped_rc);
+    if (w.writing)
+        fprintf(stderr, ", %llu frames by the disk (not saved)%s", (unsigned long long)ws.dropped,
+                w.keep_all ? " with --keep-all" : "");
+    fprintf(stderr, "\n");
     if (w.writing) {
+        char nums[80] = "";
+        if (ws.written)
+            snprintf(nums, sizeof nums, ", numbers %06lld..%06lld", ws.first_number, ws.last_number);
+        char how[160];
+        if (w.keep_all)
+            snprintf(how, sizeof how, "--keep-all: reading paused %ld time%s for the disk; at most %d waited", w.pauses,
+                     w.pauses == 1 ? "" : "s", ws.queue_max);
+        else
+            snprintf(how, sizeof how, "the disk was behind; queue of %d frames, at most %d waited",
+                     w.ww.max_frames, ws.queue_max);
         fprintf(stderr,
-                "blush-client watch: saved %llu frames (%llu files) in %s, index %s/index.csv; %llu not saved "
-                "(the disk was behind; queue of %d frames, at most %d waited)\n",
-                (unsigned long long)ws.written, (unsigned long long)ws.files, w.out, w.out,
-                (unsigned long long)ws.dropped, WW_QUEUE_FRAMES, ws.queue_max);
+                "blush-client watch: saved %llu frames (%llu files%s) in %s, index %s/index.csv; %llu not saved "
+                "(%s); %llu rows with state unknown\n",
+                (unsigned long long)ws.written, (unsigned long long)ws.files, nums, w.out, w.out,
+                (unsigned long long)ws.dropped, how, (unsigned long long)ws.unknown_state);
         if (ws.failed) {
             bcli_error("watch: %s", werr);
             if (w.rc == BCLI_OK) w.rc = BCLI_FAIL;

@@ -196,6 +196,18 @@ typedef struct rig_exr_channel {
 } rig_exr_channel;
 int rig_exr_write(const char *path, int width, int height,
                   const rig_exr_channel *ch, int n, int half_out, rig_error *err);
+/* The same with header attributes (an OpenEXR reader such as Nuke shows
+ * them as metadata): each an int or a string, named as the caller likes
+ * ("blush:seq"); names must differ from the required attributes. */
+enum { RIG_EXR_ATTR_INT = 1, RIG_EXR_ATTR_STRING = 2 };
+typedef struct rig_exr_attr {
+    const char *name;
+    int type;         /* RIG_EXR_ATTR_* */
+    int ival;
+    const char *sval; /* NUL-terminated */
+} rig_exr_attr;
+int rig_exr_write_attrs(const char *path, int width, int height, const rig_exr_channel *ch, int n, int half_out,
+                        const rig_exr_attr *attrs, int nattrs, rig_error *err);
 /* The same file in memory (for the server's OpenEXR encoding). *buf is
  * malloc'd; the caller frees it. */
 int rig_exr_write_mem(int width, int height, const rig_exr_channel *ch, int n,

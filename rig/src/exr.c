@@ -290,6 +290,27 @@ int rig_exr_write(const char *path, int width, int height, const rig_exr_channel
     return rig__exr_write_parts(path, &part, 1, NULL, NULL, err);
 }
 
+int rig_exr_write_attrs(const char *path, int width, int height, const rig_exr_channel *ch, int n, int half_out,
+                        const rig_exr_attr *attrs, int nattrs, rig_error *err)
+{
+    enum { MAX_ATTRS = 16 };
+    if (nattrs < 0 || nattrs > MAX_ATTRS || (nattrs && !attrs))
+        return rig_error_set(err, RIG_EINVAL, "%s: %d header attributes (at most %d)", path, nattrs, MAX_ATTRS);
+    rig__exr_attr at[MAX_ATTRS];
+    for (int i = 0; i < nattrs; i++) {
+        if (!attrs[i].name || !attrs[i].name[0] ||
+            (attrs[i].type == RIG_EXR_ATTR_STRING ? !attrs[i].sval : attrs[i].type != RIG_EXR_ATTR_INT))
+            return rig_error_set(err, RIG_EINVAL, "%s: header attribute %d is not a named int or string", path, i);
+        at[i] = (rig__exr_attr){ .name = attrs[i].name,
+                                 .type = attrs[i].type == RIG_EXR_ATTR_INT ? RIG__ATTR_INT : RIG__ATTR_STRING,
+                                 .ival = attrs[i].ival,
+                                 .sval = attrs[i].sval };
+    }
+    rig__exr_part part = { .width = width, .height = height, .ch = ch, .nch = n, .half = half_out, .attrs = at,
+                           .nattrs = nattrs };
+    return rig__exr_write_parts(path, &part, 1, NULL, NULL, err);
+}
+
 int rig_exr_write_mem(int width, int height, const rig_exr_channel *ch, int n, int half_out,
                       uint8_t **buf, size_t *len, rig_error *err)
 {

@@ -8,6 +8,8 @@
 #include <unistd.h>
 #include <uv.h>
 
+#include <openexr.h>
+
 #include "blush_client.h"
 #include "rig.h"
 #include "test.h"
@@ -118,7 +120,8 @@ static void test_subjects_set_watch(void)
     ASSERT_STR_CONTAINS(out, "frame 1 hemoglobin seq 1 64x64 f32 16384 B latency server ");
     if (strstr(out, "frame 2 ")) test_fail_at(__FILE__, __LINE__, "a refused state made a frame: %s", out);
     char exr[1200];
-    snprintf(exr, sizeof exr, "%s/w1/hemoglobin_000001.exr", test_tmpdir());
+    /* Frames are numbered in the folder from 1: seq 0, then seq 1. */
+    snprintf(exr, sizeof exr, "%s/w1/hemoglobin_000002.exr", test_tmpdir());
     rig_state st;
     rig_state_init(&st);
     rig_state_set(&st, "anger", 0.8f, NULL);
@@ -126,7 +129,7 @@ static void test_subjects_set_watch(void)
     st.global_scale = 1.2f;
     ASSERT_LT(diff_to_eval(exr, &st), 1e-5);
     /* The first frame is the initial state (all weights 0, scale 1). */
-    snprintf(exr, sizeof exr, "%s/w1/hemoglobin_000000.exr", test_tmpdir());
+    snprintf(exr, sizeof exr, "%s/w1/hemoglobin_000001.exr", test_tmpdir());
     rig_state_init(&st);
     ASSERT_LT(diff_to_eval(exr, &st), 1e-5);
 
@@ -138,7 +141,7 @@ static void test_subjects_set_watch(void)
     ASSERT_EQ_INT(client(args, out, sizeof out), 0);
     ASSERT_STR_CONTAINS(out, "32x32 f16 2048 B");
     char png[1200];
-    snprintf(png, sizeof png, "%s/w3/hemoglobin_000000.png", test_tmpdir());
+    snprintf(png, sizeof png, "%s/w3/hemoglobin_000001.png", test_tmpdir());
     ASSERT_EQ_INT(access(png, R_OK), 0);
     stop_server(SIGTERM);
 }
@@ -163,25 +166,41 @@ static void test_play_timeline(void)
     ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
     ASSERT_STR_CONTAINS(out, "rc 0 0");
     ASSERT_STR_CONTAINS(out, "done:");
-    /* Frames were saved, named by state seq and listed in index.csv (one
-     * row per frame: seq,content,state,times,files); the last one shows
-     * the timeline's last row. */
-    char idx[1200], line[4096], lastfile[2048] = "";
+    /* Frames were saved, numbered in the folder and listed in index.csv
+     * (one row per frame: frame,watcher,seq,content,state,times,files);
+     * the last one shows the timeline's last row. */
+    char idx[1200], line[4096], lastfile[2048] = "", laststate[256] = "";
+    long last_seq = -1;
+    unsigned long long last_t_state = 0;
     snprintf(idx, sizeof idx, "%s/pw/index.csv", test_tmpdir());
     FILE *ix = fopen(idx, "r");
     ASSERT(ix);
     ASSERT(fgets(line, sizeof line, ix));
-    ASSERT_STR_EQ(line, "seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files\n");
+    ASSERT_STR_EQ(line, "frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files\n");
     long rows = 0, prev_seq = -1;
     int saw_state = 0;
     while (fgets(line, sizeof line, ix)) {
-        long seq = strtol(line, NULL, 10);
+        char *p = line;
+        long number = strtol(p, &p, 10);
+        ASSERT_EQ_INT(number, rows + 1); /* numbered 1, 2, ... in the folder */
+        ASSERT(*p == ',');
+        p = strchr(p + 1, ','); /* past the watcher, "PID/CONNECTION" */
+        ASSERT(p);
+        long seq = strtol(p + 1, &p, 10);
         ASSERT_GT(seq, prev_seq); /* one row per state here, in order */
         prev_seq = seq;
         ASSERT_STR_CONTAINS(line, ",hemoglobin,");
         char want[64];
-        snprintf(want, sizeof want, "hemoglobin_%06ld.exr\"", seq);
+        snprintf(want, sizeof want, "hemoglobin_%06ld.exr\"", number);
         ASSERT_STR_CONTAINS(line, want);
+        /* The state column and t_state, for the file's header below. */
+        const char *q0 = strchr(p, '"');
+        ASSERT(q0);
+        const char *q1 = strchr(q0 + 1, '"');
+        ASSERT(q1);
+        snprintf(laststate, sizeof laststate, "%.*s", (int)(q1 - q0 - 1), q0 + 1);
+        last_t_state = strtoull(q1 + 2, NULL, 10);
+        last_seq = seq;
         saw_state |= strstr(line, "\"happiness=0.7 g=0.9\"") != NULL;
         char *q = strrchr(line, ','); /* the files field, quoted */
         snprintf(lastfile, sizeof lastfile, "%s", q + 2);
@@ -194,6 +213,27 @@ static void test_play_timeline(void)
     ASSERT(saw_state); /* the state column names the applied weights */
     char exr[2100];
     snprintf(exr, sizeof exr, "%s", lastfile);
+    /* Its OpenEXR header carries the same seq, state and t_state, read
+     * back through the OpenEXR C Core API as any OpenEXR reader would. */
+    exr_context_t ctx = NULL;
+    exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+    ASSERT_EQ_INT(exr_start_read(&ctx, exr, &init), EXR_ERR_SUCCESS);
+    const exr_attribute_t *a = NULL;
+    ASSERT_EQ_INT(exr_get_attribute_by_name(ctx, 0, "blush:seq", &a), EXR_ERR_SUCCESS);
+    ASSERT_EQ_INT(a->type, EXR_ATTR_INT);
+    ASSERT_EQ_INT(a->i, last_seq);
+    ASSERT_EQ_INT(exr_get_attribute_by_name(ctx, 0, "blush:state", &a), EXR_ERR_SUCCESS);
+    ASSERT_EQ_INT(a->type, EXR_ATTR_STRING);
+    ASSERT_STR_EQ(a->string->str, laststate);
+    ASSERT_STR_EQ(a->string->str, "happiness=0.7 g=0.9");
+    ASSERT_EQ_INT(exr_get_attribute_by_name(ctx, 0, "blush:t_state", &a), EXR_ERR_SUCCESS);
+    ASSERT_EQ_INT(a->type, EXR_ATTR_STRING);
+    char ts[32];
+    snprintf(ts, sizeof ts, "%llu", last_t_state);
+    ASSERT_STR_EQ(a->string->str, ts);
+    ASSERT_EQ_INT(exr_get_attribute_by_name(ctx, 0, "blush:frame", &a), EXR_ERR_SUCCESS);
+    ASSERT_EQ_INT(a->i, rows);
+    exr_finish(&ctx);
     rig_state st;
     rig_state_init(&st);
     rig_state_set(&st, "happiness", 0.7f, NULL);
