@@ -83,9 +83,9 @@ import json, sys
 d = json.load(open(sys.argv[1]))
 v, l, e = d["viewers"], d["latency_ms"], d["errors"]
 s = d.get("server") or {}
-print("viewers %d  fps min %.2f mean %.2f  e2e p50 %.2f p99 %.2f max %.2f ms  dropped %d  errors %s  server cpu %s%%  generator cpu %s%%"
+print("viewers %d  fps min %.2f mean %.2f  e2e p50 %.2f p99 %.2f max %.2f ms  skipped (latest-wins) %d  lost %d  errors %s  server cpu %s%%  generator cpu %s%%"
       % (v["count"], v["fps_min"], v["fps_mean"], l["end_to_end"]["p50"], l["end_to_end"]["p99"],
-         l["end_to_end"]["max"], d["frames"]["dropped"], e, s.get("cpu_percent"), d.get("client_cpu_percent")))
+         l["end_to_end"]["max"], d["frames"]["skipped_latest_wins"], d["frames"]["lost"], e, s.get("cpu_percent"), d.get("client_cpu_percent")))
 PY
 }
 

@@ -21,13 +21,19 @@
  *   end_to_end  t_recv mapped into the server clock (PING/PONG offset) - t_state
  *   send_to_frame  t_recv - the operator's send time of that seq (one process,
  *               one clock: exact, includes the operator's own send path)
- * Frames dropped: for each viewer, states the operator sent that no frame
- * showed, i.e. the sum of (state_seq - previous state_seq - 1) over the
- * viewer's frames in the window (latest wins: expected when --fps is below
- * --rate or the viewer or server falls behind), as blush_client_seq_stats
- * defines it: frames with seq 0 (a restarted server's fresh instance, seen
- * before the operator's restored state) are no reference, and a gap that
- * spans a reconnect is counted apart (dropped_across_reconnect).
+ * States skipped by latest-wins: for each viewer, states the operator sent
+ * that no frame showed, i.e. the sum of (state_seq - previous state_seq -
+ * 1) over the viewer's frames in the window (expected when --fps is below
+ * --rate or the viewer or server falls behind; no frame was lost, none was
+ * made), as blush_client_seq_stats defines it: frames with seq 0 (a
+ * restarted server's fresh instance, seen before the operator's restored
+ * state) are no reference, and a gap that spans a reconnect is counted
+ * apart (skipped_across_reconnect).
+ * Real losses, apart: frames whose size is wrong (bad_size), and viewers
+ * that never get their instance's last state: after the window each
+ * operator sends one final, different state, which the protocol promises
+ * every reader (the trailing frame); a viewer without it within
+ * SETTLE_S seconds counts in final_state_missing.
  * Frame gaps: the largest interval between two consecutive frames of a
  * viewer in the window. Reconnect gaps: from a client's DISCONNECTED to its
  * first frame after it (viewers) or its next READY (operators, which get
@@ -50,6 +56,12 @@
 /* Send times remembered per instance: 4096 seqs at 60 Hz is 68 s, far more
  * than any frame can lag. */
 #define SEQ_RING 4096
+/* How long viewers have to show the operators' final state: a frame of a
+ * loaded server comes within tens of ms; a second is a loss. */
+#define SETTLE_S 3.0
+
+/* The run's phases. */
+enum { PH_SETUP, PH_WARMUP, PH_WINDOW, PH_SETTLE, PH_DONE };
 
 enum { K_OPERATOR, K_VIEWER, K_STALL, K_CHURN };
 
@@ -59,6 +71,8 @@ typedef struct inst {
     char name[BLUSH_CLIENT_SUBJECT_MAX];
     uint32_t seq_of[SEQ_RING];
     uint64_t t_send[SEQ_RING];
+    uint32_t final_seq; /* the operator's final state (PH_SETTLE) */
+    int has_final;
 } inst;
 
 typedef struct lc {
@@ -73,6 +87,9 @@ typedef struct lc {
     blush_client_stats stats; /* snapshot taken before the client is destroyed */
     uint64_t next_due;
     uint64_t frames_win, states_win;
+    blush_client_state last; /* operators: the last state sent */
+    int has_last;
+    int got_final;           /* viewers: a frame of the final state came */
     blush_client_seq_stats seq; /* window frames: drops and frame gaps */
     uint64_t t_lost;            /* when the connection was lost, 0 if not pending */
     int nlost;                  /* losses after setup */
@@ -115,8 +132,11 @@ struct lt {
     lc *cl;
     int ncl;
     int nsubscribed_needed, nsubscribed;
-    int phase; /* 0 setup, 1 warmup, 2 window, 3 done */
-    uint64_t t_ready, t_win0, t_win1;
+    int phase; /* PH_* */
+    uint64_t t_ready, t_win0, t_win1, t_settle;
+    int settled;          /* every checked viewer has the final state */
+    long final_missing;   /* -1: not checked (--no-operator) */
+    int in_w, in_h, in_fps, have_in_force; /* SUBSCRIBED's values, the first viewer's */
     uv_timer_t ctl;
     bcli_signals sig;
     samples lat_server, lat_e2e, lat_send, lat_ready_recv;
@@ -386,7 +406,7 @@ static void op_tick(uv_timer_t *tm)
 {
     lc *o = tm->data;
     lt *t = o->t;
-    if (t->phase >= 3) return;
+    if (t->phase >= PH_SETTLE) return;
     uint64_t now = blush_client_now();
     double el = (double)(now - t->t_ready) / 1e9;
     blush_client_state st;
@@ -401,10 +421,12 @@ static void op_tick(uv_timer_t *tm)
     }
     int seq = blush_client_set_state(o->c, o->rig, &st, NULL, NULL);
     if (seq > 0) {
+        o->last = st;
+        o->has_last = 1;
         inst *in = &t->insts[o->inst];
         in->seq_of[(uint32_t)seq % SEQ_RING] = (uint32_t)seq;
         in->t_send[(uint32_t)seq % SEQ_RING] = blush_client_now();
-        if (t->phase == 2) o->states_win++;
+        if (t->phase == PH_WINDOW) o->states_win++;
     } else {
         t->local_errors++;
     }
@@ -425,7 +447,6 @@ static void on_sub(blush_client *c, int status, const blush_client_error *e, uin
                    const blush_client_sub_params *p, void *user)
 {
     (void)stream;
-    (void)p;
     lc *v = user;
     if (status < 0) {
         bcli_error("loadtest: viewer %d: %s", v->index, e ? e->msg : blush_client_strerror(status));
@@ -437,6 +458,12 @@ static void on_sub(blush_client *c, int status, const blush_client_error *e, uin
     }
     v->subscribed = 1;
     v->t->nsubscribed++;
+    if (!v->t->have_in_force) { /* what "0" (the subject's size, the server's fps) turned out to be */
+        v->t->in_w = p->width;
+        v->t->in_h = p->height;
+        v->t->in_fps = p->max_fps;
+        v->t->have_in_force = 1;
+    }
     if (v->kind == K_STALL) blush_client_pause_reading(c, 1);
     check_all_ready(v->t);
 }
@@ -503,7 +530,12 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     lt *t = v->t;
     uint64_t now = f->t_recv;
     reconnected(v, now);
-    if (t->phase != 2) return;
+    if (t->phase == PH_SETTLE) {
+        const inst *in = &t->insts[v->inst];
+        if (in->has_final && f->state_seq == in->final_seq) v->got_final = 1;
+        return;
+    }
+    if (t->phase != PH_WINDOW) return;
     if (now > t->t_win1) return;
     int ss = wire_raw_sample_size(f->encoding), ch = wire_content_channels(f->content);
     if (ss && f->size != (size_t)f->width * (size_t)f->height * (size_t)ch * (size_t)ss) t->bad_frames++;
@@ -533,7 +565,7 @@ static void on_event(blush_client *c, blush_client_event ev, const blush_client_
         /* The next seq gap spans the outage; the gap is timed from now
          * (from the first loss when several attempts fail in a row). */
         blush_client_seq_stats_reconnect(&x->seq);
-        if (x->t->phase >= 1 && x->t->phase < 3 && !x->t_lost) {
+        if (x->t->phase >= PH_WARMUP && x->t->phase < PH_SETTLE && !x->t_lost) {
             x->t_lost = blush_client_now();
             x->nlost++;
         }
@@ -543,7 +575,7 @@ static void on_event(blush_client *c, blush_client_event ev, const blush_client_
     if (ev == BLUSH_CLIENT_EV_STOPPED || ev == BLUSH_CLIENT_EV_RESTORE_FAILED) {
         bcli_error("loadtest: client %d: %s", x->index, e ? e->msg : "stopped");
         x->t->local_errors++;
-        if (x->t->phase == 0) {
+        if (x->t->phase == PH_SETUP) {
             x->t->aborted = 1;
         }
     }
@@ -566,7 +598,7 @@ static void churn_start(uv_timer_t *tm);
  * client library may complete a request synchronously when disconnected. */
 static void churn_again(lc *x)
 {
-    if (x->t->phase == 3 || !x->timer_init) return;
+    if (x->t->phase == PH_DONE || !x->timer_init) return;
     uv_timer_start(&x->timer, churn_start, 1, 0);
 }
 
@@ -586,8 +618,8 @@ static void churn_unsubscribed(blush_client *c, int status, const blush_client_e
     lc *x = user;
     if (status < 0) x->churn_errors++;
     x->cycles++;
-    if (x->t->phase == 2) x->cycles_win++;
-    if (x->t->phase == 3) return;
+    if (x->t->phase == PH_WINDOW) x->cycles_win++;
+    if (x->t->phase == PH_DONE) return;
     /* Several sizes on one rig before it closes: a server that kept one
      * product per size for the rig's life would grow here. */
     if (--x->subs_left > 0) churn_again(x);
@@ -597,7 +629,7 @@ static void churn_unsubscribed(blush_client *c, int status, const blush_client_e
 static void churn_frame(blush_client *c, const blush_client_frame *f, void *user)
 {
     lc *x = user;
-    if (!x->awaiting || f->stream != x->stream || x->t->phase == 3) return;
+    if (!x->awaiting || f->stream != x->stream || x->t->phase == PH_DONE) return;
     x->awaiting = 0;
     blush_client_unsubscribe(c, x->stream, churn_unsubscribed, x);
 }
@@ -609,7 +641,7 @@ static void churn_subscribed(blush_client *c, int status, const blush_client_err
     (void)p;
     (void)e;
     lc *x = user;
-    if (status >= 0 || x->t->phase == 3) return;
+    if (status >= 0 || x->t->phase == PH_DONE) return;
     x->churn_errors++;
     x->awaiting = 0;
     x->subs_left = 0;
@@ -631,7 +663,7 @@ static void churn_start(uv_timer_t *tm)
 {
     lc *x = tm->data;
     lt *t = x->t;
-    if (t->phase == 3 || !x->c) return;
+    if (t->phase == PH_DONE || !x->c) return;
     if (!x->rig_open) {
         uint32_t r = next_rand(&x->rng);
         /* A quarter of the rigs are a shared instance (the operators' ones),
@@ -654,8 +686,8 @@ static void churn_start(uv_timer_t *tm)
 
 static void stop_all(lt *t)
 {
-    if (t->phase == 3) return;
-    t->phase = 3;
+    if (t->phase == PH_DONE) return;
+    t->phase = PH_DONE;
     uv_timer_stop(&t->ctl);
     uv_close((uv_handle_t *)&t->ctl, NULL);
     bcli_signals_stop(&t->sig);
@@ -672,19 +704,74 @@ static void stop_all(lt *t)
     }
 }
 
+static void settle_count(lt *t);
+
 static void on_signal(void *user)
 {
     lt *t = user;
-    t->aborted = 1;
+    /* The window is over once settling: report it, with what came. */
+    if (t->phase == PH_SETTLE) settle_count(t);
+    else t->aborted = 1;
     stop_all(t);
 }
 
 static void check_all_ready(lt *t)
 {
-    if (t->phase == 0 && t->nsubscribed >= t->nsubscribed_needed) {
-        t->phase = 1;
+    if (t->phase == PH_SETUP && t->nsubscribed >= t->nsubscribed_needed) {
+        t->phase = PH_WARMUP;
         t->t_ready = blush_client_now();
     }
+}
+
+/* After the window: operators stop and each sends one final state that
+ * differs from its last, so that the rig changes and every viewer of it
+ * must get a frame of that seq (PROTOCOL.md: the latest state is always
+ * delivered). Frames no longer count in the window's figures. */
+static void start_settle(lt *t, uint64_t now)
+{
+    t->phase = PH_SETTLE;
+    t->t_settle = now;
+    if (t->no_operator) { /* another process's states: nothing to check */
+        t->final_missing = -1;
+        t->settled = 1;
+        return;
+    }
+    for (int i = 0; i < t->ncl; i++) {
+        lc *o = &t->cl[i];
+        if (o->kind != K_OPERATOR) continue;
+        if (o->timer_init) uv_timer_stop(&o->timer);
+        if (!o->opened || o->failed || !o->has_last || !o->c) continue;
+        blush_client_state st = o->last;
+        if (st.n > 0) st.weights[0] = st.weights[0] < 0.5f ? st.weights[0] + 0.25f : st.weights[0] - 0.25f;
+        else st.global_scale = st.global_scale < 2.0f ? st.global_scale + 0.25f : st.global_scale - 0.25f;
+        int seq = blush_client_set_state(o->c, o->rig, &st, NULL, NULL);
+        if (seq > 0) {
+            t->insts[o->inst].final_seq = (uint32_t)seq;
+            t->insts[o->inst].has_final = 1;
+        } else {
+            t->local_errors++;
+        }
+    }
+}
+
+static int settle_needs(const lt *t, const lc *v)
+{
+    return v->kind == K_VIEWER && v->subscribed && !v->failed && t->insts[v->inst].has_final;
+}
+
+static void settle_check(lt *t)
+{
+    for (int i = 0; i < t->ncl; i++)
+        if (settle_needs(t, &t->cl[i]) && !t->cl[i].got_final) return;
+    t->settled = 1;
+}
+
+static void settle_count(lt *t)
+{
+    if (t->final_missing < 0) return;
+    t->final_missing = 0;
+    for (int i = 0; i < t->ncl; i++)
+        if (settle_needs(t, &t->cl[i]) && !t->cl[i].got_final) t->final_missing++;
 }
 
 static void on_ctl(uv_timer_t *tm)
@@ -695,14 +782,14 @@ static void on_ctl(uv_timer_t *tm)
         stop_all(t);
         return;
     }
-    if (t->phase == 0 && now - t->t_win0 > 20000000000ull) {
+    if (t->phase == PH_SETUP && now - t->t_win0 > 20000000000ull) {
         bcli_error("loadtest: only %d of %d viewers subscribed after 20 s", t->nsubscribed, t->nsubscribed_needed);
         t->aborted = 1;
         stop_all(t);
         return;
     }
-    if (t->phase == 1 && now >= t->t_ready + (uint64_t)(t->warmup * 1e9)) {
-        t->phase = 2;
+    if (t->phase == PH_WARMUP && now >= t->t_ready + (uint64_t)(t->warmup * 1e9)) {
+        t->phase = PH_WINDOW;
         t->t_win0 = now;
         t->t_win1 = now + (uint64_t)(t->duration * 1e9);
         if (t->server_pid > 0) {
@@ -712,7 +799,15 @@ static void on_ctl(uv_timer_t *tm)
         t->self0 = self_cpu_s();
         if (t->metrics) take_scrape(t, &t->sc0);
     }
-    if (t->phase == 2) {
+    if (t->phase == PH_SETTLE) {
+        if (!t->settled) settle_check(t);
+        if (t->settled || now >= t->t_settle + (uint64_t)(SETTLE_S * 1e9)) {
+            settle_count(t);
+            stop_all(t);
+        }
+        return;
+    }
+    if (t->phase == PH_WINDOW) {
         if (t->server_pid > 0) {
             long r = proc_rss_kb(t->server_pid);
             if (r > t->rss_max) t->rss_max = r;
@@ -728,7 +823,7 @@ static void on_ctl(uv_timer_t *tm)
              * and still on its way counts here but not at the viewer, so the
              * server's n may exceed the viewers' by about one per viewer. */
             if (t->metrics) take_scrape(t, &t->sc1);
-            stop_all(t);
+            start_settle(t, now);
         }
     }
 }
@@ -787,12 +882,17 @@ static void report(lt *t)
 {
     double win = (double)(t->t_win1 - t->t_win0) / 1e9;
     printf("{\n");
+    /* size and fps as the server put them in force (SUBSCRIBED), beside
+     * what was asked: "0x0" and 0 mean "the subject's" and "the server's
+     * maximum", which a reader of the report wants as numbers. */
+    int sw = t->have_in_force ? t->in_w : t->width, sh = t->have_in_force ? t->in_h : t->height;
+    int sf = t->have_in_force ? t->in_fps : t->fps;
     printf("  \"config\": {\"subject\": \"%s\", \"instances\": %d, \"viewers\": %d, \"stalled\": %d, \"content\": \"%s\", "
-           "\"encoding\": \"%s\", \"size\": \"%dx%d\", \"fps\": %d, \"rate_hz\": %.3f, \"duration_s\": %.3f, "
-           "\"warmup_s\": %.3f, \"timeline\": %s, \"discard_payload\": %s},\n",
+           "\"encoding\": \"%s\", \"size\": \"%dx%d\", \"size_asked\": \"%dx%d\", \"fps\": %d, \"fps_asked\": %d, "
+           "\"rate_hz\": %.3f, \"duration_s\": %.3f, \"warmup_s\": %.3f, \"timeline\": %s, \"discard_payload\": %s},\n",
            t->subject, t->ninst, t->nviewers, t->nstall, blush_client_content_name(t->content),
-           blush_client_encoding_name(t->encoding), t->width, t->height, t->fps, t->rate, t->duration, t->warmup,
-           t->tl ? "true" : "false", t->discard_payload ? "true" : "false");
+           blush_client_encoding_name(t->encoding), sw, sh, t->width, t->height, sf, t->fps, t->rate, t->duration,
+           t->warmup, t->tl ? "true" : "false", t->discard_payload ? "true" : "false");
     printf("  \"window_s\": %.3f,\n", win);
     double fmin = INFINITY, fmax = 0, fsum = 0;
     uint64_t frames = 0, dropped = 0, dropped_rc = 0, bytes = 0, max_gap = 0;
@@ -860,8 +960,12 @@ static void report(lt *t)
     report_stages(t);
     printf("  \"clock\": {\"max_abs_offset_us\": %.3f, \"max_rtt_us\": %.3f},\n", (double)t->max_abs_offset / 1e3,
            (double)t->max_rtt / 1e3);
-    printf("  \"frames\": {\"received\": %llu, \"dropped\": %llu, \"dropped_fraction\": ", (unsigned long long)frames,
-           (unsigned long long)dropped);
+    /* States no frame showed (latest wins: not lost, never made) apart
+     * from real losses: frames of the wrong size, and viewers that never
+     * got their instance's final state. */
+    uint64_t lost = t->bad_frames + (t->final_missing > 0 ? (uint64_t)t->final_missing : 0);
+    printf("  \"frames\": {\"received\": %llu, \"skipped_latest_wins\": %llu, \"skipped_fraction\": ",
+           (unsigned long long)frames, (unsigned long long)dropped);
     print_num(frames + dropped ? (double)dropped / (double)(frames + dropped) : NAN);
     /* Whole run, every viewer: with --discard-payload most image bytes
      * should be dropped in the kernel, the rest came through the buffer. */
@@ -871,9 +975,11 @@ static void report(lt *t)
         img_bytes += t->cl[i].stats.frame_bytes;
         img_dropped += t->cl[i].stats.payload_bytes_discarded;
     }
-    printf(", \"dropped_across_reconnect\": %llu, \"bad_size\": %llu, \"image_bytes_run\": %llu, "
-           "\"image_bytes_dropped_in_kernel\": %llu},\n",
-           (unsigned long long)dropped_rc, (unsigned long long)t->bad_frames, (unsigned long long)img_bytes,
+    printf(",\n    \"skipped_across_reconnect\": %llu, \"lost\": %llu, \"bad_size\": %llu, \"final_state_missing\": ",
+           (unsigned long long)dropped_rc, (unsigned long long)lost, (unsigned long long)t->bad_frames);
+    if (t->final_missing >= 0) printf("%ld", t->final_missing);
+    else printf("null");
+    printf(",\n    \"image_bytes_run\": %llu, \"image_bytes_dropped_in_kernel\": %llu},\n", (unsigned long long)img_bytes,
            (unsigned long long)img_dropped);
     /* Errors: ERROR replies by protocol code, summed over every client. */
     uint64_t by[WIRE_ERROR_COUNT] = { 0 }, reconnects = 0;
@@ -924,6 +1030,43 @@ static void report(lt *t)
         printf("null\n");
     }
     printf("}\n");
+    fflush(stdout);
+
+    /* One line for a person, on stderr: the JSON is for programs. */
+    uint64_t nerr = t->local_errors + t->setup_failures;
+    for (int j = 1; j < WIRE_ERROR_COUNT; j++) nerr += by[j];
+    char cpu[96];
+    if (t->server_pid > 0)
+        snprintf(cpu, sizeof cpu, "server CPU %.0f%%, client %.0f%%", win > 0 ? (t->cpu1 - t->cpu0) / win * 100 : 0.0,
+                 win > 0 ? (t->self1 - t->self0) / win * 100 : 0.0);
+    else
+        snprintf(cpu, sizeof cpu, "client CPU %.0f%% (server CPU: --server-pid)",
+                 win > 0 ? (t->self1 - t->self0) / win * 100 : 0.0);
+    char lat[96];
+    const samples *le = t->lat_e2e.n ? &t->lat_e2e : &t->lat_server;
+    if (le->n)
+        snprintf(lat, sizeof lat, "%s p50 %.2f p99 %.2f ms", le == &t->lat_e2e ? "end-to-end" : "server-side",
+                 pct(le, 50), pct(le, 99));
+    else
+        snprintf(lat, sizeof lat, "no latency (no frames)");
+    char problems[256] = "";
+    size_t pn = 0;
+    if (nerr) pn += (size_t)snprintf(problems + pn, sizeof problems - pn, "%s%llu errors", pn ? ", " : "", (unsigned long long)nerr);
+    if (lost)
+        pn += (size_t)snprintf(problems + pn, sizeof problems - pn, "%s%llu lost (bad size %llu, final state missing %ld)",
+                               pn ? ", " : "", (unsigned long long)lost, (unsigned long long)t->bad_frames,
+                               t->final_missing > 0 ? t->final_missing : 0L);
+    if (nv && !(fmin > 0))
+        pn += (size_t)snprintf(problems + pn, sizeof problems - pn, "%sa viewer got no frame", pn ? ", " : "");
+    if (reconnects)
+        pn += (size_t)snprintf(problems + pn, sizeof problems - pn, "%s%llu reconnects", pn ? ", " : "",
+                               (unsigned long long)reconnects);
+    fprintf(stderr,
+            "blush-client loadtest: %s: %d viewers of %dx%d %s at %.1f fps (min %.1f, at most %d), %s, %s, "
+            "%.0f%% of states skipped by latest-wins, %llu errors, %llu lost%s%s\n",
+            pn ? "PROBLEMS" : "ok", nv, sw, sh, blush_client_content_name(t->content), nv ? fsum / nv : 0.0,
+            nv ? fmin : 0.0, sf, lat, cpu, frames + dropped ? 100.0 * (double)dropped / (double)(frames + dropped) : 0.0,
+            (unsigned long long)nerr, (unsigned long long)lost, pn ? ": " : "", problems);
 }
 
 static void help(void)
@@ -942,9 +1085,11 @@ static void help(void)
            "After every viewer is subscribed and --warmup s (1) passed, measures for\n"
            "--duration s (10) and prints JSON: fps per viewer, state-to-frame latency\n"
            "p50/p95/p99/max (server-side t_ready-t_state; end-to-end via the PING/PONG\n"
-           "clock offset; send-to-frame from the operator's send time), frames dropped\n"
-           "(state_seq gaps; seq-0 frames of a restarted server's fresh instance are no\n"
-           "reference, gaps across a reconnect are counted apart), the largest interval\n"
+           "clock offset; send-to-frame from the operator's send time), states skipped\n"
+           "by latest-wins (state_seq gaps, no frame lost; seq-0 frames of a restarted\n"
+           "server's fresh instance are no reference, gaps across a reconnect are\n"
+           "counted apart), real losses (frames of a wrong size; viewers that never get\n"
+           "the final state each operator sends after the window), the largest interval\n"
            "between two frames per viewer (max_frame_gap_ms), errors by code, reconnects\n"
            "and each client's reconnect gap (loss to its first frame, or to READY for an\n"
            "operator); with --server-pid, the server's CPU%% and RSS (start/end/max) over\n"
@@ -964,7 +1109,10 @@ static void help(void)
            "and fixed fields and have the kernel drop the image (TCP recv MSG_TRUNC, no\n"
            "copy into the process); the bytes still leave the socket as it is read, so\n"
            "the server's flow control is unchanged. Frame size checks (bad_size) use\n"
-           "the declared image size. On a unix: socket the images are read as usual.\n");
+           "the declared image size. On a unix: socket the images are read as usual.\n"
+           "Besides the JSON on stdout (every field: docs/CLIENT.md), one line for a\n"
+           "person on stderr: ok or PROBLEMS, viewers, fps, latency p50/p99, CPU,\n"
+           "skipped states, errors, losses.\n");
 }
 
 int bcli_loadtest_main(int argc, char **argv)
@@ -1128,7 +1276,7 @@ int bcli_loadtest_main(int argc, char **argv)
     if (rc != BCLI_OK) stop_all(&t);
     bcli_drain(&loop);
     uv_loop_close(&loop);
-    if (t.phase == 3 && !t.aborted && t.t_win1 > t.t_win0 && rc == BCLI_OK) {
+    if (t.phase == PH_DONE && !t.aborted && t.t_win1 > t.t_win0 && rc == BCLI_OK) {
         report(&t);
     } else if (rc == BCLI_OK) {
         bcli_error("loadtest: aborted before the measurement window ended");

@@ -23,6 +23,11 @@ typedef struct wstream {
     int content, encoding;
     long frames;
     int hidden; /* the state stream --out adds for the index: not printed, not counted */
+    /* The first frame of a subscription shows the state the rig already
+     * had, whose t_state may be long past: its latency is timed from the
+     * SUBSCRIBE (client clock) and kept out of the state-to-frame figures. */
+    uint64_t t_sub;
+    int first_pending;
     blush_client_seq_stats seq; /* drops per docs/CLIENT.md "Frames dropped" */
 } wstream;
 
@@ -42,8 +47,8 @@ typedef struct watch {
     bcli_signals sig;
     int done, rc;
     double t0, last_frame;
-    double *lat_server, *lat_e2e;
-    size_t nlat, caplat, ne2e, cape2e;
+    double *lat_server, *lat_e2e, *lat_first;
+    size_t nlat, caplat, ne2e, cape2e, nfirst, capfirst;
     int reconnects;
     watch_writer ww;
     int writing;
@@ -95,7 +100,14 @@ static void on_event(blush_client *c, blush_client_event ev, const blush_client_
         for (int i = 0; i < w->ns; i++) blush_client_seq_stats_reconnect(&w->s[i].seq);
         fprintf(stderr, "blush-client watch: %s; reconnecting\n", e ? e->msg : "disconnected");
     } else if (ev == BLUSH_CLIENT_EV_READY) {
-        if (w->reconnects++ > 0) fprintf(stderr, "blush-client watch: reconnected; rig and streams restored\n");
+        if (w->reconnects++ > 0) {
+            fprintf(stderr, "blush-client watch: reconnected; rig and streams restored\n");
+            /* The library subscribes again now: a new first frame. */
+            for (int i = 0; i < w->ns; i++) {
+                w->s[i].t_sub = blush_client_now();
+                w->s[i].first_pending = 1;
+            }
+        }
     } else if (ev == BLUSH_CLIENT_EV_STOPPED || ev == BLUSH_CLIENT_EV_RESTORE_FAILED) {
         bcli_error("watch %s: %s", w->target, e ? e->msg : "stopped");
         finish(w, BCLI_FAIL);
@@ -127,8 +139,15 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     w->last_frame = bcli_now_s();
     double server_ms = ((double)f->t_ready - (double)f->t_state) / 1e6;
     double e2e_ms = ((double)f->t_recv_server - (double)f->t_state) / 1e6;
-    push_lat(&w->lat_server, &w->nlat, &w->caplat, server_ms);
-    if (f->clock_synced) push_lat(&w->lat_e2e, &w->ne2e, &w->cape2e, e2e_ms);
+    int first = s->first_pending;
+    double first_ms = first ? ((double)f->t_recv - (double)s->t_sub) / 1e6 : 0;
+    s->first_pending = 0;
+    if (first) {
+        push_lat(&w->lat_first, &w->nfirst, &w->capfirst, first_ms);
+    } else {
+        push_lat(&w->lat_server, &w->nlat, &w->caplat, server_ms);
+        if (f->clock_synced) push_lat(&w->lat_e2e, &w->ne2e, &w->cape2e, e2e_ms);
+    }
     /* Latest wins: a seq gap means states no frame of this stream showed
      * (expected above --fps or when the reader falls behind). */
     blush_client_seq_stats_frame(&s->seq, f->state_seq, f->t_recv);
@@ -148,12 +167,13 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
         }
     }
     if (!w->quiet) {
-        printf("frame %ld %s seq %u %dx%d %s %zu B latency server %.2f ms e2e ", w->total,
+        printf("frame %ld %s seq %u %dx%d %s %zu B ", w->total,
                blush_client_content_name(f->content) ? blush_client_content_name(f->content) : "?", f->state_seq,
                f->width, f->height, blush_client_encoding_name(f->encoding) ? blush_client_encoding_name(f->encoding) : "?",
-               f->size, server_ms);
-        if (f->clock_synced) printf("%.2f ms", e2e_ms);
-        else printf("? ms");
+               f->size);
+        if (first) printf("first frame %.2f ms after SUBSCRIBE", first_ms);
+        else if (f->clock_synced) printf("latency server %.2f ms e2e %.2f ms", server_ms, e2e_ms);
+        else printf("latency server %.2f ms e2e ? ms", server_ms);
         if (queued) printf(" -> %s", w->out);
         else if (dropped) printf(" (not saved: the disk is behind)");
         printf("\n");
@@ -487,6 +507,8 @@ int bcli_watch_main(int argc, char **argv)
                                        .height = height, .max_fps = w.s[i].hidden ? 0 : fps, .quality = quality,
                                        .has_camera = has_camera, .yaw_deg = cam[0], .pitch_deg = cam[1],
                                        .distance = cam[2] };
+        w.s[i].t_sub = blush_client_now();
+        w.s[i].first_pending = 1;
         blush_client_subscribe(w.c, rig, &sp, on_sub, &w, &w.s[i].id);
     }
     uv_timer_init(&loop, &w.timer);
@@ -519,9 +541,13 @@ int bcli_watch_main(int argc, char **argv)
     }
     if (w.nlat) qsort(w.lat_server, w.nlat, sizeof(double), cmp_d);
     if (w.ne2e) qsort(w.lat_e2e, w.ne2e, sizeof(double), cmp_d);
+    if (w.nfirst) qsort(w.lat_first, w.nfirst, sizeof(double), cmp_d);
     /* Percentiles of nothing are not numbers: say what there is. */
-    char lat[160];
-    if (w.nlat == 0) snprintf(lat, sizeof lat, "no frames, so no latency");
+    char lat[240];
+    if (w.nlat == 0 && w.nfirst == 0) snprintf(lat, sizeof lat, "no frames, so no latency");
+    else if (w.nlat == 0)
+        snprintf(lat, sizeof lat, "first frame %.2f ms after SUBSCRIBE (p50 of %zu); no later frame, so no "
+                 "state-to-frame latency", pct(w.lat_first, w.nfirst, 50), w.nfirst);
     else if (w.ne2e == 0)
         snprintf(lat, sizeof lat, "latency server p50 %.2f p99 %.2f ms, end-to-end not measured (no PONG yet)",
                  pct(w.lat_server, w.nlat, 50), pct(w.lat_server, w.nlat, 99));
@@ -529,6 +555,11 @@ int bcli_watch_main(int argc, char **argv)
         snprintf(lat, sizeof lat, "latency server p50 %.2f p99 %.2f ms, end-to-end p50 %.2f p99 %.2f ms",
                  pct(w.lat_server, w.nlat, 50), pct(w.lat_server, w.nlat, 99), pct(w.lat_e2e, w.ne2e, 50),
                  pct(w.lat_e2e, w.ne2e, 99));
+    if (w.nlat > 0 && w.nfirst > 0) {
+        size_t n = strlen(lat);
+        snprintf(lat + n, sizeof lat - n, "; first frame %.2f ms after SUBSCRIBE (p50 of %zu)",
+                 pct(w.lat_first, w.nfirst, 50), w.nfirst);
+    }
     fprintf(stderr, "blush-client watch: %ld frames in %.1f s (%.1f fps); %s\n", w.total, el,
             el > 0 ? (double)w.total / el : 0.0, lat);
     /* The two ways a state goes without a saved frame, apart: the
@@ -564,5 +595,6 @@ int bcli_watch_main(int argc, char **argv)
     }
     free(w.lat_server);
     free(w.lat_e2e);
+    free(w.lat_first);
     return w.rc;
 }

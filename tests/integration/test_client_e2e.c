@@ -116,7 +116,8 @@ static void test_subjects_set_watch(void)
     ASSERT_STR_CONTAINS(out, "NOT_FOUND");
     ASSERT_STR_CONTAINS(out, "subject 1");
     ASSERT_STR_CONTAINS(out, "watch 0");
-    ASSERT_STR_CONTAINS(out, "frame 0 hemoglobin seq 0 64x64 f32 16384 B latency server ");
+    /* The first frame shows the state the rig had: timed from the SUBSCRIBE. */
+    ASSERT_STR_CONTAINS(out, "frame 0 hemoglobin seq 0 64x64 f32 16384 B first frame ");
     ASSERT_STR_CONTAINS(out, "frame 1 hemoglobin seq 1 64x64 f32 16384 B latency server ");
     if (strstr(out, "frame 2 ")) test_fail_at(__FILE__, __LINE__, "a refused state made a frame: %s", out);
     char exr[1200];

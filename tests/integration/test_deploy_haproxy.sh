@@ -240,11 +240,11 @@ read -r t_last seq_last t_first seq_first n_after zero_frames < <(awk '
 recover_ms=$(((t_first - t_kill) / 1000))
 gap_ms=$(((t_first - t_last) / 1000))
 lost=$((seq_first - seq_last - 1))
-dropped=$(json_num "$W/kill.json" dropped)
+skipped=$(json_num "$W/kill.json" skipped_latest_wins)
 frames=$(json_num "$W/kill.json" received)
 echo "failover: time to recover ${recover_ms} ms (kill -> first frame from the new server; gap between frames ${gap_ms} ms),"
 echo "          frames lost ${lost} (operator states ${seq_last} -> ${seq_first} at ${RATE} Hz), seq-0 frames ${zero_frames},"
-echo "          loadtest: ${frames} frames, ${dropped} dropped, ${rec} reconnects, errors none"
+echo "          loadtest: ${frames} frames, ${skipped} states skipped by latest-wins, ${rec} reconnects, errors none"
 [ "$recover_ms" -lt 5000 ] || fail "recovery took ${recover_ms} ms (more than 5 s)"
 [ "$lost" -ge 0 ] || fail "frame seq went backwards across the failover ($seq_last -> $seq_first)"
 
@@ -277,7 +277,7 @@ lrc=$?
 check_report "$W/roll.json" roll
 rec=$(json_num "$W/roll.json" reconnects)
 [ "${rec:-0}" -ge $((VIEWERS + 1)) ] || fail "rolling: $rec reconnects; the clients never moved"
-echo "rolling restart: $(json_num "$W/roll.json" received) frames, $(json_num "$W/roll.json" dropped) dropped, ${rec} reconnects, failed requests 0"
+echo "rolling restart: $(json_num "$W/roll.json" received) frames, $(json_num "$W/roll.json" skipped_latest_wins) states skipped by latest-wins, ${rec} reconnects, failed requests 0"
 
 # HAProxy itself never failed a client outright: no session ended in an
 # error before reaching a server except while one was being killed.

@@ -39,7 +39,7 @@ printf 't,anger,global_scale\n0,0,1\n1,1,1.27\n2,0.5,1\n' >"$T/tl.csv"
 # Two contents into one folder: one row per frame, numbered in the
 # folder; both contents of one state share the number.
 "$BIN/blush-client" "${C[@]}" watch face/a --content hemoglobin,albedo --encoding f32 --save both --out "$T/a" \
-    --idle-exit 1.5 >"$T/a.log" 2>&1 &
+    --idle-exit 1 >"$T/a.log" 2>&1 &
 W=$!
 sleep 0.5
 "$BIN/blush-client" "${C[@]}" play "$T/tl.csv" face/a --rate 30 --quiet || fail "play"
@@ -92,7 +92,7 @@ width=$(((w0 << 24) | (w1 << 16) | (w2 << 8) | w3))
 # are states the frame stream never showed as such, yet every row names
 # its applied state (the index's own state stream runs at the server's
 # rate).
-"$BIN/blush-client" "${C[@]}" watch face/f --content hemoglobin --fps 10 --out "$T/f" --idle-exit 1.5 --quiet \
+"$BIN/blush-client" "${C[@]}" watch face/f --content hemoglobin --fps 10 --out "$T/f" --idle-exit 1 --quiet \
     >"$T/f.log" 2>&1 &
 W=$!
 sleep 0.5
@@ -127,10 +127,10 @@ touch "$T/f/notes.txt"
 
 # Two watch processes into one folder (as the demo runs them): one index,
 # whole rows of both, numbers unique in the folder.
-"$BIN/blush-client" "${C[@]}" watch face/t --content hemoglobin --save both --out "$T/t" --append --idle-exit 1.5 \
+"$BIN/blush-client" "${C[@]}" watch face/t --content hemoglobin --save both --out "$T/t" --append --idle-exit 1 \
     --quiet >"$T/t1.log" 2>&1 &
 W1=$!
-"$BIN/blush-client" "${C[@]}" watch face/t --content albedo --save png --out "$T/t" --append --idle-exit 1.5 \
+"$BIN/blush-client" "${C[@]}" watch face/t --content albedo --save png --out "$T/t" --append --idle-exit 1 \
     --quiet >"$T/t2.log" 2>&1 &
 W2=$!
 sleep 0.5
@@ -151,7 +151,7 @@ check_rows "$T/t" || exit 1
 
 # Two `set` runs are both seq 1 (seqs count per connection): two frames,
 # two numbers, each row with its own state.
-"$BIN/blush-client" "${C[@]}" watch face/s --content hemoglobin --out "$T/s" --idle-exit 1.5 --quiet >"$T/s.log" 2>&1 &
+"$BIN/blush-client" "${C[@]}" watch face/s --content hemoglobin --out "$T/s" --idle-exit 1 --quiet >"$T/s.log" 2>&1 &
 W=$!
 sleep 0.5
 "$BIN/blush-client" "${C[@]}" set face/s anger=0.5 >/dev/null 2>&1 || fail "set anger"
@@ -164,12 +164,29 @@ grep -qE '^[0-9]+,[0-9]+/1,1,hemoglobin,"happiness=0.5 g=1",' "$T/s/index.csv" |
 [ "$(tail -n +2 "$T/s/index.csv" | cut -d, -f1 | sort -u | wc -l)" = "$(($(wc -l <"$T/s/index.csv") - 1))" ] ||
     fail "frame numbers repeat: $(cat "$T/s/index.csv")"
 
+# The first frame of a subscription shows a state set long before: its
+# latency is timed from the SUBSCRIBE, not from that state's t_state, and
+# stays out of the state-to-frame percentiles.
+"$BIN/blush-client" "${C[@]}" watch face/l --content hemoglobin --idle-exit 4 --quiet >"$T/l0.log" 2>&1 &
+W=$!
+sleep 0.3
+"$BIN/blush-client" "${C[@]}" set face/l anger=0.5 >/dev/null 2>&1 || fail "set (first frame)"
+sleep 1.5
+"$BIN/blush-client" "${C[@]}" watch face/l --content hemoglobin --count 1 >"$T/l.log" 2>&1 || fail "watch --count 1"
+kill -TERM "$W" 2>/dev/null || true
+wait "$W" || true
+first=$(sed -nE 's/^frame 0 hemoglobin seq 1 .* first frame ([0-9.]+) ms after SUBSCRIBE$/\1/p' "$T/l.log")
+[ -n "$first" ] || fail "the first frame's line: $(cat "$T/l.log")"
+awk -v f="$first" 'BEGIN { exit !(f < 1000) }' || fail "first frame $first ms after SUBSCRIBE: the state's age counted"
+grep -q "first frame [0-9.]* ms after SUBSCRIBE (p50 of 1); no later frame, so no state-to-frame latency" "$T/l.log" ||
+    fail "the summary: $(tail -n 2 "$T/l.log")"
+
 # A slow disk: each write waits 100 ms, the queue holds 8 frames, states
 # come at 60 Hz for 1.5 s. The stream is received whole; what the queue
 # cannot hold is not saved, and says so.
 printf 't,anger\n0,0\n1.5,1\n' >"$T/slow.csv"
 BLUSH_WATCH_QUEUE_FRAMES=8 BLUSH_WATCH_DISK_DELAY_MS=100 "$BIN/blush-client" "${C[@]}" watch face/b --content hemoglobin --encoding f32 \
-    --out "$T/b" --idle-exit 1.5 >"$T/b.log" 2>&1 &
+    --out "$T/b" --idle-exit 1 >"$T/b.log" 2>&1 &
 W=$!
 sleep 0.5
 "$BIN/blush-client" "${C[@]}" play "$T/slow.csv" face/b --rate 60 --quiet || fail "play (slow)"
@@ -191,7 +208,7 @@ echo "slow disk (100 ms a frame): $received frames received, $saved saved, $drop
 # --keep-all with a slow disk (30 ms a frame, twice the states' pace):
 # nothing goes unsaved; reading pauses instead, and the start says so.
 BLUSH_WATCH_QUEUE_FRAMES=8 BLUSH_WATCH_DISK_DELAY_MS=30 "$BIN/blush-client" "${C[@]}" watch face/k --content hemoglobin --encoding f32 \
-    --out "$T/k" --keep-all --idle-exit 1.5 >"$T/k.log" 2>&1 &
+    --out "$T/k" --keep-all --idle-exit 1 >"$T/k.log" 2>&1 &
 W=$!
 sleep 0.5
 "$BIN/blush-client" "${C[@]}" play "$T/slow.csv" face/k --rate 60 --quiet || fail "play (keep-all)"
