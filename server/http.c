@@ -6,6 +6,7 @@
  * each complete v1 message to the same code as TCP (srv_conn_process), so
  * authentication, roles, limits and every reply are the same on both.
  * Everything here runs on the loop thread. */
+#include <ctype.h>
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
@@ -349,16 +350,18 @@ static void http_request(srv_conn *c, const ws_http_request *rq, int n)
     respond(c, 200, f->type, f->data, f->len, is_head, NULL);
 }
 
-/* 1 while the bytes can still be an HTTP request line: a method is
- * uppercase letters up to a space. A protocol HELLO (a u32 length first,
- * its high bytes 0) fails at once. */
+/* 1 while the bytes can still be an HTTP request line: empty lines, then
+ * a method (RFC 9110 token characters) up to a space. A protocol HELLO
+ * fails within its first bytes (a u32 length, its high bytes 0). */
 static int may_be_http(const uint8_t *p, size_t n)
 {
-    for (size_t i = 0; i < n && i < 16; i++) {
-        if (p[i] == ' ') return i > 0;
-        if (p[i] < 'A' || p[i] > 'Z') return 0;
+    size_t i = 0;
+    while (i < n && (p[i] == '\r' || p[i] == '\n')) i++;
+    for (size_t k = 0; i < n && k < 32; i++, k++) {
+        if (p[i] == ' ') return k > 0;
+        if (!(p[i] < 0x7f && p[i] > ' ' && (isalnum(p[i]) || strchr("!#$%&'*+-.^_`|~", p[i])))) return 0;
     }
-    return 1;
+    return i < n ? 0 : 1; /* a method over 32 characters is no method */
 }
 
 static void http_input(srv_conn *c)
