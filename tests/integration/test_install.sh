@@ -74,7 +74,7 @@ cmp -s "$T/colour.js" "$P/share/blush/web/colour.js" || fail "/colour.js differs
     --out "$T/frames" >"$T/watch.log" 2>&1 || fail "installed blush-client watch"
 ls "$T/frames"/hemoglobin_*.exr >/dev/null 2>&1 || fail "no frame saved"
 "$P/bin/blush-client" --connect "127.0.0.1:$(cat "$T/port")" watch face/stage --content frame --count 1 \
-    --out "$T/frames" >"$T/watch-frame.log" 2>&1 || fail "no rendered frame from the installed blushd"
+    --out "$T/frames" --append >"$T/watch-frame.log" 2>&1 || fail "no rendered frame from the installed blushd"
 kill -TERM "$SERVER"
 wait "$SERVER" || fail "blushd did not stop cleanly"
 SERVER=
