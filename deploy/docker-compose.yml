@@ -3,7 +3,7 @@
 #
 #   docker compose -f deploy/docker-compose.yml up -d --build
 #   docker compose -f deploy/docker-compose.yml run --rm seed     # a demo subject
-#   blush-client --connect 127.0.0.1:7421 --token "$(cat deploy/secrets/operator.token)" subjects
+#   blush-client --connect 127.0.0.1:7421 --token-file deploy/secrets/operator.token subjects
 #
 # Both images build from deploy/Dockerfile (targets runtime and haproxy),
 # whose build stage runs the README's scripts/install-deps.sh.
