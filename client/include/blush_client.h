@@ -192,7 +192,10 @@ void blush_client_state_init(blush_client_state *st);
  * server's to judge, but NaN is refused here already). */
 int blush_client_state_set(blush_client_state *st, const char *name, float weight,
                            blush_client_error *err);
-/* Parses "NAME=W". */
+/* Parses "NAME=W" and adds it, read as `blush eval --set` reads it (rig.h
+ * rig_weight_parse, the same messages): NAME a basis name not yet in st
+ * (a basis twice is refused, unlike blush_client_state_set, which
+ * replaces), W a plain decimal in [0, 1] (no hex, inf or nan). */
 int blush_client_state_parse(blush_client_state *st, const char *text, blush_client_error *err);
 
 /* ------------------------------------------------------------------ */
