@@ -6,6 +6,7 @@
  * each complete v1 message to the same code as TCP (srv_conn_process), so
  * authentication, roles, limits and every reply are the same on both.
  * Everything here runs on the loop thread. */
+#include <ctype.h>
 #include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
@@ -349,9 +350,32 @@ static void http_request(srv_conn *c, const ws_http_request *rq, int n)
     respond(c, 200, f->type, f->data, f->len, is_head, NULL);
 }
 
+/* 1 while the bytes can still be an HTTP request line: empty lines, then
+ * a method (RFC 9110 token characters) up to a space. A protocol HELLO
+ * fails within its first bytes (a u32 length, its high bytes 0). */
+static int may_be_http(const uint8_t *p, size_t n)
+{
+    size_t i = 0;
+    while (i < n && (p[i] == '\r' || p[i] == '\n')) i++;
+    for (size_t k = 0; i < n && k < 32; i++, k++) {
+        if (p[i] == ' ') return k > 0;
+        if (!(p[i] < 0x7f && p[i] > ' ' && (isalnum(p[i]) || strchr("!#$%&'*+-.^_`|~", p[i])))) return 0;
+    }
+    return i < n ? 0 : 1; /* a method over 32 characters is no method */
+}
+
 static void http_input(srv_conn *c)
 {
     srv_ws *ws = c->ws;
+    if (!may_be_http(ws->raw, ws->rawlen)) {
+        /* A protocol client sent to the web port by mistake: name the
+         * right port now rather than wait out the request timeout. */
+        const srv_web *w = ws->web;
+        srv_log("conn %llu: not HTTP (a protocol client on the web port?): 400", (unsigned long long)c->id);
+        respond_text(c, 400, 0, NULL, "this is blushd's web port; the protocol port is %s",
+                     w->protocol_port[0] ? w->protocol_port : "not known here (see blushd's log or --port-file)");
+        return;
+    }
     ws_http_request rq;
     int n = ws_http_parse((const char *)ws->raw, ws->rawlen, (size_t)c->lim->http_head_max, &rq);
     if (n == 0) return;

@@ -185,7 +185,11 @@ static void on_open(blush_client *c, int status, const blush_client_error *e, ui
      * the state with it (PROTOCOL.md: an instance lives while held). Say
      * so; --strict makes it an error before anything is set. Servers
      * without the OPENED extension give no count (0): nothing to say. */
-    if (!o->private_rig && info->holders == 1) {
+    /* A viewer's SET_STATE is refused (FORBIDDEN): that error alone says
+     * it all, without a warning about holders first. */
+    const blush_client_welcome *wel = blush_client_welcome_info(c);
+    int viewer = wel && wel->role == 1;
+    if (!viewer && !o->private_rig && info->holders == 1) {
         fprintf(stderr,
                 "blush-client set: %s: %s: nobody else holds %s open, so this state ends when this command exits "
                 "(open it first in a watch or a viewer%s)\n",
@@ -196,7 +200,7 @@ static void on_open(blush_client *c, int status, const blush_client_error *e, ui
             return;
         }
     }
-    if (o->private_rig && o->strict) {
+    if (!viewer && o->private_rig && o->strict) {
         bcli_error("set %s: a private rig's state ends with this command (--strict)", o->target);
         finish(o, BCLI_FAIL);
         return;
@@ -244,9 +248,6 @@ int bcli_set_main(int argc, char **argv)
         } else {
             blush_client_error err;
             if (blush_client_state_parse(&o.st, argv[i], &err) < 0) return bcli_usage_error("set", "%s", err.msg);
-            int k = o.st.n - 1;
-            if (o.st.weights[k] < 0 || o.st.weights[k] > 1)
-                return bcli_usage_error("set", "\"%s\": weight outside [0, 1]", argv[i]);
         }
     }
     if (!target) return bcli_usage_error("set", "missing SUBJECT[/INSTANCE]");
