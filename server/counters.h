@@ -14,7 +14,7 @@
 #define SRV_HIST_BUCKETS 12
 /* Reasons a Live Link datagram is dropped: the parser's (wire.h
  * WIRE_LL_ERR_MAP, indices 0..6) then the receiver's own. */
-enum { SRV_LL_REORDERED = WIRE_LL_NERR, SRV_LL_FORBIDDEN, SRV_LL_PARTIAL, SRV_LL_NREASONS };
+enum { SRV_LL_REORDERED = WIRE_LL_NERR, SRV_LL_FORBIDDEN, SRV_LL_PARTIAL, SRV_LL_SUBJECT, SRV_LL_NREASONS };
 const char *srv_ll_reason_label(int i);
 /* Live Link sources counted by address: a stage has a few phones; past
  * this many, the rest are summed under source="other" so a scan of
@@ -24,6 +24,10 @@ typedef struct srv_ll_source {
     char addr[48];              /* numeric, without the port (a phone's port changes) */
     uint64_t applied, dropped;
 } srv_ll_source;
+typedef struct srv_ll_unknown {
+    char name[64];              /* the subject name, [A-Za-z0-9_.-] kept, others '_' */
+    uint64_t count;
+} srv_ll_unknown;
 typedef struct srv_metrics {
     uint64_t connections_total;
     uint64_t frames_sent, frames_dropped, frames_computed;
@@ -54,6 +58,10 @@ typedef struct srv_metrics {
     /* Live Link datagrams by source (livelink.c); [SRV_LL_SOURCES] is "other". */
     srv_ll_source ll_sources[SRV_LL_SOURCES + 1];
     int ll_nsources;
+    /* Live Link subject names no --livelink-rig maps (and no catch-all):
+     * counted, not applied; [SRV_LL_SOURCES] is "other". */
+    srv_ll_unknown ll_unknown[SRV_LL_SOURCES + 1];
+    int ll_nunknown;
 } srv_metrics;
 
 extern const double srv_hist_bounds[SRV_HIST_BUCKETS];

@@ -4,12 +4,16 @@
  * Link Face app (version 6, parsed by wire_ll_parse with every length
  * checked against the datagram); a good one becomes a SET_CURVES on the
  * shared instance named by --livelink-rig, which this receiver opens at
- * start and holds until the server stops. What is dropped, and why, is
+ * start and holds until the server stops. Several actors share the port:
+ * each --livelink-rig NAME=SUBJECT/INSTANCE takes the packets whose
+ * subject name (the app's "subject name" field) is NAME, and the one
+ * without NAME= takes every other name. What is dropped, and why, is
  * counted in /metrics (blush_livelink_dropped_total{reason=...}):
  *
  *     datagram --source not allowed--> forbidden
  *        |-----cut by the buffer-----> partial
  *        |-----does not parse-------> truncated|version|name|count|value|trailing|rate
+ *        |-----no rig for its name---> subject (and blush_livelink_unknown_subject_total by name)
  *        |-----older frame time------> reordered (per device)
  *        +--> applied (blush_livelink_applied_total)
  *
@@ -48,10 +52,23 @@ typedef struct ll_device {
     uint64_t heard;  /* ns */
 } ll_device;
 
+/* One --livelink-rig: packets named `name` (or, for the catch-all with
+ * len 0, every name no other route takes) drive `rig`. */
+typedef struct ll_route {
+    char name[WIRE_LL_NAME_MAX + 1];
+    size_t len;                 /* 0: the catch-all */
+    srv_subject *subj;
+    char inst[WIRE_NAME_MAX + 1];
+    srv_rig *rig;
+    uint32_t seq;               /* this rig's SET_CURVES sequence */
+} ll_route;
+
 typedef struct srv_livelink {
     uv_udp_t udp;
     srv_server *srv;
-    srv_rig *rig;
+    ll_route route[SRV_LL_RIGS];
+    int nroute;
+    int logged_other_unknown;   /* "other" unknown names: logged once */
     ll_net allow[LL_ALLOW_MAX];
     int nallow;
     ll_device dev[LL_DEVICES];
@@ -68,6 +85,7 @@ const char *srv_ll_reason_label(int i)
     case SRV_LL_REORDERED: return "reordered";
     case SRV_LL_FORBIDDEN: return "forbidden";
     case SRV_LL_PARTIAL: return "partial";
+    case SRV_LL_SUBJECT: return "subject";
     default: return "unknown";
     }
 }
@@ -192,6 +210,57 @@ static ll_device *device_for(srv_livelink *ll, wire_str id, uint64_t now)
     return d;
 }
 
+/* The route for a packet's subject name: its own, else the catch-all,
+ * else NULL. */
+static ll_route *route_for(srv_livelink *ll, wire_str name)
+{
+    ll_route *any = NULL;
+    for (int i = 0; i < ll->nroute; i++) {
+        ll_route *r = &ll->route[i];
+        if (!r->len) any = r;
+        else if (r->len == name.len && !memcmp(r->name, name.ptr, name.len)) return r;
+    }
+    return any;
+}
+
+/* A name no route takes: counted by name (the first SRV_LL_SOURCES names,
+ * the rest as "other", so spoofed names cannot grow /metrics without
+ * bound) and logged the first time each is seen. The name is network
+ * bytes: only [A-Za-z0-9_.-] reach the log and the metric label. */
+static void unknown_subject(srv_livelink *ll, srv_ll_source *src, wire_str name)
+{
+    srv_metrics *m = &ll->srv->metrics;
+    char clean[sizeof m->ll_unknown[0].name];
+    size_t n = name.len < sizeof clean - 1 ? name.len : sizeof clean - 1;
+    for (size_t i = 0; i < n; i++) {
+        char ch = name.ptr[i];
+        int ok = (ch >= 'a' && ch <= 'z') || (ch >= 'A' && ch <= 'Z') || (ch >= '0' && ch <= '9') || ch == '_' ||
+                 ch == '.' || ch == '-';
+        clean[i] = ok ? ch : '_';
+    }
+    clean[n] = 0;
+    m->ll_dropped[SRV_LL_SUBJECT]++;
+    src->dropped++;
+    for (int i = 0; i < m->ll_nunknown; i++)
+        if (!strcmp(m->ll_unknown[i].name, clean)) { m->ll_unknown[i].count++; return; }
+    srv_ll_unknown *u;
+    if (m->ll_nunknown < SRV_LL_SOURCES) {
+        u = &m->ll_unknown[m->ll_nunknown++];
+        snprintf(u->name, sizeof u->name, "%s", clean);
+        srv_log("livelink: subject name \"%s\" (from %s) has no --livelink-rig NAME= and there is no catch-all: "
+                "not applied; further packets of it are only counted",
+                clean, src->addr);
+    } else {
+        u = &m->ll_unknown[SRV_LL_SOURCES];
+        if (!ll->logged_other_unknown) {
+            ll->logged_other_unknown = 1;
+            srv_log("livelink: more than %d unknown subject names; the rest are counted as \"other\"",
+                    SRV_LL_SOURCES);
+        }
+    }
+    u->count++;
+}
+
 static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 {
     (void)suggested;
@@ -220,6 +289,8 @@ static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struc
     wire_ll_packet p;
     int rc = wire_ll_parse((const uint8_t *)buf->base, (size_t)nread, &p);
     if (rc < 0) { drop(ll, src, -rc - 1, wire_ll_strerror(rc)); return; }
+    ll_route *route = route_for(ll, p.subject);
+    if (!route) { unknown_subject(ll, src, p.subject); return; }
     uint64_t now = srv_now_ns();
     /* The packet's own clock: frame number plus sub-frame at its rate. */
     double t = ((double)p.frame + (double)p.subframe) * (double)p.rate_den / (double)p.rate_num;
@@ -232,21 +303,58 @@ static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struc
     d->heard = now;
     ll->srv->metrics.ll_applied++;
     src->applied++;
-    srv_rig_set_curves(ll->srv, ll->rig, p.curves, 1, ++ll->seq);
+    srv_rig_set_curves(ll->srv, route->rig, p.curves, 1, ++route->seq);
+}
+
+/* One --livelink-rig value, [NAME=]SUBJECT/INSTANCE, into *r. */
+static int parse_route(srv_server *srv, const char *spec, ll_route *r, char *err, size_t errlen)
+{
+    memset(r, 0, sizeof *r);
+    const char *eq = spec ? strchr(spec, '=') : NULL;
+    const char *rig = eq ? eq + 1 : spec;
+    if (eq) {
+        size_t n = (size_t)(eq - spec);
+        if (n == 0 || n > WIRE_LL_NAME_MAX) {
+            snprintf(err, errlen, "--livelink-rig %s: NAME= must be 1-%d bytes (the packets' subject name)", spec,
+                     WIRE_LL_NAME_MAX);
+            return SRV_EUSAGE;
+        }
+        memcpy(r->name, spec, n);
+        r->len = n;
+    }
+    const char *slash = rig ? strchr(rig, '/') : NULL;
+    if (!slash || slash == rig || !slash[1]) {
+        snprintf(err, errlen, "--livelink-rig SUBJECT/INSTANCE is required with --livelink, or NAME=SUBJECT/INSTANCE (got \"%s\")",
+                 spec ? spec : "");
+        return SRV_EUSAGE;
+    }
+    wire_str subj_name = { rig, (uint16_t)(slash - rig) };
+    if (!wire_name_valid(subj_name) || !wire_name_valid(wire_cstr(slash + 1))) {
+        snprintf(err, errlen, "--livelink-rig %s: subject and instance must be 1-63 bytes of [A-Za-z0-9_.-]", spec);
+        return SRV_EUSAGE;
+    }
+    snprintf(r->inst, sizeof r->inst, "%s", slash + 1);
+    r->subj = srv_subject_find(&srv->reg, subj_name.ptr, subj_name.len);
+    if (!r->subj) {
+        snprintf(err, errlen, "--livelink-rig %s: no subject \"%.*s\" in %s", spec, (int)subj_name.len,
+                 subj_name.ptr, srv->cfg.subjects_dir);
+        return SRV_EUSAGE;
+    }
+    return 0;
 }
 
 /* Everything about --livelink that can be wrong, checked without binding
  * anything: srv_livelink_check runs it before any listener starts, so a
- * refusal never follows a "listening on" line. Returns 0 with *subj NULL
+ * refusal never follows a "listening on" line. Returns 0 with *nroute 0
  * when --livelink is not given. */
-static int ll_options(srv_server *srv, srv_subject **subj, char *inst, size_t instlen, ll_net *allow, int *nallow,
+static int ll_options(srv_server *srv, ll_route *route, int *nroute, ll_net *allow, int *nallow,
                       int *any_interface, char *err, size_t errlen)
 {
     const srv_config *cfg = &srv->cfg;
-    *subj = NULL;
+    *nroute = 0;
     *nallow = 0;
     if (!cfg->livelink) {
-        if (cfg->livelink_rig || cfg->livelink_allow) {
+        if (cfg->nlivelink_rig || cfg->livelink_allow) {
             snprintf(err, errlen, "--livelink-rig and --livelink-allow need --livelink HOST:PORT");
             return SRV_EUSAGE;
         }
@@ -259,24 +367,20 @@ static int ll_options(srv_server *srv, srv_subject **subj, char *inst, size_t in
         return SRV_EUSAGE;
     }
     *any_interface = !loop;
-    const char *spec = cfg->livelink_rig;
-    const char *slash = spec ? strchr(spec, '/') : NULL;
-    if (!slash || slash == spec || !slash[1]) {
-        snprintf(err, errlen, "--livelink-rig SUBJECT/INSTANCE is required with --livelink (got \"%s\")",
-                 spec ? spec : "");
-        return SRV_EUSAGE;
-    }
-    wire_str subj_name = { spec, (uint16_t)(slash - spec) };
-    if (!wire_name_valid(subj_name) || !wire_name_valid(wire_cstr(slash + 1))) {
-        snprintf(err, errlen, "--livelink-rig %s: subject and instance must be 1-63 bytes of [A-Za-z0-9_.-]", spec);
-        return SRV_EUSAGE;
-    }
-    snprintf(inst, instlen, "%s", slash + 1);
-    srv_subject *found = srv_subject_find(&srv->reg, subj_name.ptr, subj_name.len);
-    if (!found) {
-        snprintf(err, errlen, "--livelink-rig %s: no subject \"%.*s\" in %s", spec, (int)subj_name.len,
-                 subj_name.ptr, cfg->subjects_dir);
-        return SRV_EUSAGE;
+    if (!cfg->nlivelink_rig) return parse_route(srv, NULL, &route[0], err, errlen);
+    for (int i = 0; i < cfg->nlivelink_rig && i < SRV_LL_RIGS; i++) {
+        int rc = parse_route(srv, cfg->livelink_rig[i], &route[i], err, errlen);
+        if (rc < 0) return rc;
+        for (int j = 0; j < i; j++)
+            if (route[j].len == route[i].len && !memcmp(route[j].name, route[i].name, route[i].len)) {
+                if (route[i].len)
+                    snprintf(err, errlen, "--livelink-rig %s: the name \"%s\" is given twice", cfg->livelink_rig[i],
+                             route[i].name);
+                else
+                    snprintf(err, errlen, "--livelink-rig %s and %s: only one rig may be the catch-all (without "
+                             "NAME=)", cfg->livelink_rig[j], cfg->livelink_rig[i]);
+                return SRV_EUSAGE;
+            }
     }
     /* The allow list: loopback unless told otherwise. */
     char list[512];
@@ -292,36 +396,33 @@ static int ll_options(srv_server *srv, srv_subject **subj, char *inst, size_t in
         allow[(*nallow)++] = x;
         if (k == 2) allow[(*nallow)++] = y;
     }
-    *subj = found;
+    *nroute = cfg->nlivelink_rig;
     return 0;
 }
 
 int srv_livelink_check(srv_server *srv, char *err, size_t errlen)
 {
-    srv_subject *subj;
-    char inst[WIRE_NAME_MAX + 1];
+    ll_route *route = calloc(SRV_LL_RIGS, sizeof *route);
+    if (!route) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
     ll_net allow[LL_ALLOW_MAX];
-    int nallow, any = 0;
-    return ll_options(srv, &subj, inst, sizeof inst, allow, &nallow, &any, err, errlen);
+    int nroute, nallow, any = 0;
+    int rc = ll_options(srv, route, &nroute, allow, &nallow, &any, err, errlen);
+    free(route);
+    return rc;
 }
 
 int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
 {
     const srv_config *cfg = &srv->cfg;
-    srv_subject *subj;
-    char inst[WIRE_NAME_MAX + 1];
-    ll_net allow[LL_ALLOW_MAX];
-    int nallow, any_interface = 0;
-    int orc = ll_options(srv, &subj, inst, sizeof inst, allow, &nallow, &any_interface, err, errlen);
-    if (orc < 0 || !subj) return orc;
+    srv_livelink *ll = calloc(1, sizeof *ll);
+    if (!ll) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
+    int any_interface = 0;
+    int orc = ll_options(srv, ll->route, &ll->nroute, ll->allow, &ll->nallow, &any_interface, err, errlen);
+    if (orc < 0 || !ll->nroute) { free(ll); return orc; }
     struct sockaddr_storage ss;
     int loop;
     srv_parse_hostport(cfg->livelink, &ss, &loop);
-    srv_livelink *ll = calloc(1, sizeof *ll);
-    if (!ll) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
     ll->srv = srv;
-    memcpy(ll->allow, allow, sizeof allow);
-    ll->nallow = nallow;
     int rc = uv_udp_init(srv->loop, &ll->udp);
     if (rc == 0) {
         ll->udp.data = ll;
@@ -329,6 +430,7 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
         if (rc == 0) rc = uv_udp_recv_start(&ll->udp, on_alloc, on_recv);
         if (rc != 0) {
             snprintf(err, errlen, "--livelink %s: %s", cfg->livelink, uv_strerror(rc));
+            ll->nroute = 0;            /* no rig opened yet */
             srv->livelink = ll; /* closed (and freed) by srv_livelink_close */
             return SRV_EFAIL;
         }
@@ -337,9 +439,11 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
         free(ll);
         return SRV_EFAIL;
     }
-    ll->rig = srv_rig_open(srv, subj, inst);
     srv->livelink = ll;
-    if (!ll->rig) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
+    for (int i = 0; i < ll->nroute; i++) {
+        ll->route[i].rig = srv_rig_open(srv, ll->route[i].subj, ll->route[i].inst);
+        if (!ll->route[i].rig) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
+    }
     struct sockaddr_storage bound;
     int blen = sizeof bound, port = 0;
     if (uv_udp_getsockname(&ll->udp, (struct sockaddr *)&bound, &blen) == 0)
@@ -347,8 +451,17 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
                                                  : ((struct sockaddr_in *)&bound)->sin_port);
     if (cfg->livelink_port_file && (rc = srv_write_port_file(cfg->livelink_port_file, port, err, errlen)) < 0)
         return rc;
-    srv_log("livelink: Live Link Face on udp %s (port %d) drives %s/%s; allowed: %s", cfg->livelink, port,
-            subj->s->name, inst, cfg->livelink_allow ? cfg->livelink_allow : "loopback");
+    for (int i = 0; i < ll->nroute; i++) {
+        const ll_route *r = &ll->route[i];
+        if (r->len)
+            srv_log("livelink: Live Link Face on udp %s (port %d): subject name \"%s\" drives %s/%s; allowed: %s",
+                    cfg->livelink, port, r->name, r->subj->s->name, r->inst,
+                    cfg->livelink_allow ? cfg->livelink_allow : "loopback");
+        else
+            srv_log("livelink: Live Link Face on udp %s (port %d) drives %s/%s%s; allowed: %s", cfg->livelink, port,
+                    r->subj->s->name, r->inst, ll->nroute > 1 ? " (every other subject name)" : "",
+                    cfg->livelink_allow ? cfg->livelink_allow : "loopback");
+    }
     /* Listening on every interface while only loopback may send is almost
      * always a phone on the LAN that will be dropped without a trace on
      * its side: say so where the operator looks first, and how to fix it. */
@@ -368,8 +481,9 @@ void srv_livelink_close(srv_server *srv)
     srv_livelink *ll = srv->livelink;
     if (!ll) return;
     srv->livelink = NULL;
-    srv_rig_release(srv, ll->rig);
-    ll->rig = NULL;
+    for (int i = 0; i < ll->nroute; i++)
+        if (ll->route[i].rig) srv_rig_release(srv, ll->route[i].rig);
+    ll->nroute = 0;
     uv_udp_recv_stop(&ll->udp);
     uv_close((uv_handle_t *)&ll->udp, on_udp_closed);
 }

@@ -28,7 +28,9 @@ static void usage(FILE *f)
             "  --web-root DIR      the web client's files (default: <data>/web of an installed\n"
             "                      tree, else %s/client/web; docs/FILES.md \"Data files\")\n"
             "  --livelink ADDR     receive Live Link Face (ARKit curves) on UDP ADDR, e.g. 0.0.0.0:11111\n"
-            "  --livelink-rig SUBJECT/INSTANCE  the shared instance those curves drive (kept open)\n"
+            "  --livelink-rig [NAME=]SUBJECT/INSTANCE  the shared instance those curves drive (kept open);\n"
+            "                      repeatable: NAME= picks packets by their subject name, the one\n"
+            "                      without NAME takes every other name\n"
             "  --livelink-allow LIST  sources allowed: loopback (default), any, ADDR[/BITS], comma-separated\n"
             "  --livelink-port-file FILE  write the UDP port bound by --livelink to FILE\n"
             "  --emotion-map FILE  curve -> emotion table, CSV emotion,au,curve,weight\n"
@@ -76,7 +78,13 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--http-port-file")) cfg.http_port_file = v;
         else if (!strcmp(a, "--web-root")) cfg.web_root = v;
         else if (!strcmp(a, "--livelink")) cfg.livelink = v;
-        else if (!strcmp(a, "--livelink-rig")) cfg.livelink_rig = v;
+        else if (!strcmp(a, "--livelink-rig")) {
+            if (cfg.nlivelink_rig == SRV_LL_RIGS) {
+                fprintf(stderr, "blushd: --livelink-rig %s: at most %d rigs\n", v, SRV_LL_RIGS);
+                return 2;
+            }
+            cfg.livelink_rig[cfg.nlivelink_rig++] = v;
+        }
         else if (!strcmp(a, "--livelink-allow")) cfg.livelink_allow = v;
         else if (!strcmp(a, "--livelink-port-file")) cfg.livelink_port_file = v;
         else if (!strcmp(a, "--emotion-map")) cfg.emotion_map = v;

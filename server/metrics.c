@@ -139,6 +139,17 @@ static void ops_text(srv_server *srv, sbuf *b)
                      "blush_livelink_packets_total{source=\"%s\",result=\"dropped\"} %llu\n",
                   a, (unsigned long long)s->applied, a, (unsigned long long)s->dropped);
     }
+    sb_printf(b, "# HELP blush_livelink_unknown_subject_total Live Link Face datagrams whose subject name no "
+                 "--livelink-rig maps (not applied; past %d names: \"other\").\n"
+                 "# TYPE blush_livelink_unknown_subject_total counter\n",
+              SRV_LL_SOURCES);
+    for (int i = 0; i <= SRV_LL_SOURCES; i++) {
+        const srv_ll_unknown *u = &m->ll_unknown[i];
+        if (i >= m->ll_nunknown && i < SRV_LL_SOURCES) continue;
+        if (i == SRV_LL_SOURCES && !u->count) continue;
+        sb_printf(b, "blush_livelink_unknown_subject_total{subject=\"%s\"} %llu\n",
+                  i == SRV_LL_SOURCES ? "other" : u->name, (unsigned long long)u->count);
+    }
 }
 
 static void metrics_text(srv_server *srv, sbuf *b)

@@ -193,6 +193,8 @@ size_t srv_limits_markdown(char *buf, size_t len);
 
 /* The whole configuration blushd runs with: the addresses and files of
  * the command line, and the limits above. */
+/* --livelink-rig entries: a stage has a few actors. */
+#define SRV_LL_RIGS 16
 typedef struct srv_config {
     const char *subjects_dir;
     const char *listen;      /* HOST:PORT or unix:PATH; NULL = 127.0.0.1:7421 */
@@ -206,7 +208,10 @@ typedef struct srv_config {
     const char *metrics_port_file; /* the bound --metrics port is written there */
     /* 1.1 (livelink.c, emotion.c) */
     const char *livelink;       /* --livelink HOST:PORT (UDP), or NULL: off */
-    const char *livelink_rig;   /* --livelink-rig SUBJECT/INSTANCE */
+    /* --livelink-rig [NAME=]SUBJECT/INSTANCE, repeatable: NAME is the
+     * packet's subject name; the one without NAME takes the rest. */
+    const char *livelink_rig[SRV_LL_RIGS];
+    int nlivelink_rig;
     const char *livelink_allow; /* --livelink-allow LIST; NULL = loopback only */
     const char *livelink_port_file; /* the bound UDP port is written there */
     const char *emotion_map;    /* --emotion-map FILE; NULL = the built-in table */

@@ -615,6 +615,166 @@ static void test_rendered_frame_follows_jaw(void)
     stop_server(&sv);
 }
 
+/* The good packets of a recording (the negative half of each coefficient
+ * does not parse) renamed to one actor: its subject name and its own
+ * device id. Returns how many, each wire_ll_write'n into out[k]. */
+#define ACTOR_MAX 256
+static int actor_packets(const char *file, const char *subject, const char *device, uint8_t out[][PKT_LEN + 64],
+                         int *len, wire_ll_packet *pk)
+{
+    blush_client_recording *r = load_recording(file);
+    int n = 0;
+    for (int i = 0; i < (int)r->n && n < ACTOR_MAX; i++) {
+        wire_ll_packet p;
+        if (wire_ll_parse(r->packet[i], r->len[i], &p) < 0) continue;
+        p.subject = wire_cstr(subject);
+        p.device = wire_cstr(device);
+        int k = wire_ll_write(&p, out[n], PKT_LEN + 64);
+        ASSERT_GT(k, 0);
+        len[n] = k;
+        pk[n] = p;
+        pk[n].subject = pk[n].device = (wire_str){ 0 }; /* point into the freed recording otherwise */
+        n++;
+    }
+    blush_client_recording_free(r);
+    return n;
+}
+
+/* Waits for a STATE whose curves are exactly want's (1e-6), failing after
+ * five seconds with the last one seen. */
+static void expect_curves(client *c, const wire_ll_packet *want, const char *who, int k)
+{
+    for (;;) {
+        if (!next_state(c, 5000)) test_fail_at(__FILE__, __LINE__, "%s packet %d: no STATE with its curves", who, k);
+        if (c->m.u.state.m != WIRE_NCURVES) continue;
+        int same = 1;
+        for (int i = 0; i < WIRE_NCURVES && same; i++) same = fabsf(c->m.u.state.c[i].value - want->curves[i]) <= 1e-6f;
+        if (same) return;
+    }
+}
+
+/* Two actors on one port: alice (the mouthSmileLeft recording) and bob
+ * (jawOpen), interleaved packet by packet, each name mapped to its own
+ * rig; every STATE of each rig equals its own actor's last packet and
+ * never the other's. A third name, with no catch-all, is counted by name
+ * in /metrics and changes neither rig. Then with a catch-all: the third
+ * name drives it, the named ones still their own. */
+static void test_two_actors(void)
+{
+    server sv;
+    srvtest_subjects = make_livelink_subjects;
+    srvtest_livelink_rig = "alice=ann/a";
+    const char *extra[] = { "--livelink-rig", "bob=ann/b", NULL };
+    start_server_args(&sv, extra, 1);
+    client ca, cb;
+    hello(&ca, sv.port);
+    hello(&cb, sv.port);
+    subscribe_state(&ca, do_open(&ca, "ann", "a"));
+    subscribe_state(&cb, do_open(&cb, "ann", "b"));
+    ASSERT(next_state(&ca, 5000));
+    ASSERT(next_state(&cb, 5000));
+    static uint8_t pa[ACTOR_MAX][PKT_LEN + 64], pb[ACTOR_MAX][PKT_LEN + 64];
+    static wire_ll_packet ka[ACTOR_MAX], kb[ACTOR_MAX];
+    int la[ACTOR_MAX], lb[ACTOR_MAX];
+    int na = actor_packets("debug-mouthsmileleft.gesichter", "alice", "alice-phone", pa, la, ka);
+    int nb = actor_packets("debug-jawopen.gesichter", "bob", "bob-phone", pb, lb, kb);
+    ASSERT_GT(na, 10);
+    ASSERT_GT(nb, 10);
+    int n = na < nb ? na : nb;
+    int u = udp_socket();
+    float max_smile = 0, max_jaw = 0;
+    for (int k = 0; k < n; k++) {
+        udp_send(u, sv.uport, pa[k], (size_t)la[k]);
+        udp_send(u, sv.uport, pb[k], (size_t)lb[k]);
+        expect_curves(&ca, &ka[k], "alice", k);
+        expect_curves(&cb, &kb[k], "bob", k);
+        /* Each rig only ever has its own actor's curve. */
+        ASSERT_NEAR(ca.m.u.state.c[17].value, 0, 0);
+        ASSERT_NEAR(cb.m.u.state.c[23].value, 0, 0);
+        if (ca.m.u.state.c[23].value > max_smile) max_smile = ca.m.u.state.c[23].value;
+        if (cb.m.u.state.c[17].value > max_jaw) max_jaw = cb.m.u.state.c[17].value;
+    }
+    ASSERT_GT(max_smile, 0.9);
+    ASSERT_GT(max_jaw, 0.9);
+    /* An unmapped name: counted, logged once, applied nowhere. */
+    wire_ll_packet carol = ka[n / 2];
+    carol.subject = wire_cstr("carol");
+    carol.device = wire_cstr("carol-phone");
+    uint8_t buf[PKT_LEN + 64];
+    int cl = wire_ll_write(&carol, buf, sizeof buf);
+    for (int i = 0; i < 5; i++) udp_send(u, sv.uport, buf, (size_t)cl);
+    long got = 0;
+    for (int i = 0; i < 100 && got < 5; i++) {
+        got = scrape(sv.mport, "blush_livelink_unknown_subject_total{subject=\"carol\"}");
+        if (got < 5) usleep(20000);
+    }
+    ASSERT_EQ_INT(got, 5);
+    ASSERT_EQ_INT(dropped(sv.mport, "subject"), 5);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), 2 * n);
+    ASSERT(!next_state(&ca, 200)); /* neither rig changed: no STATE */
+    ASSERT(!next_state(&cb, 200));
+    int logged = 0;
+    char line[1024];
+    FILE *f = fopen(sv.log, "r");
+    ASSERT(f);
+    while (fgets(line, sizeof line, f)) logged += strstr(line, "subject name \"carol\"") != NULL;
+    fclose(f);
+    ASSERT_EQ_INT(logged, 1);
+    printf("two actors: %d packets each, interleaved; alice's STATE = alice's packets (mouthSmileLeft peak %.3f, "
+           "jawOpen 0), bob's = bob's (jawOpen peak %.3f, mouthSmileLeft 0); carol: 5 counted, 0 applied\n",
+           n, (double)max_smile, (double)max_jaw);
+    close(ca.fd);
+    close(cb.fd);
+    stop_server(&sv);
+
+    /* With a catch-all: carol drives it, alice still her own rig. */
+    srvtest_livelink_rig = "ann/live";
+    const char *extra2[] = { "--livelink-rig", "alice=ann/a", NULL };
+    start_server_args(&sv, extra2, 1);
+    client cl2, ca2;
+    hello(&cl2, sv.port);
+    hello(&ca2, sv.port);
+    subscribe_state(&cl2, do_open(&cl2, "ann", "live"));
+    subscribe_state(&ca2, do_open(&ca2, "ann", "a"));
+    ASSERT(next_state(&cl2, 5000));
+    ASSERT(next_state(&ca2, 5000));
+    udp_send(u, sv.uport, buf, (size_t)cl);
+    expect_curves(&cl2, &carol, "carol (catch-all)", 0);
+    udp_send(u, sv.uport, pa[1], (size_t)la[1]);
+    expect_curves(&ca2, &ka[1], "alice", 1);
+    ASSERT(!strstr(scrape_all(sv.mport), "subject=\"carol\""));
+    ASSERT_EQ_INT(dropped(sv.mport, "subject"), 0);
+    close(u);
+    close(cl2.fd);
+    close(ca2.fd);
+    stop_server(&sv);
+    srvtest_livelink_rig = NULL;
+}
+
+/* --livelink-rig mistakes are refused at start-up, naming the value. */
+static void test_rig_option_errors(void)
+{
+    struct { const char *a, *b, *want; } cases[] = {
+        { "alice=ann/a", "alice=ann/b", "the name \"alice\" is given twice" },
+        { "ann/a", "ann/b", "only one rig may be the catch-all" },
+        { "=ann/a", NULL, "NAME= must be 1-255 bytes" },
+        { "alice=ann", NULL, "SUBJECT/INSTANCE is required" },
+        { "alice=nobody/a", NULL, "no subject \"nobody\"" },
+    };
+    srvtest_subjects = make_livelink_subjects;
+    if (!subjects_dir[0]) make_subjects();
+    char bin[600], cmd[2400], out[8192];
+    test_bin_path("blushd", bin, sizeof bin);
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig '%s'%s%s 2>&1",
+                 bin, subjects_dir, cases[i].a, cases[i].b ? " --livelink-rig " : "", cases[i].b ? cases[i].b : "");
+        int rc = test_run_cmd(cmd, out, sizeof out);
+        if (rc != 2 || !strstr(out, cases[i].want))
+            test_fail_at(__FILE__, __LINE__, "--livelink-rig %s %s: exit %d, \"%s\" (wanted \"%s\")", cases[i].a,
+                         cases[i].b ? cases[i].b : "", rc, out, cases[i].want);
+    }
+}
+
 static const test_case cases[] = {
     TEST(test_every_one_curve_recording),
     TEST(test_malformed_datagrams),
@@ -622,6 +782,8 @@ static const test_case cases[] = {
     TEST(test_set_curves_errors),
     TEST(test_allow_list),
     TEST(test_rendered_frame_follows_jaw),
+    TEST(test_two_actors),
+    TEST(test_rig_option_errors),
     { 0 },
 };
 
