@@ -18,6 +18,7 @@ set(SRV_SOURCES
   frame_send.c
   rigs.c
   emotion.c
+  llcurves.c
   livelink.c
   session.c
   metrics.c

@@ -41,6 +41,8 @@ typedef struct srv_metrics {
     /* Live Link datagrams (livelink.c): applied, and dropped by reason. */
     uint64_t ll_applied;
     uint64_t ll_dropped[SRV_LL_NREASONS];
+    /* Curve values of applied datagrams not applied as sent (llcurves.h). */
+    uint64_t ll_clamped_range, ll_clamped_nonfinite;
     uint64_t states_sent;
     /* Rendered frames (content 3): GL pipeline runs, frames the renderer's
      * own cache answered, and where each frame's time went. */

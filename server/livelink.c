@@ -23,6 +23,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "llcurves.h"
 #include "session.h"
 
 /* A UDP payload is at most 65,507 bytes over IPv4 and 65,527 over IPv6
@@ -61,6 +62,7 @@ typedef struct ll_route {
     char inst[WIRE_NAME_MAX + 1];
     srv_rig *rig;
     uint32_t seq;               /* this rig's SET_CURVES sequence */
+    float curves[WIRE_NCURVES]; /* the last curves given to the rig */
 } ll_route;
 
 typedef struct srv_livelink {
@@ -69,6 +71,8 @@ typedef struct srv_livelink {
     ll_route route[SRV_LL_RIGS];
     int nroute;
     int logged_other_unknown;   /* "other" unknown names: logged once */
+    int logged_clamp;           /* the first clamped value: logged once */
+    srv_curve_map map;          /* --curve-map, identity without one */
     ll_net allow[LL_ALLOW_MAX];
     int nallow;
     ll_device dev[LL_DEVICES];
@@ -287,7 +291,7 @@ static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struc
     }
     if (flags & UV_UDP_PARTIAL) { drop(ll, src, SRV_LL_PARTIAL, "datagram larger than 64 KiB"); return; }
     wire_ll_packet p;
-    int rc = wire_ll_parse((const uint8_t *)buf->base, (size_t)nread, &p);
+    int rc = wire_ll_parse_raw((const uint8_t *)buf->base, (size_t)nread, &p);
     if (rc < 0) { drop(ll, src, -rc - 1, wire_ll_strerror(rc)); return; }
     ll_route *route = route_for(ll, p.subject);
     if (!route) { unknown_subject(ll, src, p.subject); return; }
@@ -303,7 +307,19 @@ static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struc
     d->heard = now;
     ll->srv->metrics.ll_applied++;
     src->applied++;
-    srv_rig_set_curves(ll->srv, route->rig, p.curves, 1, ++route->seq);
+    /* Never a raw value: out-of-range ones clamped, NaN/inf hold the last
+     * (users have seen -9.8e5 in real packets), then the curve map. */
+    srv_curve_clamps cl = { 0, 0 };
+    srv_curve_map_apply(&ll->map, p.curves, route->curves, route->curves, &cl);
+    ll->srv->metrics.ll_clamped_range += cl.range;
+    ll->srv->metrics.ll_clamped_nonfinite += cl.nonfinite;
+    if ((cl.range || cl.nonfinite) && !ll->logged_clamp) {
+        ll->logged_clamp = 1;
+        srv_log("livelink: %s sent %llu curve values out of range and %llu not finite: clamped (non-finite ones keep "
+                "the last value); further ones are only counted (blush_livelink_clamped_total)",
+                src->addr, cl.range, cl.nonfinite);
+    }
+    srv_rig_set_curves(ll->srv, route->rig, route->curves, 1, ++route->seq);
 }
 
 /* One --livelink-rig value, [NAME=]SUBJECT/INSTANCE, into *r. */
@@ -348,17 +364,25 @@ static int parse_route(srv_server *srv, const char *spec, ll_route *r, char *err
  * refusal never follows a "listening on" line. Returns 0 with *nroute 0
  * when --livelink is not given. */
 static int ll_options(srv_server *srv, ll_route *route, int *nroute, ll_net *allow, int *nallow,
-                      int *any_interface, char *err, size_t errlen)
+                      int *any_interface, srv_curve_map *map, char *err, size_t errlen)
 {
     const srv_config *cfg = &srv->cfg;
     *nroute = 0;
     *nallow = 0;
     if (!cfg->livelink) {
-        if (cfg->nlivelink_rig || cfg->livelink_allow) {
-            snprintf(err, errlen, "--livelink-rig and --livelink-allow need --livelink HOST:PORT");
+        if (cfg->nlivelink_rig || cfg->livelink_allow || cfg->curve_map) {
+            snprintf(err, errlen, "--livelink-rig, --livelink-allow and --curve-map need --livelink HOST:PORT");
             return SRV_EUSAGE;
         }
         return 0;
+    }
+    srv_curve_map_identity(map);
+    if (cfg->curve_map) {
+        char why[512];
+        if (srv_curve_map_load(cfg->curve_map, map, why, sizeof why) < 0) {
+            snprintf(err, errlen, "--curve-map %s", why);
+            return SRV_EUSAGE;
+        }
     }
     struct sockaddr_storage ss;
     int loop;
@@ -405,8 +429,9 @@ int srv_livelink_check(srv_server *srv, char *err, size_t errlen)
     ll_route *route = calloc(SRV_LL_RIGS, sizeof *route);
     if (!route) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
     ll_net allow[LL_ALLOW_MAX];
+    srv_curve_map map;
     int nroute, nallow, any = 0;
-    int rc = ll_options(srv, route, &nroute, allow, &nallow, &any, err, errlen);
+    int rc = ll_options(srv, route, &nroute, allow, &nallow, &any, &map, err, errlen);
     free(route);
     return rc;
 }
@@ -417,7 +442,7 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
     srv_livelink *ll = calloc(1, sizeof *ll);
     if (!ll) { snprintf(err, errlen, "out of memory"); return SRV_EFAIL; }
     int any_interface = 0;
-    int orc = ll_options(srv, ll->route, &ll->nroute, ll->allow, &ll->nallow, &any_interface, err, errlen);
+    int orc = ll_options(srv, ll->route, &ll->nroute, ll->allow, &ll->nallow, &any_interface, &ll->map, err, errlen);
     if (orc < 0 || !ll->nroute) { free(ll); return orc; }
     struct sockaddr_storage ss;
     int loop;
@@ -462,6 +487,7 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
                     r->subj->s->name, r->inst, ll->nroute > 1 ? " (every other subject name)" : "",
                     cfg->livelink_allow ? cfg->livelink_allow : "loopback");
     }
+    if (cfg->curve_map) srv_log("livelink: --curve-map %s: %d curves remapped", cfg->curve_map, ll->map.rows);
     /* Listening on every interface while only loopback may send is almost
      * always a phone on the LAN that will be dropped without a trace on
      * its side: say so where the operator looks first, and how to fix it. */
@@ -472,6 +498,11 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
                 "blush_livelink_packets_total on --metrics",
                 cfg->livelink);
     return 0;
+}
+
+void srv_livelink_set_curve_map(srv_server *srv, const srv_curve_map *map)
+{
+    if (srv->livelink) srv->livelink->map = *map;
 }
 
 static void on_udp_closed(uv_handle_t *h) { free(h->data); }

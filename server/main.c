@@ -33,6 +33,7 @@ static void usage(FILE *f)
             "                      without NAME takes every other name\n"
             "  --livelink-allow LIST  sources allowed: loopback (default), any, ADDR[/BITS], comma-separated\n"
             "  --livelink-port-file FILE  write the UDP port bound by --livelink to FILE\n"
+            "  --curve-map FILE    Live Link curves remapped: CSV curve,gain,offset,min,max (reread on SIGHUP)\n"
             "  --emotion-map FILE  curve -> emotion table, CSV emotion,au,curve,weight\n"
             "                      (default: the built-in one, data/emotion_map.csv)\n"
             "  --emotion-tau-ms N  smoothing time constant of curve-derived emotions (50)\n"
@@ -88,6 +89,7 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--livelink-allow")) cfg.livelink_allow = v;
         else if (!strcmp(a, "--livelink-port-file")) cfg.livelink_port_file = v;
         else if (!strcmp(a, "--emotion-map")) cfg.emotion_map = v;
+        else if (!strcmp(a, "--curve-map")) cfg.curve_map = v;
         else if (!strcmp(a, "--emotion-tau-ms")) {
             char *end;
             long t = strtol(v, &end, 10);

@@ -206,6 +206,12 @@ static void metrics_text(srv_server *srv, sbuf *b)
                   (unsigned long long)m->errors[code]);
     metric_counter(b, "blush_states_sent_total", "STATE messages written (content 4).", m->states_sent);
     metric_counter(b, "blush_livelink_applied_total", "Live Link Face datagrams applied to the rig.", m->ll_applied);
+    sb_printf(b, "# HELP blush_livelink_clamped_total Live Link Face curve values not applied as sent: "
+                 "out of the curve's range (clamped) or not finite (the last value kept).\n"
+                 "# TYPE blush_livelink_clamped_total counter\n"
+                 "blush_livelink_clamped_total{reason=\"range\"} %llu\n"
+                 "blush_livelink_clamped_total{reason=\"nonfinite\"} %llu\n",
+              (unsigned long long)m->ll_clamped_range, (unsigned long long)m->ll_clamped_nonfinite);
     sb_printf(b, "# HELP blush_livelink_dropped_total Live Link Face datagrams dropped, by reason.\n"
                  "# TYPE blush_livelink_dropped_total counter\n");
     for (int i = 0; i < SRV_LL_NREASONS; i++)

@@ -17,6 +17,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "llcurves.h"
 #include "server.h"
 
 /* The server's own part: handles only this file touches. srv first, so
@@ -277,6 +278,11 @@ typedef struct reload_job {
     int nloaded;
     srv_skipped skipped;        /* files that exist but did not read */
     srv_tokens tokens;
+    /* --curve-map, reread with the subjects (llcurves.h) */
+    char curve_map[4096];       /* "" without --curve-map */
+    int curve_map_rc;
+    srv_curve_map map;
+    char curve_map_err[600];
 } reload_job;
 
 static void reload_free(reload_job *j)
@@ -296,6 +302,8 @@ static void reload_work(srv_job *job, srv_worker *w)
     reload_job *j = (reload_job *)job;
     j->rc = srv_load_subjects(j->dir, j->stale_s, &j->loaded, &j->nloaded, &j->skipped, j->err, sizeof j->err);
     if (j->tokens_path[0]) j->tokens_rc = srv_tokens_load(j->tokens_path, &j->tokens, j->err, sizeof j->err);
+    if (j->curve_map[0])
+        j->curve_map_rc = srv_curve_map_load(j->curve_map, &j->map, j->curve_map_err, sizeof j->curve_map_err);
 }
 
 static void reload_done(srv_job *base)
@@ -304,6 +312,16 @@ static void reload_done(srv_job *base)
     srv_daemon *d = job->job.ctx;
     srv_server *srv = &d->srv;
     d->reloading = 0;
+    /* The curve map stands on its own: a bad one keeps the one in use,
+     * whatever the subjects did. */
+    if (job->curve_map[0] && !atomic_load(&base->cancel)) {
+        if (job->curve_map_rc == 0) {
+            srv_livelink_set_curve_map(srv, &job->map);
+            srv_log("reloaded --curve-map %s (%d curves remapped)", job->curve_map, job->map.rows);
+        } else {
+            srv_log("--curve-map not reloaded, keeping the one in use: %s", job->curve_map_err);
+        }
+    }
     if (job->rc < 0 || atomic_load(&base->cancel)) {
         srv->metrics.reloads_failed++;
         srv_log("reload failed: %s; keeping %d subjects", job->err, srv->reg.n);
@@ -359,6 +377,8 @@ static void on_signal(uv_signal_t *s, int signum)
         snprintf(j->dir, sizeof j->dir, "%s", srv->cfg.subjects_dir);
         j->stale_s = srv->lim.stale_upload_s;
         if (srv->cfg.tokens_path) snprintf(j->tokens_path, sizeof j->tokens_path, "%s", srv->cfg.tokens_path);
+        if (srv->cfg.curve_map && srv->livelink)
+            snprintf(j->curve_map, sizeof j->curve_map, "%s", srv->cfg.curve_map);
         d->reloading = 1;
         srv_log("SIGHUP: reloading subjects");
         srv_jobs_submit(&srv->jobs, &j->job);

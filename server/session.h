@@ -55,5 +55,9 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen);
 /* The --livelink options checked without binding (before any listener). */
 int srv_livelink_check(srv_server *srv, char *err, size_t errlen);
 void srv_livelink_close(srv_server *srv);
+/* A --curve-map reread on SIGHUP (server.c's reload job) takes over from
+ * the next datagram. */
+struct srv_curve_map;
+void srv_livelink_set_curve_map(srv_server *srv, const struct srv_curve_map *map);
 
 #endif

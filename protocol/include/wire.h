@@ -537,6 +537,10 @@ const char *wire_ll_strerror(int code);
 /* Parses one datagram; every length is checked against len before it is
  * used. Returns 0 or a WIRE_LL_E* code; *out is cleared on failure. */
 int wire_ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out);
+/* The same checks but for the curve values, which are returned as sent
+ * (NaN and out-of-range included): for a receiver that clamps and counts
+ * them itself (blushd --livelink). */
+int wire_ll_parse_raw(const uint8_t *buf, size_t len, wire_ll_packet *out);
 /* Writes a version-6 packet (for senders and tests). Returns the size, or
  * WIRE_ENOSPACE / WIRE_EINVAL. */
 int wire_ll_write(const wire_ll_packet *p, uint8_t *buf, size_t cap);

@@ -86,7 +86,12 @@ static int rd_name(const uint8_t *buf, size_t len, size_t *off, wire_str *out)
     return 0;
 }
 
-int wire_ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out)
+static int ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out, int check_values);
+
+int wire_ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out) { return ll_parse(buf, len, out, 1); }
+int wire_ll_parse_raw(const uint8_t *buf, size_t len, wire_ll_packet *out) { return ll_parse(buf, len, out, 0); }
+
+static int ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out, int check_values)
 {
     memset(out, 0, sizeof *out);
     int rc;
@@ -117,7 +122,7 @@ int wire_ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out)
     if (!isfinite(p.subframe) || p.subframe < 0.0f || p.subframe >= 16777216.0f) return WIRE_LL_EVALUE;
     for (int i = 0; i < p.count; i++) {
         p.curves[i] = bef32(buf + off + 4 * (size_t)i);
-        if (!wire_curve_value_valid(i, p.curves[i])) return WIRE_LL_EVALUE;
+        if (check_values && !wire_curve_value_valid(i, p.curves[i])) return WIRE_LL_EVALUE;
     }
     *out = p;
     return 0;

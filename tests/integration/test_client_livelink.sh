@@ -28,8 +28,12 @@ rows = [json.loads(l) for l in open(sys.argv[1])]
 with_curves = [r for r in rows if r["curves"]]
 assert len(with_curves) >= 20, len(with_curves)
 assert len(with_curves[-1]["curves"]) == 61
-# Every curve of the recording was seen above 0.5 at some point.
-seen = {k for r in with_curves for k, v in r["curves"].items() if v > 0.5}
+# Most curves of the recording were seen well up at some point. The
+# recording sweeps each curve from -1 to 1; the negative half is applied
+# clamped to 0 (it used to be dropped, which held the previous curve's peak
+# through it), so a 20 fps watch of a 600 Hz replay samples each curve's
+# upper half only briefly: 0.2, not 0.5.
+seen = {k for r in with_curves for k, v in r["curves"].items() if v > 0.2}
 assert len(seen) >= 40, sorted(seen)
 # Derived emotions moved (the smile and frown curves pass by), exercise never did.
 assert max(r["weights"]["happiness"] for r in rows) > 0.05

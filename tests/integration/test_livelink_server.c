@@ -167,7 +167,8 @@ static long dropped(int mport, const char *reason)
  * reordered): before each, a zero packet; then, in every STATE, the named
  * curve never falls and ends at the last applied value, and every other
  * curve is exactly 0. The recordings step each curve from -1 to 1; the
- * negative half of a coefficient is out of range and dropped as "value". */
+ * negative half of a coefficient is out of range: applied clamped to 0 and
+ * counted as clamped. */
 static void test_every_one_curve_recording(void)
 {
     server sv;
@@ -216,8 +217,9 @@ static void test_every_one_curve_recording(void)
             pkt[PKT_DEVICE + 30] = (uint8_t)tag[0];
             pkt[PKT_DEVICE + 31] = (uint8_t)tag[1];
             float v = be_f32(pkt + PKT_CURVES + 4 * ci);
-            if (ci < WIRE_CURVE_SHAPES && v < 0) out_of_range++;
-            else { applied++; last = v; }
+            if (ci < WIRE_CURVE_SHAPES && v < 0) { out_of_range++; v = 0; }
+            applied++;
+            last = v;
             udp_send(u, sv.uport, pkt, PKT_LEN);
         }
         float prev = -10;
@@ -248,10 +250,11 @@ static void test_every_one_curve_recording(void)
     }
     close(u);
     ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), applied);
-    ASSERT_EQ_INT(dropped(sv.mport, "value"), out_of_range);
+    ASSERT_EQ_INT(dropped(sv.mport, "value"), 0);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_clamped_total{reason=\"range\"}"), out_of_range);
     ASSERT_EQ_INT(dropped(sv.mport, "reordered"), 0);
     ASSERT_EQ_INT(dropped(sv.mport, "truncated"), 0);
-    /* 52 coefficient recordings lose their negative half (33 packets of 66). */
+    /* 52 coefficient recordings have their negative half clamped (33 packets of 66). */
     ASSERT_EQ_INT(out_of_range, 52 * 33);
     cl_close(&c);
     stop_server(&sv);
@@ -298,10 +301,10 @@ static void test_malformed_datagrams(void)
     /* Curve counts 0 and 255. */
     memcpy(b, good, PKT_LEN); b[PKT_COUNT] = 0; udp_send(u, sv.uport, b, PKT_LEN);
     memcpy(b, good, PKT_LEN); b[PKT_COUNT] = 255; udp_send(u, sv.uport, b, PKT_LEN);
-    /* NaN, infinity and an out-of-range coefficient. */
-    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 12, NAN); udp_send(u, sv.uport, b, PKT_LEN);
-    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 4 * 53, INFINITY); udp_send(u, sv.uport, b, PKT_LEN);
-    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 4 * 17, 1.5f); udp_send(u, sv.uport, b, PKT_LEN);
+    /* A NaN and a negative sub-frame (curve values out of range are
+     * clamped, not dropped: test_clamped_values). */
+    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_FRAME + 4, NAN); udp_send(u, sv.uport, b, PKT_LEN);
+    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_FRAME + 4, -0.5f); udp_send(u, sv.uport, b, PKT_LEN);
     /* Wrong versions. */
     memcpy(b, good, PKT_LEN); b[0] = 5; udp_send(u, sv.uport, b, PKT_LEN);
     memcpy(b, good, PKT_LEN); b[0] = 7; udp_send(u, sv.uport, b, PKT_LEN);
@@ -336,7 +339,7 @@ static void test_malformed_datagrams(void)
     for (int i = 0; i < 100 && dropped(sv.mport, "reordered") < 1; i++) usleep(20000);
     ASSERT_EQ_INT(dropped(sv.mport, "truncated"), n_trunc);
     ASSERT_EQ_INT(dropped(sv.mport, "count"), 2);
-    ASSERT_EQ_INT(dropped(sv.mport, "value"), 3);
+    ASSERT_EQ_INT(dropped(sv.mport, "value"), 2);
     ASSERT_EQ_INT(dropped(sv.mport, "version"), 2);
     ASSERT_EQ_INT(dropped(sv.mport, "trailing"), 1);
     ASSERT_EQ_INT(dropped(sv.mport, "name"), 1);
@@ -775,6 +778,173 @@ static void test_rig_option_errors(void)
     }
 }
 
+/* ------------------------------------------------------------------ */
+/* Clamps and the curve map                                            */
+
+static int wait_log_line(const server *sv, const char *needle, int ms)
+{
+    for (int i = 0; i < ms / 20; i++) {
+        if (log_contains(sv, needle)) return 1;
+        usleep(20000);
+    }
+    return 0;
+}
+
+/* One packet from "stage-phone" with these curves. */
+static void send_curves(int u, int port, int frame, const float *curves)
+{
+    wire_ll_packet p;
+    memset(&p, 0, sizeof p);
+    p.device = wire_cstr("0123456789abcdef0123456789abcdef");
+    p.subject = wire_cstr("stage-phone");
+    p.frame = frame;
+    p.rate_num = 60;
+    p.rate_den = 1;
+    p.count = WIRE_NCURVES;
+    memcpy(p.curves, curves, sizeof p.curves);
+    uint8_t buf[512];
+    int n = wire_ll_write(&p, buf, sizeof buf);
+    ASSERT_GT(n, 0);
+    udp_send(u, port, buf, (size_t)n);
+}
+
+/* The next STATE whose curve `ci` is v (to 1e-6), or fail. */
+static void expect_curve(client *c, int ci, float v, const char *what)
+{
+    float last = NAN;
+    for (;;) {
+        if (!next_state(c, 5000))
+            test_fail_at(__FILE__, __LINE__, "%s: no STATE with %s = %g (last %g)", what, wire_curve_names[ci],
+                         (double)v, (double)last);
+        if (c->m.u.state.m != WIRE_NCURVES) continue;
+        last = c->m.u.state.c[ci].value;
+        if (fabsf(last - v) <= 1e-6f) return;
+    }
+}
+
+/* Out-of-range values are applied clamped to their range, NaN and
+ * infinity keep the curve's last value; each is counted, none reaches the
+ * rig raw (a real phone has sent -9.8e5). */
+static void test_clamped_values(void)
+{
+    server sv;
+    start_livelink_server(&sv, NULL);
+    client c;
+    hello(&c, sv.port);
+    subscribe_state(&c, do_open(&c, "ann", "live"));
+    ASSERT(next_state(&c, 5000));
+    int u = udp_socket();
+    float cv[WIRE_NCURVES] = { 0 };
+    cv[23] = -9.8e5f; /* mouthSmileLeft */
+    cv[17] = 1.5f;    /* jawOpen */
+    cv[0] = 0.3f;     /* eyeBlinkLeft */
+    cv[52] = -7.0f;   /* headYaw: past -pi */
+    send_curves(u, sv.uport, 1, cv);
+    expect_curve(&c, 17, 1.0f, "jawOpen 1.5");
+    ASSERT_NEAR(c.m.u.state.c[23].value, 0, 0);
+    ASSERT_NEAR(c.m.u.state.c[0].value, 0.3, 1e-6);
+    ASSERT_NEAR(c.m.u.state.c[52].value, -3.14159265, 1e-6);
+    float cv2[WIRE_NCURVES] = { 0 };
+    cv2[0] = NAN;
+    cv2[52] = INFINITY;
+    cv2[17] = 0.5f;
+    send_curves(u, sv.uport, 2, cv2);
+    expect_curve(&c, 17, 0.5f, "jawOpen 0.5");
+    ASSERT_NEAR(c.m.u.state.c[0].value, 0.3, 1e-6);          /* NaN: held */
+    ASSERT_NEAR(c.m.u.state.c[52].value, -3.14159265, 1e-6); /* inf: held */
+    for (int i = 0; i < WIRE_NCURVES; i++) ASSERT(isfinite(c.m.u.state.c[i].value));
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_clamped_total{reason=\"range\"}"), 3);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_clamped_total{reason=\"nonfinite\"}"), 2);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), 2);
+    ASSERT(log_contains(&sv, "curve values out of range"));
+    close(u);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void write_text(const char *path, const char *text)
+{
+    FILE *f = fopen(path, "w");
+    ASSERT(f);
+    fputs(text, f);
+    fclose(f);
+}
+
+/* --curve-map: gain, offset and clamp per curve before the emotion table;
+ * reread on SIGHUP, a bad file then keeping the map in use; bad files at
+ * start refused naming FILE:LINE. */
+static void test_curve_map(void)
+{
+    char map[800];
+    snprintf(map, sizeof map, "%s/curves.csv", test_tmpdir());
+    write_text(map, "# stage A\ncurve,gain,offset,min,max\nmouthSmileLeft,2,0,0,0.8\nmouthSmileRight, 2, 0, 0, 0.8\n"
+                    "jawOpen,0.5,0.1,0,1\n");
+    const char *extra[] = { "--curve-map", map, NULL };
+    server sv;
+    start_livelink_server(&sv, extra);
+    ASSERT(log_contains(&sv, "3 curves remapped"));
+    client c;
+    hello(&c, sv.port);
+    subscribe_state(&c, do_open(&c, "ann", "live"));
+    ASSERT(next_state(&c, 5000));
+    int u = udp_socket();
+    float cv[WIRE_NCURVES] = { 0 };
+    cv[23] = cv[24] = 0.3f;
+    cv[17] = 0.4f;
+    cv[0] = 0.25f;
+    send_curves(u, sv.uport, 1, cv);
+    expect_curve(&c, 17, 0.3f, "jawOpen 0.4 * 0.5 + 0.1");
+    ASSERT_NEAR(c.m.u.state.c[23].value, 0.6, 1e-6);
+    ASSERT_NEAR(c.m.u.state.c[24].value, 0.6, 1e-6);
+    ASSERT_NEAR(c.m.u.state.c[0].value, 0.25, 1e-6); /* not in the map: as sent */
+    /* The emotion table sees the mapped curves: a smile of 0.6 (AU12 of
+     * AU6 + AU12) is happiness 0.3; the first curves apply at once. */
+    ASSERT_NEAR(state_weight(&c, "happiness"), 0.3, 1e-5);
+    cv[23] = cv[24] = 0.5f;
+    send_curves(u, sv.uport, 3, cv);
+    expect_curve(&c, 23, 0.8f, "mouthSmileLeft 0.5 * 2, clamped to 0.8");
+    /* SIGHUP: a new map from the next packet. */
+    write_text(map, "jawOpen,1,0,0,0.2\n");
+    kill(sv.pid, SIGHUP);
+    ASSERT(wait_log_line(&sv, "reloaded --curve-map", 5000));
+    cv[17] = 0.4f;
+    cv[23] = cv[24] = 0.3f;
+    send_curves(u, sv.uport, 4, cv);
+    expect_curve(&c, 17, 0.2f, "jawOpen clamped to 0.2 after SIGHUP");
+    ASSERT_NEAR(c.m.u.state.c[23].value, 0.3, 1e-6);
+    /* A bad map on SIGHUP: logged, the map in use kept. */
+    write_text(map, "jawOpen,nan,0,0,1\n");
+    kill(sv.pid, SIGHUP);
+    ASSERT(wait_log_line(&sv, "--curve-map not reloaded", 5000));
+    ASSERT(log_contains(&sv, "curves.csv:1: gain \"nan\" of jawOpen is not a finite number"));
+    cv[17] = 0.5f;
+    send_curves(u, sv.uport, 5, cv);
+    expect_curve(&c, 17, 0.2f, "jawOpen still clamped to 0.2");
+    close(u);
+    cl_close(&c);
+    stop_server(&sv);
+
+    /* Refused at start, before listening, naming FILE:LINE. */
+    struct { const char *text, *want; } bad[] = {
+        { "mouthSmileLeft,1,0,0,1\nmouthSmile,1,0,0,1\n", "curves.csv:2: curve \"mouthSmile\" is not one of" },
+        { "jawOpen,NaN,0,0,1\n", "curves.csv:1: gain \"NaN\" of jawOpen is not a finite number" },
+        { "jawOpen,1,0,0.8,0.2\n", "curves.csv:1: jawOpen min 0.8 is above max 0.2" },
+        { "jawOpen,1,0,0,2\n", "curves.csv:1: jawOpen min..max 0..2 is outside the curve's range 0..1" },
+        { "jawOpen,1,0,0\n", "curves.csv:1: 4 fields, expected 5" },
+        { "jawOpen,1,0,0,1\njawOpen,1,0,0,1\n", "curves.csv:2: curve jawOpen already mapped on line 1" },
+    };
+    char bin[600], cmd[2400], out[8192];
+    test_bin_path("blushd", bin, sizeof bin);
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        write_text(map, bad[i].text);
+        snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig ann/live "
+                 "--curve-map %s 2>&1", bin, subjects_dir, map);
+        int rc = test_run_cmd(cmd, out, sizeof out);
+        if (rc != 2 || !strstr(out, bad[i].want) || strstr(out, "listening"))
+            test_fail_at(__FILE__, __LINE__, "map %zu: exit %d, \"%s\" (wanted \"%s\")", i, rc, out, bad[i].want);
+    }
+}
+
 static const test_case cases[] = {
     TEST(test_every_one_curve_recording),
     TEST(test_malformed_datagrams),
@@ -784,6 +954,8 @@ static const test_case cases[] = {
     TEST(test_rendered_frame_follows_jaw),
     TEST(test_two_actors),
     TEST(test_rig_option_errors),
+    TEST(test_clamped_values),
+    TEST(test_curve_map),
     { 0 },
 };
 

@@ -41,6 +41,8 @@ layer = {
     "frame_send.c": "streams",
     "encode.h": "streams", "encode.c": "streams",
     "emotion.h": "streams", "emotion.c": "streams",
+    # ... and the Live Link curve pipeline (clamps, --curve-map).
+    "llcurves.h": "streams", "llcurves.c": "streams",
     # session: the v1 messages, the upload job; Live Link datagrams.
     "session.h": "session", "session.c": "session", "livelink.c": "session",
     # server: listeners, accept, signals, reload, start and stop; --metrics.

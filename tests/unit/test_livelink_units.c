@@ -8,6 +8,7 @@
 
 #include "blush_client.h"
 #include "rig.h"
+#include "llcurves.h"
 #include "rnd.h"
 #include "session.h"
 #include "test.h"
@@ -411,11 +412,54 @@ static void test_geometry_follows_curves(void)
     rig_subject_free(s);
 }
 
+/* The curve pipeline's clamps and map, value by value: out of range to
+ * the bound, NaN/inf keep the previous value, then gain, offset, clamp;
+ * curves without a row pass unchanged; and the parse that leaves values
+ * raw for it still refuses the structural faults. */
+static void test_curve_map_apply(void)
+{
+    srv_curve_map m;
+    srv_curve_map_identity(&m);
+    m.gain[17] = 0.5f; m.offset[17] = 0.1f; m.lo[17] = 0.0f; m.hi[17] = 0.4f; /* jawOpen */
+    float in[WIRE_NCURVES] = { 0 }, prev[WIRE_NCURVES] = { 0 }, out[WIRE_NCURVES];
+    in[0] = -9.8e5f; in[1] = 1.25f; in[2] = NAN; prev[2] = 0.7f; in[52] = INFINITY; prev[52] = -0.2f;
+    in[53] = 4.0f; in[17] = 0.2f; in[3] = 0.45f;
+    srv_curve_clamps c = { 0, 0 };
+    srv_curve_map_apply(&m, in, prev, out, &c);
+    ASSERT_NEAR(out[0], 0, 0);
+    ASSERT_NEAR(out[1], 1, 0);
+    ASSERT_NEAR(out[2], 0.7, 1e-7);
+    ASSERT_NEAR(out[52], -0.2, 1e-7);
+    ASSERT_NEAR(out[53], 3.14159265, 1e-6);
+    ASSERT_NEAR(out[17], 0.2, 1e-7);
+    ASSERT(out[3] == 0.45f); /* as sent, bit for bit */
+    ASSERT_EQ_INT((long long)c.range, 3);
+    ASSERT_EQ_INT((long long)c.nonfinite, 2);
+    in[17] = 1.0f; /* 0.5 + 0.1 clamped to the map's 0.4 */
+    srv_curve_map_apply(&m, in, prev, out, &c);
+    ASSERT_NEAR(out[17], 0.4, 1e-7);
+    wire_ll_packet p;
+    memset(&p, 0, sizeof p);
+    p.device = wire_cstr("d");
+    p.subject = wire_cstr("s");
+    p.rate_num = 60;
+    p.rate_den = 1;
+    p.count = WIRE_NCURVES;
+    p.curves[5] = NAN;
+    uint8_t buf[400];
+    int n = wire_ll_write(&p, buf, sizeof buf);
+    ASSERT_EQ_INT(wire_ll_parse(buf, (size_t)n, &p), WIRE_LL_EVALUE);
+    ASSERT_EQ_INT(wire_ll_parse_raw(buf, (size_t)n, &p), 0);
+    ASSERT(isnan(p.curves[5]));
+    ASSERT_EQ_INT(wire_ll_parse_raw(buf, (size_t)n - 1, &p), WIRE_LL_ETRUNCATED);
+}
+
 static const test_case cases[] = {
     TEST(test_parse_recording),
     TEST(test_recording_errors),
     TEST(test_curve_tables_agree),
     TEST(test_emotion_map),
+    TEST(test_curve_map_apply),
     TEST(test_take_parsers),
     TEST(test_geometry_follows_curves),
     { 0 },
