@@ -39,6 +39,15 @@
 #define LL_RESTART_S 10.0
 /* Allow-list entries: a few networks. */
 #define LL_ALLOW_MAX 16
+/* Packets kept per actor for a neutral calibration's window: 4 s of a
+ * 60 Hz phone (WIRE_CALIBRATE_MAX_S); a faster sender's window is what
+ * these hold. */
+#define LL_HIST 256
+
+typedef struct ll_hist {
+    uint64_t t; /* ns, when it arrived */
+    float v[WIRE_NCURVES];
+} ll_hist;
 
 typedef struct ll_net {
     int family; /* AF_INET, AF_INET6, or 0: any */
@@ -63,6 +72,14 @@ typedef struct ll_route {
     srv_rig *rig;
     uint32_t seq;               /* this rig's SET_CURVES sequence */
     float curves[WIRE_NCURVES]; /* the last curves given to the rig */
+    /* The pipeline's state (llcurves.h): the last sane packet values, the
+     * neutral pose (0s: none), and the recent sane packets it is taken from. */
+    int has_raw;
+    float raw[WIRE_NCURVES];
+    float rest[WIRE_NCURVES];
+    int calibrated;
+    ll_hist hist[LL_HIST];
+    int nhist, hist_at;          /* count held, next slot */
 } ll_route;
 
 typedef struct srv_livelink {
@@ -265,6 +282,78 @@ static void unknown_subject(srv_livelink *ll, srv_ll_source *src, wire_str name)
     u->count++;
 }
 
+/* The route's last sane packet through calibration and the map, to its rig. */
+static void route_apply(srv_livelink *ll, ll_route *r)
+{
+    float v[WIRE_NCURVES];
+    srv_curve_calibrate(r->rest, r->raw, v);
+    srv_curve_map_apply(&ll->map, v, r->curves);
+    srv_rig_set_curves(ll->srv, r->rig, r->curves, 1, ++r->seq);
+}
+
+int srv_livelink_calibrate(srv_server *srv, srv_rig *rig, int action, float seconds, char *why, size_t whylen)
+{
+    srv_livelink *ll = srv->livelink;
+    const char *sn = rig->subj->s->name, *in = rig->instance[0] ? rig->instance : "(private)";
+    int found = 0;
+    for (int i = 0; ll && i < ll->nroute; i++) found += ll->route[i].rig == rig;
+    if (!found) {
+        snprintf(why, whylen, "%s/%s is not driven by Live Link (no --livelink-rig names it): nothing to calibrate", sn,
+                 in);
+        return WIRE_CODE_NOT_FOUND;
+    }
+    if (action != WIRE_CALIBRATE_CLEAR && action != WIRE_CALIBRATE_REST) {
+        snprintf(why, whylen, "CALIBRATE action %d: expected 0 (clear) or 1 (rest pose)", action);
+        return WIRE_CODE_INVALID_VALUE;
+    }
+    if (action == WIRE_CALIBRATE_REST && !(seconds > 0.0f && seconds <= WIRE_CALIBRATE_MAX_S)) {
+        snprintf(why, whylen, "CALIBRATE seconds %g: expected more than 0, at most %g", (double)seconds,
+                 (double)WIRE_CALIBRATE_MAX_S);
+        return WIRE_CODE_INVALID_VALUE;
+    }
+    uint64_t now = srv_now_ns(), span = (uint64_t)((double)seconds * 1e9);
+    /* Every actor on this rig (usually one): all checked before any is
+     * changed, so a refusal changes nothing. */
+    double sum[SRV_LL_RIGS][WIRE_NCURVES];
+    int n[SRV_LL_RIGS] = { 0 };
+    for (int i = 0; action == WIRE_CALIBRATE_REST && i < ll->nroute; i++) {
+        const ll_route *r = &ll->route[i];
+        if (r->rig != rig) continue;
+        memset(sum[i], 0, sizeof sum[i]);
+        for (int k = 0; k < r->nhist; k++) {
+            const ll_hist *h = &r->hist[k];
+            if (now - h->t > span) continue;
+            for (int c = 0; c < WIRE_NCURVES; c++) sum[i][c] += h->v[c];
+            n[i]++;
+        }
+        if (!n[i]) {
+            snprintf(why, whylen, "%s/%s received no Live Link curves in the last %g s: calibration needs the actor's "
+                     "tracked face (is the phone sending%s%s%s?)", sn, in, (double)seconds,
+                     r->len ? " with subject name \"" : "", r->len ? r->name : "", r->len ? "\"" : "");
+            return WIRE_CODE_INVALID_VALUE;
+        }
+    }
+    for (int i = 0; i < ll->nroute; i++) {
+        ll_route *r = &ll->route[i];
+        if (r->rig != rig) continue;
+        char top[200] = "";
+        size_t tl = 0;
+        for (int c = 0; c < WIRE_NCURVES; c++) {
+            r->rest[c] = action == WIRE_CALIBRATE_REST && c < WIRE_CURVE_SHAPES ? (float)(sum[i][c] / n[i]) : 0.0f;
+            if (r->rest[c] >= 0.05f && tl < sizeof top - 40)
+                tl += (size_t)snprintf(top + tl, sizeof top - tl, " %s %.3f", wire_curve_names[c], (double)r->rest[c]);
+        }
+        r->calibrated = action == WIRE_CALIBRATE_REST;
+        if (r->calibrated)
+            srv_log("livelink: %s/%s calibrated from %d packets of the last %g s; rest above 0.05:%s", sn, in, n[i],
+                    (double)seconds, tl ? top : " none");
+        else
+            srv_log("livelink: %s/%s calibration cleared", sn, in);
+        if (r->has_raw) route_apply(ll, r);
+    }
+    return 0;
+}
+
 static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf)
 {
     (void)suggested;
@@ -308,9 +397,15 @@ static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struc
     ll->srv->metrics.ll_applied++;
     src->applied++;
     /* Never a raw value: out-of-range ones clamped, NaN/inf hold the last
-     * (users have seen -9.8e5 in real packets), then the curve map. */
+     * (users have seen -9.8e5 in real packets); then calibration and map. */
     srv_curve_clamps cl = { 0, 0 };
-    srv_curve_map_apply(&ll->map, p.curves, route->curves, route->curves, &cl);
+    srv_curve_sanitize(p.curves, route->raw, route->raw, &cl);
+    route->has_raw = 1;
+    ll_hist *hh = &route->hist[route->hist_at];
+    hh->t = now;
+    memcpy(hh->v, route->raw, sizeof hh->v);
+    route->hist_at = (route->hist_at + 1) % LL_HIST;
+    if (route->nhist < LL_HIST) route->nhist++;
     ll->srv->metrics.ll_clamped_range += cl.range;
     ll->srv->metrics.ll_clamped_nonfinite += cl.nonfinite;
     if ((cl.range || cl.nonfinite) && !ll->logged_clamp) {
@@ -319,7 +414,7 @@ static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struc
                 "the last value); further ones are only counted (blush_livelink_clamped_total)",
                 src->addr, cl.range, cl.nonfinite);
     }
-    srv_rig_set_curves(ll->srv, route->rig, route->curves, 1, ++route->seq);
+    route_apply(ll, route);
 }
 
 /* One --livelink-rig value, [NAME=]SUBJECT/INSTANCE, into *r. */

@@ -126,24 +126,39 @@ int srv_curve_map_load(const char *path, srv_curve_map *out, char *err, size_t e
     return rc;
 }
 
-void srv_curve_map_apply(const srv_curve_map *m, const float *in, const float *prev, float *out,
-                         srv_curve_clamps *c)
+void srv_curve_sanitize(const float *in, const float *prev, float *out, srv_curve_clamps *c)
 {
     for (int i = 0; i < WIRE_NCURVES; i++) {
         float v = in[i], lo, hi;
         srv_curve_range(i, &lo, &hi);
         if (!isfinite(v)) {
             /* Nothing to clamp towards: hold the last value rather than
-             * jump to a bound. prev is already mapped, so it is used as is. */
+             * jump to a bound. */
             c->nonfinite++;
             out[i] = prev[i];
-            continue;
-        }
-        if (v < lo || v > hi) {
+        } else if (v < lo || v > hi) {
             c->range++;
-            v = v < lo ? lo : hi;
+            out[i] = v < lo ? lo : hi;
+        } else {
+            out[i] = v;
         }
-        v = m->gain[i] * v + m->offset[i];
+    }
+}
+
+void srv_curve_calibrate(const float *rest, const float *in, float *out)
+{
+    for (int i = 0; i < WIRE_NCURVES; i++) {
+        if (i >= WIRE_CURVE_SHAPES || rest[i] <= 0.0f) { out[i] = in[i]; continue; }
+        float r = rest[i];
+        float v = r >= 1.0f ? 0.0f : (in[i] - r) / (1.0f - r);
+        out[i] = v < 0.0f ? 0.0f : v > 1.0f ? 1.0f : v;
+    }
+}
+
+void srv_curve_map_apply(const srv_curve_map *m, const float *in, float *out)
+{
+    for (int i = 0; i < WIRE_NCURVES; i++) {
+        float v = m->gain[i] * in[i] + m->offset[i];
         out[i] = v < m->lo[i] ? m->lo[i] : v > m->hi[i] ? m->hi[i] : v;
     }
 }

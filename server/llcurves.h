@@ -3,6 +3,7 @@
  * functions, no I/O but the map file read at start-up and on SIGHUP.
  *
  *     packet values --clamp to the curve's range, NaN/inf held--> sane
+ *        --neutral calibration: max(0, (v - rest) / (1 - rest))--> calibrated
  *        --curve map: gain * v + offset, clamped to [min, max]--> mapped
  *        --> the rig (SET_CURVES, then the emotion table) */
 #ifndef BLUSH_SRV_LLCURVES_H
@@ -37,11 +38,16 @@ typedef struct srv_curve_clamps {
     unsigned long long nonfinite; /* NaN or infinite: the last applied value kept */
 } srv_curve_clamps;
 
-/* in: the packet's curves as sent (any float); prev: the last curves this
- * rig was given (0s before the first); out: what the rig gets. A non-finite
- * value keeps prev's, an out-of-range one is clamped to its range, both
- * counted into *c; then the map. out may be in. */
-void srv_curve_map_apply(const srv_curve_map *m, const float *in, const float *prev, float *out,
-                         srv_curve_clamps *c);
+/* in: the packet's curves as sent (any float); prev: the last sane curves
+ * of this actor (0s before the first); out: sane curves. A non-finite value
+ * keeps prev's, an out-of-range one is clamped to its range, both counted
+ * into *c. out may be in. */
+void srv_curve_sanitize(const float *in, const float *prev, float *out, srv_curve_clamps *c);
+/* The neutral pose: each coefficient becomes max(0, (v - rest) / (1 - rest))
+ * (0 where rest is 1: nothing is left to move); the rotations, which have
+ * no rest of 0, pass unchanged. out may be in. */
+void srv_curve_calibrate(const float *rest, const float *in, float *out);
+/* gain * v + offset, clamped to the row's [min, max]. out may be in. */
+void srv_curve_map_apply(const srv_curve_map *m, const float *in, float *out);
 
 #endif

@@ -18,7 +18,7 @@ static const char *role_name(int r)
 
 static int needs_operator(int type)
 {
-    return type == WIRE_SET_STATE || type == WIRE_UPLOAD_NEUTRAL || type == WIRE_SET_CURVES;
+    return type == WIRE_SET_STATE || type == WIRE_UPLOAD_NEUTRAL || type == WIRE_SET_CURVES || type == WIRE_CALIBRATE;
 }
 
 static void reply_ok(srv_conn *c, uint32_t id)
@@ -284,6 +284,18 @@ static void on_set_curves(srv_conn *c, const wire_msg *m)
     }
     srv_rig_set_curves(c->srv, h->rig, v, s->n > 0, s->seq);
     if (m->flags & WIRE_FLAG_ACK) reply_ok(c, m->id);
+}
+
+/* CALIBRATE (Live Link neutral pose): livelink.c does the work; always
+ * answered, OK or ERROR. */
+static void on_calibrate(srv_conn *c, const wire_msg *m)
+{
+    srv_handle *h = find_handle(c, m->u.calibrate.handle);
+    if (!h) { srv_conn_send_error(c, m->id, WIRE_CODE_NOT_FOUND, "no handle %u", m->u.calibrate.handle); return; }
+    char why[300];
+    int code = srv_livelink_calibrate(c->srv, h->rig, m->u.calibrate.action, m->u.calibrate.seconds, why, sizeof why);
+    if (code) srv_conn_send_error(c, m->id, code, "%s", why);
+    else reply_ok(c, m->id);
 }
 
 static void on_subscribe(srv_conn *c, const wire_msg *m)
@@ -681,6 +693,7 @@ int srv_session_handle(srv_conn *c, const wire_msg *m, int rc)
     case WIRE_CLOSE: on_close_handle(c, m); break;
     case WIRE_SET_STATE: on_set_state(c, m); break;
     case WIRE_SET_CURVES: on_set_curves(c, m); break;
+    case WIRE_CALIBRATE: on_calibrate(c, m); break;
     case WIRE_SUBSCRIBE: on_subscribe(c, m); break;
     case WIRE_UNSUBSCRIBE: on_unsubscribe(c, m); break;
     case WIRE_PING: on_ping(c, m); break;

@@ -57,6 +57,9 @@ int srv_livelink_check(srv_server *srv, char *err, size_t errlen);
 void srv_livelink_close(srv_server *srv);
 /* A --curve-map reread on SIGHUP (server.c's reload job) takes over from
  * the next datagram. */
+/* CALIBRATE on a rig: 0, or a wire code with why filled (not a
+ * --livelink-rig, no curves in the window, a bad action or window). */
+int srv_livelink_calibrate(srv_server *srv, srv_rig *rig, int action, float seconds, char *why, size_t whylen);
 struct srv_curve_map;
 void srv_livelink_set_curve_map(srv_server *srv, const struct srv_curve_map *map);
 

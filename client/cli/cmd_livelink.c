@@ -394,16 +394,137 @@ static int cmd_bench(int argc, char **argv)
     return BCLI_OK;
 }
 
+/* ------------------------------------------------------------------ */
+/* calibrate                                                           */
+
+typedef struct calib {
+    blush_client *c;
+    uv_timer_t timer;
+    bcli_signals sig;
+    uint32_t rig;
+    int action, done, rc, timer_on;
+    double seconds;
+    const char *target;
+} calib;
+
+static void calib_stop(calib *k, int rc)
+{
+    if (k->done) return;
+    k->done = 1;
+    k->rc = rc;
+    uv_timer_stop(&k->timer);
+    uv_close((uv_handle_t *)&k->timer, NULL);
+    bcli_signals_stop(&k->sig);
+    blush_client_destroy(k->c);
+}
+
+static void calib_on_signal(void *user) { calib_stop(user, BCLI_FAIL); }
+
+static void calib_on_done(blush_client *c, int status, const blush_client_error *e, void *user)
+{
+    (void)c;
+    calib *k = user;
+    if (status < 0) {
+        bcli_error("livelink calibrate %s: %s", k->target, e ? e->msg : blush_client_strerror(status));
+        calib_stop(k, BCLI_FAIL);
+        return;
+    }
+    if (k->action) printf("calibrated %s: its rest pose is the mean of the last %g s of curves\n", k->target, k->seconds);
+    else printf("calibration of %s cleared\n", k->target);
+    calib_stop(k, BCLI_OK);
+}
+
+static void calib_send(calib *k)
+{
+    int rc = blush_client_calibrate(k->c, k->rig, k->action, (float)k->seconds, calib_on_done, k);
+    if (rc < 0) {
+        bcli_error("livelink calibrate %s: %s", k->target, blush_client_strerror(rc));
+        calib_stop(k, BCLI_FAIL);
+    }
+}
+
+static void calib_tick(uv_timer_t *t) { calib_send(t->data); }
+
+static void calib_on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
+                          const blush_client_rig_info *info, void *user)
+{
+    (void)c;
+    (void)rig;
+    (void)info;
+    calib *k = user;
+    if (status < 0) {
+        bcli_error("livelink calibrate %s: %s", k->target, e ? e->msg : blush_client_strerror(status));
+        calib_stop(k, BCLI_FAIL);
+        return;
+    }
+    if (!k->action) { calib_send(k); return; }
+    /* The window starts now: the server averages what arrives while the
+     * actor holds the pose, asked for when it is over. */
+    fprintf(stderr, "livelink calibrate: hold a neutral face for %g s ...\n", k->seconds);
+    uv_timer_start(&k->timer, calib_tick, (uint64_t)llround(k->seconds * 1000.0), 0);
+}
+
+static int cmd_calibrate(int argc, char **argv)
+{
+    if (bcli_wants_help(argc, argv)) {
+        printf("usage: blush-client [--connect HOST:PORT] livelink calibrate SUBJECT/INSTANCE [--seconds S] [--clear]\n"
+               "Takes the actor's neutral pose for a --livelink-rig: hold a relaxed face for S seconds (default 2,\n"
+               "at most 4); the server averages the curves it received meanwhile, and from then on applies\n"
+               "max(0, (v - rest) / (1 - rest)) to each expression curve. --clear removes the calibration.\n");
+        return BCLI_OK;
+    }
+    calib k;
+    memset(&k, 0, sizeof k);
+    k.action = 1;
+    k.seconds = 2;
+    for (int i = 2; i < argc; i++) {
+        const char *a = argv[i];
+        if (!strcmp(a, "--clear")) k.action = 0;
+        else if (!strcmp(a, "--seconds")) {
+            if (i + 1 >= argc) return bcli_usage_error("livelink calibrate", "--seconds needs a value");
+            const char *v = argv[++i];
+            if (bcli_parse_double(v, 0.05, 4, &k.seconds) < 0)
+                return bcli_usage_error("livelink calibrate", "--seconds \"%s\" is not 0.05..4", v);
+        } else if (a[0] == '-') return bcli_usage_error("livelink calibrate", "unknown option \"%s\"", a);
+        else if (!k.target) k.target = a;
+        else return bcli_usage_error("livelink calibrate", "unexpected argument \"%s\"", a);
+    }
+    char subject[BLUSH_CLIENT_SUBJECT_MAX], instance[BLUSH_CLIENT_SUBJECT_MAX];
+    if (!k.target) return bcli_usage_error("livelink calibrate", "needs SUBJECT/INSTANCE");
+    if (bcli_parse_target(k.target, subject, instance) < 0 || !instance[0])
+        return bcli_usage_error("livelink calibrate", "\"%s\" is not SUBJECT/INSTANCE", k.target);
+    uv_loop_t loop;
+    uv_loop_init(&loop);
+    blush_client_config cfg;
+    bcli_config(&cfg);
+    cfg.user = &k;
+    blush_client_error err;
+    if (blush_client_create(&loop, &cfg, &k.c, &err) < 0) {
+        bcli_error("%s", err.msg);
+        uv_loop_close(&loop);
+        return BCLI_FAIL;
+    }
+    uv_timer_init(&loop, &k.timer);
+    k.timer.data = &k;
+    blush_client_open(k.c, subject, instance, calib_on_open, &k, &k.rig);
+    bcli_signals_start(&loop, &k.sig, calib_on_signal, &k);
+    bcli_drain(&loop);
+    uv_loop_close(&loop);
+    return k.rc;
+}
+
 int bcli_livelink_main(int argc, char **argv)
 {
     if (argc < 2 || !strcmp(argv[1], "--help") || !strcmp(argv[1], "-h")) {
         printf("usage: blush-client livelink send FILE.gesichter --to HOST:PORT [--rate HZ] [--loop]\n"
                "       blush-client [--connect HOST:PORT] livelink bench SUBJECT/INSTANCE --to HOST:PORT\n"
                "           [--seconds S] [--rate HZ] [--size WxH]\n"
-               "(blush-client livelink send --help, livelink bench --help for details)\n");
+               "       blush-client [--connect HOST:PORT] livelink calibrate SUBJECT/INSTANCE [--seconds S] [--clear]\n"
+               "(blush-client livelink send --help, livelink bench --help, livelink calibrate --help for details)\n");
         return argc < 2 ? BCLI_USAGE : BCLI_OK;
     }
     if (!strcmp(argv[1], "send")) return cmd_send(argc, argv);
     if (!strcmp(argv[1], "bench")) return cmd_bench(argc, argv);
-    return bcli_usage_error("livelink", "unknown subcommand \"%s\" (send or bench)", argv[1]);
+    if (!strcmp(argv[1], "calibrate")) return cmd_calibrate(argc, argv);
+    return bcli_usage_error("livelink", "unknown subcommand \"%s\" (send, bench or calibrate)", argv[1]);
 }

@@ -505,6 +505,14 @@ int blush_client_set_state(blush_client *c, uint32_t rig, const blush_client_sta
  * set_state. */
 int blush_client_set_curves(blush_client *c, uint32_t rig, const blush_client_curves *cv,
                             blush_client_done_cb cb, void *user);
+/* CALIBRATE (Live Link neutral pose, docs/PROTOCOL.md): action 1 takes
+ * the rest curves from what the rig's --livelink-rig received in the last
+ * `seconds` (at most 4), 0 clears them. Needs the rig OPENED and the client
+ * READY (else BLUSH_CLIENT_ECLOSED at once; it is not re-sent after a
+ * reconnect). cb gets 0 on OK or the server's ERROR (BLUSH_CLIENT_EREMOTE:
+ * not a Live Link rig, no curves in the window, a bad value). */
+int blush_client_calibrate(blush_client *c, uint32_t rig, int action, float seconds, blush_client_done_cb cb,
+                           void *user);
 /* SUBSCRIBE; *stream receives the client's stream id at once. */
 int blush_client_subscribe(blush_client *c, uint32_t rig, const blush_client_sub_params *p,
                            blush_client_sub_cb cb, void *user, uint32_t *stream);

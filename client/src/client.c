@@ -585,7 +585,7 @@ static void reset_after_disconnect(blush_client *c, const blush_client_error *wh
             }
             complete_oneshot(c, q, 0, NULL);
         } else if (q->type == WIRE_LIST || q->type == WIRE_PING || q->type == WIRE_SET_STATE ||
-                   q->type == WIRE_UPLOAD_NEUTRAL) {
+                   q->type == WIRE_UPLOAD_NEUTRAL || q->type == WIRE_CALIBRATE) {
             blush_client_error_set(&e, BLUSH_CLIENT_ECLOSED, "%s", why ? why->msg : "connection closed");
             complete_oneshot(c, q, BLUSH_CLIENT_ECLOSED, &e);
         }
@@ -1274,9 +1274,10 @@ static void on_reply(blush_client *c, const wire_msg *m)
         break;
     }
     case WIRE_UPLOAD_NEUTRAL:
+    case WIRE_CALIBRATE:
         if (err) complete_oneshot(c, q, e.code, &e);
         else if (m->type == WIRE_OK) complete_oneshot(c, q, 0, NULL);
-        else conn_fail(c, BLUSH_CLIENT_EPROTOCOL, "UPLOAD_NEUTRAL answered by %s", wire_type_name(m->type));
+        else conn_fail(c, BLUSH_CLIENT_EPROTOCOL, "%s answered by %s", wire_type_name(q->type), wire_type_name(m->type));
         break;
     case WIRE_SET_STATE:
     case WIRE_SET_CURVES:
@@ -1642,6 +1643,29 @@ int blush_client_ping(blush_client *c, blush_client_pong_cb cb, void *user)
     if (rc < 0) return rc;
     if (c->state == ST_READY) return send_ping(c, 0, cb, user);
     return defer_push(c, WIRE_PING, (void (*)(void))cb, user) ? 0 : BLUSH_CLIENT_ENOMEM;
+}
+
+int blush_client_calibrate(blush_client *c, uint32_t id, int action, float seconds, blush_client_done_cb cb,
+                           void *user)
+{
+    int rc = check_usable(c, NULL);
+    if (rc < 0) return rc;
+    bc_rig *r = rig_get(c, id);
+    if (!r || r->closing || r->dead) return BLUSH_CLIENT_ENOTFOUND;
+    if (action < 0 || action > 255 || !(seconds >= 0.0f && seconds <= 1e6f)) return BLUSH_CLIENT_EINVAL;
+    /* Not kept for a reconnect: a pose taken later is another pose. */
+    if (r->st != OBJ_LIVE || c->state != ST_READY) return BLUSH_CLIENT_ECLOSED;
+    bc_req *q = req_push(c, WIRE_CALIBRATE, r->id);
+    if (!q) return BLUSH_CLIENT_ENOMEM;
+    q->cb = (void (*)(void))cb;
+    q->user = user;
+    wire_msg m = { .type = WIRE_CALIBRATE, .id = q->id };
+    m.u.calibrate.handle = r->server;
+    m.u.calibrate.action = (uint8_t)action;
+    m.u.calibrate.seconds = seconds;
+    rc = send_msg(c, &m);
+    if (rc < 0) req_drop(c, q);
+    return rc < 0 ? rc : 0;
 }
 
 int blush_client_open(blush_client *c, const char *subject, const char *instance, blush_client_open_cb cb,

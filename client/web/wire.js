@@ -6,7 +6,7 @@
 
 export const T = Object.freeze({
   HELLO: 1, LIST: 2, OPEN: 3, CLOSE: 4, SET_STATE: 5, SUBSCRIBE: 6, UNSUBSCRIBE: 7, PING: 8,
-  UPLOAD_NEUTRAL: 9, BYE: 10, SET_CURVES: 11,
+  UPLOAD_NEUTRAL: 9, BYE: 10, SET_CURVES: 11, CALIBRATE: 12,
   WELCOME: 0x81, SUBJECTS: 0x82, OPENED: 0x83, SUBSCRIBED: 0x84, FRAME: 0x85, PONG: 0x86, OK: 0x87,
   ERROR: 0x88, STATE: 0x89,
 });
@@ -105,6 +105,10 @@ export function setCurves(id, handle, seq, curves, ack = false) {
   for (const [name, v] of curves) w.str(name).f32(v);
   return encode(T.SET_CURVES, id, w, ack ? FLAG_ACK : 0);
 }
+// A Live Link rig's neutral pose from the last `seconds` of its curves
+// (action 1), or cleared (action 0); answered OK or ERROR.
+export const calibrate = (id, handle, action, seconds) =>
+  encode(T.CALIBRATE, id, new Writer().u32(handle).u8(action).f32(seconds));
 export const unsubscribe = (id, stream) => encode(T.UNSUBSCRIBE, id, new Writer().u32(stream));
 export const ping = (id, clientTime) => encode(T.PING, id, new Writer().u64(clientTime));
 export const bye = (id) => encode(T.BYE, id);

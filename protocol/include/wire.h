@@ -99,6 +99,7 @@ extern "C" {
     X(UPLOAD_NEUTRAL, 9)   \
     X(BYE, 10)             \
     X(SET_CURVES, 11)      \
+    X(CALIBRATE, 12)       \
     X(WELCOME, 0x81)       \
     X(SUBJECTS, 0x82)      \
     X(OPENED, 0x83)        \
@@ -245,6 +246,17 @@ typedef struct wire_set_curves {
     wire_curve c[WIRE_CURVES_MAX];
 } wire_set_curves;
 
+/* CALIBRATE (1.1 extension): a Live Link rig's neutral pose, taken from
+ * the curves it received in the last `seconds`, or cleared. */
+#define WIRE_CALIBRATE_CLEAR 0
+#define WIRE_CALIBRATE_REST 1
+#define WIRE_CALIBRATE_MAX_S 4.0f
+typedef struct wire_calibrate {
+    uint32_t handle;
+    uint8_t action;   /* WIRE_CALIBRATE_CLEAR or _REST */
+    float seconds;    /* the window for _REST: (0, WIRE_CALIBRATE_MAX_S] */
+} wire_calibrate;
+
 typedef struct wire_subscribe {
     uint32_t handle;
     uint8_t content, encoding;
@@ -376,6 +388,7 @@ typedef struct wire_msg {
         wire_handle_msg close;
         wire_set_state set_state;
         wire_set_curves set_curves;
+        wire_calibrate calibrate;
         wire_state_msg state;
         wire_subscribe subscribe;
         wire_handle_msg unsubscribe;

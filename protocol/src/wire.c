@@ -295,6 +295,11 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
     case WIRE_UNSUBSCRIBE:
         out->u.unsubscribe.handle = rd_u32(&r);
         break;
+    case WIRE_CALIBRATE:
+        out->u.calibrate.handle = rd_u32(&r);
+        out->u.calibrate.action = rd_u8(&r);
+        out->u.calibrate.seconds = rd_f32(&r);
+        break;
     case WIRE_PING:
         out->u.ping.client_time = rd_u64(&r);
         break;
@@ -569,6 +574,11 @@ static void wr_payload(wr *w, const wire_msg *m)
         break;
     case WIRE_PING:
         wr_u64(w, m->u.ping.client_time);
+        break;
+    case WIRE_CALIBRATE:
+        wr_u32(w, m->u.calibrate.handle);
+        wr_u8(w, m->u.calibrate.action);
+        wr_f32(w, m->u.calibrate.seconds);
         break;
     case WIRE_UPLOAD_NEUTRAL: {
         const wire_upload *u = &m->u.upload;

@@ -945,6 +945,179 @@ static void test_curve_map(void)
     }
 }
 
+/* ------------------------------------------------------------------ */
+/* Neutral calibration                                                 */
+
+/* CALIBRATE on handle h: the reply's type (OK or ERROR), its message in c. */
+static int calibrate(client *c, uint32_t h, int action, float seconds)
+{
+    wire_msg m = { .type = WIRE_CALIBRATE };
+    m.u.calibrate.handle = h;
+    m.u.calibrate.action = (uint8_t)action;
+    m.u.calibrate.seconds = seconds;
+    uint32_t id = cl_send(c, &m);
+    ASSERT_EQ_INT(cl_reply(c, 5000), 1);
+    ASSERT_EQ_INT(c->m.id, id);
+    return c->m.type;
+}
+
+static void expect_refusal(client *c, uint32_t h, int action, float seconds, int code, const char *want)
+{
+    ASSERT_EQ_INT(calibrate(c, h, action, seconds), WIRE_ERROR);
+    char msg[400];
+    snprintf(msg, sizeof msg, "%.*s", (int)c->m.u.error.message.len, c->m.u.error.message.ptr);
+    if (c->m.u.error.code != code || !strstr(msg, want))
+        test_fail_at(__FILE__, __LINE__, "CALIBRATE %d %g: %s \"%s\", wanted %s \"%s\"", action, (double)seconds,
+                     wire_code_name(c->m.u.error.code), msg, wire_code_name(code), want);
+}
+
+/* What a STATE said, kept past the next read. */
+typedef struct seen_state {
+    float happiness;
+    float curves[WIRE_NCURVES];
+} seen_state;
+
+/* One packet with the next frame number of the test's clock (the
+ * receiver drops frame times that go back). */
+static int calib_frame;
+static void send_next(int u, int port, wire_ll_packet *p)
+{
+    uint8_t buf[PKT_LEN + 64];
+    p->frame = ++calib_frame;
+    int n = wire_ll_write(p, buf, sizeof buf);
+    ASSERT_GT(n, 0);
+    udp_send(u, port, buf, (size_t)n);
+}
+
+/* Sends one packet three times, 250 ms apart (so the emotion smoothing
+ * has settled on it: each step leaves e^-5 of the way), then keeps the
+ * rig's latest STATE in *out. */
+static void settle(int u, int port, wire_ll_packet *p, client *c, seen_state *out)
+{
+    for (int i = 0; i < 3; i++) {
+        if (i) usleep(250000);
+        send_next(u, port, p);
+    }
+    int got = 0;
+    while (next_state(c, 300)) {
+        got = 1;
+        out->happiness = state_weight(c, "happiness");
+        for (int i = 0; i < WIRE_NCURVES; i++) out->curves[i] = c->m.u.state.m == WIRE_NCURVES ? c->m.u.state.c[i].value : 0;
+    }
+    ASSERT(got);
+}
+
+/* The mouthSmileLeft recording with a constant +0.3 on the smile (a face
+ * that rests half-smiling) drives alice; the same recording without it
+ * drives bob. Before calibration alice's rest shows happiness; after
+ * `blush-client livelink calibrate` her rest gives 0 and her peak the same
+ * happiness as bob's; a SIGHUP reload keeps it; CLEAR removes it. Asked for
+ * with no curves, on a rig Live Link does not drive, or with a bad window,
+ * it is refused with a message and nothing changes. */
+static void test_calibration(void)
+{
+    server sv;
+    srvtest_subjects = make_livelink_subjects;
+    srvtest_livelink_rig = "alice=ann/a";
+    const char *extra[] = { "--livelink-rig", "bob=ann/b", NULL };
+    start_server_args(&sv, extra, 1);
+    client ca, cb, cc;
+    hello(&ca, sv.port);
+    hello(&cb, sv.port);
+    hello(&cc, sv.port);
+    subscribe_state(&ca, do_open(&ca, "ann", "a"));
+    subscribe_state(&cb, do_open(&cb, "ann", "b"));
+    ASSERT(next_state(&ca, 5000));
+    ASSERT(next_state(&cb, 5000));
+    uint32_t ha = do_open(&cc, "ann", "a"), hother = do_open(&cc, "ann", "other");
+    /* Refusals first: no curves yet, not a Live Link rig, bad values. */
+    expect_refusal(&cc, ha, 1, 2.0f, WIRE_CODE_INVALID_VALUE, "ann/a received no Live Link curves in the last 2 s");
+    expect_refusal(&cc, hother, 1, 2.0f, WIRE_CODE_NOT_FOUND, "ann/other is not driven by Live Link");
+    expect_refusal(&cc, ha, 1, 0.0f, WIRE_CODE_INVALID_VALUE, "seconds 0");
+    expect_refusal(&cc, ha, 1, NAN, WIRE_CODE_INVALID_VALUE, "seconds nan");
+    expect_refusal(&cc, ha, 1, 5.0f, WIRE_CODE_INVALID_VALUE, "at most 4");
+    expect_refusal(&cc, ha, 7, 1.0f, WIRE_CODE_INVALID_VALUE, "action 7");
+    ASSERT(!next_state(&ca, 200)); /* none changed the rig */
+
+    static uint8_t pa[ACTOR_MAX][PKT_LEN + 64];
+    static wire_ll_packet ka[ACTOR_MAX], kb[ACTOR_MAX];
+    int la[ACTOR_MAX];
+    int na = actor_packets("debug-mouthsmileleft.gesichter", "alice", "alice-phone", pa, la, ka);
+    int nb = actor_packets("debug-mouthsmileleft.gesichter", "bob", "bob-phone", pa, la, kb);
+    ASSERT_EQ_INT(na, nb);
+    int peak = 0;
+    for (int k = 0; k < na; k++)
+        if (ka[k].curves[23] > ka[peak].curves[23]) peak = k;
+    for (int k = 0; k < na; k++) {
+        /* alice: +0.3 on the smile, as her tracker reads her resting face */
+        ka[k].curves[23] = fminf(1.0f, ka[k].curves[23] + 0.3f);
+    }
+    for (int k = 0; k < na; k++) {
+        ka[k].subject = wire_cstr("alice");
+        ka[k].device = wire_cstr("alice-phone");
+        kb[k].subject = wire_cstr("bob");
+        kb[k].device = wire_cstr("bob-phone");
+    }
+    /* Her resting face: the recording's first frame with the smile at
+     * exactly 0, plus her offset. */
+    wire_ll_packet rest = ka[0];
+    rest.curves[23] = 0.3f;
+    int u = udp_socket();
+    seen_state sa, sb;
+    settle(u, sv.uport, &rest, &ca, &sa);
+    float h_before = sa.happiness;
+    ASSERT_NEAR(h_before, 0.3 * 0.5 / 2, 1e-5); /* AU12 left at 0.3 of AU6 + AU12 */
+
+    /* The operator's command, while her resting face keeps arriving. */
+    char bin[600], cmd[1200], out[2048] = "";
+    test_bin_path("blush-client", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "%s --connect 127.0.0.1:%d livelink calibrate ann/a --seconds 0.5 2>&1", bin, sv.port);
+    FILE *p = popen(cmd, "r");
+    ASSERT(p);
+    for (int i = 0; i < 40; i++) { send_next(u, sv.uport, &rest); usleep(20000); }
+    size_t got = fread(out, 1, sizeof out - 1, p);
+    out[got] = 0;
+    int rc = pclose(p);
+    if (rc != 0 || !strstr(out, "calibrated ann/a"))
+        test_fail_at(__FILE__, __LINE__, "livelink calibrate: status %d: %s", rc, out);
+    ASSERT(wait_log_line(&sv, "ann/a calibrated from", 5000));
+    ASSERT(log_contains(&sv, "mouthSmileLeft 0.300"));
+    settle(u, sv.uport, &rest, &ca, &sa);
+    ASSERT_NEAR(sa.curves[23], 0, 0);
+    ASSERT_NEAR(sa.happiness, 0, 0);
+
+    /* The whole recording, then its peak: the same happiness as bob's. */
+    for (int k = 0; k < na; k++) {
+        send_next(u, sv.uport, &ka[k]);
+        send_next(u, sv.uport, &kb[k]);
+        usleep(5000);
+    }
+    settle(u, sv.uport, &ka[peak], &ca, &sa);
+    settle(u, sv.uport, &kb[peak], &cb, &sb);
+    float ha_peak = sa.happiness, hb_peak = sb.happiness;
+    ASSERT_GT(hb_peak, 0.2);
+    ASSERT_NEAR(ha_peak, hb_peak, 1e-5);
+    ASSERT_NEAR(sa.curves[23], sb.curves[23], 1e-6);
+    printf("calibration: alice (smile +0.3) happiness at rest %.4f before, %.4f after; peak %.4f (bob, no offset: "
+           "%.4f)\n", (double)h_before, 0.0, (double)ha_peak, (double)hb_peak);
+
+    /* A reload keeps it. */
+    kill(sv.pid, SIGHUP);
+    ASSERT(wait_log_line(&sv, "reloaded", 5000));
+    settle(u, sv.uport, &rest, &ca, &sa);
+    ASSERT_NEAR(sa.curves[23], 0, 0);
+    ASSERT_NEAR(sa.happiness, 0, 0);
+    /* CLEAR: the rest pose shows again at once. */
+    ASSERT_EQ_INT(calibrate(&cc, ha, 0, 0.0f), WIRE_OK);
+    expect_curve(&ca, 23, 0.3f, "cleared");
+    close(u);
+    cl_close(&ca);
+    cl_close(&cb);
+    cl_close(&cc);
+    stop_server(&sv);
+    srvtest_livelink_rig = NULL;
+}
+
 static const test_case cases[] = {
     TEST(test_every_one_curve_recording),
     TEST(test_malformed_datagrams),
@@ -956,6 +1129,7 @@ static const test_case cases[] = {
     TEST(test_rig_option_errors),
     TEST(test_clamped_values),
     TEST(test_curve_map),
+    TEST(test_calibration),
     { 0 },
 };
 

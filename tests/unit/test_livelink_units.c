@@ -425,7 +425,8 @@ static void test_curve_map_apply(void)
     in[0] = -9.8e5f; in[1] = 1.25f; in[2] = NAN; prev[2] = 0.7f; in[52] = INFINITY; prev[52] = -0.2f;
     in[53] = 4.0f; in[17] = 0.2f; in[3] = 0.45f;
     srv_curve_clamps c = { 0, 0 };
-    srv_curve_map_apply(&m, in, prev, out, &c);
+    srv_curve_sanitize(in, prev, out, &c);
+    srv_curve_map_apply(&m, out, out);
     ASSERT_NEAR(out[0], 0, 0);
     ASSERT_NEAR(out[1], 1, 0);
     ASSERT_NEAR(out[2], 0.7, 1e-7);
@@ -436,8 +437,21 @@ static void test_curve_map_apply(void)
     ASSERT_EQ_INT((long long)c.range, 3);
     ASSERT_EQ_INT((long long)c.nonfinite, 2);
     in[17] = 1.0f; /* 0.5 + 0.1 clamped to the map's 0.4 */
-    srv_curve_map_apply(&m, in, prev, out, &c);
+    srv_curve_map_apply(&m, in, out);
     ASSERT_NEAR(out[17], 0.4, 1e-7);
+    /* Calibration: rest 0.3 -> 0 at rest, 1 at the top, linear between,
+     * never negative; a rest of 1 leaves nothing; rotations untouched. */
+    float rest[WIRE_NCURVES] = { 0 }, v[WIRE_NCURVES] = { 0 };
+    rest[23] = 0.3f; rest[24] = 1.0f; rest[52] = 0.5f;
+    v[23] = 0.3f; v[24] = 1.0f; v[52] = 0.25f; v[0] = 0.6f;
+    srv_curve_calibrate(rest, v, out);
+    ASSERT_NEAR(out[23], 0, 0);
+    ASSERT_NEAR(out[24], 0, 0);
+    ASSERT_NEAR(out[52], 0.25, 0);
+    ASSERT(out[0] == 0.6f);
+    v[23] = 1.0f; srv_curve_calibrate(rest, v, out); ASSERT_NEAR(out[23], 1, 1e-6);
+    v[23] = 0.65f; srv_curve_calibrate(rest, v, out); ASSERT_NEAR(out[23], 0.5, 1e-6);
+    v[23] = 0.1f; srv_curve_calibrate(rest, v, out); ASSERT_NEAR(out[23], 0, 0);
     wire_ll_packet p;
     memset(&p, 0, sizeof p);
     p.device = wire_cstr("d");

@@ -217,6 +217,14 @@ static void ck_state(const wire_msg *m)
     STR_IS(s->c[0].name, "jawOpen");
     ASSERT_NEAR(s->c[0].value, 1.0, 0);
 }
+static void ck_calibrate(const wire_msg *m)
+{
+    ASSERT_EQ_INT(m->type, WIRE_CALIBRATE);
+    ASSERT_EQ_INT(m->id, 3);
+    ASSERT_EQ_INT(m->u.calibrate.handle, 1);
+    ASSERT_EQ_INT(m->u.calibrate.action, WIRE_CALIBRATE_REST);
+    ASSERT_NEAR(m->u.calibrate.seconds, 2.0, 0);
+}
 /* An unknown trailing field must be ignored (that is how fields are added). */
 static void ck_ping_trailing(const wire_msg *m) { ck_ping(m); ASSERT_EQ_INT(m->length, 10); }
 
@@ -247,6 +255,7 @@ static const vec vectors[] = {
                     " 0700 6a61774f70656e 0000003f  0700 68656164596177 000080be", ck_set_curves },
     { "state", "3a000000 8900 0000 03000000  03000000 09000000 0001000000000000 0000803f 0200"
                " 0500 616e676572 0000003f  0400 66656172 0000803e  0100 0700 6a61774f70656e 0000803f", ck_state },
+    { "calibrate", "09000000 0c00 0000 03000000  01000000 01 00000040", ck_calibrate },
     { "ping_trailing", "0a000000 0800 0000 07000000  0102030405060708 ffff", ck_ping_trailing },
 };
 #define NVEC (sizeof vectors / sizeof vectors[0])

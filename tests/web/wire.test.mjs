@@ -67,6 +67,7 @@ test('STATE decodes and SET_CURVES encodes (1.1)', () => {
   assert.equal(W.hex(W.setCurves(12, 1, 5, [['jawOpen', 0.5], ['headYaw', -0.25]])),
     '24000000' + '0b00' + '0000' + '0c000000' + '01000000' + '05000000' + '0200'
     + '07006a61774f70656e' + '0000003f' + '070068656164596177' + '000080be');
+  assert.equal(W.hex(W.calibrate(3, 1, 1, 2)), '09000000' + '0c00' + '0000' + '03000000' + '01000000' + '01' + '00000040');
   assert.equal(W.CURVES.length, 61);
   assert.equal(W.CURVES[17], 'jawOpen');
   assert.equal(W.CURVES[60], 'rightEyeRoll');
