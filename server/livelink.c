@@ -78,6 +78,9 @@ typedef struct ll_route {
     float raw[WIRE_NCURVES];
     float rest[WIRE_NCURVES];
     int calibrated;
+    srv_filter filter;           /* --curve-filter, or this rig's @FILTER */
+    srv_filter_state fstate;
+    double last_t;               /* the packet clock of the last applied packet, s */
     ll_hist hist[LL_HIST];
     int nhist, hist_at;          /* count held, next slot */
 } ll_route;
@@ -282,12 +285,15 @@ static void unknown_subject(srv_livelink *ll, srv_ll_source *src, wire_str name)
     u->count++;
 }
 
-/* The route's last sane packet through calibration and the map, to its rig. */
-static void route_apply(srv_livelink *ll, ll_route *r)
+/* The route's last sane packet through calibration, the map and the
+ * filter (dt_s: packet time since the previous one; 0 restarts the
+ * filter), to its rig. */
+static void route_apply(srv_livelink *ll, ll_route *r, double dt_s)
 {
     float v[WIRE_NCURVES];
     srv_curve_calibrate(r->rest, r->raw, v);
     srv_curve_map_apply(&ll->map, v, r->curves);
+    srv_filter_step(&r->filter, &r->fstate, r->curves, WIRE_NCURVES, dt_s);
     srv_rig_set_curves(ll->srv, r->rig, r->curves, 1, ++r->seq);
 }
 
@@ -349,7 +355,7 @@ int srv_livelink_calibrate(srv_server *srv, srv_rig *rig, int action, float seco
                     (double)seconds, tl ? top : " none");
         else
             srv_log("livelink: %s/%s calibration cleared", sn, in);
-        if (r->has_raw) route_apply(ll, r);
+        if (r->has_raw) route_apply(ll, r, 0.0);
     }
     return 0;
 }
@@ -414,13 +420,39 @@ static void on_recv(uv_udp_t *u, ssize_t nread, const uv_buf_t *buf, const struc
                 "the last value); further ones are only counted (blush_livelink_clamped_total)",
                 src->addr, cl.range, cl.nonfinite);
     }
-    route_apply(ll, route);
+    /* The filter steps on the phone's clock, not the network's: a burst of
+     * late datagrams is not a burst of motion. */
+    double dt_s = route->last_t > -1e299 ? t - route->last_t : 0.0;
+    route->last_t = t;
+    route_apply(ll, route, dt_s);
 }
 
 /* One --livelink-rig value, [NAME=]SUBJECT/INSTANCE, into *r. */
 static int parse_route(srv_server *srv, const char *spec, ll_route *r, char *err, size_t errlen)
 {
     memset(r, 0, sizeof *r);
+    r->last_t = -1e300;
+    char why[300];
+    if (srv_filter_parse(srv->cfg.curve_filter, &r->filter, why, sizeof why) < 0) {
+        snprintf(err, errlen, "%s", why);
+        return SRV_EUSAGE;
+    }
+    /* [NAME=]SUBJECT/INSTANCE[@FILTER]: names cannot hold '@'. */
+    char buf[WIRE_LL_NAME_MAX + 2 * WIRE_NAME_MAX + 64];
+    const char *at = spec ? strchr(spec, '@') : NULL;
+    if (at) {
+        if (srv_filter_parse(at + 1, &r->filter, why, sizeof why) < 0) {
+            snprintf(err, errlen, "--livelink-rig %s: %s", spec, why);
+            return SRV_EUSAGE;
+        }
+        if ((size_t)(at - spec) >= sizeof buf) {
+            snprintf(err, errlen, "--livelink-rig %.80s...: too long", spec);
+            return SRV_EUSAGE;
+        }
+        memcpy(buf, spec, (size_t)(at - spec));
+        buf[at - spec] = 0;
+        spec = buf;
+    }
     const char *eq = spec ? strchr(spec, '=') : NULL;
     const char *rig = eq ? eq + 1 : spec;
     if (eq) {
@@ -465,8 +497,9 @@ static int ll_options(srv_server *srv, ll_route *route, int *nroute, ll_net *all
     *nroute = 0;
     *nallow = 0;
     if (!cfg->livelink) {
-        if (cfg->nlivelink_rig || cfg->livelink_allow || cfg->curve_map) {
-            snprintf(err, errlen, "--livelink-rig, --livelink-allow and --curve-map need --livelink HOST:PORT");
+        if (cfg->nlivelink_rig || cfg->livelink_allow || cfg->curve_map || cfg->curve_filter) {
+            snprintf(err, errlen, "--livelink-rig, --livelink-allow, --curve-map and --curve-filter need --livelink "
+                     "HOST:PORT");
             return SRV_EUSAGE;
         }
         return 0;
@@ -573,13 +606,17 @@ int srv_livelink_start(srv_server *srv, char *err, size_t errlen)
         return rc;
     for (int i = 0; i < ll->nroute; i++) {
         const ll_route *r = &ll->route[i];
+        char fname[64];
+        srv_filter_name(&r->filter, fname, sizeof fname);
         if (r->len)
-            srv_log("livelink: Live Link Face on udp %s (port %d): subject name \"%s\" drives %s/%s; allowed: %s",
-                    cfg->livelink, port, r->name, r->subj->s->name, r->inst,
+            srv_log("livelink: Live Link Face on udp %s (port %d): subject name \"%s\" drives %s/%s (curve filter "
+                    "%s); allowed: %s",
+                    cfg->livelink, port, r->name, r->subj->s->name, r->inst, fname,
                     cfg->livelink_allow ? cfg->livelink_allow : "loopback");
         else
-            srv_log("livelink: Live Link Face on udp %s (port %d) drives %s/%s%s; allowed: %s", cfg->livelink, port,
-                    r->subj->s->name, r->inst, ll->nroute > 1 ? " (every other subject name)" : "",
+            srv_log("livelink: Live Link Face on udp %s (port %d) drives %s/%s%s (curve filter %s); allowed: %s",
+                    cfg->livelink, port, r->subj->s->name, r->inst,
+                    ll->nroute > 1 ? " (every other subject name)" : "", fname,
                     cfg->livelink_allow ? cfg->livelink_allow : "loopback");
     }
     if (cfg->curve_map) srv_log("livelink: --curve-map %s: %d curves remapped", cfg->curve_map, ll->map.rows);

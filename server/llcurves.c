@@ -155,6 +155,84 @@ void srv_curve_calibrate(const float *rest, const float *in, float *out)
     }
 }
 
+int srv_filter_parse(const char *s, srv_filter *f, char *err, size_t errlen)
+{
+    memset(f, 0, sizeof *f);
+    f->dcut = 1.0;
+    if (!s || !strcmp(s, "none")) return 0;
+    char *end;
+    if (!strncmp(s, "ema:", 4)) {
+        errno = 0;
+        double t = strtod(s + 4, &end);
+        if (s[4] && !*end && !errno && t >= 1 && t <= 10000) {
+            f->kind = SRV_FILTER_EMA;
+            f->tau_s = t * 1e-3;
+            return 0;
+        }
+        snprintf(err, errlen, "--curve-filter %s: ema:T takes T in milliseconds, 1 to 10000", s);
+        return -1;
+    }
+    if (!strncmp(s, "oneeuro:", 8)) {
+        errno = 0;
+        double mc = strtod(s + 8, &end);
+        if (s[8] && *end == ',' && !errno && mc >= 0.01 && mc <= 100) {
+            const char *b = end + 1;
+            double beta = strtod(b, &end);
+            if (*b && !*end && !errno && beta >= 0 && beta <= 100) {
+                f->kind = SRV_FILTER_ONEEURO;
+                f->mincut = mc;
+                f->beta = beta;
+                return 0;
+            }
+        }
+        snprintf(err, errlen, "--curve-filter %s: oneeuro:MINCUT,BETA takes MINCUT 0.01 to 100 Hz and BETA 0 to 100", s);
+        return -1;
+    }
+    snprintf(err, errlen, "--curve-filter %s: expected none, ema:T or oneeuro:MINCUT,BETA", s);
+    return -1;
+}
+
+void srv_filter_name(const srv_filter *f, char *out, size_t len)
+{
+    if (f->kind == SRV_FILTER_EMA) snprintf(out, len, "ema:%g", f->tau_s * 1e3);
+    else if (f->kind == SRV_FILTER_ONEEURO) snprintf(out, len, "oneeuro:%g,%g", f->mincut, f->beta);
+    else snprintf(out, len, "none");
+}
+
+float srv_filter_ema_alpha(double dt_s, double tau_s) { return (float)(1.0 - exp(-dt_s / tau_s)); }
+
+/* The One Euro filter's smoothing factor for a cut-off (its paper, eq. 2
+ * with tau = 1 / (2 pi fc)). */
+static float euro_alpha(double dt, double fc)
+{
+    double tau = 1.0 / (2.0 * 3.14159265358979323846 * fc);
+    return (float)(1.0 / (1.0 + tau / dt));
+}
+
+void srv_filter_step(const srv_filter *f, srv_filter_state *s, float *x, int n, double dt)
+{
+    if (n > WIRE_NCURVES) n = WIRE_NCURVES;
+    if (f->kind == SRV_FILTER_NONE) return;
+    if (!s->primed || !(dt > 0) || dt > 1.0) {
+        memcpy(s->x, x, sizeof(float) * (size_t)n);
+        memset(s->dx, 0, sizeof s->dx);
+        s->primed = 1;
+        return;
+    }
+    if (f->kind == SRV_FILTER_EMA) {
+        float a = srv_filter_ema_alpha(dt, f->tau_s);
+        for (int i = 0; i < n; i++) x[i] = s->x[i] = s->x[i] + a * (x[i] - s->x[i]);
+        return;
+    }
+    float ad = euro_alpha(dt, f->dcut);
+    for (int i = 0; i < n; i++) {
+        float d = (float)((x[i] - s->x[i]) / dt);
+        s->dx[i] += ad * (d - s->dx[i]);
+        float a = euro_alpha(dt, f->mincut + f->beta * fabsf(s->dx[i]));
+        x[i] = s->x[i] = s->x[i] + a * (x[i] - s->x[i]);
+    }
+}
+
 void srv_curve_map_apply(const srv_curve_map *m, const float *in, float *out)
 {
     for (int i = 0; i < WIRE_NCURVES; i++) {

@@ -34,6 +34,8 @@ static void usage(FILE *f)
             "  --livelink-allow LIST  sources allowed: loopback (default), any, ADDR[/BITS], comma-separated\n"
             "  --livelink-port-file FILE  write the UDP port bound by --livelink to FILE\n"
             "  --curve-map FILE    Live Link curves remapped: CSV curve,gain,offset,min,max (reread on SIGHUP)\n"
+            "  --curve-filter none|ema:T|oneeuro:MINCUT,BETA  Live Link curves smoothed (T ms; One Euro: Hz, s);\n"
+            "                      one rig's own: --livelink-rig ...SUBJECT/INSTANCE@FILTER\n"
             "  --emotion-map FILE  curve -> emotion table, CSV emotion,au,curve,weight\n"
             "                      (default: the built-in one, data/emotion_map.csv)\n"
             "  --emotion-tau-ms N  smoothing time constant of curve-derived emotions (50)\n"
@@ -90,6 +92,7 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--livelink-port-file")) cfg.livelink_port_file = v;
         else if (!strcmp(a, "--emotion-map")) cfg.emotion_map = v;
         else if (!strcmp(a, "--curve-map")) cfg.curve_map = v;
+        else if (!strcmp(a, "--curve-filter")) cfg.curve_filter = v;
         else if (!strcmp(a, "--emotion-tau-ms")) {
             char *end;
             long t = strtol(v, &end, 10);

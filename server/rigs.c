@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "llcurves.h"
 #include "streams.h"
 
 /* ------------------------------------------------------------------ */
@@ -317,7 +318,7 @@ int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int h
      * (dt >> tau) applies at once. */
     double tau = map && map->tau_s > 0 ? map->tau_s : 0.05;
     double dt = rig->t_curves && now > rig->t_curves ? (double)(now - rig->t_curves) * 1e-9 : 1e9;
-    float alpha = (float)(1.0 - exp(-dt / tau));
+    float alpha = srv_filter_ema_alpha(dt, tau); /* the ema of --curve-filter (llcurves.h) */
     int changed = has != rig->has_curves;
     if (has && !changed)
         for (int i = 0; i < WIRE_NCURVES && !changed; i++) changed = curves[i] != rig->curves[i];

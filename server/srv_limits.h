@@ -216,6 +216,7 @@ typedef struct srv_config {
     const char *livelink_port_file; /* the bound UDP port is written there */
     const char *emotion_map;    /* --emotion-map FILE; NULL = the built-in table */
     const char *curve_map;      /* --curve-map FILE (llcurves.h); NULL = identity; reread on SIGHUP */
+    const char *curve_filter;   /* --curve-filter SPEC (llcurves.h); NULL = none */
     int emotion_tau_ms;         /* --emotion-tau-ms; 0 = 50 */
     srv_limits limits;
 } srv_config;

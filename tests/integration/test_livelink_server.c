@@ -1118,6 +1118,68 @@ static void test_calibration(void)
     srvtest_livelink_rig = NULL;
 }
 
+/* --curve-filter on the phone's clock: a step of jawOpen from 0 to 1 one
+ * frame (1/60 s) later reads 1 - e^(-16.7/50) with ema:50, whenever the
+ * datagrams arrive; a rig's own @FILTER overrides it (none: the step as
+ * sent); a bad filter is refused at start. */
+static void test_curve_filter(void)
+{
+    server sv;
+    srvtest_subjects = make_livelink_subjects;
+    srvtest_livelink_rig = "ann/live";
+    const char *extra[] = { "--curve-filter", "ema:50", "--livelink-rig", "raw=ann/raw@none", NULL };
+    start_server_args(&sv, extra, 1);
+    ASSERT(log_contains(&sv, "curve filter ema:50"));
+    ASSERT(log_contains(&sv, "drives ann/raw (curve filter none)"));
+    client c, r;
+    hello(&c, sv.port);
+    hello(&r, sv.port);
+    subscribe_state(&c, do_open(&c, "ann", "live"));
+    subscribe_state(&r, do_open(&r, "ann", "raw"));
+    ASSERT(next_state(&c, 5000));
+    ASSERT(next_state(&r, 5000));
+    int u = udp_socket();
+    float cv[WIRE_NCURVES] = { 0 };
+    send_curves(u, sv.uport, 100, cv);
+    expect_curve(&c, 17, 0.0f, "jawOpen 0");
+    usleep(100000); /* arrival times do not matter: the packet clock does */
+    cv[17] = 1.0f;
+    send_curves(u, sv.uport, 101, cv);
+    expect_curve(&c, 17, (float)(1.0 - exp(-1.0 / 60 / 0.05)), "jawOpen after one frame of ema:50");
+    /* The same step for the rig mapped with @none. */
+    wire_ll_packet p;
+    memset(&p, 0, sizeof p);
+    p.device = wire_cstr("raw-phone");
+    p.subject = wire_cstr("raw");
+    p.frame = 100;
+    p.rate_num = 60;
+    p.rate_den = 1;
+    p.count = WIRE_NCURVES;
+    uint8_t buf[512];
+    int n = wire_ll_write(&p, buf, sizeof buf);
+    udp_send(u, sv.uport, buf, (size_t)n);
+    p.frame = 101;
+    p.curves[17] = 1.0f;
+    n = wire_ll_write(&p, buf, sizeof buf);
+    udp_send(u, sv.uport, buf, (size_t)n);
+    expect_curve(&r, 17, 1.0f, "jawOpen unfiltered");
+    close(u);
+    cl_close(&c);
+    cl_close(&r);
+    stop_server(&sv);
+    srvtest_livelink_rig = NULL;
+    char bin[600], cmd[2400], out[4096];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig ann/live "
+             "--curve-filter oneeuro:1 2>&1", bin, subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "--curve-filter oneeuro:1: oneeuro:MINCUT,BETA takes");
+    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig "
+             "'a=ann/live@ema:x' 2>&1", bin, subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "--livelink-rig a=ann/live@ema:x: --curve-filter ema:x");
+}
+
 static const test_case cases[] = {
     TEST(test_every_one_curve_recording),
     TEST(test_malformed_datagrams),
@@ -1130,6 +1192,7 @@ static const test_case cases[] = {
     TEST(test_clamped_values),
     TEST(test_curve_map),
     TEST(test_calibration),
+    TEST(test_curve_filter),
     { 0 },
 };
 

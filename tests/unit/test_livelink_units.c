@@ -468,12 +468,62 @@ static void test_curve_map_apply(void)
     ASSERT_EQ_INT(wire_ll_parse_raw(buf, (size_t)n - 1, &p), WIRE_LL_ETRUNCATED);
 }
 
+/* The filters: parse errors named; ema's step after one time constant is
+ * 1 - 1/e and a gap over a second restarts it; One Euro cuts the jitter
+ * of a noisy constant more than 3 times and holds a constant exactly. */
+static void test_curve_filters(void)
+{
+    srv_filter f;
+    char err[300];
+    ASSERT_EQ_INT(srv_filter_parse("ema:0", &f, err, sizeof err), -1);
+    ASSERT_STR_CONTAINS(err, "ema:T takes T in milliseconds");
+    ASSERT_EQ_INT(srv_filter_parse("oneeuro:1", &f, err, sizeof err), -1);
+    ASSERT_STR_CONTAINS(err, "oneeuro:MINCUT,BETA");
+    ASSERT_EQ_INT(srv_filter_parse("oneeuro:1,nan", &f, err, sizeof err), -1);
+    ASSERT_EQ_INT(srv_filter_parse("kalman", &f, err, sizeof err), -1);
+    ASSERT_STR_CONTAINS(err, "expected none, ema:T or oneeuro:MINCUT,BETA");
+    ASSERT_EQ_INT(srv_filter_parse("ema:50", &f, err, sizeof err), 0);
+    srv_filter_state st;
+    memset(&st, 0, sizeof st);
+    float x[1] = { 0 };
+    srv_filter_step(&f, &st, x, 1, 0.0);
+    x[0] = 1;
+    srv_filter_step(&f, &st, x, 1, 0.05);
+    ASSERT_NEAR(x[0], 1 - exp(-1.0), 1e-6);
+    x[0] = 1;
+    srv_filter_step(&f, &st, x, 1, 2.0); /* a new take */
+    ASSERT_NEAR(x[0], 1, 0);
+    srv_filter e;
+    ASSERT_EQ_INT(srv_filter_parse("oneeuro:1,0.5", &e, err, sizeof err), 0);
+    char name[64];
+    srv_filter_name(&e, name, sizeof name);
+    ASSERT_STR_EQ(name, "oneeuro:1,0.5");
+    memset(&st, 0, sizeof st);
+    double jin = 0, jout = 0, prev_in = 0.5, prev_out = 0.5;
+    unsigned rnd = 12345;
+    for (int k = 0; k < 600; k++) {
+        rnd = rnd * 1103515245u + 12345u;
+        float in = 0.5f + 0.03f * ((float)((rnd >> 8) & 0xffff) / 65535.0f - 0.5f) * 2.0f;
+        x[0] = in;
+        srv_filter_step(&e, &st, x, 1, 1.0 / 60);
+        if (k > 60) { jin += fabs(in - prev_in); jout += fabs(x[0] - prev_out); }
+        prev_in = in;
+        prev_out = x[0];
+    }
+    if (!(jin > 3 * jout)) test_fail_at(__FILE__, __LINE__, "One Euro jitter %g of input %g", jout, jin);
+    memset(&st, 0, sizeof st);
+    x[0] = 0.3f;
+    for (int k = 0; k < 10; k++) { x[0] = 0.3f; srv_filter_step(&e, &st, x, 1, 1.0 / 60); }
+    ASSERT(x[0] == 0.3f);
+}
+
 static const test_case cases[] = {
     TEST(test_parse_recording),
     TEST(test_recording_errors),
     TEST(test_curve_tables_agree),
     TEST(test_emotion_map),
     TEST(test_curve_map_apply),
+    TEST(test_curve_filters),
     TEST(test_take_parsers),
     TEST(test_geometry_follows_curves),
     { 0 },
