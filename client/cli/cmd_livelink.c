@@ -295,6 +295,262 @@ static double pct(double *v, int n, double p)
     return v[k < 1 ? 0 : k - 1];
 }
 
+/* ------------------------------------------------------------------ */
+/* bench --rigs: filters side by side                                  */
+
+/* Each rig of --rigs NAME=SUBJECT/INSTANCE gets the same noisy packets
+ * under its subject name, so one server run with one --livelink-rig per
+ * filter (NAME=SUBJECT/INSTANCE@FILTER) compares them on the same input.
+ * A STATE names its packet by state_seq: the receiver counts the packets
+ * it applied to the rig, from the seq of the first STATE seen. */
+#define FB_RIGS 8
+#define FB_MAX 4096
+
+typedef struct fb_rig {
+    char name[64], subject[BLUSH_CLIENT_SUBJECT_MAX], instance[BLUSH_CLIENT_SUBJECT_MAX];
+    uint32_t rig, stream;
+    int subscribed, have_seq0;
+    uint32_t seq0;
+    double lat[FB_MAX];
+    int nlat;
+    float out[FB_MAX];  /* mouthSmileLeft as the STATE of packet k showed it; NaN: none */
+} fb_rig;
+
+typedef struct fbench {
+    blush_client *c;
+    uv_udp_t udp;
+    uv_timer_t timer;
+    bcli_signals sig;
+    struct sockaddr_storage to;
+    fb_rig r[FB_RIGS];
+    int nr, done, rc, started;
+    long k, npackets;
+    double noise, t_end;
+    uint64_t t_send[FB_MAX];
+    float clean[FB_MAX], noisy[FB_MAX];
+    uint8_t buf[512];
+} fbench;
+
+static void fb_stop(fbench *b, int rc)
+{
+    if (b->done) return;
+    b->done = 1;
+    b->rc = rc;
+    uv_timer_stop(&b->timer);
+    uv_close((uv_handle_t *)&b->timer, NULL);
+    uv_close((uv_handle_t *)&b->udp, NULL);
+    bcli_signals_stop(&b->sig);
+    blush_client_destroy(b->c);
+}
+
+static void fb_on_signal(void *user) { fb_stop(user, BCLI_OK); }
+
+/* A smooth performance (two slow sines on the smile) plus Gaussian noise
+ * of sigma --noise, from a fixed seed so runs compare. */
+static void fb_signal(fbench *b)
+{
+    uint64_t s = 0x9e3779b97f4a7c15ull;
+    for (long k = 0; k < b->npackets; k++) {
+        double t = (double)k / 60.0;
+        b->clean[k] = (float)(0.5 + 0.3 * sin(2 * M_PI * 0.7 * t) + 0.1 * sin(2 * M_PI * 1.9 * t));
+        s = s * 6364136223846793005ull + 1442695040888963407ull;
+        double u1 = ((double)(s >> 11) + 0.5) / 9007199254740992.0;
+        s = s * 6364136223846793005ull + 1442695040888963407ull;
+        double u2 = ((double)(s >> 11) + 0.5) / 9007199254740992.0;
+        double g = sqrt(-2 * log(u1)) * cos(2 * M_PI * u2);
+        double v = b->clean[k] + b->noise * g;
+        b->noisy[k] = (float)(v < 0 ? 0 : v > 1 ? 1 : v);
+    }
+}
+
+static void fb_tick(uv_timer_t *t)
+{
+    fbench *b = t->data;
+    if (b->done || !b->started) return;
+    if (b->k >= b->npackets) {
+        if (bcli_now_s() > b->t_end + 0.5) fb_stop(b, BCLI_OK);
+        return;
+    }
+    b->t_send[b->k] = blush_client_now();
+    for (int i = 0; i < b->nr; i++) {
+        wire_ll_packet p;
+        memset(&p, 0, sizeof p);
+        char dev[80];
+        snprintf(dev, sizeof dev, "blush-client-bench-%s", b->r[i].name);
+        p.device = wire_cstr(dev);
+        p.subject = wire_cstr(b->r[i].name);
+        p.frame = (int32_t)b->k;
+        p.rate_num = 60;
+        p.rate_den = 1;
+        p.count = WIRE_NCURVES;
+        p.curves[23] = p.curves[24] = b->noisy[b->k];
+        int n = wire_ll_write(&p, b->buf, sizeof b->buf);
+        uv_buf_t ub = uv_buf_init((char *)b->buf, (unsigned)n);
+        uv_udp_try_send(&b->udp, &ub, 1, (const struct sockaddr *)&b->to);
+    }
+    b->k++;
+    if (b->k == b->npackets) b->t_end = bcli_now_s();
+}
+
+static void fb_on_state(blush_client *c, const blush_client_state_msg *s, void *user)
+{
+    (void)c;
+    fbench *b = user;
+    for (int i = 0; i < b->nr; i++) {
+        fb_rig *r = &b->r[i];
+        if (r->stream != s->stream) continue;
+        if (!r->have_seq0) {
+            r->have_seq0 = 1;
+            r->seq0 = s->state_seq;
+            int all = 1;
+            for (int j = 0; j < b->nr; j++) all &= b->r[j].have_seq0;
+            if (all) b->started = 1;
+            return;
+        }
+        long k = (long)(s->state_seq - r->seq0) - 1;
+        if (k < 0 || k >= b->k || s->curves.n < WIRE_NCURVES) return;
+        r->out[k] = s->curves.values[23];
+        if (r->nlat < FB_MAX) r->lat[r->nlat++] = (double)(s->t_recv - b->t_send[k]) / 1e6;
+        return;
+    }
+}
+
+static void fb_on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
+                       const blush_client_rig_info *info, void *user)
+{
+    (void)c;
+    (void)rig;
+    (void)info;
+    if (status < 0) {
+        bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
+        fb_stop(user, BCLI_FAIL);
+    }
+}
+
+static void fb_on_sub(blush_client *c, int status, const blush_client_error *e, uint32_t stream,
+                      const blush_client_sub_params *p, void *user)
+{
+    (void)c;
+    (void)p;
+    (void)stream;
+    if (status < 0) {
+        bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
+        fb_stop(user, BCLI_FAIL);
+    }
+}
+
+/* RMS of the second difference over packets whose three STATEs were seen:
+ * near 0 for the smooth performance, sigma * sqrt(6) for white noise. */
+static double fb_jitter(const float *y, long n)
+{
+    double s = 0;
+    long m = 0;
+    for (long k = 1; k + 1 < n; k++) {
+        if (isnan(y[k - 1]) || isnan(y[k]) || isnan(y[k + 1])) continue;
+        double d = (double)y[k + 1] - 2.0 * y[k] + y[k - 1];
+        s += d * d;
+        m++;
+    }
+    return m ? sqrt(s / (double)m) : NAN;
+}
+
+/* The delay (in packets, 0..30) that best lines y up with the clean
+ * signal, and the RMS error there. */
+static int fb_lag(const float *y, const float *clean, long n, double *rms)
+{
+    int best = 0;
+    double bestv = INFINITY;
+    for (int L = 0; L <= 30; L++) {
+        double s = 0;
+        long m = 0;
+        for (long k = 60 + L; k < n; k++) {
+            if (isnan(y[k])) continue;
+            double d = (double)y[k] - clean[k - L];
+            s += d * d;
+            m++;
+        }
+        if (m && s / (double)m < bestv) { bestv = s / (double)m; best = L; }
+    }
+    *rms = sqrt(bestv);
+    return best;
+}
+
+static int cmd_bench_rigs(const char *rigs, const char *to, double seconds, double noise, long fps)
+{
+    static fbench b;
+    memset(&b, 0, sizeof b);
+    b.noise = noise;
+    char list[1024];
+    snprintf(list, sizeof list, "%s", rigs);
+    for (char *p = list, *tok; (tok = strsep(&p, ",")) != NULL;) {
+        char *eq = strchr(tok, '=');
+        if (!eq || eq == tok || (size_t)(eq - tok) >= sizeof b.r[0].name || b.nr == FB_RIGS)
+            return bcli_usage_error("livelink bench", "--rigs \"%s\": expected NAME=SUBJECT/INSTANCE, at most %d", tok,
+                                    FB_RIGS);
+        fb_rig *r = &b.r[b.nr];
+        memcpy(r->name, tok, (size_t)(eq - tok));
+        if (bcli_parse_target(eq + 1, r->subject, r->instance) < 0 || !r->instance[0])
+            return bcli_usage_error("livelink bench", "--rigs: \"%s\" is not SUBJECT/INSTANCE", eq + 1);
+        for (long k = 0; k < FB_MAX; k++) r->out[k] = NAN;
+        b.nr++;
+    }
+    if (parse_to(to, &b.to) < 0) return bcli_usage_error("livelink bench", "--to \"%s\" is not HOST:PORT", to);
+    b.npackets = (long)(seconds * 60);
+    if (b.npackets > FB_MAX) b.npackets = FB_MAX;
+    fb_signal(&b);
+    uv_loop_t loop;
+    uv_loop_init(&loop);
+    blush_client_config cfg;
+    bcli_config(&cfg);
+    cfg.on_state = fb_on_state;
+    cfg.user = &b;
+    blush_client_error err;
+    if (blush_client_create(&loop, &cfg, &b.c, &err) < 0) {
+        bcli_error("%s", err.msg);
+        uv_loop_close(&loop);
+        return BCLI_FAIL;
+    }
+    for (int i = 0; i < b.nr; i++) {
+        blush_client_open(b.c, b.r[i].subject, b.r[i].instance, fb_on_open, &b, &b.r[i].rig);
+        blush_client_sub_params sp = { .content = BLUSH_CLIENT_CONTENT_STATE, .max_fps = (int)fps };
+        blush_client_subscribe(b.c, b.r[i].rig, &sp, fb_on_sub, &b, &b.r[i].stream);
+    }
+    uv_udp_init(&loop, &b.udp);
+    uv_timer_init(&loop, &b.timer);
+    b.timer.data = &b;
+    uv_timer_start(&b.timer, fb_tick, 17, 17);
+    bcli_signals_start(&loop, &b.sig, fb_on_signal, &b);
+    bcli_drain(&loop);
+    uv_loop_close(&loop);
+    if (b.rc) return b.rc;
+    double jin = fb_jitter(b.noisy, b.npackets);
+    printf("livelink bench: %ld packets at 60 Hz to %s per rig; mouthSmile = smooth performance + Gaussian noise "
+           "sigma %g\n", b.k, to, noise);
+    printf("  input jitter (RMS 2nd difference) %.4f\n", jin);
+    printf("  %-10s %-20s %6s %9s %9s %9s %10s %8s %9s\n", "rig", "instance", "n", "p50 ms", "p99 ms", "jitter",
+           "reduction", "lag ms", "rms err");
+    int bad = 0;
+    for (int i = 0; i < b.nr; i++) {
+        fb_rig *r = &b.r[i];
+        char inst[2 * BLUSH_CLIENT_SUBJECT_MAX + 2];
+        snprintf(inst, sizeof inst, "%s/%s", r->subject, r->instance);
+        if (!r->nlat) {
+            printf("  %-10s %-20s %6d  (no STATE showed a packet: is %s mapped to this name?)\n", r->name, inst, 0,
+                   inst);
+            bad = 1;
+            continue;
+        }
+        qsort(r->lat, (size_t)r->nlat, sizeof(double), cmp_d);
+        double j = fb_jitter(r->out, b.npackets), rms;
+        int lag = fb_lag(r->out, b.clean, b.npackets, &rms);
+        printf("  %-10s %-20s %6d %9.3f %9.3f %9.4f %9.2fx %8.1f %9.4f\n", r->name, inst, r->nlat,
+               pct(r->lat, r->nlat, 50), pct(r->lat, r->nlat, 99), j, jin / j, lag * 1000.0 / 60.0, rms);
+    }
+    printf("  (jitter: RMS of y[k+1] - 2 y[k] + y[k-1] of the STATEs' mouthSmileLeft; lag: the delay, in whole\n"
+           "   packets, that best lines the STATEs up with the noise-free signal; rms err: the error there)\n");
+    return bad ? BCLI_FAIL : BCLI_OK;
+}
+
 static int cmd_bench(int argc, char **argv)
 {
     if (bcli_wants_help(argc, argv)) {
@@ -309,18 +565,30 @@ static int cmd_bench(int argc, char **argv)
                "(0: the server's maximum): at 60 the stream's minimum interval meets the\n"
                "packets' own 60 Hz, so timer jitter on either side holds some STATEs back\n"
                "by up to a frame; run blushd --max-fps 240 and --fps 240 to see the path\n"
-               "without that gate.\n");
+               "without that gate.\n\n"
+               "       blush-client livelink bench --rigs NAME=SUBJECT/INSTANCE,... --to HOST:PORT\n"
+               "           [--seconds S] [--noise SIGMA] [--fps N]\n"
+               "Curve filters side by side: the same noisy smile (a smooth performance plus\n"
+               "Gaussian noise, sigma 0.03) goes to every rig under its NAME; run blushd with one\n"
+               "--livelink-rig NAME=SUBJECT/INSTANCE@FILTER per filter. Prints per rig p50/p99\n"
+               "of packet -> STATE, the STATEs' jitter and its reduction from the input's, the\n"
+               "lag that best lines them up with the noise-free signal, and the error there.\n");
         return BCLI_OK;
     }
     static bench b;
     memset(&b, 0, sizeof b);
-    const char *target = NULL, *to = NULL;
-    double seconds = 10, rate = 60;
+    const char *target = NULL, *to = NULL, *rigs = NULL;
+    double seconds = 10, rate = 60, noise = 0.03;
     int w = 0, h = 0;
     long fps = 0;
     for (int i = 2; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--to") && v) { to = v; i++; }
+        else if (!strcmp(a, "--rigs") && v) { rigs = v; i++; }
+        else if (!strcmp(a, "--noise") && v) {
+            if (bcli_parse_double(v, 0, 0.5, &noise) < 0) return bcli_usage_error("livelink bench", "--noise \"%s\" is not 0..0.5", v);
+            i++;
+        }
         else if (!strcmp(a, "--seconds") && v) {
             if (bcli_parse_double(v, 0.5, 200, &seconds) < 0) return bcli_usage_error("livelink bench", "--seconds \"%s\" is not 0.5..200", v);
             i++;
@@ -336,6 +604,11 @@ static int cmd_bench(int argc, char **argv)
         } else if (a[0] == '-') return bcli_usage_error("livelink bench", "unknown option \"%s\"", a);
         else if (!target) target = a;
         else return bcli_usage_error("livelink bench", "unexpected argument \"%s\"", a);
+    }
+    if (rigs) {
+        if (target) return bcli_usage_error("livelink bench", "--rigs replaces SUBJECT/INSTANCE; give one of them");
+        if (!to) return bcli_usage_error("livelink bench", "needs --to HOST:PORT");
+        return cmd_bench_rigs(rigs, to, seconds, noise, fps);
     }
     char subject[BLUSH_CLIENT_SUBJECT_MAX], instance[BLUSH_CLIENT_SUBJECT_MAX];
     if (!target || !to) return bcli_usage_error("livelink bench", "needs SUBJECT/INSTANCE and --to HOST:PORT");

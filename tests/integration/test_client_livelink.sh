@@ -83,4 +83,24 @@ printf 'Timecode,BlendShapeCount,JawOpen\n00:00:00:00,61,1.5\n' >"$OUT/bad.csv"
 if "${C[@]}" play "$OUT/bad.csv" demo/take 2>"$OUT/bad.log"; then fail "a bad take played"; fi
 grep -q 'jawOpen = "1.5"' "$OUT/bad.log" || { cat "$OUT/bad.log"; fail "bad take message"; }
 kill -TERM "$SERVER"; wait "$SERVER" || fail "blushd did not stop cleanly"; SERVER=
-echo "ok: demo livelink mode ($n states, $nh previews), play take, watch --content state"
+
+# 3. livelink bench --rigs: two filters on the same noisy input, one run.
+rm -f "$OUT/port" "$OUT/uport"
+"$BIN/blushd" --subjects "$OUT/subjects" --listen 127.0.0.1:0 --port-file "$OUT/port" --livelink 127.0.0.1:0 \
+    --livelink-port-file "$OUT/uport" --livelink-rig raw=demo/raw@none --livelink-rig euro=demo/euro@oneeuro:1,0.5 \
+    2>"$OUT/blushd2.log" &
+SERVER=$!
+for _ in $(seq 1 100); do [ -s "$OUT/port" ] && [ -s "$OUT/uport" ] && break; sleep 0.05; done
+"$BIN/blush-client" --connect "127.0.0.1:$(cat "$OUT/port")" livelink bench --rigs raw=demo/raw,euro=demo/euro \
+    --to "127.0.0.1:$(cat "$OUT/uport")" --seconds 3 >"$OUT/bench.txt" 2>&1 || { cat "$OUT/bench.txt"; fail "bench --rigs"; }
+cat "$OUT/bench.txt"
+/usr/bin/python3 - "$OUT/bench.txt" <<'PY' || fail "bench --rigs figures"
+import sys
+rows = {l.split()[0]: l.split() for l in open(sys.argv[1]) if l.startswith("  raw ") or l.startswith("  euro ")}
+raw, euro = rows["raw"], rows["euro"]
+# unfiltered: the input's jitter; One Euro: several times less
+assert abs(float(raw[6].rstrip("x")) - 1.0) < 0.05, raw
+assert float(euro[6].rstrip("x")) > 2.0, euro
+PY
+kill -TERM "$SERVER"; wait "$SERVER" || fail "blushd did not stop cleanly"; SERVER=
+echo "ok: demo livelink mode ($n states, $nh previews), play take, watch --content state, bench --rigs"
