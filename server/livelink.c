@@ -19,6 +19,7 @@
  *
  * Nothing here blocks: a datagram is parsed and applied in its callback. */
 #include <arpa/inet.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -291,6 +292,11 @@ static void unknown_subject(srv_livelink *ll, srv_ll_source *src, wire_str name)
 static void route_apply(srv_livelink *ll, ll_route *r, double dt_s)
 {
     float v[WIRE_NCURVES];
+    /* The packet's frame time travels with its state (STATE 1.2). */
+    if (r->last_t >= 0 && r->last_t < 1.8e10) {
+        r->rig->has_pending_timecode = 1;
+        r->rig->pending_timecode_ns = (uint64_t)llround(r->last_t * 1e9);
+    }
     srv_curve_calibrate(r->rest, r->raw, v);
     srv_curve_map_apply(&ll->map, v, r->curves);
     srv_filter_step(&r->filter, &r->fstate, r->curves, WIRE_NCURVES, dt_s);

@@ -329,6 +329,11 @@ int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int h
         rig->derived[i] = d;
     }
     rig->t_curves = now;
+    /* A new timecode alone is no change: a held face sends no STATEs; the
+     * next one carries the timecode of its curves. */
+    rig->has_timecode = has && rig->has_pending_timecode;
+    rig->timecode_ns = rig->has_timecode ? rig->pending_timecode_ns : 0;
+    rig->has_pending_timecode = 0;
     if (has) memcpy(rig->curves, curves, sizeof rig->curves);
     else memset(rig->curves, 0, sizeof rig->curves);
     rig->has_curves = has;
@@ -371,6 +376,8 @@ static int send_state(srv_server *srv, srv_stream *st)
             o->c[i].value = rig->curves[i];
         }
     }
+    o->has_timecode = rig->has_timecode;
+    o->timecode_ns = rig->timecode_ns;
     if (srv_conn_send(st->conn, &m) < 0) return -1;
     srv->metrics.states_sent++;
     return 0;

@@ -143,6 +143,11 @@ typedef struct srv_rig {
     uint32_t curves_seq;
     uint64_t t_curves;    /* ns, when the curves last arrived */
     float derived[RIG_MAX_BASES];
+    /* 1.2: the timecode of the curves (a Live Link packet's frame time, ns):
+     * livelink.c sets pending_timecode before srv_rig_set_curves, which
+     * moves it here; curves from anywhere else have none. */
+    int has_timecode, has_pending_timecode;
+    uint64_t timecode_ns, pending_timecode_ns;
 } srv_rig;
 
 typedef struct srv_handle {

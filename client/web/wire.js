@@ -177,6 +177,9 @@ export function decode(data) {
       const k = r.u16();
       m.curves = [];
       for (let i = 0; i < k; i++) m.curves.push([r.str(), r.f32()]);
+      // 1.2: the Live Link packet's timecode (ns of its frame clock), when
+      // the server sends one; fewer than 8 trailing bytes are ignored.
+      m.timecodeNs = r.b.length - r.p >= 8 ? r.u64() : null;
       break;
     }
     case T.OK:

@@ -55,7 +55,8 @@ extern "C" {
 
 #define WIRE_MAJOR 1
 /* 1.1: SET_CURVES, content 4 (state) and STATE (PROTOCOL.md, "Version 1.1"). */
-#define WIRE_MINOR 1
+/* 1.2: STATE's trailing timecode_ns. */
+#define WIRE_MINOR 2
 #define WIRE_MAGIC "BLSH"
 #define WIRE_DEFAULT_PORT 7421
 #define WIRE_HEADER_SIZE 12
@@ -362,6 +363,10 @@ typedef struct wire_state_msg {
     wire_weight w[WIRE_LIST_MAX];
     uint16_t m; /* 0 when the rig has no curves */
     wire_curve c[WIRE_CURVES_MAX];
+    /* 1.2, trailing, optional: the Live Link packet's frame time in ns
+     * ((frame + sub-frame) * den / num s) of the state. */
+    int has_timecode;
+    uint64_t timecode_ns;
 } wire_state_msg;
 
 typedef struct wire_pong {

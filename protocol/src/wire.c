@@ -270,6 +270,12 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
             m->c[i].name = rd_str(&r);
             m->c[i].value = rd_f32(&r);
         }
+        /* 1.2: fewer than 8 bytes left are ignored like any unknown
+         * trailing bytes. */
+        if (!r.bad && r.left >= 8) {
+            m->timecode_ns = rd_u64(&r);
+            m->has_timecode = 1;
+        }
         break;
     }
     case WIRE_SUBSCRIBE: {
@@ -551,6 +557,7 @@ static void wr_payload(wr *w, const wire_msg *m)
             wr_str(w, s->c[i].name);
             wr_f32(w, s->c[i].value);
         }
+        if (s->has_timecode) wr_u64(w, s->timecode_ns);
         break;
     }
     case WIRE_SUBSCRIBE: {

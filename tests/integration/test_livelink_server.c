@@ -1180,6 +1180,50 @@ static void test_curve_filter(void)
     ASSERT_STR_CONTAINS(out, "--livelink-rig a=ann/live@ema:x: --curve-filter ema:x");
 }
 
+/* STATE 1.2: the timecode of a Live Link state is its packet's frame time;
+ * over a recording every STATE's timecode gives back, frame-exact, the
+ * frame of the packet whose curves it shows. Curves from SET_CURVES carry
+ * none. */
+static void test_timecode(void)
+{
+    server sv;
+    start_livelink_server(&sv, NULL);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "live");
+    subscribe_state(&c, h);
+    ASSERT(next_state(&c, 5000));
+    ASSERT(!c.m.u.state.has_timecode); /* no curves yet */
+    static uint8_t pk[ACTOR_MAX][PKT_LEN + 64];
+    static wire_ll_packet kp[ACTOR_MAX];
+    int lk[ACTOR_MAX];
+    int n = actor_packets("debug-jawopen.gesichter", "stage", "stage-phone", pk, lk, kp);
+    ASSERT_GT(n, 10);
+    int u = udp_socket();
+    for (int k = 0; k < n; k++) {
+        udp_send(u, sv.uport, pk[k], (size_t)lk[k]);
+        expect_curves(&c, &kp[k], "timecode", k);
+        ASSERT(c.m.u.state.has_timecode);
+        double t = ((double)kp[k].frame + kp[k].subframe) * kp[k].rate_den / kp[k].rate_num;
+        ASSERT_EQ_INT((long long)c.m.u.state.timecode_ns, (long long)llround(t * 1e9));
+        long frame = lround((double)c.m.u.state.timecode_ns * 1e-9 * kp[k].rate_num / kp[k].rate_den - kp[k].subframe);
+        ASSERT_EQ_INT(frame, kp[k].frame);
+    }
+    printf("timecode: %d STATEs, each frame-exact (frames %d..%d at %d/%d fps)\n", n, kp[0].frame, kp[n - 1].frame,
+           kp[0].rate_num, kp[0].rate_den);
+    const char *names[1] = { "jawOpen" };
+    float v[1] = { 0.25f };
+    set_curves(&c, h, 99, 1, names, v);
+    for (;;) {
+        ASSERT(next_state(&c, 5000));
+        if (c.m.u.state.m == WIRE_NCURVES && c.m.u.state.c[17].value == 0.25f) break;
+    }
+    ASSERT(!c.m.u.state.has_timecode);
+    close(u);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
 static const test_case cases[] = {
     TEST(test_every_one_curve_recording),
     TEST(test_malformed_datagrams),
@@ -1193,6 +1237,7 @@ static const test_case cases[] = {
     TEST(test_curve_map),
     TEST(test_calibration),
     TEST(test_curve_filter),
+    TEST(test_timecode),
     { 0 },
 };
 

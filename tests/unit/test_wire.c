@@ -217,6 +217,17 @@ static void ck_state(const wire_msg *m)
     STR_IS(s->c[0].name, "jawOpen");
     ASSERT_NEAR(s->c[0].value, 1.0, 0);
 }
+static void ck_state_timecode(const wire_msg *m)
+{
+    ck_state(m);
+    ASSERT(m->u.state.has_timecode);
+    ASSERT(m->u.state.timecode_ns == 20566666667ull); /* frame 1234 at 60 fps */
+}
+static void ck_state_no_timecode(const wire_msg *m)
+{
+    ck_state(m);
+    ASSERT(!m->u.state.has_timecode);
+}
 static void ck_calibrate(const wire_msg *m)
 {
     ASSERT_EQ_INT(m->type, WIRE_CALIBRATE);
@@ -254,7 +265,10 @@ static const vec vectors[] = {
     { "set_curves", "24000000 0b00 0000 0c000000  01000000 05000000 0200"
                     " 0700 6a61774f70656e 0000003f  0700 68656164596177 000080be", ck_set_curves },
     { "state", "3a000000 8900 0000 03000000  03000000 09000000 0001000000000000 0000803f 0200"
-               " 0500 616e676572 0000003f  0400 66656172 0000803e  0100 0700 6a61774f70656e 0000803f", ck_state },
+               " 0500 616e676572 0000003f  0400 66656172 0000803e  0100 0700 6a61774f70656e 0000803f", ck_state_no_timecode },
+    { "state_timecode", "42000000 8900 0000 03000000  03000000 09000000 0001000000000000 0000803f 0200"
+               " 0500 616e676572 0000003f  0400 66656172 0000803e  0100 0700 6a61774f70656e 0000803f"
+               "  ab6ddec904000000", ck_state_timecode },
     { "calibrate", "09000000 0c00 0000 03000000  01000000 01 00000040", ck_calibrate },
     { "ping_trailing", "0a000000 0800 0000 07000000  0102030405060708 ffff", ck_ping_trailing },
 };
@@ -383,6 +397,8 @@ static void test_truncated_payloads(void)
         size_t slack = 0;
         if (h.type == WIRE_FRAME) slack = 2;
         if (!strcmp(vectors[i].name, "ping_trailing")) slack = 2;
+        /* The optional trailing timecode: without it, a 1.1 STATE. */
+        if (!strcmp(vectors[i].name, "state_timecode")) slack = 8;
         for (size_t cut = 1; cut <= h.length; cut++) {
             wire_header t = h;
             t.length = h.length - (uint32_t)cut;

@@ -64,6 +64,12 @@ test('STATE decodes and SET_CURVES encodes (1.1)', () => {
   assert.equal(st.globalScale, 1);
   assert.deepEqual(st.weights, [['anger', 0.5], ['fear', 0.25]]);
   assert.deepEqual(st.curves, [['jawOpen', 1]]);
+  assert.equal(st.timecodeNs, null);
+  // 1.2: the same STATE with the trailing timecode, frame 1234 at 60 fps.
+  const tc = W.decode(bytes('42000000 8900 0000 03000000  03000000 09000000 0001000000000000 0000803f 0200'
+    + ' 0500 616e676572 0000003f  0400 66656172 0000803e  0100 0700 6a61774f70656e 0000803f  ab6ddec904000000'));
+  assert.deepEqual(tc.curves, [['jawOpen', 1]]);
+  assert.equal(tc.timecodeNs, 20566666667n);
   assert.equal(W.hex(W.setCurves(12, 1, 5, [['jawOpen', 0.5], ['headYaw', -0.25]])),
     '24000000' + '0b00' + '0000' + '0c000000' + '01000000' + '05000000' + '0200'
     + '07006a61774f70656e' + '0000003f' + '070068656164596177' + '000080be');
