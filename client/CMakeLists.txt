@@ -6,7 +6,7 @@ target_include_directories(blush_client PUBLIC include PRIVATE src)
 target_link_libraries(blush_client PUBLIC wire PkgConfig::LIBUV PkgConfig::ZLIB Threads::Threads m)
 
 set(CLIENT_CLI_SOURCES
-  cli/cmd_basic.c cli/cmd_livelink.c cli/cmd_loadtest.c cli/cmd_play.c
+  cli/cmd_basic.c cli/cmd_livelink.c cli/cmd_loadtest.c cli/cmd_play.c cli/cmd_record.c
   cli/cmd_upload.c cli/cmd_watch.c cli/main.c cli/watch_writer.c)
 blush_check_sources(cli ${CLIENT_CLI_SOURCES})
 add_executable(blush-client ${CLIENT_CLI_SOURCES})

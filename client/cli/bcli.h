@@ -22,6 +22,7 @@ extern bcli_global bcli_opts;
 int bcli_subjects_main(int argc, char **argv);
 int bcli_set_main(int argc, char **argv);
 int bcli_watch_main(int argc, char **argv);
+int bcli_record_main(int argc, char **argv);
 int bcli_play_main(int argc, char **argv);
 int bcli_loadtest_main(int argc, char **argv);
 int bcli_upload_main(int argc, char **argv);

@@ -20,6 +20,7 @@ static const bcli_command commands[] = {
     { "set", bcli_set_main, "set the state of a (shared) rig once" },
     { "watch", bcli_watch_main, "subscribe to a rig's frames, save them, print latency" },
     { "play", bcli_play_main, "drive a rig with a CSV timeline at its own pace" },
+    { "record", bcli_record_main, "record what a rig applies as a Live Link Face CSV take" },
     { "upload", bcli_upload_main, "upload a neutral map: a new subject by appearance transfer" },
     { "livelink", bcli_livelink_main, "replay Live Link Face packets over UDP; latency bench" },
     { "loadtest", bcli_loadtest_main, "many concurrent operators and viewers; JSON report" },

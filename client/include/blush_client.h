@@ -360,6 +360,8 @@ typedef struct blush_client_state_msg {
     int64_t t_recv_server;    /* t_recv mapped into the server clock */
     blush_client_state applied; /* every basis of the subject, in its order, and g */
     blush_client_curves curves; /* n 0 when the rig has no curves */
+    int has_timecode;         /* 1.2: the Live Link packet's frame time */
+    uint64_t timecode_ns;
 } blush_client_state_msg;
 typedef void (*blush_client_state_cb)(blush_client *c, const blush_client_state_msg *s, void *user);
 

@@ -1380,6 +1380,8 @@ static void on_state_msg(blush_client *c, const wire_msg *m)
     o->t_recv = blush_client_now();
     o->t_recv_server = (int64_t)o->t_recv + (c->synced ? c->best_offset : 0);
     o->applied.global_scale = sm->global_scale;
+    o->has_timecode = sm->has_timecode;
+    o->timecode_ns = sm->timecode_ns;
     for (int i = 0; i < sm->n && o->applied.n < BLUSH_CLIENT_MAX_BASES; i++)
         if (wire_str_copy(o->applied.names[o->applied.n], BLUSH_CLIENT_NAME_MAX, sm->w[i].basis) >= 0)
             o->applied.weights[o->applied.n++] = sm->w[i].weight;

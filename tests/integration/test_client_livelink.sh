@@ -103,4 +103,57 @@ assert abs(float(raw[6].rstrip("x")) - 1.0) < 0.05, raw
 assert float(euro[6].rstrip("x")) > 2.0, euro
 PY
 kill -TERM "$SERVER"; wait "$SERVER" || fail "blushd did not stop cleanly"; SERVER=
-echo "ok: demo livelink mode ($n states, $nh previews), play take, watch --content state, bench --rigs"
+
+# 4. Takes on the server: record a Live Link recording as it is applied,
+# play that take into another rig while recording it, and compare.
+rm -f "$OUT/port" "$OUT/uport"
+"$BIN/blushd" --subjects "$OUT/subjects" --listen 127.0.0.1:0 --port-file "$OUT/port" --livelink 127.0.0.1:0 \
+    --livelink-port-file "$OUT/uport" --livelink-rig demo/live 2>"$OUT/blushd3.log" &
+SERVER=$!
+for _ in $(seq 1 100); do [ -s "$OUT/port" ] && [ -s "$OUT/uport" ] && break; sleep 0.05; done
+C=("$BIN/blush-client" --connect "127.0.0.1:$(cat "$OUT/port")")
+"${C[@]}" record demo/live --out "$OUT/A.csv" --seconds 3 2>"$OUT/recA.log" &
+R=$!
+sleep 0.7
+"$BIN/blush-client" livelink send "$SRC/tests/data/livelink/debug-mouthsmileleft.gesichter" \
+    --to "127.0.0.1:$(cat "$OUT/uport")" --rate 30 --quiet 2>"$OUT/send.log" || { cat "$OUT/send.log"; fail "livelink send"; }
+wait "$R" || { cat "$OUT/recA.log"; fail "record demo/live"; }
+"${C[@]}" record demo/copy --out "$OUT/B.csv" --seconds 4 2>"$OUT/recB.log" &
+R=$!
+sleep 0.7
+"${C[@]}" play "$OUT/A.csv" demo/copy --quiet 2>"$OUT/playA.log" || { cat "$OUT/playA.log"; fail "play the recorded take"; }
+wait "$R" || { cat "$OUT/recB.log"; fail "record demo/copy"; }
+/usr/bin/python3 - "$OUT/A.csv" "$OUT/B.csv" "$SRC/tests/data/livelink/debug-mouthsmileleft.gesichter" <<'PY' || fail "take round trip"
+import csv, gzip, struct, sys
+def rows(p):
+    r = list(csv.reader(open(p)))
+    return r[0], r[1:]
+ha, a = rows(sys.argv[1]); hb, b = rows(sys.argv[2])
+assert ha == hb, (ha, hb)
+assert ha[:3] == ["Timecode", "BlendShapeCount", "EyeBlinkLeft"] and ha[63].startswith("state_"), ha[:4]
+assert len(ha) == 2 + 61 + 8, len(ha)   # the demo subject's 8 bases
+# Timecodes: frame-exact against the packets' own frame numbers.
+d = gzip.open(sys.argv[3]).read(); n = struct.unpack(">I", d[1:5])[0]; off = 5; frames = set()
+for _ in range(n):
+    L = struct.unpack(">I", d[off:off + 4])[0]; p = d[off + 4:off + 4 + L]; off += 4 + L
+    frames.add(struct.unpack(">i", p[59:63])[0])
+def frame(tc):
+    h, m, s, f = tc.split(":"); return round((int(h) * 3600 + int(m) * 60 + int(s)) * 60 + float(f))
+fa = [frame(r[0]) for r in a]
+assert len(a) >= 20 and all(f in frames for f in fa), (len(a), fa[:5], sorted(frames)[:5])
+# Played back: every row of B is a row of A, in order, curves to 1e-6.
+cur = lambda r: [float(x) for x in r[2:63]]
+j = 0
+for r in b:
+    while j < len(a) and max(abs(x - y) for x, y in zip(cur(a[j]), cur(r))) > 1e-6: j += 1
+    assert j < len(a), ("a played row is no recorded row", r[:6])
+assert cur(b[-1]) == cur(a[-1])
+assert len(b) >= len(a) // 2, (len(a), len(b))
+print("take round trip:", len(a), "rows recorded,", len(b), "played back and recorded, curves equal to 1e-6; timecodes frame-exact")
+PY
+# A take with a row missing a column: refused, nothing sent.
+head -c 2000 "$OUT/A.csv" | head -2 | sed '2s/,[^,]*$//' >"$OUT/short.csv"
+if "${C[@]}" play "$OUT/short.csv" demo/copy2 2>"$OUT/short.log"; then fail "a take with a missing column played"; fi
+grep -q "fields, the header has" "$OUT/short.log" || { cat "$OUT/short.log"; fail "missing-column message"; }
+kill -TERM "$SERVER"; wait "$SERVER" || fail "blushd did not stop cleanly"; SERVER=
+echo "ok: demo livelink mode ($n states, $nh previews), play take, watch --content state, bench --rigs, record/play round trip"
