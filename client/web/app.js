@@ -670,7 +670,9 @@ function recordRow(m) {
   const r = S.recording;
   if (r.rows.length >= 216000) { toggleRecord(); return; } // an hour at 60 Hz
   const curves = Object.fromEntries(m.curves);
-  r.rows.push([timecode(performance.now() - r.t0), W.CURVES.length, ...W.CURVES.map((c) => curves[c] ?? 0),
+  // The Live Link timecode of the state (protocol 1.2) when it has one.
+  const tc = m.timecodeNs != null ? timecode(Number(m.timecodeNs) / 1e6) : timecode(performance.now() - r.t0);
+  r.rows.push([tc, W.CURVES.length, ...W.CURVES.map((c) => curves[c] ?? 0),
     ...r.bases.map((b) => Object.fromEntries(m.weights)[b] ?? 0), m.globalScale]);
 }
 
