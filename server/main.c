@@ -28,9 +28,14 @@ static void usage(FILE *f)
             "  --web-root DIR      the web client's files (default: <data>/web of an installed\n"
             "                      tree, else %s/client/web; docs/FILES.md \"Data files\")\n"
             "  --livelink ADDR     receive Live Link Face (ARKit curves) on UDP ADDR, e.g. 0.0.0.0:11111\n"
-            "  --livelink-rig SUBJECT/INSTANCE  the shared instance those curves drive (kept open)\n"
+            "  --livelink-rig [NAME=]SUBJECT/INSTANCE  the shared instance those curves drive (kept open);\n"
+            "                      repeatable: NAME= picks packets by their subject name, the one\n"
+            "                      without NAME takes every other name\n"
             "  --livelink-allow LIST  sources allowed: loopback (default), any, ADDR[/BITS], comma-separated\n"
             "  --livelink-port-file FILE  write the UDP port bound by --livelink to FILE\n"
+            "  --curve-map FILE    Live Link curves remapped: CSV curve,gain,offset,min,max (reread on SIGHUP)\n"
+            "  --curve-filter none|ema:T|oneeuro:MINCUT,BETA  Live Link curves smoothed (T ms; One Euro: Hz, s);\n"
+            "                      one rig's own: --livelink-rig ...SUBJECT/INSTANCE@FILTER\n"
             "  --emotion-map FILE  curve -> emotion table, CSV emotion,au,curve,weight\n"
             "                      (default: the built-in one, data/emotion_map.csv)\n"
             "  --emotion-tau-ms N  smoothing time constant of curve-derived emotions (50)\n"
@@ -76,10 +81,18 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--http-port-file")) cfg.http_port_file = v;
         else if (!strcmp(a, "--web-root")) cfg.web_root = v;
         else if (!strcmp(a, "--livelink")) cfg.livelink = v;
-        else if (!strcmp(a, "--livelink-rig")) cfg.livelink_rig = v;
+        else if (!strcmp(a, "--livelink-rig")) {
+            if (cfg.nlivelink_rig == SRV_LL_RIGS) {
+                fprintf(stderr, "blushd: --livelink-rig %s: at most %d rigs\n", v, SRV_LL_RIGS);
+                return 2;
+            }
+            cfg.livelink_rig[cfg.nlivelink_rig++] = v;
+        }
         else if (!strcmp(a, "--livelink-allow")) cfg.livelink_allow = v;
         else if (!strcmp(a, "--livelink-port-file")) cfg.livelink_port_file = v;
         else if (!strcmp(a, "--emotion-map")) cfg.emotion_map = v;
+        else if (!strcmp(a, "--curve-map")) cfg.curve_map = v;
+        else if (!strcmp(a, "--curve-filter")) cfg.curve_filter = v;
         else if (!strcmp(a, "--emotion-tau-ms")) {
             char *end;
             long t = strtol(v, &end, 10);

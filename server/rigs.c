@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "llcurves.h"
 #include "streams.h"
 
 /* ------------------------------------------------------------------ */
@@ -317,7 +318,7 @@ int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int h
      * (dt >> tau) applies at once. */
     double tau = map && map->tau_s > 0 ? map->tau_s : 0.05;
     double dt = rig->t_curves && now > rig->t_curves ? (double)(now - rig->t_curves) * 1e-9 : 1e9;
-    float alpha = (float)(1.0 - exp(-dt / tau));
+    float alpha = srv_filter_ema_alpha(dt, tau); /* the ema of --curve-filter (llcurves.h) */
     int changed = has != rig->has_curves;
     if (has && !changed)
         for (int i = 0; i < WIRE_NCURVES && !changed; i++) changed = curves[i] != rig->curves[i];
@@ -328,6 +329,11 @@ int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int h
         rig->derived[i] = d;
     }
     rig->t_curves = now;
+    /* A new timecode alone is no change: a held face sends no STATEs; the
+     * next one carries the timecode of its curves. */
+    rig->has_timecode = has && rig->has_pending_timecode;
+    rig->timecode_ns = rig->has_timecode ? rig->pending_timecode_ns : 0;
+    rig->has_pending_timecode = 0;
     if (has) memcpy(rig->curves, curves, sizeof rig->curves);
     else memset(rig->curves, 0, sizeof rig->curves);
     rig->has_curves = has;
@@ -370,6 +376,8 @@ static int send_state(srv_server *srv, srv_stream *st)
             o->c[i].value = rig->curves[i];
         }
     }
+    o->has_timecode = rig->has_timecode;
+    o->timecode_ns = rig->timecode_ns;
     if (srv_conn_send(st->conn, &m) < 0) return -1;
     srv->metrics.states_sent++;
     return 0;

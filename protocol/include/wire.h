@@ -55,7 +55,8 @@ extern "C" {
 
 #define WIRE_MAJOR 1
 /* 1.1: SET_CURVES, content 4 (state) and STATE (PROTOCOL.md, "Version 1.1"). */
-#define WIRE_MINOR 1
+/* 1.2: STATE's trailing timecode_ns. */
+#define WIRE_MINOR 2
 #define WIRE_MAGIC "BLSH"
 #define WIRE_DEFAULT_PORT 7421
 #define WIRE_HEADER_SIZE 12
@@ -99,6 +100,7 @@ extern "C" {
     X(UPLOAD_NEUTRAL, 9)   \
     X(BYE, 10)             \
     X(SET_CURVES, 11)      \
+    X(CALIBRATE, 12)       \
     X(WELCOME, 0x81)       \
     X(SUBJECTS, 0x82)      \
     X(OPENED, 0x83)        \
@@ -245,6 +247,17 @@ typedef struct wire_set_curves {
     wire_curve c[WIRE_CURVES_MAX];
 } wire_set_curves;
 
+/* CALIBRATE (1.1 extension): a Live Link rig's neutral pose, taken from
+ * the curves it received in the last `seconds`, or cleared. */
+#define WIRE_CALIBRATE_CLEAR 0
+#define WIRE_CALIBRATE_REST 1
+#define WIRE_CALIBRATE_MAX_S 4.0f
+typedef struct wire_calibrate {
+    uint32_t handle;
+    uint8_t action;   /* WIRE_CALIBRATE_CLEAR or _REST */
+    float seconds;    /* the window for _REST: (0, WIRE_CALIBRATE_MAX_S] */
+} wire_calibrate;
+
 typedef struct wire_subscribe {
     uint32_t handle;
     uint8_t content, encoding;
@@ -350,6 +363,10 @@ typedef struct wire_state_msg {
     wire_weight w[WIRE_LIST_MAX];
     uint16_t m; /* 0 when the rig has no curves */
     wire_curve c[WIRE_CURVES_MAX];
+    /* 1.2, trailing, optional: the Live Link packet's frame time in ns
+     * ((frame + sub-frame) * den / num s) of the state. */
+    int has_timecode;
+    uint64_t timecode_ns;
 } wire_state_msg;
 
 typedef struct wire_pong {
@@ -376,6 +393,7 @@ typedef struct wire_msg {
         wire_handle_msg close;
         wire_set_state set_state;
         wire_set_curves set_curves;
+        wire_calibrate calibrate;
         wire_state_msg state;
         wire_subscribe subscribe;
         wire_handle_msg unsubscribe;
@@ -537,6 +555,10 @@ const char *wire_ll_strerror(int code);
 /* Parses one datagram; every length is checked against len before it is
  * used. Returns 0 or a WIRE_LL_E* code; *out is cleared on failure. */
 int wire_ll_parse(const uint8_t *buf, size_t len, wire_ll_packet *out);
+/* The same checks but for the curve values, which are returned as sent
+ * (NaN and out-of-range included): for a receiver that clamps and counts
+ * them itself (blushd --livelink). */
+int wire_ll_parse_raw(const uint8_t *buf, size_t len, wire_ll_packet *out);
 /* Writes a version-6 packet (for senders and tests). Returns the size, or
  * WIRE_ENOSPACE / WIRE_EINVAL. */
 int wire_ll_write(const wire_ll_packet *p, uint8_t *buf, size_t cap);

@@ -270,6 +270,12 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
             m->c[i].name = rd_str(&r);
             m->c[i].value = rd_f32(&r);
         }
+        /* 1.2: fewer than 8 bytes left are ignored like any unknown
+         * trailing bytes. */
+        if (!r.bad && r.left >= 8) {
+            m->timecode_ns = rd_u64(&r);
+            m->has_timecode = 1;
+        }
         break;
     }
     case WIRE_SUBSCRIBE: {
@@ -294,6 +300,11 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
     }
     case WIRE_UNSUBSCRIBE:
         out->u.unsubscribe.handle = rd_u32(&r);
+        break;
+    case WIRE_CALIBRATE:
+        out->u.calibrate.handle = rd_u32(&r);
+        out->u.calibrate.action = rd_u8(&r);
+        out->u.calibrate.seconds = rd_f32(&r);
         break;
     case WIRE_PING:
         out->u.ping.client_time = rd_u64(&r);
@@ -546,6 +557,7 @@ static void wr_payload(wr *w, const wire_msg *m)
             wr_str(w, s->c[i].name);
             wr_f32(w, s->c[i].value);
         }
+        if (s->has_timecode) wr_u64(w, s->timecode_ns);
         break;
     }
     case WIRE_SUBSCRIBE: {
@@ -569,6 +581,11 @@ static void wr_payload(wr *w, const wire_msg *m)
         break;
     case WIRE_PING:
         wr_u64(w, m->u.ping.client_time);
+        break;
+    case WIRE_CALIBRATE:
+        wr_u32(w, m->u.calibrate.handle);
+        wr_u8(w, m->u.calibrate.action);
+        wr_f32(w, m->u.calibrate.seconds);
         break;
     case WIRE_UPLOAD_NEUTRAL: {
         const wire_upload *u = &m->u.upload;

@@ -167,7 +167,8 @@ static long dropped(int mport, const char *reason)
  * reordered): before each, a zero packet; then, in every STATE, the named
  * curve never falls and ends at the last applied value, and every other
  * curve is exactly 0. The recordings step each curve from -1 to 1; the
- * negative half of a coefficient is out of range and dropped as "value". */
+ * negative half of a coefficient is out of range: applied clamped to 0 and
+ * counted as clamped. */
 static void test_every_one_curve_recording(void)
 {
     server sv;
@@ -216,8 +217,9 @@ static void test_every_one_curve_recording(void)
             pkt[PKT_DEVICE + 30] = (uint8_t)tag[0];
             pkt[PKT_DEVICE + 31] = (uint8_t)tag[1];
             float v = be_f32(pkt + PKT_CURVES + 4 * ci);
-            if (ci < WIRE_CURVE_SHAPES && v < 0) out_of_range++;
-            else { applied++; last = v; }
+            if (ci < WIRE_CURVE_SHAPES && v < 0) { out_of_range++; v = 0; }
+            applied++;
+            last = v;
             udp_send(u, sv.uport, pkt, PKT_LEN);
         }
         float prev = -10;
@@ -248,10 +250,11 @@ static void test_every_one_curve_recording(void)
     }
     close(u);
     ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), applied);
-    ASSERT_EQ_INT(dropped(sv.mport, "value"), out_of_range);
+    ASSERT_EQ_INT(dropped(sv.mport, "value"), 0);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_clamped_total{reason=\"range\"}"), out_of_range);
     ASSERT_EQ_INT(dropped(sv.mport, "reordered"), 0);
     ASSERT_EQ_INT(dropped(sv.mport, "truncated"), 0);
-    /* 52 coefficient recordings lose their negative half (33 packets of 66). */
+    /* 52 coefficient recordings have their negative half clamped (33 packets of 66). */
     ASSERT_EQ_INT(out_of_range, 52 * 33);
     cl_close(&c);
     stop_server(&sv);
@@ -298,10 +301,10 @@ static void test_malformed_datagrams(void)
     /* Curve counts 0 and 255. */
     memcpy(b, good, PKT_LEN); b[PKT_COUNT] = 0; udp_send(u, sv.uport, b, PKT_LEN);
     memcpy(b, good, PKT_LEN); b[PKT_COUNT] = 255; udp_send(u, sv.uport, b, PKT_LEN);
-    /* NaN, infinity and an out-of-range coefficient. */
-    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 12, NAN); udp_send(u, sv.uport, b, PKT_LEN);
-    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 4 * 53, INFINITY); udp_send(u, sv.uport, b, PKT_LEN);
-    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_CURVES + 4 * 17, 1.5f); udp_send(u, sv.uport, b, PKT_LEN);
+    /* A NaN and a negative sub-frame (curve values out of range are
+     * clamped, not dropped: test_clamped_values). */
+    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_FRAME + 4, NAN); udp_send(u, sv.uport, b, PKT_LEN);
+    memcpy(b, good, PKT_LEN); put_be_f32(b + PKT_FRAME + 4, -0.5f); udp_send(u, sv.uport, b, PKT_LEN);
     /* Wrong versions. */
     memcpy(b, good, PKT_LEN); b[0] = 5; udp_send(u, sv.uport, b, PKT_LEN);
     memcpy(b, good, PKT_LEN); b[0] = 7; udp_send(u, sv.uport, b, PKT_LEN);
@@ -336,7 +339,7 @@ static void test_malformed_datagrams(void)
     for (int i = 0; i < 100 && dropped(sv.mport, "reordered") < 1; i++) usleep(20000);
     ASSERT_EQ_INT(dropped(sv.mport, "truncated"), n_trunc);
     ASSERT_EQ_INT(dropped(sv.mport, "count"), 2);
-    ASSERT_EQ_INT(dropped(sv.mport, "value"), 3);
+    ASSERT_EQ_INT(dropped(sv.mport, "value"), 2);
     ASSERT_EQ_INT(dropped(sv.mport, "version"), 2);
     ASSERT_EQ_INT(dropped(sv.mport, "trailing"), 1);
     ASSERT_EQ_INT(dropped(sv.mport, "name"), 1);
@@ -615,6 +618,612 @@ static void test_rendered_frame_follows_jaw(void)
     stop_server(&sv);
 }
 
+/* The good packets of a recording (the negative half of each coefficient
+ * does not parse) renamed to one actor: its subject name and its own
+ * device id. Returns how many, each wire_ll_write'n into out[k]. */
+#define ACTOR_MAX 256
+static int actor_packets(const char *file, const char *subject, const char *device, uint8_t out[][PKT_LEN + 64],
+                         int *len, wire_ll_packet *pk)
+{
+    blush_client_recording *r = load_recording(file);
+    int n = 0;
+    for (int i = 0; i < (int)r->n && n < ACTOR_MAX; i++) {
+        wire_ll_packet p;
+        if (wire_ll_parse(r->packet[i], r->len[i], &p) < 0) continue;
+        p.subject = wire_cstr(subject);
+        p.device = wire_cstr(device);
+        int k = wire_ll_write(&p, out[n], PKT_LEN + 64);
+        ASSERT_GT(k, 0);
+        len[n] = k;
+        pk[n] = p;
+        pk[n].subject = pk[n].device = (wire_str){ 0 }; /* point into the freed recording otherwise */
+        n++;
+    }
+    blush_client_recording_free(r);
+    return n;
+}
+
+/* Waits for a STATE whose curves are exactly want's (1e-6), failing after
+ * five seconds with the last one seen. */
+static void expect_curves(client *c, const wire_ll_packet *want, const char *who, int k)
+{
+    for (;;) {
+        if (!next_state(c, 5000)) test_fail_at(__FILE__, __LINE__, "%s packet %d: no STATE with its curves", who, k);
+        if (c->m.u.state.m != WIRE_NCURVES) continue;
+        int same = 1;
+        for (int i = 0; i < WIRE_NCURVES && same; i++) same = fabsf(c->m.u.state.c[i].value - want->curves[i]) <= 1e-6f;
+        if (same) return;
+    }
+}
+
+/* Two actors on one port: alice (the mouthSmileLeft recording) and bob
+ * (jawOpen), interleaved packet by packet, each name mapped to its own
+ * rig; every STATE of each rig equals its own actor's last packet and
+ * never the other's. A third name, with no catch-all, is counted by name
+ * in /metrics and changes neither rig. Then with a catch-all: the third
+ * name drives it, the named ones still their own. */
+static void test_two_actors(void)
+{
+    server sv;
+    srvtest_subjects = make_livelink_subjects;
+    srvtest_livelink_rig = "alice=ann/a";
+    const char *extra[] = { "--livelink-rig", "bob=ann/b", NULL };
+    start_server_args(&sv, extra, 1);
+    client ca, cb;
+    hello(&ca, sv.port);
+    hello(&cb, sv.port);
+    subscribe_state(&ca, do_open(&ca, "ann", "a"));
+    subscribe_state(&cb, do_open(&cb, "ann", "b"));
+    ASSERT(next_state(&ca, 5000));
+    ASSERT(next_state(&cb, 5000));
+    static uint8_t pa[ACTOR_MAX][PKT_LEN + 64], pb[ACTOR_MAX][PKT_LEN + 64];
+    static wire_ll_packet ka[ACTOR_MAX], kb[ACTOR_MAX];
+    int la[ACTOR_MAX], lb[ACTOR_MAX];
+    int na = actor_packets("debug-mouthsmileleft.gesichter", "alice", "alice-phone", pa, la, ka);
+    int nb = actor_packets("debug-jawopen.gesichter", "bob", "bob-phone", pb, lb, kb);
+    ASSERT_GT(na, 10);
+    ASSERT_GT(nb, 10);
+    int n = na < nb ? na : nb;
+    int u = udp_socket();
+    float max_smile = 0, max_jaw = 0;
+    for (int k = 0; k < n; k++) {
+        udp_send(u, sv.uport, pa[k], (size_t)la[k]);
+        udp_send(u, sv.uport, pb[k], (size_t)lb[k]);
+        expect_curves(&ca, &ka[k], "alice", k);
+        expect_curves(&cb, &kb[k], "bob", k);
+        /* Each rig only ever has its own actor's curve. */
+        ASSERT_NEAR(ca.m.u.state.c[17].value, 0, 0);
+        ASSERT_NEAR(cb.m.u.state.c[23].value, 0, 0);
+        if (ca.m.u.state.c[23].value > max_smile) max_smile = ca.m.u.state.c[23].value;
+        if (cb.m.u.state.c[17].value > max_jaw) max_jaw = cb.m.u.state.c[17].value;
+    }
+    ASSERT_GT(max_smile, 0.9);
+    ASSERT_GT(max_jaw, 0.9);
+    /* An unmapped name: counted, logged once, applied nowhere. */
+    wire_ll_packet carol = ka[n / 2];
+    carol.subject = wire_cstr("carol");
+    carol.device = wire_cstr("carol-phone");
+    uint8_t buf[PKT_LEN + 64];
+    int cl = wire_ll_write(&carol, buf, sizeof buf);
+    for (int i = 0; i < 5; i++) udp_send(u, sv.uport, buf, (size_t)cl);
+    long got = 0;
+    for (int i = 0; i < 100 && got < 5; i++) {
+        got = scrape(sv.mport, "blush_livelink_unknown_subject_total{subject=\"carol\"}");
+        if (got < 5) usleep(20000);
+    }
+    ASSERT_EQ_INT(got, 5);
+    ASSERT_EQ_INT(dropped(sv.mport, "subject"), 5);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), 2 * n);
+    ASSERT(!next_state(&ca, 200)); /* neither rig changed: no STATE */
+    ASSERT(!next_state(&cb, 200));
+    int logged = 0;
+    char line[1024];
+    FILE *f = fopen(sv.log, "r");
+    ASSERT(f);
+    while (fgets(line, sizeof line, f)) logged += strstr(line, "subject name \"carol\"") != NULL;
+    fclose(f);
+    ASSERT_EQ_INT(logged, 1);
+    printf("two actors: %d packets each, interleaved; alice's STATE = alice's packets (mouthSmileLeft peak %.3f, "
+           "jawOpen 0), bob's = bob's (jawOpen peak %.3f, mouthSmileLeft 0); carol: 5 counted, 0 applied\n",
+           n, (double)max_smile, (double)max_jaw);
+    close(ca.fd);
+    close(cb.fd);
+    stop_server(&sv);
+
+    /* With a catch-all: carol drives it, alice still her own rig. */
+    srvtest_livelink_rig = "ann/live";
+    const char *extra2[] = { "--livelink-rig", "alice=ann/a", NULL };
+    start_server_args(&sv, extra2, 1);
+    client cl2, ca2;
+    hello(&cl2, sv.port);
+    hello(&ca2, sv.port);
+    subscribe_state(&cl2, do_open(&cl2, "ann", "live"));
+    subscribe_state(&ca2, do_open(&ca2, "ann", "a"));
+    ASSERT(next_state(&cl2, 5000));
+    ASSERT(next_state(&ca2, 5000));
+    udp_send(u, sv.uport, buf, (size_t)cl);
+    expect_curves(&cl2, &carol, "carol (catch-all)", 0);
+    udp_send(u, sv.uport, pa[1], (size_t)la[1]);
+    expect_curves(&ca2, &ka[1], "alice", 1);
+    ASSERT(!strstr(scrape_all(sv.mport), "subject=\"carol\""));
+    ASSERT_EQ_INT(dropped(sv.mport, "subject"), 0);
+    close(u);
+    close(cl2.fd);
+    close(ca2.fd);
+    stop_server(&sv);
+    srvtest_livelink_rig = NULL;
+}
+
+/* --livelink-rig mistakes are refused at start-up, naming the value. */
+static void test_rig_option_errors(void)
+{
+    struct { const char *a, *b, *want; } cases[] = {
+        { "alice=ann/a", "alice=ann/b", "the name \"alice\" is given twice" },
+        { "ann/a", "ann/b", "only one rig may be the catch-all" },
+        { "=ann/a", NULL, "NAME= must be 1-255 bytes" },
+        { "alice=ann", NULL, "SUBJECT/INSTANCE is required" },
+        { "alice=nobody/a", NULL, "no subject \"nobody\"" },
+    };
+    srvtest_subjects = make_livelink_subjects;
+    if (!subjects_dir[0]) make_subjects();
+    char bin[600], cmd[2400], out[8192];
+    test_bin_path("blushd", bin, sizeof bin);
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig '%s'%s%s 2>&1",
+                 bin, subjects_dir, cases[i].a, cases[i].b ? " --livelink-rig " : "", cases[i].b ? cases[i].b : "");
+        int rc = test_run_cmd(cmd, out, sizeof out);
+        if (rc != 2 || !strstr(out, cases[i].want))
+            test_fail_at(__FILE__, __LINE__, "--livelink-rig %s %s: exit %d, \"%s\" (wanted \"%s\")", cases[i].a,
+                         cases[i].b ? cases[i].b : "", rc, out, cases[i].want);
+    }
+}
+
+/* ------------------------------------------------------------------ */
+/* Clamps and the curve map                                            */
+
+static int wait_log_line(const server *sv, const char *needle, int ms)
+{
+    for (int i = 0; i < ms / 20; i++) {
+        if (log_contains(sv, needle)) return 1;
+        usleep(20000);
+    }
+    return 0;
+}
+
+/* One packet from "stage-phone" with these curves. */
+static void send_curves(int u, int port, int frame, const float *curves)
+{
+    wire_ll_packet p;
+    memset(&p, 0, sizeof p);
+    p.device = wire_cstr("0123456789abcdef0123456789abcdef");
+    p.subject = wire_cstr("stage-phone");
+    p.frame = frame;
+    p.rate_num = 60;
+    p.rate_den = 1;
+    p.count = WIRE_NCURVES;
+    memcpy(p.curves, curves, sizeof p.curves);
+    uint8_t buf[512];
+    int n = wire_ll_write(&p, buf, sizeof buf);
+    ASSERT_GT(n, 0);
+    udp_send(u, port, buf, (size_t)n);
+}
+
+/* The next STATE whose curve `ci` is v (to 1e-6), or fail. */
+static void expect_curve(client *c, int ci, float v, const char *what)
+{
+    float last = NAN;
+    for (;;) {
+        if (!next_state(c, 5000))
+            test_fail_at(__FILE__, __LINE__, "%s: no STATE with %s = %g (last %g)", what, wire_curve_names[ci],
+                         (double)v, (double)last);
+        if (c->m.u.state.m != WIRE_NCURVES) continue;
+        last = c->m.u.state.c[ci].value;
+        if (fabsf(last - v) <= 1e-6f) return;
+    }
+}
+
+/* Out-of-range values are applied clamped to their range, NaN and
+ * infinity keep the curve's last value; each is counted, none reaches the
+ * rig raw (a real phone has sent -9.8e5). */
+static void test_clamped_values(void)
+{
+    server sv;
+    start_livelink_server(&sv, NULL);
+    client c;
+    hello(&c, sv.port);
+    subscribe_state(&c, do_open(&c, "ann", "live"));
+    ASSERT(next_state(&c, 5000));
+    int u = udp_socket();
+    float cv[WIRE_NCURVES] = { 0 };
+    cv[23] = -9.8e5f; /* mouthSmileLeft */
+    cv[17] = 1.5f;    /* jawOpen */
+    cv[0] = 0.3f;     /* eyeBlinkLeft */
+    cv[52] = -7.0f;   /* headYaw: past -pi */
+    send_curves(u, sv.uport, 1, cv);
+    expect_curve(&c, 17, 1.0f, "jawOpen 1.5");
+    ASSERT_NEAR(c.m.u.state.c[23].value, 0, 0);
+    ASSERT_NEAR(c.m.u.state.c[0].value, 0.3, 1e-6);
+    ASSERT_NEAR(c.m.u.state.c[52].value, -3.14159265, 1e-6);
+    float cv2[WIRE_NCURVES] = { 0 };
+    cv2[0] = NAN;
+    cv2[52] = INFINITY;
+    cv2[17] = 0.5f;
+    send_curves(u, sv.uport, 2, cv2);
+    expect_curve(&c, 17, 0.5f, "jawOpen 0.5");
+    ASSERT_NEAR(c.m.u.state.c[0].value, 0.3, 1e-6);          /* NaN: held */
+    ASSERT_NEAR(c.m.u.state.c[52].value, -3.14159265, 1e-6); /* inf: held */
+    for (int i = 0; i < WIRE_NCURVES; i++) ASSERT(isfinite(c.m.u.state.c[i].value));
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_clamped_total{reason=\"range\"}"), 3);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_clamped_total{reason=\"nonfinite\"}"), 2);
+    ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), 2);
+    ASSERT(log_contains(&sv, "curve values out of range"));
+    close(u);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
+static void write_text(const char *path, const char *text)
+{
+    FILE *f = fopen(path, "w");
+    ASSERT(f);
+    fputs(text, f);
+    fclose(f);
+}
+
+/* --curve-map: gain, offset and clamp per curve before the emotion table;
+ * reread on SIGHUP, a bad file then keeping the map in use; bad files at
+ * start refused naming FILE:LINE. */
+static void test_curve_map(void)
+{
+    char map[800];
+    snprintf(map, sizeof map, "%s/curves.csv", test_tmpdir());
+    write_text(map, "# stage A\ncurve,gain,offset,min,max\nmouthSmileLeft,2,0,0,0.8\nmouthSmileRight, 2, 0, 0, 0.8\n"
+                    "jawOpen,0.5,0.1,0,1\n");
+    const char *extra[] = { "--curve-map", map, NULL };
+    server sv;
+    start_livelink_server(&sv, extra);
+    ASSERT(log_contains(&sv, "3 curves remapped"));
+    client c;
+    hello(&c, sv.port);
+    subscribe_state(&c, do_open(&c, "ann", "live"));
+    ASSERT(next_state(&c, 5000));
+    int u = udp_socket();
+    float cv[WIRE_NCURVES] = { 0 };
+    cv[23] = cv[24] = 0.3f;
+    cv[17] = 0.4f;
+    cv[0] = 0.25f;
+    send_curves(u, sv.uport, 1, cv);
+    expect_curve(&c, 17, 0.3f, "jawOpen 0.4 * 0.5 + 0.1");
+    ASSERT_NEAR(c.m.u.state.c[23].value, 0.6, 1e-6);
+    ASSERT_NEAR(c.m.u.state.c[24].value, 0.6, 1e-6);
+    ASSERT_NEAR(c.m.u.state.c[0].value, 0.25, 1e-6); /* not in the map: as sent */
+    /* The emotion table sees the mapped curves: a smile of 0.6 (AU12 of
+     * AU6 + AU12) is happiness 0.3; the first curves apply at once. */
+    ASSERT_NEAR(state_weight(&c, "happiness"), 0.3, 1e-5);
+    cv[23] = cv[24] = 0.5f;
+    send_curves(u, sv.uport, 3, cv);
+    expect_curve(&c, 23, 0.8f, "mouthSmileLeft 0.5 * 2, clamped to 0.8");
+    /* SIGHUP: a new map from the next packet. */
+    write_text(map, "jawOpen,1,0,0,0.2\n");
+    kill(sv.pid, SIGHUP);
+    ASSERT(wait_log_line(&sv, "reloaded --curve-map", 5000));
+    cv[17] = 0.4f;
+    cv[23] = cv[24] = 0.3f;
+    send_curves(u, sv.uport, 4, cv);
+    expect_curve(&c, 17, 0.2f, "jawOpen clamped to 0.2 after SIGHUP");
+    ASSERT_NEAR(c.m.u.state.c[23].value, 0.3, 1e-6);
+    /* A bad map on SIGHUP: logged, the map in use kept. */
+    write_text(map, "jawOpen,nan,0,0,1\n");
+    kill(sv.pid, SIGHUP);
+    ASSERT(wait_log_line(&sv, "--curve-map not reloaded", 5000));
+    ASSERT(log_contains(&sv, "curves.csv:1: gain \"nan\" of jawOpen is not a finite number"));
+    cv[17] = 0.5f;
+    send_curves(u, sv.uport, 5, cv);
+    expect_curve(&c, 17, 0.2f, "jawOpen still clamped to 0.2");
+    close(u);
+    cl_close(&c);
+    stop_server(&sv);
+
+    /* Refused at start, before listening, naming FILE:LINE. */
+    struct { const char *text, *want; } bad[] = {
+        { "mouthSmileLeft,1,0,0,1\nmouthSmile,1,0,0,1\n", "curves.csv:2: curve \"mouthSmile\" is not one of" },
+        { "jawOpen,NaN,0,0,1\n", "curves.csv:1: gain \"NaN\" of jawOpen is not a finite number" },
+        { "jawOpen,1,0,0.8,0.2\n", "curves.csv:1: jawOpen min 0.8 is above max 0.2" },
+        { "jawOpen,1,0,0,2\n", "curves.csv:1: jawOpen min..max 0..2 is outside the curve's range 0..1" },
+        { "jawOpen,1,0,0\n", "curves.csv:1: 4 fields, expected 5" },
+        { "jawOpen,1,0,0,1\njawOpen,1,0,0,1\n", "curves.csv:2: curve jawOpen already mapped on line 1" },
+    };
+    char bin[600], cmd[2400], out[8192];
+    test_bin_path("blushd", bin, sizeof bin);
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        write_text(map, bad[i].text);
+        snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig ann/live "
+                 "--curve-map %s 2>&1", bin, subjects_dir, map);
+        int rc = test_run_cmd(cmd, out, sizeof out);
+        if (rc != 2 || !strstr(out, bad[i].want) || strstr(out, "listening"))
+            test_fail_at(__FILE__, __LINE__, "map %zu: exit %d, \"%s\" (wanted \"%s\")", i, rc, out, bad[i].want);
+    }
+}
+
+/* ------------------------------------------------------------------ */
+/* Neutral calibration                                                 */
+
+/* CALIBRATE on handle h: the reply's type (OK or ERROR), its message in c. */
+static int calibrate(client *c, uint32_t h, int action, float seconds)
+{
+    wire_msg m = { .type = WIRE_CALIBRATE };
+    m.u.calibrate.handle = h;
+    m.u.calibrate.action = (uint8_t)action;
+    m.u.calibrate.seconds = seconds;
+    uint32_t id = cl_send(c, &m);
+    ASSERT_EQ_INT(cl_reply(c, 5000), 1);
+    ASSERT_EQ_INT(c->m.id, id);
+    return c->m.type;
+}
+
+static void expect_refusal(client *c, uint32_t h, int action, float seconds, int code, const char *want)
+{
+    ASSERT_EQ_INT(calibrate(c, h, action, seconds), WIRE_ERROR);
+    char msg[400];
+    snprintf(msg, sizeof msg, "%.*s", (int)c->m.u.error.message.len, c->m.u.error.message.ptr);
+    if (c->m.u.error.code != code || !strstr(msg, want))
+        test_fail_at(__FILE__, __LINE__, "CALIBRATE %d %g: %s \"%s\", wanted %s \"%s\"", action, (double)seconds,
+                     wire_code_name(c->m.u.error.code), msg, wire_code_name(code), want);
+}
+
+/* What a STATE said, kept past the next read. */
+typedef struct seen_state {
+    float happiness;
+    float curves[WIRE_NCURVES];
+} seen_state;
+
+/* One packet with the next frame number of the test's clock (the
+ * receiver drops frame times that go back). */
+static int calib_frame;
+static void send_next(int u, int port, wire_ll_packet *p)
+{
+    uint8_t buf[PKT_LEN + 64];
+    p->frame = ++calib_frame;
+    int n = wire_ll_write(p, buf, sizeof buf);
+    ASSERT_GT(n, 0);
+    udp_send(u, port, buf, (size_t)n);
+}
+
+/* Sends one packet three times, 250 ms apart (so the emotion smoothing
+ * has settled on it: each step leaves e^-5 of the way), then keeps the
+ * rig's latest STATE in *out. */
+static void settle(int u, int port, wire_ll_packet *p, client *c, seen_state *out)
+{
+    for (int i = 0; i < 3; i++) {
+        if (i) usleep(250000);
+        send_next(u, port, p);
+    }
+    int got = 0;
+    while (next_state(c, 300)) {
+        got = 1;
+        out->happiness = state_weight(c, "happiness");
+        for (int i = 0; i < WIRE_NCURVES; i++) out->curves[i] = c->m.u.state.m == WIRE_NCURVES ? c->m.u.state.c[i].value : 0;
+    }
+    ASSERT(got);
+}
+
+/* The mouthSmileLeft recording with a constant +0.3 on the smile (a face
+ * that rests half-smiling) drives alice; the same recording without it
+ * drives bob. Before calibration alice's rest shows happiness; after
+ * `blush-client livelink calibrate` her rest gives 0 and her peak the same
+ * happiness as bob's; a SIGHUP reload keeps it; CLEAR removes it. Asked for
+ * with no curves, on a rig Live Link does not drive, or with a bad window,
+ * it is refused with a message and nothing changes. */
+static void test_calibration(void)
+{
+    server sv;
+    srvtest_subjects = make_livelink_subjects;
+    srvtest_livelink_rig = "alice=ann/a";
+    const char *extra[] = { "--livelink-rig", "bob=ann/b", NULL };
+    start_server_args(&sv, extra, 1);
+    client ca, cb, cc;
+    hello(&ca, sv.port);
+    hello(&cb, sv.port);
+    hello(&cc, sv.port);
+    subscribe_state(&ca, do_open(&ca, "ann", "a"));
+    subscribe_state(&cb, do_open(&cb, "ann", "b"));
+    ASSERT(next_state(&ca, 5000));
+    ASSERT(next_state(&cb, 5000));
+    uint32_t ha = do_open(&cc, "ann", "a"), hother = do_open(&cc, "ann", "other");
+    /* Refusals first: no curves yet, not a Live Link rig, bad values. */
+    expect_refusal(&cc, ha, 1, 2.0f, WIRE_CODE_INVALID_VALUE, "ann/a received no Live Link curves in the last 2 s");
+    expect_refusal(&cc, hother, 1, 2.0f, WIRE_CODE_NOT_FOUND, "ann/other is not driven by Live Link");
+    expect_refusal(&cc, ha, 1, 0.0f, WIRE_CODE_INVALID_VALUE, "seconds 0");
+    expect_refusal(&cc, ha, 1, NAN, WIRE_CODE_INVALID_VALUE, "seconds nan");
+    expect_refusal(&cc, ha, 1, 5.0f, WIRE_CODE_INVALID_VALUE, "at most 4");
+    expect_refusal(&cc, ha, 7, 1.0f, WIRE_CODE_INVALID_VALUE, "action 7");
+    ASSERT(!next_state(&ca, 200)); /* none changed the rig */
+
+    static uint8_t pa[ACTOR_MAX][PKT_LEN + 64];
+    static wire_ll_packet ka[ACTOR_MAX], kb[ACTOR_MAX];
+    int la[ACTOR_MAX];
+    int na = actor_packets("debug-mouthsmileleft.gesichter", "alice", "alice-phone", pa, la, ka);
+    int nb = actor_packets("debug-mouthsmileleft.gesichter", "bob", "bob-phone", pa, la, kb);
+    ASSERT_EQ_INT(na, nb);
+    int peak = 0;
+    for (int k = 0; k < na; k++)
+        if (ka[k].curves[23] > ka[peak].curves[23]) peak = k;
+    for (int k = 0; k < na; k++) {
+        /* alice: +0.3 on the smile, as her tracker reads her resting face */
+        ka[k].curves[23] = fminf(1.0f, ka[k].curves[23] + 0.3f);
+    }
+    for (int k = 0; k < na; k++) {
+        ka[k].subject = wire_cstr("alice");
+        ka[k].device = wire_cstr("alice-phone");
+        kb[k].subject = wire_cstr("bob");
+        kb[k].device = wire_cstr("bob-phone");
+    }
+    /* Her resting face: the recording's first frame with the smile at
+     * exactly 0, plus her offset. */
+    wire_ll_packet rest = ka[0];
+    rest.curves[23] = 0.3f;
+    int u = udp_socket();
+    seen_state sa, sb;
+    settle(u, sv.uport, &rest, &ca, &sa);
+    float h_before = sa.happiness;
+    ASSERT_NEAR(h_before, 0.3 * 0.5 / 2, 1e-5); /* AU12 left at 0.3 of AU6 + AU12 */
+
+    /* The operator's command, while her resting face keeps arriving. */
+    char bin[600], cmd[1200], out[2048] = "";
+    test_bin_path("blush-client", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "%s --connect 127.0.0.1:%d livelink calibrate ann/a --seconds 0.5 2>&1", bin, sv.port);
+    FILE *p = popen(cmd, "r");
+    ASSERT(p);
+    for (int i = 0; i < 40; i++) { send_next(u, sv.uport, &rest); usleep(20000); }
+    size_t got = fread(out, 1, sizeof out - 1, p);
+    out[got] = 0;
+    int rc = pclose(p);
+    if (rc != 0 || !strstr(out, "calibrated ann/a"))
+        test_fail_at(__FILE__, __LINE__, "livelink calibrate: status %d: %s", rc, out);
+    ASSERT(wait_log_line(&sv, "ann/a calibrated from", 5000));
+    ASSERT(log_contains(&sv, "mouthSmileLeft 0.300"));
+    settle(u, sv.uport, &rest, &ca, &sa);
+    ASSERT_NEAR(sa.curves[23], 0, 0);
+    ASSERT_NEAR(sa.happiness, 0, 0);
+
+    /* The whole recording, then its peak: the same happiness as bob's. */
+    for (int k = 0; k < na; k++) {
+        send_next(u, sv.uport, &ka[k]);
+        send_next(u, sv.uport, &kb[k]);
+        usleep(5000);
+    }
+    settle(u, sv.uport, &ka[peak], &ca, &sa);
+    settle(u, sv.uport, &kb[peak], &cb, &sb);
+    float ha_peak = sa.happiness, hb_peak = sb.happiness;
+    ASSERT_GT(hb_peak, 0.2);
+    ASSERT_NEAR(ha_peak, hb_peak, 1e-5);
+    ASSERT_NEAR(sa.curves[23], sb.curves[23], 1e-6);
+    printf("calibration: alice (smile +0.3) happiness at rest %.4f before, %.4f after; peak %.4f (bob, no offset: "
+           "%.4f)\n", (double)h_before, 0.0, (double)ha_peak, (double)hb_peak);
+
+    /* A reload keeps it. */
+    kill(sv.pid, SIGHUP);
+    ASSERT(wait_log_line(&sv, "reloaded", 5000));
+    settle(u, sv.uport, &rest, &ca, &sa);
+    ASSERT_NEAR(sa.curves[23], 0, 0);
+    ASSERT_NEAR(sa.happiness, 0, 0);
+    /* CLEAR: the rest pose shows again at once. */
+    ASSERT_EQ_INT(calibrate(&cc, ha, 0, 0.0f), WIRE_OK);
+    expect_curve(&ca, 23, 0.3f, "cleared");
+    close(u);
+    cl_close(&ca);
+    cl_close(&cb);
+    cl_close(&cc);
+    stop_server(&sv);
+    srvtest_livelink_rig = NULL;
+}
+
+/* --curve-filter on the phone's clock: a step of jawOpen from 0 to 1 one
+ * frame (1/60 s) later reads 1 - e^(-16.7/50) with ema:50, whenever the
+ * datagrams arrive; a rig's own @FILTER overrides it (none: the step as
+ * sent); a bad filter is refused at start. */
+static void test_curve_filter(void)
+{
+    server sv;
+    srvtest_subjects = make_livelink_subjects;
+    srvtest_livelink_rig = "ann/live";
+    const char *extra[] = { "--curve-filter", "ema:50", "--livelink-rig", "raw=ann/raw@none", NULL };
+    start_server_args(&sv, extra, 1);
+    ASSERT(log_contains(&sv, "curve filter ema:50"));
+    ASSERT(log_contains(&sv, "drives ann/raw (curve filter none)"));
+    client c, r;
+    hello(&c, sv.port);
+    hello(&r, sv.port);
+    subscribe_state(&c, do_open(&c, "ann", "live"));
+    subscribe_state(&r, do_open(&r, "ann", "raw"));
+    ASSERT(next_state(&c, 5000));
+    ASSERT(next_state(&r, 5000));
+    int u = udp_socket();
+    float cv[WIRE_NCURVES] = { 0 };
+    send_curves(u, sv.uport, 100, cv);
+    expect_curve(&c, 17, 0.0f, "jawOpen 0");
+    usleep(100000); /* arrival times do not matter: the packet clock does */
+    cv[17] = 1.0f;
+    send_curves(u, sv.uport, 101, cv);
+    expect_curve(&c, 17, (float)(1.0 - exp(-1.0 / 60 / 0.05)), "jawOpen after one frame of ema:50");
+    /* The same step for the rig mapped with @none. */
+    wire_ll_packet p;
+    memset(&p, 0, sizeof p);
+    p.device = wire_cstr("raw-phone");
+    p.subject = wire_cstr("raw");
+    p.frame = 100;
+    p.rate_num = 60;
+    p.rate_den = 1;
+    p.count = WIRE_NCURVES;
+    uint8_t buf[512];
+    int n = wire_ll_write(&p, buf, sizeof buf);
+    udp_send(u, sv.uport, buf, (size_t)n);
+    p.frame = 101;
+    p.curves[17] = 1.0f;
+    n = wire_ll_write(&p, buf, sizeof buf);
+    udp_send(u, sv.uport, buf, (size_t)n);
+    expect_curve(&r, 17, 1.0f, "jawOpen unfiltered");
+    close(u);
+    cl_close(&c);
+    cl_close(&r);
+    stop_server(&sv);
+    srvtest_livelink_rig = NULL;
+    char bin[600], cmd[2400], out[4096];
+    test_bin_path("blushd", bin, sizeof bin);
+    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig ann/live "
+             "--curve-filter oneeuro:1 2>&1", bin, subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "--curve-filter oneeuro:1: oneeuro:MINCUT,BETA takes");
+    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig "
+             "'a=ann/live@ema:x' 2>&1", bin, subjects_dir);
+    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    ASSERT_STR_CONTAINS(out, "--livelink-rig a=ann/live@ema:x: --curve-filter ema:x");
+}
+
+/* STATE 1.2: the timecode of a Live Link state is its packet's frame time;
+ * over a recording every STATE's timecode gives back, frame-exact, the
+ * frame of the packet whose curves it shows. Curves from SET_CURVES carry
+ * none. */
+static void test_timecode(void)
+{
+    server sv;
+    start_livelink_server(&sv, NULL);
+    client c;
+    hello(&c, sv.port);
+    uint32_t h = do_open(&c, "ann", "live");
+    subscribe_state(&c, h);
+    ASSERT(next_state(&c, 5000));
+    ASSERT(!c.m.u.state.has_timecode); /* no curves yet */
+    static uint8_t pk[ACTOR_MAX][PKT_LEN + 64];
+    static wire_ll_packet kp[ACTOR_MAX];
+    int lk[ACTOR_MAX];
+    int n = actor_packets("debug-jawopen.gesichter", "stage", "stage-phone", pk, lk, kp);
+    ASSERT_GT(n, 10);
+    int u = udp_socket();
+    for (int k = 0; k < n; k++) {
+        udp_send(u, sv.uport, pk[k], (size_t)lk[k]);
+        expect_curves(&c, &kp[k], "timecode", k);
+        ASSERT(c.m.u.state.has_timecode);
+        double t = ((double)kp[k].frame + kp[k].subframe) * kp[k].rate_den / kp[k].rate_num;
+        ASSERT_EQ_INT((long long)c.m.u.state.timecode_ns, (long long)llround(t * 1e9));
+        long frame = lround((double)c.m.u.state.timecode_ns * 1e-9 * kp[k].rate_num / kp[k].rate_den - kp[k].subframe);
+        ASSERT_EQ_INT(frame, kp[k].frame);
+    }
+    printf("timecode: %d STATEs, each frame-exact (frames %d..%d at %d/%d fps)\n", n, kp[0].frame, kp[n - 1].frame,
+           kp[0].rate_num, kp[0].rate_den);
+    const char *names[1] = { "jawOpen" };
+    float v[1] = { 0.25f };
+    set_curves(&c, h, 99, 1, names, v);
+    for (;;) {
+        ASSERT(next_state(&c, 5000));
+        if (c.m.u.state.m == WIRE_NCURVES && c.m.u.state.c[17].value == 0.25f) break;
+    }
+    ASSERT(!c.m.u.state.has_timecode);
+    close(u);
+    cl_close(&c);
+    stop_server(&sv);
+}
+
 static const test_case cases[] = {
     TEST(test_every_one_curve_recording),
     TEST(test_malformed_datagrams),
@@ -622,6 +1231,13 @@ static const test_case cases[] = {
     TEST(test_set_curves_errors),
     TEST(test_allow_list),
     TEST(test_rendered_frame_follows_jaw),
+    TEST(test_two_actors),
+    TEST(test_rig_option_errors),
+    TEST(test_clamped_values),
+    TEST(test_curve_map),
+    TEST(test_calibration),
+    TEST(test_curve_filter),
+    TEST(test_timecode),
     { 0 },
 };
 

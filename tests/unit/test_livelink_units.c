@@ -8,6 +8,7 @@
 
 #include "blush_client.h"
 #include "rig.h"
+#include "llcurves.h"
 #include "rnd.h"
 #include "session.h"
 #include "test.h"
@@ -411,11 +412,118 @@ static void test_geometry_follows_curves(void)
     rig_subject_free(s);
 }
 
+/* The curve pipeline's clamps and map, value by value: out of range to
+ * the bound, NaN/inf keep the previous value, then gain, offset, clamp;
+ * curves without a row pass unchanged; and the parse that leaves values
+ * raw for it still refuses the structural faults. */
+static void test_curve_map_apply(void)
+{
+    srv_curve_map m;
+    srv_curve_map_identity(&m);
+    m.gain[17] = 0.5f; m.offset[17] = 0.1f; m.lo[17] = 0.0f; m.hi[17] = 0.4f; /* jawOpen */
+    float in[WIRE_NCURVES] = { 0 }, prev[WIRE_NCURVES] = { 0 }, out[WIRE_NCURVES];
+    in[0] = -9.8e5f; in[1] = 1.25f; in[2] = NAN; prev[2] = 0.7f; in[52] = INFINITY; prev[52] = -0.2f;
+    in[53] = 4.0f; in[17] = 0.2f; in[3] = 0.45f;
+    srv_curve_clamps c = { 0, 0 };
+    srv_curve_sanitize(in, prev, out, &c);
+    srv_curve_map_apply(&m, out, out);
+    ASSERT_NEAR(out[0], 0, 0);
+    ASSERT_NEAR(out[1], 1, 0);
+    ASSERT_NEAR(out[2], 0.7, 1e-7);
+    ASSERT_NEAR(out[52], -0.2, 1e-7);
+    ASSERT_NEAR(out[53], 3.14159265, 1e-6);
+    ASSERT_NEAR(out[17], 0.2, 1e-7);
+    ASSERT(out[3] == 0.45f); /* as sent, bit for bit */
+    ASSERT_EQ_INT((long long)c.range, 3);
+    ASSERT_EQ_INT((long long)c.nonfinite, 2);
+    in[17] = 1.0f; /* 0.5 + 0.1 clamped to the map's 0.4 */
+    srv_curve_map_apply(&m, in, out);
+    ASSERT_NEAR(out[17], 0.4, 1e-7);
+    /* Calibration: rest 0.3 -> 0 at rest, 1 at the top, linear between,
+     * never negative; a rest of 1 leaves nothing; rotations untouched. */
+    float rest[WIRE_NCURVES] = { 0 }, v[WIRE_NCURVES] = { 0 };
+    rest[23] = 0.3f; rest[24] = 1.0f; rest[52] = 0.5f;
+    v[23] = 0.3f; v[24] = 1.0f; v[52] = 0.25f; v[0] = 0.6f;
+    srv_curve_calibrate(rest, v, out);
+    ASSERT_NEAR(out[23], 0, 0);
+    ASSERT_NEAR(out[24], 0, 0);
+    ASSERT_NEAR(out[52], 0.25, 0);
+    ASSERT(out[0] == 0.6f);
+    v[23] = 1.0f; srv_curve_calibrate(rest, v, out); ASSERT_NEAR(out[23], 1, 1e-6);
+    v[23] = 0.65f; srv_curve_calibrate(rest, v, out); ASSERT_NEAR(out[23], 0.5, 1e-6);
+    v[23] = 0.1f; srv_curve_calibrate(rest, v, out); ASSERT_NEAR(out[23], 0, 0);
+    wire_ll_packet p;
+    memset(&p, 0, sizeof p);
+    p.device = wire_cstr("d");
+    p.subject = wire_cstr("s");
+    p.rate_num = 60;
+    p.rate_den = 1;
+    p.count = WIRE_NCURVES;
+    p.curves[5] = NAN;
+    uint8_t buf[400];
+    int n = wire_ll_write(&p, buf, sizeof buf);
+    ASSERT_EQ_INT(wire_ll_parse(buf, (size_t)n, &p), WIRE_LL_EVALUE);
+    ASSERT_EQ_INT(wire_ll_parse_raw(buf, (size_t)n, &p), 0);
+    ASSERT(isnan(p.curves[5]));
+    ASSERT_EQ_INT(wire_ll_parse_raw(buf, (size_t)n - 1, &p), WIRE_LL_ETRUNCATED);
+}
+
+/* The filters: parse errors named; ema's step after one time constant is
+ * 1 - 1/e and a gap over a second restarts it; One Euro cuts the jitter
+ * of a noisy constant more than 3 times and holds a constant exactly. */
+static void test_curve_filters(void)
+{
+    srv_filter f;
+    char err[300];
+    ASSERT_EQ_INT(srv_filter_parse("ema:0", &f, err, sizeof err), -1);
+    ASSERT_STR_CONTAINS(err, "ema:T takes T in milliseconds");
+    ASSERT_EQ_INT(srv_filter_parse("oneeuro:1", &f, err, sizeof err), -1);
+    ASSERT_STR_CONTAINS(err, "oneeuro:MINCUT,BETA");
+    ASSERT_EQ_INT(srv_filter_parse("oneeuro:1,nan", &f, err, sizeof err), -1);
+    ASSERT_EQ_INT(srv_filter_parse("kalman", &f, err, sizeof err), -1);
+    ASSERT_STR_CONTAINS(err, "expected none, ema:T or oneeuro:MINCUT,BETA");
+    ASSERT_EQ_INT(srv_filter_parse("ema:50", &f, err, sizeof err), 0);
+    srv_filter_state st;
+    memset(&st, 0, sizeof st);
+    float x[1] = { 0 };
+    srv_filter_step(&f, &st, x, 1, 0.0);
+    x[0] = 1;
+    srv_filter_step(&f, &st, x, 1, 0.05);
+    ASSERT_NEAR(x[0], 1 - exp(-1.0), 1e-6);
+    x[0] = 1;
+    srv_filter_step(&f, &st, x, 1, 2.0); /* a new take */
+    ASSERT_NEAR(x[0], 1, 0);
+    srv_filter e;
+    ASSERT_EQ_INT(srv_filter_parse("oneeuro:1,0.5", &e, err, sizeof err), 0);
+    char name[64];
+    srv_filter_name(&e, name, sizeof name);
+    ASSERT_STR_EQ(name, "oneeuro:1,0.5");
+    memset(&st, 0, sizeof st);
+    double jin = 0, jout = 0, prev_in = 0.5, prev_out = 0.5;
+    unsigned rnd = 12345;
+    for (int k = 0; k < 600; k++) {
+        rnd = rnd * 1103515245u + 12345u;
+        float in = 0.5f + 0.03f * ((float)((rnd >> 8) & 0xffff) / 65535.0f - 0.5f) * 2.0f;
+        x[0] = in;
+        srv_filter_step(&e, &st, x, 1, 1.0 / 60);
+        if (k > 60) { jin += fabs(in - prev_in); jout += fabs(x[0] - prev_out); }
+        prev_in = in;
+        prev_out = x[0];
+    }
+    if (!(jin > 3 * jout)) test_fail_at(__FILE__, __LINE__, "One Euro jitter %g of input %g", jout, jin);
+    memset(&st, 0, sizeof st);
+    x[0] = 0.3f;
+    for (int k = 0; k < 10; k++) { x[0] = 0.3f; srv_filter_step(&e, &st, x, 1, 1.0 / 60); }
+    ASSERT(x[0] == 0.3f);
+}
+
 static const test_case cases[] = {
     TEST(test_parse_recording),
     TEST(test_recording_errors),
     TEST(test_curve_tables_agree),
     TEST(test_emotion_map),
+    TEST(test_curve_map_apply),
+    TEST(test_curve_filters),
     TEST(test_take_parsers),
     TEST(test_geometry_follows_curves),
     { 0 },
