@@ -65,6 +65,14 @@ endforeach()
 # Contrib's mcc (ColorChecker detection, colour correction) for `blush unmix
 # --chart` only: linked into tools' cli library, nowhere else.
 find_library(OPENCV_mcc_LIB opencv_mcc REQUIRED)
+# `blush capture` / `blush infer` (tools/ only, never blushd): solvePnP for
+# the camera start, VideoCapture (with imgcodecs for image sequences) for
+# video, and dlib's face detector and 68-point shape predictor.
+foreach(m calib3d videoio imgcodecs)
+  find_library(OPENCV_${m}_LIB opencv_${m} REQUIRED)
+  list(APPEND OPENCV_CAPTURE_LIBS ${OPENCV_${m}_LIB})
+endforeach()
+find_package(dlib REQUIRED)
 
 add_compile_definitions(BLUSH_VERSION="${PROJECT_VERSION}"
                         BLUSH_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -7,6 +7,8 @@ pkgs=(
   libuv1-dev libopenexr-dev openexr
   libopencv-core-dev libopencv-imgproc-dev
   libopencv-contrib-dev  # mcc: `blush unmix --chart` (ColorChecker detection)
+  libopencv-calib3d-dev libopencv-videoio-dev libopencv-imgcodecs-dev  # `blush capture`/`infer`: solvePnP, video
+  libdlib-dev libdlib-data  # `blush capture`: face detector, 68-landmark model (non-commercial terms)
   libegl-dev libgles-dev libopengl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
   libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev libfftw3-dev zlib1g-dev
   clang libclang-rt-14-dev

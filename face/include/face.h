@@ -243,6 +243,102 @@ void face_arkit_take_free(face_arkit_take *t);
  * yaw, pitch, roll in radians (the renderer's model matrix for tracked heads). */
 void face_arkit_head_matrix(const float ypr[3], float m[16]);
 
+
+/* ---- capture: a photo onto the face's UV tile (capture.c) ---- */
+/* The geometric half of `blush capture` (docs/CAPTURE.md), in C so that the
+ * server can call it later: a pinhole camera fitted to 68 image landmarks
+ * together with the blend-shape weights of an expression, the photo
+ * projected into the face primitive's UV tile (visibility by a CPU z-buffer,
+ * weight cos(view angle)), low-order spherical-harmonic shading divided out,
+ * and holes filled from the mirrored side, then smoothly. Finding the
+ * landmarks (dlib) and the solvePnP start (OpenCV) live in tools/. */
+
+/* Mesh (metres) to camera: Xc = R·X + t, OpenCV's frame (x right, y down,
+ * z away from the camera); pixel = (cx + f·Xc.x/Xc.z, cy + f·Xc.y/Xc.z),
+ * pixel centres at integers, row 0 at the top. */
+typedef struct face_camera {
+    double R[9]; /* row-major rotation */
+    double t[3];
+    double f, cx, cy;
+} face_camera;
+/* Pixel position of p; returns its depth Xc.z (metres), <= 0 behind. */
+double face_camera_project(const face_camera *c, const float p[3], double *x, double *y);
+/* Head pose relative to a frontal camera, degrees: yaw > 0 when the camera
+ * sits on the subject's left (as `blush render --yaw`), pitch > 0 when it
+ * looks from above, roll about the view axis. */
+void face_camera_pose_deg(const face_camera *c, double *yaw, double *pitch, double *roll);
+
+/* Shapes the landmark fit solves for (jaw, brows, smile, lids, lips): a
+ * fixed list of the ICT names; shapes the mesh lacks are skipped. */
+#define FACE_FIT_MAX_SHAPES 24
+typedef struct face_fit_opts {
+    const face_camera *init; /* a start (e.g. OpenCV solvePnP), or NULL: weak perspective */
+    double focal_prior;      /* px; 0: 2.5·max(w, h) */
+    double lambda;           /* blend-shape weight regulariser, in squared eye-corner
+                                distances per unit weight²; 0: 1e-3 */
+    int no_shapes;           /* pose and focal only */
+} face_fit_opts;
+typedef struct face_fit_result {
+    face_camera cam;
+    double rms_px, max_px;   /* reprojection error over the 68 landmarks */
+    int iterations;
+    int nshapes;             /* shapes fitted */
+    int shape[FACE_FIT_MAX_SHAPES];   /* their mesh indices */
+    float weight[FACE_FIT_MAX_SHAPES]; /* their weights, [0, 1] */
+    double fitted[FACE_MESH_LANDMARKS][2]; /* the model's landmarks projected */
+} face_fit_result;
+/* Fits pose, focal length and expression so that the mesh's 68 landmarks
+ * project onto lm (pixels, Multi-PIE order) in a w×h image: Levenberg-
+ * Marquardt on the reprojection error (jaw-line points at half weight: on
+ * a turned head they slide along the silhouette) with the weights kept in
+ * [0, 1] and pulled to 0 by lambda, the focal length weakly to its prior.
+ * Errors name the landmark (non-finite, off the image) or the failure. */
+int face_fit_landmarks(const face_mesh *m, const double lm[FACE_MESH_LANDMARKS][2], int w, int h,
+                       const face_fit_opts *o, face_fit_result *out, char *err, size_t errlen);
+/* The fitted weights as a full weight vector (nweights = m->nshapes). */
+void face_fit_weights(const face_mesh *m, const face_fit_result *r, float *weights, int nweights);
+
+/* One photo projected into the face tile at size×size. The caller owns and
+ * frees the arrays (face_projection_free). */
+typedef struct face_projection {
+    int size;
+    float *rgb;      /* size²·3 linear RGB, shading divided out where weight > 0 */
+    float *weight;   /* size²: cos(view angle) where visible and not grazing, else 0 */
+    float *shading;  /* size²: the SH shading that was divided out (0 where unseen) */
+    uint8_t *chart;  /* size²: 1 on the face primitive's UV charts */
+    double sh[9];    /* luminance SH coefficients (camera frame, real SH order 0-2) */
+    size_t seen;     /* texels with weight > 0 */
+    size_t chart_texels;
+} face_projection;
+typedef struct face_project_opts {
+    double min_cos;  /* grazing cut-off; 0: 0.25 (75.5 degrees) */
+    int no_shading;  /* keep the photo's shading (for comparison) */
+    int sh_order;    /* 1 or 2; 0: 2 */
+} face_project_opts;
+/* Projects the photo rgb (linear, w×h×3) through the fitted camera and
+ * blend-shape weights (m->nshapes, may be NULL: neutral) into the tile:
+ * every chart texel's blended surface point is looked up in a z-buffer of
+ * both primitives (hidden: weight 0), weighted by cos(view angle) and
+ * dropped below min_cos, sampled bilinearly (from a box-filtered copy when
+ * the face is larger in the photo than the tile). Then the shading: 9 (or
+ * 4) SH coefficients of luminance against the camera-frame normals, fitted
+ * robustly (lips, brows and highlights fall out as outliers), normalised
+ * to median 1 over the seen texels, divided out. */
+int face_project_photo(const face_mesh *m, const float *weights, const face_camera *cam, const float *rgb,
+                       int w, int h, int size, const face_project_opts *o, face_projection *out, char *err,
+                       size_t errlen);
+void face_projection_free(face_projection *p);
+
+/* Fills the texels of maps[0..nmaps) (size², planar) where coverage is 0:
+ * first from the mirrored texel (the subject's other side: the tile is
+ * left-right symmetric to a few texels, checked per texel against the mesh
+ * within 6 mm) where that one is covered, then by a smooth membrane fill
+ * from the covered neighbours (all texels, so the openings and corners
+ * hold plausible values for a bilinear fetch). mirrored (size², may be
+ * NULL) gets 1 where the mirror filled. Returns the count mirror-filled. */
+int face_fill_holes(const face_mesh *m, int size, float *const *maps, int nmaps, const float *coverage,
+                    uint8_t *mirrored, char *err, size_t errlen);
+
 #ifdef __cplusplus
 }
 #endif

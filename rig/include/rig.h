@@ -377,6 +377,35 @@ int rig_eval_sized(const rig_subject *s, const rig_state *st, int width,
                    int height, rig_pool *pool, float *out, rig_error *err);
 
 
+/* ------------------------------------------------------------------ */
+/* The inverse: a state from an observed map (MODEL.md section 8)      */
+
+/* The weights and global scale that best explain an observed hemoglobin
+ * map under a subject's own basis. Without the clamp at 0 the model is
+ * linear in a₀ = g and aᵢ = g·wᵢ:
+ *     H = a₀·Hn + Σ aᵢ·(Δbᵢ↑ + H0·Δsᵢ↑)
+ * so the fit is non-negative least squares over those nbases + 1
+ * coefficients on the texels with observation weight > 0 (texels the model
+ * clamps at 0 are dropped and the fit repeated). Then g = a₀, wᵢ = aᵢ/a₀,
+ * and when Σ wᵢ > 1 the weights are divided by their sum, as SET_STATE
+ * applies them (normalised is set). */
+typedef struct rig_infer_result {
+    rig_state state;              /* every basis by name, weights as applied; global scale */
+    double product[RIG_MAX_BASES]; /* aᵢ = g·wᵢ per basis (before normalisation) */
+    double scale;                 /* a₀ = g */
+    int normalised;               /* Σ wᵢ was above 1 */
+    int dominant;                 /* basis with the largest weight, -1 when all are 0 */
+    size_t texels;                /* texels fitted */
+    double rms, rel_rms;          /* residual, and over the observation's rms */
+    double cond;                  /* condition number of the normalised normal matrix */
+    int resampled;                /* the map was resampled to the subject's size */
+} rig_infer_result;
+/* obs and weight (may be NULL: every texel, weight 1) are w×h; another size
+ * than the subject's is resampled to it (rig_resample). Non-finite
+ * observations are refused naming the texel. */
+int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w, int h, rig_pool *pool,
+              rig_infer_result *out, rig_error *err);
+
 #ifdef __cplusplus
 }
 #endif

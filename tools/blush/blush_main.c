@@ -13,6 +13,8 @@ static const cli_command commands[] = {
     { "skin", cli_skin_main, "the skin colour model at one point" },
     { "lut", cli_lut_main, "write the skin colour lookup table" },
     { "unmix", cli_unmix_main, "colour photograph to melanin and hemoglobin maps" },
+    { "capture", cli_capture_main, "ordinary photos of a face to melanin and hemoglobin maps in UV" },
+    { "infer", cli_infer_main, "the state (weights, global scale) back from a map, photos or a video" },
     { "render", cli_render_main, "render frames of the face with the appearance rig (EGL, headless)" },
     { "look", cli_look_main, "render each skin type and measure the written PNGs (colour, blush, seams)" },
     { "bench", cli_bench_main, "benchmarks, measured side by side" },

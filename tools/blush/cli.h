@@ -29,6 +29,8 @@ int cli_render_main(int argc, char **argv);
 int cli_skin_main(int argc, char **argv);
 int cli_lut_main(int argc, char **argv);
 int cli_unmix_main(int argc, char **argv);
+int cli_capture_main(int argc, char **argv);
+int cli_infer_main(int argc, char **argv);
 
 /* Benchmarks (argv[0] is the benchmark name). */
 int cli_bench_eval_main(int argc, char **argv);
@@ -37,6 +39,7 @@ int cli_bench_stress_main(int argc, char **argv);
 int cli_bench_render_main(int argc, char **argv);
 int cli_bench_skin_main(int argc, char **argv);
 int cli_bench_pareto_main(int argc, char **argv);
+int cli_bench_capture_main(int argc, char **argv);
 
 /* Prints "blush: <message>" on stderr. */
 void cli_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));

@@ -1,0 +1,203 @@
+/* The inverse of MODEL.md section 3: weights and global scale from an
+ * observed hemoglobin map, by non-negative least squares over the subject's
+ * own basis (MODEL.md section 8). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "rig.h"
+
+/* Projected Gauss-Seidel on the normal equations: min ½aᵀGa − cᵀa, a ≥ 0.
+ * With at most 65 unknowns a sweep is a few thousand flops, so plenty of
+ * sweeps cost nothing; it converges for any positive definite G. */
+static void nnls_gram(const double *G, const double *c, int n, double *a)
+{
+    for (int i = 0; i < n; i++) a[i] = 0;
+    for (int sweep = 0; sweep < 20000; sweep++) {
+        double change = 0, scale = 0;
+        for (int i = 0; i < n; i++) {
+            if (!(G[i * n + i] > 0)) continue;
+            double r = c[i];
+            for (int j = 0; j < n; j++) r -= G[i * n + j] * a[j];
+            double v = a[i] + r / G[i * n + i];
+            if (v < 0) v = 0;
+            change = fmax(change, fabs(v - a[i]));
+            scale = fmax(scale, fabs(v));
+            a[i] = v;
+        }
+        if (change <= 1e-13 * (scale + 1e-30)) break;
+    }
+}
+
+/* Condition number of the Gram matrix scaled to unit diagonal, by Jacobi
+ * eigenvalues (n is small). */
+static double gram_cond(const double *G, int n)
+{
+    double *A = malloc(sizeof(double) * (size_t)n * n);
+    if (!A) return NAN;
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            double d = sqrt(G[i * n + i] * G[j * n + j]);
+            A[i * n + j] = d > 0 ? G[i * n + j] / d : (i == j);
+        }
+    for (int sweep = 0; sweep < 60; sweep++) {
+        double off = 0;
+        for (int p = 0; p < n; p++)
+            for (int q = p + 1; q < n; q++) off += A[p * n + q] * A[p * n + q];
+        if (off < 1e-22) break;
+        for (int p = 0; p < n; p++)
+            for (int q = p + 1; q < n; q++) {
+                double apq = A[p * n + q];
+                if (fabs(apq) < 1e-300) continue;
+                double th = (A[q * n + q] - A[p * n + p]) / (2 * apq);
+                double t = (th >= 0 ? 1 : -1) / (fabs(th) + sqrt(th * th + 1));
+                double c = 1 / sqrt(t * t + 1), s = t * c;
+                for (int k = 0; k < n; k++) {
+                    double akp = A[k * n + p], akq = A[k * n + q];
+                    A[k * n + p] = c * akp - s * akq;
+                    A[k * n + q] = s * akp + c * akq;
+                }
+                for (int k = 0; k < n; k++) {
+                    double apk = A[p * n + k], aqk = A[q * n + k];
+                    A[p * n + k] = c * apk - s * aqk;
+                    A[q * n + k] = s * apk + c * aqk;
+                }
+            }
+    }
+    double lo = INFINITY, hi = 0;
+    for (int i = 0; i < n; i++) {
+        lo = fmin(lo, fabs(A[i * n + i]));
+        hi = fmax(hi, fabs(A[i * n + i]));
+    }
+    free(A);
+    return lo > 0 ? hi / lo : INFINITY;
+}
+
+int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w, int h, rig_pool *pool,
+              rig_infer_result *out, rig_error *err)
+{
+    (void)pool;
+    if (!s || !obs || !out) return rig_error_set(err, RIG_EINVAL, "infer: NULL argument");
+    memset(out, 0, sizeof *out);
+    out->dominant = -1;
+    rig_state_init(&out->state);
+    if (rig_size_check(w, h, 1, sizeof(float), NULL) < 0)
+        return rig_error_set(err, RIG_ERANGE, "infer: map size %dx%d outside 1..%d", w, h, RIG_MAX_SIDE);
+    for (size_t i = 0; i < (size_t)w * h; i++) {
+        if (!isfinite(obs[i]) || (weight && !isfinite(weight[i])))
+            return rig_error_set(err, RIG_ERANGE, "infer: the map is not finite at texel (%zu, %zu)", i % (size_t)w,
+                                 i / (size_t)w);
+    }
+    int W = s->width, H = s->height, nb = s->nbases, n = nb + 1;
+    size_t N = (size_t)W * H;
+    float *o = NULL, *wt = NULL, *B = NULL, *up = NULL;
+    int rc = RIG_ENOMEM;
+    o = malloc(sizeof(float) * N);
+    wt = malloc(sizeof(float) * N);
+    B = malloc(sizeof(float) * N * (size_t)(nb ? nb : 1));
+    up = malloc(sizeof(float) * N);
+    if (!o || !wt || !B || !up) goto fail_mem;
+    if (w != W || h != H) {
+        out->resampled = 1;
+        if (rig_resample(obs, w, h, o, W, H) < 0) goto fail_mem;
+        if (weight) {
+            if (rig_resample(weight, w, h, wt, W, H) < 0) goto fail_mem;
+        } else {
+            for (size_t i = 0; i < N; i++) wt[i] = 1;
+        }
+    } else {
+        memcpy(o, obs, sizeof(float) * N);
+        for (size_t i = 0; i < N; i++) wt[i] = weight ? weight[i] : 1.0f;
+    }
+    /* Bᵢ = Δbᵢ↑ + H0·Δsᵢ↑, upsampled as rig_eval does (GL_LINEAR). */
+    for (int b = 0; b < nb; b++) {
+        float *Bi = B + N * (size_t)b;
+        if (rig_resample_bilinear(s->dbias[b], s->basis_width, s->basis_height, Bi, W, H) < 0 ||
+            rig_resample_bilinear(s->dscale[b], s->basis_width, s->basis_height, up, W, H) < 0)
+            goto fail_mem;
+        for (size_t i = 0; i < N; i++) Bi[i] += s->detail[i] * up[i];
+    }
+    double G[(RIG_MAX_BASES + 1) * (RIG_MAX_BASES + 1)], c[RIG_MAX_BASES + 1], a[RIG_MAX_BASES + 1];
+    for (int pass = 0; pass < 3; pass++) {
+        memset(G, 0, sizeof(double) * n * n);
+        memset(c, 0, sizeof(double) * n);
+        size_t used = 0;
+        double v[RIG_MAX_BASES + 1];
+        for (size_t i = 0; i < N; i++) {
+            double q = wt[i];
+            if (!(q > 0)) continue;
+            v[0] = s->neutral[i];
+            for (int b = 0; b < nb; b++) v[b + 1] = B[N * (size_t)b + i];
+            if (pass > 0) {
+                /* The model clamps at 0: a texel it clamps says nothing
+                 * linear about the coefficients. */
+                double pred = 0;
+                for (int k = 0; k < n; k++) pred += a[k] * v[k];
+                if (pred <= 0) continue;
+            }
+            used++;
+            for (int k = 0; k < n; k++) {
+                c[k] += q * v[k] * o[i];
+                for (int j = 0; j <= k; j++) G[k * n + j] += q * v[k] * v[j];
+            }
+        }
+        for (int k = 0; k < n; k++)
+            for (int j = 0; j < k; j++) G[j * n + k] = G[k * n + j];
+        if (used < (size_t)n) {
+            rc = rig_error_set(err, RIG_ERANGE, "infer: %zu covered texels, fewer than the %d coefficients", used, n);
+            goto fail;
+        }
+        out->texels = used;
+        nnls_gram(G, c, n, a);
+    }
+    out->cond = gram_cond(G, n);
+    double ss = 0, so = 0, sw = 0;
+    for (size_t i = 0; i < N; i++) {
+        if (!(wt[i] > 0)) continue;
+        double pred = a[0] * s->neutral[i];
+        for (int b = 0; b < nb; b++) pred += a[b + 1] * B[N * (size_t)b + i];
+        if (pred < 0) pred = 0;
+        ss += wt[i] * (pred - o[i]) * (pred - o[i]);
+        so += wt[i] * (double)o[i] * o[i];
+        sw += wt[i];
+    }
+    out->rms = sw > 0 ? sqrt(ss / sw) : NAN;
+    out->rel_rms = so > 0 ? sqrt(ss / so) : NAN;
+    out->scale = a[0];
+    double g = a[0], sum = 0, best = 0;
+    double wv[RIG_MAX_BASES];
+    for (int b = 0; b < nb; b++) {
+        out->product[b] = a[b + 1];
+        wv[b] = g > 0 ? a[b + 1] / g : 0;
+        sum += wv[b];
+    }
+    if (sum > 1) {
+        out->normalised = 1;
+        for (int b = 0; b < nb; b++) wv[b] /= sum;
+    }
+    if (g > RIG_GLOBAL_SCALE_MAX) g = RIG_GLOBAL_SCALE_MAX;
+    out->state.global_scale = (float)g;
+    for (int b = 0; b < nb; b++) {
+        if (rig_state_set(&out->state, s->basis_names[b], (float)(wv[b] > 1 ? 1 : wv[b]), err) < 0) {
+            rc = RIG_EINTERNAL;
+            goto fail;
+        }
+        if (wv[b] > best) {
+            best = wv[b];
+            out->dominant = b;
+        }
+    }
+    free(o);
+    free(wt);
+    free(B);
+    free(up);
+    return 0;
+fail_mem:
+    rc = rig_error_set(err, RIG_ENOMEM, "infer: out of memory for %d bases at %dx%d", nb, W, H);
+fail:
+    free(o);
+    free(wt);
+    free(B);
+    free(up);
+    return rc;
+}
