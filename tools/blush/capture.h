@@ -28,6 +28,8 @@ typedef struct cap_opts {
     int no_shading;           /* keep the photo's shading (comparison) */
     int texel_shading;        /* unmix with a free shading per texel (chromaticity only) */
     int no_fill;              /* leave holes at 0 */
+    int fixed_colour;         /* use gains and exposure below (video after frame 0) */
+    double gains[3], exposure;
     int quiet;
 } cap_opts;
 

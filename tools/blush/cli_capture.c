@@ -228,6 +228,11 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
      * some specular and shadow, which should not cost skin its coverage. */
     skin_unmix_photo_opts uo = { .calibrate = !o->chart, .shading = o->texel_shading, .blur = 0, .mask_de = 6 };
     if (o->chart) uo.gains[0] = uo.gains[1] = uo.gains[2] = 1, uo.exposure = 1;
+    if (o->fixed_colour) {
+        uo.calibrate = 0;
+        memcpy(uo.gains, o->gains, sizeof uo.gains);
+        uo.exposure = o->exposure;
+    }
     skin_unmix_photo_out uout = { cm, chd, res, sh, mask, { 0, 0, 0 }, 0, 0, 0, 0 };
     rig_error e;
     double t0 = cli_now();
