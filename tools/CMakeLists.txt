@@ -30,7 +30,7 @@ add_library(cli STATIC ${CLI_SOURCES} ${BENCH_SOURCES})
 # cannot silence that preprocessor warning.
 set_source_files_properties(blush/cv_chart.cpp PROPERTIES COMPILE_OPTIONS -Wno-comment)
 target_include_directories(cli PUBLIC blush bench PRIVATE ${OPENCV_INCLUDE_DIR})
-target_link_libraries(cli PUBLIC blushsynth blushref srv rnd face skin rig PkgConfig::PNG PkgConfig::JSONC Threads::Threads m
+target_link_libraries(cli PUBLIC blushsynth blushref rnd face skin rig PkgConfig::PNG PkgConfig::JSONC Threads::Threads m
                       PRIVATE ${OPENCV_mcc_LIB} ${OPENCV_CAPTURE_LIBS} ${OPENCV_LIBS} dlib::dlib)
 add_executable(blush blush/blush_main.c)
 target_link_libraries(blush PRIVATE cli)

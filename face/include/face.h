@@ -339,6 +339,24 @@ void face_projection_free(face_projection *p);
 int face_fill_holes(const face_mesh *m, int size, float *const *maps, int nmaps, const float *coverage,
                     uint8_t *mirrored, char *err, size_t errlen);
 
+/* ---- deformation cue: blend shapes -> ARKit curves -> emotions (cues.c) ---- */
+/* The mesh's blend-shape weights (m->nshapes) as the 52 ARKit coefficient
+ * curves: each the mean of the shapes the arkit52 map gives it. */
+void face_shapes_to_curves(const face_mesh *m, const float *w, float curves[FACE_ARKIT_NCURVES]);
+/* The curve -> emotion table in the CSV of data/emotion_map.csv (rows
+ * emotion,au,curve,weight; the table blushd's --emotion-map reads): an
+ * emotion's weight is clamp(Σ weight·curve / Σ positive weights, 0, 1). */
+#define FACE_EMOTION_MAX 16
+typedef struct face_emotion_table {
+    int n;
+    char name[FACE_EMOTION_MAX][RIG_NAME_MAX];
+    float curve_weight[FACE_EMOTION_MAX][FACE_ARKIT_SHAPE_CURVES];
+    float positive[FACE_EMOTION_MAX];
+} face_emotion_table;
+int face_emotion_table_load(const char *path, face_emotion_table *out, char *err, size_t errlen);
+/* out[e] for each of the table's emotions, in table order. */
+void face_emotion_eval(const face_emotion_table *t, const float curves[FACE_ARKIT_NCURVES], float *out);
+
 #ifdef __cplusplus
 }
 #endif

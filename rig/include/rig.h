@@ -398,11 +398,12 @@ typedef struct rig_infer_result {
     size_t texels;                /* texels fitted */
     double rms, rel_rms;          /* residual, and over the observation's rms */
     double cond;                  /* condition number of the normalised normal matrix */
-    int resampled;                /* the map was resampled to the subject's size */
+    int resampled;                /* the model was resampled to the map's size */
 } rig_infer_result;
-/* obs and weight (may be NULL: every texel, weight 1) are w×h; another size
- * than the subject's is resampled to it (rig_resample). Non-finite
- * observations are refused naming the texel. */
+/* obs and weight (may be NULL: every texel, weight 1) are w×h; at another
+ * size than the subject's the model is resampled to the map's (rig_resample,
+ * as rig_eval_sized), so the fit runs at w×h. Non-finite observations are
+ * refused naming the texel. */
 int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w, int h, rig_pool *pool,
               rig_infer_result *out, rig_error *err);
 

@@ -89,33 +89,32 @@ int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w
                                  i / (size_t)w);
     }
     int W = s->width, H = s->height, nb = s->nbases, n = nb + 1;
-    size_t N = (size_t)W * H;
-    float *o = NULL, *wt = NULL, *B = NULL, *up = NULL;
+    size_t NS = (size_t)W * H, N = (size_t)w * h;
+    float *o = NULL, *wt = NULL, *B = NULL, *up = NULL, *full = NULL, *hn = NULL;
     int rc = RIG_ENOMEM;
     o = malloc(sizeof(float) * N);
     wt = malloc(sizeof(float) * N);
+    hn = malloc(sizeof(float) * N);
     B = malloc(sizeof(float) * N * (size_t)(nb ? nb : 1));
-    up = malloc(sizeof(float) * N);
-    if (!o || !wt || !B || !up) goto fail_mem;
-    if (w != W || h != H) {
-        out->resampled = 1;
-        if (rig_resample(obs, w, h, o, W, H) < 0) goto fail_mem;
-        if (weight) {
-            if (rig_resample(weight, w, h, wt, W, H) < 0) goto fail_mem;
-        } else {
-            for (size_t i = 0; i < N; i++) wt[i] = 1;
-        }
-    } else {
-        memcpy(o, obs, sizeof(float) * N);
-        for (size_t i = 0; i < N; i++) wt[i] = weight ? weight[i] : 1.0f;
-    }
+    up = malloc(sizeof(float) * NS);
+    full = malloc(sizeof(float) * NS);
+    if (!o || !wt || !hn || !B || !up || !full) goto fail_mem;
+    memcpy(o, obs, sizeof(float) * N);
+    for (size_t i = 0; i < N; i++) wt[i] = weight ? weight[i] : 1.0f;
+    /* Another size: the model goes to the map's size (rig_resample, the
+     * rule rig_eval_sized uses), not the map to the subject's. The model
+     * is linear in the coefficients and so is the resampling, so a map
+     * made by rig_eval_sized is fitted exactly. */
+    out->resampled = w != W || h != H;
+    if (rig_resample(s->neutral, W, H, hn, w, h) < 0) goto fail_mem;
     /* Bᵢ = Δbᵢ↑ + H0·Δsᵢ↑, upsampled as rig_eval does (GL_LINEAR). */
     for (int b = 0; b < nb; b++) {
         float *Bi = B + N * (size_t)b;
-        if (rig_resample_bilinear(s->dbias[b], s->basis_width, s->basis_height, Bi, W, H) < 0 ||
+        if (rig_resample_bilinear(s->dbias[b], s->basis_width, s->basis_height, full, W, H) < 0 ||
             rig_resample_bilinear(s->dscale[b], s->basis_width, s->basis_height, up, W, H) < 0)
             goto fail_mem;
-        for (size_t i = 0; i < N; i++) Bi[i] += s->detail[i] * up[i];
+        for (size_t i = 0; i < NS; i++) full[i] += s->detail[i] * up[i];
+        if (rig_resample(full, W, H, Bi, w, h) < 0) goto fail_mem;
     }
     double G[(RIG_MAX_BASES + 1) * (RIG_MAX_BASES + 1)], c[RIG_MAX_BASES + 1], a[RIG_MAX_BASES + 1];
     for (int pass = 0; pass < 3; pass++) {
@@ -126,7 +125,7 @@ int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w
         for (size_t i = 0; i < N; i++) {
             double q = wt[i];
             if (!(q > 0)) continue;
-            v[0] = s->neutral[i];
+            v[0] = hn[i];
             for (int b = 0; b < nb; b++) v[b + 1] = B[N * (size_t)b + i];
             if (pass > 0) {
                 /* The model clamps at 0: a texel it clamps says nothing
@@ -154,7 +153,7 @@ int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w
     double ss = 0, so = 0, sw = 0;
     for (size_t i = 0; i < N; i++) {
         if (!(wt[i] > 0)) continue;
-        double pred = a[0] * s->neutral[i];
+        double pred = a[0] * hn[i];
         for (int b = 0; b < nb; b++) pred += a[b + 1] * B[N * (size_t)b + i];
         if (pred < 0) pred = 0;
         ss += wt[i] * (pred - o[i]) * (pred - o[i]);
@@ -189,15 +188,19 @@ int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w
     }
     free(o);
     free(wt);
+    free(hn);
     free(B);
     free(up);
+    free(full);
     return 0;
 fail_mem:
     rc = rig_error_set(err, RIG_ENOMEM, "infer: out of memory for %d bases at %dx%d", nb, W, H);
 fail:
     free(o);
     free(wt);
+    free(hn);
     free(B);
     free(up);
+    free(full);
     return rc;
 }

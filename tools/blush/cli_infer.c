@@ -11,7 +11,6 @@
 
 #include "capture.h"
 #include "cli.h"
-#include "emotion.h"
 
 static const char infer_help[] =
     "usage: blush infer SUBJECT.exr MAP.exr|PHOTO...|VIDEO [--json] [--take OUT.csv]\n"
@@ -29,8 +28,8 @@ static const char infer_help[] =
     "\n"
     "  --take OUT.csv    rows t,<basis>...,global_scale (the timeline `blush-client play`\n"
     "                    replays onto any rig), from the --cue estimate (default combined)\n"
-    "  --emotion-map F   the curve -> emotion table (blushd's --emotion-map; default\n"
-    "                    data/emotion_map.csv's built-in copy)\n"
+    "  --emotion-map F   the curve -> emotion table (the CSV blushd's --emotion-map reads;\n"
+    "                    default <data>/emotion_map.csv)\n"
     "  --size N          capture size for photos and frames (default 128; 64 for video)\n"
     "  --frames N        at most N video frames\n"
     "  --json            the report as JSON: colour, deformation, combined\n";
@@ -51,29 +50,14 @@ static int has_ext(const char *s, const char *e)
     return a >= b && !strcasecmp(s + a - b, e);
 }
 
-/* Blend-shape weights of the ICT mesh to ARKit curves: each curve is the
- * mean of the ICT shapes the mesh's arkit52 map gives it. */
-static void shapes_to_curves(const face_mesh *m, const float *w, float *curves)
+static void estimate_deformation(const face_mesh *m, const face_emotion_table *em, const float *shape_w, infer_est *e)
 {
-    for (int a = 0; a < FACE_ARKIT_NCURVES; a++) curves[a] = 0;
-    for (int a = 0; a < FACE_ARKIT_SHAPE_CURVES; a++) {
-        for (int j = 0; j < m->narkit; j++) {
-            if (strcmp(m->arkit[j].name, face_arkit_curve_names[a]) || !m->arkit[j].nshapes) continue;
-            double s = 0;
-            for (int k = 0; k < m->arkit[j].nshapes; k++) s += w[m->arkit[j].shape[k]];
-            curves[a] = (float)(s / m->arkit[j].nshapes);
-        }
-    }
-}
-
-static void estimate_deformation(const face_mesh *m, const srv_emotion_map *em, const float *shape_w, infer_est *e)
-{
-    float curves[FACE_ARKIT_NCURVES], emo[SRV_EMOTION_MAX];
-    shapes_to_curves(m, shape_w, curves);
-    srv_emotion_eval(em, curves, emo);
+    float curves[FACE_ARKIT_NCURVES], emo[FACE_EMOTION_MAX];
+    face_shapes_to_curves(m, shape_w, curves);
+    face_emotion_eval(em, curves, emo);
     for (int b = 0; b < e->n; b++)
         for (int k = 0; k < em->n; k++)
-            if (!strcmp(em->e[k].name, e->names[b])) {
+            if (!strcmp(em->name[k], e->names[b])) {
                 e->deform[b] = emo[k];
                 e->has_deform[b] = 1;
             }
@@ -263,19 +247,20 @@ int cli_infer_main(int argc, char **argv)
     memset(&e, 0, sizeof e);
     e.n = s->nbases;
     for (int b = 0; b < e.n; b++) memcpy(e.names[b], s->basis_names[b], RIG_NAME_MAX);
-    srv_emotion_map em;
+    face_emotion_table em;
     char err[1024];
     int rc = 0;
     face_mesh *m = NULL;
     skin_lut *lut = NULL;
-    if (emap) {
-        if (srv_emotion_map_load(emap, &em, err, sizeof err) < 0) {
-            cli_error("infer: %s", err);
-            rig_subject_free(s);
-            return CLI_FAIL;
-        }
-    } else {
-        srv_emotion_map_default(&em);
+    char defmap[4096];
+    if (!emap) {
+        snprintf(defmap, sizeof defmap, "%s/emotion_map.csv", rig_data_dir());
+        emap = defmap;
+    }
+    if (face_emotion_table_load(emap, &em, err, sizeof err) < 0) {
+        cli_error("infer: %s", err);
+        rig_subject_free(s);
+        return CLI_FAIL;
     }
     if (kind_map) {
         rig_channel_req req[2] = { { "hemoglobin", 0, 0, 1 }, { "coverage", 1, 0, 1 } };
