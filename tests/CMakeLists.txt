@@ -60,6 +60,7 @@ blush_c_test(gl test_render_face rnd)
 blush_c_test(gl test_render_look cli)
 blush_c_test(gl test_render_uv rnd)
 # integration: programs and servers as black boxes.
+blush_c_test(integration test_capture_errors rig PkgConfig::TURBOJPEG PkgConfig::ZLIB)
 blush_c_test(integration test_capture_example rig)
 blush_c_test(integration test_cli_rig blushref skin)
 blush_c_test(integration test_client_e2e blush_client rig)

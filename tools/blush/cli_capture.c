@@ -64,8 +64,12 @@ static int cap_photo_run(const cap_opts *o, int idx, const float *rgb, int w, in
     p->h = h;
     double t0 = cli_now();
     if (o->landmarks[idx]) {
-        int rc = cap_read_landmarks(o->landmarks[idx], p->lm, err, elen);
-        if (rc < 0) return rc;
+        char e2[768];
+        int rc = cap_read_landmarks(o->landmarks[idx], p->lm, e2, sizeof e2);
+        if (rc < 0) {
+            snprintf(err, elen, "%s: its landmarks: %s", label, e2);
+            return rc;
+        }
         double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
         for (int i = 0; i < FACE_MESH_LANDMARKS; i++) {
             x0 = fmin(x0, p->lm[i][0]);
