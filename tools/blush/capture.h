@@ -20,13 +20,14 @@
 #define CAP_NREGIONS 5
 extern const char *const cap_region_names[CAP_NREGIONS];
 
+enum { CAP_UNMIX_AUTO = 0, CAP_UNMIX_LUMINANCE = 1, CAP_UNMIX_CHROMATICITY = 2 };
 typedef struct cap_opts {
     int size;                 /* tile side; 0: CAP_DEFAULT_SIZE */
     const char *landmarks[CAP_MAX_PHOTOS]; /* per photo, or NULL: detect */
     const char *model;        /* dlib shape predictor; NULL: FD_DEFAULT_MODEL */
     int chart;                /* ColorChecker in the first photo sets the colour */
     int no_shading;           /* keep the photo's shading (comparison) */
-    int texel_shading;        /* unmix with a free shading per texel (chromaticity only) */
+    int unmix_mode;           /* CAP_UNMIX_*: see `blush capture --help` */
     int no_fill;              /* leave holes at 0 */
     int fixed_colour;         /* use gains and exposure below (video after frame 0) */
     double gains[3], exposure;
@@ -53,11 +54,13 @@ typedef struct cap_result {
     float *albedo;            /* size²·3, linear, the merged albedo (0 unseen) */
     uint8_t *chart;           /* size²: the face primitive's UV charts */
     double coverage_share;    /* measured skin texels / chart texels */
-    double in_gamut;          /* of the seen texels, residual <= 1 ΔE2000 */
+    double in_gamut;          /* of the skin texels, residual <= 1 ΔE2000 */
+    double in_gamut_seen;     /* the same of every seen texel (hair, teeth included) */
     double skin_share;        /* of the seen texels, those the unmix's mask calls skin */
     double region_hb[CAP_NREGIONS], region_mel[CAP_NREGIONS];
     double gains[3], exposure;
     size_t mirrored;
+    int chromaticity;         /* the unmix fitted chromaticity only */
     double t_unmix, t_fill, t_total, t_model;
     float fit_weights[FACE_MESH_MAX_SHAPES]; /* the first photo's, full mesh vector */
 } cap_result;

@@ -230,7 +230,8 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
     float *cm = pk + 3 * np, *chd = cm + np, *res = chd + np, *sh = res + np, *mask = sh + np;
     /* The mask at 6 ΔE2000 rather than unmix's 3: an ordinary photo keeps
      * some specular and shadow, which should not cost skin its coverage. */
-    skin_unmix_photo_opts uo = { .calibrate = !o->chart, .shading = o->texel_shading, .blur = 0, .mask_de = 6 };
+    skin_unmix_photo_opts uo = { .calibrate = !o->chart, .shading = o->unmix_mode == CAP_UNMIX_CHROMATICITY, .blur = 0,
+                                 .mask_de = 6 };
     if (o->chart) uo.gains[0] = uo.gains[1] = uo.gains[2] = 1, uo.exposure = 1;
     if (o->fixed_colour) {
         uo.calibrate = 0;
@@ -241,6 +242,29 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
     rig_error e;
     double t0 = cli_now();
     int rc = skin_unmix_photo(lut, pk, pw, ph, cli_pool(), &uo, &uout, &e);
+    r->chromaticity = uo.shading;
+    /* auto: the brightness fit after the SH division uses all the colour
+     * (it tells blood from melanin best on dark skin); where the SH left
+     * too much shading for it, fewer than 80 % of the skin texels fit
+     * within 1 ΔE2000, and chromaticity alone (a free brightness per
+     * texel) is fitted instead, keeping whichever fits more skin. */
+    if (rc == 0 && o->unmix_mode == CAP_UNMIX_AUTO && uout.skin_pixels &&
+        (double)uout.within / uout.skin_pixels < 0.8) {
+        float *alt = malloc(sizeof(float) * np * 5);
+        if (alt) {
+            skin_unmix_photo_out a2 = { alt, alt + np, alt + 2 * np, alt + 3 * np, alt + 4 * np, { 0, 0, 0 }, 0, 0, 0, 0 };
+            uo.shading = 1;
+            rig_error e2;
+            if (skin_unmix_photo(lut, pk, pw, ph, cli_pool(), &uo, &a2, &e2) == 0 && a2.skin_pixels &&
+                (double)a2.within / a2.skin_pixels > (double)uout.within / uout.skin_pixels) {
+                memcpy(cm, alt, sizeof(float) * np * 5);
+                a2.cm = cm, a2.chd = chd, a2.residual = res, a2.shading = sh, a2.mask = mask;
+                uout = a2;
+                r->chromaticity = 1;
+            }
+            free(alt);
+        }
+    }
     r->t_unmix = cli_now() - t0;
     if (rc < 0) {
         free(pk);
@@ -250,21 +274,26 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
     memcpy(r->gains, uout.gains, sizeof r->gains);
     r->exposure = uout.exposure;
     k = 0;
-    size_t within = 0, skin = 0;
+    size_t within = 0, within_seen = 0, skin = 0;
     for (size_t t = 0; t < nt; t++)
         if (r->coverage[t] > 0) {
             r->melanin[t] = cm[k];
             r->hemoglobin[t] = chd[k];
             r->residual[t] = res[k];
-            within += res[k] <= SKIN_UNMIX_GAMUT_DE;
+            within_seen += res[k] <= SKIN_UNMIX_GAMUT_DE;
             /* Teeth, hair, brows, a collar or background that the fitted
              * mesh covers are not skin: not measured, filled like holes. */
-            if (!(mask[k] > 0.5f)) r->coverage[t] = 0;
-            else skin++;
+            if (!(mask[k] > 0.5f)) {
+                r->coverage[t] = 0;
+            } else {
+                skin++;
+                within += res[k] <= SKIN_UNMIX_GAMUT_DE;
+            }
             k++;
         }
     free(pk);
-    r->in_gamut = (double)within / nm;
+    r->in_gamut = skin ? (double)within / skin : 0;
+    r->in_gamut_seen = (double)within_seen / nm;
     r->skin_share = (double)skin / nm;
     r->coverage_share = nchart ? (double)skin / nchart : 0;
     t0 = cli_now();
@@ -278,7 +307,6 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
         }
         r->mirrored = (size_t)rc;
     }
-    r->t_fill = cli_now() - t0;
     float *rw = NULL;
     char e3[512];
     if (region_weights(r->size, &rw, e3, sizeof e3) == 0) {
@@ -298,6 +326,7 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
     } else {
         for (int g = 0; g < CAP_NREGIONS; g++) r->region_hb[g] = r->region_mel[g] = NAN;
     }
+    r->t_fill = cli_now() - t0;
     return 0;
 }
 
@@ -407,7 +436,7 @@ int cap_run_rgb8(const cap_opts *o, const uint8_t *rgb8, int w, int h, const cha
 static const char capture_help[] =
     "usage: blush capture PHOTO... --out MAP.exr [--json] [--landmarks FILE ...] [--mesh FACE.gltf]\n"
     "                     [--size N] [--chart] [--preview P.png] [--model SHAPE_PREDICTOR.dat]\n"
-    "                     [--no-shading] [--texel-shading] [--no-fill] [--quiet]\n"
+    "                     [--no-shading] [--unmix auto|luminance|chromaticity] [--no-fill] [--quiet]\n"
     "\n"
     "Ordinary photographs of one actor (PNG/JPEG in sRGB, or linear OpenEXR; front, left,\n"
     "right) to one map file in the face's UV layout with channels hemoglobin, melanin,\n"
@@ -426,8 +455,11 @@ static const char capture_help[] =
     "                    second photo's goes to P_2.png, and so on\n"
     "  --model FILE      dlib 68-point shape predictor (default " FD_DEFAULT_MODEL ",\n"
     "                    from libdlib-data; trained on iBUG 300-W: non-commercial terms)\n"
-    "  --no-shading      do not divide out the estimated shading (for comparison)\n"
-    "  --texel-shading   unmix chromaticity only, with a free brightness per texel\n"
+    "  --no-shading      do not divide out the estimated SH shading (for comparison)\n"
+    "  --unmix MODE      luminance: fit brightness and chromaticity after the SH division;\n"
+    "                    chromaticity: chromaticity only, a free brightness per texel;\n"
+    "                    auto (default): luminance, or chromaticity where that fits more\n"
+    "                    skin when luminance fits under 80 %% of it within 1 ΔE2000\n"
     "  --no-fill         leave unseen texels at 0\n"
     "  --json            the report as JSON on stdout: per photo face box, landmarks,\n"
     "                    reprojection error, yaw/pitch/roll, covered share; coverage,\n"
@@ -469,7 +501,13 @@ int cli_capture_main(int argc, char **argv)
         } else if (!strcmp(a, "--chart")) o.chart = 1;
         else if (!strcmp(a, "--json")) json = 1;
         else if (!strcmp(a, "--no-shading")) o.no_shading = 1;
-        else if (!strcmp(a, "--texel-shading")) o.texel_shading = 1;
+        else if (!strcmp(a, "--unmix") && v) {
+            v = argv[++i];
+            if (!strcmp(v, "auto")) o.unmix_mode = CAP_UNMIX_AUTO;
+            else if (!strcmp(v, "luminance")) o.unmix_mode = CAP_UNMIX_LUMINANCE;
+            else if (!strcmp(v, "chromaticity")) o.unmix_mode = CAP_UNMIX_CHROMATICITY;
+            else return cli_usage_error("capture", "--unmix \"%s\" is not auto, luminance or chromaticity", v);
+        }
         else if (!strcmp(a, "--no-fill")) o.no_fill = 1;
         else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] == '-' && a[1]) return cli_usage_error("capture", "unknown option \"%s\" (or it needs a value)", a);

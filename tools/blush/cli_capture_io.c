@@ -417,6 +417,8 @@ char *cap_report_json(const cap_result *r)
     json_object_object_add(root, "size", json_object_new_int(r->size));
     json_object_object_add(root, "coverage", num(r->coverage_share));
     json_object_object_add(root, "in_gamut", num(r->in_gamut));
+    json_object_object_add(root, "in_gamut_seen", num(r->in_gamut_seen));
+    json_object_object_add(root, "unmix", json_object_new_string(r->chromaticity ? "chromaticity" : "luminance"));
     json_object_object_add(root, "skin", num(r->skin_share));
     json_object_object_add(root, "mirror_filled_texels", json_object_new_int64((int64_t)r->mirrored));
     json_object *hb = json_object_new_object(), *mel = json_object_new_object();

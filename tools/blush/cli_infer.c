@@ -126,6 +126,9 @@ static void report(const infer_est *e, int json, const char *source)
         if (e->have_colour) {
             printf("\"colour\": {\"weights\": ");
             print_json_weights(stdout, e, e->colour, NULL);
+            printf(", \"products\": {");
+            for (int b = 0; b < e->n; b++) printf("%s\"%s\": %.5f", b ? ", " : "", e->names[b], e->fit.product[b]);
+            printf("}");
             printf(", \"global_scale\": %.5f, \"dominant\": \"%s\", \"texels\": %zu, \"rms\": %.6g, "
                    "\"rel_rms\": %.5f, \"normalised\": %s, \"condition\": %.4g, \"resampled\": %s}",
                    e->scale, dc >= 0 ? e->names[dc] : "", e->fit.texels, e->fit.rms, e->fit.rel_rms,
