@@ -270,7 +270,7 @@ void face_camera_pose_deg(const face_camera *c, double *yaw, double *pitch, doub
 
 /* Shapes the landmark fit solves for (jaw, brows, smile, lids, lips): a
  * fixed list of the ICT names; shapes the mesh lacks are skipped. */
-#define FACE_FIT_MAX_SHAPES 24
+#define FACE_FIT_MAX_SHAPES 32
 typedef struct face_fit_opts {
     const face_camera *init; /* a start (e.g. OpenCV solvePnP), or NULL: weak perspective */
     double focal_prior;      /* px; 0: 2.5·max(w, h) */

@@ -11,14 +11,18 @@
 #include <string.h>
 
 /* The shapes the landmark fit solves for: what 68 landmarks can see (jaw,
- * brows, lids, mouth corners and lips). Cheeks, nose and gaze do not move a
- * Multi-PIE landmark enough to be told apart from pose. */
+ * brows, lids, mouth corners and lips, and the cheek squint that lifts the
+ * lower lids), which covers the action units of the curve -> emotion
+ * table. Cheek puff, nose and gaze do not move a Multi-PIE landmark enough
+ * to be told apart from pose. */
 static const char *const fit_shape_names[] = {
     "jawOpen",        "jawLeft",         "jawRight",         "browDown_L",      "browDown_R",
     "browInnerUp_L",  "browInnerUp_R",   "browOuterUp_L",    "browOuterUp_R",   "mouthSmile_L",
     "mouthSmile_R",   "mouthFrown_L",    "mouthFrown_R",     "mouthStretch_L",  "mouthStretch_R",
     "mouthPucker",    "mouthFunnel",     "mouthUpperUp_L",   "mouthUpperUp_R",  "mouthLowerDown_L",
-    "mouthLowerDown_R", "eyeBlink_L",    "eyeBlink_R",
+    "mouthLowerDown_R", "eyeBlink_L",    "eyeBlink_R",       "eyeSquint_L",     "eyeSquint_R",
+    "eyeWide_L",      "eyeWide_R",       "cheekSquint_L",    "cheekSquint_R",   "mouthPress_L",
+    "mouthPress_R",
 };
 #define NFIT_NAMES ((int)(sizeof fit_shape_names / sizeof fit_shape_names[0]))
 

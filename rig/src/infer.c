@@ -118,6 +118,17 @@ int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w
     }
     double G[(RIG_MAX_BASES + 1) * (RIG_MAX_BASES + 1)], c[RIG_MAX_BASES + 1], a[RIG_MAX_BASES + 1];
     for (int pass = 0; pass < 3; pass++) {
+        if (pass > 0) {
+            /* Refit only when the fit clamps some texel: usually none. */
+            size_t clamped = 0;
+            for (size_t i = 0; i < N && !clamped; i++) {
+                if (!(wt[i] > 0)) continue;
+                double pred = a[0] * hn[i];
+                for (int b = 0; b < nb; b++) pred += a[b + 1] * B[N * (size_t)b + i];
+                clamped += pred <= 0;
+            }
+            if (!clamped) break;
+        }
         memset(G, 0, sizeof(double) * n * n);
         memset(c, 0, sizeof(double) * n);
         size_t used = 0;

@@ -60,6 +60,7 @@ typedef struct cap_result {
     double region_hb[CAP_NREGIONS], region_mel[CAP_NREGIONS];
     double gains[3], exposure;
     size_t mirrored;
+    size_t outliers;          /* skin texels dropped as outliers (4 robust sd above the median) */
     int chromaticity;         /* the unmix fitted chromaticity only */
     double t_unmix, t_fill, t_total, t_model;
     float fit_weights[FACE_MESH_MAX_SHAPES]; /* the first photo's, full mesh vector */

@@ -188,6 +188,43 @@ static int cap_photo_run(const cap_opts *o, int idx, const float *rgb, int w, in
     return 0;
 }
 
+static int cmp_f(const void *a, const void *b)
+{
+    float x = *(const float *)a, y = *(const float *)b;
+    return (x > y) - (x < y);
+}
+
+/* Dark blotches: a shadow, a stubble or a hairline that passed the skin
+ * mask unmixes to several times the face's melanin (or blood). Texels
+ * whose log value lies more than 4 robust standard deviations (1.4826 ·
+ * MAD) above the face's median count as not measured and are filled. The
+ * lips' blood (3-6x the forehead's) stays well inside that. */
+static size_t reject_outliers(cap_result *r, size_t nt)
+{
+    float *v = malloc(sizeof(float) * nt);
+    if (!v) return 0;
+    size_t out = 0;
+    for (int pass = 0; pass < 2; pass++) {
+        const float *x = pass ? r->hemoglobin : r->melanin;
+        size_t n = 0;
+        for (size_t t = 0; t < nt; t++)
+            if (r->coverage[t] > 0) v[n++] = logf(fmaxf(x[t], 1e-5f));
+        if (n < 100) break;
+        qsort(v, n, sizeof *v, cmp_f);
+        float med = v[n / 2];
+        for (size_t i = 0; i < n; i++) v[i] = fabsf(v[i] - med);
+        qsort(v, n, sizeof *v, cmp_f);
+        float cut = med + 4 * 1.4826f * fmaxf(v[n / 2], 0.05f);
+        for (size_t t = 0; t < nt; t++)
+            if (r->coverage[t] > 0 && logf(fmaxf(x[t], 1e-5f)) > cut) {
+                r->coverage[t] = 0;
+                out++;
+            }
+    }
+    free(v);
+    return out;
+}
+
 /* Merged albedo to maps: unmix of the measured texels, holes filled,
  * region means. */
 static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut, cap_result *r, cap_acc *acc,
@@ -292,10 +329,12 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
             k++;
         }
     free(pk);
+    size_t outliers = reject_outliers(r, nt);
+    r->outliers = outliers;
     r->in_gamut = skin ? (double)within / skin : 0;
     r->in_gamut_seen = (double)within_seen / nm;
     r->skin_share = (double)skin / nm;
-    r->coverage_share = nchart ? (double)skin / nchart : 0;
+    r->coverage_share = nchart ? (double)(skin - outliers) / nchart : 0;
     t0 = cli_now();
     if (!o->no_fill) {
         float *maps[2] = { r->hemoglobin, r->melanin };
