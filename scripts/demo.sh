@@ -80,7 +80,7 @@ say "blushd serving $OUT/subjects on $ADDR"
 # drives: subject and instance in the query, the token in the fragment (the
 # browser never sends a fragment to the server). Without --tokens blushd
 # serves loopback only and takes any token; BLUSH_DEMO_TOKEN names one.
-RIG=demo/demo
+RIG=${BLUSH_DEMO_RIG:-demo/demo} # run-demo.sh capture serves actor/demo
 VIEWER_URL="http://127.0.0.1:$(cat "$OUT/http-port")/?subject=${RIG%/*}&instance=${RIG#*/}#token=${BLUSH_DEMO_TOKEN:-demo}"
 echo "viewer: $VIEWER_URL"
 echo "$VIEWER_URL" >"$OUT/viewer-url"

@@ -7,9 +7,13 @@
 #   run-demo.sh livelink   the second mode: a Live Link Face recording is
 #                          replayed over UDP into the served rig (the face
 #                          moves and blushes by itself)
+#   run-demo.sh capture    the third mode: a portrait from data/portraits/
+#                          ($BLUSH_DEMO_PORTRAIT) becomes a subject, its own
+#                          neutral on the demo's expressions, is served and
+#                          played along the timeline
 set -euo pipefail
 mode=${1:-timeline}
-case "$mode" in timeline|livelink) ;; *) echo "usage: run-demo.sh [timeline|livelink]" >&2; exit 2 ;; esac
+case "$mode" in timeline|livelink|capture) ;; *) echo "usage: run-demo.sh [timeline|livelink|capture]" >&2; exit 2 ;; esac
 root="$(cd "$(dirname "$0")/.." && pwd)"
 bash "$root/scripts/build.sh"
 bin="$root/build/bin"
@@ -37,6 +41,19 @@ done
 if "$bin/blush" render "$out/subjects/demo.exr" --heads 5 --out "$out/five_heads.png" 2>/dev/null; then
   echo "blush demo: $out/five_heads.png"
 fi
+# capture mode: the portrait to maps (blush capture), onto the demo's
+# expressions (blush transfer), served as subjects/actor.exr.
+rig=demo/demo
+if [ "$mode" = capture ]; then
+  portrait="${BLUSH_DEMO_PORTRAIT:-$root/data/portraits/obama_face.jpg}"
+  side=$("$bin/blush" info "$out/subjects/demo.exr" | sed -n 's/^  neutral *\([0-9]*\)x.*/\1/p')
+  "$bin/blush" capture "$portrait" --out "$out/actor_neutral.exr" --size "$side" --preview "$out/actor_capture.png"
+  "$bin/blush" transfer "$out/subjects/demo.exr" --neutral "$out/actor_neutral.exr" --name actor \
+    --out "$out/subjects/actor.exr"
+  echo "blush demo: $out/actor_capture.png (the portrait and its captured albedo), subjects/actor.exr"
+  rig=actor/demo
+  mode=timeline
+fi
 if [ -x "$root/scripts/demo.sh" ] && [ -x "$bin/blushd" ] && [ -x "$bin/blush-client" ]; then
-  BLUSH_BIN="$bin" BLUSH_DEMO_OUT="$out" BLUSH_DEMO_MODE="$mode" bash "$root/scripts/demo.sh"
+  BLUSH_BIN="$bin" BLUSH_DEMO_OUT="$out" BLUSH_DEMO_MODE="$mode" BLUSH_DEMO_RIG="$rig" bash "$root/scripts/demo.sh"
 fi

@@ -234,8 +234,10 @@ int cli_infer_main(int argc, char **argv)
         }
     }
     if (!subj || !nin) return cli_usage_error("infer", "a subject and a map, photos or a video are required");
-    int kind_map = has_ext(inputs[0], ".exr"), kind_photo = has_ext(inputs[0], ".png") || has_ext(inputs[0], ".jpg") ||
-                                                             has_ext(inputs[0], ".jpeg");
+    /* A printf pattern (frame_%06d.png) is an image sequence, a video. */
+    int pattern = strchr(inputs[0], '%') != NULL;
+    int kind_map = !pattern && has_ext(inputs[0], ".exr");
+    int kind_photo = !pattern && (has_ext(inputs[0], ".png") || has_ext(inputs[0], ".jpg") || has_ext(inputs[0], ".jpeg"));
     int kind_video = !kind_map && !kind_photo;
     if ((kind_map || kind_video) && nin > 1)
         return cli_usage_error("infer", "one map or one video at a time (photos may be several)");
