@@ -15,7 +15,7 @@
 static const char infer_help[] =
     "usage: blush infer SUBJECT.exr MAP.exr|PHOTO...|VIDEO [--json] [--take OUT.csv]\n"
     "                   [--emotion-map FILE.csv] [--size N] [--landmarks FILE ...] [--mesh FACE.gltf]\n"
-    "                   [--cue colour|deformation|combined] [--frames N] [--quiet]\n"
+    "                   [--cue colour|deformation|combined] [--frames N] [--no-baseline] [--quiet]\n"
     "\n"
     "The weights and global scale that best explain what is observed, under SUBJECT's own\n"
     "basis (docs/MODEL.md section 8):\n"
@@ -32,6 +32,9 @@ static const char infer_help[] =
     "                    default <data>/emotion_map.csv)\n"
     "  --size N          capture size for photos and frames (default 128; 64 for video)\n"
     "  --frames N        at most N video frames\n"
+    "  --no-baseline     video: keep the first frame's blend shapes (by default the take\n"
+    "                    starts on the rest face, and its fitted shapes are taken off\n"
+    "                    every frame's before the emotion table)\n"
     "  --json            the report as JSON: colour, deformation, combined\n";
 
 typedef struct infer_est {
@@ -201,7 +204,7 @@ int cli_infer_main(int argc, char **argv)
         return CLI_OK;
     }
     const char *subj = NULL, *inputs[CAP_MAX_PHOTOS], *take = NULL, *emap = NULL, *mesh = NULL;
-    int nin = 0, json = 0, cue = 0, nlm = 0;
+    int nin = 0, json = 0, cue = 0, nlm = 0, baseline = 1;
     long size = 0, max_frames = 100000;
     cap_opts o = { 0 };
     for (int i = 1; i < argc; i++) {
@@ -225,7 +228,8 @@ int cli_infer_main(int argc, char **argv)
             else if (!strcmp(v, "colour")) cue = 1;
             else if (!strcmp(v, "deformation")) cue = 2;
             else return cli_usage_error("infer", "--cue \"%s\" is not colour, deformation or combined", v);
-        } else if (!strcmp(a, "--quiet")) cli_progress_quiet();
+        } else if (!strcmp(a, "--no-baseline")) baseline = 0;
+        else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] == '-' && a[1]) return cli_usage_error("infer", "unknown option \"%s\" (or it needs a value)", a);
         else if (!subj) subj = a;
         else {
@@ -340,6 +344,8 @@ int cli_infer_main(int argc, char **argv)
             }
             int frame = 0;
             double t_sum = 0;
+            float *fw0 = calloc((size_t)m->nshapes + 1, sizeof(float));
+            if (!fw0) rc = -1;
             while (rc == 0 && frame < max_frames) {
                 uint8_t *rgb8 = NULL;
                 int w, h;
@@ -371,6 +377,14 @@ int cli_infer_main(int argc, char **argv)
                 memset(e.colour, 0, sizeof e.colour);
                 rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, &e, err, sizeof err);
                 face_fit_weights(m, &r.photo[0].fit, fw, m->nshapes);
+                /* The take starts on the actor's rest face: what the fit
+                 * reads there (the detector's markup is not the mesh's, so
+                 * a rest face fits a little smile and frown) is the
+                 * baseline taken off every frame, shape by shape. */
+                if (baseline) {
+                    if (frame == 0) memcpy(fw0, fw, sizeof(float) * (size_t)m->nshapes);
+                    for (int k = 0; k < m->nshapes; k++) fw[k] = fw[k] > fw0[k] ? fw[k] - fw0[k] : 0;
+                }
                 estimate_deformation(m, &em, fw, &e);
                 combine(&e);
                 cap_result_free(&r);
@@ -384,6 +398,7 @@ int cli_infer_main(int argc, char **argv)
                 frame++;
             }
             cv_video_close(v);
+            free(fw0);
             if (f) {
                 if (rc == 0) rc = take_close(f, tmp, take);
                 else {
