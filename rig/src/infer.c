@@ -73,10 +73,56 @@ static double gram_cond(const double *G, int n)
     return lo > 0 ? hi / lo : INFINITY;
 }
 
+/* One chunk's share of the normal equations: at least 8192 texels, and at
+ * most 64 chunks, so the partial sums stay small next to the maps. */
+#define GRAM_CHUNK 8192
+#define GRAM_MAX_CHUNKS 64
+typedef struct gram_part {
+    double G[(RIG_MAX_BASES + 1) * (RIG_MAX_BASES + 1)], c[RIG_MAX_BASES + 1];
+    size_t used;
+} gram_part;
+typedef struct gram_job {
+    size_t N, chunk;
+    int n, nb, clamp, nchunks;
+    const float *hn, *B, *o, *wt;
+    const double *a;
+    gram_part *part;
+} gram_job;
+
+static void gram_rows(void *ctx, int begin, int end)
+{
+    gram_job *j = ctx;
+    int n = j->n, nb = j->nb;
+    for (int ch = begin; ch < end; ch++) {
+        gram_part *p = &j->part[ch];
+        size_t i0 = (size_t)ch * j->chunk, i1 = i0 + j->chunk < j->N ? i0 + j->chunk : j->N;
+        double v[RIG_MAX_BASES + 1];
+        for (size_t i = i0; i < i1; i++) {
+            double q = j->wt[i];
+            if (!(q > 0)) continue;
+            v[0] = j->hn[i];
+            for (int b = 0; b < nb; b++) v[b + 1] = j->B[j->N * (size_t)b + i];
+            if (j->clamp) {
+                /* The model clamps at 0: a texel it clamps says nothing
+                 * linear about the coefficients. */
+                double pred = 0;
+                for (int k = 0; k < n; k++) pred += j->a[k] * v[k];
+                if (pred <= 0) continue;
+            }
+            p->used++;
+            double qo = q * j->o[i];
+            for (int k = 0; k < n; k++) {
+                double qv = q * v[k];
+                p->c[k] += v[k] * qo;
+                for (int m = 0; m <= k; m++) p->G[k * n + m] += qv * v[m];
+            }
+        }
+    }
+}
+
 int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w, int h, rig_pool *pool,
               rig_infer_result *out, rig_error *err)
 {
-    (void)pool;
     if (!s || !obs || !out) return rig_error_set(err, RIG_EINVAL, "infer: NULL argument");
     memset(out, 0, sizeof *out);
     out->dominant = -1;
@@ -129,28 +175,27 @@ int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w
             }
             if (!clamped) break;
         }
+        /* The normal equations in chunks of texels on the pool, each into
+         * its own partial sums, added in chunk order (the same sums, in
+         * the same order, whatever the thread count). */
+        gram_job gj = { .N = N, .n = n, .nb = nb, .hn = hn, .B = B, .o = o, .wt = wt, .a = a, .clamp = pass > 0 };
+        gj.chunk = (N + GRAM_MAX_CHUNKS - 1) / GRAM_MAX_CHUNKS;
+        if (gj.chunk < GRAM_CHUNK) gj.chunk = GRAM_CHUNK;
+        gj.nchunks = (int)((N + gj.chunk - 1) / gj.chunk);
+        gj.part = calloc((size_t)gj.nchunks, sizeof(gram_part));
+        if (!gj.part) goto fail_mem;
+        rig_pool_run(pool, gj.nchunks, 1, gram_rows, &gj);
         memset(G, 0, sizeof(double) * n * n);
         memset(c, 0, sizeof(double) * n);
         size_t used = 0;
-        double v[RIG_MAX_BASES + 1];
-        for (size_t i = 0; i < N; i++) {
-            double q = wt[i];
-            if (!(q > 0)) continue;
-            v[0] = hn[i];
-            for (int b = 0; b < nb; b++) v[b + 1] = B[N * (size_t)b + i];
-            if (pass > 0) {
-                /* The model clamps at 0: a texel it clamps says nothing
-                 * linear about the coefficients. */
-                double pred = 0;
-                for (int k = 0; k < n; k++) pred += a[k] * v[k];
-                if (pred <= 0) continue;
-            }
-            used++;
+        for (int ch = 0; ch < gj.nchunks; ch++) {
+            used += gj.part[ch].used;
             for (int k = 0; k < n; k++) {
-                c[k] += q * v[k] * o[i];
-                for (int j = 0; j <= k; j++) G[k * n + j] += q * v[k] * v[j];
+                c[k] += gj.part[ch].c[k];
+                for (int j = 0; j <= k; j++) G[k * n + j] += gj.part[ch].G[k * n + j];
             }
         }
+        free(gj.part);
         for (int k = 0; k < n; k++)
             for (int j = 0; j < k; j++) G[j * n + k] = G[k * n + j];
         if (used < (size_t)n) {
