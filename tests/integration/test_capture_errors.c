@@ -3,7 +3,8 @@
  * one-colour image, a 16-bit PNG, a CMYK JPEG, truncated PNG and JPEG
  * files. Each fails with exit 1, a message naming the photo and what is
  * wrong, and leaves nothing behind (no map, no temporary). Then a good
- * capture of a real portrait, and `blush infer` on the map it wrote. */
+ * capture of a real portrait, `blush infer` on the map it wrote, and a
+ * rendered image sequence inferred to a take. */
 #include <dirent.h>
 #include <stdarg.h>
 #include <sys/stat.h>
@@ -262,6 +263,57 @@ static void test_portrait_then_infer(void)
     ASSERT(strstr(out, "\"anger\": 0.70000") != NULL);
 }
 
+
+/* A video as an image sequence (`blush render --curves`: a rest face, then
+ * a full smile) to a take that `blush-client play` reads: a header of the
+ * subject's bases and global_scale, one row per frame, the smile read as
+ * happiness above the rest face's (which the baseline makes 0). */
+static void test_video_take(void)
+{
+    static char out[16384];
+    char subj[700];
+    snprintf(subj, sizeof subj, "%s/v", test_tmpdir());
+    ASSERT_EQ_INT(blush(out, sizeof out, "synth --out '%s' --size 64 --quiet", subj), 0);
+    FILE *f = fopen(tmp("take.csv"), "w");
+    ASSERT(f != NULL);
+    fprintf(f, "Timecode,BlendShapeCount,MouthSmileLeft,MouthSmileRight,CheekSquintLeft,CheekSquintRight\n"
+               "00:00:00:00,61,0,0,0,0\n00:00:00:01,61,1,1,0.6,0.6\n");
+    fclose(f);
+    ASSERT_EQ_INT(blush(out, sizeof out, "render '%s/subject.exr' --curves '%s' --size 384x384 --out '%s'", subj,
+                        tmp("take.csv"), tmp("frame.png")),
+                  0);
+    int rc = blush(out, sizeof out, "infer '%s/subject.exr' '%s' --take '%s' --cue deformation", subj,
+                   tmp("frame_%06d.png"), tmp("inferred.csv"));
+    printf("%s", out);
+    ASSERT_EQ_INT(rc, 0);
+    ASSERT(strstr(out, "2 frames") != NULL);
+    f = fopen(tmp("inferred.csv"), "r");
+    ASSERT(f != NULL);
+    char line[1024];
+    int rows = 0, happy_col = -1;
+    double happy[2] = { -1, -1 };
+    while (fgets(line, sizeof line, f)) {
+        if (line[0] == '#') continue;
+        if (!strncmp(line, "t,", 2)) {
+            ASSERT(strstr(line, ",global_scale") != NULL);
+            int col = 0;
+            for (char *p = line, *tok; (tok = strsep(&p, ",\n")) != NULL; col++)
+                if (!strcmp(tok, "happiness")) happy_col = col;
+            continue;
+        }
+        int col = 0;
+        for (char *p = line, *tok; (tok = strsep(&p, ",\n")) != NULL; col++)
+            if (col == happy_col && rows < 2) happy[rows] = atof(tok);
+        rows++;
+    }
+    fclose(f);
+    printf("happiness: rest %.3f, smile %.3f\n", happy[0], happy[1]);
+    ASSERT(happy_col > 0);
+    ASSERT_EQ_INT(rows, 2);
+    ASSERT_NEAR(happy[0], 0, 1e-6);
+    ASSERT(happy[1] > 0.2);
+}
+
 static const test_case cases[] = {
     TEST(test_no_face),
     TEST(test_grey_and_one_colour),
@@ -271,6 +323,7 @@ static const test_case cases[] = {
     TEST(test_landmark_problems),
     TEST(test_two_faces),
     TEST(test_portrait_then_infer),
+    TEST(test_video_take),
     { 0 },
 };
 
