@@ -8,7 +8,7 @@ add_library(rig_text STATIC ${RIG_TEXT_SOURCES})
 target_include_directories(rig_text PUBLIC include)
 target_link_libraries(rig_text PUBLIC m)
 set(RIG_SOURCES
-  src/camera.c src/data_dir.c src/eval.c src/exr.c src/hemo_colour.c src/map.c src/png.c src/pool.c
+  src/camera.c src/data_dir.c src/eval.c src/exr.c src/hemo_colour.c src/infer.c src/map.c src/png.c src/pool.c
   src/resample.c src/state.c src/stats.c src/subject.c src/transfer.c)
 blush_check_sources(src ${RIG_SOURCES} ${RIG_TEXT_SOURCES})
 add_library(rig STATIC ${RIG_SOURCES})
