@@ -3,8 +3,8 @@
 # the reference implementations tests compare against (ref/).
 
 # Slow, simple references of the model and the skin optics (tests, benches).
-add_library(blushref STATIC ref/rigref.c ref/skin_mc.c)
-blush_check_sources(ref ref/rigref.c ref/skin_mc.c)
+add_library(blushref STATIC ref/rigref.c ref/skin_mc.c ref/skin_unmix_ref.c)
+blush_check_sources(ref ref/rigref.c ref/skin_mc.c ref/skin_unmix_ref.c)
 target_include_directories(blushref PUBLIC ref)
 target_link_libraries(blushref PUBLIC skin rig m)
 
@@ -20,7 +20,7 @@ set(CLI_SOURCES
   blush/cli_render_curves.c blush/cli_skin.c blush/cli_subject.c blush/cli_synth.c blush/cv_chart.cpp)
 set(BENCH_SOURCES
   bench/cli_bench.c bench/cli_bench_pareto.c bench/cli_bench_render.c bench/cli_bench_rig.c
-  bench/cli_bench_skin.c bench/cli_bench_stress.c bench/pareto_maps.c bench/pareto_render.c
+  bench/cli_bench_skin.c bench/cli_bench_stress.c bench/cli_bench_unmix.c bench/pareto_maps.c bench/pareto_render.c
   bench/pareto_skin.c bench/pareto_svg.c bench/stress.c bench/cv_refs.cpp)
 blush_check_sources(blush ${CLI_SOURCES} blush/blush_main.c)
 blush_check_sources(bench ${BENCH_SOURCES})

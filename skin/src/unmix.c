@@ -1,19 +1,43 @@
 /* Colour to chromophores: inverting the albedo LUT.
  *
  * The table maps the unit square (u, v) = (cbrt(Cm/0.5), cbrt(Chd/0.32))
- * onto a surface in colour space. Under a dark epidermis the whole Chd axis
- * moves the colour by well under 1 ΔE while Cm moves it by tens, so a plain
- * nearest-sample start cannot place Chd. Instead, along each of a set of
- * rows of constant Chd, lightness falls strictly with melanin (melanin
- * absorbs at every wavelength), so the row's best Cm follows from inverting
- * L* by bisection; the rows' chroma misfits then rank Chd. The best two
- * rows seed damped Gauss-Newton (Levenberg-Marquardt) steps on the bilinear
- * table itself, constrained to the square, minimising the CIELAB distance,
- * and a final Nelder-Mead on CIEDE2000 (the reported metric). A colour the table cannot reach ends at
- * the closest reachable one; its ΔE2000 residual is reported and pixels
- * above SKIN_UNMIX_GAMUT_DE are counted. Because refinement runs on the same
- * bilinear table that `skin_albedo_eval` samples, maps → albedo → unmix
- * returns the maps wherever the table is one-to-one.
+ * onto a surface in colour space. Per pixel the answer is the (u, v) whose
+ * bilinear table colour is nearest to the pixel in CIEDE2000 (the reported
+ * metric); a colour the table cannot reach ends at the closest reachable
+ * one, its residual is reported and pixels above SKIN_UNMIX_GAMUT_DE are
+ * counted. Because the search runs on the same bilinear table that
+ * `skin_albedo_eval` samples, maps → albedo → unmix returns the maps
+ * wherever the table is one-to-one.
+ *
+ * A lookup, then a few Newton steps:
+ *
+ *  1. Start. Under a dark epidermis the whole Chd axis moves the colour by
+ *     well under 1 ΔE while Cm moves it by tens, so a nearest-sample start
+ *     cannot place Chd. Instead, along each of 64 precomputed rows of
+ *     constant Chd, lightness falls strictly with melanin (melanin absorbs
+ *     at every wavelength), so the row's best Cm follows from inverting L*
+ *     by bisection; the rows' chroma misfits rank Chd and the best two rows
+ *     are the starts. With shading (photographs) lightness is free, and the
+ *     starts are the best two of a 16 x 32 grid compared at the pixel's
+ *     luminance, from precomputed chromaticities (no cube root per sample).
+ *  2. Damped Gauss-Newton (Levenberg-Marquardt) on the CIELAB distance, with
+ *     the exact derivatives of the bilinear table (the XYZ of the four
+ *     texels, the chain rule through the CIELAB cube root), constrained to
+ *     the square. A colour on the table converges in a few steps to a match
+ *     far below 0.001 ΔE, and is done.
+ *  3. Otherwise (off the table, or a fold), the same steps on CIEDE2000
+ *     itself, written as the length of a 3-vector (its lightness, chroma
+ *     and hue terms, the rotation term folded in by a 2 x 2 Cholesky
+ *     factor), so that Gauss-Newton applies; the vector's derivatives come
+ *     from differences along the table's exact CIELAB tangents. CIELAB
+ *     distance weighs lightness and chroma differently, so its optimum
+ *     leaves up to ~0.5 ΔE2000 behind on skin colours; this step removes
+ *     that. The second start is refined only when the first did not match.
+ *
+ * The first version searched the same starts with difference derivatives
+ * and a Nelder-Mead on CIEDE2000, about 50 times slower at the same
+ * residuals; it is kept as the reference `blush bench unmix` measures this
+ * against (tools/ref/skin_unmix_ref.c).
  *
  * The search box is the texel-centre square [0.5/N, 1 - 0.5/N]²: outside it
  * the clamping sampler is flat, so a start there would see no gradient, and
@@ -30,32 +54,117 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* Start search: ROWS rows of constant Chd, SAMPLES along Cm in each. */
+/* Start search: ROWS rows of constant Chd, SAMPLES along Cm in each; with
+ * shading every SHADE_STEP-th of both. */
 #define UNMIX_ROWS 64
 #define UNMIX_SAMPLES 128
-#define UNMIX_ITERS 60
+#define UNMIX_LBINS 512
+#define SHADE_STEP 4
+#define SHADE_ROWS (UNMIX_ROWS / SHADE_STEP)
+#define SHADE_SAMPLES (UNMIX_SAMPLES / SHADE_STEP)
+/* Gauss-Newton iterations per stage: on-table colours take 3-6. */
+#define UNMIX_ITERS 40
+/* A CIELAB distance below this (squared, ΔE76²) is a match: step 3 is
+ * skipped. 1e-8 is 1e-4 ΔE, far below what any image stores. */
+#define UNMIX_MATCH2 1e-8
+/* Pixels per block (one stats slot each) and blocks per pool call between
+ * two progress reports. */
+#define UNMIX_BLOCK 1024
+#define UNMIX_SLICE 32
+
+/* CIELAB's f and its constants (skin_xyz_to_lab). */
+#define LAB_E (216.0 / 24389.0)
+#define LAB_K (24389.0 / 27.0)
 
 typedef struct unmix_ctx {
     const skin_lut *lut;
+    int size;
     double lo, hi; /* texel-centre box */
     double white[3];
+    double *xyz; /* size² texels' XYZ: the table is linear in XYZ as in RGB */
     double grid_lab[UNMIX_ROWS][UNMIX_SAMPLES][3];
+    /* Per row and L* bin (UNMIX_LBINS over 0-100): the last sample whose
+     * L* is at or above the bin's top, -1 when none; the row's bracket for
+     * any L* in the bin is at most a step or two on (replaces bisection). */
+    int8_t lstart[UNMIX_ROWS][UNMIX_LBINS];
+    /* Shading starts: per grid point X/(Y·Xn), Z/(Y·Zn) and their cube
+     * roots, so the colour scaled to any luminance is exact in CIELAB. */
+    double shade_q[SHADE_ROWS][SHADE_SAMPLES][4];
     const float *rgb;
     float *cm, *chd, *res, *shading; /* shading non-NULL: fit a per-pixel scale too */
     size_t n;
-    /* per chunk stats, merged after */
+    int block0; /* first block of the current pool call */
+    /* per block stats, merged after */
     size_t *oog;
     double *maxres, *sumres;
-    int chunk;
 } unmix_ctx;
 
-/* Table colour at (u, v) in CIELAB; with ty > 0 scaled first to luminance
- * ty (the shading fit: the scale that matches the pixel's luminance). */
+static double lab_f(double q) { return q > LAB_E ? cbrt(q) : (LAB_K * q + 16) / 116; }
+
+/* Table colour at (u, v) in CIELAB, with ty > 0 scaled first to luminance ty
+ * (the shading fit: the scale that matches the pixel's luminance), and its
+ * derivatives in u and v (ju, jv may be NULL). (u, v) must be in the box. */
+static void lab_jac(const unmix_ctx *c, double ty, double u, double v, double lab[3], double ju[3], double jv[3])
+{
+    const int n = c->size;
+    double s = u * n - 0.5, t = v * n - 0.5;
+    s = s < 0 ? 0 : s > n - 1 ? n - 1 : s;
+    t = t < 0 ? 0 : t > n - 1 ? n - 1 : t;
+    int i = (int)s, j = (int)t;
+    if (i > n - 2) i = n - 2;
+    if (j > n - 2) j = n - 2;
+    double fs = s - i, ft = t - j;
+    const double *p00 = c->xyz + ((size_t)j * n + i) * 3, *p01 = p00 + 3, *p10 = p00 + 3 * (size_t)n, *p11 = p10 + 3;
+    double x[3], xu[3], xv[3];
+    for (int k = 0; k < 3; k++) {
+        double top = p00[k] + fs * (p01[k] - p00[k]), bot = p10[k] + fs * (p11[k] - p10[k]);
+        x[k] = top + ft * (bot - top);
+        xu[k] = n * ((p01[k] - p00[k]) + ft * ((p11[k] - p10[k]) - (p01[k] - p00[k])));
+        xv[k] = n * (bot - top);
+    }
+    if (ty > 0 && x[1] > 1e-9) {
+        /* x' = x·ty/Y: dx' = (dx·Y - x·dY)·ty/Y². */
+        double k = ty / x[1], ku = -k * xu[1] / x[1], kv = -k * xv[1] / x[1];
+        for (int q = 0; q < 3; q++) {
+            xu[q] = k * xu[q] + x[q] * ku;
+            xv[q] = k * xv[q] + x[q] * kv;
+            x[q] *= k;
+        }
+    }
+    double f[3], fd[3];
+    for (int k = 0; k < 3; k++) {
+        double q = x[k] / c->white[k];
+        if (q > LAB_E) {
+            f[k] = cbrt(q);
+            fd[k] = f[k] / (3 * q) / c->white[k];
+        } else {
+            f[k] = (LAB_K * q + 16) / 116;
+            fd[k] = LAB_K / 116 / c->white[k];
+        }
+    }
+    lab[0] = 116 * f[1] - 16;
+    lab[1] = 500 * (f[0] - f[1]);
+    lab[2] = 200 * (f[1] - f[2]);
+    if (!ju) return;
+    double gu[3], gv[3];
+    for (int k = 0; k < 3; k++) {
+        gu[k] = fd[k] * xu[k];
+        gv[k] = fd[k] * xv[k];
+    }
+    ju[0] = 116 * gu[1];
+    ju[1] = 500 * (gu[0] - gu[1]);
+    ju[2] = 200 * (gu[1] - gu[2]);
+    jv[0] = 116 * gv[1];
+    jv[1] = 500 * (gv[0] - gv[1]);
+    jv[2] = 200 * (gv[1] - gv[2]);
+}
+
+/* Table colour at (u, v) in CIELAB through the public sampler, as
+ * skin_albedo_eval gives it: the residual reported is of this colour. */
 static void lab_at(const unmix_ctx *c, double ty, double u, double v, double lab[3])
 {
     float rgb[3];
     double r[3], xyz[3];
-    /* Sample in (u, v) directly: same as skin_lut_sample after its cbrt. */
     float cm = (float)(SKIN_CM_MAX * u * u * u), chd = (float)(SKIN_CHD_MAX * v * v * v);
     skin_lut_sample(c->lut, cm, chd, rgb);
     for (int k = 0; k < 3; k++) r[k] = rgb[k];
@@ -84,210 +193,312 @@ static double param_of(const unmix_ctx *c, double u, double max)
     return max * u * u * u;
 }
 
-/* Levenberg-Marquardt from (u, v); returns the final squared distance. */
-static double refine(const unmix_ctx *c, double ty, const double target[3], double *pu, double *pv)
+/* CIEDE2000 of lab1 against lab2 (skin_ciede2000's formula, kL = kC = kH =
+ * 1) as a vector r with |r| = ΔE2000: the terms tl, tc, th and RT enter as
+ * tl² + tc² + th² + RT·tc·th = |(tl, tc + RT·th/2, th·sqrt(1 - RT²/4))|²
+ * (|RT| <= 2, so the root is real). It runs a few times per step, so the
+ * angles are handled as unit vectors: the hue difference's half-angle sine
+ * from their dot and cross products, the mean hue as their bisector (the
+ * formula's mean of h1' and h2' the short way round is exactly that), T's
+ * cosines of multiples of it by angle addition; one atan2 remains, for the
+ * rotation term's hue in degrees. The same value as skin_ciede2000 to
+ * rounding, which still gives the residual that is reported. */
+static void de2000_vec(const double lab1[3], const double lab2[3], double r[3])
 {
-    double u = *pu, v = *pv, lab[3], lam = 1e-3;
-    lab_at(c, ty, u, v, lab);
-    double cost = dist2(lab, target);
-    /* Central differences narrower than one texel (1/N) but far above
-     * float rounding. */
-    const double h = 0.25 / c->lut->size;
-    for (int it = 0; it < UNMIX_ITERS && cost > 1e-12; it++) {
-        double lu0[3], lu1[3], lv0[3], lv1[3], ju[3], jv[3];
-        double ua = clampbox(c, u - h), ub = clampbox(c, u + h), va = clampbox(c, v - h), vb = clampbox(c, v + h);
-        lab_at(c, ty, ua, v, lu0);
-        lab_at(c, ty, ub, v, lu1);
-        lab_at(c, ty, u, va, lv0);
-        lab_at(c, ty, u, vb, lv1);
+    const double deg = M_PI / 180, p25 = 6103515625.0; /* 25^7 */
+    double L1 = lab1[0], a1 = lab1[1], b1 = lab1[2], L2 = lab2[0], a2 = lab2[1], b2 = lab2[2];
+    double C1 = sqrt(a1 * a1 + b1 * b1), C2 = sqrt(a2 * a2 + b2 * b2), Cb = (C1 + C2) / 2;
+    double Cb2 = Cb * Cb, Cb7 = Cb2 * Cb2 * Cb2 * Cb, G = 0.5 * (1 - sqrt(Cb7 / (Cb7 + p25)));
+    double a1p = (1 + G) * a1, a2p = (1 + G) * a2;
+    double C1p = sqrt(a1p * a1p + b1 * b1), C2p = sqrt(a2p * a2p + b2 * b2);
+    double dLp = L2 - L1, dCp = C2p - C1p, dHp = 0, ch, sh; /* ch, sh: cos, sin of the mean hue */
+    if (C1p * C2p == 0) {
+        /* One colour is grey: no hue difference, the mean hue is the other's. */
+        double x = a1p + a2p, y = b1 + b2, m = sqrt(x * x + y * y);
+        ch = m > 0 ? x / m : 1;
+        sh = m > 0 ? y / m : 0;
+    } else {
+        double x1 = a1p / C1p, y1 = b1 / C1p, x2 = a2p / C2p, y2 = b2 / C2p;
+        double cosd = x1 * x2 + y1 * y2, sind = x1 * y2 - y1 * x2; /* of h2' - h1' */
+        double s2 = 0.5 * (1 - cosd);
+        double shalf = sqrt(s2 > 0 ? s2 : 0) * (sind < 0 ? -1 : 1);
+        dHp = 2 * sqrt(C1p * C2p) * shalf;
+        double x = x1 + x2, y = y1 + y2, m = sqrt(x * x + y * y);
+        if (m > 1e-12) { ch = x / m; sh = y / m; }
+        else { ch = -y1; sh = x1; } /* opposite hues: either bisector; this one is h1' + 90° */
+    }
+    double Lbp = (L1 + L2) / 2, Cbp = (C1p + C2p) / 2;
+    double c2 = 2 * ch * ch - 1, s2h = 2 * sh * ch, c3 = ch * (4 * ch * ch - 3), s3 = sh * (3 - 4 * sh * sh);
+    double c4 = 2 * c2 * c2 - 1, s4 = 2 * s2h * c2;
+    double T = 1 - 0.17 * (ch * cos(30 * deg) + sh * sin(30 * deg)) + 0.24 * c2 +
+               0.32 * (c3 * cos(6 * deg) - s3 * sin(6 * deg)) - 0.20 * (c4 * cos(63 * deg) + s4 * sin(63 * deg));
+    double hdeg = atan2(sh, ch) / deg;
+    if (hdeg < 0) hdeg += 360;
+    double e = (hdeg - 275) / 25, dtheta = 30 * deg * exp(-e * e);
+    double Cbp2 = Cbp * Cbp, Cbp7 = Cbp2 * Cbp2 * Cbp2 * Cbp, RC = 2 * sqrt(Cbp7 / (Cbp7 + p25));
+    double SL = 1 + 0.015 * (Lbp - 50) * (Lbp - 50) / sqrt(20 + (Lbp - 50) * (Lbp - 50));
+    double SC = 1 + 0.045 * Cbp, SH = 1 + 0.015 * Cbp * T, RT = -sin(2 * dtheta) * RC;
+    double tl = dLp / SL, tc = dCp / SC, th = dHp / SH, q = 1 - 0.25 * RT * RT;
+    r[0] = tl;
+    r[1] = tc + 0.5 * RT * th;
+    r[2] = th * sqrt(q > 0 ? q : 0);
+}
+
+/* A residual function of (u, v) for the Gauss-Newton steps: the CIELAB
+ * difference itself (de = 0) or the CIEDE2000 vector (de = 1). */
+typedef struct fit_point {
+    double u, v, lab[3], ju[3], jv[3];
+    double r[3], ru[3], rv[3], cost; /* residual, its derivatives, |r|² */
+} fit_point;
+
+static void fit_eval(const unmix_ctx *c, double ty, const double target[3], int de, double u, double v, fit_point *p)
+{
+    p->u = u;
+    p->v = v;
+    lab_jac(c, ty, u, v, p->lab, p->ju, p->jv);
+    if (!de) {
         for (int k = 0; k < 3; k++) {
-            ju[k] = (lu1[k] - lu0[k]) / (ub - ua);
-            jv[k] = (lv1[k] - lv0[k]) / (vb - va);
+            p->r[k] = p->lab[k] - target[k];
+            p->ru[k] = p->ju[k];
+            p->rv[k] = p->jv[k];
         }
+    } else {
+        /* Derivatives of the vector along the exact CIELAB tangents, by a
+         * forward difference of 1e-4 ΔE-sized steps (far above rounding,
+         * far below the curvature of the metric). */
+        de2000_vec(p->lab, target, p->r);
+        double nu = sqrt(dist2(p->ju, (double[3]){ 0, 0, 0 })), nv = sqrt(dist2(p->jv, (double[3]){ 0, 0, 0 }));
+        double hu = nu > 0 ? 1e-4 / nu : 0, hv = nv > 0 ? 1e-4 / nv : 0, l[3], rr[3];
+        for (int k = 0; k < 3; k++) l[k] = p->lab[k] + hu * p->ju[k];
+        de2000_vec(l, target, rr);
+        for (int k = 0; k < 3; k++) p->ru[k] = hu > 0 ? (rr[k] - p->r[k]) / hu : 0;
+        for (int k = 0; k < 3; k++) l[k] = p->lab[k] + hv * p->jv[k];
+        de2000_vec(l, target, rr);
+        for (int k = 0; k < 3; k++) p->rv[k] = hv > 0 ? (rr[k] - p->r[k]) / hv : 0;
+    }
+    p->cost = p->r[0] * p->r[0] + p->r[1] * p->r[1] + p->r[2] * p->r[2];
+}
+
+/* Levenberg-Marquardt from (*pu, *pv), projected onto the box; returns the
+ * final |r|² and leaves the point in *pu, *pv. hold 1 keeps u, 2 keeps v
+ * (a line search along the other). */
+static double gauss_newton(const unmix_ctx *c, double ty, const double target[3], int de, int hold, double *pu,
+                           double *pv)
+{
+    fit_point p, q;
+    fit_eval(c, ty, target, de, *pu, *pv, &p);
+    double lam = 1e-3;
+    const double stop = de ? 1e-14 : 1e-16;
+    for (int it = 0; it < UNMIX_ITERS && p.cost > stop; it++) {
         double a = 0, b = 0, d = 0, gu = 0, gv = 0;
         for (int k = 0; k < 3; k++) {
-            double r = lab[k] - target[k];
-            a += ju[k] * ju[k];
-            b += ju[k] * jv[k];
-            d += jv[k] * jv[k];
-            gu += ju[k] * r;
-            gv += jv[k] * r;
+            a += p.ru[k] * p.ru[k];
+            b += p.ru[k] * p.rv[k];
+            d += p.rv[k] * p.rv[k];
+            gu += p.ru[k] * p.r[k];
+            gv += p.rv[k] * p.r[k];
         }
         int accepted = 0;
-        for (int tries = 0; tries < 8 && !accepted; tries++) {
-            double a2 = a + lam * (a + 1e-9), d2 = d + lam * (d + 1e-9), det = a2 * d2 - b * b;
-            if (!(det > 0)) { lam *= 10; continue; }
-            double du = -(d2 * gu - b * gv) / det, dv = -(a2 * gv - b * gu) / det;
-            double nu = clampbox(c, u + du), nv = clampbox(c, v + dv), nl[3];
-            lab_at(c, ty, nu, nv, nl);
-            double ncost = dist2(nl, target);
-            if (ncost < cost) {
-                double step = fabs(nu - u) + fabs(nv - v);
-                u = nu;
-                v = nv;
-                cost = ncost;
-                memcpy(lab, nl, sizeof lab);
+        double step = 0, gain = 0;
+        /* Active set: a coordinate on the box's edge whose descent leads
+         * out stays there, and the step is Newton's in the other one
+         * (projecting the 2-D step instead crawls along the edge). */
+        int fu = hold == 1 || (p.u <= c->lo && gu > 0) || (p.u >= c->hi && gu < 0);
+        int fv = hold == 2 || (p.v <= c->lo && gv > 0) || (p.v >= c->hi && gv < 0);
+        if (fu && fv) break;
+        for (int tries = 0; tries < 10 && !accepted; tries++) {
+            double a2 = a + lam * (a + 1e-9), d2 = d + lam * (d + 1e-9), du, dv;
+            if (fu) { du = 0; dv = -gv / d2; }
+            else if (fv) { du = -gu / a2; dv = 0; }
+            else {
+                double det = a2 * d2 - b * b;
+                if (!(det > 0)) { lam *= 10; continue; }
+                du = -(d2 * gu - b * gv) / det;
+                dv = -(a2 * gv - b * gu) / det;
+            }
+            double nu = clampbox(c, p.u + du), nv = clampbox(c, p.v + dv);
+            step = fabs(nu - p.u) + fabs(nv - p.v);
+            if (!(step > 0)) break;
+            fit_eval(c, ty, target, de, nu, nv, &q);
+            if (q.cost < p.cost) {
+                gain = p.cost - q.cost;
+                p = q;
                 lam = lam > 1e-7 ? lam * 0.3 : lam;
                 accepted = 1;
-                if (step < 1e-9) it = UNMIX_ITERS;
             } else {
                 lam *= 10;
             }
         }
-        if (!accepted) break;
+        /* Done when no step helps, the step is below float resolution of
+         * the table coordinate, or the cost stalls (a minimum on a texel
+         * border, where the bilinear pieces meet, is approached slowly:
+         * in CIELAB a relative gain of 1e-7 in |r|², in CIEDE2000 a gain
+         * of 1e-5 ΔE, since |r|² - |q|² = (|r| + |q|)(|r| - |q|)). */
+        if (!accepted || step < 1e-10 || gain < (de ? 2e-5 * sqrt(p.cost) : 1e-7 * p.cost)) break;
     }
-    *pu = u;
-    *pv = v;
+    *pu = p.u;
+    *pv = p.v;
+    return p.cost;
+}
+
+/* Step 3: Gauss-Newton on the CIEDE2000 vector. Off the table the optimum
+ * often lies on a texel border, where the bilinear pieces meet and the
+ * derivative across the border jumps: 2-D steps then zig-zag across it and
+ * stall. So from a point on a border (a box edge counts too), line
+ * searches along each axis in turn (the one along the border moves the
+ * point on it) and a 2-D round again, until a round gains under 1e-5 ΔE;
+ * returns |r|². */
+static int on_border(const unmix_ctx *c, double u)
+{
+    double s = u * c->size - 0.5;
+    return fabs(s - floor(s + 0.5)) < 1e-4;
+}
+
+static double polish_de2000(const unmix_ctx *c, double ty, const double target[3], double *pu, double *pv)
+{
+    double cost = gauss_newton(c, ty, target, 1, 0, pu, pv);
+    for (int round = 0; round < 4 && (on_border(c, *pu) || on_border(c, *pv)); round++) {
+        double before = cost;
+        gauss_newton(c, ty, target, 1, 1, pu, pv);
+        gauss_newton(c, ty, target, 1, 2, pu, pv);
+        cost = gauss_newton(c, ty, target, 1, 0, pu, pv);
+        if (sqrt(before) - sqrt(cost) < 1e-5) break;
+    }
     return cost;
 }
 
-/* Nelder-Mead on CIEDE2000 itself from the CIELAB optimum: the reported
- * residual is ΔE2000, so that is what the last steps minimise (CIELAB
- * distance weighs lightness and chroma differently and leaves up to ~0.5
- * ΔE2000 behind on skin colours). Returns the final ΔE2000. */
-static double polish_de2000(const unmix_ctx *c, double ty, const double target[3], double *pu, double *pv)
+/* Keeps the best two (distance, row, u) candidates. */
+static void keep_best(double dd, int r, double u, double bd[2], int best[2], double bu[2])
 {
-    double s[3][2], f[3], lab[3];
-    const double step = 0.5 / c->lut->size;
-    for (int i = 0; i < 3; i++) {
-        s[i][0] = clampbox(c, *pu + (i == 1 ? step : 0));
-        s[i][1] = clampbox(c, *pv + (i == 2 ? step : 0));
-        if (i && s[i][0] == s[0][0] && s[i][1] == s[0][1]) s[i][i - 1] = clampbox(c, s[i][i - 1] - step);
-        lab_at(c, ty, s[i][0], s[i][1], lab);
-        f[i] = skin_ciede2000(lab, target);
+    if (dd < bd[0]) {
+        bd[1] = bd[0]; best[1] = best[0]; bu[1] = bu[0];
+        bd[0] = dd; best[0] = r; bu[0] = u;
+    } else if (dd < bd[1]) {
+        bd[1] = dd; best[1] = r; bu[1] = u;
     }
-    for (int it = 0; it < UNMIX_ITERS; it++) {
-        for (int i = 1; i < 3; i++)
-            for (int j = i; j > 0 && f[j] < f[j - 1]; j--) {
-                double tf = f[j], t0 = s[j][0], t1 = s[j][1];
-                f[j] = f[j - 1]; s[j][0] = s[j - 1][0]; s[j][1] = s[j - 1][1];
-                f[j - 1] = tf; s[j - 1][0] = t0; s[j - 1][1] = t1;
-            }
-        if (fabs(s[2][0] - s[0][0]) + fabs(s[2][1] - s[0][1]) < 1e-7) break;
-        double cu = 0.5 * (s[0][0] + s[1][0]), cv = 0.5 * (s[0][1] + s[1][1]);
-        double ru = clampbox(c, 2 * cu - s[2][0]), rv = clampbox(c, 2 * cv - s[2][1]);
-        lab_at(c, ty, ru, rv, lab);
-        double fr = skin_ciede2000(lab, target);
-        if (fr < f[0]) {
-            double eu = clampbox(c, 3 * cu - 2 * s[2][0]), ev = clampbox(c, 3 * cv - 2 * s[2][1]);
-            lab_at(c, ty, eu, ev, lab);
-            double fe = skin_ciede2000(lab, target);
-            if (fe < fr) { s[2][0] = eu; s[2][1] = ev; f[2] = fe; }
-            else { s[2][0] = ru; s[2][1] = rv; f[2] = fr; }
-        } else if (fr < f[1]) {
-            s[2][0] = ru; s[2][1] = rv; f[2] = fr;
-        } else {
-            double ku = 0.5 * (cu + s[2][0]), kv = 0.5 * (cv + s[2][1]);
-            lab_at(c, ty, ku, kv, lab);
-            double fk = skin_ciede2000(lab, target);
-            if (fk < f[2]) { s[2][0] = ku; s[2][1] = kv; f[2] = fk; }
-            else
-                for (int i = 1; i < 3; i++) {
-                    s[i][0] = 0.5 * (s[0][0] + s[i][0]);
-                    s[i][1] = 0.5 * (s[0][1] + s[i][1]);
-                    lab_at(c, ty, s[i][0], s[i][1], lab);
-                    f[i] = skin_ciede2000(lab, target);
+}
+
+static void unmix_block(const unmix_ctx *c, int blk)
+{
+    size_t oog = 0;
+    double maxres = 0, sumres = 0;
+    size_t lo = (size_t)blk * UNMIX_BLOCK, hi = lo + UNMIX_BLOCK < c->n ? lo + UNMIX_BLOCK : c->n;
+    const double span = c->hi - c->lo;
+    for (size_t i = lo; i < hi; i++) {
+        double rgb[3] = { c->rgb[3 * i], c->rgb[3 * i + 1], c->rgb[3 * i + 2] }, xyz[3], target[3];
+        skin_linear_srgb_to_xyz(rgb, xyz);
+        skin_xyz_to_lab(xyz, c->white, target);
+        /* With shading the table colour is scaled to the pixel's Y, so
+         * only chromaticity is fitted; the scale is the shading. */
+        double ty = c->shading ? (xyz[1] > 1e-9 ? xyz[1] : 1e-9) : 0;
+        int best[2] = { 0, 0 };
+        double bd[2] = { INFINITY, INFINITY }, bu0[2] = { c->lo, c->lo };
+        if (c->shading) {
+            /* The grid's colours at luminance ty: L* is the pixel's, a* and
+             * b* from the stored ratios (exactly lab_at's, no cube root
+             * unless a ratio falls in CIELAB's linear part). */
+            double cy = cbrt(ty), fy = lab_f(ty / c->white[1]);
+            for (int r = 0; r < SHADE_ROWS; r++)
+                for (int k = 0; k < SHADE_SAMPLES; k++) {
+                    const double *q = c->shade_q[r][k];
+                    double qx = ty * q[0], qz = ty * q[1];
+                    double fx = qx > LAB_E ? cy * q[2] : (LAB_K * qx + 16) / 116;
+                    double fz = qz > LAB_E ? cy * q[3] : (LAB_K * qz + 16) / 116;
+                    double da = 500 * (fx - fy) - target[1], db = 200 * (fy - fz) - target[2];
+                    double dl = 116 * fy - 16 - target[0];
+                    keep_best(dl * dl + da * da + db * db, r * SHADE_STEP,
+                              c->lo + span * (k * SHADE_STEP) / (double)(UNMIX_SAMPLES - 1), bd, best, bu0);
                 }
+        } else {
+            /* Per row: invert L* along u, score the chroma misfit. */
+            int lbin = (int)(target[0] * (UNMIX_LBINS / 100.0));
+            lbin = lbin < 0 ? 0 : lbin >= UNMIX_LBINS ? UNMIX_LBINS - 1 : lbin;
+            for (int r = 0; r < UNMIX_ROWS; r++) {
+                const double(*row)[3] = c->grid_lab[r];
+                int k0 = 0;
+                double t;
+                if (target[0] >= row[0][0]) t = 0;
+                else if (target[0] <= row[UNMIX_SAMPLES - 1][0]) { k0 = UNMIX_SAMPLES - 2; t = 1; }
+                else {
+                    /* row[k0] at or above the target's L*, row[k0 + 1] below. */
+                    k0 = c->lstart[r][lbin];
+                    if (k0 < 0) k0 = 0;
+                    while (k0 < UNMIX_SAMPLES - 2 && row[k0 + 1][0] >= target[0]) k0++;
+                    double dl = row[k0][0] - row[k0 + 1][0];
+                    t = dl > 0 ? (row[k0][0] - target[0]) / dl : 0;
+                }
+                int k1 = k0 + 1;
+                double l[3];
+                for (int q = 0; q < 3; q++) l[q] = row[k0][q] + t * (row[k1][q] - row[k0][q]);
+                keep_best(dist2(l, target), r, c->lo + span * (k0 + t) / (UNMIX_SAMPLES - 1), bd, best, bu0);
+            }
         }
+        double bu = c->lo, bv = c->lo, bde = INFINITY, lu[2], lv[2];
+        for (int s = 0; s < 2; s++) {
+            double u = bu0[s], v = c->lo + span * best[s] / (double)(UNMIX_ROWS - 1);
+            double cost = gauss_newton(c, ty, target, 0, 0, &u, &v), de;
+            lu[s] = u;
+            lv[s] = v;
+            /* Both starts led to the same CIELAB optimum: so would step 3. */
+            if (s && fabs(u - lu[0]) + fabs(v - lv[0]) < 1e-7) break;
+            if (cost < UNMIX_MATCH2) {
+                /* On the table: ΔE2000 is as small as the CIELAB miss (on
+                 * skin colours within a factor of about 2 of it). */
+                de = sqrt(cost);
+            } else {
+                de = sqrt(polish_de2000(c, ty, target, &u, &v));
+            }
+            if (de < bde) { bde = de; bu = u; bv = v; }
+            if (bde < 1e-3) break; /* a match: the other start cannot do better */
+        }
+        c->cm[i] = (float)param_of(c, bu, SKIN_CM_MAX);
+        c->chd[i] = (float)param_of(c, bv, SKIN_CHD_MAX);
+        double fit[3];
+        lab_at(c, ty, bu, bv, fit);
+        double de = skin_ciede2000(fit, target);
+        if (c->res) c->res[i] = (float)de;
+        if (c->shading) {
+            float a[3];
+            skin_lut_sample(c->lut, c->cm[i], c->chd[i], a);
+            double ya = 0.2126729 * a[0] + 0.7151522 * a[1] + 0.0721750 * a[2];
+            c->shading[i] = (float)(ya > 1e-9 ? xyz[1] / ya : 0);
+        }
+        if (de > SKIN_UNMIX_GAMUT_DE) oog++;
+        if (de > maxres) maxres = de;
+        sumres += de;
     }
-    int b = f[1] < f[0] ? (f[2] < f[1] ? 2 : 1) : (f[2] < f[0] ? 2 : 0);
-    *pu = s[b][0];
-    *pv = s[b][1];
-    return f[b];
+    c->oog[blk] = oog;
+    c->maxres[blk] = maxres;
+    c->sumres[blk] = sumres;
 }
 
 static void unmix_chunk(void *ctx, int begin, int end)
 {
-    unmix_ctx *c = ctx;
-    int chunk = begin / c->chunk;
-    size_t oog = 0;
-    double maxres = 0, sumres = 0;
-    for (int ci = begin; ci < end; ci++) {
-        size_t lo = (size_t)ci * 1024, hi = lo + 1024 < c->n ? lo + 1024 : c->n;
-        for (size_t i = lo; i < hi; i++) {
-            double rgb[3] = { c->rgb[3 * i], c->rgb[3 * i + 1], c->rgb[3 * i + 2] }, xyz[3], target[3];
-            skin_linear_srgb_to_xyz(rgb, xyz);
-            skin_xyz_to_lab(xyz, c->white, target);
-            /* With shading the table colour is scaled to the pixel's Y, so
-             * only chromaticity is fitted; the scale is the shading. */
-            double ty = c->shading ? (xyz[1] > 1e-9 ? xyz[1] : 1e-9) : 0;
-            /* Per row: invert L* along u, score the chroma misfit. */
-            int best[2] = { 0, 0 };
-            double bd[2] = { INFINITY, INFINITY }, bu0[2] = { c->lo, c->lo };
-            /* Shading: lightness says nothing, so start from the best two of
-             * a coarse grid of the table scaled to the pixel's luminance. */
-            for (int r = 0; c->shading && r < UNMIX_ROWS; r += 4)
-                for (int k = 0; k < UNMIX_SAMPLES; k += 4) {
-                    double u = c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1), l[3];
-                    lab_at(c, ty, u, c->lo + (c->hi - c->lo) * r / (double)(UNMIX_ROWS - 1), l);
-                    double dd = dist2(l, target);
-                    if (dd < bd[0]) { bd[1] = bd[0]; best[1] = best[0]; bu0[1] = bu0[0]; bd[0] = dd; best[0] = r; bu0[0] = u; }
-                    else if (dd < bd[1]) { bd[1] = dd; best[1] = r; bu0[1] = u; }
-                }
-            for (int r = 0; !c->shading && r < UNMIX_ROWS; r++) {
-                double (*row)[3] = c->grid_lab[r];
-                int k0 = 0, k1 = UNMIX_SAMPLES - 1;
-                double t;
-                if (target[0] >= row[0][0]) { k1 = 1; t = 0; }
-                else if (target[0] <= row[UNMIX_SAMPLES - 1][0]) { k0 = UNMIX_SAMPLES - 2; t = 1; }
-                else {
-                    while (k1 - k0 > 1) {
-                        int m = (k0 + k1) / 2;
-                        if (row[m][0] >= target[0]) k0 = m; else k1 = m;
-                    }
-                    double dl = row[k0][0] - row[k1][0];
-                    t = dl > 0 ? (row[k0][0] - target[0]) / dl : 0;
-                }
-                k1 = k0 + 1;
-                double l[3];
-                for (int q = 0; q < 3; q++) l[q] = row[k0][q] + t * (row[k1][q] - row[k0][q]);
-                double dd = dist2(l, target);
-                double u = c->lo + (c->hi - c->lo) * (k0 + t) / (UNMIX_SAMPLES - 1);
-                if (dd < bd[0]) { bd[1] = bd[0]; best[1] = best[0]; bu0[1] = bu0[0]; bd[0] = dd; best[0] = r; bu0[0] = u; }
-                else if (dd < bd[1]) { bd[1] = dd; best[1] = r; bu0[1] = u; }
-            }
-            double bu = 0, bv = 0, bcost = INFINITY;
-            for (int s = 0; s < 2; s++) {
-                double u = bu0[s];
-                double v = c->lo + (c->hi - c->lo) * best[s] / (double)(UNMIX_ROWS - 1);
-                refine(c, ty, target, &u, &v);
-                double cost = polish_de2000(c, ty, target, &u, &v);
-                if (cost < bcost) { bcost = cost; bu = u; bv = v; }
-            }
-            c->cm[i] = (float)param_of(c, bu, SKIN_CM_MAX);
-            c->chd[i] = (float)param_of(c, bv, SKIN_CHD_MAX);
-            double fit[3];
-            lab_at(c, ty, bu, bv, fit);
-            double de = skin_ciede2000(fit, target);
-            if (c->res) c->res[i] = (float)de;
-            if (c->shading) {
-                float a[3];
-                skin_lut_sample(c->lut, c->cm[i], c->chd[i], a);
-                double ya = 0.2126729 * a[0] + 0.7151522 * a[1] + 0.0721750 * a[2];
-                c->shading[i] = (float)(ya > 1e-9 ? xyz[1] / ya : 0);
-            }
-            if (de > SKIN_UNMIX_GAMUT_DE) oog++;
-            if (de > maxres) maxres = de;
-            sumres += de;
-        }
-    }
-    /* Chunks of one pool call are disjoint ranges; one slot per chunk. */
-    c->oog[chunk] = oog;
-    c->maxres[chunk] = maxres;
-    c->sumres[chunk] = sumres;
+    const unmix_ctx *c = ctx;
+    for (int b = begin; b < end; b++) unmix_block(c, c->block0 + b);
 }
 
+/* Progress of the per-pixel fit: called between pool calls on the calling
+ * thread with the fraction f0 + (f1 - f0)·done. */
+typedef struct unmix_progress {
+    void (*fn)(void *ctx, double fraction);
+    void *ctx;
+    double f0, f1;
+} unmix_progress;
+
 static int unmix_impl(const skin_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
-                      float *residual_de, float *shading, skin_unmix_stats *stats, rig_error *err);
+                      float *residual_de, float *shading, skin_unmix_stats *stats, const unmix_progress *pr,
+                      rig_error *err);
 
 int skin_unmix(const skin_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
               float *residual_de, skin_unmix_stats *stats, rig_error *err)
 {
-    return unmix_impl(lut, rgb, n, pool, cm, chd, residual_de, NULL, stats, err);
+    return unmix_impl(lut, rgb, n, pool, cm, chd, residual_de, NULL, stats, NULL, err);
 }
 
 static int unmix_impl(const skin_lut *lut, const float *rgb, size_t n, rig_pool *pool, float *cm, float *chd,
-                      float *residual_de, float *shading, skin_unmix_stats *stats, rig_error *err)
+                      float *residual_de, float *shading, skin_unmix_stats *stats, const unmix_progress *pr,
+                      rig_error *err)
 {
     if (stats) memset(stats, 0, sizeof *stats);
     if (!lut || !lut->rgb || lut->size < 2 || !rgb || !cm || !chd)
@@ -295,38 +506,72 @@ static int unmix_impl(const skin_lut *lut, const float *rgb, size_t n, rig_pool 
     for (size_t i = 0; i < 3 * n; i++)
         if (!isfinite(rgb[i]))
             return rig_error_set(err, RIG_EINVAL, "unmix: pixel %zu has a non-finite value", i / 3);
-    int rc = 0;
+    size_t nb = (n + UNMIX_BLOCK - 1) / UNMIX_BLOCK;
+    if (nb > (size_t)INT32_MAX) return rig_error_set(err, RIG_ERANGE, "unmix: %zu pixels are too many", n);
+    int rc = 0, nblocks = (int)nb, size = lut->size;
     unmix_ctx *c = calloc(1, sizeof *c);
     if (!c) return rig_error_set(err, RIG_ENOMEM, "unmix: out of memory");
     c->lut = lut;
-    c->lo = 0.5 / lut->size;
-    c->hi = 1.0 - 0.5 / lut->size;
+    c->size = size;
+    c->lo = 0.5 / size;
+    c->hi = 1.0 - 0.5 / size;
+    c->xyz = malloc(sizeof(double) * 3 * (size_t)size * (size_t)size);
+    c->oog = calloc(nb + 1, sizeof *c->oog);
+    c->maxres = calloc(nb + 1, sizeof *c->maxres);
+    c->sumres = calloc(nb + 1, sizeof *c->sumres);
+    if (!c->xyz || !c->oog || !c->maxres || !c->sumres) {
+        rc = rig_error_set(err, RIG_ENOMEM, "unmix: out of memory");
+        goto done;
+    }
     if ((rc = skin_white_xyz(c->white, err)) < 0) goto done;
+    for (size_t t = 0; t < (size_t)size * (size_t)size; t++) {
+        double r[3] = { lut->rgb[3 * t], lut->rgb[3 * t + 1], lut->rgb[3 * t + 2] };
+        skin_linear_srgb_to_xyz(r, c->xyz + 3 * t);
+    }
     for (int r = 0; r < UNMIX_ROWS; r++)
-        for (int k = 0; k < UNMIX_SAMPLES; k++)
-            lab_at(c, 0, c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1),
-                   c->lo + (c->hi - c->lo) * r / (double)(UNMIX_ROWS - 1), c->grid_lab[r][k]);
+        for (int k = 0; k < UNMIX_SAMPLES; k++) {
+            double u = c->lo + (c->hi - c->lo) * k / (double)(UNMIX_SAMPLES - 1);
+            double v = c->lo + (c->hi - c->lo) * r / (double)(UNMIX_ROWS - 1);
+            lab_jac(c, 0, u, v, c->grid_lab[r][k], NULL, NULL);
+            if (r % SHADE_STEP || k % SHADE_STEP) continue;
+            /* The XYZ at this point, from L*a*b* back (exact inverse). */
+            const double *l = c->grid_lab[r][k];
+            double fy = (l[0] + 16) / 116, f3[3] = { fy + l[1] / 500, fy, fy - l[2] / 200 }, x[3];
+            for (int q = 0; q < 3; q++)
+                x[q] = c->white[q] * (f3[q] > 6.0 / 29 ? f3[q] * f3[q] * f3[q] : (116 * f3[q] - 16) / LAB_K);
+            double *sq = c->shade_q[r / SHADE_STEP][k / SHADE_STEP];
+            double y = x[1] > 1e-9 ? x[1] : 1e-9;
+            sq[0] = x[0] / (y * c->white[0]);
+            sq[1] = x[2] / (y * c->white[2]);
+            sq[2] = cbrt(sq[0]);
+            sq[3] = cbrt(sq[1]);
+        }
+    for (int r = 0; r < UNMIX_ROWS; r++) {
+        /* Bins run up in L*, samples down: the last sample at or above the
+         * bin's top only moves back as the top rises. */
+        int last = UNMIX_SAMPLES - 1;
+        for (int b = 0; b < UNMIX_LBINS; b++) {
+            double top = (b + 1) * (100.0 / UNMIX_LBINS);
+            while (last >= 0 && c->grid_lab[r][last][0] < top) last--;
+            c->lstart[r][b] = (int8_t)last;
+        }
+    }
     c->rgb = rgb;
     c->cm = cm;
     c->chd = chd;
     c->res = residual_de;
     c->shading = shading;
     c->n = n;
-    int nblocks = (int)((n + 1023) / 1024);
-    c->chunk = 4;
-    int nchunks = (nblocks + c->chunk - 1) / c->chunk;
-    c->oog = calloc((size_t)nchunks + 1, sizeof *c->oog);
-    c->maxres = calloc((size_t)nchunks + 1, sizeof *c->maxres);
-    c->sumres = calloc((size_t)nchunks + 1, sizeof *c->sumres);
-    if (!c->oog || !c->maxres || !c->sumres) {
-        rc = rig_error_set(err, RIG_ENOMEM, "unmix: out of memory");
-        goto done;
+    for (int b0 = 0; b0 < nblocks; b0 += UNMIX_SLICE) {
+        int nbk = nblocks - b0 < UNMIX_SLICE ? nblocks - b0 : UNMIX_SLICE;
+        c->block0 = b0;
+        rig_pool_run(pool, nbk, 1, unmix_chunk, c);
+        if (pr && pr->fn) pr->fn(pr->ctx, pr->f0 + (pr->f1 - pr->f0) * (double)(b0 + nbk) / nblocks);
     }
-    if (nblocks) rig_pool_run(pool, nblocks, c->chunk, unmix_chunk, c);
     if (stats) {
         stats->pixels = n;
         double sum = 0;
-        for (int k = 0; k < nchunks; k++) {
+        for (size_t k = 0; k < nb; k++) {
             stats->out_of_gamut += c->oog[k];
             if (c->maxres[k] > stats->max_residual_de) stats->max_residual_de = c->maxres[k];
             sum += c->sumres[k];
@@ -334,11 +579,10 @@ static int unmix_impl(const skin_lut *lut, const float *rgb, size_t n, rig_pool 
         stats->mean_residual_de = n ? sum / (double)n : 0;
     }
 done:
-    if (c) {
-        free(c->oog);
-        free(c->maxres);
-        free(c->sumres);
-    }
+    free(c->xyz);
+    free(c->oog);
+    free(c->maxres);
+    free(c->sumres);
     free(c);
     return rc;
 }
@@ -471,7 +715,7 @@ int skin_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error
     return 0;
 }
 
-/* ---- photographs: calibration, shading, skin mask (issue 11) ----
+/* ---- photographs: calibration, shading, skin mask ----
  *
  * A photo is not albedo: photo_c = exposure · gain_c · shading · albedo_c,
  * with white-balance gains per channel and a shading scale per pixel (the
@@ -524,20 +768,18 @@ static int skin_like(const float *lin)
 
 /* Fits n pixels of `lin` (already divided by exposure and gains): cm, chd,
  * residual, and shading when `shade` is set (else shading stays 1). */
-/* Fits n pixels of `lin` (already divided by exposure and gains): cm, chd,
- * residual, and shading when `shade` is set (else shading stays 1). */
 static int fit_pixels(const skin_lut *lut, const float *lin, size_t n, int shade, rig_pool *pool, float *cm,
-                      float *chd, float *res, float *shading, rig_error *err)
+                      float *chd, float *res, float *shading, const unmix_progress *pr, rig_error *err)
 {
     for (size_t i = 0; i < n; i++) shading[i] = 1.0f;
-    return unmix_impl(lut, lin, n, pool, cm, chd, res, shade ? shading : NULL, NULL, err);
+    return unmix_impl(lut, lin, n, pool, cm, chd, res, shade ? shading : NULL, NULL, pr, err);
 }
 
-/* Progress by steps: the calibration's rounds and grid fits, then the
- * per-pixel fit. */
-static void photo_step(const skin_unmix_photo_opts *o, int step, int nsteps)
+/* Progress: the calibration's rounds and grid fits, weighted by the pixels
+ * they fit against the final per-pixel fit's, which reports as it goes. */
+static void photo_step(const skin_unmix_photo_opts *o, double fraction)
 {
-    if (o->progress) o->progress(o->progress_ctx, nsteps > 0 ? (double)step / nsteps : 1.0);
+    if (o->progress) o->progress(o->progress_ctx, fraction);
 }
 
 int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_pool *pool,
@@ -560,11 +802,11 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
     for (size_t i = 0; i < 3 * n; i++)
         if (!isfinite(rgb[i])) return rig_error_set(err, RIG_EINVAL, "unmix: pixel %zu has a non-finite value", i / 3);
     int rc = 0;
-    /* Calibration: its rounds and 3 grid levels of 25 fits; then the final
-     * fit, weighted as half of a calibrated run (measured on a 256² portrait:
-     * 14 s calibrating, 16 s fitting). */
+    /* Calibration: its rounds and 3 grid levels of 25 fits, each step
+     * weighted by its pixels; then the final fit of all n. */
     int ncal = o->calibrate ? PHOTO_CAL_ROUNDS + 75 : 0, step = 0;
-    int nsteps = ncal + (ncal ? ncal : 1) + 1;
+    double cal_px = o->calibrate ? PHOTO_CAL_ROUNDS * (double)PHOTO_CAL_SAMPLES + 75.0 * PHOTO_GRID_SAMPLES : 0;
+    double fcal = cal_px / (cal_px + (double)n);
     float *src = malloc(sizeof(float) * 3 * n), *lin = malloc(sizeof(float) * 3 * n);
     size_t *idx = malloc(sizeof(size_t) * PHOTO_CAL_SAMPLES);
     float *sl = malloc(sizeof(float) * 3 * PHOTO_CAL_SAMPLES), *scm = malloc(sizeof(float) * 4 * PHOTO_CAL_SAMPLES);
@@ -611,10 +853,10 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
         if (!(e > 0)) e = 1;
         float *scm_cm = scm, *scm_chd = scm + ns, *scm_res = scm + 2 * ns, *scm_sh = scm + 3 * ns;
         for (int round = 0; round < PHOTO_CAL_ROUNDS; round++) {
-            photo_step(o, ++step, nsteps);
+            photo_step(o, fcal * step++ / ncal);
             for (size_t j = 0; j < ns; j++)
                 for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j] + c] / (e * g[c]));
-            if ((rc = fit_pixels(lut, sl, ns, 1, pool, scm_cm, scm_chd, scm_res, scm_sh, err)) < 0) goto done;
+            if ((rc = fit_pixels(lut, sl, ns, 1, pool, scm_cm, scm_chd, scm_res, scm_sh, NULL, err)) < 0) goto done;
             if ((rc = skin_albedo_eval(lut, scm_cm, scm_chd, ns, salb)) < 0) {
                 rc = rig_error_set(err, rc, "unmix: albedo evaluation failed");
                 goto done;
@@ -654,10 +896,10 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
             for (int a = -2; a <= 2; a++)
                 for (int b = -2; b <= 2; b++) {
                     double tg[3] = { g[0] * exp(span * a), 1, g[2] * exp(span * b) };
-                    photo_step(o, ++step, nsteps);
+                    photo_step(o, fcal * step++ / ncal);
                     for (size_t j = 0; j < nq; j++)
                         for (int c = 0; c < 3; c++) sl[3 * j + c] = (float)(src[3 * idx[j * qs] + c] / (e * tg[c]));
-                    if ((rc = fit_pixels(lut, sl, nq, 1, pool, scm_cm2, scm_chd2, scm_res2, scm_sh2, err)) < 0)
+                    if ((rc = fit_pixels(lut, sl, nq, 1, pool, scm_cm2, scm_chd2, scm_res2, scm_sh2, NULL, err)) < 0)
                         goto done;
                     /* Skin alone pins the white balance only weakly (a 2-D
                      * model with free shading fits a range of balances
@@ -677,11 +919,10 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
     }
     for (size_t i = 0; i < n; i++)
         for (int c = 0; c < 3; c++) lin[3 * i + c] = (float)(src[3 * i + c] / (e * g[c]));
-    step = nsteps - (ncal ? ncal : 1) - 1;
-    photo_step(o, step, nsteps);
-    if ((rc = fit_pixels(lut, lin, n, o->shading, pool, out->cm, out->chd, out->residual, out->shading, err)) < 0)
+    photo_step(o, fcal);
+    unmix_progress pr = { o->progress, o->progress_ctx, fcal, 1.0 };
+    if ((rc = fit_pixels(lut, lin, n, o->shading, pool, out->cm, out->chd, out->residual, out->shading, &pr, err)) < 0)
         goto done;
-    photo_step(o, nsteps, nsteps);
     out->skin_pixels = out->within = 0;
     for (size_t i = 0; i < n; i++) {
         const float *p = rgb + 3 * i;

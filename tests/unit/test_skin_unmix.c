@@ -251,6 +251,108 @@ static void test_fits_by_de2000(void)
     skin_lut_free(lut);
 }
 
+/* The slow, simple reference for the fast path: the best CIEDE2000 over a
+ * 160 x 160 grid of the table's (u, v) square, then a 21 x 21 grid a tenth
+ * as fine around each of the best three grid points. ty > 0 scales each
+ * table colour to luminance ty first (the photo path's shading fit). An
+ * upper bound on the true optimum, close to it. */
+static double table_de(const skin_lut *lut, const double white[3], const double target[3], double ty, double u,
+                       double v)
+{
+    float q[3];
+    skin_lut_sample(lut, (float)(SKIN_CM_MAX * u * u * u), (float)(SKIN_CHD_MAX * v * v * v), q);
+    double qq[3] = { q[0], q[1], q[2] }, xyz[3], l[3];
+    skin_linear_srgb_to_xyz(qq, xyz);
+    if (ty > 0 && xyz[1] > 1e-9) {
+        double k = ty / xyz[1];
+        for (int c = 0; c < 3; c++) xyz[c] *= k;
+    }
+    skin_xyz_to_lab(xyz, white, l);
+    return skin_ciede2000(l, target);
+}
+
+static double brute_force_de(const skin_lut *lut, const double white[3], const double target[3], double ty)
+{
+    enum { G = 160, F = 21 };
+    double bd[3] = { INFINITY, INFINITY, INFINITY }, bu[3] = { 0, 0, 0 }, bv[3] = { 0, 0, 0 };
+    for (int a = 0; a < G; a++)
+        for (int b = 0; b < G; b++) {
+            double u = (a + 0.5) / G, v = (b + 0.5) / G, d = table_de(lut, white, target, ty, u, v);
+            for (int k = 0; k < 3; k++)
+                if (d < bd[k]) {
+                    for (int m = 2; m > k; m--) { bd[m] = bd[m - 1]; bu[m] = bu[m - 1]; bv[m] = bv[m - 1]; }
+                    bd[k] = d; bu[k] = u; bv[k] = v;
+                    break;
+                }
+        }
+    double best = bd[0];
+    for (int k = 0; k < 3; k++)
+        for (int a = 0; a < F; a++)
+            for (int b = 0; b < F; b++) {
+                double u = bu[k] + (a - F / 2) * 0.1 / G, v = bv[k] + (b - F / 2) * 0.1 / G;
+                if (u < 0 || u > 1 || v < 0 || v > 1) continue;
+                double d = table_de(lut, white, target, ty, u, v);
+                if (d < best) best = d;
+            }
+    return best;
+}
+
+/* The fast path (a lookup and a few Newton steps) against that reference,
+ * without and with shading, on table colours, colours pushed off the table
+ * and a few no skin has: each residual within 0.05 ΔE2000 of the
+ * reference's optimum, and each the true ΔE2000 of the table colour at the
+ * returned (Cm, Chd) (with shading: of that colour times the returned
+ * shading), so no residual is understated. */
+static void test_fast_path_against_brute_force(void)
+{
+    skin_lut *lut = the_lut();
+    rig_error err;
+    double white[3];
+    ASSERT_OK(skin_white_xyz(white, &err));
+    enum { NC = 36 };
+    float rgb[3 * NC];
+    for (int i = 0; i < NC; i++) {
+        float a[3];
+        double u = rnd(), v = rnd();
+        skin_lut_sample(lut, (float)(SKIN_CM_MAX * u * u * u), (float)(SKIN_CHD_MAX * v * v * v), a);
+        double g[3] = { 1, 1, 1 };
+        if (i % 3 == 1) { g[0] = 1.0 + 0.3 * rnd(); g[1] = 0.85 + 0.1 * rnd(); g[2] = 0.6 + 0.3 * rnd(); }
+        if (i % 3 == 2) { g[0] = 0.7 + 0.2 * rnd(); g[1] = 1.0; g[2] = 1.1 + 0.3 * rnd(); }
+        for (int c = 0; c < 3; c++) rgb[3 * i + c] = (float)(a[c] * g[c]);
+    }
+    const float odd[4][3] = { { 0.05f, 0.1f, 0.7f }, { 0.9f, 0.9f, 0.9f }, { 0.02f, 0.02f, 0.02f }, { 0.3f, 0.05f, 0.05f } };
+    memcpy(rgb + 3 * (NC - 4), odd, sizeof odd);
+    float cm[NC], chd[NC], res[NC], buf[5 * NC];
+    ASSERT_OK(skin_unmix(lut, rgb, NC, NULL, cm, chd, res, NULL, &err));
+    skin_unmix_photo_opts o = { 0, 1, 0, { 1, 1, 1 }, 1, 0, NULL, NULL };
+    skin_unmix_photo_out po = { buf, buf + NC, buf + 2 * NC, buf + 3 * NC, buf + 4 * NC, { 0, 0, 0 }, 0, 0, 0, 0 };
+    ASSERT_OK(skin_unmix_photo(lut, rgb, NC, 1, NULL, &o, &po, &err));
+    double worst[2] = { -INFINITY, -INFINITY };
+    for (int i = 0; i < NC; i++) {
+        double r[3] = { rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2] }, xyz[3], target[3];
+        skin_linear_srgb_to_xyz(r, xyz);
+        skin_xyz_to_lab(xyz, white, target);
+        for (int shade = 0; shade < 2; shade++) {
+            double ty = shade ? xyz[1] : 0;
+            double ref = brute_force_de(lut, white, target, ty);
+            float fc = shade ? po.cm[i] : cm[i], fh = shade ? po.chd[i] : chd[i], fr = shade ? po.residual[i] : res[i];
+            /* The reported residual is the fit's own. */
+            float a[3];
+            skin_lut_sample(lut, fc, fh, a);
+            double k = shade ? po.shading[i] : 1.0, aa[3] = { k * a[0], k * a[1], k * a[2] }, ax[3], al[3];
+            skin_linear_srgb_to_xyz(aa, ax);
+            skin_xyz_to_lab(ax, white, al);
+            ASSERT_NEAR(fr, skin_ciede2000(al, target), 2e-3);
+            if (fr - ref > worst[shade]) worst[shade] = fr - ref;
+            if (fr > ref + 0.05)
+                fprintf(stderr, "  colour %d%s: fast %.4f, reference %.4f\n", i, shade ? " (shading)" : "", fr, ref);
+            ASSERT_LE(fr, ref + 0.05);
+        }
+    }
+    fprintf(stderr, "  fast minus reference, worst: %+.4f ΔE2000 (albedo), %+.4f (shading)\n", worst[0], worst[1]);
+    skin_lut_free(lut);
+}
+
 /* A synthetic lit photo: table albedo at random (Cm, Chd) times a white
  * balance (1.25, 1, 0.8), an exposure 0.6 and a smooth shading field
  * 0.5-1.3. Auto calibration must find the white balance (its ratios;
@@ -383,6 +485,7 @@ static const test_case cases[] = {
     TEST(test_photo_calibration),
     TEST(test_read_jpeg),
     TEST(test_fits_by_de2000),
+    TEST(test_fast_path_against_brute_force),
     TEST(test_round_trip),
     TEST(test_out_of_gamut),
     TEST(test_bad_input),

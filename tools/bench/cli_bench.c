@@ -11,6 +11,7 @@ static const cli_command benches[] = {
     { "stress", cli_bench_stress_main, "numerical stress: degenerate maps, many random states" },
     { "render", cli_bench_render_main, "GPU frames: ms per frame, SSS/specular on/off, rig cost" },
     { "skin", cli_bench_skin_main, "skin model vs Monte Carlo, LUT size vs error, table build time" },
+    { "unmix", cli_bench_unmix_main, "unmix's fast path vs the exhaustive reference: time, ratio, residuals" },
     { "pareto", cli_bench_pareto_main, "every time/accuracy knob: error vs time, Pareto fronts, CSV/JSON/SVG" },
     { NULL, NULL, NULL },
 };

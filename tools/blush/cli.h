@@ -37,6 +37,7 @@ int cli_bench_stress_main(int argc, char **argv);
 int cli_bench_render_main(int argc, char **argv);
 int cli_bench_skin_main(int argc, char **argv);
 int cli_bench_pareto_main(int argc, char **argv);
+int cli_bench_unmix_main(int argc, char **argv);
 
 /* Prints "blush: <message>" on stderr. */
 void cli_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
