@@ -196,6 +196,13 @@ typedef struct rig_exr_channel {
 } rig_exr_channel;
 int rig_exr_write(const char *path, int width, int height,
                   const rig_exr_channel *ch, int n, int half_out, rig_error *err);
+/* The same, calling progress(progress_ctx, fraction) on the calling thread
+ * after each chunk of scanlines is compressed and written (fraction 0..1):
+ * ZIP compression of a large map takes seconds, and a command's progress
+ * line should move meanwhile. */
+int rig_exr_write_progress(const char *path, int width, int height, const rig_exr_channel *ch, int n,
+                           int half_out, void (*progress)(void *ctx, double fraction), void *progress_ctx,
+                           rig_error *err);
 /* The same file in memory (for the server's OpenEXR encoding). *buf is
  * malloc'd; the caller frees it. */
 int rig_exr_write_mem(int width, int height, const rig_exr_channel *ch, int n,

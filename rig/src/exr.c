@@ -196,6 +196,10 @@ static int write_part_pixels(exr_context_t ctx, int p, const rig__exr_part *part
         }
         rv = exr_encoding_run(ctx, p, &enc);
         if (rv != EXR_ERR_SUCCESS) { rc = -1; break; }
+        if (part->progress) {
+            int done = y + lines < part->height ? y + lines : part->height;
+            part->progress(part->progress_ctx, (double)done / part->height);
+        }
     }
     if (started) exr_encoding_destroy(ctx, &enc);
     if (rc < 0)
@@ -287,6 +291,15 @@ int rig_exr_write(const char *path, int width, int height, const rig_exr_channel
                   int half_out, rig_error *err)
 {
     rig__exr_part part = { .width = width, .height = height, .ch = ch, .nch = n, .half = half_out };
+    return rig__exr_write_parts(path, &part, 1, NULL, NULL, err);
+}
+
+int rig_exr_write_progress(const char *path, int width, int height, const rig_exr_channel *ch, int n,
+                           int half_out, void (*progress)(void *ctx, double fraction), void *progress_ctx,
+                           rig_error *err)
+{
+    rig__exr_part part = { .width = width, .height = height, .ch = ch, .nch = n, .half = half_out,
+                           .progress = progress, .progress_ctx = progress_ctx };
     return rig__exr_write_parts(path, &part, 1, NULL, NULL, err);
 }
 

@@ -27,6 +27,10 @@ typedef struct rig__exr_part {
     const rig__exr_attr *attrs;
     int nattrs;
     int half;
+    /* Called after each chunk of scanlines with the part's fraction written
+     * (0..1), on the writing thread; NULL for none. */
+    void (*progress)(void *ctx, double fraction);
+    void *progress_ctx;
 } rig__exr_part;
 
 /* Writes parts to `path` (atomically: temporary + fsync + rename) or, when

@@ -70,7 +70,7 @@
 /* Pixels per block (one stats slot each) and blocks per pool call between
  * two progress reports. */
 #define UNMIX_BLOCK 1024
-#define UNMIX_SLICE 32
+#define UNMIX_SLICE 8
 
 /* CIELAB's f and its constants (skin_xyz_to_lab). */
 #define LAB_E (216.0 / 24389.0)

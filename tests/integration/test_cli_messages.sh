@@ -74,4 +74,29 @@ err=$(BLUSH_PROGRESS=always "$BIN/blush" transfer "$S" --neutral "$T/s/neutral.e
 [ -z "$err" ] || fail "transfer --quiet printed: $err"
 err=$(BLUSH_PROGRESS=always "$BIN/blush" eval "$S" --out "$T/h.exr" 2>&1 >/dev/null)
 grep -qF "blush: eval done (" <<<"$err" || fail "eval: no final progress line: $err"
+# 13: the progress covers the whole job, also its long parts (an albedo's
+# lookup and EXR compression, unmix's per-pixel fit and writing): the
+# percentages never fall, rise by at most 20 at a time, reach 100 and are
+# followed by the final line.
+progress_covers() { # NAME STDERR
+    local pcts
+    pcts=$(tr '\r' '\n' <<<"$2" | sed -n "s/^blush: $1 *\([0-9]*\)% (.*/\1/p")
+    [ -n "$pcts" ] || fail "$1: no percentages: $2"
+    awk -v what="$1" 'NR == 1 { if ($1 > 20) { print "FAIL: " what " starts at " $1 "%"; bad = 1 } }
+        NR > 1 { if ($1 < prev) { print "FAIL: " what " went back from " prev "% to " $1 "%"; bad = 1 }
+                 if ($1 - prev > 20) { print "FAIL: " what " jumped from " prev "% to " $1 "%"; bad = 1 } }
+        { prev = $1 } END { if (prev != 100) { print "FAIL: " what " ended at " prev "%"; bad = 1 } exit bad }' <<<"$pcts" ||
+        exit 1
+    tr '\r' '\n' <<<"$2" | tail -2 | grep -q "^blush: $1 done (" || fail "$1: no final line after 100 %: $2"
+}
+err=$(BLUSH_PROGRESS=always "$BIN/blush" eval "$S" --size 256x256 --out "$T/h.exr" --albedo "$T/a.exr" \
+      --albedo-preview "$T/a.png" 2>&1 >/dev/null) || fail "eval --albedo: $err"
+progress_covers eval "$err"
+err=$(BLUSH_PROGRESS=always "$BIN/blush" unmix "$T/a.exr" --out "$T/u.exr" --residual 2>&1 >/dev/null) ||
+    fail "unmix: $err"
+progress_covers unmix "$err"
+err=$(BLUSH_PROGRESS=always "$BIN/blush" unmix "$T/a.png" --out "$T/u.exr" 2>&1 >/dev/null) || fail "unmix png: $err"
+progress_covers unmix "$err"
+err=$("$BIN/blush" unmix "$T/a.exr" --out "$T/u.exr" 2>&1 >/dev/null)
+[ -z "$err" ] || fail "unmix printed progress to a non-terminal: $err"
 echo "ok: messages, extensions, exit codes, progress"

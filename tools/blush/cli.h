@@ -55,15 +55,27 @@ int cli_wants_help(int argc, char **argv);
 
 /* A progress line on stderr for work that takes more than a second:
  * shown only when stderr is a terminal or BLUSH_PROGRESS=1 (=always: from
- * the first update, not after a second), never after
- * cli_progress_quiet(). */
+ * the first update and at every whole percent, not after a second and at
+ * most four times a second, so logs and tests do not depend on the
+ * machine's speed), never after cli_progress_quiet(). The percentage never
+ * goes back. A job of several steps gives each its span of the whole
+ * (cli_progress_span), and each step reports 0..1 of its own work. */
 typedef struct cli_progress {
     const char *what;
     double t0, last;
     int shown;
+    double f0, f1;  /* the current step's span of the whole (0, 1 at begin) */
+    double done;    /* the furthest fraction of the whole reported */
+    int pct;        /* the percentage last printed, -1 before the first */
 } cli_progress;
 void cli_progress_begin(cli_progress *p, const char *what);
+/* Fraction of the current step (0..1). */
 void cli_progress_update(cli_progress *p, double fraction);
+/* The next step covers f0..f1 of the whole; reports its start. */
+void cli_progress_span(cli_progress *p, double f0, double f1);
+/* A callback for library code (rig_exr_write_progress, skin's progress):
+ * ctx is the cli_progress. */
+void cli_progress_cb(void *ctx, double fraction);
 void cli_progress_end(cli_progress *p);
 /* --quiet: no progress lines from here on, terminal or not. */
 void cli_progress_quiet(void);

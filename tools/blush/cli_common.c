@@ -103,19 +103,44 @@ void cli_progress_begin(cli_progress *p, const char *what)
     p->what = what;
     p->t0 = p->last = cli_now();
     p->shown = 0;
+    p->f0 = 0;
+    p->f1 = 1;
+    p->done = 0;
+    p->pct = -1;
 }
 
 void cli_progress_update(cli_progress *p, double fraction)
 {
-    double t = cli_now();
-    /* Only after a second of work, at most a few times a second. */
+    if (!(fraction >= 0)) fraction = 0;
+    if (fraction > 1) fraction = 1;
+    double f = p->f0 + (p->f1 - p->f0) * fraction;
+    if (f > p->done) p->done = f;
     int on = progress_enabled();
-    if (!on || (on == 1 && t - p->t0 < 1.0) || (p->shown && t - p->last < 0.25)) return;
+    if (!on) return;
+    double t = cli_now();
+    int pct = (int)(p->done * 100.0 + 1e-9);
+    if (on == 2) {
+        /* Every whole percent, whatever the time. */
+        if (pct == p->pct) return;
+    } else if (t - p->t0 < 1.0 || (p->shown && t - p->last < 0.25)) {
+        /* Only after a second of work, at most a few times a second. */
+        return;
+    }
     p->last = t;
     p->shown = 1;
-    fprintf(stderr, "\rblush: %s %3.0f%% (%.1f s)", p->what, fraction * 100.0, t - p->t0);
+    p->pct = pct;
+    fprintf(stderr, "\rblush: %s %3d%% (%.1f s)", p->what, pct, t - p->t0);
     fflush(stderr);
 }
+
+void cli_progress_span(cli_progress *p, double f0, double f1)
+{
+    p->f0 = f0;
+    p->f1 = f1;
+    cli_progress_update(p, 0);
+}
+
+void cli_progress_cb(void *ctx, double fraction) { cli_progress_update((cli_progress *)ctx, fraction); }
 
 void cli_progress_end(cli_progress *p)
 {

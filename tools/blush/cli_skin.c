@@ -1,6 +1,7 @@
 /* blush skin, blush lut, blush unmix: the skin colour model from the
  * command line (MODEL.md section 5, INTERFACES.md). */
 #include "cli.h"
+#include "cli_albedo.h"
 #include "cv_chart.h"
 #include "skin.h"
 
@@ -170,7 +171,13 @@ int cli_lut_main(int argc, char **argv)
     return CLI_OK;
 }
 
-static void unmix_progress(void *ctx, double f) { cli_progress_update((cli_progress *)ctx, f); }
+/* Seconds of unmix work per pixel on two cores (blush bench unmix), for
+ * the progress line's spans: an albedo pixel, a photo pixel with shading
+ * (most background pixels are off the table and take the CIEDE2000
+ * steps), and the whole calibration. */
+#define UNMIX_COST_ALBEDO 5e-7
+#define UNMIX_COST_PHOTO 5e-6
+#define UNMIX_COST_CALIBRATION 0.4
 
 static const char UNMIX_USAGE[] =
     "usage: blush unmix PHOTO.png|PHOTO.jpg|PHOTO.exr --out MAPS.exr [--lut-size N] [--params NAME]\n"
@@ -429,7 +436,7 @@ int cli_unmix_main(int argc, char **argv)
     int photo = !ends_with_ci(in, ".exr");
     skin_unmix_photo_opts po = { calibrate >= 0 ? calibrate : photo, shading >= 0 ? shading : photo,
                                 blur >= 0 ? (int)blur : photo, { gains[0], gains[1], gains[2] }, exposure, mask_de,
-                                unmix_progress, NULL };
+                                cli_progress_cb, NULL };
     region reg[REGIONS_MAX];
     int nreg = 0;
     char emsg[512];
@@ -440,13 +447,25 @@ int cli_unmix_main(int argc, char **argv)
     rig_error err;
     float *rgb = NULL, *buf = NULL;
     skin_lut *lut = NULL;
-    int w = 0, h = 0, rc = CLI_FAIL;
+    int w = 0, h = 0, rc = CLI_FAIL, from_cache = 0;
+    /* Progress over the whole job: reading, the table, the fit (the
+     * library reports its calibration steps and per-pixel blocks), the
+     * EXR's chunks. The fit's share by its measured cost per pixel. */
+    cli_progress prog;
+    cli_progress_begin(&prog, "unmix");
+    po.progress_ctx = &prog;
+    double t_read0 = cli_now();
     if (skin_read_rgb_image(in, &rgb, &w, &h, &err) < 0) goto fail;
     cv_chart chart;
     double chart_mean = 0, chart_max = 0, chart_before = 0;
     if (want_chart && unmix_chart(in, rgb, w, h, &chart, &chart_mean, &chart_max, &chart_before, &err) < 0) goto fail;
-    if (skin_lut_cached_model(set, (int)size, cli_pool(), &lut, NULL, &err) < 0) goto fail;
+    double t_lut0 = cli_now();
+    if (skin_lut_cached_model(set, (int)size, cli_pool(), &lut, &from_cache, &err) < 0) goto fail;
     size_t n = (size_t)w * (size_t)h;
+    int nout = 3 + (po.shading ? 1 : 0) + (want_res ? 1 : 0);
+    double c_fit = (double)n * (po.shading ? UNMIX_COST_PHOTO : UNMIX_COST_ALBEDO) +
+                   (po.calibrate ? UNMIX_COST_CALIBRATION : 0);
+    double c_write = (double)n * nout * CLI_COST_EXR_CHANNEL, f_fit = c_fit / (c_fit + c_write);
     buf = malloc(sizeof(float) * n * 6);
     if (!buf) {
         rig_error_set(&err, RIG_ENOMEM, "%s: out of memory", in);
@@ -455,18 +474,18 @@ int cli_unmix_main(int argc, char **argv)
     skin_unmix_photo_out po_out = { buf, buf + n, buf + 2 * n, buf + 3 * n, buf + 4 * n, { 0, 0, 0 }, 0, 0, 0, 0 };
     float *scratch = buf + 5 * n;
     double t0 = cli_now();
-    cli_progress prog;
-    cli_progress_begin(&prog, "unmix");
-    po.progress_ctx = &prog;
+    cli_progress_span(&prog, 0, f_fit);
     int urc = skin_unmix_photo(lut, rgb, w, h, cli_pool(), &po, &po_out, &err);
-    cli_progress_end(&prog);
     if (urc < 0) goto fail;
     double t1 = cli_now();
     rig_exr_channel ch[5] = { { "hemoglobin", po_out.chd }, { "melanin", po_out.cm }, { "mask", po_out.mask } };
     int nch = 3;
     if (po.shading) ch[nch++] = (rig_exr_channel){ "shading", po_out.shading };
     if (want_res) ch[nch++] = (rig_exr_channel){ "residual", po_out.residual };
-    if (rig_exr_write(out, w, h, ch, nch, 0, &err) < 0) goto fail;
+    cli_progress_span(&prog, f_fit, 1);
+    if (rig_exr_write_progress(out, w, h, ch, nch, 0, cli_progress_cb, &prog, &err) < 0) goto fail;
+    cli_progress_end(&prog);
+    double t2 = cli_now();
     size_t oog = 0;
     double sum = 0, mx = 0;
     for (size_t i = 0; i < n; i++) {
@@ -532,7 +551,9 @@ int cli_unmix_main(int argc, char **argv)
         } else {
             printf("\"chart\":null,");
         }
-        printf("\"lut_size\":%ld,\"seconds\":%.3f}\n", size, t1 - t0);
+        printf("\"lut_size\":%ld,\"lut_from_cache\":%s,\"seconds\":%.3f,\"read_seconds\":%.3f,"
+               "\"lut_seconds\":%.3f,\"write_seconds\":%.3f}\n",
+               size, from_cache ? "true" : "false", t1 - t0, t_lut0 - t_read0, t0 - t_lut0, t2 - t1);
     } else {
         printf("unmix %s (%dx%d) -> %s  [set %s]\n", in, w, h, out, lut->model ? lut->model->name : "?");
         printf("  calibration       %s: gains R %.4f G %.4f B %.4f, exposure %.4f%s\n",
@@ -555,11 +576,15 @@ int cli_unmix_main(int argc, char **argv)
             printf("  medians           face Cm %.4f; forehead Cm %.4f Chd %.4f; cheeks Chd %.4f; lips Chd %.4f"
                    " (lips/forehead %.2f)\n", face_cm, fh_cm, fh_chd, cheek_chd, lips_chd, lips_chd / fh_chd);
         }
-        printf("  LUT %ldx%ld, %.2f s\n", size, size, t1 - t0);
+        printf("  table             %ldx%ld, %s in %.2f s\n", size, size, from_cache ? "read from the cache" : "built",
+               t0 - t_lut0);
+        printf("  time              unmix %.2f s (%s), reading %.2f s, writing %.2f s\n", t1 - t0,
+               po.calibrate ? "calibration and per-pixel fit" : "per-pixel fit", t_lut0 - t_read0, t2 - t1);
     }
     rc = CLI_OK;
     goto done;
 fail:
+    if (prog.shown) fputc('\n', stderr); /* the error on a line of its own */
     cli_error("unmix: %s", err.msg);
 done:
     free(rgb);

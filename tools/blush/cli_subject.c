@@ -4,6 +4,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/stat.h>
 
 #include "cli_albedo.h"
 
@@ -257,10 +258,23 @@ int cli_eval_main(int argc, char **argv)
     int rc = CLI_FAIL;
     cli_progress prog;
     cli_progress_begin(&prog, "eval");
+    /* Spans by cost: reading the file, then per output pixel the
+     * evaluation, each EXR channel, each preview and the albedo's lookup
+     * (CLI_COST_*), reading by the file's size (its share shows once the
+     * output size is known). */
+    struct stat fst;
+    double c_read = stat(subj, &fst) == 0 ? (double)fst.st_size * CLI_COST_READ_BYTE : 0;
+    cli_progress_span(&prog, 0, 0);
     if (rig_subject_read(subj, &s, &err) < 0) goto fail;
-    cli_progress_update(&prog, 0.3);
     if (!ow) { ow = s->width; oh = s->height; }
     size_t n = (size_t)ow * (size_t)oh;
+    double c_eval = n * CLI_COST_EVAL, c_out = outp ? n * CLI_COST_EXR_CHANNEL : 0, c_prev = preview ? n * CLI_COST_PNG : 0;
+    double c_alb = albedo || apreview ? n * (CLI_COST_LOOKUP + CLI_COST_RESAMPLE) : 0;
+    if (albedo) c_alb += n * 3 * CLI_COST_EXR_CHANNEL;
+    if (apreview) c_alb += n * CLI_COST_PNG;
+    double total = c_read + c_eval + c_out + c_prev + c_alb, at = c_read / total;
+    cli_progress_span(&prog, at, at + c_eval / total);
+    at += c_eval / total;
     h = malloc(sizeof(float) * n);
     if (!h) { rig_error_set(&err, RIG_ENOMEM, "out of memory"); goto fail; }
     if (rig_eval_sized(s, &st, ow, oh, cli_pool(), h, &err) < 0) {
@@ -270,12 +284,17 @@ int cli_eval_main(int argc, char **argv)
         rig_error_set(&err, err.code, "%s: %s", subj, msg);
         goto fail;
     }
-    cli_progress_update(&prog, 0.6);
     if (outp) {
+        cli_progress_span(&prog, at, at + c_out / total);
+        at += c_out / total;
         rig_exr_channel ch = { "hemoglobin", h };
-        if (rig_exr_write(outp, ow, oh, &ch, 1, half, &err) < 0) goto fail;
+        if (rig_exr_write_progress(outp, ow, oh, &ch, 1, half, cli_progress_cb, &prog, &err) < 0) goto fail;
     }
-    if (preview && rig_hemoglobin_preview_png(preview, h, ow, oh, plo, phi, &err) < 0) goto fail;
+    if (preview) {
+        cli_progress_span(&prog, at, at + c_prev / total);
+        at += c_prev / total;
+        if (rig_hemoglobin_preview_png(preview, h, ow, oh, plo, phi, &err) < 0) goto fail;
+    }
     if (albedo || apreview) {
         if (!s->melanin) {
             rig_error_set(&err, RIG_ENOTFOUND, "%s: no melanin channel, so no albedo can be made", subj);
@@ -283,17 +302,20 @@ int cli_eval_main(int argc, char **argv)
         }
         cm = malloc(sizeof(float) * n);
         if (!cm) { rig_error_set(&err, RIG_ENOMEM, "out of memory"); goto fail; }
+        cli_progress_span(&prog, at, at + c_alb / total);
         if (rig_resample(s->melanin, s->width, s->height, cm, ow, oh) < 0) {
             rig_error_set(&err, RIG_ENOMEM, "%s: melanin to %dx%d: out of memory", subj, ow, oh);
             goto fail;
         }
-        if (cli_albedo_write(cm, h, ow, oh, albedo, apreview, half, &err) < 0) goto fail;
+        if (cli_albedo_write(cm, h, ow, oh, albedo, apreview, half, &prog, &err) < 0) goto fail;
     }
+    cli_progress_span(&prog, 1, 1);
     cli_progress_end(&prog);
     print_applied(outp ? outp : albedo ? albedo : preview ? preview : apreview, ow, oh, s, &st);
     rc = CLI_OK;
     goto done;
 fail:
+    if (prog.shown) fputc('\n', stderr); /* the error on a line of its own */
     cli_error("%s", err.msg);
 done:
     free(h); free(cm);
