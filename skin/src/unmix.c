@@ -67,6 +67,11 @@
 /* A CIELAB distance below this (squared, ΔE76²) is a match: step 3 is
  * skipped. 1e-8 is 1e-4 ΔE, far below what any image stores. */
 #define UNMIX_MATCH2 1e-8
+/* A fit missing by more than this ΔE2000 is off the table: a third start. */
+#define UNMIX_OFF_DE 0.05
+/* ... and from the edge's line-search optimum the 2-D steps run when it is
+ * within this of the best so far. */
+#define UNMIX_EDGE_DE 0.3
 /* Pixels per block (one stats slot each) and blocks per pool call between
  * two progress reports. */
 #define UNMIX_BLOCK 1024
@@ -393,6 +398,7 @@ static void unmix_block(const unmix_ctx *c, int blk)
         double ty = c->shading ? (xyz[1] > 1e-9 ? xyz[1] : 1e-9) : 0;
         int best[2] = { 0, 0 };
         double bd[2] = { INFINITY, INFINITY }, bu0[2] = { c->lo, c->lo };
+        double rowu[UNMIX_ROWS], rowl[UNMIX_ROWS][3]; /* each row's L*-matched point (no shading) */
         if (c->shading) {
             /* The grid's colours at luminance ty: L* is the pixel's, a* and
              * b* from the stored ratios (exactly lab_at's, no cube root
@@ -430,7 +436,9 @@ static void unmix_block(const unmix_ctx *c, int blk)
                 int k1 = k0 + 1;
                 double l[3];
                 for (int q = 0; q < 3; q++) l[q] = row[k0][q] + t * (row[k1][q] - row[k0][q]);
-                keep_best(dist2(l, target), r, c->lo + span * (k0 + t) / (UNMIX_SAMPLES - 1), bd, best, bu0);
+                rowu[r] = c->lo + span * (k0 + t) / (UNMIX_SAMPLES - 1);
+                memcpy(rowl[r], l, sizeof l);
+                keep_best(dist2(l, target), r, rowu[r], bd, best, bu0);
             }
         }
         double bu = c->lo, bv = c->lo, bde = INFINITY, lu[2], lv[2];
@@ -450,6 +458,18 @@ static void unmix_block(const unmix_ctx *c, int blk)
             }
             if (de < bde) { bde = de; bu = u; bv = v; }
             if (bde < 1e-3) break; /* a match: the other start cannot do better */
+        }
+        if (bde > UNMIX_OFF_DE) {
+            /* Off the table CIEDE2000 can have a second, better optimum on
+             * the table's Chd = 0 edge that the CIELAB starts do not lead to
+             * (CIEDE2000 weighs the hue shift blood brings more than CIELAB
+             * does): a third start there, a line search along Cm first. */
+            double u = c->shading ? bu0[0] : rowu[0], v = c->lo;
+            double de = sqrt(gauss_newton(c, ty, target, 1, 2, &u, &v));
+            /* The 2-D steps from there only when the edge is near the best
+             * (far above it they lead back into the interior). */
+            if (de < bde + UNMIX_EDGE_DE) de = sqrt(polish_de2000(c, ty, target, &u, &v));
+            if (de < bde) { bde = de; bu = u; bv = v; }
         }
         c->cm[i] = (float)param_of(c, bu, SKIN_CM_MAX);
         c->chd[i] = (float)param_of(c, bv, SKIN_CHD_MAX);

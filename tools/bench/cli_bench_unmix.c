@@ -5,11 +5,12 @@
  * per pixel as well as in the mean.
  *
  * Inputs:
- *  - a synthetic albedo image per --size: three quarters table colours over
- *    the whole table (smooth Cm and Chd fields on the table's cube-root
- *    axes), one quarter pushed off the table (channel gains R 1.0-1.3,
- *    G 0.85-0.95, B 0.6-0.9, as a tinted photo), so both the on-table path
- *    and the projection of unreachable colours are timed;
+ *  - per --size N a synthetic N x N albedo of table colours over the whole
+ *    table (smooth Cm and Chd fields on the table's cube-root axes: what
+ *    `blush eval --albedo` writes), and an N x N/4 image of the same colours
+ *    pushed off the table (channel gains R 1.0-1.3, G 0.85-0.95, B 0.6-0.9,
+ *    as a tinted photo), so both the on-table path and the projection of
+ *    unreachable colours are timed;
  *  - the checked-in portrait (data/portraits/astronaut_face.png) through
  *    the photo path's per-pixel fit with shading (no calibration), and the
  *    whole photo pipeline with its defaults (the fast path only: the
@@ -41,8 +42,10 @@ typedef struct unmix_row {
     size_t oog[2];
 } unmix_row;
 
-/* The synthetic albedo: see the file comment. */
-static void synthetic(const skin_lut *lut, int w, int h, float *rgb)
+/* The synthetic images (see the file comment): table colours from smooth
+ * (Cm, Chd) fields over the whole table, and with tint the same pushed off
+ * the table. */
+static void synthetic(const skin_lut *lut, int w, int h, int tint, float *rgb)
 {
     rig_rng rng = { 20261225 };
     for (int y = 0; y < h; y++)
@@ -53,7 +56,7 @@ static void synthetic(const skin_lut *lut, int w, int h, float *rgb)
             float a[3];
             skin_lut_sample(lut, (float)(SKIN_CM_MAX * u * u * u), (float)(SKIN_CHD_MAX * v * v * v), a);
             float *p = rgb + 3 * ((size_t)y * w + x);
-            if (y >= 3 * h / 4) {
+            if (tint) {
                 p[0] = a[0] * (float)(1.0 + 0.3 * rig_rng_uniform(&rng));
                 p[1] = a[1] * (float)(0.85 + 0.1 * rig_rng_uniform(&rng));
                 p[2] = a[2] * (float)(0.6 + 0.3 * rig_rng_uniform(&rng));
@@ -151,8 +154,8 @@ int cli_bench_unmix_main(int argc, char **argv)
                    "  The product's unmix (a lookup and a few Newton steps) against the exhaustive\n"
                    "  reference it replaced, on the same pixels in one run: fit seconds of each (wall\n"
                    "  and CPU, on the worker pool), their ratio, and the CIEDE2000 residuals side by\n"
-                   "  side and per pixel. Inputs: a synthetic NxN albedo per --size (default 256; three\n"
-                   "  quarters table colours, one quarter tinted off the table) and, unless --no-photo,\n"
+                   "  side and per pixel. Inputs per --size N (default 256): an NxN albedo of table colours\n"
+                   "  and an Nx(N/4) image of them tinted off the table; unless --no-photo,\n"
                    "  the checked-in 256x256 portrait through the photo path's per-pixel fit with\n"
                    "  shading, and its whole default pipeline (fast path only). The reference takes\n"
                    "  about a minute per 1024x1024 on two cores.\n");
@@ -187,7 +190,7 @@ int cli_bench_unmix_main(int argc, char **argv)
     }
     double t_lut = cli_now() - t0;
     rig_pool *pool = cli_pool();
-    unmix_row rows[10];
+    unmix_row rows[2 * 8 + 1];
     int nrows = 0, rc = CLI_OK;
     memset(rows, 0, sizeof rows);
     if (!json) {
@@ -199,14 +202,14 @@ int cli_bench_unmix_main(int argc, char **argv)
         printf("  %-34s %8s  %-15s  %-17s  %-7s  %-15s  %-15s   %s\n", "input", "pixels", "fast wall/cpu s",
                "reference wall/cpu", "ratio", "fast mean/max", "ref. mean/max", "fast-ref max, mean, worse");
     }
-    for (int k = 0; k < nsizes && rc == CLI_OK; k++) {
-        int s = sizes[k];
-        float *rgb = malloc(sizeof(float) * 3 * (size_t)s * (size_t)s);
-        if (!rgb) { cli_error("bench unmix: out of memory for %dx%d", s, s); rc = CLI_FAIL; break; }
-        synthetic(lut, s, s, rgb);
+    for (int k = 0; k < 2 * nsizes && rc == CLI_OK; k++) {
+        int tint = k % 2, w = sizes[k / 2], h = tint ? (w + 3) / 4 : w;
+        float *rgb = malloc(sizeof(float) * 3 * (size_t)w * (size_t)h);
+        if (!rgb) { cli_error("bench unmix: out of memory for %dx%d", w, h); rc = CLI_FAIL; break; }
+        synthetic(lut, w, h, tint, rgb);
         unmix_row *r = &rows[nrows];
-        snprintf(r->name, sizeof r->name, "synthetic %dx%d albedo", s, s);
-        if (run_pair(lut, rgb, s, s, 0, pool, r, &err) < 0) { cli_error("bench unmix: %s", err.msg); rc = CLI_FAIL; }
+        snprintf(r->name, sizeof r->name, tint ? "tinted %dx%d, off the table" : "albedo %dx%d, table colours", w, h);
+        if (run_pair(lut, rgb, w, h, 0, pool, r, &err) < 0) { cli_error("bench unmix: %s", err.msg); rc = CLI_FAIL; }
         else if (!json) print_row(&rows[nrows++]);
         else nrows++;
         free(rgb);
