@@ -184,8 +184,12 @@ int skin_lut_write_exr(const skin_lut *lut, const char *path, rig_error *err);
 /* An sRGB preview of the table, scaled up, with labelled Cm and Chd axes. */
 int skin_lut_write_png(const skin_lut *lut, const char *path, rig_error *err);
 
-/* Colour to chromophores: per pixel the (Cm, Chd) whose table albedo is
- * nearest to rgb (linear sRGB) in CIELAB; non-finite input is refused. */
+/* Colour to chromophores: per pixel the (Cm, Chd) whose bilinear table
+ * albedo is nearest to rgb (linear sRGB) in CIEDE2000 (the residual it
+ * reports); non-finite input is refused. A lookup and a few Newton steps
+ * (docs/SKIN.md, "Unmixing"): about 1 µs of one core per pixel of skin
+ * colour, a few µs off the table; the pixels are shared over pool (NULL:
+ * the calling thread) in blocks of 1024. */
 typedef struct skin_unmix_stats {
     size_t pixels;
     size_t out_of_gamut;   /* residual above SKIN_UNMIX_GAMUT_DE */

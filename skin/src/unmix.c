@@ -32,7 +32,14 @@
  *     from differences along the table's exact CIELAB tangents. CIELAB
  *     distance weighs lightness and chroma differently, so its optimum
  *     leaves up to ~0.5 ΔE2000 behind on skin colours; this step removes
- *     that. The second start is refined only when the first did not match.
+ *     that. The second start is refined only when the first did not match;
+ *     a colour still off the table gets a third start on the Chd = 0 edge,
+ *     where CIEDE2000 (weighing blood's hue shift more than CIELAB does)
+ *     often has its better optimum.
+ *
+ * A pixel whose predecessor in its block matched first tries a few CIELAB
+ * steps from that answer (neighbours are alike); a match ends the search.
+ * Blocks start afresh, so results do not depend on the thread count.
  *
  * The first version searched the same starts with difference derivatives
  * and a Nelder-Mead on CIEDE2000, about 50 times slower at the same
@@ -64,6 +71,8 @@
 #define SHADE_SAMPLES (UNMIX_SAMPLES / SHADE_STEP)
 /* Gauss-Newton iterations per stage: on-table colours take 3-6. */
 #define UNMIX_ITERS 40
+/* Steps from the previous pixel's answer before the full search. */
+#define UNMIX_WARM_ITERS 6
 /* A CIELAB distance below this (squared, ΔE76²) is a match: step 3 is
  * skipped. 1e-8 is 1e-4 ΔE, far below what any image stores. */
 #define UNMIX_MATCH2 1e-8
@@ -287,14 +296,14 @@ static void fit_eval(const unmix_ctx *c, double ty, const double target[3], int 
 /* Levenberg-Marquardt from (*pu, *pv), projected onto the box; returns the
  * final |r|² and leaves the point in *pu, *pv. hold 1 keeps u, 2 keeps v
  * (a line search along the other). */
-static double gauss_newton(const unmix_ctx *c, double ty, const double target[3], int de, int hold, double *pu,
-                           double *pv)
+static double gauss_newton_n(const unmix_ctx *c, double ty, const double target[3], int de, int hold, int maxit,
+                             double *pu, double *pv)
 {
     fit_point p, q;
     fit_eval(c, ty, target, de, *pu, *pv, &p);
     double lam = 1e-3;
     const double stop = de ? 1e-14 : 1e-16;
-    for (int it = 0; it < UNMIX_ITERS && p.cost > stop; it++) {
+    for (int it = 0; it < maxit && p.cost > stop; it++) {
         double a = 0, b = 0, d = 0, gu = 0, gv = 0;
         for (int k = 0; k < 3; k++) {
             a += p.ru[k] * p.ru[k];
@@ -346,6 +355,12 @@ static double gauss_newton(const unmix_ctx *c, double ty, const double target[3]
     return p.cost;
 }
 
+static double gauss_newton(const unmix_ctx *c, double ty, const double target[3], int de, int hold, double *pu,
+                           double *pv)
+{
+    return gauss_newton_n(c, ty, target, de, hold, UNMIX_ITERS, pu, pv);
+}
+
 /* Step 3: Gauss-Newton on the CIEDE2000 vector. Off the table the optimum
  * often lies on a texel border, where the bilinear pieces meet and the
  * derivative across the border jumps: 2-D steps then zig-zag across it and
@@ -383,12 +398,36 @@ static void keep_best(double dd, int r, double u, double bd[2], int best[2], dou
     }
 }
 
+/* Stores pixel i's answer (u, v) and its residual, through the public
+ * sampler as skin_albedo_eval gives it. */
+static void finish_pixel(const unmix_ctx *c, size_t i, double ty, const double xyz[3], const double target[3],
+                         double bu, double bv, size_t *oog, double *maxres, double *sumres)
+{
+    c->cm[i] = (float)param_of(c, bu, SKIN_CM_MAX);
+    c->chd[i] = (float)param_of(c, bv, SKIN_CHD_MAX);
+    double fit[3];
+    lab_at(c, ty, bu, bv, fit);
+    double de = skin_ciede2000(fit, target);
+    if (c->res) c->res[i] = (float)de;
+    if (c->shading) {
+        float a[3];
+        skin_lut_sample(c->lut, c->cm[i], c->chd[i], a);
+        double ya = 0.2126729 * a[0] + 0.7151522 * a[1] + 0.0721750 * a[2];
+        c->shading[i] = (float)(ya > 1e-9 ? xyz[1] / ya : 0);
+    }
+    if (de > SKIN_UNMIX_GAMUT_DE) (*oog)++;
+    if (de > *maxres) *maxres = de;
+    *sumres += de;
+}
+
 static void unmix_block(const unmix_ctx *c, int blk)
 {
     size_t oog = 0;
     double maxres = 0, sumres = 0;
     size_t lo = (size_t)blk * UNMIX_BLOCK, hi = lo + UNMIX_BLOCK < c->n ? lo + UNMIX_BLOCK : c->n;
     const double span = c->hi - c->lo;
+    int warm = 0; /* the previous pixel of the block matched, at (wu, wv) */
+    double wu = 0, wv = 0;
     for (size_t i = lo; i < hi; i++) {
         double rgb[3] = { c->rgb[3 * i], c->rgb[3 * i + 1], c->rgb[3 * i + 2] }, xyz[3], target[3];
         skin_linear_srgb_to_xyz(rgb, xyz);
@@ -396,6 +435,18 @@ static void unmix_block(const unmix_ctx *c, int blk)
         /* With shading the table colour is scaled to the pixel's Y, so
          * only chromaticity is fitted; the scale is the shading. */
         double ty = c->shading ? (xyz[1] > 1e-9 ? xyz[1] : 1e-9) : 0;
+        if (warm) {
+            /* The previous pixel matched: neighbours in an image are alike,
+             * so a few steps from its answer usually match too (a match
+             * is an answer: nothing is nearer than the colour itself). */
+            double u = wu, v = wv;
+            if (gauss_newton_n(c, ty, target, 0, 0, UNMIX_WARM_ITERS, &u, &v) < UNMIX_MATCH2) {
+                wu = u;
+                wv = v;
+                finish_pixel(c, i, ty, xyz, target, u, v, &oog, &maxres, &sumres);
+                continue;
+            }
+        }
         int best[2] = { 0, 0 };
         double bd[2] = { INFINITY, INFINITY }, bu0[2] = { c->lo, c->lo };
         double rowu[UNMIX_ROWS], rowl[UNMIX_ROWS][3]; /* each row's L*-matched point (no shading) */
@@ -471,21 +522,10 @@ static void unmix_block(const unmix_ctx *c, int blk)
             if (de < bde + UNMIX_EDGE_DE) de = sqrt(polish_de2000(c, ty, target, &u, &v));
             if (de < bde) { bde = de; bu = u; bv = v; }
         }
-        c->cm[i] = (float)param_of(c, bu, SKIN_CM_MAX);
-        c->chd[i] = (float)param_of(c, bv, SKIN_CHD_MAX);
-        double fit[3];
-        lab_at(c, ty, bu, bv, fit);
-        double de = skin_ciede2000(fit, target);
-        if (c->res) c->res[i] = (float)de;
-        if (c->shading) {
-            float a[3];
-            skin_lut_sample(c->lut, c->cm[i], c->chd[i], a);
-            double ya = 0.2126729 * a[0] + 0.7151522 * a[1] + 0.0721750 * a[2];
-            c->shading[i] = (float)(ya > 1e-9 ? xyz[1] / ya : 0);
-        }
-        if (de > SKIN_UNMIX_GAMUT_DE) oog++;
-        if (de > maxres) maxres = de;
-        sumres += de;
+        warm = bde < 1e-3;
+        wu = bu;
+        wv = bv;
+        finish_pixel(c, i, ty, xyz, target, bu, bv, &oog, &maxres, &sumres);
     }
     c->oog[blk] = oog;
     c->maxres[blk] = maxres;

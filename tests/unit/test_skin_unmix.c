@@ -461,8 +461,8 @@ static double json_field(const char *json, const char *key)
 
 /* A real portrait (NASA, public domain; data/portraits/SOURCES.md) through
  * `blush unmix` with its defaults (auto calibration, shading): at least
- * 90 % of the hand-placed face region within 1 ΔE2000 (measured 95.8 %) and
- * lips above 1.3 × the forehead's hemoglobin (measured 2.5). */
+ * 90 % of the hand-placed face region within 1 ΔE2000 (measured 95.7 %) and
+ * lips above 1.3 × the forehead's hemoglobin (measured 2.53). */
 static void test_portrait(void)
 {
     char bin[600], cmd[4000], out[8192];
