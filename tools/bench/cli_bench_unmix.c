@@ -23,6 +23,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 static double cpu_now(void)
 {
@@ -148,17 +149,19 @@ static void json_row(const unmix_row *r, int comma)
 int cli_bench_unmix_main(int argc, char **argv)
 {
     int sizes[8], nsizes = 0, json = 0, photo = 1;
+    const char *photo_path = NULL;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-            printf("usage: blush bench unmix [--size N[,N...]] [--no-photo] [--json]\n"
+            printf("usage: blush bench unmix [--size N[,N...]] [--photo FILE | --no-photo] [--json]\n"
                    "  The product's unmix (a lookup and a few Newton steps) against the exhaustive\n"
                    "  reference it replaced, on the same pixels in one run: fit seconds of each (wall\n"
                    "  and CPU, on the worker pool), their ratio, and the CIEDE2000 residuals side by\n"
                    "  side and per pixel. Inputs per --size N (default 256): an NxN albedo of table colours\n"
                    "  and an Nx(N/4) image of them tinted off the table; unless --no-photo,\n"
                    "  the checked-in 256x256 portrait through the photo path's per-pixel fit with\n"
-                   "  shading, and its whole default pipeline (fast path only). The reference takes\n"
-                   "  about a minute per 1024x1024 on two cores.\n");
+                   "  shading, and its whole default pipeline (fast path only; --photo: another\n"
+                   "  PNG/JPEG/EXR; an installed tree has no portraits, so these rows are skipped\n"
+                   "  there). The reference takes about a minute per 1024x1024 on two cores.\n");
             return CLI_OK;
         } else if (!strcmp(argv[i], "--size") && i + 1 < argc) {
             const char *s = argv[++i];
@@ -171,6 +174,8 @@ int cli_bench_unmix_main(int argc, char **argv)
                 sizes[nsizes++] = (int)v;
                 s = *end ? end + 1 : end;
             }
+        } else if (!strcmp(argv[i], "--photo") && i + 1 < argc) {
+            photo_path = argv[++i];
         } else if (!strcmp(argv[i], "--no-photo")) {
             photo = 0;
         } else if (!strcmp(argv[i], "--json")) {
@@ -218,14 +223,18 @@ int cli_bench_unmix_main(int argc, char **argv)
     int pw = 0, ph = 0;
     if (rc == CLI_OK && photo) {
         char path[4096];
-        snprintf(path, sizeof path, "%s/portraits/astronaut_face.png", rig_data_dir());
+        snprintf(path, sizeof path, "%s", photo_path ? photo_path : "");
+        if (!photo_path) snprintf(path, sizeof path, "%s/portraits/astronaut_face.png", rig_data_dir());
         float *rgb = NULL;
-        if (skin_read_rgb_image(path, &rgb, &pw, &ph, &err) < 0) {
+        if (!photo_path && access(path, R_OK) != 0) {
+            /* The source tree's portrait; an installed data folder has none. */
+            if (!json) printf("  (no portrait at %s: photo rows skipped; --photo FILE gives one)\n", path);
+        } else if (skin_read_rgb_image(path, &rgb, &pw, &ph, &err) < 0) {
             cli_error("bench unmix: %s", err.msg);
             rc = CLI_FAIL;
         } else {
             unmix_row *r = &rows[nrows];
-            snprintf(r->name, sizeof r->name, "portrait %dx%d, shading fit", pw, ph);
+            snprintf(r->name, sizeof r->name, "%s %dx%d, shading fit", photo_path ? "photo" : "portrait", pw, ph);
             if (run_pair(lut, rgb, pw, ph, 1, pool, r, &err) < 0) {
                 cli_error("bench unmix: %s", err.msg);
                 rc = CLI_FAIL;
@@ -245,7 +254,8 @@ int cli_bench_unmix_main(int argc, char **argv)
                     photo_cpu = cpu_now() - c0;
                     if (!json)
                         printf("  %-34s %8zu  %7.3f %7.3f  (calibration, shading and mask: blush unmix's defaults)\n",
-                               "portrait, whole photo pipeline", n, photo_wall, photo_cpu);
+                               photo_path ? "photo, whole photo pipeline" : "portrait, whole photo pipeline", n,
+                               photo_wall, photo_cpu);
                 }
                 free(buf);
             }
