@@ -33,9 +33,9 @@
  *     distance weighs lightness and chroma differently, so its optimum
  *     leaves up to ~0.5 ΔE2000 behind on skin colours; this step removes
  *     that. The second start is refined only when the first did not match;
- *     a colour still off the table gets a third start on the Chd = 0 edge,
- *     where CIEDE2000 (weighing blood's hue shift more than CIELAB does)
- *     often has its better optimum.
+ *     a colour still off the table gets starts on the Chd = 0 and Chd = max
+ *     edges, where CIEDE2000 (weighing blood's hue shift differently from
+ *     CIELAB) often has its better optimum.
  *
  * A pixel whose predecessor in its block matched first tries a few CIELAB
  * steps from that answer (neighbours are alike); a match ends the search.
@@ -76,7 +76,8 @@
 /* A CIELAB distance below this (squared, ΔE76²) is a match: step 3 is
  * skipped. 1e-8 is 1e-4 ΔE, far below what any image stores. */
 #define UNMIX_MATCH2 1e-8
-/* A fit missing by more than this ΔE2000 is off the table: a third start. */
+/* A fit missing by more than this ΔE2000 is off the table: starts on the
+ * table's Chd edges too. */
 #define UNMIX_OFF_DE 0.05
 /* ... and from the edge's line-search optimum the 2-D steps run when it is
  * within this of the best so far. */
@@ -511,16 +512,19 @@ static void unmix_block(const unmix_ctx *c, int blk)
             if (bde < 1e-3) break; /* a match: the other start cannot do better */
         }
         if (bde > UNMIX_OFF_DE) {
-            /* Off the table CIEDE2000 can have a second, better optimum on
-             * the table's Chd = 0 edge that the CIELAB starts do not lead to
-             * (CIEDE2000 weighs the hue shift blood brings more than CIELAB
-             * does): a third start there, a line search along Cm first. */
-            double u = c->shading ? bu0[0] : rowu[0], v = c->lo;
-            double de = sqrt(gauss_newton(c, ty, target, 1, 2, &u, &v));
-            /* The 2-D steps from there only when the edge is near the best
-             * (far above it they lead back into the interior). */
-            if (de < bde + UNMIX_EDGE_DE) de = sqrt(polish_de2000(c, ty, target, &u, &v));
-            if (de < bde) { bde = de; bu = u; bv = v; }
+            /* Off the table CIEDE2000 can have another, better optimum on
+             * the table's Chd = 0 or Chd = max edge that the CIELAB starts
+             * do not lead to (CIEDE2000 weighs the hue shift blood brings
+             * differently from CIELAB): a start on each, a line search
+             * along Cm first. */
+            for (int e = 0; e < 2; e++) {
+                double u = c->shading ? bu0[0] : rowu[e ? UNMIX_ROWS - 1 : 0], v = e ? c->hi : c->lo;
+                double de = sqrt(gauss_newton(c, ty, target, 1, 2, &u, &v));
+                /* The 2-D steps from there only when the edge is near the
+                 * best (far above it they lead back into the interior). */
+                if (de < bde + UNMIX_EDGE_DE) de = sqrt(polish_de2000(c, ty, target, &u, &v));
+                if (de < bde) { bde = de; bu = u; bv = v; }
+            }
         }
         warm = bde < 1e-3;
         wu = bu;
