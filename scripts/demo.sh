@@ -7,7 +7,7 @@
 #   scripts/demo.sh            (after the README's build command)
 #
 # Environment: BLUSH_BIN (default build/bin), BLUSH_DEMO_OUT (out/demo),
-# BLUSH_DEMO_SIZE (512), BLUSH_DEMO_FPS (preview frames per second, 10),
+# BLUSH_DEMO_SIZE (512), BLUSH_DEMO_FPS (preview frames per second, 10), BLUSH_DEMO_STATE_FPS (applied states per second in states.jsonl, 60),
 # BLUSH_DEMO_SERVE=1 to keep serving afterwards (the timeline loops on the
 # shared rig, so the viewer URL stays live) until Ctrl-C. The viewer URL it
 # prints (and writes to out/demo/viewer-url) opens the demo's instance.
@@ -106,7 +106,7 @@ done
 
 if [ "$MODE" = livelink ]; then
     UDP=127.0.0.1:$(cat "$OUT/udp-port")
-    "${CLIENT[@]}" watch "$RIG" --content state --fps "$FPS" >"$OUT/states.jsonl" 2>"$OUT/watch-state.log" &
+    "${CLIENT[@]}" watch "$RIG" --content state --fps "${BLUSH_DEMO_STATE_FPS:-60}" >"$OUT/states.jsonl" 2>"$OUT/watch-state.log" &
     WATCH_S=$!
     say "replaying $RECORDING over UDP to $UDP (Live Link Face) into $RIG"
     "$BIN/blush-client" livelink send "$RECORDING" --to "$UDP" --rate "${BLUSH_DEMO_LL_RATE:-60}" --quiet

@@ -205,7 +205,7 @@ static void on_state(blush_client *c, const blush_client_state_msg *st, void *us
             if (st->applied.weights[i] != 0)
                 n += (size_t)snprintf(t + n, cap - n, "%s=%.4g ", st->applied.names[i], (double)st->applied.weights[i]);
         if (n < cap) snprintf(t + n, cap - n, "g=%.4g", (double)st->applied.global_scale);
-        ww_state(&w->ww, (uint32_t)w->reconnects, st->state_seq, t);
+        ww_state(&w->ww, (uint32_t)w->reconnects, st->state_seq, t, st->has_timecode, st->timecode_ns);
     }
     if (s->hidden) return;
     w->last_frame = bcli_now_s();
@@ -317,13 +317,14 @@ static void help(void)
            "by PING/PONG, minus t_state). With --out, frames are saved as\n"
            "DIR/<content>_<number, 6 digits>.<ext>, numbered in the folder (the contents\n"
            "of one state share the number), and DIR/index.csv gets a row per saved frame:\n"
-           "frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files (state:\n"
-           "the weights the rig applied, from a protocol 1.1 server, or \"unknown: why\").\n"
+           "frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,timecode_ns,files\n"
+           "(state: the weights the rig applied, from a protocol 1.1 server, or \"unknown:\n"
+           "why\"; timecode_ns: the Live Link timecode the state carried, 1.2, else empty).\n"
            "A folder with files in it is refused unless --append (numbering goes on) or\n"
            "--overwrite (watch's frames and index there are removed first); several watch\n"
            "processes may share a folder (a lock file, DIR/.blush-watch). Raw float frames\n"
            "are saved as OpenEXR (--save exr, the default; header attributes blush:seq,\n"
-           "blush:state, blush:t_state, blush:frame), as an 8-bit PNG preview (--save\n"
+           "blush:state, blush:t_state, blush:frame, blush:timecode), as an 8-bit PNG preview (--save\n"
            "png; hemoglobin in the colour map of docs/MODEL.md section 7, Chd\n"
            "0..0.08 or --preview-range LO:HI, with a colour bar) or both; u8 frames as\n"
            "PNG; PNG/JPEG/EXR encodings as they came. Files are written by a worker\n"

@@ -27,6 +27,8 @@ struct ww_job {
     uint64_t t_state, t_ready, t_recv;
     double lo, hi;
     char state[1024];
+    int has_timecode; /* the state's Live Link timecode (protocol 1.2), when it had one */
+    uint64_t timecode_ns;
     size_t size;
     uint8_t data[]; /* the frame's payload, copied */
 };
@@ -231,17 +233,21 @@ static int save_job(watch_writer *w, const ww_job *j, long long number, char *fi
         snprintf(path, sizeof path, "%s.exr", base);
         /* A u32 seq and a u64 time fit no OpenEXR number exactly: the seq
          * is an int while it fits, the time a decimal string. */
-        char seq_s[16], t_s[24];
+        char seq_s[16], t_s[24], tc_s[24];
         snprintf(seq_s, sizeof seq_s, "%u", j->seq);
         snprintf(t_s, sizeof t_s, "%llu", (unsigned long long)j->t_state);
-        rig_exr_attr at[4] = {
+        snprintf(tc_s, sizeof tc_s, "%llu", (unsigned long long)j->timecode_ns);
+        rig_exr_attr at[5] = {
             j->seq <= 0x7fffffffu ? (rig_exr_attr){ "blush:seq", RIG_EXR_ATTR_INT, (int)j->seq, NULL }
                                   : (rig_exr_attr){ "blush:seq", RIG_EXR_ATTR_STRING, 0, seq_s },
             { "blush:state", RIG_EXR_ATTR_STRING, 0, j->state },
             { "blush:t_state", RIG_EXR_ATTR_STRING, 0, t_s },
             { "blush:frame", RIG_EXR_ATTR_INT, (int)(number & 0x7fffffff), NULL },
+            { "blush:timecode", RIG_EXR_ATTR_STRING, 0, tc_s },
         };
-        int nat = number <= 0x7fffffff ? 4 : 3;
+        int nat = 3;
+        if (number <= 0x7fffffff) at[nat++] = at[3];
+        if (j->has_timecode) at[nat++] = at[4];
         if (ch == 1) {
             rig_exr_channel c1 = { "hemoglobin", v };
             rc = rig_exr_write_attrs(path, j->width, j->height, &c1, 1, j->encoding == BLUSH_CLIENT_ENC_F16, at, nat, err);
@@ -297,10 +303,17 @@ static size_t csv_field(char *out, size_t cap, const char *s)
 }
 
 /* Under mu: the state of (conn, seq), or NULL. */
-static const char *find_state(const watch_writer *w, uint32_t conn, uint32_t seq)
+static const ww_state_slot *find_state(const watch_writer *w, uint32_t conn, uint32_t seq)
 {
     const ww_state_slot *s = &w->states[seq % WW_STATES];
-    return s->used && s->seq == seq && s->conn == conn ? s->text : NULL;
+    return s->used && s->seq == seq && s->conn == conn ? s : NULL;
+}
+
+static void take_state(ww_job *j, const ww_state_slot *s)
+{
+    snprintf(j->state, sizeof j->state, "%s", s->text);
+    j->has_timecode = s->has_timecode;
+    j->timecode_ns = s->timecode_ns;
 }
 
 /* Worker, under mu: the state of a job whose STATE had not come when it
@@ -312,13 +325,13 @@ static void resolve_state(watch_writer *w, ww_job *j)
     clock_gettime(CLOCK_MONOTONIC, &until);
     until.tv_nsec += WW_STATE_WAIT_MS * 1000000L;
     if (until.tv_nsec >= 1000000000L) { until.tv_sec++; until.tv_nsec -= 1000000000L; }
-    const char *s;
+    const ww_state_slot *s;
     while (!(s = find_state(w, j->conn, j->seq)) && !w->no_states[0] && !w->stop &&
            (!w->any_state || w->newest_conn != j->conn || (int32_t)(j->seq - w->newest_state) > 0) &&
            pthread_cond_timedwait(&w->scv, &w->mu, &until) == 0) {
     }
     if (s) {
-        snprintf(j->state, sizeof j->state, "%s", s);
+        take_state(j, s);
         return;
     }
     if (w->no_states[0]) snprintf(j->state, sizeof j->state, "unknown: %s", w->no_states);
@@ -385,6 +398,10 @@ static void *worker(void *arg)
             n += csv_field(row + n, sizeof row - n, j->state);
             n += (size_t)snprintf(row + n, sizeof row - n, ",%llu,%llu,%llu,", (unsigned long long)j->t_state,
                                   (unsigned long long)j->t_ready, (unsigned long long)j->t_recv);
+            /* Empty for a state without a timecode (no Live Link); the
+             * files stay the last column. */
+            if (j->has_timecode) n += (size_t)snprintf(row + n, sizeof row - n, "%llu", (unsigned long long)j->timecode_ns);
+            row[n++] = ',';
             n += csv_field(row + n, sizeof row - n - 1, files);
             row[n++] = '\n';
             rc = append_row(w, row, n, err.msg, sizeof err.msg); /* a reader of the index sees whole rows */
@@ -596,8 +613,8 @@ int ww_push(watch_writer *w, const blush_client_frame *f, uint32_t conn, int sav
     j->size = f->size;
     memcpy(j->data, f->data, f->size);
     pthread_mutex_lock(&w->mu);
-    const char *s = find_state(w, conn, f->state_seq);
-    if (s) snprintf(j->state, sizeof j->state, "%s", s);
+    const ww_state_slot *s = find_state(w, conn, f->state_seq);
+    if (s) take_state(j, s);
     if (w->tail) w->tail->next = j;
     else w->head = j;
     w->tail = j;
@@ -626,7 +643,7 @@ int ww_half_empty(watch_writer *w)
     return ok;
 }
 
-void ww_state(watch_writer *w, uint32_t conn, uint32_t seq, const char *text)
+void ww_state(watch_writer *w, uint32_t conn, uint32_t seq, const char *text, int has_timecode, uint64_t timecode_ns)
 {
     pthread_mutex_lock(&w->mu);
     ww_state_slot *s = &w->states[seq % WW_STATES];
@@ -634,6 +651,8 @@ void ww_state(watch_writer *w, uint32_t conn, uint32_t seq, const char *text)
     s->seq = seq;
     s->used = 1;
     snprintf(s->text, sizeof s->text, "%s", text);
+    s->has_timecode = has_timecode;
+    s->timecode_ns = timecode_ns;
     if (!w->any_state || w->newest_conn != conn || (int32_t)(seq - w->newest_state) > 0) {
         w->newest_state = seq;
         w->newest_conn = conn;

@@ -41,7 +41,7 @@ enum { WW_SAVE_EXR = 1, WW_SAVE_PNG = 2 }; /* bits */
 enum { WW_FOLDER_EMPTY_ONLY = 0, WW_FOLDER_APPEND = 1, WW_FOLDER_OVERWRITE = 2 };
 
 /* The index's header (docs/FILES.md "watch --out folders"). */
-#define WW_INDEX_HEADER "frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files"
+#define WW_INDEX_HEADER "frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,timecode_ns,files"
 
 typedef struct ww_job ww_job;
 
@@ -58,6 +58,8 @@ typedef struct ww_stats {
 typedef struct ww_state_slot {
     uint32_t conn, seq;
     int used;
+    int has_timecode;
+    uint64_t timecode_ns;
     char text[1024];
 } ww_state_slot;
 
@@ -111,8 +113,9 @@ int ww_push(watch_writer *w, const blush_client_frame *f, uint32_t conn, int sav
  * 0 when it is at most half full. */
 int ww_full(watch_writer *w);
 int ww_half_empty(watch_writer *w);
-/* Records the applied state of (conn, seq) as text, for the index. */
-void ww_state(watch_writer *w, uint32_t conn, uint32_t seq, const char *text);
+/* Records the applied state of (conn, seq) as text, for the index, with
+ * its Live Link timecode when it carried one (has_timecode). */
+void ww_state(watch_writer *w, uint32_t conn, uint32_t seq, const char *text, int has_timecode, uint64_t timecode_ns);
 /* No STATE will come (a 1.0 server, a refused subscription): rows say
  * "unknown: <why>". fps: the state stream's rate when it does come. */
 void ww_states_unavailable(watch_writer *w, const char *why);

@@ -26,7 +26,7 @@ grep -q "saved $n hemoglobin" "$OUT/demo1.log" || { cat "$OUT/demo1.log"; echo "
 na=$(find "$OUT/frames" -name 'albedo_*.png' | wc -l)
 rows=$(($(wc -l <"$OUT/frames/index.csv") - 1))
 [ "$rows" = $((n + na)) ] || { echo "FAIL: index.csv has $rows rows for $n + $na frames"; exit 1; }
-bad=$(tail -n +2 "$OUT/frames/index.csv" | grep -cvE '^[0-9]+,[0-9]+/[0-9]+,[0-9]+,(hemoglobin|albedo),"[^"]+",[0-9]+,[0-9]+,[0-9]+,"[^"]+"$' || true)
+bad=$(tail -n +2 "$OUT/frames/index.csv" | grep -cvE '^[0-9]+,[0-9]+/[0-9]+,[0-9]+,(hemoglobin|albedo),"[^"]+",[0-9]+,[0-9]+,[0-9]+,[0-9]*,"[^"]+"$' || true)
 [ "$bad" = 0 ] || { echo "FAIL: $bad malformed or stateless rows in index.csv"; exit 1; }
 unknown=$(grep -c ',"unknown: ' "$OUT/frames/index.csv" || true)
 [ "$unknown" -le $((rows / 20)) ] || { echo "FAIL: $unknown of $rows rows have no known state"; exit 1; }

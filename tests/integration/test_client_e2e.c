@@ -177,7 +177,7 @@ static void test_play_timeline(void)
     FILE *ix = fopen(idx, "r");
     ASSERT(ix);
     ASSERT(fgets(line, sizeof line, ix));
-    ASSERT_STR_EQ(line, "frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files\n");
+    ASSERT_STR_EQ(line, "frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,timecode_ns,files\n");
     long rows = 0, prev_seq = -1;
     int saw_state = 0;
     while (fgets(line, sizeof line, ix)) {

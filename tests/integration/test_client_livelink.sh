@@ -114,10 +114,35 @@ for _ in $(seq 1 100); do [ -s "$OUT/port" ] && [ -s "$OUT/uport" ] && break; sl
 C=("$BIN/blush-client" --connect "127.0.0.1:$(cat "$OUT/port")")
 "${C[@]}" record demo/live --out "$OUT/A.csv" --seconds 3 2>"$OUT/recA.log" &
 R=$!
+# The same states saved by watch: its index and EXR headers carry the timecode.
+"${C[@]}" watch demo/live --content hemoglobin --size 32x32 --out "$OUT/wtc" --duration 3 --quiet 2>"$OUT/wtc.log" &
+WT=$!
 sleep 0.7
 "$BIN/blush-client" livelink send "$SRC/tests/data/livelink/debug-mouthsmileleft.gesichter" \
     --to "127.0.0.1:$(cat "$OUT/uport")" --rate 30 --quiet 2>"$OUT/send.log" || { cat "$OUT/send.log"; fail "livelink send"; }
 wait "$R" || { cat "$OUT/recA.log"; fail "record demo/live"; }
+wait "$WT" || { cat "$OUT/wtc.log"; fail "watch --out demo/live"; }
+/usr/bin/python3 - "$OUT/wtc/index.csv" "$SRC/tests/data/livelink/debug-mouthsmileleft.gesichter" <<'PY' || fail "watch index timecodes"
+import csv, gzip, struct, sys
+r = list(csv.reader(open(sys.argv[1])))
+assert r[0][-2] == "timecode_ns", r[0]
+d = gzip.open(sys.argv[2]).read(); n = struct.unpack(">I", d[1:5])[0]; off = 5; times = set()
+for _ in range(n):
+    L = struct.unpack(">I", d[off:off + 4])[0]; p = d[off + 4:off + 4 + L]; off += 4 + L
+    frame, sub, num, den = struct.unpack(">ifii", p[59:75])
+    times.add(round((frame + sub) * den / num * 1e9))
+tc = [int(x[-2]) for x in r[1:] if x[-2]]
+# Live Link drove these states: most rows carry a timecode (the first, the
+# rig's neutral before the first packet, has none), each one a packet's
+# (frame + sub-frame) at its rate, to the nanosecond.
+assert len(tc) >= 10, (len(r) - 1, len(tc))
+assert all(min(abs(t - u) for u in times) <= 1 for t in tc), [t for t in tc if min(abs(t - u) for u in times) > 1][:5]
+print("watch index:", len(r) - 1, "rows,", len(tc), "with a frame-exact timecode")
+PY
+if command -v exrheader >/dev/null; then
+    last=$(ls "$OUT"/wtc/hemoglobin_*.exr | tail -n 1)
+    exrheader "$last" | grep -q 'blush:timecode' || fail "no blush:timecode in $last"
+fi
 "${C[@]}" record demo/copy --out "$OUT/B.csv" --seconds 4 2>"$OUT/recB.log" &
 R=$!
 sleep 0.7

@@ -44,7 +44,7 @@ W=$!
 sleep 0.5
 "$BIN/blush-client" "${C[@]}" play "$T/tl.csv" face/a --rate 30 --quiet || fail "play"
 wait "$W" || fail "watch --out exited non-zero"
-HEADER="frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,files"
+HEADER="frame,watcher,seq,content,state,t_state_ns,t_ready_ns,t_recv_ns,timecode_ns,files"
 head -n 1 "$T/a/index.csv" | grep -qx "$HEADER" || fail "index header"
 rows=$(($(wc -l <"$T/a/index.csv") - 1))
 [ "$rows" -ge 20 ] || fail "only $rows index rows"
@@ -143,7 +143,7 @@ trows=$(($(wc -l <"$T/t/index.csv") - 1))
 echo "two watchers: $s1 + $s2 frames saved, $trows index rows"
 [ "$trows" = $((s1 + s2)) ] || fail "two watchers saved $s1 + $s2 frames, the index has $trows rows"
 [ "$(grep -c '^frame,' "$T/t/index.csv")" = 1 ] || fail "two watchers: the header is not once at the top"
-bad=$(tail -n +2 "$T/t/index.csv" | grep -cvE '^[0-9]+,[0-9]+/[0-9]+,[0-9]+,(hemoglobin|albedo),"[^"]+",[0-9]+,[0-9]+,[0-9]+,"[^"]+"$' || true)
+bad=$(tail -n +2 "$T/t/index.csv" | grep -cvE '^[0-9]+,[0-9]+/[0-9]+,[0-9]+,(hemoglobin|albedo),"[^"]+",[0-9]+,[0-9]+,[0-9]+,[0-9]*,"[^"]+"$' || true)
 [ "$bad" = 0 ] || fail "two watchers: $bad malformed rows"
 dups=$(tail -n +2 "$T/t/index.csv" | cut -d, -f1 | sort | uniq -d | wc -l)
 [ "$dups" = 0 ] || fail "two watchers: $dups frame numbers used twice"
