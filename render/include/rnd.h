@@ -240,6 +240,23 @@ int rnd_view_project(const rnd_view *view, int nheads, int head, const float p[3
 /* The background's display sRGB colour (what pixels without skin hold). */
 void rnd_background_srgb(uint8_t rgb[3]);
 
+/* The renderer's GLSL sources (the .glsl files of render/shaders/), embedded at build
+ * time. They carry no #version line: each host puts its own prelude
+ * first (docs/RENDER.md, "Shader sources"): the EGL renderer GLSL 3.30
+ * core, the web viewer GLSL ES 3.00, both defining BUF_F, BUF_I and
+ * BUF_FETCH for the per-vertex buffers (buffer textures here, 2-D
+ * textures in WebGL2) and RIG_MODE / PACKED where the file uses them.
+ * blushd serves the same bytes to the web viewer. */
+typedef struct rnd_shader_file {
+    const char *name; /* "face.frag.glsl" */
+    const char *src;  /* NUL-terminated, printable ASCII */
+    size_t len;       /* strlen(src) */
+} rnd_shader_file;
+extern const rnd_shader_file rnd_shader_files[];
+extern const int rnd_shader_nfiles;
+/* The file of that name, or NULL. */
+const rnd_shader_file *rnd_shader_find(const char *name);
+
 /* ---- renderer: end ---- */
 
 #ifdef __cplusplus

@@ -82,7 +82,7 @@ typedef struct head_slot {
     rig_resolved key_rs;
     int key_valid;
     GLuint buf[2], tbo[2];    /* blended positions, ping-pong */
-    GLuint nbuf, ntbo;        /* normals of the frame's positions (rnd__vs_normals) */
+    GLuint nbuf, ntbo;        /* normals of the frame's positions (normals.vert.glsl) */
     float b_mean, s_mean;     /* means of Σ wΔb, Σ wΔs (the back of the head's fill) */
     GLuint bsv_buf;           /* the basis sum per vertex (vertex_basis): attribute 3, 4 floats each */
     int bsv_nverts;           /* vertices the buffer was made for */
@@ -578,34 +578,15 @@ static void build_kernel(rnd_renderer *r, int taps)
     r->kernel_taps = taps;
 }
 
-/* A program of rnd__fs_face with the given vertex shader, RIG_MODE and
- * PACKED defined after the #version line of both sources. */
-static GLuint face_variant(const char *name, const char *vs, int rig_mode, int packed, char *err, size_t errlen)
+/* A program of face.frag.glsl with the given vertex shader file, RIG_MODE
+ * and PACKED defined in the prelude of both. */
+static GLuint face_variant(const char *name, const char *vs_file, int rig_mode, int packed, char *err, size_t errlen)
 {
-    static const char version[] = "#version 330 core\n";
-    if (strncmp(rnd__fs_face, version, sizeof version - 1) != 0 || strncmp(vs, version, sizeof version - 1) != 0) {
-        rnd__err(err, errlen, RIG_EINTERNAL, "%s shader: no #version line", name);
-        return 0;
-    }
-    char defs[160];
-    snprintf(defs, sizeof defs, "%s%s#define RIG_MODE %d\n", version,
-             packed ? "#extension GL_ARB_shading_language_packing : require\n#define PACKED 1\n" : "", rig_mode);
-    size_t dl = strlen(defs), fl = strlen(rnd__fs_face), vl = strlen(vs);
-    char *fs_src = malloc(dl + fl + 1), *vs_src = malloc(dl + vl + 1);
-    if (!fs_src || !vs_src) {
-        free(fs_src);
-        free(vs_src);
-        rnd__err(err, errlen, RIG_ENOMEM, "%s shader: out of memory", name);
-        return 0;
-    }
-    memcpy(fs_src, defs, dl);
-    memcpy(fs_src + dl, rnd__fs_face + sizeof version - 1, fl - (sizeof version - 1) + 1);
-    memcpy(vs_src, defs, dl);
-    memcpy(vs_src + dl, vs + sizeof version - 1, vl - (sizeof version - 1) + 1);
-    GLuint p = rnd__program(name, vs_src, fs_src, NULL, 0, err, errlen);
-    free(fs_src);
-    free(vs_src);
-    return p;
+    char defs[64];
+    snprintf(defs, sizeof defs, "%s#define RIG_MODE %d\n", packed ? "#define PACKED 1\n" : "", rig_mode);
+    return rnd__program_files(name, vs_file, "face.frag.glsl",
+                              packed ? "#extension GL_ARB_shading_language_packing : require\n" : NULL, defs, NULL, 0,
+                              err, errlen);
 }
 
 /* The face program for a rig mode and G buffer, linked on first use. */
@@ -615,7 +596,7 @@ static GLuint face_program(rnd_renderer *r, int rig_mode, int packed, char *err,
     static const char *const names[3][2] = { { "face (no rig)", "face (no rig, packed)" },
                                              { "face", "face (packed)" },
                                              { "face (rig per fragment)", "face (rig per fragment, packed)" } };
-    r->p_face[rig_mode][packed] = face_variant(names[rig_mode][packed], rnd__vs_face, rig_mode, packed, err, errlen);
+    r->p_face[rig_mode][packed] = face_variant(names[rig_mode][packed], "face.vert.glsl", rig_mode, packed, err, errlen);
     return r->p_face[rig_mode][packed];
 }
 
@@ -630,30 +611,32 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     logline(r, "EGL platform %s, GL_RENDERER %s, GL_VERSION %s", r->egl.platform, r->egl.gl_renderer,
             r->egl.gl_version);
     static const char *const tf_vars[] = { "v_pos" };
-    r->p_blend = rnd__program("blend", rnd__vs_blend, NULL, tf_vars, 1, err, errlen);
+    r->p_blend = rnd__program_files("blend", "blend.vert.glsl", NULL, NULL, NULL, tf_vars, 1, err, errlen);
     if (!r->p_blend) return RIG_EINTERNAL;
     static const char *const tf_nrm[] = { "v_nrm" };
-    r->p_normals = rnd__program("normals", rnd__vs_normals, NULL, tf_nrm, 1, err, errlen);
+    r->p_normals = rnd__program_files("normals", "normals.vert.glsl", NULL, NULL, NULL, tf_nrm, 1, err, errlen);
     if (!r->p_normals) return RIG_EINTERNAL;
-    r->p_uv = rnd__program("uv", rnd__vs_quad, rnd__fs_uv, NULL, 0, err, errlen);
+    r->p_uv = rnd__program_files("uv", "quad.vert.glsl", "uv.frag.glsl", NULL, NULL, NULL, 0, err, errlen);
     if (!r->p_uv) return RIG_EINTERNAL;
-    r->p_sss = rnd__program("sss", rnd__vs_quad, rnd__fs_sss, NULL, 0, err, errlen);
+    r->p_sss = rnd__program_files("sss", "quad.vert.glsl", "sss.frag.glsl", NULL, NULL, NULL, 0, err, errlen);
     if (!r->p_sss) return RIG_EINTERNAL;
-    r->p_comp = rnd__program("composite", rnd__vs_quad, rnd__fs_composite, NULL, 0, err, errlen);
+    r->p_comp = rnd__program_files("composite", "quad.vert.glsl", "composite.frag.glsl", NULL, NULL, NULL, 0, err, errlen);
     if (!r->p_comp) return RIG_EINTERNAL;
-    r->p_resolve = rnd__program("resolve", rnd__vs_quad, rnd__fs_resolve, NULL, 0, err, errlen);
+    r->p_resolve = rnd__program_files("resolve", "quad.vert.glsl", "resolve.frag.glsl", NULL, NULL, NULL, 0, err, errlen);
     if (!r->p_resolve) return RIG_EINTERNAL;
     /* The chart never shows skin: its variant has no rig at all. */
-    r->p_chart = face_variant("chart", rnd__vs_chart, 0, 0, err, errlen);
+    r->p_chart = face_variant("chart", "chart.vert.glsl", 0, 0, err, errlen);
     if (!r->p_chart) return RIG_EINTERNAL;
     if (!face_program(r, 1, 0, err, errlen)) return RIG_EINTERNAL;
     /* Without GL_ARB_shading_language_packing (core in 4.2) the three
      * RGBA16F targets are used: not an error. */
     char perr[512];
-    r->p_chart_packed = face_variant("chart (packed)", rnd__vs_chart, 0, 1, perr, sizeof perr);
+    r->p_chart_packed = face_variant("chart (packed)", "chart.vert.glsl", 0, 1, perr, sizeof perr);
     GLuint fp = r->p_chart_packed ? face_program(r, 1, 1, perr, sizeof perr) : 0;
     r->p_resolve_packed =
-        fp ? rnd__program("resolve (packed)", rnd__vs_quad, rnd__fs_resolve_packed, NULL, 0, perr, sizeof perr) : 0;
+        fp ? rnd__program_files("resolve (packed)", "quad.vert.glsl", "resolve_packed.frag.glsl",
+                                "#extension GL_ARB_shading_language_packing : require\n", NULL, NULL, 0, perr,
+                                sizeof perr) : 0;
     if (!r->p_resolve_packed) {
         logline(r, "packed G buffer unavailable (%s); three multisampled targets", perr);
         GLuint pk[3] = { fp, r->p_chart_packed, r->p_resolve_packed };
@@ -816,7 +799,7 @@ static void basis_at(const float *rg, int bw, int bh, float u, float v, float ou
     }
 }
 
-/* The basis sum per skin vertex for rnd__vs_face. For Σ wΔb: the value f
+/* The basis sum per skin vertex for face.vert.glsl. For Σ wΔb: the value f
  * at the vertex's UV and the gradient g (central differences one texel
  * apart), stored as (f - g·uv/2, g/2) so that the fragment's
  * f - g·uv/2 + g/2·uv, interpolated, is the mean of the linear
@@ -1517,7 +1500,7 @@ static int ensure_targets(rnd_renderer *r, int w, int h, int samples, char *err,
     delete_targets(r);
     if (samples) {
         /* The G pass draws into multisampled targets; a resolve pass
-         * (rnd__fs_resolve[_packed]) writes the single-sampled ones below.
+         * (resolve[_packed].frag.glsl) writes the single-sampled ones below.
          * One packed RGBA32UI target where integer multisampling goes to
          * this many samples, else the three RGBA16F ones. */
         GLint max_int = 0;
@@ -1707,7 +1690,7 @@ static void cache_store(rnd_renderer *r, const frame_key *k, const uint8_t *rgb,
  * irradiance of exactly 1: lit skin then shows its albedo (issue 12). */
 static const float LIGHT_DIR[3][3] = { { -0.50f, 0.50f, 0.75f }, { 0.75f, -0.05f, 0.65f }, { 0.30f, 0.55f, -0.80f } };
 static const float LIGHT_COL[3][3] = { { 0.62f, 0.60f, 0.57f }, { 0.24f, 0.26f, 0.30f }, { 0.45f, 0.45f, 0.48f } };
-/* The Neutral curve's black offset: 0, see rnd__fs_composite. */
+/* The Neutral curve's black offset: 0, see composite.frag.glsl. */
 #define NEUTRAL_F90 0.0f
 static const float SKY[3] = { 0.44f, 0.45f, 0.48f }, GROUND[3] = { 0.27f, 0.26f, 0.25f };
 

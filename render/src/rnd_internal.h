@@ -45,17 +45,15 @@ GLuint rnd__fbo(const GLuint *colors, int n, GLuint depth, char *err, size_t err
 int rnd__gl_check(const char *where, char *err, size_t errlen);
 
 /* ---- shaders (shaders.c) ---- */
-extern const char *const rnd__vs_blend;
-extern const char *const rnd__vs_face;
-extern const char *const rnd__fs_face;
-extern const char *const rnd__vs_chart;
-extern const char *const rnd__fs_resolve;
-extern const char *const rnd__vs_quad;
-extern const char *const rnd__fs_uv;
-extern const char *const rnd__vs_normals;
-extern const char *const rnd__fs_resolve_packed;
-extern const char *const rnd__fs_sss;
-extern const char *const rnd__fs_composite;
+/* A shader file (render/shaders/) after this host's prelude: #version 330
+ * core, then extension (an #extension line or NULL), the BUF_* macros,
+ * defines (#define lines or NULL) and #line 1. Malloc'd; NULL with err
+ * filled when the file is unknown or memory runs out. */
+char *rnd__shader_source(const char *file, const char *extension, const char *defines, char *err, size_t errlen);
+/* rnd__program of two shader files (fs_file NULL: vertex only, for
+ * transform feedback), both with the same prelude. */
+GLuint rnd__program_files(const char *name, const char *vs_file, const char *fs_file, const char *extension,
+                          const char *defines, const char *const *tf_varyings, int ntf, char *err, size_t errlen);
 
 /* ---- camera (renderer.c) ---- */
 typedef struct rnd__camera {

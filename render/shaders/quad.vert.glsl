@@ -1,0 +1,6 @@
+/* A full-screen triangle without attributes (core profile still needs a
+ * bound VAO). */
+void main() {
+    vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
+    gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}
