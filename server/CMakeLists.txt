@@ -14,6 +14,7 @@ set(SRV_SOURCES
   conn.c
   conn_ws.c
   http.c
+  assets.c
   frame_work.c
   frame_send.c
   rigs.c

@@ -13,6 +13,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -223,6 +224,8 @@ static const char *status_text(int status)
     switch (status) {
     case 101: return "Switching Protocols";
     case 200: return "OK";
+    case 304: return "Not Modified";
+    case 401: return "Unauthorized";
     case 400: return "Bad Request";
     case 404: return "Not Found";
     case 405: return "Method Not Allowed";
@@ -246,14 +249,15 @@ static void respond(srv_conn *c, int status, const char *type, const uint8_t *bo
                       "HTTP/1.1 %d %s\r\n"
                       "Content-Type: %s\r\n"
                       "Content-Length: %zu\r\n"
-                      "Cache-Control: no-cache\r\n"
+                      "%s"
                       "X-Content-Type-Options: nosniff\r\n"
                       "Referrer-Policy: no-referrer\r\n"
                       "Content-Security-Policy: default-src 'self'; img-src 'self' blob: data:; "
                       "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'\r\n"
                       "%s"
                       "Connection: close\r\n\r\n",
-                      status, status_text(status), type, blen, extra ? extra : "");
+                      status, status_text(status), type, blen,
+                      extra && strstr(extra, "Cache-Control:") ? "" : "Cache-Control: no-cache\r\n", extra ? extra : "");
     if (hl < 0 || hl >= (int)sizeof head) { srv_conn_close(c, 0, "HTTP response too long"); return; }
     size_t n = (size_t)hl + (head_only ? 0 : blen);
     uint8_t *out = malloc(n);
@@ -283,6 +287,75 @@ static void web_refuse(srv_conn *c, int reason)
 {
     respond_text(c, 503, 0, NULL, "%s",
                  reason == SRV_REFUSE_DESCRIPTORS ? "server short of file descriptors" : "too many connections");
+}
+
+/* GET /assets/...: the render assets (assets.c). The same tokens as the
+ * WebSocket's HELLO, as "Authorization: Bearer TOKEN" (never in the URL:
+ * URLs end up in logs and histories); without a tokens file (loopback
+ * only) any request is let in, as any HELLO is. */
+static void assets_request(srv_conn *c, const ws_http_request *rq, const char *path, size_t plen, int is_head,
+                           const char *shown)
+{
+    srv_web *w = c->ws->web;
+    if (w->tokens) {
+        const ws_view *h = ws_http_header_get(rq, "Authorization");
+        int role = 0;
+        if (h && h->len > 7 && !strncasecmp(h->ptr, "Bearer ", 7))
+            role = srv_tokens_lookup(w->tokens, (const uint8_t *)h->ptr + 7, h->len - 7, NULL, 0);
+        if (!role) {
+            srv_log("conn %llu: GET %s: 401 (%s)", (unsigned long long)c->id, shown,
+                    h ? "unknown token" : "no Authorization header");
+            respond_text(c, 401, is_head, "WWW-Authenticate: Bearer realm=\"blush\"\r\n",
+                         "assets need \"Authorization: Bearer TOKEN\" with a token of the server's tokens file");
+            return;
+        }
+    }
+    if (!w->assets_on) {
+        respond_text(c, 404, is_head, NULL, "this server has no render assets");
+        return;
+    }
+    if (plen == 21 && !memcmp(path, "/assets/manifest.json", 21)) {
+        /* ?subject=NAME: the query's one parameter. */
+        const char *q = rq->target.ptr + plen, *end = rq->target.ptr + rq->target.len;
+        srv_subject *ss = NULL;
+        if (q < end && *q == '?' && (size_t)(end - q) > 9 && !memcmp(q, "?subject=", 9)) {
+            const char *nm = q + 9;
+            size_t nl = 0;
+            while (nm + nl < end && nm[nl] != '&' && nm[nl] != '#') nl++;
+            ss = w->subjects ? srv_subject_find(w->subjects, nm, nl) : NULL;
+            if (!ss) {
+                srv_log("conn %llu: GET %s: 404 (no such subject)", (unsigned long long)c->id, shown);
+                respond_text(c, 404, is_head, NULL, "no subject \"%.*s\"", (int)(nl < 64 ? nl : 64), nm);
+                return;
+            }
+        }
+        char err[256];
+        size_t ml = 0;
+        char *m = srv_assets_manifest(&w->assets, ss, &ml, err, sizeof err);
+        if (!m) {
+            srv_log("conn %llu: GET %s: 503 (%s)", (unsigned long long)c->id, shown, err);
+            respond_text(c, 503, is_head, NULL, "%s", err);
+            return;
+        }
+        respond(c, 200, "application/json", (const uint8_t *)m, ml, is_head, "Cache-Control: no-store\r\n");
+        free(m);
+        return;
+    }
+    const srv_asset *a = srv_assets_find(&w->assets, path, plen);
+    if (!a) {
+        srv_log("conn %llu: GET %s: 404", (unsigned long long)c->id, shown);
+        respond_text(c, 404, is_head, NULL, "not among the served assets");
+        return;
+    }
+    char extra[160];
+    snprintf(extra, sizeof extra, "Cache-Control: private, max-age=31536000, immutable\r\nETag: \"%s\"\r\n", a->hash);
+    const ws_view *inm = ws_http_header_get(rq, "If-None-Match");
+    if (inm && inm->len == 18 && inm->ptr[0] == '"' && !memcmp(inm->ptr + 1, a->hash, 16)) {
+        respond(c, 304, a->type, NULL, 0, 1, extra);
+        return;
+    }
+    srv_log("conn %llu: GET %s: 200 (%zu bytes)", (unsigned long long)c->id, shown, a->len);
+    respond(c, 200, a->type, a->data, a->len, is_head, extra);
 }
 
 /* Handles one complete request head of n bytes. */
@@ -337,6 +410,10 @@ static void http_request(srv_conn *c, const ws_http_request *rq, int n)
         srv_log("conn %llu: %.*s %s: 405", (unsigned long long)c->id, (int)(rq->method.len < 16 ? rq->method.len : 16),
                 rq->method.ptr, shown);
         respond_text(c, 405, 0, "Allow: GET, HEAD\r\n", "only GET and HEAD");
+        return;
+    }
+    if (plen >= 8 && !memcmp(path, "/assets/", 8)) {
+        assets_request(c, rq, path, plen, is_head, shown);
         return;
     }
     const srv_web_file *f = plen && path[0] == '/' ? web_find(w, path, plen) : NULL;

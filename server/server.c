@@ -434,6 +434,20 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     rc = start_listener(d, err, errlen);
     if (rc < 0) goto fail_listen;
     if (cfg->metrics && (rc = srv_metrics_start(srv, cfg->metrics, err, errlen)) < 0) goto fail_listen;
+    if (cfg->http) {
+        /* The render assets the page draws the face from (docs/WEB.md
+         * "Assets"). Without them the viewer shows server frames. */
+        srv->web.tokens = srv->have_tokens ? &srv->tokens : NULL;
+        srv->web.subjects = &srv->reg;
+        char aerr[512];
+        if (srv_assets_init(&srv->web.assets, aerr, sizeof aerr) == 0) {
+            srv->web.assets_on = 1;
+            srv_log("render assets: %d files for the viewer's own renderer", srv->web.assets.n);
+        } else {
+            srv_assets_free(&srv->web.assets);
+            srv_log("render assets unavailable (%s); viewers get server frames only", aerr);
+        }
+    }
     if (cfg->http && (rc = srv_web_start(&srv->web, cfg->http, cfg->web_root, cfg->http_port_file, srv->have_tokens,
                                          on_connection, d, err, errlen)) < 0)
         goto fail_listen;
@@ -467,6 +481,7 @@ fail_jobs:
 done:
 fail_emotions:
     free(srv->emotions);
+    srv_assets_free(&srv->web.assets); /* its subject references first */
     srv_subjects_free(&srv->reg);
 fail_subjects:
     srv_tokens_free(&srv->tokens);

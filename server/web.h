@@ -22,7 +22,42 @@
 #include "conn_ws.h"
 #include "counters.h"
 #include "srv_limits.h"
+#include "subjects.h"
+#include "tokens.h"
 #include "wire.h"
+
+/* The render assets (assets.c, docs/WEB.md "Assets"): what the page
+ * fetches once to draw the face itself, each at /assets/<hash>/<name>. */
+#define SRV_ASSETS_MAX 32
+#define SRV_ASSET_SUBJECTS 8
+typedef struct srv_asset {
+    char name[48];
+    char hash[17];  /* first 16 hex digits of the SHA-1 of data */
+    char path[96];  /* /assets/<hash>/<name> */
+    const char *type;
+    uint8_t *data;
+    size_t len;
+} srv_asset;
+typedef struct srv_asset_subject {
+    srv_subject *ref; /* a reference held while cached: the address stays this subject's */
+    uint64_t used;
+    srv_asset asset;
+} srv_asset_subject;
+typedef struct srv_assets {
+    srv_asset items[SRV_ASSETS_MAX];
+    int n, nstatic;
+    srv_asset_subject subj[SRV_ASSET_SUBJECTS];
+    uint64_t clock;
+} srv_assets;
+/* The static set: the shader files, face.bin (rnd_renderer_export_mesh),
+ * lut.bin and the mesh's glTF files. At start-up (reads files). */
+int srv_assets_init(srv_assets *as, char *err, size_t errlen);
+void srv_assets_free(srv_assets *as);
+/* The asset at that exact path (static or a cached subject's), or NULL. */
+const srv_asset *srv_assets_find(srv_assets *as, const char *path, size_t len);
+/* The manifest JSON (malloc'd) naming the current URLs, ss's subject.bin
+ * among them (made now unless cached; ss may be NULL). NULL: err says why. */
+char *srv_assets_manifest(srv_assets *as, srv_subject *ss, size_t *len, char *err, size_t errlen);
 
 /* The web client's files, read once at start-up (the loop never touches
  * the disk): only these exact paths are ever served. */
@@ -57,6 +92,13 @@ typedef struct srv_web {
     int mon;
     srv_web_probe probe;
     srv_metrics uncounted;
+    /* The render assets, with the token table and the subject registry
+     * they are checked and made against (set by the server before
+     * srv_web_start; tokens NULL: no tokens file, loopback only). */
+    srv_assets assets;
+    int assets_on;
+    const srv_tokens *tokens;
+    srv_subjects *subjects;
 } srv_web;
 
 /* Reads the web client's files and listens on --http hostport; accepted

@@ -73,6 +73,7 @@ blush_c_test(unit test_server_timing srv)
 blush_c_test(unit test_server_net srv)
 blush_c_test(unit test_server_subjects srv)
 blush_c_test(integration test_ws srv wire rig)
+blush_c_test(integration test_web_assets srv wire rig rnd)
 blush_c_test(hostile test_hostile srv wire rig)
 foreach(sh test_bench_pareto test_cli_messages test_client_demo test_client_livelink test_client_loadtest
            test_deploy_haproxy test_deploy_manifests test_docs_links test_install test_module_deps test_server_layers test_previews

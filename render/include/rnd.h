@@ -240,6 +240,28 @@ int rnd_view_project(const rnd_view *view, int nheads, int head, const float p[3
 /* The background's display sRGB colour (what pixels without skin hold). */
 void rnd_background_srgb(uint8_t rgb[3]);
 
+/* What the web viewer needs to draw the same face as this renderer,
+ * made on the CPU (no GL; the mesh is loaded on first use): the vertex
+ * attributes, indices, welded adjacency and blend-shape deltas exactly as
+ * they go to the GPU here (deltas sparse: per shape delta_start[s] ..
+ * delta_start[s+1] into delta_vertex / delta_xyz), and in json the
+ * constants the frame sets as uniforms (lights, materials, eyes, SSS
+ * kernel), the shape names, the expression table and the ARKit curve map
+ * (docs/WEB.md, "Assets"). rnd_mesh_export_free frees it. */
+enum { RND_EXPORT_F32 = 0, RND_EXPORT_U32 = 1, RND_EXPORT_I32 = 2 };
+typedef struct rnd_mesh_export {
+    char *json;
+    int narrays;
+    struct {
+        char name[32];
+        int type; /* RND_EXPORT_* (4 bytes each) */
+        void *data;
+        size_t count;
+    } array[8];
+} rnd_mesh_export;
+int rnd_renderer_export_mesh(rnd_renderer *r, rnd_mesh_export *out, char *err, size_t errlen);
+void rnd_mesh_export_free(rnd_mesh_export *e);
+
 /* The renderer's GLSL sources (the .glsl files of render/shaders/), embedded at build
  * time. They carry no #version line: each host puts its own prelude
  * first (docs/RENDER.md, "Shader sources"): the EGL renderer GLSL 3.30

@@ -1207,9 +1207,33 @@ static int part_code(face_part_kind k)
     }
 }
 
-static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
+/* The mesh as the GPU takes it, built on the CPU (no GL): what
+ * ensure_mesh_gpu uploads and rnd_renderer_export_mesh hands to the web
+ * viewer, so both draw the same attributes. */
+typedef struct mesh_arrays {
+    size_t V, T, S, total;
+    float *base;     /* V*4: rest positions, w = 1 */
+    float *attr;     /* V*8: uv, roughness, specular scale, code, fill, diffuse and specular occlusion */
+    float *deltas;   /* (S*V + 1)*4: dense, shape s vertex v at s*V + v */
+    uint32_t *idx;   /* T*3 */
+    int32_t *range;  /* V*2: first entry and count in tris */
+    int32_t *tris;   /* (total + 1)*4: the triangles around each welded vertex */
+} mesh_arrays;
+
+static void mesh_arrays_free(mesh_arrays *a)
 {
-    if (r->mesh_gpu) return 0;
+    free(a->base);
+    free(a->attr);
+    free(a->deltas);
+    free(a->idx);
+    free(a->range);
+    free(a->tris);
+    memset(a, 0, sizeof *a);
+}
+
+static int mesh_arrays_build(rnd_renderer *r, mesh_arrays *out, char *err, size_t errlen)
+{
+    memset(out, 0, sizeof *out);
     int rc = ensure_mesh_cpu(r, err, errlen);
     if (rc < 0) return rc;
     const face_mesh *m = r->mesh;
@@ -1246,11 +1270,6 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     }
     uint32_t nv0 = m->prim[0].nverts, nv1 = m->prim[1].nverts;
     size_t S = (size_t)m->nshapes;
-    GLint maxtb = 0;
-    glGetIntegerv(GL_MAX_TEXTURE_BUFFER_SIZE, &maxtb);
-    if ((double)S * (double)V > (double)maxtb)
-        return rnd__err(err, errlen, RIG_EUNSUPPORTED,
-                        "GL: %zu shapes x %zu vertices exceed GL_MAX_TEXTURE_BUFFER_SIZE %d", S, V, (int)maxtb);
     /* Weld keys: skin by ICT vertex; the parts among themselves only
      * (their rims share skin vertices but keep their own crease). */
     uint32_t nict_skin = m->nict, nict = nict_skin;
@@ -1394,6 +1413,56 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     memcpy(r->bbox_min, m->bbox_min, sizeof r->bbox_min);
     memcpy(r->bbox_max, m->bbox_max, sizeof r->bbox_max);
 
+#undef ATTR
+    out->V = V;
+    out->T = T;
+    out->S = S;
+    out->total = total;
+    out->base = base;
+    out->attr = attr;
+    out->deltas = deltas;
+    out->idx = idx;
+    out->range = range;
+    out->tris = tris;
+    base = attr = deltas = NULL;
+    idx = NULL;
+    range = tris = NULL;
+    rc = 0;
+done:
+    free(base);
+    free(attr);
+    free(deltas);
+    free(idx);
+    free(key);
+    free(ict_count);
+    free(ict_off);
+    free(range);
+    free(occ_d);
+    free(occ_s);
+    free(fill_uv);
+    free(fill_w);
+    free(tris);
+    return rc;
+}
+
+static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
+{
+    if (r->mesh_gpu) return 0;
+    mesh_arrays ma;
+    int rc = mesh_arrays_build(r, &ma, err, errlen);
+    if (rc < 0) return rc;
+    size_t V = ma.V, T = ma.T, S = ma.S, total = ma.total;
+    const float *base = ma.base, *attr = ma.attr, *deltas = ma.deltas;
+    const uint32_t *idx = ma.idx;
+    const int32_t *range = ma.range, *tris = ma.tris;
+    GLint maxtb = 0;
+    glGetIntegerv(GL_MAX_TEXTURE_BUFFER_SIZE, &maxtb);
+    if ((double)S * (double)V > (double)maxtb) {
+        rc = rnd__err(err, errlen, RIG_EUNSUPPORTED,
+                      "GL: %zu shapes x %zu vertices exceed GL_MAX_TEXTURE_BUFFER_SIZE %d", S, V, (int)maxtb);
+        goto done;
+    }
+#define ATTR 8
     glGenVertexArrays(1, &r->vao_face);
     glBindVertexArray(r->vao_face);
     glGenBuffers(1, &r->vbo_attr);
@@ -1467,19 +1536,7 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     r->stats.uploads++;
     rc = rnd__gl_check("mesh upload", err, errlen);
 done:
-    free(base);
-    free(attr);
-    free(deltas);
-    free(idx);
-    free(key);
-    free(ict_count);
-    free(ict_off);
-    free(range);
-    free(occ_d);
-    free(occ_s);
-    free(fill_uv);
-    free(fill_w);
-    free(tris);
+    mesh_arrays_free(&ma);
     return rc;
 }
 
@@ -2297,4 +2354,188 @@ int rnd_read_positions(rnd_renderer *r, int head, float *pos, int *nverts, char 
         for (int c = 0; c < 3; c++) pos[3 * (size_t)i + c] = tmp[4 * (size_t)i + c];
     free(tmp);
     return rnd__gl_check("read_positions", err, errlen);
+}
+
+/* ------------------------------------------------------------------ */
+/* Export for the web viewer                                           */
+
+typedef struct jbuf {
+    char *s;
+    size_t n, cap;
+    int oom;
+} jbuf;
+
+static void jb(jbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void jb(jbuf *b, const char *fmt, ...)
+{
+    if (b->oom) return;
+    va_list ap;
+    va_start(ap, fmt);
+    int n = vsnprintf(b->s ? b->s + b->n : NULL, b->s ? b->cap - b->n : 0, fmt, ap);
+    va_end(ap);
+    if (n < 0) {
+        b->oom = 1;
+        return;
+    }
+    if (!b->s || b->n + (size_t)n + 1 > b->cap) {
+        size_t cap = (b->cap ? b->cap : 4096);
+        while (cap < b->n + (size_t)n + 1) cap *= 2;
+        char *t = realloc(b->s, cap);
+        if (!t) {
+            b->oom = 1;
+            return;
+        }
+        b->s = t;
+        b->cap = cap;
+        va_start(ap, fmt);
+        vsnprintf(b->s + b->n, b->cap - b->n, fmt, ap);
+        va_end(ap);
+    }
+    b->n += (size_t)n;
+}
+
+static void jb_floats(jbuf *b, const char *name, const float *v, int n)
+{
+    jb(b, "\"%s\":[", name);
+    for (int i = 0; i < n; i++) jb(b, "%s%.9g", i ? "," : "", (double)v[i]);
+    jb(b, "],");
+}
+
+void rnd_mesh_export_free(rnd_mesh_export *e)
+{
+    if (!e) return;
+    free(e->json);
+    for (int i = 0; i < e->narrays; i++) free(e->array[i].data);
+    memset(e, 0, sizeof *e);
+}
+
+int rnd_renderer_export_mesh(rnd_renderer *r, rnd_mesh_export *out, char *err, size_t errlen)
+{
+    if (!r || !out) return rnd__err(err, errlen, RIG_EINVAL, "export: NULL");
+    memset(out, 0, sizeof *out);
+    mesh_arrays ma;
+    int rc = mesh_arrays_build(r, &ma, err, errlen);
+    if (rc < 0) return rc;
+    /* Deltas go sparse (the dense array is ~40 MB): per shape, the
+     * vertices it moves, in the order the dense index runs. */
+    size_t nd = 0;
+    for (size_t i = 0; i < ma.S * ma.V; i++) {
+        const float *d = ma.deltas + 4 * i;
+        nd += d[0] != 0.0f || d[1] != 0.0f || d[2] != 0.0f;
+    }
+    uint32_t *dstart = malloc((ma.S + 1) * sizeof *dstart), *dvert = malloc((nd + 1) * sizeof *dvert);
+    float *dxyz = malloc((nd * 3 + 1) * sizeof *dxyz);
+    jbuf b = { 0 };
+    if (!dstart || !dvert || !dxyz) {
+        rc = rnd__err(err, errlen, RIG_ENOMEM, "export: out of memory");
+        goto fail;
+    }
+    size_t k = 0;
+    for (size_t s = 0; s < ma.S; s++) {
+        dstart[s] = (uint32_t)k;
+        for (size_t v = 0; v < ma.V; v++) {
+            const float *d = ma.deltas + 4 * (s * ma.V + v);
+            if (d[0] == 0.0f && d[1] == 0.0f && d[2] == 0.0f) continue;
+            dvert[k] = (uint32_t)v;
+            memcpy(dxyz + 3 * k, d, 3 * sizeof(float));
+            k++;
+        }
+    }
+    dstart[ma.S] = (uint32_t)k;
+    /* The constants draw_frame sets as uniforms, computed the same way. */
+    float ld[3][3], lc[3][3], e_front = 0.5f * (SKY[1] + GROUND[1]);
+    for (int i = 0; i < 3; i++) {
+        float l = sqrtf(LIGHT_DIR[i][0] * LIGHT_DIR[i][0] + LIGHT_DIR[i][1] * LIGHT_DIR[i][1] +
+                        LIGHT_DIR[i][2] * LIGHT_DIR[i][2]);
+        for (int c = 0; c < 3; c++) ld[i][c] = LIGHT_DIR[i][c] / l;
+        if (ld[i][2] > 0.0f) e_front += LIGHT_COL[i][1] * ld[i][2];
+    }
+    float escale = 1.0f / e_front, sky[3], ground[3];
+    for (int i = 0; i < 3; i++)
+        for (int c = 0; c < 3; c++) lc[i][c] = LIGHT_COL[i][c] * escale;
+    for (int c = 0; c < 3; c++) {
+        sky[c] = SKY[c] * escale;
+        ground[c] = GROUND[c] * escale;
+    }
+    float mat[11][3];
+    memset(mat, 0, sizeof mat);
+    for (int c = 2; c < 10; c++) memcpy(mat[c], PART_MAT[c].rgb, sizeof mat[c]);
+    if (r->kernel_taps != SSS_SAMPLES) build_kernel(r, SSS_SAMPLES);
+    const face_mesh *m = r->mesh;
+    jb(&b, "{\"nverts\":%zu,\"nskin\":%d,\"nidx\":%d,\"nidx_skin\":%d,\"nshapes\":%zu,\"shapes_per_pass\":%d,",
+       ma.V, r->nskin, r->nidx, r->nidx_skin, ma.S, RND_SHAPES_PER_PASS);
+    jb_floats(&b, "bbox_min", r->bbox_min, 3);
+    jb_floats(&b, "bbox_max", r->bbox_max, 3);
+    jb_floats(&b, "eye_c", &r->eye_c[0][0], 8);
+    jb_floats(&b, "eye_g", &r->eye_g[0][0], 8);
+    jb_floats(&b, "mat", &mat[0][0], 33);
+    jb_floats(&b, "iris", IRIS_RGB, 3);
+    jb_floats(&b, "pupil", PUPIL_RGB, 3);
+    jb_floats(&b, "light_dir", &ld[0][0], 9);
+    jb_floats(&b, "light_col", &lc[0][0], 9);
+    jb_floats(&b, "sky", sky, 3);
+    jb_floats(&b, "ground", ground, 3);
+    jb_floats(&b, "sss_kernel", &r->kernel[0][0], 4 * r->kernel_taps);
+    jb_floats(&b, "head_centre", HEAD_CENTRE, 3);
+    float hs[3] = { HEAD_HALF_W, HEAD_HALF_H, HEAD_SPACING };
+    jb_floats(&b, "head_half_w_h_spacing", hs, 3);
+    float bg[3] = { BACKGROUND[0] / 255.0f, BACKGROUND[1] / 255.0f, BACKGROUND[2] / 255.0f };
+    jb_floats(&b, "background", bg, 3);
+    jb(&b, "\"sss_taps\":%d,\"f90\":%.9g,\"fov_deg\":25,\"msaa\":4,\"shape_names\":[", r->kernel_taps,
+       (double)NEUTRAL_F90);
+    for (int i = 0; i < m->nshapes; i++) jb(&b, "%s\"%s\"", i ? "," : "", m->shape_names[i]);
+    /* The expression table (emotion state -> shape weights) in force. */
+    jb(&b, "],\"expressions\":{");
+    for (int i = 0; i < r->expr.nstates; i++) {
+        const face_expr_state *es = &r->expr.state[i];
+        jb(&b, "%s\"%s\":{", i ? "," : "", es->name);
+        for (int t = 0; t < es->nterms; t++)
+            jb(&b, "%s\"%s\":%.9g", t ? "," : "", es->term[t].shape, (double)es->term[t].weight);
+        jb(&b, "}");
+    }
+    /* The ARKit curve map: curve index -> the mesh's shape indices. */
+    jb(&b, "},\"arkit\":[");
+    for (int c = 0; c < FACE_ARKIT_SHAPE_CURVES; c++) {
+        const face_mesh_arkit *e = NULL;
+        for (int q = 0; q < m->narkit; q++)
+            if (!strcmp(m->arkit[q].name, face_arkit_curve_names[c])) e = &m->arkit[q];
+        jb(&b, "%s{\"curve\":\"%s\",\"shapes\":[", c ? "," : "", face_arkit_curve_names[c]);
+        for (int s = 0; e && s < e->nshapes; s++) jb(&b, "%s%d", s ? "," : "", e->shape[s]);
+        jb(&b, "]}");
+    }
+    jb(&b, "]}");
+    if (b.oom) {
+        rc = rnd__err(err, errlen, RIG_ENOMEM, "export: out of memory");
+        goto fail;
+    }
+    out->json = b.s;
+    b.s = NULL;
+    const struct { const char *name; int type; void **data; size_t count; } arr[] = {
+        { "base", RND_EXPORT_F32, (void **)&ma.base, ma.V * 4 },
+        { "attr", RND_EXPORT_F32, (void **)&ma.attr, ma.V * 8 },
+        { "index", RND_EXPORT_U32, (void **)&ma.idx, ma.T * 3 },
+        { "adj_range", RND_EXPORT_I32, (void **)&ma.range, ma.V * 2 },
+        { "adj_tris", RND_EXPORT_I32, (void **)&ma.tris, (ma.total + 1) * 4 },
+        { "delta_start", RND_EXPORT_U32, (void **)&dstart, ma.S + 1 },
+        { "delta_vertex", RND_EXPORT_U32, (void **)&dvert, nd },
+        { "delta_xyz", RND_EXPORT_F32, (void **)&dxyz, nd * 3 },
+    };
+    for (size_t i = 0; i < sizeof arr / sizeof arr[0]; i++) {
+        snprintf(out->array[i].name, sizeof out->array[i].name, "%s", arr[i].name);
+        out->array[i].type = arr[i].type;
+        out->array[i].data = *arr[i].data;
+        out->array[i].count = arr[i].count;
+        *arr[i].data = NULL;
+        out->narrays++;
+    }
+    mesh_arrays_free(&ma);
+    return 0;
+fail:
+    free(b.s);
+    free(dstart);
+    free(dvert);
+    free(dxyz);
+    mesh_arrays_free(&ma);
+    rnd_mesh_export_free(out);
+    return rc;
 }

@@ -35,6 +35,8 @@ layer = {
     "conn_ws.h": "conn", "conn_ws.c": "conn",
     # web: HTTP only: static files, the /ws upgrade, /metrics, /healthz.
     "web.h": "web", "http.c": "web",
+    # ... and the render assets the page draws the face from.
+    "assets.c": "web",
     # streams: rigs, products, scheduling, the frame job, frame writes, and
     # srv_server, the loop's shared state; encodings and the emotion table.
     "streams.h": "streams", "rigs.c": "streams", "frame_work.c": "streams",
