@@ -26,6 +26,8 @@ static void check_output_cap(srv_conn *c)
     }
 }
 
+static void on_linger(uv_timer_t *t);
+
 static void on_write(uv_write_t *req, int status)
 {
     srv_write *w = (srv_write *)req;
@@ -39,6 +41,13 @@ static void on_write(uv_write_t *req, int status)
     c->reply_queued -= w->bytes;
     free(w->buf);
     free(w);
+    /* A closing connection that still drains a large reply (a render
+     * asset goes out in pieces) lingers from its last progress: a slow
+     * reader keeps it, one that stopped reading still loses it. */
+    if (status == 0 && c->shutting && !c->closed && !c->ops->keep_timer) {
+        uv_timer_stop(&c->timer);
+        uv_timer_start(&c->timer, on_linger, (uint64_t)c->lim->linger_ms, 0);
+    }
     if (c->paused && c->reply_queued <= c->lim->reply_backlog / 2) srv_conn_resume(c);
 }
 

@@ -259,12 +259,22 @@ static void respond(srv_conn *c, int status, const char *type, const uint8_t *bo
                       status, status_text(status), type, blen,
                       extra && strstr(extra, "Cache-Control:") ? "" : "Cache-Control: no-cache\r\n", extra ? extra : "");
     if (hl < 0 || hl >= (int)sizeof head) { srv_conn_close(c, 0, "HTTP response too long"); return; }
-    size_t n = (size_t)hl + (head_only ? 0 : blen);
-    uint8_t *out = malloc(n);
+    /* Large bodies (render assets) go in pieces, so each completed write
+     * shows progress to the closing connection's linger timer. */
+    const size_t piece = 256 * 1024;
+    size_t first = head_only ? 0 : (blen < piece ? blen : piece);
+    uint8_t *out = malloc((size_t)hl + first);
     if (!out) { srv_conn_close(c, 0, "out of memory"); return; }
     memcpy(out, head, (size_t)hl);
-    if (!head_only && blen) memcpy(out + hl, body, blen);
-    if (srv_conn_write_raw(c, out, n) < 0) return;
+    if (first) memcpy(out + hl, body, first);
+    if (srv_conn_write_raw(c, out, (size_t)hl + first) < 0) return;
+    for (size_t at = first; !head_only && at < blen; at += piece) {
+        size_t k = blen - at < piece ? blen - at : piece;
+        uint8_t *b = malloc(k);
+        if (!b) { srv_conn_close(c, 0, "out of memory"); return; }
+        memcpy(b, body + at, k);
+        if (srv_conn_write_raw(c, b, k) < 0) return;
+    }
     srv_conn_close(c, 1, "HTTP response sent");
 }
 
