@@ -177,15 +177,27 @@ int srv_assets_init(srv_assets *as, char *err, size_t errlen)
     int rc = rnd_renderer_export_mesh(r, &ex, err, errlen);
     rnd_renderer_destroy(r);
     if (rc < 0) return -1;
-    carr ca[8];
+    /* Two files: the mesh, and the blend shapes' deltas (delta_*), each
+     * well under the 10 MB a browser's in-memory cache keeps per entry. */
+    carr mesh[8], shapes[8];
+    int nm = 0, ns = 0;
     static const char *const tn[] = { "f32", "u32", "i32" };
-    for (int i = 0; i < ex.narrays; i++)
-        ca[i] = (carr){ ex.array[i].name, tn[ex.array[i].type], ex.array[i].data, ex.array[i].count, 0 };
-    uint8_t *b;
-    size_t bl;
-    rc = container(ex.json, ca, ex.narrays, &b, &bl, err, errlen);
+    for (int i = 0; i < ex.narrays; i++) {
+        carr a = { ex.array[i].name, tn[ex.array[i].type], ex.array[i].data, ex.array[i].count, 0 };
+        if (!strncmp(a.name, "delta_", 6)) shapes[ns++] = a;
+        else mesh[nm++] = a;
+    }
+    uint8_t *b, *b2 = NULL;
+    size_t bl, bl2 = 0;
+    rc = container(ex.json, mesh, nm, &b, &bl, err, errlen);
+    if (rc == 0 && (rc = container("{}", shapes, ns, &b2, &bl2, err, errlen)) < 0) free(b);
     rnd_mesh_export_free(&ex);
-    if (rc < 0 || add(as, "face.bin", "application/octet-stream", b, bl, err, errlen) < 0) return -1;
+    if (rc < 0) return -1;
+    if (add(as, "face.bin", "application/octet-stream", b, bl, err, errlen) < 0) {
+        free(b2);
+        return -1;
+    }
+    if (add(as, "shapes.bin", "application/octet-stream", b2, bl2, err, errlen) < 0) return -1;
     /* The skin LUT (rows: hemoglobin axis, columns: melanin), RGB f16. */
     skin_lut *lut = NULL;
     rig_error re;

@@ -77,7 +77,7 @@ blush_c_test(integration test_web_assets srv wire rig rnd)
 blush_c_test(hostile test_hostile srv wire rig)
 foreach(sh test_bench_pareto test_cli_messages test_client_demo test_client_livelink test_client_loadtest
            test_deploy_haproxy test_deploy_manifests test_docs_links test_install test_module_deps test_server_layers test_previews
-           test_watch_out test_web_viewer test_loadtest_stages)
+           test_watch_out test_web_viewer test_web_render test_loadtest_stages)
   blush_sh_test(integration ${sh})
 endforeach()
 

@@ -4,6 +4,7 @@
 // bases. docs/WEB.md describes it; tests/web/viewer.test.mjs drives it.
 import * as W from './wire.js';
 import * as C from './colour.js';
+import * as CR from './client_render.js';
 
 const $ = (id) => document.getElementById(id);
 // Frames are asked for at the subject's size, but no larger than the canvas
@@ -110,6 +111,7 @@ function request(make) {
 }
 
 function onMessage(ev) {
+  CR.received(ev.data.byteLength || 0);
   let m;
   try {
     m = W.decode(ev.data);
@@ -313,8 +315,11 @@ async function openSubject(restoring) {
   $('opened').textContent = `${o.subject} / ${S.instance || '(private)'} · handle ${o.handle}`;
   buildSliders();
   const [w, h] = fit(o.width, o.height);
-  let render;
-  try {
+  // ?render=client draws the face in the page (client_render.js) from
+  // the state stream: no rendered frames are asked for then.
+  CR.opened(S.token, S.subject);
+  let render = null;
+  if (CR.serverFrames()) try {
     render = await request((id) => W.subscribe(id, { handle: o.handle, content: W.CONTENT.RENDER,
       encoding: W.ENC.JPEG, width: w, height: h, maxFps: MAX_FPS, quality: 85 }));
     S.renderLabel = 'rendered frame';
@@ -325,8 +330,10 @@ async function openSubject(restoring) {
       encoding: W.ENC.JPEG, width: w, height: h, maxFps: MAX_FPS, quality: 85 }));
     S.renderLabel = `albedo (no rendered frames: ${e.message})`;
   }
-  $('render-label').textContent = S.renderLabel;
-  S.streams.set(render.stream, newStream('render', 'render'));
+  if (render) {
+    $('render-label').textContent = S.renderLabel;
+    S.streams.set(render.stream, newStream('render', 'render'));
+  }
   const hemo = await request((id) => W.subscribe(id, { handle: o.handle, content: W.CONTENT.HEMOGLOBIN,
     encoding: W.ENC.F16, width: w, height: h, maxFps: MAX_FPS }));
   S.streams.set(hemo.stream, newStream('hemo', 'hemo'));
@@ -504,6 +511,7 @@ document.addEventListener('input', () => { S.dragging = true; clearTimeout(dragT
 
 function onState(m) {
   if (m.stream !== S.stateStream) return;
+  CR.state(m);
   S.lastState = { seq: m.stateSeq, globalScale: m.globalScale, weights: Object.fromEntries(m.weights),
     curves: Object.fromEntries(m.curves) };
   S.applied = S.lastState.weights;
@@ -753,6 +761,8 @@ $('open').addEventListener('click', () => {
   openSubject(false).catch((e) => showError(friendly(e)));
 });
 window.addEventListener('beforeunload', () => { if (S.ws) send(W.bye(S.nextId++)); });
+// A page that falls back from drawing the face itself opens server frames.
+CR.init({ reopen: () => openSubject(true).catch((e) => showError(friendly(e))) });
 $('compare').addEventListener('change', () => setCompare($('compare').value));
 $('split-pos').addEventListener('input', applySplit);
 drawColourBar();

@@ -124,13 +124,26 @@ export async function loadAssets(base, token, subject, stats = { assetBytes: 0 }
   const man = await r.json();
   if (!man.subject) throw new AssetError(`assets: no subject "${subject}"`);
   const url = (u) => new URL(u, base).href;
-  const [face, lut, subj, ...srcs] = await Promise.all([
-    fetchAsset(url(man.files['face.bin'].url), token, stats), fetchAsset(url(man.files['lut.bin'].url), token, stats),
+  const [face, shapes, lut, subj, ...srcs] = await Promise.all([
+    fetchAsset(url(man.files['face.bin'].url), token, stats), fetchAsset(url(man.files['shapes.bin'].url), token, stats),
+    fetchAsset(url(man.files['lut.bin'].url), token, stats),
     fetchAsset(url(man.subject.url), token, stats),
     ...SHADER_FILES.map((f) => fetchAsset(url(man.files[f].url), token, stats))]);
   const shaders = {};
   SHADER_FILES.forEach((f, i) => { shaders[f] = new TextDecoder().decode(srcs[i]); });
-  return { face: parseContainer(face, 'face.bin'), lut: parseContainer(lut, 'lut.bin'),
+  const f = parseContainer(face, 'face.bin');
+  Object.assign(f.arrays, parseContainer(shapes, 'shapes.bin').arrays);
+  for (const k of ['base', 'attr', 'index', 'adj_range', 'adj_tris', 'delta_start', 'delta_vertex', 'delta_xyz']) {
+    if (!f.arrays[k]) throw new AssetError(`face.bin / shapes.bin: no array ${k}; not drawn`);
+  }
+  const V = f.meta.nverts, ds = f.arrays.delta_start, nd = f.arrays.delta_vertex.length;
+  if (f.arrays.base.length !== 4 * V || f.arrays.attr.length !== 8 * V || ds.length !== f.meta.nshapes + 1 ||
+      ds[ds.length - 1] !== nd || f.arrays.delta_xyz.length !== 3 * nd) {
+    throw new AssetError('face.bin / shapes.bin: array sizes disagree with the header; not drawn');
+  }
+  for (let i = 0; i < nd; i++) if (f.arrays.delta_vertex[i] >= V) throw new AssetError(`shapes.bin: delta vertex ${f.arrays.delta_vertex[i]} >= ${V}; not drawn`);
+  for (const x of f.arrays.index) if (x >= V) throw new AssetError(`face.bin: index ${x} >= ${V} vertices; not drawn`);
+  return { face: f, lut: parseContainer(lut, 'lut.bin'),
     subject: parseContainer(subj, 'subject.bin'), shaders, subjectUrl: man.subject.url };
 }
 
@@ -270,7 +283,12 @@ export class GlRenderer {
     this.assets = assets;
     this.stats = { frames: 0, frameMs: 0, fps: 0 };
     canvas.addEventListener('webglcontextlost', (e) => { e.preventDefault(); this.lost = true; this.ready = false; });
-    canvas.addEventListener('webglcontextrestored', () => { this.lost = false; this.contextRestores = (this.contextRestores || 0) + 1; this.init(); });
+    canvas.addEventListener('webglcontextrestored', () => {
+      this.lost = false;
+      this.contextRestores = (this.contextRestores || 0) + 1;
+      this.init(); // every GL object again, from the assets still held
+      if (this.onRestored) this.onRestored();
+    });
     this.init();
   }
 
@@ -449,6 +467,24 @@ export class GlRenderer {
     if (!this.ready || this.gl.isContextLost()) return false;
     const t0 = performance.now();
     const gl = this.gl, fm = this.assets.face.meta, sm = this.assets.subject.meta;
+    // this.profile: per-step times (each step waited for), for measuring.
+    const prof = this.profile ? {} : null;
+    let tp = t0;
+    const mark = (k) => {
+      if (!prof) return;
+      // gl.finish does not wait in Chrome; a 1-pixel read does.
+      if (!this.syncFbo) {
+        this.syncFbo = gl.createFramebuffer();
+        gl.bindFramebuffer(gl.FRAMEBUFFER, this.syncFbo);
+        gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D,
+          tex2d(gl, gl.RGBA8, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, null, gl.NEAREST), 0);
+      }
+      const fb = gl.getParameter(gl.FRAMEBUFFER_BINDING);
+      gl.bindFramebuffer(gl.FRAMEBUFFER, this.syncFbo);
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
+      gl.bindFramebuffer(gl.FRAMEBUFFER, fb);
+      const t = performance.now(); prof[k] = t - tp; tp = t;
+    };
     const w = this.canvas.width, h = this.canvas.height;
     this.targets(w, h);
     const rs = resolve(sm, fm, state);
@@ -474,7 +510,9 @@ export class GlRenderer {
     gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D, this.tRange); gl.uniform1i(U(gl, this.pNormals, 'u_adj_range'), 1);
     gl.activeTexture(gl.TEXTURE2); gl.bindTexture(gl.TEXTURE_2D, this.tTris); gl.uniform1i(U(gl, this.pNormals, 'u_adj_tris'), 2);
     this.feedback(this.pNormals, 2, this.tNrm);
+    mark('blend+normals');
     this.basis(rs);
+    mark('basis');
     // G pass.
     gl.bindFramebuffer(gl.FRAMEBUFFER, this.fboMs);
     gl.drawBuffers([gl.COLOR_ATTACHMENT0, gl.COLOR_ATTACHMENT1, gl.COLOR_ATTACHMENT2]);
@@ -516,6 +554,7 @@ export class GlRenderer {
     }
     gl.disable(gl.CULL_FACE);
     gl.disable(gl.DEPTH_TEST);
+    mark('gpass');
     // Resolve: blit each target, then the mean over covered samples.
     gl.bindFramebuffer(gl.READ_FRAMEBUFFER, this.fboMs);
     for (let i = 0; i < 3; i++) {
@@ -531,6 +570,7 @@ export class GlRenderer {
     this.bind(this.pCover, 'u_a', 1, this.tBlit[1]);
     this.bind(this.pCover, 'u_s', 2, this.tBlit[2]);
     gl.drawArrays(gl.TRIANGLES, 0, 3);
+    mark('resolve');
     // SSS.
     const q = this.pSss;
     gl.useProgram(q);
@@ -547,6 +587,7 @@ export class GlRenderer {
     this.bind(q, 'u_src', 0, this.tTmp);
     gl.uniform2f(U(gl, q, 'u_dir'), 0, 1);
     gl.drawArrays(gl.TRIANGLES, 0, 3);
+    mark('sss');
     // Composite into the canvas.
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     const c = this.pComp;
@@ -561,6 +602,8 @@ export class GlRenderer {
     gl.uniform1f(U(gl, c, 'u_f90'), fm.f90);
     gl.uniform3fv(U(gl, c, 'u_bg'), fm.background);
     gl.drawArrays(gl.TRIANGLES, 0, 3);
+    mark('composite');
+    this.lastProfile = prof;
     this.stats.frames++;
     this.stats.frameMs = performance.now() - t0;
     return true;

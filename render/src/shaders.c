@@ -1,7 +1,7 @@
 /* The GL 3.3 core host of the shader files (the .glsl files of render/shaders/, embedded
  * by cmake/BlushEmbedShaders.cmake as rnd_shader_files): the prelude this
  * host puts before each file, and the lookup by name. The web viewer puts
- * its own GLSL ES 3.00 prelude before the same files. */
+ * its own GLSL ES 3.00 prelude before the same files (client/web/gl_render.js). */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>

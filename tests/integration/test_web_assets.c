@@ -274,6 +274,15 @@ static void test_assets(void)
     ASSERT_STR_CONTAINS(b + 12, "\"expressions\":{");
     ASSERT_STR_CONTAINS(b + 12, "\"arkit\":[");
     free(r);
+    char shurl[256];
+    url_of(m, "shapes.bin", shurl, sizeof shurl);
+    r = get(sv.http, shurl, VIEW_TOKEN, &n);
+    b = body_of(r);
+    bl = n - (size_t)(b - r);
+    check_hash(shurl, b, bl);
+    at = array_at(b, bl, "delta_start", &cnt);
+    ASSERT_EQ_INT(cnt, 56);
+    free(r);
     char req[512];
     snprintf(req, sizeof req, "GET %s HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer %s\r\nIf-None-Match: \"%.16s\"\r\n\r\n",
              furl, VIEW_TOKEN, furl + 8);

@@ -41,7 +41,11 @@ async function page(viewport = { width: 1400, height: 760 }, url = URL_, extra =
   const p = await ctx.newPage();
   p.on('pageerror', (e) => console.error('page error:', e.message));
   p.on('console', (m) => { if (m.type() === 'error') console.error('console:', m.text()); });
-  await p.goto(url);
+  // These tests watch blushd's rendered frames; the page's own renderer
+  // (?render=client, the default) has gl_render.test.mjs.
+  const u = new URL(url);
+  if (!u.searchParams.has('render')) u.searchParams.set('render', 'server');
+  await p.goto(u.href);
   return p;
 }
 
