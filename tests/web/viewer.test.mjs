@@ -247,7 +247,7 @@ test('the address opens subject, instance and token', async () => {
   assert.equal(await p.inputValue('#instance'), 'fromurl');
   const href = await p.evaluate(() => location.href);
   assert.ok(!href.includes(OPERATOR) && !href.includes('token'), `token left the address bar (${href})`);
-  assert.match(href, /\?subject=face&instance=fromurl$/);
+  assert.match(href, /\?subject=face&instance=fromurl(&render=server)?$/);
   assert.equal(await p.evaluate(() => window.blushViewer.instance), 'fromurl');
   // A subject the server does not have: said, and the first one is shown.
   const q = await page(undefined, `${URL_}?subject=nosuch&instance=x#token=${VIEWER}`);
