@@ -331,7 +331,7 @@ async function openSubject(restoring) {
     S.renderLabel = `albedo (no rendered frames: ${e.message})`;
   }
   if (render) {
-    $('render-label').textContent = S.renderLabel;
+    if (CR.mode() === 'server') $('render-label').textContent = S.renderLabel; // compare: its own label
     S.streams.set(render.stream, newStream('render', 'render'));
   }
   const hemo = await request((id) => W.subscribe(id, { handle: o.handle, content: W.CONTENT.HEMOGLOBIN,

@@ -256,6 +256,7 @@ let bytes = 0;
 export function init({ reopen }) { R.reopen = reopen; }
 // Whether app.js should subscribe to rendered frames.
 export function serverFrames() { return R.mode !== 'client'; }
+export function mode() { return R.mode; }
 // A subject was opened: in client or compare mode, load its assets.
 export function opened(token, subject) {
   parts();
