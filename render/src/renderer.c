@@ -82,7 +82,7 @@ typedef struct head_slot {
     rig_resolved key_rs;
     int key_valid;
     GLuint buf[2], tbo[2];    /* blended positions, ping-pong */
-    GLuint nbuf, ntbo;        /* normals of the frame's positions (rnd__vs_normals) */
+    GLuint nbuf, ntbo;        /* normals of the frame's positions (normals.vert.glsl) */
     float b_mean, s_mean;     /* means of Σ wΔb, Σ wΔs (the back of the head's fill) */
     GLuint bsv_buf;           /* the basis sum per vertex (vertex_basis): attribute 3, 4 floats each */
     int bsv_nverts;           /* vertices the buffer was made for */
@@ -578,34 +578,15 @@ static void build_kernel(rnd_renderer *r, int taps)
     r->kernel_taps = taps;
 }
 
-/* A program of rnd__fs_face with the given vertex shader, RIG_MODE and
- * PACKED defined after the #version line of both sources. */
-static GLuint face_variant(const char *name, const char *vs, int rig_mode, int packed, char *err, size_t errlen)
+/* A program of face.frag.glsl with the given vertex shader file, RIG_MODE
+ * and PACKED defined in the prelude of both. */
+static GLuint face_variant(const char *name, const char *vs_file, int rig_mode, int packed, char *err, size_t errlen)
 {
-    static const char version[] = "#version 330 core\n";
-    if (strncmp(rnd__fs_face, version, sizeof version - 1) != 0 || strncmp(vs, version, sizeof version - 1) != 0) {
-        rnd__err(err, errlen, RIG_EINTERNAL, "%s shader: no #version line", name);
-        return 0;
-    }
-    char defs[160];
-    snprintf(defs, sizeof defs, "%s%s#define RIG_MODE %d\n", version,
-             packed ? "#extension GL_ARB_shading_language_packing : require\n#define PACKED 1\n" : "", rig_mode);
-    size_t dl = strlen(defs), fl = strlen(rnd__fs_face), vl = strlen(vs);
-    char *fs_src = malloc(dl + fl + 1), *vs_src = malloc(dl + vl + 1);
-    if (!fs_src || !vs_src) {
-        free(fs_src);
-        free(vs_src);
-        rnd__err(err, errlen, RIG_ENOMEM, "%s shader: out of memory", name);
-        return 0;
-    }
-    memcpy(fs_src, defs, dl);
-    memcpy(fs_src + dl, rnd__fs_face + sizeof version - 1, fl - (sizeof version - 1) + 1);
-    memcpy(vs_src, defs, dl);
-    memcpy(vs_src + dl, vs + sizeof version - 1, vl - (sizeof version - 1) + 1);
-    GLuint p = rnd__program(name, vs_src, fs_src, NULL, 0, err, errlen);
-    free(fs_src);
-    free(vs_src);
-    return p;
+    char defs[64];
+    snprintf(defs, sizeof defs, "%s#define RIG_MODE %d\n", packed ? "#define PACKED 1\n" : "", rig_mode);
+    return rnd__program_files(name, vs_file, "face.frag.glsl",
+                              packed ? "#extension GL_ARB_shading_language_packing : require\n" : NULL, defs, NULL, 0,
+                              err, errlen);
 }
 
 /* The face program for a rig mode and G buffer, linked on first use. */
@@ -615,7 +596,7 @@ static GLuint face_program(rnd_renderer *r, int rig_mode, int packed, char *err,
     static const char *const names[3][2] = { { "face (no rig)", "face (no rig, packed)" },
                                              { "face", "face (packed)" },
                                              { "face (rig per fragment)", "face (rig per fragment, packed)" } };
-    r->p_face[rig_mode][packed] = face_variant(names[rig_mode][packed], rnd__vs_face, rig_mode, packed, err, errlen);
+    r->p_face[rig_mode][packed] = face_variant(names[rig_mode][packed], "face.vert.glsl", rig_mode, packed, err, errlen);
     return r->p_face[rig_mode][packed];
 }
 
@@ -630,30 +611,32 @@ int rnd_renderer_init_gl(rnd_renderer *r, char *err, size_t errlen)
     logline(r, "EGL platform %s, GL_RENDERER %s, GL_VERSION %s", r->egl.platform, r->egl.gl_renderer,
             r->egl.gl_version);
     static const char *const tf_vars[] = { "v_pos" };
-    r->p_blend = rnd__program("blend", rnd__vs_blend, NULL, tf_vars, 1, err, errlen);
+    r->p_blend = rnd__program_files("blend", "blend.vert.glsl", NULL, NULL, NULL, tf_vars, 1, err, errlen);
     if (!r->p_blend) return RIG_EINTERNAL;
     static const char *const tf_nrm[] = { "v_nrm" };
-    r->p_normals = rnd__program("normals", rnd__vs_normals, NULL, tf_nrm, 1, err, errlen);
+    r->p_normals = rnd__program_files("normals", "normals.vert.glsl", NULL, NULL, NULL, tf_nrm, 1, err, errlen);
     if (!r->p_normals) return RIG_EINTERNAL;
-    r->p_uv = rnd__program("uv", rnd__vs_quad, rnd__fs_uv, NULL, 0, err, errlen);
+    r->p_uv = rnd__program_files("uv", "quad.vert.glsl", "uv.frag.glsl", NULL, NULL, NULL, 0, err, errlen);
     if (!r->p_uv) return RIG_EINTERNAL;
-    r->p_sss = rnd__program("sss", rnd__vs_quad, rnd__fs_sss, NULL, 0, err, errlen);
+    r->p_sss = rnd__program_files("sss", "quad.vert.glsl", "sss.frag.glsl", NULL, NULL, NULL, 0, err, errlen);
     if (!r->p_sss) return RIG_EINTERNAL;
-    r->p_comp = rnd__program("composite", rnd__vs_quad, rnd__fs_composite, NULL, 0, err, errlen);
+    r->p_comp = rnd__program_files("composite", "quad.vert.glsl", "composite.frag.glsl", NULL, NULL, NULL, 0, err, errlen);
     if (!r->p_comp) return RIG_EINTERNAL;
-    r->p_resolve = rnd__program("resolve", rnd__vs_quad, rnd__fs_resolve, NULL, 0, err, errlen);
+    r->p_resolve = rnd__program_files("resolve", "quad.vert.glsl", "resolve.frag.glsl", NULL, NULL, NULL, 0, err, errlen);
     if (!r->p_resolve) return RIG_EINTERNAL;
     /* The chart never shows skin: its variant has no rig at all. */
-    r->p_chart = face_variant("chart", rnd__vs_chart, 0, 0, err, errlen);
+    r->p_chart = face_variant("chart", "chart.vert.glsl", 0, 0, err, errlen);
     if (!r->p_chart) return RIG_EINTERNAL;
     if (!face_program(r, 1, 0, err, errlen)) return RIG_EINTERNAL;
     /* Without GL_ARB_shading_language_packing (core in 4.2) the three
      * RGBA16F targets are used: not an error. */
     char perr[512];
-    r->p_chart_packed = face_variant("chart (packed)", rnd__vs_chart, 0, 1, perr, sizeof perr);
+    r->p_chart_packed = face_variant("chart (packed)", "chart.vert.glsl", 0, 1, perr, sizeof perr);
     GLuint fp = r->p_chart_packed ? face_program(r, 1, 1, perr, sizeof perr) : 0;
     r->p_resolve_packed =
-        fp ? rnd__program("resolve (packed)", rnd__vs_quad, rnd__fs_resolve_packed, NULL, 0, perr, sizeof perr) : 0;
+        fp ? rnd__program_files("resolve (packed)", "quad.vert.glsl", "resolve_packed.frag.glsl",
+                                "#extension GL_ARB_shading_language_packing : require\n", NULL, NULL, 0, perr,
+                                sizeof perr) : 0;
     if (!r->p_resolve_packed) {
         logline(r, "packed G buffer unavailable (%s); three multisampled targets", perr);
         GLuint pk[3] = { fp, r->p_chart_packed, r->p_resolve_packed };
@@ -816,7 +799,7 @@ static void basis_at(const float *rg, int bw, int bh, float u, float v, float ou
     }
 }
 
-/* The basis sum per skin vertex for rnd__vs_face. For Σ wΔb: the value f
+/* The basis sum per skin vertex for face.vert.glsl. For Σ wΔb: the value f
  * at the vertex's UV and the gradient g (central differences one texel
  * apart), stored as (f - g·uv/2, g/2) so that the fragment's
  * f - g·uv/2 + g/2·uv, interpolated, is the mean of the linear
@@ -1224,9 +1207,33 @@ static int part_code(face_part_kind k)
     }
 }
 
-static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
+/* The mesh as the GPU takes it, built on the CPU (no GL): what
+ * ensure_mesh_gpu uploads and rnd_renderer_export_mesh hands to the web
+ * viewer, so both draw the same attributes. */
+typedef struct mesh_arrays {
+    size_t V, T, S, total;
+    float *base;     /* V*4: rest positions, w = 1 */
+    float *attr;     /* V*8: uv, roughness, specular scale, code, fill, diffuse and specular occlusion */
+    float *deltas;   /* (S*V + 1)*4: dense, shape s vertex v at s*V + v */
+    uint32_t *idx;   /* T*3 */
+    int32_t *range;  /* V*2: first entry and count in tris */
+    int32_t *tris;   /* (total + 1)*4: the triangles around each welded vertex */
+} mesh_arrays;
+
+static void mesh_arrays_free(mesh_arrays *a)
 {
-    if (r->mesh_gpu) return 0;
+    free(a->base);
+    free(a->attr);
+    free(a->deltas);
+    free(a->idx);
+    free(a->range);
+    free(a->tris);
+    memset(a, 0, sizeof *a);
+}
+
+static int mesh_arrays_build(rnd_renderer *r, mesh_arrays *out, char *err, size_t errlen)
+{
+    memset(out, 0, sizeof *out);
     int rc = ensure_mesh_cpu(r, err, errlen);
     if (rc < 0) return rc;
     const face_mesh *m = r->mesh;
@@ -1263,11 +1270,6 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     }
     uint32_t nv0 = m->prim[0].nverts, nv1 = m->prim[1].nverts;
     size_t S = (size_t)m->nshapes;
-    GLint maxtb = 0;
-    glGetIntegerv(GL_MAX_TEXTURE_BUFFER_SIZE, &maxtb);
-    if ((double)S * (double)V > (double)maxtb)
-        return rnd__err(err, errlen, RIG_EUNSUPPORTED,
-                        "GL: %zu shapes x %zu vertices exceed GL_MAX_TEXTURE_BUFFER_SIZE %d", S, V, (int)maxtb);
     /* Weld keys: skin by ICT vertex; the parts among themselves only
      * (their rims share skin vertices but keep their own crease). */
     uint32_t nict_skin = m->nict, nict = nict_skin;
@@ -1411,6 +1413,56 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     memcpy(r->bbox_min, m->bbox_min, sizeof r->bbox_min);
     memcpy(r->bbox_max, m->bbox_max, sizeof r->bbox_max);
 
+#undef ATTR
+    out->V = V;
+    out->T = T;
+    out->S = S;
+    out->total = total;
+    out->base = base;
+    out->attr = attr;
+    out->deltas = deltas;
+    out->idx = idx;
+    out->range = range;
+    out->tris = tris;
+    base = attr = deltas = NULL;
+    idx = NULL;
+    range = tris = NULL;
+    rc = 0;
+done:
+    free(base);
+    free(attr);
+    free(deltas);
+    free(idx);
+    free(key);
+    free(ict_count);
+    free(ict_off);
+    free(range);
+    free(occ_d);
+    free(occ_s);
+    free(fill_uv);
+    free(fill_w);
+    free(tris);
+    return rc;
+}
+
+static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
+{
+    if (r->mesh_gpu) return 0;
+    mesh_arrays ma;
+    int rc = mesh_arrays_build(r, &ma, err, errlen);
+    if (rc < 0) return rc;
+    size_t V = ma.V, T = ma.T, S = ma.S, total = ma.total;
+    const float *base = ma.base, *attr = ma.attr, *deltas = ma.deltas;
+    const uint32_t *idx = ma.idx;
+    const int32_t *range = ma.range, *tris = ma.tris;
+    GLint maxtb = 0;
+    glGetIntegerv(GL_MAX_TEXTURE_BUFFER_SIZE, &maxtb);
+    if ((double)S * (double)V > (double)maxtb) {
+        rc = rnd__err(err, errlen, RIG_EUNSUPPORTED,
+                      "GL: %zu shapes x %zu vertices exceed GL_MAX_TEXTURE_BUFFER_SIZE %d", S, V, (int)maxtb);
+        goto done;
+    }
+#define ATTR 8
     glGenVertexArrays(1, &r->vao_face);
     glBindVertexArray(r->vao_face);
     glGenBuffers(1, &r->vbo_attr);
@@ -1484,19 +1536,7 @@ static int ensure_mesh_gpu(rnd_renderer *r, char *err, size_t errlen)
     r->stats.uploads++;
     rc = rnd__gl_check("mesh upload", err, errlen);
 done:
-    free(base);
-    free(attr);
-    free(deltas);
-    free(idx);
-    free(key);
-    free(ict_count);
-    free(ict_off);
-    free(range);
-    free(occ_d);
-    free(occ_s);
-    free(fill_uv);
-    free(fill_w);
-    free(tris);
+    mesh_arrays_free(&ma);
     return rc;
 }
 
@@ -1517,7 +1557,7 @@ static int ensure_targets(rnd_renderer *r, int w, int h, int samples, char *err,
     delete_targets(r);
     if (samples) {
         /* The G pass draws into multisampled targets; a resolve pass
-         * (rnd__fs_resolve[_packed]) writes the single-sampled ones below.
+         * (resolve[_packed].frag.glsl) writes the single-sampled ones below.
          * One packed RGBA32UI target where integer multisampling goes to
          * this many samples, else the three RGBA16F ones. */
         GLint max_int = 0;
@@ -1707,7 +1747,7 @@ static void cache_store(rnd_renderer *r, const frame_key *k, const uint8_t *rgb,
  * irradiance of exactly 1: lit skin then shows its albedo (issue 12). */
 static const float LIGHT_DIR[3][3] = { { -0.50f, 0.50f, 0.75f }, { 0.75f, -0.05f, 0.65f }, { 0.30f, 0.55f, -0.80f } };
 static const float LIGHT_COL[3][3] = { { 0.62f, 0.60f, 0.57f }, { 0.24f, 0.26f, 0.30f }, { 0.45f, 0.45f, 0.48f } };
-/* The Neutral curve's black offset: 0, see rnd__fs_composite. */
+/* The Neutral curve's black offset: 0, see composite.frag.glsl. */
 #define NEUTRAL_F90 0.0f
 static const float SKY[3] = { 0.44f, 0.45f, 0.48f }, GROUND[3] = { 0.27f, 0.26f, 0.25f };
 
@@ -2314,4 +2354,188 @@ int rnd_read_positions(rnd_renderer *r, int head, float *pos, int *nverts, char 
         for (int c = 0; c < 3; c++) pos[3 * (size_t)i + c] = tmp[4 * (size_t)i + c];
     free(tmp);
     return rnd__gl_check("read_positions", err, errlen);
+}
+
+/* ------------------------------------------------------------------ */
+/* Export for the web viewer                                           */
+
+typedef struct jbuf {
+    char *s;
+    size_t n, cap;
+    int oom;
+} jbuf;
+
+static void jb(jbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void jb(jbuf *b, const char *fmt, ...)
+{
+    if (b->oom) return;
+    va_list ap;
+    va_start(ap, fmt);
+    int n = vsnprintf(b->s ? b->s + b->n : NULL, b->s ? b->cap - b->n : 0, fmt, ap);
+    va_end(ap);
+    if (n < 0) {
+        b->oom = 1;
+        return;
+    }
+    if (!b->s || b->n + (size_t)n + 1 > b->cap) {
+        size_t cap = (b->cap ? b->cap : 4096);
+        while (cap < b->n + (size_t)n + 1) cap *= 2;
+        char *t = realloc(b->s, cap);
+        if (!t) {
+            b->oom = 1;
+            return;
+        }
+        b->s = t;
+        b->cap = cap;
+        va_start(ap, fmt);
+        vsnprintf(b->s + b->n, b->cap - b->n, fmt, ap);
+        va_end(ap);
+    }
+    b->n += (size_t)n;
+}
+
+static void jb_floats(jbuf *b, const char *name, const float *v, int n)
+{
+    jb(b, "\"%s\":[", name);
+    for (int i = 0; i < n; i++) jb(b, "%s%.9g", i ? "," : "", (double)v[i]);
+    jb(b, "],");
+}
+
+void rnd_mesh_export_free(rnd_mesh_export *e)
+{
+    if (!e) return;
+    free(e->json);
+    for (int i = 0; i < e->narrays; i++) free(e->array[i].data);
+    memset(e, 0, sizeof *e);
+}
+
+int rnd_renderer_export_mesh(rnd_renderer *r, rnd_mesh_export *out, char *err, size_t errlen)
+{
+    if (!r || !out) return rnd__err(err, errlen, RIG_EINVAL, "export: NULL");
+    memset(out, 0, sizeof *out);
+    mesh_arrays ma;
+    int rc = mesh_arrays_build(r, &ma, err, errlen);
+    if (rc < 0) return rc;
+    /* Deltas go sparse (the dense array is ~40 MB): per shape, the
+     * vertices it moves, in the order the dense index runs. */
+    size_t nd = 0;
+    for (size_t i = 0; i < ma.S * ma.V; i++) {
+        const float *d = ma.deltas + 4 * i;
+        nd += d[0] != 0.0f || d[1] != 0.0f || d[2] != 0.0f;
+    }
+    uint32_t *dstart = malloc((ma.S + 1) * sizeof *dstart), *dvert = malloc((nd + 1) * sizeof *dvert);
+    float *dxyz = malloc((nd * 3 + 1) * sizeof *dxyz);
+    jbuf b = { 0 };
+    if (!dstart || !dvert || !dxyz) {
+        rc = rnd__err(err, errlen, RIG_ENOMEM, "export: out of memory");
+        goto fail;
+    }
+    size_t k = 0;
+    for (size_t s = 0; s < ma.S; s++) {
+        dstart[s] = (uint32_t)k;
+        for (size_t v = 0; v < ma.V; v++) {
+            const float *d = ma.deltas + 4 * (s * ma.V + v);
+            if (d[0] == 0.0f && d[1] == 0.0f && d[2] == 0.0f) continue;
+            dvert[k] = (uint32_t)v;
+            memcpy(dxyz + 3 * k, d, 3 * sizeof(float));
+            k++;
+        }
+    }
+    dstart[ma.S] = (uint32_t)k;
+    /* The constants draw_frame sets as uniforms, computed the same way. */
+    float ld[3][3], lc[3][3], e_front = 0.5f * (SKY[1] + GROUND[1]);
+    for (int i = 0; i < 3; i++) {
+        float l = sqrtf(LIGHT_DIR[i][0] * LIGHT_DIR[i][0] + LIGHT_DIR[i][1] * LIGHT_DIR[i][1] +
+                        LIGHT_DIR[i][2] * LIGHT_DIR[i][2]);
+        for (int c = 0; c < 3; c++) ld[i][c] = LIGHT_DIR[i][c] / l;
+        if (ld[i][2] > 0.0f) e_front += LIGHT_COL[i][1] * ld[i][2];
+    }
+    float escale = 1.0f / e_front, sky[3], ground[3];
+    for (int i = 0; i < 3; i++)
+        for (int c = 0; c < 3; c++) lc[i][c] = LIGHT_COL[i][c] * escale;
+    for (int c = 0; c < 3; c++) {
+        sky[c] = SKY[c] * escale;
+        ground[c] = GROUND[c] * escale;
+    }
+    float mat[11][3];
+    memset(mat, 0, sizeof mat);
+    for (int c = 2; c < 10; c++) memcpy(mat[c], PART_MAT[c].rgb, sizeof mat[c]);
+    if (r->kernel_taps != SSS_SAMPLES) build_kernel(r, SSS_SAMPLES);
+    const face_mesh *m = r->mesh;
+    jb(&b, "{\"nverts\":%zu,\"nskin\":%d,\"nidx\":%d,\"nidx_skin\":%d,\"nshapes\":%zu,\"shapes_per_pass\":%d,",
+       ma.V, r->nskin, r->nidx, r->nidx_skin, ma.S, RND_SHAPES_PER_PASS);
+    jb_floats(&b, "bbox_min", r->bbox_min, 3);
+    jb_floats(&b, "bbox_max", r->bbox_max, 3);
+    jb_floats(&b, "eye_c", &r->eye_c[0][0], 8);
+    jb_floats(&b, "eye_g", &r->eye_g[0][0], 8);
+    jb_floats(&b, "mat", &mat[0][0], 33);
+    jb_floats(&b, "iris", IRIS_RGB, 3);
+    jb_floats(&b, "pupil", PUPIL_RGB, 3);
+    jb_floats(&b, "light_dir", &ld[0][0], 9);
+    jb_floats(&b, "light_col", &lc[0][0], 9);
+    jb_floats(&b, "sky", sky, 3);
+    jb_floats(&b, "ground", ground, 3);
+    jb_floats(&b, "sss_kernel", &r->kernel[0][0], 4 * r->kernel_taps);
+    jb_floats(&b, "head_centre", HEAD_CENTRE, 3);
+    float hs[3] = { HEAD_HALF_W, HEAD_HALF_H, HEAD_SPACING };
+    jb_floats(&b, "head_half_w_h_spacing", hs, 3);
+    float bg[3] = { BACKGROUND[0] / 255.0f, BACKGROUND[1] / 255.0f, BACKGROUND[2] / 255.0f };
+    jb_floats(&b, "background", bg, 3);
+    jb(&b, "\"sss_taps\":%d,\"f90\":%.9g,\"fov_deg\":25,\"msaa\":4,\"shape_names\":[", r->kernel_taps,
+       (double)NEUTRAL_F90);
+    for (int i = 0; i < m->nshapes; i++) jb(&b, "%s\"%s\"", i ? "," : "", m->shape_names[i]);
+    /* The expression table (emotion state -> shape weights) in force. */
+    jb(&b, "],\"expressions\":{");
+    for (int i = 0; i < r->expr.nstates; i++) {
+        const face_expr_state *es = &r->expr.state[i];
+        jb(&b, "%s\"%s\":{", i ? "," : "", es->name);
+        for (int t = 0; t < es->nterms; t++)
+            jb(&b, "%s\"%s\":%.9g", t ? "," : "", es->term[t].shape, (double)es->term[t].weight);
+        jb(&b, "}");
+    }
+    /* The ARKit curve map: curve index -> the mesh's shape indices. */
+    jb(&b, "},\"arkit\":[");
+    for (int c = 0; c < FACE_ARKIT_SHAPE_CURVES; c++) {
+        const face_mesh_arkit *e = NULL;
+        for (int q = 0; q < m->narkit; q++)
+            if (!strcmp(m->arkit[q].name, face_arkit_curve_names[c])) e = &m->arkit[q];
+        jb(&b, "%s{\"curve\":\"%s\",\"shapes\":[", c ? "," : "", face_arkit_curve_names[c]);
+        for (int s = 0; e && s < e->nshapes; s++) jb(&b, "%s%d", s ? "," : "", e->shape[s]);
+        jb(&b, "]}");
+    }
+    jb(&b, "]}");
+    if (b.oom) {
+        rc = rnd__err(err, errlen, RIG_ENOMEM, "export: out of memory");
+        goto fail;
+    }
+    out->json = b.s;
+    b.s = NULL;
+    const struct { const char *name; int type; void **data; size_t count; } arr[] = {
+        { "base", RND_EXPORT_F32, (void **)&ma.base, ma.V * 4 },
+        { "attr", RND_EXPORT_F32, (void **)&ma.attr, ma.V * 8 },
+        { "index", RND_EXPORT_U32, (void **)&ma.idx, ma.T * 3 },
+        { "adj_range", RND_EXPORT_I32, (void **)&ma.range, ma.V * 2 },
+        { "adj_tris", RND_EXPORT_I32, (void **)&ma.tris, (ma.total + 1) * 4 },
+        { "delta_start", RND_EXPORT_U32, (void **)&dstart, ma.S + 1 },
+        { "delta_vertex", RND_EXPORT_U32, (void **)&dvert, nd },
+        { "delta_xyz", RND_EXPORT_F32, (void **)&dxyz, nd * 3 },
+    };
+    for (size_t i = 0; i < sizeof arr / sizeof arr[0]; i++) {
+        snprintf(out->array[i].name, sizeof out->array[i].name, "%s", arr[i].name);
+        out->array[i].type = arr[i].type;
+        out->array[i].data = *arr[i].data;
+        out->array[i].count = arr[i].count;
+        *arr[i].data = NULL;
+        out->narrays++;
+    }
+    mesh_arrays_free(&ma);
+    return 0;
+fail:
+    free(b.s);
+    free(dstart);
+    free(dvert);
+    free(dxyz);
+    mesh_arrays_free(&ma);
+    rnd_mesh_export_free(out);
+    return rc;
 }

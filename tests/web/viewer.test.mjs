@@ -41,7 +41,11 @@ async function page(viewport = { width: 1400, height: 760 }, url = URL_, extra =
   const p = await ctx.newPage();
   p.on('pageerror', (e) => console.error('page error:', e.message));
   p.on('console', (m) => { if (m.type() === 'error') console.error('console:', m.text()); });
-  await p.goto(url);
+  // These tests watch blushd's rendered frames; the page's own renderer
+  // (?render=client, the default) has gl_render.test.mjs.
+  const u = new URL(url);
+  if (!u.searchParams.has('render')) u.searchParams.set('render', 'server');
+  await p.goto(u.href);
   return p;
 }
 
@@ -251,7 +255,7 @@ test('the address opens subject, instance and token', async () => {
   assert.equal(await p.inputValue('#instance'), 'fromurl');
   const href = await p.evaluate(() => location.href);
   assert.ok(!href.includes(OPERATOR) && !href.includes('token'), `token left the address bar (${href})`);
-  assert.match(href, /\?subject=face&instance=fromurl$/);
+  assert.match(href, /\?subject=face&instance=fromurl(&render=server)?$/);
   assert.equal(await p.evaluate(() => window.blushViewer.instance), 'fromurl');
   // A subject the server does not have: said, and the first one is shown.
   const q = await page(undefined, `${URL_}?subject=nosuch&instance=x#token=${VIEWER}`);
