@@ -65,7 +65,7 @@ function parts() {
   cap.appendChild(note);
   const dl = $('latency');
   for (const [id, label] of [['cl-fps', 'client fps · frame time'], ['cl-age', 'state age (t_state → drawn)'], ['cl-bytes', 'received']]) {
-    const dt = document.createElement('dt'); dt.textContent = label;
+    const dt = document.createElement('dt'); dt.textContent = label; dt.id = `${id}-label`;
     const dd = document.createElement('dd'); dd.id = id; dd.textContent = '–';
     dl.append(dt, dd);
   }
@@ -84,6 +84,9 @@ function layout() {
   box.style.gridTemplateColumns = R.mode === 'compare' ? 'repeat(3, 1fr)' : '';
   for (const c of [R.canvas, R.heat]) { c.style.width = '100%'; c.style.height = 'auto'; }
   $('reset-view').hidden = R.mode !== 'client';
+  // The page's own frame rate and state age mean nothing while it draws
+  // no face (and two more rows would push the controls past the window).
+  for (const id of ['cl-fps', 'cl-age']) $(id).hidden = $(`${id}-label`).hidden = !client;
   const what = { client: 'drawn in this page (WebGL2)', server: 'rendered frame (server)', compare: 'this page · server · ΔE2000' }[R.mode];
   $('render-label').textContent = what;
   $('render-note').textContent = R.reason ? `server frames: ${R.reason}` : R.error;
