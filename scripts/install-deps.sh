@@ -11,6 +11,7 @@ pkgs=(
   libpng-dev libturbojpeg0-dev libjson-c-dev libassimp-dev libfftw3-dev zlib1g-dev
   clang libclang-rt-14-dev
   haproxy openssl python3-yaml
+  libnats-dev nats-server  # blushd --bus: the NATS C client; the tests start a real nats-server
   chromium
 )
 # The browser test's Node.js: Debian's only where none is there (the image's own nodejs includes npm and conflicts with Debian's npm).

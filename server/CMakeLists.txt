@@ -19,13 +19,15 @@ set(SRV_SOURCES
   rigs.c
   emotion.c
   livelink.c
+  busmsg.c
+  bus.c
   session.c
   metrics.c
   server.c)
 blush_check_sources(. ${SRV_SOURCES} main.c)
 add_library(srv STATIC ${SRV_SOURCES})
 target_include_directories(srv PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(srv PUBLIC rig wire PkgConfig::LIBUV PkgConfig::PNG PkgConfig::TURBOJPEG Threads::Threads m)
+target_link_libraries(srv PUBLIC rig wire PkgConfig::LIBUV PkgConfig::PNG PkgConfig::TURBOJPEG PkgConfig::NATS Threads::Threads m)
 # The renderer is always built (the configure fails without EGL/GL).
 target_link_libraries(srv PUBLIC rnd)
 

@@ -489,6 +489,11 @@ static void metrics_request(srv_conn *c, const ws_http_request *rq)
         if (!text) { c->state = SRV_CONN_CLOSING; srv_conn_close(c, 0, "out of memory"); return; }
         metrics_send(c, "200 OK", "text/plain; version=0.0.4; charset=utf-8", text, n);
         free(text);
+    } else if (get && view_eq(rq->target, "/readyz")) {
+        /* --bus: ready once the stage is joined (docs/DEPLOY.md). */
+        int ok = p->ready ? p->ready(p->ctx) : p->healthy(p->ctx);
+        const char *body = ok ? "ready\n" : "not ready: the bus is not joined\n";
+        metrics_send(c, ok ? "200 OK" : "503 Service Unavailable", "text/plain; charset=utf-8", body, strlen(body));
     } else if (get && view_eq(rq->target, "/healthz")) {
         int ok = p->healthy(p->ctx);
         const char *body = ok ? "ok\n" : "shutting down\n";

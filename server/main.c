@@ -11,7 +11,7 @@ static void usage(FILE *f)
     fprintf(f,
             "usage: blushd --subjects DIR [--listen HOST:PORT|unix:PATH] [--tokens FILE]\n"
             "              [--metrics HOST:PORT] [--name NAME] [--port-file FILE]\n"
-            "              [--http HOST:PORT] [--web-root DIR] [limits...]\n"
+            "              [--http HOST:PORT] [--web-root DIR] [--bus URLS [--bus-name STAGE]] [limits...]\n"
             "\n"
             "Serves every subject file DIR/NAME.exr over the Blush wire protocol v1.\n"
             "  --subjects DIR      folder of subject files (reloaded on SIGHUP)\n"
@@ -34,6 +34,11 @@ static void usage(FILE *f)
             "  --emotion-map FILE  curve -> emotion table, CSV emotion,au,curve,weight\n"
             "                      (default: the built-in one, data/emotion_map.csv)\n"
             "  --emotion-tau-ms N  smoothing time constant of curve-derived emotions (50)\n"
+            "  --bus URLS          share instances with other replicas over NATS JetStream,\n"
+            "                      nats://HOST:PORT[,nats://HOST:PORT...] (also BLUSHD_BUS in deploy/)\n"
+            "  --bus-name STAGE    the stage: its buckets are blush_STAGE and blush_STAGE_presence (blush)\n"
+            "  --bus-grace S       an instance no replica holds ends after S seconds (30)\n"
+            "  --bus-replicas N    JetStream replicas of the buckets, 1 to 5 (1; 3 on a 3-node cluster)\n"
             "  --help, --version\n"
             "\nLimits (default in parentheses):\n",
             WIRE_DEFAULT_PORT, BLUSH_SOURCE_DIR);
@@ -80,6 +85,19 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--livelink-allow")) cfg.livelink_allow = v;
         else if (!strcmp(a, "--livelink-port-file")) cfg.livelink_port_file = v;
         else if (!strcmp(a, "--emotion-map")) cfg.emotion_map = v;
+        else if (!strcmp(a, "--bus")) cfg.bus = v;
+        else if (!strcmp(a, "--bus-name")) cfg.bus_name = v;
+        else if (!strcmp(a, "--bus-grace") || !strcmp(a, "--bus-replicas")) {
+            char *end;
+            long t = strtol(v, &end, 10);
+            int grace = !strcmp(a, "--bus-grace");
+            if (!*v || *end || t < 1 || t > (grace ? 86400 : 5)) {
+                fprintf(stderr, "blushd: %s %s: expected 1 to %s\n", a, v, grace ? "86400 (seconds)" : "5");
+                return 2;
+            }
+            if (grace) cfg.bus_grace_s = (int)t;
+            else cfg.bus_replicas = (int)t;
+        }
         else if (!strcmp(a, "--emotion-tau-ms")) {
             char *end;
             long t = strtol(v, &end, 10);

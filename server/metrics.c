@@ -150,6 +150,12 @@ static void metrics_text(srv_server *srv, sbuf *b)
     sb_printf(b, "blush_eval_seconds_bucket{le=\"+Inf\"} %llu\n", (unsigned long long)m->eval_count);
     sb_printf(b, "blush_eval_seconds_sum %.9f\nblush_eval_seconds_count %llu\n", m->eval_sum,
               (unsigned long long)m->eval_count);
+    /* --bus (bus.c): its own lines. */
+    char *bus = srv_bus_metrics_text(srv);
+    if (bus) {
+        sb_printf(b, "%s", bus);
+        free(bus);
+    }
     /* Per-stage frame latency (latency.h): sized first, then written. */
     size_t need = srv_latency_text(&m->lat, NULL, 0);
     char *lat = malloc(need + 1);
@@ -170,6 +176,8 @@ static char *metrics_body(void *ctx, size_t *len)
 }
 
 static int metrics_healthy(void *ctx) { return !((srv_server *)ctx)->shutting_down; }
+
+static int metrics_ready(void *ctx) { return metrics_healthy(ctx) && srv_bus_ready(ctx); }
 
 static void metrics_conn_closing(srv_conn *c) { (void)c; }
 
@@ -263,7 +271,7 @@ static void metrics_accept(uv_stream_t *server, int status)
 
 int srv_metrics_start(srv_server *srv, const char *hostport, char *err, size_t errlen)
 {
-    srv->web.probe = (srv_web_probe){ metrics_body, metrics_healthy, srv };
+    srv->web.probe = (srv_web_probe){ metrics_body, metrics_healthy, metrics_ready, srv };
     return srv_web_metrics_start(&srv->web, hostport, srv->cfg.metrics_port_file, metrics_accept, srv, err, errlen);
 }
 

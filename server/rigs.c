@@ -209,6 +209,7 @@ srv_rig *srv_rig_open(srv_server *srv, srv_subject *subj, const char *instance)
         for (srv_rig *r = srv->shared; r; r = r->next)
             if (strcmp(r->instance, instance) == 0 && strcmp(r->subj->s->name, subj->s->name) == 0) {
                 r->refs++;
+                if (srv->rig_events.held) srv->rig_events.held(srv, r, 0);
                 return r;
             }
     }
@@ -226,13 +227,17 @@ srv_rig *srv_rig_open(srv_server *srv, srv_subject *subj, const char *instance)
     if (instance[0]) {
         r->next = srv->shared;
         srv->shared = r;
+        if (srv->rig_events.held) srv->rig_events.held(srv, r, 1);
     }
     return r;
 }
 
 void srv_rig_release(srv_server *srv, srv_rig *rig)
 {
-    if (!rig || --rig->refs > 0) return;
+    if (!rig) return;
+    --rig->refs;
+    if (rig->instance[0] && srv->rig_events.released) srv->rig_events.released(srv, rig);
+    if (rig->refs > 0) return;
     if (rig->instance[0]) {
         for (srv_rig **pp = &srv->shared; *pp; pp = &(*pp)->next)
             if (*pp == rig) { *pp = rig->next; break; }
@@ -253,7 +258,33 @@ static void note_change(srv_rig *rig, uint64_t now)
     else rig->state_period_ns -= (rig->state_period_ns - dt) / 8;
 }
 
+static int set_state_local(srv_server *srv, srv_rig *rig, const float *weights, float g, uint32_t seq);
+
+/* --bus: every accepted state of a shared rig goes to the bus (bus.c). */
+static void tell_changed(srv_server *srv, srv_rig *rig)
+{
+    if (rig->instance[0] && srv->rig_events.changed) srv->rig_events.changed(srv, rig);
+}
+
+/* The version bump of an effective change: its timing, the products it
+ * makes stale, and the streams that want the new state. */
+static void bump(srv_server *srv, srv_rig *rig, uint64_t now)
+{
+    rig->version++;
+    note_change(rig, now);
+    rig->t_state = now;
+    prune(srv, rig);
+    for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
+}
+
 int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, uint32_t seq)
+{
+    int r = set_state_local(srv, rig, weights, g, seq);
+    tell_changed(srv, rig);
+    return r;
+}
+
+static int set_state_local(srv_server *srv, srv_rig *rig, const float *weights, float g, uint32_t seq)
 {
     rig->seq = seq;
     int nb = rig->subj->s->nbases;
@@ -263,12 +294,31 @@ int srv_rig_set(srv_server *srv, srv_rig *rig, const float *weights, float g, ui
     if (same) return 0;
     memcpy(rig->weights, weights, sizeof(float) * (size_t)nb);
     rig->global_scale = g;
-    rig->version++;
+    bump(srv, rig, srv_now_ns());
+    return 1;
+}
+
+int srv_rig_set_applied(srv_server *srv, srv_rig *rig, const float *weights, const float *derived, float g,
+                        uint32_t seq, int has_curves, const float *curves, uint32_t curves_seq)
+{
+    int nb = rig->subj->s->nbases;
+    size_t wb = sizeof(float) * (size_t)nb;
+    int same = g == rig->global_scale && has_curves == rig->has_curves && !memcmp(weights, rig->weights, wb) &&
+               !memcmp(derived, rig->derived, wb) &&
+               (!has_curves || !memcmp(curves, rig->curves, sizeof rig->curves));
     uint64_t now = srv_now_ns();
-    note_change(rig, now);
-    rig->t_state = now;
-    prune(srv, rig);
-    for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
+    rig->seq = seq;
+    rig->curves_seq = curves_seq;
+    /* A local SET_CURVES that follows smooths on from these values. */
+    if (has_curves) rig->t_curves = now;
+    if (same) return 0;
+    memcpy(rig->weights, weights, wb);
+    memcpy(rig->derived, derived, wb);
+    rig->global_scale = g;
+    rig->has_curves = has_curves;
+    if (has_curves) memcpy(rig->curves, curves, sizeof rig->curves);
+    else memset(rig->curves, 0, sizeof rig->curves);
+    bump(srv, rig, now);
     return 1;
 }
 
@@ -296,7 +346,16 @@ uint32_t srv_rig_state_seq(const srv_rig *rig) { return rig->seq > rig->curves_s
  * what changes a frame: hemoglobin maps vary by ~1e-2 across a weight). */
 #define DERIVED_SNAP 1e-4f
 
+static int set_curves_local(srv_server *srv, srv_rig *rig, const float *curves, int has, uint32_t seq);
+
 int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int has, uint32_t seq)
+{
+    int r = set_curves_local(srv, rig, curves, has, seq);
+    tell_changed(srv, rig);
+    return r;
+}
+
+static int set_curves_local(srv_server *srv, srv_rig *rig, const float *curves, int has, uint32_t seq)
 {
     const rig_subject *s = rig->subj->s;
     const srv_emotion_map *map = srv->emotions;
@@ -332,11 +391,7 @@ int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int h
     else memset(rig->curves, 0, sizeof rig->curves);
     rig->has_curves = has;
     if (!changed) return 0;
-    rig->version++;
-    note_change(rig, now);
-    rig->t_state = now;
-    prune(srv, rig);
-    for (srv_stream *st = rig->streams; st; st = st->rnext) srv_stream_kick(srv, st);
+    bump(srv, rig, now);
     return 1;
 }
 

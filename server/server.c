@@ -251,6 +251,7 @@ static void begin_shutdown(srv_daemon *d, const char *why)
     srv_metrics_close(srv);
     srv_web_close(&srv->web);
     srv_livelink_close(srv);
+    srv_bus_close(srv);
     if (uv_timer_init(srv->loop, &d->drain_timer) == 0) {
         d->drain_on = 1;
         d->drain_timer.data = srv;
@@ -438,6 +439,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
                                          on_connection, d, err, errlen)) < 0)
         goto fail_listen;
     if ((rc = srv_livelink_start(srv, err, errlen)) < 0) goto fail_listen;
+    if ((rc = srv_bus_start(srv, err, errlen)) < 0) goto fail_listen;
 
     uv_signal_init(&loop, &d->sig_hup);
     uv_signal_init(&loop, &d->sig_term);
@@ -465,6 +467,7 @@ fail_jobs:
     if (srv_jobs_started(&srv->jobs)) srv_jobs_stop(&srv->jobs);
     uv_run(&loop, UV_RUN_DEFAULT);
 done:
+    srv_bus_free(srv);
 fail_emotions:
     free(srv->emotions);
     srv_subjects_free(&srv->reg);

@@ -183,7 +183,9 @@ static void on_open(srv_conn *c, const wire_msg *m)
     r.u.opened.nb = (uint16_t)(s->nbases > WIRE_LIST_MAX ? WIRE_LIST_MAX : s->nbases);
     for (int b = 0; b < r.u.opened.nb; b++) r.u.opened.bases[b] = wire_cstr(s->basis_names[b]);
     r.u.opened.has_holders = 1; /* extension */
-    r.u.opened.holders = (uint16_t)(rig->refs > 65535 ? 65535 : rig->refs);
+    /* --bus: the holders on every replica (bus.c presence keys). */
+    int holders = rig->refs + srv_bus_remote_holders(srv, rig);
+    r.u.opened.holders = (uint16_t)(holders > 65535 ? 65535 : holders);
     srv_conn_send(c, &r);
 }
 
@@ -590,6 +592,7 @@ static void upload_done(srv_job *base)
         srv_log("stored subject \"%s\" in %s", job->name, job->path);
         srv_subject_add(&srv->reg, job->made);
         job->made = NULL;
+        srv_bus_subject_changed(srv, job->name, SRV_BUSMSG_STORED); /* --bus: the other replicas load it */
     } else {
         srv_log("upload of \"%s\" failed: %s", job->name, job->err);
     }

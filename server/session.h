@@ -9,6 +9,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "bus.h"
 #include "conn.h"
 #include "jobs.h"
 #include "streams.h"

@@ -211,6 +211,11 @@ typedef struct srv_config {
     const char *livelink_port_file; /* the bound UDP port is written there */
     const char *emotion_map;    /* --emotion-map FILE; NULL = the built-in table */
     int emotion_tau_ms;         /* --emotion-tau-ms; 0 = 50 */
+    /* --bus (bus.c): shared instances across replicas on NATS JetStream */
+    const char *bus;            /* nats://HOST:PORT[,nats://...], or NULL: off */
+    const char *bus_name;       /* --bus-name STAGE; NULL = "blush" */
+    int bus_grace_s;            /* --bus-grace S; 0 = 30 */
+    int bus_replicas;           /* --bus-replicas N, the buckets' JetStream replicas; 0 = 1 */
     srv_limits limits;
 } srv_config;
 

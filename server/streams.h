@@ -143,6 +143,10 @@ typedef struct srv_rig {
     uint32_t curves_seq;
     uint64_t t_curves;    /* ns, when the curves last arrived */
     float derived[RIG_MAX_BASES];
+    /* --bus (bus.c): a shared rig's place in the stage's bucket. */
+    uint64_t bus_rev;     /* bucket revision of the state applied; 0 none */
+    uint64_t bus_pending; /* pub number of our own state not yet seen back */
+    int bus_dirty;        /* changed while the bus was away: republish */
 } srv_rig;
 
 typedef struct srv_handle {
@@ -199,6 +203,18 @@ void srv_forget_work(srv_job *job, srv_worker *w);
 /* The loop's shared state                                             */
 
 struct srv_livelink;
+struct srv_bus;
+
+/* --bus: what this layer tells the one above (bus.c) about shared rigs,
+ * through pointers so no arrow points up; all NULL without --bus. held:
+ * a handle opened it (is_new: just made, neutral); released: a handle let
+ * go (refs already counted down; at 0 it is freed right after); changed:
+ * an accepted SET_STATE or SET_CURVES (Live Link too) of this replica. */
+typedef struct srv_rig_events {
+    void (*held)(struct srv_server *srv, srv_rig *rig, int is_new);
+    void (*released)(struct srv_server *srv, srv_rig *rig);
+    void (*changed)(struct srv_server *srv, srv_rig *rig);
+} srv_rig_events;
 
 typedef struct srv_server {
     uv_loop_t *loop;
@@ -233,6 +249,8 @@ typedef struct srv_server {
     uint64_t metrics_refused, fd_refused;
     long nofile;          /* soft RLIMIT_NOFILE at start */
     srv_deadlines deadlines; /* the streams' max_fps gates (deadline.h) */
+    struct srv_bus *bus;     /* --bus (bus.c), or NULL */
+    srv_rig_events rig_events;
 } srv_server;
 
 /* rigs.c */
@@ -259,5 +277,10 @@ int srv_rig_set_curves(srv_server *srv, srv_rig *rig, const float *curves, int h
 void srv_rig_applied(const srv_rig *rig, float *w);
 /* The seq STATE reports: the larger of SET_STATE's and SET_CURVES'. */
 uint32_t srv_rig_state_seq(const srv_rig *rig);
+/* --bus (rigs.c): sets the whole applied state another replica published
+ * (operator weights, derived weights, curves, both seqs) exactly as it
+ * came, without the curve filter; returns 1 when the rig changed. */
+int srv_rig_set_applied(srv_server *srv, srv_rig *rig, const float *weights, const float *derived, float g,
+                        uint32_t seq, int has_curves, const float *curves, uint32_t curves_seq);
 
 #endif

@@ -39,6 +39,9 @@ typedef struct srv_web_file {
 typedef struct srv_web_probe {
     char *(*text)(void *ctx, size_t *len);
     int (*healthy)(void *ctx);
+    /* GET /readyz: 200 when this replica can serve its stage (--bus
+     * joined), 503 otherwise; NULL: as healthy. */
+    int (*ready)(void *ctx);
     void *ctx;
 } srv_web_probe;
 

@@ -14,7 +14,7 @@ trap 'rm -rf "$T"' EXIT
 cat >"$T/check.py" <<'PY'
 import os, re, sys
 d = sys.argv[1]
-order = ["net", "limits", "jobs", "subjects", "conn", "web", "streams", "session", "server", "main"]
+order = ["net", "limits", "jobs", "subjects", "conn", "web", "streams", "bus", "session", "server", "main"]
 layer = {
     # net: log, clock, HOST:PORT, port files; the counters every layer bumps.
     "net.h": "net", "net.c": "net", "counters.h": "net",
@@ -41,6 +41,9 @@ layer = {
     "frame_send.c": "streams",
     "encode.h": "streams", "encode.c": "streams",
     "emotion.h": "streams", "emotion.c": "streams",
+    # bus: --bus, shared instances across replicas on NATS JetStream (the
+    # rigs tell it through srv_rig_events); its message codec.
+    "bus.h": "bus", "bus.c": "bus", "busmsg.h": "bus", "busmsg.c": "bus",
     # session: the v1 messages, the upload job; Live Link datagrams.
     "session.h": "session", "session.c": "session", "livelink.c": "session",
     # server: listeners, accept, signals, reload, start and stop; --metrics.
