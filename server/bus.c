@@ -96,6 +96,7 @@ typedef struct srv_bus {
     srv_server *srv;
     char id[SRV_BUS_ORIGIN_MAX + 1];
     char bucket[B_N][80];
+    char kv_prefix[100];  /* "$KV.<state bucket>.": the subject of a key */
     char urls[URLS_MAX][256];
     int nurls, next_url;
     int grace_s, replicas;
@@ -286,16 +287,6 @@ static int make_bucket(srv_bus *b, int which)
 
 static void setup(srv_bus *b)
 {
-    uv_mutex_lock(&b->mu);
-    natsConnection *nc = b->nc;
-    uv_mutex_unlock(&b->mu);
-    if (!b->js) {
-        jsOptions o;
-        jsOptions_Init(&o);
-        o.Wait = JS_WAIT_MS;
-        natsStatus s = natsConnection_JetStream(&b->js, nc, &o);
-        if (s != NATS_OK) { srv_log("bus: JetStream context: %s", natsStatus_GetText(s)); return; }
-    }
     if (make_bucket(b, B_STATE) < 0 || make_bucket(b, B_PRESENCE) < 0) return;
     uv_mutex_lock(&b->mu);
     b->setup_needed = 0;
@@ -462,6 +453,34 @@ static void watch_thread(void *arg)
     if (w) kvWatcher_Destroy(w);
 }
 
+/* A state put's acknowledgement (or its failure), on a libnats thread:
+ * the loop learns which pub of which key landed. */
+static void on_pub_ack(jsCtx *js, natsMsg *msg, jsPubAck *pa, jsPubAckErr *pae, void *closure)
+{
+    (void)js;
+    (void)pae;
+    srv_bus *b = closure;
+    in_item *r = in_new(IN_PUT_DONE, 0);
+    srv_busmsg m;
+    char err[128];
+    const char *subj = natsMsg_GetSubject(msg);
+    size_t pl = strlen(b->kv_prefix);
+    if (r && subj && !strncmp(subj, b->kv_prefix, pl) &&
+        srv_busmsg_decode((const uint8_t *)natsMsg_GetData(msg), (size_t)natsMsg_GetDataLength(msg), &m, err,
+                          sizeof err) == 0) {
+        r->bucket = B_STATE;
+        r->op = OUT_PUT;
+        r->ok = pa != NULL;
+        r->rev = pa ? pa->Sequence : 0;
+        r->pub = m.pub;
+        snprintf(r->key, sizeof r->key, "%s", subj + pl);
+        post(b, r);
+    } else {
+        free(r);
+    }
+    natsMsg_Destroy(msg);
+}
+
 /* ------------------------------------------------------------------ */
 /* Connection callbacks (libnats' threads)                             */
 
@@ -572,6 +591,39 @@ static int log_drop(uint64_t n) { return n == 1 || n % 100 == 0; }
 
 static void subject_entry(srv_bus *b, const in_item *it, const srv_busmsg *m);
 
+static mirror_entry *mirror_of(srv_bus *b, const srv_rig *rig)
+{
+    char key[KEY_MAX];
+    state_key(key, sizeof key, rig->subj->s->name, rig->instance);
+    return mirror_find(b, key);
+}
+
+/* The newest foreign state the mirror holds for rig, if it is newer than
+ * what the rig has: applied (a state that arrived while our own put was
+ * on its way, and turned out newer). */
+static void catch_up(srv_bus *b, srv_rig *rig)
+{
+    mirror_entry *e = mirror_of(b, rig);
+    if (!e || e->rev <= rig->bus_rev || !strcmp(e->msg.origin, b->id)) return;
+    if (apply_msg(b, rig, &e->msg) == 0) {
+        rig->bus_rev = e->rev;
+        note_lag(b, e->created);
+    }
+}
+
+/* Our latest put of rig landed at revision rev (its acknowledgement or
+ * its echo, whichever came first: the watch may skip a revision that a
+ * newer put of the key replaced before it was delivered). What the mirror
+ * holds beyond it is newer and wins; what it held below is stale. */
+static void resolve(srv_bus *b, srv_rig *rig, uint64_t rev)
+{
+    rig->bus_pending = 0;
+    if (rev > rig->bus_rev) rig->bus_rev = rev;
+    mirror_entry *e = mirror_of(b, rig);
+    if (e && e->rev < rev && strcmp(e->msg.origin, b->id)) b->dropped[DROP_STALE]++;
+    catch_up(b, rig);
+}
+
 static void state_entry(srv_bus *b, const in_item *it)
 {
     srv_server *srv = b->srv;
@@ -624,21 +676,17 @@ static void state_entry(srv_bus *b, const in_item *it)
     srv_rig *rig = find_rig(srv, m.subject, m.instance);
     if (!rig) return;
     if (it->rev <= rig->bus_rev) { b->dropped[DROP_STALE]++; return; }
-    int own = !strcmp(m.origin, b->id);
-    if (own) {
+    if (!strcmp(m.origin, b->id)) {
         /* Our own put coming back: the rig has it (or a newer one). */
-        rig->bus_rev = it->rev;
-        if (m.pub == rig->bus_pending) rig->bus_pending = 0;
         b->own_echoes++;
         note_lag(b, it->created);
+        if (m.pub == rig->bus_pending) resolve(b, rig, it->rev);
+        else rig->bus_rev = it->rev;
         return;
     }
-    if (rig->bus_pending) {
-        /* Older than our put still on its way, which will overwrite it. */
-        rig->bus_rev = it->rev;
-        b->dropped[DROP_STALE]++;
-        return;
-    }
+    /* Our own put is on its way: whether this one is older or newer is
+     * known once its revision is (resolve); the mirror keeps it till then. */
+    if (rig->bus_pending) return;
     if (apply_msg(b, rig, &m) == 0) {
         rig->bus_rev = it->rev;
         note_lag(b, it->created);
@@ -701,8 +749,22 @@ static void publish_state(srv_bus *b, srv_rig *rig)
         rig->bus_pending = 0;
         return;
     }
+    /* Every accepted state is put, in the order accepted: published
+     * asynchronously from this thread (the acknowledgement comes back
+     * through on_pub_ack), so a burst costs no round trip each. */
+    char subj[sizeof b->kv_prefix + KEY_MAX];
+    snprintf(subj, sizeof subj, "%s%s", b->kv_prefix, key);
+    jsPubOptions po;
+    jsPubOptions_Init(&po);
+    po.MaxWait = JS_WAIT_MS;
+    natsStatus s = js_PublishAsync(b->js, subj, buf, (int)n, &po);
+    if (s != NATS_OK) {
+        b->publish_failed++;
+        rig->bus_dirty = 1;
+        rig->bus_pending = 0;
+        return;
+    }
     rig->bus_pending = m.pub;
-    enqueue(b, OUT_PUT, B_STATE, key, m.pub, buf, n);
 }
 
 static void publish_presence(srv_bus *b, srv_rig *rig)
@@ -897,14 +959,22 @@ static void handle(srv_bus *b, in_item *it)
     case IN_PUT_DONE:
         if (it->bucket == B_STATE && it->pub) {
             if (it->ok) b->published++;
-            else {
-                b->publish_failed++;
-                /* Find the rig by its key: the put did not land. */
-                for (srv_rig *r = srv->shared; r; r = r->next) {
-                    char key[KEY_MAX];
-                    state_key(key, sizeof key, r->subj->s->name, r->instance);
-                    if (strcmp(key, it->key)) continue;
-                    if (r->bus_pending == it->pub) { r->bus_pending = 0; r->bus_dirty = 1; }
+            else b->publish_failed++;
+            for (srv_rig *r = srv->shared; r; r = r->next) {
+                char key[KEY_MAX];
+                state_key(key, sizeof key, r->subj->s->name, r->instance);
+                if (strcmp(key, it->key)) continue;
+                if (it->ok) {
+                    if (r->bus_pending == it->pub) resolve(b, r, it->rev);
+                    else if (it->rev > r->bus_rev) r->bus_rev = it->rev;
+                } else if (r->bus_pending == it->pub) {
+                    /* It did not land: the bucket never had it, so a
+                     * foreign state seen meanwhile is the newest; else
+                     * ours is put again once the stage is joined. */
+                    r->bus_pending = 0;
+                    mirror_entry *e = mirror_of(b, r);
+                    if (e && e->rev > r->bus_rev && strcmp(e->msg.origin, b->id)) catch_up(b, r);
+                    else r->bus_dirty = 1;
                 }
             }
         }
@@ -987,7 +1057,23 @@ static void nats_connect(srv_bus *b)
         srv_log("bus: cannot connect to %s: %s; retrying", b->urls[0], natsStatus_GetText(s));
         return;
     }
+    jsOptions o;
+    jsOptions_Init(&o);
+    o.Wait = JS_WAIT_MS;
+    o.PublishAsync.AckHandler = on_pub_ack;
+    o.PublishAsync.AckHandlerClosure = b;
+    o.PublishAsync.MaxPending = 8192;
+    /* Never wait here: a full window fails the put (then put again). */
+    o.PublishAsync.StallWait = 1;
+    jsCtx *js = NULL;
+    s = natsConnection_JetStream(&js, nc, &o);
+    if (s != NATS_OK) {
+        srv_log("bus: JetStream context: %s", natsStatus_GetText(s));
+        natsConnection_Destroy(nc);
+        return;
+    }
     uv_mutex_lock(&b->mu);
+    b->js = js;
     b->nc = nc;
     b->connected = 1;
     b->setup_needed = 1;
@@ -1099,6 +1185,7 @@ int srv_bus_start(srv_server *srv, char *err, size_t errlen)
     b->replicas = cfg->bus_replicas > 0 ? cfg->bus_replicas : 1;
     snprintf(b->bucket[B_STATE], sizeof b->bucket[B_STATE], "blush_%s", stage);
     snprintf(b->bucket[B_PRESENCE], sizeof b->bucket[B_PRESENCE], "blush_%s_presence", stage);
+    snprintf(b->kv_prefix, sizeof b->kv_prefix, "$KV.%s.", b->bucket[B_STATE]);
     /* The list, split on commas; each must be nats://HOST:PORT. */
     const char *p = cfg->bus;
     while (*p) {

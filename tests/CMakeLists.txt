@@ -73,6 +73,8 @@ blush_c_test(unit test_server_timing srv)
 blush_c_test(unit test_server_net srv)
 blush_c_test(unit test_server_subjects srv)
 blush_c_test(integration test_ws srv wire rig)
+# --bus against a real nats-server the test starts (JetStream in a temporary folder).
+blush_c_test(integration test_bus srv wire rig)
 blush_c_test(hostile test_hostile srv wire rig)
 foreach(sh test_bench_pareto test_cli_messages test_client_demo test_client_livelink test_client_loadtest
            test_deploy_haproxy test_deploy_manifests test_docs_links test_install test_module_deps test_server_layers test_previews
@@ -114,6 +116,7 @@ blush_fuzz(fuzz_livelink blush_client wire)
 blush_fuzz(fuzz_subject rig)
 blush_fuzz(fuzz_timeline blush_client)
 blush_fuzz(fuzz_wire wire)
+blush_fuzz(fuzz_bus srv)
 file(GLOB fuzz_on_disk RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}/fuzz ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_*.c)
 foreach(f ${fuzz_on_disk})
   get_filename_component(n ${f} NAME_WE)

@@ -1,0 +1,617 @@
+/* blushd --bus with a real nats-server (started here on a free port with
+ * JetStream in a temporary folder; nothing mocked): replicas share one
+ * stage. Cases: three replicas agree on the operator's state and frames
+ * and a fresh one joins at the current state; a bus outage (nats-server
+ * killed, restarted) keeps local service and converges; two operators on
+ * two replicas end in the bucket's order; an upload on one replica is
+ * served by the others; hostile bytes in the bucket are counted and
+ * dropped; an instance nobody holds ends after --bus-grace. Skips (passes
+ * with a message) only when nats-server is not installed. */
+#include <nats/nats.h>
+#include <pthread.h>
+
+#include "srvtest.h"
+#include "busmsg.h"
+
+static int nats_port;
+static pid_t nats_pid;
+static char nats_dir[700];
+
+static int have_nats(void) { return system("command -v nats-server >/dev/null 2>&1") == 0; }
+
+static int free_port(void)
+{
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    ASSERT(bind(fd, (struct sockaddr *)&a, sizeof a) == 0);
+    socklen_t l = sizeof a;
+    getsockname(fd, (struct sockaddr *)&a, &l);
+    close(fd);
+    return ntohs(a.sin_port);
+}
+
+static int port_open(int port)
+{
+    int fd = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                             .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+    int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
+    close(fd);
+    return ok;
+}
+
+static void nats_start(void)
+{
+    if (!nats_port) nats_port = free_port();
+    if (!nats_dir[0]) {
+        snprintf(nats_dir, sizeof nats_dir, "%s/js", test_tmpdir());
+        mkdir(nats_dir, 0755);
+    }
+    char port[16], log[800];
+    snprintf(port, sizeof port, "%d", nats_port);
+    snprintf(log, sizeof log, "%s/nats.log", test_tmpdir());
+    nats_pid = fork();
+    ASSERT(nats_pid >= 0);
+    if (nats_pid == 0) {
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        int fd = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) { dup2(fd, 1); dup2(fd, 2); }
+        execlp("nats-server", "nats-server", "-js", "-a", "127.0.0.1", "-p", port, "-sd", nats_dir, (char *)NULL);
+        _exit(127);
+    }
+    for (int i = 0; i < 500 && !port_open(nats_port); i++) usleep(10000);
+    ASSERT(port_open(nats_port));
+}
+
+static void nats_kill(void)
+{
+    kill(nats_pid, SIGKILL);
+    waitpid(nats_pid, NULL, 0);
+    nats_pid = 0;
+}
+
+/* ------------------------------------------------------------------ */
+/* Replicas                                                            */
+
+typedef struct rep {
+    test_blushd d;
+    int mport;
+    char name[16];
+} rep;
+
+static void rep_start(rep *r, const char *name, const char *grace)
+{
+    if (!subjects_dir[0]) make_subjects();
+    snprintf(r->name, sizeof r->name, "%s", name);
+    char url[64], mpf[800], log[800], pf[800];
+    snprintf(url, sizeof url, "nats://127.0.0.1:%d", nats_port);
+    snprintf(mpf, sizeof mpf, "%s/%s.mport", test_tmpdir(), name);
+    snprintf(log, sizeof log, "%s/%s.log", test_tmpdir(), name);
+    snprintf(pf, sizeof pf, "%s/%s.port", test_tmpdir(), name);
+    const char *argv[] = { "--subjects", subjects_dir, "--listen", "127.0.0.1:0", "--threads", "2", "--name", name,
+                           "--metrics", "127.0.0.1:0", "--metrics-port-file", mpf, "--bus", url, "--bus-name", "t",
+                           "--bus-grace", grace ? grace : "30", NULL };
+    const char *more[] = { mpf, NULL };
+    int ports[1] = { 0 };
+    test_blushd_start(&r->d, &(test_blushd_spec){ .args = argv, .log = log, .port_file = pf, .more_port_files = more,
+                                                   .more_ports = ports, .in_child = srvtest_in_child });
+    r->mport = ports[0];
+}
+
+static int readyz(int mport)
+{
+    char body[4096];
+    return http_exchange(mport, "GET /readyz HTTP/1.1\r\nHost: x\r\n\r\n", body, sizeof body, 3000);
+}
+
+static void wait_ready(rep *r, int want, int timeout_ms)
+{
+    for (int t = 0; t < timeout_ms; t += 20) {
+        if ((readyz(r->mport) == 200) == want) return;
+        usleep(20000);
+    }
+    test_print_tail(r->d.log, 30);
+    test_fail_at(__FILE__, __LINE__, "replica %s: /readyz never became %s", r->name, want ? "200" : "503");
+}
+
+static long metric(rep *r, const char *name) { return scrape(r->mport, name); }
+
+static const char *AF[] = { "anger", "fear" };
+
+/* The next STATE within timeout_ms (frames and replies skipped): 1 or 0. */
+static int next_state(client *c, int timeout_ms)
+{
+    uint64_t end = (uint64_t)timeout_ms;
+    struct timespec t0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (;;) {
+        struct timespec t1;
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        uint64_t el = (uint64_t)((t1.tv_sec - t0.tv_sec) * 1000 + (t1.tv_nsec - t0.tv_nsec) / 1000000);
+        if (el >= end) return 0;
+        int rc = cl_recv(c, (int)(end - el));
+        if (rc != 1) return 0;
+        if (c->m.type == WIRE_STATE) return 1;
+    }
+}
+
+/* Waits for a STATE with this seq; fills w (anger, fear). */
+static int wait_state_seq(client *c, uint32_t seq, float *w, int timeout_ms)
+{
+    for (;;) {
+        if (!next_state(c, timeout_ms)) return 0;
+        if (c->m.u.state.state_seq == seq) {
+            w[0] = c->m.u.state.w[0].weight;
+            w[1] = c->m.u.state.w[1].weight;
+            return 1;
+        }
+    }
+}
+
+static uint32_t viewer(client *c, rep *r, uint32_t *handle, int content)
+{
+    hello(c, r->d.port);
+    *handle = do_open(c, "ann", "stage");
+    return subscribe(c, *handle, content, content == WIRE_CONTENT_STATE ? 0 : WIRE_ENC_F32, 0, 0, 60);
+}
+
+static double ms_since(const struct timespec *t0)
+{
+    struct timespec t1;
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    return (double)(t1.tv_sec - t0->tv_sec) * 1e3 + (double)(t1.tv_nsec - t0->tv_nsec) * 1e-6;
+}
+
+#define SKIP_WITHOUT_NATS() do { if (!have_nats()) { \
+    printf("SKIP: nats-server is not installed (scripts/install-deps.sh installs it); nothing tested\n"); return; } } while (0)
+
+/* ------------------------------------------------------------------ */
+/* Cases                                                               */
+
+/* Operator on A, viewers on B and C: the operator's last state exactly,
+ * the same state_seq, byte-identical hemoglobin frames; OPENED counts the
+ * holders of every replica; a fresh replica D's first STATE is current. */
+static void test_bus_three_replicas(void)
+{
+    SKIP_WITHOUT_NATS();
+    nats_start();
+    rep a, b, c;
+    rep_start(&a, "A", NULL);
+    rep_start(&b, "B", NULL);
+    rep_start(&c, "C", NULL);
+    wait_ready(&a, 1, 10000);
+    wait_ready(&b, 1, 10000);
+    wait_ready(&c, 1, 10000);
+    client op, vb, vc, fa, fb, fc;
+    uint32_t ho, hb, hc, hfa, hfb, hfc;
+    hello(&op, a.d.port);
+    ho = do_open(&op, "ann", "stage");
+    ASSERT_EQ_INT(op.m.u.opened.holders, 1);
+    usleep(300000); /* A's presence key reaches B */
+    uint32_t sb = viewer(&vb, &b, &hb, WIRE_CONTENT_STATE);
+    (void)sb;
+    uint32_t sc = viewer(&vc, &c, &hc, WIRE_CONTENT_STATE);
+    (void)sc;
+    /* Hemoglobin frames of the same state on A, B and C. */
+    uint32_t sfa = viewer(&fa, &a, &hfa, WIRE_CONTENT_HEMOGLOBIN);
+    uint32_t sfb = viewer(&fb, &b, &hfb, WIRE_CONTENT_HEMOGLOBIN);
+    uint32_t sfc = viewer(&fc, &c, &hfc, WIRE_CONTENT_HEMOGLOBIN);
+    /* fb's OPEN came after A's and B's viewer: holders from all replicas. */
+    float want[2] = { 0 };
+    for (uint32_t s = 1; s <= 30; s++) {
+        float w[2] = { 0.01f * (float)s, 0.3f - 0.005f * (float)s };
+        want[0] = w[0];
+        want[1] = w[1];
+        set_state_ok(&op, ho, s, 1.0f, 2, AF, w);
+    }
+    float got[2];
+    ASSERT(wait_state_seq(&vb, 30, got, 5000));
+    ASSERT_NEAR(got[0], want[0], 1e-6);
+    ASSERT_NEAR(got[1], want[1], 1e-6);
+    ASSERT(wait_state_seq(&vc, 30, got, 5000));
+    ASSERT_NEAR(got[0], want[0], 1e-6);
+    ASSERT_NEAR(got[1], want[1], 1e-6);
+    frame f[3];
+    client *fcl[3] = { &fa, &fb, &fc };
+    uint32_t fst[3] = { sfa, sfb, sfc };
+    for (int i = 0; i < 3; i++) {
+        for (;;) {
+            ASSERT_EQ_INT(next_frame(fcl[i], fst[i], &f[i], 5000), 1);
+            if (f[i].f.state_seq == 30) break;
+            free(f[i].data);
+        }
+    }
+    ASSERT_EQ_INT(f[1].f.data_len, f[0].f.data_len);
+    ASSERT_EQ_INT(f[2].f.data_len, f[0].f.data_len);
+    ASSERT(memcmp(f[0].data, f[1].data, f[0].f.data_len) == 0);
+    ASSERT(memcmp(f[0].data, f[2].data, f[0].f.data_len) == 0);
+    printf("three replicas: state_seq 30 on B and C, weights within 1e-6; hemoglobin frames of %zu bytes "
+           "identical on A, B, C\n", f[0].f.data_len);
+    /* Holders: A's operator and frame viewer, B's two, C's two; a new OPEN
+     * on C counts all of them and itself (presence refreshes every 2 s). */
+    usleep(600000);
+    client h;
+    hello(&h, c.d.port);
+    do_open(&h, "ann", "stage");
+    printf("OPENED on C reports %u holders (7 open on three replicas)\n", h.m.u.opened.holders);
+    ASSERT_EQ_INT(h.m.u.opened.holders, 7);
+    /* A fresh replica D: its first STATE is the current one. */
+    rep d;
+    rep_start(&d, "D", NULL);
+    wait_ready(&d, 1, 10000);
+    client vd;
+    uint32_t hd;
+    viewer(&vd, &d, &hd, WIRE_CONTENT_STATE);
+    ASSERT(next_state(&vd, 5000));
+    ASSERT_EQ_INT(vd.m.u.state.state_seq, 30);
+    ASSERT_NEAR(vd.m.u.state.w[0].weight, want[0], 1e-6);
+    ASSERT_NEAR(vd.m.u.state.w[1].weight, want[1], 1e-6);
+    ASSERT_GE(metric(&b, "blush_bus_applied_total"), 1);
+    ASSERT_EQ_INT(metric(&b, "blush_bus_connected"), 1);
+    for (int i = 0; i < 3; i++) free(f[i].data);
+}
+
+/* nats-server killed for a few seconds, three times: no replica exits,
+ * /healthz stays 200 and /readyz says 503, local states keep flowing to
+ * local viewers; after the restart the replicas converge within 2 s. */
+static void test_bus_outage(void)
+{
+    SKIP_WITHOUT_NATS();
+    nats_start();
+    rep a, b;
+    rep_start(&a, "A", NULL);
+    rep_start(&b, "B", NULL);
+    wait_ready(&a, 1, 10000);
+    wait_ready(&b, 1, 10000);
+    client op, va, vb;
+    uint32_t ho, ha, hb;
+    hello(&op, a.d.port);
+    ho = do_open(&op, "ann", "stage");
+    viewer(&va, &a, &ha, WIRE_CONTENT_STATE);
+    viewer(&vb, &b, &hb, WIRE_CONTENT_STATE);
+    uint32_t seq = 0;
+    float w[2] = { 0.1f, 0.1f }, got[2];
+    set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
+    ASSERT(wait_state_seq(&vb, seq, got, 5000));
+    int rounds = getenv("BLUSH_BUS_OUTAGES") ? atoi(getenv("BLUSH_BUS_OUTAGES")) : 3;
+    double worst = 0;
+    for (int round = 0; round < rounds; round++) {
+        nats_kill();
+        wait_ready(&a, 0, 5000);
+        wait_ready(&b, 0, 5000);
+        ASSERT_EQ_INT(healthz(a.mport), 200);
+        ASSERT_EQ_INT(healthz(b.mport), 200);
+        ASSERT_EQ_INT(metric(&a, "blush_bus_connected"), 0);
+        /* Local service: A's operator still drives A's viewer. */
+        for (int i = 0; i < 10; i++) {
+            w[0] = 0.02f * (float)(i + 1);
+            w[1] = 0.05f * (float)(round + 1);
+            set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
+        }
+        ASSERT(wait_state_seq(&va, seq, got, 3000));
+        ASSERT_NEAR(got[0], w[0], 1e-6);
+        ping_ok(&vb); /* B serves what it holds */
+        usleep(1500000);
+        struct timespec t0;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        nats_start();
+        ASSERT(wait_state_seq(&vb, seq, got, 2000));
+        double ms = ms_since(&t0);
+        if (ms > worst) worst = ms;
+        ASSERT_NEAR(got[0], w[0], 1e-6);
+        ASSERT_NEAR(got[1], w[1], 1e-6);
+        printf("outage %d: B converged to seq %u %.0f ms after nats-server restarted\n", round + 1, seq, ms);
+        ASSERT_LT(ms, 2000);
+    }
+    ASSERT_GE(metric(&a, "blush_bus_republished_total"), rounds);
+    ASSERT(waitpid(a.d.pid, NULL, WNOHANG) == 0);
+    ASSERT(waitpid(b.d.pid, NULL, WNOHANG) == 0);
+    printf("%d outages: longest convergence %.0f ms\n", rounds, worst);
+}
+
+/* Records the bucket's order of states: a watcher of the bucket (an
+ * ordered consumer) sees the puts in revision order, though it may skip
+ * one that a newer put of the same key replaced before it was delivered.
+ * Each is (anger, fear) of the state decoded. */
+typedef struct order_log {
+    kvWatcher *w;
+    pthread_t th;
+    pthread_mutex_t mu;
+    int stop;
+    float fear[8192], anger[8192];
+    int n;
+} order_log;
+
+static void *order_thread(void *arg)
+{
+    order_log *o = arg;
+    for (;;) {
+        pthread_mutex_lock(&o->mu);
+        int stop = o->stop;
+        pthread_mutex_unlock(&o->mu);
+        if (stop) break;
+        kvEntry *e = NULL;
+        if (kvWatcher_Next(&e, o->w, 100) != NATS_OK || !e) continue;
+        srv_busmsg m;
+        char err[200];
+        if (kvEntry_Operation(e) == kvOp_Put &&
+            srv_busmsg_decode((const uint8_t *)kvEntry_Value(e), (size_t)kvEntry_ValueLen(e), &m, err, sizeof err) == 0 &&
+            m.kind == SRV_BUSMSG_STATE) {
+            pthread_mutex_lock(&o->mu);
+            if (o->n < 8192) {
+                o->anger[o->n] = m.weights[0];
+                o->fear[o->n] = m.weights[1];
+                o->n++;
+            }
+            pthread_mutex_unlock(&o->mu);
+        }
+        kvEntry_Destroy(e);
+    }
+    return NULL;
+}
+
+/* Two operators on A and B, N states each, pipelined: every replica ends
+ * on the bucket's last state, and what each viewer saw is in the bucket's
+ * order (a subsequence of it). */
+static void test_bus_two_operators(void)
+{
+    SKIP_WITHOUT_NATS();
+    nats_start();
+    rep r[3];
+    rep_start(&r[0], "A", NULL);
+    rep_start(&r[1], "B", NULL);
+    rep_start(&r[2], "C", NULL);
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 10000);
+    static order_log ol;
+    pthread_mutex_init(&ol.mu, NULL);
+    char url[64];
+    snprintf(url, sizeof url, "nats://127.0.0.1:%d", nats_port);
+    natsConnection *nc;
+    jsCtx *js;
+    kvStore *kv;
+    ASSERT(natsConnection_ConnectTo(&nc, url) == NATS_OK);
+    ASSERT(natsConnection_JetStream(&js, nc, NULL) == NATS_OK);
+    ASSERT(js_KeyValue(&kv, js, "blush_t") == NATS_OK);
+    ASSERT(kvStore_WatchAll(&ol.w, kv, NULL) == NATS_OK);
+    pthread_create(&ol.th, NULL, order_thread, &ol);
+    client opa, opb, v[3];
+    uint32_t ha, hb, hv[3];
+    hello(&opa, r[0].d.port);
+    ha = do_open(&opa, "ann", "stage");
+    hello(&opb, r[1].d.port);
+    hb = do_open(&opb, "ann", "stage");
+    for (int i = 0; i < 3; i++) viewer(&v[i], &r[i], &hv[i], WIRE_CONTENT_STATE);
+    int n = getenv("BLUSH_BUS_STATES") ? atoi(getenv("BLUSH_BUS_STATES")) : 300;
+    /* fear tells the operator (0.1 A, 0.2 B), anger the index. */
+    for (int i = 1; i <= n; i++) {
+        float wa[2] = { (float)i / 1000.0f, 0.1f }, wb[2] = { (float)i / 1000.0f, 0.2f };
+        send_state(&opa, ha, (uint32_t)i, 1.0f, 2, AF, wa, 0);
+        send_state(&opb, hb, (uint32_t)i, 1.0f, 2, AF, wb, 0);
+        /* 500 states a second from each: viewers at 60 fps see dozens. */
+        usleep(2000);
+    }
+    ping_ok(&opa);
+    ping_ok(&opb);
+    /* Each viewer's states until a quiet half second. */
+    static float seen_a[3][4096], seen_f[3][4096];
+    int ns[3] = { 0 };
+    for (int i = 0; i < 3; i++)
+        while (next_state(&v[i], 1500) && ns[i] < 4096) {
+            seen_a[i][ns[i]] = v[i].m.u.state.w[0].weight;
+            seen_f[i][ns[i]] = v[i].m.u.state.w[1].weight;
+            ns[i]++;
+        }
+    /* The bucket's last state, as it holds it. */
+    kvEntry *last = NULL;
+    ASSERT(kvStore_Get(&last, kv, "st.ann.stage") == NATS_OK);
+    srv_busmsg lm;
+    char lerr[200];
+    ASSERT_OK(srv_busmsg_decode((const uint8_t *)kvEntry_Value(last), (size_t)kvEntry_ValueLen(last), &lm, lerr,
+                                sizeof lerr));
+    uint64_t last_rev = kvEntry_Revision(last);
+    kvEntry_Destroy(last);
+    float last_a = lm.weights[0], last_f = lm.weights[1];
+    pthread_mutex_lock(&ol.mu);
+    ol.stop = 1;
+    int nb = ol.n;
+    pthread_mutex_unlock(&ol.mu);
+    pthread_join(ol.th, NULL);
+    printf("bucket: last revision %llu; the test's watcher saw %d of the %d puts\n", (unsigned long long)last_rev, nb,
+           2 * n);
+    ASSERT_GT(nb, 0);
+    for (int i = 0; i < 3; i++)
+        printf("replica %s: last seen anger %g fear %g; bucket's last anger %g fear %g (%d puts)\n", r[i].name,
+               (double)seen_a[i][ns[i] - 1], (double)seen_f[i][ns[i] - 1], (double)last_a, (double)last_f, nb);
+    for (int i = 0; i < 3; i++) {
+        ASSERT_GT(ns[i], 0);
+        ASSERT_NEAR(seen_a[i][ns[i] - 1], last_a, 1e-6);
+        ASSERT_NEAR(seen_f[i][ns[i] - 1], last_f, 1e-6);
+        /* In the bucket's order: the states this viewer saw that the
+         * test's watcher saw too come in increasing revision. */
+        int at = 0, ok = 1, matched = 0;
+        for (int k = 0; k < ns[i] && ok; k++) {
+            if (seen_a[i][k] == 0 && seen_f[i][k] == 0) continue; /* the neutral start, before any state */
+            int pos = -1;
+            for (int q = 0; q < nb; q++)
+                if (fabsf(ol.anger[q] - seen_a[i][k]) < 1e-7f && fabsf(ol.fear[q] - seen_f[i][k]) < 1e-7f) { pos = q; break; }
+            if (pos < 0) continue;
+            matched++;
+            if (pos < at) {
+                ok = 0;
+                printf("replica %s: state %d (anger %g fear %g) is before the previous one in the bucket\n", r[i].name,
+                       k, (double)seen_a[i][k], (double)seen_f[i][k]);
+            }
+            at = pos;
+        }
+        /* Each operator's own states in the order it sent them. */
+        float prev[2] = { -1, -1 };
+        for (int k = 0; k < ns[i] && ok; k++) {
+            int o = seen_f[i][k] > 0.15f ? 1 : 0;
+            if (seen_f[i][k] == 0) continue;
+            if (seen_a[i][k] < prev[o]) {
+                ok = 0;
+                printf("replica %s: operator %c's state %g after its %g\n", r[i].name, "AB"[o], (double)seen_a[i][k],
+                       (double)prev[o]);
+            }
+            prev[o] = seen_a[i][k];
+        }
+        printf("replica %s: %d states seen, %d of them also seen by the test's watcher, all in its order\n", r[i].name,
+               ns[i], matched);
+        ASSERT(ok);
+    }
+    long stale = metric(&r[0], "blush_bus_dropped_total{reason=\"stale\"}");
+    printf("A dropped %ld stale states (older than its own put on the way)\n", stale);
+    kvWatcher_Destroy(ol.w);
+    kvStore_Destroy(kv);
+    jsCtx_Destroy(js);
+    natsConnection_Destroy(nc);
+}
+
+/* An upload on A: B and C list and open the new subject within 1 s. */
+static void test_bus_upload(void)
+{
+    SKIP_WITHOUT_NATS();
+    nats_start();
+    rep r[3];
+    rep_start(&r[0], "A", NULL);
+    rep_start(&r[1], "B", NULL);
+    rep_start(&r[2], "C", NULL);
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 10000);
+    client up, lb[2];
+    hello(&up, r[0].d.port);
+    hello(&lb[0], r[1].d.port);
+    hello(&lb[1], r[2].d.port);
+    static float px[32 * 24];
+    for (int i = 0; i < 32 * 24; i++) px[i] = 0.04f + 0.00005f * (float)i;
+    wire_msg m = { .type = WIRE_UPLOAD_NEUTRAL };
+    m.u.upload.new_subject = wire_cstr("carl");
+    m.u.upload.source_subject = wire_cstr("ann");
+    m.u.upload.width = 32;
+    m.u.upload.height = 24;
+    m.u.upload.pixels = px;
+    uint32_t id = cl_send(&up, &m);
+    EXPECT_REPLY(&up, WIRE_OK, id);
+    struct timespec t0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    double at[2] = { -1, -1 };
+    while (ms_since(&t0) < 3000 && (at[0] < 0 || at[1] < 0)) {
+        for (int i = 0; i < 2; i++) {
+            if (at[i] >= 0) continue;
+            wire_msg o = { .type = WIRE_OPEN };
+            o.u.open.subject = wire_cstr("carl");
+            o.u.open.instance = wire_cstr("");
+            uint32_t oid = cl_send(&lb[i], &o);
+            ASSERT_EQ_INT(cl_reply(&lb[i], 5000), 1);
+            ASSERT_EQ_INT(lb[i].m.id, oid);
+            if (lb[i].m.type == WIRE_OPENED) at[i] = ms_since(&t0);
+        }
+        usleep(10000);
+    }
+    printf("upload on A: served by B after %.0f ms, by C after %.0f ms\n", at[0], at[1]);
+    ASSERT(at[0] >= 0 && at[0] < 1000);
+    ASSERT(at[1] >= 0 && at[1] < 1000);
+    ASSERT_EQ_INT(metric(&r[1], "blush_bus_subjects_loaded_total"), 1);
+}
+
+/* Hostile bytes in the bucket (garbage, a weight of 2, a state under
+ * another instance's key): counted as malformed or foreign, never applied. */
+static void test_bus_hostile(void)
+{
+    SKIP_WITHOUT_NATS();
+    nats_start();
+    rep a;
+    rep_start(&a, "A", NULL);
+    wait_ready(&a, 1, 10000);
+    client op, v;
+    uint32_t ho, hv;
+    hello(&op, a.d.port);
+    ho = do_open(&op, "ann", "stage");
+    viewer(&v, &a, &hv, WIRE_CONTENT_STATE);
+    float w[2] = { 0.25f, 0.125f }, got[2];
+    set_state_ok(&op, ho, 7, 1.0f, 2, AF, w);
+    ASSERT(wait_state_seq(&v, 7, got, 3000));
+    char url[64];
+    snprintf(url, sizeof url, "nats://127.0.0.1:%d", nats_port);
+    natsConnection *nc;
+    jsCtx *js;
+    kvStore *kv;
+    ASSERT(natsConnection_ConnectTo(&nc, url) == NATS_OK);
+    ASSERT(natsConnection_JetStream(&js, nc, NULL) == NATS_OK);
+    ASSERT(js_KeyValue(&kv, js, "blush_t") == NATS_OK);
+    uint64_t rev;
+    ASSERT(kvStore_PutString(&rev, kv, "st.ann.stage", "not a blushd message") == NATS_OK);
+    srv_busmsg m = { .kind = SRV_BUSMSG_STATE, .pub = 1, .nb = 2, .global_scale = 1 };
+    snprintf(m.origin, sizeof m.origin, "intruder");
+    snprintf(m.subject, sizeof m.subject, "ann");
+    snprintf(m.instance, sizeof m.instance, "stage");
+    m.weights[0] = 0.5f;
+    m.seq = 99;
+    uint8_t buf[SRV_BUSMSG_MAX];
+    size_t n = srv_busmsg_encode(&m, buf, sizeof buf);
+    ASSERT(n > 0);
+    /* weights[1] at byte n - 1 - 8 - 4: a weight of 2 */
+    float two = 2.0f;
+    uint8_t bad[SRV_BUSMSG_MAX];
+    memcpy(bad, buf, n);
+    memcpy(bad + n - 1 - 4 * 2 - 4, &two, 4);
+    ASSERT(kvStore_Put(&rev, kv, "st.ann.stage", bad, (int)n) == NATS_OK);
+    /* A valid state under another instance's key. */
+    ASSERT(kvStore_Put(&rev, kv, "st.ann.other", buf, (int)n) == NATS_OK);
+    usleep(500000);
+    ASSERT_GE(metric(&a, "blush_bus_dropped_total{reason=\"malformed\"}"), 2);
+    ASSERT_GE(metric(&a, "blush_bus_dropped_total{reason=\"foreign\"}"), 1);
+    ASSERT_EQ_INT(next_state(&v, 300), 0); /* nothing applied */
+    ping_ok(&op);
+    kvStore_Destroy(kv);
+    jsCtx_Destroy(js);
+    natsConnection_Destroy(nc);
+}
+
+/* --bus-grace 1: an instance reopened within the grace (a failover)
+ * starts from its state; one nobody held for longer ends (neutral). */
+static void test_bus_grace(void)
+{
+    SKIP_WITHOUT_NATS();
+    nats_start();
+    rep a, b;
+    rep_start(&a, "A", "1");
+    rep_start(&b, "B", "1");
+    wait_ready(&a, 1, 10000);
+    wait_ready(&b, 1, 10000);
+    client op;
+    hello(&op, a.d.port);
+    uint32_t ho = do_open(&op, "ann", "stage");
+    float w[2] = { 0.4f, 0.2f }, got[2];
+    set_state_ok(&op, ho, 5, 1.0f, 2, AF, w);
+    cl_close(&op);
+    usleep(200000);
+    client v;
+    uint32_t hv;
+    viewer(&v, &b, &hv, WIRE_CONTENT_STATE);
+    ASSERT(wait_state_seq(&v, 5, got, 3000));
+    ASSERT_NEAR(got[0], 0.4f, 1e-6);
+    cl_close(&v);
+    /* Nobody holds it now: after the presence expiry (6 s) and the grace. */
+    client v2;
+    struct timespec t0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (int t = 0; t < 200; t++) {
+        if (metric(&a, "blush_bus_instances_ended_total") + metric(&b, "blush_bus_instances_ended_total") >= 1) break;
+        usleep(50000);
+    }
+    printf("instance ended %.0f ms after its last holder closed (--bus-grace 1)\n", ms_since(&t0));
+    ASSERT_GE(metric(&b, "blush_bus_instances_ended_total") + metric(&a, "blush_bus_instances_ended_total"), 1);
+    usleep(300000);
+    viewer(&v2, &a, &hv, WIRE_CONTENT_STATE);
+    ASSERT(next_state(&v2, 3000));
+    ASSERT_EQ_INT(v2.m.u.state.state_seq, 0);
+    ASSERT_NEAR(v2.m.u.state.w[0].weight, 0.0f, 1e-9);
+}
+
+static const test_case cases[] = {
+    TEST(test_bus_three_replicas), TEST(test_bus_outage), TEST(test_bus_two_operators),
+    TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace),
+    { 0 },
+};
+
+int main(int argc, char **argv) { return test_main(cases, argc, argv); }
