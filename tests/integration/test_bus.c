@@ -251,6 +251,69 @@ static void test_bus_three_replicas(void)
     for (int i = 0; i < 3; i++) free(f[i].data);
 }
 
+/* kill -9 of the replica that holds the operator: the operator comes back
+ * on another replica (as through the balancer) and goes on; no viewer on
+ * B or C ever sees state_seq go back or a neutral state, and what the bus
+ * acknowledged before the kill is what they show. */
+static void test_bus_failover(void)
+{
+    SKIP_WITHOUT_NATS();
+    nats_start();
+    rep r[3];
+    rep_start(&r[0], "A", NULL);
+    rep_start(&r[1], "B", NULL);
+    rep_start(&r[2], "C", NULL);
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 10000);
+    client op, v[2];
+    uint32_t ho, hv[2];
+    hello(&op, r[0].d.port);
+    ho = do_open(&op, "ann", "stage");
+    for (int i = 0; i < 2; i++) viewer(&v[i], &r[i + 1], &hv[i], WIRE_CONTENT_STATE);
+    uint32_t seq = 0;
+    for (int i = 0; i < 50; i++) {
+        float w[2] = { 0.005f * (float)(i + 1), 0.2f };
+        send_state(&op, ho, ++seq, 1.0f, 2, AF, w, 0);
+        usleep(3000);
+    }
+    ping_ok(&op);
+    usleep(300000); /* acknowledged by the bus */
+    kill(r[0].d.pid, SIGKILL);
+    waitpid(r[0].d.pid, NULL, 0);
+    r[0].d.pid = 0;
+    cl_close(&op);
+    /* The operator's reconnect lands on B: the instance is there, current. */
+    client op2, own;
+    hello(&op2, r[1].d.port);
+    uint32_t h2 = do_open(&op2, "ann", "stage");
+    uint32_t hown;
+    viewer(&own, &r[1], &hown, WIRE_CONTENT_STATE);
+    ASSERT(next_state(&own, 3000));
+    ASSERT_EQ_INT(own.m.u.state.state_seq, 50);
+    for (int i = 50; i < 100; i++) {
+        float w[2] = { 0.005f * (float)(i + 1), 0.2f };
+        send_state(&op2, h2, ++seq, 1.0f, 2, AF, w, 0);
+        usleep(3000);
+    }
+    ping_ok(&op2);
+    for (int i = 0; i < 2; i++) {
+        uint32_t last = 0;
+        int started = 0, n = 0;
+        while (next_state(&v[i], 1000)) {
+            uint32_t s = v[i].m.u.state.state_seq;
+            float a = v[i].m.u.state.w[0].weight;
+            if (!started && s == 0) continue; /* subscribed before the first state */
+            started = 1;
+            n++;
+            if (s < last || a == 0.0f)
+                test_fail_at(__FILE__, __LINE__, "replica %s: state_seq %u after %u (anger %g)", r[i + 1].name, s,
+                             last, (double)a);
+            last = s;
+        }
+        printf("replica %s: %d states, state_seq never back, never neutral, last %u\n", r[i + 1].name, n, last);
+        ASSERT_EQ_INT(last, 100);
+    }
+}
+
 /* nats-server killed for a few seconds, three times: no replica exits,
  * /healthz stays 200 and /readyz says 503, local states keep flowing to
  * local viewers; after the restart the replicas converge within 2 s. */
@@ -609,7 +672,7 @@ static void test_bus_grace(void)
 }
 
 static const test_case cases[] = {
-    TEST(test_bus_three_replicas), TEST(test_bus_outage), TEST(test_bus_two_operators),
+    TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_outage), TEST(test_bus_two_operators),
     TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace),
     { 0 },
 };
