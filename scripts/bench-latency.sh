@@ -10,6 +10,12 @@
 #   C  1000 viewers, 256x256 f16, --fps 30, operator 60 Hz per generator;
 #      GENS generator processes (default 4), each with its own rig instance
 #      and operator, 60 s
+#   BUS  two replicas A and B of one --bus stage on a nats-server started
+#      here (JetStream in the folder): a 60 Hz operator on A, 16 viewers on B
+#      (A -> B, across the bus) and, at the same time on another instance,
+#      the same operator rate with 16 viewers on A (A -> A); 64x64 f16, so
+#      the frame's own work is small next to the path. Prints both tables
+#      side by side and B's bus lag from /metrics.
 #
 # Usage: scripts/bench-latency.sh [BUILD_BIN_DIR] [CASES]
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
@@ -183,6 +189,59 @@ PY
     for k in "${!sps[@]}"; do SP=${sps[$k]}; stop_server; done
 }
 
+# BUS: A -> B across a nats-server against A -> A, run at once.
+bus_case() {
+    command -v nats-server >/dev/null || { echo "== case BUS: skipped, nats-server is not installed"; return; }
+    echo "== case BUS: 60 Hz operator on A; 16 viewers on B (A -> B) and 16 on A (A -> A) at once, 64x64 f16, ${DURATION} s"
+    local np
+    np=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+    mkdir -p "$W/js"
+    nats-server -js -a 127.0.0.1 -p "$np" -sd "$W/js" >"$W/nats.log" 2>&1 &
+    local nats=$!
+    ALL_SP+=("$nats")
+    for _ in $(seq 100); do (exec 3<>"/dev/tcp/127.0.0.1/$np") 2>/dev/null && break; sleep 0.05; done
+    BLUSHD_ARGS="${BLUSHD_ARGS:-} --bus nats://127.0.0.1:$np --bus-name bench" start_server
+    local pa=$PORT spa=$SP
+    BLUSHD_ARGS="${BLUSHD_ARGS:-} --bus nats://127.0.0.1:$np --bus-name bench" start_server
+    local pb=$PORT mpb=$MPORT spb=$SP
+    sleep 1
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    "$BIN/blush-client" --connect "127.0.0.1:$pb" loadtest face256/ab --viewers 16 --size 64x64 --encoding f16 \
+        --rate 60 --duration "$DURATION" --warmup 2 --operator-connect "127.0.0.1:$pa" >"$W/bus-ab.json" 2>"$W/bus-ab.err" &
+    local g1=$!
+    "$BIN/blush-client" --connect "127.0.0.1:$pa" loadtest face256/aa --viewers 16 --size 64x64 --encoding f16 \
+        --rate 60 --duration "$DURATION" --warmup 2 >"$W/bus-aa.json" 2>"$W/bus-aa.err" &
+    local g2=$!
+    wait "$g1" || { cat "$W/bus-ab.err"; exit 1; }
+    wait "$g2" || { cat "$W/bus-aa.err"; exit 1; }
+    python3 - "$W/bus-ab.json" "$W/bus-aa.json" <<'PY'
+import json, sys
+ab, aa = (json.load(open(f)) for f in sys.argv[1:3])
+print("%-34s %16s %16s %14s" % ("ms, p50 / p99", "A -> B (bus)", "A -> A", "extra p50/p99"))
+for k in ("send_to_frame", "end_to_end", "server"):
+    x, y = ab["latency_ms"][k], aa["latency_ms"][k]
+    print("%-34s %7.2f / %6.2f %7.2f / %6.2f %6.2f / %6.2f" % (k, x["p50"], x["p99"], y["p50"], y["p99"],
+          x["p50"] - y["p50"], x["p99"] - y["p99"]))
+print("%-34s %16.2f %16.2f" % ("viewer fps mean", ab["viewers"]["fps_mean"], aa["viewers"]["fps_mean"]))
+print("dropped frames: A -> B %d, A -> A %d; errors %s / %s" % (ab["frames"]["dropped"], aa["frames"]["dropped"],
+      ab["errors"], aa["errors"]))
+PY
+    python3 - "$mpb" <<'PY'
+import sys, urllib.request
+t = urllib.request.urlopen("http://127.0.0.1:%s/metrics" % sys.argv[1], timeout=3).read().decode()
+v = {l.split()[0]: float(l.split()[1]) for l in t.splitlines() if l.startswith("blush_bus_")}
+n = v.get("blush_bus_lag_seconds_count", 0)
+print("B: %d states applied from the bus, lag (bucket store -> applied on B) mean %.3f ms, max %.3f ms"
+      % (v.get("blush_bus_applied_total", 0), 1e3 * v.get("blush_bus_lag_seconds_sum", 0) / max(n, 1),
+         1e3 * v.get("blush_bus_lag_max_seconds", 0)))
+PY
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    SP=$spb; stop_server
+    SP=$spa; stop_server
+    kill "$nats" 2>/dev/null || true
+    wait "$nats" 2>/dev/null || true
+}
+
 for c in $CASES; do
     case $c in
     A) run_case A "16 viewers, one shared rig, 512x512 f16, max fps, operator 60 Hz, ${DURATION} s" \
@@ -193,6 +252,7 @@ for c in $CASES; do
     C) multi C "$GENS" "$VIEWERS_C" 0 "$DURATION_C" \
            "$VIEWERS_C viewers in $GENS generators (one rig and one 60 Hz operator each), 256x256 f16, --fps 30, ${DURATION_C} s" \
            --size 256x256 --encoding f16 --fps 30 --rate 60 --warmup 3 ;;
-    *) echo "unknown case $c (A, B or C)"; exit 2 ;;
+    BUS) bus_case ;;
+    *) echo "unknown case $c (A, B, C or BUS)"; exit 2 ;;
     esac
 done

@@ -122,6 +122,8 @@ struct lt {
     samples lat_server, lat_e2e, lat_send, lat_ready_recv;
     const char *metrics;  /* --metrics HOST:PORT, or NULL */
     int no_operator;      /* --no-operator: another process drives the instances */
+    char op_host[256];    /* --operator-connect HOST:PORT: the operators' server (a replica of a --bus stage) */
+    int op_port;
     int discard_payload;  /* --discard-payload: viewers drop images in the kernel */
     scrape sc0, sc1;
     uint64_t local_errors, bad_frames, setup_failures;
@@ -932,7 +934,8 @@ static void help(void)
            "           [--viewers N] [--instances K] [--stall S] [--content C] [--encoding E]\n"
            "           [--size WxH] [--fps N] [--rate HZ] [--timeline FILE] [--duration S]\n"
            "           [--warmup S] [--server-pid PID] [--churn K] [--churn-max N]\n"
-           "           [--metrics HOST:PORT] [--no-operator] [--discard-payload]\n\n"
+           "           [--metrics HOST:PORT] [--no-operator] [--discard-payload]\n"
+           "           [--operator-connect HOST:PORT]\n\n"
            "Runs K shared rigs (instances INSTANCE-0..K-1, default \"loadtest\"), each\n"
            "driven by one operator at --rate Hz (default 60; a --timeline looped, or a\n"
            "sine on the subject's first basis), and N viewers (default 16) spread over\n"
@@ -960,6 +963,9 @@ static void help(void)
            "client's frames: run one generator per server for a clean breakdown.\n"
            "--no-operator opens the instances but sends no state: viewers only, for\n"
            "a second generator process on the instances another one drives.\n"
+           "--operator-connect HOST:PORT puts the operators on that server and the\n"
+           "viewers on --connect's: two replicas of one blushd --bus stage, so\n"
+           "send-to-frame is the operator-to-viewer time across the bus.\n"
            "--discard-payload (for load generation): viewers read each FRAME's header\n"
            "and fixed fields and have the kernel drop the image (TCP recv MSG_TRUNC, no\n"
            "copy into the process); the bytes still leave the socket as it is read, so\n"
@@ -1032,6 +1038,14 @@ int bcli_loadtest_main(int argc, char **argv)
             if (bcli_parse_int(v, 16, 65535, &l) < 0) return bcli_usage_error("loadtest", "--churn-max \"%s\" is not 16..65535", v);
             t.churn_max = (int)l;
             i++;
+        } else if (!strcmp(a, "--operator-connect") && v) {
+            const char *colon = strrchr(v, ':');
+            if (!colon || colon == v || (size_t)(colon - v) >= sizeof t.op_host || bcli_parse_int(colon + 1, 1, 65535, &l) < 0)
+                return bcli_usage_error("loadtest", "--operator-connect \"%s\" is not HOST:PORT", v);
+            memcpy(t.op_host, v, (size_t)(colon - v));
+            t.op_host[colon - v] = 0;
+            t.op_port = (int)l;
+            i++;
         } else if (!strcmp(a, "--no-operator")) {
             t.no_operator = 1;
         } else if (!strcmp(a, "--discard-payload")) {
@@ -1090,6 +1104,10 @@ int bcli_loadtest_main(int argc, char **argv)
         static const char *const kinds[] = { "op", "view", "stall", "churn" };
         snprintf(name, sizeof name, "loadtest-%s-%d", kinds[x->kind], i);
         cfg.name = name;
+        if (x->kind == K_OPERATOR && t.op_host[0]) {
+            cfg.host = t.op_host;
+            cfg.port = t.op_port;
+        }
         cfg.on_event = on_event;
         cfg.on_frame = x->kind == K_VIEWER ? on_frame : x->kind == K_CHURN ? churn_frame : NULL;
         cfg.user = x;
