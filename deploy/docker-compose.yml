@@ -1,5 +1,7 @@
 # docker-compose.yml — a stage on one host: three stateless blushd replicas
-# sharing one subjects volume, behind HAProxy (deploy/haproxy/haproxy.cfg).
+# sharing one subjects volume, behind HAProxy (deploy/haproxy/haproxy.cfg),
+# and one NATS server with JetStream (service nats) that carries the stage
+# across the replicas (blushd --bus, BLUSHD_BUS below; docs/DEPLOY.md).
 #
 #   docker compose -f deploy/docker-compose.yml up -d --build
 #   docker compose -f deploy/docker-compose.yml run --rm seed     # a demo subject
@@ -32,6 +34,9 @@ x-blushd: &blushd
   env_file: blushd.conf.example
   environment:
     BLUSHD_TOKENS: /run/secrets/blush_tokens
+    # One stage across the three replicas; empty for none.
+    BLUSHD_BUS: nats://nats:4222
+  depends_on: [nats]
   secrets:
     - blush_tokens
   volumes:
@@ -57,6 +62,20 @@ x-blushd: &blushd
       reservations: {cpus: "0.5", memory: 256m}
 
 services:
+  # NATS with JetStream: the stage's key-value buckets (the latest state of
+  # every shared instance, the replicas' presence) in the nats-data volume,
+  # so a restart of this service loses nothing the replicas had put.
+  nats:
+    image: nats:2.9.10
+    restart: unless-stopped
+    command: ["-js", "-sd", "/data", "-m", "8222"]
+    volumes:
+      - nats-data:/data
+    expose: ["4222", "8222"]
+    read_only: true
+    cap_drop: [ALL]
+    security_opt: ["no-new-privileges:true"]
+    stop_signal: SIGTERM
   blushd1:
     <<: *blushd
     hostname: blushd1
@@ -133,6 +152,8 @@ volumes:
   # on several hosts use a network filesystem (NFS, CephFS) that keeps
   # rename() atomic within a folder (docs/DEPLOY.md).
   subjects: {}
+  # JetStream's store (docs/DEPLOY.md).
+  nats-data: {}
 
 secrets:
   blush_tokens:

@@ -35,8 +35,9 @@ static void usage(FILE *f)
             "                      (default: the built-in one, data/emotion_map.csv)\n"
             "  --emotion-tau-ms N  smoothing time constant of curve-derived emotions (50)\n"
             "  --bus URLS          share instances with other replicas over NATS JetStream,\n"
-            "                      nats://HOST:PORT[,nats://HOST:PORT...] (also BLUSHD_BUS in deploy/)\n"
-            "  --bus-name STAGE    the stage: its buckets are blush_STAGE and blush_STAGE_presence (blush)\n"
+            "                      nats://HOST:PORT[,nats://HOST:PORT...] (default: $BLUSHD_BUS if set)\n"
+            "  --bus-name STAGE    the stage: its buckets are blush_STAGE and blush_STAGE_presence\n"
+            "                      (default: $BLUSHD_BUS_NAME, else blush)\n"
             "  --bus-grace S       an instance no replica holds ends after S seconds (30)\n"
             "  --bus-replicas N    JetStream replicas of the buckets, 1 to 5 (1; 3 on a 3-node cluster)\n"
             "  --help, --version\n"
@@ -117,6 +118,13 @@ int main(int argc, char **argv)
         fprintf(stderr, "blushd: --render-msaa 3: expected 0 (automatic), 1, 2 or 4 samples\n");
         return 2;
     }
+    /* The deploy configurations (blushd.conf, compose, Kubernetes) set the
+     * stage by environment; an option on the command line wins. Empty is
+     * off, so one conf file serves with and without a bus. */
+    const char *ev = getenv("BLUSHD_BUS");
+    if (!cfg.bus && ev && *ev) cfg.bus = ev;
+    ev = getenv("BLUSHD_BUS_NAME");
+    if (!cfg.bus_name && ev && *ev) cfg.bus_name = ev;
     if (!cfg.subjects_dir) {
         fprintf(stderr, "blushd: --subjects DIR is required (see --help)\n");
         return 2;

@@ -95,7 +95,9 @@ spec:
             periodSeconds: 2
             failureThreshold: 30
           # Ready = in the Service endpoints. Checked often, so a pod that
-          # stops answering leaves the rotation within ~4 s.
+          # stops answering leaves the rotation within ~4 s. Not /readyz
+          # (the bus joined): while NATS is down every pod would leave the
+          # rotation, yet each still serves what it holds (docs/DEPLOY.md).
           readinessProbe:
             httpGet:
               path: /healthz

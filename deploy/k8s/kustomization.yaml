@@ -10,3 +10,4 @@ resources:
   - service.yaml
   - hpa.yaml
   - pdb.yaml
+  - nats.yaml

@@ -57,7 +57,7 @@ def load_all(path):
 
 
 KEYS = {"BLUSHD_SUBJECTS", "BLUSHD_LISTEN", "BLUSHD_METRICS", "BLUSHD_TOKENS", "BLUSHD_NAME",
-        "BLUSHD_LIMITS", "BLUSHD_BIN"}
+        "BLUSHD_LIMITS", "BLUSHD_BIN", "BLUSHD_BUS", "BLUSHD_BUS_NAME"}
 
 
 def check_limits(where, text, options):
@@ -167,7 +167,8 @@ def main():
                     bad(cw, f"no {probe}")
                     continue
                 hg = p.get("httpGet") or {}
-                if hg.get("path") != "/healthz":
+                # Readiness may be /readyz (--bus: the stage is joined).
+                if hg.get("path") != "/healthz" and not (probe == "readinessProbe" and hg.get("path") == "/readyz"):
                     bad(cw, f"{probe} is not GET /healthz")
                 port = hg.get("port")
                 if isinstance(port, str) and port not in names:
@@ -189,10 +190,25 @@ def main():
             if not (c.get("securityContext") or {}).get("readOnlyRootFilesystem"):
                 bad(cw, "root filesystem not read-only")
 
+    # The NATS StatefulSet (--bus): its Services select its pods.
+    sts_labels = [(get(d, "spec.template.metadata.labels", w) or {}) for (k, _), (w, d) in objs.items()
+                  if k == "StatefulSet"]
+    for (k, n), (w, d) in objs.items():
+        if k == "StatefulSet":
+            if d.get("apiVersion") != "apps/v1":
+                bad(w, f"StatefulSet {n}: apiVersion {d.get('apiVersion')}, expected apps/v1")
+            if (d.get("spec") or {}).get("serviceName") not in {nm for (kk, nm) in objs if kk == "Service"}:
+                bad(w, f"StatefulSet {n}: serviceName names no Service")
+            for c in (get(d, "spec.template.spec", w) or {}).get("containers", []):
+                port_names |= {p.get("name") for p in c.get("ports", [])}
+    env_maps = {ef["configMapRef"]["name"] for (k, _), (w, d) in objs.items() if k == "Deployment"
+                for c in (get(d, "spec.template.spec", w) or {}).get("containers", [])
+                for ef in c.get("envFrom", []) if "configMapRef" in ef}
     for (kind, name), (where, d) in objs.items():
         if kind == "Service":
             sel = (d.get("spec") or {}).get("selector") or {}
-            if not sel or any(pod_labels.get(k) != v for k, v in sel.items()):
+            pods = [pod_labels] + sts_labels
+            if not sel or not any(all(pl.get(k) == v for k, v in sel.items()) for pl in pods):
                 bad(where, f"Service {name} selects no pod of the Deployment")
             for p in d["spec"].get("ports", []):
                 tp = p.get("targetPort")
@@ -213,7 +229,7 @@ def main():
                 bad(where, "selector does not match the pods")
             if "minAvailable" not in d["spec"] and "maxUnavailable" not in d["spec"]:
                 bad(where, "neither minAvailable nor maxUnavailable")
-        elif kind == "ConfigMap":
+        elif kind == "ConfigMap" and name in env_maps:
             data = d.get("data") or {}
             for k in data:
                 if k not in KEYS:
