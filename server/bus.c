@@ -124,6 +124,7 @@ typedef struct srv_bus {
     int initial_done[B_N];
     int epochs_seen;    /* watcher restarts of the state bucket */
     uint64_t pub;       /* our publish counter */
+    int rescanning, rescan_again; /* a removal elsewhere: the folder read again */
     uint64_t last_presence, started;
     mirror_entry *mirror;
     int nmirror, capmirror;
@@ -850,6 +851,71 @@ static void load_cancelled(srv_job *job, const char *why)
     load_done(job);
 }
 
+/* A removal elsewhere: the folder is read again on a job thread and
+ * replaces the registry, as SIGHUP does (one at a time; one more after it
+ * when another removal came meanwhile). */
+typedef struct rescan_job {
+    srv_job job;          /* ctx: the srv_bus */
+    char dir[4096];
+    int stale_s, rc;
+    char err[RIG_ERRMSG_MAX + 64];
+    rig_subject **loaded;
+    int nloaded;
+} rescan_job;
+
+static void rescan(srv_bus *b);
+
+static void rescan_work(srv_job *job, srv_worker *w)
+{
+    (void)w;
+    rescan_job *j = (rescan_job *)job;
+    j->rc = srv_load_subjects(j->dir, j->stale_s, &j->loaded, &j->nloaded, j->err, sizeof j->err);
+}
+
+static void rescan_done(srv_job *job)
+{
+    rescan_job *j = (rescan_job *)job;
+    srv_bus *b = j->job.ctx;
+    b->rescanning = 0;
+    if (j->rc == 0 && !atomic_load(&job->cancel)) {
+        srv_subjects_replace(&b->srv->reg, j->loaded, j->nloaded);
+        free(j->loaded);
+        j->loaded = NULL;
+        srv_log("bus: %d subjects after the folder was read again", b->srv->reg.n);
+    } else {
+        srv_log("bus: subjects folder not read again: %s; keeping %d subjects", j->err, b->srv->reg.n);
+    }
+    if (j->loaded) {
+        for (int i = 0; i < j->nloaded; i++) rig_subject_free(j->loaded[i]);
+        free(j->loaded);
+    }
+    free(j);
+    if (b->rescan_again && !b->srv->shutting_down) {
+        b->rescan_again = 0;
+        rescan(b);
+    }
+}
+
+static void rescan_cancelled(srv_job *job, const char *why)
+{
+    rescan_job *j = (rescan_job *)job;
+    j->rc = -1;
+    snprintf(j->err, sizeof j->err, "%s", why);
+    rescan_done(job);
+}
+
+static void rescan(srv_bus *b)
+{
+    if (b->rescanning) { b->rescan_again = 1; return; }
+    rescan_job *j = calloc(1, sizeof *j);
+    if (!j) return;
+    srv_job_init(&j->job, SRV_LANE_CPU, rescan_work, rescan_done, rescan_cancelled, b);
+    snprintf(j->dir, sizeof j->dir, "%s", b->srv->cfg.subjects_dir);
+    j->stale_s = b->srv->lim.stale_upload_s;
+    b->rescanning = 1;
+    srv_jobs_submit(&b->srv->jobs, &j->job);
+}
+
 static void subject_entry(srv_bus *b, const in_item *it, const srv_busmsg *m)
 {
     struct seen_subject *s = NULL;
@@ -868,7 +934,8 @@ static void subject_entry(srv_bus *b, const in_item *it, const srv_busmsg *m)
     if (it->rev > s->rev) s->rev = it->rev;
     if (!act) return;
     if (m->op == SRV_BUSMSG_REMOVED) {
-        srv_log("bus: subject \"%s\" removed on another replica; it goes at the next SIGHUP here", m->subject);
+        srv_log("bus: subject \"%s\" removed on another replica; reading the subjects folder again", m->subject);
+        rescan(b);
         return;
     }
     load_job *j = calloc(1, sizeof *j);

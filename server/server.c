@@ -306,6 +306,13 @@ static void reload_done(srv_job *base)
     if (job->rc < 0 || atomic_load(&base->cancel)) {
         srv_log("reload failed: %s; keeping %d subjects", job->err, srv->reg.n);
     } else {
+        /* --bus: a subject gone from the folder is announced, so the other
+         * replicas drop it too (bus.c). */
+        for (int i = 0; srv->bus && i < srv->reg.n; i++) {
+            int kept = 0;
+            for (int k = 0; k < job->nloaded && !kept; k++) kept = !strcmp(job->loaded[k]->name, srv->reg.items[i]->s->name);
+            if (!kept) srv_bus_subject_changed(srv, srv->reg.items[i]->s->name, SRV_BUSMSG_REMOVED);
+        }
         srv_subjects_replace(&srv->reg, job->loaded, job->nloaded);
         free(job->loaded);
         job->loaded = NULL;

@@ -574,6 +574,29 @@ static void test_bus_upload(void)
     ASSERT(at[0] >= 0 && at[0] < 1000);
     ASSERT(at[1] >= 0 && at[1] < 1000);
     ASSERT_EQ_INT(metric(&r[1], "blush_bus_subjects_loaded_total"), 1);
+    /* Removed from the folder and A reloaded (SIGHUP): B and C drop it. */
+    char path[900];
+    snprintf(path, sizeof path, "%s/carl.exr", subjects_dir);
+    ASSERT(unlink(path) == 0);
+    kill(r[0].d.pid, SIGHUP);
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    at[0] = at[1] = -1;
+    while (ms_since(&t0) < 3000 && (at[0] < 0 || at[1] < 0)) {
+        for (int i = 0; i < 2; i++) {
+            if (at[i] >= 0) continue;
+            wire_msg o = { .type = WIRE_OPEN };
+            o.u.open.subject = wire_cstr("carl");
+            o.u.open.instance = wire_cstr("");
+            uint32_t oid = cl_send(&lb[i], &o);
+            ASSERT_EQ_INT(cl_reply(&lb[i], 5000), 1);
+            ASSERT_EQ_INT(lb[i].m.id, oid);
+            if (lb[i].m.type == WIRE_ERROR && lb[i].m.u.error.code == WIRE_CODE_NOT_FOUND) at[i] = ms_since(&t0);
+        }
+        usleep(10000);
+    }
+    printf("removal on A (SIGHUP): gone from B after %.0f ms, from C after %.0f ms\n", at[0], at[1]);
+    ASSERT(at[0] >= 0 && at[0] < 1000);
+    ASSERT(at[1] >= 0 && at[1] < 1000);
 }
 
 /* Hostile bytes in the bucket (garbage, a weight of 2, a state under
