@@ -249,6 +249,13 @@ static void test_bus_three_replicas(void)
     ASSERT_GE(metric(&b, "blush_bus_applied_total"), 1);
     ASSERT_EQ_INT(metric(&b, "blush_bus_connected"), 1);
     for (int i = 0; i < 3; i++) free(f[i].data);
+    /* A clean shutdown with the bus: exit 0 (under ASan, no leak). */
+    rep *all[4] = { &a, &b, &c, &d };
+    for (int i = 0; i < 4; i++) {
+        int rc = test_blushd_stop(&all[i]->d, SIGTERM, 10000);
+        if (rc != 0) test_print_tail(all[i]->d.log, 30);
+        ASSERT_EQ_INT(rc, 0);
+    }
 }
 
 /* kill -9 of the replica that holds the operator: the operator comes back
@@ -348,7 +355,7 @@ static void test_bus_outage(void)
         /* Local service: A's operator still drives A's viewer. */
         for (int i = 0; i < 10; i++) {
             w[0] = 0.02f * (float)(i + 1);
-            w[1] = 0.05f * (float)(round + 1);
+            w[1] = 0.01f * (float)(round % 50 + 1); /* the sum stays under 1: no normalisation */
             set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
         }
         ASSERT(wait_state_seq(&va, seq, got, 3000));
@@ -370,6 +377,8 @@ static void test_bus_outage(void)
     ASSERT(waitpid(a.d.pid, NULL, WNOHANG) == 0);
     ASSERT(waitpid(b.d.pid, NULL, WNOHANG) == 0);
     printf("%d outages: longest convergence %.0f ms\n", rounds, worst);
+    ASSERT_EQ_INT(test_blushd_stop(&a.d, SIGTERM, 10000), 0);
+    ASSERT_EQ_INT(test_blushd_stop(&b.d, SIGTERM, 10000), 0);
 }
 
 /* Records the bucket's order of states: a watcher of the bucket (an
