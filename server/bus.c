@@ -1202,6 +1202,15 @@ static void on_tick(uv_timer_t *t)
     if (!b->nc) { try_connect(b); return; }
     if (!b->joined) return;
     uint64_t now = srv_now_ns();
+    /* A put that failed while joined (a full publish window, a lost
+     * acknowledgement) is tried again: else the last state of a burst
+     * could stay here alone. */
+    for (srv_rig *r = srv->shared; r; r = r->next)
+        if (r->bus_dirty && !r->bus_pending) {
+            r->bus_dirty = 0;
+            b->republished++;
+            publish_state(b, r);
+        }
     if (now - b->last_presence >= (uint64_t)PRESENCE_REFRESH_MS * 1000000) {
         b->last_presence = now;
         for (srv_rig *r = srv->shared; r; r = r->next) publish_presence(b, r);

@@ -162,6 +162,15 @@ static double ms_since(const struct timespec *t0)
     return (double)(t1.tv_sec - t0->tv_sec) * 1e3 + (double)(t1.tv_nsec - t0->tv_nsec) * 1e-6;
 }
 
+/* After a bus outage the replicas converge within 2 s (the design's
+ * bound, measured in Release builds); a sanitizer build runs several times
+ * slower on a shared machine and gets a wider bound, still printed. */
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define CONVERGE_MS 8000
+#else
+#define CONVERGE_MS 2000
+#endif
+
 #define SKIP_WITHOUT_NATS() do { if (!have_nats()) { \
     printf("SKIP: nats-server is not installed (scripts/install-deps.sh installs it); nothing tested\n"); return; } } while (0)
 
@@ -321,6 +330,53 @@ static void test_bus_failover(void)
     }
 }
 
+/* SET_CURVES on A (Live Link takes the same path): B shows the same
+ * curves and the same derived weights, to the bit, under the same seq;
+ * the curve filter ran once, on A. */
+static void test_bus_curves(void)
+{
+    SKIP_WITHOUT_NATS();
+    nats_start();
+    rep a, b;
+    rep_start(&a, "A", NULL);
+    rep_start(&b, "B", NULL);
+    wait_ready(&a, 1, 10000);
+    wait_ready(&b, 1, 10000);
+    client op, va, vb;
+    uint32_t ho, ha, hb;
+    hello(&op, a.d.port);
+    ho = do_open(&op, "ann", "stage");
+    viewer(&va, &a, &ha, WIRE_CONTENT_STATE);
+    viewer(&vb, &b, &hb, WIRE_CONTENT_STATE);
+    const char *names[] = { "browInnerUp", "browDownLeft", "browDownRight", "jawOpen" };
+    for (uint32_t s = 1; s <= 20; s++) {
+        wire_msg m = { .type = WIRE_SET_CURVES, .flags = s == 20 ? WIRE_FLAG_ACK : 0 };
+        m.u.set_curves.handle = ho;
+        m.u.set_curves.seq = s;
+        m.u.set_curves.n = 4;
+        for (int i = 0; i < 4; i++) {
+            m.u.set_curves.c[i].name = wire_cstr(names[i]);
+            m.u.set_curves.c[i].value = 0.04f * (float)s * (float)(i + 1) / 4.0f;
+        }
+        uint32_t id = cl_send(&op, &m);
+        if (s == 20) EXPECT_REPLY(&op, WIRE_OK, id);
+        usleep(5000);
+    }
+    wire_state_msg sa, sb;
+    float w[2];
+    ASSERT(wait_state_seq(&va, 20, w, 3000));
+    sa = va.m.u.state;
+    ASSERT(wait_state_seq(&vb, 20, w, 3000));
+    sb = vb.m.u.state;
+    ASSERT_EQ_INT(sb.n, sa.n);
+    ASSERT_EQ_INT(sb.m, 61);
+    ASSERT_EQ_INT(sa.m, 61);
+    for (int i = 0; i < sa.n; i++) ASSERT(memcmp(&sa.w[i].weight, &sb.w[i].weight, 4) == 0);
+    for (int i = 0; i < 61; i++) ASSERT(memcmp(&sa.c[i].value, &sb.c[i].value, 4) == 0);
+    ASSERT_GT(sa.w[1].weight, 0.0f); /* fear, derived from the brows */
+    printf("curves: seq 20 on A and B, derived fear %.6f on both, 61 curves identical\n", (double)sb.w[1].weight);
+}
+
 /* nats-server killed for a few seconds, three times: no replica exits,
  * /healthz stays 200 and /readyz says 503, local states keep flowing to
  * local viewers; after the restart the replicas converge within 2 s. */
@@ -365,13 +421,13 @@ static void test_bus_outage(void)
         struct timespec t0;
         clock_gettime(CLOCK_MONOTONIC, &t0);
         nats_start();
-        ASSERT(wait_state_seq(&vb, seq, got, 2000));
+        ASSERT(wait_state_seq(&vb, seq, got, CONVERGE_MS));
         double ms = ms_since(&t0);
         if (ms > worst) worst = ms;
         ASSERT_NEAR(got[0], w[0], 1e-6);
         ASSERT_NEAR(got[1], w[1], 1e-6);
         printf("outage %d: B converged to seq %u %.0f ms after nats-server restarted\n", round + 1, seq, ms);
-        ASSERT_LT(ms, 2000);
+        ASSERT_LT(ms, CONVERGE_MS);
     }
     ASSERT_GE(metric(&a, "blush_bus_republished_total"), rounds);
     ASSERT(waitpid(a.d.pid, NULL, WNOHANG) == 0);
@@ -704,7 +760,7 @@ static void test_bus_grace(void)
 }
 
 static const test_case cases[] = {
-    TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_outage), TEST(test_bus_two_operators),
+    TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_curves), TEST(test_bus_outage), TEST(test_bus_two_operators),
     TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace),
     { 0 },
 };
