@@ -38,13 +38,14 @@ fi
 
 # The server's tests under ThreadSanitizer: blushd's loop, its job threads
 # and its render thread meet in queues and atomics, which ASan cannot check.
-# Only what those tests run is built (the programs and three test binaries),
+# Only what those tests run is built (the programs and four test binaries;
+# test_bus: the --bus threads, the bus thread and watchers, meet the loop),
 # not the whole tree. No -Werror here: GCC's -Wtsan notes are not findings.
 if [ "${BLUSH_TEST_SANITIZE:-1}" != 0 ] && [ "${BLUSH_TEST_TSAN:-1}" != 0 ]; then
   tsan_t0=$(date +%s)
   cmake -S "$root" -B "$root/build-tsan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBLUSH_TSAN=ON >/dev/null
-  cmake --build "$root/build-tsan" -j"$jobs" --target blushd blush blush-client test_server test_ws test_hostile
+  cmake --build "$root/build-tsan" -j"$jobs" --target blushd blush blush-client test_server test_ws test_hostile test_bus
   TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$root/tests/tsan.supp" \
-    ctest --test-dir "$root/build-tsan" --output-on-failure -j"$jobs" -R '^test_(server|ws|hostile)$'
+    ctest --test-dir "$root/build-tsan" --output-on-failure -j"$jobs" -R '^test_(server|ws|hostile|bus)$'
   echo "tsan pass: $(( $(date +%s) - tsan_t0 )) s"
 fi

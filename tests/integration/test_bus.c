@@ -414,14 +414,21 @@ static void test_bus_outage(void)
             w[1] = 0.01f * (float)(round % 50 + 1); /* the sum stays under 1: no normalisation */
             set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
         }
-        ASSERT(wait_state_seq(&va, seq, got, 3000));
+        if (!wait_state_seq(&va, seq, got, 3000)) {
+            test_print_tail(a.d.log, 25);
+            test_fail_at(__FILE__, __LINE__, "outage %d: A's own viewer never showed seq %u", round + 1, seq);
+        }
         ASSERT_NEAR(got[0], w[0], 1e-6);
         ping_ok(&vb); /* B serves what it holds */
         usleep(1500000);
         struct timespec t0;
         clock_gettime(CLOCK_MONOTONIC, &t0);
         nats_start();
-        ASSERT(wait_state_seq(&vb, seq, got, CONVERGE_MS));
+        if (!wait_state_seq(&vb, seq, got, CONVERGE_MS)) {
+            test_print_tail(a.d.log, 25);
+            test_print_tail(b.d.log, 25);
+            test_fail_at(__FILE__, __LINE__, "outage %d: B never showed seq %u (%.0f ms)", round + 1, seq, ms_since(&t0));
+        }
         double ms = ms_since(&t0);
         if (ms > worst) worst = ms;
         ASSERT_NEAR(got[0], w[0], 1e-6);
