@@ -119,6 +119,7 @@ typedef struct srv_bus {
     uv_tcp_t probe;
     uv_connect_t probe_req;
     int probing, handles_open, tick_on;
+    unsigned probe_failures;
     int up;             /* connected, as the loop last heard */
     int joined;         /* buckets there and the state watch's initial values read */
     int initial_done[B_N];
@@ -1163,7 +1164,14 @@ static void on_probe(uv_connect_t *req, int status)
 {
     srv_bus *b = req->data;
     uv_close((uv_handle_t *)&b->probe, probe_closed);
-    if (status == 0 && !b->srv->shutting_down && !b->nc) nats_connect(b);
+    if (status == 0 && !b->srv->shutting_down && !b->nc) {
+        b->probe_failures = 0;
+        nats_connect(b);
+    } else if (status < 0 && (b->probe_failures++ % 60) == 0) {
+        /* The first, then every 30 s: a bus that is late is no flood. */
+        srv_log("bus: %s does not answer (%s); serving locally, trying every 500 ms", b->urls[(b->next_url - 1) % b->nurls],
+                uv_strerror(status));
+    }
 }
 
 static void try_connect(srv_bus *b)
@@ -1276,7 +1284,9 @@ int srv_bus_start(srv_server *srv, char *err, size_t errlen)
         }
         memcpy(b->urls[b->nurls], p, n);
         b->urls[b->nurls][n] = 0;
-        if (parse_url(b->urls[b->nurls], host, sizeof host, &port) < 0) {
+        /* An empty entry (",," or a trailing comma) is a typo, not a list. */
+        if (parse_url(b->urls[b->nurls], host, sizeof host, &port) < 0 || (c && !c[1])) {
+            if (c && !c[1] && n) b->urls[b->nurls][0] = 0;
             snprintf(err, errlen, "--bus %s: \"%s\" is not nats://HOST:PORT", cfg->bus, b->urls[b->nurls]);
             free(b);
             return SRV_EUSAGE;

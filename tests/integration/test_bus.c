@@ -377,6 +377,29 @@ static void test_bus_curves(void)
     printf("curves: seq 20 on A and B, derived fear %.6f on both, 61 curves identical\n", (double)sb.w[1].weight);
 }
 
+/* Bad --bus options: exit status 2 and a message naming the value; needs
+ * no nats-server. */
+static void test_bus_usage(void)
+{
+    if (!subjects_dir[0]) make_subjects();
+    char bin[700], cmd[2400], out[4096];
+    test_bin_path("blushd", bin, sizeof bin);
+    const struct { const char *args, *want; } bad[] = {
+        { "--bus http://127.0.0.1:4222", "\"http://127.0.0.1:4222\" is not nats://HOST:PORT" },
+        { "--bus nats://127.0.0.1:99999", "is not nats://HOST:PORT" },
+        { "--bus nats://127.0.0.1:4222, --bus-name x", "\"\" is not nats://HOST:PORT" },
+        { "--bus nats://127.0.0.1:4222 --bus-name 'a b'", "--bus-name a b: expected" },
+        { "--bus nats://127.0.0.1:4222 --bus-grace 0", "--bus-grace 0: expected 1 to 86400" },
+        { "--bus nats://127.0.0.1:4222 --bus-replicas 7", "--bus-replicas 7: expected 1 to 5" },
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        snprintf(cmd, sizeof cmd, "timeout 10 %s --subjects %s --listen 127.0.0.1:0 %s 2>&1", bin, subjects_dir,
+                 bad[i].args);
+        ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+        ASSERT_STR_CONTAINS(out, bad[i].want);
+    }
+}
+
 /* nats-server killed for a few seconds, three times: no replica exits,
  * /healthz stays 200 and /readyz says 503, local states keep flowing to
  * local viewers; after the restart the replicas converge within 2 s. */
@@ -768,7 +791,7 @@ static void test_bus_grace(void)
 
 static const test_case cases[] = {
     TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_curves), TEST(test_bus_outage), TEST(test_bus_two_operators),
-    TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace),
+    TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace), TEST(test_bus_usage),
     { 0 },
 };
 
