@@ -116,7 +116,11 @@ blush_fuzz(fuzz_livelink blush_client wire)
 blush_fuzz(fuzz_subject rig)
 blush_fuzz(fuzz_timeline blush_client)
 blush_fuzz(fuzz_wire wire)
-blush_fuzz(fuzz_bus srv)
+# The bus decoder alone (server/busmsg.c needs wire and rig.h): the server
+# library is not built by the fuzzing compiler.
+blush_fuzz(fuzz_bus wire rig)
+target_sources(fuzz_bus PRIVATE ${CMAKE_SOURCE_DIR}/server/busmsg.c)
+target_include_directories(fuzz_bus PRIVATE ${CMAKE_SOURCE_DIR}/server)
 file(GLOB fuzz_on_disk RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}/fuzz ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_*.c)
 foreach(f ${fuzz_on_disk})
   get_filename_component(n ${f} NAME_WE)
