@@ -13,9 +13,10 @@
 #   BUS  two replicas A and B of one --bus stage on a nats-server started
 #      here (JetStream in the folder): a 60 Hz operator on A, 16 viewers on B
 #      (A -> B, across the bus) and, at the same time on another instance,
-#      the same operator rate with 16 viewers on A (A -> A); 64x64 f16, so
-#      the frame's own work is small next to the path. Prints both tables
-#      side by side and B's bus lag from /metrics.
+#      the same operator rate with 16 viewers on A (A -> A); first STATE
+#      viewers (content 4), then 64x64 f16 frames, so the frame's own work
+#      is small next to the path. Prints both side by side and B's bus lag
+#      from /metrics.
 #
 # Usage: scripts/bench-latency.sh [BUILD_BIN_DIR] [CASES]
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
@@ -192,7 +193,7 @@ PY
 # BUS: A -> B across a nats-server against A -> A, run at once.
 bus_case() {
     command -v nats-server >/dev/null || { echo "== case BUS: skipped, nats-server is not installed"; return; }
-    echo "== case BUS: 60 Hz operator on A; 16 viewers on B (A -> B) and 16 on A (A -> A) at once, 64x64 f16, ${DURATION} s"
+    echo "== case BUS: 60 Hz operator on A; 16 viewers on B (A -> B) and 16 on A (A -> A) at once, ${DURATION} s each"
     local np
     np=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
     mkdir -p "$W/js"
@@ -206,26 +207,33 @@ bus_case() {
     local pb=$PORT mpb=$MPORT spb=$SP
     sleep 1
     echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
-    "$BIN/blush-client" --connect "127.0.0.1:$pb" loadtest face256/ab --viewers 16 --size 64x64 --encoding f16 \
-        --rate 60 --duration "$DURATION" --warmup 2 --operator-connect "127.0.0.1:$pa" >"$W/bus-ab.json" 2>"$W/bus-ab.err" &
-    local g1=$!
-    "$BIN/blush-client" --connect "127.0.0.1:$pa" loadtest face256/aa --viewers 16 --size 64x64 --encoding f16 \
-        --rate 60 --duration "$DURATION" --warmup 2 >"$W/bus-aa.json" 2>"$W/bus-aa.err" &
-    local g2=$!
-    wait "$g1" || { cat "$W/bus-ab.err"; exit 1; }
-    wait "$g2" || { cat "$W/bus-aa.err"; exit 1; }
-    python3 - "$W/bus-ab.json" "$W/bus-aa.json" <<'PY'
+    local content
+    for content in state hemoglobin; do
+        echo "-- viewers of content $content (64x64 f16 for frames)"
+        "$BIN/blush-client" --connect "127.0.0.1:$pb" loadtest "face256/ab-$content" --viewers 16 --size 64x64 \
+            --encoding f16 --content "$content" --rate 60 --duration "$DURATION" --warmup 2 \
+            --operator-connect "127.0.0.1:$pa" >"$W/bus-ab.json" 2>"$W/bus-ab.err" &
+        local g1=$!
+        "$BIN/blush-client" --connect "127.0.0.1:$pa" loadtest "face256/aa-$content" --viewers 16 --size 64x64 \
+            --encoding f16 --content "$content" --rate 60 --duration "$DURATION" --warmup 2 >"$W/bus-aa.json" 2>"$W/bus-aa.err" &
+        local g2=$!
+        wait "$g1" || { cat "$W/bus-ab.err"; exit 1; }
+        wait "$g2" || { cat "$W/bus-aa.err"; exit 1; }
+        python3 - "$W/bus-ab.json" "$W/bus-aa.json" <<'PY'
 import json, sys
 ab, aa = (json.load(open(f)) for f in sys.argv[1:3])
 print("%-34s %16s %16s %14s" % ("ms, p50 / p99", "A -> B (bus)", "A -> A", "extra p50/p99"))
 for k in ("send_to_frame", "end_to_end", "server"):
     x, y = ab["latency_ms"][k], aa["latency_ms"][k]
+    if not x.get("n") or not y.get("n"):
+        continue
     print("%-34s %7.2f / %6.2f %7.2f / %6.2f %6.2f / %6.2f" % (k, x["p50"], x["p99"], y["p50"], y["p99"],
           x["p50"] - y["p50"], x["p99"] - y["p99"]))
 print("%-34s %16.2f %16.2f" % ("viewer fps mean", ab["viewers"]["fps_mean"], aa["viewers"]["fps_mean"]))
-print("dropped frames: A -> B %d, A -> A %d; errors %s / %s" % (ab["frames"]["dropped"], aa["frames"]["dropped"],
+print("dropped: A -> B %d, A -> A %d; errors %s / %s" % (ab["frames"]["dropped"], aa["frames"]["dropped"],
       ab["errors"], aa["errors"]))
 PY
+    done
     python3 - "$mpb" <<'PY'
 import sys, urllib.request
 t = urllib.request.urlopen("http://127.0.0.1:%s/metrics" % sys.argv[1], timeout=3).read().decode()

@@ -527,6 +527,24 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     blush_client_seq_stats_frame(&v->seq, f->state_seq, now);
 }
 
+/* --content state: a STATE counts as a viewer's frame; it has no t_ready,
+ * so only end_to_end and send_to_frame are timed. */
+static void on_state(blush_client *c, const blush_client_state_msg *s, void *user)
+{
+    (void)c;
+    lc *v = user;
+    lt *t = v->t;
+    uint64_t now = s->t_recv;
+    reconnected(v, now);
+    if (t->phase != 2 || now > t->t_win1) return;
+    v->frames_win++;
+    if (s->t_recv_server) push(&t->lat_e2e, ((double)s->t_recv_server - (double)s->t_state) / 1e6);
+    inst *in = &t->insts[v->inst];
+    uint32_t k = s->state_seq % SEQ_RING;
+    if (s->state_seq && in->seq_of[k] == s->state_seq) push(&t->lat_send, ((double)now - (double)in->t_send[k]) / 1e6);
+    blush_client_seq_stats_frame(&v->seq, s->state_seq, now);
+}
+
 static void on_event(blush_client *c, blush_client_event ev, const blush_client_error *e, void *user)
 {
     (void)c;
@@ -966,6 +984,8 @@ static void help(void)
            "--operator-connect HOST:PORT puts the operators on that server and the\n"
            "viewers on --connect's: two replicas of one blushd --bus stage, so\n"
            "send-to-frame is the operator-to-viewer time across the bus.\n"
+           "--content state: viewers take STATE messages (content 4) as their frames;\n"
+           "only end_to_end and send_to_frame are timed (a STATE has no t_ready).\n"
            "--discard-payload (for load generation): viewers read each FRAME's header\n"
            "and fixed fields and have the kernel drop the image (TCP recv MSG_TRUNC, no\n"
            "copy into the process); the bytes still leave the socket as it is read, so\n"
@@ -1066,7 +1086,7 @@ int bcli_loadtest_main(int argc, char **argv)
         return bcli_usage_error("loadtest", "\"%s\" is not SUBJECT[/INSTANCE]", target);
     if (!t.inst_prefix[0]) snprintf(t.inst_prefix, sizeof t.inst_prefix, "loadtest");
     if (strlen(t.inst_prefix) > 56) return bcli_usage_error("loadtest", "instance name too long for a -K suffix");
-    if (!wire_combo_supported(t.content, t.encoding))
+    if (t.content != BLUSH_CLIENT_CONTENT_STATE && !wire_combo_supported(t.content, t.encoding))
         return bcli_usage_error("loadtest", "content %s cannot be sent as %s", blush_client_content_name(t.content),
                                 blush_client_encoding_name(t.encoding));
     blush_client_error err;
@@ -1110,6 +1130,7 @@ int bcli_loadtest_main(int argc, char **argv)
         }
         cfg.on_event = on_event;
         cfg.on_frame = x->kind == K_VIEWER ? on_frame : x->kind == K_CHURN ? churn_frame : NULL;
+        if (x->kind == K_VIEWER && t.content == BLUSH_CLIENT_CONTENT_STATE) cfg.on_state = on_state;
         cfg.user = x;
         if (x->kind != K_VIEWER) cfg.sync_ms = -1; /* only viewers need the clock */
         /* Viewers only: churn clients look at nothing but the first frame,
