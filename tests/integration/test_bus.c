@@ -542,7 +542,8 @@ static void test_bus_two_operators(void)
     int n = getenv("BLUSH_BUS_STATES") ? atoi(getenv("BLUSH_BUS_STATES")) : 300;
     /* fear tells the operator (0.1 A, 0.2 B), anger the index. */
     for (int i = 1; i <= n; i++) {
-        float wa[2] = { (float)i / 1000.0f, 0.1f }, wb[2] = { (float)i / 1000.0f, 0.2f };
+        /* anger + fear stays under 1: STATE shows them unnormalised */
+        float ang = 0.7f * (float)i / (float)n, wa[2] = { ang, 0.1f }, wb[2] = { ang, 0.2f };
         send_state(&opa, ha, (uint32_t)i, 1.0f, 2, AF, wa, 0);
         send_state(&opb, hb, (uint32_t)i, 1.0f, 2, AF, wb, 0);
         /* 500 states a second from each: viewers at 60 fps see dozens. */
