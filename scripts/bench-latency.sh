@@ -201,9 +201,14 @@ bus_case() {
     local nats=$!
     ALL_SP+=("$nats")
     for _ in $(seq 100); do (exec 3<>"/dev/tcp/127.0.0.1/$np") 2>/dev/null && break; sleep 0.05; done
-    BLUSHD_ARGS="${BLUSHD_ARGS:-} --bus nats://127.0.0.1:$np --bus-name bench" start_server
+    # Viewers at the server's --max-fps (BUS_MAX_FPS, default 120): at 60, the
+    # 60 Hz states that reach B with the bus's jitter meet the max_fps gate
+    # a little early and wait for its next slot, which measures the gate's
+    # phase, not the bus (BUS_MAX_FPS=60 shows it).
+    local busargs="--bus nats://127.0.0.1:$np --bus-name bench --max-fps ${BUS_MAX_FPS:-120}"
+    BLUSHD_ARGS="${BLUSHD_ARGS:-} $busargs" start_server
     local pa=$PORT spa=$SP
-    BLUSHD_ARGS="${BLUSHD_ARGS:-} --bus nats://127.0.0.1:$np --bus-name bench" start_server
+    BLUSHD_ARGS="${BLUSHD_ARGS:-} $busargs" start_server
     local pb=$PORT mpb=$MPORT spb=$SP
     sleep 1
     echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
