@@ -17,6 +17,11 @@
 #      viewers (content 4), then 64x64 f16 frames, so the frame's own work
 #      is small next to the path. Prints both side by side and B's bus lag
 #      from /metrics.
+#   BUSSCALE  VIEWERS_S viewers (default 1000) of one shared instance spread
+#      over R replicas of one --bus stage (BUS_REPLICAS, default "2 4"), one
+#      generator process per replica, one 60 Hz operator on replica 0;
+#      64x64 f16, --fps 30, DURATION s. Prints fps and e2e p99 per
+#      generator, and the servers' and generators' CPU per delivered frame.
 #
 # Usage: scripts/bench-latency.sh [BUILD_BIN_DIR] [CASES]
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
@@ -255,6 +260,78 @@ PY
     wait "$nats" 2>/dev/null || true
 }
 
+# BUSSCALE: one operator, viewers spread over R replicas of one stage.
+bus_scale() {
+    command -v nats-server >/dev/null || { echo "== case BUSSCALE: skipped, nats-server is not installed"; return; }
+    local total=${VIEWERS_S:-1000} r
+    for r in ${BUS_REPLICAS:-2 4}; do
+        echo "== case BUSSCALE: $total viewers over $r replicas of one --bus stage, 64x64 f16, --fps 30, one 60 Hz operator, ${DURATION} s"
+        local np
+        np=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+        rm -rf "$W/js"; mkdir -p "$W/js"
+        nats-server -js -a 127.0.0.1 -p "$np" -sd "$W/js" >"$W/nats.log" 2>&1 &
+        local nats=$!
+        ALL_SP+=("$nats")
+        for _ in $(seq 100); do (exec 3<>"/dev/tcp/127.0.0.1/$np") 2>/dev/null && break; sleep 0.05; done
+        local sps=() ports=() mports=() k
+        for k in $(seq 0 $((r - 1))); do
+            BLUSHD_ARGS="${BLUSHD_ARGS:-} --bus nats://127.0.0.1:$np --bus-name scale$r" start_server
+            sps+=("$SP"); ports+=("$PORT"); mports+=("$MPORT")
+        done
+        sleep 1
+        echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+        local cpu0=() f0=() pids=() per=$((total / r)) n extra
+        for k in $(seq 0 $((r - 1))); do
+            cpu0+=("$(awk -v hz="$(getconf CLK_TCK)" '{ sub(/^.*\) /, ""); print ($12 + $13) / hz }' "/proc/${sps[$k]}/stat")")
+            f0+=("$(python3 -c 'import sys,urllib.request; t=urllib.request.urlopen("http://127.0.0.1:%s/metrics" % sys.argv[1]).read().decode(); print([l.split()[1] for l in t.splitlines() if l.startswith("blush_frames_sent_total ")][0])' "${mports[$k]}")")
+        done
+        local t0
+        t0=$(date +%s.%N)
+        for k in $(seq 0 $((r - 1))); do
+            n=$per
+            [ "$k" -eq $((r - 1)) ] && n=$((total - per * (r - 1)))
+            extra=()
+            [ "$k" -gt 0 ] && extra+=(--no-operator)
+            "$BIN/blush-client" --connect "127.0.0.1:${ports[$k]}" loadtest face256/scale --viewers "$n" --size 64x64 \
+                --encoding f16 --fps 30 --rate 60 --duration "$DURATION" --warmup 3 ${extra[@]+"${extra[@]}"} \
+                ${GEN_ARGS[@]+"${GEN_ARGS[@]}"} >"$W/scale$r-$k.json" 2>"$W/scale$r-$k.err" &
+            pids+=($!)
+        done
+        local rc=0 p
+        for p in "${pids[@]}"; do wait "$p" || rc=1; done
+        [ $rc -eq 0 ] || { cat "$W/scale$r"-*.err; exit 1; }
+        local t1 cpu=0 frames=0
+        t1=$(date +%s.%N)
+        for k in $(seq 0 $((r - 1))); do
+            local c1 fr1
+            c1=$(awk -v hz="$(getconf CLK_TCK)" '{ sub(/^.*\) /, ""); print ($12 + $13) / hz }' "/proc/${sps[$k]}/stat")
+            fr1=$(python3 -c 'import sys,urllib.request; t=urllib.request.urlopen("http://127.0.0.1:%s/metrics" % sys.argv[1]).read().decode(); print([l.split()[1] for l in t.splitlines() if l.startswith("blush_frames_sent_total ")][0])' "${mports[$k]}")
+            cpu=$(awk -v a="$cpu" -v b="$c1" -v c="${cpu0[$k]}" 'BEGIN { print a + b - c }')
+            frames=$((frames + fr1 - ${f0[$k]}))
+        done
+        python3 - "$cpu" "$frames" "$t0" "$t1" "$W/scale$r"-*.json <<'PY'
+import json, sys
+cpu, frames, t0, t1 = float(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+ds = [json.load(open(f)) for f in sys.argv[5:]]
+fps = [x for d in ds for x in d["viewers"]["fps_per_viewer"]]
+got = sum(d["viewers"]["fps_mean"] * d["viewers"]["count"] * d["window_s"] for d in ds)
+gcpu = sum(d["client_cpu_percent"] / 100.0 * d["window_s"] for d in ds)
+for i, d in enumerate(ds):
+    print("generator %d (replica %d): %d viewers, fps mean %.2f min %.2f, e2e p50 %.2f p99 %.2f ms, cpu %.0f%%"
+          % (i, i, d["viewers"]["count"], d["viewers"]["fps_mean"], d["viewers"]["fps_min"],
+             d["latency_ms"]["end_to_end"]["p50"], d["latency_ms"]["end_to_end"]["p99"], d["client_cpu_percent"]))
+print("all: %d viewers, fps mean %.2f min %.2f; servers: %d frames sent, %.1f CPU s over %.1f s wall = %.1f us per frame;"
+      " generators: %.0f frames received in the windows, %.1f us CPU per frame"
+      % (len(fps), sum(fps) / len(fps), min(fps), frames, cpu, t1 - t0, 1e6 * cpu / max(frames, 1), got,
+         1e6 * gcpu / max(got, 1)))
+PY
+        echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+        for k in "${!sps[@]}"; do SP=${sps[$k]}; stop_server; done
+        kill "$nats" 2>/dev/null || true
+        wait "$nats" 2>/dev/null || true
+    done
+}
+
 for c in $CASES; do
     case $c in
     A) run_case A "16 viewers, one shared rig, 512x512 f16, max fps, operator 60 Hz, ${DURATION} s" \
@@ -266,6 +343,7 @@ for c in $CASES; do
            "$VIEWERS_C viewers in $GENS generators (one rig and one 60 Hz operator each), 256x256 f16, --fps 30, ${DURATION_C} s" \
            --size 256x256 --encoding f16 --fps 30 --rate 60 --warmup 3 ;;
     BUS) bus_case ;;
-    *) echo "unknown case $c (A, B, C or BUS)"; exit 2 ;;
+    BUSSCALE) bus_scale ;;
+    *) echo "unknown case $c (A, B, C, BUS or BUSSCALE)"; exit 2 ;;
     esac
 done
