@@ -49,6 +49,7 @@ enum { B_STATE, B_PRESENCE, B_N };
 enum { OUT_PUT, OUT_DELETE };
 enum {
     IN_ENTRY, IN_INITIAL_DONE, IN_WATCH_RESET, IN_PUT_DONE, IN_CONNECTED, IN_DISCONNECTED, IN_READY, IN_CLOSED,
+    IN_DRAINED,
 };
 enum { DROP_STALE, DROP_MALFORMED, DROP_FOREIGN, DROP_N };
 static const char *const drop_names[DROP_N] = { "stale", "malformed", "foreign" };
@@ -108,6 +109,7 @@ typedef struct srv_bus {
     jsCtx *js;
     kvStore *kv[B_N];
     int connected, setup_needed, ready_threads, stop, epoch, closing;
+    int draining;       /* shutdown: the queue is worked off, then IN_DRAINED */
     out_item *out_head, *out_tail;
     in_item *in_head, *in_tail;
     uv_thread_t bus_thread, watch_thread[B_N];
@@ -118,7 +120,7 @@ typedef struct srv_bus {
     uv_timer_t tick;
     uv_tcp_t probe;
     uv_connect_t probe_req;
-    int probing, handles_open, tick_on;
+    int probing, handles_open, tick_on, drain_started;
     unsigned probe_failures;
     int up;             /* connected, as the loop last heard */
     int joined;         /* buckets there and the state watch's initial values read */
@@ -376,6 +378,14 @@ static void bus_thread(void *arg)
             uv_mutex_lock(&b->mu);
             continue;
         }
+        if (b->draining == 1) {
+            /* Shutdown: what was queued (the presence deletes) is done. */
+            b->draining = 2;
+            uv_mutex_unlock(&b->mu);
+            post_simple(b, IN_DRAINED);
+            uv_mutex_lock(&b->mu);
+            continue;
+        }
         uv_cond_timedwait(&b->cond, &b->mu, 500 * 1000000ull);
     }
     uv_mutex_unlock(&b->mu);
@@ -590,6 +600,8 @@ static void note_lag(srv_bus *b, int64_t created)
 }
 
 static int log_drop(uint64_t n) { return n == 1 || n % 100 == 0; }
+
+static void finish_close(srv_bus *b);
 
 static void subject_entry(srv_bus *b, const in_item *it, const srv_busmsg *m);
 
@@ -1057,10 +1069,27 @@ static void handle(srv_bus *b, in_item *it)
         b->up = 0;
         b->joined = 0;
         break;
+    case IN_DRAINED:
+        finish_close(b);
+        break;
     case IN_CLOSED:
         b->up = 0;
         b->joined = 0;
-        if (!srv->shutting_down) srv_log("bus: connection closed");
+        if (srv->shutting_down || b->drain_started || b->closing) break;
+        /* Closed for good while running (libnats gave up on it, or the
+         * adapter could not attach the new socket): connect afresh. The
+         * old connection, context and bucket handles are left as they are,
+         * not freed: a thread may still hold one, and this is rare. */
+        uv_mutex_lock(&b->mu);
+        int had = b->nc != NULL;
+        b->nc = NULL;
+        b->js = NULL;
+        for (int i = 0; i < B_N; i++) b->kv[i] = NULL;
+        b->connected = 0;
+        b->setup_needed = 0;
+        b->epoch++;
+        uv_mutex_unlock(&b->mu);
+        if (had) srv_log("bus: connection closed; connecting afresh");
         break;
     }
 }
@@ -1363,11 +1392,39 @@ static void handle_closed(uv_handle_t *h)
     b->handles_open--;
 }
 
+/* At most this long for the presence deletes at shutdown. */
+#define DRAIN_MS 500
+
+static void on_drain_timeout(uv_timer_t *t) { finish_close(t->data); }
+
+/* Shutdown, in two steps so the loop never waits for the bus: this
+ * replica's presence keys are deleted (the other replicas stop counting
+ * its holders now, not at their expiry), then, once the bus thread has
+ * worked its queue off or DRAIN_MS passed, everything stops. */
 void srv_bus_close(srv_server *srv)
 {
     srv_bus *b = srv->bus;
-    if (!b || b->closing) return;
+    if (!b || b->closing || b->drain_started) return;
+    b->drain_started = 1;
     srv->rig_events = (srv_rig_events){ 0 };
+    if (b->joined) {
+        char key[KEY_MAX];
+        for (srv_rig *r = srv->shared; r; r = r->next) {
+            presence_key(b, key, sizeof key, r);
+            enqueue(b, OUT_DELETE, B_PRESENCE, key, 0, NULL, 0);
+        }
+    }
+    uv_mutex_lock(&b->mu);
+    b->draining = 1;
+    uv_cond_broadcast(&b->cond);
+    uv_mutex_unlock(&b->mu);
+    uv_timer_stop(&b->tick);
+    uv_timer_start(&b->tick, on_drain_timeout, DRAIN_MS, 0);
+}
+
+static void finish_close(srv_bus *b)
+{
+    if (b->closing) return;
     uv_mutex_lock(&b->mu);
     b->stop = 1;
     uv_cond_broadcast(&b->cond);

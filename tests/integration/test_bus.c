@@ -104,9 +104,22 @@ static int readyz(int mport)
     return http_exchange(mport, "GET /readyz HTTP/1.1\r\nHost: x\r\n\r\n", body, sizeof body, 3000);
 }
 
+/* Fails, with the replica's log, when it is no longer running. */
+static void check_alive(rep *r)
+{
+    int st;
+    if (r->d.pid && waitpid(r->d.pid, &st, WNOHANG) == r->d.pid) {
+        r->d.pid = 0;
+        test_print_tail(r->d.log, 40);
+        test_fail_at(__FILE__, __LINE__, "replica %s exited (%s %d)", r->name, WIFSIGNALED(st) ? "signal" : "status",
+                     WIFSIGNALED(st) ? WTERMSIG(st) : WEXITSTATUS(st));
+    }
+}
+
 static void wait_ready(rep *r, int want, int timeout_ms)
 {
     for (int t = 0; t < timeout_ms; t += 20) {
+        check_alive(r);
         if ((readyz(r->mport) == 200) == want) return;
         usleep(20000);
     }
@@ -258,9 +271,18 @@ static void test_bus_three_replicas(void)
     ASSERT_GE(metric(&b, "blush_bus_applied_total"), 1);
     ASSERT_EQ_INT(metric(&b, "blush_bus_connected"), 1);
     for (int i = 0; i < 3; i++) free(f[i].data);
+    /* A stopped with SIGTERM deletes its presence on the way out: its two
+     * handles stop counting at once, not at the keys' expiry (6 s). */
+    ASSERT_EQ_INT(test_blushd_stop(&a.d, SIGTERM, 10000), 0);
+    usleep(300000);
+    client h2;
+    hello(&h2, c.d.port);
+    do_open(&h2, "ann", "stage");
+    printf("after A's SIGTERM, OPENED on C reports %u holders (B 2, C 4, D 1)\n", h2.m.u.opened.holders);
+    ASSERT_EQ_INT(h2.m.u.opened.holders, 7);
     /* A clean shutdown with the bus: exit 0 (under ASan, no leak). */
-    rep *all[4] = { &a, &b, &c, &d };
-    for (int i = 0; i < 4; i++) {
+    rep *all[3] = { &b, &c, &d };
+    for (int i = 0; i < 3; i++) {
         int rc = test_blushd_stop(&all[i]->d, SIGTERM, 10000);
         if (rc != 0) test_print_tail(all[i]->d.log, 30);
         ASSERT_EQ_INT(rc, 0);
