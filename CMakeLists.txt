@@ -48,8 +48,8 @@ find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 find_package(OpenEXR 3 CONFIG REQUIRED)
 pkg_check_modules(LIBUV REQUIRED IMPORTED_TARGET libuv)
-# NATS with JetStream (blushd --bus): the C client, driven by libuv's loop
-# through its adapter <nats/adapters/libuv.h>.
+# NATS with JetStream (blushd --bus): the C client, on its own threads
+# (server/bus.h says why not through its libuv adapter).
 pkg_check_modules(NATS REQUIRED IMPORTED_TARGET libnats)
 pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
 pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)

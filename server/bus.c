@@ -24,7 +24,6 @@
 #include <time.h>
 #include <unistd.h>
 
-#include <nats/adapters/libuv.h>
 #include <nats/nats.h>
 
 #include "bus.h"
@@ -49,7 +48,7 @@ enum { B_STATE, B_PRESENCE, B_N };
 enum { OUT_PUT, OUT_DELETE };
 enum {
     IN_ENTRY, IN_INITIAL_DONE, IN_WATCH_RESET, IN_PUT_DONE, IN_CONNECTED, IN_DISCONNECTED, IN_READY, IN_CLOSED,
-    IN_DRAINED,
+    IN_DRAINED, IN_CONNECTED_FIRST, IN_CONNECT_FAILED,
 };
 enum { DROP_STALE, DROP_MALFORMED, DROP_FOREIGN, DROP_N };
 static const char *const drop_names[DROP_N] = { "stale", "malformed", "foreign" };
@@ -110,6 +109,7 @@ typedef struct srv_bus {
     kvStore *kv[B_N];
     int connected, setup_needed, ready_threads, stop, epoch, closing;
     int draining;       /* shutdown: the queue is worked off, then IN_DRAINED */
+    unsigned connect_failures; /* the bus thread's, for its log lines */
     out_item *out_head, *out_tail;
     in_item *in_head, *in_tail;
     uv_thread_t bus_thread, watch_thread[B_N];
@@ -118,10 +118,7 @@ typedef struct srv_bus {
     /* Loop thread only. */
     uv_async_t inbox;
     uv_timer_t tick;
-    uv_tcp_t probe;
-    uv_connect_t probe_req;
-    int probing, handles_open, tick_on, drain_started;
-    unsigned probe_failures;
+    int handles_open, tick_on, drain_started;
     int up;             /* connected, as the loop last heard */
     int joined;         /* buckets there and the state watch's initial values read */
     int initial_done[B_N];
@@ -321,11 +318,65 @@ static void do_out(srv_bus *b, out_item *it)
     post(b, r);
 }
 
+static void on_pub_ack(jsCtx *js, natsMsg *msg, jsPubAck *pa, jsPubAckErr *pae, void *closure);
+
+/* Bus thread: one attempt to connect (blocking, bounded by the connect
+ * timeout, never on the loop). Returns 1 when connected. */
+static int bus_connect(srv_bus *b)
+{
+    natsConnection *nc = NULL;
+    natsStatus s = natsConnection_Connect(&nc, b->opts);
+    if (s != NATS_OK) {
+        if ((b->connect_failures++ % 60) == 0) {
+            /* The first, then every 30 s: a bus that is late is no flood. */
+            in_item *r = in_new(IN_CONNECT_FAILED, 0);
+            if (r) {
+                snprintf(r->key, sizeof r->key, "%s", natsStatus_GetText(s));
+                post(b, r);
+            }
+        }
+        return 0;
+    }
+    jsOptions o;
+    jsOptions_Init(&o);
+    o.Wait = JS_WAIT_MS;
+    o.PublishAsync.AckHandler = on_pub_ack;
+    o.PublishAsync.AckHandlerClosure = b;
+    o.PublishAsync.MaxPending = 8192;
+    /* Never wait in a put: a full window fails it (then put again). */
+    o.PublishAsync.StallWait = 1;
+    jsCtx *js = NULL;
+    if (natsConnection_JetStream(&js, nc, &o) != NATS_OK) {
+        natsConnection_Destroy(nc);
+        return 0;
+    }
+    b->connect_failures = 0;
+    in_item *r = in_new(IN_CONNECTED_FIRST, 0);
+    if (r) {
+        natsConnection_GetConnectedUrl(nc, r->key, sizeof r->key);
+        post(b, r);
+    }
+    uv_mutex_lock(&b->mu);
+    b->js = js;
+    b->nc = nc;
+    b->connected = 1;
+    b->setup_needed = 1;
+    uv_mutex_unlock(&b->mu);
+    return 1;
+}
+
 static void bus_thread(void *arg)
 {
     srv_bus *b = arg;
     uv_mutex_lock(&b->mu);
     while (!b->stop) {
+        if (!b->nc && !b->draining) {
+            uv_mutex_unlock(&b->mu);
+            int ok = bus_connect(b);
+            uv_mutex_lock(&b->mu);
+            if (!ok && !b->stop) uv_cond_timedwait(&b->cond, &b->mu, 500 * 1000000ull);
+            continue;
+        }
         if (b->connected && b->setup_needed) {
             uv_mutex_unlock(&b->mu);
             setup(b);
@@ -1072,12 +1123,19 @@ static void handle(srv_bus *b, in_item *it)
     case IN_DRAINED:
         finish_close(b);
         break;
+    case IN_CONNECTED_FIRST:
+        b->up = 1;
+        srv_log("bus: connected to %s as %s", it->key, b->id);
+        break;
+    case IN_CONNECT_FAILED:
+        srv_log("bus: cannot connect to %s (%s); serving locally, trying every 500 ms", b->urls[0], it->key);
+        break;
     case IN_CLOSED:
         b->up = 0;
         b->joined = 0;
         if (srv->shutting_down || b->drain_started || b->closing) break;
-        /* Closed for good while running (libnats gave up on it, or the
-         * adapter could not attach the new socket): connect afresh. The
+        /* Closed for good while running (libnats gave up on it): the bus
+         * thread connects afresh. The
          * old connection, context and bucket handles are left as they are,
          * not freed: a thread may still hold one, and this is rare. */
         uv_mutex_lock(&b->mu);
@@ -1143,100 +1201,12 @@ static void start_threads(srv_bus *b)
     }
 }
 
-/* The address answers: the NATS handshake is now a round trip or two on
- * this thread (the adapter must attach from the loop thread), bounded by
- * the connect timeout. */
-static void nats_connect(srv_bus *b)
-{
-    natsConnection *nc = NULL;
-    natsStatus s = natsConnection_Connect(&nc, b->opts);
-    if (s != NATS_OK) {
-        srv_log("bus: cannot connect to %s: %s; retrying", b->urls[0], natsStatus_GetText(s));
-        return;
-    }
-    jsOptions o;
-    jsOptions_Init(&o);
-    o.Wait = JS_WAIT_MS;
-    o.PublishAsync.AckHandler = on_pub_ack;
-    o.PublishAsync.AckHandlerClosure = b;
-    o.PublishAsync.MaxPending = 8192;
-    /* Never wait here: a full window fails the put (then put again). */
-    o.PublishAsync.StallWait = 1;
-    jsCtx *js = NULL;
-    s = natsConnection_JetStream(&js, nc, &o);
-    if (s != NATS_OK) {
-        srv_log("bus: JetStream context: %s", natsStatus_GetText(s));
-        natsConnection_Destroy(nc);
-        return;
-    }
-    uv_mutex_lock(&b->mu);
-    b->js = js;
-    b->nc = nc;
-    b->connected = 1;
-    b->setup_needed = 1;
-    uv_cond_signal(&b->cond);
-    uv_mutex_unlock(&b->mu);
-    b->up = 1;
-    char url[256] = "";
-    natsConnection_GetConnectedUrl(nc, url, sizeof url);
-    srv_log("bus: connected to %s as %s", url, b->id);
-}
-
-static void probe_closed(uv_handle_t *h)
-{
-    srv_bus *b = h->data;
-    b->probing = 0;
-    b->handles_open--;
-}
-
-static void on_probe(uv_connect_t *req, int status)
-{
-    srv_bus *b = req->data;
-    uv_close((uv_handle_t *)&b->probe, probe_closed);
-    if (status == 0 && !b->srv->shutting_down && !b->nc) {
-        b->probe_failures = 0;
-        nats_connect(b);
-    } else if (status < 0 && (b->probe_failures++ % 60) == 0) {
-        /* The first, then every 30 s: a bus that is late is no flood. */
-        srv_log("bus: %s does not answer (%s); serving locally, trying every 500 ms", b->urls[(b->next_url - 1) % b->nurls],
-                uv_strerror(status));
-    }
-}
-
-static void try_connect(srv_bus *b)
-{
-    if (b->nc || b->probing || b->srv->shutting_down) return;
-    char host[256];
-    int port;
-    const char *url = b->urls[b->next_url++ % b->nurls];
-    if (parse_url(url, host, sizeof host, &port) < 0) return;
-    struct sockaddr_storage ss;
-    struct sockaddr_in *a4 = (struct sockaddr_in *)&ss;
-    struct sockaddr_in6 *a6 = (struct sockaddr_in6 *)&ss;
-    memset(&ss, 0, sizeof ss);
-    if (!strcmp(host, "localhost")) snprintf(host, sizeof host, "127.0.0.1");
-    if (uv_ip4_addr(host, port, a4) != 0 && uv_ip6_addr(host, port, a6) != 0) {
-        /* A name: resolving it could block, so libnats does (bounded by its
-         * connect timeout) on its own. */
-        nats_connect(b);
-        return;
-    }
-    if (uv_tcp_init(b->srv->loop, &b->probe) != 0) return;
-    b->probe.data = b;
-    b->probe_req.data = b;
-    b->probing = 1;
-    b->handles_open++;
-    if (uv_tcp_connect(&b->probe_req, &b->probe, (struct sockaddr *)&ss, on_probe) != 0)
-        uv_close((uv_handle_t *)&b->probe, probe_closed);
-}
-
-/* Every 500 ms: connect while not connected; presence refresh; instances
- * that nobody anywhere has held for --bus-grace end. */
+/* Every 500 ms: presence refresh, puts tried again, and instances that
+ * nobody anywhere has held for --bus-grace end. */
 static void on_tick(uv_timer_t *t)
 {
     srv_bus *b = t->data;
     srv_server *srv = b->srv;
-    if (!b->nc) { try_connect(b); return; }
     if (!b->joined) return;
     uint64_t now = srv_now_ns();
     /* A put that failed while joined (a full publish window, a lost
@@ -1337,8 +1307,6 @@ int srv_bus_start(srv_server *srv, char *err, size_t errlen)
     if (u) fclose(u);
     snprintf(b->id, sizeof b->id, "%s.%016" PRIx64, srv->name, r);
 
-    natsLibuv_Init();
-    natsLibuv_SetThreadLocalLoop(srv->loop);
     const char *list[URLS_MAX];
     for (int i = 0; i < b->nurls; i++) list[i] = b->urls[i];
     natsStatus s = natsOptions_Create(&b->opts);
@@ -1359,9 +1327,6 @@ int srv_bus_start(srv_server *srv, char *err, size_t errlen)
     if (s == NATS_OK) s = natsOptions_SetDisconnectedCB(b->opts, on_disconnected, b);
     if (s == NATS_OK) s = natsOptions_SetReconnectedCB(b->opts, on_reconnected, b);
     if (s == NATS_OK) s = natsOptions_SetClosedCB(b->opts, on_closed, b);
-    if (s == NATS_OK)
-        s = natsOptions_SetEventLoop(b->opts, srv->loop, natsLibuv_Attach, natsLibuv_Read, natsLibuv_Write,
-                                     natsLibuv_Detach);
     if (s != NATS_OK) {
         snprintf(err, errlen, "--bus: NATS options: %s", natsStatus_GetText(s));
         if (b->opts) natsOptions_Destroy(b->opts);
@@ -1381,7 +1346,6 @@ int srv_bus_start(srv_server *srv, char *err, size_t errlen)
     srv->rig_events = (srv_rig_events){ on_held, on_released, on_changed };
     start_threads(b);
     srv_log("bus: stage \"%s\" on %s (grace %d s, replica id %s)", stage, cfg->bus, b->grace_s, b->id);
-    try_connect(b);
     uv_timer_start(&b->tick, on_tick, 500, 500);
     return 0;
 }
@@ -1441,7 +1405,6 @@ static void finish_close(srv_bus *b)
     uv_mutex_lock(&b->mu);
     b->closing = 1;
     uv_mutex_unlock(&b->mu);
-    if (b->probing) uv_close((uv_handle_t *)&b->probe, probe_closed);
     uv_close((uv_handle_t *)&b->inbox, handle_closed);
     uv_close((uv_handle_t *)&b->tick, handle_closed);
     srv_log("bus: closed (%llu states published, %llu applied)", (unsigned long long)b->published,

@@ -8,12 +8,16 @@
  * docs/SERVER.md "Shared instances on a bus" has the rules.
  *
  * Threads
- *   The NATS connection's socket is read and written on the loop thread
- *   (libnats' libuv adapter). What would wait for a reply (JetStream puts,
- *   bucket creation) runs on the bus thread; each bucket's watcher waits on
- *   a thread of its own. Those threads hand what they learn to the loop
- *   through one queue and a uv_async; everything that touches a rig, a
- *   subject or the mirror of the buckets runs on the loop thread. */
+ *   libnats runs the connection on its own threads (not through its libuv
+ *   adapter: that keeps polling a socket libnats has closed while it
+ *   reconnects, and a descriptor of ours that reuses the number then gets
+ *   the adapter's events; seen here as a stalled stream and an abort under
+ *   ASan). The loop only publishes states (js_PublishAsync, no wait). The
+ *   bus thread connects and does what waits for a reply (buckets, presence,
+ *   announcements); each bucket's watcher waits on a thread of its own.
+ *   They hand what they learn to the loop through one queue and a uv_async;
+ *   everything that touches a rig, a subject or the mirror of the buckets
+ *   runs on the loop thread. */
 #ifndef BLUSH_SRV_BUS_H
 #define BLUSH_SRV_BUS_H
 

@@ -98,8 +98,26 @@ static void rep_start(rep *r, const char *name, const char *grace)
     r->mport = ports[0];
 }
 
+/* A connection to port must open (the replicas' --metrics): fails with
+ * errno and which port, instead of srvtest.h's bare assertion. */
+static void must_connect(int port, const char *what)
+{
+    for (int attempt = 0;; attempt++) {
+        int fd = socket(AF_INET, SOCK_STREAM, 0);
+        struct sockaddr_in a = { .sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+                                 .sin_addr.s_addr = htonl(INADDR_LOOPBACK) };
+        int ok = connect(fd, (struct sockaddr *)&a, sizeof a) == 0;
+        int e = errno;
+        close(fd);
+        if (ok) return;
+        if (attempt < 3 && (e == EAGAIN || e == EADDRNOTAVAIL || e == EINTR)) { usleep(50000); continue; }
+        test_fail_at(__FILE__, __LINE__, "%s: connect to port %d: %s", what, port, strerror(e));
+    }
+}
+
 static int readyz(int mport)
 {
+    must_connect(mport, "GET /readyz");
     char body[4096];
     return http_exchange(mport, "GET /readyz HTTP/1.1\r\nHost: x\r\n\r\n", body, sizeof body, 3000);
 }
@@ -127,7 +145,12 @@ static void wait_ready(rep *r, int want, int timeout_ms)
     test_fail_at(__FILE__, __LINE__, "replica %s: /readyz never became %s", r->name, want ? "200" : "503");
 }
 
-static long metric(rep *r, const char *name) { return scrape(r->mport, name); }
+static long metric(rep *r, const char *name)
+{
+    check_alive(r);
+    must_connect(r->mport, name);
+    return scrape(r->mport, name);
+}
 
 static const char *AF[] = { "anger", "fear" };
 
@@ -148,11 +171,15 @@ static int next_state(client *c, int timeout_ms)
     }
 }
 
+/* The seq of the last STATE wait_state_seq saw, for failure messages. */
+static long last_seen_seq = -1;
+
 /* Waits for a STATE with this seq; fills w (anger, fear). */
 static int wait_state_seq(client *c, uint32_t seq, float *w, int timeout_ms)
 {
     for (;;) {
         if (!next_state(c, timeout_ms)) return 0;
+        last_seen_seq = c->m.u.state.state_seq;
         if (c->m.u.state.state_seq == seq) {
             w[0] = c->m.u.state.w[0].weight;
             w[1] = c->m.u.state.w[1].weight;
@@ -461,7 +488,8 @@ static void test_bus_outage(void)
         }
         if (!wait_state_seq(&va, seq, got, 3000)) {
             test_print_tail(a.d.log, 25);
-            test_fail_at(__FILE__, __LINE__, "outage %d: A's own viewer never showed seq %u", round + 1, seq);
+            test_fail_at(__FILE__, __LINE__, "outage %d: A's own viewer never showed seq %u (last STATE seq %ld)", round + 1,
+                         seq, last_seen_seq);
         }
         ASSERT_NEAR(got[0], w[0], 1e-6);
         ping_ok(&vb); /* B serves what it holds */
@@ -472,7 +500,8 @@ static void test_bus_outage(void)
         if (!wait_state_seq(&vb, seq, got, CONVERGE_MS)) {
             test_print_tail(a.d.log, 25);
             test_print_tail(b.d.log, 25);
-            test_fail_at(__FILE__, __LINE__, "outage %d: B never showed seq %u (%.0f ms)", round + 1, seq, ms_since(&t0));
+            test_fail_at(__FILE__, __LINE__, "outage %d: B never showed seq %u (%.0f ms; last STATE seq %ld)", round + 1, seq,
+                         ms_since(&t0), last_seen_seq);
         }
         double ms = ms_since(&t0);
         if (ms > worst) worst = ms;
