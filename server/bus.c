@@ -1420,6 +1420,13 @@ void srv_bus_free(srv_server *srv)
     if (b->js) jsCtx_Destroy(b->js);
     if (b->nc) natsConnection_Destroy(b->nc);
     natsOptions_Destroy(b->opts);
+    /* libnats' own threads may still run a callback whose closure is b
+     * (the closed handler, an acknowledgement): wait for them all before
+     * b goes. The loop has ended; nothing else waits on this. */
+    nats_CloseAndWait(2000);
+    uv_mutex_lock(&b->mu);
+    b->closing = 1;
+    uv_mutex_unlock(&b->mu);
     for (out_item *o = b->out_head, *n; o; o = n) { n = o->next; free(o); }
     for (in_item *o = b->in_head, *n; o; o = n) { n = o->next; free(o); }
     uv_mutex_destroy(&b->mu);
@@ -1429,7 +1436,6 @@ void srv_bus_free(srv_server *srv)
     free(b->seen);
     free(b);
     srv->bus = NULL;
-    nats_Close();
 }
 
 /* ------------------------------------------------------------------ */

@@ -499,7 +499,7 @@ static void test_bus_outage(void)
         nats_start();
         if (!wait_state_seq(&vb, seq, got, CONVERGE_MS)) {
             test_print_tail(a.d.log, 25);
-            test_print_tail(b.d.log, 25);
+            test_print_tail(b.d.log, 150);
             test_fail_at(__FILE__, __LINE__, "outage %d: B never showed seq %u (%.0f ms; last STATE seq %ld)", round + 1, seq,
                          ms_since(&t0), last_seen_seq);
         }
@@ -514,8 +514,12 @@ static void test_bus_outage(void)
     ASSERT(waitpid(a.d.pid, NULL, WNOHANG) == 0);
     ASSERT(waitpid(b.d.pid, NULL, WNOHANG) == 0);
     printf("%d outages: longest convergence %.0f ms\n", rounds, worst);
-    ASSERT_EQ_INT(test_blushd_stop(&a.d, SIGTERM, 10000), 0);
-    ASSERT_EQ_INT(test_blushd_stop(&b.d, SIGTERM, 10000), 0);
+    rep *both[2] = { &a, &b };
+    for (int i = 0; i < 2; i++) {
+        int rc = test_blushd_stop(&both[i]->d, SIGTERM, 10000);
+        if (rc != 0) test_print_tail(both[i]->d.log, 150);
+        ASSERT_EQ_INT(rc, 0);
+    }
 }
 
 /* Records the bucket's order of states: a watcher of the bucket (an
