@@ -64,7 +64,7 @@ typedef struct out_item {
 
 typedef struct in_item {
     struct in_item *next;
-    int type, bucket, op, ok;
+    int type, bucket, op, ok, epoch;
     char key[KEY_MAX];
     uint64_t rev, pub;
     int64_t created;  /* ns since the epoch, the server's clock */
@@ -90,6 +90,10 @@ typedef struct presence_entry {
 typedef struct watch_arg {
     struct srv_bus *bus;
     int which;
+    /* Its subscription's, read on the delivery thread: the epoch it was
+     * made in and whether its current values are all in. */
+    int epoch, initial_posted;
+    char prefix[100];
 } watch_arg;
 
 typedef struct srv_bus {
@@ -122,6 +126,7 @@ typedef struct srv_bus {
     int up;             /* connected, as the loop last heard */
     int joined;         /* buckets there and the state watch's initial values read */
     int initial_done[B_N];
+    int watch_epoch[B_N]; /* the epoch of each bucket's current subscription */
     int epochs_seen;    /* watcher restarts of the state bucket */
     uint64_t pub;       /* our publish counter */
     int rescanning, rescan_again; /* a removal elsewhere: the folder read again */
@@ -446,74 +451,110 @@ static void bus_thread(void *arg)
 /* The watchers: one thread per bucket                                 */
 
 
-static void watch_thread(void *arg)
+/* One bucket's entries, on the subscription's delivery thread: each
+ * message of the bucket's stream, its sequence being the revision. */
+static void on_bucket_msg(natsConnection *nc, natsSubscription *sub, natsMsg *msg, void *closure)
 {
-    watch_arg *wa = arg;
+    (void)nc;
+    (void)sub;
+    watch_arg *wa = closure;
     srv_bus *b = wa->bus;
-    int which = wa->which;
-    kvWatcher *w = NULL;
-    int my_epoch = 0;
-    for (;;) {
-        uv_mutex_lock(&b->mu);
-        int stop = b->stop, epoch = b->epoch, up = b->connected && !b->setup_needed;
-        kvStore *kv = b->kv[which];
-        uv_mutex_unlock(&b->mu);
-        if (stop) break;
-        if (w && (epoch != my_epoch || !up)) {
-            /* Joined again: a fresh watch gives the current values, so
-             * nothing missed while away is lost (an ordered consumer
-             * would only notice the gap at its next heartbeat). */
-            if (epoch != my_epoch) {
-                kvWatcher_Destroy(w);
-                w = NULL;
-            }
-        }
-        if (!w) {
-            if (!up || !kv || epoch == 0) { usleep(20000); continue; }
-            kvWatchOptions o;
-            kvWatchOptions_Init(&o);
-            o.Timeout = JS_WAIT_MS;
-            natsStatus s = kvStore_WatchAll(&w, kv, &o);
-            if (s != NATS_OK) {
-                w = NULL;
-                usleep(100000);
-                continue;
-            }
-            my_epoch = epoch;
-            in_item *r = in_new(IN_WATCH_RESET, 0);
-            if (r) { r->bucket = which; post(b, r); }
-        }
-        kvEntry *e = NULL;
-        natsStatus s = kvWatcher_Next(&e, w, 100);
-        if (s == NATS_TIMEOUT) continue;
-        if (s != NATS_OK) {
-            kvWatcher_Destroy(w);
-            w = NULL;
-            usleep(50000);
-            continue;
-        }
-        if (!e) {
-            in_item *r = in_new(IN_INITIAL_DONE, 0);
-            if (r) { r->bucket = which; post(b, r); }
-            continue;
-        }
-        int vl = kvEntry_ValueLen(e);
+    jsMsgMetaData *meta = NULL;
+    const char *subj = natsMsg_GetSubject(msg);
+    size_t pl = strlen(wa->prefix);
+    if (natsMsg_GetMetaData(&meta, msg) == NATS_OK && subj && !strncmp(subj, wa->prefix, pl)) {
+        int vl = natsMsg_GetDataLength(msg);
         /* Over the longest message: kept as one byte more, which the
          * decoder then refuses (counted as malformed). */
         size_t len = vl < 0 ? 0 : (size_t)vl > SRV_BUSMSG_MAX ? SRV_BUSMSG_MAX + 1 : (size_t)vl;
         in_item *r = in_new(IN_ENTRY, len);
         if (r) {
-            r->bucket = which;
-            r->op = kvEntry_Operation(e) == kvOp_Put ? OUT_PUT : OUT_DELETE;
-            r->rev = kvEntry_Revision(e);
-            r->created = kvEntry_Created(e);
-            snprintf(r->key, sizeof r->key, "%s", kvEntry_Key(e));
-            if (len) memcpy(r->data, kvEntry_Value(e), len < (size_t)vl ? len : (size_t)vl);
+            const char *op = NULL;
+            r->bucket = wa->which;
+            r->op = natsMsgHeader_Get(msg, "KV-Operation", &op) == NATS_OK && op ? OUT_DELETE : OUT_PUT;
+            r->rev = meta->Sequence.Stream;
+            r->created = meta->Timestamp;
+            r->epoch = wa->epoch;
+            snprintf(r->key, sizeof r->key, "%s", subj + pl);
+            if (len) memcpy(r->data, natsMsg_GetData(msg), len < (size_t)vl ? len : (size_t)vl);
             post(b, r);
         }
-        kvEntry_Destroy(e);
+        /* The last of the current values: the stage's state is read. */
+        if (meta->NumPending == 0 && !wa->initial_posted) {
+            wa->initial_posted = 1;
+            in_item *d = in_new(IN_INITIAL_DONE, 0);
+            if (d) { d->bucket = wa->which; d->epoch = wa->epoch; post(b, d); }
+        }
     }
-    if (w) kvWatcher_Destroy(w);
+    if (meta) jsMsgMetaData_Destroy(meta);
+    natsMsg_Destroy(msg);
+}
+
+/* One thread per bucket: a JetStream push subscription (delivering the
+ * last value of every key, then each new one), made afresh on each join.
+ * Not libnats' kvWatcher: that is an ordered consumer, and destroying one
+ * while libnats resets it after a reconnect reads freed memory in libnats
+ * 3.4.1 (seen under ASan in test_bus_outage); a plain consumer has no such
+ * reset. */
+static void watch_thread(void *arg)
+{
+    watch_arg *wa = arg;
+    srv_bus *b = wa->bus;
+    int which = wa->which;
+    natsSubscription *sub = NULL;
+    int my_epoch = 0;
+    char stream[100];
+    snprintf(stream, sizeof stream, "KV_%s", b->bucket[which]);
+    snprintf(wa->prefix, sizeof wa->prefix, "$KV.%s.", b->bucket[which]);
+    char filter[sizeof wa->prefix + 1];
+    snprintf(filter, sizeof filter, "%s>", wa->prefix);
+    for (;;) {
+        uv_mutex_lock(&b->mu);
+        int stop = b->stop, epoch = b->epoch, up = b->connected && !b->setup_needed;
+        jsCtx *js = b->js;
+        uv_mutex_unlock(&b->mu);
+        if (stop) break;
+        if (sub && epoch != my_epoch) {
+            /* Joined again: a fresh consumer gives the current values, so
+             * nothing missed while away is lost. */
+            natsSubscription_Unsubscribe(sub);
+            natsSubscription_Destroy(sub);
+            sub = NULL;
+        }
+        if (sub || !up || !js || epoch == 0) { usleep(20000); continue; }
+        wa->epoch = epoch;
+        wa->initial_posted = 0;
+        in_item *r = in_new(IN_WATCH_RESET, 0);
+        if (r) { r->bucket = which; r->epoch = epoch; post(b, r); }
+        jsSubOptions so;
+        jsSubOptions_Init(&so);
+        so.Stream = stream;
+        so.Config.DeliverPolicy = js_DeliverLastPerSubject;
+        so.Config.AckPolicy = js_AckNone;
+        so.Config.FilterSubject = filter;
+        jsErrCode ec = 0;
+        natsStatus s = js_Subscribe(&sub, js, filter, on_bucket_msg, wa, NULL, &so, &ec);
+        if (s != NATS_OK) {
+            sub = NULL;
+            usleep(100000);
+            continue;
+        }
+        my_epoch = epoch;
+        /* An empty bucket delivers nothing: then it is read already. */
+        jsConsumerInfo *ci = NULL;
+        if (natsSubscription_GetConsumerInfo(&ci, sub, NULL, &ec) == NATS_OK && ci) {
+            if (ci->Delivered.Stream == 0 && ci->NumPending == 0 && !wa->initial_posted) {
+                wa->initial_posted = 1;
+                in_item *d = in_new(IN_INITIAL_DONE, 0);
+                if (d) { d->bucket = which; d->epoch = epoch; post(b, d); }
+            }
+            jsConsumerInfo_Destroy(ci);
+        }
+    }
+    if (sub) {
+        natsSubscription_Unsubscribe(sub);
+        natsSubscription_Destroy(sub);
+    }
 }
 
 /* A state put's acknowledgement (or its failure), on a libnats thread:
@@ -1054,12 +1095,18 @@ static void joined_again(srv_bus *b)
 static void handle(srv_bus *b, in_item *it)
 {
     srv_server *srv = b->srv;
+    /* What a subscription of an earlier join delivered late is not of
+     * this one's current values (its revisions are compared anyway). */
+    if ((it->type == IN_ENTRY || it->type == IN_INITIAL_DONE) && it->epoch != b->watch_epoch[it->bucket]) {
+        if (it->type == IN_INITIAL_DONE) return;
+    }
     switch (it->type) {
     case IN_ENTRY:
         if (it->bucket == B_STATE) state_entry(b, it);
         else presence_entry_in(b, it);
         break;
     case IN_WATCH_RESET:
+        b->watch_epoch[it->bucket] = it->epoch;
         b->initial_done[it->bucket] = 0;
         if (it->bucket == B_STATE) {
             b->epochs_seen++;
@@ -1196,7 +1243,7 @@ static void start_threads(srv_bus *b)
     b->threads_on = 1;
     uv_thread_create(&b->bus_thread, bus_thread, b);
     for (int i = 0; i < B_N; i++) {
-        b->watch_args[i] = (watch_arg){ b, i };
+        b->watch_args[i] = (watch_arg){ .bus = b, .which = i };
         uv_thread_create(&b->watch_thread[i], watch_thread, &b->watch_args[i]);
     }
 }
