@@ -11,10 +11,11 @@
  *   libnats runs the connection on its own threads (not through its libuv
  *   adapter: that keeps polling a socket libnats has closed while it
  *   reconnects, and a descriptor of ours that reuses the number then gets
- *   the adapter's events; seen here as a stalled stream and an abort under
- *   ASan). The loop only publishes states (js_PublishAsync, no wait). The
+ *   the adapter's events; seen here as a stalled stream under ASan). The
+ *   loop only publishes states (js_PublishAsync, no wait). The
  *   bus thread connects and does what waits for a reply (buckets, presence,
- *   announcements); each bucket's watcher waits on a thread of its own.
+ *   announcements); each bucket's subscription is made on a thread of its
+ *   own and delivers on libnats' thread.
  *   They hand what they learn to the loop through one queue and a uv_async;
  *   everything that touches a rig, a subject or the mirror of the buckets
  *   runs on the loop thread. */
