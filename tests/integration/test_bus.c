@@ -487,7 +487,7 @@ static void test_bus_outage(void)
             set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
         }
         if (!wait_state_seq(&va, seq, got, 3000)) {
-            test_print_tail(a.d.log, 25);
+            test_print_tail(a.d.log, 200);
             test_fail_at(__FILE__, __LINE__, "outage %d: A's own viewer never showed seq %u (last STATE seq %ld)", round + 1,
                          seq, last_seen_seq);
         }
@@ -498,8 +498,8 @@ static void test_bus_outage(void)
         clock_gettime(CLOCK_MONOTONIC, &t0);
         nats_start();
         if (!wait_state_seq(&vb, seq, got, CONVERGE_MS)) {
-            test_print_tail(a.d.log, 25);
-            test_print_tail(b.d.log, 150);
+            test_print_tail(a.d.log, 200);
+            test_print_tail(b.d.log, 200);
             test_fail_at(__FILE__, __LINE__, "outage %d: B never showed seq %u (%.0f ms; last STATE seq %ld)", round + 1, seq,
                          ms_since(&t0), last_seen_seq);
         }
