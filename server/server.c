@@ -254,6 +254,7 @@ static void begin_shutdown(srv_daemon *d, const char *why)
     srv_metrics_close(srv);
     srv_web_close(&srv->web);
     srv_livelink_close(srv);
+    srv_bus_close(srv);
     if (uv_timer_init(srv->loop, &d->drain_timer) == 0) {
         d->drain_on = 1;
         d->drain_timer.data = srv;
@@ -328,6 +329,16 @@ static void reload_done(srv_job *base)
         srv->metrics.reloads_failed++;
         srv_log("reload failed: %s; keeping %d subjects", job->err, srv->reg.n);
     } else {
+        /* --bus: a subject gone from the folder (neither loaded nor kept
+         * at its loaded version because its file does not read now) is
+         * announced, so the other replicas drop it too (bus.c). */
+        for (int i = 0; srv->bus && i < srv->reg.n; i++) {
+            const char *name = srv->reg.items[i]->s->name;
+            int stays = 0;
+            for (int k = 0; k < job->nloaded && !stays; k++) stays = !strcmp(job->loaded[k]->name, name);
+            for (int k = 0; k < job->skipped.n && !stays; k++) stays = !strcmp(job->skipped.items[k].name, name);
+            if (!stays) srv_bus_subject_changed(srv, name, SRV_BUSMSG_REMOVED);
+        }
         int nsk = job->skipped.n;
         int *kept = nsk ? calloc((size_t)nsk, sizeof *kept) : NULL;
         int nkept = srv_subjects_reload(&srv->reg, job->loaded, job->nloaded, &job->skipped, kept);
@@ -496,6 +507,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
                                          on_connection, d, err, errlen)) < 0)
         goto fail_listen;
     if ((rc = srv_livelink_start(srv, err, errlen)) < 0) goto fail_listen;
+    if ((rc = srv_bus_start(srv, err, errlen)) < 0) goto fail_listen;
 
     uv_signal_init(&loop, &d->sig_hup);
     uv_signal_init(&loop, &d->sig_term);
@@ -523,6 +535,7 @@ fail_jobs:
     if (srv_jobs_started(&srv->jobs)) srv_jobs_stop(&srv->jobs);
     uv_run(&loop, UV_RUN_DEFAULT);
 done:
+    srv_bus_free(srv);
 fail_emotions:
     free(srv->emotions);
     srv_assets_free(&srv->web.assets); /* its subject references first */

@@ -218,6 +218,11 @@ typedef struct srv_config {
     const char *curve_map;      /* --curve-map FILE (llcurves.h); NULL = identity; reread on SIGHUP */
     const char *curve_filter;   /* --curve-filter SPEC (llcurves.h); NULL = none */
     int emotion_tau_ms;         /* --emotion-tau-ms; 0 = 50 */
+    /* --bus (bus.c): shared instances across replicas on NATS JetStream */
+    const char *bus;            /* nats://HOST:PORT[,nats://...], or NULL: off */
+    const char *bus_name;       /* --bus-name STAGE; NULL = "blush" */
+    int bus_grace_s;            /* --bus-grace S; 0 = 30 */
+    int bus_replicas;           /* --bus-replicas N, the buckets' JetStream replicas; 0 = 1 */
     srv_limits limits;
 } srv_config;
 

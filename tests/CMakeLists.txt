@@ -78,6 +78,8 @@ blush_c_test(unit test_server_net srv)
 blush_c_test(unit test_server_subjects srv)
 blush_c_test(integration test_ws srv wire rig)
 blush_c_test(integration test_web_assets srv wire rig rnd)
+# --bus against a real nats-server the test starts (JetStream in a temporary folder).
+blush_c_test(integration test_bus srv wire rig)
 blush_c_test(hostile test_hostile srv wire rig)
 foreach(sh test_bench_pareto test_bench_unmix test_cli_messages test_client_demo test_client_livelink test_client_loadtest test_client_tokens
            test_deploy_haproxy test_deploy_manifests test_docs_links test_install test_module_deps test_server_layers test_previews
@@ -123,6 +125,11 @@ blush_fuzz(fuzz_livelink blush_client wire)
 blush_fuzz(fuzz_subject rig)
 blush_fuzz(fuzz_timeline blush_client)
 blush_fuzz(fuzz_wire wire)
+# The bus decoder alone (server/busmsg.c needs wire and rig.h): the server
+# library is not built by the fuzzing compiler.
+blush_fuzz(fuzz_bus wire rig)
+target_sources(fuzz_bus PRIVATE ${CMAKE_SOURCE_DIR}/server/busmsg.c)
+target_include_directories(fuzz_bus PRIVATE ${CMAKE_SOURCE_DIR}/server)
 file(GLOB fuzz_on_disk RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}/fuzz ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_*.c)
 foreach(f ${fuzz_on_disk})
   get_filename_component(n ${f} NAME_WE)

@@ -142,6 +142,8 @@ struct lt {
     samples lat_server, lat_e2e, lat_send, lat_ready_recv;
     const char *metrics;  /* --metrics HOST:PORT, or NULL */
     int no_operator;      /* --no-operator: another process drives the instances */
+    char op_host[256];    /* --operator-connect HOST:PORT: the operators' server (a replica of a --bus stage) */
+    int op_port;
     int discard_payload;  /* --discard-payload: viewers drop images in the kernel */
     scrape sc0, sc1;
     uint64_t local_errors, bad_frames, setup_failures;
@@ -555,6 +557,24 @@ static void on_frame(blush_client *c, const blush_client_frame *f, void *user)
     uint32_t k = f->state_seq % SEQ_RING;
     if (f->state_seq && in->seq_of[k] == f->state_seq) push(&t->lat_send, ((double)now - (double)in->t_send[k]) / 1e6);
     blush_client_seq_stats_frame(&v->seq, f->state_seq, now);
+}
+
+/* --content state: a STATE counts as a viewer's frame; it has no t_ready,
+ * so only end_to_end and send_to_frame are timed. */
+static void on_state(blush_client *c, const blush_client_state_msg *s, void *user)
+{
+    (void)c;
+    lc *v = user;
+    lt *t = v->t;
+    uint64_t now = s->t_recv;
+    reconnected(v, now);
+    if (t->phase != 2 || now > t->t_win1) return;
+    v->frames_win++;
+    if (s->t_recv_server) push(&t->lat_e2e, ((double)s->t_recv_server - (double)s->t_state) / 1e6);
+    inst *in = &t->insts[v->inst];
+    uint32_t k = s->state_seq % SEQ_RING;
+    if (s->state_seq && in->seq_of[k] == s->state_seq) push(&t->lat_send, ((double)now - (double)in->t_send[k]) / 1e6);
+    blush_client_seq_stats_frame(&v->seq, s->state_seq, now);
 }
 
 static void on_event(blush_client *c, blush_client_event ev, const blush_client_error *e, void *user)
@@ -1075,7 +1095,8 @@ static void help(void)
            "           [--viewers N] [--instances K] [--stall S] [--content C] [--encoding E]\n"
            "           [--size WxH] [--fps N] [--rate HZ] [--timeline FILE] [--duration S]\n"
            "           [--warmup S] [--server-pid PID] [--churn K] [--churn-max N]\n"
-           "           [--metrics HOST:PORT] [--no-operator] [--discard-payload]\n\n"
+           "           [--metrics HOST:PORT] [--no-operator] [--discard-payload]\n"
+           "           [--operator-connect HOST:PORT]\n\n"
            "Runs K shared rigs (instances INSTANCE-0..K-1, default \"loadtest\"), each\n"
            "driven by one operator at --rate Hz (default 60; a --timeline looped, or a\n"
            "sine on the subject's first basis), and N viewers (default 16) spread over\n"
@@ -1105,6 +1126,11 @@ static void help(void)
            "client's frames: run one generator per server for a clean breakdown.\n"
            "--no-operator opens the instances but sends no state: viewers only, for\n"
            "a second generator process on the instances another one drives.\n"
+           "--operator-connect HOST:PORT puts the operators on that server and the\n"
+           "viewers on --connect's: two replicas of one blushd --bus stage, so\n"
+           "send-to-frame is the operator-to-viewer time across the bus.\n"
+           "--content state: viewers take STATE messages (content 4) as their frames;\n"
+           "only end_to_end and send_to_frame are timed (a STATE has no t_ready).\n"
            "--discard-payload (for load generation): viewers read each FRAME's header\n"
            "and fixed fields and have the kernel drop the image (TCP recv MSG_TRUNC, no\n"
            "copy into the process); the bytes still leave the socket as it is read, so\n"
@@ -1180,6 +1206,14 @@ int bcli_loadtest_main(int argc, char **argv)
             if (bcli_parse_int(v, 16, 65535, &l) < 0) return bcli_usage_error("loadtest", "--churn-max \"%s\" is not 16..65535", v);
             t.churn_max = (int)l;
             i++;
+        } else if (!strcmp(a, "--operator-connect") && v) {
+            const char *colon = strrchr(v, ':');
+            if (!colon || colon == v || (size_t)(colon - v) >= sizeof t.op_host || bcli_parse_int(colon + 1, 1, 65535, &l) < 0)
+                return bcli_usage_error("loadtest", "--operator-connect \"%s\" is not HOST:PORT", v);
+            memcpy(t.op_host, v, (size_t)(colon - v));
+            t.op_host[colon - v] = 0;
+            t.op_port = (int)l;
+            i++;
         } else if (!strcmp(a, "--no-operator")) {
             t.no_operator = 1;
         } else if (!strcmp(a, "--discard-payload")) {
@@ -1200,7 +1234,7 @@ int bcli_loadtest_main(int argc, char **argv)
         return bcli_usage_error("loadtest", "\"%s\" is not SUBJECT[/INSTANCE]", target);
     if (!t.inst_prefix[0]) snprintf(t.inst_prefix, sizeof t.inst_prefix, "loadtest");
     if (strlen(t.inst_prefix) > 56) return bcli_usage_error("loadtest", "instance name too long for a -K suffix");
-    if (!wire_combo_supported(t.content, t.encoding))
+    if (t.content != BLUSH_CLIENT_CONTENT_STATE && !wire_combo_supported(t.content, t.encoding))
         return bcli_usage_error("loadtest", "content %s cannot be sent as %s", blush_client_content_name(t.content),
                                 blush_client_encoding_name(t.encoding));
     blush_client_error err;
@@ -1238,8 +1272,13 @@ int bcli_loadtest_main(int argc, char **argv)
         static const char *const kinds[] = { "op", "view", "stall", "churn" };
         snprintf(name, sizeof name, "loadtest-%s-%d", kinds[x->kind], i);
         cfg.name = name;
+        if (x->kind == K_OPERATOR && t.op_host[0]) {
+            cfg.host = t.op_host;
+            cfg.port = t.op_port;
+        }
         cfg.on_event = on_event;
         cfg.on_frame = x->kind == K_VIEWER ? on_frame : x->kind == K_CHURN ? churn_frame : NULL;
+        if (x->kind == K_VIEWER && t.content == BLUSH_CLIENT_CONTENT_STATE) cfg.on_state = on_state;
         cfg.user = x;
         if (x->kind != K_VIEWER) cfg.sync_ms = -1; /* only viewers need the clock */
         /* Viewers only: churn clients look at nothing but the first frame,
