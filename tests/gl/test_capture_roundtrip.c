@@ -2,7 +2,7 @@
  * subjects of skin types 1, 3 and 5 rendered at 768² (`blush render`), the
  * landmarks from the mesh projected with the renderer's own camera, then
  * captured and compared with the subject's own maps on the covered texels:
- * Pearson r of hemoglobin >= 0.8, median relative error <= 25 %, coverage
+ * Pearson r of hemoglobin >= 0.9, median relative error <= 25 %, coverage
  * >= 50 % of the face tile from one frontal frame and >= 75 % from three
  * (yaw 0 and ±25°). */
 #include "test.h"
@@ -130,7 +130,7 @@ static void frontal(int type)
            "melanin r %.3f, median rel. error %.1f %%\n",
            type, 100 * c.coverage, c.r_hb, 100 * c.rel_hb, c.r_mel, 100 * c.rel_mel);
     ASSERT(c.coverage >= 0.50);
-    ASSERT(c.r_hb >= 0.8);
+    ASSERT(c.r_hb >= 0.9);
     ASSERT(c.rel_hb <= 0.25);
 }
 
@@ -172,7 +172,7 @@ static void test_type3_three_views(void)
            "%.1f %%; melanin r %.3f, median rel. error %.1f %%\n",
            100 * c.coverage, c.r_hb, 100 * c.rel_hb, c.r_mel, 100 * c.rel_mel);
     ASSERT(c.coverage >= 0.75);
-    ASSERT(c.r_hb >= 0.8);
+    ASSERT(c.r_hb >= 0.9);
     ASSERT(c.rel_hb <= 0.25);
 }
 

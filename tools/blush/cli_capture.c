@@ -195,21 +195,24 @@ static int cmp_f(const void *a, const void *b)
 }
 
 /* Dark blotches: a shadow, a stubble or a hairline that passed the skin
- * mask unmixes to several times the face's melanin (or blood). Texels
- * whose log value lies more than 4 robust standard deviations (1.4826 ·
- * MAD) above the face's median count as not measured and are filled. The
- * lips' blood (3-6x the forehead's) stays well inside that. */
+ * mask unmixes to several times the face's melanin. Texels whose log
+ * melanin lies more than 4 robust standard deviations (1.4826 · MAD) above
+ * the face's median count as not measured and are filled. Melanin only:
+ * hemoglobin varies several-fold over a face by nature (the lips hold 3-6
+ * times the forehead's blood, flushed cheeks twice), and where the rest of
+ * the face is even its MAD is small, so the same rule on blood cut away
+ * the lips and cheeks, the very pattern a capture is for (on rendered
+ * frames it took hemoglobin's r from 0.95 to 0.66-0.81). */
 static size_t reject_outliers(cap_result *r, size_t nt)
 {
     float *v = malloc(sizeof(float) * nt);
     if (!v) return 0;
     size_t out = 0;
-    for (int pass = 0; pass < 2; pass++) {
-        const float *x = pass ? r->hemoglobin : r->melanin;
-        size_t n = 0;
-        for (size_t t = 0; t < nt; t++)
-            if (r->coverage[t] > 0) v[n++] = logf(fmaxf(x[t], 1e-5f));
-        if (n < 100) break;
+    const float *x = r->melanin;
+    size_t n = 0;
+    for (size_t t = 0; t < nt; t++)
+        if (r->coverage[t] > 0) v[n++] = logf(fmaxf(x[t], 1e-5f));
+    if (n >= 100) {
         qsort(v, n, sizeof *v, cmp_f);
         float med = v[n / 2];
         for (size_t i = 0; i < n; i++) v[i] = fabsf(v[i] - med);
