@@ -39,6 +39,9 @@
  *
  * A pixel whose predecessor in its block matched first tries a few CIELAB
  * steps from that answer (neighbours are alike); a match ends the search.
+ * Only without shading: there L* pins melanin, so a match is the match;
+ * with shading the table's chromaticities fold (two (Cm, Chd) of equal
+ * chromaticity), and a warm start would keep the previous pixel's branch.
  * Blocks start afresh, so results do not depend on the thread count.
  *
  * The first version searched the same starts with difference derivatives
@@ -526,7 +529,11 @@ static void unmix_block(const unmix_ctx *c, int blk)
                 if (de < bde) { bde = de; bu = u; bv = v; }
             }
         }
-        warm = bde < 1e-3;
+        /* Not with shading: the table's chromaticities fold, so a colour
+         * can match exactly at two far-apart (Cm, Chd), and a warm start
+         * would carry the previous pixel's branch along a whole run where
+         * the fresh search finds the reference's answer. */
+        warm = bde < 1e-3 && !c->shading;
         wu = bu;
         wv = bv;
         finish_pixel(c, i, ty, xyz, target, bu, bv, &oog, &maxres, &sumres);

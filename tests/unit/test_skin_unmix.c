@@ -3,6 +3,7 @@
 
 #include "rig.h"
 #include "skin.h"
+#include "skin_unmix_ref.h"
 
 static skin_lut *the_lut(void)
 {
@@ -353,6 +354,75 @@ static void test_fast_path_against_brute_force(void)
     skin_lut_free(lut);
 }
 
+/* Parameters, not only residuals, against the exhaustive reference
+ * (tools/ref/skin_unmix_ref.c, the first version of the unmix): table
+ * albedos under a brightness (shading 0.5-1.3) and a white-balance tint,
+ * as after a capture's SH division, fitted without and with the per-pixel
+ * shading. The colours come in runs of similar neighbours (an image's
+ * rows), so the fast path's warm starts from the previous pixel are in
+ * play. Two answers with residuals this close could still lie far apart
+ * where the table folds; each must agree with the reference within 0.01 of
+ * the table's cube-root coordinates (about 1 % of Chd's range at its
+ * middle) on at least 95 % of the colours (92 % with shading, where some
+ * colours have two exact matches), and where they differ the fast answer
+ * fits at least as well (within 0.01 ΔE2000). */
+static void test_parameters_against_reference(void)
+{
+    skin_lut *lut = the_lut();
+    rig_error err;
+    enum { RUNS = 40, LEN = 16, NC = RUNS * LEN };
+    float *rgb = malloc(sizeof(float) * 3 * NC), *buf = malloc(sizeof(float) * 12 * NC);
+    ASSERT(rgb && buf);
+    for (int r = 0; r < RUNS; r++) {
+        double u = 0.1 + 0.8 * rnd(), v = 0.1 + 0.8 * rnd(), k = 0.5 + 0.8 * rnd();
+        double g[3] = { 1, 1, 1 };
+        if (r % 2) { g[0] = 0.9 + 0.2 * rnd(); g[2] = 0.9 + 0.2 * rnd(); }
+        for (int j = 0; j < LEN; j++) {
+            /* Neighbours: a small walk in (u, v) and brightness. */
+            u += 0.01 * (rnd() - 0.5);
+            v += 0.01 * (rnd() - 0.5);
+            k *= 1 + 0.02 * (rnd() - 0.5);
+            float a[3];
+            skin_lut_sample(lut, (float)(SKIN_CM_MAX * u * u * u), (float)(SKIN_CHD_MAX * v * v * v), a);
+            for (int c = 0; c < 3; c++) rgb[3 * (r * LEN + j) + c] = (float)(k * g[c] * a[c]);
+        }
+    }
+    for (int shade = 0; shade < 2; shade++) {
+        float *cm = buf, *chd = buf + NC, *res = buf + 2 * NC, *sh = buf + 3 * NC, *mask = buf + 4 * NC;
+        float *rcm = buf + 5 * NC, *rchd = buf + 6 * NC, *rres = buf + 7 * NC, *rsh = buf + 8 * NC;
+        if (shade) {
+            skin_unmix_photo_opts o = { 0, 1, 0, { 1, 1, 1 }, 1, 0, NULL, NULL };
+            skin_unmix_photo_out po = { cm, chd, res, sh, mask, { 0, 0, 0 }, 0, 0, 0, 0 };
+            ASSERT_OK(skin_unmix_photo(lut, rgb, LEN, RUNS, NULL, &o, &po, &err));
+        } else {
+            ASSERT_OK(skin_unmix(lut, rgb, NC, NULL, cm, chd, res, NULL, &err));
+        }
+        ASSERT_OK(skin_unmix_ref(lut, rgb, NC, NULL, rcm, rchd, rres, shade ? rsh : NULL, NULL, &err));
+        int differ = 0;
+        double worst = 0;
+        for (int i = 0; i < NC; i++) {
+            double du = fabs(cbrt(cm[i] / SKIN_CM_MAX) - cbrt(rcm[i] / SKIN_CM_MAX));
+            double dv = fabs(cbrt(chd[i] / SKIN_CHD_MAX) - cbrt(rchd[i] / SKIN_CHD_MAX));
+            double d = du > dv ? du : dv;
+            if (d > worst) worst = d;
+            if (d > 0.01) {
+                differ++;
+                ASSERT_LE(res[i], rres[i] + 0.01);
+            }
+        }
+        fprintf(stderr, "  %s: %d of %d colours off the reference's (Cm, Chd) by more than 0.01, worst %.4f\n",
+                shade ? "with shading" : "albedo", differ, NC, worst);
+        /* With shading the table's chromaticities fold: some colours match
+         * exactly at two (Cm, Chd), and a fresh search may take either
+         * (5 % here); warm starts from the previous pixel carried one
+         * branch along whole runs (24 %). */
+        ASSERT_LE(differ, shade ? NC * 8 / 100 : NC / 20);
+    }
+    free(rgb);
+    free(buf);
+    skin_lut_free(lut);
+}
+
 /* A synthetic lit photo: table albedo at random (Cm, Chd) times a white
  * balance (1.25, 1, 0.8), an exposure 0.6 and a smooth shading field
  * 0.5-1.3. Auto calibration must find the white balance (its ratios;
@@ -486,6 +556,7 @@ static const test_case cases[] = {
     TEST(test_read_jpeg),
     TEST(test_fits_by_de2000),
     TEST(test_fast_path_against_brute_force),
+    TEST(test_parameters_against_reference),
     TEST(test_round_trip),
     TEST(test_out_of_gamut),
     TEST(test_bad_input),
