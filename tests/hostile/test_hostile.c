@@ -15,28 +15,13 @@
 #define VIEWER "viewer-secret-token"
 #define ADMIN "admin-secret-token"
 
-static void write_text(const char *path, const void *p, size_t n)
-{
-    FILE *f = fopen(path, "wb");
-    ASSERT(f);
-    ASSERT_EQ_INT(fwrite(p, 1, n, f), n);
-    fclose(f);
-}
-
 static char tokens_path[700];
-
-static uint64_t srv_now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (uint64_t)ts.tv_sec * 1000u + (uint64_t)ts.tv_nsec / 1000000u;
-}
 
 static void start_battery(server *sv)
 {
     snprintf(tokens_path, sizeof tokens_path, "%s/tokens", test_tmpdir());
     const char *t = "# battery\noperator " OP " desk\nviewer " VIEWER " screen\nadmin " ADMIN "\n";
-    write_text(tokens_path, t, strlen(t));
+    test_write_file(tokens_path, t, strlen(t));
     srvtest_http = 1;
     const char *extra[] = { "--tokens", tokens_path, "--handshake-timeout", "600", "--metrics-timeout", "600",
                             "--max-connections", "64", "--max-payload", "1048576", "--linger", "500",
@@ -46,22 +31,6 @@ static void start_battery(server *sv)
 
 /* ------------------------------------------------------------------ */
 /* Bytes                                                               */
-
-static size_t put16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); return 2; }
-static size_t put32(uint8_t *p, uint32_t v) { for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i)); return 4; }
-static size_t putf(uint8_t *p, float f) { uint32_t v; memcpy(&v, &f, 4); return put32(p, v); }
-static size_t putstr(uint8_t *p, const char *s, size_t n) { put16(p, (uint16_t)n); memcpy(p + 2, s, n); return 2 + n; }
-static size_t putcstr(uint8_t *p, const char *s) { return putstr(p, s, strlen(s)); }
-
-/* A v1 header in front of payload p (already at out + 12). */
-static size_t frame_msg(uint8_t *out, uint16_t type, uint16_t flags, uint32_t id, size_t plen)
-{
-    put32(out, (uint32_t)plen);
-    put16(out + 4, type);
-    put16(out + 6, flags);
-    put32(out + 8, id);
-    return 12 + plen;
-}
 
 static size_t hello_bytes(uint8_t *out, const char *magic, uint16_t major, const char *tok, size_t toklen, uint32_t id)
 {
@@ -75,34 +44,6 @@ static size_t hello_bytes(uint8_t *out, const char *magic, uint16_t major, const
     return frame_msg(out, WIRE_HELLO, 0, id, (size_t)(p - (out + 12)));
 }
 
-/* Connected and past WELCOME with role `tok`. */
-static void login(client *c, int port, const char *tok, int role) { ASSERT_EQ_INT(hello_as(c, port, tok), role); }
-
-static void reset_close(client *c)
-{
-    struct linger l = { 1, 0 };
-    setsockopt(c->fd, SOL_SOCKET, SO_LINGER, &l, sizeof l);
-    cl_close(c);
-}
-
-/* Sends bytes on a fresh connection (HELLO first when logged), then wants
- * ERROR code with id, and a close when `closes`, else a PONG after. */
-static void expect_answer(client *c, const uint8_t *b, size_t n, int code, uint32_t id, int closes)
-{
-    send_raw(c, b, n);
-    EXPECT_ERROR(c, code, id);
-    if (closes) expect_closed(c, 3000);
-    else ping_ok(c);
-}
-
-static void pre_welcome(server *sv, const uint8_t *b, size_t n, int code, uint32_t id)
-{
-    client c;
-    cl_connect(&c, sv->port);
-    expect_answer(&c, b, n, code, id, 1);
-    cl_close(&c);
-}
-
 static void post_welcome(server *sv, const char *tok, const uint8_t *b, size_t n, int code, uint32_t id, int closes)
 {
     client c;
@@ -112,16 +53,6 @@ static void post_welcome(server *sv, const char *tok, const uint8_t *b, size_t n
 }
 
 static long metric(server *sv, const char *name) { return scrape(sv->mport, name); }
-
-/* Waits up to 5 s for a log line (a reload runs on a job thread). */
-static int wait_log(server *sv, const char *needle)
-{
-    for (int i = 0; i < 250; i++) {
-        if (log_contains(sv, needle)) return 1;
-        usleep(20000);
-    }
-    return 0;
-}
 
 /* ------------------------------------------------------------------ */
 /* The runner                                                          */
@@ -142,7 +73,7 @@ static void check_recovered(server *sv)
     uint32_t h = do_open(&c, "ann", "");
     uint32_t s = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F32, 0, 0, 0);
     frame f;
-    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
+    EXPECT_FRAME(&c, s, &f, 5000);
     ASSERT_EQ_INT(f.f.data_len, 32 * 24 * 4);
     free(f.data);
     cl_close(&c);
@@ -602,10 +533,10 @@ H(w_pipeline_without_reading)
     size_t n = 0;
     for (uint32_t i = 1; i <= 50000; i++) n += ping_bytes(B + n, i, 0);
     size_t off = 0;
-    uint64_t t0 = srv_now_ms();
+    double t0 = test_now_ms();
     /* The server stops reading once its replies back up: our writes stall
      * instead of its memory growing. */
-    while (off < n && srv_now_ms() - t0 < 1500) {
+    while (off < n && test_now_ms() - t0 < 1500) {
         ssize_t k = send(c.fd, B + off, n - off, MSG_NOSIGNAL);
         if (k > 0) off += (size_t)k;
         else usleep(10000);
@@ -640,14 +571,23 @@ H(w_reset_mid_message)
     reset_close(&c);
 }
 
+/* An operator and a viewer on one shared instance "stage", the viewer
+ * subscribed to hemoglobin at side x side and 60 fps: returns the viewer's
+ * stream and the operator's handle in *ho. */
+static uint32_t stage(server *sv, client *op, client *v, int side, uint32_t *ho)
+{
+    login(op, sv->port, OP, WIRE_ROLE_OPERATOR);
+    login(v, sv->port, VIEWER, WIRE_ROLE_VIEWER);
+    *ho = do_open(op, "ann", "stage");
+    uint32_t hv = do_open(v, "ann", "stage");
+    return subscribe(v, hv, 1, WIRE_ENC_F32, side, side, 60);
+}
+
 H(w_reset_while_streaming)
 {
     client op, v;
-    login(&op, sv->port, OP, WIRE_ROLE_OPERATOR);
-    login(&v, sv->port, VIEWER, WIRE_ROLE_VIEWER);
-    uint32_t ho = do_open(&op, "ann", "stage");
-    uint32_t hv = do_open(&v, "ann", "stage");
-    subscribe(&v, hv, 1, WIRE_ENC_F32, 1024, 1024, 60);
+    uint32_t ho;
+    stage(sv, &op, &v, 1024, &ho);
     static const char *a[] = { "anger" };
     for (int i = 0; i < 30; i++) {
         float w[] = { (float)(i % 10) / 10.0f };
@@ -662,11 +602,8 @@ H(w_reset_while_streaming)
 H(w_stalled_reader)
 {
     client op, v;
-    login(&op, sv->port, OP, WIRE_ROLE_OPERATOR);
-    login(&v, sv->port, VIEWER, WIRE_ROLE_VIEWER);
-    uint32_t ho = do_open(&op, "ann", "stage");
-    uint32_t hv = do_open(&v, "ann", "stage");
-    uint32_t s = subscribe(&v, hv, 1, WIRE_ENC_F32, 512, 512, 60);
+    uint32_t ho;
+    uint32_t s = stage(sv, &op, &v, 512, &ho);
     long r0 = rss_kb(sv->pid);
     static const char *a[] = { "anger" };
     for (int i = 0; i < 100; i++) {
@@ -682,7 +619,7 @@ H(w_stalled_reader)
     frame f;
     uint32_t seq = 0;
     for (int i = 0; i < 20 && seq != 100; i++) {
-        ASSERT_EQ_INT(next_frame(&v, s, &f, 5000), 1);
+        EXPECT_FRAME(&v, s, &f, 5000);
         seq = f.f.state_seq;
         free(f.data);
     }
@@ -738,15 +675,7 @@ static int listed(server *sv, const char *name)
 {
     client c;
     login(&c, sv->port, VIEWER, WIRE_ROLE_VIEWER);
-    wire_msg m = { .type = WIRE_LIST };
-    uint32_t id = cl_send(&c, &m);
-    EXPECT_REPLY(&c, WIRE_SUBJECTS, id);
-    int found = 0;
-    wire_subjects_iter it;
-    wire_subject_info e;
-    wire_subjects_iter_init(&it, &c.m.u.subjects);
-    while (wire_subjects_next(&it, &e) == 1)
-        if (e.name.len == strlen(name) && !memcmp(e.name.ptr, name, e.name.len)) found = 1;
+    int found = subject_listed(&c, name);
     cl_close(&c);
     return found;
 }
@@ -817,7 +746,7 @@ H(u_name_like_temporary)
     EXPECT_REPLY(&c, WIRE_OK, 69);
     cl_close(&c);
     kill(sv->pid, SIGHUP);
-    ASSERT(wait_log(sv, "reloaded"));
+    ASSERT(wait_log(sv, "reloaded", 5000));
     ASSERT(listed(sv, "take.exr.tmp.2"));
 }
 H(u_sigkill_during_uploads)
@@ -872,15 +801,7 @@ H(x_metrics_nul_byte)
     cl_connect(&c, sv->mport);
     send_raw(&c, "GET /metrics\0 HTTP/1.1\r\n\r\n", 26);
     char b[512];
-    size_t n = 0;
-    for (;;) {
-        struct pollfd p = { c.fd, POLLIN, 0 };
-        if (poll(&p, 1, 2000) <= 0) break;
-        ssize_t k = recv(c.fd, b + n, sizeof b - 1 - n, 0);
-        if (k <= 0) break;
-        n += (size_t)k;
-    }
-    b[n] = 0;
+    cl_read_all(&c, b, sizeof b, 2000);
     ASSERT_STR_CONTAINS(b, "400 Bad Request");
     cl_close(&c);
 }
@@ -889,12 +810,12 @@ H(x_metrics_slowloris)
     client c;
     cl_connect(&c, sv->mport);
     send_raw(&c, "GET /met", 8);
-    uint64_t t0 = srv_now_ms();
+    double t0 = test_now_ms();
     char b[64];
     struct pollfd p = { c.fd, POLLIN, 0 };
     ASSERT_EQ_INT(poll(&p, 1, 3000), 1);
     ASSERT_LE(recv(c.fd, b, sizeof b, 0), 0); /* closed, nothing said */
-    ASSERT_LT(srv_now_ms() - t0, 2000);
+    ASSERT_LT(test_now_ms() - t0, 2000);
     cl_close(&c);
 }
 H(x_metrics_idle_flood)
@@ -1141,7 +1062,7 @@ static void tokens_refused(const void *p, size_t n, const char *where)
 {
     char path[700], args[800], out[4096], want[800];
     snprintf(path, sizeof path, "%s/bad-tokens", test_tmpdir());
-    write_text(path, p, n);
+    test_write_file(path, p, n);
     snprintf(args, sizeof args, "--tokens %s", path);
     ASSERT_EQ_INT(blushd_exit(args, out, sizeof out), 1);
     snprintf(want, sizeof want, "%s%s", path, where);
@@ -1175,7 +1096,7 @@ H(s_tokens_binary)
     for (int i = 0; i < 512; i++) t[i] = (uint8_t)(i * 37 + 11);
     char path[700], args[800], out[4096];
     snprintf(path, sizeof path, "%s/bin-tokens", test_tmpdir());
-    write_text(path, t, sizeof t);
+    test_write_file(path, t, sizeof t);
     snprintf(args, sizeof args, "--tokens %s", path);
     ASSERT_EQ_INT(blushd_exit(args, out, sizeof out), 1);
     ASSERT_STR_CONTAINS(out, path);
@@ -1184,16 +1105,16 @@ H(s_tokens_binary)
 H(s_tokens_crlf_accepted)
 {
     static const char t[] = "operator " OP " desk\r\nviewer " VIEWER "\r\n";
-    write_text(tokens_path, t, sizeof t - 1);
+    test_write_file(tokens_path, t, sizeof t - 1);
     kill(sv->pid, SIGHUP); /* a reload with CRLF lines keeps working */
-    ASSERT(wait_log(sv, "reloaded 2 tokens"));
+    ASSERT(wait_log(sv, "reloaded 2 tokens", 5000));
 }
 H(s_tokens_reload_bad_kept_old)
 {
     static const char t[] = "operator ab\0cdefgh-long\n";
-    write_text(tokens_path, t, sizeof t - 1);
+    test_write_file(tokens_path, t, sizeof t - 1);
     kill(sv->pid, SIGHUP);
-    ASSERT(wait_log(sv, "tokens not reloaded"));
+    ASSERT(wait_log(sv, "tokens not reloaded", 5000));
     client c;
     login(&c, sv->port, OP, WIRE_ROLE_OPERATOR); /* the old tokens still hold */
     cl_close(&c);
@@ -1215,9 +1136,9 @@ static void reload_skips(server *sv, const char *file, const void *p, size_t n, 
 {
     char path[800];
     snprintf(path, sizeof path, "%s/%s", subjects_dir, file);
-    if (p) write_text(path, p, n);
+    if (p) test_write_file(path, p, n);
     kill(sv->pid, SIGHUP);
-    ASSERT(wait_log(sv, "reloaded 2 subjects"));
+    ASSERT(wait_log(sv, "reloaded 2 subjects", 5000));
     ASSERT(!listed(sv, name));
     ASSERT(listed(sv, "ann"));
     unlink(path);
@@ -1331,7 +1252,7 @@ H(e_subscribe_churn)
         int w = 256 + (int)(seed >> 16) % 768, hh = 256 + (int)(seed >> 8) % 768;
         uint32_t s = subscribe(&c, h, 1, WIRE_ENC_F32, w, hh, 60);
         frame f;
-        ASSERT_EQ_INT(next_frame(&c, s, &f, 10000), 1);
+        EXPECT_FRAME(&c, s, &f, 10000);
         free(f.data);
         long cb = metric(sv, "blush_product_cache_bytes");
         if (cb > peak) peak = cb;

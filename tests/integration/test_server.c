@@ -87,14 +87,12 @@ static void test_hello_list_ping(void)
 static void test_open_close_errors(void)
 {
     server sv;
-    const char *extra[] = { "--max-handles", "3", NULL };
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--max-handles", "3");
     client c;
     hello(&c, sv.port);
     wire_msg m = { .type = WIRE_OPEN };
     m.u.open.subject = wire_cstr("ann");
-    uint32_t id = cl_send(&c, &m);
-    EXPECT_REPLY(&c, WIRE_OPENED, id);
+    EXPECT_REPLY_TO(&c, cl_send(&c, &m), WIRE_OPENED);
     uint32_t h1 = c.m.u.opened.handle;
     ASSERT_NE_INT(h1, 0);
     ASSERT(wire_str_eq(c.m.u.opened.subject, "ann"));
@@ -106,37 +104,28 @@ static void test_open_close_errors(void)
 
     m = (wire_msg){ .type = WIRE_OPEN };
     m.u.open.subject = wire_cstr("nobody");
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
-    m.id = 0;
+    EXPECT_ERROR_TO(&c, cl_send(&c, &m), WIRE_CODE_NOT_FOUND);
     m.u.open.subject = wire_cstr("a/b");
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
-    m.id = 0;
+    EXPECT_ERROR_TO(&c, cl_request(&c, &m), WIRE_CODE_INVALID_VALUE);
     m.u.open.subject = wire_cstr("ann");
     m.u.open.instance = wire_cstr("bad name");
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    EXPECT_ERROR_TO(&c, cl_request(&c, &m), WIRE_CODE_INVALID_VALUE);
 
     uint32_t h3 = do_open(&c, "ann", "room");
     m = (wire_msg){ .type = WIRE_OPEN };
     m.u.open.subject = wire_cstr("ann");
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, id);
+    EXPECT_ERROR_TO(&c, cl_send(&c, &m), WIRE_CODE_LIMIT);
 
     m = (wire_msg){ .type = WIRE_CLOSE, .u.close.handle = h3 };
-    id = cl_send(&c, &m);
-    EXPECT_REPLY(&c, WIRE_OK, id);
+    EXPECT_REPLY_TO(&c, cl_send(&c, &m), WIRE_OK);
     m = (wire_msg){ .type = WIRE_CLOSE, .u.close.handle = h3 };
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    EXPECT_ERROR_TO(&c, cl_send(&c, &m), WIRE_CODE_NOT_FOUND);
     /* Handles are never reused within a connection. */
     uint32_t h4 = do_open(&c, "ann", "");
     ASSERT(h4 > h3);
 
     m = (wire_msg){ .type = WIRE_UNSUBSCRIBE, .u.unsubscribe.handle = 42 };
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    EXPECT_ERROR_TO(&c, cl_send(&c, &m), WIRE_CODE_NOT_FOUND);
     /* Unknown type and a server-to-client type: UNSUPPORTED, connection stays. */
     uint8_t raw[WIRE_HEADER_SIZE];
     wire_header hd = { 0, 0x33, 0, 555 };
@@ -156,42 +145,30 @@ static const char *AF[] = { "anger", "fear" };
 static void test_set_state_errors(void)
 {
     server sv;
-    start_server(&sv);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = start_open(&sv, &c, "ann");
     float w1[] = { 0.5f };
-    uint32_t id = send_state(&c, 99, 1, 1.0f, 1, AF, w1, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    EXPECT_ERROR_TO(&c, send_state(&c, 99, 1, 1.0f, 1, AF, w1, 1), WIRE_CODE_NOT_FOUND);
     const char *nope[] = { "joy" };
-    id = send_state(&c, h, 1, 1.0f, 1, nope, w1, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, 1.0f, 1, nope, w1, 1), WIRE_CODE_NOT_FOUND);
     /* Existence is checked before values: an unknown basis next to a bad
      * weight is NOT_FOUND. */
     const char *mix[] = { "anger", "joy" };
     float bad_then_ok[] = { 7.0f, 0.1f };
-    id = send_state(&c, h, 1, 1.0f, 2, mix, bad_then_ok, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, 1.0f, 2, mix, bad_then_ok, 1), WIRE_CODE_NOT_FOUND);
     float nan1[] = { NAN };
-    id = send_state(&c, h, 1, 1.0f, 1, AF, nan1, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, 1.0f, 1, AF, nan1, 1), WIRE_CODE_INVALID_VALUE);
     float big[] = { 1.5f };
-    id = send_state(&c, h, 1, 1.0f, 1, AF, big, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, 1.0f, 1, AF, big, 1), WIRE_CODE_INVALID_VALUE);
     float neg[] = { -0.1f };
-    id = send_state(&c, h, 1, 1.0f, 1, AF, neg, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, 1.0f, 1, AF, neg, 1), WIRE_CODE_INVALID_VALUE);
     const char *dup[] = { "anger", "anger" };
     float w2[] = { 0.1f, 0.2f };
-    id = send_state(&c, h, 1, 1.0f, 2, dup, w2, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, 1.0f, 2, dup, w2, 1), WIRE_CODE_INVALID_VALUE);
     const char *badname[] = { "Anger!" };
-    id = send_state(&c, h, 1, 1.0f, 1, badname, w1, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
-    id = send_state(&c, h, 1, 4.5f, 1, AF, w1, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
-    id = send_state(&c, h, 1, INFINITY, 1, AF, w1, 1);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, 1.0f, 1, badname, w1, 1), WIRE_CODE_INVALID_VALUE);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, 4.5f, 1, AF, w1, 1), WIRE_CODE_INVALID_VALUE);
+    EXPECT_ERROR_TO(&c, send_state(&c, h, 1, INFINITY, 1, AF, w1, 1), WIRE_CODE_INVALID_VALUE);
     /* Over the codec's list capacity: LIMIT, connection stays. */
     {
         uint8_t raw[64];
@@ -217,47 +194,33 @@ static void test_set_state_errors(void)
 static void test_subscribe_errors(void)
 {
     server sv;
-    const char *extra[] = { "--max-subscriptions", "2", "--max-width", "256", "--max-height", "256", "--max-fps", "30", NULL };
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--max-subscriptions", "2", "--max-width", "256", "--max-height", "256", "--max-fps", "30");
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = hello_open(&c, sv.port, "ann");
     uint32_t hb = do_open(&c, "bo", "");
-    uint32_t id = subscribe_req(&c, 77, 1, 1, 0, 0, 0, 0);
-    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
-    id = subscribe_req(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_PNG, 0, 0, 0, 0);
-    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id);
-    id = subscribe_req(&c, h, WIRE_CONTENT_RENDER, WIRE_ENC_F32, 0, 0, 0, 0);
-    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id);
-    id = subscribe_req(&c, h, 9, 1, 0, 0, 0, 0);
-    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id);
-    id = subscribe_req(&c, h, 1, 9, 0, 0, 0, 0);
-    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id);
-    id = subscribe_req(&c, hb, WIRE_CONTENT_ALBEDO, WIRE_ENC_F32, 0, 0, 0, 0);
-    EXPECT_ERROR(&c, WIRE_CODE_UNSUPPORTED, id); /* bo has no melanin */
-    id = subscribe_req(&c, h, 1, 1, 257, 10, 0, 0);
-    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, id);
-    id = subscribe_req(&c, h, 2, WIRE_ENC_JPEG, 0, 0, 0, 101);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, 77, 1, 1, 0, 0, 0, 0), WIRE_CODE_NOT_FOUND);
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_PNG, 0, 0, 0, 0), WIRE_CODE_UNSUPPORTED);
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, h, WIRE_CONTENT_RENDER, WIRE_ENC_F32, 0, 0, 0, 0), WIRE_CODE_UNSUPPORTED);
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, h, 9, 1, 0, 0, 0, 0), WIRE_CODE_UNSUPPORTED);
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, h, 1, 9, 0, 0, 0, 0), WIRE_CODE_UNSUPPORTED);
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, hb, WIRE_CONTENT_ALBEDO, WIRE_ENC_F32, 0, 0, 0, 0), WIRE_CODE_UNSUPPORTED); /* bo has no melanin */
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, h, 1, 1, 257, 10, 0, 0), WIRE_CODE_LIMIT);
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, h, 2, WIRE_ENC_JPEG, 0, 0, 0, 101), WIRE_CODE_INVALID_VALUE);
     /* Values in force: 0 size = subject's, fps 0 or too high = max. */
-    id = subscribe_req(&c, h, 1, WIRE_ENC_F16, 0, 0, 0, 0);
-    EXPECT_REPLY(&c, WIRE_SUBSCRIBED, id);
+    EXPECT_REPLY_TO(&c, subscribe_req(&c, h, 1, WIRE_ENC_F16, 0, 0, 0, 0), WIRE_SUBSCRIBED);
     ASSERT_EQ_INT(c.m.u.subscribed.width, 32);
     ASSERT_EQ_INT(c.m.u.subscribed.height, 24);
     ASSERT_EQ_INT(c.m.u.subscribed.max_fps, 30);
     ASSERT_EQ_INT(c.m.u.subscribed.encoding, WIRE_ENC_F16);
     uint32_t s1 = c.m.u.subscribed.stream;
-    id = subscribe_req(&c, h, 1, 1, 8, 6, 500, 0);
-    EXPECT_REPLY(&c, WIRE_SUBSCRIBED, id);
+    EXPECT_REPLY_TO(&c, subscribe_req(&c, h, 1, 1, 8, 6, 500, 0), WIRE_SUBSCRIBED);
     ASSERT_EQ_INT(c.m.u.subscribed.max_fps, 30);
     ASSERT_EQ_INT(c.m.u.subscribed.width, 8);
     uint32_t s2 = c.m.u.subscribed.stream;
     ASSERT(s1 != s2 && s1 && s2);
-    id = subscribe_req(&c, h, 1, 1, 0, 0, 0, 0);
-    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, id);
+    EXPECT_ERROR_TO(&c, subscribe_req(&c, h, 1, 1, 0, 0, 0, 0), WIRE_CODE_LIMIT);
     wire_msg m = { .type = WIRE_UNSUBSCRIBE, .u.unsubscribe.handle = s1 };
-    id = cl_send(&c, &m);
-    EXPECT_REPLY(&c, WIRE_OK, id);
+    EXPECT_REPLY_TO(&c, cl_send(&c, &m), WIRE_OK);
     /* A freed slot can be used again; the stream id is new. */
     uint32_t s3 = subscribe(&c, h, 1, 1, 0, 0, 0);
     ASSERT(s3 > s2);
@@ -286,14 +249,12 @@ static void blush_eval(const char *args, const char *out, const char *albedo)
 static void test_frames_match_blush_eval(void)
 {
     server sv;
-    start_server(&sv);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = start_open(&sv, &c, "ann");
     uint32_t s32 = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F32, 0, 0, 0);
     frame f;
     /* The first frame shows the initial state: all weights 0, seq 0, so H = Hn. */
-    ASSERT_EQ_INT(next_frame(&c, s32, &f, 5000), 1);
+    EXPECT_FRAME(&c, s32, &f, 5000);
     ASSERT_EQ_INT(f.f.state_seq, 0);
     ASSERT_EQ_INT(f.f.width, 32);
     ASSERT_EQ_INT(f.f.height, 24);
@@ -314,7 +275,7 @@ static void test_frames_match_blush_eval(void)
 
     float w[] = { 0.6f, 0.25f };
     set_state_ok(&c, h, 41, 1.2f, 2, AF, w);
-    ASSERT_EQ_INT(next_frame(&c, s32, &f, 5000), 1);
+    EXPECT_FRAME(&c, s32, &f, 5000);
     ASSERT_EQ_INT(f.f.state_seq, 41);
     snprintf(out, sizeof out, "%s/eval.exr", test_tmpdir());
     blush_eval("--set anger=0.6 --set fear=0.25 --global-scale 1.2", out, NULL);
@@ -327,7 +288,7 @@ static void test_frames_match_blush_eval(void)
 
     /* Half floats of the same state: within half precision. */
     uint32_t s16 = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F16, 0, 0, 0);
-    ASSERT_EQ_INT(next_frame(&c, s16, &f, 5000), 1);
+    EXPECT_FRAME(&c, s16, &f, 5000);
     ASSERT_EQ_INT(f.f.data_len, 32 * 24 * 2);
     ASSERT_EQ_INT(f.f.state_seq, 41);
     for (int i = 0; i < 32 * 24; i++) {
@@ -338,7 +299,7 @@ static void test_frames_match_blush_eval(void)
 
     /* OpenEXR in memory: a map file equal to blush eval's. */
     uint32_t sx = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_EXR, 0, 0, 0);
-    ASSERT_EQ_INT(next_frame(&c, sx, &f, 5000), 1);
+    EXPECT_FRAME(&c, sx, &f, 5000);
     char xp[700];
     snprintf(xp, sizeof xp, "%s/frame.exr", test_tmpdir());
     FILE *fp = fopen(xp, "wb");
@@ -354,7 +315,7 @@ static void test_frames_match_blush_eval(void)
 
     /* Another size: as blush eval --size. */
     uint32_t ss = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F32, 16, 12, 0);
-    ASSERT_EQ_INT(next_frame(&c, ss, &f, 5000), 1);
+    EXPECT_FRAME(&c, ss, &f, 5000);
     ASSERT_EQ_INT(f.f.width, 16);
     ASSERT_EQ_INT(f.f.height, 12);
     snprintf(out, sizeof out, "%s/eval_small.exr", test_tmpdir());
@@ -372,17 +333,15 @@ static void test_frames_match_blush_eval(void)
 static void test_albedo_encodings(void)
 {
     server sv;
-    start_server(&sv);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = start_open(&sv, &c, "ann");
     float w[] = { 0.8f };
     set_state_ok(&c, h, 5, 1.0f, 1, AF, w);
     uint32_t sf = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_F32, 0, 0, 0);
     frame f32f;
     /* The first albedo frame builds the skin LUT: seconds normally, ~30 s
      * under TSan, so the wait is generous (a bound, not a timing). */
-    ASSERT_EQ_INT(next_frame(&c, sf, &f32f, 150000), 1);
+    EXPECT_FRAME(&c, sf, &f32f, 150000);
     ASSERT_EQ_INT(f32f.f.data_len, 32 * 24 * 3 * 4);
     /* The reference: the skin LUT applied to blush eval's hemoglobin. */
     char out[700];
@@ -407,13 +366,13 @@ static void test_albedo_encodings(void)
 
     uint32_t su8 = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_U8, 0, 0, 0);
     frame fu8;
-    ASSERT_EQ_INT(next_frame(&c, su8, &fu8, 5000), 1);
+    EXPECT_FRAME(&c, su8, &fu8, 5000);
     ASSERT_EQ_INT(fu8.f.data_len, 32 * 24 * 3);
     for (int i = 0; i < 32 * 24 * 3; i++) ASSERT_EQ_INT(fu8.f.data[i], rig_linear_to_srgb8(ref[i]));
 
     uint32_t sp = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_PNG, 0, 0, 0);
     frame fp;
-    ASSERT_EQ_INT(next_frame(&c, sp, &fp, 5000), 1);
+    EXPECT_FRAME(&c, sp, &fp, 5000);
     ASSERT(fp.f.data_len > 33);
     ASSERT(memcmp(fp.f.data, "\x89PNG\r\n\x1a\n", 8) == 0);
     /* IHDR width and height, big-endian. */
@@ -422,7 +381,7 @@ static void test_albedo_encodings(void)
 
     uint32_t sj = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_JPEG, 0, 0, 0);
     frame fj;
-    ASSERT_EQ_INT(next_frame(&c, sj, &fj, 5000), 1);
+    EXPECT_FRAME(&c, sj, &fj, 5000);
     tjhandle d = tjInitDecompress();
     int jw, jh, sub, cs;
     ASSERT_EQ_INT(tjDecompressHeader3(d, fj.f.data, fj.f.data_len, &jw, &jh, &sub, &cs), 0);
@@ -437,7 +396,7 @@ static void test_albedo_encodings(void)
 
     uint32_t se = subscribe(&c, h, WIRE_CONTENT_ALBEDO, WIRE_ENC_EXR, 0, 0, 0);
     frame fe;
-    ASSERT_EQ_INT(next_frame(&c, se, &fe, 5000), 1);
+    EXPECT_FRAME(&c, se, &fe, 5000);
     snprintf(path, sizeof path, "%s/albedo.exr", test_tmpdir());
     FILE *fo = fopen(path, "wb");
     ASSERT(fo && fwrite(fe.f.data, 1, fe.f.data_len, fo) == fe.f.data_len);
@@ -481,16 +440,16 @@ static void test_shared_instances_computed_once(void)
     uint32_t s2 = subscribe(&v2, h2, 1, WIRE_ENC_F32, 0, 0, 0);
     uint32_t sp = subscribe(&priv, hp, 1, WIRE_ENC_F32, 0, 0, 0);
     frame f1, f2, fp;
-    ASSERT_EQ_INT(next_frame(&v1, s1, &f1, 5000), 1);
-    ASSERT_EQ_INT(next_frame(&v2, s2, &f2, 5000), 1);
-    ASSERT_EQ_INT(next_frame(&priv, sp, &fp, 5000), 1);
+    EXPECT_FRAME(&v1, s1, &f1, 5000);
+    EXPECT_FRAME(&v2, s2, &f2, 5000);
+    EXPECT_FRAME(&priv, sp, &fp, 5000);
     free(f1.data); free(f2.data);
     uint8_t *neutral = fp.data; /* the initial state's frame, kept */
     long before = scrape(sv.mport, "blush_frames_computed_total");
     float w[] = { 0.7f };
     set_state_ok(&op, ho, 9, 1.0f, 1, AF, w);
-    ASSERT_EQ_INT(next_frame(&v1, s1, &f1, 5000), 1);
-    ASSERT_EQ_INT(next_frame(&v2, s2, &f2, 5000), 1);
+    EXPECT_FRAME(&v1, s1, &f1, 5000);
+    EXPECT_FRAME(&v2, s2, &f2, 5000);
     ASSERT_EQ_INT(f1.f.state_seq, 9);
     ASSERT_EQ_INT(f2.f.state_seq, 9);
     ASSERT(f1.f.data_len == f2.f.data_len && memcmp(f1.data, f2.data, f1.f.data_len) == 0);
@@ -508,7 +467,7 @@ static void test_shared_instances_computed_once(void)
      * the cached product. */
     uint32_t s3 = subscribe(&v1, h1, 1, WIRE_ENC_F32, 0, 0, 0);
     frame f3;
-    ASSERT_EQ_INT(next_frame(&v1, s3, &f3, 5000), 1);
+    EXPECT_FRAME(&v1, s3, &f3, 5000);
     ASSERT_EQ_INT(f3.f.state_seq, 10);
     ASSERT(memcmp(f3.data, f1.data, f1.f.data_len) == 0);
     ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_computed_total"), after);
@@ -520,7 +479,7 @@ static void test_shared_instances_computed_once(void)
     uint32_t hn = do_open(&n, "ann", "stage");
     uint32_t sn = subscribe(&n, hn, 1, WIRE_ENC_F32, 0, 0, 0);
     frame fn;
-    ASSERT_EQ_INT(next_frame(&n, sn, &fn, 5000), 1);
+    EXPECT_FRAME(&n, sn, &fn, 5000);
     ASSERT_EQ_INT(fn.f.state_seq, 0);
     ASSERT(memcmp(fn.data, neutral, fn.f.data_len) == 0); /* the neutral again */
     free(f1.data); free(f2.data); free(neutral); free(f3.data); free(fn.data);
@@ -532,16 +491,12 @@ static void test_shared_instances_computed_once(void)
 static void test_fps_and_trailing_frame(void)
 {
     server sv;
-    start_server(&sv);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = start_open(&sv, &c, "ann");
     uint32_t s = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 5);
     frame f;
-    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
-    free(f.data);
-    struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
+    DROP_FRAME(&c, s, 5000);
+    double t0 = test_now_ms();
     for (int i = 1; i <= 30; i++) {
         float w[] = { (float)i / 40.0f };
         send_state(&c, h, (uint32_t)i, 1.0f, 1, AF, w, 0);
@@ -565,8 +520,7 @@ static void test_fps_and_trailing_frame(void)
         prev_ready = f.f.t_ready;
         free(f.data);
     }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    double secs = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec) - 0.7;
+    double secs = (test_now_ms() - t0) / 1e3 - 0.7;
     /* ~0.3-0.5 s of updates at 5 fps: a handful of frames, never 30. */
     ASSERT_GE(frames, 1);
     ASSERT_LE(frames, 2 + (int)(secs * 5.0 + 0.999));
@@ -578,14 +532,11 @@ static void test_fps_and_trailing_frame(void)
 static void test_unsubscribe_and_close_stop_frames(void)
 {
     server sv;
-    start_server(&sv);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = start_open(&sv, &c, "ann");
     uint32_t s = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
     frame f;
-    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
-    free(f.data);
+    DROP_FRAME(&c, s, 5000);
     wire_msg m = { .type = WIRE_UNSUBSCRIBE, .u.unsubscribe.handle = s };
     uint32_t id = cl_send(&c, &m);
     /* Anything after the OK must not be a FRAME of s. */
@@ -598,12 +549,11 @@ static void test_unsubscribe_and_close_stop_frames(void)
     send_state(&c, h, 2, 1.0f, 1, AF, w, 0);
     ASSERT_EQ_INT(cl_recv(&c, 300), 0);
     uint32_t s2 = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
-    ASSERT_EQ_INT(next_frame(&c, s2, &f, 5000), 1);
+    EXPECT_FRAME(&c, s2, &f, 5000);
     ASSERT_EQ_INT(f.f.state_seq, 2);
     free(f.data);
     m = (wire_msg){ .type = WIRE_CLOSE, .u.close.handle = h };
-    id = cl_send(&c, &m);
-    EXPECT_REPLY(&c, WIRE_OK, id);
+    EXPECT_REPLY_TO(&c, cl_send(&c, &m), WIRE_OK);
     ASSERT_EQ_INT(cl_recv(&c, 300), 0);
     cl_close(&c);
     stop_server(&sv);
@@ -617,8 +567,7 @@ static void test_roles_and_tokens(void)
     fprintf(f, "# who may do what\nviewer v-secret screen1\noperator op-secret desk\nadmin adm-secret\n");
     fclose(f);
     server sv;
-    const char *extra[] = { "--tokens", tok, NULL };
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--tokens", tok);
     client v, o, a, bad;
     ASSERT_EQ_INT(hello_as(&v, sv.port, "v-secret"), WIRE_ROLE_VIEWER);
     ASSERT_EQ_INT(hello_as(&o, sv.port, "op-secret"), WIRE_ROLE_OPERATOR);
@@ -634,15 +583,13 @@ static void test_roles_and_tokens(void)
     subscribe(&v, hv, 1, WIRE_ENC_F32, 0, 0, 0);
     float w[] = { 0.5f };
     /* Role is checked first, even for a handle that does not exist. */
-    uint32_t id = send_state(&v, 999, 1, 1.0f, 1, AF, w, 1);
-    EXPECT_ERROR(&v, WIRE_CODE_FORBIDDEN, id);
+    EXPECT_ERROR_TO(&v, send_state(&v, 999, 1, 1.0f, 1, AF, w, 1), WIRE_CODE_FORBIDDEN);
     wire_msg m = { .type = WIRE_UPLOAD_NEUTRAL };
     float px[4] = { 0 };
     m.u.upload.new_subject = wire_cstr("x");
     m.u.upload.source_subject = wire_cstr("ann");
     m.u.upload.width = 2; m.u.upload.height = 2; m.u.upload.pixels = px;
-    id = cl_send(&v, &m);
-    EXPECT_ERROR(&v, WIRE_CODE_FORBIDDEN, id);
+    EXPECT_ERROR_TO(&v, cl_send(&v, &m), WIRE_CODE_FORBIDDEN);
     ping_ok(&v);
     uint32_t ho = do_open(&o, "ann", "show");
     set_state_ok(&o, ho, 3, 1.0f, 1, AF, w);
@@ -663,55 +610,38 @@ static void test_roles_and_tokens(void)
 static void test_bad_handshakes_then_ping(void)
 {
     server sv;
-    const char *extra[] = { "--max-payload", "8192", NULL };
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--max-payload", "8192");
     client c;
-    /* Garbage. */
-    cl_connect(&c, sv.port);
-    send_raw(&c, "GET / HTTP/1.1\r\n\r\n", 18);
-    /* "GET " read as a length is far over 4096: LIMIT, echoing bytes 8..11
-     * ("TP/1") as the id. */
-    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 'T' | 'P' << 8 | '/' << 16 | (uint32_t)'1' << 24);
-    expect_closed(&c, 3000);
-    cl_close(&c);
+    /* Garbage: "GET " read as a length is far over 4096: LIMIT, echoing
+     * bytes 8..11 ("TP/1") as the id. */
+    pre_welcome(&sv, (const uint8_t *)"GET / HTTP/1.1\r\n\r\n", 18, WIRE_CODE_LIMIT,
+                'T' | 'P' << 8 | '/' << 16 | (uint32_t)'1' << 24);
     /* Not HELLO first. */
-    cl_connect(&c, sv.port);
+    uint8_t enc[256];
+    size_t n;
     wire_msg m = { .type = WIRE_PING, .id = 5 };
-    cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_MALFORMED, 5);
-    expect_closed(&c, 3000);
-    cl_close(&c);
+    ASSERT_OK(wire_encode(&m, enc, sizeof enc, &n));
+    pre_welcome(&sv, enc, n, WIRE_CODE_MALFORMED, 5);
     /* A first message over 4096 bytes: LIMIT, without sending the payload. */
-    cl_connect(&c, sv.port);
     uint8_t hd[WIRE_HEADER_SIZE];
     wire_header_write(hd, &(wire_header){ 4097, WIRE_HELLO, 0, 6 });
-    send_raw(&c, hd, sizeof hd);
-    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 6);
-    expect_closed(&c, 3000);
-    cl_close(&c);
+    pre_welcome(&sv, hd, sizeof hd, WIRE_CODE_LIMIT, 6);
     /* HELLO that does not parse. */
-    cl_connect(&c, sv.port);
     uint8_t bad[WIRE_HEADER_SIZE + 6] = { 0 };
     wire_header_write(bad, &(wire_header){ 6, WIRE_HELLO, 0, 7 });
     memcpy(bad + WIRE_HEADER_SIZE, "BLSH\1\0", 6);
-    send_raw(&c, bad, sizeof bad);
-    EXPECT_ERROR(&c, WIRE_CODE_MALFORMED, 7);
-    expect_closed(&c, 3000);
-    cl_close(&c);
+    pre_welcome(&sv, bad, sizeof bad, WIRE_CODE_MALFORMED, 7);
     /* Bad magic, then a major version from the future: VERSION. */
     const char *magics[2] = { "BLSX", "BLSH" };
     int majors[2] = { 1, 2 };
     for (int k = 0; k < 2; k++) {
-        cl_connect(&c, sv.port);
         m = (wire_msg){ .type = WIRE_HELLO, .id = 8 };
         memcpy(m.u.hello.magic, magics[k], 4);
         m.u.hello.major = (uint16_t)majors[k];
         m.u.hello.token = wire_cstr("t");
         m.u.hello.client_name = wire_cstr("c");
-        cl_send(&c, &m);
-        EXPECT_ERROR(&c, WIRE_CODE_VERSION, 8);
-        expect_closed(&c, 3000);
-        cl_close(&c);
+        ASSERT_OK(wire_encode(&m, enc, sizeof enc, &n));
+        pre_welcome(&sv, enc, n, WIRE_CODE_VERSION, 8);
     }
     /* Abrupt disconnects: mid-header, mid-payload, right after connect. */
     cl_connect(&c, sv.port);
@@ -720,30 +650,23 @@ static void test_bad_handshakes_then_ping(void)
     cl_connect(&c, sv.port);
     cl_close(&c);
     client d;
-    hello(&d, sv.port);
-    uint32_t hh = do_open(&d, "ann", "");
+    uint32_t hh = hello_open(&d, sv.port, "ann");
     subscribe(&d, hh, 1, WIRE_ENC_F32, 0, 0, 0);
     wire_header_write(hd, &(wire_header){ 100, WIRE_SET_STATE, 0, 9 });
     send_raw(&d, hd, sizeof hd);
     send_raw(&d, "abc", 3);
-    struct linger lg = { 1, 0 };
-    setsockopt(d.fd, SOL_SOCKET, SO_LINGER, &lg, sizeof lg); /* RST, not FIN */
-    cl_close(&d);
+    reset_close(&d);
     /* After WELCOME: a payload over max_payload is LIMIT and a close; a
      * malformed payload is MALFORMED and a close. */
     hello(&c, sv.port);
     wire_header_write(hd, &(wire_header){ 8193, WIRE_PING, 0, 10 });
-    send_raw(&c, hd, sizeof hd);
-    EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 10);
-    expect_closed(&c, 3000);
+    expect_answer(&c, hd, sizeof hd, WIRE_CODE_LIMIT, 10, 1);
     cl_close(&c);
     hello(&c, sv.port);
     uint8_t sh[WIRE_HEADER_SIZE + 3];
     wire_header_write(sh, &(wire_header){ 3, WIRE_OPEN, 0, 11 });
     memcpy(sh + WIRE_HEADER_SIZE, "\x09\x00x", 3);
-    send_raw(&c, sh, sizeof sh);
-    EXPECT_ERROR(&c, WIRE_CODE_MALFORMED, 11);
-    expect_closed(&c, 3000);
+    expect_answer(&c, sh, sizeof sh, WIRE_CODE_MALFORMED, 11, 1);
     cl_close(&c);
     /* Random bytes from many clients. */
     srand(7);
@@ -764,12 +687,10 @@ static void test_bad_handshakes_then_ping(void)
 static void test_handshake_timeout(void)
 {
     server sv;
-    const char *extra[] = { "--handshake-timeout", "300", NULL };
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--handshake-timeout", "300");
     client c;
     cl_connect(&c, sv.port);
-    struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
+    double t0 = test_now_ms();
     int rc = cl_recv(&c, 3000);
     if (rc == 1) {
         ASSERT_EQ_INT(c.m.type, WIRE_ERROR);
@@ -777,8 +698,7 @@ static void test_handshake_timeout(void)
         ASSERT_EQ_INT(c.m.id, 0);
     }
     expect_closed(&c, 3000);
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    double dt = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    double dt = (test_now_ms() - t0) / 1e3;
     ASSERT_GT(dt, 0.2);
     ASSERT_LT(dt, 2.0);
     cl_close(&c);
@@ -827,11 +747,9 @@ static void test_latest_wins_slow_reader(void)
     set_state_ok(&op, ho, 1000, 1.0f, 1, AF, wl);
     /* Other clients are not slowed down. */
     for (int i = 0; i < 5; i++) {
-        struct timespec t0, t1;
-        clock_gettime(CLOCK_MONOTONIC, &t0);
+        double t0 = test_now_ms();
         ping_ok(&other);
-        clock_gettime(CLOCK_MONOTONIC, &t1);
-        double ms = 1e3 * (double)(t1.tv_sec - t0.tv_sec) + 1e-6 * (double)(t1.tv_nsec - t0.tv_nsec);
+        double ms = test_now_ms() - t0;
         ASSERT_LT(ms, 500);
     }
     usleep(300000);
@@ -899,13 +817,12 @@ static void test_upload_neutral(void)
     ASSERT(!strstr(out, "tmp"));
     /* Listed and usable from then on. */
     m = (wire_msg){ .type = WIRE_LIST };
-    uint32_t id = cl_send(&c, &m);
-    EXPECT_REPLY(&c, WIRE_SUBJECTS, id);
+    EXPECT_REPLY_TO(&c, cl_send(&c, &m), WIRE_SUBJECTS);
     ASSERT_EQ_INT(c.m.u.subjects.n, 3);
     uint32_t h = do_open(&c, "carl", "");
     uint32_t st = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
     frame f;
-    ASSERT_EQ_INT(next_frame(&c, st, &f, 5000), 1);
+    EXPECT_FRAME(&c, st, &f, 5000);
     float *got = malloc(sizeof(float) * 32 * 24);
     wire_get_f32s(got, f.f.data, 32 * 24);
     ASSERT(memcmp(got, px, sizeof(float) * 32 * 24) == 0); /* neutral state = the upload */
@@ -916,23 +833,16 @@ static void test_upload_neutral(void)
     m.u.upload.new_subject = wire_cstr("dora");
     m.u.upload.source_subject = wire_cstr("zed");
     m.u.upload.width = 32; m.u.upload.height = 24; m.u.upload.pixels = px;
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_NOT_FOUND, id);
-    m.id = 0;
+    EXPECT_ERROR_TO(&c, cl_send(&c, &m), WIRE_CODE_NOT_FOUND);
     m.u.upload.source_subject = wire_cstr("ann");
     m.u.upload.new_subject = wire_cstr("../evil");
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
-    m.id = 0;
+    EXPECT_ERROR_TO(&c, cl_request(&c, &m), WIRE_CODE_INVALID_VALUE);
     m.u.upload.new_subject = wire_cstr("dora");
     m.u.upload.width = 16; m.u.upload.height = 16;
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
-    m.id = 0;
+    EXPECT_ERROR_TO(&c, cl_request(&c, &m), WIRE_CODE_INVALID_VALUE);
     m.u.upload.width = 32; m.u.upload.height = 24;
     px[17] = NAN;
-    id = cl_send(&c, &m);
-    EXPECT_ERROR(&c, WIRE_CODE_INVALID_VALUE, id);
+    EXPECT_ERROR_TO(&c, cl_request(&c, &m), WIRE_CODE_INVALID_VALUE);
     snprintf(path, sizeof path, "%s/dora.exr", subjects_dir);
     ASSERT(access(path, F_OK) != 0);
     ping_ok(&c);
@@ -944,33 +854,24 @@ static void test_upload_neutral(void)
 static void test_sighup_reload_keeps_connections(void)
 {
     server sv;
-    start_server(&sv);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "bo", "");
+    uint32_t h = start_open(&sv, &c, "bo");
     uint32_t s = subscribe(&c, h, 1, WIRE_ENC_F32, 0, 0, 0);
     frame f;
-    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
-    free(f.data);
+    DROP_FRAME(&c, s, 5000);
     make_subject(subjects_dir, "eve", 8, 8, 1);
     kill(sv.pid, SIGHUP);
     int found = 0;
     for (int tries = 0; tries < 50 && !found; tries++) {
         usleep(50000);
-        wire_msg m = { .type = WIRE_LIST };
-        uint32_t id = cl_send(&c, &m);
-        EXPECT_REPLY(&c, WIRE_SUBJECTS, id);
-        wire_subjects_iter it;
-        wire_subject_info e;
-        wire_subjects_iter_init(&it, &c.m.u.subjects);
-        while (wire_subjects_next(&it, &e) == 1) found |= wire_str_eq(e.name, "eve");
+        found = subject_listed(&c, "eve");
     }
     ASSERT(found);
     /* The open rig and its stream still work. */
     const char *fear[] = { "anger" };
     float w[] = { 0.5f };
     set_state_ok(&c, h, 77, 1.0f, 1, fear, w);
-    ASSERT_EQ_INT(next_frame(&c, s, &f, 5000), 1);
+    EXPECT_FRAME(&c, s, &f, 5000);
     ASSERT_EQ_INT(f.f.state_seq, 77);
     free(f.data);
     do_open(&c, "eve", "");
@@ -998,9 +899,8 @@ static void test_reload_removes_stale_upload_temporaries(void)
     fclose(f);
     struct timespec times[2] = { { .tv_sec = time(NULL) - 7200 }, { .tv_sec = time(NULL) - 7200 } };
     ASSERT_EQ_INT(utimensat(AT_FDCWD, old_tmp, times, 0), 0);
-    const char *extra[] = { "--stale-upload", "3600", NULL };
     server sv;
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--stale-upload", "3600");
     /* Start-up load already cleans. */
     ASSERT(access(old_tmp, F_OK) != 0);
     ASSERT(access(young_tmp, F_OK) == 0);
@@ -1039,16 +939,8 @@ static void test_sigterm_with_clients(void)
     client hz;
     cl_connect(&hz, sv.mport);
     send_raw(&hz, "GET /healthz HTTP/1.0\r\n\r\n", 25);
-    char body[512] = "";
-    size_t n = 0;
-    for (;;) {
-        struct pollfd p = { hz.fd, POLLIN, 0 };
-        if (poll(&p, 1, 3000) <= 0) break;
-        ssize_t k = recv(hz.fd, body + n, sizeof body - 1 - n, 0);
-        if (k <= 0) break;
-        n += (size_t)k;
-    }
-    body[n] = 0;
+    char body[512];
+    cl_read_all(&hz, body, sizeof body, 3000);
     ASSERT_STR_CONTAINS(body, "200 OK");
     ASSERT_STR_CONTAINS(body, "\r\n\r\nok\n");
     cl_close(&hz);
@@ -1088,8 +980,7 @@ static void test_cli(void)
 static void test_connection_limit(void)
 {
     server sv;
-    const char *extra[] = { "--max-connections", "2", NULL };
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--max-connections", "2");
     client a, b, c;
     hello(&a, sv.port);
     hello(&b, sv.port);
@@ -1112,10 +1003,8 @@ static void test_connection_limit(void)
 static void test_render_frames(void)
 {
     server sv;
-    start_server(&sv);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = start_open(&sv, &c, "ann");
     uint32_t id = subscribe_req(&c, h, WIRE_CONTENT_RENDER, WIRE_ENC_U8, 96, 64, 0, 0);
     ASSERT_EQ_INT(cl_reply(&c, 5000), 1);
     if (c.m.type == WIRE_ERROR) {
@@ -1131,7 +1020,7 @@ static void test_render_frames(void)
     frame f0, f1;
     /* The first rendered frame compiles llvmpipe shaders: ~1 s normally,
      * ~60 s under TSan with a cold shader cache. A bound, not a timing. */
-    ASSERT_EQ_INT(next_frame(&c, s, &f0, 240000), 1);
+    EXPECT_FRAME(&c, s, &f0, 240000);
     ASSERT_EQ_INT(f0.f.content, WIRE_CONTENT_RENDER);
     ASSERT_EQ_INT(f0.f.width, 96);
     ASSERT_EQ_INT(f0.f.height, 64);
@@ -1141,12 +1030,12 @@ static void test_render_frames(void)
     ASSERT_GT(distinct, 100); /* a face, not a blank frame */
     float w[] = { 1.0f };
     set_state_ok(&c, h, 3, 2.0f, 1, AF, w);
-    ASSERT_EQ_INT(next_frame(&c, s, &f1, 60000), 1);
+    EXPECT_FRAME(&c, s, &f1, 60000);
     ASSERT_EQ_INT(f1.f.state_seq, 3);
     ASSERT(memcmp(f0.data, f1.data, f0.f.data_len) != 0);
     uint32_t sj = subscribe(&c, h, WIRE_CONTENT_RENDER, WIRE_ENC_JPEG, 96, 64, 0);
     frame fj;
-    ASSERT_EQ_INT(next_frame(&c, sj, &fj, 60000), 1);
+    EXPECT_FRAME(&c, sj, &fj, 60000);
     ASSERT(fj.f.data_len > 100 && fj.f.data[0] == 0xff && fj.f.data[1] == 0xd8);
 
     /* The camera extension: the same state seen from 40° to the side is a
@@ -1159,13 +1048,13 @@ static void test_render_frames(void)
     EXPECT_REPLY(&c, WIRE_SUBSCRIBED, rid);
     uint32_t sy = c.m.u.subscribed.stream;
     frame fy, f00;
-    ASSERT_EQ_INT(next_frame(&c, sy, &fy, 60000), 1);
+    EXPECT_FRAME(&c, sy, &fy, 60000);
     /* (next_frame skips other streams' frames: one stream at a time) */
     m.u.subscribe.yaw_deg = 0.0f;
     rid = cl_send(&c, &m);
     EXPECT_REPLY(&c, WIRE_SUBSCRIBED, rid);
     uint32_t s0 = c.m.u.subscribed.stream;
-    ASSERT_EQ_INT(next_frame(&c, s0, &f00, 60000), 1);
+    EXPECT_FRAME(&c, s0, &f00, 60000);
     ASSERT_EQ_INT(fy.f.data_len, f1.f.data_len);
     ASSERT(memcmp(fy.data, f1.data, f1.f.data_len) != 0);
     ASSERT(memcmp(f00.data, f1.data, f1.f.data_len) == 0);
@@ -1206,15 +1095,14 @@ static void test_render_unchanged_no_rerender(void)
     server sv;
     start_server_args(&sv, NULL, 1);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = hello_open(&c, sv.port, "ann");
     uint32_t s = subscribe_render(&c, h, WIRE_ENC_U8, 96, 64);
     if (!s) { cl_close(&c); stop_server(&sv); return; }
     frame f0, f1, fj, f2, f3;
-    ASSERT_EQ_INT(next_frame(&c, s, &f0, 240000), 1); /* see test_render_frames */
+    EXPECT_FRAME(&c, s, &f0, 240000); /* see test_render_frames */
     float w[] = { 0.8f }, zero[] = { 0.0f };
     set_state_ok(&c, h, 2, 1.0f, 1, AF, w);
-    ASSERT_EQ_INT(next_frame(&c, s, &f1, 60000), 1);
+    EXPECT_FRAME(&c, s, &f1, 60000);
     ASSERT_EQ_INT(f1.f.state_seq, 2);
     ASSERT(memcmp(f0.data, f1.data, f0.f.data_len) != 0);
     ping_ok(&c);
@@ -1240,7 +1128,7 @@ static void test_render_unchanged_no_rerender(void)
      * renderer's cache. */
     uint32_t sj = subscribe_render(&c, h, WIRE_ENC_JPEG, 96, 64);
     ASSERT(sj != 0);
-    ASSERT_EQ_INT(next_frame(&c, sj, &fj, 60000), 1);
+    EXPECT_FRAME(&c, sj, &fj, 60000);
     ASSERT(fj.f.data_len > 100 && fj.data[0] == 0xff && fj.data[1] == 0xd8);
     ASSERT_EQ_INT(fj.f.state_seq, 7);
     ping_ok(&c);
@@ -1250,11 +1138,11 @@ static void test_render_unchanged_no_rerender(void)
     /* Back to the neutral state (a new version, both streams behind): the
      * first picture again, from the cache, byte for byte. */
     set_state_ok(&c, h, 8, 1.0f, 1, AF, zero);
-    ASSERT_EQ_INT(next_frame(&c, s, &f2, 60000), 1);
+    EXPECT_FRAME(&c, s, &f2, 60000);
     ASSERT_EQ_INT(f2.f.state_seq, 8);
     ASSERT_EQ_INT(f2.f.data_len, f0.f.data_len);
     ASSERT(memcmp(f2.data, f0.data, f0.f.data_len) == 0);
-    ASSERT_EQ_INT(next_frame(&c, sj, &f3, 60000), 1);
+    EXPECT_FRAME(&c, sj, &f3, 60000);
     ASSERT_EQ_INT(f3.f.state_seq, 8);
     ping_ok(&c);
     ASSERT_EQ_INT(scrape(sv.mport, "blush_frames_rendered_total"), rendered);
@@ -1272,18 +1160,16 @@ static void test_render_serial_path(void)
     frame fs[2], fp[2];
     for (int pipe = 0; pipe <= 1; pipe++) {
         server sv;
-        const char *extra[] = { "--render-pipeline", pipe ? "1" : "0", NULL };
-        start_server_args(&sv, extra, 1);
+        start_server_with(&sv, 1, "--render-pipeline", pipe ? "1" : "0");
         client c;
-        hello(&c, sv.port);
-        uint32_t h = do_open(&c, "ann", "");
+        uint32_t h = hello_open(&c, sv.port, "ann");
         uint32_t s = subscribe_render(&c, h, WIRE_ENC_U8, 96, 64);
         if (!s) { cl_close(&c); stop_server(&sv); return; }
         frame *f = pipe ? fp : fs;
-        ASSERT_EQ_INT(next_frame(&c, s, &f[0], 240000), 1);
+        EXPECT_FRAME(&c, s, &f[0], 240000);
         float w[] = { 1.0f };
         set_state_ok(&c, h, 2, 1.0f, 1, AF, w);
-        ASSERT_EQ_INT(next_frame(&c, s, &f[1], 60000), 1);
+        EXPECT_FRAME(&c, s, &f[1], 60000);
         ASSERT_EQ_INT(f[1].f.state_seq, 2);
         ASSERT(memcmp(f[0].data, f[1].data, f[0].f.data_len) != 0);
         ping_ok(&c);
@@ -1309,15 +1195,13 @@ static void test_render_serial_path(void)
 static void test_render_burst_in_order(void)
 {
     server sv;
-    const char *extra[] = { "--max-fps", "1000", NULL };
-    start_server_args(&sv, extra, 1);
+    start_server_with(&sv, 1, "--max-fps", "1000");
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = hello_open(&c, sv.port, "ann");
     uint32_t s = subscribe_render(&c, h, WIRE_ENC_U8, 128, 96);
     if (!s) { cl_close(&c); stop_server(&sv); return; }
     frame f0;
-    ASSERT_EQ_INT(next_frame(&c, s, &f0, 240000), 1);
+    EXPECT_FRAME(&c, s, &f0, 240000);
     enum { NSTATES = 40, SEQ0 = 10 };
     float w = 0.0f;
     for (int i = 0; i < NSTATES; i++) {
@@ -1370,12 +1254,11 @@ static void test_render_burst_in_order(void)
     printf("rounds: %ld of 20 second states rendered ahead\n", ahead);
     ASSERT_GT(ahead, 0);
     client d;
-    hello(&d, sv.port);
-    uint32_t hd = do_open(&d, "ann", "");
+    uint32_t hd = hello_open(&d, sv.port, "ann");
     set_state_ok(&d, hd, 1, 1.0f, 1, AF, &w);
     uint32_t sd = subscribe_render(&d, hd, WIRE_ENC_U8, 128, 96);
     frame fd;
-    ASSERT_EQ_INT(next_frame(&d, sd, &fd, 60000), 1);
+    EXPECT_FRAME(&d, sd, &fd, 60000);
     ASSERT_EQ_INT(fd.f.data_len, lastlen);
     ASSERT(memcmp(fd.data, lastpx, lastlen) == 0);
     ASSERT(memcmp(f0.data, lastpx, lastlen) != 0);
@@ -1395,19 +1278,17 @@ static void test_issue17_product_cache_bounded(void)
     server sv;
     start_server_args(&sv, NULL, 1);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "");
+    uint32_t h = hello_open(&c, sv.port, "ann");
     long before = rss_kb(sv.pid);
     for (int i = 0; i < 40; i++) {
         uint32_t s = subscribe(&c, h, WIRE_CONTENT_HEMOGLOBIN, WIRE_ENC_F32, 1024, 1024 - i, 60);
         frame f;
-        ASSERT_EQ_INT(next_frame(&c, s, &f, 30000), 1);
+        EXPECT_FRAME(&c, s, &f, 30000);
         ASSERT_EQ_INT(f.f.height, 1024 - i);
         free(f.data);
         wire_msg m = { .type = WIRE_UNSUBSCRIBE };
         m.u.unsubscribe.handle = s;
-        uint32_t id = cl_send(&c, &m);
-        EXPECT_REPLY(&c, WIRE_OK, id);
+        EXPECT_REPLY_TO(&c, cl_send(&c, &m), WIRE_OK);
     }
     long after = rss_kb(sv.pid);
     printf("product cache: RSS %ld -> %ld KiB after 40 cycles of 4 MiB frames\n", before, after);
@@ -1453,9 +1334,8 @@ static void test_issue17_fd_reserve_sends_limit(void)
 {
     raise_nofile(4096);
     srvtest_nofile = 96;
-    const char *extra[] = { "--max-connections", "1000", NULL };
     server sv;
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--max-connections", "1000");
     static client cs[120];
     int welcomed = 0, limited = 0, silent = 0;
     for (int i = 0; i < 120; i++) {
@@ -1511,9 +1391,8 @@ static void upload_named(client *c, const char *name, int expect_code)
  * reload past --stale-upload; names starting with '.' are refused. */
 static void test_issue17_upload_not_mistaken_for_temporary(void)
 {
-    const char *extra[] = { "--stale-upload", "1", NULL };
     server sv;
-    start_server_args(&sv, extra, 0);
+    start_server_with(&sv, 0, "--stale-upload", "1");
     client c;
     hello(&c, sv.port);
     upload_named(&c, "take.exr.tmp.2", 0);
@@ -1535,14 +1414,6 @@ static void test_issue17_upload_not_mistaken_for_temporary(void)
     stop_server(&sv);
 }
 
-static void write_bytes(const char *path, const void *p, size_t n)
-{
-    FILE *f = fopen(path, "wb");
-    ASSERT(f);
-    ASSERT_EQ_INT(fwrite(p, 1, n, f), n);
-    fclose(f);
-}
-
 /* 5. A NUL (or any control byte) in the tokens file, or a token shorter
  * than the minimum, stops the server with exit 1 naming file:line. */
 static void test_issue17_tokens_file_hostile_bytes(void)
@@ -1558,7 +1429,7 @@ static void test_issue17_tokens_file_hostile_bytes(void)
         { nul, sizeof nul - 1, ":2:" }, { ctl, sizeof ctl - 1, ":1:" }, { shrt, sizeof shrt - 1, ":2:" },
     };
     for (int i = 0; i < 3; i++) {
-        write_bytes(tok, bad[i].p, bad[i].n);
+        test_write_file(tok, bad[i].p, bad[i].n);
         snprintf(cmd, sizeof cmd, "timeout 10 %s --subjects %s --listen 127.0.0.1:0 --tokens %s 2>&1", bin,
                  subjects_dir, tok);
         ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 1);
@@ -1570,9 +1441,6 @@ static void test_issue17_tokens_file_hostile_bytes(void)
 
 /* 6. SET_STATE on an unknown handle with 1000 entries: existence before
  * limits, so NOT_FOUND, not LIMIT. */
-static void put16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
-static void put32(uint8_t *p, uint32_t v) { for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i)); }
-static void putf(uint8_t *p, float f) { uint32_t v; memcpy(&v, &f, 4); put32(p, v); }
 
 static void test_issue17_set_state_check_order(void)
 {

@@ -15,28 +15,6 @@
 /* ------------------------------------------------------------------ */
 /* Helpers                                                             */
 
-static int wait_log(const server *sv, const char *needle, int ms)
-{
-    for (int i = 0; i < ms / 20; i++) {
-        if (log_contains(sv, needle)) return 1;
-        usleep(20000);
-    }
-    return log_contains(sv, needle);
-}
-
-static int listed(client *c, const char *name)
-{
-    wire_msg m = { .type = WIRE_LIST };
-    uint32_t id = cl_send(c, &m);
-    EXPECT_REPLY(c, WIRE_SUBJECTS, id);
-    wire_subjects_iter it;
-    wire_subject_info e;
-    wire_subjects_iter_init(&it, &c->m.u.subjects);
-    int found = 0;
-    while (wire_subjects_next(&it, &e) == 1) found |= wire_str_eq(e.name, name);
-    return found;
-}
-
 static size_t file_bytes(const char *path, uint8_t **out)
 {
     FILE *f = fopen(path, "rb");
@@ -48,14 +26,6 @@ static size_t file_bytes(const char *path, uint8_t **out)
     ASSERT_EQ_INT(fread(*out, 1, (size_t)n, f), (size_t)n);
     fclose(f);
     return (size_t)n;
-}
-
-static void write_bytes(const char *path, const uint8_t *p, size_t n)
-{
-    FILE *f = fopen(path, "wb");
-    ASSERT(f);
-    ASSERT_EQ_INT(fwrite(p, 1, n, f), n);
-    fclose(f);
 }
 
 /* ------------------------------------------------------------------ */
@@ -72,15 +42,15 @@ static void test_reload_keeps_half_copied_subject(void)
     start_server_args(&sv, NULL, 1);
     client c;
     hello(&c, sv.port);
-    ASSERT(listed(&c, "hero"));
+    ASSERT(subject_listed(&c, "hero"));
     char path[800];
     snprintf(path, sizeof path, "%s/hero.exr", subjects_dir);
     uint8_t *whole;
     size_t n = file_bytes(path, &whole);
-    write_bytes(path, whole, n / 2); /* the copy in progress */
+    test_write_file(path, whole, n / 2); /* the copy in progress */
     kill(sv.pid, SIGHUP);
     ASSERT(wait_log(&sv, "reloaded", 10000));
-    ASSERT(listed(&c, "hero"));
+    ASSERT(subject_listed(&c, "hero"));
     ASSERT(log_contains(&sv, "refused the new hero.exr"));
     ASSERT(log_contains(&sv, "still serving the loaded \"hero\""));
     uint32_t h = do_open(&c, "hero", "");
@@ -93,7 +63,7 @@ static void test_reload_keeps_half_copied_subject(void)
     ASSERT_EQ_INT(scrape(sv.mport, "blush_subjects_skipped_total"), 1);
     ASSERT_EQ_INT(scrape(sv.mport, "blush_reloads_total{result=\"done\"}"), 1);
     /* The copy completes: the next reload reads it, nothing kept. */
-    write_bytes(path, whole, n);
+    test_write_file(path, whole, n);
     free(whole);
     char bo[800];
     snprintf(bo, sizeof bo, "%s/bo.exr", subjects_dir);
@@ -104,11 +74,11 @@ static void test_reload_keeps_half_copied_subject(void)
     for (int i = 0; i < 250 && scrape(sv.mport, "blush_reloads_total{result=\"done\"}") < 2; i++) usleep(20000);
     ASSERT_EQ_INT(scrape(sv.mport, "blush_reloads_total{result=\"done\"}"), 2);
     ASSERT_EQ_INT(scrape(sv.mport, "blush_subjects_kept_total"), 1);
-    ASSERT(listed(&c, "hero"));
-    ASSERT(!listed(&c, "bo")); /* removed, not unreadable: gone */
+    ASSERT(subject_listed(&c, "hero"));
+    ASSERT(!subject_listed(&c, "bo")); /* removed, not unreadable: gone */
     cl_close(&c);
     stop_server(&sv);
-    write_bytes(bo, bo_bytes, bn);
+    test_write_file(bo, bo_bytes, bn);
     free(bo_bytes);
     unlink(path);
 }
@@ -369,7 +339,7 @@ static void test_upload_unlike_skin_warns(void)
     ASSERT_EQ_INT(scrape(sv.mport, "blush_uploads_unlike_skin_total"), 1);
     ASSERT(log_contains(&sv, "the neutral of \"pasted\" does not look like skin in UV layout: 50.0 %"));
     ASSERT(log_contains(&sv, "docs/CAPTURE.md"));
-    ASSERT(listed(&c, "pasted")); /* a warning, not a refusal */
+    ASSERT(subject_listed(&c, "pasted")); /* a warning, not a refusal */
     /* The client: the same check before sending. */
     rig_map hm;
     rig_error err;

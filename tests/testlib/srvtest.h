@@ -1,8 +1,13 @@
 /* srvtest.h — blushd as a black box for test programs: synthetic subjects,
- * starting and stopping the server process, a blocking v1 client with
- * EXPECT_REPLY/EXPECT_ERROR, frames, RSS and /metrics scraping. Shared by
- * tests/integration/test_server.c, test_livelink_server.c and tests/hostile/; every helper is
- * static (each program uses a subset), so unused ones are not warnings. */
+ * starting and stopping the server process, a blocking v1 client that
+ * speaks the wire (cl_*, hello/login, do_open, send_state, subscribe), the
+ * expectations a case is made of (EXPECT_REPLY/EXPECT_ERROR, their _TO
+ * forms that send and expect in one line, pre_welcome/expect_answer for
+ * raw bytes, expect_closed), the frame wait (EXPECT_FRAME, DROP_FRAME),
+ * hand-written bytes (put16 ... frame_msg), RSS, logs and /metrics. Shared
+ * by the server tests in tests/integration/ and by tests/hostile/, so that
+ * each case reads as its case alone; every helper is static (each program
+ * uses a subset), so unused ones are not warnings. */
 #ifndef BLUSH_SRVTEST_H
 #define BLUSH_SRVTEST_H
 
@@ -189,6 +194,10 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
 }
 
 static void start_server(server *sv) { start_server_args(sv, NULL, 0); }
+/* start_server_args with the extra arguments in place:
+ * start_server_with(&sv, 0, "--max-handles", "3"). */
+#define start_server_with(sv, metrics, ...) \
+    start_server_args(sv, (const char *const[]){ __VA_ARGS__, NULL }, metrics)
 
 /* Waits for exit; returns the exit status or -1. */
 static int wait_exit(pid_t pid, int timeout_ms)
@@ -318,6 +327,23 @@ static int cl_reply(client *c, int timeout_ms)
     }
 }
 
+/* Reads until EOF or timeout_ms of silence into buf (NUL-terminated, at
+ * most cap - 1 bytes): an HTTP answer, or what a server says before it
+ * closes. Returns the byte count. */
+static size_t cl_read_all(client *c, char *buf, size_t cap, int timeout_ms)
+{
+    size_t n = 0;
+    while (n < cap - 1) {
+        struct pollfd p = { c->fd, POLLIN, 0 };
+        if (poll(&p, 1, timeout_ms) <= 0) break;
+        ssize_t k = recv(c->fd, buf + n, cap - 1 - n, 0);
+        if (k <= 0) break;
+        n += (size_t)k;
+    }
+    buf[n] = 0;
+    return n;
+}
+
 #define EXPECT_REPLY(c, typ, idv) do { \
     int _r = cl_reply(c, 5000); \
     if (_r != 1) test_fail_at(__FILE__, __LINE__, "no reply (rc %d), wanted %s", _r, wire_type_name(typ)); \
@@ -332,6 +358,19 @@ static int cl_reply(client *c, int timeout_ms)
     if ((c)->m.u.error.code != (codev)) test_fail_at(__FILE__, __LINE__, "error %s (%.*s), wanted %s", \
         wire_code_name((c)->m.u.error.code), (c)->m.u.error.message.len, (c)->m.u.error.message.ptr, wire_code_name(codev)); \
     } while (0)
+
+/* The reply to what `sent` sends: `sent` is an expression that sends one
+ * request and yields its id (cl_send, send_state, subscribe_req ...), so a
+ * request and the answer it must get read as one line. */
+#define EXPECT_REPLY_TO(c, sent, typ) do { uint32_t _sent = (sent); EXPECT_REPLY(c, typ, _sent); } while (0)
+#define EXPECT_ERROR_TO(c, sent, codev) do { uint32_t _sent = (sent); EXPECT_ERROR(c, codev, _sent); } while (0)
+
+/* Sends m under a fresh id (m may have been sent before). */
+static uint32_t cl_request(client *c, wire_msg *m)
+{
+    m->id = 0;
+    return cl_send(c, m);
+}
 
 /* Expects EOF (after any messages) within timeout. */
 static void expect_closed(client *c, int timeout_ms)
@@ -360,14 +399,52 @@ static int hello_as(client *c, int port, const char *token)
 
 static void hello(client *c, int port) { ASSERT_EQ_INT(hello_as(c, port, "any"), WIRE_ROLE_OPERATOR); }
 
+/* Connected and past WELCOME with token `tok`, which must give `role`. */
+static void login(client *c, int port, const char *tok, int role) { ASSERT_EQ_INT(hello_as(c, port, tok), role); }
+
+/* Closes with a RST instead of a FIN (an abrupt peer). */
+static void reset_close(client *c)
+{
+    struct linger l = { 1, 0 };
+    setsockopt(c->fd, SOL_SOCKET, SO_LINGER, &l, sizeof l);
+    cl_close(c);
+}
+
 static uint32_t do_open(client *c, const char *subject, const char *instance)
 {
     wire_msg m = { .type = WIRE_OPEN };
     m.u.open.subject = wire_cstr(subject);
     m.u.open.instance = wire_cstr(instance);
-    uint32_t id = cl_send(c, &m);
-    EXPECT_REPLY(c, WIRE_OPENED, id);
+    EXPECT_REPLY_TO(c, cl_send(c, &m), WIRE_OPENED);
     return c->m.u.opened.handle;
+}
+
+/* c past WELCOME as operator with `subject` open (its private instance);
+ * returns the handle. */
+static uint32_t hello_open(client *c, int port, const char *subject)
+{
+    hello(c, port);
+    return do_open(c, subject, "");
+}
+
+/* A case's usual start: blushd with the defaults, then hello_open. */
+static uint32_t start_open(server *sv, client *c, const char *subject)
+{
+    start_server(sv);
+    return hello_open(c, sv->port, subject);
+}
+
+/* Whether LIST on c names `name`. */
+static int subject_listed(client *c, const char *name)
+{
+    wire_msg m = { .type = WIRE_LIST };
+    EXPECT_REPLY_TO(c, cl_send(c, &m), WIRE_SUBJECTS);
+    wire_subjects_iter it;
+    wire_subject_info e;
+    wire_subjects_iter_init(&it, &c->m.u.subjects);
+    int found = 0;
+    while (wire_subjects_next(&it, &e) == 1) found |= wire_str_eq(e.name, name);
+    return found;
 }
 
 static uint32_t send_state(client *c, uint32_t handle, uint32_t seq, float g, int n, const char **names,
@@ -416,6 +493,26 @@ static void ping_ok(client *c)
     ASSERT(c->m.u.pong.server_time > 0);
 }
 
+/* Sends raw bytes b on c, then wants ERROR `code` with `id`; then a close
+ * when `closes`, else the connection still answers a PING. */
+static void expect_answer(client *c, const uint8_t *b, size_t n, int code, uint32_t id, int closes)
+{
+    send_raw(c, b, n);
+    EXPECT_ERROR(c, code, id);
+    if (closes) expect_closed(c, 3000);
+    else ping_ok(c);
+}
+
+/* Raw bytes b as a fresh connection's first words: ERROR `code` with `id`,
+ * then a close. */
+static void pre_welcome(const server *sv, const uint8_t *b, size_t n, int code, uint32_t id)
+{
+    client c;
+    cl_connect(&c, sv->port);
+    expect_answer(&c, b, n, code, id, 1);
+    cl_close(&c);
+}
+
 /* The next FRAME of `stream`, copied out. */
 typedef struct frame {
     wire_frame f;
@@ -438,6 +535,16 @@ static int next_frame(client *c, uint32_t stream, frame *out, int timeout_ms)
     }
 }
 
+/* The frame wait: the next FRAME of `stream` into *out (the caller frees
+ * out->data), or the case fails at the caller's line. */
+#define EXPECT_FRAME(c, stream, out, timeout_ms) do { \
+    int _fr = next_frame(c, stream, out, timeout_ms); \
+    if (_fr != 1) test_fail_at(__FILE__, __LINE__, "no FRAME of stream %u within %d ms (rc %d)", \
+        (unsigned)(stream), (int)(timeout_ms), _fr); } while (0)
+/* Waits for the next FRAME of `stream` and drops it. */
+#define DROP_FRAME(c, stream, timeout_ms) do { frame _drop; EXPECT_FRAME(c, stream, &_drop, timeout_ms); \
+    free(_drop.data); } while (0)
+
 /* The whole /metrics answer (status line, head and text), in a static
  * buffer that the next call reuses. */
 static char *scrape_all(int mport)
@@ -447,15 +554,7 @@ static char *scrape_all(int mport)
     cl_connect(&m, mport);
     const char *req = "GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n";
     send_raw(&m, req, strlen(req));
-    size_t n = 0;
-    for (;;) {
-        struct pollfd p = { m.fd, POLLIN, 0 };
-        if (poll(&p, 1, 3000) <= 0) break;
-        ssize_t k = recv(m.fd, body + n, sizeof body - 1 - n, 0);
-        if (k <= 0) break;
-        n += (size_t)k;
-    }
-    body[n] = 0;
+    cl_read_all(&m, body, sizeof body, 3000);
     cl_close(&m);
     ASSERT_STR_CONTAINS(body, "HTTP/1.1 200 OK");
     return body;
@@ -479,16 +578,7 @@ static int http_exchange(int port, const char *req, char *body, size_t cap, int 
     client m;
     cl_connect(&m, port);
     if (req && *req) send(m.fd, req, strlen(req), MSG_NOSIGNAL);
-    size_t n = 0;
-    for (;;) {
-        struct pollfd p = { m.fd, POLLIN, 0 };
-        if (poll(&p, 1, timeout_ms) <= 0) break;
-        ssize_t k = recv(m.fd, body + n, cap - 1 - n, 0);
-        if (k <= 0) break;
-        n += (size_t)k;
-        if (n == cap - 1) break;
-    }
-    body[n] = 0;
+    size_t n = cl_read_all(&m, body, cap, timeout_ms);
     cl_close(&m);
     if (n == 0) return -1;
     int code = 0;
@@ -534,6 +624,37 @@ static int log_contains(const server *sv, const char *needle)
     while (!found && fgets(line, sizeof line, f)) found = strstr(line, needle) != NULL;
     fclose(f);
     return found;
+}
+
+/* Waits up to ms for a line in the server's log (a reload runs on a job
+ * thread). */
+static int wait_log(const server *sv, const char *needle, int ms)
+{
+    for (int i = 0; i < ms / 20; i++) {
+        if (log_contains(sv, needle)) return 1;
+        usleep(20000);
+    }
+    return log_contains(sv, needle);
+}
+
+/* ------------------------------------------------------------------ */
+/* Bytes by hand (cases that send what the codec would refuse to write)  */
+
+static size_t put16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); return 2; }
+static size_t put32(uint8_t *p, uint32_t v) { for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i)); return 4; }
+static size_t putf(uint8_t *p, float f) { uint32_t v; memcpy(&v, &f, 4); return put32(p, v); }
+static size_t putstr(uint8_t *p, const char *s, size_t n) { put16(p, (uint16_t)n); memcpy(p + 2, s, n); return 2 + n; }
+static size_t putcstr(uint8_t *p, const char *s) { return putstr(p, s, strlen(s)); }
+
+/* A v1 header in front of payload p (already at out + 12); the whole
+ * message's length. */
+static size_t frame_msg(uint8_t *out, uint16_t type, uint16_t flags, uint32_t id, size_t plen)
+{
+    put32(out, (uint32_t)plen);
+    put16(out + 4, type);
+    put16(out + 6, flags);
+    put32(out + 8, id);
+    return 12 + plen;
 }
 
 #pragma GCC diagnostic pop

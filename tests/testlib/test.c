@@ -115,11 +115,19 @@ static int read_port(const char *path)
     return p;
 }
 
-static double now_ms(void)
+double test_now_ms(void)
 {
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
     return (double)t.tv_sec * 1e3 + (double)t.tv_nsec / 1e6;
+}
+
+void test_write_file_at(const char *file, int line, const char *path, const void *p, size_t n)
+{
+    FILE *f = fopen(path, "wb");
+    if (!f) test_fail_at(file, line, "cannot write %s: %s", path, strerror(errno));
+    size_t w = fwrite(p, 1, n, f);
+    if (fclose(f) != 0 || w != n) test_fail_at(file, line, "short write to %s: %zu of %zu bytes", path, w, n);
 }
 
 void test_blushd_start_at(const char *file, int line, test_blushd *d, const test_blushd_spec *spec)
@@ -169,7 +177,7 @@ void test_blushd_start_at(const char *file, int line, test_blushd *d, const test
     d->pid = pid;
 
     int timeout_ms = spec->timeout_ms > 0 ? spec->timeout_ms : 10000;
-    double end = now_ms() + timeout_ms;
+    double end = test_now_ms() + timeout_ms;
     for (;;) {
         int port = read_port(portfile), up = port >= 0;
         for (int i = 0; up && i < nmore; i++) {
@@ -191,7 +199,7 @@ void test_blushd_start_at(const char *file, int line, test_blushd *d, const test
             test_fail_at(file, line, "blushd died of signal %d before writing its port (log %s)",
                          WIFSIGNALED(st) ? WTERMSIG(st) : 0, d->log);
         }
-        if (now_ms() > end) break;
+        if (test_now_ms() > end) break;
         usleep(10000);
     }
     kill(pid, SIGKILL);
@@ -206,7 +214,7 @@ int test_blushd_stop(test_blushd *d, int sig, int timeout_ms)
 {
     if (d->pid <= 0) return -3;
     kill(d->pid, sig);
-    double end = now_ms() + timeout_ms;
+    double end = test_now_ms() + timeout_ms;
     int st = 0, rc = -2;
     for (;;) {
         pid_t r = waitpid(d->pid, &st, WNOHANG);
@@ -218,7 +226,7 @@ int test_blushd_stop(test_blushd *d, int sig, int timeout_ms)
             rc = -3; /* not a child of this process (reaped already) */
             break;
         }
-        if (now_ms() > end) {
+        if (test_now_ms() > end) {
             kill(d->pid, SIGKILL);
             waitpid(d->pid, NULL, 0);
             break;

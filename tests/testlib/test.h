@@ -40,6 +40,12 @@ const char *test_bin_path(const char *prog, char *buf, size_t len);
 int test_run_cmd(const char *cmd, char *out, size_t outlen);
 /* Prints the last max_lines lines of a file (a server's log) to stderr. */
 void test_print_tail(const char *path, int max_lines);
+/* Writes n bytes to path (created or truncated); fails the case if it
+ * cannot. */
+void test_write_file_at(const char *file, int line, const char *path, const void *p, size_t n);
+#define test_write_file(path, p, n) test_write_file_at(__FILE__, __LINE__, (path), (p), (n))
+/* The monotonic clock in milliseconds: for elapsed times within a case. */
+double test_now_ms(void);
 
 /* blushd as a child of the test case. It is started with --port-file and a
  * listener on port 0 (or a unix: path), and counts as up once the port file
