@@ -79,6 +79,7 @@ find_library(EGL_LIB EGL REQUIRED)
 find_library(OPENGL_LIB OpenGL REQUIRED)
 find_library(ASSIMP_LIB assimp REQUIRED)
 
+add_subdirectory(arkit)
 add_subdirectory(rig)
 add_subdirectory(skin)
 add_subdirectory(face)

@@ -25,6 +25,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "arkit.h"
 #include "rig.h"
 
 #ifdef __cplusplus
@@ -211,13 +212,12 @@ void face_figure1_states(const rig_subject *s, rig_state out[5]);
 
 /* ---- arkit: face-tracking curves → geometry (arkit.c) ---- */
 /* The 61 curves of Live Link Face in its packet order: 0-51 ARKit
- * coefficients in [0, 1], 52-60 head and eye rotations in radians
- * (data/livelink README; the wire codec's wire_curve_names is the same
- * list). Curves take precedence over the emotion table for the geometry:
+ * coefficients in [0, 1], 52-60 head and eye rotations in radians; their
+ * names are arkit.h's arkit_curve_names, the table the wire codec uses
+ * too. Curves take precedence over the emotion table for the geometry:
  * with curves, the expression blend shapes come from them alone. */
-#define FACE_ARKIT_NCURVES 61
-#define FACE_ARKIT_SHAPE_CURVES 52
-extern const char *const face_arkit_curve_names[FACE_ARKIT_NCURVES];
+#define FACE_ARKIT_NCURVES ARKIT_NCURVES
+#define FACE_ARKIT_SHAPE_CURVES ARKIT_SHAPE_CURVES
 /* Index by exact name, or RIG_ENOTFOUND. */
 int face_arkit_index(const char *name);
 /* Blend-shape weights (nweights >= mesh->nshapes) from curves[0..51]

@@ -16,30 +16,10 @@
 
 #include "face_internal.h"
 
-/* Live Link Face's order (data/livelink README); the wire codec has the
- * same list (protocol/, which render does not link), a test holds them
- * equal. */
-const char *const face_arkit_curve_names[FACE_ARKIT_NCURVES] = {
-    "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft",
-    "eyeSquintLeft", "eyeWideLeft", "eyeBlinkRight", "eyeLookDownRight", "eyeLookInRight",
-    "eyeLookOutRight", "eyeLookUpRight", "eyeSquintRight", "eyeWideRight", "jawForward",
-    "jawLeft", "jawRight", "jawOpen", "mouthClose", "mouthFunnel",
-    "mouthPucker", "mouthLeft", "mouthRight", "mouthSmileLeft", "mouthSmileRight",
-    "mouthFrownLeft", "mouthFrownRight", "mouthDimpleLeft", "mouthDimpleRight", "mouthStretchLeft",
-    "mouthStretchRight", "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper",
-    "mouthPressLeft", "mouthPressRight", "mouthLowerDownLeft", "mouthLowerDownRight", "mouthUpperUpLeft",
-    "mouthUpperUpRight", "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft",
-    "browOuterUpRight", "cheekPuff", "cheekSquintLeft", "cheekSquintRight", "noseSneerLeft",
-    "noseSneerRight", "tongueOut", "headYaw", "headPitch", "headRoll",
-    "leftEyeYaw", "leftEyePitch", "leftEyeRoll", "rightEyeYaw", "rightEyePitch",
-    "rightEyeRoll",
-};
-
 int face_arkit_index(const char *name)
 {
-    for (int i = 0; i < FACE_ARKIT_NCURVES; i++)
-        if (!strcmp(name, face_arkit_curve_names[i])) return i;
-    return RIG_ENOTFOUND;
+    int i = name ? arkit_curve_index(name, strlen(name)) : -1;
+    return i >= 0 ? i : RIG_ENOTFOUND;
 }
 
 int face_arkit_shape_weights(const face_mesh *m, const float *curves, float *weights, int nweights, char *err,
@@ -52,11 +32,11 @@ int face_arkit_shape_weights(const face_mesh *m, const float *curves, float *wei
         float v = curves[c];
         if (!isfinite(v) || v < 0.0f || v > 1.0f)
             return face__err(err, errlen, RIG_ERANGE, "arkit: curve %s is %g, not in [0, 1]",
-                            face_arkit_curve_names[c], (double)v);
+                            arkit_curve_names[c], (double)v);
         if (v == 0.0f) continue;
         const face_mesh_arkit *e = NULL;
         for (int k = 0; k < m->narkit; k++)
-            if (!strcmp(m->arkit[k].name, face_arkit_curve_names[c])) e = &m->arkit[k];
+            if (!strcmp(m->arkit[k].name, arkit_curve_names[c])) e = &m->arkit[k];
         if (!e) continue; /* the mesh has no shape for it (tongueOut) */
         for (int s = 0; s < e->nshapes; s++)
             if (e->shape[s] >= 0 && e->shape[s] < m->nshapes) weights[e->shape[s]] = v;
@@ -72,7 +52,7 @@ int face_arkit_head(const float *curves, float ypr[3], char *err, size_t errlen)
         float v = curves[FACE_ARKIT_SHAPE_CURVES + i];
         if (!isfinite(v) || fabsf(v) > (float)M_PI)
             return face__err(err, errlen, RIG_ERANGE, "arkit: %s is %g rad, not within ±pi",
-                            face_arkit_curve_names[FACE_ARKIT_SHAPE_CURVES + i], (double)v);
+                            arkit_curve_names[FACE_ARKIT_SHAPE_CURVES + i], (double)v);
         ypr[i] = v;
     }
     return 0;
@@ -228,7 +208,7 @@ int face_arkit_take_load(const char *path, double fps, face_arkit_take *out, cha
                 if (ok) ok = ci < FACE_ARKIT_SHAPE_CURVES ? v >= 0 && v <= 1 : fabs(v) <= M_PI;
                 if (!ok) {
                     rc = face__err(err, errlen, RIG_ERANGE, "%s:%d: %s = \"%s\" is not a number in %s", path, lineno,
-                                  face_arkit_curve_names[ci], tok, ci < FACE_ARKIT_SHAPE_CURVES ? "[0, 1]" : "[-pi, pi]");
+                                  arkit_curve_names[ci], tok, ci < FACE_ARKIT_SHAPE_CURVES ? "[0, 1]" : "[-pi, pi]");
                     goto done;
                 }
                 row[ci] = (float)v;

@@ -46,6 +46,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "arkit.h"
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -489,10 +491,12 @@ void wire_put_f32s(uint8_t *dst, const float *src, size_t n);
 /* The 61 curves of Live Link Face, in its packet order (data/livelink
  * README): 0-51 ARKit blend-shape coefficients in [0, 1], 52-60 head and
  * eye rotations in radians within [-pi, pi]. SET_CURVES names them;
- * STATE lists them in this order. */
-#define WIRE_NCURVES 61
-#define WIRE_CURVE_SHAPES 52 /* 0..51 are coefficients, 52.. rotations */
-extern const char *const wire_curve_names[WIRE_NCURVES];
+ * STATE lists them in this order. The table is arkit.h's (arkit/), the
+ * one the face module names curves by too; these are the codec's names
+ * for it. */
+#define WIRE_NCURVES ARKIT_NCURVES
+#define WIRE_CURVE_SHAPES ARKIT_SHAPE_CURVES
+#define wire_curve_names arkit_curve_names
 /* Index of a curve by exact (case-sensitive) name, or -1. */
 int wire_curve_index(wire_str name);
 /* 1 when v is finite and in the curve's range. */

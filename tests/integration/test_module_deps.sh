@@ -10,14 +10,15 @@ import os, re, sys
 src = sys.argv[1]
 # folder -> (its public headers, the folders it may include)
 modules = {
+    'arkit':    ({'arkit.h'}, set()),
     'rig':      ({'rig.h'}, set()),
     'skin':     ({'skin.h'}, {'rig'}),
-    'face':     ({'face.h'}, {'rig'}),
-    'protocol': ({'wire.h', 'ws.h'}, set()),
-    'render':   ({'rnd.h'}, {'rig', 'skin', 'face'}),
-    'client':   ({'blush_client.h'}, {'protocol', 'rig'}),
-    'server':   (set(), {'rig', 'skin', 'face', 'protocol', 'render'}),
-    'tools':    (set(), {'rig', 'skin', 'face', 'render'}),
+    'face':     ({'face.h'}, {'rig', 'arkit'}),
+    'protocol': ({'wire.h', 'ws.h'}, {'arkit'}),
+    'render':   ({'rnd.h'}, {'arkit', 'rig', 'skin', 'face'}),
+    'client':   ({'blush_client.h'}, {'arkit', 'protocol', 'rig'}),
+    'server':   (set(), {'arkit', 'rig', 'skin', 'face', 'protocol', 'render'}),
+    'tools':    (set(), {'arkit', 'rig', 'skin', 'face', 'render'}),
 }
 # Every header of the tree, to know which folder a quoted include comes from.
 owner = {}

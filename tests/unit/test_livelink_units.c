@@ -118,14 +118,19 @@ static void test_recording_errors(void)
     ASSERT_EQ_INT(blush_client_recording_load("/nonexistent/x.gesichter", &r, &err), BLUSH_CLIENT_EIO);
 }
 
-static void test_curve_tables_agree(void)
+/* The one curve table (arkit.h), looked up through each module's door. */
+static void test_curve_names_and_ranges(void)
 {
-    for (int i = 0; i < WIRE_NCURVES; i++) {
-        ASSERT_STR_EQ(face_arkit_curve_names[i], wire_curve_names[i]);
+    for (int i = 0; i < ARKIT_NCURVES; i++) {
+        ASSERT_EQ_INT(arkit_curve_index(arkit_curve_names[i], strlen(arkit_curve_names[i])), i);
         ASSERT_EQ_INT(wire_curve_index(wire_cstr(wire_curve_names[i])), i);
         ASSERT_EQ_INT(face_arkit_index(wire_curve_names[i]), i);
     }
-    ASSERT_EQ_INT(FACE_ARKIT_NCURVES, WIRE_NCURVES);
+    ASSERT_STR_EQ(arkit_curve_names[17], "jawOpen");
+    ASSERT_STR_EQ(arkit_curve_names[ARKIT_SHAPE_CURVES], "headYaw");
+    ASSERT_EQ_INT(arkit_curve_index("jawOpenX", 7), 17); /* a length, not a NUL, ends the name */
+    ASSERT_EQ_INT(arkit_curve_index("jawOpen", 6), -1);
+    ASSERT_EQ_INT(face_arkit_index("nope"), RIG_ENOTFOUND);
     ASSERT_EQ_INT(wire_curve_index(wire_cstr("JawOpen")), -1); /* case matters on the wire */
     ASSERT(wire_curve_value_valid(17, 1.0f));
     ASSERT(!wire_curve_value_valid(17, 1.0001f));
@@ -414,7 +419,7 @@ static void test_geometry_follows_curves(void)
 static const test_case cases[] = {
     TEST(test_parse_recording),
     TEST(test_recording_errors),
-    TEST(test_curve_tables_agree),
+    TEST(test_curve_names_and_ranges),
     TEST(test_emotion_map),
     TEST(test_take_parsers),
     TEST(test_geometry_follows_curves),
