@@ -13,7 +13,7 @@ void face_shapes_to_curves(const face_mesh *m, const float *w, float curves[FACE
     for (int a = 0; a < FACE_ARKIT_NCURVES; a++) curves[a] = 0;
     for (int a = 0; a < FACE_ARKIT_SHAPE_CURVES; a++)
         for (int j = 0; j < m->narkit; j++) {
-            if (strcmp(m->arkit[j].name, face_arkit_curve_names[a]) || !m->arkit[j].nshapes) continue;
+            if (strcmp(m->arkit[j].name, arkit_curve_names[a]) || !m->arkit[j].nshapes) continue;
             double s = 0;
             for (int k = 0; k < m->arkit[j].nshapes; k++) s += w[m->arkit[j].shape[k]];
             curves[a] = (float)(s / m->arkit[j].nshapes);

@@ -2498,8 +2498,8 @@ int rnd_renderer_export_mesh(rnd_renderer *r, rnd_mesh_export *out, char *err, s
     for (int c = 0; c < FACE_ARKIT_SHAPE_CURVES; c++) {
         const face_mesh_arkit *e = NULL;
         for (int q = 0; q < m->narkit; q++)
-            if (!strcmp(m->arkit[q].name, face_arkit_curve_names[c])) e = &m->arkit[q];
-        jb(&b, "%s{\"curve\":\"%s\",\"shapes\":[", c ? "," : "", face_arkit_curve_names[c]);
+            if (!strcmp(m->arkit[q].name, arkit_curve_names[c])) e = &m->arkit[q];
+        jb(&b, "%s{\"curve\":\"%s\",\"shapes\":[", c ? "," : "", arkit_curve_names[c]);
         for (int s = 0; e && s < e->nshapes; s++) jb(&b, "%s%d", s ? "," : "", e->shape[s]);
         jb(&b, "]}");
     }

@@ -89,6 +89,8 @@ static void test_reload_keeps_half_copied_subject(void)
 /* 1100 idle connections on --metrics (cap 16, 5 s timeout): /healthz and
  * /metrics are answered 200 every time, because the oldest idle
  * connection is closed to make room; the closes are counted and logged. */
+static double metric_value(const char *body, const char *key);
+
 static void test_healthz_served_through_idle_flood(void)
 {
     raise_nofile(4096);
@@ -111,10 +113,21 @@ static void test_healthz_served_through_idle_flood(void)
             fds[j] = open_nonblocking(sv.mport);
         }
     }
-    long evicted = scrape(sv.mport, "blush_metrics_evicted_total");
+    /* The last idle connections may still be completing their handshakes
+     * (a SYN the full backlog dropped is sent again after a second), so
+     * the scrape gets a second try on a new connection when the first
+     * one saw no answer at all; a 503 or a wrong page still fails. */
+    static char page[1 << 17];
+    int code = -1;
+    for (int t = 0; t < 3 && code == -1; t++) {
+        code = http_exchange(sv.mport, "GET /metrics HTTP/1.0\r\n\r\n", page, sizeof page, 3000);
+        if (code == -1) usleep(500000);
+    }
+    ASSERT_EQ_INT(code, 200);
+    long evicted = (long)metric_value(page, "blush_metrics_evicted_total");
     printf("flood: %ld idle metrics connections closed to serve new ones\n", evicted);
     ASSERT_GT(evicted, 160); /* the kernel backlog holds back part of the flood */
-    ASSERT_LT(scrape(sv.mport, "blush_metrics_connections"), 18);
+    ASSERT_LT(metric_value(page, "blush_metrics_connections"), 18);
     ASSERT(log_contains(&sv, "closed the oldest idle one"));
     /* A protocol client is unaffected. */
     client c;
