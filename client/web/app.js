@@ -691,6 +691,31 @@ function takeCsv(r) {
   return [head.join(','), ...r.rows.map((row) => row.map((v) => (typeof v === 'number' ? +v.toFixed(6) : v)).join(','))].join('\n') + '\n';
 }
 
+// Neutral calibration of a Live Link rig (operator): the actor holds a
+// rest face while the page counts CALIBRATE_S down, then the server takes
+// the mean of that span of the actor's packets as the rest pose
+// (docs/PROTOCOL.md, CALIBRATE), as `blush-client livelink calibrate` does.
+const CALIBRATE_S = 2;
+async function calibrateNeutral() {
+  const btn = $('calibrate'), note = $('calibrate-note');
+  if (!S.handle || !canOperate()) { note.textContent = 'Only an operator can calibrate.'; return; }
+  btn.disabled = true;
+  const handle = S.handle;
+  try {
+    for (let left = CALIBRATE_S; left > 0; left--) {
+      note.textContent = `Hold a neutral face… ${left} s`;
+      await new Promise((r) => setTimeout(r, 1000));
+    }
+    if (S.handle !== handle) throw new Error('another rig was opened meanwhile');
+    await request((id) => W.calibrate(id, handle, 1, CALIBRATE_S));
+    note.textContent = `Calibrated: the rest pose is the mean of the last ${CALIBRATE_S} s of the actor's curves.`;
+  } catch (e) {
+    note.textContent = `Not calibrated: ${friendly(e)}`;
+  } finally {
+    btn.disabled = false;
+  }
+}
+
 function toggleRecord() {
   const btn = $('record');
   if (!S.recording) {
@@ -837,6 +862,7 @@ function drawColourBar() {
 $('connect-form').addEventListener('submit', (e) => { e.preventDefault(); connect(); });
 $('disconnect').addEventListener('click', disconnect);
 $('record').addEventListener('click', toggleRecord);
+$('calibrate').addEventListener('click', () => { calibrateNeutral(); });
 $('subject').addEventListener('change', () => { S.subject = $('subject').value; });
 $('open').addEventListener('click', () => {
   const inst = $('instance').value.trim();

@@ -35,7 +35,7 @@ function webgl2() {
     return '';
   } catch (e) { return `WebGL2 failed: ${e.message}`; }
 }
-const noGl = R.want === 'server' ? 'server frames asked for (?render=server)' : webgl2();
+const noGl = R.want === 'server' ? 'asked for with ?render=server' : webgl2();
 if (noGl) R.reason = noGl;
 
 // ---- the page's parts (made here so index.html stays as it is) ----

@@ -225,6 +225,29 @@ test('sliders follow STATE; face tracking shows; a take is recorded', async () =
   assert.equal(await o.inputValue('#w-anger'), '1');
   assert.equal(await o.evaluate(() => window.blushViewer.weights.happiness || 0), 0, 'nothing derived became the operator\'s');
   await v.screenshot({ path: join(ARTIFACTS, 'viewer-livelink.png') });
+  // Neutral calibration from the page: refused for a viewer, taken for the
+  // operator while the actor's packets arrive, refused once they stop.
+  await v.click('#calibrate');
+  await v.waitForFunction(() => document.getElementById('calibrate-note').textContent.includes('Only an operator'));
+  const { spawn } = await import('node:child_process');
+  // --loop moves the frame numbers on after its first pass, which the
+  // server drops as older than the smile just sent (same phone, same frames).
+  const sender = spawn(process.env.BLUSH_CLIENT, ['livelink', 'send', process.env.BLUSH_RECORDING, '--to', process.env.BLUSH_LIVELINK,
+    '--rate', '60', '--loop', '--quiet'], { stdio: 'inherit' });
+  const stopped = new Promise((r) => sender.on('exit', r));
+  await o.waitForTimeout(1500);
+  await o.click('#calibrate');
+  await o.waitForFunction(() => /^(Calibrated|Not calibrated)/.test(document.getElementById('calibrate-note').textContent),
+    null, { timeout: 15000 });
+  sender.kill('SIGTERM');
+  await stopped;
+  const calNote = await o.textContent('#calibrate-note');
+  assert.match(calNote, /^Calibrated: the rest pose is the mean of the last 2 s/, calNote);
+  await o.waitForTimeout(2500); // no packets for over 2 s now
+  await o.click('#calibrate');
+  await o.waitForFunction(() => document.getElementById('calibrate-note').textContent.startsWith('Not calibrated'),
+    null, { timeout: 15000 });
+  assert.match(await o.textContent('#calibrate-note'), /no Live Link curves in the last 2 s/);
   const download = v.waitForEvent('download');
   await v.click('#record');
   const dl = await download;
