@@ -104,7 +104,14 @@ static void test_healthz_served_through_idle_flood(void)
     usleep(300000);
     char body[4096];
     for (int i = 0; i < 5; i++) {
-        int code = http_exchange(sv.mport, "GET /healthz HTTP/1.0\r\n\r\n", body, sizeof body, 3000);
+        /* -1 is no answer at all: the kernel's accept queue overflowed under
+         * the burst and reset the probe before blushd saw it (a probe
+         * retries as a kubelet's does). A 503 or any other answer fails. */
+        int code = -1;
+        for (int t = 0; t < 4 && code == -1; t++) {
+            if (t) usleep(300000);
+            code = http_exchange(sv.mport, "GET /healthz HTTP/1.0\r\n\r\n", body, sizeof body, 3000);
+        }
         if (code != 200) test_fail_at(__FILE__, __LINE__, "try %d: /healthz answered %d under the flood: %s", i, code, body);
         /* More idle ones arrive between probes. */
         for (int k = 0; k < 40; k++) {
