@@ -43,7 +43,7 @@ if(GIT_FOUND)
 endif()
 set_source_files_properties(metrics.c PROPERTIES COMPILE_DEFINITIONS "BLUSH_GIT_COMMIT=\"${BLUSH_GIT_COMMIT}\"")
 target_include_directories(srv PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(srv PUBLIC rig wire PkgConfig::LIBUV PkgConfig::PNG PkgConfig::TURBOJPEG PkgConfig::NATS Threads::Threads m)
+target_link_libraries(srv PUBLIC rig face wire PkgConfig::LIBUV PkgConfig::PNG PkgConfig::TURBOJPEG PkgConfig::NATS Threads::Threads m)
 # The renderer is always built (the configure fails without EGL/GL).
 target_link_libraries(srv PUBLIC rnd)
 

@@ -7,14 +7,13 @@
  * whole prototype gives 1, half of it about 0.5; negative weights inhibit
  * (a lowered brow says fear rather than surprise). The table is data: the
  * built-in one below has the same rows as data/emotion_map.csv (a unit test
- * holds them equal), and --emotion-map replaces it. */
-#include <errno.h>
-#include <math.h>
+ * holds them equal), and --emotion-map replaces it, read by face's reader
+ * of that CSV (the one `blush infer` uses too). */
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "emotion.h"
+#include "face.h"
 #include "net.h"
 
 /* The blood response follows the expression within about a tenth of a
@@ -96,79 +95,24 @@ void srv_emotion_map_default(srv_emotion_map *out)
                        builtin[i].w, err, sizeof err);
 }
 
+/* The CSV is read by face's reader (face_emotion_csv_read: header, fields,
+ * emotion, curve and weight checked); this row adds what the server keeps:
+ * the action unit and one term per curve. */
+static int map_row(void *ctx, const char *emotion, const char *au, int curve, float w, char *msg, size_t msglen)
+{
+    srv_emotion_map *m = ctx;
+    if (strlen(au) >= sizeof m->e[0].term[0].au) {
+        snprintf(msg, msglen, "action unit \"%s\" is longer than %zu bytes", au, sizeof m->e[0].term[0].au - 1);
+        return RIG_EFORMAT;
+    }
+    return add_term(m, emotion, au, curve, w, msg, msglen) < 0 ? RIG_ERANGE : 0;
+}
+
 int srv_emotion_map_load(const char *path, srv_emotion_map *out, char *err, size_t errlen)
 {
     memset(out, 0, sizeof *out);
     out->tau_s = EMOTION_TAU_DEFAULT_S;
-    FILE *f = fopen(path, "r");
-    if (!f) {
-        snprintf(err, errlen, "%s: %s", path, strerror(errno));
-        return SRV_EFAIL;
-    }
-    char line[512], msg[256];
-    int lineno = 0, header = 0, rc = 0;
-    while (fgets(line, sizeof line, f)) {
-        lineno++;
-        size_t n = strlen(line);
-        if (n == sizeof line - 1 && line[n - 1] != '\n') {
-            snprintf(err, errlen, "%s:%d: line longer than %zu bytes", path, lineno, sizeof line - 2);
-            rc = SRV_EFAIL;
-            break;
-        }
-        while (n && (line[n - 1] == '\n' || line[n - 1] == '\r' || line[n - 1] == ' ')) line[--n] = 0;
-        if (n == 0 || line[0] == '#') continue;
-        char *fields[5] = { 0 };
-        int nf = 0;
-        for (char *p = line, *tok; nf < 5 && (tok = strsep(&p, ",")) != NULL;) fields[nf++] = tok;
-        if (nf != 4) {
-            snprintf(err, errlen, "%s:%d: expected 4 fields (emotion,au,curve,weight), got %d", path, lineno, nf);
-            rc = SRV_EFAIL;
-            break;
-        }
-        if (!header) {
-            header = 1;
-            if (!strcmp(fields[0], "emotion") && !strcmp(fields[2], "curve")) continue;
-            snprintf(err, errlen, "%s:%d: the first row must be the header emotion,au,curve,weight", path, lineno);
-            rc = SRV_EFAIL;
-            break;
-        }
-        if (!rig_basis_name_valid(fields[0])) {
-            snprintf(err, errlen, "%s:%d: emotion \"%s\" is not a basis name ([a-z0-9_]{1,31})", path, lineno,
-                     fields[0]);
-            rc = SRV_EFAIL;
-            break;
-        }
-        if (strlen(fields[1]) >= sizeof out->e[0].term[0].au) {
-            snprintf(err, errlen, "%s:%d: action unit \"%s\" is longer than 7 bytes", path, lineno, fields[1]);
-            rc = SRV_EFAIL;
-            break;
-        }
-        int c = wire_curve_index(wire_cstr(fields[2]));
-        if (c < 0 || c >= WIRE_CURVE_SHAPES) {
-            snprintf(err, errlen, "%s:%d: \"%s\" is not one of the 52 ARKit blend-shape curves", path, lineno,
-                     fields[2]);
-            rc = SRV_EFAIL;
-            break;
-        }
-        char *end = NULL;
-        errno = 0;
-        double w = strtod(fields[3], &end);
-        if (end == fields[3] || *end || errno || !isfinite(w) || w < -1.0 || w > 1.0) {
-            snprintf(err, errlen, "%s:%d: weight \"%s\" is not a number in [-1, 1]", path, lineno, fields[3]);
-            rc = SRV_EFAIL;
-            break;
-        }
-        if (add_term(out, fields[0], fields[1], c, (float)w, msg, sizeof msg) < 0) {
-            snprintf(err, errlen, "%s:%d: %s", path, lineno, msg);
-            rc = SRV_EFAIL;
-            break;
-        }
-    }
-    if (rc == 0 && ferror(f)) {
-        snprintf(err, errlen, "%s: read error", path);
-        rc = SRV_EFAIL;
-    }
-    fclose(f);
+    int rc = face_emotion_csv_read(path, map_row, out, err, errlen) < 0 ? SRV_EFAIL : 0;
     for (int i = 0; rc == 0 && i < out->n; i++)
         if (out->e[i].positive <= 0) {
             snprintf(err, errlen, "%s: emotion \"%s\" has no positive weight", path, out->e[i].name);

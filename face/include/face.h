@@ -353,6 +353,16 @@ typedef struct face_emotion_table {
     float curve_weight[FACE_EMOTION_MAX][FACE_ARKIT_SHAPE_CURVES];
     float positive[FACE_EMOTION_MAX];
 } face_emotion_table;
+/* The one reader of that CSV, for this table and for blushd's (which keeps
+ * terms and action units): checks the header, the field count, the
+ * emotion (a basis name), the curve (one of the FACE_ARKIT_SHAPE_CURVES)
+ * and the weight (in [-1, 1]), then hands each row to `row`. A row
+ * function returns 0, or a negative RIG_E* code with a message in msg,
+ * which the reader prefixes with file:line. Errors name file and line; a
+ * file without a row after its header is fine here (callers say). */
+typedef int (*face_emotion_row_fn)(void *ctx, const char *emotion, const char *au, int curve, float weight,
+                                   char *msg, size_t msglen);
+int face_emotion_csv_read(const char *path, face_emotion_row_fn row, void *ctx, char *err, size_t errlen);
 int face_emotion_table_load(const char *path, face_emotion_table *out, char *err, size_t errlen);
 /* out[e] for each of the table's emotions, in table order. */
 void face_emotion_eval(const face_emotion_table *t, const float curves[FACE_ARKIT_NCURVES], float *out);

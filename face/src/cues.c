@@ -20,12 +20,11 @@ void face_shapes_to_curves(const face_mesh *m, const float *w, float curves[FACE
         }
 }
 
-int face_emotion_table_load(const char *path, face_emotion_table *out, char *err, size_t errlen)
+int face_emotion_csv_read(const char *path, face_emotion_row_fn row, void *ctx, char *err, size_t errlen)
 {
-    memset(out, 0, sizeof *out);
     FILE *f = fopen(path, "r");
     if (!f) return face__err(err, errlen, RIG_EIO, "%s: %s", path, strerror(errno));
-    char line[512];
+    char line[512], msg[256];
     int lineno = 0, header = 0, rc = 0;
     while (fgets(line, sizeof line, f)) {
         lineno++;
@@ -47,45 +46,69 @@ int face_emotion_table_load(const char *path, face_emotion_table *out, char *err
         if (!header) {
             header = 1;
             if (!strcmp(fields[0], "emotion") && !strcmp(fields[2], "curve")) continue;
-            rc = face__err(err, errlen, RIG_EFORMAT, "%s:%d: the first row must be emotion,au,curve,weight", path,
-                           lineno);
+            rc = face__err(err, errlen, RIG_EFORMAT, "%s:%d: the first row must be the header emotion,au,curve,weight",
+                           path, lineno);
             break;
         }
         if (!rig_basis_name_valid(fields[0])) {
-            rc = face__err(err, errlen, RIG_EFORMAT, "%s:%d: emotion \"%s\" is not a basis name", path, lineno,
-                           fields[0]);
+            rc = face__err(err, errlen, RIG_EFORMAT, "%s:%d: emotion \"%s\" is not a basis name ([a-z0-9_]{1,31})",
+                           path, lineno, fields[0]);
             break;
         }
         int c = face_arkit_index(fields[2]);
         if (c < 0 || c >= FACE_ARKIT_SHAPE_CURVES) {
-            rc = face__err(err, errlen, RIG_EFORMAT, "%s:%d: \"%s\" is not an ARKit blend-shape curve", path, lineno,
-                           fields[2]);
+            rc = face__err(err, errlen, RIG_EFORMAT, "%s:%d: \"%s\" is not one of the %d ARKit blend-shape curves",
+                           path, lineno, fields[2], FACE_ARKIT_SHAPE_CURVES);
             break;
         }
         char *end;
         errno = 0;
         double w = strtod(fields[3], &end);
+        /* !(w >= -1 && w <= 1) is also true for NaN. */
         if (end == fields[3] || *end || errno || !(w >= -1 && w <= 1)) {
             rc = face__err(err, errlen, RIG_EFORMAT, "%s:%d: weight \"%s\" is not a number in [-1, 1]", path, lineno,
                            fields[3]);
             break;
         }
-        int e;
-        for (e = 0; e < out->n; e++)
-            if (!strcmp(out->name[e], fields[0])) break;
-        if (e == out->n) {
-            if (out->n >= FACE_EMOTION_MAX) {
-                rc = face__err(err, errlen, RIG_ERANGE, "%s:%d: more than %d emotions", path, lineno, FACE_EMOTION_MAX);
-                break;
-            }
-            snprintf(out->name[e], sizeof out->name[e], "%s", fields[0]);
-            out->n++;
+        msg[0] = 0;
+        int r = row(ctx, fields[0], fields[1], c, (float)w, msg, sizeof msg);
+        if (r < 0) {
+            rc = face__err(err, errlen, r, "%s:%d: %s", path, lineno, msg);
+            break;
         }
-        out->curve_weight[e][c] += (float)w;
-        if (w > 0) out->positive[e] += (float)w;
     }
+    if (rc == 0 && ferror(f)) rc = face__err(err, errlen, RIG_EIO, "%s: read error", path);
     fclose(f);
     if (rc == 0 && !header) rc = face__err(err, errlen, RIG_EFORMAT, "%s: no rows", path);
+    return rc;
+}
+
+/* face_emotion_table_load's row: a curve named twice in one emotion adds
+ * up (the dense table has one weight per curve). */
+static int table_row(void *ctx, const char *emotion, const char *au, int curve, float w, char *msg, size_t msglen)
+{
+    (void)au;
+    face_emotion_table *t = ctx;
+    int e;
+    for (e = 0; e < t->n; e++)
+        if (!strcmp(t->name[e], emotion)) break;
+    if (e == t->n) {
+        if (t->n >= FACE_EMOTION_MAX) {
+            snprintf(msg, msglen, "more than %d emotions", FACE_EMOTION_MAX);
+            return RIG_ERANGE;
+        }
+        snprintf(t->name[e], sizeof t->name[e], "%s", emotion);
+        t->n++;
+    }
+    t->curve_weight[e][curve] += w;
+    if (w > 0) t->positive[e] += w;
+    return 0;
+}
+
+int face_emotion_table_load(const char *path, face_emotion_table *out, char *err, size_t errlen)
+{
+    memset(out, 0, sizeof *out);
+    int rc = face_emotion_csv_read(path, table_row, out, err, errlen);
     if (rc < 0) memset(out, 0, sizeof *out);
     return rc;
 }

@@ -3,7 +3,7 @@
 # this order from the bottom up; a file may include headers of its own layer
 # or lower ones, never a higher one, and the headers include each other
 # without a cycle. From other folders only their one public header may be
-# included (rig.h, wire.h, rnd.h). The graph is printed, one edge a line,
+# included (rig.h, face.h, wire.h, rnd.h). The graph is printed, one edge a line,
 # for docs/ARCHITECTURE.md and the closing note. A new server file must be
 # given a layer here (the test fails for a file it does not know).
 # $1 = build bin dir (unused), $2 = source root.
@@ -54,7 +54,7 @@ layer = {
     "server.h": "server", "server.c": "server", "metrics.c": "server",
     "main.c": "main",
 }
-public = {"rig.h", "wire.h", "rnd.h"}
+public = {"rig.h", "face.h", "wire.h", "rnd.h"}
 rank = {n: i for i, n in enumerate(order)}
 fail = 0
 edges = []
