@@ -260,6 +260,10 @@ int skin_unmix_photo(const skin_lut *lut, const float *rgb, int w, int h, rig_po
  * an 8-bit PNG or a JPEG (.jpg/.jpeg, TurboJPEG; both sRGB-decoded).
  * *rgb is malloc'd, 3·w·h interleaved. */
 int skin_read_rgb_image(const char *path, float **rgb, int *w, int *h, rig_error *err);
+/* True when path ends in ext (lower case, with its dot), ignoring the
+ * path's case: ".exr" matches "A.EXR". The test skin_read_rgb_image picks
+ * its reader by; callers that treat an EXR differently ask the same. */
+int skin_path_has_ext(const char *path, const char *ext);
 
 #ifdef __cplusplus
 }

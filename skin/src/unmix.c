@@ -658,14 +658,14 @@ done:
     return rc;
 }
 
-static int ends_with(const char *s, const char *suf)
+int skin_path_has_ext(const char *path, const char *ext)
 {
-    size_t a = strlen(s), b = strlen(suf);
+    size_t a = strlen(path), b = strlen(ext);
     if (a < b) return 0;
     for (size_t i = 0; i < b; i++) {
-        char x = s[a - b + i];
+        char x = path[a - b + i];
         if (x >= 'A' && x <= 'Z') x = (char)(x - 'A' + 'a');
-        if (x != suf[i]) return 0;
+        if (x != ext[i]) return 0;
     }
     return 1;
 }
@@ -727,7 +727,7 @@ int skin_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error
 {
     *out = NULL;
     *w = *h = 0;
-    if (ends_with(path, ".exr")) {
+    if (skin_path_has_ext(path, ".exr")) {
         rig_channel_req req[3] = { { "R", 0, 0, 0 }, { "G", 0, 0, 0 }, { "B", 0, 0, 0 } };
         rig_map m[3];
         memset(m, 0, sizeof m);
@@ -747,8 +747,8 @@ int skin_read_rgb_image(const char *path, float **out, int *w, int *h, rig_error
         for (int c = 0; c < 3; c++) rig_map_free(&m[c]);
         return rc;
     }
-    if (ends_with(path, ".jpg") || ends_with(path, ".jpeg")) return read_jpeg(path, out, w, h, err);
-    if (!ends_with(path, ".png"))
+    if (skin_path_has_ext(path, ".jpg") || skin_path_has_ext(path, ".jpeg")) return read_jpeg(path, out, w, h, err);
+    if (!skin_path_has_ext(path, ".png"))
         return rig_error_set(err, RIG_EINVAL, "%s: expected a .png, .jpg/.jpeg or .exr file", path);
     png_image img;
     memset(&img, 0, sizeof img);

@@ -13,18 +13,6 @@
 
 const char *const cap_region_names[CAP_NREGIONS] = { "forehead", "cheeks", "nose", "lips", "chin" };
 
-static int ends_with(const char *s, const char *suf)
-{
-    size_t a = strlen(s), b = strlen(suf);
-    if (a < b) return 0;
-    for (size_t i = 0; i < b; i++) {
-        char x = s[a - b + i];
-        if (x >= 'A' && x <= 'Z') x = (char)(x - 'A' + 'a');
-        if (x != suf[i]) return 0;
-    }
-    return 1;
-}
-
 /* Reads the whole file (photos are small next to the 64 MiB bound). */
 static int slurp(const char *path, uint8_t **data, size_t *len, char *err, size_t elen)
 {
@@ -169,7 +157,7 @@ int cap_read_photo(const char *path, float **rgb, int *w, int *h, char *err, siz
     if (rc < 0) return rc;
     if (n >= 8 && !memcmp(d, "\x89PNG\r\n\x1a\n", 8)) rc = check_png(path, d, n, err, elen);
     else if (n >= 2 && d[0] == 0xFF && d[1] == 0xD8) rc = check_jpeg(path, d, n, err, elen);
-    else if (!ends_with(path, ".exr")) {
+    else if (!skin_path_has_ext(path, ".exr")) {
         snprintf(err, elen, "%s: not a PNG, JPEG or OpenEXR file (by its first bytes)", path);
         rc = RIG_EFORMAT;
     }

@@ -294,18 +294,6 @@ static double region_median(const region *r, int nr, const char *name, int w, in
     return m % 2 ? scratch[m / 2] : 0.5 * (scratch[m / 2 - 1] + scratch[m / 2]);
 }
 
-static int ends_with_ci(const char *s, const char *suf)
-{
-    size_t a = strlen(s), b = strlen(suf);
-    if (a < b) return 0;
-    for (size_t i = 0; i < b; i++) {
-        char x = s[a - b + i];
-        if (x >= 'A' && x <= 'Z') x = (char)(x - 'A' + 'a');
-        if (x != suf[i]) return 0;
-    }
-    return 1;
-}
-
 static void json_num(const char *key, double v, int comma)
 {
     if (isfinite(v)) printf("\"%s\":%.6g%s", key, v, comma ? "," : "");
@@ -437,7 +425,7 @@ int cli_unmix_main(int argc, char **argv)
     if (want_chart && calibrate < 0) calibrate = 0;
     /* A photo is lit and white-balanced by a camera; an EXR is taken as
      * calibrated albedo (the paper's cross-polarised capture). */
-    int photo = !ends_with_ci(in, ".exr");
+    int photo = !skin_path_has_ext(in, ".exr");
     skin_unmix_photo_opts po = { calibrate >= 0 ? calibrate : photo, shading >= 0 ? shading : photo,
                                 blur >= 0 ? (int)blur : photo, { gains[0], gains[1], gains[2] }, exposure, mask_de,
                                 cli_progress_cb, NULL };
