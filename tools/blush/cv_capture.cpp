@@ -13,24 +13,9 @@
 #include <vector>
 
 #include "face_detect.h"
+#include "cv_guard.hpp"
 
-namespace {
-
-template <typename F> int guarded(const char *what, char *err, size_t elen, F &&f)
-{
-    try {
-        return f();
-    } catch (const cv::Exception &e) {
-        std::snprintf(err, elen, "%s: OpenCV: %s", what, e.what());
-    } catch (const std::bad_alloc &) {
-        std::snprintf(err, elen, "%s: out of memory", what);
-    } catch (...) {
-        std::snprintf(err, elen, "%s: unexpected exception", what);
-    }
-    return -1;
-}
-
-} // namespace
+using blush_cv::guarded;
 
 struct cv_video {
     cv::VideoCapture cap;

@@ -11,22 +11,11 @@
 #include <new>
 
 #include "cv_chart.h"
+#include "cv_guard.hpp"
+
+using blush_cv::guarded;
 
 namespace {
-
-template <typename F> int guarded(const char *what, char *err, size_t elen, F &&f)
-{
-    try {
-        return f();
-    } catch (const cv::Exception &e) {
-        std::snprintf(err, elen, "%s: OpenCV: %s", what, e.what());
-    } catch (const std::bad_alloc &) {
-        std::snprintf(err, elen, "%s: out of memory", what);
-    } catch (...) {
-        std::snprintf(err, elen, "%s: unexpected exception", what);
-    }
-    return -1;
-}
 
 double srgb_encode(double v)
 {
