@@ -44,6 +44,6 @@ grep -qx 'demo: BLUSH_DEMO_MODE=bogus: expected timeline or livelink' "$T/m.err"
 ! grep -q 'command not found' "$T/m.err" || fail "demo.sh: command not found"
 rc=0
 bash "$SRC/scripts/run-demo.sh" bogus >"$T/r.out" 2>"$T/r.err" || rc=$?
-[ "$rc" = 2 ] && grep -q 'usage: run-demo.sh \[timeline|livelink\]' "$T/r.err" ||
+[ "$rc" = 2 ] && grep -q 'usage: run-demo.sh \[timeline|livelink|capture\]' "$T/r.err" ||
     { cat "$T/r.err"; fail "run-demo.sh bogus: rc $rc"; }
 echo "ok: a bad mode is refused by name"
