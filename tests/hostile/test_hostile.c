@@ -533,6 +533,7 @@ H(w_pipeline_without_reading)
     size_t n = 0;
     for (uint32_t i = 1; i <= 50000; i++) n += ping_bytes(B + n, i, 0);
     size_t off = 0;
+    long rss0 = rss_kb(sv->pid);
     double t0 = test_now_ms();
     /* The server stops reading once its replies back up: our writes stall
      * instead of its memory growing. */
@@ -542,8 +543,11 @@ H(w_pipeline_without_reading)
         else usleep(10000);
     }
     long rss = rss_kb(sv->pid);
-    printf("    pipelined %zu of %zu bytes unread; server RSS %ld KiB\n", off, n, rss);
-    ASSERT_LT(rss, 200 * 1024);
+    printf("    pipelined %zu of %zu bytes unread; server RSS %ld -> %ld KiB\n", off, n, rss0, rss);
+    /* Growth, not the total: the total moves with what blushd holds at
+     * start (the render assets, the sanitizer's shadow memory), which is
+     * not this case's subject. 1 MB of pings must not cost 64 MiB. */
+    ASSERT_LT(rss - rss0, 64 * 1024);
     reset_close(&c);
 }
 
@@ -1138,7 +1142,9 @@ static void reload_skips(server *sv, const char *file, const void *p, size_t n, 
     snprintf(path, sizeof path, "%s/%s", subjects_dir, file);
     if (p) test_write_file(path, p, n);
     kill(sv->pid, SIGHUP);
-    ASSERT(wait_log(sv, "reloaded 2 subjects", 5000));
+    /* A wait, not a timing check: under ASan on a loaded machine the
+     * reload job can take several seconds. */
+    ASSERT(wait_log(sv, "reloaded 2 subjects", 20000));
     ASSERT(!listed(sv, name));
     ASSERT(listed(sv, "ann"));
     unlink(path);
