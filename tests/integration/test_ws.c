@@ -121,7 +121,10 @@ static void start(server *sv, const char *max_payload)
         _exit(127);
     }
     sv->pid = pid;
-    for (int i = 0; i < 500; i++) {
+    /* Up to 30 s: with --http blushd prepares the render assets at start,
+     * which takes seconds under TSan on a loaded machine (a wait, not a
+     * timing check: an early exit fails at once). */
+    for (int i = 0; i < 3000; i++) {
         sv->port = read_port(pf);
         sv->http = read_port(hpf);
         sv->mport = read_port(mpf);
