@@ -910,8 +910,10 @@ static void test_reload_removes_stale_upload_temporaries(void)
     fclose(f);
     ASSERT_EQ_INT(utimensat(AT_FDCWD, old_tmp, times, 0), 0);
     kill(sv.pid, SIGHUP);
+    /* Up to 20 s: the reload is a job, slow under TSan on a loaded
+     * machine (a wait, not a timing check). */
     int gone = 0;
-    for (int i = 0; i < 100 && !gone; i++) {
+    for (int i = 0; i < 1000 && !gone; i++) {
         usleep(20000);
         gone = access(old_tmp, F_OK) != 0;
     }
