@@ -25,6 +25,9 @@ static void usage(FILE *f)
             "  --http ADDR         the web viewer on http://ADDR/ and WebSocket v1 on ws://ADDR/ws\n"
             "                      (same tokens, roles and limits as --listen)\n"
             "  --http-port-file FILE     write the port bound by --http to FILE\n"
+            "  --render-assets on|off    prepare the face for the page's own WebGL2 renderer\n"
+            "                      (default on; off: pages show server frames, and --http starts\n"
+            "                      at once instead of after preparing the mesh)\n"
             "  --web-root DIR      the web client's files (default: <data>/web of an installed\n"
             "                      tree, else %s/client/web; docs/FILES.md \"Data files\")\n"
             "  --livelink ADDR     receive Live Link Face (ARKit curves) on UDP ADDR, e.g. 0.0.0.0:11111\n"
@@ -84,6 +87,13 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--port-file")) cfg.port_file = v;
         else if (!strcmp(a, "--metrics-port-file")) cfg.metrics_port_file = v;
         else if (!strcmp(a, "--http")) cfg.http = v;
+        else if (!strcmp(a, "--render-assets")) {
+            if (strcmp(v, "on") && strcmp(v, "off")) {
+                fprintf(stderr, "blushd: --render-assets %s: expected on or off\n", v);
+                return 2;
+            }
+            cfg.no_render_assets = !strcmp(v, "off");
+        }
         else if (!strcmp(a, "--http-port-file")) cfg.http_port_file = v;
         else if (!strcmp(a, "--web-root")) cfg.web_root = v;
         else if (!strcmp(a, "--livelink")) cfg.livelink = v;

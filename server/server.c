@@ -489,7 +489,8 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     rc = start_listener(d, err, errlen);
     if (rc < 0) goto fail_listen;
     if (cfg->metrics && (rc = srv_metrics_start(srv, cfg->metrics, err, errlen)) < 0) goto fail_listen;
-    if (cfg->http) {
+    if (cfg->http && cfg->no_render_assets) srv_log("render assets off (--render-assets off); viewers get server frames only");
+    if (cfg->http && !cfg->no_render_assets) {
         /* The render assets the page draws the face from (docs/WEB.md
          * "Assets"). Without them the viewer shows server frames. */
         srv->web.tokens = srv->have_tokens ? &srv->tokens : NULL;

@@ -203,6 +203,7 @@ typedef struct srv_config {
     const char *name;        /* server_name in WELCOME; NULL = "blushd" */
     const char *port_file;   /* if set, the bound TCP port is written there */
     const char *http;        /* --http HOST:PORT: web client and WebSocket, or NULL */
+    int no_render_assets;    /* --render-assets off: no face for the page's own renderer */
     const char *web_root;    /* --web-root DIR; NULL = the source tree's client/web */
     const char *http_port_file;    /* the bound --http port is written there */
     const char *metrics_port_file; /* the bound --metrics port is written there */

@@ -107,7 +107,7 @@ static void start(server *sv, const char *max_payload)
     snprintf(sv->log, sizeof sv->log, "%s/blushd.log", t);
     test_bin_path("blushd", bin, sizeof bin);
     const char *argv[] = { bin, "--subjects", subj, "--tokens", tokens, "--listen", "127.0.0.1:0", "--port-file", pf,
-                           "--http", "127.0.0.1:0", "--http-port-file", hpf, "--web-root", web, "--metrics",
+                           "--http", "127.0.0.1:0", "--render-assets", "off", "--http-port-file", hpf, "--web-root", web, "--metrics",
                            "127.0.0.1:0", "--metrics-port-file", mpf, "--threads", "1", "--max-payload",
                            max_payload, "--handshake-timeout", "3000", NULL };
     fflush(NULL);

@@ -161,6 +161,9 @@ static void start_server_args(server *sv, const char *const *extra, int metrics)
         fputs("<!doctype html><title>blush</title>\n", f);
         fclose(f);
         argv[n++] = "--http"; argv[n++] = "127.0.0.1:0";
+        /* No test started here fetches the render assets, and preparing
+         * them takes seconds a start under the sanitizers. */
+        argv[n++] = "--render-assets"; argv[n++] = "off";
         argv[n++] = "--http-port-file"; argv[n++] = hpf;
         argv[n++] = "--web-root"; argv[n++] = web;
         more[nmore] = hpf; more_at[nmore++] = &sv->hport;
