@@ -25,10 +25,10 @@
 #define VIEW_TOKEN "view-token-1"
 
 typedef struct server {
-    pid_t pid;
+    test_blushd d;
+    pid_t pid; /* d.pid, for the SIGHUP case */
     int http;
     char subj[700];
-    char log[700];
 } server;
 
 static void make_subject(const char *dir, float level)
@@ -56,21 +56,11 @@ static void make_subject(const char *dir, float level)
     rig_map_free(&t1);
 }
 
-static int read_port(const char *path)
-{
-    FILE *f = fopen(path, "r");
-    if (!f) return 0;
-    int p = 0;
-    if (fscanf(f, "%d", &p) != 1) p = 0;
-    fclose(f);
-    return p;
-}
-
 static void start(server *sv)
 {
     memset(sv, 0, sizeof *sv);
     const char *t = test_tmpdir();
-    char tokens[700], hpf[700], bin[600];
+    char tokens[700], hpf[700];
     snprintf(sv->subj, sizeof sv->subj, "%s/subjects", t);
     mkdir(sv->subj, 0755);
     make_subject(sv->subj, 0.05f);
@@ -80,44 +70,17 @@ static void start(server *sv)
     fputs("viewer " VIEW_TOKEN " actor\n", f);
     fclose(f);
     snprintf(hpf, sizeof hpf, "%s/http-port", t);
-    snprintf(sv->log, sizeof sv->log, "%s/blushd.log", t);
-    test_bin_path("blushd", bin, sizeof bin);
-    const char *argv[] = { bin, "--subjects", sv->subj, "--tokens", tokens, "--listen", "127.0.0.1:0", "--http",
+    const char *args[] = { "--subjects", sv->subj, "--tokens", tokens, "--listen", "127.0.0.1:0", "--http",
                            "127.0.0.1:0", "--http-port-file", hpf, "--threads", "1", NULL };
-    fflush(NULL);
-    pid_t pid = fork();
-    ASSERT(pid >= 0);
-    if (pid == 0) {
-        prctl(PR_SET_PDEATHSIG, SIGKILL);
-        int fd = open(sv->log, O_WRONLY | O_CREAT | O_APPEND, 0644);
-        if (fd >= 0) { dup2(fd, 2); dup2(fd, 1); close(fd); }
-        execv(bin, (char *const *)argv);
-        _exit(127);
-    }
-    sv->pid = pid;
-    for (int i = 0; i < 3000; i++) {
-        sv->http = read_port(hpf);
-        if (sv->http) return;
-        int st;
-        if (waitpid(pid, &st, WNOHANG) == pid) test_fail_at(__FILE__, __LINE__, "blushd exited early (see %s)", sv->log);
-        usleep(10000);
-    }
-    test_fail_at(__FILE__, __LINE__, "blushd did not start");
+    const char *more[] = { hpf, NULL };
+    test_blushd_start(&sv->d, &(test_blushd_spec){ .args = args, .more_port_files = more, .more_ports = &sv->http });
+    sv->pid = sv->d.pid;
 }
 
 static void stop(server *sv)
 {
-    kill(sv->pid, SIGTERM);
-    for (int i = 0; i < 1000; i++) {
-        int st;
-        if (waitpid(sv->pid, &st, WNOHANG) == sv->pid) {
-            if (!WIFEXITED(st) || WEXITSTATUS(st) != 0) test_fail_at(__FILE__, __LINE__, "blushd exit %d", st);
-            return;
-        }
-        usleep(10000);
-    }
-    kill(sv->pid, SIGKILL);
-    test_fail_at(__FILE__, __LINE__, "blushd did not stop");
+    int st = test_blushd_stop(&sv->d, SIGTERM, 10000);
+    if (st != 0) test_fail_at(__FILE__, __LINE__, "blushd exit %d (log %s)", st, sv->d.log);
 }
 
 /* One request; the whole response into a malloc'd buffer (NUL after it). */
