@@ -34,6 +34,7 @@ typedef struct srv_daemon {
     int listening;
     uv_signal_t sig_hup, sig_term, sig_int;
     int reloading;
+    int signals_on;
     uv_timer_t drain_timer;
     int drain_on;
 } srv_daemon;
@@ -486,6 +487,17 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
      * listener says "listening" (the subjects are loaded by now). */
     if ((rc = srv_livelink_check(srv, err, errlen)) < 0) goto fail_emotions;
     if (srv_jobs_start(&srv->jobs, &loop, srv->lim.eval_threads, srv->lim.pool_threads, err, errlen) < 0) goto fail_jobs;
+    /* The handlers go in before the port file is written: a SIGHUP sent
+     * as soon as the port is known would otherwise meet the default
+     * action and end the daemon. libuv holds a signal until uv_run. */
+    uv_signal_init(&loop, &d->sig_hup);
+    uv_signal_init(&loop, &d->sig_term);
+    uv_signal_init(&loop, &d->sig_int);
+    d->sig_hup.data = d->sig_term.data = d->sig_int.data = d;
+    uv_signal_start(&d->sig_hup, on_signal, SIGHUP);
+    uv_signal_start(&d->sig_term, on_signal, SIGTERM);
+    uv_signal_start(&d->sig_int, on_signal, SIGINT);
+    d->signals_on = 1;
     rc = start_listener(d, err, errlen);
     if (rc < 0) goto fail_listen;
     if (cfg->metrics && (rc = srv_metrics_start(srv, cfg->metrics, err, errlen)) < 0) goto fail_listen;
@@ -510,14 +522,6 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     if ((rc = srv_livelink_start(srv, err, errlen)) < 0) goto fail_listen;
     if ((rc = srv_bus_start(srv, err, errlen)) < 0) goto fail_listen;
 
-    uv_signal_init(&loop, &d->sig_hup);
-    uv_signal_init(&loop, &d->sig_term);
-    uv_signal_init(&loop, &d->sig_int);
-    d->sig_hup.data = d->sig_term.data = d->sig_int.data = d;
-    uv_signal_start(&d->sig_hup, on_signal, SIGHUP);
-    uv_signal_start(&d->sig_term, on_signal, SIGTERM);
-    uv_signal_start(&d->sig_int, on_signal, SIGINT);
-
     uv_run(&loop, UV_RUN_DEFAULT);
     rc = 0;
     srv_log("stopped");
@@ -525,6 +529,11 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
 
 fail_listen:
     if (d->listening) uv_close(&d->listener.handle, noop_close);
+    if (d->signals_on) {
+        uv_close((uv_handle_t *)&d->sig_hup, noop_close);
+        uv_close((uv_handle_t *)&d->sig_term, noop_close);
+        uv_close((uv_handle_t *)&d->sig_int, noop_close);
+    }
     srv_metrics_close(srv);
     srv_web_close(&srv->web);
     srv_livelink_close(srv);

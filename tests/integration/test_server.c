@@ -927,6 +927,27 @@ static void test_reload_removes_stale_upload_temporaries(void)
     unlink(young_tmp);
 }
 
+/* A SIGHUP sent the moment the port file appears is a reload, not the
+ * signal's default action: --http with the render assets on is the
+ * widest window between the port file and the loop starting. */
+static void test_sighup_as_soon_as_listening(void)
+{
+    char web[700];
+    snprintf(web, sizeof web, "%s/web-sighup", test_tmpdir());
+    mkdir(web, 0755);
+    server sv;
+    start_server_with(&sv, 0, "--http", "127.0.0.1:0", "--web-root", web);
+    ASSERT_EQ_INT(kill(sv.pid, SIGHUP), 0);
+    ASSERT(wait_log(&sv, "reloaded", 30000));
+    int st;
+    ASSERT_EQ_INT(waitpid(sv.pid, &st, WNOHANG), 0); /* still running */
+    client c;
+    hello(&c, sv.port);
+    do_open(&c, "ann", "");
+    cl_close(&c);
+    stop_server(&sv);
+}
+
 static void test_sigterm_with_clients(void)
 {
     server sv;
@@ -1494,6 +1515,7 @@ static const test_case cases[] = {
     TEST(test_upload_neutral),
     TEST(test_sighup_reload_keeps_connections),
     TEST(test_reload_removes_stale_upload_temporaries),
+    TEST(test_sighup_as_soon_as_listening),
     TEST(test_sigterm_with_clients),
     TEST(test_connection_limit),
     TEST(test_render_frames),
