@@ -475,6 +475,26 @@ int wire_encode_alloc(const wire_msg *m, uint8_t **buf, size_t *len);
 int wire_frame_head(const wire_frame *f, uint8_t out[WIRE_FRAME_HEAD]);
 
 /* ------------------------------------------------------------------ */
+/* Printing and the message table                                      */
+
+/* One line for m, for logs and tests: its type, id, flags when set, then
+ * every field by PROTOCOL.md's name, lists in [...], strings quoted with
+ * non-printable bytes as \xNN, images and maps by their size only, e.g.
+ *   SET_STATE id=3 flags=0x1 handle=1 seq=9 global_scale=1 weights=[{basis="anger" weight=0.5}]
+ * Works like snprintf: writes at most cap bytes (NUL included) and returns
+ * the length the whole line needs. */
+size_t wire_print(const wire_msg *m, char *buf, size_t cap);
+/* The codec's table of message layouts (src/wire_layout.c, the one place
+ * each message is described) as JSON: {"major", "minor", "header_size",
+ * "messages": [{"type", "name", "fields": [{"name", "kind", ...}]}]}.
+ * Kinds: u8 u16 u32 u64 f32 str magic4, list (u16 count, "max", "of" the
+ * element's fields), f32s (width*height floats, "when_bit" of flags),
+ * bytes (to the end), optional (the fields after it trail, all or none).
+ * client/web/wire.js is checked against it (tests/web/wire_layout.test.mjs).
+ * Returns the length like wire_print. */
+size_t wire_layout_json(char *buf, size_t cap);
+
+/* ------------------------------------------------------------------ */
 /* Helpers for values                                                  */
 
 /* A view of a C string (strlen clamped to 65535; longer strings are refused

@@ -1,4 +1,6 @@
-/* The wire codec: parsing and encoding of PROTOCOL.md messages.
+/* The wire codec: parsing, encoding and printing of PROTOCOL.md messages.
+ * What each message holds is written once, in wire_layout.c; this file
+ * walks those rows (decode_fields, encode_fields, print_fields).
  *
  * Parsing walks the payload with a bounded reader: every field read first
  * checks that it fits in what remains, so no read ever goes past the bytes
@@ -6,8 +8,12 @@
  * "incomplete" apart: a payload is only decoded once all of it is there). */
 #include "wire.h"
 
+#include <stdarg.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include "wire_layout.h"
 
 const char *wire_strerror(int code)
 {
@@ -178,19 +184,112 @@ static int rd_count_max(rd *r, uint16_t *n, unsigned max)
     return 0;
 }
 
-static int rd_list_count(rd *r, uint16_t *n) { return rd_count_max(r, n, WIRE_LIST_MAX); }
+#define AT(base, off, T) ((T *)((base) + (off)))
 
-/* One SUBJECTS entry; used by decode (validation) and by the iterator. */
-static int rd_subject_info(rd *r, wire_subject_info *e)
+/* Bytes the fixed-size fields after an OPTIONAL marker take: the group is
+ * read only when all of them are there. */
+static size_t optional_need(const wire_layout *L, int from)
 {
-    memset(e, 0, sizeof *e);
-    e->name = rd_str(r);
-    e->width = rd_u16(r);
-    e->height = rd_u16(r);
-    int rc = rd_list_count(r, &e->nb);
-    if (rc < 0) return rc;
-    for (int i = 0; i < e->nb; i++) e->bases[i] = rd_str(r);
-    return r->bad ? WIRE_EMALFORMED : 0;
+    size_t n = 0;
+    for (int i = from; i < L->nfields; i++) {
+        switch (L->f[i].kind) {
+        case WIRE_K_U8: n += 1; break;
+        case WIRE_K_U16: n += 2; break;
+        case WIRE_K_U32:
+        case WIRE_K_F32: n += 4; break;
+        case WIRE_K_U64: n += 8; break;
+        default: return n; /* a variable part: the group is its fixed head */
+        }
+    }
+    return n;
+}
+
+static uint64_t pixel_count(const wire_field *f, const uint8_t *base)
+{
+    return (uint64_t)*AT(base, f->width, const uint16_t) * *AT(base, f->height, const uint16_t);
+}
+
+static int pixels_wanted(const wire_field *f, const uint8_t *base)
+{
+    return !f->when || (*AT(base, f->when_off, const uint8_t) & f->when);
+}
+
+/* Reads L's fields into base. Returns 0, WIRE_EMALFORMED (a field runs past
+ * the payload), or WIRE_ELIMIT (a list over its capacity: that list's count
+ * is 0, the fields before it stay, so a receiver can still name the handle
+ * it was for). */
+static int decode_fields(rd *r, const wire_layout *L, uint8_t *base)
+{
+    for (int i = 0; i < L->nfields; i++) {
+        const wire_field *f = &L->f[i];
+        uint8_t *v = base + f->off;
+        switch (f->kind) {
+        case WIRE_K_U8: *(uint8_t *)v = rd_u8(r); break;
+        case WIRE_K_U16: *AT(base, f->off, uint16_t) = rd_u16(r); break;
+        case WIRE_K_U32: *AT(base, f->off, uint32_t) = rd_u32(r); break;
+        case WIRE_K_U64: *AT(base, f->off, uint64_t) = rd_u64(r); break;
+        case WIRE_K_F32: *AT(base, f->off, float) = rd_f32(r); break;
+        case WIRE_K_STR: *AT(base, f->off, wire_str) = rd_str(r); break;
+        case WIRE_K_MAGIC: {
+            const uint8_t *p = rd_bytes(r, 4);
+            if (p) memcpy(v, p, 4);
+            break;
+        }
+        case WIRE_K_LIST: {
+            uint16_t *n = AT(base, f->count, uint16_t);
+            int rc = rd_count_max(r, n, f->max);
+            if (rc < 0) { *n = 0; return rc; }
+            for (int k = 0; k < *n; k++) {
+                rc = decode_fields(r, f->elem, v + (size_t)k * f->elem->size);
+                if (rc < 0) return rc;
+            }
+            break;
+        }
+        case WIRE_K_ENTRIES: {
+            /* Every entry is validated now, so the iterator (which reads
+             * the raw view again) cannot meet bad bytes. */
+            uint16_t *n = AT(base, f->count, uint16_t);
+            *n = rd_u16(r);
+            if (r->bad) return WIRE_EMALFORMED;
+            const uint8_t *raw = r->p;
+            wire_subject_info tmp;
+            for (int k = 0; k < *n; k++) {
+                memset(&tmp, 0, sizeof tmp);
+                int rc = decode_fields(r, f->elem, (uint8_t *)&tmp);
+                if (rc < 0) { *n = 0; return rc; }
+            }
+            *AT(base, f->view, const uint8_t *) = raw;
+            *AT(base, f->len, size_t) = (size_t)(r->p - raw);
+            break;
+        }
+        case WIRE_K_PIXELS: {
+            if (!pixels_wanted(f, base)) break;
+            /* Fits size_t easily: at most 65535² × 4 < 2^34, and the payload
+             * bounds it (rd_bytes checks before any use). */
+            uint64_t bytes = pixel_count(f, base) * 4u;
+            if (r->bad || bytes > r->left) return WIRE_EMALFORMED;
+            *AT(base, f->view, const uint8_t *) = rd_bytes(r, (size_t)bytes);
+            break;
+        }
+        case WIRE_K_REST:
+            /* The tail runs to the end of the payload, so such a message
+             * can carry no trailing fields; none are defined. */
+            if (r->bad) break;
+            *AT(base, f->off, const uint8_t *) = r->p;
+            *AT(base, f->len, size_t) = r->left;
+            r->p += r->left;
+            r->left = 0;
+            break;
+        case WIRE_K_OPTIONAL:
+            /* Fewer bytes than the group needs are ignored like any
+             * unknown trailing bytes (an older or newer peer). */
+            if (r->bad || r->left < optional_need(L, i + 1)) return 0;
+            *AT(base, f->has, int) = 1;
+            break;
+        }
+        if (r->bad) return WIRE_EMALFORMED;
+    }
+    return 0;
 }
 
 int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
@@ -203,222 +302,11 @@ int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out)
     out->has_header = 1;
     rd r = { payload, h->length, 0 };
     if (h->length > 0 && !payload) return WIRE_EINVAL;
-    int rc = 0;
-
-    switch (h->type) {
-    case WIRE_HELLO: {
-        wire_hello *m = &out->u.hello;
-        const uint8_t *mg = rd_bytes(&r, 4);
-        if (mg) memcpy(m->magic, mg, 4);
-        m->major = rd_u16(&r);
-        m->minor = rd_u16(&r);
-        m->token = rd_str(&r);
-        m->client_name = rd_str(&r);
-        break;
-    }
-    case WIRE_LIST:
-    case WIRE_BYE:
-    case WIRE_OK:
-        break;
-    case WIRE_OPEN:
-        out->u.open.subject = rd_str(&r);
-        out->u.open.instance = rd_str(&r);
-        break;
-    case WIRE_CLOSE:
-        out->u.close.handle = rd_u32(&r);
-        break;
-    case WIRE_SET_STATE: {
-        wire_set_state *m = &out->u.set_state;
-        m->handle = rd_u32(&r);
-        m->seq = rd_u32(&r);
-        m->global_scale = rd_f32(&r);
-        rc = rd_list_count(&r, &m->n);
-        if (rc < 0) { m->n = 0; return rc; }
-        for (int i = 0; i < m->n; i++) {
-            m->w[i].basis = rd_str(&r);
-            m->w[i].weight = rd_f32(&r);
-        }
-        break;
-    }
-    case WIRE_SET_CURVES: {
-        wire_set_curves *m = &out->u.set_curves;
-        m->handle = rd_u32(&r);
-        m->seq = rd_u32(&r);
-        rc = rd_count_max(&r, &m->n, WIRE_CURVES_MAX);
-        if (rc < 0) { m->n = 0; return rc; }
-        for (int i = 0; i < m->n; i++) {
-            m->c[i].name = rd_str(&r);
-            m->c[i].value = rd_f32(&r);
-        }
-        break;
-    }
-    case WIRE_STATE: {
-        wire_state_msg *m = &out->u.state;
-        m->stream = rd_u32(&r);
-        m->state_seq = rd_u32(&r);
-        m->t_state = rd_u64(&r);
-        m->global_scale = rd_f32(&r);
-        rc = rd_list_count(&r, &m->n);
-        if (rc < 0) { memset(&out->u, 0, sizeof out->u); return rc; }
-        for (int i = 0; i < m->n; i++) {
-            m->w[i].basis = rd_str(&r);
-            m->w[i].weight = rd_f32(&r);
-        }
-        rc = rd_count_max(&r, &m->m, WIRE_CURVES_MAX);
-        if (rc < 0) { memset(&out->u, 0, sizeof out->u); return rc; }
-        for (int i = 0; i < m->m; i++) {
-            m->c[i].name = rd_str(&r);
-            m->c[i].value = rd_f32(&r);
-        }
-        /* 1.2: fewer than 8 bytes left are ignored like any unknown
-         * trailing bytes. */
-        if (!r.bad && r.left >= 8) {
-            m->timecode_ns = rd_u64(&r);
-            m->has_timecode = 1;
-        }
-        break;
-    }
-    case WIRE_SUBSCRIBE: {
-        wire_subscribe *m = &out->u.subscribe;
-        m->handle = rd_u32(&r);
-        m->content = rd_u8(&r);
-        m->encoding = rd_u8(&r);
-        m->width = rd_u16(&r);
-        m->height = rd_u16(&r);
-        m->max_fps = rd_u16(&r);
-        m->quality = rd_u8(&r);
-        /* Trailing camera (extension): all three or none; fewer than 12
-         * bytes left are ignored like any unknown trailing bytes. */
-        m->has_camera = 0;
-        if (!r.bad && r.left >= 12) {
-            m->yaw_deg = rd_f32(&r);
-            m->pitch_deg = rd_f32(&r);
-            m->distance = rd_f32(&r);
-            m->has_camera = 1;
-        }
-        break;
-    }
-    case WIRE_UNSUBSCRIBE:
-        out->u.unsubscribe.handle = rd_u32(&r);
-        break;
-    case WIRE_CALIBRATE:
-        out->u.calibrate.handle = rd_u32(&r);
-        out->u.calibrate.action = rd_u8(&r);
-        out->u.calibrate.seconds = rd_f32(&r);
-        break;
-    case WIRE_PING:
-        out->u.ping.client_time = rd_u64(&r);
-        break;
-    case WIRE_UPLOAD_NEUTRAL: {
-        wire_upload *m = &out->u.upload;
-        m->new_subject = rd_str(&r);
-        m->source_subject = rd_str(&r);
-        m->width = rd_u16(&r);
-        m->height = rd_u16(&r);
-        /* Fits size_t easily: at most 65535² × 4 < 2^34, and the payload
-         * itself bounds it (checked by rd_bytes before any use). */
-        uint64_t bytes = (uint64_t)m->width * m->height * 4u;
-        if (!r.bad && bytes > r.left) return WIRE_EMALFORMED;
-        m->raw = rd_bytes(&r, (size_t)bytes);
-        /* Extension: flags, then the melanin map when announced. */
-        if (!r.bad && r.left >= 1) {
-            m->has_flags = 1;
-            m->flags = rd_u8(&r);
-            if (m->flags & WIRE_UPLOAD_MELANIN) {
-                if (bytes > r.left) return WIRE_EMALFORMED;
-                m->melanin_raw = rd_bytes(&r, (size_t)bytes);
-            }
-        }
-        break;
-    }
-    case WIRE_WELCOME: {
-        wire_welcome *m = &out->u.welcome;
-        m->major = rd_u16(&r);
-        m->minor = rd_u16(&r);
-        m->server_name = rd_str(&r);
-        m->role = rd_u8(&r);
-        m->max_payload = rd_u32(&r);
-        m->max_width = rd_u16(&r);
-        m->max_height = rd_u16(&r);
-        m->max_fps = rd_u16(&r);
-        break;
-    }
-    case WIRE_SUBJECTS: {
-        wire_subjects *m = &out->u.subjects;
-        m->n = rd_u16(&r);
-        if (r.bad) return WIRE_EMALFORMED;
-        m->raw = r.p;
-        /* Validate every entry now so the iterator cannot meet bad bytes. */
-        wire_subject_info tmp;
-        for (int i = 0; i < m->n; i++) {
-            rc = rd_subject_info(&r, &tmp);
-            if (rc < 0) { m->n = 0; m->raw = NULL; return rc; }
-        }
-        m->raw_len = (size_t)(r.p - m->raw);
-        break;
-    }
-    case WIRE_OPENED: {
-        wire_opened *m = &out->u.opened;
-        m->handle = rd_u32(&r);
-        m->subject = rd_str(&r);
-        m->width = rd_u16(&r);
-        m->height = rd_u16(&r);
-        if (r.bad) return WIRE_EMALFORMED;
-        rc = rd_list_count(&r, &m->nb);
-        if (rc < 0) { m->nb = 0; return rc; }
-        for (int i = 0; i < m->nb; i++) m->bases[i] = rd_str(&r);
-        if (!r.bad && r.left >= 2) { /* extension: holders */
-            m->has_holders = 1;
-            m->holders = rd_u16(&r);
-        }
-        break;
-    }
-    case WIRE_SUBSCRIBED: {
-        wire_subscribed *m = &out->u.subscribed;
-        m->stream = rd_u32(&r);
-        m->content = rd_u8(&r);
-        m->encoding = rd_u8(&r);
-        m->width = rd_u16(&r);
-        m->height = rd_u16(&r);
-        m->max_fps = rd_u16(&r);
-        break;
-    }
-    case WIRE_FRAME: {
-        wire_frame *m = &out->u.frame;
-        m->stream = rd_u32(&r);
-        m->state_seq = rd_u32(&r);
-        m->t_state = rd_u64(&r);
-        m->t_ready = rd_u64(&r);
-        m->content = rd_u8(&r);
-        m->encoding = rd_u8(&r);
-        m->width = rd_u16(&r);
-        m->height = rd_u16(&r);
-        if (r.bad) break;
-        /* The image runs to the end of the payload, so FRAME can carry no
-         * trailing fields; none are defined. */
-        m->data = r.p;
-        m->data_len = r.left;
-        r.p += r.left;
-        r.left = 0;
-        break;
-    }
-    case WIRE_PONG:
-        out->u.pong.client_time = rd_u64(&r);
-        out->u.pong.server_time = rd_u64(&r);
-        break;
-    case WIRE_ERROR:
-        out->u.error.code = rd_u16(&r);
-        out->u.error.message = rd_str(&r);
-        break;
-    default:
-        return WIRE_ETYPE;
-    }
-    if (r.bad) {
-        /* Leave no half-decoded fields behind. */
-        memset(&out->u, 0, sizeof out->u);
-        return WIRE_EMALFORMED;
-    }
-    return 0;
+    const wire_layout *L = wire__layout(h->type);
+    if (!L) return WIRE_ETYPE;
+    int rc = decode_fields(&r, L, (uint8_t *)&out->u);
+    if (rc == WIRE_EMALFORMED) memset(&out->u, 0, sizeof out->u); /* no half-decoded fields */
+    return rc;
 }
 
 int wire_parse(const uint8_t *buf, size_t len, uint32_t max_payload,
@@ -456,7 +344,7 @@ int wire_subjects_next(wire_subjects_iter *it, wire_subject_info *out)
     memset(out, 0, sizeof *out);
     if (it->remaining == 0) return 0;
     rd r = { it->p, it->left, 0 };
-    int rc = rd_subject_info(&r, out);
+    int rc = decode_fields(&r, wire__layout(WIRE_SUBJECTS)->f[0].elem, (uint8_t *)out);
     if (rc < 0) { it->remaining = 0; return rc; }
     it->p = r.p;
     it->left = r.left;
@@ -497,195 +385,67 @@ static void wr_count(wr *w, unsigned n, unsigned max)
     wr_u16(w, (uint16_t)n);
 }
 
+/* Writes L's fields from base; a bad value sets w->err (and the caller
+ * drops the result). */
+static void encode_fields(wr *w, const wire_layout *L, const uint8_t *base)
+{
+    for (int i = 0; i < L->nfields && !w->err; i++) {
+        const wire_field *f = &L->f[i];
+        const uint8_t *v = base + f->off;
+        switch (f->kind) {
+        case WIRE_K_U8: wr_u8(w, *v); break;
+        case WIRE_K_U16: wr_u16(w, *AT(base, f->off, const uint16_t)); break;
+        case WIRE_K_U32: wr_u32(w, *AT(base, f->off, const uint32_t)); break;
+        case WIRE_K_U64: wr_u64(w, *AT(base, f->off, const uint64_t)); break;
+        case WIRE_K_F32: wr_f32(w, *AT(base, f->off, const float)); break;
+        case WIRE_K_STR: wr_str(w, *AT(base, f->off, const wire_str)); break;
+        case WIRE_K_MAGIC: wr_bytes(w, v, 4); break;
+        case WIRE_K_LIST: {
+            unsigned n = *AT(base, f->count, const uint16_t);
+            wr_count(w, n, f->max);
+            for (unsigned k = 0; k < n && k < f->max; k++) encode_fields(w, f->elem, v + (size_t)k * f->elem->size);
+            break;
+        }
+        case WIRE_K_ENTRIES: {
+            unsigned n = *AT(base, f->count, const uint16_t);
+            const uint8_t *items = *AT(base, f->off, const uint8_t *const);
+            if (n && !items) { w->err = WIRE_EINVAL; break; }
+            wr_u16(w, (uint16_t)n);
+            for (unsigned k = 0; k < n; k++) encode_fields(w, f->elem, items + (size_t)k * f->elem->size);
+            break;
+        }
+        case WIRE_K_PIXELS: {
+            if (!pixels_wanted(f, base)) break;
+            size_t count = (size_t)pixel_count(f, base);
+            const float *host = *AT(base, f->off, const float *const);
+            const uint8_t *raw = *AT(base, f->view, const uint8_t *const);
+            if (count && !host && !raw) { w->err = WIRE_EINVAL; break; }
+            if (w->p && count) {
+                if (host) wire_put_f32s(w->p + w->n, host, count);
+                else memcpy(w->p + w->n, raw, count * 4);
+            }
+            w->n += (uint64_t)count * 4;
+            break;
+        }
+        case WIRE_K_REST: {
+            const uint8_t *data = *AT(base, f->off, const uint8_t *const);
+            size_t len = *AT(base, f->len, const size_t);
+            if (len && !data) { w->err = WIRE_EINVAL; break; }
+            wr_bytes(w, data, len);
+            break;
+        }
+        case WIRE_K_OPTIONAL:
+            if (!*AT(base, f->has, const int)) return;
+            break;
+        }
+    }
+}
+
 static void wr_payload(wr *w, const wire_msg *m)
 {
-    switch (m->type) {
-    case WIRE_HELLO:
-        wr_bytes(w, m->u.hello.magic, 4);
-        wr_u16(w, m->u.hello.major);
-        wr_u16(w, m->u.hello.minor);
-        wr_str(w, m->u.hello.token);
-        wr_str(w, m->u.hello.client_name);
-        break;
-    case WIRE_LIST:
-    case WIRE_BYE:
-    case WIRE_OK:
-        break;
-    case WIRE_OPEN:
-        wr_str(w, m->u.open.subject);
-        wr_str(w, m->u.open.instance);
-        break;
-    case WIRE_CLOSE:
-        wr_u32(w, m->u.close.handle);
-        break;
-    case WIRE_SET_STATE: {
-        const wire_set_state *s = &m->u.set_state;
-        wr_u32(w, s->handle);
-        wr_u32(w, s->seq);
-        wr_f32(w, s->global_scale);
-        wr_count(w, s->n, WIRE_LIST_MAX);
-        for (int i = 0; i < s->n && i < WIRE_LIST_MAX; i++) {
-            wr_str(w, s->w[i].basis);
-            wr_f32(w, s->w[i].weight);
-        }
-        break;
-    }
-    case WIRE_SET_CURVES: {
-        const wire_set_curves *s = &m->u.set_curves;
-        wr_u32(w, s->handle);
-        wr_u32(w, s->seq);
-        wr_count(w, s->n, WIRE_CURVES_MAX);
-        for (int i = 0; i < s->n && i < WIRE_CURVES_MAX; i++) {
-            wr_str(w, s->c[i].name);
-            wr_f32(w, s->c[i].value);
-        }
-        break;
-    }
-    case WIRE_STATE: {
-        const wire_state_msg *s = &m->u.state;
-        wr_u32(w, s->stream);
-        wr_u32(w, s->state_seq);
-        wr_u64(w, s->t_state);
-        wr_f32(w, s->global_scale);
-        wr_count(w, s->n, WIRE_LIST_MAX);
-        for (int i = 0; i < s->n && i < WIRE_LIST_MAX; i++) {
-            wr_str(w, s->w[i].basis);
-            wr_f32(w, s->w[i].weight);
-        }
-        wr_count(w, s->m, WIRE_CURVES_MAX);
-        for (int i = 0; i < s->m && i < WIRE_CURVES_MAX; i++) {
-            wr_str(w, s->c[i].name);
-            wr_f32(w, s->c[i].value);
-        }
-        if (s->has_timecode) wr_u64(w, s->timecode_ns);
-        break;
-    }
-    case WIRE_SUBSCRIBE: {
-        const wire_subscribe *s = &m->u.subscribe;
-        wr_u32(w, s->handle);
-        wr_u8(w, s->content);
-        wr_u8(w, s->encoding);
-        wr_u16(w, s->width);
-        wr_u16(w, s->height);
-        wr_u16(w, s->max_fps);
-        wr_u8(w, s->quality);
-        if (s->has_camera) {
-            wr_f32(w, s->yaw_deg);
-            wr_f32(w, s->pitch_deg);
-            wr_f32(w, s->distance);
-        }
-        break;
-    }
-    case WIRE_UNSUBSCRIBE:
-        wr_u32(w, m->u.unsubscribe.handle);
-        break;
-    case WIRE_PING:
-        wr_u64(w, m->u.ping.client_time);
-        break;
-    case WIRE_CALIBRATE:
-        wr_u32(w, m->u.calibrate.handle);
-        wr_u8(w, m->u.calibrate.action);
-        wr_f32(w, m->u.calibrate.seconds);
-        break;
-    case WIRE_UPLOAD_NEUTRAL: {
-        const wire_upload *u = &m->u.upload;
-        wr_str(w, u->new_subject);
-        wr_str(w, u->source_subject);
-        wr_u16(w, u->width);
-        wr_u16(w, u->height);
-        size_t count = (size_t)u->width * u->height;
-        if (count && !u->pixels && !u->raw) { w->err = WIRE_EINVAL; break; }
-        if (w->p && count) {
-            if (u->pixels) wire_put_f32s(w->p + w->n, u->pixels, count);
-            else memcpy(w->p + w->n, u->raw, count * 4);
-        }
-        w->n += (uint64_t)count * 4;
-        if (u->has_flags) {
-            wr_u8(w, u->flags);
-            if (u->flags & WIRE_UPLOAD_MELANIN) {
-                if (count && !u->melanin && !u->melanin_raw) { w->err = WIRE_EINVAL; break; }
-                if (w->p && count) {
-                    if (u->melanin) wire_put_f32s(w->p + w->n, u->melanin, count);
-                    else memcpy(w->p + w->n, u->melanin_raw, count * 4);
-                }
-                w->n += (uint64_t)count * 4;
-            }
-        }
-        break;
-    }
-    case WIRE_WELCOME: {
-        const wire_welcome *s = &m->u.welcome;
-        wr_u16(w, s->major);
-        wr_u16(w, s->minor);
-        wr_str(w, s->server_name);
-        wr_u8(w, s->role);
-        wr_u32(w, s->max_payload);
-        wr_u16(w, s->max_width);
-        wr_u16(w, s->max_height);
-        wr_u16(w, s->max_fps);
-        break;
-    }
-    case WIRE_SUBJECTS: {
-        const wire_subjects *s = &m->u.subjects;
-        if (s->n && !s->items) { w->err = WIRE_EINVAL; break; }
-        wr_u16(w, s->n);
-        for (int i = 0; i < s->n; i++) {
-            const wire_subject_info *e = &s->items[i];
-            wr_str(w, e->name);
-            wr_u16(w, e->width);
-            wr_u16(w, e->height);
-            wr_count(w, e->nb, WIRE_LIST_MAX);
-            for (int j = 0; j < e->nb && j < WIRE_LIST_MAX; j++) wr_str(w, e->bases[j]);
-        }
-        break;
-    }
-    case WIRE_OPENED: {
-        const wire_opened *s = &m->u.opened;
-        wr_u32(w, s->handle);
-        wr_str(w, s->subject);
-        wr_u16(w, s->width);
-        wr_u16(w, s->height);
-        wr_count(w, s->nb, WIRE_LIST_MAX);
-        for (int j = 0; j < s->nb && j < WIRE_LIST_MAX; j++) wr_str(w, s->bases[j]);
-        if (s->has_holders) wr_u16(w, s->holders);
-        break;
-    }
-    case WIRE_SUBSCRIBED: {
-        const wire_subscribed *s = &m->u.subscribed;
-        wr_u32(w, s->stream);
-        wr_u8(w, s->content);
-        wr_u8(w, s->encoding);
-        wr_u16(w, s->width);
-        wr_u16(w, s->height);
-        wr_u16(w, s->max_fps);
-        break;
-    }
-    case WIRE_FRAME: {
-        const wire_frame *f = &m->u.frame;
-        if (f->data_len && !f->data) { w->err = WIRE_EINVAL; break; }
-        wr_u32(w, f->stream);
-        wr_u32(w, f->state_seq);
-        wr_u64(w, f->t_state);
-        wr_u64(w, f->t_ready);
-        wr_u8(w, f->content);
-        wr_u8(w, f->encoding);
-        wr_u16(w, f->width);
-        wr_u16(w, f->height);
-        wr_bytes(w, f->data, f->data_len);
-        break;
-    }
-    case WIRE_PONG:
-        wr_u64(w, m->u.pong.client_time);
-        wr_u64(w, m->u.pong.server_time);
-        break;
-    case WIRE_ERROR:
-        wr_u16(w, m->u.error.code);
-        wr_str(w, m->u.error.message);
-        break;
-    default:
-        w->err = WIRE_ETYPE;
-        break;
-    }
+    const wire_layout *L = wire__layout(m->type);
+    if (!L) { w->err = WIRE_ETYPE; return; }
+    encode_fields(w, L, (const uint8_t *)&m->u);
 }
 
 int wire_encode(const wire_msg *m, uint8_t *buf, size_t cap, size_t *len)
@@ -737,6 +497,124 @@ int wire_frame_head(const wire_frame *f, uint8_t out[WIRE_FRAME_HEAD])
     put16(p + 26, f->width);
     put16(p + 28, f->height);
     return 0;
+}
+
+/* ------------------------------------------------------------------ */
+/* Printing                                                            */
+
+typedef struct pbuf {
+    char *p;
+    size_t cap, n;
+} pbuf;
+
+static void pcat(pbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void pcat(pbuf *b, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    int k = vsnprintf(b->n < b->cap ? b->p + b->n : NULL, b->n < b->cap ? b->cap - b->n : 0, fmt, ap);
+    va_end(ap);
+    if (k > 0) b->n += (size_t)k;
+}
+
+/* A string as C would write it: printable ASCII as is, the rest \xNN. */
+static void print_str(pbuf *b, const char *s, size_t n)
+{
+    pcat(b, "\"");
+    for (size_t i = 0; i < n; i++) {
+        unsigned char c = (unsigned char)s[i];
+        if (c == '"' || c == '\\') pcat(b, "\\%c", c);
+        else if (c >= 0x20 && c < 0x7f) pcat(b, "%c", c);
+        else pcat(b, "\\x%02x", c);
+    }
+    pcat(b, "\"");
+}
+
+static void print_fields(pbuf *b, const wire_layout *L, const uint8_t *base, int bare);
+
+static void print_elements(pbuf *b, const wire_field *f, const uint8_t *items, unsigned n)
+{
+    int bare = f->elem->nfields == 1;
+    for (unsigned k = 0; k < n; k++) {
+        pcat(b, "%s", k ? " " : "");
+        if (!bare) pcat(b, "{");
+        print_fields(b, f->elem, items + (size_t)k * f->elem->size, bare);
+        if (!bare) pcat(b, "}");
+    }
+}
+
+/* bare: a one-field element, printed as its value alone. */
+static void print_fields(pbuf *b, const wire_layout *L, const uint8_t *base, int bare)
+{
+    for (int i = 0; i < L->nfields; i++) {
+        const wire_field *f = &L->f[i];
+        const uint8_t *v = base + f->off;
+        if (f->kind == WIRE_K_OPTIONAL) {
+            if (!*AT(base, f->has, const int)) return;
+            continue;
+        }
+        if (f->kind == WIRE_K_PIXELS && !pixels_wanted(f, base)) continue;
+        if (!bare) pcat(b, "%s%s=", i ? " " : "", f->name);
+        switch (f->kind) {
+        case WIRE_K_U8: pcat(b, "%u", (unsigned)*v); break;
+        case WIRE_K_U16: pcat(b, "%u", (unsigned)*AT(base, f->off, const uint16_t)); break;
+        case WIRE_K_U32: pcat(b, "%lu", (unsigned long)*AT(base, f->off, const uint32_t)); break;
+        case WIRE_K_U64: pcat(b, "%llu", (unsigned long long)*AT(base, f->off, const uint64_t)); break;
+        case WIRE_K_F32: pcat(b, "%.9g", (double)*AT(base, f->off, const float)); break;
+        case WIRE_K_STR: {
+            const wire_str *s = AT(base, f->off, const wire_str);
+            print_str(b, s->ptr ? s->ptr : "", s->ptr ? s->len : 0);
+            break;
+        }
+        case WIRE_K_MAGIC: print_str(b, (const char *)v, 4); break;
+        case WIRE_K_LIST: {
+            unsigned n = *AT(base, f->count, const uint16_t);
+            pcat(b, "[");
+            print_elements(b, f, v, n < f->max ? n : f->max);
+            pcat(b, "]");
+            break;
+        }
+        case WIRE_K_ENTRIES: {
+            unsigned n = *AT(base, f->count, const uint16_t);
+            const uint8_t *items = *AT(base, f->off, const uint8_t *const);
+            pcat(b, "[");
+            if (items) {
+                print_elements(b, f, items, n);
+            } else { /* decoded: the validated raw view */
+                rd r = { *AT(base, f->view, const uint8_t *const), *AT(base, f->len, const size_t), 0 };
+                wire_subject_info e;
+                for (unsigned k = 0; k < n && r.p; k++) {
+                    memset(&e, 0, sizeof e);
+                    if (decode_fields(&r, f->elem, (uint8_t *)&e) < 0) break;
+                    print_elements(b, f, (const uint8_t *)&e, 1);
+                    if (k + 1 < n) pcat(b, " ");
+                }
+            }
+            pcat(b, "]");
+            break;
+        }
+        case WIRE_K_PIXELS:
+            pcat(b, "<%llu f32>", (unsigned long long)pixel_count(f, base));
+            break;
+        case WIRE_K_REST: pcat(b, "<%zu bytes>", *AT(base, f->len, const size_t)); break;
+        }
+    }
+}
+
+size_t wire_print(const wire_msg *m, char *buf, size_t cap)
+{
+    pbuf b = { buf, cap, 0 };
+    if (cap) buf[0] = '\0';
+    pcat(&b, "%s id=%lu", wire_type_name(m->type), (unsigned long)m->id);
+    if (m->flags) pcat(&b, " flags=0x%x", (unsigned)m->flags);
+    const wire_layout *L = wire__layout(m->type);
+    if (!L) {
+        pcat(&b, " (type 0x%x)", (unsigned)m->type);
+        return b.n;
+    }
+    if (L->nfields) pcat(&b, " ");
+    print_fields(&b, L, (const uint8_t *)&m->u, 0);
+    return b.n;
 }
 
 /* ------------------------------------------------------------------ */

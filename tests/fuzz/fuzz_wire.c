@@ -1,7 +1,8 @@
 /* libFuzzer target for the wire codec: the input is a byte stream of
  * messages. Every message that parses must re-encode to exactly the bytes
  * it came from (up to ignored trailing fields), and parsing must never read
- * past the input (ASan checks that) nor disagree with itself. */
+ * past the input (ASan checks that) nor disagree with itself; printing a
+ * parsed message stays inside its buffer. */
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -74,6 +75,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             continue;
         }
         check(used >= WIRE_HEADER_SIZE && used <= size - off);
+        /* The printer walks the same table: it must agree with itself on
+         * the length whatever the buffer, and stay inside it. */
+        static char line[1 << 16];
+        char small[16];
+        size_t len = wire_print(&m, line, sizeof line);
+        check(wire_print(&m, small, sizeof small) == len);
+        check(strlen(small) == (len < sizeof small ? len : sizeof small - 1));
         reencode(&m, data + off, used);
         off += used;
     }

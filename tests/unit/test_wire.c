@@ -802,6 +802,48 @@ static void test_half(void)
     }
 }
 
+
+/* The printer walks the same table as the codec: every vector prints as
+ * PROTOCOL.md names its fields, and a short buffer still learns the
+ * length. Decoded SUBJECTS print through their raw view. */
+static void test_print(void)
+{
+    static const struct { const char *name, *line; } want[] = {
+        { "hello", "HELLO id=1 magic=\"BLSH\" major=1 minor=2 token=\"tok\" client_name=\"cli\"" },
+        { "set_state",
+          "SET_STATE id=4 flags=0x1 handle=1 seq=9 global_scale=1 weights=[{basis=\"anger\" weight=0.5} {basis=\"fear\" weight=0.25}]" },
+        { "unsubscribe", "UNSUBSCRIBE id=6 stream=7" },
+        { "upload",
+          "UPLOAD_NEUTRAL id=8 new_subject=\"b\" source_subject=\"a\" width=2 height=1 hemoglobin=<2 f32>" },
+        { "subjects",
+          "SUBJECTS id=2 subjects=[{name=\"ann\" width=64 height=32 bases=[\"anger\" \"fear\"]} {name=\"bo\" width=1 height=1 bases=[]}]" },
+        { "frame",
+          "FRAME id=5 stream=5 state_seq=9 t_state=256 t_ready=512 content=1 encoding=3 width=2 height=1 data=<2 bytes>" },
+        { "ok", "OK id=42" },
+        { "error", "ERROR id=11 code=5 message=\"no\"" },
+        { "state_timecode",
+          "STATE id=3 stream=3 state_seq=9 t_state=256 global_scale=1 weights=[{basis=\"anger\" weight=0.5} {basis=\"fear\" weight=0.25}] curves=[{curve=\"jawOpen\" value=1}] timecode_ns=20566666667" },
+    };
+    for (size_t k = 0; k < sizeof want / sizeof want[0]; k++) {
+        size_t i = 0;
+        while (i < NVEC && strcmp(vectors[i].name, want[k].name)) i++;
+        ASSERT(i < NVEC);
+        uint8_t buf[512];
+        size_t n = unhex(vectors[i].hex, buf, sizeof buf);
+        wire_msg m;
+        size_t used;
+        ASSERT_EQ_INT(wire_parse(buf, n, 1u << 20, &m, &used), 1);
+        char line[512];
+        size_t len = wire_print(&m, line, sizeof line);
+        if (strcmp(line, want[k].line))
+            test_fail_at(__FILE__, __LINE__, "%s printed\n  %s\nnot\n  %s", want[k].name, line, want[k].line);
+        ASSERT_EQ_INT(len, strlen(want[k].line));
+        char small[8];
+        ASSERT_EQ_INT(wire_print(&m, small, sizeof small), len);
+        ASSERT_EQ_INT(strlen(small), sizeof small - 1);
+    }
+}
+
 static const test_case cases[] = {
     TEST(test_vectors_whole),
     TEST(test_vectors_byte_by_byte),
@@ -814,6 +856,7 @@ static const test_case cases[] = {
     TEST(test_names),
     TEST(test_combos),
     TEST(test_half),
+    TEST(test_print),
     { 0 },
 };
 
