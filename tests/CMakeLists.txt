@@ -53,6 +53,11 @@ blush_c_test(unit test_synth blushsynth face)
 blush_c_test(unit test_timeline blush_client rig)
 blush_c_test(unit test_wire wire)
 blush_c_test(unit test_ws_codec wire)
+# wire.js against the C codec's message table (printed by wire_layout_json).
+add_executable(wire_layout_json web/wire_layout_json.c)
+target_link_libraries(wire_layout_json PRIVATE wire)
+set_target_properties(wire_layout_json PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+blush_sh_test(unit test_wire_js)
 # gl: the renderer.
 blush_c_test(gl test_capture_roundtrip cli)
 blush_c_test(gl test_render_cli cli)

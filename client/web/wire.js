@@ -3,6 +3,11 @@
 // every server message. All integers little-endian, no padding; a str is a
 // u16 byte count and UTF-8. No I/O here: app.js sends one message per
 // binary WebSocket message. Also imported by the node tests (tests/web).
+//
+// LAYOUT below is the C codec's table (protocol/src/wire_layout.c) in the
+// same words; encodeMessage() and decode() walk it, so no message is
+// written out twice. tests/web/wire_layout.test.mjs compares the two
+// tables field by field (ctest test_wire_js).
 
 export const T = Object.freeze({
   HELLO: 1, LIST: 2, OPEN: 3, CLOSE: 4, SET_STATE: 5, SUBSCRIBE: 6, UNSUBSCRIBE: 7, PING: 8,
@@ -35,6 +40,67 @@ export const ENC = Object.freeze({ F32: 1, F16: 2, U8: 3, PNG: 4, JPEG: 5, EXR: 
 export const FLAG_ACK = 1;
 export const HEADER_SIZE = 12;
 
+// Every message's payload in wire order, as protocol/src/wire_layout.c
+// describes it (wire_layout_json prints that table): field names are
+// PROTOCOL.md's; kinds u8 u16 u32 u64 f32 str magic4, list (a u16 count,
+// `max` entries at most, each `of` these fields), f32s (width*height f32,
+// `when` a flag bit is set), bytes (to the end of the payload) and
+// optional (the fields after it trail: all of them or none).
+const fld = (name, kind) => ({ name, kind });
+const u8 = (n) => fld(n, 'u8'), u16 = (n) => fld(n, 'u16'), u32 = (n) => fld(n, 'u32');
+const u64 = (n) => fld(n, 'u64'), f32 = (n) => fld(n, 'f32'), str = (n) => fld(n, 'str');
+const lst = (name, of, max) => (max === undefined ? { name, kind: 'list', of } : { name, kind: 'list', max, of });
+const optional = (name) => fld(name, 'optional');
+const LIST_MAX = 64, CURVES_MAX = 64;
+const BASIS = [str('basis')];
+const WEIGHT = [str('basis'), f32('weight')];
+const CURVE = [str('curve'), f32('value')];
+export const LAYOUT = Object.freeze([
+  { type: T.HELLO, name: 'HELLO', fields: [fld('magic', 'magic4'), u16('major'), u16('minor'), str('token'), str('client_name')] },
+  { type: T.LIST, name: 'LIST', fields: [] },
+  { type: T.OPEN, name: 'OPEN', fields: [str('subject'), str('instance')] },
+  { type: T.CLOSE, name: 'CLOSE', fields: [u32('handle')] },
+  { type: T.SET_STATE, name: 'SET_STATE', fields: [u32('handle'), u32('seq'), f32('global_scale'), lst('weights', WEIGHT, LIST_MAX)] },
+  { type: T.SUBSCRIBE, name: 'SUBSCRIBE', fields: [u32('handle'), u8('content'), u8('encoding'), u16('width'), u16('height'),
+    u16('max_fps'), u8('quality'), optional('has_camera'), f32('yaw_deg'), f32('pitch_deg'), f32('distance')] },
+  { type: T.UNSUBSCRIBE, name: 'UNSUBSCRIBE', fields: [u32('stream')] },
+  { type: T.PING, name: 'PING', fields: [u64('client_time')] },
+  { type: T.UPLOAD_NEUTRAL, name: 'UPLOAD_NEUTRAL', fields: [str('new_subject'), str('source_subject'), u16('width'), u16('height'),
+    { name: 'hemoglobin', kind: 'f32s', count: 'width*height' }, optional('has_flags'), u8('flags'),
+    { name: 'melanin', kind: 'f32s', count: 'width*height', when: { field: 'flags', bit: 2 } }] },
+  { type: T.BYE, name: 'BYE', fields: [] },
+  { type: T.SET_CURVES, name: 'SET_CURVES', fields: [u32('handle'), u32('seq'), lst('curves', CURVE, CURVES_MAX)] },
+  { type: T.CALIBRATE, name: 'CALIBRATE', fields: [u32('handle'), u8('action'), f32('seconds')] },
+  { type: T.WELCOME, name: 'WELCOME', fields: [u16('major'), u16('minor'), str('server_name'), u8('role'), u32('max_payload'),
+    u16('max_width'), u16('max_height'), u16('max_fps')] },
+  { type: T.SUBJECTS, name: 'SUBJECTS', fields: [lst('subjects', [str('name'), u16('width'), u16('height'), lst('bases', BASIS, LIST_MAX)])] },
+  { type: T.OPENED, name: 'OPENED', fields: [u32('handle'), str('subject'), u16('width'), u16('height'), lst('bases', BASIS, LIST_MAX),
+    optional('has_holders'), u16('holders')] },
+  { type: T.SUBSCRIBED, name: 'SUBSCRIBED', fields: [u32('stream'), u8('content'), u8('encoding'), u16('width'), u16('height'), u16('max_fps')] },
+  { type: T.FRAME, name: 'FRAME', fields: [u32('stream'), u32('state_seq'), u64('t_state'), u64('t_ready'), u8('content'), u8('encoding'),
+    u16('width'), u16('height'), fld('data', 'bytes')] },
+  { type: T.PONG, name: 'PONG', fields: [u64('client_time'), u64('server_time')] },
+  { type: T.OK, name: 'OK', fields: [] },
+  { type: T.ERROR, name: 'ERROR', fields: [u16('code'), str('message')] },
+  { type: T.STATE, name: 'STATE', fields: [u32('stream'), u32('state_seq'), u64('t_state'), f32('global_scale'),
+    lst('weights', WEIGHT, LIST_MAX), lst('curves', CURVE, CURVES_MAX), optional('has_timecode'), u64('timecode_ns')] },
+]);
+const BY_TYPE = new Map(LAYOUT.map((l) => [l.type, l]));
+
+// The JavaScript name of a field: server_name -> serverName.
+export const jsName = (n) => n.replace(/_([a-z])/g, (_, c) => c.toUpperCase());
+// A list of a name and a value (weights, curves) is an array of
+// [name, value] pairs on this side; a list of one field (bases) an array
+// of its values; any other list an array of objects.
+const shape = (of) => (of.length === 1 ? 'bare' : of.length === 2 && of[0].kind === 'str' && of[1].kind === 'f32' ? 'pair' : 'object');
+// Bytes the fixed fields after an optional marker need (the C side's rule).
+const FIXED = { u8: 1, u16: 2, u32: 4, u64: 8, f32: 4 };
+function optionalNeed(fields, from) {
+  let n = 0;
+  for (let i = from; i < fields.length && FIXED[fields[i].kind]; i++) n += FIXED[fields[i].kind];
+  return n;
+}
+
 const utf8 = new TextEncoder();
 const utf8dec = new TextDecoder('utf-8');
 
@@ -57,14 +123,11 @@ class Writer {
   u32(v) { this.room(4); this.dv.setUint32(this.n, v >>> 0, true); this.n += 4; return this; }
   u64(v) { this.room(8); this.dv.setBigUint64(this.n, BigInt(v), true); this.n += 8; return this; }
   f32(v) { this.room(4); this.dv.setFloat32(this.n, v, true); this.n += 4; return this; }
+  bytes(b) { this.room(b.length); this.buf.set(b, this.n); this.n += b.length; return this; }
   str(s) {
     const b = utf8.encode(s);
     if (b.length > 65535) throw new WireError('string too long');
-    this.u16(b.length);
-    this.room(b.length);
-    this.buf.set(b, this.n);
-    this.n += b.length;
-    return this;
+    return this.u16(b.length).bytes(b);
   }
 }
 
@@ -80,61 +143,130 @@ export function encode(type, id, payload = null, flags = 0) {
   return out;
 }
 
-export function hello(id, token, clientName, minor = 0) {
+function writeFields(w, fields, v, where) {
+  for (let i = 0; i < fields.length; i++) {
+    const f = fields[i];
+    const x = v[jsName(f.name)];
+    if (f.kind === 'optional') {
+      // The trailing group goes out when its first field is given.
+      if (v[jsName(fields[i + 1].name)] === undefined || v[jsName(fields[i + 1].name)] === null) return;
+      continue;
+    }
+    if (f.kind === 'f32s' && f.when && !(v[jsName(f.when.field)] & f.when.bit)) continue;
+    if (x === undefined || x === null) throw new WireError(`${where}: no value for ${f.name}`);
+    switch (f.kind) {
+      case 'magic4': w.bytes(typeof x === 'string' ? utf8.encode(x) : x); break;
+      case 'list': {
+        if (f.max !== undefined && x.length > f.max) throw new WireError(`${where}: ${f.name} lists ${x.length} entries, at most ${f.max}`);
+        w.u16(x.length);
+        const s = shape(f.of);
+        for (const e of x) {
+          if (s === 'bare') writeFields(w, f.of, { [jsName(f.of[0].name)]: e }, `${where} ${f.name}`);
+          else if (s === 'pair') writeFields(w, f.of, { [jsName(f.of[0].name)]: e[0], [jsName(f.of[1].name)]: e[1] }, `${where} ${f.name}`);
+          else writeFields(w, f.of, e, `${where} ${f.name}`);
+        }
+        break;
+      }
+      case 'f32s': {
+        const n = v.width * v.height;
+        if (x.length !== n) throw new WireError(`${where}: ${f.name} has ${x.length} values, width*height is ${n}`);
+        for (const s of x) w.f32(s);
+        break;
+      }
+      case 'bytes': w.bytes(x); break;
+      default: w[f.kind](x);
+    }
+  }
+}
+
+// Any message of LAYOUT from an object of its fields (JavaScript names).
+export function encodeMessage(type, id, fields = {}, flags = 0) {
+  const l = BY_TYPE.get(type);
+  if (!l) throw new WireError(`unknown message type 0x${type.toString(16)}`);
   const w = new Writer();
-  w.u8(0x42).u8(0x4c).u8(0x53).u8(0x48); // "BLSH"
-  w.u16(1).u16(minor).str(token).str(clientName);
-  return encode(T.HELLO, id, w);
+  writeFields(w, l.fields, fields, l.name);
+  return encode(type, id, l.fields.length ? w : null, flags);
 }
-export const list = (id) => encode(T.LIST, id);
-export const open = (id, subject, instance) => encode(T.OPEN, id, new Writer().str(subject).str(instance));
-export const close = (id, handle) => encode(T.CLOSE, id, new Writer().u32(handle));
+
+export const hello = (id, token, clientName, minor = 0) =>
+  encodeMessage(T.HELLO, id, { magic: 'BLSH', major: 1, minor, token, clientName });
+export const list = (id) => encodeMessage(T.LIST, id);
+export const open = (id, subject, instance) => encodeMessage(T.OPEN, id, { subject, instance });
+export const close = (id, handle) => encodeMessage(T.CLOSE, id, { handle });
 // weights: array of [basis, weight]; bases not named get 0.
-export function setState(id, handle, seq, globalScale, weights, ack = false) {
-  const w = new Writer().u32(handle).u32(seq).f32(globalScale).u16(weights.length);
-  for (const [name, v] of weights) w.str(name).f32(v);
-  return encode(T.SET_STATE, id, w, ack ? FLAG_ACK : 0);
-}
-export function subscribe(id, { handle, content, encoding, width = 0, height = 0, maxFps = 0, quality = 0 }) {
-  const w = new Writer().u32(handle).u8(content).u8(encoding).u16(width).u16(height).u16(maxFps).u8(quality);
-  return encode(T.SUBSCRIBE, id, w);
-}
+export const setState = (id, handle, seq, globalScale, weights, ack = false) =>
+  encodeMessage(T.SET_STATE, id, { handle, seq, globalScale, weights }, ack ? FLAG_ACK : 0);
+export const subscribe = (id, { handle, content, encoding, width = 0, height = 0, maxFps = 0, quality = 0 }) =>
+  encodeMessage(T.SUBSCRIBE, id, { handle, content, encoding, width, height, maxFps, quality });
 // curves: array of [name, value] (1.1); names not given get 0.
-export function setCurves(id, handle, seq, curves, ack = false) {
-  const w = new Writer().u32(handle).u32(seq).u16(curves.length);
-  for (const [name, v] of curves) w.str(name).f32(v);
-  return encode(T.SET_CURVES, id, w, ack ? FLAG_ACK : 0);
-}
+export const setCurves = (id, handle, seq, curves, ack = false) =>
+  encodeMessage(T.SET_CURVES, id, { handle, seq, curves }, ack ? FLAG_ACK : 0);
 // A Live Link rig's neutral pose from the last `seconds` of its curves
 // (action 1), or cleared (action 0); answered OK or ERROR.
-export const calibrate = (id, handle, action, seconds) =>
-  encode(T.CALIBRATE, id, new Writer().u32(handle).u8(action).f32(seconds));
-export const unsubscribe = (id, stream) => encode(T.UNSUBSCRIBE, id, new Writer().u32(stream));
-export const ping = (id, clientTime) => encode(T.PING, id, new Writer().u64(clientTime));
-export const bye = (id) => encode(T.BYE, id);
+export const calibrate = (id, handle, action, seconds) => encodeMessage(T.CALIBRATE, id, { handle, action, seconds });
+export const unsubscribe = (id, stream) => encodeMessage(T.UNSUBSCRIBE, id, { stream });
+export const ping = (id, clientTime) => encodeMessage(T.PING, id, { clientTime });
+export const bye = (id) => encodeMessage(T.BYE, id);
 
 // Reads fields off a payload, checking every length against what is left.
 class Reader {
-  constructor(bytes) { this.b = bytes; this.dv = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength); this.p = 0; }
-  need(k) { if (this.p + k > this.b.length) throw new WireError('malformed message: a field runs past the payload'); }
+  constructor(bytes, what) {
+    this.b = bytes; this.dv = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength); this.p = 0; this.what = what;
+  }
+  need(k) { if (this.p + k > this.b.length) throw new WireError(`malformed ${this.what}: a field runs past the payload`); }
   u8() { this.need(1); return this.dv.getUint8(this.p++); }
   u16() { this.need(2); const v = this.dv.getUint16(this.p, true); this.p += 2; return v; }
   u32() { this.need(4); const v = this.dv.getUint32(this.p, true); this.p += 4; return v; }
   u64() { this.need(8); const v = this.dv.getBigUint64(this.p, true); this.p += 8; return v; }
   f32() { this.need(4); const v = this.dv.getFloat32(this.p, true); this.p += 4; return v; }
-  str() { const n = this.u16(); this.need(n); const s = utf8dec.decode(this.b.subarray(this.p, this.p + n)); this.p += n; return s; }
-  rest() { const r = this.b.subarray(this.p); this.p = this.b.length; return r; }
+  take(n) { this.need(n); const r = this.b.subarray(this.p, this.p + n); this.p += n; return r; }
+  str() { return utf8dec.decode(this.take(this.u16())); }
+  rest() { return this.take(this.b.length - this.p); }
 }
 
-function bases(r) {
-  const n = r.u16();
-  const out = [];
-  for (let i = 0; i < n; i++) out.push(r.str());
-  return out;
+function readFields(r, fields, m) {
+  for (let i = 0; i < fields.length; i++) {
+    const f = fields[i];
+    if (f.kind === 'optional') {
+      // Fewer bytes than the group needs are ignored like any unknown
+      // trailing bytes; its fields are then null.
+      if (r.b.length - r.p < optionalNeed(fields, i + 1)) {
+        for (const g of fields.slice(i + 1)) m[jsName(g.name)] = null;
+        return m;
+      }
+      continue;
+    }
+    const k = jsName(f.name);
+    switch (f.kind) {
+      case 'magic4': m[k] = r.take(4); break;
+      case 'list': {
+        const n = r.u16();
+        if (f.max !== undefined && n > f.max) throw new WireError(`${r.what}: ${f.name} lists ${n} entries, at most ${f.max}`);
+        const s = shape(f.of);
+        m[k] = [];
+        for (let j = 0; j < n; j++) {
+          const e = readFields(r, f.of, {});
+          m[k].push(s === 'bare' ? e[jsName(f.of[0].name)] : s === 'pair' ? [e[jsName(f.of[0].name)], e[jsName(f.of[1].name)]] : e);
+        }
+        break;
+      }
+      case 'f32s': {
+        if (f.when && !(m[jsName(f.when.field)] & f.when.bit)) { m[k] = null; break; }
+        const n = m.width * m.height;
+        m[k] = new Float32Array(n);
+        for (let j = 0; j < n; j++) m[k][j] = r.f32();
+        break;
+      }
+      case 'bytes': m[k] = r.rest(); break;
+      default: m[k] = r[f.kind]();
+    }
+  }
+  return m;
 }
 
-// One whole message (the data of one WebSocket message) to an object
-// { type, flags, id, ...fields }. Throws WireError on bad bytes.
+// One whole message (the data of one WebSocket message) from the server to
+// an object { type, flags, id, ...fields } (JavaScript names; a trailing
+// field the server did not send is null). Throws WireError on bad bytes.
 export function decode(data) {
   const bytes = data instanceof Uint8Array ? data : new Uint8Array(data);
   if (bytes.length < HEADER_SIZE) throw new WireError('message shorter than its header');
@@ -142,55 +274,11 @@ export function decode(data) {
   const length = dv.getUint32(0, true);
   if (length !== bytes.length - HEADER_SIZE) throw new WireError(`header says ${length} payload bytes, got ${bytes.length - HEADER_SIZE}`);
   const m = { type: dv.getUint16(4, true), flags: dv.getUint16(6, true), id: dv.getUint32(8, true) };
-  const r = new Reader(bytes.subarray(HEADER_SIZE));
-  switch (m.type) {
-    case T.WELCOME:
-      Object.assign(m, { major: r.u16(), minor: r.u16(), serverName: r.str(), role: r.u8(), maxPayload: r.u32(),
-        maxWidth: r.u16(), maxHeight: r.u16(), maxFps: r.u16() });
-      break;
-    case T.SUBJECTS: {
-      const n = r.u16();
-      m.subjects = [];
-      for (let i = 0; i < n; i++) m.subjects.push({ name: r.str(), width: r.u16(), height: r.u16(), bases: bases(r) });
-      break;
-    }
-    case T.OPENED:
-      Object.assign(m, { handle: r.u32(), subject: r.str(), width: r.u16(), height: r.u16() });
-      m.bases = bases(r);
-      break;
-    case T.SUBSCRIBED:
-      Object.assign(m, { stream: r.u32(), content: r.u8(), encoding: r.u8(), width: r.u16(), height: r.u16(), maxFps: r.u16() });
-      break;
-    case T.FRAME:
-      Object.assign(m, { stream: r.u32(), stateSeq: r.u32(), tState: r.u64(), tReady: r.u64(), content: r.u8(),
-        encoding: r.u8(), width: r.u16(), height: r.u16() });
-      m.data = r.rest();
-      break;
-    case T.PONG:
-      Object.assign(m, { clientTime: r.u64(), serverTime: r.u64() });
-      break;
-    case T.STATE: {
-      Object.assign(m, { stream: r.u32(), stateSeq: r.u32(), tState: r.u64(), globalScale: r.f32() });
-      const n = r.u16();
-      m.weights = [];
-      for (let i = 0; i < n; i++) m.weights.push([r.str(), r.f32()]);
-      const k = r.u16();
-      m.curves = [];
-      for (let i = 0; i < k; i++) m.curves.push([r.str(), r.f32()]);
-      // 1.2: the Live Link packet's timecode (ns of its frame clock), when
-      // the server sends one; fewer than 8 trailing bytes are ignored.
-      m.timecodeNs = r.b.length - r.p >= 8 ? r.u64() : null;
-      break;
-    }
-    case T.OK:
-      break;
-    case T.ERROR:
-      Object.assign(m, { code: r.u16(), message: r.str() });
-      m.codeName = CODE_NAME[m.code] || `code ${m.code}`;
-      break;
-    default:
-      throw new WireError(`unknown server message type 0x${m.type.toString(16)}`);
-  }
+  const l = BY_TYPE.get(m.type);
+  // Only server messages (types 0x81 and up) come this way.
+  if (!l || !(m.type & 0x80)) throw new WireError(`unknown server message type 0x${m.type.toString(16)}`);
+  readFields(new Reader(bytes.subarray(HEADER_SIZE), l.name), l.fields, m);
+  if (m.type === T.ERROR) m.codeName = CODE_NAME[m.code] || `code ${m.code}`;
   return m;
 }
 

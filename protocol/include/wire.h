@@ -488,7 +488,8 @@ size_t wire_print(const wire_msg *m, char *buf, size_t cap);
  * each message is described) as JSON: {"major", "minor", "header_size",
  * "messages": [{"type", "name", "fields": [{"name", "kind", ...}]}]}.
  * Kinds: u8 u16 u32 u64 f32 str magic4, list (u16 count, "max", "of" the
- * element's fields), f32s (width*height floats, "when_bit" of flags),
+ * element's fields), f32s (width*height floats; "when" names the u8
+ * field and the bit it is sent under),
  * bytes (to the end), optional (the fields after it trail, all or none).
  * client/web/wire.js is checked against it (tests/web/wire_layout.test.mjs).
  * Returns the length like wire_print. */

@@ -216,7 +216,14 @@ static void fields_json(jbuf *b, const wire_layout *L)
         const wire_field *f = &L->f[i];
         jcat(b, "%s{\"name\":\"%s\",\"kind\":\"%s\"", i ? "," : "", f->name, kind_json(f->kind));
         if (f->kind == WIRE_K_LIST) jcat(b, ",\"max\":%u", (unsigned)f->max);
-        if (f->kind == WIRE_K_PIXELS) jcat(b, ",\"count\":\"width*height\",\"when_bit\":%u", (unsigned)f->when);
+        if (f->kind == WIRE_K_PIXELS) jcat(b, ",\"count\":\"width*height\"");
+        if (f->when) {
+            /* The u8 it depends on, by name (a field of the same row). */
+            const char *flag = "?";
+            for (int k = 0; k < L->nfields; k++)
+                if (L->f[k].kind == WIRE_K_U8 && L->f[k].off == f->when_off) flag = L->f[k].name;
+            jcat(b, ",\"when\":{\"field\":\"%s\",\"bit\":%u}", flag, (unsigned)f->when);
+        }
         if (f->elem) {
             jcat(b, ",\"of\":");
             fields_json(b, f->elem);
