@@ -4,6 +4,7 @@
 # docs/ARCHITECTURE.md, checked by tests/integration/test_server_layers.sh.
 set(SRV_SOURCES
   net.c
+  counters.c
   latency.c
   deadline.c
   srv_limits.c

@@ -1,8 +1,10 @@
 /* counters.h — the loop's counters for /metrics (net layer: every layer
  * above bumps them, none of them needs more than this struct). They are
  * plain integers: only the loop thread touches them. The text format that
- * reads them is metrics.c's; srv_metrics_eval and srv_hist_bounds live
- * there too, srv_ll_reason_label in livelink.c. */
+ * reads them is metrics.c's (server layer); what a counter is called and
+ * how it is bumped is here and in counters.c, so a lower layer that counts
+ * (rigs.c's eval histogram, the Live Link receiver's drop reasons) never
+ * calls up into the printer, and the printer never calls the receiver. */
 #ifndef BLUSH_SRV_COUNTERS_H
 #define BLUSH_SRV_COUNTERS_H
 
@@ -13,8 +15,21 @@
 
 #define SRV_HIST_BUCKETS 12
 /* Reasons a Live Link datagram is dropped: the parser's (wire.h
- * WIRE_LL_ERR_MAP, indices 0..6) then the receiver's own. */
-enum { SRV_LL_REORDERED = WIRE_LL_NERR, SRV_LL_FORBIDDEN, SRV_LL_PARTIAL, SRV_LL_SUBJECT, SRV_LL_NREASONS };
+ * WIRE_LL_ERR_MAP, indices 0..6) then the ones the receiver (livelink.c)
+ * registers here, X(NAME, label on /metrics), after them. */
+#define SRV_LL_REASON_MAP(X)     \
+    X(REORDERED, "reordered")    \
+    X(FORBIDDEN, "forbidden")    \
+    X(PARTIAL, "partial")        \
+    X(SUBJECT, "subject")
+enum {
+    SRV_LL__PARSER_LAST = WIRE_LL_NERR - 1,
+#define SRV__LL_REASON_ENUM(name, label) SRV_LL_##name,
+    SRV_LL_REASON_MAP(SRV__LL_REASON_ENUM)
+#undef SRV__LL_REASON_ENUM
+    SRV_LL_NREASONS
+};
+/* The label of reason i (counters.c), "unknown" out of range. */
 const char *srv_ll_reason_label(int i);
 /* Live Link sources counted by address: a stage has a few phones; past
  * this many, the rest are summed under source="other" so a scan of
@@ -66,6 +81,8 @@ typedef struct srv_metrics {
     int ll_nunknown;
 } srv_metrics;
 
+/* counters.c: the eval histogram's bucket bounds, and one evaluation's
+ * seconds counted into it. */
 extern const double srv_hist_bounds[SRV_HIST_BUCKETS];
 void srv_metrics_eval(srv_metrics *m, double seconds);
 

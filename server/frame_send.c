@@ -1,13 +1,15 @@
-/* A frame's write (streams layer): the 42-byte head built now, the image
- * shared with every other stream that sends it. The conn layer tells the
- * write's completion back here; only this layer knows it was a frame of a
- * stream, which it finds again by id (the stream may be gone by then). */
+/* A frame's write (send layer, above streams): the 42-byte head built now,
+ * the image shared with every other stream that sends it. The conn layer
+ * tells the write's completion back here; only this layer knows it was a
+ * frame of a stream, which it finds again by id (the stream may be gone by
+ * then) and tells the streams layer below. The rigs reach this file only
+ * through the srv_server.send_frame pointer the server sets. */
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <stdlib.h>
 #include <sys/socket.h>
 
-#include "streams.h"
+#include "frame_send.h"
 
 typedef struct frame_write {
     srv_write w; /* first: the conn layer hands it back */
@@ -55,7 +57,7 @@ static void fit_lowat(srv_conn *c, size_t bytes)
 #endif
 }
 
-int srv_conn_send_frame(srv_conn *c, srv_stream *st, srv_frame *f)
+int srv_frame_send(srv_conn *c, srv_stream *st, srv_frame *f)
 {
     if (c->closed || c->shutting) return -1;
     fit_lowat(c, WIRE_FRAME_HEAD + f->len);

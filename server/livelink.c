@@ -103,18 +103,6 @@ typedef struct srv_livelink {
     uint8_t buf[LL_BUF];
 } srv_livelink;
 
-const char *srv_ll_reason_label(int i)
-{
-    if (i >= 0 && i < WIRE_LL_NERR) return wire_ll_err_label(-(i + 1));
-    switch (i) {
-    case SRV_LL_REORDERED: return "reordered";
-    case SRV_LL_FORBIDDEN: return "forbidden";
-    case SRV_LL_PARTIAL: return "partial";
-    case SRV_LL_SUBJECT: return "subject";
-    default: return "unknown";
-    }
-}
-
 /* "loopback", "any", or an IPv4/IPv6 address with an optional /bits. */
 static int parse_net(const char *s, ll_net *out, ll_net *second)
 {

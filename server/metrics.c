@@ -17,21 +17,6 @@
 
 #include "server.h"
 
-/* Evaluation plus encoding, seconds: from a small map's raw f32 frame to a
- * large JPEG. */
-const double srv_hist_bounds[SRV_HIST_BUCKETS] = {
-    0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0,
-};
-
-void srv_metrics_eval(srv_metrics *m, double seconds)
-{
-    m->eval_count++;
-    m->eval_sum += seconds;
-    for (int i = 0; i < SRV_HIST_BUCKETS; i++)
-        if (seconds <= srv_hist_bounds[i]) m->eval_buckets[i]++;
-}
-
-
 typedef struct sbuf {
     char *p;
     size_t n, cap;

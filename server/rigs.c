@@ -512,10 +512,11 @@ static void note_send(srv_stream *st, uint64_t now)
     st->fresh_until = 0;
 }
 
+/* Through the sender the server gave (streams.h srv_frame_sender): the
+ * write is the layer above's, which calls srv_stream_write_done back. */
 static void send_now(srv_server *srv, srv_stream *st, srv_frame *f)
 {
-    (void)srv;
-    if (srv_conn_send_frame(st->conn, st, f) == 0) {
+    if (srv->send_frame && srv->send_frame(st->conn, st, f) == 0) {
         st->inflight = 1;
         note_send(st, srv_now_ns());
         st->sent_version = f->version;

@@ -17,6 +17,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "frame_send.h"
 #include "llcurves.h"
 #include "server.h"
 
@@ -442,6 +443,7 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     uv_loop_t loop;
     if (uv_loop_init(&loop) != 0) { snprintf(err, errlen, "uv_loop_init failed"); free(d); return SRV_EFAIL; }
     srv->loop = &loop;
+    srv->send_frame = srv_frame_send; /* the rigs' sender (frame_send.h) */
     srv->web.loop = &loop;
     srv->web.lim = &srv->lim;
     srv->web.metrics = &srv->metrics;

@@ -221,6 +221,13 @@ typedef struct srv_rig_events {
     void (*changed)(struct srv_server *srv, srv_rig *rig);
 } srv_rig_events;
 
+/* How a stream's frame goes out: queues f on c for st and returns 0, or -1
+ * when it cannot (st keeps its pending frame). The rigs are given one
+ * (srv_server.send_frame) by whoever starts the server: frame_send.c's
+ * srv_frame_send, the layer above, which tells the write's completion back
+ * down as srv_stream_write_done. */
+typedef int (*srv_frame_sender)(struct srv_conn *c, srv_stream *st, srv_frame *f);
+
 typedef struct srv_server {
     uv_loop_t *loop;
     srv_config cfg;
@@ -258,6 +265,7 @@ typedef struct srv_server {
     srv_deadlines deadlines; /* the streams' max_fps gates (deadline.h) */
     struct srv_bus *bus;     /* --bus (bus.c), or NULL */
     srv_rig_events rig_events;
+    srv_frame_sender send_frame; /* NULL: frames are computed, never sent */
 } srv_server;
 
 /* rigs.c */
@@ -272,9 +280,6 @@ int srv_stream_timer_init(srv_server *srv, srv_stream *st);
 /* The write of one of st's frames completed. */
 void srv_stream_write_done(srv_server *srv, srv_stream *st);
 void srv_frame_release(srv_frame *f);
-/* frame_send.c: queues one frame for a stream (head built now, image
- * shared); the write's completion comes back as srv_stream_write_done. */
-int srv_conn_send_frame(srv_conn *c, srv_stream *st, srv_frame *f);
 
 /* 1.1 (rigs.c): replaces the curve set (has 0: none) and re-derives the
  * emotion weights; returns 1 when the rig changed. */
