@@ -8,7 +8,6 @@
  * "incomplete" apart: a payload is only decoded once all of it is there). */
 #include "wire.h"
 
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -502,49 +501,34 @@ int wire_frame_head(const wire_frame *f, uint8_t out[WIRE_FRAME_HEAD])
 /* ------------------------------------------------------------------ */
 /* Printing                                                            */
 
-typedef struct pbuf {
-    char *p;
-    size_t cap, n;
-} pbuf;
-
-static void pcat(pbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
-static void pcat(pbuf *b, const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    int k = vsnprintf(b->n < b->cap ? b->p + b->n : NULL, b->n < b->cap ? b->cap - b->n : 0, fmt, ap);
-    va_end(ap);
-    if (k > 0) b->n += (size_t)k;
-}
-
 /* A string as C would write it: printable ASCII as is, the rest \xNN. */
-static void print_str(pbuf *b, const char *s, size_t n)
+static void print_str(wire_sbuf *b, const char *s, size_t n)
 {
-    pcat(b, "\"");
+    wire__cat(b, "\"");
     for (size_t i = 0; i < n; i++) {
         unsigned char c = (unsigned char)s[i];
-        if (c == '"' || c == '\\') pcat(b, "\\%c", c);
-        else if (c >= 0x20 && c < 0x7f) pcat(b, "%c", c);
-        else pcat(b, "\\x%02x", c);
+        if (c == '"' || c == '\\') wire__cat(b, "\\%c", c);
+        else if (c >= 0x20 && c < 0x7f) wire__cat(b, "%c", c);
+        else wire__cat(b, "\\x%02x", c);
     }
-    pcat(b, "\"");
+    wire__cat(b, "\"");
 }
 
-static void print_fields(pbuf *b, const wire_layout *L, const uint8_t *base, int bare);
+static void print_fields(wire_sbuf *b, const wire_layout *L, const uint8_t *base, int bare);
 
-static void print_elements(pbuf *b, const wire_field *f, const uint8_t *items, unsigned n)
+static void print_elements(wire_sbuf *b, const wire_field *f, const uint8_t *items, unsigned n)
 {
     int bare = f->elem->nfields == 1;
     for (unsigned k = 0; k < n; k++) {
-        pcat(b, "%s", k ? " " : "");
-        if (!bare) pcat(b, "{");
+        wire__cat(b, "%s", k ? " " : "");
+        if (!bare) wire__cat(b, "{");
         print_fields(b, f->elem, items + (size_t)k * f->elem->size, bare);
-        if (!bare) pcat(b, "}");
+        if (!bare) wire__cat(b, "}");
     }
 }
 
 /* bare: a one-field element, printed as its value alone. */
-static void print_fields(pbuf *b, const wire_layout *L, const uint8_t *base, int bare)
+static void print_fields(wire_sbuf *b, const wire_layout *L, const uint8_t *base, int bare)
 {
     for (int i = 0; i < L->nfields; i++) {
         const wire_field *f = &L->f[i];
@@ -554,13 +538,13 @@ static void print_fields(pbuf *b, const wire_layout *L, const uint8_t *base, int
             continue;
         }
         if (f->kind == WIRE_K_PIXELS && !pixels_wanted(f, base)) continue;
-        if (!bare) pcat(b, "%s%s=", i ? " " : "", f->name);
+        if (!bare) wire__cat(b, "%s%s=", i ? " " : "", f->name);
         switch (f->kind) {
-        case WIRE_K_U8: pcat(b, "%u", (unsigned)*v); break;
-        case WIRE_K_U16: pcat(b, "%u", (unsigned)*AT(base, f->off, const uint16_t)); break;
-        case WIRE_K_U32: pcat(b, "%lu", (unsigned long)*AT(base, f->off, const uint32_t)); break;
-        case WIRE_K_U64: pcat(b, "%llu", (unsigned long long)*AT(base, f->off, const uint64_t)); break;
-        case WIRE_K_F32: pcat(b, "%.9g", (double)*AT(base, f->off, const float)); break;
+        case WIRE_K_U8: wire__cat(b, "%u", (unsigned)*v); break;
+        case WIRE_K_U16: wire__cat(b, "%u", (unsigned)*AT(base, f->off, const uint16_t)); break;
+        case WIRE_K_U32: wire__cat(b, "%lu", (unsigned long)*AT(base, f->off, const uint32_t)); break;
+        case WIRE_K_U64: wire__cat(b, "%llu", (unsigned long long)*AT(base, f->off, const uint64_t)); break;
+        case WIRE_K_F32: wire__cat(b, "%.9g", (double)*AT(base, f->off, const float)); break;
         case WIRE_K_STR: {
             const wire_str *s = AT(base, f->off, const wire_str);
             print_str(b, s->ptr ? s->ptr : "", s->ptr ? s->len : 0);
@@ -569,15 +553,15 @@ static void print_fields(pbuf *b, const wire_layout *L, const uint8_t *base, int
         case WIRE_K_MAGIC: print_str(b, (const char *)v, 4); break;
         case WIRE_K_LIST: {
             unsigned n = *AT(base, f->count, const uint16_t);
-            pcat(b, "[");
+            wire__cat(b, "[");
             print_elements(b, f, v, n < f->max ? n : f->max);
-            pcat(b, "]");
+            wire__cat(b, "]");
             break;
         }
         case WIRE_K_ENTRIES: {
             unsigned n = *AT(base, f->count, const uint16_t);
             const uint8_t *items = *AT(base, f->off, const uint8_t *const);
-            pcat(b, "[");
+            wire__cat(b, "[");
             if (items) {
                 print_elements(b, f, items, n);
             } else { /* decoded: the validated raw view */
@@ -587,32 +571,32 @@ static void print_fields(pbuf *b, const wire_layout *L, const uint8_t *base, int
                     memset(&e, 0, sizeof e);
                     if (decode_fields(&r, f->elem, (uint8_t *)&e) < 0) break;
                     print_elements(b, f, (const uint8_t *)&e, 1);
-                    if (k + 1 < n) pcat(b, " ");
+                    if (k + 1 < n) wire__cat(b, " ");
                 }
             }
-            pcat(b, "]");
+            wire__cat(b, "]");
             break;
         }
         case WIRE_K_PIXELS:
-            pcat(b, "<%llu f32>", (unsigned long long)pixel_count(f, base));
+            wire__cat(b, "<%llu f32>", (unsigned long long)pixel_count(f, base));
             break;
-        case WIRE_K_REST: pcat(b, "<%zu bytes>", *AT(base, f->len, const size_t)); break;
+        case WIRE_K_REST: wire__cat(b, "<%zu bytes>", *AT(base, f->len, const size_t)); break;
         }
     }
 }
 
 size_t wire_print(const wire_msg *m, char *buf, size_t cap)
 {
-    pbuf b = { buf, cap, 0 };
+    wire_sbuf b = { buf, cap, 0 };
     if (cap) buf[0] = '\0';
-    pcat(&b, "%s id=%lu", wire_type_name(m->type), (unsigned long)m->id);
-    if (m->flags) pcat(&b, " flags=0x%x", (unsigned)m->flags);
+    wire__cat(&b, "%s id=%lu", wire_type_name(m->type), (unsigned long)m->id);
+    if (m->flags) wire__cat(&b, " flags=0x%x", (unsigned)m->flags);
     const wire_layout *L = wire__layout(m->type);
     if (!L) {
-        pcat(&b, " (type 0x%x)", (unsigned)m->type);
+        wire__cat(&b, " (type 0x%x)", (unsigned)m->type);
         return b.n;
     }
-    if (L->nfields) pcat(&b, " ");
+    if (L->nfields) wire__cat(&b, " ");
     print_fields(&b, L, (const uint8_t *)&m->u, 0);
     return b.n;
 }

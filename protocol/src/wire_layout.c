@@ -194,13 +194,7 @@ static const char *kind_json(int k)
     }
 }
 
-typedef struct jbuf {
-    char *p;
-    size_t cap, n;
-} jbuf;
-
-static void jcat(jbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
-static void jcat(jbuf *b, const char *fmt, ...)
+void wire__cat(wire_sbuf *b, const char *fmt, ...)
 {
     va_list ap;
     va_start(ap, fmt);
@@ -209,41 +203,41 @@ static void jcat(jbuf *b, const char *fmt, ...)
     if (k > 0) b->n += (size_t)k;
 }
 
-static void fields_json(jbuf *b, const wire_layout *L)
+static void fields_json(wire_sbuf *b, const wire_layout *L)
 {
-    jcat(b, "[");
+    wire__cat(b, "[");
     for (int i = 0; i < L->nfields; i++) {
         const wire_field *f = &L->f[i];
-        jcat(b, "%s{\"name\":\"%s\",\"kind\":\"%s\"", i ? "," : "", f->name, kind_json(f->kind));
-        if (f->kind == WIRE_K_LIST) jcat(b, ",\"max\":%u", (unsigned)f->max);
-        if (f->kind == WIRE_K_PIXELS) jcat(b, ",\"count\":\"width*height\"");
+        wire__cat(b, "%s{\"name\":\"%s\",\"kind\":\"%s\"", i ? "," : "", f->name, kind_json(f->kind));
+        if (f->kind == WIRE_K_LIST) wire__cat(b, ",\"max\":%u", (unsigned)f->max);
+        if (f->kind == WIRE_K_PIXELS) wire__cat(b, ",\"count\":\"width*height\"");
         if (f->when) {
             /* The u8 it depends on, by name (a field of the same row). */
             const char *flag = "?";
             for (int k = 0; k < L->nfields; k++)
                 if (L->f[k].kind == WIRE_K_U8 && L->f[k].off == f->when_off) flag = L->f[k].name;
-            jcat(b, ",\"when\":{\"field\":\"%s\",\"bit\":%u}", flag, (unsigned)f->when);
+            wire__cat(b, ",\"when\":{\"field\":\"%s\",\"bit\":%u}", flag, (unsigned)f->when);
         }
         if (f->elem) {
-            jcat(b, ",\"of\":");
+            wire__cat(b, ",\"of\":");
             fields_json(b, f->elem);
         }
-        jcat(b, "}");
+        wire__cat(b, "}");
     }
-    jcat(b, "]");
+    wire__cat(b, "]");
 }
 
 size_t wire_layout_json(char *buf, size_t cap)
 {
-    jbuf b = { buf, cap, 0 };
+    wire_sbuf b = { buf, cap, 0 };
     if (cap) buf[0] = '\0';
-    jcat(&b, "{\"major\":%d,\"minor\":%d,\"header_size\":%d,\"messages\":[\n", WIRE_MAJOR, WIRE_MINOR,
+    wire__cat(&b, "{\"major\":%d,\"minor\":%d,\"header_size\":%d,\"messages\":[\n", WIRE_MAJOR, WIRE_MINOR,
          WIRE_HEADER_SIZE);
     for (int i = 0; i < NLAYOUTS; i++) {
-        jcat(&b, "%s{\"type\":%d,\"name\":\"%s\",\"fields\":", i ? ",\n" : "", layouts[i].type, layouts[i].name);
+        wire__cat(&b, "%s{\"type\":%d,\"name\":\"%s\",\"fields\":", i ? ",\n" : "", layouts[i].type, layouts[i].name);
         fields_json(&b, &layouts[i]);
-        jcat(&b, "}");
+        wire__cat(&b, "}");
     }
-    jcat(&b, "\n]}\n");
+    wire__cat(&b, "\n]}\n");
     return b.n;
 }

@@ -65,4 +65,12 @@ typedef struct wire_layout {
 /* The row of a message type, or NULL for an unknown one. */
 const wire_layout *wire__layout(int type);
 
+/* Text appended like snprintf at p + n, counting on past cap so the caller
+ * learns the length it needs (wire_print, wire_layout_json). */
+typedef struct wire_sbuf {
+    char *p;
+    size_t cap, n;
+} wire_sbuf;
+void wire__cat(wire_sbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
 #endif

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # client/web/wire.js follows the C codec's one table of messages: the
-# table as JSON (tests/web/wire_layout_json) against wire.js's LAYOUT, then
+# table as JSON (tests/web/wire_layout_json.c) against wire.js's LAYOUT, then
 # wire.js's own vectors (tests/web/wire.test.mjs), in node without a
 # browser. $1 = build bin dir, $2 = source root.
 set -euo pipefail

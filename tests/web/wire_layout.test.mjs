@@ -1,5 +1,5 @@
 // client/web/wire.js's LAYOUT against the C codec's table: the JSON that
-// tests/web/wire_layout_json prints from protocol/src/wire_layout.c, in
+// tests/web/wire_layout_json.c prints from protocol/src/wire_layout.c, in
 // $BLUSH_WIRE_LAYOUT (tests/unit/test_wire_js.sh writes it). Every message,
 // field, kind, capacity and trailing group must agree, in order.
 import { test } from 'node:test';
