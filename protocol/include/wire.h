@@ -430,9 +430,11 @@ int wire_split(const uint8_t *buf, size_t len, uint32_t max_payload,
 
 /* Decodes the payload of one framed message into out (views into payload).
  * Returns 0, WIRE_ETYPE for an unknown type, WIRE_EMALFORMED when a field or
- * a length runs past the payload, WIRE_ELIMIT when a list exceeds
- * WIRE_LIST_MAX. out->type/flags/id/has_header are set on every path.
- * Trailing bytes past the known fields are ignored. */
+ * a length runs past the payload (out->u is then all zero), WIRE_ELIMIT
+ * when a list exceeds its capacity (WIRE_LIST_MAX, WIRE_CURVES_MAX): that
+ * list's count is 0 and the fields before it are kept, so a receiver can
+ * still tell which handle it was for. out->type/flags/id/has_header are set
+ * on every path. Trailing bytes past the known fields are ignored. */
 int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out);
 
 /* wire_split + wire_decode. Returns 1 with *consumed set when one message
