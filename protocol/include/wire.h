@@ -430,9 +430,11 @@ int wire_split(const uint8_t *buf, size_t len, uint32_t max_payload,
 
 /* Decodes the payload of one framed message into out (views into payload).
  * Returns 0, WIRE_ETYPE for an unknown type, WIRE_EMALFORMED when a field or
- * a length runs past the payload, WIRE_ELIMIT when a list exceeds
- * WIRE_LIST_MAX. out->type/flags/id/has_header are set on every path.
- * Trailing bytes past the known fields are ignored. */
+ * a length runs past the payload (out->u is then all zero), WIRE_ELIMIT
+ * when a list exceeds its capacity (WIRE_LIST_MAX, WIRE_CURVES_MAX): that
+ * list's count is 0 and the fields before it are kept, so a receiver can
+ * still tell which handle it was for. out->type/flags/id/has_header are set
+ * on every path. Trailing bytes past the known fields are ignored. */
 int wire_decode(const wire_header *h, const uint8_t *payload, wire_msg *out);
 
 /* wire_split + wire_decode. Returns 1 with *consumed set when one message
@@ -473,6 +475,27 @@ int wire_encode_alloc(const wire_msg *m, uint8_t **buf, size_t *len);
  * the payload's stream field both carry f->stream (bytes 8..11 and 12..15).
  * Returns 0 or WIRE_ELIMIT when the payload would not fit a u32. */
 int wire_frame_head(const wire_frame *f, uint8_t out[WIRE_FRAME_HEAD]);
+
+/* ------------------------------------------------------------------ */
+/* Printing and the message table                                      */
+
+/* One line for m, for logs and tests: its type, id, flags when set, then
+ * every field by PROTOCOL.md's name, lists in [...], strings quoted with
+ * non-printable bytes as \xNN, images and maps by their size only, e.g.
+ *   SET_STATE id=3 flags=0x1 handle=1 seq=9 global_scale=1 weights=[{basis="anger" weight=0.5}]
+ * Works like snprintf: writes at most cap bytes (NUL included) and returns
+ * the length the whole line needs. */
+size_t wire_print(const wire_msg *m, char *buf, size_t cap);
+/* The codec's table of message layouts (src/wire_layout.c, the one place
+ * each message is described) as JSON: {"major", "minor", "header_size",
+ * "messages": [{"type", "name", "fields": [{"name", "kind", ...}]}]}.
+ * Kinds: u8 u16 u32 u64 f32 str magic4, list (u16 count, "max", "of" the
+ * element's fields), f32s (width*height floats; "when" names the u8
+ * field and the bit it is sent under),
+ * bytes (to the end), optional (the fields after it trail, all or none).
+ * client/web/wire.js is checked against it (tests/web/wire_layout.test.mjs).
+ * Returns the length like wire_print. */
+size_t wire_layout_json(char *buf, size_t cap);
 
 /* ------------------------------------------------------------------ */
 /* Helpers for values                                                  */
