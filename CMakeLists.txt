@@ -91,6 +91,7 @@ find_library(OPENGL_LIB OpenGL REQUIRED)
 find_library(ASSIMP_LIB assimp REQUIRED)
 
 add_subdirectory(arkit)
+add_subdirectory(take)
 add_subdirectory(rig)
 add_subdirectory(skin)
 add_subdirectory(face)

@@ -3,7 +3,7 @@ set(CLIENT_LIB_SOURCES src/client.c src/errors.c src/recording.c src/seqstats.c 
 blush_check_sources(src ${CLIENT_LIB_SOURCES})
 add_library(blush_client STATIC ${CLIENT_LIB_SOURCES})
 target_include_directories(blush_client PUBLIC include PRIVATE src)
-target_link_libraries(blush_client PUBLIC wire rig_text PkgConfig::LIBUV PkgConfig::ZLIB Threads::Threads m)
+target_link_libraries(blush_client PUBLIC take wire rig_text PkgConfig::LIBUV PkgConfig::ZLIB Threads::Threads m)
 
 set(CLIENT_CLI_SOURCES
   cli/cmd_basic.c cli/cmd_livelink.c cli/cmd_loadtest.c cli/cmd_play.c cli/cmd_record.c

@@ -5,4 +5,4 @@ set(FACE_SOURCES src/arkit.c src/capture.c src/cues.c src/errors.c src/expressio
 blush_check_sources(src ${FACE_SOURCES})
 add_library(face STATIC ${FACE_SOURCES})
 target_include_directories(face PUBLIC include PRIVATE src)
-target_link_libraries(face PUBLIC rig arkit PRIVATE ${ASSIMP_LIB} PkgConfig::JSONC m)
+target_link_libraries(face PUBLIC rig arkit PRIVATE take ${ASSIMP_LIB} PkgConfig::JSONC m)

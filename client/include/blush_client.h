@@ -83,6 +83,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "take.h"
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -368,21 +370,13 @@ typedef struct blush_client_state_msg {
 } blush_client_state_msg;
 typedef void (*blush_client_state_cb)(blush_client *c, const blush_client_state_msg *s, void *user);
 
-/* Live Link Face takes: the app's recorded CSV, header
- * `Timecode,BlendShapeCount,EyeBlinkLeft,...` (curve names capitalised),
- * one row per frame, timecode HH:MM:SS:FF[.fff] (frames at `fps`). Columns
- * named `state_<basis>` or `state_global_scale` (what the viewer's record
- * button adds: the weights the rig applied) are kept apart in `state`. A
- * missing curve column is 0; values follow SET_CURVES' ranges. */
-#define BLUSH_CLIENT_TAKE_MAX_ROWS 216000 /* an hour at 60 Hz */
-typedef struct blush_client_take {
-    int nrows;
-    double *t;              /* seconds from the first row, non-decreasing */
-    float (*curves)[61];    /* nrows x the 61 curves in Live Link order */
-    int nstate;             /* state_ columns */
-    char state_names[BLUSH_CLIENT_MAX_BASES + 1][BLUSH_CLIENT_NAME_MAX];
-    float *state;           /* nrows x nstate */
-} blush_client_take;
+/* Live Link Face takes: the app's recorded CSV, parsed by the one take
+ * parser (take/, take.h: header `Timecode,BlendShapeCount,EyeBlinkLeft,...`,
+ * timecode HH:MM:SS:FF[.fff] at `fps`, `state_<basis>` columns kept apart
+ * in `state`, a missing curve 0, values in SET_CURVES' ranges). The
+ * client's names for it, with blush_client_error for its messages. */
+#define BLUSH_CLIENT_TAKE_MAX_ROWS TAKE_MAX_ROWS
+typedef take_data blush_client_take;
 /* 1 when buf starts with a take's header ("Timecode,"). */
 int blush_client_take_detect(const char *buf, size_t len);
 int blush_client_take_parse(const char *buf, size_t len, const char *name, double fps, blush_client_take **out,

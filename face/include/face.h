@@ -227,10 +227,12 @@ int face_arkit_shape_weights(const face_mesh *m, const float *curves, float *wei
                             char *err, size_t errlen);
 /* Head yaw, pitch, roll (radians) from curves[52..54]; RIG_ERANGE past ±pi. */
 int face_arkit_head(const float *curves, float ypr[3], char *err, size_t errlen);
-/* A Live Link Face take (the app's CSV: Timecode,BlendShapeCount,<names>,
- * names capitalised, SMPTE timecode HH:MM:SS:FF[.fff] at `fps`): n frames
- * of FACE_ARKIT_NCURVES curves (missing columns 0) and their times in
- * seconds. Returns n or a negative RIG_E* code naming file, line, column. */
+/* A Live Link Face take, read by the one take parser (take.h: the app's
+ * CSV, Timecode,BlendShapeCount,<names>, SMPTE timecode HH:MM:SS:FF[.fff]
+ * at `fps`): n frames of FACE_ARKIT_NCURVES curves (missing columns 0,
+ * state_ columns dropped) and their times in seconds from the first row.
+ * Returns n or a negative RIG_E* code, the message naming file, line and
+ * field. */
 typedef struct face_arkit_take {
     int n;
     float (*curves)[FACE_ARKIT_NCURVES];

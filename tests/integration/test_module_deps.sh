@@ -11,12 +11,13 @@ src = sys.argv[1]
 # folder -> (its public headers, the folders it may include)
 modules = {
     'arkit':    ({'arkit.h'}, set()),
+    'take':     ({'take.h'}, {'arkit'}),
     'rig':      ({'rig.h'}, set()),
     'skin':     ({'skin.h'}, {'rig'}),
-    'face':     ({'face.h'}, {'rig', 'arkit'}),
+    'face':     ({'face.h'}, {'rig', 'arkit', 'take'}),
     'protocol': ({'wire.h', 'ws.h'}, {'arkit'}),
     'render':   ({'rnd.h'}, {'arkit', 'rig', 'skin', 'face'}),
-    'client':   ({'blush_client.h'}, {'arkit', 'protocol', 'rig'}),
+    'client':   ({'blush_client.h'}, {'arkit', 'take', 'protocol', 'rig'}),
     'server':   (set(), {'arkit', 'rig', 'skin', 'face', 'protocol', 'render'}),
     'tools':    (set(), {'arkit', 'rig', 'skin', 'face', 'render'}),
 }

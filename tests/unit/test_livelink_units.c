@@ -262,7 +262,7 @@ static const char TAKE[] =
     "01:02:03:30.500,61,0.5,0.25,1,-0.5,0.25,1\n"
     "01:02:04:00.000,61,1,1,0.5,3.1,0.5,1.27\n";
 
-static void test_take_parsers(void)
+static void test_client_take_parser(void)
 {
     blush_client_take *t = NULL;
     blush_client_error err;
@@ -282,20 +282,6 @@ static void test_take_parsers(void)
     ASSERT_STR_EQ(t->state_names[0], "happiness");
     ASSERT_NEAR(t->state[2 * 2 + 1], 1.27, 1e-6);
     blush_client_take_free(t);
-    /* The renderer's parser reads the same file the same way. */
-    char path[1024], msg[512];
-    snprintf(path, sizeof path, "%s/take.csv", test_tmpdir());
-    FILE *f = fopen(path, "w");
-    /* Without state columns: the renderer knows curves only. */
-    fputs("Timecode,BlendShapeCount,EyeBlinkLeft,JawOpen,MouthSmileLeft,HeadYaw\n"
-          "01:02:03:00.000,61,0,0,0,0\n01:02:03:30.500,61,0.5,0.25,1,-0.5\n", f);
-    fclose(f);
-    face_arkit_take rt;
-    ASSERT_EQ_INT(face_arkit_take_load(path, 60, &rt, msg, sizeof msg), 2);
-    ASSERT_NEAR(rt.curves[1][17], 0.25, 0);
-    ASSERT_NEAR(rt.curves[1][52], -0.5, 0);
-    ASSERT_NEAR(rt.t[1] - rt.t[0], 30.5 / 60, 1e-9);
-    face_arkit_take_free(&rt);
     struct { const char *text, *want; } bad[] = {
         { "Timecode,BlendShapeCount,JawOpen\n00:00:00:00,61,1.5\n", "jawOpen = \"1.5\" is not a number in [0, 1]" },
         { "Timecode,BlendShapeCount,JawOpen\n00:00:00:00,61,nan\n", "not a number" },
@@ -529,7 +515,7 @@ static const test_case cases[] = {
     TEST(test_emotion_map),
     TEST(test_curve_map_apply),
     TEST(test_curve_filters),
-    TEST(test_take_parsers),
+    TEST(test_client_take_parser),
     TEST(test_geometry_follows_curves),
     { 0 },
 };
