@@ -1,5 +1,7 @@
 # The client library (blush_client.h) and blush-client.
-set(CLIENT_LIB_SOURCES src/client.c src/errors.c src/recording.c src/seqstats.c src/take.c src/timeline.c)
+set(CLIENT_LIB_SOURCES
+  src/client.c src/clock.c src/connection.c src/errors.c src/frames.c src/handshake.c src/reconnect.c
+  src/recording.c src/requests.c src/rigs.c src/seqstats.c src/streams.c src/take.c src/timeline.c)
 blush_check_sources(src ${CLIENT_LIB_SOURCES})
 add_library(blush_client STATIC ${CLIENT_LIB_SOURCES})
 target_include_directories(blush_client PUBLIC include PRIVATE src)
