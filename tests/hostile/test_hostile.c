@@ -816,8 +816,7 @@ H(x_metrics_slowloris)
     send_raw(&c, "GET /met", 8);
     double t0 = test_now_ms();
     char b[64];
-    struct pollfd p = { c.fd, POLLIN, 0 };
-    ASSERT_EQ_INT(poll(&p, 1, 3000), 1);
+    EXPECT_READABLE(c.fd, 3000);
     ASSERT_LE(recv(c.fd, b, sizeof b, 0), 0); /* closed, nothing said */
     ASSERT_LT(test_now_ms() - t0, 2000);
     cl_close(&c);
@@ -904,8 +903,7 @@ H(x_http_slowloris)
     cl_connect(&c, sv->hport);
     send_raw(&c, "GET / HT", 8);
     char b[64];
-    struct pollfd p = { c.fd, POLLIN, 0 };
-    ASSERT_EQ_INT(poll(&p, 1, 3000), 1);
+    EXPECT_READABLE(c.fd, 3000);
     ASSERT_LE(recv(c.fd, b, sizeof b, 0), 0);
     cl_close(&c);
 }
@@ -939,8 +937,7 @@ static int ws_connect(int port)
     char b[1024];
     size_t n = 0;
     while (n < sizeof b - 1 && !strstr(b, "\r\n\r\n")) {
-        struct pollfd p = { c.fd, POLLIN, 0 };
-        ASSERT_EQ_INT(poll(&p, 1, 3000), 1);
+        EXPECT_READABLE(c.fd, 3000);
         ssize_t k = recv(c.fd, b + n, 1, 0);
         ASSERT_EQ_INT(k, 1);
         n++;
@@ -1031,8 +1028,7 @@ H(x_ws_fragmented_hello)
     ws_send_frame(fd, WS_OP_CONT, 0, B + 5, 9, 1, 0);
     ws_send_frame(fd, WS_OP_CONT, 1, B + 14, n - 14, 1, 0);
     uint8_t b[256];
-    struct pollfd p = { fd, POLLIN, 0 };
-    ASSERT_EQ_INT(poll(&p, 1, 3000), 1);
+    EXPECT_READABLE(fd, 3000);
     ssize_t k = recv(fd, b, sizeof b, 0);
     ASSERT_GT(k, 2 + 12);
     ASSERT_EQ_INT(b[0], 0x82);
@@ -1052,58 +1048,30 @@ H(x_ws_close_mid_message)
 /* ------------------------------------------------------------------ */
 /* Start-up files                                                      */
 
-/* Runs blushd with args (the battery's subjects folder), returns its exit
- * status with its stderr in out. */
-static int blushd_exit(const char *args, char *out, size_t cap)
-{
-    char bin[600], cmd[4096];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(cmd, sizeof cmd, "timeout 10 %s --subjects %s --listen 127.0.0.1:0 %s 2>&1", bin, subjects_dir, args);
-    return test_run_cmd(cmd, out, cap);
-}
-
-static void tokens_refused(const void *p, size_t n, const char *where)
-{
-    char path[700], args[800], out[4096], want[800];
-    snprintf(path, sizeof path, "%s/bad-tokens", test_tmpdir());
-    test_write_file(path, p, n);
-    snprintf(args, sizeof args, "--tokens %s", path);
-    ASSERT_EQ_INT(blushd_exit(args, out, sizeof out), 1);
-    snprintf(want, sizeof want, "%s%s", path, where);
-    ASSERT_STR_CONTAINS(out, want);
-}
-
 H(s_tokens_missing)
 {
-    char out[4096];
-    ASSERT_EQ_INT(blushd_exit("--tokens /nonexistent/tokens", out, sizeof out), 1);
-    ASSERT_STR_CONTAINS(out, "/nonexistent/tokens");
+    EXPECT_BLUSHD_EXIT(1, "/nonexistent/tokens", "--tokens /nonexistent/tokens");
     (void)sv;
 }
-H(s_tokens_nul) { static const char t[] = "admin ab\0cdef-long-secret\n"; tokens_refused(t, sizeof t - 1, ":1:"); (void)sv; }
-H(s_tokens_escape) { static const char t[] = "viewer good-token-1\nviewer bad\x1b[31mtoken\n"; tokens_refused(t, sizeof t - 1, ":2:"); (void)sv; }
-H(s_tokens_del_byte) { static const char t[] = "viewer tok\x7f" "enenenen\n"; tokens_refused(t, sizeof t - 1, ":1:"); (void)sv; }
-H(s_tokens_short) { static const char t[] = "viewer abc\n"; tokens_refused(t, sizeof t - 1, ":1:"); (void)sv; }
-H(s_tokens_bad_role) { static const char t[] = "root some-long-token\n"; tokens_refused(t, sizeof t - 1, ":1:"); (void)sv; }
+H(s_tokens_nul) { static const char t[] = "admin ab\0cdef-long-secret\n"; expect_tokens_refused(t, sizeof t - 1, ":1:"); (void)sv; }
+H(s_tokens_escape) { static const char t[] = "viewer good-token-1\nviewer bad\x1b[31mtoken\n"; expect_tokens_refused(t, sizeof t - 1, ":2:"); (void)sv; }
+H(s_tokens_del_byte) { static const char t[] = "viewer tok\x7f" "enenenen\n"; expect_tokens_refused(t, sizeof t - 1, ":1:"); (void)sv; }
+H(s_tokens_short) { static const char t[] = "viewer abc\n"; expect_tokens_refused(t, sizeof t - 1, ":1:"); (void)sv; }
+H(s_tokens_bad_role) { static const char t[] = "root some-long-token\n"; expect_tokens_refused(t, sizeof t - 1, ":1:"); (void)sv; }
 H(s_tokens_long_line)
 {
     static char t[2100];
     memcpy(t, "viewer ", 7);
     memset(t + 7, 'x', 2000);
     t[2007] = '\n';
-    tokens_refused(t, 2008, ":1:");
+    expect_tokens_refused(t, 2008, ":1:");
     (void)sv;
 }
 H(s_tokens_binary)
 {
     static uint8_t t[512];
     for (int i = 0; i < 512; i++) t[i] = (uint8_t)(i * 37 + 11);
-    char path[700], args[800], out[4096];
-    snprintf(path, sizeof path, "%s/bin-tokens", test_tmpdir());
-    test_write_file(path, t, sizeof t);
-    snprintf(args, sizeof args, "--tokens %s", path);
-    ASSERT_EQ_INT(blushd_exit(args, out, sizeof out), 1);
-    ASSERT_STR_CONTAINS(out, path);
+    expect_tokens_refused(t, sizeof t, ""); /* the file named, whatever its line */
     (void)sv;
 }
 H(s_tokens_crlf_accepted)
@@ -1128,11 +1096,7 @@ H(s_tokens_reload_bad_kept_old)
 }
 H(s_subjects_missing)
 {
-    char bin[600], cmd[1200], out[4096];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(cmd, sizeof cmd, "timeout 10 %s --subjects /nonexistent/dir --listen 127.0.0.1:0 2>&1", bin);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 1);
-    ASSERT_STR_CONTAINS(out, "/nonexistent/dir");
+    EXPECT_BLUSHD_EXIT_RAW(1, "/nonexistent/dir", "--subjects /nonexistent/dir --listen 127.0.0.1:0");
     (void)sv;
 }
 
@@ -1188,24 +1152,19 @@ H(s_folder_named_exr)
 }
 H(s_public_listen_without_tokens)
 {
-    char bin[600], cmd[2400], out[4096];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(cmd, sizeof cmd, "timeout 10 %s --subjects %s --listen 0.0.0.0:0 2>&1", bin, subjects_dir);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    EXPECT_BLUSHD_EXIT_RAW(2, NULL, "--subjects %s --listen 0.0.0.0:0", subjects_dir);
     (void)sv;
 }
 H(s_bad_limit_values)
 {
     const char *bad[] = { "--max-fps 0", "--product-cache 0", "--fd-reserve 1", "--metrics-timeout -5",
                           "--max-connections 1e9", "--shutdown-drain x" };
-    char out[4096];
-    for (int i = 0; i < 6; i++) ASSERT_EQ_INT(blushd_exit(bad[i], out, sizeof out), 2);
+    for (int i = 0; i < 6; i++) EXPECT_BLUSHD_EXIT(2, NULL, "%s", bad[i]);
     (void)sv;
 }
 H(s_bad_metrics_address)
 {
-    char out[4096];
-    ASSERT_EQ_INT(blushd_exit("--metrics nowhere", out, sizeof out), 2);
+    EXPECT_BLUSHD_EXIT(2, NULL, "--metrics nowhere");
     (void)sv;
 }
 

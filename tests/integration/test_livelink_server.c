@@ -96,6 +96,23 @@ static float state_weight(const client *c, const char *basis)
     test_fail_at(__FILE__, __LINE__, "STATE has no basis %s", basis);
 }
 
+/* Subscribes c to the state of rig h and reads the first STATE (in c->m). */
+static void watch_state(client *c, uint32_t h)
+{
+    subscribe_state(c, h);
+    if (!next_state(c, 5000)) test_fail_at(__FILE__, __LINE__, "no first STATE on handle %u", (unsigned)h);
+}
+
+/* c past WELCOME with ann/INSTANCE open and its state watched (the first
+ * STATE in c->m); returns the handle. */
+static uint32_t watch_rig(client *c, const server *sv, const char *instance)
+{
+    hello(c, sv->port);
+    uint32_t h = do_open(c, "ann", instance);
+    watch_state(c, h);
+    return h;
+}
+
 static int udp_socket(void)
 {
     int fd = socket(AF_INET, SOCK_DGRAM, 0);
@@ -141,6 +158,31 @@ static void put_be32(uint8_t *p, uint32_t u)
 #define PKT_COUNT (PKT_FRAME + 16)
 #define PKT_CURVES (PKT_COUNT + 1)
 
+/* The device id of the packets this program writes by hand. */
+#define STAGE_DEVICE "0123456789abcdef0123456789abcdef"
+
+/* A packet from `device` named `subject` at `frame`, 60 fps, all 61
+ * curves 0. */
+static void ll_packet(wire_ll_packet *p, const char *device, const char *subject, int frame)
+{
+    memset(p, 0, sizeof *p);
+    p->device = wire_cstr(device);
+    p->subject = wire_cstr(subject);
+    p->frame = frame;
+    p->rate_num = 60;
+    p->rate_den = 1;
+    p->count = WIRE_NCURVES;
+}
+
+/* p written by the codec and sent to the server's Live Link port. */
+static void ll_send(int u, int port, const wire_ll_packet *p)
+{
+    uint8_t buf[PKT_LEN + 64];
+    int n = wire_ll_write(p, buf, sizeof buf);
+    ASSERT_GT(n, 0);
+    udp_send(u, port, buf, (size_t)n);
+}
+
 static blush_client_recording *load_recording(const char *name)
 {
     char rel[256], path[1024];
@@ -174,10 +216,7 @@ static void test_every_one_curve_recording(void)
     server sv;
     start_livelink_server(&sv, NULL);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "live");
-    subscribe_state(&c, h);
-    ASSERT(next_state(&c, 5000));
+    watch_rig(&c, &sv, "live");
     ASSERT_EQ_INT(c.m.u.state.m, 0); /* no curves yet */
     ASSERT_EQ_INT(c.m.u.state.n, 3);
     int u = udp_socket();
@@ -268,10 +307,7 @@ static void test_malformed_datagrams(void)
     server sv;
     start_livelink_server(&sv, NULL);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "live");
-    subscribe_state(&c, h);
-    ASSERT(next_state(&c, 5000));
+    watch_rig(&c, &sv, "live");
     blush_client_recording *r = load_recording("debug-jawopen.gesichter");
     uint8_t good[PKT_LEN];
     memcpy(good, r->packet[40], PKT_LEN);
@@ -348,10 +384,7 @@ static void test_malformed_datagrams(void)
     ASSERT_EQ_INT(cl_recv(&c, 200), 0); /* still no STATE */
     /* A new subscriber sees the good packet's curves. */
     client v;
-    hello(&v, sv.port);
-    uint32_t hv = do_open(&v, "ann", "live");
-    subscribe_state(&v, hv);
-    ASSERT(next_state(&v, 5000));
+    watch_rig(&v, &sv, "live");
     ASSERT_EQ_INT(v.m.u.state.state_seq, seq_before);
     ASSERT_NEAR(v.m.u.state.c[17].value, 0.5, 0);
     ASSERT_NEAR(v.m.u.state.c[23].value, 0.25, 0);
@@ -370,32 +403,20 @@ static void test_packets_to_state(void)
     server sv;
     start_livelink_server(&sv, NULL);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "live");
-    subscribe_state(&c, h);
-    ASSERT(next_state(&c, 5000));
+    uint32_t h = watch_rig(&c, &sv, "live");
     ASSERT_NEAR(state_weight(&c, "happiness"), 0, 0);
     int u = udp_socket();
     float prev_h = 0;
     for (int k = 1; k <= 4; k++) {
         wire_ll_packet p;
-        memset(&p, 0, sizeof p);
-        p.device = wire_cstr("0123456789abcdef0123456789abcdef");
-        p.subject = wire_cstr("stage-phone");
-        p.frame = 1000 + k;
+        ll_packet(&p, STAGE_DEVICE, "stage-phone", 1000 + k);
         p.subframe = 0.5f;
-        p.rate_num = 60;
-        p.rate_den = 1;
-        p.count = WIRE_NCURVES;
         p.curves[23] = p.curves[24] = 0.25f * (float)k; /* mouthSmileLeft/Right */
         p.curves[17] = 0.1f * (float)k;                 /* jawOpen */
         p.curves[0] = 0.0123f * (float)k;               /* eyeBlinkLeft */
         p.curves[52] = -0.3f;                           /* headYaw */
         p.curves[60] = 0.2f * (float)k;                 /* rightEyeRoll */
-        uint8_t buf[512];
-        int n = wire_ll_write(&p, buf, sizeof buf);
-        ASSERT_GT(n, 0);
-        udp_send(u, sv.uport, buf, (size_t)n);
+        ll_send(u, sv.uport, &p);
         for (;;) {
             ASSERT(next_state(&c, 5000));
             if (c.m.u.state.m == WIRE_NCURVES && c.m.u.state.c[23].value == p.curves[23]) break;
@@ -504,8 +525,7 @@ static void test_set_curves_errors(void)
     EXPECT_ERROR(&c, WIRE_CODE_LIMIT, 77);
     /* The previous curves stayed: the first STATE shows jawOpen 0.25 and
      * the seq of the last accepted SET_CURVES. */
-    subscribe_state(&c, h);
-    ASSERT(next_state(&c, 5000));
+    watch_state(&c, h);
     ASSERT_EQ_INT(c.m.u.state.m, WIRE_NCURVES);
     ASSERT_NEAR(c.m.u.state.c[17].value, 0.25, 0);
     ASSERT_EQ_INT(c.m.u.state.state_seq, 1);
@@ -531,36 +551,19 @@ static void test_allow_list(void)
     const char *extra[] = { "--livelink-allow", "10.0.0.0/8,192.168.1.7", NULL };
     start_livelink_server(&sv, extra);
     wire_ll_packet p;
-    memset(&p, 0, sizeof p);
-    p.device = wire_cstr("dev");
-    p.subject = wire_cstr("s");
-    p.rate_num = 60;
-    p.rate_den = 1;
-    p.count = WIRE_NCURVES;
+    ll_packet(&p, "dev", "s", 0);
     p.curves[17] = 1;
-    uint8_t buf[512];
-    int n = wire_ll_write(&p, buf, sizeof buf);
     int u = udp_socket();
-    for (int i = 0; i < 3; i++) udp_send(u, sv.uport, buf, (size_t)n);
+    for (int i = 0; i < 3; i++) ll_send(u, sv.uport, &p);
     for (int i = 0; i < 100 && dropped(sv.mport, "forbidden") < 3; i++) usleep(20000);
     ASSERT_EQ_INT(dropped(sv.mport, "forbidden"), 3);
     ASSERT_EQ_INT(scrape(sv.mport, "blush_livelink_applied_total"), 0);
     close(u);
     stop_server(&sv);
     /* Bad options are usage errors (exit 2). */
-    char bin[600], cmd[2048], out[4096];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig nobody/x 2>&1",
-             bin, subjects_dir);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
-    ASSERT_STR_CONTAINS(out, "no subject \"nobody\"");
-    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig ann/x "
-             "--livelink-allow 300.1.1.1 2>&1", bin, subjects_dir);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
-    ASSERT_STR_CONTAINS(out, "300.1.1.1");
-    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 2>&1", bin, subjects_dir);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
-    ASSERT_STR_CONTAINS(out, "--livelink-rig");
+    EXPECT_BLUSHD_REFUSED("no subject \"nobody\"", "--livelink 127.0.0.1:0 --livelink-rig nobody/x");
+    EXPECT_BLUSHD_REFUSED("300.1.1.1", "--livelink 127.0.0.1:0 --livelink-rig ann/x --livelink-allow 300.1.1.1");
+    EXPECT_BLUSHD_REFUSED("--livelink-rig", "--livelink 127.0.0.1:0");
 }
 
 /* Served rendered frames follow the curves: jawOpen opens the mouth, the
@@ -670,12 +673,8 @@ static void test_two_actors(void)
     const char *extra[] = { "--livelink-rig", "bob=ann/b", NULL };
     start_server_args(&sv, extra, 1);
     client ca, cb;
-    hello(&ca, sv.port);
-    hello(&cb, sv.port);
-    subscribe_state(&ca, do_open(&ca, "ann", "a"));
-    subscribe_state(&cb, do_open(&cb, "ann", "b"));
-    ASSERT(next_state(&ca, 5000));
-    ASSERT(next_state(&cb, 5000));
+    watch_rig(&ca, &sv, "a");
+    watch_rig(&cb, &sv, "b");
     static uint8_t pa[ACTOR_MAX][PKT_LEN + 64], pb[ACTOR_MAX][PKT_LEN + 64];
     static wire_ll_packet ka[ACTOR_MAX], kb[ACTOR_MAX];
     int la[ACTOR_MAX], lb[ACTOR_MAX];
@@ -735,12 +734,8 @@ static void test_two_actors(void)
     const char *extra2[] = { "--livelink-rig", "alice=ann/a", NULL };
     start_server_args(&sv, extra2, 1);
     client cl2, ca2;
-    hello(&cl2, sv.port);
-    hello(&ca2, sv.port);
-    subscribe_state(&cl2, do_open(&cl2, "ann", "live"));
-    subscribe_state(&ca2, do_open(&ca2, "ann", "a"));
-    ASSERT(next_state(&cl2, 5000));
-    ASSERT(next_state(&ca2, 5000));
+    watch_rig(&cl2, &sv, "live");
+    watch_rig(&ca2, &sv, "a");
     udp_send(u, sv.uport, buf, (size_t)cl);
     expect_curves(&cl2, &carol, "carol (catch-all)", 0);
     udp_send(u, sv.uport, pa[1], (size_t)la[1]);
@@ -765,47 +760,21 @@ static void test_rig_option_errors(void)
         { "alice=nobody/a", NULL, "no subject \"nobody\"" },
     };
     srvtest_subjects = make_livelink_subjects;
-    if (!subjects_dir[0]) make_subjects();
-    char bin[600], cmd[2400], out[8192];
-    test_bin_path("blushd", bin, sizeof bin);
-    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
-        snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig '%s'%s%s 2>&1",
-                 bin, subjects_dir, cases[i].a, cases[i].b ? " --livelink-rig " : "", cases[i].b ? cases[i].b : "");
-        int rc = test_run_cmd(cmd, out, sizeof out);
-        if (rc != 2 || !strstr(out, cases[i].want))
-            test_fail_at(__FILE__, __LINE__, "--livelink-rig %s %s: exit %d, \"%s\" (wanted \"%s\")", cases[i].a,
-                         cases[i].b ? cases[i].b : "", rc, out, cases[i].want);
-    }
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++)
+        EXPECT_BLUSHD_REFUSED(cases[i].want, "--livelink 127.0.0.1:0 --livelink-rig '%s'%s%s", cases[i].a,
+                              cases[i].b ? " --livelink-rig " : "", cases[i].b ? cases[i].b : "");
 }
 
 /* ------------------------------------------------------------------ */
 /* Clamps and the curve map                                            */
 
-static int wait_log_line(const server *sv, const char *needle, int ms)
-{
-    for (int i = 0; i < ms / 20; i++) {
-        if (log_contains(sv, needle)) return 1;
-        usleep(20000);
-    }
-    return 0;
-}
-
 /* One packet from "stage-phone" with these curves. */
 static void send_curves(int u, int port, int frame, const float *curves)
 {
     wire_ll_packet p;
-    memset(&p, 0, sizeof p);
-    p.device = wire_cstr("0123456789abcdef0123456789abcdef");
-    p.subject = wire_cstr("stage-phone");
-    p.frame = frame;
-    p.rate_num = 60;
-    p.rate_den = 1;
-    p.count = WIRE_NCURVES;
+    ll_packet(&p, STAGE_DEVICE, "stage-phone", frame);
     memcpy(p.curves, curves, sizeof p.curves);
-    uint8_t buf[512];
-    int n = wire_ll_write(&p, buf, sizeof buf);
-    ASSERT_GT(n, 0);
-    udp_send(u, port, buf, (size_t)n);
+    ll_send(u, port, &p);
 }
 
 /* The next STATE whose curve `ci` is v (to 1e-6), or fail. */
@@ -830,9 +799,7 @@ static void test_clamped_values(void)
     server sv;
     start_livelink_server(&sv, NULL);
     client c;
-    hello(&c, sv.port);
-    subscribe_state(&c, do_open(&c, "ann", "live"));
-    ASSERT(next_state(&c, 5000));
+    watch_rig(&c, &sv, "live");
     int u = udp_socket();
     float cv[WIRE_NCURVES] = { 0 };
     cv[23] = -9.8e5f; /* mouthSmileLeft */
@@ -884,9 +851,7 @@ static void test_curve_map(void)
     start_livelink_server(&sv, extra);
     ASSERT(log_contains(&sv, "3 curves remapped"));
     client c;
-    hello(&c, sv.port);
-    subscribe_state(&c, do_open(&c, "ann", "live"));
-    ASSERT(next_state(&c, 5000));
+    watch_rig(&c, &sv, "live");
     int u = udp_socket();
     float cv[WIRE_NCURVES] = { 0 };
     cv[23] = cv[24] = 0.3f;
@@ -906,7 +871,7 @@ static void test_curve_map(void)
     /* SIGHUP: a new map from the next packet. */
     write_text(map, "jawOpen,1,0,0,0.2\n");
     kill(sv.pid, SIGHUP);
-    ASSERT(wait_log_line(&sv, "reloaded --curve-map", 5000));
+    ASSERT(wait_log(&sv, "reloaded --curve-map", 5000));
     cv[17] = 0.4f;
     cv[23] = cv[24] = 0.3f;
     send_curves(u, sv.uport, 4, cv);
@@ -915,7 +880,7 @@ static void test_curve_map(void)
     /* A bad map on SIGHUP: logged, the map in use kept. */
     write_text(map, "jawOpen,nan,0,0,1\n");
     kill(sv.pid, SIGHUP);
-    ASSERT(wait_log_line(&sv, "--curve-map not reloaded", 5000));
+    ASSERT(wait_log(&sv, "--curve-map not reloaded", 5000));
     ASSERT(log_contains(&sv, "curves.csv:1: gain \"nan\" of jawOpen is not a finite number"));
     cv[17] = 0.5f;
     send_curves(u, sv.uport, 5, cv);
@@ -933,15 +898,9 @@ static void test_curve_map(void)
         { "jawOpen,1,0,0\n", "curves.csv:1: 4 fields, expected 5" },
         { "jawOpen,1,0,0,1\njawOpen,1,0,0,1\n", "curves.csv:2: curve jawOpen already mapped on line 1" },
     };
-    char bin[600], cmd[2400], out[8192];
-    test_bin_path("blushd", bin, sizeof bin);
     for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
         write_text(map, bad[i].text);
-        snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig ann/live "
-                 "--curve-map %s 2>&1", bin, subjects_dir, map);
-        int rc = test_run_cmd(cmd, out, sizeof out);
-        if (rc != 2 || !strstr(out, bad[i].want) || strstr(out, "listening"))
-            test_fail_at(__FILE__, __LINE__, "map %zu: exit %d, \"%s\" (wanted \"%s\")", i, rc, out, bad[i].want);
+        EXPECT_BLUSHD_REFUSED(bad[i].want, "--livelink 127.0.0.1:0 --livelink-rig ann/live --curve-map %s", map);
     }
 }
 
@@ -982,11 +941,8 @@ typedef struct seen_state {
 static int calib_frame;
 static void send_next(int u, int port, wire_ll_packet *p)
 {
-    uint8_t buf[PKT_LEN + 64];
     p->frame = ++calib_frame;
-    int n = wire_ll_write(p, buf, sizeof buf);
-    ASSERT_GT(n, 0);
-    udp_send(u, port, buf, (size_t)n);
+    ll_send(u, port, p);
 }
 
 /* Sends one packet three times, 250 ms apart (so the emotion smoothing
@@ -1022,13 +978,9 @@ static void test_calibration(void)
     const char *extra[] = { "--livelink-rig", "bob=ann/b", NULL };
     start_server_args(&sv, extra, 1);
     client ca, cb, cc;
-    hello(&ca, sv.port);
-    hello(&cb, sv.port);
+    watch_rig(&ca, &sv, "a");
+    watch_rig(&cb, &sv, "b");
     hello(&cc, sv.port);
-    subscribe_state(&ca, do_open(&ca, "ann", "a"));
-    subscribe_state(&cb, do_open(&cb, "ann", "b"));
-    ASSERT(next_state(&ca, 5000));
-    ASSERT(next_state(&cb, 5000));
     uint32_t ha = do_open(&cc, "ann", "a"), hother = do_open(&cc, "ann", "other");
     /* Refusals first: no curves yet, not a Live Link rig, bad values. */
     expect_refusal(&cc, ha, 1, 2.0f, WIRE_CODE_INVALID_VALUE, "ann/a received no Live Link curves in the last 2 s");
@@ -1080,7 +1032,7 @@ static void test_calibration(void)
     int rc = pclose(p);
     if (rc != 0 || !strstr(out, "calibrated ann/a"))
         test_fail_at(__FILE__, __LINE__, "livelink calibrate: status %d: %s", rc, out);
-    ASSERT(wait_log_line(&sv, "ann/a calibrated from", 5000));
+    ASSERT(wait_log(&sv, "ann/a calibrated from", 5000));
     ASSERT(log_contains(&sv, "mouthSmileLeft 0.300"));
     settle(u, sv.uport, &rest, &ca, &sa);
     ASSERT_NEAR(sa.curves[23], 0, 0);
@@ -1103,7 +1055,7 @@ static void test_calibration(void)
 
     /* A reload keeps it. */
     kill(sv.pid, SIGHUP);
-    ASSERT(wait_log_line(&sv, "reloaded", 5000));
+    ASSERT(wait_log(&sv, "reloaded", 5000));
     settle(u, sv.uport, &rest, &ca, &sa);
     ASSERT_NEAR(sa.curves[23], 0, 0);
     ASSERT_NEAR(sa.happiness, 0, 0);
@@ -1132,12 +1084,8 @@ static void test_curve_filter(void)
     ASSERT(log_contains(&sv, "curve filter ema:50"));
     ASSERT(log_contains(&sv, "drives ann/raw (curve filter none)"));
     client c, r;
-    hello(&c, sv.port);
-    hello(&r, sv.port);
-    subscribe_state(&c, do_open(&c, "ann", "live"));
-    subscribe_state(&r, do_open(&r, "ann", "raw"));
-    ASSERT(next_state(&c, 5000));
-    ASSERT(next_state(&r, 5000));
+    watch_rig(&c, &sv, "live");
+    watch_rig(&r, &sv, "raw");
     int u = udp_socket();
     float cv[WIRE_NCURVES] = { 0 };
     send_curves(u, sv.uport, 100, cv);
@@ -1148,36 +1096,21 @@ static void test_curve_filter(void)
     expect_curve(&c, 17, (float)(1.0 - exp(-1.0 / 60 / 0.05)), "jawOpen after one frame of ema:50");
     /* The same step for the rig mapped with @none. */
     wire_ll_packet p;
-    memset(&p, 0, sizeof p);
-    p.device = wire_cstr("raw-phone");
-    p.subject = wire_cstr("raw");
-    p.frame = 100;
-    p.rate_num = 60;
-    p.rate_den = 1;
-    p.count = WIRE_NCURVES;
-    uint8_t buf[512];
-    int n = wire_ll_write(&p, buf, sizeof buf);
-    udp_send(u, sv.uport, buf, (size_t)n);
+    ll_packet(&p, "raw-phone", "raw", 100);
+    ll_send(u, sv.uport, &p);
     p.frame = 101;
     p.curves[17] = 1.0f;
-    n = wire_ll_write(&p, buf, sizeof buf);
-    udp_send(u, sv.uport, buf, (size_t)n);
+    ll_send(u, sv.uport, &p);
     expect_curve(&r, 17, 1.0f, "jawOpen unfiltered");
     close(u);
     cl_close(&c);
     cl_close(&r);
     stop_server(&sv);
     srvtest_livelink_rig = NULL;
-    char bin[600], cmd[2400], out[4096];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig ann/live "
-             "--curve-filter oneeuro:1 2>&1", bin, subjects_dir);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
-    ASSERT_STR_CONTAINS(out, "--curve-filter oneeuro:1: oneeuro:MINCUT,BETA takes");
-    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 127.0.0.1:0 --livelink 127.0.0.1:0 --livelink-rig "
-             "'a=ann/live@ema:x' 2>&1", bin, subjects_dir);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
-    ASSERT_STR_CONTAINS(out, "--livelink-rig a=ann/live@ema:x: --curve-filter ema:x");
+    EXPECT_BLUSHD_REFUSED("--curve-filter oneeuro:1: oneeuro:MINCUT,BETA takes",
+                          "--livelink 127.0.0.1:0 --livelink-rig ann/live --curve-filter oneeuro:1");
+    EXPECT_BLUSHD_REFUSED("--livelink-rig a=ann/live@ema:x: --curve-filter ema:x",
+                          "--livelink 127.0.0.1:0 --livelink-rig 'a=ann/live@ema:x'");
 }
 
 /* STATE 1.2: the timecode of a Live Link state is its packet's frame time;
@@ -1189,10 +1122,7 @@ static void test_timecode(void)
     server sv;
     start_livelink_server(&sv, NULL);
     client c;
-    hello(&c, sv.port);
-    uint32_t h = do_open(&c, "ann", "live");
-    subscribe_state(&c, h);
-    ASSERT(next_state(&c, 5000));
+    uint32_t h = watch_rig(&c, &sv, "live");
     ASSERT(!c.m.u.state.has_timecode); /* no curves yet */
     static uint8_t pk[ACTOR_MAX][PKT_LEN + 64];
     static wire_ll_packet kp[ACTOR_MAX];

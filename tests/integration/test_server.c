@@ -599,10 +599,8 @@ static void test_roles_and_tokens(void)
     stop_server(&sv);
 
     /* Without a tokens file the server refuses anything but loopback. */
-    char bin[600], cmd[1400], out[2048];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(cmd, sizeof cmd, "%s --subjects %s --listen 0.0.0.0:0 2>&1", bin, subjects_dir);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
+    static char out[2048];
+    ASSERT_EQ_INT(blushd_exit_raw(out, sizeof out, "--subjects %s --listen 0.0.0.0:0", subjects_dir), 2);
     ASSERT_STR_CONTAINS(out, "blushd: ");
     ASSERT_STR_CONTAINS(out, "loopback");
 }
@@ -982,21 +980,14 @@ static void test_sigterm_with_clients(void)
 
 static void test_cli(void)
 {
-    char bin[600], cmd[900], out[8192];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(cmd, sizeof cmd, "%s --help", bin);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
+    static char out[8192];
+    ASSERT_EQ_INT(blushd_exit_raw(out, sizeof out, "--help"), 0);
     ASSERT_STR_CONTAINS(out, "--max-connections");
     ASSERT_STR_CONTAINS(out, "--handshake-timeout");
-    snprintf(cmd, sizeof cmd, "%s --version", bin);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 0);
-    ASSERT_STR_CONTAINS(out, "blushd ");
-    snprintf(cmd, sizeof cmd, "%s 2>&1", bin);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
-    snprintf(cmd, sizeof cmd, "%s --subjects /x --max-fps 0 2>&1", bin);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 2);
-    snprintf(cmd, sizeof cmd, "%s --subjects /nonexistent/dir --listen 127.0.0.1:0 2>&1", bin);
-    ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 1);
+    EXPECT_BLUSHD_EXIT_RAW(0, "blushd ", "--version");
+    EXPECT_BLUSHD_EXIT_RAW(2, NULL, "%s", "");
+    EXPECT_BLUSHD_EXIT_RAW(2, NULL, "--subjects /x --max-fps 0");
+    ASSERT_EQ_INT(blushd_exit_raw(out, sizeof out, "--subjects /nonexistent/dir --listen 127.0.0.1:0"), 1);
     ASSERT(!strncmp(out, "blushd: ", 8));
 }
 
@@ -1441,25 +1432,12 @@ static void test_issue17_upload_not_mistaken_for_temporary(void)
  * than the minimum, stops the server with exit 1 naming file:line. */
 static void test_issue17_tokens_file_hostile_bytes(void)
 {
-    if (!subjects_dir[0]) make_subjects();
-    char tok[700], bin[600], cmd[2400], out[4096];
-    test_bin_path("blushd", bin, sizeof bin);
-    snprintf(tok, sizeof tok, "%s/tokens", test_tmpdir());
     static const char nul[] = "viewer viewer-secret-1\nadmin ab\0cdef-long-secret\n";
     static const char ctl[] = "admin abc\x01" "defghijk-secret\n";
     static const char shrt[] = "# short\nviewer abc\n";
-    const struct { const void *p; size_t n; const char *where; } bad[] = {
-        { nul, sizeof nul - 1, ":2:" }, { ctl, sizeof ctl - 1, ":1:" }, { shrt, sizeof shrt - 1, ":2:" },
-    };
-    for (int i = 0; i < 3; i++) {
-        test_write_file(tok, bad[i].p, bad[i].n);
-        snprintf(cmd, sizeof cmd, "timeout 10 %s --subjects %s --listen 127.0.0.1:0 --tokens %s 2>&1", bin,
-                 subjects_dir, tok);
-        ASSERT_EQ_INT(test_run_cmd(cmd, out, sizeof out), 1);
-        char want[800];
-        snprintf(want, sizeof want, "%s%s", tok, bad[i].where);
-        ASSERT_STR_CONTAINS(out, want);
-    }
+    expect_tokens_refused(nul, sizeof nul - 1, ":2:");
+    expect_tokens_refused(ctl, sizeof ctl - 1, ":1:");
+    expect_tokens_refused(shrt, sizeof shrt - 1, ":2:");
 }
 
 /* 6. SET_STATE on an unknown handle with 1000 entries: existence before

@@ -4,7 +4,9 @@
  * expectations a case is made of (EXPECT_REPLY/EXPECT_ERROR, their _TO
  * forms that send and expect in one line, pre_welcome/expect_answer for
  * raw bytes, expect_closed), the frame wait (EXPECT_FRAME, DROP_FRAME),
- * hand-written bytes (put16 ... frame_msg), RSS, logs and /metrics. Shared
+ * hand-written bytes (put16 ... frame_msg), RSS, logs and /metrics, and
+ * blushd run to its exit (EXPECT_BLUSHD_EXIT, expect_tokens_refused) for
+ * start-up refusals. Shared
  * by the server tests in tests/integration/ and by tests/hostile/, so that
  * each case reads as its case alone; every helper is static (each program
  * uses a subset), so unused ones are not warnings. */
@@ -18,6 +20,7 @@
 #include <netinet/tcp.h>
 #include <poll.h>
 #include <signal.h>
+#include <stdarg.h>
 #include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/socket.h>
@@ -618,6 +621,12 @@ static void raise_nofile(int n)
     }
 }
 
+/* The wait for bytes (or EOF) on a raw descriptor: the case fails at the
+ * caller's line when fd stays silent for ms. */
+#define EXPECT_READABLE(fd, ms) do { struct pollfd _p = { (fd), POLLIN, 0 }; \
+    if (poll(&_p, 1, (ms)) != 1) test_fail_at(__FILE__, __LINE__, "fd %d silent for %d ms", (int)(fd), (int)(ms)); \
+    } while (0)
+
 static int log_contains(const server *sv, const char *needle)
 {
     FILE *f = fopen(sv->log, "r");
@@ -638,6 +647,86 @@ static int wait_log(const server *sv, const char *needle, int ms)
         usleep(20000);
     }
     return log_contains(sv, needle);
+}
+
+/* ------------------------------------------------------------------ */
+/* blushd run to its exit (start-up refusals)                          */
+
+/* Runs `blushd ARGS 2>&1` (ARGS formatted) under `timeout 10`, so that a
+ * server that starts where it should refuse fails the case instead of
+ * hanging it. Returns the exit status; out holds what it said. */
+static int blushd_exit_raw(char *out, size_t cap, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+/* The last command line blushd_exit ran, for failure messages. */
+static char srvtest_last_cmd[4800];
+static int blushd_exit_vraw(char *out, size_t cap, const char *pre, const char *fmt, va_list ap)
+{
+    char bin[600], args[3000];
+    test_bin_path("blushd", bin, sizeof bin);
+    vsnprintf(args, sizeof args, fmt, ap);
+    snprintf(srvtest_last_cmd, sizeof srvtest_last_cmd, "timeout 10 %s %s%s 2>&1", bin, pre, args);
+    return test_run_cmd(srvtest_last_cmd, out, cap);
+}
+static int blushd_exit_raw(char *out, size_t cap, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    int rc = blushd_exit_vraw(out, cap, "", fmt, ap);
+    va_end(ap);
+    return rc;
+}
+
+/* The same with the program's subjects folder and a loopback listener
+ * first: `--subjects DIR --listen 127.0.0.1:0 ARGS`. */
+static int blushd_exit(char *out, size_t cap, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
+static int blushd_exit(char *out, size_t cap, const char *fmt, ...)
+{
+    if (!subjects_dir[0]) make_subjects();
+    char pre[800];
+    snprintf(pre, sizeof pre, "--subjects %s --listen 127.0.0.1:0 ", subjects_dir);
+    va_list ap;
+    va_start(ap, fmt);
+    int rc = blushd_exit_vraw(out, cap, pre, fmt, ap);
+    va_end(ap);
+    return rc;
+}
+
+/* blushd with the subjects and loopback listener and ARGS (printf-style
+ * after want) must exit with `status` saying `want` (NULL: anything); the
+ * case fails at the caller's line naming the command and what blushd
+ * said. */
+#define EXPECT_BLUSHD_EXIT(status, want, ...) do { \
+    static char _out[8192]; \
+    int _st = blushd_exit(_out, sizeof _out, __VA_ARGS__); \
+    srvtest_check_exit(__FILE__, __LINE__, _st, (status), (want), 0, _out); } while (0)
+/* The same without the defaults: the arguments as given. */
+#define EXPECT_BLUSHD_EXIT_RAW(status, want, ...) do { \
+    static char _out[8192]; \
+    int _st = blushd_exit_raw(_out, sizeof _out, __VA_ARGS__); \
+    srvtest_check_exit(__FILE__, __LINE__, _st, (status), (want), 0, _out); } while (0)
+/* A usage error (exit 2) saying `want`, found before blushd listens (its
+ * log has no "listening" line). */
+#define EXPECT_BLUSHD_REFUSED(want, ...) do { \
+    static char _out[8192]; \
+    int _st = blushd_exit(_out, sizeof _out, __VA_ARGS__); \
+    srvtest_check_exit(__FILE__, __LINE__, _st, 2, (want), 1, _out); } while (0)
+
+static void srvtest_check_exit(const char *file, int line, int st, int status, const char *want, int before_listening,
+                               const char *out)
+{
+    if (st != status || (want && !strstr(out, want)) || (before_listening && strstr(out, "listening")))
+        test_fail_at(file, line, "%s: exit %d, wanted %d saying \"%s\"%s; it said:\n%s", srvtest_last_cmd, st, status,
+                     want ? want : "", before_listening ? " before listening" : "", out);
+}
+
+/* A tokens file of these n bytes stops blushd with exit 1, naming the
+ * file and `where` (":LINE:", or "" for the file alone). */
+static void expect_tokens_refused(const void *p, size_t n, const char *where)
+{
+    char path[700], want[800];
+    snprintf(path, sizeof path, "%s/bad-tokens", test_tmpdir());
+    test_write_file(path, p, n);
+    snprintf(want, sizeof want, "%s%s", path, where);
+    EXPECT_BLUSHD_EXIT(1, want, "--tokens %s", path);
 }
 
 /* ------------------------------------------------------------------ */
