@@ -32,20 +32,30 @@ int bc_send_open(blush_client *c, bc_rig *r)
     return 0;
 }
 
-static int send_state(blush_client *c, bc_rig *r, blush_client_done_cb cb, void *user)
+/* Sends m, a SET_STATE or SET_CURVES of r: with ACK and a request that
+ * waits for the OK when cb is given, else under a fresh id that no reply
+ * will name. */
+static int send_kept(blush_client *c, bc_rig *r, wire_msg *m, blush_client_done_cb cb, void *user)
 {
-    wire_msg m = { .type = WIRE_SET_STATE };
     bc_req *q = NULL;
     if (cb) {
-        q = bc_req_push(c, WIRE_SET_STATE, r->id);
+        q = bc_req_push(c, m->type, r->id);
         if (!q) return BLUSH_CLIENT_ENOMEM;
         q->cb = (void (*)(void))cb;
         q->user = user;
-        m.id = q->id;
-        m.flags = WIRE_FLAG_ACK;
+        m->id = q->id;
+        m->flags = WIRE_FLAG_ACK;
     } else {
-        m.id = ++c->next_id;
+        m->id = ++c->next_id;
     }
+    int rc = bc_send_msg(c, m);
+    if (rc < 0 && q) bc_req_drop(c, q);
+    return rc;
+}
+
+static int send_state(blush_client *c, bc_rig *r, blush_client_done_cb cb, void *user)
+{
+    wire_msg m = { .type = WIRE_SET_STATE };
     m.u.set_state.handle = r->server;
     m.u.set_state.seq = r->seq;
     m.u.set_state.global_scale = r->last.global_scale;
@@ -54,11 +64,8 @@ static int send_state(blush_client *c, bc_rig *r, blush_client_done_cb cb, void 
         m.u.set_state.w[i].basis = wire_cstr(r->last.names[i]);
         m.u.set_state.w[i].weight = r->last.weights[i];
     }
-    int rc = bc_send_msg(c, &m);
-    if (rc < 0) {
-        if (q) bc_req_drop(c, q);
-        return rc;
-    }
+    int rc = send_kept(c, r, &m, cb, user);
+    if (rc < 0) return rc;
     r->state_unsent = 0;
     c->stats.states_sent++;
     return 0;
@@ -67,17 +74,6 @@ static int send_state(blush_client *c, bc_rig *r, blush_client_done_cb cb, void 
 static int send_curves(blush_client *c, bc_rig *r, blush_client_done_cb cb, void *user)
 {
     wire_msg m = { .type = WIRE_SET_CURVES };
-    bc_req *q = NULL;
-    if (cb) {
-        q = bc_req_push(c, WIRE_SET_CURVES, r->id);
-        if (!q) return BLUSH_CLIENT_ENOMEM;
-        q->cb = (void (*)(void))cb;
-        q->user = user;
-        m.id = q->id;
-        m.flags = WIRE_FLAG_ACK;
-    } else {
-        m.id = ++c->next_id;
-    }
     m.u.set_curves.handle = r->server;
     m.u.set_curves.seq = r->seq;
     m.u.set_curves.n = (uint16_t)r->curves.n;
@@ -85,11 +81,8 @@ static int send_curves(blush_client *c, bc_rig *r, blush_client_done_cb cb, void
         m.u.set_curves.c[i].name = wire_cstr(r->curves.names[i]);
         m.u.set_curves.c[i].value = r->curves.values[i];
     }
-    int rc = bc_send_msg(c, &m);
-    if (rc < 0) {
-        if (q) bc_req_drop(c, q);
-        return rc;
-    }
+    int rc = send_kept(c, r, &m, cb, user);
+    if (rc < 0) return rc;
     r->curves_unsent = 0;
     return 0;
 }
@@ -264,6 +257,45 @@ int blush_client_close_rig(blush_client *c, uint32_t id, blush_client_done_cb cb
     return 0;
 }
 
+/* A kept value's ack that a newer value (or the rig's close) replaces
+ * before it was sent: answered SUPERSEDED. Returns -1 when that callback
+ * destroyed the client. */
+static int supersede(blush_client *c, blush_client_done_cb *cb, void *user, const char *why)
+{
+    if (!*cb) return 0;
+    blush_client_error e;
+    blush_client_error_set(&e, BLUSH_CLIENT_ESUPERSEDED, "%s", why);
+    blush_client_done_cb scb = *cb;
+    *cb = NULL;
+    scb(c, e.code, &e, user);
+    return c->stopping ? -1 : 0;
+}
+
+typedef int (*send_fn)(blush_client *c, bc_rig *r, blush_client_done_cb cb, void *user);
+
+/* A new kept value of r (state or curves, already stored): the next seq,
+ * sent now when the rig is live, else kept with its ack (*kcb, *kuser)
+ * for the restore. Returns the seq as the public calls do, or an error. */
+static int send_or_keep(blush_client *c, bc_rig *r, send_fn send, blush_client_done_cb cb, void *user,
+                        blush_client_done_cb *kcb, void **kuser)
+{
+    if (r->st == OBJ_LIVE && c->state == ST_READY) {
+        int rc = send(c, r, cb, user);
+        if (rc == 0) return (int)(r->seq & 0x7fffffff);
+        if (rc != BLUSH_CLIENT_ECLOSED) return rc;
+        /* A closed connection keeps the value (and its ack) for the restore. */
+    }
+    *kcb = cb;
+    *kuser = user;
+    return (int)(r->seq & 0x7fffffff);
+}
+
+static void next_seq(bc_rig *r)
+{
+    r->seq++;
+    if (r->seq == 0) r->seq = 1; /* 0 is the initial state's seq */
+}
+
 int blush_client_set_state(blush_client *c, uint32_t id, const blush_client_state *st, blush_client_done_cb cb,
                            void *user)
 {
@@ -272,33 +304,13 @@ int blush_client_set_state(blush_client *c, uint32_t id, const blush_client_stat
     bc_rig *r = bc_rig_get(c, id);
     if (!r || r->closing || r->dead) return BLUSH_CLIENT_ENOTFOUND;
     if (!st || st->n < 0 || st->n > BLUSH_CLIENT_MAX_BASES) return BLUSH_CLIENT_EINVAL;
-    if (r->state_cb) {
-        blush_client_error e;
-        blush_client_error_set(&e, BLUSH_CLIENT_ESUPERSEDED, "a newer state replaced it before it was sent");
-        blush_client_done_cb scb = r->state_cb;
-        r->state_cb = NULL;
-        scb(c, e.code, &e, r->state_user);
-        if (c->stopping) return BLUSH_CLIENT_ESTOPPED;
-    }
-    r->seq++;
-    if (r->seq == 0) r->seq = 1; /* 0 is the initial state's seq */
+    if (supersede(c, &r->state_cb, r->state_user, "a newer state replaced it before it was sent") < 0)
+        return BLUSH_CLIENT_ESTOPPED;
+    next_seq(r);
     r->last = *st;
     r->has_state = 1;
     r->state_unsent = 1;
-    if (r->st == OBJ_LIVE && c->state == ST_READY) {
-        rc = send_state(c, r, cb, user);
-        if (rc == BLUSH_CLIENT_ECLOSED) {
-            /* A closed connection keeps the state (and its ack) for the restore. */
-            r->state_cb = cb;
-            r->state_user = user;
-        } else if (rc < 0) {
-            return rc;
-        }
-    } else {
-        r->state_cb = cb;
-        r->state_user = user;
-    }
-    return (int)(r->seq & 0x7fffffff);
+    return send_or_keep(c, r, send_state, cb, user, &r->state_cb, &r->state_user);
 }
 
 int blush_client_set_curves(blush_client *c, uint32_t id, const blush_client_curves *cv, blush_client_done_cb cb,
@@ -309,30 +321,11 @@ int blush_client_set_curves(blush_client *c, uint32_t id, const blush_client_cur
     bc_rig *r = bc_rig_get(c, id);
     if (!r || r->closing || r->dead) return BLUSH_CLIENT_ENOTFOUND;
     if (!cv || cv->n < 0 || cv->n > BLUSH_CLIENT_MAX_CURVES) return BLUSH_CLIENT_EINVAL;
-    if (r->curves_cb) {
-        blush_client_error e;
-        blush_client_error_set(&e, BLUSH_CLIENT_ESUPERSEDED, "newer curves replaced them before they were sent");
-        blush_client_done_cb scb = r->curves_cb;
-        r->curves_cb = NULL;
-        scb(c, e.code, &e, r->curves_user);
-        if (c->stopping) return BLUSH_CLIENT_ESTOPPED;
-    }
-    r->seq++;
-    if (r->seq == 0) r->seq = 1;
+    if (supersede(c, &r->curves_cb, r->curves_user, "newer curves replaced them before they were sent") < 0)
+        return BLUSH_CLIENT_ESTOPPED;
+    next_seq(r);
     r->curves = *cv;
     r->has_curves = 1;
     r->curves_unsent = 1;
-    if (r->st == OBJ_LIVE && c->state == ST_READY) {
-        rc = send_curves(c, r, cb, user);
-        if (rc == BLUSH_CLIENT_ECLOSED) {
-            r->curves_cb = cb;
-            r->curves_user = user;
-        } else if (rc < 0) {
-            return rc;
-        }
-    } else {
-        r->curves_cb = cb;
-        r->curves_user = user;
-    }
-    return (int)(r->seq & 0x7fffffff);
+    return send_or_keep(c, r, send_curves, cb, user, &r->curves_cb, &r->curves_user);
 }
