@@ -1,5 +1,7 @@
 # The headless EGL/GL renderer (rnd.h): the only module that links EGL and GL.
-set(RND_SOURCES src/egl.c src/gl_util.c src/renderer.c src/shaders.c)
+set(RND_SOURCES
+    src/camera.c src/egl.c src/export.c src/frame.c src/gl_util.c src/mesh_gpu.c src/readback.c src/renderer.c
+    src/shaders.c src/subject_gpu.c src/targets.c src/uv_mode.c)
 blush_check_sources(src ${RND_SOURCES})
 # The GLSL sources, one copy for both hosts (blushd's EGL renderer and the
 # web viewer, which fetches them from blushd): embedded into the library at

@@ -169,6 +169,90 @@ void face_parts_free(face_parts *p);
 const char *face_parts_path_beside(const char *skin_gltf);
 /* ---- parts: end ---- */
 
+/* ---- draw mesh: the mesh as a renderer draws it (draw_mesh.c) ---- */
+/* Everything a GPU renderer needs of the skin and the parts, prepared on
+ * the CPU without GL: blushd's renderer (rnd) uploads these arrays and
+ * hands the same ones to the web viewer, so both draw the same attributes.
+ * Per-vertex shading inputs come from the mesh alone: spatially varying
+ * specular by face region, cavity occlusion, and the back of the head's
+ * fill towards the face chart.
+ *
+ *   face_draw_mesh d;
+ *   if (face_draw_mesh_build(mesh, parts, &d, err, sizeof err) < 0) die(err);
+ *   upload(d.base, d.attr, ...);
+ *   face_draw_mesh_free(&d);
+ */
+
+/* Specular region (after Weyrich et al. 2006's per-region Torrance-Sparrow
+ * fits as d'Eon & Luebke 2007 use them): a Gaussian of `radius` metres
+ * about centre c with Beckmann roughness m and intensity rho relative to
+ * the physical Fresnel F0 = 0.028 (1 = plain skin). Representative values,
+ * not measured for this mesh. */
+#define FACE_SPEC_REGIONS_MAX 16
+typedef struct face_spec_region {
+    float c[3], radius, m, rho;
+} face_spec_region;
+/* The regions placed at the mesh's 68 landmarks (nose, forehead, cheeks,
+ * lips, chin, lids: 8) into reg (FACE_SPEC_REGIONS_MAX entries); returns
+ * their count, 0 when the mesh has fewer than 68 landmarks. */
+int face_spec_regions(const face_mesh *m, face_spec_region *reg);
+/* Roughness and intensity at point p: the regions blended by their
+ * weights, with a rough, dull background (m 0.40, rho 0.6) at weight 0.25. */
+void face_spec_at(const face_spec_region *reg, int nreg, const float p[3], float *m, float *rho);
+/* Cavity occlusion of every skin vertex (face primitive, then head_neck:
+ * prim[0].nverts + prim[1].nverts entries each): diffuse occlusion occ_d in
+ * [0.6, 1] and specular occlusion occ_s in [0, 1] (1: open; lower in
+ * nostrils, creases and near the open edges of the lids and lips, 0 on
+ * such an edge). Returns 0 or RIG_ENOMEM. */
+int face_skin_cavities(const face_mesh *m, float *occ_d, float *occ_s);
+/* The back of the head's fill: each head_neck vertex's face-chart UV (uv,
+ * prim[1].nverts*2: the nearest face vertex on the shared boundary) and a
+ * weight w (prim[1].nverts) from 0 on the boundary to 1 at 5 cm from it,
+ * where the renderer shows the state's mean. Returns 0 or RIG_ENOMEM. */
+int face_head_fill(const face_mesh *m, float *uv, float *w);
+
+/* Vertex codes (attr[4]): 0 head_neck skin, 1 face skin, 2 mouth socket,
+ * 3 eye socket, 4 gums, 5 palate, 6 tongue, 7 teeth, 8 and 9 the two
+ * eyeballs (irises are inside them and not drawn). */
+#define FACE_DRAW_CODES 11
+/* The parts' materials by code (linear base colour, Beckmann roughness,
+ * specular scale relative to skin; after data/face/ict_eyes_mouth_materials.txt),
+ * and the iris and pupil colours the eyeball shader paints. */
+typedef struct face_draw_material {
+    float rgb[3], m, rho;
+} face_draw_material;
+extern const face_draw_material face_draw_materials[FACE_DRAW_CODES];
+extern const float face_draw_iris_rgb[3], face_draw_pupil_rgb[3];
+
+/* Floats per vertex in face_draw_mesh.attr: uv (the skin's shading UV; the
+ * head_neck's face-chart fill UV), roughness, specular scale, code, fill
+ * weight, diffuse and specular occlusion. */
+#define FACE_DRAW_ATTR 8
+typedef struct face_draw_mesh {
+    size_t nverts;     /* V: skin (face, head_neck) first, then the parts drawn */
+    size_t ntris;      /* T */
+    size_t nshapes;    /* S: the mesh's blend shapes, shared by the parts */
+    size_t nadj;       /* entries of adj_tris, less the one spare */
+    int nskin;         /* skin vertices: the first ones */
+    int nidx;          /* T*3 */
+    int nidx_skin;     /* indices of the skin alone: the first ones */
+    float *base;       /* V*4: rest positions, w = 1 */
+    float *attr;       /* V*FACE_DRAW_ATTR */
+    float *deltas;     /* (S*V + 1)*4: dense, shape s vertex v at s*V + v */
+    uint32_t *index;   /* T*3 */
+    int32_t *adj_range; /* V*2: first entry and count in adj_tris of the welded vertex */
+    int32_t *adj_tris;  /* (nadj + 1)*4: the triangles around each welded vertex */
+    float eye_c[2][4]; /* eyeball centre; w: cos of the iris half-angle (zeros without eyes) */
+    float eye_g[2][4]; /* gaze axis; w: cos of the pupil half-angle */
+} face_draw_mesh;
+/* Builds the arrays of mesh and parts (NULL: the skin alone). Vertices are
+ * welded for normals by ICT vertex across the skin's seams and primitives,
+ * the parts among themselves only. *out is zeroed on failure. */
+int face_draw_mesh_build(const face_mesh *m, const face_parts *parts, face_draw_mesh *out, char *err, size_t errlen);
+/* Frees the arrays (NULL is fine) and zeroes d. */
+void face_draw_mesh_free(face_draw_mesh *d);
+/* ---- draw mesh: end ---- */
+
 /* ---- expressions: emotion states → blend-shape weights ---- */
 /* Geometry and appearance on one rig (paper section 5): each emotion state
  * name maps to blend-shape weights, summed over the state's (normalised)

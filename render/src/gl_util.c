@@ -119,3 +119,10 @@ int rnd__gl_check(const char *where, char *err, size_t errlen)
     return rnd__err(err, errlen, first == GL_OUT_OF_MEMORY ? RIG_ENOMEM : RIG_EINTERNAL,
                     "GL: %s in %s", name, where);
 }
+
+void rnd__bind_tex(GLuint prog, const char *name, int unit, GLenum target, GLuint tex)
+{
+    glActiveTexture(GL_TEXTURE0 + unit);
+    glBindTexture(target, tex);
+    glUniform1i(glGetUniformLocation(prog, name), unit);
+}
