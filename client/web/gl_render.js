@@ -1,7 +1,7 @@
 // The face drawn in the page: a WebGL2 host of the renderer's own shader
 // files (render/shaders/, fetched from blushd), fed by the render assets
 // (docs/WEB.md "Assets") and driven by the state stream. Each step is the
-// one render/src/renderer.c runs (docs/RENDER.md "Frame pipeline"):
+// one render/src/frame.c runs (docs/RENDER.md "Frame pipeline"):
 // blend shapes by transform feedback, normals by transform feedback, the
 // rig's basis sum per vertex on the CPU (vertex_basis), the G pass into 4x
 // multisampled targets, SSS H then V, composite with the Neutral tone map.
@@ -147,7 +147,7 @@ export async function loadAssets(base, token, subject, stats = { assetBytes: 0 }
     subject: parseContainer(subj, 'subject.bin'), shaders, subjectUrl: man.subject.url };
 }
 
-// ---- camera (renderer.c rnd__camera_make, model_view; arkit.c head matrix) ----
+// ---- camera (render/src/camera.c rnd__camera_make, rnd__model_view; arkit.c head matrix) ----
 
 function mul(a, b) {
   const r = new Float32Array(16);
@@ -199,7 +199,7 @@ export function camera(meta, w, h, view) {
   return { view: v, proj: p, mv, focal: 0.5 * h / t };
 }
 
-// ---- the rig on the CPU (rig/src/state.c, face/src/expressions.c, arkit.c, renderer.c) ----
+// ---- the rig on the CPU (rig/src/state.c, face/src/expressions.c, arkit.c, render/src/subject_gpu.c) ----
 
 // state: { weights: [[name, w]...], globalScale, curves: Float32Array(61) | null }
 export function resolve(subjMeta, faceMeta, state) {
@@ -309,7 +309,7 @@ export class GlRenderer {
     const V = fm.nverts;
     this.V = V;
     this.rows = Math.ceil(V / BUF_W);
-    // Mesh: the same arrays renderer.c uploads.
+    // Mesh: the same arrays blushd's renderer uploads (face_draw_mesh_build).
     this.tBase = bufTex(gl, face.arrays.base, V, 'f4');
     const S_ = fm.nshapes;
     const dense = new Float32Array((S_ * V + 1) * 4);
@@ -397,7 +397,7 @@ export class GlRenderer {
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
   }
 
-  // The basis sum and its per-vertex samples (renderer.c upload_basis, vertex_basis).
+  // The basis sum and its per-vertex samples (render/src/subject_gpu.c rnd__upload_basis, vertex_basis).
   basis(rs) {
     const key = JSON.stringify(rs.active);
     if (key === this.basisKey) return;

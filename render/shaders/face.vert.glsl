@@ -2,7 +2,7 @@
  * normals.vert.glsl.
  * The rig's basis sum (sum w*db, sum w*ds, low-frequency at BwxBh) comes per
  * vertex as one attribute, computed on the CPU once per state
- * (renderer.c: vertex_basis), and is interpolated: on llvmpipe a second
+ * (subject_gpu.c: vertex_basis), and is interpolated: on llvmpipe a second
  * bilinear fetch in every fragment cost 3-7 % of the frame. Plain linear
  * interpolation missed blush-sized detail on the larger triangles (up to
  * ~0.03 of the UV tile); for sum w*db each vertex therefore passes its
@@ -19,7 +19,7 @@
 layout(location = 0) in vec2 a_uv;
 layout(location = 1) in vec4 a_surf; /* roughness, specular scale, material code, fill weight */
 layout(location = 2) in vec2 a_occ; /* diffuse occlusion, specular occlusion */
-layout(location = 3) in vec4 a_bs; /* the basis sum per vertex (renderer.c: vertex_basis) */
+layout(location = 3) in vec4 a_bs; /* the basis sum per vertex (subject_gpu.c: vertex_basis) */
 uniform BUF_F u_pos;
 uniform BUF_F u_nrm; /* normals.vert.glsl's output */
 uniform BUF_F u_rest;
