@@ -99,6 +99,9 @@ services:
       BLUSH_TLS_BIND: ":7443"
       BLUSH_TLS_CERT: /run/secrets/blush_tls
       BLUSH_STATS_BIND: ":8404"
+      # The replicas share their stages over the bus (BLUSHD_BUS above), so
+      # clients go to the least busy one instead of by source address.
+      BLUSH_BALANCE: leastconn
       BLUSHD1_ADDR: blushd1:7421
       BLUSHD2_ADDR: blushd2:7421
       BLUSHD3_ADDR: blushd3:7421

@@ -1,7 +1,9 @@
 /* blushd --bus with a real nats-server (started here on a free port with
  * JetStream in a temporary folder; nothing mocked): replicas share one
  * stage. Cases: three replicas agree on the operator's state and frames
- * and a fresh one joins at the current state; a bus outage (nats-server
+ * and a fresh one joins at the current state; the operator's replica is
+ * killed -9 behind a real HAProxy (leastconn) and the operator comes back
+ * through it; a bus outage (nats-server
  * killed, restarted) keeps local service and converges; two operators on
  * two replicas end in the bucket's order; an upload on one replica is
  * served by the others; hostile bytes in the bucket are counted and
@@ -377,6 +379,252 @@ static void test_bus_failover(void)
         printf("replica %s: %d states, state_seq never back, never neutral, last %u\n", r[i + 1].name, n, last);
         ASSERT_EQ_INT(last, 100);
     }
+}
+
+/* ------------------------------------------------------------------ */
+/* Failover through HAProxy                                            */
+
+static const char *haproxy_bin(void)
+{
+    if (system("command -v haproxy >/dev/null 2>&1") == 0) return "haproxy";
+    return access("/usr/sbin/haproxy", X_OK) == 0 ? "/usr/sbin/haproxy" : NULL;
+}
+
+/* A child process with its output appended to log; killed with the case. */
+static pid_t spawn(const char *log, const char *const *argv, const char *const *env)
+{
+    pid_t p = fork();
+    ASSERT(p >= 0);
+    if (p == 0) {
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        int fd = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) { dup2(fd, 1); dup2(fd, 2); }
+        for (int i = 0; env && env[i]; i += 2) setenv(env[i], env[i + 1], 1);
+        execvp(argv[0], (char *const *)argv);
+        _exit(127);
+    }
+    return p;
+}
+
+/* HAProxy's view of server NAME in backend blushd (UP, DOWN, ...), from its
+ * CSV stats; "" when it cannot say. */
+static void haproxy_status(int stats_port, const char *name, char *out, size_t cap)
+{
+    static char body[1 << 16];
+    out[0] = 0;
+    if (!port_open(stats_port)) return;
+    if (http_exchange(stats_port, "GET /stats;csv HTTP/1.0\r\n\r\n", body, sizeof body, 2000) != 200) return;
+    char key[64];
+    snprintf(key, sizeof key, "\nblushd,%s,", name);
+    const char *at = strstr(body, key);
+    if (!at) return;
+    at += 1;
+    for (int f = 0; f < 17 && at; f++) { /* field 18: status */
+        at = strchr(at, ',');
+        if (at) at++;
+    }
+    if (!at) return;
+    size_t n = strcspn(at, ",\n");
+    if (n >= cap) n = cap - 1;
+    memcpy(out, at, n);
+    out[n] = 0;
+}
+
+/* What one viewer saw of the stage: every STATE checked as it comes. */
+typedef struct seen {
+    client c;
+    const char *name;
+    int started, n, back, neutral;
+    uint32_t last;
+    float w[2];
+    double first_after_kill_ms; /* first STATE newer than the kill, -1 */
+} seen;
+
+/* Reads what is there (up to wait_ms for the first message). */
+static void seen_poll(seen *s, int wait_ms, const struct timespec *t_kill)
+{
+    for (int first = 1; cl_recv(&s->c, first ? wait_ms : 0) == 1; first = 0) {
+        if (s->c.m.type != WIRE_STATE) continue;
+        const wire_state_msg *st = &s->c.m.u.state;
+        if (!s->started && st->state_seq == 0) continue; /* subscribed before the operator's first state */
+        s->started = 1;
+        s->n++;
+        if (st->state_seq < s->last) {
+            s->back++;
+            printf("viewer on %s: state_seq %u after %u\n", s->name, st->state_seq, s->last);
+        }
+        if (st->state_seq == 0 || st->w[0].weight == 0.0f) {
+            s->neutral++;
+            printf("viewer on %s: a neutral state (seq %u, anger %g)\n", s->name, st->state_seq, (double)st->w[0].weight);
+        }
+        if (t_kill && s->first_after_kill_ms < 0 && st->state_seq > s->last) s->first_after_kill_ms = ms_since(t_kill);
+        s->last = st->state_seq;
+        s->w[0] = st->w[0].weight;
+        s->w[1] = st->w[1].weight;
+    }
+}
+
+/* Three replicas behind the shipped haproxy.cfg with BLUSH_BALANCE=
+ * leastconn; blush-client play drives the stage through HAProxy. kill -9
+ * of the replica that holds the operator: the operator reconnects through
+ * HAProxy and goes on; the viewers on the other two never see state_seq go
+ * back nor a neutral state and end on the timeline's last row; a fresh
+ * replica D's first STATE is that current state. */
+static void test_bus_haproxy_failover(void)
+{
+    SKIP_WITHOUT_NATS();
+    const char *hap = haproxy_bin();
+    if (!hap) {
+        printf("SKIP: haproxy is not installed (scripts/install-deps.sh installs it); nothing tested\n");
+        return;
+    }
+    char cfg[700], bin[700];
+    test_source_path("deploy/haproxy/haproxy.cfg", cfg, sizeof cfg);
+    test_bin_path("blush-client", bin, sizeof bin);
+    nats_start();
+    rep r[3];
+    rep_start(&r[0], "A", NULL);
+    rep_start(&r[1], "B", NULL);
+    rep_start(&r[2], "C", NULL);
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 10000);
+    int hport = free_port(), sport = free_port();
+    char hbind[32], sbind[32], addr[3][32], chk[3][16], hlog[800];
+    snprintf(hbind, sizeof hbind, "127.0.0.1:%d", hport);
+    snprintf(sbind, sizeof sbind, "127.0.0.1:%d", sport);
+    for (int i = 0; i < 3; i++) {
+        snprintf(addr[i], sizeof addr[i], "127.0.0.1:%d", r[i].d.port);
+        snprintf(chk[i], sizeof chk[i], "%d", r[i].mport);
+    }
+    snprintf(hlog, sizeof hlog, "%s/haproxy.log", test_tmpdir());
+    const char *henv[] = { "BLUSH_TCP_BIND", hbind, "BLUSH_STATS_BIND", sbind, "BLUSH_BALANCE", "leastconn",
+                           "BLUSHD1_ADDR", addr[0], "BLUSHD1_CHECK", chk[0], "BLUSHD2_ADDR", addr[1],
+                           "BLUSHD2_CHECK", chk[1], "BLUSHD3_ADDR", addr[2], "BLUSHD3_CHECK", chk[2], NULL };
+    const char *hargv[] = { hap, "-db", "-f", cfg, NULL };
+    pid_t hp = spawn(hlog, hargv, henv);
+    /* All three UP in HAProxy's stats before the operator comes. */
+    int up = 0;
+    for (int t = 0; t < 300 && up < 3; t++) {
+        up = 0;
+        for (int i = 0; i < 3; i++) {
+            char st[32], nm[16];
+            snprintf(nm, sizeof nm, "blushd%d", i + 1);
+            haproxy_status(sport, nm, st, sizeof st);
+            up += strcmp(st, "UP") == 0;
+        }
+        if (up < 3) usleep(100000);
+    }
+    if (up < 3) test_print_tail(hlog, 30);
+    ASSERT_EQ_INT(up, 3);
+    /* A viewer on every replica (directly: HAProxy's leastconn counts only
+     * its own connections), then the operator through HAProxy. */
+    seen v[3];
+    for (int i = 0; i < 3; i++) {
+        memset(&v[i], 0, sizeof v[i]);
+        v[i].name = r[i].name;
+        v[i].first_after_kill_ms = -1;
+        uint32_t h;
+        viewer(&v[i].c, &r[i], &h, WIRE_CONTENT_STATE);
+    }
+    /* 8 s of timeline, anger rising from 0.05 (never neutral). */
+    char tl[800], plog[800], conn[32];
+    snprintf(tl, sizeof tl, "%s/rise.csv", test_tmpdir());
+    const char *csv = "t,anger,fear,global_scale\n0,0.05,0.2,1\n8,0.85,0.1,1\n";
+    test_write_file(tl, csv, strlen(csv));
+    snprintf(plog, sizeof plog, "%s/play.log", test_tmpdir());
+    snprintf(conn, sizeof conn, "127.0.0.1:%d", hport);
+    const char *pargv[] = { bin, "--connect", conn, "play", tl, "ann/stage", "--rate", "60", NULL };
+    pid_t pp = spawn(plog, pargv, NULL);
+    /* The operator's replica: the one with two connections (its viewer and
+     * the operator). */
+    int x = -1;
+    for (int t = 0; t < 100 && x < 0; t++) {
+        for (int i = 0; i < 3; i++) {
+            seen_poll(&v[i], 0, NULL);
+            if (metric(&r[i], "blush_connections") == 2) x = i;
+        }
+        if (x < 0) usleep(50000);
+    }
+    if (x < 0) test_print_tail(plog, 20);
+    ASSERT(x >= 0);
+    /* 2.5 s of states, then kill -9 of the operator's replica. */
+    struct timespec t0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    while (ms_since(&t0) < 2500)
+        for (int i = 0; i < 3; i++) seen_poll(&v[i], 5, NULL);
+    uint32_t before = 0;
+    for (int i = 0; i < 3; i++)
+        if (i != x && v[i].last > before) before = v[i].last;
+    ASSERT_GT(before, 0);
+    struct timespec t_kill;
+    clock_gettime(CLOCK_MONOTONIC, &t_kill);
+    kill(r[x].d.pid, SIGKILL);
+    waitpid(r[x].d.pid, NULL, 0);
+    r[x].d.pid = 0;
+    cl_close(&v[x].c);
+    printf("killed %s (-9) holding the operator; the other viewers had seq %u\n", r[x].name, before);
+    /* The timeline plays out through HAProxy; the other viewers watch. */
+    int st = 0, done = 0, z = -1;
+    while (!done) {
+        for (int i = 0; i < 3; i++)
+            if (i != x) seen_poll(&v[i], 10, &t_kill);
+        /* A second after the kill: where HAProxy sent the operator. */
+        for (int i = 0; i < 3 && z < 0 && ms_since(&t_kill) > 1000; i++)
+            if (i != x && metric(&r[i], "blush_connections") == 2) z = i;
+        if (waitpid(pp, &st, WNOHANG) == pp) done = 1;
+        if (ms_since(&t_kill) > 30000) break;
+    }
+    if (!done || !WIFEXITED(st) || WEXITSTATUS(st) != 0) {
+        test_print_tail(plog, 30);
+        if (!done) kill(pp, SIGKILL);
+        test_fail_at(__FILE__, __LINE__, "blush-client play through HAProxy did not end well");
+    }
+    char out[8192] = { 0 };
+    FILE *f = fopen(plog, "r");
+    ASSERT(f);
+    size_t nout = fread(out, 1, sizeof out - 1, f);
+    out[nout] = 0;
+    fclose(f);
+    ASSERT_STR_CONTAINS(out, "reconnecting");
+    /* Until a quiet second: the last state has arrived everywhere. */
+    for (int i = 0; i < 3; i++)
+        if (i != x)
+            for (int k = v[i].n; ; k = v[i].n) {
+                seen_poll(&v[i], 1000, &t_kill);
+                if (v[i].n == k) break;
+            }
+    int y = -1;
+    for (int i = 0; i < 3; i++) {
+        if (i == x) continue;
+        printf("viewer on %s: %d states, state_seq never back (%d), never neutral (%d), first newer state %.0f ms "
+               "after the kill, last seq %u anger %g fear %g\n", v[i].name, v[i].n, v[i].back, v[i].neutral,
+               v[i].first_after_kill_ms, v[i].last, (double)v[i].w[0], (double)v[i].w[1]);
+        ASSERT_EQ_INT(v[i].back, 0);
+        ASSERT_EQ_INT(v[i].neutral, 0);
+        ASSERT_GT(v[i].last, before);
+        ASSERT(v[i].first_after_kill_ms >= 0);
+        ASSERT_NEAR(v[i].w[0], 0.85f, 1e-6);
+        ASSERT_NEAR(v[i].w[1], 0.1f, 1e-6);
+        if (y >= 0) ASSERT_EQ_INT(v[i].last, v[y].last);
+        y = i;
+    }
+    /* The operator came back on a surviving replica, through HAProxy. */
+    ASSERT(z >= 0 && z != x);
+    printf("the operator reconnected through HAProxy to %s\n", r[z].name);
+    /* A fresh replica D: its first STATE is the current one. */
+    rep d;
+    rep_start(&d, "D", NULL);
+    wait_ready(&d, 1, 10000);
+    client vd;
+    uint32_t hd;
+    viewer(&vd, &d, &hd, WIRE_CONTENT_STATE);
+    ASSERT(next_state(&vd, 5000));
+    printf("fresh replica D: first STATE seq %u anger %g fear %g (current: seq %u)\n", vd.m.u.state.state_seq,
+           (double)vd.m.u.state.w[0].weight, (double)vd.m.u.state.w[1].weight, v[y].last);
+    ASSERT_EQ_INT(vd.m.u.state.state_seq, v[y].last);
+    ASSERT_NEAR(vd.m.u.state.w[0].weight, 0.85f, 1e-6);
+    ASSERT_NEAR(vd.m.u.state.w[1].weight, 0.1f, 1e-6);
+    kill(hp, SIGTERM);
+    waitpid(hp, NULL, 0);
 }
 
 /* SET_CURVES on A (Live Link takes the same path): B shows the same
@@ -846,7 +1094,7 @@ static void test_bus_grace(void)
 }
 
 static const test_case cases[] = {
-    TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_curves), TEST(test_bus_outage), TEST(test_bus_two_operators),
+    TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_haproxy_failover), TEST(test_bus_curves), TEST(test_bus_outage), TEST(test_bus_two_operators),
     TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace), TEST(test_bus_usage),
     { 0 },
 };

@@ -30,9 +30,11 @@ openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost \
 cat "$W/c.pem" "$W/k.pem" >"$W/tls.pem"
 BLUSH_TLS_CERT=$W/tls.pem BLUSHD1_ADDR=127.0.0.1:1 BLUSHD2_ADDR=127.0.0.1:2 BLUSHD3_ADDR=127.0.0.1:3 \
     "$HAPROXY" -c -q -f "$SRC/deploy/haproxy/haproxy.cfg" || fail "haproxy -c (TLS frontend)"
-# A broken config must be refused, or the two checks above prove nothing.
-sed 's/balance source/balance nonsense/' "$SRC/deploy/haproxy/haproxy.cfg" >"$W/bad.cfg"
-"$HAPROXY" -c -q -f "$W/bad.cfg" 2>/dev/null && fail "haproxy -c accepts a broken config"
+# leastconn, for replicas on the bus (BLUSH_BALANCE).
+BLUSH_BALANCE=leastconn "$HAPROXY" -c -q -f "$SRC/deploy/haproxy/haproxy.cfg" || fail "haproxy -c (leastconn)"
+# A broken config must be refused, or the checks above prove nothing.
+BLUSH_BALANCE=nonsense "$HAPROXY" -c -q -f "$SRC/deploy/haproxy/haproxy.cfg" 2>/dev/null &&
+    fail "haproxy -c accepts a broken config (balance nonsense)"
 
 if command -v systemd-analyze >/dev/null; then
     sed "s|/usr/local/bin/blushd|$BIN/blushd|" "$SRC/deploy/systemd/blushd.service" >"$W/blushd.service"
