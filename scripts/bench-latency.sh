@@ -22,6 +22,12 @@
 #      generator process per replica, one 60 Hz operator on replica 0;
 #      64x64 f16, --fps 30, DURATION s. Prints fps and e2e p99 per
 #      generator, and the servers' and generators' CPU per delivered frame.
+#   BUSOUTAGE  OUTAGES (default 20) bus outages in a row: the test case
+#      test_bus_outage (tests/integration/test_bus.c, built next to BIN in
+#      ../tests) with three replicas, an operator on A streaming at 60 Hz,
+#      nats-server killed for OUTAGE_MS (default 5000) each time; prints each
+#      run's convergence (restart -> B and C show the newest state) and the
+#      case's verdict.
 #
 # Usage: scripts/bench-latency.sh [BUILD_BIN_DIR] [CASES]
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
@@ -260,6 +266,20 @@ PY
     wait "$nats" 2>/dev/null || true
 }
 
+# BUSOUTAGE: the outage test case, OUTAGES times in one stage.
+bus_outage() {
+    command -v nats-server >/dev/null || { echo "== case BUSOUTAGE: skipped, nats-server is not installed"; return; }
+    local t=$BIN/../tests/test_bus n=${OUTAGES:-20} ms=${OUTAGE_MS:-5000}
+    [ -x "$t" ] || { echo "BUSOUTAGE needs $t (build the tests)"; exit 1; }
+    echo "== case BUSOUTAGE: $n outages of ${ms} ms in a row, 60 Hz operator on A, viewers on A, B and C"
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+    local src
+    src=$(cd "$(dirname "$0")/.." && pwd)
+    BLUSH_SOURCE_DIR=$src BLUSH_BIN_DIR=$(cd "$BIN" && pwd) BLUSH_BUS_OUTAGES=$n BLUSH_BUS_OUTAGE_MS=$ms \
+        TEST_TIMEOUT_S=$((n * (ms / 1000 + 10) + 60)) "$t" test_bus_outage | grep -E '^(outage|[0-9]+ outages|ok|FAIL)'
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+}
+
 # BUSSCALE: one operator, viewers spread over R replicas of one stage.
 bus_scale() {
     command -v nats-server >/dev/null || { echo "== case BUSSCALE: skipped, nats-server is not installed"; return; }
@@ -344,6 +364,7 @@ for c in $CASES; do
            --size 256x256 --encoding f16 --fps 30 --rate 60 --warmup 3 ;;
     BUS) bus_case ;;
     BUSSCALE) bus_scale ;;
-    *) echo "unknown case $c (A, B, C, BUS or BUSSCALE)"; exit 2 ;;
+    BUSOUTAGE) bus_outage ;;
+    *) echo "unknown case $c (A, B, C, BUS, BUSSCALE or BUSOUTAGE)"; exit 2 ;;
     esac
 done

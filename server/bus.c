@@ -33,6 +33,10 @@
  * stops counting as a holder within the expiry. */
 #define PRESENCE_REFRESH_MS 2000
 #define PRESENCE_TTL_MS 6000
+/* The buckets' consumers send a heartbeat every second when idle: two
+ * missed, and the consumer is taken for gone (it lived on a NATS node that
+ * left the cluster) and made afresh. */
+#define WATCH_HEARTBEAT_MS 1000
 /* How long a JetStream request may wait (a put's acknowledgement). */
 #define JS_WAIT_MS 1000
 #define MIRROR_MAX 4096   /* state keys mirrored; more are dropped (logged) */
@@ -48,7 +52,7 @@ enum { B_STATE, B_PRESENCE, B_N };
 enum { OUT_PUT, OUT_DELETE };
 enum {
     IN_ENTRY, IN_INITIAL_DONE, IN_WATCH_RESET, IN_PUT_DONE, IN_CONNECTED, IN_DISCONNECTED, IN_READY, IN_CLOSED,
-    IN_DRAINED, IN_CONNECTED_FIRST, IN_CONNECT_FAILED,
+    IN_DRAINED, IN_CONNECTED_FIRST, IN_CONNECT_FAILED, IN_WATCH_LOST,
 };
 enum { DROP_STALE, DROP_MALFORMED, DROP_FOREIGN, DROP_N };
 static const char *const drop_names[DROP_N] = { "stale", "malformed", "foreign" };
@@ -94,6 +98,9 @@ typedef struct watch_arg {
      * made in and whether its current values are all in. */
     int epoch, initial_posted;
     char prefix[100];
+    /* The subscription in use (under the bus's mu): libnats names it when
+     * its heartbeats stop. */
+    natsSubscription *sub;
 } watch_arg;
 
 typedef struct srv_bus {
@@ -140,7 +147,7 @@ typedef struct srv_bus {
     int nseen, capseen;
     /* /metrics */
     uint64_t published, publish_failed, applied, own_echoes, republished, dropped[DROP_N];
-    uint64_t subjects_loaded, instances_ended, reconnects;
+    uint64_t subjects_loaded, instances_ended, reconnects, watch_lost;
     double lag_sum, lag_last, lag_max;
     uint64_t lag_count;
 } srv_bus;
@@ -515,8 +522,11 @@ static void watch_thread(void *arg)
         uv_mutex_unlock(&b->mu);
         if (stop) break;
         if (sub && epoch != my_epoch) {
-            /* Joined again: a fresh consumer gives the current values, so
-             * nothing missed while away is lost. */
+            /* Joined again, or the consumer was lost: a fresh consumer
+             * gives the current values, so nothing missed is lost. */
+            uv_mutex_lock(&b->mu);
+            wa->sub = NULL;
+            uv_mutex_unlock(&b->mu);
             natsSubscription_Unsubscribe(sub);
             natsSubscription_Destroy(sub);
             sub = NULL;
@@ -532,6 +542,10 @@ static void watch_thread(void *arg)
         so.Config.DeliverPolicy = js_DeliverLastPerSubject;
         so.Config.AckPolicy = js_AckNone;
         so.Config.FilterSubject = filter;
+        /* A consumer lives on one NATS node (the stream's leader when it
+         * was made): its heartbeats tell when that node is gone though the
+         * connection, to another node, stays up (on_async_error). */
+        so.Config.Heartbeat = (int64_t)WATCH_HEARTBEAT_MS * 1000000;
         jsErrCode ec = 0;
         natsStatus s = js_Subscribe(&sub, js, filter, on_bucket_msg, wa, NULL, &so, &ec);
         if (s != NATS_OK) {
@@ -540,6 +554,9 @@ static void watch_thread(void *arg)
             continue;
         }
         my_epoch = epoch;
+        uv_mutex_lock(&b->mu);
+        wa->sub = sub;
+        uv_mutex_unlock(&b->mu);
         /* An empty bucket delivers nothing: then it is read already. */
         jsConsumerInfo *ci = NULL;
         if (natsSubscription_GetConsumerInfo(&ci, sub, NULL, &ec) == NATS_OK && ci) {
@@ -552,6 +569,9 @@ static void watch_thread(void *arg)
         }
     }
     if (sub) {
+        uv_mutex_lock(&b->mu);
+        wa->sub = NULL;
+        uv_mutex_unlock(&b->mu);
         natsSubscription_Unsubscribe(sub);
         natsSubscription_Destroy(sub);
     }
@@ -587,6 +607,30 @@ static void on_pub_ack(jsCtx *js, natsMsg *msg, jsPubAck *pa, jsPubAckErr *pae, 
 
 /* ------------------------------------------------------------------ */
 /* Connection callbacks (libnats' threads)                             */
+
+/* libnats' asynchronous errors. Missed heartbeats on a bucket's
+ * subscription: its consumer is gone with the NATS node that held it (a
+ * node of a cluster killed or cut off) while this connection, to another
+ * node, never dropped; so no reconnect would ever renew it. Both watchers
+ * subscribe afresh (a new epoch) and read the current values again. */
+static void on_async_error(natsConnection *nc, natsSubscription *sub, natsStatus err, void *closure)
+{
+    (void)nc;
+    srv_bus *b = closure;
+    if (err != NATS_MISSED_HEARTBEAT || !sub) return;
+    int which = -1;
+    uv_mutex_lock(&b->mu);
+    for (int i = 0; i < B_N; i++)
+        if (b->watch_args[i].sub == sub) which = i;
+    if (which >= 0) {
+        b->epoch++;
+        for (int i = 0; i < B_N; i++) b->watch_args[i].sub = NULL; /* reported once */
+    }
+    uv_mutex_unlock(&b->mu);
+    if (which < 0) return;
+    in_item *r = in_new(IN_WATCH_LOST, 0);
+    if (r) { r->bucket = which; post(b, r); }
+}
 
 static void on_disconnected(natsConnection *nc, void *closure)
 {
@@ -1178,6 +1222,11 @@ static void handle(srv_bus *b, in_item *it)
         b->up = 1;
         srv_log("bus: connected to %s as %s", it->key, b->id);
         break;
+    case IN_WATCH_LOST:
+        b->watch_lost++;
+        srv_log("bus: bucket %s's consumer sends no heartbeat (its NATS node is gone); reading the buckets afresh",
+                b->bucket[it->bucket]);
+        break;
     case IN_CONNECT_FAILED:
         srv_log("bus: cannot connect to %s (%s); serving locally, trying every 500 ms", b->urls[0], it->key);
         break;
@@ -1378,6 +1427,7 @@ int srv_bus_start(srv_server *srv, char *err, size_t errlen)
     if (s == NATS_OK) s = natsOptions_SetDisconnectedCB(b->opts, on_disconnected, b);
     if (s == NATS_OK) s = natsOptions_SetReconnectedCB(b->opts, on_reconnected, b);
     if (s == NATS_OK) s = natsOptions_SetClosedCB(b->opts, on_closed, b);
+    if (s == NATS_OK) s = natsOptions_SetErrorHandler(b->opts, on_async_error, b);
     if (s != NATS_OK) {
         snprintf(err, errlen, "--bus: NATS options: %s", natsStatus_GetText(s));
         if (b->opts) natsOptions_Destroy(b->opts);
@@ -1537,13 +1587,15 @@ char *srv_bus_metrics_text(const srv_server *srv)
         "# HELP blush_bus_subjects_loaded_total Subjects loaded because another replica announced them.\n"
         "# TYPE blush_bus_subjects_loaded_total counter\nblush_bus_subjects_loaded_total %llu\n"
         "# HELP blush_bus_instances_ended_total Instances ended after --bus-grace with no holder anywhere.\n"
-        "# TYPE blush_bus_instances_ended_total counter\nblush_bus_instances_ended_total %llu\n",
+        "# TYPE blush_bus_instances_ended_total counter\nblush_bus_instances_ended_total %llu\n"
+        "# HELP blush_bus_watch_lost_total Bucket consumers lost with their NATS node (no heartbeat) and made afresh.\n"
+        "# TYPE blush_bus_watch_lost_total counter\nblush_bus_watch_lost_total %llu\n",
         b->up, b->joined, (unsigned long long)b->published, (unsigned long long)b->publish_failed,
         (unsigned long long)b->republished, (unsigned long long)b->applied, (unsigned long long)b->own_echoes,
         drop_names[0], (unsigned long long)b->dropped[0], drop_names[1], (unsigned long long)b->dropped[1],
         drop_names[2], (unsigned long long)b->dropped[2], b->lag_sum, (unsigned long long)b->lag_count, b->lag_last,
         b->lag_max, (unsigned long long)b->reconnects, (unsigned long long)b->subjects_loaded,
-        (unsigned long long)b->instances_ended);
+        (unsigned long long)b->instances_ended, (unsigned long long)b->watch_lost);
     if (n < 0 || (size_t)n >= cap) { free(t); return NULL; }
     return t;
 }

@@ -81,18 +81,23 @@ typedef struct rep {
     char name[16];
 } rep;
 
+/* When set, rep_start's --bus list and --bus-replicas (the cluster case). */
+static const char *rep_urls, *rep_replicas;
+
 static void rep_start(rep *r, const char *name, const char *grace)
 {
     if (!subjects_dir[0]) make_subjects();
     snprintf(r->name, sizeof r->name, "%s", name);
-    char url[64], mpf[800], log[800], pf[800];
-    snprintf(url, sizeof url, "nats://127.0.0.1:%d", nats_port);
+    char url[256], mpf[800], log[800], pf[800];
+    if (rep_urls) snprintf(url, sizeof url, "%s", rep_urls);
+    else snprintf(url, sizeof url, "nats://127.0.0.1:%d", nats_port);
     snprintf(mpf, sizeof mpf, "%s/%s.mport", test_tmpdir(), name);
     snprintf(log, sizeof log, "%s/%s.log", test_tmpdir(), name);
     snprintf(pf, sizeof pf, "%s/%s.port", test_tmpdir(), name);
     const char *argv[] = { "--subjects", subjects_dir, "--listen", "127.0.0.1:0", "--threads", "2", "--name", name,
                            "--metrics", "127.0.0.1:0", "--metrics-port-file", mpf, "--bus", url, "--bus-name", "t",
-                           "--bus-grace", grace ? grace : "30", NULL };
+                           "--bus-grace", grace ? grace : "30", rep_replicas ? "--bus-replicas" : NULL,
+                           rep_replicas, NULL };
     const char *more[] = { mpf, NULL };
     int ports[1] = { 0 };
     test_blushd_start(&r->d, &(test_blushd_spec){ .args = argv, .log = log, .port_file = pf, .more_port_files = more,
@@ -697,77 +702,306 @@ static void test_bus_usage(void)
     }
 }
 
-/* nats-server killed for a few seconds, three times: no replica exits,
- * /healthz stays 200 and /readyz says 503, local states keep flowing to
- * local viewers; after the restart the replicas converge within 2 s. */
+/* The outage case's stage: an operator on A streaming at 60 Hz, a STATE
+ * viewer on each replica. Every state's weights follow from its seq, so a
+ * viewer's STATE is checked exactly whatever seq it shows. */
+typedef struct stream_stage {
+    rep *r;
+    int nrep;
+    client op, v[3];
+    uint32_t ho, seq;
+    uint32_t last[3];   /* the newest seq each viewer showed */
+    long shown[3];      /* STATEs each viewer got */
+    double next_send;   /* test_now_ms() of the operator's next state */
+    int paused;         /* 1: stream_for only reads */
+} stream_stage;
+
+static void stream_weights(uint32_t seq, float *w)
+{
+    w[0] = 0.1f + 0.007f * (float)(seq % 100);
+    w[1] = 0.1f;
+}
+
+/* Streams at 60 Hz for ms milliseconds, reading every viewer meanwhile;
+ * fails on a STATE whose weights are not its seq's or whose seq goes back. */
+static void stream_for(stream_stage *s, double ms)
+{
+    double end = test_now_ms() + ms;
+    while (test_now_ms() < end) {
+        if (!s->paused && test_now_ms() >= s->next_send) {
+            float w[2];
+            stream_weights(++s->seq, w);
+            send_state(&s->op, s->ho, s->seq, 1.0f, 2, AF, w, 0);
+            s->next_send += 1000.0 / 60.0;
+            if (s->next_send < test_now_ms()) s->next_send = test_now_ms() + 1000.0 / 60.0;
+        }
+        /* States go without ACK: an ERROR would be the only answer. */
+        while (cl_recv(&s->op, 0) == 1)
+            if (s->op.m.type == WIRE_ERROR)
+                test_fail_at(__FILE__, __LINE__, "operator's state refused: %.*s", (int)s->op.m.u.error.message.len,
+                             s->op.m.u.error.message.ptr);
+        for (int i = 0; i < s->nrep; i++)
+            while (cl_recv(&s->v[i], 1) == 1) {
+                if (s->v[i].m.type != WIRE_STATE) continue;
+                const wire_state_msg *st = &s->v[i].m.u.state;
+                if (st->state_seq == 0) continue; /* subscribed before the first state */
+                float w[2];
+                stream_weights(st->state_seq, w);
+                if (st->state_seq < s->last[i] || fabsf(st->w[0].weight - w[0]) > 1e-6f ||
+                    fabsf(st->w[1].weight - w[1]) > 1e-6f)
+                    test_fail_at(__FILE__, __LINE__, "viewer on %s: seq %u (after %u) anger %g fear %g", s->r[i].name,
+                                 st->state_seq, s->last[i], (double)st->w[0].weight, (double)st->w[1].weight);
+                s->last[i] = st->state_seq;
+                s->shown[i]++;
+            }
+    }
+}
+
+/* nats-server killed (-9) for BLUSH_BUS_OUTAGE_MS (default 5 s) while an
+ * operator on A streams at 60 Hz, BLUSH_BUS_OUTAGES times (default 3;
+ * scripts/bench-latency.sh BUSOUTAGE runs 20): no replica exits, /healthz
+ * stays 200 and /readyz says 503, A's viewer keeps getting A's states;
+ * after the restart the viewers on B and C show the state that was newest
+ * at the restart (or a newer one) within 2 s. */
 static void test_bus_outage(void)
 {
     SKIP_WITHOUT_NATS();
     nats_start();
-    rep a, b;
-    rep_start(&a, "A", NULL);
-    rep_start(&b, "B", NULL);
-    wait_ready(&a, 1, 10000);
-    wait_ready(&b, 1, 10000);
-    client op, va, vb;
-    uint32_t ho, ha, hb;
-    hello(&op, a.d.port);
-    ho = do_open(&op, "ann", "stage");
-    viewer(&va, &a, &ha, WIRE_CONTENT_STATE);
-    viewer(&vb, &b, &hb, WIRE_CONTENT_STATE);
-    uint32_t seq = 0;
-    float w[2] = { 0.1f, 0.1f }, got[2];
-    set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
-    ASSERT(wait_state_seq(&vb, seq, got, 5000));
+    rep r[3];
+    rep_start(&r[0], "A", NULL);
+    rep_start(&r[1], "B", NULL);
+    rep_start(&r[2], "C", NULL);
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 10000);
+    static stream_stage s;
+    memset(&s, 0, sizeof s);
+    s.r = r;
+    s.nrep = 3;
+    hello(&s.op, r[0].d.port);
+    s.ho = do_open(&s.op, "ann", "stage");
+    for (int i = 0; i < 3; i++) {
+        uint32_t h;
+        viewer(&s.v[i], &r[i], &h, WIRE_CONTENT_STATE);
+    }
+    s.next_send = test_now_ms();
+    stream_for(&s, 1000);
+    for (int i = 0; i < 3; i++) ASSERT_GT(s.last[i], 0);
     int rounds = getenv("BLUSH_BUS_OUTAGES") ? atoi(getenv("BLUSH_BUS_OUTAGES")) : 3;
-    double worst = 0;
+    double outage_ms = getenv("BLUSH_BUS_OUTAGE_MS") ? atof(getenv("BLUSH_BUS_OUTAGE_MS")) : 5000;
+    double worst = 0, sum = 0;
     for (int round = 0; round < rounds; round++) {
         nats_kill();
-        wait_ready(&a, 0, 5000);
-        wait_ready(&b, 0, 5000);
-        ASSERT_EQ_INT(healthz(a.mport), 200);
-        ASSERT_EQ_INT(healthz(b.mport), 200);
-        ASSERT_EQ_INT(metric(&a, "blush_bus_connected"), 0);
-        /* Local service: A's operator still drives A's viewer. */
-        for (int i = 0; i < 10; i++) {
-            w[0] = 0.02f * (float)(i + 1);
-            w[1] = 0.01f * (float)(round % 50 + 1); /* the sum stays under 1: no normalisation */
-            set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
+        double t_kill = test_now_ms();
+        uint32_t at_kill = s.seq;
+        long shown_a = s.shown[0];
+        for (int i = 0; i < 3; i++) wait_ready(&r[i], 0, 5000);
+        for (int i = 0; i < 3; i++) {
+            ASSERT_EQ_INT(healthz(r[i].mport), 200);
+            ASSERT_EQ_INT(metric(&r[i], "blush_bus_connected"), 0);
         }
-        if (!wait_state_seq(&va, seq, got, 3000)) {
-            test_print_tail(a.d.log, 200);
-            test_fail_at(__FILE__, __LINE__, "outage %d: A's own viewer never showed seq %u (last STATE seq %ld)", round + 1,
-                         seq, last_seen_seq);
-        }
-        ASSERT_NEAR(got[0], w[0], 1e-6);
-        ping_ok(&vb); /* B serves what it holds */
-        usleep(1500000);
-        struct timespec t0;
-        clock_gettime(CLOCK_MONOTONIC, &t0);
+        /* The rest of the outage under the stream. */
+        stream_for(&s, outage_ms - (test_now_ms() - t_kill));
+        for (int i = 0; i < 3; i++) check_alive(&r[i]);
+        /* Local service: A's viewer followed A's operator all along. */
+        long during = s.shown[0] - shown_a;
+        if (s.last[0] <= at_kill || s.seq - s.last[0] > 120)
+            test_fail_at(__FILE__, __LINE__, "outage %d: A's viewer at seq %u, the operator at %u (%u at the kill)",
+                         round + 1, s.last[0], s.seq, at_kill);
+        ASSERT_LE(s.last[1], at_kill);
+        ASSERT_LE(s.last[2], at_kill);
+        uint32_t want = s.seq;
+        double t0 = test_now_ms();
         nats_start();
-        if (!wait_state_seq(&vb, seq, got, CONVERGE_MS)) {
-            test_print_tail(a.d.log, 200);
-            test_print_tail(b.d.log, 200);
-            test_fail_at(__FILE__, __LINE__, "outage %d: B never showed seq %u (%.0f ms; last STATE seq %ld)", round + 1, seq,
-                         ms_since(&t0), last_seen_seq);
+        double ms = -1;
+        while (test_now_ms() - t0 < CONVERGE_MS + 3000) {
+            stream_for(&s, 5);
+            if (s.last[1] >= want && s.last[2] >= want) { ms = test_now_ms() - t0; break; }
         }
-        double ms = ms_since(&t0);
-        if (ms > worst) worst = ms;
-        ASSERT_NEAR(got[0], w[0], 1e-6);
-        ASSERT_NEAR(got[1], w[1], 1e-6);
-        printf("outage %d: B converged to seq %u %.0f ms after nats-server restarted\n", round + 1, seq, ms);
+        if (ms < 0) {
+            for (int i = 0; i < 3; i++) test_print_tail(r[i].d.log, 60);
+            test_fail_at(__FILE__, __LINE__, "outage %d: B at seq %u, C at %u, never %u", round + 1, s.last[1],
+                         s.last[2], want);
+        }
+        printf("outage %d: %.1f s, A's viewer got %ld of A's states meanwhile; B and C at seq %u (newest at the "
+               "restart) %.0f ms after nats-server restarted\n", round + 1, (t0 - t_kill) / 1e3, during, want, ms);
+        fflush(stdout);
         ASSERT_LT(ms, CONVERGE_MS);
+        if (ms > worst) worst = ms;
+        sum += ms;
+        stream_for(&s, 500);
     }
-    ASSERT_GE(metric(&a, "blush_bus_republished_total"), rounds);
-    ASSERT(waitpid(a.d.pid, NULL, WNOHANG) == 0);
-    ASSERT(waitpid(b.d.pid, NULL, WNOHANG) == 0);
-    printf("%d outages: longest convergence %.0f ms\n", rounds, worst);
-    rep *both[2] = { &a, &b };
-    for (int i = 0; i < 2; i++) {
-        int rc = test_blushd_stop(&both[i]->d, SIGTERM, 10000);
-        if (rc != 0) test_print_tail(both[i]->d.log, 150);
+    ASSERT_GE(metric(&r[0], "blush_bus_republished_total"), rounds);
+    printf("%d outages in a row: convergence mean %.0f ms, longest %.0f ms\n", rounds, sum / rounds, worst);
+    for (int i = 0; i < 3; i++) {
+        int rc = test_blushd_stop(&r[i].d, SIGTERM, 10000);
+        if (rc != 0) test_print_tail(r[i].d.log, 150);
         ASSERT_EQ_INT(rc, 0);
     }
+    nats_kill(); /* before the case's folder goes: it writes in it */
+}
+
+/* ------------------------------------------------------------------ */
+/* A NATS cluster                                                      */
+
+typedef struct nnode {
+    int port, cport;
+    pid_t pid;
+    char dir[700], name[8];
+} nnode;
+
+/* Node i of three, routed to the other two (one JetStream cluster). */
+static void node_start(nnode *n, int i)
+{
+    char port[16], cl[64], routes[160], log[800];
+    snprintf(port, sizeof port, "%d", n[i].port);
+    snprintf(cl, sizeof cl, "nats://127.0.0.1:%d", n[i].cport);
+    routes[0] = 0;
+    for (int j = 0; j < 3; j++)
+        if (j != i)
+            snprintf(routes + strlen(routes), sizeof routes - strlen(routes), "%snats://127.0.0.1:%d",
+                     routes[0] ? "," : "", n[j].cport);
+    snprintf(log, sizeof log, "%s/%s.log", test_tmpdir(), n[i].name);
+    const char *argv[] = { "nats-server", "-js", "-a", "127.0.0.1", "-p", port, "-sd", n[i].dir, "--server_name",
+                           n[i].name, "--cluster_name", "blush", "--cluster", cl, "--routes", routes, NULL };
+    n[i].pid = spawn(log, argv, NULL);
+    for (int t = 0; t < 500 && !port_open(n[i].port); t++) usleep(10000);
+    ASSERT(port_open(n[i].port));
+}
+
+/* The state bucket's stream as the cluster reports it: replicas and the
+ * leader's name (leader[0] == 0 while it has none). */
+static int bucket_info(int port, char *leader, size_t cap, int *current)
+{
+    char url[64];
+    snprintf(url, sizeof url, "nats://127.0.0.1:%d", port);
+    natsConnection *nc = NULL;
+    jsCtx *js = NULL;
+    jsStreamInfo *si = NULL;
+    int replicas = -1;
+    leader[0] = 0;
+    *current = 0;
+    if (natsConnection_ConnectTo(&nc, url) == NATS_OK && natsConnection_JetStream(&js, nc, NULL) == NATS_OK &&
+        js_GetStreamInfo(&si, js, "KV_blush_t", NULL, NULL) == NATS_OK && si) {
+        replicas = (int)si->Config->Replicas;
+        if (si->Cluster && si->Cluster->Leader) snprintf(leader, cap, "%s", si->Cluster->Leader);
+        for (int i = 0; si->Cluster && i < si->Cluster->ReplicasLen; i++)
+            *current += si->Cluster->Replicas[i]->Current && !si->Cluster->Replicas[i]->Offline;
+    }
+    if (si) jsStreamInfo_Destroy(si);
+    if (js) jsCtx_Destroy(js);
+    if (nc) natsConnection_Destroy(nc);
+    return replicas;
+}
+
+/* Three nats-server nodes clustered on loopback, the stage's buckets R3
+ * (--bus-replicas 3); replica A on node 1, B on node 2, C on node 3 (each
+ * lists its own node first). They converge on A's operator; then the node
+ * that leads the state bucket is killed -9 while the operator streams:
+ * the stage goes on (a new leader, the replicas on the dead node move to
+ * another), B and C show states sent after the kill, and all three end on
+ * the operator's last state. */
+static void test_bus_cluster(void)
+{
+    SKIP_WITHOUT_NATS();
+    static nnode n[3];
+    for (int i = 0; i < 3; i++) {
+        n[i].port = free_port();
+        n[i].cport = free_port();
+        snprintf(n[i].name, sizeof n[i].name, "n%d", i + 1);
+        snprintf(n[i].dir, sizeof n[i].dir, "%s/js-n%d", test_tmpdir(), i + 1);
+        mkdir(n[i].dir, 0755);
+    }
+    for (int i = 0; i < 3; i++) node_start(n, i);
+    static char urls[3][256];
+    rep r[3];
+    rep_replicas = "3";
+    for (int i = 0; i < 3; i++) {
+        snprintf(urls[i], sizeof urls[i], "nats://127.0.0.1:%d,nats://127.0.0.1:%d,nats://127.0.0.1:%d", n[i].port,
+                 n[(i + 1) % 3].port, n[(i + 2) % 3].port);
+        rep_urls = urls[i];
+        rep_start(&r[i], (const char *[]){ "A", "B", "C" }[i], NULL);
+    }
+    rep_urls = NULL;
+    rep_replicas = NULL;
+    /* The cluster elects its JetStream leader first: a longer wait. */
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 30000);
+    char leader[64];
+    int current = 0, reps = bucket_info(n[0].port, leader, sizeof leader, &current);
+    printf("cluster: bucket KV_blush_t with %d replicas, leader %s, %d followers current\n", reps, leader, current);
+    ASSERT_EQ_INT(reps, 3);
+    ASSERT(leader[0]);
+    static stream_stage s;
+    memset(&s, 0, sizeof s);
+    s.r = r;
+    s.nrep = 3;
+    hello(&s.op, r[0].d.port);
+    s.ho = do_open(&s.op, "ann", "stage");
+    for (int i = 0; i < 3; i++) {
+        uint32_t h;
+        viewer(&s.v[i], &r[i], &h, WIRE_CONTENT_STATE);
+    }
+    s.next_send = test_now_ms();
+    stream_for(&s, 1500);
+    s.paused = 1;
+    stream_for(&s, 1000);
+    printf("cluster: operator on A (node n1) sent seq %u; viewers on A, B, C at %u, %u, %u\n", s.seq, s.last[0],
+           s.last[1], s.last[2]);
+    for (int i = 0; i < 3; i++) ASSERT_EQ_INT(s.last[i], s.seq);
+    /* Kill the leader's node while the operator streams. */
+    int k = -1;
+    for (int i = 0; i < 3; i++)
+        if (!strcmp(leader, n[i].name)) k = i;
+    ASSERT(k >= 0);
+    s.paused = 0;
+    s.next_send = test_now_ms();
+    stream_for(&s, 300);
+    uint32_t at_kill = s.seq;
+    double t_kill = test_now_ms();
+    kill(n[k].pid, SIGKILL);
+    waitpid(n[k].pid, NULL, 0);
+    n[k].pid = 0;
+    double ms[3] = { -1, -1, -1 };
+    while (test_now_ms() - t_kill < 20000) {
+        stream_for(&s, 5);
+        int all = 1;
+        for (int i = 0; i < 3; i++) {
+            if (ms[i] < 0 && s.last[i] > at_kill) ms[i] = test_now_ms() - t_kill;
+            all &= ms[i] >= 0;
+        }
+        if (all) break;
+    }
+    for (int i = 0; i < 3; i++) check_alive(&r[i]);
+    printf("cluster: killed node %s (the bucket's leader, replica %s's own node) at seq %u; first newer state on A, "
+           "B, C after %.0f, %.0f, %.0f ms\n", n[k].name, r[k].name, at_kill, ms[0], ms[1], ms[2]);
+    for (int i = 0; i < 3; i++)
+        if (ms[i] < 0) {
+            for (int j = 0; j < 3; j++) test_print_tail(r[j].d.log, 40);
+            test_fail_at(__FILE__, __LINE__, "viewer on %s stayed at seq %u after the node's kill", r[i].name, s.last[i]);
+        }
+    if (getenv("BLUSH_BUS_LOGS"))
+        for (int j = 0; j < 3; j++) test_print_tail(r[j].d.log, 30);
+    stream_for(&s, 1000);
+    s.paused = 1;
+    stream_for(&s, 1500);
+    printf("cluster: after the kill the operator sent up to seq %u; viewers at %u, %u, %u\n", s.seq, s.last[0],
+           s.last[1], s.last[2]);
+    for (int i = 0; i < 3; i++) ASSERT_EQ_INT(s.last[i], s.seq);
+    int alive = (k + 1) % 3;
+    char leader2[64];
+    reps = bucket_info(n[alive].port, leader2, sizeof leader2, &current);
+    printf("cluster: bucket now led by %s (%d replicas, %d followers current)\n", leader2, reps, current);
+    ASSERT_EQ_INT(reps, 3);
+    ASSERT(leader2[0] && strcmp(leader2, leader) != 0);
+    for (int i = 0; i < 3; i++) ASSERT_EQ_INT(readyz(r[i].mport), 200);
+    for (int i = 0; i < 3; i++) {
+        int rc = test_blushd_stop(&r[i].d, SIGTERM, 10000);
+        if (rc != 0) test_print_tail(r[i].d.log, 60);
+        ASSERT_EQ_INT(rc, 0);
+    }
+    for (int i = 0; i < 3; i++)
+        if (n[i].pid) {
+            kill(n[i].pid, SIGKILL);
+            waitpid(n[i].pid, NULL, 0);
+        }
 }
 
 /* Records the bucket's order of states: a watcher of the bucket (an
@@ -1095,7 +1329,8 @@ static void test_bus_grace(void)
 
 static const test_case cases[] = {
     TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_haproxy_failover), TEST(test_bus_curves), TEST(test_bus_outage), TEST(test_bus_two_operators),
-    TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace), TEST(test_bus_usage),
+    TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace), TEST(test_bus_cluster),
+    TEST(test_bus_usage),
     { 0 },
 };
 
