@@ -28,6 +28,12 @@
 #      nats-server killed for OUTAGE_MS (default 5000) each time; prints each
 #      run's convergence (restart -> B and C show the newest state) and the
 #      case's verdict.
+#   BUSCLUSTER  the test case test_bus_cluster (three clustered nats-server
+#      nodes, R3 buckets, replicas A, B, C on nodes 1, 2, 3, an operator on
+#      A streaming at 60 Hz), CLUSTER_RUNS times (default 3) killing the
+#      bucket's leader node and as often killing a follower node; prints,
+#      for each run, how long each viewer waited for a state sent after the
+#      kill.
 #
 # Usage: scripts/bench-latency.sh [BUILD_BIN_DIR] [CASES]
 #   BUILD_BIN_DIR  default build/bin;  CASES  default "A B C" (any subset)
@@ -280,6 +286,23 @@ bus_outage() {
     echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
 }
 
+# BUSCLUSTER: the cluster test case, leader and follower kills.
+bus_cluster() {
+    command -v nats-server >/dev/null || { echo "== case BUSCLUSTER: skipped, nats-server is not installed"; return; }
+    local t=$BIN/../tests/test_bus n=${CLUSTER_RUNS:-3} src kill i
+    [ -x "$t" ] || { echo "BUSCLUSTER needs $t (build the tests)"; exit 1; }
+    src=$(cd "$(dirname "$0")/.." && pwd)
+    for kill in leader follower; do
+        echo "== case BUSCLUSTER: three NATS nodes, R3 buckets, a $kill node killed -9 under a 60 Hz operator, $n runs"
+        echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+        for i in $(seq "$n"); do
+            BLUSH_SOURCE_DIR=$src BLUSH_BIN_DIR=$(cd "$BIN" && pwd) BLUSH_BUS_CLUSTER_KILL=$kill "$t" test_bus_cluster |
+                grep -E '^(cluster: killed|ok|FAIL)'
+        done
+    done
+    echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+}
+
 # BUSSCALE: one operator, viewers spread over R replicas of one stage.
 bus_scale() {
     command -v nats-server >/dev/null || { echo "== case BUSSCALE: skipped, nats-server is not installed"; return; }
@@ -365,6 +388,7 @@ for c in $CASES; do
     BUS) bus_case ;;
     BUSSCALE) bus_scale ;;
     BUSOUTAGE) bus_outage ;;
-    *) echo "unknown case $c (A, B, C, BUS, BUSSCALE or BUSOUTAGE)"; exit 2 ;;
+    BUSCLUSTER) bus_cluster ;;
+    *) echo "unknown case $c (A, B, C, BUS, BUSSCALE, BUSOUTAGE or BUSCLUSTER)"; exit 2 ;;
     esac
 done

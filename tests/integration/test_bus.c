@@ -843,7 +843,7 @@ static void test_bus_outage(void)
 /* A NATS cluster                                                      */
 
 typedef struct nnode {
-    int port, cport;
+    int port, cport, mport; /* clients, routes, monitoring (HTTP) */
     pid_t pid;
     char dir[700], name[8];
 } nnode;
@@ -851,8 +851,9 @@ typedef struct nnode {
 /* Node i of three, routed to the other two (one JetStream cluster). */
 static void node_start(nnode *n, int i)
 {
-    char port[16], cl[64], routes[160], log[800];
+    char port[16], mport[16], cl[64], routes[160], log[800];
     snprintf(port, sizeof port, "%d", n[i].port);
+    snprintf(mport, sizeof mport, "%d", n[i].mport);
     snprintf(cl, sizeof cl, "nats://127.0.0.1:%d", n[i].cport);
     routes[0] = 0;
     for (int j = 0; j < 3; j++)
@@ -860,11 +861,28 @@ static void node_start(nnode *n, int i)
             snprintf(routes + strlen(routes), sizeof routes - strlen(routes), "%snats://127.0.0.1:%d",
                      routes[0] ? "," : "", n[j].cport);
     snprintf(log, sizeof log, "%s/%s.log", test_tmpdir(), n[i].name);
-    const char *argv[] = { "nats-server", "-js", "-a", "127.0.0.1", "-p", port, "-sd", n[i].dir, "--server_name",
+    const char *argv[] = { "nats-server", "-js", "-a", "127.0.0.1", "-p", port, "-m", mport, "-sd", n[i].dir, "--server_name",
                            n[i].name, "--cluster_name", "blush", "--cluster", cl, "--routes", routes, NULL };
     n[i].pid = spawn(log, argv, NULL);
     for (int t = 0; t < 500 && !port_open(n[i].port); t++) usleep(10000);
     ASSERT(port_open(n[i].port));
+}
+
+/* The cluster's JetStream meta leader as node n reports it (its /jsz),
+ * or "?". */
+static void meta_leader(const nnode *n, char *out, size_t cap)
+{
+    static char body[1 << 16];
+    snprintf(out, cap, "?");
+    if (http_exchange(n->mport, "GET /jsz HTTP/1.0\r\n\r\n", body, sizeof body, 2000) != 200) return;
+    const char *at = strstr(body, "\"meta_cluster\"");
+    if (at) at = strstr(at, "\"leader\"");
+    if (at) at = strchr(at + 8, '"');
+    if (!at) return;
+    size_t len = strcspn(at + 1, "\"");
+    if (len >= cap) len = cap - 1;
+    memcpy(out, at + 1, len);
+    out[len] = 0;
 }
 
 /* The state bucket's stream as the cluster reports it: replicas and the
@@ -895,10 +913,12 @@ static int bucket_info(int port, char *leader, size_t cap, int *current)
 /* Three nats-server nodes clustered on loopback, the stage's buckets R3
  * (--bus-replicas 3); replica A on node 1, B on node 2, C on node 3 (each
  * lists its own node first). They converge on A's operator; then the node
- * that leads the state bucket is killed -9 while the operator streams:
- * the stage goes on (a new leader, the replicas on the dead node move to
- * another), B and C show states sent after the kill, and all three end on
- * the operator's last state. */
+ * that leads the state bucket is killed -9 while the operator streams
+ * (BLUSH_BUS_CLUSTER_KILL=follower: a node that does not lead it): the
+ * stage goes on (a new leader, the replicas on the dead node move to
+ * another, consumers lost with it are made afresh), every viewer shows
+ * states sent after the kill, and all three end on the operator's last
+ * state. */
 static void test_bus_cluster(void)
 {
     SKIP_WITHOUT_NATS();
@@ -906,6 +926,7 @@ static void test_bus_cluster(void)
     for (int i = 0; i < 3; i++) {
         n[i].port = free_port();
         n[i].cport = free_port();
+        n[i].mport = free_port();
         snprintf(n[i].name, sizeof n[i].name, "n%d", i + 1);
         snprintf(n[i].dir, sizeof n[i].dir, "%s/js-n%d", test_tmpdir(), i + 1);
         mkdir(n[i].dir, 0755);
@@ -946,15 +967,18 @@ static void test_bus_cluster(void)
     printf("cluster: operator on A (node n1) sent seq %u; viewers on A, B, C at %u, %u, %u\n", s.seq, s.last[0],
            s.last[1], s.last[2]);
     for (int i = 0; i < 3; i++) ASSERT_EQ_INT(s.last[i], s.seq);
-    /* Kill the leader's node while the operator streams. */
-    int k = -1;
+    /* Kill the leader's node (or a follower's) while the operator streams. */
+    int k = -1, follower = getenv("BLUSH_BUS_CLUSTER_KILL") && !strcmp(getenv("BLUSH_BUS_CLUSTER_KILL"), "follower");
     for (int i = 0; i < 3; i++)
         if (!strcmp(leader, n[i].name)) k = i;
     ASSERT(k >= 0);
+    if (follower) k = (k + 1) % 3;
     s.paused = 0;
     s.next_send = test_now_ms();
     stream_for(&s, 300);
     uint32_t at_kill = s.seq;
+    char meta[64];
+    meta_leader(&n[(k + 1) % 3], meta, sizeof meta);
     double t_kill = test_now_ms();
     kill(n[k].pid, SIGKILL);
     waitpid(n[k].pid, NULL, 0);
@@ -970,8 +994,9 @@ static void test_bus_cluster(void)
         if (all) break;
     }
     for (int i = 0; i < 3; i++) check_alive(&r[i]);
-    printf("cluster: killed node %s (the bucket's leader, replica %s's own node) at seq %u; first newer state on A, "
-           "B, C after %.0f, %.0f, %.0f ms\n", n[k].name, r[k].name, at_kill, ms[0], ms[1], ms[2]);
+    printf("cluster: killed node %s (%s, replica %s's own node; meta leader %s) at seq %u; first newer state on "
+           "A, B, C after %.0f, %.0f, %.0f ms\n", n[k].name,
+           follower ? "a follower of the bucket" : "the bucket's leader", r[k].name, meta, at_kill, ms[0], ms[1], ms[2]);
     for (int i = 0; i < 3; i++)
         if (ms[i] < 0) {
             for (int j = 0; j < 3; j++) test_print_tail(r[j].d.log, 40);
@@ -990,8 +1015,11 @@ static void test_bus_cluster(void)
     reps = bucket_info(n[alive].port, leader2, sizeof leader2, &current);
     printf("cluster: bucket now led by %s (%d replicas, %d followers current)\n", leader2, reps, current);
     ASSERT_EQ_INT(reps, 3);
-    ASSERT(leader2[0] && strcmp(leader2, leader) != 0);
-    for (int i = 0; i < 3; i++) ASSERT_EQ_INT(readyz(r[i].mport), 200);
+    ASSERT(leader2[0]);
+    if (!follower) ASSERT(strcmp(leader2, leader) != 0);
+    /* A replica that was on the dead node joins again once the cluster
+     * has a meta leader (a new one, if that node was it: 4 to 9 s). */
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 20000);
     for (int i = 0; i < 3; i++) {
         int rc = test_blushd_stop(&r[i].d, SIGTERM, 10000);
         if (rc != 0) test_print_tail(r[i].d.log, 60);
