@@ -811,6 +811,7 @@ static void test_bus_outage(void)
         uint32_t want = s.seq;
         double t0 = test_now_ms();
         nats_start();
+        double up_ms = test_now_ms() - t0; /* nats-server accepting connections */
         double ms = -1;
         while (test_now_ms() - t0 < CONVERGE_MS + 3000) {
             stream_for(&s, 5);
@@ -822,7 +823,8 @@ static void test_bus_outage(void)
                          s.last[2], want);
         }
         printf("outage %d: %.1f s, A's viewer got %ld of A's states meanwhile; B and C at seq %u (newest at the "
-               "restart) %.0f ms after nats-server restarted\n", round + 1, (t0 - t_kill) / 1e3, during, want, ms);
+               "restart) %.0f ms after nats-server restarted (its port open after %.0f ms)\n", round + 1,
+               (t0 - t_kill) / 1e3, during, want, ms, up_ms);
         fflush(stdout);
         ASSERT_LT(ms, CONVERGE_MS);
         if (ms > worst) worst = ms;
