@@ -492,23 +492,35 @@ static void test_bus_haproxy_failover(void)
     rep_start(&r[1], "B", NULL);
     rep_start(&r[2], "C", NULL);
     for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 10000);
-    int hport = free_port(), sport = free_port();
+    int hport = 0, sport = 0, up = 0;
+    pid_t hp = 0;
     char hbind[32], sbind[32], addr[3][32], chk[3][16], hlog[800];
-    snprintf(hbind, sizeof hbind, "127.0.0.1:%d", hport);
-    snprintf(sbind, sizeof sbind, "127.0.0.1:%d", sport);
     for (int i = 0; i < 3; i++) {
         snprintf(addr[i], sizeof addr[i], "127.0.0.1:%d", r[i].d.port);
         snprintf(chk[i], sizeof chk[i], "%d", r[i].mport);
     }
     snprintf(hlog, sizeof hlog, "%s/haproxy.log", test_tmpdir());
-    const char *henv[] = { "BLUSH_TCP_BIND", hbind, "BLUSH_STATS_BIND", sbind, "BLUSH_BALANCE", "leastconn",
-                           "BLUSHD1_ADDR", addr[0], "BLUSHD1_CHECK", chk[0], "BLUSHD2_ADDR", addr[1],
-                           "BLUSHD2_CHECK", chk[1], "BLUSHD3_ADDR", addr[2], "BLUSHD3_CHECK", chk[2], NULL };
-    const char *hargv[] = { hap, "-db", "-f", cfg, NULL };
-    pid_t hp = spawn(hlog, hargv, henv);
-    /* All three UP in HAProxy's stats before the operator comes. */
-    int up = 0;
-    for (int t = 0; t < 300 && up < 3; t++) {
+    /* All three UP in HAProxy's stats before the operator comes. A port
+     * found free can be taken by a parallel test before HAProxy binds it:
+     * then it exits, and new ports are tried. */
+    for (int t = 0, tries = 0; t < 300 && up < 3; t++) {
+        int hst;
+        if (hp && waitpid(hp, &hst, WNOHANG) == hp) hp = 0;
+        if (!hp) {
+            if (++tries > 3) { /* a few tries, not a loop on a broken config */
+                test_print_tail(hlog, 30);
+                test_fail_at(__FILE__, __LINE__, "haproxy exited %d times", tries - 1);
+            }
+            hport = free_port();
+            sport = free_port();
+            snprintf(hbind, sizeof hbind, "127.0.0.1:%d", hport);
+            snprintf(sbind, sizeof sbind, "127.0.0.1:%d", sport);
+            const char *henv[] = { "BLUSH_TCP_BIND", hbind, "BLUSH_STATS_BIND", sbind, "BLUSH_BALANCE", "leastconn",
+                                   "BLUSHD1_ADDR", addr[0], "BLUSHD1_CHECK", chk[0], "BLUSHD2_ADDR", addr[1],
+                                   "BLUSHD2_CHECK", chk[1], "BLUSHD3_ADDR", addr[2], "BLUSHD3_CHECK", chk[2], NULL };
+            const char *hargv[] = { hap, "-db", "-f", cfg, NULL };
+            hp = spawn(hlog, hargv, henv);
+        }
         up = 0;
         for (int i = 0; i < 3; i++) {
             char st[32], nm[16];
