@@ -642,6 +642,13 @@ static void test_bus_haproxy_failover(void)
     ASSERT_NEAR(vd.m.u.state.w[1].weight, 0.1f, 1e-6);
     kill(hp, SIGTERM);
     waitpid(hp, NULL, 0);
+    /* The survivors and D exit cleanly (under a sanitizer: no report). */
+    rep *left[3] = { &r[(x + 1) % 3], &r[(x + 2) % 3], &d };
+    for (int i = 0; i < 3; i++) {
+        int rc = test_blushd_stop(&left[i]->d, SIGTERM, 10000);
+        if (rc != 0) test_print_tail(left[i]->d.log, 60);
+        ASSERT_EQ_INT(rc, 0);
+    }
 }
 
 /* SET_CURVES on A (Live Link takes the same path): B shows the same
