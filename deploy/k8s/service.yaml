@@ -8,6 +8,10 @@
 # (deploy/haproxy/haproxy.cfg, TLS termination; point its servers at the
 # headless service below) or a TCP load balancer with source-IP affinity.
 # The affinity timeout exceeds blushd's idle timeout (300 s).
+# With BLUSHD_BUS (configmap.yaml sets it) every pod holds the same stage,
+# so the affinity is no longer what keeps a stage together; remove the two
+# sessionAffinity keys to spread one address's clients over the pods (a
+# load-test machine), as BLUSH_BALANCE=leastconn does in HAProxy.
 apiVersion: v1
 kind: Service
 metadata:
