@@ -1,7 +1,9 @@
 /* blushd --bus with a real nats-server (started here on a free port with
  * JetStream in a temporary folder; nothing mocked): replicas share one
  * stage. Cases: three replicas agree on the operator's state and frames
- * and a fresh one joins at the current state; a bus outage (nats-server
+ * and a fresh one joins at the current state; the operator's replica is
+ * killed -9 behind a real HAProxy (leastconn) and the operator comes back
+ * through it; a bus outage (nats-server
  * killed, restarted) keeps local service and converges; two operators on
  * two replicas end in the bucket's order; an upload on one replica is
  * served by the others; hostile bytes in the bucket are counted and
@@ -79,18 +81,23 @@ typedef struct rep {
     char name[16];
 } rep;
 
+/* When set, rep_start's --bus list and --bus-replicas (the cluster case). */
+static const char *rep_urls, *rep_replicas;
+
 static void rep_start(rep *r, const char *name, const char *grace)
 {
     if (!subjects_dir[0]) make_subjects();
     snprintf(r->name, sizeof r->name, "%s", name);
-    char url[64], mpf[800], log[800], pf[800];
-    snprintf(url, sizeof url, "nats://127.0.0.1:%d", nats_port);
+    char url[256], mpf[800], log[800], pf[800];
+    if (rep_urls) snprintf(url, sizeof url, "%s", rep_urls);
+    else snprintf(url, sizeof url, "nats://127.0.0.1:%d", nats_port);
     snprintf(mpf, sizeof mpf, "%s/%s.mport", test_tmpdir(), name);
     snprintf(log, sizeof log, "%s/%s.log", test_tmpdir(), name);
     snprintf(pf, sizeof pf, "%s/%s.port", test_tmpdir(), name);
     const char *argv[] = { "--subjects", subjects_dir, "--listen", "127.0.0.1:0", "--threads", "2", "--name", name,
                            "--metrics", "127.0.0.1:0", "--metrics-port-file", mpf, "--bus", url, "--bus-name", "t",
-                           "--bus-grace", grace ? grace : "30", NULL };
+                           "--bus-grace", grace ? grace : "30", rep_replicas ? "--bus-replicas" : NULL,
+                           rep_replicas, NULL };
     const char *more[] = { mpf, NULL };
     int ports[1] = { 0 };
     test_blushd_start(&r->d, &(test_blushd_spec){ .args = argv, .log = log, .port_file = pf, .more_port_files = more,
@@ -379,6 +386,271 @@ static void test_bus_failover(void)
     }
 }
 
+/* ------------------------------------------------------------------ */
+/* Failover through HAProxy                                            */
+
+static const char *haproxy_bin(void)
+{
+    if (system("command -v haproxy >/dev/null 2>&1") == 0) return "haproxy";
+    return access("/usr/sbin/haproxy", X_OK) == 0 ? "/usr/sbin/haproxy" : NULL;
+}
+
+/* A child process with its output appended to log; killed with the case. */
+static pid_t spawn(const char *log, const char *const *argv, const char *const *env)
+{
+    pid_t p = fork();
+    ASSERT(p >= 0);
+    if (p == 0) {
+        prctl(PR_SET_PDEATHSIG, SIGKILL);
+        int fd = open(log, O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) { dup2(fd, 1); dup2(fd, 2); }
+        for (int i = 0; env && env[i]; i += 2) setenv(env[i], env[i + 1], 1);
+        execvp(argv[0], (char *const *)argv);
+        _exit(127);
+    }
+    return p;
+}
+
+/* HAProxy's view of server NAME in backend blushd (UP, DOWN, ...), from its
+ * CSV stats; "" when it cannot say. */
+static void haproxy_status(int stats_port, const char *name, char *out, size_t cap)
+{
+    static char body[1 << 16];
+    out[0] = 0;
+    if (!port_open(stats_port)) return;
+    if (http_exchange(stats_port, "GET /stats;csv HTTP/1.0\r\n\r\n", body, sizeof body, 2000) != 200) return;
+    char key[64];
+    snprintf(key, sizeof key, "\nblushd,%s,", name);
+    const char *at = strstr(body, key);
+    if (!at) return;
+    at += 1;
+    for (int f = 0; f < 17 && at; f++) { /* field 18: status */
+        at = strchr(at, ',');
+        if (at) at++;
+    }
+    if (!at) return;
+    size_t n = strcspn(at, ",\n");
+    if (n >= cap) n = cap - 1;
+    memcpy(out, at, n);
+    out[n] = 0;
+}
+
+/* What one viewer saw of the stage: every STATE checked as it comes. */
+typedef struct seen {
+    client c;
+    const char *name;
+    int started, n, back, neutral;
+    uint32_t last;
+    float w[2];
+    double first_after_kill_ms; /* first STATE newer than the kill, -1 */
+} seen;
+
+/* Reads what is there (up to wait_ms for the first message). */
+static void seen_poll(seen *s, int wait_ms, const struct timespec *t_kill)
+{
+    for (int first = 1; cl_recv(&s->c, first ? wait_ms : 0) == 1; first = 0) {
+        if (s->c.m.type != WIRE_STATE) continue;
+        const wire_state_msg *st = &s->c.m.u.state;
+        if (!s->started && st->state_seq == 0) continue; /* subscribed before the operator's first state */
+        s->started = 1;
+        s->n++;
+        if (st->state_seq < s->last) {
+            s->back++;
+            printf("viewer on %s: state_seq %u after %u\n", s->name, st->state_seq, s->last);
+        }
+        if (st->state_seq == 0 || st->w[0].weight == 0.0f) {
+            s->neutral++;
+            printf("viewer on %s: a neutral state (seq %u, anger %g)\n", s->name, st->state_seq, (double)st->w[0].weight);
+        }
+        if (t_kill && s->first_after_kill_ms < 0 && st->state_seq > s->last) s->first_after_kill_ms = ms_since(t_kill);
+        s->last = st->state_seq;
+        s->w[0] = st->w[0].weight;
+        s->w[1] = st->w[1].weight;
+    }
+}
+
+/* Three replicas behind the shipped haproxy.cfg with BLUSH_BALANCE=
+ * leastconn; blush-client play drives the stage through HAProxy. kill -9
+ * of the replica that holds the operator: the operator reconnects through
+ * HAProxy and goes on; the viewers on the other two never see state_seq go
+ * back nor a neutral state and end on the timeline's last row; a fresh
+ * replica D's first STATE is that current state. */
+static void test_bus_haproxy_failover(void)
+{
+    SKIP_WITHOUT_NATS();
+    const char *hap = haproxy_bin();
+    if (!hap) {
+        printf("SKIP: haproxy is not installed (scripts/install-deps.sh installs it); nothing tested\n");
+        return;
+    }
+    char cfg[700], bin[700];
+    test_source_path("deploy/haproxy/haproxy.cfg", cfg, sizeof cfg);
+    test_bin_path("blush-client", bin, sizeof bin);
+    nats_start();
+    rep r[3];
+    rep_start(&r[0], "A", NULL);
+    rep_start(&r[1], "B", NULL);
+    rep_start(&r[2], "C", NULL);
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 10000);
+    int hport = 0, sport = 0, up = 0;
+    pid_t hp = 0;
+    char hbind[32], sbind[32], addr[3][32], chk[3][16], hlog[800];
+    for (int i = 0; i < 3; i++) {
+        snprintf(addr[i], sizeof addr[i], "127.0.0.1:%d", r[i].d.port);
+        snprintf(chk[i], sizeof chk[i], "%d", r[i].mport);
+    }
+    snprintf(hlog, sizeof hlog, "%s/haproxy.log", test_tmpdir());
+    /* All three UP in HAProxy's stats before the operator comes. A port
+     * found free can be taken by a parallel test before HAProxy binds it:
+     * then it exits, and new ports are tried. */
+    for (int t = 0, tries = 0; t < 300 && up < 3; t++) {
+        int hst;
+        if (hp && waitpid(hp, &hst, WNOHANG) == hp) hp = 0;
+        if (!hp) {
+            if (++tries > 3) { /* a few tries, not a loop on a broken config */
+                test_print_tail(hlog, 30);
+                test_fail_at(__FILE__, __LINE__, "haproxy exited %d times", tries - 1);
+            }
+            hport = free_port();
+            sport = free_port();
+            snprintf(hbind, sizeof hbind, "127.0.0.1:%d", hport);
+            snprintf(sbind, sizeof sbind, "127.0.0.1:%d", sport);
+            const char *henv[] = { "BLUSH_TCP_BIND", hbind, "BLUSH_STATS_BIND", sbind, "BLUSH_BALANCE", "leastconn",
+                                   "BLUSHD1_ADDR", addr[0], "BLUSHD1_CHECK", chk[0], "BLUSHD2_ADDR", addr[1],
+                                   "BLUSHD2_CHECK", chk[1], "BLUSHD3_ADDR", addr[2], "BLUSHD3_CHECK", chk[2], NULL };
+            const char *hargv[] = { hap, "-db", "-f", cfg, NULL };
+            hp = spawn(hlog, hargv, henv);
+        }
+        up = 0;
+        for (int i = 0; i < 3; i++) {
+            char st[32], nm[16];
+            snprintf(nm, sizeof nm, "blushd%d", i + 1);
+            haproxy_status(sport, nm, st, sizeof st);
+            up += strcmp(st, "UP") == 0;
+        }
+        if (up < 3) usleep(100000);
+    }
+    if (up < 3) test_print_tail(hlog, 30);
+    ASSERT_EQ_INT(up, 3);
+    /* A viewer on every replica (directly: HAProxy's leastconn counts only
+     * its own connections), then the operator through HAProxy. */
+    seen v[3];
+    for (int i = 0; i < 3; i++) {
+        memset(&v[i], 0, sizeof v[i]);
+        v[i].name = r[i].name;
+        v[i].first_after_kill_ms = -1;
+        uint32_t h;
+        viewer(&v[i].c, &r[i], &h, WIRE_CONTENT_STATE);
+    }
+    /* 8 s of timeline, anger rising from 0.05 (never neutral). */
+    char tl[800], plog[800], conn[32];
+    snprintf(tl, sizeof tl, "%s/rise.csv", test_tmpdir());
+    const char *csv = "t,anger,fear,global_scale\n0,0.05,0.2,1\n8,0.85,0.1,1\n";
+    test_write_file(tl, csv, strlen(csv));
+    snprintf(plog, sizeof plog, "%s/play.log", test_tmpdir());
+    snprintf(conn, sizeof conn, "127.0.0.1:%d", hport);
+    const char *pargv[] = { bin, "--connect", conn, "play", tl, "ann/stage", "--rate", "60", NULL };
+    pid_t pp = spawn(plog, pargv, NULL);
+    /* The operator's replica: the one with two connections (its viewer and
+     * the operator). */
+    int x = -1;
+    for (int t = 0; t < 100 && x < 0; t++) {
+        for (int i = 0; i < 3; i++) {
+            seen_poll(&v[i], 0, NULL);
+            if (metric(&r[i], "blush_connections") == 2) x = i;
+        }
+        if (x < 0) usleep(50000);
+    }
+    if (x < 0) test_print_tail(plog, 20);
+    ASSERT(x >= 0);
+    /* 2.5 s of states, then kill -9 of the operator's replica. */
+    struct timespec t0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    while (ms_since(&t0) < 2500)
+        for (int i = 0; i < 3; i++) seen_poll(&v[i], 5, NULL);
+    uint32_t before = 0;
+    for (int i = 0; i < 3; i++)
+        if (i != x && v[i].last > before) before = v[i].last;
+    ASSERT_GT(before, 0);
+    struct timespec t_kill;
+    clock_gettime(CLOCK_MONOTONIC, &t_kill);
+    kill(r[x].d.pid, SIGKILL);
+    waitpid(r[x].d.pid, NULL, 0);
+    r[x].d.pid = 0;
+    cl_close(&v[x].c);
+    printf("killed %s (-9) holding the operator; the other viewers had seq %u\n", r[x].name, before);
+    /* The timeline plays out through HAProxy; the other viewers watch. */
+    int st = 0, done = 0, z = -1;
+    while (!done) {
+        for (int i = 0; i < 3; i++)
+            if (i != x) seen_poll(&v[i], 10, &t_kill);
+        /* A second after the kill: where HAProxy sent the operator. */
+        for (int i = 0; i < 3 && z < 0 && ms_since(&t_kill) > 1000; i++)
+            if (i != x && metric(&r[i], "blush_connections") == 2) z = i;
+        if (waitpid(pp, &st, WNOHANG) == pp) done = 1;
+        if (ms_since(&t_kill) > 30000) break;
+    }
+    if (!done || !WIFEXITED(st) || WEXITSTATUS(st) != 0) {
+        test_print_tail(plog, 30);
+        if (!done) kill(pp, SIGKILL);
+        test_fail_at(__FILE__, __LINE__, "blush-client play through HAProxy did not end well");
+    }
+    char out[8192] = { 0 };
+    FILE *f = fopen(plog, "r");
+    ASSERT(f);
+    size_t nout = fread(out, 1, sizeof out - 1, f);
+    out[nout] = 0;
+    fclose(f);
+    ASSERT_STR_CONTAINS(out, "reconnecting");
+    /* Until a quiet second: the last state has arrived everywhere. */
+    for (int i = 0; i < 3; i++)
+        if (i != x)
+            for (int k = v[i].n; ; k = v[i].n) {
+                seen_poll(&v[i], 1000, &t_kill);
+                if (v[i].n == k) break;
+            }
+    int y = -1;
+    for (int i = 0; i < 3; i++) {
+        if (i == x) continue;
+        printf("viewer on %s: %d states, state_seq never back (%d), never neutral (%d), first newer state %.0f ms "
+               "after the kill, last seq %u anger %g fear %g\n", v[i].name, v[i].n, v[i].back, v[i].neutral,
+               v[i].first_after_kill_ms, v[i].last, (double)v[i].w[0], (double)v[i].w[1]);
+        ASSERT_EQ_INT(v[i].back, 0);
+        ASSERT_EQ_INT(v[i].neutral, 0);
+        ASSERT_GT(v[i].last, before);
+        ASSERT(v[i].first_after_kill_ms >= 0);
+        ASSERT_NEAR(v[i].w[0], 0.85f, 1e-6);
+        ASSERT_NEAR(v[i].w[1], 0.1f, 1e-6);
+        if (y >= 0) ASSERT_EQ_INT(v[i].last, v[y].last);
+        y = i;
+    }
+    /* The operator came back on a surviving replica, through HAProxy. */
+    ASSERT(z >= 0 && z != x);
+    printf("the operator reconnected through HAProxy to %s\n", r[z].name);
+    /* A fresh replica D: its first STATE is the current one. */
+    rep d;
+    rep_start(&d, "D", NULL);
+    wait_ready(&d, 1, 10000);
+    client vd;
+    uint32_t hd;
+    viewer(&vd, &d, &hd, WIRE_CONTENT_STATE);
+    ASSERT(next_state(&vd, 5000));
+    printf("fresh replica D: first STATE seq %u anger %g fear %g (current: seq %u)\n", vd.m.u.state.state_seq,
+           (double)vd.m.u.state.w[0].weight, (double)vd.m.u.state.w[1].weight, v[y].last);
+    ASSERT_EQ_INT(vd.m.u.state.state_seq, v[y].last);
+    ASSERT_NEAR(vd.m.u.state.w[0].weight, 0.85f, 1e-6);
+    ASSERT_NEAR(vd.m.u.state.w[1].weight, 0.1f, 1e-6);
+    kill(hp, SIGTERM);
+    waitpid(hp, NULL, 0);
+    /* The survivors and D exit cleanly (under a sanitizer: no report). */
+    rep *left[3] = { &r[(x + 1) % 3], &r[(x + 2) % 3], &d };
+    for (int i = 0; i < 3; i++) {
+        int rc = test_blushd_stop(&left[i]->d, SIGTERM, 10000);
+        if (rc != 0) test_print_tail(left[i]->d.log, 60);
+        ASSERT_EQ_INT(rc, 0);
+    }
+}
+
 /* SET_CURVES on A (Live Link takes the same path): B shows the same
  * curves and the same derived weights, to the bit, under the same seq;
  * the curve filter ran once, on A. */
@@ -449,77 +721,336 @@ static void test_bus_usage(void)
     }
 }
 
-/* nats-server killed for a few seconds, three times: no replica exits,
- * /healthz stays 200 and /readyz says 503, local states keep flowing to
- * local viewers; after the restart the replicas converge within 2 s. */
+/* The outage case's stage: an operator on A streaming at 60 Hz, a STATE
+ * viewer on each replica. Every state's weights follow from its seq, so a
+ * viewer's STATE is checked exactly whatever seq it shows. */
+typedef struct stream_stage {
+    rep *r;
+    int nrep;
+    client op, v[3];
+    uint32_t ho, seq;
+    uint32_t last[3];   /* the newest seq each viewer showed */
+    long shown[3];      /* STATEs each viewer got */
+    double next_send;   /* test_now_ms() of the operator's next state */
+    int paused;         /* 1: stream_for only reads */
+} stream_stage;
+
+static void stream_weights(uint32_t seq, float *w)
+{
+    w[0] = 0.1f + 0.007f * (float)(seq % 100);
+    w[1] = 0.1f;
+}
+
+/* Streams at 60 Hz for ms milliseconds, reading every viewer meanwhile;
+ * fails on a STATE whose weights are not its seq's or whose seq goes back. */
+static void stream_for(stream_stage *s, double ms)
+{
+    double end = test_now_ms() + ms;
+    while (test_now_ms() < end) {
+        if (!s->paused && test_now_ms() >= s->next_send) {
+            float w[2];
+            stream_weights(++s->seq, w);
+            send_state(&s->op, s->ho, s->seq, 1.0f, 2, AF, w, 0);
+            s->next_send += 1000.0 / 60.0;
+            if (s->next_send < test_now_ms()) s->next_send = test_now_ms() + 1000.0 / 60.0;
+        }
+        /* States go without ACK: an ERROR would be the only answer. */
+        while (cl_recv(&s->op, 0) == 1)
+            if (s->op.m.type == WIRE_ERROR)
+                test_fail_at(__FILE__, __LINE__, "operator's state refused: %.*s", (int)s->op.m.u.error.message.len,
+                             s->op.m.u.error.message.ptr);
+        for (int i = 0; i < s->nrep; i++)
+            while (cl_recv(&s->v[i], 1) == 1) {
+                if (s->v[i].m.type != WIRE_STATE) continue;
+                const wire_state_msg *st = &s->v[i].m.u.state;
+                if (st->state_seq == 0) continue; /* subscribed before the first state */
+                float w[2];
+                stream_weights(st->state_seq, w);
+                if (st->state_seq < s->last[i] || fabsf(st->w[0].weight - w[0]) > 1e-6f ||
+                    fabsf(st->w[1].weight - w[1]) > 1e-6f)
+                    test_fail_at(__FILE__, __LINE__, "viewer on %s: seq %u (after %u) anger %g fear %g", s->r[i].name,
+                                 st->state_seq, s->last[i], (double)st->w[0].weight, (double)st->w[1].weight);
+                s->last[i] = st->state_seq;
+                s->shown[i]++;
+            }
+    }
+}
+
+/* nats-server killed (-9) for BLUSH_BUS_OUTAGE_MS (default 5 s) while an
+ * operator on A streams at 60 Hz, BLUSH_BUS_OUTAGES times (default 3;
+ * scripts/bench-latency.sh BUSOUTAGE runs 20): no replica exits, /healthz
+ * stays 200 and /readyz says 503, A's viewer keeps getting A's states;
+ * after the restart the viewers on B and C show the state that was newest
+ * at the restart (or a newer one) within 2 s. */
 static void test_bus_outage(void)
 {
     SKIP_WITHOUT_NATS();
     nats_start();
-    rep a, b;
-    rep_start(&a, "A", NULL);
-    rep_start(&b, "B", NULL);
-    wait_ready(&a, 1, 10000);
-    wait_ready(&b, 1, 10000);
-    client op, va, vb;
-    uint32_t ho, ha, hb;
-    hello(&op, a.d.port);
-    ho = do_open(&op, "ann", "stage");
-    viewer(&va, &a, &ha, WIRE_CONTENT_STATE);
-    viewer(&vb, &b, &hb, WIRE_CONTENT_STATE);
-    uint32_t seq = 0;
-    float w[2] = { 0.1f, 0.1f }, got[2];
-    set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
-    ASSERT(wait_state_seq(&vb, seq, got, 5000));
+    rep r[3];
+    rep_start(&r[0], "A", NULL);
+    rep_start(&r[1], "B", NULL);
+    rep_start(&r[2], "C", NULL);
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 10000);
+    static stream_stage s;
+    memset(&s, 0, sizeof s);
+    s.r = r;
+    s.nrep = 3;
+    hello(&s.op, r[0].d.port);
+    s.ho = do_open(&s.op, "ann", "stage");
+    for (int i = 0; i < 3; i++) {
+        uint32_t h;
+        viewer(&s.v[i], &r[i], &h, WIRE_CONTENT_STATE);
+    }
+    s.next_send = test_now_ms();
+    stream_for(&s, 1000);
+    for (int i = 0; i < 3; i++) ASSERT_GT(s.last[i], 0);
     int rounds = getenv("BLUSH_BUS_OUTAGES") ? atoi(getenv("BLUSH_BUS_OUTAGES")) : 3;
-    double worst = 0;
+    double outage_ms = getenv("BLUSH_BUS_OUTAGE_MS") ? atof(getenv("BLUSH_BUS_OUTAGE_MS")) : 5000;
+    double worst = 0, sum = 0;
     for (int round = 0; round < rounds; round++) {
         nats_kill();
-        wait_ready(&a, 0, 5000);
-        wait_ready(&b, 0, 5000);
-        ASSERT_EQ_INT(healthz(a.mport), 200);
-        ASSERT_EQ_INT(healthz(b.mport), 200);
-        ASSERT_EQ_INT(metric(&a, "blush_bus_connected"), 0);
-        /* Local service: A's operator still drives A's viewer. */
-        for (int i = 0; i < 10; i++) {
-            w[0] = 0.02f * (float)(i + 1);
-            w[1] = 0.01f * (float)(round % 50 + 1); /* the sum stays under 1: no normalisation */
-            set_state_ok(&op, ho, ++seq, 1.0f, 2, AF, w);
+        double t_kill = test_now_ms();
+        uint32_t at_kill = s.seq;
+        long shown_a = s.shown[0];
+        for (int i = 0; i < 3; i++) wait_ready(&r[i], 0, 5000);
+        for (int i = 0; i < 3; i++) {
+            ASSERT_EQ_INT(healthz(r[i].mport), 200);
+            ASSERT_EQ_INT(metric(&r[i], "blush_bus_connected"), 0);
         }
-        if (!wait_state_seq(&va, seq, got, 3000)) {
-            test_print_tail(a.d.log, 200);
-            test_fail_at(__FILE__, __LINE__, "outage %d: A's own viewer never showed seq %u (last STATE seq %ld)", round + 1,
-                         seq, last_seen_seq);
-        }
-        ASSERT_NEAR(got[0], w[0], 1e-6);
-        ping_ok(&vb); /* B serves what it holds */
-        usleep(1500000);
-        struct timespec t0;
-        clock_gettime(CLOCK_MONOTONIC, &t0);
+        /* The rest of the outage under the stream. */
+        stream_for(&s, outage_ms - (test_now_ms() - t_kill));
+        for (int i = 0; i < 3; i++) check_alive(&r[i]);
+        /* Local service: A's viewer followed A's operator all along. */
+        long during = s.shown[0] - shown_a;
+        if (s.last[0] <= at_kill || s.seq - s.last[0] > 120)
+            test_fail_at(__FILE__, __LINE__, "outage %d: A's viewer at seq %u, the operator at %u (%u at the kill)",
+                         round + 1, s.last[0], s.seq, at_kill);
+        ASSERT_LE(s.last[1], at_kill);
+        ASSERT_LE(s.last[2], at_kill);
+        uint32_t want = s.seq;
+        double t0 = test_now_ms();
         nats_start();
-        if (!wait_state_seq(&vb, seq, got, CONVERGE_MS)) {
-            test_print_tail(a.d.log, 200);
-            test_print_tail(b.d.log, 200);
-            test_fail_at(__FILE__, __LINE__, "outage %d: B never showed seq %u (%.0f ms; last STATE seq %ld)", round + 1, seq,
-                         ms_since(&t0), last_seen_seq);
+        double up_ms = test_now_ms() - t0; /* nats-server accepting connections */
+        double ms = -1;
+        while (test_now_ms() - t0 < CONVERGE_MS + 3000) {
+            stream_for(&s, 5);
+            if (s.last[1] >= want && s.last[2] >= want) { ms = test_now_ms() - t0; break; }
         }
-        double ms = ms_since(&t0);
-        if (ms > worst) worst = ms;
-        ASSERT_NEAR(got[0], w[0], 1e-6);
-        ASSERT_NEAR(got[1], w[1], 1e-6);
-        printf("outage %d: B converged to seq %u %.0f ms after nats-server restarted\n", round + 1, seq, ms);
+        if (ms < 0) {
+            for (int i = 0; i < 3; i++) test_print_tail(r[i].d.log, 60);
+            test_fail_at(__FILE__, __LINE__, "outage %d: B at seq %u, C at %u, never %u", round + 1, s.last[1],
+                         s.last[2], want);
+        }
+        printf("outage %d: %.1f s, A's viewer got %ld of A's states meanwhile; B and C at seq %u (newest at the "
+               "restart) %.0f ms after nats-server restarted (its port open after %.0f ms)\n", round + 1,
+               (t0 - t_kill) / 1e3, during, want, ms, up_ms);
+        fflush(stdout);
         ASSERT_LT(ms, CONVERGE_MS);
+        if (ms > worst) worst = ms;
+        sum += ms;
+        stream_for(&s, 500);
     }
-    ASSERT_GE(metric(&a, "blush_bus_republished_total"), rounds);
-    ASSERT(waitpid(a.d.pid, NULL, WNOHANG) == 0);
-    ASSERT(waitpid(b.d.pid, NULL, WNOHANG) == 0);
-    printf("%d outages: longest convergence %.0f ms\n", rounds, worst);
-    rep *both[2] = { &a, &b };
-    for (int i = 0; i < 2; i++) {
-        int rc = test_blushd_stop(&both[i]->d, SIGTERM, 10000);
-        if (rc != 0) test_print_tail(both[i]->d.log, 150);
+    ASSERT_GE(metric(&r[0], "blush_bus_republished_total"), rounds);
+    printf("%d outages in a row: convergence mean %.0f ms, longest %.0f ms\n", rounds, sum / rounds, worst);
+    for (int i = 0; i < 3; i++) {
+        int rc = test_blushd_stop(&r[i].d, SIGTERM, 10000);
+        if (rc != 0) test_print_tail(r[i].d.log, 150);
         ASSERT_EQ_INT(rc, 0);
     }
+    nats_kill(); /* before the case's folder goes: it writes in it */
+}
+
+/* ------------------------------------------------------------------ */
+/* A NATS cluster                                                      */
+
+typedef struct nnode {
+    int port, cport, mport; /* clients, routes, monitoring (HTTP) */
+    pid_t pid;
+    char dir[700], name[8];
+} nnode;
+
+/* Node i of three, routed to the other two (one JetStream cluster). */
+static void node_start(nnode *n, int i)
+{
+    char port[16], mport[16], cl[64], routes[160], log[800];
+    snprintf(port, sizeof port, "%d", n[i].port);
+    snprintf(mport, sizeof mport, "%d", n[i].mport);
+    snprintf(cl, sizeof cl, "nats://127.0.0.1:%d", n[i].cport);
+    routes[0] = 0;
+    for (int j = 0; j < 3; j++)
+        if (j != i)
+            snprintf(routes + strlen(routes), sizeof routes - strlen(routes), "%snats://127.0.0.1:%d",
+                     routes[0] ? "," : "", n[j].cport);
+    snprintf(log, sizeof log, "%s/%s.log", test_tmpdir(), n[i].name);
+    const char *argv[] = { "nats-server", "-js", "-a", "127.0.0.1", "-p", port, "-m", mport, "-sd", n[i].dir, "--server_name",
+                           n[i].name, "--cluster_name", "blush", "--cluster", cl, "--routes", routes, NULL };
+    n[i].pid = spawn(log, argv, NULL);
+    for (int t = 0; t < 500 && !port_open(n[i].port); t++) usleep(10000);
+    ASSERT(port_open(n[i].port));
+}
+
+/* The cluster's JetStream meta leader as node n reports it (its /jsz),
+ * or "?". */
+static void meta_leader(const nnode *n, char *out, size_t cap)
+{
+    static char body[1 << 16];
+    snprintf(out, cap, "?");
+    if (http_exchange(n->mport, "GET /jsz HTTP/1.0\r\n\r\n", body, sizeof body, 2000) != 200) return;
+    const char *at = strstr(body, "\"meta_cluster\"");
+    if (at) at = strstr(at, "\"leader\"");
+    if (at) at = strchr(at + 8, '"');
+    if (!at) return;
+    size_t len = strcspn(at + 1, "\"");
+    if (len >= cap) len = cap - 1;
+    memcpy(out, at + 1, len);
+    out[len] = 0;
+}
+
+/* The state bucket's stream as the cluster reports it: replicas and the
+ * leader's name (leader[0] == 0 while it has none). */
+static int bucket_info(int port, char *leader, size_t cap, int *current)
+{
+    char url[64];
+    snprintf(url, sizeof url, "nats://127.0.0.1:%d", port);
+    natsConnection *nc = NULL;
+    jsCtx *js = NULL;
+    jsStreamInfo *si = NULL;
+    int replicas = -1;
+    leader[0] = 0;
+    *current = 0;
+    if (natsConnection_ConnectTo(&nc, url) == NATS_OK && natsConnection_JetStream(&js, nc, NULL) == NATS_OK &&
+        js_GetStreamInfo(&si, js, "KV_blush_t", NULL, NULL) == NATS_OK && si) {
+        replicas = (int)si->Config->Replicas;
+        if (si->Cluster && si->Cluster->Leader) snprintf(leader, cap, "%s", si->Cluster->Leader);
+        for (int i = 0; si->Cluster && i < si->Cluster->ReplicasLen; i++)
+            *current += si->Cluster->Replicas[i]->Current && !si->Cluster->Replicas[i]->Offline;
+    }
+    if (si) jsStreamInfo_Destroy(si);
+    if (js) jsCtx_Destroy(js);
+    if (nc) natsConnection_Destroy(nc);
+    return replicas;
+}
+
+/* Three nats-server nodes clustered on loopback, the stage's buckets R3
+ * (--bus-replicas 3); replica A on node 1, B on node 2, C on node 3 (each
+ * lists its own node first). They converge on A's operator; then the node
+ * that leads the state bucket is killed -9 while the operator streams
+ * (BLUSH_BUS_CLUSTER_KILL=follower: a node that does not lead it): the
+ * stage goes on (a new leader, the replicas on the dead node move to
+ * another, consumers lost with it are made afresh), every viewer shows
+ * states sent after the kill, and all three end on the operator's last
+ * state. */
+static void test_bus_cluster(void)
+{
+    SKIP_WITHOUT_NATS();
+    static nnode n[3];
+    for (int i = 0; i < 3; i++) {
+        n[i].port = free_port();
+        n[i].cport = free_port();
+        n[i].mport = free_port();
+        snprintf(n[i].name, sizeof n[i].name, "n%d", i + 1);
+        snprintf(n[i].dir, sizeof n[i].dir, "%s/js-n%d", test_tmpdir(), i + 1);
+        mkdir(n[i].dir, 0755);
+    }
+    for (int i = 0; i < 3; i++) node_start(n, i);
+    static char urls[3][256];
+    rep r[3];
+    rep_replicas = "3";
+    for (int i = 0; i < 3; i++) {
+        snprintf(urls[i], sizeof urls[i], "nats://127.0.0.1:%d,nats://127.0.0.1:%d,nats://127.0.0.1:%d", n[i].port,
+                 n[(i + 1) % 3].port, n[(i + 2) % 3].port);
+        rep_urls = urls[i];
+        rep_start(&r[i], (const char *[]){ "A", "B", "C" }[i], NULL);
+    }
+    rep_urls = NULL;
+    rep_replicas = NULL;
+    /* The cluster elects its JetStream leader first: a longer wait. */
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 30000);
+    char leader[64];
+    int current = 0, reps = bucket_info(n[0].port, leader, sizeof leader, &current);
+    printf("cluster: bucket KV_blush_t with %d replicas, leader %s, %d followers current\n", reps, leader, current);
+    ASSERT_EQ_INT(reps, 3);
+    ASSERT(leader[0]);
+    static stream_stage s;
+    memset(&s, 0, sizeof s);
+    s.r = r;
+    s.nrep = 3;
+    hello(&s.op, r[0].d.port);
+    s.ho = do_open(&s.op, "ann", "stage");
+    for (int i = 0; i < 3; i++) {
+        uint32_t h;
+        viewer(&s.v[i], &r[i], &h, WIRE_CONTENT_STATE);
+    }
+    s.next_send = test_now_ms();
+    stream_for(&s, 1500);
+    s.paused = 1;
+    stream_for(&s, 1000);
+    printf("cluster: operator on A (node n1) sent seq %u; viewers on A, B, C at %u, %u, %u\n", s.seq, s.last[0],
+           s.last[1], s.last[2]);
+    for (int i = 0; i < 3; i++) ASSERT_EQ_INT(s.last[i], s.seq);
+    /* Kill the leader's node (or a follower's) while the operator streams. */
+    int k = -1, follower = getenv("BLUSH_BUS_CLUSTER_KILL") && !strcmp(getenv("BLUSH_BUS_CLUSTER_KILL"), "follower");
+    for (int i = 0; i < 3; i++)
+        if (!strcmp(leader, n[i].name)) k = i;
+    ASSERT(k >= 0);
+    if (follower) k = (k + 1) % 3;
+    s.paused = 0;
+    s.next_send = test_now_ms();
+    stream_for(&s, 300);
+    uint32_t at_kill = s.seq;
+    char meta[64];
+    meta_leader(&n[(k + 1) % 3], meta, sizeof meta);
+    double t_kill = test_now_ms();
+    kill(n[k].pid, SIGKILL);
+    waitpid(n[k].pid, NULL, 0);
+    n[k].pid = 0;
+    double ms[3] = { -1, -1, -1 };
+    while (test_now_ms() - t_kill < 20000) {
+        stream_for(&s, 5);
+        int all = 1;
+        for (int i = 0; i < 3; i++) {
+            if (ms[i] < 0 && s.last[i] > at_kill) ms[i] = test_now_ms() - t_kill;
+            all &= ms[i] >= 0;
+        }
+        if (all) break;
+    }
+    for (int i = 0; i < 3; i++) check_alive(&r[i]);
+    printf("cluster: killed node %s (%s, replica %s's own node; meta leader %s) at seq %u; first newer state on "
+           "A, B, C after %.0f, %.0f, %.0f ms\n", n[k].name,
+           follower ? "a follower of the bucket" : "the bucket's leader", r[k].name, meta, at_kill, ms[0], ms[1], ms[2]);
+    for (int i = 0; i < 3; i++)
+        if (ms[i] < 0) {
+            for (int j = 0; j < 3; j++) test_print_tail(r[j].d.log, 40);
+            test_fail_at(__FILE__, __LINE__, "viewer on %s stayed at seq %u after the node's kill", r[i].name, s.last[i]);
+        }
+    if (getenv("BLUSH_BUS_LOGS"))
+        for (int j = 0; j < 3; j++) test_print_tail(r[j].d.log, 30);
+    stream_for(&s, 1000);
+    s.paused = 1;
+    stream_for(&s, 1500);
+    printf("cluster: after the kill the operator sent up to seq %u; viewers at %u, %u, %u\n", s.seq, s.last[0],
+           s.last[1], s.last[2]);
+    for (int i = 0; i < 3; i++) ASSERT_EQ_INT(s.last[i], s.seq);
+    int alive = (k + 1) % 3;
+    char leader2[64];
+    reps = bucket_info(n[alive].port, leader2, sizeof leader2, &current);
+    printf("cluster: bucket now led by %s (%d replicas, %d followers current)\n", leader2, reps, current);
+    ASSERT_EQ_INT(reps, 3);
+    ASSERT(leader2[0]);
+    if (!follower) ASSERT(strcmp(leader2, leader) != 0);
+    /* A replica that was on the dead node joins again once the cluster
+     * has a meta leader (a new one, if that node was it: 4 to 9 s). */
+    for (int i = 0; i < 3; i++) wait_ready(&r[i], 1, 20000);
+    for (int i = 0; i < 3; i++) {
+        int rc = test_blushd_stop(&r[i].d, SIGTERM, 10000);
+        if (rc != 0) test_print_tail(r[i].d.log, 60);
+        ASSERT_EQ_INT(rc, 0);
+    }
+    for (int i = 0; i < 3; i++)
+        if (n[i].pid) {
+            kill(n[i].pid, SIGKILL);
+            waitpid(n[i].pid, NULL, 0);
+        }
 }
 
 /* Records the bucket's order of states: a watcher of the bucket (an
@@ -846,8 +1377,9 @@ static void test_bus_grace(void)
 }
 
 static const test_case cases[] = {
-    TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_curves), TEST(test_bus_outage), TEST(test_bus_two_operators),
-    TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace), TEST(test_bus_usage),
+    TEST(test_bus_three_replicas), TEST(test_bus_failover), TEST(test_bus_haproxy_failover), TEST(test_bus_curves), TEST(test_bus_outage), TEST(test_bus_two_operators),
+    TEST(test_bus_upload),         TEST(test_bus_hostile), TEST(test_bus_grace), TEST(test_bus_cluster),
+    TEST(test_bus_usage),
     { 0 },
 };
 
