@@ -21,6 +21,7 @@
 extern const char *const cap_region_names[CAP_NREGIONS];
 
 enum { CAP_UNMIX_AUTO = 0, CAP_UNMIX_LUMINANCE = 1, CAP_UNMIX_CHROMATICITY = 2 };
+enum { CAP_BALANCE_GAMUT = 0, CAP_BALANCE_LIBRARY = 1 };
 typedef struct cap_opts {
     int size;                 /* tile side; 0: CAP_DEFAULT_SIZE */
     const char *landmarks[CAP_MAX_PHOTOS]; /* per photo, or NULL: detect */
@@ -31,6 +32,7 @@ typedef struct cap_opts {
     int no_fill;              /* leave holes at 0 */
     int fixed_colour;         /* use gains and exposure below (video after frame 0) */
     double gains[3], exposure;
+    int balance;              /* CAP_BALANCE_*: white balance by gamut (default) or the library's */
     int quiet;
 } cap_opts;
 
@@ -62,7 +64,8 @@ typedef struct cap_result {
     size_t mirrored;
     size_t outliers;          /* skin texels dropped as outliers (4 robust sd above the median) */
     int chromaticity;         /* the unmix fitted chromaticity only */
-    double t_unmix, t_fill, t_total, t_model;
+    int balance_gamut;        /* gains and exposure from cap_balance, not the library's calibration */
+    double t_balance, t_unmix, t_fill, t_total, t_model;
     float fit_weights[FACE_MESH_MAX_SHAPES]; /* the first photo's, full mesh vector */
 } cap_result;
 

@@ -228,6 +228,113 @@ static size_t reject_outliers(cap_result *r, size_t nt)
     return out;
 }
 
+/* White balance by the skin model's gamut. skin_unmix_photo's own
+ * calibration prefers the camera's balance among near-equal fits (a 10 %
+ * departure costs a tenth of the pixels' fit), which on a portrait whose
+ * light or camera cast a warm tint leaves a fifth of the face out of
+ * gamut: the tint is read as blood everywhere. Here the albedo is already
+ * light-out (SH-divided and merged), so its chromaticity should lie on the
+ * model's surface up to the balance: search the red and blue gains (green
+ * fixed) for the most texels within the model, on a sample of the
+ * measured texels, chromaticity only (free brightness per texel, so the
+ * remaining shading does not enter). The prior is a tenth of the library's:
+ * a 10 % departure must buy 1 % of the texels back. Exposure then takes
+ * the median brightness ratio of the fitting texels, as the library's
+ * calibration does. */
+#define CAP_WB_SAMPLES 400
+static int cap_balance(const skin_lut *lut, const float *pk, size_t nm, double gains[3], double *exposure,
+                       double *in_gamut_sample)
+{
+    size_t ns = nm < CAP_WB_SAMPLES ? nm : CAP_WB_SAMPLES, stride = nm / ns;
+    float *buf = malloc(sizeof(float) * ns * 8);
+    if (!buf) return RIG_ENOMEM;
+    float *sub = buf, *cm = buf + 3 * ns, *chd = cm + ns, *res = chd + ns, *sh = res + ns, *mask = sh + ns;
+    for (size_t j = 0; j < ns; j++) memcpy(sub + 3 * j, pk + 3 * (j * stride), sizeof(float) * 3);
+    double g[3] = { 1, 1, 1 }, best_share = 0;
+    int rc = 0;
+    for (double span = 0.4; span > 0.04 && rc == 0; span /= 2) {
+        double best = INFINITY, bg[3] = { g[0], 1, g[2] };
+        for (int a = -1; a <= 1 && rc == 0; a++)
+            for (int b = -1; b <= 1; b++) {
+                skin_unmix_photo_opts uo = { .calibrate = 0, .shading = 1, .mask_de = 6,
+                                             .gains = { g[0] * exp(span * a), 1, g[2] * exp(span * b) }, .exposure = 1 };
+                skin_unmix_photo_out out = { cm, chd, res, sh, mask, { 0, 0, 0 }, 0, 0, 0, 0 };
+                rig_error e;
+                if ((rc = skin_unmix_photo(lut, sub, (int)ns, 1, cli_pool(), &uo, &out, &e)) < 0) break;
+                /* Capped residual: a texel far off (hair, a collar) counts
+                 * as much as one just out, so they do not steer it. */
+                double loss = 0;
+                for (size_t j = 0; j < ns; j++) loss += fmin(res[j], 2.0);
+                loss = loss / ns + 0.1 * (fabs(log(uo.gains[0])) + fabs(log(uo.gains[2])));
+                if (loss < best) {
+                    best = loss;
+                    memcpy(bg, uo.gains, sizeof bg);
+                    best_share = out.skin_pixels ? (double)out.within / out.skin_pixels : 0;
+                }
+            }
+        memcpy(g, bg, sizeof g);
+    }
+    if (rc == 0) {
+        skin_unmix_photo_opts uo = { .calibrate = 0, .shading = 1, .mask_de = 6, .gains = { g[0], 1, g[2] },
+                                     .exposure = 1 };
+        skin_unmix_photo_out out = { cm, chd, res, sh, mask, { 0, 0, 0 }, 0, 0, 0, 0 };
+        rig_error e;
+        rc = skin_unmix_photo(lut, sub, (int)ns, 1, cli_pool(), &uo, &out, &e);
+        size_t m = 0;
+        for (size_t j = 0; j < ns && rc == 0; j++)
+            if (mask[j] > 0.5f && res[j] <= SKIN_UNMIX_GAMUT_DE && sh[j] > 0) sub[m++] = sh[j];
+        if (rc == 0 && m >= 20) {
+            qsort(sub, m, sizeof *sub, cmp_f);
+            *exposure = sub[m / 2];
+            memcpy(gains, g, sizeof g);
+            *in_gamut_sample = best_share;
+        } else if (rc == 0) {
+            rc = 1; /* too few fit: leave it to the library's calibration */
+        }
+    }
+    free(buf);
+    return rc;
+}
+
+/* The unmix of the packed texels with options uo into out (its arrays
+ * the caller's, np each). auto: the brightness fit after the SH division
+ * uses all the colour (it tells blood from melanin best on dark skin);
+ * where the SH left too much shading for it, fewer than 80 % of the skin
+ * texels fit within 1 ΔE2000, and chromaticity alone (a free brightness
+ * per texel) is fitted instead, keeping whichever fits more skin. */
+static int unmix_auto(const cap_opts *o, const skin_lut *lut, const float *pk, int pw, int ph,
+                      skin_unmix_photo_opts uo, skin_unmix_photo_out *out, int *chromaticity, rig_error *e)
+{
+    size_t np = (size_t)pw * ph;
+    int rc = skin_unmix_photo(lut, pk, pw, ph, cli_pool(), &uo, out, e);
+    *chromaticity = uo.shading;
+    if (rc == 0 && o->unmix_mode == CAP_UNMIX_AUTO && out->skin_pixels &&
+        (double)out->within / out->skin_pixels < 0.8) {
+        float *alt = malloc(sizeof(float) * np * 5);
+        if (alt) {
+            skin_unmix_photo_out a2 = { alt, alt + np, alt + 2 * np, alt + 3 * np, alt + 4 * np, { 0, 0, 0 }, 0, 0, 0, 0 };
+            uo.shading = 1;
+            rig_error e2;
+            if (skin_unmix_photo(lut, pk, pw, ph, cli_pool(), &uo, &a2, &e2) == 0 && a2.skin_pixels &&
+                (double)a2.within / a2.skin_pixels > (double)out->within / out->skin_pixels) {
+                /* out's five arrays are consecutive np-float blocks of one
+                 * allocation in both callers. */
+                memcpy(out->cm, alt, sizeof(float) * np);
+                memcpy(out->chd, alt + np, sizeof(float) * np);
+                memcpy(out->residual, alt + 2 * np, sizeof(float) * np);
+                memcpy(out->shading, alt + 3 * np, sizeof(float) * np);
+                memcpy(out->mask, alt + 4 * np, sizeof(float) * np);
+                a2.cm = out->cm, a2.chd = out->chd, a2.residual = out->residual, a2.shading = out->shading,
+                a2.mask = out->mask;
+                *out = a2;
+                *chromaticity = 1;
+            }
+            free(alt);
+        }
+    }
+    return rc;
+}
+
 /* Merged albedo to maps: unmix of the measured texels, holes filled,
  * region means. */
 static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut, cap_result *r, cap_acc *acc,
@@ -281,31 +388,41 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
     skin_unmix_photo_out uout = { cm, chd, res, sh, mask, { 0, 0, 0 }, 0, 0, 0, 0 };
     rig_error e;
     double t0 = cli_now();
-    int rc = skin_unmix_photo(lut, pk, pw, ph, cli_pool(), &uo, &uout, &e);
-    r->chromaticity = uo.shading;
-    /* auto: the brightness fit after the SH division uses all the colour
-     * (it tells blood from melanin best on dark skin); where the SH left
-     * too much shading for it, fewer than 80 % of the skin texels fit
-     * within 1 ΔE2000, and chromaticity alone (a free brightness per
-     * texel) is fitted instead, keeping whichever fits more skin. */
-    if (rc == 0 && o->unmix_mode == CAP_UNMIX_AUTO && uout.skin_pixels &&
-        (double)uout.within / uout.skin_pixels < 0.8) {
-        float *alt = malloc(sizeof(float) * np * 5);
+    int rc = unmix_auto(o, lut, pk, pw, ph, uo, &uout, &r->chromaticity, &e);
+    r->t_unmix = cli_now() - t0;
+    /* Where the library's balance leaves more than a tenth of the skin out
+     * of gamut, the balance by gamut (cap_balance) is tried, and kept when
+     * it fits more of the skin. Only then: on frames whose colour is right
+     * (rendered ones) the library's answer stays as it was. */
+    t0 = cli_now();
+    if (rc == 0 && !o->chart && !o->fixed_colour && o->balance != CAP_BALANCE_LIBRARY && uout.skin_pixels &&
+        (double)uout.within / uout.skin_pixels < 0.9) {
+        double bg[3], be = 1, bs = 0;
+        int brc = cap_balance(lut, pk, nm, bg, &be, &bs);
+        float *alt = brc == 0 ? malloc(sizeof(float) * np * 5) : NULL;
         if (alt) {
+            skin_unmix_photo_opts u2 = uo;
+            u2.calibrate = 0;
+            memcpy(u2.gains, bg, sizeof bg);
+            u2.exposure = be;
             skin_unmix_photo_out a2 = { alt, alt + np, alt + 2 * np, alt + 3 * np, alt + 4 * np, { 0, 0, 0 }, 0, 0, 0, 0 };
-            uo.shading = 1;
+            int chroma2 = 0;
             rig_error e2;
-            if (skin_unmix_photo(lut, pk, pw, ph, cli_pool(), &uo, &a2, &e2) == 0 && a2.skin_pixels &&
+            if (unmix_auto(o, lut, pk, pw, ph, u2, &a2, &chroma2, &e2) == 0 && a2.skin_pixels &&
                 (double)a2.within / a2.skin_pixels > (double)uout.within / uout.skin_pixels) {
                 memcpy(cm, alt, sizeof(float) * np * 5);
                 a2.cm = cm, a2.chd = chd, a2.residual = res, a2.shading = sh, a2.mask = mask;
                 uout = a2;
-                r->chromaticity = 1;
+                r->chromaticity = chroma2;
+                r->balance_gamut = 1;
             }
             free(alt);
+        } else if (brc == RIG_ENOMEM) {
+            rc = RIG_ENOMEM;
+            snprintf(e.msg, sizeof e.msg, "out of memory");
         }
     }
-    r->t_unmix = cli_now() - t0;
+    r->t_balance = cli_now() - t0;
     if (rc < 0) {
         free(pk);
         snprintf(err, elen, "%s: unmix: %s", r->photo[0].path, e.msg);
@@ -478,7 +595,8 @@ int cap_run_rgb8(const cap_opts *o, const uint8_t *rgb8, int w, int h, const cha
 static const char capture_help[] =
     "usage: blush capture PHOTO... --out MAP.exr [--json] [--landmarks FILE ...] [--mesh FACE.gltf]\n"
     "                     [--size N] [--chart] [--preview P.png] [--model SHAPE_PREDICTOR.dat]\n"
-    "                     [--no-shading] [--unmix auto|luminance|chromaticity] [--no-fill] [--quiet]\n"
+    "                     [--no-shading] [--unmix auto|luminance|chromaticity] [--balance gamut|library]\n"
+    "                     [--no-fill] [--quiet]\n"
     "\n"
     "Ordinary photographs of one actor (PNG/JPEG in sRGB, or linear OpenEXR; front, left,\n"
     "right) to one map file in the face's UV layout with channels hemoglobin, melanin,\n"
@@ -491,7 +609,7 @@ static const char capture_help[] =
     "  --size N          side of the map, 32-4096 (default 256)\n"
     "  --chart           a ColorChecker 24 in the first photo sets colour and exposure\n"
     "                    (blush unmix --chart); else white balance and exposure are fitted\n"
-    "                    to the skin (blush unmix --calibrate auto)\n"
+    "                    to the skin (--balance)\n"
     "  --preview P.png   each photo with the fitted mesh and landmarks (green: found, red:\n"
     "                    fitted) beside the captured albedo in UV (grey: not seen); the\n"
     "                    second photo's goes to P_2.png, and so on\n"
@@ -502,6 +620,9 @@ static const char capture_help[] =
     "                    chromaticity: chromaticity only, a free brightness per texel;\n"
     "                    auto (default): luminance, or chromaticity where that fits more\n"
     "                    skin when luminance fits under 80 %% of it within 1 ΔE2000\n"
+    "  --balance MODE    gamut (default): the red and blue gains that put the most light-out\n"
+    "                    texels within the skin model; library: blush unmix --calibrate auto\n"
+    "                    (prefers the camera's balance)\n"
     "  --no-fill         leave unseen texels at 0\n"
     "  --json            the report as JSON on stdout: per photo face box, landmarks,\n"
     "                    reprojection error, yaw/pitch/roll, covered share; coverage,\n"
@@ -549,6 +670,12 @@ int cli_capture_main(int argc, char **argv)
             else if (!strcmp(v, "luminance")) o.unmix_mode = CAP_UNMIX_LUMINANCE;
             else if (!strcmp(v, "chromaticity")) o.unmix_mode = CAP_UNMIX_CHROMATICITY;
             else return cli_usage_error("capture", "--unmix \"%s\" is not auto, luminance or chromaticity", v);
+        }
+        else if (!strcmp(a, "--balance") && v) {
+            v = argv[++i];
+            if (!strcmp(v, "gamut")) o.balance = CAP_BALANCE_GAMUT;
+            else if (!strcmp(v, "library")) o.balance = CAP_BALANCE_LIBRARY;
+            else return cli_usage_error("capture", "--balance \"%s\" is not gamut or library", v);
         }
         else if (!strcmp(a, "--no-fill")) o.no_fill = 1;
         else if (!strcmp(a, "--quiet")) cli_progress_quiet();

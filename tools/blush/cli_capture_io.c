@@ -407,6 +407,7 @@ char *cap_report_json(const cap_result *r)
     json_object_object_add(root, "in_gamut", num(r->in_gamut));
     json_object_object_add(root, "in_gamut_seen", num(r->in_gamut_seen));
     json_object_object_add(root, "unmix", json_object_new_string(r->chromaticity ? "chromaticity" : "luminance"));
+    json_object_object_add(root, "balance", json_object_new_string(r->balance_gamut ? "gamut" : "library"));
     json_object_object_add(root, "skin", num(r->skin_share));
     json_object_object_add(root, "mirror_filled_texels", json_object_new_int64((int64_t)r->mirrored));
     json_object_object_add(root, "outlier_texels", json_object_new_int64((int64_t)r->outliers));
@@ -424,6 +425,7 @@ char *cap_report_json(const cap_result *r)
     json_object_object_add(root, "exposure", num(r->exposure));
     json_object *tm = json_object_new_object();
     json_object_object_add(tm, "model_load", num(r->t_model));
+    json_object_object_add(tm, "balance", num(r->t_balance));
     json_object_object_add(tm, "unmix", num(r->t_unmix));
     json_object_object_add(tm, "fill", num(r->t_fill));
     json_object_object_add(tm, "total", num(r->t_total));

@@ -272,7 +272,12 @@ int cli_infer_main(int argc, char **argv)
         return CLI_FAIL;
     }
     if (kind_map) {
-        rig_channel_req req[2] = { { "hemoglobin", 0, 0, 1 }, { "coverage", 1, 0, 1 } };
+        /* blush eval does not clamp H above: a neutral near the top of the
+         * range under a basis' scale (up to RIG_DEFAULT_SCALE_MAX) and the
+         * global scale gives values over 1, which the fit must take as
+         * eval wrote them. */
+        rig_channel_req req[2] = { { "hemoglobin", 0, 0, RIG_DEFAULT_SCALE_MAX * RIG_GLOBAL_SCALE_MAX },
+                                   { "coverage", 1, 0, 1 } };
         rig_map mp[2];
         if (rig_exr_read_channels(inputs[0], req, 2, mp, &re) < 0) {
             cli_error("infer: %s", re.msg);
