@@ -63,6 +63,7 @@ typedef struct cap_result {
     double gains[3], exposure;
     size_t mirrored;
     size_t outliers;          /* skin texels dropped as outliers (4 robust sd above the median) */
+    size_t inconsistent;      /* skin texels dropped: brightness and chromaticity disagree */
     int chromaticity;         /* the unmix fitted chromaticity only */
     int balance_gamut;        /* gains and exposure from cap_balance, not the library's calibration */
     double t_balance, t_unmix, t_fill, t_total, t_model;

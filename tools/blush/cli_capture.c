@@ -228,6 +228,39 @@ static size_t reject_outliers(cap_result *r, size_t nt)
     return out;
 }
 
+/* Shading read as melanin. The chromaticity unmix gives each texel a
+ * free brightness: the observed luminance over the fitted albedo's (at
+ * the calibrated exposure, after the SH division). Where the photo's
+ * shadow or tone curve shifts the colour, the chromaticity lands on a
+ * darker skin (more melanin) while the texel's brightness stays that of
+ * its neighbours, so that brightness comes out several times the face's
+ * (on data/portraits/obama_face.jpg the texels at 5-10 times the median
+ * melanin had 4.5 times the median brightness ratio, those at 10 times
+ * 15 times): the two halves of the fit disagree, and re-rendered such
+ * texels are the dark blotches. A texel whose brightness ratio lies more
+ * than a factor CAP_SHADE_TOLERANCE from the skin's median counts as not
+ * measured and is filled. */
+#define CAP_SHADE_TOLERANCE 2.0
+static size_t reject_inconsistent(cap_result *r, const float *shade, size_t nt)
+{
+    float *v = malloc(sizeof(float) * nt);
+    if (!v) return 0;
+    size_t n = 0, out = 0;
+    for (size_t t = 0; t < nt; t++)
+        if (r->coverage[t] > 0 && shade[t] > 0) v[n++] = shade[t];
+    if (n >= 100) {
+        qsort(v, n, sizeof *v, cmp_f);
+        double med = v[n / 2], lo = med / CAP_SHADE_TOLERANCE, hi = med * CAP_SHADE_TOLERANCE;
+        for (size_t t = 0; t < nt; t++)
+            if (r->coverage[t] > 0 && !(shade[t] >= lo && shade[t] <= hi)) {
+                r->coverage[t] = 0;
+                out++;
+            }
+    }
+    free(v);
+    return out;
+}
+
 /* White balance by the skin model's gamut. skin_unmix_photo's own
  * calibration prefers the camera's balance among near-equal fits (a 10 %
  * departure costs a tenth of the pixels' fit), which on a portrait whose
@@ -430,6 +463,12 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
     }
     memcpy(r->gains, uout.gains, sizeof r->gains);
     r->exposure = uout.exposure;
+    float *shade = malloc(sizeof(float) * nt);
+    if (!shade) {
+        free(pk);
+        snprintf(err, elen, "capture: out of memory");
+        return RIG_ENOMEM;
+    }
     k = 0;
     size_t within = 0, within_seen = 0, skin = 0;
     for (size_t t = 0; t < nt; t++)
@@ -437,6 +476,7 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
             r->melanin[t] = cm[k];
             r->hemoglobin[t] = chd[k];
             r->residual[t] = res[k];
+            shade[t] = sh[k];
             within_seen += res[k] <= SKIN_UNMIX_GAMUT_DE;
             /* Teeth, hair, brows, a collar or background that the fitted
              * mesh covers are not skin: not measured, filled like holes. */
@@ -451,6 +491,9 @@ static int cap_finish(const cap_opts *o, const face_mesh *m, const skin_lut *lut
     free(pk);
     size_t outliers = reject_outliers(r, nt);
     r->outliers = outliers;
+    r->inconsistent = r->chromaticity ? reject_inconsistent(r, shade, nt) : 0;
+    outliers += r->inconsistent;
+    free(shade);
     r->in_gamut = skin ? (double)within / skin : 0;
     r->in_gamut_seen = (double)within_seen / nm;
     r->skin_share = (double)skin / nm;

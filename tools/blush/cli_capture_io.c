@@ -411,6 +411,7 @@ char *cap_report_json(const cap_result *r)
     json_object_object_add(root, "skin", num(r->skin_share));
     json_object_object_add(root, "mirror_filled_texels", json_object_new_int64((int64_t)r->mirrored));
     json_object_object_add(root, "outlier_texels", json_object_new_int64((int64_t)r->outliers));
+    json_object_object_add(root, "inconsistent_texels", json_object_new_int64((int64_t)r->inconsistent));
     json_object *hb = json_object_new_object(), *mel = json_object_new_object();
     for (int k = 0; k < CAP_NREGIONS; k++) {
         json_object_object_add(hb, cap_region_names[k], num(r->region_hb[k]));
