@@ -451,6 +451,19 @@ typedef struct rig_infer_result {
  * refused naming the texel. */
 int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w, int h, rig_pool *pool,
               rig_infer_result *out, rig_error *err);
+/* The same with a parsimony rule, for observations with noise (a map
+ * captured from a photo): after the full fit, the fewest bases (taken by
+ * their share of the fitted map, largest first; the neutral always in)
+ * whose own non-negative fit leaves a residual sum of squares within
+ * `parsimony` · Σ w·obs² of the full fit's is kept instead. On a
+ * rendered frame bases that overlap (anger's and fear's flush, exercise's)
+ * share the signal out between them; the full fit's spread is noise
+ * fitted, and the smaller set names the state. 0: rig_infer. */
+typedef struct rig_infer_opts {
+    double parsimony;
+} rig_infer_opts;
+int rig_infer_ex(const rig_subject *s, const float *obs, const float *weight, int w, int h, rig_pool *pool,
+                 const rig_infer_opts *o, rig_infer_result *out, rig_error *err);
 
 #ifdef __cplusplus
 }

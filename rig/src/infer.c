@@ -123,6 +123,61 @@ static void gram_rows(void *ctx, int begin, int end)
 int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w, int h, rig_pool *pool,
               rig_infer_result *out, rig_error *err)
 {
+    return rig_infer_ex(s, obs, weight, w, h, pool, NULL, out, err);
+}
+
+/* Residual sum of squares of a from the normal equations: oo − 2cᵀa + aᵀGa. */
+static double gram_ss(const double *G, const double *c, double oo, const double *a, int n)
+{
+    double ss = oo;
+    for (int i = 0; i < n; i++) {
+        ss -= 2 * c[i] * a[i];
+        for (int j = 0; j < n; j++) ss += a[i] * G[i * n + j] * a[j];
+    }
+    return ss;
+}
+
+/* The parsimony rule of rig_infer_ex on the final normal equations. */
+static void parsimony(const double *G, const double *c, double oo, int n, double tol, double *a)
+{
+    double full = gram_ss(G, c, oo, a, n);
+    int order[RIG_MAX_BASES + 1], K = 0;
+    double share[RIG_MAX_BASES + 1];
+    for (int i = 1; i < n; i++)
+        if (a[i] > 0) {
+            share[i] = a[i] * sqrt(G[i * n + i]);
+            order[K++] = i;
+        }
+    for (int i = 1; i < K; i++)
+        for (int j = i; j > 0 && share[order[j]] > share[order[j - 1]]; j--) {
+            int t = order[j];
+            order[j] = order[j - 1];
+            order[j - 1] = t;
+        }
+    double *Gs = malloc(sizeof(double) * (size_t)n * n), cs[RIG_MAX_BASES + 1], as[RIG_MAX_BASES + 1];
+    if (!Gs) return;
+    for (int k = 0; k < K; k++) {
+        int keep[RIG_MAX_BASES + 1] = { 0 };
+        keep[0] = 1;
+        for (int j = 0; j < k; j++) keep[order[j]] = 1;
+        /* Rows and columns of the dropped bases zero: nnls_gram leaves a
+         * coefficient with no diagonal at 0. */
+        for (int i = 0; i < n; i++) {
+            cs[i] = keep[i] ? c[i] : 0;
+            for (int j = 0; j < n; j++) Gs[i * n + j] = keep[i] && keep[j] ? G[i * n + j] : 0;
+        }
+        nnls_gram(Gs, cs, n, as);
+        if (gram_ss(G, c, oo, as, n) <= full + tol * oo) {
+            memcpy(a, as, sizeof(double) * n);
+            break;
+        }
+    }
+    free(Gs);
+}
+
+int rig_infer_ex(const rig_subject *s, const float *obs, const float *weight, int w, int h, rig_pool *pool,
+                 const rig_infer_opts *opt, rig_infer_result *out, rig_error *err)
+{
     if (!s || !obs || !out) return rig_error_set(err, RIG_EINVAL, "infer: NULL argument");
     memset(out, 0, sizeof *out);
     out->dominant = -1;
@@ -206,6 +261,12 @@ int rig_infer(const rig_subject *s, const float *obs, const float *weight, int w
         nnls_gram(G, c, n, a);
     }
     out->cond = gram_cond(G, n);
+    if (opt && opt->parsimony > 0) {
+        double oo = 0;
+        for (size_t i = 0; i < N; i++)
+            if (wt[i] > 0) oo += wt[i] * (double)o[i] * o[i];
+        parsimony(G, c, oo, n, opt->parsimony, a);
+    }
     double ss = 0, so = 0, sw = 0;
     for (size_t i = 0; i < N; i++) {
         if (!(wt[i] > 0)) continue;

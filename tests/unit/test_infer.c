@@ -1,6 +1,10 @@
 /* rig_infer, the inverse of MODEL.md section 3 (section 8): random states
  * through rig_eval and back, a map at another size, partial coverage,
  * the normalisation rule, and bad input. */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
 #include "test.h"
 
 #include "rig.h"
@@ -153,11 +157,59 @@ static void test_bad_input(void)
     rig_subject_free(s);
 }
 
+/* rig_infer_ex's parsimony on a noisy map of one basis (and a trace of
+ * another): the fewest bases
+ * within the tolerance name it alone, at its weight; the residual stays
+ * within the tolerance of the full fit's; 0 is rig_infer exactly. */
+static void test_parsimony(void)
+{
+    rig_subject *s = subject(64);
+    size_t n = (size_t)s->width * s->height;
+    float *h = malloc(sizeof(float) * n);
+    rig_error e;
+    int anger = -1;
+    for (int b = 0; b < s->nbases; b++)
+        if (!strcmp(s->basis_names[b], "anger")) anger = b;
+    ASSERT(anger >= 0);
+    rig_state st;
+    rig_state_init(&st);
+    ASSERT_OK(rig_state_set(&st, "anger", 0.8f, &e));
+    /* A trace of a second basis, as a rendered frame's shading or the
+     * capture's own error leaves in a captured map: the full fit finds it. */
+    ASSERT_OK(rig_state_set(&st, "alcohol", 0.06f, &e));
+    ASSERT_OK(rig_eval(s, &st, NULL, h, &e));
+    rig_rng rng = rig_rng_make(7, 1);
+    /* 8 % multiplicative noise per texel: a captured map's level. */
+    for (size_t i = 0; i < n; i++) h[i] *= (float)(1 + rig_rng_range(&rng, -0.08, 0.08));
+    rig_infer_result full, sparse, zero;
+    ASSERT_OK(rig_infer(s, h, NULL, s->width, s->height, NULL, &full, &e));
+    rig_infer_opts o0 = { 0 }, o = { .parsimony = 0.002 };
+    ASSERT_OK(rig_infer_ex(s, h, NULL, s->width, s->height, NULL, &o0, &zero, &e));
+    ASSERT_OK(rig_infer_ex(s, h, NULL, s->width, s->height, NULL, &o, &sparse, &e));
+    int nfull = 0, nsparse = 0;
+    for (int b = 0; b < s->nbases; b++) {
+        nfull += full.state.weights[b] > 0.005f;
+        nsparse += sparse.state.weights[b] > 0.005f;
+        ASSERT(zero.state.weights[b] == full.state.weights[b]);
+    }
+    printf("full fit: %d bases (anger %.3f, g %.3f, rel rms %.4f); parsimony: %d (anger %.3f, g %.3f, rel rms %.4f)\n",
+           nfull, full.state.weights[anger], full.state.global_scale, full.rel_rms, nsparse,
+           sparse.state.weights[anger], sparse.state.global_scale, sparse.rel_rms);
+    ASSERT(nfull >= 2);
+    ASSERT_EQ_INT(nsparse, 1);
+    ASSERT_EQ_INT(sparse.dominant, anger);
+    ASSERT(fabs(sparse.state.weights[anger] - 0.8) < 0.05);
+    ASSERT(sparse.rel_rms * sparse.rel_rms <= full.rel_rms * full.rel_rms + 0.002 + 1e-9);
+    free(h);
+    rig_subject_free(s);
+}
+
 static const test_case cases[] = {
     TEST(test_random_states_come_back),
     TEST(test_other_size_and_coverage),
     TEST(test_normalisation_rule),
     TEST(test_bad_input),
+    TEST(test_parsimony),
     { 0 },
 };
 

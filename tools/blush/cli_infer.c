@@ -15,7 +15,8 @@
 static const char infer_help[] =
     "usage: blush infer SUBJECT.exr MAP.exr|PHOTO...|VIDEO [--json] [--take OUT.csv]\n"
     "                   [--emotion-map FILE.csv] [--size N] [--landmarks FILE ...] [--mesh FACE.gltf]\n"
-    "                   [--cue colour|deformation|combined] [--frames N] [--no-baseline] [--quiet]\n"
+    "                   [--cue colour|deformation|combined] [--frames N] [--no-baseline]\n"
+    "                   [--parsimony P] [--quiet]\n"
     "\n"
     "The weights and global scale that best explain what is observed, under SUBJECT's own\n"
     "basis (docs/MODEL.md section 8):\n"
@@ -35,6 +36,9 @@ static const char infer_help[] =
     "  --no-baseline     video: keep the first frame's blend shapes (by default the take\n"
     "                    starts on the rest face, and its fitted shapes are taken off\n"
     "                    every frame's before the emotion table)\n"
+    "  --parsimony P     keep the fewest bases whose fit's residual sum of squares is within\n"
+    "                    P times the map's of the full fit's (default 0.002 for photos and\n"
+    "                    video, 0 for maps: every basis)\n"
     "  --json            the report as JSON: colour, deformation, combined\n";
 
 typedef struct infer_est {
@@ -77,11 +81,12 @@ static void combine(infer_est *e)
                                                                             : e->deform[b];
 }
 
-static int infer_colour(const rig_subject *s, const float *hb, const float *cov, int w, int h, infer_est *e,
-                        char *err, size_t elen)
+static int infer_colour(const rig_subject *s, const float *hb, const float *cov, int w, int h, double parsimony,
+                        infer_est *e, char *err, size_t elen)
 {
     rig_error re;
-    if (rig_infer(s, hb, cov, w, h, cli_pool(), &e->fit, &re) < 0) {
+    rig_infer_opts io = { .parsimony = parsimony };
+    if (rig_infer_ex(s, hb, cov, w, h, cli_pool(), &io, &e->fit, &re) < 0) {
         snprintf(err, elen, "%s", re.msg);
         return -1;
     }
@@ -206,6 +211,10 @@ int cli_infer_main(int argc, char **argv)
     const char *subj = NULL, *inputs[CAP_MAX_PHOTOS], *take = NULL, *emap = NULL, *mesh = NULL;
     int nin = 0, json = 0, cue = 0, nlm = 0, baseline = 1;
     long size = 0, max_frames = 100000;
+    /* Parsimony (rig_infer_ex): off for maps (an exact map from blush eval
+     * is fitted exactly), on for photos and frames, whose captured map
+     * has a few % of noise for overlapping bases to share out. */
+    double map_parsimony = 0, photo_parsimony = 0.002;
     cap_opts o = { 0 };
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -228,6 +237,12 @@ int cli_infer_main(int argc, char **argv)
             else if (!strcmp(v, "colour")) cue = 1;
             else if (!strcmp(v, "deformation")) cue = 2;
             else return cli_usage_error("infer", "--cue \"%s\" is not colour, deformation or combined", v);
+        } else if (!strcmp(a, "--parsimony") && v) {
+            char *end;
+            double pv = strtod(argv[++i], &end);
+            if (*end || end == argv[i] || !(pv >= 0 && pv <= 1))
+                return cli_usage_error("infer", "--parsimony \"%s\" is not a number in 0-1", argv[i]);
+            map_parsimony = photo_parsimony = pv;
         } else if (!strcmp(a, "--no-baseline")) baseline = 0;
         else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] == '-' && a[1]) return cli_usage_error("infer", "unknown option \"%s\" (or it needs a value)", a);
@@ -283,7 +298,7 @@ int cli_infer_main(int argc, char **argv)
             cli_error("infer: %s", re.msg);
             rc = -1;
         } else {
-            rc = infer_colour(s, mp[0].data, mp[1].data, mp[0].width, mp[0].height, &e, err, sizeof err);
+            rc = infer_colour(s, mp[0].data, mp[1].data, mp[0].width, mp[0].height, map_parsimony, &e, err, sizeof err);
             if (rc < 0) cli_error("infer: %s: %s", inputs[0], err);
             rig_map_free(&mp[0]);
             rig_map_free(&mp[1]);
@@ -312,7 +327,7 @@ int cli_infer_main(int argc, char **argv)
             if (rc < 0) {
                 cli_error("infer: %s", err);
             } else {
-                rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, &e, err, sizeof err);
+                rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, photo_parsimony, &e, err, sizeof err);
                 if (rc < 0) cli_error("infer: %s: %s", inputs[0], err);
                 face_fit_weights(m, &r.photo[0].fit, fw, m->nshapes);
                 estimate_deformation(m, &em, fw, &e);
@@ -380,7 +395,7 @@ int cli_infer_main(int argc, char **argv)
                     o.exposure = r.exposure;
                 }
                 memset(e.colour, 0, sizeof e.colour);
-                rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, &e, err, sizeof err);
+                rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, photo_parsimony, &e, err, sizeof err);
                 face_fit_weights(m, &r.photo[0].fit, fw, m->nshapes);
                 /* The take starts on the actor's rest face: what the fit
                  * reads there (the detector's markup is not the mesh's, so
