@@ -90,7 +90,7 @@ foreach(sh test_bench_pareto test_bench_unmix test_cli_messages test_client_demo
   blush_sh_test(integration ${sh})
 endforeach()
 # The set-up scripts, the docs check's own rules and the tool's file names.
-foreach(sh test_deploy_check_image test_docs_links_rules test_demo_scripts test_cli_files)
+foreach(sh test_deploy_check_image test_docs_links_rules test_demo_scripts test_demo_capture test_cli_files)
   blush_sh_test(integration ${sh})
 endforeach()
 
