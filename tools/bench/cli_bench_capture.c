@@ -99,7 +99,7 @@ int cli_bench_capture_main(int argc, char **argv)
     }
     double t_load = cli_now() - t0;
     enum { N = 100 };
-    double det[N], fit[N], proj[N], unmix[N], fill[N], total[N], mapinf[N], frame[N];
+    double det[N], fit[N], proj[N], unmix[N], fill[N], total[N], mapinf[N], frame[N], tracked[N];
     cap_opts o = { .size = (int)size };
     cap_result r;
     for (int k = 0; k < repeat; k++) {
@@ -149,8 +149,23 @@ int cli_bench_capture_main(int argc, char **argv)
             cli_error("bench capture: frame: %s", err);
             goto done;
         }
+        double box[4];
+        memcpy(box, r.photo[0].box, sizeof box);
         cap_result_free(&r);
         frame[k] = cli_now() - a;
+        /* The frames after a detected one: landmarks in the last box
+         * (blush infer's tracking), no detector. */
+        vo.track_box = box;
+        a = cli_now();
+        if (cap_run_rgb8(&vo, img, (int)side, (int)side, "frame", m, lut, &r, err, sizeof err) < 0 ||
+            rig_infer(s, r.hemoglobin, r.coverage, r.size, r.size, cli_pool(), &ir, &e) < 0) {
+            cli_error("bench capture: tracked frame: %s", err);
+            goto done;
+        }
+        tracked[k] = cli_now() - a;
+        if (k + 1 == repeat) printf("tracked frame: detector + landmarks %.1f ms of it\n", 1e3 * r.photo[0].t_detect);
+        cap_result_free(&r);
+        vo.track_box = NULL;
     }
     int n = (int)repeat;
     double T = cli_median(total, n), U = cli_median(unmix, n);
@@ -169,6 +184,9 @@ int cli_bench_capture_main(int argc, char **argv)
            cli_median(mapinf, n) <= 0.020 ? "met" : "missed");
     printf("infer on a video frame  %8.1f ms  (64x64 tile, colour fixed; target 100 ms: %s)\n",
            1e3 * cli_median(frame, n), cli_median(frame, n) <= 0.100 ? "met" : "missed");
+    printf("  tracked (no detector) %8.1f ms  (the frames between detections; target 100 ms: %s; %.2fx the first)\n",
+           1e3 * cli_median(tracked, n), cli_median(tracked, n) <= 0.100 ? "met" : "missed",
+           cli_median(tracked, n) / cli_median(frame, n));
     rc = CLI_OK;
 done:
     free(rgb);

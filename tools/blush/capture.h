@@ -32,6 +32,7 @@ typedef struct cap_opts {
     int no_fill;              /* leave holes at 0 */
     int fixed_colour;         /* use gains and exposure below (video after frame 0) */
     double gains[3], exposure;
+    const double *track_box;  /* first photo: landmarks in this box (fd_track), no detector (video) */
     int balance;              /* CAP_BALANCE_*: white balance by gamut (default) or the library's */
     int quiet;
 } cap_opts;

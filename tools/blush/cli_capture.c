@@ -92,7 +92,8 @@ static int cap_photo_run(const cap_opts *o, int idx, const float *rgb, int w, in
         for (size_t i = 0; i < 3 * n; i++) rgb8[i] = rig_linear_to_srgb8(rgb[i]);
         fd_face faces[2];
         char e2[512];
-        int nf = fd_detect(rgb8, w, h, faces, 2, e2, sizeof e2);
+        int nf = idx == 0 && o->track_box ? fd_track(rgb8, w, h, o->track_box, faces, e2, sizeof e2)
+                                          : fd_detect(rgb8, w, h, faces, 2, e2, sizeof e2);
         free(rgb8);
         if (nf < 0) {
             snprintf(err, elen, "%s: %s", label, e2);

@@ -16,7 +16,7 @@ static const char infer_help[] =
     "usage: blush infer SUBJECT.exr MAP.exr|PHOTO...|VIDEO [--json] [--take OUT.csv]\n"
     "                   [--emotion-map FILE.csv] [--size N] [--landmarks FILE ...] [--mesh FACE.gltf]\n"
     "                   [--cue colour|deformation|combined] [--frames N] [--no-baseline]\n"
-    "                   [--parsimony P] [--quiet]\n"
+    "                   [--parsimony P] [--no-track] [--quiet]\n"
     "\n"
     "The weights and global scale that best explain what is observed, under SUBJECT's own\n"
     "basis (docs/MODEL.md section 8):\n"
@@ -36,6 +36,8 @@ static const char infer_help[] =
     "  --no-baseline     video: keep the first frame's blend shapes (by default the take\n"
     "                    starts on the rest face, and its fitted shapes are taken off\n"
     "                    every frame's before the emotion table)\n"
+    "  --no-track        video: run the face detector on every frame (by default it runs\n"
+    "                    every 30 frames, and the landmarks follow the previous frame's)\n"
     "  --parsimony P     keep the fewest bases whose fit's residual sum of squares is within\n"
     "                    P times the map's of the full fit's (default 0.002 for photos and\n"
     "                    video, 0 for maps: every basis)\n"
@@ -55,6 +57,22 @@ static int has_ext(const char *s, const char *e)
 {
     size_t a = strlen(s), b = strlen(e);
     return a >= b && !strcasecmp(s + a - b, e);
+}
+
+/* Frames between two runs of the face detector in a video. */
+#define INFER_REDETECT 30
+
+/* Bounding box (left, top, width, height) of 68 landmarks. */
+static void lm_bbox(const double lm[FACE_MESH_LANDMARKS][2], double b[4])
+{
+    double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
+    for (int i = 0; i < FACE_MESH_LANDMARKS; i++) {
+        x0 = fmin(x0, lm[i][0]);
+        x1 = fmax(x1, lm[i][0]);
+        y0 = fmin(y0, lm[i][1]);
+        y1 = fmax(y1, lm[i][1]);
+    }
+    b[0] = x0, b[1] = y0, b[2] = fmax(x1 - x0, 1), b[3] = fmax(y1 - y0, 1);
 }
 
 static void estimate_deformation(const face_mesh *m, const face_emotion_table *em, const float *shape_w, infer_est *e)
@@ -209,7 +227,7 @@ int cli_infer_main(int argc, char **argv)
         return CLI_OK;
     }
     const char *subj = NULL, *inputs[CAP_MAX_PHOTOS], *take = NULL, *emap = NULL, *mesh = NULL;
-    int nin = 0, json = 0, cue = 0, nlm = 0, baseline = 1;
+    int nin = 0, json = 0, cue = 0, nlm = 0, baseline = 1, track = 1;
     long size = 0, max_frames = 100000;
     /* Parsimony (rig_infer_ex): off for maps (an exact map from blush eval
      * is fitted exactly), on for photos and frames, whose captured map
@@ -244,6 +262,7 @@ int cli_infer_main(int argc, char **argv)
                 return cli_usage_error("infer", "--parsimony \"%s\" is not a number in 0-1", argv[i]);
             map_parsimony = photo_parsimony = pv;
         } else if (!strcmp(a, "--no-baseline")) baseline = 0;
+        else if (!strcmp(a, "--no-track")) track = 0;
         else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] == '-' && a[1]) return cli_usage_error("infer", "unknown option \"%s\" (or it needs a value)", a);
         else if (!subj) subj = a;
@@ -363,7 +382,7 @@ int cli_infer_main(int argc, char **argv)
                 rc = -1;
             }
             int frame = 0;
-            double t_sum = 0;
+            double t_sum = 0, tbox[4] = { 0 }, rel[4] = { 0 };
             float *fw0 = calloc((size_t)m->nshapes + 1, sizeof(float));
             if (!fw0) rc = -1;
             while (rc == 0 && frame < max_frames) {
@@ -381,8 +400,31 @@ int cli_infer_main(int argc, char **argv)
                 snprintf(label, sizeof label, "%s frame %d", inputs[0], frame);
                 double t0 = cli_now();
                 cap_result r;
+                /* Tracking: after a detected frame the landmarks are placed
+                 * in the box the previous frame's landmarks give (the
+                 * detector's box in their frame, as the last detection
+                 * had it), and the detector runs again every
+                 * INFER_REDETECT frames and wherever tracking fails. */
+                o.track_box = track && frame % INFER_REDETECT ? tbox : NULL;
                 rc = cap_run_rgb8(&o, rgb8, w, h, label, m, lut, &r, err, sizeof err);
+                if (rc < 0 && o.track_box) {
+                    o.track_box = NULL;
+                    rc = cap_run_rgb8(&o, rgb8, w, h, label, m, lut, &r, err, sizeof err);
+                }
                 free(rgb8);
+                if (rc == 0 && track) {
+                    double lb[4];
+                    lm_bbox(r.photo[0].lm, lb);
+                    if (!o.track_box) /* detected: the box in the landmarks' frame */
+                        for (int i = 0; i < 2; i++) {
+                            rel[i] = (r.photo[0].box[i] - lb[i]) / lb[2 + i];
+                            rel[2 + i] = r.photo[0].box[2 + i] / lb[2 + i];
+                        }
+                    for (int i = 0; i < 2; i++) {
+                        tbox[i] = lb[i] + rel[i] * lb[2 + i];
+                        tbox[2 + i] = rel[2 + i] * lb[2 + i];
+                    }
+                }
                 if (rc < 0) {
                     cli_error("infer: %s", err);
                     break;

@@ -125,3 +125,34 @@ extern "C" int fd_detect(const uint8_t *rgb, int w, int h, fd_face *faces, int m
         return n;
     });
 }
+
+extern "C" int fd_track(const uint8_t *rgb, int w, int h, const double box[4], fd_face *face, char *err, size_t elen)
+{
+    if (err && elen) err[0] = 0;
+    if (!rgb || w < 1 || h < 1 || !box || !face || !(box[2] > 1) || !(box[3] > 1)) {
+        std::snprintf(err, elen, "track: bad arguments");
+        return -1;
+    }
+    return guarded("track", err, elen, [&]() -> int {
+        std::lock_guard<std::mutex> lk(g_lock);
+        if (!g_loaded) {
+            std::snprintf(err, elen, "track: no landmark model loaded");
+            return -1;
+        }
+        dlib::array2d<dlib::rgb_pixel> img(h, w);
+        for (int y = 0; y < h; y++)
+            for (int x = 0; x < w; x++) {
+                const uint8_t *p = rgb + 3 * ((size_t)y * w + x);
+                img[y][x] = dlib::rgb_pixel(p[0], p[1], p[2]);
+            }
+        dlib::rectangle rr((long)box[0], (long)box[1], (long)(box[0] + box[2]), (long)(box[1] + box[3]));
+        dlib::full_object_detection sh = g_sp(img, rr);
+        for (int i = 0; i < 4; i++) face->box[i] = box[i];
+        face->score = 0;
+        for (int k = 0; k < FD_LANDMARKS; k++) {
+            face->lm[k][0] = sh.part(k).x();
+            face->lm[k][1] = sh.part(k).y();
+        }
+        return 1;
+    });
+}

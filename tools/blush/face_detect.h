@@ -32,6 +32,11 @@ int fd_load(const char *model_path, char *err, size_t elen);
  * Fills up to max faces (largest first) and returns how many were found
  * (may exceed max), or -1 with err. fd_load must have succeeded. */
 int fd_detect(const uint8_t *rgb, int w, int h, fd_face *faces, int max, char *err, size_t elen);
+/* The 68 landmarks in a given face box (left, top, width, height) without
+ * the detector: a video frame after the previous frame's face, whose box
+ * moved little (the detector's upsampled HOG scan is most of a frame's
+ * time). 1, or -1 with err. */
+int fd_track(const uint8_t *rgb, int w, int h, const double box[4], fd_face *face, char *err, size_t elen);
 
 /* The camera start: OpenCV solvePnP (iterative) of the 3-D points obj
  * (n×3, metres) onto img (n×2, pixels) with focal f and the principal
