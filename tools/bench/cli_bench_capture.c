@@ -111,8 +111,10 @@ int cli_bench_capture_main(int argc, char **argv)
         unmix[k] = r.t_unmix, fill[k] = r.t_fill, total[k] = r.t_total;
         if (k + 1 < repeat) cap_result_free(&r);
     }
-    /* A video frame: 64² tile, white balance and exposure of the photo. */
-    cap_opts vo = { .size = 64, .fixed_colour = 1, .exposure = r.exposure };
+    /* A video frame: 64² tile, white balance, exposure and unmix mode of
+     * the photo (blush infer keeps the first frame's). */
+    cap_opts vo = { .size = 64, .fixed_colour = 1, .exposure = r.exposure,
+                    .unmix_mode = r.chromaticity ? CAP_UNMIX_CHROMATICITY : CAP_UNMIX_LUMINANCE };
     memcpy(vo.gains, r.gains, sizeof vo.gains);
     cap_result_free(&r);
     cli_synth_params sp = { .size = 256, .seed = 3 };
@@ -163,7 +165,10 @@ int cli_bench_capture_main(int argc, char **argv)
             goto done;
         }
         tracked[k] = cli_now() - a;
-        if (k + 1 == repeat) printf("tracked frame: detector + landmarks %.1f ms of it\n", 1e3 * r.photo[0].t_detect);
+        if (k + 1 == repeat)
+            printf("tracked frame: landmarks %.1f ms, fit %.1f, projection %.1f, unmix %.1f, fill %.1f, capture %.1f\n",
+                   1e3 * r.photo[0].t_detect, 1e3 * r.photo[0].t_fit, 1e3 * r.photo[0].t_project, 1e3 * r.t_unmix,
+                   1e3 * r.t_fill, 1e3 * r.t_total);
         cap_result_free(&r);
         vo.track_box = NULL;
     }

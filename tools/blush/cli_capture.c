@@ -29,7 +29,33 @@ void cap_result_free(cap_result *r)
 
 /* The five reported regions from the synthetic generator's soft weights
  * (docs/SYNTH.md), computed at 64² and resampled: they are smooth. */
+static int region_weights_make(int size, float **out, char *err, size_t elen);
+/* The last size's weights are kept (a video's frames all ask for one
+ * size; making them is a synthetic generation, tens of ms a frame). The
+ * kept copy is reachable until exit. */
 static int region_weights(int size, float **out, char *err, size_t elen)
+{
+    static float *kept;
+    static int kept_size;
+    size_t n = (size_t)size * size * CAP_NREGIONS;
+    if (!kept || kept_size != size) {
+        float *w = NULL;
+        int rc = region_weights_make(size, &w, err, elen);
+        if (rc < 0) return rc;
+        free(kept);
+        kept = w;
+        kept_size = size;
+    }
+    *out = malloc(sizeof(float) * n);
+    if (!*out) {
+        snprintf(err, elen, "capture: out of memory");
+        return RIG_ENOMEM;
+    }
+    memcpy(*out, kept, sizeof(float) * n);
+    return 0;
+}
+
+static int region_weights_make(int size, float **out, char *err, size_t elen)
 {
     static const int ids[CAP_NREGIONS] = { CLI_SYNTH_R_FOREHEAD, CLI_SYNTH_R_CHEEK, CLI_SYNTH_R_NOSE, CLI_SYNTH_R_LIPS,
                                            CLI_SYNTH_R_CHIN };
@@ -55,7 +81,8 @@ typedef struct cap_acc {
 } cap_acc;
 
 /* One photo (linear RGB, owned by the caller) into the accumulators. */
-static int cap_photo_run(const cap_opts *o, int idx, const float *rgb, int w, int h, const char *label,
+static int cap_photo_run(const cap_opts *o, int idx, const float *rgb, const uint8_t *rgb8_in, int w, int h,
+                         const char *label,
                          const face_mesh *m, cap_result *r, cap_acc *acc, char *err, size_t elen)
 {
     cap_photo *p = &r->photo[idx];
@@ -84,16 +111,19 @@ static int cap_photo_run(const cap_opts *o, int idx, const float *rgb, int w, in
         r->t_model += cli_now() - tm;
         t0 = cli_now();
         size_t n = (size_t)w * h;
-        uint8_t *rgb8 = malloc(n * 3);
-        if (!rgb8) {
+        /* A frame already in 8-bit sRGB goes to dlib as it is. */
+        uint8_t *rgb8 = rgb8_in ? NULL : malloc(n * 3);
+        if (!rgb8_in && !rgb8) {
             snprintf(err, elen, "%s: out of memory", label);
             return RIG_ENOMEM;
         }
-        for (size_t i = 0; i < 3 * n; i++) rgb8[i] = rig_linear_to_srgb8(rgb[i]);
+        if (rgb8)
+            for (size_t i = 0; i < 3 * n; i++) rgb8[i] = rig_linear_to_srgb8(rgb[i]);
+        const uint8_t *img8 = rgb8_in ? rgb8_in : rgb8;
         fd_face faces[2];
         char e2[512];
-        int nf = idx == 0 && o->track_box ? fd_track(rgb8, w, h, o->track_box, faces, e2, sizeof e2)
-                                          : fd_detect(rgb8, w, h, faces, 2, e2, sizeof e2);
+        int nf = idx == 0 && o->track_box ? fd_track(img8, w, h, o->track_box, faces, e2, sizeof e2)
+                                          : fd_detect(img8, w, h, faces, 2, e2, sizeof e2);
         free(rgb8);
         if (nf < 0) {
             snprintf(err, elen, "%s: %s", label, e2);
@@ -596,7 +626,7 @@ int cap_run(const cap_opts *o, const char *const *photos, int n, const face_mesh
         }
         out->photo[i].t_read = cli_now() - t0;
         out->nphotos = i + 1;
-        rc = cap_photo_run(o, i, rgb, w, h, photos[i], m, out, &acc, err, elen);
+        rc = cap_photo_run(o, i, rgb, NULL, w, h, photos[i], m, out, &acc, err, elen);
         free(rgb);
     }
     if (rc == 0) rc = cap_finish(o, m, lut, out, &acc, err, elen);
@@ -623,7 +653,7 @@ int cap_run_rgb8(const cap_opts *o, const uint8_t *rgb8, int w, int h, const cha
     }
     if (rc == 0) {
         out->nphotos = 1;
-        rc = cap_photo_run(o, 0, rgb, w, h, label, m, out, &acc, err, elen);
+        rc = cap_photo_run(o, 0, rgb, rgb8, w, h, label, m, out, &acc, err, elen);
     }
     free(rgb);
     if (rc == 0) rc = cap_finish(o, m, lut, out, &acc, err, elen);

@@ -432,6 +432,11 @@ int cli_infer_main(int argc, char **argv)
                 /* The first frame's white balance and exposure hold for
                  * the take: one camera, one light, and no per-frame drift. */
                 if (frame == 0) {
+                    /* The unmix mode auto chose as well: auto tries
+                     * luminance first and then chromaticity, twice the
+                     * unmix on every frame after. */
+                    if (o.unmix_mode == CAP_UNMIX_AUTO)
+                        o.unmix_mode = r.chromaticity ? CAP_UNMIX_CHROMATICITY : CAP_UNMIX_LUMINANCE;
                     o.fixed_colour = 1;
                     memcpy(o.gains, r.gains, sizeof o.gains);
                     o.exposure = r.exposure;

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
+#include <cmath>
 #include <mutex>
 #include <new>
 #include <string>
@@ -139,19 +140,29 @@ extern "C" int fd_track(const uint8_t *rgb, int w, int h, const double box[4], f
             std::snprintf(err, elen, "track: no landmark model loaded");
             return -1;
         }
-        dlib::array2d<dlib::rgb_pixel> img(h, w);
-        for (int y = 0; y < h; y++)
-            for (int x = 0; x < w; x++) {
+        // Only the box and a margin of its size around it: the predictor
+        // looks inside the box, and a 1024² frame's copy cost more than
+        // the predictor itself.
+        int x0 = std::max(0, (int)std::floor(box[0] - box[2])), y0 = std::max(0, (int)std::floor(box[1] - box[3]));
+        int x1 = std::min(w, (int)std::ceil(box[0] + 2 * box[2])), y1 = std::min(h, (int)std::ceil(box[1] + 2 * box[3]));
+        if (x1 - x0 < 2 || y1 - y0 < 2) {
+            std::snprintf(err, elen, "track: the box lies off the %dx%d image", w, h);
+            return -1;
+        }
+        dlib::array2d<dlib::rgb_pixel> img(y1 - y0, x1 - x0);
+        for (int y = y0; y < y1; y++)
+            for (int x = x0; x < x1; x++) {
                 const uint8_t *p = rgb + 3 * ((size_t)y * w + x);
-                img[y][x] = dlib::rgb_pixel(p[0], p[1], p[2]);
+                img[y - y0][x - x0] = dlib::rgb_pixel(p[0], p[1], p[2]);
             }
-        dlib::rectangle rr((long)box[0], (long)box[1], (long)(box[0] + box[2]), (long)(box[1] + box[3]));
+        dlib::rectangle rr((long)(box[0] - x0), (long)(box[1] - y0), (long)(box[0] + box[2] - x0),
+                           (long)(box[1] + box[3] - y0));
         dlib::full_object_detection sh = g_sp(img, rr);
         for (int i = 0; i < 4; i++) face->box[i] = box[i];
         face->score = 0;
         for (int k = 0; k < FD_LANDMARKS; k++) {
-            face->lm[k][0] = sh.part(k).x();
-            face->lm[k][1] = sh.part(k).y();
+            face->lm[k][0] = sh.part(k).x() + x0;
+            face->lm[k][1] = sh.part(k).y() + y0;
         }
         return 1;
     });
