@@ -6,6 +6,7 @@
  * capture of a real portrait, `blush infer` on the map it wrote, and a
  * rendered image sequence inferred to a take. */
 #include <dirent.h>
+#include <math.h>
 #include <stdarg.h>
 #include <sys/stat.h>
 #include <turbojpeg.h>
@@ -314,6 +315,44 @@ static void test_video_take(void)
     ASSERT(happy[1] > 0.2);
 }
 
+/* A number after "key": in capture's --json (first occurrence). */
+static double json_number(const char *json, const char *key)
+{
+    char pat[64];
+    snprintf(pat, sizeof pat, "\"%s\":", key);
+    const char *p = strstr(json, pat);
+    return p ? atof(p + strlen(pat)) : NAN;
+}
+
+/* The warm-lit portrait (biden_face.jpg): the library's balance leaves a
+ * fifth of the skin out of gamut and the tint read as blood everywhere;
+ * the balance by gamut puts 85 % or more within 1 ΔE2000 and the lips
+ * above the forehead. Texels whose brightness disagrees with their colour
+ * are counted and dropped. */
+static void test_portrait_balance(void)
+{
+    static char out[65536], lib[65536];
+    char src[700];
+    test_source_path("data/portraits/biden_face.jpg", src, sizeof src);
+    ASSERT_EQ_INT(blush(out, sizeof out, "capture '%s' --out '%s' --size 64 --json --quiet", src, tmp("g.exr")), 0);
+    ASSERT_EQ_INT(blush(lib, sizeof lib, "capture '%s' --out '%s' --size 64 --json --quiet --balance library", src,
+                        tmp("l.exr")),
+                  0);
+    double g_in = json_number(out, "in_gamut"), l_in = json_number(lib, "in_gamut");
+    double g_lf = json_number(out, "lips_forehead_hemoglobin"), l_lf = json_number(lib, "lips_forehead_hemoglobin");
+    double inc = json_number(out, "inconsistent_texels");
+    printf("balance by gamut: in gamut %.3f, lips/forehead %.2f; library's: %.3f, %.2f; inconsistent texels %.0f\n",
+           g_in, g_lf, l_in, l_lf, inc);
+    ASSERT(strstr(out, "\"balance\":\"gamut\"") != NULL);
+    ASSERT(strstr(lib, "\"balance\":\"library\"") != NULL);
+    ASSERT(g_in >= 0.85);
+    ASSERT(g_in > l_in + 0.05);
+    ASSERT(g_lf > 1.3);
+    ASSERT(inc > 0);
+    ASSERT(blush(out, sizeof out, "capture '%s' --out '%s' --balance bogus", src, tmp("x.exr")) == 2);
+    ASSERT(strstr(out, "--balance \"bogus\" is not gamut or library") != NULL);
+}
+
 static const test_case cases[] = {
     TEST(test_no_face),
     TEST(test_grey_and_one_colour),
@@ -323,6 +362,7 @@ static const test_case cases[] = {
     TEST(test_landmark_problems),
     TEST(test_two_faces),
     TEST(test_portrait_then_infer),
+    TEST(test_portrait_balance),
     TEST(test_video_take),
     { 0 },
 };
