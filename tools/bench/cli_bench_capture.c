@@ -99,7 +99,7 @@ int cli_bench_capture_main(int argc, char **argv)
     }
     double t_load = cli_now() - t0;
     enum { N = 100 };
-    double det[N], fit[N], proj[N], unmix[N], fill[N], total[N], mapinf[N], frame[N];
+    double det[N], fit[N], proj[N], unmix[N], fill[N], total[N], mapinf[N], frame[N], tracked[N];
     cap_opts o = { .size = (int)size };
     cap_result r;
     for (int k = 0; k < repeat; k++) {
@@ -111,8 +111,10 @@ int cli_bench_capture_main(int argc, char **argv)
         unmix[k] = r.t_unmix, fill[k] = r.t_fill, total[k] = r.t_total;
         if (k + 1 < repeat) cap_result_free(&r);
     }
-    /* A video frame: 64² tile, white balance and exposure of the photo. */
-    cap_opts vo = { .size = 64, .fixed_colour = 1, .exposure = r.exposure };
+    /* A video frame: 64² tile, white balance, exposure and unmix mode of
+     * the photo (blush infer keeps the first frame's). */
+    cap_opts vo = { .size = 64, .fixed_colour = 1, .exposure = r.exposure,
+                    .unmix_mode = r.chromaticity ? CAP_UNMIX_CHROMATICITY : CAP_UNMIX_LUMINANCE };
     memcpy(vo.gains, r.gains, sizeof vo.gains);
     cap_result_free(&r);
     cli_synth_params sp = { .size = 256, .seed = 3 };
@@ -149,8 +151,26 @@ int cli_bench_capture_main(int argc, char **argv)
             cli_error("bench capture: frame: %s", err);
             goto done;
         }
+        double box[4];
+        memcpy(box, r.photo[0].box, sizeof box);
         cap_result_free(&r);
         frame[k] = cli_now() - a;
+        /* The frames after a detected one: landmarks in the last box
+         * (blush infer's tracking), no detector. */
+        vo.track_box = box;
+        a = cli_now();
+        if (cap_run_rgb8(&vo, img, (int)side, (int)side, "frame", m, lut, &r, err, sizeof err) < 0 ||
+            rig_infer(s, r.hemoglobin, r.coverage, r.size, r.size, cli_pool(), &ir, &e) < 0) {
+            cli_error("bench capture: tracked frame: %s", err);
+            goto done;
+        }
+        tracked[k] = cli_now() - a;
+        if (k + 1 == repeat)
+            printf("tracked frame: landmarks %.1f ms, fit %.1f, projection %.1f, unmix %.1f, fill %.1f, capture %.1f\n",
+                   1e3 * r.photo[0].t_detect, 1e3 * r.photo[0].t_fit, 1e3 * r.photo[0].t_project, 1e3 * r.t_unmix,
+                   1e3 * r.t_fill, 1e3 * r.t_total);
+        cap_result_free(&r);
+        vo.track_box = NULL;
     }
     int n = (int)repeat;
     double T = cli_median(total, n), U = cli_median(unmix, n);
@@ -169,6 +189,9 @@ int cli_bench_capture_main(int argc, char **argv)
            cli_median(mapinf, n) <= 0.020 ? "met" : "missed");
     printf("infer on a video frame  %8.1f ms  (64x64 tile, colour fixed; target 100 ms: %s)\n",
            1e3 * cli_median(frame, n), cli_median(frame, n) <= 0.100 ? "met" : "missed");
+    printf("  tracked (no detector) %8.1f ms  (the frames between detections; target 100 ms: %s; %.2fx the first)\n",
+           1e3 * cli_median(tracked, n), cli_median(tracked, n) <= 0.100 ? "met" : "missed",
+           cli_median(tracked, n) / cli_median(frame, n));
     rc = CLI_OK;
 done:
     free(rgb);

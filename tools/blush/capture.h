@@ -21,6 +21,7 @@
 extern const char *const cap_region_names[CAP_NREGIONS];
 
 enum { CAP_UNMIX_AUTO = 0, CAP_UNMIX_LUMINANCE = 1, CAP_UNMIX_CHROMATICITY = 2 };
+enum { CAP_BALANCE_GAMUT = 0, CAP_BALANCE_LIBRARY = 1 };
 typedef struct cap_opts {
     int size;                 /* tile side; 0: CAP_DEFAULT_SIZE */
     const char *landmarks[CAP_MAX_PHOTOS]; /* per photo, or NULL: detect */
@@ -31,6 +32,8 @@ typedef struct cap_opts {
     int no_fill;              /* leave holes at 0 */
     int fixed_colour;         /* use gains and exposure below (video after frame 0) */
     double gains[3], exposure;
+    const double *track_box;  /* first photo: landmarks in this box (fd_track), no detector (video) */
+    int balance;              /* CAP_BALANCE_*: white balance by gamut (default) or the library's */
     int quiet;
 } cap_opts;
 
@@ -61,8 +64,10 @@ typedef struct cap_result {
     double gains[3], exposure;
     size_t mirrored;
     size_t outliers;          /* skin texels dropped as outliers (4 robust sd above the median) */
+    size_t inconsistent;      /* skin texels dropped: brightness and chromaticity disagree */
     int chromaticity;         /* the unmix fitted chromaticity only */
-    double t_unmix, t_fill, t_total, t_model;
+    int balance_gamut;        /* gains and exposure from cap_balance, not the library's calibration */
+    double t_balance, t_unmix, t_fill, t_total, t_model;
     float fit_weights[FACE_MESH_MAX_SHAPES]; /* the first photo's, full mesh vector */
 } cap_result;
 

@@ -15,7 +15,8 @@
 static const char infer_help[] =
     "usage: blush infer SUBJECT.exr MAP.exr|PHOTO...|VIDEO [--json] [--take OUT.csv]\n"
     "                   [--emotion-map FILE.csv] [--size N] [--landmarks FILE ...] [--mesh FACE.gltf]\n"
-    "                   [--cue colour|deformation|combined] [--frames N] [--no-baseline] [--quiet]\n"
+    "                   [--cue colour|deformation|combined] [--frames N] [--no-baseline]\n"
+    "                   [--parsimony P] [--no-track] [--quiet]\n"
     "\n"
     "The weights and global scale that best explain what is observed, under SUBJECT's own\n"
     "basis (docs/MODEL.md section 8):\n"
@@ -35,6 +36,11 @@ static const char infer_help[] =
     "  --no-baseline     video: keep the first frame's blend shapes (by default the take\n"
     "                    starts on the rest face, and its fitted shapes are taken off\n"
     "                    every frame's before the emotion table)\n"
+    "  --no-track        video: run the face detector on every frame (by default it runs\n"
+    "                    every 30 frames, and the landmarks follow the previous frame's)\n"
+    "  --parsimony P     keep the fewest bases whose fit's residual sum of squares is within\n"
+    "                    P times the map's of the full fit's (default 0.002 for photos and\n"
+    "                    video, 0 for maps: every basis)\n"
     "  --json            the report as JSON: colour, deformation, combined\n";
 
 typedef struct infer_est {
@@ -51,6 +57,22 @@ static int has_ext(const char *s, const char *e)
 {
     size_t a = strlen(s), b = strlen(e);
     return a >= b && !strcasecmp(s + a - b, e);
+}
+
+/* Frames between two runs of the face detector in a video. */
+#define INFER_REDETECT 30
+
+/* Bounding box (left, top, width, height) of 68 landmarks. */
+static void lm_bbox(const double lm[FACE_MESH_LANDMARKS][2], double b[4])
+{
+    double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
+    for (int i = 0; i < FACE_MESH_LANDMARKS; i++) {
+        x0 = fmin(x0, lm[i][0]);
+        x1 = fmax(x1, lm[i][0]);
+        y0 = fmin(y0, lm[i][1]);
+        y1 = fmax(y1, lm[i][1]);
+    }
+    b[0] = x0, b[1] = y0, b[2] = fmax(x1 - x0, 1), b[3] = fmax(y1 - y0, 1);
 }
 
 static void estimate_deformation(const face_mesh *m, const face_emotion_table *em, const float *shape_w, infer_est *e)
@@ -77,11 +99,12 @@ static void combine(infer_est *e)
                                                                             : e->deform[b];
 }
 
-static int infer_colour(const rig_subject *s, const float *hb, const float *cov, int w, int h, infer_est *e,
-                        char *err, size_t elen)
+static int infer_colour(const rig_subject *s, const float *hb, const float *cov, int w, int h, double parsimony,
+                        infer_est *e, char *err, size_t elen)
 {
     rig_error re;
-    if (rig_infer(s, hb, cov, w, h, cli_pool(), &e->fit, &re) < 0) {
+    rig_infer_opts io = { .parsimony = parsimony };
+    if (rig_infer_ex(s, hb, cov, w, h, cli_pool(), &io, &e->fit, &re) < 0) {
         snprintf(err, elen, "%s", re.msg);
         return -1;
     }
@@ -204,8 +227,12 @@ int cli_infer_main(int argc, char **argv)
         return CLI_OK;
     }
     const char *subj = NULL, *inputs[CAP_MAX_PHOTOS], *take = NULL, *emap = NULL, *mesh = NULL;
-    int nin = 0, json = 0, cue = 0, nlm = 0, baseline = 1;
+    int nin = 0, json = 0, cue = 0, nlm = 0, baseline = 1, track = 1;
     long size = 0, max_frames = 100000;
+    /* Parsimony (rig_infer_ex): off for maps (an exact map from blush eval
+     * is fitted exactly), on for photos and frames, whose captured map
+     * has a few % of noise for overlapping bases to share out. */
+    double map_parsimony = 0, photo_parsimony = 0.002;
     cap_opts o = { 0 };
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -228,7 +255,14 @@ int cli_infer_main(int argc, char **argv)
             else if (!strcmp(v, "colour")) cue = 1;
             else if (!strcmp(v, "deformation")) cue = 2;
             else return cli_usage_error("infer", "--cue \"%s\" is not colour, deformation or combined", v);
+        } else if (!strcmp(a, "--parsimony") && v) {
+            char *end;
+            double pv = strtod(argv[++i], &end);
+            if (*end || end == argv[i] || !(pv >= 0 && pv <= 1))
+                return cli_usage_error("infer", "--parsimony \"%s\" is not a number in 0-1", argv[i]);
+            map_parsimony = photo_parsimony = pv;
         } else if (!strcmp(a, "--no-baseline")) baseline = 0;
+        else if (!strcmp(a, "--no-track")) track = 0;
         else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] == '-' && a[1]) return cli_usage_error("infer", "unknown option \"%s\" (or it needs a value)", a);
         else if (!subj) subj = a;
@@ -272,13 +306,18 @@ int cli_infer_main(int argc, char **argv)
         return CLI_FAIL;
     }
     if (kind_map) {
-        rig_channel_req req[2] = { { "hemoglobin", 0, 0, 1 }, { "coverage", 1, 0, 1 } };
+        /* blush eval does not clamp H above: a neutral near the top of the
+         * range under a basis' scale (up to RIG_DEFAULT_SCALE_MAX) and the
+         * global scale gives values over 1, which the fit must take as
+         * eval wrote them. */
+        rig_channel_req req[2] = { { "hemoglobin", 0, 0, RIG_DEFAULT_SCALE_MAX * RIG_GLOBAL_SCALE_MAX },
+                                   { "coverage", 1, 0, 1 } };
         rig_map mp[2];
         if (rig_exr_read_channels(inputs[0], req, 2, mp, &re) < 0) {
             cli_error("infer: %s", re.msg);
             rc = -1;
         } else {
-            rc = infer_colour(s, mp[0].data, mp[1].data, mp[0].width, mp[0].height, &e, err, sizeof err);
+            rc = infer_colour(s, mp[0].data, mp[1].data, mp[0].width, mp[0].height, map_parsimony, &e, err, sizeof err);
             if (rc < 0) cli_error("infer: %s: %s", inputs[0], err);
             rig_map_free(&mp[0]);
             rig_map_free(&mp[1]);
@@ -307,7 +346,7 @@ int cli_infer_main(int argc, char **argv)
             if (rc < 0) {
                 cli_error("infer: %s", err);
             } else {
-                rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, &e, err, sizeof err);
+                rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, photo_parsimony, &e, err, sizeof err);
                 if (rc < 0) cli_error("infer: %s: %s", inputs[0], err);
                 face_fit_weights(m, &r.photo[0].fit, fw, m->nshapes);
                 estimate_deformation(m, &em, fw, &e);
@@ -343,7 +382,7 @@ int cli_infer_main(int argc, char **argv)
                 rc = -1;
             }
             int frame = 0;
-            double t_sum = 0;
+            double t_sum = 0, tbox[4] = { 0 }, rel[4] = { 0 };
             float *fw0 = calloc((size_t)m->nshapes + 1, sizeof(float));
             if (!fw0) rc = -1;
             while (rc == 0 && frame < max_frames) {
@@ -361,8 +400,31 @@ int cli_infer_main(int argc, char **argv)
                 snprintf(label, sizeof label, "%s frame %d", inputs[0], frame);
                 double t0 = cli_now();
                 cap_result r;
+                /* Tracking: after a detected frame the landmarks are placed
+                 * in the box the previous frame's landmarks give (the
+                 * detector's box in their frame, as the last detection
+                 * had it), and the detector runs again every
+                 * INFER_REDETECT frames and wherever tracking fails. */
+                o.track_box = track && frame % INFER_REDETECT ? tbox : NULL;
                 rc = cap_run_rgb8(&o, rgb8, w, h, label, m, lut, &r, err, sizeof err);
+                if (rc < 0 && o.track_box) {
+                    o.track_box = NULL;
+                    rc = cap_run_rgb8(&o, rgb8, w, h, label, m, lut, &r, err, sizeof err);
+                }
                 free(rgb8);
+                if (rc == 0 && track) {
+                    double lb[4];
+                    lm_bbox(r.photo[0].lm, lb);
+                    if (!o.track_box) /* detected: the box in the landmarks' frame */
+                        for (int i = 0; i < 2; i++) {
+                            rel[i] = (r.photo[0].box[i] - lb[i]) / lb[2 + i];
+                            rel[2 + i] = r.photo[0].box[2 + i] / lb[2 + i];
+                        }
+                    for (int i = 0; i < 2; i++) {
+                        tbox[i] = lb[i] + rel[i] * lb[2 + i];
+                        tbox[2 + i] = rel[2 + i] * lb[2 + i];
+                    }
+                }
                 if (rc < 0) {
                     cli_error("infer: %s", err);
                     break;
@@ -370,12 +432,17 @@ int cli_infer_main(int argc, char **argv)
                 /* The first frame's white balance and exposure hold for
                  * the take: one camera, one light, and no per-frame drift. */
                 if (frame == 0) {
+                    /* The unmix mode auto chose as well: auto tries
+                     * luminance first and then chromaticity, twice the
+                     * unmix on every frame after. */
+                    if (o.unmix_mode == CAP_UNMIX_AUTO)
+                        o.unmix_mode = r.chromaticity ? CAP_UNMIX_CHROMATICITY : CAP_UNMIX_LUMINANCE;
                     o.fixed_colour = 1;
                     memcpy(o.gains, r.gains, sizeof o.gains);
                     o.exposure = r.exposure;
                 }
                 memset(e.colour, 0, sizeof e.colour);
-                rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, &e, err, sizeof err);
+                rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, photo_parsimony, &e, err, sizeof err);
                 face_fit_weights(m, &r.photo[0].fit, fw, m->nshapes);
                 /* The take starts on the actor's rest face: what the fit
                  * reads there (the detector's markup is not the mesh's, so
