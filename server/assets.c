@@ -6,17 +6,23 @@
  * again for one it has. GET /assets/manifest.json?subject=NAME (never
  * cached) names the current URLs.
  *
- * The static set (shader files, face, skin LUT, the mesh's glTF files) is
- * made once when --http starts. A subject's asset is made on the loop the
- * first time a manifest names that subject object: a conversion of its
- * maps to f16 (about 2 ms at 512², 8 ms at 1024² on the build machine),
- * once per subject version; the cache holds a reference on the subject,
- * so a replaced subject can never alias the old one's address. */
+ * Nothing here is made on the loop. The static set (shader files, face,
+ * skin LUT, the mesh's glTF files) is made by one CPU-lane job queued when
+ * --http starts (the mesh export: ~0.8 s in Release, seconds under a
+ * sanitizer); a subject's asset by a job queued the first time a manifest
+ * names that subject object (its maps converted to f16 and hashed: a few
+ * ms at 512², more for large subjects). Until then the manifest is a 503
+ * with Retry-After, which the page retries. The cache holds a reference on
+ * each subject (taken on the loop before its job is queued), so a
+ * replaced subject can never alias the old one's address, and a job's
+ * subject cannot be freed under it. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "jobs.h"
+#include "net.h" /* srv_log */
 #include "rnd.h" /* with skin.h: the LUT */
 #include "web.h"
 #include "wire.h"
@@ -120,14 +126,14 @@ static void hash_of(const uint8_t *d, size_t n, char hex[17])
     for (int i = 0; i < 8; i++) snprintf(hex + 2 * i, 3, "%02x", dg[i]);
 }
 
-static int add(srv_assets *as, const char *name, const char *type, uint8_t *data, size_t len, char *err,
-               size_t errlen)
+/* A set of assets being made off the loop (the static set's job). */
+typedef struct aset {
+    srv_asset items[SRV_ASSETS_MAX];
+    int n;
+} aset;
+
+static void asset_set(srv_asset *a, const char *name, const char *type, uint8_t *data, size_t len)
 {
-    if (as->n >= SRV_ASSETS_MAX) {
-        free(data);
-        return snprintf(err, errlen, "assets: more than %d", SRV_ASSETS_MAX), -1;
-    }
-    srv_asset *a = &as->items[as->n++];
     memset(a, 0, sizeof *a);
     snprintf(a->name, sizeof a->name, "%s", name);
     a->type = type;
@@ -137,10 +143,19 @@ static int add(srv_assets *as, const char *name, const char *type, uint8_t *data
     hash_of(data, len, hx);
     memcpy(a->hash, hx, sizeof hx);
     snprintf(a->path, sizeof a->path, "/assets/%s/%s", hx, name);
+}
+
+static int add(aset *as, const char *name, const char *type, uint8_t *data, size_t len, char *err, size_t errlen)
+{
+    if (as->n >= SRV_ASSETS_MAX) {
+        free(data);
+        return snprintf(err, errlen, "assets: more than %d", SRV_ASSETS_MAX), -1;
+    }
+    asset_set(&as->items[as->n++], name, type, data, len);
     return 0;
 }
 
-static int add_file(srv_assets *as, const char *dir, const char *name, const char *type, char *err, size_t errlen)
+static int add_file(aset *as, const char *dir, const char *name, const char *type, char *err, size_t errlen)
 {
     char p[1200];
     snprintf(p, sizeof p, "%s/%s", dir, name);
@@ -159,9 +174,9 @@ static int add_file(srv_assets *as, const char *dir, const char *name, const cha
     return snprintf(err, errlen, "assets: %s: unreadable or over 64 MiB", p), -1;
 }
 
-int srv_assets_init(srv_assets *as, char *err, size_t errlen)
+/* The static set, on a job thread (reads files; no GL context is made). */
+static int make_static(aset *as, char *err, size_t errlen)
 {
-    memset(as, 0, sizeof *as);
     for (int i = 0; i < rnd_shader_nfiles; i++) {
         uint8_t *d = malloc(rnd_shader_files[i].len + 1);
         if (!d) return snprintf(err, errlen, "assets: out of memory"), -1;
@@ -221,7 +236,6 @@ int srv_assets_init(srv_assets *as, char *err, size_t errlen)
         if (add_file(as, dir, gl[i], strstr(gl[i], ".gltf") ? "model/gltf+json" : "application/octet-stream", err,
                      errlen) < 0)
             return -1;
-    as->nstatic = as->n;
     return 0;
 }
 
@@ -230,6 +244,76 @@ static void subject_entry_free(srv_asset_subject *e)
     free(e->asset.data);
     if (e->ref) srv_subject_release(e->ref);
     memset(e, 0, sizeof *e);
+}
+
+/* ---- the static set's job ---- */
+
+typedef struct static_job {
+    srv_job job;
+    srv_assets *as;
+    aset made;
+    int rc;
+    char err[1400]; /* a path and a reason */
+    double ms;
+} static_job;
+
+static void static_work(srv_job *j, srv_worker *w)
+{
+    (void)w;
+    static_job *sj = (static_job *)j;
+    uint64_t t0 = uv_hrtime();
+    sj->rc = make_static(&sj->made, sj->err, sizeof sj->err);
+    sj->ms = (double)(uv_hrtime() - t0) * 1e-6;
+}
+
+static void static_free(static_job *sj)
+{
+    for (int i = 0; i < sj->made.n; i++) free(sj->made.items[i].data);
+    free(sj);
+}
+
+static void static_done(srv_job *j)
+{
+    static_job *sj = (static_job *)j;
+    srv_assets *as = sj->as;
+    if (sj->rc < 0) {
+        as->state = SRV_ASSETS_FAILED;
+        snprintf(as->why, sizeof as->why, "%.200s", sj->err);
+        srv_log("render assets unavailable (%s); viewers get server frames only", sj->err);
+        static_free(sj);
+        return;
+    }
+    memcpy(as->items, sj->made.items, sizeof as->items);
+    as->n = as->nstatic = sj->made.n;
+    sj->made.n = 0; /* moved */
+    as->state = SRV_ASSETS_READY;
+    srv_log("render assets: %d files for the viewer's own renderer (made in %.0f ms off the loop)", as->n, sj->ms);
+    static_free(sj);
+}
+
+static void static_cancelled(srv_job *j, const char *why)
+{
+    static_job *sj = (static_job *)j;
+    sj->as->state = SRV_ASSETS_FAILED;
+    snprintf(sj->as->why, sizeof sj->as->why, "not made (%s)", why ? why : "cancelled");
+    static_free(sj);
+}
+
+void srv_assets_start(srv_assets *as, struct srv_jobs *js)
+{
+    memset(as, 0, sizeof *as);
+    as->jobs = js;
+    static_job *sj = calloc(1, sizeof *sj);
+    if (!sj) {
+        as->state = SRV_ASSETS_FAILED;
+        snprintf(as->why, sizeof as->why, "out of memory");
+        srv_log("render assets unavailable (out of memory); viewers get server frames only");
+        return;
+    }
+    sj->as = as;
+    as->state = SRV_ASSETS_PREPARING;
+    srv_job_init(&sj->job, SRV_LANE_CPU, static_work, static_done, static_cancelled, NULL);
+    srv_jobs_submit(js, &sj->job);
 }
 
 void srv_assets_free(srv_assets *as)
@@ -250,23 +334,15 @@ const srv_asset *srv_assets_find(srv_assets *as, const char *path, size_t len)
     return NULL;
 }
 
-/* The subject's asset: Hn, H0, Cm at W×H and every basis' Δb, Δs at
- * Bw×Bh as f16, with the header the page needs (sizes, names, radius,
- * epsilon, scale limit, and the map means the renderer fills the back of
- * the head with, computed here as it computes them). */
-static const srv_asset *subject_asset(srv_assets *as, srv_subject *ss, char *err, size_t errlen)
+/* ---- a subject's asset ---- */
+
+/* Hn, H0, Cm at W×H and every basis' Δb, Δs at Bw×Bh as f16, with the
+ * header the page needs (sizes, names, radius, epsilon, scale limit, and
+ * the map means the renderer fills the back of the head with, computed
+ * here as it computes them). On a job thread: s is immutable while the
+ * job's reference holds it. */
+static int make_subject(const rig_subject *s, srv_asset *x, char *err, size_t errlen)
 {
-    int lru = 0;
-    for (int i = 0; i < SRV_ASSET_SUBJECTS; i++) {
-        srv_asset_subject *e = &as->subj[i];
-        if (e->ref == ss) {
-            e->used = ++as->clock;
-            return &e->asset;
-        }
-        if (!e->ref) lru = i;
-        else if (as->subj[lru].ref && e->used < as->subj[lru].used) lru = i;
-    }
-    const rig_subject *s = ss->s;
     size_t n = (size_t)s->width * s->height, nb = (size_t)s->basis_width * s->basis_height;
     double sh = 0, sc = 0, sd = 0;
     for (size_t i = 0; i < n; i++) {
@@ -300,28 +376,120 @@ static const srv_asset *subject_asset(srv_assets *as, srv_subject *ss, char *err
     }
     uint8_t *data;
     size_t len;
-    if (container(meta, a, na, &data, &len, err, errlen) < 0) return NULL;
-    srv_asset_subject *e = &as->subj[lru];
-    subject_entry_free(e);
-    e->ref = ss;
-    ss->refs++;
-    e->used = ++as->clock;
-    srv_asset *x = &e->asset;
-    snprintf(x->name, sizeof x->name, "subject.bin");
-    x->type = "application/octet-stream";
-    x->data = data;
-    x->len = len;
-    char hx[17];
-    hash_of(data, len, hx);
-    memcpy(x->hash, hx, sizeof hx);
-    snprintf(x->path, sizeof x->path, "/assets/%s/subject.bin", hx);
-    return x;
+    if (container(meta, a, na, &data, &len, err, errlen) < 0) return -1;
+    asset_set(x, "subject.bin", "application/octet-stream", data, len);
+    return 0;
 }
 
-char *srv_assets_manifest(srv_assets *as, srv_subject *ss, size_t *len, char *err, size_t errlen)
+typedef struct subject_job {
+    srv_job job;
+    srv_assets *as;
+    srv_subject *ss; /* the reference taken for the job */
+    const rig_subject *s;
+    srv_asset made;
+    int rc;
+    char err[256];
+} subject_job;
+
+static void subject_work(srv_job *j, srv_worker *w)
 {
-    const srv_asset *sa = ss ? subject_asset(as, ss, err, errlen) : NULL;
-    if (ss && !sa) return NULL;
+    (void)w;
+    subject_job *sj = (subject_job *)j;
+    sj->rc = make_subject(sj->s, &sj->made, sj->err, sizeof sj->err);
+}
+
+static void unbuild(srv_assets *as, srv_subject *ss)
+{
+    for (int i = 0; i < as->nbuilding; i++)
+        if (as->building[i] == ss) {
+            as->building[i] = as->building[--as->nbuilding];
+            return;
+        }
+}
+
+static void subject_done(srv_job *j)
+{
+    subject_job *sj = (subject_job *)j;
+    srv_assets *as = sj->as;
+    unbuild(as, sj->ss);
+    if (sj->rc < 0) {
+        /* Not cached: the next manifest asks again (out of memory). */
+        srv_log("render assets: subject %s: %s", sj->s->name, sj->err);
+        srv_subject_release(sj->ss);
+        free(sj);
+        return;
+    }
+    int lru = 0;
+    for (int i = 0; i < SRV_ASSET_SUBJECTS; i++) {
+        srv_asset_subject *e = &as->subj[i];
+        if (!e->ref) { lru = i; break; }
+        if (e->used < as->subj[lru].used) lru = i;
+    }
+    srv_asset_subject *e = &as->subj[lru];
+    subject_entry_free(e);
+    e->ref = sj->ss; /* the job's reference is the cache's now */
+    e->used = ++as->clock;
+    e->asset = sj->made;
+    free(sj);
+}
+
+static void subject_cancelled(srv_job *j, const char *why)
+{
+    (void)why;
+    subject_job *sj = (subject_job *)j;
+    unbuild(sj->as, sj->ss);
+    srv_subject_release(sj->ss);
+    free(sj);
+}
+
+/* ss's cached asset, or NULL with *retry set once its job is queued (or
+ * already is), or NULL with err. */
+static const srv_asset *subject_asset(srv_assets *as, srv_subject *ss, int *retry, char *err, size_t errlen)
+{
+    for (int i = 0; i < SRV_ASSET_SUBJECTS; i++) {
+        srv_asset_subject *e = &as->subj[i];
+        if (e->ref == ss) {
+            e->used = ++as->clock;
+            return &e->asset;
+        }
+    }
+    *retry = 1;
+    for (int i = 0; i < as->nbuilding; i++)
+        if (as->building[i] == ss) return NULL;
+    if (as->nbuilding >= SRV_ASSET_SUBJECTS) return NULL; /* asked again once one is done */
+    subject_job *sj = calloc(1, sizeof *sj);
+    if (!sj) {
+        *retry = 0;
+        snprintf(err, errlen, "out of memory");
+        return NULL;
+    }
+    sj->as = as;
+    sj->ss = ss;
+    sj->s = ss->s;
+    ss->refs++;
+    as->building[as->nbuilding++] = ss;
+    srv_job_init(&sj->job, SRV_LANE_CPU, subject_work, subject_done, subject_cancelled, NULL);
+    srv_jobs_submit(as->jobs, &sj->job);
+    return NULL;
+}
+
+char *srv_assets_manifest(srv_assets *as, srv_subject *ss, size_t *len, int *retry, char *err, size_t errlen)
+{
+    *retry = 0;
+    if (as->state == SRV_ASSETS_PREPARING) {
+        *retry = 1;
+        snprintf(err, errlen, "the render assets are being prepared");
+        return NULL;
+    }
+    if (as->state != SRV_ASSETS_READY) {
+        snprintf(err, errlen, "render assets unavailable: %s", as->why);
+        return NULL;
+    }
+    const srv_asset *sa = ss ? subject_asset(as, ss, retry, err, errlen) : NULL;
+    if (ss && !sa) {
+        if (*retry) snprintf(err, errlen, "subject %s's render asset is being prepared", ss->s->name);
+        return NULL;
+    }
     size_t cap = 1024 + (size_t)as->n * 400;
     char *m = malloc(cap);
     if (!m) return snprintf(err, errlen, "out of memory"), NULL;

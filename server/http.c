@@ -321,8 +321,16 @@ static void assets_request(srv_conn *c, const ws_http_request *rq, const char *p
             return;
         }
     }
-    if (!w->assets_on) {
-        respond_text(c, 404, is_head, NULL, "this server has no render assets");
+    if (w->assets.state == SRV_ASSETS_OFF || w->assets.state == SRV_ASSETS_FAILED) {
+        respond_text(c, 404, is_head, NULL, "this server has no render assets%s%s",
+                     w->assets.state == SRV_ASSETS_FAILED ? ": " : "", w->assets.why);
+        return;
+    }
+    /* Made by a job after the listeners are up: until then a 503 the page
+     * retries (docs/WEB.md "Assets"); the loop never waits for them. */
+    if (w->assets.state == SRV_ASSETS_PREPARING) {
+        srv_log("conn %llu: GET %s: 503 (render assets being prepared)", (unsigned long long)c->id, shown);
+        respond_text(c, 503, is_head, "Retry-After: 1\r\n", "the render assets are being prepared; try again shortly");
         return;
     }
     if (plen == 21 && !memcmp(path, "/assets/manifest.json", 21)) {
@@ -342,10 +350,11 @@ static void assets_request(srv_conn *c, const ws_http_request *rq, const char *p
         }
         char err[256];
         size_t ml = 0;
-        char *m = srv_assets_manifest(&w->assets, ss, &ml, err, sizeof err);
+        int retry = 0;
+        char *m = srv_assets_manifest(&w->assets, ss, &ml, &retry, err, sizeof err);
         if (!m) {
             srv_log("conn %llu: GET %s: 503 (%s)", (unsigned long long)c->id, shown, err);
-            respond_text(c, 503, is_head, NULL, "%s", err);
+            respond_text(c, 503, is_head, retry ? "Retry-After: 1\r\n" : NULL, "%s", err);
             return;
         }
         respond(c, 200, "application/json", (const uint8_t *)m, ml, is_head, "Cache-Control: no-store\r\n");

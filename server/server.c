@@ -504,17 +504,12 @@ int srv_run(const srv_config *cfg, char *err, size_t errlen)
     if (cfg->http && cfg->no_render_assets) srv_log("render assets off (--render-assets off); viewers get server frames only");
     if (cfg->http && !cfg->no_render_assets) {
         /* The render assets the page draws the face from (docs/WEB.md
-         * "Assets"). Without them the viewer shows server frames. */
+         * "Assets"), made by a job: the listeners are up and answering
+         * while it runs (a manifest asked meanwhile gets a 503 with
+         * Retry-After). Without them the viewer shows server frames. */
         srv->web.tokens = srv->have_tokens ? &srv->tokens : NULL;
         srv->web.subjects = &srv->reg;
-        char aerr[512];
-        if (srv_assets_init(&srv->web.assets, aerr, sizeof aerr) == 0) {
-            srv->web.assets_on = 1;
-            srv_log("render assets: %d files for the viewer's own renderer", srv->web.assets.n);
-        } else {
-            srv_assets_free(&srv->web.assets);
-            srv_log("render assets unavailable (%s); viewers get server frames only", aerr);
-        }
+        srv_assets_start(&srv->web.assets, &srv->jobs);
     }
     if (cfg->http && (rc = srv_web_start(&srv->web, cfg->http, cfg->web_root, cfg->http_port_file, srv->have_tokens,
                                          on_connection, d, err, errlen)) < 0)

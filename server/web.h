@@ -43,21 +43,38 @@ typedef struct srv_asset_subject {
     uint64_t used;
     srv_asset asset;
 } srv_asset_subject;
+/* Where the static set stands: made by a job after the listeners are up
+ * (the mesh export takes most of a second, seconds under a sanitizer, and
+ * the loop never waits for it). */
+enum { SRV_ASSETS_OFF, SRV_ASSETS_PREPARING, SRV_ASSETS_READY, SRV_ASSETS_FAILED };
+struct srv_jobs;
 typedef struct srv_assets {
     srv_asset items[SRV_ASSETS_MAX];
     int n, nstatic;
+    int state;       /* SRV_ASSETS_* */
+    char why[256];   /* SRV_ASSETS_FAILED: the reason */
     srv_asset_subject subj[SRV_ASSET_SUBJECTS];
+    /* Subjects whose asset a job is making (a reference held by each). */
+    srv_subject *building[SRV_ASSET_SUBJECTS];
+    int nbuilding;
     uint64_t clock;
+    struct srv_jobs *jobs;
 } srv_assets;
-/* The static set: the shader files, face.bin (rnd_renderer_export_mesh),
- * lut.bin and the mesh's glTF files. At start-up (reads files). */
-int srv_assets_init(srv_assets *as, char *err, size_t errlen);
+/* Queues the job that makes the static set (the shader files, face.bin
+ * from rnd_renderer_export_mesh, shapes.bin, lut.bin and the mesh's glTF
+ * files) on js's CPU lane; until it is done the state is PREPARING and
+ * requests are answered 503 with Retry-After. Loop thread. */
+void srv_assets_start(srv_assets *as, struct srv_jobs *js);
+/* Frees what is made; the job queue must have stopped first (its
+ * callbacks hold the subjects' references until they run). */
 void srv_assets_free(srv_assets *as);
 /* The asset at that exact path (static or a cached subject's), or NULL. */
 const srv_asset *srv_assets_find(srv_assets *as, const char *path, size_t len);
 /* The manifest JSON (malloc'd) naming the current URLs, ss's subject.bin
- * among them (made now unless cached; ss may be NULL). NULL: err says why. */
-char *srv_assets_manifest(srv_assets *as, srv_subject *ss, size_t *len, char *err, size_t errlen);
+ * among them (ss may be NULL). NULL with *retry set: not ready yet (the
+ * static set is being made, or ss's asset: a job is queued for it on the
+ * first ask, and its result cached); NULL with *retry 0: err says why. */
+char *srv_assets_manifest(srv_assets *as, srv_subject *ss, size_t *len, int *retry, char *err, size_t errlen);
 
 /* The web client's files, read once at start-up (the loop never touches
  * the disk): only these exact paths are ever served. */
@@ -102,8 +119,7 @@ typedef struct srv_web {
     /* The render assets, with the token table and the subject registry
      * they are checked and made against (set by the server before
      * srv_web_start; tokens NULL: no tokens file, loopback only). */
-    srv_assets assets;
-    int assets_on;
+    srv_assets assets; /* assets.state OFF: --render-assets off, or no --http */
     const srv_tokens *tokens;
     srv_subjects *subjects;
 } srv_web;

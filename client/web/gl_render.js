@@ -117,8 +117,16 @@ function halves(u16) {
 // Everything the renderer needs, fetched (the browser's cache keeps the
 // hashed URLs) and verified.
 export async function loadAssets(base, token, subject, stats = { assetBytes: 0 }) {
-  const r = await fetch(new URL(`assets/manifest.json?subject=${encodeURIComponent(subject)}`, base),
-    { headers: token ? { Authorization: `Bearer ${token}` } : {}, cache: 'no-store' });
+  // blushd makes the assets off its loop, after it starts listening and a
+  // subject's the first time it is asked for: until then the manifest is a
+  // 503 with Retry-After, asked again here every 200 ms for up to 60 s.
+  let r;
+  for (let tries = 0; ; tries++) {
+    r = await fetch(new URL(`assets/manifest.json?subject=${encodeURIComponent(subject)}`, base),
+      { headers: token ? { Authorization: `Bearer ${token}` } : {}, cache: 'no-store' });
+    if (r.status !== 503 || !r.headers.get('Retry-After') || tries >= 300) break;
+    await new Promise((res) => setTimeout(res, 200));
+  }
   if (r.status === 401) throw new AssetError('assets: 401, the token is not accepted');
   if (!r.ok) throw new AssetError(`assets: manifest HTTP ${r.status}`);
   const man = await r.json();

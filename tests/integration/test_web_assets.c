@@ -3,7 +3,9 @@
  * manifest's URLs carrying the SHA-1 of their bytes, cache headers and
  * 304, the shader files byte for byte as the renderer embeds them, the
  * containers' framing, the subject's f16 maps against the subject file,
- * and a replaced subject (file rewritten, SIGHUP) getting a new URL. */
+ * a replaced subject (file rewritten, SIGHUP) getting a new URL, and the
+ * assets made off the loop: a 503 with Retry-After while they are made,
+ * /healthz answered while a large subject's asset is being made. */
 #include <errno.h>
 #include <fcntl.h>
 #include <math.h>
@@ -27,53 +29,61 @@
 typedef struct server {
     test_blushd d;
     pid_t pid; /* d.pid, for the SIGHUP case */
-    int http;
+    int http, metrics;
+    int ports[2];
     char subj[700];
 } server;
 
-static void make_subject(const char *dir, float level)
+static void make_subject_sized(const char *dir, const char *name, float level, int size)
 {
     rig_error err;
     rig_map neutral, t1;
-    ASSERT_OK(rig_map_alloc(&neutral, 32, 32, &err));
-    ASSERT_OK(rig_map_alloc(&t1, 32, 32, &err));
-    for (int i = 0; i < 32 * 32; i++) {
+    ASSERT_OK(rig_map_alloc(&neutral, size, size, &err));
+    ASSERT_OK(rig_map_alloc(&t1, size, size, &err));
+    for (int i = 0; i < size * size; i++) {
         neutral.data[i] = level + 0.02f * (float)(i % 7) / 7.0f;
-        t1.data[i] = neutral.data[i] + 0.05f * (float)((i / 32) % 5) / 5.0f;
+        t1.data[i] = neutral.data[i] + 0.05f * (float)((i / size) % 5) / 5.0f;
     }
     rig_target tg[1] = { { "anger", &t1 } };
     rig_build_params p = { 0 };
-    p.name = "ann";
-    p.basis_width = 16;
-    p.basis_height = 16;
+    p.name = name;
+    p.basis_width = size / 2;
+    p.basis_height = size / 2;
     rig_subject *s = NULL;
     if (rig_subject_build(&neutral, NULL, tg, 1, &p, NULL, &s, &err) < 0) test_fail_at(__FILE__, __LINE__, "build: %s", err.msg);
     char path[800];
-    snprintf(path, sizeof path, "%s/ann.exr", dir);
+    snprintf(path, sizeof path, "%s/%s.exr", dir, name);
     if (rig_subject_write(path, s, &err) < 0) test_fail_at(__FILE__, __LINE__, "write: %s", err.msg);
     rig_subject_free(s);
     rig_map_free(&neutral);
     rig_map_free(&t1);
 }
 
-static void start(server *sv)
+static void make_subject(const char *dir, float level) { make_subject_sized(dir, "ann", level, 32); }
+
+static void start(server *sv, int big)
 {
     memset(sv, 0, sizeof *sv);
     const char *t = test_tmpdir();
-    char tokens[700], hpf[700];
+    char tokens[700], hpf[700], mpf[700];
     snprintf(sv->subj, sizeof sv->subj, "%s/subjects", t);
     mkdir(sv->subj, 0755);
     make_subject(sv->subj, 0.05f);
+    if (big) make_subject_sized(sv->subj, "big", 0.05f, big);
     snprintf(tokens, sizeof tokens, "%s/tokens", t);
     FILE *f = fopen(tokens, "w");
     ASSERT(f);
     fputs("viewer " VIEW_TOKEN " actor\n", f);
     fclose(f);
     snprintf(hpf, sizeof hpf, "%s/http-port", t);
+    snprintf(mpf, sizeof mpf, "%s/metrics-port", t);
     const char *args[] = { "--subjects", sv->subj, "--tokens", tokens, "--listen", "127.0.0.1:0", "--http",
-                           "127.0.0.1:0", "--http-port-file", hpf, "--threads", "1", NULL };
-    const char *more[] = { hpf, NULL };
-    test_blushd_start(&sv->d, &(test_blushd_spec){ .args = args, .more_port_files = more, .more_ports = &sv->http });
+                           "127.0.0.1:0", "--http-port-file", hpf, "--metrics", "127.0.0.1:0",
+                           "--metrics-port-file", mpf, "--threads", "1", NULL };
+    const char *more[] = { hpf, mpf, NULL };
+    test_blushd_start(&sv->d, &(test_blushd_spec){ .args = args, .more_port_files = more, .more_ports = sv->ports });
+    sv->http = sv->ports[0];
+    sv->metrics = sv->ports[1];
     sv->pid = sv->d.pid;
 }
 
@@ -124,6 +134,26 @@ static char *get(int port, const char *path, const char *token, size_t *len)
 }
 
 static const char *body_of(const char *r) { const char *b = strstr(r, "\r\n\r\n"); ASSERT(b); return b + 4; }
+
+/* The manifest once it is there: the assets are made by jobs, and until
+ * then the answer is a 503 with Retry-After (asked again every 20 ms, as
+ * long as a sanitizer may need; counted in *waits). */
+static char *manifest(int port, const char *subject, int *waits)
+{
+    char path[256];
+    snprintf(path, sizeof path, "/assets/manifest.json?subject=%s", subject);
+    for (int i = 0; i < 3000; i++) {
+        char *r = get(port, path, VIEW_TOKEN, NULL);
+        if (strncmp(r, "HTTP/1.1 503 ", 13)) return r;
+        ASSERT_STR_CONTAINS(r, "Retry-After: 1\r\n");
+        ASSERT_STR_CONTAINS(r, "being prepared");
+        free(r);
+        if (waits) (*waits)++;
+        usleep(20000);
+    }
+    test_fail_at(__FILE__, __LINE__, "the manifest of %s stayed 503 for 60 s", subject);
+    return NULL;
+}
 
 /* The URL of a manifest entry ("name":{"url":"..."), copied into out. */
 static void url_of(const char *manifest, const char *name, char *out, size_t cap)
@@ -187,7 +217,7 @@ static size_t array_at(const char *b, size_t n, const char *name, size_t *count)
 static void test_assets(void)
 {
     server sv;
-    start(&sv);
+    start(&sv, 0);
     size_t n;
     /* Tokens: none, a wrong one, a wrong scheme: 401 naming the scheme. */
     char *r = get(sv.http, "/assets/manifest.json?subject=ann", NULL, NULL);
@@ -202,7 +232,7 @@ static void test_assets(void)
     ASSERT_STR_CONTAINS(r, "HTTP/1.1 401 ");
     free(r);
     /* The manifest. */
-    char *m = get(sv.http, "/assets/manifest.json?subject=ann", VIEW_TOKEN, NULL);
+    char *m = manifest(sv.http, "ann", NULL);
     ASSERT_STR_CONTAINS(m, "HTTP/1.1 200 OK\r\n");
     ASSERT_STR_CONTAINS(m, "Cache-Control: no-store\r\n");
     ASSERT_STR_CONTAINS(m, "\"name\":\"ann\"");
@@ -312,7 +342,7 @@ static void test_assets(void)
     char surl2[256] = "";
     for (int i = 0; i < 500; i++) {
         usleep(20000);
-        char *m2 = get(sv.http, "/assets/manifest.json?subject=ann", VIEW_TOKEN, NULL);
+        char *m2 = manifest(sv.http, "ann", NULL);
         const char *p = strstr(m2, "\"url\":\"");
         ASSERT(p);
         p += 7;
@@ -330,8 +360,89 @@ static void test_assets(void)
     stop(&sv);
 }
 
+/* The assets are made off the loop. Right after start the static set is
+ * still being made (~0.8 s in Release): the manifest is a 503 with
+ * Retry-After while /healthz answers. Then a 2048² subject, whose f16
+ * asset takes a job a while (40 MB converted and hashed): its first
+ * manifest is a 503 (a job was queued, nothing made on the loop), and
+ * /healthz is answered while the manifest still says 503; then its asset
+ * is served, hashed and framed as the small one's. */
+static void test_off_the_loop(void)
+{
+    server sv;
+    start(&sv, 2048);
+    int waits = 0;
+    double t0 = test_now_ms();
+    char *r = get(sv.http, "/assets/manifest.json", VIEW_TOKEN, NULL);
+    int early = !strncmp(r, "HTTP/1.1 503 ", 13);
+    if (early) {
+        ASSERT_STR_CONTAINS(r, "Retry-After: 1\r\n");
+        char *h = get(sv.metrics, "/healthz", NULL, NULL);
+        ASSERT_STR_CONTAINS(h, "HTTP/1.1 200 ");
+        free(h);
+    }
+    free(r);
+    r = manifest(sv.http, "ann", &waits);
+    ASSERT_STR_CONTAINS(r, "HTTP/1.1 200 OK\r\n");
+    free(r);
+    printf("static set ready %.0f ms after the port file (%d answers 503 before; first ask %s)\n",
+           test_now_ms() - t0, waits, early ? "503" : "200");
+    /* The large subject. */
+    r = get(sv.http, "/assets/manifest.json?subject=big", VIEW_TOKEN, NULL);
+    ASSERT_STR_CONTAINS(r, "HTTP/1.1 503 ");
+    ASSERT_STR_CONTAINS(r, "Retry-After: 1\r\n");
+    ASSERT_STR_CONTAINS(r, "subject big's render asset is being prepared");
+    free(r);
+    int healthz_during = 0, polls = 0;
+    double worst = 0;
+    for (;;) {
+        double a = test_now_ms();
+        char *h = get(sv.metrics, "/healthz", NULL, NULL);
+        double took = test_now_ms() - a;
+        ASSERT_STR_CONTAINS(h, "HTTP/1.1 200 ");
+        free(h);
+        r = get(sv.http, "/assets/manifest.json?subject=big", VIEW_TOKEN, NULL);
+        polls++;
+        if (strncmp(r, "HTTP/1.1 503 ", 13)) break;
+        healthz_during++;
+        if (took > worst) worst = took;
+        free(r);
+        if (polls > 6000) test_fail_at(__FILE__, __LINE__, "big's asset not made in 60 s");
+        usleep(10000);
+    }
+    printf("big's asset: /healthz answered %d times while it was being made (slowest %.1f ms)\n", healthz_during,
+           worst);
+    ASSERT(healthz_during >= 1);
+    ASSERT_STR_CONTAINS(r, "HTTP/1.1 200 OK\r\n");
+    const char *p = strstr(r, "\"subject\":{\"name\":\"big\",\"url\":\"");
+    ASSERT(p);
+    p += strlen("\"subject\":{\"name\":\"big\",\"url\":\"");
+    char surl[256];
+    snprintf(surl, sizeof surl, "%.*s", (int)(strchr(p, '"') - p), p);
+    free(r);
+    size_t n;
+    r = get(sv.http, surl, VIEW_TOKEN, &n);
+    ASSERT_STR_CONTAINS(r, "HTTP/1.1 200 OK\r\n");
+    const char *b = body_of(r);
+    size_t bl = n - (size_t)(b - r), cnt;
+    check_hash(surl, b, bl);
+    size_t at = array_at(b, bl, "hn", &cnt);
+    ASSERT_EQ_INT(cnt, 2048 * 2048);
+    at = array_at(b, bl, "ds_anger", &cnt);
+    ASSERT_EQ_INT(cnt, 1024 * 1024);
+    ASSERT(at + 2 * cnt <= bl);
+    free(r);
+    /* Cached: the next manifest names it at once, with the same URL. */
+    r = get(sv.http, "/assets/manifest.json?subject=big", VIEW_TOKEN, NULL);
+    ASSERT_STR_CONTAINS(r, "HTTP/1.1 200 OK\r\n");
+    ASSERT_STR_CONTAINS(r, surl);
+    free(r);
+    stop(&sv);
+}
+
 static const test_case cases[] = {
     TEST(test_assets),
+    TEST(test_off_the_loop),
     { 0 },
 };
 

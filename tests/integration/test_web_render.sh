@@ -55,7 +55,8 @@ for _ in $(seq 1 600); do
     sleep 0.05
 done
 [ -s "$W/http-port" ] || fail "blushd did not write its --http port"
-grep -q "render assets:" "$W/blushd.log" || fail "blushd has no render assets"
+# The render assets are made by a job after blushd listens: the page's
+# first manifest may well be a 503 with Retry-After, which it retries.
 mkdir -p "$ART/client-render"
 node --test "$SRC/tests/web/png_de.test.mjs" || fail "png_de.test.mjs"
 BLUSH_VIEWER_URL="http://127.0.0.1:$(cat "$W/http-port")/" BLUSH_OPERATOR_TOKEN=$OP BLUSH_VIEWER_TOKEN=$VI \
@@ -65,6 +66,7 @@ BLUSH_VIEWER_URL="http://127.0.0.1:$(cat "$W/http-port")/" BLUSH_OPERATOR_TOKEN=
 for f in neutral anger fear; do
     [ -s "$ART/client-render/$f-page.png" ] && [ -s "$ART/client-render/$f-de.png" ] || fail "no $f pair"
 done
+grep -q "render assets: .* off the loop" "$W/blushd.log" || fail "blushd has no render assets"
 if grep -q -- "$OP" "$W/blushd.log"; then fail "the operator token is in the log"; fi
 kill -TERM "$SERVER"
 wait "$SERVER" || fail "blushd did not stop cleanly"
