@@ -337,8 +337,12 @@ async function openSubject(restoring) {
   CR.opened(S.token, S.subject);
   let render = null, params;
   if (CR.serverFrames()) try {
+    // Compare mode: quality 97, which blushd encodes without chroma
+    // subsampling (4:4:4 from 95 up), so the heat map shows the renderers'
+    // difference rather than the JPEG's smear of the background into the
+    // silhouette.
     params = { handle: o.handle, content: W.CONTENT.RENDER, encoding: W.ENC.JPEG, width: rw, height: rh,
-      maxFps: MAX_FPS, quality: 85 };
+      maxFps: MAX_FPS, quality: CR.mode() === 'compare' ? 97 : 85 };
     render = await request((id) => W.subscribe(id, params));
     S.renderLabel = 'rendered frame';
   } catch (e) {

@@ -188,6 +188,13 @@ let nFrames = 0, tFps = performance.now(), frameMsSum = 0;
 
 function frame() {
   requestAnimationFrame(frame);
+  // Compare: the heat map again whenever the server's frame changed too
+  // (it may come after the page drew the same state).
+  // A server frame of another size (its stream subscribed again at the
+  // canvas's new size) is drawn again at that size first.
+  const sf = window.blushViewer ? window.blushViewer.stats.frames.render : 0;
+  if (R.mode === 'compare' && R.gl && R.state && ($('render').width !== R.canvas.width || $('render').height !== R.canvas.height)) R.dirty = true;
+  if (R.mode === 'compare' && R.gl && stats.draws && !R.dirty && sf !== R.heatFrames) { R.heatFrames = sf; heat(); }
   if (R.mode === 'server' || !R.gl || !R.state || !R.dirty) return;
   if (R.mode === 'compare') { R.canvas.width = $('render').width; R.canvas.height = $('render').height; }
   const view = R.mode === 'compare' ? {} : { ...R.view };
@@ -196,11 +203,14 @@ function frame() {
   R.dirty = false;
   stats.draws++;
   stats.drawnSeq = R.stateSeq;
+  stats.drawnWeights = Object.fromEntries(R.state.weights || []);
   nFrames++;
   frameMsSum += R.gl.stats.frameMs;
   const now = performance.now();
   if (stats.firstPaintMs === null) stats.firstPaintMs = now; // since navigation start (performance.now's origin)
   if (R.stateArrival !== undefined) {
+    // The page's own share: from the state's handling here to its draw.
+    stats.drawLagMs = now - R.stateArrival;
     const age = now - (R.stateT + offset);
     stats.stateAgeMs = age;
     ages.push(age);
@@ -249,7 +259,9 @@ function heat() {
   }
   hc.putImageData(out, 0, 0);
   all.sort((p, q) => p - q);
-  stats.compare = n ? { pixels: n, mean: sum / n, p95: all[Math.floor(0.95 * n)] } : null;
+  // The states compared: the page's drawn one and the server frame's.
+  const serverSeq = window.blushViewer ? window.blushViewer.stats.lastSeq.render : -1;
+  stats.compare = n ? { pixels: n, mean: sum / n, p50: all[Math.floor(0.5 * n)], p95: all[Math.floor(0.95 * n)], pageSeq: stats.drawnSeq, serverSeq } : null;
   if (stats.compare) $('render-note').textContent = `ΔE2000 over ${n} face pixels: mean ${stats.compare.mean.toFixed(2)}, p95 ${stats.compare.p95.toFixed(2)} (the JPEG's own loss included)`;
 }
 

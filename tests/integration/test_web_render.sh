@@ -47,7 +47,8 @@ OP=op-$RANDOM$RANDOM
 VI=view-$RANDOM$RANDOM
 printf 'operator %s director\nviewer %s actor\n' "$OP" "$VI" >"$W/tokens"
 "$BIN/blushd" --subjects "$W/subjects" --tokens "$W/tokens" --listen 127.0.0.1:0 \
-    --http 127.0.0.1:0 --http-port-file "$W/http-port" --web-root "$SRC/client/web" --threads 2 2>"$W/blushd.log" &
+    --http 127.0.0.1:0 --http-port-file "$W/http-port" --web-root "$SRC/client/web" \
+    --livelink 127.0.0.1:0 --livelink-rig face/live --livelink-port-file "$W/udp-port" --threads 2 2>"$W/blushd.log" &
 SERVER=$!
 for _ in $(seq 1 600); do
     [ -s "$W/http-port" ] && break
@@ -55,13 +56,17 @@ for _ in $(seq 1 600); do
     sleep 0.05
 done
 [ -s "$W/http-port" ] || fail "blushd did not write its --http port"
+for _ in $(seq 1 100); do [ -s "$W/udp-port" ] && break; sleep 0.05; done
+[ -s "$W/udp-port" ] || fail "blushd did not write its --livelink port"
 # The render assets are made by a job after blushd listens: the page's
 # first manifest may well be a 503 with Retry-After, which it retries.
 mkdir -p "$ART/client-render"
 node --test "$SRC/tests/web/png_de.test.mjs" || fail "png_de.test.mjs"
 BLUSH_VIEWER_URL="http://127.0.0.1:$(cat "$W/http-port")/" BLUSH_OPERATOR_TOKEN=$OP BLUSH_VIEWER_TOKEN=$VI \
     BLUSH_REF_DIR="$W/ref" BLUSH_SUBJECTS="$W/subjects" BLUSH_SUBJECT2="$W/synth2/subject.exr" BLUSH_SERVER_PID=$SERVER \
-    BLUSH_ARTIFACT_DIR="$ART/client-render" CHROMIUM=$CHROMIUM \
+    BLUSH_ARTIFACT_DIR="$ART/client-render" CHROMIUM=$CHROMIUM BLUSH_CLIENT="$BIN/blush-client" \
+    BLUSH_LIVELINK="127.0.0.1:$(cat "$W/udp-port")" \
+    BLUSH_RECORDING="$SRC/tests/data/livelink/debug-mouthsmileleft.gesichter" \
     timeout 600 node --test --test-concurrency=1 "$SRC/tests/web/gl_render.test.mjs" || fail "gl_render.test.mjs"
 for f in neutral anger fear; do
     [ -s "$ART/client-render/$f-page.png" ] && [ -s "$ART/client-render/$f-de.png" ] || fail "no $f pair"
