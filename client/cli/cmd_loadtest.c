@@ -568,7 +568,14 @@ static void on_state(blush_client *c, const blush_client_state_msg *s, void *use
     lt *t = v->t;
     uint64_t now = s->t_recv;
     reconnected(v, now);
-    if (t->phase != 2 || now > t->t_win1) return;
+    /* The operators' final state counts for a state viewer as its frame
+     * does for a frame viewer (without this every one was "missing"). */
+    if (t->phase == PH_SETTLE) {
+        const inst *in = &t->insts[v->inst];
+        if (in->has_final && s->state_seq == in->final_seq) v->got_final = 1;
+        return;
+    }
+    if (t->phase != PH_WINDOW || now > t->t_win1) return;
     v->frames_win++;
     if (s->t_recv_server) push(&t->lat_e2e, ((double)s->t_recv_server - (double)s->t_state) / 1e6);
     inst *in = &t->insts[v->inst];
