@@ -82,6 +82,9 @@ function layout() {
   const box = document.querySelector('.current');
   box.style.display = R.mode === 'compare' ? 'grid' : '';
   box.style.gridTemplateColumns = R.mode === 'compare' ? 'repeat(3, 1fr)' : '';
+  // The three pictures take the whole width of the views (the map below),
+  // as side by side does, so that each is large enough to compare.
+  $('views').classList.toggle('compare', R.mode === 'compare');
   for (const c of [R.canvas, R.heat]) { c.style.width = '100%'; c.style.height = 'auto'; }
   $('reset-view').hidden = R.mode !== 'client';
   // The page's own frame rate and state age mean nothing while it draws

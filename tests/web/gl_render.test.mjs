@@ -126,13 +126,14 @@ test('compare mode: the page beside the server frame, and their ΔE2000 heat map
   assert.ok(c.heat && c.heat.shown, 'the heat map is shown');
   assert.ok(c.heat.lit > 1000, 'the heat map has the face in it');
   assert.ok(c.pixels > 10000, `the face covers ${c.pixels} pixels`);
-  // The server's side is a JPEG at the small size the compare layout
-  // gives it: its 4:2:0 chroma smears the background into the silhouette
-  // (the bright ring of the map) and its blocks show inside, so the mean
-  // carries the JPEG's loss; most pixels agree closely (the median). Two
-  // different states (anger against neutral) differ by a mean of ~5.6.
+  // The server's side is a JPEG (quality 97, no chroma subsampling), so
+  // the mean carries its loss as well as the silhouette's few pixels; the
+  // page's own budget against blush render's PNG (mean 1.5) holds all the
+  // same. Two different states (anger against neutral) differ by a mean
+  // of ~5.6.
   assert.ok(c.p50 <= 1, `median ΔE2000 ${c.p50.toFixed(3)} <= 1`);
-  assert.ok(c.mean <= 3, `mean ΔE2000 ${c.mean.toFixed(3)} <= 3 (the JPEG's loss included)`);
+  assert.ok(c.mean <= 1.5, `mean ΔE2000 ${c.mean.toFixed(3)} <= 1.5 (the JPEG's loss included)`);
+  assert.ok(c.heat.w >= 400, `each picture ${c.heat.w} px wide: the three take the whole width of the views`);
   assert.match(c.note, /ΔE2000 over \d+ face pixels: mean/);
   await ctx.close();
 });
