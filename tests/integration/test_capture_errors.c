@@ -334,7 +334,8 @@ static void test_portrait_balance(void)
     static char out[65536], lib[65536];
     char src[700];
     test_source_path("data/portraits/biden_face.jpg", src, sizeof src);
-    ASSERT_EQ_INT(blush(out, sizeof out, "capture '%s' --out '%s' --size 64 --json --quiet", src, tmp("g.exr")), 0);
+    ASSERT_EQ_INT(blush(out, sizeof out, "capture '%s' --out '%s' --size 64 --json --quiet --balance gamut", src, tmp("g.exr")),
+                  0);
     ASSERT_EQ_INT(blush(lib, sizeof lib, "capture '%s' --out '%s' --size 64 --json --quiet --balance library", src,
                         tmp("l.exr")),
                   0);

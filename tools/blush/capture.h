@@ -21,7 +21,7 @@
 extern const char *const cap_region_names[CAP_NREGIONS];
 
 enum { CAP_UNMIX_AUTO = 0, CAP_UNMIX_LUMINANCE = 1, CAP_UNMIX_CHROMATICITY = 2 };
-enum { CAP_BALANCE_GAMUT = 0, CAP_BALANCE_LIBRARY = 1 };
+enum { CAP_BALANCE_LIBRARY = 0, CAP_BALANCE_GAMUT = 1 };
 typedef struct cap_opts {
     int size;                 /* tile side; 0: CAP_DEFAULT_SIZE */
     const char *landmarks[CAP_MAX_PHOTOS]; /* per photo, or NULL: detect */
@@ -33,7 +33,7 @@ typedef struct cap_opts {
     int fixed_colour;         /* use gains and exposure below (video after frame 0) */
     double gains[3], exposure;
     const double *track_box;  /* first photo: landmarks in this box (fd_track), no detector (video) */
-    int balance;              /* CAP_BALANCE_*: white balance by gamut (default) or the library's */
+    int balance;              /* CAP_BALANCE_*: the library's white balance (default) or by gamut */
     int quiet;
 } cap_opts;
 
