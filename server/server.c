@@ -405,15 +405,27 @@ static void on_signal(uv_signal_t *s, int signum)
 /* ------------------------------------------------------------------ */
 /* Entry point                                                         */
 
-/* Without --tokens only loopback is allowed, for --http as for --listen
- * (the listeners themselves check again; this only moves the refusal
- * first). A bad address is left to the listener's own message. */
+/* Without --tokens only loopback is allowed, for --http as for --listen,
+ * and every address must parse (the listeners themselves check again;
+ * this only moves the refusal before any "listening" line). */
 static int check_addresses(const srv_server *srv, char *err, size_t errlen)
 {
-    if (srv->have_tokens) return 0;
     const char *l = srv->cfg.listen ? srv->cfg.listen : "127.0.0.1:7421";
     struct sockaddr_storage ss;
     int loop = 1;
+    const struct { const char *opt, *addr, *or_else; } addrs[] = {
+        { "--listen", strncmp(l, "unix:", 5) ? l : NULL, " or unix:PATH" },
+        { "--http", srv->cfg.http, "" },
+        { "--metrics", srv->cfg.metrics, "" },
+    };
+    for (size_t i = 0; i < sizeof addrs / sizeof addrs[0]; i++)
+        if (addrs[i].addr && srv_parse_hostport(addrs[i].addr, &ss, &loop) < 0) {
+            snprintf(err, errlen, "%s %s: expected HOST:PORT (IPv4, [IPv6] or localhost)%s", addrs[i].opt,
+                     addrs[i].addr, addrs[i].or_else);
+            return SRV_EUSAGE;
+        }
+    if (srv->have_tokens) return 0;
+    loop = 1;
     if (strncmp(l, "unix:", 5) && srv_parse_hostport(l, &ss, &loop) == 0 && !loop) {
         snprintf(err, errlen, "--listen %s: without --tokens the server listens on loopback only", l);
         return SRV_EUSAGE;

@@ -1164,7 +1164,9 @@ H(s_bad_limit_values)
 }
 H(s_bad_metrics_address)
 {
-    EXPECT_BLUSHD_EXIT(2, NULL, "--metrics nowhere");
+    /* Refused before the protocol listener says "listening". */
+    EXPECT_BLUSHD_REFUSED("--metrics nowhere: expected HOST:PORT", "--metrics nowhere");
+    EXPECT_BLUSHD_REFUSED("--http nowhere: expected HOST:PORT", "--http nowhere");
     (void)sv;
 }
 
