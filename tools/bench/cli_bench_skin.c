@@ -306,17 +306,20 @@ static int meas_load(const char *path, meas_set *m, char *err, size_t errlen)
     return rc;
 }
 
-/* ITA° groups of issue 11: light > 41°, intermediate/tan 10-41°, brown/dark < 10°. */
-#define NGROUPS 3
-static const char *const GROUP_NAMES[NGROUPS + 1] = { "light (ITA>41)", "interm/tan (10-41)", "brown/dark (<10)",
-                                                      "all" };
-static int group_of(double ita) { return ita > 41 ? 0 : ita >= 10 ? 1 : 2; }
+/* Tone groups by ITA° with the usual bounds (Chardon et al. 1991, Del Bino
+ * et al. 2006): light > 41° (very light included), intermediate 28-41°, tan
+ * 10-28°, brown -30-10°, dark < -30°. */
+#define NGROUPS 5
+static const char *const GROUP_NAMES[NGROUPS + 1] = { "light (>41)", "intermediate (28-41)", "tan (10-28)",
+                                                      "brown (-30-10)", "dark (<-30)", "all" };
+static int group_of(double ita) { return ita > 41 ? 0 : ita >= 28 ? 1 : ita >= 10 ? 2 : ita >= -30 ? 3 : 4; }
 
 typedef struct fit_job {
     const skin_table *t;
     const meas_set *m;
     skin_fit_opts o;
     skin_fit_result *res;
+    const unsigned char *sel; /* fit only spectra with sel[i] (NULL: all) */
     int failed;
 } fit_job;
 
@@ -324,6 +327,7 @@ static void fit_chunk(void *ctx, int begin, int end)
 {
     fit_job *j = ctx;
     for (int i = begin; i < end; i++) {
+        if (j->sel && !j->sel[i]) continue;
         const meas_spectrum *s = &j->m->s[i];
         if (skin_fit(j->t, s->lambda, s->refl, s->n, &j->o, &j->res[i], NULL) < 0) j->failed = 1;
     }
@@ -339,10 +343,29 @@ static double pct(double *v, int n, double q)
     return v[i] + (x - i) * (v[i + 1] - v[i]);
 }
 
-static void print_fit_table(const char *title, const meas_set *m, const skin_fit_result *r, int show_betam)
+/* Median, p90 and max ΔE2000 of the selected spectra of group g (NGROUPS:
+ * all); returns the count. */
+static int group_stats(const meas_set *m, const skin_fit_result *r, const unsigned char *sel, int g, double *md,
+                       double *p90, double *mx)
+{
+    double *de = malloc(sizeof(double) * (size_t)(m->n ? m->n : 1));
+    int n = 0;
+    *md = *p90 = *mx = NAN;
+    if (!de) return 0;
+    for (int i = 0; i < m->n; i++)
+        if ((!sel || sel[i]) && (g == NGROUPS || m->s[i].group == g)) de[n++] = r[i].de2000;
+    *md = pct(de, n, 0.5);
+    *p90 = pct(de, n, 0.9);
+    *mx = n ? de[n - 1] : NAN;
+    free(de);
+    return n;
+}
+
+static void print_fit_table(const char *title, const meas_set *m, const skin_fit_result *r, int show_betam,
+                            const unsigned char *sel)
 {
     printf("   %s\n", title);
-    printf("   %-19s %4s | %6s %6s %6s | %8s | %-15s %-15s%s\n", "group", "n", "med ΔE", "p90", "max",
+    printf("   %-21s %4s | %6s %6s %6s | %8s | %-15s %-15s%s\n", "group (ITA°)", "n", "med ΔE", "p90", "max",
            "med RMS", "Cm range", "Chd range", show_betam ? " βm range" : "");
     double *de = malloc(sizeof(double) * (size_t)m->n), *rms = malloc(sizeof(double) * (size_t)m->n);
     if (!de || !rms) {
@@ -350,10 +373,12 @@ static void print_fit_table(const char *title, const meas_set *m, const skin_fit
         free(rms);
         return;
     }
+    int nsel = 0;
     for (int g = 0; g <= NGROUPS; g++) {
         int n = 0;
         double cm0 = INFINITY, cm1 = -INFINITY, ch0 = INFINITY, ch1 = -INFINITY, b0 = INFINITY, b1 = -INFINITY;
         for (int i = 0; i < m->n; i++) {
+            if (sel && !sel[i]) continue;
             if (g < NGROUPS && m->s[i].group != g) continue;
             de[n] = r[i].de2000;
             rms[n] = r[i].rms;
@@ -362,61 +387,309 @@ static void print_fit_table(const char *title, const meas_set *m, const skin_fit
             ch0 = fmin(ch0, r[i].p.chd); ch1 = fmax(ch1, r[i].p.chd);
             b0 = fmin(b0, r[i].p.betam); b1 = fmax(b1, r[i].p.betam);
         }
+        if (g == NGROUPS) nsel = n;
         if (!n) {
-            printf("   %-19s %4d |\n", GROUP_NAMES[g], 0);
+            printf("   %-21s %4d |\n", GROUP_NAMES[g], 0);
             continue;
         }
         double mr = pct(rms, n, 0.5);
         double md = pct(de, n, 0.5), p90 = pct(de, n, 0.9), mx = de[n - 1];
-        printf("   %-19s %4d | %6.2f %6.2f %6.2f | %8.4f | %.4f-%.4f   %.4f-%.4f%s", GROUP_NAMES[g], n, md, p90, mx, mr,
-               cm0, cm1, ch0, ch1, show_betam ? "" : "\n");
+        printf("   %-21s %4d | %6.2f %6.2f %6.2f | %8.4f | %.4f-%.4f   %.4f-%.4f%s", GROUP_NAMES[g], n, md, p90, mx,
+               mr, cm0, cm1, ch0, ch1, show_betam ? "" : "\n");
         if (show_betam) printf("   %.2f-%.2f\n", b0, b1);
     }
-    /* Which way it misses: measured minus model, medians over all. */
+    /* Which way it misses: measured minus model, medians over the selection. */
     double *dl = malloc(sizeof(double) * (size_t)m->n * 4);
-    if (dl) {
-        int within = 0;
+    if (dl && nsel) {
+        int within = 0, n = 0;
         for (int i = 0; i < m->n; i++) {
+            if (sel && !sel[i]) continue;
             const double *a = r[i].lab_measured, *b = r[i].lab_model;
-            dl[i] = a[0] - b[0];
-            dl[m->n + i] = a[1] - b[1];
-            dl[2 * m->n + i] = a[2] - b[2];
-            dl[3 * m->n + i] = hypot(a[1], a[2]) - hypot(b[1], b[2]);
+            dl[n] = a[0] - b[0];
+            dl[nsel + n] = a[1] - b[1];
+            dl[2 * nsel + n] = a[2] - b[2];
+            dl[3 * nsel + n] = hypot(a[1], a[2]) - hypot(b[1], b[2]);
             within += r[i].de2000 <= 1.0;
+            n++;
         }
         printf("   measured − model, medians: ΔL* %+.2f  Δa* %+.2f  Δb* %+.2f  ΔC* %+.2f;  %d of %d within 1 ΔE2000\n",
-               pct(dl, m->n, 0.5), pct(dl + m->n, m->n, 0.5), pct(dl + 2 * m->n, m->n, 0.5),
-               pct(dl + 3 * m->n, m->n, 0.5), within, m->n);
-        free(dl);
+               pct(dl, nsel, 0.5), pct(dl + nsel, nsel, 0.5), pct(dl + 2 * nsel, nsel, 0.5),
+               pct(dl + 3 * nsel, nsel, 0.5), within, nsel);
     }
+    free(dl);
     free(de);
     free(rms);
 }
 
+/* The k largest residuals of the selection, by name, with which way each misses. */
+static void print_worst(const meas_set *m, const skin_fit_result *r, const unsigned char *sel, int k)
+{
+    int *idx = malloc(sizeof(int) * (size_t)(m->n ? m->n : 1));
+    if (!idx) return;
+    int n = 0;
+    for (int i = 0; i < m->n; i++)
+        if (!sel || sel[i]) idx[n++] = i;
+    /* Selection sort of the top k: n is at most a few hundred. */
+    printf("   largest residuals:");
+    for (int a = 0; a < k && a < n; a++) {
+        int b = a;
+        for (int c = a + 1; c < n; c++)
+            if (r[idx[c]].de2000 > r[idx[b]].de2000) b = c;
+        int t = idx[a]; idx[a] = idx[b]; idx[b] = t;
+        const meas_spectrum *s = &m->s[idx[a]];
+        const double *x = r[idx[a]].lab_measured, *y = r[idx[a]].lab_model;
+        printf("%s\n     %-32s ITA %+6.1f  L* %5.1f  ΔE %5.2f  (ΔL* %+.1f Δa* %+.1f Δb* %+.1f)", a ? "" : "",
+               s->name, s->ita, s->lab[0], r[idx[a]].de2000, x[0] - y[0], x[1] - y[1], x[2] - y[2]);
+    }
+    printf("\n");
+    free(idx);
+}
+
+/* The set's fields that --tweak sets and --holdout may tune, with the range
+ * a tuning searches. */
+typedef struct set_field {
+    const char *k;
+    size_t off;
+    double lo, hi;
+} set_field;
+static const set_field FIELDS[] = {
+    { "betam", offsetof(skin_model, betam), 0, 1 },
+    { "che_per_chd", offsetof(skin_model, che_per_chd), 0, 0.3 },
+    { "gamma", offsetof(skin_model, gamma), 0.5, 1 },
+    { "epi_mie", offsetof(skin_model, epi_mie), 1, 12 },
+    { "epi_bmie", offsetof(skin_model, epi_bmie), 0.2, 2.5 },
+    { "epi_ray", offsetof(skin_model, epi_ray), 0, 5 },
+    { "derm_mie", offsetof(skin_model, derm_mie), 1, 12 },
+    { "derm_bmie", offsetof(skin_model, derm_bmie), 0.2, 2.5 },
+    { "derm_ray", offsetof(skin_model, derm_ray), 0, 5 },
+};
+#define NFIELDS ((int)(sizeof FIELDS / sizeof *FIELDS))
+
+static const set_field *field_find(const char *k, size_t len)
+{
+    for (int i = 0; i < NFIELDS; i++)
+        if (strlen(FIELDS[i].k) == len && !strncmp(k, FIELDS[i].k, len)) return &FIELDS[i];
+    return NULL;
+}
+
+static double *field_ptr(skin_model *m, const set_field *f) { return (double *)((char *)m + f->off); }
+
 /* Applies "field=value" to a copy of a set (sensitivity runs). */
 static int apply_tweak(skin_model *m, const char *kv)
 {
-    static const struct { const char *k; size_t off; } F[] = {
-        { "betam", offsetof(skin_model, betam) }, { "che_per_chd", offsetof(skin_model, che_per_chd) },
-        { "gamma", offsetof(skin_model, gamma) }, { "epi_mie", offsetof(skin_model, epi_mie) },
-        { "epi_bmie", offsetof(skin_model, epi_bmie) }, { "epi_ray", offsetof(skin_model, epi_ray) },
-        { "derm_mie", offsetof(skin_model, derm_mie) }, { "derm_bmie", offsetof(skin_model, derm_bmie) },
-        { "derm_ray", offsetof(skin_model, derm_ray) },
-    };
     const char *eq = strchr(kv, '=');
     if (!eq) return -1;
-    for (size_t i = 0; i < sizeof F / sizeof *F; i++)
-        if (strlen(F[i].k) == (size_t)(eq - kv) && !strncmp(kv, F[i].k, (size_t)(eq - kv))) {
-            double v;
-            if (cli_parse_float(eq + 1, 0, 1e6, &v) < 0) return -1;
-            *(double *)((char *)m + F[i].off) = v;
-            return 0;
+    const set_field *f = field_find(kv, (size_t)(eq - kv));
+    double v;
+    if (!f || cli_parse_float(eq + 1, 0, 1e6, &v) < 0) return -1;
+    *field_ptr(m, f) = v;
+    return 0;
+}
+
+/* ---- --holdout: tune on one half of the subjects, report on the other ---- */
+
+/* The fixed split: subjects ranked by ITA° (lightest first, ties by name)
+ * go alternately to half A (even ranks) and half B (odd ranks), so both
+ * halves span every tone. It depends only on the measurements, so every
+ * run, and every set, sees the same halves. */
+static void holdout_split(const meas_set *m, unsigned char *half)
+{
+    for (int i = 0; i < m->n; i++) {
+        int rank = 0;
+        for (int j = 0; j < m->n; j++) {
+            double a = m->s[j].ita, b = m->s[i].ita;
+            if (a > b || (a == b && strcmp(m->s[j].name, m->s[i].name) < 0)) rank++;
         }
-    return -1;
+        half[i] = (unsigned char)(rank & 1);
+    }
+}
+
+typedef struct tune_ctx {
+    const meas_set *m;
+    const unsigned char *sel;
+    double specular;
+    rig_pool *pool;
+    skin_fit_result *res;
+    int evals, builds;
+    /* The last table and the set it was built for: βm and Che/Chd do not
+     * change the table (it spans both), so tuning them reuses it. */
+    skin_table *t;
+    const skin_model *built_for;
+    skin_model built;
+} tune_ctx;
+
+static int table_stale(const tune_ctx *c, const skin_model *sm)
+{
+    if (!c->t || c->built_for != sm) return 1;
+    skin_model a = *sm, b = c->built;
+    a.betam = b.betam = 0;
+    a.che_per_chd = b.che_per_chd = 0;
+    a.name = b.name = NULL;
+    return memcmp(&a, &b, sizeof a) != 0;
+}
+
+/* Fits the selected spectra with set sm by ΔE2000; *mean is their mean
+ * ΔE2000 (the tuning objective: smoother than the median it is judged by). */
+static int fit_selected(tune_ctx *c, const skin_model *sm, double *mean)
+{
+    rig_error err;
+    if (table_stale(c, sm)) {
+        skin_table_free(c->t);
+        c->t = NULL;
+        if (skin_table_build(sm, c->pool, &c->t, &err) < 0) {
+            cli_error("bench skin: %s", err.msg);
+            return -1;
+        }
+        c->built_for = sm;
+        c->built = *sm;
+        c->builds++;
+    }
+    fit_job j = { c->t, c->m, { SKIN_FIT_DE2000, 0, c->specular }, c->res, c->sel, 0 };
+    rig_pool_run(c->pool, c->m->n, 1, fit_chunk, &j);
+    if (j.failed) {
+        cli_error("bench skin: fit failed");
+        return -1;
+    }
+    double s = 0;
+    int n = 0;
+    for (int i = 0; i < c->m->n; i++)
+        if (c->sel[i]) {
+            s += c->res[i].de2000;
+            n++;
+        }
+    *mean = n ? s / n : NAN;
+    c->evals++;
+    return 0;
+}
+
+/* Coordinate descent: golden-section search of each field over its range,
+ * two sweeps. The set is a handful of numbers shared by every subject, so
+ * 50 subjects pin them well. */
+#define TUNE_SWEEPS 2
+#define TUNE_GOLDEN 12
+static int tune_set(tune_ctx *c, skin_model *sm, const set_field *const *tf, int ntf, double *best)
+{
+    if (fit_selected(c, sm, best) < 0) return -1;
+    const double g = 0.5 * (sqrt(5.0) - 1);
+    for (int sw = 0; sw < TUNE_SWEEPS; sw++)
+        for (int q = 0; q < ntf; q++) {
+            double *v = field_ptr(sm, tf[q]), keep = *v, a = tf[q]->lo, b = tf[q]->hi;
+            double x1 = b - g * (b - a), x2 = a + g * (b - a), f1, f2;
+            *v = x1;
+            if (fit_selected(c, sm, &f1) < 0) return -1;
+            *v = x2;
+            if (fit_selected(c, sm, &f2) < 0) return -1;
+            for (int it = 0; it < TUNE_GOLDEN; it++) {
+                if (f1 < f2) {
+                    b = x2; x2 = x1; f2 = f1; x1 = b - g * (b - a);
+                    *v = x1;
+                    if (fit_selected(c, sm, &f1) < 0) return -1;
+                } else {
+                    a = x1; x1 = x2; f1 = f2; x2 = a + g * (b - a);
+                    *v = x2;
+                    if (fit_selected(c, sm, &f2) < 0) return -1;
+                }
+            }
+            double xb = f1 < f2 ? x1 : x2, fb = fmin(f1, f2);
+            if (fb < *best) {
+                *best = fb;
+                *v = xb;
+            } else {
+                *v = keep;
+            }
+        }
+    return 0;
+}
+
+static void print_set_values(const skin_model *sm, const set_field *const *tf, int ntf)
+{
+    for (int q = 0; q < ntf; q++) printf("%s%s %.4g", q ? ", " : "", tf[q]->k, *field_ptr((skin_model *)sm, tf[q]));
+}
+
+/* One summary line of a half against the targets (median ≤ 1.5, p90 ≤ 3.0,
+ * every group's median ≤ 2.0). */
+static void print_targets(const char *label, const meas_set *m, const skin_fit_result *r, const unsigned char *sel)
+{
+    double md = NAN, p90 = NAN, mx = NAN, worst = 0;
+    group_stats(m, r, sel, NGROUPS, &md, &p90, &mx);
+    const char *wname = "-";
+    for (int g = 0; g < NGROUPS; g++) {
+        double gm, gp, gx;
+        if (group_stats(m, r, sel, g, &gm, &gp, &gx) && gm > worst) {
+            worst = gm;
+            wname = GROUP_NAMES[g];
+        }
+    }
+    printf("   %s: median %.2f (≤ 1.5 %s), p90 %.2f (≤ 3.0 %s), worst group median %.2f %s (≤ 2.0 %s)\n", label, md,
+           md <= 1.5 ? "met" : "missed", p90, p90 <= 3.0 ? "met" : "missed", worst, wname,
+           worst <= 2.0 ? "met" : "missed");
+}
+
+static int bench_holdout(const meas_set *m, const skin_model *base, const char *tune, double specular,
+                         rig_pool *pool)
+{
+    const set_field *tf[NFIELDS];
+    int ntf = 0;
+    /* "none": the split and the reports without tuning (a quick check). */
+    for (const char *p = strcmp(tune, "none") ? tune : ""; *p && ntf < NFIELDS;) {
+        const char *e = strchr(p, ',');
+        size_t len = e ? (size_t)(e - p) : strlen(p);
+        if (!(tf[ntf++] = field_find(p, len))) {
+            cli_error("bench skin: --tune: unknown field \"%.*s\"", (int)len, p);
+            return CLI_USAGE;
+        }
+        p += len + (e ? 1 : 0);
+    }
+    unsigned char *half = malloc((size_t)m->n), *sel = malloc((size_t)m->n);
+    skin_fit_result *res = malloc(sizeof *res * (size_t)m->n);
+    tune_ctx c = { m, sel, specular, pool, res, 0, 0, NULL, NULL, { 0 } };
+    int rc = half && sel && res ? CLI_OK : CLI_FAIL;
+    if (rc != CLI_OK) goto done;
+    holdout_split(m, half);
+    int na = 0;
+    for (int i = 0; i < m->n; i++) na += !half[i];
+    printf("\n== held-out validation, set %s: subjects ranked by ITA°, alternate ranks to half A (%d) and B (%d);\n"
+           "   tuned by the mean ΔE2000 of one half (%s; golden section, %d sweeps), reported on the other\n",
+           base->name, na, m->n - na, tune, TUNE_SWEEPS);
+    for (int h = 0; h < 2 && rc == CLI_OK; h++) {
+        double mean;
+        for (int i = 0; i < m->n; i++) sel[i] = half[i] == h;
+        if (fit_selected(&c, base, &mean) < 0) { rc = CLI_FAIL; break; }
+        char title[160];
+        snprintf(title, sizeof title, "half %c, set %s as given (mean ΔE2000 %.3f):", 'A' + h, base->name, mean);
+        print_fit_table(title, m, res, 0, sel);
+        print_targets("as given", m, res, sel);
+    }
+    skin_model tuned; /* outlives the loop: the cached table points at it */
+    for (int h = 0; h < 2 && rc == CLI_OK; h++) {
+        double t0 = cli_now(), mean;
+        tuned = *base;
+        tuned.name = "tuned";
+        for (int i = 0; i < m->n; i++) sel[i] = half[i] == h;
+        c.evals = c.builds = 0;
+        if (tune_set(&c, &tuned, tf, ntf, &mean) < 0) { rc = CLI_FAIL; break; }
+        printf("\n   tuned on half %c: ", 'A' + h);
+        print_set_values(&tuned, tf, ntf);
+        printf(" (in-sample mean ΔE2000 %.3f; %d fits of the half, %d tables, %.1f s)\n", mean, c.evals, c.builds,
+               cli_now() - t0);
+        for (int i = 0; i < m->n; i++) sel[i] = half[i] != h;
+        if (fit_selected(&c, &tuned, &mean) < 0) { rc = CLI_FAIL; break; }
+        char title[160];
+        snprintf(title, sizeof title, "reported on half %c (held out; mean ΔE2000 %.3f):", 'B' - h, mean);
+        print_fit_table(title, m, res, 0, sel);
+        print_targets("held out", m, res, sel);
+        print_worst(m, res, sel, 5);
+    }
+done:
+    skin_table_free(c.t);
+    free(half);
+    free(sel);
+    free(res);
+    return rc;
 }
 
 static int bench_measured(const char *path, const skin_model *only, const skin_model *tweaked,
-                          int fit_betam, double specular, rig_pool *pool)
+                          int fit_betam, double specular, const char *holdout_tune, rig_pool *pool)
 {
     meas_set m;
     char e[512];
@@ -444,12 +717,18 @@ static int bench_measured(const char *path, const skin_model *only, const skin_m
         m.s[i].group = group_of(m.s[i].ita);
         count[m.s[i].group]++;
     }
-    printf("Fit to measured skin: %d spectra from %s (%d light, %d intermediate/tan, %d brown/dark by ITA°)\n", m.n,
-           path, count[0], count[1], count[2]);
+    printf("Fit to measured skin: %d spectra from %s (by ITA°: %d light, %d intermediate, %d tan, %d brown, %d dark)\n",
+           m.n, path, count[0], count[1], count[2], count[3], count[4]);
     printf("Per spectrum the best (Cm, Chd%s) by each metric; model R(λ) %s; colour D65, CIE 1931 2°.\n",
            fit_betam ? ", βm" : "",
            specular > 0 ? "+ Fresnel surface reflection 0.028 (the measurement geometry includes specular)"
                         : "diffuse only (no surface reflection added)");
+    if (holdout_tune) {
+        int rc = bench_holdout(&m, tweaked ? tweaked : only ? only : skin_model_default(), holdout_tune, specular,
+                               pool);
+        meas_free(&m);
+        return rc;
+    }
     const skin_model *sets[3];
     int ns = 0;
     if (only) sets[ns++] = only;
@@ -475,7 +754,7 @@ static int bench_measured(const char *path, const skin_model *only, const skin_m
                sm->che_per_chd, sm->gamma, sm->epi_mie, sm->epi_bmie, sm->epi_ray, sm->derm_mie, sm->derm_bmie,
                sm->derm_ray);
         for (int metric = 0; metric < 2 && rc == CLI_OK; metric++) {
-            fit_job j = { t, &m, { metric, fit_betam, specular }, res, 0 };
+            fit_job j = { t, &m, { metric, fit_betam, specular }, res, NULL, 0 };
             rig_pool_run(pool, m.n, 1, fit_chunk, &j);
             if (j.failed) {
                 cli_error("bench skin: fit failed");
@@ -483,7 +762,7 @@ static int bench_measured(const char *path, const skin_model *only, const skin_m
                 break;
             }
             print_fit_table(metric == 0 ? "fit by ΔE2000:" : "fit by spectral RMS (ΔE2000 of that fit):", &m, res,
-                            fit_betam);
+                            fit_betam, NULL);
         }
         printf("   (%.1f s)\n", cli_now() - t0);
         skin_table_free(t);
@@ -496,7 +775,8 @@ static int bench_measured(const char *path, const skin_model *only, const skin_m
 int cli_bench_skin_main(int argc, char **argv)
 {
     long photons = 50000, npoints = 200;
-    int skip_mc = 0, fit_betam = 0, no_spec = 0;
+    int skip_mc = 0, fit_betam = 0, no_spec = 0, holdout = 0;
+    const char *tune = "betam";
     const char *measured = NULL;
     const skin_model *set = NULL;
     skin_model tweak;
@@ -505,7 +785,7 @@ int cli_bench_skin_main(int argc, char **argv)
         if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
             printf("usage: blush bench skin [--photons P] [--points K] [--no-mc] [--params NAME]\n"
                    "       blush bench skin --measured DIR|FILE.csv [--params NAME] [--fit-betam] [--no-specular]\n"
-                   "                        [--tweak FIELD=VALUE ...]\n"
+                   "                        [--tweak FIELD=VALUE ...] [--holdout [--tune F,F...]]\n"
                    "  Solver accuracy against Monte Carlo (P photons per wavelength, default 50000),\n"
                    "  LUT size against interpolation error at K random points (default 200), and the\n"
                    "  default table's build time. Takes a few minutes on two cores.\n"
@@ -518,7 +798,12 @@ int cli_bench_skin_main(int argc, char **argv)
                    "                 reflection, as sphere measurements with specular included see it)\n"
                    "  --tweak F=V    add a third set: the --params set (else the default) with field F\n"
                    "                 (betam, che_per_chd, gamma, epi_mie, epi_bmie, epi_ray, derm_mie,\n"
-                   "                 derm_bmie, derm_ray) set to V (sensitivity runs, SKIN.md)\n");
+                   "                 derm_bmie, derm_ray) set to V (sensitivity runs, SKIN.md)\n"
+                   "  --holdout      held-out validation: the subjects split in two fixed halves (ranked by\n"
+                   "                 ITA°, alternate ranks), the set (--params, with any --tweak) tuned on\n"
+                   "                 one half and reported on the other, then the halves swapped; prints\n"
+                   "                 both halves as given, both held-out reports and the largest residuals\n"
+                   "  --tune F,F     the fields --holdout tunes (default betam; the --tweak names)\n");
             return CLI_OK;
         } else if (!strcmp(argv[i], "--photons") && i + 1 < argc) {
             if (cli_parse_int(argv[++i], 100, 100000000, &photons) < 0)
@@ -536,6 +821,10 @@ int cli_bench_skin_main(int argc, char **argv)
                                        " or dj2006)", argv[i]);
         } else if (!strcmp(argv[i], "--fit-betam")) {
             fit_betam = 1;
+        } else if (!strcmp(argv[i], "--holdout")) {
+            holdout = 1;
+        } else if (!strcmp(argv[i], "--tune") && i + 1 < argc) {
+            tune = argv[++i];
         } else if (!strcmp(argv[i], "--no-specular")) {
             no_spec = 1;
         } else if (!strcmp(argv[i], "--tweak") && i + 1 < argc) {
@@ -548,9 +837,11 @@ int cli_bench_skin_main(int argc, char **argv)
         }
     }
     if (ntweak && !measured) return cli_usage_error("bench skin", "--tweak needs --measured");
+    if (holdout && !measured) return cli_usage_error("bench skin", "--holdout needs --measured");
+    if (holdout && fit_betam) return cli_usage_error("bench skin", "--holdout fits (Cm, Chd) only: drop --fit-betam");
     if (measured)
         return bench_measured(measured, set, ntweak ? &tweak : NULL, fit_betam, no_spec ? 0 : SKIN_FRESNEL0,
-                              cli_pool());
+                              holdout ? tune : NULL, cli_pool());
     if (!set) set = skin_model_default();
     rig_error err;
     double white[3];
