@@ -71,8 +71,13 @@ typedef struct skin_model {
     double gamma;       /* blood oxygen saturation */
     double epi_mie, epi_bmie, epi_ray;
     double derm_mie, derm_bmie, derm_ray;
+    /* Bilirubin in each layer, µmol per litre of tissue (0: none; then the
+     * set needs no bilirubin table and its cache key is as before). */
+    double bili_epi_um, bili_derm_um;
 } skin_model;
 #define SKIN_MODEL_DEFAULT "blush2026"
+/* Every set's name, for messages. */
+#define SKIN_MODEL_NAMES "blush2026 (default), blush2026b or dj2006"
 /* The set with that name, or NULL. */
 const skin_model *skin_model_find(const char *name);
 /* The default set (never NULL). */
@@ -103,6 +108,12 @@ double skin_musp_epidermis(double lambda_nm);
 /* Whole blood at γ from Prahl's table (linear on its 2 nm grid); needs the
  * data folder, hence the error. lambda 250-1000 nm. */
 int skin_mua_blood(double lambda_nm, double *mua, rig_error *err);
+/* Bilirubin at 1 µmol/L, mm^-1 (ln 10 · ε · 1e-6 / 10; PhotochemCAD's
+ * table in chloroform, linear on its 0.25 nm grid, 0 above 700 nm); needs
+ * data/spectra/bilirubin_photochemcad.csv. lambda 380-780 nm. */
+int skin_mua_bilirubin(double lambda_nm, double *mua, rig_error *err);
+/* The largest bilirubin a set may hold, µmol/L (20× normal serum). */
+#define SKIN_BILI_MAX_UM 400.0
 
 /* Optical properties of both layers at one wavelength, mm^-1. */
 typedef struct skin_optics {

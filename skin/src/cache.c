@@ -43,6 +43,13 @@ static uint64_t lut_key(const skin__data *d, const skin_model *m, int size)
                         SKIN_G, m->betam, m->che_per_chd, m->gamma, m->epi_mie, m->epi_bmie, m->epi_ray,
                         m->derm_mie, m->derm_bmie, m->derm_ray };
     h = skin__fnv1a(h, consts, sizeof consts);
+    /* Bilirubin enters only the keys of sets that have it, so the keys of
+     * the sets from before it are unchanged. */
+    if (m->bili_epi_um > 0 || m->bili_derm_um > 0) {
+        double b[] = { m->bili_epi_um, m->bili_derm_um };
+        h = skin__fnv1a(h, b, sizeof b);
+        h = skin__fnv1a(h, &d->bili_checksum, sizeof d->bili_checksum);
+    }
     uint32_t s = (uint32_t)size;
     return skin__fnv1a(h, &s, sizeof s);
 }

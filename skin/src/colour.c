@@ -147,6 +147,7 @@ int skin_eval(const skin_params *p, skin_result *out, rig_error *err)
     if (rc < 0) return rc;
     const skin__data *d = skin__data_get(err);
     if (!d) return err ? err->code : RIG_EIO;
+    if ((rc = skin__model_check(d, skin__model_of(p), err)) < 0) return rc;
     for (int k = 0; k < SKIN_NLAMBDA; k++) {
         skin_optics o;
         skin__optics_k(d, p, k, &o);

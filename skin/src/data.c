@@ -8,6 +8,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 /* The tables are a few kB; anything much larger is not one of them. */
 #define SKIN_CSV_MAX_BYTES (1 << 20)
@@ -173,6 +174,30 @@ static int load(skin__data *d, rig_error *err)
         }
     }
     d->checksum = h;
+    /* Bilirubin, optional (see skin__data). A file that exists but is
+     * malformed is an error all the same: it was meant to be used. */
+    {
+        double *bl[2] = { d->bili_lambda, d->bili_raw };
+        uint64_t hb = SKIN__FNV_INIT;
+        rig_error e2;
+        char path[4096];
+        snprintf(path, sizeof path, "%s/spectra/bilirubin_photochemcad.csv", data_dir());
+        if (access(path, F_OK) != 0) {
+            int e = errno;
+            snprintf(d->bili_error, sizeof d->bili_error, "%.4095s: %.200s", path, strerror(e));
+        } else if ((rc = read_csv("bilirubin_photochemcad.csv", 2, SKIN__BILI_MAX_ROWS, bl, &d->nbili, &hb, &e2)) < 0 ||
+                   (rc = check_grid("bilirubin_photochemcad.csv", d->bili_lambda, d->nbili, 380, 700, 0.25, &e2)) < 0) {
+            if (err) *err = e2;
+            return rc;
+        } else {
+            d->has_bili = 1;
+            d->bili_checksum = hb;
+            for (int k = 0; k < SKIN_NLAMBDA; k++) {
+                double l = skin__lambda(k);
+                d->bili[k] = l <= d->bili_lambda[d->nbili - 1] ? interp(d->bili_lambda, d->bili_raw, d->nbili, l) : 0;
+            }
+        }
+    }
     return 0;
 }
 
@@ -215,6 +240,34 @@ int skin_mua_blood(double l, double *mua, rig_error *err)
     return 0;
 }
 
+/* Decadic molar extinction (cm^-1/M) to mm^-1 at 1 µmol/L. */
+static double bili_from_eps(double eps) { return log(10.0) * eps * 1e-6 / 10.0; }
+
+int skin_mua_bilirubin(double l, double *mua, rig_error *err)
+{
+    *mua = NAN;
+    const skin__data *d = skin__data_get(err);
+    if (!d) return err ? err->code : RIG_EIO;
+    if (!d->has_bili) return rig_error_set(err, RIG_ENOTFOUND, "bilirubin: %s", d->bili_error);
+    if (!(l >= 380 && l <= 780))
+        return rig_error_set(err, RIG_ERANGE, "wavelength %g nm outside 380-780 nm", l);
+    *mua = l <= d->bili_lambda[d->nbili - 1] ? bili_from_eps(interp(d->bili_lambda, d->bili_raw, d->nbili, l)) : 0;
+    return 0;
+}
+
+int skin__model_check(const skin__data *d, const skin_model *m, rig_error *err)
+{
+    if (!(m->bili_epi_um >= 0 && m->bili_epi_um <= SKIN_BILI_MAX_UM))
+        return rig_error_set(err, RIG_ERANGE, "set %s: bili_epi_um = %g outside [0, %g]", m->name, m->bili_epi_um,
+                             SKIN_BILI_MAX_UM);
+    if (!(m->bili_derm_um >= 0 && m->bili_derm_um <= SKIN_BILI_MAX_UM))
+        return rig_error_set(err, RIG_ERANGE, "set %s: bili_derm_um = %g outside [0, %g]", m->name,
+                             m->bili_derm_um, SKIN_BILI_MAX_UM);
+    if ((m->bili_epi_um > 0 || m->bili_derm_um > 0) && !d->has_bili)
+        return rig_error_set(err, RIG_ENOTFOUND, "set %s uses bilirubin: %s", m->name, d->bili_error);
+    return 0;
+}
+
 /* ---- the optical sets (docs/SKIN.md, "Parameter sets") ---- */
 
 /* Donner & Jensen 2006 as SKIN_MODEL.md states it: epidermis
@@ -240,6 +293,20 @@ static const skin_model MODEL_BLUSH2026 = {
     .derm_mie = 4.60, .derm_bmie = 1.421, .derm_ray = 0.0,
 };
 
+/* blush2026 with bilirubin (PhotochemCAD's spectrum, SOURCES.md), the
+ * amounts and βm tuned on half A of the NIST subjects only (`bench skin
+ * --holdout`, SKIN.md "Held-out validation"), so half B stays a fair test. */
+#define BLUSH2026B_BETAM 0.14
+#define BLUSH2026B_BILI_EPI 0.0
+#define BLUSH2026B_BILI_DERM 22.0
+static const skin_model MODEL_BLUSH2026B = {
+    .name = "blush2026b", .betam = BLUSH2026B_BETAM, .che_per_chd = SKIN_CHE_PER_CHD,
+    .gamma = SKIN_GAMMA,
+    .epi_mie = 4.60, .epi_bmie = 1.421, .epi_ray = 0.0,
+    .derm_mie = 4.60, .derm_bmie = 1.421, .derm_ray = 0.0,
+    .bili_epi_um = BLUSH2026B_BILI_EPI, .bili_derm_um = BLUSH2026B_BILI_DERM,
+};
+
 const skin_model *skin_model_default(void) { return &MODEL_BLUSH2026; }
 
 const skin_model *skin_model_find(const char *name)
@@ -247,6 +314,7 @@ const skin_model *skin_model_find(const char *name)
     if (!name) return NULL;
     if (!strcmp(name, MODEL_BLUSH2026.name)) return &MODEL_BLUSH2026;
     if (!strcmp(name, MODEL_DJ2006.name)) return &MODEL_DJ2006;
+    if (!strcmp(name, MODEL_BLUSH2026B.name)) return &MODEL_BLUSH2026B;
     return NULL;
 }
 
@@ -295,7 +363,9 @@ int skin_params_check(const skin_params *p, rig_error *err)
     return 0;
 }
 
-static void optics(const skin_params *p, double l, double oxy, double deoxy, skin_optics *o)
+/* bili: bilirubin's mm^-1 at 1 µmol/L at l (only read when the set has
+ * bilirubin, so 0 serves sets without it). */
+static void optics(const skin_params *p, double l, double oxy, double deoxy, double bili, skin_optics *o)
 {
     const skin_model *m = skin__model_of(p);
     double blood = m->gamma * oxy + (1.0 - m->gamma) * deoxy;
@@ -303,12 +373,17 @@ static void optics(const skin_params *p, double l, double oxy, double deoxy, ski
     double mel = p->betam * skin_mua_eumelanin(l) + (1.0 - p->betam) * skin_mua_pheomelanin(l);
     o->mua_epi = p->cm * mel + p->che * blood + (1.0 - p->cm - p->che) * base;
     o->mua_derm = p->chd * blood + (1.0 - p->chd) * base;
+    /* Dissolved in the tissue water: adds to the layer, displacing nothing
+     * (µmol/L is a volume fraction of ~1e-6). Skipped at 0 so the sets
+     * without it compute exactly what they did before it existed. */
+    if (m->bili_epi_um > 0) o->mua_epi += m->bili_epi_um * bili;
+    if (m->bili_derm_um > 0) o->mua_derm += m->bili_derm_um * bili;
     skin_model_musp(m, l, &o->musp_epi, &o->musp_derm);
 }
 
 void skin__optics_k(const skin__data *d, const skin_params *p, int k, skin_optics *o)
 {
-    optics(p, skin__lambda(k), d->oxy[k], d->deoxy[k], o);
+    optics(p, skin__lambda(k), d->oxy[k], d->deoxy[k], d->has_bili ? bili_from_eps(d->bili[k]) : 0, o);
 }
 
 int skin_optics_at(const skin_params *p, double l, skin_optics *out, rig_error *err)
@@ -321,7 +396,12 @@ int skin_optics_at(const skin_params *p, double l, skin_optics *out, rig_error *
     if (!(l >= d->hb_lambda[0] && l <= d->hb_lambda[d->nhb - 1]))
         return rig_error_set(err, RIG_ERANGE, "wavelength %g nm outside the haemoglobin table (%g-%g)",
                              l, d->hb_lambda[0], d->hb_lambda[d->nhb - 1]);
+    const skin_model *m = skin__model_of(p);
+    if ((rc = skin__model_check(d, m, err)) < 0) return rc;
+    double bili = 0;
+    if (d->has_bili && l >= d->bili_lambda[0] && l <= d->bili_lambda[d->nbili - 1])
+        bili = bili_from_eps(interp(d->bili_lambda, d->bili_raw, d->nbili, l));
     optics(p, l, blood_from_eps(1.0, interp(d->hb_lambda, d->hb_oxy, d->nhb, l), 0.0),
-           blood_from_eps(0.0, 0.0, interp(d->hb_lambda, d->hb_deoxy, d->nhb, l)), out);
+           blood_from_eps(0.0, 0.0, interp(d->hb_lambda, d->hb_deoxy, d->nhb, l)), bili, out);
     return 0;
 }

@@ -149,6 +149,8 @@ int skin_table_build(const skin_model *m, rig_pool *pool, skin_table **out, rig_
     *out = NULL;
     const skin__data *d = skin__data_get(err);
     if (!d) return err ? err->code : RIG_EIO;
+    int rc = skin__model_check(d, m ? m : skin_model_default(), err);
+    if (rc < 0) return rc;
     skin_table *t = calloc(1, sizeof *t);
     if (!t) return rig_error_set(err, RIG_ENOMEM, "skin table: out of memory");
     t->d = d;

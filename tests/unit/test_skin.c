@@ -546,7 +546,55 @@ static void test_hemo_colour_range_is_the_models(void)
     ASSERT_NEAR(RIG_HEMO_COLOUR_LO, 0.0, 0.0);
 }
 
+
+/* Bilirubin (data/spectra/bilirubin_photochemcad.csv): the table read as
+ * PhotochemCAD gives it, converted per µmol/L; the set that has it
+ * absorbs in the blue and barely elsewhere; the sets without it hold none
+ * and keep their cache files apart from it; an out-of-range amount is
+ * refused by name. */
+static void test_bilirubin(void)
+{
+    rig_error err;
+    double mua;
+    ASSERT_OK(skin_mua_bilirubin(451, &mua, &err));
+    ASSERT_NEAR(mua, log(10.0) * 54904e-6 / 10.0, 1e-9); /* the 451 nm row */
+    ASSERT_OK(skin_mua_bilirubin(720, &mua, &err));
+    ASSERT_NEAR(mua, 0.0, 0.0); /* past the table's end: the band ended near 540 nm */
+    ASSERT_TRUE(skin_mua_bilirubin(900, &mua, &err) < 0);
+    const skin_model *b = skin_model_find("blush2026b"), *n = skin_model_default(), *d = skin_model_find("dj2006");
+    ASSERT_TRUE(b != NULL && b != n);
+    ASSERT_GT(b->bili_derm_um, 0.0);
+    ASSERT_NEAR(n->bili_epi_um + n->bili_derm_um + d->bili_epi_um + d->bili_derm_um, 0.0, 0.0);
+    skin_params pb, pn;
+    skin_params_model(&pb, b, 0.01, 0.02);
+    skin_params_model(&pn, n, 0.01, 0.02);
+    pb.betam = pn.betam; /* bilirubin alone */
+    skin_result rb, rn;
+    ASSERT_OK(skin_eval(&pb, &rb, &err));
+    ASSERT_OK(skin_eval(&pn, &rn, &err));
+    int k460 = (460 - SKIN_LAMBDA_MIN) / SKIN_LAMBDA_STEP, k650 = (650 - SKIN_LAMBDA_MIN) / SKIN_LAMBDA_STEP;
+    ASSERT_TRUE(rb.reflectance[k460] < 0.97 * rn.reflectance[k460]); /* measured 0.95 at βm 0.14 */
+    ASSERT_TRUE(rel(rb.reflectance[k650], rn.reflectance[k650]) < 0.01);
+    ASSERT_GT(rb.lab[2], rn.lab[2]); /* yellower */
+    char pa[4400], pc[4400];
+    setenv("BLUSH_CACHE_DIR", test_tmpdir(), 1);
+    ASSERT_OK(skin_lut_cache_path_model(b, 96, pa, sizeof pa, &err));
+    ASSERT_OK(skin_lut_cache_path_model(n, 96, pc, sizeof pc, &err));
+    ASSERT_TRUE(strcmp(pa, pc) != 0);
+    skin_model bad = *b;
+    bad.bili_derm_um = 2 * SKIN_BILI_MAX_UM;
+    skin_table *t = NULL;
+    ASSERT_TRUE(skin_table_build(&bad, NULL, &t, &err) == RIG_ERANGE);
+    ASSERT_TRUE(t == NULL);
+    ASSERT_TRUE(strstr(err.msg, "bili_derm_um") != NULL);
+    skin_params pbad = pb;
+    pbad.model = &bad;
+    skin_optics o;
+    ASSERT_TRUE(skin_optics_at(&pbad, 500, &o, &err) == RIG_ERANGE);
+}
+
 static const test_case cases[] = {
+    TEST(test_bilirubin),
     TEST(test_hemo_colour_range_is_the_models),
     TEST(test_fit_recovers_model_spectrum),
     TEST(test_parameter_sets),

@@ -462,6 +462,8 @@ static const set_field FIELDS[] = {
     { "derm_mie", offsetof(skin_model, derm_mie), 1, 12 },
     { "derm_bmie", offsetof(skin_model, derm_bmie), 0.2, 2.5 },
     { "derm_ray", offsetof(skin_model, derm_ray), 0, 5 },
+    { "bili_epi_um", offsetof(skin_model, bili_epi_um), 0, 100 },
+    { "bili_derm_um", offsetof(skin_model, bili_derm_um), 0, 100 },
 };
 #define NFIELDS ((int)(sizeof FIELDS / sizeof *FIELDS))
 
@@ -566,7 +568,7 @@ static int fit_selected(tune_ctx *c, const skin_model *sm, double *mean)
  * two sweeps. The set is a handful of numbers shared by every subject, so
  * 50 subjects pin them well. */
 #define TUNE_SWEEPS 2
-#define TUNE_GOLDEN 12
+#define TUNE_GOLDEN 10
 static int tune_set(tune_ctx *c, skin_model *sm, const set_field *const *tf, int ntf, double *best)
 {
     if (fit_selected(c, sm, best) < 0) return -1;
@@ -789,7 +791,7 @@ int cli_bench_skin_main(int argc, char **argv)
                    "  Solver accuracy against Monte Carlo (P photons per wavelength, default 50000),\n"
                    "  LUT size against interpolation error at K random points (default 200), and the\n"
                    "  default table's build time. Takes a few minutes on two cores.\n"
-                   "  --params NAME  optical set: " SKIN_MODEL_DEFAULT " (default) or dj2006\n"
+                   "  --params NAME  optical set: " SKIN_MODEL_NAMES "\n"
                    "  --measured     fit every measured spectrum (CSV: wavelength_nm, then one column per\n"
                    "                 spectrum; a folder: its *.csv except *repeats*) by ΔE2000 and by spectral\n"
                    "                 RMS, per ITA° group, dj2006 beside the default unless --params is given\n"
@@ -798,7 +800,8 @@ int cli_bench_skin_main(int argc, char **argv)
                    "                 reflection, as sphere measurements with specular included see it)\n"
                    "  --tweak F=V    add a third set: the --params set (else the default) with field F\n"
                    "                 (betam, che_per_chd, gamma, epi_mie, epi_bmie, epi_ray, derm_mie,\n"
-                   "                 derm_bmie, derm_ray) set to V (sensitivity runs, SKIN.md)\n"
+                   "                 derm_bmie, derm_ray, bili_epi_um, bili_derm_um) set to V (sensitivity\n"
+                   "                 runs, SKIN.md)\n"
                    "  --holdout      held-out validation: the subjects split in two fixed halves (ranked by\n"
                    "                 ITA°, alternate ranks), the set (--params, with any --tweak) tuned on\n"
                    "                 one half and reported on the other, then the halves swapped; prints\n"
@@ -817,8 +820,7 @@ int cli_bench_skin_main(int argc, char **argv)
             measured = argv[++i];
         } else if (!strcmp(argv[i], "--params") && i + 1 < argc) {
             if (!(set = skin_model_find(argv[++i])))
-                return cli_usage_error("bench skin", "--params: unknown set \"%s\" (" SKIN_MODEL_DEFAULT
-                                       " or dj2006)", argv[i]);
+                return cli_usage_error("bench skin", "--params: unknown set \"%s\" (" SKIN_MODEL_NAMES ")", argv[i]);
         } else if (!strcmp(argv[i], "--fit-betam")) {
             fit_betam = 1;
         } else if (!strcmp(argv[i], "--holdout")) {

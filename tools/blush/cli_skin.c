@@ -17,7 +17,7 @@ static const char SKIN_USAGE[] =
     "  --chd Y    dermal blood volume fraction, 0-0.32\n"
     "  --betam B  eumelanin share of the melanin, 0-1 (default: the set's, 0.61)\n"
     "  --che Z    epidermal blood volume fraction, 0-0.1 (default: the set's, 0.25·chd)\n"
-    "  --params NAME  optical set: " SKIN_MODEL_DEFAULT " (default) or dj2006 (docs/SKIN.md)\n"
+    "  --params NAME  optical set: " SKIN_MODEL_NAMES " (docs/SKIN.md)\n"
     "  --json     one JSON object (fields: README.md, \"blush skin --json\")\n";
 
 static int need_value(const char *cmd, int argc, char **argv, int i)
@@ -57,7 +57,7 @@ int cli_skin_main(int argc, char **argv)
         } else if (!strcmp(a, "--params")) {
             if (need_value("skin", argc, argv, i)) return CLI_USAGE;
             if (!(set = skin_model_find(argv[++i])))
-                return cli_usage_error("skin", "--params: unknown set \"%s\" (" SKIN_MODEL_DEFAULT " or dj2006)",
+                return cli_usage_error("skin", "--params: unknown set \"%s\" (" SKIN_MODEL_NAMES ")",
                                        argv[i]);
         } else {
             return cli_usage_error("skin", "unknown option \"%s\"", a);
@@ -105,7 +105,7 @@ static const char LUT_USAGE[] =
     "usage: blush lut [--size N] --out L.exr [--png L.png] [--no-cache] [--params NAME]\n"
     "  The skin colour lookup table (MODEL.md section 5): N×N linear sRGB, column u = cbrt(Cm/0.5),\n"
     "  row v = cbrt(Chd/0.32), texel centres (k+0.5)/N, the set's betam (0.61) and Che (0.25·Chd).\n"
-    "  --params NAME optical set: " SKIN_MODEL_DEFAULT " (default) or dj2006 (docs/SKIN.md)\n"
+    "  --params NAME optical set: " SKIN_MODEL_NAMES " (docs/SKIN.md)\n"
     "  --size N    table side, 2-1024 (default " "%d" ", chosen in docs/SKIN.md)\n"
     "  --out L.exr OpenEXR map file, channels R, G, B (FLOAT)\n"
     "  --png L.png sRGB preview with labelled axes\n"
@@ -127,7 +127,7 @@ int cli_lut_main(int argc, char **argv)
         if (!strcmp(a, "--params")) {
             if (need_value("lut", argc, argv, i)) return CLI_USAGE;
             if (!(set = skin_model_find(argv[++i])))
-                return cli_usage_error("lut", "--params: unknown set \"%s\" (" SKIN_MODEL_DEFAULT " or dj2006)",
+                return cli_usage_error("lut", "--params: unknown set \"%s\" (" SKIN_MODEL_NAMES ")",
                                        argv[i]);
         } else if (!strcmp(a, "--size")) {
             if (need_value("lut", argc, argv, i)) return CLI_USAGE;
@@ -203,7 +203,7 @@ static const char UNMIX_USAGE[] =
     "  --blur R          box-blur radius before fitting (default 1 for PNG/JPEG, 0 for EXR)\n"
     "  --mask-de X       residual above which a pixel leaves the skin mask (default %.1f)\n"
     "  --regions FILE    report statistics over hand-placed regions (docs/SKIN.md, \"Photographs\")\n"
-    "  --params NAME     optical set of the table: " SKIN_MODEL_DEFAULT " (default) or dj2006\n"
+    "  --params NAME     optical set of the table: " SKIN_MODEL_NAMES "\n"
     "  --lut-size N      table side (default %d)\n"
     "  --json            the report as one JSON object on stdout\n"
     "  --quiet           no progress line on the terminal\n";
@@ -364,7 +364,7 @@ int cli_unmix_main(int argc, char **argv)
         } else if (!strcmp(a, "--params")) {
             if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
             if (!(set = skin_model_find(argv[++i])))
-                return cli_usage_error("unmix", "--params: unknown set \"%s\"", argv[i]);
+                return cli_usage_error("unmix", "--params: unknown set \"%s\" (" SKIN_MODEL_NAMES ")", argv[i]);
         } else if (!strcmp(a, "--calibrate")) {
             if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
             const char *v = argv[++i];
