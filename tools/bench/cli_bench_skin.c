@@ -60,6 +60,7 @@ typedef struct direct_job {
     const double *u, *v;
     double (*lab)[3];
     int failed;
+    const double *betam; /* per point, or NULL: the set's */
 } direct_job;
 
 static void direct_chunk(void *ctx, int begin, int end)
@@ -68,6 +69,7 @@ static void direct_chunk(void *ctx, int begin, int end)
     for (int i = begin; i < end; i++) {
         skin_params p;
         skin_params_model(&p, j->m, SKIN_CM_MAX * pow(j->u[i], 3), SKIN_CHD_MAX * pow(j->v[i], 3));
+        if (j->betam) p.betam = j->betam[i];
         skin_result r;
         if (skin_eval(&p, &r, NULL) < 0) j->failed = 1;
         memcpy(j->lab[i], r.lab, sizeof r.lab);
@@ -774,6 +776,78 @@ static int bench_measured(const char *path, const skin_model *only, const skin_m
     return rc;
 }
 
+/* ---- 4. the cost of βm as a third axis: K tables at βm = 0, 1/(K-1), ...,
+ * 1, sampled bilinearly in (Cm, Chd) and linearly between the two slices
+ * around a point's βm, against direct evaluation at random (Cm, Chd, βm).
+ * Nothing uses such a table yet; this measures what one would cost. */
+static int bench_betam_slices(const skin_model *set, long npoints, const double white[3], rig_pool *pool)
+{
+    double *u = malloc(sizeof(double) * (size_t)npoints), *v = malloc(sizeof(double) * (size_t)npoints);
+    double *b = malloc(sizeof(double) * (size_t)npoints), *de = malloc(sizeof(double) * (size_t)npoints);
+    double (*ref)[3] = malloc(sizeof(double[3]) * (size_t)npoints);
+    int rc = u && v && b && de && ref ? 0 : -1;
+    rig_rng rr = rig_rng_make(2, 0);
+    for (long i = 0; rc == 0 && i < npoints; i++) {
+        u[i] = rig_rng_uniform(&rr);
+        v[i] = rig_rng_uniform(&rr);
+        b[i] = rig_rng_uniform(&rr);
+    }
+    direct_job dj = { set, u, v, ref, 0, b };
+    if (rc == 0) rig_pool_run(pool, (int)npoints, 1, direct_chunk, &dj);
+    if (rc == 0 && dj.failed) rc = -1;
+    if (rc == 0) {
+        printf("\n4. βm as a third axis, %dx%d slices (cost of a 3-D table; not used by unmix or the renderer):\n"
+               "   bilinear in each slice, linear between slices, vs direct evaluation at %ld random (Cm, Chd, βm)\n",
+               SKIN_LUT_DEFAULT_SIZE, SKIN_LUT_DEFAULT_SIZE, npoints);
+        printf("   %6s %10s %10s %10s %10s\n", "slices", "max ΔE", "mean ΔE", "build s", "size kB");
+    }
+    static const int ks[] = { 2, 3, 5, 9 };
+    for (size_t ki = 0; rc == 0 && ki < sizeof ks / sizeof *ks; ki++) {
+        int k = ks[ki];
+        skin_model ms[9];
+        skin_lut *sl[9] = { NULL };
+        double tb = cli_now();
+        rig_error err;
+        for (int q = 0; q < k && rc == 0; q++) {
+            ms[q] = *set;
+            ms[q].betam = (double)q / (k - 1);
+            if (skin_lut_build_model(&ms[q], SKIN_LUT_DEFAULT_SIZE, pool, &sl[q], &err) < 0) {
+                cli_error("bench skin: %s", err.msg);
+                rc = -1;
+            }
+        }
+        tb = cli_now() - tb;
+        double mx = 0, sum = 0;
+        for (long i = 0; rc == 0 && i < npoints; i++) {
+            double x = b[i] * (k - 1);
+            int q = (int)x;
+            if (q > k - 2) q = k - 2;
+            double t = x - q;
+            float c0[3], c1[3];
+            float cm = (float)(SKIN_CM_MAX * pow(u[i], 3)), chd = (float)(SKIN_CHD_MAX * pow(v[i], 3));
+            skin_lut_sample(sl[q], cm, chd, c0);
+            skin_lut_sample(sl[q + 1], cm, chd, c1);
+            double r[3], xyz[3], lab[3];
+            for (int c = 0; c < 3; c++) r[c] = (1 - t) * c0[c] + t * c1[c];
+            skin_linear_srgb_to_xyz(r, xyz);
+            skin_xyz_to_lab(xyz, white, lab);
+            de[i] = skin_ciede2000(lab, ref[i]);
+            mx = fmax(mx, de[i]);
+            sum += de[i];
+        }
+        for (int q = 0; q < k; q++) skin_lut_free(sl[q]);
+        if (rc == 0)
+            printf("   %6d %10.4f %10.4f %10.2f %10.0f\n", k, mx, sum / (double)npoints, tb,
+                   k * SKIN_LUT_DEFAULT_SIZE * SKIN_LUT_DEFAULT_SIZE * 3 * 4 / 1024.0);
+    }
+    free(u);
+    free(v);
+    free(b);
+    free(de);
+    free(ref);
+    return rc;
+}
+
 int cli_bench_skin_main(int argc, char **argv)
 {
     long photons = 50000, npoints = 200;
@@ -940,7 +1014,7 @@ int cli_bench_skin_main(int argc, char **argv)
         v[i] = rig_rng_uniform(&rr);
     }
     double t0 = cli_now();
-    direct_job dj = { set, u, v, ref, 0 };
+    direct_job dj = { set, u, v, ref, 0, NULL };
     rig_pool_run(pool, (int)npoints, 1, direct_chunk, &dj);
     double tdirect = cli_now() - t0;
     if (dj.failed) {
@@ -1015,5 +1089,5 @@ int cli_bench_skin_main(int argc, char **argv)
     printf("\n3. Default table %dx%d: cold build %.2f s on %d threads (target < 10 s on two cores), cache hit %.4f s%s\n",
            SKIN_LUT_DEFAULT_SIZE, SKIN_LUT_DEFAULT_SIZE, tc, threads, th,
            (from == 0 && from2 == 1) ? "" : "  (cache did not behave: check)");
-    return CLI_OK;
+    return bench_betam_slices(set, npoints, white, pool) < 0 ? CLI_FAIL : CLI_OK;
 }
