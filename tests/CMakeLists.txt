@@ -84,7 +84,7 @@ blush_c_test(hostile test_hostile srv wire rig)
 # Every case starts its own blushd with --http, which prepares the render
 # assets first (seconds under ASan): 133 cases ran 540 s in CI under ASan.
 set_tests_properties(test_hostile PROPERTIES TIMEOUT 1500)
-foreach(sh test_bench_pareto test_bench_skin_holdout test_bench_unmix test_cli_messages test_client_demo test_client_livelink test_client_loadtest test_client_tokens
+foreach(sh test_bench_pareto test_bench_skin_holdout test_bench_unmix test_unmix_betam test_cli_messages test_client_demo test_client_livelink test_client_loadtest test_client_tokens
            test_deploy_haproxy test_deploy_manifests test_docs_links test_install test_module_deps test_server_layers test_previews
            test_watch_out test_web_viewer test_web_render test_loadtest_stages)
   blush_sh_test(integration ${sh})

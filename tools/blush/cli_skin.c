@@ -186,6 +186,7 @@ static const char UNMIX_USAGE[] =
     "usage: blush unmix PHOTO.png|PHOTO.jpg|PHOTO.exr --out MAPS.exr [--lut-size N] [--params NAME]\n"
     "                   [--calibrate auto|off] [--gains R,G,B] [--exposure X] [--shading|--no-shading]\n"
     "                   [--blur R] [--mask-de X] [--regions FILE] [--chart] [--residual] [--json] [--quiet]\n"
+    "                   [--betam-slices K [--betam-smooth R]]\n"
     "  Colour to chromophores: inverts the skin LUT per pixel (a start from rows of the table, then\n"
     "  Gauss-Newton steps in CIELAB and on CIEDE2000 itself). PHOTO is a linear-RGB EXR (channels\n"
     "  R, G, B) or an 8-bit sRGB PNG or JPEG (decoded to linear). Writes channels melanin (Cm),\n"
@@ -205,8 +206,110 @@ static const char UNMIX_USAGE[] =
     "  --regions FILE    report statistics over hand-placed regions (docs/SKIN.md, \"Photographs\")\n"
     "  --params NAME     optical set of the table: " SKIN_MODEL_NAMES "\n"
     "  --lut-size N      table side (default %d)\n"
+    "  --betam-slices K  also solve the melanin blend βm per pixel: K tables at βm 0..1 (2-9), the\n"
+    "                    fit repeated at each with the first fit's calibration, and per pixel the\n"
+    "                    slice whose residual, box-averaged over the neighbourhood, is least (the\n"
+    "                    smoothness prior); writes a betam channel (docs/SKIN.md)\n"
+    "  --betam-smooth R  that neighbourhood's radius in pixels (default 4; 0: per pixel)\n"
     "  --json            the report as one JSON object on stdout\n"
     "  --quiet           no progress line on the terminal\n";
+
+/* βm per pixel (--betam-slices): K tables at βm = q/(K-1); the photo is
+ * fitted again at each with the first fit's gains and exposure (so the
+ * slices see the same light), and each pixel takes the slice whose
+ * residual, box-averaged over a (2R+1)² neighbourhood, is least. The
+ * average is the prior that keeps βm smooth: a slice wins a region, not
+ * a pixel, so noise does not make βm flicker, and βm changes only where
+ * the evidence over a neighbourhood changes. Cm, Chd, shading and the
+ * residual are the winning slice's; the mask stays the first fit's. */
+#define BETAM_SLICES_MAX 9
+
+/* Box average of a w×h image in place, radius r, edges by the pixels present. */
+static int box_average(float *img, int w, int h, int r)
+{
+    if (r <= 0) return 0;
+    double *row = malloc(sizeof(double) * (size_t)(w > h ? w : h) + sizeof(double));
+    float *tmp = malloc(sizeof(float) * (size_t)(w > h ? w : h));
+    if (!row || !tmp) {
+        free(row);
+        free(tmp);
+        return -1;
+    }
+    for (int pass = 0; pass < 2; pass++) {
+        int n = pass ? h : w, lines = pass ? w : h;
+        for (int l = 0; l < lines; l++) {
+            /* prefix sums along the line */
+            row[0] = 0;
+            for (int i = 0; i < n; i++) {
+                size_t k = pass ? (size_t)i * w + l : (size_t)l * w + i;
+                row[i + 1] = row[i] + img[k];
+            }
+            for (int i = 0; i < n; i++) {
+                int a = i - r < 0 ? 0 : i - r, b = i + r + 1 > n ? n : i + r + 1;
+                tmp[i] = (float)((row[b] - row[a]) / (b - a));
+            }
+            for (int i = 0; i < n; i++) img[pass ? (size_t)i * w + l : (size_t)l * w + i] = tmp[i];
+        }
+    }
+    free(row);
+    free(tmp);
+    return 0;
+}
+
+static int unmix_betam(const skin_model *set, int size, const float *rgb, int w, int h,
+                       const skin_unmix_photo_opts *po, skin_unmix_photo_out *out, int k, int smooth,
+                       float **betam_out, rig_error *err)
+{
+    size_t n = (size_t)w * (size_t)h;
+    float *betam = malloc(sizeof(float) * n), *best = malloc(sizeof(float) * n);
+    float *buf = malloc(sizeof(float) * n * 6);
+    skin_model *ms = malloc(sizeof(skin_model) * (size_t)k);
+    int rc = 0;
+    if (!betam || !best || !buf || !ms) {
+        rc = rig_error_set(err, RIG_ENOMEM, "unmix --betam-slices: out of memory");
+        goto done;
+    }
+    skin_unmix_photo_opts o = *po;
+    o.calibrate = 0;
+    for (int c = 0; c < 3; c++) o.gains[c] = out->gains[c];
+    o.exposure = out->exposure;
+    o.progress = NULL;
+    for (int q = 0; q < k && rc == 0; q++) {
+        ms[q] = *set;
+        ms[q].betam = (double)q / (k - 1);
+        skin_lut *lut = NULL;
+        if ((rc = skin_lut_cached_model(&ms[q], size, cli_pool(), &lut, NULL, err)) < 0) break;
+        skin_unmix_photo_out so = { buf, buf + n, buf + 2 * n, buf + 3 * n, buf + 4 * n, { 0, 0, 0 }, 0, 0, 0, 0 };
+        rc = skin_unmix_photo(lut, rgb, w, h, cli_pool(), &o, &so, err);
+        skin_lut_free(lut);
+        if (rc < 0) break;
+        float *cost = buf + 5 * n;
+        memcpy(cost, so.residual, sizeof(float) * n);
+        if (box_average(cost, w, h, smooth) < 0) {
+            rc = rig_error_set(err, RIG_ENOMEM, "unmix --betam-slices: out of memory");
+            break;
+        }
+        for (size_t i = 0; i < n; i++)
+            if (q == 0 || cost[i] < best[i]) {
+                best[i] = cost[i];
+                betam[i] = (float)ms[q].betam;
+                out->cm[i] = so.cm[i];
+                out->chd[i] = so.chd[i];
+                out->residual[i] = so.residual[i];
+                out->shading[i] = so.shading[i];
+            }
+    }
+done:
+    free(best);
+    free(buf);
+    free(ms);
+    if (rc < 0) {
+        free(betam);
+        return rc;
+    }
+    *betam_out = betam;
+    return 0;
+}
 
 /* Hand-placed regions of a portrait: one per line, "NAME ellipse CX CY RX
  * RY" or "NAME rect X0 Y0 X1 Y1" (pixels, inclusive-exclusive), '#'
@@ -350,6 +453,7 @@ int cli_unmix_main(int argc, char **argv)
     const skin_model *set = NULL;
     long size = SKIN_LUT_DEFAULT_SIZE, blur = -1;
     int want_res = 0, json = 0, calibrate = -1, shading = -1, want_chart = 0;
+    long bslices = 0, bsmooth = 4;
     double gains[3] = { 0, 0, 0 }, exposure = 0, mask_de = 0;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -403,6 +507,15 @@ int cli_unmix_main(int argc, char **argv)
             want_chart = 1;
         } else if (!strcmp(a, "--residual")) {
             want_res = 1;
+        } else if (!strcmp(a, "--betam-slices")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            if (cli_parse_int(argv[++i], 2, BETAM_SLICES_MAX, &bslices) < 0)
+                return cli_usage_error("unmix", "--betam-slices: \"%s\" is not an integer in 2-%d", argv[i],
+                                       BETAM_SLICES_MAX);
+        } else if (!strcmp(a, "--betam-smooth")) {
+            if (need_value("unmix", argc, argv, i)) return CLI_USAGE;
+            if (cli_parse_int(argv[++i], 0, 64, &bsmooth) < 0)
+                return cli_usage_error("unmix", "--betam-smooth: \"%s\" is not an integer in 0-64", argv[i]);
         } else if (!strcmp(a, "--json")) {
             json = 1;
         } else if (!strcmp(a, "--quiet")) {
@@ -437,7 +550,7 @@ int cli_unmix_main(int argc, char **argv)
         return CLI_FAIL;
     }
     rig_error err;
-    float *rgb = NULL, *buf = NULL;
+    float *rgb = NULL, *buf = NULL, *betam = NULL;
     skin_lut *lut = NULL;
     int w = 0, h = 0, rc = CLI_FAIL, from_cache = 0;
     /* Progress over the whole job: reading, the table, the fit (the
@@ -469,9 +582,13 @@ int cli_unmix_main(int argc, char **argv)
     cli_progress_span(&prog, 0, f_fit);
     int urc = skin_unmix_photo(lut, rgb, w, h, cli_pool(), &po, &po_out, &err);
     if (urc < 0) goto fail;
+    if (bslices && unmix_betam(set ? set : skin_model_default(), (int)size, rgb, w, h, &po, &po_out, (int)bslices,
+                               (int)bsmooth, &betam, &err) < 0)
+        goto fail;
     double t1 = cli_now();
-    rig_exr_channel ch[5] = { { "hemoglobin", po_out.chd }, { "melanin", po_out.cm }, { "mask", po_out.mask } };
+    rig_exr_channel ch[6] = { { "hemoglobin", po_out.chd }, { "melanin", po_out.cm }, { "mask", po_out.mask } };
     int nch = 3;
+    if (betam) ch[nch++] = (rig_exr_channel){ "betam", betam };
     if (po.shading) ch[nch++] = (rig_exr_channel){ "shading", po_out.shading };
     if (want_res) ch[nch++] = (rig_exr_channel){ "residual", po_out.residual };
     cli_progress_span(&prog, f_fit, 1);
@@ -488,7 +605,7 @@ int cli_unmix_main(int argc, char **argv)
     }
     /* Region statistics. */
     size_t face_n = 0, face_within = 0, face_mask = 0;
-    double face_cm = NAN, fh_chd = NAN, lips_chd = NAN, cheek_chd = NAN, fh_cm = NAN;
+    double face_cm = NAN, fh_chd = NAN, lips_chd = NAN, cheek_chd = NAN, fh_cm = NAN, face_betam = NAN;
     if (nreg) {
         for (int y = 0; y < h; y++)
             for (int x = 0; x < w; x++) {
@@ -508,6 +625,7 @@ int cli_unmix_main(int argc, char **argv)
         fh_chd = region_median(reg, nreg, "forehead", w, h, po_out.chd, scratch, NULL);
         lips_chd = region_median(reg, nreg, "lips", w, h, po_out.chd, scratch, NULL);
         cheek_chd = region_median(reg, nreg, "cheeks", w, h, po_out.chd, scratch, NULL);
+        if (betam) face_betam = region_median(reg, nreg, "face", w, h, betam, scratch, NULL);
     }
     double ffrac = face_n ? (double)face_within / (double)face_n : NAN;
     if (json) {
@@ -530,7 +648,9 @@ int cli_unmix_main(int argc, char **argv)
             json_num("cheeks_median_hemoglobin", cheek_chd, 1);
             json_num("lips_median_hemoglobin", lips_chd, 1);
             json_num("lips_over_forehead_hemoglobin", lips_chd / fh_chd, 1);
+            if (betam) json_num("face_median_betam", face_betam, 1);
         }
+        printf("\"betam_slices\":%ld,", bslices);
         if (want_chart) {
             printf("\"chart\":{\"found\":true,\"patches\":%d,\"patches_used\":%d,", CV_CHART_PATCHES, chart.nused);
             json_num("mean_de2000", chart_mean, 1);
@@ -568,6 +688,11 @@ int cli_unmix_main(int argc, char **argv)
             printf("  medians           face Cm %.4f; forehead Cm %.4f Chd %.4f; cheeks Chd %.4f; lips Chd %.4f"
                    " (lips/forehead %.2f)\n", face_cm, fh_cm, fh_chd, cheek_chd, lips_chd, lips_chd / fh_chd);
         }
+        if (betam) {
+            printf("  βm per pixel      %ld slices, smoothed over radius %ld", bslices, bsmooth);
+            if (nreg) printf("; face median %.3f", face_betam);
+            printf("\n");
+        }
         printf("  table             %ldx%ld, %s in %.2f s\n", size, size, from_cache ? "read from the cache" : "built",
                t0 - t_lut0);
         printf("  time              unmix %.2f s (%s), reading %.2f s, writing %.2f s\n", t1 - t0,
@@ -581,6 +706,7 @@ fail:
 done:
     free(rgb);
     free(buf);
+    free(betam);
     skin_lut_free(lut);
     return rc;
 }
