@@ -3,7 +3,8 @@
 # βm 0 and right half at βm 1 (8-bit sRGB from `blush skin`) comes back
 # with βm 0 on the left and 1 on the right, both halves fitted within
 # 1 ΔE2000, and the betam channel written; without the option nothing
-# changes (no betam in the report). $1 = build bin dir, $2 = source root.
+# changes (no betam in the report); `blush lut --betam` writes one slice.
+# $1 = build bin dir, $2 = source root.
 set -euo pipefail
 BIN=$1
 SRC=$2
@@ -58,4 +59,14 @@ rc=$?
 set -e
 [ $rc = 2 ] || fail "--betam-slices 12: exit $rc"
 grep -q -- '--betam-slices: "12"' "$OUT/u.txt" || fail "bad count not named: $(cat "$OUT/u.txt")"
+# blush lut --betam: one slice of that axis, its own table; out of range refused.
+"$BIN/blush" lut --size 8 --out "$OUT/l0.exr" --betam 0 2>"$OUT/l0.txt" || fail "lut --betam 0 failed"
+grep -q "βm 0)" "$OUT/l0.txt" || fail "lut --betam 0 report: $(cat "$OUT/l0.txt")"
+"$BIN/blush" lut --size 8 --out "$OUT/l1.exr" 2>/dev/null || fail "lut failed"
+cmp -s "$OUT/l0.exr" "$OUT/l1.exr" && fail "lut --betam 0 is the set's table"
+set +e
+"$BIN/blush" lut --size 8 --out "$OUT/l2.exr" --betam 2 >"$OUT/u2.txt" 2>&1
+rc=$?
+set -e
+[ $rc = 2 ] && grep -q -- '--betam: "2"' "$OUT/u2.txt" || fail "lut --betam 2: exit $rc, $(cat "$OUT/u2.txt")"
 echo "ok: unmix --betam-slices"

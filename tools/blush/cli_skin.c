@@ -102,10 +102,12 @@ int cli_skin_main(int argc, char **argv)
 }
 
 static const char LUT_USAGE[] =
-    "usage: blush lut [--size N] --out L.exr [--png L.png] [--no-cache] [--params NAME]\n"
+    "usage: blush lut [--size N] --out L.exr [--png L.png] [--no-cache] [--params NAME] [--betam B]\n"
     "  The skin colour lookup table (MODEL.md section 5): N×N linear sRGB, column u = cbrt(Cm/0.5),\n"
     "  row v = cbrt(Chd/0.32), texel centres (k+0.5)/N, the set's betam (0.61) and Che (0.25·Chd).\n"
     "  --params NAME optical set: " SKIN_MODEL_NAMES " (docs/SKIN.md)\n"
+    "  --betam B   the table at melanin blend B (0-1) instead of the set's: one slice of the\n"
+    "              third axis `unmix --betam-slices` uses (cached under its own key)\n"
     "  --size N    table side, 2-1024 (default " "%d" ", chosen in docs/SKIN.md)\n"
     "  --out L.exr OpenEXR map file, channels R, G, B (FLOAT)\n"
     "  --png L.png sRGB preview with labelled axes\n"
@@ -121,10 +123,15 @@ int cli_lut_main(int argc, char **argv)
     long size = SKIN_LUT_DEFAULT_SIZE;
     const char *out = NULL, *png = NULL;
     int nocache = 0;
+    double betam = NAN;
     const skin_model *set = skin_model_default();
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
-        if (!strcmp(a, "--params")) {
+        if (!strcmp(a, "--betam")) {
+            if (need_value("lut", argc, argv, i)) return CLI_USAGE;
+            if (cli_parse_float(argv[++i], 0, 1, &betam) < 0)
+                return cli_usage_error("lut", "--betam: \"%s\" is not a number in 0-1", argv[i]);
+        } else if (!strcmp(a, "--params")) {
             if (need_value("lut", argc, argv, i)) return CLI_USAGE;
             if (!(set = skin_model_find(argv[++i])))
                 return cli_usage_error("lut", "--params: unknown set \"%s\" (" SKIN_MODEL_NAMES ")",
@@ -152,6 +159,13 @@ int cli_lut_main(int argc, char **argv)
     rig_error err;
     skin_lut *lut = NULL;
     int from_cache = 0, rc;
+    /* A slice: the set with another βm (the key hashes βm, so it caches apart). */
+    skin_model slice;
+    if (!isnan(betam)) {
+        slice = *set;
+        slice.betam = betam;
+        set = &slice;
+    }
     double t0 = cli_now();
     if (nocache) {
         rc = skin_lut_build_model(set, (int)size, cli_pool(), &lut, &err);
@@ -168,8 +182,8 @@ int cli_lut_main(int argc, char **argv)
         skin_lut_free(lut);
         return CLI_FAIL;
     }
-    fprintf(stderr, "blush lut: %ldx%ld table (%s) %s in %.2f s, wrote %s%s%s\n", size, size, set->name,
-            from_cache ? "read from cache" : "built", t1 - t0, out, png ? " and " : "", png ? png : "");
+    fprintf(stderr, "blush lut: %ldx%ld table (%s, βm %.3g) %s in %.2f s, wrote %s%s%s\n", size, size, set->name,
+            set->betam, from_cache ? "read from cache" : "built", t1 - t0, out, png ? " and " : "", png ? png : "");
     skin_lut_free(lut);
     return CLI_OK;
 }
