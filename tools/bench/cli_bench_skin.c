@@ -757,6 +757,8 @@ static int bench_measured(const char *path, const skin_model *only, const skin_m
                sm->name, sm == tweaked ? " (tweaked)" : sm == skin_model_default() ? " (default)" : "", sm->betam,
                sm->che_per_chd, sm->gamma, sm->epi_mie, sm->epi_bmie, sm->epi_ray, sm->derm_mie, sm->derm_bmie,
                sm->derm_ray);
+        if (sm->bili_epi_um > 0 || sm->bili_derm_um > 0)
+            printf("   bilirubin: epidermis %.3g, dermis %.3g µmol/L\n", sm->bili_epi_um, sm->bili_derm_um);
         for (int metric = 0; metric < 2 && rc == CLI_OK; metric++) {
             fit_job j = { t, &m, { metric, fit_betam, specular }, res, NULL, 0 };
             rig_pool_run(pool, m.n, 1, fit_chunk, &j);
