@@ -108,9 +108,10 @@ double skin_musp_epidermis(double lambda_nm);
 /* Whole blood at γ from Prahl's table (linear on its 2 nm grid); needs the
  * data folder, hence the error. lambda 250-1000 nm. */
 int skin_mua_blood(double lambda_nm, double *mua, rig_error *err);
-/* Bilirubin at 1 µmol/L, mm^-1 (ln 10 · ε · 1e-6 / 10; PhotochemCAD's
- * table in chloroform, linear on its 0.25 nm grid, 0 above 700 nm); needs
- * data/spectra/bilirubin_photochemcad.csv. lambda 380-780 nm. */
+/* Bilirubin at 1 µmol/L, mm^-1 (ln 10 · ε · 1e-6 / 10, ε the model's
+ * Gaussian band in chloroform: 55 000 cm^-1/M at 451 nm, FWHM 4 400 cm^-1;
+ * docs/SKIN.md). Computed, no file; the error is for the data folder the
+ * other chromophores need. lambda 380-780 nm. */
 int skin_mua_bilirubin(double lambda_nm, double *mua, rig_error *err);
 /* The largest bilirubin a set may hold, µmol/L (20× normal serum). */
 #define SKIN_BILI_MAX_UM 400.0

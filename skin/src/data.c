@@ -8,7 +8,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <unistd.h>
 
 /* The tables are a few kB; anything much larger is not one of them. */
 #define SKIN_CSV_MAX_BYTES (1 << 20)
@@ -124,6 +123,26 @@ static double blood_from_eps(double gamma, double oxy, double deoxy)
     return gamma * k * oxy + (1.0 - gamma) * k * deoxy;
 }
 
+/* ---- bilirubin's band ----
+ * The model's own absorption band for bilirubin IXα in chloroform, one
+ * Gaussian in wavenumber (an electronic band is, to first order,
+ * symmetric in energy rather than in wavelength):
+ *     ε(λ) = ε_peak · exp(−4 ln 2 · ((10^7/λ − 10^7/λ_peak) / FWHM)^2)
+ * Three scalars (docs/SKIN.md, data/spectra/SOURCES.md): λ_peak 451 nm
+ * and ε_peak 55 000 cm^-1/M (Agati & Fusi 1990), and a full width at half
+ * maximum of 4 400 cm^-1 (half maximum near 410 and 501 nm). The real
+ * band is two exciton components and skewed; one Gaussian is what three
+ * numbers can say, and it needs no third-party table. */
+#define SKIN__BILI_PEAK_NM 451.0
+#define SKIN__BILI_EPS_PEAK 55000.0
+#define SKIN__BILI_FWHM_CM1 4400.0
+
+double skin__bili_eps(double l)
+{
+    double x = (1e7 / l - 1e7 / SKIN__BILI_PEAK_NM) / SKIN__BILI_FWHM_CM1;
+    return SKIN__BILI_EPS_PEAK * exp(-4.0 * log(2.0) * x * x);
+}
+
 static int load(skin__data *d, rig_error *err)
 {
     memset(d, 0, sizeof *d);
@@ -174,29 +193,11 @@ static int load(skin__data *d, rig_error *err)
         }
     }
     d->checksum = h;
-    /* Bilirubin, optional (see skin__data). A file that exists but is
-     * malformed is an error all the same: it was meant to be used. */
+    /* Bilirubin: computed, not read (see skin__bili_eps). */
     {
-        double *bl[2] = { d->bili_lambda, d->bili_raw };
-        uint64_t hb = SKIN__FNV_INIT;
-        rig_error e2;
-        char path[4096];
-        snprintf(path, sizeof path, "%s/spectra/bilirubin_photochemcad.csv", data_dir());
-        if (access(path, F_OK) != 0) {
-            int e = errno;
-            snprintf(d->bili_error, sizeof d->bili_error, "%.4095s: %.200s", path, strerror(e));
-        } else if ((rc = read_csv("bilirubin_photochemcad.csv", 2, SKIN__BILI_MAX_ROWS, bl, &d->nbili, &hb, &e2)) < 0 ||
-                   (rc = check_grid("bilirubin_photochemcad.csv", d->bili_lambda, d->nbili, 380, 700, 0.25, &e2)) < 0) {
-            if (err) *err = e2;
-            return rc;
-        } else {
-            d->has_bili = 1;
-            d->bili_checksum = hb;
-            for (int k = 0; k < SKIN_NLAMBDA; k++) {
-                double l = skin__lambda(k);
-                d->bili[k] = l <= d->bili_lambda[d->nbili - 1] ? interp(d->bili_lambda, d->bili_raw, d->nbili, l) : 0;
-            }
-        }
+        double c[] = { SKIN__BILI_PEAK_NM, SKIN__BILI_EPS_PEAK, SKIN__BILI_FWHM_CM1 };
+        d->bili_checksum = skin__fnv1a(SKIN__FNV_INIT, c, sizeof c);
+        for (int k = 0; k < SKIN_NLAMBDA; k++) d->bili[k] = skin__bili_eps(skin__lambda(k));
     }
     return 0;
 }
@@ -248,23 +249,21 @@ int skin_mua_bilirubin(double l, double *mua, rig_error *err)
     *mua = NAN;
     const skin__data *d = skin__data_get(err);
     if (!d) return err ? err->code : RIG_EIO;
-    if (!d->has_bili) return rig_error_set(err, RIG_ENOTFOUND, "bilirubin: %s", d->bili_error);
     if (!(l >= 380 && l <= 780))
         return rig_error_set(err, RIG_ERANGE, "wavelength %g nm outside 380-780 nm", l);
-    *mua = l <= d->bili_lambda[d->nbili - 1] ? bili_from_eps(interp(d->bili_lambda, d->bili_raw, d->nbili, l)) : 0;
+    *mua = bili_from_eps(skin__bili_eps(l));
     return 0;
 }
 
 int skin__model_check(const skin__data *d, const skin_model *m, rig_error *err)
 {
+    (void)d; /* the band is computed, so there is no table to be missing */
     if (!(m->bili_epi_um >= 0 && m->bili_epi_um <= SKIN_BILI_MAX_UM))
         return rig_error_set(err, RIG_ERANGE, "set %s: bili_epi_um = %g outside [0, %g]", m->name, m->bili_epi_um,
                              SKIN_BILI_MAX_UM);
     if (!(m->bili_derm_um >= 0 && m->bili_derm_um <= SKIN_BILI_MAX_UM))
         return rig_error_set(err, RIG_ERANGE, "set %s: bili_derm_um = %g outside [0, %g]", m->name,
                              m->bili_derm_um, SKIN_BILI_MAX_UM);
-    if ((m->bili_epi_um > 0 || m->bili_derm_um > 0) && !d->has_bili)
-        return rig_error_set(err, RIG_ENOTFOUND, "set %s uses bilirubin: %s", m->name, d->bili_error);
     return 0;
 }
 
@@ -293,12 +292,12 @@ static const skin_model MODEL_BLUSH2026 = {
     .derm_mie = 4.60, .derm_bmie = 1.421, .derm_ray = 0.0,
 };
 
-/* blush2026 with bilirubin (PhotochemCAD's spectrum, SOURCES.md), the
+/* blush2026 with bilirubin (the band above, SKIN.md), the
  * amounts and βm tuned on half A of the NIST subjects only (`bench skin
  * --holdout`, SKIN.md "Held-out validation"), so half B stays a fair test. */
-#define BLUSH2026B_BETAM 0.14
+#define BLUSH2026B_BETAM 0.41
 #define BLUSH2026B_BILI_EPI 0.0
-#define BLUSH2026B_BILI_DERM 22.0
+#define BLUSH2026B_BILI_DERM 23.6
 static const skin_model MODEL_BLUSH2026B = {
     .name = "blush2026b", .betam = BLUSH2026B_BETAM, .che_per_chd = SKIN_CHE_PER_CHD,
     .gamma = SKIN_GAMMA,
@@ -383,7 +382,7 @@ static void optics(const skin_params *p, double l, double oxy, double deoxy, dou
 
 void skin__optics_k(const skin__data *d, const skin_params *p, int k, skin_optics *o)
 {
-    optics(p, skin__lambda(k), d->oxy[k], d->deoxy[k], d->has_bili ? bili_from_eps(d->bili[k]) : 0, o);
+    optics(p, skin__lambda(k), d->oxy[k], d->deoxy[k], bili_from_eps(d->bili[k]), o);
 }
 
 int skin_optics_at(const skin_params *p, double l, skin_optics *out, rig_error *err)
@@ -398,9 +397,7 @@ int skin_optics_at(const skin_params *p, double l, skin_optics *out, rig_error *
                              l, d->hb_lambda[0], d->hb_lambda[d->nhb - 1]);
     const skin_model *m = skin__model_of(p);
     if ((rc = skin__model_check(d, m, err)) < 0) return rc;
-    double bili = 0;
-    if (d->has_bili && l >= d->bili_lambda[0] && l <= d->bili_lambda[d->nbili - 1])
-        bili = bili_from_eps(interp(d->bili_lambda, d->bili_raw, d->nbili, l));
+    double bili = bili_from_eps(skin__bili_eps(l));
     optics(p, l, blood_from_eps(1.0, interp(d->hb_lambda, d->hb_oxy, d->nhb, l), 0.0),
            blood_from_eps(0.0, 0.0, interp(d->hb_lambda, d->hb_deoxy, d->nhb, l)), bili, out);
     return 0;

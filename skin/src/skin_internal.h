@@ -10,8 +10,6 @@
 
 /* Prahl's table: 250-1000 nm every 2 nm. */
 #define SKIN__HB_MAX_ROWS 400
-/* The bilirubin table: 380-700 nm every 0.25 nm (1281 rows). */
-#define SKIN__BILI_MAX_ROWS 1400
 
 typedef struct skin__data {
     /* Raw Prahl table. */
@@ -27,15 +25,12 @@ typedef struct skin__data {
     double white[3];
     /* FNV-1a of the three files' bytes, part of the LUT cache key. */
     uint64_t checksum;
-    /* Bilirubin's molar extinction (cm^-1/M, decadic), optional: only a
-     * set with bilirubin needs it, so a data folder without the file
-     * serves the others. 0 beyond the table's 700 nm end (the band ends
-     * near 540 nm). bili_checksum enters the key of sets that use it. */
-    int has_bili, nbili;
-    double bili_lambda[SKIN__BILI_MAX_ROWS], bili_raw[SKIN__BILI_MAX_ROWS];
+    /* Bilirubin's molar extinction (cm^-1/M, decadic) on the 5 nm grid,
+     * from the model's own band (skin__bili_eps, no file).
+     * bili_checksum, a hash of the band's constants, enters the key of
+     * the sets that use it, so changing the band invalidates their LUTs. */
     double bili[SKIN_NLAMBDA];
     uint64_t bili_checksum;
-    char bili_error[4400];
 } skin__data;
 
 /* Loads the tables once per process; NULL with err filled on failure (a
@@ -45,8 +40,11 @@ const skin__data *skin__data_get(rig_error *err);
 /* Model wavelength k (0..SKIN_NLAMBDA-1) in nm. */
 static inline double skin__lambda(int k) { return SKIN_LAMBDA_MIN + SKIN_LAMBDA_STEP * k; }
 
-/* 0, or an error naming the set's out-of-range bilirubin or the missing
- * bilirubin table it needs. */
+/* Bilirubin's decadic molar extinction (cm^-1/M) at l nm: the model's
+ * parametric band (data.c, docs/SKIN.md "blush2026b"). */
+double skin__bili_eps(double l);
+
+/* 0, or an error naming the set's out-of-range bilirubin. */
 int skin__model_check(const skin__data *d, const skin_model *m, rig_error *err);
 
 /* p->model, or the default set. */

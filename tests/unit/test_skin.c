@@ -547,8 +547,9 @@ static void test_hemo_colour_range_is_the_models(void)
 }
 
 
-/* Bilirubin (data/spectra/bilirubin_photochemcad.csv): the table read as
- * PhotochemCAD gives it, converted per µmol/L; the set that has it
+/* Bilirubin (the model's Gaussian band, SKIN.md "blush2026b"): the peak is
+ * Agati & Fusi's 55 000 cm^-1/M at 451 nm, the half maximum 2 200 cm^-1
+ * either side of it, converted per µmol/L; the set that has it
  * absorbs in the blue and barely elsewhere; the sets without it hold none
  * and keep their cache files apart from it; an out-of-range amount is
  * refused by name. */
@@ -557,9 +558,18 @@ static void test_bilirubin(void)
     rig_error err;
     double mua;
     ASSERT_OK(skin_mua_bilirubin(451, &mua, &err));
-    ASSERT_NEAR(mua, log(10.0) * 54904e-6 / 10.0, 1e-9); /* the 451 nm row */
+    double peak = log(10.0) * 55000e-6 / 10.0;
+    ASSERT_NEAR(mua, peak, 1e-12);
+    ASSERT_OK(skin_mua_bilirubin(1e7 / (1e7 / 451.0 - 2200.0), &mua, &err));
+    ASSERT_NEAR(mua, 0.5 * peak, 1e-12); /* half maximum, red side (501 nm) */
+    ASSERT_OK(skin_mua_bilirubin(1e7 / (1e7 / 451.0 + 2200.0), &mua, &err));
+    ASSERT_NEAR(mua, 0.5 * peak, 1e-12); /* and blue side (410 nm) */
+    ASSERT_OK(skin_mua_bilirubin(440, &mua, &err));
+    double m440 = mua;
+    ASSERT_OK(skin_mua_bilirubin(460, &mua, &err));
+    ASSERT_TRUE(m440 < peak && mua < peak); /* 451 nm is the maximum */
     ASSERT_OK(skin_mua_bilirubin(720, &mua, &err));
-    ASSERT_NEAR(mua, 0.0, 0.0); /* past the table's end: the band ended near 540 nm */
+    ASSERT_TRUE(mua < 1e-4 * peak); /* the band is gone in the red */
     ASSERT_TRUE(skin_mua_bilirubin(900, &mua, &err) < 0);
     const skin_model *b = skin_model_find("blush2026b"), *n = skin_model_default(), *d = skin_model_find("dj2006");
     ASSERT_TRUE(b != NULL && b != n);
