@@ -583,7 +583,7 @@ static void test_bilirubin(void)
     ASSERT_OK(skin_eval(&pb, &rb, &err));
     ASSERT_OK(skin_eval(&pn, &rn, &err));
     int k460 = (460 - SKIN_LAMBDA_MIN) / SKIN_LAMBDA_STEP, k650 = (650 - SKIN_LAMBDA_MIN) / SKIN_LAMBDA_STEP;
-    ASSERT_TRUE(rb.reflectance[k460] < 0.97 * rn.reflectance[k460]); /* measured 0.95 at βm 0.14 */
+    ASSERT_TRUE(rb.reflectance[k460] < 0.97 * rn.reflectance[k460]); /* measured 0.948 (23.6 µmol/L) */
     ASSERT_TRUE(rel(rb.reflectance[k650], rn.reflectance[k650]) < 0.01);
     ASSERT_GT(rb.lab[2], rn.lab[2]); /* yellower */
     char pa[4400], pc[4400];
