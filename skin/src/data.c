@@ -123,6 +123,26 @@ static double blood_from_eps(double gamma, double oxy, double deoxy)
     return gamma * k * oxy + (1.0 - gamma) * k * deoxy;
 }
 
+/* ---- bilirubin's band ----
+ * The model's own absorption band for bilirubin IXα in chloroform, one
+ * Gaussian in wavenumber (an electronic band is, to first order,
+ * symmetric in energy rather than in wavelength):
+ *     ε(λ) = ε_peak · exp(−4 ln 2 · ((10^7/λ − 10^7/λ_peak) / FWHM)^2)
+ * Three scalars (docs/SKIN.md, data/spectra/SOURCES.md): λ_peak 451 nm
+ * and ε_peak 55 000 cm^-1/M (Agati & Fusi 1990), and a full width at half
+ * maximum of 4 400 cm^-1 (half maximum near 410 and 501 nm). The real
+ * band is two exciton components and skewed; one Gaussian is what three
+ * numbers can say, and it needs no third-party table. */
+#define SKIN__BILI_PEAK_NM 451.0
+#define SKIN__BILI_EPS_PEAK 55000.0
+#define SKIN__BILI_FWHM_CM1 4400.0
+
+double skin__bili_eps(double l)
+{
+    double x = (1e7 / l - 1e7 / SKIN__BILI_PEAK_NM) / SKIN__BILI_FWHM_CM1;
+    return SKIN__BILI_EPS_PEAK * exp(-4.0 * log(2.0) * x * x);
+}
+
 static int load(skin__data *d, rig_error *err)
 {
     memset(d, 0, sizeof *d);
@@ -173,6 +193,12 @@ static int load(skin__data *d, rig_error *err)
         }
     }
     d->checksum = h;
+    /* Bilirubin: computed, not read (see skin__bili_eps). */
+    {
+        double c[] = { SKIN__BILI_PEAK_NM, SKIN__BILI_EPS_PEAK, SKIN__BILI_FWHM_CM1 };
+        d->bili_checksum = skin__fnv1a(SKIN__FNV_INIT, c, sizeof c);
+        for (int k = 0; k < SKIN_NLAMBDA; k++) d->bili[k] = skin__bili_eps(skin__lambda(k));
+    }
     return 0;
 }
 
@@ -215,6 +241,32 @@ int skin_mua_blood(double l, double *mua, rig_error *err)
     return 0;
 }
 
+/* Decadic molar extinction (cm^-1/M) to mm^-1 at 1 µmol/L. */
+static double bili_from_eps(double eps) { return log(10.0) * eps * 1e-6 / 10.0; }
+
+int skin_mua_bilirubin(double l, double *mua, rig_error *err)
+{
+    *mua = NAN;
+    const skin__data *d = skin__data_get(err);
+    if (!d) return err ? err->code : RIG_EIO;
+    if (!(l >= 380 && l <= 780))
+        return rig_error_set(err, RIG_ERANGE, "wavelength %g nm outside 380-780 nm", l);
+    *mua = bili_from_eps(skin__bili_eps(l));
+    return 0;
+}
+
+int skin__model_check(const skin__data *d, const skin_model *m, rig_error *err)
+{
+    (void)d; /* the band is computed, so there is no table to be missing */
+    if (!(m->bili_epi_um >= 0 && m->bili_epi_um <= SKIN_BILI_MAX_UM))
+        return rig_error_set(err, RIG_ERANGE, "set %s: bili_epi_um = %g outside [0, %g]", m->name, m->bili_epi_um,
+                             SKIN_BILI_MAX_UM);
+    if (!(m->bili_derm_um >= 0 && m->bili_derm_um <= SKIN_BILI_MAX_UM))
+        return rig_error_set(err, RIG_ERANGE, "set %s: bili_derm_um = %g outside [0, %g]", m->name,
+                             m->bili_derm_um, SKIN_BILI_MAX_UM);
+    return 0;
+}
+
 /* ---- the optical sets (docs/SKIN.md, "Parameter sets") ---- */
 
 /* Donner & Jensen 2006 as SKIN_MODEL.md states it: epidermis
@@ -240,6 +292,20 @@ static const skin_model MODEL_BLUSH2026 = {
     .derm_mie = 4.60, .derm_bmie = 1.421, .derm_ray = 0.0,
 };
 
+/* blush2026 with bilirubin (the band above, SKIN.md), the
+ * amounts and βm tuned on half A of the NIST subjects only (`bench skin
+ * --holdout`, SKIN.md "Held-out validation"), so half B stays a fair test. */
+#define BLUSH2026B_BETAM 0.41
+#define BLUSH2026B_BILI_EPI 0.0
+#define BLUSH2026B_BILI_DERM 23.6
+static const skin_model MODEL_BLUSH2026B = {
+    .name = "blush2026b", .betam = BLUSH2026B_BETAM, .che_per_chd = SKIN_CHE_PER_CHD,
+    .gamma = SKIN_GAMMA,
+    .epi_mie = 4.60, .epi_bmie = 1.421, .epi_ray = 0.0,
+    .derm_mie = 4.60, .derm_bmie = 1.421, .derm_ray = 0.0,
+    .bili_epi_um = BLUSH2026B_BILI_EPI, .bili_derm_um = BLUSH2026B_BILI_DERM,
+};
+
 const skin_model *skin_model_default(void) { return &MODEL_BLUSH2026; }
 
 const skin_model *skin_model_find(const char *name)
@@ -247,6 +313,7 @@ const skin_model *skin_model_find(const char *name)
     if (!name) return NULL;
     if (!strcmp(name, MODEL_BLUSH2026.name)) return &MODEL_BLUSH2026;
     if (!strcmp(name, MODEL_DJ2006.name)) return &MODEL_DJ2006;
+    if (!strcmp(name, MODEL_BLUSH2026B.name)) return &MODEL_BLUSH2026B;
     return NULL;
 }
 
@@ -295,7 +362,9 @@ int skin_params_check(const skin_params *p, rig_error *err)
     return 0;
 }
 
-static void optics(const skin_params *p, double l, double oxy, double deoxy, skin_optics *o)
+/* bili: bilirubin's mm^-1 at 1 µmol/L at l (only read when the set has
+ * bilirubin, so 0 serves sets without it). */
+static void optics(const skin_params *p, double l, double oxy, double deoxy, double bili, skin_optics *o)
 {
     const skin_model *m = skin__model_of(p);
     double blood = m->gamma * oxy + (1.0 - m->gamma) * deoxy;
@@ -303,12 +372,17 @@ static void optics(const skin_params *p, double l, double oxy, double deoxy, ski
     double mel = p->betam * skin_mua_eumelanin(l) + (1.0 - p->betam) * skin_mua_pheomelanin(l);
     o->mua_epi = p->cm * mel + p->che * blood + (1.0 - p->cm - p->che) * base;
     o->mua_derm = p->chd * blood + (1.0 - p->chd) * base;
+    /* Dissolved in the tissue water: adds to the layer, displacing nothing
+     * (µmol/L is a volume fraction of ~1e-6). Skipped at 0 so the sets
+     * without it compute exactly what they did before it existed. */
+    if (m->bili_epi_um > 0) o->mua_epi += m->bili_epi_um * bili;
+    if (m->bili_derm_um > 0) o->mua_derm += m->bili_derm_um * bili;
     skin_model_musp(m, l, &o->musp_epi, &o->musp_derm);
 }
 
 void skin__optics_k(const skin__data *d, const skin_params *p, int k, skin_optics *o)
 {
-    optics(p, skin__lambda(k), d->oxy[k], d->deoxy[k], o);
+    optics(p, skin__lambda(k), d->oxy[k], d->deoxy[k], bili_from_eps(d->bili[k]), o);
 }
 
 int skin_optics_at(const skin_params *p, double l, skin_optics *out, rig_error *err)
@@ -321,7 +395,10 @@ int skin_optics_at(const skin_params *p, double l, skin_optics *out, rig_error *
     if (!(l >= d->hb_lambda[0] && l <= d->hb_lambda[d->nhb - 1]))
         return rig_error_set(err, RIG_ERANGE, "wavelength %g nm outside the haemoglobin table (%g-%g)",
                              l, d->hb_lambda[0], d->hb_lambda[d->nhb - 1]);
+    const skin_model *m = skin__model_of(p);
+    if ((rc = skin__model_check(d, m, err)) < 0) return rc;
+    double bili = bili_from_eps(skin__bili_eps(l));
     optics(p, l, blood_from_eps(1.0, interp(d->hb_lambda, d->hb_oxy, d->nhb, l), 0.0),
-           blood_from_eps(0.0, 0.0, interp(d->hb_lambda, d->hb_deoxy, d->nhb, l)), out);
+           blood_from_eps(0.0, 0.0, interp(d->hb_lambda, d->hb_deoxy, d->nhb, l)), bili, out);
     return 0;
 }

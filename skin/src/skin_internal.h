@@ -25,6 +25,12 @@ typedef struct skin__data {
     double white[3];
     /* FNV-1a of the three files' bytes, part of the LUT cache key. */
     uint64_t checksum;
+    /* Bilirubin's molar extinction (cm^-1/M, decadic) on the 5 nm grid,
+     * from the model's own band (skin__bili_eps, no file).
+     * bili_checksum, a hash of the band's constants, enters the key of
+     * the sets that use it, so changing the band invalidates their LUTs. */
+    double bili[SKIN_NLAMBDA];
+    uint64_t bili_checksum;
 } skin__data;
 
 /* Loads the tables once per process; NULL with err filled on failure (a
@@ -33,6 +39,13 @@ const skin__data *skin__data_get(rig_error *err);
 
 /* Model wavelength k (0..SKIN_NLAMBDA-1) in nm. */
 static inline double skin__lambda(int k) { return SKIN_LAMBDA_MIN + SKIN_LAMBDA_STEP * k; }
+
+/* Bilirubin's decadic molar extinction (cm^-1/M) at l nm: the model's
+ * parametric band (data.c, docs/SKIN.md "blush2026b"). */
+double skin__bili_eps(double l);
+
+/* 0, or an error naming the set's out-of-range bilirubin. */
+int skin__model_check(const skin__data *d, const skin_model *m, rig_error *err);
 
 /* p->model, or the default set. */
 const skin_model *skin__model_of(const skin_params *p);
