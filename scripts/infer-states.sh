@@ -8,7 +8,9 @@
 # answers (two largest weights and the global scale) and counts the frames
 # whose combined answer names the state with its weight within 0.25.
 # $1 = the build's bin folder (default build/bin); BLUSH_SKIN_TYPE (default
-# 3); BLUSH_INFER_OUT the working folder (default a temporary one).
+# 3); BLUSH_INFER_ARGS more options for infer (e.g. "--reference
+# neutral.png": the neutral frame, in the working folder, as the rest
+# photo); BLUSH_INFER_OUT the working folder (default a temporary one).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 BIN=$(cd "${1:-$root/build/bin}" && pwd)
@@ -23,7 +25,7 @@ for st in anger fear happiness exercise alcohol; do
   "$BIN/blush" render syn/subject.exr --set "$st=0.8" --size 768x768 --out "$st.png" 2>/dev/null
 done
 for st in neutral anger fear happiness exercise alcohol; do
-  "$BIN/blush" infer actor.exr "$st.png" --json > "$st.json" 2>/dev/null
+  "$BIN/blush" infer actor.exr "$st.png" ${BLUSH_INFER_ARGS:-} --json > "$st.json" 2>/dev/null
 done
 python3 - <<'PY'
 import json

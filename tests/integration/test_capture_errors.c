@@ -265,6 +265,47 @@ static void test_portrait_then_infer(void)
 }
 
 
+/* --reference: the rest photo's calibration and shapes hold for the
+ * photos. The photo as its own reference gives the same colour answer as
+ * without one (the same balance, now fixed) and no deformation at all
+ * (its shapes are the baseline); a map with --reference is refused. */
+static void test_infer_reference(void)
+{
+    static char out[65536], ref[65536];
+    char src[700], subj[700];
+    test_source_path("data/portraits/astronaut_face.png", src, sizeof src);
+    snprintf(subj, sizeof subj, "%s/sr", test_tmpdir());
+    ASSERT_EQ_INT(blush(out, sizeof out, "capture '%s' --out '%s' --size 64 --quiet", src, tmp("ra.exr")), 0);
+    ASSERT_EQ_INT(blush(out, sizeof out, "synth --out '%s' --size 64 --quiet", subj), 0);
+    ASSERT_EQ_INT(blush(out, sizeof out, "transfer '%s/subject.exr' --neutral '%s' --out '%s'", subj, tmp("ra.exr"),
+                        tmp("ractor.exr")),
+                  0);
+    ASSERT_EQ_INT(blush(out, sizeof out, "infer '%s' '%s' --size 64 --json", tmp("ractor.exr"), src), 0);
+    ASSERT_EQ_INT(blush(ref, sizeof ref, "infer '%s' '%s' --size 64 --reference '%s' --json", tmp("ractor.exr"), src,
+                        src),
+                  0);
+    const char *c0 = strstr(out, "\"colour\""), *d0 = strstr(out, "\"deformation\"");
+    const char *c1 = strstr(ref, "\"colour\""), *d1 = strstr(ref, "\"deformation\"");
+    ASSERT(c0 && d0 && c1 && d1 && d0 > c0 && d1 > c1);
+    ASSERT_EQ_INT((int)(d1 - c1), (int)(d0 - c0));
+    ASSERT(memcmp(c0, c1, (size_t)(d0 - c0)) == 0);
+    /* Every deformation weight 0 against its own baseline; without the
+     * reference the rest face reads a little smile or frown. */
+    const char *w = strstr(d1, "\"weights\": {"), *end = w ? strchr(w, '}') : NULL;
+    ASSERT(w && end);
+    int nonzero_ref = 0, nonzero = 0;
+    for (const char *p = strchr(w, ':') + 1; p && p < end; p = strchr(p + 1, ':')) nonzero_ref += atof(p + 1) != 0;
+    w = strstr(d0, "\"weights\": {");
+    end = w ? strchr(w, '}') : NULL;
+    ASSERT(w && end);
+    for (const char *p = strchr(w, ':') + 1; p && p < end; p = strchr(p + 1, ':')) nonzero += atof(p + 1) != 0;
+    printf("deformation weights not 0: %d without --reference, %d with the photo as its own\n", nonzero, nonzero_ref);
+    ASSERT_EQ_INT(nonzero_ref, 0);
+    ASSERT(nonzero > 0);
+    ASSERT(blush(out, sizeof out, "infer '%s' '%s' --reference '%s'", tmp("ractor.exr"), tmp("ra.exr"), src) == 2);
+    ASSERT(strstr(out, "--reference is for photos") != NULL);
+}
+
 /* A video as an image sequence (`blush render --curves`: a rest face, then
  * a full smile) to a take that `blush-client play` reads: a header of the
  * subject's bases and global_scale, one row per frame, the smile read as
@@ -363,6 +404,7 @@ static const test_case cases[] = {
     TEST(test_landmark_problems),
     TEST(test_two_faces),
     TEST(test_portrait_then_infer),
+    TEST(test_infer_reference),
     TEST(test_portrait_balance),
     TEST(test_video_take),
     { 0 },

@@ -16,7 +16,7 @@ static const char infer_help[] =
     "usage: blush infer SUBJECT.exr MAP.exr|PHOTO...|VIDEO [--json] [--take OUT.csv]\n"
     "                   [--emotion-map FILE.csv] [--size N] [--landmarks FILE ...] [--mesh FACE.gltf]\n"
     "                   [--cue colour|deformation|combined] [--frames N] [--no-baseline]\n"
-    "                   [--parsimony P] [--no-track] [--quiet]\n"
+    "                   [--parsimony P] [--no-track] [--reference REST.png] [--quiet]\n"
     "\n"
     "The weights and global scale that best explain what is observed, under SUBJECT's own\n"
     "basis (docs/MODEL.md section 8):\n"
@@ -41,6 +41,11 @@ static const char infer_help[] =
     "  --parsimony P     keep the fewest bases whose fit's residual sum of squares is within\n"
     "                    P times the map's of the full fit's (default 0.002 for photos and\n"
     "                    video, 0 for maps: every basis)\n"
+    "  --reference REST  photos: a photo of the same actor at rest, taken with the same\n"
+    "                    camera and light; its white balance, exposure and unmix mode\n"
+    "                    hold for the photos (a per-photo balance takes part of a flush\n"
+    "                    for a tint), and its fitted blend shapes are the baseline taken\n"
+    "                    off theirs, as the first frame is for a video\n"
     "  --json            the report as JSON: colour, deformation, combined\n";
 
 typedef struct infer_est {
@@ -226,7 +231,7 @@ int cli_infer_main(int argc, char **argv)
         fputs(infer_help, stdout);
         return CLI_OK;
     }
-    const char *subj = NULL, *inputs[CAP_MAX_PHOTOS], *take = NULL, *emap = NULL, *mesh = NULL;
+    const char *subj = NULL, *inputs[CAP_MAX_PHOTOS], *take = NULL, *emap = NULL, *mesh = NULL, *reference = NULL;
     int nin = 0, json = 0, cue = 0, nlm = 0, baseline = 1, track = 1;
     long size = 0, max_frames = 100000;
     /* Parsimony (rig_infer_ex): off for maps (an exact map from blush eval
@@ -263,6 +268,7 @@ int cli_infer_main(int argc, char **argv)
             map_parsimony = photo_parsimony = pv;
         } else if (!strcmp(a, "--no-baseline")) baseline = 0;
         else if (!strcmp(a, "--no-track")) track = 0;
+        else if (!strcmp(a, "--reference") && v) reference = argv[++i];
         else if (!strcmp(a, "--quiet")) cli_progress_quiet();
         else if (a[0] == '-' && a[1]) return cli_usage_error("infer", "unknown option \"%s\" (or it needs a value)", a);
         else if (!subj) subj = a;
@@ -280,6 +286,8 @@ int cli_infer_main(int argc, char **argv)
     if ((kind_map || kind_video) && nin > 1)
         return cli_usage_error("infer", "one map or one video at a time (photos may be several)");
     if (nlm && nlm != nin) return cli_usage_error("infer", "%d --landmarks for %d photos: one per photo", nlm, nin);
+    if (reference && !kind_photo) return cli_usage_error("infer", "--reference is for photos (a video's first frame is its own)");
+    if (reference && nlm) return cli_usage_error("infer", "--reference with --landmarks: not supported (the rest photo's landmarks are found)");
     rig_error re;
     rig_subject *s = NULL;
     if (rig_subject_read(subj, &s, &re) < 0) {
@@ -342,6 +350,33 @@ int cli_infer_main(int argc, char **argv)
         }
         if (kind_photo) {
             cap_result r;
+            float *fw0 = NULL;
+            if (reference) {
+                /* The rest photo first: its colour calibration and unmix
+                 * mode are fixed for the photos, its shapes kept. */
+                cap_result r0;
+                const char *ref[1] = { reference };
+                rc = cap_run(&o, ref, 1, m, lut, &r0, err, sizeof err);
+                if (rc < 0) {
+                    cli_error("infer: --reference %s", err);
+                    free(fw);
+                    goto done;
+                }
+                if (o.unmix_mode == CAP_UNMIX_AUTO)
+                    o.unmix_mode = r0.chromaticity ? CAP_UNMIX_CHROMATICITY : CAP_UNMIX_LUMINANCE;
+                o.fixed_colour = 1;
+                memcpy(o.gains, r0.gains, sizeof o.gains);
+                o.exposure = r0.exposure;
+                fw0 = calloc((size_t)m->nshapes + 1, sizeof(float));
+                if (fw0) face_fit_weights(m, &r0.photo[0].fit, fw0, m->nshapes);
+                cap_result_free(&r0);
+                if (!fw0) {
+                    cli_error("infer: out of memory");
+                    rc = -1;
+                    free(fw);
+                    goto done;
+                }
+            }
             rc = cap_run(&o, inputs, nin, m, lut, &r, err, sizeof err);
             if (rc < 0) {
                 cli_error("infer: %s", err);
@@ -349,11 +384,13 @@ int cli_infer_main(int argc, char **argv)
                 rc = infer_colour(s, r.hemoglobin, r.coverage, r.size, r.size, photo_parsimony, &e, err, sizeof err);
                 if (rc < 0) cli_error("infer: %s: %s", inputs[0], err);
                 face_fit_weights(m, &r.photo[0].fit, fw, m->nshapes);
+                for (int k = 0; fw0 && k < m->nshapes; k++) fw[k] = fw[k] > fw0[k] ? fw[k] - fw0[k] : 0;
                 estimate_deformation(m, &em, fw, &e);
                 combine(&e);
                 if (rc == 0) report(&e, json, inputs[0]);
                 cap_result_free(&r);
             }
+            free(fw0);
             if (rc == 0 && take) {
                 char tmp[4200];
                 FILE *f = take_open(take, &e, tmp, sizeof tmp);
