@@ -926,15 +926,17 @@ static void test_reload_removes_stale_upload_temporaries(void)
 }
 
 /* A SIGHUP sent the moment the port file appears is a reload, not the
- * signal's default action: --http with the render assets on is the
- * widest window between the port file and the loop starting. */
+ * signal's default action (the handlers once went in after the web
+ * listener had started). The render assets stay off: they are made by a
+ * job after the listeners are up, which a SIGTERM waits for, seconds
+ * under TSan. */
 static void test_sighup_as_soon_as_listening(void)
 {
     char web[700];
     snprintf(web, sizeof web, "%s/web-sighup", test_tmpdir());
     mkdir(web, 0755);
     server sv;
-    start_server_with(&sv, 0, "--http", "127.0.0.1:0", "--web-root", web);
+    start_server_with(&sv, 0, "--http", "127.0.0.1:0", "--web-root", web, "--render-assets", "off");
     ASSERT_EQ_INT(kill(sv.pid, SIGHUP), 0);
     ASSERT(wait_log(&sv, "reloaded", 30000));
     int st;
