@@ -450,25 +450,16 @@ static void raster_uv(const face_mesh_prim *pr, int S, int32_t *tri, float *bary
     for (size_t i = 0; i < (size_t)S * S; i++) tri[i] = -1;
     for (uint32_t f = 0; f < pr->ntris; f++) {
         const uint32_t *ix = pr->indices + 3 * f;
-        double X[3], Y[3];
+        face__tri t;
         for (int k = 0; k < 3; k++) {
-            X[k] = (double)pr->uvs[2 * ix[k]] * S - 0.5;
-            Y[k] = (double)pr->uvs[2 * ix[k] + 1] * S - 0.5;
+            t.X[k] = (double)pr->uvs[2 * ix[k]] * S - 0.5;
+            t.Y[k] = (double)pr->uvs[2 * ix[k] + 1] * S - 0.5;
         }
-        double area = (X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0]);
-        if (fabs(area) < 1e-12) continue;
-        int x0 = (int)ceil(fmin(X[0], fmin(X[1], X[2]))), x1 = (int)floor(fmax(X[0], fmax(X[1], X[2])));
-        int y0 = (int)ceil(fmin(Y[0], fmin(Y[1], Y[2]))), y1 = (int)floor(fmax(Y[0], fmax(Y[1], Y[2])));
-        if (x0 < 0) x0 = 0;
-        if (y0 < 0) y0 = 0;
-        if (x1 > S - 1) x1 = S - 1;
-        if (y1 > S - 1) y1 = S - 1;
-        double inv = 1.0 / area;
-        for (int y = y0; y <= y1; y++)
-            for (int x = x0; x <= x1; x++) {
-                double b0 = ((X[1] - x) * (Y[2] - y) - (X[2] - x) * (Y[1] - y)) * inv;
-                double b1 = ((X[2] - x) * (Y[0] - y) - (X[0] - x) * (Y[2] - y)) * inv;
-                if (b0 < -1e-9 || b1 < -1e-9 || 1 - b0 - b1 < -1e-9) continue;
+        if (!face__tri_setup(&t, S, S)) continue;
+        for (int y = t.y0; y <= t.y1; y++)
+            for (int x = t.x0; x <= t.x1; x++) {
+                double b0, b1;
+                if (!face__tri_at(&t, x, y, 1e-9, &b0, &b1)) continue;
                 size_t o = (size_t)y * S + x;
                 tri[o] = (int32_t)f;
                 bary[2 * o] = (float)b0;
@@ -486,22 +477,14 @@ static void raster_depth(const float *sx, const float *sy, const float *sz, cons
     for (uint32_t f = 0; f < ntris; f++) {
         uint32_t a = idx[3 * f], b = idx[3 * f + 1], c = idx[3 * f + 2];
         if (!(sz[a] > 0 && sz[b] > 0 && sz[c] > 0)) continue;
-        double X[3] = { sx[a], sx[b], sx[c] }, Y[3] = { sy[a], sy[b], sy[c] }, Z[3] = { sz[a], sz[b], sz[c] };
-        double area = (X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0]);
-        if (fabs(area) < 1e-12) continue;
-        int x0 = (int)ceil(fmin(X[0], fmin(X[1], X[2]))), x1 = (int)floor(fmax(X[0], fmax(X[1], X[2])));
-        int y0 = (int)ceil(fmin(Y[0], fmin(Y[1], Y[2]))), y1 = (int)floor(fmax(Y[0], fmax(Y[1], Y[2])));
-        if (x0 < 0) x0 = 0;
-        if (y0 < 0) y0 = 0;
-        if (x1 > W - 1) x1 = W - 1;
-        if (y1 > H - 1) y1 = H - 1;
-        double inv = 1.0 / area;
-        for (int y = y0; y <= y1; y++)
-            for (int x = x0; x <= x1; x++) {
-                double b0 = ((X[1] - x) * (Y[2] - y) - (X[2] - x) * (Y[1] - y)) * inv;
-                double b1 = ((X[2] - x) * (Y[0] - y) - (X[0] - x) * (Y[2] - y)) * inv;
+        face__tri t = { { sx[a], sx[b], sx[c] }, { sy[a], sy[b], sy[c] }, 0, 0, 0, 0, 0 };
+        double Z[3] = { sz[a], sz[b], sz[c] };
+        if (!face__tri_setup(&t, W, H)) continue;
+        for (int y = t.y0; y <= t.y1; y++)
+            for (int x = t.x0; x <= t.x1; x++) {
+                double b0, b1;
+                if (!face__tri_at(&t, x, y, 1e-6, &b0, &b1)) continue;
                 double b2 = 1 - b0 - b1;
-                if (b0 < -1e-6 || b1 < -1e-6 || b2 < -1e-6) continue;
                 float z = (float)(b0 * Z[0] + b1 * Z[1] + b2 * Z[2]);
                 size_t o = (size_t)y * W + x;
                 if (z < zb[o]) zb[o] = z;

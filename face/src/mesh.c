@@ -1052,31 +1052,19 @@ int face_mesh_rasterize_uv(const face_mesh *m, int prim, int W, int H, float *po
         const uint32_t *ix = pr->indices + 3 * f;
         /* Texel (x, y) has its centre at u = (x + 0.5)/W: in these pixel
          * coordinates the centre is the integer point (x, y). */
-        double X[3], Y[3];
+        face__tri t;
         for (int k = 0; k < 3; k++) {
-            X[k] = (double)pr->uvs[2 * ix[k]] * W - 0.5;
-            Y[k] = (double)pr->uvs[2 * ix[k] + 1] * H - 0.5;
+            t.X[k] = (double)pr->uvs[2 * ix[k]] * W - 0.5;
+            t.Y[k] = (double)pr->uvs[2 * ix[k] + 1] * H - 0.5;
         }
-        double area = (X[1] - X[0]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[1] - Y[0]);
-        if (fabs(area) < 1e-12) continue; /* degenerate in UV: covers nothing */
-        double minx = fmin(X[0], fmin(X[1], X[2])), maxx = fmax(X[0], fmax(X[1], X[2]));
-        double miny = fmin(Y[0], fmin(Y[1], Y[2])), maxy = fmax(Y[0], fmax(Y[1], Y[2]));
-        int x0 = (int)ceil(minx), x1 = (int)floor(maxx);
-        int y0 = (int)ceil(miny), y1 = (int)floor(maxy);
-        if (x0 < 0) x0 = 0;
-        if (y0 < 0) y0 = 0;
-        if (x1 > W - 1) x1 = W - 1;
-        if (y1 > H - 1) y1 = H - 1;
-        double inv = 1.0 / area;
-        for (int y = y0; y <= y1; y++)
-            for (int x = x0; x <= x1; x++) {
-                double b0 = ((X[1] - x) * (Y[2] - y) - (X[2] - x) * (Y[1] - y)) * inv;
-                double b1 = ((X[2] - x) * (Y[0] - y) - (X[0] - x) * (Y[2] - y)) * inv;
-                double b2 = 1.0 - b0 - b1;
+        if (!face__tri_setup(&t, W, H)) continue; /* degenerate in UV: covers nothing */
+        for (int y = t.y0; y <= t.y1; y++)
+            for (int x = t.x0; x <= t.x1; x++) {
+                double b0, b1;
                 /* Inclusive on edges: a texel centre on a shared edge is
                  * written by both triangles with the same interpolated value. */
-                const double tol = -1e-9;
-                if (b0 < tol || b1 < tol || b2 < tol) continue;
+                if (!face__tri_at(&t, x, y, 1e-9, &b0, &b1)) continue;
+                double b2 = 1.0 - b0 - b1;
                 size_t o = (size_t)y * (size_t)W + (size_t)x;
                 cover[o] = 1;
                 if (pos3)
