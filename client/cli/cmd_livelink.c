@@ -34,39 +34,71 @@ static int parse_to(const char *s, struct sockaddr_storage *ss)
 /* ------------------------------------------------------------------ */
 /* send                                                                */
 
-typedef struct sender {
+/* What each command here runs on, the first member of its state (so a
+ * callback's user pointer is one too): the client (none for send), the
+ * UDP socket (none for calibrate), the timer and the signals; stopped
+ * once, by ll_stop. */
+typedef struct ll_run {
+    blush_client *c;
     uv_udp_t udp;
     uv_timer_t timer;
     bcli_signals sig;
+    int udp_on, done, rc;
+} ll_run;
+
+/* Returns 0 when it had stopped already. */
+static int ll_stop(ll_run *r, int rc)
+{
+    if (r->done) return 0;
+    r->done = 1;
+    r->rc = rc;
+    uv_timer_stop(&r->timer);
+    uv_close((uv_handle_t *)&r->timer, NULL);
+    if (r->udp_on) uv_close((uv_handle_t *)&r->udp, NULL);
+    bcli_signals_stop(&r->sig);
+    if (r->c) blush_client_destroy(r->c);
+    return 1;
+}
+
+static void ll_on_signal(void *user) { ll_stop(user, BCLI_OK); }
+
+/* The benches' OPEN and SUBSCRIBE answers: a refusal ends the bench. */
+static int ll_bench_refused(void *user, int status, const blush_client_error *e)
+{
+    if (status >= 0) return 0;
+    bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
+    ll_stop(user, BCLI_FAIL);
+    return 1;
+}
+
+static void ll_bench_on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
+                             const blush_client_rig_info *info, void *user)
+{
+    (void)c;
+    (void)rig;
+    (void)info;
+    ll_bench_refused(user, status, e);
+}
+
+typedef struct sender {
+    ll_run io;
     struct sockaddr_storage to;
     blush_client_recording *rec;
-    int loop, quiet, done, rc;
+    int loop, quiet;
     long next, sent, loops;
     int32_t frame_span; /* frames the recording covers: the offset per loop */
     uint8_t buf[BLUSH_CLIENT_LL_MAX_PACKET];
 } sender;
 
-static void send_stop(sender *s, int rc)
-{
-    if (s->done) return;
-    s->done = 1;
-    s->rc = rc;
-    uv_timer_stop(&s->timer);
-    uv_close((uv_handle_t *)&s->timer, NULL);
-    uv_close((uv_handle_t *)&s->udp, NULL);
-    bcli_signals_stop(&s->sig);
-}
-
-static void send_on_signal(void *user) { send_stop(user, BCLI_OK); }
 
 static void send_tick(uv_timer_t *t)
 {
     sender *s = t->data;
-    if (s->done) return;
+    if (s->io.done) return;
     if (s->next >= s->rec->n) {
         if (!s->loop) {
             fprintf(stderr, "blush-client livelink send: %ld datagrams sent\n", s->sent);
-            send_stop(s, BCLI_OK);
+            ll_stop(&s->io, BCLI_OK);
             return;
         }
         s->next = 0;
@@ -88,7 +120,7 @@ static void send_tick(uv_timer_t *t)
     /* uv_udp_try_send: a datagram either goes now or is dropped, as a phone
      * would drop it; nothing queues behind a slow network. */
     uv_buf_t b = uv_buf_init((char *)pkt, (unsigned)len);
-    int rc = uv_udp_try_send(&s->udp, &b, 1, (const struct sockaddr *)&s->to);
+    int rc = uv_udp_try_send(&s->io.udp, &b, 1, (const struct sockaddr *)&s->to);
     if (rc >= 0) s->sent++;
     else if (!s->quiet) fprintf(stderr, "blush-client livelink send: datagram %ld: %s\n", s->next - 1, uv_strerror(rc));
 }
@@ -143,21 +175,22 @@ static int cmd_send(int argc, char **argv)
     if (s.frame_span <= 0) s.frame_span = s.rec->n;
     uv_loop_t loop;
     uv_loop_init(&loop);
-    uv_udp_init(&loop, &s.udp);
-    uv_timer_init(&loop, &s.timer);
-    s.timer.data = &s;
+    uv_udp_init(&loop, &s.io.udp);
+    s.io.udp_on = 1;
+    uv_timer_init(&loop, &s.io.timer);
+    s.io.timer.data = &s;
     uint64_t period_us = (uint64_t)llround(1e6 / rate);
     /* libuv timers tick in milliseconds: above 1 kHz several datagrams go
      * per tick, keeping the average rate. */
     uint64_t ms = period_us / 1000 ? period_us / 1000 : 1;
-    uv_timer_start(&s.timer, send_tick, 0, ms);
-    bcli_signals_start(&loop, &s.sig, send_on_signal, &s);
+    uv_timer_start(&s.io.timer, send_tick, 0, ms);
+    bcli_signals_start(&loop, &s.io.sig, ll_on_signal, &s);
     fprintf(stderr, "blush-client livelink send: %s: %d datagrams to %s at %g Hz%s\n", file, s.rec->n, to,
             1000.0 / (double)ms, s.loop ? ", looping" : "");
     bcli_drain(&loop);
     uv_loop_close(&loop);
     blush_client_recording_free(s.rec);
-    return s.rc;
+    return s.io.rc;
 }
 
 /* ------------------------------------------------------------------ */
@@ -169,10 +202,7 @@ static int cmd_send(int argc, char **argv)
 #define BENCH_MAX 16000
 
 typedef struct bench {
-    blush_client *c;
-    uv_udp_t udp;
-    uv_timer_t timer;
-    bcli_signals sig;
+    ll_run io;
     struct sockaddr_storage to;
     uint32_t rig, st_state, st_hb;
     int started, done, rc;
@@ -185,27 +215,14 @@ typedef struct bench {
     uint8_t buf[512];
 } bench;
 
-static void bench_stop(bench *b, int rc)
-{
-    if (b->done) return;
-    b->done = 1;
-    b->rc = rc;
-    uv_timer_stop(&b->timer);
-    uv_close((uv_handle_t *)&b->timer, NULL);
-    uv_close((uv_handle_t *)&b->udp, NULL);
-    bcli_signals_stop(&b->sig);
-    blush_client_destroy(b->c);
-}
-
-static void bench_on_signal(void *user) { bench_stop(user, BCLI_OK); }
 
 static void bench_tick(uv_timer_t *t)
 {
     bench *b = t->data;
-    if (b->done || !b->started) return;
+    if (b->io.done || !b->started) return;
     if (b->k >= b->npackets) {
         /* Half a second for the last replies, then report. */
-        if (bcli_now_s() > b->t_end + 0.5) bench_stop(b, BCLI_OK);
+        if (bcli_now_s() > b->t_end + 0.5) ll_stop(&b->io, BCLI_OK);
         return;
     }
     wire_ll_packet p;
@@ -224,7 +241,7 @@ static void bench_tick(uv_timer_t *t)
     int n = wire_ll_write(&p, b->buf, sizeof b->buf);
     uv_buf_t ub = uv_buf_init((char *)b->buf, (unsigned)n);
     b->t_send[b->k] = blush_client_now();
-    if (uv_udp_try_send(&b->udp, &ub, 1, (const struct sockaddr *)&b->to) < 0) b->t_send[b->k] = 0;
+    if (uv_udp_try_send(&b->io.udp, &ub, 1, (const struct sockaddr *)&b->to) < 0) b->t_send[b->k] = 0;
     b->k++;
     if (b->k == b->npackets) b->t_end = bcli_now_s();
 }
@@ -254,31 +271,13 @@ static void bench_on_frame(blush_client *c, const blush_client_frame *f, void *u
         }
 }
 
-static void bench_on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
-                          const blush_client_rig_info *info, void *user)
-{
-    (void)c;
-    (void)rig;
-    (void)info;
-    bench *b = user;
-    if (status < 0) {
-        bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
-        bench_stop(b, BCLI_FAIL);
-        return;
-    }
-}
-
 static void bench_on_sub(blush_client *c, int status, const blush_client_error *e, uint32_t stream,
                          const blush_client_sub_params *p, void *user)
 {
     (void)c;
     (void)p;
     bench *b = user;
-    if (status < 0) {
-        bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
-        bench_stop(b, BCLI_FAIL);
-        return;
-    }
+    if (ll_bench_refused(user, status, e)) return;
     if (stream == b->st_hb) b->started = 1; /* both streams are up (in order) */
 }
 
@@ -317,10 +316,7 @@ typedef struct fb_rig {
 } fb_rig;
 
 typedef struct fbench {
-    blush_client *c;
-    uv_udp_t udp;
-    uv_timer_t timer;
-    bcli_signals sig;
+    ll_run io;
     struct sockaddr_storage to;
     fb_rig r[FB_RIGS];
     int nr, done, rc, started;
@@ -331,19 +327,6 @@ typedef struct fbench {
     uint8_t buf[512];
 } fbench;
 
-static void fb_stop(fbench *b, int rc)
-{
-    if (b->done) return;
-    b->done = 1;
-    b->rc = rc;
-    uv_timer_stop(&b->timer);
-    uv_close((uv_handle_t *)&b->timer, NULL);
-    uv_close((uv_handle_t *)&b->udp, NULL);
-    bcli_signals_stop(&b->sig);
-    blush_client_destroy(b->c);
-}
-
-static void fb_on_signal(void *user) { fb_stop(user, BCLI_OK); }
 
 /* A smooth performance (two slow sines on the smile) plus Gaussian noise
  * of sigma --noise, from a fixed seed so runs compare. */
@@ -366,9 +349,9 @@ static void fb_signal(fbench *b)
 static void fb_tick(uv_timer_t *t)
 {
     fbench *b = t->data;
-    if (b->done || !b->started) return;
+    if (b->io.done || !b->started) return;
     if (b->k >= b->npackets) {
-        if (bcli_now_s() > b->t_end + 0.5) fb_stop(b, BCLI_OK);
+        if (bcli_now_s() > b->t_end + 0.5) ll_stop(&b->io, BCLI_OK);
         return;
     }
     b->t_send[b->k] = blush_client_now();
@@ -386,7 +369,7 @@ static void fb_tick(uv_timer_t *t)
         p.curves[23] = p.curves[24] = b->noisy[b->k];
         int n = wire_ll_write(&p, b->buf, sizeof b->buf);
         uv_buf_t ub = uv_buf_init((char *)b->buf, (unsigned)n);
-        uv_udp_try_send(&b->udp, &ub, 1, (const struct sockaddr *)&b->to);
+        uv_udp_try_send(&b->io.udp, &ub, 1, (const struct sockaddr *)&b->to);
     }
     b->k++;
     if (b->k == b->npackets) b->t_end = bcli_now_s();
@@ -415,28 +398,13 @@ static void fb_on_state(blush_client *c, const blush_client_state_msg *s, void *
     }
 }
 
-static void fb_on_open(blush_client *c, int status, const blush_client_error *e, uint32_t rig,
-                       const blush_client_rig_info *info, void *user)
-{
-    (void)c;
-    (void)rig;
-    (void)info;
-    if (status < 0) {
-        bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
-        fb_stop(user, BCLI_FAIL);
-    }
-}
-
 static void fb_on_sub(blush_client *c, int status, const blush_client_error *e, uint32_t stream,
                       const blush_client_sub_params *p, void *user)
 {
     (void)c;
     (void)p;
     (void)stream;
-    if (status < 0) {
-        bcli_error("livelink bench: %s", e ? e->msg : blush_client_strerror(status));
-        fb_stop(user, BCLI_FAIL);
-    }
+    ll_bench_refused(user, status, e);
 }
 
 /* RMS of the second difference over packets whose three STATEs were seen:
@@ -505,24 +473,25 @@ static int cmd_bench_rigs(const char *rigs, const char *to, double seconds, doub
     cfg.on_state = fb_on_state;
     cfg.user = &b;
     blush_client_error err;
-    if (blush_client_create(&loop, &cfg, &b.c, &err) < 0) {
+    if (blush_client_create(&loop, &cfg, &b.io.c, &err) < 0) {
         bcli_error("%s", err.msg);
         uv_loop_close(&loop);
         return BCLI_FAIL;
     }
     for (int i = 0; i < b.nr; i++) {
-        blush_client_open(b.c, b.r[i].subject, b.r[i].instance, fb_on_open, &b, &b.r[i].rig);
+        blush_client_open(b.io.c, b.r[i].subject, b.r[i].instance, ll_bench_on_open, &b, &b.r[i].rig);
         blush_client_sub_params sp = { .content = BLUSH_CLIENT_CONTENT_STATE, .max_fps = (int)fps };
-        blush_client_subscribe(b.c, b.r[i].rig, &sp, fb_on_sub, &b, &b.r[i].stream);
+        blush_client_subscribe(b.io.c, b.r[i].rig, &sp, fb_on_sub, &b, &b.r[i].stream);
     }
-    uv_udp_init(&loop, &b.udp);
-    uv_timer_init(&loop, &b.timer);
-    b.timer.data = &b;
-    uv_timer_start(&b.timer, fb_tick, 17, 17);
-    bcli_signals_start(&loop, &b.sig, fb_on_signal, &b);
+    uv_udp_init(&loop, &b.io.udp);
+    b.io.udp_on = 1;
+    uv_timer_init(&loop, &b.io.timer);
+    b.io.timer.data = &b;
+    uv_timer_start(&b.io.timer, fb_tick, 17, 17);
+    bcli_signals_start(&loop, &b.io.sig, ll_on_signal, &b);
     bcli_drain(&loop);
     uv_loop_close(&loop);
-    if (b.rc) return b.rc;
+    if (b.io.rc) return b.io.rc;
     double jin = fb_jitter(b.noisy, b.npackets);
     printf("livelink bench: %ld packets at 60 Hz to %s per rig; mouthSmile = smooth performance + Gaussian noise "
            "sigma %g\n", b.k, to, noise);
@@ -625,26 +594,27 @@ static int cmd_bench(int argc, char **argv)
     cfg.on_frame = bench_on_frame;
     cfg.user = &b;
     blush_client_error err;
-    if (blush_client_create(&loop, &cfg, &b.c, &err) < 0) {
+    if (blush_client_create(&loop, &cfg, &b.io.c, &err) < 0) {
         bcli_error("%s", err.msg);
         uv_loop_close(&loop);
         return BCLI_FAIL;
     }
-    blush_client_open(b.c, subject, instance, bench_on_open, &b, &b.rig);
+    blush_client_open(b.io.c, subject, instance, ll_bench_on_open, &b, &b.rig);
     blush_client_sub_params sp = { .content = BLUSH_CLIENT_CONTENT_STATE, .max_fps = (int)fps };
-    blush_client_subscribe(b.c, b.rig, &sp, bench_on_sub, &b, &b.st_state);
+    blush_client_subscribe(b.io.c, b.rig, &sp, bench_on_sub, &b, &b.st_state);
     blush_client_sub_params hp = { .content = BLUSH_CLIENT_CONTENT_HEMOGLOBIN, .encoding = BLUSH_CLIENT_ENC_F16,
                                    .width = w, .height = h, .max_fps = (int)fps };
-    blush_client_subscribe(b.c, b.rig, &hp, bench_on_sub, &b, &b.st_hb);
-    uv_udp_init(&loop, &b.udp);
-    uv_timer_init(&loop, &b.timer);
-    b.timer.data = &b;
+    blush_client_subscribe(b.io.c, b.rig, &hp, bench_on_sub, &b, &b.st_hb);
+    uv_udp_init(&loop, &b.io.udp);
+    b.io.udp_on = 1;
+    uv_timer_init(&loop, &b.io.timer);
+    b.io.timer.data = &b;
     uint64_t ms = (uint64_t)llround(1000.0 / rate);
-    uv_timer_start(&b.timer, bench_tick, ms ? ms : 1, ms ? ms : 1);
-    bcli_signals_start(&loop, &b.sig, bench_on_signal, &b);
+    uv_timer_start(&b.io.timer, bench_tick, ms ? ms : 1, ms ? ms : 1);
+    bcli_signals_start(&loop, &b.io.sig, ll_on_signal, &b);
     bcli_drain(&loop);
     uv_loop_close(&loop);
-    if (b.rc) return b.rc;
+    if (b.io.rc) return b.io.rc;
     qsort(b.lat_state, (size_t)b.nstate, sizeof(double), cmp_d);
     qsort(b.lat_frame, (size_t)b.nframe, sizeof(double), cmp_d);
     /* No STATE showed a packet: there is no latency to report, so the
@@ -671,27 +641,14 @@ static int cmd_bench(int argc, char **argv)
 /* calibrate                                                           */
 
 typedef struct calib {
-    blush_client *c;
-    uv_timer_t timer;
-    bcli_signals sig;
+    ll_run io;
     uint32_t rig;
-    int action, done, rc, timer_on;
+    int action, timer_on;
     double seconds;
     const char *target;
 } calib;
 
-static void calib_stop(calib *k, int rc)
-{
-    if (k->done) return;
-    k->done = 1;
-    k->rc = rc;
-    uv_timer_stop(&k->timer);
-    uv_close((uv_handle_t *)&k->timer, NULL);
-    bcli_signals_stop(&k->sig);
-    blush_client_destroy(k->c);
-}
-
-static void calib_on_signal(void *user) { calib_stop(user, BCLI_FAIL); }
+static void calib_on_signal(void *user) { ll_stop(user, BCLI_FAIL); }
 
 static void calib_on_done(blush_client *c, int status, const blush_client_error *e, void *user)
 {
@@ -699,20 +656,20 @@ static void calib_on_done(blush_client *c, int status, const blush_client_error 
     calib *k = user;
     if (status < 0) {
         bcli_error("livelink calibrate %s: %s", k->target, e ? e->msg : blush_client_strerror(status));
-        calib_stop(k, BCLI_FAIL);
+        ll_stop(&k->io, BCLI_FAIL);
         return;
     }
     if (k->action) printf("calibrated %s: its rest pose is the mean of the last %g s of curves\n", k->target, k->seconds);
     else printf("calibration of %s cleared\n", k->target);
-    calib_stop(k, BCLI_OK);
+    ll_stop(&k->io, BCLI_OK);
 }
 
 static void calib_send(calib *k)
 {
-    int rc = blush_client_calibrate(k->c, k->rig, k->action, (float)k->seconds, calib_on_done, k);
+    int rc = blush_client_calibrate(k->io.c, k->rig, k->action, (float)k->seconds, calib_on_done, k);
     if (rc < 0) {
         bcli_error("livelink calibrate %s: %s", k->target, blush_client_strerror(rc));
-        calib_stop(k, BCLI_FAIL);
+        ll_stop(&k->io, BCLI_FAIL);
     }
 }
 
@@ -727,14 +684,14 @@ static void calib_on_open(blush_client *c, int status, const blush_client_error 
     calib *k = user;
     if (status < 0) {
         bcli_error("livelink calibrate %s: %s", k->target, e ? e->msg : blush_client_strerror(status));
-        calib_stop(k, BCLI_FAIL);
+        ll_stop(&k->io, BCLI_FAIL);
         return;
     }
     if (!k->action) { calib_send(k); return; }
     /* The window starts now: the server averages what arrives while the
      * actor holds the pose, asked for when it is over. */
     fprintf(stderr, "livelink calibrate: hold a neutral face for %g s ...\n", k->seconds);
-    uv_timer_start(&k->timer, calib_tick, (uint64_t)llround(k->seconds * 1000.0), 0);
+    uv_timer_start(&k->io.timer, calib_tick, (uint64_t)llround(k->seconds * 1000.0), 0);
 }
 
 static int cmd_calibrate(int argc, char **argv)
@@ -772,18 +729,18 @@ static int cmd_calibrate(int argc, char **argv)
     bcli_config(&cfg);
     cfg.user = &k;
     blush_client_error err;
-    if (blush_client_create(&loop, &cfg, &k.c, &err) < 0) {
+    if (blush_client_create(&loop, &cfg, &k.io.c, &err) < 0) {
         bcli_error("%s", err.msg);
         uv_loop_close(&loop);
         return BCLI_FAIL;
     }
-    uv_timer_init(&loop, &k.timer);
-    k.timer.data = &k;
-    blush_client_open(k.c, subject, instance, calib_on_open, &k, &k.rig);
-    bcli_signals_start(&loop, &k.sig, calib_on_signal, &k);
+    uv_timer_init(&loop, &k.io.timer);
+    k.io.timer.data = &k;
+    blush_client_open(k.io.c, subject, instance, calib_on_open, &k, &k.rig);
+    bcli_signals_start(&loop, &k.io.sig, calib_on_signal, &k);
     bcli_drain(&loop);
     uv_loop_close(&loop);
-    return k.rc;
+    return k.io.rc;
 }
 
 int bcli_livelink_main(int argc, char **argv)
