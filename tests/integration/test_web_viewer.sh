@@ -25,20 +25,8 @@ cleanup() {
 trap cleanup EXIT
 fail() { echo "FAIL: $*"; [ -f "$W/blushd.log" ] && tail -n 30 "$W/blushd.log"; exit 1; }
 
-CHROMIUM=${CHROMIUM:-$(command -v chromium || true)}
-[ -n "$CHROMIUM" ] || fail "chromium not found (scripts/install-deps.sh installs it)"
-command -v node >/dev/null || fail "node not found (scripts/install-deps.sh installs nodejs)"
-
-# playwright-core from the lock file, once; a lock keeps two runs from
-# installing at the same time.
-if [ ! -f "$SRC/tests/web/node_modules/playwright-core/package.json" ]; then
-    command -v npm >/dev/null || fail "npm not found"
-    (
-        flock 9
-        [ -f "$SRC/tests/web/node_modules/playwright-core/package.json" ] ||
-            npm ci --prefix "$SRC/tests/web" --no-audit --no-fund --loglevel=error
-    ) 9>"$SRC/tests/web/.install.lock" || fail "npm ci in tests/web"
-fi
+# Chromium, node and playwright-core (CHROMIUM is set by it).
+. "$SRC/tests/web/browser-prereqs.sh"
 
 # A small synthetic face: its cheeks are where viewer.test.mjs looks.
 "$BIN/blush" synth --out "$W/synth" --size 256 --seed 1 >"$W/synth.log" 2>&1 || { cat "$W/synth.log"; fail "blush synth"; }
